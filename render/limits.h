@@ -1,0 +1,27 @@
+// Every limit the parser, the importers and the renderers enforce, with its default.
+// Documented in README.md ("Limits"); the server exposes each as a flag.
+#pragma once
+#include <cstdint>
+
+namespace clshade {
+
+struct Limits {
+  // Scene JSON.
+  int max_json_depth = 32;             // nesting depth of arrays/objects
+  std::uint64_t max_json_bytes = 256ull << 20;  // request body size
+  int max_image_side = 16384;          // width, height (the contract's own bound)
+  std::uint64_t max_pixels_per_request = 64ull << 20;  // width*height*frames
+  int max_lights = 256;                // contract default
+  int max_objects = 1024;
+  int max_cameras = 1024;
+  int max_materials = 1024;
+  // Meshes (per mesh and per scene).
+  std::uint64_t max_mesh_bytes = 512ull << 20;   // bytes of one mesh file
+  std::uint64_t max_vertices = 16ull << 20;      // per mesh
+  std::uint64_t max_triangles = 16ull << 20;     // per mesh
+  std::uint64_t max_scene_triangles = 32ull << 20;  // summed over objects
+  // Magnitude bound for every real number in a request or mesh: keeps float products finite.
+  double max_abs_coordinate = 1e18;
+};
+
+}  // namespace clshade

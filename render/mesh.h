@@ -1,0 +1,74 @@
+// Triangle meshes: the in-memory form, the importers (OBJ, PLY, STL, glTF/GLB, inline JSON arrays),
+// smooth normals, and the shape generator used by samples, tests and benchmarks.
+#pragma once
+#include <cstdint>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "render/limits.h"
+
+namespace clshade {
+
+// An indexed triangle mesh in model space. Invariants (established by every importer and by
+// validate_mesh): positions.size() == normals.size() == 3 * vertex_count(); indices.size() % 3 == 0;
+// every index < vertex_count(); every value finite; normals unit length (or zero for vertices that
+// belong only to degenerate triangles).
+struct Mesh {
+  std::vector<float> positions;     // x0,y0,z0, x1,...
+  std::vector<float> normals;       // per vertex, same layout
+  std::vector<std::uint32_t> indices;  // 3 per triangle, counter-clockwise = front
+
+  std::size_t vertex_count() const { return positions.size() / 3; }
+  std::size_t triangle_count() const { return indices.size() / 3; }
+};
+
+struct Bounds {
+  float min[3] = {0, 0, 0};
+  float max[3] = {0, 0, 0};
+};
+Bounds mesh_bounds(const Mesh& mesh);  // axis-aligned box of positions (zero box if empty)
+
+enum class MeshFormat { obj, ply, stl, gltf, glb };
+// "obj", "ply", "stl", "gltf", "glb" -> format; false if unknown.
+bool mesh_format_from_name(std::string_view name, MeshFormat* out);
+const char* mesh_format_name(MeshFormat format);
+// Guess from a file name extension (case-insensitive); false if unknown.
+bool mesh_format_from_path(std::string_view path, MeshFormat* out);
+// Guess from content: "glTF" magic -> glb, "ply\n" -> ply, "solid"/84-byte rule -> stl, '{' -> gltf, else obj.
+MeshFormat mesh_format_sniff(std::span<const std::uint8_t> bytes);
+
+// Parse a mesh file from memory. Never touches the file system or network (external references
+// are refused). Throws MeshError naming the format, line or byte offset and the problem.
+// Normals: the file's own where every vertex has one, else area-weighted smooth normals.
+Mesh import_mesh(std::span<const std::uint8_t> bytes, MeshFormat format, const Limits& limits);
+Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits);
+Mesh import_ply(std::span<const std::uint8_t> bytes, const Limits& limits);
+Mesh import_stl(std::span<const std::uint8_t> bytes, const Limits& limits);
+Mesh import_gltf(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits);
+
+// Reads a whole file (size-limited by limits.max_mesh_bytes) and imports it, format from extension,
+// falling back to sniffing. Throws MeshError (also for I/O errors).
+Mesh load_mesh_file(const std::string& path, const Limits& limits);
+
+// Checks the Mesh invariants above; throws MeshError(format_name, "", problem) on the first violation.
+void validate_mesh(const Mesh& mesh, const char* format_name, const Limits& limits);
+
+// Replaces mesh.normals with area-weighted smooth vertex normals (sum of un-normalized face
+// cross products, then normalized; zero where the sum is zero).
+void compute_smooth_normals(Mesh& mesh);
+
+// Shape generator (counter-clockwise front faces, outward normals, analytic normals).
+Mesh make_uv_sphere(float radius, int segments, int rings);
+Mesh make_torus(float major_radius, float minor_radius, int major_segments, int minor_segments);
+Mesh make_plane(float size_x, float size_z, int div_x, int div_z);  // y = 0, normal +y
+Mesh make_box(float sx, float sy, float sz);                        // centred, flat faces
+// A lumpy "bunny-sized" blob: a sphere displaced by a fixed sum of sinusoids (deterministic).
+Mesh make_blob(float radius, int segments, int rings);
+
+// Writers used by the generator CLI and tests (binary little-endian PLY, ASCII OBJ).
+std::vector<std::uint8_t> write_ply(const Mesh& mesh);
+std::string write_obj(const Mesh& mesh);
+
+}  // namespace clshade
