@@ -1,6 +1,15 @@
-# clshade: the CLI (render, preview, gen; remote mode talks to clshade-server).
-add_executable(clshade main.cpp)
+# clshade: the CLI (render, preview, gen, devices; remote mode talks to clshade-server).
+set(CLSHADE_CLIENT_SOURCES main.cpp)
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/remote.cpp)
+  list(APPEND CLSHADE_CLIENT_SOURCES remote.cpp)
+endif()
+add_executable(clshade ${CLSHADE_CLIENT_SOURCES})
 target_link_libraries(clshade PRIVATE clshade_ref clshade_exr clshade_scene clshade_warnings Threads::Threads)
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/remote.cpp)
+  target_compile_definitions(clshade PRIVATE CLSHADE_HAVE_REMOTE=1)
+  target_include_directories(clshade PRIVATE ${HTTPLIB_INCLUDE_DIR})
+  target_link_libraries(clshade PRIVATE nlohmann_json::nlohmann_json)
+endif()
 if(CLSHADE_HAVE_CL)
   target_link_libraries(clshade PRIVATE clshade_cl)
   target_compile_definitions(clshade PRIVATE CLSHADE_HAVE_CL=1)

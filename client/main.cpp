@@ -1,1 +1,424 @@
-int main(){return 0;}
+// clshade: the command-line front end. Local commands (render, preview, gen, devices) run in-process;
+// with --server URL (or CLSHADE_SERVER) the same commands go to a clshade-server (client/remote.cpp).
+// Exit codes: 0 success, 2 bad request or usage (message names the path/line), 1 anything else.
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "render/error.h"
+#include "render/exr_io.h"
+#include "render/mesh.h"
+#include "render/preview.h"
+#include "render/renderer.h"
+#include "render/scene_json.h"
+#if CLSHADE_HAVE_CL
+#include "render/cl_renderer.h"
+#include "render/frame_compare.h"
+#endif
+#if CLSHADE_HAVE_REMOTE
+#include "client/remote.h"
+#endif
+
+namespace clshade {
+namespace {
+
+constexpr int kExitOk = 0, kExitFailure = 1, kExitBadRequest = 2;
+
+// A usage error: printed with a hint to --help, exit code 2.
+struct UsageError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+const char* kMainHelp = R"(clshade: render triangle meshes to OpenEXR with OpenCL (or the CPU reference)
+
+usage: clshade [--server URL] COMMAND [options]
+
+commands:
+  render SCENE.json -o OUT.exr   render a scene (docs/scene.md) to an EXR
+  preview IN.exr -o OUT.png      tone-mapped PNG of an EXR (colour, depth, normals, ids, contact sheet)
+  gen SHAPE -o MESH.(ply|obj)    write a generated mesh: sphere, torus, plane, box, blob
+  devices                        list the OpenCL devices
+  upload, submit, jobs, fetch, cancel, info   (remote mode only, see --server)
+
+global options:
+  --server URL    send the command to a clshade-server (env CLSHADE_SERVER)
+  -h, --help      this text; `clshade COMMAND --help` explains a command
+
+exit codes: 0 success, 2 bad request (the message names the JSON path or file line), 1 other errors
+)";
+
+const char* kRenderHelp = R"(usage: clshade render SCENE.json -o OUT.exr [options]
+
+Renders every camera of SCENE.json (single-part EXR for "camera", multi-part for "cameras").
+SCENE.json may be "-" for standard input.
+
+options:
+  -o, --output OUT.exr      where to write the EXR (required)
+  --mesh NAME=PATH          resolves an object's "mesh": "part:NAME" to a mesh file
+                            (.obj, .ply, .stl, .gltf, .glb); repeatable
+  --backend B               opencl, reference or auto (default auto: OpenCL when a device exists,
+                            else the reference, with a warning)
+  --cl-device D             OpenCL device: a name substring or PLATFORM:DEVICE indices
+                            (env CLSHADE_CL_DEVICE); a choice that matches nothing is an error
+  --verify                  also render with the reference and compare per channel; exit 1 past
+                            the tolerance (prints differing pixels, max abs and rel differences)
+  --exr-threads N           OpenEXR encoder threads (default: all cores)
+  -q, --quiet               print nothing on success
+)";
+
+const char* kPreviewHelp = R"(usage: clshade preview IN.exr -o OUT.png [options]
+
+Writes what a person wants to look at: colour scaled by 2^EV, clamped and sRGB-encoded.
+
+options:
+  -o, --output OUT.png   where to write the PNG (required)
+  --exposure EV          exposure in stops (default 0)
+  --view V               color (default), depth, normal or id
+  --part N               which part of a multi-part (batch) EXR (default 0)
+  --sheet COLS           lay every part out as a contact sheet with COLS columns
+)";
+
+const char* kGenHelp = R"(usage: clshade gen SHAPE -o MESH [options]
+
+Writes a generated mesh (binary PLY, or OBJ when MESH ends in .obj). Shapes and their defaults:
+  sphere   --radius 1 --segments 64 --rings 32
+  torus    --radius 1 --minor 0.35 --segments 96 --rings 48
+  plane    --size 10 --segments 1             (y = 0, normal +y)
+  box      --size 1
+  blob     --radius 1 --segments 64 --rings 40   (a lumpy ~5k-triangle sphere)
+)";
+
+struct Args {
+  std::vector<std::string> items;
+  std::size_t pos = 0;
+  bool done() const { return pos >= items.size(); }
+  const std::string& next() { return items[pos++]; }
+  std::string value(const std::string& flag) {
+    if (done()) throw UsageError(flag + " needs a value");
+    return next();
+  }
+};
+
+double parse_number(const std::string& flag, const std::string& text) {
+  char* end = nullptr;
+  const double v = std::strtod(text.c_str(), &end);
+  if (text.empty() || *end != '\0' || !std::isfinite(v)) throw UsageError(flag + ": not a number: " + text);
+  return v;
+}
+
+int parse_int(const std::string& flag, const std::string& text, int lo, int hi) {
+  const double v = parse_number(flag, text);
+  if (v != std::floor(v) || v < lo || v > hi)
+    throw UsageError(flag + ": must be an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  return static_cast<int>(v);
+}
+
+std::string read_text(const std::string& path, std::uint64_t max_bytes) {
+  std::ostringstream ss;
+  if (path == "-") {
+    ss << std::cin.rdbuf();
+  } else {
+    std::ifstream in(path, std::ios::binary);
+    if (!in) throw UsageError("cannot read " + path);
+    ss << in.rdbuf();
+  }
+  std::string text = ss.str();
+  if (text.size() > max_bytes) throw RequestError("", "scene is larger than " + std::to_string(max_bytes) + " bytes");
+  return text;
+}
+
+std::string channel_list(const Outputs& o) {
+  static const char* names[] = {"rgba (R,G,B,A)", "z (Z)", "n (N.X,N.Y,N.Z)", "p (P.X,P.Y,P.Z)",
+                                "albedo (albedo.R,G,B)", "id (id)"};
+  std::string s;
+  for (OutputChannel c : o.channels) s += (s.empty() ? "" : ", ") + std::string(names[static_cast<int>(c)]);
+  return s;
+}
+
+std::unique_ptr<Renderer> make_backend(const std::string& backend, const std::string& cl_device, bool quiet) {
+  if (backend == "reference") return make_reference_renderer();
+#if CLSHADE_HAVE_CL
+  ClOptions options;
+  options.device = cl_device;
+  options.verbose = !quiet;
+  if (backend == "opencl") return make_opencl_renderer(options);
+  if (backend == "auto") {
+    if (opencl_available()) return make_opencl_renderer(options);
+    std::cerr << "clshade: warning: no OpenCL device found; using the CPU reference renderer\n";
+    return make_reference_renderer();
+  }
+#else
+  (void)cl_device;
+  (void)quiet;
+  if (backend == "opencl") throw std::runtime_error("this build has no OpenCL backend");
+  if (backend == "auto") {
+    std::cerr << "clshade: warning: built without OpenCL; using the CPU reference renderer\n";
+    return make_reference_renderer();
+  }
+#endif
+  throw UsageError("--backend: must be opencl, reference or auto");
+}
+
+int cmd_render(Args& a) {
+  std::string scene_path, out_path, backend = "auto", cl_device;
+  std::map<std::string, std::string> parts;
+  bool verify = false, quiet = false;
+  int exr_threads = 0;
+  if (const char* env = std::getenv("CLSHADE_CL_DEVICE")) cl_device = env;
+  while (!a.done()) {
+    const std::string arg = a.next();
+    if (arg == "-h" || arg == "--help") {
+      std::cout << kRenderHelp;
+      return kExitOk;
+    } else if (arg == "-o" || arg == "--output") {
+      out_path = a.value(arg);
+    } else if (arg == "--mesh") {
+      const std::string v = a.value(arg);
+      const auto eq = v.find('=');
+      if (eq == std::string::npos || eq == 0 || eq + 1 == v.size()) throw UsageError("--mesh: expected NAME=PATH");
+      parts[v.substr(0, eq)] = v.substr(eq + 1);
+    } else if (arg == "--backend") {
+      backend = a.value(arg);
+    } else if (arg == "--cl-device") {
+      cl_device = a.value(arg);
+    } else if (arg == "--verify") {
+      verify = true;
+    } else if (arg == "--exr-threads") {
+      exr_threads = parse_int(arg, a.value(arg), 0, 256);
+    } else if (arg == "-q" || arg == "--quiet") {
+      quiet = true;
+    } else if (!arg.empty() && arg[0] == '-' && arg != "-") {
+      throw UsageError("render: unknown option " + arg);
+    } else if (scene_path.empty()) {
+      scene_path = arg;
+    } else {
+      throw UsageError("render: unexpected argument " + arg);
+    }
+  }
+  if (scene_path.empty()) throw UsageError("render: SCENE.json is required");
+  if (out_path.empty()) throw UsageError("render: -o OUT.exr is required");
+
+  const Limits limits;
+  const auto t0 = std::chrono::steady_clock::now();
+  Scene scene = parse_scene(read_text(scene_path, limits.max_json_bytes), limits);
+  std::map<std::string, std::shared_ptr<const Mesh>> loaded;
+  resolve_meshes(scene, [&](const MeshRef& ref) -> std::shared_ptr<const Mesh> {
+    if (ref.kind != MeshRef::Kind::part) return nullptr;  // sha256 ids live on a server
+    auto it = parts.find(ref.key);
+    if (it == parts.end()) return nullptr;
+    auto& slot = loaded[ref.key];
+    if (!slot) slot = std::make_shared<const Mesh>(load_mesh_file(it->second, limits));
+    return slot;
+  }, limits);
+
+  std::unique_ptr<Renderer> renderer = make_backend(backend, cl_device, quiet);
+  PhaseTimes times;
+  const auto t1 = std::chrono::steady_clock::now();
+  std::vector<Frame> frames = renderer->render(scene, &times);
+  const auto t2 = std::chrono::steady_clock::now();
+
+  int status = kExitOk;
+  if (verify) {
+#if CLSHADE_HAVE_CL
+    if (renderer->backend_name() == "reference") {
+      std::cerr << "clshade: --verify: the primary backend is already the reference; nothing to compare\n";
+      status = kExitFailure;
+    } else {
+      std::vector<Frame> ref_frames = make_reference_renderer()->render(scene, nullptr);
+      for (std::size_t i = 0; i < frames.size(); ++i) {
+        const FrameComparison cmp = compare_frames(frames[i], ref_frames[i], CompareTolerance{});
+        std::cout << "verify frame " << i << ":\n" << format_comparison(cmp);
+        if (!cmp.pass) status = kExitFailure;
+      }
+      std::cout << (status == kExitOk ? "verify: PASS\n" : "verify: FAIL (outside tolerance)\n");
+    }
+#else
+    std::cerr << "clshade: --verify needs the OpenCL backend, which this build lacks\n";
+    status = kExitFailure;
+#endif
+  }
+
+  if (exr_threads > 0) set_exr_threads(exr_threads);
+  write_exr_file(out_path, frames, scene.outputs, scene.batch);
+  const auto t3 = std::chrono::steady_clock::now();
+  if (!quiet) {
+    auto ms = [](auto d) { return std::chrono::duration<double, std::milli>(d).count(); };
+    std::cout << "wrote " << out_path << ": " << frames.size() << (scene.batch ? " part(s)" : " frame") << ", "
+              << scene.width << "x" << scene.height << ", channels " << channel_list(scene.outputs) << ", "
+              << (scene.outputs.pixel_type == PixelType::half ? "half" : "float") << " colour, "
+              << scene.outputs.compression << " compression\n";
+    std::cout << "backend " << renderer->backend_name() << " on " << renderer->device_name() << "; parse "
+              << ms(t1 - t0) << " ms, render " << ms(t2 - t1) << " ms, encode+write " << ms(t3 - t2) << " ms\n";
+  }
+  return status;
+}
+
+int cmd_preview(Args& a) {
+  std::string in_path, out_path;
+  PreviewOptions o;
+  while (!a.done()) {
+    const std::string arg = a.next();
+    if (arg == "-h" || arg == "--help") {
+      std::cout << kPreviewHelp;
+      return kExitOk;
+    } else if (arg == "-o" || arg == "--output") {
+      out_path = a.value(arg);
+    } else if (arg == "--exposure") {
+      o.exposure = parse_number(arg, a.value(arg));
+    } else if (arg == "--part") {
+      o.part = parse_int(arg, a.value(arg), 0, 1 << 20);
+    } else if (arg == "--sheet") {
+      o.sheet_columns = parse_int(arg, a.value(arg), 1, 1024);
+    } else if (arg == "--view") {
+      const std::string v = a.value(arg);
+      if (v == "color" || v == "colour") o.view = PreviewView::color;
+      else if (v == "depth") o.view = PreviewView::depth;
+      else if (v == "normal") o.view = PreviewView::normal;
+      else if (v == "id") o.view = PreviewView::id;
+      else throw UsageError("--view: must be color, depth, normal or id");
+    } else if (!arg.empty() && arg[0] == '-') {
+      throw UsageError("preview: unknown option " + arg);
+    } else if (in_path.empty()) {
+      in_path = arg;
+    } else {
+      throw UsageError("preview: unexpected argument " + arg);
+    }
+  }
+  if (in_path.empty() || out_path.empty()) throw UsageError("preview: IN.exr and -o OUT.png are required");
+  const std::vector<Frame> frames = read_exr_file(in_path, ExrReadPolicy{});
+  if (o.sheet_columns == 0 && o.part >= static_cast<int>(frames.size()))
+    throw UsageError("--part: the file has " + std::to_string(frames.size()) + " part(s)");
+  const Rgba8Image img = make_preview(frames, o);
+  const std::vector<std::uint8_t> png = encode_png(img);
+  std::ofstream out(out_path, std::ios::binary);
+  out.write(reinterpret_cast<const char*>(png.data()), static_cast<std::streamsize>(png.size()));
+  if (!out) throw std::runtime_error("cannot write " + out_path);
+  std::cout << "wrote " << out_path << " (" << img.width << "x" << img.height << ")\n";
+  return kExitOk;
+}
+
+int cmd_gen(Args& a) {
+  if (a.done()) throw UsageError("gen: SHAPE is required");
+  const std::string shape = a.next();
+  if (shape == "-h" || shape == "--help") {
+    std::cout << kGenHelp;
+    return kExitOk;
+  }
+  std::string out_path;
+  std::map<std::string, double> p;
+  while (!a.done()) {
+    const std::string arg = a.next();
+    if (arg == "-o" || arg == "--output") out_path = a.value(arg);
+    else if (arg == "--radius" || arg == "--minor" || arg == "--size") p[arg] = parse_number(arg, a.value(arg));
+    else if (arg == "--segments" || arg == "--rings") p[arg] = parse_int(arg, a.value(arg), 1, 8192);
+    else throw UsageError("gen: unknown option " + arg);
+  }
+  if (out_path.empty()) throw UsageError("gen: -o MESH is required");
+  auto get = [&](const char* key, double def) { return p.count(key) ? p[key] : def; };
+  auto f = [](double v) { return static_cast<float>(v); };
+  auto i = [](double v) { return static_cast<int>(v); };
+  Mesh mesh;
+  if (shape == "sphere") mesh = make_uv_sphere(f(get("--radius", 1)), i(get("--segments", 64)), i(get("--rings", 32)));
+  else if (shape == "torus")
+    mesh = make_torus(f(get("--radius", 1)), f(get("--minor", 0.35)), i(get("--segments", 96)), i(get("--rings", 48)));
+  else if (shape == "plane")
+    mesh = make_plane(f(get("--size", 10)), f(get("--size", 10)), i(get("--segments", 1)), i(get("--segments", 1)));
+  else if (shape == "box") mesh = make_box(f(get("--size", 1)), f(get("--size", 1)), f(get("--size", 1)));
+  else if (shape == "blob") mesh = make_blob(f(get("--radius", 1)), i(get("--segments", 64)), i(get("--rings", 40)));
+  else throw UsageError("gen: unknown shape " + shape + " (sphere, torus, plane, box, blob)");
+  std::ofstream out(out_path, std::ios::binary);
+  if (out_path.size() > 4 && out_path.substr(out_path.size() - 4) == ".obj") {
+    out << write_obj(mesh);
+  } else {
+    const std::vector<std::uint8_t> bytes = write_ply(mesh);
+    out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
+  }
+  if (!out) throw std::runtime_error("cannot write " + out_path);
+  std::cout << "wrote " << out_path << ": " << mesh.vertex_count() << " vertices, " << mesh.triangle_count()
+            << " triangles\n";
+  return kExitOk;
+}
+
+int cmd_devices() {
+#if CLSHADE_HAVE_CL
+  const auto devices = list_opencl_devices();
+  if (devices.empty()) std::cout << "no OpenCL devices\n";
+  for (const auto& d : devices) std::cout << d << "\n";
+  return kExitOk;
+#else
+  std::cout << "this build has no OpenCL backend\n";
+  return kExitFailure;
+#endif
+}
+
+int run(int argc, char** argv) {
+  Args a;
+  for (int k = 1; k < argc; ++k) a.items.emplace_back(argv[k]);
+  std::string server;
+  if (const char* env = std::getenv("CLSHADE_SERVER")) server = env;
+  // Global options come before the command.
+  while (!a.done() && !a.items[a.pos].empty() && a.items[a.pos][0] == '-') {
+    const std::string arg = a.next();
+    if (arg == "-h" || arg == "--help") {
+      std::cout << kMainHelp;
+      return kExitOk;
+    } else if (arg == "--server") {
+      server = a.value(arg);
+    } else {
+      throw UsageError("unknown option " + arg);
+    }
+  }
+  if (a.done()) {
+    std::cerr << kMainHelp;
+    return kExitBadRequest;
+  }
+  const std::string cmd = a.next();
+  if (!server.empty() && cmd != "preview" && cmd != "gen" && cmd != "devices") {
+#if CLSHADE_HAVE_REMOTE
+    std::vector<std::string> rest(a.items.begin() + static_cast<std::ptrdiff_t>(a.pos - 1), a.items.end());
+    return remote_main(server, rest);
+#else
+    throw UsageError("this build has no remote mode");
+#endif
+  }
+  if (cmd == "render") return cmd_render(a);
+  if (cmd == "preview") return cmd_preview(a);
+  if (cmd == "gen") return cmd_gen(a);
+  if (cmd == "devices") return cmd_devices();
+  if (cmd == "upload" || cmd == "submit" || cmd == "jobs" || cmd == "fetch" || cmd == "cancel" || cmd == "info")
+    throw UsageError(cmd + " talks to a server: give --server URL or set CLSHADE_SERVER");
+  throw UsageError("unknown command " + cmd + " (see clshade --help)");
+}
+
+}  // namespace
+}  // namespace clshade
+
+int main(int argc, char** argv) {
+  using namespace clshade;
+  try {
+    return run(argc, argv);
+  } catch (const UsageError& e) {
+    std::cerr << "clshade: " << e.what() << " (see clshade --help)\n";
+    return kExitBadRequest;
+  } catch (const RequestError& e) {
+    std::cerr << "clshade: bad request: " << e.what() << "\n";
+    return kExitBadRequest;
+  } catch (const MeshError& e) {
+    std::cerr << "clshade: bad mesh: " << e.what() << "\n";
+    return kExitBadRequest;
+  } catch (const CostError& e) {
+    std::cerr << "clshade: over a limit: " << e.what() << "\n";
+    return kExitBadRequest;
+  } catch (const std::exception& e) {
+    std::cerr << "clshade: error: " << e.what() << "\n";
+    return kExitFailure;
+  }
+}
