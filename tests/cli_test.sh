@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# The CLI as a user runs it: gen, render, preview, exit codes and messages.
+# usage: cli_test.sh PATH/TO/clshade SOURCE_DIR
+set -u
+CLI=$1
+SRC=$2
+T=$(mktemp -d)
+trap 'rm -rf "$T"' EXIT
+fail=0
+check() {  # check NAME EXPECTED_RC COMMAND...   (stdout+stderr in $T/out)
+  local name=$1 want=$2
+  shift 2
+  "$@" >"$T/out" 2>&1
+  local rc=$?
+  if [ "$rc" -ne "$want" ]; then
+    echo "FAIL $name: exit $rc, expected $want"; sed 's/^/  | /' "$T/out" | head -20; fail=$((fail + 1))
+  else
+    echo "ok   $name"
+  fi
+}
+expect_text() {  # expect_text NAME TEXT  (in $T/out)
+  if ! grep -qF -- "$2" "$T/out"; then echo "FAIL $1: output lacks '$2'"; sed 's/^/  | /' "$T/out" | head; fail=$((fail + 1)); fi
+}
+
+check help 0 "$CLI" --help
+expect_text help "render SCENE.json -o OUT.exr"
+check render-help 0 "$CLI" render --help
+expect_text render-help "--mesh NAME=PATH"
+check no-command 2 "$CLI"
+check unknown-command 2 "$CLI" frobnicate
+
+check gen-torus 0 "$CLI" gen torus -o "$T/torus.ply"
+check gen-sphere 0 "$CLI" gen sphere --radius 0.6 -o "$T/sphere.obj"
+check gen-plane 0 "$CLI" gen plane --size 12 -o "$T/ground.ply"
+check gen-bad 2 "$CLI" gen teapot -o "$T/x.ply"
+
+MESHES=(--mesh "torus=$T/torus.ply" --mesh "sphere=$T/sphere.obj" --mesh "ground=$T/ground.ply")
+check render-sample 0 "$CLI" render "$SRC/scenes/sample.json" -o "$T/out.exr" "${MESHES[@]}" --backend reference
+expect_text render-sample "wrote $T/out.exr"
+[ -s "$T/out.exr" ] || { echo "FAIL render-sample: no EXR"; fail=$((fail + 1)); }
+if command -v exrheader >/dev/null; then
+  check exrheader 0 exrheader "$T/out.exr"
+  expect_text exrheader "worldToNDC"
+  expect_text exrheader "clshade/backend"
+fi
+check preview 0 "$CLI" preview "$T/out.exr" -o "$T/out.png" --exposure 0.5
+head -c 8 "$T/out.png" | od -An -tx1 | grep -q "89 50 4e 47" || { echo "FAIL preview: not a PNG"; fail=$((fail + 1)); }
+
+# Bad requests: exit 2 with the JSON path / file line in the message.
+echo '{"width": 0, "height": 10}' >"$T/bad.json"
+check bad-width 2 "$CLI" render "$T/bad.json" -o "$T/bad.exr" --backend reference
+expect_text bad-width "/width"
+sed 's/"part:torus"/"part:nosuch"/' "$SRC/scenes/sample.json" >"$T/nopart.json"
+check missing-part 2 "$CLI" render "$T/nopart.json" -o "$T/x.exr" "${MESHES[@]}" --backend reference
+expect_text missing-part "/mesh"
+printf 'v 0 0 0\nv 1 0 0\nf 1 2 7\n' >"$T/bad.obj"
+check bad-mesh 2 "$CLI" render "$SRC/scenes/sample.json" -o "$T/x.exr" --mesh "torus=$T/bad.obj" \
+  --mesh "sphere=$T/sphere.obj" --mesh "ground=$T/ground.ply" --backend reference
+expect_text bad-mesh "line 3"
+check missing-output 2 "$CLI" render "$SRC/scenes/sample.json"
+check unreadable-exr 1 "$CLI" preview "$T/nonexistent.exr" -o "$T/y.png"
+
+if [ "$fail" -eq 0 ]; then echo "cli_test: all checks passed"; else echo "cli_test: $fail check(s) failed"; fi
+[ "$fail" -eq 0 ]
