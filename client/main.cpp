@@ -234,9 +234,9 @@ int cmd_render(Args& a) {
     } else {
       std::vector<Frame> ref_frames = make_reference_renderer()->render(scene, nullptr);
       for (std::size_t i = 0; i < frames.size(); ++i) {
-        const FrameComparison cmp = compare_frames(frames[i], ref_frames[i], CompareTolerance{});
-        std::cout << "verify frame " << i << ":\n" << format_comparison(cmp);
-        if (!cmp.pass) status = kExitFailure;
+        const FrameDiff diff = compare_frames(frames[i], ref_frames[i]);
+        std::cout << "verify frame " << i << ":\n" << diff.report();
+        if (!diff.ok()) status = kExitFailure;
       }
       std::cout << (status == kExitOk ? "verify: PASS\n" : "verify: FAIL (outside tolerance)\n");
     }
