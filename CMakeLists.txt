@@ -47,7 +47,6 @@ find_package(OpenEXR 3 REQUIRED)
 find_package(PNG REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(OpenCL REQUIRED)
-find_package(tinyobjloader REQUIRED)
 find_package(TinyGLTF REQUIRED)
 find_path(HTTPLIB_INCLUDE_DIR httplib.h REQUIRED)
 

@@ -9,9 +9,9 @@ target_compile_definitions(clshade_math PUBLIC GLM_FORCE_CXX17 GLM_ENABLE_EXPERI
 
 add_library(clshade_mesh STATIC mesh.cpp mesh_obj.cpp mesh_ply.cpp mesh_stl.cpp mesh_gltf.cpp mesh_gen.cpp)
 target_link_libraries(clshade_mesh PUBLIC clshade_math
-  PRIVATE tinyobjloader::tinyobjloader TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json clshade_warnings)
+  PRIVATE TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json clshade_warnings)
 
-add_library(clshade_scene STATIC scene_json.cpp frame.cpp)
+add_library(clshade_scene STATIC scene_json.cpp frame.cpp frame_compare.cpp)
 target_link_libraries(clshade_scene PUBLIC clshade_mesh PRIVATE nlohmann_json::nlohmann_json clshade_warnings)
 
 add_library(clshade_exr STATIC exr_io.cpp preview.cpp)

@@ -59,6 +59,11 @@ void validate_mesh(const Mesh& mesh, const char* format_name, const Limits& limi
 // cross products, then normalized; zero where the sum is zero).
 void compute_smooth_normals(Mesh& mesh);
 
+// Importer epilogue (also usable for inline JSON meshes): with has_normals, normalizes the given
+// normals (a zero or non-finite one gets the smooth normal); otherwise computes smooth normals.
+// Then validate_mesh. Throws MeshError(format_name, "", problem).
+void finish_mesh(Mesh& mesh, bool has_normals, const char* format_name, const Limits& limits);
+
 // Shape generator (counter-clockwise front faces, outward normals, analytic normals).
 Mesh make_uv_sphere(float radius, int segments, int rings);
 Mesh make_torus(float major_radius, float minor_radius, int major_segments, int minor_segments);
