@@ -7,7 +7,8 @@ add_custom_command(
   COMMAND ${CMAKE_COMMAND} -DOUT=${EMBED_OUT} "-DFILES=${CLSHADE_KERNEL_FILES}"
           -P ${CMAKE_CURRENT_SOURCE_DIR}/embed.cmake
   DEPENDS ${CLSHADE_KERNEL_FILES} ${CMAKE_CURRENT_SOURCE_DIR}/embed.cmake
-  COMMENT "Embedding OpenCL kernels")
+  COMMENT "Embedding OpenCL kernels"
+  VERBATIM)
 add_custom_target(clshade_kernels_gen DEPENDS ${EMBED_OUT})
 add_library(clshade_kernels INTERFACE)
 add_dependencies(clshade_kernels clshade_kernels_gen)

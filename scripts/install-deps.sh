@@ -18,6 +18,7 @@ DEB_BUILD=(
 # Deployment and scale-out checks (container image, load balancer), and the llvmpipe comparison bench.
 DEB_OPS=(
   nginx-light podman runc debootstrap uidmap fuse-overlayfs slirp4netns
+  docker-compose python3-yaml procps
   libosmesa6-dev libgl-dev mesa-utils
 )
 

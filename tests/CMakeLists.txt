@@ -31,6 +31,18 @@ if(CLSHADE_HAVE_CL)
   clshade_add_test(cl_vs_ref_test LIBS clshade_cl clshade_ref clshade_exr LABELS opencl)
 endif()
 
+# HTTP API tests: a real clshade-server child process on loopback (server/, client/remote.cpp).
+if(TARGET clshade-server)
+  pkg_check_modules(HTTPLIB_TEST REQUIRED IMPORTED_TARGET cpp-httplib)
+  clshade_add_test(http_test LIBS clshade_server clshade_ref clshade_exr clshade_mesh PkgConfig::HTTPLIB_TEST
+    ZLIB::ZLIB LABELS http)
+  if(TARGET http_test)
+    add_dependencies(http_test clshade-server clshade)
+    target_compile_definitions(http_test PRIVATE CLSHADE_SERVER_EXE="$<TARGET_FILE:clshade-server>"
+      CLSHADE_CLI_EXE="$<TARGET_FILE:clshade>")
+  endif()
+endif()
+
 # Tests of the installed binaries (CLI) live in tests/cli_test.sh.
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh)
   add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:clshade>

@@ -1,0 +1,283 @@
+// The benchmark scenes of issue 3, as plain data shared by bench/render_bench.cpp (clshade) and
+// bench/llvmpipe_bench.cpp (Mesa llvmpipe), so both render exactly the same geometry, lights and
+// cameras. build_bench_scene() turns one into a contract Scene (meshes generated, resolved).
+#pragma once
+#include <cmath>
+#include <memory>
+#include <numbers>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "render/mesh.h"
+#include "render/projection.h"
+#include "render/scene.h"
+
+namespace clshade::bench {
+
+// A generated mesh: shape and generator arguments (render/mesh.h), placed by a translation.
+enum class Shape { blob, torus, plane };
+struct MeshSpec {
+  Shape shape = Shape::blob;
+  float size_a = 1, size_b = 0;  // blob: radius; torus: major, minor radius; plane: size x, size z
+  int div_a = 3, div_b = 3;      // blob: segments, rings; torus: major, minor segments; plane: divisions
+  float translation[3] = {0, 0, 0};
+  const char* material = "default";
+  std::size_t triangle_count() const {  // what the generator will produce
+    const std::size_t a = static_cast<std::size_t>(div_a), b = static_cast<std::size_t>(div_b);
+    switch (shape) {
+      case Shape::blob: return 2 * a * (b - 1);
+      case Shape::torus: return 2 * a * b;
+      case Shape::plane: return 2 * a * b;
+    }
+    return 0;
+  }
+};
+
+// One light, fields as in the contract (LightType from render/scene.h).
+struct LightSpec {
+  LightType type = LightType::point;
+  float position[3] = {0, 0, 0};
+  float direction[3] = {0, 0, -1};  // directional: travel direction; spot: cone axis
+  float color[3] = {1, 1, 1};
+  float intensity = 1;
+  float attenuation[3] = {1, 0, 0};
+  float exponent = 0;  // spot
+  float cutoff = 90;   // spot half-angle, degrees
+  float u[3] = {1, 0, 0}, v[3] = {0, 0, 1};  // area edges (emits to the side of u x v)
+  int samples = 4;                           // area: k, evaluated as k*k point samples
+};
+
+struct MaterialSpec {
+  const char* name = "default";
+  float ka[3] = {0.1f, 0.1f, 0.1f}, kd[3] = {0.7f, 0.7f, 0.7f}, ks[3] = {0.2f, 0.2f, 0.2f};
+  float shininess = 32;
+};
+
+// A look-at camera with gluPerspective(fovy, width/height, near, far). With turntable_frames > 0 the
+// scene is a batch: camera i orbits `target` about the +y axis by 360 * i / turntable_frames degrees,
+// keeping the eye's height and its distance from the y axis through target.
+struct CameraSpec {
+  float eye[3] = {0, 0, 5}, target[3] = {0, 0, 0}, up[3] = {0, 1, 0};
+  float fovy = 45, near = 0.1f, far = 100;
+  int turntable_frames = 0;
+};
+
+struct BenchScene {
+  std::string name;         // short id used on command lines: "bunny", "torus1m", "torus4m", "turntable"
+  std::string description;  // one line for tables
+  int width = 0, height = 0;
+  float ambient[3] = {0.05f, 0.05f, 0.05f};
+  ShadingMode shading = ShadingMode::phong;
+  std::vector<MeshSpec> objects;
+  std::vector<MaterialSpec> materials;  // "default" is always added first unless listed
+  std::vector<LightSpec> lights;
+  CameraSpec camera;
+
+  std::size_t triangle_count() const {
+    std::size_t n = 0;
+    for (const MeshSpec& m : objects) n += m.triangle_count();
+    return n;
+  }
+  // Point evaluations per shaded sample: an area light counts k*k, every other light 1.
+  int light_evaluations() const {
+    int n = 0;
+    for (const LightSpec& l : lights) n += l.type == LightType::area ? l.samples * l.samples : 1;
+    return n;
+  }
+  int frame_count() const { return camera.turntable_frames > 0 ? camera.turntable_frames : 1; }
+};
+
+// The mixed set of issue 3's bunny scene: one light of each type (point, spot, directional, and an
+// area light with k = 2, i.e. 4 point samples): 4 lights, 7 light evaluations per sample.
+inline std::vector<LightSpec> mixed_lights() {
+  std::vector<LightSpec> l(4);
+  l[0] = {LightType::point, {2.5f, 3.0f, 2.5f}, {0, 0, -1}, {1.0f, 0.95f, 0.9f}, 8.0f, {1, 0, 0.25f}};  // warm key, front right
+  l[1] = {LightType::spot, {-3.0f, 4.0f, 1.0f}, {3.0f, -4.0f, -1.0f}, {0.6f, 0.7f, 1.0f}, 10.0f, {1, 0, 0.1f},
+          8.0f, 35.0f};
+  l[2] = {LightType::directional, {0, 0, 0}, {-0.3f, -1.0f, -0.5f}, {0.3f, 0.3f, 0.35f}, 1.0f};
+  l[3] = {LightType::area, {0.0f, 4.0f, -2.0f}, {0, 0, -1}, {1, 1, 1}, 6.0f, {1, 0, 0.2f}, 0, 90,
+          {2.0f, 0, 0}, {0, 0, 2.0f}, 2};  // u x v = -y: emits downwards
+  return l;
+}
+
+// `count` coloured point lights evenly on a ring of radius 3 at height 2.5 about the y axis, total
+// intensity 16 whatever the count (so images stay comparable when sweeping 1 .. 256 lights).
+inline std::vector<LightSpec> ring_lights(int count) {
+  std::vector<LightSpec> out;
+  for (int i = 0; i < count; ++i) {
+    const double a = 2.0 * std::numbers::pi * (i + 0.5) / count;
+    LightSpec l;
+    l.type = LightType::point;
+    l.position[0] = static_cast<float>(3.0 * std::cos(a));
+    l.position[1] = 2.5f;
+    l.position[2] = static_cast<float>(3.0 * std::sin(a));
+    const float hue[3][3] = {{1.0f, 0.8f, 0.6f}, {0.6f, 0.8f, 1.0f}, {0.8f, 1.0f, 0.7f}};
+    for (int c = 0; c < 3; ++c) l.color[c] = hue[i % 3][c];
+    l.intensity = 16.0f / static_cast<float>(count);
+    l.attenuation[0] = 1;
+    l.attenuation[1] = 0;
+    l.attenuation[2] = 0.1f;
+    out.push_back(l);
+  }
+  return out;
+}
+
+// A major-radius-1, minor-radius-0.4 torus with 2 * major * minor triangles, major = 2 * minor.
+inline MeshSpec torus_spec(int major_segments, int minor_segments) {
+  MeshSpec m;
+  m.shape = Shape::torus;
+  m.size_a = 1.0f;
+  m.size_b = 0.4f;
+  m.div_a = major_segments;
+  m.div_b = minor_segments;
+  return m;
+}
+
+// The four scenes of issue 3 section 5, in the order the benchmarks print them.
+inline std::vector<BenchScene> bench_scenes() {
+  // The "bunny": make_blob(1, 64, 40) = 4992 triangles (|displacement| <= 0.24, so y >= -1.24),
+  // standing on a 12 x 12 ground quad (2 triangles) at y = -1.25.
+  const MeshSpec blob5k{Shape::blob, 1.0f, 0, 64, 40, {0, 0, 0}, "default"};
+  const MeshSpec ground{Shape::plane, 12.0f, 12.0f, 1, 1, {0, -1.25f, 0}, "ground"};
+  MaterialSpec ground_material;
+  ground_material.name = "ground";
+  ground_material.kd[0] = 0.5f, ground_material.kd[1] = 0.45f, ground_material.kd[2] = 0.4f;
+  ground_material.ks[0] = ground_material.ks[1] = ground_material.ks[2] = 0.05f;
+  ground_material.shininess = 8;
+  CameraSpec front;  // the blob fills about 80% of the image height
+  front.eye[0] = 0, front.eye[1] = 1.0f, front.eye[2] = 4.2f;
+  front.target[0] = 0, front.target[1] = -0.2f, front.target[2] = 0;
+  front.fovy = 40;
+
+  std::vector<BenchScene> s;
+  BenchScene bunny;
+  bunny.name = "bunny";
+  bunny.description = "blob 5k tris + ground quad, 1920x1080, 4 mixed lights";
+  bunny.width = 1920, bunny.height = 1080;
+  bunny.objects = {blob5k, ground};
+  bunny.materials = {MaterialSpec{}, ground_material};
+  bunny.lights = mixed_lights();
+  bunny.camera = front;
+  s.push_back(bunny);
+
+  CameraSpec above;  // the torus (outer radius 1.4) seen from above at 36 degrees, filling the height
+  above.eye[0] = 0, above.eye[1] = 2.0f, above.eye[2] = 2.8f;
+  above.fovy = 45;
+  BenchScene t1;
+  t1.name = "torus1m";
+  t1.description = "torus 1M tris, 1920x1080, 8 point lights";
+  t1.width = 1920, t1.height = 1080;
+  t1.objects = {torus_spec(1000, 500)};
+  t1.materials = {MaterialSpec{}};
+  t1.lights = ring_lights(8);
+  t1.camera = above;
+  s.push_back(t1);
+
+  BenchScene t4 = t1;
+  t4.name = "torus4m";
+  t4.description = "torus 4M tris, 1920x1080, 8 point lights";
+  t4.objects = {torus_spec(2000, 1000)};
+  s.push_back(t4);
+
+  // make_blob(1, 250, 201) = 100000 triangles on the same ground, 64 cameras around it.
+  BenchScene tt = bunny;
+  tt.name = "turntable";
+  tt.description = "64 cameras around blob 100k tris + ground, 512x512, 4 mixed lights";
+  tt.width = 512, tt.height = 512;
+  tt.objects = {MeshSpec{Shape::blob, 1.0f, 0, 250, 201, {0, 0, 0}, "default"}, ground};
+  tt.camera.turntable_frames = 64;
+  s.push_back(tt);
+  return s;
+}
+
+// The scene named `name` of bench_scenes(); throws std::invalid_argument listing the names.
+inline BenchScene find_bench_scene(std::string_view name) {
+  std::string names;
+  for (BenchScene& s : bench_scenes()) {
+    if (s.name == name) return s;
+    names += (names.empty() ? "" : ", ") + s.name;
+  }
+  throw std::invalid_argument("unknown bench scene '" + std::string(name) + "' (known: " + names + ")");
+}
+
+// Generates one object's mesh with clshade's shape generator.
+inline Mesh make_bench_mesh(const MeshSpec& m) {
+  switch (m.shape) {
+    case Shape::blob: return make_blob(m.size_a, m.div_a, m.div_b);
+    case Shape::torus: return make_torus(m.size_a, m.size_b, m.div_a, m.div_b);
+    case Shape::plane: return make_plane(m.size_a, m.size_b, m.div_a, m.div_b);
+  }
+  throw std::logic_error("make_bench_mesh: bad shape");
+}
+
+// The contract Scene for `b`: meshes generated and resolved, one camera (or turntable_frames
+// cameras, batch = true), lights and materials copied, outputs rgba + z in float.
+inline Scene build_bench_scene(const BenchScene& b) {
+  auto v3 = [](const float a[3]) { return glm::dvec3(a[0], a[1], a[2]); };
+  Scene s;
+  s.width = b.width;
+  s.height = b.height;
+  s.ambient = v3(b.ambient);
+  s.shading = b.shading;
+  s.materials["default"] = Material{};
+  for (const MaterialSpec& ms : b.materials) {
+    Material m;
+    m.ka = v3(ms.ka);
+    m.kd = v3(ms.kd);
+    m.ks = v3(ms.ks);
+    m.shininess = ms.shininess;
+    s.materials[ms.name] = m;
+  }
+  for (const MeshSpec& ms : b.objects) {
+    Object o;
+    o.mesh.kind = MeshRef::Kind::inline_mesh;
+    o.mesh.mesh = std::make_shared<const Mesh>(make_bench_mesh(ms));
+    o.material = ms.material;
+    o.model = glm::dmat4(1.0);
+    o.model[3] = glm::dvec4(v3(ms.translation), 1.0);  // column 3: translation
+    s.objects.push_back(std::move(o));
+  }
+  for (const LightSpec& ls : b.lights) {
+    Light l;
+    l.type = ls.type;
+    l.position = v3(ls.position);
+    l.direction = v3(ls.direction);
+    l.color = v3(ls.color);
+    l.intensity = ls.intensity;
+    l.attenuation = v3(ls.attenuation);
+    l.exponent = ls.exponent;
+    l.cutoff = ls.cutoff;
+    l.u = v3(ls.u);
+    l.v = v3(ls.v);
+    l.samples = ls.samples;
+    s.lights.push_back(l);
+  }
+  const CameraSpec& c = b.camera;
+  const glm::dvec3 eye0 = v3(c.eye), target = v3(c.target), up = v3(c.up);
+  Projection proj;
+  proj.kind = ProjectionKind::perspective;
+  proj.fovy = c.fovy;
+  proj.aspect = static_cast<double>(b.width) / static_cast<double>(b.height);
+  proj.near = c.near;
+  proj.far = c.far;
+  const int frames = b.frame_count();
+  for (int i = 0; i < frames; ++i) {
+    const double a = 2.0 * std::numbers::pi * i / frames;  // orbit angle about +y through target
+    const glm::dvec3 r = eye0 - target;
+    const glm::dvec3 eye = target + glm::dvec3(std::cos(a) * r.x + std::sin(a) * r.z, r.y,
+                                               -std::sin(a) * r.x + std::cos(a) * r.z);
+    Camera cam;
+    cam.eye = eye;
+    cam.view = look_at(eye, target, up);
+    cam.projection = proj;
+    s.cameras.push_back(cam);
+  }
+  s.batch = c.turntable_frames > 0;
+  s.outputs.channels = {OutputChannel::rgba, OutputChannel::z};
+  s.outputs.pixel_type = PixelType::float32;
+  return s;
+}
+
+}  // namespace clshade::bench

@@ -1,0 +1,236 @@
+// render_bench: median per-phase times and peak memory of clshade's backends on the scenes of
+// bench/bench_scenes.h (issue 3 section 5), plus sweeps over triangles, pixels and lights.
+// Phases come from Renderer::render's PhaseTimes (device profiling events; host phases for frame
+// allocation and prepare); "exr" is encode_exr of the frames; "frame" is the wall time of render().
+#include <sys/resource.h>
+#include <time.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "bench/bench_scenes.h"
+#include "render/cl_renderer.h"
+#include "render/exr_io.h"
+#include "render/renderer.h"
+
+namespace clshade::bench {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const std::size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+double cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return double(ts.tv_sec) * 1e3 + double(ts.tv_nsec) * 1e-6;
+}
+
+double peak_rss_mib() {
+  rusage ru{};
+  getrusage(RUSAGE_SELF, &ru);
+  return double(ru.ru_maxrss) / 1024.0;  // ru_maxrss is in KiB on Linux
+}
+
+struct Options {
+  std::vector<std::string> scenes;  // empty = all
+  std::string backend = "opencl";   // opencl | reference | both
+  std::string sweep = "none";       // none | triangles | pixels | lights | all
+  std::string device;
+  int calls = 0;                    // 0 = per-scene default
+  bool exr = true;
+};
+
+// Measured medians of one scene on one backend, per frame (a batch call is divided by its frames).
+struct Result {
+  double frame_ms = 0;
+  double frame_min_ms = 0;  // fastest call (less sensitive to other load on the machine)
+  double cpu_ms = 0;        // process CPU time per frame (all threads), median
+  std::map<std::string, double> phase_ms;
+  double exr_ms = 0;
+};
+
+Result measure(Renderer& r, const Scene& scene, int calls, bool exr) {
+  const double frames = double(scene.cameras.size());
+  r.render(scene);  // warm-up: buffers allocated and touched, kernels compiled for these sizes
+  std::vector<double> totals, encodes, cpus;
+  std::map<std::string, std::vector<double>> phases;
+  for (int c = 0; c < calls; ++c) {
+    PhaseTimes t;
+    const double c0 = cpu_ms();
+    const auto t0 = Clock::now();
+    std::vector<Frame> out = r.render(scene, &t);
+    totals.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count() / frames);
+    cpus.push_back((cpu_ms() - c0) / frames);
+    for (auto& [k, v] : t) phases[k].push_back(v / frames);
+    if (exr) {
+      const auto e0 = Clock::now();
+      const std::vector<std::uint8_t> bytes = encode_exr(out, scene.outputs, scene.batch);
+      encodes.push_back(std::chrono::duration<double, std::milli>(Clock::now() - e0).count() / frames);
+      if (bytes.empty()) std::fprintf(stderr, "render_bench: empty EXR\n");
+    }
+  }
+  Result res;
+  res.frame_ms = median(totals);
+  res.frame_min_ms = totals.empty() ? 0.0 : *std::min_element(totals.begin(), totals.end());
+  res.cpu_ms = median(cpus);
+  for (auto& [k, v] : phases) res.phase_ms[k] = median(v);
+  res.exr_ms = median(encodes);
+  return res;
+}
+
+void print_header() {
+  std::printf("%-10s %-9s %6s %5s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %8s %8s\n", "scene", "backend",
+              "frames", "calls", "frame", "min", "cpu", "upload", "transf", "setup", "raster", "resolve", "shade",
+              "readbk", "alloc", "exr", "peakRSS");
+  std::printf("%-10s %-9s %6s %5s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %8s %8s\n", "", "", "", "", "ms", "ms",
+              "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "MiB");
+}
+
+void print_row(const std::string& scene, const std::string& backend, std::size_t frames, int calls, const Result& r) {
+  auto ph = [&](const char* k) {
+    auto it = r.phase_ms.find(k);
+    return it == r.phase_ms.end() ? 0.0 : it->second;
+  };
+  std::printf("%-10s %-9s %6zu %5d %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %8.2f %8.0f\n",
+              scene.c_str(), backend.c_str(), frames, calls, r.frame_ms, r.frame_min_ms, r.cpu_ms, ph("upload"),
+              ph("transform"), ph("setup"),
+              ph("raster"), ph("resolve"), ph("shade"), ph("readback"), ph("frame_alloc"), r.exr_ms, peak_rss_mib());
+  std::string cpu;
+  for (auto& [k, v] : r.phase_ms)
+    if (k.rfind("cpu:", 0) == 0) cpu += " " + k.substr(4) + "=" + std::to_string(v).substr(0, 6);
+  if (!cpu.empty()) std::printf("%-10s cpu ms:%s\n", "", cpu.c_str());
+  std::fflush(stdout);
+}
+
+int default_calls(const std::string& name) {
+  if (name == "bunny") return 15;
+  if (name == "torus1m") return 7;
+  if (name == "torus4m") return 3;
+  if (name == "turntable") return 3;
+  return 5;
+}
+
+// A torus of about n triangles (major = 2 * minor segments).
+BenchScene torus_of(std::size_t n, const BenchScene& base) {
+  BenchScene b = base;
+  const int minor = std::max(3, int(std::lround(std::sqrt(double(n) / 4.0))));
+  b.objects = {torus_spec(2 * minor, minor)};
+  b.name = "torus" + std::to_string(b.triangle_count());
+  return b;
+}
+
+void run_sweeps(Renderer& r, const Options& o) {
+  const std::vector<BenchScene> all = bench_scenes();
+  const BenchScene bunny = all[0], torus = all[1];
+  const bool every = o.sweep == "all";
+  if (every || o.sweep == "triangles") {
+    std::printf("\nsweep: triangles (torus, 1920x1080, 8 point lights)\n%10s %10s %10s\n", "triangles", "frame ms",
+                "ns/tri");
+    for (std::size_t n : {10000u, 40000u, 160000u, 640000u, 1000000u, 2500000u, 4000000u}) {
+      const BenchScene b = torus_of(n, torus);
+      const Result res = measure(r, build_bench_scene(b), 3, false);
+      std::printf("%10zu %10.2f %10.1f\n", b.triangle_count(), res.frame_ms, res.frame_ms * 1e6 / double(b.triangle_count()));
+      std::fflush(stdout);
+    }
+  }
+  if (every || o.sweep == "pixels") {
+    std::printf("\nsweep: pixels (bunny scene, 4 mixed lights)\n%10s %10s %10s\n", "size", "frame ms", "ns/px");
+    for (int side : {256, 512, 1024, 2048, 4096}) {
+      BenchScene b = bunny;
+      b.width = b.height = side;
+      const Result res = measure(r, build_bench_scene(b), 3, false);
+      std::printf("%5dx%-4d %10.2f %10.2f\n", side, side, res.frame_ms, res.frame_ms * 1e6 / (double(side) * side));
+      std::fflush(stdout);
+    }
+  }
+  if (every || o.sweep == "lights") {
+    std::printf("\nsweep: lights (bunny scene, 1920x1080, point lights)\n%10s %10s %10s %10s\n", "lights",
+                "frame ms", "shade ms", "ms/light");
+    for (int n : {1, 4, 16, 64, 256}) {
+      BenchScene b = bunny;
+      b.lights = ring_lights(n);
+      const Result res = measure(r, build_bench_scene(b), 3, false);
+      const double shade = res.phase_ms.count("shade") ? res.phase_ms.at("shade") : 0.0;
+      std::printf("%10d %10.2f %10.2f %10.3f\n", n, res.frame_ms, shade, shade / n);
+      std::fflush(stdout);
+    }
+  }
+}
+
+int run(const Options& o) {
+  std::unique_ptr<Renderer> cl, ref;
+  if (o.backend == "opencl" || o.backend == "both" || o.sweep != "none") {
+    ClOptions co;
+    co.device = o.device;
+    co.verbose = true;
+    cl = make_opencl_renderer(co);
+  }
+  if (o.backend == "reference" || o.backend == "both") ref = make_reference_renderer();
+  std::printf("render_bench: per-frame medians; device: %s\n", cl ? cl->device_name().c_str() : "-");
+  print_header();
+  for (const BenchScene& b : bench_scenes()) {
+    if (!o.scenes.empty() && std::find(o.scenes.begin(), o.scenes.end(), b.name) == o.scenes.end()) continue;
+    const Scene scene = build_bench_scene(b);
+    const int calls = o.calls > 0 ? o.calls : default_calls(b.name);
+    if (cl) print_row(b.name, "opencl", scene.cameras.size(), calls, measure(*cl, scene, calls, o.exr));
+    // The reference is single-threaded: one call, and not on the 4M scene unless asked for by name.
+    if (ref && (b.name != "torus4m" || !o.scenes.empty()))
+      print_row(b.name, "reference", scene.cameras.size(), 1, measure(*ref, scene, 1, o.exr));
+  }
+  if (cl) {
+    if (auto* info = dynamic_cast<ClRendererInfo*>(cl.get()))
+      std::printf("opencl device memory: %.1f MiB allocated (grow-only, reused)\n", double(info->device_bytes()) / 1048576.0);
+    if (o.sweep != "none") run_sweeps(*cl, o);
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace clshade::bench
+
+int main(int argc, char** argv) {
+  clshade::bench::Options o;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto next = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "render_bench: %s needs a value\n", a.c_str());
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (a == "--scene") o.scenes.push_back(next());
+    else if (a == "--backend") o.backend = next();
+    else if (a == "--sweep") o.sweep = next();
+    else if (a == "--device") o.device = next();
+    else if (a == "--calls") o.calls = std::atoi(next().c_str());
+    else if (a == "--no-exr") o.exr = false;
+    else {
+      std::printf(
+          "usage: render_bench [--scene bunny|torus1m|torus4m|turntable]... [--backend opencl|reference|both]\n"
+          "                    [--sweep none|triangles|pixels|lights|all] [--calls N] [--no-exr] [--device SPEC]\n"
+          "Prints per-frame medians of every phase, the EXR encode and peak RSS per scene and backend.\n");
+      return a == "--help" || a == "-h" ? 0 : 2;
+    }
+  }
+  try {
+    return clshade::bench::run(o);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "render_bench: %s\n", e.what());
+    return 1;
+  }
+}

@@ -1,0 +1,326 @@
+// Remote mode of the CLI over HTTP (cpp-httplib client): upload, render, submit [--wait], jobs,
+// fetch, cancel, info. "part:NAME" meshes given with --mesh NAME=PATH are uploaded first and
+// replaced by their ids. Server errors print the server's message; 4xx exit 2, anything else 1.
+#include "client/remote.h"
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <sstream>
+#include <stdexcept>
+#include <thread>
+
+#include <unistd.h>
+
+#include <httplib.h>
+#include <nlohmann/json.hpp>
+
+namespace clshade {
+namespace {
+
+using json = nlohmann::json;
+constexpr int kOk = 0, kFailure = 1, kBadRequest = 2;
+
+// A failure with its exit code, printed as "clshade: <message>".
+struct RemoteError : std::runtime_error {
+  int code;
+  RemoteError(int c, const std::string& m) : std::runtime_error(m), code(c) {}
+};
+
+const char* kRemoteHelp = R"(remote mode: clshade --server URL COMMAND (or CLSHADE_SERVER=URL)
+
+  upload MESH                        upload a mesh file; prints its id (sha256:...)
+  render SCENE -o OUT [--mesh NAME=PATH]...
+                                     render on the server; OUT.png asks for the preview
+  submit SCENE [--mesh NAME=PATH]... [--wait] [-o OUT]
+                                     start a background job and print its id; --wait shows progress
+                                     (a bar on a terminal, plain lines otherwise) and downloads the
+                                     result to OUT
+  jobs                               list the server's jobs
+  fetch JOB -o OUT [--frame N]       download a job's result (or one frame)
+  cancel JOB                         cancel a queued or running job
+  info                               version, backend, device and limits of the server
+
+exit codes: 0 success, 2 bad request (the server's message names the JSON path), 1 other errors
+)";
+
+std::string read_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw RemoteError(kBadRequest, path + ": cannot open");
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+void write_file(const std::string& path, const std::string& data) {
+  const std::string tmp = path + ".part";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) throw RemoteError(kFailure, path + ": cannot write");
+    out.write(data.data(), static_cast<std::streamsize>(data.size()));
+    if (!out) throw RemoteError(kFailure, path + ": write failed");
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) throw RemoteError(kFailure, path + ": " + ec.message());
+}
+
+bool ends_with(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+class Remote {
+ public:
+  explicit Remote(const std::string& url) : url_(url), cli_(url) {
+    if (!cli_.is_valid()) throw RemoteError(kBadRequest, "--server " + url + ": not an http://HOST:PORT URL");
+    cli_.set_connection_timeout(10, 0);
+    cli_.set_read_timeout(3600, 0);
+    cli_.set_write_timeout(600, 0);
+  }
+
+  // Sends a request; a non-2xx answer throws RemoteError with the server's message.
+  httplib::Result send(const std::string& method, const std::string& path, const std::string& body = "",
+                       const std::string& content_type = "", const httplib::Headers& headers = {}) {
+    httplib::Result r = method == "GET"      ? cli_.Get(path, headers)
+                        : method == "DELETE" ? cli_.Delete(path, headers)
+                                             : cli_.Post(path, headers, body, content_type);
+    if (!r) throw RemoteError(kFailure, url_ + ": " + httplib::to_string(r.error()));
+    if (r->status >= 200 && r->status < 300) return r;
+    std::string message = "HTTP " + std::to_string(r->status);
+    const json j = json::parse(r->body, nullptr, false);
+    if (j.is_object() && j.contains("message") && j["message"].is_string()) {
+      message = j["message"].get<std::string>();
+      if (j.contains("error") && j["error"].is_string()) message += " [" + j["error"].get<std::string>() + "]";
+    }
+    if (r->has_header("Retry-After")) message += " (retry after " + r->get_header_value("Retry-After") + " s)";
+    const bool bad_request = r->status >= 400 && r->status < 500 && r->status != 408 && r->status != 429;
+    throw RemoteError(bad_request ? kBadRequest : kFailure, message);
+  }
+
+  json send_json(const std::string& method, const std::string& path, const std::string& body = "",
+                 const std::string& content_type = "") {
+    auto r = send(method, path, body, content_type);
+    const json j = json::parse(r->body, nullptr, false);
+    if (j.is_discarded()) throw RemoteError(kFailure, "the server sent malformed JSON");
+    return j;
+  }
+
+  std::string upload_mesh(const std::string& path) {
+    std::string query;
+    for (const char* ext : {"obj", "ply", "stl", "gltf", "glb"})
+      if (ends_with(path, std::string(".") + ext)) query = std::string("?format=") + ext;
+    const json j = send_json("POST", "/v1/meshes" + query, read_file(path), "application/octet-stream");
+    return j.at("id").get<std::string>();
+  }
+
+ private:
+  std::string url_;
+  httplib::Client cli_;
+};
+
+struct Options {
+  std::vector<std::string> positional;
+  std::string output;
+  std::vector<std::pair<std::string, std::string>> meshes;  // NAME, PATH
+  bool wait = false, quiet = false;
+  int frame = -1;
+};
+
+Options parse_options(const std::vector<std::string>& args) {
+  Options o;
+  for (std::size_t i = 1; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= args.size()) throw RemoteError(kBadRequest, a + " needs a value");
+      return args[++i];
+    };
+    if (a == "-o" || a == "--output") o.output = value();
+    else if (a == "--mesh") {
+      const std::string v = value();
+      const auto eq = v.find('=');
+      if (eq == std::string::npos || eq == 0 || eq + 1 == v.size())
+        throw RemoteError(kBadRequest, "--mesh needs NAME=PATH (got \"" + v + "\")");
+      o.meshes.emplace_back(v.substr(0, eq), v.substr(eq + 1));
+    } else if (a == "--wait") o.wait = true;
+    else if (a == "-q" || a == "--quiet") o.quiet = true;
+    else if (a == "--frame") {
+      const std::string v = value();
+      if (v.empty() || v.find_first_not_of("0123456789") != std::string::npos || v.size() > 9)
+        throw RemoteError(kBadRequest, "--frame needs a frame number");
+      o.frame = std::stoi(v);
+    } else if (a == "-h" || a == "--help") {
+      std::cout << kRemoteHelp;
+      throw RemoteError(kOk, "");
+    } else if (!a.empty() && a[0] == '-' && a != "-") throw RemoteError(kBadRequest, "unknown option " + a);
+    else o.positional.push_back(a);
+  }
+  return o;
+}
+
+// Reads SCENE (or "-"), uploads the --mesh files and replaces "part:NAME" references by their ids.
+std::string prepare_scene(Remote& remote, const Options& o) {
+  if (o.positional.size() != 1) throw RemoteError(kBadRequest, "give exactly one SCENE.json");
+  std::string text;
+  if (o.positional[0] == "-") {
+    std::ostringstream ss;
+    ss << std::cin.rdbuf();
+    text = ss.str();
+  } else {
+    text = read_file(o.positional[0]);
+  }
+  if (o.meshes.empty()) return text;  // sent as written: the server reports any problem
+  json scene = json::parse(text, nullptr, false);
+  if (scene.is_discarded() || !scene.is_object() || !scene.contains("objects") || !scene["objects"].is_array())
+    return text;
+  std::map<std::string, std::string> ids;
+  for (const auto& [name, path] : o.meshes) {
+    ids[name] = remote.upload_mesh(path);
+    if (!o.quiet) std::cerr << "uploaded " << path << " as " << ids[name] << "\n";
+  }
+  for (auto& obj : scene["objects"]) {
+    if (!obj.is_object() || !obj.contains("mesh") || !obj["mesh"].is_string()) continue;
+    const std::string ref = obj["mesh"].get<std::string>();
+    if (ref.rfind("part:", 0) != 0) continue;
+    const auto it = ids.find(ref.substr(5));
+    if (it != ids.end()) obj["mesh"] = it->second;
+  }
+  return scene.dump();
+}
+
+void write_result(const httplib::Result& r, const std::string& out, bool quiet) {
+  write_file(out, r->body);
+  if (quiet) return;
+  std::cout << "wrote " << out << " (" << r->body.size() << " bytes";
+  if (r->has_header("X-Clshade-Backend"))
+    std::cout << ", " << r->get_header_value("X-Clshade-Backend") << " on " << r->get_header_value("X-Clshade-Device");
+  std::cout << ")\n";
+  if (r->has_header("Server-Timing")) std::cout << "timing: " << r->get_header_value("Server-Timing") << "\n";
+}
+
+httplib::Headers accept_for(const std::string& out) {
+  if (ends_with(out, ".png")) return {{"Accept", "image/png"}};
+  return {{"Accept", "image/x-exr"}};
+}
+
+// Polls a job until it ends; a progress bar on a terminal, a line per change otherwise.
+json wait_for_job(Remote& remote, const std::string& id, bool quiet) {
+  const bool tty = ::isatty(STDERR_FILENO);
+  const auto start = std::chrono::steady_clock::now();
+  int last_done = -1;
+  std::string last_state;
+  for (;;) {
+    const json j = remote.send_json("GET", "/v1/jobs/" + id);
+    const std::string state = j.value("state", std::string());
+    const int done = j.value("frames_done", 0), total = j.value("frames_total", 0);
+    const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    const double rate = elapsed > 0 ? done / elapsed : 0;
+    if (!quiet && (done != last_done || state != last_state || tty)) {
+      char eta[32] = "?";
+      if (rate > 0 && total > done) std::snprintf(eta, sizeof eta, "%.0fs", (total - done) / rate);
+      else if (total == done) std::snprintf(eta, sizeof eta, "0s");
+      if (tty) {
+        const int width = 30;
+        const int fill = total > 0 ? done * width / total : 0;
+        std::fprintf(stderr, "\r[%s%s] %d/%d frames  %.2f fps  ETA %s  %-9s", std::string(fill, '#').c_str(),
+                     std::string(width - fill, ' ').c_str(), done, total, rate, eta, state.c_str());
+      } else {
+        std::fprintf(stderr, "job %s: %s, %d/%d frames, %.2f fps, ETA %s\n", id.c_str(), state.c_str(), done,
+                     total, rate, eta);
+      }
+      std::fflush(stderr);
+    }
+    last_done = done;
+    last_state = state;
+    if (state == "done" || state == "failed" || state == "cancelled") {
+      if (!quiet && tty) std::fprintf(stderr, "\n");
+      return j;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(tty ? 200 : 500));
+  }
+}
+
+int run_remote(const std::string& url, const std::vector<std::string>& args) {
+  if (args.empty() || args[0] == "-h" || args[0] == "--help" || args[0] == "help") {
+    std::cout << kRemoteHelp;
+    return args.empty() ? kBadRequest : kOk;
+  }
+  const std::string cmd = args[0];
+  const Options o = parse_options(args);
+  Remote remote(url);
+
+  if (cmd == "upload") {
+    if (o.positional.size() != 1) throw RemoteError(kBadRequest, "upload needs exactly one MESH file");
+    std::cout << remote.upload_mesh(o.positional[0]) << "\n";
+    return kOk;
+  }
+  if (cmd == "render") {
+    if (o.output.empty()) throw RemoteError(kBadRequest, "render needs -o OUT.exr");
+    const std::string scene = prepare_scene(remote, o);
+    auto r = remote.send("POST", "/v1/render", scene, "application/json", accept_for(o.output));
+    write_result(r, o.output, o.quiet);
+    return kOk;
+  }
+  if (cmd == "submit") {
+    const std::string scene = prepare_scene(remote, o);
+    const json job = remote.send_json("POST", "/v1/jobs", scene, "application/json");
+    const std::string id = job.at("id").get<std::string>();
+    std::cout << id << "\n" << std::flush;
+    if (!o.wait) return kOk;
+    const json end = wait_for_job(remote, id, o.quiet);
+    const std::string state = end.value("state", std::string());
+    if (state != "done") {
+      std::string msg = "job " + id + " " + state;
+      if (end.contains("error") && end["error"].is_object())
+        msg += ": " + end["error"].value("message", std::string()) + " [" + end["error"].value("error", std::string()) + "]";
+      throw RemoteError(kFailure, msg);
+    }
+    if (!o.output.empty()) write_result(remote.send("GET", "/v1/jobs/" + id + "/result", "", "", accept_for(o.output)),
+                                        o.output, o.quiet);
+    return kOk;
+  }
+  if (cmd == "jobs") {
+    const json j = remote.send_json("GET", "/v1/jobs");
+    for (const auto& job : j.value("jobs", json::array()))
+      std::printf("%s  %-9s %d/%d  %s\n", job.value("id", std::string()).c_str(),
+                  job.value("state", std::string()).c_str(), job.value("frames_done", 0), job.value("frames_total", 0),
+                  job.value("created", std::string()).c_str());
+    return kOk;
+  }
+  if (cmd == "fetch") {
+    if (o.positional.size() != 1 || o.output.empty()) throw RemoteError(kBadRequest, "fetch needs JOB -o OUT.exr");
+    const std::string path = "/v1/jobs/" + o.positional[0] +
+                             (o.frame >= 0 ? "/frames/" + std::to_string(o.frame) : std::string("/result"));
+    write_result(remote.send("GET", path, "", "", accept_for(o.output)), o.output, o.quiet);
+    return kOk;
+  }
+  if (cmd == "cancel") {
+    if (o.positional.size() != 1) throw RemoteError(kBadRequest, "cancel needs JOB");
+    const json j = remote.send_json("DELETE", "/v1/jobs/" + o.positional[0]);
+    std::cout << o.positional[0] << " " << j.value("state", std::string()) << "\n";
+    return kOk;
+  }
+  if (cmd == "info") {
+    std::cout << remote.send_json("GET", "/v1/info").dump(2) << "\n";
+    return kOk;
+  }
+  throw RemoteError(kBadRequest, "unknown remote command " + cmd + " (see clshade --server URL --help)");
+}
+
+}  // namespace
+
+int remote_main(const std::string& server_url, const std::vector<std::string>& args) {
+  try {
+    return run_remote(server_url, args);
+  } catch (const RemoteError& e) {
+    if (e.code != kOk) std::cerr << "clshade: " << e.what() << "\n";
+    return e.code;
+  } catch (const std::exception& e) {
+    std::cerr << "clshade: " << e.what() << "\n";
+    return kFailure;
+  }
+}
+
+}  // namespace clshade

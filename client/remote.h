@@ -1,0 +1,13 @@
+// The CLI's remote mode: `clshade --server URL COMMAND ...` sends commands to a clshade-server.
+#pragma once
+#include <string>
+#include <vector>
+
+namespace clshade {
+
+// args: the command line without the program name and without --server URL, e.g.
+// {"render", "scene.json", "-o", "out.exr", "--mesh", "torus=t.ply"}.
+// Returns the exit code: 0 ok, 2 bad request (the server's message is printed), 1 other errors.
+int remote_main(const std::string& server_url, const std::vector<std::string>& args);
+
+}  // namespace clshade

@@ -1,0 +1,62 @@
+# N clshade-server replicas behind nginx, sharing one volume for meshes, G-buffers and job results
+# (a job submitted through one replica can be read through another). From the repository root:
+#   docker compose -p clshade -f docker/compose.yaml up -d --build   (podman-compose: the same)
+#   clshade --server http://127.0.0.1:8080 info
+# Scale with `--scale server=N`, then `docker compose -p clshade -f docker/compose.yaml exec lb nginx -s reload`
+# (nginx resolves the replicas at start-up). See docs/deploy.md, "Running at scale".
+services:
+  server:
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile
+      target: runtime
+    image: localhost/clshade:latest
+    deploy:
+      replicas: 3
+      resources:
+        limits:
+          cpus: "2"
+          memory: 2g
+    environment:
+      CLSHADE_LISTEN: 0.0.0.0:8080
+      CLSHADE_STORE: /var/lib/clshade/store
+      CLSHADE_GRACE_S: "30"
+    volumes:
+      - store:/var/lib/clshade/store
+    # The image is read-only; the PoCL cache and temp files live in memory (the cache needs exec:
+    # PoCL loads its kernel binaries from there).
+    read_only: true
+    tmpfs:
+      - /tmp
+      - /var/cache/clshade:exec,mode=1777,size=512m
+    expose:
+      - "8080"
+    # SIGTERM: the server stops taking work and finishes in-flight renders within --grace-s (30 s).
+    stop_signal: SIGTERM
+    stop_grace_period: 45s
+    healthcheck:
+      test: ["CMD", "curl", "-fsS", "--max-time", "2", "http://127.0.0.1:8080/readyz"]
+      interval: 10s
+      timeout: 3s
+      start_period: 120s
+      retries: 3
+    restart: unless-stopped
+
+  lb:
+    image: docker.io/library/nginx:1.26
+    depends_on:
+      server:
+        condition: service_healthy
+    ports:
+      - "127.0.0.1:8080:8080"
+    volumes:
+      - ./nginx.conf:/etc/nginx/nginx.conf:ro
+    healthcheck:
+      test: ["CMD", "curl", "-fsS", "--max-time", "2", "http://127.0.0.1:8080/nginx-healthz"]
+      interval: 10s
+      timeout: 3s
+      retries: 3
+    restart: unless-stopped
+
+volumes:
+  store: {}

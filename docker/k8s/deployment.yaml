@@ -1,0 +1,121 @@
+# clshade-server replicas. Stateless apart from the shared store (pvc.yaml, ReadWriteMany): any pod
+# can answer any request. Sizing: the entrypoint derives workers and PoCL threads from the limits.
+apiVersion: apps/v1
+kind: Deployment
+metadata:
+  name: clshade-server
+  labels:
+    app.kubernetes.io/name: clshade
+    app.kubernetes.io/component: server
+spec:
+  replicas: 3
+  revisionHistoryLimit: 5
+  selector:
+    matchLabels:
+      app.kubernetes.io/name: clshade
+      app.kubernetes.io/component: server
+  strategy:
+    type: RollingUpdate
+    rollingUpdate:
+      maxUnavailable: 0
+      maxSurge: 1
+  template:
+    metadata:
+      labels:
+        app.kubernetes.io/name: clshade
+        app.kubernetes.io/component: server
+      annotations:
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "8080"
+        prometheus.io/path: /metrics
+    spec:
+      # preStop (5 s) + the server's grace (--grace-s 30) + margin; after this the kubelet SIGKILLs.
+      terminationGracePeriodSeconds: 45
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
+        seccompProfile:
+          type: RuntimeDefault
+      topologySpreadConstraints:
+        - maxSkew: 1
+          topologyKey: kubernetes.io/hostname
+          whenUnsatisfiable: ScheduleAnyway
+          labelSelector:
+            matchLabels:
+              app.kubernetes.io/name: clshade
+              app.kubernetes.io/component: server
+      containers:
+        - name: server
+          image: localhost/clshade:latest
+          imagePullPolicy: IfNotPresent
+          env:
+            - name: CLSHADE_LISTEN
+              value: 0.0.0.0:8080
+            - name: CLSHADE_STORE
+              value: /var/lib/clshade/store
+            - name: CLSHADE_GRACE_S
+              value: "30"
+          ports:
+            - name: http
+              containerPort: 8080
+              protocol: TCP
+          # Guaranteed QoS: requests = limits, so the cgroup limits the entrypoint reads are the
+          # scheduler's numbers (2 CPUs -> 2 workers; see docs/deploy.md for the cost per frame).
+          resources:
+            requests:
+              cpu: "2"
+              memory: 2Gi
+            limits:
+              cpu: "2"
+              memory: 2Gi
+          # Kernel build and warm-up happen before /readyz turns 200 (seconds with the baked cache).
+          startupProbe:
+            httpGet:
+              path: /healthz
+              port: http
+            periodSeconds: 5
+            failureThreshold: 60
+          readinessProbe:
+            httpGet:
+              path: /readyz
+              port: http
+            periodSeconds: 5
+            timeoutSeconds: 3
+            failureThreshold: 2
+          livenessProbe:
+            httpGet:
+              path: /healthz
+              port: http
+            periodSeconds: 10
+            timeoutSeconds: 3
+            failureThreshold: 3
+          lifecycle:
+            # Endpoints are removed asynchronously: keep serving until the Service and the Ingress
+            # have stopped sending new requests, then SIGTERM starts the drain.
+            preStop:
+              exec:
+                command: ["sleep", "5"]
+          securityContext:
+            readOnlyRootFilesystem: true
+            allowPrivilegeEscalation: false
+            capabilities:
+              drop: ["ALL"]
+          volumeMounts:
+            - name: store
+              mountPath: /var/lib/clshade/store
+            - name: pocl-cache
+              mountPath: /var/cache/clshade
+            - name: tmp
+              mountPath: /tmp
+      volumes:
+        - name: store
+          persistentVolumeClaim:
+            claimName: clshade-store
+        - name: pocl-cache
+          emptyDir:
+            sizeLimit: 512Mi
+        - name: tmp
+          emptyDir:
+            sizeLimit: 1Gi

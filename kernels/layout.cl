@@ -1,0 +1,27 @@
+// Start-up probe: the device's sizes and offsets of the buffer structs, compared with
+// render/cl_layouts.h (kLayoutProbe) before the first frame.
+#pragma OPENCL FP_CONTRACT OFF
+
+#define OFFSET_OF(v, f) ((uint)((char*)&(v).f - (char*)&(v)))
+
+// NDRange: 1D, global 1, local 1. Writes 13 uints.
+kernel void layout_probe(global uint* out) {
+  if (get_global_id(0) != 0) return;
+  FrameParams fp;
+  ObjectParams op;
+  MaterialParams mp;
+  LightParams lp;
+  out[0] = sizeof(FrameParams);
+  out[1] = OFFSET_OF(fp, eye);
+  out[2] = OFFSET_OF(fp, want);
+  out[3] = OFFSET_OF(fp, bin_capacity);
+  out[4] = sizeof(ObjectParams);
+  out[5] = OFFSET_OF(op, normal);
+  out[6] = OFFSET_OF(op, mesh_vertex_base);
+  out[7] = OFFSET_OF(op, double_sided);
+  out[8] = sizeof(MaterialParams);
+  out[9] = OFFSET_OF(mp, shininess);
+  out[10] = sizeof(LightParams);
+  out[11] = OFFSET_OF(lp, position);
+  out[12] = OFFSET_OF(lp, emit_normal);
+}

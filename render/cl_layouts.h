@@ -1,0 +1,105 @@
+// Host mirrors of the buffer structs and constants in kernels/common.cl. Every field is 4 bytes (no
+// float3), so host and device agree on layout; sizes and offsets are asserted here and probed on the
+// device at start-up (kernels/layout.cl).
+#pragma once
+#include <cstddef>
+#include <cstdint>
+
+namespace clshade::cl_layout {
+
+constexpr int kTile = 16;        // TILE
+constexpr int kChunk = 8;        // CW
+constexpr int kShadeWidth = 16;  // SW
+constexpr std::uint32_t kKeyEmpty = 0xFFFFFFFFu;
+constexpr std::uint32_t kMaxTriangles = (1u << 29) - 2;  // key = (triangle << 3) | fan index
+
+// Plane counts (VP_COUNT, RP_COUNT, GP_COUNT, OP_COUNT) and the planes the host reads back.
+constexpr int kVertexPlanes = 22;
+constexpr int kRecordPlanes = 9;
+constexpr int kGbufferPlanes = 12;
+constexpr int kOutputPlanes = 7;
+constexpr int kGpZe = 1, kGpNx = 2, kGpPx = 5, kGpObj = 8;
+constexpr int kOpR = 0, kOpAlbedo = 4;
+constexpr int kCounterCount = 8;
+constexpr int kCtClip = 0, kCtClipVerts = 1, kCtClipRecs = 2, kCtBinTotal = 3;
+constexpr std::uint32_t kWantRgba = 1u, kWantAlbedo = 2u, kWantZ = 4u, kWantN = 8u, kWantP = 16u;
+
+struct FrameParams {
+  std::int32_t width, height;
+  std::int32_t padded_width;
+  std::int32_t band_rows;
+  std::int32_t tiles_x, tiles_y;
+  std::int32_t shading;
+  std::uint32_t light_count;
+  float eye[4];
+  float ambient[4];
+  float background[4];
+  std::uint32_t want;
+  std::uint32_t plane_stride;
+  std::uint32_t vertex_stride;
+  std::uint32_t record_stride;
+  std::uint32_t triangle_count;
+  std::uint32_t vertex_count;
+  std::uint32_t clip_vertex_capacity;
+  std::uint32_t clip_record_capacity;
+  std::uint32_t bin_capacity;
+  std::uint32_t pad0, pad1, pad2;
+};
+static_assert(sizeof(FrameParams) == 128);
+static_assert(offsetof(FrameParams, eye) == 32);
+static_assert(offsetof(FrameParams, want) == 80);
+static_assert(offsetof(FrameParams, bin_capacity) == 112);
+
+struct ObjectParams {
+  float clip[16];
+  float eye[16];
+  float world[16];
+  float normal[12];
+  std::uint32_t mesh_vertex_base;
+  std::uint32_t mesh_index_base;
+  std::uint32_t vertex_base;
+  std::uint32_t vertex_count;
+  std::uint32_t triangle_count;
+  std::uint32_t first_triangle;
+  std::uint32_t material;
+  std::uint32_t double_sided;
+};
+static_assert(sizeof(ObjectParams) == 272);
+static_assert(offsetof(ObjectParams, normal) == 192);
+static_assert(offsetof(ObjectParams, mesh_vertex_base) == 240);
+static_assert(offsetof(ObjectParams, double_sided) == 268);
+
+struct MaterialParams {
+  float ka[4], kd[4], ks[4], emission[4];
+  float shininess;
+  std::uint32_t double_sided;
+  std::uint32_t pad0, pad1;
+};
+static_assert(sizeof(MaterialParams) == 80);
+static_assert(offsetof(MaterialParams, shininess) == 64);
+
+struct LightParams {
+  std::int32_t type;
+  std::int32_t samples;
+  float exponent;
+  float cos_cutoff;
+  float position[4];
+  float direction[4];
+  float radiance[4];
+  float attenuation[4];
+  float u[4], v[4];
+  float emit_normal[4];
+};
+static_assert(sizeof(LightParams) == 128);
+static_assert(offsetof(LightParams, position) == 16);
+static_assert(offsetof(LightParams, emit_normal) == 112);
+
+// What kernels/layout.cl reports, in this order, for the start-up check.
+constexpr std::uint32_t kLayoutProbe[] = {
+    sizeof(FrameParams),    offsetof(FrameParams, eye),         offsetof(FrameParams, want),
+    offsetof(FrameParams, bin_capacity), sizeof(ObjectParams), offsetof(ObjectParams, normal),
+    offsetof(ObjectParams, mesh_vertex_base), offsetof(ObjectParams, double_sided),
+    sizeof(MaterialParams), offsetof(MaterialParams, shininess), sizeof(LightParams),
+    offsetof(LightParams, position), offsetof(LightParams, emit_normal)};
+
+}  // namespace clshade::cl_layout

@@ -1,0 +1,555 @@
+// The OpenCL Renderer: uploads meshes once per render call, then per camera runs kernels/*.cl
+// (transform -> [gouraud vertex shading] -> setup -> bin count -> clip -> scan -> fill -> per band:
+// raster, resolve, shade) and reads back only the requested planes. Device twin of the CPU reference
+// (render/ref_renderer.cpp); docs/recipe.md is the contract between them.
+//
+// Memory: every device buffer is grow-only and reused across frames and calls (fresh pages cost
+// ~3.6 ms/MiB on the target VM). Per frame it holds 88 B per vertex, 36 B per triangle, 4 B per bin
+// entry, 12 B per screen tile and, per band of at most kBandPixels pixels, 76 B per pixel; clipped
+// triangles add up to 9 vertices and 7 records each.
+#include "render/cl_renderer.h"
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <ctime>
+#include <map>
+#include <vector>
+
+#include "render/cl_context.h"
+#include "render/cl_layouts.h"
+#include "render/frame.h"
+
+namespace clshade {
+namespace {
+
+using namespace cl_layout;
+using Clock = std::chrono::steady_clock;
+
+// Production local sizes (the warm-up compiles exactly these).
+constexpr std::size_t kLocalVertex = 64;
+constexpr std::size_t kLocalTriangle = 64;
+constexpr std::size_t kLocalBin = 64;
+constexpr std::size_t kLocalClip = 16;
+constexpr std::size_t kLocalShade = 16;
+
+constexpr std::size_t kCanaryBytes = 4096;
+constexpr std::uint8_t kCanaryByte = 0xC5;
+constexpr std::size_t kBandPixels = std::size_t(4) << 20;  // pixels per band (G-buffer + outputs: 76 B each)
+constexpr std::size_t kMinClipReserve = 1024;              // clipped triangles room before the first growth
+
+std::size_t round_up(std::size_t n, std::size_t m) { return (n + m - 1) / m * m; }
+
+// CPU time of the whole process (all PoCL worker threads included), for CLSHADE_CL_PROFILE_CPU.
+double process_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return double(ts.tv_sec) * 1e3 + double(ts.tv_nsec) * 1e-6;
+}
+
+double ms_since(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+// A grow-only device buffer with kCanaryBytes of canary after its usable bytes.
+struct DeviceBuffer {
+  explicit DeviceBuffer(const char* n) : name(n) {}
+  const char* name;
+  cl::Buffer buffer;
+  std::size_t bytes = 0;  // usable bytes
+};
+
+struct MeshSlot {
+  std::uint32_t vertex_base = 0;  // in the uploaded positions / normals (vertices)
+  std::uint32_t index_base = 0;   // in the uploaded indices
+};
+
+class ClRendererImpl final : public Renderer, public ClRendererInfo {
+ public:
+  explicit ClRendererImpl(const ClOptions& options);
+
+  std::string backend_name() const override { return "opencl"; }
+  std::string device_name() const override { return ctx_.device().name; }
+  std::vector<Frame> render(const Scene& scene, PhaseTimes* times) override;
+
+  std::size_t device_bytes() const override { return device_bytes_; }
+  std::size_t canary_checks() const override { return canary_checks_; }
+
+ private:
+  void ensure(DeviceBuffer& b, std::size_t bytes);
+  void check_canaries(const std::string& after);
+  template <typename... Args>
+  void launch(const char* kernel, const char* phase, cl::NDRange global, cl::NDRange local, const Args&... args);
+  void write(DeviceBuffer& b, const void* data, std::size_t bytes, const char* phase);
+  void fill_zero(DeviceBuffer& b, std::size_t bytes);
+  std::array<std::uint32_t, kCounterCount> read_counters();
+  void upload_meshes(const Scene& scene);
+  void render_frame(const FrameSetup& fs, const Outputs& outputs, Frame& frame);
+  void read_planes(DeviceBuffer& b, int first_plane, int planes, std::size_t plane_stride, int padded_width,
+                   int width, int height, int y0, int rows, void* host);
+  void warm_up();
+
+  ClOptions options_;
+  ClContext ctx_;
+  DeviceBuffer positions_{"positions"}, normals_{"normals"}, indices_{"indices"};
+  DeviceBuffer params_{"frame params"}, objects_{"objects"}, materials_{"materials"}, lights_{"lights"};
+  DeviceBuffer vplanes_{"vertex planes"}, rplanes_{"record planes"}, clip_list_{"clip list"};
+  DeviceBuffer counters_{"counters"}, tile_counts_{"tile counts"}, tile_offsets_{"tile offsets"};
+  DeviceBuffer tile_cursors_{"tile cursors"}, bins_{"bins"}, gplanes_{"g-buffer planes"};
+  DeviceBuffer oplanes_{"output planes"}, probe_{"layout probe"};
+  std::vector<DeviceBuffer*> all_buffers_;
+  std::map<const Mesh*, MeshSlot> meshes_;
+  std::size_t clip_reserve_ = kMinClipReserve;
+  bool verbose_frame_ = false;
+  // CLSHADE_CL_PROFILE_CPU=1 (development): finish after every launch and add the process CPU time
+  // of each phase to PhaseTimes as "cpu:<phase>" (robust against other load on a shared machine).
+  bool profile_cpu_ = false;  // print the next frame's figures (first frame of a render call)
+  std::size_t device_bytes_ = 0, canary_checks_ = 0;
+  std::vector<std::pair<const char*, cl::Event>> events_;
+  std::map<std::string, double> host_ms_;
+};
+
+ClRendererImpl::ClRendererImpl(const ClOptions& options) : options_(options), ctx_(options) {
+  const char* prof = std::getenv("CLSHADE_CL_PROFILE_CPU");
+  profile_cpu_ = prof && std::string(prof) == "1";
+  all_buffers_ = {&positions_, &normals_,      &indices_,      &params_,       &objects_, &materials_,
+                  &lights_,    &vplanes_,      &rplanes_,      &clip_list_,    &counters_, &tile_counts_,
+                  &tile_offsets_, &tile_cursors_, &bins_,       &gplanes_,      &oplanes_, &probe_};
+  try {
+    for (DeviceBuffer* b : all_buffers_) ensure(*b, 256);  // every kernel argument is a valid buffer
+    auto t0 = Clock::now();
+    warm_up();
+    if (options_.verbose)
+      std::fprintf(stderr, "clshade: OpenCL kernels warmed up in %.0f ms\n", ms_since(t0));
+  } catch (const cl::Error& e) {
+    throw ClError("clshade: OpenCL start-up failed: " + cl_error_message(e));
+  }
+}
+
+void ClRendererImpl::ensure(DeviceBuffer& b, std::size_t bytes) {
+  if (bytes <= b.bytes) return;
+  std::size_t grown = round_up(std::max(bytes, b.bytes + b.bytes / 4), 4096);
+  std::size_t max_alloc = ctx_.device().device.getInfo<CL_DEVICE_MAX_MEM_ALLOC_SIZE>();
+  if (grown + kCanaryBytes > max_alloc) grown = round_up(bytes, 4096);
+  if (grown + kCanaryBytes > max_alloc)
+    throw ClError("clshade: the " + std::string(b.name) + " buffer needs " + std::to_string(bytes >> 20) +
+                  " MiB; the OpenCL device allows " + std::to_string(max_alloc >> 20) + " MiB per buffer");
+  try {
+    cl::Buffer nb(ctx_.context(), CL_MEM_READ_WRITE, grown + kCanaryBytes);
+    ctx_.queue().enqueueFillBuffer(nb, kCanaryByte, grown, kCanaryBytes);
+    device_bytes_ += grown + kCanaryBytes;
+    device_bytes_ -= b.bytes ? b.bytes + kCanaryBytes : 0;
+    b.buffer = nb;
+    b.bytes = grown;
+  } catch (const cl::Error& e) {
+    throw ClError("clshade: allocating " + std::to_string(grown >> 20) + " MiB for the " + b.name +
+                  " buffer failed: " + cl_error_message(e));
+  }
+}
+
+void ClRendererImpl::check_canaries(const std::string& after) {
+  if (!options_.check_canaries) return;
+  ctx_.queue().finish();
+  std::vector<std::uint8_t> tail(kCanaryBytes);
+  for (DeviceBuffer* b : all_buffers_) {
+    if (b->bytes == 0) continue;
+    ctx_.queue().enqueueReadBuffer(b->buffer, CL_TRUE, b->bytes, kCanaryBytes, tail.data());
+    for (std::size_t i = 0; i < kCanaryBytes; ++i)
+      if (tail[i] != kCanaryByte)
+        throw ClError("clshade: " + after + " wrote past the end of the " + b->name + " buffer (canary byte " +
+                      std::to_string(i) + ")");
+  }
+  ++canary_checks_;
+}
+
+template <typename... Args>
+void ClRendererImpl::launch(const char* kernel, const char* phase, cl::NDRange global, cl::NDRange local,
+                            const Args&... args) {
+  cl::Kernel& k = ctx_.kernel(kernel);
+  cl_uint i = 0;
+  (k.setArg(i++, args), ...);
+  cl::Event ev;
+  const double c0 = profile_cpu_ ? process_cpu_ms() : 0.0;
+  ctx_.queue().enqueueNDRangeKernel(k, cl::NullRange, global, local, nullptr, &ev);
+  events_.emplace_back(phase, ev);
+  if (profile_cpu_) {
+    ctx_.queue().finish();
+    host_ms_[std::string("cpu:") + phase] += process_cpu_ms() - c0;
+  }
+  check_canaries(std::string("kernel ") + kernel);
+}
+
+void ClRendererImpl::write(DeviceBuffer& b, const void* data, std::size_t bytes, const char* phase) {
+  if (bytes == 0) return;
+  ensure(b, bytes);
+  cl::Event ev;
+  ctx_.queue().enqueueWriteBuffer(b.buffer, CL_TRUE, 0, bytes, data, nullptr, &ev);
+  events_.emplace_back(phase, ev);
+}
+
+void ClRendererImpl::fill_zero(DeviceBuffer& b, std::size_t bytes) {
+  if (bytes == 0) return;
+  cl::Event ev;
+  ctx_.queue().enqueueFillBuffer(b.buffer, cl_uint(0), 0, bytes, nullptr, &ev);
+  events_.emplace_back("setup", ev);
+}
+
+std::array<std::uint32_t, kCounterCount> ClRendererImpl::read_counters() {
+  std::array<std::uint32_t, kCounterCount> c{};
+  cl::Event ev;
+  ctx_.queue().enqueueReadBuffer(counters_.buffer, CL_TRUE, 0, sizeof(c), c.data(), nullptr, &ev);
+  events_.emplace_back("setup", ev);
+  return c;
+}
+
+void ClRendererImpl::read_planes(DeviceBuffer& b, int first_plane, int planes, std::size_t plane_stride,
+                                 int padded_width, int width, int height, int y0, int rows, void* host) {
+  if (rows <= 0) return;
+  cl::Event ev;
+  const std::size_t fsz = 4;
+  ctx_.queue().enqueueReadBufferRect(
+      b.buffer, CL_FALSE, {0, 0, std::size_t(first_plane)}, {0, std::size_t(y0), 0},
+      {std::size_t(width) * fsz, std::size_t(rows), std::size_t(planes)}, std::size_t(padded_width) * fsz,
+      plane_stride * fsz, std::size_t(width) * fsz, std::size_t(width) * std::size_t(height) * fsz, host, nullptr,
+      &ev);
+  events_.emplace_back("readback", ev);
+}
+
+void ClRendererImpl::upload_meshes(const Scene& scene) {
+  meshes_.clear();
+  std::vector<const Mesh*> order;
+  std::size_t vertices = 0, indices = 0;
+  for (const Object& o : scene.objects) {
+    const Mesh* m = o.mesh.mesh.get();
+    if (!m) throw std::logic_error("opencl renderer: unresolved mesh reference");
+    if (meshes_.count(m)) continue;
+    meshes_[m] = MeshSlot{std::uint32_t(vertices), std::uint32_t(indices)};
+    order.push_back(m);
+    vertices += m->vertex_count();
+    indices += m->indices.size();
+    if (vertices > 0xFFFFFFF0u || indices > 0xFFFFFFF0u)
+      throw ClError("clshade: the scene's meshes exceed 2^32 vertices or indices");
+  }
+  ensure(positions_, vertices * 12);
+  ensure(normals_, vertices * 12);
+  ensure(indices_, indices * 4);
+  for (const Mesh* m : order) {
+    const MeshSlot& s = meshes_[m];
+    if (m->positions.size() != m->normals.size() || m->positions.size() != 3 * m->vertex_count())
+      throw std::logic_error("opencl renderer: mesh without one normal per vertex");
+    cl::Event e1, e2, e3;
+    if (!m->positions.empty()) {
+      ctx_.queue().enqueueWriteBuffer(positions_.buffer, CL_FALSE, std::size_t(s.vertex_base) * 12,
+                                      m->positions.size() * 4, m->positions.data(), nullptr, &e1);
+      ctx_.queue().enqueueWriteBuffer(normals_.buffer, CL_FALSE, std::size_t(s.vertex_base) * 12,
+                                      m->normals.size() * 4, m->normals.data(), nullptr, &e2);
+      events_.emplace_back("upload", e1);
+      events_.emplace_back("upload", e2);
+    }
+    if (!m->indices.empty()) {
+      ctx_.queue().enqueueWriteBuffer(indices_.buffer, CL_FALSE, std::size_t(s.index_base) * 4,
+                                      m->indices.size() * 4, m->indices.data(), nullptr, &e3);
+      events_.emplace_back("upload", e3);
+    }
+  }
+}
+
+std::vector<Frame> ClRendererImpl::render(const Scene& scene, PhaseTimes* times) {
+  events_.clear();
+  host_ms_.clear();
+  verbose_frame_ = true;
+  std::vector<Frame> frames(scene.cameras.size());
+  try {
+    upload_meshes(scene);
+    for (std::size_t i = 0; i < scene.cameras.size(); ++i) {
+      auto t0 = Clock::now();
+      FrameSetup fs = prepare_frame(scene, i);
+      host_ms_["prepare"] += ms_since(t0);
+      render_frame(fs, scene.outputs, frames[i]);
+    }
+    ctx_.queue().finish();
+    if (times) {
+      for (auto& [phase, ev] : events_) {
+        cl_ulong a = ev.getProfilingInfo<CL_PROFILING_COMMAND_START>();
+        cl_ulong b = ev.getProfilingInfo<CL_PROFILING_COMMAND_END>();
+        (*times)[phase] += b > a ? double(b - a) * 1e-6 : 0.0;
+      }
+      for (auto& [phase, ms] : host_ms_) (*times)[phase] += ms;
+    }
+  } catch (const cl::Error& e) {
+    throw ClError("clshade: OpenCL render failed: " + cl_error_message(e));
+  }
+  events_.clear();
+  return frames;
+}
+
+void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, Frame& frame) {
+  const int W = fs.width, H = fs.height;
+  if (W < 1 || H < 1 || W > 16384 || H > 16384)
+    throw std::invalid_argument("opencl renderer: image size out of range");
+  if (fs.triangle_count > kMaxTriangles)
+    throw ClError("clshade: the OpenCL renderer takes at most " + std::to_string(kMaxTriangles) + " triangles");
+  const bool want_rgba = outputs.has(OutputChannel::rgba), want_albedo = outputs.has(OutputChannel::albedo);
+  const bool gouraud = fs.shading == ShadingMode::gouraud;
+
+  // Per-object parameters.
+  std::vector<ObjectParams> objs(std::max<std::size_t>(fs.objects.size(), 1));
+  std::size_t V = 0;
+  for (std::size_t k = 0; k < fs.objects.size(); ++k) {
+    const ObjectSetup& os = fs.objects[k];
+    ObjectParams& op = objs[k];
+    std::memset(&op, 0, sizeof(op));
+    std::memcpy(op.clip, os.clip_from_model, sizeof(op.clip));
+    std::memcpy(op.eye, os.eye_from_model, sizeof(op.eye));
+    std::memcpy(op.world, os.world_from_model, sizeof(op.world));
+    std::memcpy(op.normal, os.normal_from_model, sizeof(float) * 9);
+    const MeshSlot& slot = meshes_.at(os.mesh);
+    op.mesh_vertex_base = slot.vertex_base;
+    op.mesh_index_base = slot.index_base;
+    op.vertex_base = std::uint32_t(V);
+    op.vertex_count = std::uint32_t(os.mesh->vertex_count());
+    op.triangle_count = std::uint32_t(os.mesh->triangle_count());
+    op.first_triangle = os.first_triangle;
+    op.material = os.material;
+    op.double_sided = fs.materials.at(os.material).double_sided ? 1u : 0u;
+    V += os.mesh->vertex_count();
+  }
+  if (V > 0x7FFFFFFFu) throw ClError("clshade: the OpenCL renderer takes at most 2^31 transformed vertices");
+  std::vector<MaterialParams> mats(std::max<std::size_t>(fs.materials.size(), 1));
+  for (std::size_t k = 0; k < fs.materials.size(); ++k) {
+    const MaterialSetup& m = fs.materials[k];
+    MaterialParams& mp = mats[k];
+    std::memset(&mp, 0, sizeof(mp));
+    for (int c = 0; c < 3; ++c) {
+      mp.ka[c] = m.ka[c];
+      mp.kd[c] = m.kd[c];
+      mp.ks[c] = m.ks[c];
+      mp.emission[c] = m.emission[c];
+    }
+    mp.shininess = m.shininess;
+    mp.double_sided = m.double_sided ? 1u : 0u;
+  }
+  std::vector<LightParams> lights(std::max<std::size_t>(fs.lights.size(), 1));
+  for (std::size_t k = 0; k < fs.lights.size(); ++k) {
+    const LightSetup& l = fs.lights[k];
+    LightParams& lp = lights[k];
+    std::memset(&lp, 0, sizeof(lp));
+    lp.type = std::int32_t(l.type);
+    lp.samples = l.samples;
+    lp.exponent = l.exponent;
+    lp.cos_cutoff = l.cos_cutoff;
+    for (int c = 0; c < 3; ++c) {
+      lp.position[c] = l.position[c];
+      lp.direction[c] = l.direction[c];
+      lp.radiance[c] = l.radiance[c];
+      lp.attenuation[c] = l.attenuation[c];
+      lp.u[c] = l.u[c];
+      lp.v[c] = l.v[c];
+      lp.emit_normal[c] = l.emit_normal[c];
+    }
+  }
+
+  const std::size_t T = fs.triangle_count;
+  const int tiles_x = (W + kTile - 1) / kTile, tiles_y = (H + kTile - 1) / kTile;
+  const int padded_width = tiles_x * kTile;
+  const std::size_t n_tiles = std::size_t(tiles_x) * std::size_t(tiles_y);
+  const int band_tiles =
+      std::clamp(int(kBandPixels / (std::size_t(padded_width) * kTile)), 1, tiles_y);
+  const int band_rows = band_tiles * kTile;
+  const std::size_t plane_stride = std::size_t(padded_width) * std::size_t(band_rows);
+
+  FrameParams fp;
+  std::memset(&fp, 0, sizeof(fp));
+  fp.width = W;
+  fp.height = H;
+  fp.padded_width = padded_width;
+  fp.band_rows = band_rows;
+  fp.tiles_x = tiles_x;
+  fp.tiles_y = tiles_y;
+  fp.shading = std::int32_t(fs.shading);
+  fp.light_count = std::uint32_t(fs.lights.size());
+  for (int c = 0; c < 3; ++c) {
+    fp.eye[c] = fs.eye[c];
+    fp.ambient[c] = fs.ambient[c];
+  }
+  for (int c = 0; c < 4; ++c) fp.background[c] = fs.background[c];
+  fp.want = (want_rgba ? kWantRgba : 0u) | (want_albedo ? kWantAlbedo : 0u) |
+            (outputs.has(OutputChannel::z) ? kWantZ : 0u) | (outputs.has(OutputChannel::n) ? kWantN : 0u) |
+            (outputs.has(OutputChannel::p) ? kWantP : 0u);
+  fp.plane_stride = std::uint32_t(plane_stride);
+  fp.triangle_count = std::uint32_t(T);
+  fp.vertex_count = std::uint32_t(V);
+
+  const std::size_t nobj = fs.objects.size();
+  write(objects_, objs.data(), objs.size() * sizeof(ObjectParams), "upload");
+  write(materials_, mats.data(), mats.size() * sizeof(MaterialParams), "upload");
+  write(lights_, lights.data(), lights.size() * sizeof(LightParams), "upload");
+
+  // Transform, setup and bin count; redone once with more room if clipping needs more than reserved.
+  std::uint32_t n_clip = 0;
+  for (int attempt = 0;; ++attempt) {
+    const std::size_t clip_vcap = 9 * clip_reserve_, clip_rcap = 7 * clip_reserve_;
+    fp.vertex_stride = std::uint32_t(round_up(V + clip_vcap + kShadeWidth, 64));
+    fp.record_stride = std::uint32_t(round_up(T + clip_rcap + 1, 64));
+    fp.clip_vertex_capacity = std::uint32_t(clip_vcap);
+    fp.clip_record_capacity = std::uint32_t(clip_rcap);
+    ensure(vplanes_, std::size_t(kVertexPlanes) * fp.vertex_stride * 4);
+    ensure(rplanes_, std::size_t(kRecordPlanes) * fp.record_stride * 4);
+    ensure(clip_list_, std::max<std::size_t>(T, 1) * 4);
+    ensure(tile_counts_, n_tiles * 4);
+    ensure(tile_offsets_, n_tiles * 4);
+    ensure(tile_cursors_, n_tiles * 4);
+    fp.bin_capacity = std::uint32_t(std::min<std::size_t>(bins_.bytes / 4, 0xFFFFFFFFu));
+    write(params_, &fp, sizeof(fp), "upload");
+    fill_zero(counters_, kCounterCount * 4);
+    fill_zero(tile_counts_, n_tiles * 4);
+
+    for (std::size_t k = 0; k < nobj; ++k)
+      if (objs[k].vertex_count > 0)
+        launch("transform_vertices", "transform", cl::NDRange(round_up(objs[k].vertex_count, kLocalVertex)),
+               cl::NDRange(kLocalVertex), params_.buffer, objects_.buffer, cl_uint(k), positions_.buffer,
+               normals_.buffer, vplanes_.buffer);
+    if (gouraud)
+      for (std::size_t k = 0; k < nobj; ++k)
+        if (objs[k].vertex_count > 0)
+          launch("shade_vertices", "transform",
+                 cl::NDRange(round_up((objs[k].vertex_count + kShadeWidth - 1) / kShadeWidth, kLocalShade)),
+                 cl::NDRange(kLocalShade), params_.buffer, objects_.buffer, cl_uint(k), materials_.buffer,
+                 lights_.buffer, vplanes_.buffer);
+    for (std::size_t k = 0; k < nobj; ++k)
+      if (objs[k].triangle_count > 0)
+        launch("setup_triangles", "setup", cl::NDRange(round_up(objs[k].triangle_count, kLocalTriangle)),
+               cl::NDRange(kLocalTriangle), params_.buffer, objects_.buffer, cl_uint(k), indices_.buffer,
+               vplanes_.buffer, rplanes_.buffer);
+    if (T > 0)
+      launch("bin_count", "setup", cl::NDRange(round_up(T, kLocalBin)), cl::NDRange(kLocalBin), params_.buffer,
+             vplanes_.buffer, rplanes_.buffer, cl_uint(0), cl_uint(T), cl_int(0), clip_list_.buffer,
+             counters_.buffer, tile_counts_.buffer);
+    n_clip = T > 0 ? read_counters()[kCtClip] : 0;
+    if (n_clip <= clip_reserve_ || attempt > 0) break;
+    clip_reserve_ = n_clip + n_clip / 4 + 64;
+  }
+
+  if (n_clip > 0) {
+    launch("clip_triangles", "setup", cl::NDRange(round_up(n_clip, kLocalClip)), cl::NDRange(kLocalClip),
+           params_.buffer, objects_.buffer, vplanes_.buffer, rplanes_.buffer, clip_list_.buffer, counters_.buffer);
+    launch("bin_count", "setup", cl::NDRange(round_up(7 * std::size_t(n_clip), kLocalBin)), cl::NDRange(kLocalBin),
+           params_.buffer, vplanes_.buffer, rplanes_.buffer, cl_uint(T), cl_uint(0), cl_int(1), clip_list_.buffer,
+           counters_.buffer, tile_counts_.buffer);
+  }
+  launch("bin_scan", "setup", cl::NDRange(1), cl::NDRange(1), params_.buffer, counters_.buffer,
+         tile_counts_.buffer, tile_offsets_.buffer, tile_cursors_.buffer);
+  const std::uint32_t bin_total = read_counters()[kCtBinTotal];
+  if (options_.verbose && verbose_frame_)
+    std::fprintf(stderr, "clshade: frame %dx%d: %zu triangles, %u clipped, %u bin entries over %zu tiles\n", W, H, T,
+                 n_clip, bin_total, n_tiles);
+  verbose_frame_ = false;
+  if (std::size_t(bin_total) * 4 > bins_.bytes) {
+    ensure(bins_, std::size_t(bin_total) * 4);
+    fp.bin_capacity = std::uint32_t(std::min<std::size_t>(bins_.bytes / 4, 0xFFFFFFFFu));
+    write(params_, &fp, sizeof(fp), "upload");
+  }
+  if (T > 0)
+    launch("bin_fill", "setup", cl::NDRange(round_up(T + 7 * std::size_t(n_clip), kLocalBin)),
+           cl::NDRange(kLocalBin), params_.buffer, vplanes_.buffer, rplanes_.buffer, counters_.buffer,
+           tile_cursors_.buffer, bins_.buffer);
+
+  // Per band: raster, resolve, shade, read back the requested planes.
+  auto t_alloc = Clock::now();
+  init_frame(frame, fs, outputs);
+  frame.attributes["backend"] = "opencl";
+  frame.attributes["device"] = ctx_.device().name;
+  host_ms_["frame_alloc"] += ms_since(t_alloc);
+  ensure(gplanes_, std::size_t(kGbufferPlanes) * plane_stride * 4);
+  ensure(oplanes_, std::size_t(kOutputPlanes) * plane_stride * 4);
+  for (int band_ty0 = 0; band_ty0 < tiles_y; band_ty0 += band_tiles) {
+    const int rows_tiles = std::min(band_tiles, tiles_y - band_ty0);
+    const cl::NDRange tiles{std::size_t(tiles_x), std::size_t(rows_tiles)};
+    launch("raster_tiles", "raster", tiles, cl::NDRange(1, 1), params_.buffer, vplanes_.buffer, rplanes_.buffer,
+           tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(band_ty0), gplanes_.buffer);
+    launch("resolve_tiles", "resolve", tiles, cl::NDRange(1, 1), params_.buffer, vplanes_.buffer,
+           rplanes_.buffer, tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(band_ty0),
+           gplanes_.buffer);
+    const std::size_t chunks = std::size_t(padded_width) * std::size_t(rows_tiles) * kTile / kShadeWidth;
+    if (want_rgba || want_albedo)
+      launch("shade_pixels", "shade", cl::NDRange(round_up(chunks, kLocalShade)), cl::NDRange(kLocalShade),
+             params_.buffer, objects_.buffer, materials_.buffer, lights_.buffer, gplanes_.buffer, cl_uint(chunks),
+             oplanes_.buffer);
+    const int y0 = band_ty0 * kTile;
+    const int rows = std::min(H - y0, rows_tiles * kTile);
+    if (want_rgba) read_planes(oplanes_, kOpR, 4, plane_stride, padded_width, W, H, y0, rows, frame.rgba.data());
+    if (want_albedo)
+      read_planes(oplanes_, kOpAlbedo, 3, plane_stride, padded_width, W, H, y0, rows, frame.albedo.data());
+    if (outputs.has(OutputChannel::z))
+      read_planes(gplanes_, kGpZe, 1, plane_stride, padded_width, W, H, y0, rows, frame.z.data());
+    if (outputs.has(OutputChannel::n))
+      read_planes(gplanes_, kGpNx, 3, plane_stride, padded_width, W, H, y0, rows, frame.normal.data());
+    if (outputs.has(OutputChannel::p))
+      read_planes(gplanes_, kGpPx, 3, plane_stride, padded_width, W, H, y0, rows, frame.position.data());
+    if (outputs.has(OutputChannel::id))
+      read_planes(gplanes_, kGpObj, 1, plane_stride, padded_width, W, H, y0, rows, frame.id.data());
+    // The next band reuses the planes: its kernels run after these reads (in-order queue).
+  }
+}
+
+void ClRendererImpl::warm_up() {
+  // Layout probe first: a mismatch would make every later result meaningless.
+  launch("layout_probe", "warmup", cl::NDRange(1), cl::NDRange(1), probe_.buffer);
+  std::uint32_t probe[std::size(kLayoutProbe)] = {};
+  ctx_.queue().enqueueReadBuffer(probe_.buffer, CL_TRUE, 0, sizeof(probe), probe);
+  for (std::size_t i = 0; i < std::size(kLayoutProbe); ++i)
+    if (probe[i] != kLayoutProbe[i])
+      throw ClError("clshade: device struct layout differs from render/cl_layouts.h (probe " + std::to_string(i) +
+                    ": device " + std::to_string(probe[i]) + ", host " + std::to_string(kLayoutProbe[i]) + ")");
+
+  // Every kernel at its production local size with nothing to do, for a small and a large grid
+  // (PoCL compiles a separate work-group function for grids under 65536 items).
+  FrameParams fp;
+  std::memset(&fp, 0, sizeof(fp));
+  fp.vertex_stride = 64;
+  fp.record_stride = 64;
+  ObjectParams op;
+  std::memset(&op, 0, sizeof(op));
+  write(params_, &fp, sizeof(fp), "warmup");
+  write(objects_, &op, sizeof(op), "warmup");
+  fill_zero(counters_, kCounterCount * 4);
+  for (std::size_t scale : {std::size_t(1), std::size_t(1024)}) {
+    const std::size_t g1 = scale == 1 ? 1 : 65536;
+    launch("transform_vertices", "warmup", cl::NDRange(round_up(g1, kLocalVertex)), cl::NDRange(kLocalVertex),
+           params_.buffer, objects_.buffer, cl_uint(0), positions_.buffer, normals_.buffer, vplanes_.buffer);
+    launch("shade_vertices", "warmup", cl::NDRange(round_up(g1, kLocalShade)), cl::NDRange(kLocalShade),
+           params_.buffer, objects_.buffer, cl_uint(0), materials_.buffer, lights_.buffer, vplanes_.buffer);
+    launch("setup_triangles", "warmup", cl::NDRange(round_up(g1, kLocalTriangle)), cl::NDRange(kLocalTriangle),
+           params_.buffer, objects_.buffer, cl_uint(0), indices_.buffer, vplanes_.buffer, rplanes_.buffer);
+    launch("bin_count", "warmup", cl::NDRange(round_up(g1, kLocalBin)), cl::NDRange(kLocalBin), params_.buffer,
+           vplanes_.buffer, rplanes_.buffer, cl_uint(0), cl_uint(0), cl_int(0), clip_list_.buffer,
+           counters_.buffer, tile_counts_.buffer);
+    launch("clip_triangles", "warmup", cl::NDRange(round_up(g1, kLocalClip)), cl::NDRange(kLocalClip),
+           params_.buffer, objects_.buffer, vplanes_.buffer, rplanes_.buffer, clip_list_.buffer, counters_.buffer);
+    launch("bin_fill", "warmup", cl::NDRange(round_up(g1, kLocalBin)), cl::NDRange(kLocalBin), params_.buffer,
+           vplanes_.buffer, rplanes_.buffer, counters_.buffer, tile_cursors_.buffer, bins_.buffer);
+    const std::size_t side = scale == 1 ? 1 : 256;
+    launch("raster_tiles", "warmup", cl::NDRange(side, side), cl::NDRange(1, 1), params_.buffer, vplanes_.buffer,
+           rplanes_.buffer, tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(0), gplanes_.buffer);
+    launch("resolve_tiles", "warmup", cl::NDRange(side, side), cl::NDRange(1, 1), params_.buffer, vplanes_.buffer,
+           rplanes_.buffer, tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(0), gplanes_.buffer);
+    launch("shade_pixels", "warmup", cl::NDRange(round_up(g1, kLocalShade)), cl::NDRange(kLocalShade),
+           params_.buffer, objects_.buffer, materials_.buffer, lights_.buffer, gplanes_.buffer, cl_uint(0),
+           oplanes_.buffer);
+  }
+  launch("bin_scan", "warmup", cl::NDRange(1), cl::NDRange(1), params_.buffer, counters_.buffer,
+         tile_counts_.buffer, tile_offsets_.buffer, tile_cursors_.buffer);
+  ctx_.queue().finish();
+  events_.clear();
+}
+
+}  // namespace
+
+std::unique_ptr<Renderer> make_opencl_renderer(const ClOptions& options) {
+  return std::make_unique<ClRendererImpl>(options);
+}
+
+}  // namespace clshade

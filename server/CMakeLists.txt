@@ -1,0 +1,29 @@
+# clshade-server: the HTTP service. clshade_server holds the logic (plain structs, worker pool, jobs,
+# store); clshade_http is the only library that includes cpp-httplib; main.cpp wires them up.
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+
+set(OPENAPI_EMBEDDED ${CMAKE_CURRENT_BINARY_DIR}/generated/openapi_embedded.cpp)
+add_custom_command(
+  OUTPUT ${OPENAPI_EMBEDDED}
+  COMMAND ${CMAKE_COMMAND} -DIN=${CMAKE_CURRENT_SOURCE_DIR}/openapi.json -DOUT=${OPENAPI_EMBEDDED}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/embed_file.cmake
+  DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/openapi.json ${CMAKE_CURRENT_SOURCE_DIR}/embed_file.cmake
+  COMMENT "Embedding server/openapi.json")
+
+add_library(clshade_server STATIC
+  api.cpp backend.cpp config.cpp jobs.cpp metrics.cpp shade_gbuffer.cpp sha256.cpp store.cpp
+  wire.cpp worker.cpp worker_pool.cpp ${OPENAPI_EMBEDDED})
+target_link_libraries(clshade_server
+  PUBLIC clshade_ref clshade_exr clshade_scene nlohmann_json::nlohmann_json Threads::Threads
+  PRIVATE clshade_warnings)
+target_compile_definitions(clshade_server PRIVATE CLSHADE_VERSION="${PROJECT_VERSION}")
+if(CLSHADE_HAVE_CL)
+  target_link_libraries(clshade_server PRIVATE clshade_cl)
+  target_compile_definitions(clshade_server PRIVATE CLSHADE_HAVE_CL=1)
+endif()
+
+add_library(clshade_http STATIC http_server.cpp)
+target_link_libraries(clshade_http PUBLIC clshade_server PRIVATE PkgConfig::HTTPLIB clshade_warnings)
+
+add_executable(clshade-server main.cpp)
+target_link_libraries(clshade-server PRIVATE clshade_http clshade_server clshade_warnings)

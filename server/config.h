@@ -1,0 +1,61 @@
+// clshade-server configuration: every flag with its environment equivalent (CLSHADE_<FLAG>), its
+// default and its help text, in one table so --help, docs/api.md and /v1/info agree.
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json_fwd.hpp>
+
+#include "render/limits.h"
+
+namespace clshade::server {
+
+struct ServerConfig {
+  std::string listen = "127.0.0.1:8080";  // HOST:PORT (port 0: any free port)
+  std::string store = "clshade-store";    // meshes, G-buffers, jobs, results
+  int workers = 0;                        // worker processes (0: one per CPU of the cgroup quota, at most 8,
+                                          // no more than the cgroup memory limit / worker_memory_mb)
+  std::string backend = "auto";           // auto | reference | opencl
+  std::string cl_device;                  // OpenCL device (index or name substring; empty: first GPU/CPU)
+  int http_threads = 32;                  // HTTP connection threads (slow clients hold one each)
+  int job_runners = 0;                    // background job threads (0: max(1, workers / 2))
+  // Admission and time limits.
+  int max_queue = 0;                      // requests waiting for a worker (0: 2 x workers); then 503
+  double queue_wait_s = 30;               // longest wait for a free worker before 503
+  int max_queued_jobs = 1000;             // queued jobs; then 503
+  double render_timeout_s = 300;          // wall clock of one worker call (one frame of a job)
+  double worker_start_timeout_s = 300;    // worker start-up incl. kernel build and warm-up
+  int worker_memory_mb = 4096;            // address-space limit per worker (0: none)
+  double grace_s = 30;                    // SIGTERM: in-flight work may finish within this
+  int retry_after_s = 2;                  // Retry-After of 503 answers
+  // HTTP limits.
+  std::uint64_t max_body_bytes = 512ull << 20;      // any request body
+  std::uint64_t max_gbuffer_bytes = 512ull << 20;   // an uploaded G-buffer EXR
+  int max_path_bytes = 1024;              // request target (path + query); longer: 414
+  int read_timeout_s = 10, write_timeout_s = 60, keep_alive_s = 5;
+  // The scene/mesh limits shared with the CLI (render/limits.h).
+  Limits limits;
+  // Operation.
+  bool test_hooks = false;                // honour X-Clshade-Test-Hook (tests only)
+  bool log_requests = true;               // one JSON line per request on stderr
+  std::string port_file;                  // write the bound port here once listening (tests, scripts)
+  std::string worker_exe;                 // executable run as worker (default: this binary)
+
+  std::string host() const;
+  int port() const;
+};
+
+// Parses argv (without the program name) over environment variables over defaults.
+// Throws std::invalid_argument with "--flag: problem" on bad input. Sets *help for --help.
+ServerConfig parse_server_config(const std::vector<std::string>& args, bool* help);
+// --help text: every flag, its environment variable and its default.
+std::string server_config_help();
+// Applies derived defaults (workers, queue, runners) and checks consistency.
+void finalize_server_config(ServerConfig& config);
+
+// Limits <-> JSON (sent to workers and shown by /v1/info).
+nlohmann::json limits_to_json(const Limits& limits);
+Limits limits_from_json(const nlohmann::json& j);
+
+}  // namespace clshade::server

@@ -1,0 +1,152 @@
+// clshade-server: flags -> store, worker pool, job manager, API, HTTP; then waits for SIGTERM/SIGINT
+// and drains (readiness fails at once, new work 503, in-flight work gets --grace-s, queued jobs stay
+// on disk). Started with --worker-fd it is a worker process instead (server/worker.h).
+#include <atomic>
+#include <csignal>
+#include <cstring>
+#include <filesystem>
+#include <iostream>
+#include <thread>
+
+#include <pthread.h>
+#include <unistd.h>
+
+#include "server/api.h"
+#include "server/config.h"
+#include "server/http_server.h"
+#include "server/jobs.h"
+#include "server/metrics.h"
+#include "server/store.h"
+#include "server/worker.h"
+#include "server/worker_pool.h"
+
+using namespace clshade::server;
+
+namespace {
+
+std::string self_exe() {
+  char buf[4096];
+  const ssize_t n = ::readlink("/proc/self/exe", buf, sizeof buf - 1);
+  if (n <= 0) return "";
+  buf[n] = '\0';
+  return buf;
+}
+
+double seconds_since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc == 3 && std::strcmp(argv[1], "--worker-fd") == 0) return run_worker(std::atoi(argv[2]));
+
+  ServerConfig config;
+  try {
+    bool help = false;
+    config = parse_server_config(std::vector<std::string>(argv + 1, argv + argc), &help);
+    if (help) {
+      std::cout << server_config_help();
+      return 0;
+    }
+    finalize_server_config(config);
+  } catch (const std::exception& e) {
+    std::cerr << "clshade-server: " << e.what() << std::endl;
+    return 2;
+  }
+  if (config.worker_exe.empty()) config.worker_exe = self_exe();
+
+  // Signals are taken by sigwait below; every thread (and, until exec, every worker) inherits the mask.
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGTERM);
+  sigaddset(&signals, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  std::signal(SIGPIPE, SIG_IGN);
+
+  std::unique_ptr<Store> store;
+  try {
+    store = std::make_unique<Store>(config.store);
+  } catch (const std::exception& e) {
+    std::cerr << "clshade-server: --store " << config.store << ": " << e.what() << std::endl;
+    return 1;
+  }
+  Metrics metrics;
+  WorkerPoolOptions wo;
+  wo.exe = config.worker_exe;
+  wo.count = config.workers;
+  wo.start_timeout_s = config.worker_start_timeout_s;
+  wo.max_queue = config.max_queue;
+  wo.queue_wait_s = config.queue_wait_s;
+  wo.init = {{"limits", limits_to_json(config.limits)},
+             {"store", std::filesystem::absolute(config.store).string()},
+             {"backend", config.backend},
+             {"cl_device", config.cl_device},
+             {"test_hooks", config.test_hooks},
+             {"memory_limit_bytes", std::uint64_t(config.worker_memory_mb) << 20}};
+  WorkerPool pool(wo, metrics);
+  JobManager jobs(*store, pool, metrics, JobOptions{config.job_runners, config.max_queued_jobs, config.render_timeout_s});
+  Api api(config, *store, pool, jobs, metrics);
+  HttpServer http(config, api, metrics);
+
+  const int port = http.bind();
+  if (port <= 0) {
+    std::cerr << "clshade-server: cannot listen on " << config.listen << std::endl;
+    return 1;
+  }
+  pool.start();
+  jobs.recover();
+  jobs.start();
+  std::cout << "clshade-server: listening on http://" << config.host() << ":" << port << " (backend "
+            << config.backend << ", " << config.workers << " workers, store " << config.store << ")" << std::endl;
+  if (!config.port_file.empty()) {
+    try {
+      write_file_atomic(config.port_file, std::to_string(port) + "\n", store->tmp_dir());
+    } catch (const std::exception& e) {
+      std::cerr << "clshade-server: --port-file: " << e.what() << std::endl;
+    }
+  }
+  std::thread http_thread([&] { http.run(); });
+
+  std::atomic<int> exit_code{0};
+  std::atomic<bool> done{false};
+  std::thread watcher([&] {  // announces readiness, or gives up when workers refuse their configuration
+    const auto start = std::chrono::steady_clock::now();
+    bool announced = false;
+    while (!done) {
+      if (!announced && pool.ready()) {
+        std::cout << "clshade-server: ready after " << seconds_since(start) << " s (backend " << pool.backend()
+                  << ", device " << pool.device() << ")" << std::endl;
+        announced = true;
+      }
+      const std::string fatal = pool.fatal_error();
+      if (!fatal.empty()) {
+        std::cerr << "clshade-server: " << fatal << std::endl;
+        exit_code = 1;
+        ::kill(::getpid(), SIGTERM);
+        return;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+  });
+
+  int sig = 0;
+  sigwait(&signals, &sig);
+  const auto drain_start = std::chrono::steady_clock::now();
+  const auto deadline = drain_start + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                          std::chrono::duration<double>(config.grace_s));
+  std::cout << "clshade-server: " << (sig == SIGTERM ? "SIGTERM" : "SIGINT") << ": draining (grace "
+            << config.grace_s << " s)" << std::endl;
+  api.begin_drain();
+  jobs.begin_stop();
+  while (api.in_flight() > 0 && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  jobs.stop(deadline);
+  http.stop();
+  http_thread.join();
+  pool.shutdown();
+  done = true;
+  watcher.join();
+  std::cout << "clshade-server: stopped after " << seconds_since(drain_start) << " s" << std::endl;
+  return exit_code;
+}

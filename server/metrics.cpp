@@ -1,0 +1,104 @@
+// Metrics: counters under one mutex (a scrape is rare, an update is a map lookup).
+#include "server/metrics.h"
+
+#include <sstream>
+
+namespace clshade::server {
+namespace {
+
+std::string escape_label(const std::string& s) {
+  std::string out;
+  for (char c : s) {
+    if (c == '\\' || c == '"') out += '\\';
+    if (c == '\n') {
+      out += "\\n";
+      continue;
+    }
+    out += c;
+  }
+  return out;
+}
+
+}  // namespace
+
+const std::vector<double>& Metrics::buckets() {
+  static const std::vector<double> b{0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60, 120};
+  return b;
+}
+
+void Metrics::count_request(const std::string& route, const std::string& method, int status, double seconds) {
+  std::lock_guard<std::mutex> lock(mu_);
+  ++requests_[{route, method, status}];
+  Histogram& h = latency_[route];
+  if (h.counts.empty()) h.counts.assign(buckets().size() + 1, 0);
+  std::size_t i = 0;
+  while (i < buckets().size() && seconds > buckets()[i]) ++i;
+  ++h.counts[i];
+  h.sum += seconds;
+  ++h.count;
+}
+
+void Metrics::add_rendered(std::uint64_t frames, std::uint64_t triangles, std::uint64_t pixels) {
+  std::lock_guard<std::mutex> lock(mu_);
+  frames_ += frames;
+  triangles_ += triangles;
+  pixels_ += pixels;
+}
+
+void Metrics::count_worker_restart(const std::string& reason) {
+  std::lock_guard<std::mutex> lock(mu_);
+  ++restarts_[reason];
+}
+
+void Metrics::count_job(const std::string& final_state) {
+  std::lock_guard<std::mutex> lock(mu_);
+  ++jobs_[final_state];
+}
+
+std::string Metrics::render(const std::vector<Gauge>& gauges) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  std::ostringstream os;
+  os << "# HELP clshade_http_requests_total HTTP requests by route template, method and status.\n"
+        "# TYPE clshade_http_requests_total counter\n";
+  for (const auto& [key, n] : requests_)
+    os << "clshade_http_requests_total{route=\"" << escape_label(std::get<0>(key)) << "\",method=\""
+       << escape_label(std::get<1>(key)) << "\",status=\"" << std::get<2>(key) << "\"} " << n << "\n";
+  os << "# HELP clshade_http_request_duration_seconds Request latency by route template.\n"
+        "# TYPE clshade_http_request_duration_seconds histogram\n";
+  for (const auto& [route, h] : latency_) {
+    std::uint64_t cum = 0;
+    const std::string r = escape_label(route);
+    for (std::size_t i = 0; i < buckets().size(); ++i) {
+      cum += h.counts[i];
+      os << "clshade_http_request_duration_seconds_bucket{route=\"" << r << "\",le=\"" << buckets()[i] << "\"} "
+         << cum << "\n";
+    }
+    os << "clshade_http_request_duration_seconds_bucket{route=\"" << r << "\",le=\"+Inf\"} " << h.count << "\n";
+    os << "clshade_http_request_duration_seconds_sum{route=\"" << r << "\"} " << h.sum << "\n";
+    os << "clshade_http_request_duration_seconds_count{route=\"" << r << "\"} " << h.count << "\n";
+  }
+  os << "# HELP clshade_frames_rendered_total Frames rendered (requests and job frames).\n"
+        "# TYPE clshade_frames_rendered_total counter\nclshade_frames_rendered_total "
+     << frames_ << "\n";
+  os << "# HELP clshade_triangles_rendered_total Triangles submitted to the renderer, summed over frames.\n"
+        "# TYPE clshade_triangles_rendered_total counter\nclshade_triangles_rendered_total "
+     << triangles_ << "\n";
+  os << "# HELP clshade_pixels_rendered_total Pixels rendered, summed over frames.\n"
+        "# TYPE clshade_pixels_rendered_total counter\nclshade_pixels_rendered_total "
+     << pixels_ << "\n";
+  os << "# HELP clshade_worker_restarts_total Worker processes replaced, by reason.\n"
+        "# TYPE clshade_worker_restarts_total counter\n";
+  if (restarts_.empty()) os << "clshade_worker_restarts_total{reason=\"crash\"} 0\n";
+  for (const auto& [reason, n] : restarts_)
+    os << "clshade_worker_restarts_total{reason=\"" << escape_label(reason) << "\"} " << n << "\n";
+  os << "# HELP clshade_jobs_finished_total Jobs that reached a final state.\n"
+        "# TYPE clshade_jobs_finished_total counter\n";
+  for (const auto& [state, n] : jobs_)
+    os << "clshade_jobs_finished_total{state=\"" << escape_label(state) << "\"} " << n << "\n";
+  for (const Gauge& g : gauges)
+    os << "# HELP " << g.name << " " << g.help << "\n# TYPE " << g.name << " gauge\n"
+       << g.name << " " << g.value << "\n";
+  return os.str();
+}
+
+}  // namespace clshade::server

@@ -1,0 +1,44 @@
+// Prometheus metrics of the server (text exposition format 0.0.4): requests by route and status,
+// latency histograms, rendered frames/triangles/pixels, worker restarts; gauges are sampled at scrape.
+#pragma once
+#include <cstdint>
+#include <map>
+#include <mutex>
+#include <string>
+#include <tuple>
+#include <vector>
+
+namespace clshade::server {
+
+class Metrics {
+ public:
+  // route is the route template ("/v1/jobs/{id}") or "other", so label sets stay bounded.
+  void count_request(const std::string& route, const std::string& method, int status, double seconds);
+  void add_rendered(std::uint64_t frames, std::uint64_t triangles, std::uint64_t pixels);
+  void count_worker_restart(const std::string& reason);
+  void count_job(const std::string& final_state);
+
+  // Renders every metric; `gauges` are (name, help, value) sampled by the caller.
+  struct Gauge {
+    std::string name, help;
+    double value;
+  };
+  std::string render(const std::vector<Gauge>& gauges) const;
+
+  static const std::vector<double>& buckets();  // latency histogram upper bounds, seconds
+
+ private:
+  struct Histogram {
+    std::vector<std::uint64_t> counts;  // per bucket (not cumulative)
+    double sum = 0;
+    std::uint64_t count = 0;
+  };
+  mutable std::mutex mu_;
+  std::map<std::tuple<std::string, std::string, int>, std::uint64_t> requests_;
+  std::map<std::string, Histogram> latency_;
+  std::map<std::string, std::uint64_t> restarts_;
+  std::map<std::string, std::uint64_t> jobs_;
+  std::uint64_t frames_ = 0, triangles_ = 0, pixels_ = 0;
+};
+
+}  // namespace clshade::server

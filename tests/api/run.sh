@@ -1,0 +1,65 @@
+#!/usr/bin/env bash
+# API checks by real clients against a live clshade-server on loopback:
+#   1. schemathesis (PyPI, pinned in requirements.txt) against /openapi.json: a bounded number of
+#      examples per operation; no 5xx, responses match the documented statuses, types and schemas;
+#   2. tests/api/load_test.py: many concurrent clients for a bounded time; throughput, p50/p99,
+#      no 5xx other than 503, RSS back to a plateau.
+# usage: tests/api/run.sh [BUILD_DIR]   (env: API_EXAMPLES=30, LOAD_SECONDS=15, LOAD_CLIENTS=16,
+#        CLSHADE_API_BACKEND=reference). Creates BUILD_DIR/api-venv on first use. Loopback only.
+set -euo pipefail
+SRC=$(cd "$(dirname "$0")/../.." && pwd)
+BUILD=$(cd "${1:-$SRC/build}" && pwd)
+SERVER="$BUILD/server/clshade-server"
+[ -x "$SERVER" ] || { echo "run.sh: no $SERVER (build the clshade-server target first)"; exit 1; }
+
+VENV="$BUILD/api-venv"
+STAMP="$VENV/.requirements.sha256"
+WANT=$(sha256sum "$SRC/tests/api/requirements.txt" | cut -d' ' -f1)
+if [ ! -x "$VENV/bin/st" ] || [ "$(cat "$STAMP" 2>/dev/null)" != "$WANT" ]; then
+  python3 -m venv "$VENV"
+  "$VENV/bin/pip" install --quiet --disable-pip-version-check -r "$SRC/tests/api/requirements.txt"
+  echo "$WANT" > "$STAMP"
+fi
+
+WORK=$(mktemp -d "$BUILD/api-run.XXXXXX")
+SERVER_PID=""
+cleanup() {
+  if [ -n "$SERVER_PID" ] && kill -0 "$SERVER_PID" 2>/dev/null; then
+    kill -TERM "$SERVER_PID"
+    wait "$SERVER_PID" || true
+  fi
+  rm -rf "$WORK/store"
+}
+trap cleanup EXIT
+
+"$SERVER" --listen 127.0.0.1:0 --port-file "$WORK/port" --store "$WORK/store" --workers 2 \
+  --backend "${CLSHADE_API_BACKEND:-reference}" --max-pixels-per-request 262144 --max-json-bytes 1048576 \
+  --max-mesh-bytes 1048576 --max-gbuffer-bytes 4194304 --max-cameras 16 --render-timeout-s 30 \
+  --max-queue 64 --log-requests=0 > "$WORK/server.log" 2>&1 &
+SERVER_PID=$!
+for _ in $(seq 1 600); do
+  [ -s "$WORK/port" ] && break
+  sleep 0.1
+done
+PORT=$(cat "$WORK/port")
+URL="http://127.0.0.1:$PORT"
+for _ in $(seq 1 600); do
+  curl -sf "$URL/readyz" > /dev/null && break
+  sleep 0.1
+done
+echo "run.sh: server pid $SERVER_PID on $URL"
+
+status=0
+"$VENV/bin/st" run "$URL/openapi.json" --base-url "$URL" \
+  --checks not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance,response_headers_conformance \
+  --hypothesis-max-examples "${API_EXAMPLES:-30}" --hypothesis-seed 1 --hypothesis-suppress-health-check all \
+  --request-timeout 60000 --workers 2 --no-color || status=1
+
+"$VENV/bin/python" "$SRC/tests/api/load_test.py" --port "$PORT" --pid "$SERVER_PID" \
+  --clients "${LOAD_CLIENTS:-16}" --seconds "${LOAD_SECONDS:-15}" || status=1
+
+if [ $status -ne 0 ]; then
+  echo "run.sh: server log tail:"
+  tail -40 "$WORK/server.log"
+fi
+exit $status

@@ -1,0 +1,229 @@
+// Kernel-vs-reference tests: every scenario of tests/cl_scenarios.h is rendered by the OpenCL backend
+// (canaries checked after every launch) and by ref::render_frame, and compared in tiers
+// (render/frame_compare.h): coverage and id identical, G-buffer abs-or-rel, colour max-abs + normalised.
+// Without an OpenCL device the tests skip, unless CLSHADE_REQUIRE_OPENCL=1 (CI), where they fail.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <memory>
+#include <string>
+
+#include "render/cl_renderer.h"
+#include "render/exr_io.h"
+#include "render/frame.h"
+#include "render/frame_compare.h"
+#include "render/ref_renderer.h"
+#include "tests/cl_scenarios.h"
+
+namespace clshade {
+namespace {
+
+using scenarios::ClScenario;
+
+bool require_opencl() {
+  const char* v = std::getenv("CLSHADE_REQUIRE_OPENCL");
+  return v && std::string(v) == "1";
+}
+
+// One renderer for the whole binary (building and warming every kernel takes a while).
+Renderer* shared_renderer(std::string* why) {
+  static std::unique_ptr<Renderer> renderer;
+  static std::string error;
+  static bool tried = false;
+  if (!tried) {
+    tried = true;
+    if (!opencl_available()) {
+      error = "no OpenCL platform/device on this machine";
+    } else {
+      try {
+        ClOptions o;
+        o.check_canaries = true;
+        renderer = make_opencl_renderer(o);
+      } catch (const std::exception& e) {
+        error = e.what();
+      }
+    }
+  }
+  *why = error;
+  return renderer.get();
+}
+
+// Skips without a device (fails under CLSHADE_REQUIRE_OPENCL=1); a device whose renderer cannot be
+// built (kernel build error, bad layout) always fails.
+#define CLSHADE_NEED_OPENCL(r)                                                       \
+  std::string why_;                                                                  \
+  Renderer* r = shared_renderer(&why_);                                              \
+  if (!r) {                                                                          \
+    if (require_opencl() || opencl_available()) FAIL() << "OpenCL renderer: " << why_; \
+    GTEST_SKIP() << "OpenCL unavailable: " << why_;                                  \
+  }
+
+std::size_t covered_pixels(const Frame& f) {
+  std::size_t n = 0;
+  for (std::uint32_t id : f.id) n += id != kEmptyId;
+  return n;
+}
+
+// On failure: out/ref/diff EXRs under CLSHADE_TEST_OUT (or ./test-out).
+void write_failure_images(const std::string& name, const Frame& out, const Frame& ref, const Outputs& outputs) {
+  const char* dir_env = std::getenv("CLSHADE_TEST_OUT");
+  const std::filesystem::path dir = std::filesystem::path(dir_env ? dir_env : "test-out") / "cl_vs_ref";
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  Frame diff = ref;
+  auto absdiff = [](std::vector<float>& d, const std::vector<float>& a, const std::vector<float>& b) {
+    if (a.size() != b.size()) return;
+    for (std::size_t i = 0; i < d.size(); ++i) d[i] = std::fabs(a[i] - b[i]);
+  };
+  absdiff(diff.rgba, out.rgba, ref.rgba);
+  absdiff(diff.z, out.z, ref.z);
+  absdiff(diff.normal, out.normal, ref.normal);
+  absdiff(diff.position, out.position, ref.position);
+  absdiff(diff.albedo, out.albedo, ref.albedo);
+  for (std::size_t i = 0; i < diff.id.size() && i < out.id.size(); ++i) diff.id[i] = out.id[i] != ref.id[i];
+  try {
+    write_exr_file((dir / (name + "_out.exr")).string(), {out}, outputs, false);
+    write_exr_file((dir / (name + "_ref.exr")).string(), {ref}, outputs, false);
+    write_exr_file((dir / (name + "_diff.exr")).string(), {diff}, outputs, false);
+    std::printf("failure images written to %s/%s_{out,ref,diff}.exr\n", dir.string().c_str(), name.c_str());
+  } catch (const std::exception& e) {
+    std::printf("could not write failure images: %s\n", e.what());
+  }
+}
+
+// Renders `scene` with both backends and checks every camera (gtest failures name the camera).
+void check_scene(Renderer& cl, const std::string& name, const Scene& scene, const CompareTolerances& tol,
+                 long long expect_covered, long long expect_covered_min, const std::string& context = "") {
+  std::vector<Frame> frames = cl.render(scene);
+  ASSERT_EQ(frames.size(), scene.cameras.size());
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    SCOPED_TRACE(context + "camera " + std::to_string(i));
+    const Frame ref = ref::render_frame(prepare_frame(scene, i), scene.outputs);
+    EXPECT_EQ(frames[i].attributes["backend"], "opencl");
+    const FrameDiff d = compare_frames(frames[i], ref, tol);
+    EXPECT_TRUE(d.ok()) << name << context << " camera " << i << ":\n" << d.report();
+    if (std::getenv("CLSHADE_TEST_VERBOSE"))
+      std::printf("%s%s camera %zu: %zu covered\n%s", name.c_str(), context.c_str(), i, covered_pixels(frames[i]),
+                  d.report().c_str());
+    if (!d.ok()) write_failure_images(name + "_" + std::to_string(i), frames[i], ref, scene.outputs);
+    if (i == 0 && expect_covered >= 0) {
+      EXPECT_EQ(covered_pixels(frames[i]), std::size_t(expect_covered));
+    }
+    if (i == 0 && expect_covered_min >= 0) {
+      EXPECT_GE(covered_pixels(frames[i]), std::size_t(expect_covered_min));
+    }
+  }
+}
+
+class ClVsRef : public ::testing::TestWithParam<ClScenario> {};
+
+}  // namespace
+namespace scenarios {
+void PrintTo(const ClScenario& s, std::ostream* os) { *os << s.name; }
+}  // namespace scenarios
+namespace {
+
+TEST_P(ClVsRef, MatchesReference) {
+  CLSHADE_NEED_OPENCL(cl);
+  const ClScenario& sc = GetParam();
+  const Scene scene = sc.build();
+  check_scene(*cl, sc.name, scene, sc.tolerances, sc.expect_covered, sc.expect_covered_min);
+}
+
+INSTANTIATE_TEST_SUITE_P(Scenarios, ClVsRef, ::testing::ValuesIn(scenarios::cl_scenarios()),
+                         [](const ::testing::TestParamInfo<ClScenario>& p) { return p.param.name; });
+
+// The seeded randomized sweep; the seed is in every failure message. CLSHADE_SWEEP_SEED=<n> reruns one.
+TEST(ClVsRefSweep, RandomScenes) {
+  CLSHADE_NEED_OPENCL(cl);
+  std::uint64_t first = 1, count = 24;
+  if (const char* s = std::getenv("CLSHADE_SWEEP_SEED")) first = std::strtoull(s, nullptr, 10), count = 1;
+  for (std::uint64_t seed = first; seed < first + count; ++seed) {
+    const Scene scene = scenarios::random_scene(seed);
+    check_scene(*cl, "sweep_seed_" + std::to_string(seed), scene, default_tolerances(), -1, -1,
+                "seed " + std::to_string(seed) + " (rerun: CLSHADE_SWEEP_SEED=" + std::to_string(seed) + ") ");
+    if (HasFailure()) break;
+  }
+}
+
+// The same renderer renders different scenes back to back (buffers reused, grown, shrunk use).
+TEST(ClRenderer, ReusesBuffersAcrossScenes) {
+  CLSHADE_NEED_OPENCL(cl);
+  const Scene big = scenarios::sphere_scene(160, 120, 64, 32);
+  const Scene small = scenarios::sphere_scene(20, 10, 8, 4);
+  for (const Scene* s : {&big, &small, &big}) check_scene(*cl, "reuse", *s, default_tolerances(), -1, 1);
+}
+
+TEST(ClRenderer, ReportsBackendDeviceAndCanaries) {
+  CLSHADE_NEED_OPENCL(cl);
+  EXPECT_EQ(cl->backend_name(), "opencl");
+  EXPECT_FALSE(cl->device_name().empty());
+  const Scene s = scenarios::sphere_scene(16, 16);
+  PhaseTimes times;
+  const std::vector<Frame> f = cl->render(s, &times);
+  EXPECT_EQ(f[0].attributes.at("device"), cl->device_name());
+  for (const char* phase : {"upload", "transform", "setup", "raster", "resolve", "shade", "readback"})
+    EXPECT_TRUE(times.count(phase)) << phase;
+  auto* info = dynamic_cast<ClRendererInfo*>(cl);
+  ASSERT_NE(info, nullptr);
+  EXPECT_GT(info->canary_checks(), 0u);
+  EXPECT_GT(info->device_bytes(), 0u);
+}
+
+TEST(ClDevices, ListAndChoose) {
+  if (!opencl_available()) {
+    if (require_opencl()) FAIL() << "CLSHADE_REQUIRE_OPENCL=1 but no OpenCL device";
+    GTEST_SKIP() << "no OpenCL device";
+  }
+  const std::vector<std::string> devices = list_opencl_devices();
+  ASSERT_FALSE(devices.empty());
+  EXPECT_EQ(devices[0].rfind("0:0 ", 0), 0u) << devices[0];
+  ClOptions bad;
+  bad.device = "no-such-device-xyz";
+  try {
+    make_opencl_renderer(bad);
+    FAIL() << "an unmatched device name must be an error";
+  } catch (const ClError& e) {
+    EXPECT_NE(std::string(e.what()).find("no-such-device-xyz"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("0:0"), std::string::npos) << "lists the devices: " << e.what();
+  }
+  ClOptions bad_index;
+  bad_index.device = "7:9";
+  EXPECT_THROW(make_opencl_renderer(bad_index), ClError);
+}
+
+TEST(ClDevices, KernelDirOverrideAndBuildErrors) {
+  if (!opencl_available()) {
+    if (require_opencl()) FAIL() << "CLSHADE_REQUIRE_OPENCL=1 but no OpenCL device";
+    GTEST_SKIP() << "no OpenCL device";
+  }
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / "clshade_bad_kernels";
+  fs::create_directories(dir);
+  const fs::path src = fs::path(CLSHADE_SOURCE_DIR) / "kernels";
+  for (const auto& e : fs::directory_iterator(src))
+    if (e.path().extension() == ".cl") fs::copy_file(e.path(), dir / e.path().filename(), fs::copy_options::overwrite_existing);
+  {
+    std::FILE* f = std::fopen((dir / "raster.cl").string().c_str(), "a");
+    ASSERT_NE(f, nullptr);
+    std::fputs("\nkernel void broken(global int* p) { p[0] = undeclared_thing; }\n", f);
+    std::fclose(f);
+  }
+  setenv("CLSHADE_KERNEL_DIR", dir.string().c_str(), 1);
+  try {
+    make_opencl_renderer(ClOptions{});
+    unsetenv("CLSHADE_KERNEL_DIR");
+    FAIL() << "a kernel that does not compile must fail start-up";
+  } catch (const ClError& e) {
+    unsetenv("CLSHADE_KERNEL_DIR");
+    const std::string m = e.what();
+    EXPECT_NE(m.find("raster.cl"), std::string::npos) << m;
+    EXPECT_NE(m.find("-cl-fp32-correctly-rounded-divide-sqrt"), std::string::npos) << m;
+    EXPECT_NE(m.find("undeclared_thing"), std::string::npos) << "the build log: " << m;
+  }
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace clshade

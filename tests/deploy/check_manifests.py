@@ -1,0 +1,363 @@
+#!/usr/bin/env python3
+"""Static checks of docker/: every k8s manifest parses and has the fields it needs (and they agree
+with each other: selectors, ports, claim names, probes, grace periods), compose.yaml and nginx.conf
+hold the settings docs/deploy.md promises. --self-test breaks copies on purpose and expects failures.
+Needs PyYAML (Debian python3-yaml); prints one line per problem, exit 1 if any."""
+import copy
+import os
+import re
+import sys
+
+import yaml
+
+PRESTOP_MAX_S = 30
+
+
+class Checker:
+    def __init__(self):
+        self.problems = []
+
+    def fail(self, where, msg):
+        self.problems.append(f"{where}: {msg}")
+
+    def need(self, obj, path, where):
+        """Returns obj[path...] or records a problem naming the missing field."""
+        cur = obj
+        for key in path.split("."):
+            if isinstance(cur, dict) and key in cur:
+                cur = cur[key]
+            elif isinstance(cur, list) and key.isdigit() and int(key) < len(cur):
+                cur = cur[int(key)]
+            else:
+                self.fail(where, f"missing {path}")
+                return None
+        return cur
+
+
+def seconds(value):
+    """'45s', '2m', 45 -> seconds (compose and nginx durations)."""
+    if isinstance(value, (int, float)):
+        return float(value)
+    m = re.fullmatch(r"(\d+(?:\.\d+)?)(ms|s|m|h)?", str(value).strip())
+    if not m:
+        raise ValueError(f"not a duration: {value!r}")
+    n = float(m.group(1))
+    return n * {"ms": 0.001, "s": 1, "m": 60, "h": 3600, None: 1}[m.group(2)]
+
+
+def nginx_directives(text):
+    """(location or '', directive, args) for every directive of nginx.conf (comments removed)."""
+    out, stack = [], []
+    for raw in text.splitlines():
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        m = re.match(r"location\s+(?:=\s*)?(\S+)\s*\{", line)
+        if line.endswith("{"):
+            stack.append(m.group(1) if m else line[:-1].strip())
+            continue
+        if line == "}":
+            stack.pop()
+            continue
+        for stmt in filter(None, (s.strip() for s in line.split(";"))):
+            parts = stmt.split()
+            loc = next((s for s in reversed(stack) if s.startswith("/")), "")
+            out.append((loc, parts[0], parts[1:]))
+    return out
+
+
+def check_k8s(c, docs, ctx):
+    by_kind = {}
+    for where, d in docs:
+        if not isinstance(d, dict):
+            c.fail(where, "not a mapping")
+            continue
+        for f in ("apiVersion", "kind", "metadata.name"):
+            c.need(d, f, where)
+        by_kind.setdefault(d.get("kind"), []).append((where, d))
+    for kind in ("Deployment", "Service", "HorizontalPodAutoscaler", "PodDisruptionBudget", "Ingress",
+                 "PersistentVolumeClaim"):
+        if kind not in by_kind:
+            c.fail("docker/k8s", f"no {kind}")
+    if "Deployment" not in by_kind:
+        return
+    where, dep = by_kind["Deployment"][0]
+    name = dep["metadata"]["name"]
+    sel = c.need(dep, "spec.selector.matchLabels", where) or {}
+    labels = c.need(dep, "spec.template.metadata.labels", where) or {}
+    if not sel or any(labels.get(k) != v for k, v in sel.items()):
+        c.fail(where, "spec.selector.matchLabels does not match the pod template's labels")
+    pod = c.need(dep, "spec.template.spec", where) or {}
+    containers = pod.get("containers") or []
+    if not containers:
+        c.fail(where, "no containers")
+        return
+    ct = containers[0]
+    for f in ("image", "ports", "resources.requests.cpu", "resources.requests.memory",
+              "resources.limits.cpu", "resources.limits.memory"):
+        c.need(ct, f, where + " container")
+    port_names = {p.get("name"): p.get("containerPort") for p in ct.get("ports") or []}
+    for probe, path in (("readinessProbe", "/readyz"), ("livenessProbe", "/healthz")):
+        got = c.need(ct, f"{probe}.httpGet.path", where)
+        if got is not None and got != path:
+            c.fail(where, f"{probe} must GET {path} (got {got})")
+        port = (ct.get(probe) or {}).get("httpGet", {}).get("port")
+        if port is not None and port not in port_names and port not in port_names.values():
+            c.fail(where, f"{probe} port {port} is not a container port")
+    env = {e.get("name"): e.get("value") for e in ct.get("env") or []}
+    grace = float(env.get("CLSHADE_GRACE_S", ctx["server_grace_s"]))
+    cmd = c.need(ct, "lifecycle.preStop.exec.command", where) or []
+    prestop = 0.0
+    if cmd and cmd[0] == "sleep" and len(cmd) == 2:
+        prestop = float(cmd[1])
+        if not 0 < prestop <= PRESTOP_MAX_S:
+            c.fail(where, f"preStop sleep {prestop} outside (0, {PRESTOP_MAX_S}]")
+    elif cmd:
+        c.fail(where, "preStop must be ['sleep', N]")
+    tgps = c.need(pod, "terminationGracePeriodSeconds", where)
+    if tgps is not None and not tgps > prestop + grace:
+        c.fail(where, f"terminationGracePeriodSeconds {tgps} must exceed preStop {prestop} + grace {grace}")
+    claims = {v.get("persistentVolumeClaim", {}).get("claimName") for v in pod.get("volumes") or []}
+    claims.discard(None)
+    pvc_names = {d["metadata"]["name"] for _, d in by_kind.get("PersistentVolumeClaim", [])}
+    for cl in claims - pvc_names:
+        c.fail(where, f"claim {cl} has no PersistentVolumeClaim")
+    if not claims:
+        c.fail(where, "the shared store is not a PersistentVolumeClaim")
+    mounts = {m.get("mountPath") for m in ct.get("volumeMounts") or []}
+    if ctx["store_path"] not in mounts:
+        c.fail(where, f"nothing mounted at the store {ctx['store_path']}")
+
+    for w, pvc in by_kind.get("PersistentVolumeClaim", []):
+        if "ReadWriteMany" not in (c.need(pvc, "spec.accessModes", w) or []):
+            c.fail(w, "the shared store needs accessModes [ReadWriteMany]")
+        c.need(pvc, "spec.resources.requests.storage", w)
+
+    services = {}
+    for w, svc in by_kind.get("Service", []):
+        ssel = c.need(svc, "spec.selector", w) or {}
+        if not ssel or any(labels.get(k) != v for k, v in ssel.items()):
+            c.fail(w, "spec.selector does not select the Deployment's pods")
+        ports = c.need(svc, "spec.ports", w) or []
+        for p in ports:
+            tp = p.get("targetPort")
+            if tp not in port_names and tp not in port_names.values():
+                c.fail(w, f"targetPort {tp} is not a container port")
+        services[svc["metadata"]["name"]] = {p.get("name") for p in ports} | {p.get("port") for p in ports}
+
+    for w, hpa in by_kind.get("HorizontalPodAutoscaler", []):
+        if not hpa.get("apiVersion", "").startswith("autoscaling/v2"):
+            c.fail(w, "use autoscaling/v2")
+        if c.need(hpa, "spec.scaleTargetRef.name", w) not in (None, name):
+            c.fail(w, f"scaleTargetRef is not the Deployment {name}")
+        lo, hi = c.need(hpa, "spec.minReplicas", w), c.need(hpa, "spec.maxReplicas", w)
+        if isinstance(lo, int) and isinstance(hi, int) and not 1 <= lo <= hi:
+            c.fail(w, f"minReplicas {lo} / maxReplicas {hi}")
+        c.need(hpa, "spec.metrics", w)
+
+    for w, pdb in by_kind.get("PodDisruptionBudget", []):
+        psel = c.need(pdb, "spec.selector.matchLabels", w) or {}
+        if not psel or any(labels.get(k) != v for k, v in psel.items()):
+            c.fail(w, "selector does not select the Deployment's pods")
+        if ("minAvailable" in pdb.get("spec", {})) == ("maxUnavailable" in pdb.get("spec", {})):
+            c.fail(w, "needs exactly one of minAvailable / maxUnavailable")
+
+    render_retry = False
+    for w, ing in by_kind.get("Ingress", []):
+        ann = (ing.get("metadata") or {}).get("annotations") or {}
+        body = ann.get("nginx.ingress.kubernetes.io/proxy-body-size")
+        if body != ctx["nginx_body_size"]:
+            c.fail(w, f"proxy-body-size {body} differs from nginx.conf's {ctx['nginx_body_size']}")
+        rt = ann.get("nginx.ingress.kubernetes.io/proxy-read-timeout")
+        if rt is None or seconds(rt) != ctx["nginx_read_timeout"]:
+            c.fail(w, f"proxy-read-timeout {rt} differs from nginx.conf's {ctx['nginx_read_timeout']}")
+        paths = []
+        for rule in c.need(ing, "spec.rules", w) or []:
+            for p in (rule.get("http") or {}).get("paths") or []:
+                paths.append(p.get("path"))
+                svc = c.need(p, "backend.service.name", w)
+                port = (p.get("backend", {}).get("service", {}).get("port") or {})
+                pv = port.get("name", port.get("number"))
+                if svc not in services:
+                    c.fail(w, f"backend service {svc} does not exist")
+                elif pv not in services[svc]:
+                    c.fail(w, f"backend port {pv} is not a port of {svc}")
+        nxt = ann.get("nginx.ingress.kubernetes.io/proxy-next-upstream", "")
+        if "non_idempotent" in nxt:
+            if paths != ["/v1/render"]:
+                c.fail(w, f"non_idempotent retries on {paths}: only /v1/render is a pure function")
+            else:
+                render_retry = True
+    if by_kind.get("Ingress") and not render_retry:
+        c.fail("docker/k8s/ingress.yaml", "no Ingress retries POST /v1/render (non_idempotent)")
+
+
+def check_kustomization(c, k8s_dir, files):
+    path = os.path.join(k8s_dir, "kustomization.yaml")
+    if not os.path.exists(path):
+        return
+    with open(path, encoding="utf-8") as f:
+        k = yaml.safe_load(f) or {}
+    listed = set(k.get("resources") or [])
+    for fname in files:
+        if fname != "kustomization.yaml" and fname not in listed:
+            c.fail(path, f"resources does not list {fname}")
+    for fname in listed - set(files):
+        c.fail(path, f"lists {fname}, which does not exist")
+
+
+def check_compose(c, compose, ctx, where="docker/compose.yaml"):
+    services = c.need(compose, "services", where) or {}
+    srv = services.get("server")
+    lb = services.get("lb")
+    if not srv or not lb:
+        c.fail(where, "needs services 'server' and 'lb'")
+        return
+    if (c.need(srv, "deploy.replicas", where) or 0) < 2:
+        c.fail(where, "server needs deploy.replicas >= 2")
+    vols = [str(v) for v in srv.get("volumes") or []]
+    named = [v.split(":")[0] for v in vols if v.endswith(":" + ctx["store_path"])]
+    if not named or named[0] not in (compose.get("volumes") or {}):
+        c.fail(where, f"server must mount a named volume at {ctx['store_path']}")
+    env = srv.get("environment") or {}
+    grace = float(env.get("CLSHADE_GRACE_S", ctx["server_grace_s"]))
+    sgp = srv.get("stop_grace_period")
+    if sgp is None or seconds(sgp) <= grace:
+        c.fail(where, f"server stop_grace_period {sgp} must exceed the server's grace {grace} s")
+    dockerfile = (srv.get("build") or {}).get("dockerfile")
+    root = os.path.normpath(os.path.join(ctx["docker_dir"], (srv.get("build") or {}).get("context", ".")))
+    if not dockerfile or not os.path.exists(os.path.join(root, dockerfile)):
+        c.fail(where, f"build.dockerfile {dockerfile} not found from the build context")
+    if not any(str(v).startswith("./nginx.conf:") for v in lb.get("volumes") or []):
+        c.fail(where, "lb must mount ./nginx.conf")
+    for p in lb.get("ports") or []:
+        if not str(p).startswith("127.0.0.1:"):
+            c.fail(where, f"lb publishes {p} beyond loopback (bind to 127.0.0.1 or change on purpose)")
+
+
+def check_nginx(c, text, where="docker/nginx.conf"):
+    d = nginx_directives(text)
+    glob = {name: args for loc, name, args in d if not loc}
+    for need in ("client_max_body_size", "client_header_timeout", "client_body_timeout",
+                 "proxy_request_buffering", "proxy_read_timeout", "proxy_next_upstream"):
+        if need not in glob:
+            c.fail(where, f"no {need} at http level")
+    if "non_idempotent" in glob.get("proxy_next_upstream", []):
+        c.fail(where, "non_idempotent retries must be limited to location = /v1/render")
+    if glob.get("proxy_request_buffering") != ["on"]:
+        c.fail(where, "proxy_request_buffering must be on (slow clients stay in nginx)")
+    render = [args for loc, name, args in d if loc == "/v1/render" and name == "proxy_next_upstream"]
+    if not render or "non_idempotent" not in render[0]:
+        c.fail(where, "location = /v1/render must retry with non_idempotent")
+    others = [loc for loc, name, args in d if loc not in ("", "/v1/render") and name == "proxy_next_upstream"
+              and "non_idempotent" in args]
+    if others:
+        c.fail(where, f"non_idempotent retries in {others}")
+    if not any(name == "upstream" or name == "server" for loc, name, args in d):
+        c.fail(where, "no upstream servers")
+
+
+def load_all(docker_dir):
+    k8s_dir = os.path.join(docker_dir, "k8s")
+    files = sorted(f for f in os.listdir(k8s_dir) if f.endswith((".yaml", ".yml")))
+    docs = []
+    for fname in files:
+        if fname == "kustomization.yaml":
+            continue
+        with open(os.path.join(k8s_dir, fname), encoding="utf-8") as f:
+            for i, d in enumerate(yaml.safe_load_all(f)):
+                if d is not None:
+                    docs.append((f"docker/k8s/{fname}#{i}", d))
+    with open(os.path.join(docker_dir, "compose.yaml"), encoding="utf-8") as f:
+        compose = yaml.safe_load(f)
+    with open(os.path.join(docker_dir, "nginx.conf"), encoding="utf-8") as f:
+        nginx = f.read()
+    return k8s_dir, files, docs, compose, nginx
+
+
+def context_of(docker_dir, nginx):
+    d = nginx_directives(nginx)
+    glob = {name: args for loc, name, args in d if not loc}
+    return {
+        "docker_dir": docker_dir,
+        "store_path": "/var/lib/clshade/store",
+        "server_grace_s": 30.0,
+        "nginx_body_size": (glob.get("client_max_body_size") or ["?"])[0],
+        "nginx_read_timeout": seconds((glob.get("proxy_read_timeout") or ["0"])[0]),
+    }
+
+
+def run_checks(docker_dir, k8s_dir, files, docs, compose, nginx):
+    c = Checker()
+    ctx = context_of(docker_dir, nginx)
+    check_k8s(c, docs, ctx)
+    check_kustomization(c, k8s_dir, files)
+    check_compose(c, compose, ctx)
+    check_nginx(c, nginx)
+    return c.problems
+
+
+def self_test(docker_dir):
+    """Each mutation of a good set must be caught; returns the number of mutations missed."""
+    k8s_dir, files, docs, compose, nginx = load_all(docker_dir)
+
+    def find(kind):
+        return next(d for _, d in docs if d.get("kind") == kind)
+
+    def ct(ds):
+        return next(d for _, d in ds if d.get("kind") == "Deployment")["spec"]["template"]["spec"]["containers"][0]
+
+    mutations = {
+        "readiness probe removed": lambda ds, cp, ng: ct(ds).pop("readinessProbe"),
+        "liveness on /readyz": lambda ds, cp, ng: ct(ds)["livenessProbe"]["httpGet"].update(path="/readyz"),
+        "grace too short": lambda ds, cp, ng: next(d for _, d in ds if d.get("kind") == "Deployment")
+        ["spec"]["template"]["spec"].update(terminationGracePeriodSeconds=10),
+        "selector mismatch": lambda ds, cp, ng: next(d for _, d in ds if d.get("kind") == "Service")
+        ["spec"]["selector"].update({"app.kubernetes.io/name": "other"}),
+        "pvc ReadWriteOnce": lambda ds, cp, ng: next(d for _, d in ds if d.get("kind") == "PersistentVolumeClaim")
+        ["spec"].update(accessModes=["ReadWriteOnce"]),
+        "no limits": lambda ds, cp, ng: ct(ds)["resources"].pop("limits"),
+        "one replica in compose": lambda ds, cp, ng: cp["services"]["server"]["deploy"].update(replicas=1),
+        "compose grace": lambda ds, cp, ng: cp["services"]["server"].update(stop_grace_period="20s"),
+    }
+    nginx_mutations = {
+        "global non_idempotent": lambda t: t.replace("proxy_next_upstream error timeout http_502 http_503;",
+                                                     "proxy_next_upstream error timeout non_idempotent;"),
+        "render without retry": lambda t: t.replace(" non_idempotent;", ";"),
+    }
+    missed = 0
+    for name, mutate in mutations.items():
+        ds, cp = copy.deepcopy(docs), copy.deepcopy(compose)
+        mutate(ds, cp, nginx)
+        if not run_checks(docker_dir, k8s_dir, files, ds, cp, nginx):
+            print(f"check_manifests self-test: mutation '{name}' was not caught")
+            missed += 1
+    for name, mutate in nginx_mutations.items():
+        ng = mutate(nginx)
+        if ng == nginx:
+            print(f"check_manifests self-test: mutation '{name}' did not apply (template changed?)")
+            missed += 1
+        elif not run_checks(docker_dir, k8s_dir, files, docs, compose, ng):
+            print(f"check_manifests self-test: mutation '{name}' was not caught")
+            missed += 1
+    total = len(mutations) + len(nginx_mutations)
+    print(f"check_manifests self-test: {total - missed} of {total} broken copies rejected")
+    return missed
+
+
+def main():
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    docker_dir = os.path.abspath(args[0] if args else os.path.join(os.path.dirname(__file__), "../../docker"))
+    k8s_dir, files, docs, compose, nginx = load_all(docker_dir)
+    problems = run_checks(docker_dir, k8s_dir, files, docs, compose, nginx)
+    for p in problems:
+        print(f"check_manifests: {p}")
+    kinds = sorted({d.get("kind") for _, d in docs})
+    print(f"check_manifests: {len(docs)} k8s objects ({', '.join(kinds)}), compose.yaml, nginx.conf: "
+          f"{len(problems)} problems")
+    missed = self_test(docker_dir) if "--self-test" in sys.argv else 0
+    return 1 if problems or missed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
