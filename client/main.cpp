@@ -219,6 +219,7 @@ int cmd_render(Args& a) {
     return slot;
   }, limits);
 
+  const auto t_parsed = std::chrono::steady_clock::now();
   std::unique_ptr<Renderer> renderer = make_backend(backend, cl_device, quiet);
   PhaseTimes times;
   const auto t1 = std::chrono::steady_clock::now();
@@ -255,8 +256,8 @@ int cmd_render(Args& a) {
               << scene.width << "x" << scene.height << ", channels " << channel_list(scene.outputs) << ", "
               << (scene.outputs.pixel_type == PixelType::half ? "half" : "float") << " colour, "
               << scene.outputs.compression << " compression\n";
-    std::cout << "backend " << renderer->backend_name() << " on " << renderer->device_name() << "; parse "
-              << ms(t1 - t0) << " ms, render " << ms(t2 - t1) << " ms, encode+write " << ms(t3 - t2) << " ms\n";
+    std::cout << "backend " << renderer->backend_name() << " on " << renderer->device_name() << "; parse+load "
+              << ms(t_parsed - t0) << " ms, backend start " << ms(t1 - t_parsed) << " ms, render " << ms(t2 - t1) << " ms, encode+write " << ms(t3 - t2) << " ms\n";
   }
   return status;
 }

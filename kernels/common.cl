@@ -169,6 +169,17 @@ INLINE float mat_row(const global float* m, int r, float x, float y, float z) {
   return ((m[r] * x + m[4 + r] * y) + m[8 + r] * z) + m[12 + r];
 }
 
+// any() of a comparison mask (lanes 0 or -1) as an OR reduction: PoCL's any() is a chain of
+// shuffles and branches, this is a few instructions.
+INLINE int mask_any8(int8 m) {
+  ulong4 u = as_ulong4(m);
+  return ((u.s0 | u.s1) | (u.s2 | u.s3)) != 0ul;
+}
+INLINE int mask_any16(int16 m) {
+  ulong8 u = as_ulong8(m);
+  return (((u.s0 | u.s1) | (u.s2 | u.s3)) | ((u.s4 | u.s5) | (u.s6 | u.s7))) != 0ul;
+}
+
 // Pixel range [lo, hi] whose sample centres (256*i + 128) lie within [a, b] (1/256 pixel units),
 // clamped to [0, n-1]. Empty when lo > hi.
 INLINE int2 sample_range(int a, int b, int n) {

@@ -55,11 +55,12 @@ INLINE int8 covered(const EdgeSetup* s, long8 e0, long8 e1, long8 e2) {
 }
 
 // NDRange: 2D (tiles_x, band tile rows), local (1, 1): one work-item per tile, CW-wide vectors over
-// the tile's pixels. Args: band_ty0 = first tile row of the band. Writes GP_VIS of the band.
+// the tile's pixels. Args: band_ty0 = first tile row of the band. Writes GP_VIS of the band, and
+// compacts the tile's bin list to the entries that won a pixel (their count in tile_winners).
 // FP: FP_CONTRACT OFF; b_k = (float)E_k * inv_area, z = (b0*zn0 + b1*zn1) + b2*zn2.
 kernel void raster_tiles(const global FrameParams* fp, const global float* vplanes, const global uint* rplanes,
                          const global uint* tile_counts, const global uint* tile_offsets,
-                         const global uint* bins, int band_ty0, global uint* gplanes) {
+                         global uint* bins, int band_ty0, global uint* tile_winners, global uint* gplanes) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
   if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
   uint tile = (uint)(ty * fp->tiles_x + tx);
@@ -69,7 +70,7 @@ kernel void raster_tiles(const global FrameParams* fp, const global float* vplan
   int px0 = tx * TILE, py0 = ty * TILE;
 
   float zt[TILE * TILE];
-  uint kt[TILE * TILE];
+  uint kt[TILE * TILE], et[TILE * TILE];  // winning depth, key, and bin entry (index in the tile list)
   for (int p = 0; p < TILE * TILE; p += CW) {
     vstore8((float8)(INFINITY), 0, zt + p);
     vstore8((uint8)(KEY_EMPTY), 0, kt + p);
@@ -89,7 +90,7 @@ kernel void raster_tiles(const global FrameParams* fp, const global float* vplan
         long8 e0, e1, e2;
         edge_values(&s, px0 + cx, j, &e0, &e1, &e2);
         int8 cov = covered(&s, e0, e1, e2);
-        if (!any(cov)) continue;
+        if (!mask_any8(cov)) continue;
         float8 z = ((convert_float8(e0) * inv_area) * zn0 + (convert_float8(e1) * inv_area) * zn1) +
                    (convert_float8(e2) * inv_area) * zn2;
         int p = (j - py0) * TILE + cx;
@@ -98,9 +99,24 @@ kernel void raster_tiles(const global FrameParams* fp, const global float* vplan
         int8 win = cov & ((z < zo) | ((z == zo) & ((uint8)(key) < ko)));
         vstore8(select(zo, z, win), 0, zt + p);
         vstore8(select(ko, (uint8)(key), win), 0, kt + p);
+        vstore8(select(vload8(0, et + p), (uint8)(e), win), 0, et + p);
       }
     }
   }
+  // Keep only the entries that won a pixel, so that resolve_tiles visits nothing else: flag them
+  // (bit 31; record indices stay below 2^31), then compact the tile's list in place.
+  uint last = 0xFFFFFFFFu;
+  for (int p = 0; p < TILE * TILE; ++p) {
+    if (kt[p] == KEY_EMPTY || et[p] == last) continue;
+    last = et[p];
+    bins[start + last] |= 0x80000000u;
+  }
+  uint w = 0;
+  for (uint e = 0; e < n; ++e) {
+    uint v = bins[start + e];
+    if (v & 0x80000000u) bins[start + w++] = v & 0x7FFFFFFFu;
+  }
+  tile_winners[tile] = w;
   global uint* vis = gplanes + GP_VIS * fp->plane_stride;
   for (int row = 0; row < TILE; ++row) {
     uint dst = (uint)((ty - band_ty0) * TILE + row) * (uint)fp->padded_width + (uint)px0;
@@ -119,7 +135,7 @@ INLINE void sel8(float* p, float8 v, int8 m) { vstore8(select(vload8(0, p), v, m
 // outputs or the shading need. Attribute resolve is perspective-correct (recipe section 8):
 // r_k = 1/w_k, pw_k = b_k * r_k, s = (pw0 + pw1) + pw2, p_k = pw_k / s, A = (p0*A0 + p1*A1) + p2*A2.
 kernel void resolve_tiles(const global FrameParams* fp, const global float* vplanes, const global uint* rplanes,
-                          const global uint* tile_counts, const global uint* tile_offsets,
+                          const global uint* tile_winners, const global uint* tile_offsets,
                           const global uint* bins, int band_ty0, global float* gplanes) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
   if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
@@ -144,7 +160,7 @@ kernel void resolve_tiles(const global FrameParams* fp, const global float* vpla
     for (int cx = 0; cx < TILE; cx += CW) vstore8(vload8(0, gpu + GP_VIS * ps + at + cx), 0, kt + row * TILE + cx);
   }
 
-  uint start = tile_offsets[tile], n = tile_counts[tile];
+  uint start = tile_offsets[tile], n = tile_winners[tile];  // raster_tiles kept only the winners
   for (uint e = 0; e < n; ++e) {
     uint r = bins[start + e];
     uint a = rplanes[RP_V0 * rs + r], b = rplanes[RP_V1 * rs + r], c = rplanes[RP_V2 * rs + r];
@@ -164,7 +180,7 @@ kernel void resolve_tiles(const global FrameParams* fp, const global float* vpla
     }
     int cbase = back ? VP_CBR : VP_CFR;
     // The three vertices' attributes, loaded once (PoCL cannot hoist global loads past private stores).
-    float az[3], apx[3], apy[3], apz[3], anx[3], any_[3], anz[3], acr[3], acg[3], acb[3];
+    float az[3], apx[3], apy[3], apz[3], axn[3], ayn[3], azn[3], acr[3], acg[3], acb[3];
     uint vv[3] = {a, b, c};
     for (int k = 0; k < 3; ++k) {
       uint v = vv[k];
@@ -172,9 +188,9 @@ kernel void resolve_tiles(const global FrameParams* fp, const global float* vpla
       apx[k] = want_p ? vplanes[VP_PX * vs + v] : 0.0f;
       apy[k] = want_p ? vplanes[VP_PY * vs + v] : 0.0f;
       apz[k] = want_p ? vplanes[VP_PZ * vs + v] : 0.0f;
-      anx[k] = want_n ? vplanes[VP_NX * vs + v] : 0.0f;
-      any_[k] = want_n ? vplanes[VP_NY * vs + v] : 0.0f;
-      anz[k] = want_n ? vplanes[VP_NZ * vs + v] : 0.0f;
+      axn[k] = want_n ? vplanes[VP_NX * vs + v] : 0.0f;
+      ayn[k] = want_n ? vplanes[VP_NY * vs + v] : 0.0f;
+      azn[k] = want_n ? vplanes[VP_NZ * vs + v] : 0.0f;
       acr[k] = want_c ? vplanes[(cbase + 0) * vs + v] : 0.0f;
       acg[k] = want_c ? vplanes[(cbase + 1) * vs + v] : 0.0f;
       acb[k] = want_c ? vplanes[(cbase + 2) * vs + v] : 0.0f;
@@ -184,7 +200,7 @@ kernel void resolve_tiles(const global FrameParams* fp, const global float* vpla
       for (int cx = cx0; px0 + cx <= s.box.y; cx += CW) {
         int p = (j - py0) * TILE + cx;
         int8 m = as_int8(vload8(0, kt + p) == (uint8)(key));
-        if (!any(m)) continue;
+        if (!mask_any8(m)) continue;
         long8 e0, e1, e2;
         edge_values(&s, px0 + cx, j, &e0, &e1, &e2);
         float8 b0 = convert_float8(e0) * inv_area;
@@ -207,9 +223,9 @@ kernel void resolve_tiles(const global FrameParams* fp, const global float* vpla
             ny = (float8)(fny);
             nz = (float8)(fnz);
           } else {
-            float8 ix = interp3(p0, p1, p2, anx[0], anx[1], anx[2]);
-            float8 iy = interp3(p0, p1, p2, any_[0], any_[1], any_[2]);
-            float8 iz = interp3(p0, p1, p2, anz[0], anz[1], anz[2]);
+            float8 ix = interp3(p0, p1, p2, axn[0], axn[1], axn[2]);
+            float8 iy = interp3(p0, p1, p2, ayn[0], ayn[1], ayn[2]);
+            float8 iz = interp3(p0, p1, p2, azn[0], azn[1], azn[2]);
             float8 len = sqrt((ix * ix + iy * iy) + iz * iz);
             int8 zero = len == 0.0f;
             nx = select(ix / len, (float8)(0.0f), zero);

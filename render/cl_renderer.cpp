@@ -9,11 +9,14 @@
 // triangles add up to 9 vertices and 7 records each.
 #include "render/cl_renderer.h"
 
+#include <sys/mman.h>
+
 #include <algorithm>
 #include <array>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <cstdint>
 #include <cstring>
 #include <ctime>
 #include <map>
@@ -55,9 +58,49 @@ double ms_since(Clock::time_point t0) {
 }
 
 // A grow-only device buffer with kCanaryBytes of canary after its usable bytes.
+// Host memory for a CPU device's buffer: an anonymous mapping advised to use transparent huge pages.
+// PoCL's own allocations use 4 KiB pages; in this VM every first touch of a 4 KiB page and every
+// TLB miss is expensive (~3.6 ms per fresh MiB; scattered tile writes over 4 KiB pages cost more
+// than the arithmetic). With 2 MiB pages both mostly disappear.
+class HugeMapping {
+ public:
+  HugeMapping() = default;
+  explicit HugeMapping(std::size_t bytes) : bytes_(round_up(bytes, kHuge)) {
+    void* p = mmap(nullptr, bytes_ + kHuge, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (p == MAP_FAILED) throw ClError("clshade: cannot map " + std::to_string(bytes_ >> 20) + " MiB of host memory");
+    base_ = p;
+    // 2 MiB-align the start so that whole huge pages back the buffer.
+    const std::uintptr_t a = (reinterpret_cast<std::uintptr_t>(p) + kHuge - 1) & ~std::uintptr_t(kHuge - 1);
+    data_ = reinterpret_cast<void*>(a);
+    madvise(data_, bytes_, MADV_HUGEPAGE);
+  }
+  HugeMapping(const HugeMapping&) = delete;
+  HugeMapping& operator=(const HugeMapping&) = delete;
+  HugeMapping(HugeMapping&& o) noexcept { *this = std::move(o); }
+  HugeMapping& operator=(HugeMapping&& o) noexcept {
+    std::swap(base_, o.base_);
+    std::swap(data_, o.data_);
+    std::swap(bytes_, o.bytes_);
+    return *this;
+  }
+  ~HugeMapping() {
+    if (base_) munmap(base_, bytes_ + kHuge);
+  }
+  void* data() const { return data_; }
+
+ private:
+  static constexpr std::size_t kHuge = std::size_t(2) << 20;
+  void* base_ = nullptr;
+  void* data_ = nullptr;
+  std::size_t bytes_ = 0;
+};
+
+// A grow-only device buffer with kCanaryBytes of canary after its usable bytes. On a CPU device it
+// lives in a HugeMapping (CL_MEM_USE_HOST_PTR); elsewhere the driver allocates it.
 struct DeviceBuffer {
   explicit DeviceBuffer(const char* n) : name(n) {}
   const char* name;
+  HugeMapping host;   // declared first: destroyed after the cl::Buffer that points into it
   cl::Buffer buffer;
   std::size_t bytes = 0;  // usable bytes
 };
@@ -70,6 +113,12 @@ struct MeshSlot {
 class ClRendererImpl final : public Renderer, public ClRendererInfo {
  public:
   explicit ClRendererImpl(const ClOptions& options);
+  ~ClRendererImpl() override {
+    try {
+      ctx_.queue().finish();
+    } catch (...) {
+    }
+  }
 
   std::string backend_name() const override { return "opencl"; }
   std::string device_name() const override { return ctx_.device().name; }
@@ -138,11 +187,21 @@ void ClRendererImpl::ensure(DeviceBuffer& b, std::size_t bytes) {
     throw ClError("clshade: the " + std::string(b.name) + " buffer needs " + std::to_string(bytes >> 20) +
                   " MiB; the OpenCL device allows " + std::to_string(max_alloc >> 20) + " MiB per buffer");
   try {
-    cl::Buffer nb(ctx_.context(), CL_MEM_READ_WRITE, grown + kCanaryBytes);
+    HugeMapping host;
+    cl::Buffer nb;
+    if (ctx_.device().is_cpu && !ctx_.device().is_gpu) {
+      host = HugeMapping(grown + kCanaryBytes);
+      nb = cl::Buffer(ctx_.context(), CL_MEM_READ_WRITE | CL_MEM_USE_HOST_PTR, grown + kCanaryBytes, host.data());
+    } else {
+      nb = cl::Buffer(ctx_.context(), CL_MEM_READ_WRITE, grown + kCanaryBytes);
+    }
     ctx_.queue().enqueueFillBuffer(nb, kCanaryByte, grown, kCanaryBytes);
     device_bytes_ += grown + kCanaryBytes;
     device_bytes_ -= b.bytes ? b.bytes + kCanaryBytes : 0;
+    // Queued commands may still use the old buffer: its host memory may only go once they are done.
+    if (b.bytes) ctx_.queue().finish();
     b.buffer = nb;
+    b.host = std::move(host);
     b.bytes = grown;
   } catch (const cl::Error& e) {
     throw ClError("clshade: allocating " + std::to_string(grown >> 20) + " MiB for the " + b.name +
@@ -468,10 +527,13 @@ void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, 
   for (int band_ty0 = 0; band_ty0 < tiles_y; band_ty0 += band_tiles) {
     const int rows_tiles = std::min(band_tiles, tiles_y - band_ty0);
     const cl::NDRange tiles{std::size_t(tiles_x), std::size_t(rows_tiles)};
+    // raster_tiles compacts each tile's list to its winners and counts them in tile_cursors (the
+    // fill cursors are spent by then); resolve_tiles reads those counts.
     launch("raster_tiles", "raster", tiles, cl::NDRange(1, 1), params_.buffer, vplanes_.buffer, rplanes_.buffer,
-           tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(band_ty0), gplanes_.buffer);
+           tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(band_ty0), tile_cursors_.buffer,
+           gplanes_.buffer);
     launch("resolve_tiles", "resolve", tiles, cl::NDRange(1, 1), params_.buffer, vplanes_.buffer,
-           rplanes_.buffer, tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(band_ty0),
+           rplanes_.buffer, tile_cursors_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(band_ty0),
            gplanes_.buffer);
     const std::size_t chunks = std::size_t(padded_width) * std::size_t(rows_tiles) * kTile / kShadeWidth;
     if (want_rgba || want_albedo)
@@ -533,7 +595,8 @@ void ClRendererImpl::warm_up() {
            vplanes_.buffer, rplanes_.buffer, counters_.buffer, tile_cursors_.buffer, bins_.buffer);
     const std::size_t side = scale == 1 ? 1 : 256;
     launch("raster_tiles", "warmup", cl::NDRange(side, side), cl::NDRange(1, 1), params_.buffer, vplanes_.buffer,
-           rplanes_.buffer, tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(0), gplanes_.buffer);
+           rplanes_.buffer, tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(0),
+           tile_cursors_.buffer, gplanes_.buffer);
     launch("resolve_tiles", "warmup", cl::NDRange(side, side), cl::NDRange(1, 1), params_.buffer, vplanes_.buffer,
            rplanes_.buffer, tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(0), gplanes_.buffer);
     launch("shade_pixels", "warmup", cl::NDRange(round_up(g1, kLocalShade)), cl::NDRange(kLocalShade),

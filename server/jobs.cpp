@@ -109,33 +109,6 @@ void JobManager::persist(const JobRecord& r) {
   }
 }
 
-std::optional<JobRecord> JobManager::load_record(const std::string& id) const {
-  std::string text;
-  if (!read_whole_file(dir(id) + "/job.json", text, 16 << 20)) {
-    log_line("job " + id + ": no readable job.json, skipped");
-    return std::nullopt;
-  }
-  const json j = json::parse(text, nullptr, false);
-  JobRecord r;
-  try {
-    r.id = id;
-    if (!parse_state(j.at("state").get<std::string>(), &r.state)) throw std::runtime_error("bad state");
-    r.frames_total = j.at("frames_total").get<int>();
-    r.frames_done = j.value("frames_done", 0);
-    r.created = j.value("created", std::string());
-    r.started = j.value("started", std::string());
-    r.finished = j.value("finished", std::string());
-    r.timings = j.value("timings", json::object());
-    r.error = j.value("error", json());
-    r.outputs = j.at("outputs");
-    r.hook = j.value("hook", std::string());
-  } catch (const std::exception& e) {
-    log_line("job " + id + ": unreadable job.json, skipped");
-    return std::nullopt;
-  }
-  return r;
-}
-
 bool JobManager::read_record(const std::string& id, JobRecord* out) const {
   std::string text;
   if (!read_whole_file(dir(id) + "/job.json", text, 16 << 20)) return false;
@@ -257,8 +230,9 @@ std::optional<JobRecord> JobManager::get(const std::string& id) const {
   }
   // Not ours: another replica sharing this store may run it; its job.json (written by temp name +
   // rename) is that replica's last persisted state.
-  if (!file_exists(dir(id) + "/job.json")) return std::nullopt;
-  return load_record(id);
+  JobRecord r;
+  if (!read_record(id, &r)) return std::nullopt;
+  return r;
 }
 
 std::vector<JobRecord> JobManager::list() const {

@@ -75,8 +75,6 @@ class JobManager {
   void persist(const JobRecord& r);  // caller holds mu_
   std::string dir(const std::string& id) const;
   bool read_record(const std::string& id, JobRecord* out) const;  // job.json -> record
-  // Reads store/jobs/<id>/job.json (nullopt if missing or unreadable; logs why).
-  std::optional<JobRecord> load_record(const std::string& id) const;
 
   Store& store_;
   WorkerPool& pool_;

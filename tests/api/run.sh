@@ -59,7 +59,11 @@ status=0
   --clients "${LOAD_CLIENTS:-16}" --seconds "${LOAD_SECONDS:-15}" || status=1
 
 if [ $status -ne 0 ]; then
-  echo "run.sh: server log tail:"
+  echo "run.sh: server log tail ($WORK/server.log):"
   tail -40 "$WORK/server.log"
+else
+  cleanup
+  SERVER_PID=""
+  rm -rf "$WORK"
 fi
 exit $status

@@ -135,6 +135,7 @@ build_image() {  # build_image TARGET TAG CONTEXT
     tail -n 40 "$WORK/build-$1.log"
     die "podman build --target $1 failed (rc $rc)"
   fi
+  grep -E 'tests passed|tests failed' "$WORK/build-$1.log" | sed 's/^/  ctest in the build stage: /' || true
   BUILD_SECONDS=$(( $(date +%s) - t0 ))
   log "built $2 in ${BUILD_SECONDS}s ($(pm image inspect --format '{{.Size}}' "$2" | awk '{printf "%.0f MB", $1/1e6}'))"
 }
@@ -170,11 +171,14 @@ entry=$(pm image inspect --format '{{json .Config.Entrypoint}}' "$IMAGE")
 [ "$entry" = '["/usr/local/bin/clshade-entrypoint"]' ] || die "entrypoint is not exec form: $entry"
 log "image: user $user, STOPSIGNAL $stopsig, HEALTHCHECK on /healthz, entrypoint $entry"
 
-# ---- run it: 1 CPU and 1.5 GiB for the container (the host has $(nproc) CPUs).
+# ---- run it: 1 CPU and 1.5 GiB for the container (the host has $(nproc) CPUs), read-only root file
+# system with in-memory /tmp and kernel cache, as docker/compose.yaml and docker/k8s run it.
 port=$(free_port)
-log "podman run -p 127.0.0.1:$port:8080 --cpus 1 --memory 1536m $IMAGE"
+log "podman run -p 127.0.0.1:$port:8080 --cpus 1 --memory 1536m --read-only $IMAGE"
 pm run -d --name "$CTR" --network slirp4netns:port_handler=slirp4netns -p "127.0.0.1:$port:8080" \
-  --cpus 1 --memory 1536m --health-interval disable "$IMAGE" > /dev/null 2> "$WORK/run.err" \
+  --cpus 1 --memory 1536m --read-only --tmpfs /tmp:rw,mode=1777 \
+  --tmpfs /var/cache/clshade:rw,exec,mode=1777,size=512m \
+  --health-interval disable "$IMAGE" > /dev/null 2> "$WORK/run.err" \
   || { cat "$WORK/run.err"; die "podman run failed"; }
 # (podman complains on stderr that it cannot reach systemd to schedule health checks: there is no
 # systemd here, and the check is run by hand below.)

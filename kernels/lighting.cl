@@ -1,0 +1,286 @@
+// Lighting (recipe section 9) on SW samples at once as explicit vectors (PoCL's work-item loop
+// vectorizer gives up on a light loop): every light type, every mode, any light count. Included in
+// the raster and shade programs. CPU twin: render/ref_shade.cpp.
+#pragma OPENCL FP_CONTRACT OFF
+
+// SW lanes per work-item (common.cl): vfloat/vint/vuint are floatSW/intSW/uintSW.
+#if SW == 16
+typedef float16 vfloat;
+typedef int16 vint;
+typedef uint16 vuint;
+#define VLOAD(o, p) vload16(o, p)
+#define VSTORE(v, o, p) vstore16(v, o, p)
+#define as_vint as_int16
+#define as_vfloat as_float16
+#define convert_vint convert_int16
+#define convert_vfloat convert_float16
+#define vany mask_any16
+#else
+typedef float8 vfloat;
+typedef int8 vint;
+typedef uint8 vuint;
+#define VLOAD(o, p) vload8(o, p)
+#define VSTORE(v, o, p) vstore8(v, o, p)
+#define as_vint as_int8
+#define as_vfloat as_float8
+#define convert_vint convert_int8
+#define convert_vfloat convert_float8
+#define vany mask_any8
+#endif
+
+typedef struct {
+  vfloat x, y, z;
+} V3;
+
+// One material as uniform scalars: a shading pass covers the lanes of one material.
+typedef struct {
+  float ka[3], kd[3], ks[3], em[3];
+  float shininess;
+} Mat;
+
+INLINE vfloat dot3(V3 a, V3 b) { return (a.x * b.x + a.y * b.y) + a.z * b.z; }
+
+INLINE V3 normalize3(V3 v) {
+  vfloat len = sqrt(dot3(v, v));
+  vint zero = len == 0.0f;
+  V3 r;
+  r.x = select(v.x / len, (vfloat)(0.0f), zero);
+  r.y = select(v.y / len, (vfloat)(0.0f), zero);
+  r.z = select(v.z / len, (vfloat)(0.0f), zero);
+  return r;
+}
+
+// ln(x) for finite x > 0 (subnormals included); Cephes-style polynomial, about 1 ulp.
+INLINE vfloat log_pos(vfloat x) {
+  vint sub = x < 1.17549435e-38f;
+  x = select(x, x * 33554432.0f, sub);              // 2^25 lifts subnormals to normals
+  vint ix = as_vint(x);
+  vint e = ((ix >> 23) & 0xff) - 126;               // x = m * 2^e, m in [0.5, 1)
+  e = select(e, e - 25, sub);
+  vfloat m = as_vfloat((ix & 0x007fffff) | 0x3f000000);
+  vint small = m < 0.70710678f;                     // m in [sqrt(1/2), sqrt(2)) after the shift
+  e = select(e, e - 1, small);
+  vfloat f = select(m - 1.0f, (m + m) - 1.0f, small);
+  vfloat z = f * f;
+  vfloat y = 7.0376836292e-2f;
+  y = y * f - 1.1514610310e-1f;
+  y = y * f + 1.1676998740e-1f;
+  y = y * f - 1.2420140846e-1f;
+  y = y * f + 1.4249322787e-1f;
+  y = y * f - 1.6668057665e-1f;
+  y = y * f + 2.0000714765e-1f;
+  y = y * f - 2.4999993993e-1f;
+  y = y * f + 3.3333331174e-1f;
+  y = (y * f) * z;
+  vfloat fe = convert_vfloat(e);
+  y = y + fe * -2.12194440e-4f;
+  y = y - 0.5f * z;
+  return (f + y) + fe * 0.693359375f;
+}
+
+// e^x for x <= 88 (results below ~1e-38 flush to 0); Cephes-style polynomial, about 1 ulp.
+INLINE vfloat exp_le88(vfloat x) {
+  vint tiny = x < -87.0f;
+  x = clamp(x, -87.0f, 88.0f);
+  vfloat k = floor(x * 1.44269504088896341f + 0.5f);
+  x = x - k * 0.693359375f;
+  x = x - k * -2.12194440e-4f;
+  vfloat z = x * x;
+  vfloat y = 1.9875691500e-4f;
+  y = y * x + 1.3981999507e-3f;
+  y = y * x + 8.3334519073e-3f;
+  y = y * x + 4.1665795894e-2f;
+  y = y * x + 1.6666665459e-1f;
+  y = y * x + 5.0000001201e-1f;
+  y = (y * z + x) + 1.0f;
+  vfloat scale = as_vfloat((convert_vint(k) + 127) << 23);   // 2^k, k in [-126, 127]
+  return select(y * scale, (vfloat)(0.0f), tiny);
+}
+
+// x^n for x >= 0 and a uniform n >= 0, with x^0 = 1 (also 0^0) and 0^n = 0. Integer n <= 128 by
+// binary powering (relative error below n/2 ulp); otherwise exp(n ln x) (about |n ln x| ulp).
+// libm's powf is correctly rounded or nearly so: the colour tolerance covers the difference.
+INLINE vfloat pow_uniform(vfloat x, float n) {
+  if (n == 0.0f) return (vfloat)(1.0f);
+  if (n <= 128.0f && n == floor(n)) {
+    uint e = (uint)n;
+    vfloat r = (vfloat)(1.0f), b = x;
+    int first = 1;
+    while (e != 0u) {
+      if (e & 1u) {
+        r = first ? b : r * b;
+        first = 0;
+      }
+      e >>= 1;
+      if (e != 0u) b = b * b;
+    }
+    return r;
+  }
+  vint xz = x <= 0.0f;
+  vfloat r = exp_le88(n * log_pos(select(x, (vfloat)(1.0f), xz)));
+  return select(r, (vfloat)(0.0f), xz);
+}
+
+// Adds one light's contribution f * (kd*I*ndl + ks*I*S) to acc (recipe section 9). L: unit
+// direction to the light, f: the product of its factors, kdi/ksi: kd*I and ks*I per channel,
+// lit: lanes where it may contribute (ndl > 0 is tested here).
+INLINE void add_contribution(int mode, V3 n, V3 v, V3 l, vfloat f, const float* kdi, const float* ksi, float shininess,
+                             vint lit, V3* acc) {
+  vfloat ndl = dot3(n, l);
+  lit = lit & (ndl > 0.0f);
+  if (!vany(lit)) return;
+  vfloat base;
+  if (mode == SHADE_BLINN) {
+    V3 h;
+    h.x = l.x + v.x;
+    h.y = l.y + v.y;
+    h.z = l.z + v.z;
+    h = normalize3(h);
+    base = fmax(dot3(n, h), 0.0f);
+  } else {
+    vfloat k = 2.0f * ndl;
+    V3 rr;
+    rr.x = k * n.x - l.x;
+    rr.y = k * n.y - l.y;
+    rr.z = k * n.z - l.z;
+    base = fmax(dot3(rr, v), 0.0f);
+  }
+  vfloat s = pow_uniform(base, shininess);
+  vfloat cr = f * (kdi[0] * ndl + ksi[0] * s);
+  vfloat cg = f * (kdi[1] * ndl + ksi[1] * s);
+  vfloat cb = f * (kdi[2] * ndl + ksi[2] * s);
+  acc->x += select((vfloat)(0.0f), cr, lit);
+  acc->y += select((vfloat)(0.0f), cg, lit);
+  acc->z += select((vfloat)(0.0f), cb, lit);
+}
+
+// Point light at lp: spot with its cone (spot != 0), area sample with the emitter cosine (area != 0).
+INLINE void add_point(int mode, V3 n, V3 p, V3 v, const global LightParams* L, float lpx, float lpy, float lpz,
+                      const float* kdi, const float* ksi, float shininess, int spot, int area, vint lit, V3* acc) {
+  V3 lv, l;
+  lv.x = lpx - p.x;
+  lv.y = lpy - p.y;
+  lv.z = lpz - p.z;
+  vfloat d = sqrt(dot3(lv, lv));     // also normalize(lv)'s length: L = lv / d, (0,0,0) when d == 0
+  vint zero = d == 0.0f;
+  l.x = select(lv.x / d, (vfloat)(0.0f), zero);
+  l.y = select(lv.y / d, (vfloat)(0.0f), zero);
+  l.z = select(lv.z / d, (vfloat)(0.0f), zero);
+  vfloat f = 1.0f / ((L->attenuation[0] + L->attenuation[1] * d) + L->attenuation[2] * (d * d));
+  if (spot) {
+    vfloat ca = (L->direction[0] * -l.x + L->direction[1] * -l.y) + L->direction[2] * -l.z;
+    lit = lit & (ca >= L->cos_cutoff);
+    if (!vany(lit)) return;
+    if (L->exponent != 0.0f) f = f * pow_uniform(fmax(ca, 0.0f), L->exponent);
+  }
+  if (area) f = f * fmax((L->emit_normal[0] * -l.x + L->emit_normal[1] * -l.y) + L->emit_normal[2] * -l.z, 0.0f);
+  add_contribution(mode, n, v, l, f, kdi, ksi, shininess, lit, acc);
+}
+
+// colour = (emission + ka * ambient) + sum of the lights' contributions, lights (and area samples)
+// in order, for the lanes in `lit` of one material.
+INLINE V3 shade_lanes(const global FrameParams* fp, const global LightParams* lights, V3 n, V3 p, const Mat* m, vint lit) {
+  int mode = fp->shading;
+  V3 v;
+  v.x = fp->eye[0] - p.x;
+  v.y = fp->eye[1] - p.y;
+  v.z = fp->eye[2] - p.z;
+  v = normalize3(v);
+  V3 acc;
+  acc.x = acc.y = acc.z = (vfloat)(0.0f);
+  for (uint li = 0; li < fp->light_count; ++li) {
+    const global LightParams* L = lights + li;
+    float kdi[3], ksi[3];
+    for (int c = 0; c < 3; ++c) {
+      kdi[c] = m->kd[c] * L->radiance[c];
+      ksi[c] = m->ks[c] * L->radiance[c];
+    }
+    if (L->type == LIGHT_DIRECTIONAL) {
+      V3 l;
+      l.x = (vfloat)(-L->direction[0]);
+      l.y = (vfloat)(-L->direction[1]);
+      l.z = (vfloat)(-L->direction[2]);
+      add_contribution(mode, n, v, l, (vfloat)(1.0f), kdi, ksi, m->shininess, lit, &acc);
+    } else if (L->type == LIGHT_AREA) {
+      int k = max(L->samples, 1);
+      float kf = (float)k, kk = (float)(k * k);
+      for (int c = 0; c < 3; ++c) {
+        kdi[c] = m->kd[c] * (L->radiance[c] / kk);   // a sample's radiance: radiance / (k*k)
+        ksi[c] = m->ks[c] * (L->radiance[c] / kk);
+      }
+      for (int a = 0; a < k; ++a) {
+        float fu = ((float)a + 0.5f) / kf - 0.5f;
+        for (int b = 0; b < k; ++b) {
+          float fv = ((float)b + 0.5f) / kf - 0.5f;
+          float sx = (L->position[0] + fu * L->u[0]) + fv * L->v[0];
+          float sy = (L->position[1] + fu * L->u[1]) + fv * L->v[1];
+          float sz = (L->position[2] + fu * L->u[2]) + fv * L->v[2];
+          add_point(mode, n, p, v, L, sx, sy, sz, kdi, ksi, m->shininess, 0, 1, lit, &acc);
+        }
+      }
+    } else {
+      add_point(mode, n, p, v, L, L->position[0], L->position[1], L->position[2], kdi, ksi, m->shininess,
+                L->type == LIGHT_SPOT, 0, lit, &acc);
+    }
+  }
+  V3 c;
+  c.x = (m->em[0] + m->ka[0] * fp->ambient[0]) + acc.x;
+  c.y = (m->em[1] + m->ka[1] * fp->ambient[1]) + acc.y;
+  c.z = (m->em[2] + m->ka[2] * fp->ambient[2]) + acc.z;
+  return c;
+}
+
+INLINE Mat load_material(const global MaterialParams* mp) {
+  Mat m;
+  for (int c = 0; c < 3; ++c) {
+    m.ka[c] = mp->ka[c];
+    m.kd[c] = mp->kd[c];
+    m.ks[c] = mp->ks[c];
+    m.em[c] = mp->emission[c];
+  }
+  m.shininess = mp->shininess;
+  return m;
+}
+
+// Shades SW pixels: per lane object ids (ID_EMPTY = uncovered), G-buffer normal / position, and for
+// gouraud the interpolated colour. One lighting pass per distinct material among the lanes
+// (usually one). Returns the colour (background where uncovered, alpha 1 where covered) in *rgb /
+// *alpha and the albedo (0 where uncovered).
+INLINE void shade_chunk(const global FrameParams* fp, const global ObjectParams* objects,
+                        const global MaterialParams* materials, const global LightParams* lights, vuint obj, V3 n,
+                        V3 p, V3 gouraud_col, V3* rgb, vfloat* alpha, V3* alb) {
+  vint cov = obj != (vuint)(ID_EMPTY);
+  V3 col;
+  col.x = col.y = col.z = (vfloat)(0.0f);
+  alb->x = alb->y = alb->z = (vfloat)(0.0f);
+  if (vany(cov)) {
+    uint ol[SW], ml[SW];
+    VSTORE(obj, 0, ol);
+    for (int l = 0; l < SW; ++l) ml[l] = ol[l] == ID_EMPTY ? ID_EMPTY : objects[ol[l]].material;
+    vuint mat = VLOAD(0, ml);
+    int gouraud = fp->shading == SHADE_GOURAUD;
+    if (gouraud) col = gouraud_col;
+    vint pending = cov;
+    for (int l = 0; l < SW; ++l) {
+      if (ml[l] == ID_EMPTY) continue;
+      vint lanes = pending & (mat == (vuint)(ml[l]));
+      if (!vany(lanes)) continue;
+      pending = pending & ~lanes;
+      const global MaterialParams* mp = materials + ml[l];
+      alb->x = select(alb->x, (vfloat)(mp->kd[0]), lanes);
+      alb->y = select(alb->y, (vfloat)(mp->kd[1]), lanes);
+      alb->z = select(alb->z, (vfloat)(mp->kd[2]), lanes);
+      if (!gouraud && (fp->want & WANT_RGBA)) {
+        Mat m = load_material(mp);
+        V3 c = shade_lanes(fp, lights, n, p, &m, lanes);
+        col.x = select(col.x, c.x, lanes);
+        col.y = select(col.y, c.y, lanes);
+        col.z = select(col.z, c.z, lanes);
+      }
+    }
+  }
+  rgb->x = select((vfloat)(fp->background[0]), col.x, cov);
+  rgb->y = select((vfloat)(fp->background[1]), col.y, cov);
+  rgb->z = select((vfloat)(fp->background[2]), col.z, cov);
+  *alpha = select((vfloat)(fp->background[3]), (vfloat)(1.0f), cov);
+}
