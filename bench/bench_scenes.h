@@ -65,7 +65,7 @@ struct CameraSpec {
 };
 
 struct BenchScene {
-  std::string name;         // short id used on command lines: "bunny", "torus1m", "torus4m", "turntable"
+  std::string name;         // id on command lines: bunny, torus1m, torus4m, turntable, turntable5k
   std::string description;  // one line for tables
   int width = 0, height = 0;
   float ambient[3] = {0.05f, 0.05f, 0.05f};
@@ -135,7 +135,7 @@ inline MeshSpec torus_spec(int major_segments, int minor_segments) {
   return m;
 }
 
-// The four scenes of issue 3 section 5, in the order the benchmarks print them.
+// The scenes of issue 3 section 5 (plus turntable5k), in the order the benchmarks print them.
 inline std::vector<BenchScene> bench_scenes() {
   // The "bunny": make_blob(1, 64, 40) = 4992 triangles (|displacement| <= 0.24, so y >= -1.24),
   // standing on a 12 x 12 ground quad (2 triangles) at y = -1.25.
@@ -189,6 +189,14 @@ inline std::vector<BenchScene> bench_scenes() {
   tt.objects = {MeshSpec{Shape::blob, 1.0f, 0, 250, 201, {0, 0, 0}, "default"}, ground};
   tt.camera.turntable_frames = 64;
   s.push_back(tt);
+
+  // The turntable of the 5k bunny itself: the scene behind the issue's quoted llvmpipe figure
+  // (10.6-10.9 ms per frame), kept so both readings of "turntable" can be compared.
+  BenchScene tb = tt;
+  tb.name = "turntable5k";
+  tb.description = "64 cameras around blob 5k tris + ground, 512x512, 4 mixed lights";
+  tb.objects = {blob5k, ground};
+  s.push_back(tb);
   return s;
 }
 

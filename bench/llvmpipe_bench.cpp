@@ -55,8 +55,8 @@ void usage() {
       "usage: llvmpipe_bench [--scene NAME]... [--frames N] [--warmup N] [--generic-shader] [--check]\n"
       "  Renders the issue-3 benchmark scenes (bench/bench_scenes.h) with Mesa llvmpipe through OSMesa\n"
       "  and prints median / p10 / p90 frame times (draw + glReadPixels of colour and Z).\n"
-      "  --scene NAME       bunny, torus1m, torus4m, turntable (repeatable; default all)\n"
-      "  --frames N         measured frames per scene (default 30 / 12 / 8 / 128)\n"
+      "  --scene NAME       bunny, torus1m, torus4m, turntable, turntable5k (repeatable; default all)\n"
+      "  --frames N         measured frames per scene (default 30 / 12 / 8; turntables 128)\n"
       "  --warmup N         warm-up frames before measuring (default 3; turntable 8)\n"
       "  --generic-shader   one shader looping over a uniform light count with a type switch, instead of\n"
       "                     the default shader specialised to the scene's light list\n"
@@ -543,7 +543,7 @@ class SceneBench {
         const double zr = ref.z[r], zg = depth_[g];
         max_z_rel = std::max(max_z_rel, std::fabs(zr - zg) / std::max(zr, 1e-30));
       }
-    std::printf("  check %-9s vs reference: covered by both %zu, only GL %zu, only ref %zu (%.4f%% of pixels); "
+    std::printf("  check %-11s vs reference: covered by both %zu, only GL %zu, only ref %zu (%.4f%% of pixels); "
                 "colour max|d| %.3g mean %.3g, %zu px > 1e-3; Z max rel %.3g\n",
                 spec_.name.c_str(), both, only_gl, only_ref, 100.0 * static_cast<double>(only_gl + only_ref) / static_cast<double>(n),
                 max_abs, both ? sum_abs / static_cast<double>(both) : 0.0, colour_off, max_z_rel);
@@ -681,7 +681,7 @@ int run(int argc, char** argv) {
     SceneBench bench(spec, opt);
     const double setup_ms = ms_since(t0, Clock::now());
     SceneResult r = bench.run();
-    std::printf("  %-9s %s: setup (mesh generation + upload + compile) %.0f ms, %d frames measured\n",
+    std::printf("  %-11s %s: setup (mesh generation + upload + compile) %.0f ms, %d frames measured\n",
                 spec.name.c_str(), spec.description.c_str(), setup_ms, r.frames);
     if (opt.check) bench.compare_with_reference();
     std::fflush(stdout);
@@ -693,18 +693,18 @@ int run(int argc, char** argv) {
     results.push_back(r);
   }
 
-  std::printf("\n%-9s %8s %9s %6s %5s | %-24s | %8s %8s | %8s | %s\n", "scene", "tris", "size", "lights", "evals",
+  std::printf("\n%-11s %8s %9s %6s %5s | %-24s | %8s %8s | %8s | %s\n", "scene", "tris", "size", "lights", "evals",
               "frame ms p10/median/p90", "draw", "readback", "cpu ms", "coverage");
   for (const SceneResult& r : results) {
     char size[32], frame[48];
     std::snprintf(size, sizeof size, "%dx%d", r.width, r.height);
     std::snprintf(frame, sizeof frame, "%.1f / %.1f / %.1f", r.frame.p10, r.frame.median, r.frame.p90);
     const double px = static_cast<double>(r.width) * static_cast<double>(r.height);
-    std::printf("%-9s %8zu %9s %6d %5d | %-24s | %8.1f %8.1f | %8.1f | %.1f%%\n", r.name.c_str(), r.triangles, size,
+    std::printf("%-11s %8zu %9s %6d %5d | %-24s | %8.1f %8.1f | %8.1f | %.1f%%\n", r.name.c_str(), r.triangles, size,
                 r.lights, r.evaluations, frame, r.draw.median, r.readback.median, r.cpu.median,
                 100.0 * static_cast<double>(r.coverage.covered) / px);
     if (r.cameras > 1)
-      std::printf("%-9s (per frame of a %d-camera batch; one whole pass over the cameras: median %.0f ms)\n", "",
+      std::printf("%-11s (per frame of a %d-camera batch; one whole pass over the cameras: median %.0f ms)\n", "",
                   r.cameras, r.batch_ms);
   }
   rusage ru{};

@@ -2,6 +2,7 @@
 // bench/bench_scenes.h (issue 3 section 5), plus sweeps over triangles, pixels and lights.
 // Phases come from Renderer::render's PhaseTimes (device profiling events; host phases for frame
 // allocation and prepare); "exr" is encode_exr of the frames; "frame" is the wall time of render().
+#include <malloc.h>
 #include <sys/resource.h>
 #include <time.h>
 
@@ -93,11 +94,11 @@ Result measure(Renderer& r, const Scene& scene, int calls, bool exr) {
 }
 
 void print_header() {
-  std::printf("%-10s %-9s %6s %5s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %8s %8s\n", "scene", "backend",
+  std::printf("%-10s %-9s %6s %5s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %8s %8s\n", "scene", "backend",
               "frames", "calls", "frame", "min", "cpu", "upload", "transf", "setup", "raster", "resolve", "shade",
-              "readbk", "alloc", "exr", "peakRSS");
-  std::printf("%-10s %-9s %6s %5s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %8s %8s\n", "", "", "", "", "ms", "ms",
-              "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "MiB");
+              "res+sh", "readbk", "alloc", "exr", "peakRSS");
+  std::printf("%-10s %-9s %6s %5s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %8s %8s\n", "", "", "", "", "ms",
+              "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "fused", "ms", "ms", "ms", "MiB");
 }
 
 void print_row(const std::string& scene, const std::string& backend, std::size_t frames, int calls, const Result& r) {
@@ -105,10 +106,11 @@ void print_row(const std::string& scene, const std::string& backend, std::size_t
     auto it = r.phase_ms.find(k);
     return it == r.phase_ms.end() ? 0.0 : it->second;
   };
-  std::printf("%-10s %-9s %6zu %5d %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %8.2f %8.0f\n",
-              scene.c_str(), backend.c_str(), frames, calls, r.frame_ms, r.frame_min_ms, r.cpu_ms, ph("upload"),
-              ph("transform"), ph("setup"),
-              ph("raster"), ph("resolve"), ph("shade"), ph("readback"), ph("frame_alloc"), r.exr_ms, peak_rss_mib());
+  std::printf(
+      "%-10s %-9s %6zu %5d %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %8.2f %8.0f\n",
+      scene.c_str(), backend.c_str(), frames, calls, r.frame_ms, r.frame_min_ms, r.cpu_ms, ph("upload"),
+      ph("transform"), ph("setup"), ph("raster"), ph("resolve"), ph("shade"), ph("resolve+shade"), ph("readback"),
+      ph("frame_alloc"), r.exr_ms, peak_rss_mib());
   std::string cpu;
   for (auto& [k, v] : r.phase_ms)
     if (k.rfind("cpu:", 0) == 0) cpu += " " + k.substr(4) + "=" + std::to_string(v).substr(0, 6);
@@ -203,6 +205,10 @@ int run(const Options& o) {
 }  // namespace clshade::bench
 
 int main(int argc, char** argv) {
+  // Keep large frames on the heap so that freed frame memory is reused instead of being unmapped and
+  // faulted in again (fresh pages cost ~0.7-3.6 ms/MiB in this VM). A server would do the same.
+  mallopt(M_MMAP_THRESHOLD, 1 << 30);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
   clshade::bench::Options o;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];

@@ -20,8 +20,9 @@ RUN cmake -S . -B /build -G Ninja -DCMAKE_BUILD_TYPE=Release -DCLSHADE_BUILD_BEN
  && strip --strip-debug /out/*
 
 FROM debian:bookworm-slim AS runtime-base
-# PoCL (OpenCL on the CPU) and the shared libraries the two binaries link; no compilers, no -dev.
-# curl is for HEALTHCHECK only. The final stages fail the build if a library is missing (ldd).
+# PoCL (OpenCL on the CPU; it pulls in the LLVM/clang libraries it compiles kernels with) and the
+# shared libraries the two binaries link, nothing else; curl is for HEALTHCHECK only. The final
+# stages fail the build if a library is missing (ldd), so this list cannot silently fall behind.
 RUN apt-get update \
  && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends \
       pocl-opencl-icd ocl-icd-libopencl1 \

@@ -5,7 +5,7 @@
 // ---- Constants (mirrored in render/cl_layouts.h) ----
 #define TILE 16                 // screen tile side in pixels (binning and raster unit)
 #define CW 8                    // chunk width: pixels per vector operation in the tile kernels
-#define SW 16                   // shading width: pixels (or vertices) per work-item in shade.cl
+#define SW 16                   // shading width: pixels (or vertices) per vector in lighting.cl (== TILE)
 #define SUBPIXEL 256            // 1 << kSubpixelBits
 #define GUARD_BAND 128.0f       // kGuardBand
 #define KEY_EMPTY 0xFFFFFFFFu   // vis key of an uncovered pixel
@@ -67,7 +67,9 @@
 #define RP_FNZ 8
 #define RP_COUNT 9
 
-// G-buffer planes (one buffer per band, plane p at p * plane_stride, row stride padded_width).
+// G-buffer planes (one buffer per band, plane p at p * plane_stride). Tile-major: the 256 pixels of a
+// tile are contiguous (row by row), tiles in band order (band_tile_base). Writing a tile's rows
+// into row-major planes (16 lines 7.5 KiB apart) ran at ~4.5 GB/s here; contiguous tiles stream.
 #define GP_VIS 0      // uint: winning key
 #define GP_ZE 1       // eye depth, +inf where empty
 #define GP_NX 2       // unit normal used for shading
@@ -101,11 +103,12 @@
 #define WANT_Z 4u
 #define WANT_N 8u
 #define WANT_P 16u
+#define WANT_ID 32u
 
 // ---- Buffer structs: 4-byte fields only, no float3 ----
 typedef struct {
   int width, height;          // image size
-  int padded_width;           // row stride of G-buffer / output planes (multiple of TILE)
+  int padded_width;           // tiles_x * TILE
   int band_rows;              // rows of the current band's planes (multiple of TILE)
   int tiles_x, tiles_y;       // tiles of the whole image
   int shading;                // SHADE_*
@@ -114,7 +117,7 @@ typedef struct {
   float ambient[4];
   float background[4];
   uint want;                  // WANT_* bits
-  uint plane_stride;          // padded_width * band_rows
+  uint plane_stride;          // elements per band plane: tiles_x * band tile rows * TILE * TILE
   uint vertex_stride;         // elements between vertex planes
   uint record_stride;         // elements between record planes
   uint triangle_count;        // records [0, triangle_count) are the unclipped triangles
@@ -178,6 +181,11 @@ INLINE int mask_any8(int8 m) {
 INLINE int mask_any16(int16 m) {
   ulong8 u = as_ulong8(m);
   return (((u.s0 | u.s1) | (u.s2 | u.s3)) | ((u.s4 | u.s5) | (u.s6 | u.s7))) != 0ul;
+}
+
+// First element of tile (tx, ty) in a band plane (tile-major layout).
+INLINE uint band_tile_base(const global FrameParams* fp, int band_ty0, int tx, int ty) {
+  return (uint)(((ty - band_ty0) * fp->tiles_x + tx) * TILE * TILE);
 }
 
 // Pixel range [lo, hi] whose sample centres (256*i + 128) lie within [a, b] (1/256 pixel units),

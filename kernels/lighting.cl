@@ -40,13 +40,18 @@ typedef struct {
 
 INLINE vfloat dot3(V3 a, V3 b) { return (a.x * b.x + a.y * b.y) + a.z * b.z; }
 
+// normalize() for shading directions (V, L, H). Deviation from docs/recipe.md, on purpose: one
+// division and three multiplications by 1/len instead of three divisions (the divider bounds this
+// kernel). It changes a component by at most 1 ulp, far inside the colour tolerance; nothing that
+// is compared exactly (coverage, id, the G-buffer normal) goes through here.
 INLINE V3 normalize3(V3 v) {
   vfloat len = sqrt(dot3(v, v));
   vint zero = len == 0.0f;
+  vfloat inv = 1.0f / len;
   V3 r;
-  r.x = select(v.x / len, (vfloat)(0.0f), zero);
-  r.y = select(v.y / len, (vfloat)(0.0f), zero);
-  r.z = select(v.z / len, (vfloat)(0.0f), zero);
+  r.x = select(v.x * inv, (vfloat)(0.0f), zero);
+  r.y = select(v.y * inv, (vfloat)(0.0f), zero);
+  r.z = select(v.z * inv, (vfloat)(0.0f), zero);
   return r;
 }
 
@@ -163,9 +168,10 @@ INLINE void add_point(int mode, V3 n, V3 p, V3 v, const global LightParams* L, f
   lv.z = lpz - p.z;
   vfloat d = sqrt(dot3(lv, lv));     // also normalize(lv)'s length: L = lv / d, (0,0,0) when d == 0
   vint zero = d == 0.0f;
-  l.x = select(lv.x / d, (vfloat)(0.0f), zero);
-  l.y = select(lv.y / d, (vfloat)(0.0f), zero);
-  l.z = select(lv.z / d, (vfloat)(0.0f), zero);
+  vfloat inv_d = 1.0f / d;           // see normalize3: one division, not three
+  l.x = select(lv.x * inv_d, (vfloat)(0.0f), zero);
+  l.y = select(lv.y * inv_d, (vfloat)(0.0f), zero);
+  l.z = select(lv.z * inv_d, (vfloat)(0.0f), zero);
   vfloat f = 1.0f / ((L->attenuation[0] + L->attenuation[1] * d) + L->attenuation[2] * (d * d));
   if (spot) {
     vfloat ca = (L->direction[0] * -l.x + L->direction[1] * -l.y) + L->direction[2] * -l.z;

@@ -119,7 +119,7 @@ kernel void raster_tiles(const global FrameParams* fp, const global float* vplan
   tile_winners[tile] = w;
   global uint* vis = gplanes + GP_VIS * fp->plane_stride;
   for (int row = 0; row < TILE; ++row) {
-    uint dst = (uint)((ty - band_ty0) * TILE + row) * (uint)fp->padded_width + (uint)px0;
+    uint dst = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
     for (int cx = 0; cx < TILE; cx += CW) vstore8(vload8(0, kt + row * TILE + cx), 0, vis + dst + cx);
   }
 }
@@ -130,37 +130,31 @@ INLINE float8 interp3(float8 p0, float8 p1, float8 p2, float a0, float a1, float
 
 INLINE void sel8(float* p, float8 v, int8 m) { vstore8(select(vload8(0, p), v, m), 0, p); }
 
-// NDRange: same as raster_tiles. For every pixel of the tile: the G-buffer of the record whose key
-// won (or the empty values), built in private tile planes and written once, only the planes the
-// outputs or the shading need. Attribute resolve is perspective-correct (recipe section 8):
-// r_k = 1/w_k, pw_k = b_k * r_k, s = (pw0 + pw1) + pw2, p_k = pw_k / s, A = (p0*A0 + p1*A1) + p2*A2.
-kernel void resolve_tiles(const global FrameParams* fp, const global float* vplanes, const global uint* rplanes,
-                          const global uint* tile_winners, const global uint* tile_offsets,
-                          const global uint* bins, int band_ty0, global float* gplanes) {
-  int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
-  if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
-  uint tile = (uint)(ty * fp->tiles_x + tx);
-  uint vs = fp->vertex_stride, rs = fp->record_stride, ps = fp->plane_stride;
+// A tile's G-buffer in private memory (L1-resident), filled by resolve_tile.
+typedef struct {
+  uint key[TILE * TILE];    // winning key per pixel (KEY_EMPTY: uncovered)
+  uint obj[TILE * TILE];    // object index (valid where key != KEY_EMPTY)
+  float z[TILE * TILE];     // eye depth
+  float n[3][TILE * TILE];  // unit normal used for shading
+  float p[3][TILE * TILE];  // world position
+  float c[3][TILE * TILE];  // gouraud colour
+} TilePlanes;
+
+// Which planes resolve_tile computes.
+typedef struct {
+  int z, n, p, c;
+} ResolveWants;
+
+// For every winning record of the tile (raster_tiles left only those in the list), the attributes
+// of the pixels it won (recipe section 8): r_k = 1/w_k, pw_k = b_k * r_k, s = (pw0 + pw1) + pw2,
+// p_k = pw_k / s, A = (p0*A0 + p1*A1) + p2*A2; normals normalized, negated for back faces.
+INLINE void resolve_tile(const global FrameParams* fp, const global float* vplanes, const global uint* rplanes,
+                         const global uint* bins, uint start, uint n, int px0, int py0, ResolveWants want,
+                         TilePlanes* t) {
+  uint vs = fp->vertex_stride, rs = fp->record_stride;
   const global int* vpi = (const global int*)vplanes;
   const global float* rpf = (const global float*)rplanes;
-  global uint* gpu = (global uint*)gplanes;
-  int px0 = tx * TILE, py0 = ty * TILE;
-  int gouraud = fp->shading == SHADE_GOURAUD, flat = fp->shading == SHADE_FLAT;
-  int shaded = (fp->want & WANT_RGBA) != 0u;
-  int want_z = (fp->want & WANT_Z) != 0u;
-  int want_n = (fp->want & WANT_N) != 0u || (shaded && !gouraud);
-  int want_p = (fp->want & WANT_P) != 0u || (shaded && !gouraud);
-  int want_c = shaded && gouraud;
-
-  // Private tile planes (L1-resident): ze, n, p, colour; obj ids; the winning keys.
-  float tz[TILE * TILE], tn[3][TILE * TILE], tp[3][TILE * TILE], tc[3][TILE * TILE];
-  uint to[TILE * TILE], kt[TILE * TILE];
-  for (int row = 0; row < TILE; ++row) {
-    uint at = (uint)((ty - band_ty0) * TILE + row) * (uint)fp->padded_width + (uint)px0;
-    for (int cx = 0; cx < TILE; cx += CW) vstore8(vload8(0, gpu + GP_VIS * ps + at + cx), 0, kt + row * TILE + cx);
-  }
-
-  uint start = tile_offsets[tile], n = tile_winners[tile];  // raster_tiles kept only the winners
+  int flat = fp->shading == SHADE_FLAT;
   for (uint e = 0; e < n; ++e) {
     uint r = bins[start + e];
     uint a = rplanes[RP_V0 * rs + r], b = rplanes[RP_V1 * rs + r], c = rplanes[RP_V2 * rs + r];
@@ -184,22 +178,22 @@ kernel void resolve_tiles(const global FrameParams* fp, const global float* vpla
     uint vv[3] = {a, b, c};
     for (int k = 0; k < 3; ++k) {
       uint v = vv[k];
-      az[k] = want_z ? vplanes[VP_ZE * vs + v] : 0.0f;
-      apx[k] = want_p ? vplanes[VP_PX * vs + v] : 0.0f;
-      apy[k] = want_p ? vplanes[VP_PY * vs + v] : 0.0f;
-      apz[k] = want_p ? vplanes[VP_PZ * vs + v] : 0.0f;
-      axn[k] = want_n ? vplanes[VP_NX * vs + v] : 0.0f;
-      ayn[k] = want_n ? vplanes[VP_NY * vs + v] : 0.0f;
-      azn[k] = want_n ? vplanes[VP_NZ * vs + v] : 0.0f;
-      acr[k] = want_c ? vplanes[(cbase + 0) * vs + v] : 0.0f;
-      acg[k] = want_c ? vplanes[(cbase + 1) * vs + v] : 0.0f;
-      acb[k] = want_c ? vplanes[(cbase + 2) * vs + v] : 0.0f;
+      az[k] = want.z ? vplanes[VP_ZE * vs + v] : 0.0f;
+      apx[k] = want.p ? vplanes[VP_PX * vs + v] : 0.0f;
+      apy[k] = want.p ? vplanes[VP_PY * vs + v] : 0.0f;
+      apz[k] = want.p ? vplanes[VP_PZ * vs + v] : 0.0f;
+      axn[k] = want.n ? vplanes[VP_NX * vs + v] : 0.0f;
+      ayn[k] = want.n ? vplanes[VP_NY * vs + v] : 0.0f;
+      azn[k] = want.n ? vplanes[VP_NZ * vs + v] : 0.0f;
+      acr[k] = want.c ? vplanes[(cbase + 0) * vs + v] : 0.0f;
+      acg[k] = want.c ? vplanes[(cbase + 1) * vs + v] : 0.0f;
+      acb[k] = want.c ? vplanes[(cbase + 2) * vs + v] : 0.0f;
     }
     int cx0 = (s.box.x - px0) & ~(CW - 1);
     for (int j = s.box.z; j <= s.box.w; ++j) {
       for (int cx = cx0; px0 + cx <= s.box.y; cx += CW) {
         int p = (j - py0) * TILE + cx;
-        int8 m = as_int8(vload8(0, kt + p) == (uint8)(key));
+        int8 m = as_int8(vload8(0, t->key + p) == (uint8)(key));
         if (!mask_any8(m)) continue;
         long8 e0, e1, e2;
         edge_values(&s, px0 + cx, j, &e0, &e1, &e2);
@@ -209,14 +203,14 @@ kernel void resolve_tiles(const global FrameParams* fp, const global float* vpla
         float8 pw0 = b0 * r0, pw1 = b1 * r1, pw2 = b2 * r2;
         float8 sum = (pw0 + pw1) + pw2;
         float8 p0 = pw0 / sum, p1 = pw1 / sum, p2 = pw2 / sum;
-        vstore8(select(vload8(0, to + p), (uint8)(obj), m), 0, to + p);
-        if (want_z) sel8(tz + p, interp3(p0, p1, p2, az[0], az[1], az[2]), m);
-        if (want_p) {
-          sel8(tp[0] + p, interp3(p0, p1, p2, apx[0], apx[1], apx[2]), m);
-          sel8(tp[1] + p, interp3(p0, p1, p2, apy[0], apy[1], apy[2]), m);
-          sel8(tp[2] + p, interp3(p0, p1, p2, apz[0], apz[1], apz[2]), m);
+        vstore8(select(vload8(0, t->obj + p), (uint8)(obj), m), 0, t->obj + p);
+        if (want.z) sel8(t->z + p, interp3(p0, p1, p2, az[0], az[1], az[2]), m);
+        if (want.p) {
+          sel8(t->p[0] + p, interp3(p0, p1, p2, apx[0], apx[1], apx[2]), m);
+          sel8(t->p[1] + p, interp3(p0, p1, p2, apy[0], apy[1], apy[2]), m);
+          sel8(t->p[2] + p, interp3(p0, p1, p2, apz[0], apz[1], apz[2]), m);
         }
-        if (want_n) {
+        if (want.n) {
           float8 nx, ny, nz;
           if (flat) {
             nx = (float8)(fnx);
@@ -237,36 +231,148 @@ kernel void resolve_tiles(const global FrameParams* fp, const global float* vpla
               nz = -nz;
             }
           }
-          sel8(tn[0] + p, nx, m);
-          sel8(tn[1] + p, ny, m);
-          sel8(tn[2] + p, nz, m);
+          sel8(t->n[0] + p, nx, m);
+          sel8(t->n[1] + p, ny, m);
+          sel8(t->n[2] + p, nz, m);
         }
-        if (want_c) {
-          sel8(tc[0] + p, interp3(p0, p1, p2, acr[0], acr[1], acr[2]), m);
-          sel8(tc[1] + p, interp3(p0, p1, p2, acg[0], acg[1], acg[2]), m);
-          sel8(tc[2] + p, interp3(p0, p1, p2, acb[0], acb[1], acb[2]), m);
+        if (want.c) {
+          sel8(t->c[0] + p, interp3(p0, p1, p2, acr[0], acr[1], acr[2]), m);
+          sel8(t->c[1] + p, interp3(p0, p1, p2, acg[0], acg[1], acg[2]), m);
+          sel8(t->c[2] + p, interp3(p0, p1, p2, acb[0], acb[1], acb[2]), m);
         }
       }
     }
   }
+}
 
-  // Write the tile once: the winners' values, the empty values elsewhere.
+// Loads the tile's winning keys from the vis plane.
+INLINE void load_tile_keys(const global FrameParams* fp, const global uint* gpu, int band_ty0, int tx, int ty,
+                           TilePlanes* t) {
+  const global uint* vis = gpu + GP_VIS * fp->plane_stride;
   for (int row = 0; row < TILE; ++row) {
-    uint at = (uint)((ty - band_ty0) * TILE + row) * (uint)fp->padded_width + (uint)px0;
+    uint at = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
+    for (int cx = 0; cx < TILE; cx += CW) vstore8(vload8(0, vis + at + cx), 0, t->key + row * TILE + cx);
+  }
+}
+
+// Writes one private tile plane to a band plane (1 KiB contiguous, tile-major), `empty` where the
+// pixel is uncovered.
+INLINE void write_tile_plane(const global FrameParams* fp, const TilePlanes* t, const float* src, float empty,
+                             global float* dst, int band_ty0, int tx, int ty) {
+  for (int row = 0; row < TILE; ++row) {
+    uint at = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
     for (int cx = 0; cx < TILE; cx += CW) {
       int p = row * TILE + cx;
-      int8 empty = as_int8(vload8(0, kt + p) == (uint8)(KEY_EMPTY));
-      vstore8(select(vload8(0, to + p), (uint8)(ID_EMPTY), empty), 0, gpu + GP_OBJ * ps + at + cx);
-      if (want_z) vstore8(select(vload8(0, tz + p), (float8)(INFINITY), empty), 0, gplanes + GP_ZE * ps + at + cx);
-      if (want_n)
-        for (int k = 0; k < 3; ++k)
-          vstore8(select(vload8(0, tn[k] + p), (float8)(0.0f), empty), 0, gplanes + (GP_NX + k) * ps + at + cx);
-      if (want_p)
-        for (int k = 0; k < 3; ++k)
-          vstore8(select(vload8(0, tp[k] + p), (float8)(0.0f), empty), 0, gplanes + (GP_PX + k) * ps + at + cx);
-      if (want_c)
-        for (int k = 0; k < 3; ++k)
-          vstore8(select(vload8(0, tc[k] + p), (float8)(0.0f), empty), 0, gplanes + (GP_CR + k) * ps + at + cx);
+      int8 none = as_int8(vload8(0, t->key + p) == (uint8)(KEY_EMPTY));
+      vstore8(select(vload8(0, src + p), (float8)(empty), none), 0, dst + at + cx);
     }
+  }
+}
+
+INLINE void write_tile_ids(const global FrameParams* fp, const TilePlanes* t, global uint* dst, int band_ty0, int tx,
+                           int ty) {
+  for (int row = 0; row < TILE; ++row) {
+    uint at = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
+    for (int cx = 0; cx < TILE; cx += CW) {
+      int p = row * TILE + cx;
+      int8 none = as_int8(vload8(0, t->key + p) == (uint8)(KEY_EMPTY));
+      vstore8(select(vload8(0, t->obj + p), (uint8)(ID_EMPTY), none), 0, dst + at + cx);
+    }
+  }
+}
+
+// NDRange: same as raster_tiles. Split path (CLSHADE_CL_SPLIT_PHASES=1): resolve only, writing the
+// G-buffer planes the outputs and shade_pixels need.
+kernel void resolve_tiles(const global FrameParams* fp, const global float* vplanes, const global uint* rplanes,
+                          const global uint* tile_winners, const global uint* tile_offsets,
+                          const global uint* bins, int band_ty0, global float* gplanes) {
+  int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
+  if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
+  uint tile = (uint)(ty * fp->tiles_x + tx);
+  uint ps = fp->plane_stride;
+  global uint* gpu = (global uint*)gplanes;
+  int gouraud = fp->shading == SHADE_GOURAUD;
+  int shaded = (fp->want & WANT_RGBA) != 0u;
+  ResolveWants want;
+  want.z = (fp->want & WANT_Z) != 0u;
+  want.n = (fp->want & WANT_N) != 0u || (shaded && !gouraud);
+  want.p = (fp->want & WANT_P) != 0u || (shaded && !gouraud);
+  want.c = shaded && gouraud;
+  TilePlanes t;
+  load_tile_keys(fp, gpu, band_ty0, tx, ty, &t);
+  resolve_tile(fp, vplanes, rplanes, bins, tile_offsets[tile], tile_winners[tile], tx * TILE, ty * TILE, want, &t);
+  write_tile_ids(fp, &t, gpu + GP_OBJ * ps, band_ty0, tx, ty);
+  if (want.z) write_tile_plane(fp, &t, t.z, INFINITY, gplanes + GP_ZE * ps, band_ty0, tx, ty);
+  for (int k = 0; k < 3; ++k) {
+    if (want.n) write_tile_plane(fp, &t, t.n[k], 0.0f, gplanes + (GP_NX + k) * ps, band_ty0, tx, ty);
+    if (want.p) write_tile_plane(fp, &t, t.p[k], 0.0f, gplanes + (GP_PX + k) * ps, band_ty0, tx, ty);
+    if (want.c) write_tile_plane(fp, &t, t.c[k], 0.0f, gplanes + (GP_CR + k) * ps, band_ty0, tx, ty);
+  }
+}
+
+// NDRange: same as raster_tiles. The production path: resolve the tile into private planes, shade
+// each tile row (SW == TILE pixels) from them, and write only the planes the outputs ask for
+// (rgba / albedo to oplanes, Z / N / P / id to gplanes). The G-buffer never leaves the cache.
+kernel void resolve_shade_tiles(const global FrameParams* fp, const global float* vplanes,
+                                const global uint* rplanes, const global uint* tile_winners,
+                                const global uint* tile_offsets, const global uint* bins, int band_ty0,
+                                const global ObjectParams* objects, const global MaterialParams* materials,
+                                const global LightParams* lights, global float* gplanes, global float* oplanes) {
+  int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
+  if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
+  uint tile = (uint)(ty * fp->tiles_x + tx);
+  uint ps = fp->plane_stride;
+  global uint* gpu = (global uint*)gplanes;
+  int gouraud = fp->shading == SHADE_GOURAUD;
+  int shaded = (fp->want & (WANT_RGBA | WANT_ALBEDO)) != 0u;
+  ResolveWants want;
+  want.z = (fp->want & WANT_Z) != 0u;
+  want.n = (fp->want & WANT_N) != 0u || ((fp->want & WANT_RGBA) && !gouraud);
+  want.p = (fp->want & WANT_P) != 0u || ((fp->want & WANT_RGBA) && !gouraud);
+  want.c = (fp->want & WANT_RGBA) && gouraud;
+  TilePlanes t;
+  load_tile_keys(fp, gpu, band_ty0, tx, ty, &t);
+  resolve_tile(fp, vplanes, rplanes, bins, tile_offsets[tile], tile_winners[tile], tx * TILE, ty * TILE, want, &t);
+
+  if (shaded) {
+    float out[OP_COUNT][TILE * TILE];
+    for (int row = 0; row < TILE; ++row) {
+      int p0 = row * TILE;
+      vuint obj = select(VLOAD(0, t.obj + p0), (vuint)(ID_EMPTY), VLOAD(0, t.key + p0) == (vuint)(KEY_EMPTY));
+      V3 n, p, gc;
+      n.x = VLOAD(0, t.n[0] + p0);
+      n.y = VLOAD(0, t.n[1] + p0);
+      n.z = VLOAD(0, t.n[2] + p0);
+      p.x = VLOAD(0, t.p[0] + p0);
+      p.y = VLOAD(0, t.p[1] + p0);
+      p.z = VLOAD(0, t.p[2] + p0);
+      gc.x = VLOAD(0, t.c[0] + p0);
+      gc.y = VLOAD(0, t.c[1] + p0);
+      gc.z = VLOAD(0, t.c[2] + p0);
+      V3 rgb, alb;
+      vfloat alpha;
+      shade_chunk(fp, objects, materials, lights, obj, n, p, gc, &rgb, &alpha, &alb);
+      VSTORE(rgb.x, 0, out[OP_R + 0] + p0);
+      VSTORE(rgb.y, 0, out[OP_R + 1] + p0);
+      VSTORE(rgb.z, 0, out[OP_R + 2] + p0);
+      VSTORE(alpha, 0, out[OP_A] + p0);
+      VSTORE(alb.x, 0, out[OP_ALBEDO + 0] + p0);
+      VSTORE(alb.y, 0, out[OP_ALBEDO + 1] + p0);
+      VSTORE(alb.z, 0, out[OP_ALBEDO + 2] + p0);
+    }
+    // Covered and uncovered pixels already carry their final values: copy the planes out.
+    for (int pl = 0; pl < OP_COUNT; ++pl) {
+      if (pl < OP_ALBEDO ? !(fp->want & WANT_RGBA) : !(fp->want & WANT_ALBEDO)) continue;
+      for (int row = 0; row < TILE; ++row) {
+        uint at = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
+        VSTORE(VLOAD(0, out[pl] + row * TILE), 0, oplanes + pl * ps + at);
+      }
+    }
+  }
+  if (fp->want & WANT_ID) write_tile_ids(fp, &t, gpu + GP_OBJ * ps, band_ty0, tx, ty);
+  if (fp->want & WANT_Z) write_tile_plane(fp, &t, t.z, INFINITY, gplanes + GP_ZE * ps, band_ty0, tx, ty);
+  for (int k = 0; k < 3; ++k) {
+    if (fp->want & WANT_N) write_tile_plane(fp, &t, t.n[k], 0.0f, gplanes + (GP_NX + k) * ps, band_ty0, tx, ty);
+    if (fp->want & WANT_P) write_tile_plane(fp, &t, t.p[k], 0.0f, gplanes + (GP_PX + k) * ps, band_ty0, tx, ty);
   }
 }

@@ -3,8 +3,8 @@
 // Lighting itself: kernels/lighting.cl. CPU twin: render/ref_shade.cpp.
 #pragma OPENCL FP_CONTRACT OFF
 
-// NDRange: 1D, one work-item per SW pixels of the band's first `chunks` * SW pixels (rounded up to
-// kLocalShade; extra items return). Reads GP_NX..GP_PZ, GP_OBJ (and GP_CR..GP_CB for gouraud),
+// NDRange: 1D, one work-item per SW pixels (one tile row: SW == TILE) of the band's first
+// `chunks` * SW elements (rounded up to kLocalShade; extra items return). Reads GP_NX..GP_PZ, GP_OBJ (and GP_CR..GP_CB for gouraud),
 // writes OP_R..OP_A and, when asked, the albedo planes. Empty pixels get the background.
 kernel void shade_pixels(const global FrameParams* fp, const global ObjectParams* objects,
                          const global MaterialParams* materials, const global LightParams* lights,

@@ -23,7 +23,8 @@ target_link_libraries(clshade_ref PUBLIC clshade_scene PRIVATE clshade_warnings)
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/cl_renderer.cpp)
   file(GLOB CLSHADE_CL_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cl_*.cpp)
   add_library(clshade_cl STATIC ${CLSHADE_CL_SOURCES})
-  target_link_libraries(clshade_cl PUBLIC clshade_scene PRIVATE OpenCL::OpenCL clshade_kernels clshade_warnings)
+  target_link_libraries(clshade_cl PUBLIC clshade_scene PRIVATE OpenCL::OpenCL Threads::Threads clshade_kernels
+    clshade_warnings)
   target_compile_definitions(clshade_cl PRIVATE CL_HPP_ENABLE_EXCEPTIONS CL_HPP_TARGET_OPENCL_VERSION=120
     CL_HPP_MINIMUM_OPENCL_VERSION=120 CL_TARGET_OPENCL_VERSION=120)
   set(CLSHADE_HAVE_CL ON PARENT_SCOPE)

@@ -20,9 +20,15 @@ namespace {
 // FP_CONTRACT OFF is a pragma in each file).
 constexpr const char* kBuildOptions = "-cl-std=CL1.2 -cl-fp32-correctly-rounded-divide-sqrt";
 
-// Program files in build order; common.cl is prepended to each.
-constexpr const char* kProgramFiles[] = {"layout.cl", "transform.cl", "setup.cl", "bin.cl", "raster.cl",
-                                         "shade.cl"};
+// Programs in build order: the file named first is the program (named in errors); common.cl is
+// prepended to each, and the helper files listed after the name come before it.
+struct ProgramFiles {
+  const char* file;
+  std::vector<const char*> helpers;
+};
+const ProgramFiles kPrograms[] = {{"layout.cl", {}},   {"transform.cl", {}},           {"setup.cl", {}},
+                                  {"bin.cl", {}},      {"raster.cl", {"lighting.cl"}}, {"shade.cl", {"lighting.cl"}},
+                                  {"pack.cl", {}}};
 
 const char* cl_error_name(cl_int code) {
   switch (code) {
@@ -167,14 +173,20 @@ ClContext::ClContext(const ClOptions& options) : build_options_(kBuildOptions) {
   }
   const std::string common = kernel_source("common.cl");
   auto t0 = std::chrono::steady_clock::now();
-  for (const char* file : kProgramFiles) {
-    const std::string src = kernel_source(file);
-    cl::Program::Sources sources{common, src};
+  for (const ProgramFiles& pf : kPrograms) {
+    const char* file = pf.file;
+    cl::Program::Sources sources{common};
+    std::string with = "kernels/common.cl";
+    for (const char* h : pf.helpers) {
+      sources.push_back(kernel_source(h));
+      with += std::string(", kernels/") + h;
+    }
+    sources.push_back(kernel_source(file));
     cl::Program program(context_, sources);
     try {
       program.build(std::vector<cl::Device>{device_.device}, build_options_.c_str());
     } catch (const cl::BuildError& e) {
-      std::string msg = std::string("clshade: building kernels/") + file + " (with kernels/common.cl) failed; options: " +
+      std::string msg = std::string("clshade: building kernels/") + file + " (with " + with + ") failed; options: " +
                         build_options_;
       for (const auto& [dev, log] : e.getBuildLog())
         msg += "\n--- build log of " + dev.getInfo<CL_DEVICE_NAME>() + " ---\n" + log;

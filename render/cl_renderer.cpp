@@ -20,6 +20,7 @@
 #include <cstring>
 #include <ctime>
 #include <map>
+#include <thread>
 #include <vector>
 
 #include "render/cl_context.h"
@@ -38,6 +39,7 @@ constexpr std::size_t kLocalTriangle = 64;
 constexpr std::size_t kLocalBin = 64;
 constexpr std::size_t kLocalClip = 16;
 constexpr std::size_t kLocalShade = 16;
+constexpr std::size_t kLocalPack = 16;
 
 constexpr std::size_t kCanaryBytes = 4096;
 constexpr std::uint8_t kCanaryByte = 0xC5;
@@ -51,6 +53,29 @@ double process_cpu_ms() {
   timespec ts{};
   clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
   return double(ts.tv_sec) * 1e3 + double(ts.tv_nsec) * 1e-6;
+}
+
+constexpr std::size_t kCopyThreads = 2;  // host threads copying a readback (the target has 2 cores)
+
+// The planes `outputs` asks for, sized but not filled (the readback writes every value): half the
+// host memory traffic of init_frame.
+void allocate_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
+  f.width = setup.width;
+  f.height = setup.height;
+  f.world_to_camera = setup.world_to_camera;
+  f.world_to_ndc = setup.world_to_ndc;
+  const std::size_t n = f.pixel_count();
+  auto plane = [&](std::vector<float>& v, OutputChannel c, std::size_t k) {
+    v.clear();
+    if (outputs.has(c)) v.resize(k * n);
+  };
+  plane(f.rgba, OutputChannel::rgba, 4);
+  plane(f.z, OutputChannel::z, 1);
+  plane(f.normal, OutputChannel::n, 3);
+  plane(f.position, OutputChannel::p, 3);
+  plane(f.albedo, OutputChannel::albedo, 3);
+  f.id.clear();
+  if (outputs.has(OutputChannel::id)) f.id.resize(n);
 }
 
 double ms_since(Clock::time_point t0) {
@@ -137,9 +162,20 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   std::array<std::uint32_t, kCounterCount> read_counters();
   void upload_meshes(const Scene& scene);
   void render_frame(const FrameSetup& fs, const Outputs& outputs, Frame& frame);
-  void read_planes(DeviceBuffer& b, int first_plane, int planes, std::size_t plane_stride, int padded_width,
-                   int width, int height, int y0, int rows, void* host);
+  void read_planes(DeviceBuffer& b, int first_plane, int planes, const FrameParams& fp, int band_ty0, int y0,
+                   int rows, void* host);
+  void flush_copies();
   void warm_up();
+
+  // A readback from a host-mapped buffer, done by host threads (flush_copies).
+  struct PlaneCopy {
+    DeviceBuffer* buffer;
+    int first_plane, planes;
+    std::size_t plane_stride;
+    int tiles_x, width, height, band_ty0, y0, rows;
+    void* host;  // the Frame's first plane of this group
+  };
+  std::vector<PlaneCopy> copies_;
 
   ClOptions options_;
   ClContext ctx_;
@@ -148,14 +184,21 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   DeviceBuffer vplanes_{"vertex planes"}, rplanes_{"record planes"}, clip_list_{"clip list"};
   DeviceBuffer counters_{"counters"}, tile_counts_{"tile counts"}, tile_offsets_{"tile offsets"};
   DeviceBuffer tile_cursors_{"tile cursors"}, bins_{"bins"}, gplanes_{"g-buffer planes"};
-  DeviceBuffer oplanes_{"output planes"}, probe_{"layout probe"};
+  DeviceBuffer oplanes_{"output planes"}, probe_{"layout probe"}, staging_{"readback staging"};
   std::vector<DeviceBuffer*> all_buffers_;
   std::map<const Mesh*, MeshSlot> meshes_;
   std::size_t clip_reserve_ = kMinClipReserve;
-  bool verbose_frame_ = false;
+  bool verbose_frame_ = false;  // print the next frame's figures (first frame of a render call)
   // CLSHADE_CL_PROFILE_CPU=1 (development): finish after every launch and add the process CPU time
   // of each phase to PhaseTimes as "cpu:<phase>" (robust against other load on a shared machine).
-  bool profile_cpu_ = false;  // print the next frame's figures (first frame of a render call)
+  bool profile_cpu_ = false;
+  // CLSHADE_CL_SPLIT_PHASES=1 (diagnostics): resolve and shade as separate kernels through a global
+  // G-buffer, so that PhaseTimes can tell them apart. Default: the fused resolve_shade_tiles.
+  bool split_phases_ = false;
+  // Buffers in our own huge-page host memory (CL_MEM_USE_HOST_PTR) on a CPU device; the host reads
+  // them directly. CLSHADE_CL_NO_HOST_PTR=1 forces driver buffers and the device pack + read path
+  // that GPUs take (tests use it to cover that path on a CPU device).
+  bool host_mapped_ = false;
   std::size_t device_bytes_ = 0, canary_checks_ = 0;
   std::vector<std::pair<const char*, cl::Event>> events_;
   std::map<std::string, double> host_ms_;
@@ -164,9 +207,14 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
 ClRendererImpl::ClRendererImpl(const ClOptions& options) : options_(options), ctx_(options) {
   const char* prof = std::getenv("CLSHADE_CL_PROFILE_CPU");
   profile_cpu_ = prof && std::string(prof) == "1";
+  const char* split = std::getenv("CLSHADE_CL_SPLIT_PHASES");
+  split_phases_ = split && std::string(split) == "1";
+  const char* no_host = std::getenv("CLSHADE_CL_NO_HOST_PTR");
+  host_mapped_ = ctx_.device().is_cpu && !ctx_.device().is_gpu && !(no_host && std::string(no_host) == "1");
   all_buffers_ = {&positions_, &normals_,      &indices_,      &params_,       &objects_, &materials_,
                   &lights_,    &vplanes_,      &rplanes_,      &clip_list_,    &counters_, &tile_counts_,
-                  &tile_offsets_, &tile_cursors_, &bins_,       &gplanes_,      &oplanes_, &probe_};
+                  &tile_offsets_, &tile_cursors_, &bins_,       &gplanes_,      &oplanes_, &probe_,
+                  &staging_};
   try {
     for (DeviceBuffer* b : all_buffers_) ensure(*b, 256);  // every kernel argument is a valid buffer
     auto t0 = Clock::now();
@@ -189,7 +237,7 @@ void ClRendererImpl::ensure(DeviceBuffer& b, std::size_t bytes) {
   try {
     HugeMapping host;
     cl::Buffer nb;
-    if (ctx_.device().is_cpu && !ctx_.device().is_gpu) {
+    if (host_mapped_) {
       host = HugeMapping(grown + kCanaryBytes);
       nb = cl::Buffer(ctx_.context(), CL_MEM_READ_WRITE | CL_MEM_USE_HOST_PTR, grown + kCanaryBytes, host.data());
     } else {
@@ -264,17 +312,77 @@ std::array<std::uint32_t, kCounterCount> ClRendererImpl::read_counters() {
   return c;
 }
 
-void ClRendererImpl::read_planes(DeviceBuffer& b, int first_plane, int planes, std::size_t plane_stride,
-                                 int padded_width, int width, int height, int y0, int rows, void* host) {
+void ClRendererImpl::read_planes(DeviceBuffer& b, int first_plane, int planes, const FrameParams& fp, int band_ty0,
+                                 int y0, int rows, void* host) {
   if (rows <= 0) return;
-  cl::Event ev;
-  const std::size_t fsz = 4;
-  ctx_.queue().enqueueReadBufferRect(
-      b.buffer, CL_FALSE, {0, 0, std::size_t(first_plane)}, {0, std::size_t(y0), 0},
-      {std::size_t(width) * fsz, std::size_t(rows), std::size_t(planes)}, std::size_t(padded_width) * fsz,
-      plane_stride * fsz, std::size_t(width) * fsz, std::size_t(width) * std::size_t(height) * fsz, host, nullptr,
-      &ev);
-  events_.emplace_back("readback", ev);
+  if (b.host.data()) {  // host-mapped (CPU device): de-tiled by host threads in flush_copies
+    copies_.push_back({&b, first_plane, planes, fp.plane_stride, fp.tiles_x, fp.width, fp.height, band_ty0, y0, rows,
+                       host});
+    return;
+  }
+  // Otherwise pack on the device into [plane][row][width] and read each plane's rows at once.
+  const std::size_t row_bytes = std::size_t(fp.width) * 4;
+  ensure(staging_, std::size_t(planes) * std::size_t(rows) * row_bytes);
+  launch("pack_planes", "readback", cl::NDRange(round_up(std::size_t(planes) * std::size_t(rows), kLocalPack)),
+         cl::NDRange(kLocalPack), params_.buffer, b.buffer, cl_uint(first_plane), cl_uint(planes), cl_int(y0),
+         cl_int(rows), cl_int(band_ty0), staging_.buffer);
+  for (int pl = 0; pl < planes; ++pl) {
+    cl::Event ev;
+    std::uint8_t* dst = static_cast<std::uint8_t*>(host) +
+                        (std::size_t(pl) * std::size_t(fp.width) * std::size_t(fp.height) + std::size_t(y0) * std::size_t(fp.width)) * 4;
+    ctx_.queue().enqueueReadBuffer(staging_.buffer, CL_FALSE, std::size_t(pl) * std::size_t(rows) * row_bytes,
+                                   std::size_t(rows) * row_bytes, dst, nullptr, &ev);
+    events_.emplace_back("readback", ev);
+  }
+  // The staging buffer is reused by the next read_planes: wait for these reads first.
+  ctx_.queue().finish();
+}
+
+void ClRendererImpl::flush_copies() {
+  if (copies_.empty()) return;
+  ctx_.queue().finish();
+  const auto t0 = Clock::now();
+  // Map every source buffer (zero-copy for CL_MEM_USE_HOST_PTR on a CPU device), copy the rows on
+  // up to kCopyThreads host threads, unmap.
+  std::map<DeviceBuffer*, const std::uint8_t*> mapped;
+  for (const PlaneCopy& c : copies_)
+    if (!mapped.count(c.buffer))
+      mapped[c.buffer] = static_cast<const std::uint8_t*>(
+          ctx_.queue().enqueueMapBuffer(c.buffer->buffer, CL_TRUE, CL_MAP_READ, 0, c.buffer->bytes));
+  std::size_t total_rows = 0, bytes = 0;
+  for (const PlaneCopy& c : copies_) {
+    total_rows += std::size_t(c.planes) * std::size_t(c.rows);
+    bytes += std::size_t(c.planes) * std::size_t(c.rows) * std::size_t(c.width) * 4;
+  }
+  // Task k = one (plane, image row): gather the row's TILE-wide pieces from the tile-major planes.
+  auto copy_range = [&](std::size_t lo, std::size_t hi) {
+    std::size_t row = 0;
+    for (const PlaneCopy& c : copies_) {
+      const std::size_t n = std::size_t(c.planes) * std::size_t(c.rows);
+      const float* base = reinterpret_cast<const float*>(mapped[c.buffer]);
+      for (std::size_t k = std::max(lo, row); k < std::min(hi, row + n); ++k) {
+        const std::size_t pl = (k - row) / std::size_t(c.rows);
+        const int y = c.y0 + int((k - row) % std::size_t(c.rows));
+        const float* src = base + (std::size_t(c.first_plane) + pl) * c.plane_stride +
+                           std::size_t((y / kTile - c.band_ty0) * c.tiles_x) * kTile * kTile +
+                           std::size_t(y % kTile) * kTile;
+        float* dst = static_cast<float*>(c.host) + pl * std::size_t(c.width) * std::size_t(c.height) +
+                     std::size_t(y) * std::size_t(c.width);
+        for (int tx = 0; tx < c.tiles_x; ++tx, src += kTile * kTile)
+          std::memcpy(dst + tx * kTile, src, std::size_t(std::min(kTile, c.width - tx * kTile)) * 4);
+      }
+      row += n;
+    }
+  };
+  const std::size_t threads = bytes < (std::size_t(4) << 20) ? 1 : kCopyThreads;
+  std::vector<std::thread> pool;
+  for (std::size_t t = 1; t < threads; ++t)
+    pool.emplace_back(copy_range, total_rows * t / threads, total_rows * (t + 1) / threads);
+  copy_range(0, total_rows / threads);
+  for (auto& th : pool) th.join();
+  for (auto& [b, p] : mapped) ctx_.queue().enqueueUnmapMemObject(b->buffer, const_cast<std::uint8_t*>(p));
+  copies_.clear();
+  host_ms_["readback"] += ms_since(t0);
 }
 
 void ClRendererImpl::upload_meshes(const Scene& scene) {
@@ -437,7 +545,7 @@ void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, 
   for (int c = 0; c < 4; ++c) fp.background[c] = fs.background[c];
   fp.want = (want_rgba ? kWantRgba : 0u) | (want_albedo ? kWantAlbedo : 0u) |
             (outputs.has(OutputChannel::z) ? kWantZ : 0u) | (outputs.has(OutputChannel::n) ? kWantN : 0u) |
-            (outputs.has(OutputChannel::p) ? kWantP : 0u);
+            (outputs.has(OutputChannel::p) ? kWantP : 0u) | (outputs.has(OutputChannel::id) ? kWantId : 0u);
   fp.plane_stride = std::uint32_t(plane_stride);
   fp.triangle_count = std::uint32_t(T);
   fp.vertex_count = std::uint32_t(V);
@@ -518,7 +626,7 @@ void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, 
 
   // Per band: raster, resolve, shade, read back the requested planes.
   auto t_alloc = Clock::now();
-  init_frame(frame, fs, outputs);
+  allocate_frame(frame, fs, outputs);
   frame.attributes["backend"] = "opencl";
   frame.attributes["device"] = ctx_.device().name;
   host_ms_["frame_alloc"] += ms_since(t_alloc);
@@ -528,32 +636,39 @@ void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, 
     const int rows_tiles = std::min(band_tiles, tiles_y - band_ty0);
     const cl::NDRange tiles{std::size_t(tiles_x), std::size_t(rows_tiles)};
     // raster_tiles compacts each tile's list to its winners and counts them in tile_cursors (the
-    // fill cursors are spent by then); resolve_tiles reads those counts.
+    // fill cursors are spent by then); the resolve kernels read those counts.
     launch("raster_tiles", "raster", tiles, cl::NDRange(1, 1), params_.buffer, vplanes_.buffer, rplanes_.buffer,
            tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(band_ty0), tile_cursors_.buffer,
            gplanes_.buffer);
-    launch("resolve_tiles", "resolve", tiles, cl::NDRange(1, 1), params_.buffer, vplanes_.buffer,
-           rplanes_.buffer, tile_cursors_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(band_ty0),
-           gplanes_.buffer);
-    const std::size_t chunks = std::size_t(padded_width) * std::size_t(rows_tiles) * kTile / kShadeWidth;
-    if (want_rgba || want_albedo)
-      launch("shade_pixels", "shade", cl::NDRange(round_up(chunks, kLocalShade)), cl::NDRange(kLocalShade),
-             params_.buffer, objects_.buffer, materials_.buffer, lights_.buffer, gplanes_.buffer, cl_uint(chunks),
-             oplanes_.buffer);
+    if (split_phases_) {
+      launch("resolve_tiles", "resolve", tiles, cl::NDRange(1, 1), params_.buffer, vplanes_.buffer,
+             rplanes_.buffer, tile_cursors_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(band_ty0),
+             gplanes_.buffer);
+      const std::size_t chunks = std::size_t(padded_width) * std::size_t(rows_tiles) * kTile / kShadeWidth;
+      if (want_rgba || want_albedo)
+        launch("shade_pixels", "shade", cl::NDRange(round_up(chunks, kLocalShade)), cl::NDRange(kLocalShade),
+               params_.buffer, objects_.buffer, materials_.buffer, lights_.buffer, gplanes_.buffer, cl_uint(chunks),
+               oplanes_.buffer);
+    } else {
+      launch("resolve_shade_tiles", "resolve+shade", tiles, cl::NDRange(1, 1), params_.buffer, vplanes_.buffer,
+             rplanes_.buffer, tile_cursors_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(band_ty0),
+             objects_.buffer, materials_.buffer, lights_.buffer, gplanes_.buffer, oplanes_.buffer);
+    }
     const int y0 = band_ty0 * kTile;
     const int rows = std::min(H - y0, rows_tiles * kTile);
-    if (want_rgba) read_planes(oplanes_, kOpR, 4, plane_stride, padded_width, W, H, y0, rows, frame.rgba.data());
+    if (want_rgba) read_planes(oplanes_, kOpR, 4, fp, band_ty0, y0, rows, frame.rgba.data());
     if (want_albedo)
-      read_planes(oplanes_, kOpAlbedo, 3, plane_stride, padded_width, W, H, y0, rows, frame.albedo.data());
+      read_planes(oplanes_, kOpAlbedo, 3, fp, band_ty0, y0, rows, frame.albedo.data());
     if (outputs.has(OutputChannel::z))
-      read_planes(gplanes_, kGpZe, 1, plane_stride, padded_width, W, H, y0, rows, frame.z.data());
+      read_planes(gplanes_, kGpZe, 1, fp, band_ty0, y0, rows, frame.z.data());
     if (outputs.has(OutputChannel::n))
-      read_planes(gplanes_, kGpNx, 3, plane_stride, padded_width, W, H, y0, rows, frame.normal.data());
+      read_planes(gplanes_, kGpNx, 3, fp, band_ty0, y0, rows, frame.normal.data());
     if (outputs.has(OutputChannel::p))
-      read_planes(gplanes_, kGpPx, 3, plane_stride, padded_width, W, H, y0, rows, frame.position.data());
+      read_planes(gplanes_, kGpPx, 3, fp, band_ty0, y0, rows, frame.position.data());
     if (outputs.has(OutputChannel::id))
-      read_planes(gplanes_, kGpObj, 1, plane_stride, padded_width, W, H, y0, rows, frame.id.data());
-    // The next band reuses the planes: its kernels run after these reads (in-order queue).
+      read_planes(gplanes_, kGpObj, 1, fp, band_ty0, y0, rows, frame.id.data());
+    // The next band reuses the planes: host copies must be done before its kernels run.
+    flush_copies();
   }
 }
 
@@ -599,9 +714,14 @@ void ClRendererImpl::warm_up() {
            tile_cursors_.buffer, gplanes_.buffer);
     launch("resolve_tiles", "warmup", cl::NDRange(side, side), cl::NDRange(1, 1), params_.buffer, vplanes_.buffer,
            rplanes_.buffer, tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(0), gplanes_.buffer);
+    launch("resolve_shade_tiles", "warmup", cl::NDRange(side, side), cl::NDRange(1, 1), params_.buffer,
+           vplanes_.buffer, rplanes_.buffer, tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(0),
+           objects_.buffer, materials_.buffer, lights_.buffer, gplanes_.buffer, oplanes_.buffer);
     launch("shade_pixels", "warmup", cl::NDRange(round_up(g1, kLocalShade)), cl::NDRange(kLocalShade),
            params_.buffer, objects_.buffer, materials_.buffer, lights_.buffer, gplanes_.buffer, cl_uint(0),
            oplanes_.buffer);
+    launch("pack_planes", "warmup", cl::NDRange(round_up(g1, kLocalPack)), cl::NDRange(kLocalPack), params_.buffer,
+           oplanes_.buffer, cl_uint(0), cl_uint(0), cl_int(0), cl_int(0), cl_int(0), staging_.buffer);
   }
   launch("bin_scan", "warmup", cl::NDRange(1), cl::NDRange(1), params_.buffer, counters_.buffer,
          tile_counts_.buffer, tile_offsets_.buffer, tile_cursors_.buffer);

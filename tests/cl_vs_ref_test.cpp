@@ -163,12 +163,40 @@ TEST(ClRenderer, ReportsBackendDeviceAndCanaries) {
   PhaseTimes times;
   const std::vector<Frame> f = cl->render(s, &times);
   EXPECT_EQ(f[0].attributes.at("device"), cl->device_name());
-  for (const char* phase : {"upload", "transform", "setup", "raster", "resolve", "shade", "readback"})
+  for (const char* phase : {"upload", "transform", "setup", "raster", "readback"})
     EXPECT_TRUE(times.count(phase)) << phase;
+  EXPECT_TRUE(times.count("resolve+shade") || (times.count("resolve") && times.count("shade")));
   auto* info = dynamic_cast<ClRendererInfo*>(cl);
   ASSERT_NE(info, nullptr);
   EXPECT_GT(info->canary_checks(), 0u);
   EXPECT_GT(info->device_bytes(), 0u);
+}
+
+// The diagnostic split path (CLSHADE_CL_SPLIT_PHASES=1: resolve and shade through a global
+// G-buffer) must give the same images as the fused production path.
+TEST(ClRenderer, SplitPhasesPathMatchesReference) {
+  CLSHADE_NEED_OPENCL(fused);
+  (void)fused;
+  setenv("CLSHADE_CL_SPLIT_PHASES", "1", 1);
+  ClOptions o;
+  o.check_canaries = true;
+  std::unique_ptr<Renderer> split;
+  try {
+    split = make_opencl_renderer(o);
+  } catch (const std::exception& e) {
+    unsetenv("CLSHADE_CL_SPLIT_PHASES");
+    FAIL() << e.what();
+  }
+  unsetenv("CLSHADE_CL_SPLIT_PHASES");
+  PhaseTimes times;
+  split->render(scenarios::sphere_scene(16, 16), &times);
+  EXPECT_TRUE(times.count("resolve") && times.count("shade"));
+  for (const ClScenario& sc : scenarios::cl_scenarios()) {
+    if (sc.name.rfind("shading_", 0) != 0 && sc.name.rfind("light", 0) != 0 && sc.name != "image_37x23" &&
+        sc.name != "back_faces_double_sided" && sc.name != "batch_cameras")
+      continue;
+    check_scene(*split, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min, "split path ");
+  }
 }
 
 TEST(ClDevices, ListAndChoose) {

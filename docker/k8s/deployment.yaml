@@ -31,6 +31,7 @@ spec:
     spec:
       # preStop (5 s) + the server's grace (--grace-s 30) + margin; after this the kubelet SIGKILLs.
       terminationGracePeriodSeconds: 45
+      automountServiceAccountToken: false
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001

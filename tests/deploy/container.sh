@@ -27,7 +27,7 @@ fi
 mkdir -p "$CACHE/base"
 # One run at a time per cache (the podman storage below is shared by consecutive runs).
 exec 9>"$CACHE/lock"
-flock -w 900 9 || die "another run holds $CACHE/lock"
+flock -w 300 9 || die "another run holds $CACHE/lock"
 
 WORK=$(mktemp -d /tmp/clshade-deploy-ctr.XXXXXX)
 # Rootful podman's blob-info cache has a fixed place; remove it afterwards if this run made it.
@@ -48,7 +48,8 @@ if [ "$nproc_limit" = unlimited ] || [ "$nproc_limit" -gt "$pid_max" ]; then npr
 sed -e "s|@NOFILE@|$nofile|g" -e "s|@NPROC@|$nproc_limit|g" -e "s|@NETWORK_DIR@|$WORK/net|g" \
   "$ROOT/docker/containers.conf" > "$WORK/containers.conf"
 export CONTAINERS_CONF=$WORK/containers.conf TMPDIR=$WORK/vartmp
-pm() { podman --root "$PROOT" --runroot "$PRUN" --tmpdir "$PTMP" --storage-driver overlay "$@"; }
+PM=(podman --root "$PROOT" --runroot "$PRUN" --tmpdir "$PTMP" --storage-driver overlay)
+pm() { "${PM[@]}" "$@"; }
 
 CTR=clshade-deploy-$$
 ok=0
@@ -127,8 +128,9 @@ build_image() {  # build_image TARGET TAG CONTEXT
   local t0 rc=0
   t0=$(date +%s)
   log "podman build --target $1 -t $2 (log: build-$1.log)"
-  timeout "${CLSHADE_DEPLOY_BUILD_TIMEOUT:-1500}" podman --root "$PROOT" --runroot "$PRUN" --tmpdir "$PTMP" \
-    --storage-driver overlay build --pull=never --network host --format docker --build-arg "JOBS=$(nproc)" \
+  local limit=480  # the prebuilt target: apt and a kernel warm-up; the full one compiles the project
+  [ "$1" = runtime ] && limit=2400
+  timeout "${CLSHADE_DEPLOY_BUILD_TIMEOUT:-$limit}" "${PM[@]}" build --pull=never --network host --format docker --build-arg "JOBS=$(nproc)" \
     -f "$3/docker/Dockerfile" --target "$1" -t "$2" "$3" > "$WORK/build-$1.log" 2>&1 || rc=$?
   grep -E '^\[[0-9]+/[0-9]+\] STEP|^--> Using cache' "$WORK/build-$1.log" | sed 's/^/  /' | cut -c1-150
   if [ "$rc" != 0 ]; then
@@ -191,7 +193,7 @@ echo "  $sizing"
 [[ "$sizing" == *"limit 1000 millicores"* && "$sizing" == *"CLSHADE_WORKERS=1 "* ]] \
   || die "entrypoint did not size from the container's cgroup (want 1 CPU, 1 worker): '$sizing'"
 [[ "$sizing" == *"memory 1536 MiB"* ]] || die "entrypoint did not read the memory limit: '$sizing'"
-pm healthcheck run "$CTR" > /dev/null || die "the image's HEALTHCHECK fails on a ready server"
+timeout 30 "${PM[@]}" healthcheck run "$CTR" > /dev/null || die "the image's HEALTHCHECK fails on a ready server"
 
 log "CLI: clshade --server $URL render scenes/sample.json"
 mkdir -p "$WORK/meshes"
@@ -200,7 +202,7 @@ CLI=$BUILD/client/clshade
 "$CLI" gen sphere --radius 0.6 -o "$WORK/meshes/sphere.ply" >/dev/null
 "$CLI" gen plane --size 12 -o "$WORK/meshes/ground.ply" >/dev/null
 t0=$(date +%s%N)
-"$CLI" --server "$URL" render "$ROOT/scenes/sample.json" -o "$WORK/sample.exr" \
+timeout 180 "$CLI" --server "$URL" render "$ROOT/scenes/sample.json" -o "$WORK/sample.exr" \
   --mesh torus="$WORK/meshes/torus.ply" --mesh sphere="$WORK/meshes/sphere.ply" \
   --mesh ground="$WORK/meshes/ground.ply" || die "remote render against the container failed"
 check_exr "$WORK/sample.exr" 640 480
@@ -208,7 +210,7 @@ log "sample.exr (640x480) rendered in the container in $(( ($(date +%s%N) - t0) 
 
 # What one replica costs per frame: the container's cgroup CPU time and peak memory around 3 renders.
 cg_read() {
-  pm exec "$CTR" sh -c '
+  timeout 30 "${PM[@]}" exec "$CTR" sh -c '
     if [ -f /sys/fs/cgroup/cgroup.controllers ]; then
       cpu=$(awk "/^usage_usec/ { print \$2 * 1000 }" /sys/fs/cgroup/cpu.stat)
       mem=$(cat /sys/fs/cgroup/memory.peak 2>/dev/null || cat /sys/fs/cgroup/memory.current)
@@ -221,7 +223,7 @@ cg_read() {
 read -r cpu0 _ < <(cg_read)
 t0=$(date +%s%N)
 for i in 1 2 3; do
-  "$CLI" --server "$URL" render "$ROOT/scenes/sample.json" -o "$WORK/cost.exr" \
+  timeout 180 "$CLI" --server "$URL" render "$ROOT/scenes/sample.json" -o "$WORK/cost.exr" \
     --mesh torus="$WORK/meshes/torus.ply" --mesh sphere="$WORK/meshes/sphere.ply" \
     --mesh ground="$WORK/meshes/ground.ply" > "$WORK/cost.log" 2>&1 \
     || { cat "$WORK/cost.log"; die "render $i against the container failed"; }
@@ -236,7 +238,7 @@ try: print(json.load(sys.stdin).get("backend", "?"))
 except Exception: print("?")')
 # PoCL's cache holds one folder per built program (kcache/XX/HASH): after start-up and a render the
 # running cache has no program the image's seed cache lacks, so nothing was compiled at run time.
-list_kcache() { pm exec "$CTR" sh -c "cd '$1' 2>/dev/null && find . -mindepth 3 -maxdepth 3 -type d | sort"; }
+list_kcache() { timeout 30 "${PM[@]}" exec "$CTR" sh -c "cd '$1' 2>/dev/null && find . -mindepth 3 -maxdepth 3 -type d | sort"; }
 seed=$(list_kcache /opt/clshade/pocl-cache)
 live=$(list_kcache /var/cache/clshade/pocl)
 [ -n "$seed" ] || die "the image's PoCL cache (/opt/clshade/pocl-cache) is empty: kernels not warmed at build"

@@ -27,7 +27,7 @@ for stage in $STAGES; do
   echo "=== deploy: $stage"
   t0=$(date +%s)
   # Each stage has a hard ceiling too, so the whole run stays well under 15 minutes.
-  if timeout --kill-after=20 "$stage_timeout" "${cmd[@]}"; then
+  if timeout --kill-after=60 "$stage_timeout" "${cmd[@]}"; then
     passed=$((passed + 1)); summary+=("$stage: passed in $(( $(date +%s) - t0 ))s")
   else
     failed=$((failed + 1)); summary+=("$stage: FAILED after $(( $(date +%s) - t0 ))s")

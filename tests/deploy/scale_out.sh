@@ -66,7 +66,7 @@ mkdir -p "$WORK/meshes"
 "$CLI" gen torus -o "$WORK/meshes/torus.ply" >/dev/null
 "$CLI" gen sphere --radius 0.6 -o "$WORK/meshes/sphere.ply" >/dev/null
 "$CLI" gen plane --size 12 -o "$WORK/meshes/ground.ply" >/dev/null
-"$CLI" --server "$LB" render "$ROOT/scenes/sample.json" -o "$WORK/sample.exr" \
+timeout 180 "$CLI" --server "$LB" render "$ROOT/scenes/sample.json" -o "$WORK/sample.exr" \
   --mesh torus="$WORK/meshes/torus.ply" --mesh sphere="$WORK/meshes/sphere.ply" \
   --mesh ground="$WORK/meshes/ground.ply" || die "remote render through nginx failed"
 check_exr "$WORK/sample.exr" 640 480
