@@ -27,7 +27,7 @@ fi
 
 if has test; then
   stage "tests"
-  ctest --test-dir build/ci --output-on-failure --no-tests=error -j "$JOBS" --timeout 900
+  ctest --test-dir build/ci --output-on-failure --no-tests=error -j "$JOBS" --timeout 900 | tee build/ci/ctest.log
 fi
 
 if has asan; then
@@ -36,7 +36,8 @@ if has asan; then
   cmake --build build/asan -j "$JOBS" 2>&1 | tail -n 3
   # PoCL's own runtime is not instrumented and keeps allocations to exit: leak checks off for it.
   ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
-    ctest --test-dir build/asan --output-on-failure --no-tests=error -L 'unit|golden|opencl' -j "$JOBS" --timeout 1800
+    ctest --test-dir build/asan --output-on-failure --no-tests=error -L 'unit|golden|opencl' -j "$JOBS" --timeout 1800 \
+    | tee build/asan/ctest.log
 fi
 
 if has fuzz && [ -f .ci/fuzz.sh ]; then
@@ -53,3 +54,13 @@ if has extra; then
   done
 fi
 stage "all stages passed: $STAGES"
+# One closing line with the CTest totals of the stages that ran ("N passed, N failed").
+total=0; failed=0
+for log in build/ci/ctest.log build/asan/ctest.log; do
+  line=$(grep -E "tests passed, [0-9]+ tests? failed out of [0-9]+" "$log" 2>/dev/null | tail -n 1) || continue
+  [ -n "$line" ] || continue
+  f=$(sed -E 's/.* ([0-9]+) tests? failed out of ([0-9]+).*/\1/' <<<"$line")
+  t=$(sed -E 's/.* ([0-9]+) tests? failed out of ([0-9]+).*/\2/' <<<"$line")
+  total=$((total + t)); failed=$((failed + f))
+done
+echo "ctest: $((total - failed)) passed, $failed failed"
