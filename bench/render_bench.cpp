@@ -40,6 +40,11 @@ double cpu_ms() {
   return double(ts.tv_sec) * 1e3 + double(ts.tv_nsec) * 1e-6;
 }
 
+double load_average() {
+  double l[1] = {0};
+  return getloadavg(l, 1) == 1 ? l[0] : -1.0;
+}
+
 double peak_rss_mib() {
   rusage ru{};
   getrusage(RUSAGE_SELF, &ru);
@@ -94,11 +99,11 @@ Result measure(Renderer& r, const Scene& scene, int calls, bool exr) {
 }
 
 void print_header() {
-  std::printf("%-10s %-9s %6s %5s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %8s %8s\n", "scene", "backend",
-              "frames", "calls", "frame", "min", "cpu", "upload", "transf", "setup", "raster", "resolve", "shade",
-              "res+sh", "readbk", "alloc", "exr", "peakRSS");
-  std::printf("%-10s %-9s %6s %5s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %8s %8s\n", "", "", "", "", "ms",
-              "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "fused", "ms", "ms", "ms", "MiB");
+  std::printf("%-10s %-9s %6s %5s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %8s %8s\n", "scene", "backend",
+              "frames", "calls", "frame", "min", "cpu", "upload", "transf", "setup", "bin", "raster", "resolve",
+              "shade", "res+sh", "readbk", "alloc", "exr", "peakRSS");
+  std::printf("%-10s %-9s %6s %5s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %8s %8s\n", "", "", "", "", "ms",
+              "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "fused", "ms", "ms", "ms", "MiB");
 }
 
 void print_row(const std::string& scene, const std::string& backend, std::size_t frames, int calls, const Result& r) {
@@ -107,10 +112,10 @@ void print_row(const std::string& scene, const std::string& backend, std::size_t
     return it == r.phase_ms.end() ? 0.0 : it->second;
   };
   std::printf(
-      "%-10s %-9s %6zu %5d %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %8.2f %8.0f\n",
+      "%-10s %-9s %6zu %5d %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %8.2f %8.0f\n",
       scene.c_str(), backend.c_str(), frames, calls, r.frame_ms, r.frame_min_ms, r.cpu_ms, ph("upload"),
-      ph("transform"), ph("setup"), ph("raster"), ph("resolve"), ph("shade"), ph("resolve+shade"), ph("readback"),
-      ph("frame_alloc"), r.exr_ms, peak_rss_mib());
+      ph("transform"), ph("setup"), ph("bin"), ph("raster"), ph("resolve"), ph("shade"), ph("resolve+shade"),
+      ph("readback"), ph("frame_alloc"), r.exr_ms, peak_rss_mib());
   std::string cpu;
   for (auto& [k, v] : r.phase_ms)
     if (k.rfind("cpu:", 0) == 0) cpu += " " + k.substr(4) + "=" + std::to_string(v).substr(0, 6);
@@ -145,7 +150,8 @@ void run_sweeps(Renderer& r, const Options& o) {
     for (std::size_t n : {10000u, 40000u, 160000u, 640000u, 1000000u, 2500000u, 4000000u}) {
       const BenchScene b = torus_of(n, torus);
       const Result res = measure(r, build_bench_scene(b), 3, false);
-      std::printf("%10zu %10.2f %10.1f\n", b.triangle_count(), res.frame_ms, res.frame_ms * 1e6 / double(b.triangle_count()));
+      std::printf("%10zu %10.2f %10.1f\n", b.triangle_count(), res.frame_ms,
+                  res.frame_ms * 1e6 / double(b.triangle_count()));
       std::fflush(stdout);
     }
   }
@@ -161,12 +167,14 @@ void run_sweeps(Renderer& r, const Options& o) {
   }
   if (every || o.sweep == "lights") {
     std::printf("\nsweep: lights (bunny scene, 1920x1080, point lights)\n%10s %10s %10s %10s\n", "lights",
-                "frame ms", "shade ms", "ms/light");
+                "frame ms", "shade ms", "ms/light");  // shade = resolve+shade when fused
     for (int n : {1, 4, 16, 64, 256}) {
       BenchScene b = bunny;
       b.lights = ring_lights(n);
       const Result res = measure(r, build_bench_scene(b), 3, false);
-      const double shade = res.phase_ms.count("shade") ? res.phase_ms.at("shade") : 0.0;
+      const double shade = res.phase_ms.count("shade")           ? res.phase_ms.at("shade")
+                           : res.phase_ms.count("resolve+shade") ? res.phase_ms.at("resolve+shade")
+                                                                 : 0.0;
       std::printf("%10d %10.2f %10.2f %10.3f\n", n, res.frame_ms, shade, shade / n);
       std::fflush(stdout);
     }
@@ -178,11 +186,12 @@ int run(const Options& o) {
   if (o.backend == "opencl" || o.backend == "both" || o.sweep != "none") {
     ClOptions co;
     co.device = o.device;
-    co.verbose = true;
+    co.verbose = std::getenv("CLSHADE_BENCH_VERBOSE") != nullptr;
     cl = make_opencl_renderer(co);
   }
   if (o.backend == "reference" || o.backend == "both") ref = make_reference_renderer();
-  std::printf("render_bench: per-frame medians; device: %s\n", cl ? cl->device_name().c_str() : "-");
+  std::printf("render_bench: per-frame medians; device: %s; load average at start %.2f\n",
+              cl ? cl->device_name().c_str() : "-", load_average());
   print_header();
   for (const BenchScene& b : bench_scenes()) {
     if (!o.scenes.empty() && std::find(o.scenes.begin(), o.scenes.end(), b.name) == o.scenes.end()) continue;
@@ -195,7 +204,8 @@ int run(const Options& o) {
   }
   if (cl) {
     if (auto* info = dynamic_cast<ClRendererInfo*>(cl.get()))
-      std::printf("opencl device memory: %.1f MiB allocated (grow-only, reused)\n", double(info->device_bytes()) / 1048576.0);
+      std::printf("opencl device memory: %.1f MiB allocated (grow-only, reused)\n",
+                  double(info->device_bytes()) / 1048576.0);
     if (o.sweep != "none") run_sweeps(*cl, o);
   }
   return 0;

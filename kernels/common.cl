@@ -8,7 +8,8 @@
 #define SW 16                   // shading width: pixels (or vertices) per vector in lighting.cl (== TILE)
 #define SUBPIXEL 256            // 1 << kSubpixelBits
 #define GUARD_BAND 128.0f       // kGuardBand
-#define KEY_EMPTY 0xFFFFFFFFu   // vis key of an uncovered pixel
+#define KEY_EMPTY 0xFFFFFFFFu   // raster: key of an uncovered pixel
+#define REC_EMPTY 0xFFFFFFFFu   // vis plane: record of an uncovered pixel
 #define KEY_DEAD 0xFFFFFFFFu    // record key of a dropped triangle
 #define KEY_CLIP 0xFFFFFFFEu    // record key of a triangle that needs clipping (clip kernel redoes it)
 #define ID_EMPTY 0xFFFFFFFFu    // object id of an uncovered pixel
@@ -29,48 +30,34 @@
 #define VF_NONFINITE 0x40u      // a clip coordinate is NaN or infinite
 #define VF_WINDOW 0x80u         // inside every plane and w > 0: X, Y, zn, rw are valid
 
-// Vertex planes (one buffer, plane p at p * vertex_stride; int planes stored bit-cast).
-#define VP_QX 0
-#define VP_QY 1
-#define VP_QZ 2
-#define VP_QW 3
-#define VP_X 4        // int: window x in 1/256 pixel
-#define VP_Y 5        // int: window y in 1/256 pixel
-#define VP_ZN 6       // NDC z
-#define VP_RW 7       // 1 / q.w
-#define VP_PX 8       // world position
-#define VP_PY 9
-#define VP_PZ 10
-#define VP_ZE 11      // eye depth
-#define VP_NX 12      // world normal (not normalized)
-#define VP_NY 13
-#define VP_NZ 14
-#define VP_FLAGS 15   // uint: VF_* bits
-#define VP_CFR 16     // gouraud front colour
-#define VP_CFG 17
-#define VP_CFB 18
-#define VP_CBR 19     // gouraud back colour
-#define VP_CBG 20
-#define VP_CBB 21
-#define VP_COUNT 22
+// Per-vertex records (AoS: a tile kernel gathers three vertices per triangle, so each vertex's
+// data for one stage sits in one cache line). Clip vertices are appended after vertex_count.
+//   vraster: uint4  {X, Y (int, 1/256 pixel), zn (float bits), flags (VF_*)}   binning, raster
+//   vattr:   float8 {rw = 1/q.w, ze, P.x, P.y, P.z, n.x, n.y, n.z}             resolve, shading
+//   vcolor:  float8 {front r, g, b, back r, g, b, 0, 0}                       gouraud only
+//   vclip:   float4 {q.x, q.y, q.z, q.w}                                       clipping
+#define VA_RW 0
+#define VA_ZE 1
+#define VA_P 2        // P.x at 2, P.y at 3, P.z at 4
+#define VA_N 5        // n.x at 5, n.y at 6, n.z at 7 (world normal, not normalized)
 
-// Triangle record planes (one buffer, plane p at p * record_stride). Record t < triangle_count is
-// triangle t unclipped; clipped fans are appended after triangle_count.
-#define RP_V0 0       // vertex indices of the rasterized (area2 > 0) triangle
-#define RP_V1 1
-#define RP_V2 2
-#define RP_KEY 3      // (triangle << 3) | fan index; KEY_DEAD / KEY_CLIP
-#define RP_INFO 4     // object index | BACK_FACE
-#define RP_INV_AREA 5 // float: 1.0f / (float)area2
-#define RP_FNX 6      // flat normal (normalized, flipped for back faces)
-#define RP_FNY 7
-#define RP_FNZ 8
-#define RP_COUNT 9
+// Triangle records: uint8 {v0, v1, v2, key, info, inv_area (float bits), box x, box y}, the vertices
+// of the rasterized (area2 > 0) triangle and its candidate pixel box (x0 | x1 << 16, y0 | y1 << 16;
+// pixel coordinates < 16384). Record t < triangle_count is triangle t unclipped (or KEY_DEAD /
+// KEY_CLIP); clipped fans are appended after triangle_count. Flat mode: a float4 normal per record.
+#define REC_V0 0
+#define REC_V1 1
+#define REC_V2 2
+#define REC_KEY 3     // (triangle << 3) | fan index; KEY_DEAD / KEY_CLIP
+#define REC_INFO 4    // object index | BACK_FACE
+#define REC_INV_AREA 5
+#define REC_BOX_X 6
+#define REC_BOX_Y 7
 
 // G-buffer planes (one buffer per band, plane p at p * plane_stride). Tile-major: the 256 pixels of a
 // tile are contiguous (row by row), tiles in band order (band_tile_base). Writing a tile's rows
 // into row-major planes (16 lines 7.5 KiB apart) ran at ~4.5 GB/s here; contiguous tiles stream.
-#define GP_VIS 0      // uint: winning key
+#define GP_VIS 0      // uint: winning record index (REC_EMPTY where uncovered)
 #define GP_ZE 1       // eye depth, +inf where empty
 #define GP_NX 2       // unit normal used for shading
 #define GP_NY 3
@@ -118,14 +105,15 @@ typedef struct {
   float background[4];
   uint want;                  // WANT_* bits
   uint plane_stride;          // elements per band plane: tiles_x * band tile rows * TILE * TILE
-  uint vertex_stride;         // elements between vertex planes
-  uint record_stride;         // elements between record planes
+  uint vertex_capacity;       // vertex records allocated (vertex_count + clip vertices + slack)
+  uint record_capacity;       // triangle records allocated (triangle_count + clip records)
   uint triangle_count;        // records [0, triangle_count) are the unclipped triangles
   uint vertex_count;          // transformed vertices of all objects (clip vertices follow)
   uint clip_vertex_capacity;  // room for appended vertices
   uint clip_record_capacity;  // room for appended records
   uint bin_capacity;          // room for bin entries
-  uint pad0, pad1, pad2;
+  uint resolve_mode;          // 0: by winner count, 1: always by record, 2: always by pixel (tests)
+  uint pad1, pad2;
 } FrameParams;
 
 typedef struct {
@@ -163,14 +151,27 @@ typedef struct {
   float emit_normal[4];       // area: normalize(u x v)
 } LightParams;
 
+// SW-wide vector types of the explicit-vector kernels (lighting, transform, vertex shading).
+#if SW == 16
+typedef float16 vfloat;
+typedef int16 vint;
+typedef uint16 vuint;
+#define VLOAD(o, p) vload16(o, p)
+#define VSTORE(v, o, p) vstore16(v, o, p)
+#define as_vint as_int16
+#define as_vuint as_uint16
+#define as_vfloat as_float16
+#define convert_vint convert_int16
+#define convert_vfloat convert_float16
+#define vany mask_any16
+#else
+#error "SW must be 16 (== TILE)"
+#endif
+
 // ---- Helpers ----
 // Hot helpers are forced inline: PoCL otherwise passes vector structs by value through memory.
 #define INLINE inline __attribute__((always_inline))
 
-// Row r of the float 4x4 column-major matrix m applied to (x, y, z, 1), in the recipe's order.
-INLINE float mat_row(const global float* m, int r, float x, float y, float z) {
-  return ((m[r] * x + m[4 + r] * y) + m[8 + r] * z) + m[12 + r];
-}
 
 // any() of a comparison mask (lanes 0 or -1) as an OR reduction: PoCL's any() is a chain of
 // shuffles and branches, this is a few instructions.
@@ -202,7 +203,8 @@ INLINE int is_top_left(int ax, int ay, int bx, int by) {
   return (dy == 0 && dx > 0) || dy < 0;
 }
 
-// Window position of one clip-space vertex (recipe section 4), shared with the clip kernel.
+// Window position of one clip-space vertex (recipe section 4), for the clip kernel (transform.cl
+// has the same steps on vectors).
 // Returns the VF_WINDOW bit when the vertex may be rasterized (w > 0, everything finite).
 INLINE uint project_vertex(const global FrameParams* fp, float qx, float qy, float qz, float qw,
                            int* X, int* Y, float* zn, float* rw) {
@@ -215,33 +217,56 @@ INLINE uint project_vertex(const global FrameParams* fp, float qx, float qy, flo
   float sx = xw * 256.0f, sy = yw * 256.0f;
   // Inside the guard band |xn|, |yn| <= ~128, so sx, sy stay far below 2^31; anything else is masked.
   int ok = qw > 0.0f && isfinite(sx) && isfinite(sy) && fabs(sx) < 2.0e9f && fabs(sy) < 2.0e9f;
-  *X = ok ? convert_int(rint(sx)) : 0;  // round half to even, exact
-  *Y = ok ? convert_int(rint(sy)) : 0;
+  *X = convert_int(rint(ok ? sx : 0.0f));  // round half to even, exact
+  *Y = convert_int(rint(ok ? sy : 0.0f));
   return ok ? VF_WINDOW : 0u;
 }
 
-// Outcode of a clip-space vertex: bit k set when d_k < 0 (planes in recipe order).
-INLINE uint clip_outcode(float qx, float qy, float qz, float qw) {
-  float gw = GUARD_BAND * qw;
-  uint c = 0;
-  c |= (qz + qw < 0.0f) ? 1u : 0u;     // near
-  c |= (qw - qz < 0.0f) ? 2u : 0u;     // far
-  c |= (qx + gw < 0.0f) ? 4u : 0u;     // left
-  c |= (gw - qx < 0.0f) ? 8u : 0u;     // right
-  c |= (qy + gw < 0.0f) ? 16u : 0u;    // bottom
-  c |= (gw - qy < 0.0f) ? 32u : 0u;    // top
-  return c;
+
+// Candidate pixel box of a triangle with vertex records a, b, c: x in [s.x, s.y], y in [s.z, s.w]
+// (empty when s.x > s.y or s.z > s.w). Stored in the record (record_box) by the triangle stage.
+INLINE int4 triangle_pixel_box(const global FrameParams* fp, const global uint4* vraster, uint a, uint b, uint c) {
+  int4 va = as_int4(vraster[a]), vb = as_int4(vraster[b]), vc = as_int4(vraster[c]);
+  int2 xr = sample_range(min(min(va.x, vb.x), vc.x), max(max(va.x, vb.x), vc.x), fp->width);
+  int2 yr = sample_range(min(min(va.y, vb.y), vc.y), max(max(va.y, vb.y), vc.y), fp->height);
+  return (int4)(xr.x, xr.y, yr.x, yr.y);
 }
 
-// Candidate pixel box of record r: x in [s.x, s.y], y in [s.z, s.w] (empty when s.x > s.y or
-// s.z > s.w). Vertex window positions come from the vertex planes.
-INLINE int4 record_pixel_box(const global FrameParams* fp, const global int* vpi, const global uint* rplanes,
-                             uint r) {
-  uint vs = fp->vertex_stride, rs = fp->record_stride;
-  uint a = rplanes[RP_V0 * rs + r], b = rplanes[RP_V1 * rs + r], c = rplanes[RP_V2 * rs + r];
-  int x0 = vpi[VP_X * vs + a], x1 = vpi[VP_X * vs + b], x2 = vpi[VP_X * vs + c];
-  int y0 = vpi[VP_Y * vs + a], y1 = vpi[VP_Y * vs + b], y2 = vpi[VP_Y * vs + c];
-  int2 xr = sample_range(min(min(x0, x1), x2), max(max(x0, x1), x2), fp->width);
-  int2 yr = sample_range(min(min(y0, y1), y2), max(max(y0, y1), y2), fp->height);
-  return (int4)(xr.x, xr.y, yr.x, yr.y);
+// The box stored in a record, as triangle_pixel_box returned it (x0, x1, y0, y1).
+INLINE int4 record_box(uint8 rec) {
+  return (int4)((int)(rec.s6 & 0xFFFFu), (int)(rec.s6 >> 16), (int)(rec.s7 & 0xFFFFu), (int)(rec.s7 >> 16));
+}
+
+// Packs a non-empty box for a record.
+INLINE uint2 pack_box(int4 box) {
+  return (uint2)((uint)box.x | ((uint)box.y << 16), (uint)box.z | ((uint)box.w << 16));
+}
+
+// Edge value E = (b.x-a.x)*(S.y-a.y) - (b.y-a.y)*(S.x-a.x) maximized over the sample centres of
+// pixels [i0, i1] x [j0, j1] (E is linear: the maximum is at the corner its gradient points to).
+INLINE long edge_max(int4 a, int4 b, int i0, int i1, int j0, int j1) {
+  const long dx = (long)b.x - a.x, dy = (long)b.y - a.y;
+  const long sx = (long)(dy < 0 ? i1 : i0) * SUBPIXEL + SUBPIXEL / 2;
+  const long sy = (long)(dx > 0 ? j1 : j0) * SUBPIXEL + SUBPIXEL / 2;
+  return dx * (sy - a.y) - dy * (sx - a.x);
+}
+
+// Can the rasterized triangle (v0, v1, v2; area2 > 0) cover a pixel of tile (tx, ty) within its box?
+// False only when some edge is negative at every sample of the tile: then no sample is covered
+// (recipe section 6), so binning may skip the tile. Exact, just conservative at E == 0.
+INLINE int tile_overlaps(int4 v0, int4 v1, int4 v2, int4 box, int tx, int ty) {
+  const int i0 = max(box.x, tx * TILE), i1 = min(box.y, tx * TILE + TILE - 1);
+  const int j0 = max(box.z, ty * TILE), j1 = min(box.w, ty * TILE + TILE - 1);
+  return edge_max(v1, v2, i0, i1, j0, j1) >= 0 && edge_max(v2, v0, i0, i1, j0, j1) >= 0 &&
+         edge_max(v0, v1, i0, i1, j0, j1) >= 0;
+}
+
+// Counts a live record into the tiles of its (non-empty) box that its triangle may cover (the same
+// tiles bin_fill lists). Atomics: tile_counts.
+INLINE void count_tiles(const global FrameParams* fp, int4 v0, int4 v1, int4 v2, int4 box, global uint* tile_counts) {
+  const int tx0 = box.x / TILE, tx1 = box.y / TILE, ty0 = box.z / TILE, ty1 = box.w / TILE;
+  const int single = tx0 == tx1 && ty0 == ty1;
+  for (int ty = ty0; ty <= ty1; ++ty)
+    for (int tx = tx0; tx <= tx1; ++tx)
+      if (single || tile_overlaps(v0, v1, v2, box, tx, ty)) atomic_inc(&tile_counts[ty * fp->tiles_x + tx]);
 }

@@ -3,31 +3,6 @@
 // the raster and shade programs. CPU twin: render/ref_shade.cpp.
 #pragma OPENCL FP_CONTRACT OFF
 
-// SW lanes per work-item (common.cl): vfloat/vint/vuint are floatSW/intSW/uintSW.
-#if SW == 16
-typedef float16 vfloat;
-typedef int16 vint;
-typedef uint16 vuint;
-#define VLOAD(o, p) vload16(o, p)
-#define VSTORE(v, o, p) vstore16(v, o, p)
-#define as_vint as_int16
-#define as_vfloat as_float16
-#define convert_vint convert_int16
-#define convert_vfloat convert_float16
-#define vany mask_any16
-#else
-typedef float8 vfloat;
-typedef int8 vint;
-typedef uint8 vuint;
-#define VLOAD(o, p) vload8(o, p)
-#define VSTORE(v, o, p) vstore8(v, o, p)
-#define as_vint as_int8
-#define as_vfloat as_float8
-#define convert_vint convert_int8
-#define convert_vfloat convert_float8
-#define vany mask_any8
-#endif
-
 typedef struct {
   vfloat x, y, z;
 } V3;
@@ -185,7 +160,8 @@ INLINE void add_point(int mode, V3 n, V3 p, V3 v, const global LightParams* L, f
 
 // colour = (emission + ka * ambient) + sum of the lights' contributions, lights (and area samples)
 // in order, for the lanes in `lit` of one material.
-INLINE V3 shade_lanes(const global FrameParams* fp, const global LightParams* lights, V3 n, V3 p, const Mat* m, vint lit) {
+INLINE V3 shade_lanes(const global FrameParams* fp, const global LightParams* lights, V3 n, V3 p, const Mat* m,
+                      vint lit) {
   int mode = fp->shading;
   V3 v;
   v.x = fp->eye[0] - p.x;

@@ -15,14 +15,15 @@ typedef struct {
   int4 box;         // candidate pixels clamped to the tile
 } EdgeSetup;
 
-INLINE EdgeSetup edge_setup(const global FrameParams* fp, const global int* vpi, uint a, uint b, uint c,
-                            int px0, int py0) {
-  uint vs = fp->vertex_stride;
+// Also returns the three vertices' NDC z in *zn. `box`: the record's pixel box.
+INLINE EdgeSetup edge_setup(const global FrameParams* fp, const global uint4* vraster, uint a, uint b, uint c,
+                            int4 box, int px0, int py0, float* zn) {
   EdgeSetup s;
-  uint v[3] = {a, b, c};
+  const int4 w[3] = {as_int4(vraster[a]), as_int4(vraster[b]), as_int4(vraster[c])};
   for (int k = 0; k < 3; ++k) {
-    s.x[k] = vpi[VP_X * vs + v[k]];
-    s.y[k] = vpi[VP_Y * vs + v[k]];
+    s.x[k] = w[k].x;
+    s.y[k] = w[k].y;
+    zn[k] = as_float(w[k].z);
   }
   const long8 lanes = (long8)(0, 1, 2, 3, 4, 5, 6, 7);
   for (int k = 0; k < 3; ++k) {
@@ -31,11 +32,7 @@ INLINE EdgeSetup edge_setup(const global FrameParams* fp, const global int* vpi,
     s.t[k] = is_top_left((int)s.x[ka], (int)s.y[ka], (int)s.x[kb], (int)s.y[kb]) ? 0 : 1;
     s.lane[k] = lanes * (-(s.y[kb] - s.y[ka]) * SUBPIXEL);
   }
-  long xmin = min(min(s.x[0], s.x[1]), s.x[2]), xmax = max(max(s.x[0], s.x[1]), s.x[2]);
-  long ymin = min(min(s.y[0], s.y[1]), s.y[2]), ymax = max(max(s.y[0], s.y[1]), s.y[2]);
-  int2 xr = sample_range((int)xmin, (int)xmax, fp->width);
-  int2 yr = sample_range((int)ymin, (int)ymax, fp->height);
-  s.box = (int4)(max(xr.x, px0), min(xr.y, px0 + TILE - 1), max(yr.x, py0), min(yr.y, py0 + TILE - 1));
+  s.box = (int4)(max(box.x, px0), min(box.y, px0 + TILE - 1), max(box.z, py0), min(box.w, py0 + TILE - 1));
   return s;
 }
 
@@ -58,15 +55,12 @@ INLINE int8 covered(const EdgeSetup* s, long8 e0, long8 e1, long8 e2) {
 // the tile's pixels. Args: band_ty0 = first tile row of the band. Writes GP_VIS of the band, and
 // compacts the tile's bin list to the entries that won a pixel (their count in tile_winners).
 // FP: FP_CONTRACT OFF; b_k = (float)E_k * inv_area, z = (b0*zn0 + b1*zn1) + b2*zn2.
-kernel void raster_tiles(const global FrameParams* fp, const global float* vplanes, const global uint* rplanes,
+kernel void raster_tiles(const global FrameParams* fp, const global uint4* vraster, const global uint8* records,
                          const global uint* tile_counts, const global uint* tile_offsets,
                          global uint* bins, int band_ty0, global uint* tile_winners, global uint* gplanes) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
   if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
   uint tile = (uint)(ty * fp->tiles_x + tx);
-  uint vs = fp->vertex_stride, rs = fp->record_stride;
-  const global int* vpi = (const global int*)vplanes;
-  const global float* rpf = (const global float*)rplanes;
   int px0 = tx * TILE, py0 = ty * TILE;
 
   float zt[TILE * TILE];
@@ -77,13 +71,13 @@ kernel void raster_tiles(const global FrameParams* fp, const global float* vplan
   }
   uint start = tile_offsets[tile], n = tile_counts[tile];
   for (uint e = 0; e < n; ++e) {
-    uint r = bins[start + e];
-    uint a = rplanes[RP_V0 * rs + r], b = rplanes[RP_V1 * rs + r], c = rplanes[RP_V2 * rs + r];
-    uint key = rplanes[RP_KEY * rs + r];
-    float inv_area = rpf[RP_INV_AREA * rs + r];
-    EdgeSetup s = edge_setup(fp, vpi, a, b, c, px0, py0);
+    const uint8 rec = records[bins[start + e]];
+    const uint key = rec.s3;
+    const float inv_area = as_float(rec.s5);
+    float zn[3];
+    EdgeSetup s = edge_setup(fp, vraster, rec.s0, rec.s1, rec.s2, record_box(rec), px0, py0, zn);
     if (s.box.x > s.box.y || s.box.z > s.box.w) continue;
-    float zn0 = vplanes[VP_ZN * vs + a], zn1 = vplanes[VP_ZN * vs + b], zn2 = vplanes[VP_ZN * vs + c];
+    const float zn0 = zn[0], zn1 = zn[1], zn2 = zn[2];
     int cx0 = (s.box.x - px0) & ~(CW - 1);
     for (int j = s.box.z; j <= s.box.w; ++j) {
       for (int cx = cx0; px0 + cx <= s.box.y; cx += CW) {
@@ -103,13 +97,20 @@ kernel void raster_tiles(const global FrameParams* fp, const global float* vplan
       }
     }
   }
-  // Keep only the entries that won a pixel, so that resolve_tiles visits nothing else: flag them
-  // (bit 31; record indices stay below 2^31), then compact the tile's list in place.
+  // The vis plane gets each pixel's winning record (REC_EMPTY where uncovered). The entries that won
+  // a pixel are flagged (bit 31; record indices stay below 2^31) and the tile's list is compacted to
+  // them in place, so that the resolve visits nothing else.
+  global uint* vis = gplanes + GP_VIS * fp->plane_stride + band_tile_base(fp, band_ty0, tx, ty);
   uint last = 0xFFFFFFFFu;
   for (int p = 0; p < TILE * TILE; ++p) {
-    if (kt[p] == KEY_EMPTY || et[p] == last) continue;
-    last = et[p];
-    bins[start + last] |= 0x80000000u;
+    if (kt[p] == KEY_EMPTY) {
+      vis[p] = REC_EMPTY;
+      continue;
+    }
+    const uint e = et[p], v = bins[start + e] & 0x7FFFFFFFu;
+    vis[p] = v;
+    if (e != last) bins[start + e] = v | 0x80000000u;
+    last = e;
   }
   uint w = 0;
   for (uint e = 0; e < n; ++e) {
@@ -117,11 +118,6 @@ kernel void raster_tiles(const global FrameParams* fp, const global float* vplan
     if (v & 0x80000000u) bins[start + w++] = v & 0x7FFFFFFFu;
   }
   tile_winners[tile] = w;
-  global uint* vis = gplanes + GP_VIS * fp->plane_stride;
-  for (int row = 0; row < TILE; ++row) {
-    uint dst = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
-    for (int cx = 0; cx < TILE; cx += CW) vstore8(vload8(0, kt + row * TILE + cx), 0, vis + dst + cx);
-  }
 }
 
 INLINE float8 interp3(float8 p0, float8 p1, float8 p2, float a0, float a1, float a2) {
@@ -132,8 +128,8 @@ INLINE void sel8(float* p, float8 v, int8 m) { vstore8(select(vload8(0, p), v, m
 
 // A tile's G-buffer in private memory (L1-resident), filled by resolve_tile.
 typedef struct {
-  uint key[TILE * TILE];    // winning key per pixel (KEY_EMPTY: uncovered)
-  uint obj[TILE * TILE];    // object index (valid where key != KEY_EMPTY)
+  uint rec[TILE * TILE];    // winning record per pixel (REC_EMPTY: uncovered)
+  uint obj[TILE * TILE];    // object index (valid where rec != REC_EMPTY)
   float z[TILE * TILE];     // eye depth
   float n[3][TILE * TILE];  // unit normal used for shading
   float p[3][TILE * TILE];  // world position
@@ -145,55 +141,45 @@ typedef struct {
   int z, n, p, c;
 } ResolveWants;
 
-// For every winning record of the tile (raster_tiles left only those in the list), the attributes
-// of the pixels it won (recipe section 8): r_k = 1/w_k, pw_k = b_k * r_k, s = (pw0 + pw1) + pw2,
-// p_k = pw_k / s, A = (p0*A0 + p1*A1) + p2*A2; normals normalized, negated for back faces.
-INLINE void resolve_tile(const global FrameParams* fp, const global float* vplanes, const global uint* rplanes,
+// Resolve by record: for every winning record of the tile (raster_tiles left only those in the list),
+// the attributes of the pixels it won (recipe section 8): r_k = 1/w_k, pw_k = b_k * r_k,
+// s = (pw0 + pw1) + pw2, p_k = pw_k / s, A = (p0*A0 + p1*A1) + p2*A2; normals normalized, negated
+// for back faces. Best for large triangles: the record's data is uniform over its chunks.
+INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
+                         const global float* vcolor, const global uint8* records, const global float4* flat_normals,
                          const global uint* bins, uint start, uint n, int px0, int py0, ResolveWants want,
                          TilePlanes* t) {
-  uint vs = fp->vertex_stride, rs = fp->record_stride;
-  const global int* vpi = (const global int*)vplanes;
-  const global float* rpf = (const global float*)rplanes;
   int flat = fp->shading == SHADE_FLAT;
   for (uint e = 0; e < n; ++e) {
-    uint r = bins[start + e];
-    uint a = rplanes[RP_V0 * rs + r], b = rplanes[RP_V1 * rs + r], c = rplanes[RP_V2 * rs + r];
-    uint key = rplanes[RP_KEY * rs + r];
-    uint info = rplanes[RP_INFO * rs + r];
-    float inv_area = rpf[RP_INV_AREA * rs + r];
-    EdgeSetup s = edge_setup(fp, vpi, a, b, c, px0, py0);
+    const uint r = bins[start + e];
+    const uint8 rec = records[r];
+    const uint a = rec.s0, b = rec.s1, c = rec.s2, info = rec.s4;
+    const float inv_area = as_float(rec.s5);
+    float zn[3];
+    EdgeSetup s = edge_setup(fp, vraster, a, b, c, record_box(rec), px0, py0, zn);
     if (s.box.x > s.box.y || s.box.z > s.box.w) continue;
     int back = (info & BACK_FACE) != 0u;
     uint obj = info & ~BACK_FACE;
-    float r0 = vplanes[VP_RW * vs + a], r1 = vplanes[VP_RW * vs + b], r2 = vplanes[VP_RW * vs + c];
-    float fnx = 0.0f, fny = 0.0f, fnz = 0.0f;
-    if (flat) {
-      fnx = rpf[RP_FNX * rs + r];
-      fny = rpf[RP_FNY * rs + r];
-      fnz = rpf[RP_FNZ * rs + r];
-    }
-    int cbase = back ? VP_CBR : VP_CFR;
+    const float4 fn = flat ? flat_normals[r] : (float4)(0.0f);
+    const float fnx = fn.x, fny = fn.y, fnz = fn.z;
     // The three vertices' attributes, loaded once (PoCL cannot hoist global loads past private stores).
-    float az[3], apx[3], apy[3], apz[3], axn[3], ayn[3], azn[3], acr[3], acg[3], acb[3];
-    uint vv[3] = {a, b, c};
-    for (int k = 0; k < 3; ++k) {
-      uint v = vv[k];
-      az[k] = want.z ? vplanes[VP_ZE * vs + v] : 0.0f;
-      apx[k] = want.p ? vplanes[VP_PX * vs + v] : 0.0f;
-      apy[k] = want.p ? vplanes[VP_PY * vs + v] : 0.0f;
-      apz[k] = want.p ? vplanes[VP_PZ * vs + v] : 0.0f;
-      axn[k] = want.n ? vplanes[VP_NX * vs + v] : 0.0f;
-      ayn[k] = want.n ? vplanes[VP_NY * vs + v] : 0.0f;
-      azn[k] = want.n ? vplanes[VP_NZ * vs + v] : 0.0f;
-      acr[k] = want.c ? vplanes[(cbase + 0) * vs + v] : 0.0f;
-      acg[k] = want.c ? vplanes[(cbase + 1) * vs + v] : 0.0f;
-      acb[k] = want.c ? vplanes[(cbase + 2) * vs + v] : 0.0f;
+    const float8 A0 = vload8(a, vattr), A1 = vload8(b, vattr), A2 = vload8(c, vattr);
+    const float r0 = A0.s0, r1 = A1.s0, r2 = A2.s0;
+    const float az[3] = {A0.s1, A1.s1, A2.s1};
+    const float apx[3] = {A0.s2, A1.s2, A2.s2}, apy[3] = {A0.s3, A1.s3, A2.s3}, apz[3] = {A0.s4, A1.s4, A2.s4};
+    const float axn[3] = {A0.s5, A1.s5, A2.s5}, ayn[3] = {A0.s6, A1.s6, A2.s6}, azn[3] = {A0.s7, A1.s7, A2.s7};
+    float acr[3] = {0.0f, 0.0f, 0.0f}, acg[3] = {0.0f, 0.0f, 0.0f}, acb[3] = {0.0f, 0.0f, 0.0f};
+    if (want.c) {  // front or back vertex colours, per facing
+      const float8 C0 = vload8(a, vcolor), C1 = vload8(b, vcolor), C2 = vload8(c, vcolor);
+      acr[0] = back ? C0.s3 : C0.s0, acg[0] = back ? C0.s4 : C0.s1, acb[0] = back ? C0.s5 : C0.s2;
+      acr[1] = back ? C1.s3 : C1.s0, acg[1] = back ? C1.s4 : C1.s1, acb[1] = back ? C1.s5 : C1.s2;
+      acr[2] = back ? C2.s3 : C2.s0, acg[2] = back ? C2.s4 : C2.s1, acb[2] = back ? C2.s5 : C2.s2;
     }
     int cx0 = (s.box.x - px0) & ~(CW - 1);
     for (int j = s.box.z; j <= s.box.w; ++j) {
       for (int cx = cx0; px0 + cx <= s.box.y; cx += CW) {
         int p = (j - py0) * TILE + cx;
-        int8 m = as_int8(vload8(0, t->key + p) == (uint8)(key));
+        int8 m = as_int8(vload8(0, t->rec + p) == (uint8)(r));
         if (!mask_any8(m)) continue;
         long8 e0, e1, e2;
         edge_values(&s, px0 + cx, j, &e0, &e1, &e2);
@@ -245,13 +231,124 @@ INLINE void resolve_tile(const global FrameParams* fp, const global float* vplan
   }
 }
 
-// Loads the tile's winning keys from the vis plane.
+// Resolve by pixel: every lane gathers its own record and vertices, then the same arithmetic as
+// resolve_by_record on full vectors (same operations in the same order, so identical values). Best
+// when a tile has many small winners: resolve_by_record would run whole chunks for a lane or two.
+INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
+                             const global float* vcolor, const global uint8* records,
+                             const global float4* flat_normals, int px0, int py0, ResolveWants want, TilePlanes* t) {
+  const int flat = fp->shading == SHADE_FLAT;
+  for (int p = 0; p < TILE * TILE; p += CW) {
+    const uint8 rv = vload8(0, t->rec + p);
+    const int8 m = as_int8(rv != (uint8)(REC_EMPTY));
+    if (!mask_any8(m)) continue;
+    uint rl[CW];
+    vstore8(rv, 0, rl);
+    uint any_rec = REC_EMPTY;
+    for (int l = 0; l < CW; ++l) any_rec = rl[l] != REC_EMPTY ? rl[l] : any_rec;
+    int xs[3][CW], ys[3][CW];
+    float ia[CW], rw[3][CW], ze[3][CW], pp[3][3][CW], nn[3][3][CW], cc[3][3][CW], fn[3][CW];
+    uint ob[CW];
+    int bk[CW];
+    for (int l = 0; l < CW; ++l) {
+      const uint r = rl[l] != REC_EMPTY ? rl[l] : any_rec;   // empty lanes compute a valid record, unused
+      const uint8 rec = records[r];
+      const uint v[3] = {rec.s0, rec.s1, rec.s2};
+      ia[l] = as_float(rec.s5);
+      ob[l] = rec.s4 & ~BACK_FACE;
+      bk[l] = (rec.s4 & BACK_FACE) ? -1 : 0;
+      for (int k = 0; k < 3; ++k) {
+        const int4 w = as_int4(vraster[v[k]]);
+        xs[k][l] = w.x;
+        ys[k][l] = w.y;
+        const float8 A = vload8(v[k], vattr);
+        rw[k][l] = A.s0, ze[k][l] = A.s1;
+        pp[k][0][l] = A.s2, pp[k][1][l] = A.s3, pp[k][2][l] = A.s4;
+        nn[k][0][l] = A.s5, nn[k][1][l] = A.s6, nn[k][2][l] = A.s7;
+        if (want.c) {
+          const float8 C = vload8(v[k], vcolor);
+          cc[k][0][l] = bk[l] ? C.s3 : C.s0, cc[k][1][l] = bk[l] ? C.s4 : C.s1, cc[k][2][l] = bk[l] ? C.s5 : C.s2;
+        }
+      }
+      if (flat) {
+        const float4 f = flat_normals[r];
+        fn[0][l] = f.x, fn[1][l] = f.y, fn[2][l] = f.z;
+      }
+    }
+    // Edge values of the recipe (exact int64) at this chunk's samples, per lane's triangle.
+    const int row = p / TILE, cx = p % TILE;
+    const long sy = (long)(py0 + row) * SUBPIXEL + SUBPIXEL / 2;
+    const long8 sx = ((long8)(px0 + cx) + (long8)(0, 1, 2, 3, 4, 5, 6, 7)) * SUBPIXEL + SUBPIXEL / 2;
+    const long8 x0 = convert_long8(vload8(0, xs[0])), x1 = convert_long8(vload8(0, xs[1]));
+    const long8 x2 = convert_long8(vload8(0, xs[2]));
+    const long8 y0 = convert_long8(vload8(0, ys[0])), y1 = convert_long8(vload8(0, ys[1]));
+    const long8 y2 = convert_long8(vload8(0, ys[2]));
+    const long8 e0 = (x2 - x1) * (sy - y1) - (y2 - y1) * (sx - x1);
+    const long8 e1 = (x0 - x2) * (sy - y2) - (y0 - y2) * (sx - x2);
+    const long8 e2 = (x1 - x0) * (sy - y0) - (y1 - y0) * (sx - x0);
+    const float8 inv_area = vload8(0, ia);
+    const float8 b0 = convert_float8(e0) * inv_area;
+    const float8 b1 = convert_float8(e1) * inv_area;
+    const float8 b2 = convert_float8(e2) * inv_area;
+    const float8 pw0 = b0 * vload8(0, rw[0]), pw1 = b1 * vload8(0, rw[1]), pw2 = b2 * vload8(0, rw[2]);
+    const float8 sum = (pw0 + pw1) + pw2;
+    const float8 p0 = pw0 / sum, p1 = pw1 / sum, p2 = pw2 / sum;
+    vstore8(select(vload8(0, t->obj + p), vload8(0, ob), m), 0, t->obj + p);
+    if (want.z) sel8(t->z + p, (p0 * vload8(0, ze[0]) + p1 * vload8(0, ze[1])) + p2 * vload8(0, ze[2]), m);
+    if (want.p)
+      for (int k = 0; k < 3; ++k)
+        sel8(t->p[k] + p, (p0 * vload8(0, pp[0][k]) + p1 * vload8(0, pp[1][k])) + p2 * vload8(0, pp[2][k]), m);
+    if (want.n) {
+      float8 nx, ny, nz;
+      if (flat) {
+        nx = vload8(0, fn[0]);
+        ny = vload8(0, fn[1]);
+        nz = vload8(0, fn[2]);
+      } else {
+        const float8 ix = (p0 * vload8(0, nn[0][0]) + p1 * vload8(0, nn[1][0])) + p2 * vload8(0, nn[2][0]);
+        const float8 iy = (p0 * vload8(0, nn[0][1]) + p1 * vload8(0, nn[1][1])) + p2 * vload8(0, nn[2][1]);
+        const float8 iz = (p0 * vload8(0, nn[0][2]) + p1 * vload8(0, nn[1][2])) + p2 * vload8(0, nn[2][2]);
+        const float8 len = sqrt((ix * ix + iy * iy) + iz * iz);
+        const int8 zero = len == 0.0f;
+        nx = select(ix / len, (float8)(0.0f), zero);
+        ny = select(iy / len, (float8)(0.0f), zero);
+        nz = select(iz / len, (float8)(0.0f), zero);
+        const int8 back = vload8(0, bk);
+        nx = select(nx, -nx, back);
+        ny = select(ny, -ny, back);
+        nz = select(nz, -nz, back);
+      }
+      sel8(t->n[0] + p, nx, m);
+      sel8(t->n[1] + p, ny, m);
+      sel8(t->n[2] + p, nz, m);
+    }
+    if (want.c)
+      for (int k = 0; k < 3; ++k)
+        sel8(t->c[k] + p, (p0 * vload8(0, cc[0][k]) + p1 * vload8(0, cc[1][k])) + p2 * vload8(0, cc[2][k]), m);
+  }
+}
+
+// Tiles with more winners than this resolve by pixel (a winner then averages under 8 pixels).
+#define RESOLVE_BY_PIXEL_WINNERS 32
+
+INLINE void resolve_tile(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
+                         const global float* vcolor, const global uint8* records, const global float4* flat_normals,
+                         const global uint* bins, uint start, uint n, int px0, int py0, ResolveWants want,
+                         TilePlanes* t) {
+  const int by_pixel = fp->resolve_mode == 0 ? n > RESOLVE_BY_PIXEL_WINNERS : fp->resolve_mode == 2;
+  if (by_pixel)
+    resolve_by_pixel(fp, vraster, vattr, vcolor, records, flat_normals, px0, py0, want, t);
+  else
+    resolve_by_record(fp, vraster, vattr, vcolor, records, flat_normals, bins, start, n, px0, py0, want, t);
+}
+
+// Loads the tile's winning records from the vis plane.
 INLINE void load_tile_keys(const global FrameParams* fp, const global uint* gpu, int band_ty0, int tx, int ty,
                            TilePlanes* t) {
   const global uint* vis = gpu + GP_VIS * fp->plane_stride;
   for (int row = 0; row < TILE; ++row) {
     uint at = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
-    for (int cx = 0; cx < TILE; cx += CW) vstore8(vload8(0, vis + at + cx), 0, t->key + row * TILE + cx);
+    for (int cx = 0; cx < TILE; cx += CW) vstore8(vload8(0, vis + at + cx), 0, t->rec + row * TILE + cx);
   }
 }
 
@@ -263,7 +360,7 @@ INLINE void write_tile_plane(const global FrameParams* fp, const TilePlanes* t, 
     uint at = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
     for (int cx = 0; cx < TILE; cx += CW) {
       int p = row * TILE + cx;
-      int8 none = as_int8(vload8(0, t->key + p) == (uint8)(KEY_EMPTY));
+      int8 none = as_int8(vload8(0, t->rec + p) == (uint8)(REC_EMPTY));
       vstore8(select(vload8(0, src + p), (float8)(empty), none), 0, dst + at + cx);
     }
   }
@@ -275,7 +372,7 @@ INLINE void write_tile_ids(const global FrameParams* fp, const TilePlanes* t, gl
     uint at = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
     for (int cx = 0; cx < TILE; cx += CW) {
       int p = row * TILE + cx;
-      int8 none = as_int8(vload8(0, t->key + p) == (uint8)(KEY_EMPTY));
+      int8 none = as_int8(vload8(0, t->rec + p) == (uint8)(REC_EMPTY));
       vstore8(select(vload8(0, t->obj + p), (uint8)(ID_EMPTY), none), 0, dst + at + cx);
     }
   }
@@ -283,9 +380,11 @@ INLINE void write_tile_ids(const global FrameParams* fp, const TilePlanes* t, gl
 
 // NDRange: same as raster_tiles. Split path (CLSHADE_CL_SPLIT_PHASES=1): resolve only, writing the
 // G-buffer planes the outputs and shade_pixels need.
-kernel void resolve_tiles(const global FrameParams* fp, const global float* vplanes, const global uint* rplanes,
-                          const global uint* tile_winners, const global uint* tile_offsets,
-                          const global uint* bins, int band_ty0, global float* gplanes) {
+kernel void resolve_tiles(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
+                          const global float* vcolor, const global uint8* records,
+                          const global float4* flat_normals, const global uint* tile_winners,
+                          const global uint* tile_offsets, const global uint* bins, int band_ty0,
+                          global float* gplanes) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
   if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
   uint tile = (uint)(ty * fp->tiles_x + tx);
@@ -300,7 +399,8 @@ kernel void resolve_tiles(const global FrameParams* fp, const global float* vpla
   want.c = shaded && gouraud;
   TilePlanes t;
   load_tile_keys(fp, gpu, band_ty0, tx, ty, &t);
-  resolve_tile(fp, vplanes, rplanes, bins, tile_offsets[tile], tile_winners[tile], tx * TILE, ty * TILE, want, &t);
+  resolve_tile(fp, vraster, vattr, vcolor, records, flat_normals, bins, tile_offsets[tile], tile_winners[tile],
+               tx * TILE, ty * TILE, want, &t);
   write_tile_ids(fp, &t, gpu + GP_OBJ * ps, band_ty0, tx, ty);
   if (want.z) write_tile_plane(fp, &t, t.z, INFINITY, gplanes + GP_ZE * ps, band_ty0, tx, ty);
   for (int k = 0; k < 3; ++k) {
@@ -313,9 +413,11 @@ kernel void resolve_tiles(const global FrameParams* fp, const global float* vpla
 // NDRange: same as raster_tiles. The production path: resolve the tile into private planes, shade
 // each tile row (SW == TILE pixels) from them, and write only the planes the outputs ask for
 // (rgba / albedo to oplanes, Z / N / P / id to gplanes). The G-buffer never leaves the cache.
-kernel void resolve_shade_tiles(const global FrameParams* fp, const global float* vplanes,
-                                const global uint* rplanes, const global uint* tile_winners,
-                                const global uint* tile_offsets, const global uint* bins, int band_ty0,
+kernel void resolve_shade_tiles(const global FrameParams* fp, const global uint4* vraster,
+                                const global float* vattr, const global float* vcolor,
+                                const global uint8* records, const global float4* flat_normals,
+                                const global uint* tile_winners, const global uint* tile_offsets,
+                                const global uint* bins, int band_ty0,
                                 const global ObjectParams* objects, const global MaterialParams* materials,
                                 const global LightParams* lights, global float* gplanes, global float* oplanes) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
@@ -332,13 +434,14 @@ kernel void resolve_shade_tiles(const global FrameParams* fp, const global float
   want.c = (fp->want & WANT_RGBA) && gouraud;
   TilePlanes t;
   load_tile_keys(fp, gpu, band_ty0, tx, ty, &t);
-  resolve_tile(fp, vplanes, rplanes, bins, tile_offsets[tile], tile_winners[tile], tx * TILE, ty * TILE, want, &t);
+  resolve_tile(fp, vraster, vattr, vcolor, records, flat_normals, bins, tile_offsets[tile], tile_winners[tile],
+               tx * TILE, ty * TILE, want, &t);
 
   if (shaded) {
     float out[OP_COUNT][TILE * TILE];
     for (int row = 0; row < TILE; ++row) {
       int p0 = row * TILE;
-      vuint obj = select(VLOAD(0, t.obj + p0), (vuint)(ID_EMPTY), VLOAD(0, t.key + p0) == (vuint)(KEY_EMPTY));
+      vuint obj = select(VLOAD(0, t.obj + p0), (vuint)(ID_EMPTY), VLOAD(0, t.rec + p0) == (vuint)(REC_EMPTY));
       V3 n, p, gc;
       n.x = VLOAD(0, t.n[0] + p0);
       n.y = VLOAD(0, t.n[1] + p0);

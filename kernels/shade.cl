@@ -4,8 +4,9 @@
 #pragma OPENCL FP_CONTRACT OFF
 
 // NDRange: 1D, one work-item per SW pixels (one tile row: SW == TILE) of the band's first
-// `chunks` * SW elements (rounded up to kLocalShade; extra items return). Reads GP_NX..GP_PZ, GP_OBJ (and GP_CR..GP_CB for gouraud),
-// writes OP_R..OP_A and, when asked, the albedo planes. Empty pixels get the background.
+// `chunks` * SW elements (rounded up to kLocalShade; extra items return). Reads GP_NX..GP_PZ and
+// GP_OBJ (GP_CR..GP_CB for gouraud), writes OP_R..OP_A and, when asked, the albedo planes. Empty
+// pixels get the background.
 kernel void shade_pixels(const global FrameParams* fp, const global ObjectParams* objects,
                          const global MaterialParams* materials, const global LightParams* lights,
                          const global float* gplanes, uint chunks, global float* oplanes) {
@@ -40,37 +41,47 @@ kernel void shade_pixels(const global FrameParams* fp, const global ObjectParams
   }
 }
 
-// NDRange: 1D, one work-item per SW vertices of object `obj` (gouraud only), local kLocalShade.
-// N = normalize(world normal); front colour with N, back colour with -N (recipe sections 8-9).
-// Lanes past the object's last vertex are written back unchanged (vertex planes have SW slack).
+// NDRange: 1D, one work-item per SW consecutive vertices of object `obj` (gouraud only), local
+// kLocalShade; extra items return. N = normalize(world normal); front colour with N, back colour
+// with -N (recipe sections 8-9), written to the vcolor records.
 kernel void shade_vertices(const global FrameParams* fp, const global ObjectParams* objects, uint obj,
                            const global MaterialParams* materials, const global LightParams* lights,
-                           global float* vplanes) {
+                           const global float* vattr, global float* vcolor) {
   const global ObjectParams* o = objects + obj;
-  uint chunk = get_global_id(0);
-  if (chunk * SW >= o->vertex_count) return;
-  uint vs = fp->vertex_stride;
-  uint at = o->vertex_base + chunk * SW;
-  int lane_idx[SW];
-  for (int l = 0; l < SW; ++l) lane_idx[l] = l;
-  vint live = VLOAD(0, lane_idx) < (vint)((int)(o->vertex_count - chunk * SW));
-  Mat m = load_material(materials + o->material);
-  V3 nw, p;
-  nw.x = VLOAD(0, vplanes + VP_NX * vs + at);
-  nw.y = VLOAD(0, vplanes + VP_NY * vs + at);
-  nw.z = VLOAD(0, vplanes + VP_NZ * vs + at);
-  p.x = VLOAD(0, vplanes + VP_PX * vs + at);
-  p.y = VLOAD(0, vplanes + VP_PY * vs + at);
-  p.z = VLOAD(0, vplanes + VP_PZ * vs + at);
-  V3 n = normalize3(nw);
-  V3 front = shade_lanes(fp, lights, n, p, &m, live);
-  n.x = -n.x;
-  n.y = -n.y;
-  n.z = -n.z;
-  V3 back = shade_lanes(fp, lights, n, p, &m, live);
-  vfloat out[6] = {front.x, front.y, front.z, back.x, back.y, back.z};
-  for (int k = 0; k < 6; ++k) {
-    global float* pl = vplanes + (VP_CFR + k) * vs + at;
-    VSTORE(select(VLOAD(0, pl), out[k], live), 0, pl);
+  const uint n = o->vertex_count, base = get_global_id(0) * SW;
+  if (base >= n) return;
+  const uint count = min((uint)SW, n - base), v0 = o->vertex_base + base;
+  float px[SW], py[SW], pz[SW], nx[SW], ny[SW], nz[SW];
+  int live[SW];
+  for (uint l = 0; l < SW; ++l) {
+    const float8 a = vload8(v0 + min(l, count - 1u), vattr);
+    px[l] = a.s2, py[l] = a.s3, pz[l] = a.s4, nx[l] = a.s5, ny[l] = a.s6, nz[l] = a.s7;
+    live[l] = l < count ? -1 : 0;
   }
+  V3 p, nw;
+  p.x = VLOAD(0, px), p.y = VLOAD(0, py), p.z = VLOAD(0, pz);
+  nw.x = VLOAD(0, nx), nw.y = VLOAD(0, ny), nw.z = VLOAD(0, nz);
+  // The G-buffer normal's normalize (exact recipe), not the shading directions' normalize3.
+  const vfloat len = sqrt(dot3(nw, nw));
+  const vint zero = len == 0.0f;
+  V3 nn;
+  nn.x = select(nw.x / len, (vfloat)(0.0f), zero);
+  nn.y = select(nw.y / len, (vfloat)(0.0f), zero);
+  nn.z = select(nw.z / len, (vfloat)(0.0f), zero);
+  const vint lanes = VLOAD(0, live);
+  Mat m = load_material(materials + o->material);
+  const V3 front = shade_lanes(fp, lights, nn, p, &m, lanes);
+  nn.x = -nn.x;
+  nn.y = -nn.y;
+  nn.z = -nn.z;
+  const V3 back = shade_lanes(fp, lights, nn, p, &m, lanes);
+  float fr[SW], fg[SW], fb[SW], br[SW], bg[SW], bb[SW];
+  VSTORE(front.x, 0, fr);
+  VSTORE(front.y, 0, fg);
+  VSTORE(front.z, 0, fb);
+  VSTORE(back.x, 0, br);
+  VSTORE(back.y, 0, bg);
+  VSTORE(back.z, 0, bb);
+  for (uint l = 0; l < count; ++l)
+    vstore8((float8)(fr[l], fg[l], fb[l], br[l], bg[l], bb[l], 0.0f, 0.0f), v0 + l, vcolor);
 }

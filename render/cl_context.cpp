@@ -143,7 +143,8 @@ std::vector<ClDevice> enumerate_cl_devices() {
 
 ClDevice choose_cl_device(const std::string& spec) {
   std::vector<ClDevice> all = enumerate_cl_devices();
-  if (all.empty()) throw ClError("clshade: no OpenCL platform or device found (is an ICD such as pocl-opencl-icd installed?)");
+  if (all.empty())
+    throw ClError("clshade: no OpenCL platform or device found (is an ICD such as pocl-opencl-icd installed?)");
   if (spec.empty()) {
     for (const auto& d : all)
       if (d.is_gpu) return d;

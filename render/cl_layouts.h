@@ -13,9 +13,7 @@ constexpr int kShadeWidth = 16;  // SW
 constexpr std::uint32_t kKeyEmpty = 0xFFFFFFFFu;
 constexpr std::uint32_t kMaxTriangles = (1u << 29) - 2;  // key = (triangle << 3) | fan index
 
-// Plane counts (VP_COUNT, RP_COUNT, GP_COUNT, OP_COUNT) and the planes the host reads back.
-constexpr int kVertexPlanes = 22;
-constexpr int kRecordPlanes = 9;
+// Plane counts (GP_COUNT, OP_COUNT) and the planes the host reads back.
 constexpr int kGbufferPlanes = 12;
 constexpr int kOutputPlanes = 7;
 constexpr int kGpZe = 1, kGpNx = 2, kGpPx = 5, kGpObj = 8;
@@ -37,14 +35,15 @@ struct FrameParams {
   float background[4];
   std::uint32_t want;
   std::uint32_t plane_stride;
-  std::uint32_t vertex_stride;
-  std::uint32_t record_stride;
+  std::uint32_t vertex_capacity;
+  std::uint32_t record_capacity;
   std::uint32_t triangle_count;
   std::uint32_t vertex_count;
   std::uint32_t clip_vertex_capacity;
   std::uint32_t clip_record_capacity;
   std::uint32_t bin_capacity;
-  std::uint32_t pad0, pad1, pad2;
+  std::uint32_t resolve_mode;  // 0: by winner count, 1: by record, 2: by pixel (CLSHADE_CL_RESOLVE)
+  std::uint32_t pad1, pad2;
 };
 static_assert(sizeof(FrameParams) == 128);
 static_assert(offsetof(FrameParams, eye) == 32);

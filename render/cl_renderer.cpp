@@ -4,9 +4,11 @@
 // (render/ref_renderer.cpp); docs/recipe.md is the contract between them.
 //
 // Memory: every device buffer is grow-only and reused across frames and calls (fresh pages cost
-// ~3.6 ms/MiB on the target VM). Per frame it holds 88 B per vertex, 36 B per triangle, 4 B per bin
-// entry, 12 B per screen tile and, per band of at most kBandPixels pixels, 76 B per pixel; clipped
-// triangles add up to 9 vertices and 7 records each.
+// ~3.6 ms/MiB on the target VM). Per frame it holds the uploaded meshes (28 B per mesh vertex, 12 B
+// per triangle), 96 B per transformed vertex (72 without gouraud colours), 36 B per triangle record
+// (+16 in flat mode) and 4 B for its clip-list slot, 4 B per bin entry, 12 B per screen tile, and per
+// band of at most kBandPixels pixels 76 B per pixel; a clipped triangle adds up to 9 vertices and 7
+// records. ClRendererInfo::device_bytes() reports the total.
 #include "render/cl_renderer.h"
 
 #include <sys/mman.h>
@@ -20,6 +22,7 @@
 #include <cstring>
 #include <ctime>
 #include <map>
+#include <mutex>
 #include <thread>
 #include <vector>
 
@@ -34,7 +37,7 @@ using namespace cl_layout;
 using Clock = std::chrono::steady_clock;
 
 // Production local sizes (the warm-up compiles exactly these).
-constexpr std::size_t kLocalVertex = 64;
+constexpr std::size_t kLocalVertex = 8;  // work-items of SW vertices each
 constexpr std::size_t kLocalTriangle = 64;
 constexpr std::size_t kLocalBin = 64;
 constexpr std::size_t kLocalClip = 16;
@@ -82,7 +85,6 @@ double ms_since(Clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
 }
 
-// A grow-only device buffer with kCanaryBytes of canary after its usable bytes.
 // Host memory for a CPU device's buffer: an anonymous mapping advised to use transparent huge pages.
 // PoCL's own allocations use 4 KiB pages; in this VM every first touch of a 4 KiB page and every
 // TLB miss is expensive (~3.6 ms per fresh MiB; scattered tile writes over 4 KiB pages cost more
@@ -90,14 +92,19 @@ double ms_since(Clock::time_point t0) {
 class HugeMapping {
  public:
   HugeMapping() = default;
-  explicit HugeMapping(std::size_t bytes) : bytes_(round_up(bytes, kHuge)) {
-    void* p = mmap(nullptr, bytes_ + kHuge, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+  explicit HugeMapping(std::size_t bytes) {
+    const bool huge = bytes >= kHuge / 2;  // small buffers: plain pages (a huge page each would waste RSS)
+    bytes_ = round_up(bytes, huge ? kHuge : 4096);
+    mapped_ = bytes_ + (huge ? kHuge : 0);
+    void* p = mmap(nullptr, mapped_, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
     if (p == MAP_FAILED) throw ClError("clshade: cannot map " + std::to_string(bytes_ >> 20) + " MiB of host memory");
     base_ = p;
-    // 2 MiB-align the start so that whole huge pages back the buffer.
-    const std::uintptr_t a = (reinterpret_cast<std::uintptr_t>(p) + kHuge - 1) & ~std::uintptr_t(kHuge - 1);
-    data_ = reinterpret_cast<void*>(a);
-    madvise(data_, bytes_, MADV_HUGEPAGE);
+    data_ = p;
+    if (huge) {  // 2 MiB-align the start so that whole huge pages back the buffer
+      const std::uintptr_t a = (reinterpret_cast<std::uintptr_t>(p) + kHuge - 1) & ~std::uintptr_t(kHuge - 1);
+      data_ = reinterpret_cast<void*>(a);
+      madvise(data_, bytes_, MADV_HUGEPAGE);
+    }
   }
   HugeMapping(const HugeMapping&) = delete;
   HugeMapping& operator=(const HugeMapping&) = delete;
@@ -106,10 +113,11 @@ class HugeMapping {
     std::swap(base_, o.base_);
     std::swap(data_, o.data_);
     std::swap(bytes_, o.bytes_);
+    std::swap(mapped_, o.mapped_);
     return *this;
   }
   ~HugeMapping() {
-    if (base_) munmap(base_, bytes_ + kHuge);
+    if (base_) munmap(base_, mapped_);
   }
   void* data() const { return data_; }
 
@@ -117,7 +125,7 @@ class HugeMapping {
   static constexpr std::size_t kHuge = std::size_t(2) << 20;
   void* base_ = nullptr;
   void* data_ = nullptr;
-  std::size_t bytes_ = 0;
+  std::size_t bytes_ = 0, mapped_ = 0;
 };
 
 // A grow-only device buffer with kCanaryBytes of canary after its usable bytes. On a CPU device it
@@ -167,6 +175,19 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   void flush_copies();
   void warm_up();
 
+  // One method per kernel: its production local size and argument list, shared by render and
+  // warm-up. `items` is the work-item count before rounding up to the local size.
+  void run_transform(std::size_t obj, std::size_t vertices, const char* phase);
+  void run_shade_vertices(std::size_t obj, std::size_t vertices, const char* phase);
+  void run_setup(std::size_t obj, std::size_t triangles, const char* phase);
+  void run_clip(std::size_t items, const char* phase);
+  void run_bin_scan(const char* phase);
+  void run_bin_fill(std::size_t items, const char* phase);
+  void run_raster(const cl::NDRange& tiles, int band_ty0, const char* phase);
+  void run_resolve(const cl::NDRange& tiles, int band_ty0, const char* phase);
+  void run_resolve_shade(const cl::NDRange& tiles, int band_ty0, const char* phase);
+  void run_shade_pixels(std::size_t chunks, std::size_t items, const char* phase);
+
   // A readback from a host-mapped buffer, done by host threads (flush_copies).
   struct PlaneCopy {
     DeviceBuffer* buffer;
@@ -181,11 +202,14 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   ClContext ctx_;
   DeviceBuffer positions_{"positions"}, normals_{"normals"}, indices_{"indices"};
   DeviceBuffer params_{"frame params"}, objects_{"objects"}, materials_{"materials"}, lights_{"lights"};
-  DeviceBuffer vplanes_{"vertex planes"}, rplanes_{"record planes"}, clip_list_{"clip list"};
+  DeviceBuffer vraster_{"vertex raster records"}, vattr_{"vertex attributes"}, vcolor_{"vertex colours"};
+  DeviceBuffer vclip_{"vertex clip coordinates"}, records_{"triangle records"}, flat_normals_{"flat normals"};
+  DeviceBuffer clip_list_{"clip list"};
   DeviceBuffer counters_{"counters"}, tile_counts_{"tile counts"}, tile_offsets_{"tile offsets"};
   DeviceBuffer tile_cursors_{"tile cursors"}, bins_{"bins"}, gplanes_{"g-buffer planes"};
   DeviceBuffer oplanes_{"output planes"}, probe_{"layout probe"}, staging_{"readback staging"};
   std::vector<DeviceBuffer*> all_buffers_;
+  std::mutex mutex_;
   std::map<const Mesh*, MeshSlot> meshes_;
   std::size_t clip_reserve_ = kMinClipReserve;
   bool verbose_frame_ = false;  // print the next frame's figures (first frame of a render call)
@@ -199,7 +223,12 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   // them directly. CLSHADE_CL_NO_HOST_PTR=1 forces driver buffers and the device pack + read path
   // that GPUs take (tests use it to cover that path on a CPU device).
   bool host_mapped_ = false;
+  // CLSHADE_CL_RESOLVE=record|pixel (tests): force one resolve strategy instead of choosing per tile.
+  std::uint32_t resolve_mode_ = 0;
+  // Pixels per band (bounds the G-buffer and output planes); CLSHADE_CL_BAND_PIXELS (tests) lowers it.
+  std::size_t band_pixels_ = kBandPixels;
   std::size_t device_bytes_ = 0, canary_checks_ = 0;
+  std::size_t max_alloc_ = 0;  // CL_DEVICE_MAX_MEM_ALLOC_SIZE
   std::vector<std::pair<const char*, cl::Event>> events_;
   std::map<std::string, double> host_ms_;
 };
@@ -209,10 +238,17 @@ ClRendererImpl::ClRendererImpl(const ClOptions& options) : options_(options), ct
   profile_cpu_ = prof && std::string(prof) == "1";
   const char* split = std::getenv("CLSHADE_CL_SPLIT_PHASES");
   split_phases_ = split && std::string(split) == "1";
+  if (const char* rm = std::getenv("CLSHADE_CL_RESOLVE"))
+    resolve_mode_ = std::string(rm) == "record" ? 1u : std::string(rm) == "pixel" ? 2u : 0u;
+  if (const char* v = std::getenv("CLSHADE_CL_VERBOSE"); v && std::string(v) == "1") options_.verbose = true;
+  if (const char* bp = std::getenv("CLSHADE_CL_BAND_PIXELS"))
+    band_pixels_ = std::max<std::size_t>(std::strtoull(bp, nullptr, 10), 1);
   const char* no_host = std::getenv("CLSHADE_CL_NO_HOST_PTR");
   host_mapped_ = ctx_.device().is_cpu && !ctx_.device().is_gpu && !(no_host && std::string(no_host) == "1");
+  max_alloc_ = ctx_.device().device.getInfo<CL_DEVICE_MAX_MEM_ALLOC_SIZE>();
   all_buffers_ = {&positions_, &normals_,      &indices_,      &params_,       &objects_, &materials_,
-                  &lights_,    &vplanes_,      &rplanes_,      &clip_list_,    &counters_, &tile_counts_,
+                  &lights_,    &vraster_,      &vattr_,        &vcolor_,       &vclip_,    &records_,
+                  &flat_normals_, &clip_list_, &counters_,   &tile_counts_,
                   &tile_offsets_, &tile_cursors_, &bins_,       &gplanes_,      &oplanes_, &probe_,
                   &staging_};
   try {
@@ -229,7 +265,7 @@ ClRendererImpl::ClRendererImpl(const ClOptions& options) : options_(options), ct
 void ClRendererImpl::ensure(DeviceBuffer& b, std::size_t bytes) {
   if (bytes <= b.bytes) return;
   std::size_t grown = round_up(std::max(bytes, b.bytes + b.bytes / 4), 4096);
-  std::size_t max_alloc = ctx_.device().device.getInfo<CL_DEVICE_MAX_MEM_ALLOC_SIZE>();
+  const std::size_t max_alloc = max_alloc_;
   if (grown + kCanaryBytes > max_alloc) grown = round_up(bytes, 4096);
   if (grown + kCanaryBytes > max_alloc)
     throw ClError("clshade: the " + std::string(b.name) + " buffer needs " + std::to_string(bytes >> 20) +
@@ -308,7 +344,7 @@ std::array<std::uint32_t, kCounterCount> ClRendererImpl::read_counters() {
   std::array<std::uint32_t, kCounterCount> c{};
   cl::Event ev;
   ctx_.queue().enqueueReadBuffer(counters_.buffer, CL_TRUE, 0, sizeof(c), c.data(), nullptr, &ev);
-  events_.emplace_back("setup", ev);
+  events_.emplace_back("bin", ev);
   return c;
 }
 
@@ -328,8 +364,9 @@ void ClRendererImpl::read_planes(DeviceBuffer& b, int first_plane, int planes, c
          cl_int(rows), cl_int(band_ty0), staging_.buffer);
   for (int pl = 0; pl < planes; ++pl) {
     cl::Event ev;
-    std::uint8_t* dst = static_cast<std::uint8_t*>(host) +
-                        (std::size_t(pl) * std::size_t(fp.width) * std::size_t(fp.height) + std::size_t(y0) * std::size_t(fp.width)) * 4;
+    const std::size_t w = std::size_t(fp.width);
+    std::uint8_t* dst =
+        static_cast<std::uint8_t*>(host) + (std::size_t(pl) * w * std::size_t(fp.height) + std::size_t(y0) * w) * 4;
     ctx_.queue().enqueueReadBuffer(staging_.buffer, CL_FALSE, std::size_t(pl) * std::size_t(rows) * row_bytes,
                                    std::size_t(rows) * row_bytes, dst, nullptr, &ev);
     events_.emplace_back("readback", ev);
@@ -359,7 +396,7 @@ void ClRendererImpl::flush_copies() {
     std::size_t row = 0;
     for (const PlaneCopy& c : copies_) {
       const std::size_t n = std::size_t(c.planes) * std::size_t(c.rows);
-      const float* base = reinterpret_cast<const float*>(mapped[c.buffer]);
+      const float* base = reinterpret_cast<const float*>(mapped.at(c.buffer));
       for (std::size_t k = std::max(lo, row); k < std::min(hi, row + n); ++k) {
         const std::size_t pl = (k - row) / std::size_t(c.rows);
         const int y = c.y0 + int((k - row) % std::size_t(c.rows));
@@ -368,8 +405,9 @@ void ClRendererImpl::flush_copies() {
                            std::size_t(y % kTile) * kTile;
         float* dst = static_cast<float*>(c.host) + pl * std::size_t(c.width) * std::size_t(c.height) +
                      std::size_t(y) * std::size_t(c.width);
-        for (int tx = 0; tx < c.tiles_x; ++tx, src += kTile * kTile)
-          std::memcpy(dst + tx * kTile, src, std::size_t(std::min(kTile, c.width - tx * kTile)) * 4);
+        const int full = c.width / kTile;  // whole tile rows: a fixed-size copy the compiler inlines
+        for (int tx = 0; tx < full; ++tx, src += kTile * kTile) std::memcpy(dst + tx * kTile, src, kTile * 4);
+        if (full < c.tiles_x) std::memcpy(dst + full * kTile, src, std::size_t(c.width - full * kTile) * 4);
       }
       row += n;
     }
@@ -424,9 +462,72 @@ void ClRendererImpl::upload_meshes(const Scene& scene) {
   }
 }
 
+void ClRendererImpl::run_transform(std::size_t obj, std::size_t vertices, const char* phase) {
+  launch("transform_vertices", phase, cl::NDRange(round_up((vertices + kShadeWidth - 1) / kShadeWidth, kLocalVertex)),
+         cl::NDRange(kLocalVertex), params_.buffer, objects_.buffer, cl_uint(obj), positions_.buffer, normals_.buffer,
+         vraster_.buffer, vattr_.buffer, vclip_.buffer);
+}
+
+void ClRendererImpl::run_shade_vertices(std::size_t obj, std::size_t vertices, const char* phase) {
+  launch("shade_vertices", phase, cl::NDRange(round_up((vertices + kShadeWidth - 1) / kShadeWidth, kLocalShade)),
+         cl::NDRange(kLocalShade), params_.buffer, objects_.buffer, cl_uint(obj), materials_.buffer, lights_.buffer,
+         vattr_.buffer, vcolor_.buffer);
+}
+
+void ClRendererImpl::run_setup(std::size_t obj, std::size_t triangles, const char* phase) {
+  launch("setup_triangles", phase, cl::NDRange(round_up(triangles, kLocalTriangle)), cl::NDRange(kLocalTriangle),
+         params_.buffer, objects_.buffer, cl_uint(obj), indices_.buffer, vraster_.buffer, vattr_.buffer,
+         records_.buffer, flat_normals_.buffer, clip_list_.buffer, counters_.buffer, tile_counts_.buffer);
+}
+
+void ClRendererImpl::run_clip(std::size_t items, const char* phase) {
+  launch("clip_triangles", phase, cl::NDRange(round_up(items, kLocalClip)), cl::NDRange(kLocalClip), params_.buffer,
+         objects_.buffer, vraster_.buffer, vattr_.buffer, vcolor_.buffer, vclip_.buffer, records_.buffer,
+         flat_normals_.buffer, clip_list_.buffer, counters_.buffer, tile_counts_.buffer);
+}
+
+void ClRendererImpl::run_bin_scan(const char* phase) {
+  launch("bin_scan", phase, cl::NDRange(1), cl::NDRange(1), params_.buffer, counters_.buffer, tile_counts_.buffer,
+         tile_offsets_.buffer, tile_cursors_.buffer);
+}
+
+void ClRendererImpl::run_bin_fill(std::size_t items, const char* phase) {
+  launch("bin_fill", phase, cl::NDRange(round_up(items, kLocalBin)), cl::NDRange(kLocalBin), params_.buffer,
+         vraster_.buffer, records_.buffer, counters_.buffer, tile_cursors_.buffer, bins_.buffer);
+}
+
+// raster_tiles compacts each tile's list to its winners and counts them in tile_cursors (the fill
+// cursors are spent by then); the resolve kernels read those counts.
+void ClRendererImpl::run_raster(const cl::NDRange& tiles, int band_ty0, const char* phase) {
+  launch("raster_tiles", phase, tiles, cl::NDRange(1, 1), params_.buffer, vraster_.buffer, records_.buffer,
+         tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(band_ty0), tile_cursors_.buffer,
+         gplanes_.buffer);
+}
+
+void ClRendererImpl::run_resolve(const cl::NDRange& tiles, int band_ty0, const char* phase) {
+  launch("resolve_tiles", phase, tiles, cl::NDRange(1, 1), params_.buffer, vraster_.buffer, vattr_.buffer,
+         vcolor_.buffer, records_.buffer, flat_normals_.buffer, tile_cursors_.buffer, tile_offsets_.buffer,
+         bins_.buffer, cl_int(band_ty0), gplanes_.buffer);
+}
+
+void ClRendererImpl::run_resolve_shade(const cl::NDRange& tiles, int band_ty0, const char* phase) {
+  launch("resolve_shade_tiles", phase, tiles, cl::NDRange(1, 1), params_.buffer, vraster_.buffer, vattr_.buffer,
+         vcolor_.buffer, records_.buffer, flat_normals_.buffer, tile_cursors_.buffer, tile_offsets_.buffer,
+         bins_.buffer, cl_int(band_ty0), objects_.buffer, materials_.buffer, lights_.buffer, gplanes_.buffer,
+         oplanes_.buffer);
+}
+
+void ClRendererImpl::run_shade_pixels(std::size_t chunks, std::size_t items, const char* phase) {
+  launch("shade_pixels", phase, cl::NDRange(round_up(items, kLocalShade)), cl::NDRange(kLocalShade),
+         params_.buffer, objects_.buffer, materials_.buffer, lights_.buffer, gplanes_.buffer, cl_uint(chunks),
+         oplanes_.buffer);
+}
+
 std::vector<Frame> ClRendererImpl::render(const Scene& scene, PhaseTimes* times) {
+  std::lock_guard<std::mutex> lock(mutex_);  // one render at a time: the buffers are shared state
   events_.clear();
   host_ms_.clear();
+  copies_.clear();  // a previous call that threw may have left some
   verbose_frame_ = true;
   std::vector<Frame> frames(scene.cameras.size());
   try {
@@ -523,8 +624,9 @@ void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, 
   const int tiles_x = (W + kTile - 1) / kTile, tiles_y = (H + kTile - 1) / kTile;
   const int padded_width = tiles_x * kTile;
   const std::size_t n_tiles = std::size_t(tiles_x) * std::size_t(tiles_y);
-  const int band_tiles =
-      std::clamp(int(kBandPixels / (std::size_t(padded_width) * kTile)), 1, tiles_y);
+  const int band_tiles = std::clamp(int(std::min<std::size_t>(band_pixels_ / (std::size_t(padded_width) * kTile),
+                                                                 std::size_t(tiles_y))),
+                                    1, tiles_y);
   const int band_rows = band_tiles * kTile;
   const std::size_t plane_stride = std::size_t(padded_width) * std::size_t(band_rows);
 
@@ -549,6 +651,7 @@ void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, 
   fp.plane_stride = std::uint32_t(plane_stride);
   fp.triangle_count = std::uint32_t(T);
   fp.vertex_count = std::uint32_t(V);
+  fp.resolve_mode = resolve_mode_;
 
   const std::size_t nobj = fs.objects.size();
   write(objects_, objs.data(), objs.size() * sizeof(ObjectParams), "upload");
@@ -559,12 +662,17 @@ void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, 
   std::uint32_t n_clip = 0;
   for (int attempt = 0;; ++attempt) {
     const std::size_t clip_vcap = 9 * clip_reserve_, clip_rcap = 7 * clip_reserve_;
-    fp.vertex_stride = std::uint32_t(round_up(V + clip_vcap + kShadeWidth, 64));
-    fp.record_stride = std::uint32_t(round_up(T + clip_rcap + 1, 64));
+    const std::size_t vcap = V + clip_vcap + kShadeWidth, rcap = T + clip_rcap + 1;
+    fp.vertex_capacity = std::uint32_t(vcap);
+    fp.record_capacity = std::uint32_t(rcap);
     fp.clip_vertex_capacity = std::uint32_t(clip_vcap);
     fp.clip_record_capacity = std::uint32_t(clip_rcap);
-    ensure(vplanes_, std::size_t(kVertexPlanes) * fp.vertex_stride * 4);
-    ensure(rplanes_, std::size_t(kRecordPlanes) * fp.record_stride * 4);
+    ensure(vraster_, vcap * 16);
+    ensure(vattr_, vcap * 32);
+    ensure(vclip_, vcap * 16);
+    if (gouraud) ensure(vcolor_, vcap * 32);
+    ensure(records_, rcap * 32);
+    if (fs.shading == ShadingMode::flat) ensure(flat_normals_, rcap * 16);
     ensure(clip_list_, std::max<std::size_t>(T, 1) * 4);
     ensure(tile_counts_, n_tiles * 4);
     ensure(tile_offsets_, n_tiles * 4);
@@ -575,40 +683,18 @@ void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, 
     fill_zero(tile_counts_, n_tiles * 4);
 
     for (std::size_t k = 0; k < nobj; ++k)
-      if (objs[k].vertex_count > 0)
-        launch("transform_vertices", "transform", cl::NDRange(round_up(objs[k].vertex_count, kLocalVertex)),
-               cl::NDRange(kLocalVertex), params_.buffer, objects_.buffer, cl_uint(k), positions_.buffer,
-               normals_.buffer, vplanes_.buffer);
+      if (objs[k].vertex_count > 0) run_transform(k, objs[k].vertex_count, "transform");
     if (gouraud)
       for (std::size_t k = 0; k < nobj; ++k)
-        if (objs[k].vertex_count > 0)
-          launch("shade_vertices", "transform",
-                 cl::NDRange(round_up((objs[k].vertex_count + kShadeWidth - 1) / kShadeWidth, kLocalShade)),
-                 cl::NDRange(kLocalShade), params_.buffer, objects_.buffer, cl_uint(k), materials_.buffer,
-                 lights_.buffer, vplanes_.buffer);
+        if (objs[k].vertex_count > 0) run_shade_vertices(k, objs[k].vertex_count, "transform");
     for (std::size_t k = 0; k < nobj; ++k)
-      if (objs[k].triangle_count > 0)
-        launch("setup_triangles", "setup", cl::NDRange(round_up(objs[k].triangle_count, kLocalTriangle)),
-               cl::NDRange(kLocalTriangle), params_.buffer, objects_.buffer, cl_uint(k), indices_.buffer,
-               vplanes_.buffer, rplanes_.buffer);
-    if (T > 0)
-      launch("bin_count", "setup", cl::NDRange(round_up(T, kLocalBin)), cl::NDRange(kLocalBin), params_.buffer,
-             vplanes_.buffer, rplanes_.buffer, cl_uint(0), cl_uint(T), cl_int(0), clip_list_.buffer,
-             counters_.buffer, tile_counts_.buffer);
+      if (objs[k].triangle_count > 0) run_setup(k, objs[k].triangle_count, "setup");
     n_clip = T > 0 ? read_counters()[kCtClip] : 0;
     if (n_clip <= clip_reserve_ || attempt > 0) break;
     clip_reserve_ = n_clip + n_clip / 4 + 64;
   }
-
-  if (n_clip > 0) {
-    launch("clip_triangles", "setup", cl::NDRange(round_up(n_clip, kLocalClip)), cl::NDRange(kLocalClip),
-           params_.buffer, objects_.buffer, vplanes_.buffer, rplanes_.buffer, clip_list_.buffer, counters_.buffer);
-    launch("bin_count", "setup", cl::NDRange(round_up(7 * std::size_t(n_clip), kLocalBin)), cl::NDRange(kLocalBin),
-           params_.buffer, vplanes_.buffer, rplanes_.buffer, cl_uint(T), cl_uint(0), cl_int(1), clip_list_.buffer,
-           counters_.buffer, tile_counts_.buffer);
-  }
-  launch("bin_scan", "setup", cl::NDRange(1), cl::NDRange(1), params_.buffer, counters_.buffer,
-         tile_counts_.buffer, tile_offsets_.buffer, tile_cursors_.buffer);
+  if (n_clip > 0) run_clip(n_clip, "setup");
+  run_bin_scan("bin");
   const std::uint32_t bin_total = read_counters()[kCtBinTotal];
   if (options_.verbose && verbose_frame_)
     std::fprintf(stderr, "clshade: frame %dx%d: %zu triangles, %u clipped, %u bin entries over %zu tiles\n", W, H, T,
@@ -619,12 +705,9 @@ void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, 
     fp.bin_capacity = std::uint32_t(std::min<std::size_t>(bins_.bytes / 4, 0xFFFFFFFFu));
     write(params_, &fp, sizeof(fp), "upload");
   }
-  if (T > 0)
-    launch("bin_fill", "setup", cl::NDRange(round_up(T + 7 * std::size_t(n_clip), kLocalBin)),
-           cl::NDRange(kLocalBin), params_.buffer, vplanes_.buffer, rplanes_.buffer, counters_.buffer,
-           tile_cursors_.buffer, bins_.buffer);
+  if (T > 0) run_bin_fill(T + 7 * std::size_t(n_clip), "bin");
 
-  // Per band: raster, resolve, shade, read back the requested planes.
+  // Per band: raster, resolve + shade, read back the requested planes.
   auto t_alloc = Clock::now();
   allocate_frame(frame, fs, outputs);
   frame.attributes["backend"] = "opencl";
@@ -635,24 +718,14 @@ void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, 
   for (int band_ty0 = 0; band_ty0 < tiles_y; band_ty0 += band_tiles) {
     const int rows_tiles = std::min(band_tiles, tiles_y - band_ty0);
     const cl::NDRange tiles{std::size_t(tiles_x), std::size_t(rows_tiles)};
-    // raster_tiles compacts each tile's list to its winners and counts them in tile_cursors (the
-    // fill cursors are spent by then); the resolve kernels read those counts.
-    launch("raster_tiles", "raster", tiles, cl::NDRange(1, 1), params_.buffer, vplanes_.buffer, rplanes_.buffer,
-           tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(band_ty0), tile_cursors_.buffer,
-           gplanes_.buffer);
+    run_raster(tiles, band_ty0, "raster");
     if (split_phases_) {
-      launch("resolve_tiles", "resolve", tiles, cl::NDRange(1, 1), params_.buffer, vplanes_.buffer,
-             rplanes_.buffer, tile_cursors_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(band_ty0),
-             gplanes_.buffer);
-      const std::size_t chunks = std::size_t(padded_width) * std::size_t(rows_tiles) * kTile / kShadeWidth;
+      run_resolve(tiles, band_ty0, "resolve");
       if (want_rgba || want_albedo)
-        launch("shade_pixels", "shade", cl::NDRange(round_up(chunks, kLocalShade)), cl::NDRange(kLocalShade),
-               params_.buffer, objects_.buffer, materials_.buffer, lights_.buffer, gplanes_.buffer, cl_uint(chunks),
-               oplanes_.buffer);
+        run_shade_pixels(std::size_t(tiles_x) * std::size_t(rows_tiles) * kTile * kTile / kShadeWidth,
+                         std::size_t(tiles_x) * std::size_t(rows_tiles) * kTile * kTile / kShadeWidth, "shade");
     } else {
-      launch("resolve_shade_tiles", "resolve+shade", tiles, cl::NDRange(1, 1), params_.buffer, vplanes_.buffer,
-             rplanes_.buffer, tile_cursors_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(band_ty0),
-             objects_.buffer, materials_.buffer, lights_.buffer, gplanes_.buffer, oplanes_.buffer);
+      run_resolve_shade(tiles, band_ty0, "resolve+shade");
     }
     const int y0 = band_ty0 * kTile;
     const int rows = std::min(H - y0, rows_tiles * kTile);
@@ -686,45 +759,27 @@ void ClRendererImpl::warm_up() {
   // (PoCL compiles a separate work-group function for grids under 65536 items).
   FrameParams fp;
   std::memset(&fp, 0, sizeof(fp));
-  fp.vertex_stride = 64;
-  fp.record_stride = 64;
   ObjectParams op;
   std::memset(&op, 0, sizeof(op));
   write(params_, &fp, sizeof(fp), "warmup");
   write(objects_, &op, sizeof(op), "warmup");
   fill_zero(counters_, kCounterCount * 4);
-  for (std::size_t scale : {std::size_t(1), std::size_t(1024)}) {
-    const std::size_t g1 = scale == 1 ? 1 : 65536;
-    launch("transform_vertices", "warmup", cl::NDRange(round_up(g1, kLocalVertex)), cl::NDRange(kLocalVertex),
-           params_.buffer, objects_.buffer, cl_uint(0), positions_.buffer, normals_.buffer, vplanes_.buffer);
-    launch("shade_vertices", "warmup", cl::NDRange(round_up(g1, kLocalShade)), cl::NDRange(kLocalShade),
-           params_.buffer, objects_.buffer, cl_uint(0), materials_.buffer, lights_.buffer, vplanes_.buffer);
-    launch("setup_triangles", "warmup", cl::NDRange(round_up(g1, kLocalTriangle)), cl::NDRange(kLocalTriangle),
-           params_.buffer, objects_.buffer, cl_uint(0), indices_.buffer, vplanes_.buffer, rplanes_.buffer);
-    launch("bin_count", "warmup", cl::NDRange(round_up(g1, kLocalBin)), cl::NDRange(kLocalBin), params_.buffer,
-           vplanes_.buffer, rplanes_.buffer, cl_uint(0), cl_uint(0), cl_int(0), clip_list_.buffer,
-           counters_.buffer, tile_counts_.buffer);
-    launch("clip_triangles", "warmup", cl::NDRange(round_up(g1, kLocalClip)), cl::NDRange(kLocalClip),
-           params_.buffer, objects_.buffer, vplanes_.buffer, rplanes_.buffer, clip_list_.buffer, counters_.buffer);
-    launch("bin_fill", "warmup", cl::NDRange(round_up(g1, kLocalBin)), cl::NDRange(kLocalBin), params_.buffer,
-           vplanes_.buffer, rplanes_.buffer, counters_.buffer, tile_cursors_.buffer, bins_.buffer);
-    const std::size_t side = scale == 1 ? 1 : 256;
-    launch("raster_tiles", "warmup", cl::NDRange(side, side), cl::NDRange(1, 1), params_.buffer, vplanes_.buffer,
-           rplanes_.buffer, tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(0),
-           tile_cursors_.buffer, gplanes_.buffer);
-    launch("resolve_tiles", "warmup", cl::NDRange(side, side), cl::NDRange(1, 1), params_.buffer, vplanes_.buffer,
-           rplanes_.buffer, tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(0), gplanes_.buffer);
-    launch("resolve_shade_tiles", "warmup", cl::NDRange(side, side), cl::NDRange(1, 1), params_.buffer,
-           vplanes_.buffer, rplanes_.buffer, tile_counts_.buffer, tile_offsets_.buffer, bins_.buffer, cl_int(0),
-           objects_.buffer, materials_.buffer, lights_.buffer, gplanes_.buffer, oplanes_.buffer);
-    launch("shade_pixels", "warmup", cl::NDRange(round_up(g1, kLocalShade)), cl::NDRange(kLocalShade),
-           params_.buffer, objects_.buffer, materials_.buffer, lights_.buffer, gplanes_.buffer, cl_uint(0),
-           oplanes_.buffer);
-    launch("pack_planes", "warmup", cl::NDRange(round_up(g1, kLocalPack)), cl::NDRange(kLocalPack), params_.buffer,
-           oplanes_.buffer, cl_uint(0), cl_uint(0), cl_int(0), cl_int(0), cl_int(0), staging_.buffer);
+  for (std::size_t items : {std::size_t(1), std::size_t(65536) * kShadeWidth}) {
+    const std::size_t flat_items = items == 1 ? 1 : 65536;
+    run_transform(0, items, "warmup");
+    run_shade_vertices(0, items, "warmup");
+    run_setup(0, flat_items, "warmup");
+    run_clip(flat_items, "warmup");
+    run_bin_fill(flat_items, "warmup");
+    const std::size_t side = items == 1 ? 1 : 256;
+    run_raster(cl::NDRange(side, side), 0, "warmup");
+    run_resolve(cl::NDRange(side, side), 0, "warmup");
+    run_resolve_shade(cl::NDRange(side, side), 0, "warmup");
+    run_shade_pixels(0, flat_items, "warmup");
+    launch("pack_planes", "warmup", cl::NDRange(round_up(flat_items, kLocalPack)), cl::NDRange(kLocalPack),
+           params_.buffer, oplanes_.buffer, cl_uint(0), cl_uint(0), cl_int(0), cl_int(0), cl_int(0), staging_.buffer);
   }
-  launch("bin_scan", "warmup", cl::NDRange(1), cl::NDRange(1), params_.buffer, counters_.buffer,
-         tile_counts_.buffer, tile_offsets_.buffer, tile_cursors_.buffer);
+  run_bin_scan("warmup");
   ctx_.queue().finish();
   events_.clear();
 }

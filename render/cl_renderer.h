@@ -41,7 +41,7 @@ bool opencl_available();
 class ClRendererInfo {
  public:
   virtual ~ClRendererInfo() = default;
-  // Device bytes currently allocated (all buffers, grow-only) and the peak over this renderer's life.
+  // Device bytes allocated by all buffers (grow-only and reused, so also this renderer's peak).
   virtual std::size_t device_bytes() const = 0;
   // Launches whose canaries were checked (0 unless ClOptions::check_canaries).
   virtual std::size_t canary_checks() const = 0;

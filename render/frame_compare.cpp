@@ -66,9 +66,9 @@ std::string FrameDiff::report() const {
   char line[256];
   if (!size_error.empty()) out += "cannot compare: " + size_error + "\n";
   for (const auto& c : channels) {
-    std::snprintf(line, sizeof(line), "%-9s differing %zu/%zu, failing %zu, max abs %.3g, max rel %.3g, norm %.3g: %s\n",
-                  c.name.c_str(), c.differing, c.compared, c.failing, c.max_abs, c.max_rel, c.normalized,
-                  c.ok ? "ok" : "FAIL");
+    std::snprintf(line, sizeof(line),
+                  "%-9s differing %zu/%zu, failing %zu, max abs %.3g, max rel %.3g, norm %.3g: %s\n", c.name.c_str(),
+                  c.differing, c.compared, c.failing, c.max_abs, c.max_rel, c.normalized, c.ok ? "ok" : "FAIL");
     out += line;
   }
   for (const auto& c : channels) {

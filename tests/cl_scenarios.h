@@ -139,9 +139,17 @@ inline Scene random_scene(std::uint64_t seed) {
     const glm::dmat4 at = translate(uni(-1.5, 1.5), uni(-1, 1), uni(-1.5, 1.5));
     const std::string mat = pick(3) == 0 ? "default" : (pick(2) ? "shiny" : "matte");
     switch (pick(4)) {
-      case 0: s.objects.push_back(object(share(make_uv_sphere(float(uni(0.2, 1.2)), 3 + pick(30), 2 + pick(20))), mat, at)); break;
-      case 1: s.objects.push_back(object(share(make_torus(float(uni(0.5, 1.2)), float(uni(0.1, 0.4)), 3 + pick(40), 3 + pick(20))), mat, at)); break;
-      case 2: s.objects.push_back(object(share(make_box(float(uni(0.2, 2)), float(uni(0.2, 2)), float(uni(0.2, 2)))), mat, at)); break;
+      case 0:
+        s.objects.push_back(object(share(make_uv_sphere(float(uni(0.2, 1.2)), 3 + pick(30), 2 + pick(20))), mat, at));
+        break;
+      case 1:
+        s.objects.push_back(object(
+            share(make_torus(float(uni(0.5, 1.2)), float(uni(0.1, 0.4)), 3 + pick(40), 3 + pick(20))), mat, at));
+        break;
+      case 2:
+        s.objects.push_back(
+            object(share(make_box(float(uni(0.2, 2)), float(uni(0.2, 2)), float(uni(0.2, 2)))), mat, at));
+        break;
       default: {
         std::vector<float> pos;
         std::vector<std::uint32_t> idx;
@@ -231,8 +239,8 @@ inline std::vector<ClScenario> cl_scenarios() {
   add("pixel_centre_edges", [] {
     Scene s = base_scene(16, 16);
     auto wy = [](float y) { return 16.0f - y; };  // window y -> world y
-    s.objects.push_back(object(make_mesh({1.5f, wy(1.5f), 0, 1.5f, wy(10.5f), 0, 10.5f, wy(10.5f), 0, 10.5f, wy(1.5f), 0},
-                                         {0, 1, 2, 0, 2, 3})));
+    s.objects.push_back(object(make_mesh(
+        {1.5f, wy(1.5f), 0, 1.5f, wy(10.5f), 0, 10.5f, wy(10.5f), 0, 10.5f, wy(1.5f), 0}, {0, 1, 2, 0, 2, 3})));
     s.cameras.push_back(pixel_camera(16, 16));
     return s;
   }, 81);
@@ -271,6 +279,24 @@ inline std::vector<ClScenario> cl_scenarios() {
     s.objects.push_back(object(make_mesh({-3, -1, 5, 3, -1, 5, 0, 0.5f, -6}, {0, 1, 2})));
     s.objects.push_back(object(share(make_plane(20, 20, 4, 4)), "default", translate(0, -1.5, 0)));
     s.cameras.push_back(look_camera({0, 0, 2}, {0, -0.3, 0}, perspective_projection(60, 64.0 / 48, 0.5, 50)));
+    return s;
+  }, -1, 1);
+
+  // Thousands of random triangles around the eye: most cross the near plane, more than the clip
+  // room reserved at start-up (the renderer grows it and redoes the frame).
+  add("clip_heavy", [] {
+    Scene s = base_scene(64, 48);
+    s.materials["two"] = material({0.5, 0.6, 0.7}, 10, true);
+    std::vector<float> pos;
+    std::vector<std::uint32_t> idx;
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<float> u(-3.0f, 3.0f);
+    for (int i = 0; i < 3000; ++i) {
+      for (int k = 0; k < 3; ++k) pos.insert(pos.end(), {u(rng), u(rng), 2.0f + u(rng)});
+      idx.insert(idx.end(), {std::uint32_t(3 * i), std::uint32_t(3 * i + 1), std::uint32_t(3 * i + 2)});
+    }
+    s.objects.push_back(object(make_mesh(pos, idx), "two"));
+    s.cameras.push_back(look_camera({0, 0, 2}, {0, 0, 0}, perspective_projection(70, 64.0 / 48, 0.2, 30)));
     return s;
   }, -1, 1);
 

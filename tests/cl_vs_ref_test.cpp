@@ -163,7 +163,7 @@ TEST(ClRenderer, ReportsBackendDeviceAndCanaries) {
   PhaseTimes times;
   const std::vector<Frame> f = cl->render(s, &times);
   EXPECT_EQ(f[0].attributes.at("device"), cl->device_name());
-  for (const char* phase : {"upload", "transform", "setup", "raster", "readback"})
+  for (const char* phase : {"upload", "transform", "setup", "bin", "raster", "readback"})
     EXPECT_TRUE(times.count(phase)) << phase;
   EXPECT_TRUE(times.count("resolve+shade") || (times.count("resolve") && times.count("shade")));
   auto* info = dynamic_cast<ClRendererInfo*>(cl);
@@ -199,6 +199,61 @@ TEST(ClRenderer, SplitPhasesPathMatchesReference) {
   }
 }
 
+// Both resolve strategies (by record for large triangles, by pixel for many small ones; chosen per
+// tile) must give identical results on every kind of scene: force each in turn.
+TEST(ClRenderer, BothResolveStrategiesMatchReference) {
+  CLSHADE_NEED_OPENCL(shared);
+  (void)shared;
+  for (const char* mode : {"record", "pixel"}) {
+    setenv("CLSHADE_CL_RESOLVE", mode, 1);
+    ClOptions o;
+    o.check_canaries = true;
+    std::unique_ptr<Renderer> r;
+    try {
+      r = make_opencl_renderer(o);
+    } catch (const std::exception& e) {
+      unsetenv("CLSHADE_CL_RESOLVE");
+      FAIL() << e.what();
+    }
+    unsetenv("CLSHADE_CL_RESOLVE");
+    for (const ClScenario& sc : scenarios::cl_scenarios())
+      check_scene(*r, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min,
+                  std::string("resolve by ") + mode + " ");
+    for (std::uint64_t seed = 1; seed <= 6; ++seed)
+      check_scene(*r, "sweep", scenarios::random_scene(seed), default_tolerances(), -1, -1,
+                  std::string("resolve by ") + mode + " seed " + std::to_string(seed) + " ");
+  }
+}
+
+// Images taller than one band (the G-buffer is bounded to CLSHADE_CL_BAND_PIXELS): several bands
+// of tile rows, each rastered, shaded and read back in turn; also through the device packing path.
+TEST(ClRenderer, MultiBandImagesMatchReference) {
+  CLSHADE_NEED_OPENCL(shared);
+  (void)shared;
+  for (const char* no_host : {"0", "1"}) {
+    setenv("CLSHADE_CL_BAND_PIXELS", "2048", 1);
+    setenv("CLSHADE_CL_NO_HOST_PTR", no_host, 1);
+    ClOptions o;
+    o.check_canaries = true;
+    std::unique_ptr<Renderer> r;
+    try {
+      r = make_opencl_renderer(o);
+    } catch (const std::exception& e) {
+      unsetenv("CLSHADE_CL_BAND_PIXELS");
+      unsetenv("CLSHADE_CL_NO_HOST_PTR");
+      FAIL() << e.what();
+    }
+    unsetenv("CLSHADE_CL_BAND_PIXELS");
+    unsetenv("CLSHADE_CL_NO_HOST_PTR");
+    const std::string ctx = std::string("bands of 2048 px, no_host_ptr=") + no_host + " ";
+    check_scene(*r, "bands", scenarios::sphere_scene(100, 70, 40, 20), default_tolerances(), -1, 100, ctx);
+    check_scene(*r, "bands", scenarios::sphere_scene(37, 123, 40, 20), default_tolerances(), -1, 100, ctx);
+    for (const ClScenario& sc : scenarios::cl_scenarios())
+      if (sc.name == "batch_cameras" || sc.name == "near_plane_crossing" || sc.name == "image_odd_wide")
+        check_scene(*r, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min, ctx);
+  }
+}
+
 TEST(ClDevices, ListAndChoose) {
   if (!opencl_available()) {
     if (require_opencl()) FAIL() << "CLSHADE_REQUIRE_OPENCL=1 but no OpenCL device";
@@ -231,7 +286,8 @@ TEST(ClDevices, KernelDirOverrideAndBuildErrors) {
   fs::create_directories(dir);
   const fs::path src = fs::path(CLSHADE_SOURCE_DIR) / "kernels";
   for (const auto& e : fs::directory_iterator(src))
-    if (e.path().extension() == ".cl") fs::copy_file(e.path(), dir / e.path().filename(), fs::copy_options::overwrite_existing);
+    if (e.path().extension() == ".cl")
+      fs::copy_file(e.path(), dir / e.path().filename(), fs::copy_options::overwrite_existing);
   {
     std::FILE* f = std::fopen((dir / "raster.cl").string().c_str(), "a");
     ASSERT_NE(f, nullptr);
