@@ -60,8 +60,9 @@ double process_cpu_ms() {
 
 constexpr std::size_t kCopyThreads = 2;  // host threads copying a readback (the target has 2 cores)
 
-// The planes `outputs` asks for, sized but not filled (the readback writes every value): half the
-// host memory traffic of init_frame.
+// The planes `outputs` asks for, sized and zeroed but not filled with the "empty" values, since the
+// readback writes every value. Kept apart from init_frame because it is measurably cheaper on fresh
+// memory: 4.1-4.2 ms vs 7.9-8.6 ms for the 1080p bunny frame (`render_bench --scene bunny`, A/B).
 void allocate_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
   f.width = setup.width;
   f.height = setup.height;

@@ -108,8 +108,8 @@ void init_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
   f.albedo.clear();
   f.id.clear();
   if (outputs.has(OutputChannel::rgba)) {
-    f.rgba.resize(4 * n);
-    for (int c = 0; c < 4; ++c) std::fill_n(f.rgba.begin() + c * n, n, setup.background[c]);
+    f.rgba.reserve(4 * n);  // one pass over the memory: each plane is written once with its value
+    for (int c = 0; c < 4; ++c) f.rgba.insert(f.rgba.end(), n, setup.background[c]);
   }
   if (outputs.has(OutputChannel::z)) f.z.assign(n, std::numeric_limits<float>::infinity());
   if (outputs.has(OutputChannel::n)) f.normal.assign(3 * n, 0.0f);

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <memory>
 #include <string>
+#include <utility>
 
 #include "render/cl_renderer.h"
 #include "render/exr_io.h"
@@ -172,22 +173,31 @@ TEST(ClRenderer, ReportsBackendDeviceAndCanaries) {
   EXPECT_GT(info->device_bytes(), 0u);
 }
 
+// Constructs an OpenCL renderer (canaries checked) while the given development switches are set in
+// the environment; they are read once at construction and removed again before returning.
+std::unique_ptr<Renderer> make_renderer_with_env(std::initializer_list<std::pair<const char*, const char*>> env) {
+  for (const auto& [name, value] : env) setenv(name, value, 1);
+  ClOptions o;
+  o.check_canaries = true;
+  std::unique_ptr<Renderer> r;
+  std::string error;
+  try {
+    r = make_opencl_renderer(o);
+  } catch (const std::exception& e) {
+    error = e.what();
+  }
+  for (const auto& [name, value] : env) unsetenv(name);
+  if (!r) ADD_FAILURE() << "make_opencl_renderer: " << error;
+  return r;
+}
+
 // The diagnostic split path (CLSHADE_CL_SPLIT_PHASES=1: resolve and shade through a global
 // G-buffer) must give the same images as the fused production path.
 TEST(ClRenderer, SplitPhasesPathMatchesReference) {
   CLSHADE_NEED_OPENCL(fused);
   (void)fused;
-  setenv("CLSHADE_CL_SPLIT_PHASES", "1", 1);
-  ClOptions o;
-  o.check_canaries = true;
-  std::unique_ptr<Renderer> split;
-  try {
-    split = make_opencl_renderer(o);
-  } catch (const std::exception& e) {
-    unsetenv("CLSHADE_CL_SPLIT_PHASES");
-    FAIL() << e.what();
-  }
-  unsetenv("CLSHADE_CL_SPLIT_PHASES");
+  const std::unique_ptr<Renderer> split = make_renderer_with_env({{"CLSHADE_CL_SPLIT_PHASES", "1"}});
+  ASSERT_TRUE(split);
   PhaseTimes times;
   split->render(scenarios::sphere_scene(16, 16), &times);
   EXPECT_TRUE(times.count("resolve") && times.count("shade"));
@@ -205,17 +215,8 @@ TEST(ClRenderer, BothResolveStrategiesMatchReference) {
   CLSHADE_NEED_OPENCL(shared);
   (void)shared;
   for (const char* mode : {"record", "pixel"}) {
-    setenv("CLSHADE_CL_RESOLVE", mode, 1);
-    ClOptions o;
-    o.check_canaries = true;
-    std::unique_ptr<Renderer> r;
-    try {
-      r = make_opencl_renderer(o);
-    } catch (const std::exception& e) {
-      unsetenv("CLSHADE_CL_RESOLVE");
-      FAIL() << e.what();
-    }
-    unsetenv("CLSHADE_CL_RESOLVE");
+    const std::unique_ptr<Renderer> r = make_renderer_with_env({{"CLSHADE_CL_RESOLVE", mode}});
+    ASSERT_TRUE(r);
     for (const ClScenario& sc : scenarios::cl_scenarios())
       check_scene(*r, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min,
                   std::string("resolve by ") + mode + " ");
@@ -231,20 +232,9 @@ TEST(ClRenderer, MultiBandImagesMatchReference) {
   CLSHADE_NEED_OPENCL(shared);
   (void)shared;
   for (const char* no_host : {"0", "1"}) {
-    setenv("CLSHADE_CL_BAND_PIXELS", "2048", 1);
-    setenv("CLSHADE_CL_NO_HOST_PTR", no_host, 1);
-    ClOptions o;
-    o.check_canaries = true;
-    std::unique_ptr<Renderer> r;
-    try {
-      r = make_opencl_renderer(o);
-    } catch (const std::exception& e) {
-      unsetenv("CLSHADE_CL_BAND_PIXELS");
-      unsetenv("CLSHADE_CL_NO_HOST_PTR");
-      FAIL() << e.what();
-    }
-    unsetenv("CLSHADE_CL_BAND_PIXELS");
-    unsetenv("CLSHADE_CL_NO_HOST_PTR");
+    const std::unique_ptr<Renderer> r =
+        make_renderer_with_env({{"CLSHADE_CL_BAND_PIXELS", "2048"}, {"CLSHADE_CL_NO_HOST_PTR", no_host}});
+    ASSERT_TRUE(r);
     const std::string ctx = std::string("bands of 2048 px, no_host_ptr=") + no_host + " ";
     check_scene(*r, "bands", scenarios::sphere_scene(100, 70, 40, 20), default_tolerances(), -1, 100, ctx);
     check_scene(*r, "bands", scenarios::sphere_scene(37, 123, 40, 20), default_tolerances(), -1, 100, ctx);
