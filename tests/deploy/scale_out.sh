@@ -38,7 +38,7 @@ store=$WORK/store
 start_server() {
   local name=$1
   start_bg "$WORK/$name.log" "$SERVER" --listen 127.0.0.1:0 --port-file "$WORK/$name.port" --store "$store" \
-    --workers 1 --max-queue 8 --backend "$BACKEND" --grace-s 10
+    --workers 1 --max-queue 8 --backend "$BACKEND" --grace-s 10 --test-hooks 1
   printf -v "${name}_PID" %s "$BG_PID"
   wait_file "$WORK/$name.port" 60 || die "replica $name wrote no port file (see its log)"
   printf -v "${name}_PORT" %s "$(cat "$WORK/$name.port")"
@@ -126,11 +126,14 @@ code=$(curl -s -o "$WORK/job-frame.exr" -w '%{http_code}' --max-time 60 "$LB/v1/
 check_exr "$WORK/job-frame.exr" 160 120
 log "job $job_id: done, 3-part result fetched through replica b"
 
+# Each batch render is held 250 ms in its worker (test hook), so the batch lasts >= 2 s on any
+# machine and the kill below lands mid-batch instead of racing a fast render.
 log "batch: $BATCH renders through nginx, 4 at a time; replica a is killed (-9) in the middle"
 mkdir -p "$WORK/batch"
 seq 1 "$BATCH" > "$WORK/batch/list"
 start_bg "$WORK/batch/xargs.log" xargs -a "$WORK/batch/list" -P 4 -I{} sh -c \
   'curl -s -o "$1/{}.exr" -w "%{http_code}" --max-time 240 -X POST -H "Content-Type: application/json" \
+     -H "X-Clshade-Test-Hook: slow:250" \
      --data-binary "@$2" "$3/v1/render" > "$1/{}.code.tmp"; mv "$1/{}.code.tmp" "$1/{}.code"' \
   _ "$WORK/batch" "$WORK/small.json" "$LB"
 batch_pid=$BG_PID
