@@ -91,6 +91,7 @@
 #define WANT_N 8u
 #define WANT_P 16u
 #define WANT_ID 32u
+#define WANT_HALF 64u   // output colour planes (rgba, albedo) as binary16, round to nearest even
 
 // ---- Buffer structs: 4-byte fields only, no float3 ----
 typedef struct {
@@ -172,6 +173,17 @@ typedef uint16 vuint;
 // Hot helpers are forced inline: PoCL otherwise passes vector structs by value through memory.
 #define INLINE inline __attribute__((always_inline))
 
+// Writes SW values of output colour plane `plane` (OP_*) at element `at` of the band: as float, or,
+// when the frame asks for half outputs, as binary16 rounded to nearest even (vstore_half needs no
+// cl_khr_fp16; PoCL's is exact for every float and vectorized with the conversion instruction).
+// Output planes hold plane_stride elements of whichever type.
+INLINE void store_output(const global FrameParams* fp, global float* oplanes, int plane, uint at, vfloat v) {
+  const uint off = (uint)plane * fp->plane_stride + at;
+  if (fp->want & WANT_HALF)
+    vstore_half16_rte(v, 0, (global half*)oplanes + off);
+  else
+    VSTORE(v, 0, oplanes + off);
+}
 
 // any() of a comparison mask (lanes 0 or -1) as an OR reduction: PoCL's any() is a chain of
 // shuffles and branches, this is a few instructions.

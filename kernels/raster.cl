@@ -412,7 +412,8 @@ kernel void resolve_tiles(const global FrameParams* fp, const global uint4* vras
 
 // NDRange: same as raster_tiles. The production path: resolve the tile into private planes, shade
 // each tile row (SW == TILE pixels) from them, and write only the planes the outputs ask for
-// (rgba / albedo to oplanes, Z / N / P / id to gplanes). The G-buffer never leaves the cache.
+// (rgba / albedo to oplanes, as float or packed to half per WANT_HALF; Z / N / P / id to gplanes).
+// The G-buffer never leaves the cache.
 kernel void resolve_shade_tiles(const global FrameParams* fp, const global uint4* vraster,
                                 const global float* vattr, const global float* vcolor,
                                 const global uint8* records, const global float4* flat_normals,
@@ -468,7 +469,7 @@ kernel void resolve_shade_tiles(const global FrameParams* fp, const global uint4
       if (pl < OP_ALBEDO ? !(fp->want & WANT_RGBA) : !(fp->want & WANT_ALBEDO)) continue;
       for (int row = 0; row < TILE; ++row) {
         uint at = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
-        VSTORE(VLOAD(0, out[pl] + row * TILE), 0, oplanes + pl * ps + at);
+        store_output(fp, oplanes, pl, at, VLOAD(0, out[pl] + row * TILE));
       }
     }
   }

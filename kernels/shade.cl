@@ -5,8 +5,8 @@
 
 // NDRange: 1D, one work-item per SW pixels (one tile row: SW == TILE) of the band's first
 // `chunks` * SW elements (rounded up to kLocalShade; extra items return). Reads GP_NX..GP_PZ and
-// GP_OBJ (GP_CR..GP_CB for gouraud), writes OP_R..OP_A and, when asked, the albedo planes. Empty
-// pixels get the background.
+// GP_OBJ (GP_CR..GP_CB for gouraud), writes OP_R..OP_A and, when asked, the albedo planes (float or
+// half per WANT_HALF). Empty pixels get the background.
 kernel void shade_pixels(const global FrameParams* fp, const global ObjectParams* objects,
                          const global MaterialParams* materials, const global LightParams* lights,
                          const global float* gplanes, uint chunks, global float* oplanes) {
@@ -29,15 +29,15 @@ kernel void shade_pixels(const global FrameParams* fp, const global ObjectParams
   vfloat alpha;
   shade_chunk(fp, objects, materials, lights, obj, n, p, gc, &rgb, &alpha, &alb);
   if (fp->want & WANT_RGBA) {
-    VSTORE(rgb.x, 0, oplanes + (OP_R + 0) * ps + at);
-    VSTORE(rgb.y, 0, oplanes + (OP_R + 1) * ps + at);
-    VSTORE(rgb.z, 0, oplanes + (OP_R + 2) * ps + at);
-    VSTORE(alpha, 0, oplanes + OP_A * ps + at);
+    store_output(fp, oplanes, OP_R + 0, at, rgb.x);
+    store_output(fp, oplanes, OP_R + 1, at, rgb.y);
+    store_output(fp, oplanes, OP_R + 2, at, rgb.z);
+    store_output(fp, oplanes, OP_A, at, alpha);
   }
   if (fp->want & WANT_ALBEDO) {
-    VSTORE(alb.x, 0, oplanes + (OP_ALBEDO + 0) * ps + at);
-    VSTORE(alb.y, 0, oplanes + (OP_ALBEDO + 1) * ps + at);
-    VSTORE(alb.z, 0, oplanes + (OP_ALBEDO + 2) * ps + at);
+    store_output(fp, oplanes, OP_ALBEDO + 0, at, alb.x);
+    store_output(fp, oplanes, OP_ALBEDO + 1, at, alb.y);
+    store_output(fp, oplanes, OP_ALBEDO + 2, at, alb.z);
   }
 }
 

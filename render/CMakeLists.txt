@@ -2,7 +2,7 @@
 # math (projection), mesh (importers), scene (JSON contract), exr (OpenEXR + PNG preview),
 # ref (CPU reference), cl (OpenCL pipeline), and clshade_render tying them together.
 
-add_library(clshade_math STATIC projection.cpp scene.cpp)
+add_library(clshade_math STATIC projection.cpp scene.cpp half.cpp)
 target_include_directories(clshade_math PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(clshade_math PUBLIC glm::glm PRIVATE clshade_warnings)
 target_compile_definitions(clshade_math PUBLIC GLM_FORCE_CXX17 GLM_ENABLE_EXPERIMENTAL)

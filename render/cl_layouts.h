@@ -21,7 +21,7 @@ constexpr int kOpR = 0, kOpAlbedo = 4;
 constexpr int kCounterCount = 8;
 constexpr int kCtClip = 0, kCtClipVerts = 1, kCtClipRecs = 2, kCtBinTotal = 3;
 constexpr std::uint32_t kWantRgba = 1u, kWantAlbedo = 2u, kWantZ = 4u, kWantN = 8u, kWantP = 16u,
-                         kWantId = 32u;
+                         kWantId = 32u, kWantHalf = 64u;
 
 struct FrameParams {
   std::int32_t width, height;

@@ -73,11 +73,18 @@ void allocate_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
     v.clear();
     if (outputs.has(c)) v.resize(k * n);
   };
-  plane(f.rgba, OutputChannel::rgba, 4);
+  // Half colour is packed on the device: only the binary16 planes exist on the host.
+  const bool half = outputs.pixel_type == PixelType::half;
+  auto colour = [&](std::vector<float>& v, std::vector<std::uint16_t>& h, OutputChannel c, std::size_t k) {
+    v.clear();
+    h.clear();
+    if (outputs.has(c)) half ? h.resize(k * n) : v.resize(k * n);
+  };
+  colour(f.rgba, f.rgba_half, OutputChannel::rgba, 4);
   plane(f.z, OutputChannel::z, 1);
   plane(f.normal, OutputChannel::n, 3);
   plane(f.position, OutputChannel::p, 3);
-  plane(f.albedo, OutputChannel::albedo, 3);
+  colour(f.albedo, f.albedo_half, OutputChannel::albedo, 3);
   f.id.clear();
   if (outputs.has(OutputChannel::id)) f.id.resize(n);
 }
@@ -171,8 +178,10 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   std::array<std::uint32_t, kCounterCount> read_counters();
   void upload_meshes(const Scene& scene);
   void render_frame(const FrameSetup& fs, const Outputs& outputs, Frame& frame);
-  void read_planes(DeviceBuffer& b, int first_plane, int planes, const FrameParams& fp, int band_ty0, int y0,
-                   int rows, void* host);
+  // Copies planes [first_plane, first_plane + planes) of band buffer `b` (elements of `elem_bytes`:
+  // 4, or 2 for packed half colour) for image rows [y0, y0 + rows) into the Frame planes at `host`.
+  void read_planes(DeviceBuffer& b, int first_plane, int planes, std::size_t elem_bytes, const FrameParams& fp,
+                   int band_ty0, int y0, int rows, void* host);
   void flush_copies();
   void warm_up();
 
@@ -193,7 +202,7 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   struct PlaneCopy {
     DeviceBuffer* buffer;
     int first_plane, planes;
-    std::size_t plane_stride;
+    std::size_t elem_bytes, plane_stride;
     int tiles_x, width, height, band_ty0, y0, rows;
     void* host;  // the Frame's first plane of this group
   };
@@ -349,25 +358,25 @@ std::array<std::uint32_t, kCounterCount> ClRendererImpl::read_counters() {
   return c;
 }
 
-void ClRendererImpl::read_planes(DeviceBuffer& b, int first_plane, int planes, const FrameParams& fp, int band_ty0,
-                                 int y0, int rows, void* host) {
+void ClRendererImpl::read_planes(DeviceBuffer& b, int first_plane, int planes, std::size_t elem_bytes,
+                                 const FrameParams& fp, int band_ty0, int y0, int rows, void* host) {
   if (rows <= 0) return;
   if (b.host.data()) {  // host-mapped (CPU device): de-tiled by host threads in flush_copies
-    copies_.push_back({&b, first_plane, planes, fp.plane_stride, fp.tiles_x, fp.width, fp.height, band_ty0, y0, rows,
-                       host});
+    copies_.push_back({&b, first_plane, planes, elem_bytes, fp.plane_stride, fp.tiles_x, fp.width, fp.height,
+                       band_ty0, y0, rows, host});
     return;
   }
   // Otherwise pack on the device into [plane][row][width] and read each plane's rows at once.
-  const std::size_t row_bytes = std::size_t(fp.width) * 4;
+  const std::size_t row_bytes = std::size_t(fp.width) * elem_bytes;
   ensure(staging_, std::size_t(planes) * std::size_t(rows) * row_bytes);
   launch("pack_planes", "readback", cl::NDRange(round_up(std::size_t(planes) * std::size_t(rows), kLocalPack)),
-         cl::NDRange(kLocalPack), params_.buffer, b.buffer, cl_uint(first_plane), cl_uint(planes), cl_int(y0),
-         cl_int(rows), cl_int(band_ty0), staging_.buffer);
+         cl::NDRange(kLocalPack), params_.buffer, b.buffer, cl_uint(elem_bytes / 2), cl_uint(first_plane),
+         cl_uint(planes), cl_int(y0), cl_int(rows), cl_int(band_ty0), staging_.buffer);
   for (int pl = 0; pl < planes; ++pl) {
     cl::Event ev;
     const std::size_t w = std::size_t(fp.width);
-    std::uint8_t* dst =
-        static_cast<std::uint8_t*>(host) + (std::size_t(pl) * w * std::size_t(fp.height) + std::size_t(y0) * w) * 4;
+    std::uint8_t* dst = static_cast<std::uint8_t*>(host) +
+                        (std::size_t(pl) * w * std::size_t(fp.height) + std::size_t(y0) * w) * elem_bytes;
     ctx_.queue().enqueueReadBuffer(staging_.buffer, CL_FALSE, std::size_t(pl) * std::size_t(rows) * row_bytes,
                                    std::size_t(rows) * row_bytes, dst, nullptr, &ev);
     events_.emplace_back("readback", ev);
@@ -390,25 +399,29 @@ void ClRendererImpl::flush_copies() {
   std::size_t total_rows = 0, bytes = 0;
   for (const PlaneCopy& c : copies_) {
     total_rows += std::size_t(c.planes) * std::size_t(c.rows);
-    bytes += std::size_t(c.planes) * std::size_t(c.rows) * std::size_t(c.width) * 4;
+    bytes += std::size_t(c.planes) * std::size_t(c.rows) * std::size_t(c.width) * c.elem_bytes;
   }
   // Task k = one (plane, image row): gather the row's TILE-wide pieces from the tile-major planes.
   auto copy_range = [&](std::size_t lo, std::size_t hi) {
     std::size_t row = 0;
     for (const PlaneCopy& c : copies_) {
       const std::size_t n = std::size_t(c.planes) * std::size_t(c.rows);
-      const float* base = reinterpret_cast<const float*>(mapped.at(c.buffer));
+      const std::uint8_t* base = mapped.at(c.buffer);
+      const std::size_t eb = c.elem_bytes;
       for (std::size_t k = std::max(lo, row); k < std::min(hi, row + n); ++k) {
         const std::size_t pl = (k - row) / std::size_t(c.rows);
         const int y = c.y0 + int((k - row) % std::size_t(c.rows));
-        const float* src = base + (std::size_t(c.first_plane) + pl) * c.plane_stride +
-                           std::size_t((y / kTile - c.band_ty0) * c.tiles_x) * kTile * kTile +
-                           std::size_t(y % kTile) * kTile;
-        float* dst = static_cast<float*>(c.host) + pl * std::size_t(c.width) * std::size_t(c.height) +
-                     std::size_t(y) * std::size_t(c.width);
-        const int full = c.width / kTile;  // whole tile rows: a fixed-size copy the compiler inlines
-        for (int tx = 0; tx < full; ++tx, src += kTile * kTile) std::memcpy(dst + tx * kTile, src, kTile * 4);
-        if (full < c.tiles_x) std::memcpy(dst + full * kTile, src, std::size_t(c.width - full * kTile) * 4);
+        const std::uint8_t* src = base + ((std::size_t(c.first_plane) + pl) * c.plane_stride +
+                                          std::size_t((y / kTile - c.band_ty0) * c.tiles_x) * kTile * kTile +
+                                          std::size_t(y % kTile) * kTile) * eb;
+        std::uint8_t* dst = static_cast<std::uint8_t*>(c.host) +
+                            (pl * std::size_t(c.width) * std::size_t(c.height) + std::size_t(y) * std::size_t(c.width)) * eb;
+        const int full = c.width / kTile;  // whole tile rows: fixed-size copies the compiler inlines
+        if (eb == 4)
+          for (int tx = 0; tx < full; ++tx, src += kTile * kTile * 4) std::memcpy(dst + tx * kTile * 4, src, kTile * 4);
+        else
+          for (int tx = 0; tx < full; ++tx, src += kTile * kTile * 2) std::memcpy(dst + tx * kTile * 2, src, kTile * 2);
+        if (full < c.tiles_x) std::memcpy(dst + full * kTile * eb, src, std::size_t(c.width - full * kTile) * eb);
       }
       row += n;
     }
@@ -648,7 +661,8 @@ void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, 
   for (int c = 0; c < 4; ++c) fp.background[c] = fs.background[c];
   fp.want = (want_rgba ? kWantRgba : 0u) | (want_albedo ? kWantAlbedo : 0u) |
             (outputs.has(OutputChannel::z) ? kWantZ : 0u) | (outputs.has(OutputChannel::n) ? kWantN : 0u) |
-            (outputs.has(OutputChannel::p) ? kWantP : 0u) | (outputs.has(OutputChannel::id) ? kWantId : 0u);
+            (outputs.has(OutputChannel::p) ? kWantP : 0u) | (outputs.has(OutputChannel::id) ? kWantId : 0u) |
+            (outputs.pixel_type == PixelType::half ? kWantHalf : 0u);
   fp.plane_stride = std::uint32_t(plane_stride);
   fp.triangle_count = std::uint32_t(T);
   fp.vertex_count = std::uint32_t(V);
@@ -730,17 +744,23 @@ void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, 
     }
     const int y0 = band_ty0 * kTile;
     const int rows = std::min(H - y0, rows_tiles * kTile);
-    if (want_rgba) read_planes(oplanes_, kOpR, 4, fp, band_ty0, y0, rows, frame.rgba.data());
+    // Colour comes back as the device packed it (binary16 for pixel_type half), the rest as float/uint.
+    const bool half = (fp.want & kWantHalf) != 0;
+    const std::size_t ceb = half ? 2 : 4;
+    if (want_rgba)
+      read_planes(oplanes_, kOpR, 4, ceb, fp, band_ty0, y0, rows,
+                  half ? static_cast<void*>(frame.rgba_half.data()) : frame.rgba.data());
     if (want_albedo)
-      read_planes(oplanes_, kOpAlbedo, 3, fp, band_ty0, y0, rows, frame.albedo.data());
+      read_planes(oplanes_, kOpAlbedo, 3, ceb, fp, band_ty0, y0, rows,
+                  half ? static_cast<void*>(frame.albedo_half.data()) : frame.albedo.data());
     if (outputs.has(OutputChannel::z))
-      read_planes(gplanes_, kGpZe, 1, fp, band_ty0, y0, rows, frame.z.data());
+      read_planes(gplanes_, kGpZe, 1, 4, fp, band_ty0, y0, rows, frame.z.data());
     if (outputs.has(OutputChannel::n))
-      read_planes(gplanes_, kGpNx, 3, fp, band_ty0, y0, rows, frame.normal.data());
+      read_planes(gplanes_, kGpNx, 3, 4, fp, band_ty0, y0, rows, frame.normal.data());
     if (outputs.has(OutputChannel::p))
-      read_planes(gplanes_, kGpPx, 3, fp, band_ty0, y0, rows, frame.position.data());
+      read_planes(gplanes_, kGpPx, 3, 4, fp, band_ty0, y0, rows, frame.position.data());
     if (outputs.has(OutputChannel::id))
-      read_planes(gplanes_, kGpObj, 1, fp, band_ty0, y0, rows, frame.id.data());
+      read_planes(gplanes_, kGpObj, 1, 4, fp, band_ty0, y0, rows, frame.id.data());
     // The next band reuses the planes: host copies must be done before its kernels run.
     flush_copies();
   }
@@ -778,7 +798,8 @@ void ClRendererImpl::warm_up() {
     run_resolve_shade(cl::NDRange(side, side), 0, "warmup");
     run_shade_pixels(0, flat_items, "warmup");
     launch("pack_planes", "warmup", cl::NDRange(round_up(flat_items, kLocalPack)), cl::NDRange(kLocalPack),
-           params_.buffer, oplanes_.buffer, cl_uint(0), cl_uint(0), cl_int(0), cl_int(0), cl_int(0), staging_.buffer);
+           params_.buffer, oplanes_.buffer, cl_uint(2), cl_uint(0), cl_uint(0), cl_int(0), cl_int(0), cl_int(0),
+           staging_.buffer);
   }
   run_bin_scan("warmup");
   ctx_.queue().finish();

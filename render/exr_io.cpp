@@ -102,7 +102,18 @@ std::vector<float>& float_planes(Frame& f, Group g) {
 
 const std::vector<float>& float_planes(const Frame& f, Group g) { return float_planes(const_cast<Frame&>(f), g); }
 
-std::size_t group_size(const Frame& f, Group g) { return g == Group::id ? f.id.size() : float_planes(f, g).size(); }
+// The device-packed half planes of a colour group (rgba, albedo), or nullptr.
+const std::vector<std::uint16_t>* packed_halves(const Frame& f, Group g) {
+  const std::vector<std::uint16_t>* h =
+      g == Group::rgba ? &f.rgba_half : g == Group::albedo ? &f.albedo_half : nullptr;
+  return h && !h->empty() ? h : nullptr;
+}
+
+std::size_t group_size(const Frame& f, Group g) {
+  if (g == Group::id) return f.id.size();
+  if (const auto* h = packed_halves(f, g); h && float_planes(f, g).empty()) return h->size();
+  return float_planes(f, g).size();
+}
 
 // Pixel type of a channel in the file per the contract: colour and albedo follow pixel_type,
 // Z, N and P are always FLOAT, id always UINT.
@@ -216,6 +227,8 @@ void check_frame(const Frame& f, std::size_t index, const Outputs& outputs) {
                                 " is not positive");
   for (Group g : {Group::rgba, Group::z, Group::normal, Group::position, Group::albedo, Group::id}) {
     if (!outputs.has(group_output(g))) continue;
+    if (packed_halves(f, g) && float_planes(f, g).empty() && outputs.pixel_type != PixelType::half)
+      throw std::invalid_argument(where + "channel \"" + group_name(g) + "\" is packed as half but pixel_type is float");
     const std::size_t want = f.pixel_count() * std::size_t(group_planes(g));
     if (group_size(f, g) != want)
       throw std::invalid_argument(where + "channel \"" + group_name(g) + "\" has " +
@@ -223,7 +236,8 @@ void check_frame(const Frame& f, std::size_t index, const Outputs& outputs) {
   }
 }
 
-// One part's header and frame buffer; owns the half copies of the half channels.
+// One part's header and frame buffer; owns the half copies of the half channels that the frame has
+// as floats (planes the device packed are used in place).
 struct PartData {
   Imf::Header header;
   Imf::FrameBuffer buffer;
@@ -245,9 +259,13 @@ void build_part(PartData& part, const Frame& f, const Outputs& outputs, Imf::Com
                      Imf::StringAttribute("row-vector (p' = p * M); camera looks down -z; worldToNDC maps to "
                                           "OpenGL clip space, divide by w for NDC"));
 
+  // Packed halves win over float planes only when the floats are absent (widen_halves moves them).
+  auto use_packed = [&](Group g) { return packed_halves(f, g) && float_planes(f, g).empty(); };
   std::size_t half_planes = 0;
   for (const auto& c : kChannels)
-    if (outputs.has(group_output(c.group)) && file_type(c.group, outputs.pixel_type) == Imf::HALF) ++half_planes;
+    if (outputs.has(group_output(c.group)) && file_type(c.group, outputs.pixel_type) == Imf::HALF &&
+        !use_packed(c.group))
+      ++half_planes;
   part.halves.resize(half_planes * n);
 
   std::size_t next_half = 0;
@@ -261,6 +279,10 @@ void build_part(PartData& part, const Frame& f, const Outputs& outputs, Imf::Com
     if (t == Imf::UINT) {
       base = reinterpret_cast<char*>(const_cast<std::uint32_t*>(f.id.data() + offset));
       stride = sizeof(std::uint32_t);
+    } else if (t == Imf::HALF && use_packed(c.group)) {
+      // Imath::half is its 16 bits: the device's binary16 planes go to the encoder as they are.
+      base = reinterpret_cast<char*>(const_cast<std::uint16_t*>(packed_halves(f, c.group)->data() + offset));
+      stride = sizeof(Imath::half);
     } else {
       const float* src = float_planes(f, c.group).data() + offset;
       if (t == Imf::FLOAT) {
@@ -277,6 +299,8 @@ void build_part(PartData& part, const Frame& f, const Outputs& outputs, Imf::Com
     part.buffer.insert(c.name, Imf::Slice(t, base, stride, stride * std::size_t(f.width)));
   }
 }
+
+static_assert(sizeof(Imath::half) == sizeof(std::uint16_t), "packed half planes are passed to OpenEXR as they are");
 
 // ---- Decode ----------------------------------------------------------------------------------
 

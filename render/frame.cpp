@@ -116,6 +116,8 @@ void init_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
   if (outputs.has(OutputChannel::p)) f.position.assign(3 * n, 0.0f);
   if (outputs.has(OutputChannel::albedo)) f.albedo.assign(3 * n, 0.0f);
   if (outputs.has(OutputChannel::id)) f.id.assign(n, kEmptyId);
+  f.rgba_half.clear();
+  f.albedo_half.clear();
 }
 
 }  // namespace clshade

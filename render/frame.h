@@ -77,6 +77,11 @@ struct Frame {
   std::vector<float> position;   // 3 planes: world position, 0 where empty
   std::vector<float> albedo;     // 3 planes: kd, 0 where empty
   std::vector<std::uint32_t> id; // object index, kEmptyId where empty
+  // rgba and albedo as binary16 bit patterns (same plane layout), for Outputs::pixel_type half when
+  // the backend packs them itself: the OpenCL pipeline converts on the device and reads back only
+  // these, so its rgba / albedo float planes stay empty. widen_halves (half.h) gives the floats back.
+  std::vector<std::uint16_t> rgba_half;
+  std::vector<std::uint16_t> albedo_half;
   glm::mat4 world_to_camera{1.0f};
   glm::mat4 world_to_ndc{1.0f};
   std::map<std::string, std::string> attributes;  // string header attributes (backend, device, ...)

@@ -6,6 +6,8 @@
 #include <cmath>
 #include <cstdio>
 
+#include "render/half.h"
+
 namespace clshade {
 namespace {
 
@@ -48,6 +50,26 @@ ChannelDiff compare_plane(const std::string& name, const T* a, const T* b, int w
   d.normalized = ref2 > 0 ? std::sqrt(err2 / ref2) : (err2 > 0 ? INFINITY : 0.0);
   d.ok = d.failing == 0;
   return d;
+}
+
+// A colour group (rgba or albedo) for comparison: the float planes, or the packed halves widened;
+// in the half domain floats are rounded to half first, as the EXR would store them.
+std::vector<float> colour_planes(const std::vector<float>& floats, const std::vector<std::uint16_t>& halves,
+                                 bool half_domain) {
+  std::vector<float> out;
+  if (!floats.empty()) {
+    out = floats;
+    if (half_domain)
+      for (float& v : out) v = half_to_float(float_to_half(v));
+  } else {
+    out.resize(halves.size());
+    for (std::size_t i = 0; i < halves.size(); ++i) out[i] = half_to_float(halves[i]);
+  }
+  return out;
+}
+
+bool packed(const std::vector<float>& floats, const std::vector<std::uint16_t>& halves) {
+  return floats.empty() && !halves.empty();
 }
 
 }  // namespace
@@ -104,16 +126,21 @@ FrameDiff compare_frames(const Frame& a, const Frame& b, const CompareTolerances
           compare_plane(names[c], pa.data() + c * n, pb.data() + c * n, w, h, t, exact, max_mismatches));
     }
   };
-  if (!a.rgba.empty() || !b.rgba.empty()) {
+  const bool half_rgba = packed(a.rgba, a.rgba_half) || packed(b.rgba, b.rgba_half);
+  const auto ca = colour_planes(a.rgba, a.rgba_half, half_rgba), cb = colour_planes(b.rgba, b.rgba_half, half_rgba);
+  if (!ca.empty() || !cb.empty()) {
     const std::size_t first = d.channels.size();
-    planes(a.rgba, b.rgba, 4, {"R", "G", "B", "A"}, tol.color, true);
+    planes(ca, cb, 4, {"R", "G", "B", "A"}, half_rgba ? tol.color_half : tol.color, true);
     for (std::size_t c = first; c < d.channels.size() && c < first + 3; ++c)
-      if (d.channels[c].normalized > tol.color_normalized) d.channels[c].ok = false;
+      if (d.channels[c].normalized > (half_rgba ? tol.color_half_normalized : tol.color_normalized))
+        d.channels[c].ok = false;
   }
   planes(a.z, b.z, 1, {"Z"}, tol.z, false);
   planes(a.normal, b.normal, 3, {"N.X", "N.Y", "N.Z"}, tol.normal, false);
   planes(a.position, b.position, 3, {"P.X", "P.Y", "P.Z"}, tol.position, false);
-  planes(a.albedo, b.albedo, 3, {"albedo.R", "albedo.G", "albedo.B"}, tol.albedo, false);
+  const bool half_albedo = packed(a.albedo, a.albedo_half) || packed(b.albedo, b.albedo_half);
+  planes(colour_planes(a.albedo, a.albedo_half, half_albedo), colour_planes(b.albedo, b.albedo_half, half_albedo), 3,
+         {"albedo.R", "albedo.G", "albedo.B"}, tol.albedo, false);
   if (!a.id.empty() || !b.id.empty()) {
     if (a.id.size() != n || b.id.size() != n)
       d.size_error += std::string(d.size_error.empty() ? "" : "; ") + "id plane missing or mis-sized";

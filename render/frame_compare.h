@@ -26,6 +26,11 @@ struct CompareTolerances {
   Tolerance albedo{0, 0};
   Tolerance color{1e-4, 1e-4};
   double color_normalized = 1e-5;
+  // When either frame holds colour packed to half (Frame::rgba_half), both sides are compared as
+  // halves (the float side rounded to nearest even): floats a few ulp apart can round to adjacent
+  // halves, so one half ulp (2^-10 relative, 2^-24 absolute for subnormals) passes. Albedo stays exact.
+  Tolerance color_half{0x1p-24, 0x1p-10};
+  double color_half_normalized = 1e-4;
 };
 
 // The default tolerances, as stated in the README (pow on the device vs libm covers the colour).

@@ -12,8 +12,11 @@
 #include <cstring>
 #include <fstream>
 #include <limits>
+#include <optional>
 #include <stdexcept>
 #include <string>
+
+#include "render/half.h"
 
 namespace clshade {
 namespace {
@@ -37,11 +40,11 @@ std::string channels_of(const Frame& f) {
   auto add = [&](bool has, const char* name) {
     if (has) s += (s.empty() ? "" : ", ") + std::string(name);
   };
-  add(!f.rgba.empty(), "rgba");
+  add(!f.rgba.empty() || !f.rgba_half.empty(), "rgba");
   add(!f.z.empty(), "z");
   add(!f.normal.empty(), "n");
   add(!f.position.empty(), "p");
-  add(!f.albedo.empty(), "albedo");
+  add(!f.albedo.empty() || !f.albedo_half.empty(), "albedo");
   add(!f.id.empty(), "id");
   return s.empty() ? "none" : s;
 }
@@ -138,7 +141,18 @@ Rgba8Image id_view(const Frame& f) {
   return img;
 }
 
-Rgba8Image view_of(const Frame& f, std::size_t index, const PreviewOptions& o) {
+Rgba8Image view_of(const Frame& packed, std::size_t index, const PreviewOptions& o) {
+  // Device-packed half colour is widened on a copy (only for the colour view; the others do not
+  // read it).
+  std::optional<Frame> widened;
+  if (o.view == PreviewView::color && packed.rgba.empty() && !packed.rgba_half.empty()) {
+    widened.emplace();
+    widened->width = packed.width;
+    widened->height = packed.height;
+    widened->rgba_half = packed.rgba_half;
+    widen_halves(*widened);
+  }
+  const Frame& f = widened ? *widened : packed;
   if (f.width <= 0 || f.height <= 0)
     throw std::invalid_argument("preview: part " + std::to_string(index) + " is empty");
   switch (o.view) {
