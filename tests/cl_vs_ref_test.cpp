@@ -4,7 +4,10 @@
 // Without an OpenCL device the tests skip, unless CLSHADE_REQUIRE_OPENCL=1 (CI), where they fail.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <cstdint>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <memory>
 #include <string>
@@ -14,6 +17,7 @@
 #include "render/exr_io.h"
 #include "render/frame.h"
 #include "render/frame_compare.h"
+#include "render/half.h"
 #include "render/ref_renderer.h"
 #include "tests/cl_scenarios.h"
 
@@ -242,6 +246,148 @@ TEST(ClRenderer, MultiBandImagesMatchReference) {
       if (sc.name == "batch_cameras" || sc.name == "near_plane_crossing" || sc.name == "image_odd_wide")
         check_scene(*r, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min, ctx);
   }
+}
+
+// ---- Half outputs: packed on the device ----
+
+// Counts values where the device's binary16 plane differs from the host's round-to-nearest-even of
+// the same device's float plane (NaN matches any NaN); reports the first few.
+std::size_t half_mismatches(const std::vector<std::uint16_t>& packed, const std::vector<float>& floats,
+                            const std::string& what) {
+  EXPECT_EQ(packed.size(), floats.size()) << what;
+  std::size_t bad = 0;
+  for (std::size_t i = 0; i < std::min(packed.size(), floats.size()); ++i) {
+    const std::uint16_t want = float_to_half(floats[i]);
+    const bool both_nan = std::isnan(floats[i]) && std::isnan(half_to_float(packed[i]));
+    if (packed[i] == want || both_nan) continue;
+    if (bad++ < 4) ADD_FAILURE() << what << " value " << i << ": device half 0x" << std::hex << packed[i]
+                                 << ", host rounding of the device float " << floats[i] << " is 0x" << want;
+  }
+  return bad;
+}
+
+bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
+  return a.size() == b.size() && (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0);
+}
+
+// Renders `scene` with pixel_type float and half on the same renderer: the half render reads back
+// only binary16 colour (no float colour planes), its bits are the host rounding of the float
+// render's values, the other planes are bit-identical, and the half frame matches the reference
+// in frame_compare's half tier.
+void check_half_packing(Renderer& cl, const std::string& name, Scene scene, const std::string& context = "") {
+  SCOPED_TRACE(context + name);
+  scene.outputs.pixel_type = PixelType::float32;
+  const std::vector<Frame> floats = cl.render(scene);
+  scene.outputs.pixel_type = PixelType::half;
+  const std::vector<Frame> halves = cl.render(scene);
+  ASSERT_EQ(floats.size(), halves.size());
+  for (std::size_t i = 0; i < halves.size(); ++i) {
+    const Frame& h = halves[i];
+    const Frame& f = floats[i];
+    const std::string cam = name + " camera " + std::to_string(i);
+    EXPECT_TRUE(h.rgba.empty() && h.albedo.empty()) << cam << ": float colour read back for a half request";
+    if (scene.outputs.has(OutputChannel::rgba)) {
+      EXPECT_EQ(half_mismatches(h.rgba_half, f.rgba, cam + " rgba"), 0u);
+    }
+    if (scene.outputs.has(OutputChannel::albedo)) {
+      EXPECT_EQ(half_mismatches(h.albedo_half, f.albedo, cam + " albedo"), 0u);
+    }
+    EXPECT_TRUE(same_bits(h.z, f.z)) << cam << ": Z differs between the float and half renders";
+    EXPECT_TRUE(same_bits(h.normal, f.normal)) << cam << ": N differs";
+    EXPECT_TRUE(same_bits(h.position, f.position)) << cam << ": P differs";
+    EXPECT_EQ(h.id, f.id) << cam;
+    const Frame ref = ref::render_frame(prepare_frame(scene, i), scene.outputs);
+    const FrameDiff d = compare_frames(h, ref);
+    EXPECT_TRUE(d.ok()) << cam << " (half) vs reference:\n" << d.report();
+  }
+}
+
+TEST(ClHalf, DevicePackingEqualsHostRoundingOnEveryScenario) {
+  CLSHADE_NEED_OPENCL(cl);
+  for (const ClScenario& sc : scenarios::cl_scenarios()) check_half_packing(*cl, sc.name, sc.build());
+  for (std::uint64_t seed = 1; seed <= 8; ++seed)
+    check_half_packing(*cl, "sweep_seed_" + std::to_string(seed), scenarios::random_scene(seed));
+}
+
+// Horizontal strips, one object each, whose colour is exactly an emission value chosen at the edges
+// of binary16: the device's bits must be the hand-computed ones (ties to even, subnormals, overflow).
+TEST(ClHalf, RoundsEdgeValuesToNearestEven) {
+  CLSHADE_NEED_OPENCL(cl);
+  struct Case {
+    double value;
+    std::uint16_t bits;
+  };
+  const Case cases[] = {
+      {0.0, 0x0000},
+      {1.0, 0x3C00},
+      {0.1, 0x2E66},                                  // 0.0999755859375, the nearest half
+      {1.0 / 3.0, 0x3555},
+      {1.0 + 0x1p-11, 0x3C00},                        // tie between 0x3C00 and 0x3C01: even
+      {1.0 + 3 * 0x1p-11, 0x3C02},                    // tie between 0x3C01 and 0x3C02: even
+      {1.0 + 0x1p-11 + 0x1p-20, 0x3C01},              // just past the tie
+      {65504.0, 0x7BFF},                              // largest half
+      {65519.0, 0x7BFF},                              // below the overflow tie
+      {65520.0, 0x7C00},                              // the tie rounds to even, which is infinity
+      {1e9, 0x7C00},
+      {0x1p-14, 0x0400},                              // smallest normal
+      {0x1p-14 - 0x1p-25, 0x0400},                    // tie between 0x03FF and 0x0400: even
+      {0x1p-24, 0x0001},                              // smallest subnormal
+      {0x1p-25, 0x0000},                              // tie between 0 and 0x0001: even
+      {3 * 0x1p-25, 0x0002},                          // tie between 0x0001 and 0x0002: even
+      {0x1p-26, 0x0000},
+  };
+  const int n = int(std::size(cases)), w = 16, strip = 4, h = n * strip;
+  Scene s = scenarios::base_scene(w, h);
+  s.ambient = {0, 0, 0};
+  s.lights.clear();
+  s.background = {0.0, 0.0, 0.0, 0.0};
+  s.cameras.push_back(scenarios::pixel_camera(w, h));
+  for (int k = 0; k < n; ++k) {
+    Material m;
+    m.ka = m.kd = m.ks = glm::dvec3(0.0);
+    m.emission = glm::dvec3(cases[k].value);
+    m.double_sided = true;
+    const std::string name = "edge" + std::to_string(k);
+    s.materials[name] = m;
+    const float y0 = float(k * strip), y1 = float((k + 1) * strip);
+    s.objects.push_back(scenarios::object(
+        scenarios::make_mesh({0, y0, 0, float(w), y0, 0, float(w), y1, 0, 0, y1, 0}, {0, 1, 2, 0, 2, 3}), name));
+  }
+  s.outputs.pixel_type = PixelType::half;
+  const std::vector<Frame> frames = cl->render(s);
+  ASSERT_EQ(frames.size(), 1u);
+  const Frame& f = frames[0];
+  const std::size_t np = f.pixel_count();
+  ASSERT_EQ(f.rgba_half.size(), 4 * np);
+  ASSERT_EQ(f.albedo_half.size(), 3 * np);
+  std::vector<int> seen(std::size_t(n), 0);
+  for (std::size_t i = 0; i < np; ++i) {
+    ASSERT_NE(f.id[i], kEmptyId) << "pixel " << i << " uncovered: the strips tile the image";
+    const std::uint32_t k = f.id[i];
+    ASSERT_LT(k, std::uint32_t(n));
+    ++seen[k];
+    for (int c = 0; c < 3; ++c)
+      ASSERT_EQ(f.rgba_half[std::size_t(c) * np + i], cases[k].bits)
+          << "strip " << k << " (" << cases[k].value << ") channel " << c << " at pixel " << i;
+    ASSERT_EQ(f.rgba_half[3 * np + i], 0x3C00) << "alpha 1";
+    ASSERT_EQ(f.albedo_half[i], 0x0000) << "albedo kd = 0";
+  }
+  for (int k = 0; k < n; ++k) EXPECT_EQ(seen[std::size_t(k)], w * strip) << "strip " << k;
+}
+
+// The GPU path (driver buffers, CLSHADE_CL_NO_HOST_PTR=1): pack_planes moves the half bits into
+// rows on the device, over several bands.
+TEST(ClHalf, DevicePackingPathAndBands) {
+  CLSHADE_NEED_OPENCL(shared);
+  (void)shared;
+  const std::unique_ptr<Renderer> r =
+      make_renderer_with_env({{"CLSHADE_CL_BAND_PIXELS", "2048"}, {"CLSHADE_CL_NO_HOST_PTR", "1"}});
+  ASSERT_TRUE(r);
+  check_half_packing(*r, "bands", scenarios::sphere_scene(100, 70, 40, 20), "no_host_ptr, bands ");
+  check_half_packing(*r, "bands_odd", scenarios::sphere_scene(37, 123, 40, 20), "no_host_ptr, bands ");
+  for (const ClScenario& sc : scenarios::cl_scenarios())
+    if (sc.name == "batch_cameras" || sc.name == "image_odd_wide" || sc.name == "image_1x1")
+      check_half_packing(*r, sc.name, sc.build(), "no_host_ptr, bands ");
 }
 
 TEST(ClDevices, ListAndChoose) {

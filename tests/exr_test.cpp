@@ -30,6 +30,9 @@
 
 #include <glm/gtc/matrix_transform.hpp>
 
+#include "render/frame_compare.h"
+#include "render/half.h"
+
 namespace clshade {
 namespace {
 
@@ -157,6 +160,94 @@ TEST(ExrRoundTrip, HalfWithinHalfPrecisionAndExactAfterQuantization) {
   EXPECT_EQ(types["P.Z"], "float");
   EXPECT_EQ(types["id"], "uint");
   EXPECT_EQ(types.size(), 15u);
+}
+
+// ---- Host binary16 conversions (render/half.h) against Imath::half, an independent implementation ----
+
+TEST(HalfConversion, WidensEveryHalfLikeImath) {
+  for (std::uint32_t b = 0; b <= 0xFFFFu; ++b) {
+    Imath::half h;
+    h.setBits(std::uint16_t(b));
+    const float want = float(h), got = half_to_float(std::uint16_t(b));
+    if (std::isnan(want)) {
+      ASSERT_TRUE(std::isnan(got)) << std::hex << b;
+    } else {
+      ASSERT_EQ(std::memcmp(&want, &got, 4), 0) << std::hex << b << ": " << got << " vs " << want;
+    }
+  }
+}
+
+// Every exponent/sign/top-fraction pattern (the upper 16 bits) with the low bits that decide
+// rounding: zero, the tie at bit 12 and its neighbours, all ones, and a few random ones.
+TEST(HalfConversion, RoundsLikeImathOverAFloatSweep) {
+  std::mt19937 rng(7);
+  const std::uint32_t lows[] = {0x0000, 0x0001, 0x0FFF, 0x1000, 0x1001, 0x1FFF, 0x2000, 0x3000, 0x7FFF, 0x8000, 0xFFFF};
+  std::size_t checked = 0;
+  for (std::uint32_t hi = 0; hi <= 0xFFFFu; ++hi) {
+    std::uint32_t extra[4];
+    for (auto& e : extra) e = rng() & 0xFFFFu;
+    auto check = [&](std::uint32_t lo) {
+      const std::uint32_t bits = (hi << 16) | lo;
+      float f;
+      std::memcpy(&f, &bits, 4);
+      const Imath::half want(f);
+      const std::uint16_t got = float_to_half(f);
+      ++checked;
+      if (want.isNan()) {
+        ASSERT_TRUE((got & 0x7C00u) == 0x7C00u && (got & 0x3FFu) != 0) << std::hex << bits;
+      } else {
+        ASSERT_EQ(got, want.bits()) << std::hex << "float bits " << bits << " (" << f << ")";
+      }
+    };
+    for (std::uint32_t lo : lows) check(lo);
+    for (std::uint32_t lo : extra) check(lo);
+  }
+  EXPECT_EQ(checked, std::size_t(65536) * 15);
+}
+
+// A frame whose colour arrives packed (as the OpenCL backend delivers pixel_type half) encodes to
+// the same file as the same frame with float colour; a float request cannot take packed colour.
+TEST(ExrRoundTrip, PackedHalfColourEncodesLikeFloatColour) {
+  const Frame f = make_frame(13, 6, 4);
+  Frame packed = f;
+  packed.rgba.clear();
+  packed.albedo.clear();
+  for (float v : f.rgba) packed.rgba_half.push_back(float_to_half(v));
+  for (float v : f.albedo) packed.albedo_half.push_back(float_to_half(v));
+  const Outputs o = with(kAllFloat, PixelType::half, "zip");
+  EXPECT_EQ(encode_exr({packed}, o, false), encode_exr({f}, o, false));
+  EXPECT_THROW(encode_exr({packed}, with(kAllFloat, PixelType::float32, "zip"), false), std::invalid_argument);
+  Frame short_planes = packed;
+  short_planes.rgba_half.pop_back();
+  EXPECT_THROW(encode_exr({short_planes}, o, false), std::invalid_argument);
+  // widen_halves gives back exactly the quantized floats, and drops the halves.
+  Frame widened = packed;
+  widen_halves(widened);
+  EXPECT_TRUE(widened.rgba_half.empty() && widened.albedo_half.empty());
+  EXPECT_TRUE(bits_equal(widened.rgba, quantized(f.rgba)));
+  EXPECT_TRUE(bits_equal(widened.albedo, quantized(f.albedo)));
+}
+
+// compare_frames in the half tier: a packed frame against float colour passes with a pixel one half
+// ulp off and fails at two; one ulp on every pixel fails the normalised error; alpha stays exact.
+TEST(FrameCompare, HalfTierAllowsOneHalfUlp) {
+  Frame ref;
+  ref.width = 32;
+  ref.height = 32;
+  const std::size_t n = ref.pixel_count();
+  ref.rgba.assign(4 * n, 1.0f);
+  auto packed_with = [&](int ulps, std::size_t from, std::size_t count) {
+    Frame p = ref;
+    p.rgba.clear();
+    for (float v : ref.rgba) p.rgba_half.push_back(float_to_half(v));
+    for (std::size_t i = from; i < from + count; ++i) p.rgba_half[i] = std::uint16_t(p.rgba_half[i] + ulps);
+    return p;
+  };
+  EXPECT_TRUE(compare_frames(packed_with(0, 0, 0), ref).ok());
+  EXPECT_TRUE(compare_frames(packed_with(1, 5, 1), ref).ok()) << compare_frames(packed_with(1, 5, 1), ref).report();
+  EXPECT_FALSE(compare_frames(packed_with(2, 5, 1), ref).ok());
+  EXPECT_FALSE(compare_frames(packed_with(1, 0, n), ref).ok()) << "every pixel one ulp off: normalised error 1e-3";
+  EXPECT_FALSE(compare_frames(packed_with(-1, 3 * n, 1), ref).ok()) << "alpha must be exact";
 }
 
 TEST(ExrRoundTrip, OnlyRequestedChannels) {
