@@ -58,6 +58,7 @@ struct Options {
   std::string device;
   int calls = 0;                    // 0 = per-scene default
   bool exr = true;
+  PixelType pixel_type = PixelType::half;  // the contract's default: colour packed to half on the device
 };
 
 // Measured medians of one scene on one backend, per frame (a batch call is divided by its frames).
@@ -140,6 +141,13 @@ BenchScene torus_of(std::size_t n, const BenchScene& base) {
   return b;
 }
 
+// A bench scene with the colour pixel type asked for.
+Scene scene_for(const BenchScene& b, const Options& o) {
+  Scene s = build_bench_scene(b);
+  s.outputs.pixel_type = o.pixel_type;
+  return s;
+}
+
 void run_sweeps(Renderer& r, const Options& o) {
   const std::vector<BenchScene> all = bench_scenes();
   const BenchScene bunny = all[0], torus = all[1];
@@ -149,7 +157,7 @@ void run_sweeps(Renderer& r, const Options& o) {
                 "ns/tri");
     for (std::size_t n : {10000u, 40000u, 160000u, 640000u, 1000000u, 2500000u, 4000000u}) {
       const BenchScene b = torus_of(n, torus);
-      const Result res = measure(r, build_bench_scene(b), 3, false);
+      const Result res = measure(r, scene_for(b, o), 3, false);
       std::printf("%10zu %10.2f %10.1f\n", b.triangle_count(), res.frame_ms,
                   res.frame_ms * 1e6 / double(b.triangle_count()));
       std::fflush(stdout);
@@ -160,7 +168,7 @@ void run_sweeps(Renderer& r, const Options& o) {
     for (int side : {256, 512, 1024, 2048, 4096}) {
       BenchScene b = bunny;
       b.width = b.height = side;
-      const Result res = measure(r, build_bench_scene(b), 3, false);
+      const Result res = measure(r, scene_for(b, o), 3, false);
       std::printf("%5dx%-4d %10.2f %10.2f\n", side, side, res.frame_ms, res.frame_ms * 1e6 / (double(side) * side));
       std::fflush(stdout);
     }
@@ -171,7 +179,7 @@ void run_sweeps(Renderer& r, const Options& o) {
     for (int n : {1, 4, 16, 64, 256}) {
       BenchScene b = bunny;
       b.lights = ring_lights(n);
-      const Result res = measure(r, build_bench_scene(b), 3, false);
+      const Result res = measure(r, scene_for(b, o), 3, false);
       const double shade = res.phase_ms.count("shade")           ? res.phase_ms.at("shade")
                            : res.phase_ms.count("resolve+shade") ? res.phase_ms.at("resolve+shade")
                                                                  : 0.0;
@@ -190,12 +198,13 @@ int run(const Options& o) {
     cl = make_opencl_renderer(co);
   }
   if (o.backend == "reference" || o.backend == "both") ref = make_reference_renderer();
-  std::printf("render_bench: per-frame medians; device: %s; load average at start %.2f\n",
-              cl ? cl->device_name().c_str() : "-", load_average());
+  std::printf("render_bench: per-frame medians; device: %s; %s colour; load average at start %.2f\n",
+              cl ? cl->device_name().c_str() : "-", o.pixel_type == PixelType::half ? "half" : "float",
+              load_average());
   print_header();
   for (const BenchScene& b : bench_scenes()) {
     if (!o.scenes.empty() && std::find(o.scenes.begin(), o.scenes.end(), b.name) == o.scenes.end()) continue;
-    const Scene scene = build_bench_scene(b);
+    const Scene scene = scene_for(b, o);
     const int calls = o.calls > 0 ? o.calls : default_calls(b.name);
     if (cl) print_row(b.name, "opencl", scene.cameras.size(), calls, measure(*cl, scene, calls, o.exr));
     // The reference is single-threaded: one call, and not on the 4M scene unless asked for by name.
@@ -235,10 +244,19 @@ int main(int argc, char** argv) {
     else if (a == "--device") o.device = next();
     else if (a == "--calls") o.calls = std::atoi(next().c_str());
     else if (a == "--no-exr") o.exr = false;
+    else if (a == "--pixel-type") {
+      const std::string t = next();
+      if (t != "half" && t != "float") {
+        std::fprintf(stderr, "render_bench: --pixel-type must be half or float\n");
+        return 2;
+      }
+      o.pixel_type = t == "half" ? clshade::PixelType::half : clshade::PixelType::float32;
+    }
     else {
       std::printf(
           "usage: render_bench [--scene bunny|torus1m|torus4m|turntable]... [--backend opencl|reference|both]\n"
           "                    [--sweep none|triangles|pixels|lights|all] [--calls N] [--no-exr] [--device SPEC]\n"
+          "                    [--pixel-type half|float]   (colour type, default half as in the contract)\n"
           "Prints per-frame medians of every phase, the EXR encode and peak RSS per scene and backend.\n");
       return a == "--help" || a == "-h" ? 0 : 2;
     }

@@ -87,6 +87,7 @@ std::string FrameDiff::report() const {
   std::string out;
   char line[256];
   if (!size_error.empty()) out += "cannot compare: " + size_error + "\n";
+  if (colour_as_half) out += "colour compared as half (packed on the device; the other side rounded to nearest even)\n";
   for (const auto& c : channels) {
     std::snprintf(line, sizeof(line),
                   "%-9s differing %zu/%zu, failing %zu, max abs %.3g, max rel %.3g, norm %.3g: %s\n", c.name.c_str(),
@@ -127,6 +128,8 @@ FrameDiff compare_frames(const Frame& a, const Frame& b, const CompareTolerances
     }
   };
   const bool half_rgba = packed(a.rgba, a.rgba_half) || packed(b.rgba, b.rgba_half);
+  const bool half_albedo = packed(a.albedo, a.albedo_half) || packed(b.albedo, b.albedo_half);
+  d.colour_as_half = half_rgba || half_albedo;
   const auto ca = colour_planes(a.rgba, a.rgba_half, half_rgba), cb = colour_planes(b.rgba, b.rgba_half, half_rgba);
   if (!ca.empty() || !cb.empty()) {
     const std::size_t first = d.channels.size();
@@ -138,7 +141,6 @@ FrameDiff compare_frames(const Frame& a, const Frame& b, const CompareTolerances
   planes(a.z, b.z, 1, {"Z"}, tol.z, false);
   planes(a.normal, b.normal, 3, {"N.X", "N.Y", "N.Z"}, tol.normal, false);
   planes(a.position, b.position, 3, {"P.X", "P.Y", "P.Z"}, tol.position, false);
-  const bool half_albedo = packed(a.albedo, a.albedo_half) || packed(b.albedo, b.albedo_half);
   planes(colour_planes(a.albedo, a.albedo_half, half_albedo), colour_planes(b.albedo, b.albedo_half, half_albedo), 3,
          {"albedo.R", "albedo.G", "albedo.B"}, tol.albedo, false);
   if (!a.id.empty() || !b.id.empty()) {

@@ -54,6 +54,7 @@ struct ChannelDiff {
 struct FrameDiff {
   std::vector<ChannelDiff> channels;
   std::string size_error;        // non-empty when the frames cannot be compared (sizes, missing planes)
+  bool colour_as_half = false;   // R, G, B, A (and albedo) compared as halves (a side was packed)
   bool ok() const;
   // One line per channel: name, differing/compared, max abs, max rel, normalised error, verdict;
   // then the first mismatches of each failing channel.
