@@ -224,6 +224,21 @@ INLINE Mat load_material(const global MaterialParams* mp) {
   return m;
 }
 
+// One material's pass of shade_chunk: albedo and (unless gouraud) lit colour for `lanes`.
+INLINE void shade_material(const global FrameParams* fp, const global MaterialParams* mp,
+                           const global LightParams* lights, V3 n, V3 p, vint lanes, int gouraud, V3* col, V3* alb) {
+  alb->x = select(alb->x, (vfloat)(mp->kd[0]), lanes);
+  alb->y = select(alb->y, (vfloat)(mp->kd[1]), lanes);
+  alb->z = select(alb->z, (vfloat)(mp->kd[2]), lanes);
+  if (!gouraud && (fp->want & WANT_RGBA)) {
+    Mat m = load_material(mp);
+    V3 c = shade_lanes(fp, lights, n, p, &m, lanes);
+    col->x = select(col->x, c.x, lanes);
+    col->y = select(col->y, c.y, lanes);
+    col->z = select(col->z, c.z, lanes);
+  }
+}
+
 // Shades SW pixels: per lane object ids (ID_EMPTY = uncovered), G-buffer normal / position, and for
 // gouraud the interpolated colour. One lighting pass per distinct material among the lanes
 // (usually one). Returns the colour (background where uncovered, alpha 1 where covered) in *rgb /
@@ -238,26 +253,29 @@ INLINE void shade_chunk(const global FrameParams* fp, const global ObjectParams*
   if (vany(cov)) {
     uint ol[SW], ml[SW];
     VSTORE(obj, 0, ol);
-    for (int l = 0; l < SW; ++l) ml[l] = ol[l] == ID_EMPTY ? ID_EMPTY : objects[ol[l]].material;
-    vuint mat = VLOAD(0, ml);
     int gouraud = fp->shading == SHADE_GOURAUD;
     if (gouraud) col = gouraud_col;
-    vint pending = cov;
-    for (int l = 0; l < SW; ++l) {
-      if (ml[l] == ID_EMPTY) continue;
-      vint lanes = pending & (mat == (vuint)(ml[l]));
-      if (!vany(lanes)) continue;
-      pending = pending & ~lanes;
-      const global MaterialParams* mp = materials + ml[l];
-      alb->x = select(alb->x, (vfloat)(mp->kd[0]), lanes);
-      alb->y = select(alb->y, (vfloat)(mp->kd[1]), lanes);
-      alb->z = select(alb->z, (vfloat)(mp->kd[2]), lanes);
-      if (!gouraud && (fp->want & WANT_RGBA)) {
-        Mat m = load_material(mp);
-        V3 c = shade_lanes(fp, lights, n, p, &m, lanes);
-        col.x = select(col.x, c.x, lanes);
-        col.y = select(col.y, c.y, lanes);
-        col.z = select(col.z, c.z, lanes);
+    // Usually every covered lane shows the same object: one pass over all of them, without the
+    // per-lane material gather and search (the passes' lanes are the same either way, and a lane's
+    // colour does not depend on the other lanes).
+    uint o0 = ID_EMPTY;
+    for (int l = 0; l < SW; ++l)
+      if (ol[l] != ID_EMPTY) {
+        o0 = ol[l];
+        break;
+      }
+    if (!vany(cov & (obj != (vuint)(o0)))) {
+      shade_material(fp, materials + objects[o0].material, lights, n, p, cov, gouraud, &col, alb);
+    } else {
+      for (int l = 0; l < SW; ++l) ml[l] = ol[l] == ID_EMPTY ? ID_EMPTY : objects[ol[l]].material;
+      vuint mat = VLOAD(0, ml);
+      vint pending = cov;
+      for (int l = 0; l < SW && vany(pending); ++l) {
+        if (ml[l] == ID_EMPTY) continue;
+        vint lanes = pending & (mat == (vuint)(ml[l]));
+        if (!vany(lanes)) continue;
+        pending = pending & ~lanes;
+        shade_material(fp, materials + ml[l], lights, n, p, lanes, gouraud, &col, alb);
       }
     }
   }
