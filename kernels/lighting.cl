@@ -170,6 +170,9 @@ INLINE V3 shade_lanes(const global FrameParams* fp, const global LightParams* li
   v = normalize3(v);
   V3 acc;
   acc.x = acc.y = acc.z = (vfloat)(0.0f);
+  // After the light_count records: per area light (in order) {radiance / (k*k), 0} and its k*k
+  // sample positions {x, y, z, 0} (render/cl_renderer.cpp, light_samples).
+  const global float* samples = (const global float*)(lights + fp->light_count);
   for (uint li = 0; li < fp->light_count; ++li) {
     const global LightParams* L = lights + li;
     float kdi[3], ksi[3];
@@ -184,22 +187,17 @@ INLINE V3 shade_lanes(const global FrameParams* fp, const global LightParams* li
       l.z = (vfloat)(-L->direction[2]);
       add_contribution(mode, n, v, l, (vfloat)(1.0f), kdi, ksi, m->shininess, lit, &acc);
     } else if (L->type == LIGHT_AREA) {
-      int k = max(L->samples, 1);
-      float kf = (float)k, kk = (float)(k * k);
+      // The host computed the sample radiance and the k*k sample positions (same float steps as
+      // the reference: radiance / (k*k); (position + fu*u) + fv*v, fu = ((float)a + 0.5f) / k - 0.5f
+      // for a = 0..k-1 outer, fv likewise for b inner): no scalar divisions per shaded row.
+      const int k = max(L->samples, 1), count = k * k;
       for (int c = 0; c < 3; ++c) {
-        kdi[c] = m->kd[c] * (L->radiance[c] / kk);   // a sample's radiance: radiance / (k*k)
-        ksi[c] = m->ks[c] * (L->radiance[c] / kk);
+        kdi[c] = m->kd[c] * samples[c];
+        ksi[c] = m->ks[c] * samples[c];
       }
-      for (int a = 0; a < k; ++a) {
-        float fu = ((float)a + 0.5f) / kf - 0.5f;
-        for (int b = 0; b < k; ++b) {
-          float fv = ((float)b + 0.5f) / kf - 0.5f;
-          float sx = (L->position[0] + fu * L->u[0]) + fv * L->v[0];
-          float sy = (L->position[1] + fu * L->u[1]) + fv * L->v[1];
-          float sz = (L->position[2] + fu * L->u[2]) + fv * L->v[2];
-          add_point(mode, n, p, v, L, sx, sy, sz, kdi, ksi, m->shininess, 0, 1, lit, &acc);
-        }
-      }
+      samples += 4;
+      for (int q = 0; q < count; ++q, samples += 4)
+        add_point(mode, n, p, v, L, samples[0], samples[1], samples[2], kdi, ksi, m->shininess, 0, 1, lit, &acc);
     } else {
       add_point(mode, n, p, v, L, L->position[0], L->position[1], L->position[2], kdi, ksi, m->shininess,
                 L->type == LIGHT_SPOT, 0, lit, &acc);

@@ -82,6 +82,31 @@ void allocate_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
   if (outputs.has(OutputChannel::id)) f.id.resize(n);
 }
 
+// The area lights' sample table that kernels/lighting.cl reads after the light records: per area
+// light (in order) {radiance / (k*k), 0}, then its k*k sample positions {x, y, z, 0}, a outer and b
+// inner. The same float steps as the reference (render/ref_shade.cpp); this file is compiled with
+// -ffp-contract=off and SSE floats, so each step rounds once, as on the device. Computed here once
+// per frame rather than per shaded row in the kernel, where its scalar divisions shared the divider
+// with the lighting.
+std::vector<float> light_samples(const std::vector<LightSetup>& lights) {
+  std::vector<float> out;
+  for (const LightSetup& l : lights) {
+    if (l.type != LightType::area) continue;
+    const int k = std::max(l.samples, 1);
+    const float kf = float(k), kk = float(k * k);
+    out.insert(out.end(), {l.radiance[0] / kk, l.radiance[1] / kk, l.radiance[2] / kk, 0.0f});
+    for (int a = 0; a < k; ++a) {
+      const float fu = (float(a) + 0.5f) / kf - 0.5f;
+      for (int b = 0; b < k; ++b) {
+        const float fv = (float(b) + 0.5f) / kf - 0.5f;
+        for (int c = 0; c < 3; ++c) out.push_back((l.position[c] + fu * l.u[c]) + fv * l.v[c]);
+        out.push_back(0.0f);
+      }
+    }
+  }
+  return out;
+}
+
 double ms_since(Clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
 }
@@ -657,7 +682,14 @@ void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, 
   const std::size_t nobj = fs.objects.size();
   write(objects_, objs.data(), objs.size() * sizeof(ObjectParams), "upload");
   write(materials_, mats.data(), mats.size() * sizeof(MaterialParams), "upload");
-  write(lights_, lights.data(), lights.size() * sizeof(LightParams), "upload");
+  {  // the light records, then the area lights' samples (none without lights: records >= 1 either way)
+    const std::vector<float> samples = light_samples(fs.lights);
+    const std::size_t record_bytes = lights.size() * sizeof(LightParams);
+    std::vector<std::uint8_t> blob(record_bytes + samples.size() * sizeof(float));
+    std::memcpy(blob.data(), lights.data(), record_bytes);
+    if (!samples.empty()) std::memcpy(blob.data() + record_bytes, samples.data(), samples.size() * sizeof(float));
+    write(lights_, blob.data(), blob.size(), "upload");
+  }
 
   // Transform, setup and bin count; redone once with more room if clipping needs more than reserved.
   std::uint32_t n_clip = 0;
