@@ -173,8 +173,19 @@ typedef uint16 vuint;
 #define INLINE inline __attribute__((always_inline))
 
 
-// any() of a comparison mask (lanes 0 or -1) as an OR reduction: PoCL's any() is a chain of
-// shuffles and branches, this is a few instructions.
+// any() of a comparison mask (lanes 0 or -1). PoCL's any() is a chain of shuffles and branches; an
+// OR tree over ulong lanes is ~10 shuffles and ORs; Clang's reduction of the sign-bit compare is one
+// mask test (kortest on AVX-512).
+// Other compilers get the OR tree.
+#if defined(__has_builtin)
+#if __has_builtin(__builtin_reduce_or)
+#define CLSHADE_REDUCE_OR 1
+#endif
+#endif
+#ifdef CLSHADE_REDUCE_OR
+INLINE int mask_any8(int8 m) { return __builtin_reduce_or(m < 0) != 0; }
+INLINE int mask_any16(int16 m) { return __builtin_reduce_or(m < 0) != 0; }
+#else
 INLINE int mask_any8(int8 m) {
   ulong4 u = as_ulong4(m);
   return ((u.s0 | u.s1) | (u.s2 | u.s3)) != 0ul;
@@ -183,6 +194,7 @@ INLINE int mask_any16(int16 m) {
   ulong8 u = as_ulong8(m);
   return (((u.s0 | u.s1) | (u.s2 | u.s3)) | ((u.s4 | u.s5) | (u.s6 | u.s7))) != 0ul;
 }
+#endif
 
 // First element of tile (tx, ty) in a band plane (tile-major layout).
 INLINE uint band_tile_base(const global FrameParams* fp, int band_ty0, int tx, int ty) {
