@@ -83,16 +83,15 @@ INLINE vfloat exp_le88(vfloat x) {
 INLINE vfloat pow_uniform(vfloat x, float n) {
   if (n == 0.0f) return (vfloat)(1.0f);
   if (n <= 128.0f && n == floor(n)) {
+    // r = product of x^(2^i) over the set bits i of n, lowest first; the first factor is taken as
+    // is (no multiplication by 1). Two tight loops: one branch per squaring.
     uint e = (uint)n;
-    vfloat r = (vfloat)(1.0f), b = x;
-    int first = 1;
-    while (e != 0u) {
-      if (e & 1u) {
-        r = first ? b : r * b;
-        first = 0;
-      }
-      e >>= 1;
-      if (e != 0u) b = b * b;
+    vfloat b = x;
+    for (; (e & 1u) == 0u; e >>= 1) b = b * b;
+    vfloat r = b;
+    for (e >>= 1; e != 0u; e >>= 1) {
+      b = b * b;
+      if (e & 1u) r = r * b;
     }
     return r;
   }
