@@ -68,6 +68,7 @@ kernel void raster_tiles(const global FrameParams* fp, const global uint4* vrast
   for (int p = 0; p < TILE * TILE; p += CW) {
     vstore8((float8)(INFINITY), 0, zt + p);
     vstore8((uint8)(KEY_EMPTY), 0, kt + p);
+    vstore8((uint8)(0u), 0, et + p);
   }
   uint start = tile_offsets[tile], n = tile_counts[tile];
   for (uint e = 0; e < n; ++e) {
@@ -101,16 +102,33 @@ kernel void raster_tiles(const global FrameParams* fp, const global uint4* vrast
   // a pixel are flagged (bit 31; record indices stay below 2^31) and the tile's list is compacted to
   // them in place, so that the resolve visits nothing else.
   global uint* vis = gplanes + GP_VIS * fp->plane_stride + band_tile_base(fp, band_ty0, tx, ty);
+  // A chunk that one entry won whole (or that nothing covers) is written at once; mixed chunks go
+  // pixel by pixel. `last` only saves repeated flag stores (flagging is idempotent).
   uint last = 0xFFFFFFFFu;
-  for (int p = 0; p < TILE * TILE; ++p) {
-    if (kt[p] == KEY_EMPTY) {
-      vis[p] = REC_EMPTY;
+  for (int c = 0; c < TILE * TILE; c += CW) {
+    const int8 empty = as_int8(vload8(0, kt + c) == (uint8)(KEY_EMPTY));
+    const uint8 ec = vload8(0, et + c);
+    if (!mask_any8(empty | as_int8(ec != (uint8)(ec.s0)))) {
+      const uint e = ec.s0, v = bins[start + e] & 0x7FFFFFFFu;
+      vstore8((uint8)(v), 0, vis + c);
+      if (e != last) bins[start + e] = v | 0x80000000u;
+      last = e;
       continue;
     }
-    const uint e = et[p], v = bins[start + e] & 0x7FFFFFFFu;
-    vis[p] = v;
-    if (e != last) bins[start + e] = v | 0x80000000u;
-    last = e;
+    if (!mask_any8(~empty)) {
+      vstore8((uint8)(REC_EMPTY), 0, vis + c);
+      continue;
+    }
+    for (int p = c; p < c + CW; ++p) {
+      if (kt[p] == KEY_EMPTY) {
+        vis[p] = REC_EMPTY;
+        continue;
+      }
+      const uint e = et[p], v = bins[start + e] & 0x7FFFFFFFu;
+      vis[p] = v;
+      if (e != last) bins[start + e] = v | 0x80000000u;
+      last = e;
+    }
   }
   uint w = 0;
   for (uint e = 0; e < n; ++e) {
