@@ -256,6 +256,7 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   std::size_t device_bytes_ = 0, canary_checks_ = 0;
   std::size_t max_alloc_ = 0;  // CL_DEVICE_MAX_MEM_ALLOC_SIZE
   std::vector<std::pair<const char*, cl::Event>> events_;
+  std::vector<std::vector<std::uint8_t>> upload_staging_;  // write()'s copies, until the queue drains
   std::map<std::string, double> host_ms_;
 };
 
@@ -351,11 +352,16 @@ void ClRendererImpl::launch(const char* kernel, const char* phase, cl::NDRange g
   check_canaries(std::string("kernel ") + kernel);
 }
 
+// Non-blocking: the bytes go through a staging copy that lives until the queue has drained
+// (render() drops the copies after its finish). A blocking write cost a host round trip to the
+// PoCL worker each, four or five per frame: ~4% of a 512x512 turntable frame.
 void ClRendererImpl::write(DeviceBuffer& b, const void* data, std::size_t bytes, const char* phase) {
   if (bytes == 0) return;
   ensure(b, bytes);
+  const auto* p = static_cast<const std::uint8_t*>(data);
+  upload_staging_.emplace_back(p, p + bytes);
   cl::Event ev;
-  ctx_.queue().enqueueWriteBuffer(b.buffer, CL_TRUE, 0, bytes, data, nullptr, &ev);
+  ctx_.queue().enqueueWriteBuffer(b.buffer, CL_FALSE, 0, bytes, upload_staging_.back().data(), nullptr, &ev);
   events_.emplace_back(phase, ev);
 }
 
@@ -565,6 +571,7 @@ std::vector<Frame> ClRendererImpl::render(const Scene& scene, PhaseTimes* times)
       render_frame(fs, scene.outputs, frames[i]);
     }
     ctx_.queue().finish();
+    upload_staging_.clear();
     if (times) {
       for (auto& [phase, ev] : events_) {
         cl_ulong a = ev.getProfilingInfo<CL_PROFILING_COMMAND_START>();
@@ -815,6 +822,7 @@ void ClRendererImpl::warm_up() {
   run_bin_scan("warmup");
   ctx_.queue().finish();
   events_.clear();
+  upload_staging_.clear();
 }
 
 }  // namespace
