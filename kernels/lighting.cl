@@ -248,8 +248,8 @@ INLINE void shade_chunk(const global FrameParams* fp, const global ObjectParams*
   col.x = col.y = col.z = (vfloat)(0.0f);
   alb->x = alb->y = alb->z = (vfloat)(0.0f);
   if (vany(cov)) {
-    uint ol[SW], ml[SW];
-    VSTORE(obj, 0, ol);
+    uint ol[SW] __attribute__((aligned(64))), ml[SW] __attribute__((aligned(64)));
+    *(vuint*)ol = obj;  // aligned: one vector store (VSTORE's is split in PoCL's code)
     int gouraud = fp->shading == SHADE_GOURAUD;
     if (gouraud) col = gouraud_col;
     // Usually every covered lane shows the same object: one pass over all of them, without the

@@ -7,6 +7,12 @@
 // recipe's sequential "z < stored, or equal and lower index" produces, independent of list order.
 #pragma OPENCL FP_CONTRACT OFF
 
+// Private tile arrays are 64-byte aligned and accessed CW elements at a time from multiples of CW:
+// these aligned accesses let LLVM emit one 32-byte move, where a vstore8 (4-byte alignment) became
+// two 16-byte stores and a shuffle in PoCL's code.
+#define PRIV8F(p) (*(float8*)(p))
+#define PRIV8U(p) (*(uint8*)(p))
+
 // Edge set-up of one record: vertices, fixed-point edge coefficients, top-left thresholds.
 typedef struct {
   long x[3], y[3];
@@ -63,12 +69,13 @@ kernel void raster_tiles(const global FrameParams* fp, const global uint4* vrast
   uint tile = (uint)(ty * fp->tiles_x + tx);
   int px0 = tx * TILE, py0 = ty * TILE;
 
-  float zt[TILE * TILE];
-  uint kt[TILE * TILE], et[TILE * TILE];  // winning depth, key, and bin entry (index in the tile list)
+  float zt[TILE * TILE] __attribute__((aligned(64)));  // winning depth, key, and bin entry (index in the
+  uint kt[TILE * TILE] __attribute__((aligned(64)));   // tile list)
+  uint et[TILE * TILE] __attribute__((aligned(64)));
   for (int p = 0; p < TILE * TILE; p += CW) {
-    vstore8((float8)(INFINITY), 0, zt + p);
-    vstore8((uint8)(KEY_EMPTY), 0, kt + p);
-    vstore8((uint8)(0u), 0, et + p);
+    PRIV8F(zt + p) = (float8)(INFINITY);
+    PRIV8U(kt + p) = (uint8)(KEY_EMPTY);
+    PRIV8U(et + p) = (uint8)(0u);
   }
   uint start = tile_offsets[tile], n = tile_counts[tile];
   for (uint e = 0; e < n; ++e) {
@@ -89,12 +96,12 @@ kernel void raster_tiles(const global FrameParams* fp, const global uint4* vrast
         float8 z = ((convert_float8(e0) * inv_area) * zn0 + (convert_float8(e1) * inv_area) * zn1) +
                    (convert_float8(e2) * inv_area) * zn2;
         int p = (j - py0) * TILE + cx;
-        float8 zo = vload8(0, zt + p);
-        uint8 ko = vload8(0, kt + p);
+        float8 zo = PRIV8F(zt + p);
+        uint8 ko = PRIV8U(kt + p);
         int8 win = cov & ((z < zo) | ((z == zo) & ((uint8)(key) < ko)));
-        vstore8(select(zo, z, win), 0, zt + p);
-        vstore8(select(ko, (uint8)(key), win), 0, kt + p);
-        vstore8(select(vload8(0, et + p), (uint8)(e), win), 0, et + p);
+        PRIV8F(zt + p) = select(zo, z, win);
+        PRIV8U(kt + p) = select(ko, (uint8)(key), win);
+        PRIV8U(et + p) = select(PRIV8U(et + p), (uint8)(e), win);
       }
     }
   }
@@ -106,8 +113,8 @@ kernel void raster_tiles(const global FrameParams* fp, const global uint4* vrast
   // pixel by pixel. `last` only saves repeated flag stores (flagging is idempotent).
   uint last = 0xFFFFFFFFu;
   for (int c = 0; c < TILE * TILE; c += CW) {
-    const int8 empty = as_int8(vload8(0, kt + c) == (uint8)(KEY_EMPTY));
-    const uint8 ec = vload8(0, et + c);
+    const int8 empty = as_int8(PRIV8U(kt + c) == (uint8)(KEY_EMPTY));
+    const uint8 ec = PRIV8U(et + c);
     if (!mask_any8(empty | as_int8(ec != (uint8)(ec.s0)))) {
       const uint e = ec.s0, v = bins[start + e] & 0x7FFFFFFFu;
       vstore8((uint8)(v), 0, vis + c);
@@ -142,7 +149,7 @@ INLINE float8 interp3(float8 p0, float8 p1, float8 p2, float a0, float a1, float
   return (p0 * a0 + p1 * a1) + p2 * a2;
 }
 
-INLINE void sel8(float* p, float8 v, int8 m) { vstore8(select(vload8(0, p), v, m), 0, p); }
+INLINE void sel8(float* p, float8 v, int8 m) { PRIV8F(p) = select(PRIV8F(p), v, m); }  // p: aligned
 
 // A tile's G-buffer in private memory (L1-resident), filled by resolve_tile.
 typedef struct {
@@ -152,7 +159,7 @@ typedef struct {
   float n[3][TILE * TILE];  // unit normal used for shading
   float p[3][TILE * TILE];  // world position
   float c[3][TILE * TILE];  // gouraud colour
-} TilePlanes;
+} __attribute__((aligned(64))) TilePlanes;
 
 // Which planes resolve_tile computes.
 typedef struct {
@@ -197,7 +204,7 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
     for (int j = s.box.z; j <= s.box.w; ++j) {
       for (int cx = cx0; px0 + cx <= s.box.y; cx += CW) {
         int p = (j - py0) * TILE + cx;
-        int8 m = as_int8(vload8(0, t->rec + p) == (uint8)(r));
+        int8 m = as_int8(PRIV8U(t->rec + p) == (uint8)(r));
         if (!mask_any8(m)) continue;
         long8 e0, e1, e2;
         edge_values(&s, px0 + cx, j, &e0, &e1, &e2);
@@ -207,7 +214,7 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
         float8 pw0 = b0 * r0, pw1 = b1 * r1, pw2 = b2 * r2;
         float8 sum = (pw0 + pw1) + pw2;
         float8 p0 = pw0 / sum, p1 = pw1 / sum, p2 = pw2 / sum;
-        vstore8(select(vload8(0, t->obj + p), (uint8)(obj), m), 0, t->obj + p);
+        PRIV8U(t->obj + p) = select(PRIV8U(t->obj + p), (uint8)(obj), m);
         if (want.z) sel8(t->z + p, interp3(p0, p1, p2, az[0], az[1], az[2]), m);
         if (want.p) {
           sel8(t->p[0] + p, interp3(p0, p1, p2, apx[0], apx[1], apx[2]), m);
@@ -257,7 +264,7 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
                              const global float4* flat_normals, int px0, int py0, ResolveWants want, TilePlanes* t) {
   const int flat = fp->shading == SHADE_FLAT;
   for (int p = 0; p < TILE * TILE; p += CW) {
-    const uint8 rv = vload8(0, t->rec + p);
+    const uint8 rv = PRIV8U(t->rec + p);
     const int8 m = as_int8(rv != (uint8)(REC_EMPTY));
     if (!mask_any8(m)) continue;
     uint rl[CW];
@@ -311,7 +318,7 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
     const float8 pw0 = b0 * vload8(0, rw[0]), pw1 = b1 * vload8(0, rw[1]), pw2 = b2 * vload8(0, rw[2]);
     const float8 sum = (pw0 + pw1) + pw2;
     const float8 p0 = pw0 / sum, p1 = pw1 / sum, p2 = pw2 / sum;
-    vstore8(select(vload8(0, t->obj + p), vload8(0, ob), m), 0, t->obj + p);
+    PRIV8U(t->obj + p) = select(PRIV8U(t->obj + p), vload8(0, ob), m);
     if (want.z) sel8(t->z + p, (p0 * vload8(0, ze[0]) + p1 * vload8(0, ze[1])) + p2 * vload8(0, ze[2]), m);
     if (want.p)
       for (int k = 0; k < 3; ++k)
@@ -366,7 +373,7 @@ INLINE void load_tile_keys(const global FrameParams* fp, const global uint* gpu,
   const global uint* vis = gpu + GP_VIS * fp->plane_stride;
   for (int row = 0; row < TILE; ++row) {
     uint at = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
-    for (int cx = 0; cx < TILE; cx += CW) vstore8(vload8(0, vis + at + cx), 0, t->rec + row * TILE + cx);
+    for (int cx = 0; cx < TILE; cx += CW) PRIV8U(t->rec + row * TILE + cx) = vload8(0, vis + at + cx);
   }
 }
 
@@ -456,7 +463,7 @@ kernel void resolve_shade_tiles(const global FrameParams* fp, const global uint4
                tx * TILE, ty * TILE, want, &t);
 
   if (shaded) {
-    float out[OP_COUNT][TILE * TILE];
+    float out[OP_COUNT][TILE * TILE] __attribute__((aligned(64)));
     for (int row = 0; row < TILE; ++row) {
       int p0 = row * TILE;
       vuint obj = select(VLOAD(0, t.obj + p0), (vuint)(ID_EMPTY), VLOAD(0, t.rec + p0) == (vuint)(REC_EMPTY));
@@ -473,13 +480,13 @@ kernel void resolve_shade_tiles(const global FrameParams* fp, const global uint4
       V3 rgb, alb;
       vfloat alpha;
       shade_chunk(fp, objects, materials, lights, obj, n, p, gc, &rgb, &alpha, &alb);
-      VSTORE(rgb.x, 0, out[OP_R + 0] + p0);
-      VSTORE(rgb.y, 0, out[OP_R + 1] + p0);
-      VSTORE(rgb.z, 0, out[OP_R + 2] + p0);
-      VSTORE(alpha, 0, out[OP_A] + p0);
-      VSTORE(alb.x, 0, out[OP_ALBEDO + 0] + p0);
-      VSTORE(alb.y, 0, out[OP_ALBEDO + 1] + p0);
-      VSTORE(alb.z, 0, out[OP_ALBEDO + 2] + p0);
+      *(vfloat*)(out[OP_R + 0] + p0) = rgb.x;  // aligned (PRIV8F)
+      *(vfloat*)(out[OP_R + 1] + p0) = rgb.y;
+      *(vfloat*)(out[OP_R + 2] + p0) = rgb.z;
+      *(vfloat*)(out[OP_A] + p0) = alpha;
+      *(vfloat*)(out[OP_ALBEDO + 0] + p0) = alb.x;
+      *(vfloat*)(out[OP_ALBEDO + 1] + p0) = alb.y;
+      *(vfloat*)(out[OP_ALBEDO + 2] + p0) = alb.z;
     }
     // Covered and uncovered pixels already carry their final values: copy the planes out.
     for (int pl = 0; pl < OP_COUNT; ++pl) {
