@@ -18,6 +18,8 @@ typedef struct {
   long x[3], y[3];
   long t[3];        // 0 where edge k is top-left (E == 0 counts as inside), else 1
   long8 lane[3];    // E_k change along a chunk: -(b.y - a.y) * 256 * lane
+  long8 row[3];     // E_k change from one pixel row to the next: (b.x - a.x) * 256
+  long8 chunk[3];   // E_k change from one chunk to the next in a row: -(b.y - a.y) * 256 * CW
   int4 box;         // candidate pixels clamped to the tile
 } EdgeSetup;
 
@@ -37,6 +39,8 @@ INLINE EdgeSetup edge_setup(const global FrameParams* fp, const global uint4* vr
     int kb = k == 0 ? 2 : (k == 1 ? 0 : 1);
     s.t[k] = is_top_left((int)s.x[ka], (int)s.y[ka], (int)s.x[kb], (int)s.y[kb]) ? 0 : 1;
     s.lane[k] = lanes * (-(s.y[kb] - s.y[ka]) * SUBPIXEL);
+    s.row[k] = (long8)((s.x[kb] - s.x[ka]) * SUBPIXEL);
+    s.chunk[k] = (long8)(-(s.y[kb] - s.y[ka]) * (SUBPIXEL * CW));
   }
   s.box = (int4)(max(box.x, px0), min(box.y, px0 + TILE - 1), max(box.z, py0), min(box.w, py0 + TILE - 1));
   return s;
@@ -53,6 +57,8 @@ INLINE void edge_values(const EdgeSetup* s, int i, int j, long8* e0, long8* e1, 
   *e2 = (long8)(v2) + s->lane[2];
 }
 
+// E_k is affine in the sample position with integer coefficients, so stepping it by s->row and
+// s->chunk gives exactly edge_values' results (same int64 values, fewer multiplications).
 INLINE int8 covered(const EdgeSetup* s, long8 e0, long8 e1, long8 e2) {
   return convert_int8((e0 >= s->t[0]) & (e1 >= s->t[1]) & (e2 >= s->t[2]));
 }
@@ -87,10 +93,11 @@ kernel void raster_tiles(const global FrameParams* fp, const global uint4* vrast
     if (s.box.x > s.box.y || s.box.z > s.box.w) continue;
     const float zn0 = zn[0], zn1 = zn[1], zn2 = zn[2];
     int cx0 = (s.box.x - px0) & ~(CW - 1);
-    for (int j = s.box.z; j <= s.box.w; ++j) {
-      for (int cx = cx0; px0 + cx <= s.box.y; cx += CW) {
-        long8 e0, e1, e2;
-        edge_values(&s, px0 + cx, j, &e0, &e1, &e2);
+    long8 er0, er1, er2;  // edge values at chunk cx0 of row j
+    edge_values(&s, px0 + cx0, s.box.z, &er0, &er1, &er2);
+    for (int j = s.box.z; j <= s.box.w; ++j, er0 += s.row[0], er1 += s.row[1], er2 += s.row[2]) {
+      long8 e0 = er0, e1 = er1, e2 = er2;
+      for (int cx = cx0; px0 + cx <= s.box.y; cx += CW, e0 += s.chunk[0], e1 += s.chunk[1], e2 += s.chunk[2]) {
         int8 cov = covered(&s, e0, e1, e2);
         if (!mask_any8(cov)) continue;
         float8 z = ((convert_float8(e0) * inv_area) * zn0 + (convert_float8(e1) * inv_area) * zn1) +
@@ -201,13 +208,14 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
       acr[2] = back ? C2.s3 : C2.s0, acg[2] = back ? C2.s4 : C2.s1, acb[2] = back ? C2.s5 : C2.s2;
     }
     int cx0 = (s.box.x - px0) & ~(CW - 1);
-    for (int j = s.box.z; j <= s.box.w; ++j) {
-      for (int cx = cx0; px0 + cx <= s.box.y; cx += CW) {
+    long8 er0, er1, er2;  // edge values at chunk cx0 of row j
+    edge_values(&s, px0 + cx0, s.box.z, &er0, &er1, &er2);
+    for (int j = s.box.z; j <= s.box.w; ++j, er0 += s.row[0], er1 += s.row[1], er2 += s.row[2]) {
+      long8 e0 = er0, e1 = er1, e2 = er2;
+      for (int cx = cx0; px0 + cx <= s.box.y; cx += CW, e0 += s.chunk[0], e1 += s.chunk[1], e2 += s.chunk[2]) {
         int p = (j - py0) * TILE + cx;
         int8 m = as_int8(PRIV8U(t->rec + p) == (uint8)(r));
         if (!mask_any8(m)) continue;
-        long8 e0, e1, e2;
-        edge_values(&s, px0 + cx, j, &e0, &e1, &e2);
         float8 b0 = convert_float8(e0) * inv_area;
         float8 b1 = convert_float8(e1) * inv_area;
         float8 b2 = convert_float8(e2) * inv_area;
