@@ -152,10 +152,11 @@ kernel void raster_tiles(const global FrameParams* fp, const global uint4* vrast
   tile_winners[tile] = w;
 }
 
-INLINE float8 interp3(float8 p0, float8 p1, float8 p2, float a0, float a1, float a2) {
+
+INLINE float16 interp16(float16 p0, float16 p1, float16 p2, float a0, float a1, float a2) {
   return (p0 * a0 + p1 * a1) + p2 * a2;
 }
-
+INLINE void sel16(float* p, float16 v, int16 m) { *(float16*)p = select(*(float16*)p, v, m); }
 INLINE void sel8(float* p, float8 v, int8 m) { PRIV8F(p) = select(PRIV8F(p), v, m); }  // p: aligned
 
 // A tile's G-buffer in private memory (L1-resident), filled by resolve_tile.
@@ -176,7 +177,8 @@ typedef struct {
 // Resolve by record: for every winning record of the tile (raster_tiles left only those in the list),
 // the attributes of the pixels it won (recipe section 8): r_k = 1/w_k, pw_k = b_k * r_k,
 // s = (pw0 + pw1) + pw2, p_k = pw_k / s, A = (p0*A0 + p1*A1) + p2*A2; normals normalized, negated
-// for back faces. Best for large triangles: the record's data is uniform over its chunks.
+// for back faces, 16 lanes (a tile row) at a time. Best for large triangles: the record's data is
+// uniform over its rows.
 INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
                          const global float* vcolor, const global uint8* records, const global float4* flat_normals,
                          const global uint* bins, uint start, uint n, int px0, int py0, ResolveWants want,
@@ -207,58 +209,58 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
       acr[1] = back ? C1.s3 : C1.s0, acg[1] = back ? C1.s4 : C1.s1, acb[1] = back ? C1.s5 : C1.s2;
       acr[2] = back ? C2.s3 : C2.s0, acg[2] = back ? C2.s4 : C2.s1, acb[2] = back ? C2.s5 : C2.s2;
     }
-    int cx0 = (s.box.x - px0) & ~(CW - 1);
-    long8 er0, er1, er2;  // edge values at chunk cx0 of row j
-    edge_values(&s, px0 + cx0, s.box.z, &er0, &er1, &er2);
+    // One 16-lane pass per tile row of the box: a row costs about what an 8-pixel chunk did, and
+    // records usually win pixels in both chunks of a row (measured: -5% resolve+shade on the bunny).
+    long8 er0, er1, er2;  // edge values at the first chunk of row j (the second: + s.chunk)
+    edge_values(&s, px0, s.box.z, &er0, &er1, &er2);
     for (int j = s.box.z; j <= s.box.w; ++j, er0 += s.row[0], er1 += s.row[1], er2 += s.row[2]) {
-      long8 e0 = er0, e1 = er1, e2 = er2;
-      for (int cx = cx0; px0 + cx <= s.box.y; cx += CW, e0 += s.chunk[0], e1 += s.chunk[1], e2 += s.chunk[2]) {
-        int p = (j - py0) * TILE + cx;
-        int8 m = as_int8(PRIV8U(t->rec + p) == (uint8)(r));
-        if (!mask_any8(m)) continue;
-        float8 b0 = convert_float8(e0) * inv_area;
-        float8 b1 = convert_float8(e1) * inv_area;
-        float8 b2 = convert_float8(e2) * inv_area;
-        float8 pw0 = b0 * r0, pw1 = b1 * r1, pw2 = b2 * r2;
-        float8 sum = (pw0 + pw1) + pw2;
-        float8 p0 = pw0 / sum, p1 = pw1 / sum, p2 = pw2 / sum;
-        PRIV8U(t->obj + p) = select(PRIV8U(t->obj + p), (uint8)(obj), m);
-        if (want.z) sel8(t->z + p, interp3(p0, p1, p2, az[0], az[1], az[2]), m);
-        if (want.p) {
-          sel8(t->p[0] + p, interp3(p0, p1, p2, apx[0], apx[1], apx[2]), m);
-          sel8(t->p[1] + p, interp3(p0, p1, p2, apy[0], apy[1], apy[2]), m);
-          sel8(t->p[2] + p, interp3(p0, p1, p2, apz[0], apz[1], apz[2]), m);
-        }
-        if (want.n) {
-          float8 nx, ny, nz;
-          if (flat) {
-            nx = (float8)(fnx);
-            ny = (float8)(fny);
-            nz = (float8)(fnz);
-          } else {
-            float8 ix = interp3(p0, p1, p2, axn[0], axn[1], axn[2]);
-            float8 iy = interp3(p0, p1, p2, ayn[0], ayn[1], ayn[2]);
-            float8 iz = interp3(p0, p1, p2, azn[0], azn[1], azn[2]);
-            float8 len = sqrt((ix * ix + iy * iy) + iz * iz);
-            int8 zero = len == 0.0f;
-            nx = select(ix / len, (float8)(0.0f), zero);
-            ny = select(iy / len, (float8)(0.0f), zero);
-            nz = select(iz / len, (float8)(0.0f), zero);
-            if (back) {
-              nx = -nx;
-              ny = -ny;
-              nz = -nz;
-            }
+      const int p = (j - py0) * TILE;
+      int16 m = as_int16(*(uint16*)(t->rec + p) == (uint16)(r));
+      if (!mask_any16(m)) continue;
+      const long16 e0 = (long16)(er0, er0 + s.chunk[0]), e1 = (long16)(er1, er1 + s.chunk[1]);
+      const long16 e2 = (long16)(er2, er2 + s.chunk[2]);
+      float16 b0 = convert_float16(e0) * inv_area;
+      float16 b1 = convert_float16(e1) * inv_area;
+      float16 b2 = convert_float16(e2) * inv_area;
+      float16 pw0 = b0 * r0, pw1 = b1 * r1, pw2 = b2 * r2;
+      float16 sum = (pw0 + pw1) + pw2;
+      float16 p0 = pw0 / sum, p1 = pw1 / sum, p2 = pw2 / sum;
+      *(uint16*)(t->obj + p) = select(*(uint16*)(t->obj + p), (uint16)(obj), m);
+      if (want.z) sel16(t->z + p, interp16(p0, p1, p2, az[0], az[1], az[2]), m);
+      if (want.p) {
+        sel16(t->p[0] + p, interp16(p0, p1, p2, apx[0], apx[1], apx[2]), m);
+        sel16(t->p[1] + p, interp16(p0, p1, p2, apy[0], apy[1], apy[2]), m);
+        sel16(t->p[2] + p, interp16(p0, p1, p2, apz[0], apz[1], apz[2]), m);
+      }
+      if (want.n) {
+        float16 nx, ny, nz;
+        if (flat) {
+          nx = (float16)(fnx);
+          ny = (float16)(fny);
+          nz = (float16)(fnz);
+        } else {
+          float16 ix = interp16(p0, p1, p2, axn[0], axn[1], axn[2]);
+          float16 iy = interp16(p0, p1, p2, ayn[0], ayn[1], ayn[2]);
+          float16 iz = interp16(p0, p1, p2, azn[0], azn[1], azn[2]);
+          float16 len = sqrt((ix * ix + iy * iy) + iz * iz);
+          int16 zero = len == 0.0f;
+          nx = select(ix / len, (float16)(0.0f), zero);
+          ny = select(iy / len, (float16)(0.0f), zero);
+          nz = select(iz / len, (float16)(0.0f), zero);
+          if (back) {
+            nx = -nx;
+            ny = -ny;
+            nz = -nz;
           }
-          sel8(t->n[0] + p, nx, m);
-          sel8(t->n[1] + p, ny, m);
-          sel8(t->n[2] + p, nz, m);
         }
-        if (want.c) {
-          sel8(t->c[0] + p, interp3(p0, p1, p2, acr[0], acr[1], acr[2]), m);
-          sel8(t->c[1] + p, interp3(p0, p1, p2, acg[0], acg[1], acg[2]), m);
-          sel8(t->c[2] + p, interp3(p0, p1, p2, acb[0], acb[1], acb[2]), m);
-        }
+        sel16(t->n[0] + p, nx, m);
+        sel16(t->n[1] + p, ny, m);
+        sel16(t->n[2] + p, nz, m);
+      }
+      if (want.c) {
+        sel16(t->c[0] + p, interp16(p0, p1, p2, acr[0], acr[1], acr[2]), m);
+        sel16(t->c[1] + p, interp16(p0, p1, p2, acg[0], acg[1], acg[2]), m);
+        sel16(t->c[2] + p, interp16(p0, p1, p2, acb[0], acb[1], acb[2]), m);
       }
     }
   }
