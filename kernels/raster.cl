@@ -58,13 +58,11 @@ INLINE void edge_values(const EdgeSetup* s, int i, int j, long8* e0, long8* e1, 
 }
 
 // E_k is affine in the sample position with integer coefficients, so stepping it by s->row and
-// s->chunk gives exactly edge_values' results (same int64 values, fewer multiplications).
-INLINE int8 covered(const EdgeSetup* s, long8 e0, long8 e1, long8 e2) {
-  return convert_int8((e0 >= s->t[0]) & (e1 >= s->t[1]) & (e2 >= s->t[2]));
-}
+// s->chunk (raster_tiles, resolve_by_record) gives exactly edge_values' results (same int64
+// values, fewer multiplications).
 
-// NDRange: 2D (tiles_x, band tile rows), local (1, 1): one work-item per tile, CW-wide vectors over
-// the tile's pixels. Args: band_ty0 = first tile row of the band. Writes GP_VIS of the band, and
+// NDRange: 2D (tiles_x, band tile rows), local (1, 1): one work-item per tile, 16-lane tile rows
+// (coverage and depth) and CW-wide chunks (vis plane). Args: band_ty0 = first tile row of the band. Writes GP_VIS of the band, and
 // compacts the tile's bin list to the entries that won a pixel (their count in tile_winners).
 // FP: FP_CONTRACT OFF; b_k = (float)E_k * inv_area, z = (b0*zn0 + b1*zn1) + b2*zn2.
 kernel void raster_tiles(const global FrameParams* fp, const global uint4* vraster, const global uint8* records,
@@ -92,24 +90,26 @@ kernel void raster_tiles(const global FrameParams* fp, const global uint4* vrast
     EdgeSetup s = edge_setup(fp, vraster, rec.s0, rec.s1, rec.s2, record_box(rec), px0, py0, zn);
     if (s.box.x > s.box.y || s.box.z > s.box.w) continue;
     const float zn0 = zn[0], zn1 = zn[1], zn2 = zn[2];
-    int cx0 = (s.box.x - px0) & ~(CW - 1);
-    long8 er0, er1, er2;  // edge values at chunk cx0 of row j
-    edge_values(&s, px0 + cx0, s.box.z, &er0, &er1, &er2);
+    // One 16-lane pass per tile row of the box, lanes limited to the box's columns (pixels
+    // outside the image are never rasterized).
+    const int16 cols = (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15) + px0;
+    const int16 in_box = (cols >= s.box.x) & (cols <= s.box.y);
+    long8 er0, er1, er2;  // edge values at the first chunk of row j (the second: + s.chunk)
+    edge_values(&s, px0, s.box.z, &er0, &er1, &er2);
     for (int j = s.box.z; j <= s.box.w; ++j, er0 += s.row[0], er1 += s.row[1], er2 += s.row[2]) {
-      long8 e0 = er0, e1 = er1, e2 = er2;
-      for (int cx = cx0; px0 + cx <= s.box.y; cx += CW, e0 += s.chunk[0], e1 += s.chunk[1], e2 += s.chunk[2]) {
-        int8 cov = covered(&s, e0, e1, e2);
-        if (!mask_any8(cov)) continue;
-        float8 z = ((convert_float8(e0) * inv_area) * zn0 + (convert_float8(e1) * inv_area) * zn1) +
-                   (convert_float8(e2) * inv_area) * zn2;
-        int p = (j - py0) * TILE + cx;
-        float8 zo = PRIV8F(zt + p);
-        uint8 ko = PRIV8U(kt + p);
-        int8 win = cov & ((z < zo) | ((z == zo) & ((uint8)(key) < ko)));
-        PRIV8F(zt + p) = select(zo, z, win);
-        PRIV8U(kt + p) = select(ko, (uint8)(key), win);
-        PRIV8U(et + p) = select(PRIV8U(et + p), (uint8)(e), win);
-      }
+      const long16 e0 = (long16)(er0, er0 + s.chunk[0]), e1 = (long16)(er1, er1 + s.chunk[1]);
+      const long16 e2 = (long16)(er2, er2 + s.chunk[2]);
+      const int16 cov = in_box & convert_int16((e0 >= s.t[0]) & (e1 >= s.t[1]) & (e2 >= s.t[2]));
+      if (!mask_any16(cov)) continue;
+      float16 z = ((convert_float16(e0) * inv_area) * zn0 + (convert_float16(e1) * inv_area) * zn1) +
+                  (convert_float16(e2) * inv_area) * zn2;
+      const int p = (j - py0) * TILE;
+      float16 zo = *(float16*)(zt + p);
+      uint16 ko = *(uint16*)(kt + p);
+      int16 win = cov & ((z < zo) | ((z == zo) & ((uint16)(key) < ko)));
+      *(float16*)(zt + p) = select(zo, z, win);
+      *(uint16*)(kt + p) = select(ko, (uint16)(key), win);
+      *(uint16*)(et + p) = select(*(uint16*)(et + p), (uint16)(e), win);
     }
   }
   // The vis plane gets each pixel's winning record (REC_EMPTY where uncovered). The entries that won
