@@ -83,16 +83,15 @@ INLINE vfloat exp_le88(vfloat x) {
 INLINE vfloat pow_uniform(vfloat x, float n) {
   if (n == 0.0f) return (vfloat)(1.0f);
   if (n <= 128.0f && n == floor(n)) {
+    // r = product of x^(2^i) over the set bits i of n, lowest first; the first factor is taken as
+    // is (no multiplication by 1). Two tight loops: one branch per squaring.
     uint e = (uint)n;
-    vfloat r = (vfloat)(1.0f), b = x;
-    int first = 1;
-    while (e != 0u) {
-      if (e & 1u) {
-        r = first ? b : r * b;
-        first = 0;
-      }
-      e >>= 1;
-      if (e != 0u) b = b * b;
+    vfloat b = x;
+    for (; (e & 1u) == 0u; e >>= 1) b = b * b;
+    vfloat r = b;
+    for (e >>= 1; e != 0u; e >>= 1) {
+      b = b * b;
+      if (e & 1u) r = r * b;
     }
     return r;
   }
@@ -170,6 +169,9 @@ INLINE V3 shade_lanes(const global FrameParams* fp, const global LightParams* li
   v = normalize3(v);
   V3 acc;
   acc.x = acc.y = acc.z = (vfloat)(0.0f);
+  // After the light_count records: per area light (in order) {radiance / (k*k), 0} and its k*k
+  // sample positions {x, y, z, 0} (render/cl_renderer.cpp, light_samples).
+  const global float* samples = (const global float*)(lights + fp->light_count);
   for (uint li = 0; li < fp->light_count; ++li) {
     const global LightParams* L = lights + li;
     float kdi[3], ksi[3];
@@ -184,22 +186,17 @@ INLINE V3 shade_lanes(const global FrameParams* fp, const global LightParams* li
       l.z = (vfloat)(-L->direction[2]);
       add_contribution(mode, n, v, l, (vfloat)(1.0f), kdi, ksi, m->shininess, lit, &acc);
     } else if (L->type == LIGHT_AREA) {
-      int k = max(L->samples, 1);
-      float kf = (float)k, kk = (float)(k * k);
+      // The host computed the sample radiance and the k*k sample positions (same float steps as
+      // the reference: radiance / (k*k); (position + fu*u) + fv*v, fu = ((float)a + 0.5f) / k - 0.5f
+      // for a = 0..k-1 outer, fv likewise for b inner): no scalar divisions per shaded row.
+      const int k = max(L->samples, 1), count = k * k;
       for (int c = 0; c < 3; ++c) {
-        kdi[c] = m->kd[c] * (L->radiance[c] / kk);   // a sample's radiance: radiance / (k*k)
-        ksi[c] = m->ks[c] * (L->radiance[c] / kk);
+        kdi[c] = m->kd[c] * samples[c];
+        ksi[c] = m->ks[c] * samples[c];
       }
-      for (int a = 0; a < k; ++a) {
-        float fu = ((float)a + 0.5f) / kf - 0.5f;
-        for (int b = 0; b < k; ++b) {
-          float fv = ((float)b + 0.5f) / kf - 0.5f;
-          float sx = (L->position[0] + fu * L->u[0]) + fv * L->v[0];
-          float sy = (L->position[1] + fu * L->u[1]) + fv * L->v[1];
-          float sz = (L->position[2] + fu * L->u[2]) + fv * L->v[2];
-          add_point(mode, n, p, v, L, sx, sy, sz, kdi, ksi, m->shininess, 0, 1, lit, &acc);
-        }
-      }
+      samples += 4;
+      for (int q = 0; q < count; ++q, samples += 4)
+        add_point(mode, n, p, v, L, samples[0], samples[1], samples[2], kdi, ksi, m->shininess, 0, 1, lit, &acc);
     } else {
       add_point(mode, n, p, v, L, L->position[0], L->position[1], L->position[2], kdi, ksi, m->shininess,
                 L->type == LIGHT_SPOT, 0, lit, &acc);
@@ -224,6 +221,21 @@ INLINE Mat load_material(const global MaterialParams* mp) {
   return m;
 }
 
+// One material's pass of shade_chunk: albedo and (unless gouraud) lit colour for `lanes`.
+INLINE void shade_material(const global FrameParams* fp, const global MaterialParams* mp,
+                           const global LightParams* lights, V3 n, V3 p, vint lanes, int gouraud, V3* col, V3* alb) {
+  alb->x = select(alb->x, (vfloat)(mp->kd[0]), lanes);
+  alb->y = select(alb->y, (vfloat)(mp->kd[1]), lanes);
+  alb->z = select(alb->z, (vfloat)(mp->kd[2]), lanes);
+  if (!gouraud && (fp->want & WANT_RGBA)) {
+    Mat m = load_material(mp);
+    V3 c = shade_lanes(fp, lights, n, p, &m, lanes);
+    col->x = select(col->x, c.x, lanes);
+    col->y = select(col->y, c.y, lanes);
+    col->z = select(col->z, c.z, lanes);
+  }
+}
+
 // Shades SW pixels: per lane object ids (ID_EMPTY = uncovered), G-buffer normal / position, and for
 // gouraud the interpolated colour. One lighting pass per distinct material among the lanes
 // (usually one). Returns the colour (background where uncovered, alpha 1 where covered) in *rgb /
@@ -236,28 +248,31 @@ INLINE void shade_chunk(const global FrameParams* fp, const global ObjectParams*
   col.x = col.y = col.z = (vfloat)(0.0f);
   alb->x = alb->y = alb->z = (vfloat)(0.0f);
   if (vany(cov)) {
-    uint ol[SW], ml[SW];
-    VSTORE(obj, 0, ol);
-    for (int l = 0; l < SW; ++l) ml[l] = ol[l] == ID_EMPTY ? ID_EMPTY : objects[ol[l]].material;
-    vuint mat = VLOAD(0, ml);
+    uint ol[SW] __attribute__((aligned(64))), ml[SW] __attribute__((aligned(64)));
+    *(vuint*)ol = obj;  // aligned: one vector store (VSTORE's is split in PoCL's code)
     int gouraud = fp->shading == SHADE_GOURAUD;
     if (gouraud) col = gouraud_col;
-    vint pending = cov;
-    for (int l = 0; l < SW; ++l) {
-      if (ml[l] == ID_EMPTY) continue;
-      vint lanes = pending & (mat == (vuint)(ml[l]));
-      if (!vany(lanes)) continue;
-      pending = pending & ~lanes;
-      const global MaterialParams* mp = materials + ml[l];
-      alb->x = select(alb->x, (vfloat)(mp->kd[0]), lanes);
-      alb->y = select(alb->y, (vfloat)(mp->kd[1]), lanes);
-      alb->z = select(alb->z, (vfloat)(mp->kd[2]), lanes);
-      if (!gouraud && (fp->want & WANT_RGBA)) {
-        Mat m = load_material(mp);
-        V3 c = shade_lanes(fp, lights, n, p, &m, lanes);
-        col.x = select(col.x, c.x, lanes);
-        col.y = select(col.y, c.y, lanes);
-        col.z = select(col.z, c.z, lanes);
+    // Usually every covered lane shows the same object: one pass over all of them, without the
+    // per-lane material gather and search (the passes' lanes are the same either way, and a lane's
+    // colour does not depend on the other lanes).
+    uint o0 = ID_EMPTY;
+    for (int l = 0; l < SW; ++l)
+      if (ol[l] != ID_EMPTY) {
+        o0 = ol[l];
+        break;
+      }
+    if (!vany(cov & (obj != (vuint)(o0)))) {
+      shade_material(fp, materials + objects[o0].material, lights, n, p, cov, gouraud, &col, alb);
+    } else {
+      for (int l = 0; l < SW; ++l) ml[l] = ol[l] == ID_EMPTY ? ID_EMPTY : objects[ol[l]].material;
+      vuint mat = VLOAD(0, ml);
+      vint pending = cov;
+      for (int l = 0; l < SW && vany(pending); ++l) {
+        if (ml[l] == ID_EMPTY) continue;
+        vint lanes = pending & (mat == (vuint)(ml[l]));
+        if (!vany(lanes)) continue;
+        pending = pending & ~lanes;
+        shade_material(fp, materials + ml[l], lights, n, p, lanes, gouraud, &col, alb);
       }
     }
   }

@@ -7,11 +7,19 @@
 // recipe's sequential "z < stored, or equal and lower index" produces, independent of list order.
 #pragma OPENCL FP_CONTRACT OFF
 
+// Private tile arrays are 64-byte aligned and accessed CW elements at a time from multiples of CW:
+// these aligned accesses let LLVM emit one 32-byte move, where a vstore8 (4-byte alignment) became
+// two 16-byte stores and a shuffle in PoCL's code.
+#define PRIV8F(p) (*(float8*)(p))
+#define PRIV8U(p) (*(uint8*)(p))
+
 // Edge set-up of one record: vertices, fixed-point edge coefficients, top-left thresholds.
 typedef struct {
   long x[3], y[3];
   long t[3];        // 0 where edge k is top-left (E == 0 counts as inside), else 1
   long8 lane[3];    // E_k change along a chunk: -(b.y - a.y) * 256 * lane
+  long8 row[3];     // E_k change from one pixel row to the next: (b.x - a.x) * 256
+  long8 chunk[3];   // E_k change from one chunk to the next in a row: -(b.y - a.y) * 256 * CW
   int4 box;         // candidate pixels clamped to the tile
 } EdgeSetup;
 
@@ -31,6 +39,8 @@ INLINE EdgeSetup edge_setup(const global FrameParams* fp, const global uint4* vr
     int kb = k == 0 ? 2 : (k == 1 ? 0 : 1);
     s.t[k] = is_top_left((int)s.x[ka], (int)s.y[ka], (int)s.x[kb], (int)s.y[kb]) ? 0 : 1;
     s.lane[k] = lanes * (-(s.y[kb] - s.y[ka]) * SUBPIXEL);
+    s.row[k] = (long8)((s.x[kb] - s.x[ka]) * SUBPIXEL);
+    s.chunk[k] = (long8)(-(s.y[kb] - s.y[ka]) * (SUBPIXEL * CW));
   }
   s.box = (int4)(max(box.x, px0), min(box.y, px0 + TILE - 1), max(box.z, py0), min(box.w, py0 + TILE - 1));
   return s;
@@ -47,12 +57,12 @@ INLINE void edge_values(const EdgeSetup* s, int i, int j, long8* e0, long8* e1, 
   *e2 = (long8)(v2) + s->lane[2];
 }
 
-INLINE int8 covered(const EdgeSetup* s, long8 e0, long8 e1, long8 e2) {
-  return convert_int8((e0 >= s->t[0]) & (e1 >= s->t[1]) & (e2 >= s->t[2]));
-}
+// E_k is affine in the sample position with integer coefficients, so stepping it by s->row and
+// s->chunk (raster_tiles, resolve_by_record) gives exactly edge_values' results (same int64
+// values, fewer multiplications).
 
-// NDRange: 2D (tiles_x, band tile rows), local (1, 1): one work-item per tile, CW-wide vectors over
-// the tile's pixels. Args: band_ty0 = first tile row of the band. Writes GP_VIS of the band, and
+// NDRange: 2D (tiles_x, band tile rows), local (1, 1): one work-item per tile, 16-lane tile rows
+// (coverage and depth) and CW-wide chunks (vis plane). Args: band_ty0 = first tile row of the band. Writes GP_VIS of the band, and
 // compacts the tile's bin list to the entries that won a pixel (their count in tile_winners).
 // FP: FP_CONTRACT OFF; b_k = (float)E_k * inv_area, z = (b0*zn0 + b1*zn1) + b2*zn2.
 kernel void raster_tiles(const global FrameParams* fp, const global uint4* vraster, const global uint8* records,
@@ -63,11 +73,13 @@ kernel void raster_tiles(const global FrameParams* fp, const global uint4* vrast
   uint tile = (uint)(ty * fp->tiles_x + tx);
   int px0 = tx * TILE, py0 = ty * TILE;
 
-  float zt[TILE * TILE];
-  uint kt[TILE * TILE], et[TILE * TILE];  // winning depth, key, and bin entry (index in the tile list)
+  float zt[TILE * TILE] __attribute__((aligned(64)));  // winning depth, key, and bin entry (index in the
+  uint kt[TILE * TILE] __attribute__((aligned(64)));   // tile list)
+  uint et[TILE * TILE] __attribute__((aligned(64)));
   for (int p = 0; p < TILE * TILE; p += CW) {
-    vstore8((float8)(INFINITY), 0, zt + p);
-    vstore8((uint8)(KEY_EMPTY), 0, kt + p);
+    PRIV8F(zt + p) = (float8)(INFINITY);
+    PRIV8U(kt + p) = (uint8)(KEY_EMPTY);
+    PRIV8U(et + p) = (uint8)(0u);
   }
   uint start = tile_offsets[tile], n = tile_counts[tile];
   for (uint e = 0; e < n; ++e) {
@@ -78,39 +90,59 @@ kernel void raster_tiles(const global FrameParams* fp, const global uint4* vrast
     EdgeSetup s = edge_setup(fp, vraster, rec.s0, rec.s1, rec.s2, record_box(rec), px0, py0, zn);
     if (s.box.x > s.box.y || s.box.z > s.box.w) continue;
     const float zn0 = zn[0], zn1 = zn[1], zn2 = zn[2];
-    int cx0 = (s.box.x - px0) & ~(CW - 1);
-    for (int j = s.box.z; j <= s.box.w; ++j) {
-      for (int cx = cx0; px0 + cx <= s.box.y; cx += CW) {
-        long8 e0, e1, e2;
-        edge_values(&s, px0 + cx, j, &e0, &e1, &e2);
-        int8 cov = covered(&s, e0, e1, e2);
-        if (!mask_any8(cov)) continue;
-        float8 z = ((convert_float8(e0) * inv_area) * zn0 + (convert_float8(e1) * inv_area) * zn1) +
-                   (convert_float8(e2) * inv_area) * zn2;
-        int p = (j - py0) * TILE + cx;
-        float8 zo = vload8(0, zt + p);
-        uint8 ko = vload8(0, kt + p);
-        int8 win = cov & ((z < zo) | ((z == zo) & ((uint8)(key) < ko)));
-        vstore8(select(zo, z, win), 0, zt + p);
-        vstore8(select(ko, (uint8)(key), win), 0, kt + p);
-        vstore8(select(vload8(0, et + p), (uint8)(e), win), 0, et + p);
-      }
+    // One 16-lane pass per tile row of the box, lanes limited to the box's columns (pixels
+    // outside the image are never rasterized).
+    const int16 cols = (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15) + px0;
+    const int16 in_box = (cols >= s.box.x) & (cols <= s.box.y);
+    long8 er0, er1, er2;  // edge values at the first chunk of row j (the second: + s.chunk)
+    edge_values(&s, px0, s.box.z, &er0, &er1, &er2);
+    for (int j = s.box.z; j <= s.box.w; ++j, er0 += s.row[0], er1 += s.row[1], er2 += s.row[2]) {
+      const long16 e0 = (long16)(er0, er0 + s.chunk[0]), e1 = (long16)(er1, er1 + s.chunk[1]);
+      const long16 e2 = (long16)(er2, er2 + s.chunk[2]);
+      const int16 cov = in_box & convert_int16((e0 >= s.t[0]) & (e1 >= s.t[1]) & (e2 >= s.t[2]));
+      if (!mask_any16(cov)) continue;
+      float16 z = ((convert_float16(e0) * inv_area) * zn0 + (convert_float16(e1) * inv_area) * zn1) +
+                  (convert_float16(e2) * inv_area) * zn2;
+      const int p = (j - py0) * TILE;
+      float16 zo = *(float16*)(zt + p);
+      uint16 ko = *(uint16*)(kt + p);
+      int16 win = cov & ((z < zo) | ((z == zo) & ((uint16)(key) < ko)));
+      *(float16*)(zt + p) = select(zo, z, win);
+      *(uint16*)(kt + p) = select(ko, (uint16)(key), win);
+      *(uint16*)(et + p) = select(*(uint16*)(et + p), (uint16)(e), win);
     }
   }
   // The vis plane gets each pixel's winning record (REC_EMPTY where uncovered). The entries that won
   // a pixel are flagged (bit 31; record indices stay below 2^31) and the tile's list is compacted to
   // them in place, so that the resolve visits nothing else.
   global uint* vis = gplanes + GP_VIS * fp->plane_stride + band_tile_base(fp, band_ty0, tx, ty);
+  // A chunk that one entry won whole (or that nothing covers) is written at once; mixed chunks go
+  // pixel by pixel. `last` only saves repeated flag stores (flagging is idempotent).
   uint last = 0xFFFFFFFFu;
-  for (int p = 0; p < TILE * TILE; ++p) {
-    if (kt[p] == KEY_EMPTY) {
-      vis[p] = REC_EMPTY;
+  for (int c = 0; c < TILE * TILE; c += CW) {
+    const int8 empty = as_int8(PRIV8U(kt + c) == (uint8)(KEY_EMPTY));
+    const uint8 ec = PRIV8U(et + c);
+    if (!mask_any8(empty | as_int8(ec != (uint8)(ec.s0)))) {
+      const uint e = ec.s0, v = bins[start + e] & 0x7FFFFFFFu;
+      vstore8((uint8)(v), 0, vis + c);
+      if (e != last) bins[start + e] = v | 0x80000000u;
+      last = e;
       continue;
     }
-    const uint e = et[p], v = bins[start + e] & 0x7FFFFFFFu;
-    vis[p] = v;
-    if (e != last) bins[start + e] = v | 0x80000000u;
-    last = e;
+    if (!mask_any8(~empty)) {
+      vstore8((uint8)(REC_EMPTY), 0, vis + c);
+      continue;
+    }
+    for (int p = c; p < c + CW; ++p) {
+      if (kt[p] == KEY_EMPTY) {
+        vis[p] = REC_EMPTY;
+        continue;
+      }
+      const uint e = et[p], v = bins[start + e] & 0x7FFFFFFFu;
+      vis[p] = v;
+      if (e != last) bins[start + e] = v | 0x80000000u;
+      last = e;
+    }
   }
   uint w = 0;
   for (uint e = 0; e < n; ++e) {
@@ -120,11 +152,12 @@ kernel void raster_tiles(const global FrameParams* fp, const global uint4* vrast
   tile_winners[tile] = w;
 }
 
-INLINE float8 interp3(float8 p0, float8 p1, float8 p2, float a0, float a1, float a2) {
+
+INLINE float16 interp16(float16 p0, float16 p1, float16 p2, float a0, float a1, float a2) {
   return (p0 * a0 + p1 * a1) + p2 * a2;
 }
-
-INLINE void sel8(float* p, float8 v, int8 m) { vstore8(select(vload8(0, p), v, m), 0, p); }
+INLINE void sel16(float* p, float16 v, int16 m) { *(float16*)p = select(*(float16*)p, v, m); }
+INLINE void sel8(float* p, float8 v, int8 m) { PRIV8F(p) = select(PRIV8F(p), v, m); }  // p: aligned
 
 // A tile's G-buffer in private memory (L1-resident), filled by resolve_tile.
 typedef struct {
@@ -134,7 +167,7 @@ typedef struct {
   float n[3][TILE * TILE];  // unit normal used for shading
   float p[3][TILE * TILE];  // world position
   float c[3][TILE * TILE];  // gouraud colour
-} TilePlanes;
+} __attribute__((aligned(64))) TilePlanes;
 
 // Which planes resolve_tile computes.
 typedef struct {
@@ -144,7 +177,8 @@ typedef struct {
 // Resolve by record: for every winning record of the tile (raster_tiles left only those in the list),
 // the attributes of the pixels it won (recipe section 8): r_k = 1/w_k, pw_k = b_k * r_k,
 // s = (pw0 + pw1) + pw2, p_k = pw_k / s, A = (p0*A0 + p1*A1) + p2*A2; normals normalized, negated
-// for back faces. Best for large triangles: the record's data is uniform over its chunks.
+// for back faces, 16 lanes (a tile row) at a time. Best for large triangles: the record's data is
+// uniform over its rows.
 INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
                          const global float* vcolor, const global uint8* records, const global float4* flat_normals,
                          const global uint* bins, uint start, uint n, int px0, int py0, ResolveWants want,
@@ -175,57 +209,58 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
       acr[1] = back ? C1.s3 : C1.s0, acg[1] = back ? C1.s4 : C1.s1, acb[1] = back ? C1.s5 : C1.s2;
       acr[2] = back ? C2.s3 : C2.s0, acg[2] = back ? C2.s4 : C2.s1, acb[2] = back ? C2.s5 : C2.s2;
     }
-    int cx0 = (s.box.x - px0) & ~(CW - 1);
-    for (int j = s.box.z; j <= s.box.w; ++j) {
-      for (int cx = cx0; px0 + cx <= s.box.y; cx += CW) {
-        int p = (j - py0) * TILE + cx;
-        int8 m = as_int8(vload8(0, t->rec + p) == (uint8)(r));
-        if (!mask_any8(m)) continue;
-        long8 e0, e1, e2;
-        edge_values(&s, px0 + cx, j, &e0, &e1, &e2);
-        float8 b0 = convert_float8(e0) * inv_area;
-        float8 b1 = convert_float8(e1) * inv_area;
-        float8 b2 = convert_float8(e2) * inv_area;
-        float8 pw0 = b0 * r0, pw1 = b1 * r1, pw2 = b2 * r2;
-        float8 sum = (pw0 + pw1) + pw2;
-        float8 p0 = pw0 / sum, p1 = pw1 / sum, p2 = pw2 / sum;
-        vstore8(select(vload8(0, t->obj + p), (uint8)(obj), m), 0, t->obj + p);
-        if (want.z) sel8(t->z + p, interp3(p0, p1, p2, az[0], az[1], az[2]), m);
-        if (want.p) {
-          sel8(t->p[0] + p, interp3(p0, p1, p2, apx[0], apx[1], apx[2]), m);
-          sel8(t->p[1] + p, interp3(p0, p1, p2, apy[0], apy[1], apy[2]), m);
-          sel8(t->p[2] + p, interp3(p0, p1, p2, apz[0], apz[1], apz[2]), m);
-        }
-        if (want.n) {
-          float8 nx, ny, nz;
-          if (flat) {
-            nx = (float8)(fnx);
-            ny = (float8)(fny);
-            nz = (float8)(fnz);
-          } else {
-            float8 ix = interp3(p0, p1, p2, axn[0], axn[1], axn[2]);
-            float8 iy = interp3(p0, p1, p2, ayn[0], ayn[1], ayn[2]);
-            float8 iz = interp3(p0, p1, p2, azn[0], azn[1], azn[2]);
-            float8 len = sqrt((ix * ix + iy * iy) + iz * iz);
-            int8 zero = len == 0.0f;
-            nx = select(ix / len, (float8)(0.0f), zero);
-            ny = select(iy / len, (float8)(0.0f), zero);
-            nz = select(iz / len, (float8)(0.0f), zero);
-            if (back) {
-              nx = -nx;
-              ny = -ny;
-              nz = -nz;
-            }
+    // One 16-lane pass per tile row of the box: a row costs about what an 8-pixel chunk did, and
+    // records usually win pixels in both chunks of a row (measured: -5% resolve+shade on the bunny).
+    long8 er0, er1, er2;  // edge values at the first chunk of row j (the second: + s.chunk)
+    edge_values(&s, px0, s.box.z, &er0, &er1, &er2);
+    for (int j = s.box.z; j <= s.box.w; ++j, er0 += s.row[0], er1 += s.row[1], er2 += s.row[2]) {
+      const int p = (j - py0) * TILE;
+      int16 m = as_int16(*(uint16*)(t->rec + p) == (uint16)(r));
+      if (!mask_any16(m)) continue;
+      const long16 e0 = (long16)(er0, er0 + s.chunk[0]), e1 = (long16)(er1, er1 + s.chunk[1]);
+      const long16 e2 = (long16)(er2, er2 + s.chunk[2]);
+      float16 b0 = convert_float16(e0) * inv_area;
+      float16 b1 = convert_float16(e1) * inv_area;
+      float16 b2 = convert_float16(e2) * inv_area;
+      float16 pw0 = b0 * r0, pw1 = b1 * r1, pw2 = b2 * r2;
+      float16 sum = (pw0 + pw1) + pw2;
+      float16 p0 = pw0 / sum, p1 = pw1 / sum, p2 = pw2 / sum;
+      *(uint16*)(t->obj + p) = select(*(uint16*)(t->obj + p), (uint16)(obj), m);
+      if (want.z) sel16(t->z + p, interp16(p0, p1, p2, az[0], az[1], az[2]), m);
+      if (want.p) {
+        sel16(t->p[0] + p, interp16(p0, p1, p2, apx[0], apx[1], apx[2]), m);
+        sel16(t->p[1] + p, interp16(p0, p1, p2, apy[0], apy[1], apy[2]), m);
+        sel16(t->p[2] + p, interp16(p0, p1, p2, apz[0], apz[1], apz[2]), m);
+      }
+      if (want.n) {
+        float16 nx, ny, nz;
+        if (flat) {
+          nx = (float16)(fnx);
+          ny = (float16)(fny);
+          nz = (float16)(fnz);
+        } else {
+          float16 ix = interp16(p0, p1, p2, axn[0], axn[1], axn[2]);
+          float16 iy = interp16(p0, p1, p2, ayn[0], ayn[1], ayn[2]);
+          float16 iz = interp16(p0, p1, p2, azn[0], azn[1], azn[2]);
+          float16 len = sqrt((ix * ix + iy * iy) + iz * iz);
+          int16 zero = len == 0.0f;
+          nx = select(ix / len, (float16)(0.0f), zero);
+          ny = select(iy / len, (float16)(0.0f), zero);
+          nz = select(iz / len, (float16)(0.0f), zero);
+          if (back) {
+            nx = -nx;
+            ny = -ny;
+            nz = -nz;
           }
-          sel8(t->n[0] + p, nx, m);
-          sel8(t->n[1] + p, ny, m);
-          sel8(t->n[2] + p, nz, m);
         }
-        if (want.c) {
-          sel8(t->c[0] + p, interp3(p0, p1, p2, acr[0], acr[1], acr[2]), m);
-          sel8(t->c[1] + p, interp3(p0, p1, p2, acg[0], acg[1], acg[2]), m);
-          sel8(t->c[2] + p, interp3(p0, p1, p2, acb[0], acb[1], acb[2]), m);
-        }
+        sel16(t->n[0] + p, nx, m);
+        sel16(t->n[1] + p, ny, m);
+        sel16(t->n[2] + p, nz, m);
+      }
+      if (want.c) {
+        sel16(t->c[0] + p, interp16(p0, p1, p2, acr[0], acr[1], acr[2]), m);
+        sel16(t->c[1] + p, interp16(p0, p1, p2, acg[0], acg[1], acg[2]), m);
+        sel16(t->c[2] + p, interp16(p0, p1, p2, acb[0], acb[1], acb[2]), m);
       }
     }
   }
@@ -239,7 +274,7 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
                              const global float4* flat_normals, int px0, int py0, ResolveWants want, TilePlanes* t) {
   const int flat = fp->shading == SHADE_FLAT;
   for (int p = 0; p < TILE * TILE; p += CW) {
-    const uint8 rv = vload8(0, t->rec + p);
+    const uint8 rv = PRIV8U(t->rec + p);
     const int8 m = as_int8(rv != (uint8)(REC_EMPTY));
     if (!mask_any8(m)) continue;
     uint rl[CW];
@@ -293,7 +328,7 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
     const float8 pw0 = b0 * vload8(0, rw[0]), pw1 = b1 * vload8(0, rw[1]), pw2 = b2 * vload8(0, rw[2]);
     const float8 sum = (pw0 + pw1) + pw2;
     const float8 p0 = pw0 / sum, p1 = pw1 / sum, p2 = pw2 / sum;
-    vstore8(select(vload8(0, t->obj + p), vload8(0, ob), m), 0, t->obj + p);
+    PRIV8U(t->obj + p) = select(PRIV8U(t->obj + p), vload8(0, ob), m);
     if (want.z) sel8(t->z + p, (p0 * vload8(0, ze[0]) + p1 * vload8(0, ze[1])) + p2 * vload8(0, ze[2]), m);
     if (want.p)
       for (int k = 0; k < 3; ++k)
@@ -348,7 +383,7 @@ INLINE void load_tile_keys(const global FrameParams* fp, const global uint* gpu,
   const global uint* vis = gpu + GP_VIS * fp->plane_stride;
   for (int row = 0; row < TILE; ++row) {
     uint at = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
-    for (int cx = 0; cx < TILE; cx += CW) vstore8(vload8(0, vis + at + cx), 0, t->rec + row * TILE + cx);
+    for (int cx = 0; cx < TILE; cx += CW) PRIV8U(t->rec + row * TILE + cx) = vload8(0, vis + at + cx);
   }
 }
 
@@ -439,7 +474,7 @@ kernel void resolve_shade_tiles(const global FrameParams* fp, const global uint4
                tx * TILE, ty * TILE, want, &t);
 
   if (shaded) {
-    float out[OP_COUNT][TILE * TILE];
+    float out[OP_COUNT][TILE * TILE] __attribute__((aligned(64)));
     for (int row = 0; row < TILE; ++row) {
       int p0 = row * TILE;
       vuint obj = select(VLOAD(0, t.obj + p0), (vuint)(ID_EMPTY), VLOAD(0, t.rec + p0) == (vuint)(REC_EMPTY));
@@ -456,13 +491,13 @@ kernel void resolve_shade_tiles(const global FrameParams* fp, const global uint4
       V3 rgb, alb;
       vfloat alpha;
       shade_chunk(fp, objects, materials, lights, obj, n, p, gc, &rgb, &alpha, &alb);
-      VSTORE(rgb.x, 0, out[OP_R + 0] + p0);
-      VSTORE(rgb.y, 0, out[OP_R + 1] + p0);
-      VSTORE(rgb.z, 0, out[OP_R + 2] + p0);
-      VSTORE(alpha, 0, out[OP_A] + p0);
-      VSTORE(alb.x, 0, out[OP_ALBEDO + 0] + p0);
-      VSTORE(alb.y, 0, out[OP_ALBEDO + 1] + p0);
-      VSTORE(alb.z, 0, out[OP_ALBEDO + 2] + p0);
+      *(vfloat*)(out[OP_R + 0] + p0) = rgb.x;  // aligned (PRIV8F)
+      *(vfloat*)(out[OP_R + 1] + p0) = rgb.y;
+      *(vfloat*)(out[OP_R + 2] + p0) = rgb.z;
+      *(vfloat*)(out[OP_A] + p0) = alpha;
+      *(vfloat*)(out[OP_ALBEDO + 0] + p0) = alb.x;
+      *(vfloat*)(out[OP_ALBEDO + 1] + p0) = alb.y;
+      *(vfloat*)(out[OP_ALBEDO + 2] + p0) = alb.z;
     }
     // Covered and uncovered pixels already carry their final values: copy the planes out.
     for (int pl = 0; pl < OP_COUNT; ++pl) {

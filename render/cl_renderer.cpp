@@ -89,6 +89,31 @@ void allocate_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
   if (outputs.has(OutputChannel::id)) f.id.resize(n);
 }
 
+// The area lights' sample table that kernels/lighting.cl reads after the light records: per area
+// light (in order) {radiance / (k*k), 0}, then its k*k sample positions {x, y, z, 0}, a outer and b
+// inner. The same float steps as the reference (render/ref_shade.cpp); this file is compiled with
+// -ffp-contract=off and SSE floats, so each step rounds once, as on the device. Computed here once
+// per frame rather than per shaded row in the kernel, where its scalar divisions shared the divider
+// with the lighting.
+std::vector<float> light_samples(const std::vector<LightSetup>& lights) {
+  std::vector<float> out;
+  for (const LightSetup& l : lights) {
+    if (l.type != LightType::area) continue;
+    const int k = std::max(l.samples, 1);
+    const float kf = float(k), kk = float(k * k);
+    out.insert(out.end(), {l.radiance[0] / kk, l.radiance[1] / kk, l.radiance[2] / kk, 0.0f});
+    for (int a = 0; a < k; ++a) {
+      const float fu = (float(a) + 0.5f) / kf - 0.5f;
+      for (int b = 0; b < k; ++b) {
+        const float fv = (float(b) + 0.5f) / kf - 0.5f;
+        for (int c = 0; c < 3; ++c) out.push_back((l.position[c] + fu * l.u[c]) + fv * l.v[c]);
+        out.push_back(0.0f);
+      }
+    }
+  }
+  return out;
+}
+
 double ms_since(Clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
 }
@@ -240,6 +265,7 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   std::size_t device_bytes_ = 0, canary_checks_ = 0;
   std::size_t max_alloc_ = 0;  // CL_DEVICE_MAX_MEM_ALLOC_SIZE
   std::vector<std::pair<const char*, cl::Event>> events_;
+  std::vector<std::vector<std::uint8_t>> upload_staging_;  // write()'s copies, until the queue drains
   std::map<std::string, double> host_ms_;
 };
 
@@ -335,11 +361,16 @@ void ClRendererImpl::launch(const char* kernel, const char* phase, cl::NDRange g
   check_canaries(std::string("kernel ") + kernel);
 }
 
+// Non-blocking: the bytes go through a staging copy that lives until the queue has drained
+// (render() drops the copies after its finish). A blocking write cost a host round trip to the
+// PoCL worker each, four or five per frame: ~4% of a 512x512 turntable frame.
 void ClRendererImpl::write(DeviceBuffer& b, const void* data, std::size_t bytes, const char* phase) {
   if (bytes == 0) return;
   ensure(b, bytes);
+  const auto* p = static_cast<const std::uint8_t*>(data);
+  upload_staging_.emplace_back(p, p + bytes);
   cl::Event ev;
-  ctx_.queue().enqueueWriteBuffer(b.buffer, CL_TRUE, 0, bytes, data, nullptr, &ev);
+  ctx_.queue().enqueueWriteBuffer(b.buffer, CL_FALSE, 0, bytes, upload_staging_.back().data(), nullptr, &ev);
   events_.emplace_back(phase, ev);
 }
 
@@ -553,6 +584,7 @@ std::vector<Frame> ClRendererImpl::render(const Scene& scene, PhaseTimes* times)
       render_frame(fs, scene.outputs, frames[i]);
     }
     ctx_.queue().finish();
+    upload_staging_.clear();
     if (times) {
       for (auto& [phase, ev] : events_) {
         cl_ulong a = ev.getProfilingInfo<CL_PROFILING_COMMAND_START>();
@@ -671,7 +703,14 @@ void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, 
   const std::size_t nobj = fs.objects.size();
   write(objects_, objs.data(), objs.size() * sizeof(ObjectParams), "upload");
   write(materials_, mats.data(), mats.size() * sizeof(MaterialParams), "upload");
-  write(lights_, lights.data(), lights.size() * sizeof(LightParams), "upload");
+  {  // the light records, then the area lights' samples (none without lights: records >= 1 either way)
+    const std::vector<float> samples = light_samples(fs.lights);
+    const std::size_t record_bytes = lights.size() * sizeof(LightParams);
+    std::vector<std::uint8_t> blob(record_bytes + samples.size() * sizeof(float));
+    std::memcpy(blob.data(), lights.data(), record_bytes);
+    if (!samples.empty()) std::memcpy(blob.data() + record_bytes, samples.data(), samples.size() * sizeof(float));
+    write(lights_, blob.data(), blob.size(), "upload");
+  }
 
   // Transform, setup and bin count; redone once with more room if clipping needs more than reserved.
   std::uint32_t n_clip = 0;
@@ -804,6 +843,7 @@ void ClRendererImpl::warm_up() {
   run_bin_scan("warmup");
   ctx_.queue().finish();
   events_.clear();
+  upload_staging_.clear();
 }
 
 }  // namespace
