@@ -457,7 +457,9 @@ void ClRendererImpl::flush_copies() {
       row += n;
     }
   };
-  const std::size_t threads = bytes < (std::size_t(4) << 20) ? 1 : kCopyThreads;
+  // A second thread pays from about 1 MiB: the 512x512 half RGBA + Z readback (3 MiB) took 0.36-0.43 ms
+  // with two vs 0.55-0.62 ms with one (`render_bench --scene turntable5k`, alternating builds).
+  const std::size_t threads = bytes < (std::size_t(1) << 20) ? 1 : kCopyThreads;
   std::vector<std::thread> pool;
   for (std::size_t t = 1; t < threads; ++t)
     pool.emplace_back(copy_range, total_rows * t / threads, total_rows * (t + 1) / threads);
