@@ -52,20 +52,20 @@ ChannelDiff compare_plane(const std::string& name, const T* a, const T* b, int w
   return d;
 }
 
-// A colour group (rgba or albedo) for comparison: the float planes, or the packed halves widened;
-// in the half domain floats are rounded to half first, as the EXR would store them.
-std::vector<float> colour_planes(const std::vector<float>& floats, const std::vector<std::uint16_t>& halves,
-                                 bool half_domain) {
-  std::vector<float> out;
+// A colour group (rgba or albedo) for comparison: the float planes as they are, or (into `scratch`)
+// the packed halves widened; in the half domain floats are rounded to half first, as the EXR would
+// store them.
+const std::vector<float>& colour_planes(const std::vector<float>& floats, const std::vector<std::uint16_t>& halves,
+                                        bool half_domain, std::vector<float>& scratch) {
+  if (!floats.empty() && !half_domain) return floats;
   if (!floats.empty()) {
-    out = floats;
-    if (half_domain)
-      for (float& v : out) v = half_to_float(float_to_half(v));
+    scratch.resize(floats.size());
+    for (std::size_t i = 0; i < floats.size(); ++i) scratch[i] = half_to_float(float_to_half(floats[i]));
   } else {
-    out.resize(halves.size());
-    for (std::size_t i = 0; i < halves.size(); ++i) out[i] = half_to_float(halves[i]);
+    scratch.resize(halves.size());
+    for (std::size_t i = 0; i < halves.size(); ++i) scratch[i] = half_to_float(halves[i]);
   }
-  return out;
+  return scratch;
 }
 
 bool packed(const std::vector<float>& floats, const std::vector<std::uint16_t>& halves) {
@@ -130,7 +130,9 @@ FrameDiff compare_frames(const Frame& a, const Frame& b, const CompareTolerances
   const bool half_rgba = packed(a.rgba, a.rgba_half) || packed(b.rgba, b.rgba_half);
   const bool half_albedo = packed(a.albedo, a.albedo_half) || packed(b.albedo, b.albedo_half);
   d.colour_as_half = half_rgba || half_albedo;
-  const auto ca = colour_planes(a.rgba, a.rgba_half, half_rgba), cb = colour_planes(b.rgba, b.rgba_half, half_rgba);
+  std::vector<float> scratch_a, scratch_b;
+  const auto& ca = colour_planes(a.rgba, a.rgba_half, half_rgba, scratch_a);
+  const auto& cb = colour_planes(b.rgba, b.rgba_half, half_rgba, scratch_b);
   if (!ca.empty() || !cb.empty()) {
     const std::size_t first = d.channels.size();
     planes(ca, cb, 4, {"R", "G", "B", "A"}, half_rgba ? tol.color_half : tol.color, true);
@@ -141,7 +143,8 @@ FrameDiff compare_frames(const Frame& a, const Frame& b, const CompareTolerances
   planes(a.z, b.z, 1, {"Z"}, tol.z, false);
   planes(a.normal, b.normal, 3, {"N.X", "N.Y", "N.Z"}, tol.normal, false);
   planes(a.position, b.position, 3, {"P.X", "P.Y", "P.Z"}, tol.position, false);
-  planes(colour_planes(a.albedo, a.albedo_half, half_albedo), colour_planes(b.albedo, b.albedo_half, half_albedo), 3,
+  planes(colour_planes(a.albedo, a.albedo_half, half_albedo, scratch_a),
+         colour_planes(b.albedo, b.albedo_half, half_albedo, scratch_b), 3,
          {"albedo.R", "albedo.G", "albedo.B"}, tol.albedo, false);
   if (!a.id.empty() || !b.id.empty()) {
     if (a.id.size() != n || b.id.size() != n)
