@@ -366,17 +366,6 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
 // Tiles with more winners than this resolve by pixel (a winner then averages under 8 pixels).
 #define RESOLVE_BY_PIXEL_WINNERS 32
 
-INLINE void resolve_tile(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
-                         const global float* vcolor, const global uint8* records, const global float4* flat_normals,
-                         const global uint* bins, uint start, uint n, int px0, int py0, ResolveWants want,
-                         TilePlanes* t) {
-  const int by_pixel = fp->resolve_mode == 0 ? n > RESOLVE_BY_PIXEL_WINNERS : fp->resolve_mode == 2;
-  if (by_pixel)
-    resolve_by_pixel(fp, vraster, vattr, vcolor, records, flat_normals, px0, py0, want, t);
-  else
-    resolve_by_record(fp, vraster, vattr, vcolor, records, flat_normals, bins, start, n, px0, py0, want, t);
-}
-
 // Loads the tile's winning records from the vis plane.
 INLINE void load_tile_keys(const global FrameParams* fp, const global uint* gpu, int band_ty0, int tx, int ty,
                            TilePlanes* t) {
@@ -385,6 +374,38 @@ INLINE void load_tile_keys(const global FrameParams* fp, const global uint* gpu,
     uint at = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
     for (int cx = 0; cx < TILE; cx += CW) PRIV8U(t->rec + row * TILE + cx) = vload8(0, vis + at + cx);
   }
+}
+
+// The planes a tile's resolve must compute for the frame's outputs: those asked for, plus what
+// shading reads (N and P; the interpolated vertex colour for gouraud).
+INLINE ResolveWants resolve_wants(const global FrameParams* fp) {
+  const int gouraud = fp->shading == SHADE_GOURAUD;
+  const int rgba = (fp->want & WANT_RGBA) != 0u;
+  ResolveWants want;
+  want.z = (fp->want & WANT_Z) != 0u;
+  want.n = (fp->want & WANT_N) != 0u || (rgba && !gouraud);
+  want.p = (fp->want & WANT_P) != 0u || (rgba && !gouraud);
+  want.c = rgba && gouraud;
+  return want;
+}
+
+// Resolves tile (tx, ty) of the band into *t: its winning records from the vis plane (in `gpu`, the
+// G-buffer planes as uint), then by record or by pixel (chosen by the winner count unless a test
+// forces one).
+INLINE void resolve_tile(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
+                         const global float* vcolor, const global uint8* records, const global float4* flat_normals,
+                         const global uint* tile_winners, const global uint* tile_offsets, const global uint* bins,
+                         const global uint* gpu, int band_ty0, int tx, int ty, ResolveWants want, TilePlanes* t) {
+  load_tile_keys(fp, gpu, band_ty0, tx, ty, t);
+  const uint tile = (uint)(ty * fp->tiles_x + tx);
+  const uint n = tile_winners[tile];
+  const int px0 = tx * TILE, py0 = ty * TILE;
+  const int by_pixel = fp->resolve_mode == 0 ? n > RESOLVE_BY_PIXEL_WINNERS : fp->resolve_mode == 2;
+  if (by_pixel)
+    resolve_by_pixel(fp, vraster, vattr, vcolor, records, flat_normals, px0, py0, want, t);
+  else
+    resolve_by_record(fp, vraster, vattr, vcolor, records, flat_normals, bins, tile_offsets[tile], n, px0, py0, want,
+                      t);
 }
 
 // Writes one private tile plane to a band plane (1 KiB contiguous, tile-major), `empty` where the
@@ -422,20 +443,12 @@ kernel void resolve_tiles(const global FrameParams* fp, const global uint4* vras
                           global float* gplanes) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
   if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
-  uint tile = (uint)(ty * fp->tiles_x + tx);
   uint ps = fp->plane_stride;
   global uint* gpu = (global uint*)gplanes;
-  int gouraud = fp->shading == SHADE_GOURAUD;
-  int shaded = (fp->want & WANT_RGBA) != 0u;
-  ResolveWants want;
-  want.z = (fp->want & WANT_Z) != 0u;
-  want.n = (fp->want & WANT_N) != 0u || (shaded && !gouraud);
-  want.p = (fp->want & WANT_P) != 0u || (shaded && !gouraud);
-  want.c = shaded && gouraud;
+  const ResolveWants want = resolve_wants(fp);
   TilePlanes t;
-  load_tile_keys(fp, gpu, band_ty0, tx, ty, &t);
-  resolve_tile(fp, vraster, vattr, vcolor, records, flat_normals, bins, tile_offsets[tile], tile_winners[tile],
-               tx * TILE, ty * TILE, want, &t);
+  resolve_tile(fp, vraster, vattr, vcolor, records, flat_normals, tile_winners, tile_offsets, bins, gpu, band_ty0, tx,
+               ty, want, &t);
   write_tile_ids(fp, &t, gpu + GP_OBJ * ps, band_ty0, tx, ty);
   if (want.z) write_tile_plane(fp, &t, t.z, INFINITY, gplanes + GP_ZE * ps, band_ty0, tx, ty);
   for (int k = 0; k < 3; ++k) {
@@ -458,20 +471,12 @@ kernel void resolve_shade_tiles(const global FrameParams* fp, const global uint4
                                 const global LightParams* lights, global float* gplanes, global float* oplanes) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
   if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
-  uint tile = (uint)(ty * fp->tiles_x + tx);
   uint ps = fp->plane_stride;
   global uint* gpu = (global uint*)gplanes;
-  int gouraud = fp->shading == SHADE_GOURAUD;
-  int shaded = (fp->want & (WANT_RGBA | WANT_ALBEDO)) != 0u;
-  ResolveWants want;
-  want.z = (fp->want & WANT_Z) != 0u;
-  want.n = (fp->want & WANT_N) != 0u || ((fp->want & WANT_RGBA) && !gouraud);
-  want.p = (fp->want & WANT_P) != 0u || ((fp->want & WANT_RGBA) && !gouraud);
-  want.c = (fp->want & WANT_RGBA) && gouraud;
+  const int shaded = (fp->want & (WANT_RGBA | WANT_ALBEDO)) != 0u;
   TilePlanes t;
-  load_tile_keys(fp, gpu, band_ty0, tx, ty, &t);
-  resolve_tile(fp, vraster, vattr, vcolor, records, flat_normals, bins, tile_offsets[tile], tile_winners[tile],
-               tx * TILE, ty * TILE, want, &t);
+  resolve_tile(fp, vraster, vattr, vcolor, records, flat_normals, tile_winners, tile_offsets, bins, gpu, band_ty0, tx,
+               ty, resolve_wants(fp), &t);
 
   if (shaded) {
     float out[OP_COUNT][TILE * TILE] __attribute__((aligned(64)));

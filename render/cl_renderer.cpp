@@ -64,10 +64,7 @@ constexpr std::size_t kCopyThreads = 2;  // host threads copying a readback (the
 // readback writes every value. Kept apart from init_frame because it is measurably cheaper on fresh
 // memory: 4.1-4.2 ms vs 7.9-8.6 ms for the 1080p bunny frame (`render_bench --scene bunny`, A/B).
 void allocate_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
-  f.width = setup.width;
-  f.height = setup.height;
-  f.world_to_camera = setup.world_to_camera;
-  f.world_to_ndc = setup.world_to_ndc;
+  set_frame_header(f, setup);
   const std::size_t n = f.pixel_count();
   auto plane = [&](std::vector<float>& v, OutputChannel c, std::size_t k) {
     v.clear();

@@ -102,16 +102,17 @@ std::vector<float>& float_planes(Frame& f, Group g) {
 
 const std::vector<float>& float_planes(const Frame& f, Group g) { return float_planes(const_cast<Frame&>(f), g); }
 
-// The device-packed half planes of a colour group (rgba, albedo), or nullptr.
+// The device-packed half planes of a colour group (rgba, albedo) when the frame holds its colour
+// that way (the float planes absent: widen_halves moves them), or nullptr.
 const std::vector<std::uint16_t>* packed_halves(const Frame& f, Group g) {
   const std::vector<std::uint16_t>* h =
       g == Group::rgba ? &f.rgba_half : g == Group::albedo ? &f.albedo_half : nullptr;
-  return h && !h->empty() ? h : nullptr;
+  return h && !h->empty() && float_planes(f, g).empty() ? h : nullptr;
 }
 
 std::size_t group_size(const Frame& f, Group g) {
   if (g == Group::id) return f.id.size();
-  if (const auto* h = packed_halves(f, g); h && float_planes(f, g).empty()) return h->size();
+  if (const auto* h = packed_halves(f, g)) return h->size();
   return float_planes(f, g).size();
 }
 
@@ -227,7 +228,7 @@ void check_frame(const Frame& f, std::size_t index, const Outputs& outputs) {
                                 " is not positive");
   for (Group g : {Group::rgba, Group::z, Group::normal, Group::position, Group::albedo, Group::id}) {
     if (!outputs.has(group_output(g))) continue;
-    if (packed_halves(f, g) && float_planes(f, g).empty() && outputs.pixel_type != PixelType::half)
+    if (packed_halves(f, g) && outputs.pixel_type != PixelType::half)
       throw std::invalid_argument(where + "channel \"" + group_name(g) + "\" is packed as half but pixel_type is float");
     const std::size_t want = f.pixel_count() * std::size_t(group_planes(g));
     if (group_size(f, g) != want)
@@ -259,12 +260,10 @@ void build_part(PartData& part, const Frame& f, const Outputs& outputs, Imf::Com
                      Imf::StringAttribute("row-vector (p' = p * M); camera looks down -z; worldToNDC maps to "
                                           "OpenGL clip space, divide by w for NDC"));
 
-  // Packed halves win over float planes only when the floats are absent (widen_halves moves them).
-  auto use_packed = [&](Group g) { return packed_halves(f, g) && float_planes(f, g).empty(); };
   std::size_t half_planes = 0;
   for (const auto& c : kChannels)
     if (outputs.has(group_output(c.group)) && file_type(c.group, outputs.pixel_type) == Imf::HALF &&
-        !use_packed(c.group))
+        !packed_halves(f, c.group))
       ++half_planes;
   part.halves.resize(half_planes * n);
 
@@ -279,7 +278,7 @@ void build_part(PartData& part, const Frame& f, const Outputs& outputs, Imf::Com
     if (t == Imf::UINT) {
       base = reinterpret_cast<char*>(const_cast<std::uint32_t*>(f.id.data() + offset));
       stride = sizeof(std::uint32_t);
-    } else if (t == Imf::HALF && use_packed(c.group)) {
+    } else if (t == Imf::HALF && packed_halves(f, c.group)) {
       // Imath::half is its 16 bits: the device's binary16 planes go to the encoder as they are.
       base = reinterpret_cast<char*>(const_cast<std::uint16_t*>(packed_halves(f, c.group)->data() + offset));
       stride = sizeof(Imath::half);

@@ -95,11 +95,15 @@ FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index) {
   return s;
 }
 
-void init_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
+void set_frame_header(Frame& f, const FrameSetup& setup) {
   f.width = setup.width;
   f.height = setup.height;
   f.world_to_camera = setup.world_to_camera;
   f.world_to_ndc = setup.world_to_ndc;
+}
+
+void init_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
+  set_frame_header(f, setup);
   const std::size_t n = f.pixel_count();
   f.rgba.clear();
   f.z.clear();

@@ -89,7 +89,11 @@ struct Frame {
   std::size_t pixel_count() const { return std::size_t(width) * std::size_t(height); }
 };
 
-// Allocates the planes `outputs` asks for and fills them with the "empty" values above.
+// Sets the frame's size and header matrices from the setup (no planes).
+void set_frame_header(Frame& frame, const FrameSetup& setup);
+
+// set_frame_header, then allocates the planes `outputs` asks for and fills them with the "empty"
+// values above.
 void init_frame(Frame& frame, const FrameSetup& setup, const Outputs& outputs);
 
 }  // namespace clshade
