@@ -1,6 +1,6 @@
 # Benchmarks: programs that print figures (not tests). One executable per bench/<name>.cpp.
 add_executable(exr_bench exr_bench.cpp)
-target_link_libraries(exr_bench PRIVATE clshade_exr clshade_warnings)
+target_link_libraries(exr_bench PRIVATE clshade_image clshade_warnings)
 
 # llvmpipe_bench: the same scenes (bench_scenes.h) with Mesa llvmpipe through OSMesa, for the speed bar
 # of issue 3 (bench/llvmpipe.md). Built only where Debian's libosmesa6-dev is installed.
@@ -15,5 +15,5 @@ endif()
 # render_bench: clshade's own backends on the same scenes (median per-phase times, peak RSS, sweeps).
 if(CLSHADE_HAVE_CL)
   add_executable(render_bench render_bench.cpp)
-  target_link_libraries(render_bench PRIVATE clshade_cl clshade_ref clshade_exr clshade_scene clshade_warnings)
+  target_link_libraries(render_bench PRIVATE clshade_cl clshade_ref clshade_image clshade_scene clshade_warnings)
 endif()

@@ -10,13 +10,13 @@
 #include <string_view>
 #include <vector>
 
-#include "render/mesh.h"
-#include "render/projection.h"
-#include "render/scene.h"
+#include "render/mesh/mesh.h"
+#include "render/scene/projection.h"
+#include "render/scene/scene.h"
 
 namespace clshade::bench {
 
-// A generated mesh: shape and generator arguments (render/mesh.h), placed by a translation.
+// A generated mesh: shape and generator arguments (render/mesh/mesh.h), placed by a translation.
 enum class Shape { blob, torus, plane };
 struct MeshSpec {
   Shape shape = Shape::blob;
@@ -35,7 +35,7 @@ struct MeshSpec {
   }
 };
 
-// One light, fields as in the contract (LightType from render/scene.h).
+// One light, fields as in the contract (LightType from render/scene/scene.h).
 struct LightSpec {
   LightType type = LightType::point;
   float position[3] = {0, 0, 0};

@@ -11,7 +11,7 @@
 #include <thread>
 #include <vector>
 
-#include "render/exr_io.h"
+#include "render/image/exr.h"
 
 namespace {
 

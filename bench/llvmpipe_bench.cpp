@@ -1,6 +1,6 @@
 // The comparison half of issue 3's speed bar: renders the scenes of bench/bench_scenes.h with Mesa's
 // llvmpipe (headless OSMesa, GL core profile) and a per-pixel Phong shader equivalent to the contract's
-// (render/ref_shade.cpp), and prints steady-state frame times (draw + readback). See bench/llvmpipe.md.
+// (render/ref/shade.cpp), and prints steady-state frame times (draw + readback). See bench/llvmpipe.md.
 #define GL_GLEXT_PROTOTYPES 1
 #include <GL/gl.h>
 #include <GL/glext.h>
@@ -20,8 +20,8 @@
 #include <vector>
 
 #include "bench/bench_scenes.h"
-#include "render/frame.h"
-#include "render/ref_renderer.h"
+#include "render/scene/frame_setup.h"
+#include "render/ref/reference.h"
 
 namespace clshade::bench {
 namespace {
@@ -179,7 +179,7 @@ void main() {
 }
 )";
 
-// The contract's Phong equation, as render/ref_shade.cpp: I = e + ka*Ia + sum f_rad f_ang (kd Il N.L + ks Il S);
+// The contract's Phong equation, as render/ref/shade.cpp: I = e + ka*Ia + sum f_rad f_ang (kd Il N.L + ks Il S);
 // nothing from a light with N.L <= 0; area lights as k*k point samples with the emitter cosine.
 const char* kFragmentCommon = R"(
 in vec3 v_world_position;

@@ -18,8 +18,8 @@
 #include <vector>
 
 #include "bench/bench_scenes.h"
-#include "render/cl_renderer.h"
-#include "render/exr_io.h"
+#include "render/cl/cl_renderer.h"
+#include "render/image/exr.h"
 #include "render/renderer.h"
 
 namespace clshade::bench {

@@ -14,14 +14,14 @@
 #include <vector>
 
 #include "render/error.h"
-#include "render/exr_io.h"
-#include "render/mesh.h"
-#include "render/preview.h"
+#include "render/image/exr.h"
+#include "render/mesh/mesh.h"
+#include "render/image/preview.h"
 #include "render/renderer.h"
-#include "render/scene_json.h"
+#include "render/scene/scene_json.h"
 #if CLSHADE_HAVE_CL
-#include "render/cl_renderer.h"
-#include "render/frame_compare.h"
+#include "render/cl/cl_renderer.h"
+#include "render/image/compare.h"
 #endif
 #if CLSHADE_HAVE_REMOTE
 #include "client/remote.h"

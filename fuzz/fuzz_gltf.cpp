@@ -1,4 +1,4 @@
-// libFuzzer target for import_gltf (render/mesh_gltf.cpp): inputs starting with "glTF" go through the
+// libFuzzer target for import_gltf (render/mesh/gltf.cpp): inputs starting with "glTF" go through the
 // GLB path, all others through the .gltf (JSON) path. Only MeshError may escape; limits are tightened
 // so every input runs fast.
 #include <cstddef>
@@ -7,7 +7,7 @@
 #include <span>
 
 #include "render/error.h"
-#include "render/mesh.h"
+#include "render/mesh/mesh.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   clshade::Limits limits;

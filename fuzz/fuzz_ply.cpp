@@ -1,11 +1,11 @@
-// libFuzzer target for import_ply (render/mesh_ply.cpp). A bad file may only throw MeshError; anything
+// libFuzzer target for import_ply (render/mesh/ply.cpp). A bad file may only throw MeshError; anything
 // else escaping (or a sanitizer report) is a bug. Limits are tightened so every input runs fast.
 #include <cstddef>
 #include <cstdint>
 #include <span>
 
 #include "render/error.h"
-#include "render/mesh.h"
+#include "render/mesh/mesh.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   clshade::Limits limits;

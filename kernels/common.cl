@@ -1,8 +1,8 @@
 // Shared layouts, constants and small helpers of every clshade kernel (prepended to each program).
-// Host mirrors: render/cl_layouts.h (static_asserts on sizes and offsets). Numeric rules: docs/recipe.md.
+// Host mirrors: render/cl/layouts.h (static_asserts on sizes and offsets). Numeric rules: docs/recipe.md.
 #pragma OPENCL FP_CONTRACT OFF
 
-// ---- Constants (mirrored in render/cl_layouts.h) ----
+// ---- Constants (mirrored in render/cl/layouts.h) ----
 #define TILE 16                 // screen tile side in pixels (binning and raster unit)
 #define CW 8                    // chunk width: pixels per vector operation in the tile kernels
 #define SW 16                   // shading width: pixels (or vertices) per vector in lighting.cl (== TILE)
@@ -15,7 +15,7 @@
 #define ID_EMPTY 0xFFFFFFFFu    // object id of an uncovered pixel
 #define BACK_FACE 0x80000000u   // bit in a record's info word: drawn back face
 
-// Shading modes (ShadingMode) and light types (LightType), same order as render/scene.h.
+// Shading modes (ShadingMode) and light types (LightType), same order as render/scene/scene.h.
 #define SHADE_PHONG 0
 #define SHADE_BLINN 1
 #define SHADE_GOURAUD 2

@@ -1,5 +1,5 @@
 // Start-up probe: the device's sizes and offsets of the buffer structs, compared with
-// render/cl_layouts.h (kLayoutProbe) before the first frame.
+// render/cl/layouts.h (kLayoutProbe) before the first frame.
 #pragma OPENCL FP_CONTRACT OFF
 
 #define OFFSET_OF(v, f) ((uint)((char*)&(v).f - (char*)&(v)))

@@ -1,6 +1,6 @@
 // Lighting (recipe section 9) on SW samples at once as explicit vectors (PoCL's work-item loop
 // vectorizer gives up on a light loop): every light type, every mode, any light count. Included in
-// the raster and shade programs. CPU twin: render/ref_shade.cpp.
+// the raster and shade programs. CPU twin: render/ref/shade.cpp.
 #pragma OPENCL FP_CONTRACT OFF
 
 typedef struct {
@@ -170,7 +170,7 @@ INLINE V3 shade_lanes(const global FrameParams* fp, const global LightParams* li
   V3 acc;
   acc.x = acc.y = acc.z = (vfloat)(0.0f);
   // After the light_count records: per area light (in order) {radiance / (k*k), 0} and its k*k
-  // sample positions {x, y, z, 0} (render/cl_renderer.cpp, light_samples).
+  // sample positions {x, y, z, 0} (render/cl/cl_renderer.cpp, light_samples).
   const global float* samples = (const global float*)(lights + fp->light_count);
   for (uint li = 0; li < fp->light_count; ++li) {
     const global LightParams* L = lights + li;

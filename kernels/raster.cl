@@ -1,6 +1,6 @@
 // Per-tile rasterization (coverage with the top-left rule, depth test) into the visibility plane, and
 // the attribute resolve of the winning triangle per pixel into the G-buffer (recipe sections 6-8).
-// CPU twin: the pixel loops of render/ref_renderer.cpp.
+// CPU twin: the pixel loops of render/ref/raster.cpp.
 //
 // Determinism: every pixel keeps the minimum of (z, key) over the fragments covering it, with
 // key = (triangle << 3) | fan index and z compared as a value (-0 == +0). That is exactly what the

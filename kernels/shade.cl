@@ -1,6 +1,6 @@
 // Shading kernels of the split path (diagnostics: CLSHADE_CL_SPLIT_PHASES=1): shade_pixels reads
 // the G-buffer that resolve_tiles wrote; and per-vertex lighting for gouraud (shade_vertices, always).
-// Lighting itself: kernels/lighting.cl. CPU twin: render/ref_shade.cpp.
+// Lighting itself: kernels/lighting.cl. CPU twin: render/ref/shade.cpp.
 #pragma OPENCL FP_CONTRACT OFF
 
 // NDRange: 1D, one work-item per SW pixels (one tile row: SW == TILE) of the band's first

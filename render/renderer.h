@@ -6,8 +6,8 @@
 #include <string>
 #include <vector>
 
-#include "render/frame.h"
-#include "render/scene.h"
+#include "render/image/frame.h"
+#include "render/scene/scene.h"
 
 namespace clshade {
 

@@ -1,5 +1,9 @@
 # clshade-server: the HTTP service. clshade_server holds the logic (plain structs, worker pool, jobs,
 # store); clshade_http is the only library that includes cpp-httplib; main.cpp wires them up.
+#   http/    the HTTP edge (httplib) and the route handlers (Api: plain requests in, replies out)
+#   worker/  worker processes, their supervisor and the wire protocol between them
+#   jobs/    asynchronous batch jobs and their queue
+#   store/   the content-addressed store (meshes, G-buffers, job results)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 
 set(OPENAPI_EMBEDDED ${CMAKE_CURRENT_BINARY_DIR}/generated/openapi_embedded.cpp)
@@ -11,10 +15,14 @@ add_custom_command(
   COMMENT "Embedding server/openapi.json")
 
 add_library(clshade_server STATIC
-  api.cpp backend.cpp config.cpp jobs.cpp metrics.cpp shade_gbuffer.cpp sha256.cpp store.cpp
-  wire.cpp worker.cpp worker_pool.cpp ${OPENAPI_EMBEDDED})
+  backend.cpp config.cpp metrics.cpp
+  http/api.cpp
+  jobs/jobs.cpp
+  store/sha256.cpp store/store.cpp
+  worker/shade_gbuffer.cpp worker/wire.cpp worker/worker.cpp worker/worker_pool.cpp
+  ${OPENAPI_EMBEDDED})
 target_link_libraries(clshade_server
-  PUBLIC clshade_ref clshade_exr clshade_scene nlohmann_json::nlohmann_json Threads::Threads
+  PUBLIC clshade_ref clshade_image clshade_scene nlohmann_json::nlohmann_json Threads::Threads
   PRIVATE clshade_warnings)
 target_compile_definitions(clshade_server PRIVATE CLSHADE_VERSION="${PROJECT_VERSION}")
 if(CLSHADE_HAVE_CL)
@@ -22,7 +30,7 @@ if(CLSHADE_HAVE_CL)
   target_compile_definitions(clshade_server PRIVATE CLSHADE_HAVE_CL=1)
 endif()
 
-add_library(clshade_http STATIC http_server.cpp)
+add_library(clshade_http STATIC http/http_server.cpp)
 target_link_libraries(clshade_http PUBLIC clshade_server PRIVATE PkgConfig::HTTPLIB clshade_warnings)
 
 add_executable(clshade-server main.cpp)

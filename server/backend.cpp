@@ -4,7 +4,7 @@
 #include <stdexcept>
 
 #if defined(CLSHADE_HAVE_CL)
-#include "render/cl_renderer.h"
+#include "render/cl/cl_renderer.h"
 #endif
 
 namespace clshade::server {

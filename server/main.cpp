@@ -1,6 +1,6 @@
 // clshade-server: flags -> store, worker pool, job manager, API, HTTP; then waits for SIGTERM/SIGINT
 // and drains (readiness fails at once, new work 503, in-flight work gets --grace-s, queued jobs stay
-// on disk). Started with --worker-fd it is a worker process instead (server/worker.h).
+// on disk). Started with --worker-fd it is a worker process instead (server/worker/worker.h).
 #include <atomic>
 #include <csignal>
 #include <cstring>
@@ -11,14 +11,14 @@
 #include <pthread.h>
 #include <unistd.h>
 
-#include "server/api.h"
+#include "server/http/api.h"
 #include "server/config.h"
-#include "server/http_server.h"
-#include "server/jobs.h"
+#include "server/http/http_server.h"
+#include "server/jobs/jobs.h"
 #include "server/metrics.h"
-#include "server/store.h"
-#include "server/worker.h"
-#include "server/worker_pool.h"
+#include "server/store/store.h"
+#include "server/worker/worker.h"
+#include "server/worker/worker_pool.h"
 
 using namespace clshade::server;
 

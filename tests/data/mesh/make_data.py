@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Writes the binary mesh fixtures of tests/mesh_test.cpp (also the fuzz seed corpus).
+"""Writes the binary mesh fixtures of tests/mesh/mesh_test.cpp (also the fuzz seed corpus).
 
 The shape is a square pyramid: base (0,0,0) (1,0,0) (1,0,1) (0,0,1), apex (0.5,1,0.5); base quad
 0 1 2 3 (normal -y) and sides 0 4 1, 1 4 2, 2 4 3, 3 4 0, counter-clockwise seen from outside.

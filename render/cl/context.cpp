@@ -1,0 +1,231 @@
+// Device enumeration and choice, context/queue creation, and the start-up build of every program
+// (kernels/common.cl prepended to each kernels/<name>.cl). Build failures carry the kernel file, the
+// build options and every device's build log.
+#include "render/cl/context.h"
+
+#include <algorithm>
+#include <cctype>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
+#include "kernels_embedded.h"
+
+namespace clshade {
+namespace {
+
+// Build options of every program (docs/recipe.md: correctly rounded divide/sqrt, no fast math;
+// FP_CONTRACT OFF is a pragma in each file).
+constexpr const char* kBuildOptions = "-cl-std=CL1.2 -cl-fp32-correctly-rounded-divide-sqrt";
+
+// Programs in build order: the file named first is the program (named in errors); common.cl is
+// prepended to each, and the helper files listed after the name come before it.
+struct ProgramFiles {
+  const char* file;
+  std::vector<const char*> helpers;
+};
+const ProgramFiles kPrograms[] = {{"layout.cl", {}},   {"transform.cl", {}},           {"setup.cl", {}},
+                                  {"bin.cl", {}},      {"raster.cl", {"lighting.cl"}}, {"shade.cl", {"lighting.cl"}},
+                                  {"pack.cl", {}}};
+
+const char* cl_error_name(cl_int code) {
+  switch (code) {
+    case CL_DEVICE_NOT_FOUND: return "CL_DEVICE_NOT_FOUND";
+    case CL_DEVICE_NOT_AVAILABLE: return "CL_DEVICE_NOT_AVAILABLE";
+    case CL_MEM_OBJECT_ALLOCATION_FAILURE: return "CL_MEM_OBJECT_ALLOCATION_FAILURE";
+    case CL_OUT_OF_RESOURCES: return "CL_OUT_OF_RESOURCES";
+    case CL_OUT_OF_HOST_MEMORY: return "CL_OUT_OF_HOST_MEMORY";
+    case CL_BUILD_PROGRAM_FAILURE: return "CL_BUILD_PROGRAM_FAILURE";
+    case CL_INVALID_VALUE: return "CL_INVALID_VALUE";
+    case CL_INVALID_BUFFER_SIZE: return "CL_INVALID_BUFFER_SIZE";
+    case CL_INVALID_BUILD_OPTIONS: return "CL_INVALID_BUILD_OPTIONS";
+    case CL_INVALID_KERNEL_ARGS: return "CL_INVALID_KERNEL_ARGS";
+    case CL_INVALID_WORK_GROUP_SIZE: return "CL_INVALID_WORK_GROUP_SIZE";
+    case CL_INVALID_WORK_ITEM_SIZE: return "CL_INVALID_WORK_ITEM_SIZE";
+    case CL_INVALID_GLOBAL_WORK_SIZE: return "CL_INVALID_GLOBAL_WORK_SIZE";
+    case CL_INVALID_ARG_INDEX: return "CL_INVALID_ARG_INDEX";
+    case CL_INVALID_ARG_VALUE: return "CL_INVALID_ARG_VALUE";
+    case CL_INVALID_ARG_SIZE: return "CL_INVALID_ARG_SIZE";
+    case CL_INVALID_MEM_OBJECT: return "CL_INVALID_MEM_OBJECT";
+    case CL_INVALID_OPERATION: return "CL_INVALID_OPERATION";
+    case -1001: return "CL_PLATFORM_NOT_FOUND_KHR";
+    default: return "unknown";
+  }
+}
+
+std::string lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  return s;
+}
+
+std::string describe(const ClDevice& d) {
+  return std::to_string(d.platform_index) + ":" + std::to_string(d.device_index) + " " + d.name + " (" +
+         d.platform_name + ")";
+}
+
+std::string device_list_text() {
+  std::string out;
+  for (const auto& d : enumerate_cl_devices()) out += "\n  " + describe(d);
+  return out.empty() ? std::string("\n  (no OpenCL device found)") : out;
+}
+
+// Source text of kernels/<file>: embedded, or read from CLSHADE_KERNEL_DIR when set.
+std::string kernel_source(const std::string& file) {
+  if (const char* dir = std::getenv("CLSHADE_KERNEL_DIR"); dir && *dir) {
+    std::string path = std::string(dir) + "/" + file;
+    std::ifstream in(path, std::ios::binary);
+    if (!in) throw ClError("clshade: CLSHADE_KERNEL_DIR is set but " + path + " cannot be read");
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  }
+  for (const auto& k : kEmbeddedKernels)
+    if (file == k.name) return k.source;
+  throw ClError("clshade: kernel file " + file + " is not embedded in this build");
+}
+
+// Checks what the recipe needs from a device: OpenCL C 1.2 and correctly rounded fp32 divide/sqrt.
+void check_device(const ClDevice& d) {
+  std::string cver = d.device.getInfo<CL_DEVICE_OPENCL_C_VERSION>();  // "OpenCL C 1.2 ..."
+  int major = 0, minor = 0;
+  if (std::sscanf(cver.c_str(), "OpenCL C %d.%d", &major, &minor) != 2 || major * 10 + minor < 12)
+    throw ClError("clshade: OpenCL device " + describe(d) + " reports '" + cver + "'; OpenCL C 1.2 is required");
+  cl_device_fp_config fp = d.device.getInfo<CL_DEVICE_SINGLE_FP_CONFIG>();
+  if ((fp & CL_FP_CORRECTLY_ROUNDED_DIVIDE_SQRT) == 0)
+    throw ClError("clshade: OpenCL device " + describe(d) +
+                  " lacks correctly rounded fp32 divide/sqrt, which identical coverage needs (docs/recipe.md)");
+}
+
+}  // namespace
+
+std::string cl_error_message(const cl::Error& e) {
+  return "OpenCL error " + std::to_string(e.err()) + " (" + cl_error_name(e.err()) + ") in " + e.what();
+}
+
+std::vector<ClDevice> enumerate_cl_devices() {
+  std::vector<ClDevice> out;
+  std::vector<cl::Platform> platforms;
+  try {
+    cl::Platform::get(&platforms);
+  } catch (const cl::Error&) {
+    return out;  // no ICD / no platform
+  }
+  for (std::size_t p = 0; p < platforms.size(); ++p) {
+    std::vector<cl::Device> devices;
+    std::string pname;
+    try {
+      pname = platforms[p].getInfo<CL_PLATFORM_NAME>();
+      platforms[p].getDevices(CL_DEVICE_TYPE_ALL, &devices);
+    } catch (const cl::Error&) {
+      continue;  // a platform without devices
+    }
+    for (std::size_t d = 0; d < devices.size(); ++d) {
+      ClDevice cd;
+      cd.device = devices[d];
+      cd.platform_index = int(p);
+      cd.device_index = int(d);
+      cd.platform_name = pname;
+      try {
+        cd.name = devices[d].getInfo<CL_DEVICE_NAME>();
+        cl_device_type t = devices[d].getInfo<CL_DEVICE_TYPE>();
+        cd.is_gpu = (t & CL_DEVICE_TYPE_GPU) != 0;
+        cd.is_cpu = (t & CL_DEVICE_TYPE_CPU) != 0;
+      } catch (const cl::Error&) {
+        continue;
+      }
+      out.push_back(cd);
+    }
+  }
+  return out;
+}
+
+ClDevice choose_cl_device(const std::string& spec) {
+  std::vector<ClDevice> all = enumerate_cl_devices();
+  if (all.empty())
+    throw ClError("clshade: no OpenCL platform or device found (is an ICD such as pocl-opencl-icd installed?)");
+  if (spec.empty()) {
+    for (const auto& d : all)
+      if (d.is_gpu) return d;
+    return all.front();
+  }
+  int p = -1, d = -1;
+  char tail = 0;
+  if (std::sscanf(spec.c_str(), "%d:%d%c", &p, &d, &tail) == 2) {
+    for (const auto& c : all)
+      if (c.platform_index == p && c.device_index == d) return c;
+    throw ClError("clshade: OpenCL device '" + spec + "' does not exist; devices:" + device_list_text());
+  }
+  const std::string want = lower(spec);
+  for (const auto& c : all)
+    if (lower(c.name).find(want) != std::string::npos) return c;
+  throw ClError("clshade: no OpenCL device name contains '" + spec + "'; devices:" + device_list_text());
+}
+
+ClContext::ClContext(const ClOptions& options) : build_options_(kBuildOptions) {
+  device_ = choose_cl_device(options.device);
+  check_device(device_);
+  try {
+    context_ = cl::Context(device_.device);
+    queue_ = cl::CommandQueue(context_, device_.device, CL_QUEUE_PROFILING_ENABLE);
+  } catch (const cl::Error& e) {
+    throw ClError("clshade: cannot create an OpenCL context on " + describe(device_) + ": " + cl_error_message(e));
+  }
+  const std::string common = kernel_source("common.cl");
+  auto t0 = std::chrono::steady_clock::now();
+  for (const ProgramFiles& pf : kPrograms) {
+    const char* file = pf.file;
+    cl::Program::Sources sources{common};
+    std::string with = "kernels/common.cl";
+    for (const char* h : pf.helpers) {
+      sources.push_back(kernel_source(h));
+      with += std::string(", kernels/") + h;
+    }
+    sources.push_back(kernel_source(file));
+    cl::Program program(context_, sources);
+    try {
+      program.build(std::vector<cl::Device>{device_.device}, build_options_.c_str());
+    } catch (const cl::BuildError& e) {
+      std::string msg = std::string("clshade: building kernels/") + file + " (with " + with + ") failed; options: " +
+                        build_options_;
+      for (const auto& [dev, log] : e.getBuildLog())
+        msg += "\n--- build log of " + dev.getInfo<CL_DEVICE_NAME>() + " ---\n" + log;
+      throw ClError(msg);
+    } catch (const cl::Error& e) {
+      throw ClError(std::string("clshade: building kernels/") + file + " failed; options: " + build_options_ + ": " +
+                    cl_error_message(e));
+    }
+    std::vector<cl::Kernel> ks;
+    program.createKernels(&ks);
+    for (auto& k : ks) kernels_[k.getInfo<CL_KERNEL_FUNCTION_NAME>()] = k;
+    programs_.push_back(program);
+  }
+  build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  if (options.verbose)
+    std::fprintf(stderr, "clshade: OpenCL device %s, %s; %zu kernels built in %.0f ms (options %s)\n",
+                 describe(device_).c_str(), device_.device.getInfo<CL_DEVICE_VERSION>().c_str(), kernels_.size(),
+                 build_ms_, build_options_.c_str());
+}
+
+cl::Kernel& ClContext::kernel(const std::string& name) {
+  auto it = kernels_.find(name);
+  if (it == kernels_.end()) throw ClError("clshade: kernel " + name + " is missing from kernels/*.cl");
+  return it->second;
+}
+
+std::vector<std::string> list_opencl_devices() {
+  std::vector<std::string> out;
+  for (const auto& d : enumerate_cl_devices()) out.push_back(describe(d));
+  return out;
+}
+
+bool opencl_available() {
+  try {
+    return !enumerate_cl_devices().empty();
+  } catch (...) {
+    return false;
+  }
+}
+
+}  // namespace clshade

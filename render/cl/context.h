@@ -1,0 +1,54 @@
+// OpenCL set-up shared by the backend: device enumeration and choice, the context and in-order queue,
+// and the programs built from kernels/*.cl (embedded, or from CLSHADE_KERNEL_DIR). Internal header:
+// the only place besides cl_*.cpp that includes opencl.hpp.
+#pragma once
+#include <CL/opencl.hpp>
+
+#include <map>
+#include <string>
+#include <vector>
+
+#include "render/cl/cl_renderer.h"
+
+namespace clshade {
+
+struct ClDevice {
+  cl::Device device;
+  int platform_index = 0, device_index = 0;
+  std::string name, platform_name;
+  bool is_gpu = false, is_cpu = false;
+};
+
+// Every device of every platform, in index order (empty when none; never throws).
+std::vector<ClDevice> enumerate_cl_devices();
+
+// Picks the device for `spec` (see ClOptions::device); throws ClError listing the devices otherwise.
+ClDevice choose_cl_device(const std::string& spec);
+
+// "OpenCL error <code> (<name>) in <call>".
+std::string cl_error_message(const cl::Error& e);
+
+class ClContext {
+ public:
+  // Chooses the device, creates context and queue (profiling on) and builds every program.
+  explicit ClContext(const ClOptions& options);
+
+  const ClDevice& device() const { return device_; }
+  cl::Context& context() { return context_; }
+  cl::CommandQueue& queue() { return queue_; }
+  // A kernel object by name (one per kernel, created at start-up); throws ClError if unknown.
+  cl::Kernel& kernel(const std::string& name);
+  const std::string& build_options() const { return build_options_; }
+  double build_ms() const { return build_ms_; }
+
+ private:
+  ClDevice device_;
+  cl::Context context_;
+  cl::CommandQueue queue_;
+  std::vector<cl::Program> programs_;
+  std::map<std::string, cl::Kernel> kernels_;
+  std::string build_options_;
+  double build_ms_ = 0;
+};
+
+}  // namespace clshade

@@ -1,0 +1,705 @@
+// OpenEXR encode/decode of rendered frames, in memory (an Imf::OStream / Imf::IStream over a byte
+// vector) so the service sends the bytes without temporary files. Channel names and types follow the
+// contract's "Outputs"; matrices use OpenEXR's row-vector convention (see render/exr_io.h).
+#include "render/image/exr.h"
+
+#include <Iex.h>
+#include <ImfChannelList.h>
+#include <ImfCompression.h>
+#include <ImfFrameBuffer.h>
+#include <ImfHeader.h>
+#include <ImfIO.h>
+#include <ImfInputPart.h>
+#include <ImfMultiPartInputFile.h>
+#include <ImfMultiPartOutputFile.h>
+#include <ImfOutputFile.h>
+#include <ImfOutputPart.h>
+#include <ImfPartType.h>
+#include <ImfStandardAttributes.h>
+#include <ImfStringAttribute.h>
+#include <ImfThreading.h>
+#include <Imath/half.h>
+
+#include <algorithm>
+#include <cctype>
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <limits>
+#include <mutex>
+#include <set>
+#include <stdexcept>
+#include <thread>
+
+namespace clshade {
+namespace {
+
+constexpr const char* kAttrPrefix = "clshade/";
+
+// ---- Channel layout --------------------------------------------------------------------------
+
+enum class Group { rgba, z, normal, position, albedo, id };
+
+struct ChannelSpec {
+  const char* name;
+  Group group;
+  int plane;  // plane index within the group's vector
+};
+
+// Every channel clshade writes, in the order of the contract.
+constexpr ChannelSpec kChannels[] = {
+    {"R", Group::rgba, 0},         {"G", Group::rgba, 1},         {"B", Group::rgba, 2},
+    {"A", Group::rgba, 3},         {"Z", Group::z, 0},            {"N.X", Group::normal, 0},
+    {"N.Y", Group::normal, 1},     {"N.Z", Group::normal, 2},     {"P.X", Group::position, 0},
+    {"P.Y", Group::position, 1},   {"P.Z", Group::position, 2},   {"albedo.R", Group::albedo, 0},
+    {"albedo.G", Group::albedo, 1}, {"albedo.B", Group::albedo, 2}, {"id", Group::id, 0},
+};
+
+int group_planes(Group g) {
+  switch (g) {
+    case Group::rgba: return 4;
+    case Group::z:
+    case Group::id: return 1;
+    default: return 3;
+  }
+}
+
+const char* group_name(Group g) {
+  switch (g) {
+    case Group::rgba: return "rgba";
+    case Group::z: return "z";
+    case Group::normal: return "n";
+    case Group::position: return "p";
+    case Group::albedo: return "albedo";
+    case Group::id: return "id";
+  }
+  return "?";
+}
+
+OutputChannel group_output(Group g) {
+  switch (g) {
+    case Group::rgba: return OutputChannel::rgba;
+    case Group::z: return OutputChannel::z;
+    case Group::normal: return OutputChannel::n;
+    case Group::position: return OutputChannel::p;
+    case Group::albedo: return OutputChannel::albedo;
+    case Group::id: return OutputChannel::id;
+  }
+  return OutputChannel::rgba;
+}
+
+std::vector<float>& float_planes(Frame& f, Group g) {
+  switch (g) {
+    case Group::rgba: return f.rgba;
+    case Group::z: return f.z;
+    case Group::normal: return f.normal;
+    case Group::position: return f.position;
+    default: return f.albedo;
+  }
+}
+
+const std::vector<float>& float_planes(const Frame& f, Group g) { return float_planes(const_cast<Frame&>(f), g); }
+
+// The device-packed half planes of a colour group (rgba, albedo) when the frame holds its colour
+// that way (the float planes absent: widen_halves moves them), or nullptr.
+const std::vector<std::uint16_t>* packed_halves(const Frame& f, Group g) {
+  const std::vector<std::uint16_t>* h =
+      g == Group::rgba ? &f.rgba_half : g == Group::albedo ? &f.albedo_half : nullptr;
+  return h && !h->empty() && float_planes(f, g).empty() ? h : nullptr;
+}
+
+std::size_t group_size(const Frame& f, Group g) {
+  if (g == Group::id) return f.id.size();
+  if (const auto* h = packed_halves(f, g)) return h->size();
+  return float_planes(f, g).size();
+}
+
+// Pixel type of a channel in the file per the contract: colour and albedo follow pixel_type,
+// Z, N and P are always FLOAT, id always UINT.
+Imf::PixelType file_type(Group g, PixelType pt) {
+  if (g == Group::id) return Imf::UINT;
+  if (g == Group::rgba || g == Group::albedo) return pt == PixelType::half ? Imf::HALF : Imf::FLOAT;
+  return Imf::FLOAT;
+}
+
+const char* type_name(Imf::PixelType t) {
+  switch (t) {
+    case Imf::HALF: return "half";
+    case Imf::FLOAT: return "float";
+    case Imf::UINT: return "uint";
+    default: return "unknown";
+  }
+}
+
+// ---- Compression names -----------------------------------------------------------------------
+
+struct CompressionName {
+  const char* name;
+  Imf::Compression value;
+};
+constexpr CompressionName kCompressions[] = {
+    {"none", Imf::NO_COMPRESSION},      {"rle", Imf::RLE_COMPRESSION},   {"zips", Imf::ZIPS_COMPRESSION},
+    {"zip", Imf::ZIP_COMPRESSION},      {"piz", Imf::PIZ_COMPRESSION},   {"pxr24", Imf::PXR24_COMPRESSION},
+    {"b44", Imf::B44_COMPRESSION},      {"b44a", Imf::B44A_COMPRESSION}, {"dwaa", Imf::DWAA_COMPRESSION},
+    {"dwab", Imf::DWAB_COMPRESSION},
+};
+
+Imf::Compression compression_from_name(const std::string& name) {
+  std::string lower = name;
+  std::transform(lower.begin(), lower.end(), lower.begin(), [](unsigned char ch) { return char(std::tolower(ch)); });
+  for (const auto& c : kCompressions)
+    if (lower == c.name) return c.value;
+  std::string list;
+  for (const auto& c : kCompressions) list += (list.empty() ? "" : ", ") + std::string(c.name);
+  throw std::invalid_argument("EXR: unknown compression \"" + name + "\" (expected one of " + list + ")");
+}
+
+std::string compression_to_name(Imf::Compression value) {
+  for (const auto& c : kCompressions)
+    if (c.value == value) return c.name;
+  return "unknown(" + std::to_string(int(value)) + ")";
+}
+
+// ---- Memory streams --------------------------------------------------------------------------
+
+// Writes into a byte vector; OpenEXR seeks back to fill in the chunk offset table.
+class VectorOStream : public Imf::OStream {
+ public:
+  explicit VectorOStream(std::vector<std::uint8_t>& out) : Imf::OStream("<memory>"), out_(out) {}
+  void write(const char c[], int n) override {
+    if (n < 0) throw Iex::ArgExc("negative write size");
+    const std::size_t end = pos_ + std::size_t(n);
+    if (end > out_.size()) out_.resize(end);
+    std::memcpy(out_.data() + pos_, c, std::size_t(n));
+    pos_ = end;
+  }
+  std::uint64_t tellp() override { return pos_; }
+  void seekp(std::uint64_t pos) override { pos_ = std::size_t(pos); }
+
+ private:
+  std::vector<std::uint8_t>& out_;
+  std::size_t pos_ = 0;
+};
+
+// Reads from a byte range; reading past the end throws Iex::InputExc like a truncated file.
+class MemoryIStream : public Imf::IStream {
+ public:
+  MemoryIStream(const std::uint8_t* data, std::size_t size) : Imf::IStream("<memory>"), data_(data), size_(size) {}
+  bool read(char c[], int n) override {
+    if (n < 0 || pos_ > size_ || size_ - pos_ < std::size_t(n))
+      throw Iex::InputExc("unexpected end of file (truncated EXR)");
+    std::memcpy(c, data_ + pos_, std::size_t(n));
+    pos_ += std::size_t(n);
+    return pos_ < size_;
+  }
+  std::uint64_t tellg() override { return pos_; }
+  void seekg(std::uint64_t pos) override { pos_ = pos > size_ ? size_ + 1 : std::size_t(pos); }
+  void clear() override {}
+
+ private:
+  const std::uint8_t* data_;
+  std::size_t size_;
+  std::size_t pos_ = 0;
+};
+
+// ---- Encode ----------------------------------------------------------------------------------
+
+// The math matrix m (column vectors, glm m[col][row]) as OpenEXR's row-vector matrix: x[i][j] = m[i][j].
+Imath::M44f to_exr_matrix(const glm::mat4& m) {
+  Imath::M44f x;
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j) x[i][j] = m[i][j];
+  return x;
+}
+
+glm::mat4 from_exr_matrix(const Imath::M44f& x) {
+  glm::mat4 m(1.0f);
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j) m[i][j] = x[i][j];
+  return m;
+}
+
+void check_frame(const Frame& f, std::size_t index, const Outputs& outputs) {
+  const std::string where = "EXR: frame " + std::to_string(index) + ": ";
+  if (f.width <= 0 || f.height <= 0)
+    throw std::invalid_argument(where + "size " + std::to_string(f.width) + "x" + std::to_string(f.height) +
+                                " is not positive");
+  for (Group g : {Group::rgba, Group::z, Group::normal, Group::position, Group::albedo, Group::id}) {
+    if (!outputs.has(group_output(g))) continue;
+    if (packed_halves(f, g) && outputs.pixel_type != PixelType::half)
+      throw std::invalid_argument(where + "channel \"" + group_name(g) + "\" is packed as half but pixel_type is float");
+    const std::size_t want = f.pixel_count() * std::size_t(group_planes(g));
+    if (group_size(f, g) != want)
+      throw std::invalid_argument(where + "channel \"" + group_name(g) + "\" has " +
+                                  std::to_string(group_size(f, g)) + " values, expected " + std::to_string(want));
+  }
+}
+
+// One part's header and frame buffer; owns the half copies of the half channels that the frame has
+// as floats (planes the device packed are used in place).
+struct PartData {
+  Imf::Header header;
+  Imf::FrameBuffer buffer;
+  std::vector<Imath::half> halves;
+};
+
+void build_part(PartData& part, const Frame& f, const Outputs& outputs, Imf::Compression compression) {
+  const std::size_t n = f.pixel_count();
+  part.header = Imf::Header(f.width, f.height);
+  part.header.compression() = compression;
+  Imf::addWorldToCamera(part.header, to_exr_matrix(f.world_to_camera));
+  Imf::addWorldToNDC(part.header, to_exr_matrix(f.world_to_ndc));
+  for (const auto& [key, value] : f.attributes) part.header.insert(kAttrPrefix + key, Imf::StringAttribute(value));
+  // What the channels mean (written after Frame::attributes so these always win).
+  part.header.insert("clshade/depth", Imf::StringAttribute("eye_z (positive distance along -z of the eye)"));
+  part.header.insert("clshade/normal", Imf::StringAttribute("world"));
+  part.header.insert("clshade/position", Imf::StringAttribute("world"));
+  part.header.insert("clshade/matrices",
+                     Imf::StringAttribute("row-vector (p' = p * M); camera looks down -z; worldToNDC maps to "
+                                          "OpenGL clip space, divide by w for NDC"));
+
+  std::size_t half_planes = 0;
+  for (const auto& c : kChannels)
+    if (outputs.has(group_output(c.group)) && file_type(c.group, outputs.pixel_type) == Imf::HALF &&
+        !packed_halves(f, c.group))
+      ++half_planes;
+  part.halves.resize(half_planes * n);
+
+  std::size_t next_half = 0;
+  for (const auto& c : kChannels) {
+    if (!outputs.has(group_output(c.group))) continue;
+    const Imf::PixelType t = file_type(c.group, outputs.pixel_type);
+    part.header.channels().insert(c.name, Imf::Channel(t));
+    const std::size_t offset = std::size_t(c.plane) * n;
+    char* base = nullptr;
+    std::size_t stride = 0;
+    if (t == Imf::UINT) {
+      base = reinterpret_cast<char*>(const_cast<std::uint32_t*>(f.id.data() + offset));
+      stride = sizeof(std::uint32_t);
+    } else if (t == Imf::HALF && packed_halves(f, c.group)) {
+      // Imath::half is its 16 bits: the device's binary16 planes go to the encoder as they are.
+      base = reinterpret_cast<char*>(const_cast<std::uint16_t*>(packed_halves(f, c.group)->data() + offset));
+      stride = sizeof(Imath::half);
+    } else {
+      const float* src = float_planes(f, c.group).data() + offset;
+      if (t == Imf::FLOAT) {
+        base = reinterpret_cast<char*>(const_cast<float*>(src));
+        stride = sizeof(float);
+      } else {
+        Imath::half* dst = part.halves.data() + next_half * n;
+        ++next_half;
+        for (std::size_t i = 0; i < n; ++i) dst[i] = Imath::half(src[i]);  // round to nearest half
+        base = reinterpret_cast<char*>(dst);
+        stride = sizeof(Imath::half);
+      }
+    }
+    part.buffer.insert(c.name, Imf::Slice(t, base, stride, stride * std::size_t(f.width)));
+  }
+}
+
+static_assert(sizeof(Imath::half) == sizeof(std::uint16_t), "packed half planes are passed to OpenEXR as they are");
+
+// ---- Decode ----------------------------------------------------------------------------------
+
+std::runtime_error read_error(const std::string& where, const std::string& problem) {
+  return std::runtime_error("EXR: " + where + (where.empty() ? "" : ": ") + problem);
+}
+
+const ChannelSpec* find_spec(const std::string& name) {
+  for (const auto& c : kChannels)
+    if (name == c.name) return &c;
+  return nullptr;
+}
+
+bool allowed_untrusted_compression(Imf::Compression c) {
+  return c == Imf::NO_COMPRESSION || c == Imf::RLE_COMPRESSION || c == Imf::ZIPS_COMPRESSION ||
+         c == Imf::ZIP_COMPRESSION;
+}
+
+constexpr int kMaxUntrustedTile = 4096;  // tile width/height cap for untrusted files
+
+// Serializes opening files: Header::setMaxImageSize / setMaxTileSize are process-wide settings that
+// OpenEXR consults while it parses headers.
+std::mutex& open_mutex() {
+  static std::mutex m;
+  return m;
+}
+
+std::unique_ptr<Imf::MultiPartInputFile> open_input(MemoryIStream& stream, const ExrReadPolicy& policy) {
+  std::lock_guard<std::mutex> lock(open_mutex());
+  Imf::Header::setMaxImageSize(policy.max_width, policy.max_height);
+  Imf::Header::setMaxTileSize(policy.untrusted ? std::min(policy.max_width, kMaxUntrustedTile) : policy.max_width,
+                              policy.untrusted ? std::min(policy.max_height, kMaxUntrustedTile) : policy.max_height);
+  struct Reset {  // back to "unlimited" so that writers (and other OpenEXR users) are not affected
+    ~Reset() {
+      Imf::Header::setMaxImageSize(0, 0);
+      Imf::Header::setMaxTileSize(0, 0);
+    }
+  } reset;
+  return std::make_unique<Imf::MultiPartInputFile>(stream, Imf::globalThreadCount());
+}
+
+std::string part_where(int index, const Imf::Header& h) {
+  std::string w = "part " + std::to_string(index);
+  if (h.hasName()) w += " (\"" + h.name() + "\")";
+  return w;
+}
+
+// Checks one part's header against the policy; returns its pixel count.
+std::uint64_t check_part_header(const Imf::Header& h, int index, const ExrReadPolicy& policy) {
+  const std::string where = part_where(index, h);
+  if (h.hasType() && Imf::isDeepData(h.type())) throw read_error(where, "deep images are not supported");
+  const Imath::Box2i dw = h.dataWindow();
+  const std::int64_t w = std::int64_t(dw.max.x) - dw.min.x + 1, hh = std::int64_t(dw.max.y) - dw.min.y + 1;
+  if (w <= 0 || hh <= 0) throw read_error(where, "empty data window");
+  if (w > policy.max_width || hh > policy.max_height)
+    throw read_error(where, "data window " + std::to_string(w) + "x" + std::to_string(hh) + " exceeds the limit " +
+                                std::to_string(policy.max_width) + "x" + std::to_string(policy.max_height));
+  if (h.hasTileDescription()) {
+    const Imf::TileDescription& td = h.tileDescription();
+    const unsigned cap = unsigned(policy.untrusted ? kMaxUntrustedTile : std::max(policy.max_width, policy.max_height));
+    if (td.xSize == 0 || td.ySize == 0 || td.xSize > cap || td.ySize > cap)
+      throw read_error(where, "tile size " + std::to_string(td.xSize) + "x" + std::to_string(td.ySize) +
+                                  " is outside 1.." + std::to_string(cap));
+  }
+  if (policy.untrusted) {
+    if (!allowed_untrusted_compression(h.compression()))
+      throw read_error(where, "compression \"" + compression_to_name(h.compression()) +
+                                  "\" is not accepted (only none, rle, zips, zip)");
+  }
+  for (auto it = h.channels().begin(); it != h.channels().end(); ++it) {
+    const std::string name = it.name();
+    const Imf::Channel& ch = it.channel();
+    if (ch.xSampling != 1 || ch.ySampling != 1)
+      throw read_error(where, "channel \"" + name + "\" is subsampled (not supported)");
+    if (ch.type != Imf::HALF && ch.type != Imf::FLOAT && ch.type != Imf::UINT)
+      throw read_error(where, "channel \"" + name + "\" has an unknown pixel type");
+    if (!policy.untrusted) continue;
+    const ChannelSpec* spec = find_spec(name);
+    if (!spec) throw read_error(where, "unexpected channel \"" + name + "\"");
+    const bool ok = spec->group == Group::id ? ch.type == Imf::UINT
+                    : (spec->group == Group::rgba || spec->group == Group::albedo) ? ch.type != Imf::UINT
+                                                                                   : ch.type == Imf::FLOAT;
+    if (!ok)
+      throw read_error(where, "channel \"" + name + "\" has type " + type_name(ch.type) + ", expected " +
+                                  (spec->group == Group::id ? "uint"
+                                   : (spec->group == Group::rgba || spec->group == Group::albedo) ? "half or float"
+                                                                                                  : "float"));
+  }
+  return std::uint64_t(w) * std::uint64_t(hh);
+}
+
+// Default value of a channel the file lacks (in a group it partly has).
+double fill_value(Group g, int plane) {
+  if (g == Group::rgba && plane == 3) return 1.0;  // opaque when A is absent
+  if (g == Group::z) return std::numeric_limits<double>::infinity();
+  if (g == Group::id) return double(kEmptyId);
+  return 0.0;
+}
+
+void check_finite(const Frame& f, const std::string& where, const ExrReadPolicy& policy) {
+  for (Group g : {Group::rgba, Group::z, Group::normal, Group::position, Group::albedo}) {
+    const std::vector<float>& v = float_planes(f, g);
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      const float x = v[i];
+      if (std::isfinite(x)) continue;
+      if (g == Group::z && policy.allow_infinite_depth && x > 0 && std::isinf(x)) continue;
+      const std::size_t pixel = i % f.pixel_count();
+      throw read_error(where, std::string(std::isnan(x) ? "NaN" : "infinite") + " value in channel group \"" +
+                                  group_name(g) + "\" at pixel (" + std::to_string(pixel % std::size_t(f.width)) +
+                                  ", " + std::to_string(pixel / std::size_t(f.width)) + ")");
+    }
+  }
+}
+
+Frame read_part(Imf::MultiPartInputFile& file, int index, const ExrReadPolicy& policy) {
+  Imf::InputPart part(file, index);
+  const Imf::Header& h = part.header();
+  const std::string where = part_where(index, h);
+  if (!part.isComplete()) throw read_error(where, "incomplete (truncated) pixel data");
+  const Imath::Box2i dw = h.dataWindow();
+  Frame f;
+  f.width = dw.max.x - dw.min.x + 1;
+  f.height = dw.max.y - dw.min.y + 1;
+  const std::size_t n = f.pixel_count();
+
+  bool present[6] = {};
+  for (auto it = h.channels().begin(); it != h.channels().end(); ++it)
+    if (const ChannelSpec* spec = find_spec(it.name())) present[int(spec->group)] = true;
+  if (policy.untrusted) {
+    for (const auto& c : kChannels)
+      if (present[int(c.group)] && !h.channels().findChannel(c.name))
+        throw read_error(where, "channel \"" + std::string(c.name) + "\" is missing from group \"" +
+                                    group_name(c.group) + "\"");
+  }
+  Imf::FrameBuffer fb;
+  for (const auto& c : kChannels) {
+    if (!present[int(c.group)]) continue;
+    const std::size_t planes = std::size_t(group_planes(c.group));
+    const std::size_t offset = std::size_t(c.plane) * n;
+    if (c.group == Group::id) {
+      f.id.resize(n);
+      fb.insert(c.name, Imf::Slice::Make(Imf::UINT, f.id.data() + offset, dw, sizeof(std::uint32_t), 0, 1, 1,
+                                         fill_value(c.group, c.plane)));
+    } else {
+      std::vector<float>& v = float_planes(f, c.group);
+      v.resize(planes * n);
+      fb.insert(c.name, Imf::Slice::Make(Imf::FLOAT, v.data() + offset, dw, sizeof(float), 0, 1, 1,
+                                         fill_value(c.group, c.plane)));
+    }
+  }
+  if (fb.begin() != fb.end()) {  // a part without any clshade channel yields an empty frame of its size
+    part.setFrameBuffer(fb);
+    part.readPixels(dw.min.y, dw.max.y);
+  }
+  if (policy.untrusted) check_finite(f, where, policy);
+
+  if (Imf::hasWorldToCamera(h)) f.world_to_camera = from_exr_matrix(Imf::worldToCamera(h));
+  if (Imf::hasWorldToNDC(h)) f.world_to_ndc = from_exr_matrix(Imf::worldToNDC(h));
+  const std::string prefix = kAttrPrefix;
+  for (auto it = h.begin(); it != h.end(); ++it) {
+    const std::string key = it.name();
+    if (key.compare(0, prefix.size(), prefix) != 0) continue;
+    if (const auto* s = dynamic_cast<const Imf::StringAttribute*>(&it.attribute()))
+      f.attributes[key.substr(prefix.size())] = s->value();
+  }
+  return f;
+}
+
+std::uint32_t read_le32(const std::uint8_t* p) {  // EXR integers are little-endian
+  return std::uint32_t(p[0]) | std::uint32_t(p[1]) << 8 | std::uint32_t(p[2]) << 16 | std::uint32_t(p[3]) << 24;
+}
+
+// Walks the header bytes before OpenEXR parses them (which allocates an attribute's declared size
+// before reading it): every attribute must fit inside the file; untrusted files must be single-part,
+// non-deep and use only plain attribute types (no previews, ID manifests or opaque types).
+void prescan_headers(const std::vector<std::uint8_t>& bytes, const ExrReadPolicy& policy) {
+  const std::uint32_t version = read_le32(&bytes[4]);
+  const bool multipart = (version & 0x1000u) != 0, deep = (version & 0x800u) != 0;
+  if ((version & 0xffu) != 2) throw read_error("", "unsupported file version " + std::to_string(version & 0xffu));
+  if (policy.untrusted && multipart) throw read_error("", "multi-part file (only single-part accepted)");
+  if (policy.untrusted && deep) throw read_error("", "deep images are not supported");
+  static const std::set<std::string> plain_types = {
+      "box2i", "box2f", "chlist", "chromaticities", "compression", "double", "envmap", "float", "int",
+      "keycode", "lineOrder", "m33f", "m33d", "m44f", "m44d", "rational", "string", "stringvector",
+      "tiledesc", "timecode", "v2i", "v2f", "v2d", "v3i", "v3f", "v3d"};
+  std::size_t pos = 8;
+  const std::size_t size = bytes.size();
+  auto read_name = [&](const char* what) {
+    std::string name;
+    while (pos < size && bytes[pos] != 0) {
+      if (name.size() >= 255) throw read_error("header byte " + std::to_string(pos), std::string(what) + " too long");
+      name += char(bytes[pos++]);
+    }
+    if (pos >= size) throw read_error("", "truncated header");
+    ++pos;  // the terminating 0
+    return name;
+  };
+  for (int header = 0;; ++header) {
+    if (header > policy.max_parts) throw read_error("", "more than " + std::to_string(policy.max_parts) + " parts");
+    for (int attributes = 0;; ++attributes) {
+      if (pos >= size) throw read_error("", "truncated header");
+      if (bytes[pos] == 0) {
+        ++pos;
+        break;
+      }
+      if (attributes > 10000) throw read_error("", "too many header attributes");
+      const std::size_t at = pos;
+      const std::string name = read_name("attribute name");
+      const std::string type = read_name("attribute type");
+      if (size - pos < 4) throw read_error("", "truncated header");
+      const std::int32_t length = std::int32_t(read_le32(&bytes[pos]));
+      pos += 4;
+      const std::string where = "header byte " + std::to_string(at) + ": attribute \"" + name + "\"";
+      if (length < 0 || std::size_t(length) > size - pos)
+        throw read_error(where, "size " + std::to_string(length) + " exceeds the file");
+      if (policy.untrusted && !plain_types.count(type))
+        throw read_error(where, "attribute type \"" + type + "\" is not accepted");
+      pos += std::size_t(length);
+    }
+    if (!multipart) break;
+    if (pos >= size) throw read_error("", "truncated header");
+    if (bytes[pos] == 0) break;  // an empty header ends the list
+  }
+}
+
+std::vector<Frame> decode_impl(const std::vector<std::uint8_t>& bytes, const ExrReadPolicy& policy) {
+  if (bytes.size() < 8) throw read_error("", "not an OpenEXR file (only " + std::to_string(bytes.size()) + " bytes)");
+  if (!(bytes[0] == 0x76 && bytes[1] == 0x2f && bytes[2] == 0x31 && bytes[3] == 0x01))
+    throw read_error("", "not an OpenEXR file (bad magic number)");
+  if (policy.max_width <= 0 || policy.max_height <= 0 || policy.max_parts <= 0)
+    throw std::invalid_argument("EXR: read policy limits must be positive");
+  prescan_headers(bytes, policy);
+  MemoryIStream stream(bytes.data(), bytes.size());
+  std::unique_ptr<Imf::MultiPartInputFile> file = open_input(stream, policy);
+  const int parts = file->parts();
+  if (parts < 1) throw read_error("", "no parts");
+  if (policy.untrusted && parts != 1)
+    throw read_error("", "multi-part file with " + std::to_string(parts) + " parts (only single-part accepted)");
+  if (parts > policy.max_parts)
+    throw read_error("", std::to_string(parts) + " parts exceed the limit " + std::to_string(policy.max_parts));
+  std::uint64_t total = 0;
+  for (int i = 0; i < parts; ++i) {
+    total += check_part_header(file->header(i), i, policy);
+    if (total > policy.max_total_pixels)
+      throw read_error("", "total pixel count exceeds the limit " + std::to_string(policy.max_total_pixels));
+  }
+  std::vector<Frame> frames;
+  for (int i = 0; i < parts; ++i) frames.push_back(read_part(*file, i, policy));
+  return frames;
+}
+
+std::vector<std::uint8_t> read_file_bytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error("EXR: cannot open " + path + ": " + std::strerror(errno));
+  std::vector<std::uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) throw std::runtime_error("EXR: cannot read " + path);
+  return bytes;
+}
+
+}  // namespace
+
+const std::vector<std::string>& exr_compression_names() {
+  static const std::vector<std::string> names = [] {
+    std::vector<std::string> v;
+    for (const auto& c : kCompressions) v.emplace_back(c.name);
+    return v;
+  }();
+  return names;
+}
+
+std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Outputs& outputs, bool multipart) {
+  if (frames.empty()) throw std::invalid_argument("EXR: no frames to encode");
+  if (!multipart && frames.size() != 1)
+    throw std::invalid_argument("EXR: a single-part file holds one frame, got " + std::to_string(frames.size()));
+  if (outputs.channels.empty()) throw std::invalid_argument("EXR: no output channels requested");
+  const Imf::Compression compression = compression_from_name(outputs.compression);
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    check_frame(frames[i], i, outputs);
+    if (frames[i].width != frames[0].width || frames[i].height != frames[0].height)
+      throw std::invalid_argument("EXR: frame " + std::to_string(i) + " differs in size from frame 0 (a multi-part "
+                                  "file shares one display window)");
+  }
+  if (frames.size() > 9999) throw std::invalid_argument("EXR: at most 9999 frames per file");
+
+  std::vector<PartData> parts(frames.size());
+  for (std::size_t i = 0; i < frames.size(); ++i) build_part(parts[i], frames[i], outputs, compression);
+
+  std::vector<std::uint8_t> bytes;
+  try {
+    VectorOStream stream(bytes);
+    if (!multipart) {
+      std::unique_ptr<Imf::OutputFile> file;
+      {  // constructed while no reader has lowered the process-wide size limits (see open_input)
+        std::lock_guard<std::mutex> lock(open_mutex());
+        file = std::make_unique<Imf::OutputFile>(stream, parts[0].header, Imf::globalThreadCount());
+      }
+      file->setFrameBuffer(parts[0].buffer);
+      file->writePixels(frames[0].height);
+    } else {
+      std::vector<Imf::Header> headers;
+      for (std::size_t i = 0; i < parts.size(); ++i) {
+        char name[32];
+        std::snprintf(name, sizeof name, "frame%04zu", i);
+        parts[i].header.setName(name);
+        parts[i].header.setType(Imf::SCANLINEIMAGE);
+        headers.push_back(parts[i].header);
+      }
+      std::unique_ptr<Imf::MultiPartOutputFile> file;
+      {
+        std::lock_guard<std::mutex> lock(open_mutex());
+        file = std::make_unique<Imf::MultiPartOutputFile>(stream, headers.data(), int(headers.size()), false,
+                                                          Imf::globalThreadCount());
+      }
+      for (std::size_t i = 0; i < parts.size(); ++i) {
+        Imf::OutputPart part(*file, int(i));
+        part.setFrameBuffer(parts[i].buffer);
+        part.writePixels(frames[i].height);
+      }
+    }
+  } catch (const std::exception& e) {
+    throw std::runtime_error(std::string("EXR: encoding failed: ") + e.what());
+  }
+  return bytes;
+}
+
+void write_exr_file(const std::string& path, const std::vector<Frame>& frames, const Outputs& outputs,
+                    bool multipart) {
+  const std::vector<std::uint8_t> bytes = encode_exr(frames, outputs, multipart);
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  if (!out) throw std::runtime_error("EXR: cannot create " + path + ": " + std::strerror(errno));
+  out.write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
+  out.close();
+  if (!out) throw std::runtime_error("EXR: writing " + path + " failed");
+}
+
+std::vector<Frame> decode_exr(const std::vector<std::uint8_t>& bytes, const ExrReadPolicy& policy) {
+  try {
+    return decode_impl(bytes, policy);
+  } catch (const std::invalid_argument&) {
+    throw;
+  } catch (const std::runtime_error& e) {
+    if (std::strncmp(e.what(), "EXR: ", 5) == 0) throw;
+    throw read_error("", std::string("cannot read: ") + e.what());
+  } catch (const std::bad_alloc&) {
+    throw read_error("", "out of memory while reading");
+  } catch (const std::exception& e) {  // Iex exceptions derive from std::exception
+    throw read_error("", std::string("cannot read: ") + e.what());
+  }
+}
+
+std::vector<Frame> read_exr_file(const std::string& path, const ExrReadPolicy& policy) {
+  const std::vector<std::uint8_t> bytes = read_file_bytes(path);
+  try {
+    return decode_exr(bytes, policy);
+  } catch (const std::runtime_error& e) {
+    throw std::runtime_error(path + ": " + e.what());
+  }
+}
+
+std::vector<ExrPartInfo> inspect_exr(const std::vector<std::uint8_t>& bytes) {
+  try {
+    ExrReadPolicy policy;
+    if (bytes.size() < 8 || !(bytes[0] == 0x76 && bytes[1] == 0x2f && bytes[2] == 0x31 && bytes[3] == 0x01))
+      throw read_error("", "not an OpenEXR file (bad magic number)");
+    prescan_headers(bytes, policy);
+    MemoryIStream stream(bytes.data(), bytes.size());
+    std::unique_ptr<Imf::MultiPartInputFile> file = open_input(stream, policy);
+    std::vector<ExrPartInfo> infos;
+    for (int i = 0; i < file->parts(); ++i) {
+      const Imf::Header& h = file->header(i);
+      ExrPartInfo info;
+      if (h.hasName()) info.name = h.name();
+      const Imath::Box2i dw = h.dataWindow();
+      const std::int64_t w = std::int64_t(dw.max.x) - dw.min.x + 1, hh = std::int64_t(dw.max.y) - dw.min.y + 1;
+      info.width = int(std::clamp<std::int64_t>(w, 0, std::numeric_limits<int>::max()));
+      info.height = int(std::clamp<std::int64_t>(hh, 0, std::numeric_limits<int>::max()));
+      info.tiled = h.hasTileDescription();
+      info.compression = compression_to_name(h.compression());
+      for (auto it = h.channels().begin(); it != h.channels().end(); ++it)
+        info.channels.push_back({it.name(), type_name(it.channel().type)});
+      for (auto it = h.begin(); it != h.end(); ++it)
+        if (const auto* s = dynamic_cast<const Imf::StringAttribute*>(&it.attribute()))
+          info.string_attributes[it.name()] = s->value();
+      info.has_world_to_camera = Imf::hasWorldToCamera(h);
+      info.has_world_to_ndc = Imf::hasWorldToNDC(h);
+      infos.push_back(std::move(info));
+    }
+    return infos;
+  } catch (const std::runtime_error& e) {
+    if (std::strncmp(e.what(), "EXR: ", 5) == 0) throw;
+    throw read_error("", std::string("cannot read header: ") + e.what());
+  } catch (const std::exception& e) {
+    throw read_error("", std::string("cannot read header: ") + e.what());
+  }
+}
+
+void set_exr_threads(int threads) {
+  if (threads < 0) throw std::invalid_argument("EXR: thread count must be >= 0");
+  const unsigned hw = std::thread::hardware_concurrency();
+  Imf::setGlobalThreadCount(threads == 0 ? int(hw == 0 ? 1 : hw) : threads);
+}
+
+}  // namespace clshade

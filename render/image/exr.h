@@ -1,0 +1,59 @@
+// OpenEXR encode/decode of rendered frames: single-part for one camera, multi-part for a batch.
+// The only translation unit family that includes OpenEXR headers.
+#pragma once
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "render/image/frame.h"
+#include "render/image/outputs.h"
+
+namespace clshade {
+
+// Channel names and types follow docs/scene.md ("Outputs"). Part names "frame0000", ... when
+// `multipart` (a batch), even for one frame. Uses OpenEXR's global thread pool. worldToCamera and
+// worldToNDC are stored in OpenEXR's row-vector convention (p' = p * M), i.e. the transpose of the
+// column-vector math, which is the same 16 floats in the same order as glm's column-major storage.
+// Throws std::invalid_argument for an unknown compression or planes that do not match `outputs`.
+std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Outputs& outputs, bool multipart);
+void write_exr_file(const std::string& path, const std::vector<Frame>& frames, const Outputs& outputs,
+                    bool multipart);
+
+// Reads every part of an EXR written by encode_exr back into frames (channels present are filled;
+// half channels widened to float). For tests, the CLI preview and (with a strict policy) the
+// G-buffer upload. Throws std::runtime_error with a clear message.
+// Limits apply in both modes; `untrusted` adds the strict checks for files from outside.
+struct ExrReadPolicy {
+  int max_width = 16384, max_height = 16384;
+  bool untrusted = false;  // only flat scanline/tiled, NONE/RLE/ZIPS/ZIP, single part, finite values
+  bool allow_infinite_depth = true;  // untrusted: +inf is still accepted in Z (the contract's "empty")
+  int max_parts = 1024;              // parts per file
+  std::uint64_t max_total_pixels = std::uint64_t(1) << 28;  // summed over parts, checked before allocating
+};
+std::vector<Frame> decode_exr(const std::vector<std::uint8_t>& bytes, const ExrReadPolicy& policy);
+std::vector<Frame> read_exr_file(const std::string& path, const ExrReadPolicy& policy);
+
+// Header-only description of each part (for the CLI and tests); no pixel data is read.
+struct ExrChannelInfo {
+  std::string name;
+  std::string type;  // "half", "float" or "uint"
+};
+struct ExrPartInfo {
+  std::string name;         // part name ("" for a single-part file without one)
+  int width = 0, height = 0;
+  bool tiled = false;
+  std::string compression;  // lower-case OpenEXR name, as in Outputs::compression
+  std::vector<ExrChannelInfo> channels;
+  std::map<std::string, std::string> string_attributes;  // every string attribute, full key
+  bool has_world_to_camera = false, has_world_to_ndc = false;
+};
+std::vector<ExrPartInfo> inspect_exr(const std::vector<std::uint8_t>& bytes);
+
+// The compression names encode_exr accepts (lower case, as OpenEXR 3.1 spells them).
+const std::vector<std::string>& exr_compression_names();
+
+// Sets OpenEXR's global thread count (0 = hardware concurrency).
+void set_exr_threads(int threads);
+
+}  // namespace clshade

@@ -1,0 +1,429 @@
+// glTF 2.0 importer (.gltf with embedded data: URIs, and .glb) on top of tinygltf 2.7.0, which does
+// the JSON schema and base64 work; everything it leaves to the caller is checked here: the GLB
+// container, JSON depth, external URIs (refused; its file callbacks refuse too), accessor/bufferView
+// bounds, component types, indices, node graph (cycles, shared nodes) and transformed coordinates.
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include <glm/glm.hpp>
+#include <glm/gtc/matrix_transform.hpp>
+#include <glm/gtc/quaternion.hpp>
+#include <nlohmann/json.hpp>
+#include <tiny_gltf.h>
+
+#include "render/error.h"
+#include "render/mesh/mesh.h"
+
+namespace clshade {
+
+namespace {
+
+constexpr int kMaxJsonDepth = 64;  // tinygltf parses "extras" recursively: bound the nesting first
+
+// ---- tinygltf callbacks: no file system, no image decoding.
+bool no_file_exists(const std::string&, void*) { return false; }
+std::string no_expand(const std::string& path, void*) { return path; }
+bool no_read(std::vector<unsigned char>*, std::string* err, const std::string& path, void*) {
+  if (err) *err += "external file '" + path + "' refused (file access is disabled)\n";
+  return false;
+}
+bool no_write(std::string* err, const std::string&, const std::vector<unsigned char>&, void*) {
+  if (err) *err += "file access is disabled\n";
+  return false;
+}
+bool skip_image(tinygltf::Image*, const int, std::string*, std::string*, int, int, const unsigned char*, int,
+                void*) {
+  return true;  // images are not needed for geometry
+}
+
+std::uint32_t le32(const std::uint8_t* p) {
+  return std::uint32_t{p[0]} | (std::uint32_t{p[1]} << 8) | (std::uint32_t{p[2]} << 16) | (std::uint32_t{p[3]} << 24);
+}
+
+std::string clip(const std::string& s, std::size_t n = 60) {
+  std::string out;
+  for (char c : s.substr(0, n)) out += (c >= 32 && c < 127) ? c : '?';
+  return s.size() > n ? out + "..." : out;
+}
+
+class Importer {
+ public:
+  Importer(const tinygltf::Model& model, const char* format, const Limits& limits)
+      : model_(model), fmt_(format), limits_(limits) {}
+
+  Mesh run() {
+    collect_roots();
+    for (std::size_t i = 0; i < roots_.size(); ++i) walk(roots_[i].first, roots_[i].second);
+    return std::move(out_);
+  }
+
+ private:
+  [[noreturn]] void fail(const std::string& where, const std::string& problem) const {
+    throw MeshError(fmt_, where, problem);
+  }
+
+  // The root nodes of the default scene (or scene 0, or every parentless node when there are no scenes).
+  void collect_roots() {
+    const int nn = static_cast<int>(model_.nodes.size());
+    for (int n = 0; n < nn; ++n) {
+      const auto& ch = model_.nodes[static_cast<std::size_t>(n)].children;
+      for (std::size_t k = 0; k < ch.size(); ++k)
+        if (ch[k] < 0 || ch[k] >= nn)
+          fail("/nodes/" + std::to_string(n) + "/children/" + std::to_string(k),
+               "node index " + std::to_string(ch[k]) + " out of range (" + std::to_string(nn) + " nodes)");
+    }
+    if (!model_.scenes.empty()) {
+      int s = model_.defaultScene;
+      if (s >= static_cast<int>(model_.scenes.size()))
+        fail("/scene", "scene index " + std::to_string(s) + " out of range (" +
+                           std::to_string(model_.scenes.size()) + " scenes)");
+      if (s < 0) s = 0;
+      const auto& nodes = model_.scenes[static_cast<std::size_t>(s)].nodes;
+      for (std::size_t k = 0; k < nodes.size(); ++k) {
+        const std::string path = "/scenes/" + std::to_string(s) + "/nodes/" + std::to_string(k);
+        if (nodes[k] < 0 || nodes[k] >= nn)
+          fail(path, "node index " + std::to_string(nodes[k]) + " out of range (" + std::to_string(nn) + " nodes)");
+        roots_.emplace_back(nodes[k], path);
+      }
+    } else {
+      std::vector<char> is_child(static_cast<std::size_t>(nn), 0);
+      for (const auto& node : model_.nodes)
+        for (int c : node.children) is_child[static_cast<std::size_t>(c)] = 1;
+      for (int n = 0; n < nn; ++n)
+        if (!is_child[static_cast<std::size_t>(n)]) roots_.emplace_back(n, "/nodes/" + std::to_string(n));
+    }
+    visited_.assign(static_cast<std::size_t>(nn), 0);
+  }
+
+  // The node's local transform (matrix, or T * R * S), checked for size and finiteness.
+  glm::dmat4 local_transform(const tinygltf::Node& node, const std::string& path) const {
+    auto finite = [&](const std::vector<double>& v, std::size_t n, const char* what) {
+      if (!v.empty() && v.size() != n)
+        fail(path + "/" + what, "needs " + std::to_string(n) + " numbers, got " + std::to_string(v.size()));
+      for (double x : v)
+        if (!std::isfinite(x) || std::fabs(x) > limits_.max_abs_coordinate)
+          fail(path + "/" + what, "value is not finite or over the limit");
+      return !v.empty();
+    };
+    if (finite(node.matrix, 16, "matrix")) {
+      glm::dmat4 m(1.0);
+      for (int c = 0; c < 4; ++c)
+        for (int r = 0; r < 4; ++r) m[c][r] = node.matrix[static_cast<std::size_t>(4 * c + r)];  // column-major
+      return m;
+    }
+    glm::dmat4 t(1.0), r(1.0), s(1.0);
+    if (finite(node.translation, 3, "translation"))
+      t[3] = glm::dvec4(node.translation[0], node.translation[1], node.translation[2], 1.0);
+    if (finite(node.rotation, 4, "rotation")) {
+      glm::dquat q(node.rotation[3], node.rotation[0], node.rotation[1], node.rotation[2]);  // glTF is x,y,z,w
+      const double len = glm::length(q);
+      if (!(len > 0) || !std::isfinite(len)) fail(path + "/rotation", "quaternion has zero length");
+      r = glm::mat4_cast(q / len);
+    }
+    if (finite(node.scale, 3, "scale")) s = glm::scale(glm::dmat4(1.0), glm::dvec3(node.scale[0], node.scale[1], node.scale[2]));
+    return t * r * s;
+  }
+
+  // Depth-first over the node tree with an explicit stack (a long chain cannot overflow the C++ stack).
+  void walk(int root, const std::string& root_path) {
+    struct Item { int node; glm::dmat4 parent; std::string path; };
+    std::vector<Item> stack{{root, glm::dmat4(1.0), root_path}};
+    while (!stack.empty()) {
+      Item it = std::move(stack.back());
+      stack.pop_back();
+      const std::string path = "/nodes/" + std::to_string(it.node);
+      if (visited_[static_cast<std::size_t>(it.node)])
+        fail(it.path, "node " + std::to_string(it.node) + " is reached twice (a cycle or a node with two parents)");
+      visited_[static_cast<std::size_t>(it.node)] = 1;
+      const tinygltf::Node& node = model_.nodes[static_cast<std::size_t>(it.node)];
+      const glm::dmat4 world = it.parent * local_transform(node, path);
+      if (node.mesh >= 0 || node.mesh < -1) {
+        if (node.mesh >= static_cast<int>(model_.meshes.size()) || node.mesh < 0)
+          fail(path + "/mesh", "mesh index " + std::to_string(node.mesh) + " out of range");
+        const auto& prims = model_.meshes[static_cast<std::size_t>(node.mesh)].primitives;
+        for (std::size_t p = 0; p < prims.size(); ++p)
+          add_primitive(prims[p], world, "/meshes/" + std::to_string(node.mesh) + "/primitives/" + std::to_string(p));
+      }
+      for (std::size_t k = node.children.size(); k-- > 0;)
+        stack.push_back({node.children[k], world, path + "/children/" + std::to_string(k)});
+    }
+  }
+
+  // A checked view of an accessor's elements: `count` elements of `elem` bytes, `stride` apart.
+  struct View {
+    const std::uint8_t* base = nullptr;  // nullptr: no bufferView, every element is zero
+    std::size_t stride = 0, count = 0;
+    int component = 0;
+  };
+
+  View accessor_view(int index, int type, std::initializer_list<int> components, std::uint64_t max_count,
+                     const std::string& path) const {
+    if (index < 0 || index >= static_cast<int>(model_.accessors.size()))
+      fail(path, "accessor index " + std::to_string(index) + " out of range (" +
+                     std::to_string(model_.accessors.size()) + " accessors)");
+    const std::string apath = "/accessors/" + std::to_string(index);
+    const tinygltf::Accessor& a = model_.accessors[static_cast<std::size_t>(index)];
+    if (a.sparse.isSparse) fail(apath, "sparse accessors are not supported");
+    if (a.type != type) fail(apath, std::string("type must be ") + (type == TINYGLTF_TYPE_VEC3 ? "VEC3" : "SCALAR"));
+    bool ok = false;
+    for (int c : components) ok = ok || a.componentType == c;
+    if (!ok) fail(apath, "unsupported componentType " + std::to_string(a.componentType));
+    if (a.count > max_count)
+      fail(apath, "count " + std::to_string(a.count) + " is over the limit of " + std::to_string(max_count));
+    const std::uint64_t csize = a.componentType == TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE ? 1
+                                : a.componentType == TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT ? 2 : 4;
+    const std::uint64_t elem = csize * (type == TINYGLTF_TYPE_VEC3 ? 3 : 1);
+    View v;
+    v.count = a.count;
+    v.component = a.componentType;
+    v.stride = static_cast<std::size_t>(elem);
+    if (a.bufferView < 0) {
+      if (a.bufferView != -1) fail(apath + "/bufferView", "index out of range");
+      return v;  // all zeros, per the spec
+    }
+    if (a.bufferView >= static_cast<int>(model_.bufferViews.size()))
+      fail(apath + "/bufferView", "index " + std::to_string(a.bufferView) + " out of range");
+    const std::string vpath = "/bufferViews/" + std::to_string(a.bufferView);
+    const tinygltf::BufferView& bv = model_.bufferViews[static_cast<std::size_t>(a.bufferView)];
+    if (bv.buffer < 0 || bv.buffer >= static_cast<int>(model_.buffers.size()))
+      fail(vpath + "/buffer", "index " + std::to_string(bv.buffer) + " out of range");
+    const std::vector<unsigned char>& data = model_.buffers[static_cast<std::size_t>(bv.buffer)].data;
+    const std::uint64_t size = data.size(), off = bv.byteOffset, len = bv.byteLength;
+    if (len > size || off > size - len)  // off + len <= size, without overflow
+      fail(vpath, "byteOffset " + std::to_string(off) + " + byteLength " + std::to_string(len) +
+                      " exceeds buffer " + std::to_string(bv.buffer) + " (" + std::to_string(size) + " bytes)");
+    const std::uint64_t stride = bv.byteStride ? bv.byteStride : elem;
+    if (stride < elem)
+      fail(vpath + "/byteStride", "byteStride " + std::to_string(stride) + " is smaller than the element (" +
+                                      std::to_string(elem) + " bytes)");
+    if (a.count > 0) {
+      // byteOffset + (count - 1) * stride + elem <= byteLength, without overflow.
+      const std::uint64_t aoff = a.byteOffset;
+      if (aoff > len || elem > len - aoff || (a.count - 1) > (len - aoff - elem) / stride)
+        fail(apath, "byteOffset " + std::to_string(aoff) + " + count " + std::to_string(a.count) + " * stride " +
+                        std::to_string(stride) + " exceeds bufferView " + std::to_string(a.bufferView) + " (" +
+                        std::to_string(len) + " bytes)");
+    }
+    v.base = data.data() + off + a.byteOffset;
+    v.stride = static_cast<std::size_t>(stride);
+    return v;
+  }
+
+  static float read_float(const View& v, std::size_t i, int k) {
+    if (!v.base) return 0.0f;
+    float f;
+    const std::uint32_t u = le32(v.base + i * v.stride + 4 * static_cast<std::size_t>(k));
+    std::memcpy(&f, &u, sizeof f);
+    return f;
+  }
+
+  static std::uint32_t read_index(const View& v, std::size_t i) {
+    if (!v.base) return 0;
+    const std::uint8_t* p = v.base + i * v.stride;
+    switch (v.component) {
+      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE: return p[0];
+      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: return std::uint32_t{p[0]} | (std::uint32_t{p[1]} << 8);
+      default: return le32(p);
+    }
+  }
+
+  void add_primitive(const tinygltf::Primitive& prim, const glm::dmat4& world, const std::string& path) {
+    if (prim.mode != -1 && prim.mode != TINYGLTF_MODE_TRIANGLES) return;  // points, lines, strips, fans: skipped
+    const auto pos_it = prim.attributes.find("POSITION");
+    if (pos_it == prim.attributes.end()) fail(path, "triangle primitive has no POSITION attribute");
+    const std::uint64_t room_v = limits_.max_vertices - out_.vertex_count();
+    const View pos = accessor_view(pos_it->second, TINYGLTF_TYPE_VEC3, {TINYGLTF_COMPONENT_TYPE_FLOAT}, room_v,
+                                   path + "/attributes/POSITION");
+    View nrm;
+    bool has_normals = false;
+    if (const auto it = prim.attributes.find("NORMAL"); it != prim.attributes.end()) {
+      nrm = accessor_view(it->second, TINYGLTF_TYPE_VEC3, {TINYGLTF_COMPONENT_TYPE_FLOAT}, room_v,
+                          path + "/attributes/NORMAL");
+      if (nrm.count != pos.count)
+        fail(path + "/attributes/NORMAL", "has " + std::to_string(nrm.count) + " elements, POSITION has " +
+                                              std::to_string(pos.count));
+      has_normals = true;
+    }
+    const std::uint64_t room_t = limits_.max_triangles - out_.triangle_count();
+    Mesh part;
+    if (prim.indices >= 0 || prim.indices < -1) {
+      const View idx = accessor_view(prim.indices, TINYGLTF_TYPE_SCALAR,
+                                     {TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE, TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT,
+                                      TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT},
+                                     3 * room_t, path + "/indices");
+      if (idx.count % 3 != 0) fail(path + "/indices", "count " + std::to_string(idx.count) + " is not a multiple of 3");
+      part.indices.resize(idx.count);
+      for (std::size_t i = 0; i < idx.count; ++i) {
+        const std::uint32_t v = read_index(idx, i);
+        if (v >= pos.count)
+          fail("/accessors/" + std::to_string(prim.indices), "element " + std::to_string(i) + ": index " +
+                                                                 std::to_string(v) + " out of range (" +
+                                                                 std::to_string(pos.count) + " vertices)");
+        part.indices[i] = v;
+      }
+    } else {
+      if (pos.count % 3 != 0)
+        fail(path, "non-indexed vertex count " + std::to_string(pos.count) + " is not a multiple of 3");
+      if (pos.count / 3 > room_t) fail(path, "over the triangle limit of " + std::to_string(limits_.max_triangles));
+      part.indices.resize(pos.count);
+      for (std::size_t i = 0; i < pos.count; ++i) part.indices[i] = static_cast<std::uint32_t>(i);
+    }
+    // Positions: model -> scene root, checked before narrowing to float.
+    const std::string ppath = "/accessors/" + std::to_string(pos_it->second);
+    const double bound = std::min(limits_.max_abs_coordinate, static_cast<double>(std::numeric_limits<float>::max()));
+    part.positions.resize(3 * pos.count);
+    for (std::size_t i = 0; i < pos.count; ++i) {
+      glm::dvec4 p(read_float(pos, i, 0), read_float(pos, i, 1), read_float(pos, i, 2), 1.0);
+      for (int k = 0; k < 3; ++k)
+        if (!std::isfinite(p[k]) || std::fabs(p[k]) > limits_.max_abs_coordinate)
+          fail(ppath, "element " + std::to_string(i) + ": coordinate is not finite or over the limit");
+      p = world * p;
+      for (int k = 0; k < 3; ++k) {
+        if (!std::isfinite(p[k]) || std::fabs(p[k]) > bound)
+          fail(ppath, "element " + std::to_string(i) + ": transformed coordinate is not finite or over the limit");
+        part.positions[3 * i + static_cast<std::size_t>(k)] = static_cast<float>(p[k]);
+      }
+    }
+    // Normals: by the inverse-transpose of the linear part; a singular transform drops them.
+    const glm::dmat3 lin(world);
+    const double det = glm::determinant(lin);
+    if (has_normals && det != 0 && std::isfinite(det)) {
+      const glm::dmat3 nmat = glm::transpose(glm::inverse(lin));
+      part.normals.resize(3 * pos.count);
+      for (std::size_t i = 0; i < pos.count; ++i) {
+        const glm::dvec3 n0(read_float(nrm, i, 0), read_float(nrm, i, 1), read_float(nrm, i, 2));
+        glm::dvec3 n = nmat * n0;
+        const double len = glm::length(n);
+        n = (len > 0 && std::isfinite(len)) ? n / len : glm::dvec3(0.0);  // zero: replaced by the smooth normal
+        for (int k = 0; k < 3; ++k) part.normals[3 * i + static_cast<std::size_t>(k)] = static_cast<float>(n[k]);
+      }
+    }
+    // A mirroring transform (det < 0) makes the file's clockwise order the front: restore CCW.
+    if (det < 0)
+      for (std::size_t t = 0; t + 2 < part.indices.size(); t += 3) std::swap(part.indices[t + 1], part.indices[t + 2]);
+    if (part.normals.empty()) compute_smooth_normals(part);
+    // Append to the output mesh.
+    const auto base = static_cast<std::uint32_t>(out_.vertex_count());
+    out_.positions.insert(out_.positions.end(), part.positions.begin(), part.positions.end());
+    out_.normals.insert(out_.normals.end(), part.normals.begin(), part.normals.end());
+    for (std::uint32_t i : part.indices) out_.indices.push_back(base + i);
+  }
+
+  const tinygltf::Model& model_;
+  const char* fmt_;
+  const Limits& limits_;
+  std::vector<std::pair<int, std::string>> roots_;
+  std::vector<char> visited_;
+  Mesh out_;
+};
+
+// 1-based line of byte offset `off` in `text`.
+std::size_t line_of(std::span<const std::uint8_t> text, std::size_t off) {
+  std::size_t line = 1;
+  for (std::size_t i = 0; i < off && i < text.size(); ++i) line += text[i] == '\n';
+  return line;
+}
+
+// Parses the JSON once with a depth bound and refuses external buffer/image URIs before tinygltf runs.
+void precheck_json(std::span<const std::uint8_t> json, bool binary, std::size_t json_offset, const char* fmt) {
+  nlohmann::json doc;
+  try {
+    doc = nlohmann::json::parse(
+        json.begin(), json.end(),
+        [&](int depth, nlohmann::json::parse_event_t, nlohmann::json&) {
+          if (depth > kMaxJsonDepth)
+            throw MeshError(fmt, "", "JSON nesting deeper than " + std::to_string(kMaxJsonDepth) + " levels");
+          return true;
+        },
+        true, false);
+  } catch (const nlohmann::json::parse_error& e) {
+    const std::size_t at = e.byte > 0 ? e.byte - 1 : 0;
+    const std::string where = binary ? "byte " + std::to_string(json_offset + at) : "line " + std::to_string(line_of(json, at));
+    std::string msg = e.what();
+    if (const std::size_t p = msg.find("syntax error"); p != std::string::npos) msg = msg.substr(p);
+    throw MeshError(fmt, where, "invalid JSON: " + clip(msg, 160));
+  } catch (const nlohmann::json::exception& e) {  // e.g. out_of_range 406: a number too large for a double
+    std::string msg = e.what();
+    if (const std::size_t p = msg.find("] "); p != std::string::npos) msg = msg.substr(p + 2);
+    throw MeshError(fmt, "", "invalid JSON: " + clip(msg, 160));
+  }
+  if (!doc.is_object()) throw MeshError(fmt, "", "the JSON root is not an object");
+  for (const char* key : {"buffers", "images"}) {
+    const auto it = doc.find(key);
+    if (it == doc.end() || !it->is_array()) continue;
+    for (std::size_t i = 0; i < it->size(); ++i) {
+      const auto& item = (*it)[i];
+      if (!item.is_object()) continue;
+      const auto u = item.find("uri");
+      if (u == item.end()) continue;
+      const std::string where = std::string("/") + key + "/" + std::to_string(i) + "/uri";
+      if (!u->is_string()) throw MeshError(fmt, where, "uri must be a string");
+      const std::string& uri = u->get_ref<const std::string&>();
+      if (uri.rfind("data:", 0) != 0)
+        throw MeshError(fmt, where, "external URI '" + clip(uri) + "' refused (only embedded data: URIs are read)");
+    }
+  }
+}
+
+}  // namespace
+
+Mesh import_gltf(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits) {
+  const char* fmt = binary ? "glb" : "gltf";
+  if (bytes.size() > limits.max_mesh_bytes)
+    throw MeshError(fmt, "", "file is " + std::to_string(bytes.size()) + " bytes, over the limit of " +
+                                 std::to_string(limits.max_mesh_bytes));
+  if (bytes.size() > std::numeric_limits<unsigned int>::max())
+    throw MeshError(fmt, "", "file of 4 GiB or more");
+  std::span<const std::uint8_t> json = bytes;
+  std::size_t glb_length = bytes.size();
+  if (binary) {
+    // GLB container: 12-byte header, then chunks of (uint32 length, uint32 type, data).
+    if (bytes.size() < 20) throw MeshError(fmt, "byte 0", "file too short for a GLB header (" + std::to_string(bytes.size()) + " bytes)");
+    if (std::memcmp(bytes.data(), "glTF", 4) != 0) throw MeshError(fmt, "byte 0", "missing 'glTF' magic (not a GLB file)");
+    const std::uint32_t version = le32(&bytes[4]), length = le32(&bytes[8]);
+    if (version != 2) throw MeshError(fmt, "byte 4", "unsupported GLB version " + std::to_string(version));
+    if (length > bytes.size() || length < 20)
+      throw MeshError(fmt, "byte 8", "GLB length " + std::to_string(length) + " does not fit the file (" +
+                                         std::to_string(bytes.size()) + " bytes)");
+    const std::uint64_t json_len = le32(&bytes[12]);
+    if (le32(&bytes[16]) != 0x4E4F534Au) throw MeshError(fmt, "byte 16", "first chunk is not JSON");
+    if (20 + json_len > length)
+      throw MeshError(fmt, "byte 12", "JSON chunk of " + std::to_string(json_len) + " bytes runs past the GLB length");
+    const std::uint64_t bin_at = 20 + json_len;
+    if (bin_at + 8 <= length) {
+      const std::uint64_t bin_len = le32(&bytes[bin_at]);
+      if (bin_at + 8 + bin_len > length)
+        throw MeshError(fmt, "byte " + std::to_string(bin_at),
+                        "BIN chunk of " + std::to_string(bin_len) + " bytes runs past the GLB length");
+    } else if (bin_at != length) {
+      throw MeshError(fmt, "byte " + std::to_string(bin_at), "truncated chunk header");
+    }
+    json = bytes.subspan(20, static_cast<std::size_t>(json_len));
+    glb_length = length;
+  }
+  precheck_json(json, binary, 20, fmt);
+
+  tinygltf::TinyGLTF loader;
+  loader.SetFsCallbacks({&no_file_exists, &no_expand, &no_read, &no_write, nullptr});
+  loader.SetImageLoader(&skip_image, nullptr);
+  tinygltf::Model model;
+  std::string err, warn;
+  const bool ok =
+      binary ? loader.LoadBinaryFromMemory(&model, &err, &warn, bytes.data(), static_cast<unsigned int>(glb_length), "")
+             : loader.LoadASCIIFromString(&model, &err, &warn, reinterpret_cast<const char*>(bytes.data()),
+                                          static_cast<unsigned int>(bytes.size()), "");
+  if (!ok) {
+    while (!err.empty() && (err.back() == '\n' || err.back() == ' ')) err.pop_back();
+    for (char& c : err)
+      if (c == '\n') c = ';';
+    throw MeshError(fmt, "", "rejected by the glTF parser: " + clip(err.empty() ? std::string("unknown error") : err, 300));
+  }
+  Mesh m = Importer(model, fmt, limits).run();
+  finish_mesh(m, true, fmt, limits);
+  return m;
+}
+
+}  // namespace clshade

@@ -1,0 +1,244 @@
+// Wavefront OBJ importer, a small reader of our own (v, vn, vt, f; n-gons fanned; negative relative
+// indices; mtllib/usemtl and other non-geometry statements ignored, so no file is ever opened).
+// Why not tinyobjloader 2.0.0rc10: it parses numbers with atoi (int overflow) and maps "nan" or junk to
+// 0 silently, drops bad faces with only a warning, splits quads by the shorter diagonal instead of a
+// fan, and reports no line numbers for faces; every one of those would need re-parsing here anyway.
+#include <charconv>
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include "render/error.h"
+#include "render/mesh/mesh.h"
+
+namespace clshade {
+
+namespace {
+
+const char* const kFormat = "obj";
+
+[[noreturn]] void fail(std::size_t line, const std::string& problem) {
+  throw MeshError(kFormat, "line " + std::to_string(line), problem);
+}
+
+std::string quote(std::string_view s) {
+  std::string out = "'";
+  for (char c : s.substr(0, 40)) out += (c >= 32 && c < 127) ? c : '?';
+  return out + "'";
+}
+
+bool is_space(char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\f' || c == '\v'; }
+
+// Splits a line into whitespace-separated words (at most `max` kept, the count is still exact).
+std::size_t split(std::string_view l, std::string_view* words, std::size_t max) {
+  std::size_t n = 0, i = 0;
+  while (i < l.size()) {
+    while (i < l.size() && is_space(l[i])) ++i;
+    const std::size_t start = i;
+    while (i < l.size() && !is_space(l[i])) ++i;
+    if (i > start) {
+      if (n < max) words[n] = l.substr(start, i - start);
+      ++n;
+    }
+  }
+  return n;
+}
+
+double parse_real(std::string_view s, std::size_t line, const Limits& limits) {
+  if (s.size() > 1 && s[0] == '+' && s[1] != '-') s.remove_prefix(1);
+  double v = 0;
+  const auto [ptr, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (ec == std::errc::result_out_of_range) fail(line, "number " + quote(s) + " is out of range");
+  if (ec != std::errc() || ptr != s.data() + s.size()) fail(line, "expected a number, got " + quote(s));
+  if (!std::isfinite(v)) fail(line, "coordinate " + quote(s) + " is not finite");
+  if (std::fabs(v) > limits.max_abs_coordinate || std::fabs(v) > std::numeric_limits<float>::max())
+    fail(line, "coordinate " + quote(s) + " magnitude over the limit");
+  return v;
+}
+
+// Resolves one OBJ index (1-based, or negative = relative to the `count` defined so far) to 0-based.
+// Positive indices may refer forward; they are range-checked once the whole file is read.
+std::uint64_t resolve_index(std::string_view s, std::uint64_t count, std::uint64_t max, const char* what,
+                            std::size_t line) {
+  long long v = 0;
+  const auto [ptr, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (ec == std::errc::result_out_of_range) fail(line, std::string(what) + " index " + quote(s) + " out of range");
+  if (ec != std::errc() || ptr != s.data() + s.size() || s.empty())
+    fail(line, std::string("bad ") + what + " index " + quote(s));
+  if (v == 0) fail(line, std::string(what) + " index 0 is invalid (OBJ indices start at 1)");
+  if (v < 0) {
+    const std::uint64_t back = static_cast<std::uint64_t>(-(v + 1)) + 1;  // |v| without overflow
+    if (back > count)
+      fail(line, std::string("relative ") + what + " index " + std::to_string(v) + " out of range (" +
+                     std::to_string(count) + " defined so far)");
+    return count - back;
+  }
+  const auto idx = static_cast<std::uint64_t>(v) - 1;
+  if (idx >= max) fail(line, std::string(what) + " index " + std::to_string(v) + " out of range (over the limit)");
+  return idx;
+}
+
+struct Corner {
+  std::uint32_t v;
+  std::uint32_t vn;  // kNone when the corner has no normal
+};
+constexpr std::uint32_t kNone = 0xFFFFFFFFu;
+
+bool ignored_statement(std::string_view k) {
+  static constexpr const char* kIgnored[] = {
+      "o", "g", "s", "usemtl", "mtllib", "l", "p", "vp", "cstype", "deg", "bmat", "step", "curv", "curv2",
+      "surf", "parm", "trim", "hole", "scrv", "sp", "end", "con", "mg", "bevel", "c_interp", "d_interp",
+      "lod", "maplib", "usemap", "shadow_obj", "trace_obj", "ctech", "stech"};
+  for (const char* name : kIgnored)
+    if (k == name) return true;
+  return false;
+}
+
+}  // namespace
+
+Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
+  if (bytes.size() > limits.max_mesh_bytes)
+    throw MeshError(kFormat, "", "file is " + std::to_string(bytes.size()) + " bytes, over the limit of " +
+                                     std::to_string(limits.max_mesh_bytes));
+  const char* text = reinterpret_cast<const char*>(bytes.data());
+  std::vector<float> pos, nrm;
+  std::uint64_t vt_count = 0;
+  std::vector<Corner> corners;       // 3 per triangle, after fanning
+  std::vector<std::size_t> tri_line;  // source line of each triangle (for late range errors)
+  bool all_have_normals = true;
+  std::uint64_t max_vt = 0;  // largest positive texture index (+1) and its line: checked at the end
+  std::size_t max_vt_line = 0;
+  std::vector<Corner> poly;
+  std::size_t p = 0, line = 0;
+  std::string_view w[8];
+  while (p < bytes.size()) {
+    ++line;
+    const void* nl = std::memchr(text + p, '\n', bytes.size() - p);
+    const std::size_t end = nl ? static_cast<std::size_t>(static_cast<const char*>(nl) - text) : bytes.size();
+    std::string_view l(text + p, end - p);
+    p = nl ? end + 1 : end;
+    if (const std::size_t hash = l.find('#'); hash != std::string_view::npos) l = l.substr(0, hash);
+    std::string_view key;
+    std::size_t start = 0;
+    while (start < l.size() && is_space(l[start])) ++start;
+    std::size_t kend = start;
+    while (kend < l.size() && !is_space(l[kend])) ++kend;
+    key = l.substr(start, kend - start);
+    if (key.empty()) continue;
+    const std::string_view rest = l.substr(kend);
+    if (key == "v" || key == "vn") {
+      const std::size_t n = split(rest, w, 8);
+      const bool is_v = key == "v";
+      // v x y z [w] or v x y z r g b (colours ignored); vn x y z.
+      if (is_v ? (n < 3 || n > 7) : n != 3)
+        fail(line, std::string("'") + std::string(key) + "' needs " + (is_v ? "3 to 7" : "3") + " numbers, got " +
+                       std::to_string(n));
+      std::vector<float>& dst = is_v ? pos : nrm;
+      if (dst.size() / 3 >= limits.max_vertices)
+        fail(line, "more than " + std::to_string(limits.max_vertices) + (is_v ? " vertices" : " normals") +
+                       " (the limit)");
+      for (std::size_t k = 0; k < n; ++k) {
+        const double x = parse_real(w[k], line, limits);
+        if (k < 3) dst.push_back(static_cast<float>(x));
+      }
+    } else if (key == "vt") {
+      const std::size_t n = split(rest, w, 8);
+      if (n < 1 || n > 3) fail(line, "'vt' needs 1 to 3 numbers, got " + std::to_string(n));
+      ++vt_count;  // texture coordinates are not used; only their count matters (index checks)
+    } else if (key == "f") {
+      poly.clear();
+      std::size_t i = 0;
+      while (i < rest.size()) {
+        while (i < rest.size() && is_space(rest[i])) ++i;
+        const std::size_t s0 = i;
+        while (i < rest.size() && !is_space(rest[i])) ++i;
+        if (i == s0) break;
+        const std::string_view c = rest.substr(s0, i - s0);
+        // v, v/vt, v/vt/vn, v//vn
+        const std::size_t s1 = c.find('/');
+        const std::string_view sv = c.substr(0, s1);
+        std::string_view st, sn;
+        if (s1 != std::string_view::npos) {
+          const std::size_t s2 = c.find('/', s1 + 1);
+          st = c.substr(s1 + 1, s2 == std::string_view::npos ? std::string_view::npos : s2 - s1 - 1);
+          if (s2 != std::string_view::npos) {
+            sn = c.substr(s2 + 1);
+            if (sn.empty()) fail(line, "empty normal index in " + quote(c));
+          } else if (st.empty()) {
+            fail(line, "empty texture index in " + quote(c));
+          }
+        }
+        Corner k{};
+        k.v = static_cast<std::uint32_t>(resolve_index(sv, pos.size() / 3, limits.max_vertices, "vertex", line));
+        if (!st.empty()) {
+          const std::uint64_t t = resolve_index(st, vt_count, limits.max_vertices, "texture", line) + 1;
+          if (t > max_vt) {
+            max_vt = t;
+            max_vt_line = line;
+          }
+        }
+        k.vn = sn.empty() ? kNone
+                          : static_cast<std::uint32_t>(resolve_index(sn, nrm.size() / 3, limits.max_vertices, "normal", line));
+        if (k.vn == kNone) all_have_normals = false;
+        poly.push_back(k);
+      }
+      if (poly.size() < 3) fail(line, "face has " + std::to_string(poly.size()) + " vertices (need 3 or more)");
+      if (tri_line.size() + (poly.size() - 2) > limits.max_triangles)
+        fail(line, "more than " + std::to_string(limits.max_triangles) + " triangles (the limit)");
+      for (std::size_t k = 1; k + 1 < poly.size(); ++k) {  // fan around the first corner
+        corners.push_back(poly[0]);
+        corners.push_back(poly[k]);
+        corners.push_back(poly[k + 1]);
+        tri_line.push_back(line);
+      }
+    } else if (!ignored_statement(key)) {
+      fail(line, "unknown statement " + quote(key));
+    }
+  }
+  // Positive indices may point forward: check them all now that the counts are final.
+  const std::uint64_t nv = pos.size() / 3, nn = nrm.size() / 3;
+  for (std::size_t i = 0; i < corners.size(); ++i) {
+    if (corners[i].v >= nv)
+      fail(tri_line[i / 3], "vertex index " + std::to_string(std::uint64_t{corners[i].v} + 1) + " out of range (" +
+                                std::to_string(nv) + " vertices)");
+    if (corners[i].vn != kNone && corners[i].vn >= nn)
+      fail(tri_line[i / 3], "normal index " + std::to_string(std::uint64_t{corners[i].vn} + 1) + " out of range (" +
+                                std::to_string(nn) + " normals)");
+  }
+  if (max_vt > vt_count)
+    fail(max_vt_line, "texture index " + std::to_string(max_vt) + " out of range (" + std::to_string(vt_count) +
+                          " texture coordinates)");
+  Mesh m;
+  const bool use_normals = all_have_normals && !corners.empty();
+  if (!use_normals) {
+    // One mesh vertex per 'v'; normals computed (area-weighted smooth).
+    m.positions = std::move(pos);
+    m.indices.reserve(corners.size());
+    for (const Corner& c : corners) m.indices.push_back(c.v);
+  } else {
+    // One mesh vertex per distinct (v, vn) pair, in order of first use.
+    std::unordered_map<std::uint64_t, std::uint32_t> ids;
+    m.indices.reserve(corners.size());
+    for (std::size_t i = 0; i < corners.size(); ++i) {
+      const Corner& c = corners[i];
+      const std::uint64_t key = (std::uint64_t{c.v} << 32) | c.vn;
+      auto [it, fresh] = ids.try_emplace(key, static_cast<std::uint32_t>(m.vertex_count()));
+      if (fresh) {
+        if (m.vertex_count() >= limits.max_vertices)
+          fail(tri_line[i / 3], "more than " + std::to_string(limits.max_vertices) + " distinct vertex/normal pairs");
+        for (std::size_t k = 0; k < 3; ++k) {
+          m.positions.push_back(pos[3 * std::size_t{c.v} + k]);
+          m.normals.push_back(nrm[3 * std::size_t{c.vn} + k]);
+        }
+      }
+      m.indices.push_back(it->second);
+    }
+  }
+  finish_mesh(m, use_normals, kFormat, limits);
+  return m;
+}
+
+}  // namespace clshade

@@ -1,0 +1,26 @@
+// The CPU reference renderer (namespace clshade::ref): docs/recipe.md written as plainly as possible.
+// Single-threaded. CPU twin of kernels/*.cl; the tests compare the two.
+#pragma once
+#include <cstdint>
+#include <vector>
+
+#include "render/scene/frame_setup.h"
+
+namespace clshade::ref {
+
+// Renders one frame of `setup`, filling the planes `outputs` asks for.
+Frame render_frame(const FrameSetup& setup, const Outputs& outputs);
+
+// Shading of one sample (recipe section 9), exposed for the hand-computed tests.
+// n must be unit length (or zero); returns linear RGB.
+glm::vec3 shade_sample(const FrameSetup& setup, const MaterialSetup& material, glm::vec3 n, glm::vec3 p);
+
+// Coverage helpers (recipe sections 4-6), exposed for the rasterization tests.
+struct WindowVertex {
+  std::int64_t x, y;  // 1/256 pixel
+};
+std::int64_t edge_function(WindowVertex a, WindowVertex b, std::int64_t sx, std::int64_t sy);
+bool is_top_left(WindowVertex a, WindowVertex b);
+WindowVertex snap_to_window(glm::vec4 clip, int width, int height);
+
+}  // namespace clshade::ref

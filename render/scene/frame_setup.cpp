@@ -1,0 +1,127 @@
+// prepare_frame: the scene reduced to the float inputs of docs/recipe.md (section 1), composed in
+// double and rounded once. Shared input of both backends; no per-vertex or per-pixel work here.
+#include "render/scene/frame_setup.h"
+
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+#include "render/scene/projection.h"
+
+namespace clshade {
+namespace {
+
+void store_mat4(const glm::dmat4& m, float out[16]) {
+  for (int c = 0; c < 4; ++c)
+    for (int r = 0; r < 4; ++r) out[c * 4 + r] = static_cast<float>(m[c][r]);
+}
+
+void store_vec3(const glm::dvec3& v, float out[3]) {
+  for (int i = 0; i < 3; ++i) out[i] = static_cast<float>(v[i]);
+}
+
+}  // namespace
+
+FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index) {
+  if (camera_index >= scene.cameras.size()) throw std::out_of_range("prepare_frame: camera index");
+  const Camera& cam = scene.cameras[camera_index];
+  FrameSetup s;
+  s.width = scene.width;
+  s.height = scene.height;
+  s.shading = scene.shading;
+  store_vec3(cam.eye, s.eye);
+  store_vec3(scene.ambient, s.ambient);
+  for (int i = 0; i < 4; ++i) s.background[i] = static_cast<float>(scene.background[i]);
+
+  const glm::dmat4 proj = projection_matrix(cam.projection);
+  const glm::dmat4 pv = proj * cam.view;
+  s.world_to_camera = glm::mat4(cam.view);
+  s.world_to_ndc = glm::mat4(pv);
+
+  // Materials in name order (std::map), so an index is stable for a given scene.
+  std::map<std::string, std::uint32_t> material_index;
+  for (const auto& [name, m] : scene.materials) {
+    material_index[name] = static_cast<std::uint32_t>(s.materials.size());
+    MaterialSetup ms{};
+    store_vec3(m.ka, ms.ka);
+    store_vec3(m.kd, ms.kd);
+    store_vec3(m.ks, ms.ks);
+    store_vec3(m.emission, ms.emission);
+    ms.shininess = static_cast<float>(m.shininess);
+    ms.double_sided = m.double_sided;
+    s.materials.push_back(ms);
+  }
+
+  std::uint64_t first = 0;
+  for (const Object& obj : scene.objects) {
+    if (!obj.mesh.mesh) throw std::logic_error("prepare_frame: unresolved mesh reference");
+    ObjectSetup os{};
+    os.mesh = obj.mesh.mesh.get();
+    store_mat4((pv * obj.model), os.clip_from_model);
+    store_mat4(cam.view * obj.model, os.eye_from_model);
+    store_mat4(obj.model, os.world_from_model);
+    const glm::dmat3 nm = glm::transpose(glm::inverse(glm::dmat3(obj.model)));
+    for (int c = 0; c < 3; ++c)
+      for (int r = 0; r < 3; ++r) os.normal_from_model[c * 3 + r] = static_cast<float>(nm[c][r]);
+    auto it = material_index.find(obj.material);
+    if (it == material_index.end()) throw std::logic_error("prepare_frame: unknown material " + obj.material);
+    os.material = it->second;
+    os.first_triangle = static_cast<std::uint32_t>(first);
+    first += os.mesh->triangle_count();
+    if (first > std::numeric_limits<std::uint32_t>::max() - 1)
+      throw std::length_error("prepare_frame: too many triangles");
+    s.objects.push_back(os);
+  }
+  s.triangle_count = static_cast<std::uint32_t>(first);
+
+  for (const Light& l : scene.lights) {
+    LightSetup ls{};
+    ls.type = l.type;
+    store_vec3(l.position, ls.position);
+    const double dlen = glm::length(l.direction);
+    store_vec3(dlen > 0 ? l.direction / dlen : glm::dvec3(0.0, 0.0, -1.0), ls.direction);
+    store_vec3(l.color * l.intensity, ls.radiance);
+    store_vec3(l.attenuation, ls.attenuation);
+    ls.exponent = static_cast<float>(l.exponent);
+    ls.cos_cutoff = l.cutoff >= 90.0 ? 0.0f : static_cast<float>(std::cos(glm::radians(l.cutoff)));
+    store_vec3(l.u, ls.u);
+    store_vec3(l.v, ls.v);
+    const glm::dvec3 ne = glm::cross(l.u, l.v);
+    const double nlen = glm::length(ne);
+    store_vec3(nlen > 0 ? ne / nlen : glm::dvec3(0.0), ls.emit_normal);
+    ls.samples = l.samples;
+    s.lights.push_back(ls);
+  }
+  return s;
+}
+
+void set_frame_header(Frame& f, const FrameSetup& setup) {
+  f.width = setup.width;
+  f.height = setup.height;
+  f.world_to_camera = setup.world_to_camera;
+  f.world_to_ndc = setup.world_to_ndc;
+}
+
+void init_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
+  set_frame_header(f, setup);
+  const std::size_t n = f.pixel_count();
+  f.rgba.clear();
+  f.z.clear();
+  f.normal.clear();
+  f.position.clear();
+  f.albedo.clear();
+  f.id.clear();
+  if (outputs.has(OutputChannel::rgba)) {
+    f.rgba.reserve(4 * n);  // one pass over the memory: each plane is written once with its value
+    for (int c = 0; c < 4; ++c) f.rgba.insert(f.rgba.end(), n, setup.background[c]);
+  }
+  if (outputs.has(OutputChannel::z)) f.z.assign(n, std::numeric_limits<float>::infinity());
+  if (outputs.has(OutputChannel::n)) f.normal.assign(3 * n, 0.0f);
+  if (outputs.has(OutputChannel::p)) f.position.assign(3 * n, 0.0f);
+  if (outputs.has(OutputChannel::albedo)) f.albedo.assign(3 * n, 0.0f);
+  if (outputs.has(OutputChannel::id)) f.id.assign(n, kEmptyId);
+  f.rgba_half.clear();
+  f.albedo_half.clear();
+}
+
+}  // namespace clshade

@@ -1,0 +1,87 @@
+// The scene model: the validated, typed form of the scene contract (docs/scene.md).
+// Produced by parse_scene (scene_json.h); consumed by prepare_frame (frame_setup.h) and both backends.
+#pragma once
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <glm/glm.hpp>
+
+#include "render/image/outputs.h"
+#include "render/mesh/mesh.h"
+
+namespace clshade {
+
+enum class ShadingMode { phong, blinn_phong, gouraud, flat };
+enum class ProjectionKind { perspective, frustum, orthographic, angles };
+enum class LightType { point, directional, spot, area };
+
+// Projection parameters exactly as the request gave them (degrees for angles).
+struct Projection {
+  ProjectionKind kind = ProjectionKind::perspective;
+  double fovy = 60, aspect = 1;                         // perspective (aspect defaulted to w/h)
+  double left = -1, right = 1, bottom = -1, top = 1;    // frustum, orthographic
+  double width_angle = 90, height_angle = 90;           // angles (full field angles)
+  double near = 0.1, far = 100;
+};
+
+struct Camera {
+  glm::dmat4 view{1.0};  // world -> eye (look-at or the given matrix)
+  glm::dvec3 eye{0.0};   // eye position in world space (inverse(view) applied to the origin)
+  Projection projection;
+};
+
+struct Light {
+  LightType type = LightType::point;
+  glm::dvec3 position{0.0};
+  glm::dvec3 direction{0.0, 0.0, -1.0};  // directional: travel direction; spot: cone axis
+  glm::dvec3 color{1.0};
+  double intensity = 1;
+  glm::dvec3 attenuation{1.0, 0.0, 0.0};  // a0, a1, a2
+  double exponent = 0;                    // spot
+  double cutoff = 90;                     // spot half-angle, degrees
+  glm::dvec3 u{1.0, 0.0, 0.0}, v{0.0, 0.0, 1.0};  // area edge vectors
+  int samples = 4;                                // area: k (k*k point samples)
+};
+
+struct Material {
+  glm::dvec3 ka{0.1}, kd{0.7}, ks{0.2};
+  double shininess = 32;
+  glm::dvec3 emission{0.0};
+  bool double_sided = false;
+};
+
+// An object's mesh: inline (already parsed), an uploaded mesh id, or a CLI part name.
+struct MeshRef {
+  enum class Kind { inline_mesh, stored, part };
+  Kind kind = Kind::inline_mesh;
+  std::string key;                    // "sha256:<hex>" or the part NAME (without "part:")
+  std::shared_ptr<const Mesh> mesh;   // set for inline meshes, and by resolve_meshes for the others
+};
+
+struct Object {
+  MeshRef mesh;
+  std::string material = "default";
+  glm::dmat4 model{1.0};  // model -> world
+};
+
+
+struct Scene {
+  int width = 0, height = 0;
+  glm::dvec4 background{0.0};
+  glm::dvec3 ambient{0.0};
+  ShadingMode shading = ShadingMode::phong;
+  std::vector<Camera> cameras;  // one entry for "camera"
+  bool batch = false;           // true when the request used "cameras" (multi-part output)
+  std::vector<Light> lights;
+  std::map<std::string, Material> materials;  // always holds "default"
+  std::vector<Object> objects;
+  Outputs outputs;
+};
+
+const char* shading_mode_name(ShadingMode m);
+const char* light_type_name(LightType t);
+const char* projection_kind_name(ProjectionKind k);
+
+}  // namespace clshade

@@ -1,0 +1,871 @@
+// The scene contract (docs/scene.md): a strict SAX pass (size, depth, duplicate keys, syntax) builds
+// a nlohmann::json DOM, then a validator walks it key by key into a Scene. Every error is a
+// RequestError "<JSON pointer>: <rule>"; cost limits are CostError.
+#include "render/scene/scene_json.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <glm/gtc/matrix_transform.hpp>
+#include <glm/gtc/quaternion.hpp>
+#include <limits>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "render/error.h"
+#include "render/recipe.h"
+#include "render/scene/projection.h"
+
+namespace clshade {
+namespace {
+
+using json = nlohmann::json;
+
+constexpr double kFloatMax = static_cast<double>(std::numeric_limits<float>::max());
+// sin of the smallest accepted angle between two directions that must not be parallel.
+constexpr double kParallelSin = 1e-6;
+// |det| of a 3x3 below this times the product of its column lengths counts as singular.
+constexpr double kSingularRatio = 1e-12;
+constexpr std::size_t kMaxTokenEcho = 64;    // bytes of a user's key echoed in an error path
+constexpr std::size_t kMaxDetailEcho = 200;  // bytes of the JSON library's syntax message kept
+
+[[noreturn]] void fail(const std::string& path, std::string rule) { throw RequestError(path, std::move(rule)); }
+
+std::string fmt_num(double x) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%g", x);
+  return buf;
+}
+
+// Cuts `s` to at most `n` bytes without splitting a UTF-8 sequence.
+std::string utf8_prefix(std::string_view s, std::size_t n) {
+  if (s.size() <= n) return std::string(s);
+  while (n > 0 && (static_cast<unsigned char>(s[n]) & 0xC0) == 0x80) --n;
+  return std::string(s.substr(0, n)) + "...";
+}
+
+// `s` shortened, with control characters written as \u00XX, so that an echo of user text in an
+// error message stays printable and small.
+std::string printable(std::string_view s) {
+  std::string out;
+  for (char c : utf8_prefix(s, kMaxTokenEcho)) {
+    const auto u = static_cast<unsigned char>(c);
+    if (u < 0x20 || u == 0x7F) {
+      char buf[8];
+      std::snprintf(buf, sizeof buf, "\\u%04X", u);
+      out += buf;
+    } else {
+      out += c;
+    }
+  }
+  return out;
+}
+
+// A JSON pointer reference token (RFC 6901: "~" -> "~0", "/" -> "~1"), made printable.
+std::string pointer_token(std::string_view key) {
+  std::string out;
+  for (char c : printable(key)) {
+    if (c == '~')
+      out += "~0";
+    else if (c == '/')
+      out += "~1";
+    else
+      out += c;
+  }
+  return out;
+}
+
+std::string child(const std::string& path, std::string_view key) { return path + "/" + pointer_token(key); }
+std::string child(const std::string& path, std::size_t index) { return path + "/" + std::to_string(index); }
+
+// ---------------------------------------------------------------------------------------------
+// Pass 1: SAX. Builds the DOM (as nlohmann's own json_sax_dom_parser does) while enforcing what the
+// DOM cannot show afterwards: duplicate keys (nlohmann keeps the last one silently) and nesting depth
+// (checked before anything deeper is built). Tracks the JSON pointer of the value being read.
+
+class StrictSax final : public nlohmann::json_sax<json> {
+ public:
+  StrictSax(std::string_view text, int max_depth) : text_(text), max_depth_(max_depth) {}
+
+  json& root() { return root_; }
+
+  bool null() override { return value(nullptr); }
+  bool boolean(bool v) override { return value(v); }
+  bool number_integer(number_integer_t v) override { return value(v); }
+  bool number_unsigned(number_unsigned_t v) override { return value(v); }
+  bool number_float(number_float_t v, const string_t&) override { return value(v); }
+  bool string(string_t& v) override { return value(std::move(v)); }
+  bool binary(binary_t&) override { fail(path(), "binary values are not JSON"); }
+
+  bool start_object(std::size_t) override { return open(json::value_t::object); }
+  bool start_array(std::size_t) override { return open(json::value_t::array); }
+  bool end_object() override { return close(); }
+  bool end_array() override { return close(); }
+
+  bool key(string_t& k) override {
+    json& obj = *stack_.back();
+    if (obj.contains(k)) fail(child(path_of(frames_.size() - 1), k), "duplicate key");
+    frames_.back().key = k;
+    frames_.back().has_key = true;
+    member_ = &obj[k];
+    return true;
+  }
+
+  bool parse_error(std::size_t position, const std::string&, const nlohmann::detail::exception& ex) override {
+    // nlohmann reports the count of bytes read, the offending byte included: its offset is one less.
+    const std::size_t byte = std::min(position > 0 ? position - 1 : 0, text_.size());
+    std::size_t line = 1, line_start = 0;
+    for (std::size_t i = 0; i < byte; ++i)
+      if (text_[i] == '\n') {
+        ++line;
+        line_start = i + 1;
+      }
+    // Keep the library's description, without its "[json.exception...] parse error at line L, column C: ".
+    std::string detail = ex.what();
+    if (auto p = detail.find("] "); p != std::string::npos) detail.erase(0, p + 2);
+    if (detail.rfind("parse error", 0) == 0)
+      if (auto p = detail.find(": "); p != std::string::npos) detail.erase(0, p + 2);
+    fail(path(), "invalid JSON at byte " + std::to_string(byte) + " (line " + std::to_string(line) + ", column " +
+                     std::to_string(byte - line_start + 1) + "): " + utf8_prefix(detail, kMaxDetailEcho));
+  }
+
+ private:
+  struct Frame {
+    bool array = false;
+    std::size_t index = 0;  // array: index of the element being read
+    bool has_key = false;   // object: a key has been read
+    std::string key;        // object: the key of the member being read
+  };
+
+  // Pointer of the value being read, using the first `n` frames.
+  std::string path_of(std::size_t n) const {
+    std::string p;
+    for (std::size_t i = 0; i < n; ++i) {
+      const Frame& f = frames_[i];
+      if (f.array)
+        p = child(p, f.index);
+      else if (f.has_key)
+        p = child(p, f.key);
+    }
+    return p;
+  }
+  std::string path() const { return path_of(frames_.size()); }
+
+  // Places a value where the parser is: the root, the next array element, or the last key's member.
+  template <class V>
+  json* place(V&& v) {
+    if (stack_.empty()) {
+      root_ = json(std::forward<V>(v));
+      return &root_;
+    }
+    json& top = *stack_.back();
+    if (top.is_array()) {
+      auto& arr = top.get_ref<json::array_t&>();
+      arr.emplace_back(std::forward<V>(v));
+      return &arr.back();
+    }
+    *member_ = json(std::forward<V>(v));
+    return member_;
+  }
+
+  template <class V>
+  bool value(V&& v) {
+    place(std::forward<V>(v));
+    if (!frames_.empty() && frames_.back().array) ++frames_.back().index;
+    return true;
+  }
+
+  bool open(json::value_t type) {
+    if (static_cast<long long>(frames_.size()) >= max_depth_)
+      fail(path(), "nesting deeper than " + std::to_string(max_depth_) + " levels");
+    stack_.push_back(place(type));
+    frames_.push_back(Frame{type == json::value_t::array, 0, false, {}});
+    return true;
+  }
+
+  bool close() {
+    stack_.pop_back();
+    frames_.pop_back();
+    if (!frames_.empty() && frames_.back().array) ++frames_.back().index;
+    return true;
+  }
+
+  std::string_view text_;
+  int max_depth_;
+  json root_;
+  std::vector<json*> stack_;
+  std::vector<Frame> frames_;
+  json* member_ = nullptr;
+};
+
+// ---------------------------------------------------------------------------------------------
+// Pass 2: typed reading. Each reader takes the value and its pointer and throws on the first
+// broken rule. Numbers are checked as JSON values (type, range, finiteness) before any narrowing.
+
+// Keys of an object must all be in `allowed`; `context` qualifies the message ("" or " for ...").
+void check_keys(const json& obj, const std::string& path, std::initializer_list<std::string_view> allowed,
+                const std::string& context = "") {
+  for (const auto& [k, v] : obj.items()) {
+    (void)v;
+    if (std::find(allowed.begin(), allowed.end(), std::string_view(k)) == allowed.end())
+      fail(child(path, k), "unknown key" + context);
+  }
+}
+
+const json* find(const json& obj, const char* key) {
+  auto it = obj.find(key);
+  return it == obj.end() ? nullptr : &*it;
+}
+
+const json& require(const json& obj, const std::string& path, const char* key) {
+  const json* j = find(obj, key);
+  if (!j) fail(child(path, key), "required");
+  return *j;
+}
+
+const json& require_object(const json& j, const std::string& path) {
+  if (!j.is_object()) fail(path, "must be an object");
+  return j;
+}
+
+enum class NumCheck { ok, not_number, too_large };
+
+// Reads any JSON number as a double bounded by `max_abs` (which also rules out non-finite values).
+NumCheck to_real(const json& j, double max_abs, double* out) {
+  if (!j.is_number()) return NumCheck::not_number;
+  const double x = j.get<double>();
+  if (!(std::fabs(x) <= max_abs)) return NumCheck::too_large;
+  *out = x;
+  return NumCheck::ok;
+}
+
+// Reads an integer in [lo, hi]: a JSON number with an integral value (640 or 640.0, not 3.5), compared
+// in its own type before narrowing so that 1e300 or 2^64 is an error, never a wrapped value.
+bool to_integer(const json& j, std::int64_t lo, std::int64_t hi, std::int64_t* out) {
+  if (j.is_number_unsigned()) {
+    const auto u = j.get<std::uint64_t>();
+    if (hi < 0 || u > static_cast<std::uint64_t>(hi) || static_cast<std::int64_t>(u) < lo) return false;
+    *out = static_cast<std::int64_t>(u);
+    return true;
+  }
+  if (j.is_number_integer()) {
+    const auto s = j.get<std::int64_t>();
+    if (s < lo || s > hi) return false;
+    *out = s;
+    return true;
+  }
+  if (j.is_number_float()) {
+    const double x = j.get<double>();
+    if (!std::isfinite(x) || std::floor(x) != x || x < static_cast<double>(lo) || x > static_cast<double>(hi))
+      return false;
+    *out = static_cast<std::int64_t>(x);
+    return true;
+  }
+  return false;
+}
+
+std::string integer_rule(std::int64_t lo, std::int64_t hi) {
+  return "must be an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]";
+}
+
+// The state of one parse: limits and the messages derived from them.
+class Reader {
+ public:
+  explicit Reader(const Limits& limits)
+      : limits_(limits),
+        max_abs_(limits.max_abs_coordinate),
+        mesh_max_abs_(std::min(limits.max_abs_coordinate, kFloatMax)) {}
+
+  Scene read(const json& root);
+
+ private:
+  [[noreturn]] void fail_real(const std::string& path, NumCheck c, double max_abs) const {
+    if (c == NumCheck::not_number) fail(path, "must be a number");
+    fail(path, "must be a finite number with magnitude <= " + fmt_num(max_abs));
+  }
+
+  double real(const json& j, const std::string& path) const {
+    double x = 0;
+    if (NumCheck c = to_real(j, max_abs_, &x); c != NumCheck::ok) fail_real(path, c, max_abs_);
+    return x;
+  }
+  double non_negative(const json& j, const std::string& path) const {
+    const double x = real(j, path);
+    if (!(x >= 0)) fail(path, "must be >= 0");
+    return x;
+  }
+  double positive(const json& j, const std::string& path) const {
+    const double x = real(j, path);
+    if (!(x > 0)) fail(path, "must be > 0");
+    return x;
+  }
+  double within(const json& j, const std::string& path, double lo, double hi, bool open) const {
+    const double x = real(j, path);
+    const bool ok = open ? (x > lo && x < hi) : (x >= lo && x <= hi);
+    if (!ok)
+      fail(path,
+           "must be within " + std::string(open ? "(" : "[") + fmt_num(lo) + ", " + fmt_num(hi) + (open ? ")" : "]"));
+    return x;
+  }
+  std::int64_t integer(const json& j, const std::string& path, std::int64_t lo, std::int64_t hi) const {
+    std::int64_t v = 0;
+    if (!to_integer(j, lo, hi, &v)) fail(path, integer_rule(lo, hi));
+    return v;
+  }
+
+  // An array of exactly n reals; non_neg: each must be >= 0 (colours, intensities).
+  std::vector<double> reals(const json& j, const std::string& path, std::size_t n, bool non_neg) const {
+    if (!j.is_array() || j.size() != n) fail(path, "must be an array of " + std::to_string(n) + " numbers");
+    std::vector<double> out(n);
+    for (std::size_t i = 0; i < n; ++i)
+      out[i] = non_neg ? non_negative(j[i], child(path, i)) : real(j[i], child(path, i));
+    return out;
+  }
+  glm::dvec3 vec3(const json& j, const std::string& path, bool non_neg = false) const {
+    const auto v = reals(j, path, 3, non_neg);
+    return {v[0], v[1], v[2]};
+  }
+  glm::dvec4 vec4(const json& j, const std::string& path, bool non_neg = false) const {
+    const auto v = reals(j, path, 4, non_neg);
+    return {v[0], v[1], v[2], v[3]};
+  }
+  glm::dmat4 mat4(const json& j, const std::string& path) const {
+    const auto v = reals(j, path, 16, false);
+    glm::dmat4 m(0.0);
+    for (int c = 0; c < 4; ++c)
+      for (int r = 0; r < 4; ++r) m[c][r] = v[static_cast<std::size_t>(c * 4 + r)];  // column-major
+    return m;
+  }
+  bool boolean(const json& j, const std::string& path) const {
+    if (!j.is_boolean()) fail(path, "must be a boolean");
+    return j.get<bool>();
+  }
+  // A direction: a vec3 of non-zero length (its squared length must not underflow either).
+  glm::dvec3 direction(const json& j, const std::string& path) const {
+    const glm::dvec3 v = vec3(j, path);
+    if (!(glm::length(v) > 0)) fail(path, "must not be zero-length");
+    return v;
+  }
+  std::size_t count(const json& j, const std::string& path, int limit, const char* what) const {
+    if (j.size() > static_cast<std::size_t>(limit))
+      fail(path, "at most " + std::to_string(limit) + " " + what + " allowed, got " + std::to_string(j.size()));
+    return j.size();
+  }
+
+  void read_image(const json& root, Scene& s) const;
+  Camera read_camera(const json& j, const std::string& path, int width, int height) const;
+  Light read_light(const json& j, const std::string& path) const;
+  Material read_material(const json& j, const std::string& path) const;
+  Object read_object(const json& j, const std::string& path, const Scene& s) const;
+  MeshRef read_mesh(const json& j, const std::string& path) const;
+  std::shared_ptr<const Mesh> read_inline_mesh(const json& j, const std::string& path) const;
+  Outputs read_outputs(const json& j, const std::string& path) const;
+  void check_float_ranges(const Scene& s) const;
+
+  const Limits& limits_;
+  double max_abs_;       // bound on every real of the request
+  double mesh_max_abs_;  // bound on inline mesh values: also representable as float
+};
+
+// Looks a string up in a table of names; fails with "must be one of a, b, c".
+template <class E, std::size_t N>
+E one_of(const json* j, const std::string& path, const std::pair<const char*, E> (&table)[N]) {
+  if (j && j->is_string())
+    for (const auto& [name, e] : table)
+      if (j->get_ref<const std::string&>() == name) return e;
+  std::string rule = "must be one of ";
+  for (std::size_t i = 0; i < N; ++i) rule += (i ? ", " : "") + std::string(table[i].first);
+  fail(path, rule);
+}
+
+constexpr std::pair<const char*, ShadingMode> kShadingNames[] = {{"phong", ShadingMode::phong},
+                                                                 {"blinn_phong", ShadingMode::blinn_phong},
+                                                                 {"gouraud", ShadingMode::gouraud},
+                                                                 {"flat", ShadingMode::flat}};
+constexpr std::pair<const char*, ProjectionKind> kProjectionNames[] = {{"perspective", ProjectionKind::perspective},
+                                                                       {"frustum", ProjectionKind::frustum},
+                                                                       {"orthographic", ProjectionKind::orthographic},
+                                                                       {"angles", ProjectionKind::angles}};
+constexpr std::pair<const char*, LightType> kLightNames[] = {{"point", LightType::point},
+                                                             {"directional", LightType::directional},
+                                                             {"spot", LightType::spot},
+                                                             {"area", LightType::area}};
+constexpr std::pair<const char*, OutputChannel> kChannelNames[] = {
+    {"rgba", OutputChannel::rgba}, {"z", OutputChannel::z},           {"n", OutputChannel::n},
+    {"p", OutputChannel::p},       {"albedo", OutputChannel::albedo}, {"id", OutputChannel::id}};
+constexpr std::pair<const char*, PixelType> kPixelTypeNames[] = {{"half", PixelType::half},
+                                                                 {"float", PixelType::float32}};
+constexpr std::pair<const char*, int> kCompressionNames[] = {{"none", 0}, {"rle", 0},   {"zips", 0}, {"zip", 0},
+                                                             {"piz", 0},  {"pxr24", 0}, {"b44", 0},  {"b44a", 0},
+                                                             {"dwaa", 0}, {"dwab", 0}};
+
+// Sine of the angle between two non-zero vectors (0 when parallel).
+double sin_between(const glm::dvec3& a, const glm::dvec3& b) {
+  return glm::length(glm::cross(a / glm::length(a), b / glm::length(b)));
+}
+
+// True when the 3x3 is far from singular relative to its scale (Hadamard: |det| <= product of
+// column lengths, with equality for orthogonal columns).
+bool well_conditioned(const glm::dmat3& m) {
+  const double scale = glm::length(m[0]) * glm::length(m[1]) * glm::length(m[2]);
+  const double det = glm::determinant(m);
+  return std::isfinite(det) && scale > 0 && std::fabs(det) > kSingularRatio * scale;
+}
+
+bool float_finite(const glm::dmat4& m) {
+  for (int c = 0; c < 4; ++c)
+    for (int r = 0; r < 4; ++r)
+      if (!(std::fabs(m[c][r]) <= kFloatMax)) return false;
+  return true;
+}
+bool float_finite(const glm::dmat3& m) {
+  for (int c = 0; c < 3; ++c)
+    for (int r = 0; r < 3; ++r)
+      if (!(std::fabs(m[c][r]) <= kFloatMax)) return false;
+  return true;
+}
+bool float_finite(const glm::dvec3& v) {
+  return std::fabs(v.x) <= kFloatMax && std::fabs(v.y) <= kFloatMax && std::fabs(v.z) <= kFloatMax;
+}
+
+// The bottom row of a column-major affine matrix is (0, 0, 0, 1).
+bool affine(const glm::dmat4& m) { return m[0][3] == 0 && m[1][3] == 0 && m[2][3] == 0 && m[3][3] == 1; }
+
+void Reader::read_image(const json& root, Scene& s) const {
+  const int side = limits_.max_image_side;
+  s.width = static_cast<int>(integer(require(root, "", "width"), "/width", 1, side));
+  s.height = static_cast<int>(integer(require(root, "", "height"), "/height", 1, side));
+  if (const json* j = find(root, "background")) s.background = vec4(*j, "/background", true);
+  if (const json* j = find(root, "ambient")) s.ambient = vec3(*j, "/ambient", true);
+  if (const json* j = find(root, "shading")) s.shading = one_of(j, "/shading", kShadingNames);
+}
+
+Camera Reader::read_camera(const json& j, const std::string& path, int width, int height) const {
+  require_object(j, path);
+  const json* kind_j = find(j, "projection");
+  if (!kind_j) {
+    check_keys(j, path,
+               {"eye", "target", "up", "view", "projection", "fovy", "aspect", "left", "right", "bottom", "top", "near",
+                "far", "width_angle", "height_angle"});
+    fail(child(path, "projection"), "required");
+  }
+  const ProjectionKind kind = one_of(kind_j, child(path, "projection"), kProjectionNames);
+  const std::string context = std::string(" for projection \"") + projection_kind_name(kind) + "\"";
+  switch (kind) {
+    case ProjectionKind::perspective:
+      check_keys(j, path, {"eye", "target", "up", "view", "projection", "fovy", "aspect", "near", "far"}, context);
+      break;
+    case ProjectionKind::frustum:
+    case ProjectionKind::orthographic:
+      check_keys(j, path,
+                 {"eye", "target", "up", "view", "projection", "left", "right", "bottom", "top", "near", "far"},
+                 context);
+      break;
+    case ProjectionKind::angles:
+      check_keys(j, path, {"eye", "target", "up", "view", "projection", "width_angle", "height_angle", "near", "far"},
+                 context);
+      break;
+  }
+
+  Camera cam;
+  // View: look-at or an explicit world -> eye matrix, never both.
+  if (const json* view = find(j, "view")) {
+    for (const char* k : {"eye", "target", "up"})
+      if (find(j, k)) fail(child(path, k), "not allowed together with view");
+    const std::string vp = child(path, "view");
+    cam.view = mat4(*view, vp);
+    if (!affine(cam.view)) fail(vp, "last row must be [0, 0, 0, 1]");
+    if (!well_conditioned(glm::dmat3(cam.view))) fail(vp, "must be invertible");
+    cam.eye = glm::dvec3(glm::inverse(cam.view)[3]);  // inverse(view) * (0,0,0,1)
+    if (!float_finite(cam.eye)) fail(vp, "the eye position it implies overflows float");
+  } else {
+    if (!find(j, "eye")) fail(child(path, "eye"), "required (or view)");
+    cam.eye = vec3(require(j, path, "eye"), child(path, "eye"));
+    const glm::dvec3 target = vec3(require(j, path, "target"), child(path, "target"));
+    glm::dvec3 up(0.0, 1.0, 0.0);
+    if (const json* u = find(j, "up")) up = direction(*u, child(path, "up"));
+    const glm::dvec3 d = target - cam.eye;
+    if (!(glm::length(d) > 0)) fail(child(path, "target"), "must differ from eye");
+    if (!(sin_between(d, up) > kParallelSin))
+      fail(child(path, "up"), "must not be parallel to the view direction (target - eye)");
+    cam.view = look_at(cam.eye, target, up / glm::length(up));  // unit up: no underflow in look_at
+  }
+
+  Projection& p = cam.projection;
+  p.kind = kind;
+  p.aspect = static_cast<double>(width) / static_cast<double>(height);
+  auto req = [&](const char* key) -> const json& { return require(j, path, key); };
+  auto at = [&](const char* key) { return child(path, key); };
+  const bool ortho = kind == ProjectionKind::orthographic;
+  // near: > 0 for the perspective kinds; any value for orthographic.
+  p.near = ortho ? real(req("near"), at("near")) : positive(req("near"), at("near"));
+  p.far = real(req("far"), at("far"));
+  if (!(p.far > p.near)) fail(at("far"), "must be greater than near");
+  switch (kind) {
+    case ProjectionKind::perspective:
+      p.fovy = within(req("fovy"), at("fovy"), 0, 180, true);
+      if (const json* a = find(j, "aspect")) p.aspect = positive(*a, at("aspect"));
+      break;
+    case ProjectionKind::frustum:
+    case ProjectionKind::orthographic:
+      p.left = real(req("left"), at("left"));
+      p.right = real(req("right"), at("right"));
+      if (p.right == p.left) fail(at("right"), "must differ from left");
+      p.bottom = real(req("bottom"), at("bottom"));
+      p.top = real(req("top"), at("top"));
+      if (p.top == p.bottom) fail(at("top"), "must differ from bottom");
+      break;
+    case ProjectionKind::angles:
+      p.width_angle = within(req("width_angle"), at("width_angle"), 0, 180, true);
+      p.height_angle = within(req("height_angle"), at("height_angle"), 0, 180, true);
+      break;
+  }
+  // Extreme but individually valid parameters (fovy 1e-300, right - left tiny) can still overflow.
+  if (!float_finite(projection_matrix(p))) fail(path, "the projection matrix overflows float (parameters too extreme)");
+  return cam;
+}
+
+Light Reader::read_light(const json& j, const std::string& path) const {
+  require_object(j, path);
+  const json* type_j = find(j, "type");
+  if (!type_j) fail(child(path, "type"), "required");
+  Light l;
+  l.type = one_of(type_j, child(path, "type"), kLightNames);
+  const std::string context = std::string(" for light type \"") + light_type_name(l.type) + "\"";
+  switch (l.type) {
+    case LightType::point:
+      check_keys(j, path, {"type", "position", "color", "intensity", "attenuation"}, context);
+      break;
+    case LightType::directional:
+      check_keys(j, path, {"type", "direction", "color", "intensity"}, context);
+      break;
+    case LightType::spot:
+      check_keys(j, path, {"type", "position", "direction", "color", "intensity", "attenuation", "exponent", "cutoff"},
+                 context);
+      break;
+    case LightType::area:
+      check_keys(j, path, {"type", "position", "u", "v", "color", "intensity", "attenuation", "samples"}, context);
+      break;
+  }
+  auto at = [&](const char* key) { return child(path, key); };
+  if (l.type != LightType::directional) l.position = vec3(require(j, path, "position"), at("position"));
+  if (l.type == LightType::directional || l.type == LightType::spot)
+    l.direction = direction(require(j, path, "direction"), at("direction"));
+  if (const json* c = find(j, "color")) l.color = vec3(*c, at("color"), true);
+  if (const json* c = find(j, "intensity")) l.intensity = non_negative(*c, at("intensity"));
+  if (const json* a = find(j, "attenuation")) {
+    l.attenuation = vec3(*a, at("attenuation"), true);
+    // a0 + a1 d + a2 d^2 must stay > 0 for d > 0: no negative term (checked above), not all zero.
+    if (l.attenuation == glm::dvec3(0.0)) fail(at("attenuation"), "must not be all zero");
+  }
+  if (l.type == LightType::spot) {
+    if (const json* e = find(j, "exponent")) l.exponent = non_negative(*e, at("exponent"));
+    if (const json* c = find(j, "cutoff")) l.cutoff = within(*c, at("cutoff"), 0, 90, false);
+  }
+  if (l.type == LightType::area) {
+    l.u = direction(require(j, path, "u"), at("u"));
+    l.v = direction(require(j, path, "v"), at("v"));
+    if (!(sin_between(l.u, l.v) > kParallelSin)) fail(at("v"), "must not be parallel to u");
+    if (const json* k = find(j, "samples"))
+      l.samples = static_cast<int>(integer(*k, at("samples"), 1, kMaxAreaSamples));
+  }
+  if (!float_finite(l.color * l.intensity)) fail(at("intensity"), "color * intensity overflows float");
+  return l;
+}
+
+Material Reader::read_material(const json& j, const std::string& path) const {
+  require_object(j, path);
+  check_keys(j, path, {"ka", "kd", "ks", "shininess", "emission", "double_sided"});
+  Material m;
+  if (const json* x = find(j, "ka")) m.ka = vec3(*x, child(path, "ka"), true);
+  if (const json* x = find(j, "kd")) m.kd = vec3(*x, child(path, "kd"), true);
+  if (const json* x = find(j, "ks")) m.ks = vec3(*x, child(path, "ks"), true);
+  if (const json* x = find(j, "shininess")) m.shininess = non_negative(*x, child(path, "shininess"));
+  if (const json* x = find(j, "emission")) m.emission = vec3(*x, child(path, "emission"), true);
+  if (const json* x = find(j, "double_sided")) m.double_sided = boolean(*x, child(path, "double_sided"));
+  return m;
+}
+
+bool valid_part_name(std::string_view name) {
+  if (name.empty() || name.size() > 64) return false;
+  for (char c : name)
+    if (!((c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' || c == '.' ||
+          c == '-'))
+      return false;
+  return true;
+}
+
+bool valid_sha256(std::string_view hex) {
+  if (hex.size() != 64) return false;
+  for (char c : hex)
+    if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'))) return false;
+  return true;
+}
+
+MeshRef Reader::read_mesh(const json& j, const std::string& path) const {
+  MeshRef ref;
+  if (j.is_object()) {
+    ref.kind = MeshRef::Kind::inline_mesh;
+    ref.mesh = read_inline_mesh(j, path);
+    return ref;
+  }
+  if (!j.is_string()) fail(path, "must be \"sha256:<64 hex digits>\", \"part:<name>\" or an inline mesh object");
+  const std::string& s = j.get_ref<const std::string&>();
+  if (s.rfind("sha256:", 0) == 0) {
+    if (!valid_sha256(std::string_view(s).substr(7))) fail(path, "a sha256 id must be 64 lowercase hex digits");
+    ref.kind = MeshRef::Kind::stored;
+    ref.key = s;
+    return ref;
+  }
+  if (s.rfind("part:", 0) == 0) {
+    if (!valid_part_name(std::string_view(s).substr(5))) fail(path, "a part name must be 1 to 64 of A-Z a-z 0-9 _ . -");
+    ref.kind = MeshRef::Kind::part;
+    ref.key = s.substr(5);
+    return ref;
+  }
+  fail(path, "must be \"sha256:<64 hex digits>\", \"part:<name>\" or an inline mesh object");
+}
+
+std::shared_ptr<const Mesh> Reader::read_inline_mesh(const json& j, const std::string& path) const {
+  check_keys(j, path, {"positions", "indices", "normals"});
+  auto mesh = std::make_shared<Mesh>();
+  const std::string pp = child(path, "positions"), ip = child(path, "indices"), np = child(path, "normals");
+
+  const json& pos = require(j, path, "positions");
+  if (!pos.is_array()) fail(pp, "must be an array of numbers");
+  if (pos.size() % 3 != 0) fail(pp, "length must be a multiple of 3");
+  const std::size_t nv = pos.size() / 3;
+  if (nv > limits_.max_vertices)
+    fail(pp, "at most " + std::to_string(limits_.max_vertices) + " vertices allowed, got " + std::to_string(nv));
+  mesh->positions.resize(pos.size());
+  for (std::size_t i = 0; i < pos.size(); ++i) {
+    double x = 0;
+    if (NumCheck c = to_real(pos[i], mesh_max_abs_, &x); c != NumCheck::ok) fail_real(child(pp, i), c, mesh_max_abs_);
+    mesh->positions[i] = static_cast<float>(x);
+  }
+
+  const json& idx = require(j, path, "indices");
+  if (!idx.is_array()) fail(ip, "must be an array of integers");
+  if (idx.size() % 3 != 0) fail(ip, "length must be a multiple of 3");
+  if (idx.size() / 3 > limits_.max_triangles)
+    fail(ip, "at most " + std::to_string(limits_.max_triangles) + " triangles allowed, got " +
+                 std::to_string(idx.size() / 3));
+  mesh->indices.resize(idx.size());
+  const auto hi = static_cast<std::int64_t>(nv) - 1;  // nv <= max_vertices, far below 2^63
+  for (std::size_t i = 0; i < idx.size(); ++i) {
+    std::int64_t v = 0;
+    if (!to_integer(idx[i], 0, hi, &v))
+      fail(child(ip, i),
+           nv == 0 ? std::string("must be a vertex index, but the mesh has no vertices") : integer_rule(0, hi));
+    mesh->indices[i] = static_cast<std::uint32_t>(v);
+  }
+
+  if (const json* nrm = find(j, "normals")) {
+    if (!nrm->is_array()) fail(np, "must be an array of numbers");
+    if (nrm->size() != pos.size()) fail(np, "length must equal that of positions");
+    mesh->normals.resize(nrm->size());
+    for (std::size_t v = 0; v < nv; ++v) {
+      glm::dvec3 n;
+      for (std::size_t k = 0; k < 3; ++k) {
+        double x = 0;
+        if (NumCheck c = to_real((*nrm)[3 * v + k], max_abs_, &x); c != NumCheck::ok)
+          fail_real(child(np, 3 * v + k), c, max_abs_);
+        n[static_cast<glm::length_t>(k)] = x;
+      }
+      const double len = glm::length(n);
+      if (!(len > 0)) fail(child(np, 3 * v), "the normal of vertex " + std::to_string(v) + " must not be zero-length");
+      for (std::size_t k = 0; k < 3; ++k)
+        mesh->normals[3 * v + k] = static_cast<float>(n[static_cast<glm::length_t>(k)] / len);
+    }
+  } else {
+    compute_smooth_normals(*mesh);
+  }
+  try {
+    validate_mesh(*mesh, "inline mesh", limits_);
+  } catch (const MeshError& e) {
+    fail(path, e.problem());
+  }
+  return mesh;
+}
+
+Object Reader::read_object(const json& j, const std::string& path, const Scene& s) const {
+  require_object(j, path);
+  check_keys(j, path, {"mesh", "material", "matrix", "translation", "rotation", "scale"});
+  Object o;
+  o.mesh = read_mesh(require(j, path, "mesh"), child(path, "mesh"));
+  if (const json* m = find(j, "material")) {
+    const std::string mp = child(path, "material");
+    if (!m->is_string()) fail(mp, "must be a string naming a material");
+    o.material = m->get<std::string>();
+    if (!s.materials.count(o.material)) fail(mp, "unknown material \"" + printable(o.material) + "\"");
+  }
+  const json* matrix = find(j, "matrix");
+  const json* t = find(j, "translation");
+  const json* r = find(j, "rotation");
+  const json* sc = find(j, "scale");
+  std::string blame;  // where a singular transform is reported
+  if (matrix) {
+    if (t || r || sc) fail(child(path, "matrix"), "not allowed together with translation, rotation or scale");
+    blame = child(path, "matrix");
+    o.model = mat4(*matrix, blame);
+    if (!affine(o.model)) fail(blame, "last row must be [0, 0, 0, 1]");
+    if (!well_conditioned(glm::dmat3(o.model))) fail(blame, "must be invertible (its upper 3x3 is singular)");
+  } else if (t || r || sc) {
+    glm::dvec3 tv(0.0), sv(1.0);
+    glm::dquat q(1.0, 0.0, 0.0, 0.0);
+    if (t) tv = vec3(*t, child(path, "translation"));
+    if (r) {
+      const std::string rp = child(path, "rotation");
+      const glm::dvec4 v = vec4(*r, rp);  // [x, y, z, w] as glTF
+      const double len = glm::length(v);
+      if (!(len > 0)) fail(rp, "must not be zero-length");
+      q = glm::dquat(v.w / len, v.x / len, v.y / len, v.z / len);  // normalized: a pure rotation
+    }
+    if (sc) {
+      sv = vec3(*sc, child(path, "scale"));
+      if (sv.x == 0 || sv.y == 0 || sv.z == 0) fail(child(path, "scale"), "components must be non-zero");
+    }
+    blame = child(path, sc ? "scale" : (r ? "rotation" : "translation"));
+    // T * R * S (glTF): scale first, then rotate, then translate.
+    o.model = glm::translate(glm::dmat4(1.0), tv) * glm::mat4_cast(q) * glm::scale(glm::dmat4(1.0), sv);
+    if (!well_conditioned(glm::dmat3(o.model))) fail(blame, "must give an invertible transform");
+  }
+  if (blame.empty()) blame = path;
+  // The normal matrix (inverse-transpose of the upper 3x3) is what shading uses: it must be finite.
+  if (!float_finite(glm::transpose(glm::inverse(glm::dmat3(o.model)))) || !float_finite(o.model))
+    fail(blame, "its inverse overflows float");
+  return o;
+}
+
+Outputs Reader::read_outputs(const json& j, const std::string& path) const {
+  require_object(j, path);
+  check_keys(j, path, {"channels", "pixel_type", "compression"});
+  Outputs out;
+  if (const json* ch = find(j, "channels")) {
+    const std::string cp = child(path, "channels");
+    if (!ch->is_array()) fail(cp, "must be an array of channel names");
+    if (ch->empty()) fail(cp, "must not be empty");
+    out.channels.clear();
+    for (std::size_t i = 0; i < ch->size(); ++i) {
+      const OutputChannel c = one_of(&(*ch)[i], child(cp, i), kChannelNames);
+      if (out.has(c)) fail(child(cp, i), "duplicate channel");
+      out.channels.push_back(c);
+    }
+  }
+  if (const json* pt = find(j, "pixel_type")) out.pixel_type = one_of(pt, child(path, "pixel_type"), kPixelTypeNames);
+  if (const json* c = find(j, "compression")) {
+    one_of(c, child(path, "compression"), kCompressionNames);
+    out.compression = c->get<std::string>();
+  }
+  return out;
+}
+
+// Every matrix prepare_frame composes (P*V*M, V*M) must round to finite floats, so that nothing
+// non-finite reaches either backend. Cheap: cameras x objects 4x4 products.
+void Reader::check_float_ranges(const Scene& s) const {
+  for (std::size_t c = 0; c < s.cameras.size(); ++c) {
+    const glm::dmat4 pv = projection_matrix(s.cameras[c].projection) * s.cameras[c].view;
+    const std::string cam = s.batch ? "/cameras/" + std::to_string(c) : std::string("/camera");
+    if (!float_finite(pv)) fail(cam, "projection * view overflows float");
+    for (std::size_t i = 0; i < s.objects.size(); ++i) {
+      const glm::dmat4& m = s.objects[i].model;
+      if (!float_finite(pv * m) || !float_finite(s.cameras[c].view * m))
+        fail(child("/objects", i), "its transform combined with " + cam + " overflows float");
+    }
+  }
+}
+
+Scene Reader::read(const json& root) {
+  require_object(root, "");
+  check_keys(root, "",
+             {"width", "height", "background", "ambient", "shading", "camera", "cameras", "lights", "materials",
+              "objects", "outputs"});
+  Scene s;
+  read_image(root, s);
+
+  // Cameras: exactly one of camera / cameras.
+  const json* cam = find(root, "camera");
+  const json* cams = find(root, "cameras");
+  if (cam && cams) fail("/cameras", "not allowed together with camera");
+  if (!cam && !cams) fail("/camera", "required (or cameras)");
+  if (cam) {
+    s.cameras.push_back(read_camera(*cam, "/camera", s.width, s.height));
+  } else {
+    if (!cams->is_array()) fail("/cameras", "must be an array of cameras");
+    if (cams->empty()) fail("/cameras", "must not be empty");
+    count(*cams, "/cameras", limits_.max_cameras, "cameras");
+    s.batch = true;
+    for (std::size_t i = 0; i < cams->size(); ++i)
+      s.cameras.push_back(read_camera((*cams)[i], child("/cameras", i), s.width, s.height));
+  }
+
+  if (const json* lights = find(root, "lights")) {
+    if (!lights->is_array()) fail("/lights", "must be an array of lights");
+    count(*lights, "/lights", limits_.max_lights, "lights");
+    for (std::size_t i = 0; i < lights->size(); ++i) s.lights.push_back(read_light((*lights)[i], child("/lights", i)));
+  }
+
+  s.materials["default"] = Material{};
+  if (const json* mats = find(root, "materials")) {
+    require_object(*mats, "/materials");
+    count(*mats, "/materials", limits_.max_materials, "materials");
+    for (const auto& [name, m] : mats->items()) s.materials[name] = read_material(m, child("/materials", name));
+  }
+
+  const json& objects = require(root, "", "objects");
+  if (!objects.is_array()) fail("/objects", "must be an array of objects");
+  if (objects.empty()) fail("/objects", "must not be empty");
+  count(objects, "/objects", limits_.max_objects, "objects");
+  for (std::size_t i = 0; i < objects.size(); ++i)
+    s.objects.push_back(read_object(objects[i], child("/objects", i), s));
+
+  if (const json* o = find(root, "outputs")) s.outputs = read_outputs(*o, "/outputs");
+
+  check_float_ranges(s);
+
+  // Cost (a valid request that is too expensive): checked last, so that 400 wins over 422.
+  const std::uint64_t pixels = std::uint64_t(s.width) * std::uint64_t(s.height) * s.cameras.size();
+  if (pixels > limits_.max_pixels_per_request)
+    throw CostError("width*height*frames = " + std::to_string(pixels) + " pixels, over the limit of " +
+                    std::to_string(limits_.max_pixels_per_request));
+  std::uint64_t triangles = 0;
+  for (const Object& o : s.objects)
+    if (o.mesh.mesh) triangles += o.mesh.mesh->triangle_count();
+  if (triangles > limits_.max_scene_triangles)
+    throw CostError("the scene has " + std::to_string(triangles) + " triangles, over the limit of " +
+                    std::to_string(limits_.max_scene_triangles));
+  return s;
+}
+
+}  // namespace
+
+Scene parse_scene(std::string_view text, const Limits& limits) {
+  if (text.size() > limits.max_json_bytes)
+    throw RequestError("", "the request is " + std::to_string(text.size()) + " bytes, over the limit of " +
+                               std::to_string(limits.max_json_bytes));
+  StrictSax sax(text, limits.max_json_depth);
+  // strict: nothing but whitespace may follow the value; comments are not JSON.
+  json::sax_parse(text.begin(), text.end(), &sax, json::input_format_t::json, true, false);
+  return Reader(limits).read(sax.root());
+}
+
+void resolve_meshes(Scene& scene, const MeshLookup& lookup, const Limits& limits) {
+  std::uint64_t triangles = 0;
+  for (std::size_t i = 0; i < scene.objects.size(); ++i) {
+    MeshRef& ref = scene.objects[i].mesh;
+    if (ref.kind != MeshRef::Kind::inline_mesh && !ref.mesh) {
+      ref.mesh = lookup(ref);
+      if (!ref.mesh)
+        throw RequestError("/objects/" + std::to_string(i) + "/mesh",
+                           "unknown mesh \"" + (ref.kind == MeshRef::Kind::part ? "part:" + ref.key : ref.key) + "\"");
+    }
+    if (ref.mesh) triangles += ref.mesh->triangle_count();
+  }
+  if (triangles > limits.max_scene_triangles)
+    throw CostError("the scene has " + std::to_string(triangles) + " triangles, over the limit of " +
+                    std::to_string(limits.max_scene_triangles));
+}
+
+}  // namespace clshade

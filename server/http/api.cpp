@@ -1,0 +1,508 @@
+// Api: route table, content-type and accept negotiation, admission (drain, queue) and the mapping
+// of worker answers to HTTP statuses. Messages sent to clients are written here or by the parsers'
+// own error types; exception texts are logged, never returned.
+#include "server/http/api.h"
+
+#include <algorithm>
+#include <cctype>
+#include <iostream>
+#include <sstream>
+#include <thread>
+
+#include "server/store/sha256.h"
+
+#ifndef CLSHADE_VERSION
+#define CLSHADE_VERSION "0.0.0"
+#endif
+
+namespace clshade::server {
+namespace {
+
+using json = nlohmann::json;
+
+std::vector<std::string> split_path(const std::string& path) {
+  std::vector<std::string> out;
+  if (path.empty() || path[0] != '/') return out;
+  std::size_t start = 1;
+  for (;;) {
+    const std::size_t slash = path.find('/', start);
+    out.push_back(path.substr(start, slash == std::string::npos ? std::string::npos : slash - start));
+    if (slash == std::string::npos) break;
+    start = slash + 1;
+  }
+  return out;
+}
+
+bool segments_match(const std::vector<std::string>& pattern, const std::vector<std::string>& path,
+                    std::vector<std::string>* params) {
+  if (pattern.size() != path.size()) return false;
+  std::vector<std::string> p;
+  for (std::size_t i = 0; i < pattern.size(); ++i) {
+    if (!pattern[i].empty() && pattern[i].front() == '{') {
+      if (path[i].empty()) return false;
+      p.push_back(path[i]);
+    } else if (pattern[i] != path[i]) {
+      return false;
+    }
+  }
+  if (params) *params = std::move(p);
+  return true;
+}
+
+// "Application/JSON; charset=utf-8" -> "application/json".
+std::string media_type(const std::string& value) {
+  std::string t = value.substr(0, value.find(';'));
+  t.erase(std::remove_if(t.begin(), t.end(), [](unsigned char c) { return std::isspace(c); }), t.end());
+  std::transform(t.begin(), t.end(), t.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return t;
+}
+
+bool json_media_type(const std::string& t) {
+  // curl -d sends application/x-www-form-urlencoded; it is accepted so a curl one-liner works.
+  return t.empty() || t == "application/json" || t == "text/plain" || t == "application/x-www-form-urlencoded" ||
+         (t.size() > 5 && t.compare(t.size() - 5, 5, "+json") == 0);
+}
+
+bool wants_png(const ApiRequest& req) {
+  const std::string accept = req.header("accept");
+  const auto png = accept.find("image/png");
+  if (png == std::string::npos) return false;
+  const auto exr = accept.find("image/x-exr");
+  return exr == std::string::npos || png < exr;
+}
+
+std::string server_timing(const json& timings) {
+  static const char* kOrder[] = {"parse", "upload", "transform", "setup", "raster", "resolve",
+                                 "shade", "readback", "encode"};
+  static const char* kAlways[] = {"parse", "upload", "raster", "shade", "encode"};
+  std::ostringstream os;
+  os.setf(std::ios::fixed);
+  os.precision(3);
+  bool first = true;
+  auto emit = [&](const std::string& name, double ms) {
+    bool token = !name.empty();
+    for (char c : name) token = token && (std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-');
+    if (!token) return;
+    os << (first ? "" : ", ") << name << ";dur=" << ms;
+    first = false;
+  };
+  for (const char* k : kOrder) {
+    const bool always = std::find_if(std::begin(kAlways), std::end(kAlways),
+                                     [&](const char* a) { return std::string(a) == k; }) != std::end(kAlways);
+    if (timings.contains(k) && timings[k].is_number()) emit(k, timings[k].get<double>());
+    else if (always) emit(k, 0.0);
+  }
+  for (const auto& [k, v] : timings.items()) {
+    if (std::find_if(std::begin(kOrder), std::end(kOrder), [&](const char* o) { return k == o; }) != std::end(kOrder))
+      continue;
+    if (v.is_number()) emit(k, v.get<double>());
+  }
+  return os.str();
+}
+
+ApiResponse json_response(int status, const json& body) {
+  ApiResponse r;
+  r.status = status;
+  r.body = body.dump();
+  return r;
+}
+
+// "sha256:<hex>" -> hex, or "" when malformed.
+std::string blob_hex(const std::string& id) {
+  if (id.rfind("sha256:", 0) != 0) return "";
+  const std::string hex = id.substr(7);
+  return is_sha256_hex(hex) ? hex : "";
+}
+
+}  // namespace
+
+std::string ApiRequest::header(const std::string& lower_name) const {
+  const auto it = headers.find(lower_name);
+  return it == headers.end() ? std::string() : it->second;
+}
+
+std::string ApiRequest::query_value(const std::string& name) const {
+  const auto it = query.find(name);
+  return it == query.end() ? std::string() : it->second;
+}
+
+ApiResponse error_response(int status, const std::string& code, const std::string& message, const std::string& path) {
+  json j = {{"error", code}, {"message", message}};
+  if (!path.empty()) j["path"] = path;
+  return json_response(status, j);
+}
+
+const std::vector<Route>& api_routes() {
+  using B = Route::Body;
+  static const std::vector<Route> routes{
+      {"GET", "/healthz", B::none},
+      {"GET", "/readyz", B::none},
+      {"GET", "/metrics", B::none},
+      {"GET", "/openapi.json", B::none},
+      {"GET", "/v1/info", B::none},
+      {"POST", "/v1/meshes", B::mesh},
+      {"GET", "/v1/meshes/{id}", B::none},
+      {"DELETE", "/v1/meshes/{id}", B::none},
+      {"POST", "/v1/render", B::json},
+      {"POST", "/v1/jobs", B::json},
+      {"GET", "/v1/jobs", B::none},
+      {"GET", "/v1/jobs/{id}", B::none},
+      {"DELETE", "/v1/jobs/{id}", B::none},
+      {"GET", "/v1/jobs/{id}/result", B::none},
+      {"GET", "/v1/jobs/{id}/frames/{n}", B::none},
+      {"POST", "/v1/gbuffers", B::gbuffer},
+      {"GET", "/v1/gbuffers/{id}", B::none},
+      {"DELETE", "/v1/gbuffers/{id}", B::none},
+      {"POST", "/v1/shade", B::json},
+  };
+  return routes;
+}
+
+RouteMatch match_route(const std::string& method_in, const std::string& path) {
+  const std::string method = method_in == "HEAD" ? "GET" : method_in;
+  RouteMatch m;
+  const auto segs = split_path(path);
+  std::vector<std::string> allow;
+  for (const Route& r : api_routes()) {
+    std::vector<std::string> params;
+    if (!segments_match(split_path(r.pattern), segs, &params)) continue;
+    if (r.method == method) {
+      m.route = &r;
+      m.params = std::move(params);
+      return m;
+    }
+    allow.push_back(r.method);
+  }
+  if (allow.empty()) {
+    m.status = 404;
+    return m;
+  }
+  if (std::find(allow.begin(), allow.end(), "GET") != allow.end()) allow.push_back("HEAD");
+  m.status = 405;
+  for (std::size_t i = 0; i < allow.size(); ++i) m.allow += (i ? ", " : "") + allow[i];
+  return m;
+}
+
+Api::Api(const ServerConfig& config, Store& store, WorkerPool& pool, JobManager& jobs, Metrics& metrics)
+    : config_(config), store_(store), pool_(pool), jobs_(jobs), metrics_(metrics) {}
+
+std::uint64_t Api::body_limit(const Route& route) const {
+  switch (route.body) {
+    case Route::Body::none: return 0;
+    case Route::Body::json: return std::min(config_.max_body_bytes, config_.limits.max_json_bytes);
+    case Route::Body::mesh: return std::min(config_.max_body_bytes, config_.limits.max_mesh_bytes);
+    case Route::Body::gbuffer: return std::min(config_.max_body_bytes, config_.max_gbuffer_bytes);
+  }
+  return 0;
+}
+
+ApiResponse Api::handle(const ApiRequest& req) {
+  const RouteMatch m = match_route(req.method, req.path);
+  if (m.status == 404) return error_response(404, "not_found", "no such route");
+  if (m.status == 405) {
+    ApiResponse r = error_response(405, "method_not_allowed", "allowed: " + m.allow);
+    r.headers.emplace_back("Allow", m.allow);
+    return r;
+  }
+  struct InFlight {
+    std::atomic<int>& n;
+    explicit InFlight(std::atomic<int>& c) : n(c) { ++n; }
+    ~InFlight() { --n; }
+  } guard(in_flight_);
+  try {
+    return dispatch(req, m);
+  } catch (const std::exception& e) {
+    std::cerr << "clshade-server: " << req.method << " " << m.route->pattern << " failed: " << e.what() << std::endl;
+  } catch (...) {
+    std::cerr << "clshade-server: " << req.method << " " << m.route->pattern << " failed" << std::endl;
+  }
+  return error_response(500, "internal_error", "internal error (details are in the server log)");
+}
+
+ApiResponse Api::busy(const std::string& code, const std::string& message) const {
+  ApiResponse r = error_response(503, code, message);
+  r.headers.emplace_back("Retry-After", std::to_string(config_.retry_after_s));
+  return r;
+}
+
+ApiResponse Api::from_worker(const CallResult& res) {
+  switch (res.error) {
+    case CallError::none: {
+      const json& h = res.reply.header;
+      int status = h.value("status", 500);
+      if (status < 400 || status > 599) status = 500;
+      ApiResponse r = error_response(status, h.value("error", std::string("internal_error")),
+                                     h.value("message", std::string("internal error")), h.value("path", std::string()));
+      if (status == 503) r.headers.emplace_back("Retry-After", std::to_string(config_.retry_after_s));
+      return r;
+    }
+    case CallError::busy:
+      return busy("busy", "every worker is busy and the queue is full; retry later");
+    case CallError::unavailable:
+      return busy("unavailable", "no worker is available (starting or shutting down)");
+    case CallError::timeout: {
+      std::ostringstream os;
+      os << "the request ran past the render timeout of " << config_.render_timeout_s
+         << " s; its worker was stopped and replaced";
+      return busy("render_timeout", os.str());
+    }
+    case CallError::crashed:
+      return error_response(500, "worker_crashed", "the worker handling this request crashed and was replaced");
+    case CallError::oom:
+      return error_response(500, "worker_out_of_memory",
+                            "the worker ran out of memory (limit --worker-memory-mb) and was replaced");
+    case CallError::cancelled:
+      return busy("cancelled", "the request was cancelled");
+    case CallError::protocol:
+      return error_response(500, "worker_protocol_error", "the worker sent a malformed answer and was replaced");
+  }
+  return error_response(500, "internal_error", "internal error");
+}
+
+std::string Api::test_hook(const ApiRequest& req) const {
+  return config_.test_hooks ? req.header("x-clshade-test-hook") : std::string();
+}
+
+ApiResponse Api::dispatch(const ApiRequest& req, const RouteMatch& m) {
+  const std::string pattern = m.route->pattern;
+  const auto& p = m.params;
+  // Body checks shared by every POST route.
+  if (m.route->body != Route::Body::none) {
+    if (draining_) return busy("draining", "the server is shutting down; retry on another replica");
+    const std::string type = media_type(req.header("content-type"));
+    if (m.route->body == Route::Body::json && !json_media_type(type))
+      return error_response(415, "unsupported_media_type", "the body must be JSON (Content-Type: application/json)");
+    if (m.route->body == Route::Body::gbuffer && !type.empty() && type != "image/x-exr" &&
+        type != "application/octet-stream" && type != "application/x-www-form-urlencoded")
+      return error_response(415, "unsupported_media_type", "the body must be an EXR (Content-Type: image/x-exr)");
+    if (req.body.empty()) return error_response(400, "invalid_request", "the request body is empty", "/");
+  }
+
+  if (pattern == "/healthz") return json_response(200, {{"status", "ok"}});
+  if (pattern == "/readyz") {
+    if (!draining_ && pool_.ready())
+      return json_response(200, {{"status", "ready"}, {"backend", pool_.backend()}, {"device", pool_.device()},
+                                 {"workers", pool_.alive()}});
+    return busy("not_ready", draining_ ? "draining: the server is shutting down"
+                                       : "warming up: " + std::to_string(pool_.alive()) + " of " +
+                                             std::to_string(pool_.count()) + " workers ready");
+  }
+  if (pattern == "/metrics") return metrics();
+  if (pattern == "/openapi.json") {
+    ApiResponse r;
+    r.body = openapi_document();
+    return r;
+  }
+  if (pattern == "/v1/info") return info();
+  if (pattern == "/v1/meshes") return post_mesh(req);
+  if (pattern == "/v1/meshes/{id}") return get_blob("meshes", p[0], req.method == "DELETE");
+  if (pattern == "/v1/gbuffers") return post_gbuffer(req);
+  if (pattern == "/v1/gbuffers/{id}") return get_blob("gbuffers", p[0], req.method == "DELETE");
+  if (pattern == "/v1/render") return post_render(req, false);
+  if (pattern == "/v1/shade") return post_render(req, true);
+  if (pattern == "/v1/jobs" && req.method == "POST") return post_job(req);
+  if (pattern == "/v1/jobs") {
+    json list = json::array();
+    for (const JobRecord& r : jobs_.list()) list.push_back(r.to_json());
+    return json_response(200, {{"jobs", list}});
+  }
+  if (pattern == "/v1/jobs/{id}") {
+    if (!JobManager::valid_id(p[0])) return error_response(404, "not_found", "no such job");
+    if (req.method == "DELETE") {
+      auto r = jobs_.cancel(p[0]);
+      if (!r) return error_response(404, "not_found", "no such job");
+      for (int i = 0; i < 100 && r->state == JobState::running; ++i) {  // a running frame is stopped at once
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        r = jobs_.get(p[0]);
+      }
+      return json_response(200, r->to_json());
+    }
+    const auto r = jobs_.get(p[0]);
+    if (!r) return error_response(404, "not_found", "no such job");
+    return json_response(200, r->to_json());
+  }
+  if (pattern == "/v1/jobs/{id}/result") return get_job_file(req, p[0], -1);
+  if (pattern == "/v1/jobs/{id}/frames/{n}") {
+    const std::string& n = p[1];
+    if (n.empty() || n.size() > 9 || !std::all_of(n.begin(), n.end(), [](char c) { return c >= '0' && c <= '9'; }))
+      return error_response(404, "not_found", "no such frame (frames are numbered 0, 1, ...)");
+    return get_job_file(req, p[0], std::stoi(n));
+  }
+  return error_response(404, "not_found", "no such route");
+}
+
+ApiResponse Api::post_mesh(const ApiRequest& req) {
+  std::string format = req.query_value("format");
+  if (!format.empty()) {
+    MeshFormat f;
+    if (!mesh_format_from_name(format, &f))
+      return error_response(400, "invalid_request", "format must be one of obj, ply, stl, gltf, glb");
+  } else {
+    static const std::map<std::string, std::string> kTypes{
+        {"model/obj", "obj"},          {"model/stl", "stl"},          {"application/sla", "stl"},
+        {"model/x.stl-ascii", "stl"},  {"model/x.stl-binary", "stl"}, {"model/gltf+json", "gltf"},
+        {"model/gltf-binary", "glb"},  {"application/ply", "ply"},    {"model/ply", "ply"},
+        {"text/plain", "auto"},        {"application/octet-stream", "auto"}, {"", "auto"},
+        {"application/x-www-form-urlencoded", "auto"}};  // curl --data-binary's default: "unspecified"
+    const auto it = kTypes.find(media_type(req.header("content-type")));
+    if (it == kTypes.end())
+      return error_response(415, "unsupported_media_type",
+                            "unknown mesh media type; use ?format=obj|ply|stl|gltf|glb or application/octet-stream");
+    format = it->second;
+  }
+  const std::string hex = sha256_hex(req.body);
+  if (auto meta = store_.meta("meshes", hex)) return json_response(200, *meta);
+  WireMessage msg;
+  msg.header = {{"op", "mesh_import"}, {"format", format}, {"hook", test_hook(req)}};
+  msg.payload = req.body;
+  const CallResult res = pool_.call(msg, config_.render_timeout_s, true);
+  if (res.error != CallError::none || !res.reply.header.value("ok", false)) return from_worker(res);
+  const json& h = res.reply.header;
+  const json meta = {{"id", "sha256:" + hex},          {"format", h.at("format")},
+                     {"vertices", h.at("vertices")},   {"triangles", h.at("triangles")},
+                     {"bounds", h.at("bounds")},       {"bytes", req.body.size()}};
+  const bool created = store_.put("meshes", hex, res.reply.payload, meta);
+  ApiResponse r = json_response(created ? 201 : 200, meta);
+  r.headers.emplace_back("Location", "/v1/meshes/sha256:" + hex);
+  return r;
+}
+
+ApiResponse Api::post_gbuffer(const ApiRequest& req) {
+  const std::string hex = sha256_hex(req.body);
+  if (auto meta = store_.meta("gbuffers", hex)) return json_response(200, *meta);
+  WireMessage msg;
+  msg.header = {{"op", "gbuffer_import"}, {"hook", test_hook(req)}};
+  msg.payload = req.body;
+  const CallResult res = pool_.call(msg, config_.render_timeout_s, true);
+  if (res.error != CallError::none || !res.reply.header.value("ok", false)) return from_worker(res);
+  const json& h = res.reply.header;
+  const json meta = {{"id", "sha256:" + hex},
+                     {"width", h.at("width")},
+                     {"height", h.at("height")},
+                     {"channels", h.at("channels")},
+                     {"bytes", req.body.size()}};
+  const bool created = store_.put("gbuffers", hex, req.body, meta);
+  ApiResponse r = json_response(created ? 201 : 200, meta);
+  r.headers.emplace_back("Location", "/v1/gbuffers/sha256:" + hex);
+  return r;
+}
+
+ApiResponse Api::get_blob(const std::string& kind, const std::string& id, bool remove) {
+  const char* what = kind == "meshes" ? "mesh" : "G-buffer";
+  const std::string hex = blob_hex(id);
+  if (hex.empty()) return error_response(404, "not_found", std::string("no such ") + what + " (ids are \"sha256:<64 hex>\")");
+  if (remove) {
+    if (!store_.remove(kind, hex)) return error_response(404, "not_found", std::string("no such ") + what);
+    ApiResponse r;
+    r.status = 204;
+    r.content_type.clear();
+    return r;
+  }
+  auto meta = store_.meta(kind, hex);
+  if (!meta) return error_response(404, "not_found", std::string("no such ") + what);
+  return json_response(200, *meta);
+}
+
+ApiResponse Api::post_render(const ApiRequest& req, bool shade) {
+  WireMessage msg;
+  msg.header = {{"op", shade ? "shade" : "render"},
+                {"accept", wants_png(req) ? "png" : "exr"},
+                {"frame", -1},
+                {"hook", test_hook(req)}};
+  msg.payload = req.body;
+  CallResult res = pool_.call(msg, config_.render_timeout_s, true);
+  if (res.error != CallError::none || !res.reply.header.value("ok", false)) return from_worker(res);
+  const json& h = res.reply.header;
+  metrics_.add_rendered(h.value("frames", std::uint64_t{0}), h.value("triangles", std::uint64_t{0}),
+                        h.value("pixels", std::uint64_t{0}));
+  ApiResponse r;
+  r.content_type = h.value("content_type", std::string("image/x-exr"));
+  r.body = std::move(res.reply.payload);  // images can be large: no copy
+  r.headers.emplace_back("Server-Timing", server_timing(h.value("timings", json::object())));
+  r.headers.emplace_back("X-Clshade-Backend", h.value("backend", std::string()));
+  r.headers.emplace_back("X-Clshade-Device", h.value("device", std::string()));
+  r.headers.emplace_back("X-Clshade-Frames", std::to_string(h.value("frames", 0)));
+  return r;
+}
+
+ApiResponse Api::post_job(const ApiRequest& req) {
+  if (jobs_.queued() >= config_.max_queued_jobs) return busy("queue_full", "the job queue is full; retry later");
+  WireMessage msg;
+  msg.header = {{"op", "scene_check"}};
+  msg.payload = req.body;
+  const CallResult res = pool_.call(msg, config_.render_timeout_s, true);
+  if (res.error != CallError::none || !res.reply.header.value("ok", false)) return from_worker(res);
+  const auto job = jobs_.submit(req.body, res.reply.header, test_hook(req));
+  if (!job) return busy("queue_full", "the job queue is full; retry later");
+  json body = job->to_json();
+  body["location"] = "/v1/jobs/" + job->id;
+  ApiResponse r = json_response(202, body);
+  r.headers.emplace_back("Location", "/v1/jobs/" + job->id);
+  return r;
+}
+
+ApiResponse Api::get_job_file(const ApiRequest& req, const std::string& id, int frame) {
+  if (!JobManager::valid_id(id)) return error_response(404, "not_found", "no such job");
+  const auto job = jobs_.get(id);
+  if (!job) return error_response(404, "not_found", "no such job");
+  if (frame >= job->frames_total) return error_response(404, "not_found", "no such frame");
+  const std::string path = frame < 0 ? jobs_.result_path(id) : jobs_.frame_path(id, frame);
+  if ((frame < 0 && job->state != JobState::done) || !file_exists(path)) {
+    std::string msg = std::string("the job is ") + job_state_name(job->state) + " (" +
+                      std::to_string(job->frames_done) + " of " + std::to_string(job->frames_total) + " frames done)";
+    if (frame >= 0) msg = "frame " + std::to_string(frame) + " is not rendered yet: " + msg;
+    return error_response(409, "not_ready", msg);
+  }
+  if (wants_png(req)) {
+    WireMessage msg;
+    msg.header = {{"op", "preview"}, {"file", path}};
+    const CallResult res = pool_.call(msg, config_.render_timeout_s, true);
+    if (res.error != CallError::none || !res.reply.header.value("ok", false)) return from_worker(res);
+    ApiResponse r;
+    r.content_type = "image/png";
+    r.body = res.reply.payload;
+    return r;
+  }
+  ApiResponse r;
+  r.content_type = "image/x-exr";
+  r.file = path;
+  return r;
+}
+
+ApiResponse Api::info() const {
+  json limits = limits_to_json(config_.limits);
+  limits["max_body_bytes"] = config_.max_body_bytes;
+  limits["max_gbuffer_bytes"] = config_.max_gbuffer_bytes;
+  limits["max_path_bytes"] = config_.max_path_bytes;
+  limits["max_queue"] = config_.max_queue;
+  limits["max_queued_jobs"] = config_.max_queued_jobs;
+  limits["queue_wait_s"] = config_.queue_wait_s;
+  limits["render_timeout_s"] = config_.render_timeout_s;
+  limits["worker_memory_mb"] = config_.worker_memory_mb;
+  return json_response(200, {{"name", "clshade"},
+                             {"version", CLSHADE_VERSION},
+                             {"api", "v1"},
+                             {"backend", pool_.backend()},
+                             {"device", pool_.device()},
+                             {"workers", config_.workers},
+                             {"ready", pool_.ready() && !draining_},
+                             {"limits", limits}});
+}
+
+ApiResponse Api::metrics() const {
+  ApiResponse r;
+  r.content_type = "text/plain; version=0.0.4";
+  r.body = metrics_.render({
+      {"clshade_queue_depth", "Requests waiting for a free worker.", double(pool_.waiting())},
+      {"clshade_jobs_queued", "Jobs waiting to run.", double(jobs_.queued())},
+      {"clshade_jobs_running", "Jobs running now.", double(jobs_.running())},
+      {"clshade_workers_busy", "Workers running a call.", double(pool_.busy())},
+      {"clshade_workers_alive", "Workers started and not yet replaced.", double(pool_.alive())},
+      {"clshade_workers_configured", "Configured worker count (--workers).", double(pool_.count())},
+      {"clshade_ready", "1 when /readyz answers 200.", (pool_.ready() && !draining_) ? 1.0 : 0.0},
+      {"clshade_in_flight_requests", "API requests being handled.", double(in_flight_)},
+  });
+  return r;
+}
+
+}  // namespace clshade::server

@@ -1,0 +1,256 @@
+// cpp-httplib adapter. Measured pitfalls of 0.11.4 and what this file does about each:
+// - set_payload_max_length does not bound chunked or compressed bodies: every body is read through
+//   a ContentReader that counts bytes against the route's limit; Content-Encoding is refused (415).
+// - a Range header multiplies any response: req.ranges is cleared before routing (Range is ignored).
+// - without an exception handler, what() leaks in an EXCEPTION_WHAT header: one is installed.
+// - REMOTE_ADDR is a header a client can send: logs use req.remote_addr (the socket peer).
+// - the default 8-thread pool starves under slow clients: --http-threads sizes it.
+// - std::regex routes on long paths: GET/DELETE are routed in the pre-routing handler by segment
+//   comparison; bodies go to literal POST routes; the target length is capped (414).
+#include "server/http/http_server.h"
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <iostream>
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <httplib.h>
+
+namespace clshade::server {
+namespace {
+
+using json = nlohmann::json;
+
+struct RequestContext {
+  std::chrono::steady_clock::time_point start;
+  std::uint64_t id = 0;
+  std::uint64_t bytes_in = 0;
+};
+thread_local RequestContext tl_ctx;
+std::atomic<std::uint64_t> g_request_counter{0};
+
+std::string lower(std::string s) {
+  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+const char* status_code_name(int status) {
+  switch (status) {
+    case 400: return "invalid_request";
+    case 404: return "not_found";
+    case 405: return "method_not_allowed";
+    case 408: return "request_timeout";
+    case 411: return "length_required";
+    case 413: return "payload_too_large";
+    case 414: return "uri_too_long";
+    case 415: return "unsupported_media_type";
+    case 416: return "range_not_satisfiable";
+    case 417: return "expectation_failed";
+    case 503: return "unavailable";
+    default: return status >= 500 ? "internal_error" : "invalid_request";
+  }
+}
+
+void write_error(httplib::Response& res, int status, const std::string& code, const std::string& message) {
+  res.status = status;
+  res.set_content(json{{"error", code}, {"message", message}}.dump(), "application/json");
+}
+
+ApiRequest to_api_request(const httplib::Request& req) {
+  ApiRequest a;
+  a.method = req.method;
+  a.path = req.path;
+  for (const auto& [k, v] : req.params) a.query.emplace(k, v);
+  for (const auto& [k, v] : req.headers) a.headers[lower(k)] = v;
+  a.request_id = std::to_string(tl_ctx.id);
+  return a;
+}
+
+void write_api_response(httplib::Response& res, const ApiResponse& r) {
+  res.status = r.status;
+  for (const auto& [k, v] : r.headers) res.set_header(k.c_str(), v);
+  if (!r.file.empty()) {
+    const int fd = ::open(r.file.c_str(), O_RDONLY | O_CLOEXEC);
+    off_t size = fd >= 0 ? ::lseek(fd, 0, SEEK_END) : -1;
+    if (fd < 0 || size < 0) {
+      if (fd >= 0) ::close(fd);
+      write_error(res, 500, "internal_error", "the stored file could not be read");
+      return;
+    }
+    auto shared_fd = std::make_shared<int>(fd);
+    res.set_content_provider(
+        static_cast<std::size_t>(size), r.content_type,
+        [shared_fd](std::size_t offset, std::size_t length, httplib::DataSink& sink) {
+          char buf[1 << 16];
+          const std::size_t want = std::min(length, sizeof buf);
+          const ssize_t k = ::pread(*shared_fd, buf, want, static_cast<off_t>(offset));
+          if (k <= 0) return false;
+          sink.write(buf, static_cast<std::size_t>(k));
+          return true;
+        },
+        [shared_fd](bool) { ::close(*shared_fd); });
+    return;
+  }
+  if (!r.body.empty() || !r.content_type.empty()) res.set_content(r.body, r.content_type);
+}
+
+}  // namespace
+
+struct HttpServer::Impl {
+  const ServerConfig& config;
+  Api& api;
+  Metrics& metrics;
+  httplib::Server svr;
+
+  Impl(const ServerConfig& c, Api& a, Metrics& m) : config(c), api(a), metrics(m) { configure(); }
+
+  void configure() {
+    const std::size_t threads = static_cast<std::size_t>(config.http_threads);
+    svr.new_task_queue = [threads] { return new httplib::ThreadPool(threads); };
+    svr.set_read_timeout(config.read_timeout_s, 0);
+    svr.set_write_timeout(config.write_timeout_s, 0);
+    svr.set_keep_alive_timeout(config.keep_alive_s);
+    svr.set_keep_alive_max_count(100);
+    svr.set_payload_max_length(static_cast<std::size_t>(config.max_body_bytes));
+    svr.set_tcp_nodelay(true);
+
+    svr.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
+      return pre_route(req, res);
+    });
+    auto body_route = [this](const httplib::Request& req, httplib::Response& res,
+                             const httplib::ContentReader& reader) { with_body(req, res, reader); };
+    for (const Route& r : api_routes())
+      if (r.body != Route::Body::none) svr.Post(r.pattern, body_route);  // literal patterns only
+
+    svr.set_exception_handler([](const httplib::Request& req, httplib::Response& res, std::exception_ptr ep) {
+      try {
+        if (ep) std::rethrow_exception(ep);
+      } catch (const std::exception& e) {
+        std::cerr << "clshade-server: unhandled exception in " << req.method << " request: " << e.what() << std::endl;
+      } catch (...) {
+        std::cerr << "clshade-server: unhandled exception in " << req.method << " request" << std::endl;
+      }
+      res.headers.erase("EXCEPTION_WHAT");
+      write_error(res, 500, "internal_error", "internal error (details are in the server log)");
+    });
+    // httplib's own errors (malformed request line, URI over 8 KiB, bad Range ...) get a JSON body too.
+    svr.set_error_handler(httplib::Server::HandlerWithResponse([](const httplib::Request& req, httplib::Response& res) {
+      const_cast<httplib::Request&>(req).ranges.clear();
+      if (res.body.empty() && req.method != "HEAD")
+        write_error(res, res.status, status_code_name(res.status), "the request could not be handled");
+      return httplib::Server::HandlerResponse::Handled;
+    }));
+    svr.set_logger([this](const httplib::Request& req, const httplib::Response& res) { log(req, res); });
+  }
+
+  httplib::Server::HandlerResponse pre_route(const httplib::Request& req, httplib::Response& res) {
+    tl_ctx = RequestContext{std::chrono::steady_clock::now(), ++g_request_counter, 0};
+    const_cast<httplib::Request&>(req).ranges.clear();  // Range is not supported: full responses only
+    res.set_header("X-Request-Id", std::to_string(tl_ctx.id));
+    if (req.target.size() > static_cast<std::size_t>(config.max_path_bytes)) {
+      write_error(res, 414, "uri_too_long",
+                  "the request target is longer than " + std::to_string(config.max_path_bytes) + " bytes");
+      return httplib::Server::HandlerResponse::Handled;
+    }
+    const RouteMatch m = match_route(req.method, req.path);
+    if (m.route && m.route->body != Route::Body::none) return httplib::Server::HandlerResponse::Unhandled;
+    // Everything without a request body (and every 404/405) is answered here.
+    write_api_response(res, api.handle(to_api_request(req)));
+    return httplib::Server::HandlerResponse::Handled;
+  }
+
+  void with_body(const httplib::Request& req, httplib::Response& res, const httplib::ContentReader& reader) {
+    const RouteMatch m = match_route(req.method, req.path);
+    if (!m.route) return write_error(res, 404, "not_found", "no such route");
+    const std::uint64_t limit = api.body_limit(*m.route);
+    const std::string encoding = lower(req.get_header_value("Content-Encoding"));
+    const std::string transfer = lower(req.get_header_value("Transfer-Encoding"));
+    const bool chunked = transfer == "chunked";
+    const bool has_length = req.has_header("Content-Length");
+    std::uint64_t length = 0;
+    if (has_length) {
+      const std::string v = req.get_header_value("Content-Length");
+      if (v.empty() || v.size() > 19 || v.find_first_not_of("0123456789") != std::string::npos)
+        return write_error(res, 400, "invalid_request", "malformed Content-Length");
+      length = std::stoull(v);
+    }
+    auto drain_small = [&] {  // keeps the connection usable after an early answer
+      if (has_length && !chunked && length <= (64u << 10)) reader([](const char*, std::size_t) { return true; });
+    };
+    if (!encoding.empty() && encoding != "identity") {
+      drain_small();
+      return write_error(res, 415, "unsupported_content_encoding",
+                         "Content-Encoding is not accepted: send the body uncompressed");
+    }
+    if (!transfer.empty() && !chunked)
+      return write_error(res, 400, "invalid_request", "only Transfer-Encoding: chunked is supported");
+    if (chunked && has_length)
+      return write_error(res, 400, "invalid_request", "Content-Length and Transfer-Encoding are exclusive");
+    if (!chunked && !has_length)
+      return write_error(res, 411, "length_required", "send Content-Length or Transfer-Encoding: chunked");
+    const std::string over = "the body is larger than " + std::to_string(limit) + " bytes";
+    if (has_length && length > limit) return write_error(res, 413, "payload_too_large", over);
+
+    std::string body;
+    if (has_length) body.reserve(static_cast<std::size_t>(length));
+    bool too_large = false;
+    const bool ok = reader([&](const char* data, std::size_t n) {
+      tl_ctx.bytes_in += n;
+      if (body.size() + n > limit) {
+        too_large = true;
+        return false;
+      }
+      body.append(data, n);
+      return true;
+    });
+    if (too_large) return write_error(res, 413, "payload_too_large", over);
+    if (!ok) return write_error(res, 400, "invalid_request", "the request body could not be read");
+    ApiRequest a = to_api_request(req);
+    a.body = std::move(body);
+    write_api_response(res, api.handle(a));
+  }
+
+  void log(const httplib::Request& req, const httplib::Response& res) {
+    const double seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - tl_ctx.start).count();
+    const RouteMatch m = match_route(req.method, req.path);
+    const std::string route = m.route ? m.route->pattern : "other";
+    metrics.count_request(route, req.method, res.status, seconds);
+    if (!config.log_requests) return;
+    std::uint64_t bytes_out = res.body.size();
+    if (bytes_out == 0 && res.has_header("Content-Length")) {
+      const std::string v = res.get_header_value("Content-Length");
+      if (!v.empty() && v.find_first_not_of("0123456789") == std::string::npos) bytes_out = std::stoull(v);
+    }
+    const json line = {{"id", tl_ctx.id},
+                       {"remote", req.remote_addr},
+                       {"method", req.method},
+                       {"route", route},
+                       {"status", res.status},
+                       {"bytes_in", tl_ctx.bytes_in},
+                       {"bytes_out", bytes_out},
+                       {"ms", std::round(seconds * 1e6) / 1e3}};
+    std::cerr << line.dump(-1, ' ', false, json::error_handler_t::replace) + "\n" << std::flush;
+  }
+};
+
+HttpServer::HttpServer(const ServerConfig& config, Api& api, Metrics& metrics)
+    : impl_(std::make_unique<Impl>(config, api, metrics)) {}
+
+HttpServer::~HttpServer() = default;
+
+int HttpServer::bind() {
+  const std::string host = impl_->config.host();
+  const int port = impl_->config.port();
+  if (port == 0) return impl_->svr.bind_to_any_port(host);
+  return impl_->svr.bind_to_port(host, port) ? port : -1;
+}
+
+void HttpServer::run() { impl_->svr.listen_after_bind(); }
+
+void HttpServer::stop() { impl_->svr.stop(); }
+
+}  // namespace clshade::server

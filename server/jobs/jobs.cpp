@@ -1,0 +1,424 @@
+// JobManager: a FIFO of job ids, runner threads that render one frame per worker call, and
+// job.json rewritten atomically after every state change and every frame.
+#include "server/jobs/jobs.h"
+
+#include <algorithm>
+#include <ctime>
+#include <filesystem>
+#include <iostream>
+#include <random>
+#include <set>
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+namespace clshade::server {
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+namespace {
+
+std::string now_utc() {
+  const std::time_t t = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+  return buf;
+}
+
+std::string new_job_id() {
+  static std::mutex mu;
+  static std::mt19937_64 rng{std::random_device{}() ^ (std::uint64_t(std::time(nullptr)) << 20)};
+  std::lock_guard<std::mutex> lock(mu);
+  static const char* kHex = "0123456789abcdef";
+  std::string id = "job-";
+  for (int i = 0; i < 2; ++i) {
+    const std::uint64_t v = rng();
+    for (int s = 60; s >= 0; s -= 4) id += kHex[(v >> s) & 0xF];
+  }
+  return id;
+}
+
+bool parse_state(const std::string& s, JobState* out) {
+  for (JobState st : {JobState::queued, JobState::running, JobState::done, JobState::failed, JobState::cancelled})
+    if (s == job_state_name(st)) {
+      *out = st;
+      return true;
+    }
+  return false;
+}
+
+void log_line(const std::string& s) { std::cerr << "clshade-server: " << s << std::endl; }
+
+}  // namespace
+
+const char* job_state_name(JobState s) {
+  switch (s) {
+    case JobState::queued: return "queued";
+    case JobState::running: return "running";
+    case JobState::done: return "done";
+    case JobState::failed: return "failed";
+    case JobState::cancelled: return "cancelled";
+  }
+  return "?";
+}
+
+json JobRecord::to_json() const {
+  json j = {{"id", id},
+            {"state", job_state_name(state)},
+            {"frames_done", frames_done},
+            {"frames_total", frames_total},
+            {"created", created},
+            {"timings", timings},
+            {"error", error}};
+  if (!started.empty()) j["started"] = started;
+  if (!finished.empty()) j["finished"] = finished;
+  return j;
+}
+
+JobManager::JobManager(Store& store, WorkerPool& pool, Metrics& metrics, JobOptions options)
+    : store_(store), pool_(pool), metrics_(metrics), options_(options) {}
+
+JobManager::~JobManager() { stop(Clock::now()); }
+
+bool JobManager::valid_id(const std::string& id) {
+  if (id.size() != 36 || id.rfind("job-", 0) != 0) return false;
+  return std::all_of(id.begin() + 4, id.end(), [](char c) { return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'); });
+}
+
+std::string JobManager::dir(const std::string& id) const { return store_.jobs_dir() + "/" + id; }
+
+std::string JobManager::frame_path(const std::string& id, int n) const {
+  char name[32];
+  std::snprintf(name, sizeof name, "/frames/%06d.exr", n);
+  return dir(id) + name;
+}
+
+std::string JobManager::result_path(const std::string& id) const { return dir(id) + "/result.exr"; }
+
+void JobManager::persist(const JobRecord& r) {
+  json j = r.to_json();
+  j["outputs"] = r.outputs;
+  j["hook"] = r.hook;
+  try {
+    write_file_atomic(dir(r.id) + "/job.json", j.dump(), store_.tmp_dir());
+  } catch (const std::exception& e) {
+    log_line(std::string("cannot persist job: ") + e.what());
+  }
+}
+
+bool JobManager::read_record(const std::string& id, JobRecord* out) const {
+  std::string text;
+  if (!read_whole_file(dir(id) + "/job.json", text, 16 << 20)) return false;
+  const json j = json::parse(text, nullptr, false);
+  try {
+    JobRecord r;
+    r.id = id;
+    if (!parse_state(j.at("state").get<std::string>(), &r.state)) return false;
+    r.frames_total = j.at("frames_total").get<int>();
+    r.frames_done = j.value("frames_done", 0);
+    r.created = j.value("created", std::string());
+    r.started = j.value("started", std::string());
+    r.finished = j.value("finished", std::string());
+    r.timings = j.value("timings", json::object());
+    r.error = j.value("error", json());
+    r.outputs = j.at("outputs");
+    r.hook = j.value("hook", std::string());
+    *out = std::move(r);
+    return true;
+  } catch (const std::exception&) {
+    return false;
+  }
+}
+
+void JobManager::recover() {
+  std::error_code ec;
+  std::vector<JobRecord> found;
+  for (const auto& entry : fs::directory_iterator(store_.jobs_dir(), ec)) {
+    const std::string id = entry.path().filename().string();
+    if (!valid_id(id)) continue;
+    JobRecord r;
+    if (!read_record(id, &r)) {
+      log_line("job " + id + ": no readable job.json, skipped");
+      continue;
+    }
+    if (r.state == JobState::queued || r.state == JobState::running) {
+      int done = 0;
+      for (int n = 0; n < r.frames_total; ++n) done += file_exists(frame_path(id, n));
+      r.frames_done = done;
+      r.state = JobState::queued;
+      if (done == r.frames_total && file_exists(result_path(id))) {
+        r.state = JobState::done;  // killed between the result's rename and job.json
+        if (r.finished.empty()) r.finished = now_utc();
+        persist(r);
+      }
+    }
+    found.push_back(std::move(r));
+  }
+  std::sort(found.begin(), found.end(), [](const JobRecord& a, const JobRecord& b) {
+    return a.created != b.created ? a.created < b.created : a.id < b.id;
+  });
+  std::lock_guard<std::mutex> lock(mu_);
+  int requeued = 0;
+  for (JobRecord& r : found) {
+    if (r.state == JobState::queued) {
+      queue_.push_back(r.id);
+      ++requeued;
+    }
+    jobs_[r.id] = std::move(r);
+  }
+  if (!jobs_.empty())
+    log_line("recovered " + std::to_string(jobs_.size()) + " jobs, " + std::to_string(requeued) + " queued again");
+}
+
+void JobManager::start() {
+  for (int i = 0; i < options_.runners; ++i) runners_.emplace_back([this] { run_loop(); });
+}
+
+void JobManager::begin_stop() {
+  std::lock_guard<std::mutex> lock(mu_);
+  stopping_ = true;
+  cv_.notify_all();
+}
+
+void JobManager::stop(Clock::time_point deadline) {
+  begin_stop();
+  // A frame in flight may finish until the deadline; then the cancel check kills its worker.
+  std::thread killer([this, deadline] {
+    while (Clock::now() < deadline) {
+      bool any = false;
+      {
+        std::lock_guard<std::mutex> lock(mu_);
+        any = !cancel_.empty();
+      }
+      if (!any) return;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    hard_stop_ = true;
+  });
+  for (auto& t : runners_)
+    if (t.joinable()) t.join();
+  runners_.clear();
+  killer.join();
+}
+
+std::optional<JobRecord> JobManager::submit(const std::string& scene, const json& check, const std::string& hook) {
+  std::unique_lock<std::mutex> lock(mu_);
+  if (static_cast<int>(queue_.size()) >= options_.max_queued) return std::nullopt;
+  JobRecord r;
+  r.id = new_job_id();
+  r.frames_total = check.at("frames").get<int>();
+  r.outputs = check.at("outputs");
+  r.created = now_utc();
+  r.hook = hook;
+  fs::create_directories(dir(r.id) + "/frames");
+  write_file_atomic(dir(r.id) + "/scene.json", scene, store_.tmp_dir());
+  persist(r);
+  jobs_[r.id] = r;
+  queue_.push_back(r.id);
+  cv_.notify_one();
+  return r;
+}
+
+std::optional<JobRecord> JobManager::get(const std::string& id) const {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    const auto it = jobs_.find(id);
+    if (it != jobs_.end()) return it->second;
+  }
+  // Not ours: another replica sharing this store may run it; its job.json (written by temp name +
+  // rename) is that replica's last persisted state.
+  JobRecord r;
+  if (!read_record(id, &r)) return std::nullopt;
+  return r;
+}
+
+std::vector<JobRecord> JobManager::list() const {
+  std::vector<JobRecord> out;
+  std::set<std::string> known;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (const auto& [id, r] : jobs_) {
+      out.push_back(r);
+      known.insert(id);
+    }
+  }
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(store_.jobs_dir(), ec)) {
+    const std::string id = entry.path().filename().string();
+    JobRecord r;
+    if (valid_id(id) && !known.count(id) && read_record(id, &r)) out.push_back(std::move(r));
+  }
+  std::sort(out.begin(), out.end(), [](const JobRecord& a, const JobRecord& b) {
+    return a.created != b.created ? a.created < b.created : a.id < b.id;
+  });
+  return out;
+}
+
+std::optional<JobRecord> JobManager::cancel(const std::string& id) {
+  std::lock_guard<std::mutex> lock(mu_);
+  const auto it = jobs_.find(id);
+  if (it == jobs_.end()) return std::nullopt;
+  JobRecord& r = it->second;
+  if (r.state == JobState::queued) {
+    queue_.erase(std::remove(queue_.begin(), queue_.end(), id), queue_.end());
+    r.state = JobState::cancelled;
+    r.finished = now_utc();
+    persist(r);
+    metrics_.count_job("cancelled");
+  } else if (r.state == JobState::running) {
+    cancel_[id] = true;  // the runner kills its worker call and marks the job cancelled
+  }
+  return r;
+}
+
+int JobManager::queued() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return static_cast<int>(queue_.size());
+}
+
+int JobManager::running() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return static_cast<int>(cancel_.size());
+}
+
+void JobManager::run_loop() {
+  for (;;) {
+    std::string id;
+    {
+      std::unique_lock<std::mutex> lock(mu_);
+      cv_.wait(lock, [this] { return stopping_ || !queue_.empty(); });
+      if (stopping_) return;
+      id = queue_.front();
+      queue_.pop_front();
+    }
+    // Replicas may share the store: the process holding the job's lock runs it (the kernel releases
+    // it when that process exits or crashes). Claimed before anything is written.
+    const int lock_fd = ::open((dir(id) + "/.lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    const bool claimed = lock_fd >= 0 && ::flock(lock_fd, LOCK_EX | LOCK_NB) == 0;
+    if (claimed) {
+      {
+        std::lock_guard<std::mutex> lock(mu_);
+        JobRecord& r = jobs_[id];
+        r.state = JobState::running;
+        if (r.started.empty()) r.started = now_utc();
+        cancel_[id] = false;
+        persist(r);
+      }
+      run_job(id);
+    } else {
+      log_line("job " + id + " is run by another process sharing the store");
+      std::lock_guard<std::mutex> lock(mu_);
+      jobs_.erase(id);  // from now on its job.json is read from disk
+    }
+    if (lock_fd >= 0) ::close(lock_fd);
+    std::lock_guard<std::mutex> lock(mu_);
+    cancel_.erase(id);
+  }
+}
+
+void JobManager::run_job(const std::string& id) {
+  std::string scene;
+  JobRecord snapshot;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    snapshot = jobs_[id];
+  }
+  auto finish = [&](JobState state, json error) {
+    std::lock_guard<std::mutex> lock(mu_);
+    JobRecord& r = jobs_[id];
+    r.state = state;
+    r.error = std::move(error);
+    if (state != JobState::queued) {
+      r.finished = now_utc();
+      metrics_.count_job(job_state_name(state));
+    }
+    persist(r);
+  };
+  auto cancelled = [&] {
+    if (hard_stop_) return true;
+    std::lock_guard<std::mutex> lock(mu_);
+    const auto it = cancel_.find(id);
+    return it != cancel_.end() && it->second;
+  };
+  auto cancel_requested = [&] {
+    std::lock_guard<std::mutex> lock(mu_);
+    const auto it = cancel_.find(id);
+    return it != cancel_.end() && it->second;
+  };
+  if (!read_whole_file(dir(id) + "/scene.json", scene, 1ull << 34)) {
+    finish(JobState::failed, {{"error", "internal_error"}, {"message", "the job's scene is missing from the store"}});
+    return;
+  }
+  auto fail_from = [&](const CallResult& res) {
+    if (cancel_requested()) return finish(JobState::cancelled, nullptr);
+    if (stopping_) return finish(JobState::queued, nullptr);  // runs again after the restart
+    json err;
+    switch (res.error) {
+      case CallError::none:
+        err = {{"error", res.reply.header.value("error", std::string("internal_error"))},
+               {"message", res.reply.header.value("message", std::string())}};
+        break;
+      case CallError::timeout:
+        err = {{"error", "render_timeout"}, {"message", "a frame ran past --render-timeout-s"}};
+        break;
+      case CallError::crashed:
+        err = {{"error", "worker_crashed"}, {"message", "the worker rendering a frame crashed"}};
+        break;
+      case CallError::oom:
+        err = {{"error", "worker_out_of_memory"}, {"message", "the worker ran out of memory"}};
+        break;
+      default:
+        err = {{"error", "unavailable"}, {"message", "no worker was available"}};
+        break;
+    }
+    finish(JobState::failed, err);
+  };
+
+  for (int n = 0; n < snapshot.frames_total; ++n) {
+    if (cancel_requested()) return finish(JobState::cancelled, nullptr);
+    if (stopping_) return finish(JobState::queued, nullptr);
+    if (file_exists(frame_path(id, n))) continue;
+    WireMessage req;
+    req.header = {{"op", "render"}, {"frame", n}, {"accept", "exr"}, {"cache_key", id}, {"hook", snapshot.hook}};
+    req.payload = scene;
+    const CallResult res = pool_.call(req, options_.frame_timeout_s, false, cancelled);
+    if (res.error != CallError::none || !res.reply.header.value("ok", false)) return fail_from(res);
+    try {
+      write_file_atomic(frame_path(id, n), res.reply.payload, store_.tmp_dir());
+    } catch (const std::exception& e) {
+      log_line(std::string("job ") + id + ": " + e.what());
+      return finish(JobState::failed, {{"error", "internal_error"}, {"message", "the frame could not be stored"}});
+    }
+    metrics_.add_rendered(1, res.reply.header.value("triangles", std::uint64_t{0}),
+                          res.reply.header.value("pixels", std::uint64_t{0}));
+    std::lock_guard<std::mutex> lock(mu_);
+    JobRecord& r = jobs_[id];
+    r.frames_done = std::min(r.frames_total, r.frames_done + 1);
+    const json timings = res.reply.header.value("timings", json::object());
+    for (const auto& [phase, ms] : timings.items())
+      if (ms.is_number()) r.timings[phase] = r.timings.value(phase, 0.0) + ms.get<double>();
+    persist(r);
+  }
+  WireMessage req;
+  req.header = {{"op", "assemble"}, {"outputs", snapshot.outputs}};
+  req.header["files"] = json::array();
+  for (int n = 0; n < snapshot.frames_total; ++n) req.header["files"].push_back(frame_path(id, n));
+  const CallResult res = pool_.call(req, options_.frame_timeout_s, false, cancelled);
+  if (res.error != CallError::none || !res.reply.header.value("ok", false)) return fail_from(res);
+  try {
+    write_file_atomic(result_path(id), res.reply.payload, store_.tmp_dir());
+  } catch (const std::exception& e) {
+    log_line(std::string("job ") + id + ": " + e.what());
+    return finish(JobState::failed, {{"error", "internal_error"}, {"message", "the result could not be stored"}});
+  }
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    jobs_[id].frames_done = snapshot.frames_total;
+  }
+  finish(JobState::done, nullptr);
+}
+
+}  // namespace clshade::server

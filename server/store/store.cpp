@@ -1,0 +1,180 @@
+// Store implementation: POSIX file I/O, atomic renames, the CLSM mesh serialization.
+#include "server/store/store.h"
+
+#include <atomic>
+#include <chrono>
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <stdexcept>
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include "render/error.h"
+
+namespace clshade::server {
+namespace fs = std::filesystem;
+namespace {
+
+constexpr char kMeshMagic[4] = {'C', 'L', 'S', 'M'};
+constexpr std::uint32_t kMeshVersion = 1;
+
+std::string unique_name() {
+  static std::atomic<std::uint64_t> counter{0};
+  static const std::uint64_t salt = std::random_device{}();
+  return std::to_string(::getpid()) + "-" + std::to_string(salt % 1000000007ull) + "-" +
+         std::to_string(counter.fetch_add(1));
+}
+
+}  // namespace
+
+void write_file_atomic(const std::string& path, std::string_view data, const std::string& tmp_dir) {
+  const std::string tmp = tmp_dir + "/" + unique_name() + ".tmp";
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
+  if (fd < 0) throw std::runtime_error("cannot create " + tmp + ": " + std::strerror(errno));
+  const char* p = data.data();
+  std::size_t left = data.size();
+  while (left > 0) {
+    const ssize_t k = ::write(fd, p, left);
+    if (k < 0) {
+      if (errno == EINTR) continue;
+      const int err = errno;
+      ::close(fd);
+      ::unlink(tmp.c_str());
+      throw std::runtime_error("cannot write " + tmp + ": " + std::strerror(err));
+    }
+    p += k;
+    left -= static_cast<std::size_t>(k);
+  }
+  if (::close(fd) != 0 || ::rename(tmp.c_str(), path.c_str()) != 0) {
+    const int err = errno;
+    ::unlink(tmp.c_str());
+    throw std::runtime_error("cannot store " + path + ": " + std::strerror(err));
+  }
+}
+
+bool read_whole_file(const std::string& path, std::string& out, std::uint64_t max_bytes) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return false;
+  struct stat st {};
+  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode) || static_cast<std::uint64_t>(st.st_size) > max_bytes) {
+    ::close(fd);
+    return false;
+  }
+  out.assign(static_cast<std::size_t>(st.st_size), '\0');
+  std::size_t got = 0;
+  while (got < out.size()) {
+    const ssize_t k = ::read(fd, out.data() + got, out.size() - got);
+    if (k < 0 && errno == EINTR) continue;
+    if (k <= 0) {
+      ::close(fd);
+      return false;
+    }
+    got += static_cast<std::size_t>(k);
+  }
+  ::close(fd);
+  return true;
+}
+
+bool file_exists(const std::string& path) {
+  struct stat st {};
+  return ::stat(path.c_str(), &st) == 0 && S_ISREG(st.st_mode);
+}
+
+std::uint64_t file_size(const std::string& path) {
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0 || !S_ISREG(st.st_mode)) return 0;
+  return static_cast<std::uint64_t>(st.st_size);
+}
+
+std::string serialize_mesh(const Mesh& mesh) {
+  const std::uint64_t v = mesh.vertex_count(), t = mesh.triangle_count();
+  std::string out;
+  out.reserve(24 + mesh.positions.size() * 4 * 2 + mesh.indices.size() * 4);
+  out.append(kMeshMagic, 4);
+  out.append(reinterpret_cast<const char*>(&kMeshVersion), 4);
+  out.append(reinterpret_cast<const char*>(&v), 8);
+  out.append(reinterpret_cast<const char*>(&t), 8);
+  out.append(reinterpret_cast<const char*>(mesh.positions.data()), mesh.positions.size() * sizeof(float));
+  out.append(reinterpret_cast<const char*>(mesh.normals.data()), mesh.normals.size() * sizeof(float));
+  out.append(reinterpret_cast<const char*>(mesh.indices.data()), mesh.indices.size() * sizeof(std::uint32_t));
+  return out;
+}
+
+Mesh deserialize_mesh(std::string_view bytes, const Limits& limits) {
+  const char* kFormat = "stored mesh";
+  if (bytes.size() < 24 || std::memcmp(bytes.data(), kMeshMagic, 4) != 0)
+    throw MeshError(kFormat, "byte 0", "not a stored mesh");
+  std::uint32_t version = 0;
+  std::uint64_t v = 0, t = 0;
+  std::memcpy(&version, bytes.data() + 4, 4);
+  std::memcpy(&v, bytes.data() + 8, 8);
+  std::memcpy(&t, bytes.data() + 16, 8);
+  if (version != kMeshVersion) throw MeshError(kFormat, "byte 4", "unsupported version");
+  if (v > limits.max_vertices || t > limits.max_triangles)
+    throw MeshError(kFormat, "byte 8", "over the vertex or triangle limit");
+  // v, t <= 2^40 after the checks above in any sane configuration; the products cannot overflow u64.
+  const std::uint64_t need = 24 + v * 3 * 4 * 2 + t * 3 * 4;
+  if (bytes.size() != need) throw MeshError(kFormat, "byte 24", "size does not match the counts");
+  Mesh m;
+  m.positions.resize(static_cast<std::size_t>(v * 3));
+  m.normals.resize(static_cast<std::size_t>(v * 3));
+  m.indices.resize(static_cast<std::size_t>(t * 3));
+  const char* p = bytes.data() + 24;
+  std::memcpy(m.positions.data(), p, m.positions.size() * 4);
+  p += m.positions.size() * 4;
+  std::memcpy(m.normals.data(), p, m.normals.size() * 4);
+  p += m.normals.size() * 4;
+  std::memcpy(m.indices.data(), p, m.indices.size() * 4);
+  validate_mesh(m, kFormat, limits);
+  return m;
+}
+
+Store::Store(std::string root, bool clean_tmp) : root_(std::move(root)) {
+  for (const char* sub : {"meshes", "gbuffers", "jobs", "tmp"}) fs::create_directories(fs::path(root_) / sub);
+  if (clean_tmp) {  // left-overs of a crash; recent files may belong to another replica sharing the store
+    std::error_code ec;
+    const auto now = fs::file_time_type::clock::now();
+    for (const auto& e : fs::directory_iterator(fs::path(root_) / "tmp", ec)) {
+      const auto t = fs::last_write_time(e.path(), ec);
+      if (!ec && now - t > std::chrono::minutes(10)) fs::remove_all(e.path(), ec);
+    }
+  }
+}
+
+std::string Store::blob_path(std::string_view kind, std::string_view hex) const {
+  const char* ext = kind == "meshes" ? ".mesh" : ".exr";
+  return root_ + "/" + std::string(kind) + "/" + std::string(hex) + ext;
+}
+
+std::string Store::meta_path(std::string_view kind, std::string_view hex) const {
+  return root_ + "/" + std::string(kind) + "/" + std::string(hex) + ".json";
+}
+
+bool Store::put(std::string_view kind, std::string_view hex, std::string_view blob, const nlohmann::json& meta) {
+  const bool existed = file_exists(meta_path(kind, hex));
+  write_file_atomic(blob_path(kind, hex), blob, tmp_dir());
+  write_file_atomic(meta_path(kind, hex), meta.dump(), tmp_dir());
+  return !existed;
+}
+
+std::optional<nlohmann::json> Store::meta(std::string_view kind, std::string_view hex) const {
+  std::string text;
+  if (!file_exists(blob_path(kind, hex)) || !read_whole_file(meta_path(kind, hex), text, 1 << 20))
+    return std::nullopt;
+  auto j = nlohmann::json::parse(text, nullptr, false);
+  if (j.is_discarded() || !j.is_object()) return std::nullopt;
+  return j;
+}
+
+bool Store::remove(std::string_view kind, std::string_view hex) {
+  const bool had = ::unlink(meta_path(kind, hex).c_str()) == 0;
+  ::unlink(blob_path(kind, hex).c_str());
+  return had;
+}
+
+}  // namespace clshade::server

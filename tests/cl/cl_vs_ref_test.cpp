@@ -1,0 +1,449 @@
+// Kernel-vs-reference tests: every scenario of tests/scenarios/cl_scenarios.h is rendered by the OpenCL backend
+// (canaries checked after every launch) and by ref::render_frame, and compared in tiers
+// (render/image/compare.h): coverage and id identical, G-buffer abs-or-rel, colour max-abs + normalised.
+// Without an OpenCL device the tests skip, unless CLSHADE_REQUIRE_OPENCL=1 (CI), where they fail.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdint>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <utility>
+
+#include "render/cl/cl_renderer.h"
+#include "render/image/exr.h"
+#include "render/scene/frame_setup.h"
+#include "render/image/compare.h"
+#include "render/image/half.h"
+#include "render/ref/reference.h"
+#include "tests/scenarios/cl_scenarios.h"
+
+namespace clshade {
+namespace {
+
+using scenarios::ClScenario;
+
+bool require_opencl() {
+  const char* v = std::getenv("CLSHADE_REQUIRE_OPENCL");
+  return v && std::string(v) == "1";
+}
+
+// One renderer for the whole binary (building and warming every kernel takes a while).
+Renderer* shared_renderer(std::string* why) {
+  static std::unique_ptr<Renderer> renderer;
+  static std::string error;
+  static bool tried = false;
+  if (!tried) {
+    tried = true;
+    if (!opencl_available()) {
+      error = "no OpenCL platform/device on this machine";
+    } else {
+      try {
+        ClOptions o;
+        o.check_canaries = true;
+        renderer = make_opencl_renderer(o);
+      } catch (const std::exception& e) {
+        error = e.what();
+      }
+    }
+  }
+  *why = error;
+  return renderer.get();
+}
+
+// Skips without a device (fails under CLSHADE_REQUIRE_OPENCL=1); a device whose renderer cannot be
+// built (kernel build error, bad layout) always fails.
+#define CLSHADE_NEED_OPENCL(r)                                                       \
+  std::string why_;                                                                  \
+  Renderer* r = shared_renderer(&why_);                                              \
+  if (!r) {                                                                          \
+    if (require_opencl() || opencl_available()) FAIL() << "OpenCL renderer: " << why_; \
+    GTEST_SKIP() << "OpenCL unavailable: " << why_;                                  \
+  }
+
+std::size_t covered_pixels(const Frame& f) {
+  std::size_t n = 0;
+  for (std::uint32_t id : f.id) n += id != kEmptyId;
+  return n;
+}
+
+// On failure: out/ref/diff EXRs under CLSHADE_TEST_OUT (or ./test-out).
+void write_failure_images(const std::string& name, const Frame& out, const Frame& ref, const Outputs& outputs) {
+  const char* dir_env = std::getenv("CLSHADE_TEST_OUT");
+  const std::filesystem::path dir = std::filesystem::path(dir_env ? dir_env : "test-out") / "cl_vs_ref";
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  Frame diff = ref;
+  auto absdiff = [](std::vector<float>& d, const std::vector<float>& a, const std::vector<float>& b) {
+    if (a.size() != b.size()) return;
+    for (std::size_t i = 0; i < d.size(); ++i) d[i] = std::fabs(a[i] - b[i]);
+  };
+  absdiff(diff.rgba, out.rgba, ref.rgba);
+  absdiff(diff.z, out.z, ref.z);
+  absdiff(diff.normal, out.normal, ref.normal);
+  absdiff(diff.position, out.position, ref.position);
+  absdiff(diff.albedo, out.albedo, ref.albedo);
+  for (std::size_t i = 0; i < diff.id.size() && i < out.id.size(); ++i) diff.id[i] = out.id[i] != ref.id[i];
+  try {
+    write_exr_file((dir / (name + "_out.exr")).string(), {out}, outputs, false);
+    write_exr_file((dir / (name + "_ref.exr")).string(), {ref}, outputs, false);
+    write_exr_file((dir / (name + "_diff.exr")).string(), {diff}, outputs, false);
+    std::printf("failure images written to %s/%s_{out,ref,diff}.exr\n", dir.string().c_str(), name.c_str());
+  } catch (const std::exception& e) {
+    std::printf("could not write failure images: %s\n", e.what());
+  }
+}
+
+// Renders `scene` with both backends and checks every camera (gtest failures name the camera).
+void check_scene(Renderer& cl, const std::string& name, const Scene& scene, const CompareTolerances& tol,
+                 long long expect_covered, long long expect_covered_min, const std::string& context = "") {
+  std::vector<Frame> frames = cl.render(scene);
+  ASSERT_EQ(frames.size(), scene.cameras.size());
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    SCOPED_TRACE(context + "camera " + std::to_string(i));
+    const Frame ref = ref::render_frame(prepare_frame(scene, i), scene.outputs);
+    EXPECT_EQ(frames[i].attributes["backend"], "opencl");
+    const FrameDiff d = compare_frames(frames[i], ref, tol);
+    EXPECT_TRUE(d.ok()) << name << context << " camera " << i << ":\n" << d.report();
+    if (std::getenv("CLSHADE_TEST_VERBOSE"))
+      std::printf("%s%s camera %zu: %zu covered\n%s", name.c_str(), context.c_str(), i, covered_pixels(frames[i]),
+                  d.report().c_str());
+    if (!d.ok()) write_failure_images(name + "_" + std::to_string(i), frames[i], ref, scene.outputs);
+    if (i == 0 && expect_covered >= 0) {
+      EXPECT_EQ(covered_pixels(frames[i]), std::size_t(expect_covered));
+    }
+    if (i == 0 && expect_covered_min >= 0) {
+      EXPECT_GE(covered_pixels(frames[i]), std::size_t(expect_covered_min));
+    }
+  }
+}
+
+class ClVsRef : public ::testing::TestWithParam<ClScenario> {};
+
+}  // namespace
+namespace scenarios {
+void PrintTo(const ClScenario& s, std::ostream* os) { *os << s.name; }
+}  // namespace scenarios
+namespace {
+
+TEST_P(ClVsRef, MatchesReference) {
+  CLSHADE_NEED_OPENCL(cl);
+  const ClScenario& sc = GetParam();
+  const Scene scene = sc.build();
+  check_scene(*cl, sc.name, scene, sc.tolerances, sc.expect_covered, sc.expect_covered_min);
+}
+
+INSTANTIATE_TEST_SUITE_P(Scenarios, ClVsRef, ::testing::ValuesIn(scenarios::cl_scenarios()),
+                         [](const ::testing::TestParamInfo<ClScenario>& p) { return p.param.name; });
+
+// The seeded randomized sweep; the seed is in every failure message. CLSHADE_SWEEP_SEED=<n> reruns one.
+TEST(ClVsRefSweep, RandomScenes) {
+  CLSHADE_NEED_OPENCL(cl);
+  std::uint64_t first = 1, count = 24;
+  if (const char* s = std::getenv("CLSHADE_SWEEP_SEED")) first = std::strtoull(s, nullptr, 10), count = 1;
+  for (std::uint64_t seed = first; seed < first + count; ++seed) {
+    const Scene scene = scenarios::random_scene(seed);
+    check_scene(*cl, "sweep_seed_" + std::to_string(seed), scene, default_tolerances(), -1, -1,
+                "seed " + std::to_string(seed) + " (rerun: CLSHADE_SWEEP_SEED=" + std::to_string(seed) + ") ");
+    if (HasFailure()) break;
+  }
+}
+
+// The same renderer renders different scenes back to back (buffers reused, grown, shrunk use).
+TEST(ClRenderer, ReusesBuffersAcrossScenes) {
+  CLSHADE_NEED_OPENCL(cl);
+  const Scene big = scenarios::sphere_scene(160, 120, 64, 32);
+  const Scene small = scenarios::sphere_scene(20, 10, 8, 4);
+  for (const Scene* s : {&big, &small, &big}) check_scene(*cl, "reuse", *s, default_tolerances(), -1, 1);
+}
+
+TEST(ClRenderer, ReportsBackendDeviceAndCanaries) {
+  CLSHADE_NEED_OPENCL(cl);
+  EXPECT_EQ(cl->backend_name(), "opencl");
+  EXPECT_FALSE(cl->device_name().empty());
+  const Scene s = scenarios::sphere_scene(16, 16);
+  PhaseTimes times;
+  const std::vector<Frame> f = cl->render(s, &times);
+  EXPECT_EQ(f[0].attributes.at("device"), cl->device_name());
+  for (const char* phase : {"upload", "transform", "setup", "bin", "raster", "readback"})
+    EXPECT_TRUE(times.count(phase)) << phase;
+  EXPECT_TRUE(times.count("resolve+shade") || (times.count("resolve") && times.count("shade")));
+  auto* info = dynamic_cast<ClRendererInfo*>(cl);
+  ASSERT_NE(info, nullptr);
+  EXPECT_GT(info->canary_checks(), 0u);
+  EXPECT_GT(info->device_bytes(), 0u);
+}
+
+// Constructs an OpenCL renderer (canaries checked) while the given development switches are set in
+// the environment; they are read once at construction and removed again before returning.
+std::unique_ptr<Renderer> make_renderer_with_env(std::initializer_list<std::pair<const char*, const char*>> env) {
+  for (const auto& [name, value] : env) setenv(name, value, 1);
+  ClOptions o;
+  o.check_canaries = true;
+  std::unique_ptr<Renderer> r;
+  std::string error;
+  try {
+    r = make_opencl_renderer(o);
+  } catch (const std::exception& e) {
+    error = e.what();
+  }
+  for (const auto& [name, value] : env) unsetenv(name);
+  if (!r) ADD_FAILURE() << "make_opencl_renderer: " << error;
+  return r;
+}
+
+// The diagnostic split path (CLSHADE_CL_SPLIT_PHASES=1: resolve and shade through a global
+// G-buffer) must give the same images as the fused production path.
+TEST(ClRenderer, SplitPhasesPathMatchesReference) {
+  CLSHADE_NEED_OPENCL(fused);
+  (void)fused;
+  const std::unique_ptr<Renderer> split = make_renderer_with_env({{"CLSHADE_CL_SPLIT_PHASES", "1"}});
+  ASSERT_TRUE(split);
+  PhaseTimes times;
+  split->render(scenarios::sphere_scene(16, 16), &times);
+  EXPECT_TRUE(times.count("resolve") && times.count("shade"));
+  for (const ClScenario& sc : scenarios::cl_scenarios()) {
+    if (sc.name.rfind("shading_", 0) != 0 && sc.name.rfind("light", 0) != 0 && sc.name != "image_37x23" &&
+        sc.name != "back_faces_double_sided" && sc.name != "batch_cameras")
+      continue;
+    check_scene(*split, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min, "split path ");
+  }
+}
+
+// Both resolve strategies (by record for large triangles, by pixel for many small ones; chosen per
+// tile) must give identical results on every kind of scene: force each in turn.
+TEST(ClRenderer, BothResolveStrategiesMatchReference) {
+  CLSHADE_NEED_OPENCL(shared);
+  (void)shared;
+  for (const char* mode : {"record", "pixel"}) {
+    const std::unique_ptr<Renderer> r = make_renderer_with_env({{"CLSHADE_CL_RESOLVE", mode}});
+    ASSERT_TRUE(r);
+    for (const ClScenario& sc : scenarios::cl_scenarios())
+      check_scene(*r, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min,
+                  std::string("resolve by ") + mode + " ");
+    for (std::uint64_t seed = 1; seed <= 6; ++seed)
+      check_scene(*r, "sweep", scenarios::random_scene(seed), default_tolerances(), -1, -1,
+                  std::string("resolve by ") + mode + " seed " + std::to_string(seed) + " ");
+  }
+}
+
+// Images taller than one band (the G-buffer is bounded to CLSHADE_CL_BAND_PIXELS): several bands
+// of tile rows, each rastered, shaded and read back in turn; also through the device packing path.
+TEST(ClRenderer, MultiBandImagesMatchReference) {
+  CLSHADE_NEED_OPENCL(shared);
+  (void)shared;
+  for (const char* no_host : {"0", "1"}) {
+    const std::unique_ptr<Renderer> r =
+        make_renderer_with_env({{"CLSHADE_CL_BAND_PIXELS", "2048"}, {"CLSHADE_CL_NO_HOST_PTR", no_host}});
+    ASSERT_TRUE(r);
+    const std::string ctx = std::string("bands of 2048 px, no_host_ptr=") + no_host + " ";
+    check_scene(*r, "bands", scenarios::sphere_scene(100, 70, 40, 20), default_tolerances(), -1, 100, ctx);
+    check_scene(*r, "bands", scenarios::sphere_scene(37, 123, 40, 20), default_tolerances(), -1, 100, ctx);
+    for (const ClScenario& sc : scenarios::cl_scenarios())
+      if (sc.name == "batch_cameras" || sc.name == "near_plane_crossing" || sc.name == "image_odd_wide")
+        check_scene(*r, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min, ctx);
+  }
+}
+
+// ---- Half outputs: packed on the device ----
+
+// Counts values where the device's binary16 plane differs from the host's round-to-nearest-even of
+// the same device's float plane (NaN matches any NaN); reports the first few.
+std::size_t half_mismatches(const std::vector<std::uint16_t>& packed, const std::vector<float>& floats,
+                            const std::string& what) {
+  EXPECT_EQ(packed.size(), floats.size()) << what;
+  std::size_t bad = 0;
+  for (std::size_t i = 0; i < std::min(packed.size(), floats.size()); ++i) {
+    const std::uint16_t want = float_to_half(floats[i]);
+    const bool both_nan = std::isnan(floats[i]) && std::isnan(half_to_float(packed[i]));
+    if (packed[i] == want || both_nan) continue;
+    if (bad++ < 4) ADD_FAILURE() << what << " value " << i << ": device half 0x" << std::hex << packed[i]
+                                 << ", host rounding of the device float " << floats[i] << " is 0x" << want;
+  }
+  return bad;
+}
+
+bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
+  return a.size() == b.size() && (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0);
+}
+
+// Renders `scene` with pixel_type float and half on the same renderer: the half render reads back
+// only binary16 colour (no float colour planes), its bits are the host rounding of the float
+// render's values, the other planes are bit-identical, and the half frame matches the reference
+// in frame_compare's half tier.
+void check_half_packing(Renderer& cl, const std::string& name, Scene scene, const std::string& context = "") {
+  SCOPED_TRACE(context + name);
+  scene.outputs.pixel_type = PixelType::float32;
+  const std::vector<Frame> floats = cl.render(scene);
+  scene.outputs.pixel_type = PixelType::half;
+  const std::vector<Frame> halves = cl.render(scene);
+  ASSERT_EQ(floats.size(), halves.size());
+  for (std::size_t i = 0; i < halves.size(); ++i) {
+    const Frame& h = halves[i];
+    const Frame& f = floats[i];
+    const std::string cam = name + " camera " + std::to_string(i);
+    EXPECT_TRUE(h.rgba.empty() && h.albedo.empty()) << cam << ": float colour read back for a half request";
+    if (scene.outputs.has(OutputChannel::rgba)) {
+      EXPECT_EQ(half_mismatches(h.rgba_half, f.rgba, cam + " rgba"), 0u);
+    }
+    if (scene.outputs.has(OutputChannel::albedo)) {
+      EXPECT_EQ(half_mismatches(h.albedo_half, f.albedo, cam + " albedo"), 0u);
+    }
+    EXPECT_TRUE(same_bits(h.z, f.z)) << cam << ": Z differs between the float and half renders";
+    EXPECT_TRUE(same_bits(h.normal, f.normal)) << cam << ": N differs";
+    EXPECT_TRUE(same_bits(h.position, f.position)) << cam << ": P differs";
+    EXPECT_EQ(h.id, f.id) << cam;
+    const Frame ref = ref::render_frame(prepare_frame(scene, i), scene.outputs);
+    const FrameDiff d = compare_frames(h, ref);
+    EXPECT_TRUE(d.ok()) << cam << " (half) vs reference:\n" << d.report();
+  }
+}
+
+TEST(ClHalf, DevicePackingEqualsHostRoundingOnEveryScenario) {
+  CLSHADE_NEED_OPENCL(cl);
+  for (const ClScenario& sc : scenarios::cl_scenarios()) check_half_packing(*cl, sc.name, sc.build());
+  for (std::uint64_t seed = 1; seed <= 8; ++seed)
+    check_half_packing(*cl, "sweep_seed_" + std::to_string(seed), scenarios::random_scene(seed));
+}
+
+// Horizontal strips, one object each, whose colour is exactly an emission value chosen at the edges
+// of binary16: the device's bits must be the hand-computed ones (ties to even, subnormals, overflow).
+TEST(ClHalf, RoundsEdgeValuesToNearestEven) {
+  CLSHADE_NEED_OPENCL(cl);
+  struct Case {
+    double value;
+    std::uint16_t bits;
+  };
+  const Case cases[] = {
+      {0.0, 0x0000},
+      {1.0, 0x3C00},
+      {0.1, 0x2E66},                                  // 0.0999755859375, the nearest half
+      {1.0 / 3.0, 0x3555},
+      {1.0 + 0x1p-11, 0x3C00},                        // tie between 0x3C00 and 0x3C01: even
+      {1.0 + 3 * 0x1p-11, 0x3C02},                    // tie between 0x3C01 and 0x3C02: even
+      {1.0 + 0x1p-11 + 0x1p-20, 0x3C01},              // just past the tie
+      {65504.0, 0x7BFF},                              // largest half
+      {65519.0, 0x7BFF},                              // below the overflow tie
+      {65520.0, 0x7C00},                              // the tie rounds to even, which is infinity
+      {1e9, 0x7C00},
+      {0x1p-14, 0x0400},                              // smallest normal
+      {0x1p-14 - 0x1p-25, 0x0400},                    // tie between 0x03FF and 0x0400: even
+      {0x1p-24, 0x0001},                              // smallest subnormal
+      {0x1p-25, 0x0000},                              // tie between 0 and 0x0001: even
+      {3 * 0x1p-25, 0x0002},                          // tie between 0x0001 and 0x0002: even
+      {0x1p-26, 0x0000},
+  };
+  const int n = int(std::size(cases)), w = 16, strip = 4, h = n * strip;
+  Scene s = scenarios::base_scene(w, h);
+  s.ambient = {0, 0, 0};
+  s.lights.clear();
+  s.background = {0.0, 0.0, 0.0, 0.0};
+  s.cameras.push_back(scenarios::pixel_camera(w, h));
+  for (int k = 0; k < n; ++k) {
+    Material m;
+    m.ka = m.kd = m.ks = glm::dvec3(0.0);
+    m.emission = glm::dvec3(cases[k].value);
+    m.double_sided = true;
+    const std::string name = "edge" + std::to_string(k);
+    s.materials[name] = m;
+    const float y0 = float(k * strip), y1 = float((k + 1) * strip);
+    s.objects.push_back(scenarios::object(
+        scenarios::make_mesh({0, y0, 0, float(w), y0, 0, float(w), y1, 0, 0, y1, 0}, {0, 1, 2, 0, 2, 3}), name));
+  }
+  s.outputs.pixel_type = PixelType::half;
+  const std::vector<Frame> frames = cl->render(s);
+  ASSERT_EQ(frames.size(), 1u);
+  const Frame& f = frames[0];
+  const std::size_t np = f.pixel_count();
+  ASSERT_EQ(f.rgba_half.size(), 4 * np);
+  ASSERT_EQ(f.albedo_half.size(), 3 * np);
+  std::vector<int> seen(std::size_t(n), 0);
+  for (std::size_t i = 0; i < np; ++i) {
+    ASSERT_NE(f.id[i], kEmptyId) << "pixel " << i << " uncovered: the strips tile the image";
+    const std::uint32_t k = f.id[i];
+    ASSERT_LT(k, std::uint32_t(n));
+    ++seen[k];
+    for (int c = 0; c < 3; ++c)
+      ASSERT_EQ(f.rgba_half[std::size_t(c) * np + i], cases[k].bits)
+          << "strip " << k << " (" << cases[k].value << ") channel " << c << " at pixel " << i;
+    ASSERT_EQ(f.rgba_half[3 * np + i], 0x3C00) << "alpha 1";
+    ASSERT_EQ(f.albedo_half[i], 0x0000) << "albedo kd = 0";
+  }
+  for (int k = 0; k < n; ++k) EXPECT_EQ(seen[std::size_t(k)], w * strip) << "strip " << k;
+}
+
+// The GPU path (driver buffers, CLSHADE_CL_NO_HOST_PTR=1): pack_planes moves the half bits into
+// rows on the device, over several bands.
+TEST(ClHalf, DevicePackingPathAndBands) {
+  CLSHADE_NEED_OPENCL(shared);
+  (void)shared;
+  const std::unique_ptr<Renderer> r =
+      make_renderer_with_env({{"CLSHADE_CL_BAND_PIXELS", "2048"}, {"CLSHADE_CL_NO_HOST_PTR", "1"}});
+  ASSERT_TRUE(r);
+  check_half_packing(*r, "bands", scenarios::sphere_scene(100, 70, 40, 20), "no_host_ptr, bands ");
+  check_half_packing(*r, "bands_odd", scenarios::sphere_scene(37, 123, 40, 20), "no_host_ptr, bands ");
+  for (const ClScenario& sc : scenarios::cl_scenarios())
+    if (sc.name == "batch_cameras" || sc.name == "image_odd_wide" || sc.name == "image_1x1")
+      check_half_packing(*r, sc.name, sc.build(), "no_host_ptr, bands ");
+}
+
+TEST(ClDevices, ListAndChoose) {
+  if (!opencl_available()) {
+    if (require_opencl()) FAIL() << "CLSHADE_REQUIRE_OPENCL=1 but no OpenCL device";
+    GTEST_SKIP() << "no OpenCL device";
+  }
+  const std::vector<std::string> devices = list_opencl_devices();
+  ASSERT_FALSE(devices.empty());
+  EXPECT_EQ(devices[0].rfind("0:0 ", 0), 0u) << devices[0];
+  ClOptions bad;
+  bad.device = "no-such-device-xyz";
+  try {
+    make_opencl_renderer(bad);
+    FAIL() << "an unmatched device name must be an error";
+  } catch (const ClError& e) {
+    EXPECT_NE(std::string(e.what()).find("no-such-device-xyz"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("0:0"), std::string::npos) << "lists the devices: " << e.what();
+  }
+  ClOptions bad_index;
+  bad_index.device = "7:9";
+  EXPECT_THROW(make_opencl_renderer(bad_index), ClError);
+}
+
+TEST(ClDevices, KernelDirOverrideAndBuildErrors) {
+  if (!opencl_available()) {
+    if (require_opencl()) FAIL() << "CLSHADE_REQUIRE_OPENCL=1 but no OpenCL device";
+    GTEST_SKIP() << "no OpenCL device";
+  }
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / "clshade_bad_kernels";
+  fs::create_directories(dir);
+  const fs::path src = fs::path(CLSHADE_SOURCE_DIR) / "kernels";
+  for (const auto& e : fs::directory_iterator(src))
+    if (e.path().extension() == ".cl")
+      fs::copy_file(e.path(), dir / e.path().filename(), fs::copy_options::overwrite_existing);
+  {
+    std::FILE* f = std::fopen((dir / "raster.cl").string().c_str(), "a");
+    ASSERT_NE(f, nullptr);
+    std::fputs("\nkernel void broken(global int* p) { p[0] = undeclared_thing; }\n", f);
+    std::fclose(f);
+  }
+  setenv("CLSHADE_KERNEL_DIR", dir.string().c_str(), 1);
+  try {
+    make_opencl_renderer(ClOptions{});
+    unsetenv("CLSHADE_KERNEL_DIR");
+    FAIL() << "a kernel that does not compile must fail start-up";
+  } catch (const ClError& e) {
+    unsetenv("CLSHADE_KERNEL_DIR");
+    const std::string m = e.what();
+    EXPECT_NE(m.find("raster.cl"), std::string::npos) << m;
+    EXPECT_NE(m.find("-cl-fp32-correctly-rounded-divide-sqrt"), std::string::npos) << m;
+    EXPECT_NE(m.find("undeclared_thing"), std::string::npos) << "the build log: " << m;
+  }
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace clshade

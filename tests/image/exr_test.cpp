@@ -1,0 +1,632 @@
+// Tests of render/image/exr.h: bit-exact round trips, every compression, multi-part batches, header
+// attributes and matrix convention, the untrusted read policy against hostile files, and exrheader.
+// OpenEXR is used directly only to craft files encode_exr never writes (tiled, odd channels).
+#include "render/image/exr.h"
+
+#include <gtest/gtest.h>
+
+#include <ImfChannelList.h>
+#include <ImfFrameBuffer.h>
+#include <ImfHeader.h>
+#include <ImfMatrixAttribute.h>
+#include <ImfMultiPartInputFile.h>
+#include <ImfOutputFile.h>
+#include <ImfPreviewImage.h>
+#include <ImfStandardAttributes.h>
+#include <ImfStdIO.h>
+#include <ImfTiledOutputFile.h>
+#include <Imath/half.h>
+
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <limits>
+#include <random>
+#include <set>
+#include <string>
+
+#include <glm/gtc/matrix_transform.hpp>
+
+#include "render/image/compare.h"
+#include "render/image/half.h"
+
+namespace clshade {
+namespace {
+
+const Outputs kAllFloat{{OutputChannel::rgba, OutputChannel::z, OutputChannel::n, OutputChannel::p,
+                         OutputChannel::albedo, OutputChannel::id},
+                        PixelType::float32,
+                        "zip"};
+
+Outputs with(Outputs o, PixelType pt, const std::string& compression) {
+  o.pixel_type = pt;
+  o.compression = compression;
+  return o;
+}
+
+std::string out_dir() {
+  const char* env = std::getenv("CLSHADE_TEST_OUT");
+  std::filesystem::path p = env ? env : testing::TempDir();
+  p /= "exr_test";
+  std::filesystem::create_directories(p);
+  return p.string();
+}
+
+// A frame with every plane filled: random values (noisy = true) or smooth gradients.
+Frame make_frame(int w, int h, unsigned seed, bool noisy = true) {
+  Frame f;
+  f.width = w;
+  f.height = h;
+  const std::size_t n = f.pixel_count();
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(-4.0f, 4.0f);
+  auto value = [&](std::size_t i, int plane) {
+    if (noisy) return u(rng);
+    const float x = float(i % std::size_t(w)) / float(w), y = float(i / std::size_t(w)) / float(h);
+    return 0.25f + 0.5f * x + 0.2f * y + 0.05f * float(plane);
+  };
+  auto fill = [&](std::vector<float>& v, int planes) {
+    v.resize(std::size_t(planes) * n);
+    for (int c = 0; c < planes; ++c)
+      for (std::size_t i = 0; i < n; ++i) v[std::size_t(c) * n + i] = value(i, c);
+  };
+  fill(f.rgba, 4);
+  fill(f.z, 1);
+  for (auto& z : f.z) z = std::abs(z) + 0.5f;
+  f.z[0] = std::numeric_limits<float>::infinity();  // empty pixel
+  fill(f.normal, 3);
+  fill(f.position, 3);
+  fill(f.albedo, 3);
+  f.id.resize(n);
+  for (std::size_t i = 0; i < n; ++i) f.id[i] = std::uint32_t(rng());
+  f.id[1] = kEmptyId;
+  f.world_to_camera = glm::mat4(glm::lookAt(glm::dvec3(1, 2, 5), glm::dvec3(0, 0.5, 0), glm::dvec3(0, 1, 0)));
+  f.world_to_ndc = glm::mat4(glm::perspective(0.9, 1.5, 0.1, 50.0)) * f.world_to_camera;
+  f.attributes = {{"backend", "reference"}, {"device", "cpu (test)"}};
+  return f;
+}
+
+bool bits_equal(const std::vector<float>& a, const std::vector<float>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
+}
+
+std::vector<float> quantized(const std::vector<float>& v) {
+  std::vector<float> q(v.size());
+  for (std::size_t i = 0; i < v.size(); ++i) q[i] = float(Imath::half(v[i]));
+  return q;
+}
+
+ExrReadPolicy untrusted() {
+  ExrReadPolicy p;
+  p.untrusted = true;
+  return p;
+}
+
+// Expects decode_exr to throw std::runtime_error whose message contains `needle`.
+void expect_read_error(const std::vector<std::uint8_t>& bytes, const ExrReadPolicy& policy, const std::string& needle) {
+  try {
+    decode_exr(bytes, policy);
+    ADD_FAILURE() << "expected an error containing \"" << needle << "\"";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+  }
+}
+
+std::vector<std::uint8_t> to_bytes(const std::string& s) { return std::vector<std::uint8_t>(s.begin(), s.end()); }
+
+TEST(ExrRoundTrip, FloatAndUintBitExact) {
+  const Frame f = make_frame(7, 5, 1);
+  for (const std::string comp : {"none", "zip"}) {
+    const auto bytes = encode_exr({f}, with(kAllFloat, PixelType::float32, comp), false);
+    const auto back = decode_exr(bytes, {});
+    ASSERT_EQ(back.size(), 1u);
+    const Frame& g = back[0];
+    EXPECT_EQ(g.width, 7);
+    EXPECT_EQ(g.height, 5);
+    EXPECT_TRUE(bits_equal(g.rgba, f.rgba)) << comp;
+    EXPECT_TRUE(bits_equal(g.z, f.z)) << comp;
+    EXPECT_TRUE(bits_equal(g.normal, f.normal)) << comp;
+    EXPECT_TRUE(bits_equal(g.position, f.position)) << comp;
+    EXPECT_TRUE(bits_equal(g.albedo, f.albedo)) << comp;
+    EXPECT_EQ(g.id, f.id) << comp;
+    EXPECT_TRUE(std::isinf(g.z[0]));
+  }
+}
+
+TEST(ExrRoundTrip, HalfWithinHalfPrecisionAndExactAfterQuantization) {
+  const Frame f = make_frame(9, 4, 2);
+  const Outputs o = with(kAllFloat, PixelType::half, "zip");
+  const Frame g = decode_exr(encode_exr({f}, o, false), {}).at(0);
+  EXPECT_TRUE(bits_equal(g.rgba, quantized(f.rgba)));  // widened half is exactly the rounded value
+  EXPECT_TRUE(bits_equal(g.albedo, quantized(f.albedo)));
+  for (std::size_t i = 0; i < f.rgba.size(); ++i) EXPECT_NEAR(g.rgba[i], f.rgba[i], std::abs(f.rgba[i]) * 0x1p-11f);
+  EXPECT_TRUE(bits_equal(g.z, f.z));  // Z, N, P stay FLOAT even with pixel_type half
+  EXPECT_TRUE(bits_equal(g.normal, f.normal));
+  // Once quantized, a second trip changes nothing.
+  const Frame h = decode_exr(encode_exr({g}, o, false), {}).at(0);
+  EXPECT_TRUE(bits_equal(h.rgba, g.rgba));
+  EXPECT_TRUE(bits_equal(h.albedo, g.albedo));
+  // Channel types in the file.
+  const auto info = inspect_exr(encode_exr({f}, o, false)).at(0);
+  std::map<std::string, std::string> types;
+  for (const auto& c : info.channels) types[c.name] = c.type;
+  EXPECT_EQ(types["R"], "half");
+  EXPECT_EQ(types["albedo.G"], "half");
+  EXPECT_EQ(types["Z"], "float");
+  EXPECT_EQ(types["N.Y"], "float");
+  EXPECT_EQ(types["P.Z"], "float");
+  EXPECT_EQ(types["id"], "uint");
+  EXPECT_EQ(types.size(), 15u);
+}
+
+// ---- Host binary16 conversions (render/half.h) against Imath::half, an independent implementation ----
+
+TEST(HalfConversion, WidensEveryHalfLikeImath) {
+  for (std::uint32_t b = 0; b <= 0xFFFFu; ++b) {
+    Imath::half h;
+    h.setBits(std::uint16_t(b));
+    const float want = float(h), got = half_to_float(std::uint16_t(b));
+    if (std::isnan(want)) {
+      ASSERT_TRUE(std::isnan(got)) << std::hex << b;
+    } else {
+      ASSERT_EQ(std::memcmp(&want, &got, 4), 0) << std::hex << b << ": " << got << " vs " << want;
+    }
+  }
+}
+
+// Every exponent/sign/top-fraction pattern (the upper 16 bits) with the low bits that decide
+// rounding: zero, the tie at bit 12 and its neighbours, all ones, and a few random ones.
+TEST(HalfConversion, RoundsLikeImathOverAFloatSweep) {
+  std::mt19937 rng(7);
+  const std::uint32_t lows[] = {0x0000, 0x0001, 0x0FFF, 0x1000, 0x1001, 0x1FFF, 0x2000, 0x3000, 0x7FFF, 0x8000, 0xFFFF};
+  std::size_t checked = 0;
+  for (std::uint32_t hi = 0; hi <= 0xFFFFu; ++hi) {
+    std::uint32_t extra[4];
+    for (auto& e : extra) e = rng() & 0xFFFFu;
+    auto check = [&](std::uint32_t lo) {
+      const std::uint32_t bits = (hi << 16) | lo;
+      float f;
+      std::memcpy(&f, &bits, 4);
+      const Imath::half want(f);
+      const std::uint16_t got = float_to_half(f);
+      ++checked;
+      if (want.isNan()) {
+        ASSERT_TRUE((got & 0x7C00u) == 0x7C00u && (got & 0x3FFu) != 0) << std::hex << bits;
+      } else {
+        ASSERT_EQ(got, want.bits()) << std::hex << "float bits " << bits << " (" << f << ")";
+      }
+    };
+    for (std::uint32_t lo : lows) check(lo);
+    for (std::uint32_t lo : extra) check(lo);
+  }
+  EXPECT_EQ(checked, std::size_t(65536) * 15);
+}
+
+// A frame whose colour arrives packed (as the OpenCL backend delivers pixel_type half) encodes to
+// the same file as the same frame with float colour; a float request cannot take packed colour.
+TEST(ExrRoundTrip, PackedHalfColourEncodesLikeFloatColour) {
+  const Frame f = make_frame(13, 6, 4);
+  Frame packed = f;
+  packed.rgba.clear();
+  packed.albedo.clear();
+  for (float v : f.rgba) packed.rgba_half.push_back(float_to_half(v));
+  for (float v : f.albedo) packed.albedo_half.push_back(float_to_half(v));
+  const Outputs o = with(kAllFloat, PixelType::half, "zip");
+  EXPECT_EQ(encode_exr({packed}, o, false), encode_exr({f}, o, false));
+  EXPECT_THROW(encode_exr({packed}, with(kAllFloat, PixelType::float32, "zip"), false), std::invalid_argument);
+  Frame short_planes = packed;
+  short_planes.rgba_half.pop_back();
+  EXPECT_THROW(encode_exr({short_planes}, o, false), std::invalid_argument);
+  // widen_halves gives back exactly the quantized floats, and drops the halves.
+  Frame widened = packed;
+  widen_halves(widened);
+  EXPECT_TRUE(widened.rgba_half.empty() && widened.albedo_half.empty());
+  EXPECT_TRUE(bits_equal(widened.rgba, quantized(f.rgba)));
+  EXPECT_TRUE(bits_equal(widened.albedo, quantized(f.albedo)));
+}
+
+// compare_frames in the half tier: a packed frame against float colour passes with a pixel one half
+// ulp off and fails at two; one ulp on every pixel fails the normalised error; alpha stays exact.
+TEST(FrameCompare, HalfTierAllowsOneHalfUlp) {
+  Frame ref;
+  ref.width = 32;
+  ref.height = 32;
+  const std::size_t n = ref.pixel_count();
+  ref.rgba.assign(4 * n, 1.0f);
+  auto packed_with = [&](int ulps, std::size_t from, std::size_t count) {
+    Frame p = ref;
+    p.rgba.clear();
+    for (float v : ref.rgba) p.rgba_half.push_back(float_to_half(v));
+    for (std::size_t i = from; i < from + count; ++i) p.rgba_half[i] = std::uint16_t(p.rgba_half[i] + ulps);
+    return p;
+  };
+  EXPECT_TRUE(compare_frames(packed_with(0, 0, 0), ref).ok());
+  EXPECT_TRUE(compare_frames(packed_with(1, 5, 1), ref).ok()) << compare_frames(packed_with(1, 5, 1), ref).report();
+  EXPECT_FALSE(compare_frames(packed_with(2, 5, 1), ref).ok());
+  EXPECT_FALSE(compare_frames(packed_with(1, 0, n), ref).ok()) << "every pixel one ulp off: normalised error 1e-3";
+  EXPECT_FALSE(compare_frames(packed_with(-1, 3 * n, 1), ref).ok()) << "alpha must be exact";
+}
+
+TEST(ExrRoundTrip, OnlyRequestedChannels) {
+  Frame f = make_frame(4, 4, 3);
+  Outputs o;  // default: rgba, z, half, zip
+  const auto info = inspect_exr(encode_exr({f}, o, false)).at(0);
+  std::set<std::string> names;
+  for (const auto& c : info.channels) names.insert(c.name);
+  EXPECT_EQ(names, (std::set<std::string>{"A", "B", "G", "R", "Z"}));
+  const Frame g = decode_exr(encode_exr({f}, o, false), {}).at(0);
+  EXPECT_TRUE(g.normal.empty());
+  EXPECT_TRUE(g.id.empty());
+  EXPECT_EQ(g.z.size(), 16u);
+}
+
+TEST(ExrCompression, EveryName) {
+  const std::set<std::string> lossless = {"none", "rle", "zips", "zip", "piz"};
+  ASSERT_EQ(exr_compression_names().size(), 10u);
+  for (const std::string& name : exr_compression_names()) {
+    for (PixelType pt : {PixelType::half, PixelType::float32}) {
+      SCOPED_TRACE(name + (pt == PixelType::half ? " half" : " float"));
+      const Frame f = make_frame(37, 23, 4, /*noisy=*/!lossless.count(name) ? false : true);
+      const auto bytes = encode_exr({f}, with(kAllFloat, pt, name), false);
+      EXPECT_EQ(inspect_exr(bytes).at(0).compression, name);
+      const Frame g = decode_exr(bytes, {}).at(0);
+      EXPECT_EQ(g.id, f.id);  // UINT is lossless in every compression
+      const auto want_rgba = pt == PixelType::half ? quantized(f.rgba) : f.rgba;
+      if (lossless.count(name)) {
+        EXPECT_TRUE(bits_equal(g.rgba, want_rgba));
+        EXPECT_TRUE(bits_equal(g.z, f.z));
+        EXPECT_TRUE(bits_equal(g.position, f.position));
+      } else {  // lossy codecs: close on smooth content, +inf depth kept
+        for (std::size_t i = 0; i < f.rgba.size(); ++i) ASSERT_NEAR(g.rgba[i], f.rgba[i], 0.02) << i;
+        for (std::size_t i = 1; i < f.z.size(); ++i) ASSERT_NEAR(g.z[i], f.z[i], 1e-3 * f.z[i]) << i;
+        EXPECT_TRUE(std::isinf(g.z[0]));
+      }
+    }
+  }
+}
+
+TEST(ExrCompression, UnknownNameAndBadFrames) {
+  const Frame f = make_frame(4, 3, 5);
+  EXPECT_THROW(encode_exr({f}, with(kAllFloat, PixelType::half, "lzw"), false), std::invalid_argument);
+  EXPECT_NO_THROW(encode_exr({f}, with(kAllFloat, PixelType::half, "PIZ"), false));  // names are case-insensitive
+  Frame bad = f;
+  bad.normal.pop_back();
+  try {
+    encode_exr({bad}, kAllFloat, false);
+    ADD_FAILURE() << "expected invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("\"n\""), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(encode_exr({f, f}, kAllFloat, false), std::invalid_argument);  // single-part holds one frame
+  EXPECT_THROW(encode_exr({}, kAllFloat, true), std::invalid_argument);
+  EXPECT_THROW(encode_exr({f, make_frame(5, 3, 6)}, kAllFloat, true), std::invalid_argument);
+}
+
+TEST(ExrMultiPart, BatchPartNamesAndContents) {
+  std::vector<Frame> frames;
+  for (unsigned i = 0; i < 3; ++i) {
+    frames.push_back(make_frame(6, 4, 10 + i));
+    frames.back().attributes["camera"] = std::to_string(i);
+  }
+  const auto bytes = encode_exr(frames, kAllFloat, true);
+  const auto info = inspect_exr(bytes);
+  ASSERT_EQ(info.size(), 3u);
+  EXPECT_EQ(info[0].name, "frame0000");
+  EXPECT_EQ(info[1].name, "frame0001");
+  EXPECT_EQ(info[2].name, "frame0002");
+  const auto back = decode_exr(bytes, {});
+  ASSERT_EQ(back.size(), 3u);
+  for (std::size_t i = 0; i < 3; ++i) {
+    EXPECT_TRUE(bits_equal(back[i].rgba, frames[i].rgba)) << i;
+    EXPECT_EQ(back[i].id, frames[i].id) << i;
+    EXPECT_EQ(back[i].attributes.at("camera"), std::to_string(i));
+  }
+  // One frame as a batch is still multi-part with a part name; single-part has none.
+  EXPECT_EQ(inspect_exr(encode_exr({frames[0]}, kAllFloat, true)).at(0).name, "frame0000");
+  EXPECT_EQ(inspect_exr(encode_exr({frames[0]}, kAllFloat, false)).at(0).name, "");
+}
+
+TEST(ExrHeader, AttributesAndMatrices) {
+  const Frame f = make_frame(5, 5, 20);
+  const auto bytes = encode_exr({f}, kAllFloat, true);
+  const auto info = inspect_exr(bytes).at(0);
+  const auto& a = info.string_attributes;
+  EXPECT_EQ(a.at("clshade/depth"), "eye_z (positive distance along -z of the eye)");
+  EXPECT_EQ(a.at("clshade/normal"), "world");
+  EXPECT_EQ(a.at("clshade/position"), "world");
+  EXPECT_EQ(a.at("clshade/backend"), "reference");
+  EXPECT_EQ(a.at("clshade/device"), "cpu (test)");
+  EXPECT_TRUE(info.has_world_to_camera);
+  EXPECT_TRUE(info.has_world_to_ndc);
+  const Frame g = decode_exr(bytes, {}).at(0);
+  EXPECT_EQ(g.world_to_camera, f.world_to_camera);
+  EXPECT_EQ(g.world_to_ndc, f.world_to_ndc);
+
+  // The stored matrices follow OpenEXR's row-vector convention: p_cam = p_world * M.
+  Imf::StdISStream is;
+  is.str(std::string(bytes.begin(), bytes.end()));
+  Imf::MultiPartInputFile file(is);
+  const Imath::M44f m = Imf::worldToCamera(file.header(0));
+  const Imath::V3f pw(0.3f, -1.2f, 2.0f);
+  Imath::V3f pc;
+  m.multVecMatrix(pw, pc);
+  const glm::vec4 want = f.world_to_camera * glm::vec4(0.3f, -1.2f, 2.0f, 1.0f);
+  EXPECT_NEAR(pc.x, want.x, 1e-5);
+  EXPECT_NEAR(pc.y, want.y, 1e-5);
+  EXPECT_NEAR(pc.z, want.z, 1e-5);
+  // The eye (1, 2, 5) maps to the camera origin.
+  m.multVecMatrix(Imath::V3f(1, 2, 5), pc);
+  EXPECT_NEAR(pc.length(), 0.0f, 1e-5);
+}
+
+TEST(ExrFile, WriteReadAndErrors) {
+  const Frame f = make_frame(8, 8, 30);
+  const std::string path = out_dir() + "/roundtrip.exr";
+  write_exr_file(path, {f}, kAllFloat, false);
+  const auto back = read_exr_file(path, {});
+  ASSERT_EQ(back.size(), 1u);
+  EXPECT_TRUE(bits_equal(back[0].position, f.position));
+  try {
+    read_exr_file(out_dir() + "/does-not-exist.exr", {});
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("does-not-exist.exr"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(write_exr_file(out_dir() + "/no/such/dir/x.exr", {f}, kAllFloat, false), std::runtime_error);
+}
+
+TEST(ExrThreads, EncodeWithThreadPool) {
+  set_exr_threads(2);
+  const Frame f = make_frame(64, 64, 31);
+  EXPECT_TRUE(bits_equal(decode_exr(encode_exr({f}, kAllFloat, false), {}).at(0).rgba, f.rgba));
+  set_exr_threads(0);
+  EXPECT_THROW(set_exr_threads(-1), std::invalid_argument);
+}
+
+// ---- Untrusted policy ------------------------------------------------------------------------
+
+TEST(ExrUntrusted, AcceptsOwnScanlineOutput) {
+  Frame f = make_frame(6, 6, 40);
+  for (const std::string comp : {"none", "rle", "zips", "zip"}) {
+    const auto back = decode_exr(encode_exr({f}, with(kAllFloat, PixelType::half, comp), false), untrusted());
+    EXPECT_EQ(back.at(0).id, f.id) << comp;
+  }
+}
+
+TEST(ExrUntrusted, RejectsPizAndOtherCodecs) {
+  const Frame f = make_frame(6, 6, 41);
+  expect_read_error(encode_exr({f}, with(kAllFloat, PixelType::half, "piz"), false), untrusted(), "\"piz\"");
+  expect_read_error(encode_exr({f}, with(kAllFloat, PixelType::half, "dwaa"), false), untrusted(), "\"dwaa\"");
+  EXPECT_NO_THROW(decode_exr(encode_exr({f}, with(kAllFloat, PixelType::half, "piz"), false), {}));  // trusted ok
+}
+
+TEST(ExrUntrusted, RejectsMultiPart) {
+  const Frame f = make_frame(4, 4, 42);
+  expect_read_error(encode_exr({f, f}, kAllFloat, true), untrusted(), "multi-part");
+}
+
+TEST(ExrUntrusted, RejectsOversizeDataWindow) {
+  const Frame f = make_frame(64, 40, 43);
+  const auto bytes = encode_exr({f}, kAllFloat, false);
+  ExrReadPolicy p = untrusted();
+  p.max_width = 32;
+  expect_read_error(bytes, p, "");
+  ExrReadPolicy trusted;
+  trusted.max_height = 39;
+  expect_read_error(bytes, trusted, "");
+  // A header that claims 100000 x 100000 pixels (no pixel data): rejected before anything is allocated.
+  Imf::Header h(100000, 100000);
+  h.channels().insert("R", Imf::Channel(Imf::FLOAT));
+  Imf::StdOSStream os;
+  { Imf::OutputFile file(os, h); }
+  expect_read_error(to_bytes(os.str()), untrusted(), "");
+  expect_read_error(to_bytes(os.str()), {}, "");
+}
+
+TEST(ExrUntrusted, RejectsNanAndInf) {
+  Frame f = make_frame(5, 5, 44);
+  f.rgba[7] = std::numeric_limits<float>::quiet_NaN();
+  const auto nan_bytes = encode_exr({f}, kAllFloat, false);
+  expect_read_error(nan_bytes, untrusted(), "NaN");
+  EXPECT_TRUE(std::isnan(decode_exr(nan_bytes, {}).at(0).rgba[7]));  // trusted reads it as is
+  f = make_frame(5, 5, 44);
+  f.position[3] = -std::numeric_limits<float>::infinity();
+  expect_read_error(encode_exr({f}, kAllFloat, false), untrusted(), "infinite");
+  // +inf depth is the contract's "empty" and accepted unless the policy says otherwise.
+  f = make_frame(5, 5, 44);
+  const auto inf_z = encode_exr({f}, kAllFloat, false);
+  EXPECT_NO_THROW(decode_exr(inf_z, untrusted()));
+  ExrReadPolicy strict = untrusted();
+  strict.allow_infinite_depth = false;
+  expect_read_error(inf_z, strict, "infinite");
+}
+
+// Writes a file with OpenEXR directly: one channel of the given name/type, scanline or tiled.
+std::vector<std::uint8_t> craft(const std::string& channel, Imf::PixelType type, bool tiled,
+                                Imf::Compression comp = Imf::ZIP_COMPRESSION) {
+  const int w = 20, h = 10;
+  Imf::Header header(w, h);
+  header.compression() = comp;
+  header.channels().insert(channel, Imf::Channel(type));
+  std::vector<float> fv(std::size_t(w * h), 0.5f);
+  std::vector<std::uint32_t> uv(std::size_t(w * h), 7u);
+  std::vector<Imath::half> hv(std::size_t(w * h), Imath::half(0.5f));
+  char* base = type == Imf::FLOAT  ? reinterpret_cast<char*>(fv.data())
+               : type == Imf::UINT ? reinterpret_cast<char*>(uv.data())
+                                   : reinterpret_cast<char*>(hv.data());
+  const std::size_t stride = type == Imf::HALF ? 2 : 4;
+  Imf::FrameBuffer fb;
+  fb.insert(channel, Imf::Slice(type, base, stride, stride * w));
+  Imf::StdOSStream os;
+  if (tiled) {
+    header.setTileDescription(Imf::TileDescription(8, 8, Imf::ONE_LEVEL));
+    Imf::TiledOutputFile file(os, header);
+    file.setFrameBuffer(fb);
+    file.writeTiles(0, file.numXTiles() - 1, 0, file.numYTiles() - 1);
+  } else {
+    Imf::OutputFile file(os, header);
+    file.setFrameBuffer(fb);
+    file.writePixels(h);
+  }
+  return to_bytes(os.str());
+}
+
+TEST(ExrUntrusted, TiledAcceptedChannelsChecked) {
+  const auto tiled = craft("Z", Imf::FLOAT, true);
+  const Frame f = decode_exr(tiled, untrusted()).at(0);
+  EXPECT_EQ(f.width, 20);
+  EXPECT_EQ(f.height, 10);
+  ASSERT_EQ(f.z.size(), 200u);
+  EXPECT_EQ(f.z[199], 0.5f);
+  EXPECT_EQ(decode_exr(craft("id", Imf::UINT, true), untrusted()).at(0).id[5], 7u);
+  expect_read_error(craft("Z", Imf::HALF, false), untrusted(), "\"Z\" has type half");
+  expect_read_error(craft("id", Imf::FLOAT, false), untrusted(), "\"id\" has type float");
+  expect_read_error(craft("foo", Imf::FLOAT, false), untrusted(), "unexpected channel \"foo\"");
+  expect_read_error(craft("R", Imf::HALF, false), untrusted(), "missing from group \"rgba\"");
+  expect_read_error(craft("Z", Imf::FLOAT, true, Imf::PIZ_COMPRESSION), untrusted(), "\"piz\"");
+  // Trusted: missing colour channels are filled (A = 1), unknown channels ignored.
+  const Frame r = decode_exr(craft("R", Imf::HALF, false), {}).at(0);
+  ASSERT_EQ(r.rgba.size(), 800u);
+  EXPECT_EQ(r.rgba[0], 0.5f);
+  EXPECT_EQ(r.rgba[200], 0.0f);
+  EXPECT_EQ(r.rgba[600], 1.0f);
+  EXPECT_TRUE(decode_exr(craft("foo", Imf::FLOAT, false), {}).at(0).rgba.empty());
+}
+
+TEST(ExrUntrusted, HeaderAttributeSizesChecked) {
+  // An attribute that claims 2 GiB in a tiny file: rejected before OpenEXR allocates it.
+  Frame f = make_frame(4, 4, 60);
+  auto bytes = encode_exr({f}, kAllFloat, false);
+  const std::string key("clshade/normal\0string\0", 22);
+  const std::string text(bytes.begin(), bytes.end());
+  const std::size_t at = text.find(key);
+  ASSERT_NE(at, std::string::npos);
+  const std::int32_t huge = 0x7ffffff0;
+  std::memcpy(&bytes[at + key.size()], &huge, 4);
+  expect_read_error(bytes, {}, "\"clshade/normal\": size 2147483632 exceeds the file");
+  expect_read_error(bytes, untrusted(), "exceeds the file");
+  EXPECT_THROW(inspect_exr(bytes), std::runtime_error);
+  // A preview image attribute (a type that allocates from its own fields) only in trusted mode.
+  Imf::Header h(8, 8);
+  h.channels().insert("Z", Imf::Channel(Imf::FLOAT));
+  h.setPreviewImage(Imf::PreviewImage(4, 4));
+  std::vector<float> z(64, 1.0f);
+  Imf::FrameBuffer fb;
+  fb.insert("Z", Imf::Slice(Imf::FLOAT, reinterpret_cast<char*>(z.data()), 4, 32));
+  Imf::StdOSStream os;
+  {
+    Imf::OutputFile file(os, h);
+    file.setFrameBuffer(fb);
+    file.writePixels(8);
+  }
+  expect_read_error(to_bytes(os.str()), untrusted(), "attribute type \"preview\" is not accepted");
+  EXPECT_EQ(decode_exr(to_bytes(os.str()), {}).at(0).z.at(63), 1.0f);
+}
+
+TEST(ExrUntrusted, GarbageBytes) {
+  std::mt19937 rng(45);
+  for (std::size_t size : {0u, 3u, 8u, 100u, 5000u}) {
+    std::vector<std::uint8_t> bytes(size);
+    for (auto& b : bytes) b = std::uint8_t(rng());
+    EXPECT_THROW(decode_exr(bytes, untrusted()), std::runtime_error) << size;
+    EXPECT_THROW(decode_exr(bytes, {}), std::runtime_error) << size;
+    if (size >= 4) {  // with the right magic number and version
+      bytes[0] = 0x76, bytes[1] = 0x2f, bytes[2] = 0x31, bytes[3] = 0x01;
+      EXPECT_THROW(decode_exr(bytes, untrusted()), std::runtime_error) << size;
+    }
+  }
+  expect_read_error({1, 2, 3, 4, 5, 6, 7, 8, 9}, {}, "magic");
+}
+
+TEST(ExrUntrusted, TruncatedFilesNeverCrash) {
+  const Frame f = make_frame(16, 12, 46);
+  for (const std::string comp : {"none", "zip", "rle"}) {
+    const auto bytes = encode_exr({f}, with(kAllFloat, PixelType::half, comp), false);
+    for (std::size_t len = 0; len < bytes.size(); len += (len < 400 ? 1 : 37)) {
+      const std::vector<std::uint8_t> cut(bytes.begin(), bytes.begin() + std::ptrdiff_t(len));
+      EXPECT_THROW(decode_exr(cut, untrusted()), std::runtime_error) << comp << " length " << len;
+    }
+  }
+  // Truncated multi-part batch, trusted policy.
+  const auto batch = encode_exr({f, f}, kAllFloat, true);
+  for (std::size_t len = 0; len < batch.size(); len += 53) {
+    const std::vector<std::uint8_t> cut(batch.begin(), batch.begin() + std::ptrdiff_t(len));
+    EXPECT_THROW(decode_exr(cut, {}), std::runtime_error) << "length " << len;
+  }
+}
+
+TEST(ExrUntrusted, CorruptedBytesNeverCrash) {
+  const Frame f = make_frame(16, 12, 47);
+  const auto bytes = encode_exr({f}, with(kAllFloat, PixelType::half, "zip"), false);
+  std::mt19937 rng(48);
+  int failures = 0;
+  for (int trial = 0; trial < 300; ++trial) {
+    auto bad = bytes;
+    const int flips = 1 + int(rng() % 4);
+    for (int k = 0; k < flips; ++k) bad[rng() % bad.size()] ^= std::uint8_t(1u << (rng() % 8));
+    try {
+      decode_exr(bad, untrusted());  // may succeed (a flip in pixel data of an uncompressed run)
+    } catch (const std::runtime_error&) {
+      ++failures;
+    }
+  }
+  EXPECT_GT(failures, 0);
+}
+
+// ---- OpenEXR's own tools ---------------------------------------------------------------------
+
+bool on_path(const std::string& tool) {
+  const char* path = std::getenv("PATH");
+  if (!path) return false;
+  std::string p = path;
+  std::size_t start = 0;
+  while (start <= p.size()) {
+    const std::size_t end = std::min(p.find(':', start), p.size());
+    if (std::filesystem::exists(std::filesystem::path(p.substr(start, end - start)) / tool)) return true;
+    start = end + 1;
+  }
+  return false;
+}
+
+std::string run(const std::string& cmd) {
+  std::string out;
+  FILE* pipe = popen(cmd.c_str(), "r");
+  if (!pipe) return out;
+  std::array<char, 4096> buf;
+  std::size_t got;
+  while ((got = std::fread(buf.data(), 1, buf.size(), pipe)) > 0) out.append(buf.data(), got);
+  pclose(pipe);
+  return out;
+}
+
+TEST(ExrTools, ExrheaderReadsBatch) {
+  if (!on_path("exrheader")) GTEST_SKIP() << "exrheader not on PATH (Debian package openexr)";
+  const std::string path = out_dir() + "/batch.exr";
+  write_exr_file(path, {make_frame(8, 6, 50), make_frame(8, 6, 51)}, with(kAllFloat, PixelType::half, "piz"), true);
+  const std::string out = run("exrheader '" + path + "' 2>&1");
+  EXPECT_NE(out.find("frame0000"), std::string::npos) << out;
+  EXPECT_NE(out.find("frame0001"), std::string::npos) << out;
+  EXPECT_NE(out.find("worldToCamera"), std::string::npos) << out;
+  EXPECT_NE(out.find("worldToNDC"), std::string::npos) << out;
+  EXPECT_NE(out.find("clshade/depth"), std::string::npos) << out;
+  EXPECT_NE(out.find("piz"), std::string::npos) << out;
+  EXPECT_NE(out.find("albedo.R"), std::string::npos) << out;
+  EXPECT_EQ(out.find("cannot"), std::string::npos) << out;
+}
+
+TEST(ExrTools, ExrinfoReadsBatch) {
+  if (!on_path("exrinfo")) GTEST_SKIP() << "exrinfo not on PATH (Debian package openexr)";
+  const std::string path = out_dir() + "/batch_info.exr";
+  write_exr_file(path, {make_frame(8, 6, 52), make_frame(8, 6, 53)}, kAllFloat, true);
+  const std::string out = run("exrinfo -v '" + path + "' 2>&1");
+  EXPECT_NE(out.find("frame0001"), std::string::npos) << out;
+  EXPECT_NE(out.find("'id': uint"), std::string::npos) << out;
+  EXPECT_NE(out.find("'Z': float"), std::string::npos) << out;
+  EXPECT_NE(out.find("'R': float"), std::string::npos) << out;  // pixel_type float
+}
+
+}  // namespace
+}  // namespace clshade

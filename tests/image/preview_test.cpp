@@ -1,0 +1,222 @@
+// Tests of render/preview.h: the sRGB curve at known values, exposure, the depth/normal/id views,
+// contact sheet layout, and PNG output decoded again with libpng's simplified API.
+#include "render/image/preview.h"
+
+#include <gtest/gtest.h>
+
+#include <png.h>
+
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <stdexcept>
+
+namespace clshade {
+namespace {
+
+// A w x h frame with constant colour c (A = 1) and depth z.
+Frame solid(int w, int h, float c, float z = 1.0f) {
+  Frame f;
+  f.width = w;
+  f.height = h;
+  const std::size_t n = f.pixel_count();
+  f.rgba.assign(4 * n, c);
+  std::fill(f.rgba.begin() + std::ptrdiff_t(3 * n), f.rgba.end(), 1.0f);
+  f.z.assign(n, z);
+  return f;
+}
+
+const std::uint8_t* px(const Rgba8Image& img, int x, int y) {
+  return &img.pixels[(std::size_t(y) * std::size_t(img.width) + std::size_t(x)) * 4];
+}
+
+// Decodes PNG bytes with libpng's simplified reader into RGBA8.
+Rgba8Image decode_png(const std::vector<std::uint8_t>& bytes) {
+  png_image image;
+  std::memset(&image, 0, sizeof image);
+  image.version = PNG_IMAGE_VERSION;
+  if (!png_image_begin_read_from_memory(&image, bytes.data(), bytes.size()))
+    throw std::runtime_error(std::string("png decode: ") + image.message);
+  image.format = PNG_FORMAT_RGBA;
+  Rgba8Image out;
+  out.width = int(image.width);
+  out.height = int(image.height);
+  out.pixels.resize(PNG_IMAGE_SIZE(image));
+  if (!png_image_finish_read(&image, nullptr, out.pixels.data(), 0, nullptr))
+    throw std::runtime_error(std::string("png decode: ") + image.message);
+  return out;
+}
+
+TEST(Srgb, KnownValues) {
+  EXPECT_EQ(linear_to_srgb(0.0f), 0.0f);
+  EXPECT_NEAR(linear_to_srgb(0.0031308f), 12.92f * 0.0031308f, 1e-7);  // end of the linear segment
+  EXPECT_NEAR(linear_to_srgb(0.0031308f), 0.0404499f, 1e-6);
+  EXPECT_NEAR(linear_to_srgb(0.5f), 0.7354f, 1e-4);
+  EXPECT_NEAR(linear_to_srgb(0.18f), 0.4614f, 1e-4);
+  EXPECT_EQ(linear_to_srgb(1.0f), 1.0f);
+  EXPECT_EQ(linear_to_srgb(-0.5f), 0.0f);  // clamped
+  EXPECT_EQ(linear_to_srgb(7.0f), 1.0f);
+  EXPECT_EQ(linear_to_srgb(std::numeric_limits<float>::quiet_NaN()), 0.0f);
+  // Continuous at the knee and monotonic.
+  EXPECT_NEAR(linear_to_srgb(0.0031309f), linear_to_srgb(0.0031308f), 1e-5);
+  float prev = -1;
+  for (float l = 0; l <= 1.0f; l += 1.0f / 512) {
+    EXPECT_GT(linear_to_srgb(l), prev);
+    prev = linear_to_srgb(l);
+  }
+}
+
+TEST(Preview, ExposureDoubles) {
+  const Frame f = solid(4, 4, 0.1f);
+  PreviewOptions o;
+  const Rgba8Image base = make_preview({f}, o);
+  o.exposure = 1;
+  const Rgba8Image brighter = make_preview({f}, o);
+  EXPECT_EQ(base.pixels[0], std::lround(linear_to_srgb(0.1f) * 255));
+  EXPECT_EQ(brighter.pixels[0], std::lround(linear_to_srgb(0.2f) * 255));  // 2^1 * 0.1
+  o.exposure = 4;  // 1.6: clamped to white
+  EXPECT_EQ(make_preview({f}, o).pixels[0], 255);
+  o.exposure = -1;
+  EXPECT_EQ(make_preview({f}, o).pixels[0], std::lround(linear_to_srgb(0.05f) * 255));
+  EXPECT_EQ(base.pixels[3], 255);  // opaque output
+}
+
+TEST(Preview, TransparentPixelsShowTheChecker) {
+  Frame f = solid(16, 16, 0.0f);
+  const std::size_t n = f.pixel_count();
+  std::fill(f.rgba.begin() + std::ptrdiff_t(3 * n), f.rgba.end(), 0.0f);  // A = 0 everywhere
+  const Rgba8Image img = make_preview({f}, {});
+  EXPECT_NE(px(img, 0, 0)[0], px(img, 8, 0)[0]);  // neighbouring squares differ
+  EXPECT_EQ(px(img, 0, 0)[0], px(img, 8, 8)[0]);
+  EXPECT_EQ(px(img, 0, 0)[0], px(img, 0, 0)[1]);  // neutral grey
+  EXPECT_GT(px(img, 8, 0)[0], 0);
+}
+
+TEST(Preview, DepthView) {
+  Frame f = solid(3, 1, 0.5f);
+  f.z = {2.0f, 6.0f, std::numeric_limits<float>::infinity()};
+  PreviewOptions o;
+  o.view = PreviewView::depth;
+  const Rgba8Image img = make_preview({f}, o);
+  EXPECT_EQ(px(img, 0, 0)[0], 255);                  // nearest: white
+  EXPECT_EQ(px(img, 1, 0)[0], std::lround(0.2 * 255));  // farthest: dark grey
+  EXPECT_EQ(px(img, 2, 0)[0], 0);                    // empty: black
+  EXPECT_GT(px(img, 0, 0)[0], px(img, 1, 0)[0]);
+}
+
+TEST(Preview, NormalAndIdViews) {
+  Frame f = solid(2, 1, 0.5f);
+  f.normal = {1.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};  // planes X, Y, Z: pixel 0 is +x, pixel 1 empty
+  f.id = {3u, kEmptyId};
+  PreviewOptions o;
+  o.view = PreviewView::normal;
+  Rgba8Image img = make_preview({f}, o);
+  EXPECT_EQ(px(img, 0, 0)[0], 255);  // +x: 1*0.5+0.5
+  EXPECT_EQ(px(img, 0, 0)[1], 128);  // 0*0.5+0.5
+  EXPECT_EQ(px(img, 0, 0)[2], 128);
+  EXPECT_EQ(px(img, 1, 0)[0], 0);
+  o.view = PreviewView::id;
+  img = make_preview({f}, o);
+  EXPECT_GE(px(img, 0, 0)[0], 64);
+  EXPECT_EQ(px(img, 1, 0)[0], 0);
+  EXPECT_EQ(px(img, 1, 0)[2], 0);
+  f.id = {4u, 3u};
+  const Rgba8Image other = make_preview({f}, o);
+  EXPECT_EQ(std::memcmp(px(other, 1, 0), px(img, 0, 0), 3), 0);  // same id, same colour
+  EXPECT_NE(std::memcmp(px(other, 0, 0), px(img, 0, 0), 3), 0);
+}
+
+TEST(Preview, MissingChannelAndBadOptions) {
+  Frame f = solid(2, 2, 0.5f);
+  PreviewOptions o;
+  o.view = PreviewView::normal;
+  try {
+    make_preview({f}, o);
+    ADD_FAILURE() << "expected invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("has no \"n\" channel (it has: rgba, z)"), std::string::npos) << e.what();
+  }
+  o = {};
+  o.part = 1;
+  EXPECT_THROW(make_preview({f}, o), std::invalid_argument);
+  o = {};
+  o.exposure = std::numeric_limits<double>::infinity();
+  EXPECT_THROW(make_preview({f}, o), std::invalid_argument);
+  EXPECT_THROW(make_preview({}, {}), std::invalid_argument);
+  EXPECT_EQ(preview_view_from_name("depth"), PreviewView::depth);
+  EXPECT_THROW(preview_view_from_name("albedo"), std::invalid_argument);
+}
+
+TEST(Preview, PartSelection) {
+  PreviewOptions o;
+  o.part = 1;
+  const Rgba8Image img = make_preview({solid(2, 2, 0.0f), solid(3, 2, 1.0f)}, o);
+  EXPECT_EQ(img.width, 3);
+  EXPECT_EQ(img.pixels[0], 255);
+}
+
+TEST(Preview, ContactSheetLayout) {
+  std::vector<Frame> frames;
+  for (int i = 0; i < 5; ++i) frames.push_back(solid(10, 6, 0.2f * float(i)));
+  PreviewOptions o;
+  o.sheet_columns = 3;
+  const Rgba8Image sheet = make_preview(frames, o);
+  EXPECT_EQ(sheet.width, 3 * 10 + 2 * kSheetGap);
+  EXPECT_EQ(sheet.height, 2 * 6 + 1 * kSheetGap);
+  ASSERT_EQ(sheet.pixels.size(), std::size_t(sheet.width * sheet.height * 4));
+  // Frame 4 sits in row 1, column 1; frame 1 in row 0, column 1; the gap is dark grey.
+  EXPECT_EQ(px(sheet, 10 + kSheetGap, 6 + kSheetGap)[0], std::lround(linear_to_srgb(0.8f) * 255));
+  EXPECT_EQ(px(sheet, 10 + kSheetGap, 0)[0], std::lround(linear_to_srgb(0.2f) * 255));
+  EXPECT_EQ(px(sheet, 10, 0)[0], 24);
+  EXPECT_EQ(px(sheet, sheet.width - 1, sheet.height - 1)[0], 24);  // empty sixth cell
+  // More columns than frames: one row of all frames.
+  o.sheet_columns = 8;
+  const Rgba8Image row = make_preview(frames, o);
+  EXPECT_EQ(row.width, 5 * 10 + 4 * kSheetGap);
+  EXPECT_EQ(row.height, 6);
+  o.sheet_columns = 1;
+  EXPECT_EQ(make_preview(frames, o).height, 5 * 6 + 4 * kSheetGap);
+}
+
+TEST(Png, SignatureAndRoundTrip) {
+  Frame f = solid(13, 7, 0.0f);
+  const std::size_t n = f.pixel_count();
+  for (std::size_t i = 0; i < n; ++i) f.rgba[i] = float(i) / float(n);  // a ramp in R
+  const Rgba8Image img = make_preview({f}, {});
+  const std::vector<std::uint8_t> png = encode_png(img);
+  const std::uint8_t signature[8] = {0x89, 'P', 'N', 'G', 0x0d, 0x0a, 0x1a, 0x0a};
+  ASSERT_GE(png.size(), 8u);
+  EXPECT_EQ(std::memcmp(png.data(), signature, 8), 0);
+  const Rgba8Image back = decode_png(png);
+  EXPECT_EQ(back.width, 13);
+  EXPECT_EQ(back.height, 7);
+  EXPECT_EQ(back.pixels, img.pixels);
+  // Arbitrary alpha survives too (encode_png keeps what it is given).
+  Rgba8Image alpha = img;
+  for (std::size_t i = 3; i < alpha.pixels.size(); i += 4) alpha.pixels[i] = std::uint8_t(i % 251);
+  EXPECT_EQ(decode_png(encode_png(alpha)).pixels, alpha.pixels);
+}
+
+TEST(Png, BadImagesAndFile) {
+  Rgba8Image bad;
+  EXPECT_THROW(encode_png(bad), std::invalid_argument);
+  bad.width = 2;
+  bad.height = 2;
+  bad.pixels.resize(15);
+  EXPECT_THROW(encode_png(bad), std::invalid_argument);
+  const char* env = std::getenv("CLSHADE_TEST_OUT");
+  std::filesystem::path dir = env ? env : testing::TempDir();
+  std::filesystem::create_directories(dir);
+  const std::string path = (dir / "preview_test.png").string();
+  const Rgba8Image img = make_preview({solid(4, 4, 0.5f)}, {});
+  write_png_file(path, img);
+  std::ifstream in(path, std::ios::binary);
+  const std::vector<std::uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_EQ(decode_png(bytes).pixels, img.pixels);
+  EXPECT_THROW(write_png_file((dir / "no/such/dir/x.png").string(), img), std::runtime_error);
+}
+
+}  // namespace
+}  // namespace clshade

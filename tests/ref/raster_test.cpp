@@ -1,0 +1,291 @@
+// The reference rasterizer on its own: fill rule, coverage invariants, clipping, culling, depth and
+// perspective-correct interpolation, checked against values computed by hand.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+
+#include "render/scene/frame_setup.h"
+#include "render/mesh/mesh.h"
+#include "render/scene/projection.h"
+#include "render/ref/reference.h"
+
+namespace clshade {
+namespace {
+
+// A scene whose orthographic camera maps world (x, y) to window pixels: x right, y up from the
+// bottom edge, so that window x = world x and window row = height - world y.
+Scene pixel_scene(int w, int h) {
+  Scene s;
+  s.width = w;
+  s.height = h;
+  Camera cam;
+  cam.view = glm::dmat4(1.0);
+  cam.eye = glm::dvec3(0.0);
+  cam.projection.kind = ProjectionKind::orthographic;
+  cam.projection.left = 0;
+  cam.projection.right = w;
+  cam.projection.bottom = 0;
+  cam.projection.top = h;
+  cam.projection.near = -10;  // glOrtho allows a negative near
+  cam.projection.far = 10;
+  s.cameras.push_back(cam);
+  s.materials["default"] = Material{};
+  s.outputs.channels = {OutputChannel::rgba, OutputChannel::z, OutputChannel::n, OutputChannel::p,
+                        OutputChannel::id};
+  s.outputs.pixel_type = PixelType::float32;
+  return s;
+}
+
+std::shared_ptr<Mesh> mesh_of(std::vector<float> positions, std::vector<std::uint32_t> indices) {
+  auto m = std::make_shared<Mesh>();
+  m->positions = std::move(positions);
+  m->indices = std::move(indices);
+  m->normals.assign(m->positions.size(), 0.0f);
+  for (std::size_t v = 0; v < m->vertex_count(); ++v) m->normals[3 * v + 2] = 1.0f;
+  return m;
+}
+
+void add_object(Scene& s, std::shared_ptr<const Mesh> mesh, const std::string& material = "default") {
+  Object o;
+  o.mesh.kind = MeshRef::Kind::inline_mesh;
+  o.mesh.mesh = std::move(mesh);
+  o.material = material;
+  s.objects.push_back(o);
+}
+
+Frame render(const Scene& s) { return ref::render_frame(prepare_frame(s, 0), s.outputs); }
+
+float alpha(const Frame& f, int i, int j) { return f.rgba[3 * f.pixel_count() + std::size_t(j) * f.width + i]; }
+
+int covered(const Frame& f) {
+  int n = 0;
+  for (std::size_t p = 0; p < f.pixel_count(); ++p) n += f.rgba[3 * f.pixel_count() + p] > 0 ? 1 : 0;
+  return n;
+}
+
+TEST(RefRaster, EdgeFunctionAndTopLeft) {
+  const ref::WindowVertex a{0, 0}, b{256, 0}, c{0, 256};
+  EXPECT_EQ(ref::edge_function(a, b, c.x, c.y), 256 * 256);  // area2 of the y-down clockwise triangle
+  EXPECT_TRUE(ref::is_top_left(a, b));    // horizontal, running right: top edge
+  EXPECT_FALSE(ref::is_top_left(b, a));   // horizontal, running left: bottom edge
+  EXPECT_TRUE(ref::is_top_left(c, a));    // running up (dy < 0): left edge
+  EXPECT_FALSE(ref::is_top_left(a, c));   // running down: right edge
+}
+
+TEST(RefRaster, SnapRoundsToSubpixelGrid) {
+  // NDC (0,0) is the window centre; y flips; 1/256 pixel rounding, half to even.
+  auto v = ref::snap_to_window({0.0f, 0.0f, 0.0f, 1.0f}, 4, 2);
+  EXPECT_EQ(v.x, 2 * 256);
+  EXPECT_EQ(v.y, 1 * 256);
+  v = ref::snap_to_window({-1.0f, 1.0f, 0.0f, 1.0f}, 4, 2);  // top-left corner of the image
+  EXPECT_EQ(v.x, 0);
+  EXPECT_EQ(v.y, 0);
+  v = ref::snap_to_window({2.0f, -2.0f, 0.0f, 2.0f}, 4, 2);  // divided by w = 2 first
+  EXPECT_EQ(v.x, 4 * 256);
+  EXPECT_EQ(v.y, 2 * 256);
+}
+
+TEST(RefRaster, AxisAlignedSquareOnPixelCentresCoversHalfOpenRange) {
+  // Square with corners exactly on pixel centres x = 2.5 .. 6.5, rows 1.5 .. 4.5 (window).
+  // Top-left rule: left and top edges included, right and bottom excluded -> columns 2..5, rows 1..3.
+  Scene s = pixel_scene(10, 8);
+  const float y0 = 8 - 1.5f, y1 = 8 - 4.5f;  // world y of window rows 1.5 and 4.5
+  add_object(s, mesh_of({2.5f, y1, 0, 6.5f, y1, 0, 6.5f, y0, 0, 2.5f, y0, 0}, {0, 1, 2, 0, 2, 3}));
+  const Frame f = render(s);
+  for (int j = 0; j < 8; ++j)
+    for (int i = 0; i < 10; ++i) {
+      const bool inside = i >= 2 && i <= 5 && j >= 1 && j <= 3;
+      EXPECT_EQ(alpha(f, i, j), inside ? 1.0f : 0.0f) << "pixel " << i << "," << j;
+    }
+}
+
+TEST(RefRaster, SharedEdgeQuadCoversEveryPixelExactlyOnce) {
+  // A quad with a diagonal not aligned to anything; each half rendered alone, then both.
+  const std::vector<float> pos = {1.3f, 0.7f, 0, 35.2f, 2.1f, 0, 33.9f, 21.6f, 0, 0.4f, 19.8f, 0};
+  Scene a = pixel_scene(37, 23), b = pixel_scene(37, 23), both = pixel_scene(37, 23);
+  add_object(a, mesh_of(pos, {0, 1, 2}));
+  add_object(b, mesh_of(pos, {0, 2, 3}));
+  add_object(both, mesh_of(pos, {0, 1, 2, 0, 2, 3}));
+  const Frame fa = render(a), fb = render(b), fq = render(both);
+  int overlap = 0, count = 0;
+  for (int j = 0; j < 23; ++j)
+    for (int i = 0; i < 37; ++i) {
+      const float ca = alpha(fa, i, j), cb = alpha(fb, i, j);
+      overlap += (ca > 0 && cb > 0) ? 1 : 0;
+      EXPECT_EQ(alpha(fq, i, j), ca + cb) << "pixel " << i << "," << j;
+      count += static_cast<int>(ca + cb);
+    }
+  EXPECT_EQ(overlap, 0);
+  // The quad's area is ~ 640 px; coverage by pixel centres is within its perimeter of the area.
+  EXPECT_NEAR(count, 640.0, 100.0);
+}
+
+TEST(RefRaster, FanAroundAPointHasNoHolesOrDoubleCoverage) {
+  const int n = 29;  // triangles of the fan
+  std::vector<float> pos = {20.3f, 15.1f, 0};
+  for (int k = 0; k <= n; ++k) {
+    const double a = 2 * M_PI * k / n;
+    pos.insert(pos.end(), {static_cast<float>(20.3 + 13.7 * std::cos(a)), static_cast<float>(15.1 + 11.2 * std::sin(a)), 0});
+  }
+  std::vector<int> sum(41 * 31, 0);
+  std::vector<std::uint32_t> all;
+  for (int k = 0; k < n; ++k) {
+    const std::vector<std::uint32_t> tri = {0, std::uint32_t(k + 1), std::uint32_t(k + 2)};
+    all.insert(all.end(), tri.begin(), tri.end());
+    Scene s = pixel_scene(41, 31);
+    add_object(s, mesh_of(pos, tri));
+    const Frame f = render(s);
+    for (int p = 0; p < 41 * 31; ++p) sum[p] += static_cast<int>(f.rgba[3 * f.pixel_count() + p]);
+  }
+  Scene s = pixel_scene(41, 31);
+  add_object(s, mesh_of(pos, all));
+  const Frame whole = render(s);
+  int total = 0;
+  for (int p = 0; p < 41 * 31; ++p) {
+    EXPECT_LE(sum[p], 1) << "pixel " << p << " covered twice";
+    EXPECT_EQ(static_cast<float>(sum[p]), whole.rgba[3 * whole.pixel_count() + p]);
+    total += sum[p];
+  }
+  const double area = 0.5 * n * 13.7 * 11.2 * std::sin(2 * M_PI / n);  // polygon area
+  EXPECT_NEAR(total, area, 2 * M_PI * 13.7);                            // within the perimeter
+}
+
+TEST(RefRaster, FullScreenTriangleCostsTheScreen) {
+  // A huge triangle whose vertices lie far outside the guard band: every pixel covered once,
+  // finite values everywhere.
+  Scene s = pixel_scene(37, 23);
+  add_object(s, mesh_of({-1e7f, -1e7f, 0, 1e7f, -1e7f, 0, 0, 1e7f, 0}, {0, 1, 2}));
+  const Frame f = render(s);
+  EXPECT_EQ(covered(f), 37 * 23);
+  for (float v : f.position) EXPECT_TRUE(std::isfinite(v));
+  for (std::uint32_t id : f.id) EXPECT_EQ(id, 0u);
+}
+
+TEST(RefRaster, OnePixelImageCentreOnASharedDiagonal) {
+  // The pixel centre (0.5, 0.5) lies exactly on the diagonal shared by the two halves of the
+  // unit square: the fill rule gives it to exactly one of them.
+  Scene a = pixel_scene(1, 1), b = pixel_scene(1, 1);
+  add_object(a, mesh_of({0, 0, 0, 1, 0, 0, 0, 1, 0}, {0, 1, 2}));
+  add_object(b, mesh_of({1, 0, 0, 1, 1, 0, 0, 1, 0}, {0, 1, 2}));
+  const int ca = covered(render(a)), cb = covered(render(b));
+  EXPECT_EQ(ca + cb, 1);
+  // Window space (y down): the lower-left half has the diagonal as its right edge (excluded), the
+  // upper-right half has it as its left edge (included).
+  EXPECT_EQ(cb, 1);
+}
+
+TEST(RefRaster, EmptyAndDegenerateMeshesDrawNothing) {
+  Scene s = pixel_scene(16, 16);
+  add_object(s, mesh_of({}, {}));
+  add_object(s, mesh_of({1, 1, 0, 5, 5, 0, 9, 9, 0}, {0, 1, 2}));  // collinear
+  add_object(s, mesh_of({3, 3, 0}, {0, 0, 0}));                    // a point
+  const Frame f = render(s);
+  EXPECT_EQ(covered(f), 0);
+  for (float z : f.z) EXPECT_TRUE(std::isinf(z));
+  for (std::uint32_t id : f.id) EXPECT_EQ(id, kEmptyId);
+}
+
+TEST(RefRaster, BackFacesCulledUnlessDoubleSided) {
+  Scene s = pixel_scene(16, 16);
+  s.materials["two"] = Material{};
+  s.materials["two"].double_sided = true;
+  const std::vector<float> cw = {2, 2, 0, 2, 12, 0, 12, 2, 0};  // clockwise in world/NDC: a back face
+  add_object(s, mesh_of(cw, {0, 1, 2}));
+  EXPECT_EQ(covered(render(s)), 0);
+  s.objects[0].material = "two";
+  const Frame f = render(s);
+  EXPECT_GT(covered(f), 30);
+  // Drawn back face: the normal (0,0,1) is flipped to (0,0,-1).
+  for (std::size_t p = 0; p < f.pixel_count(); ++p)
+    if (f.id[p] == 0) { EXPECT_EQ(f.normal[2 * f.pixel_count() + p], -1.0f); }
+}
+
+TEST(RefRaster, NearerTriangleWinsAndTiesGoToLowerIndex) {
+  Scene s = pixel_scene(8, 8);
+  // Object 0 at z = -1 (farther from the eye looking down -z), object 1 at z = 0.5 (nearer).
+  add_object(s, mesh_of({0, 0, -1, 8, 0, -1, 0, 8, -1}, {0, 1, 2}));
+  add_object(s, mesh_of({0, 0, 0.5f, 8, 0, 0.5f, 0, 8, 0.5f}, {0, 1, 2}));
+  // Objects 2 and 3: identical triangles at z = 2 in the far corner: the lower index (2) wins.
+  Frame f = render(s);
+  EXPECT_EQ(f.id[7 * 8 + 0], 1u);
+  EXPECT_FLOAT_EQ(f.z[7 * 8 + 0], -0.5f);  // eye depth = -z_eye
+  add_object(s, mesh_of({0, 0, 2, 8, 0, 2, 0, 8, 2}, {0, 1, 2}));
+  add_object(s, mesh_of({0, 0, 2, 8, 0, 2, 0, 8, 2}, {0, 1, 2}));
+  f = render(s);
+  EXPECT_EQ(f.id[7 * 8 + 0], 2u);
+}
+
+// A perspective camera at the origin looking down -z.
+Scene perspective_scene(int w, int h, double near, double far) {
+  Scene s = pixel_scene(w, h);
+  s.cameras[0].projection = Projection{};
+  s.cameras[0].projection.kind = ProjectionKind::perspective;
+  s.cameras[0].projection.fovy = 90;
+  s.cameras[0].projection.aspect = double(w) / h;
+  s.cameras[0].projection.near = near;
+  s.cameras[0].projection.far = far;
+  return s;
+}
+
+TEST(RefRaster, PerspectiveCorrectPositionAndDepthOnASlantedPlane) {
+  // Plane z = -2 - x (slanted): for the ray through each pixel centre, the world position is the
+  // ray-plane intersection; the reference must interpolate to it (perspective-correct).
+  Scene s = perspective_scene(32, 32, 0.5, 50);
+  add_object(s, mesh_of({-1.5f, -1.5f, -0.5f, 1.5f, -1.5f, -3.5f, 1.5f, 1.5f, -3.5f, -1.5f, 1.5f, -0.5f},
+                        {0, 1, 2, 0, 2, 3}));
+  const Frame f = render(s);
+  int checked = 0;
+  for (int j = 0; j < 32; ++j)
+    for (int i = 0; i < 32; ++i) {
+      const std::size_t p = std::size_t(j) * 32 + i;
+      if (f.id[p] != 0) continue;
+      // Ray direction through the pixel centre for fovy 90, aspect 1: (xn, yn, -1).
+      const double xn = (i + 0.5) / 16.0 - 1.0, yn = 1.0 - (j + 0.5) / 16.0;
+      const double t = 2.0 / (1.0 - xn);  // solve -t = -2 - t*xn
+      const double px = t * xn, py = t * yn, pz = -t;
+      EXPECT_NEAR(f.position[p], px, 2e-3 * t);
+      EXPECT_NEAR(f.position[f.pixel_count() + p], py, 2e-3 * t);
+      EXPECT_NEAR(f.position[2 * f.pixel_count() + p], pz, 2e-3 * t);
+      EXPECT_NEAR(f.z[p], t, 2e-3 * t);  // eye depth = -z_eye
+      ++checked;
+    }
+  EXPECT_GT(checked, 200);
+}
+
+TEST(RefRaster, TriangleCrossingTheNearPlaneIsClipped) {
+  // One vertex behind the eye (z > 0), two in front: clipped, no NaN, nothing nearer than `near`.
+  Scene s = perspective_scene(37, 23, 0.5, 50);
+  add_object(s, mesh_of({-2, -1, -4, 2, -1, -4, 0, -1, 3}, {0, 2, 1}));  // a floor, seen from above
+  const Frame f = render(s);
+  int n = 0;
+  for (std::size_t p = 0; p < f.pixel_count(); ++p) {
+    if (f.id[p] != 0) continue;
+    ++n;
+    EXPECT_GE(f.z[p], 0.5f * (1 - 1e-5f));
+    EXPECT_TRUE(std::isfinite(f.rgba[p]));
+  }
+  EXPECT_GT(n, 20);
+}
+
+TEST(RefRaster, TrianglesBehindTheEyeOrBeyondFarAreSkipped) {
+  Scene s = perspective_scene(16, 16, 0.5, 10);
+  add_object(s, mesh_of({-1, -1, 2, 1, -1, 2, 0, 1, 2}, {0, 1, 2}));        // behind the eye
+  add_object(s, mesh_of({-9, -9, -20, 9, -9, -20, 0, 9, -20}, {0, 1, 2}));  // beyond far
+  const Frame f = render(s);
+  EXPECT_EQ(covered(f), 0);
+}
+
+TEST(RefRaster, NonFiniteVerticesDropTheTriangleOnly) {
+  Scene s = pixel_scene(8, 8);
+  const float inf = std::numeric_limits<float>::infinity();
+  add_object(s, mesh_of({0, 0, 0, inf, 0, 0, 0, 8, 0}, {0, 1, 2}));
+  add_object(s, mesh_of({0, 0, 0, 8, 0, 0, 0, 8, 0}, {0, 1, 2}));
+  const Frame f = render(s);
+  EXPECT_GT(covered(f), 20);
+  for (std::size_t p = 0; p < f.pixel_count(); ++p)
+    if (f.id[p] != kEmptyId) { EXPECT_EQ(f.id[p], 1u); }
+}
+
+}  // namespace
+}  // namespace clshade

@@ -1,0 +1,430 @@
+// Scenario descriptors of the kernel-vs-reference tests (CLBlast style): each builds a contract Scene
+// in code and states its own expectations on top of the comparison. Shared by
+// tests/cl/cl_vs_ref_test.cpp and bench/render_bench.cpp (sweeps reuse the builders).
+#pragma once
+#include <cmath>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "render/image/compare.h"
+#include "render/mesh/mesh.h"
+#include "render/scene/projection.h"
+#include "render/scene/scene.h"
+
+namespace clshade::scenarios {
+
+// A mesh from positions and indices (smooth normals computed).
+inline std::shared_ptr<const Mesh> make_mesh(std::vector<float> positions, std::vector<std::uint32_t> indices) {
+  Mesh m;
+  m.positions = std::move(positions);
+  m.indices = std::move(indices);
+  compute_smooth_normals(m);
+  return std::make_shared<const Mesh>(std::move(m));
+}
+
+inline std::shared_ptr<const Mesh> share(Mesh m) { return std::make_shared<const Mesh>(std::move(m)); }
+
+inline Object object(std::shared_ptr<const Mesh> mesh, const std::string& material = "default",
+                     glm::dmat4 model = glm::dmat4(1.0)) {
+  Object o;
+  o.mesh.kind = MeshRef::Kind::inline_mesh;
+  o.mesh.mesh = std::move(mesh);
+  o.material = material;
+  o.model = model;
+  return o;
+}
+
+inline glm::dmat4 translate(double x, double y, double z) {
+  glm::dmat4 m(1.0);
+  m[3] = glm::dvec4(x, y, z, 1.0);
+  return m;
+}
+
+inline Camera look_camera(glm::dvec3 eye, glm::dvec3 target, Projection p, glm::dvec3 up = {0, 1, 0}) {
+  Camera c;
+  c.eye = eye;
+  c.view = look_at(eye, target, up);
+  c.projection = p;
+  return c;
+}
+
+inline Projection perspective_projection(double fovy, double aspect, double near = 0.1, double far = 100) {
+  Projection p;
+  p.kind = ProjectionKind::perspective;
+  p.fovy = fovy;
+  p.aspect = aspect;
+  p.near = near;
+  p.far = far;
+  return p;
+}
+
+// Identity view, glOrtho(0, w, 0, h, -1, 1): world (x, y) lands at window (x, h - y) exactly for
+// power-of-two sizes.
+inline Camera pixel_camera(int w, int h) {
+  Camera c;
+  c.eye = glm::dvec3(0.0);
+  c.view = glm::dmat4(1.0);
+  c.projection.kind = ProjectionKind::orthographic;
+  c.projection.left = 0, c.projection.right = w, c.projection.bottom = 0, c.projection.top = h;
+  c.projection.near = -1, c.projection.far = 1;
+  return c;
+}
+
+inline Light point_light(glm::dvec3 pos, double intensity = 1.0) {
+  Light l;
+  l.type = LightType::point;
+  l.position = pos;
+  l.intensity = intensity;
+  l.attenuation = {1.0, 0.0, 0.05};
+  return l;
+}
+
+// Every output channel in float, a grey-blue background, one point light, the default material.
+inline Scene base_scene(int w, int h) {
+  Scene s;
+  s.width = w;
+  s.height = h;
+  s.background = {0.1, 0.2, 0.3, 0.0};
+  s.ambient = {0.1, 0.1, 0.1};
+  s.materials["default"] = Material{};
+  s.lights.push_back(point_light({2, 3, 4}, 3.0));
+  s.outputs.channels = {OutputChannel::rgba, OutputChannel::z, OutputChannel::n,
+                        OutputChannel::p,    OutputChannel::albedo, OutputChannel::id};
+  s.outputs.pixel_type = PixelType::float32;
+  return s;
+}
+
+// A sphere in front of a default perspective camera.
+inline Scene sphere_scene(int w, int h, int segments = 32, int rings = 16) {
+  Scene s = base_scene(w, h);
+  s.objects.push_back(object(share(make_uv_sphere(1.0f, segments, rings))));
+  s.cameras.push_back(look_camera({0.3, 0.4, 3.2}, {0, 0, 0}, perspective_projection(45, double(w) / h)));
+  return s;
+}
+
+struct ClScenario {
+  std::string name;
+  std::function<Scene()> build;
+  CompareTolerances tolerances = default_tolerances();
+  // Own expectations on camera 0 (-1: none): the number of covered pixels (id != empty).
+  long long expect_covered = -1;
+  long long expect_covered_min = -1;
+};
+
+inline Material material(glm::dvec3 kd, double shininess = 32, bool double_sided = false) {
+  Material m;
+  m.kd = kd;
+  m.shininess = shininess;
+  m.double_sided = double_sided;
+  return m;
+}
+
+// A random scene for the seeded sweep: random spheres/tori/boxes/triangle soups, camera, lights.
+inline Scene random_scene(std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  auto uni = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
+  auto pick = [&](int n) { return int(std::uniform_int_distribution<int>(0, n - 1)(rng)); };
+  const int w = 8 + pick(120), h = 8 + pick(90);
+  Scene s = base_scene(w, h);
+  s.lights.clear();
+  s.shading = static_cast<ShadingMode>(pick(4));
+  s.materials["shiny"] = material({0.2, 0.5, 0.8}, uni(0, 200), pick(2) == 1);
+  s.materials["matte"] = material({0.8, 0.6, 0.3}, 0, pick(2) == 1);
+  const int nobj = 1 + pick(4);
+  for (int i = 0; i < nobj; ++i) {
+    const glm::dmat4 at = translate(uni(-1.5, 1.5), uni(-1, 1), uni(-1.5, 1.5));
+    const std::string mat = pick(3) == 0 ? "default" : (pick(2) ? "shiny" : "matte");
+    switch (pick(4)) {
+      case 0:
+        s.objects.push_back(object(share(make_uv_sphere(float(uni(0.2, 1.2)), 3 + pick(30), 2 + pick(20))), mat, at));
+        break;
+      case 1:
+        s.objects.push_back(object(
+            share(make_torus(float(uni(0.5, 1.2)), float(uni(0.1, 0.4)), 3 + pick(40), 3 + pick(20))), mat, at));
+        break;
+      case 2:
+        s.objects.push_back(
+            object(share(make_box(float(uni(0.2, 2)), float(uni(0.2, 2)), float(uni(0.2, 2)))), mat, at));
+        break;
+      default: {
+        std::vector<float> pos;
+        std::vector<std::uint32_t> idx;
+        const int n = 1 + pick(60);
+        for (int t = 0; t < 3 * n; ++t) {
+          for (int c = 0; c < 3; ++c) pos.push_back(float(uni(-2.5, 2.5)));
+          idx.push_back(std::uint32_t(t));
+        }
+        s.objects.push_back(object(make_mesh(pos, idx), mat));
+      }
+    }
+  }
+  const int nl = pick(6);
+  for (int i = 0; i < nl; ++i) {
+    Light l;
+    l.type = static_cast<LightType>(pick(4));
+    l.position = {uni(-4, 4), uni(-1, 5), uni(-4, 4)};
+    l.direction = glm::normalize(glm::dvec3(uni(-1, 1), uni(-1, -0.1), uni(-1, 1)));
+    l.color = {uni(0.2, 1), uni(0.2, 1), uni(0.2, 1)};
+    l.intensity = uni(0.5, 5);
+    l.attenuation = {1.0, uni(0, 0.3), uni(0, 0.2)};
+    l.exponent = pick(2) ? uni(0, 40) : 0.0;
+    l.cutoff = uni(5, 90);
+    l.u = {uni(0.2, 2), 0, uni(-0.5, 0.5)};
+    l.v = {uni(-0.5, 0.5), 0, uni(0.2, 2)};
+    l.samples = 1 + pick(4);
+    s.lights.push_back(l);
+  }
+  s.ambient = {uni(0, 0.2), uni(0, 0.2), uni(0, 0.2)};
+  const double dist = uni(1.5, 8);
+  const double az = uni(0, 6.283), el = uni(-1.2, 1.2);
+  const glm::dvec3 eye(dist * std::cos(el) * std::cos(az), dist * std::sin(el), dist * std::cos(el) * std::sin(az));
+  Projection p = perspective_projection(uni(20, 110), double(w) / h, uni(0.05, 1.5), uni(5, 50));
+  if (pick(4) == 0) {
+    p.kind = ProjectionKind::orthographic;
+    p.left = -2.5, p.right = 2.5, p.bottom = -2, p.top = 2, p.near = 0.1, p.far = 20;
+  }
+  s.cameras.push_back(look_camera(eye, {uni(-0.5, 0.5), uni(-0.5, 0.5), uni(-0.5, 0.5)}, p));
+  return s;
+}
+
+// The scenario list (issue 3 section 4).
+inline std::vector<ClScenario> cl_scenarios() {
+  std::vector<ClScenario> out;
+  auto add = [&](std::string name, std::function<Scene()> build, long long covered = -1, long long covered_min = -1) {
+    ClScenario sc;
+    sc.name = std::move(name);
+    sc.build = std::move(build);
+    sc.expect_covered = covered;
+    sc.expect_covered_min = covered_min;
+    out.push_back(std::move(sc));
+  };
+
+  add("single_triangle", [] {
+    Scene s = base_scene(64, 48);
+    s.objects.push_back(object(make_mesh({-1, -1, 0, 1.2f, -0.8f, 0, 0.1f, 1.1f, 0}, {0, 1, 2})));
+    s.cameras.push_back(look_camera({0, 0, 3}, {0, 0, 0}, perspective_projection(60, 64.0 / 48)));
+    return s;
+  }, -1, 1);
+
+  // Two triangles sharing the diagonal of a quad wider than the view: every pixel exactly once.
+  add("shared_edge_quad", [] {
+    Scene s = base_scene(40, 30);
+    s.objects.push_back(object(make_mesh({-5, -5, 0, 5, -5, 0, 5, 5, 0, -5, 5, 0}, {0, 1, 2, 0, 2, 3})));
+    s.cameras.push_back(look_camera({0.1, 0.2, 3}, {0.1, 0.2, 0}, perspective_projection(60, 40.0 / 30)));
+    return s;
+  }, 40 * 30);
+
+  // 64 triangles around a centre (a disc covering the view), in pixel coordinates.
+  add("fan", [] {
+    Scene s = base_scene(32, 32);
+    std::vector<float> pos{16, 16, 0};
+    std::vector<std::uint32_t> idx;
+    const int n = 64;
+    for (int i = 0; i < n; ++i) {
+      const double a = 2 * 3.14159265358979 * i / n;
+      pos.insert(pos.end(), {float(16 + 40 * std::cos(a)), float(16 + 40 * std::sin(a)), 0});
+      idx.insert(idx.end(), {0u, std::uint32_t(1 + i), std::uint32_t(1 + (i + 1) % n)});
+    }
+    s.objects.push_back(object(make_mesh(pos, idx)));
+    s.cameras.push_back(pixel_camera(32, 32));
+    return s;
+  }, 32 * 32);
+
+  // A square [1.5, 10.5]^2 split along its diagonal, every edge through pixel centres: the top-left
+  // rule gives exactly the 9 x 9 pixels with centres in [1.5, 10.5).
+  add("pixel_centre_edges", [] {
+    Scene s = base_scene(16, 16);
+    auto wy = [](float y) { return 16.0f - y; };  // window y -> world y
+    s.objects.push_back(object(make_mesh(
+        {1.5f, wy(1.5f), 0, 1.5f, wy(10.5f), 0, 10.5f, wy(10.5f), 0, 10.5f, wy(1.5f), 0}, {0, 1, 2, 0, 2, 3})));
+    s.cameras.push_back(pixel_camera(16, 16));
+    return s;
+  }, 81);
+
+  // Triangles far smaller than a pixel, most covering no pixel centre.
+  add("subpixel_triangles", [] {
+    Scene s = base_scene(32, 24);
+    std::vector<float> pos;
+    std::vector<std::uint32_t> idx;
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<float> u(0.0f, 1.0f);
+    for (int i = 0; i < 800; ++i) {
+      const float x = 32 * u(rng), y = 24 * u(rng), d = 0.2f + 0.5f * u(rng);
+      pos.insert(pos.end(), {x, y, 0, x + d, y, 0, x, y + d, 0});
+      const std::uint32_t b = std::uint32_t(3 * i);
+      idx.insert(idx.end(), {b, b + 1, b + 2});
+    }
+    s.objects.push_back(object(make_mesh(pos, idx)));
+    Camera c = pixel_camera(32, 32);
+    c.projection.top = 24;
+    s.cameras.push_back(c);
+    return s;
+  }, -1, 1);
+
+  // One triangle much larger than the view (guard-band clipping), covering every pixel.
+  add("full_screen_triangle", [] {
+    Scene s = base_scene(48, 32);
+    s.objects.push_back(object(make_mesh({-1e4f, -1e4f, -1, 1e4f, -1e4f, -1, 0, 1e4f, -1}, {0, 1, 2})));
+    s.cameras.push_back(look_camera({0, 0, 1}, {0, 0, -1}, perspective_projection(70, 1.5)));
+    return s;
+  }, 48 * 32);
+
+  // A ground plane reaching behind the camera (near-plane clipping, fan triangles).
+  add("near_plane_crossing", [] {
+    Scene s = base_scene(64, 48);
+    s.objects.push_back(object(make_mesh({-3, -1, 5, 3, -1, 5, 0, 0.5f, -6}, {0, 1, 2})));
+    s.objects.push_back(object(share(make_plane(20, 20, 4, 4)), "default", translate(0, -1.5, 0)));
+    s.cameras.push_back(look_camera({0, 0, 2}, {0, -0.3, 0}, perspective_projection(60, 64.0 / 48, 0.5, 50)));
+    return s;
+  }, -1, 1);
+
+  // Thousands of random triangles around the eye: most cross the near plane, more than the clip
+  // room reserved at start-up (the renderer grows it and redoes the frame).
+  add("clip_heavy", [] {
+    Scene s = base_scene(64, 48);
+    s.materials["two"] = material({0.5, 0.6, 0.7}, 10, true);
+    std::vector<float> pos;
+    std::vector<std::uint32_t> idx;
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<float> u(-3.0f, 3.0f);
+    for (int i = 0; i < 3000; ++i) {
+      for (int k = 0; k < 3; ++k) pos.insert(pos.end(), {u(rng), u(rng), 2.0f + u(rng)});
+      idx.insert(idx.end(), {std::uint32_t(3 * i), std::uint32_t(3 * i + 1), std::uint32_t(3 * i + 2)});
+    }
+    s.objects.push_back(object(make_mesh(pos, idx), "two"));
+    s.cameras.push_back(look_camera({0, 0, 2}, {0, 0, 0}, perspective_projection(70, 64.0 / 48, 0.2, 30)));
+    return s;
+  }, -1, 1);
+
+  add("behind_eye", [] {
+    Scene s = base_scene(32, 32);
+    s.objects.push_back(object(share(make_uv_sphere(1, 12, 8)), "default", translate(0, 0, 6)));
+    s.objects.push_back(object(make_mesh({-1, -1, 4, 1, -1, 4, 0, 1, 4}, {0, 1, 2})));
+    s.cameras.push_back(look_camera({0, 0, 3}, {0, 0, 0}, perspective_projection(60, 1)));
+    return s;
+  }, 0);
+
+  // A plane seen from below: every triangle is a back face.
+  for (bool ds : {false, true}) {
+    add(ds ? "back_faces_double_sided" : "back_faces_culled", [ds] {
+      Scene s = base_scene(40, 40);
+      s.materials["two"] = material({0.6, 0.3, 0.2}, 16, ds);
+      s.objects.push_back(object(share(make_plane(4, 4, 3, 3)), "two"));
+      s.lights.push_back(point_light({0, -3, 0}, 4));
+      s.cameras.push_back(look_camera({0.2, -2.5, 0.3}, {0, 0, 0}, perspective_projection(60, 1), {0, 0, 1}));
+      return s;
+    }, ds ? -1 : 0, ds ? 100 : -1);
+  }
+
+  for (ProjectionKind k : {ProjectionKind::perspective, ProjectionKind::frustum, ProjectionKind::orthographic,
+                           ProjectionKind::angles}) {
+    add(std::string("projection_") + projection_kind_name(k), [k] {
+      Scene s = sphere_scene(48, 36);
+      s.objects.push_back(object(share(make_plane(6, 6, 2, 2)), "default", translate(0, -1, 0)));
+      Projection& p = s.cameras[0].projection;
+      p.kind = k;
+      p.left = -0.08, p.right = 0.05, p.bottom = -0.04, p.top = 0.05, p.near = 0.1, p.far = 20;
+      if (k == ProjectionKind::orthographic) p.left = -2, p.right = 1.8, p.bottom = -1.4, p.top = 1.5;
+      p.width_angle = 70, p.height_angle = 55;
+      return s;
+    }, -1, 1);
+  }
+
+  for (ShadingMode m : {ShadingMode::phong, ShadingMode::blinn_phong, ShadingMode::gouraud, ShadingMode::flat}) {
+    add(std::string("shading_") + shading_mode_name(m), [m] {
+      Scene s = sphere_scene(64, 48, 24, 12);
+      s.shading = m;
+      s.materials["default"].shininess = 20;
+      s.lights.push_back(point_light({-3, 1, 2}, 2));
+      return s;
+    }, -1, 1);
+  }
+
+  auto light_scene = [](std::vector<Light> lights) {
+    Scene s = sphere_scene(56, 40);
+    s.objects.push_back(object(share(make_plane(8, 8, 3, 3)), "default", translate(0, -1, 0)));
+    s.lights = std::move(lights);
+    return s;
+  };
+  Light pl = point_light({1.5, 2.5, 2}, 4);
+  Light dl;
+  dl.type = LightType::directional;
+  dl.direction = {-0.4, -1, -0.3};
+  dl.color = {0.9, 0.8, 0.7};
+  Light sl;
+  sl.type = LightType::spot;
+  sl.position = {-1, 3, 1};
+  sl.direction = {0.3, -1, -0.2};
+  sl.exponent = 12;
+  sl.cutoff = 30;
+  sl.intensity = 6;
+  sl.attenuation = {1, 0.1, 0};
+  Light al;
+  al.type = LightType::area;
+  al.position = {0, 3, 0.5};
+  al.u = {1.5, 0, 0};
+  al.v = {0, 0, 1.5};  // u x v = -y: emits down
+  al.samples = 3;
+  al.intensity = 8;
+  add("light_point", [=] { return light_scene({pl}); }, -1, 1);
+  add("light_directional", [=] { return light_scene({dl}); }, -1, 1);
+  add("light_spot", [=] { return light_scene({sl}); }, -1, 1);
+  add("light_area", [=] { return light_scene({al}); }, -1, 1);
+  add("lights_mixed", [=] { return light_scene({pl, dl, sl, al}); }, -1, 1);
+  add("lights_many", [=] {
+    std::vector<Light> ls;
+    for (int i = 0; i < 40; ++i) {
+      Light l = i % 4 == 0 ? dl : (i % 4 == 1 ? pl : (i % 4 == 2 ? sl : al));
+      l.position += glm::dvec3(0.1 * i, 0, -0.05 * i);
+      l.intensity *= 0.1;
+      l.samples = 1 + i % 3;
+      ls.push_back(l);
+    }
+    return light_scene(ls);
+  }, -1, 1);
+  add("no_lights", [=] { return light_scene({}); }, -1, 1);
+
+  // Two coplanar copies of one triangle in two objects: equal depth, the lower index (object 0) wins.
+  add("coplanar_tie", [] {
+    Scene s = base_scene(24, 24);
+    auto tri = make_mesh({-2, -2, 0, 2, -2, 0, 0, 2, 0}, {0, 1, 2});
+    s.materials["red"] = material({0.9, 0.1, 0.1});
+    s.objects.push_back(object(tri, "red"));
+    s.objects.push_back(object(tri));
+    s.cameras.push_back(look_camera({0, 0, 3}, {0, 0, 0}, perspective_projection(60, 1)));
+    return s;
+  }, -1, 1);
+
+  add("empty_scene", [] {
+    Scene s = base_scene(20, 10);
+    s.objects.push_back(object(share(Mesh{})));
+    s.cameras.push_back(look_camera({0, 0, 3}, {0, 0, 0}, perspective_projection(60, 2)));
+    return s;
+  }, 0);
+
+  add("image_1x1", [] { return sphere_scene(1, 1); }, 1);
+  add("image_37x23", [] { return sphere_scene(37, 23); }, -1, 1);
+  add("image_odd_wide", [] { return sphere_scene(301, 7); }, -1, 1);
+
+  add("batch_cameras", [] {
+    Scene s = base_scene(40, 30);
+    s.objects.push_back(object(share(make_torus(1, 0.35f, 40, 20))));
+    s.objects.push_back(object(share(make_box(0.5f, 0.5f, 0.5f)), "default", translate(0.2, 0.1, 0)));
+    for (int i = 0; i < 5; ++i) {
+      const double a = 1.3 * i;
+      s.cameras.push_back(look_camera({3 * std::cos(a), 1.0 + 0.3 * i, 3 * std::sin(a)}, {0, 0, 0},
+                                      perspective_projection(50, 40.0 / 30)));
+    }
+    s.batch = true;
+    return s;
+  }, -1, 1);
+
+  add("many_tiles_sphere", [] { return sphere_scene(200, 150, 96, 48); }, -1, 1000);
+  return out;
+}
+
+}  // namespace clshade::scenarios

@@ -1,0 +1,1183 @@
+// API tests over real HTTP on loopback: clshade-server runs as a child process (port 0, its own store,
+// --test-hooks) and is stopped by a scope guard. Covers every route and error class, batch jobs,
+// restarts with jobs on disk, crashed/hung/killed workers, admission, relighting, bad inputs, the
+// cpp-httplib 0.11.4 pitfalls (chunked/gzip bodies, Range, exception text, REMOTE_ADDR) and the CLI.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <set>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+#include <zlib.h>
+
+#include <httplib.h>
+#include <nlohmann/json.hpp>
+
+#include "render/image/exr.h"
+#include "render/mesh/mesh.h"
+#include "render/renderer.h"
+#include "render/scene/scene_json.h"
+#include "server/http/api.h"
+#include "server/config.h"
+#include "server/store/sha256.h"
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+using namespace clshade;
+using namespace clshade::server;
+
+#ifndef CLSHADE_SERVER_EXE
+#error "CLSHADE_SERVER_EXE must name the clshade-server binary"
+#endif
+#if defined(__SANITIZE_ADDRESS__)
+#define HTTP_TEST_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define HTTP_TEST_ASAN 1
+#endif
+#endif
+
+namespace {
+
+std::string test_out_dir() {
+  const char* env = std::getenv("CLSHADE_TEST_OUT");
+  std::string base = env ? env : (fs::temp_directory_path() / "clshade-test-out").string();
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  std::string name = info ? std::string(info->test_suite_name()) + "." + info->name() : "http";
+  const fs::path dir = fs::path(base) / "http" / (name + "-" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  return dir.string();
+}
+
+std::string read_text(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+std::string backend() {
+  const char* b = std::getenv("CLSHADE_TEST_BACKEND");
+  return b ? b : "reference";
+}
+
+// A clshade-server child process on a free loopback port; killed (and reaped) by the destructor.
+class ServerProcess {
+ public:
+  ServerProcess(std::string store, std::vector<std::string> extra, int workers = 2)
+      : store_(std::move(store)) {
+    fs::create_directories(store_);
+    const std::string port_file = store_ + ".port";
+    fs::remove(port_file);
+    log_ = store_ + ".log";
+    std::vector<std::string> args{CLSHADE_SERVER_EXE,   "--listen",  "127.0.0.1:0", "--port-file", port_file,
+                                  "--store",            store_,      "--workers",   std::to_string(workers),
+                                  "--backend",          backend(),   "--test-hooks"};
+    for (auto& e : extra) args.push_back(e);
+    std::vector<char*> argv;
+    for (auto& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    pid_ = ::fork();
+    if (pid_ == 0) {
+      const int fd = ::open(log_.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+      ::dup2(fd, 1);
+      ::dup2(fd, 2);
+      ::execv(argv[0], argv.data());
+      ::_exit(127);
+    }
+    for (int i = 0; i < 400 && port_ == 0; ++i) {  // 20 s
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      const std::string p = read_text(port_file);
+      if (!p.empty()) port_ = std::atoi(p.c_str());
+      if (exited()) break;
+    }
+  }
+  ~ServerProcess() { kill_now(); }
+  ServerProcess(const ServerProcess&) = delete;
+  ServerProcess& operator=(const ServerProcess&) = delete;
+
+  int port() const { return port_; }
+  pid_t pid() const { return pid_; }
+  const std::string& store() const { return store_; }
+  std::string log() const { return read_text(log_); }
+
+  // Waits for /readyz == 200.
+  bool wait_ready(double seconds = 60) {
+    const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+    while (std::chrono::steady_clock::now() < end) {
+      if (port_ > 0) {
+        httplib::Client c("127.0.0.1", port_);
+        c.set_connection_timeout(1, 0);
+        auto r = c.Get("/readyz");
+        if (r && r->status == 200) return true;
+      }
+      if (exited()) return false;
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    return false;
+  }
+  bool exited() {
+    if (pid_ <= 0) return true;
+    int status = 0;
+    const pid_t r = ::waitpid(pid_, &status, WNOHANG);
+    if (r == pid_) {
+      status_ = status;
+      pid_ = -1;
+      return true;
+    }
+    return false;
+  }
+  void signal(int sig) {
+    if (pid_ > 0) ::kill(pid_, sig);
+  }
+  // Waits for the process to end; returns its wait status (or -1 on timeout).
+  int wait_exit(double seconds) {
+    const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+    while (std::chrono::steady_clock::now() < end) {
+      if (exited()) return status_;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return -1;
+  }
+  void kill_now() {
+    if (pid_ > 0) {
+      ::kill(pid_, SIGKILL);
+      int status = 0;
+      ::waitpid(pid_, &status, 0);
+      pid_ = -1;
+      // Workers die with their parent (PR_SET_PDEATHSIG); give them a moment.
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+  }
+  // The worker processes (children whose parent is the server).
+  std::vector<pid_t> workers() const {
+    std::vector<pid_t> out;
+    std::error_code ec;
+    for (const auto& e : fs::directory_iterator("/proc", ec)) {
+      const std::string name = e.path().filename().string();
+      if (name.find_first_not_of("0123456789") != std::string::npos) continue;
+      const std::string stat = read_text(e.path().string() + "/stat");
+      const auto close = stat.rfind(')');
+      if (close == std::string::npos) continue;
+      std::istringstream is(stat.substr(close + 2));
+      char state;
+      pid_t ppid;
+      is >> state >> ppid;
+      if (ppid == pid_ && state != 'Z') out.push_back(std::atoi(name.c_str()));
+    }
+    return out;
+  }
+  httplib::Client client() const {
+    httplib::Client c("127.0.0.1", port_);
+    c.set_connection_timeout(5, 0);
+    c.set_read_timeout(120, 0);
+    c.set_write_timeout(60, 0);
+    return c;
+  }
+
+ private:
+  std::string store_, log_;
+  pid_t pid_ = -1;
+  int port_ = 0;
+  int status_ = 0;
+};
+
+// --- raw HTTP over a socket, for requests httplib's client will not send ---------------------------
+
+struct RawResponse {
+  int status = 0;
+  std::map<std::string, std::string> headers;  // lower-case names
+  std::string body;
+};
+
+int connect_loopback(int port) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<std::uint16_t>(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+    ::close(fd);
+    return -1;
+  }
+  return fd;
+}
+
+bool readable(int fd, int ms) {
+  pollfd p{fd, POLLIN, 0};
+  return ::poll(&p, 1, ms) > 0;
+}
+
+// Reads one response (headers, then Content-Length bytes, or until EOF).
+RawResponse read_response(int fd, double seconds = 20) {
+  RawResponse r;
+  std::string buf;
+  const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+  std::size_t header_end = std::string::npos, need = std::string::npos;
+  while (std::chrono::steady_clock::now() < end) {
+    if (!readable(fd, 50)) continue;
+    char tmp[65536];
+    const ssize_t k = ::recv(fd, tmp, sizeof tmp, 0);
+    if (k <= 0) break;
+    buf.append(tmp, static_cast<std::size_t>(k));
+    if (header_end == std::string::npos && (header_end = buf.find("\r\n\r\n")) != std::string::npos) {
+      std::istringstream hs(buf.substr(0, header_end));
+      std::string line;
+      std::getline(hs, line);
+      if (line.size() > 12) r.status = std::atoi(line.c_str() + 9);
+      while (std::getline(hs, line)) {
+        if (!line.empty() && line.back() == '\r') line.pop_back();
+        const auto colon = line.find(':');
+        if (colon == std::string::npos) continue;
+        std::string k2 = line.substr(0, colon);
+        for (char& c : k2) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+        std::string v = line.substr(colon + 1);
+        while (!v.empty() && v.front() == ' ') v.erase(0, 1);
+        r.headers[k2] = v;
+      }
+      if (r.headers.count("content-length")) need = std::stoul(r.headers["content-length"]);
+    }
+    if (header_end != std::string::npos && need != std::string::npos && buf.size() >= header_end + 4 + need) break;
+  }
+  if (header_end != std::string::npos) r.body = buf.substr(header_end + 4, need);
+  return r;
+}
+
+// Sends `head` then `body` in `chunk`-byte pieces, stopping early once the server answers.
+RawResponse raw_request(int port, const std::string& head, const std::string& body = "", std::size_t chunk = 4096) {
+  const int fd = connect_loopback(port);
+  if (fd < 0) return {};
+  ::send(fd, head.data(), head.size(), MSG_NOSIGNAL);
+  for (std::size_t off = 0; off < body.size(); off += chunk) {
+    if (readable(fd, 0)) break;  // answered early (413, 415, ...): stop sending
+    const std::size_t n = std::min(chunk, body.size() - off);
+    if (::send(fd, body.data() + off, n, MSG_NOSIGNAL) < 0) break;
+  }
+  RawResponse r = read_response(fd);
+  ::close(fd);
+  return r;
+}
+
+std::string chunked(const std::string& data, std::size_t piece) {
+  std::ostringstream os;
+  for (std::size_t off = 0; off < data.size(); off += piece) {
+    const std::size_t n = std::min(piece, data.size() - off);
+    os << std::hex << n << "\r\n" << data.substr(off, n) << "\r\n";
+  }
+  os << "0\r\n\r\n";
+  return os.str();
+}
+
+std::string gzip(const std::string& data) {
+  z_stream z{};
+  deflateInit2(&z, 9, Z_DEFLATED, 31, 8, Z_DEFAULT_STRATEGY);
+  std::string out(deflateBound(&z, data.size()) + 64, '\0');
+  z.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(data.data()));
+  z.avail_in = static_cast<uInt>(data.size());
+  z.next_out = reinterpret_cast<Bytef*>(out.data());
+  z.avail_out = static_cast<uInt>(out.size());
+  deflate(&z, Z_FINISH);
+  out.resize(z.total_out);
+  deflateEnd(&z);
+  return out;
+}
+
+// --- scenes -------------------------------------------------------------------------------------
+
+json inline_mesh(const Mesh& m) {
+  return {{"positions", m.positions}, {"indices", m.indices}, {"normals", m.normals}};
+}
+
+json camera_at(double x, double y, double z) {
+  return {{"eye", {x, y, z}}, {"target", {0, 0.2, 0}}, {"projection", "perspective"}, {"fovy", 45},
+          {"near", 0.1},      {"far", 50}};
+}
+
+json lights_json() {
+  return json::array({{{"type", "point"}, {"position", {2, 4, 3}}, {"intensity", 1.2}, {"attenuation", {1, 0, 0.01}}},
+                      {{"type", "directional"}, {"direction", {0.2, -1, -0.4}}, {"color", {0.7, 0.8, 1}}, {"intensity", 0.4}},
+                      {{"type", "spot"}, {"position", {-2, 4, 2}}, {"direction", {0.5, -1, -0.4}}, {"exponent", 8}, {"cutoff", 40}},
+                      {{"type", "area"}, {"position", {0, 3, 0}}, {"u", {1, 0, 0}}, {"v", {0, 0, -1}}, {"samples", 2}}});
+}
+
+json materials_json() {
+  return {{"gold", {{"ka", {0.25, 0.2, 0.07}}, {"kd", {0.8, 0.6, 0.2}}, {"ks", {0.9, 0.8, 0.5}}, {"shininess", 64}}},
+          {"blue", {{"kd", {0.15, 0.3, 0.8}}, {"ks", {0.6, 0.6, 0.6}}, {"shininess", 0}}}};
+}
+
+// Two inline objects (sphere + box), size w x h, `frames` cameras (a batch when frames > 1).
+json test_scene(int w = 48, int h = 32, int frames = 1, const std::string& shading = "phong") {
+  json s = {{"width", w},
+            {"height", h},
+            {"ambient", {0.1, 0.1, 0.1}},
+            {"background", {0.05, 0.05, 0.05, 1}},
+            {"shading", shading},
+            {"lights", lights_json()},
+            {"materials", materials_json()},
+            {"objects", json::array({{{"mesh", inline_mesh(make_uv_sphere(0.6f, 12, 8))}, {"material", "gold"},
+                                      {"translation", {-0.5, 0.4, 0}}},
+                                     {{"mesh", inline_mesh(make_box(0.6f, 0.6f, 0.6f))}, {"material", "blue"},
+                                      {"translation", {0.6, 0.3, 0.2}}}})},
+            {"outputs", {{"channels", {"rgba", "z"}}, {"pixel_type", "float"}}}};
+  if (frames == 1) {
+    s["camera"] = camera_at(0, 2, 4);
+  } else {
+    s["cameras"] = json::array();
+    for (int i = 0; i < frames; ++i) {
+      const double a = 6.283185307179586 * i / frames;
+      s["cameras"].push_back(camera_at(4 * std::sin(a), 2, 4 * std::cos(a)));
+    }
+  }
+  return s;
+}
+
+std::vector<Frame> decode(const std::string& body) {
+  return decode_exr(std::vector<std::uint8_t>(body.begin(), body.end()), ExrReadPolicy{});
+}
+
+bool planes_equal(const std::vector<float>& a, const std::vector<float>& b) {
+  if (a.size() != b.size()) return false;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (!(a[i] == b[i]) && !(std::isnan(a[i]) && std::isnan(b[i]))) return false;
+  return true;
+}
+
+json body_json(const httplib::Result& r) { return json::parse(r->body, nullptr, false); }
+
+// Every error answer: JSON {error, message}, no exception text header, no store path.
+void expect_clean_error(const httplib::Result& r, int status, const std::string& code, const std::string& store = "") {
+  ASSERT_TRUE(r) << "no response";
+  EXPECT_EQ(r->status, status) << r->body;
+  EXPECT_FALSE(r->has_header("EXCEPTION_WHAT"));
+  const json j = body_json(r);
+  ASSERT_TRUE(j.is_object()) << r->body;
+  EXPECT_EQ(j.value("error", std::string()), code) << r->body;
+  EXPECT_FALSE(j.value("message", std::string()).empty());
+  if (!store.empty()) {
+    EXPECT_EQ(r->body.find(store), std::string::npos) << r->body;
+  }
+  EXPECT_EQ(r->body.find("what()"), std::string::npos);
+}
+
+// Polls GET /v1/jobs/{id} until it is in a final state.
+json wait_job(httplib::Client& c, const std::string& id, double seconds = 120) {
+  const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+  json j;
+  while (std::chrono::steady_clock::now() < end) {
+    auto r = c.Get("/v1/jobs/" + id);
+    if (r && r->status == 200) {
+      j = body_json(r);
+      const std::string s = j.value("state", std::string());
+      if (s == "done" || s == "failed" || s == "cancelled") return j;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  return j;
+}
+
+std::vector<std::string> default_flags() {
+  return {"--max-json-bytes", "262144", "--max-mesh-bytes", "1048576", "--max-pixels-per-request", "2000000",
+          "--render-timeout-s", "4", "--max-path-bytes", "512", "--log-requests", "1"};
+}
+
+class HttpTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = test_out_dir();
+    server_ = std::make_unique<ServerProcess>(dir_ + "/store", default_flags());
+    ASSERT_TRUE(server_->wait_ready()) << server_->log();
+  }
+  httplib::Client client() { return server_->client(); }
+  httplib::Result post_json(const std::string& path, const json& body, const httplib::Headers& h = {}) {
+    auto c = client();
+    return c.Post(path, h, body.dump(), "application/json");
+  }
+  std::string dir_;
+  std::unique_ptr<ServerProcess> server_;
+};
+
+// --- unit tests of the plain-struct layer -------------------------------------------------------
+
+TEST(Sha256, FipsVectors) {
+  EXPECT_EQ(sha256_hex(""), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
+  EXPECT_EQ(sha256_hex("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+  EXPECT_EQ(sha256_hex("abcdbcdecdefdefgefghfghighijhijkijkljklmklmnlmnomnopnopq"),
+            "248d6a61d20638b8e5c026930c3e6039a33ce45964ff2167f6ecedd419db06c1");
+  Sha256 h;  // incremental updates across block boundaries give the same digest
+  const std::string msg(1000, 'a');
+  for (std::size_t i = 0; i < msg.size(); i += 7) h.update(msg.data() + i, std::min<std::size_t>(7, msg.size() - i));
+  EXPECT_EQ(h.hex_digest(), sha256_hex(msg));
+  EXPECT_EQ(sha256_hex(std::string(1000000, 'a')),
+            "cdc76e5c9914fb9281a1c7e284d73e67f1809a48a497200e046d39ccc7112cd0");
+  EXPECT_TRUE(is_sha256_hex(sha256_hex("x")));
+  EXPECT_FALSE(is_sha256_hex("ABC"));
+}
+
+TEST(ServerConfig, FlagsEnvironmentAndErrors) {
+  ::setenv("CLSHADE_MAX_QUEUE", "7", 1);
+  ::setenv("CLSHADE_WORKERS", "5", 1);
+  bool help = false;
+  ServerConfig c = parse_server_config({"--workers", "3", "--max-lights=5", "--test-hooks"}, &help);
+  finalize_server_config(c);
+  EXPECT_EQ(c.workers, 3);  // the flag wins over CLSHADE_WORKERS
+  EXPECT_EQ(c.max_queue, 7);
+  EXPECT_EQ(c.limits.max_lights, 5);
+  EXPECT_TRUE(c.test_hooks);
+  EXPECT_FALSE(help);
+  ::unsetenv("CLSHADE_MAX_QUEUE");
+  ::unsetenv("CLSHADE_WORKERS");
+  EXPECT_THROW(parse_server_config({"--no-such-flag", "1"}, nullptr), std::invalid_argument);
+  EXPECT_THROW(parse_server_config({"--workers", "many"}, nullptr), std::invalid_argument);
+  EXPECT_THROW(parse_server_config({"--workers", "-1"}, nullptr), std::invalid_argument);
+  ServerConfig bad = parse_server_config({"--listen", "localhost"}, nullptr);
+  EXPECT_THROW(finalize_server_config(bad), std::invalid_argument);
+  EXPECT_NE(server_config_help().find("CLSHADE_RENDER_TIMEOUT_S"), std::string::npos);
+}
+
+TEST(Routes, MatchNotFoundAndMethodNotAllowed) {
+  EXPECT_STREQ(match_route("GET", "/v1/jobs/job-1/frames/3").route->pattern, "/v1/jobs/{id}/frames/{n}");
+  EXPECT_STREQ(match_route("HEAD", "/healthz").route->pattern, "/healthz");
+  EXPECT_EQ(match_route("GET", "/v1/nope").status, 404);
+  EXPECT_EQ(match_route("GET", "/v1/render/").status, 404);
+  const RouteMatch m = match_route("PUT", "/v1/meshes/sha256:00");
+  EXPECT_EQ(m.status, 405);
+  EXPECT_EQ(m.allow, "GET, DELETE, HEAD");
+}
+
+// The OpenAPI document lists exactly the routes the server has (and nothing else).
+TEST(Routes, OpenApiDocumentMatchesRouteTable) {
+  const json doc = json::parse(openapi_document());
+  ASSERT_EQ(doc.value("openapi", std::string()).substr(0, 2), "3.");
+  std::set<std::string> documented, served;
+  for (const auto& [path, item] : doc.at("paths").items())
+    for (const auto& [method, op] : item.items()) {
+      if (method == "parameters") continue;
+      std::string m = method;
+      for (char& ch : m) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
+      documented.insert(m + " " + path);
+      EXPECT_TRUE(op.contains("responses")) << path;
+    }
+  for (const Route& r : api_routes()) served.insert(std::string(r.method) + " " + r.pattern);
+  EXPECT_EQ(documented, served);
+}
+
+// --- HTTP ----------------------------------------------------------------------------------------
+
+TEST_F(HttpTest, HealthReadyInfoMetricsOpenApi) {
+  auto c = client();
+  auto r = c.Get("/healthz");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 200);
+  r = c.Get("/readyz");
+  EXPECT_EQ(r->status, 200);
+  EXPECT_EQ(body_json(r).value("status", std::string()), "ready");
+  r = c.Get("/v1/info");
+  ASSERT_EQ(r->status, 200);
+  const json info = body_json(r);
+  EXPECT_EQ(info.value("backend", std::string()), backend());
+  EXPECT_EQ(info["limits"].value("max_json_bytes", 0), 262144);
+  EXPECT_EQ(info["limits"].value("max_path_bytes", 0), 512);
+  r = c.Get("/openapi.json");
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(r->get_header_value("Content-Type"), "application/json");
+  EXPECT_EQ(r->body, openapi_document());
+  r = c.Get("/metrics");
+  ASSERT_EQ(r->status, 200);
+  EXPECT_NE(r->get_header_value("Content-Type").find("text/plain"), std::string::npos);
+  for (const char* name : {"clshade_http_requests_total{route=\"/v1/info\",method=\"GET\",status=\"200\"} 1",
+                           "clshade_http_request_duration_seconds_bucket", "clshade_queue_depth",
+                           "clshade_workers_busy", "clshade_frames_rendered_total", "clshade_triangles_rendered_total",
+                           "clshade_pixels_rendered_total", "clshade_worker_restarts_total"})
+    EXPECT_NE(r->body.find(name), std::string::npos) << name;
+  r = c.Head("/healthz");
+  EXPECT_EQ(r->status, 200);
+}
+
+TEST_F(HttpTest, MeshUploadIsContentAddressed) {
+  auto c = client();
+  const std::string obj = read_text(std::string(CLSHADE_TEST_DATA) + "/mesh/pyramid.obj");
+  auto r = c.Post("/v1/meshes?format=obj", obj, "application/octet-stream");
+  ASSERT_EQ(r->status, 201) << r->body;
+  const json meta = body_json(r);
+  EXPECT_EQ(meta.value("id", std::string()), "sha256:" + sha256_hex(obj));
+  EXPECT_EQ(meta.value("vertices", 0), 5);
+  EXPECT_EQ(meta.value("triangles", 0), 6);
+  EXPECT_EQ(meta["bounds"], json::parse("[[0,0,0],[1,1,1]]"));
+  EXPECT_EQ(r->get_header_value("Location"), "/v1/meshes/" + meta.value("id", std::string()));
+  r = c.Post("/v1/meshes?format=obj", obj, "application/octet-stream");  // the same bytes: 200, same id
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(body_json(r)["id"], meta["id"]);
+  r = c.Get("/v1/meshes/" + meta.value("id", std::string()));
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(body_json(r)["triangles"], 6);
+  // Every format, from the query, from Content-Type, or sniffed.
+  for (const auto& [file, type] : std::vector<std::pair<std::string, std::string>>{
+           {"pyramid_ascii.ply", "application/ply"}, {"pyramid_le.ply", ""}, {"pyramid_binary.stl", "model/stl"},
+           {"pyramid_ascii.stl", ""}, {"pyramid_embedded.gltf", "model/gltf+json"},
+           {"pyramid_hierarchy.glb", "model/gltf-binary"}}) {
+    const std::string bytes = read_text(std::string(CLSHADE_TEST_DATA) + "/mesh/" + file);
+    r = c.Post("/v1/meshes", bytes, type.empty() ? "application/octet-stream" : type.c_str());
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 201) << file << ": " << r->body;
+    EXPECT_GT(body_json(r).value("triangles", 0), 0) << file;
+  }
+  r = c.Delete("/v1/meshes/" + meta.value("id", std::string()));
+  EXPECT_EQ(r->status, 204);
+  expect_clean_error(c.Get("/v1/meshes/" + meta.value("id", std::string())), 404, "not_found");
+  expect_clean_error(c.Delete("/v1/meshes/" + meta.value("id", std::string())), 404, "not_found");
+  expect_clean_error(c.Get("/v1/meshes/sha256:xyz"), 404, "not_found");
+  expect_clean_error(c.Post("/v1/meshes?format=fbx", obj, "application/octet-stream"), 400, "invalid_request");
+  expect_clean_error(c.Post("/v1/meshes", obj, "image/png"), 415, "unsupported_media_type");
+}
+
+TEST_F(HttpTest, RenderSingleBatchAndPreview) {
+  auto r = post_json("/v1/render", test_scene());
+  ASSERT_EQ(r->status, 200) << r->body;
+  EXPECT_EQ(r->get_header_value("Content-Type"), "image/x-exr");
+  EXPECT_EQ(r->get_header_value("X-Clshade-Backend"), backend());
+  EXPECT_FALSE(r->get_header_value("X-Clshade-Device").empty());
+  const std::string timing = r->get_header_value("Server-Timing");
+  for (const char* phase : {"parse;dur=", "upload;dur=", "raster;dur=", "shade;dur=", "encode;dur="})
+    EXPECT_NE(timing.find(phase), std::string::npos) << timing;
+  auto frames = decode(r->body);
+  ASSERT_EQ(frames.size(), 1u);
+  EXPECT_EQ(frames[0].width, 48);
+  EXPECT_EQ(frames[0].height, 32);
+
+  r = post_json("/v1/render", test_scene(32, 24, 3));
+  ASSERT_EQ(r->status, 200) << r->body;
+  frames = decode(r->body);
+  ASSERT_EQ(frames.size(), 3u);  // multi-part, one part per camera
+  EXPECT_EQ(r->get_header_value("X-Clshade-Frames"), "3");
+
+  r = post_json("/v1/render", test_scene(), {{"Accept", "image/png"}});
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(r->get_header_value("Content-Type"), "image/png");
+  ASSERT_GE(r->body.size(), 8u);
+  EXPECT_EQ(r->body.substr(1, 3), "PNG");
+
+  auto c = client();
+  const std::string metrics = c.Get("/metrics")->body;
+  EXPECT_NE(metrics.find("clshade_frames_rendered_total 5"), std::string::npos) << metrics;
+}
+
+// The service adds nothing and loses nothing: the HTTP render equals an in-process render.
+TEST_F(HttpTest, RenderEqualsInProcessRender) {
+  json scene = test_scene(40, 30);
+  scene["outputs"] = {{"channels", {"rgba", "z", "n", "p", "id"}}, {"pixel_type", "float"}};
+  auto r = post_json("/v1/render", scene);
+  ASSERT_EQ(r->status, 200) << r->body;
+  const auto got = decode(r->body);
+  Scene s = parse_scene(scene.dump(), Limits{});
+  resolve_meshes(s, [](const MeshRef&) { return nullptr; }, Limits{});
+  if (backend() != "reference") GTEST_SKIP() << "bitwise comparison only against the reference backend";
+  auto renderer = make_reference_renderer();
+  const std::vector<std::uint8_t> bytes = encode_exr(renderer->render(s), s.outputs, false);
+  const auto want = decode(std::string(bytes.begin(), bytes.end()));
+  ASSERT_EQ(got.size(), 1u);
+  EXPECT_TRUE(planes_equal(got[0].rgba, want[0].rgba));
+  EXPECT_TRUE(planes_equal(got[0].z, want[0].z));
+  EXPECT_TRUE(planes_equal(got[0].normal, want[0].normal));
+  EXPECT_TRUE(planes_equal(got[0].position, want[0].position));
+  EXPECT_EQ(got[0].id, want[0].id);
+}
+
+TEST_F(HttpTest, RenderWithUploadedMesh) {
+  auto c = client();
+  const std::vector<std::uint8_t> ply = write_ply(make_torus(0.5f, 0.2f, 24, 12));
+  auto r = c.Post("/v1/meshes?format=ply", std::string(ply.begin(), ply.end()), "application/octet-stream");
+  ASSERT_EQ(r->status, 201) << r->body;
+  json scene = test_scene();
+  scene["objects"][0]["mesh"] = body_json(r)["id"];
+  r = post_json("/v1/render", scene);
+  ASSERT_EQ(r->status, 200) << r->body;
+  scene["objects"][0]["mesh"] = "sha256:" + std::string(64, 'a');
+  r = post_json("/v1/render", scene);
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/objects/0/mesh");
+  scene["objects"][0]["mesh"] = "part:torus";
+  r = post_json("/v1/render", scene);
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/objects/0/mesh");
+}
+
+TEST_F(HttpTest, ErrorClasses) {
+  auto c = client();
+  const std::string store = server_->store();
+  // 400: syntax error, unknown key (with the JSON pointer), empty body.
+  expect_clean_error(c.Post("/v1/render", "{\"width\": ", "application/json"), 400, "invalid_request", store);
+  json scene = test_scene();
+  scene["lights"][0]["colour"] = {1, 1, 1};
+  auto r = post_json("/v1/render", scene);
+  expect_clean_error(r, 400, "invalid_request", store);
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/lights/0/colour");
+  expect_clean_error(c.Post("/v1/render", "", "application/json"), 400, "invalid_request");
+  // 404, 405 (+ Allow).
+  expect_clean_error(c.Get("/v1/nothing"), 404, "not_found");
+  expect_clean_error(c.Get("/v1/jobs/job-0000"), 404, "not_found");
+  r = c.Put("/v1/render", "{}", "application/json");
+  expect_clean_error(r, 405, "method_not_allowed");
+  EXPECT_EQ(r->get_header_value("Allow"), "POST");
+  expect_clean_error(c.Get("/v1/render"), 405, "method_not_allowed");
+  // 411: a POST with neither Content-Length nor chunked.
+  RawResponse raw = raw_request(server_->port(), "POST /v1/render HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
+  EXPECT_EQ(raw.status, 411) << raw.body;
+  EXPECT_NE(raw.body.find("length_required"), std::string::npos);
+  // 413: Content-Length over the route's limit (answered before the body is read).
+  raw = raw_request(server_->port(),
+                    "POST /v1/render HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: "
+                    "999999999\r\n\r\n");
+  EXPECT_EQ(raw.status, 413) << raw.body;
+  EXPECT_NE(raw.body.find("payload_too_large"), std::string::npos);
+  // 414: the target is capped at --max-path-bytes (and never reaches std::regex).
+  expect_clean_error(c.Get("/v1/meshes/" + std::string(600, 'a')), 414, "uri_too_long");
+  raw = raw_request(server_->port(), "GET /" + std::string(20000, 'a') + " HTTP/1.1\r\nHost: x\r\n\r\n");
+  EXPECT_EQ(raw.status, 414);
+  // 415: wrong media type, and any Content-Encoding.
+  expect_clean_error(c.Post("/v1/render", "<scene/>", "application/xml"), 415, "unsupported_media_type");
+  httplib::Headers gz{{"Content-Encoding", "gzip"}};
+  expect_clean_error(c.Post("/v1/render", gz, gzip(test_scene().dump()), "application/json"), 415,
+                     "unsupported_content_encoding");
+  // 422: valid but over the pixel budget (width x height x frames).
+  r = post_json("/v1/render", test_scene(2000, 1001));
+  expect_clean_error(r, 422, "over_limit", store);
+  EXPECT_NE(body_json(r).value("message", std::string()).find("pixels"), std::string::npos);
+  EXPECT_TRUE(server_->wait_ready(5));  // and the server is still fine
+}
+
+TEST_F(HttpTest, ChunkedBodiesAreCountedAgainstTheLimit) {
+  const std::string head =
+      "POST /v1/render HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nTransfer-Encoding: chunked\r\n"
+      "Connection: close\r\n\r\n";
+  // Within the limit: a chunked scene renders.
+  RawResponse ok = raw_request(server_->port(), head, chunked(test_scene(16, 16).dump(), 1000));
+  EXPECT_EQ(ok.status, 200) << ok.body;
+  // 1 MiB of JSON whitespace in 4 KiB chunks against a 256 KiB limit: 413, not a 1 MiB read.
+  const std::string big = "{\"width\": 16" + std::string(1 << 20, ' ') + "}";
+  RawResponse r = raw_request(server_->port(), head, chunked(big, 4096));
+  EXPECT_EQ(r.status, 413) << r.body;
+  EXPECT_NE(r.body.find("payload_too_large"), std::string::npos);
+  // Transfer-Encoding other than chunked is refused rather than read to the end of the stream.
+  r = raw_request(server_->port(),
+                  "POST /v1/render HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: gzip, chunked\r\nConnection: close\r\n\r\n",
+                  "0\r\n\r\n");
+  EXPECT_EQ(r.status, 400) << r.body;
+  EXPECT_TRUE(server_->wait_ready(5));
+}
+
+TEST_F(HttpTest, CompressedBodiesAreRefused) {
+  // A gzip bomb: 64 MiB of spaces compress to ~64 KiB; the server must not inflate it.
+  const std::string bomb = gzip("{\"width\": 16" + std::string(64 << 20, ' ') + "}");
+  ASSERT_LT(bomb.size(), 262144u);
+  std::ostringstream head;
+  head << "POST /v1/render HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Encoding: gzip\r\n"
+       << "Content-Length: " << bomb.size() << "\r\nConnection: close\r\n\r\n";
+  RawResponse r = raw_request(server_->port(), head.str(), bomb);
+  EXPECT_EQ(r.status, 415) << r.body;
+  // Chunked and compressed: refused the same way.
+  RawResponse r2 = raw_request(server_->port(),
+                               "POST /v1/meshes HTTP/1.1\r\nHost: x\r\nContent-Encoding: deflate\r\nTransfer-Encoding: "
+                               "chunked\r\nConnection: close\r\n\r\n",
+                               chunked(bomb, 8192));
+  EXPECT_EQ(r2.status, 415) << r2.body;
+  EXPECT_TRUE(server_->wait_ready(5));
+}
+
+TEST_F(HttpTest, RangeHeadersDoNotAmplifyResponses) {
+  auto c = client();
+  const std::size_t plain = c.Get("/openapi.json")->body.size();
+  std::string ranges = "bytes=0-";
+  for (int i = 0; i < 200; ++i) ranges += ",0-";
+  auto r = c.Get("/openapi.json", {{"Range", ranges}});
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 200);
+  EXPECT_EQ(r->body.size(), plain);
+  EXPECT_EQ(r->get_header_value("Content-Type"), "application/json");
+  r = c.Get("/v1/nothing", {{"Range", ranges}});  // error answers too
+  EXPECT_EQ(r->status, 404);
+  EXPECT_LT(r->body.size(), 200u);
+}
+
+TEST_F(HttpTest, NoExceptionTextAndRealPeerAddress) {
+  auto c = client();
+  const std::string store = server_->store();
+  httplib::Headers spoof{{"REMOTE_ADDR", "6.6.6.6"}, {"X-Forwarded-For", "6.6.6.6"}};
+  std::vector<httplib::Result> answers;
+  answers.push_back(c.Post("/v1/gbuffers", spoof, std::string(5000, '\x76'), "image/x-exr"));  // EXR magic junk
+  answers.push_back(c.Post("/v1/meshes?format=glb", spoof, "glTF\x02\0\0\0junk", "application/octet-stream"));
+  answers.push_back(c.Post("/v1/shade", spoof, "{\"gbuffer\": \"sha256:" + std::string(64, '0') + "\"}", "application/json"));
+  answers.push_back(c.Post("/v1/render", spoof, "[1,2,3]", "application/json"));
+  answers.push_back(c.Get("/v1/jobs/job-" + std::string(32, '0') + "/frames/1", spoof));
+  for (const auto& r : answers) {
+    ASSERT_TRUE(r);
+    EXPECT_GE(r->status, 400);
+    EXPECT_LT(r->status, 500) << r->body;
+    EXPECT_FALSE(r->has_header("EXCEPTION_WHAT"));
+    EXPECT_EQ(r->body.find(store), std::string::npos) << r->body;
+    EXPECT_EQ(r->body.find("Imf::"), std::string::npos) << r->body;
+    EXPECT_EQ(r->body.find("basic_string"), std::string::npos) << r->body;
+    EXPECT_TRUE(body_json(r).contains("error")) << r->body;
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  const std::string log = server_->log();
+  EXPECT_NE(log.find("\"remote\":\"127.0.0.1\""), std::string::npos) << log;
+  EXPECT_EQ(log.find("6.6.6.6"), std::string::npos);  // the log uses the socket peer, not headers
+}
+
+// Bad inputs of the reference issue, through HTTP: each is a 4xx with a message, never a crash.
+TEST_F(HttpTest, BadInputsAreClearErrors) {
+  auto c = client();
+  const std::vector<std::pair<std::string, std::string>> scenes{
+      {"NaN literal", "{\"width\": NaN}"},
+      {"huge number", "{\"width\": 1e400, \"height\": 4}"},
+      {"duplicate key", "{\"width\": 4, \"width\": 5}"},
+      {"deep nesting", std::string(200, '[') + std::string(200, ']')},
+      {"negative size", test_scene(-4, 4).dump()},
+      {"bad index", json{{"width", 8}, {"height", 8}, {"camera", camera_at(0, 0, 3)},
+                         {"objects", {{{"mesh", {{"positions", {0, 0, 0, 1, 0, 0, 0, 1, 0}}, {"indices", {0, 1, 7}}}}}}}}
+                        .dump()},
+      {"eye == target", json{{"width", 8}, {"height", 8},
+                             {"camera", {{"eye", {0, 0, 0}}, {"target", {0, 0, 0}}, {"projection", "perspective"},
+                                         {"fovy", 45}, {"near", 0.1}, {"far", 10}}},
+                             {"objects", {{{"mesh", {{"positions", {0, 0, 0, 1, 0, 0, 0, 1, 0}}, {"indices", {0, 1, 2}}}}}}}}
+                            .dump()},
+  };
+  for (const auto& [what, body] : scenes) {
+    auto r = c.Post("/v1/render", body, "application/json");
+    ASSERT_TRUE(r) << what;
+    EXPECT_TRUE(r->status == 400 || r->status == 422) << what << ": " << r->status << " " << r->body;
+    EXPECT_FALSE(body_json(r).value("message", std::string()).empty()) << what;
+  }
+  const std::vector<std::pair<std::string, std::string>> meshes{
+      {"obj", "v 0 0 0\nv 1 0 0\nf 1 2 9\n"},
+      {"obj", "v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"},
+      {"ply", "ply\nformat binary_little_endian 1.0\nelement vertex 1000000000\nproperty float x\nend_header\n"},
+      {"ply", "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+              "element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 -1\n"},
+      {"stl", std::string(80, ' ') + std::string("\xff\xff\xff\x7f", 4)},
+      {"gltf", "{\"asset\":{\"version\":\"2.0\"},\"buffers\":[{\"uri\":\"file:///etc/passwd\",\"byteLength\":4}]}"},
+      {"glb", "glTF"},
+  };
+  for (const auto& [format, bytes] : meshes) {
+    auto r = c.Post("/v1/meshes?format=" + format, bytes, "application/octet-stream");
+    ASSERT_TRUE(r) << format;
+    EXPECT_EQ(r->status, 422) << format << ": " << r->body;
+    EXPECT_EQ(body_json(r).value("error", std::string()), "invalid_mesh");
+    EXPECT_NE(body_json(r).value("message", std::string()).find(format == "glb" ? "gl" : format.substr(0, 2)),
+              std::string::npos)
+        << r->body;
+  }
+  EXPECT_TRUE(server_->wait_ready(5));
+}
+
+TEST_F(HttpTest, CrashedWorkerFailsOnlyItsRequest) {
+  auto c = client();
+  auto r = c.Post("/v1/render", {{"X-Clshade-Test-Hook", "crash"}}, test_scene().dump(), "application/json");
+  expect_clean_error(r, 500, "worker_crashed", server_->store());
+  r = post_json("/v1/render", test_scene());  // the other worker (and the replacement) carry on
+  EXPECT_EQ(r->status, 200);
+  ASSERT_TRUE(server_->wait_ready(30));
+  const std::string m = c.Get("/metrics")->body;
+  EXPECT_NE(m.find("clshade_worker_restarts_total{reason=\"crash\"} 1"), std::string::npos) << m;
+}
+
+TEST_F(HttpTest, HangingRenderHitsItsTimeout) {
+  auto c = client();
+  const auto t0 = std::chrono::steady_clock::now();
+  auto r = c.Post("/v1/render", {{"X-Clshade-Test-Hook", "hang"}}, test_scene().dump(), "application/json");
+  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  expect_clean_error(r, 503, "render_timeout");
+  EXPECT_FALSE(r->get_header_value("Retry-After").empty());
+  EXPECT_GE(s, 3.5);
+  EXPECT_LT(s, 15.0);
+  EXPECT_EQ(post_json("/v1/render", test_scene())->status, 200);
+  const std::string m = c.Get("/metrics")->body;
+  EXPECT_NE(m.find("clshade_worker_restarts_total{reason=\"timeout\"} 1"), std::string::npos) << m;
+}
+
+TEST(HttpWorkers, OutOfMemoryFailsOnlyItsRequest) {
+#if defined(HTTP_TEST_ASAN)
+  GTEST_SKIP() << "the address-space limit is not applied under AddressSanitizer";
+#endif
+  ServerProcess server(test_out_dir() + "/store", {"--worker-memory-mb", "1024"}, 1);
+  ASSERT_TRUE(server.wait_ready()) << server.log();
+  auto c = server.client();
+  auto r = c.Post("/v1/render", {{"X-Clshade-Test-Hook", "oom"}}, test_scene().dump(), "application/json");
+  expect_clean_error(r, 500, "worker_out_of_memory");
+  ASSERT_TRUE(server.wait_ready(30));
+  EXPECT_EQ(c.Post("/v1/render", test_scene().dump(), "application/json")->status, 200);
+  EXPECT_NE(c.Get("/metrics")->body.find("clshade_worker_restarts_total{reason=\"oom\"} 1"), std::string::npos);
+}
+
+TEST(HttpWorkers, WorkerKilledMidRender) {
+  ServerProcess server(test_out_dir() + "/store", {}, 1);
+  ASSERT_TRUE(server.wait_ready()) << server.log();
+  auto c = server.client();
+  std::atomic<int> status{0};
+  std::thread t([&] {
+    auto cc = server.client();
+    auto r = cc.Post("/v1/render", {{"X-Clshade-Test-Hook", "slow:5000"}}, test_scene().dump(), "application/json");
+    status = r ? r->status : -1;
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  const auto workers = server.workers();
+  ASSERT_EQ(workers.size(), 1u);
+  ::kill(workers[0], SIGKILL);
+  t.join();
+  EXPECT_EQ(status, 500);
+  ASSERT_TRUE(server.wait_ready(30));
+  EXPECT_EQ(c.Post("/v1/render", test_scene().dump(), "application/json")->status, 200);
+  const auto after = server.workers();
+  ASSERT_EQ(after.size(), 1u);
+  EXPECT_NE(after[0], workers[0]);
+}
+
+TEST(HttpWorkers, FullQueueAnswers503AtOnce) {
+  ServerProcess server(test_out_dir() + "/store", {"--max-queue", "1", "--queue-wait-s", "30"}, 1);
+  ASSERT_TRUE(server.wait_ready()) << server.log();
+  std::vector<std::thread> slow;
+  std::atomic<int> ok{0};
+  for (int i = 0; i < 2; ++i) {  // one running, one queued
+    slow.emplace_back([&] {
+      auto c = server.client();
+      auto r = c.Post("/v1/render", {{"X-Clshade-Test-Hook", "slow:1500"}}, test_scene(8, 8).dump(), "application/json");
+      if (r && r->status == 200) ++ok;
+    });
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  }
+  auto c = server.client();
+  const auto t0 = std::chrono::steady_clock::now();
+  auto r = c.Post("/v1/render", test_scene(8, 8).dump(), "application/json");
+  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  expect_clean_error(r, 503, "busy");
+  EXPECT_EQ(r->get_header_value("Retry-After"), "2");
+  EXPECT_LT(s, 0.5);
+  for (auto& t : slow) t.join();
+  EXPECT_EQ(ok, 2);
+}
+
+TEST_F(HttpTest, BatchJobFromSubmitToResult) {
+  auto c = client();
+  const json scene = test_scene(32, 24, 3);
+  auto r = post_json("/v1/jobs", scene);
+  ASSERT_EQ(r->status, 202) << r->body;
+  const json job = body_json(r);
+  const std::string id = job.value("id", std::string());
+  EXPECT_EQ(r->get_header_value("Location"), "/v1/jobs/" + id);
+  EXPECT_EQ(job.value("frames_total", 0), 3);
+  const json end = wait_job(c, id);
+  ASSERT_EQ(end.value("state", std::string()), "done") << end.dump();
+  EXPECT_EQ(end.value("frames_done", 0), 3);
+  EXPECT_TRUE(end["timings"].contains("parse"));
+  EXPECT_TRUE(end["error"].is_null());
+
+  r = c.Get("/v1/jobs/" + id + "/result");
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(r->get_header_value("Content-Type"), "image/x-exr");
+  const auto result = decode(r->body);
+  ASSERT_EQ(result.size(), 3u);
+  auto direct = post_json("/v1/render", scene);
+  const auto want = decode(direct->body);
+  for (int n = 0; n < 3; ++n) {
+    EXPECT_TRUE(planes_equal(result[n].rgba, want[n].rgba)) << "frame " << n;
+    r = c.Get("/v1/jobs/" + id + "/frames/" + std::to_string(n));
+    ASSERT_EQ(r->status, 200);
+    const auto one = decode(r->body);
+    ASSERT_EQ(one.size(), 1u);
+    EXPECT_TRUE(planes_equal(one[0].rgba, want[n].rgba));
+  }
+  r = c.Get("/v1/jobs/" + id + "/frames/1", {{"Accept", "image/png"}});
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(r->get_header_value("Content-Type"), "image/png");
+  expect_clean_error(c.Get("/v1/jobs/" + id + "/frames/3"), 404, "not_found");
+  expect_clean_error(c.Get("/v1/jobs/" + id + "/frames/x"), 404, "not_found");
+  r = c.Get("/v1/jobs");
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(body_json(r)["jobs"][0]["id"], id);
+  r = c.Delete("/v1/jobs/" + id);  // a finished job stays as it is
+  EXPECT_EQ(body_json(r).value("state", std::string()), "done");
+  // A bad scene is refused at submit time, not as a failed job.
+  json bad = scene;
+  bad["cameras"][1]["fovy"] = 200;
+  r = post_json("/v1/jobs", bad);
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/cameras/1/fovy");
+}
+
+TEST_F(HttpTest, CancelStopsAJob) {
+  auto c = client();
+  auto r = c.Post("/v1/jobs", {{"X-Clshade-Test-Hook", "slow:1000"}}, test_scene(16, 16, 6).dump(), "application/json");
+  ASSERT_EQ(r->status, 202);
+  const std::string id = body_json(r).value("id", std::string());
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  r = c.Delete("/v1/jobs/" + id);
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(body_json(r).value("state", std::string()), "cancelled") << r->body;
+  const json end = wait_job(c, id, 10);
+  EXPECT_EQ(end.value("state", std::string()), "cancelled");
+  EXPECT_LT(end.value("frames_done", 99), 6);
+  expect_clean_error(c.Get("/v1/jobs/" + id + "/result"), 409, "not_ready");
+}
+
+// kill -9 with jobs on disk: finished results survive, unfinished jobs run again where they were.
+TEST(HttpRestart, Kill9KeepsResultsAndResumesJobs) {
+  const std::string store = test_out_dir() + "/store";
+  std::string quick, slow;
+  int slow_done_before = 0;
+  {
+    ServerProcess a(store, {}, 1);
+    ASSERT_TRUE(a.wait_ready()) << a.log();
+    auto c = a.client();
+    auto r = c.Post("/v1/jobs", test_scene(16, 16, 2).dump(), "application/json");
+    ASSERT_EQ(r->status, 202);
+    quick = body_json(r).value("id", std::string());
+    ASSERT_EQ(wait_job(c, quick).value("state", std::string()), "done");
+    r = c.Post("/v1/jobs", {{"X-Clshade-Test-Hook", "slow:300"}}, test_scene(16, 16, 8).dump(), "application/json");
+    ASSERT_EQ(r->status, 202);
+    slow = body_json(r).value("id", std::string());
+    for (int i = 0; i < 200 && slow_done_before < 2; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      slow_done_before = body_json(c.Get("/v1/jobs/" + slow)).value("frames_done", 0);
+    }
+    ASSERT_GE(slow_done_before, 2);
+    a.kill_now();  // SIGKILL: no drain, no clean-up
+  }
+  ServerProcess b(store, {}, 1);
+  ASSERT_TRUE(b.wait_ready()) << b.log();
+  auto c = b.client();
+  auto r = c.Get("/v1/jobs/" + quick + "/result");
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(decode(r->body).size(), 2u);
+  const json resumed = body_json(c.Get("/v1/jobs/" + slow));
+  EXPECT_GE(resumed.value("frames_done", 0), slow_done_before);  // finished frames were kept
+  const json end = wait_job(c, slow);
+  ASSERT_EQ(end.value("state", std::string()), "done") << end.dump();
+  r = c.Get("/v1/jobs/" + slow + "/result");
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(decode(r->body).size(), 8u);
+  EXPECT_NE(b.log().find("queued again"), std::string::npos);
+}
+
+TEST(HttpRestart, SigtermDrainsAndKeepsQueuedJobs) {
+  const std::string store = test_out_dir() + "/store";
+  std::string job;
+  {
+    ServerProcess a(store, {"--grace-s", "10"}, 1);
+    ASSERT_TRUE(a.wait_ready()) << a.log();
+    auto c = a.client();
+    // A job of slow frames holds the only worker; a render waits behind it (in flight).
+    auto r = c.Post("/v1/jobs", {{"X-Clshade-Test-Hook", "slow:1200"}}, test_scene(8, 8, 3).dump(), "application/json");
+    ASSERT_EQ(r->status, 202);
+    job = body_json(r).value("id", std::string());
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    std::atomic<int> inflight_status{0};
+    std::thread t([&] {
+      auto cc = a.client();
+      auto rr = cc.Post("/v1/render", test_scene(8, 8).dump(), "application/json");
+      inflight_status = rr ? rr->status : -1;
+    });
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    a.signal(SIGTERM);
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    r = c.Get("/readyz");
+    const int ready_status = r ? r->status : -1;
+    auto rejected = c.Post("/v1/render", test_scene(8, 8).dump(), "application/json");
+    const int health = r ? c.Get("/healthz")->status : -1;
+    t.join();
+    EXPECT_EQ(ready_status, 503);  // readiness fails at once
+    expect_clean_error(rejected, 503, "draining");
+    EXPECT_EQ(health, 200);
+    EXPECT_EQ(inflight_status, 200);  // in-flight work finished
+    const int status = a.wait_exit(15);
+    ASSERT_NE(status, -1) << "did not exit within the grace period";
+    EXPECT_TRUE(WIFEXITED(status));
+    EXPECT_EQ(WEXITSTATUS(status), 0);
+  }
+  ServerProcess b(store, {}, 1);
+  ASSERT_TRUE(b.wait_ready()) << b.log();
+  auto c = b.client();
+  const json end = wait_job(c, job);
+  EXPECT_EQ(end.value("state", std::string()), "done") << end.dump();
+  EXPECT_EQ(end.value("frames_done", 0), 3);
+}
+
+// Two replicas on one store (the compose / Kubernetes layout): a job submitted through one is read
+// through the other, and a mesh uploaded to one renders on the other.
+TEST(HttpRestart, ReplicasShareTheStore) {
+  const std::string store = test_out_dir() + "/store";
+  ServerProcess a(store, {}, 1);
+  ServerProcess b(store, {}, 1);
+  ASSERT_TRUE(a.wait_ready()) << a.log();
+  ASSERT_TRUE(b.wait_ready()) << b.log();
+  auto ca = a.client();
+  auto cb = b.client();
+  auto r = ca.Post("/v1/jobs", test_scene(16, 16, 2).dump(), "application/json");
+  ASSERT_EQ(r->status, 202);
+  const std::string id = body_json(r).value("id", std::string());
+  ASSERT_EQ(wait_job(cb, id).value("state", std::string()), "done");  // polled through B
+  r = cb.Get("/v1/jobs/" + id + "/result");
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(decode(r->body).size(), 2u);
+  bool listed = false;
+  const json list = body_json(cb.Get("/v1/jobs"));
+  for (const auto& j : list["jobs"]) listed = listed || j["id"] == id;
+  EXPECT_TRUE(listed);
+  const std::vector<std::uint8_t> ply = write_ply(make_uv_sphere(0.5f, 10, 6));
+  r = ca.Post("/v1/meshes?format=ply", std::string(ply.begin(), ply.end()), "application/octet-stream");
+  ASSERT_EQ(r->status, 201);
+  json scene = test_scene(16, 16);
+  scene["objects"][0]["mesh"] = body_json(r)["id"];
+  EXPECT_EQ(cb.Post("/v1/render", scene.dump(), "application/json")->status, 200);
+}
+
+// Render with outputs [p, n, id], relight that G-buffer with the same lights: the same colour.
+TEST_F(HttpTest, RelightingRoundTrip) {
+  auto c = client();
+  for (const std::string shading : {"phong", "blinn_phong", "flat"}) {
+    json scene = test_scene(40, 30, 1, shading);
+    scene["outputs"] = {{"channels", {"rgba", "p", "n", "id"}}, {"pixel_type", "float"}};
+    auto r = post_json("/v1/render", scene);
+    ASSERT_EQ(r->status, 200) << r->body;
+    const auto direct = decode(r->body);
+    auto up = c.Post("/v1/gbuffers", r->body, "image/x-exr");
+    ASSERT_EQ(up->status, 201) << up->body;
+    const json meta = body_json(up);
+    EXPECT_EQ(meta.value("width", 0), 40);
+    EXPECT_EQ(c.Get("/v1/gbuffers/" + meta.value("id", std::string()))->status, 200);
+    const json shade = {{"gbuffer", meta["id"]},        {"camera", scene["camera"]},
+                        {"lights", scene["lights"]},    {"materials", scene["materials"]},
+                        {"object_materials", {"gold", "blue"}}, {"ambient", scene["ambient"]},
+                        {"background", scene["background"]},    {"shading", shading},
+                        {"outputs", {{"channels", {"rgba", "id"}}, {"pixel_type", "float"}}}};
+    r = post_json("/v1/shade", shade);
+    ASSERT_EQ(r->status, 200) << r->body;
+    EXPECT_FALSE(r->get_header_value("Server-Timing").empty());
+    const auto relit = decode(r->body);
+    ASSERT_EQ(relit.size(), 1u);
+    ASSERT_EQ(relit[0].rgba.size(), direct[0].rgba.size());
+    EXPECT_EQ(relit[0].id, direct[0].id);
+    double max_diff = 0;
+    std::size_t covered = 0;
+    for (std::size_t i = 0; i < direct[0].rgba.size(); ++i) {
+      const double a = direct[0].rgba[i], b = relit[0].rgba[i];
+      max_diff = std::max(max_diff, std::abs(a - b) / std::max(1.0, std::abs(a)));
+    }
+    for (auto id : direct[0].id) covered += id != kEmptyId;
+    EXPECT_GT(covered, 100u) << shading;
+    EXPECT_LE(max_diff, 1e-5) << shading;
+    // Different lights give a different image (the relight is not a copy).
+    json dim = shade;
+    dim["lights"] = json::array({{{"type", "directional"}, {"direction", {0, -1, 0}}, {"intensity", 0.1}}});
+    r = post_json("/v1/shade", dim);
+    ASSERT_EQ(r->status, 200);
+    EXPECT_FALSE(planes_equal(decode(r->body)[0].rgba, direct[0].rgba));
+  }
+  // Errors: gouraud, unknown G-buffer, missing material, object ids beyond object_materials.
+  json scene = test_scene(16, 16);
+  scene["outputs"] = {{"channels", {"p", "n", "id"}}};
+  auto r = post_json("/v1/render", scene);
+  const std::string id = body_json(c.Post("/v1/gbuffers", r->body, "image/x-exr")).value("id", std::string());
+  json shade = {{"gbuffer", id}, {"camera", scene["camera"]}, {"shading", "gouraud"}};
+  r = post_json("/v1/shade", shade);
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/shading");
+  shade["shading"] = "phong";
+  shade["object_materials"] = {"default", "nonexistent"};
+  r = post_json("/v1/shade", shade);
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/object_materials/1");
+  shade["object_materials"] = {"default"};
+  r = post_json("/v1/shade", shade);
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/object_materials");
+  shade["gbuffer"] = "sha256:" + std::string(64, 'b');
+  r = post_json("/v1/shade", shade);
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/gbuffer");
+  shade["gbuffer"] = id;
+  shade["extra"] = 1;
+  expect_clean_error(post_json("/v1/shade", shade), 400, "invalid_request");
+  EXPECT_EQ(c.Delete("/v1/gbuffers/" + id)->status, 204);
+}
+
+TEST_F(HttpTest, GbufferUploadRejectsUnsuitableFiles) {
+  auto c = client();
+  expect_clean_error(c.Post("/v1/gbuffers", std::string("\x76\x2f\x31\x01", 4) + std::string(500, 'x'), "image/x-exr"),
+                     422, "invalid_gbuffer", server_->store());
+  json scene = test_scene(16, 16);  // rgba + z only: no P, N, id
+  auto r = post_json("/v1/render", scene);
+  expect_clean_error(c.Post("/v1/gbuffers", r->body, "image/x-exr"), 422, "invalid_gbuffer");
+  r = post_json("/v1/render", test_scene(16, 16, 2));  // multi-part
+  expect_clean_error(c.Post("/v1/gbuffers", r->body, "image/x-exr"), 422, "invalid_gbuffer");
+  expect_clean_error(c.Post("/v1/gbuffers", "abc", "text/html"), 415, "unsupported_media_type");
+}
+
+// The CLI's remote mode against a live server.
+TEST_F(HttpTest, CliRemoteMode) {
+#ifndef CLSHADE_CLI_EXE
+  GTEST_SKIP() << "no CLI binary";
+#else
+  if (!fs::exists(CLSHADE_CLI_EXE)) GTEST_SKIP() << "no CLI binary at " << CLSHADE_CLI_EXE;
+  const std::string url = "http://127.0.0.1:" + std::to_string(server_->port());
+  auto run = [&](const std::string& args, std::string* out = nullptr) {
+    const std::string cmd = std::string(CLSHADE_CLI_EXE) + " --server " + url + " " + args + " > " + dir_ +
+                            "/cli.out 2> " + dir_ + "/cli.err";
+    const int st = std::system(cmd.c_str());
+    if (out) *out = read_text(dir_ + "/cli.out") + read_text(dir_ + "/cli.err");
+    return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  };
+  const std::vector<std::uint8_t> ply = write_ply(make_torus(0.5f, 0.2f, 16, 8));
+  std::ofstream(dir_ + "/torus.ply", std::ios::binary).write(reinterpret_cast<const char*>(ply.data()), ply.size());
+  json scene = test_scene(24, 16);
+  scene["objects"][0]["mesh"] = "part:torus";
+  std::ofstream(dir_ + "/scene.json") << scene.dump();
+  std::string out;
+  EXPECT_EQ(run("upload " + dir_ + "/torus.ply", &out), 0) << out;
+  EXPECT_NE(out.find("sha256:"), std::string::npos);
+  EXPECT_EQ(run("render " + dir_ + "/scene.json -o " + dir_ + "/out.exr --mesh torus=" + dir_ + "/torus.ply", &out), 0)
+      << out;
+  EXPECT_EQ(decode(read_text(dir_ + "/out.exr")).size(), 1u);
+  json batch = test_scene(16, 16, 2);
+  std::ofstream(dir_ + "/batch.json") << batch.dump();
+  EXPECT_EQ(run("submit " + dir_ + "/batch.json --wait -o " + dir_ + "/batch.exr", &out), 0) << out;
+  EXPECT_NE(out.find("2/2 frames"), std::string::npos) << out;
+  EXPECT_EQ(decode(read_text(dir_ + "/batch.exr")).size(), 2u);
+  EXPECT_EQ(run("jobs", &out), 0);
+  const std::string job = out.substr(0, out.find(' '));
+  EXPECT_EQ(job.rfind("job-", 0), 0u) << out;
+  EXPECT_EQ(run("fetch " + job + " -o " + dir_ + "/fetched.exr", &out), 0) << out;
+  EXPECT_EQ(read_text(dir_ + "/fetched.exr"), read_text(dir_ + "/batch.exr"));
+  EXPECT_EQ(run("cancel " + job, &out), 0) << out;
+  EXPECT_EQ(run("info", &out), 0);
+  EXPECT_NE(out.find("\"limits\""), std::string::npos);
+  // A bad request: exit 2 and the server's message with the JSON path.
+  scene["camera"]["fovy"] = 500;
+  std::ofstream(dir_ + "/bad.json") << scene.dump();
+  EXPECT_EQ(run("render " + dir_ + "/bad.json -o " + dir_ + "/bad.exr --mesh torus=" + dir_ + "/torus.ply", &out), 2);
+  EXPECT_NE(out.find("/camera/fovy"), std::string::npos) << out;
+  EXPECT_EQ(run("fetch job-" + std::string(32, '0') + " -o " + dir_ + "/x.exr", &out), 2);
+  // A server that is not there: exit 1.
+  const std::string cmd = std::string(CLSHADE_CLI_EXE) + " --server http://127.0.0.1:1 info > /dev/null 2>&1";
+  const int st = std::system(cmd.c_str());
+  EXPECT_EQ(WEXITSTATUS(st), 1);
+#endif
+}
+
+}  // namespace
