@@ -13,11 +13,14 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "render/error.h"
 #include "render/image/exr.h"
 #include "render/mesh/mesh.h"
 #include "render/image/preview.h"
 #include "render/renderer.h"
+#include "render/scene/gltf_scene.h"
 #include "render/scene/scene_json.h"
 #if CLSHADE_HAVE_CL
 #include "render/cl/cl_renderer.h"
@@ -55,10 +58,12 @@ global options:
 exit codes: 0 success, 2 bad request (the message names the JSON path or file line), 1 other errors
 )";
 
-const char* kRenderHelp = R"(usage: clshade render SCENE.json -o OUT.exr [options]
+const char* kRenderHelp = R"(usage: clshade render SCENE.json|SCENE.gltf|SCENE.glb -o OUT.exr [options]
 
 Renders every camera of SCENE.json (single-part EXR for "camera", multi-part for "cameras").
-SCENE.json may be "-" for standard input.
+SCENE.json may be "-" for standard input. A glTF 2.0 file (.gltf with embedded data: URIs, or
+.glb) is a scene too (docs/scene.md, "glTF scenes"): every camera it places is a frame (a batch
+when there are several), lit by its KHR_lights_punctual lights or, without any, by a light rig.
 
 options:
   -o, --output OUT.exr      where to write the EXR (required)
@@ -72,6 +77,14 @@ options:
                             the tolerance (prints differing pixels, max abs and rel differences)
   --exr-threads N           OpenEXR encoder threads (default: all cores)
   -q, --quiet               print nothing on success
+
+glTF scenes only:
+  --size WxH                image size (default 640x480)
+  --camera N                render only the file's camera N (in node order, from 0)
+  --lights RIG.json         light rig for a file without lights (docs/drake.md; default: a
+                            light at the camera, along its view, intensity 1)
+  --channels LIST           output channels, e.g. rgba,z,id (default rgba,z)
+  --pixel-type half|float   (default half)
 )";
 
 const char* kPreviewHelp = R"(usage: clshade preview IN.exr -o OUT.png [options]
@@ -167,11 +180,58 @@ std::unique_ptr<Renderer> make_backend(const std::string& backend, const std::st
   throw UsageError("--backend: must be opencl, reference or auto");
 }
 
+bool ends_with(const std::string& s, const std::string& suffix) {
+  if (s.size() < suffix.size()) return false;
+  for (std::size_t i = 0; i < suffix.size(); ++i)
+    if (std::tolower(static_cast<unsigned char>(s[s.size() - suffix.size() + i])) != suffix[i]) return false;
+  return true;
+}
+
+// Options of a glTF scene (render --size/--camera/--lights/--channels/--pixel-type).
+struct GltfCliOptions {
+  GltfSceneOptions scene;
+  std::string rig_path;
+  std::string channels, pixel_type;
+  bool given = false;  // any of them was given (an error for a JSON scene)
+};
+
+Scene load_gltf_cli(const std::string& path, const GltfCliOptions& o, const Limits& limits, bool quiet) {
+  const std::string bytes = read_text(path, limits.max_mesh_bytes);
+  const bool binary = bytes.size() >= 4 && bytes.compare(0, 4, "glTF") == 0;
+  GltfScene g = load_gltf_scene(std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(bytes.data()),
+                                                              bytes.size()),
+                                binary, o.scene, limits);
+  Scene& s = g.scene;
+  if (!g.file_has_lights) {
+    const LightRig rig =
+        o.rig_path.empty() ? headlight_rig() : parse_light_rig(read_text(o.rig_path, limits.max_json_bytes), limits);
+    s.ambient = rig.ambient;
+    s.background = rig.background;
+    // The rig's camera lights follow the first camera (they are fixed to it in a single frame).
+    s.lights = rig_lights(rig, s.cameras.at(0).view);
+  }
+  if (!o.channels.empty() || !o.pixel_type.empty()) {
+    // The contract's own reader checks the names (docs/scene.md, Outputs).
+    nlohmann::json outputs = nlohmann::json::object();
+    if (!o.channels.empty()) {
+      outputs["channels"] = nlohmann::json::array();
+      std::stringstream ss(o.channels);
+      for (std::string item; std::getline(ss, item, ',');) outputs["channels"].push_back(item);
+    }
+    if (!o.pixel_type.empty()) outputs["pixel_type"] = o.pixel_type;
+    s.outputs = parse_outputs(outputs.dump(), limits);
+  }
+  if (!quiet)
+    for (const std::string& w : g.warnings) std::cerr << "clshade: " << path << ": " << w << "\n";
+  return std::move(g.scene);
+}
+
 int cmd_render(Args& a) {
   std::string scene_path, out_path, backend = "auto", cl_device;
   std::map<std::string, std::string> parts;
   bool verify = false, quiet = false;
   int exr_threads = 0;
+  GltfCliOptions gltf;
   if (const char* env = std::getenv("CLSHADE_CL_DEVICE")) cl_device = env;
   while (!a.done()) {
     const std::string arg = a.next();
@@ -195,6 +255,25 @@ int cmd_render(Args& a) {
       exr_threads = parse_int(arg, a.value(arg), 0, 256);
     } else if (arg == "-q" || arg == "--quiet") {
       quiet = true;
+    } else if (arg == "--size") {
+      const std::string v = a.value(arg);
+      const auto x = v.find('x');
+      if (x == std::string::npos) throw UsageError("--size: expected WIDTHxHEIGHT");
+      gltf.scene.width = parse_int(arg, v.substr(0, x), 1, 16384);
+      gltf.scene.height = parse_int(arg, v.substr(x + 1), 1, 16384);
+      gltf.given = true;
+    } else if (arg == "--camera") {
+      gltf.scene.camera = parse_int(arg, a.value(arg), 0, 1 << 20);
+      gltf.given = true;
+    } else if (arg == "--lights") {
+      gltf.rig_path = a.value(arg);
+      gltf.given = true;
+    } else if (arg == "--channels") {
+      gltf.channels = a.value(arg);
+      gltf.given = true;
+    } else if (arg == "--pixel-type") {
+      gltf.pixel_type = a.value(arg);
+      gltf.given = true;
     } else if (!arg.empty() && arg[0] == '-' && arg != "-") {
       throw UsageError("render: unknown option " + arg);
     } else if (scene_path.empty()) {
@@ -208,7 +287,10 @@ int cmd_render(Args& a) {
 
   const Limits limits;
   const auto t0 = std::chrono::steady_clock::now();
-  Scene scene = parse_scene(read_text(scene_path, limits.max_json_bytes), limits);
+  const bool is_gltf = ends_with(scene_path, ".gltf") || ends_with(scene_path, ".glb");
+  if (gltf.given && !is_gltf) throw UsageError("render: --size, --camera, --lights, --channels and --pixel-type are for .gltf/.glb scenes");
+  Scene scene = is_gltf ? load_gltf_cli(scene_path, gltf, limits, quiet)
+                        : parse_scene(read_text(scene_path, limits.max_json_bytes), limits);
   std::map<std::string, std::shared_ptr<const Mesh>> loaded;
   resolve_meshes(scene, [&](const MeshRef& ref) -> std::shared_ptr<const Mesh> {
     if (ref.kind != MeshRef::Kind::part) return nullptr;  // sha256 ids live on a server

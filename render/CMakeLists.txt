@@ -1,15 +1,17 @@
 # The clshade library, one folder and one static library per concern, so each links only the
 # third-party code it uses:
-#   image/  Frame, outputs, half, EXR (OpenEXR), PNG preview (libpng), frame comparison
+#   image/  Frame, outputs, half, EXR (OpenEXR), PNG preview (libpng), float TIFF (libtiff), sensor
+#           images (colour, depth, labels), frame comparison
 #   mesh/   importers (OBJ, PLY, STL, glTF via tinygltf), generator
 #   scene/  the contract's model, its strict JSON reader, projection math, FrameSetup
 #   ref/    the CPU reference renderer (raster, shading)
 #   cl/     the OpenCL host (opencl.hpp): context, programs, buffers, passes, readback
 # error.h, limits.h, recipe.h and renderer.h (the backend interface) are shared by all of them.
 
-add_library(clshade_image STATIC image/half.cpp image/compare.cpp image/exr.cpp image/preview.cpp)
+add_library(clshade_image STATIC image/half.cpp image/compare.cpp image/exr.cpp image/preview.cpp
+  image/sensor_images.cpp image/tiff.cpp)
 target_include_directories(clshade_image PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(clshade_image PUBLIC glm::glm PRIVATE OpenEXR::OpenEXR PNG::PNG clshade_warnings)
+target_link_libraries(clshade_image PUBLIC glm::glm PRIVATE OpenEXR::OpenEXR PNG::PNG TIFF::TIFF clshade_warnings)
 target_compile_definitions(clshade_image PUBLIC GLM_FORCE_CXX17 GLM_ENABLE_EXPERIMENTAL)
 
 add_library(clshade_mesh STATIC mesh/mesh.cpp mesh/obj.cpp mesh/ply.cpp mesh/stl.cpp mesh/gltf.cpp
@@ -20,7 +22,7 @@ target_link_libraries(clshade_mesh PUBLIC glm::glm
 target_compile_definitions(clshade_mesh PUBLIC GLM_FORCE_CXX17 GLM_ENABLE_EXPERIMENTAL)
 
 add_library(clshade_scene STATIC scene/scene.cpp scene/projection.cpp scene/scene_json.cpp
-  scene/frame_setup.cpp)
+  scene/frame_setup.cpp scene/gltf_scene.cpp)
 target_link_libraries(clshade_scene PUBLIC clshade_mesh clshade_image
   PRIVATE nlohmann_json::nlohmann_json clshade_warnings)
 

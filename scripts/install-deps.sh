@@ -11,7 +11,7 @@ DEB_BUILD=(
   libglm-dev libopenexr-dev openexr
   libcpp-httplib-dev nlohmann-json3-dev
   libtinygltf-dev
-  libpng-dev zlib1g-dev
+  libpng-dev zlib1g-dev libtiff-dev
   googletest libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-venv python3-pip curl
 )

@@ -200,18 +200,58 @@ void png_on_error(png_structp png, png_const_charp message) {
 
 void png_on_warning(png_structp, png_const_charp) {}
 
+// One image for png_write_all: rows of `row_bytes`, `bit_depth` 8 or 16 (16-bit samples in host order).
+struct PngRows {
+  int width = 0, height = 0, bit_depth = 8, color_type = PNG_COLOR_TYPE_RGBA;
+  const std::uint8_t* data = nullptr;
+  std::size_t row_bytes = 0;
+  bool srgb = true;  // write the sRGB chunk (colour); not for data images (depth, labels)
+};
+
 // Every libpng call that may long-jump lives here; no object with a destructor is in scope.
-bool png_write_all(png_structp png, png_infop info, const Rgba8Image& image) {
+bool png_write_all(png_structp png, png_infop info, const PngRows& img) {
   if (setjmp(png_jmpbuf(png))) return false;
-  png_set_IHDR(png, info, png_uint_32(image.width), png_uint_32(image.height), 8, PNG_COLOR_TYPE_RGBA,
+  png_set_IHDR(png, info, png_uint_32(img.width), png_uint_32(img.height), img.bit_depth, img.color_type,
                PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
-  png_set_sRGB(png, info, PNG_sRGB_INTENT_PERCEPTUAL);
+  if (img.srgb) png_set_sRGB(png, info, PNG_sRGB_INTENT_PERCEPTUAL);
   png_write_info(png, info);
-  const std::size_t row_bytes = std::size_t(image.width) * 4;
-  for (int y = 0; y < image.height; ++y)
-    png_write_row(png, image.pixels.data() + std::size_t(y) * row_bytes);
+  if (img.bit_depth == 16) {
+    const std::uint16_t probe = 1;
+    std::uint8_t first;
+    std::memcpy(&first, &probe, 1);
+    if (first == 1) png_set_swap(png);  // PNG stores 16-bit samples big-endian
+  }
+  for (int y = 0; y < img.height; ++y) png_write_row(png, img.data + std::size_t(y) * img.row_bytes);
   png_write_end(png, info);
   return true;
+}
+
+std::vector<std::uint8_t> encode_rows(const PngRows& rows) {
+  std::vector<std::uint8_t> out;
+  PngState state;
+  state.out = &out;
+  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &state, png_on_error, png_on_warning);
+  if (!png) throw std::runtime_error("PNG: cannot create the libpng writer");
+  png_infop info = png_create_info_struct(png);
+  if (!info) {
+    png_destroy_write_struct(&png, nullptr);
+    throw std::runtime_error("PNG: cannot create the libpng info struct");
+  }
+  png_set_write_fn(png, &state, png_write_bytes, png_flush_bytes);
+  const bool ok = png_write_all(png, info, rows);
+  png_destroy_write_struct(&png, &info);
+  if (state.out_of_memory) throw std::bad_alloc();
+  if (!ok) throw std::runtime_error(std::string("PNG: encoding failed: ") + state.error);
+  return out;
+}
+
+void check_size(int width, int height, std::size_t have, std::size_t per_pixel) {
+  if (width <= 0 || height <= 0)
+    throw std::invalid_argument("PNG: image size " + std::to_string(width) + "x" + std::to_string(height) +
+                                " is not positive");
+  if (have != std::size_t(width) * std::size_t(height) * per_pixel)
+    throw std::invalid_argument("PNG: pixel buffer holds " + std::to_string(have) + " values, expected width*height*" +
+                                std::to_string(per_pixel));
 }
 
 }  // namespace
@@ -273,29 +313,28 @@ Rgba8Image make_preview(const std::vector<Frame>& frames, const PreviewOptions& 
   return sheet;
 }
 
-std::vector<std::uint8_t> encode_png(const Rgba8Image& image) {
-  if (image.width <= 0 || image.height <= 0)
-    throw std::invalid_argument("PNG: image size " + std::to_string(image.width) + "x" + std::to_string(image.height) +
-                                " is not positive");
-  if (image.pixels.size() != std::size_t(image.width) * std::size_t(image.height) * 4)
-    throw std::invalid_argument("PNG: pixel buffer holds " + std::to_string(image.pixels.size()) +
-                                " bytes, expected width*height*4");
-  std::vector<std::uint8_t> out;
-  PngState state;
-  state.out = &out;
-  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &state, png_on_error, png_on_warning);
-  if (!png) throw std::runtime_error("PNG: cannot create the libpng writer");
-  png_infop info = png_create_info_struct(png);
-  if (!info) {
-    png_destroy_write_struct(&png, nullptr);
-    throw std::runtime_error("PNG: cannot create the libpng info struct");
-  }
-  png_set_write_fn(png, &state, png_write_bytes, png_flush_bytes);
-  const bool ok = png_write_all(png, info, image);
-  png_destroy_write_struct(&png, &info);
-  if (state.out_of_memory) throw std::bad_alloc();
-  if (!ok) throw std::runtime_error(std::string("PNG: encoding failed: ") + state.error);
-  return out;
+std::vector<std::uint8_t> encode_png(const Rgba8Image& image, bool srgb_chunk) {
+  check_size(image.width, image.height, image.pixels.size(), 4);
+  PngRows rows;
+  rows.width = image.width;
+  rows.height = image.height;
+  rows.data = image.pixels.data();
+  rows.row_bytes = std::size_t(image.width) * 4;
+  rows.srgb = srgb_chunk;
+  return encode_rows(rows);
+}
+
+std::vector<std::uint8_t> encode_png_gray16(int width, int height, const std::vector<std::uint16_t>& pixels) {
+  check_size(width, height, pixels.size(), 1);
+  PngRows rows;
+  rows.width = width;
+  rows.height = height;
+  rows.bit_depth = 16;
+  rows.color_type = PNG_COLOR_TYPE_GRAY;
+  rows.data = reinterpret_cast<const std::uint8_t*>(pixels.data());
+  rows.row_bytes = std::size_t(width) * 2;
+  rows.srgb = false;
+  return encode_rows(rows);
 }
 
 void write_png_file(const std::string& path, const Rgba8Image& image) {

@@ -35,8 +35,11 @@ struct Rgba8Image {
 Rgba8Image make_preview(const std::vector<Frame>& frames, const PreviewOptions& options);
 constexpr int kSheetGap = 4;
 
-// PNG (8-bit RGBA, sRGB chunk) in memory via libpng; write_png_file writes it to a path.
-std::vector<std::uint8_t> encode_png(const Rgba8Image& image);
+// PNG (8-bit RGBA, with the sRGB chunk unless srgb_chunk is false) in memory via libpng;
+// write_png_file writes it to a path.
+std::vector<std::uint8_t> encode_png(const Rgba8Image& image, bool srgb_chunk = true);
+// 16-bit greyscale PNG (no colour chunk): data images such as depth in millimetres.
+std::vector<std::uint8_t> encode_png_gray16(int width, int height, const std::vector<std::uint16_t>& pixels);
 void write_png_file(const std::string& path, const Rgba8Image& image);
 float linear_to_srgb(float linear);  // IEC 61966-2-1, input clamped to [0, 1]
 

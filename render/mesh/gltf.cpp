@@ -2,8 +2,11 @@
 // the JSON schema and base64 work; everything it leaves to the caller is checked here: the GLB
 // container, JSON depth, external URIs (refused; its file callbacks refuse too), accessor/bufferView
 // bounds, component types, indices, node graph (cycles, shared nodes) and transformed coordinates.
+// The same reader gives the file as a scene description (import_gltf_asset, gltf_asset.h).
+#include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <functional>
 #include <limits>
 #include <string>
 #include <vector>
@@ -15,6 +18,7 @@
 #include <tiny_gltf.h>
 
 #include "render/error.h"
+#include "render/mesh/gltf_asset.h"
 #include "render/mesh/mesh.h"
 
 namespace clshade {
@@ -49,18 +53,14 @@ std::string clip(const std::string& s, std::size_t n = 60) {
   return s.size() > n ? out + "..." : out;
 }
 
-class Importer {
+// What both readers of a parsed model share: the scene's roots, node transforms, checked accessor
+// views and the triangles of one primitive.
+class ModelReader {
  public:
-  Importer(const tinygltf::Model& model, const char* format, const Limits& limits)
+  ModelReader(const tinygltf::Model& model, const char* format, const Limits& limits)
       : model_(model), fmt_(format), limits_(limits) {}
 
-  Mesh run() {
-    collect_roots();
-    for (std::size_t i = 0; i < roots_.size(); ++i) walk(roots_[i].first, roots_[i].second);
-    return std::move(out_);
-  }
-
- private:
+ protected:
   [[noreturn]] void fail(const std::string& where, const std::string& problem) const {
     throw MeshError(fmt_, where, problem);
   }
@@ -127,8 +127,10 @@ class Importer {
     return t * r * s;
   }
 
-  // Depth-first over the node tree with an explicit stack (a long chain cannot overflow the C++ stack).
-  void walk(int root, const std::string& root_path) {
+  // Depth-first over the node tree with an explicit stack (a long chain cannot overflow the C++ stack);
+  // `visit(node, world, path)` for every node reached.
+  template <class Visit>
+  void walk(int root, const std::string& root_path, Visit&& visit) {
     struct Item { int node; glm::dmat4 parent; std::string path; };
     std::vector<Item> stack{{root, glm::dmat4(1.0), root_path}};
     while (!stack.empty()) {
@@ -140,16 +142,23 @@ class Importer {
       visited_[static_cast<std::size_t>(it.node)] = 1;
       const tinygltf::Node& node = model_.nodes[static_cast<std::size_t>(it.node)];
       const glm::dmat4 world = it.parent * local_transform(node, path);
-      if (node.mesh >= 0 || node.mesh < -1) {
-        if (node.mesh >= static_cast<int>(model_.meshes.size()) || node.mesh < 0)
-          fail(path + "/mesh", "mesh index " + std::to_string(node.mesh) + " out of range");
-        const auto& prims = model_.meshes[static_cast<std::size_t>(node.mesh)].primitives;
-        for (std::size_t p = 0; p < prims.size(); ++p)
-          add_primitive(prims[p], world, "/meshes/" + std::to_string(node.mesh) + "/primitives/" + std::to_string(p));
-      }
+      visit(node, world, path);
       for (std::size_t k = node.children.size(); k-- > 0;)
         stack.push_back({node.children[k], world, path + "/children/" + std::to_string(k)});
     }
+  }
+
+  void walk_scene(const std::function<void(const tinygltf::Node&, const glm::dmat4&, const std::string&)>& visit) {
+    collect_roots();
+    for (std::size_t i = 0; i < roots_.size(); ++i) walk(roots_[i].first, roots_[i].second, visit);
+  }
+
+  // The mesh a node names, checked.
+  const tinygltf::Mesh* node_mesh(const tinygltf::Node& node, const std::string& path) const {
+    if (node.mesh == -1) return nullptr;
+    if (node.mesh >= static_cast<int>(model_.meshes.size()) || node.mesh < 0)
+      fail(path + "/mesh", "mesh index " + std::to_string(node.mesh) + " out of range");
+    return &model_.meshes[static_cast<std::size_t>(node.mesh)];
   }
 
   // A checked view of an accessor's elements: `count` elements of `elem` bytes, `stride` apart.
@@ -230,11 +239,16 @@ class Importer {
     }
   }
 
-  void add_primitive(const tinygltf::Primitive& prim, const glm::dmat4& world, const std::string& path) {
-    if (prim.mode != -1 && prim.mode != TINYGLTF_MODE_TRIANGLES) return;  // points, lines, strips, fans: skipped
+  static bool is_triangles(const tinygltf::Primitive& prim) {
+    return prim.mode == -1 || prim.mode == TINYGLTF_MODE_TRIANGLES;  // points, lines, strips, fans: skipped
+  }
+
+  // The triangles of a TRIANGLES primitive in model space, within room_v more vertices and room_t
+  // more triangles. `part.normals` is filled (not yet normalized) when the file has them.
+  Mesh read_primitive(const tinygltf::Primitive& prim, const std::string& path, std::uint64_t room_v,
+                      std::uint64_t room_t, std::string* positions_path) const {
     const auto pos_it = prim.attributes.find("POSITION");
     if (pos_it == prim.attributes.end()) fail(path, "triangle primitive has no POSITION attribute");
-    const std::uint64_t room_v = limits_.max_vertices - out_.vertex_count();
     const View pos = accessor_view(pos_it->second, TINYGLTF_TYPE_VEC3, {TINYGLTF_COMPONENT_TYPE_FLOAT}, room_v,
                                    path + "/attributes/POSITION");
     View nrm;
@@ -247,7 +261,6 @@ class Importer {
                                               std::to_string(pos.count));
       has_normals = true;
     }
-    const std::uint64_t room_t = limits_.max_triangles - out_.triangle_count();
     Mesh part;
     if (prim.indices >= 0 || prim.indices < -1) {
       const View idx = accessor_view(prim.indices, TINYGLTF_TYPE_SCALAR,
@@ -271,15 +284,58 @@ class Importer {
       part.indices.resize(pos.count);
       for (std::size_t i = 0; i < pos.count; ++i) part.indices[i] = static_cast<std::uint32_t>(i);
     }
-    // Positions: model -> scene root, checked before narrowing to float.
-    const std::string ppath = "/accessors/" + std::to_string(pos_it->second);
-    const double bound = std::min(limits_.max_abs_coordinate, static_cast<double>(std::numeric_limits<float>::max()));
+    // Positions and normals as the file gives them, checked before narrowing to float.
+    *positions_path = "/accessors/" + std::to_string(pos_it->second);
     part.positions.resize(3 * pos.count);
-    for (std::size_t i = 0; i < pos.count; ++i) {
-      glm::dvec4 p(read_float(pos, i, 0), read_float(pos, i, 1), read_float(pos, i, 2), 1.0);
-      for (int k = 0; k < 3; ++k)
-        if (!std::isfinite(p[k]) || std::fabs(p[k]) > limits_.max_abs_coordinate)
-          fail(ppath, "element " + std::to_string(i) + ": coordinate is not finite or over the limit");
+    for (std::size_t i = 0; i < pos.count; ++i)
+      for (int k = 0; k < 3; ++k) {
+        const float x = read_float(pos, i, k);
+        if (!std::isfinite(x) || std::fabs(x) > limits_.max_abs_coordinate)
+          fail(*positions_path, "element " + std::to_string(i) + ": coordinate is not finite or over the limit");
+        part.positions[3 * i + static_cast<std::size_t>(k)] = x;
+      }
+    if (has_normals) {
+      part.normals.resize(3 * pos.count);
+      for (std::size_t i = 0; i < pos.count; ++i)
+        for (int k = 0; k < 3; ++k) part.normals[3 * i + static_cast<std::size_t>(k)] = read_float(nrm, i, k);
+    }
+    return part;
+  }
+
+  const tinygltf::Model& model_;
+  const char* fmt_;
+  const Limits& limits_;
+  std::vector<std::pair<int, std::string>> roots_;
+  std::vector<char> visited_;
+};
+
+// import_gltf: every TRIANGLES primitive of every node, transformed to the scene root, in one mesh.
+class Importer : ModelReader {
+ public:
+  using ModelReader::ModelReader;
+
+  Mesh run() {
+    walk_scene([&](const tinygltf::Node& node, const glm::dmat4& world, const std::string& path) {
+      if (const tinygltf::Mesh* mesh = node_mesh(node, path))
+        for (std::size_t p = 0; p < mesh->primitives.size(); ++p)
+          add_primitive(mesh->primitives[p], world,
+                        "/meshes/" + std::to_string(node.mesh) + "/primitives/" + std::to_string(p));
+    });
+    return std::move(out_);
+  }
+
+ private:
+  void add_primitive(const tinygltf::Primitive& prim, const glm::dmat4& world, const std::string& path) {
+    if (!is_triangles(prim)) return;
+    std::string ppath;
+    Mesh part = read_primitive(prim, path, limits_.max_vertices - out_.vertex_count(),
+                               limits_.max_triangles - out_.triangle_count(), &ppath);
+    const std::size_t count = part.vertex_count();
+    const bool has_normals = !part.normals.empty();
+    // Positions: model -> scene root, checked before narrowing to float.
+    const double bound = std::min(limits_.max_abs_coordinate, static_cast<double>(std::numeric_limits<float>::max()));
+    for (std::size_t i = 0; i < count; ++i) {
+      glm::dvec4 p(part.positions[3 * i], part.positions[3 * i + 1], part.positions[3 * i + 2], 1.0);
       p = world * p;
       for (int k = 0; k < 3; ++k) {
         if (!std::isfinite(p[k]) || std::fabs(p[k]) > bound)
@@ -292,14 +348,15 @@ class Importer {
     const double det = glm::determinant(lin);
     if (has_normals && det != 0 && std::isfinite(det)) {
       const glm::dmat3 nmat = glm::transpose(glm::inverse(lin));
-      part.normals.resize(3 * pos.count);
-      for (std::size_t i = 0; i < pos.count; ++i) {
-        const glm::dvec3 n0(read_float(nrm, i, 0), read_float(nrm, i, 1), read_float(nrm, i, 2));
+      for (std::size_t i = 0; i < count; ++i) {
+        const glm::dvec3 n0(part.normals[3 * i], part.normals[3 * i + 1], part.normals[3 * i + 2]);
         glm::dvec3 n = nmat * n0;
         const double len = glm::length(n);
         n = (len > 0 && std::isfinite(len)) ? n / len : glm::dvec3(0.0);  // zero: replaced by the smooth normal
         for (int k = 0; k < 3; ++k) part.normals[3 * i + static_cast<std::size_t>(k)] = static_cast<float>(n[k]);
       }
+    } else {
+      part.normals.clear();
     }
     // A mirroring transform (det < 0) makes the file's clockwise order the front: restore CCW.
     if (det < 0)
@@ -312,12 +369,180 @@ class Importer {
     for (std::uint32_t i : part.indices) out_.indices.push_back(base + i);
   }
 
-  const tinygltf::Model& model_;
-  const char* fmt_;
-  const Limits& limits_;
-  std::vector<std::pair<int, std::string>> roots_;
-  std::vector<char> visited_;
   Mesh out_;
+};
+
+// import_gltf_asset: the file as a scene description (gltf_asset.h). Each glTF mesh's primitives are
+// read once in model space however many nodes instance it.
+class AssetReader : ModelReader {
+ public:
+  using ModelReader::ModelReader;
+
+  GltfAsset run() {
+    read_materials();
+    read_cameras();
+    read_lights();
+    out_.meshes.resize(model_.meshes.size());
+    std::vector<char> mesh_read(model_.meshes.size(), 0);
+    std::uint64_t vertices = 0;
+    walk_scene([&](const tinygltf::Node& node, const glm::dmat4& world, const std::string& path) {
+      if (const tinygltf::Mesh* mesh = node_mesh(node, path)) {
+        const auto m = static_cast<std::size_t>(node.mesh);
+        if (!mesh_read[m]) {
+          mesh_read[m] = 1;
+          read_mesh(*mesh, node.mesh, &vertices);
+        }
+        for (const auto& prim : out_.meshes[m]) out_.triangles += prim.mesh->triangle_count();
+        out_.mesh_instances.push_back({node.mesh, world, path});
+      }
+      if (node.camera != -1) {
+        if (node.camera < 0 || node.camera >= static_cast<int>(out_.cameras.size()))
+          fail(path + "/camera", "camera index " + std::to_string(node.camera) + " out of range");
+        out_.camera_instances.push_back({node.camera, world, path});
+      }
+      if (const auto it = node.extensions.find("KHR_lights_punctual"); it != node.extensions.end()) {
+        const std::string lp = path + "/extensions/KHR_lights_punctual/light";
+        if (!it->second.IsObject() || !it->second.Has("light") || !it->second.Get("light").IsNumber())
+          fail(lp, "required (a light index)");
+        const double l = it->second.Get("light").GetNumberAsDouble();
+        if (!(l >= 0 && l < static_cast<double>(out_.lights.size())) || l != std::floor(l))
+          fail(lp, "light index out of range (" + std::to_string(out_.lights.size()) + " lights)");
+        out_.light_instances.push_back({static_cast<int>(l), world, path});
+      }
+    });
+    return std::move(out_);
+  }
+
+ private:
+  static double number_or(const std::vector<double>& v, std::size_t i, double fallback) {
+    return i < v.size() ? v[i] : fallback;
+  }
+  void check_finite(double x, const std::string& path, bool non_negative) const {
+    if (!std::isfinite(x) || std::fabs(x) > limits_.max_abs_coordinate) fail(path, "must be a finite number");
+    if (non_negative && x < 0) fail(path, "must be >= 0");
+  }
+
+  void read_materials() {
+    for (std::size_t i = 0; i < model_.materials.size(); ++i) {
+      const tinygltf::Material& m = model_.materials[i];
+      const std::string path = "/materials/" + std::to_string(i);
+      GltfAsset::Material out;
+      out.name = m.name;
+      const auto& pbr = m.pbrMetallicRoughness;
+      if (!pbr.baseColorFactor.empty() && pbr.baseColorFactor.size() != 4)
+        fail(path + "/pbrMetallicRoughness/baseColorFactor", "needs 4 numbers");
+      for (int k = 0; k < 4; ++k) {
+        out.base_color[k] = number_or(pbr.baseColorFactor, static_cast<std::size_t>(k), 1.0);
+        check_finite(out.base_color[k], path + "/pbrMetallicRoughness/baseColorFactor/" + std::to_string(k), true);
+      }
+      out.metallic = std::clamp(pbr.metallicFactor, 0.0, 1.0);
+      out.roughness = std::clamp(pbr.roughnessFactor, 0.0, 1.0);
+      if (!std::isfinite(pbr.metallicFactor) || !std::isfinite(pbr.roughnessFactor))
+        fail(path + "/pbrMetallicRoughness", "metallicFactor and roughnessFactor must be finite");
+      out.base_color_texture = pbr.baseColorTexture.index;
+      if (out.base_color_texture < -1 || out.base_color_texture >= static_cast<int>(model_.textures.size()))
+        fail(path + "/pbrMetallicRoughness/baseColorTexture/index", "texture index out of range");
+      if (!m.emissiveFactor.empty() && m.emissiveFactor.size() != 3) fail(path + "/emissiveFactor", "needs 3 numbers");
+      double strength = 1;
+      if (const auto it = m.extensions.find("KHR_materials_emissive_strength"); it != m.extensions.end() &&
+                                                                                 it->second.Has("emissiveStrength"))
+        strength = it->second.Get("emissiveStrength").GetNumberAsDouble();
+      check_finite(strength, path + "/extensions/KHR_materials_emissive_strength/emissiveStrength", true);
+      for (int k = 0; k < 3; ++k) {
+        out.emissive[k] = number_or(m.emissiveFactor, static_cast<std::size_t>(k), 0.0) * strength;
+        check_finite(out.emissive[k], path + "/emissiveFactor/" + std::to_string(k), true);
+      }
+      out.unlit = m.extensions.count("KHR_materials_unlit") > 0;
+      out.double_sided = m.doubleSided;
+      out_.materials.push_back(out);
+    }
+  }
+
+  void read_cameras() {
+    for (std::size_t i = 0; i < model_.cameras.size(); ++i) {
+      const tinygltf::Camera& c = model_.cameras[i];
+      const std::string path = "/cameras/" + std::to_string(i);
+      GltfAsset::Camera out;
+      if (c.type == "perspective") {
+        const auto& p = c.perspective;
+        out.yfov = p.yfov;
+        out.aspect = p.aspectRatio;
+        out.znear = p.znear;
+        out.zfar = p.zfar;
+        if (!(p.yfov > 0 && p.yfov < 3.14159265358979)) fail(path + "/perspective/yfov", "must be within (0, pi)");
+        if (!(p.aspectRatio >= 0) || !std::isfinite(p.aspectRatio)) fail(path + "/perspective/aspectRatio", "must be > 0");
+        if (!(p.znear > 0) || !std::isfinite(p.znear)) fail(path + "/perspective/znear", "must be > 0");
+        if (p.zfar != 0 && !(p.zfar > p.znear && std::isfinite(p.zfar)))
+          fail(path + "/perspective/zfar", "must be greater than znear");
+      } else if (c.type == "orthographic") {
+        const auto& o = c.orthographic;
+        out.perspective = false;
+        out.xmag = o.xmag;
+        out.ymag = o.ymag;
+        out.znear = o.znear;
+        out.zfar = o.zfar;
+        if (!(o.xmag != 0 && std::isfinite(o.xmag))) fail(path + "/orthographic/xmag", "must be a non-zero number");
+        if (!(o.ymag != 0 && std::isfinite(o.ymag))) fail(path + "/orthographic/ymag", "must be a non-zero number");
+        if (!(o.znear >= 0) || !std::isfinite(o.znear)) fail(path + "/orthographic/znear", "must be >= 0");
+        if (!(o.zfar > o.znear) || !std::isfinite(o.zfar)) fail(path + "/orthographic/zfar", "must be greater than znear");
+      } else {
+        fail(path + "/type", "must be perspective or orthographic");
+      }
+      out_.cameras.push_back(out);
+    }
+  }
+
+  void read_lights() {
+    for (std::size_t i = 0; i < model_.lights.size(); ++i) {
+      const tinygltf::Light& l = model_.lights[i];
+      const std::string path = "/extensions/KHR_lights_punctual/lights/" + std::to_string(i);
+      GltfAsset::Light out;
+      if (l.type == "directional") out.type = GltfAsset::LightType::directional;
+      else if (l.type == "point") out.type = GltfAsset::LightType::point;
+      else if (l.type == "spot") out.type = GltfAsset::LightType::spot;
+      else fail(path + "/type", "must be directional, point or spot");
+      if (!l.color.empty() && l.color.size() != 3) fail(path + "/color", "needs 3 numbers");
+      for (int k = 0; k < 3; ++k) {
+        out.color[k] = number_or(l.color, static_cast<std::size_t>(k), 1.0);
+        check_finite(out.color[k], path + "/color/" + std::to_string(k), true);
+      }
+      out.intensity = l.intensity;
+      check_finite(out.intensity, path + "/intensity", true);
+      out.range = l.range;
+      check_finite(out.range, path + "/range", true);
+      out.inner_cone = l.spot.innerConeAngle;
+      out.outer_cone = l.spot.outerConeAngle;
+      if (out.type == GltfAsset::LightType::spot &&
+          !(out.inner_cone >= 0 && out.inner_cone < out.outer_cone && out.outer_cone <= 1.5707963267948966))
+        fail(path + "/spot", "needs 0 <= innerConeAngle < outerConeAngle <= pi/2");
+      out_.lights.push_back(out);
+    }
+  }
+
+  void read_mesh(const tinygltf::Mesh& mesh, int index, std::uint64_t* vertices) {
+    auto& prims = out_.meshes[static_cast<std::size_t>(index)];
+    for (std::size_t p = 0; p < mesh.primitives.size(); ++p) {
+      const tinygltf::Primitive& prim = mesh.primitives[p];
+      const std::string path = "/meshes/" + std::to_string(index) + "/primitives/" + std::to_string(p);
+      if (!is_triangles(prim)) {
+        static const char* kModes[] = {"POINTS", "LINES", "LINE_LOOP", "LINE_STRIP", "TRIANGLES", "TRIANGLE_STRIP",
+                                       "TRIANGLE_FAN"};
+        const std::string mode = prim.mode >= 0 && prim.mode <= 6 ? kModes[prim.mode] : std::to_string(prim.mode);
+        out_.skipped.push_back(path + ": mode " + mode + " skipped (only TRIANGLES are drawn)");
+        continue;
+      }
+      if (prim.material < -1 || prim.material >= static_cast<int>(out_.materials.size()))
+        fail(path + "/material", "material index " + std::to_string(prim.material) + " out of range");
+      std::string ppath;
+      const std::uint64_t room_v = limits_.max_vertices > *vertices ? limits_.max_vertices - *vertices : 0;
+      auto part = std::make_shared<Mesh>(read_primitive(prim, path, room_v, limits_.max_triangles, &ppath));
+      *vertices += part->vertex_count();
+      finish_mesh(*part, !part->normals.empty(), fmt_, limits_);
+      prims.push_back({std::move(part), prim.material, path});
+    }
+  }
+
+  GltfAsset out_;
 };
 
 // 1-based line of byte offset `off` in `text`.
@@ -351,6 +576,16 @@ void precheck_json(std::span<const std::uint8_t> json, bool binary, std::size_t 
     throw MeshError(fmt, "", "invalid JSON: " + clip(msg, 160));
   }
   if (!doc.is_object()) throw MeshError(fmt, "", "the JSON root is not an object");
+  // glTF 1.0 (asset.version "1.x", or the dictionaries 1.0 used where 2.0 has arrays) is refused by name.
+  if (const auto a = doc.find("asset"); a != doc.end() && a->is_object())
+    if (const auto v = a->find("version"); v != a->end() && v->is_string() &&
+                                           v->get_ref<const std::string&>().rfind("2.", 0) != 0)
+      throw MeshError(fmt, "/asset/version",
+                      "glTF " + clip(v->get<std::string>(), 16) + " is not supported (only glTF 2.0; convert the file)");
+  for (const char* key : {"meshes", "nodes", "accessors", "buffers"})
+    if (const auto it = doc.find(key); it != doc.end() && it->is_object())
+      throw MeshError(fmt, std::string("/") + key,
+                      "an object where glTF 2.0 has an array: this looks like glTF 1.0, which is not supported");
   for (const char* key : {"buffers", "images"}) {
     const auto it = doc.find(key);
     if (it == doc.end() || !it->is_array()) continue;
@@ -370,8 +605,11 @@ void precheck_json(std::span<const std::uint8_t> json, bool binary, std::size_t 
 
 }  // namespace
 
-Mesh import_gltf(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits) {
-  const char* fmt = binary ? "glb" : "gltf";
+namespace {
+
+// The container and JSON checks, then tinygltf's parse into `model` (images left undecoded).
+void load_model(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits, const char* fmt,
+                tinygltf::Model& model) {
   if (bytes.size() > limits.max_mesh_bytes)
     throw MeshError(fmt, "", "file is " + std::to_string(bytes.size()) + " bytes, over the limit of " +
                                  std::to_string(limits.max_mesh_bytes));
@@ -409,7 +647,6 @@ Mesh import_gltf(std::span<const std::uint8_t> bytes, bool binary, const Limits&
   tinygltf::TinyGLTF loader;
   loader.SetFsCallbacks({&no_file_exists, &no_expand, &no_read, &no_write, nullptr});
   loader.SetImageLoader(&skip_image, nullptr);
-  tinygltf::Model model;
   std::string err, warn;
   const bool ok =
       binary ? loader.LoadBinaryFromMemory(&model, &err, &warn, bytes.data(), static_cast<unsigned int>(glb_length), "")
@@ -421,9 +658,24 @@ Mesh import_gltf(std::span<const std::uint8_t> bytes, bool binary, const Limits&
       if (c == '\n') c = ';';
     throw MeshError(fmt, "", "rejected by the glTF parser: " + clip(err.empty() ? std::string("unknown error") : err, 300));
   }
+}
+
+}  // namespace
+
+Mesh import_gltf(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits) {
+  const char* fmt = binary ? "glb" : "gltf";
+  tinygltf::Model model;
+  load_model(bytes, binary, limits, fmt, model);
   Mesh m = Importer(model, fmt, limits).run();
   finish_mesh(m, true, fmt, limits);
   return m;
+}
+
+GltfAsset import_gltf_asset(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits) {
+  const char* fmt = binary ? "glb" : "gltf";
+  tinygltf::Model model;
+  load_model(bytes, binary, limits, fmt, model);
+  return AssetReader(model, fmt, limits).run();
 }
 
 }  // namespace clshade

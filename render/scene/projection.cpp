@@ -121,6 +121,27 @@ glm::dmat4 normalizing_perspective(double theta_w, double theta_h, double near, 
   return unhinging(c) * normalizing_scale(theta_w, theta_h, far);  // N_perspective = M_pt * S_xyz
 }
 
+glm::dmat4 intrinsics_projection(double fx, double fy, double cx, double cy, int w, int h, double n, double f) {
+  require(finite_all({fx, fy, cx, cy, n, f}), "intrinsics_projection", "parameters must be finite");
+  require(fx > 0 && fy > 0 && w > 0 && h > 0, "intrinsics_projection", "fx, fy, width and height must be > 0");
+  require(n > 0 && f > n, "intrinsics_projection", "0 < near < far required");
+  // A pixel's centre (i, j) lies at u = i, v = j; the image spans u in [-0.5, w - 0.5] and v in
+  // [-0.5, h - 0.5]. At eye depth n a point at pixel u has x = n (u - cx) / fx; v grows downwards
+  // while the eye's y grows upwards, so y = -n (v - cy) / fy.
+  const double left = -n * (cx + 0.5) / fx;                            // u = -0.5
+  const double right = n * (static_cast<double>(w) - 0.5 - cx) / fx;   // u = w - 0.5
+  const double top = n * (cy + 0.5) / fy;                              // v = -0.5
+  const double bottom = -n * (static_cast<double>(h) - 0.5 - cy) / fy; // v = h - 0.5
+  return frustum(left, right, bottom, top, n, f);
+}
+
+glm::dmat4 opencv_to_opengl() {
+  glm::dmat4 m(1.0);
+  m[1][1] = -1.0;  // y down -> y up
+  m[2][2] = -1.0;  // z forward -> z backward (the OpenGL eye looks down -z)
+  return m;
+}
+
 glm::dmat4 projection_matrix(const Projection& p) {
   switch (p.kind) {
     case ProjectionKind::perspective:
@@ -136,6 +157,8 @@ glm::dmat4 projection_matrix(const Projection& p) {
       const double hh = p.near * std::tan(p.height_angle * (std::numbers::pi / 180.0) / 2);  // n tan(theta_h/2)
       return frustum(-hw, hw, -hh, hh, p.near, p.far);
     }
+    case ProjectionKind::intrinsics:
+      return intrinsics_projection(p.fx, p.fy, p.cx, p.cy, p.image_width, p.image_height, p.near, p.far);
   }
   throw std::invalid_argument("projection_matrix: unknown projection kind");
 }

@@ -24,7 +24,20 @@ glm::dmat4 normalizing_scale(double theta_w, double theta_h, double far);  // S_
 glm::dmat4 unhinging(double c);                                            // M_pt
 glm::dmat4 normalizing_perspective(double theta_w, double theta_h, double near, double far);  // M_pt * S_xyz
 
-// The matrix a camera's projection stands for (the "angles" kind as the equivalent glFrustum).
+// The pinhole camera K = [fx 0 cx; 0 fy cy; 0 0 1] (OpenCV's convention: the centre of the top-left
+// pixel is (0, 0), u right, v down) of a w x h image as the equivalent glFrustum, for an OpenGL eye
+// (looking down -z, +y up): the image edges u = -0.5, u = w - 0.5, v = -0.5, v = h - 0.5 become
+// left = -n (cx + 0.5) / fx, right = n (w - 0.5 - cx) / fx, top = n (cy + 0.5) / fy,
+// bottom = -n (h - 0.5 - cy) / fy.
+glm::dmat4 intrinsics_projection(double fx, double fy, double cx, double cy, int width, int height, double near,
+                                 double far);
+
+// The OpenCV camera frame (x right, y down, z forward) -> the OpenGL eye frame (x right, y up, z
+// backward): diag(1, -1, -1, 1). view_gl = opencv_to_opengl() * view_cv.
+glm::dmat4 opencv_to_opengl();
+
+// The matrix a camera's projection stands for (the "angles" and "intrinsics" kinds as the
+// equivalent glFrustum).
 glm::dmat4 projection_matrix(const Projection& p);
 
 }  // namespace clshade

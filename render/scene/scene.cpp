@@ -29,6 +29,7 @@ const char* projection_kind_name(ProjectionKind k) {
     case ProjectionKind::frustum: return "frustum";
     case ProjectionKind::orthographic: return "orthographic";
     case ProjectionKind::angles: return "angles";
+    case ProjectionKind::intrinsics: return "intrinsics";
   }
   return "?";
 }

@@ -14,7 +14,9 @@
 namespace clshade {
 
 enum class ShadingMode { phong, blinn_phong, gouraud, flat };
-enum class ProjectionKind { perspective, frustum, orthographic, angles };
+enum class ProjectionKind { perspective, frustum, orthographic, angles, intrinsics };
+// How a camera's explicit `view` / `pose` matrix names the camera axes (docs/scene.md, Camera).
+enum class CameraConvention { opengl, opencv };
 enum class LightType { point, directional, spot, area };
 
 // Projection parameters exactly as the request gave them (degrees for angles).
@@ -23,6 +25,8 @@ struct Projection {
   double fovy = 60, aspect = 1;                         // perspective (aspect defaulted to w/h)
   double left = -1, right = 1, bottom = -1, top = 1;    // frustum, orthographic
   double width_angle = 90, height_angle = 90;           // angles (full field angles)
+  double fx = 1, fy = 1, cx = 0, cy = 0;                // intrinsics (pixels; pixel (0,0)'s centre is (0,0))
+  int image_width = 1, image_height = 1;                // intrinsics: the image the pixels belong to
   double near = 0.1, far = 100;
 };
 

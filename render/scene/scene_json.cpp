@@ -279,6 +279,8 @@ class Reader {
         mesh_max_abs_(std::min(limits.max_abs_coordinate, kFloatMax)) {}
 
   Scene read(const json& root);
+  LightRig read_rig(const json& root) const;
+  Outputs read_outputs_at_root(const json& root) const { return read_outputs(root, "/outputs"); }
 
  private:
   [[noreturn]] void fail_real(const std::string& path, NumCheck c, double max_abs) const {
@@ -387,7 +389,10 @@ constexpr std::pair<const char*, ShadingMode> kShadingNames[] = {{"phong", Shadi
 constexpr std::pair<const char*, ProjectionKind> kProjectionNames[] = {{"perspective", ProjectionKind::perspective},
                                                                        {"frustum", ProjectionKind::frustum},
                                                                        {"orthographic", ProjectionKind::orthographic},
-                                                                       {"angles", ProjectionKind::angles}};
+                                                                       {"angles", ProjectionKind::angles},
+                                                                       {"intrinsics", ProjectionKind::intrinsics}};
+constexpr std::pair<const char*, CameraConvention> kConventionNames[] = {{"opengl", CameraConvention::opengl},
+                                                                         {"opencv", CameraConvention::opencv}};
 constexpr std::pair<const char*, LightType> kLightNames[] = {{"point", LightType::point},
                                                              {"directional", LightType::directional},
                                                              {"spot", LightType::spot},
@@ -447,41 +452,62 @@ Camera Reader::read_camera(const json& j, const std::string& path, int width, in
   const json* kind_j = find(j, "projection");
   if (!kind_j) {
     check_keys(j, path,
-               {"eye", "target", "up", "view", "projection", "fovy", "aspect", "left", "right", "bottom", "top", "near",
-                "far", "width_angle", "height_angle"});
+               {"eye", "target", "up", "view", "pose", "convention", "projection", "fovy", "aspect", "left", "right",
+                "bottom", "top", "near", "far", "width_angle", "height_angle", "fx", "fy", "cx", "cy"});
     fail(child(path, "projection"), "required");
   }
   const ProjectionKind kind = one_of(kind_j, child(path, "projection"), kProjectionNames);
   const std::string context = std::string(" for projection \"") + projection_kind_name(kind) + "\"";
   switch (kind) {
     case ProjectionKind::perspective:
-      check_keys(j, path, {"eye", "target", "up", "view", "projection", "fovy", "aspect", "near", "far"}, context);
+      check_keys(j, path,
+                 {"eye", "target", "up", "view", "pose", "convention", "projection", "fovy", "aspect", "near", "far"},
+                 context);
       break;
     case ProjectionKind::frustum:
     case ProjectionKind::orthographic:
       check_keys(j, path,
-                 {"eye", "target", "up", "view", "projection", "left", "right", "bottom", "top", "near", "far"},
+                 {"eye", "target", "up", "view", "pose", "convention", "projection", "left", "right", "bottom", "top",
+                  "near", "far"},
                  context);
       break;
     case ProjectionKind::angles:
-      check_keys(j, path, {"eye", "target", "up", "view", "projection", "width_angle", "height_angle", "near", "far"},
+      check_keys(j, path,
+                 {"eye", "target", "up", "view", "pose", "convention", "projection", "width_angle", "height_angle",
+                  "near", "far"},
+                 context);
+      break;
+    case ProjectionKind::intrinsics:
+      check_keys(j, path,
+                 {"eye", "target", "up", "view", "pose", "convention", "projection", "fx", "fy", "cx", "cy", "near",
+                  "far"},
                  context);
       break;
   }
 
   Camera cam;
-  // View: look-at or an explicit world -> eye matrix, never both.
-  if (const json* view = find(j, "view")) {
+  // View: look-at, an explicit world -> camera matrix (view) or camera -> world matrix (pose); one only.
+  const json* view = find(j, "view");
+  const json* pose = find(j, "pose");
+  if (view && pose) fail(child(path, "pose"), "not allowed together with view");
+  if (view || pose) {
     for (const char* k : {"eye", "target", "up"})
-      if (find(j, k)) fail(child(path, k), "not allowed together with view");
-    const std::string vp = child(path, "view");
-    cam.view = mat4(*view, vp);
-    if (!affine(cam.view)) fail(vp, "last row must be [0, 0, 0, 1]");
-    if (!well_conditioned(glm::dmat3(cam.view))) fail(vp, "must be invertible");
-    cam.eye = glm::dvec3(glm::inverse(cam.view)[3]);  // inverse(view) * (0,0,0,1)
-    if (!float_finite(cam.eye)) fail(vp, "the eye position it implies overflows float");
+      if (find(j, k)) fail(child(path, k), std::string("not allowed together with ") + (view ? "view" : "pose"));
+    CameraConvention convention = CameraConvention::opengl;
+    if (const json* c = find(j, "convention")) convention = one_of(c, child(path, "convention"), kConventionNames);
+    const std::string vp = child(path, view ? "view" : "pose");
+    const glm::dmat4 m = mat4(view ? *view : *pose, vp);
+    if (!affine(m)) fail(vp, "last row must be [0, 0, 0, 1]");
+    if (!well_conditioned(glm::dmat3(m))) fail(vp, "must be invertible");
+    glm::dmat4 world_to_camera = view ? m : glm::inverse(m);
+    // An OpenCV camera (x right, y down, z forward) seen as the OpenGL eye (x right, y up, z backward).
+    if (convention == CameraConvention::opencv) world_to_camera = opencv_to_opengl() * world_to_camera;
+    cam.view = world_to_camera;
+    cam.eye = view ? glm::dvec3(glm::inverse(m)[3]) : glm::dvec3(m[3]);  // the camera origin in world space
+    if (!float_finite(cam.eye) || !float_finite(cam.view)) fail(vp, "the eye position it implies overflows float");
   } else {
-    if (!find(j, "eye")) fail(child(path, "eye"), "required (or view)");
+    if (find(j, "convention")) fail(child(path, "convention"), "only allowed with view or pose");
+    if (!find(j, "eye")) fail(child(path, "eye"), "required (or view, or pose)");
     cam.eye = vec3(require(j, path, "eye"), child(path, "eye"));
     const glm::dvec3 target = vec3(require(j, path, "target"), child(path, "target"));
     glm::dvec3 up(0.0, 1.0, 0.0);
@@ -520,6 +546,14 @@ Camera Reader::read_camera(const json& j, const std::string& path, int width, in
     case ProjectionKind::angles:
       p.width_angle = within(req("width_angle"), at("width_angle"), 0, 180, true);
       p.height_angle = within(req("height_angle"), at("height_angle"), 0, 180, true);
+      break;
+    case ProjectionKind::intrinsics:
+      p.fx = positive(req("fx"), at("fx"));
+      p.fy = positive(req("fy"), at("fy"));
+      p.cx = real(req("cx"), at("cx"));
+      p.cy = real(req("cy"), at("cy"));
+      p.image_width = width;
+      p.image_height = height;
       break;
   }
   // Extreme but individually valid parameters (fovy 1e-300, right - left tiny) can still overflow.
@@ -839,7 +873,67 @@ Scene Reader::read(const json& root) {
   return s;
 }
 
+LightRig Reader::read_rig(const json& root) const {
+  require_object(root, "");
+  check_keys(root, "", {"ambient", "background", "exposure", "encoding", "camera_lights", "world_lights"});
+  LightRig rig;
+  if (const json* j = find(root, "ambient")) rig.ambient = vec3(*j, "/ambient", true);
+  if (const json* j = find(root, "background")) rig.background = vec4(*j, "/background", true);
+  if (const json* j = find(root, "exposure")) rig.exposure = within(*j, "/exposure", -64, 64, false);
+  static constexpr std::pair<const char*, bool> kEncodings[] = {{"srgb", true}, {"linear", false}};
+  if (const json* j = find(root, "encoding")) rig.srgb = one_of(j, "/encoding", kEncodings);
+  for (const char* key : {"camera_lights", "world_lights"}) {
+    const json* list = find(root, key);
+    if (!list) continue;
+    const std::string path = std::string("/") + key;
+    if (!list->is_array()) fail(path, "must be an array of lights");
+    std::vector<Light>& out = std::string(key) == "camera_lights" ? rig.camera_lights : rig.world_lights;
+    for (std::size_t i = 0; i < list->size(); ++i) out.push_back(read_light((*list)[i], child(path, i)));
+  }
+  if (rig.camera_lights.size() + rig.world_lights.size() > static_cast<std::size_t>(limits_.max_lights))
+    fail("/", "at most " + std::to_string(limits_.max_lights) + " lights allowed");
+  return rig;
+}
+
 }  // namespace
+
+LightRig parse_light_rig(std::string_view text, const Limits& limits) {
+  if (text.size() > limits.max_json_bytes)
+    throw RequestError("", "the light rig is " + std::to_string(text.size()) + " bytes, over the limit of " +
+                               std::to_string(limits.max_json_bytes));
+  StrictSax sax(text, limits.max_json_depth);
+  json::sax_parse(text.begin(), text.end(), &sax, json::input_format_t::json, true, false);
+  return Reader(limits).read_rig(sax.root());
+}
+
+LightRig headlight_rig() {
+  LightRig rig;
+  Light l;
+  l.type = LightType::directional;
+  l.direction = glm::dvec3(0, 0, -1);
+  rig.camera_lights.push_back(l);
+  return rig;
+}
+
+Outputs parse_outputs(std::string_view text, const Limits& limits) {
+  StrictSax sax(text, limits.max_json_depth);
+  json::sax_parse(text.begin(), text.end(), &sax, json::input_format_t::json, true, false);
+  return Reader(limits).read_outputs_at_root(sax.root());
+}
+
+std::vector<Light> rig_lights(const LightRig& rig, const glm::dmat4& view) {
+  const glm::dmat4 camera_to_world = glm::inverse(view);
+  std::vector<Light> out;
+  for (Light l : rig.camera_lights) {
+    l.position = glm::dvec3(camera_to_world * glm::dvec4(l.position, 1.0));
+    l.direction = glm::dmat3(camera_to_world) * l.direction;
+    l.u = glm::dmat3(camera_to_world) * l.u;
+    l.v = glm::dmat3(camera_to_world) * l.v;
+    out.push_back(l);
+  }
+  out.insert(out.end(), rig.world_lights.begin(), rig.world_lights.end());
+  return out;
+}
 
 Scene parse_scene(std::string_view text, const Limits& limits) {
   if (text.size() > limits.max_json_bytes)

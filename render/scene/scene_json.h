@@ -15,6 +15,29 @@ namespace clshade {
 // for resolve_meshes.
 Scene parse_scene(std::string_view text, const Limits& limits);
 
+// A default light rig for scenes that bring none (glTF files without KHR_lights_punctual, Drake's
+// requests): {"ambient": [r,g,b], "background": [r,g,b,a], "exposure": EV, "encoding": "srgb" |
+// "linear", "camera_lights": [Light], "world_lights": [Light]}, every key optional, lights as in the
+// contract; encoding is how 8-bit colour images are written (linear: the clamped values as bytes,
+// as Drake's RenderEngineVtk writes them). camera_lights are given in
+// the camera's own frame (x right, y up, looking down -z), world_lights in world space. Same strict
+// rules and error form as parse_scene.
+struct LightRig {
+  glm::dvec3 ambient{0.0};
+  glm::dvec4 background{0.0, 0.0, 0.0, 0.0};
+  double exposure = 0;
+  bool srgb = true;  // "encoding": "srgb" (default) or "linear"
+  std::vector<Light> camera_lights, world_lights;
+};
+LightRig parse_light_rig(std::string_view text, const Limits& limits);
+// One camera light along the view (direction (0, 0, -1) in the camera's frame), intensity 1, no
+// ambient light, transparent black background: what a glTF file without lights is lit by.
+LightRig headlight_rig();
+// An "outputs" object alone (docs/scene.md, Outputs), e.g. {"channels": ["rgba", "id"]}.
+Outputs parse_outputs(std::string_view text, const Limits& limits);
+// The rig's lights for one camera: camera_lights moved by inverse(view), then world_lights.
+std::vector<Light> rig_lights(const LightRig& rig, const glm::dmat4& view);
+
 // Looks up each non-inline mesh reference. `lookup` returns nullptr for unknown keys, which throws
 // RequestError at "/objects/<i>/mesh". Also enforces limits.max_scene_triangles.
 using MeshLookup = std::function<std::shared_ptr<const Mesh>(const MeshRef&)>;

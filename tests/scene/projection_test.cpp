@@ -233,5 +233,42 @@ TEST(ProjectionMatrix, AnglesAgreesWithNormalizingTransform) {
   EXPECT_NEAR(deg(2 * std::atan(1 / gl[0][0])), 75, 1e-9);  // glFrustum's x scale is n / (n tan(tw/2))
 }
 
+// The pinhole matrix by hand: fx = 500, fy = 400, cx = 300.25, cy = 190.75, 640 x 480, n = 0.5, f = 50.
+// Rows (OpenGL eye): [2fx/w, 0, (w - 1 - 2cx)/w, 0; 0, 2fy/h, -(h - 1 - 2cy)/h, 0; 0, 0, -(f+n)/(f-n),
+// -2fn/(f-n); 0, 0, -1, 0]: (639 - 600.5)/640 = 0.06015625, -(479 - 381.5)/480 = -0.203125.
+TEST(IntrinsicsProjection, MatrixByHand) {
+  const glm::dmat4 m = intrinsics_projection(500, 400, 300.25, 190.75, 640, 480, 0.5, 50);
+  expect_mat_near(m,
+                  rows({{1000.0 / 640, 0, 0.06015625, 0},
+                        {0, 800.0 / 480, -0.203125, 0},
+                        {0, 0, -50.5 / 49.5, -50.0 / 49.5},
+                        {0, 0, -1, 0}}),
+                  1e-12);
+  EXPECT_THROW(intrinsics_projection(0, 400, 1, 1, 640, 480, 0.5, 50), std::invalid_argument);
+  EXPECT_THROW(intrinsics_projection(500, 400, 1, 1, 640, 480, 0, 50), std::invalid_argument);
+}
+
+// OpenCV pixel (u, v) of an OpenCV camera point (x, y, z): u = fx x / z + cx, v = fy y / z + cy; the
+// window coordinate of docs/recipe.md (0 at the image's left / top edge) is u + 0.5, v + 0.5.
+TEST(IntrinsicsProjection, PointsLandOnTheirPixelCentres) {
+  const double fx = 500, fy = 400, cx = 300.25, cy = 190.75;
+  const int w = 640, h = 480;
+  const glm::dmat4 m = intrinsics_projection(fx, fy, cx, cy, w, h, 0.5, 50);
+  struct Case { double x, y, z, u, v; };
+  // (u, v) by hand: u = 500 x / z + 300.25, v = 400 y / z + 190.75.
+  const Case cases[] = {
+      {0, 0, 2, 300.25, 190.75},         // the principal point
+      {-0.801, -0.70375, 2, 100, 50},    // (100 - 300.25) * 2 / 500, (50 - 190.75) * 2 / 400
+      {1.2, 0.6, 3, 500.25, 270.75},     // 500 * 0.4 + 300.25, 400 * 0.2 + 190.75
+      {-1.202, -0.955, 2, -0.25, -0.25},  // (-0.25 - 300.25) * 2 / 500, (-0.25 - 190.75) * 2 / 400: near the corner
+  };
+  for (const Case& c : cases) {
+    const glm::dvec3 ndc = project(m * opencv_to_opengl(), glm::dvec3(c.x, c.y, c.z));
+    const double xw = (ndc.x + 1) * 0.5 * w, yw = (1 - ndc.y) * 0.5 * h;  // docs/recipe.md step 4
+    EXPECT_NEAR(xw, c.u + 0.5, 1e-9) << c.x << " " << c.y << " " << c.z;
+    EXPECT_NEAR(yw, c.v + 0.5, 1e-9) << c.x << " " << c.y << " " << c.z;
+  }
+}
+
 }  // namespace
 }  // namespace clshade

@@ -407,11 +407,11 @@ TEST(SceneJsonRules, Camera) {
       {patched(R"({"camera":{"aspect":-1}})"), "/camera/aspect: must be > 0"},
       {patched(R"({"camera":{"projection":null}})"), "/camera/projection: required"},
       {patched(R"({"camera":{"projection":"fisheye"}})"),
-       "/camera/projection: must be one of perspective, frustum, orthographic, angles"},
+       "/camera/projection: must be one of perspective, frustum, orthographic, angles, intrinsics"},
       {patched(R"({"camera":{"left":-1}})"), "/camera/left: unknown key for projection \"perspective\""},
       {patched(R"({"camera":{"fvoy":60}})"), "/camera/fvoy: unknown key for projection \"perspective\""},
       {patched(R"({"camera":{"projection":null,"fvoy":60}})"), "/camera/fvoy: unknown key"},
-      {patched(R"({"camera":{"eye":null}})"), "/camera/eye: required (or view)"},
+      {patched(R"({"camera":{"eye":null}})"), "/camera/eye: required (or view, or pose)"},
       {patched(R"({"camera":{"target":null}})"), "/camera/target: required"},
       {patched(R"({"camera":{"target":[0,0,5]}})"), "/camera/target: must differ from eye"},
       {patched(R"({"camera":{"up":[0,0,0]}})"), "/camera/up: must not be zero-length"},
@@ -468,8 +468,96 @@ TEST(SceneJsonRules, FrustumOrthographicAngles) {
       {patched(R"({"camera":null,"cameras":[
           {"eye":[0,0,5],"target":[0,0,0],"projection":"perspective","fovy":60,"near":0.1,"far":100},
           {"projection":"perspective"}]})"),
-       "/cameras/1/eye: required (or view)"},
+       "/cameras/1/eye: required (or view, or pose)"},
   });
+}
+
+// A pinhole camera with an OpenCV pose: fx != fy, principal point off centre.
+std::string intrinsics_camera(const std::string& extra) {
+  return patched(R"({"camera":{"eye":null,"target":null,"fovy":null,"projection":"intrinsics","fx":500,"fy":400,"cx":1.25,"cy":0.75,"near":0.1,"far":100,"convention":"opencv","pose":[1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,-5,1])" +
+                 extra + "}}");
+}
+
+TEST(SceneJson, IntrinsicsCameraAndConventions) {
+  const Scene s = parse_scene(intrinsics_camera(""), Limits{});
+  const Camera& c = s.cameras[0];
+  EXPECT_EQ(c.projection.kind, ProjectionKind::intrinsics);
+  EXPECT_EQ(c.projection.fx, 500);
+  EXPECT_EQ(c.projection.fy, 400);
+  EXPECT_EQ(c.projection.cx, 1.25);
+  EXPECT_EQ(c.projection.cy, 0.75);
+  EXPECT_EQ(c.projection.image_width, 4);
+  EXPECT_EQ(c.projection.image_height, 3);
+  EXPECT_EQ(c.eye, glm::dvec3(0, 0, -5));
+  // An OpenCV camera at (0, 0, -5) looking down world +z (its own +z): the world origin is 5 in front,
+  // i.e. at OpenGL eye (0, 0, -5); world +y (OpenCV: image down) is eye -y.
+  EXPECT_EQ(c.view * glm::dvec4(0, 0, 0, 1), glm::dvec4(0, 0, -5, 1));
+  EXPECT_EQ(c.view * glm::dvec4(0, 1, 0, 1), glm::dvec4(0, -1, -5, 1));
+  // The same camera as an OpenCV view (world -> camera) and as an OpenGL pose.
+  const Scene v = parse_scene(
+      patched(R"({"camera":{"eye":null,"target":null,"convention":"opencv","view":[1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,5,1]}})"),
+      Limits{});
+  EXPECT_EQ(v.cameras[0].view, c.view);
+  EXPECT_EQ(v.cameras[0].eye, c.eye);
+  const Scene g = parse_scene(
+      patched(R"({"camera":{"eye":null,"target":null,"pose":[1,0,0,0, 0,-1,0,0, 0,0,-1,0, 0,0,-5,1]}})"), Limits{});
+  EXPECT_EQ(g.cameras[0].view, c.view);
+  EXPECT_EQ(g.cameras[0].eye, c.eye);
+}
+
+TEST(SceneJsonRules, IntrinsicsAndPose) {
+  expect_rows({
+      {intrinsics_camera(R"(,"fx":0)"), "/camera/fx: must be > 0"},
+      {intrinsics_camera(R"(,"fy":-400)"), "/camera/fy: must be > 0"},
+      {intrinsics_camera(R"(,"cx":null)"), "/camera/cx: required"},
+      {intrinsics_camera(R"(,"cy":"1")"), "/camera/cy: must be a number"},
+      {intrinsics_camera(R"(,"near":0)"), "/camera/near: must be > 0"},
+      {intrinsics_camera(R"(,"far":0.05)"), "/camera/far: must be greater than near"},
+      {intrinsics_camera(R"(,"fovy":60)"), "/camera/fovy: unknown key for projection \"intrinsics\""},
+      {intrinsics_camera(R"(,"cx":-3.5,"cy":100)"), "no error"},  // a principal point outside the image is valid
+      {intrinsics_camera(R"(,"convention":"ros")"), "/camera/convention: must be one of opengl, opencv"},
+      {intrinsics_camera(R"(,"view":[1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1])"),
+       "/camera/pose: not allowed together with view"},
+      {intrinsics_camera(R"(,"eye":[0,0,0])"), "/camera/eye: not allowed together with pose"},
+      {intrinsics_camera(R"(,"pose":[1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,2])"),
+       "/camera/pose: last row must be [0, 0, 0, 1]"},
+      {intrinsics_camera(R"(,"pose":[1,0,0,0, 1,0,0,0, 0,0,1,0, 0,0,0,1])"), "/camera/pose: must be invertible"},
+      {patched(R"({"camera":{"convention":"opencv"}})"), "/camera/convention: only allowed with view or pose"},
+      {intrinsics_camera(R"(,"fx":1e18,"fy":1e-18)"), "no error"},  // |K| <= 1e18 keeps every element a float
+  });
+}
+
+TEST(LightRig, EveryKeyCameraLightsFollowTheCameraAndRules) {
+  const LightRig rig = parse_light_rig(R"({"ambient": [0.1, 0.2, 0.3], "background": [1, 0, 0, 1], "exposure": -1,
+      "encoding": "linear",
+      "camera_lights": [{"type": "point", "position": [0, 1, 0]}, {"type": "directional", "direction": [0, 0, -1]}],
+      "world_lights": [{"type": "directional", "direction": [0, -1, 0], "intensity": 2}]})",
+                                       Limits{});
+  EXPECT_EQ(rig.ambient, glm::dvec3(0.1, 0.2, 0.3));
+  EXPECT_EQ(rig.background, glm::dvec4(1, 0, 0, 1));
+  EXPECT_EQ(rig.exposure, -1);
+  EXPECT_FALSE(rig.srgb);
+  // A camera at (0, 0, 5) looking down -z: camera lights move with it, world lights stay.
+  const std::vector<Light> lights = rig_lights(rig, look_at({0, 0, 5}, {0, 0, 0}, {0, 1, 0}));
+  ASSERT_EQ(lights.size(), 3u);
+  EXPECT_EQ(lights[0].position, glm::dvec3(0, 1, 5));
+  EXPECT_EQ(lights[1].direction, glm::dvec3(0, 0, -1));
+  EXPECT_EQ(lights[2].direction, glm::dvec3(0, -1, 0));
+  EXPECT_EQ(lights[2].intensity, 2);
+  EXPECT_TRUE(parse_light_rig("{}", Limits{}).srgb);
+  auto err = [](const char* text) {
+    try {
+      parse_light_rig(text, Limits{});
+    } catch (const RequestError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_EQ(err(R"({"lights": []})"), "/lights: unknown key");
+  EXPECT_EQ(err(R"({"encoding": "gamma"})"), "/encoding: must be one of srgb, linear");
+  EXPECT_EQ(err(R"({"camera_lights": [{"type": "point"}]})"), "/camera_lights/0/position: required");
+  EXPECT_EQ(err(R"({"world_lights": {}})"), "/world_lights: must be an array of lights");
+  EXPECT_EQ(err(R"({"exposure": 100})"), "/exposure: must be within [-64, 64]");
 }
 
 TEST(SceneJsonRules, Lights) {
