@@ -46,7 +46,7 @@ if has fuzz && [ -f .ci/fuzz.sh ]; then
 fi
 
 if has extra; then
-  for script in tests/api/run.sh tests/deploy/run.sh; do
+  for script in tests/api/run.sh tests/drake/run.sh tests/deploy/run.sh; do
     if [ -f "$script" ]; then
       stage "$script"
       bash "$script" "$ROOT/build/ci"

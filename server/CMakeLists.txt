@@ -4,6 +4,7 @@
 #   worker/  worker processes, their supervisor and the wire protocol between them
 #   jobs/    asynchronous batch jobs and their queue
 #   store/   the content-addressed store (meshes, G-buffers, job results)
+#   drake/   Drake's glTF render-server protocol (POST /render): the form, the scene mapping, the images
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 
 set(OPENAPI_EMBEDDED ${CMAKE_CURRENT_BINARY_DIR}/generated/openapi_embedded.cpp)
@@ -16,7 +17,8 @@ add_custom_command(
 
 add_library(clshade_server STATIC
   backend.cpp config.cpp metrics.cpp
-  http/api.cpp
+  drake/drake_protocol.cpp
+  http/api.cpp http/multipart.cpp
   jobs/jobs.cpp
   store/sha256.cpp store/store.cpp
   worker/shade_gbuffer.cpp worker/wire.cpp worker/worker.cpp worker/worker_pool.cpp

@@ -100,6 +100,14 @@ std::vector<Flag> flag_table() {
         [](C& c) { return &c.port_file; }),
       f("worker-exe", Kind::text, "executable started as worker (default: this binary)",
         [](C& c) { return &c.worker_exe; }),
+      f("drake-lights", Kind::text, "POST /render: light rig JSON for scenes without lights (default: a camera light)",
+        [](C& c) { return &c.drake_lights; }),
+      f("drake-depth", Kind::text, "POST /render depth images: tiff32 (float metres) or png16 (millimetres)",
+        [](C& c) { return &c.drake_depth; }),
+      f("drake-cache-entries", Kind::integer, "POST /render: parsed scenes kept per worker by scene_sha256",
+        [](C& c) { return &c.drake_cache_entries; }, 0, 4096),
+      f("drake-cache-mb", Kind::integer, "POST /render: mesh MiB the scene cache of a worker may hold",
+        [](C& c) { return &c.drake_cache_mb; }, 0, 1 << 20),
   };
 }
 
@@ -254,6 +262,8 @@ void finalize_server_config(ServerConfig& c) {
   if (c.backend != "auto" && c.backend != "reference" && c.backend != "opencl")
     throw std::invalid_argument("--backend: must be auto, reference or opencl (got \"" + c.backend + "\")");
   if (c.store.empty()) throw std::invalid_argument("--store: must not be empty");
+  if (c.drake_depth != "tiff32" && c.drake_depth != "png16")
+    throw std::invalid_argument("--drake-depth: must be tiff32 or png16 (got \"" + c.drake_depth + "\")");
   if (c.workers == 0) {  // one per CPU of the container (cgroup quota), at most 8, and as many as fit in memory
     int n = std::clamp(available_cpus(), 1, 8);
     const std::uint64_t mem = cgroup_memory_limit();

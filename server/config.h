@@ -41,6 +41,11 @@ struct ServerConfig {
   bool log_requests = true;               // one JSON line per request on stderr
   std::string port_file;                  // write the bound port here once listening (tests, scripts)
   std::string worker_exe;                 // executable run as worker (default: this binary)
+  // Drake's render-server route (POST /render, docs/drake.md).
+  std::string drake_lights;               // light rig JSON file for scenes without lights (empty: the default)
+  std::string drake_depth = "tiff32";     // depth answers: tiff32 (float metres) | png16 (millimetres)
+  int drake_cache_entries = 8;            // parsed scenes per worker, by scene_sha256 (0: no cache)
+  int drake_cache_mb = 256;               // and their mesh data at most
 
   std::string host() const;
   int port() const;

@@ -5,14 +5,17 @@
 #include <csignal>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
+#include <sstream>
 #include <thread>
 
 #include <pthread.h>
 #include <unistd.h>
 
-#include "server/http/api.h"
+#include "render/scene/scene_json.h"
 #include "server/config.h"
+#include "server/http/api.h"
 #include "server/http/http_server.h"
 #include "server/jobs/jobs.h"
 #include "server/metrics.h"
@@ -71,6 +74,24 @@ int main(int argc, char** argv) {
     std::cerr << "clshade-server: --store " << config.store << ": " << e.what() << std::endl;
     return 1;
   }
+  // The Drake route's light rig: read and checked once here, so a bad file stops the start-up.
+  std::string drake_rig;
+  if (!config.drake_lights.empty()) {
+    std::ifstream in(config.drake_lights, std::ios::binary);
+    std::stringstream text;
+    text << in.rdbuf();
+    if (!in) {
+      std::cerr << "clshade-server: --drake-lights " << config.drake_lights << ": cannot read the file" << std::endl;
+      return 1;
+    }
+    drake_rig = text.str();
+    try {
+      (void)parse_light_rig(drake_rig, config.limits);
+    } catch (const std::exception& e) {
+      std::cerr << "clshade-server: --drake-lights " << config.drake_lights << ": " << e.what() << std::endl;
+      return 1;
+    }
+  }
   Metrics metrics;
   WorkerPoolOptions wo;
   wo.exe = config.worker_exe;
@@ -83,7 +104,11 @@ int main(int argc, char** argv) {
              {"backend", config.backend},
              {"cl_device", config.cl_device},
              {"test_hooks", config.test_hooks},
-             {"memory_limit_bytes", std::uint64_t(config.worker_memory_mb) << 20}};
+             {"memory_limit_bytes", std::uint64_t(config.worker_memory_mb) << 20},
+             {"drake", {{"lights", drake_rig},
+                        {"depth", config.drake_depth},
+                        {"cache_entries", config.drake_cache_entries},
+                        {"cache_bytes", std::uint64_t(config.drake_cache_mb) << 20}}}};
   WorkerPool pool(wo, metrics);
   JobManager jobs(*store, pool, metrics, JobOptions{config.job_runners, config.max_queued_jobs, config.render_timeout_s});
   Api api(config, *store, pool, jobs, metrics);

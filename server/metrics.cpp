@@ -55,6 +55,11 @@ void Metrics::count_job(const std::string& final_state) {
   ++jobs_[final_state];
 }
 
+void Metrics::count_drake_scene(bool cache_hit) {
+  std::lock_guard<std::mutex> lock(mu_);
+  ++(cache_hit ? drake_hits_ : drake_misses_);
+}
+
 std::string Metrics::render(const std::vector<Gauge>& gauges) const {
   std::lock_guard<std::mutex> lock(mu_);
   std::ostringstream os;
@@ -95,6 +100,10 @@ std::string Metrics::render(const std::vector<Gauge>& gauges) const {
         "# TYPE clshade_jobs_finished_total counter\n";
   for (const auto& [state, n] : jobs_)
     os << "clshade_jobs_finished_total{state=\"" << escape_label(state) << "\"} " << n << "\n";
+  os << "# HELP clshade_drake_scene_cache_total POST /render scenes found in (hit) or parsed into (miss) a worker's cache.\n"
+        "# TYPE clshade_drake_scene_cache_total counter\n"
+     << "clshade_drake_scene_cache_total{result=\"hit\"} " << drake_hits_ << "\n"
+     << "clshade_drake_scene_cache_total{result=\"miss\"} " << drake_misses_ << "\n";
   for (const Gauge& g : gauges)
     os << "# HELP " << g.name << " " << g.help << "\n# TYPE " << g.name << " gauge\n"
        << g.name << " " << g.value << "\n";

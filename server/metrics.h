@@ -17,6 +17,7 @@ class Metrics {
   void add_rendered(std::uint64_t frames, std::uint64_t triangles, std::uint64_t pixels);
   void count_worker_restart(const std::string& reason);
   void count_job(const std::string& final_state);
+  void count_drake_scene(bool cache_hit);  // POST /render: the worker's parsed-scene cache
 
   // Renders every metric; `gauges` are (name, help, value) sampled by the caller.
   struct Gauge {
@@ -39,6 +40,7 @@ class Metrics {
   std::map<std::string, std::uint64_t> restarts_;
   std::map<std::string, std::uint64_t> jobs_;
   std::uint64_t frames_ = 0, triangles_ = 0, pixels_ = 0;
+  std::uint64_t drake_hits_ = 0, drake_misses_ = 0;
 };
 
 }  // namespace clshade::server

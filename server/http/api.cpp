@@ -9,6 +9,8 @@
 #include <sstream>
 #include <thread>
 
+#include "server/drake/drake_protocol.h"
+#include "server/http/multipart.h"
 #include "server/store/sha256.h"
 
 #ifndef CLSHADE_VERSION
@@ -154,6 +156,7 @@ const std::vector<Route>& api_routes() {
       {"GET", "/v1/gbuffers/{id}", B::none},
       {"DELETE", "/v1/gbuffers/{id}", B::none},
       {"POST", "/v1/shade", B::json},
+      {"POST", "/render", B::form},
   };
   return routes;
 }
@@ -192,6 +195,7 @@ std::uint64_t Api::body_limit(const Route& route) const {
     case Route::Body::json: return std::min(config_.max_body_bytes, config_.limits.max_json_bytes);
     case Route::Body::mesh: return std::min(config_.max_body_bytes, config_.limits.max_mesh_bytes);
     case Route::Body::gbuffer: return std::min(config_.max_body_bytes, config_.max_gbuffer_bytes);
+    case Route::Body::form: return std::min(config_.max_body_bytes, config_.limits.max_mesh_bytes + (1u << 20));
   }
   return 0;
 }
@@ -266,6 +270,7 @@ std::string Api::test_hook(const ApiRequest& req) const {
 ApiResponse Api::dispatch(const ApiRequest& req, const RouteMatch& m) {
   const std::string pattern = m.route->pattern;
   const auto& p = m.params;
+  if (pattern == "/render") return post_drake(req);  // Drake's protocol: its own checks, plain-text errors
   // Body checks shared by every POST route.
   if (m.route->body != Route::Body::none) {
     if (draining_) return busy("draining", "the server is shutting down; retry on another replica");
@@ -422,6 +427,74 @@ ApiResponse Api::post_render(const ApiRequest& req, bool shade) {
   r.headers.emplace_back("X-Clshade-Backend", h.value("backend", std::string()));
   r.headers.emplace_back("X-Clshade-Device", h.value("device", std::string()));
   r.headers.emplace_back("X-Clshade-Frames", std::to_string(h.value("frames", 0)));
+  return r;
+}
+
+namespace {
+
+// Drake's protocol answers errors as short plain text (its client copies the body into its exception).
+ApiResponse text_response(int status, const std::string& text) {
+  ApiResponse r;
+  r.status = status;
+  r.content_type = "text/plain; charset=utf-8";
+  r.body = text + "\n";
+  return r;
+}
+
+// A JSON error answer (from_worker, busy) as plain text with the same status and headers.
+ApiResponse as_text(ApiResponse r) {
+  std::string message = "internal error";
+  try {
+    message = json::parse(r.body).value("message", message);
+  } catch (const std::exception&) {
+  }
+  ApiResponse t = text_response(r.status, message);
+  t.headers = std::move(r.headers);
+  return t;
+}
+
+}  // namespace
+
+ApiResponse Api::post_drake(const ApiRequest& req) {
+  if (draining_) return as_text(busy("draining", "the server is shutting down; retry on another replica"));
+  std::vector<FormPart> parts;
+  std::string boundary;
+  try {
+    boundary = multipart_boundary(req.header("content-type"));
+  } catch (const MultipartError& e) {
+    return text_response(415, std::string(e.what()) + " (Drake's render form)");
+  }
+  try {
+    parts = parse_multipart(req.body, boundary);
+  } catch (const MultipartError& e) {
+    return text_response(400, e.what());
+  }
+  std::string_view scene;
+  DrakeRequest dr;
+  try {
+    dr = read_drake_form(parts, config_.limits, &scene);
+  } catch (const DrakeError& e) {
+    return text_response(e.status(), e.what());
+  }
+  if (scene.size() > config_.limits.max_mesh_bytes)
+    return text_response(413, "the scene is " + std::to_string(scene.size()) + " bytes, over the limit of " +
+                                  std::to_string(config_.limits.max_mesh_bytes) + " (--max-mesh-bytes)");
+  WireMessage msg;
+  msg.header = drake_request_to_json(dr);
+  msg.header["op"] = "drake_render";
+  msg.header["hook"] = test_hook(req);
+  msg.payload = std::string(scene);
+  CallResult res = pool_.call(msg, config_.render_timeout_s, true);
+  if (res.error != CallError::none || !res.reply.header.value("ok", false)) return as_text(from_worker(res));
+  const json& h = res.reply.header;
+  metrics_.count_drake_scene(h.value("cache_hit", false));
+  metrics_.add_rendered(1, h.value("triangles", std::uint64_t{0}), h.value("pixels", std::uint64_t{0}));
+  ApiResponse r;
+  r.content_type = h.value("content_type", std::string("image/png"));
+  r.body = std::move(res.reply.payload);
+  r.headers.emplace_back("Server-Timing", server_timing(h.value("timings", json::object())));
+  r.headers.emplace_back("X-Clshade-Backend", h.value("backend", std::string()));
+  r.headers.emplace_back("X-Clshade-Scene-Cache", h.value("cache_hit", false) ? "hit" : "miss");
   return r;
 }
 

@@ -44,7 +44,7 @@ ApiResponse error_response(int status, const std::string& code, const std::strin
 struct Route {
   const char* method;
   const char* pattern;
-  enum class Body { none, json, mesh, gbuffer } body;
+  enum class Body { none, json, mesh, gbuffer, form } body;  // form: multipart/form-data (POST /render)
 };
 const std::vector<Route>& api_routes();
 
@@ -78,6 +78,7 @@ class Api {
   ApiResponse post_gbuffer(const ApiRequest& req);
   ApiResponse get_blob(const std::string& kind, const std::string& id, bool remove);
   ApiResponse post_render(const ApiRequest& req, bool shade);
+  ApiResponse post_drake(const ApiRequest& req);  // Drake's render-server protocol (docs/drake.md)
   ApiResponse post_job(const ApiRequest& req);
   ApiResponse get_job_file(const ApiRequest& req, const std::string& id, int frame);
   ApiResponse info() const;

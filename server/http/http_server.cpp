@@ -7,6 +7,9 @@
 // - the default 8-thread pool starves under slow clients: --http-threads sizes it.
 // - std::regex routes on long paths: GET/DELETE are routed in the pre-routing handler by segment
 //   comparison; bodies go to literal POST routes; the target length is capped (414).
+// - a multipart/form-data body makes ContentReader's plain overload call a null multipart receiver
+//   (500, bad_function_call): the Content-Type header is set aside while the raw body is read and
+//   put back afterwards; forms are split by server/http/multipart.cpp, never by httplib.
 #include "server/http/http_server.h"
 
 #include <atomic>
@@ -165,6 +168,13 @@ struct HttpServer::Impl {
   void with_body(const httplib::Request& req, httplib::Response& res, const httplib::ContentReader& reader) {
     const RouteMatch m = match_route(req.method, req.path);
     if (!m.route) return write_error(res, 404, "not_found", "no such route");
+    // Drake's protocol (POST /render) answers errors in plain text; every other route in JSON.
+    const bool text_errors = m.route->body == Route::Body::form;
+    auto answer_error = [&](httplib::Response& out, int status, const std::string& code, const std::string& message) {
+      if (!text_errors) return clshade::server::write_error(out, status, code, message);
+      out.status = status;
+      out.set_content(message + "\n", "text/plain; charset=utf-8");
+    };
     const std::uint64_t limit = api.body_limit(*m.route);
     const std::string encoding = lower(req.get_header_value("Content-Encoding"));
     const std::string transfer = lower(req.get_header_value("Transfer-Encoding"));
@@ -174,7 +184,7 @@ struct HttpServer::Impl {
     if (has_length) {
       const std::string v = req.get_header_value("Content-Length");
       if (v.empty() || v.size() > 19 || v.find_first_not_of("0123456789") != std::string::npos)
-        return write_error(res, 400, "invalid_request", "malformed Content-Length");
+        return answer_error(res, 400, "invalid_request", "malformed Content-Length");
       length = std::stoull(v);
     }
     auto drain_small = [&] {  // keeps the connection usable after an early answer
@@ -182,21 +192,28 @@ struct HttpServer::Impl {
     };
     if (!encoding.empty() && encoding != "identity") {
       drain_small();
-      return write_error(res, 415, "unsupported_content_encoding",
+      return answer_error(res, 415, "unsupported_content_encoding",
                          "Content-Encoding is not accepted: send the body uncompressed");
     }
     if (!transfer.empty() && !chunked)
-      return write_error(res, 400, "invalid_request", "only Transfer-Encoding: chunked is supported");
+      return answer_error(res, 400, "invalid_request", "only Transfer-Encoding: chunked is supported");
     if (chunked && has_length)
-      return write_error(res, 400, "invalid_request", "Content-Length and Transfer-Encoding are exclusive");
+      return answer_error(res, 400, "invalid_request", "Content-Length and Transfer-Encoding are exclusive");
     if (!chunked && !has_length)
-      return write_error(res, 411, "length_required", "send Content-Length or Transfer-Encoding: chunked");
+      return answer_error(res, 411, "length_required", "send Content-Length or Transfer-Encoding: chunked");
     const std::string over = "the body is larger than " + std::to_string(limit) + " bytes";
-    if (has_length && length > limit) return write_error(res, 413, "payload_too_large", over);
+    if (has_length && length > limit) return answer_error(res, 413, "payload_too_large", over);
 
     std::string body;
     if (has_length) body.reserve(static_cast<std::size_t>(length));
     bool too_large = false;
+    auto& headers = const_cast<httplib::Request&>(req).headers;
+    std::string form_type;  // a multipart/form-data Content-Type, set aside while reading
+    if (const auto it = headers.find("Content-Type");
+        it != headers.end() && lower(it->second).rfind("multipart/form-data", 0) == 0) {
+      form_type = it->second;
+      headers.erase(it);
+    }
     const bool ok = reader([&](const char* data, std::size_t n) {
       tl_ctx.bytes_in += n;
       if (body.size() + n > limit) {
@@ -206,8 +223,9 @@ struct HttpServer::Impl {
       body.append(data, n);
       return true;
     });
-    if (too_large) return write_error(res, 413, "payload_too_large", over);
-    if (!ok) return write_error(res, 400, "invalid_request", "the request body could not be read");
+    if (!form_type.empty()) headers.emplace("Content-Type", form_type);
+    if (too_large) return answer_error(res, 413, "payload_too_large", over);
+    if (!ok) return answer_error(res, 400, "invalid_request", "the request body could not be read");
     ApiRequest a = to_api_request(req);
     a.body = std::move(body);
     write_api_response(res, api.handle(a));

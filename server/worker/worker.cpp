@@ -25,6 +25,7 @@
 #include "render/scene/scene_json.h"
 #include "server/backend.h"
 #include "server/config.h"
+#include "server/drake/drake_protocol.h"
 #include "server/worker/shade_gbuffer.h"
 #include "server/store/sha256.h"
 #include "server/store/store.h"
@@ -85,6 +86,7 @@ struct Worker {
   MeshCache meshes;
   std::string scene_key;  // cache of the last scene (a job renders it frame by frame)
   std::shared_ptr<Scene> scene;
+  std::unique_ptr<DrakeRenderer> drake;  // POST /render (Drake's protocol) with its scene cache
 };
 
 std::vector<std::uint8_t> to_bytes(const std::string& s) { return {s.begin(), s.end()}; }
@@ -411,6 +413,24 @@ WireMessage op_shade(Worker& w, const WireMessage& req) {
   return r;
 }
 
+WireMessage op_drake_render(Worker& w, const WireMessage& req) {
+  const DrakeRequest dr = drake_request_from_json(req.header);
+  run_hook(w, req.header);
+  DrakeImage img = w.drake->render(dr, req.payload);
+  WireMessage r;
+  json timings = json::object();
+  for (const auto& [phase, ms] : img.times) timings[phase] = ms;
+  r.header = {{"ok", true},
+              {"timings", timings},
+              {"cache_hit", img.cache_hit},
+              {"triangles", img.triangles},
+              {"pixels", std::uint64_t(dr.width) * std::uint64_t(dr.height)},
+              {"backend", w.renderer->backend_name()},
+              {"content_type", img.content_type}};
+  r.payload = std::move(img.bytes);
+  return r;
+}
+
 WireMessage error_reply(int status, const std::string& code, const std::string& message,
                         const std::string& path = "") {
   WireMessage r;
@@ -429,7 +449,10 @@ WireMessage dispatch(Worker& w, const WireMessage& req) {
     if (op == "preview") return op_preview(w, req);
     if (op == "gbuffer_import") return op_gbuffer_import(w, req);
     if (op == "shade") return op_shade(w, req);
+    if (op == "drake_render") return op_drake_render(w, req);
     return error_reply(500, "internal_error", "unknown worker operation");
+  } catch (const DrakeError& e) {
+    return error_reply(e.status(), "invalid_request", e.what());
   } catch (const Failure& f) {
     return error_reply(f.status, f.code, f.message, f.path);
   } catch (const RequestError& e) {
@@ -464,6 +487,14 @@ int run_worker(int fd) {
     apply_memory_limit(w.memory_limit);
     w.renderer = make_backend(init.header.value("backend", std::string("auto")),
                               init.header.value("cl_device", std::string()));
+    const json drake = init.header.value("drake", json::object());
+    DrakeOptions dopt;
+    const std::string rig = drake.value("lights", std::string());
+    dopt.rig = rig.empty() ? default_drake_rig() : parse_light_rig(rig, w.limits);
+    dopt.depth = drake.value("depth", std::string("tiff32")) == "png16" ? DrakeDepthFormat::png16 : DrakeDepthFormat::tiff32;
+    dopt.cache_entries = drake.value("cache_entries", std::size_t{8});
+    dopt.cache_bytes = drake.value("cache_bytes", std::uint64_t{256} << 20);
+    w.drake = std::make_unique<DrakeRenderer>(*w.renderer, dopt, w.limits);
     // Warm-up: builds the kernels and runs the whole pipeline once, so the first request pays no compile.
     const Scene scene = warmup_scene();
     const auto frames = w.renderer->render(scene, nullptr);

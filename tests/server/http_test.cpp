@@ -652,6 +652,9 @@ TEST_F(HttpTest, ErrorClasses) {
   EXPECT_EQ(raw.status, 414);
   // 415: wrong media type, and any Content-Encoding.
   expect_clean_error(c.Post("/v1/render", "<scene/>", "application/xml"), 415, "unsupported_media_type");
+  // A form to a JSON route: 415 (httplib 0.11.4 answered 500, bad_function_call).
+  const std::string form_body = "--b\r\nContent-Disposition: form-data; name=\"scene\"\r\n\r\n{}\r\n--b--\r\n";
+  expect_clean_error(c.Post("/v1/render", form_body, "multipart/form-data; boundary=b"), 415, "unsupported_media_type");
   httplib::Headers gz{{"Content-Encoding", "gzip"}};
   expect_clean_error(c.Post("/v1/render", gz, gzip(test_scene().dump()), "application/json"), 415,
                      "unsupported_content_encoding");

@@ -1,0 +1,96 @@
+// Drake's glTF render-server protocol (docs/drake.md): the form a RenderEngineGltfClient posts to
+// POST /render, read and checked (read_drake_form, in the server process: no glTF is parsed there),
+// and the worker side (DrakeRenderer) that maps the glTF plus the form onto a scene, renders it and
+// encodes the image Drake reads back. Errors are DrakeError: an HTTP status and a short plain text.
+#pragma once
+#include <cstdint>
+#include <list>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "render/limits.h"
+#include "render/mesh/gltf_asset.h"
+#include "render/renderer.h"
+#include "render/scene/scene_json.h"
+#include "server/http/multipart.h"
+
+namespace clshade::server {
+
+class DrakeError : public std::runtime_error {
+ public:
+  DrakeError(int status, const std::string& text) : std::runtime_error(text), status_(status) {}
+  int status() const { return status_; }
+
+ private:
+  int status_;
+};
+
+enum class DrakeImageType { color, depth, label };
+const char* drake_image_type_name(DrakeImageType t);
+
+// The form fields, as numbers. focal_*, center_* are Drake's CameraInfo (pixels, OpenCV convention:
+// the centre of the top-left pixel is (0, 0)); fov_* are accepted and checked but the focal lengths
+// are what is used.
+struct DrakeRequest {
+  DrakeImageType image_type = DrakeImageType::color;
+  int width = 0, height = 0;
+  double near = 0, far = 0, focal_x = 0, focal_y = 0, fov_x = 0, fov_y = 0, center_x = 0, center_y = 0;
+  double min_depth = 0, max_depth = 0;  // depth only
+  std::string scene_sha256;             // 64 lowercase hex digits, checked against the scene's bytes
+  bool scene_binary = false;            // GLB (by Content-Type model/gltf-binary or the "glTF" magic)
+};
+
+// Reads the form; `scene` receives the view of the scene part. Checks every field's presence and
+// range and the scene's SHA-256 (400 for each broken rule, with a short text naming the field).
+DrakeRequest read_drake_form(const std::vector<FormPart>& parts, const Limits& limits, std::string_view* scene);
+
+// The request as a worker-protocol header (every field; the scene travels as the payload) and back.
+nlohmann::json drake_request_to_json(const DrakeRequest& r);
+DrakeRequest drake_request_from_json(const nlohmann::json& j);
+
+enum class DrakeDepthFormat { tiff32, png16 };
+
+struct DrakeOptions {
+  LightRig rig;                 // lights, ambient, background, exposure for colour images
+  DrakeDepthFormat depth = DrakeDepthFormat::tiff32;
+  std::size_t cache_entries = 8;             // parsed scenes kept by scene_sha256
+  std::uint64_t cache_bytes = 256ull << 20;  // and their mesh bytes at most
+};
+
+// The default rig: RenderEngineVtk's camera light (a directional light along the view), no
+// ambient light, and its background colour (204, 229, 255) as linear RGB; docs/drake.md.
+LightRig default_drake_rig();
+
+struct DrakeImage {
+  std::string content_type;  // image/png or image/tiff
+  std::string bytes;
+  PhaseTimes times;          // parse, the renderer's phases, encode (ms)
+  bool cache_hit = false;
+  std::uint64_t triangles = 0;
+};
+
+// One per worker: a bounded LRU of parsed glTF scenes keyed by scene_sha256, and the mapping.
+class DrakeRenderer {
+ public:
+  DrakeRenderer(Renderer& renderer, DrakeOptions options, const Limits& limits);
+  // Renders the image the request asks for. Throws DrakeError (4xx for what the client sent),
+  // CostError, MeshError, RequestError (the caller maps them).
+  DrakeImage render(const DrakeRequest& request, std::string_view scene);
+  std::size_t cached() const { return cache_.size(); }
+
+ private:
+  std::shared_ptr<const GltfAsset> asset(const DrakeRequest& request, std::string_view scene, bool* hit);
+
+  Renderer& renderer_;
+  DrakeOptions options_;
+  Limits limits_;
+  std::list<std::pair<std::string, std::shared_ptr<const GltfAsset>>> cache_;  // front: newest
+  std::uint64_t cache_bytes_ = 0;
+};
+
+}  // namespace clshade::server
