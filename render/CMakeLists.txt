@@ -7,7 +7,7 @@
 #   cl/     the OpenCL host (opencl.hpp): context, programs, buffers, passes, readback
 # error.h, limits.h, recipe.h and renderer.h (the backend interface) are shared by all of them.
 
-add_library(clshade_image STATIC image/half.cpp image/compare.cpp image/exr.cpp image/preview.cpp)
+add_library(clshade_image STATIC image/outputs.cpp image/half.cpp image/compare.cpp image/exr.cpp image/preview.cpp)
 target_include_directories(clshade_image PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(clshade_image PUBLIC glm::glm PRIVATE OpenEXR::OpenEXR PNG::PNG clshade_warnings)
 target_compile_definitions(clshade_image PUBLIC GLM_FORCE_CXX17 GLM_ENABLE_EXPERIMENTAL)

@@ -19,7 +19,7 @@ add_library(clshade_server STATIC
   http/api.cpp
   jobs/jobs.cpp
   store/sha256.cpp store/store.cpp
-  worker/shade_gbuffer.cpp worker/wire.cpp worker/worker.cpp worker/worker_pool.cpp
+  worker/protocol.cpp worker/shade_gbuffer.cpp worker/wire.cpp worker/worker.cpp worker/worker_pool.cpp
   ${OPENAPI_EMBEDDED})
 target_link_libraries(clshade_server
   PUBLIC clshade_ref clshade_image clshade_scene nlohmann_json::nlohmann_json Threads::Threads

@@ -15,8 +15,6 @@
 
 #include <sched.h>
 
-#include <nlohmann/json.hpp>
-
 namespace clshade::server {
 namespace {
 
@@ -290,40 +288,6 @@ std::string server_config_help() {
        << "\n";
   }
   return os.str();
-}
-
-nlohmann::json limits_to_json(const Limits& l) {
-  return {{"max_json_depth", l.max_json_depth},
-          {"max_json_bytes", l.max_json_bytes},
-          {"max_image_side", l.max_image_side},
-          {"max_pixels_per_request", l.max_pixels_per_request},
-          {"max_lights", l.max_lights},
-          {"max_objects", l.max_objects},
-          {"max_cameras", l.max_cameras},
-          {"max_materials", l.max_materials},
-          {"max_mesh_bytes", l.max_mesh_bytes},
-          {"max_vertices", l.max_vertices},
-          {"max_triangles", l.max_triangles},
-          {"max_scene_triangles", l.max_scene_triangles},
-          {"max_abs_coordinate", l.max_abs_coordinate}};
-}
-
-Limits limits_from_json(const nlohmann::json& j) {
-  Limits l;
-  l.max_json_depth = j.at("max_json_depth").get<int>();
-  l.max_json_bytes = j.at("max_json_bytes").get<std::uint64_t>();
-  l.max_image_side = j.at("max_image_side").get<int>();
-  l.max_pixels_per_request = j.at("max_pixels_per_request").get<std::uint64_t>();
-  l.max_lights = j.at("max_lights").get<int>();
-  l.max_objects = j.at("max_objects").get<int>();
-  l.max_cameras = j.at("max_cameras").get<int>();
-  l.max_materials = j.at("max_materials").get<int>();
-  l.max_mesh_bytes = j.at("max_mesh_bytes").get<std::uint64_t>();
-  l.max_vertices = j.at("max_vertices").get<std::uint64_t>();
-  l.max_triangles = j.at("max_triangles").get<std::uint64_t>();
-  l.max_scene_triangles = j.at("max_scene_triangles").get<std::uint64_t>();
-  l.max_abs_coordinate = j.at("max_abs_coordinate").get<double>();
-  return l;
 }
 
 }  // namespace clshade::server

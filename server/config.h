@@ -5,8 +5,6 @@
 #include <string>
 #include <vector>
 
-#include <nlohmann/json_fwd.hpp>
-
 #include "render/limits.h"
 
 namespace clshade::server {
@@ -53,9 +51,5 @@ ServerConfig parse_server_config(const std::vector<std::string>& args, bool* hel
 std::string server_config_help();
 // Applies derived defaults (workers, queue, runners) and checks consistency.
 void finalize_server_config(ServerConfig& config);
-
-// Limits <-> JSON (sent to workers and shown by /v1/info).
-nlohmann::json limits_to_json(const Limits& limits);
-Limits limits_from_json(const nlohmann::json& j);
 
 }  // namespace clshade::server

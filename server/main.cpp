@@ -78,12 +78,12 @@ int main(int argc, char** argv) {
   wo.start_timeout_s = config.worker_start_timeout_s;
   wo.max_queue = config.max_queue;
   wo.queue_wait_s = config.queue_wait_s;
-  wo.init = {{"limits", limits_to_json(config.limits)},
-             {"store", std::filesystem::absolute(config.store).string()},
-             {"backend", config.backend},
-             {"cl_device", config.cl_device},
-             {"test_hooks", config.test_hooks},
-             {"memory_limit_bytes", std::uint64_t(config.worker_memory_mb) << 20}};
+  wo.init.limits = config.limits;
+  wo.init.store = std::filesystem::absolute(config.store).string();
+  wo.init.backend = config.backend;
+  wo.init.cl_device = config.cl_device;
+  wo.init.test_hooks = config.test_hooks;
+  wo.init.memory_limit_bytes = std::uint64_t(config.worker_memory_mb) << 20;
   WorkerPool pool(wo, metrics);
   JobManager jobs(*store, pool, metrics, JobOptions{config.job_runners, config.max_queued_jobs, config.render_timeout_s});
   Api api(config, *store, pool, jobs, metrics);

@@ -2,12 +2,19 @@
 // "outputs", docs/scene.md). The scene model holds one; the image module needs nothing else of it.
 #pragma once
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace clshade {
 
 enum class OutputChannel { rgba, z, n, p, albedo, id };
 enum class PixelType { half, float32 };
+
+// The contract's names ("rgba", "z", "n", "p", "albedo", "id"; "half", "float"): listed once, here.
+const char* output_channel_name(OutputChannel c);
+bool output_channel_from_name(std::string_view name, OutputChannel* out);
+const char* pixel_type_name(PixelType t);
+bool pixel_type_from_name(std::string_view name, PixelType* out);
 
 struct Outputs {
   std::vector<OutputChannel> channels{OutputChannel::rgba, OutputChannel::z};

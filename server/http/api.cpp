@@ -1,5 +1,5 @@
-// Api: route table, content-type and accept negotiation, admission (drain, queue) and the mapping
-// of worker answers to HTTP statuses. Messages sent to clients are written here or by the parsers'
+// Api: the route table (each route names its handler), content-type and accept negotiation,
+// admission (drain, queue) and the mapping of typed worker answers to HTTP statuses. Messages sent to clients are written here or by the parsers'
 // own error types; exception texts are logged, never returned.
 #include "server/http/api.h"
 
@@ -71,7 +71,7 @@ bool wants_png(const ApiRequest& req) {
   return exr == std::string::npos || png < exr;
 }
 
-std::string server_timing(const json& timings) {
+std::string server_timing(const protocol::Timings& timings) {
   static const char* kOrder[] = {"parse", "upload", "transform", "setup", "raster", "resolve",
                                  "shade", "readback", "encode"};
   static const char* kAlways[] = {"parse", "upload", "raster", "shade", "encode"};
@@ -89,13 +89,13 @@ std::string server_timing(const json& timings) {
   for (const char* k : kOrder) {
     const bool always = std::find_if(std::begin(kAlways), std::end(kAlways),
                                      [&](const char* a) { return std::string(a) == k; }) != std::end(kAlways);
-    if (timings.contains(k) && timings[k].is_number()) emit(k, timings[k].get<double>());
+    if (const auto it = timings.find(k); it != timings.end()) emit(k, it->second);
     else if (always) emit(k, 0.0);
   }
-  for (const auto& [k, v] : timings.items()) {
+  for (const auto& [k, ms] : timings) {
     if (std::find_if(std::begin(kOrder), std::end(kOrder), [&](const char* o) { return k == o; }) != std::end(kOrder))
       continue;
-    if (v.is_number()) emit(k, v.get<double>());
+    emit(k, ms);
   }
   return os.str();
 }
@@ -135,25 +135,25 @@ ApiResponse error_response(int status, const std::string& code, const std::strin
 const std::vector<Route>& api_routes() {
   using B = Route::Body;
   static const std::vector<Route> routes{
-      {"GET", "/healthz", B::none},
-      {"GET", "/readyz", B::none},
-      {"GET", "/metrics", B::none},
-      {"GET", "/openapi.json", B::none},
-      {"GET", "/v1/info", B::none},
-      {"POST", "/v1/meshes", B::mesh},
-      {"GET", "/v1/meshes/{id}", B::none},
-      {"DELETE", "/v1/meshes/{id}", B::none},
-      {"POST", "/v1/render", B::json},
-      {"POST", "/v1/jobs", B::json},
-      {"GET", "/v1/jobs", B::none},
-      {"GET", "/v1/jobs/{id}", B::none},
-      {"DELETE", "/v1/jobs/{id}", B::none},
-      {"GET", "/v1/jobs/{id}/result", B::none},
-      {"GET", "/v1/jobs/{id}/frames/{n}", B::none},
-      {"POST", "/v1/gbuffers", B::gbuffer},
-      {"GET", "/v1/gbuffers/{id}", B::none},
-      {"DELETE", "/v1/gbuffers/{id}", B::none},
-      {"POST", "/v1/shade", B::json},
+      {"GET", "/healthz", B::none, &Api::get_healthz},
+      {"GET", "/readyz", B::none, &Api::get_readyz},
+      {"GET", "/metrics", B::none, &Api::get_metrics},
+      {"GET", "/openapi.json", B::none, &Api::get_openapi},
+      {"GET", "/v1/info", B::none, &Api::get_info},
+      {"POST", "/v1/meshes", B::mesh, &Api::post_mesh},
+      {"GET", "/v1/meshes/{id}", B::none, &Api::get_mesh},
+      {"DELETE", "/v1/meshes/{id}", B::none, &Api::delete_mesh},
+      {"POST", "/v1/render", B::json, &Api::post_render},
+      {"POST", "/v1/jobs", B::json, &Api::post_job},
+      {"GET", "/v1/jobs", B::none, &Api::list_jobs},
+      {"GET", "/v1/jobs/{id}", B::none, &Api::get_job},
+      {"DELETE", "/v1/jobs/{id}", B::none, &Api::delete_job},
+      {"GET", "/v1/jobs/{id}/result", B::none, &Api::get_job_result},
+      {"GET", "/v1/jobs/{id}/frames/{n}", B::none, &Api::get_job_frame},
+      {"POST", "/v1/gbuffers", B::gbuffer, &Api::post_gbuffer},
+      {"GET", "/v1/gbuffers/{id}", B::none, &Api::get_gbuffer},
+      {"DELETE", "/v1/gbuffers/{id}", B::none, &Api::delete_gbuffer},
+      {"POST", "/v1/shade", B::json, &Api::post_shade},
   };
   return routes;
 }
@@ -225,14 +225,14 @@ ApiResponse Api::busy(const std::string& code, const std::string& message) const
   return r;
 }
 
-ApiResponse Api::from_worker(const CallResult& res) {
-  switch (res.error) {
+ApiResponse Api::from_worker(CallError error, const std::optional<protocol::ErrorReply>& refused) const {
+  switch (error) {
     case CallError::none: {
-      const json& h = res.reply.header;
-      int status = h.value("status", 500);
+      if (!refused) return error_response(500, "internal_error", "internal error");
+      int status = refused->status;
       if (status < 400 || status > 599) status = 500;
-      ApiResponse r = error_response(status, h.value("error", std::string("internal_error")),
-                                     h.value("message", std::string("internal error")), h.value("path", std::string()));
+      ApiResponse r = error_response(status, refused->error.empty() ? "internal_error" : refused->error,
+                                     refused->message.empty() ? "internal error" : refused->message, refused->path);
       if (status == 503) r.headers.emplace_back("Retry-After", std::to_string(config_.retry_after_s));
       return r;
     }
@@ -264,9 +264,7 @@ std::string Api::test_hook(const ApiRequest& req) const {
 }
 
 ApiResponse Api::dispatch(const ApiRequest& req, const RouteMatch& m) {
-  const std::string pattern = m.route->pattern;
-  const auto& p = m.params;
-  // Body checks shared by every POST route.
+  // Body checks shared by every route that takes a body.
   if (m.route->body != Route::Body::none) {
     if (draining_) return busy("draining", "the server is shutting down; retry on another replica");
     const std::string type = media_type(req.header("content-type"));
@@ -277,61 +275,27 @@ ApiResponse Api::dispatch(const ApiRequest& req, const RouteMatch& m) {
       return error_response(415, "unsupported_media_type", "the body must be an EXR (Content-Type: image/x-exr)");
     if (req.body.empty()) return error_response(400, "invalid_request", "the request body is empty", "/");
   }
-
-  if (pattern == "/healthz") return json_response(200, {{"status", "ok"}});
-  if (pattern == "/readyz") {
-    if (!draining_ && pool_.ready())
-      return json_response(200, {{"status", "ready"}, {"backend", pool_.backend()}, {"device", pool_.device()},
-                                 {"workers", pool_.alive()}});
-    return busy("not_ready", draining_ ? "draining: the server is shutting down"
-                                       : "warming up: " + std::to_string(pool_.alive()) + " of " +
-                                             std::to_string(pool_.count()) + " workers ready");
-  }
-  if (pattern == "/metrics") return metrics();
-  if (pattern == "/openapi.json") {
-    ApiResponse r;
-    r.body = openapi_document();
-    return r;
-  }
-  if (pattern == "/v1/info") return info();
-  if (pattern == "/v1/meshes") return post_mesh(req);
-  if (pattern == "/v1/meshes/{id}") return get_blob("meshes", p[0], req.method == "DELETE");
-  if (pattern == "/v1/gbuffers") return post_gbuffer(req);
-  if (pattern == "/v1/gbuffers/{id}") return get_blob("gbuffers", p[0], req.method == "DELETE");
-  if (pattern == "/v1/render") return post_render(req, false);
-  if (pattern == "/v1/shade") return post_render(req, true);
-  if (pattern == "/v1/jobs" && req.method == "POST") return post_job(req);
-  if (pattern == "/v1/jobs") {
-    json list = json::array();
-    for (const JobRecord& r : jobs_.list()) list.push_back(r.to_json());
-    return json_response(200, {{"jobs", list}});
-  }
-  if (pattern == "/v1/jobs/{id}") {
-    if (!JobManager::valid_id(p[0])) return error_response(404, "not_found", "no such job");
-    if (req.method == "DELETE") {
-      auto r = jobs_.cancel(p[0]);
-      if (!r) return error_response(404, "not_found", "no such job");
-      for (int i = 0; i < 100 && r->state == JobState::running; ++i) {  // a running frame is stopped at once
-        std::this_thread::sleep_for(std::chrono::milliseconds(20));
-        r = jobs_.get(p[0]);
-      }
-      return json_response(200, r->to_json());
-    }
-    const auto r = jobs_.get(p[0]);
-    if (!r) return error_response(404, "not_found", "no such job");
-    return json_response(200, r->to_json());
-  }
-  if (pattern == "/v1/jobs/{id}/result") return get_job_file(req, p[0], -1);
-  if (pattern == "/v1/jobs/{id}/frames/{n}") {
-    const std::string& n = p[1];
-    if (n.empty() || n.size() > 9 || !std::all_of(n.begin(), n.end(), [](char c) { return c >= '0' && c <= '9'; }))
-      return error_response(404, "not_found", "no such frame (frames are numbered 0, 1, ...)");
-    return get_job_file(req, p[0], std::stoi(n));
-  }
-  return error_response(404, "not_found", "no such route");
+  return (this->*m.route->handler)(req, m.params);
 }
 
-ApiResponse Api::post_mesh(const ApiRequest& req) {
+ApiResponse Api::get_healthz(const ApiRequest&, const Params&) { return json_response(200, {{"status", "ok"}}); }
+
+ApiResponse Api::get_readyz(const ApiRequest&, const Params&) {
+  if (!draining_ && pool_.ready())
+    return json_response(200, {{"status", "ready"}, {"backend", pool_.backend()}, {"device", pool_.device()},
+                               {"workers", pool_.alive()}});
+  return busy("not_ready", draining_ ? "draining: the server is shutting down"
+                                     : "warming up: " + std::to_string(pool_.alive()) + " of " +
+                                           std::to_string(pool_.count()) + " workers ready");
+}
+
+ApiResponse Api::get_openapi(const ApiRequest&, const Params&) {
+  ApiResponse r;
+  r.body = openapi_document();
+  return r;
+}
+
+ApiResponse Api::post_mesh(const ApiRequest& req, const Params&) {
   std::string format = req.query_value("format");
   if (!format.empty()) {
     MeshFormat f;
@@ -352,34 +316,32 @@ ApiResponse Api::post_mesh(const ApiRequest& req) {
   }
   const std::string hex = sha256_hex(req.body);
   if (auto meta = store_.meta("meshes", hex)) return json_response(200, *meta);
-  WireMessage msg;
-  msg.header = {{"op", "mesh_import"}, {"format", format}, {"hook", test_hook(req)}};
-  msg.payload = req.body;
-  const CallResult res = pool_.call(msg, config_.render_timeout_s, true);
-  if (res.error != CallError::none || !res.reply.header.value("ok", false)) return from_worker(res);
-  const json& h = res.reply.header;
-  const json meta = {{"id", "sha256:" + hex},          {"format", h.at("format")},
-                     {"vertices", h.at("vertices")},   {"triangles", h.at("triangles")},
-                     {"bounds", h.at("bounds")},       {"bytes", req.body.size()}};
-  const bool created = store_.put("meshes", hex, res.reply.payload, meta);
+  const auto a = pool_.call(protocol::MeshImportRequest{format, test_hook(req)}, req.body, config_.render_timeout_s, true);
+  if (!a.ok()) return from_worker(a);
+  const protocol::MeshImportReply& m = a.reply;
+  const json meta = {{"id", "sha256:" + hex},     {"format", m.format},
+                     {"vertices", m.vertices},    {"triangles", m.triangles},
+                     {"bounds", {m.bounds_min, m.bounds_max}}, {"bytes", req.body.size()}};
+  const bool created = store_.put("meshes", hex, a.payload, meta);
   ApiResponse r = json_response(created ? 201 : 200, meta);
   r.headers.emplace_back("Location", "/v1/meshes/sha256:" + hex);
   return r;
 }
 
-ApiResponse Api::post_gbuffer(const ApiRequest& req) {
+ApiResponse Api::get_mesh(const ApiRequest&, const Params& p) { return blob("meshes", p[0], false); }
+ApiResponse Api::delete_mesh(const ApiRequest&, const Params& p) { return blob("meshes", p[0], true); }
+
+ApiResponse Api::post_gbuffer(const ApiRequest& req, const Params&) {
   const std::string hex = sha256_hex(req.body);
   if (auto meta = store_.meta("gbuffers", hex)) return json_response(200, *meta);
-  WireMessage msg;
-  msg.header = {{"op", "gbuffer_import"}, {"hook", test_hook(req)}};
-  msg.payload = req.body;
-  const CallResult res = pool_.call(msg, config_.render_timeout_s, true);
-  if (res.error != CallError::none || !res.reply.header.value("ok", false)) return from_worker(res);
-  const json& h = res.reply.header;
+  const auto a = pool_.call(protocol::GbufferImportRequest{test_hook(req)}, req.body, config_.render_timeout_s, true);
+  if (!a.ok()) return from_worker(a);
+  json channels = json::array();
+  for (OutputChannel c : a.reply.channels) channels.push_back(output_channel_name(c));
   const json meta = {{"id", "sha256:" + hex},
-                     {"width", h.at("width")},
-                     {"height", h.at("height")},
-                     {"channels", h.at("channels")},
+                     {"width", a.reply.width},
+                     {"height", a.reply.height},
+                     {"channels", channels},
                      {"bytes", req.body.size()}};
   const bool created = store_.put("gbuffers", hex, req.body, meta);
   ApiResponse r = json_response(created ? 201 : 200, meta);
@@ -387,7 +349,10 @@ ApiResponse Api::post_gbuffer(const ApiRequest& req) {
   return r;
 }
 
-ApiResponse Api::get_blob(const std::string& kind, const std::string& id, bool remove) {
+ApiResponse Api::get_gbuffer(const ApiRequest&, const Params& p) { return blob("gbuffers", p[0], false); }
+ApiResponse Api::delete_gbuffer(const ApiRequest&, const Params& p) { return blob("gbuffers", p[0], true); }
+
+ApiResponse Api::blob(const std::string& kind, const std::string& id, bool remove) {
   const char* what = kind == "meshes" ? "mesh" : "G-buffer";
   const std::string hex = blob_hex(id);
   if (hex.empty()) return error_response(404, "not_found", std::string("no such ") + what + " (ids are \"sha256:<64 hex>\")");
@@ -403,36 +368,41 @@ ApiResponse Api::get_blob(const std::string& kind, const std::string& id, bool r
   return json_response(200, *meta);
 }
 
-ApiResponse Api::post_render(const ApiRequest& req, bool shade) {
-  WireMessage msg;
-  msg.header = {{"op", shade ? "shade" : "render"},
-                {"accept", wants_png(req) ? "png" : "exr"},
-                {"frame", -1},
-                {"hook", test_hook(req)}};
-  msg.payload = req.body;
-  CallResult res = pool_.call(msg, config_.render_timeout_s, true);
-  if (res.error != CallError::none || !res.reply.header.value("ok", false)) return from_worker(res);
-  const json& h = res.reply.header;
-  metrics_.add_rendered(h.value("frames", std::uint64_t{0}), h.value("triangles", std::uint64_t{0}),
-                        h.value("pixels", std::uint64_t{0}));
+ApiResponse Api::rendered(Answer<protocol::RenderReply>& a) {
+  if (!a.ok()) return from_worker(a);
+  const protocol::RenderReply& h = a.reply;
+  metrics_.add_rendered(h.frames, h.triangles, h.pixels);
   ApiResponse r;
-  r.content_type = h.value("content_type", std::string("image/x-exr"));
-  r.body = std::move(res.reply.payload);  // images can be large: no copy
-  r.headers.emplace_back("Server-Timing", server_timing(h.value("timings", json::object())));
-  r.headers.emplace_back("X-Clshade-Backend", h.value("backend", std::string()));
-  r.headers.emplace_back("X-Clshade-Device", h.value("device", std::string()));
-  r.headers.emplace_back("X-Clshade-Frames", std::to_string(h.value("frames", 0)));
+  r.content_type = protocol::image_content_type(h.encoding);
+  r.body = std::move(a.payload);  // images can be large: no copy
+  r.headers.emplace_back("Server-Timing", server_timing(h.timings));
+  r.headers.emplace_back("X-Clshade-Backend", h.backend);
+  r.headers.emplace_back("X-Clshade-Device", h.device);
+  r.headers.emplace_back("X-Clshade-Frames", std::to_string(h.frames));
   return r;
 }
 
-ApiResponse Api::post_job(const ApiRequest& req) {
+ApiResponse Api::post_render(const ApiRequest& req, const Params&) {
+  protocol::RenderRequest call;
+  call.accept = wants_png(req) ? protocol::ImageEncoding::png : protocol::ImageEncoding::exr;
+  call.hook = test_hook(req);
+  auto a = pool_.call(call, req.body, config_.render_timeout_s, true);
+  return rendered(a);
+}
+
+ApiResponse Api::post_shade(const ApiRequest& req, const Params&) {
+  protocol::ShadeRequest call;
+  call.accept = wants_png(req) ? protocol::ImageEncoding::png : protocol::ImageEncoding::exr;
+  call.hook = test_hook(req);
+  auto a = pool_.call(call, req.body, config_.render_timeout_s, true);
+  return rendered(a);
+}
+
+ApiResponse Api::post_job(const ApiRequest& req, const Params&) {
   if (jobs_.queued() >= config_.max_queued_jobs) return busy("queue_full", "the job queue is full; retry later");
-  WireMessage msg;
-  msg.header = {{"op", "scene_check"}};
-  msg.payload = req.body;
-  const CallResult res = pool_.call(msg, config_.render_timeout_s, true);
-  if (res.error != CallError::none || !res.reply.header.value("ok", false)) return from_worker(res);
-  const auto job = jobs_.submit(req.body, res.reply.header, test_hook(req));
+  const auto a = pool_.call(protocol::SceneCheckRequest{}, req.body, config_.render_timeout_s, true);
+  if (!a.ok()) return from_worker(a);
+  const auto job = jobs_.submit(req.body, a.reply, test_hook(req));
   if (!job) return busy("queue_full", "the job queue is full; retry later");
   json body = job->to_json();
   body["location"] = "/v1/jobs/" + job->id;
@@ -441,7 +411,40 @@ ApiResponse Api::post_job(const ApiRequest& req) {
   return r;
 }
 
-ApiResponse Api::get_job_file(const ApiRequest& req, const std::string& id, int frame) {
+ApiResponse Api::list_jobs(const ApiRequest&, const Params&) {
+  json list = json::array();
+  for (const JobRecord& r : jobs_.list()) list.push_back(r.to_json());
+  return json_response(200, {{"jobs", list}});
+}
+
+ApiResponse Api::get_job(const ApiRequest&, const Params& p) {
+  if (!JobManager::valid_id(p[0])) return error_response(404, "not_found", "no such job");
+  const auto r = jobs_.get(p[0]);
+  if (!r) return error_response(404, "not_found", "no such job");
+  return json_response(200, r->to_json());
+}
+
+ApiResponse Api::delete_job(const ApiRequest&, const Params& p) {
+  if (!JobManager::valid_id(p[0])) return error_response(404, "not_found", "no such job");
+  auto r = jobs_.cancel(p[0]);
+  if (!r) return error_response(404, "not_found", "no such job");
+  for (int i = 0; i < 100 && r->state == JobState::running; ++i) {  // a running frame is stopped at once
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    r = jobs_.get(p[0]);
+  }
+  return json_response(200, r->to_json());
+}
+
+ApiResponse Api::get_job_result(const ApiRequest& req, const Params& p) { return job_file(req, p[0], -1); }
+
+ApiResponse Api::get_job_frame(const ApiRequest& req, const Params& p) {
+  const std::string& n = p[1];
+  if (n.empty() || n.size() > 9 || !std::all_of(n.begin(), n.end(), [](char c) { return c >= '0' && c <= '9'; }))
+    return error_response(404, "not_found", "no such frame (frames are numbered 0, 1, ...)");
+  return job_file(req, p[0], std::stoi(n));
+}
+
+ApiResponse Api::job_file(const ApiRequest& req, const std::string& id, int frame) {
   if (!JobManager::valid_id(id)) return error_response(404, "not_found", "no such job");
   const auto job = jobs_.get(id);
   if (!job) return error_response(404, "not_found", "no such job");
@@ -454,13 +457,11 @@ ApiResponse Api::get_job_file(const ApiRequest& req, const std::string& id, int 
     return error_response(409, "not_ready", msg);
   }
   if (wants_png(req)) {
-    WireMessage msg;
-    msg.header = {{"op", "preview"}, {"file", path}};
-    const CallResult res = pool_.call(msg, config_.render_timeout_s, true);
-    if (res.error != CallError::none || !res.reply.header.value("ok", false)) return from_worker(res);
+    auto a = pool_.call(protocol::PreviewRequest{path}, {}, config_.render_timeout_s, true);
+    if (!a.ok()) return from_worker(a);
     ApiResponse r;
     r.content_type = "image/png";
-    r.body = res.reply.payload;
+    r.body = std::move(a.payload);
     return r;
   }
   ApiResponse r;
@@ -469,8 +470,8 @@ ApiResponse Api::get_job_file(const ApiRequest& req, const std::string& id, int 
   return r;
 }
 
-ApiResponse Api::info() const {
-  json limits = limits_to_json(config_.limits);
+ApiResponse Api::get_info(const ApiRequest&, const Params&) {
+  json limits = protocol::limits_to_json(config_.limits);
   limits["max_body_bytes"] = config_.max_body_bytes;
   limits["max_gbuffer_bytes"] = config_.max_gbuffer_bytes;
   limits["max_path_bytes"] = config_.max_path_bytes;
@@ -489,7 +490,7 @@ ApiResponse Api::info() const {
                              {"limits", limits}});
 }
 
-ApiResponse Api::metrics() const {
+ApiResponse Api::get_metrics(const ApiRequest&, const Params&) {
   ApiResponse r;
   r.content_type = "text/plain; version=0.0.4";
   r.body = metrics_.render({

@@ -4,6 +4,7 @@
 #include <atomic>
 #include <cstdint>
 #include <map>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -40,11 +41,18 @@ struct ApiResponse {
 ApiResponse error_response(int status, const std::string& code, const std::string& message,
                            const std::string& path = "");
 
-// One route of the API. `pattern` segments "{name}" match one path segment.
+class Api;
+
+// One route of the API: method, pattern (segments "{name}" match one path segment, passed to the
+// handler in order), what body it takes, and its handler. The one list of routes: dispatch, 404/405,
+// the HTTP layer's body routes and the OpenAPI test all read api_routes().
 struct Route {
+  using Params = std::vector<std::string>;
+  using Handler = ApiResponse (Api::*)(const ApiRequest&, const Params&);
   const char* method;
   const char* pattern;
   enum class Body { none, json, mesh, gbuffer } body;
+  Handler handler;
 };
 const std::vector<Route>& api_routes();
 
@@ -71,18 +79,41 @@ class Api {
   int in_flight() const { return in_flight_; }
 
  private:
+  friend const std::vector<Route>& api_routes();
+  using Params = Route::Params;
+
   ApiResponse dispatch(const ApiRequest& req, const RouteMatch& m);
-  ApiResponse from_worker(const CallResult& res);  // maps a failed call or error reply
+  // Maps a failed call, or the worker's error reply, to the client's answer.
+  ApiResponse from_worker(CallError error, const std::optional<protocol::ErrorReply>& refused) const;
+  template <class Reply>
+  ApiResponse from_worker(const Answer<Reply>& a) const { return from_worker(a.error, a.refused); }
   ApiResponse busy(const std::string& code, const std::string& message) const;  // 503 + Retry-After
-  ApiResponse post_mesh(const ApiRequest& req);
-  ApiResponse post_gbuffer(const ApiRequest& req);
-  ApiResponse get_blob(const std::string& kind, const std::string& id, bool remove);
-  ApiResponse post_render(const ApiRequest& req, bool shade);
-  ApiResponse post_job(const ApiRequest& req);
-  ApiResponse get_job_file(const ApiRequest& req, const std::string& id, int frame);
-  ApiResponse info() const;
-  ApiResponse metrics() const;
   std::string test_hook(const ApiRequest& req) const;
+
+  // Route handlers (api_routes() names each).
+  ApiResponse get_healthz(const ApiRequest& req, const Params& p);
+  ApiResponse get_readyz(const ApiRequest& req, const Params& p);
+  ApiResponse get_metrics(const ApiRequest& req, const Params& p);
+  ApiResponse get_openapi(const ApiRequest& req, const Params& p);
+  ApiResponse get_info(const ApiRequest& req, const Params& p);
+  ApiResponse post_mesh(const ApiRequest& req, const Params& p);
+  ApiResponse get_mesh(const ApiRequest& req, const Params& p);
+  ApiResponse delete_mesh(const ApiRequest& req, const Params& p);
+  ApiResponse post_render(const ApiRequest& req, const Params& p);
+  ApiResponse post_job(const ApiRequest& req, const Params& p);
+  ApiResponse list_jobs(const ApiRequest& req, const Params& p);
+  ApiResponse get_job(const ApiRequest& req, const Params& p);
+  ApiResponse delete_job(const ApiRequest& req, const Params& p);
+  ApiResponse get_job_result(const ApiRequest& req, const Params& p);
+  ApiResponse get_job_frame(const ApiRequest& req, const Params& p);
+  ApiResponse post_gbuffer(const ApiRequest& req, const Params& p);
+  ApiResponse get_gbuffer(const ApiRequest& req, const Params& p);
+  ApiResponse delete_gbuffer(const ApiRequest& req, const Params& p);
+  ApiResponse post_shade(const ApiRequest& req, const Params& p);
+
+  ApiResponse blob(const std::string& kind, const std::string& id, bool remove);
+  ApiResponse rendered(Answer<protocol::RenderReply>& a);  // the image answer of render and shade
+  ApiResponse job_file(const ApiRequest& req, const std::string& id, int frame);
 
   const ServerConfig& config_;
   Store& store_;

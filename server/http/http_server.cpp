@@ -122,8 +122,15 @@ struct HttpServer::Impl {
     });
     auto body_route = [this](const httplib::Request& req, httplib::Response& res,
                              const httplib::ContentReader& reader) { with_body(req, res, reader); };
-    for (const Route& r : api_routes())
-      if (r.body != Route::Body::none) svr.Post(r.pattern, body_route);  // literal patterns only
+    // Routes with a body are literal patterns; everything else is answered in pre_route.
+    for (const Route& r : api_routes()) {
+      if (r.body == Route::Body::none) continue;
+      const std::string method = r.method;
+      if (method == "POST") svr.Post(r.pattern, body_route);
+      else if (method == "PUT") svr.Put(r.pattern, body_route);
+      else if (method == "PATCH") svr.Patch(r.pattern, body_route);
+      else std::cerr << "clshade-server: route " << method << " " << r.pattern << " cannot take a body" << std::endl;
+    }
 
     svr.set_exception_handler([](const httplib::Request& req, httplib::Response& res, std::exception_ptr ep) {
       try {

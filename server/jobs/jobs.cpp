@@ -66,12 +66,14 @@ const char* job_state_name(JobState s) {
 }
 
 json JobRecord::to_json() const {
+  json t = json::object();
+  for (const auto& [phase, ms] : timings) t[phase] = ms;
   json j = {{"id", id},
             {"state", job_state_name(state)},
             {"frames_done", frames_done},
             {"frames_total", frames_total},
             {"created", created},
-            {"timings", timings},
+            {"timings", t},
             {"error", error}};
   if (!started.empty()) j["started"] = started;
   if (!finished.empty()) j["finished"] = finished;
@@ -100,7 +102,7 @@ std::string JobManager::result_path(const std::string& id) const { return dir(id
 
 void JobManager::persist(const JobRecord& r) {
   json j = r.to_json();
-  j["outputs"] = r.outputs;
+  j["outputs"] = protocol::outputs_to_json(r.outputs);
   j["hook"] = r.hook;
   try {
     write_file_atomic(dir(r.id) + "/job.json", j.dump(), store_.tmp_dir());
@@ -122,9 +124,15 @@ bool JobManager::read_record(const std::string& id, JobRecord* out) const {
     r.created = j.value("created", std::string());
     r.started = j.value("started", std::string());
     r.finished = j.value("finished", std::string());
-    r.timings = j.value("timings", json::object());
+    if (const auto t = j.find("timings"); t != j.end() && t->is_object())
+      for (const auto& [phase, ms] : t->items())
+        if (ms.is_number()) r.timings[phase] = ms.get<double>();
     r.error = j.value("error", json());
-    r.outputs = j.at("outputs");
+    std::string why;
+    if (!protocol::outputs_from_json(j.at("outputs"), r.outputs, why)) {
+      log_line("job " + id + ": job.json outputs " + why);
+      return false;
+    }
     r.hook = j.value("hook", std::string());
     *out = std::move(r);
     return true;
@@ -204,13 +212,14 @@ void JobManager::stop(Clock::time_point deadline) {
   killer.join();
 }
 
-std::optional<JobRecord> JobManager::submit(const std::string& scene, const json& check, const std::string& hook) {
+std::optional<JobRecord> JobManager::submit(const std::string& scene, const protocol::SceneCheckReply& check,
+                                            const std::string& hook) {
   std::unique_lock<std::mutex> lock(mu_);
   if (static_cast<int>(queue_.size()) >= options_.max_queued) return std::nullopt;
   JobRecord r;
   r.id = new_job_id();
-  r.frames_total = check.at("frames").get<int>();
-  r.outputs = check.at("outputs");
+  r.frames_total = static_cast<int>(check.frames);  // at most --max-cameras
+  r.outputs = check.outputs;
   r.created = now_utc();
   r.hook = hook;
   fs::create_directories(dir(r.id) + "/frames");
@@ -352,14 +361,13 @@ void JobManager::run_job(const std::string& id) {
     finish(JobState::failed, {{"error", "internal_error"}, {"message", "the job's scene is missing from the store"}});
     return;
   }
-  auto fail_from = [&](const CallResult& res) {
+  auto fail_from = [&](CallError error, const std::optional<protocol::ErrorReply>& refused) {
     if (cancel_requested()) return finish(JobState::cancelled, nullptr);
     if (stopping_) return finish(JobState::queued, nullptr);  // runs again after the restart
     json err;
-    switch (res.error) {
+    switch (error) {
       case CallError::none:
-        err = {{"error", res.reply.header.value("error", std::string("internal_error"))},
-               {"message", res.reply.header.value("message", std::string())}};
+        err = {{"error", refused ? refused->error : "internal_error"}, {"message", refused ? refused->message : ""}};
         break;
       case CallError::timeout:
         err = {{"error", "render_timeout"}, {"message", "a frame ran past --render-timeout-s"}};
@@ -381,35 +389,33 @@ void JobManager::run_job(const std::string& id) {
     if (cancel_requested()) return finish(JobState::cancelled, nullptr);
     if (stopping_) return finish(JobState::queued, nullptr);
     if (file_exists(frame_path(id, n))) continue;
-    WireMessage req;
-    req.header = {{"op", "render"}, {"frame", n}, {"accept", "exr"}, {"cache_key", id}, {"hook", snapshot.hook}};
-    req.payload = scene;
-    const CallResult res = pool_.call(req, options_.frame_timeout_s, false, cancelled);
-    if (res.error != CallError::none || !res.reply.header.value("ok", false)) return fail_from(res);
+    protocol::RenderRequest req;
+    req.frame = n;
+    req.accept = protocol::ImageEncoding::exr;
+    req.cache_key = id;
+    req.hook = snapshot.hook;
+    const auto a = pool_.call(req, scene, options_.frame_timeout_s, false, cancelled);
+    if (!a.ok()) return fail_from(a.error, a.refused);
     try {
-      write_file_atomic(frame_path(id, n), res.reply.payload, store_.tmp_dir());
+      write_file_atomic(frame_path(id, n), a.payload, store_.tmp_dir());
     } catch (const std::exception& e) {
       log_line(std::string("job ") + id + ": " + e.what());
       return finish(JobState::failed, {{"error", "internal_error"}, {"message", "the frame could not be stored"}});
     }
-    metrics_.add_rendered(1, res.reply.header.value("triangles", std::uint64_t{0}),
-                          res.reply.header.value("pixels", std::uint64_t{0}));
+    metrics_.add_rendered(1, a.reply.triangles, a.reply.pixels);
     std::lock_guard<std::mutex> lock(mu_);
     JobRecord& r = jobs_[id];
     r.frames_done = std::min(r.frames_total, r.frames_done + 1);
-    const json timings = res.reply.header.value("timings", json::object());
-    for (const auto& [phase, ms] : timings.items())
-      if (ms.is_number()) r.timings[phase] = r.timings.value(phase, 0.0) + ms.get<double>();
+    for (const auto& [phase, ms] : a.reply.timings) r.timings[phase] += ms;
     persist(r);
   }
-  WireMessage req;
-  req.header = {{"op", "assemble"}, {"outputs", snapshot.outputs}};
-  req.header["files"] = json::array();
-  for (int n = 0; n < snapshot.frames_total; ++n) req.header["files"].push_back(frame_path(id, n));
-  const CallResult res = pool_.call(req, options_.frame_timeout_s, false, cancelled);
-  if (res.error != CallError::none || !res.reply.header.value("ok", false)) return fail_from(res);
+  protocol::AssembleRequest req;
+  req.outputs = snapshot.outputs;
+  for (int n = 0; n < snapshot.frames_total; ++n) req.files.push_back(frame_path(id, n));
+  const auto a = pool_.call(req, {}, options_.frame_timeout_s, false, cancelled);
+  if (!a.ok()) return fail_from(a.error, a.refused);
   try {
-    write_file_atomic(result_path(id), res.reply.payload, store_.tmp_dir());
+    write_file_atomic(result_path(id), a.payload, store_.tmp_dir());
   } catch (const std::exception& e) {
     log_line(std::string("job ") + id + ": " + e.what());
     return finish(JobState::failed, {{"error", "internal_error"}, {"message", "the result could not be stored"}});

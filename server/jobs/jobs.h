@@ -30,9 +30,9 @@ struct JobRecord {
   int frames_total = 0;
   int frames_done = 0;
   std::string created, started, finished;  // RFC 3339 UTC, empty until reached
-  nlohmann::json timings = nlohmann::json::object();  // ms per phase, summed over frames
+  protocol::Timings timings;                           // ms per phase, summed over frames
   nlohmann::json error;                                // null, or {"error": code, "message": ...}
-  nlohmann::json outputs;                              // the scene's outputs (for assembling the result)
+  Outputs outputs;                                     // the scene's outputs (for assembling the result)
   std::string hook;                                    // test hook (only with --test-hooks)
   nlohmann::json to_json() const;                      // the API view (GET /v1/jobs/{id})
 };
@@ -58,7 +58,8 @@ class JobManager {
 
   // Persists and queues a validated scene. `check` is the worker's scene_check answer.
   // Returns nullopt when the queue is full.
-  std::optional<JobRecord> submit(const std::string& scene, const nlohmann::json& check, const std::string& hook);
+  std::optional<JobRecord> submit(const std::string& scene, const protocol::SceneCheckReply& check,
+                                  const std::string& hook);
   std::optional<JobRecord> get(const std::string& id) const;
   std::vector<JobRecord> list() const;
   std::optional<JobRecord> cancel(const std::string& id);

@@ -86,6 +86,7 @@ const char* wire_status_name(WireStatus s) {
     case WireStatus::cancelled: return "cancelled";
     case WireStatus::error: return "error";
     case WireStatus::too_large: return "too_large";
+    case WireStatus::malformed: return "malformed";
   }
   return "?";
 }
@@ -115,7 +116,7 @@ WireStatus read_message(int fd, WireMessage& m, std::uint64_t max_payload, Clock
   s = read_all(fd, m.payload.data(), m.payload.size(), deadline, cancelled, false);
   if (s != WireStatus::ok) return s;
   m.header = nlohmann::json::parse(header, nullptr, false);
-  if (m.header.is_discarded() || !m.header.is_object()) return WireStatus::error;
+  if (m.header.is_discarded() || !m.header.is_object()) return WireStatus::malformed;
   return WireStatus::ok;
 }
 

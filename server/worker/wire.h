@@ -16,7 +16,8 @@ struct WireMessage {
   std::string payload;
 };
 
-enum class WireStatus { ok, eof, timeout, cancelled, error, too_large };
+// malformed: the framing was intact but the header is not a JSON object.
+enum class WireStatus { ok, eof, timeout, cancelled, error, too_large, malformed };
 const char* wire_status_name(WireStatus s);
 
 using Clock = std::chrono::steady_clock;

@@ -1,7 +1,7 @@
-// Worker operations (header "op"): init, mesh_import, scene_check, render, assemble, gbuffer_import,
-// shade, preview. Errors become replies {ok:false, status, error, message, path}; only messages
-// written for clients (RequestError, MeshError, CostError and our own) leave the process, anything
-// else is logged here and answered with a generic 500.
+// The worker's side of server/worker/protocol.h: one function per operation, typed request in,
+// typed reply + payload out. Errors become protocol::ErrorReply; only messages written for clients
+// (RequestError, MeshError, CostError and our own) leave the process, anything else is logged here
+// and answered with a generic 500.
 #include "server/worker/worker.h"
 
 #include <chrono>
@@ -28,6 +28,7 @@
 #include "server/worker/shade_gbuffer.h"
 #include "server/store/sha256.h"
 #include "server/store/store.h"
+#include "server/worker/protocol.h"
 #include "server/worker/wire.h"
 
 #if defined(__SANITIZE_ADDRESS__)
@@ -43,6 +44,14 @@ namespace {
 
 using json = nlohmann::json;
 using Ms = std::chrono::duration<double, std::milli>;
+namespace proto = protocol;
+
+// A typed reply and its payload (an encoded image, a serialized mesh, ...).
+template <class Reply>
+struct Out {
+  Reply reply;
+  std::string payload;
+};
 
 // An error with a status and a message written for the client.
 struct Failure {
@@ -132,10 +141,8 @@ void apply_memory_limit(std::uint64_t bytes) {
 #endif
 }
 
-void run_hook(Worker& w, const json& h) {
-  if (!w.test_hooks) return;
-  const std::string hook = h.value("hook", std::string());
-  if (hook.empty()) return;
+void run_hook(Worker& w, const std::string& hook) {
+  if (!w.test_hooks || hook.empty()) return;
   if (hook == "crash") std::abort();
   if (hook == "exit") ::_exit(3);
   if (hook == "hang")
@@ -210,110 +217,84 @@ std::shared_ptr<Scene> load_scene(Worker& w, const std::string& text, const std:
   return scene;
 }
 
-json outputs_to_json(const Outputs& o) {
-  static const std::map<OutputChannel, const char*> names{
-      {OutputChannel::rgba, "rgba"}, {OutputChannel::z, "z"},           {OutputChannel::n, "n"},
-      {OutputChannel::p, "p"},       {OutputChannel::albedo, "albedo"}, {OutputChannel::id, "id"}};
-  json ch = json::array();
-  for (auto c : o.channels) ch.push_back(names.at(c));
-  return {{"channels", ch}, {"pixel_type", o.pixel_type == PixelType::half ? "half" : "float"},
-          {"compression", o.compression}};
-}
-
-Outputs outputs_from_json(const json& j) {
-  static const std::map<std::string, OutputChannel> names{
-      {"rgba", OutputChannel::rgba}, {"z", OutputChannel::z},           {"n", OutputChannel::n},
-      {"p", OutputChannel::p},       {"albedo", OutputChannel::albedo}, {"id", OutputChannel::id}};
-  Outputs o;
-  o.channels.clear();
-  for (const auto& c : j.at("channels")) o.channels.push_back(names.at(c.get<std::string>()));
-  o.pixel_type = j.at("pixel_type").get<std::string>() == "half" ? PixelType::half : PixelType::float32;
-  o.compression = j.at("compression").get<std::string>();
-  return o;
-}
-
 PreviewOptions preview_options(std::size_t frames) {
   PreviewOptions p;
   if (frames > 1) p.sheet_columns = static_cast<int>(std::ceil(std::sqrt(static_cast<double>(frames))));
   return p;
 }
 
-WireMessage op_mesh_import(Worker& w, const WireMessage& req) {
-  const auto bytes = std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(req.payload.data()),
-                                                   req.payload.size());
+Out<proto::MeshImportReply> op_mesh_import(Worker& w, const proto::MeshImportRequest& req, const std::string& payload) {
+  const auto bytes = std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(payload.data()),
+                                                   payload.size());
   MeshFormat format;
-  const std::string name = req.header.value("format", std::string("auto"));
-  if (name == "auto") format = mesh_format_sniff(bytes);
-  else if (!mesh_format_from_name(name, &format)) throw Failure{400, "invalid_request", "unknown mesh format", ""};
+  if (req.format == "auto") format = mesh_format_sniff(bytes);
+  else if (!mesh_format_from_name(req.format, &format))
+    throw Failure{400, "invalid_request", "unknown mesh format", ""};
   const Mesh mesh = import_mesh(bytes, format, w.limits);
   const Bounds b = mesh_bounds(mesh);
-  WireMessage r;
-  r.header = {{"ok", true},
-              {"format", mesh_format_name(format)},
-              {"vertices", mesh.vertex_count()},
-              {"triangles", mesh.triangle_count()},
-              {"bounds", {{b.min[0], b.min[1], b.min[2]}, {b.max[0], b.max[1], b.max[2]}}}};
-  r.payload = serialize_mesh(mesh);
-  return r;
+  Out<proto::MeshImportReply> out;
+  out.reply.format = mesh_format_name(format);
+  out.reply.vertices = mesh.vertex_count();
+  out.reply.triangles = mesh.triangle_count();
+  out.reply.bounds_min = {b.min[0], b.min[1], b.min[2]};
+  out.reply.bounds_max = {b.max[0], b.max[1], b.max[2]};
+  out.payload = serialize_mesh(mesh);
+  return out;
 }
 
-json scene_stats(const Scene& s) {
-  const std::uint64_t frames = s.cameras.size();
-  return {{"frames", frames},
-          {"width", s.width},
-          {"height", s.height},
-          {"batch", s.batch},
-          {"triangles", scene_triangles(s)},
-          {"lights", s.lights.size()},
-          {"pixels", std::uint64_t(s.width) * std::uint64_t(s.height) * frames},
-          {"outputs", outputs_to_json(s.outputs)}};
+Out<proto::SceneCheckReply> op_scene_check(Worker& w, const proto::SceneCheckRequest&, const std::string& payload) {
+  const auto scene = load_scene(w, payload, "");
+  const Scene& s = *scene;
+  Out<proto::SceneCheckReply> out;
+  auto& r = out.reply;
+  r.frames = s.cameras.size();
+  r.width = s.width;
+  r.height = s.height;
+  r.batch = s.batch;
+  r.triangles = scene_triangles(s);
+  r.lights = s.lights.size();
+  r.pixels = std::uint64_t(s.width) * std::uint64_t(s.height) * r.frames;
+  r.outputs = s.outputs;
+  return out;
 }
 
-WireMessage op_scene_check(Worker& w, const WireMessage& req) {
-  const auto scene = load_scene(w, req.payload, "");
-  WireMessage r;
-  r.header = scene_stats(*scene);
-  r.header["ok"] = true;
-  return r;
+std::string encode_image(const std::vector<Frame>& frames, const Outputs& outputs, bool batch, proto::ImageEncoding e) {
+  if (e == proto::ImageEncoding::png) return to_string(encode_png(make_preview(frames, preview_options(frames.size()))));
+  return to_string(encode_exr(frames, outputs, batch));
 }
 
-WireMessage op_render(Worker& w, const WireMessage& req) {
+Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, const std::string& payload) {
   const auto t0 = std::chrono::steady_clock::now();
-  const auto scene = load_scene(w, req.payload, req.header.value("cache_key", std::string()));
+  const auto scene = load_scene(w, payload, req.cache_key);
   const auto t1 = std::chrono::steady_clock::now();
-  run_hook(w, req.header);
-  const long frame = req.header.value("frame", -1L);
+  run_hook(w, req.hook);
   Scene one;
   const Scene* target = scene.get();
-  if (frame >= 0) {
-    if (static_cast<std::size_t>(frame) >= scene->cameras.size())
+  if (req.frame >= 0) {
+    if (static_cast<std::uint64_t>(req.frame) >= scene->cameras.size())
       throw Failure{404, "not_found", "no such frame", ""};
     one = *scene;
-    one.cameras = {scene->cameras[static_cast<std::size_t>(frame)]};
+    one.cameras = {scene->cameras[static_cast<std::size_t>(req.frame)]};
     one.batch = false;
     target = &one;
   }
   PhaseTimes times;
   const std::vector<Frame> frames = w.renderer->render(*target, &times);
   const auto t2 = std::chrono::steady_clock::now();
-  WireMessage r;
-  const bool png = req.header.value("accept", std::string("exr")) == "png";
-  if (png) r.payload = to_string(encode_png(make_preview(frames, preview_options(frames.size()))));
-  else r.payload = to_string(encode_exr(frames, target->outputs, target->batch));
+  Out<proto::RenderReply> out;
+  out.payload = encode_image(frames, target->outputs, target->batch, req.accept);
   const auto t3 = std::chrono::steady_clock::now();
-  json timings = json::object();
-  timings["parse"] = Ms(t1 - t0).count();
-  for (const auto& [phase, ms] : times) timings[phase] = ms;
-  timings["encode"] = Ms(t3 - t2).count();
-  r.header = {{"ok", true},
-              {"timings", timings},
-              {"frames", frames.size()},
-              {"triangles", scene_triangles(*target) * frames.size()},
-              {"pixels", std::uint64_t(target->width) * std::uint64_t(target->height) * frames.size()},
-              {"backend", w.renderer->backend_name()},
-              {"device", w.renderer->device_name()},
-              {"content_type", png ? "image/png" : "image/x-exr"}};
-  return r;
+  auto& r = out.reply;
+  r.timings["parse"] = Ms(t1 - t0).count();
+  for (const auto& [phase, ms] : times) r.timings[phase] = ms;
+  r.timings["encode"] = Ms(t3 - t2).count();
+  r.frames = frames.size();
+  r.triangles = scene_triangles(*target) * frames.size();
+  r.pixels = std::uint64_t(target->width) * std::uint64_t(target->height) * frames.size();
+  r.backend = w.renderer->backend_name();
+  r.device = w.renderer->device_name();
+  r.encoding = req.accept;
+  return out;
 }
 
 std::vector<Frame> read_own_exr(const std::string& path) {
@@ -322,24 +303,18 @@ std::vector<Frame> read_own_exr(const std::string& path) {
   return decode_exr(to_bytes(bytes), ExrReadPolicy{});
 }
 
-WireMessage op_assemble(Worker&, const WireMessage& req) {
+Out<proto::AssembleReply> op_assemble(Worker&, const proto::AssembleRequest& req, const std::string&) {
   std::vector<Frame> frames;
-  for (const auto& f : req.header.at("files")) {
-    auto part = read_own_exr(f.get<std::string>());
+  for (const std::string& f : req.files) {
+    auto part = read_own_exr(f);
     for (auto& p : part) frames.push_back(std::move(p));
   }
-  WireMessage r;
-  r.payload = to_string(encode_exr(frames, outputs_from_json(req.header.at("outputs")), true));
-  r.header = {{"ok", true}};
-  return r;
+  return {{}, to_string(encode_exr(frames, req.outputs, true))};
 }
 
-WireMessage op_preview(Worker&, const WireMessage& req) {
-  const auto frames = read_own_exr(req.header.at("file").get<std::string>());
-  WireMessage r;
-  r.payload = to_string(encode_png(make_preview(frames, preview_options(frames.size()))));
-  r.header = {{"ok", true}, {"content_type", "image/png"}};
-  return r;
+Out<proto::PreviewReply> op_preview(Worker&, const proto::PreviewRequest& req, const std::string&) {
+  const auto frames = read_own_exr(req.file);
+  return {{}, to_string(encode_png(make_preview(frames, preview_options(frames.size()))))};
 }
 
 std::vector<Frame> decode_untrusted(const std::vector<std::uint8_t>& bytes, const Limits& limits) {
@@ -367,22 +342,24 @@ void check_gbuffer(const std::vector<Frame>& frames) {
     throw Failure{422, "invalid_gbuffer", "a G-buffer needs the channels P.X/P.Y/P.Z, N.X/N.Y/N.Z and id", ""};
 }
 
-WireMessage op_gbuffer_import(Worker& w, const WireMessage& req) {
-  const auto frames = decode_untrusted(to_bytes(req.payload), w.limits);
+Out<proto::GbufferImportReply> op_gbuffer_import(Worker& w, const proto::GbufferImportRequest&,
+                                                 const std::string& payload) {
+  const auto frames = decode_untrusted(to_bytes(payload), w.limits);
   check_gbuffer(frames);
   const Frame& f = frames[0];
-  json channels = json::array({"p", "n", "id"});
-  if (!f.albedo.empty()) channels.push_back("albedo");
-  if (!f.z.empty()) channels.push_back("z");
-  if (!f.rgba.empty()) channels.push_back("rgba");
-  WireMessage r;
-  r.header = {{"ok", true}, {"width", f.width}, {"height", f.height}, {"channels", channels}};
-  return r;
+  Out<proto::GbufferImportReply> out;
+  out.reply.width = f.width;
+  out.reply.height = f.height;
+  out.reply.channels = {OutputChannel::p, OutputChannel::n, OutputChannel::id};
+  if (!f.albedo.empty()) out.reply.channels.push_back(OutputChannel::albedo);
+  if (!f.z.empty()) out.reply.channels.push_back(OutputChannel::z);
+  if (!f.rgba.empty()) out.reply.channels.push_back(OutputChannel::rgba);
+  return out;
 }
 
-WireMessage op_shade(Worker& w, const WireMessage& req) {
+Out<proto::RenderReply> op_shade(Worker& w, const proto::ShadeRequest& req, const std::string& payload) {
   const auto t0 = std::chrono::steady_clock::now();
-  const json body = parse_strict_json(req.payload, w.limits);
+  const json body = parse_strict_json(payload, w.limits);
   const std::string hex = shade_gbuffer_id(body);
   std::string bytes;
   if (!read_whole_file(w.store + "/gbuffers/" + hex + ".exr", bytes, 16ull << 30))
@@ -391,45 +368,70 @@ WireMessage op_shade(Worker& w, const WireMessage& req) {
   check_gbuffer(frames);
   const ShadeRequest sr = parse_shade_request(body, frames[0].width, frames[0].height, w.limits);
   const auto t1 = std::chrono::steady_clock::now();
-  run_hook(w, req.header);
+  run_hook(w, req.hook);
   const Frame shaded = shade_gbuffer(frames[0], sr);
   const auto t2 = std::chrono::steady_clock::now();
-  WireMessage r;
-  const bool png = req.header.value("accept", std::string("exr")) == "png";
-  if (png) r.payload = to_string(encode_png(make_preview({shaded}, PreviewOptions{})));
-  else r.payload = to_string(encode_exr({shaded}, sr.scene.outputs, false));
+  Out<proto::RenderReply> out;
+  if (req.accept == proto::ImageEncoding::png) out.payload = to_string(encode_png(make_preview({shaded}, PreviewOptions{})));
+  else out.payload = to_string(encode_exr({shaded}, sr.scene.outputs, false));
   const auto t3 = std::chrono::steady_clock::now();
-  r.header = {{"ok", true},
-              {"timings", {{"parse", Ms(t1 - t0).count()}, {"shade", Ms(t2 - t1).count()},
-                           {"encode", Ms(t3 - t2).count()}}},
-              {"frames", 1},
-              {"triangles", 0},
-              {"pixels", std::uint64_t(shaded.width) * std::uint64_t(shaded.height)},
-              {"backend", "reference"},
-              {"device", "cpu (relight)"},
-              {"content_type", png ? "image/png" : "image/x-exr"}};
-  return r;
+  auto& r = out.reply;
+  r.timings = {{"parse", Ms(t1 - t0).count()}, {"shade", Ms(t2 - t1).count()}, {"encode", Ms(t3 - t2).count()}};
+  r.frames = 1;
+  r.triangles = 0;
+  r.pixels = std::uint64_t(shaded.width) * std::uint64_t(shaded.height);
+  r.backend = "reference";
+  r.device = "cpu (relight)";
+  r.encoding = req.accept;
+  return out;
 }
 
-WireMessage error_reply(int status, const std::string& code, const std::string& message,
-                        const std::string& path = "") {
-  WireMessage r;
-  r.header = {{"ok", false}, {"status", status}, {"error", code}, {"message", message}};
-  if (!path.empty()) r.header["path"] = path;
-  return r;
+WireMessage error_reply(int status, const std::string& code, const std::string& message, const std::string& path = "",
+                        bool restart = false) {
+  return proto::error_message(proto::ErrorReply{status, code, message, path, restart});
 }
 
-WireMessage dispatch(Worker& w, const WireMessage& req) {
-  const std::string op = req.header.value("op", std::string());
-  try {
-    if (op == "mesh_import") return op_mesh_import(w, req);
-    if (op == "scene_check") return op_scene_check(w, req);
-    if (op == "render") return op_render(w, req);
-    if (op == "assemble") return op_assemble(w, req);
-    if (op == "preview") return op_preview(w, req);
-    if (op == "gbuffer_import") return op_gbuffer_import(w, req);
-    if (op == "shade") return op_shade(w, req);
+// Decodes the typed request of `req`'s operation, runs `fn`, encodes its reply. Client-facing
+// errors become error replies here.
+template <class Request, class Fn>
+WireMessage serve(Worker& w, const WireMessage& req, Fn fn) {
+  Request typed;
+  std::string why;
+  if (!proto::from_json(req.header, typed, why)) {
+    std::cerr << "clshade-worker: malformed " << proto::op_name(Request::op) << " request: " << why << std::endl;
+    return error_reply(500, "internal_error", "internal error (details are in the server log)");
+  }
+  if constexpr (requires { typed.hook; }) {
+    // Test hook: a reply the parent cannot decode (a string where a count belongs).
+    if (w.test_hooks && typed.hook == "bad_reply") {
+      WireMessage bad;
+      bad.header = {{"ok", true}, {"frames", "three"}};
+      return bad;
+    }
+  }
+  auto out = fn(w, typed, req.payload);
+  return proto::reply_message(out.reply, std::move(out.payload));
+}
+
+// `restart` is set when the worker must exit after this reply (it ran out of memory).
+WireMessage dispatch(Worker& w, const WireMessage& req, bool* restart) {
+  proto::Op op;
+  if (!proto::request_op(req, &op)) {
+    std::cerr << "clshade-worker: request without a known \"op\"" << std::endl;
     return error_reply(500, "internal_error", "unknown worker operation");
+  }
+  try {
+    switch (op) {
+      case proto::Op::mesh_import: return serve<proto::MeshImportRequest>(w, req, op_mesh_import);
+      case proto::Op::scene_check: return serve<proto::SceneCheckRequest>(w, req, op_scene_check);
+      case proto::Op::render: return serve<proto::RenderRequest>(w, req, op_render);
+      case proto::Op::assemble: return serve<proto::AssembleRequest>(w, req, op_assemble);
+      case proto::Op::preview: return serve<proto::PreviewRequest>(w, req, op_preview);
+      case proto::Op::gbuffer_import: return serve<proto::GbufferImportRequest>(w, req, op_gbuffer_import);
+      case proto::Op::shade: return serve<proto::ShadeRequest>(w, req, op_shade);
+      case proto::Op::init: break;  // only the first message
+    }
+    return error_reply(500, "internal_error", "unexpected worker operation");
   } catch (const Failure& f) {
     return error_reply(f.status, f.code, f.message, f.path);
   } catch (const RequestError& e) {
@@ -439,16 +441,34 @@ WireMessage dispatch(Worker& w, const WireMessage& req) {
   } catch (const MeshError& e) {
     return error_reply(422, "invalid_mesh", e.what());
   } catch (const std::bad_alloc&) {
-    WireMessage r = error_reply(500, "worker_out_of_memory",
-                                "the worker ran out of memory (--worker-memory-mb) and was replaced");
-    r.header["restart"] = true;
-    return r;
+    *restart = true;
+    return error_reply(500, "worker_out_of_memory", "the worker ran out of memory (--worker-memory-mb) and was replaced",
+                       "", true);
   } catch (const std::exception& e) {
-    std::cerr << "clshade-worker: " << op << " failed: " << e.what() << std::endl;
+    std::cerr << "clshade-worker: " << proto::op_name(op) << " failed: " << e.what() << std::endl;
     return error_reply(500, "internal_error", "internal error (details are in the server log)");
   }
 }
 
+// Reads the init request, applies it, builds the renderer and warms it up. Throws on failure.
+void start(Worker& w, const WireMessage& message) {
+  proto::InitRequest init;
+  std::string why;
+  proto::Op op;
+  if (!proto::request_op(message, &op) || op != proto::Op::init)
+    throw std::runtime_error("the first message is not \"init\"");
+  if (!proto::from_json(message.header, init, why)) throw std::runtime_error("malformed init request: " + why);
+  w.limits = init.limits;
+  w.store = init.store;
+  w.test_hooks = init.test_hooks;
+  w.memory_limit = init.memory_limit_bytes;
+  apply_memory_limit(w.memory_limit);
+  w.renderer = make_backend(init.backend, init.cl_device);
+  // Warm-up: builds the kernels and runs the whole pipeline once, so the first request pays no compile.
+  const Scene scene = warmup_scene();
+  const auto frames = w.renderer->render(scene, nullptr);
+  (void)encode_exr(frames, scene.outputs, false);
+}
 }  // namespace
 
 int run_worker(int fd) {
@@ -457,38 +477,24 @@ int run_worker(int fd) {
   WireMessage init;
   if (read_message(fd, init, 1 << 20, Clock::time_point::max()) != WireStatus::ok) return 2;
   try {
-    w.limits = limits_from_json(init.header.at("limits"));
-    w.store = init.header.at("store").get<std::string>();
-    w.test_hooks = init.header.value("test_hooks", false);
-    w.memory_limit = init.header.value("memory_limit_bytes", std::uint64_t{0});
-    apply_memory_limit(w.memory_limit);
-    w.renderer = make_backend(init.header.value("backend", std::string("auto")),
-                              init.header.value("cl_device", std::string()));
-    // Warm-up: builds the kernels and runs the whole pipeline once, so the first request pays no compile.
-    const Scene scene = warmup_scene();
-    const auto frames = w.renderer->render(scene, nullptr);
-    (void)encode_exr(frames, scene.outputs, false);
+    start(w, init);
   } catch (const std::exception& e) {
-    WireMessage r;
-    r.header = {{"ok", false}, {"message", std::string("worker start-up failed: ") + e.what()}};
-    write_message(fd, r, Clock::time_point::max());
+    write_message(fd, error_reply(500, "startup_failed", std::string("worker start-up failed: ") + e.what()),
+                  Clock::time_point::max());
     return 2;
   }
-  WireMessage ready;
-  ready.header = {{"ok", true},
-                  {"backend", w.renderer->backend_name()},
-                  {"device", w.renderer->device_name()},
-                  {"pid", ::getpid()}};
-  if (write_message(fd, ready, Clock::time_point::max()) != WireStatus::ok) return 2;
+  const proto::InitReply ready{w.renderer->backend_name(), w.renderer->device_name(), ::getpid()};
+  if (write_message(fd, proto::reply_message(ready), Clock::time_point::max()) != WireStatus::ok) return 2;
 
   for (;;) {
     WireMessage req;
     const WireStatus st = read_message(fd, req, 16ull << 30, Clock::time_point::max());
     if (st == WireStatus::eof) return 0;
     if (st != WireStatus::ok) return 2;
-    const WireMessage reply = dispatch(w, req);
+    bool restart = false;
+    const WireMessage reply = dispatch(w, req, &restart);
     if (write_message(fd, reply, Clock::time_point::max()) != WireStatus::ok) return 2;
-    if (reply.header.value("restart", false)) return 4;
+    if (restart) return 4;
   }
 }
 

@@ -140,29 +140,30 @@ bool WorkerPool::finish_start(const Launch& l) {
     log_line("worker " + std::to_string(l.index) + " failed to start: " + why);
     return false;
   };
-  WireMessage init;
-  init.header = options_.init;
-  init.header["op"] = "init";
   const auto deadline = deadline_after(options_.start_timeout_s);
-  WireStatus st = write_message(l.fd, init, deadline);
-  WireMessage reply;
-  if (st == WireStatus::ok) st = read_message(l.fd, reply, 1 << 20, deadline);
+  WireStatus st = write_message(l.fd, protocol::request_message(options_.init), deadline);
+  WireMessage message;
+  if (st == WireStatus::ok) st = read_message(l.fd, message, 1 << 20, deadline);
   if (st != WireStatus::ok) return fail(std::string("no ready message (") + wire_status_name(st) + ")");
-  if (!reply.header.value("ok", false)) {
-    const std::string msg = reply.header.value("message", std::string("refused its configuration"));
-    {
+  protocol::InitReply ready;
+  protocol::ErrorReply refused;
+  std::string why;
+  switch (protocol::decode_reply(message, ready, refused, why)) {
+    case protocol::ReplyKind::ok: break;
+    case protocol::ReplyKind::refused: {
       std::lock_guard<std::mutex> lock(mu_);
-      fatal_error_ = msg;
+      fatal_error_ = refused.message;
     }
-    return fail(msg);
+      return fail(refused.message);
+    case protocol::ReplyKind::malformed: return fail("malformed ready message: " + why);
   }
   std::lock_guard<std::mutex> lock(mu_);
   Slot& s = slots_[static_cast<std::size_t>(l.index)];
   s.pid = l.pid;
   s.fd = l.fd;
   s.state = SlotState::idle;
-  backend_ = reply.header.value("backend", std::string());
-  device_ = reply.header.value("device", std::string());
+  backend_ = ready.backend;
+  device_ = ready.device;
   ++started_once_;
   idle_cv_.notify_all();
   return true;
@@ -208,9 +209,13 @@ void WorkerPool::retire(int index, const char* reason) {
   supervise_cv_.notify_all();
 }
 
-CallResult WorkerPool::call(const WireMessage& request, double timeout_s, bool admit,
-                            const std::function<bool()>& cancelled) {
-  CallResult result;
+CallError WorkerPool::call_message(const WireMessage& request, double timeout_s, bool admit,
+                                   const std::function<bool()>& cancelled, const ReplyCheck& check) {
+  struct {
+    CallError error = CallError::none;
+    WireMessage reply;
+    std::string detail;  // for logs only (e.g. "signal 11"), never for clients
+  } result;
   int index = -1;
   {
     std::unique_lock<std::mutex> lock(mu_);
@@ -219,16 +224,10 @@ CallResult WorkerPool::call(const WireMessage& request, double timeout_s, bool a
         if (slots_[i].state == SlotState::idle) return static_cast<int>(i);
       return -1;
     };
-    if (stopping_) {
-      result.error = CallError::unavailable;
-      return result;
-    }
+    if (stopping_) return CallError::unavailable;
     index = find_idle();
     if (index < 0) {
-      if (admit && waiting_ >= options_.max_queue) {
-        result.error = CallError::busy;
-        return result;
-      }
+      if (admit && waiting_ >= options_.max_queue) return CallError::busy;
       ++waiting_;
       const auto queue_deadline = deadline_after(options_.queue_wait_s);
       while (index < 0) {
@@ -244,7 +243,7 @@ CallResult WorkerPool::call(const WireMessage& request, double timeout_s, bool a
         if (result.error != CallError::none) break;
       }
       --waiting_;
-      if (result.error != CallError::none) return result;
+      if (result.error != CallError::none) return result.error;
     }
     slots_[static_cast<std::size_t>(index)].state = SlotState::busy;
   }
@@ -255,18 +254,22 @@ CallResult WorkerPool::call(const WireMessage& request, double timeout_s, bool a
   if (st == WireStatus::ok) st = read_message(fd, result.reply, options_.max_reply_bytes, deadline, cancelled);
 
   if (st == WireStatus::ok) {
-    if (result.reply.header.value("restart", false)) {  // the worker asks to be replaced (out of memory)
-      result.error = CallError::oom;
-      result.detail = "out of memory";
+    const Verdict v = check(result.reply, result.detail);
+    if (v == Verdict::restart) {  // the worker asks to be replaced (out of memory)
       retire(index, "oom");
-      return result;
+      return CallError::oom;
     }
-    std::lock_guard<std::mutex> lock(mu_);
-    slots_[static_cast<std::size_t>(index)].state = SlotState::idle;
-    idle_cv_.notify_one();
-    return result;
+    if (v == Verdict::valid) {
+      std::lock_guard<std::mutex> lock(mu_);
+      slots_[static_cast<std::size_t>(index)].state = SlotState::idle;
+      idle_cv_.notify_one();
+      return CallError::none;
+    }
+    result.error = CallError::protocol;  // `check` wrote what is wrong into result.detail
+    retire(index, "protocol");
   }
   switch (st) {
+    case WireStatus::ok: break;  // a malformed reply, handled above
     case WireStatus::timeout:
       result.error = CallError::timeout;
       result.detail = "ran past " + std::to_string(timeout_s) + " s";
@@ -277,8 +280,9 @@ CallResult WorkerPool::call(const WireMessage& request, double timeout_s, bool a
       retire(index, "cancelled");
       break;
     case WireStatus::too_large:
+    case WireStatus::malformed:
       result.error = CallError::protocol;
-      result.detail = "oversized reply";
+      result.detail = st == WireStatus::too_large ? "oversized reply" : "reply header is not a JSON object";
       retire(index, "protocol");
       break;
     default:
@@ -288,7 +292,7 @@ CallResult WorkerPool::call(const WireMessage& request, double timeout_s, bool a
       break;
   }
   log_line("worker pid " + std::to_string(pid) + " " + call_error_name(result.error) + ": " + result.detail);
-  return result;
+  return result.error;
 }
 
 void WorkerPool::shutdown() {

@@ -8,6 +8,7 @@
 #include <condition_variable>
 #include <functional>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -15,6 +16,7 @@
 #include <sys/types.h>
 
 #include "server/metrics.h"
+#include "server/worker/protocol.h"
 #include "server/worker/wire.h"
 
 namespace clshade::server {
@@ -22,7 +24,7 @@ namespace clshade::server {
 struct WorkerPoolOptions {
   std::string exe;                 // executable started as `exe --worker-fd 3`
   int count = 1;
-  nlohmann::json init;             // first message to every worker (backend, limits, store, ...)
+  protocol::InitRequest init;      // first message to every worker (backend, limits, store, ...)
   double start_timeout_s = 300;    // start-up incl. kernel build and warm-up
   int max_queue = 2;               // callers that may wait for a free worker (admission)
   double queue_wait_s = 30;        // longest wait for a free worker
@@ -41,10 +43,15 @@ enum class CallError {
 };
 const char* call_error_name(CallError e);
 
-struct CallResult {
+// The answer to one typed call: a reply (ok()), the worker's own error reply (`refused`), or a
+// failed call (`error`). Malformed replies never get here as replies: they are CallError::protocol.
+template <class Reply>
+struct Answer {
   CallError error = CallError::none;
-  WireMessage reply;
-  std::string detail;  // for logs only (e.g. "signal 11"), never for clients
+  std::optional<protocol::ErrorReply> refused;
+  Reply reply{};
+  std::string payload;
+  bool ok() const { return error == CallError::none && !refused; }
 };
 
 class WorkerPool {
@@ -59,8 +66,28 @@ class WorkerPool {
 
   // Runs one call on a free worker. `admit`: false for background jobs (they wait without
   // counting against max_queue). `cancelled` is polled while waiting and while the worker runs.
-  CallResult call(const WireMessage& request, double timeout_s, bool admit,
-                  const std::function<bool()>& cancelled = {});
+  // A reply that does not decode as Request::Reply (or as an error reply) retires the worker.
+  template <class Request>
+  Answer<typename Request::Reply> call(const Request& request, std::string payload, double timeout_s, bool admit,
+                                       const std::function<bool()>& cancelled = {}) {
+    Answer<typename Request::Reply> a;
+    protocol::ErrorReply refused;
+    const CallError e = call_message(
+        protocol::request_message(request, std::move(payload)), timeout_s, admit, cancelled,
+        [&](WireMessage& reply, std::string& why) {
+          switch (protocol::decode_reply(reply, a.reply, refused, why)) {
+            case protocol::ReplyKind::ok: a.payload = std::move(reply.payload); return Verdict::valid;
+            case protocol::ReplyKind::refused: a.refused = refused; return refused.restart ? Verdict::restart
+                                                                                            : Verdict::valid;
+            case protocol::ReplyKind::malformed: break;
+          }
+          why = std::string("malformed reply to ") + protocol::op_name(Request::op) + ": " + why;
+          return Verdict::malformed;
+        });
+    a.error = e;
+    if (e != CallError::none) a.refused.reset();
+    return a;
+  }
 
   bool ready() const;               // every initial worker has started once and one is alive
   std::string fatal_error() const;  // set when a worker refused its configuration at start-up
@@ -72,6 +99,12 @@ class WorkerPool {
   int count() const { return options_.count; }
 
  private:
+  enum class Verdict { valid, restart, malformed };
+  using ReplyCheck = std::function<Verdict(WireMessage& reply, std::string& why)>;
+  // Sends `request`, reads the reply and lets `check` decode it (before the worker is idle again).
+  CallError call_message(const WireMessage& request, double timeout_s, bool admit,
+                         const std::function<bool()>& cancelled, const ReplyCheck& check);
+
   enum class SlotState { empty, starting, idle, busy };
   struct Slot {
     SlotState state = SlotState::empty;

@@ -798,6 +798,25 @@ TEST_F(HttpTest, CrashedWorkerFailsOnlyItsRequest) {
   EXPECT_NE(m.find("clshade_worker_restarts_total{reason=\"crash\"} 1"), std::string::npos) << m;
 }
 
+// A reply the parent cannot decode is a worker failure: a clean 500, a log line naming the field,
+// and the worker replaced, for every route that calls a worker.
+TEST_F(HttpTest, MalformedWorkerReplyIsAWorkerFailure) {
+  auto c = client();
+  const httplib::Headers bad{{"X-Clshade-Test-Hook", "bad_reply"}};
+  expect_clean_error(c.Post("/v1/render", bad, test_scene().dump(), "application/json"), 500, "worker_protocol_error",
+                     server_->store());
+  const std::string obj = read_text(std::string(CLSHADE_TEST_DATA) + "/mesh/pyramid.obj");
+  expect_clean_error(c.Post("/v1/meshes?format=obj", bad, obj, "application/octet-stream"), 500,
+                     "worker_protocol_error");
+  ASSERT_TRUE(server_->wait_ready(30));
+  EXPECT_EQ(post_json("/v1/render", test_scene())->status, 200);
+  const std::string m = c.Get("/metrics")->body;
+  EXPECT_NE(m.find("clshade_worker_restarts_total{reason=\"protocol\"} 2"), std::string::npos) << m;
+  const std::string log = server_->log();
+  EXPECT_NE(log.find("malformed reply to render: /timings: missing"), std::string::npos) << log;
+  EXPECT_NE(log.find("malformed reply to mesh_import: /format: missing"), std::string::npos) << log;
+}
+
 TEST_F(HttpTest, HangingRenderHitsItsTimeout) {
   auto c = client();
   const auto t0 = std::chrono::steady_clock::now();

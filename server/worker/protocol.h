@@ -1,0 +1,219 @@
+// The typed server <-> worker protocol: one request and one reply struct per operation, each with
+// exactly one to_json and one from_json. Nothing else spells an operation name or a header field.
+// Framing (length prefixes, deadlines) is server/worker/wire.h; this file is what the headers mean.
+#pragma once
+#include <array>
+#include <cstdint>
+#include <map>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "render/image/outputs.h"
+#include "render/limits.h"
+#include "server/worker/wire.h"
+
+namespace clshade::server::protocol {
+
+using json = nlohmann::json;
+
+// The worker's operations; the request header's "op" is op_name(op).
+enum class Op { init, mesh_import, scene_check, render, assemble, gbuffer_import, shade, preview };
+const char* op_name(Op op);
+bool op_from_name(std::string_view name, Op* out);
+
+// Every reply header is {"ok": true, <reply fields>} or an ErrorReply {"ok": false, ...}.
+struct ErrorReply {
+  int status = 500;       // the HTTP status the API answers with
+  std::string error;      // machine-readable code ("invalid_request", "over_limit", ...)
+  std::string message;    // written for the client
+  std::string path;       // JSON pointer of the offending value, or empty
+  bool restart = false;   // the worker asks to be replaced (it ran out of memory)
+};
+
+enum class ImageEncoding { exr, png };
+const char* image_content_type(ImageEncoding e);  // "image/x-exr", "image/png"
+
+// Milliseconds per phase ("parse", "raster", ... "encode"), summed where a job adds frames.
+using Timings = std::map<std::string, double>;
+
+// --- init: the first message to every worker; its reply means "ready" ---------------------------
+struct InitReply {
+  std::string backend;  // Renderer::backend_name()
+  std::string device;   // Renderer::device_name()
+  std::int64_t pid = 0;
+};
+struct InitRequest {
+  static constexpr Op op = Op::init;
+  using Reply = InitReply;
+  Limits limits;
+  std::string store;           // absolute path of the store
+  std::string backend = "auto";
+  std::string cl_device;
+  bool test_hooks = false;
+  std::uint64_t memory_limit_bytes = 0;  // 0: no address-space limit
+};
+
+// --- mesh_import: payload = the uploaded file; reply payload = the store's binary mesh ----------
+struct MeshImportReply {
+  std::string format;  // mesh_format_name() of the format read
+  std::uint64_t vertices = 0, triangles = 0;
+  std::array<double, 3> bounds_min{}, bounds_max{};
+};
+struct MeshImportRequest {
+  static constexpr Op op = Op::mesh_import;
+  using Reply = MeshImportReply;
+  std::string format = "auto";  // "auto" (sniffed) or a mesh_format_name()
+  std::string hook;             // test hook (--test-hooks only), empty for none
+};
+
+// --- scene_check: payload = scene JSON; validated and costed, not rendered ----------------------
+struct SceneCheckReply {
+  std::uint64_t frames = 0;
+  int width = 0, height = 0;
+  bool batch = false;
+  std::uint64_t triangles = 0, lights = 0, pixels = 0;
+  Outputs outputs;
+};
+struct SceneCheckRequest {
+  static constexpr Op op = Op::scene_check;
+  using Reply = SceneCheckReply;
+};
+
+// --- render: payload = scene JSON; reply payload = the encoded image -----------------------------
+struct RenderReply {
+  Timings timings;
+  std::uint64_t frames = 0, triangles = 0, pixels = 0;  // triangles and pixels summed over frames
+  std::string backend, device;
+  ImageEncoding encoding = ImageEncoding::exr;
+};
+struct RenderRequest {
+  static constexpr Op op = Op::render;
+  using Reply = RenderReply;
+  ImageEncoding accept = ImageEncoding::exr;
+  std::int64_t frame = -1;   // -1: every camera; n: only camera n (a job's frame)
+  std::string cache_key;     // non-empty: the parsed scene is kept for the next call with this key
+  std::string hook;
+};
+
+// --- assemble: a job's frame files -> one multi-part EXR (reply payload) -------------------------
+struct AssembleReply {};
+struct AssembleRequest {
+  static constexpr Op op = Op::assemble;
+  using Reply = AssembleReply;
+  std::vector<std::string> files;  // frame EXRs written by this server
+  Outputs outputs;
+};
+
+// --- gbuffer_import: payload = an uploaded EXR; checked, not stored by the worker ---------------
+struct GbufferImportReply {
+  int width = 0, height = 0;
+  std::vector<OutputChannel> channels;  // the passes the file holds (p, n, id first)
+};
+struct GbufferImportRequest {
+  static constexpr Op op = Op::gbuffer_import;
+  using Reply = GbufferImportReply;
+  std::string hook;
+};
+
+// --- shade: payload = a /v1/shade body; reply as for render --------------------------------------
+struct ShadeRequest {
+  static constexpr Op op = Op::shade;
+  using Reply = RenderReply;
+  ImageEncoding accept = ImageEncoding::exr;
+  std::string hook;
+};
+
+// --- preview: one stored EXR -> PNG (reply payload) ----------------------------------------------
+struct PreviewReply {};
+struct PreviewRequest {
+  static constexpr Op op = Op::preview;
+  using Reply = PreviewReply;
+  std::string file;
+};
+
+// One to_json and one from_json per struct. from_json checks every field's presence and type and
+// never throws: false, with `why` naming the field ("/frames: must be an unsigned integer").
+json to_json(const ErrorReply& r);
+json to_json(const InitRequest& r);
+json to_json(const InitReply& r);
+json to_json(const MeshImportRequest& r);
+json to_json(const MeshImportReply& r);
+json to_json(const SceneCheckRequest& r);
+json to_json(const SceneCheckReply& r);
+json to_json(const RenderRequest& r);
+json to_json(const RenderReply& r);
+json to_json(const AssembleRequest& r);
+json to_json(const AssembleReply& r);
+json to_json(const GbufferImportRequest& r);
+json to_json(const GbufferImportReply& r);
+json to_json(const ShadeRequest& r);
+json to_json(const PreviewRequest& r);
+json to_json(const PreviewReply& r);
+bool from_json(const json& j, ErrorReply& out, std::string& why);
+bool from_json(const json& j, InitRequest& out, std::string& why);
+bool from_json(const json& j, InitReply& out, std::string& why);
+bool from_json(const json& j, MeshImportRequest& out, std::string& why);
+bool from_json(const json& j, MeshImportReply& out, std::string& why);
+bool from_json(const json& j, SceneCheckRequest& out, std::string& why);
+bool from_json(const json& j, SceneCheckReply& out, std::string& why);
+bool from_json(const json& j, RenderRequest& out, std::string& why);
+bool from_json(const json& j, RenderReply& out, std::string& why);
+bool from_json(const json& j, AssembleRequest& out, std::string& why);
+bool from_json(const json& j, AssembleReply& out, std::string& why);
+bool from_json(const json& j, GbufferImportRequest& out, std::string& why);
+bool from_json(const json& j, GbufferImportReply& out, std::string& why);
+bool from_json(const json& j, ShadeRequest& out, std::string& why);
+bool from_json(const json& j, PreviewRequest& out, std::string& why);
+bool from_json(const json& j, PreviewReply& out, std::string& why);
+
+// Parts of the messages that also live elsewhere: the limits (also GET /v1/info's "limits") and a
+// scene's outputs (also a job's job.json).
+json limits_to_json(const Limits& l);
+bool limits_from_json(const json& j, Limits& out, std::string& why);
+json outputs_to_json(const Outputs& o);
+bool outputs_from_json(const json& j, Outputs& out, std::string& why);
+
+// --- messages -------------------------------------------------------------------------------------
+
+// The request header {"op": ..., <fields>} with `payload`.
+template <class Request>
+WireMessage request_message(const Request& r, std::string payload = {}) {
+  WireMessage m;
+  m.header = to_json(r);
+  m.header["op"] = op_name(Request::op);
+  m.payload = std::move(payload);
+  return m;
+}
+
+// Reads the op of a request header (false when missing or unknown).
+bool request_op(const WireMessage& m, Op* out);
+
+// {"ok": true, <fields>} with `payload`.
+template <class Reply>
+WireMessage reply_message(const Reply& r, std::string payload = {}) {
+  WireMessage m;
+  m.header = to_json(r);
+  m.header["ok"] = true;
+  m.payload = std::move(payload);
+  return m;
+}
+// {"ok": false, <error fields>}.
+WireMessage error_message(const ErrorReply& e);
+
+enum class ReplyKind { ok, refused, malformed };
+// Splits a reply into its typed answer (ok), the worker's ErrorReply (refused), or neither (malformed,
+// `why` says what is wrong).
+ReplyKind reply_envelope(const WireMessage& m, std::string& why);
+template <class Reply>
+ReplyKind decode_reply(const WireMessage& m, Reply& reply, ErrorReply& error, std::string& why) {
+  const ReplyKind k = reply_envelope(m, why);
+  if (k == ReplyKind::ok) return from_json(m.header, reply, why) ? ReplyKind::ok : ReplyKind::malformed;
+  if (k == ReplyKind::refused) return from_json(m.header, error, why) ? ReplyKind::refused : ReplyKind::malformed;
+  return k;
+}
+
+}  // namespace clshade::server::protocol

@@ -1,0 +1,233 @@
+// The typed worker protocol (server/worker/protocol.h): every struct survives to_json -> from_json,
+// every operation has one name, and replies that are not what the parent expects are refused with
+// the offending field named, never read with defaults and never by throwing.
+#include <gtest/gtest.h>
+
+#include <set>
+
+#include "server/worker/protocol.h"
+
+using namespace clshade;
+using namespace clshade::server;
+using namespace clshade::server::protocol;
+
+namespace {
+
+template <class T>
+T round_trip(const T& in) {
+  T out{};
+  std::string why;
+  EXPECT_TRUE(from_json(to_json(in), out, why)) << why;
+  return out;
+}
+
+template <class T>
+std::string refusal(const json& j) {
+  T out{};
+  std::string why;
+  EXPECT_FALSE(from_json(j, out, why)) << j.dump();
+  return why;
+}
+
+TEST(Protocol, OperationNamesAreUniqueAndRoundTrip) {
+  std::set<std::string> names;
+  for (Op op : {Op::init, Op::mesh_import, Op::scene_check, Op::render, Op::assemble, Op::gbuffer_import, Op::shade,
+                Op::preview}) {
+    EXPECT_TRUE(names.insert(op_name(op)).second) << op_name(op);
+    Op back;
+    ASSERT_TRUE(op_from_name(op_name(op), &back));
+    EXPECT_EQ(back, op);
+  }
+  Op x;
+  EXPECT_FALSE(op_from_name("Render", &x));
+  EXPECT_FALSE(op_from_name("", &x));
+  const WireMessage m = request_message(RenderRequest{});
+  ASSERT_TRUE(request_op(m, &x));
+  EXPECT_EQ(x, Op::render);
+  EXPECT_EQ(m.header.at("op"), "render");
+}
+
+TEST(Protocol, RequestsRoundTrip) {
+  InitRequest init;
+  init.limits.max_lights = 7;
+  init.limits.max_abs_coordinate = 1e9;
+  init.limits.max_scene_triangles = 1ull << 40;
+  init.store = "/var/lib/clshade";
+  init.backend = "reference";
+  init.cl_device = "1";
+  init.test_hooks = true;
+  init.memory_limit_bytes = 4ull << 30;
+  const InitRequest i2 = round_trip(init);
+  EXPECT_EQ(i2.limits.max_lights, 7);
+  EXPECT_EQ(i2.limits.max_abs_coordinate, 1e9);
+  EXPECT_EQ(i2.limits.max_scene_triangles, 1ull << 40);
+  EXPECT_EQ(i2.store, init.store);
+  EXPECT_EQ(i2.backend, "reference");
+  EXPECT_EQ(i2.cl_device, "1");
+  EXPECT_TRUE(i2.test_hooks);
+  EXPECT_EQ(i2.memory_limit_bytes, 4ull << 30);
+
+  RenderRequest render;
+  render.accept = ImageEncoding::png;
+  render.frame = 12;
+  render.cache_key = "job-1";
+  render.hook = "slow:5";
+  const RenderRequest r2 = round_trip(render);
+  EXPECT_EQ(r2.accept, ImageEncoding::png);
+  EXPECT_EQ(r2.frame, 12);
+  EXPECT_EQ(r2.cache_key, "job-1");
+  EXPECT_EQ(r2.hook, "slow:5");
+  EXPECT_EQ(round_trip(RenderRequest{}).frame, -1);
+
+  AssembleRequest assemble;
+  assemble.files = {"/a/0.exr", "/a/1.exr"};
+  assemble.outputs.channels = {OutputChannel::id, OutputChannel::albedo};
+  assemble.outputs.pixel_type = PixelType::float32;
+  assemble.outputs.compression = "piz";
+  const AssembleRequest a2 = round_trip(assemble);
+  EXPECT_EQ(a2.files, assemble.files);
+  EXPECT_EQ(a2.outputs.channels, assemble.outputs.channels);
+  EXPECT_EQ(a2.outputs.pixel_type, PixelType::float32);
+  EXPECT_EQ(a2.outputs.compression, "piz");
+
+  EXPECT_EQ(round_trip(MeshImportRequest{"ply", "crash"}).format, "ply");
+  EXPECT_EQ(round_trip(ShadeRequest{ImageEncoding::png, ""}).accept, ImageEncoding::png);
+  EXPECT_EQ(round_trip(PreviewRequest{"/x.exr"}).file, "/x.exr");
+  EXPECT_EQ(round_trip(GbufferImportRequest{"oom"}).hook, "oom");
+}
+
+TEST(Protocol, RepliesRoundTrip) {
+  RenderReply render;
+  render.timings = {{"parse", 1.5}, {"raster", 2.25}, {"custom_phase", 0.125}};
+  render.frames = 3;
+  render.triangles = 1ull << 33;
+  render.pixels = 99;
+  render.backend = "opencl";
+  render.device = "pthread-cpu";
+  render.encoding = ImageEncoding::png;
+  const RenderReply r2 = round_trip(render);
+  EXPECT_EQ(r2.timings, render.timings);
+  EXPECT_EQ(r2.frames, 3u);
+  EXPECT_EQ(r2.triangles, 1ull << 33);
+  EXPECT_EQ(r2.pixels, 99u);
+  EXPECT_EQ(r2.backend, "opencl");
+  EXPECT_EQ(r2.device, "pthread-cpu");
+  EXPECT_EQ(r2.encoding, ImageEncoding::png);
+
+  MeshImportReply mesh{"gltf", 5, 6, {-1, 0, 0.5}, {1, 2, 3}};
+  const MeshImportReply m2 = round_trip(mesh);
+  EXPECT_EQ(m2.format, "gltf");
+  EXPECT_EQ(m2.vertices, 5u);
+  EXPECT_EQ(m2.triangles, 6u);
+  EXPECT_EQ(m2.bounds_min, mesh.bounds_min);
+  EXPECT_EQ(m2.bounds_max, mesh.bounds_max);
+
+  SceneCheckReply check;
+  check.frames = 4;
+  check.width = 640;
+  check.height = 480;
+  check.batch = true;
+  check.triangles = 10;
+  check.lights = 2;
+  check.pixels = 640 * 480 * 4;
+  check.outputs.channels = {OutputChannel::rgba, OutputChannel::p};
+  const SceneCheckReply c2 = round_trip(check);
+  EXPECT_EQ(c2.frames, 4u);
+  EXPECT_EQ(c2.width, 640);
+  EXPECT_TRUE(c2.batch);
+  EXPECT_EQ(c2.pixels, check.pixels);
+  EXPECT_EQ(c2.outputs.channels, check.outputs.channels);
+  EXPECT_EQ(c2.outputs.pixel_type, PixelType::half);
+
+  GbufferImportReply gb{32, 16, {OutputChannel::p, OutputChannel::n, OutputChannel::id, OutputChannel::z}};
+  const GbufferImportReply g2 = round_trip(gb);
+  EXPECT_EQ(g2.width, 32);
+  EXPECT_EQ(g2.height, 16);
+  EXPECT_EQ(g2.channels, gb.channels);
+
+  const InitReply i2 = round_trip(InitReply{"reference", "cpu", 4242});
+  EXPECT_EQ(i2.pid, 4242);
+
+  const ErrorReply e2 = round_trip(ErrorReply{422, "over_limit", "too many", "/lights", true});
+  EXPECT_EQ(e2.status, 422);
+  EXPECT_EQ(e2.error, "over_limit");
+  EXPECT_EQ(e2.message, "too many");
+  EXPECT_EQ(e2.path, "/lights");
+  EXPECT_TRUE(e2.restart);
+}
+
+TEST(Protocol, MalformedRepliesNameTheField) {
+  json good = to_json(RenderReply{});
+  json j = good;
+  j["frames"] = "three";
+  EXPECT_EQ(refusal<RenderReply>(j), "/frames: must be an unsigned integer");
+  j = good;
+  j.erase("backend");
+  EXPECT_EQ(refusal<RenderReply>(j), "/backend: missing");
+  j = good;
+  j["frames"] = -1;
+  EXPECT_EQ(refusal<RenderReply>(j), "/frames: must be an unsigned integer");
+  j = good;
+  j["frames"] = 2.5;  // no silent float -> integer conversion
+  EXPECT_EQ(refusal<RenderReply>(j), "/frames: must be an unsigned integer");
+  j = good;
+  j["timings"] = {{"raster", "fast"}};
+  EXPECT_EQ(refusal<RenderReply>(j), "/timings/raster: must be a number");
+  j = good;
+  j["encoding"] = "tiff";
+  EXPECT_EQ(refusal<RenderReply>(j), "/encoding: must be \"exr\" or \"png\"");
+  EXPECT_EQ(refusal<RenderReply>(json::array()), "/: must be an object");
+  EXPECT_EQ(refusal<RenderReply>(json()), "/: must be an object");
+
+  json check = to_json(SceneCheckReply{});
+  check["outputs"]["channels"] = {"rgba", "beauty"};
+  EXPECT_EQ(refusal<SceneCheckReply>(check), "/outputs/channels/1: unknown channel");
+  check = to_json(SceneCheckReply{});
+  check["width"] = 1ull << 40;
+  EXPECT_EQ(refusal<SceneCheckReply>(check), "/width: must be a 32-bit integer");
+
+  json mesh = to_json(MeshImportReply{});
+  mesh["bounds"] = {{0, 0, 0}};
+  EXPECT_EQ(refusal<MeshImportReply>(mesh), "/bounds: must be [min, max]");
+  mesh["bounds"] = {{0, 0, 0}, {0, nullptr, 0}};
+  EXPECT_EQ(refusal<MeshImportReply>(mesh), "/bounds/1/1: must be a finite number");
+
+  json init = to_json(InitRequest{});
+  init["limits"]["max_lights"] = "many";
+  EXPECT_EQ(refusal<InitRequest>(init), "/limits/max_lights: must be an integer");
+
+  json err = to_json(ErrorReply{});
+  err["status"] = "500";
+  EXPECT_EQ(refusal<ErrorReply>(err), "/status: must be an integer");
+}
+
+TEST(Protocol, EnvelopeSeparatesAnswersRefusalsAndGarbage) {
+  RenderReply reply;
+  ErrorReply error;
+  std::string why;
+  RenderReply sent;
+  sent.frames = 2;
+  WireMessage m = reply_message(sent, "payload");
+  EXPECT_EQ(m.payload, "payload");
+  ASSERT_EQ(decode_reply(m, reply, error, why), ReplyKind::ok) << why;
+  EXPECT_EQ(reply.frames, 2u);
+
+  m = error_message(ErrorReply{400, "invalid_request", "/width: required", "/width", false});
+  ASSERT_EQ(decode_reply(m, reply, error, why), ReplyKind::refused) << why;
+  EXPECT_EQ(error.status, 400);
+  EXPECT_EQ(error.path, "/width");
+
+  m.header = {{"frames", 2}};  // no "ok"
+  EXPECT_EQ(decode_reply(m, reply, error, why), ReplyKind::malformed);
+  EXPECT_EQ(why, "/ok: missing or not a boolean");
+  m.header = to_json(sent);
+  m.header["ok"] = true;
+  m.header["frames"] = "three";
+  EXPECT_EQ(decode_reply(m, reply, error, why), ReplyKind::malformed);
+  EXPECT_EQ(why, "/frames: must be an unsigned integer");
+  m.header = {{"ok", false}, {"message", "x"}};  // an error reply without its fields
+  EXPECT_EQ(decode_reply(m, reply, error, why), ReplyKind::malformed);
+  EXPECT_EQ(why, "/status: missing");
+}
+
+}  // namespace
