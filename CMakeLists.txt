@@ -48,6 +48,7 @@ find_package(PNG REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(OpenCL REQUIRED)
 find_package(TinyGLTF REQUIRED)
+find_package(OpenSSL 3 REQUIRED COMPONENTS Crypto)  # libcrypto: SHA-256, constant-time compare, CSPRNG
 find_path(HTTPLIB_INCLUDE_DIR httplib.h REQUIRED)
 
 add_subdirectory(kernels)

@@ -17,3 +17,9 @@ if(CLSHADE_HAVE_CL)
   add_executable(render_bench render_bench.cpp)
   target_link_libraries(render_bench PRIVATE clshade_cl clshade_ref clshade_image clshade_scene clshade_warnings)
 endif()
+
+# auth_bench: the per-request cost of the API-key check (server/http/auth.cpp).
+if(TARGET clshade_server)
+  add_executable(auth_bench auth_bench.cpp)
+  target_link_libraries(auth_bench PRIVATE clshade_server clshade_warnings)
+endif()

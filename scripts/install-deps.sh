@@ -10,6 +10,7 @@ DEB_BUILD=(
   ocl-icd-opencl-dev opencl-c-headers opencl-clhpp-headers pocl-opencl-icd clinfo
   libglm-dev libopenexr-dev openexr
   libcpp-httplib-dev nlohmann-json3-dev
+  libssl-dev openssl
   libtinygltf-dev
   libpng-dev zlib1g-dev
   googletest libgtest-dev libgmock-dev libbenchmark-dev

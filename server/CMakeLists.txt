@@ -16,14 +16,14 @@ add_custom_command(
 
 add_library(clshade_server STATIC
   backend.cpp config.cpp metrics.cpp
-  http/api.cpp
+  http/api.cpp http/auth.cpp
   jobs/jobs.cpp
   store/sha256.cpp store/store.cpp
   worker/shade_gbuffer.cpp worker/wire.cpp worker/worker.cpp worker/worker_pool.cpp
   ${OPENAPI_EMBEDDED})
 target_link_libraries(clshade_server
   PUBLIC clshade_ref clshade_image clshade_scene nlohmann_json::nlohmann_json Threads::Threads
-  PRIVATE clshade_warnings)
+  PRIVATE OpenSSL::Crypto clshade_warnings)
 target_compile_definitions(clshade_server PRIVATE CLSHADE_VERSION="${PROJECT_VERSION}")
 if(CLSHADE_HAVE_CL)
   target_link_libraries(clshade_server PRIVATE clshade_cl)

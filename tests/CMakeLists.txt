@@ -32,6 +32,7 @@ endif()
 
 # HTTP API tests: a real clshade-server child process on loopback (server/, client/remote.cpp).
 if(TARGET clshade-server)
+  clshade_add_test(server/auth_test LIBS clshade_server)
   pkg_check_modules(HTTPLIB_TEST REQUIRED IMPORTED_TARGET cpp-httplib)
   clshade_add_test(server/http_test LIBS clshade_server clshade_ref clshade_image clshade_mesh PkgConfig::HTTPLIB_TEST
     ZLIB::ZLIB LABELS http)
