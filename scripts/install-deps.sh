@@ -3,7 +3,7 @@
 # Idempotent: packages already present are left alone; safe to run on every CI start.
 set -euo pipefail
 
-# Build and runtime libraries.
+# Build and runtime libraries (redis-server: the queue tests start one on loopback).
 DEB_BUILD=(
   build-essential cmake ninja-build pkg-config git ca-certificates
   clang libclang-rt-14-dev clang-format
@@ -12,6 +12,7 @@ DEB_BUILD=(
   libcpp-httplib-dev nlohmann-json3-dev
   libtinygltf-dev
   libpng-dev zlib1g-dev
+  libhiredis-dev redis-server
   googletest libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-venv python3-pip curl
 )

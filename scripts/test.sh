@@ -36,7 +36,7 @@ if has asan; then
   cmake --build build/asan -j "$JOBS" 2>&1 | tail -n 3
   # PoCL's own runtime is not instrumented and keeps allocations to exit: leak checks off for it.
   ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
-    ctest --test-dir build/asan --output-on-failure --no-tests=error -L 'unit|golden|opencl' -j "$JOBS" --timeout 1800 \
+    ctest --test-dir build/asan --output-on-failure --no-tests=error -L 'unit|golden|opencl|queue' -j "$JOBS" --timeout 1800 \
     | tee build/asan/ctest.log
 fi
 

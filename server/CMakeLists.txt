@@ -4,7 +4,17 @@
 #   worker/  worker processes, their supervisor and the wire protocol between them
 #   jobs/    asynchronous batch jobs and their queue
 #   store/   the content-addressed store (meshes, G-buffers, job results)
+#   queue/   jobs over Redis Streams (--queue); clshade_queue is the only library that includes hiredis
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+pkg_check_modules(HIREDIS IMPORTED_TARGET hiredis)
+if(NOT HIREDIS_FOUND)
+  message(FATAL_ERROR "hiredis not found: run scripts/install-deps.sh (Debian package libhiredis-dev)")
+endif()
+
+add_library(clshade_queue STATIC queue/redis.cpp queue/job_queue.cpp)
+target_include_directories(clshade_queue PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(clshade_queue PUBLIC nlohmann_json::nlohmann_json Threads::Threads
+  PRIVATE PkgConfig::HIREDIS clshade_warnings)
 
 set(OPENAPI_EMBEDDED ${CMAKE_CURRENT_BINARY_DIR}/generated/openapi_embedded.cpp)
 add_custom_command(

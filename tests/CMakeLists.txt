@@ -30,6 +30,11 @@ if(CLSHADE_HAVE_CL)
   clshade_add_test(cl/cl_vs_ref_test LIBS clshade_cl clshade_ref clshade_image LABELS opencl)
 endif()
 
+# The Redis queue: redis_test needs no server; job_queue_test starts redis-server on loopback
+# (label "queue": not "unit", which the image's build stage runs without a Redis).
+clshade_add_test(queue/redis_test LIBS clshade_queue)
+clshade_add_test(queue/job_queue_test LIBS clshade_queue LABELS queue)
+
 # HTTP API tests: a real clshade-server child process on loopback (server/, client/remote.cpp).
 if(TARGET clshade-server)
   pkg_check_modules(HTTPLIB_TEST REQUIRED IMPORTED_TARGET cpp-httplib)
