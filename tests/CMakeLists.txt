@@ -35,8 +35,15 @@ else()
   clshade_add_test(scene/intrinsics_render_test LIBS clshade_ref clshade_scene)
 endif()
 
+# The Redis queue: redis_test needs no server; job_queue_test starts redis-server on loopback
+# (label "queue": not "unit", which the image's build stage runs without a Redis).
+clshade_add_test(queue/redis_test LIBS clshade_queue)
+clshade_add_test(queue/job_queue_test LIBS clshade_queue LABELS queue)
+
 # HTTP API tests: a real clshade-server child process on loopback (server/, client/remote.cpp).
 if(TARGET clshade-server)
+  clshade_add_test(server/protocol_test LIBS clshade_server)
+  clshade_add_test(server/auth_test LIBS clshade_server)
   pkg_check_modules(HTTPLIB_TEST REQUIRED IMPORTED_TARGET cpp-httplib)
   clshade_add_test(server/drake_protocol_test LIBS clshade_server clshade_ref clshade_image PNG::PNG)
   clshade_add_test(server/http_test LIBS clshade_server clshade_ref clshade_image clshade_mesh PkgConfig::HTTPLIB_TEST

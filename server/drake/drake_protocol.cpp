@@ -20,7 +20,6 @@
 namespace clshade::server {
 namespace {
 
-using json = nlohmann::json;
 using Ms = std::chrono::duration<double, std::milli>;
 
 [[noreturn]] void bad(const std::string& text) { throw DrakeError(400, text); }
@@ -91,6 +90,15 @@ const char* drake_image_type_name(DrakeImageType t) {
   return "?";
 }
 
+bool drake_image_type_from_name(const std::string& name, DrakeImageType* out) {
+  for (DrakeImageType t : {DrakeImageType::color, DrakeImageType::depth, DrakeImageType::label})
+    if (name == drake_image_type_name(t)) {
+      *out = t;
+      return true;
+    }
+  return false;
+}
+
 DrakeRequest read_drake_form(const std::vector<FormPart>& parts, const Limits& limits, std::string_view* scene) {
   static const std::set<std::string_view> kKnown{"scene",    "scene_sha256", "image_type", "width",    "height",
                                                  "near",     "far",          "focal_x",    "focal_y",  "fov_x",
@@ -101,10 +109,8 @@ DrakeRequest read_drake_form(const std::vector<FormPart>& parts, const Limits& l
   DrakeRequest r;
   const FormPart* type = field(parts, "image_type");
   if (!type) bad("missing form field image_type");
-  if (type->data == "color") r.image_type = DrakeImageType::color;
-  else if (type->data == "depth") r.image_type = DrakeImageType::depth;
-  else if (type->data == "label") r.image_type = DrakeImageType::label;
-  else bad("image_type='" + printable(type->data) + "' is not one of color, depth, label");
+  if (!drake_image_type_from_name(std::string(type->data), &r.image_type))
+    bad("image_type='" + printable(type->data) + "' is not one of color, depth, label");
   r.width = integer(parts, "width", limits.max_image_side);
   r.height = integer(parts, "height", limits.max_image_side);
   r.near = positive(parts, "near");
@@ -142,45 +148,6 @@ DrakeRequest read_drake_form(const std::vector<FormPart>& parts, const Limits& l
     bad("the scene part's Content-Type " + printable(s->content_type) +
         " is not model/gltf+json or model/gltf-binary");
   *scene = s->data;
-  return r;
-}
-
-json drake_request_to_json(const DrakeRequest& r) {
-  return {{"image_type", drake_image_type_name(r.image_type)},
-          {"width", r.width},
-          {"height", r.height},
-          {"near", r.near},
-          {"far", r.far},
-          {"focal_x", r.focal_x},
-          {"focal_y", r.focal_y},
-          {"fov_x", r.fov_x},
-          {"fov_y", r.fov_y},
-          {"center_x", r.center_x},
-          {"center_y", r.center_y},
-          {"min_depth", r.min_depth},
-          {"max_depth", r.max_depth},
-          {"scene_sha256", r.scene_sha256},
-          {"scene_binary", r.scene_binary}};
-}
-
-DrakeRequest drake_request_from_json(const json& j) {
-  DrakeRequest r;
-  const std::string t = j.at("image_type").get<std::string>();
-  r.image_type = t == "depth" ? DrakeImageType::depth : t == "label" ? DrakeImageType::label : DrakeImageType::color;
-  r.width = j.at("width").get<int>();
-  r.height = j.at("height").get<int>();
-  r.near = j.at("near").get<double>();
-  r.far = j.at("far").get<double>();
-  r.focal_x = j.at("focal_x").get<double>();
-  r.focal_y = j.at("focal_y").get<double>();
-  r.fov_x = j.at("fov_x").get<double>();
-  r.fov_y = j.at("fov_y").get<double>();
-  r.center_x = j.at("center_x").get<double>();
-  r.center_y = j.at("center_y").get<double>();
-  r.min_depth = j.at("min_depth").get<double>();
-  r.max_depth = j.at("max_depth").get<double>();
-  r.scene_sha256 = j.at("scene_sha256").get<std::string>();
-  r.scene_binary = j.at("scene_binary").get<bool>();
   return r;
 }
 

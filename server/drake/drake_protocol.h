@@ -11,12 +11,11 @@
 #include <string_view>
 #include <vector>
 
-#include <nlohmann/json.hpp>
-
 #include "render/limits.h"
 #include "render/mesh/gltf_asset.h"
 #include "render/renderer.h"
 #include "render/scene/scene_json.h"
+#include "server/drake/drake_request.h"
 #include "server/http/multipart.h"
 
 namespace clshade::server {
@@ -30,28 +29,9 @@ class DrakeError : public std::runtime_error {
   int status_;
 };
 
-enum class DrakeImageType { color, depth, label };
-const char* drake_image_type_name(DrakeImageType t);
-
-// The form fields, as numbers. focal_*, center_* are Drake's CameraInfo (pixels, OpenCV convention:
-// the centre of the top-left pixel is (0, 0)); fov_* are accepted and checked but the focal lengths
-// are what is used.
-struct DrakeRequest {
-  DrakeImageType image_type = DrakeImageType::color;
-  int width = 0, height = 0;
-  double near = 0, far = 0, focal_x = 0, focal_y = 0, fov_x = 0, fov_y = 0, center_x = 0, center_y = 0;
-  double min_depth = 0, max_depth = 0;  // depth only
-  std::string scene_sha256;             // 64 lowercase hex digits, checked against the scene's bytes
-  bool scene_binary = false;            // GLB (by Content-Type model/gltf-binary or the "glTF" magic)
-};
-
 // Reads the form; `scene` receives the view of the scene part. Checks every field's presence and
 // range and the scene's SHA-256 (400 for each broken rule, with a short text naming the field).
 DrakeRequest read_drake_form(const std::vector<FormPart>& parts, const Limits& limits, std::string_view* scene);
-
-// The request as a worker-protocol header (every field; the scene travels as the payload) and back.
-nlohmann::json drake_request_to_json(const DrakeRequest& r);
-DrakeRequest drake_request_from_json(const nlohmann::json& j);
 
 enum class DrakeDepthFormat { tiff32, png16 };
 

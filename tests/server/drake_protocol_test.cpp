@@ -18,6 +18,7 @@
 #include "render/image/sensor_images.h"
 #include "render/image/tiff.h"
 #include "server/store/sha256.h"
+#include "server/worker/protocol.h"
 #include "tests/scene/gltf_builder.h"
 
 namespace clshade::server {
@@ -131,8 +132,16 @@ TEST(DrakeForm, ReadsEveryFieldAndChecksTheRules) {
   EXPECT_EQ(r.max_depth, 5);
   EXPECT_EQ(got, scene);
   EXPECT_FALSE(r.scene_binary);
-  const DrakeRequest back = drake_request_from_json(drake_request_to_json(r));
-  EXPECT_EQ(drake_request_to_json(back), drake_request_to_json(r));
+  // Through the worker protocol and back: every field survives.
+  protocol::DrakeRenderRequest call{r, "hook"};
+  protocol::DrakeRenderRequest back;
+  std::string why;
+  ASSERT_TRUE(protocol::from_json(protocol::to_json(call), back, why)) << why;
+  EXPECT_EQ(protocol::to_json(back), protocol::to_json(call));
+  json broken = protocol::to_json(call);
+  broken["image_type"] = "normals";
+  EXPECT_FALSE(protocol::from_json(broken, back, why));
+  EXPECT_EQ(why, "/image_type: must be color, depth or label");
 
   const auto c = drake_fields(scene, "color");
   EXPECT_EQ(form_error(c), "no error");
