@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <string>
 #include <vector>
@@ -215,6 +216,44 @@ TEST(SensorImages, ColourToneMapDepthRulesAndLabels) {
   EXPECT_EQ(l.pixels[8], 255);  // empty: white
   EXPECT_EQ(l.pixels[9], 255);
   EXPECT_THROW(label_image(f, {{1, 2, 3}}, {255, 255, 255}), std::invalid_argument);
+}
+
+// srgb_byte (a threshold table) against the formula it replaces: every 64th float bit pattern from
+// 0 to just above 1, and a few ulps around every threshold, where the two could disagree.
+TEST(SensorImages, SrgbByteTableEqualsTheFormula) {
+  auto formula = [](float v) -> int {
+    const float s = linear_to_srgb(v);
+    if (!(s > 0.0f)) return 0;
+    if (s >= 1.0f) return 255;
+    return int(std::lround(s * 255.0f));
+  };
+  std::size_t checked = 0;
+  for (std::uint32_t bits = 0; bits <= 0x3F800100u; bits += 64) {
+    float v;
+    std::memcpy(&v, &bits, sizeof v);
+    ASSERT_EQ(int(srgb_byte(v)), formula(v)) << v;
+    ++checked;
+  }
+  for (int b = 1; b < 256; ++b) {
+    // The first float of byte b: found by walking up from the largest float below it.
+    float v = 0.0f;
+    std::uint32_t lo = 0, hi = 0x3F800000u;
+    while (lo < hi) {
+      const std::uint32_t mid = lo + (hi - lo) / 2;
+      std::memcpy(&v, &mid, sizeof v);
+      if (formula(v) >= b) hi = mid;
+      else lo = mid + 1;
+    }
+    for (std::uint32_t bits = lo - 3; bits <= lo + 3; ++bits) {
+      std::memcpy(&v, &bits, sizeof v);
+      ASSERT_EQ(int(srgb_byte(v)), formula(v)) << "byte " << b << " at " << v;
+      ++checked;
+    }
+  }
+  EXPECT_EQ(srgb_byte(-1.0f), 0);
+  EXPECT_EQ(srgb_byte(std::numeric_limits<float>::quiet_NaN()), 0);
+  EXPECT_EQ(srgb_byte(7.0f), 255);
+  EXPECT_GT(checked, 16000000u);
 }
 
 TEST(SensorImages, FloatTiffRoundTrip) {
