@@ -159,7 +159,7 @@ INLINE void add_point(int mode, V3 n, V3 p, V3 v, const global LightParams* L, f
 
 // colour = (emission + ka * ambient) + sum of the lights' contributions, lights (and area samples)
 // in order, for the lanes in `lit` of one material.
-INLINE V3 shade_lanes(const global FrameParams* fp, const global LightParams* lights, V3 n, V3 p, const Mat* m,
+INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* lights, V3 n, V3 p, const Mat* m,
                       vint lit) {
   int mode = fp->shading;
   V3 v;
@@ -170,7 +170,7 @@ INLINE V3 shade_lanes(const global FrameParams* fp, const global LightParams* li
   V3 acc;
   acc.x = acc.y = acc.z = (vfloat)(0.0f);
   // After the light_count records: per area light (in order) {radiance / (k*k), 0} and its k*k
-  // sample positions {x, y, z, 0} (render/cl/cl_renderer.cpp, light_samples).
+  // sample positions {x, y, z, 0} (render/cl/pack.cpp, light_samples).
   const global float* samples = (const global float*)(lights + fp->light_count);
   for (uint li = 0; li < fp->light_count; ++li) {
     const global LightParams* L = lights + li;
@@ -229,7 +229,7 @@ INLINE void shade_material(const global FrameParams* fp, const global MaterialPa
   alb->z = select(alb->z, (vfloat)(mp->kd[2]), lanes);
   if (!gouraud && (fp->want & WANT_RGBA)) {
     Mat m = load_material(mp);
-    V3 c = shade_lanes(fp, lights, n, p, &m, lanes);
+    V3 c = shade_sample(fp, lights, n, p, &m, lanes);
     col->x = select(col->x, c.x, lanes);
     col->y = select(col->y, c.y, lanes);
     col->z = select(col->z, c.z, lanes);

@@ -58,14 +58,14 @@ INLINE void edge_values(const EdgeSetup* s, int i, int j, long8* e0, long8* e1, 
 }
 
 // E_k is affine in the sample position with integer coefficients, so stepping it by s->row and
-// s->chunk (raster_tiles, resolve_by_record) gives exactly edge_values' results (same int64
+// s->chunk (raster_triangles, resolve_by_record) gives exactly edge_values' results (same int64
 // values, fewer multiplications).
 
 // NDRange: 2D (tiles_x, band tile rows), local (1, 1): one work-item per tile, 16-lane tile rows
 // (coverage and depth) and CW-wide chunks (vis plane). Args: band_ty0 = first tile row of the band. Writes GP_VIS of the band, and
 // compacts the tile's bin list to the entries that won a pixel (their count in tile_winners).
 // FP: FP_CONTRACT OFF; b_k = (float)E_k * inv_area, z = (b0*zn0 + b1*zn1) + b2*zn2.
-kernel void raster_tiles(const global FrameParams* fp, const global uint4* vraster, const global uint8* records,
+kernel void raster_triangles(const global FrameParams* fp, const global uint4* vraster, const global uint8* records,
                          const global uint* tile_counts, const global uint* tile_offsets,
                          global uint* bins, int band_ty0, global uint* tile_winners, global uint* gplanes) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
@@ -174,7 +174,7 @@ typedef struct {
   int z, n, p, c;
 } ResolveWants;
 
-// Resolve by record: for every winning record of the tile (raster_tiles left only those in the list),
+// Resolve by record: for every winning record of the tile (raster_triangles left only those in the list),
 // the attributes of the pixels it won (recipe section 8): r_k = 1/w_k, pw_k = b_k * r_k,
 // s = (pw0 + pw1) + pw2, p_k = pw_k / s, A = (p0*A0 + p1*A1) + p2*A2; normals normalized, negated
 // for back faces, 16 lanes (a tile row) at a time. Best for large triangles: the record's data is
@@ -434,9 +434,9 @@ INLINE void write_tile_ids(const global FrameParams* fp, const TilePlanes* t, gl
   }
 }
 
-// NDRange: same as raster_tiles. Split path (CLSHADE_CL_SPLIT_PHASES=1): resolve only, writing the
-// G-buffer planes the outputs and shade_pixels need.
-kernel void resolve_tiles(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
+// NDRange: same as raster_triangles. Split path (CLSHADE_CL_SPLIT_PHASES=1): resolve only, writing the
+// G-buffer planes the outputs and shade_gbuffer need.
+kernel void resolve_gbuffer(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
                           const global float* vcolor, const global uint8* records,
                           const global float4* flat_normals, const global uint* tile_winners,
                           const global uint* tile_offsets, const global uint* bins, int band_ty0,
@@ -458,11 +458,11 @@ kernel void resolve_tiles(const global FrameParams* fp, const global uint4* vras
   }
 }
 
-// NDRange: same as raster_tiles. The production path: resolve the tile into private planes, shade
+// NDRange: same as raster_triangles. The production path: resolve the tile into private planes, shade
 // each tile row (SW == TILE pixels) from them, and write only the planes the outputs ask for
 // (rgba / albedo to oplanes, as float or packed to half per WANT_HALF; Z / N / P / id to gplanes).
 // The G-buffer never leaves the cache.
-kernel void resolve_shade_tiles(const global FrameParams* fp, const global uint4* vraster,
+kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uint4* vraster,
                                 const global float* vattr, const global float* vcolor,
                                 const global uint8* records, const global float4* flat_normals,
                                 const global uint* tile_winners, const global uint* tile_offsets,

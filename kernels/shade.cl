@@ -1,5 +1,5 @@
-// Shading kernels of the split path (diagnostics: CLSHADE_CL_SPLIT_PHASES=1): shade_pixels reads
-// the G-buffer that resolve_tiles wrote; and per-vertex lighting for gouraud (shade_vertices, always).
+// Shading kernels of the split path (diagnostics: CLSHADE_CL_SPLIT_PHASES=1): shade_gbuffer reads
+// the G-buffer that resolve_gbuffer wrote; and per-vertex lighting for gouraud (shade_vertices, always).
 // Lighting itself: kernels/lighting.cl. CPU twin: render/ref/shade.cpp.
 #pragma OPENCL FP_CONTRACT OFF
 
@@ -7,7 +7,7 @@
 // `chunks` * SW elements (rounded up to kLocalShade; extra items return). Reads GP_NX..GP_PZ and
 // GP_OBJ (GP_CR..GP_CB for gouraud), writes OP_R..OP_A and, when asked, the albedo planes (float or
 // half per WANT_HALF). Empty pixels get the background.
-kernel void shade_pixels(const global FrameParams* fp, const global ObjectParams* objects,
+kernel void shade_gbuffer(const global FrameParams* fp, const global ObjectParams* objects,
                          const global MaterialParams* materials, const global LightParams* lights,
                          const global float* gplanes, uint chunks, global float* oplanes) {
   uint chunk = get_global_id(0);
@@ -70,11 +70,11 @@ kernel void shade_vertices(const global FrameParams* fp, const global ObjectPara
   nn.z = select(nw.z / len, (vfloat)(0.0f), zero);
   const vint lanes = VLOAD(0, live);
   Mat m = load_material(materials + o->material);
-  const V3 front = shade_lanes(fp, lights, nn, p, &m, lanes);
+  const V3 front = shade_sample(fp, lights, nn, p, &m, lanes);
   nn.x = -nn.x;
   nn.y = -nn.y;
   nn.z = -nn.z;
-  const V3 back = shade_lanes(fp, lights, nn, p, &m, lanes);
+  const V3 back = shade_sample(fp, lights, nn, p, &m, lanes);
   float fr[SW], fg[SW], fb[SW], br[SW], bg[SW], bb[SW];
   VSTORE(front.x, 0, fr);
   VSTORE(front.y, 0, fg);

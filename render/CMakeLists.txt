@@ -4,7 +4,8 @@
 #   mesh/   importers (OBJ, PLY, STL, glTF via tinygltf), generator
 #   scene/  the contract's model, its strict JSON reader, projection math, FrameSetup
 #   ref/    the CPU reference renderer (raster, shading)
-#   cl/     the OpenCL host (opencl.hpp): context, programs, buffers, passes, readback
+#   cl/     the OpenCL host: options and parameter packing (no OpenCL), then context, programs,
+#           buffer arena, commands, passes, readback (opencl.hpp)
 # error.h, limits.h, recipe.h and renderer.h (the backend interface) are shared by all of them.
 
 add_library(clshade_image STATIC image/half.cpp image/compare.cpp image/exr.cpp image/preview.cpp)
@@ -27,10 +28,14 @@ target_link_libraries(clshade_scene PUBLIC clshade_mesh clshade_image
 add_library(clshade_ref STATIC ref/raster.cpp ref/shade.cpp)
 target_link_libraries(clshade_ref PUBLIC clshade_scene PRIVATE clshade_warnings)
 
-file(GLOB CLSHADE_CL_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cl/*.cpp)
-add_library(clshade_cl STATIC ${CLSHADE_CL_SOURCES})
-target_link_libraries(clshade_cl PUBLIC clshade_scene PRIVATE OpenCL::OpenCL Threads::Threads clshade_kernels
-  clshade_warnings)
+# The OpenCL host in two parts: clshade_cl_host needs no OpenCL (options from the environment,
+# parameter packing; unit-tested without a device), clshade_cl drives the device (opencl.hpp).
+add_library(clshade_cl_host STATIC cl/cl_options.cpp cl/pack.cpp)
+target_link_libraries(clshade_cl_host PUBLIC clshade_scene PRIVATE clshade_warnings)
+add_library(clshade_cl STATIC cl/context.cpp cl/buffers.cpp cl/commands.cpp cl/passes.cpp cl/readback.cpp
+  cl/cl_renderer.cpp)
+target_link_libraries(clshade_cl PUBLIC clshade_cl_host clshade_scene PRIVATE OpenCL::OpenCL Threads::Threads
+  clshade_kernels clshade_warnings)
 target_compile_definitions(clshade_cl PRIVATE CL_HPP_ENABLE_EXCEPTIONS CL_HPP_TARGET_OPENCL_VERSION=120
   CL_HPP_MINIMUM_OPENCL_VERSION=120 CL_TARGET_OPENCL_VERSION=120)
 set(CLSHADE_HAVE_CL ON PARENT_SCOPE)

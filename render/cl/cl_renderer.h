@@ -1,6 +1,6 @@
 // The OpenCL backend: device discovery and choice, and the Renderer that runs docs/recipe.md in
 // kernels/*.cl (vertex -> clip -> setup -> bin -> raster -> resolve -> shade on the device).
-// This header does not include opencl.hpp; only render/cl_*.cpp do.
+// This header does not include opencl.hpp; only render/cl/*.cpp do.
 #pragma once
 #include <cstddef>
 #include <memory>
@@ -19,14 +19,32 @@ class ClError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// How an OpenCL renderer runs. The development switches below are plain fields; the environment
+// (CLSHADE_CL_*, CLSHADE_KERNEL_DIR) is read in one place only, cl_options_from_env(), which the
+// front ends (CLI, server worker, benchmarks) call. make_opencl_renderer reads no environment.
+enum class ClResolve { by_winner_count, by_record, by_pixel };
+
 struct ClOptions {
   // "" = first GPU, else the first device; otherwise "P:D" (platform:device indices as
   // list_opencl_devices prints them) or a case-insensitive substring of the device name. A choice
   // that matches nothing is an error. (CLSHADE_CL_DEVICE is read by the caller, not here.)
   std::string device;
-  bool verbose = false;         // print the device choice, build and warm-up times to stderr
+  bool verbose = false;         // print the device choice, build and warm-up times, per-call frame figures
   bool check_canaries = false;  // tests: after every launch, verify the canary padding of every buffer
+  // Development switches (docs/opencl.md).
+  bool split_phases = false;  // resolve and shade as separate kernels through a global G-buffer
+  bool profile_cpu = false;   // finish after every launch; PhaseTimes gets "cpu:<phase>" process CPU ms
+  ClResolve resolve = ClResolve::by_winner_count;  // force one resolve strategy (tests)
+  bool no_host_ptr = false;   // driver buffers + device packing (the GPU path) on a CPU device too
+  std::size_t band_pixels = 0;  // pixels per band of the G-buffer and output planes; 0: 4 Mi
+  std::string kernel_dir;       // load <dir>/*.cl instead of the embedded kernels
 };
+
+// `base` with the development switches the environment sets: CLSHADE_CL_VERBOSE, _SPLIT_PHASES,
+// _PROFILE_CPU, _NO_HOST_PTR (0 or 1), CLSHADE_CL_RESOLVE (record | pixel | auto),
+// CLSHADE_CL_BAND_PIXELS (a positive integer), CLSHADE_KERNEL_DIR. Unset variables keep base's
+// values; a malformed value is a ClError naming the variable. Needs no device.
+ClOptions cl_options_from_env(ClOptions base = {});
 
 // Builds every program, warms every kernel at its production local size; throws ClError.
 std::unique_ptr<Renderer> make_opencl_renderer(const ClOptions& options);

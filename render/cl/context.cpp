@@ -7,7 +7,6 @@
 #include <cctype>
 #include <chrono>
 #include <cstdio>
-#include <cstdlib>
 #include <fstream>
 #include <sstream>
 
@@ -71,12 +70,12 @@ std::string device_list_text() {
   return out.empty() ? std::string("\n  (no OpenCL device found)") : out;
 }
 
-// Source text of kernels/<file>: embedded, or read from CLSHADE_KERNEL_DIR when set.
-std::string kernel_source(const std::string& file) {
-  if (const char* dir = std::getenv("CLSHADE_KERNEL_DIR"); dir && *dir) {
-    std::string path = std::string(dir) + "/" + file;
+// Source text of kernels/<file>: embedded, or read from `dir` (ClOptions::kernel_dir) when set.
+std::string kernel_source(const std::string& dir, const std::string& file) {
+  if (!dir.empty()) {
+    std::string path = dir + "/" + file;
     std::ifstream in(path, std::ios::binary);
-    if (!in) throw ClError("clshade: CLSHADE_KERNEL_DIR is set but " + path + " cannot be read");
+    if (!in) throw ClError("clshade: the kernel directory is set (CLSHADE_KERNEL_DIR) but " + path + " cannot be read");
     std::stringstream ss;
     ss << in.rdbuf();
     return ss.str();
@@ -172,17 +171,17 @@ ClContext::ClContext(const ClOptions& options) : build_options_(kBuildOptions) {
   } catch (const cl::Error& e) {
     throw ClError("clshade: cannot create an OpenCL context on " + describe(device_) + ": " + cl_error_message(e));
   }
-  const std::string common = kernel_source("common.cl");
+  const std::string common = kernel_source(options.kernel_dir, "common.cl");
   auto t0 = std::chrono::steady_clock::now();
   for (const ProgramFiles& pf : kPrograms) {
     const char* file = pf.file;
     cl::Program::Sources sources{common};
     std::string with = "kernels/common.cl";
     for (const char* h : pf.helpers) {
-      sources.push_back(kernel_source(h));
+      sources.push_back(kernel_source(options.kernel_dir, h));
       with += std::string(", kernels/") + h;
     }
-    sources.push_back(kernel_source(file));
+    sources.push_back(kernel_source(options.kernel_dir, file));
     cl::Program program(context_, sources);
     try {
       program.build(std::vector<cl::Device>{device_.device}, build_options_.c_str());

@@ -1,6 +1,6 @@
 // OpenCL set-up shared by the backend: device enumeration and choice, the context and in-order queue,
-// and the programs built from kernels/*.cl (embedded, or from CLSHADE_KERNEL_DIR). Internal header:
-// the only place besides cl_*.cpp that includes opencl.hpp.
+// and the programs built from kernels/*.cl (embedded, or from ClOptions::kernel_dir). Internal header:
+// with buffers.h, commands.h, passes.h and readback.h the only headers that include opencl.hpp.
 #pragma once
 #include <CL/opencl.hpp>
 

@@ -12,6 +12,7 @@ constexpr int kChunk = 8;        // CW
 constexpr int kShadeWidth = 16;  // SW
 constexpr std::uint32_t kKeyEmpty = 0xFFFFFFFFu;
 constexpr std::uint32_t kMaxTriangles = (1u << 29) - 2;  // key = (triangle << 3) | fan index
+constexpr int kMaxImageSide = 16384;  // record boxes pack pixel coordinates in 16 bits (REC_BOX_X/Y)
 
 // Plane counts (GP_COUNT, OP_COUNT) and the planes the host reads back.
 constexpr int kGbufferPlanes = 12;
@@ -42,7 +43,7 @@ struct FrameParams {
   std::uint32_t clip_vertex_capacity;
   std::uint32_t clip_record_capacity;
   std::uint32_t bin_capacity;
-  std::uint32_t resolve_mode;  // 0: by winner count, 1: by record, 2: by pixel (CLSHADE_CL_RESOLVE)
+  std::uint32_t resolve_mode;  // 0: by winner count, 1: by record, 2: by pixel (ClOptions::resolve)
   std::uint32_t pad1, pad2;
 };
 static_assert(sizeof(FrameParams) == 128);

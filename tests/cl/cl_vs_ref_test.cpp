@@ -9,6 +9,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <string>
 #include <utility>
@@ -42,7 +43,7 @@ Renderer* shared_renderer(std::string* why) {
       error = "no OpenCL platform/device on this machine";
     } else {
       try {
-        ClOptions o;
+        ClOptions o = cl_options_from_env();  // development switches (CLSHADE_CL_*) apply to the run
         o.check_canaries = true;
         renderer = make_opencl_renderer(o);
       } catch (const std::exception& e) {
@@ -177,12 +178,12 @@ TEST(ClRenderer, ReportsBackendDeviceAndCanaries) {
   EXPECT_GT(info->device_bytes(), 0u);
 }
 
-// Constructs an OpenCL renderer (canaries checked) while the given development switches are set in
-// the environment; they are read once at construction and removed again before returning.
-std::unique_ptr<Renderer> make_renderer_with_env(std::initializer_list<std::pair<const char*, const char*>> env) {
-  for (const auto& [name, value] : env) setenv(name, value, 1);
+// Constructs an OpenCL renderer (canaries checked) with the development switches `set` applies to
+// its options (docs/opencl.md: the same switches CLSHADE_CL_* set through cl_options_from_env).
+std::unique_ptr<Renderer> make_renderer_with(const std::function<void(ClOptions&)>& set) {
   ClOptions o;
   o.check_canaries = true;
+  set(o);
   std::unique_ptr<Renderer> r;
   std::string error;
   try {
@@ -190,7 +191,6 @@ std::unique_ptr<Renderer> make_renderer_with_env(std::initializer_list<std::pair
   } catch (const std::exception& e) {
     error = e.what();
   }
-  for (const auto& [name, value] : env) unsetenv(name);
   if (!r) ADD_FAILURE() << "make_opencl_renderer: " << error;
   return r;
 }
@@ -200,7 +200,7 @@ std::unique_ptr<Renderer> make_renderer_with_env(std::initializer_list<std::pair
 TEST(ClRenderer, SplitPhasesPathMatchesReference) {
   CLSHADE_NEED_OPENCL(fused);
   (void)fused;
-  const std::unique_ptr<Renderer> split = make_renderer_with_env({{"CLSHADE_CL_SPLIT_PHASES", "1"}});
+  const std::unique_ptr<Renderer> split = make_renderer_with([](ClOptions& o) { o.split_phases = true; });
   ASSERT_TRUE(split);
   PhaseTimes times;
   split->render(scenarios::sphere_scene(16, 16), &times);
@@ -219,7 +219,8 @@ TEST(ClRenderer, BothResolveStrategiesMatchReference) {
   CLSHADE_NEED_OPENCL(shared);
   (void)shared;
   for (const char* mode : {"record", "pixel"}) {
-    const std::unique_ptr<Renderer> r = make_renderer_with_env({{"CLSHADE_CL_RESOLVE", mode}});
+    const ClResolve resolve = std::string(mode) == "record" ? ClResolve::by_record : ClResolve::by_pixel;
+    const std::unique_ptr<Renderer> r = make_renderer_with([&](ClOptions& o) { o.resolve = resolve; });
     ASSERT_TRUE(r);
     for (const ClScenario& sc : scenarios::cl_scenarios())
       check_scene(*r, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min,
@@ -236,8 +237,10 @@ TEST(ClRenderer, MultiBandImagesMatchReference) {
   CLSHADE_NEED_OPENCL(shared);
   (void)shared;
   for (const char* no_host : {"0", "1"}) {
-    const std::unique_ptr<Renderer> r =
-        make_renderer_with_env({{"CLSHADE_CL_BAND_PIXELS", "2048"}, {"CLSHADE_CL_NO_HOST_PTR", no_host}});
+    const std::unique_ptr<Renderer> r = make_renderer_with([&](ClOptions& o) {
+      o.band_pixels = 2048;
+      o.no_host_ptr = std::string(no_host) == "1";
+    });
     ASSERT_TRUE(r);
     const std::string ctx = std::string("bands of 2048 px, no_host_ptr=") + no_host + " ";
     check_scene(*r, "bands", scenarios::sphere_scene(100, 70, 40, 20), default_tolerances(), -1, 100, ctx);
@@ -380,8 +383,10 @@ TEST(ClHalf, RoundsEdgeValuesToNearestEven) {
 TEST(ClHalf, DevicePackingPathAndBands) {
   CLSHADE_NEED_OPENCL(shared);
   (void)shared;
-  const std::unique_ptr<Renderer> r =
-      make_renderer_with_env({{"CLSHADE_CL_BAND_PIXELS", "2048"}, {"CLSHADE_CL_NO_HOST_PTR", "1"}});
+  const std::unique_ptr<Renderer> r = make_renderer_with([](ClOptions& o) {
+    o.band_pixels = 2048;
+    o.no_host_ptr = true;
+  });
   ASSERT_TRUE(r);
   check_half_packing(*r, "bands", scenarios::sphere_scene(100, 70, 40, 20), "no_host_ptr, bands ");
   check_half_packing(*r, "bands_odd", scenarios::sphere_scene(37, 123, 40, 20), "no_host_ptr, bands ");
@@ -432,7 +437,7 @@ TEST(ClDevices, KernelDirOverrideAndBuildErrors) {
   }
   setenv("CLSHADE_KERNEL_DIR", dir.string().c_str(), 1);
   try {
-    make_opencl_renderer(ClOptions{});
+    make_opencl_renderer(cl_options_from_env());  // the environment is read there, and only there
     unsetenv("CLSHADE_KERNEL_DIR");
     FAIL() << "a kernel that does not compile must fail start-up";
   } catch (const ClError& e) {

@@ -1,0 +1,188 @@
+// Parameter packing for the OpenCL pipeline (render/cl/pack.h): FrameSetup -> device structs.
+// Compiled with -ffp-contract=off and SSE floats like the reference, so light_samples rounds each
+// step once, as kernels/lighting.cl expects of it.
+#include "render/cl/pack.h"
+
+#include <algorithm>
+#include <cstring>
+#include <stdexcept>
+#include <string>
+
+#include "render/cl/cl_renderer.h"
+
+namespace clshade::cl_pack {
+
+using namespace cl_layout;
+
+MeshUpload plan_mesh_upload(const Scene& scene) {
+  MeshUpload up;
+  for (const Object& o : scene.objects) {
+    const Mesh* m = o.mesh.mesh.get();
+    if (!m) throw std::logic_error("opencl renderer: unresolved mesh reference");
+    if (up.slots.count(m)) continue;
+    if (m->positions.size() != m->normals.size() || m->positions.size() != 3 * m->vertex_count())
+      throw std::logic_error("opencl renderer: mesh without one normal per vertex");
+    up.slots[m] = MeshSlot{std::uint32_t(up.vertices), std::uint32_t(up.indices)};
+    up.order.push_back(m);
+    up.vertices += m->vertex_count();
+    up.indices += m->indices.size();
+    if (up.vertices > 0xFFFFFFF0u || up.indices > 0xFFFFFFF0u)
+      throw ClError("clshade: the scene's meshes exceed 2^32 vertices or indices");
+  }
+  return up;
+}
+
+BandLayout band_layout(int width, int height, std::size_t band_pixels) {
+  BandLayout b;
+  b.tiles_x = (width + kTile - 1) / kTile;
+  b.tiles_y = (height + kTile - 1) / kTile;
+  b.padded_width = b.tiles_x * kTile;
+  const std::size_t fit = band_pixels / (std::size_t(b.padded_width) * kTile);  // whole tile rows per band
+  b.band_tiles = std::clamp(int(std::min<std::size_t>(fit, std::size_t(b.tiles_y))), 1, b.tiles_y);
+  b.band_rows = b.band_tiles * kTile;
+  b.plane_stride = std::size_t(b.padded_width) * std::size_t(b.band_rows);
+  return b;
+}
+
+std::uint32_t want_bits(const Outputs& outputs) {
+  return (outputs.has(OutputChannel::rgba) ? kWantRgba : 0u) | (outputs.has(OutputChannel::albedo) ? kWantAlbedo : 0u) |
+         (outputs.has(OutputChannel::z) ? kWantZ : 0u) | (outputs.has(OutputChannel::n) ? kWantN : 0u) |
+         (outputs.has(OutputChannel::p) ? kWantP : 0u) | (outputs.has(OutputChannel::id) ? kWantId : 0u) |
+         (outputs.pixel_type == PixelType::half ? kWantHalf : 0u);
+}
+
+// Computed here once per frame rather than per shaded row in the kernel, where its scalar divisions
+// shared the divider with the lighting.
+std::vector<float> light_samples(const std::vector<LightSetup>& lights) {
+  std::vector<float> out;
+  for (const LightSetup& l : lights) {
+    if (l.type != LightType::area) continue;
+    const int k = std::max(l.samples, 1);
+    const float kf = float(k), kk = float(k * k);
+    out.insert(out.end(), {l.radiance[0] / kk, l.radiance[1] / kk, l.radiance[2] / kk, 0.0f});
+    for (int a = 0; a < k; ++a) {
+      const float fu = (float(a) + 0.5f) / kf - 0.5f;
+      for (int b = 0; b < k; ++b) {
+        const float fv = (float(b) + 0.5f) / kf - 0.5f;
+        for (int c = 0; c < 3; ++c) out.push_back((l.position[c] + fu * l.u[c]) + fv * l.v[c]);
+        out.push_back(0.0f);
+      }
+    }
+  }
+  return out;
+}
+
+namespace {
+
+ObjectParams pack_object(const ObjectSetup& os, const MaterialSetup& material, const MeshSlot& slot,
+                         std::size_t vertex_base) {
+  ObjectParams op;
+  std::memset(&op, 0, sizeof(op));
+  std::memcpy(op.clip, os.clip_from_model, sizeof(op.clip));
+  std::memcpy(op.eye, os.eye_from_model, sizeof(op.eye));
+  std::memcpy(op.world, os.world_from_model, sizeof(op.world));
+  std::memcpy(op.normal, os.normal_from_model, sizeof(float) * 9);  // 3x3 of the 12 slots
+  op.mesh_vertex_base = slot.vertex_base;
+  op.mesh_index_base = slot.index_base;
+  op.vertex_base = std::uint32_t(vertex_base);
+  op.vertex_count = std::uint32_t(os.mesh->vertex_count());
+  op.triangle_count = std::uint32_t(os.mesh->triangle_count());
+  op.first_triangle = os.first_triangle;
+  op.material = os.material;
+  op.double_sided = material.double_sided ? 1u : 0u;
+  return op;
+}
+
+MaterialParams pack_material(const MaterialSetup& m) {
+  MaterialParams mp;
+  std::memset(&mp, 0, sizeof(mp));
+  for (int c = 0; c < 3; ++c) {
+    mp.ka[c] = m.ka[c];
+    mp.kd[c] = m.kd[c];
+    mp.ks[c] = m.ks[c];
+    mp.emission[c] = m.emission[c];
+  }
+  mp.shininess = m.shininess;
+  mp.double_sided = m.double_sided ? 1u : 0u;
+  return mp;
+}
+
+LightParams pack_light(const LightSetup& l) {
+  LightParams lp;
+  std::memset(&lp, 0, sizeof(lp));
+  lp.type = std::int32_t(l.type);
+  lp.samples = l.samples;
+  lp.exponent = l.exponent;
+  lp.cos_cutoff = l.cos_cutoff;
+  for (int c = 0; c < 3; ++c) {
+    lp.position[c] = l.position[c];
+    lp.direction[c] = l.direction[c];
+    lp.radiance[c] = l.radiance[c];
+    lp.attenuation[c] = l.attenuation[c];
+    lp.u[c] = l.u[c];
+    lp.v[c] = l.v[c];
+    lp.emit_normal[c] = l.emit_normal[c];
+  }
+  return lp;
+}
+
+}  // namespace
+
+PackedFrame pack_frame(const FrameSetup& fs, const Outputs& outputs, const std::map<const Mesh*, MeshSlot>& slots,
+                       const PackOptions& options) {
+  const int W = fs.width, H = fs.height;
+  if (W < 1 || H < 1 || W > kMaxImageSide || H > kMaxImageSide)
+    throw std::invalid_argument("opencl renderer: image size out of range");
+  if (fs.triangle_count > kMaxTriangles)
+    throw ClError("clshade: the OpenCL renderer takes at most " + std::to_string(kMaxTriangles) + " triangles");
+  PackedFrame pk;
+  pk.objects.resize(std::max<std::size_t>(fs.objects.size(), 1));
+  std::memset(pk.objects.data(), 0, sizeof(ObjectParams));
+  std::size_t V = 0;
+  for (std::size_t k = 0; k < fs.objects.size(); ++k) {
+    const ObjectSetup& os = fs.objects[k];
+    pk.objects[k] = pack_object(os, fs.materials.at(os.material), slots.at(os.mesh), V);
+    V += os.mesh->vertex_count();
+  }
+  if (V > 0x7FFFFFFFu) throw ClError("clshade: the OpenCL renderer takes at most 2^31 transformed vertices");
+  pk.vertex_count = V;
+  pk.materials.resize(std::max<std::size_t>(fs.materials.size(), 1));
+  std::memset(pk.materials.data(), 0, sizeof(MaterialParams));
+  for (std::size_t k = 0; k < fs.materials.size(); ++k) pk.materials[k] = pack_material(fs.materials[k]);
+
+  // The light records, then the area lights' samples (records >= 1 even without lights).
+  const std::size_t records = std::max<std::size_t>(fs.lights.size(), 1);
+  const std::vector<float> samples = light_samples(fs.lights);
+  pk.lights.assign(records * sizeof(LightParams) + samples.size() * sizeof(float), 0);
+  for (std::size_t k = 0; k < fs.lights.size(); ++k) {
+    const LightParams lp = pack_light(fs.lights[k]);
+    std::memcpy(pk.lights.data() + k * sizeof(LightParams), &lp, sizeof(lp));
+  }
+  if (!samples.empty())
+    std::memcpy(pk.lights.data() + records * sizeof(LightParams), samples.data(), samples.size() * sizeof(float));
+
+  pk.bands = band_layout(W, H, options.band_pixels);
+  FrameParams& fp = pk.params;
+  std::memset(&fp, 0, sizeof(fp));
+  fp.width = W;
+  fp.height = H;
+  fp.padded_width = pk.bands.padded_width;
+  fp.band_rows = pk.bands.band_rows;
+  fp.tiles_x = pk.bands.tiles_x;
+  fp.tiles_y = pk.bands.tiles_y;
+  fp.shading = std::int32_t(fs.shading);
+  fp.light_count = std::uint32_t(fs.lights.size());
+  for (int c = 0; c < 3; ++c) {
+    fp.eye[c] = fs.eye[c];
+    fp.ambient[c] = fs.ambient[c];
+  }
+  for (int c = 0; c < 4; ++c) fp.background[c] = fs.background[c];
+  fp.want = want_bits(outputs);
+  fp.plane_stride = std::uint32_t(pk.bands.plane_stride);
+  fp.triangle_count = fs.triangle_count;
+  fp.vertex_count = std::uint32_t(V);
+  fp.resolve_mode = options.resolve_mode;
+  return pk;
+}
+
+}  // namespace clshade::cl_pack

@@ -1,0 +1,75 @@
+// Parameter packing: a FrameSetup reduced to the device structs of render/cl/layouts.h (FrameParams,
+// ObjectParams, MaterialParams, the light records with the area lights' samples), the band geometry
+// and the mesh upload plan. Host arithmetic only, no OpenCL: tests/cl/pack_test.cpp checks it
+// against hand-computed values without a device.
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <map>
+#include <vector>
+
+#include "render/cl/layouts.h"
+#include "render/image/outputs.h"
+#include "render/scene/frame_setup.h"
+
+namespace clshade::cl_pack {
+
+// Where one mesh lives in the uploaded positions / normals (vertices) and indices.
+struct MeshSlot {
+  std::uint32_t vertex_base = 0;
+  std::uint32_t index_base = 0;
+};
+
+// Every distinct mesh of a scene once, in first-use order. Throws std::logic_error for an unresolved
+// mesh or one without a normal per vertex, ClError past 2^32 vertices or indices.
+struct MeshUpload {
+  std::map<const Mesh*, MeshSlot> slots;
+  std::vector<const Mesh*> order;
+  std::size_t vertices = 0, indices = 0;
+};
+MeshUpload plan_mesh_upload(const Scene& scene);
+
+// The image as 16x16 tiles, rendered in bands of whole tile rows of at most `band_pixels` pixels
+// (padded width x band rows; at least one tile row per band).
+struct BandLayout {
+  int tiles_x = 0, tiles_y = 0;
+  int padded_width = 0;          // tiles_x * kTile
+  int band_tiles = 0;            // tile rows per band
+  int band_rows = 0;             // band_tiles * kTile
+  std::size_t plane_stride = 0;  // elements per band plane: padded_width * band_rows
+  std::size_t tile_count() const { return std::size_t(tiles_x) * std::size_t(tiles_y); }
+  int band_count() const { return (tiles_y + band_tiles - 1) / band_tiles; }
+};
+BandLayout band_layout(int width, int height, std::size_t band_pixels);
+
+// The WANT_* bits (kernels/common.cl) of `outputs`.
+std::uint32_t want_bits(const Outputs& outputs);
+
+// The sample table kernels/lighting.cl reads after the light records: per area light (in order)
+// {radiance / (k*k), 0}, then its k*k sample positions {x, y, z, 0}, a outer and b inner, with the
+// reference's float steps (render/ref/shade.cpp), each rounded once.
+std::vector<float> light_samples(const std::vector<LightSetup>& lights);
+
+struct PackOptions {
+  std::size_t band_pixels = std::size_t(4) << 20;
+  std::uint32_t resolve_mode = 0;  // FrameParams.resolve_mode: 0 by winner count, 1 by record, 2 by pixel
+};
+
+// One frame's parameters. The capacity fields of `params` (vertex, record, clip and bin capacity)
+// stay 0: the pass driver sets them as it sizes its buffers. Each table holds at least one record,
+// so that every kernel argument is a valid buffer even for an empty scene.
+struct PackedFrame {
+  cl_layout::FrameParams params{};
+  std::vector<cl_layout::ObjectParams> objects;
+  std::vector<cl_layout::MaterialParams> materials;
+  std::vector<std::uint8_t> lights;  // LightParams records, then light_samples()
+  BandLayout bands;
+  std::size_t vertex_count = 0;      // transformed vertices of all objects
+};
+
+// Throws std::invalid_argument for an image side outside [1, 16384], ClError past kMaxTriangles
+// triangles or 2^31 transformed vertices, std::out_of_range for a mesh `slots` lacks.
+PackedFrame pack_frame(const FrameSetup& setup, const Outputs& outputs,
+                       const std::map<const Mesh*, MeshSlot>& slots, const PackOptions& options);
+
+}  // namespace clshade::cl_pack
