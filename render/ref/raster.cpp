@@ -1,10 +1,13 @@
-// CPU reference rasterizer: docs/recipe.md sections 2-8, one step per function, single-threaded.
-// CPU twin of kernels/*.cl. When a kernel test fails, read this file next to the recipe.
+// CPU reference rasterizer: docs/recipe.md sections 2-8, one stage per function named as its kernel
+// (transform_vertices, shade_vertices, setup_triangles, clip_triangles, raster_triangles,
+// resolve_gbuffer in kernels/*.cl), single-threaded. When a kernel test fails, read this file next to
+// the recipe.
 #include "render/ref/reference.h"
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <deque>
 #include <limits>
 
 #include "render/renderer.h"
@@ -62,27 +65,35 @@ ClipVertex lerp(const ClipVertex& a, const ClipVertex& b, float t) {
   return r;
 }
 
-ClipVertex transform_vertex(const FrameSetup& setup, const ObjectSetup& obj, std::size_t v) {
+// Recipe 2: every vertex of one object, in mesh order.
+std::vector<ClipVertex> transform_vertices(const ObjectSetup& obj) {
   const Mesh& mesh = *obj.mesh;
-  const float x = mesh.positions[3 * v], y = mesh.positions[3 * v + 1], z = mesh.positions[3 * v + 2];
-  const float nx = mesh.normals[3 * v], ny = mesh.normals[3 * v + 1], nz = mesh.normals[3 * v + 2];
-  ClipVertex c;
-  for (int r = 0; r < 4; ++r) c.q[r] = mat4_row(obj.clip_from_model, r, x, y, z);  // q = C p
-  c.world = {mat4_row(obj.world_from_model, 0, x, y, z), mat4_row(obj.world_from_model, 1, x, y, z),
-             mat4_row(obj.world_from_model, 2, x, y, z)};                          // P = W p
-  c.eye_depth = -mat4_row(obj.eye_from_model, 2, x, y, z);                         // ze = -(E p).z
-  c.normal = {mat3_row(obj.normal_from_model, 0, nx, ny, nz), mat3_row(obj.normal_from_model, 1, nx, ny, nz),
-              mat3_row(obj.normal_from_model, 2, nx, ny, nz)};                     // n_w = Nm n
-  c.front = c.back = {0.0f, 0.0f, 0.0f};
-  if (setup.shading == ShadingMode::gouraud) {  // per-vertex lighting, both facings
-    const MaterialSetup& m = setup.materials[obj.material];
+  std::vector<ClipVertex> out(mesh.vertex_count());
+  for (std::size_t v = 0; v < out.size(); ++v) {
+    const float x = mesh.positions[3 * v], y = mesh.positions[3 * v + 1], z = mesh.positions[3 * v + 2];
+    const float nx = mesh.normals[3 * v], ny = mesh.normals[3 * v + 1], nz = mesh.normals[3 * v + 2];
+    ClipVertex& c = out[v];
+    for (int r = 0; r < 4; ++r) c.q[r] = mat4_row(obj.clip_from_model, r, x, y, z);  // q = C p
+    c.world = {mat4_row(obj.world_from_model, 0, x, y, z), mat4_row(obj.world_from_model, 1, x, y, z),
+               mat4_row(obj.world_from_model, 2, x, y, z)};                          // P = W p
+    c.eye_depth = -mat4_row(obj.eye_from_model, 2, x, y, z);                         // ze = -(E p).z
+    c.normal = {mat3_row(obj.normal_from_model, 0, nx, ny, nz), mat3_row(obj.normal_from_model, 1, nx, ny, nz),
+                mat3_row(obj.normal_from_model, 2, nx, ny, nz)};                     // n_w = Nm n
+    c.front = c.back = {0.0f, 0.0f, 0.0f};
+  }
+  return out;
+}
+
+// Recipe 9 per vertex (gouraud): both facings' colours, lit with the normalized world normal.
+void shade_vertices(const FrameSetup& setup, const ObjectSetup& obj, std::vector<ClipVertex>& verts) {
+  const MaterialSetup& m = setup.materials[obj.material];
+  for (ClipVertex& c : verts) {
     const V3 n = normalize(c.normal);
     const glm::vec3 f = shade_sample(setup, m, {n.x, n.y, n.z}, {c.world.x, c.world.y, c.world.z});
     const glm::vec3 b = shade_sample(setup, m, {-n.x, -n.y, -n.z}, {c.world.x, c.world.y, c.world.z});
     c.front = {f.x, f.y, f.z};
     c.back = {b.x, b.y, b.z};
   }
-  return c;
 }
 
 // ---- section 3: clipping against near, far and the guard band ------------------------------------
@@ -102,49 +113,7 @@ float plane_distance(const float q[4], int plane) {
   }
 }
 
-// Clips triangle (a, b, c) to the six planes; returns the polygon's vertex count (0 if nothing is left).
-int clip_triangle(const ClipVertex& a, const ClipVertex& b, const ClipVertex& c, ClipVertex out[kMaxPolygon]) {
-  const ClipVertex* tri[3] = {&a, &b, &c};
-  bool all_inside = true;
-  for (int p = 0; p < kPlanes; ++p) {
-    int outside = 0;
-    for (const ClipVertex* v : tri) outside += plane_distance(v->q, p) < 0.0f ? 1 : 0;
-    if (outside == 3) return 0;  // trivially rejected by this plane
-    all_inside = all_inside && outside == 0;
-  }
-  out[0] = a;
-  out[1] = b;
-  out[2] = c;
-  if (all_inside) return 3;  // the common case: unchanged
-
-  ClipVertex tmp[kMaxPolygon];
-  int n = 3;
-  for (int p = 0; p < kPlanes && n > 0; ++p) {  // Sutherland-Hodgman, one plane at a time
-    int m = 0;
-    for (int i = 0; i < n; ++i) {
-      const ClipVertex& va = out[i];
-      const ClipVertex& vb = out[(i + 1) % n];
-      const float da = plane_distance(va.q, p), db = plane_distance(vb.q, p);
-      if (da >= 0.0f) tmp[m++] = va;                                  // keep an inside vertex
-      if ((da >= 0.0f) != (db >= 0.0f)) tmp[m++] = lerp(va, vb, da / (da - db));  // edge crosses
-    }
-    n = m;
-    std::copy(tmp, tmp + n, out);
-  }
-  return n;
-}
-
-// ---- sections 4-8: snap, set up, rasterize one triangle into the G-buffer -------------------------
-
-// Per-pixel state of the visible fragment (the G-buffer before shading).
-struct GBuffer {
-  int width = 0, height = 0;
-  std::vector<float> depth;          // interpolated NDC z of the winner (+inf: empty)
-  std::vector<std::uint32_t> tri;    // winner's triangle index
-  std::vector<std::uint32_t> object; // winner's object index (kEmptyId: empty)
-  std::vector<V3> position, normal, colour;  // world position, unit normal, gouraud colour
-  std::vector<float> eye_depth;
-};
+// ---- sections 4-5: project, snap, set up one triangle --------------------------------------------
 
 struct Projected {
   WindowVertex w;
@@ -153,90 +122,236 @@ struct Projected {
   const ClipVertex* v;
 };
 
-void raster_triangle(GBuffer& g, const FrameSetup& setup, const ObjectSetup& obj, std::uint32_t object_index,
-                     std::uint32_t tri_index, V3 flat_normal, const ClipVertex* const in[3]) {
+// A triangle ready to rasterize: vertices in rasterization order (area2 > 0), the original
+// triangle's index (the depth tie-break) and flat normal, its object and facing.
+struct Triangle {
   Projected p[3];
+  std::int64_t area;        // area2 of the rasterized order, > 0
+  std::uint32_t tri_index;  // first_triangle + index in the mesh
+  std::uint32_t object;
+  bool front;
+  V3 flat_normal;           // of the original triangle, mesh vertex order
+};
+
+// Everything the stages of one frame produce before the raster: the transformed vertices of every
+// object (one vector each) and the clip vertices (a deque: triangles point into both).
+struct Geometry {
+  std::vector<std::vector<ClipVertex>> vertices;
+  std::deque<ClipVertex> clip_vertices;
+  std::vector<Triangle> triangles;  // per object: unclipped in mesh order, then the clipped fans
+};
+
+// Recipes 4-5 for one (possibly clipped) triangle: drops it when a w <= 0 or not finite, when its
+// snapped area is 0 or when it is a culled back face; else appends it in rasterization order.
+void setup_triangle(Geometry& geo, const FrameSetup& setup, const ObjectSetup& obj, std::uint32_t object_index,
+                    std::uint32_t tri_index, V3 flat_normal, const ClipVertex* const in[3]) {
+  Triangle t;
   for (int k = 0; k < 3; ++k) {
     const float* q = in[k]->q;
     if (!(q[3] > 0.0f) || !std::isfinite(q[3])) return;  // recipe 4: w <= 0 never reaches the rasterizer
-    p[k].w = snap_to_window({q[0], q[1], q[2], q[3]}, setup.width, setup.height);
-    p[k].zn = q[2] / q[3];
-    p[k].inv_w = 1.0f / q[3];
-    p[k].v = in[k];
+    t.p[k].w = snap_to_window({q[0], q[1], q[2], q[3]}, setup.width, setup.height);
+    t.p[k].zn = q[2] / q[3];
+    t.p[k].inv_w = 1.0f / q[3];
+    t.p[k].v = in[k];
   }
   // Recipe 5: signed doubled area in 1/256-pixel units; front-facing iff negative.
-  const std::int64_t area2 = edge_function(p[0].w, p[1].w, p[2].w.x, p[2].w.y);
+  const std::int64_t area2 = edge_function(t.p[0].w, t.p[1].w, t.p[2].w.x, t.p[2].w.y);
   if (area2 == 0) return;  // degenerate after snapping
-  const bool front = area2 < 0;
+  t.front = area2 < 0;
   const MaterialSetup& mat = setup.materials[obj.material];
-  if (!front && !mat.double_sided) return;  // culled back face
-  if (front) std::swap(p[1], p[2]);         // rasterize with area2 > 0
-  const std::int64_t area = front ? -area2 : area2;
+  if (!t.front && !mat.double_sided) return;  // culled back face
+  if (t.front) std::swap(t.p[1], t.p[2]);     // rasterize with area2 > 0
+  t.area = t.front ? -area2 : area2;
+  t.tri_index = tri_index;
+  t.object = object_index;
+  t.flat_normal = flat_normal;
+  geo.triangles.push_back(t);
+}
 
-  // Recipe 6: bounding box of the snapped vertices in pixels, clamped to the image.
-  const std::int64_t min_x = std::min({p[0].w.x, p[1].w.x, p[2].w.x});
-  const std::int64_t max_x = std::max({p[0].w.x, p[1].w.x, p[2].w.x});
-  const std::int64_t min_y = std::min({p[0].w.y, p[1].w.y, p[2].w.y});
-  const std::int64_t max_y = std::max({p[0].w.y, p[1].w.y, p[2].w.y});
-  auto first_pixel = [](std::int64_t lo) { return lo <= 128 ? 0 : (lo - 128 + 255) / 256; };  // ceil((lo-128)/256)
-  auto last_pixel = [](std::int64_t hi) { return hi < 128 ? -1 : (hi - 128) / 256; };        // floor((hi-128)/256)
-  const std::int64_t i0 = first_pixel(min_x), i1 = std::min<std::int64_t>(last_pixel(max_x), g.width - 1);
-  const std::int64_t j0 = first_pixel(min_y), j1 = std::min<std::int64_t>(last_pixel(max_y), g.height - 1);
+// Flat normal from the original triangle's world positions, in mesh vertex order.
+V3 flat_normal_of(const ClipVertex& a, const ClipVertex& b, const ClipVertex& c) {
+  return normalize(cross(sub(b.world, a.world), sub(c.world, a.world)));
+}
 
-  // Edge k is opposite vertex k: E0 = edge(v1,v2), E1 = edge(v2,v0), E2 = edge(v0,v1).
-  const WindowVertex ea[3] = {p[1].w, p[2].w, p[0].w};
-  const WindowVertex eb[3] = {p[2].w, p[0].w, p[1].w};
-  bool top_left[3];
-  for (int k = 0; k < 3; ++k) top_left[k] = is_top_left(ea[k], eb[k]);
-  const float inv_area = 1.0f / static_cast<float>(area);
+// Recipes 3-5 for every triangle of object `o` (vertices geo.vertices[o]): non-finite ones and those
+// entirely outside one plane are dropped, those inside every plane are set up, the rest go to
+// `clip_list` (their index in the mesh) for clip_triangles.
+void setup_triangles(Geometry& geo, const FrameSetup& setup, std::size_t o, std::vector<std::uint32_t>& clip_list) {
+  const ObjectSetup& obj = setup.objects[o];
+  const Mesh& mesh = *obj.mesh;
+  const std::vector<ClipVertex>& verts = geo.vertices[o];
+  for (std::size_t t = 0; t < mesh.triangle_count(); ++t) {
+    const ClipVertex* tri[3] = {&verts[mesh.indices[3 * t]], &verts[mesh.indices[3 * t + 1]],
+                                &verts[mesh.indices[3 * t + 2]]};
+    bool finite = true;
+    for (const ClipVertex* v : tri)
+      for (float x : v->q) finite = finite && std::isfinite(x);
+    if (!finite) continue;  // recipe 3: non-finite clip coordinates drop the triangle
+    bool all_inside = true, rejected = false;
+    for (int p = 0; p < kPlanes; ++p) {
+      int outside = 0;
+      for (const ClipVertex* v : tri) outside += plane_distance(v->q, p) < 0.0f ? 1 : 0;
+      rejected = rejected || outside == 3;  // trivially rejected by this plane
+      all_inside = all_inside && outside == 0;
+    }
+    if (rejected) continue;
+    if (!all_inside) {
+      clip_list.push_back(std::uint32_t(t));
+      continue;
+    }
+    setup_triangle(geo, setup, obj, std::uint32_t(o), std::uint32_t(obj.first_triangle + t),
+                   flat_normal_of(*tri[0], *tri[1], *tri[2]), tri);  // the common case: unchanged
+  }
+}
 
-  for (std::int64_t j = j0; j <= j1; ++j) {
-    for (std::int64_t i = i0; i <= i1; ++i) {
-      const std::int64_t sx = 256 * i + 128, sy = 256 * j + 128;  // pixel centre
-      std::int64_t e[3];
-      bool covered = true;
-      for (int k = 0; k < 3; ++k) {
-        e[k] = edge_function(ea[k], eb[k], sx, sy);
-        covered = covered && (e[k] > 0 || (e[k] == 0 && top_left[k]));  // top-left fill rule
+// Recipe 3 for the listed triangles of object `o`: each polygon clipped by the six planes in turn
+// (Sutherland-Hodgman), fanned into (v0, v_k, v_k+1), each fan triangle set up (recipes 4-5).
+void clip_triangles(Geometry& geo, const FrameSetup& setup, std::size_t o, const std::vector<std::uint32_t>& clip_list) {
+  const ObjectSetup& obj = setup.objects[o];
+  const Mesh& mesh = *obj.mesh;
+  const std::vector<ClipVertex>& verts = geo.vertices[o];
+  for (const std::uint32_t t : clip_list) {
+    const ClipVertex& a = verts[mesh.indices[3 * t]];
+    const ClipVertex& b = verts[mesh.indices[3 * t + 1]];
+    const ClipVertex& c = verts[mesh.indices[3 * t + 2]];
+    ClipVertex poly[kMaxPolygon] = {a, b, c}, tmp[kMaxPolygon];
+    int n = 3;
+    for (int p = 0; p < kPlanes && n > 0; ++p) {  // one plane at a time
+      int m = 0;
+      for (int i = 0; i < n; ++i) {
+        const ClipVertex& va = poly[i];
+        const ClipVertex& vb = poly[(i + 1) % n];
+        const float da = plane_distance(va.q, p), db = plane_distance(vb.q, p);
+        if (da >= 0.0f) tmp[m++] = va;                                             // keep an inside vertex
+        if ((da >= 0.0f) != (db >= 0.0f)) tmp[m++] = lerp(va, vb, da / (da - db));  // edge crosses
       }
-      if (!covered) continue;
-
-      // Recipe 7: screen-linear barycentrics and NDC depth; nearer wins, ties to the lower index.
-      float b[3];
-      for (int k = 0; k < 3; ++k) b[k] = static_cast<float>(e[k]) * inv_area;
-      const float z = (b[0] * p[0].zn + b[1] * p[1].zn) + b[2] * p[2].zn;
-      const std::size_t px = static_cast<std::size_t>(j) * g.width + static_cast<std::size_t>(i);
-      if (!(z < g.depth[px] || (z == g.depth[px] && tri_index < g.tri[px]))) continue;
-
-      // Recipe 8: perspective-correct weights p_k = (b_k / w_k) / sum.
-      float pw[3];
-      for (int k = 0; k < 3; ++k) pw[k] = b[k] * p[k].inv_w;
-      const float s = (pw[0] + pw[1]) + pw[2];
-      float w[3];
-      for (int k = 0; k < 3; ++k) w[k] = pw[k] / s;
-      auto interp = [&](float a0, float a1, float a2) { return (w[0] * a0 + w[1] * a1) + w[2] * a2; };
-      auto interp3 = [&](V3 ClipVertex::*field) {
-        const V3 a = p[0].v->*field, bb = p[1].v->*field, c = p[2].v->*field;
-        return V3{interp(a.x, bb.x, c.x), interp(a.y, bb.y, c.y), interp(a.z, bb.z, c.z)};
-      };
-
-      V3 n;
-      if (setup.shading == ShadingMode::flat) {
-        n = flat_normal;
-      } else {
-        n = normalize(interp3(&ClipVertex::normal));
-      }
-      if (!front) n = {-n.x, -n.y, -n.z};  // drawn back face: flipped normal
-
-      g.depth[px] = z;
-      g.tri[px] = tri_index;
-      g.object[px] = object_index;
-      g.eye_depth[px] = interp(p[0].v->eye_depth, p[1].v->eye_depth, p[2].v->eye_depth);
-      g.position[px] = interp3(&ClipVertex::world);
-      g.normal[px] = n;
-      g.colour[px] = front ? interp3(&ClipVertex::front) : interp3(&ClipVertex::back);
+      n = m;
+      std::copy(tmp, tmp + n, poly);
+    }
+    if (n < 3) continue;
+    const std::size_t first = geo.clip_vertices.size();
+    geo.clip_vertices.insert(geo.clip_vertices.end(), poly, poly + n);
+    const V3 flat = flat_normal_of(a, b, c);
+    for (int k = 1; k + 1 < n; ++k) {  // fan (v0, v_k, v_k+1)
+      const ClipVertex* tri[3] = {&geo.clip_vertices[first], &geo.clip_vertices[first + std::size_t(k)],
+                                  &geo.clip_vertices[first + std::size_t(k) + 1]};
+      setup_triangle(geo, setup, obj, std::uint32_t(o), std::uint32_t(obj.first_triangle + t), flat, tri);
     }
   }
+}
+
+// ---- sections 6-7: coverage and depth ------------------------------------------------------------
+
+constexpr std::uint32_t kNoTriangle = 0xFFFFFFFFu;
+
+// Per pixel the visible fragment: its NDC depth and the index of its triangle in Geometry::triangles.
+struct Visibility {
+  std::vector<float> depth;            // +inf: empty
+  std::vector<std::uint32_t> winner;   // kNoTriangle: empty
+};
+
+// Edge k is opposite vertex k: E0 = edge(v1,v2), E1 = edge(v2,v0), E2 = edge(v0,v1).
+void edge_values(const Triangle& t, std::int64_t sx, std::int64_t sy, std::int64_t e[3]) {
+  e[0] = edge_function(t.p[1].w, t.p[2].w, sx, sy);
+  e[1] = edge_function(t.p[2].w, t.p[0].w, sx, sy);
+  e[2] = edge_function(t.p[0].w, t.p[1].w, sx, sy);
+}
+
+// Recipes 6-7 for every triangle in order: the pixels whose centre it covers (top-left rule) take it
+// when it is nearer, or as near with a lower triangle index.
+void raster_triangles(Visibility& vis, const FrameSetup& setup, const Geometry& geo) {
+  for (std::size_t ti = 0; ti < geo.triangles.size(); ++ti) {
+    const Triangle& t = geo.triangles[ti];
+    // Recipe 6: bounding box of the snapped vertices in pixels, clamped to the image.
+    const std::int64_t min_x = std::min({t.p[0].w.x, t.p[1].w.x, t.p[2].w.x});
+    const std::int64_t max_x = std::max({t.p[0].w.x, t.p[1].w.x, t.p[2].w.x});
+    const std::int64_t min_y = std::min({t.p[0].w.y, t.p[1].w.y, t.p[2].w.y});
+    const std::int64_t max_y = std::max({t.p[0].w.y, t.p[1].w.y, t.p[2].w.y});
+    auto first_pixel = [](std::int64_t lo) { return lo <= 128 ? 0 : (lo - 128 + 255) / 256; };  // ceil((lo-128)/256)
+    auto last_pixel = [](std::int64_t hi) { return hi < 128 ? -1 : (hi - 128) / 256; };        // floor((hi-128)/256)
+    const std::int64_t i0 = first_pixel(min_x), i1 = std::min<std::int64_t>(last_pixel(max_x), setup.width - 1);
+    const std::int64_t j0 = first_pixel(min_y), j1 = std::min<std::int64_t>(last_pixel(max_y), setup.height - 1);
+    bool top_left[3];
+    top_left[0] = is_top_left(t.p[1].w, t.p[2].w);
+    top_left[1] = is_top_left(t.p[2].w, t.p[0].w);
+    top_left[2] = is_top_left(t.p[0].w, t.p[1].w);
+    const float inv_area = 1.0f / static_cast<float>(t.area);
+    for (std::int64_t j = j0; j <= j1; ++j) {
+      for (std::int64_t i = i0; i <= i1; ++i) {
+        std::int64_t e[3];
+        edge_values(t, 256 * i + 128, 256 * j + 128, e);  // at the pixel centre
+        bool covered = true;
+        for (int k = 0; k < 3; ++k) covered = covered && (e[k] > 0 || (e[k] == 0 && top_left[k]));  // top-left rule
+        if (!covered) continue;
+        // Recipe 7: screen-linear barycentrics and NDC depth; nearer wins, ties to the lower index.
+        float b[3];
+        for (int k = 0; k < 3; ++k) b[k] = static_cast<float>(e[k]) * inv_area;
+        const float z = (b[0] * t.p[0].zn + b[1] * t.p[1].zn) + b[2] * t.p[2].zn;
+        const std::size_t px = static_cast<std::size_t>(j) * std::size_t(setup.width) + static_cast<std::size_t>(i);
+        const std::uint32_t w = vis.winner[px];
+        const std::uint32_t held = w == kNoTriangle ? kEmptyId : geo.triangles[w].tri_index;  // empty: +inf, ~0
+        const bool wins = z < vis.depth[px] || (z == vis.depth[px] && t.tri_index < held);
+        if (!wins) continue;
+        vis.depth[px] = z;
+        vis.winner[px] = std::uint32_t(ti);
+      }
+    }
+  }
+}
+
+// ---- section 8: attribute resolve ------------------------------------------------------------------
+
+// Recipe 8 for every covered pixel: the winner's perspective-correct attributes, p_k = (b_k / w_k) /
+// sum; the unit normal (flat: the triangle's), negated for a drawn back face; gouraud: the facing's
+// vertex colour.
+GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visibility& vis) {
+  GBuffer g;
+  g.width = setup.width;
+  g.height = setup.height;
+  const std::size_t n = g.pixel_count();
+  const bool gouraud = setup.shading == ShadingMode::gouraud;
+  g.id.assign(n, kEmptyId);
+  g.z.assign(n, std::numeric_limits<float>::infinity());
+  g.normal.assign(3 * n, 0.0f);
+  g.position.assign(3 * n, 0.0f);
+  if (gouraud) g.colour.assign(3 * n, 0.0f);
+  for (std::size_t px = 0; px < n; ++px) {
+    if (vis.winner[px] == kNoTriangle) continue;
+    const Triangle& t = geo.triangles[vis.winner[px]];
+    const std::int64_t i = std::int64_t(px % std::size_t(g.width)), j = std::int64_t(px / std::size_t(g.width));
+    std::int64_t e[3];
+    edge_values(t, 256 * i + 128, 256 * j + 128, e);
+    const float inv_area = 1.0f / static_cast<float>(t.area);
+    float b[3], pw[3], w[3];
+    for (int k = 0; k < 3; ++k) b[k] = static_cast<float>(e[k]) * inv_area;  // as the raster computed them
+    for (int k = 0; k < 3; ++k) pw[k] = b[k] * t.p[k].inv_w;
+    const float s = (pw[0] + pw[1]) + pw[2];
+    for (int k = 0; k < 3; ++k) w[k] = pw[k] / s;
+    auto interp = [&](float a0, float a1, float a2) { return (w[0] * a0 + w[1] * a1) + w[2] * a2; };
+    auto interp3 = [&](V3 ClipVertex::*field) {
+      const V3 a = t.p[0].v->*field, bb = t.p[1].v->*field, c = t.p[2].v->*field;
+      return V3{interp(a.x, bb.x, c.x), interp(a.y, bb.y, c.y), interp(a.z, bb.z, c.z)};
+    };
+    V3 nrm = setup.shading == ShadingMode::flat ? t.flat_normal : normalize(interp3(&ClipVertex::normal));
+    if (!t.front) nrm = {-nrm.x, -nrm.y, -nrm.z};  // drawn back face: flipped normal
+    const V3 pos = interp3(&ClipVertex::world);
+    g.id[px] = t.object;
+    g.z[px] = interp(t.p[0].v->eye_depth, t.p[1].v->eye_depth, t.p[2].v->eye_depth);
+    const V3* planes[] = {&nrm, &pos};
+    std::vector<float>* outs[] = {&g.normal, &g.position};
+    for (int k = 0; k < 2; ++k) {
+      (*outs[k])[px] = planes[k]->x;
+      (*outs[k])[n + px] = planes[k]->y;
+      (*outs[k])[2 * n + px] = planes[k]->z;
+    }
+    if (gouraud) {
+      const V3 c = t.front ? interp3(&ClipVertex::front) : interp3(&ClipVertex::back);
+      g.colour[px] = c.x;
+      g.colour[n + px] = c.y;
+      g.colour[2 * n + px] = c.z;
+    }
+  }
+  return g;
 }
 
 }  // namespace
@@ -261,83 +376,25 @@ WindowVertex snap_to_window(glm::vec4 q, int width, int height) {
           static_cast<std::int64_t>(std::nearbyint(yw * 256.0f))};
 }
 
+// The stages in the kernels' order (kernels/*.cl, same names): transform_vertices, shade_vertices
+// (gouraud), setup_triangles, clip_triangles per object; raster_triangles; resolve_gbuffer;
+// shade_gbuffer. (The device's binning has no twin: the reference visits every pixel of a box.)
 Frame render_frame(const FrameSetup& setup, const Outputs& outputs) {
-  const std::size_t n = std::size_t(setup.width) * std::size_t(setup.height);
-  GBuffer g;
-  g.width = setup.width;
-  g.height = setup.height;
-  g.depth.assign(n, std::numeric_limits<float>::infinity());
-  g.tri.assign(n, kEmptyId);
-  g.object.assign(n, kEmptyId);
-  g.position.assign(n, V3{0, 0, 0});
-  g.normal.assign(n, V3{0, 0, 0});
-  g.colour.assign(n, V3{0, 0, 0});
-  g.eye_depth.assign(n, std::numeric_limits<float>::infinity());
-
-  // Geometry: every object's vertices once, then its triangles in index order.
-  std::vector<ClipVertex> verts;
+  Geometry geo;
+  geo.vertices.reserve(setup.objects.size());
   for (std::size_t o = 0; o < setup.objects.size(); ++o) {
-    const ObjectSetup& obj = setup.objects[o];
-    const Mesh& mesh = *obj.mesh;
-    verts.resize(mesh.vertex_count());
-    for (std::size_t v = 0; v < verts.size(); ++v) verts[v] = transform_vertex(setup, obj, v);
-
-    for (std::size_t t = 0; t < mesh.triangle_count(); ++t) {
-      const ClipVertex& a = verts[mesh.indices[3 * t]];
-      const ClipVertex& b = verts[mesh.indices[3 * t + 1]];
-      const ClipVertex& c = verts[mesh.indices[3 * t + 2]];
-      bool finite = true;
-      for (const ClipVertex* v : {&a, &b, &c})
-        for (float x : v->q) finite = finite && std::isfinite(x);
-      if (!finite) continue;  // recipe 3: non-finite clip coordinates drop the triangle
-
-      // Flat normal from the original triangle's world positions, in mesh vertex order.
-      const V3 flat = normalize(cross(sub(b.world, a.world), sub(c.world, a.world)));
-      const auto tri_index = static_cast<std::uint32_t>(obj.first_triangle + t);
-
-      ClipVertex poly[kMaxPolygon];
-      const int count = clip_triangle(a, b, c, poly);
-      for (int k = 1; k + 1 < count; ++k) {  // fan (v0, v_k, v_k+1)
-        const ClipVertex* tri[3] = {&poly[0], &poly[k], &poly[k + 1]};
-        raster_triangle(g, setup, obj, static_cast<std::uint32_t>(o), tri_index, flat, tri);
-      }
-    }
+    geo.vertices.push_back(transform_vertices(setup.objects[o]));
+    if (setup.shading == ShadingMode::gouraud) shade_vertices(setup, setup.objects[o], geo.vertices.back());
+    std::vector<std::uint32_t> clip_list;
+    setup_triangles(geo, setup, o, clip_list);
+    clip_triangles(geo, setup, o, clip_list);
   }
-
-  // Resolve the G-buffer into the requested planes, shading each covered pixel (recipe 9).
-  Frame f;
-  init_frame(f, setup, outputs);
-  for (std::size_t px = 0; px < n; ++px) {
-    const std::uint32_t o = g.object[px];
-    if (o == kEmptyId) continue;  // keeps the empty values init_frame wrote
-    const MaterialSetup& m = setup.materials[setup.objects[o].material];
-    if (!f.rgba.empty()) {
-      glm::vec3 c;
-      if (setup.shading == ShadingMode::gouraud) {
-        c = {g.colour[px].x, g.colour[px].y, g.colour[px].z};
-      } else {
-        c = shade_sample(setup, m, {g.normal[px].x, g.normal[px].y, g.normal[px].z},
-                         {g.position[px].x, g.position[px].y, g.position[px].z});
-      }
-      f.rgba[px] = c.x;
-      f.rgba[n + px] = c.y;
-      f.rgba[2 * n + px] = c.z;
-      f.rgba[3 * n + px] = 1.0f;  // coverage
-    }
-    if (!f.z.empty()) f.z[px] = g.eye_depth[px];
-    const V3* planes3[] = {&g.normal[px], &g.position[px]};
-    std::vector<float>* outs3[] = {&f.normal, &f.position};
-    for (int k = 0; k < 2; ++k) {
-      if (outs3[k]->empty()) continue;
-      (*outs3[k])[px] = planes3[k]->x;
-      (*outs3[k])[n + px] = planes3[k]->y;
-      (*outs3[k])[2 * n + px] = planes3[k]->z;
-    }
-    if (!f.albedo.empty())
-      for (int c = 0; c < 3; ++c) f.albedo[c * n + px] = m.kd[c];
-    if (!f.id.empty()) f.id[px] = o;
-  }
-  return f;
+  const std::size_t n = std::size_t(setup.width) * std::size_t(setup.height);
+  Visibility vis;
+  vis.depth.assign(n, std::numeric_limits<float>::infinity());
+  vis.winner.assign(n, kNoTriangle);
+  raster_triangles(vis, setup, geo);
+  return shade_gbuffer(setup, resolve_gbuffer(setup, geo, vis), outputs);
 }
 
 }  // namespace clshade::ref

@@ -1,6 +1,10 @@
-// Reference shading: the contract's Phong equation (docs/recipe.md section 9) for one sample.
-// CPU twin of the shading kernel. Every light type; emission and ambient; no clamping.
+// Reference shading: the contract's Phong equation (docs/recipe.md section 9) for one sample
+// (shade_sample, CPU twin of kernels/lighting.cl shade_sample) and for every pixel of a G-buffer
+// (shade_gbuffer, CPU twin of kernels/shade.cl shade_gbuffer). Every light type; emission and
+// ambient; no clamping.
 #include <cmath>
+#include <stdexcept>
+#include <string>
 
 #include "render/ref/reference.h"
 
@@ -109,6 +113,47 @@ glm::vec3 shade_sample(const FrameSetup& setup, const MaterialSetup& m, glm::vec
   glm::vec3 out;
   for (int c = 0; c < 3; ++c) out[c] = (m.emission[c] + m.ka[c] * setup.ambient[c]) + acc[c];  // I = e + ka Ia + sum
   return out;
+}
+
+Frame shade_gbuffer(const FrameSetup& setup, const GBuffer& g, const Outputs& outputs) {
+  const std::size_t n = g.pixel_count();
+  const bool gouraud = setup.shading == ShadingMode::gouraud;
+  if (g.width != setup.width || g.height != setup.height)
+    throw std::invalid_argument("shade_gbuffer: the G-buffer is not the frame's size");
+  if (gouraud && g.colour.size() != 3 * n)
+    throw std::invalid_argument("shade_gbuffer: gouraud shading needs the interpolated vertex colours");
+  if (outputs.has(OutputChannel::z) && g.z.size() != n)
+    throw std::invalid_argument("shade_gbuffer: a Z output needs a Z plane");
+  const bool albedo_plane = g.albedo.size() == 3 * n;
+  Frame f;
+  init_frame(f, setup, outputs);  // empty values: background, +inf, 0, kEmptyId
+  for (std::size_t px = 0; px < n; ++px) {
+    const std::uint32_t o = g.id[px];
+    if (o == kEmptyId) continue;
+    if (o >= setup.objects.size())
+      throw std::invalid_argument("shade_gbuffer: object id " + std::to_string(o) + " has no object");
+    MaterialSetup m = setup.materials[setup.objects[o].material];
+    if (albedo_plane)
+      for (int c = 0; c < 3; ++c) m.kd[c] = g.albedo[std::size_t(c) * n + px];  // per-pixel kd
+    const glm::vec3 nrm(g.normal[px], g.normal[n + px], g.normal[2 * n + px]);
+    const glm::vec3 pos(g.position[px], g.position[n + px], g.position[2 * n + px]);
+    if (!f.rgba.empty()) {
+      const glm::vec3 c = gouraud ? glm::vec3(g.colour[px], g.colour[n + px], g.colour[2 * n + px])
+                                  : shade_sample(setup, m, nrm, pos);
+      f.rgba[px] = c.x;
+      f.rgba[n + px] = c.y;
+      f.rgba[2 * n + px] = c.z;
+      f.rgba[3 * n + px] = 1.0f;  // coverage
+    }
+    if (!f.z.empty()) f.z[px] = g.z[px];
+    for (int c = 0; c < 3; ++c) {
+      if (!f.normal.empty()) f.normal[std::size_t(c) * n + px] = nrm[c];
+      if (!f.position.empty()) f.position[std::size_t(c) * n + px] = pos[c];
+      if (!f.albedo.empty()) f.albedo[std::size_t(c) * n + px] = m.kd[c];
+    }
+    if (!f.id.empty()) f.id[px] = o;
+  }
+  return f;
 }
 
 }  // namespace clshade::ref
