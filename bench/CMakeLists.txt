@@ -2,12 +2,12 @@
 add_executable(exr_bench exr_bench.cpp)
 target_link_libraries(exr_bench PRIVATE clshade_image clshade_warnings)
 
-# llvmpipe_bench: the same scenes (bench_scenes.h) with Mesa llvmpipe through OSMesa, for the speed bar
+# llvmpipe_bench: the same scenes (render/scenarios/scenarios.h) with Mesa llvmpipe through OSMesa, for the speed bar
 # of issue 3 (bench/llvmpipe.md). Built only where Debian's libosmesa6-dev is installed.
 pkg_check_modules(OSMesa QUIET IMPORTED_TARGET osmesa)
 if(OSMesa_FOUND)
   add_executable(llvmpipe_bench llvmpipe_bench.cpp)
-  target_link_libraries(llvmpipe_bench PRIVATE clshade_ref PkgConfig::OSMesa clshade_warnings)
+  target_link_libraries(llvmpipe_bench PRIVATE clshade_ref clshade_scenarios PkgConfig::OSMesa clshade_warnings)
 else()
   message(STATUS "osmesa not found (libosmesa6-dev): llvmpipe_bench is not built")
 endif()
@@ -15,5 +15,6 @@ endif()
 # render_bench: clshade's own backends on the same scenes (median per-phase times, peak RSS, sweeps).
 if(CLSHADE_HAVE_CL)
   add_executable(render_bench render_bench.cpp)
-  target_link_libraries(render_bench PRIVATE clshade_cl clshade_ref clshade_image clshade_scene clshade_warnings)
+  target_link_libraries(render_bench PRIVATE clshade_cl clshade_ref clshade_image clshade_scene clshade_scenarios
+    clshade_warnings)
 endif()

@@ -1,4 +1,4 @@
-// The comparison half of issue 3's speed bar: renders the scenes of bench/bench_scenes.h with Mesa's
+// The comparison half of issue 3's speed bar: renders the scenes of render/scenarios/scenarios.h with Mesa's
 // llvmpipe (headless OSMesa, GL core profile) and a per-pixel Phong shader equivalent to the contract's
 // (render/ref/shade.cpp), and prints steady-state frame times (draw + readback). See bench/llvmpipe.md.
 #define GL_GLEXT_PROTOTYPES 1
@@ -19,12 +19,14 @@
 #include <string>
 #include <vector>
 
-#include "bench/bench_scenes.h"
+#include "render/scenarios/scenarios.h"
 #include "render/scene/frame_setup.h"
 #include "render/ref/reference.h"
 
 namespace clshade::bench {
 namespace {
+
+using namespace scenarios;
 
 using Clock = std::chrono::steady_clock;
 
@@ -53,7 +55,7 @@ struct Options {
 void usage() {
   std::puts(
       "usage: llvmpipe_bench [--scene NAME]... [--frames N] [--warmup N] [--generic-shader] [--check]\n"
-      "  Renders the issue-3 benchmark scenes (bench/bench_scenes.h) with Mesa llvmpipe through OSMesa\n"
+      "  Renders the issue-3 benchmark scenes (render/scenarios/scenarios.h) with Mesa llvmpipe through OSMesa\n"
       "  and prints median / p10 / p90 frame times (draw + glReadPixels of colour and Z).\n"
       "  --scene NAME       bunny, torus1m, torus4m, turntable, turntable5k (repeatable; default all)\n"
       "  --frames N         measured frames per scene (default 30 / 12 / 8; turntables 128)\n"

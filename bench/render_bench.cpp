@@ -1,5 +1,5 @@
 // render_bench: median per-phase times and peak memory of clshade's backends on the scenes of
-// bench/bench_scenes.h (issue 3 section 5), plus sweeps over triangles, pixels and lights.
+// render/scenarios/scenarios.h (issue 3 section 5), plus sweeps over triangles, pixels and lights.
 // Phases come from Renderer::render's PhaseTimes (device profiling events; host phases for frame
 // allocation and prepare); "exr" is encode_exr of the frames; "frame" is the wall time of render().
 #include <malloc.h>
@@ -17,13 +17,15 @@
 #include <string>
 #include <vector>
 
-#include "bench/bench_scenes.h"
+#include "render/scenarios/scenarios.h"
 #include "render/cl/cl_renderer.h"
 #include "render/image/exr.h"
 #include "render/renderer.h"
 
 namespace clshade::bench {
 namespace {
+
+using namespace scenarios;
 
 using Clock = std::chrono::steady_clock;
 
@@ -192,9 +194,9 @@ void run_sweeps(Renderer& r, const Options& o) {
 int run(const Options& o) {
   std::unique_ptr<Renderer> cl, ref;
   if (o.backend == "opencl" || o.backend == "both" || o.sweep != "none") {
-    ClOptions co;
+    ClOptions co = cl_options_from_env();  // development switches (CLSHADE_CL_*)
     co.device = o.device;
-    co.verbose = std::getenv("CLSHADE_BENCH_VERBOSE") != nullptr;
+    co.verbose = co.verbose || std::getenv("CLSHADE_BENCH_VERBOSE") != nullptr;
     cl = make_opencl_renderer(co);
   }
   if (o.backend == "reference" || o.backend == "both") ref = make_reference_renderer();
@@ -210,6 +212,17 @@ int run(const Options& o) {
     // The reference is single-threaded: one call, and not on the 4M scene unless asked for by name.
     if (ref && (b.name != "torus4m" || !o.scenes.empty()))
       print_row(b.name, "reference", scene.cameras.size(), 1, measure(*ref, scene, 1, o.exr));
+  }
+  // Names that are no benchmark scene: the catalogue's test scenarios (render/scenarios/scenarios.h).
+  for (const std::string& name : o.scenes) {
+    bool bench = false;
+    for (const BenchScene& b : bench_scenes()) bench = bench || b.name == name;
+    if (bench) continue;
+    Scene scene = find_scenario(name).build();
+    scene.outputs.pixel_type = o.pixel_type;
+    const int calls = o.calls > 0 ? o.calls : 5;
+    if (cl) print_row(name, "opencl", scene.cameras.size(), calls, measure(*cl, scene, calls, o.exr));
+    if (ref) print_row(name, "reference", scene.cameras.size(), 1, measure(*ref, scene, 1, o.exr));
   }
   if (cl) {
     if (auto* info = dynamic_cast<ClRendererInfo*>(cl.get()))
@@ -254,10 +267,12 @@ int main(int argc, char** argv) {
     }
     else {
       std::printf(
-          "usage: render_bench [--scene bunny|torus1m|torus4m|turntable]... [--backend opencl|reference|both]\n"
+          "usage: render_bench [--scene bunny|torus1m|torus4m|turntable|turntable5k|SCENARIO]...\n"
+          "                    [--backend opencl|reference|both]\n"
           "                    [--sweep none|triangles|pixels|lights|all] [--calls N] [--no-exr] [--device SPEC]\n"
           "                    [--pixel-type half|float]   (colour type, default half as in the contract)\n"
-          "Prints per-frame medians of every phase, the EXR encode and peak RSS per scene and backend.\n");
+          "Prints per-frame medians of every phase, the EXR encode and peak RSS per scene and backend.\n"
+          "SCENARIO: any test scenario of render/scenarios/scenarios.h (e.g. lights_many, clip_heavy).\n");
       return a == "--help" || a == "-h" ? 0 : 2;
     }
   }

@@ -146,9 +146,9 @@ std::string channel_list(const Outputs& o) {
 std::unique_ptr<Renderer> make_backend(const std::string& backend, const std::string& cl_device, bool quiet) {
   if (backend == "reference") return make_reference_renderer();
 #if CLSHADE_HAVE_CL
-  ClOptions options;
+  ClOptions options = cl_options_from_env();  // development switches (CLSHADE_CL_*)
   options.device = cl_device;
-  options.verbose = !quiet;
+  options.verbose = options.verbose || !quiet;
   if (backend == "opencl") return make_opencl_renderer(options);
   if (backend == "auto") {
     if (opencl_available()) return make_opencl_renderer(options);

@@ -1,6 +1,7 @@
 // Per-tile rasterization (coverage with the top-left rule, depth test) into the visibility plane, and
 // the attribute resolve of the winning triangle per pixel into the G-buffer (recipe sections 6-8).
-// CPU twin: the pixel loops of render/ref/raster.cpp.
+// CPU twins (same names): raster_triangles and resolve_gbuffer in render/ref/raster.cpp; the fused
+// resolve_shade_gbuffer is resolve_gbuffer then shade_gbuffer (render/ref/shade.cpp).
 //
 // Determinism: every pixel keeps the minimum of (z, key) over the fragments covering it, with
 // key = (triangle << 3) | fan index and z compared as a value (-0 == +0). That is exactly what the

@@ -1,6 +1,6 @@
 // Triangle stage: trivial accept/reject against the clip planes, Sutherland-Hodgman clipping of the
 // rest, facing, culling, vertex swap and the record each rasterized triangle needs (recipe 3-5).
-// CPU twin: the triangle loop of render/ref/raster.cpp.
+// CPU twins (same names): setup_triangles and clip_triangles in render/ref/raster.cpp.
 #pragma OPENCL FP_CONTRACT OFF
 
 // Flat normal of the original triangle (world positions in mesh order), flipped for back faces.

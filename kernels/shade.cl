@@ -1,6 +1,7 @@
 // Shading kernels of the split path (diagnostics: CLSHADE_CL_SPLIT_PHASES=1): shade_gbuffer reads
 // the G-buffer that resolve_gbuffer wrote; and per-vertex lighting for gouraud (shade_vertices, always).
-// Lighting itself: kernels/lighting.cl. CPU twin: render/ref/shade.cpp.
+// Lighting itself: kernels/lighting.cl. CPU twins (same names): render/ref/shade.cpp shade_gbuffer,
+// render/ref/raster.cpp shade_vertices.
 #pragma OPENCL FP_CONTRACT OFF
 
 // NDRange: 1D, one work-item per SW pixels (one tile row: SW == TILE) of the band's first

@@ -1,5 +1,5 @@
 // Vertex stage: model -> clip / world / eye, clip-plane outcodes, projection to the window and the
-// fixed-point snap (docs/recipe.md sections 2-4). CPU twin: the vertex loop of render/ref/raster.cpp.
+// fixed-point snap (docs/recipe.md sections 2-4). CPU twin: transform_vertices in render/ref/raster.cpp.
 #pragma OPENCL FP_CONTRACT OFF
 
 // NDRange: 1D, one work-item per SW consecutive vertices of object `obj` (explicit SW-wide vectors:

@@ -4,6 +4,7 @@
 #   mesh/   importers (OBJ, PLY, STL, glTF via tinygltf), generator
 #   scene/  the contract's model, its strict JSON reader, projection math, FrameSetup
 #   ref/    the CPU reference renderer (raster, shading)
+#   scenarios/  scenes built in code: kernel-vs-reference scenarios, benchmark scenes, warm-up
 #   cl/     the OpenCL host: options and parameter packing (no OpenCL), then context, programs,
 #           buffer arena, commands, passes, readback (opencl.hpp)
 # error.h, limits.h, recipe.h and renderer.h (the backend interface) are shared by all of them.
@@ -27,6 +28,10 @@ target_link_libraries(clshade_scene PUBLIC clshade_mesh clshade_image
 
 add_library(clshade_ref STATIC ref/raster.cpp ref/shade.cpp)
 target_link_libraries(clshade_ref PUBLIC clshade_scene PRIVATE clshade_warnings)
+
+# The scenario catalogue (scenes built in code) shared by tests/cl, bench/ and the server's warm-up.
+add_library(clshade_scenarios STATIC scenarios/scenarios.cpp scenarios/bench_scenes.cpp)
+target_link_libraries(clshade_scenarios PUBLIC clshade_scene clshade_image PRIVATE clshade_warnings)
 
 # The OpenCL host in two parts: clshade_cl_host needs no OpenCL (options from the environment,
 # parameter packing; unit-tested without a device), clshade_cl drives the device (opencl.hpp).

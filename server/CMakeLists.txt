@@ -23,7 +23,7 @@ add_library(clshade_server STATIC
   ${OPENAPI_EMBEDDED})
 target_link_libraries(clshade_server
   PUBLIC clshade_ref clshade_image clshade_scene nlohmann_json::nlohmann_json Threads::Threads
-  PRIVATE clshade_warnings)
+  PRIVATE clshade_scenarios clshade_warnings)
 target_compile_definitions(clshade_server PRIVATE CLSHADE_VERSION="${PROJECT_VERSION}")
 if(CLSHADE_HAVE_CL)
   target_link_libraries(clshade_server PRIVATE clshade_cl)

@@ -13,7 +13,7 @@ std::unique_ptr<Renderer> make_backend(const std::string& backend, const std::st
   if (backend == "reference") return make_reference_renderer();
 #if defined(CLSHADE_HAVE_CL)
   if (backend == "opencl" || (backend == "auto" && opencl_available())) {
-    ClOptions options;
+    ClOptions options = cl_options_from_env();  // development switches (CLSHADE_CL_*)
     options.device = cl_device;
     return make_opencl_renderer(options);
   }

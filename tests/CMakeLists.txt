@@ -26,8 +26,10 @@ clshade_add_test(image/preview_test LIBS clshade_image PNG::PNG)
 clshade_add_test(ref/raster_test LIBS clshade_ref)
 clshade_add_test(ref/shade_test LIBS clshade_ref)
 clshade_add_test(ref/golden_test LIBS clshade_ref clshade_image LABELS golden)
+clshade_add_test(cl/pack_test LIBS clshade_cl_host)
+clshade_add_test(cl/cl_options_test LIBS clshade_cl_host)
 if(CLSHADE_HAVE_CL)
-  clshade_add_test(cl/cl_vs_ref_test LIBS clshade_cl clshade_ref clshade_image LABELS opencl)
+  clshade_add_test(cl/cl_vs_ref_test LIBS clshade_cl clshade_ref clshade_image clshade_scenarios LABELS opencl)
 endif()
 
 # HTTP API tests: a real clshade-server child process on loopback (server/, client/remote.cpp).

@@ -22,6 +22,7 @@
 #include "render/image/exr.h"
 #include "render/image/preview.h"
 #include "render/scene/projection.h"
+#include "render/scenarios/scenarios.h"
 #include "render/scene/scene_json.h"
 #include "server/backend.h"
 #include "server/config.h"
@@ -89,36 +90,6 @@ struct Worker {
 
 std::vector<std::uint8_t> to_bytes(const std::string& s) { return {s.begin(), s.end()}; }
 std::string to_string(const std::vector<std::uint8_t>& v) { return {v.begin(), v.end()}; }
-
-// A one-triangle scene for the warm-up render (kernels built and run once before /readyz).
-Scene warmup_scene() {
-  auto mesh = std::make_shared<Mesh>();
-  mesh->positions = {-0.5f, -0.5f, 0.0f, 0.5f, -0.5f, 0.0f, 0.0f, 0.5f, 0.0f};
-  mesh->normals = {0, 0, 1, 0, 0, 1, 0, 0, 1};
-  mesh->indices = {0, 1, 2};
-  Scene s;
-  s.width = 16;
-  s.height = 16;
-  Camera cam;
-  cam.view = look_at({0, 0, 3}, {0, 0, 0}, {0, 1, 0});
-  cam.eye = {0, 0, 3};
-  cam.projection.kind = ProjectionKind::perspective;
-  cam.projection.fovy = 45;
-  cam.projection.aspect = 1;
-  cam.projection.near = 0.1;
-  cam.projection.far = 10;
-  s.cameras.push_back(cam);
-  Light light;
-  light.type = LightType::point;
-  light.position = {1, 1, 3};
-  s.lights.push_back(light);
-  s.materials["default"] = Material{};
-  Object obj;
-  obj.mesh.kind = MeshRef::Kind::inline_mesh;
-  obj.mesh.mesh = mesh;
-  s.objects.push_back(obj);
-  return s;
-}
 
 void apply_memory_limit(std::uint64_t bytes) {
   rlimit core{0, 0};
@@ -465,7 +436,7 @@ int run_worker(int fd) {
     w.renderer = make_backend(init.header.value("backend", std::string("auto")),
                               init.header.value("cl_device", std::string()));
     // Warm-up: builds the kernels and runs the whole pipeline once, so the first request pays no compile.
-    const Scene scene = warmup_scene();
+    const Scene scene = scenarios::warmup_scene();  // also a kernel-vs-reference test scenario
     const auto frames = w.renderer->render(scene, nullptr);
     (void)encode_exr(frames, scene.outputs, false);
   } catch (const std::exception& e) {

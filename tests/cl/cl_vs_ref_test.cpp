@@ -1,4 +1,4 @@
-// Kernel-vs-reference tests: every scenario of tests/scenarios/cl_scenarios.h is rendered by the OpenCL backend
+// Kernel-vs-reference tests: every scenario of render/scenarios/scenarios.h is rendered by the OpenCL backend
 // (canaries checked after every launch) and by ref::render_frame, and compared in tiers
 // (render/image/compare.h): coverage and id identical, G-buffer abs-or-rel, colour max-abs + normalised.
 // Without an OpenCL device the tests skip, unless CLSHADE_REQUIRE_OPENCL=1 (CI), where they fail.
@@ -20,12 +20,12 @@
 #include "render/image/compare.h"
 #include "render/image/half.h"
 #include "render/ref/reference.h"
-#include "tests/scenarios/cl_scenarios.h"
+#include "render/scenarios/scenarios.h"
 
 namespace clshade {
 namespace {
 
-using scenarios::ClScenario;
+using scenarios::Scenario;
 
 bool require_opencl() {
   const char* v = std::getenv("CLSHADE_REQUIRE_OPENCL");
@@ -122,23 +122,23 @@ void check_scene(Renderer& cl, const std::string& name, const Scene& scene, cons
   }
 }
 
-class ClVsRef : public ::testing::TestWithParam<ClScenario> {};
+class ClVsRef : public ::testing::TestWithParam<Scenario> {};
 
 }  // namespace
 namespace scenarios {
-void PrintTo(const ClScenario& s, std::ostream* os) { *os << s.name; }
+void PrintTo(const Scenario& s, std::ostream* os) { *os << s.name; }
 }  // namespace scenarios
 namespace {
 
 TEST_P(ClVsRef, MatchesReference) {
   CLSHADE_NEED_OPENCL(cl);
-  const ClScenario& sc = GetParam();
+  const Scenario& sc = GetParam();
   const Scene scene = sc.build();
   check_scene(*cl, sc.name, scene, sc.tolerances, sc.expect_covered, sc.expect_covered_min);
 }
 
-INSTANTIATE_TEST_SUITE_P(Scenarios, ClVsRef, ::testing::ValuesIn(scenarios::cl_scenarios()),
-                         [](const ::testing::TestParamInfo<ClScenario>& p) { return p.param.name; });
+INSTANTIATE_TEST_SUITE_P(Scenarios, ClVsRef, ::testing::ValuesIn(scenarios::test_scenarios()),
+                         [](const ::testing::TestParamInfo<Scenario>& p) { return p.param.name; });
 
 // The seeded randomized sweep; the seed is in every failure message. CLSHADE_SWEEP_SEED=<n> reruns one.
 TEST(ClVsRefSweep, RandomScenes) {
@@ -178,6 +178,42 @@ TEST(ClRenderer, ReportsBackendDeviceAndCanaries) {
   EXPECT_GT(info->device_bytes(), 0u);
 }
 
+// docs/opencl.md promises the device line with CLSHADE_CL_VERBOSE=1: the switch must reach the
+// context before it is built (it once was read after, and the line never printed).
+TEST(ClRenderer, VerbosePrintsTheDeviceLine) {
+  CLSHADE_NEED_OPENCL(shared);
+  for (const bool from_env : {false, true}) {
+    SCOPED_TRACE(from_env ? "CLSHADE_CL_VERBOSE=1" : "ClOptions::verbose");
+    ClOptions o;
+    if (from_env) {
+      setenv("CLSHADE_CL_VERBOSE", "1", 1);
+      o = cl_options_from_env();
+      unsetenv("CLSHADE_CL_VERBOSE");
+    } else {
+      o.verbose = true;
+    }
+    testing::internal::CaptureStderr();
+    std::string out;
+    try {
+      const std::unique_ptr<Renderer> r = make_opencl_renderer(o);
+      r->render(scenarios::sphere_scene(16, 16));
+    } catch (...) {
+      out = testing::internal::GetCapturedStderr();
+      throw;
+    }
+    out = testing::internal::GetCapturedStderr();
+    EXPECT_NE(out.find("clshade: OpenCL device "), std::string::npos) << out;
+    EXPECT_NE(out.find(shared->device_name()), std::string::npos) << out;
+    EXPECT_NE(out.find("kernels built in"), std::string::npos) << out;
+    EXPECT_NE(out.find("warmed up in"), std::string::npos) << out;
+    EXPECT_NE(out.find("clshade: frame 16x16"), std::string::npos) << out;
+  }
+  // And silence without it.
+  testing::internal::CaptureStderr();
+  make_opencl_renderer(ClOptions{})->render(scenarios::sphere_scene(16, 16));
+  EXPECT_EQ(testing::internal::GetCapturedStderr(), "");
+}
+
 // Constructs an OpenCL renderer (canaries checked) with the development switches `set` applies to
 // its options (docs/opencl.md: the same switches CLSHADE_CL_* set through cl_options_from_env).
 std::unique_ptr<Renderer> make_renderer_with(const std::function<void(ClOptions&)>& set) {
@@ -205,7 +241,7 @@ TEST(ClRenderer, SplitPhasesPathMatchesReference) {
   PhaseTimes times;
   split->render(scenarios::sphere_scene(16, 16), &times);
   EXPECT_TRUE(times.count("resolve") && times.count("shade"));
-  for (const ClScenario& sc : scenarios::cl_scenarios()) {
+  for (const Scenario& sc : scenarios::test_scenarios()) {
     if (sc.name.rfind("shading_", 0) != 0 && sc.name.rfind("light", 0) != 0 && sc.name != "image_37x23" &&
         sc.name != "back_faces_double_sided" && sc.name != "batch_cameras")
       continue;
@@ -222,7 +258,7 @@ TEST(ClRenderer, BothResolveStrategiesMatchReference) {
     const ClResolve resolve = std::string(mode) == "record" ? ClResolve::by_record : ClResolve::by_pixel;
     const std::unique_ptr<Renderer> r = make_renderer_with([&](ClOptions& o) { o.resolve = resolve; });
     ASSERT_TRUE(r);
-    for (const ClScenario& sc : scenarios::cl_scenarios())
+    for (const Scenario& sc : scenarios::test_scenarios())
       check_scene(*r, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min,
                   std::string("resolve by ") + mode + " ");
     for (std::uint64_t seed = 1; seed <= 6; ++seed)
@@ -245,7 +281,7 @@ TEST(ClRenderer, MultiBandImagesMatchReference) {
     const std::string ctx = std::string("bands of 2048 px, no_host_ptr=") + no_host + " ";
     check_scene(*r, "bands", scenarios::sphere_scene(100, 70, 40, 20), default_tolerances(), -1, 100, ctx);
     check_scene(*r, "bands", scenarios::sphere_scene(37, 123, 40, 20), default_tolerances(), -1, 100, ctx);
-    for (const ClScenario& sc : scenarios::cl_scenarios())
+    for (const Scenario& sc : scenarios::test_scenarios())
       if (sc.name == "batch_cameras" || sc.name == "near_plane_crossing" || sc.name == "image_odd_wide")
         check_scene(*r, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min, ctx);
   }
@@ -307,7 +343,7 @@ void check_half_packing(Renderer& cl, const std::string& name, Scene scene, cons
 
 TEST(ClHalf, DevicePackingEqualsHostRoundingOnEveryScenario) {
   CLSHADE_NEED_OPENCL(cl);
-  for (const ClScenario& sc : scenarios::cl_scenarios()) check_half_packing(*cl, sc.name, sc.build());
+  for (const Scenario& sc : scenarios::test_scenarios()) check_half_packing(*cl, sc.name, sc.build());
   for (std::uint64_t seed = 1; seed <= 8; ++seed)
     check_half_packing(*cl, "sweep_seed_" + std::to_string(seed), scenarios::random_scene(seed));
 }
@@ -390,7 +426,7 @@ TEST(ClHalf, DevicePackingPathAndBands) {
   ASSERT_TRUE(r);
   check_half_packing(*r, "bands", scenarios::sphere_scene(100, 70, 40, 20), "no_host_ptr, bands ");
   check_half_packing(*r, "bands_odd", scenarios::sphere_scene(37, 123, 40, 20), "no_host_ptr, bands ");
-  for (const ClScenario& sc : scenarios::cl_scenarios())
+  for (const Scenario& sc : scenarios::test_scenarios())
     if (sc.name == "batch_cameras" || sc.name == "image_odd_wide" || sc.name == "image_1x1")
       check_half_packing(*r, sc.name, sc.build(), "no_host_ptr, bands ");
 }

@@ -1,97 +1,39 @@
-// The benchmark scenes of issue 3, as plain data shared by bench/render_bench.cpp (clshade) and
-// bench/llvmpipe_bench.cpp (Mesa llvmpipe), so both render exactly the same geometry, lights and
-// cameras. build_bench_scene() turns one into a contract Scene (meshes generated, resolved).
-#pragma once
+// The benchmark scenes of the scenario catalogue (render/scenarios/scenarios.h): issue 3's bunny,
+// tori and turntables as plain data, and the contract Scene each becomes.
 #include <cmath>
-#include <memory>
 #include <numbers>
 #include <stdexcept>
-#include <string>
-#include <string_view>
-#include <vector>
 
-#include "render/mesh/mesh.h"
+#include "render/scenarios/scenarios.h"
 #include "render/scene/projection.h"
-#include "render/scene/scene.h"
 
-namespace clshade::bench {
+namespace clshade::scenarios {
 
-// A generated mesh: shape and generator arguments (render/mesh/mesh.h), placed by a translation.
-enum class Shape { blob, torus, plane };
-struct MeshSpec {
-  Shape shape = Shape::blob;
-  float size_a = 1, size_b = 0;  // blob: radius; torus: major, minor radius; plane: size x, size z
-  int div_a = 3, div_b = 3;      // blob: segments, rings; torus: major, minor segments; plane: divisions
-  float translation[3] = {0, 0, 0};
-  const char* material = "default";
-  std::size_t triangle_count() const {  // what the generator will produce
-    const std::size_t a = static_cast<std::size_t>(div_a), b = static_cast<std::size_t>(div_b);
-    switch (shape) {
-      case Shape::blob: return 2 * a * (b - 1);
-      case Shape::torus: return 2 * a * b;
-      case Shape::plane: return 2 * a * b;
-    }
-    return 0;
+std::size_t MeshSpec::triangle_count() const {
+  const std::size_t a = static_cast<std::size_t>(div_a), b = static_cast<std::size_t>(div_b);
+  switch (shape) {
+    case Shape::blob: return 2 * a * (b - 1);
+    case Shape::torus: return 2 * a * b;
+    case Shape::plane: return 2 * a * b;
   }
-};
+  return 0;
+}
 
-// One light, fields as in the contract (LightType from render/scene/scene.h).
-struct LightSpec {
-  LightType type = LightType::point;
-  float position[3] = {0, 0, 0};
-  float direction[3] = {0, 0, -1};  // directional: travel direction; spot: cone axis
-  float color[3] = {1, 1, 1};
-  float intensity = 1;
-  float attenuation[3] = {1, 0, 0};
-  float exponent = 0;  // spot
-  float cutoff = 90;   // spot half-angle, degrees
-  float u[3] = {1, 0, 0}, v[3] = {0, 0, 1};  // area edges (emits to the side of u x v)
-  int samples = 4;                           // area: k, evaluated as k*k point samples
-};
+std::size_t BenchScene::triangle_count() const {
+  std::size_t n = 0;
+  for (const MeshSpec& m : objects) n += m.triangle_count();
+  return n;
+}
 
-struct MaterialSpec {
-  const char* name = "default";
-  float ka[3] = {0.1f, 0.1f, 0.1f}, kd[3] = {0.7f, 0.7f, 0.7f}, ks[3] = {0.2f, 0.2f, 0.2f};
-  float shininess = 32;
-};
-
-// A look-at camera with gluPerspective(fovy, width/height, near, far). With turntable_frames > 0 the
-// scene is a batch: camera i orbits `target` about the +y axis by 360 * i / turntable_frames degrees,
-// keeping the eye's height and its distance from the y axis through target.
-struct CameraSpec {
-  float eye[3] = {0, 0, 5}, target[3] = {0, 0, 0}, up[3] = {0, 1, 0};
-  float fovy = 45, near = 0.1f, far = 100;
-  int turntable_frames = 0;
-};
-
-struct BenchScene {
-  std::string name;         // id on command lines: bunny, torus1m, torus4m, turntable, turntable5k
-  std::string description;  // one line for tables
-  int width = 0, height = 0;
-  float ambient[3] = {0.05f, 0.05f, 0.05f};
-  ShadingMode shading = ShadingMode::phong;
-  std::vector<MeshSpec> objects;
-  std::vector<MaterialSpec> materials;  // "default" is always added first unless listed
-  std::vector<LightSpec> lights;
-  CameraSpec camera;
-
-  std::size_t triangle_count() const {
-    std::size_t n = 0;
-    for (const MeshSpec& m : objects) n += m.triangle_count();
-    return n;
-  }
-  // Point evaluations per shaded sample: an area light counts k*k, every other light 1.
-  int light_evaluations() const {
-    int n = 0;
-    for (const LightSpec& l : lights) n += l.type == LightType::area ? l.samples * l.samples : 1;
-    return n;
-  }
-  int frame_count() const { return camera.turntable_frames > 0 ? camera.turntable_frames : 1; }
-};
+int BenchScene::light_evaluations() const {
+  int n = 0;
+  for (const LightSpec& l : lights) n += l.type == LightType::area ? l.samples * l.samples : 1;
+  return n;
+}
 
 // The mixed set of issue 3's bunny scene: one light of each type (point, spot, directional, and an
 // area light with k = 2, i.e. 4 point samples): 4 lights, 7 light evaluations per sample.
-inline std::vector<LightSpec> mixed_lights() {
+std::vector<LightSpec> mixed_lights() {
   std::vector<LightSpec> l(4);
   l[0] = {LightType::point, {2.5f, 3.0f, 2.5f}, {0, 0, -1}, {1.0f, 0.95f, 0.9f}, 8.0f, {1, 0, 0.25f}};  // warm key, front right
   l[1] = {LightType::spot, {-3.0f, 4.0f, 1.0f}, {3.0f, -4.0f, -1.0f}, {0.6f, 0.7f, 1.0f}, 10.0f, {1, 0, 0.1f},
@@ -104,7 +46,7 @@ inline std::vector<LightSpec> mixed_lights() {
 
 // `count` coloured point lights evenly on a ring of radius 3 at height 2.5 about the y axis, total
 // intensity 16 whatever the count (so images stay comparable when sweeping 1 .. 256 lights).
-inline std::vector<LightSpec> ring_lights(int count) {
+std::vector<LightSpec> ring_lights(int count) {
   std::vector<LightSpec> out;
   for (int i = 0; i < count; ++i) {
     const double a = 2.0 * std::numbers::pi * (i + 0.5) / count;
@@ -125,7 +67,7 @@ inline std::vector<LightSpec> ring_lights(int count) {
 }
 
 // A major-radius-1, minor-radius-0.4 torus with 2 * major * minor triangles, major = 2 * minor.
-inline MeshSpec torus_spec(int major_segments, int minor_segments) {
+MeshSpec torus_spec(int major_segments, int minor_segments) {
   MeshSpec m;
   m.shape = Shape::torus;
   m.size_a = 1.0f;
@@ -136,7 +78,7 @@ inline MeshSpec torus_spec(int major_segments, int minor_segments) {
 }
 
 // The scenes of issue 3 section 5 (plus turntable5k), in the order the benchmarks print them.
-inline std::vector<BenchScene> bench_scenes() {
+std::vector<BenchScene> bench_scenes() {
   // The "bunny": make_blob(1, 64, 40) = 4992 triangles (|displacement| <= 0.24, so y >= -1.24),
   // standing on a 12 x 12 ground quad (2 triangles) at y = -1.25.
   const MeshSpec blob5k{Shape::blob, 1.0f, 0, 64, 40, {0, 0, 0}, "default"};
@@ -201,7 +143,7 @@ inline std::vector<BenchScene> bench_scenes() {
 }
 
 // The scene named `name` of bench_scenes(); throws std::invalid_argument listing the names.
-inline BenchScene find_bench_scene(std::string_view name) {
+BenchScene find_bench_scene(std::string_view name) {
   std::string names;
   for (BenchScene& s : bench_scenes()) {
     if (s.name == name) return s;
@@ -211,7 +153,7 @@ inline BenchScene find_bench_scene(std::string_view name) {
 }
 
 // Generates one object's mesh with clshade's shape generator.
-inline Mesh make_bench_mesh(const MeshSpec& m) {
+Mesh make_bench_mesh(const MeshSpec& m) {
   switch (m.shape) {
     case Shape::blob: return make_blob(m.size_a, m.div_a, m.div_b);
     case Shape::torus: return make_torus(m.size_a, m.size_b, m.div_a, m.div_b);
@@ -222,7 +164,7 @@ inline Mesh make_bench_mesh(const MeshSpec& m) {
 
 // The contract Scene for `b`: meshes generated and resolved, one camera (or turntable_frames
 // cameras, batch = true), lights and materials copied, outputs rgba + z in float.
-inline Scene build_bench_scene(const BenchScene& b) {
+Scene build_bench_scene(const BenchScene& b) {
   auto v3 = [](const float a[3]) { return glm::dvec3(a[0], a[1], a[2]); };
   Scene s;
   s.width = b.width;
@@ -238,15 +180,9 @@ inline Scene build_bench_scene(const BenchScene& b) {
     m.shininess = ms.shininess;
     s.materials[ms.name] = m;
   }
-  for (const MeshSpec& ms : b.objects) {
-    Object o;
-    o.mesh.kind = MeshRef::Kind::inline_mesh;
-    o.mesh.mesh = std::make_shared<const Mesh>(make_bench_mesh(ms));
-    o.material = ms.material;
-    o.model = glm::dmat4(1.0);
-    o.model[3] = glm::dvec4(v3(ms.translation), 1.0);  // column 3: translation
-    s.objects.push_back(std::move(o));
-  }
+  for (const MeshSpec& ms : b.objects)
+    s.objects.push_back(object(share(make_bench_mesh(ms)), ms.material,
+                               translate(ms.translation[0], ms.translation[1], ms.translation[2])));
   for (const LightSpec& ls : b.lights) {
     Light l;
     l.type = ls.type;
@@ -264,23 +200,15 @@ inline Scene build_bench_scene(const BenchScene& b) {
   }
   const CameraSpec& c = b.camera;
   const glm::dvec3 eye0 = v3(c.eye), target = v3(c.target), up = v3(c.up);
-  Projection proj;
-  proj.kind = ProjectionKind::perspective;
-  proj.fovy = c.fovy;
-  proj.aspect = static_cast<double>(b.width) / static_cast<double>(b.height);
-  proj.near = c.near;
-  proj.far = c.far;
+  const Projection proj = perspective_projection(c.fovy, static_cast<double>(b.width) / static_cast<double>(b.height),
+                                                 c.near, c.far);
   const int frames = b.frame_count();
   for (int i = 0; i < frames; ++i) {
     const double a = 2.0 * std::numbers::pi * i / frames;  // orbit angle about +y through target
     const glm::dvec3 r = eye0 - target;
     const glm::dvec3 eye = target + glm::dvec3(std::cos(a) * r.x + std::sin(a) * r.z, r.y,
                                                -std::sin(a) * r.x + std::cos(a) * r.z);
-    Camera cam;
-    cam.eye = eye;
-    cam.view = look_at(eye, target, up);
-    cam.projection = proj;
-    s.cameras.push_back(cam);
+    s.cameras.push_back(look_camera(eye, target, proj, up));
   }
   s.batch = c.turntable_frames > 0;
   s.outputs.channels = {OutputChannel::rgba, OutputChannel::z};
@@ -288,4 +216,4 @@ inline Scene build_bench_scene(const BenchScene& b) {
   return s;
 }
 
-}  // namespace clshade::bench
+}  // namespace clshade::scenarios

@@ -1,24 +1,17 @@
-// Scenario descriptors of the kernel-vs-reference tests (CLBlast style): each builds a contract Scene
-// in code and states its own expectations on top of the comparison. Shared by
-// tests/cl/cl_vs_ref_test.cpp and bench/render_bench.cpp (sweeps reuse the builders).
-#pragma once
-#include <cmath>
-#include <cstdint>
-#include <functional>
-#include <memory>
-#include <random>
-#include <string>
-#include <vector>
+// The scenario catalogue (render/scenarios/scenarios.h): scene builders, the kernel-vs-reference
+// scenarios, the seeded random scenes and the worker's warm-up scene.
+#include "render/scenarios/scenarios.h"
 
-#include "render/image/compare.h"
-#include "render/mesh/mesh.h"
+#include <cmath>
+#include <random>
+#include <stdexcept>
+
 #include "render/scene/projection.h"
-#include "render/scene/scene.h"
 
 namespace clshade::scenarios {
 
 // A mesh from positions and indices (smooth normals computed).
-inline std::shared_ptr<const Mesh> make_mesh(std::vector<float> positions, std::vector<std::uint32_t> indices) {
+std::shared_ptr<const Mesh> make_mesh(std::vector<float> positions, std::vector<std::uint32_t> indices) {
   Mesh m;
   m.positions = std::move(positions);
   m.indices = std::move(indices);
@@ -26,10 +19,9 @@ inline std::shared_ptr<const Mesh> make_mesh(std::vector<float> positions, std::
   return std::make_shared<const Mesh>(std::move(m));
 }
 
-inline std::shared_ptr<const Mesh> share(Mesh m) { return std::make_shared<const Mesh>(std::move(m)); }
+std::shared_ptr<const Mesh> share(Mesh m) { return std::make_shared<const Mesh>(std::move(m)); }
 
-inline Object object(std::shared_ptr<const Mesh> mesh, const std::string& material = "default",
-                     glm::dmat4 model = glm::dmat4(1.0)) {
+Object object(std::shared_ptr<const Mesh> mesh, const std::string& material, glm::dmat4 model) {
   Object o;
   o.mesh.kind = MeshRef::Kind::inline_mesh;
   o.mesh.mesh = std::move(mesh);
@@ -38,13 +30,13 @@ inline Object object(std::shared_ptr<const Mesh> mesh, const std::string& materi
   return o;
 }
 
-inline glm::dmat4 translate(double x, double y, double z) {
+glm::dmat4 translate(double x, double y, double z) {
   glm::dmat4 m(1.0);
   m[3] = glm::dvec4(x, y, z, 1.0);
   return m;
 }
 
-inline Camera look_camera(glm::dvec3 eye, glm::dvec3 target, Projection p, glm::dvec3 up = {0, 1, 0}) {
+Camera look_camera(glm::dvec3 eye, glm::dvec3 target, Projection p, glm::dvec3 up) {
   Camera c;
   c.eye = eye;
   c.view = look_at(eye, target, up);
@@ -52,7 +44,7 @@ inline Camera look_camera(glm::dvec3 eye, glm::dvec3 target, Projection p, glm::
   return c;
 }
 
-inline Projection perspective_projection(double fovy, double aspect, double near = 0.1, double far = 100) {
+Projection perspective_projection(double fovy, double aspect, double near, double far) {
   Projection p;
   p.kind = ProjectionKind::perspective;
   p.fovy = fovy;
@@ -64,7 +56,7 @@ inline Projection perspective_projection(double fovy, double aspect, double near
 
 // Identity view, glOrtho(0, w, 0, h, -1, 1): world (x, y) lands at window (x, h - y) exactly for
 // power-of-two sizes.
-inline Camera pixel_camera(int w, int h) {
+Camera pixel_camera(int w, int h) {
   Camera c;
   c.eye = glm::dvec3(0.0);
   c.view = glm::dmat4(1.0);
@@ -74,7 +66,7 @@ inline Camera pixel_camera(int w, int h) {
   return c;
 }
 
-inline Light point_light(glm::dvec3 pos, double intensity = 1.0) {
+Light point_light(glm::dvec3 pos, double intensity) {
   Light l;
   l.type = LightType::point;
   l.position = pos;
@@ -84,7 +76,7 @@ inline Light point_light(glm::dvec3 pos, double intensity = 1.0) {
 }
 
 // Every output channel in float, a grey-blue background, one point light, the default material.
-inline Scene base_scene(int w, int h) {
+Scene base_scene(int w, int h) {
   Scene s;
   s.width = w;
   s.height = h;
@@ -99,23 +91,15 @@ inline Scene base_scene(int w, int h) {
 }
 
 // A sphere in front of a default perspective camera.
-inline Scene sphere_scene(int w, int h, int segments = 32, int rings = 16) {
+Scene sphere_scene(int w, int h, int segments, int rings) {
   Scene s = base_scene(w, h);
   s.objects.push_back(object(share(make_uv_sphere(1.0f, segments, rings))));
   s.cameras.push_back(look_camera({0.3, 0.4, 3.2}, {0, 0, 0}, perspective_projection(45, double(w) / h)));
   return s;
 }
 
-struct ClScenario {
-  std::string name;
-  std::function<Scene()> build;
-  CompareTolerances tolerances = default_tolerances();
-  // Own expectations on camera 0 (-1: none): the number of covered pixels (id != empty).
-  long long expect_covered = -1;
-  long long expect_covered_min = -1;
-};
 
-inline Material material(glm::dvec3 kd, double shininess = 32, bool double_sided = false) {
+Material material(glm::dvec3 kd, double shininess, bool double_sided) {
   Material m;
   m.kd = kd;
   m.shininess = shininess;
@@ -124,7 +108,7 @@ inline Material material(glm::dvec3 kd, double shininess = 32, bool double_sided
 }
 
 // A random scene for the seeded sweep: random spheres/tori/boxes/triangle soups, camera, lights.
-inline Scene random_scene(std::uint64_t seed) {
+Scene random_scene(std::uint64_t seed) {
   std::mt19937_64 rng(seed);
   auto uni = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
   auto pick = [&](int n) { return int(std::uniform_int_distribution<int>(0, n - 1)(rng)); };
@@ -191,11 +175,10 @@ inline Scene random_scene(std::uint64_t seed) {
   return s;
 }
 
-// The scenario list (issue 3 section 4).
-inline std::vector<ClScenario> cl_scenarios() {
-  std::vector<ClScenario> out;
+std::vector<Scenario> test_scenarios() {
+  std::vector<Scenario> out;
   auto add = [&](std::string name, std::function<Scene()> build, long long covered = -1, long long covered_min = -1) {
-    ClScenario sc;
+    Scenario sc;
     sc.name = std::move(name);
     sc.build = std::move(build);
     sc.expect_covered = covered;
@@ -424,7 +407,55 @@ inline std::vector<ClScenario> cl_scenarios() {
   }, -1, 1);
 
   add("many_tiles_sphere", [] { return sphere_scene(200, 150, 96, 48); }, -1, 1000);
+
+  // The worker's warm-up scene and the benchmark scenes, small (a tenth of their side; the
+  // turntables with 4 of their 64 cameras): what the bench times and the worker runs first is what
+  // this list compares.
+  add("warmup", [] {
+    Scene s = warmup_scene();
+    s.outputs = base_scene(1, 1).outputs;  // every channel, in float (the worker asks for rgba + z, half)
+    return s;
+  }, -1, 1);
+  for (const char* name : {"bunny", "torus1m", "turntable5k"}) {
+    add(std::string("bench_") + name, [name] {
+      BenchScene b = find_bench_scene(name);
+      b.width /= 10;
+      b.height /= 10;
+      if (b.camera.turntable_frames > 0) b.camera.turntable_frames = 4;
+      if (b.name == "torus1m") b.objects = {torus_spec(100, 50)};  // 10k triangles
+      Scene s = build_bench_scene(b);
+      s.outputs = base_scene(1, 1).outputs;  // every channel, in float
+      return s;
+    }, -1, 1);
+  }
   return out;
+}
+
+Scenario find_scenario(std::string_view name) {
+  std::string names;
+  for (Scenario& s : test_scenarios()) {
+    if (s.name == name) return s;
+    names += (names.empty() ? "" : ", ") + s.name;
+  }
+  throw std::invalid_argument("unknown scenario '" + std::string(name) + "' (known: " + names + ")");
+}
+
+Scene warmup_scene() {
+  Mesh m;
+  m.positions = {-0.5f, -0.5f, 0.0f, 0.5f, -0.5f, 0.0f, 0.0f, 0.5f, 0.0f};
+  m.normals = {0, 0, 1, 0, 0, 1, 0, 0, 1};
+  m.indices = {0, 1, 2};
+  Scene s;
+  s.width = 16;
+  s.height = 16;
+  s.cameras.push_back(look_camera({0, 0, 3}, {0, 0, 0}, perspective_projection(45, 1, 0.1, 10)));
+  Light light;
+  light.type = LightType::point;
+  light.position = {1, 1, 3};
+  s.lights.push_back(light);
+  s.materials["default"] = Material{};
+  s.objects.push_back(object(share(std::move(m))));
+  return s;
 }
 
 }  // namespace clshade::scenarios
