@@ -4,7 +4,17 @@
 #   worker/  worker processes, their supervisor and the wire protocol between them
 #   jobs/    asynchronous batch jobs and their queue
 #   store/   the content-addressed store (meshes, G-buffers, job results)
+#   queue/   jobs over Redis Streams (--queue); clshade_queue is the only library that includes hiredis
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+pkg_check_modules(HIREDIS IMPORTED_TARGET hiredis)
+if(NOT HIREDIS_FOUND)
+  message(FATAL_ERROR "hiredis not found: run scripts/install-deps.sh (Debian package libhiredis-dev)")
+endif()
+
+add_library(clshade_queue STATIC queue/redis.cpp queue/job_queue.cpp)
+target_include_directories(clshade_queue PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(clshade_queue PUBLIC nlohmann_json::nlohmann_json Threads::Threads
+  PRIVATE PkgConfig::HIREDIS clshade_warnings)
 
 set(OPENAPI_EMBEDDED ${CMAKE_CURRENT_BINARY_DIR}/generated/openapi_embedded.cpp)
 add_custom_command(
@@ -16,14 +26,14 @@ add_custom_command(
 
 add_library(clshade_server STATIC
   backend.cpp config.cpp metrics.cpp
-  http/api.cpp
+  http/api.cpp http/auth.cpp
   jobs/jobs.cpp
   store/sha256.cpp store/store.cpp
   worker/shade_gbuffer.cpp worker/wire.cpp worker/worker.cpp worker/worker_pool.cpp
   ${OPENAPI_EMBEDDED})
 target_link_libraries(clshade_server
   PUBLIC clshade_ref clshade_image clshade_scene nlohmann_json::nlohmann_json Threads::Threads
-  PRIVATE clshade_scenarios clshade_warnings)
+  PRIVATE clshade_scenarios OpenSSL::Crypto clshade_warnings)
 target_compile_definitions(clshade_server PRIVATE CLSHADE_VERSION="${PROJECT_VERSION}")
 if(CLSHADE_HAVE_CL)
   target_link_libraries(clshade_server PRIVATE clshade_cl)
