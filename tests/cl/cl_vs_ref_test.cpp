@@ -1,4 +1,4 @@
-// Kernel-vs-reference tests: every scenario of tests/scenarios/cl_scenarios.h is rendered by the OpenCL backend
+// Kernel-vs-reference tests: every scenario of render/scenarios/scenarios.h is rendered by the OpenCL backend
 // (canaries checked after every launch) and by ref::render_frame, and compared in tiers
 // (render/image/compare.h): coverage and id identical, G-buffer abs-or-rel, colour max-abs + normalised.
 // Without an OpenCL device the tests skip, unless CLSHADE_REQUIRE_OPENCL=1 (CI), where they fail.
@@ -9,6 +9,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <string>
 #include <utility>
@@ -19,12 +20,12 @@
 #include "render/image/compare.h"
 #include "render/image/half.h"
 #include "render/ref/reference.h"
-#include "tests/scenarios/cl_scenarios.h"
+#include "render/scenarios/scenarios.h"
 
 namespace clshade {
 namespace {
 
-using scenarios::ClScenario;
+using scenarios::Scenario;
 
 bool require_opencl() {
   const char* v = std::getenv("CLSHADE_REQUIRE_OPENCL");
@@ -42,7 +43,7 @@ Renderer* shared_renderer(std::string* why) {
       error = "no OpenCL platform/device on this machine";
     } else {
       try {
-        ClOptions o;
+        ClOptions o = cl_options_from_env();  // development switches (CLSHADE_CL_*) apply to the run
         o.check_canaries = true;
         renderer = make_opencl_renderer(o);
       } catch (const std::exception& e) {
@@ -121,23 +122,23 @@ void check_scene(Renderer& cl, const std::string& name, const Scene& scene, cons
   }
 }
 
-class ClVsRef : public ::testing::TestWithParam<ClScenario> {};
+class ClVsRef : public ::testing::TestWithParam<Scenario> {};
 
 }  // namespace
 namespace scenarios {
-void PrintTo(const ClScenario& s, std::ostream* os) { *os << s.name; }
+void PrintTo(const Scenario& s, std::ostream* os) { *os << s.name; }
 }  // namespace scenarios
 namespace {
 
 TEST_P(ClVsRef, MatchesReference) {
   CLSHADE_NEED_OPENCL(cl);
-  const ClScenario& sc = GetParam();
+  const Scenario& sc = GetParam();
   const Scene scene = sc.build();
   check_scene(*cl, sc.name, scene, sc.tolerances, sc.expect_covered, sc.expect_covered_min);
 }
 
-INSTANTIATE_TEST_SUITE_P(Scenarios, ClVsRef, ::testing::ValuesIn(scenarios::cl_scenarios()),
-                         [](const ::testing::TestParamInfo<ClScenario>& p) { return p.param.name; });
+INSTANTIATE_TEST_SUITE_P(Scenarios, ClVsRef, ::testing::ValuesIn(scenarios::test_scenarios()),
+                         [](const ::testing::TestParamInfo<Scenario>& p) { return p.param.name; });
 
 // The seeded randomized sweep; the seed is in every failure message. CLSHADE_SWEEP_SEED=<n> reruns one.
 TEST(ClVsRefSweep, RandomScenes) {
@@ -177,12 +178,48 @@ TEST(ClRenderer, ReportsBackendDeviceAndCanaries) {
   EXPECT_GT(info->device_bytes(), 0u);
 }
 
-// Constructs an OpenCL renderer (canaries checked) while the given development switches are set in
-// the environment; they are read once at construction and removed again before returning.
-std::unique_ptr<Renderer> make_renderer_with_env(std::initializer_list<std::pair<const char*, const char*>> env) {
-  for (const auto& [name, value] : env) setenv(name, value, 1);
+// docs/opencl.md promises the device line with CLSHADE_CL_VERBOSE=1: the switch must reach the
+// context before it is built (it once was read after, and the line never printed).
+TEST(ClRenderer, VerbosePrintsTheDeviceLine) {
+  CLSHADE_NEED_OPENCL(shared);
+  for (const bool from_env : {false, true}) {
+    SCOPED_TRACE(from_env ? "CLSHADE_CL_VERBOSE=1" : "ClOptions::verbose");
+    ClOptions o;
+    if (from_env) {
+      setenv("CLSHADE_CL_VERBOSE", "1", 1);
+      o = cl_options_from_env();
+      unsetenv("CLSHADE_CL_VERBOSE");
+    } else {
+      o.verbose = true;
+    }
+    testing::internal::CaptureStderr();
+    std::string out;
+    try {
+      const std::unique_ptr<Renderer> r = make_opencl_renderer(o);
+      r->render(scenarios::sphere_scene(16, 16));
+    } catch (...) {
+      out = testing::internal::GetCapturedStderr();
+      throw;
+    }
+    out = testing::internal::GetCapturedStderr();
+    EXPECT_NE(out.find("clshade: OpenCL device "), std::string::npos) << out;
+    EXPECT_NE(out.find(shared->device_name()), std::string::npos) << out;
+    EXPECT_NE(out.find("kernels built in"), std::string::npos) << out;
+    EXPECT_NE(out.find("warmed up in"), std::string::npos) << out;
+    EXPECT_NE(out.find("clshade: frame 16x16"), std::string::npos) << out;
+  }
+  // And silence without it.
+  testing::internal::CaptureStderr();
+  make_opencl_renderer(ClOptions{})->render(scenarios::sphere_scene(16, 16));
+  EXPECT_EQ(testing::internal::GetCapturedStderr(), "");
+}
+
+// Constructs an OpenCL renderer (canaries checked) with the development switches `set` applies to
+// its options (docs/opencl.md: the same switches CLSHADE_CL_* set through cl_options_from_env).
+std::unique_ptr<Renderer> make_renderer_with(const std::function<void(ClOptions&)>& set) {
   ClOptions o;
   o.check_canaries = true;
+  set(o);
   std::unique_ptr<Renderer> r;
   std::string error;
   try {
@@ -190,7 +227,6 @@ std::unique_ptr<Renderer> make_renderer_with_env(std::initializer_list<std::pair
   } catch (const std::exception& e) {
     error = e.what();
   }
-  for (const auto& [name, value] : env) unsetenv(name);
   if (!r) ADD_FAILURE() << "make_opencl_renderer: " << error;
   return r;
 }
@@ -200,12 +236,12 @@ std::unique_ptr<Renderer> make_renderer_with_env(std::initializer_list<std::pair
 TEST(ClRenderer, SplitPhasesPathMatchesReference) {
   CLSHADE_NEED_OPENCL(fused);
   (void)fused;
-  const std::unique_ptr<Renderer> split = make_renderer_with_env({{"CLSHADE_CL_SPLIT_PHASES", "1"}});
+  const std::unique_ptr<Renderer> split = make_renderer_with([](ClOptions& o) { o.split_phases = true; });
   ASSERT_TRUE(split);
   PhaseTimes times;
   split->render(scenarios::sphere_scene(16, 16), &times);
   EXPECT_TRUE(times.count("resolve") && times.count("shade"));
-  for (const ClScenario& sc : scenarios::cl_scenarios()) {
+  for (const Scenario& sc : scenarios::test_scenarios()) {
     if (sc.name.rfind("shading_", 0) != 0 && sc.name.rfind("light", 0) != 0 && sc.name != "image_37x23" &&
         sc.name != "back_faces_double_sided" && sc.name != "batch_cameras")
       continue;
@@ -219,9 +255,10 @@ TEST(ClRenderer, BothResolveStrategiesMatchReference) {
   CLSHADE_NEED_OPENCL(shared);
   (void)shared;
   for (const char* mode : {"record", "pixel"}) {
-    const std::unique_ptr<Renderer> r = make_renderer_with_env({{"CLSHADE_CL_RESOLVE", mode}});
+    const ClResolve resolve = std::string(mode) == "record" ? ClResolve::by_record : ClResolve::by_pixel;
+    const std::unique_ptr<Renderer> r = make_renderer_with([&](ClOptions& o) { o.resolve = resolve; });
     ASSERT_TRUE(r);
-    for (const ClScenario& sc : scenarios::cl_scenarios())
+    for (const Scenario& sc : scenarios::test_scenarios())
       check_scene(*r, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min,
                   std::string("resolve by ") + mode + " ");
     for (std::uint64_t seed = 1; seed <= 6; ++seed)
@@ -236,13 +273,15 @@ TEST(ClRenderer, MultiBandImagesMatchReference) {
   CLSHADE_NEED_OPENCL(shared);
   (void)shared;
   for (const char* no_host : {"0", "1"}) {
-    const std::unique_ptr<Renderer> r =
-        make_renderer_with_env({{"CLSHADE_CL_BAND_PIXELS", "2048"}, {"CLSHADE_CL_NO_HOST_PTR", no_host}});
+    const std::unique_ptr<Renderer> r = make_renderer_with([&](ClOptions& o) {
+      o.band_pixels = 2048;
+      o.no_host_ptr = std::string(no_host) == "1";
+    });
     ASSERT_TRUE(r);
     const std::string ctx = std::string("bands of 2048 px, no_host_ptr=") + no_host + " ";
     check_scene(*r, "bands", scenarios::sphere_scene(100, 70, 40, 20), default_tolerances(), -1, 100, ctx);
     check_scene(*r, "bands", scenarios::sphere_scene(37, 123, 40, 20), default_tolerances(), -1, 100, ctx);
-    for (const ClScenario& sc : scenarios::cl_scenarios())
+    for (const Scenario& sc : scenarios::test_scenarios())
       if (sc.name == "batch_cameras" || sc.name == "near_plane_crossing" || sc.name == "image_odd_wide")
         check_scene(*r, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min, ctx);
   }
@@ -304,7 +343,7 @@ void check_half_packing(Renderer& cl, const std::string& name, Scene scene, cons
 
 TEST(ClHalf, DevicePackingEqualsHostRoundingOnEveryScenario) {
   CLSHADE_NEED_OPENCL(cl);
-  for (const ClScenario& sc : scenarios::cl_scenarios()) check_half_packing(*cl, sc.name, sc.build());
+  for (const Scenario& sc : scenarios::test_scenarios()) check_half_packing(*cl, sc.name, sc.build());
   for (std::uint64_t seed = 1; seed <= 8; ++seed)
     check_half_packing(*cl, "sweep_seed_" + std::to_string(seed), scenarios::random_scene(seed));
 }
@@ -380,12 +419,14 @@ TEST(ClHalf, RoundsEdgeValuesToNearestEven) {
 TEST(ClHalf, DevicePackingPathAndBands) {
   CLSHADE_NEED_OPENCL(shared);
   (void)shared;
-  const std::unique_ptr<Renderer> r =
-      make_renderer_with_env({{"CLSHADE_CL_BAND_PIXELS", "2048"}, {"CLSHADE_CL_NO_HOST_PTR", "1"}});
+  const std::unique_ptr<Renderer> r = make_renderer_with([](ClOptions& o) {
+    o.band_pixels = 2048;
+    o.no_host_ptr = true;
+  });
   ASSERT_TRUE(r);
   check_half_packing(*r, "bands", scenarios::sphere_scene(100, 70, 40, 20), "no_host_ptr, bands ");
   check_half_packing(*r, "bands_odd", scenarios::sphere_scene(37, 123, 40, 20), "no_host_ptr, bands ");
-  for (const ClScenario& sc : scenarios::cl_scenarios())
+  for (const Scenario& sc : scenarios::test_scenarios())
     if (sc.name == "batch_cameras" || sc.name == "image_odd_wide" || sc.name == "image_1x1")
       check_half_packing(*r, sc.name, sc.build(), "no_host_ptr, bands ");
 }
@@ -432,7 +473,7 @@ TEST(ClDevices, KernelDirOverrideAndBuildErrors) {
   }
   setenv("CLSHADE_KERNEL_DIR", dir.string().c_str(), 1);
   try {
-    make_opencl_renderer(ClOptions{});
+    make_opencl_renderer(cl_options_from_env());  // the environment is read there, and only there
     unsetenv("CLSHADE_KERNEL_DIR");
     FAIL() << "a kernel that does not compile must fail start-up";
   } catch (const ClError& e) {
