@@ -445,7 +445,7 @@ bool ProxyTrust::trusted(std::string_view address) const {
     int bits = n.bits;
     bool match = true;
     for (int i = 0; match && bits > 0; ++i, bits -= 8) {
-      const std::uint8_t mask = bits >= 8 ? 0xFF : static_cast<std::uint8_t>(0xFF << (8 - bits));
+      const auto mask = static_cast<std::uint8_t>(bits >= 8 ? 0xFF : 0xFF << (8 - bits));
       match = (a[i] & mask) == (n.addr[i] & mask);
     }
     if (match) return true;
