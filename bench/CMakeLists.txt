@@ -17,6 +17,10 @@ if(CLSHADE_HAVE_CL)
   add_executable(render_bench render_bench.cpp)
   target_link_libraries(render_bench PRIVATE clshade_cl clshade_ref clshade_image clshade_scene clshade_scenarios
     clshade_warnings)
+  # relight_bench: a 1080p G-buffer relit vs the same image rendered, in one run (issue 10's goals).
+  add_executable(relight_bench relight_bench.cpp)
+  target_link_libraries(relight_bench PRIVATE clshade_cl clshade_relight clshade_image clshade_scenarios
+    clshade_warnings)
 endif()
 
 # auth_bench: the per-request cost of the API-key check (server/http/auth.cpp).

@@ -66,7 +66,7 @@
 #define GP_PY 6
 #define GP_PZ 7
 #define GP_OBJ 8      // uint: object index, ID_EMPTY where empty
-#define GP_CR 9       // gouraud: interpolated vertex colour
+#define GP_CR 9       // gouraud: interpolated vertex colour; relight with albedo: per-pixel kd
 #define GP_CG 10
 #define GP_CB 11
 #define GP_COUNT 12
@@ -114,7 +114,8 @@ typedef struct {
   uint clip_record_capacity;  // room for appended records
   uint bin_capacity;          // room for bin entries
   uint resolve_mode;          // 0: by winner count, 1: always by record, 2: always by pixel (tests)
-  uint pad1, pad2;
+  uint kd_planes;              // shade_gbuffer: GP_CR..GP_CB hold per-pixel kd (a relit G-buffer's albedo)
+  uint pad2;
 } FrameParams;
 
 typedef struct {

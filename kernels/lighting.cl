@@ -101,9 +101,10 @@ INLINE vfloat pow_uniform(vfloat x, float n) {
 }
 
 // Adds one light's contribution f * (kd*I*ndl + ks*I*S) to acc (recipe section 9). L: unit
-// direction to the light, f: the product of its factors, kdi/ksi: kd*I and ks*I per channel,
-// lit: lanes where it may contribute (ndl > 0 is tested here).
-INLINE void add_contribution(int mode, V3 n, V3 v, V3 l, vfloat f, const float* kdi, const float* ksi, float shininess,
+// direction to the light, f: the product of its factors, kdi: kd*I per lane and channel (kd is
+// per lane when a relit G-buffer brings albedo), ksi: ks*I per channel, lit: lanes where it may
+// contribute (ndl > 0 is tested here).
+INLINE void add_contribution(int mode, V3 n, V3 v, V3 l, vfloat f, V3 kdi, const float* ksi, float shininess,
                              vint lit, V3* acc) {
   vfloat ndl = dot3(n, l);
   lit = lit & (ndl > 0.0f);
@@ -125,9 +126,9 @@ INLINE void add_contribution(int mode, V3 n, V3 v, V3 l, vfloat f, const float* 
     base = fmax(dot3(rr, v), 0.0f);
   }
   vfloat s = pow_uniform(base, shininess);
-  vfloat cr = f * (kdi[0] * ndl + ksi[0] * s);
-  vfloat cg = f * (kdi[1] * ndl + ksi[1] * s);
-  vfloat cb = f * (kdi[2] * ndl + ksi[2] * s);
+  vfloat cr = f * (kdi.x * ndl + ksi[0] * s);
+  vfloat cg = f * (kdi.y * ndl + ksi[1] * s);
+  vfloat cb = f * (kdi.z * ndl + ksi[2] * s);
   acc->x += select((vfloat)(0.0f), cr, lit);
   acc->y += select((vfloat)(0.0f), cg, lit);
   acc->z += select((vfloat)(0.0f), cb, lit);
@@ -135,7 +136,7 @@ INLINE void add_contribution(int mode, V3 n, V3 v, V3 l, vfloat f, const float* 
 
 // Point light at lp: spot with its cone (spot != 0), area sample with the emitter cosine (area != 0).
 INLINE void add_point(int mode, V3 n, V3 p, V3 v, const global LightParams* L, float lpx, float lpy, float lpz,
-                      const float* kdi, const float* ksi, float shininess, int spot, int area, vint lit, V3* acc) {
+                      V3 kdi, const float* ksi, float shininess, int spot, int area, vint lit, V3* acc) {
   V3 lv, l;
   lv.x = lpx - p.x;
   lv.y = lpy - p.y;
@@ -157,10 +158,25 @@ INLINE void add_point(int mode, V3 n, V3 p, V3 v, const global LightParams* L, f
   add_contribution(mode, n, v, l, f, kdi, ksi, shininess, lit, acc);
 }
 
+// kd * I per lane: the material's kd, or per lane `kd` (a relit G-buffer's albedo) when not null.
+INLINE V3 kd_times(const Mat* m, const V3* kd, const global float* radiance) {
+  V3 r;
+  if (kd) {
+    r.x = kd->x * radiance[0];
+    r.y = kd->y * radiance[1];
+    r.z = kd->z * radiance[2];
+  } else {
+    r.x = (vfloat)(m->kd[0] * radiance[0]);
+    r.y = (vfloat)(m->kd[1] * radiance[1]);
+    r.z = (vfloat)(m->kd[2] * radiance[2]);
+  }
+  return r;
+}
+
 // colour = (emission + ka * ambient) + sum of the lights' contributions, lights (and area samples)
-// in order, for the lanes in `lit` of one material.
+// in order, for the lanes in `lit` of one material; kd per lane from `kd` when not null.
 INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* lights, V3 n, V3 p, const Mat* m,
-                      vint lit) {
+                      const V3* kd, vint lit) {
   int mode = fp->shading;
   V3 v;
   v.x = fp->eye[0] - p.x;
@@ -174,11 +190,9 @@ INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* l
   const global float* samples = (const global float*)(lights + fp->light_count);
   for (uint li = 0; li < fp->light_count; ++li) {
     const global LightParams* L = lights + li;
-    float kdi[3], ksi[3];
-    for (int c = 0; c < 3; ++c) {
-      kdi[c] = m->kd[c] * L->radiance[c];
-      ksi[c] = m->ks[c] * L->radiance[c];
-    }
+    V3 kdi = kd_times(m, kd, L->radiance);
+    float ksi[3];
+    for (int c = 0; c < 3; ++c) ksi[c] = m->ks[c] * L->radiance[c];
     if (L->type == LIGHT_DIRECTIONAL) {
       V3 l;
       l.x = (vfloat)(-L->direction[0]);
@@ -190,10 +204,8 @@ INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* l
       // the reference: radiance / (k*k); (position + fu*u) + fv*v, fu = ((float)a + 0.5f) / k - 0.5f
       // for a = 0..k-1 outer, fv likewise for b inner): no scalar divisions per shaded row.
       const int k = max(L->samples, 1), count = k * k;
-      for (int c = 0; c < 3; ++c) {
-        kdi[c] = m->kd[c] * samples[c];
-        ksi[c] = m->ks[c] * samples[c];
-      }
+      kdi = kd_times(m, kd, samples);
+      for (int c = 0; c < 3; ++c) ksi[c] = m->ks[c] * samples[c];
       samples += 4;
       for (int q = 0; q < count; ++q, samples += 4)
         add_point(mode, n, p, v, L, samples[0], samples[1], samples[2], kdi, ksi, m->shininess, 0, 1, lit, &acc);
@@ -221,28 +233,31 @@ INLINE Mat load_material(const global MaterialParams* mp) {
   return m;
 }
 
-// One material's pass of shade_chunk: albedo and (unless gouraud) lit colour for `lanes`.
+// One material's pass of shade_chunk: albedo (the material's kd, or per lane `kd` when not null)
+// and (unless gouraud) lit colour for `lanes`.
 INLINE void shade_material(const global FrameParams* fp, const global MaterialParams* mp,
-                           const global LightParams* lights, V3 n, V3 p, vint lanes, int gouraud, V3* col, V3* alb) {
-  alb->x = select(alb->x, (vfloat)(mp->kd[0]), lanes);
-  alb->y = select(alb->y, (vfloat)(mp->kd[1]), lanes);
-  alb->z = select(alb->z, (vfloat)(mp->kd[2]), lanes);
+                           const global LightParams* lights, V3 n, V3 p, const V3* kd, vint lanes, int gouraud,
+                           V3* col, V3* alb) {
+  alb->x = select(alb->x, kd ? kd->x : (vfloat)(mp->kd[0]), lanes);
+  alb->y = select(alb->y, kd ? kd->y : (vfloat)(mp->kd[1]), lanes);
+  alb->z = select(alb->z, kd ? kd->z : (vfloat)(mp->kd[2]), lanes);
   if (!gouraud && (fp->want & WANT_RGBA)) {
     Mat m = load_material(mp);
-    V3 c = shade_sample(fp, lights, n, p, &m, lanes);
+    V3 c = shade_sample(fp, lights, n, p, &m, kd, lanes);
     col->x = select(col->x, c.x, lanes);
     col->y = select(col->y, c.y, lanes);
     col->z = select(col->z, c.z, lanes);
   }
 }
 
-// Shades SW pixels: per lane object ids (ID_EMPTY = uncovered), G-buffer normal / position, and for
-// gouraud the interpolated colour. One lighting pass per distinct material among the lanes
-// (usually one). Returns the colour (background where uncovered, alpha 1 where covered) in *rgb /
-// *alpha and the albedo (0 where uncovered).
+// Shades SW pixels: per lane object ids (ID_EMPTY = uncovered), G-buffer normal / position, for
+// gouraud the interpolated colour, and per lane kd (`kd`, a relit G-buffer's albedo) or null for the
+// materials' kd. One lighting pass per distinct material among the lanes (usually one). Returns the
+// colour (background where uncovered, alpha 1 where covered) in *rgb / *alpha and the albedo (0
+// where uncovered).
 INLINE void shade_chunk(const global FrameParams* fp, const global ObjectParams* objects,
                         const global MaterialParams* materials, const global LightParams* lights, vuint obj, V3 n,
-                        V3 p, V3 gouraud_col, V3* rgb, vfloat* alpha, V3* alb) {
+                        V3 p, V3 gouraud_col, const V3* kd, V3* rgb, vfloat* alpha, V3* alb) {
   vint cov = obj != (vuint)(ID_EMPTY);
   V3 col;
   col.x = col.y = col.z = (vfloat)(0.0f);
@@ -262,7 +277,7 @@ INLINE void shade_chunk(const global FrameParams* fp, const global ObjectParams*
         break;
       }
     if (!vany(cov & (obj != (vuint)(o0)))) {
-      shade_material(fp, materials + objects[o0].material, lights, n, p, cov, gouraud, &col, alb);
+      shade_material(fp, materials + objects[o0].material, lights, n, p, kd, cov, gouraud, &col, alb);
     } else {
       for (int l = 0; l < SW; ++l) ml[l] = ol[l] == ID_EMPTY ? ID_EMPTY : objects[ol[l]].material;
       vuint mat = VLOAD(0, ml);
@@ -272,7 +287,7 @@ INLINE void shade_chunk(const global FrameParams* fp, const global ObjectParams*
         vint lanes = pending & (mat == (vuint)(ml[l]));
         if (!vany(lanes)) continue;
         pending = pending & ~lanes;
-        shade_material(fp, materials + ml[l], lights, n, p, lanes, gouraud, &col, alb);
+        shade_material(fp, materials + ml[l], lights, n, p, kd, lanes, gouraud, &col, alb);
       }
     }
   }

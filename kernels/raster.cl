@@ -496,7 +496,7 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
       gc.z = VLOAD(0, t.c[2] + p0);
       V3 rgb, alb;
       vfloat alpha;
-      shade_chunk(fp, objects, materials, lights, obj, n, p, gc, &rgb, &alpha, &alb);
+      shade_chunk(fp, objects, materials, lights, obj, n, p, gc, 0, &rgb, &alpha, &alb);
       *(vfloat*)(out[OP_R + 0] + p0) = rgb.x;  // aligned (PRIV8F)
       *(vfloat*)(out[OP_R + 1] + p0) = rgb.y;
       *(vfloat*)(out[OP_R + 2] + p0) = rgb.z;

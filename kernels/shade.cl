@@ -1,13 +1,14 @@
-// Shading kernels of the split path (diagnostics: CLSHADE_CL_SPLIT_PHASES=1): shade_gbuffer reads
-// the G-buffer that resolve_gbuffer wrote; and per-vertex lighting for gouraud (shade_vertices, always).
+// Shading kernels: shade_gbuffer reads G-buffer planes wherever they came from (the split path's
+// resolve_gbuffer, CLSHADE_CL_SPLIT_PHASES=1, or an uploaded G-buffer being relit, laid out row-major
+// then); and per-vertex lighting for gouraud (shade_vertices, always).
 // Lighting itself: kernels/lighting.cl. CPU twins (same names): render/ref/shade.cpp shade_gbuffer,
 // render/ref/raster.cpp shade_vertices.
 #pragma OPENCL FP_CONTRACT OFF
 
 // NDRange: 1D, one work-item per SW pixels (one tile row: SW == TILE) of the band's first
 // `chunks` * SW elements (rounded up to kLocalShade; extra items return). Reads GP_NX..GP_PZ and
-// GP_OBJ (GP_CR..GP_CB for gouraud), writes OP_R..OP_A and, when asked, the albedo planes (float or
-// half per WANT_HALF). Empty pixels get the background.
+// GP_OBJ (GP_CR..GP_CB for gouraud, or as per-pixel kd when fp->kd_planes), writes OP_R..OP_A and,
+// when asked, the albedo planes (float or half per WANT_HALF). Empty pixels get the background.
 kernel void shade_gbuffer(const global FrameParams* fp, const global ObjectParams* objects,
                          const global MaterialParams* materials, const global LightParams* lights,
                          const global float* gplanes, uint chunks, global float* oplanes) {
@@ -26,9 +27,17 @@ kernel void shade_gbuffer(const global FrameParams* fp, const global ObjectParam
   p.x = VLOAD(0, gplanes + GP_PX * ps + at);
   p.y = VLOAD(0, gplanes + GP_PY * ps + at);
   p.z = VLOAD(0, gplanes + GP_PZ * ps + at);
+  // A relit G-buffer with albedo brings per-pixel kd in the colour planes (never with gouraud).
+  V3 kd;
+  const int kd_planes = fp->kd_planes != 0u && !gouraud;
+  if (kd_planes) {
+    kd.x = VLOAD(0, gplanes + GP_CR * ps + at);
+    kd.y = VLOAD(0, gplanes + GP_CG * ps + at);
+    kd.z = VLOAD(0, gplanes + GP_CB * ps + at);
+  }
   V3 rgb, alb;
   vfloat alpha;
-  shade_chunk(fp, objects, materials, lights, obj, n, p, gc, &rgb, &alpha, &alb);
+  shade_chunk(fp, objects, materials, lights, obj, n, p, gc, kd_planes ? &kd : 0, &rgb, &alpha, &alb);
   if (fp->want & WANT_RGBA) {
     store_output(fp, oplanes, OP_R + 0, at, rgb.x);
     store_output(fp, oplanes, OP_R + 1, at, rgb.y);
@@ -71,11 +80,11 @@ kernel void shade_vertices(const global FrameParams* fp, const global ObjectPara
   nn.z = select(nw.z / len, (vfloat)(0.0f), zero);
   const vint lanes = VLOAD(0, live);
   Mat m = load_material(materials + o->material);
-  const V3 front = shade_sample(fp, lights, nn, p, &m, lanes);
+  const V3 front = shade_sample(fp, lights, nn, p, &m, 0, lanes);
   nn.x = -nn.x;
   nn.y = -nn.y;
   nn.z = -nn.z;
-  const V3 back = shade_sample(fp, lights, nn, p, &m, lanes);
+  const V3 back = shade_sample(fp, lights, nn, p, &m, 0, lanes);
   float fr[SW], fg[SW], fb[SW], br[SW], bg[SW], bb[SW];
   VSTORE(front.x, 0, fr);
   VSTORE(front.y, 0, fg);

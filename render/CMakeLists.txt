@@ -11,7 +11,7 @@
 # error.h, limits.h, recipe.h and renderer.h (the backend interface) are shared by all of them.
 
 add_library(clshade_image STATIC image/outputs.cpp image/half.cpp image/compare.cpp image/exr.cpp image/preview.cpp
-  image/sensor_images.cpp image/tiff.cpp)
+  image/sensor_images.cpp image/tiff.cpp image/gbuffer.cpp)
 target_include_directories(clshade_image PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(clshade_image PUBLIC glm::glm PRIVATE OpenEXR::OpenEXR PNG::PNG TIFF::TIFF clshade_warnings)
 target_compile_definitions(clshade_image PUBLIC GLM_FORCE_CXX17 GLM_ENABLE_EXPERIMENTAL)
@@ -29,6 +29,10 @@ target_link_libraries(clshade_scene PUBLIC clshade_mesh clshade_image
   PRIVATE nlohmann_json::nlohmann_json clshade_warnings)
 
 add_library(clshade_ref STATIC ref/raster.cpp ref/shade.cpp)
+
+# Relighting (relight.h): request checks and setups per rig over the backend interface.
+add_library(clshade_relight STATIC relight.cpp)
+target_link_libraries(clshade_relight PUBLIC clshade_scene PRIVATE clshade_warnings)
 target_link_libraries(clshade_ref PUBLIC clshade_scene PRIVATE clshade_warnings)
 
 # The scenario catalogue (scenes built in code) shared by tests/cl, bench/ and the server's warm-up.

@@ -15,6 +15,7 @@ struct Limits {
   int max_objects = 1024;
   int max_cameras = 1024;
   int max_materials = 1024;
+  int max_rigs = 256;                  // light rigs of one relight request (POST /v1/shade "rigs")
   // Meshes (per mesh and per scene).
   std::uint64_t max_mesh_bytes = 512ull << 20;   // bytes of one mesh file
   std::uint64_t max_vertices = 16ull << 20;      // per mesh

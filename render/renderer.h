@@ -1,5 +1,6 @@
-// The backend interface: a scene (meshes resolved) in, one Frame per camera out.
-// Backends: the CPU reference (ref_renderer.h) and the OpenCL pipeline (cl_renderer.h).
+// The backend interface: a scene (meshes resolved) in, one Frame per camera out; or a G-buffer and
+// shading setups in, one Frame per setup out (relighting, render/relight.h).
+// Backends: the CPU reference (render/ref/) and the OpenCL pipeline (render/cl/cl_renderer.h).
 #pragma once
 #include <map>
 #include <memory>
@@ -7,6 +8,8 @@
 #include <vector>
 
 #include "render/image/frame.h"
+#include "render/image/gbuffer.h"
+#include "render/scene/frame_setup.h"
 #include "render/scene/scene.h"
 
 namespace clshade {
@@ -23,6 +26,12 @@ class Renderer {
   // Renders every camera of `scene` (meshes resolved). Writes the backend and device into each
   // Frame's attributes. `times` (optional) receives the phase timings.
   virtual std::vector<Frame> render(const Scene& scene, PhaseTimes* times = nullptr) = 0;
+  // Shades `gbuffer` once per setup of `setups` (each of the G-buffer's size; no geometry: object id
+  // k uses setups[i].objects[k].material), the G-buffer handed to the device once for all of them.
+  // Same rules as ref::shade_gbuffer (the twin both backends are compared against); the caller has
+  // checked ids and planes (relight() does), a violation is std::invalid_argument.
+  virtual std::vector<Frame> shade_gbuffer(const GBuffer& gbuffer, const std::vector<FrameSetup>& setups,
+                                           const Outputs& outputs, PhaseTimes* times = nullptr) = 0;
 };
 
 std::unique_ptr<Renderer> make_reference_renderer();

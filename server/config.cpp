@@ -83,6 +83,8 @@ std::vector<Flag> flag_table() {
         1 << 24),
       f("max-materials", Kind::integer, "materials per scene", [](C& c) { return &c.limits.max_materials; }, 1,
         1 << 24),
+      f("max-rigs", Kind::integer, "light rigs per relight request (POST /v1/shade)",
+        [](C& c) { return &c.limits.max_rigs; }, 1, 1 << 16),
       f("max-mesh-bytes", Kind::u64, "bytes of one mesh file", [](C& c) { return &c.limits.max_mesh_bytes; }, 1),
       f("max-vertices", Kind::u64, "vertices per mesh", [](C& c) { return &c.limits.max_vertices; }, 1),
       f("max-triangles", Kind::u64, "triangles per mesh", [](C& c) { return &c.limits.max_triangles; }, 1),

@@ -20,6 +20,7 @@ endfunction()
 
 clshade_add_test(scene/projection_test LIBS clshade_scene glm::glm)
 clshade_add_test(scene/scene_json_test LIBS clshade_scene)
+clshade_add_test(scene/relight_test LIBS clshade_relight clshade_ref clshade_scene)
 clshade_add_test(scene/gltf_scene_test LIBS clshade_scene clshade_ref)
 clshade_add_test(mesh/mesh_test LIBS clshade_mesh)
 clshade_add_test(image/exr_test LIBS clshade_image clshade_scene OpenEXR::OpenEXR)

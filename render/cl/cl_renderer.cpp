@@ -9,6 +9,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstring>
+#include <limits>
 #include <mutex>
 
 #include "render/cl/buffers.h"
@@ -79,6 +80,8 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   std::string backend_name() const override { return "opencl"; }
   std::string device_name() const override { return ctx_.device().name; }
   std::vector<Frame> render(const Scene& scene, PhaseTimes* times) override;
+  std::vector<Frame> shade_gbuffer(const GBuffer& gbuffer, const std::vector<FrameSetup>& setups,
+                                   const Outputs& outputs, PhaseTimes* times) override;
 
   std::size_t device_bytes() const override { return arena_.device_bytes(); }
   std::size_t canary_checks() const override { return commands_.canary_checks(); }
@@ -159,6 +162,120 @@ std::vector<Frame> ClRendererImpl::render(const Scene& scene, PhaseTimes* times)
     if (times) commands_.collect(*times);
   } catch (const cl::Error& e) {
     throw ClError("clshade: OpenCL render failed: " + cl_error_message(e));
+  }
+  commands_.clear();
+  return frames;
+}
+
+// The pass-through planes of a relit frame (Z, N, P, id as the G-buffer has them; the "empty"
+// values where it is uncovered), as ref::shade_gbuffer writes them.
+void copy_gbuffer_planes(const GBuffer& g, const Outputs& outputs, Frame& f) {
+  const std::size_t n = g.pixel_count();
+  const bool z = outputs.has(OutputChannel::z), nrm = outputs.has(OutputChannel::n),
+             pos = outputs.has(OutputChannel::p), id = outputs.has(OutputChannel::id);
+  if (!z && !nrm && !pos && !id) return;
+  for (std::size_t i = 0; i < n; ++i) {
+    const bool cov = g.id[i] != kEmptyId;
+    if (z) f.z[i] = cov ? g.z[i] : std::numeric_limits<float>::infinity();
+    if (id) f.id[i] = g.id[i];
+    for (std::size_t c = 0; c < 3; ++c) {
+      if (nrm) f.normal[c * n + i] = cov ? g.normal[c * n + i] : 0.0f;
+      if (pos) f.position[c * n + i] = cov ? g.position[c * n + i] : 0.0f;
+    }
+  }
+}
+
+// Relighting: the G-buffer's planes go to the device row-major (the kernel does not care where a
+// pixel sits), in bands of at most band_pixels, each band once for every setup; per setup the
+// shade_gbuffer kernel writes the colour (and albedo) planes, which are read back straight into the
+// frames. Z, N, P and id are the G-buffer's own, copied on the host.
+std::vector<Frame> ClRendererImpl::shade_gbuffer(const GBuffer& g, const std::vector<FrameSetup>& setups,
+                                                 const Outputs& outputs, PhaseTimes* times) {
+  check_gbuffer_setups(g, setups, outputs);
+  std::lock_guard<std::mutex> lock(mutex_);
+  commands_.clear();
+  readback_.clear();
+  std::vector<Frame> frames(setups.size());
+  if (setups.empty()) return frames;
+  const std::size_t n = g.pixel_count();
+  const bool kd = !g.albedo.empty();
+  const std::size_t sw = kShadeWidth;
+  const std::size_t band = std::min((n + sw - 1) / sw * sw, std::max(options_.band_pixels / sw, std::size_t(1)) * sw);
+  const std::uint32_t want = cl_pack::want_bits(outputs);
+  const bool want_rgba = (want & kWantRgba) != 0, want_albedo = (want & kWantAlbedo) != 0;
+  const std::size_t ceb = (want & kWantHalf) != 0 ? 2 : 4;
+  try {
+    auto t0 = Clock::now();
+    std::vector<cl_pack::PackedFrame> packed;
+    std::size_t object_bytes = 0, material_bytes = 0, light_bytes = 0;
+    for (const FrameSetup& fs : setups) {
+      packed.push_back(cl_pack::pack_shade(fs, outputs, band, kd));
+      object_bytes = std::max(object_bytes, packed.back().objects.size() * sizeof(ObjectParams));
+      material_bytes = std::max(material_bytes, packed.back().materials.size() * sizeof(MaterialParams));
+      light_bytes = std::max(light_bytes, packed.back().lights.size());
+    }
+    for (std::size_t i = 0; i < setups.size(); ++i) {
+      allocate_frame(frames[i], setups[i], outputs);
+      frames[i].attributes["backend"] = "opencl";
+      frames[i].attributes["device"] = ctx_.device().name;
+    }
+    commands_.add_host_ms("prepare", ms_since(t0));
+    // Sized before the first launch: a buffer that grew later would not keep its contents.
+    arena_.ensure(arena_.params, sizeof(FrameParams));
+    arena_.ensure(arena_.objects, object_bytes);
+    arena_.ensure(arena_.materials, material_bytes);
+    arena_.ensure(arena_.lights, light_bytes);
+    arena_.ensure(arena_.gplanes, std::size_t(kGbufferPlanes) * band * 4);
+    arena_.ensure(arena_.oplanes, std::size_t(kOutputPlanes) * band * 4);
+    const std::vector<std::uint32_t> empty_ids(band, kEmptyId);
+    for (std::size_t b0 = 0; b0 < n; b0 += band) {
+      const std::size_t len = std::min(band, n - b0);
+      auto upload = [&](int plane, const void* src) {
+        commands_.write_owned(arena_.gplanes, std::size_t(plane) * band * 4, src, len * 4, "upload");
+      };
+      for (std::size_t c = 0; c < 3; ++c) {
+        upload(kGpNx + int(c), g.normal.data() + c * n + b0);
+        upload(kGpPx + int(c), g.position.data() + c * n + b0);
+        if (kd) upload(kGpCr + int(c), g.albedo.data() + c * n + b0);
+      }
+      upload(kGpObj, g.id.data() + b0);
+      if (len % sw != 0)  // the last chunk's tail: uncovered
+        commands_.write_owned(arena_.gplanes, (std::size_t(kGpObj) * band + len) * 4, empty_ids.data(),
+                              (sw - len % sw) * 4, "upload");
+      const std::size_t chunks = (len + sw - 1) / sw;
+      for (std::size_t i = 0; i < setups.size(); ++i) {
+        const cl_pack::PackedFrame& pk = packed[i];
+        commands_.write(arena_.params, &pk.params, sizeof(pk.params), "upload");
+        commands_.write(arena_.objects, pk.objects.data(), pk.objects.size() * sizeof(ObjectParams), "upload");
+        commands_.write(arena_.materials, pk.materials.data(), pk.materials.size() * sizeof(MaterialParams),
+                        "upload");
+        commands_.write(arena_.lights, pk.lights.data(), pk.lights.size(), "upload");
+        if (want_rgba || want_albedo) passes_.shade_gbuffer(chunks, chunks, "shade");
+        auto read = [&](int first_plane, int planes, void* host) {
+          for (int c = 0; c < planes; ++c) {
+            cl::Event ev;
+            ctx_.queue().enqueueReadBuffer(arena_.oplanes.buffer, CL_FALSE, (std::size_t(first_plane + c) * band) * ceb,
+                                           len * ceb, static_cast<std::uint8_t*>(host) + (std::size_t(c) * n + b0) * ceb,
+                                           nullptr, &ev);
+            commands_.record("readback", ev);
+          }
+        };
+        Frame& f = frames[i];
+        if (want_rgba) read(kOpR, 4, ceb == 2 ? static_cast<void*>(f.rgba_half.data()) : f.rgba.data());
+        if (want_albedo) read(kOpAlbedo, 3, ceb == 2 ? static_cast<void*>(f.albedo_half.data()) : f.albedo.data());
+      }
+    }
+    auto t1 = Clock::now();
+    for (Frame& f : frames) copy_gbuffer_planes(g, outputs, f);
+    commands_.add_host_ms("copy", ms_since(t1));
+    ctx_.queue().finish();
+    if (times) commands_.collect(*times);
+  } catch (const cl::Error& e) {
+    try {
+      ctx_.queue().finish();  // reads into `frames` may be pending
+    } catch (...) {
+    }
+    throw ClError("clshade: OpenCL shade_gbuffer failed: " + cl_error_message(e));
   }
   commands_.clear();
   return frames;

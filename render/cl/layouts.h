@@ -17,7 +17,7 @@ constexpr int kMaxImageSide = 16384;  // record boxes pack pixel coordinates in 
 // Plane counts (GP_COUNT, OP_COUNT) and the planes the host reads back.
 constexpr int kGbufferPlanes = 12;
 constexpr int kOutputPlanes = 7;
-constexpr int kGpZe = 1, kGpNx = 2, kGpPx = 5, kGpObj = 8;
+constexpr int kGpZe = 1, kGpNx = 2, kGpPx = 5, kGpObj = 8, kGpCr = 9;
 constexpr int kOpR = 0, kOpAlbedo = 4;
 constexpr int kCounterCount = 8;
 constexpr int kCtClip = 0, kCtClipVerts = 1, kCtClipRecs = 2, kCtBinTotal = 3;
@@ -44,7 +44,8 @@ struct FrameParams {
   std::uint32_t clip_record_capacity;
   std::uint32_t bin_capacity;
   std::uint32_t resolve_mode;  // 0: by winner count, 1: by record, 2: by pixel (ClOptions::resolve)
-  std::uint32_t pad1, pad2;
+  std::uint32_t kd_planes;  // shade_gbuffer: planes 9-11 hold per-pixel kd (a relit G-buffer's albedo)
+  std::uint32_t pad2;
 };
 static_assert(sizeof(FrameParams) == 128);
 static_assert(offsetof(FrameParams, eye) == 32);

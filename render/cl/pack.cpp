@@ -128,6 +128,59 @@ LightParams pack_light(const LightSetup& l) {
 
 }  // namespace
 
+namespace {
+
+// Materials and lights (records, then the area samples) of `fs` into `pk`; each table >= 1 record.
+void pack_materials_and_lights(const FrameSetup& fs, PackedFrame& pk) {
+  pk.materials.resize(std::max<std::size_t>(fs.materials.size(), 1));
+  std::memset(pk.materials.data(), 0, sizeof(MaterialParams));
+  for (std::size_t k = 0; k < fs.materials.size(); ++k) pk.materials[k] = pack_material(fs.materials[k]);
+  const std::size_t records = std::max<std::size_t>(fs.lights.size(), 1);
+  const std::vector<float> samples = light_samples(fs.lights);
+  pk.lights.assign(records * sizeof(LightParams) + samples.size() * sizeof(float), 0);
+  for (std::size_t k = 0; k < fs.lights.size(); ++k) {
+    const LightParams lp = pack_light(fs.lights[k]);
+    std::memcpy(pk.lights.data() + k * sizeof(LightParams), &lp, sizeof(lp));
+  }
+  if (!samples.empty())
+    std::memcpy(pk.lights.data() + records * sizeof(LightParams), samples.data(), samples.size() * sizeof(float));
+}
+
+// The frame fields shading reads: size, mode, lights, eye, ambient, background, outputs.
+void pack_shading_fields(const FrameSetup& fs, const Outputs& outputs, FrameParams& fp) {
+  fp.width = fs.width;
+  fp.height = fs.height;
+  fp.shading = std::int32_t(fs.shading);
+  fp.light_count = std::uint32_t(fs.lights.size());
+  for (int c = 0; c < 3; ++c) {
+    fp.eye[c] = fs.eye[c];
+    fp.ambient[c] = fs.ambient[c];
+  }
+  for (int c = 0; c < 4; ++c) fp.background[c] = fs.background[c];
+  fp.want = want_bits(outputs);
+}
+
+}  // namespace
+
+PackedFrame pack_shade(const FrameSetup& fs, const Outputs& outputs, std::size_t plane_stride, bool kd_planes) {
+  if (fs.width < 1 || fs.height < 1 || fs.width > kMaxImageSide || fs.height > kMaxImageSide)
+    throw std::invalid_argument("opencl renderer: image size out of range");
+  PackedFrame pk;
+  pk.objects.resize(std::max<std::size_t>(fs.objects.size(), 1));
+  std::memset(pk.objects.data(), 0, pk.objects.size() * sizeof(ObjectParams));
+  for (std::size_t k = 0; k < fs.objects.size(); ++k) {
+    pk.objects[k].material = fs.objects[k].material;
+    pk.objects[k].double_sided = fs.materials.at(fs.objects[k].material).double_sided ? 1u : 0u;
+  }
+  pack_materials_and_lights(fs, pk);
+  FrameParams& fp = pk.params;
+  std::memset(&fp, 0, sizeof(fp));
+  pack_shading_fields(fs, outputs, fp);
+  fp.plane_stride = std::uint32_t(plane_stride);
+  fp.kd_planes = kd_planes ? 1u : 0u;
+  return pk;
+}
+
 PackedFrame pack_frame(const FrameSetup& fs, const Outputs& outputs, const std::map<const Mesh*, MeshSlot>& slots,
                        const PackOptions& options) {
   const int W = fs.width, H = fs.height;
@@ -146,38 +199,17 @@ PackedFrame pack_frame(const FrameSetup& fs, const Outputs& outputs, const std::
   }
   if (V > 0x7FFFFFFFu) throw ClError("clshade: the OpenCL renderer takes at most 2^31 transformed vertices");
   pk.vertex_count = V;
-  pk.materials.resize(std::max<std::size_t>(fs.materials.size(), 1));
-  std::memset(pk.materials.data(), 0, sizeof(MaterialParams));
-  for (std::size_t k = 0; k < fs.materials.size(); ++k) pk.materials[k] = pack_material(fs.materials[k]);
-
   // The light records, then the area lights' samples (records >= 1 even without lights).
-  const std::size_t records = std::max<std::size_t>(fs.lights.size(), 1);
-  const std::vector<float> samples = light_samples(fs.lights);
-  pk.lights.assign(records * sizeof(LightParams) + samples.size() * sizeof(float), 0);
-  for (std::size_t k = 0; k < fs.lights.size(); ++k) {
-    const LightParams lp = pack_light(fs.lights[k]);
-    std::memcpy(pk.lights.data() + k * sizeof(LightParams), &lp, sizeof(lp));
-  }
-  if (!samples.empty())
-    std::memcpy(pk.lights.data() + records * sizeof(LightParams), samples.data(), samples.size() * sizeof(float));
+  pack_materials_and_lights(fs, pk);
 
   pk.bands = band_layout(W, H, options.band_pixels);
   FrameParams& fp = pk.params;
   std::memset(&fp, 0, sizeof(fp));
-  fp.width = W;
-  fp.height = H;
+  pack_shading_fields(fs, outputs, fp);
   fp.padded_width = pk.bands.padded_width;
   fp.band_rows = pk.bands.band_rows;
   fp.tiles_x = pk.bands.tiles_x;
   fp.tiles_y = pk.bands.tiles_y;
-  fp.shading = std::int32_t(fs.shading);
-  fp.light_count = std::uint32_t(fs.lights.size());
-  for (int c = 0; c < 3; ++c) {
-    fp.eye[c] = fs.eye[c];
-    fp.ambient[c] = fs.ambient[c];
-  }
-  for (int c = 0; c < 4; ++c) fp.background[c] = fs.background[c];
-  fp.want = want_bits(outputs);
   fp.plane_stride = std::uint32_t(pk.bands.plane_stride);
   fp.triangle_count = fs.triangle_count;
   fp.vertex_count = std::uint32_t(V);

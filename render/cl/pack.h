@@ -72,4 +72,10 @@ struct PackedFrame {
 PackedFrame pack_frame(const FrameSetup& setup, const Outputs& outputs,
                        const std::map<const Mesh*, MeshSlot>& slots, const PackOptions& options);
 
+// The parameters of shade_gbuffer over an uploaded G-buffer (relighting: no geometry, planes
+// row-major, `plane_stride` elements each): frame fields, one ObjectParams per setup object holding
+// only its material, materials, lights. kd_planes: the G-buffer brings per-pixel kd (albedo).
+// Throws std::invalid_argument for an image side outside [1, 16384].
+PackedFrame pack_shade(const FrameSetup& setup, const Outputs& outputs, std::size_t plane_stride, bool kd_planes);
+
 }  // namespace clshade::cl_pack

@@ -4,6 +4,9 @@
 #pragma once
 #include <cstddef>
 #include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <string_view>
 #include <vector>
 
 #include "render/image/frame.h"
@@ -20,6 +23,18 @@ struct GBuffer {
   std::vector<float> colour;      // 3 planes: gouraud vertex colour, shading's result as is (optional)
 
   std::size_t pixel_count() const { return std::size_t(width) * std::size_t(height); }
+};
+
+// The store's ready-to-shade form of an uploaded G-buffer ("CLSG" v1, host byte order): a header
+// {magic, version, width, height, flags (1: albedo, 2: z)}, then the planes id, N (3), P (3), Z,
+// albedo (3) as stored in GBuffer. Loading it is a copy, not an EXR decode.
+std::string serialize_gbuffer(const GBuffer& g);
+// Reads it back and re-checks every invariant (header, sizes, sides within max_side, N, P and
+// albedo finite, Z finite or +inf); throws GBufferFormatError.
+GBuffer deserialize_gbuffer(std::string_view bytes, int max_side);
+class GBufferFormatError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
 };
 
 }  // namespace clshade

@@ -421,6 +421,19 @@ class ReferenceRenderer final : public Renderer {
     if (times) (*times)["render"] += total_ms;  // the reference does not split its phases
     return frames;
   }
+  std::vector<Frame> shade_gbuffer(const GBuffer& gbuffer, const std::vector<FrameSetup>& setups,
+                                   const Outputs& outputs, PhaseTimes* times) override {
+    const auto t0 = std::chrono::steady_clock::now();
+    std::vector<Frame> frames;
+    for (const FrameSetup& setup : setups) {
+      Frame f = ref::shade_gbuffer(setup, gbuffer, outputs);
+      f.attributes["backend"] = backend_name();
+      f.attributes["device"] = device_name();
+      frames.push_back(std::move(f));
+    }
+    if (times) (*times)["shade"] += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    return frames;
+  }
 };
 
 }  // namespace

@@ -2,6 +2,7 @@
 // double and rounded once. Shared input of both backends; no per-vertex or per-pixel work here.
 #include "render/scene/frame_setup.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -93,6 +94,49 @@ FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index) {
     s.lights.push_back(ls);
   }
   return s;
+}
+
+FrameSetup prepare_relight(const Scene& scene, const std::vector<std::string>& object_materials) {
+  Scene lit = scene;
+  lit.objects.clear();
+  FrameSetup s = prepare_frame(lit, 0);
+  std::map<std::string, std::uint32_t> material_index;  // the order prepare_frame gave them
+  for (const auto& [name, m] : scene.materials) material_index.emplace(name, std::uint32_t(material_index.size()));
+  const std::vector<std::string> names = object_materials.empty() ? std::vector<std::string>{"default"} : object_materials;
+  for (const std::string& name : names) {
+    const auto it = material_index.find(name);
+    if (it == material_index.end()) throw std::logic_error("prepare_relight: unknown material " + name);
+    ObjectSetup os{};
+    os.material = it->second;
+    s.objects.push_back(os);
+  }
+  return s;
+}
+
+void check_gbuffer_setups(const GBuffer& g, const std::vector<FrameSetup>& setups, const Outputs& outputs) {
+  const std::size_t n = g.pixel_count();
+  auto fail = [](const std::string& why) { throw std::invalid_argument("shade_gbuffer: " + why); };
+  if (g.width < 1 || g.height < 1) fail("empty G-buffer");
+  if (g.id.size() != n || g.normal.size() != 3 * n || g.position.size() != 3 * n)
+    fail("the G-buffer needs N, P and id planes of its size");
+  if (!g.albedo.empty() && g.albedo.size() != 3 * n) fail("the albedo planes are not the G-buffer's size");
+  if (!g.z.empty() && g.z.size() != n) fail("the Z plane is not the G-buffer's size");
+  if (outputs.has(OutputChannel::z) && g.z.empty()) fail("a Z output needs a Z plane");
+  std::uint32_t max_id = 0;
+  bool covered = false;
+  for (const std::uint32_t id : g.id)
+    if (id != kEmptyId) {
+      covered = true;
+      max_id = std::max(max_id, id);
+    }
+  for (const FrameSetup& s : setups) {
+    if (s.width != g.width || s.height != g.height) fail("a setup is not the G-buffer's size");
+    if (s.shading == ShadingMode::gouraud) fail("gouraud needs vertex colours, which a G-buffer does not have");
+    if (covered && max_id >= s.objects.size())
+      fail("object id " + std::to_string(max_id) + " has no object (" + std::to_string(s.objects.size()) + ")");
+    for (const ObjectSetup& o : s.objects)
+      if (o.material >= s.materials.size()) fail("an object's material index is out of range");
+  }
 }
 
 void set_frame_header(Frame& f, const FrameSetup& setup) {

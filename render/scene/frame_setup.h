@@ -10,6 +10,7 @@
 #include <glm/glm.hpp>
 
 #include "render/image/frame.h"
+#include "render/image/gbuffer.h"
 #include "render/recipe.h"
 #include "render/scene/scene.h"
 
@@ -64,6 +65,18 @@ struct FrameSetup {
 
 // Reduces a scene (meshes resolved) to the setup of camera `camera_index`.
 FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index);
+
+// The setup of a relight (no geometry): camera 0, lights, materials, ambient, shading and
+// background of `scene` (whose objects are ignored), and one object per entry of
+// `object_materials` (material names of scene.materials; mesh null). Empty: one object, "default".
+// Throws std::logic_error for a name scene.materials lacks (the parser has checked them).
+FrameSetup prepare_relight(const Scene& scene, const std::vector<std::string>& object_materials);
+
+// Throws std::invalid_argument unless every setup can shade `g` (what Renderer::shade_gbuffer
+// expects): N, P (3 planes) and id of g's size, albedo and z empty or of that size, every setup of
+// g's size and not gouraud, every covered id < each setup's object count, a Z output only with a Z
+// plane.
+void check_gbuffer_setups(const GBuffer& g, const std::vector<FrameSetup>& setups, const Outputs& outputs);
 
 // Sets the frame's size and header matrices from the setup (no planes).
 void set_frame_header(Frame& frame, const FrameSetup& setup);

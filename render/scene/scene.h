@@ -84,6 +84,23 @@ struct Scene {
   Outputs outputs;
 };
 
+// One light rig of a relight request (POST /v1/shade, docs/api.md): what shading needs besides the
+// G-buffer. `scene` holds its size (the G-buffer's), camera, lights, materials, ambient, shading,
+// background and outputs; it has no objects: object id k of the G-buffer uses object_materials[k]
+// (empty: every id uses "default").
+struct RelightRig {
+  std::string name;  // the EXR part name of its image
+  Scene scene;
+  std::vector<std::string> object_materials;
+  std::string object_materials_path;  // the JSON pointer that gave object_materials (errors name it)
+};
+
+struct RelightRequest {
+  std::string gbuffer;  // the 64 hex digits of "gbuffer": "sha256:<hex>"
+  bool batch = false;   // "rigs" was given: one EXR part per rig
+  std::vector<RelightRig> rigs;  // at least one
+};
+
 const char* shading_mode_name(ShadingMode m);
 const char* light_type_name(LightType t);
 const char* projection_kind_name(ProjectionKind k);

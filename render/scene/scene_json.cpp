@@ -10,6 +10,7 @@
 #include <glm/gtc/quaternion.hpp>
 #include <limits>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <string>
 #include <utility>
 #include <vector>
@@ -280,6 +281,7 @@ class Reader {
 
   Scene read(const json& root);
   LightRig read_rig(const json& root) const;
+  RelightRequest read_relight(const json& root, const GBufferSizeLookup& gbuffer_size) const;
   Outputs read_outputs_at_root(const json& root) const { return read_outputs(root, "/outputs"); }
 
  private:
@@ -365,6 +367,8 @@ class Reader {
   std::shared_ptr<const Mesh> read_inline_mesh(const json& j, const std::string& path) const;
   Outputs read_outputs(const json& j, const std::string& path) const;
   void check_float_ranges(const Scene& s) const;
+  // The rig keys of `j` (lights, materials, object_materials, ambient, shading, background) over `rig`.
+  void read_relight_rig(const json& j, const std::string& path, RelightRig& rig) const;
 
   const Limits& limits_;
   double max_abs_;       // bound on every real of the request
@@ -873,6 +877,107 @@ Scene Reader::read(const json& root) {
   return s;
 }
 
+void Reader::read_relight_rig(const json& j, const std::string& path, RelightRig& rig) const {
+  Scene& s = rig.scene;
+  if (const json* b = find(j, "background")) s.background = vec4(*b, child(path, "background"), true);
+  if (const json* a = find(j, "ambient")) s.ambient = vec3(*a, child(path, "ambient"), true);
+  if (const json* sh = find(j, "shading")) {
+    s.shading = one_of(sh, child(path, "shading"), kShadingNames);
+    if (s.shading == ShadingMode::gouraud)
+      fail(child(path, "shading"), "gouraud interpolates vertex colours, which a G-buffer does not have: use phong, "
+                                   "blinn_phong or flat");
+  }
+  if (const json* lights = find(j, "lights")) {
+    const std::string lp = child(path, "lights");
+    if (!lights->is_array()) fail(lp, "must be an array of lights");
+    count(*lights, lp, limits_.max_lights, "lights");
+    s.lights.clear();
+    for (std::size_t i = 0; i < lights->size(); ++i) s.lights.push_back(read_light((*lights)[i], child(lp, i)));
+  }
+  if (const json* mats = find(j, "materials")) {
+    const std::string mp = child(path, "materials");
+    require_object(*mats, mp);
+    count(*mats, mp, limits_.max_materials, "materials");
+    s.materials.clear();
+    s.materials["default"] = Material{};
+    for (const auto& [name, m] : mats->items()) s.materials[name] = read_material(m, child(mp, name));
+  }
+  if (const json* om = find(j, "object_materials")) {
+    const std::string op = child(path, "object_materials");
+    if (!om->is_array() || om->empty()) fail(op, "must be a non-empty array of material names");
+    count(*om, op, limits_.max_objects, "entries");
+    rig.object_materials.clear();
+    rig.object_materials_path = op;
+    for (std::size_t i = 0; i < om->size(); ++i) {
+      if (!(*om)[i].is_string()) fail(child(op, i), "must be a string naming a material");
+      rig.object_materials.push_back((*om)[i].get<std::string>());
+    }
+  }
+  // Names are checked against the materials in force, whichever level gave either.
+  for (std::size_t i = 0; i < rig.object_materials.size(); ++i)
+    if (!s.materials.count(rig.object_materials[i]))
+      fail(child(rig.object_materials_path, i), "unknown material \"" + printable(rig.object_materials[i]) + "\"");
+}
+
+RelightRequest Reader::read_relight(const json& root, const GBufferSizeLookup& gbuffer_size) const {
+  require_object(root, "");
+  check_keys(root, "",
+             {"gbuffer", "camera", "lights", "materials", "object_materials", "ambient", "shading", "background",
+              "outputs", "rigs"});
+  RelightRequest r;
+  const json& g = require(root, "", "gbuffer");
+  if (!g.is_string() || g.get_ref<const std::string&>().rfind("sha256:", 0) != 0 ||
+      !valid_sha256(std::string_view(g.get_ref<const std::string&>()).substr(7)))
+    fail("/gbuffer", "must be \"sha256:\" followed by 64 lower-case hex digits (the id of an uploaded G-buffer)");
+  r.gbuffer = g.get<std::string>().substr(7);
+  const GBufferSize size = gbuffer_size(r.gbuffer);
+
+  RelightRig base;
+  Scene& s = base.scene;
+  s.width = size.width;
+  s.height = size.height;
+  s.materials["default"] = Material{};
+  s.cameras.push_back(read_camera(require(root, "", "camera"), "/camera", s.width, s.height));
+  if (!float_finite(projection_matrix(s.cameras[0].projection) * s.cameras[0].view))
+    fail("/camera", "projection * view overflows float");
+  s.outputs.channels = {OutputChannel::rgba};
+  if (const json* o = find(root, "outputs")) s.outputs = read_outputs(*o, "/outputs");
+  read_relight_rig(root, "", base);
+
+  if (const json* rigs = find(root, "rigs")) {
+    if (!rigs->is_array()) fail("/rigs", "must be an array of rigs");
+    if (rigs->empty()) fail("/rigs", "must not be empty");
+    count(*rigs, "/rigs", limits_.max_rigs, "rigs");
+    r.batch = true;
+    std::set<std::string> names;
+    for (std::size_t i = 0; i < rigs->size(); ++i) {
+      const std::string path = child("/rigs", i);
+      const json& j = (*rigs)[i];
+      require_object(j, path);
+      check_keys(j, path, {"name", "lights", "materials", "object_materials", "ambient", "shading", "background"});
+      RelightRig rig = base;
+      rig.name = "rig" + std::to_string(i);
+      if (const json* n = find(j, "name")) {
+        if (!n->is_string() || !valid_part_name(n->get_ref<const std::string&>()))
+          fail(child(path, "name"), "must be 1-64 characters of A-Z a-z 0-9 _ - .");
+        rig.name = n->get<std::string>();
+      }
+      if (!names.insert(rig.name).second) fail(child(path, "name"), "duplicate rig name \"" + rig.name + "\"");
+      read_relight_rig(j, path, rig);
+      r.rigs.push_back(std::move(rig));
+    }
+  } else {
+    base.name = "rgba";
+    r.rigs.push_back(std::move(base));
+  }
+
+  const std::uint64_t pixels = std::uint64_t(size.width) * std::uint64_t(size.height) * r.rigs.size();
+  if (pixels > limits_.max_pixels_per_request)
+    throw CostError("width*height*rigs = " + std::to_string(pixels) + " pixels, over the limit of " +
+                    std::to_string(limits_.max_pixels_per_request));
+  return r;
+}
+
 LightRig Reader::read_rig(const json& root) const {
   require_object(root, "");
   check_keys(root, "", {"ambient", "background", "exposure", "encoding", "camera_lights", "world_lights"});
@@ -896,6 +1001,15 @@ LightRig Reader::read_rig(const json& root) const {
 }
 
 }  // namespace
+
+RelightRequest parse_relight(std::string_view text, const Limits& limits, const GBufferSizeLookup& gbuffer_size) {
+  if (text.size() > limits.max_json_bytes)
+    throw RequestError("", "the request is " + std::to_string(text.size()) + " bytes, over the limit of " +
+                               std::to_string(limits.max_json_bytes));
+  StrictSax sax(text, limits.max_json_depth);
+  json::sax_parse(text.begin(), text.end(), &sax, json::input_format_t::json, true, false);
+  return Reader(limits).read_relight(sax.root(), gbuffer_size);
+}
 
 LightRig parse_light_rig(std::string_view text, const Limits& limits) {
   if (text.size() > limits.max_json_bytes)

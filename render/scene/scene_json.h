@@ -15,6 +15,18 @@ namespace clshade {
 // for resolve_meshes.
 Scene parse_scene(std::string_view text, const Limits& limits);
 
+// Parses a relight request (POST /v1/shade, docs/api.md) with the scene contract's rules and error
+// form, applied directly: "gbuffer" is read first and `gbuffer_size` (hex digits -> {width, height};
+// it throws what the caller wants for an unknown id) gives the size the camera and the cost limit
+// use. Top-level lights, materials, object_materials, ambient, shading and background are one rig,
+// or the defaults of each entry of "rigs" (a rig's key replaces the top level's). Gouraud is refused
+// (a G-buffer has no vertices). Cost (pixels * rigs) is a CostError, checked last.
+struct GBufferSize {
+  int width = 0, height = 0;
+};
+using GBufferSizeLookup = std::function<GBufferSize(const std::string& hex)>;
+RelightRequest parse_relight(std::string_view text, const Limits& limits, const GBufferSizeLookup& gbuffer_size);
+
 // A default light rig for scenes that bring none (glTF files without KHR_lights_punctual, Drake's
 // requests): {"ambient": [r,g,b], "background": [r,g,b,a], "exposure": EV, "encoding": "srgb" |
 // "linear", "camera_lights": [Light], "world_lights": [Light]}, every key optional, lights as in the

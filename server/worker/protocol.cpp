@@ -154,6 +154,7 @@ Limits read_limits(const json& j, const std::string& path) {
   l.max_objects = f.int32("max_objects");
   l.max_cameras = f.int32("max_cameras");
   l.max_materials = f.int32("max_materials");
+  l.max_rigs = f.int32("max_rigs");
   l.max_mesh_bytes = f.u64("max_mesh_bytes");
   l.max_vertices = f.u64("max_vertices");
   l.max_triangles = f.u64("max_triangles");
@@ -202,6 +203,7 @@ json limits_to_json(const Limits& l) {
           {"max_objects", l.max_objects},
           {"max_cameras", l.max_cameras},
           {"max_materials", l.max_materials},
+          {"max_rigs", l.max_rigs},
           {"max_mesh_bytes", l.max_mesh_bytes},
           {"max_vertices", l.max_vertices},
           {"max_triangles", l.max_triangles},

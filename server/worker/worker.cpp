@@ -21,13 +21,13 @@
 #include "render/error.h"
 #include "render/image/exr.h"
 #include "render/image/preview.h"
+#include "render/relight.h"
 #include "render/scene/projection.h"
 #include "render/scenarios/scenarios.h"
 #include "render/scene/scene_json.h"
 #include "server/backend.h"
 #include "server/config.h"
 #include "server/drake/drake_protocol.h"
-#include "server/worker/shade_gbuffer.h"
 #include "server/store/sha256.h"
 #include "server/store/store.h"
 #include "server/worker/protocol.h"
@@ -330,31 +330,52 @@ Out<proto::GbufferImportReply> op_gbuffer_import(Worker& w, const proto::Gbuffer
   return out;
 }
 
+// The decoded G-buffer planes of a checked single-part EXR (check_gbuffer).
+GBuffer to_gbuffer(Frame&& f) {
+  GBuffer g;
+  g.width = f.width;
+  g.height = f.height;
+  g.id = std::move(f.id);
+  g.normal = std::move(f.normal);
+  g.position = std::move(f.position);
+  g.z = std::move(f.z);
+  g.albedo = std::move(f.albedo);
+  return g;
+}
+
 Out<proto::RenderReply> op_shade(Worker& w, const proto::ShadeRequest& req, const std::string& payload) {
   const auto t0 = std::chrono::steady_clock::now();
-  const json body = parse_strict_json(payload, w.limits);
-  const std::string hex = shade_gbuffer_id(body);
-  std::string bytes;
-  if (!read_whole_file(w.store + "/gbuffers/" + hex + ".exr", bytes, 16ull << 30))
-    throw RequestError("/gbuffer", "no G-buffer with this id (upload it to /v1/gbuffers first)");
-  const auto frames = decode_untrusted(to_bytes(bytes), w.limits);
-  check_gbuffer(frames);
-  const ShadeRequest sr = parse_shade_request(body, frames[0].width, frames[0].height, w.limits);
+  std::vector<Frame> frames;
+  // The request is parsed once with the contract's rules; the G-buffer's size comes from the store.
+  const RelightRequest rr = parse_relight(payload, w.limits, [&](const std::string& hex) {
+    std::string bytes;
+    if (!read_whole_file(w.store + "/gbuffers/" + hex + ".exr", bytes, 16ull << 30))
+      throw RequestError("/gbuffer", "no G-buffer with this id (upload it to /v1/gbuffers first)");
+    frames = decode_untrusted(to_bytes(bytes), w.limits);
+    check_gbuffer(frames);
+    return GBufferSize{frames[0].width, frames[0].height};
+  });
+  const GBuffer g = to_gbuffer(std::move(frames[0]));
+  const GBufferFacts facts = gbuffer_facts(g);
   const auto t1 = std::chrono::steady_clock::now();
   run_hook(w, req.hook);
-  const Frame shaded = shade_gbuffer(frames[0], sr);
+  PhaseTimes times;
+  const std::vector<Frame> shaded = relight(*w.renderer, rr, g, facts, &times);
   const auto t2 = std::chrono::steady_clock::now();
+  const Outputs& outputs = rr.rigs[0].scene.outputs;
   Out<proto::RenderReply> out;
-  if (req.accept == proto::ImageEncoding::png) out.payload = to_string(encode_png(make_preview({shaded}, PreviewOptions{})));
-  else out.payload = to_string(encode_exr({shaded}, sr.scene.outputs, false));
+  if (req.accept == proto::ImageEncoding::png) out.payload = to_string(encode_png(make_preview(shaded, PreviewOptions{})));
+  else out.payload = to_string(encode_exr(shaded, outputs, rr.batch));
   const auto t3 = std::chrono::steady_clock::now();
   auto& r = out.reply;
-  r.timings = {{"parse", Ms(t1 - t0).count()}, {"shade", Ms(t2 - t1).count()}, {"encode", Ms(t3 - t2).count()}};
-  r.frames = 1;
+  r.timings = {{"parse", Ms(t1 - t0).count()}, {"encode", Ms(t3 - t2).count()}};
+  for (const auto& [phase, ms] : times) r.timings[phase] += ms;
+  if (!times.count("shade")) r.timings["shade"] = Ms(t2 - t1).count();
+  r.frames = shaded.size();
   r.triangles = 0;
-  r.pixels = std::uint64_t(shaded.width) * std::uint64_t(shaded.height);
-  r.backend = "reference";
-  r.device = "cpu (relight)";
+  r.pixels = std::uint64_t(g.width) * std::uint64_t(g.height) * shaded.size();
+  r.backend = w.renderer->backend_name();
+  r.device = w.renderer->device_name();
   r.encoding = req.accept;
   return out;
 }

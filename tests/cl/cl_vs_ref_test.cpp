@@ -287,6 +287,167 @@ TEST(ClRenderer, MultiBandImagesMatchReference) {
   }
 }
 
+// ---- Relighting: the device's shade_gbuffer on G-buffers, against ref::shade_gbuffer ----
+
+// The G-buffer planes of a rendered frame (outputs p, n, id, and z / albedo when present).
+GBuffer gbuffer_of(const Frame& f) {
+  GBuffer g;
+  g.width = f.width;
+  g.height = f.height;
+  g.id = f.id;
+  g.normal = f.normal;
+  g.position = f.position;
+  g.z = f.z;
+  g.albedo = f.albedo;
+  return g;
+}
+
+// Shades `g` with both twins under every setup and compares in the tiers: coverage and id
+// identical, colour (and albedo, Z, N, P) within `tol`.
+void check_relight(Renderer& cl, const std::string& name, const GBuffer& g, const std::vector<FrameSetup>& setups,
+                   const Outputs& outputs, const CompareTolerances& tol) {
+  SCOPED_TRACE(name);
+  std::vector<Frame> frames;
+  PhaseTimes times;
+  ASSERT_NO_THROW(frames = cl.shade_gbuffer(g, setups, outputs, &times));
+  ASSERT_EQ(frames.size(), setups.size());
+  if (outputs.has(OutputChannel::rgba) || outputs.has(OutputChannel::albedo)) {
+    EXPECT_GT(times["shade"], 0.0) << name << ": no shade_gbuffer launch was timed";
+  }
+  for (std::size_t i = 0; i < setups.size(); ++i) {
+    const Frame ref = ref::shade_gbuffer(setups[i], g, outputs);
+    EXPECT_EQ(frames[i].attributes["backend"], "opencl");
+    const FrameDiff d = compare_frames(frames[i], ref, tol);
+    EXPECT_TRUE(d.ok()) << name << " setup " << i << ":\n" << d.report();
+    if (!d.ok()) write_failure_images("relight_" + name + "_" + std::to_string(i), frames[i], ref, outputs);
+    if (outputs.has(OutputChannel::rgba) && outputs.pixel_type == PixelType::float32) {
+      // Coverage: alpha 1 exactly where the G-buffer has an id, the background's elsewhere.
+      std::size_t wrong = 0;
+      const std::size_t n = g.pixel_count();
+      for (std::size_t p = 0; p < n; ++p)
+        wrong += frames[i].rgba[3 * n + p] != (g.id[p] != kEmptyId ? 1.0f : setups[i].background[3]);
+      EXPECT_EQ(wrong, 0u) << name << " setup " << i << ": alpha differs from the G-buffer's coverage";
+    }
+  }
+}
+
+// Every channel a relight can give, in float.
+Outputs relight_outputs(bool z) {
+  Outputs o;
+  o.channels = {OutputChannel::rgba, OutputChannel::n, OutputChannel::p, OutputChannel::albedo, OutputChannel::id};
+  if (z) o.channels.push_back(OutputChannel::z);
+  o.pixel_type = PixelType::float32;
+  return o;
+}
+
+// A per-pixel kd that varies across the image (so a kernel that ignored it would fail).
+void add_albedo_pattern(GBuffer& g) {
+  const std::size_t n = g.pixel_count();
+  g.albedo.assign(3 * n, 0.0f);
+  for (std::size_t p = 0; p < n; ++p) {
+    const float x = float(p % std::size_t(g.width)) / float(g.width), y = float(p / std::size_t(g.width)) / float(g.height);
+    g.albedo[p] = 0.2f + 0.7f * x;
+    g.albedo[n + p] = 0.9f - 0.6f * y;
+    g.albedo[2 * n + p] = 0.5f * (x + y);
+  }
+}
+
+// Every scenario: its G-buffer (rendered by the device) relit by both twins, as rendered (gouraud
+// relit as phong: a G-buffer has no vertex colours), with the albedo override, with each object
+// id's material moved to another material (object_materials), and under the three modes at once
+// (several setups in one call: the G-buffer uploaded once).
+TEST_P(ClVsRef, RelitGBufferMatchesReference) {
+  CLSHADE_NEED_OPENCL(cl);
+  const Scenario& sc = GetParam();
+  Scene scene = sc.build();
+  scene.outputs = relight_outputs(true);
+  const std::vector<Frame> rendered = cl->render(scene);
+  ASSERT_EQ(rendered.size(), scene.cameras.size());
+  for (std::size_t c = 0; c < rendered.size(); ++c) {
+    const std::string name = sc.name + "_cam" + std::to_string(c);
+    GBuffer g = gbuffer_of(rendered[c]);
+    FrameSetup setup = prepare_frame(scene, c);
+    if (setup.shading == ShadingMode::gouraud) {
+      EXPECT_THROW(cl->shade_gbuffer(g, {setup}, scene.outputs), std::invalid_argument) << name;
+      setup.shading = ShadingMode::phong;
+    }
+    check_relight(*cl, name, g, {setup}, scene.outputs, sc.tolerances);
+    FrameSetup remapped = setup;
+    for (std::size_t k = 0; k < remapped.objects.size(); ++k)
+      remapped.objects[k].material = std::uint32_t((k + 1) % remapped.materials.size());
+    std::vector<FrameSetup> modes;
+    for (ShadingMode m : {ShadingMode::phong, ShadingMode::blinn_phong, ShadingMode::flat}) {
+      modes.push_back(setup);
+      modes.back().shading = m;
+    }
+    check_relight(*cl, name + "_object_materials", g, {remapped}, scene.outputs, sc.tolerances);
+    check_relight(*cl, name + "_modes", g, modes, scene.outputs, sc.tolerances);
+    add_albedo_pattern(g);
+    check_relight(*cl, name + "_albedo", g, modes, scene.outputs, sc.tolerances);
+  }
+}
+
+// Relight == direct render through the device path: the colour of a rendered frame and of its
+// G-buffer relit under the same setup agree (the same kernels read the same planes).
+TEST_P(ClVsRef, RelightEqualsDirectRender) {
+  CLSHADE_NEED_OPENCL(cl);
+  const Scenario& sc = GetParam();
+  Scene scene = sc.build();
+  if (scene.shading == ShadingMode::gouraud) GTEST_SKIP() << "gouraud is refused for G-buffers (no vertices)";
+  scene.outputs = relight_outputs(false);
+  const std::vector<Frame> rendered = cl->render(scene);
+  for (std::size_t c = 0; c < rendered.size(); ++c) {
+    const std::vector<Frame> relit = cl->shade_gbuffer(gbuffer_of(rendered[c]), {prepare_frame(scene, c)}, scene.outputs);
+    ASSERT_EQ(relit.size(), 1u);
+    CompareTolerances tight;
+    tight.color = {1e-6, 1e-6};
+    tight.color_normalized = 1e-7;
+    const FrameDiff d = compare_frames(relit[0], rendered[c], tight);
+    EXPECT_TRUE(d.ok()) << sc.name << " camera " << c << ": relight vs direct render\n" << d.report();
+  }
+}
+
+// Bands (a G-buffer larger than band_pixels goes up in pieces, each once for every setup), the
+// device packing path, half colour packed on the device, and bad input refused before any launch.
+TEST(ClRelight, BandsHalfAndRefusals) {
+  CLSHADE_NEED_OPENCL(shared);
+  Scene scene = scenarios::sphere_scene(100, 70, 40, 20);
+  scene.outputs = relight_outputs(true);
+  GBuffer g = gbuffer_of(shared->render(scene)[0]);
+  add_albedo_pattern(g);
+  FrameSetup setup = prepare_frame(scene, 0);
+  FrameSetup blinn = setup;
+  blinn.shading = ShadingMode::blinn_phong;
+  for (const char* no_host : {"0", "1"}) {
+    const std::unique_ptr<Renderer> r = make_renderer_with([&](ClOptions& o) {
+      o.band_pixels = 1000;  // not a multiple of the image width or of 16: bands end mid-row
+      o.no_host_ptr = std::string(no_host) == "1";
+    });
+    ASSERT_TRUE(r);
+    check_relight(*r, std::string("bands_no_host_ptr_") + no_host, g, {setup, blinn}, scene.outputs,
+                  default_tolerances());
+  }
+  Outputs half = scene.outputs;
+  half.pixel_type = PixelType::half;
+  check_relight(*shared, "half", g, {setup, blinn}, half, default_tolerances());
+  const std::vector<Frame> hf = shared->shade_gbuffer(g, {setup}, half);
+  EXPECT_TRUE(hf[0].rgba.empty() && !hf[0].rgba_half.empty()) << "half colour is packed on the device";
+
+  GBuffer no_n = g;
+  no_n.normal.clear();
+  EXPECT_THROW(shared->shade_gbuffer(no_n, {setup}, scene.outputs), std::invalid_argument);
+  FrameSetup one_object = setup;
+  GBuffer big_id = g;
+  big_id.id[big_id.id.size() / 2] = 1;  // the sphere scene has one object
+  EXPECT_THROW(shared->shade_gbuffer(big_id, {one_object}, scene.outputs), std::invalid_argument);
+  FrameSetup small = setup;
+  small.width = 99;
+  EXPECT_THROW(shared->shade_gbuffer(g, {small}, scene.outputs), std::invalid_argument);
+  GBuffer no_z = g;
+  no_z.z.clear();
+  EXPECT_THROW(shared->shade_gbuffer(no_z, {setup}, scene.outputs), std::invalid_argument);
+}
+
 // ---- Half outputs: packed on the device ----
 
 // Counts values where the device's binary16 plane differs from the host's round-to-nearest-even of

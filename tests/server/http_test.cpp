@@ -1091,6 +1091,7 @@ TEST_F(HttpTest, RelightingRoundTrip) {
     r = post_json("/v1/shade", shade);
     ASSERT_EQ(r->status, 200) << r->body;
     EXPECT_FALSE(r->get_header_value("Server-Timing").empty());
+    EXPECT_EQ(r->get_header_value("X-Clshade-Backend"), backend());  // shaded on the configured backend
     const auto relit = decode(r->body);
     ASSERT_EQ(relit.size(), 1u);
     ASSERT_EQ(relit[0].rgba.size(), direct[0].rgba.size());

@@ -1,0 +1,200 @@
+// relight_bench: relighting a 1080p G-buffer vs rendering the same image from its mesh, in the same
+// run on the same renderer (issue 10's goals: relight <= 0.5x the direct render, shade <= 15 ms; 64
+// rigs in one call cost shade + encode per rig). Per call, medians of:
+//   direct   Renderer::render of the scene (rgba), then encode_exr of the frame
+//   relight  deserialize_gbuffer of the store's form (what a worker does on a cache miss; a hit
+//            skips it), relight() on the same renderer (G-buffer upload, shade_gbuffer, readback),
+//            then encode_exr
+//   rigs     relight() of N rigs (different light intensities) in one call, and their multi-part EXR
+#include <time.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "render/cl/cl_renderer.h"
+#include "render/image/exr.h"
+#include "render/image/gbuffer.h"
+#include "render/relight.h"
+#include "render/renderer.h"
+#include "render/scenarios/scenarios.h"
+
+namespace clshade::bench {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const std::size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+std::string cpu_model() {
+  std::ifstream in("/proc/cpuinfo");
+  std::string line;
+  while (std::getline(in, line))
+    if (line.rfind("model name", 0) == 0) return line.substr(line.find(':') + 2);
+  return "unknown";
+}
+
+struct Samples {
+  std::map<std::string, std::vector<double>> v;
+  void add(const std::string& k, double ms) { v[k].push_back(ms); }
+  double med(const std::string& k) const {
+    auto it = v.find(k);
+    return it == v.end() ? 0.0 : median(it->second);
+  }
+};
+
+// The relight request equivalent to `scene` (camera 0, its lights and materials, object id k ->
+// the material of object k), with `rigs` rigs whose lights are scaled by 1 + i / rigs.
+RelightRequest relight_request(const Scene& scene, int rigs) {
+  RelightRequest r;
+  RelightRig base;
+  base.scene = scene;
+  base.scene.objects.clear();
+  base.scene.cameras.resize(1);
+  for (const Object& o : scene.objects) base.object_materials.push_back(o.material);
+  base.object_materials_path = "/object_materials";
+  r.batch = rigs > 1;
+  for (int i = 0; i < rigs; ++i) {
+    RelightRig rig = base;
+    rig.name = rigs > 1 ? "rig" + std::to_string(i) : "rgba";
+    for (Light& l : rig.scene.lights) l.intensity *= 1.0 + double(i) / rigs;
+    r.rigs.push_back(std::move(rig));
+  }
+  return r;
+}
+
+int run(int argc, char** argv) {
+  std::string scene_name = "bunny";
+  int calls = 9, rigs = 64;
+  PixelType pixel_type = PixelType::half;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto next = [&]() -> std::string { return i + 1 < argc ? argv[++i] : ""; };
+    if (a == "--scene") scene_name = next();
+    else if (a == "--calls") calls = std::max(1, std::atoi(next().c_str()));
+    else if (a == "--rigs") rigs = std::max(1, std::atoi(next().c_str()));
+    else if (a == "--float") pixel_type = PixelType::float32;
+    else {
+      std::printf("usage: relight_bench [--scene NAME] [--calls N] [--rigs N] [--float]\n"
+                  "  NAME: a scene of render/scenarios (default bunny: 1920x1080, 4 mixed lights)\n");
+      return a == "--help" ? 0 : 2;
+    }
+  }
+  ClOptions co = cl_options_from_env();
+  const std::unique_ptr<Renderer> cl = make_opencl_renderer(co);
+  Scene scene = scenarios::build_bench_scene(scenarios::find_bench_scene(scene_name));
+  scene.cameras.resize(1);
+  scene.batch = false;
+
+  // The G-buffer as a user uploads it: rendered with P, N, id in float, stored in the CLSG form.
+  Scene gscene = scene;
+  gscene.outputs.channels = {OutputChannel::p, OutputChannel::n, OutputChannel::id};
+  gscene.outputs.pixel_type = PixelType::float32;
+  const Frame gf = cl->render(gscene)[0];
+  GBuffer g0;
+  g0.width = gf.width;
+  g0.height = gf.height;
+  g0.id = gf.id;
+  g0.normal = gf.normal;
+  g0.position = gf.position;
+  const std::string stored = serialize_gbuffer(g0);
+
+  scene.outputs.channels = {OutputChannel::rgba};
+  scene.outputs.pixel_type = pixel_type;
+  const RelightRequest one = relight_request(scene, 1);
+  const RelightRequest many = relight_request(scene, rigs);
+
+  // Warm-up of both paths (buffers grown, kernels compiled for these sizes).
+  cl->render(scene);
+  {
+    const GBuffer g = deserialize_gbuffer(stored, 16384);
+    relight(*cl, one, g, gbuffer_facts(g));
+  }
+  Samples s;
+  for (int c = 0; c < calls; ++c) {
+    // Direct render, as POST /v1/render does after parsing.
+    auto t0 = Clock::now();
+    PhaseTimes dt;
+    const std::vector<Frame> direct = cl->render(scene, &dt);
+    s.add("direct.render", ms_since(t0));
+    auto t1 = Clock::now();
+    const auto dbytes = encode_exr(direct, scene.outputs, false);
+    s.add("direct.encode", ms_since(t1));
+    s.add("direct.total", ms_since(t0));
+    // Relight, as POST /v1/shade does after parsing (cache miss: the stored form is read).
+    t0 = Clock::now();
+    const GBuffer g = deserialize_gbuffer(stored, 16384);
+    const GBufferFacts facts = gbuffer_facts(g);
+    s.add("relight.load", ms_since(t0));
+    t1 = Clock::now();
+    PhaseTimes rt;
+    const std::vector<Frame> relit = relight(*cl, one, g, facts, &rt);
+    s.add("relight.shade_call", ms_since(t1));
+    for (const char* k : {"upload", "shade", "readback", "copy"}) s.add(std::string("relight.") + k, rt[k]);
+    auto t2 = Clock::now();
+    const auto rbytes = encode_exr(relit, scene.outputs, false);
+    s.add("relight.encode", ms_since(t2));
+    s.add("relight.total", ms_since(t0));
+    s.add("relight.hit_total", ms_since(t1));  // a cache hit: no load
+    if (dbytes.empty() || rbytes.empty()) std::fprintf(stderr, "relight_bench: empty EXR\n");
+  }
+  const int rig_calls = std::max(1, calls / 3);
+  for (int c = 0; c < rig_calls; ++c) {
+    auto t0 = Clock::now();
+    PhaseTimes rt;
+    const std::vector<Frame> relit = relight(*cl, many, g0, gbuffer_facts(g0), &rt);
+    s.add("rigs.shade_call", ms_since(t0));
+    s.add("rigs.shade", rt["shade"]);
+    s.add("rigs.upload", rt["upload"]);
+    auto t1 = Clock::now();
+    const auto bytes = encode_exr(relit, scene.outputs, true);
+    s.add("rigs.encode", ms_since(t1));
+    s.add("rigs.total", ms_since(t0));
+    if (bytes.empty()) std::fprintf(stderr, "relight_bench: empty EXR\n");
+  }
+
+  std::printf("relight_bench: scene %s %dx%d, %zu lights, %s colour; device: %s; CPU: %s; %d calls (rigs: %d)\n",
+              scene_name.c_str(), scene.width, scene.height, scene.lights.size(),
+              pixel_type == PixelType::half ? "half" : "float", cl->device_name().c_str(), cpu_model().c_str(), calls,
+              rig_calls);
+  std::printf("direct render  : render %7.2f  encode %7.2f  total %7.2f ms\n", s.med("direct.render"),
+              s.med("direct.encode"), s.med("direct.total"));
+  std::printf("relight (miss) : load %7.2f  relight %7.2f (upload %.2f, shade %.2f, readback %.2f, copy %.2f)  "
+              "encode %7.2f  total %7.2f ms\n",
+              s.med("relight.load"), s.med("relight.shade_call"), s.med("relight.upload"), s.med("relight.shade"),
+              s.med("relight.readback"), s.med("relight.copy"), s.med("relight.encode"), s.med("relight.total"));
+  std::printf("relight (hit)  : total %7.2f ms (relight + encode)\n", s.med("relight.hit_total"));
+  std::printf("ratio relight/direct: miss %.2fx, hit %.2fx (render+encode vs load+relight+encode)\n",
+              s.med("relight.total") / s.med("direct.total"), s.med("relight.hit_total") / s.med("direct.total"));
+  std::printf("%d rigs in one call: relight %.2f ms (upload %.2f, shade %.2f), multi-part encode %.2f ms, total "
+              "%.2f ms = %.2f ms per rig\n",
+              rigs, s.med("rigs.shade_call"), s.med("rigs.upload"), s.med("rigs.shade"), s.med("rigs.encode"),
+              s.med("rigs.total"), s.med("rigs.total") / rigs);
+  return 0;
+}
+
+}  // namespace
+}  // namespace clshade::bench
+
+int main(int argc, char** argv) {
+  try {
+    return clshade::bench::run(argc, argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "relight_bench: %s\n", e.what());
+    return 1;
+  }
+}

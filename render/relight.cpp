@@ -1,0 +1,60 @@
+// Relighting (render/relight.h): request checks against the G-buffer, setups per rig, one
+// shade_gbuffer call on the backend.
+#include "render/relight.h"
+
+#include <algorithm>
+#include <stdexcept>
+#include <string>
+
+#include "render/error.h"
+
+namespace clshade {
+
+GBufferFacts gbuffer_facts(const GBuffer& g) {
+  GBufferFacts f;
+  f.width = g.width;
+  f.height = g.height;
+  f.has_albedo = !g.albedo.empty();
+  f.has_z = !g.z.empty();
+  for (const std::uint32_t id : g.id)
+    if (id != kEmptyId) {
+      f.covered = true;
+      f.max_id = std::max(f.max_id, id);
+    }
+  return f;
+}
+
+std::vector<FrameSetup> relight_setups(const RelightRequest& request, const GBufferFacts& facts) {
+  std::vector<FrameSetup> setups;
+  for (std::size_t r = 0; r < request.rigs.size(); ++r) {
+    const RelightRig& rig = request.rigs[r];
+    if (rig.scene.width != facts.width || rig.scene.height != facts.height)
+      throw std::invalid_argument("relight: the request is not sized for this G-buffer");
+    const Outputs& outputs = rig.scene.outputs;
+    for (std::size_t i = 0; i < outputs.channels.size(); ++i) {
+      const OutputChannel c = outputs.channels[i];
+      if (c == OutputChannel::z && !facts.has_z)
+        throw RequestError("/outputs/channels/" + std::to_string(i), "the G-buffer has no such channel");
+    }
+    if (facts.covered && !rig.object_materials.empty() && facts.max_id >= rig.object_materials.size()) {
+      throw RequestError(rig.object_materials_path,
+                         "the G-buffer has object id " + std::to_string(facts.max_id) + " but only " +
+                             std::to_string(rig.object_materials.size()) + " entries are given");
+    }
+    setups.push_back(prepare_relight(rig.scene, rig.object_materials));
+  }
+  return setups;
+}
+
+std::vector<Frame> relight(Renderer& renderer, const RelightRequest& request, const GBuffer& g,
+                           const GBufferFacts& facts, PhaseTimes* times) {
+  const std::vector<FrameSetup> setups = relight_setups(request, facts);
+  std::vector<Frame> frames = renderer.shade_gbuffer(g, setups, request.rigs.at(0).scene.outputs, times);
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    frames[i].attributes["rig"] = request.rigs[i].name;
+    frames[i].attributes["relight"] = "true";
+  }
+  return frames;
+}
+
+}  // namespace clshade

@@ -1,0 +1,34 @@
+// Relighting, the library operation behind POST /v1/shade: a G-buffer (uploaded or rendered) and a
+// parsed RelightRequest (render/scene/scene_json.h, parse_relight) in, one Frame per rig out, shaded
+// by a backend's shade_gbuffer (the OpenCL kernel shade_gbuffer, or its twin ref::shade_gbuffer).
+#pragma once
+#include <vector>
+
+#include "render/image/gbuffer.h"
+#include "render/renderer.h"
+#include "render/scene/frame_setup.h"
+#include "render/scene/scene.h"
+
+namespace clshade {
+
+// The G-buffer facts a request is checked against without a pass over its pixels.
+struct GBufferFacts {
+  int width = 0, height = 0;
+  bool has_albedo = false, has_z = false;
+  bool covered = false;     // some id is not kEmptyId
+  std::uint32_t max_id = 0;  // largest covered id
+};
+GBufferFacts gbuffer_facts(const GBuffer& g);
+
+// One FrameSetup per rig. Throws RequestError naming the JSON path: a rig's object_materials (or
+// the top level's) with fewer entries than the G-buffer's largest id + 1, an output channel the
+// G-buffer lacks (/outputs/channels/i: Z without a Z plane). std::invalid_argument for a request
+// of another size than the G-buffer (parse_relight sizes it from the G-buffer).
+std::vector<FrameSetup> relight_setups(const RelightRequest& request, const GBufferFacts& facts);
+
+// Shades `g` under every rig of `request` on `renderer` (the G-buffer handed to it once). Frames
+// carry the rig name in attributes["rig"] and attributes["relight"] = "true".
+std::vector<Frame> relight(Renderer& renderer, const RelightRequest& request, const GBuffer& g,
+                           const GBufferFacts& facts, PhaseTimes* times = nullptr);
+
+}  // namespace clshade
