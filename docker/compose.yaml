@@ -1,5 +1,6 @@
-# N clshade-server replicas behind nginx, sharing one volume for meshes, G-buffers and job results
-# (a job submitted through one replica can be read through another). From the repository root:
+# N clshade-server replicas behind nginx, sharing one volume for meshes, G-buffers and job results,
+# and one Redis (AOF on its own volume) through which every replica works on every job
+# (docs/deploy.md, "Jobs over Redis"). From the repository root:
 #   docker compose -p clshade -f docker/compose.yaml up -d --build   (podman-compose: the same)
 #   clshade --server http://127.0.0.1:8080 info
 # Scale with `--scale server=N`, then `docker compose -p clshade -f docker/compose.yaml exec lb nginx -s reload`
@@ -21,6 +22,12 @@ services:
       CLSHADE_LISTEN: 0.0.0.0:8080
       CLSHADE_STORE: /var/lib/clshade/store
       CLSHADE_GRACE_S: "30"
+      CLSHADE_QUEUE: redis://redis:6379/0
+      # The lease after which a dead replica's task is taken over (default 3 x the render timeout).
+      CLSHADE_QUEUE_LEASE_S: "60"
+    depends_on:
+      redis:
+        condition: service_healthy
     volumes:
       - store:/var/lib/clshade/store
     # The image is read-only; the PoCL cache and temp files live in memory (the cache needs exec:
@@ -42,6 +49,23 @@ services:
       retries: 3
     restart: unless-stopped
 
+  # Jobs, tasks and their counters. AOF with fsync on every write: a restarted Redis comes back with
+  # every job and every acknowledged frame. No port on the host: only the replicas reach it.
+  redis:
+    image: docker.io/library/redis:7.0
+    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "always", "--save", "",
+              "--dir", "/data", "--maxmemory-policy", "noeviction"]
+    volumes:
+      - redis:/data
+    expose:
+      - "6379"
+    healthcheck:
+      test: ["CMD", "redis-cli", "ping"]
+      interval: 5s
+      timeout: 3s
+      retries: 5
+    restart: unless-stopped
+
   lb:
     image: docker.io/library/nginx:1.26
     depends_on:
@@ -60,3 +84,4 @@ services:
 
 volumes:
   store: {}
+  redis: {}

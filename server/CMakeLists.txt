@@ -29,12 +29,12 @@ add_library(clshade_server STATIC
   backend.cpp config.cpp metrics.cpp
   drake/drake_protocol.cpp
   http/api.cpp http/auth.cpp http/multipart.cpp
-  jobs/jobs.cpp
+  jobs/jobs.cpp jobs/redis_jobs.cpp
   store/sha256.cpp store/store.cpp
   worker/protocol.cpp worker/shade_gbuffer.cpp worker/wire.cpp worker/worker.cpp worker/worker_pool.cpp
   ${OPENAPI_EMBEDDED})
 target_link_libraries(clshade_server
-  PUBLIC clshade_ref clshade_image clshade_scene nlohmann_json::nlohmann_json Threads::Threads
+  PUBLIC clshade_ref clshade_image clshade_scene clshade_queue nlohmann_json::nlohmann_json Threads::Threads
   PRIVATE clshade_scenarios OpenSSL::Crypto clshade_warnings)
 target_compile_definitions(clshade_server PRIVATE CLSHADE_VERSION="${PROJECT_VERSION}")
 if(CLSHADE_HAVE_CL)

@@ -1,10 +1,12 @@
 // Flag table of clshade-server: one row per flag (name, kind, target, help); env CLSHADE_<NAME>.
 #include "server/config.h"
+#include "server/queue/redis.h"
 
 #include <algorithm>
 #include <cctype>
 #include <charconv>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <functional>
@@ -14,6 +16,7 @@
 #include <thread>
 
 #include <sched.h>
+#include <unistd.h>
 
 namespace clshade::server {
 namespace {
@@ -98,6 +101,24 @@ std::vector<Flag> flag_table() {
         [](C& c) { return &c.port_file; }),
       f("worker-exe", Kind::text, "executable started as worker (default: this binary)",
         [](C& c) { return &c.worker_exe; }),
+      f("queue", Kind::text,
+        "redis://HOST:PORT[/DB]: jobs spread over every replica through Redis Streams (empty: the on-disk queue "
+        "of this replica); the password comes from CLSHADE_QUEUE_PASSWORD or --queue-password-file",
+        [](C& c) { return &c.queue; }),
+      f("queue-prefix", Kind::text, "--queue: keys are clshade:PREFIX:... (letters, digits, - _ .)",
+        [](C& c) { return &c.queue_prefix; }),
+      f("queue-password-file", Kind::text, "--queue: file holding the Redis password (one line)",
+        [](C& c) { return &c.queue_password_file; }),
+      f("queue-lease-s", Kind::real, "--queue: a task idle this long in a dead runner's hands is taken over (0: 3 x --render-timeout-s)",
+        [](C& c) { return &c.queue_lease_s; }, 0, 86400 * 7),
+      f("queue-max-attempts", Kind::integer, "--queue: a task failing the same way this often fails its job",
+        [](C& c) { return &c.queue_max_attempts; }, 1, 1000),
+      f("queue-task-frames", Kind::integer, "--queue: frames per task", [](C& c) { return &c.queue_task_frames; },
+        1, 1024),
+      f("replica-name", Kind::text, "--queue: this replica's name in the job's per-replica counts (default HOST:PID)",
+        [](C& c) { return &c.replica_name; }),
+      f("queue-consume", Kind::flag, "--queue: take tasks from the queue (0: this replica answers the job API but renders no job frame)",
+        [](C& c) { return &c.queue_consume; }),
       f("drake-lights", Kind::text, "POST /render: light rig JSON for scenes without lights (default: a camera light)",
         [](C& c) { return &c.drake_lights; }),
       f("drake-depth", Kind::text, "POST /render depth images: tiff32 (float metres) or png16 (millimetres)",
@@ -270,6 +291,33 @@ void finalize_server_config(ServerConfig& c) {
     c.workers = n;
   }
   if (c.max_queue == 0) c.max_queue = 2 * c.workers;
+  if (!c.queue.empty()) {
+    try {
+      (void)parse_redis_url(c.queue);
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument("--queue: " + std::string(e.what()) + " (got \"" + c.queue + "\")");
+    }
+    if (c.queue_lease_s == 0) c.queue_lease_s = 3 * c.render_timeout_s;
+    if (c.queue_lease_s < 0.1) throw std::invalid_argument("--queue-lease-s: must be at least 0.1");
+    // The password never comes from the command line (it would show in ps and in logs).
+    if (!c.queue_password_file.empty()) {
+      std::ifstream in(c.queue_password_file, std::ios::binary);
+      if (!in.is_open()) throw std::invalid_argument("--queue-password-file: cannot read " + c.queue_password_file);
+      std::stringstream text;
+      text << in.rdbuf();
+      std::string pw = text.str();
+      while (!pw.empty() && (pw.back() == '\n' || pw.back() == '\r')) pw.pop_back();
+      if (pw.empty()) throw std::invalid_argument("--queue-password-file: " + c.queue_password_file + " is empty");
+      c.queue_password = pw;
+    } else if (const char* pw = std::getenv("CLSHADE_QUEUE_PASSWORD")) {
+      c.queue_password = pw;
+    }
+    if (c.replica_name.empty()) {
+      char host[256] = {};
+      if (::gethostname(host, sizeof host - 1) != 0 || !host[0]) std::snprintf(host, sizeof host, "replica");
+      c.replica_name = std::string(host) + ":" + std::to_string(::getpid());
+    }
+  }
   if (c.job_runners == 0) c.job_runners = std::max(1, c.workers / 2);
 }
 

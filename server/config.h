@@ -39,6 +39,16 @@ struct ServerConfig {
   bool log_requests = true;               // one JSON line per request on stderr
   std::string port_file;                  // write the bound port here once listening (tests, scripts)
   std::string worker_exe;                 // executable run as worker (default: this binary)
+  // Jobs over Redis Streams (--queue; docs/deploy.md "Jobs over Redis"). Empty: the on-disk queue.
+  std::string queue;                      // redis://HOST:PORT[/DB]
+  std::string queue_prefix;               // keys "clshade:PREFIX:..." (several deployments, one Redis)
+  std::string queue_password_file;        // file holding the password (else CLSHADE_QUEUE_PASSWORD)
+  std::string queue_password;             // not a flag: read from the file or the environment only
+  double queue_lease_s = 0;               // a task idle this long may be taken over (0: 3 x render timeout)
+  int queue_max_attempts = 3;             // a task failing the same way this often fails its job
+  int queue_task_frames = 1;              // frames per task
+  std::string replica_name;               // this replica in per-replica counts (default HOST:PID)
+  bool queue_consume = true;              // false: API only (submit, poll, cancel); renders no job frame
   // Drake's render-server route (POST /render, docs/drake.md).
   std::string drake_lights;               // light rig JSON file for scenes without lights (empty: the default)
   std::string drake_depth = "tiff32";     // depth answers: tiff32 (float metres) | png16 (millimetres)

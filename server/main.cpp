@@ -18,6 +18,7 @@
 #include "server/http/api.h"
 #include "server/http/http_server.h"
 #include "server/jobs/jobs.h"
+#include "server/jobs/redis_jobs.h"
 #include "server/metrics.h"
 #include "server/store/store.h"
 #include "server/worker/worker.h"
@@ -58,6 +59,7 @@ int main(int argc, char** argv) {
     return 2;
   }
   if (config.worker_exe.empty()) config.worker_exe = self_exe();
+  ::unsetenv("CLSHADE_QUEUE_PASSWORD");  // read; workers do not inherit it
 
   // Signals are taken by sigwait below; every thread (and, until exec, every worker) inherits the mask.
   sigset_t signals;
@@ -110,7 +112,35 @@ int main(int argc, char** argv) {
   wo.init.drake.cache_entries = std::uint64_t(config.drake_cache_entries);
   wo.init.drake.cache_bytes = std::uint64_t(config.drake_cache_mb) << 20;
   WorkerPool pool(wo, metrics);
-  JobManager jobs(*store, pool, metrics, JobOptions{config.job_runners, config.max_queued_jobs, config.render_timeout_s});
+  // Jobs: on this replica's disk (default), or spread over every replica through Redis (--queue).
+  std::unique_ptr<Jobs> jobs_ptr;
+  if (config.queue.empty()) {
+    jobs_ptr = std::make_unique<JobManager>(*store, pool, metrics,
+                                            JobOptions{config.job_runners, config.max_queued_jobs, config.render_timeout_s});
+  } else {
+    RedisJobsOptions ro;
+    try {
+      ro.queue.redis.endpoint = parse_redis_url(config.queue);
+      ro.queue.redis.password = config.queue_password;
+      ro.queue.prefix = config.queue_prefix;
+      ro.queue.replica = config.replica_name;
+      ro.queue.lease_s = config.queue_lease_s;
+      ro.queue.max_attempts = config.queue_max_attempts;
+      ro.queue.task_frames = config.queue_task_frames;
+      ro.queue.max_active_jobs = config.max_queued_jobs;
+      validate_queue_options(ro.queue);
+    } catch (const std::exception& e) {
+      std::cerr << "clshade-server: " << e.what() << std::endl;
+      return 2;
+    }
+    ro.runners = config.queue_consume ? config.job_runners : 0;
+    ro.frame_timeout_s = config.render_timeout_s;
+    std::cout << "clshade-server: jobs over Redis " << ro.queue.redis.endpoint.str() << " (keys clshade:"
+              << (ro.queue.prefix.empty() ? "" : ro.queue.prefix + ":") << "..., replica " << ro.queue.replica
+              << ", lease " << ro.queue.lease_s << " s, " << ro.queue.task_frames << " frame(s) per task)" << std::endl;
+    jobs_ptr = std::make_unique<RedisJobs>(*store, pool, metrics, ro);
+  }
+  Jobs& jobs = *jobs_ptr;
   Api api(config, *store, pool, jobs, metrics);
   HttpServer http(config, api, metrics);
 

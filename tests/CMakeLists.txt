@@ -63,3 +63,14 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh)
     ${PROJECT_SOURCE_DIR})
   set_tests_properties(cli_test PROPERTIES LABELS cli)
 endif()
+
+# Jobs over Redis across replicas (tests/cluster): redis-server + four clshade-server processes on
+# loopback sharing one store; about 30 s. Exit 77 (skipped, with the reason) without redis-server.
+if(TARGET clshade-server)
+  find_package(Python3 COMPONENTS Interpreter)
+  if(Python3_Interpreter_FOUND)
+    add_test(NAME cluster_test COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cluster/cluster_test.py
+      $<TARGET_FILE:clshade-server>)
+    set_tests_properties(cluster_test PROPERTIES LABELS cluster SKIP_RETURN_CODE 77 TIMEOUT 600)
+  endif()
+endif()

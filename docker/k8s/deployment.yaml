@@ -1,5 +1,5 @@
-# clshade-server replicas. Stateless apart from the shared store (pvc.yaml, ReadWriteMany): any pod
-# can answer any request. Sizing: the entrypoint derives workers and PoCL threads from the limits.
+# clshade-server replicas. Stateless apart from the shared store (pvc.yaml, ReadWriteMany) and the
+# jobs' Redis (redis.yaml): any pod can answer any request, and every pod renders every job's frames. Sizing: the entrypoint derives workers and PoCL threads from the limits.
 apiVersion: apps/v1
 kind: Deployment
 metadata:
@@ -58,6 +58,15 @@ spec:
               value: /var/lib/clshade/store
             - name: CLSHADE_GRACE_S
               value: "30"
+            # Jobs spread over every pod through Redis (redis.yaml); each pod is one replica name.
+            - name: CLSHADE_QUEUE
+              value: redis://clshade-redis-0.clshade-redis:6379/0
+            - name: CLSHADE_QUEUE_LEASE_S
+              value: "60"
+            - name: CLSHADE_REPLICA_NAME
+              valueFrom:
+                fieldRef:
+                  fieldPath: metadata.name
           ports:
             - name: http
               containerPort: 8080

@@ -3,6 +3,7 @@ apiVersion: kustomize.config.k8s.io/v1beta1
 kind: Kustomization
 resources:
   - pvc.yaml
+  - redis.yaml
   - deployment.yaml
   - service.yaml
   - hpa.yaml

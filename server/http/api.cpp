@@ -186,7 +186,7 @@ RouteMatch match_route(const std::string& method_in, const std::string& path) {
   return m;
 }
 
-Api::Api(const ServerConfig& config, Store& store, WorkerPool& pool, JobManager& jobs, Metrics& metrics)
+Api::Api(const ServerConfig& config, Store& store, WorkerPool& pool, Jobs& jobs, Metrics& metrics)
     : config_(config), store_(store), pool_(pool), jobs_(jobs), metrics_(metrics) {}
 
 std::uint64_t Api::body_limit(const Route& route) const {
@@ -215,6 +215,8 @@ ApiResponse Api::handle(const ApiRequest& req) {
   } guard(in_flight_);
   try {
     return dispatch(req, m);
+  } catch (const JobsUnavailable& e) {  // --queue: Redis unreachable; the jobs' state is there
+    return busy("queue_unavailable", std::string("the job queue is unreachable: ") + e.what() + "; retry later");
   } catch (const std::exception& e) {
     std::cerr << "clshade-server: " << req.method << " " << m.route->pattern << " failed: " << e.what() << std::endl;
   } catch (...) {
@@ -286,6 +288,9 @@ ApiResponse Api::dispatch(const ApiRequest& req, const RouteMatch& m) {
 ApiResponse Api::get_healthz(const ApiRequest&, const Params&) { return json_response(200, {{"status", "ok"}}); }
 
 ApiResponse Api::get_readyz(const ApiRequest&, const Params&) {
+  const std::string queue_down = jobs_.unavailable();
+  if (!draining_ && pool_.ready() && !queue_down.empty())
+    return busy("not_ready", "the job queue is unreachable: " + queue_down);
   if (!draining_ && pool_.ready())
     return json_response(200, {{"status", "ready"}, {"backend", pool_.backend()}, {"device", pool_.device()},
                                {"workers", pool_.alive()}});
@@ -470,15 +475,19 @@ ApiResponse Api::post_drake(const ApiRequest& req, const Params&) {
 }
 
 ApiResponse Api::post_job(const ApiRequest& req, const Params&) {
-  if (jobs_.queued() >= config_.max_queued_jobs) return busy("queue_full", "the job queue is full; retry later");
+  // Checked before the scene costs a worker call (and again by submit, which writes nothing then).
+  if (const std::string down = jobs_.unavailable(); !down.empty())
+    return busy("queue_unavailable", "the job queue is unreachable: " + down + "; retry later");
   const auto a = pool_.call(protocol::SceneCheckRequest{}, req.body, config_.render_timeout_s, true);
   if (!a.ok()) return from_worker(a);
-  const auto job = jobs_.submit(req.body, a.reply, test_hook(req));
-  if (!job) return busy("queue_full", "the job queue is full; retry later");
-  json body = job->to_json();
-  body["location"] = "/v1/jobs/" + job->id;
+  const Jobs::Submitted s = jobs_.submit(req.body, a.reply, test_hook(req));
+  if (s.status == Jobs::Submitted::Status::full) return busy("queue_full", "the job queue is full; retry later");
+  if (s.status == Jobs::Submitted::Status::unavailable)
+    return busy("queue_unavailable", "the job queue is unreachable: " + s.reason + "; retry later");
+  json body = s.job.to_json();
+  body["location"] = "/v1/jobs/" + s.job.id;
   ApiResponse r = json_response(202, body);
-  r.headers.emplace_back("Location", "/v1/jobs/" + job->id);
+  r.headers.emplace_back("Location", "/v1/jobs/" + s.job.id);
   return r;
 }
 
@@ -489,14 +498,14 @@ ApiResponse Api::list_jobs(const ApiRequest&, const Params&) {
 }
 
 ApiResponse Api::get_job(const ApiRequest&, const Params& p) {
-  if (!JobManager::valid_id(p[0])) return error_response(404, "not_found", "no such job");
+  if (!Jobs::valid_id(p[0])) return error_response(404, "not_found", "no such job");
   const auto r = jobs_.get(p[0]);
   if (!r) return error_response(404, "not_found", "no such job");
   return json_response(200, r->to_json());
 }
 
 ApiResponse Api::delete_job(const ApiRequest&, const Params& p) {
-  if (!JobManager::valid_id(p[0])) return error_response(404, "not_found", "no such job");
+  if (!Jobs::valid_id(p[0])) return error_response(404, "not_found", "no such job");
   auto r = jobs_.cancel(p[0]);
   if (!r) return error_response(404, "not_found", "no such job");
   for (int i = 0; i < 100 && r->state == JobState::running; ++i) {  // a running frame is stopped at once
@@ -516,7 +525,7 @@ ApiResponse Api::get_job_frame(const ApiRequest& req, const Params& p) {
 }
 
 ApiResponse Api::job_file(const ApiRequest& req, const std::string& id, int frame) {
-  if (!JobManager::valid_id(id)) return error_response(404, "not_found", "no such job");
+  if (!Jobs::valid_id(id)) return error_response(404, "not_found", "no such job");
   const auto job = jobs_.get(id);
   if (!job) return error_response(404, "not_found", "no such job");
   if (frame >= job->frames_total) return error_response(404, "not_found", "no such frame");
@@ -557,23 +566,24 @@ ApiResponse Api::get_info(const ApiRequest&, const Params&) {
                              {"backend", pool_.backend()},
                              {"device", pool_.device()},
                              {"workers", config_.workers},
-                             {"ready", pool_.ready() && !draining_},
+                             {"ready", pool_.ready() && !draining_ && jobs_.unavailable().empty()},
                              {"limits", limits}});
 }
 
 ApiResponse Api::get_metrics(const ApiRequest&, const Params&) {
   ApiResponse r;
   r.content_type = "text/plain; version=0.0.4";
-  r.body = metrics_.render({
+  std::vector<Metrics::Gauge> gauges{
       {"clshade_queue_depth", "Requests waiting for a free worker.", double(pool_.waiting())},
-      {"clshade_jobs_queued", "Jobs waiting to run.", double(jobs_.queued())},
-      {"clshade_jobs_running", "Jobs running now.", double(jobs_.running())},
       {"clshade_workers_busy", "Workers running a call.", double(pool_.busy())},
       {"clshade_workers_alive", "Workers started and not yet replaced.", double(pool_.alive())},
       {"clshade_workers_configured", "Configured worker count (--workers).", double(pool_.count())},
-      {"clshade_ready", "1 when /readyz answers 200.", (pool_.ready() && !draining_) ? 1.0 : 0.0},
+      {"clshade_ready", "1 when /readyz answers 200.",
+       (pool_.ready() && !draining_ && jobs_.unavailable().empty()) ? 1.0 : 0.0},
       {"clshade_in_flight_requests", "API requests being handled.", double(in_flight_)},
-  });
+  };
+  for (Metrics::Gauge& g : jobs_.gauges()) gauges.push_back(std::move(g));
+  r.body = metrics_.render(gauges);
   return r;
 }
 

@@ -67,7 +67,7 @@ RouteMatch match_route(const std::string& method, const std::string& path);
 
 class Api {
  public:
-  Api(const ServerConfig& config, Store& store, WorkerPool& pool, JobManager& jobs, Metrics& metrics);
+  Api(const ServerConfig& config, Store& store, WorkerPool& pool, Jobs& jobs, Metrics& metrics);
 
   // Never throws; every failure is an error response.
   ApiResponse handle(const ApiRequest& request);
@@ -119,7 +119,7 @@ class Api {
   const ServerConfig& config_;
   Store& store_;
   WorkerPool& pool_;
-  JobManager& jobs_;
+  Jobs& jobs_;
   Metrics& metrics_;
   std::atomic<bool> draining_{false};
   std::atomic<int> in_flight_{0};

@@ -28,6 +28,23 @@ std::string now_utc() {
   return buf;
 }
 
+}  // namespace
+
+bool parse_job_state(const std::string& s, JobState* out) {
+  for (JobState st : {JobState::queued, JobState::running, JobState::done, JobState::failed, JobState::cancelled})
+    if (s == job_state_name(st)) {
+      *out = st;
+      return true;
+    }
+  return false;
+}
+
+namespace {
+
+void log_line(const std::string& s) { std::cerr << "clshade-server: " << s << std::endl; }
+
+}  // namespace
+
 std::string new_job_id() {
   static std::mutex mu;
   static std::mt19937_64 rng{std::random_device{}() ^ (std::uint64_t(std::time(nullptr)) << 20)};
@@ -40,19 +57,6 @@ std::string new_job_id() {
   }
   return id;
 }
-
-bool parse_state(const std::string& s, JobState* out) {
-  for (JobState st : {JobState::queued, JobState::running, JobState::done, JobState::failed, JobState::cancelled})
-    if (s == job_state_name(st)) {
-      *out = st;
-      return true;
-    }
-  return false;
-}
-
-void log_line(const std::string& s) { std::cerr << "clshade-server: " << s << std::endl; }
-
-}  // namespace
 
 const char* job_state_name(JobState s) {
   switch (s) {
@@ -77,28 +81,39 @@ json JobRecord::to_json() const {
             {"error", error}};
   if (!started.empty()) j["started"] = started;
   if (!finished.empty()) j["finished"] = finished;
+  if (replicas.is_object()) {
+    j["replicas"] = replicas;
+    j["tasks_reclaimed"] = tasks_reclaimed;
+  }
   return j;
 }
 
-JobManager::JobManager(Store& store, WorkerPool& pool, Metrics& metrics, JobOptions options)
-    : store_(store), pool_(pool), metrics_(metrics), options_(options) {}
-
-JobManager::~JobManager() { stop(Clock::now()); }
-
-bool JobManager::valid_id(const std::string& id) {
+bool valid_job_id(const std::string& id) {
   if (id.size() != 36 || id.rfind("job-", 0) != 0) return false;
   return std::all_of(id.begin() + 4, id.end(), [](char c) { return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'); });
 }
 
-std::string JobManager::dir(const std::string& id) const { return store_.jobs_dir() + "/" + id; }
+std::string job_dir(const Store& store, const std::string& id) { return store.jobs_dir() + "/" + id; }
 
-std::string JobManager::frame_path(const std::string& id, int n) const {
+std::string job_frame_path(const Store& store, const std::string& id, int n) {
   char name[32];
   std::snprintf(name, sizeof name, "/frames/%06d.exr", n);
-  return dir(id) + name;
+  return job_dir(store, id) + name;
 }
 
-std::string JobManager::result_path(const std::string& id) const { return dir(id) + "/result.exr"; }
+std::string job_result_path(const Store& store, const std::string& id) { return job_dir(store, id) + "/result.exr"; }
+
+JobManager::JobManager(Store& store, WorkerPool& pool, Metrics& metrics, JobOptions options)
+    : Jobs(store), pool_(pool), metrics_(metrics), options_(options) {}
+
+JobManager::~JobManager() { stop(Clock::now()); }
+
+std::string JobManager::dir(const std::string& id) const { return job_dir(store_, id); }
+
+std::vector<Metrics::Gauge> JobManager::gauges() const {
+  return {{"clshade_jobs_queued", "Jobs waiting to run.", double(queued())},
+          {"clshade_jobs_running", "Jobs running now.", double(running())}};
+}
 
 void JobManager::persist(const JobRecord& r) {
   json j = r.to_json();
@@ -118,7 +133,7 @@ bool JobManager::read_record(const std::string& id, JobRecord* out) const {
   try {
     JobRecord r;
     r.id = id;
-    if (!parse_state(j.at("state").get<std::string>(), &r.state)) return false;
+    if (!parse_job_state(j.at("state").get<std::string>(), &r.state)) return false;
     r.frames_total = j.at("frames_total").get<int>();
     r.frames_done = j.value("frames_done", 0);
     r.created = j.value("created", std::string());
@@ -212,10 +227,10 @@ void JobManager::stop(Clock::time_point deadline) {
   killer.join();
 }
 
-std::optional<JobRecord> JobManager::submit(const std::string& scene, const protocol::SceneCheckReply& check,
-                                            const std::string& hook) {
+Jobs::Submitted JobManager::submit(const std::string& scene, const protocol::SceneCheckReply& check,
+                                   const std::string& hook) {
   std::unique_lock<std::mutex> lock(mu_);
-  if (static_cast<int>(queue_.size()) >= options_.max_queued) return std::nullopt;
+  if (static_cast<int>(queue_.size()) >= options_.max_queued) return {Submitted::Status::full, {}, {}};
   JobRecord r;
   r.id = new_job_id();
   r.frames_total = static_cast<int>(check.frames);  // at most --max-cameras
@@ -228,10 +243,10 @@ std::optional<JobRecord> JobManager::submit(const std::string& scene, const prot
   jobs_[r.id] = r;
   queue_.push_back(r.id);
   cv_.notify_one();
-  return r;
+  return {Submitted::Status::ok, r, {}};
 }
 
-std::optional<JobRecord> JobManager::get(const std::string& id) const {
+std::optional<JobRecord> JobManager::get(const std::string& id) {
   {
     std::lock_guard<std::mutex> lock(mu_);
     const auto it = jobs_.find(id);
@@ -244,7 +259,7 @@ std::optional<JobRecord> JobManager::get(const std::string& id) const {
   return r;
 }
 
-std::vector<JobRecord> JobManager::list() const {
+std::vector<JobRecord> JobManager::list() {
   std::vector<JobRecord> out;
   std::set<std::string> known;
   {

@@ -1,7 +1,9 @@
-// Background batch jobs (POST /v1/jobs): persisted under store/jobs/<id>/ (job.json, scene.json,
+// Background batch jobs (POST /v1/jobs): the Jobs interface the API talks to, and JobManager, the
+// one-machine implementation (the default): persisted under store/jobs/<id>/ (job.json, scene.json,
 // frames/<n>.exr, result.exr; every file written to a temp name and renamed). Frames render one
 // worker call each, so progress is visible, a cancel stops between or inside frames, and after a
 // restart (even kill -9) finished frames are kept and unfinished jobs run again from where they were.
+// The other implementation, RedisJobs (redis_jobs.h, --queue), spreads jobs over every replica.
 #pragma once
 #include <atomic>
 #include <condition_variable>
@@ -9,6 +11,7 @@
 #include <map>
 #include <mutex>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <thread>
 #include <vector>
@@ -23,6 +26,8 @@ namespace clshade::server {
 
 enum class JobState { queued, running, done, failed, cancelled };
 const char* job_state_name(JobState s);
+bool parse_job_state(const std::string& s, JobState* out);  // false when `s` names no state
+std::string new_job_id();  // job-<32 random hex>
 
 struct JobRecord {
   std::string id;
@@ -34,7 +39,59 @@ struct JobRecord {
   nlohmann::json error;                                // null, or {"error": code, "message": ...}
   Outputs outputs;                                     // the scene's outputs (for assembling the result)
   std::string hook;                                    // test hook (only with --test-hooks)
+  // --queue only: {"name": {"frames": n, "ms": t}} per replica that rendered frames, and the
+  // number of tasks taken over after a lease ran out (null / 0 on the one-machine queue: not shown).
+  nlohmann::json replicas;
+  int tasks_reclaimed = 0;
   nlohmann::json to_json() const;                      // the API view (GET /v1/jobs/{id})
+};
+
+// The jobs' shared state cannot be reached (the Redis of --queue is down): the API answers 503 +
+// Retry-After with this message.
+class JobsUnavailable : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// Where a job's files live in the store (both implementations; replicas sharing the store agree).
+std::string job_dir(const Store& store, const std::string& id);
+std::string job_frame_path(const Store& store, const std::string& id, int n);
+std::string job_result_path(const Store& store, const std::string& id);
+bool valid_job_id(const std::string& id);  // job-<32 lower-case hex>
+
+// What the API needs from a job queue. get/list/cancel/submit may throw JobsUnavailable.
+class Jobs {
+ public:
+  virtual ~Jobs() = default;
+  virtual void recover() = 0;  // picks up what a previous run left (one-machine: store/jobs)
+  virtual void start() = 0;    // starts the runner threads
+  virtual void begin_stop() = 0;  // stops taking new frames (returns at once)
+  // begin_stop(), then waits: a frame in flight may finish until `deadline`, then its worker is killed.
+  virtual void stop(Clock::time_point deadline) = 0;
+
+  struct Submitted {
+    enum class Status { ok, full, unavailable } status = Status::ok;
+    JobRecord job;       // ok
+    std::string reason;  // unavailable: why (for the 503's message)
+  };
+  // Persists and queues a validated scene. `check` is the worker's scene_check answer.
+  virtual Submitted submit(const std::string& scene, const protocol::SceneCheckReply& check,
+                           const std::string& hook) = 0;
+  virtual std::optional<JobRecord> get(const std::string& id) = 0;
+  virtual std::vector<JobRecord> list() = 0;
+  virtual std::optional<JobRecord> cancel(const std::string& id) = 0;
+  // Non-empty: new jobs cannot be taken now, and why (/readyz answers 503 with it).
+  virtual std::string unavailable() const { return {}; }
+  // Gauges for /metrics (sampled at scrape; never waits on a remote service).
+  virtual std::vector<Metrics::Gauge> gauges() const = 0;
+
+  std::string frame_path(const std::string& id, int n) const { return job_frame_path(store_, id, n); }
+  std::string result_path(const std::string& id) const { return job_result_path(store_, id); }
+  static bool valid_id(const std::string& id) { return valid_job_id(id); }
+
+ protected:
+  explicit Jobs(Store& store) : store_(store) {}
+  Store& store_;
 };
 
 struct JobOptions {
@@ -43,32 +100,29 @@ struct JobOptions {
   double frame_timeout_s = 300;
 };
 
-class JobManager {
+// The one-machine queue: jobs run on the replica that accepted them.
+class JobManager : public Jobs {
  public:
   JobManager(Store& store, WorkerPool& pool, Metrics& metrics, JobOptions options);
-  ~JobManager();
+  ~JobManager() override;
 
-  void recover();  // loads store/jobs; queued and running jobs are queued again
-  void start();    // starts the runner threads
+  void recover() override;  // loads store/jobs; queued and running jobs are queued again
+  void start() override;    // starts the runner threads
   // Stops taking new frames (returns at once); running jobs go back to "queued" after their frame.
-  void begin_stop();
+  void begin_stop() override;
   // begin_stop(), then waits: a frame in flight may finish until `deadline`, then its worker is
   // killed. Unfinished jobs stay queued on disk.
-  void stop(Clock::time_point deadline);
+  void stop(Clock::time_point deadline) override;
 
-  // Persists and queues a validated scene. `check` is the worker's scene_check answer.
-  // Returns nullopt when the queue is full.
-  std::optional<JobRecord> submit(const std::string& scene, const protocol::SceneCheckReply& check,
-                                  const std::string& hook);
-  std::optional<JobRecord> get(const std::string& id) const;
-  std::vector<JobRecord> list() const;
-  std::optional<JobRecord> cancel(const std::string& id);
+  // Full: the queue holds max_queued jobs.
+  Submitted submit(const std::string& scene, const protocol::SceneCheckReply& check,
+                   const std::string& hook) override;
+  std::optional<JobRecord> get(const std::string& id) override;
+  std::vector<JobRecord> list() override;
+  std::optional<JobRecord> cancel(const std::string& id) override;
+  std::vector<Metrics::Gauge> gauges() const override;
   int queued() const;
   int running() const;
-
-  std::string frame_path(const std::string& id, int n) const;
-  std::string result_path(const std::string& id) const;
-  static bool valid_id(const std::string& id);
 
  private:
   void run_loop();
@@ -77,7 +131,6 @@ class JobManager {
   std::string dir(const std::string& id) const;
   bool read_record(const std::string& id, JobRecord* out) const;  // job.json -> record
 
-  Store& store_;
   WorkerPool& pool_;
   Metrics& metrics_;
   JobOptions options_;

@@ -162,6 +162,9 @@ class QueueRunner {
   std::string assembled(const QueueTask& task);
 
   std::uint64_t reclaims() const { return reclaims_; }
+  // The next next() reads this consumer's own pending entries first again (after a Redis error left
+  // a task unacknowledged in its hands: taken up at once, not after the lease).
+  void resume_own() { own_history_done_ = false; }
 
  private:
   std::optional<QueueTask> read_entry(const RedisValue& entry, const char* what);

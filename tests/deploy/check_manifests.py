@@ -133,16 +133,23 @@ def check_k8s(c, docs, ctx):
             c.fail(w, "the shared store needs accessModes [ReadWriteMany]")
         c.need(pvc, "spec.resources.requests.storage", w)
 
+    # The jobs' Redis (redis.yaml): a StatefulSet with AOF on a claim template, a headless Service
+    # selecting it, and the Deployment's CLSHADE_QUEUE naming that Service.
+    redis_labels, redis_ports = check_redis_k8s(c, by_kind, env, where)
+
     services = {}
     for w, svc in by_kind.get("Service", []):
         ssel = c.need(svc, "spec.selector", w) or {}
-        if not ssel or any(labels.get(k) != v for k, v in ssel.items()):
+        targets, pods = port_names, "the Deployment's pods"
+        if redis_labels and ssel and all(redis_labels.get(k) == v for k, v in ssel.items()):
+            targets, pods = redis_ports, "the Redis pods"
+        elif not ssel or any(labels.get(k) != v for k, v in ssel.items()):
             c.fail(w, "spec.selector does not select the Deployment's pods")
         ports = c.need(svc, "spec.ports", w) or []
         for p in ports:
             tp = p.get("targetPort")
-            if tp not in port_names and tp not in port_names.values():
-                c.fail(w, f"targetPort {tp} is not a container port")
+            if tp not in targets and tp not in targets.values():
+                c.fail(w, f"targetPort {tp} is not a container port of {pods}")
         services[svc["metadata"]["name"]] = {p.get("name") for p in ports} | {p.get("port") for p in ports}
 
     for w, hpa in by_kind.get("HorizontalPodAutoscaler", []):
@@ -192,6 +199,75 @@ def check_k8s(c, docs, ctx):
         c.fail("docker/k8s/ingress.yaml", "no Ingress retries POST /v1/render (non_idempotent)")
 
 
+def redis_args_durable(args, where, c):
+    """AOF on with fsync on every write: a restarted Redis keeps every job and acknowledged frame."""
+    a = [str(x) for x in args or []]
+    def value(flag):
+        return a[a.index(flag) + 1] if flag in a and a.index(flag) + 1 < len(a) else None
+    if value("--appendonly") != "yes":
+        c.fail(where, "Redis must run with --appendonly yes")
+    if value("--appendfsync") != "always":
+        c.fail(where, "Redis must run with --appendfsync always")
+    if value("--maxmemory-policy") not in (None, "noeviction"):
+        c.fail(where, "Redis must not evict keys (--maxmemory-policy noeviction)")
+
+
+def check_redis_k8s(c, by_kind, server_env, dep_where):
+    sets = by_kind.get("StatefulSet", [])
+    if not sets:
+        c.fail("docker/k8s", "no StatefulSet for the jobs' Redis")
+        return {}, {}
+    w, ss = sets[0]
+    labels = c.need(ss, "spec.template.metadata.labels", w) or {}
+    sel = c.need(ss, "spec.selector.matchLabels", w) or {}
+    if not sel or any(labels.get(k) != v for k, v in sel.items()):
+        c.fail(w, "spec.selector.matchLabels does not match the pod template's labels")
+    cts = (c.need(ss, "spec.template.spec", w) or {}).get("containers") or []
+    if not cts:
+        c.fail(w, "no containers")
+        return labels, {}
+    ct = cts[0]
+    redis_args_durable(ct.get("args") or ct.get("command"), w, c)
+    ports = {p.get("name"): p.get("containerPort") for p in ct.get("ports") or []}
+    templates = {t.get("metadata", {}).get("name") for t in (ss.get("spec") or {}).get("volumeClaimTemplates") or []}
+    mounts = {m.get("name"): m.get("mountPath") for m in ct.get("volumeMounts") or []}
+    if not templates:
+        c.fail(w, "Redis needs a volumeClaimTemplate (its AOF on a PersistentVolumeClaim)")
+    data_dir = None
+    a = [str(x) for x in ct.get("args") or []]
+    if "--dir" in a and a.index("--dir") + 1 < len(a):
+        data_dir = a[a.index("--dir") + 1]
+    if data_dir and data_dir not in {mounts.get(t) for t in templates}:
+        c.fail(w, f"Redis --dir {data_dir} is not on the claim template's volume")
+    queue = server_env.get("CLSHADE_QUEUE") or ""
+    svc_name = ss.get("spec", {}).get("serviceName")
+    if not queue.startswith("redis://"):
+        c.fail(dep_where, "CLSHADE_QUEUE does not point the replicas at Redis")
+    else:
+        host = queue[len("redis://"):].split("/")[0].rsplit(":", 1)[0]
+        names = {d["metadata"]["name"] for _, d in by_kind.get("Service", [])}
+        if svc_name not in names:
+            c.fail(w, f"serviceName {svc_name} is not a Service")
+        elif not (host == svc_name or host.endswith("." + svc_name) or host.startswith(svc_name + ".")):
+            c.fail(dep_where, f"CLSHADE_QUEUE host {host} is not the Redis Service {svc_name}")
+    return labels, ports
+
+
+def check_redis_compose(c, services, srv, compose, where):
+    redis = services.get("redis")
+    if not redis:
+        c.fail(where, "needs a service 'redis' (the jobs' queue)")
+        return
+    cmd = redis.get("command") or []
+    redis_args_durable(cmd, where + " redis", c)
+    vols = [str(v) for v in redis.get("volumes") or []]
+    if not any(v.split(":")[0] in (compose.get("volumes") or {}) for v in vols):
+        c.fail(where, "redis must keep its AOF on a named volume")
+    queue = str((srv.get("environment") or {}).get("CLSHADE_QUEUE", ""))
+    if not queue.startswith("redis://redis:"):
+        c.fail(where, f"server CLSHADE_QUEUE must point at the redis service (got '{queue}')")
+
+
 def check_kustomization(c, k8s_dir, files):
     path = os.path.join(k8s_dir, "kustomization.yaml")
     if not os.path.exists(path):
@@ -228,6 +304,7 @@ def check_compose(c, compose, ctx, where="docker/compose.yaml"):
     root = os.path.normpath(os.path.join(ctx["docker_dir"], (srv.get("build") or {}).get("context", ".")))
     if not dockerfile or not os.path.exists(os.path.join(root, dockerfile)):
         c.fail(where, f"build.dockerfile {dockerfile} not found from the build context")
+    check_redis_compose(c, services, srv, compose, where)
     if not any(str(v).startswith("./nginx.conf:") for v in lb.get("volumes") or []):
         c.fail(where, "lb must mount ./nginx.conf")
     for p in lb.get("ports") or []:
@@ -304,6 +381,9 @@ def self_test(docker_dir):
     def find(kind):
         return next(d for _, d in docs if d.get("kind") == kind)
 
+    def find_in(ds, kind):
+        return next(d for _, d in ds if d.get("kind") == kind)
+
     def ct(ds):
         return next(d for _, d in ds if d.get("kind") == "Deployment")["spec"]["template"]["spec"]["containers"][0]
 
@@ -319,6 +399,14 @@ def self_test(docker_dir):
         "no limits": lambda ds, cp, ng: ct(ds)["resources"].pop("limits"),
         "one replica in compose": lambda ds, cp, ng: cp["services"]["server"]["deploy"].update(replicas=1),
         "compose grace": lambda ds, cp, ng: cp["services"]["server"].update(stop_grace_period="20s"),
+        "redis without AOF": lambda ds, cp, ng: find_in(ds, "StatefulSet")["spec"]["template"]["spec"]
+        ["containers"][0].update(args=["--appendonly", "no"]),
+        "redis without a claim": lambda ds, cp, ng: find_in(ds, "StatefulSet")["spec"].pop("volumeClaimTemplates"),
+        "replicas not on redis": lambda ds, cp, ng: ct(ds).update(
+            env=[e for e in ct(ds)["env"] if e["name"] != "CLSHADE_QUEUE"]),
+        "compose redis without AOF": lambda ds, cp, ng: cp["services"]["redis"].update(command=["redis-server"]),
+        "compose replicas not on redis": lambda ds, cp, ng: cp["services"]["server"]["environment"].pop(
+            "CLSHADE_QUEUE"),
     }
     nginx_mutations = {
         "global non_idempotent": lambda t: t.replace("proxy_next_upstream error timeout http_502 http_503;",

@@ -1,0 +1,438 @@
+// RedisJobs: the API side (submit, get, list, cancel through RedisJobQueue) and the runner threads
+// (QueueRunner: take a task, render its frames with the worker pool, rename them into the store,
+// then acknowledge; renew the lease and watch for a cancel while a frame renders).
+#include "server/jobs/redis_jobs.h"
+
+#include <algorithm>
+#include <ctime>
+#include <filesystem>
+#include <iostream>
+
+namespace clshade::server {
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+namespace {
+
+void log_line(const std::string& s) { std::cerr << "clshade-server: queue: " << s << std::endl; }
+
+// Redis server time in ms since the epoch -> RFC 3339 UTC ("" for 0: not reached yet).
+std::string rfc3339_ms(long long ms) {
+  if (ms <= 0) return {};
+  const std::time_t t = static_cast<std::time_t>(ms / 1000);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+  return buf;
+}
+
+std::string now_utc() { return rfc3339_ms(static_cast<long long>(std::time(nullptr)) * 1000); }
+
+double seconds_since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+// A failed worker call as the job's error: code, message, and whether trying again can help.
+struct Failure {
+  std::string code, message;
+  bool permanent = false;
+};
+
+Failure failure_of(CallError error, const std::optional<protocol::ErrorReply>& refused) {
+  switch (error) {
+    case CallError::none:  // the worker refused the frame: the scene itself is at fault, every time
+      if (refused)
+        return {refused->error.empty() ? "internal_error" : refused->error, refused->message,
+                refused->status < 500};
+      return {"internal_error", "the worker gave no answer", false};
+    case CallError::timeout: return {"render_timeout", "a frame ran past --render-timeout-s", false};
+    case CallError::crashed: return {"worker_crashed", "the worker rendering a frame crashed", false};
+    case CallError::oom: return {"worker_out_of_memory", "the worker ran out of memory", false};
+    case CallError::protocol: return {"worker_protocol_error", "the worker sent a malformed answer", false};
+    default: return {"unavailable", "no worker was available", false};
+  }
+}
+
+}  // namespace
+
+// What one runner thread keeps between tasks: the scene of the job it rendered last.
+struct RedisJobs::RunnerCache {
+  std::string job, scene;
+};
+
+RedisJobs::RedisJobs(Store& store, WorkerPool& pool, Metrics& metrics, RedisJobsOptions options)
+    : Jobs(store), pool_(pool), metrics_(metrics), options_(std::move(options)), queue_(options_.queue),
+      health_(queue_) {}
+
+RedisJobs::~RedisJobs() { stop(Clock::now()); }
+
+void RedisJobs::recover() {
+  try {
+    auto c = queue_.pool().lease();
+    queue_.ensure_group(*c);
+  } catch (const std::exception& e) {  // not fatal: the runners create it once Redis answers
+    log_line(queue_.options().redis.endpoint.str() + " not reachable at start-up (" + e.what() +
+             "); jobs wait until it is");
+  }
+}
+
+void RedisJobs::start() {
+  health_.start();
+  for (int i = 0; i < options_.runners; ++i) runners_.emplace_back([this, i] { run_loop(i); });
+}
+
+void RedisJobs::begin_stop() {
+  std::lock_guard<std::mutex> lock(mu_);
+  stopping_ = true;
+  cv_.notify_all();
+}
+
+void RedisJobs::stop(Clock::time_point deadline) {
+  begin_stop();
+  std::thread killer([this, deadline] {
+    while (Clock::now() < deadline) {
+      if (busy_ == 0) return;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    hard_stop_ = true;
+  });
+  for (auto& t : runners_)
+    if (t.joinable()) t.join();
+  runners_.clear();
+  killer.join();
+  health_.stop();
+}
+
+void RedisJobs::pause(double seconds) {
+  std::unique_lock<std::mutex> lock(mu_);
+  cv_.wait_for(lock, std::chrono::duration<double>(seconds), [this] { return stopping_.load(); });
+}
+
+std::string RedisJobs::unavailable() const {
+  const QueueStatus st = health_.status();
+  return st.up ? std::string() : st.reason;
+}
+
+Jobs::Submitted RedisJobs::submit(const std::string& scene, const protocol::SceneCheckReply& check,
+                                  const std::string& hook) {
+  if (const std::string down = unavailable(); !down.empty()) return {Submitted::Status::unavailable, {}, down};
+  JobRecord r;
+  r.id = new_job_id();
+  r.frames_total = static_cast<int>(check.frames);
+  r.outputs = check.outputs;
+  r.created = now_utc();
+  r.hook = hook;
+  r.replicas = json::object();
+  // The scene goes to the store first (runners read it from there); when Redis then refuses or
+  // cannot be reached, the folder is removed again, so a refused submission leaves nothing behind.
+  const std::string dir = job_dir(store_, r.id);
+  fs::create_directories(dir + "/frames");
+  auto remove_dir = [&] {
+    std::error_code ec;
+    fs::remove_all(dir, ec);
+  };
+  try {
+    write_file_atomic(dir + "/scene.json", scene, store_.tmp_dir());
+  } catch (...) {
+    remove_dir();
+    throw;
+  }
+  NewJob job;
+  job.id = r.id;
+  job.frames_total = r.frames_total;
+  job.hook = hook;
+  job.outputs = protocol::outputs_to_json(check.outputs);
+  try {
+    if (queue_.submit(job) == RedisJobQueue::SubmitResult::full) {
+      remove_dir();
+      return {Submitted::Status::full, {}, {}};
+    }
+  } catch (const std::exception& e) {
+    // A reply lost after Redis ran the script leaves a job without its scene: its first task then
+    // fails the job with "scene missing" (docs/deploy.md), never a hang.
+    remove_dir();
+    return {Submitted::Status::unavailable, {}, e.what()};
+  }
+  return {Submitted::Status::ok, r, {}};
+}
+
+JobRecord RedisJobs::to_record(const QueueJob& j) const {
+  JobRecord r;
+  r.id = j.id;
+  if (!parse_job_state(j.state, &r.state))
+    throw JobsUnavailable("job " + j.id + " has the unknown state \"" + j.state.substr(0, 32) + "\" in Redis");
+  r.frames_total = j.frames_total;
+  r.frames_done = j.frames_done;
+  r.created = rfc3339_ms(j.created_ms);
+  r.started = rfc3339_ms(j.started_ms);
+  r.finished = rfc3339_ms(j.finished_ms);
+  if (j.timings.is_object())
+    for (const auto& [phase, ms] : j.timings.items())
+      if (ms.is_number()) r.timings[phase] = ms.get<double>();
+  r.error = j.error;
+  r.hook = j.hook;
+  std::string why;
+  if (j.outputs.is_object() && !j.outputs.empty()) (void)protocol::outputs_from_json(j.outputs, r.outputs, why);
+  r.replicas = json::object();
+  for (const auto& [name, rep] : j.replicas) r.replicas[name] = {{"frames", rep.frames}, {"ms", rep.ms}};
+  r.tasks_reclaimed = j.reclaimed;
+  return r;
+}
+
+std::optional<JobRecord> RedisJobs::get(const std::string& id) {
+  try {
+    const auto j = queue_.get(id);
+    if (!j) return std::nullopt;
+    return to_record(*j);
+  } catch (const RedisError& e) {
+    throw JobsUnavailable(e.what());
+  }
+}
+
+std::vector<JobRecord> RedisJobs::list() {
+  try {
+    std::vector<JobRecord> out;
+    for (const QueueJob& j : queue_.list()) out.push_back(to_record(j));
+    return out;
+  } catch (const RedisError& e) {
+    throw JobsUnavailable(e.what());
+  }
+}
+
+std::optional<JobRecord> RedisJobs::cancel(const std::string& id) {
+  try {
+    const auto before = queue_.get(id);
+    if (!before) return std::nullopt;
+    const auto after = queue_.cancel(id);
+    if (!after) return std::nullopt;
+    if (!before->finished() && after->state == "cancelled") metrics_.count_job("cancelled");
+    return to_record(*after);
+  } catch (const RedisError& e) {
+    throw JobsUnavailable(e.what());
+  }
+}
+
+std::vector<Metrics::Gauge> RedisJobs::gauges() const {
+  const QueueStatus st = health_.status();
+  return {
+      {"clshade_jobs_running", "Job tasks this replica's runners work on now.", double(busy_.load())},
+      {"clshade_queue_up", "1 when the last probe of the Redis queue (--queue) succeeded.", st.up ? 1.0 : 0.0},
+      {"clshade_queue_tasks_waiting", "Tasks in the stream, all replicas (last probe).", double(st.tasks_waiting)},
+      {"clshade_queue_tasks_pending", "Tasks handed to a runner and not yet acknowledged (last probe).",
+       double(st.tasks_pending)},
+      {"clshade_queue_jobs_active", "Unfinished jobs, all replicas (last probe).", double(st.jobs_active)},
+      {"clshade_queue_tasks_done", "Tasks this replica stored and acknowledged.", double(tasks_done_.load())},
+      {"clshade_queue_tasks_reclaimed", "Tasks this replica took over after their lease ran out.",
+       double(tasks_reclaimed_.load())},
+      {"clshade_queue_frames_reused", "Frames found already stored when a task ran again (not rendered twice).",
+       double(frames_reused_.load())},
+      {"clshade_queue_redis_errors", "Redis commands of this replica that failed.",
+       double(queue_.redis_errors.load())},
+      {"clshade_queue_reconnects", "Reconnects of the health probe to Redis.", double(health_.reconnects())},
+  };
+}
+
+bool RedisJobs::load_scene(RunnerCache& cache, const std::string& id) {
+  if (cache.job == id) return true;
+  cache.job.clear();
+  if (!read_whole_file(job_dir(store_, id) + "/scene.json", cache.scene, 1ull << 34)) return false;
+  cache.job = id;
+  return true;
+}
+
+void RedisJobs::run_loop(int index) {
+  QueueRunner q(queue_, index);
+  RunnerCache cache;
+  double backoff = 0.1;
+  std::string last_error;
+  while (!stopping_) {
+    try {
+      const auto task = q.next(1.0);
+      if (!task) {
+        backoff = 0.1;
+        continue;
+      }
+      if (task->reclaimed) ++tasks_reclaimed_;
+      ++busy_;
+      struct Busy {
+        std::atomic<int>& n;
+        ~Busy() { --n; }
+      } busy{busy_};
+      const QueueRunner::Begin b = q.begin(*task);
+      if (!b.run) continue;  // cancelled or failed meanwhile: begin() dropped the task
+      if (task->kind == QueueTask::Kind::assemble) {
+        Outputs outputs;
+        std::string why;
+        if (!protocol::outputs_from_json(b.outputs, outputs, why)) {
+          q.failed(*task, "internal_error", "the job's outputs in Redis are malformed: " + why, true);
+          continue;
+        }
+        assemble(q, *task, outputs, b.frames_total);
+      } else {
+        run_frames(q, *task, b, cache);
+      }
+      backoff = 0.1;
+      last_error.clear();
+    } catch (const std::exception& e) {
+      // Redis went away (or answered nonsense) in the middle: the task stays pending in this
+      // consumer's name, so read our own pending entries first once Redis is back.
+      q.resume_own();
+      if (e.what() != last_error) log_line(std::string("runner ") + q.consumer() + ": " + e.what());
+      last_error = e.what();
+      pause(backoff);
+      backoff = std::min(backoff * 2, 2.0);
+    }
+  }
+}
+
+void RedisJobs::run_frames(QueueRunner& q, const QueueTask& task, const QueueRunner::Begin& b, RunnerCache& cache) {
+  if (!load_scene(cache, task.job)) {
+    q.failed(task, "internal_error", "the job's scene is missing from the store", true);
+    return;
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  auto last_poll = t0, last_renew = t0;
+  const double renew_every = queue_.options().lease_s / 3;
+  bool abandoned = false;  // the job is no longer live (cancelled or failed elsewhere)
+  // Polled every 50 ms by the pool while the worker renders: asks Redis (every cancel_poll_s)
+  // whether the job is still live, and renews the lease so a long frame is not taken over.
+  auto cancelled = [&] {
+    if (hard_stop_ || abandoned) return true;
+    const auto now = std::chrono::steady_clock::now();
+    if (std::chrono::duration<double>(now - last_poll).count() >= options_.cancel_poll_s) {
+      last_poll = now;
+      try {
+        const std::string s = q.job_state(task.job);
+        abandoned = s != "queued" && s != "running";
+      } catch (const std::exception&) {  // Redis unreachable: keep rendering, store later
+      }
+    }
+    if (std::chrono::duration<double>(now - last_renew).count() >= renew_every) {
+      last_renew = now;
+      try {
+        q.renew(task);
+      } catch (const std::exception&) {
+      }
+    }
+    return abandoned || hard_stop_.load();
+  };
+  json timings = json::object();
+  for (int n = task.first; n < task.first + task.count; ++n) {
+    const std::string path = frame_path(task.job, n);
+    if (file_exists(path)) {  // stored by a runner that died before acknowledging
+      ++frames_reused_;
+      continue;
+    }
+    if (stopping_) {
+      q.release(task);
+      return;
+    }
+    protocol::RenderRequest req;
+    req.frame = n;
+    req.accept = protocol::ImageEncoding::exr;
+    req.cache_key = task.job;
+    req.hook = b.hook;
+    const auto a = pool_.call(req, cache.scene, options_.frame_timeout_s, false, cancelled);
+    if (abandoned) {
+      q.release(task);  // the job is finished: release() drops the entry
+      return;
+    }
+    if (a.error == CallError::cancelled || a.error == CallError::unavailable) {  // stopping
+      q.release(task);
+      return;
+    }
+    if (!a.ok()) {
+      const Failure f = failure_of(a.error, a.refused);
+      if (q.failed(task, f.code, f.message, f.permanent)) metrics_.count_job("failed");
+      return;
+    }
+    try {
+      write_file_atomic(path, a.payload, store_.tmp_dir());
+    } catch (const std::exception& e) {
+      log_line("job " + task.job + ": " + e.what());
+      if (q.failed(task, "internal_error", "the frame could not be stored", false)) metrics_.count_job("failed");
+      return;
+    }
+    metrics_.add_rendered(1, a.reply.triangles, a.reply.pixels);
+    for (const auto& [phase, ms] : a.reply.timings) timings[phase] = timings.value(phase, 0.0) + ms;
+  }
+  // Every frame of the task is in the store: count and acknowledge. Redis may be down now; the
+  // frames are safe, so try again (with backoff) rather than render them a second time.
+  const double ms = seconds_since(t0) * 1000.0;
+  QueueRunner::Stored s;
+  for (double wait = 0.1;; wait = std::min(wait * 2, 2.0)) {
+    try {
+      s = q.stored(task, ms, timings);
+      break;
+    } catch (const std::exception& e) {
+      if (stopping_) throw;  // left pending: our own restart or the lease picks it up
+      log_line("job " + task.job + ": storing the count of frames " + std::to_string(task.first) + "+" +
+               std::to_string(task.count) + " waits for Redis (" + e.what() + ")");
+      pause(wait);
+    }
+  }
+  ++tasks_done_;
+  if (s.assemble) {
+    QueueTask at;
+    at.kind = QueueTask::Kind::assemble;
+    at.job = task.job;
+    at.tenant = task.tenant;
+    Outputs outputs;
+    std::string why;
+    if (!protocol::outputs_from_json(b.outputs, outputs, why)) {
+      q.failed(at, "internal_error", "the job's outputs in Redis are malformed: " + why, true);
+      return;
+    }
+    assemble(q, at, outputs, b.frames_total);
+  }
+}
+
+void RedisJobs::assemble(QueueRunner& q, const QueueTask& task, const Outputs& outputs, int frames_total) {
+  const std::string result = result_path(task.job);
+  if (!file_exists(result)) {  // else: stored by a runner that died before telling Redis
+    protocol::AssembleRequest req;
+    req.outputs = outputs;
+    for (int n = 0; n < frames_total; ++n) req.files.push_back(frame_path(task.job, n));
+    auto last_renew = std::chrono::steady_clock::now();
+    auto cancelled = [&] {
+      const auto now = std::chrono::steady_clock::now();
+      if (std::chrono::duration<double>(now - last_renew).count() >= queue_.options().lease_s / 3) {
+        last_renew = now;
+        try {
+          q.renew(task);
+        } catch (const std::exception&) {
+        }
+      }
+      return hard_stop_.load();
+    };
+    const auto a = pool_.call(req, {}, options_.frame_timeout_s, false, cancelled);
+    if (a.error == CallError::cancelled || a.error == CallError::unavailable) {
+      q.release(task);
+      return;
+    }
+    if (!a.ok()) {
+      const Failure f = failure_of(a.error, a.refused);
+      if (q.failed(task, f.code, f.message, f.permanent)) metrics_.count_job("failed");
+      return;
+    }
+    try {
+      write_file_atomic(result, a.payload, store_.tmp_dir());  // two at once: one correct file
+    } catch (const std::exception& e) {
+      log_line("job " + task.job + ": " + e.what());
+      if (q.failed(task, "internal_error", "the result could not be stored", false)) metrics_.count_job("failed");
+      return;
+    }
+  }
+  for (double wait = 0.1;; wait = std::min(wait * 2, 2.0)) {
+    try {
+      if (q.assembled(task) == "done") metrics_.count_job("done");
+      return;
+    } catch (const std::exception& e) {
+      if (stopping_) throw;  // the assembly lease runs out and another replica finds the result
+      pause(wait);
+    }
+  }
+}
+
+}  // namespace clshade::server

@@ -1,0 +1,450 @@
+#!/usr/bin/env python3
+"""Jobs spread over replicas through Redis (issue 15), on loopback: one redis-server (AOF, appendfsync
+always), three clshade-server replicas with --queue sharing one --store, and a fourth, API-only
+replica (--queue-consume=0). Checks, in order:
+  1. a 96-frame job submitted to A is rendered by all three (each one's clshade_frames_rendered_total
+     grows, the job's per-replica counts sum to 96), polled through B, fetched through C; its result is
+     byte-identical to a single-replica render of the same scene (no --queue, its own store);
+  2. Redis down at submit: 503 + Retry-After, nothing new in the store, /readyz 503 naming the queue,
+     a synchronous render still 200; Redis back: /readyz 200;
+  3. Redis killed (-9) mid-job and restarted on the same AOF data: the job finishes, every frame;
+  4. kill -9 of a replica in the middle of its task: the job finishes with every frame, its task is
+     taken over after the lease (tasks_reclaimed >= 1); prints the time from the kill to the pickup;
+  5. cancel through the API-only replica: cancelled everywhere, rendering stops within 2 s;
+  6. a bounded soak: 20 small jobs from 4 clients while replica b is restarted twice (kill -9, SIGTERM).
+Usage: cluster_test.py SERVER_EXE [--keep]   (env CLSHADE_REDIS_SERVER, CLSHADE_CLUSTER_BACKEND)
+Exit 0 on success; 77 (CTest's skip code) when redis-server is missing, with the reason."""
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.error
+import urllib.request
+
+SERVER = sys.argv[1] if len(sys.argv) > 1 else "build/ci/server/clshade-server"
+KEEP = "--keep" in sys.argv
+BACKEND = os.environ.get("CLSHADE_CLUSTER_BACKEND", "reference")
+REDIS = os.environ.get("CLSHADE_REDIS_SERVER") or shutil.which("redis-server") or "/usr/bin/redis-server"
+LEASE_S = 2.0
+T0 = time.monotonic()
+
+
+def log(msg):
+    print(f"[cluster {time.monotonic() - T0:6.1f}s] {msg}", flush=True)
+
+
+class Failure(Exception):
+    pass
+
+
+def check(cond, msg):
+    if not cond:
+        raise Failure(msg)
+
+
+def free_port():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def http(method, url, body=None, headers=None, timeout=30):
+    """(status, headers dict (lower-case), body bytes); never raises on HTTP errors."""
+    data = body.encode() if isinstance(body, str) else body
+    req = urllib.request.Request(url, data=data, method=method, headers=headers or {})
+    try:
+        with urllib.request.urlopen(req, timeout=timeout) as r:
+            return r.status, {k.lower(): v for k, v in r.headers.items()}, r.read()
+    except urllib.error.HTTPError as e:
+        return e.code, {k.lower(): v for k, v in e.headers.items()}, e.read()
+    except (urllib.error.URLError, ConnectionError, socket.timeout) as e:
+        return 0, {}, str(e).encode()
+
+
+def get_json(url):
+    status, _, body = http("GET", url)
+    try:
+        return status, json.loads(body)
+    except ValueError:
+        return status, None
+
+
+class Redis:
+    def __init__(self, work):
+        self.dir = os.path.join(work, "redis")
+        os.makedirs(self.dir)
+        self.port = free_port()
+        self.proc = None
+
+    def start(self):
+        self.proc = subprocess.Popen(
+            [REDIS, "--port", str(self.port), "--bind", "127.0.0.1", "--dir", self.dir, "--appendonly", "yes",
+             "--appendfsync", "always", "--save", "", "--logfile", os.path.join(self.dir, "redis.log")],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        for _ in range(200):
+            if self.ping():
+                return
+            time.sleep(0.05)
+        raise Failure("redis-server did not answer PING (see redis/redis.log)")
+
+    def ping(self):
+        try:
+            with socket.create_connection(("127.0.0.1", self.port), timeout=1) as s:
+                s.sendall(b"PING\r\n")
+                return s.recv(16).startswith(b"+PONG")
+        except OSError:
+            return False
+
+    def command(self, *args):
+        """One command in RESP; returns the raw reply bytes (tests read counters from INFO)."""
+        msg = b"*%d\r\n" % len(args) + b"".join(b"$%d\r\n%s\r\n" % (len(a), a) for a in (x.encode() for x in args))
+        with socket.create_connection(("127.0.0.1", self.port), timeout=5) as s:
+            s.sendall(msg)
+            data = b""
+            s.settimeout(0.5)
+            try:
+                while True:
+                    chunk = s.recv(65536)
+                    if not chunk:
+                        break
+                    data += chunk
+            except socket.timeout:
+                pass
+            return data
+
+    def kill9(self):
+        if self.proc and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+    url = property(lambda self: f"redis://127.0.0.1:{self.port}")
+
+
+class Replica:
+    def __init__(self, name, work, store, extra):
+        self.name, self.work, self.store, self.extra = name, work, store, extra
+        self.proc = None
+        self.port = 0
+
+    def start(self):
+        port_file = os.path.join(self.work, self.name + ".port")
+        if os.path.exists(port_file):
+            os.remove(port_file)
+        self.log = open(os.path.join(self.work, self.name + ".log"), "ab")
+        self.proc = subprocess.Popen(
+            [SERVER, "--listen", "127.0.0.1:0", "--port-file", port_file, "--store", self.store, "--workers", "1",
+             "--backend", BACKEND, "--test-hooks", "1", "--log-requests=0", "--grace-s", "2"] + self.extra,
+            stdout=self.log, stderr=self.log, start_new_session=True)
+        for _ in range(1200):
+            if os.path.exists(port_file) and open(port_file).read().strip():
+                self.port = int(open(port_file).read())
+                break
+            check(self.proc.poll() is None, f"replica {self.name} exited at start-up (see {self.name}.log)")
+            time.sleep(0.05)
+        self.wait_ready()
+
+    def wait_ready(self, seconds=120):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            if http("GET", self.base + "/readyz", timeout=5)[0] == 200:
+                return
+            time.sleep(0.1)
+        raise Failure(f"replica {self.name} not ready within {seconds} s")
+
+    base = property(lambda self: f"http://127.0.0.1:{self.port}")
+
+    def metric(self, name):
+        status, _, body = http("GET", self.base + "/metrics")
+        check(status == 200, f"{self.name}: /metrics answered {status}")
+        for line in body.decode().splitlines():
+            if line.startswith(name + " ") or line.startswith(name + "{"):
+                return float(line.rsplit(" ", 1)[1])
+        return 0.0
+
+    def kill9(self):
+        if self.proc and self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)  # the server and its workers
+            self.proc.wait()
+
+    def stop(self):
+        if self.proc and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.kill9()
+
+
+# ---- scenes: small frames, so the test is about the queue and not about rendering
+
+def box(sx, sy, sz):
+    p = [[x * sx, y * sy, z * sz] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)]
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    idx = []
+    for a, b, c, d in quads:
+        idx += [a, b, c, a, c, d]
+    return {"positions": [v for q in p for v in q], "indices": idx}
+
+
+def scene(frames, side=24):
+    import math
+    cams = []
+    for i in range(frames):
+        a = 2 * math.pi * i / frames
+        cams.append({"eye": [4 * math.sin(a), 2, 4 * math.cos(a)], "target": [0, 0.2, 0],
+                     "projection": "perspective", "fovy": 45, "near": 0.1, "far": 50})
+    return json.dumps({
+        "width": side, "height": side, "ambient": [0.1, 0.1, 0.1], "background": [0.05, 0.05, 0.05, 1],
+        "shading": "phong", "cameras": cams,
+        "lights": [{"type": "point", "position": [2, 4, 3], "intensity": 1.2, "attenuation": [1, 0, 0.01]}],
+        "materials": {"gold": {"kd": [0.8, 0.6, 0.2], "ks": [0.9, 0.8, 0.5], "shininess": 64},
+                      "blue": {"kd": [0.15, 0.3, 0.8]}},
+        "objects": [{"mesh": box(0.8, 0.8, 0.8), "material": "gold", "translation": [-0.5, 0.4, 0]},
+                    {"mesh": box(1.5, 0.1, 1.5), "material": "blue", "translation": [0.3, 0, 0.2]}],
+        "outputs": {"channels": ["rgba", "z"], "pixel_type": "float"}})
+
+
+def submit(replica, body, hook=None):
+    headers = {"Content-Type": "application/json"}
+    if hook:
+        headers["X-Clshade-Test-Hook"] = hook
+    status, h, reply = http("POST", replica.base + "/v1/jobs", body, headers)
+    check(status == 202, f"POST /v1/jobs to {replica.name}: {status} {reply[:300]!r}")
+    return json.loads(reply)["id"]
+
+
+def wait_job(replica, job, seconds, until=("done", "failed", "cancelled")):
+    end = time.monotonic() + seconds
+    last = None
+    while time.monotonic() < end:
+        status, j = get_json(f"{replica.base}/v1/jobs/{job}")
+        if status == 200:
+            last = j
+            if j["state"] in until:
+                return j
+        time.sleep(0.1)
+    raise Failure(f"job {job} through {replica.name}: not {until} within {seconds} s (last: {last})")
+
+
+def store_jobs(store):
+    d = os.path.join(store, "jobs")
+    return sorted(os.listdir(d)) if os.path.isdir(d) else []
+
+
+def main():
+    if not os.access(REDIS, os.X_OK):
+        print(f"SKIP: redis-server not found at {REDIS} (Debian redis-server; scripts/install-deps.sh)")
+        return 77
+    check(os.access(SERVER, os.X_OK), f"{SERVER} is not built")
+    work = tempfile.mkdtemp(prefix="clshade-cluster.")
+    store = os.path.join(work, "store")
+    redis = Redis(work)
+    replicas = []
+    ok = False
+    try:
+        redis.start()
+        log(f"redis-server {redis.url} (AOF, appendfsync always); store {store}; backend {BACKEND}")
+        q = ["--queue", redis.url, "--queue-prefix", "test", "--queue-lease-s", str(LEASE_S)]
+        a = Replica("a", work, store, q + ["--replica-name", "a"])
+        b = Replica("b", work, store, q + ["--replica-name", "b"])
+        c = Replica("c", work, store, q + ["--replica-name", "c"])
+        d = Replica("d", work, store, q + ["--replica-name", "d", "--queue-consume=0"])
+        single = Replica("single", work, os.path.join(work, "single-store"), [])
+        replicas = [a, b, c, d, single]
+        for r in replicas:
+            r.start()
+        log("replicas " + ", ".join(f"{r.name} :{r.port}" for r in replicas) + " ready")
+
+        # 1. one job over three replicas, equal to a single-replica render
+        body = scene(96)
+        before = {r.name: r.metric("clshade_frames_rendered_total") for r in (a, b, c)}
+        redis.command("CONFIG", "RESETSTAT")
+        t = time.monotonic()
+        job = submit(a, body)
+        j = wait_job(b, job, 240)
+        elapsed = time.monotonic() - t
+        check(j["state"] == "done", f"96-frame job: {j}")
+        check(j["frames_done"] == 96, f"96-frame job: frames_done {j['frames_done']}")
+        stats = redis.command("INFO", "stats").decode(errors="replace")
+        cmds = int(next(l.split(":")[1] for l in stats.splitlines() if l.startswith("total_commands_processed")))
+        grown = {r.name: r.metric("clshade_frames_rendered_total") - before[r.name] for r in (a, b, c)}
+        per = {k: v["frames"] for k, v in j["replicas"].items()}
+        log(f"96 frames in {elapsed:.2f} s over 3 replicas ({96 / elapsed:.1f} frames/s); per replica {per}; "
+            f"rendered_total grew {grown}; Redis commands {cmds} ({cmds / 96:.1f} per frame, incl. probes and polls)")
+        for r in (a, b, c):
+            check(grown[r.name] >= 1, f"replica {r.name} rendered none of the 96 frames ({grown})")
+        check(sum(per.values()) == 96 and set(per) <= {"a", "b", "c"}, f"per-replica counts {per}")
+        status, _, cluster_result = http("GET", f"{c.base}/v1/jobs/{job}/result", timeout=60)
+        check(status == 200, f"result through c: {status}")
+        status, _, frame7 = http("GET", f"{c.base}/v1/jobs/{job}/frames/7")
+        check(status == 200, f"frame 7 through c: {status}")
+        listed = get_json(f"{d.base}/v1/jobs")[1]
+        check(any(x["id"] == job for x in listed["jobs"]), "GET /v1/jobs through d does not list the job")
+
+        t = time.monotonic()
+        sjob = submit(single, body)
+        sj = wait_job(single, sjob, 240)
+        log(f"single replica (on-disk queue): 96 frames in {time.monotonic() - t:.2f} s")
+        check(sj["state"] == "done", f"single-replica job: {sj}")
+        single_result = http("GET", f"{single.base}/v1/jobs/{sjob}/result", timeout=60)[2]
+        single_frame7 = http("GET", f"{single.base}/v1/jobs/{sjob}/frames/7")[2]
+        check(frame7 == single_frame7, "frame 7 differs from the single-replica render")
+        check(cluster_result == single_result,
+              f"the 96-part result differs from the single-replica render ({len(cluster_result)} vs "
+              f"{len(single_result)} bytes)")
+        log(f"result: {len(cluster_result)} bytes, identical to the single-replica render")
+
+        # 2. Redis down at submit
+        redis.kill9()
+        before_dirs = store_jobs(store)
+        status, h, reply = http("POST", a.base + "/v1/jobs", scene(4), {"Content-Type": "application/json"})
+        check(status == 503 and "retry-after" in h, f"submit with Redis down: {status} {h} {reply[:200]!r}")
+        check(json.loads(reply)["error"] == "queue_unavailable", f"submit with Redis down: {reply[:200]!r}")
+        check(store_jobs(store) == before_dirs, "a refused submission left a job folder in the store")
+        time.sleep(1.5)  # the health probe runs once a second
+        status, h, reply = http("GET", a.base + "/readyz")
+        check(status == 503 and b"queue" in reply, f"/readyz with Redis down: {status} {reply[:200]!r}")
+        status, _, reply = http("GET", f"{b.base}/v1/jobs/{job}")
+        check(status == 503, f"GET job with Redis down: {status}")
+        one = json.loads(scene(1))
+        one["camera"] = one.pop("cameras")[0]
+        status, _, img = http("POST", a.base + "/v1/render", json.dumps(one), {"Content-Type": "application/json"})
+        check(status == 200 and len(img) > 0, f"synchronous render with Redis down: {status}")
+        redis.start()
+        for r in (a, b, c, d):
+            r.wait_ready(10)
+        log("Redis down: submit 503 + Retry-After (store untouched), /readyz 503 naming the queue, "
+            "sync render 200; back up: every replica ready again")
+
+        # 3. Redis killed mid-job, restarted on the same data
+        job2 = submit(b, scene(48), hook="slow:150")
+        end = time.monotonic() + 60
+        while time.monotonic() < end and get_json(f"{a.base}/v1/jobs/{job2}")[1]["frames_done"] < 10:
+            time.sleep(0.05)
+        done_at_kill = get_json(f"{a.base}/v1/jobs/{job2}")[1]["frames_done"]
+        redis.kill9()
+        check(10 <= done_at_kill < 48, f"Redis not killed mid-job ({done_at_kill} of 48 frames done)")
+        time.sleep(1.0)
+        redis.start()
+        j2 = wait_job(c, job2, 120)
+        check(j2["state"] == "done" and j2["frames_done"] == 48, f"job across a Redis restart: {j2}")
+        status, _, res2 = http("GET", f"{a.base}/v1/jobs/{job2}/result", timeout=60)
+        check(status == 200, f"result after the Redis restart: {status}")
+        for n in range(48):
+            check(os.path.exists(os.path.join(store, "jobs", job2, "frames", "%06d.exr" % n)), f"frame {n} lost")
+        log(f"Redis kill -9 (at {done_at_kill} of 48 frames) + restart on its AOF: done, 48 of 48 frames "
+            f"({j2['replicas']})")
+
+        # 4. kill -9 of a replica in the middle of its task
+        job3 = submit(a, scene(16), hook="slow:700")
+        end = time.monotonic() + 60
+        while time.monotonic() < end and c.metric("clshade_jobs_running") < 1:
+            time.sleep(0.05)
+        check(c.metric("clshade_jobs_running") >= 1, "replica c never took a task of job 3")
+        time.sleep(0.2)  # in the middle of its frame
+        c.kill9()
+        killed = time.monotonic()
+        pickup = None
+        while time.monotonic() < killed + 60:
+            j3 = get_json(f"{a.base}/v1/jobs/{job3}")[1]
+            if pickup is None and j3.get("tasks_reclaimed", 0) >= 1:
+                pickup = time.monotonic() - killed
+            if j3["state"] in ("done", "failed", "cancelled"):
+                break
+            time.sleep(0.05)
+        check(j3["state"] == "done" and j3["frames_done"] == 16, f"job after kill -9 of c: {j3}")
+        check(pickup is not None, f"no task was taken over after c died: {j3}")
+        log(f"kill -9 of c mid-task: its task taken over {pickup:.2f} s after the kill (lease {LEASE_S} s); "
+            f"job done, 16 of 16 ({j3['replicas']}, tasks_reclaimed {j3['tasks_reclaimed']})")
+
+        # 5. cancel through the replica that renders nothing (d)
+        job4 = submit(a, scene(40), hook="slow:400")
+        end = time.monotonic() + 60
+        while time.monotonic() < end and get_json(f"{d.base}/v1/jobs/{job4}")[1]["frames_done"] < 2:
+            time.sleep(0.05)
+        status, _, reply = http("DELETE", f"{d.base}/v1/jobs/{job4}")
+        check(status == 200 and json.loads(reply)["state"] == "cancelled", f"DELETE through d: {status} {reply[:200]!r}")
+        cancelled_at = time.monotonic()
+        stopped = None
+        while time.monotonic() < cancelled_at + 5:
+            if a.metric("clshade_jobs_running") == 0 and b.metric("clshade_jobs_running") == 0:
+                stopped = time.monotonic() - cancelled_at
+                break
+            time.sleep(0.05)
+        check(stopped is not None and stopped <= 2.0, f"runners still busy after the cancel ({stopped})")
+        done_then = get_json(f"{a.base}/v1/jobs/{job4}")[1]["frames_done"]
+        time.sleep(1.0)
+        for r in (a, b, d):
+            j4 = get_json(f"{r.base}/v1/jobs/{job4}")[1]
+            check(j4["state"] == "cancelled", f"job 4 through {r.name}: {j4['state']}")
+            check(j4["frames_done"] == done_then, f"job 4 kept rendering after the cancel: {j4['frames_done']}")
+        check("d" not in j4["replicas"], f"d rendered frames: {j4['replicas']}")
+        log(f"cancel through d (renders nothing): cancelled on a, b, d; runners idle {stopped:.2f} s after; "
+            f"{done_then} of 40 frames had been rendered")
+        # 6. bounded soak: 20 small jobs from 4 clients over a, b, c while b is restarted twice
+        import random
+        import threading
+        c.start()
+        results, errors = {}, []
+
+        def client(k):
+            rnd = random.Random(k)
+            try:
+                for i in range(5):
+                    via = rnd.choice([a, c, d])
+                    frames = 3 + (k + i) % 4
+                    job = submit(via, scene(frames, 16), hook="slow:50")
+                    j = wait_job(rnd.choice([a, c, d]), job, 180)
+                    status, _, res = http("GET", f"{via.base}/v1/jobs/{job}/result", timeout=60)
+                    results[job] = (j["state"], j["frames_done"], frames, status, len(res))
+            except Exception as e:  # noqa: BLE001 - reported below
+                errors.append(f"client {k}: {e}")
+
+        threads = [threading.Thread(target=client, args=(k,)) for k in range(4)]
+        t = time.monotonic()
+        for th in threads:
+            th.start()
+        time.sleep(1.0)
+        b.kill9()  # restart 1: kill -9
+        b.start()
+        time.sleep(1.0)
+        b.stop()  # restart 2: SIGTERM (gives its task back at once)
+        b.start()
+        for th in threads:
+            th.join()
+        check(not errors, f"soak: {errors}")
+        bad = {k: v for k, v in results.items() if not (v[0] == "done" and v[1] == v[2] and v[3] == 200 and v[4] > 0)}
+        check(len(results) == 20 and not bad, f"soak: {len(results)} jobs, incomplete: {bad}")
+        log(f"soak: 20 jobs from 4 clients, b restarted twice (kill -9, SIGTERM): all done and complete in "
+            f"{time.monotonic() - t:.1f} s")
+        ok = True
+        log("all cluster checks passed")
+        return 0
+    except Failure as e:
+        print(f"FAILED: {e}", flush=True)
+        return 1
+    finally:
+        for r in replicas:
+            r.kill9()
+        redis.kill9()
+        if not ok:
+            for r in replicas:
+                p = os.path.join(work, r.name + ".log")
+                if os.path.exists(p):
+                    print(f"---- tail of {r.name}.log")
+                    print("".join(open(p, errors="replace").readlines()[-20:]))
+        if KEEP:
+            print(f"kept {work}")
+        else:
+            shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
