@@ -3,7 +3,9 @@
 (--queue, one redis-server, one shared store, all on this machine), and Redis commands per frame
 (INFO commandstats over the job, by command). Uses the process helpers of tests/cluster/cluster_test.py.
 Usage: bench/cluster_bench.py SERVER_EXE [--frames 96] [--side 128] [--repeats 3] [--backend auto]
-Prints one line per run, then the medians; say which CPU (printed) and how loaded the machine was."""
+'disk' in --replicas: the same job on one replica without --queue (the on-disk queue), for the
+overhead of the queue. Redis commands are counted by Redis itself, the commands run inside the Lua
+scripts included (3 round trips per frame: XREADGROUP and two EVALSHA). Prints one line per run, then the medians; say which CPU (printed) and how loaded the machine was."""
 import argparse
 import os
 import statistics
@@ -38,7 +40,7 @@ def main():
     ap.add_argument("--side", type=int, default=128)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--backend", default="auto")
-    ap.add_argument("--replicas", default="1,2,3")
+    ap.add_argument("--replicas", default="disk,1,2,3", help="replica counts; 'disk': one replica without --queue")
     ap.add_argument("--task-frames", type=int, default=1)
     args = ap.parse_args()
     ct.SERVER = args.server
@@ -48,14 +50,16 @@ def main():
           f"{args.task_frames} frame(s) per task")
     body = ct.scene(args.frames, args.side)
     results = {}
-    for n in [int(x) for x in args.replicas.split(",")]:
+    for spec in args.replicas.split(","):
+        disk = spec == "disk"
+        n = 1 if disk else int(spec)
         work = tempfile.mkdtemp(prefix="clshade-cluster-bench.")
         redis = ct.Redis(work)
         reps = []
         try:
             redis.start()
-            q = ["--queue", redis.url, "--queue-task-frames", str(args.task_frames)]
-            reps = [ct.Replica(f"r{i}", work, os.path.join(work, "store"), q + ["--replica-name", f"r{i}"])
+            q = [] if disk else ["--queue", redis.url, "--queue-task-frames", str(args.task_frames)]
+            reps = [ct.Replica(f"r{i}", work, os.path.join(work, "store"), q + ([] if disk else ["--replica-name", f"r{i}"]))
                     for i in range(n)]
             for r in reps:
                 r.start()
@@ -72,19 +76,26 @@ def main():
                 probes = stats.get("ping", 0)  # each probe: PING XLEN XPENDING SCARD (one a second per replica)
                 per = {k2: v for k2, v in sorted(stats.items(), key=lambda kv: -kv[1])}
                 runs.append((dt, total, probes))
+                if disk:
+                    print(f"  1 replica without --queue (on-disk queue), run {k + 1}: {dt:.2f} s, "
+                          f"{args.frames / dt:.2f} frames/s")
+                    continue
                 print(f"  {n} replica(s), run {k + 1}: {dt:.2f} s, {args.frames / dt:.2f} frames/s; Redis commands "
                       f"{total} ({total / args.frames:.1f}/frame; {(total - 4 * probes) / args.frames:.1f}/frame "
                       f"without the health probes); {per}; split {dict((x, y['frames']) for x, y in j['replicas'].items())}")
             med = statistics.median(r[0] for r in runs)
-            results[n] = (med, statistics.median((r[1] - 4 * r[2]) / args.frames for r in runs))
+            results[spec] = (med, statistics.median((r[1] - 4 * r[2]) / args.frames for r in runs))
         finally:
             for r in reps:
                 r.kill9()
             redis.kill9()
-    base = results.get(1, (None,))[0]
-    for n, (med, ops) in results.items():
+    base = results.get("1", (None,))[0]
+    for spec, (med, ops) in results.items():
+        if spec == "disk":
+            print(f"cluster_bench: 1 replica, on-disk queue: median {med:.2f} s = {args.frames / med:.2f} frames/s")
+            continue
         ratio = f", {base / med:.2f}x of 1 replica" if base else ""
-        print(f"cluster_bench: {n} replica(s): median {med:.2f} s = {args.frames / med:.2f} frames/s{ratio}; "
+        print(f"cluster_bench: {spec} replica(s): median {med:.2f} s = {args.frames / med:.2f} frames/s{ratio}; "
               f"{ops:.1f} Redis commands per frame (health probes excluded)")
 
 

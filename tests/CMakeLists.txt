@@ -46,6 +46,7 @@ clshade_add_test(queue/job_queue_test LIBS clshade_queue LABELS queue)
 if(TARGET clshade-server)
   clshade_add_test(server/protocol_test LIBS clshade_server)
   clshade_add_test(server/auth_test LIBS clshade_server)
+  clshade_add_test(server/queue_config_test LIBS clshade_server)
   pkg_check_modules(HTTPLIB_TEST REQUIRED IMPORTED_TARGET cpp-httplib)
   clshade_add_test(server/drake_protocol_test LIBS clshade_server clshade_ref clshade_image PNG::PNG)
   clshade_add_test(server/http_test LIBS clshade_server clshade_ref clshade_image clshade_mesh PkgConfig::HTTPLIB_TEST

@@ -10,6 +10,7 @@ replica (--queue-consume=0). Checks, in order:
   3. Redis killed (-9) mid-job and restarted on the same AOF data: the job finishes, every frame;
   4. kill -9 of a replica in the middle of its task: the job finishes with every frame, its task is
      taken over after the lease (tasks_reclaimed >= 1); prints the time from the kill to the pickup;
+     a job whose frames crash their worker fails with worker_crashed after 3 attempts;
   5. cancel through the API-only replica: cancelled everywhere, rendering stops within 2 s;
   6. a bounded soak: 20 small jobs from 4 clients while replica b is restarted twice (kill -9, SIGTERM).
 Usage: cluster_test.py SERVER_EXE [--keep]   (env CLSHADE_REDIS_SERVER, CLSHADE_CLUSTER_BACKEND)
@@ -103,21 +104,23 @@ class Redis:
             return False
 
     def command(self, *args):
-        """One command in RESP; returns the raw reply bytes (tests read counters from INFO)."""
+        """One command in RESP; returns the reply's raw bytes, read to its end (tests search them)."""
         msg = b"*%d\r\n" % len(args) + b"".join(b"$%d\r\n%s\r\n" % (len(a), a) for a in (x.encode() for x in args))
         with socket.create_connection(("127.0.0.1", self.port), timeout=5) as s:
             s.sendall(msg)
-            data = b""
-            s.settimeout(0.5)
-            try:
-                while True:
-                    chunk = s.recv(65536)
-                    if not chunk:
-                        break
-                    data += chunk
-            except socket.timeout:
-                pass
-            return data
+            f = s.makefile("rb")
+            out = []
+
+            def reply():  # one RESP2 value: + - : are one line, $ a bulk string, * an array
+                line = f.readline()
+                out.append(line)
+                if line[:1] == b"$" and int(line[1:]) >= 0:
+                    out.append(f.read(int(line[1:]) + 2))
+                elif line[:1] == b"*":
+                    for _ in range(max(0, int(line[1:]))):
+                        reply()
+            reply()
+            return b"".join(out)
 
     def kill9(self):
         if self.proc and self.proc.poll() is None:
@@ -248,6 +251,7 @@ def main():
     redis = Redis(work)
     replicas = []
     ok = False
+    failure = "an unexpected exception (traceback above)"
     try:
         redis.start()
         log(f"redis-server {redis.url} (AOF, appendfsync always); store {store}; backend {BACKEND}")
@@ -345,10 +349,15 @@ def main():
         # 4. kill -9 of a replica in the middle of its task
         job3 = submit(a, scene(16), hook="slow:700")
         end = time.monotonic() + 60
-        while time.monotonic() < end and c.metric("clshade_jobs_running") < 1:
-            time.sleep(0.05)
-        check(c.metric("clshade_jobs_running") >= 1, "replica c never took a task of job 3")
-        time.sleep(0.2)  # in the middle of its frame
+        holding = False
+        while time.monotonic() < end and not holding:
+            if c.metric("clshade_jobs_running") >= 1:
+                time.sleep(0.2)  # into its frame (700 ms)
+                # The group's own record: c's runner holds an unacknowledged task right now.
+                holding = b"c/0" in redis.command("XPENDING", "clshade:test:tasks", "runners")
+            else:
+                time.sleep(0.05)
+        check(holding, "replica c never held a task of job 3")
         c.kill9()
         killed = time.monotonic()
         pickup = None
@@ -363,6 +372,15 @@ def main():
         check(pickup is not None, f"no task was taken over after c died: {j3}")
         log(f"kill -9 of c mid-task: its task taken over {pickup:.2f} s after the kill (lease {LEASE_S} s); "
             f"job done, 16 of 16 ({j3['replicas']}, tasks_reclaimed {j3['tasks_reclaimed']})")
+
+        # 4b. a task failing the same way --queue-max-attempts (3) times fails its job, never loops
+        t = time.monotonic()
+        job5 = submit(a, scene(2), hook="crash")
+        j5 = wait_job(d, job5, 60)
+        check(j5["state"] == "failed" and (j5["error"] or {}).get("error") == "worker_crashed",
+              f"a job whose frames crash every worker: {j5}")
+        log(f"frames crashing their worker: job failed with worker_crashed after 3 attempts "
+            f"({time.monotonic() - t:.1f} s)")
 
         # 5. cancel through the replica that renders nothing (d)
         job4 = submit(a, scene(40), hook="slow:400")
@@ -428,7 +446,8 @@ def main():
         log("all cluster checks passed")
         return 0
     except Failure as e:
-        print(f"FAILED: {e}", flush=True)
+        failure = str(e)
+        print(f"FAILED: {failure}", flush=True)
         return 1
     finally:
         for r in replicas:
@@ -440,6 +459,7 @@ def main():
                 if os.path.exists(p):
                     print(f"---- tail of {r.name}.log")
                     print("".join(open(p, errors="replace").readlines()[-20:]))
+            print(f"FAILED (repeated after the logs): {failure}", flush=True)
         if KEEP:
             print(f"kept {work}")
         else:
