@@ -47,6 +47,7 @@ find_package(OpenEXR 3 REQUIRED)
 find_package(PNG REQUIRED)
 find_package(TIFF REQUIRED)
 find_package(ZLIB REQUIRED)
+pkg_check_modules(libdeflate REQUIRED IMPORTED_TARGET libdeflate)  # EXR ZIP chunks (render/image/exr_zip.cpp)
 find_package(OpenCL REQUIRED)
 find_package(TinyGLTF REQUIRED)
 find_package(OpenSSL 3 REQUIRED COMPONENTS Crypto)  # libcrypto: SHA-256, constant-time compare, CSPRNG

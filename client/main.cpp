@@ -75,7 +75,7 @@ options:
                             (env CLSHADE_CL_DEVICE); a choice that matches nothing is an error
   --verify                  also render with the reference and compare per channel; exit 1 past
                             the tolerance (prints differing pixels, max abs and rel differences)
-  --exr-threads N           OpenEXR encoder threads (default: all cores)
+  --exr-threads N           EXR encoder threads (default 0: all cores)
   -q, --quiet               print nothing on success
 
 glTF scenes only:
@@ -329,7 +329,7 @@ int cmd_render(Args& a) {
 #endif
   }
 
-  if (exr_threads > 0) set_exr_threads(exr_threads);
+  set_exr_threads(exr_threads);  // 0 (the default): every core, as --help says
   write_exr_file(out_path, frames, scene.outputs, scene.batch);
   const auto t3 = std::chrono::steady_clock::now();
   if (!quiet) {

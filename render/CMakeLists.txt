@@ -1,6 +1,6 @@
 # The clshade library, one folder and one static library per concern, so each links only the
 # third-party code it uses:
-#   image/  Frame, outputs, half, EXR (OpenEXR), PNG preview (libpng), float TIFF (libtiff), sensor
+#   image/  Frame, outputs, half, EXR (OpenEXR; ZIP chunks by libdeflate), PNG preview (libpng), float TIFF (libtiff), sensor
 #           images (colour, depth, labels), frame comparison
 #   mesh/   importers (OBJ, PLY, STL, glTF via tinygltf), generator
 #   scene/  the contract's model, its strict JSON reader, projection math, FrameSetup
@@ -10,10 +10,11 @@
 #           buffer arena, commands, passes, readback (opencl.hpp)
 # error.h, limits.h, recipe.h and renderer.h (the backend interface) are shared by all of them.
 
-add_library(clshade_image STATIC image/outputs.cpp image/half.cpp image/compare.cpp image/exr.cpp image/preview.cpp
-  image/sensor_images.cpp image/tiff.cpp)
+add_library(clshade_image STATIC image/outputs.cpp image/half.cpp image/compare.cpp image/exr.cpp image/exr_zip.cpp
+  image/preview.cpp image/sensor_images.cpp image/tiff.cpp)
 target_include_directories(clshade_image PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(clshade_image PUBLIC glm::glm PRIVATE OpenEXR::OpenEXR PNG::PNG TIFF::TIFF clshade_warnings)
+target_link_libraries(clshade_image PUBLIC glm::glm PRIVATE OpenEXR::OpenEXR OpenEXR::OpenEXRCore PkgConfig::libdeflate PNG::PNG TIFF::TIFF
+  Threads::Threads clshade_warnings)
 target_compile_definitions(clshade_image PUBLIC GLM_FORCE_CXX17 GLM_ENABLE_EXPERIMENTAL)
 
 add_library(clshade_mesh STATIC mesh/mesh.cpp mesh/obj.cpp mesh/ply.cpp mesh/stl.cpp mesh/gltf.cpp

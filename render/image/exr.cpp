@@ -3,12 +3,15 @@
 // contract's "Outputs"; matrices use OpenEXR's row-vector convention (see render/exr_io.h).
 #include "render/image/exr.h"
 
+#include "render/image/exr_zip.h"
+
 #include <Iex.h>
 #include <ImfChannelList.h>
 #include <ImfCompression.h>
 #include <ImfFrameBuffer.h>
 #include <ImfHeader.h>
 #include <ImfIO.h>
+#include <ImfMatrixAttribute.h>
 #include <ImfInputPart.h>
 #include <ImfMultiPartInputFile.h>
 #include <ImfMultiPartOutputFile.h>
@@ -19,6 +22,7 @@
 #include <ImfStringAttribute.h>
 #include <ImfThreading.h>
 #include <Imath/half.h>
+#include <openexr.h>
 
 #include <algorithm>
 #include <cctype>
@@ -28,6 +32,7 @@
 #include <cstring>
 #include <fstream>
 #include <limits>
+#include <atomic>
 #include <mutex>
 #include <set>
 #include <stdexcept>
@@ -245,7 +250,9 @@ struct PartData {
   std::vector<Imath::half> halves;
 };
 
-void build_part(PartData& part, const Frame& f, const Outputs& outputs, Imf::Compression compression) {
+// `with_buffer` false: the header only (the ZIP path packs its chunks from the frame itself).
+void build_part(PartData& part, const Frame& f, const Outputs& outputs, Imf::Compression compression,
+                bool with_buffer) {
   const std::size_t n = f.pixel_count();
   part.header = Imf::Header(f.width, f.height);
   part.header.compression() = compression;
@@ -260,6 +267,12 @@ void build_part(PartData& part, const Frame& f, const Outputs& outputs, Imf::Com
                      Imf::StringAttribute("row-vector (p' = p * M); camera looks down -z; worldToNDC maps to "
                                           "OpenGL clip space, divide by w for NDC"));
 
+  if (!with_buffer) {
+    for (const auto& c : kChannels)
+      if (outputs.has(group_output(c.group)))
+        part.header.channels().insert(c.name, Imf::Channel(file_type(c.group, outputs.pixel_type)));
+    return;
+  }
   std::size_t half_planes = 0;
   for (const auto& c : kChannels)
     if (outputs.has(group_output(c.group)) && file_type(c.group, outputs.pixel_type) == Imf::HALF &&
@@ -559,6 +572,173 @@ std::vector<std::uint8_t> read_file_bytes(const std::string& path) {
   return bytes;
 }
 
+// ---- ZIP / ZIPS through OpenEXRCore -----------------------------------------------------------
+
+std::atomic<int> g_exr_threads{0};  // 0: not set, use the hardware's count
+std::once_flag g_openexr_pool_once;
+
+int resolved_threads(int threads) {
+  if (threads > 0) return threads;
+  const unsigned hw = std::thread::hardware_concurrency();
+  return hw == 0 ? 1 : int(hw);
+}
+
+// OpenEXR's own pool gets the same count as clshade's chunks, also in a process that never calls
+// set_exr_threads (OpenEXR's default is no threads at all).
+void ensure_openexr_pool() {
+  std::call_once(g_openexr_pool_once, [] {
+    if (g_exr_threads.load() == 0) Imf::setGlobalThreadCount(resolved_threads(0));
+  });
+}
+
+// The file grows in a byte vector: OpenEXRCore writes at explicit offsets (the chunk offset table
+// goes back in once a part's chunks are written).
+struct CoreStream {
+  std::vector<std::uint8_t>* bytes;
+  std::string error;  // the last message OpenEXRCore reported
+};
+
+std::int64_t core_write(exr_const_context_t, void* user, const void* buffer, std::uint64_t size, std::uint64_t offset,
+                        exr_stream_error_func_ptr_t) {
+  auto& out = *static_cast<CoreStream*>(user)->bytes;
+  if (offset + size > out.size()) out.resize(std::size_t(offset + size));
+  if (size > 0) std::memcpy(out.data() + offset, buffer, std::size_t(size));
+  return std::int64_t(size);
+}
+
+void core_error(exr_const_context_t ctxt, exr_result_t, const char* message) {
+  void* user = nullptr;
+  if (exr_get_user_data(ctxt, &user) == EXR_ERR_SUCCESS && user)
+    static_cast<CoreStream*>(user)->error = message ? message : "";
+}
+
+struct CoreContext {
+  exr_context_t ctxt = nullptr;
+  CoreStream* stream = nullptr;
+  ~CoreContext() {
+    if (ctxt) exr_finish(&ctxt);
+  }
+  void check(exr_result_t rv, const std::string& what) const {
+    if (rv == EXR_ERR_SUCCESS) return;
+    const std::string detail = stream->error.empty() ? exr_get_default_error_message(rv) : stream->error;
+    throw std::runtime_error("EXR: encoding failed: " + what + ": " + detail);
+  }
+};
+
+exr_attr_box2i_t core_box(const Imath::Box2i& b) {
+  exr_attr_box2i_t r;
+  r.min.x = b.min.x;
+  r.min.y = b.min.y;
+  r.max.x = b.max.x;
+  r.max.y = b.max.y;
+  return r;
+}
+
+exr_pixel_type_t core_pixel_type(Imf::PixelType t) {
+  return t == Imf::HALF ? EXR_PIXEL_HALF : t == Imf::FLOAT ? EXR_PIXEL_FLOAT : EXR_PIXEL_UINT;
+}
+
+// Declares one part from the header build_part made (the one description of a part's header both
+// writers use). Attributes other than the required ones must be strings or m44f: build_part makes
+// no others, and a new type fails here loudly rather than going missing from the file.
+void core_add_part(const CoreContext& core, const Imf::Header& h, bool named) {
+  int index = -1;
+  core.check(exr_add_part(core.ctxt, named ? h.name().c_str() : nullptr, EXR_STORAGE_SCANLINE, &index), "add part");
+  const exr_attr_box2i_t display = core_box(h.displayWindow()), data = core_box(h.dataWindow());
+  exr_attr_v2f_t centre;
+  centre.x = h.screenWindowCenter().x;
+  centre.y = h.screenWindowCenter().y;
+  if (h.lineOrder() != Imf::INCREASING_Y) throw std::logic_error("EXR: the ZIP writer writes increasing y only");
+  const exr_compression_t comp = h.compression() == Imf::ZIP_COMPRESSION ? EXR_COMPRESSION_ZIP : EXR_COMPRESSION_ZIPS;
+  core.check(exr_initialize_required_attr(core.ctxt, index, &display, &data, h.pixelAspectRatio(), &centre,
+                                          h.screenWindowWidth(), EXR_LINEORDER_INCREASING_Y, comp),
+             "required attributes");
+  for (auto it = h.channels().begin(); it != h.channels().end(); ++it) {
+    const Imf::Channel& c = it.channel();
+    const int rv = exr_add_channel(core.ctxt, index, it.name(), core_pixel_type(c.type),
+                                   c.pLinear ? EXR_PERCEPTUALLY_LINEAR : EXR_PERCEPTUALLY_LOGARITHMIC, c.xSampling,
+                                   c.ySampling);
+    core.check(exr_result_t(rv), std::string("channel ") + it.name());
+  }
+  static const std::set<std::string> required = {"channels",         "compression",        "dataWindow",
+                                                 "displayWindow",    "lineOrder",          "pixelAspectRatio",
+                                                 "screenWindowCenter", "screenWindowWidth", "name", "type"};
+  for (auto it = h.begin(); it != h.end(); ++it) {
+    const std::string name = it.name();
+    if (required.count(name)) continue;
+    if (name.size() > 31) core.check(exr_set_longname_support(core.ctxt, 1), "long names");
+    if (const auto* str = dynamic_cast<const Imf::StringAttribute*>(&it.attribute())) {
+      core.check(exr_attr_set_string(core.ctxt, index, name.c_str(), str->value().c_str()), "attribute " + name);
+    } else if (const auto* m = dynamic_cast<const Imf::M44fAttribute*>(&it.attribute())) {
+      exr_attr_m44f_t v;
+      for (int i = 0; i < 4; ++i)
+        for (int j = 0; j < 4; ++j) v.m[4 * i + j] = m->value()[i][j];  // row by row, as the file stores an m44f
+      core.check(exr_attr_set_m44f(core.ctxt, index, name.c_str(), &v), "attribute " + name);
+    } else {
+      throw std::logic_error(std::string("EXR: the ZIP writer has no translation for attribute type ") +
+                             it.attribute().typeName());
+    }
+  }
+}
+
+// Where each channel of a part comes from (in the order the header lists them, which is the file's).
+exr_zip::PartSource zip_source(const Frame& f, const Imf::Header& h, const Outputs& outputs) {
+  exr_zip::PartSource src;
+  src.width = f.width;
+  src.height = f.height;
+  for (auto it = h.channels().begin(); it != h.channels().end(); ++it) {
+    const ChannelSpec* spec = nullptr;
+    for (const auto& c : kChannels)
+      if (std::strcmp(c.name, it.name()) == 0) spec = &c;
+    if (!spec) throw std::logic_error(std::string("EXR: unknown channel ") + it.name());
+    const std::size_t offset = std::size_t(spec->plane) * f.pixel_count();
+    const Imf::PixelType t = file_type(spec->group, outputs.pixel_type);
+    exr_zip::ChannelSource c;
+    if (t == Imf::UINT) {
+      c = {exr_zip::Sample::uint_bits, f.id.data() + offset};
+    } else if (const auto* packed = packed_halves(f, spec->group)) {
+      c = {exr_zip::Sample::half_bits, packed->data() + offset};
+    } else {
+      c = {t == Imf::HALF ? exr_zip::Sample::half_from_float : exr_zip::Sample::float_bits,
+           float_planes(f, spec->group).data() + offset};
+    }
+    src.channels.push_back(c);
+  }
+  return src;
+}
+
+std::vector<std::uint8_t> encode_zip_core(const std::vector<Frame>& frames, const Outputs& outputs, bool multipart,
+                                          std::vector<PartData>& parts, Imf::Compression compression, int level) {
+  const int lines = compression == Imf::ZIP_COMPRESSION ? exr_zip::kZipLines : exr_zip::kZipsLines;
+  std::vector<exr_zip::PartSource> sources;
+  for (std::size_t i = 0; i < frames.size(); ++i) sources.push_back(zip_source(frames[i], parts[i].header, outputs));
+  const auto chunks = exr_zip::compress_parts(sources, lines, level, resolved_threads(g_exr_threads.load()));
+
+  std::vector<std::uint8_t> bytes;
+  std::size_t total = 0;
+  for (const auto& part : chunks)
+    for (const auto& c : part) total += c.size() + 12;
+  bytes.reserve(total + 65536);
+  CoreStream stream{&bytes, {}};
+  exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
+  init.user_data = &stream;
+  init.write_fn = &core_write;
+  init.error_handler_fn = &core_error;
+  CoreContext core;
+  core.stream = &stream;
+  core.check(exr_start_write(&core.ctxt, "<memory>", EXR_WRITE_FILE_DIRECTLY, &init), "start");
+  for (const auto& p : parts) core_add_part(core, p.header, multipart);
+  core.check(exr_write_header(core.ctxt), "header");
+  for (std::size_t p = 0; p < chunks.size(); ++p)
+    for (std::size_t c = 0; c < chunks[p].size(); ++c)
+      core.check(exr_write_scanline_chunk(core.ctxt, int(p), int(c) * lines, chunks[p][c].data(), chunks[p][c].size()),
+                 "chunk " + std::to_string(c) + " of part " + std::to_string(p));
+  exr_result_t rv = exr_finish(&core.ctxt);
+  core.ctxt = nullptr;
+  core.check(rv, "finish");
+  return bytes;
+}
+
 }  // namespace
 
 const std::vector<std::string>& exr_compression_names() {
@@ -570,7 +750,8 @@ const std::vector<std::string>& exr_compression_names() {
   return names;
 }
 
-std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Outputs& outputs, bool multipart) {
+std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Outputs& outputs, bool multipart,
+                                     const ExrEncodeOptions& options) {
   if (frames.empty()) throw std::invalid_argument("EXR: no frames to encode");
   if (!multipart && frames.size() != 1)
     throw std::invalid_argument("EXR: a single-part file holds one frame, got " + std::to_string(frames.size()));
@@ -584,8 +765,33 @@ std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Out
   }
   if (frames.size() > 9999) throw std::invalid_argument("EXR: at most 9999 frames per file");
 
+  if (options.zip_level < 1 || options.zip_level > 12)
+    throw std::invalid_argument("EXR: zip level " + std::to_string(options.zip_level) + " is outside 1..12");
+
+  const bool zip = compression == Imf::ZIP_COMPRESSION || compression == Imf::ZIPS_COMPRESSION;
+  const bool ours = zip && !options.openexr_zip;
   std::vector<PartData> parts(frames.size());
-  for (std::size_t i = 0; i < frames.size(); ++i) build_part(parts[i], frames[i], outputs, compression);
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    build_part(parts[i], frames[i], outputs, compression, !ours);
+    if (multipart) {
+      char name[32];
+      std::snprintf(name, sizeof name, "frame%04zu", i);
+      parts[i].header.setName(name);
+      parts[i].header.setType(Imf::SCANLINEIMAGE);
+    }
+  }
+  if (ours) {
+    try {
+      return encode_zip_core(frames, outputs, multipart, parts, compression, options.zip_level);
+    } catch (const std::bad_alloc&) {
+      throw;
+    } catch (const std::runtime_error&) {
+      throw;
+    } catch (const std::exception& e) {
+      throw std::runtime_error(std::string("EXR: encoding failed: ") + e.what());
+    }
+  }
+  ensure_openexr_pool();
 
   std::vector<std::uint8_t> bytes;
   try {
@@ -600,13 +806,7 @@ std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Out
       file->writePixels(frames[0].height);
     } else {
       std::vector<Imf::Header> headers;
-      for (std::size_t i = 0; i < parts.size(); ++i) {
-        char name[32];
-        std::snprintf(name, sizeof name, "frame%04zu", i);
-        parts[i].header.setName(name);
-        parts[i].header.setType(Imf::SCANLINEIMAGE);
-        headers.push_back(parts[i].header);
-      }
+      for (const auto& p : parts) headers.push_back(p.header);
       std::unique_ptr<Imf::MultiPartOutputFile> file;
       {
         std::lock_guard<std::mutex> lock(open_mutex());
@@ -698,8 +898,11 @@ std::vector<ExrPartInfo> inspect_exr(const std::vector<std::uint8_t>& bytes) {
 
 void set_exr_threads(int threads) {
   if (threads < 0) throw std::invalid_argument("EXR: thread count must be >= 0");
-  const unsigned hw = std::thread::hardware_concurrency();
-  Imf::setGlobalThreadCount(threads == 0 ? int(hw == 0 ? 1 : hw) : threads);
+  std::call_once(g_openexr_pool_once, [] {});  // an explicit count wins over the first-use default
+  g_exr_threads = threads;
+  Imf::setGlobalThreadCount(resolved_threads(threads));
 }
+
+int exr_threads() { return resolved_threads(g_exr_threads.load()); }
 
 }  // namespace clshade

@@ -11,12 +11,22 @@
 
 namespace clshade {
 
+// How encode_exr compresses. ZIP and ZIPS chunks are compressed by clshade (libdeflate, on
+// exr_threads() threads; render/image/exr_zip.h) and written by OpenEXRCore; every other
+// compression is OpenEXR's own (its global thread pool, the same thread count).
+constexpr int kDefaultExrZipLevel = 4;  // libdeflate level 1..12 (docs/opencl.md: the size/time table)
+struct ExrEncodeOptions {
+  int zip_level = kDefaultExrZipLevel;
+  bool openexr_zip = false;  // ZIP/ZIPS through OpenEXR's C++ writer (zlib) instead: the old path, for tests and bench/
+};
+
 // Channel names and types follow docs/scene.md ("Outputs"). Part names "frame0000", ... when
-// `multipart` (a batch), even for one frame. Uses OpenEXR's global thread pool. worldToCamera and
+// `multipart` (a batch), even for one frame. worldToCamera and
 // worldToNDC are stored in OpenEXR's row-vector convention (p' = p * M), i.e. the transpose of the
 // column-vector math, which is the same 16 floats in the same order as glm's column-major storage.
 // Throws std::invalid_argument for an unknown compression or planes that do not match `outputs`.
-std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Outputs& outputs, bool multipart);
+std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Outputs& outputs, bool multipart,
+                                     const ExrEncodeOptions& options = {});
 void write_exr_file(const std::string& path, const std::vector<Frame>& frames, const Outputs& outputs,
                     bool multipart);
 
@@ -53,7 +63,9 @@ std::vector<ExrPartInfo> inspect_exr(const std::vector<std::uint8_t>& bytes);
 // The compression names encode_exr accepts (lower case, as OpenEXR 3.1 spells them).
 const std::vector<std::string>& exr_compression_names();
 
-// Sets OpenEXR's global thread count (0 = hardware concurrency).
+// Sets the encoder's thread count, for clshade's ZIP/ZIPS chunks and OpenEXR's global pool alike
+// (0 = hardware concurrency, which is also what a process that never calls this gets).
 void set_exr_threads(int threads);
+int exr_threads();  // the count in effect (>= 1)
 
 }  // namespace clshade

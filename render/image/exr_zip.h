@@ -1,0 +1,44 @@
+// EXR ZIP / ZIPS chunk compression done by us, so that it runs on every core with libdeflate: the
+// scanlines of a chunk packed as the file stores them, the spec's byte split and delta predictor,
+// a zlib stream. exr.cpp hands the finished chunks to OpenEXRCore, which writes the file.
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+namespace clshade::exr_zip {
+
+// Where a channel's samples come from and how the file stores them.
+enum class Sample {
+  half_from_float,  // float plane, stored as half (rounded to nearest even, as Imath::half)
+  half_bits,        // binary16 plane, stored as it is
+  float_bits,       // float plane, stored as float
+  uint_bits,        // uint32 plane, stored as uint
+};
+
+struct ChannelSource {
+  Sample sample = Sample::float_bits;
+  const void* plane = nullptr;  // width * height samples, row 0 first
+};
+
+// One scanline part: its size and its channels in the file's order (sorted by name).
+struct PartSource {
+  int width = 0, height = 0;
+  std::vector<ChannelSource> channels;
+};
+
+constexpr int kZipLines = 16;  // scanlines per chunk: ZIP 16, ZIPS 1 (the spec's fixed values)
+constexpr int kZipsLines = 1;
+
+// The bytes of chunk `chunk` as stored uncompressed: per line, per channel, `width` little-endian samples.
+std::vector<std::uint8_t> pack_chunk(const PartSource& part, int lines_per_chunk, int chunk);
+
+// Every chunk of every part, compressed at libdeflate `level` (1..12) on `threads` threads
+// (>= 1); result[p][c] is chunk c of part p as it goes into the file: the zlib stream, or the packed
+// bytes themselves where compressing would not make them smaller (what OpenEXR's readers expect).
+std::vector<std::vector<std::vector<std::uint8_t>>> compress_parts(const std::vector<PartSource>& parts,
+                                                                  int lines_per_chunk, int level, int threads);
+
+int chunk_count(const PartSource& part, int lines_per_chunk);
+
+}  // namespace clshade::exr_zip

@@ -1,0 +1,324 @@
+// Tests of render/image/exr_zip.h and of encode_exr's ZIP/ZIPS path through it: the chunk layout
+// against hand-packed bytes, the spec's transform undone independently (zlib + the inverse
+// predictor and interleave written here), decode == frame bit for bit for every channel type,
+// compression, size and thread count, the same decoded frames and header as OpenEXR's own writer,
+// and the file size against OpenEXR's writer.
+#include "render/image/exr_zip.h"
+
+#include <gtest/gtest.h>
+#include <zlib.h>
+
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <random>
+#include <string>
+#include <thread>
+
+#include "render/image/exr.h"
+#include "render/image/half.h"
+
+namespace clshade {
+namespace {
+
+const Outputs kAll{{OutputChannel::rgba, OutputChannel::z, OutputChannel::n, OutputChannel::p, OutputChannel::albedo,
+                    OutputChannel::id},
+                   PixelType::float32,
+                   "zip"};
+
+Outputs with(Outputs o, PixelType pt, const std::string& compression) {
+  o.pixel_type = pt;
+  o.compression = compression;
+  return o;
+}
+
+// Every plane filled; `noisy`: random values (incompressible), else a shaded disc on an empty
+// background, like a render (compressible).
+Frame make_frame(int w, int h, unsigned seed, bool noisy) {
+  Frame f;
+  f.width = w;
+  f.height = h;
+  const std::size_t n = f.pixel_count();
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(-4.0f, 4.0f);
+  f.rgba.assign(4 * n, 0.0f);
+  f.z.assign(n, std::numeric_limits<float>::infinity());
+  f.normal.assign(3 * n, 0.0f);
+  f.position.assign(3 * n, 0.0f);
+  f.albedo.assign(3 * n, 0.0f);
+  f.id.assign(n, kEmptyId);
+  const float cx = 0.5f * float(w), cy = 0.5f * float(h), r = 0.45f * float(std::min(w, h)) + 0.5f;
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      const std::size_t i = std::size_t(y) * std::size_t(w) + std::size_t(x);
+      const float dx = (float(x) + 0.5f - cx) / r, dy = (float(y) + 0.5f - cy) / r;
+      const bool inside = noisy || dx * dx + dy * dy < 1.0f;
+      if (!inside) continue;
+      const float nz = noisy ? u(rng) : std::sqrt(std::max(0.0f, 1.0f - dx * dx - dy * dy));
+      for (int c = 0; c < 4; ++c) f.rgba[std::size_t(c) * n + i] = noisy ? u(rng) : 0.1f * float(c + 1) * nz;
+      f.z[i] = noisy ? std::abs(u(rng)) + 0.5f : 5.0f - nz;
+      for (int c = 0; c < 3; ++c) {
+        f.normal[std::size_t(c) * n + i] = noisy ? u(rng) : (c == 0 ? dx : c == 1 ? dy : nz);
+        f.position[std::size_t(c) * n + i] = noisy ? u(rng) : float(c) + dx;
+        f.albedo[std::size_t(c) * n + i] = noisy ? u(rng) : 0.2f * float(c + 1);
+      }
+      f.id[i] = noisy ? std::uint32_t(rng()) : 7u;
+    }
+  f.rgba[0] = -0.0f;
+  if (n > 1) f.id[n - 1] = 0xFFFFFFFEu;
+  f.world_to_camera[3][0] = 1.5f;
+  f.world_to_ndc[1][2] = -2.25f;
+  f.attributes = {{"backend", "test"}, {"a-rather-long-attribute-name-over-31-chars", "long"}};
+  return f;
+}
+
+std::vector<float> as_half(const std::vector<float>& v) {
+  std::vector<float> q(v.size());
+  for (std::size_t i = 0; i < v.size(); ++i) q[i] = half_to_float(float_to_half(v[i]));
+  return q;
+}
+
+template <class T>
+::testing::AssertionResult bits_equal(const std::vector<T>& got, const std::vector<T>& want, const char* what) {
+  if (got.size() != want.size())
+    return ::testing::AssertionFailure() << what << ": " << got.size() << " values, expected " << want.size();
+  for (std::size_t i = 0; i < got.size(); ++i)
+    if (std::memcmp(&got[i], &want[i], sizeof(T)) != 0)
+      return ::testing::AssertionFailure() << what << ": first difference at value " << i;
+  return ::testing::AssertionSuccess();
+}
+
+// The frame as a file of pixel type `pt` must decode: float channels exact, half ones the rounded floats.
+void expect_decodes_to(const std::vector<std::uint8_t>& bytes, const Frame& f, PixelType pt, const std::string& ctx) {
+  SCOPED_TRACE(ctx);
+  const std::vector<Frame> back = decode_exr(bytes, {});
+  ASSERT_EQ(back.size(), 1u);
+  const Frame& g = back[0];
+  ASSERT_EQ(g.width, f.width);
+  ASSERT_EQ(g.height, f.height);
+  const bool half = pt == PixelType::half;
+  EXPECT_TRUE(bits_equal(g.rgba, half ? as_half(f.rgba) : f.rgba, "rgba"));
+  EXPECT_TRUE(bits_equal(g.albedo, half ? as_half(f.albedo) : f.albedo, "albedo"));
+  EXPECT_TRUE(bits_equal(g.z, f.z, "z"));
+  EXPECT_TRUE(bits_equal(g.normal, f.normal, "n"));
+  EXPECT_TRUE(bits_equal(g.position, f.position, "p"));
+  EXPECT_TRUE(bits_equal(g.id, f.id, "id"));
+  EXPECT_EQ(g.world_to_camera, f.world_to_camera);
+  EXPECT_EQ(g.world_to_ndc, f.world_to_ndc);
+}
+
+ExrEncodeOptions openexr_writer() {
+  ExrEncodeOptions o;
+  o.openexr_zip = true;
+  return o;
+}
+
+struct ThreadsGuard {
+  ~ThreadsGuard() { set_exr_threads(0); }
+};
+
+// ---- Chunk layout and transform --------------------------------------------------------------
+
+TEST(ExrZipChunks, PackedBytesAreTheFileLayout) {
+  // 2x3 part: a half channel from floats, a binary16 channel, a float and a uint channel.
+  const std::vector<float> hf = {1.0f, -2.0f, 0.5f, 0.0f, 65504.0f, -0.0f};
+  const std::vector<std::uint16_t> hb = {0x1234, 0xabcd, 0, 1, 2, 3};
+  const std::vector<float> fl = {1.0f, 2.0f, 3.0f, 4.0f, 5.0f, 6.0f};
+  const std::vector<std::uint32_t> ui = {0x01020304u, 0xa0b0c0d0u, 0, 0, 0, 0xffffffffu};
+  exr_zip::PartSource part;
+  part.width = 2;
+  part.height = 3;
+  part.channels = {{exr_zip::Sample::half_from_float, hf.data()},
+                   {exr_zip::Sample::half_bits, hb.data()},
+                   {exr_zip::Sample::float_bits, fl.data()},
+                   {exr_zip::Sample::uint_bits, ui.data()}};
+  // Line 0 by hand: half 1.0 = 0x3c00, -2.0 = 0xc000; 0x1234, 0xabcd; float 1.0 = 0x3f800000,
+  // 2.0 = 0x40000000; the uints; each little-endian.
+  const std::vector<std::uint8_t> line0 = {0x00, 0x3c, 0x00, 0xc0, 0x34, 0x12, 0xcd, 0xab, 0x00, 0x00, 0x80, 0x3f,
+                                           0x00, 0x00, 0x00, 0x40, 0x04, 0x03, 0x02, 0x01, 0xd0, 0xc0, 0xb0, 0xa0};
+  EXPECT_EQ(exr_zip::pack_chunk(part, 1, 0), line0);
+  const std::vector<std::uint8_t> all = exr_zip::pack_chunk(part, 16, 0);  // one chunk, 3 lines
+  ASSERT_EQ(all.size(), 3 * line0.size());
+  EXPECT_TRUE(std::equal(line0.begin(), line0.end(), all.begin()));
+  // Line 2: half 65504 = 0x7bff, -0.0 = 0x8000; 2, 3; 5.0 = 0x40a00000, 6.0 = 0x40c00000; 0, ~0.
+  const std::vector<std::uint8_t> line2 = {0xff, 0x7b, 0x00, 0x80, 0x02, 0x00, 0x03, 0x00, 0x00, 0x00, 0xa0, 0x40,
+                                           0x00, 0x00, 0xc0, 0x40, 0x00, 0x00, 0x00, 0x00, 0xff, 0xff, 0xff, 0xff};
+  EXPECT_EQ(exr_zip::pack_chunk(part, 1, 2), line2);
+  EXPECT_EQ(exr_zip::chunk_count(part, 16), 1);
+  EXPECT_EQ(exr_zip::chunk_count(part, 1), 3);
+}
+
+// Undoes a chunk the way the spec describes a reader doing it, written here independently:
+// zlib inflate, then p -> t (t[i] = p[i] + t[i-1] - 128), then interleave the halves back.
+std::vector<std::uint8_t> undo_zip(const std::vector<std::uint8_t>& chunk, std::size_t raw_size) {
+  if (chunk.size() == raw_size) return chunk;  // stored as is
+  std::vector<std::uint8_t> p(raw_size);
+  uLongf got = uLongf(raw_size);
+  EXPECT_EQ(uncompress(p.data(), &got, chunk.data(), uLong(chunk.size())), Z_OK);
+  EXPECT_EQ(got, uLongf(raw_size));
+  for (std::size_t i = 1; i < p.size(); ++i) p[i] = std::uint8_t(p[i] + p[i - 1] - 128);
+  std::vector<std::uint8_t> out(raw_size);
+  const std::size_t half = (raw_size + 1) / 2;
+  for (std::size_t i = 0; i < raw_size; ++i) out[i] = (i % 2 == 0) ? p[i / 2] : p[half + i / 2];
+  return out;
+}
+
+TEST(ExrZipChunks, ZlibStreamUndoesToThePackedBytes) {
+  const Frame f = make_frame(37, 35, 3, false);  // 35 lines: ZIP chunks 16, 16, 3
+  exr_zip::PartSource part;
+  part.width = f.width;
+  part.height = f.height;
+  part.channels = {{exr_zip::Sample::half_from_float, f.rgba.data()},
+                   {exr_zip::Sample::float_bits, f.z.data()},
+                   {exr_zip::Sample::uint_bits, f.id.data()}};
+  for (int lines : {exr_zip::kZipLines, exr_zip::kZipsLines}) {
+    for (int threads : {1, 3}) {
+      const auto out = exr_zip::compress_parts({part, part}, lines, 4, threads);
+      ASSERT_EQ(out.size(), 2u);
+      for (const auto& chunks : out) {
+        ASSERT_EQ(int(chunks.size()), exr_zip::chunk_count(part, lines));
+        for (int c = 0; c < int(chunks.size()); ++c) {
+          const std::vector<std::uint8_t> raw = exr_zip::pack_chunk(part, lines, c);
+          EXPECT_LT(chunks[std::size_t(c)].size(), raw.size()) << "a smooth chunk compresses";
+          EXPECT_EQ(undo_zip(chunks[std::size_t(c)], raw.size()), raw) << "lines " << lines << " chunk " << c;
+        }
+      }
+    }
+  }
+}
+
+TEST(ExrZipChunks, IncompressibleChunksAreStoredAsPacked) {
+  const Frame f = make_frame(19, 20, 4, true);
+  exr_zip::PartSource part;
+  part.width = f.width;
+  part.height = f.height;
+  part.channels = {{exr_zip::Sample::uint_bits, f.id.data()}};  // random 32-bit words
+  const auto out = exr_zip::compress_parts({part}, exr_zip::kZipLines, 6, 2);
+  ASSERT_EQ(out.at(0).size(), 2u);
+  for (int c = 0; c < 2; ++c) EXPECT_EQ(out[0][std::size_t(c)], exr_zip::pack_chunk(part, exr_zip::kZipLines, c));
+  EXPECT_THROW(exr_zip::compress_parts({part}, 32, 4, 1), std::invalid_argument);  // not ZIP's or ZIPS's
+  EXPECT_THROW(exr_zip::compress_parts({part}, 16, 0, 1), std::invalid_argument);
+  EXPECT_THROW(exr_zip::compress_parts({part}, 16, 13, 1), std::invalid_argument);
+}
+
+// ---- encode_exr through the ZIP path ---------------------------------------------------------
+
+TEST(ExrZipEncode, DecodesBitExactForEveryTypeSizeAndThreadCount) {
+  ThreadsGuard guard;
+  for (const auto& [w, h] : {std::pair{1, 1}, {17, 33}, {64, 16}, {40, 17}, {3, 200}}) {
+    for (const bool noisy : {false, true}) {
+      const Frame f = make_frame(w, h, unsigned(w * 131 + h), noisy);
+      for (const auto pt : {PixelType::half, PixelType::float32}) {
+        for (const std::string comp : {"zip", "zips"}) {
+          for (const int threads : {1, 2, 5}) {
+            set_exr_threads(threads);
+            const std::string ctx = std::to_string(w) + "x" + std::to_string(h) + (noisy ? " noisy " : " smooth ") +
+                                    pixel_type_name(pt) + " " + comp + " threads " + std::to_string(threads);
+            expect_decodes_to(encode_exr({f}, with(kAll, pt, comp), false), f, pt, ctx);
+          }
+        }
+      }
+    }
+  }
+}
+
+TEST(ExrZipEncode, DevicePackedHalvesEncodeAsTheirFloats) {
+  Frame f = make_frame(23, 18, 5, false);
+  Frame packed = f;
+  packed.rgba_half.resize(packed.rgba.size());
+  for (std::size_t i = 0; i < packed.rgba.size(); ++i) packed.rgba_half[i] = float_to_half(packed.rgba[i]);
+  packed.rgba.clear();
+  const Outputs o = with(kAll, PixelType::half, "zip");
+  EXPECT_EQ(encode_exr({packed}, o, false), encode_exr({f}, o, false));
+  expect_decodes_to(encode_exr({packed}, o, false), f, PixelType::half, "packed");
+}
+
+TEST(ExrZipEncode, SameFramesAndHeaderAsOpenExrsWriter) {
+  const Frame f = make_frame(29, 41, 6, false);
+  for (const auto pt : {PixelType::half, PixelType::float32}) {
+    for (const std::string comp : {"zip", "zips"}) {
+      SCOPED_TRACE(std::string(pixel_type_name(pt)) + " " + comp);
+      const Outputs o = with(kAll, pt, comp);
+      const auto ours = encode_exr({f}, o, false), theirs = encode_exr({f}, o, false, openexr_writer());
+      EXPECT_NE(ours, theirs);  // different deflate streams: the comparison below means something
+      const Frame a = decode_exr(ours, {}).at(0), b = decode_exr(theirs, {}).at(0);
+      EXPECT_TRUE(bits_equal(a.rgba, b.rgba, "rgba"));
+      EXPECT_TRUE(bits_equal(a.z, b.z, "z"));
+      EXPECT_TRUE(bits_equal(a.id, b.id, "id"));
+      EXPECT_TRUE(bits_equal(a.albedo, b.albedo, "albedo"));
+      EXPECT_EQ(a.attributes, b.attributes);
+      const ExrPartInfo x = inspect_exr(ours).at(0), y = inspect_exr(theirs).at(0);
+      EXPECT_EQ(x.name, y.name);
+      EXPECT_EQ(x.compression, comp);
+      EXPECT_EQ(x.compression, y.compression);
+      EXPECT_EQ(x.string_attributes, y.string_attributes);
+      EXPECT_TRUE(x.has_world_to_camera && x.has_world_to_ndc);
+      ASSERT_EQ(x.channels.size(), y.channels.size());
+      for (std::size_t i = 0; i < x.channels.size(); ++i) {
+        EXPECT_EQ(x.channels[i].name, y.channels[i].name);
+        EXPECT_EQ(x.channels[i].type, y.channels[i].type);
+      }
+    }
+  }
+}
+
+TEST(ExrZipEncode, MultiPartBatch) {
+  std::vector<Frame> frames;
+  for (int i = 0; i < 3; ++i) frames.push_back(make_frame(17, 33, unsigned(10 + i), i == 1));
+  for (const std::string comp : {"zip", "zips"}) {
+    const auto bytes = encode_exr(frames, with(kAll, PixelType::half, comp), true);
+    const auto back = decode_exr(bytes, {});
+    ASSERT_EQ(back.size(), 3u);
+    const auto infos = inspect_exr(bytes);
+    for (int i = 0; i < 3; ++i) {
+      char name[16];
+      std::snprintf(name, sizeof name, "frame%04d", i);
+      EXPECT_EQ(infos.at(std::size_t(i)).name, name);
+      EXPECT_TRUE(bits_equal(back[std::size_t(i)].rgba, as_half(frames[std::size_t(i)].rgba), "rgba"));
+      EXPECT_TRUE(bits_equal(back[std::size_t(i)].id, frames[std::size_t(i)].id, "id"));
+      EXPECT_TRUE(bits_equal(back[std::size_t(i)].z, frames[std::size_t(i)].z, "z"));
+    }
+    const auto theirs = decode_exr(encode_exr(frames, with(kAll, PixelType::half, comp), true, openexr_writer()), {});
+    for (int i = 0; i < 3; ++i)
+      EXPECT_TRUE(bits_equal(back[std::size_t(i)].normal, theirs[std::size_t(i)].normal, "n"));
+  }
+  EXPECT_EQ(inspect_exr(encode_exr({frames[0]}, kAll, true)).at(0).name, "frame0000");
+}
+
+// The default (libdeflate at kDefaultExrZipLevel) against OpenEXR's writer on a render-like
+// frame: the issue allows 5 % growth at most.
+TEST(ExrZipEncode, DefaultSizeWithinFivePercentOfOpenExrs) {
+  Frame f = make_frame(480, 270, 7, false);
+  for (const auto pt : {PixelType::half, PixelType::float32}) {
+    for (const std::string comp : {"zip", "zips"}) {
+      Outputs o;  // rgba + z, as the default request
+      o.pixel_type = pt;
+      o.compression = comp;
+      const double ours = double(encode_exr({f}, o, false).size());
+      const double theirs = double(encode_exr({f}, o, false, openexr_writer()).size());
+      EXPECT_LE(ours, 1.05 * theirs) << pixel_type_name(pt) << " " << comp << ": " << ours << " vs " << theirs;
+    }
+  }
+}
+
+TEST(ExrZipEncode, LevelAndThreadsValidated) {
+  const Frame f = make_frame(4, 4, 8, false);
+  ExrEncodeOptions bad;
+  bad.zip_level = 0;
+  EXPECT_THROW(encode_exr({f}, kAll, false, bad), std::invalid_argument);
+  bad.zip_level = 13;
+  EXPECT_THROW(encode_exr({f}, kAll, false, bad), std::invalid_argument);
+  ExrEncodeOptions best;
+  best.zip_level = 12;
+  expect_decodes_to(encode_exr({f}, kAll, false, best), f, PixelType::float32, "level 12");
+  ThreadsGuard guard;
+  set_exr_threads(0);
+  EXPECT_EQ(exr_threads(), int(std::max(1u, std::thread::hardware_concurrency())));
+  set_exr_threads(3);
+  EXPECT_EQ(exr_threads(), 3);
+  EXPECT_THROW(set_exr_threads(-2), std::invalid_argument);
+  EXPECT_EQ(exr_threads(), 3);
+}
+
+}  // namespace
+}  // namespace clshade
