@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <fstream>
 #include <functional>
 #include <limits>
@@ -58,21 +59,31 @@ std::string cpu_model() {
 }
 
 struct Run {
-  double ms = 0;
+  double ms = 0;      // wall, median
+  double cpu_ms = 0;  // process CPU time (all threads), median: steadier than wall on a shared machine
   std::size_t bytes = 0;
 };
+
+double process_cpu_ms() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return double(t.tv_sec) * 1e3 + double(t.tv_nsec) / 1e6;
+}
 
 Run time_encode(const clshade::Frame& f, const clshade::Outputs& o, const clshade::ExrEncodeOptions& opt, int threads,
                 int repeats) {
   clshade::set_exr_threads(threads);
-  std::vector<double> times;
+  std::vector<double> times, cpu;
   Run r;
   for (int i = 0; i < repeats; ++i) {
+    const double c0 = process_cpu_ms();
     const auto t0 = std::chrono::steady_clock::now();
     r.bytes = clshade::encode_exr({f}, o, false, opt).size();
     times.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    cpu.push_back(process_cpu_ms() - c0);
   }
   r.ms = median(times);
+  r.cpu_ms = median(cpu);
   return r;
 }
 
@@ -95,12 +106,13 @@ int main(int argc, char** argv) {
   std::printf("EXR encode, 1920x1080 R,G,B,A + Z float, median of %d; CPU: %s, %d hardware threads\n", repeats,
               cpu_model().c_str(), hw);
   std::printf("half colour comes device-packed (Frame::rgba_half), as from the OpenCL backend\n");
-  std::printf("MB/s/core = uncompressed MB / seconds / threads\n\n");
+  std::printf("MB/s/core = uncompressed MB / CPU seconds of the process (all its threads)\n\n");
 
   clshade::ExrEncodeOptions old_path;
   old_path.openexr_zip = true;
   const clshade::ExrEncodeOptions new_path;  // the default
-  std::printf("%-6s %-5s %-28s %7s %8s %9s %10s\n", "colour", "comp", "encoder", "threads", "MiB", "ms", "MB/s/core");
+  std::printf("%-6s %-5s %-20s %7s %8s %9s %9s %10s\n", "colour", "comp", "encoder", "threads", "MiB", "wall ms",
+              "CPU ms", "MB/s/core");
   for (const auto pt : {clshade::PixelType::half, clshade::PixelType::float32}) {
     for (const std::string comp : {"zip", "zips"}) {
       clshade::Outputs o;
@@ -113,28 +125,29 @@ int main(int argc, char** argv) {
         const Run r =
             time_encode(pt == clshade::PixelType::half ? packed : frame, o, ours ? new_path : old_path, threads, repeats);
         if (threads == hw) (ours ? new_ms : old_ms) = r.ms;
-        std::printf("%-6s %-5s %-28s %7d %8.3f %9.1f %10.1f\n", clshade::pixel_type_name(pt), comp.c_str(),
+        std::printf("%-6s %-5s %-20s %7d %8.3f %9.1f %9.1f %10.1f\n", clshade::pixel_type_name(pt), comp.c_str(),
                     ours ? "libdeflate (new)" : "OpenEXR zlib (old)", threads, double(r.bytes) / (1024.0 * 1024.0),
-                    r.ms, raw_mb(frame, o) / (r.ms / 1000.0) / threads);
+                    r.ms, r.cpu_ms, raw_mb(frame, o) / (r.cpu_ms / 1000.0));
       }
       std::printf("%-6s %-5s old/new at %d threads: %.2fx\n", clshade::pixel_type_name(pt), comp.c_str(), hw,
                   old_ms / new_ms);
     }
   }
 
-  std::printf("\nzip levels (RGBA half + Z, zip): libdeflate level, size, time at 1 and %d threads\n", hw);
+  std::printf("\nzip levels (RGBA half + Z, zip): libdeflate level, size, wall at 1 and %d threads, CPU at %d\n", hw,
+              hw);
   clshade::Outputs zo;  // rgba + z, half, zip
   const Run zlib_ref = time_encode(packed, zo, old_path, hw, repeats);
-  std::printf("%-18s %8s %8s %9s %9s\n", "level", "MiB", "vs old", "ms 1 th", "ms all");
-  std::printf("%-18s %8.3f %8s %9s %9.1f\n", "OpenEXR zlib (old)", double(zlib_ref.bytes) / (1024.0 * 1024.0), "1.000",
-              "-", zlib_ref.ms);
+  std::printf("%-18s %8s %8s %9s %9s %9s\n", "level", "MiB", "vs old", "ms 1 th", "ms all", "CPU ms");
+  std::printf("%-18s %8.3f %8s %9s %9.1f %9.1f\n", "OpenEXR zlib (old)", double(zlib_ref.bytes) / (1024.0 * 1024.0),
+              "1.000", "-", zlib_ref.ms, zlib_ref.cpu_ms);
   for (int level : {1, 2, 3, 4, 5, 6, 7, 8, 9, 12}) {
     clshade::ExrEncodeOptions opt;
     opt.zip_level = level;
     const int n = level > 9 ? std::min(repeats, 2) : repeats;  // 12 takes seconds
     const Run one = time_encode(packed, zo, opt, 1, n), all = time_encode(packed, zo, opt, hw, n);
-    std::printf("%-18d %8.3f %8.3f %9.1f %9.1f%s\n", level, double(all.bytes) / (1024.0 * 1024.0),
-                double(all.bytes) / double(zlib_ref.bytes), one.ms, all.ms,
+    std::printf("%-18d %8.3f %8.3f %9.1f %9.1f %9.1f%s\n", level, double(all.bytes) / (1024.0 * 1024.0),
+                double(all.bytes) / double(zlib_ref.bytes), one.ms, all.ms, all.cpu_ms,
                 level == clshade::kDefaultExrZipLevel ? "  (default)" : "");
   }
 
