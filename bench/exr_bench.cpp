@@ -70,15 +70,16 @@ double process_cpu_ms() {
   return double(t.tv_sec) * 1e3 + double(t.tv_nsec) / 1e6;
 }
 
-Run time_encode(const clshade::Frame& f, const clshade::Outputs& o, const clshade::ExrEncodeOptions& opt, int threads,
-                int repeats) {
+Run time_encode(const clshade::Frame& frame, const clshade::Outputs& o, const clshade::ExrEncodeOptions& opt,
+                int threads, int repeats) {
   clshade::set_exr_threads(threads);
+  const std::vector<clshade::Frame> f{frame};  // once: encode_exr({frame}, ...) would copy the frame every call
   std::vector<double> times, cpu;
   Run r;
   for (int i = 0; i < repeats; ++i) {
     const double c0 = process_cpu_ms();
     const auto t0 = std::chrono::steady_clock::now();
-    r.bytes = clshade::encode_exr({f}, o, false, opt).size();
+    r.bytes = clshade::encode_exr(f, o, false, opt).size();
     times.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
     cpu.push_back(process_cpu_ms() - c0);
   }
