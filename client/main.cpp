@@ -1,6 +1,7 @@
 // clshade: the command-line front end. Local commands (render, preview, gen, devices) run in-process;
 // with --server URL (or CLSHADE_SERVER) the same commands go to a clshade-server (client/remote.cpp).
 // Exit codes: 0 success, 2 bad request or usage (message names the path/line), 1 anything else.
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -146,6 +147,27 @@ std::string read_text(const std::string& path, std::uint64_t max_bytes) {
   std::string text = ss.str();
   if (text.size() > max_bytes) throw RequestError("", "scene is larger than " + std::to_string(max_bytes) + " bytes");
   return text;
+}
+
+// " (upload 0.1 ms, raster 4.2 ms, ...)": the backend's phases in kPhaseOrder, then any others.
+std::string phase_list(const PhaseTimes& times) {
+  if (times.empty() || (times.size() == 1 && times.count("render"))) return "";  // the reference: nothing to split
+  std::ostringstream os;
+  os.setf(std::ios::fixed);
+  os.precision(1);
+  bool first = true;
+  auto emit = [&](const std::string& name, double ms) {
+    os << (first ? " (" : ", ") << name << " " << ms << " ms";
+    first = false;
+  };
+  for (const char* name : kPhaseOrder)
+    if (const auto it = times.find(name); it != times.end()) emit(it->first, it->second);
+  for (const auto& [name, ms] : times)
+    if (std::find_if(std::begin(kPhaseOrder), std::end(kPhaseOrder), [&](const char* o) { return name == o; }) ==
+        std::end(kPhaseOrder))
+      emit(name, ms);
+  os << ")";
+  return os.str();
 }
 
 std::string channel_list(const Outputs& o) {
@@ -329,8 +351,11 @@ int cmd_render(Args& a) {
 #endif
   }
 
+  const auto t_verified = std::chrono::steady_clock::now();
   set_exr_threads(exr_threads);  // 0 (the default): every core, as --help says
-  write_exr_file(out_path, frames, scene.outputs, scene.batch);
+  const std::vector<std::uint8_t> exr = encode_exr(frames, scene.outputs, scene.batch);
+  const auto t_encoded = std::chrono::steady_clock::now();
+  write_exr_bytes(out_path, exr);
   const auto t3 = std::chrono::steady_clock::now();
   if (!quiet) {
     auto ms = [](auto d) { return std::chrono::duration<double, std::milli>(d).count(); };
@@ -338,8 +363,13 @@ int cmd_render(Args& a) {
               << scene.width << "x" << scene.height << ", channels " << channel_list(scene.outputs) << ", "
               << (scene.outputs.pixel_type == PixelType::half ? "half" : "float") << " colour, "
               << scene.outputs.compression << " compression\n";
+    // Only phases that ran, each measured where it ran; the backend's own phases inside "render".
     std::cout << "backend " << renderer->backend_name() << " on " << renderer->device_name() << "; parse+load "
-              << ms(t_parsed - t0) << " ms, backend start " << ms(t1 - t_parsed) << " ms, render " << ms(t2 - t1) << " ms, encode+write " << ms(t3 - t2) << " ms\n";
+              << ms(t_parsed - t0) << " ms, backend start " << ms(t1 - t_parsed) << " ms, render " << ms(t2 - t1)
+              << " ms" << phase_list(times);
+    if (verify) std::cout << ", verify " << ms(t_verified - t2) << " ms";
+    std::cout << ", encode " << ms(t_encoded - t_verified) << " ms (" << clshade::exr_threads() << " threads), write "
+              << ms(t3 - t_encoded) << " ms\n";
   }
   return status;
 }

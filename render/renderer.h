@@ -11,9 +11,17 @@
 
 namespace clshade {
 
-// Milliseconds per phase ("upload", "transform", "setup", "raster", "resolve", "shade",
-// "readback"), summed over the frames of one render call.
+// Milliseconds per phase, summed over the frames of one render call. A backend reports only the
+// phases it ran: the OpenCL pipeline "resolve+shade" when shading is fused into the resolve (the
+// default) and "resolve" plus "shade" when CLSHADE_CL_SPLIT_PHASES splits them; the reference one
+// "render" for everything.
 using PhaseTimes = std::map<std::string, double>;
+
+// The order reports list phases in (Server-Timing, the CLI): pipeline order, the request's own
+// phases around the backend's; names not listed follow in name order.
+inline constexpr const char* kPhaseOrder[] = {"parse",  "prepare", "upload",        "frame_alloc", "transform",
+                                              "setup",  "bin",     "raster",        "resolve",     "shade",
+                                              "resolve+shade",     "render",        "readback",    "encode"};
 
 class Renderer {
  public:

@@ -827,7 +827,10 @@ std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Out
 
 void write_exr_file(const std::string& path, const std::vector<Frame>& frames, const Outputs& outputs,
                     bool multipart) {
-  const std::vector<std::uint8_t> bytes = encode_exr(frames, outputs, multipart);
+  write_exr_bytes(path, encode_exr(frames, outputs, multipart));
+}
+
+void write_exr_bytes(const std::string& path, const std::vector<std::uint8_t>& bytes) {
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   if (!out) throw std::runtime_error("EXR: cannot create " + path + ": " + std::strerror(errno));
   out.write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));

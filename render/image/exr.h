@@ -29,6 +29,9 @@ std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Out
                                      const ExrEncodeOptions& options = {});
 void write_exr_file(const std::string& path, const std::vector<Frame>& frames, const Outputs& outputs,
                     bool multipart);
+// Writes bytes encode_exr made to `path` (what write_exr_file does after encoding); throws
+// std::runtime_error naming the path.
+void write_exr_bytes(const std::string& path, const std::vector<std::uint8_t>& bytes);
 
 // Reads every part of an EXR written by encode_exr back into frames (channels present are filled;
 // half channels widened to float). For tests, the CLI preview and (with a strict policy) the

@@ -9,6 +9,7 @@
 #include <sstream>
 #include <thread>
 
+#include "render/renderer.h"
 #include "server/drake/drake_protocol.h"
 #include "server/http/multipart.h"
 #include "server/store/sha256.h"
@@ -73,32 +74,31 @@ bool wants_png(const ApiRequest& req) {
   return exr == std::string::npos || png < exr;
 }
 
+// One entry per phase that ran (nothing is filled in for a phase a backend did not report), in
+// kPhaseOrder (render/renderer.h), then any others by name. A name that is not an RFC 9110 token
+// (tchar) is dropped rather than sent malformed.
 std::string server_timing(const protocol::Timings& timings) {
-  static const char* kOrder[] = {"parse", "upload", "transform", "setup", "raster", "resolve",
-                                 "shade", "readback", "encode"};
-  static const char* kAlways[] = {"parse", "upload", "raster", "shade", "encode"};
   std::ostringstream os;
   os.setf(std::ios::fixed);
   os.precision(3);
   bool first = true;
   auto emit = [&](const std::string& name, double ms) {
+    static const std::string kTchar = "!#$%&'*+-.^_`|~";
     bool token = !name.empty();
-    for (char c : name) token = token && (std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-');
+    for (char c : name)
+      token = token && (std::isalnum(static_cast<unsigned char>(c)) || kTchar.find(c) != std::string::npos);
     if (!token) return;
     os << (first ? "" : ", ") << name << ";dur=" << ms;
     first = false;
   };
-  for (const char* k : kOrder) {
-    const bool always = std::find_if(std::begin(kAlways), std::end(kAlways),
-                                     [&](const char* a) { return std::string(a) == k; }) != std::end(kAlways);
+  auto listed = [](const std::string& k) {
+    return std::find_if(std::begin(kPhaseOrder), std::end(kPhaseOrder), [&](const char* o) { return k == o; }) !=
+           std::end(kPhaseOrder);
+  };
+  for (const char* k : kPhaseOrder)
     if (const auto it = timings.find(k); it != timings.end()) emit(k, it->second);
-    else if (always) emit(k, 0.0);
-  }
-  for (const auto& [k, ms] : timings) {
-    if (std::find_if(std::begin(kOrder), std::end(kOrder), [&](const char* o) { return k == o; }) != std::end(kOrder))
-      continue;
-    emit(k, ms);
-  }
+  for (const auto& [k, ms] : timings)
+    if (!listed(k)) emit(k, ms);
   return os.str();
 }
 

@@ -12,6 +12,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <algorithm>
 #include <set>
 #include <sstream>
 #include <string>
@@ -553,9 +554,28 @@ TEST_F(HttpTest, RenderSingleBatchAndPreview) {
   EXPECT_EQ(r->get_header_value("Content-Type"), "image/x-exr");
   EXPECT_EQ(r->get_header_value("X-Clshade-Backend"), backend());
   EXPECT_FALSE(r->get_header_value("X-Clshade-Device").empty());
+  // Server-Timing names only the phases that ran: the reference reports one "render"; the OpenCL
+  // pipeline its passes, shading fused into "resolve+shade" unless CLSHADE_CL_SPLIT_PHASES is set.
   const std::string timing = r->get_header_value("Server-Timing");
-  for (const char* phase : {"parse;dur=", "upload;dur=", "raster;dur=", "shade;dur=", "encode;dur="})
-    EXPECT_NE(timing.find(phase), std::string::npos) << timing;
+  std::set<std::string> phases;
+  for (std::size_t at = 0; at < timing.size();) {
+    const std::size_t end = std::min(timing.find(',', at), timing.size());
+    const std::string entry = timing.substr(at, end - at);
+    const std::size_t b = entry.find_first_not_of(' '), semi = entry.find(";dur=");
+    ASSERT_NE(semi, std::string::npos) << timing;
+    phases.insert(entry.substr(b, semi - b));
+    at = end + 1;
+  }
+  EXPECT_TRUE(phases.count("parse") && phases.count("encode")) << timing;
+  if (backend() == "reference") {
+    EXPECT_TRUE(phases.count("render")) << timing;
+    for (const char* absent : {"upload", "raster", "shade", "resolve"}) EXPECT_FALSE(phases.count(absent)) << timing;
+  } else {
+    EXPECT_TRUE(phases.count("upload") && phases.count("raster")) << timing;
+    const bool split = std::getenv("CLSHADE_CL_SPLIT_PHASES") != nullptr;
+    EXPECT_EQ(phases.count("resolve+shade"), split ? 0u : 1u) << timing;
+    EXPECT_EQ(phases.count("shade"), split ? 1u : 0u) << timing;
+  }
   auto frames = decode(r->body);
   ASSERT_EQ(frames.size(), 1u);
   EXPECT_EQ(frames[0].width, 48);
