@@ -42,19 +42,20 @@ def main():
     ap.add_argument("--backend", default="auto")
     ap.add_argument("--replicas", default="disk,1,2,3", help="replica counts; 'disk': one replica without --queue")
     ap.add_argument("--task-frames", type=int, default=1)
+    ap.add_argument("--fsync", default="always", help="Redis --appendfsync: always (as shipped) | everysec")
     args = ap.parse_args()
     ct.SERVER = args.server
     ct.BACKEND = args.backend
     print(f"cluster_bench: CPU {cpu_model()}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}; "
           f"{args.frames} frames of {args.side}x{args.side}, backend {args.backend}, 1 worker per replica, "
-          f"{args.task_frames} frame(s) per task")
+          f"{args.task_frames} frame(s) per task, Redis appendfsync {args.fsync}")
     body = ct.scene(args.frames, args.side)
     results = {}
     for spec in args.replicas.split(","):
         disk = spec == "disk"
         n = 1 if disk else int(spec)
         work = tempfile.mkdtemp(prefix="clshade-cluster-bench.")
-        redis = ct.Redis(work)
+        redis = ct.Redis(work, extra=["--appendfsync", args.fsync])
         reps = []
         try:
             redis.start()

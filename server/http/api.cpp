@@ -567,6 +567,7 @@ ApiResponse Api::get_info(const ApiRequest&, const Params&) {
                              {"device", pool_.device()},
                              {"workers", config_.workers},
                              {"ready", pool_.ready() && !draining_ && jobs_.unavailable().empty()},
+                             {"jobs_queue", jobs_.describe()},
                              {"limits", limits}});
 }
 

@@ -84,6 +84,8 @@ class Jobs {
   virtual std::string unavailable() const { return {}; }
   // Gauges for /metrics (sampled at scrape; never waits on a remote service).
   virtual std::vector<Metrics::Gauge> gauges() const = 0;
+  // What /v1/info shows as "jobs_queue": {"kind": "disk"} or the Redis settings (no password).
+  virtual nlohmann::json describe() const = 0;
 
   std::string frame_path(const std::string& id, int n) const { return job_frame_path(store_, id, n); }
   std::string result_path(const std::string& id) const { return job_result_path(store_, id); }
@@ -121,6 +123,7 @@ class JobManager : public Jobs {
   std::vector<JobRecord> list() override;
   std::optional<JobRecord> cancel(const std::string& id) override;
   std::vector<Metrics::Gauge> gauges() const override;
+  nlohmann::json describe() const override { return {{"kind", "disk"}}; }
   int queued() const;
   int running() const;
 

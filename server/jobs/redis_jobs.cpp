@@ -233,6 +233,19 @@ std::vector<Metrics::Gauge> RedisJobs::gauges() const {
   };
 }
 
+json RedisJobs::describe() const {
+  const QueueOptions& o = queue_.options();
+  return {{"kind", "redis"},
+          {"endpoint", o.redis.endpoint.str()},
+          {"keys", queue_.base()},
+          {"replica", o.replica},
+          {"lease_s", o.lease_s},
+          {"max_attempts", o.max_attempts},
+          {"task_frames", o.task_frames},
+          {"runners", options_.runners},
+          {"up", unavailable().empty()}};
+}
+
 bool RedisJobs::load_scene(RunnerCache& cache, const std::string& id) {
   if (cache.job == id) return true;
   cache.job.clear();

@@ -43,6 +43,7 @@ class RedisJobs : public Jobs {
   std::optional<JobRecord> cancel(const std::string& id) override;
   std::string unavailable() const override;  // the health probe's reason, "" when Redis answers
   std::vector<Metrics::Gauge> gauges() const override;
+  nlohmann::json describe() const override;
 
  private:
   struct RunnerCache;

@@ -78,16 +78,18 @@ def get_json(url):
 
 
 class Redis:
-    def __init__(self, work):
-        self.dir = os.path.join(work, "redis")
+    def __init__(self, work, name="redis", extra=()):
+        self.dir = os.path.join(work, name)
         os.makedirs(self.dir)
         self.port = free_port()
         self.proc = None
+        self.extra = list(extra)
+        self.password = self.extra[self.extra.index("--requirepass") + 1] if "--requirepass" in self.extra else None
 
     def start(self):
         self.proc = subprocess.Popen(
             [REDIS, "--port", str(self.port), "--bind", "127.0.0.1", "--dir", self.dir, "--appendonly", "yes",
-             "--appendfsync", "always", "--save", "", "--logfile", os.path.join(self.dir, "redis.log")],
+             "--appendfsync", "always", "--save", "", "--logfile", os.path.join(self.dir, "redis.log")] + self.extra,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         for _ in range(200):
             if self.ping():
@@ -98,6 +100,10 @@ class Redis:
     def ping(self):
         try:
             with socket.create_connection(("127.0.0.1", self.port), timeout=1) as s:
+                if self.password:
+                    s.sendall(b"AUTH %s\r\n" % self.password.encode())
+                    if not s.recv(16).startswith(b"+OK"):
+                        return False
                 s.sendall(b"PING\r\n")
                 return s.recv(16).startswith(b"+PONG")
         except OSError:
@@ -136,7 +142,7 @@ class Replica:
         self.proc = None
         self.port = 0
 
-    def start(self):
+    def start(self, wait=True):
         port_file = os.path.join(self.work, self.name + ".port")
         if os.path.exists(port_file):
             os.remove(port_file)
@@ -151,7 +157,8 @@ class Replica:
                 break
             check(self.proc.poll() is None, f"replica {self.name} exited at start-up (see {self.name}.log)")
             time.sleep(0.05)
-        self.wait_ready()
+        if wait:
+            self.wait_ready()
 
     def wait_ready(self, seconds=120):
         end = time.monotonic() + seconds
@@ -289,6 +296,9 @@ def main():
         check(status == 200, f"result through c: {status}")
         status, _, frame7 = http("GET", f"{c.base}/v1/jobs/{job}/frames/7")
         check(status == 200, f"frame 7 through c: {status}")
+        info = get_json(f"{a.base}/v1/info")[1]["jobs_queue"]
+        check(info["kind"] == "redis" and info["replica"] == "a" and info["up"], f"/v1/info jobs_queue: {info}")
+        check(get_json(f"{single.base}/v1/info")[1]["jobs_queue"] == {"kind": "disk"}, "single: jobs_queue")
         listed = get_json(f"{d.base}/v1/jobs")[1]
         check(any(x["id"] == job for x in listed["jobs"]), "GET /v1/jobs through d does not list the job")
 
@@ -442,6 +452,38 @@ def main():
         check(len(results) == 20 and not bad, f"soak: {len(results)} jobs, incomplete: {bad}")
         log(f"soak: 20 jobs from 4 clients, b restarted twice (kill -9, SIGTERM): all done and complete in "
             f"{time.monotonic() - t:.1f} s")
+        # 7. a Redis with a password: read from --queue-password-file, never on the command line;
+        # a wrong one keeps the replica unready with Redis's own reason
+        secret = "pw-" + os.urandom(6).hex()
+        locked = Redis(work, "redis-locked", ["--requirepass", secret])
+        locked.start()
+        pw_file = os.path.join(work, "redis.pw")
+        with open(pw_file, "w") as f:
+            f.write(secret + "\n")
+        e = Replica("e", work, os.path.join(work, "store-e"),
+                    ["--queue", locked.url, "--queue-password-file", pw_file, "--replica-name", "e"])
+        replicas.append(e)
+        e.start()
+        cmdline = open(f"/proc/{e.proc.pid}/cmdline", "rb").read()
+        check(secret.encode() not in cmdline, "the password is on the command line")
+        jobe = submit(e, scene(3))
+        check(wait_job(e, jobe, 60)["state"] == "done", "job through a password-protected Redis")
+        wrong = Replica("f", work, os.path.join(work, "store-f"), ["--queue", locked.url, "--replica-name", "f"])
+        replicas.append(wrong)
+        os.environ["CLSHADE_QUEUE_PASSWORD"] = "not-" + secret
+        try:
+            wrong.start(wait=False)
+        finally:
+            del os.environ["CLSHADE_QUEUE_PASSWORD"]
+        end = time.monotonic() + 3
+        while time.monotonic() < end:
+            check(http("GET", wrong.base + "/readyz")[0] != 200, "replica f became ready with a wrong password")
+            time.sleep(0.1)
+        status, _, reply = http("GET", wrong.base + "/readyz")
+        check(status == 503 and (b"WRONGPASS" in reply or b"invalid" in reply), f"wrong password: {status} {reply[:200]!r}")
+        locked.kill9()
+        log("password from --queue-password-file (not in /proc/PID/cmdline): job done; a wrong one: "
+            f"/readyz 503 ({json.loads(reply)['message'][:80]})")
         ok = True
         log("all cluster checks passed")
         return 0
