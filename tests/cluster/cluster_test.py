@@ -13,7 +13,8 @@ replica (--queue-consume=0). Checks, in order:
      a job whose frames crash their worker fails with worker_crashed after 3 attempts;
   5. cancel through the API-only replica: cancelled everywhere, rendering stops within 2 s;
   6. a bounded soak: 20 small jobs from 4 clients while replica b is restarted twice (kill -9, SIGTERM).
-Usage: cluster_test.py SERVER_EXE [--keep]   (env CLSHADE_REDIS_SERVER, CLSHADE_CLUSTER_BACKEND)
+Usage: cluster_test.py SERVER_EXE [--keep]   (env CLSHADE_REDIS_SERVER, CLSHADE_CLUSTER_BACKEND,
+CLSHADE_CLUSTER_FSYNC=always|everysec: Redis's --appendfsync)
 Exit 0 on success; 77 (CTest's skip code) when redis-server is missing, with the reason."""
 import json
 import os
@@ -32,6 +33,7 @@ KEEP = "--keep" in sys.argv
 BACKEND = os.environ.get("CLSHADE_CLUSTER_BACKEND", "reference")
 REDIS = os.environ.get("CLSHADE_REDIS_SERVER") or shutil.which("redis-server") or "/usr/bin/redis-server"
 LEASE_S = 2.0
+FSYNC = os.environ.get("CLSHADE_CLUSTER_FSYNC", "always")  # Redis --appendfsync (always: as shipped)
 T0 = time.monotonic()
 
 
@@ -89,7 +91,7 @@ class Redis:
     def start(self):
         self.proc = subprocess.Popen(
             [REDIS, "--port", str(self.port), "--bind", "127.0.0.1", "--dir", self.dir, "--appendonly", "yes",
-             "--appendfsync", "always", "--save", "", "--logfile", os.path.join(self.dir, "redis.log")] + self.extra,
+             "--appendfsync", FSYNC, "--save", "", "--logfile", os.path.join(self.dir, "redis.log")] + self.extra,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         for _ in range(200):
             if self.ping():
@@ -222,10 +224,17 @@ def scene(frames, side=24):
 
 
 def submit(replica, body, hook=None):
+    """POST /v1/jobs as a well-behaved client: a 503 "busy" (the scene check waits for a worker, and
+    with one worker per replica the job frames hold it) is retried after Retry-After (capped)."""
     headers = {"Content-Type": "application/json"}
     if hook:
         headers["X-Clshade-Test-Hook"] = hook
-    status, h, reply = http("POST", replica.base + "/v1/jobs", body, headers)
+    for _ in range(40):
+        status, h, reply = http("POST", replica.base + "/v1/jobs", body, headers)
+        if status == 503 and b'"busy"' in reply and "retry-after" in h:
+            time.sleep(min(float(h["retry-after"]), 0.5))
+            continue
+        break
     check(status == 202, f"POST /v1/jobs to {replica.name}: {status} {reply[:300]!r}")
     return json.loads(reply)["id"]
 
@@ -261,7 +270,7 @@ def main():
     failure = "an unexpected exception (traceback above)"
     try:
         redis.start()
-        log(f"redis-server {redis.url} (AOF, appendfsync always); store {store}; backend {BACKEND}")
+        log(f"redis-server {redis.url} (AOF, appendfsync {FSYNC}); store {store}; backend {BACKEND}")
         q = ["--queue", redis.url, "--queue-prefix", "test", "--queue-lease-s", str(LEASE_S)]
         a = Replica("a", work, store, q + ["--replica-name", "a"])
         b = Replica("b", work, store, q + ["--replica-name", "b"])
