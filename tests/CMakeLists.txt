@@ -24,6 +24,7 @@ clshade_add_test(scene/relight_test LIBS clshade_relight clshade_ref clshade_sce
 clshade_add_test(scene/gltf_scene_test LIBS clshade_scene clshade_ref)
 clshade_add_test(mesh/mesh_test LIBS clshade_mesh)
 clshade_add_test(image/exr_test LIBS clshade_image clshade_scene OpenEXR::OpenEXR)
+clshade_add_test(image/exr_zip_test LIBS clshade_image ZLIB::ZLIB)
 clshade_add_test(image/preview_test LIBS clshade_image PNG::PNG)
 clshade_add_test(ref/raster_test LIBS clshade_ref)
 clshade_add_test(ref/shade_test LIBS clshade_ref)

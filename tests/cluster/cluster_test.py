@@ -13,7 +13,8 @@ replica (--queue-consume=0). Checks, in order:
      a job whose frames crash their worker fails with worker_crashed after 3 attempts;
   5. cancel through the API-only replica: cancelled everywhere, rendering stops within 2 s;
   6. a bounded soak: 20 small jobs from 4 clients while replica b is restarted twice (kill -9, SIGTERM).
-Usage: cluster_test.py SERVER_EXE [--keep]   (env CLSHADE_REDIS_SERVER, CLSHADE_CLUSTER_BACKEND)
+Usage: cluster_test.py SERVER_EXE [--keep]   (env CLSHADE_REDIS_SERVER, CLSHADE_CLUSTER_BACKEND,
+CLSHADE_CLUSTER_FSYNC=always|everysec: Redis's --appendfsync)
 Exit 0 on success; 77 (CTest's skip code) when redis-server is missing, with the reason."""
 import json
 import os
@@ -32,6 +33,7 @@ KEEP = "--keep" in sys.argv
 BACKEND = os.environ.get("CLSHADE_CLUSTER_BACKEND", "reference")
 REDIS = os.environ.get("CLSHADE_REDIS_SERVER") or shutil.which("redis-server") or "/usr/bin/redis-server"
 LEASE_S = 2.0
+FSYNC = os.environ.get("CLSHADE_CLUSTER_FSYNC", "always")  # Redis --appendfsync (always: as shipped)
 T0 = time.monotonic()
 
 
@@ -78,16 +80,18 @@ def get_json(url):
 
 
 class Redis:
-    def __init__(self, work):
-        self.dir = os.path.join(work, "redis")
+    def __init__(self, work, name="redis", extra=()):
+        self.dir = os.path.join(work, name)
         os.makedirs(self.dir)
         self.port = free_port()
         self.proc = None
+        self.extra = list(extra)
+        self.password = self.extra[self.extra.index("--requirepass") + 1] if "--requirepass" in self.extra else None
 
     def start(self):
         self.proc = subprocess.Popen(
             [REDIS, "--port", str(self.port), "--bind", "127.0.0.1", "--dir", self.dir, "--appendonly", "yes",
-             "--appendfsync", "always", "--save", "", "--logfile", os.path.join(self.dir, "redis.log")],
+             "--appendfsync", FSYNC, "--save", "", "--logfile", os.path.join(self.dir, "redis.log")] + self.extra,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         for _ in range(200):
             if self.ping():
@@ -98,6 +102,10 @@ class Redis:
     def ping(self):
         try:
             with socket.create_connection(("127.0.0.1", self.port), timeout=1) as s:
+                if self.password:
+                    s.sendall(b"AUTH %s\r\n" % self.password.encode())
+                    if not s.recv(16).startswith(b"+OK"):
+                        return False
                 s.sendall(b"PING\r\n")
                 return s.recv(16).startswith(b"+PONG")
         except OSError:
@@ -136,7 +144,7 @@ class Replica:
         self.proc = None
         self.port = 0
 
-    def start(self):
+    def start(self, wait=True):
         port_file = os.path.join(self.work, self.name + ".port")
         if os.path.exists(port_file):
             os.remove(port_file)
@@ -151,7 +159,8 @@ class Replica:
                 break
             check(self.proc.poll() is None, f"replica {self.name} exited at start-up (see {self.name}.log)")
             time.sleep(0.05)
-        self.wait_ready()
+        if wait:
+            self.wait_ready()
 
     def wait_ready(self, seconds=120):
         end = time.monotonic() + seconds
@@ -215,10 +224,17 @@ def scene(frames, side=24):
 
 
 def submit(replica, body, hook=None):
+    """POST /v1/jobs as a well-behaved client: a 503 "busy" (the scene check waits for a worker, and
+    with one worker per replica the job frames hold it) is retried after Retry-After (capped)."""
     headers = {"Content-Type": "application/json"}
     if hook:
         headers["X-Clshade-Test-Hook"] = hook
-    status, h, reply = http("POST", replica.base + "/v1/jobs", body, headers)
+    for _ in range(40):
+        status, h, reply = http("POST", replica.base + "/v1/jobs", body, headers)
+        if status == 503 and b'"busy"' in reply and "retry-after" in h:
+            time.sleep(min(float(h["retry-after"]), 0.5))
+            continue
+        break
     check(status == 202, f"POST /v1/jobs to {replica.name}: {status} {reply[:300]!r}")
     return json.loads(reply)["id"]
 
@@ -254,7 +270,7 @@ def main():
     failure = "an unexpected exception (traceback above)"
     try:
         redis.start()
-        log(f"redis-server {redis.url} (AOF, appendfsync always); store {store}; backend {BACKEND}")
+        log(f"redis-server {redis.url} (AOF, appendfsync {FSYNC}); store {store}; backend {BACKEND}")
         q = ["--queue", redis.url, "--queue-prefix", "test", "--queue-lease-s", str(LEASE_S)]
         a = Replica("a", work, store, q + ["--replica-name", "a"])
         b = Replica("b", work, store, q + ["--replica-name", "b"])
@@ -289,6 +305,9 @@ def main():
         check(status == 200, f"result through c: {status}")
         status, _, frame7 = http("GET", f"{c.base}/v1/jobs/{job}/frames/7")
         check(status == 200, f"frame 7 through c: {status}")
+        info = get_json(f"{a.base}/v1/info")[1]["jobs_queue"]
+        check(info["kind"] == "redis" and info["replica"] == "a" and info["up"], f"/v1/info jobs_queue: {info}")
+        check(get_json(f"{single.base}/v1/info")[1]["jobs_queue"] == {"kind": "disk"}, "single: jobs_queue")
         listed = get_json(f"{d.base}/v1/jobs")[1]
         check(any(x["id"] == job for x in listed["jobs"]), "GET /v1/jobs through d does not list the job")
 
@@ -442,6 +461,38 @@ def main():
         check(len(results) == 20 and not bad, f"soak: {len(results)} jobs, incomplete: {bad}")
         log(f"soak: 20 jobs from 4 clients, b restarted twice (kill -9, SIGTERM): all done and complete in "
             f"{time.monotonic() - t:.1f} s")
+        # 7. a Redis with a password: read from --queue-password-file, never on the command line;
+        # a wrong one keeps the replica unready with Redis's own reason
+        secret = "pw-" + os.urandom(6).hex()
+        locked = Redis(work, "redis-locked", ["--requirepass", secret])
+        locked.start()
+        pw_file = os.path.join(work, "redis.pw")
+        with open(pw_file, "w") as f:
+            f.write(secret + "\n")
+        e = Replica("e", work, os.path.join(work, "store-e"),
+                    ["--queue", locked.url, "--queue-password-file", pw_file, "--replica-name", "e"])
+        replicas.append(e)
+        e.start()
+        cmdline = open(f"/proc/{e.proc.pid}/cmdline", "rb").read()
+        check(secret.encode() not in cmdline, "the password is on the command line")
+        jobe = submit(e, scene(3))
+        check(wait_job(e, jobe, 60)["state"] == "done", "job through a password-protected Redis")
+        wrong = Replica("f", work, os.path.join(work, "store-f"), ["--queue", locked.url, "--replica-name", "f"])
+        replicas.append(wrong)
+        os.environ["CLSHADE_QUEUE_PASSWORD"] = "not-" + secret
+        try:
+            wrong.start(wait=False)
+        finally:
+            del os.environ["CLSHADE_QUEUE_PASSWORD"]
+        end = time.monotonic() + 3
+        while time.monotonic() < end:
+            check(http("GET", wrong.base + "/readyz")[0] != 200, "replica f became ready with a wrong password")
+            time.sleep(0.1)
+        status, _, reply = http("GET", wrong.base + "/readyz")
+        check(status == 503 and (b"WRONGPASS" in reply or b"invalid" in reply), f"wrong password: {status} {reply[:200]!r}")
+        locked.kill9()
+        log("password from --queue-password-file (not in /proc/PID/cmdline): job done; a wrong one: "
+            f"/readyz 503 ({json.loads(reply)['message'][:80]})")
         ok = True
         log("all cluster checks passed")
         return 0
