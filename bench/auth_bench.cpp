@@ -23,16 +23,6 @@ using Clock = std::chrono::steady_clock;
 
 namespace {
 
-std::string hex(const std::array<std::uint8_t, 32>& h) {
-  static const char* k = "0123456789abcdef";
-  std::string s;
-  for (auto b : h) {
-    s += k[b >> 4];
-    s += k[b & 15];
-  }
-  return s;
-}
-
 std::string b64(const std::string& in) {
   static const char* k = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
   auto byte = [&](std::size_t i) { return i < in.size() ? static_cast<unsigned>(static_cast<unsigned char>(in[i])) : 0u; };
@@ -58,7 +48,7 @@ std::string write_keys(int n) {
   std::ofstream out(path, std::ios::trunc);
   out << "[";
   for (int i = 0; i < n; ++i)
-    out << (i ? "," : "") << "{\"tenant\":\"t" << i % 50 << "\",\"key\":\"sha256:" << hex(sha256_bytes(key_of(i)))
+    out << (i ? "," : "") << "{\"tenant\":\"t" << i % 50 << "\",\"key\":\"sha256:" << to_hex(sha256_bytes(key_of(i)))
         << "\"}";
   out << "]";
   return path;

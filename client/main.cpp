@@ -52,7 +52,11 @@ commands:
   upload, submit, jobs, fetch, cancel, info   (remote mode only, see --server)
 
 global options:
-  --server URL    send the command to a clshade-server (env CLSHADE_SERVER)
+  --server URL    send the command to a clshade-server (env CLSHADE_SERVER); the key may be
+                  the password of the URL (http://clshade:KEY@host:port)
+  --api-key-file FILE
+                  the server's API key, read from FILE (env CLSHADE_API_KEY holds the key itself;
+                  --api-key KEY works too but shows the key to other users of this machine in ps)
   -h, --help      this text; `clshade COMMAND --help` explains a command
 
 exit codes: 0 success, 2 bad request (the message names the JSON path or file line), 1 other errors
@@ -447,6 +451,8 @@ int run(int argc, char** argv) {
   for (int k = 1; k < argc; ++k) a.items.emplace_back(argv[k]);
   std::string server;
   if (const char* env = std::getenv("CLSHADE_SERVER")) server = env;
+  std::string api_key;
+  if (const char* env = std::getenv("CLSHADE_API_KEY")) api_key = env;
   // Global options come before the command.
   while (!a.done() && !a.items[a.pos].empty() && a.items[a.pos][0] == '-') {
     const std::string arg = a.next();
@@ -455,6 +461,15 @@ int run(int argc, char** argv) {
       return kExitOk;
     } else if (arg == "--server") {
       server = a.value(arg);
+    } else if (arg == "--api-key") {
+      api_key = a.value(arg);
+    } else if (arg == "--api-key-file") {
+      const std::string path = a.value(arg);
+      std::ifstream in(path, std::ios::binary);
+      if (!in) throw UsageError("--api-key-file " + path + ": cannot open");
+      std::getline(in, api_key);
+      while (!api_key.empty() && (api_key.back() == '\r' || api_key.back() == ' ')) api_key.pop_back();
+      if (api_key.empty()) throw UsageError("--api-key-file " + path + ": the first line is empty");
     } else {
       throw UsageError("unknown option " + arg);
     }
@@ -467,7 +482,7 @@ int run(int argc, char** argv) {
   if (!server.empty() && cmd != "preview" && cmd != "gen" && cmd != "devices") {
 #if CLSHADE_HAVE_REMOTE
     std::vector<std::string> rest(a.items.begin() + static_cast<std::ptrdiff_t>(a.pos - 1), a.items.end());
-    return remote_main(server, rest);
+    return remote_main(server, api_key, rest);
 #else
     throw UsageError("this build has no remote mode");
 #endif

@@ -3,6 +3,7 @@
 // replaced by their ids. Server errors print the server's message; 4xx exit 2, anything else 1.
 #include "client/remote.h"
 
+#include <cctype>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -74,13 +75,52 @@ bool ends_with(const std::string& s, const std::string& suffix) {
 
 class Remote {
  public:
-  explicit Remote(const std::string& url) : url_(url), cli_(url) {
-    if (!cli_.is_valid()) throw RemoteError(kBadRequest, "--server " + url + ": not an http://HOST:PORT URL");
+  Remote(const std::string& url, const std::string& api_key) : Remote(split_user_info(url), api_key) {}
+
+ private:
+  struct UrlParts {
+    std::string url;       // without user info
+    std::string user, password;
+  };
+  // "http://user:pass@host:port" -> the URL without "user:pass@", and its parts (percent-decoded).
+  static UrlParts split_user_info(const std::string& url) {
+    UrlParts p{url, "", ""};
+    const auto scheme = url.find("://");
+    if (scheme == std::string::npos) return p;
+    const auto host_start = scheme + 3;
+    const auto path = url.find('/', host_start);
+    const auto at = url.rfind('@', path == std::string::npos ? std::string::npos : path);
+    if (at == std::string::npos || at < host_start) return p;
+    const std::string info = url.substr(host_start, at - host_start);
+    const auto colon = info.find(':');
+    p.user = percent_decode(info.substr(0, colon));
+    p.password = colon == std::string::npos ? "" : percent_decode(info.substr(colon + 1));
+    p.url = url.substr(0, host_start) + url.substr(at + 1);
+    return p;
+  }
+  static std::string percent_decode(const std::string& s) {
+    std::string out;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+      if (s[i] == '%' && i + 2 < s.size() && std::isxdigit(static_cast<unsigned char>(s[i + 1])) &&
+          std::isxdigit(static_cast<unsigned char>(s[i + 2]))) {
+        out += static_cast<char>(std::stoi(s.substr(i + 1, 2), nullptr, 16));
+        i += 2;
+      } else {
+        out += s[i];
+      }
+    }
+    return out;
+  }
+  Remote(const UrlParts& u, const std::string& api_key) : url_(u.url), cli_(u.url) {
+    if (!cli_.is_valid()) throw RemoteError(kBadRequest, "--server " + u.url + ": not an http://HOST:PORT URL");
+    if (!api_key.empty()) cli_.set_bearer_token_auth(api_key);
+    else if (!u.user.empty() || !u.password.empty()) cli_.set_basic_auth(u.user, u.password);
     cli_.set_connection_timeout(10, 0);
     cli_.set_read_timeout(3600, 0);
     cli_.set_write_timeout(600, 0);
   }
 
+ public:
   // Sends a request; a non-2xx answer throws RemoteError with the server's message.
   httplib::Result send(const std::string& method, const std::string& path, const std::string& body = "",
                        const std::string& content_type = "", const httplib::Headers& headers = {}) {
@@ -242,14 +282,14 @@ json wait_for_job(Remote& remote, const std::string& id, bool quiet) {
   }
 }
 
-int run_remote(const std::string& url, const std::vector<std::string>& args) {
+int run_remote(const std::string& url, const std::string& api_key, const std::vector<std::string>& args) {
   if (args.empty() || args[0] == "-h" || args[0] == "--help" || args[0] == "help") {
     std::cout << kRemoteHelp;
     return args.empty() ? kBadRequest : kOk;
   }
   const std::string cmd = args[0];
   const Options o = parse_options(args);
-  Remote remote(url);
+  Remote remote(url, api_key);
 
   if (cmd == "upload") {
     if (o.positional.size() != 1) throw RemoteError(kBadRequest, "upload needs exactly one MESH file");
@@ -311,9 +351,9 @@ int run_remote(const std::string& url, const std::vector<std::string>& args) {
 
 }  // namespace
 
-int remote_main(const std::string& server_url, const std::vector<std::string>& args) {
+int remote_main(const std::string& server_url, const std::string& api_key, const std::vector<std::string>& args) {
   try {
-    return run_remote(server_url, args);
+    return run_remote(server_url, api_key, args);
   } catch (const RemoteError& e) {
     if (e.code != kOk) std::cerr << "clshade: " << e.what() << "\n";
     return e.code;

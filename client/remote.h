@@ -8,6 +8,8 @@ namespace clshade {
 // args: the command line without the program name and without --server URL, e.g.
 // {"render", "scene.json", "-o", "out.exr", "--mesh", "torus=t.ply"}.
 // Returns the exit code: 0 ok, 2 bad request (the server's message is printed), 1 other errors.
-int remote_main(const std::string& server_url, const std::vector<std::string>& args);
+// api_key: sent as Authorization: Bearer (empty: none, or the password of a URL's user info,
+// http://user:KEY@host:port, sent as Basic as it stands). Never printed.
+int remote_main(const std::string& server_url, const std::string& api_key, const std::vector<std::string>& args);
 
 }  // namespace clshade

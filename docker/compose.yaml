@@ -1,7 +1,10 @@
 # N clshade-server replicas behind nginx, sharing one volume for meshes, G-buffers and job results
 # (a job submitted through one replica can be read through another). From the repository root:
+#   KEY=$(openssl rand -hex 32); echo "$KEY" > docker/api-key.txt   # the key, for clients
+#   printf '[{"tenant": "me", "key": "sha256:%s", "role": "admin"}]' \
+#     "$(printf %s "$KEY" | sha256sum | cut -d' ' -f1)" > docker/api-keys.json   # hashes, for the servers
 #   docker compose -p clshade -f docker/compose.yaml up -d --build   (podman-compose: the same)
-#   clshade --server http://127.0.0.1:8080 info
+#   clshade --server http://127.0.0.1:8080 --api-key-file docker/api-key.txt info
 # Scale with `--scale server=N`, then `docker compose -p clshade -f docker/compose.yaml exec lb nginx -s reload`
 # (nginx resolves the replicas at start-up). See docs/deploy.md, "Running at scale".
 services:
@@ -21,6 +24,10 @@ services:
       CLSHADE_LISTEN: 0.0.0.0:8080
       CLSHADE_STORE: /var/lib/clshade/store
       CLSHADE_GRACE_S: "30"
+      # Who may call (docs/api.md, "Access"); re-read on SIGHUP (docker compose kill -s HUP server).
+      CLSHADE_API_KEYS: /run/secrets/api_keys
+    secrets:
+      - api_keys
     volumes:
       - store:/var/lib/clshade/store
     # The image is read-only; the PoCL cache and temp files live in memory (the cache needs exec:
@@ -60,3 +67,7 @@ services:
 
 volumes:
   store: {}
+
+secrets:
+  api_keys:
+    file: ./api-keys.json

@@ -1,6 +1,8 @@
 // Flag table of clshade-server: one row per flag (name, kind, target, help); env CLSHADE_<NAME>.
 #include "server/config.h"
 
+#include "server/http/auth.h"
+
 #include <algorithm>
 #include <cctype>
 #include <charconv>
@@ -98,6 +100,16 @@ std::vector<Flag> flag_table() {
         [](C& c) { return &c.port_file; }),
       f("worker-exe", Kind::text, "executable started as worker (default: this binary)",
         [](C& c) { return &c.worker_exe; }),
+      f("api-keys", Kind::text, "API key file: [{\"tenant\", \"key\": \"sha256:HEX\", \"role\"}] (re-read on SIGHUP; empty: anonymous, loopback only)",
+        [](C& c) { return &c.api_keys; }),
+      f("allow-anonymous", Kind::flag, "serve without --api-keys on a non-loopback address (anyone who reaches the port may do anything)",
+        [](C& c) { return &c.allow_anonymous; }),
+      f("trusted-proxies", Kind::text, "comma-separated CIDRs of proxies whose X-Forwarded-For names the client (empty: none)",
+        [](C& c) { return &c.trusted_proxies; }),
+      f("auth-fail-burst", Kind::integer, "failed key attempts per client address before 429",
+        [](C& c) { return &c.auth_fail_burst; }, 1, 1 << 20),
+      f("auth-fail-window-s", Kind::real, "seconds over which the failed-attempt allowance refills",
+        [](C& c) { return &c.auth_fail_window_s; }, 1, 86400),
       f("drake-lights", Kind::text, "POST /render: light rig JSON for scenes without lights (default: a camera light)",
         [](C& c) { return &c.drake_lights; }),
       f("drake-depth", Kind::text, "POST /render depth images: tiff32 (float metres) or png16 (millimetres)",
@@ -262,6 +274,13 @@ void finalize_server_config(ServerConfig& c) {
   if (c.store.empty()) throw std::invalid_argument("--store: must not be empty");
   if (c.drake_depth != "tiff32" && c.drake_depth != "png16")
     throw std::invalid_argument("--drake-depth: must be tiff32 or png16 (got \"" + c.drake_depth + "\")");
+  // Secure by default: without keys, only a loopback listener (or an explicit --allow-anonymous).
+  if (c.api_keys.empty() && !c.allow_anonymous && !is_loopback_host(c.host()))
+    throw std::invalid_argument("--listen " + c.listen +
+                                ": not a loopback address, and no --api-keys: anyone who reaches the port could "
+                                "do anything. Give --api-keys FILE (docs/api.md, \"Access\"), or --allow-anonymous "
+                                "if a proxy in front authenticates");
+  if (!c.trusted_proxies.empty()) (void)ProxyTrust(c.trusted_proxies);  // throws naming the bad entry
   if (c.workers == 0) {  // one per CPU of the container (cgroup quota), at most 8, and as many as fit in memory
     int n = std::clamp(available_cpus(), 1, 8);
     const std::uint64_t mem = cgroup_memory_limit();

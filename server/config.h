@@ -39,6 +39,12 @@ struct ServerConfig {
   bool log_requests = true;               // one JSON line per request on stderr
   std::string port_file;                  // write the bound port here once listening (tests, scripts)
   std::string worker_exe;                 // executable run as worker (default: this binary)
+  // Who may call (server/http/auth.h, docs/api.md "Access").
+  std::string api_keys;                   // key file (JSON); empty: anonymous, allowed on loopback only
+  bool allow_anonymous = false;           // serve without keys on a non-loopback address
+  std::string trusted_proxies;            // CIDRs whose X-Forwarded-For is believed (empty: none)
+  int auth_fail_burst = 20;               // failed key attempts per client address before 429 ...
+  double auth_fail_window_s = 60;         // ... refilled over this many seconds
   // Drake's render-server route (POST /render, docs/drake.md).
   std::string drake_lights;               // light rig JSON file for scenes without lights (empty: the default)
   std::string drake_depth = "tiff32";     // depth answers: tiff32 (float metres) | png16 (millimetres)

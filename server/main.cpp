@@ -1,5 +1,5 @@
-// clshade-server: flags -> store, worker pool, job manager, API, HTTP; then waits for SIGTERM/SIGINT
-// and drains (readiness fails at once, new work 503, in-flight work gets --grace-s, queued jobs stay
+// clshade-server: flags -> store, API keys, worker pool, job manager, API, HTTP; then waits for
+// SIGTERM/SIGINT (SIGHUP re-reads --api-keys) and drains (readiness fails at once, new work 503, in-flight work gets --grace-s, queued jobs stay
 // on disk). Started with --worker-fd it is a worker process instead (server/worker/worker.h).
 #include <atomic>
 #include <csignal>
@@ -16,6 +16,7 @@
 #include "render/scene/scene_json.h"
 #include "server/config.h"
 #include "server/http/api.h"
+#include "server/http/auth.h"
 #include "server/http/http_server.h"
 #include "server/jobs/jobs.h"
 #include "server/metrics.h"
@@ -64,6 +65,7 @@ int main(int argc, char** argv) {
   sigemptyset(&signals);
   sigaddset(&signals, SIGTERM);
   sigaddset(&signals, SIGINT);
+  sigaddset(&signals, SIGHUP);  // re-read --api-keys
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
   std::signal(SIGPIPE, SIG_IGN);
 
@@ -92,6 +94,17 @@ int main(int argc, char** argv) {
       return 1;
     }
   }
+  std::unique_ptr<Authenticator> auth;
+  try {
+    AuthOptions ao;
+    ao.key_file = config.api_keys;
+    ao.fail_burst = config.auth_fail_burst;
+    ao.fail_window_s = config.auth_fail_window_s;
+    auth = std::make_unique<Authenticator>(ao);
+  } catch (const std::exception& e) {
+    std::cerr << "clshade-server: " << e.what() << std::endl;
+    return 2;
+  }
   Metrics metrics;
   WorkerPoolOptions wo;
   wo.exe = config.worker_exe;
@@ -111,7 +124,7 @@ int main(int argc, char** argv) {
   wo.init.drake.cache_bytes = std::uint64_t(config.drake_cache_mb) << 20;
   WorkerPool pool(wo, metrics);
   JobManager jobs(*store, pool, metrics, JobOptions{config.job_runners, config.max_queued_jobs, config.render_timeout_s});
-  Api api(config, *store, pool, jobs, metrics);
+  Api api(config, *store, pool, jobs, metrics, *auth);
   HttpServer http(config, api, metrics);
 
   const int port = http.bind();
@@ -123,7 +136,10 @@ int main(int argc, char** argv) {
   jobs.recover();
   jobs.start();
   std::cout << "clshade-server: listening on http://" << config.host() << ":" << port << " (backend "
-            << config.backend << ", " << config.workers << " workers, store " << config.store << ")" << std::endl;
+            << config.backend << ", " << config.workers << " workers, store " << config.store << ", "
+            << (auth->anonymous() ? std::string("anonymous: no --api-keys")
+                                  : std::to_string(auth->state().keys) + " API keys")
+            << ")" << std::endl;
   if (!config.port_file.empty()) {
     try {
       write_file_atomic(config.port_file, std::to_string(port) + "\n", store->tmp_dir());
@@ -156,7 +172,20 @@ int main(int argc, char** argv) {
   });
 
   int sig = 0;
-  sigwait(&signals, &sig);
+  for (;;) {
+    sigwait(&signals, &sig);
+    if (sig != SIGHUP) break;
+    // Key rotation without a restart: a file that does not parse keeps the old keys.
+    std::string error;
+    if (auth->anonymous())
+      std::cerr << "clshade-server: SIGHUP: no --api-keys file to re-read" << std::endl;
+    else if (auth->reload(&error))
+      std::cerr << "clshade-server: SIGHUP: " << config.api_keys << " re-read, " << auth->state().keys << " keys"
+                << std::endl;
+    else
+      std::cerr << "clshade-server: SIGHUP: " << config.api_keys << ": " << error << "; the old keys stay"
+                << std::endl;
+  }
   const auto drain_start = std::chrono::steady_clock::now();
   const auto deadline = drain_start + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
                                           std::chrono::duration<double>(config.grace_s));

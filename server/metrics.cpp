@@ -60,6 +60,11 @@ void Metrics::count_drake_scene(bool cache_hit) {
   ++(cache_hit ? drake_hits_ : drake_misses_);
 }
 
+void Metrics::count_auth_failure(const std::string& reason) {
+  std::lock_guard<std::mutex> lock(mu_);
+  ++auth_failures_[reason];
+}
+
 std::string Metrics::render(const std::vector<Gauge>& gauges) const {
   std::lock_guard<std::mutex> lock(mu_);
   std::ostringstream os;
@@ -104,6 +109,13 @@ std::string Metrics::render(const std::vector<Gauge>& gauges) const {
         "# TYPE clshade_drake_scene_cache_total counter\n"
      << "clshade_drake_scene_cache_total{result=\"hit\"} " << drake_hits_ << "\n"
      << "clshade_drake_scene_cache_total{result=\"miss\"} " << drake_misses_ << "\n";
+  os << "# HELP clshade_auth_failures_total Requests refused by the API key check, by reason.\n"
+        "# TYPE clshade_auth_failures_total counter\n";
+  for (const char* reason : {"missing", "malformed", "unknown_key", "forbidden", "throttled"}) {
+    const auto it = auth_failures_.find(reason);
+    os << "clshade_auth_failures_total{reason=\"" << reason << "\"} " << (it == auth_failures_.end() ? 0 : it->second)
+       << "\n";
+  }
   for (const Gauge& g : gauges)
     os << "# HELP " << g.name << " " << g.help << "\n# TYPE " << g.name << " gauge\n"
        << g.name << " " << g.value << "\n";

@@ -58,6 +58,11 @@ spec:
               value: /var/lib/clshade/store
             - name: CLSHADE_GRACE_S
               value: "30"
+            # Who may call (docs/api.md, "Access"): hashes only, from the Secret clshade-api-keys
+            # (kubectl create secret generic clshade-api-keys --from-file=api-keys.json). Without a
+            # key file the server refuses to listen on 0.0.0.0.
+            - name: CLSHADE_API_KEYS
+              value: /etc/clshade/keys/api-keys.json
           ports:
             - name: http
               containerPort: 8080
@@ -104,6 +109,9 @@ spec:
             capabilities:
               drop: ["ALL"]
           volumeMounts:
+            - name: api-keys
+              mountPath: /etc/clshade/keys
+              readOnly: true
             - name: store
               mountPath: /var/lib/clshade/store
             - name: pocl-cache
@@ -111,6 +119,9 @@ spec:
             - name: tmp
               mountPath: /tmp
       volumes:
+        - name: api-keys
+          secret:
+            secretName: clshade-api-keys
         - name: store
           persistentVolumeClaim:
             claimName: clshade-store

@@ -101,14 +101,22 @@ Mesh import_mesh(std::span<const std::uint8_t> bytes, MeshFormat format, const L
     throw MeshError(mesh_format_name(format), "",
                     "file is " + std::to_string(bytes.size()) + " bytes, over the limit of " +
                         std::to_string(limits.max_mesh_bytes));
+  Mesh mesh;
   switch (format) {
-    case MeshFormat::obj: return import_obj(bytes, limits);
-    case MeshFormat::ply: return import_ply(bytes, limits);
-    case MeshFormat::stl: return import_stl(bytes, limits);
-    case MeshFormat::gltf: return import_gltf(bytes, false, limits);
-    case MeshFormat::glb: return import_gltf(bytes, true, limits);
+    case MeshFormat::obj: mesh = import_obj(bytes, limits); break;
+    case MeshFormat::ply: mesh = import_ply(bytes, limits); break;
+    case MeshFormat::stl: mesh = import_stl(bytes, limits); break;
+    case MeshFormat::gltf: mesh = import_gltf(bytes, false, limits); break;
+    case MeshFormat::glb: mesh = import_gltf(bytes, true, limits); break;
+    default: throw MeshError("mesh", "", "unknown mesh format");
   }
-  throw MeshError("mesh", "", "unknown mesh format");
+  // A file that yields nothing to draw is refused here, where files are read (point clouds, line
+  // sets, a vertex-only PLY, a glTF without meshes); an inline empty mesh in a scene stays valid.
+  if (mesh.triangle_count() == 0)
+    throw MeshError(mesh_format_name(format), "",
+                    "the file has no triangles to draw (" + std::to_string(mesh.vertex_count()) +
+                        " vertices; points and lines are not rendered)");
+  return mesh;
 }
 
 Mesh load_mesh_file(const std::string& path, const Limits& limits) {

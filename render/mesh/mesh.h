@@ -40,7 +40,8 @@ bool mesh_format_from_path(std::string_view path, MeshFormat* out);
 MeshFormat mesh_format_sniff(std::span<const std::uint8_t> bytes);
 
 // Parse a mesh file from memory. Never touches the file system or network (external references
-// are refused). Throws MeshError naming the format, line or byte offset and the problem.
+// are refused). Throws MeshError naming the format, line or byte offset and the problem, and for a
+// file with no triangles (points or lines only, a vertex-only PLY, a glTF without meshes).
 // Normals: the file's own where every vertex has one, else area-weighted smooth normals.
 Mesh import_mesh(std::span<const std::uint8_t> bytes, MeshFormat format, const Limits& limits);
 Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits);

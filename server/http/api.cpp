@@ -137,10 +137,10 @@ ApiResponse error_response(int status, const std::string& code, const std::strin
 const std::vector<Route>& api_routes() {
   using B = Route::Body;
   static const std::vector<Route> routes{
-      {"GET", "/healthz", B::none, &Api::get_healthz},
-      {"GET", "/readyz", B::none, &Api::get_readyz},
+      {"GET", "/healthz", B::none, &Api::get_healthz, Access::open},
+      {"GET", "/readyz", B::none, &Api::get_readyz, Access::open},
       {"GET", "/metrics", B::none, &Api::get_metrics},
-      {"GET", "/openapi.json", B::none, &Api::get_openapi},
+      {"GET", "/openapi.json", B::none, &Api::get_openapi, Access::open},
       {"GET", "/v1/info", B::none, &Api::get_info},
       {"POST", "/v1/meshes", B::mesh, &Api::post_mesh},
       {"GET", "/v1/meshes/{id}", B::none, &Api::get_mesh},
@@ -186,8 +186,10 @@ RouteMatch match_route(const std::string& method_in, const std::string& path) {
   return m;
 }
 
-Api::Api(const ServerConfig& config, Store& store, WorkerPool& pool, JobManager& jobs, Metrics& metrics)
-    : config_(config), store_(store), pool_(pool), jobs_(jobs), metrics_(metrics) {}
+Api::Api(const ServerConfig& config, Store& store, WorkerPool& pool, JobManager& jobs, Metrics& metrics,
+         Authenticator& auth)
+    : config_(config), store_(store), pool_(pool), jobs_(jobs), metrics_(metrics), auth_(auth),
+      proxies_(config.trusted_proxies) {}
 
 std::uint64_t Api::body_limit(const Route& route) const {
   switch (route.body) {
@@ -208,19 +210,47 @@ ApiResponse Api::handle(const ApiRequest& req) {
     r.headers.emplace_back("Allow", m.allow);
     return r;
   }
+  ApiRequest authed;
+  const ApiRequest* r = &req;
+  if (!req.principal) {
+    authed = req;
+    if (auto denied = authenticate(authed, *m.route)) return *denied;
+    r = &authed;
+  }
   struct InFlight {
     std::atomic<int>& n;
     explicit InFlight(std::atomic<int>& c) : n(c) { ++n; }
     ~InFlight() { --n; }
   } guard(in_flight_);
   try {
-    return dispatch(req, m);
+    return dispatch(*r, m);
   } catch (const std::exception& e) {
     std::cerr << "clshade-server: " << req.method << " " << m.route->pattern << " failed: " << e.what() << std::endl;
   } catch (...) {
     std::cerr << "clshade-server: " << req.method << " " << m.route->pattern << " failed" << std::endl;
   }
   return error_response(500, "internal_error", "internal error (details are in the server log)");
+}
+
+std::optional<ApiResponse> Api::authenticate(ApiRequest& req, const Route& route) {
+  const auto auth = req.headers.find("authorization");
+  // Several Authorization headers arrive joined by ", " (httplib keeps the last; either way a
+  // Bearer or Basic value holds no comma), so a comma is a second header: refused as malformed.
+  const std::string value = auth == req.headers.end() ? "" : auth->second;
+  const std::string client = proxies_.client_address(req.peer, req.header("x-forwarded-for"));
+  AuthResult a = auth_.check(route.access, value, value.find(',') != std::string::npos, client, route.pattern);
+  if (a.ok) {
+    req.principal = std::move(a.principal);
+    return std::nullopt;
+  }
+  metrics_.count_auth_failure(a.reason);
+  ApiResponse r = error_response(a.status, a.code, a.message);
+  if (route.body == Route::Body::form) {  // Drake's client reads plain-text errors
+    r.content_type = "text/plain; charset=utf-8";
+    r.body = a.message + "\n";
+  }
+  r.headers = std::move(a.headers);
+  return r;
 }
 
 ApiResponse Api::busy(const std::string& code, const std::string& message) const {
@@ -541,7 +571,7 @@ ApiResponse Api::job_file(const ApiRequest& req, const std::string& id, int fram
   return r;
 }
 
-ApiResponse Api::get_info(const ApiRequest&, const Params&) {
+ApiResponse Api::get_info(const ApiRequest& req, const Params&) {
   json limits = protocol::limits_to_json(config_.limits);
   limits["max_body_bytes"] = config_.max_body_bytes;
   limits["max_gbuffer_bytes"] = config_.max_gbuffer_bytes;
@@ -558,7 +588,24 @@ ApiResponse Api::get_info(const ApiRequest&, const Params&) {
                              {"device", pool_.device()},
                              {"workers", config_.workers},
                              {"ready", pool_.ready() && !draining_},
-                             {"limits", limits}});
+                             {"limits", limits},
+                             {"auth", auth_info(*req.principal)}});
+}
+
+// What /v1/info says of access: the mode and the caller to every caller; the key file's state
+// (counts, last reload, last error; never a key or a hash) to admins only.
+json Api::auth_info(const Principal& p) const {
+  json a = {{"mode", auth_.anonymous() ? "anonymous" : "api_keys"},
+            {"tenant", p.tenant},
+            {"role", role_name(p.role)}};
+  if (p.admin() && !auth_.anonymous()) {
+    const Authenticator::State st = auth_.state();
+    a["keys"] = st.keys;
+    a["tenants"] = st.tenants;
+    a["loaded_at"] = st.loaded_at;
+    a["last_error"] = st.last_error;
+  }
+  return a;
 }
 
 ApiResponse Api::get_metrics(const ApiRequest&, const Params&) {

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "server/config.h"
+#include "server/http/auth.h"
 #include "server/jobs/jobs.h"
 #include "server/metrics.h"
 #include "server/store/store.h"
@@ -24,6 +25,10 @@ struct ApiRequest {
   std::map<std::string, std::string> headers;  // lower-case names
   std::string body;
   std::string request_id;
+  std::string peer;  // the socket peer's address (the client, unless it is a trusted proxy)
+  // Who calls: set by Api::handle, or before it by the HTTP layer (which authenticates before it
+  // reads a body, so an unknown caller cannot make the server read 512 MiB).
+  std::optional<Principal> principal;
 
   std::string header(const std::string& lower_name) const;
   std::string query_value(const std::string& name) const;
@@ -53,6 +58,7 @@ struct Route {
   const char* pattern;
   enum class Body { none, json, mesh, gbuffer, form } body;  // form: multipart/form-data (POST /render)
   Handler handler;
+  Access access = Access::key;  // who may call it (with --api-keys; without, everyone on loopback)
 };
 const std::vector<Route>& api_routes();
 
@@ -67,10 +73,14 @@ RouteMatch match_route(const std::string& method, const std::string& path);
 
 class Api {
  public:
-  Api(const ServerConfig& config, Store& store, WorkerPool& pool, JobManager& jobs, Metrics& metrics);
+  Api(const ServerConfig& config, Store& store, WorkerPool& pool, JobManager& jobs, Metrics& metrics,
+      Authenticator& auth);
 
   // Never throws; every failure is an error response.
   ApiResponse handle(const ApiRequest& request);
+  // Authenticates a request for `route` from its headers alone: sets request.principal, or returns
+  // the answer to send instead (401/403/429; plain text for Drake's route, as its client expects).
+  std::optional<ApiResponse> authenticate(ApiRequest& request, const Route& route);
   // Largest body the route accepts (the HTTP layer counts bytes against it while reading).
   std::uint64_t body_limit(const Route& route) const;
 
@@ -89,6 +99,7 @@ class Api {
   ApiResponse from_worker(const Answer<Reply>& a) const { return from_worker(a.error, a.refused); }
   ApiResponse busy(const std::string& code, const std::string& message) const;  // 503 + Retry-After
   std::string test_hook(const ApiRequest& req) const;
+  nlohmann::json auth_info(const Principal& p) const;
 
   // Route handlers (api_routes() names each).
   ApiResponse get_healthz(const ApiRequest& req, const Params& p);
@@ -121,6 +132,8 @@ class Api {
   WorkerPool& pool_;
   JobManager& jobs_;
   Metrics& metrics_;
+  Authenticator& auth_;
+  ProxyTrust proxies_;
   std::atomic<bool> draining_{false};
   std::atomic<int> in_flight_{0};
 };

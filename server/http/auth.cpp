@@ -19,7 +19,6 @@
 
 #include <nlohmann/json.hpp>
 #include <openssl/crypto.h>
-#include <openssl/evp.h>
 #include <openssl/rand.h>
 
 namespace clshade::server {
@@ -285,41 +284,15 @@ KeySet parse_key_file(std::string_view text, const Quotas& defaults) {
   return ks;
 }
 
-std::array<std::uint8_t, 32> sha256_bytes(std::string_view data) {
-  // One fetched implementation for the process and one context per thread: OpenSSL 3 would fetch
-  // the algorithm (a locked table lookup) and allocate a context on every EVP_Digest call.
-  static EVP_MD* md = EVP_MD_fetch(nullptr, "SHA256", nullptr);
-  struct Ctx {
-    EVP_MD_CTX* p = EVP_MD_CTX_new();
-    ~Ctx() { EVP_MD_CTX_free(p); }
-  };
-  thread_local Ctx ctx;
-  std::array<std::uint8_t, 32> out{};
-  unsigned int len = 0;
-  if (!md || !ctx.p || EVP_DigestInit_ex2(ctx.p, md, nullptr) != 1 ||
-      EVP_DigestUpdate(ctx.p, data.data(), data.size()) != 1 || EVP_DigestFinal_ex(ctx.p, out.data(), &len) != 1 ||
-      len != out.size())
-    throw std::runtime_error("OpenSSL SHA-256 failed");
-  return out;
-}
-
 NewKey make_api_key(const std::string& tenant, Role role) {
   if (!valid_tenant_name(tenant))
     throw std::invalid_argument("tenant: must be 1-64 characters of A-Z a-z 0-9 _ . - (not starting with '.')");
   std::array<std::uint8_t, 32> raw{};
   if (RAND_bytes(raw.data(), static_cast<int>(raw.size())) != 1) throw std::runtime_error("RAND_bytes failed");
-  static const char* kHex = "0123456789abcdef";
   NewKey k;
-  for (std::uint8_t b : raw) {
-    k.key += kHex[b >> 4];
-    k.key += kHex[b & 15];
-  }
+  k.key = to_hex(raw);
   OPENSSL_cleanse(raw.data(), raw.size());
-  std::string hash = "sha256:";
-  for (std::uint8_t b : sha256_bytes(k.key)) {
-    hash += kHex[b >> 4];
-    hash += kHex[b & 15];
-  }
+  const std::string hash = "sha256:" + sha256_hex(k.key);
   k.entry = json{{"tenant", tenant}, {"key", hash}, {"role", role_name(role)}}.dump();
   return k;
 }
@@ -585,6 +558,7 @@ AuthResult Authenticator::deny(int status, std::string code, std::string message
   r.status = status;
   r.code = std::move(code);
   r.message = std::move(message);
+  r.reason = reason;
   if (status == 401) {
     r.headers.emplace_back("WWW-Authenticate", invalid_token ? kInvalidChallenge : kChallenge);
     r.headers.emplace_back("WWW-Authenticate", kBasicChallenge);

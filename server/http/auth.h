@@ -17,6 +17,8 @@
 #include <unordered_map>
 #include <vector>
 
+#include "server/store/sha256.h"
+
 namespace clshade::server {
 
 enum class Role { user, admin };
@@ -81,9 +83,6 @@ KeySet parse_key_file(std::string_view text, const Quotas& defaults = {});
 
 // Tenant names become folder names in the store: 1-64 of [A-Za-z0-9_.-], not starting with '.'.
 bool valid_tenant_name(std::string_view name);
-
-// sha256 of `data` (OpenSSL libcrypto).
-std::array<std::uint8_t, 32> sha256_bytes(std::string_view data);
 
 // A new random key (32 bytes from the OS CSPRNG, as 64 hex digits) and its key-file entry.
 struct NewKey {
@@ -162,6 +161,7 @@ struct AuthResult {
   Principal principal;
   int status = 200;         // 401, 403 or 429 when !ok
   std::string code, message;
+  const char* reason = "";  // when !ok: missing, malformed, unknown_key, forbidden or throttled
   std::vector<std::pair<std::string, std::string>> headers;  // WWW-Authenticate, Retry-After
 };
 

@@ -67,8 +67,15 @@ ApiRequest to_api_request(const httplib::Request& req) {
   a.method = req.method;
   a.path = req.path;
   for (const auto& [k, v] : req.params) a.query.emplace(k, v);
-  for (const auto& [k, v] : req.headers) a.headers[lower(k)] = v;
+  for (const auto& [k, v] : req.headers) {
+    std::string name = lower(k);
+    // A repeated Authorization header is kept whole (joined as a list), so the key check sees it
+    // and refuses the request instead of trusting whichever copy came last.
+    if (name == "authorization" && a.headers.count(name)) a.headers[name] += ", " + v;
+    else a.headers[name] = v;
+  }
   a.request_id = std::to_string(tl_ctx.id);
+  a.peer = req.remote_addr;
   return a;
 }
 
@@ -197,6 +204,13 @@ struct HttpServer::Impl {
     auto drain_small = [&] {  // keeps the connection usable after an early answer
       if (has_length && !chunked && length <= (64u << 10)) reader([](const char*, std::size_t) { return true; });
     };
+    // Who calls is settled from the headers, before the body is read (a small one is drained so
+    // the connection stays usable; a large one closes it).
+    ApiRequest a = to_api_request(req);
+    if (auto denied = api.authenticate(a, *m.route)) {
+      drain_small();
+      return write_api_response(res, *denied);
+    }
     if (!encoding.empty() && encoding != "identity") {
       drain_small();
       return answer_error(res, 415, "unsupported_content_encoding",
@@ -233,7 +247,6 @@ struct HttpServer::Impl {
     if (!form_type.empty()) headers.emplace("Content-Type", form_type);
     if (too_large) return answer_error(res, 413, "payload_too_large", over);
     if (!ok) return answer_error(res, 400, "invalid_request", "the request body could not be read");
-    ApiRequest a = to_api_request(req);
     a.body = std::move(body);
     write_api_response(res, api.handle(a));
   }

@@ -6,6 +6,7 @@ prints throughput and p50/p99 latency, fails on any 5xx other than 503, and chec
 server's RSS returns to a plateau (it does not keep growing with the request count).
 """
 import argparse
+import os
 import http.client
 import json
 import math
@@ -65,6 +66,8 @@ def main():
     deadline = time.monotonic() + args.seconds
     rss_samples = []
 
+    api_key = os.environ.get("CLSHADE_API_KEY", "")
+
     def client(n):
         rng = random.Random(n)
         conn = http.client.HTTPConnection(args.host, args.port, timeout=60)
@@ -86,6 +89,8 @@ def main():
             else:
                 method, path, body, ctype = "GET", "/readyz", None, None
             headers = {"Content-Type": ctype} if ctype else {}
+            if api_key:
+                headers["Authorization"] = "Bearer " + api_key
             t0 = time.monotonic()
             try:
                 conn.request(method, path, body=body, headers=headers)

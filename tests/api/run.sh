@@ -32,7 +32,12 @@ cleanup() {
 }
 trap cleanup EXIT
 
-"$SERVER" --listen 127.0.0.1:0 --port-file "$WORK/port" --store "$WORK/store" --workers 2 \
+# With an API key file, as a shared deployment runs: every request below carries the key, so the
+# load test's latencies include the key check (docs/api.md, "Access").
+KEY=$(openssl rand -hex 32)
+printf '[{"tenant": "api-test", "key": "sha256:%s", "role": "admin"}]\n' "$(printf %s "$KEY" | sha256sum | cut -d' ' -f1)" \
+  > "$WORK/keys.json"
+"$SERVER" --listen 127.0.0.1:0 --port-file "$WORK/port" --store "$WORK/store" --workers 2 --api-keys "$WORK/keys.json" \
   --backend "${CLSHADE_API_BACKEND:-reference}" --max-pixels-per-request 262144 --max-json-bytes 1048576 \
   --max-mesh-bytes 1048576 --max-gbuffer-bytes 4194304 --max-cameras 16 --render-timeout-s 30 \
   --max-queue 64 --log-requests=0 > "$WORK/server.log" 2>&1 &
@@ -48,14 +53,16 @@ for _ in $(seq 1 600); do
   sleep 0.1
 done
 echo "run.sh: server pid $SERVER_PID on $URL"
-
 status=0
-"$VENV/bin/st" run "$URL/openapi.json" --base-url "$URL" \
+
+curl -sf -o /dev/null "$URL/openapi.json" || { echo "run.sh: /openapi.json must not need a key"; status=1; }
+[ "$(curl -s -o /dev/null -w '%{http_code}' "$URL/v1/info")" = 401 ] || { echo "run.sh: /v1/info without a key is not 401"; status=1; }
+"$VENV/bin/st" run "$URL/openapi.json" --base-url "$URL" -H "Authorization: Bearer $KEY" \
   --checks not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance,response_headers_conformance \
   --hypothesis-max-examples "${API_EXAMPLES:-30}" --hypothesis-seed 1 --hypothesis-suppress-health-check all \
   --request-timeout 60000 --workers 2 --no-color || status=1
 
-"$VENV/bin/python" "$SRC/tests/api/load_test.py" --port "$PORT" --pid "$SERVER_PID" \
+CLSHADE_API_KEY=$KEY "$VENV/bin/python" "$SRC/tests/api/load_test.py" --port "$PORT" --pid "$SERVER_PID" \
   --clients "${LOAD_CLIENTS:-16}" --seconds "${LOAD_SECONDS:-15}" || status=1
 
 if [ $status -ne 0 ]; then

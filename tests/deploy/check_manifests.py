@@ -127,6 +127,13 @@ def check_k8s(c, docs, ctx):
     mounts = {m.get("mountPath") for m in ct.get("volumeMounts") or []}
     if ctx["store_path"] not in mounts:
         c.fail(where, f"nothing mounted at the store {ctx['store_path']}")
+    check_access(c, env, where)
+    keys = env.get("CLSHADE_API_KEYS")
+    if keys:
+        secrets = {v.get("name") for v in pod.get("volumes") or [] if "secret" in v}
+        mounted = {m.get("mountPath") for m in ct.get("volumeMounts") or [] if m.get("name") in secrets}
+        if not any(keys.startswith(m.rstrip("/") + "/") for m in mounted):
+            c.fail(where, f"CLSHADE_API_KEYS {keys} is not inside a mounted Secret volume")
 
     for w, pvc in by_kind.get("PersistentVolumeClaim", []):
         if "ReadWriteMany" not in (c.need(pvc, "spec.accessModes", w) or []):
@@ -221,6 +228,12 @@ def check_compose(c, compose, ctx, where="docker/compose.yaml"):
         c.fail(where, f"server must mount a named volume at {ctx['store_path']}")
     env = srv.get("environment") or {}
     grace = float(env.get("CLSHADE_GRACE_S", ctx["server_grace_s"]))
+    check_access(c, env, where)
+    keys = env.get("CLSHADE_API_KEYS")
+    if keys and keys.startswith("/run/secrets/"):
+        name = keys[len("/run/secrets/"):]
+        if name not in (srv.get("secrets") or []) or name not in (compose.get("secrets") or {}):
+            c.fail(where, f"CLSHADE_API_KEYS {keys}: secret {name} is not declared and given to the server")
     sgp = srv.get("stop_grace_period")
     if sgp is None or seconds(sgp) <= grace:
         c.fail(where, f"server stop_grace_period {sgp} must exceed the server's grace {grace} s")
@@ -233,6 +246,16 @@ def check_compose(c, compose, ctx, where="docker/compose.yaml"):
     for p in lb.get("ports") or []:
         if not str(p).startswith("127.0.0.1:"):
             c.fail(where, f"lb publishes {p} beyond loopback (bind to 127.0.0.1 or change on purpose)")
+
+
+def check_access(c, env, where):
+    """A listener beyond loopback needs a key file (the server refuses to start otherwise)."""
+    listen = str(env.get("CLSHADE_LISTEN", "127.0.0.1:8080"))
+    host = listen.rsplit(":", 1)[0].strip("[]")
+    loopback = host in ("localhost", "::1") or host.startswith("127.")
+    anonymous = str(env.get("CLSHADE_ALLOW_ANONYMOUS", "0")).lower() in ("1", "true", "on")
+    if not loopback and not env.get("CLSHADE_API_KEYS") and not anonymous:
+        c.fail(where, f"listens on {listen} without CLSHADE_API_KEYS: the server would refuse to start")
 
 
 def check_nginx(c, text, where="docker/nginx.conf"):
@@ -319,6 +342,12 @@ def self_test(docker_dir):
         "no limits": lambda ds, cp, ng: ct(ds)["resources"].pop("limits"),
         "one replica in compose": lambda ds, cp, ng: cp["services"]["server"]["deploy"].update(replicas=1),
         "compose grace": lambda ds, cp, ng: cp["services"]["server"].update(stop_grace_period="20s"),
+        "k8s without keys": lambda ds, cp, ng: ct(ds).update(
+            env=[e for e in ct(ds)["env"] if e["name"] != "CLSHADE_API_KEYS"]),
+        "k8s keys not in a secret": lambda ds, cp, ng: ct(ds).update(
+            volumeMounts=[m for m in ct(ds)["volumeMounts"] if m["name"] != "api-keys"]),
+        "compose without keys": lambda ds, cp, ng: cp["services"]["server"]["environment"].pop("CLSHADE_API_KEYS"),
+        "compose secret not given": lambda ds, cp, ng: cp["services"]["server"].pop("secrets"),
     }
     nginx_mutations = {
         "global non_idempotent": lambda t: t.replace("proxy_next_upstream error timeout http_502 http_503;",

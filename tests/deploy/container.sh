@@ -175,10 +175,18 @@ log "image: user $user, STOPSIGNAL $stopsig, HEALTHCHECK on /healthz, entrypoint
 
 # ---- run it: 1 CPU and 1.5 GiB for the container (the host has $(nproc) CPUs), read-only root file
 # system with in-memory /tmp and kernel cache, as docker/compose.yaml and docker/k8s run it.
+# Secure by default: the image listens on 0.0.0.0, so without a key file it must refuse to start.
+log "podman run $IMAGE without CLSHADE_API_KEYS: must refuse to start"
+if refusal=$(timeout 120 "${PM[@]}" run --rm --network none "$IMAGE" 2>&1); then
+  die "the image started without API keys on 0.0.0.0"
+fi
+[[ "$refusal" == *"not a loopback address"*"--api-keys"* ]] || die "no clear refusal without keys: $refusal"
+# The run below publishes the port on 127.0.0.1 only and says so: CLSHADE_ALLOW_ANONYMOUS=1 (access
+# control itself is tested in tests/server/http_test.cpp, HttpAccess.*).
 port=$(free_port)
-log "podman run -p 127.0.0.1:$port:8080 --cpus 1 --memory 1536m --read-only $IMAGE"
+log "podman run -p 127.0.0.1:$port:8080 --cpus 1 --memory 1536m --read-only -e CLSHADE_ALLOW_ANONYMOUS=1 $IMAGE"
 pm run -d --name "$CTR" --network slirp4netns:port_handler=slirp4netns -p "127.0.0.1:$port:8080" \
-  --cpus 1 --memory 1536m --read-only --tmpfs /tmp:rw,mode=1777 \
+  -e CLSHADE_ALLOW_ANONYMOUS=1 --cpus 1 --memory 1536m --read-only --tmpfs /tmp:rw,mode=1777 \
   --tmpfs /var/cache/clshade:rw,exec,mode=1777,size=512m \
   --health-interval disable "$IMAGE" > /dev/null 2> "$WORK/run.err" \
   || { cat "$WORK/run.err"; die "podman run failed"; }

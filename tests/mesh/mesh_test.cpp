@@ -213,6 +213,24 @@ TEST(MeshImport, DispatchAndByteLimit) {
   expect_mesh_error([&] { import_mesh(data("pyramid.obj"), MeshFormat::obj, small); }, {"obj: ", "over the limit of 10"});
 }
 
+// A file with nothing to draw is refused by the dispatcher (uploads and the CLI read files through
+// it): point clouds and line sets in OBJ, a vertex-only PLY, an empty STL, a glTF with no meshes.
+TEST(MeshImport, FilesWithNoTrianglesAreRefused) {
+  const auto refused = [](const std::string& text, MeshFormat f, std::initializer_list<std::string> parts) {
+    expect_mesh_error([&] { import_mesh(to_bytes(text), f, lim); }, parts);
+  };
+  refused("v 0 0 0\nv 1 0 0\nv 0 1 0\np 1 2 3\n", MeshFormat::obj, {"obj: ", "no triangles to draw", "3 vertices"});
+  refused("v 0 0 0\nv 1 0 0\nl 1 2\n", MeshFormat::obj, {"obj: ", "no triangles to draw", "2 vertices"});
+  refused("ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\n"
+          "end_header\n0 0 0\n1 0 0\n",
+          MeshFormat::ply, {"ply: ", "no triangles to draw"});
+  refused("solid empty\nendsolid empty\n", MeshFormat::stl, {"stl: ", "no triangles to draw", "0 vertices"});
+  refused(R"({"asset": {"version": "2.0"}, "scenes": [{"nodes": []}], "scene": 0})", MeshFormat::gltf,
+          {"gltf: ", "no triangles"});
+  // One triangle is enough.
+  EXPECT_EQ(import_mesh(to_bytes("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"), MeshFormat::obj, lim).triangle_count(), 1u);
+}
+
 // ============================================================================ normals / validation
 TEST(MeshNormals, AreaWeightedAndDegenerateSafe) {
   Mesh m;

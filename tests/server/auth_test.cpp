@@ -22,17 +22,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-std::string hex(const std::array<std::uint8_t, 32>& h) {
-  static const char* k = "0123456789abcdef";
-  std::string s;
-  for (auto b : h) {
-    s += k[b >> 4];
-    s += k[b & 15];
-  }
-  return s;
-}
-
-std::string hashed(const std::string& key) { return "sha256:" + hex(sha256_bytes(key)); }
+std::string hashed(const std::string& key) { return "sha256:" + to_hex(sha256_bytes(key)); }
 
 std::string b64(const std::string& in) {
   static const char* k = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
@@ -95,9 +85,9 @@ struct Logged {
 }  // namespace
 
 TEST(AuthSha256, LibcryptoMatchesFipsVectors) {
-  EXPECT_EQ(hex(sha256_bytes("")), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
-  EXPECT_EQ(hex(sha256_bytes("abc")), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
-  EXPECT_EQ(hex(sha256_bytes("abcdbcdecdefdefgefghfghighijhijkijkljklmklmnlmnomnopnopq")),
+  EXPECT_EQ(to_hex(sha256_bytes("")), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
+  EXPECT_EQ(to_hex(sha256_bytes("abc")), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+  EXPECT_EQ(to_hex(sha256_bytes("abcdbcdecdefdefgefghfghighijhijkijkljklmklmnlmnomnopnopq")),
             "248d6a61d20638b8e5c026930c3e6039a33ce45964ff2167f6ecedd419db06c1");
 }
 
@@ -295,7 +285,7 @@ TEST(Authenticator, KeysRolesAndErrors) {
   for (const std::string& l : logged.lines) {
     EXPECT_EQ(l.find(truncated), std::string::npos) << l;
     EXPECT_EQ(l.find(kAlice), std::string::npos) << l;
-    EXPECT_EQ(l.find(hex(sha256_bytes(truncated))), std::string::npos) << l;
+    EXPECT_EQ(l.find(to_hex(sha256_bytes(truncated))), std::string::npos) << l;
     const json j = json::parse(l);
     if (j["event"] == "auth_failed" && j["reason"] == "unknown_key") {
       saw_unknown = true;

@@ -545,6 +545,14 @@ TEST_F(HttpTest, MeshUploadIsContentAddressed) {
   expect_clean_error(c.Get("/v1/meshes/sha256:xyz"), 404, "not_found");
   expect_clean_error(c.Post("/v1/meshes?format=fbx", obj, "application/octet-stream"), 400, "invalid_request");
   expect_clean_error(c.Post("/v1/meshes", obj, "image/png"), 415, "unsupported_media_type");
+  // Files with nothing to draw: 422 saying why, and nothing stored.
+  for (const std::string& empty : {std::string("v 0 0 0\nv 1 0 0\nv 0 1 0\np 1 2 3\n"),
+                                   std::string("v 0 0 0\nv 1 0 0\nl 1 2\n")}) {
+    r = c.Post("/v1/meshes?format=obj", empty, "application/octet-stream");
+    expect_clean_error(r, 422, "invalid_mesh");
+    EXPECT_NE(r->body.find("no triangles to draw"), std::string::npos) << r->body;
+    expect_clean_error(c.Get("/v1/meshes/sha256:" + sha256_hex(empty)), 404, "not_found");
+  }
 }
 
 TEST_F(HttpTest, RenderSingleBatchAndPreview) {
@@ -1200,6 +1208,184 @@ TEST_F(HttpTest, CliRemoteMode) {
   const int st = std::system(cmd.c_str());
   EXPECT_EQ(WEXITSTATUS(st), 1);
 #endif
+}
+
+// --- access: API keys (server/http/auth.h wired into the edge) -----------------------------------
+
+struct KeyFile {
+  std::string path;
+  void write(const std::vector<std::tuple<std::string, std::string, std::string>>& keys) const {
+    json a = json::array();
+    for (const auto& [tenant, key, role] : keys)
+      a.push_back({{"tenant", tenant}, {"key", "sha256:" + sha256_hex(key)}, {"role", role}});
+    const std::string tmp = path + ".tmp";
+    std::ofstream(tmp) << a.dump();
+    fs::rename(tmp, path);
+  }
+};
+
+httplib::Headers bearer(const std::string& key) { return {{"Authorization", "Bearer " + key}}; }
+
+constexpr const char* kAlpha = "alpha-key-0123456789abcdef0123456789abcdef";
+constexpr const char* kAdmin = "ops-key-fedcba9876543210fedcba9876543210";
+
+class HttpAccess : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = test_out_dir();
+    keys_.path = dir_ + "/keys.json";
+    keys_.write({{"alpha", kAlpha, "user"}, {"ops", kAdmin, "admin"}});
+    auto flags = default_flags();
+    flags.insert(flags.end(), {"--api-keys", keys_.path, "--auth-fail-burst", "6", "--auth-fail-window-s", "600"});
+    server_ = std::make_unique<ServerProcess>(dir_ + "/store", flags, 1);
+    ASSERT_TRUE(server_->wait_ready()) << server_->log();  // /readyz needs no key
+  }
+  httplib::Result get(const std::string& path, const httplib::Headers& h = {}) { return server_->client().Get(path, h); }
+  std::string dir_;
+  KeyFile keys_;
+  std::unique_ptr<ServerProcess> server_;
+};
+
+void expect_unauthorized(const httplib::Result& r, const std::string& why) {
+  ASSERT_TRUE(r) << why;
+  EXPECT_EQ(r->status, 401) << why << ": " << r->body;
+  EXPECT_NE(r->get_header_value("WWW-Authenticate").find("Bearer"), std::string::npos) << why;
+  const json j = json::parse(r->body, nullptr, false);
+  EXPECT_EQ(j.value("error", std::string()), "unauthorized") << why << ": " << r->body;
+  EXPECT_EQ(r->body.find(kAlpha), std::string::npos);
+}
+
+TEST_F(HttpAccess, KeysRolesAndClearRefusals) {
+  EXPECT_EQ(get("/healthz")->status, 200);
+  EXPECT_EQ(get("/openapi.json")->status, 200);
+  expect_unauthorized(get("/v1/info"), "no key");
+  expect_unauthorized(get("/metrics"), "no key on /metrics");
+  expect_unauthorized(get("/v1/jobs"), "no key on /v1/jobs");
+  expect_unauthorized(get("/v1/info", bearer("wrong")), "unknown key");
+  expect_unauthorized(get("/v1/info", bearer(std::string(kAlpha).substr(0, 20))), "truncated key");
+  expect_unauthorized(get("/v1/info", {{"Authorization", "Bearer "}}), "empty Bearer");
+  expect_unauthorized(get("/v1/info", {{"Authorization", "Basic !!!not-base64"}}), "malformed Basic");
+  expect_unauthorized(get("/v1/info", {{"Authorization", "Bearer " + std::string(kAlpha)},
+                                       {"Authorization", "Bearer wrong"}}),
+                      "two Authorization headers");
+  // A body route refuses before reading the body; Drake's route answers in plain text.
+  auto r = server_->client().Post("/v1/render", test_scene().dump(), "application/json");
+  expect_unauthorized(r, "render without a key");
+  r = server_->client().Post("/render", "--x--\r\n", "multipart/form-data; boundary=x");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 401);
+  EXPECT_EQ(r->get_header_value("Content-Type").rfind("text/plain", 0), 0u) << r->body;
+
+  // A valid key, as Bearer and as Basic's password (any user name): the caller is named.
+  r = get("/v1/info", bearer(kAlpha));
+  ASSERT_EQ(r->status, 200) << r->body;
+  json info = json::parse(r->body);
+  EXPECT_EQ(info["auth"]["mode"], "api_keys");
+  EXPECT_EQ(info["auth"]["tenant"], "alpha");
+  EXPECT_EQ(info["auth"]["role"], "user");
+  EXPECT_FALSE(info["auth"].contains("keys")) << "the key file's state is for admins";
+  auto basic = server_->client();
+  basic.set_basic_auth("clshade", kAlpha);
+  r = basic.Get("/v1/info");
+  ASSERT_EQ(r->status, 200) << r->body;
+  r = server_->client().Post("/v1/render", bearer(kAlpha), test_scene().dump(), "application/json");
+  ASSERT_EQ(r->status, 200) << r->body;
+  r = get("/v1/info", bearer(kAdmin));
+  ASSERT_EQ(r->status, 200) << r->body;
+  info = json::parse(r->body);
+  EXPECT_EQ(info["auth"]["role"], "admin");
+  EXPECT_EQ(info["auth"]["keys"], 2);
+  EXPECT_EQ(r->body.find(sha256_hex(kAlpha)), std::string::npos) << "no hash in /v1/info";
+  r = get("/metrics", bearer(kAlpha));
+  ASSERT_EQ(r->status, 200);
+  const auto counted = [&](const std::string& reason) {
+    const std::string key = "clshade_auth_failures_total{reason=\"" + reason + "\"} ";
+    const auto at = r->body.find(key);
+    return at == std::string::npos ? -1 : std::atoi(r->body.c_str() + at + key.size());
+  };
+  EXPECT_EQ(counted("missing"), 5) << r->body;      // info, metrics, jobs, render, Drake's route
+  EXPECT_EQ(counted("unknown_key"), 2) << r->body;  // wrong, truncated
+  EXPECT_GE(counted("malformed"), 2) << r->body;    // Basic, two headers (and the empty Bearer)
+  // Failed attempts are logged with the client address, never with the key.
+  const std::string log = server_->log();
+  EXPECT_NE(log.find("\"auth_failed\""), std::string::npos);
+  EXPECT_EQ(log.find(kAlpha), std::string::npos);
+  EXPECT_EQ(log.find(std::string(kAlpha).substr(0, 20)), std::string::npos);
+}
+
+TEST_F(HttpAccess, FailedAttemptsAreThrottledPerAddress) {
+  // The burst is 6 (SetUp); malformed and unknown credentials spend it, missing ones do not.
+  for (int i = 0; i < 6; ++i) expect_unauthorized(get("/v1/info", bearer("guess-" + std::to_string(i))), "guess");
+  auto r = get("/v1/info", bearer(kAlpha));
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 429) << "even a valid key waits once the address is throttled: " << r->body;
+  EXPECT_FALSE(r->get_header_value("Retry-After").empty());
+  EXPECT_EQ(get("/healthz")->status, 200);
+}
+
+TEST_F(HttpAccess, SighupRotatesKeysAndKeepsThemOnABadFile) {
+  keys_.write({{"beta", "beta-key-1", "user"}});
+  server_->signal(SIGHUP);
+  bool rotated = false;
+  for (int i = 0; i < 100 && !rotated; ++i) {
+    auto r = get("/v1/info", bearer("beta-key-1"));
+    rotated = r && r->status == 200;
+    if (!rotated) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ASSERT_TRUE(rotated) << server_->log();
+  EXPECT_EQ(get("/v1/info", bearer(kAlpha))->status, 401);
+  // A file that does not parse: the old keys stay, and the log says why.
+  { std::ofstream(keys_.path) << "[{\"tenant\": \"x\", \"key\": \"plaintext\"}]"; }
+  server_->signal(SIGHUP);
+  bool logged = false;
+  for (int i = 0; i < 100 && !logged; ++i) {
+    logged = server_->log().find("the old keys stay") != std::string::npos;
+    if (!logged) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  EXPECT_TRUE(logged) << server_->log();
+  EXPECT_EQ(get("/v1/info", bearer("beta-key-1"))->status, 200);
+}
+
+TEST_F(HttpAccess, CliSendsTheKey) {
+#ifndef CLSHADE_CLI_EXE
+  GTEST_SKIP() << "no CLI binary";
+#else
+  if (!fs::exists(CLSHADE_CLI_EXE)) GTEST_SKIP() << "no CLI binary at " << CLSHADE_CLI_EXE;
+  const std::string port = std::to_string(server_->port());
+  std::ofstream(dir_ + "/key.txt") << kAlpha << "\n";
+  auto run = [&](const std::string& args) {
+    const std::string cmd = std::string(CLSHADE_CLI_EXE) + " " + args + " info > " + dir_ + "/cli.out 2>&1";
+    const int st = std::system(cmd.c_str());
+    return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  };
+  EXPECT_EQ(run("--server http://127.0.0.1:" + port), 2) << read_text(dir_ + "/cli.out");
+  EXPECT_NE(read_text(dir_ + "/cli.out").find("API key"), std::string::npos) << read_text(dir_ + "/cli.out");
+  EXPECT_EQ(run("--server http://127.0.0.1:" + port + " --api-key-file " + dir_ + "/key.txt"), 0)
+      << read_text(dir_ + "/cli.out");
+  EXPECT_NE(read_text(dir_ + "/cli.out").find("\"alpha\""), std::string::npos);
+  EXPECT_EQ(run("--server http://clshade:" + std::string(kAlpha) + "@127.0.0.1:" + port), 0)
+      << read_text(dir_ + "/cli.out");
+  EXPECT_EQ(read_text(dir_ + "/cli.out").find(kAlpha), std::string::npos) << "the key is never printed";
+#endif
+}
+
+// Secure by default: no keys on a non-loopback address is a refusal to start, unless asked for.
+TEST(HttpAccessStart, RefusesAnonymousOnANonLoopbackAddress) {
+  const std::string dir = test_out_dir();
+  const std::string cmd = std::string(CLSHADE_SERVER_EXE) + " --listen 0.0.0.0:0 --store " + dir +
+                          "/store --workers 1 --backend reference > " + dir + "/out.txt 2>&1";
+  const int st = std::system(cmd.c_str());
+  ASSERT_TRUE(WIFEXITED(st));
+  EXPECT_EQ(WEXITSTATUS(st), 2);
+  const std::string out = read_text(dir + "/out.txt");
+  EXPECT_NE(out.find("not a loopback address"), std::string::npos) << out;
+  EXPECT_NE(out.find("--api-keys"), std::string::npos) << out;
+  // --allow-anonymous starts it (the later --listen wins over the test default).
+  ServerProcess s(dir + "/store2", {"--listen", "0.0.0.0:0", "--allow-anonymous"}, 1);
+  ASSERT_TRUE(s.wait_ready()) << s.log();
+  auto r = s.client().Get("/v1/info");
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(json::parse(r->body)["auth"]["mode"], "anonymous");
 }
 
 }  // namespace
