@@ -1,5 +1,6 @@
-# N clshade-server replicas behind nginx, sharing one volume for meshes, G-buffers and job results
-# (a job submitted through one replica can be read through another). From the repository root:
+# N clshade-server replicas behind nginx, sharing one volume for meshes, G-buffers and job results,
+# and one Redis (AOF on its own volume) through which every replica works on every job
+# (docs/deploy.md, "Jobs over Redis"). From the repository root:
 #   KEY=$(openssl rand -hex 32); echo "$KEY" > docker/api-key.txt   # the key, for clients
 #   printf '[{"tenant": "me", "key": "sha256:%s", "role": "admin"}]' \
 #     "$(printf %s "$KEY" | sha256sum | cut -d' ' -f1)" > docker/api-keys.json   # hashes, for the servers
@@ -26,8 +27,14 @@ services:
       CLSHADE_GRACE_S: "30"
       # Who may call (docs/api.md, "Access"); re-read on SIGHUP (docker compose kill -s HUP server).
       CLSHADE_API_KEYS: /run/secrets/api_keys
+      CLSHADE_QUEUE: redis://redis:6379/0
+      # The lease after which a dead replica's task is taken over (default 3 x the render timeout).
+      CLSHADE_QUEUE_LEASE_S: "60"
     secrets:
       - api_keys
+    depends_on:
+      redis:
+        condition: service_healthy
     volumes:
       - store:/var/lib/clshade/store
     # The image is read-only; the PoCL cache and temp files live in memory (the cache needs exec:
@@ -49,6 +56,23 @@ services:
       retries: 3
     restart: unless-stopped
 
+  # Jobs, tasks and their counters. AOF with fsync on every write: a restarted Redis comes back with
+  # every job and every acknowledged frame. No port on the host: only the replicas reach it.
+  redis:
+    image: docker.io/library/redis:7.0
+    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "always", "--save", "",
+              "--dir", "/data", "--maxmemory-policy", "noeviction"]
+    volumes:
+      - redis:/data
+    expose:
+      - "6379"
+    healthcheck:
+      test: ["CMD", "redis-cli", "ping"]
+      interval: 5s
+      timeout: 3s
+      retries: 5
+    restart: unless-stopped
+
   lb:
     image: docker.io/library/nginx:1.26
     depends_on:
@@ -67,6 +91,7 @@ services:
 
 volumes:
   store: {}
+  redis: {}
 
 secrets:
   api_keys:

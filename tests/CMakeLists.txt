@@ -23,6 +23,7 @@ clshade_add_test(scene/scene_json_test LIBS clshade_scene)
 clshade_add_test(scene/gltf_scene_test LIBS clshade_scene clshade_ref)
 clshade_add_test(mesh/mesh_test LIBS clshade_mesh)
 clshade_add_test(image/exr_test LIBS clshade_image clshade_scene OpenEXR::OpenEXR)
+clshade_add_test(image/exr_zip_test LIBS clshade_image ZLIB::ZLIB)
 clshade_add_test(image/preview_test LIBS clshade_image PNG::PNG)
 clshade_add_test(ref/raster_test LIBS clshade_ref)
 clshade_add_test(ref/shade_test LIBS clshade_ref)
@@ -46,6 +47,7 @@ clshade_add_test(queue/job_queue_test LIBS clshade_queue LABELS queue)
 if(TARGET clshade-server)
   clshade_add_test(server/protocol_test LIBS clshade_server)
   clshade_add_test(server/auth_test LIBS clshade_server)
+  clshade_add_test(server/queue_config_test LIBS clshade_server)
   pkg_check_modules(HTTPLIB_TEST REQUIRED IMPORTED_TARGET cpp-httplib)
   clshade_add_test(server/drake_protocol_test LIBS clshade_server clshade_ref clshade_image PNG::PNG)
   clshade_add_test(server/http_test LIBS clshade_server clshade_ref clshade_image clshade_mesh PkgConfig::HTTPLIB_TEST
@@ -62,4 +64,15 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh)
   add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:clshade>
     ${PROJECT_SOURCE_DIR})
   set_tests_properties(cli_test PROPERTIES LABELS cli)
+endif()
+
+# Jobs over Redis across replicas (tests/cluster): redis-server + four clshade-server processes on
+# loopback sharing one store; about 30 s. Exit 77 (skipped, with the reason) without redis-server.
+if(TARGET clshade-server)
+  find_package(Python3 COMPONENTS Interpreter)
+  if(Python3_Interpreter_FOUND)
+    add_test(NAME cluster_test COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cluster/cluster_test.py
+      $<TARGET_FILE:clshade-server>)
+    set_tests_properties(cluster_test PROPERTIES LABELS cluster SKIP_RETURN_CODE 77 TIMEOUT 600)
+  endif()
 endif()

@@ -73,7 +73,7 @@ RouteMatch match_route(const std::string& method, const std::string& path);
 
 class Api {
  public:
-  Api(const ServerConfig& config, Store& store, WorkerPool& pool, JobManager& jobs, Metrics& metrics,
+  Api(const ServerConfig& config, Store& store, WorkerPool& pool, Jobs& jobs, Metrics& metrics,
       Authenticator& auth);
 
   // Never throws; every failure is an error response.
@@ -130,7 +130,7 @@ class Api {
   const ServerConfig& config_;
   Store& store_;
   WorkerPool& pool_;
-  JobManager& jobs_;
+  Jobs& jobs_;
   Metrics& metrics_;
   Authenticator& auth_;
   ProxyTrust proxies_;
