@@ -36,6 +36,7 @@
 //   vattr:   float8 {rw = 1/q.w, ze, P.x, P.y, P.z, n.x, n.y, n.z}             resolve, shading
 //   vcolor:  float8 {front r, g, b, back r, g, b, 0, 0}                       gouraud only
 //   vclip:   float4 {q.x, q.y, q.z, q.w}                                       clipping
+//   vtint:   float4 {r, g, b, 0}: the mesh's vertex colour                    objects with colours only
 #define VA_RW 0
 #define VA_ZE 1
 #define VA_P 2        // P.x at 2, P.y at 3, P.z at 4
@@ -69,7 +70,10 @@
 #define GP_CR 9       // gouraud: interpolated vertex colour
 #define GP_CG 10
 #define GP_CB 11
-#define GP_COUNT 12
+#define GP_KR 12      // split path, frames with vertex colours: the kd multiplier (colour, or 1)
+#define GP_KG 13
+#define GP_KB 14
+#define GP_COUNT 12   // planes of every frame; GP_KR..GP_KB follow when FrameParams.any_color
 
 // Output colour planes (per band): R, G, B, A, albedo R, G, B.
 #define OP_R 0
@@ -114,7 +118,8 @@ typedef struct {
   uint clip_record_capacity;  // room for appended records
   uint bin_capacity;          // room for bin entries
   uint resolve_mode;          // 0: by winner count, 1: always by record, 2: always by pixel (tests)
-  uint pad1, pad2;
+  uint any_color;             // some object's mesh has vertex colours (vtint records, kd multipliers)
+  uint pad2;
 } FrameParams;
 
 typedef struct {
@@ -130,6 +135,9 @@ typedef struct {
   uint first_triangle;        // global index of triangle 0 (record slot, tie-break order)
   uint material;
   uint double_sided;
+  uint has_color;             // the mesh has vertex colours (vtint records of its vertices)
+  uint mesh_color_base;       // first vertex of the mesh in the uploaded colours (has_color only)
+  uint pad0, pad1;
 } ObjectParams;
 
 typedef struct {

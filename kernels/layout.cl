@@ -4,7 +4,7 @@
 
 #define OFFSET_OF(v, f) ((uint)((char*)&(v).f - (char*)&(v)))
 
-// NDRange: 1D, global 1, local 1. Writes 13 uints.
+// NDRange: 1D, global 1, local 1. Writes 15 uints.
 kernel void layout_probe(global uint* out) {
   if (get_global_id(0) != 0) return;
   FrameParams fp;
@@ -19,9 +19,11 @@ kernel void layout_probe(global uint* out) {
   out[5] = OFFSET_OF(op, normal);
   out[6] = OFFSET_OF(op, mesh_vertex_base);
   out[7] = OFFSET_OF(op, double_sided);
-  out[8] = sizeof(MaterialParams);
-  out[9] = OFFSET_OF(mp, shininess);
-  out[10] = sizeof(LightParams);
-  out[11] = OFFSET_OF(lp, position);
-  out[12] = OFFSET_OF(lp, emit_normal);
+  out[8] = OFFSET_OF(op, has_color);
+  out[9] = OFFSET_OF(fp, any_color);
+  out[10] = sizeof(MaterialParams);
+  out[11] = OFFSET_OF(mp, shininess);
+  out[12] = sizeof(LightParams);
+  out[13] = OFFSET_OF(lp, position);
+  out[14] = OFFSET_OF(lp, emit_normal);
 }

@@ -101,10 +101,10 @@ INLINE vfloat pow_uniform(vfloat x, float n) {
 }
 
 // Adds one light's contribution f * (kd*I*ndl + ks*I*S) to acc (recipe section 9). L: unit
-// direction to the light, f: the product of its factors, kdi/ksi: kd*I and ks*I per channel,
-// lit: lanes where it may contribute (ndl > 0 is tested here).
-INLINE void add_contribution(int mode, V3 n, V3 v, V3 l, vfloat f, const float* kdi, const float* ksi, float shininess,
-                             vint lit, V3* acc) {
+// direction to the light, f: the product of its factors, kdi/ksi: kd*I and ks*I per channel (kd*I
+// per lane: vertex colours make kd vary), lit: lanes where it may contribute (ndl > 0 is tested here).
+INLINE void add_contribution(int mode, V3 n, V3 v, V3 l, vfloat f, const vfloat* kdi, const float* ksi,
+                             float shininess, vint lit, V3* acc) {
   vfloat ndl = dot3(n, l);
   lit = lit & (ndl > 0.0f);
   if (!vany(lit)) return;
@@ -135,7 +135,7 @@ INLINE void add_contribution(int mode, V3 n, V3 v, V3 l, vfloat f, const float* 
 
 // Point light at lp: spot with its cone (spot != 0), area sample with the emitter cosine (area != 0).
 INLINE void add_point(int mode, V3 n, V3 p, V3 v, const global LightParams* L, float lpx, float lpy, float lpz,
-                      const float* kdi, const float* ksi, float shininess, int spot, int area, vint lit, V3* acc) {
+                      const vfloat* kdi, const float* ksi, float shininess, int spot, int area, vint lit, V3* acc) {
   V3 lv, l;
   lv.x = lpx - p.x;
   lv.y = lpy - p.y;
@@ -158,9 +158,10 @@ INLINE void add_point(int mode, V3 n, V3 p, V3 v, const global LightParams* L, f
 }
 
 // colour = (emission + ka * ambient) + sum of the lights' contributions, lights (and area samples)
-// in order, for the lanes in `lit` of one material.
+// in order, for the lanes in `lit` of one material. With `tinted`, kd is per lane (*kdv: the
+// material's kd times the vertex colour); else the material's m->kd.
 INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* lights, V3 n, V3 p, const Mat* m,
-                      vint lit) {
+                      const V3* kdv, int tinted, vint lit) {
   int mode = fp->shading;
   V3 v;
   v.x = fp->eye[0] - p.x;
@@ -174,10 +175,15 @@ INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* l
   const global float* samples = (const global float*)(lights + fp->light_count);
   for (uint li = 0; li < fp->light_count; ++li) {
     const global LightParams* L = lights + li;
-    float kdi[3], ksi[3];
-    for (int c = 0; c < 3; ++c) {
-      kdi[c] = m->kd[c] * L->radiance[c];
-      ksi[c] = m->ks[c] * L->radiance[c];
+    vfloat kdi[3];
+    float ksi[3];
+    for (int c = 0; c < 3; ++c) ksi[c] = m->ks[c] * L->radiance[c];
+    if (tinted) {
+      kdi[0] = kdv->x * L->radiance[0];
+      kdi[1] = kdv->y * L->radiance[1];
+      kdi[2] = kdv->z * L->radiance[2];
+    } else {
+      for (int c = 0; c < 3; ++c) kdi[c] = (vfloat)(m->kd[c] * L->radiance[c]);
     }
     if (L->type == LIGHT_DIRECTIONAL) {
       V3 l;
@@ -190,9 +196,13 @@ INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* l
       // the reference: radiance / (k*k); (position + fu*u) + fv*v, fu = ((float)a + 0.5f) / k - 0.5f
       // for a = 0..k-1 outer, fv likewise for b inner): no scalar divisions per shaded row.
       const int k = max(L->samples, 1), count = k * k;
-      for (int c = 0; c < 3; ++c) {
-        kdi[c] = m->kd[c] * samples[c];
-        ksi[c] = m->ks[c] * samples[c];
+      for (int c = 0; c < 3; ++c) ksi[c] = m->ks[c] * samples[c];
+      if (tinted) {
+        kdi[0] = kdv->x * samples[0];
+        kdi[1] = kdv->y * samples[1];
+        kdi[2] = kdv->z * samples[2];
+      } else {
+        for (int c = 0; c < 3; ++c) kdi[c] = (vfloat)(m->kd[c] * samples[c]);
       }
       samples += 4;
       for (int q = 0; q < count; ++q, samples += 4)
@@ -221,15 +231,28 @@ INLINE Mat load_material(const global MaterialParams* mp) {
   return m;
 }
 
-// One material's pass of shade_chunk: albedo and (unless gouraud) lit colour for `lanes`.
+// One material's pass of shade_chunk: albedo and (unless gouraud) lit colour for `lanes`. With
+// `tinted`, kd is the material's times the per-pixel multiplier `tint` (the interpolated vertex
+// colour; exactly 1 for objects without colours, and kd * 1 == kd).
 INLINE void shade_material(const global FrameParams* fp, const global MaterialParams* mp,
-                           const global LightParams* lights, V3 n, V3 p, vint lanes, int gouraud, V3* col, V3* alb) {
-  alb->x = select(alb->x, (vfloat)(mp->kd[0]), lanes);
-  alb->y = select(alb->y, (vfloat)(mp->kd[1]), lanes);
-  alb->z = select(alb->z, (vfloat)(mp->kd[2]), lanes);
+                           const global LightParams* lights, V3 n, V3 p, V3 tint, int tinted, vint lanes, int gouraud,
+                           V3* col, V3* alb) {
+  V3 kdv;
+  if (tinted) {
+    kdv.x = mp->kd[0] * tint.x;
+    kdv.y = mp->kd[1] * tint.y;
+    kdv.z = mp->kd[2] * tint.z;
+  } else {
+    kdv.x = (vfloat)(mp->kd[0]);
+    kdv.y = (vfloat)(mp->kd[1]);
+    kdv.z = (vfloat)(mp->kd[2]);
+  }
+  alb->x = select(alb->x, kdv.x, lanes);
+  alb->y = select(alb->y, kdv.y, lanes);
+  alb->z = select(alb->z, kdv.z, lanes);
   if (!gouraud && (fp->want & WANT_RGBA)) {
     Mat m = load_material(mp);
-    V3 c = shade_sample(fp, lights, n, p, &m, lanes);
+    V3 c = shade_sample(fp, lights, n, p, &m, &kdv, tinted, lanes);
     col->x = select(col->x, c.x, lanes);
     col->y = select(col->y, c.y, lanes);
     col->z = select(col->z, c.z, lanes);
@@ -237,12 +260,12 @@ INLINE void shade_material(const global FrameParams* fp, const global MaterialPa
 }
 
 // Shades SW pixels: per lane object ids (ID_EMPTY = uncovered), G-buffer normal / position, and for
-// gouraud the interpolated colour. One lighting pass per distinct material among the lanes
-// (usually one). Returns the colour (background where uncovered, alpha 1 where covered) in *rgb /
-// *alpha and the albedo (0 where uncovered).
+// gouraud the interpolated colour; with `tinted` (frames with vertex colours) the kd multiplier per
+// pixel. One lighting pass per distinct material among the lanes (usually one). Returns the colour
+// (background where uncovered, alpha 1 where covered) in *rgb / *alpha and the albedo (0 where uncovered).
 INLINE void shade_chunk(const global FrameParams* fp, const global ObjectParams* objects,
                         const global MaterialParams* materials, const global LightParams* lights, vuint obj, V3 n,
-                        V3 p, V3 gouraud_col, V3* rgb, vfloat* alpha, V3* alb) {
+                        V3 p, V3 gouraud_col, V3 tint, int tinted, V3* rgb, vfloat* alpha, V3* alb) {
   vint cov = obj != (vuint)(ID_EMPTY);
   V3 col;
   col.x = col.y = col.z = (vfloat)(0.0f);
@@ -262,7 +285,7 @@ INLINE void shade_chunk(const global FrameParams* fp, const global ObjectParams*
         break;
       }
     if (!vany(cov & (obj != (vuint)(o0)))) {
-      shade_material(fp, materials + objects[o0].material, lights, n, p, cov, gouraud, &col, alb);
+      shade_material(fp, materials + objects[o0].material, lights, n, p, tint, tinted, cov, gouraud, &col, alb);
     } else {
       for (int l = 0; l < SW; ++l) ml[l] = ol[l] == ID_EMPTY ? ID_EMPTY : objects[ol[l]].material;
       vuint mat = VLOAD(0, ml);
@@ -272,7 +295,7 @@ INLINE void shade_chunk(const global FrameParams* fp, const global ObjectParams*
         vint lanes = pending & (mat == (vuint)(ml[l]));
         if (!vany(lanes)) continue;
         pending = pending & ~lanes;
-        shade_material(fp, materials + ml[l], lights, n, p, lanes, gouraud, &col, alb);
+        shade_material(fp, materials + ml[l], lights, n, p, tint, tinted, lanes, gouraud, &col, alb);
       }
     }
   }

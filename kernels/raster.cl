@@ -168,11 +168,12 @@ typedef struct {
   float n[3][TILE * TILE];  // unit normal used for shading
   float p[3][TILE * TILE];  // world position
   float c[3][TILE * TILE];  // gouraud colour
+  float k[3][TILE * TILE];  // kd multiplier: the interpolated vertex colour, 1 for objects without
 } __attribute__((aligned(64))) TilePlanes;
 
 // Which planes resolve_tile computes.
 typedef struct {
-  int z, n, p, c;
+  int z, n, p, c, k;
 } ResolveWants;
 
 // Resolve by record: for every winning record of the tile (raster_triangles left only those in the list),
@@ -183,7 +184,7 @@ typedef struct {
 INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
                          const global float* vcolor, const global uint8* records, const global float4* flat_normals,
                          const global uint* bins, uint start, uint n, int px0, int py0, ResolveWants want,
-                         TilePlanes* t) {
+                         const global ObjectParams* objects, const global float4* vtint, TilePlanes* t) {
   int flat = fp->shading == SHADE_FLAT;
   for (uint e = 0; e < n; ++e) {
     const uint r = bins[start + e];
@@ -209,6 +210,14 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
       acr[0] = back ? C0.s3 : C0.s0, acg[0] = back ? C0.s4 : C0.s1, acb[0] = back ? C0.s5 : C0.s2;
       acr[1] = back ? C1.s3 : C1.s0, acg[1] = back ? C1.s4 : C1.s1, acb[1] = back ? C1.s5 : C1.s2;
       acr[2] = back ? C2.s3 : C2.s0, acg[2] = back ? C2.s4 : C2.s1, acb[2] = back ? C2.s5 : C2.s2;
+    }
+    const int tinted = want.k && objects[obj].has_color != 0u;
+    float atr[3] = {1.0f, 1.0f, 1.0f}, atg[3] = {1.0f, 1.0f, 1.0f}, atb[3] = {1.0f, 1.0f, 1.0f};
+    if (tinted) {  // the vertex colours
+      const float4 T0 = vtint[a], T1 = vtint[b], T2 = vtint[c];
+      atr[0] = T0.x, atg[0] = T0.y, atb[0] = T0.z;
+      atr[1] = T1.x, atg[1] = T1.y, atb[1] = T1.z;
+      atr[2] = T2.x, atg[2] = T2.y, atb[2] = T2.z;
     }
     // One 16-lane pass per tile row of the box: a row costs about what an 8-pixel chunk did, and
     // records usually win pixels in both chunks of a row (measured: -5% resolve+shade on the bunny).
@@ -263,6 +272,15 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
         sel16(t->c[1] + p, interp16(p0, p1, p2, acg[0], acg[1], acg[2]), m);
         sel16(t->c[2] + p, interp16(p0, p1, p2, acb[0], acb[1], acb[2]), m);
       }
+      if (tinted) {
+        sel16(t->k[0] + p, interp16(p0, p1, p2, atr[0], atr[1], atr[2]), m);
+        sel16(t->k[1] + p, interp16(p0, p1, p2, atg[0], atg[1], atg[2]), m);
+        sel16(t->k[2] + p, interp16(p0, p1, p2, atb[0], atb[1], atb[2]), m);
+      } else if (want.k) {
+        sel16(t->k[0] + p, (float16)(1.0f), m);
+        sel16(t->k[1] + p, (float16)(1.0f), m);
+        sel16(t->k[2] + p, (float16)(1.0f), m);
+      }
     }
   }
 }
@@ -272,7 +290,8 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
 // when a tile has many small winners: resolve_by_record would run whole chunks for a lane or two.
 INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
                              const global float* vcolor, const global uint8* records,
-                             const global float4* flat_normals, int px0, int py0, ResolveWants want, TilePlanes* t) {
+                             const global float4* flat_normals, int px0, int py0, ResolveWants want,
+                             const global ObjectParams* objects, const global float4* vtint, TilePlanes* t) {
   const int flat = fp->shading == SHADE_FLAT;
   for (int p = 0; p < TILE * TILE; p += CW) {
     const uint8 rv = PRIV8U(t->rec + p);
@@ -283,9 +302,9 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
     uint any_rec = REC_EMPTY;
     for (int l = 0; l < CW; ++l) any_rec = rl[l] != REC_EMPTY ? rl[l] : any_rec;
     int xs[3][CW], ys[3][CW];
-    float ia[CW], rw[3][CW], ze[3][CW], pp[3][3][CW], nn[3][3][CW], cc[3][3][CW], fn[3][CW];
+    float ia[CW], rw[3][CW], ze[3][CW], pp[3][3][CW], nn[3][3][CW], cc[3][3][CW], fn[3][CW], tt[3][3][CW];
     uint ob[CW];
-    int bk[CW];
+    int bk[CW], tn[CW];
     for (int l = 0; l < CW; ++l) {
       const uint r = rl[l] != REC_EMPTY ? rl[l] : any_rec;   // empty lanes compute a valid record, unused
       const uint8 rec = records[r];
@@ -293,6 +312,7 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
       ia[l] = as_float(rec.s5);
       ob[l] = rec.s4 & ~BACK_FACE;
       bk[l] = (rec.s4 & BACK_FACE) ? -1 : 0;
+      tn[l] = want.k && objects[ob[l]].has_color != 0u ? -1 : 0;
       for (int k = 0; k < 3; ++k) {
         const int4 w = as_int4(vraster[v[k]]);
         xs[k][l] = w.x;
@@ -305,6 +325,8 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
           const float8 C = vload8(v[k], vcolor);
           cc[k][0][l] = bk[l] ? C.s3 : C.s0, cc[k][1][l] = bk[l] ? C.s4 : C.s1, cc[k][2][l] = bk[l] ? C.s5 : C.s2;
         }
+        const float4 T = tn[l] ? vtint[v[k]] : (float4)(1.0f);
+        tt[k][0][l] = T.x, tt[k][1][l] = T.y, tt[k][2][l] = T.z;
       }
       if (flat) {
         const float4 f = flat_normals[r];
@@ -361,6 +383,13 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
     if (want.c)
       for (int k = 0; k < 3; ++k)
         sel8(t->c[k] + p, (p0 * vload8(0, cc[0][k]) + p1 * vload8(0, cc[1][k])) + p2 * vload8(0, cc[2][k]), m);
+    if (want.k) {
+      const int8 tl = vload8(0, tn);
+      for (int k = 0; k < 3; ++k) {
+        const float8 iv = (p0 * vload8(0, tt[0][k]) + p1 * vload8(0, tt[1][k])) + p2 * vload8(0, tt[2][k]);
+        sel8(t->k[k] + p, select((float8)(1.0f), iv, tl), m);
+      }
+    }
   }
 }
 
@@ -387,6 +416,7 @@ INLINE ResolveWants resolve_wants(const global FrameParams* fp) {
   want.n = (fp->want & WANT_N) != 0u || (rgba && !gouraud);
   want.p = (fp->want & WANT_P) != 0u || (rgba && !gouraud);
   want.c = rgba && gouraud;
+  want.k = fp->any_color != 0u && (fp->want & (WANT_RGBA | WANT_ALBEDO)) != 0u;
   return want;
 }
 
@@ -396,17 +426,18 @@ INLINE ResolveWants resolve_wants(const global FrameParams* fp) {
 INLINE void resolve_tile(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
                          const global float* vcolor, const global uint8* records, const global float4* flat_normals,
                          const global uint* tile_winners, const global uint* tile_offsets, const global uint* bins,
-                         const global uint* gpu, int band_ty0, int tx, int ty, ResolveWants want, TilePlanes* t) {
+                         const global uint* gpu, int band_ty0, int tx, int ty, ResolveWants want,
+                         const global ObjectParams* objects, const global float4* vtint, TilePlanes* t) {
   load_tile_keys(fp, gpu, band_ty0, tx, ty, t);
   const uint tile = (uint)(ty * fp->tiles_x + tx);
   const uint n = tile_winners[tile];
   const int px0 = tx * TILE, py0 = ty * TILE;
   const int by_pixel = fp->resolve_mode == 0 ? n > RESOLVE_BY_PIXEL_WINNERS : fp->resolve_mode == 2;
   if (by_pixel)
-    resolve_by_pixel(fp, vraster, vattr, vcolor, records, flat_normals, px0, py0, want, t);
+    resolve_by_pixel(fp, vraster, vattr, vcolor, records, flat_normals, px0, py0, want, objects, vtint, t);
   else
     resolve_by_record(fp, vraster, vattr, vcolor, records, flat_normals, bins, tile_offsets[tile], n, px0, py0, want,
-                      t);
+                      objects, vtint, t);
 }
 
 // Writes one private tile plane to a band plane (1 KiB contiguous, tile-major), `empty` where the
@@ -441,7 +472,7 @@ kernel void resolve_gbuffer(const global FrameParams* fp, const global uint4* vr
                           const global float* vcolor, const global uint8* records,
                           const global float4* flat_normals, const global uint* tile_winners,
                           const global uint* tile_offsets, const global uint* bins, int band_ty0,
-                          global float* gplanes) {
+                          global float* gplanes, const global ObjectParams* objects, const global float4* vtint) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
   if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
   uint ps = fp->plane_stride;
@@ -449,13 +480,14 @@ kernel void resolve_gbuffer(const global FrameParams* fp, const global uint4* vr
   const ResolveWants want = resolve_wants(fp);
   TilePlanes t;
   resolve_tile(fp, vraster, vattr, vcolor, records, flat_normals, tile_winners, tile_offsets, bins, gpu, band_ty0, tx,
-               ty, want, &t);
+               ty, want, objects, vtint, &t);
   write_tile_ids(fp, &t, gpu + GP_OBJ * ps, band_ty0, tx, ty);
   if (want.z) write_tile_plane(fp, &t, t.z, INFINITY, gplanes + GP_ZE * ps, band_ty0, tx, ty);
   for (int k = 0; k < 3; ++k) {
     if (want.n) write_tile_plane(fp, &t, t.n[k], 0.0f, gplanes + (GP_NX + k) * ps, band_ty0, tx, ty);
     if (want.p) write_tile_plane(fp, &t, t.p[k], 0.0f, gplanes + (GP_PX + k) * ps, band_ty0, tx, ty);
     if (want.c) write_tile_plane(fp, &t, t.c[k], 0.0f, gplanes + (GP_CR + k) * ps, band_ty0, tx, ty);
+    if (want.k) write_tile_plane(fp, &t, t.k[k], 1.0f, gplanes + (GP_KR + k) * ps, band_ty0, tx, ty);
   }
 }
 
@@ -469,15 +501,17 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
                                 const global uint* tile_winners, const global uint* tile_offsets,
                                 const global uint* bins, int band_ty0,
                                 const global ObjectParams* objects, const global MaterialParams* materials,
-                                const global LightParams* lights, global float* gplanes, global float* oplanes) {
+                                const global LightParams* lights, global float* gplanes, global float* oplanes,
+                                const global float4* vtint) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
   if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
   uint ps = fp->plane_stride;
   global uint* gpu = (global uint*)gplanes;
   const int shaded = (fp->want & (WANT_RGBA | WANT_ALBEDO)) != 0u;
   TilePlanes t;
+  const ResolveWants want = resolve_wants(fp);
   resolve_tile(fp, vraster, vattr, vcolor, records, flat_normals, tile_winners, tile_offsets, bins, gpu, band_ty0, tx,
-               ty, resolve_wants(fp), &t);
+               ty, want, objects, vtint, &t);
 
   if (shaded) {
     float out[OP_COUNT][TILE * TILE] __attribute__((aligned(64)));
@@ -494,9 +528,16 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
       gc.x = VLOAD(0, t.c[0] + p0);
       gc.y = VLOAD(0, t.c[1] + p0);
       gc.z = VLOAD(0, t.c[2] + p0);
+      V3 tint;
+      tint.x = tint.y = tint.z = (vfloat)(1.0f);
+      if (want.k) {
+        tint.x = VLOAD(0, t.k[0] + p0);
+        tint.y = VLOAD(0, t.k[1] + p0);
+        tint.z = VLOAD(0, t.k[2] + p0);
+      }
       V3 rgb, alb;
       vfloat alpha;
-      shade_chunk(fp, objects, materials, lights, obj, n, p, gc, &rgb, &alpha, &alb);
+      shade_chunk(fp, objects, materials, lights, obj, n, p, gc, tint, want.k, &rgb, &alpha, &alb);
       *(vfloat*)(out[OP_R + 0] + p0) = rgb.x;  // aligned (PRIV8F)
       *(vfloat*)(out[OP_R + 1] + p0) = rgb.y;
       *(vfloat*)(out[OP_R + 2] + p0) = rgb.z;

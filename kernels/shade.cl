@@ -6,8 +6,9 @@
 
 // NDRange: 1D, one work-item per SW pixels (one tile row: SW == TILE) of the band's first
 // `chunks` * SW elements (rounded up to kLocalShade; extra items return). Reads GP_NX..GP_PZ and
-// GP_OBJ (GP_CR..GP_CB for gouraud), writes OP_R..OP_A and, when asked, the albedo planes (float or
-// half per WANT_HALF). Empty pixels get the background.
+// GP_OBJ (GP_CR..GP_CB for gouraud; GP_KR..GP_KB, the kd multipliers, when fp->any_color), writes
+// OP_R..OP_A and, when asked, the albedo planes (float or half per WANT_HALF). Empty pixels get the
+// background.
 kernel void shade_gbuffer(const global FrameParams* fp, const global ObjectParams* objects,
                          const global MaterialParams* materials, const global LightParams* lights,
                          const global float* gplanes, uint chunks, global float* oplanes) {
@@ -26,9 +27,17 @@ kernel void shade_gbuffer(const global FrameParams* fp, const global ObjectParam
   p.x = VLOAD(0, gplanes + GP_PX * ps + at);
   p.y = VLOAD(0, gplanes + GP_PY * ps + at);
   p.z = VLOAD(0, gplanes + GP_PZ * ps + at);
+  V3 tint;
+  const int tinted = fp->any_color != 0u;
+  tint.x = tint.y = tint.z = (vfloat)(1.0f);
+  if (tinted) {
+    tint.x = VLOAD(0, gplanes + GP_KR * ps + at);
+    tint.y = VLOAD(0, gplanes + GP_KG * ps + at);
+    tint.z = VLOAD(0, gplanes + GP_KB * ps + at);
+  }
   V3 rgb, alb;
   vfloat alpha;
-  shade_chunk(fp, objects, materials, lights, obj, n, p, gc, &rgb, &alpha, &alb);
+  shade_chunk(fp, objects, materials, lights, obj, n, p, gc, tint, tinted, &rgb, &alpha, &alb);
   if (fp->want & WANT_RGBA) {
     store_output(fp, oplanes, OP_R + 0, at, rgb.x);
     store_output(fp, oplanes, OP_R + 1, at, rgb.y);
@@ -44,20 +53,24 @@ kernel void shade_gbuffer(const global FrameParams* fp, const global ObjectParam
 
 // NDRange: 1D, one work-item per SW consecutive vertices of object `obj` (gouraud only), local
 // kLocalShade; extra items return. N = normalize(world normal); front colour with N, back colour
-// with -N (recipe sections 8-9), written to the vcolor records.
+// with -N (recipe sections 8-9), written to the vcolor records. A mesh with vertex colours lights
+// each vertex with kd * its colour (vtint).
 kernel void shade_vertices(const global FrameParams* fp, const global ObjectParams* objects, uint obj,
                            const global MaterialParams* materials, const global LightParams* lights,
-                           const global float* vattr, global float* vcolor) {
+                           const global float* vattr, global float* vcolor, const global float4* vtint) {
   const global ObjectParams* o = objects + obj;
   const uint n = o->vertex_count, base = get_global_id(0) * SW;
   if (base >= n) return;
   const uint count = min((uint)SW, n - base), v0 = o->vertex_base + base;
-  float px[SW], py[SW], pz[SW], nx[SW], ny[SW], nz[SW];
+  float px[SW], py[SW], pz[SW], nx[SW], ny[SW], nz[SW], tr[SW], tg[SW], tb[SW];
   int live[SW];
+  const int tinted = o->has_color != 0u;
   for (uint l = 0; l < SW; ++l) {
     const float8 a = vload8(v0 + min(l, count - 1u), vattr);
     px[l] = a.s2, py[l] = a.s3, pz[l] = a.s4, nx[l] = a.s5, ny[l] = a.s6, nz[l] = a.s7;
     live[l] = l < count ? -1 : 0;
+    const float4 t = tinted ? vtint[v0 + min(l, count - 1u)] : (float4)(1.0f);
+    tr[l] = t.x, tg[l] = t.y, tb[l] = t.z;
   }
   V3 p, nw;
   p.x = VLOAD(0, px), p.y = VLOAD(0, py), p.z = VLOAD(0, pz);
@@ -71,11 +84,15 @@ kernel void shade_vertices(const global FrameParams* fp, const global ObjectPara
   nn.z = select(nw.z / len, (vfloat)(0.0f), zero);
   const vint lanes = VLOAD(0, live);
   Mat m = load_material(materials + o->material);
-  const V3 front = shade_sample(fp, lights, nn, p, &m, lanes);
+  V3 kdv;  // kd * vertex colour (tinted only)
+  kdv.x = m.kd[0] * VLOAD(0, tr);
+  kdv.y = m.kd[1] * VLOAD(0, tg);
+  kdv.z = m.kd[2] * VLOAD(0, tb);
+  const V3 front = shade_sample(fp, lights, nn, p, &m, &kdv, tinted, lanes);
   nn.x = -nn.x;
   nn.y = -nn.y;
   nn.z = -nn.z;
-  const V3 back = shade_sample(fp, lights, nn, p, &m, lanes);
+  const V3 back = shade_sample(fp, lights, nn, p, &m, &kdv, tinted, lanes);
   float fr[SW], fg[SW], fb[SW], br[SW], bg[SW], bb[SW];
   VSTORE(front.x, 0, fr);
   VSTORE(front.y, 0, fg);

@@ -5,11 +5,13 @@
 // NDRange: 1D, one work-item per SW consecutive vertices of object `obj` (explicit SW-wide vectors:
 // PoCL's implicit vectorizer gave up on this kernel), local size kLocalVertex; extra items return.
 // Args: frame params, object table, object index, model positions and normals (xyz interleaved,
-// the whole upload), the vertex records vraster / vattr / vclip (common.cl).
+// the whole upload), the vertex records vraster / vattr / vclip (common.cl); for an object whose mesh
+// has vertex colours, its colours (r,g,b interleaved) are copied to the vtint records.
 // FP: FP_CONTRACT OFF; row r of A p is ((A[0][r]*x + A[1][r]*y) + A[2][r]*z) + A[3][r].
 kernel void transform_vertices(const global FrameParams* fp, const global ObjectParams* objects, uint obj,
                                const global float* positions, const global float* normals,
-                               global uint4* vraster, global float* vattr, global float4* vclip) {
+                               global uint4* vraster, global float* vattr, global float4* vclip,
+                               const global float* colors, global float4* vtint) {
   const global ObjectParams* o = objects + obj;
   const uint n = o->vertex_count, base = get_global_id(0) * SW;
   if (base >= n) return;
@@ -92,5 +94,10 @@ kernel void transform_vertices(const global FrameParams* fp, const global Object
     vraster[d] = (uint4)(as_uint(oX[l]), as_uint(oY[l]), as_uint(o_zn[l]), oF[l]);
     vstore8((float8)(o_rw[l], o_ze[l], opx[l], opy[l], opz[l], onx[l], ony[l], onz[l]), d, vattr);
     vclip[d] = (float4)(oqx[l], oqy[l], oqz[l], oqw[l]);
+  }
+  if (o->has_color) {
+    const uint c0 = o->mesh_color_base + base;
+    for (uint l = 0; l < count; ++l)
+      vtint[dst0 + l] = (float4)(colors[3 * (c0 + l)], colors[3 * (c0 + l) + 1], colors[3 * (c0 + l) + 2], 0.0f);
   }
 }

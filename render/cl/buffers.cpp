@@ -44,8 +44,9 @@ BufferArena::BufferArena(ClContext& ctx, bool host_mapped)
     : ctx_(ctx),
       host_mapped_(host_mapped),
       max_alloc_(ctx.device().device.getInfo<CL_DEVICE_MAX_MEM_ALLOC_SIZE>()),
-      all_{&positions, &normals,      &indices,   &params,   &objects,     &materials,    &lights,
-           &vraster,   &vattr,        &vcolor,    &vclip,    &records,     &flat_normals, &clip_list,
+      all_{&positions, &normals,      &indices,   &colors,   &params,      &objects,      &materials,
+           &lights,    &vraster,      &vattr,     &vcolor,   &vclip,       &vtint,        &records,
+           &flat_normals, &clip_list,
            &counters,  &tile_counts,  &tile_offsets, &tile_cursors, &bins, &gplanes,      &oplanes,
            &probe,     &staging} {
   for (DeviceBuffer* b : all_) ensure(*b, 256);  // every kernel argument is a valid buffer

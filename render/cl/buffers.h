@@ -61,13 +61,15 @@ class BufferArena {
   std::size_t device_bytes() const { return device_bytes_; }
   bool host_mapped() const { return host_mapped_; }
 
-  // Meshes (uploaded once per render call): 28 B per vertex, 12 B per triangle.
-  DeviceBuffer positions{"positions"}, normals{"normals"}, indices{"indices"};
+  // Meshes (uploaded once per render call): 28 B per vertex, 12 B per triangle; +12 B per vertex of
+  // meshes with vertex colours.
+  DeviceBuffer positions{"positions"}, normals{"normals"}, indices{"indices"}, colors{"vertex colours (mesh)"};
   // Per-frame tables: FrameParams, ObjectParams, MaterialParams, LightParams + area samples.
   DeviceBuffer params{"frame params"}, objects{"objects"}, materials{"materials"}, lights{"lights"};
   // Transformed vertices (AoS records, kernels/common.cl): 96 B each with gouraud colours, else 72.
   DeviceBuffer vraster{"vertex raster records"}, vattr{"vertex attributes"}, vcolor{"vertex colours"};
   DeviceBuffer vclip{"vertex clip coordinates"};
+  DeviceBuffer vtint{"vertex tint records"};  // 16 B per vertex, frames with vertex colours only
   // Triangle records (36 B, +16 flat normal) and the clip list (4 B per triangle).
   DeviceBuffer records{"triangle records"}, flat_normals{"flat normals"}, clip_list{"clip list"};
   // Counters, per-tile counts / offsets / cursors (12 B per tile), bin entries (4 B each).

@@ -130,8 +130,12 @@ void ClRendererImpl::upload_meshes(const Scene& scene) {
   arena_.ensure(arena_.positions, meshes_.vertices * 12);
   arena_.ensure(arena_.normals, meshes_.vertices * 12);
   arena_.ensure(arena_.indices, meshes_.indices * 4);
+  arena_.ensure(arena_.colors, meshes_.colored_vertices * 12);
   for (const Mesh* m : meshes_.order) {  // the scene outlives the queue's use of its bytes
     const cl_pack::MeshSlot& s = meshes_.slots[m];
+    if (m->has_colors())
+      commands_.write_owned(arena_.colors, std::size_t(s.color_base) * 12, m->colors.data(), m->colors.size() * 4,
+                            "upload");
     commands_.write_owned(arena_.positions, std::size_t(s.vertex_base) * 12, m->positions.data(),
                           m->positions.size() * 4, "upload");
     commands_.write_owned(arena_.normals, std::size_t(s.vertex_base) * 12, m->normals.data(), m->normals.size() * 4,
@@ -197,6 +201,7 @@ std::uint32_t ClRendererImpl::build_triangles(const FrameSetup& fs, cl_pack::Pac
     arena_.ensure(arena_.vattr, vcap * 32);
     arena_.ensure(arena_.vclip, vcap * 16);
     if (gouraud) arena_.ensure(arena_.vcolor, vcap * 32);
+    if (fp.any_color) arena_.ensure(arena_.vtint, vcap * 16);
     arena_.ensure(arena_.records, rcap * 32);
     if (fs.shading == ShadingMode::flat) arena_.ensure(arena_.flat_normals, rcap * 16);
     arena_.ensure(arena_.clip_list, std::max<std::size_t>(T, 1) * 4);
@@ -243,7 +248,9 @@ void ClRendererImpl::shade_bands(const cl_pack::PackedFrame& pk, const Outputs& 
   const FrameParams& fp = pk.params;
   const cl_pack::BandLayout& bl = pk.bands;
   const bool want_rgba = (fp.want & kWantRgba) != 0, want_albedo = (fp.want & kWantAlbedo) != 0;
-  arena_.ensure(arena_.gplanes, std::size_t(kGbufferPlanes) * bl.plane_stride * 4);
+  // Frames with vertex colours: the split path's kd multiplier planes follow the others.
+  const std::size_t gplane_count = std::size_t(kGbufferPlanes) + (fp.any_color ? kGbufferTintPlanes : 0);
+  arena_.ensure(arena_.gplanes, gplane_count * bl.plane_stride * 4);
   arena_.ensure(arena_.oplanes, std::size_t(kOutputPlanes) * bl.plane_stride * 4);
   // Colour comes back as the device packed it (binary16 for pixel_type half), the rest as float/uint.
   const bool half = (fp.want & kWantHalf) != 0;

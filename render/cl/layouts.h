@@ -16,6 +16,7 @@ constexpr int kMaxImageSide = 16384;  // record boxes pack pixel coordinates in 
 
 // Plane counts (GP_COUNT, OP_COUNT) and the planes the host reads back.
 constexpr int kGbufferPlanes = 12;
+constexpr int kGbufferTintPlanes = 3;  // GP_KR..GP_KB, after the others, frames with vertex colours only
 constexpr int kOutputPlanes = 7;
 constexpr int kGpZe = 1, kGpNx = 2, kGpPx = 5, kGpObj = 8;
 constexpr int kOpR = 0, kOpAlbedo = 4;
@@ -44,7 +45,8 @@ struct FrameParams {
   std::uint32_t clip_record_capacity;
   std::uint32_t bin_capacity;
   std::uint32_t resolve_mode;  // 0: by winner count, 1: by record, 2: by pixel (ClOptions::resolve)
-  std::uint32_t pad1, pad2;
+  std::uint32_t any_color;     // some object's mesh has vertex colours
+  std::uint32_t pad2;
 };
 static_assert(sizeof(FrameParams) == 128);
 static_assert(offsetof(FrameParams, eye) == 32);
@@ -64,8 +66,13 @@ struct ObjectParams {
   std::uint32_t first_triangle;
   std::uint32_t material;
   std::uint32_t double_sided;
+  std::uint32_t has_color;
+  std::uint32_t mesh_color_base;
+  std::uint32_t pad0, pad1;
 };
-static_assert(sizeof(ObjectParams) == 272);
+static_assert(sizeof(ObjectParams) == 288);
+static_assert(offsetof(ObjectParams, has_color) == 272);
+static_assert(offsetof(FrameParams, any_color) == 120);
 static_assert(offsetof(ObjectParams, normal) == 192);
 static_assert(offsetof(ObjectParams, mesh_vertex_base) == 240);
 static_assert(offsetof(ObjectParams, double_sided) == 268);
@@ -100,6 +107,7 @@ constexpr std::uint32_t kLayoutProbe[] = {
     sizeof(FrameParams),    offsetof(FrameParams, eye),         offsetof(FrameParams, want),
     offsetof(FrameParams, bin_capacity), sizeof(ObjectParams), offsetof(ObjectParams, normal),
     offsetof(ObjectParams, mesh_vertex_base), offsetof(ObjectParams, double_sided),
+    offsetof(ObjectParams, has_color), offsetof(FrameParams, any_color),
     sizeof(MaterialParams), offsetof(MaterialParams, shininess), sizeof(LightParams),
     offsetof(LightParams, position), offsetof(LightParams, emit_normal)};
 

@@ -22,10 +22,12 @@ MeshUpload plan_mesh_upload(const Scene& scene) {
     if (up.slots.count(m)) continue;
     if (m->positions.size() != m->normals.size() || m->positions.size() != 3 * m->vertex_count())
       throw std::logic_error("opencl renderer: mesh without one normal per vertex");
-    up.slots[m] = MeshSlot{std::uint32_t(up.vertices), std::uint32_t(up.indices)};
+    up.slots[m] = MeshSlot{std::uint32_t(up.vertices), std::uint32_t(up.indices),
+                           std::uint32_t(up.colored_vertices)};
     up.order.push_back(m);
     up.vertices += m->vertex_count();
     up.indices += m->indices.size();
+    if (m->has_colors()) up.colored_vertices += m->vertex_count();
     if (up.vertices > 0xFFFFFFF0u || up.indices > 0xFFFFFFF0u)
       throw ClError("clshade: the scene's meshes exceed 2^32 vertices or indices");
   }
@@ -90,6 +92,8 @@ ObjectParams pack_object(const ObjectSetup& os, const MaterialSetup& material, c
   op.first_triangle = os.first_triangle;
   op.material = os.material;
   op.double_sided = material.double_sided ? 1u : 0u;
+  op.has_color = os.mesh->has_colors() ? 1u : 0u;
+  op.mesh_color_base = os.mesh->has_colors() ? slot.color_base : 0u;
   return op;
 }
 
@@ -182,6 +186,7 @@ PackedFrame pack_frame(const FrameSetup& fs, const Outputs& outputs, const std::
   fp.triangle_count = fs.triangle_count;
   fp.vertex_count = std::uint32_t(V);
   fp.resolve_mode = options.resolve_mode;
+  for (const ObjectSetup& os : fs.objects) fp.any_color = fp.any_color | (os.mesh->has_colors() ? 1u : 0u);
   return pk;
 }
 

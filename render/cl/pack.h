@@ -18,6 +18,7 @@ namespace clshade::cl_pack {
 struct MeshSlot {
   std::uint32_t vertex_base = 0;
   std::uint32_t index_base = 0;
+  std::uint32_t color_base = 0;  // first vertex in the uploaded colours (meshes with colours)
 };
 
 // Every distinct mesh of a scene once, in first-use order. Throws std::logic_error for an unresolved
@@ -26,6 +27,7 @@ struct MeshUpload {
   std::map<const Mesh*, MeshSlot> slots;
   std::vector<const Mesh*> order;
   std::size_t vertices = 0, indices = 0;
+  std::size_t colored_vertices = 0;  // vertices of the meshes with vertex colours
 };
 MeshUpload plan_mesh_upload(const Scene& scene);
 

@@ -188,7 +188,8 @@ std::vector<std::uint8_t> write_ply(const Mesh& mesh) {
   const std::string header = "ply\nformat binary_little_endian 1.0\ncomment written by clshade\nelement vertex " +
                              std::to_string(mesh.vertex_count()) +
                              "\nproperty float x\nproperty float y\nproperty float z\n"
-                             "property float nx\nproperty float ny\nproperty float nz\n"
+                             "property float nx\nproperty float ny\nproperty float nz\n" +
+                             std::string(mesh.has_colors() ? "property float red\nproperty float green\nproperty float blue\n" : "") +
                              "element face " + std::to_string(mesh.triangle_count()) +
                              "\nproperty list uchar uint vertex_indices\nend_header\n";
   std::vector<std::uint8_t> out(header.begin(), header.end());
@@ -198,6 +199,8 @@ std::vector<std::uint8_t> write_ply(const Mesh& mesh) {
     for (std::size_t k = 0; k < 3; ++k) put_le32(out, std::bit_cast<std::uint32_t>(mesh.positions[3 * v + k]));
     for (std::size_t k = 0; k < 3; ++k)
       put_le32(out, std::bit_cast<std::uint32_t>(has_normals ? mesh.normals[3 * v + k] : 0.0f));
+    if (mesh.has_colors())
+      for (std::size_t k = 0; k < 3; ++k) put_le32(out, std::bit_cast<std::uint32_t>(mesh.colors[3 * v + k]));
   }
   for (std::size_t t = 0; t < mesh.triangle_count(); ++t) {
     out.push_back(3);
@@ -212,8 +215,13 @@ std::string write_obj(const Mesh& mesh) {
   const bool has_normals = mesh.normals.size() == mesh.positions.size();
   // %.9g round-trips every float exactly.
   for (std::size_t v = 0; v < mesh.vertex_count(); ++v) {
-    std::snprintf(line, sizeof line, "v %.9g %.9g %.9g\n", double{mesh.positions[3 * v]},
-                  double{mesh.positions[3 * v + 1]}, double{mesh.positions[3 * v + 2]});
+    if (mesh.has_colors())  // the common "v x y z r g b" extension
+      std::snprintf(line, sizeof line, "v %.9g %.9g %.9g %.9g %.9g %.9g\n", double{mesh.positions[3 * v]},
+                    double{mesh.positions[3 * v + 1]}, double{mesh.positions[3 * v + 2]}, double{mesh.colors[3 * v]},
+                    double{mesh.colors[3 * v + 1]}, double{mesh.colors[3 * v + 2]});
+    else
+      std::snprintf(line, sizeof line, "v %.9g %.9g %.9g\n", double{mesh.positions[3 * v]},
+                    double{mesh.positions[3 * v + 1]}, double{mesh.positions[3 * v + 2]});
     out += line;
   }
   if (has_normals)

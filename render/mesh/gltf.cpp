@@ -166,6 +166,7 @@ class ModelReader {
     const std::uint8_t* base = nullptr;  // nullptr: no bufferView, every element is zero
     std::size_t stride = 0, count = 0;
     int component = 0;
+    bool normalized = false;
   };
 
   View accessor_view(int index, int type, std::initializer_list<int> components, std::uint64_t max_count,
@@ -176,7 +177,9 @@ class ModelReader {
     const std::string apath = "/accessors/" + std::to_string(index);
     const tinygltf::Accessor& a = model_.accessors[static_cast<std::size_t>(index)];
     if (a.sparse.isSparse) fail(apath, "sparse accessors are not supported");
-    if (a.type != type) fail(apath, std::string("type must be ") + (type == TINYGLTF_TYPE_VEC3 ? "VEC3" : "SCALAR"));
+    if (a.type != type)
+      fail(apath, std::string("type must be ") +
+                      (type == TINYGLTF_TYPE_VEC3 ? "VEC3" : type == TINYGLTF_TYPE_VEC4 ? "VEC4" : "SCALAR"));
     bool ok = false;
     for (int c : components) ok = ok || a.componentType == c;
     if (!ok) fail(apath, "unsupported componentType " + std::to_string(a.componentType));
@@ -184,10 +187,11 @@ class ModelReader {
       fail(apath, "count " + std::to_string(a.count) + " is over the limit of " + std::to_string(max_count));
     const std::uint64_t csize = a.componentType == TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE ? 1
                                 : a.componentType == TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT ? 2 : 4;
-    const std::uint64_t elem = csize * (type == TINYGLTF_TYPE_VEC3 ? 3 : 1);
+    const std::uint64_t elem = csize * (type == TINYGLTF_TYPE_VEC3 ? 3 : type == TINYGLTF_TYPE_VEC4 ? 4 : 1);
     View v;
     v.count = a.count;
     v.component = a.componentType;
+    v.normalized = a.normalized;
     v.stride = static_cast<std::size_t>(elem);
     if (a.bufferView < 0) {
       if (a.bufferView != -1) fail(apath + "/bufferView", "index out of range");
@@ -229,6 +233,20 @@ class ModelReader {
     return f;
   }
 
+  // Component k of element i of a COLOR_0 view: float as is, normalized ubyte / ushort scaled to [0, 1].
+  static float read_color(const View& v, std::size_t i, int k) {
+    if (!v.base) return 0.0f;
+    const std::uint8_t* p = v.base + i * v.stride;
+    switch (v.component) {
+      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE: return static_cast<float>(p[k] / 255.0);
+      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: {
+        const std::uint8_t* q = p + 2 * static_cast<std::size_t>(k);
+        return static_cast<float>((std::uint32_t{q[0]} | (std::uint32_t{q[1]} << 8)) / 65535.0);
+      }
+      default: return read_float(v, i, k);
+    }
+  }
+
   static std::uint32_t read_index(const View& v, std::size_t i) {
     if (!v.base) return 0;
     const std::uint8_t* p = v.base + i * v.stride;
@@ -260,6 +278,27 @@ class ModelReader {
         fail(path + "/attributes/NORMAL", "has " + std::to_string(nrm.count) + " elements, POSITION has " +
                                               std::to_string(pos.count));
       has_normals = true;
+    }
+    // COLOR_0: VEC3 or VEC4 (alpha ignored: A stays coverage), float or normalized ubyte / ushort.
+    View col;
+    bool has_colors = false;
+    std::string cpath;
+    if (const auto it = prim.attributes.find("COLOR_0"); it != prim.attributes.end()) {
+      cpath = path + "/attributes/COLOR_0";
+      const int ctype = it->second >= 0 && it->second < static_cast<int>(model_.accessors.size()) &&
+                                model_.accessors[static_cast<std::size_t>(it->second)].type == TINYGLTF_TYPE_VEC4
+                            ? TINYGLTF_TYPE_VEC4
+                            : TINYGLTF_TYPE_VEC3;
+      col = accessor_view(it->second, ctype,
+                          {TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE,
+                           TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT},
+                          room_v, cpath);
+      if (col.component != TINYGLTF_COMPONENT_TYPE_FLOAT && !col.normalized)
+        fail("/accessors/" + std::to_string(it->second), "COLOR_0 of unsigned byte or short must be normalized");
+      if (col.count != pos.count)
+        fail(cpath, "has " + std::to_string(col.count) + " elements, POSITION has " + std::to_string(pos.count));
+      cpath = "/accessors/" + std::to_string(it->second);
+      has_colors = true;
     }
     Mesh part;
     if (prim.indices >= 0 || prim.indices < -1) {
@@ -298,6 +337,16 @@ class ModelReader {
       part.normals.resize(3 * pos.count);
       for (std::size_t i = 0; i < pos.count; ++i)
         for (int k = 0; k < 3; ++k) part.normals[3 * i + static_cast<std::size_t>(k)] = read_float(nrm, i, k);
+    }
+    if (has_colors) {
+      part.colors.resize(3 * pos.count);
+      for (std::size_t i = 0; i < pos.count; ++i)
+        for (int k = 0; k < 3; ++k) {
+          const float c = read_color(col, i, k);
+          if (!std::isfinite(c) || c < 0.0f || static_cast<double>(c) > limits_.max_abs_coordinate)
+            fail(cpath, "element " + std::to_string(i) + ": colour is not finite, negative or over the limit");
+          part.colors[3 * i + static_cast<std::size_t>(k)] = c;
+        }
     }
     return part;
   }
@@ -363,13 +412,24 @@ class Importer : ModelReader {
       for (std::size_t t = 0; t + 2 < part.indices.size(); t += 3) std::swap(part.indices[t + 1], part.indices[t + 2]);
     if (part.normals.empty()) compute_smooth_normals(part);
     // Append to the output mesh.
+    // Colours: once any primitive has them, the merged mesh has them for every vertex (white, i.e.
+    // kd unchanged, for primitives without COLOR_0).
     const auto base = static_cast<std::uint32_t>(out_.vertex_count());
+    if (part.has_colors() && !colored_) {
+      out_.colors.assign(out_.positions.size(), 1.0f);
+      colored_ = true;
+    }
+    if (colored_) {
+      if (part.has_colors()) out_.colors.insert(out_.colors.end(), part.colors.begin(), part.colors.end());
+      else out_.colors.insert(out_.colors.end(), part.positions.size(), 1.0f);
+    }
     out_.positions.insert(out_.positions.end(), part.positions.begin(), part.positions.end());
     out_.normals.insert(out_.normals.end(), part.normals.begin(), part.normals.end());
     for (std::uint32_t i : part.indices) out_.indices.push_back(base + i);
   }
 
   Mesh out_;
+  bool colored_ = false;  // some primitive so far had COLOR_0
 };
 
 // import_gltf_asset: the file as a scene description (gltf_asset.h). Each glTF mesh's primitives are

@@ -160,6 +160,14 @@ void validate_mesh(const Mesh& mesh, const char* format_name, const Limits& limi
     if (len != 0.0 && std::fabs(len - 1.0) > kUnitTolerance)
       fail("normal " + std::to_string(v) + " is not unit length");
   }
+  if (!mesh.colors.empty()) {
+    if (mesh.colors.size() != mesh.positions.size()) fail("colors and positions differ in length");
+    for (std::size_t i = 0; i < mesh.colors.size(); ++i) {
+      const float c = mesh.colors[i];
+      if (!std::isfinite(c) || c < 0.0f || static_cast<double>(c) > limits.max_abs_coordinate)
+        fail("vertex " + std::to_string(i / 3) + ": colour is not finite, negative or over the limit");
+    }
+  }
   for (std::size_t i = 0; i < mesh.indices.size(); ++i)
     if (mesh.indices[i] >= nv)
       fail("triangle " + std::to_string(i / 3) + ": index " + std::to_string(mesh.indices[i]) +

@@ -1,4 +1,4 @@
-// Wavefront OBJ importer, a small reader of our own (v, vn, vt, f; n-gons fanned; negative relative
+// Wavefront OBJ importer, a small reader of our own (v [w | r g b [a]], vn, vt, f; n-gons fanned; negative relative
 // indices; mtllib/usemtl and other non-geometry statements ignored, so no file is ever opened).
 // Why not tinyobjloader 2.0.0rc10: it parses numbers with atoi (int overflow) and maps "nan" or junk to
 // 0 silently, drops bad faces with only a warning, splits quads by the shorter diagonal instead of a
@@ -104,7 +104,8 @@ Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
     throw MeshError(kFormat, "", "file is " + std::to_string(bytes.size()) + " bytes, over the limit of " +
                                      std::to_string(limits.max_mesh_bytes));
   const char* text = reinterpret_cast<const char*>(bytes.data());
-  std::vector<float> pos, nrm;
+  std::vector<float> pos, nrm, col;
+  std::size_t coloured_v = 0, plain_v = 0, first_plain_line = 0, first_coloured_line = 0;
   std::uint64_t vt_count = 0;
   std::vector<Corner> corners;       // 3 per triangle, after fanning
   std::vector<std::size_t> tri_line;  // source line of each triangle (for late range errors)
@@ -132,7 +133,7 @@ Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
     if (key == "v" || key == "vn") {
       const std::size_t n = split(rest, w, 8);
       const bool is_v = key == "v";
-      // v x y z [w] or v x y z r g b (colours ignored); vn x y z.
+      // v x y z [w], or v x y z r g b [a] (a vertex colour; alpha ignored); vn x y z.
       if (is_v ? (n < 3 || n > 7) : n != 3)
         fail(line, std::string("'") + std::string(key) + "' needs " + (is_v ? "3 to 7" : "3") + " numbers, got " +
                        std::to_string(n));
@@ -140,9 +141,23 @@ Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
       if (dst.size() / 3 >= limits.max_vertices)
         fail(line, "more than " + std::to_string(limits.max_vertices) + (is_v ? " vertices" : " normals") +
                        " (the limit)");
+      const bool coloured = is_v && n >= 6;
       for (std::size_t k = 0; k < n; ++k) {
         const double x = parse_real(w[k], line, limits);
         if (k < 3) dst.push_back(static_cast<float>(x));
+        if (coloured && k >= 3 && k < 6) {
+          if (x < 0) fail(line, "vertex colour " + quote(w[k]) + " is negative");
+          col.push_back(static_cast<float>(x));
+        }
+      }
+      if (is_v) {
+        (coloured ? coloured_v : plain_v) += 1;
+        if (!coloured && first_plain_line == 0) first_plain_line = line;
+        if (coloured && first_coloured_line == 0) first_coloured_line = line;
+        if (coloured_v > 0 && plain_v > 0)
+          fail(line, "vertex colours on some 'v' lines only (line " +
+                         std::to_string(coloured ? first_plain_line : first_coloured_line) + " has " +
+                         (coloured ? "none" : "one") + ")");
       }
     } else if (key == "vt") {
       const std::size_t n = split(rest, w, 8);
@@ -216,6 +231,7 @@ Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
   if (!use_normals) {
     // One mesh vertex per 'v'; normals computed (area-weighted smooth).
     m.positions = std::move(pos);
+    m.colors = std::move(col);
     m.indices.reserve(corners.size());
     for (const Corner& c : corners) m.indices.push_back(c.v);
   } else {
@@ -232,6 +248,7 @@ Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
         for (std::size_t k = 0; k < 3; ++k) {
           m.positions.push_back(pos[3 * std::size_t{c.v} + k]);
           m.normals.push_back(nrm[3 * std::size_t{c.vn} + k]);
+          if (!col.empty()) m.colors.push_back(col[3 * std::size_t{c.v} + k]);
         }
       }
       m.indices.push_back(it->second);

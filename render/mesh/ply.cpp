@@ -1,5 +1,7 @@
 // PLY importer (ascii, binary_little_endian, binary_big_endian), a small reader of our own: vertex
-// x,y,z (+ optional nx,ny,nz) of any scalar type, face lists "vertex_indices"/"vertex_index" fanned
+// x,y,z (+ optional nx,ny,nz) of any scalar type, optional red,green,blue (uchar or ushort: scaled
+// to [0, 1]; float or double: as given, >= 0; alpha is read and ignored; only all three make vertex
+// colours), face lists "vertex_indices"/"vertex_index" fanned
 // into triangles; every other element and property is skipped. Sizes are checked before allocating.
 #include <charconv>
 #include <cmath>
@@ -323,19 +325,27 @@ Mesh import_ply(std::span<const std::uint8_t> bytes, const Limits& limits) {
   // ---- Which properties we use, checked against the header before reading any data.
   const Element* vertex = nullptr;
   const Element* face = nullptr;
-  int ix[6] = {-1, -1, -1, -1, -1, -1};  // x y z nx ny nz
+  int ix[9] = {-1, -1, -1, -1, -1, -1, -1, -1, -1};  // x y z nx ny nz red green blue
   int ilist = -1;
   for (const Element& e : elements) {
     if (e.name == "vertex") {
       vertex = &e;
-      static constexpr const char* kNames[6] = {"x", "y", "z", "nx", "ny", "nz"};
+      static constexpr const char* kNames[9] = {"x", "y", "z", "nx", "ny", "nz", "red", "green", "blue"};
       for (std::size_t i = 0; i < e.props.size(); ++i)
-        for (int k = 0; k < 6; ++k)
+        for (int k = 0; k < 9; ++k)
           if (e.props[i].name == kNames[k]) {
             if (e.props[i].is_list) fail(line_at(e.line), std::string("vertex property '") + kNames[k] + "' is a list");
             ix[k] = static_cast<int>(i);
           }
       if (ix[0] < 0 || ix[1] < 0 || ix[2] < 0) fail(line_at(e.line), "element 'vertex' lacks x, y or z");
+      const int colours = (ix[6] >= 0) + (ix[7] >= 0) + (ix[8] >= 0);
+      if (colours != 3) ix[6] = ix[7] = ix[8] = -1;  // a lone 'red' (say) is an unknown property: skipped
+      for (int k = 6; k < 9 && colours == 3; ++k) {
+        const Scalar t = e.props[static_cast<std::size_t>(ix[k])].type;
+        if (t != Scalar::u8 && t != Scalar::u16 && t != Scalar::f32 && t != Scalar::f64)
+          fail(line_at(e.line), std::string("vertex property '") + kNames[k] +
+                                    "' must be uchar, ushort, float or double");
+      }
       if (e.count > limits.max_vertices)
         fail(line_at(e.line), "element vertex " + std::to_string(e.count) + " is over the vertex limit of " +
                                   std::to_string(limits.max_vertices));
@@ -354,6 +364,7 @@ Mesh import_ply(std::span<const std::uint8_t> bytes, const Limits& limits) {
     }
   }
   const bool has_normals = ix[3] >= 0 && ix[4] >= 0 && ix[5] >= 0;
+  const bool has_colors = ix[6] >= 0;
   const std::uint64_t vertex_count = vertex ? vertex->count : 0;
 
   // ---- Data, element by element in header order.
@@ -371,6 +382,7 @@ Mesh import_ply(std::span<const std::uint8_t> bytes, const Limits& limits) {
     if (&e == vertex) {
       m.positions.resize(3 * static_cast<std::size_t>(e.count));
       if (has_normals) m.normals.resize(3 * static_cast<std::size_t>(e.count));
+      if (has_colors) m.colors.resize(3 * static_cast<std::size_t>(e.count));
     } else if (&e == face) {
       m.indices.reserve(3 * static_cast<std::size_t>(e.count));
     }
@@ -380,9 +392,17 @@ Mesh import_ply(std::span<const std::uint8_t> bytes, const Limits& limits) {
         if (&e == vertex && !p.is_list) {
           const double v = in.read(p.type, p.name.c_str());
           int k = -1;
-          for (int j = 0; j < 6; ++j)
+          for (int j = 0; j < 9; ++j)
             if (ix[j] == static_cast<int>(pi)) k = j;
-          if (k < 0 || (k >= 3 && !has_normals)) continue;
+          if (k < 0 || (k >= 3 && k < 6 && !has_normals)) continue;
+          if (k >= 6) {  // a colour: integers scaled to [0, 1], reals as given
+            const double c = p.type == Scalar::u8 ? v / 255.0 : p.type == Scalar::u16 ? v / 65535.0 : v;
+            if (!std::isfinite(c) || c < 0 || !value_ok(c, limits))
+              fail(in.where(), "vertex " + std::to_string(item) + ": " + p.name +
+                                   " must be a finite colour value >= 0 (within the coordinate limit)");
+            m.colors[3 * static_cast<std::size_t>(item) + static_cast<std::size_t>(k - 6)] = static_cast<float>(c);
+            continue;
+          }
           if (!std::isfinite(v)) fail(in.where(), "vertex " + std::to_string(item) + ": " + p.name + " is not finite");
           if (!value_ok(v, limits))
             fail(in.where(), "vertex " + std::to_string(item) + ": " + p.name + " magnitude over the limit");

@@ -49,6 +49,7 @@ struct ClipVertex {
   float eye_depth;   // -z_eye (positive in front of the eye)
   V3 normal;         // world normal, not normalized
   V3 front, back;    // gouraud vertex colours (front face, back face with flipped normal)
+  V3 tint;           // the mesh's vertex colour (meshes with colours only), multiplied into kd
 };
 
 // a + t*(b - a) for every carried value, clip xyzw first (recipe section 3).
@@ -62,6 +63,7 @@ ClipVertex lerp(const ClipVertex& a, const ClipVertex& b, float t) {
   r.normal = mix3(a.normal, b.normal);
   r.front = mix3(a.front, b.front);
   r.back = mix3(a.back, b.back);
+  r.tint = mix3(a.tint, b.tint);
   return r;
 }
 
@@ -80,14 +82,23 @@ std::vector<ClipVertex> transform_vertices(const ObjectSetup& obj) {
     c.normal = {mat3_row(obj.normal_from_model, 0, nx, ny, nz), mat3_row(obj.normal_from_model, 1, nx, ny, nz),
                 mat3_row(obj.normal_from_model, 2, nx, ny, nz)};                     // n_w = Nm n
     c.front = c.back = {0.0f, 0.0f, 0.0f};
+    c.tint = mesh.has_colors() ? V3{mesh.colors[3 * v], mesh.colors[3 * v + 1], mesh.colors[3 * v + 2]}
+                               : V3{1.0f, 1.0f, 1.0f};
   }
   return out;
 }
 
-// Recipe 9 per vertex (gouraud): both facings' colours, lit with the normalized world normal.
+// Recipe 9 per vertex (gouraud): both facings' colours, lit with the normalized world normal; a
+// mesh with vertex colours lights each vertex with kd * colour (recipe 8).
 void shade_vertices(const FrameSetup& setup, const ObjectSetup& obj, std::vector<ClipVertex>& verts) {
-  const MaterialSetup& m = setup.materials[obj.material];
+  const bool tinted = obj.mesh->has_colors();
   for (ClipVertex& c : verts) {
+    MaterialSetup m = setup.materials[obj.material];
+    if (tinted) {
+      m.kd[0] = m.kd[0] * c.tint.x;  // kd * vertex colour
+      m.kd[1] = m.kd[1] * c.tint.y;
+      m.kd[2] = m.kd[2] * c.tint.z;
+    }
     const V3 n = normalize(c.normal);
     const glm::vec3 f = shade_sample(setup, m, {n.x, n.y, n.z}, {c.world.x, c.world.y, c.world.z});
     const glm::vec3 b = shade_sample(setup, m, {-n.x, -n.y, -n.z}, {c.world.x, c.world.y, c.world.z});
@@ -303,13 +314,17 @@ void raster_triangles(Visibility& vis, const FrameSetup& setup, const Geometry& 
 
 // Recipe 8 for every covered pixel: the winner's perspective-correct attributes, p_k = (b_k / w_k) /
 // sum; the unit normal (flat: the triangle's), negated for a drawn back face; gouraud: the facing's
-// vertex colour.
+// vertex colour. When some object's mesh has vertex colours, an albedo plane: kd * the interpolated
+// colour for those objects, kd for the others (shade_gbuffer shades with it).
 GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visibility& vis) {
   GBuffer g;
   g.width = setup.width;
   g.height = setup.height;
   const std::size_t n = g.pixel_count();
   const bool gouraud = setup.shading == ShadingMode::gouraud;
+  bool any_tint = false;
+  for (const ObjectSetup& o : setup.objects) any_tint = any_tint || o.mesh->has_colors();
+  if (any_tint) g.albedo.assign(3 * n, 0.0f);
   g.id.assign(n, kEmptyId);
   g.z.assign(n, std::numeric_limits<float>::infinity());
   g.normal.assign(3 * n, 0.0f);
@@ -349,6 +364,18 @@ GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visi
       g.colour[px] = c.x;
       g.colour[n + px] = c.y;
       g.colour[2 * n + px] = c.z;
+    }
+    if (any_tint) {
+      const ObjectSetup& obj = setup.objects[t.object];
+      const float* kd = setup.materials[obj.material].kd;
+      V3 a{kd[0], kd[1], kd[2]};
+      if (obj.mesh->has_colors()) {
+        const V3 c = interp3(&ClipVertex::tint);  // perspective-correct vertex colour
+        a = {kd[0] * c.x, kd[1] * c.y, kd[2] * c.z};  // albedo = kd * colour
+      }
+      g.albedo[px] = a.x;
+      g.albedo[n + px] = a.y;
+      g.albedo[2 * n + px] = a.z;
     }
   }
   return g;

@@ -99,6 +99,17 @@ Scene sphere_scene(int w, int h, int segments, int rings) {
 }
 
 
+// `m` with a vertex colour per vertex, a smooth function of its position (each channel in [0.1, 1]).
+Mesh with_vertex_colors(Mesh m) {
+  m.colors.resize(m.positions.size());
+  for (std::size_t v = 0; v < m.vertex_count(); ++v)
+    for (std::size_t c = 0; c < 3; ++c) {
+      const double x = m.positions[3 * v + c], y = m.positions[3 * v + (c + 1) % 3];
+      m.colors[3 * v + c] = static_cast<float>(0.55 + 0.45 * std::sin(2.0 * x + 1.3 * y + double(c)));
+    }
+  return m;
+}
+
 Material material(glm::dvec3 kd, double shininess, bool double_sided) {
   Material m;
   m.kd = kd;
@@ -407,6 +418,32 @@ std::vector<Scenario> test_scenarios() {
   }, -1, 1);
 
   add("many_tiles_sphere", [] { return sphere_scene(200, 150, 96, 48); }, -1, 1000);
+
+  // Vertex colours (issue 13): a coloured sphere next to an uncoloured box sharing its material
+  // (mixed lanes: kd * colour and kd * 1), in every shading mode; a coloured quad crossing the near
+  // plane (clipping carries the colours); many small coloured triangles (resolve by pixel).
+  for (ShadingMode m : {ShadingMode::phong, ShadingMode::gouraud, ShadingMode::flat}) {
+    add(std::string("vertex_colors_") + shading_mode_name(m), [m] {
+      Scene s = sphere_scene(64, 48, 24, 12);
+      s.shading = m;
+      s.objects[0].mesh.mesh = share(with_vertex_colors(*s.objects[0].mesh.mesh));
+      s.objects.push_back(object(share(make_box(0.8f, 0.8f, 0.8f)), "default", translate(0.9, -0.6, 0.4)));
+      s.lights.push_back(point_light({-3, 1, 2}, 2));
+      return s;
+    }, -1, 1);
+  }
+  add("vertex_colors_near_clip", [] {
+    Scene s = base_scene(48, 40);
+    s.objects.push_back(object(share(with_vertex_colors(make_plane(12, 12, 3, 3))), "default", translate(0, -0.5, 0)));
+    s.cameras.push_back(look_camera({0, 0.2, 1.0}, {0, -0.3, -2}, perspective_projection(70, 48.0 / 40, 0.5, 50)));
+    return s;
+  }, -1, 1);
+  add("vertex_colors_small_triangles", [] {
+    Scene s = base_scene(64, 64);
+    s.objects.push_back(object(share(with_vertex_colors(make_uv_sphere(1.0f, 160, 80)))));
+    s.cameras.push_back(look_camera({0.2, 0.3, 3.4}, {0, 0, 0}, perspective_projection(45, 1)));
+    return s;
+  }, -1, 1);
 
   // The worker's warm-up scene and the benchmark scenes, small (a tenth of their side; the
   // turntables with 4 of their 64 cameras): what the bench times and the worker runs first is what

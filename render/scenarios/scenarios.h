@@ -33,6 +33,8 @@ Projection perspective_projection(double fovy, double aspect, double near = 0.1,
 Camera pixel_camera(int w, int h);
 Light point_light(glm::dvec3 pos, double intensity = 1.0);
 Material material(glm::dvec3 kd, double shininess = 32, bool double_sided = false);
+// `m` with a vertex colour per vertex, a smooth function of its position (each channel in [0.1, 1]).
+Mesh with_vertex_colors(Mesh m);
 // Every output channel in float, a grey-blue background, one point light, the default material.
 Scene base_scene(int w, int h);
 // A sphere in front of a default perspective camera.

@@ -663,9 +663,10 @@ MeshRef Reader::read_mesh(const json& j, const std::string& path) const {
 }
 
 std::shared_ptr<const Mesh> Reader::read_inline_mesh(const json& j, const std::string& path) const {
-  check_keys(j, path, {"positions", "indices", "normals"});
+  check_keys(j, path, {"positions", "indices", "normals", "colors"});
   auto mesh = std::make_shared<Mesh>();
   const std::string pp = child(path, "positions"), ip = child(path, "indices"), np = child(path, "normals");
+  const std::string cp = child(path, "colors");
 
   const json& pos = require(j, path, "positions");
   if (!pos.is_array()) fail(pp, "must be an array of numbers");
@@ -715,6 +716,17 @@ std::shared_ptr<const Mesh> Reader::read_inline_mesh(const json& j, const std::s
     }
   } else {
     compute_smooth_normals(*mesh);
+  }
+  if (const json* col = find(j, "colors")) {
+    if (!col->is_array()) fail(cp, "must be an array of numbers");
+    if (col->size() != pos.size()) fail(cp, "length must equal that of positions (r, g, b per vertex)");
+    mesh->colors.resize(col->size());
+    for (std::size_t i = 0; i < col->size(); ++i) {
+      double x = 0;
+      if (NumCheck c = to_real((*col)[i], max_abs_, &x); c != NumCheck::ok) fail_real(child(cp, i), c, max_abs_);
+      if (x < 0) fail(child(cp, i), "must be >= 0");
+      mesh->colors[i] = static_cast<float>(x);
+    }
   }
   try {
     validate_mesh(*mesh, "inline mesh", limits_);

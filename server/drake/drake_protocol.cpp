@@ -73,7 +73,7 @@ std::uint64_t asset_bytes(const GltfAsset& a) {
   std::uint64_t b = 0;
   for (const auto& prims : a.meshes)
     for (const auto& p : prims)
-      b += (p.mesh->positions.size() + p.mesh->normals.size() + p.mesh->indices.size()) * 4;
+      b += (p.mesh->positions.size() + p.mesh->normals.size() + p.mesh->colors.size() + p.mesh->indices.size()) * 4;
   return b;
 }
 

@@ -22,7 +22,8 @@ bool read_whole_file(const std::string& path, std::string& out, std::uint64_t ma
 bool file_exists(const std::string& path);
 std::uint64_t file_size(const std::string& path);  // 0 if missing
 
-// The stored form of a validated mesh ("CLSM" v1: counts, positions, normals, indices; host order).
+// The stored form of a validated mesh ("CLSM" v2: counts, flags, positions, normals, [vertex colours],
+// indices; host order). deserialize_mesh also reads v1 files (no flags, no colours).
 std::string serialize_mesh(const Mesh& mesh);
 // Reads it back and re-validates every invariant; throws MeshError("stored mesh", ...).
 Mesh deserialize_mesh(std::string_view bytes, const Limits& limits);

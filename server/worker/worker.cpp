@@ -75,12 +75,12 @@ struct MeshCache {
     return nullptr;
   }
   void put(const std::string& hex, std::shared_ptr<const Mesh> m) {
-    const std::size_t size = (m->positions.size() + m->normals.size() + m->indices.size()) * 4;
+    const std::size_t size = (m->positions.size() + m->normals.size() + m->colors.size() + m->indices.size()) * 4;
     lru.emplace_front(hex, std::move(m));
     bytes += size;
     while (bytes > max_bytes && lru.size() > 1) {
       const auto& back = lru.back().second;
-      bytes -= (back->positions.size() + back->normals.size() + back->indices.size()) * 4;
+      bytes -= (back->positions.size() + back->normals.size() + back->colors.size() + back->indices.size()) * 4;
       lru.pop_back();
     }
   }

@@ -243,6 +243,7 @@ TEST(ClRenderer, SplitPhasesPathMatchesReference) {
   EXPECT_TRUE(times.count("resolve") && times.count("shade"));
   for (const Scenario& sc : scenarios::test_scenarios()) {
     if (sc.name.rfind("shading_", 0) != 0 && sc.name.rfind("light", 0) != 0 && sc.name != "image_37x23" &&
+        sc.name.rfind("vertex_colors_", 0) != 0 &&
         sc.name != "back_faces_double_sided" && sc.name != "batch_cameras")
       continue;
     check_scene(*split, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min, "split path ");

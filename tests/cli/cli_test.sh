@@ -57,6 +57,18 @@ printf 'v 0 0 0\nv 1 0 0\nf 1 2 7\n' >"$T/bad.obj"
 check bad-mesh 2 "$CLI" render "$SRC/scenes/sample.json" -o "$T/x.exr" --mesh "torus=$T/bad.obj" \
   --mesh "sphere=$T/sphere.obj" --mesh "ground=$T/ground.ply" --backend reference
 expect_text bad-mesh "line 3"
+printf 'v 0 0 0 1 0 0\nv 1 0 0 0 nan 0\nv 0 1 0 0 0 1\nf 1 2 3\n' >"$T/nan_colour.obj"
+check bad-vertex-colour 2 "$CLI" render "$SRC/scenes/sample.json" -o "$T/x.exr" --mesh "torus=$T/nan_colour.obj" \
+  --mesh "sphere=$T/sphere.obj" --mesh "ground=$T/ground.ply" --backend reference
+expect_text bad-vertex-colour "line 2"
+printf 'v 0 0 0 1 0 0\nv 1 0 0\nv 0 1 0 0 0 1\nf 1 2 3\n' >"$T/some_colours.obj"
+check partial-vertex-colours 2 "$CLI" render "$SRC/scenes/sample.json" -o "$T/x.exr" --mesh "torus=$T/some_colours.obj" \
+  --mesh "sphere=$T/sphere.obj" --mesh "ground=$T/ground.ply" --backend reference
+expect_text partial-vertex-colours "vertex colours on some 'v' lines only"
+# A vertex-coloured mesh renders (both channels of colour and albedo come back).
+printf 'v -1 -1 0 1 0 0\nv 1 -1 0 0 1 0\nv 0 1 0 0 0 1\nf 1 2 3\n' >"$T/rgb.obj"
+check vertex-colours 0 "$CLI" render "$SRC/scenes/sample.json" -o "$T/rgb.exr" --mesh "torus=$T/rgb.obj" \
+  --mesh "sphere=$T/sphere.obj" --mesh "ground=$T/ground.ply" --backend reference
 check missing-output 2 "$CLI" render "$SRC/scenes/sample.json"
 check unreadable-exr 1 "$CLI" preview "$T/nonexistent.exr" -o "$T/y.png"
 

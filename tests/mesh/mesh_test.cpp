@@ -883,3 +883,156 @@ TEST(MeshFuzzRegression, StoredInputsNeverCrash) {
 
 }  // namespace
 }  // namespace clshade
+
+namespace clshade {
+namespace {
+
+// ============================================================================ vertex colours
+// Generated fixtures only: small PLY / OBJ / glTF texts built here, values checked by hand.
+
+TEST(VertexColors, PlyUcharAndUshortAreScaledFloatAsGivenAlphaIgnored) {
+  const std::string head = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n";
+  const std::string face = "element face 1\nproperty list uchar int vertex_indices\nend_header\n";
+  const Mesh a = import_ply(to_bytes(head + "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+                                            "property uchar alpha\n" + face +
+                                            "0 0 0 255 0 51 7\n1 0 0 0 255 102 7\n0 1 0 0 0 255 7\n3 0 1 2\n"),
+                            lim);
+  ASSERT_EQ(a.colors.size(), 9u);
+  const float want_a[9] = {1, 0, 51 / 255.0f, 0, 1, 102 / 255.0f, 0, 0, 1};
+  for (int i = 0; i < 9; ++i) EXPECT_FLOAT_EQ(a.colors[std::size_t(i)], want_a[i]) << i;
+  const Mesh b = import_ply(to_bytes(head + "property ushort red\nproperty float green\nproperty double blue\n" + face +
+                                            "0 0 0 65535 0.25 2\n1 0 0 0 0.5 0\n0 1 0 32768 1 0.125\n3 0 1 2\n"),
+                            lim);
+  ASSERT_EQ(b.colors.size(), 9u);
+  EXPECT_FLOAT_EQ(b.colors[0], 1.0f);
+  EXPECT_FLOAT_EQ(b.colors[1], 0.25f);
+  EXPECT_FLOAT_EQ(b.colors[2], 2.0f);  // reals as given (>= 0)
+  EXPECT_FLOAT_EQ(b.colors[6], float(32768 / 65535.0));
+  EXPECT_FLOAT_EQ(b.colors[8], 0.125f);
+  // No colours: empty; a lone 'red' is an unknown property, skipped (as before).
+  EXPECT_TRUE(import_ply(data("pyramid_be.ply"), lim).colors.empty());
+}
+
+TEST(VertexColors, PlyBadColoursAreErrors) {
+  const std::string head = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\n";
+  auto ply = [&](const std::string& props, const std::string& row) {
+    return [=] {
+      import_ply(to_bytes(head + props + "element face 0\nproperty list uchar int vertex_indices\nend_header\n" + row),
+                 lim);
+    };
+  };
+  const std::string rgb_f = "property float red\nproperty float green\nproperty float blue\n";
+  expect_mesh_error(ply(rgb_f, "0 0 0 nan 0 0\n"), {"ply: line 13", "vertex 0: red must be a finite colour value >= 0"});
+  expect_mesh_error(ply(rgb_f, "0 0 0 0 -0.5 0\n"), {"ply: line 13", "vertex 0: green must be a finite colour value >= 0"});
+  expect_mesh_error(ply("property int red\nproperty int green\nproperty int blue\n", "0 0 0 1 1 1\n"),
+                    {"ply: line 3", "'red' must be uchar, ushort, float or double"});
+  // Binary NaN (the ascii reader may not see every NaN spelling): written by hand.
+  Mesh m;
+  m.positions = {0, 0, 0, 1, 0, 0, 0, 1, 0};
+  m.normals = {0, 0, 1, 0, 0, 1, 0, 0, 1};
+  m.colors = {0, 0, 0, 0.5f, 0.5f, 0.5f, 1, 1, 1};
+  m.indices = {0, 1, 2};
+  Bytes bytes = write_ply(m);
+  const Mesh back = import_ply(bytes, lim);
+  EXPECT_EQ(back.colors, m.colors);  // the writer's float colours round-trip exactly
+  const std::string text(bytes.begin(), bytes.end());
+  const std::size_t body = text.find("end_header\n") + 11;
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  std::memcpy(&bytes[body + 7 * 4], &nan, 4);  // vertex 0's green (x y z nx ny nz r g b)
+  expect_mesh_error([&] { import_ply(bytes, lim); }, {"ply: byte", "vertex 0: green must be a finite colour"});
+}
+
+TEST(VertexColors, ObjRgbExtension) {
+  const Mesh m = import_obj(to_bytes("v 0 0 0 1 0 0\nv 1 0 0 0 1 0\nv 0 1 0 0 0 1 0.5\nf 1 2 3\n"), lim);
+  EXPECT_EQ(m.colors, (std::vector<float>{1, 0, 0, 0, 1, 0, 0, 0, 1}));
+  // With per-corner normals the (v, vn) pairs take their v's colour.
+  const Mesh n = import_obj(
+      to_bytes("v 0 0 0 0.1 0.2 0.3\nv 1 0 0 0.4 0.5 0.6\nv 0 1 0 0.7 0.8 0.9\nvn 0 0 1\nvn 0 0 1\nf 1//1 2//2 3//1\n"), lim);
+  ASSERT_EQ(n.colors.size(), 9u);
+  EXPECT_FLOAT_EQ(n.colors[3], 0.4f);
+  EXPECT_FLOAT_EQ(n.colors[8], 0.9f);
+  EXPECT_TRUE(import_obj(to_bytes("v 0 0 0\nv 1 0 0\nv 0 1 0 1\nf 1 2 3\n"), lim).colors.empty());  // 4th number: w
+  expect_mesh_error([] { import_obj(to_bytes("v 0 0 0 1 1 1\nv 1 0 0\nv 0 1 0 1 1 1\nf 1 2 3\n"), lim); },
+                    {"obj: line 2", "vertex colours on some 'v' lines only (line 1 has one)"});
+  expect_mesh_error([] { import_obj(to_bytes("v 0 0 0 1 -1 1\n"), lim); }, {"obj: line 1", "vertex colour '-1' is negative"});
+  expect_mesh_error([] { import_obj(to_bytes("v 0 0 0 1 nan 1\n"), lim); }, {"obj: line 1", "not finite"});
+  // The OBJ writer emits the extension; it round-trips.
+  Mesh w;
+  w.positions = {0, 0, 0, 1, 0, 0, 0, 1, 0};
+  w.colors = {0.25f, 0.5f, 0.75f, 1, 0, 0, 0, 0, 1};
+  w.indices = {0, 1, 2};
+  compute_smooth_normals(w);
+  const std::string text = write_obj(w);
+  EXPECT_EQ(import_obj(to_bytes(text), lim).colors, w.colors);
+}
+
+TEST(VertexColors, GltfColor0FloatUbyteUshort) {
+  // COLOR_0 of the one-triangle glTF: float VEC3, normalized ubyte VEC4 (alpha ignored), normalized
+  // ushort VEC3; each appended to the buffer with its own view.
+  struct Case {
+    int component;
+    const char* type;
+    std::vector<double> values;  // as stored
+    bool normalized;
+    float expect[9];
+  };
+  const Case cases[] = {
+      {5126, "VEC3", {1, 0, 0, 0, 0.5, 0, 0, 0, 0.25}, false, {1, 0, 0, 0, 0.5f, 0, 0, 0, 0.25f}},
+      {5121, "VEC4", {255, 0, 51, 9, 0, 255, 0, 9, 0, 0, 255, 9}, true, {1, 0, 0.2f, 0, 1, 0, 0, 0, 1}},
+      {5123, "VEC3", {65535, 0, 0, 0, 65535, 0, 0, 0, 13107}, true, {1, 0, 0, 0, 1, 0, 0, 0, 0.2f}},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(std::string(c.type) + " " + std::to_string(c.component));
+    TriGltf g = tri_gltf(false);
+    while (g.bin.size() % 4) g.bin.push_back(0);
+    const std::size_t at = g.bin.size();
+    for (double v : c.values) {
+      if (c.component == 5126) put_f32(g.bin, float(v));
+      else if (c.component == 5121) g.bin.push_back(std::uint8_t(v));
+      else {
+        g.bin.push_back(std::uint8_t(int(v) & 0xFF));
+        g.bin.push_back(std::uint8_t(int(v) >> 8));
+      }
+    }
+    g.doc["buffers"][0]["byteLength"] = g.bin.size();
+    g.doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at}, {"byteLength", g.bin.size() - at}});
+    nlohmann::json acc = {{"bufferView", 2}, {"componentType", c.component}, {"count", 3}, {"type", c.type}};
+    if (c.normalized) acc["normalized"] = true;
+    g.doc["accessors"].push_back(acc);
+    g.doc["meshes"][0]["primitives"][0]["attributes"]["COLOR_0"] = 2;
+    const Mesh m = import_gltf(embedded(g), false, lim);
+    ASSERT_EQ(m.colors.size(), 9u);
+    for (int i = 0; i < 9; ++i) EXPECT_NEAR(m.colors[std::size_t(i)], c.expect[i], 1e-7) << i;
+    if (c.normalized) {  // an un-normalized integer colour is refused
+      g.doc["accessors"][2].erase("normalized");
+      expect_mesh_error([&] { import_gltf(embedded(g), false, lim); }, {"/accessors/2", "must be normalized"});
+    }
+  }
+  // Wrong count, NaN.
+  TriGltf g = tri_gltf(false);
+  while (g.bin.size() % 4) g.bin.push_back(0);
+  const std::size_t at = g.bin.size();
+  for (float f : {1.f, 1.f, 1.f, 1.f, std::numeric_limits<float>::quiet_NaN(), 1.f}) put_f32(g.bin, f);
+  g.doc["buffers"][0]["byteLength"] = g.bin.size();
+  g.doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at}, {"byteLength", 24}});
+  g.doc["accessors"].push_back({{"bufferView", 2}, {"componentType", 5126}, {"count", 2}, {"type", "VEC3"}});
+  g.doc["meshes"][0]["primitives"][0]["attributes"]["COLOR_0"] = 2;
+  expect_mesh_error([&] { import_gltf(embedded(g), false, lim); },
+                    {"/meshes/0/primitives/0/attributes/COLOR_0", "has 2 elements, POSITION has 3"});
+}
+
+TEST(VertexColors, ValidateChecksLengthAndValues) {
+  Mesh m;
+  m.positions = {0, 0, 0, 1, 0, 0, 0, 1, 0};
+  m.normals = {0, 0, 1, 0, 0, 1, 0, 0, 1};
+  m.indices = {0, 1, 2};
+  m.colors = {1, 1, 1};
+  expect_mesh_error([&] { validate_mesh(m, "t", lim); }, {"colors and positions differ in length"});
+  m.colors = {1, 1, 1, 1, 1, 1, 1, std::numeric_limits<float>::infinity(), 1};
+  expect_mesh_error([&] { validate_mesh(m, "t", lim); }, {"vertex 2: colour is not finite"});
+  m.colors = {1, 1, 1, 1, 1, 1, 1, 1, 1};
+  validate_mesh(m, "t", lim);
+}
+
+}  // namespace
+}  // namespace clshade

@@ -289,3 +289,106 @@ TEST(RefRaster, NonFiniteVerticesDropTheTriangleOnly) {
 
 }  // namespace
 }  // namespace clshade
+
+namespace clshade {
+namespace {
+
+// ---- Vertex colours (docs/recipe.md section 8: albedo = kd * the perspective-correct colour) ----
+
+namespace vertex_colors {
+
+// A directional light straight onto a +z normal, no ambient, no specular: colour = albedo exactly
+// up to rounding (kd * c * I * ndl with I = ndl = 1).
+Scene lit_head_on(Scene s) {
+  Light l;
+  l.type = LightType::directional;
+  l.direction = {0, 0, -1};
+  s.lights.push_back(l);
+  Material m;
+  m.kd = {0.5, 0.6, 0.8};
+  m.ka = {0, 0, 0};
+  m.ks = {0, 0, 0};
+  s.materials["default"] = m;
+  s.outputs.channels.push_back(OutputChannel::albedo);
+  return s;
+}
+
+}  // namespace vertex_colors
+
+TEST(RefVertexColors, OrthographicTriangleByHand) {
+  // World (0,0) red, (8,0) green, (0,8) blue; window x = world x, window y = 8 - world y. At the
+  // centre (x, y) of a covered pixel the barycentrics are (1 - x/8 - y/8, x/8, y/8), so
+  // albedo = kd * (b0, b1, b2) channel by channel.
+  Scene s = vertex_colors::lit_head_on(pixel_scene(8, 8));
+  auto m = mesh_of({0, 0, 0, 8, 0, 0, 0, 8, 0}, {0, 1, 2});
+  m->colors = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  add_object(s, m);
+  const Frame f = render(s);
+  const std::size_t n = f.pixel_count();
+  const double kd[3] = {0.5, 0.6, 0.8};
+  int checked = 0;
+  for (int j = 0; j < 8; ++j)
+    for (int i = 0; i < 8; ++i) {
+      const std::size_t p = std::size_t(j) * 8 + i;
+      const double x = i + 0.5, y = 8 - (j + 0.5);
+      const bool inside = x + y < 8;  // no centre lies on the hypotenuse (x + y is odd + 0.5 + ...)
+      ASSERT_EQ(f.id[p] == 0, inside) << i << "," << j;
+      if (!inside) continue;
+      const double b[3] = {1 - x / 8 - y / 8, x / 8, y / 8};
+      for (int c = 0; c < 3; ++c) {
+        EXPECT_NEAR(f.albedo[std::size_t(c) * n + p], kd[c] * b[c], 1e-6) << "albedo " << c << " at " << i << "," << j;
+        EXPECT_NEAR(f.rgba[std::size_t(c) * n + p], kd[c] * b[c], 1e-6) << "colour " << c << " at " << i << "," << j;
+      }
+      ++checked;
+    }
+  EXPECT_EQ(checked, 28);  // 7 + 6 + ... + 1 centres below the diagonal x + y = 8
+}
+
+TEST(RefVertexColors, PerspectiveCorrectOnASlantedPlane) {
+  // The slanted plane z = -2 - x of the position test, coloured linearly in world space:
+  // (0.5 + 0.1 x, 0.5 + 0.1 y, 0.5 + 0.1 z). The colour at a pixel is that function at the
+  // ray-plane intersection; screen-linear interpolation would miss it by up to ~0.05.
+  Scene s = perspective_scene(32, 32, 0.5, 50);
+  s.materials["default"].kd = {1, 1, 1};
+  s.outputs.channels.push_back(OutputChannel::albedo);
+  const std::vector<float> pos = {-1.5f, -1.5f, -0.5f, 1.5f, -1.5f, -3.5f, 1.5f, 1.5f, -3.5f, -1.5f, 1.5f, -0.5f};
+  auto m = mesh_of(pos, {0, 1, 2, 0, 2, 3});
+  for (float x : pos) m->colors.push_back(0.5f + 0.1f * x);
+  add_object(s, m);
+  const Frame f = render(s);
+  const std::size_t n = f.pixel_count();
+  int checked = 0;
+  for (int j = 0; j < 32; ++j)
+    for (int i = 0; i < 32; ++i) {
+      const std::size_t p = std::size_t(j) * 32 + i;
+      if (f.id[p] != 0) continue;
+      const double xn = (i + 0.5) / 16.0 - 1.0, yn = 1.0 - (j + 0.5) / 16.0;
+      const double t = 2.0 / (1.0 - xn);
+      const double w[3] = {t * xn, t * yn, -t};
+      for (int c = 0; c < 3; ++c)
+        EXPECT_NEAR(f.albedo[std::size_t(c) * n + p], 0.5 + 0.1 * w[c], 2e-4 * t) << c << " at " << i << "," << j;
+      ++checked;
+    }
+  EXPECT_GT(checked, 200);
+}
+
+TEST(RefVertexColors, GouraudLightsEachVertexWithItsColour) {
+  // One colour on every vertex: gouraud's vertex colours are kd * c * I * ndl, constant over the
+  // triangle; without colours the same triangle shows kd * I * ndl.
+  Scene s = vertex_colors::lit_head_on(pixel_scene(8, 8));
+  s.shading = ShadingMode::gouraud;
+  auto m = mesh_of({0, 0, 0, 8, 0, 0, 0, 8, 0}, {0, 1, 2});
+  m->colors = {0.25f, 0.5f, 1.0f, 0.25f, 0.5f, 1.0f, 0.25f, 0.5f, 1.0f};
+  add_object(s, m);
+  const Frame f = render(s);
+  const std::size_t n = f.pixel_count(), p = 7 * 8 + 0;  // bottom-left pixel, covered
+  ASSERT_EQ(f.id[p], 0u);
+  const double expect[3] = {0.5 * 0.25, 0.6 * 0.5, 0.8 * 1.0};
+  for (int c = 0; c < 3; ++c) {
+    EXPECT_NEAR(f.rgba[std::size_t(c) * n + p], expect[c], 1e-6) << c;
+    EXPECT_NEAR(f.albedo[std::size_t(c) * n + p], expect[c], 1e-6) << c;
+  }
+}
+
+}  // namespace
+}  // namespace clshade

@@ -337,6 +337,14 @@ TEST(SceneJson, InlineMeshGetsSmoothNormals) {
   EXPECT_EQ(m.normals, (std::vector<float>{0, 0, 1, 0, 0, 1, 0, 0, 1}));  // CCW in xy: +z
 }
 
+TEST(SceneJson, InlineMeshVertexColors) {
+  const Scene s = parse_scene(
+      with_object(R"({"mesh":{"positions":[0,0,0,1,0,0,0,1,0],"indices":[0,1,2],"colors":[1,0,0,0,0.5,0,0,0,2]}})"),
+      Limits{});
+  EXPECT_EQ(s.objects[0].mesh.mesh->colors, (std::vector<float>{1, 0, 0, 0, 0.5f, 0, 0, 0, 2}));
+  EXPECT_TRUE(parse_scene(kBase, Limits{}).objects[0].mesh.mesh->colors.empty());
+}
+
 TEST(SceneJson, EmptyInlineMeshIsValid) {
   const Scene s = parse_scene(with_object(R"({"mesh":{"positions":[],"indices":[]}})"), Limits{});
   EXPECT_EQ(s.objects[0].mesh.mesh->triangle_count(), 0u);
@@ -741,6 +749,14 @@ TEST(SceneJsonRules, InlineMesh) {
        "/objects/0/mesh/normals/2: must be a number"},
       {mesh(R"({"positions":[0,0,0,1,0,0,0,1,0],"indices":[0,1,2],"normals":3})"),
        "/objects/0/mesh/normals: must be an array of numbers"},
+      {mesh(R"({"positions":[0,0,0,1,0,0,0,1,0],"indices":[0,1,2],"colors":[1,1,1,1,1,1]})"),
+       "/objects/0/mesh/colors: length must equal that of positions (r, g, b per vertex)"},
+      {mesh(R"({"positions":[0,0,0,1,0,0,0,1,0],"indices":[0,1,2],"colors":[1,1,1,1,-0.5,1,1,1,1]})"),
+       "/objects/0/mesh/colors/4: must be >= 0"},
+      {mesh(R"({"positions":[0,0,0,1,0,0,0,1,0],"indices":[0,1,2],"colors":[1,1,1,1,"r",1,1,1,1]})"),
+       "/objects/0/mesh/colors/4: must be a number"},
+      {mesh(R"({"positions":[0,0,0,1,0,0,0,1,0],"indices":[0,1,2],"colors":{}})"),
+       "/objects/0/mesh/colors: must be an array of numbers"},
       {mesh(R"({"positions":[0,0,0,1,0,0,0,1,0],"indices":[0,1,2],"uvs":[]})"), "/objects/0/mesh/uvs: unknown key"},
   });
   // The brief's example: the eighth index of the fourth object.

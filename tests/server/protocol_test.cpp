@@ -237,3 +237,57 @@ TEST(Protocol, EnvelopeSeparatesAnswersRefusalsAndGarbage) {
 }
 
 }  // namespace
+
+#include <cstring>
+
+#include "render/error.h"
+#include "server/store/store.h"
+
+namespace {
+
+// The store's binary mesh: version 2 carries vertex colours; version 1 files (stored before vertex
+// colours) still load, without colours.
+TEST(StoredMesh, VersionTwoCarriesColoursAndVersionOneStillLoads) {
+  Mesh m;
+  m.positions = {0, 0, 0, 1, 0, 0, 0, 1, 0};
+  m.normals = {0, 0, 1, 0, 0, 1, 0, 0, 1};
+  m.colors = {1, 0, 0, 0, 0.5f, 0, 0, 0, 0.25f};
+  m.indices = {0, 1, 2};
+  const std::string v2 = serialize_mesh(m);
+  ASSERT_EQ(v2.size(), 32u + 3 * 9 * 4 + 3 * 4);
+  const Mesh back = deserialize_mesh(v2, Limits{});
+  EXPECT_EQ(back.positions, m.positions);
+  EXPECT_EQ(back.normals, m.normals);
+  EXPECT_EQ(back.colors, m.colors);
+  EXPECT_EQ(back.indices, m.indices);
+
+  Mesh plain = m;
+  plain.colors.clear();
+  EXPECT_TRUE(deserialize_mesh(serialize_mesh(plain), Limits{}).colors.empty());
+
+  // A version 1 file, laid out by hand: magic, u32 1, u64 vertices, u64 triangles, data.
+  std::string v1 = "CLSM";
+  const std::uint32_t one = 1;
+  const std::uint64_t nv = 3, nt = 1;
+  v1.append(reinterpret_cast<const char*>(&one), 4);
+  v1.append(reinterpret_cast<const char*>(&nv), 8);
+  v1.append(reinterpret_cast<const char*>(&nt), 8);
+  v1.append(reinterpret_cast<const char*>(m.positions.data()), 36);
+  v1.append(reinterpret_cast<const char*>(m.normals.data()), 36);
+  v1.append(reinterpret_cast<const char*>(m.indices.data()), 12);
+  const Mesh old = deserialize_mesh(v1, Limits{});
+  EXPECT_EQ(old.positions, m.positions);
+  EXPECT_TRUE(old.colors.empty());
+
+  // Unknown flags, a wrong size and a NaN colour are errors.
+  std::string bad = v2;
+  bad[24] = 3;
+  EXPECT_THROW(deserialize_mesh(bad, Limits{}), MeshError);
+  EXPECT_THROW(deserialize_mesh(v2.substr(0, v2.size() - 4), Limits{}), MeshError);
+  bad = v2;
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  std::memcpy(bad.data() + 32 + 2 * 36 + 4, &nan, 4);
+  EXPECT_THROW(deserialize_mesh(bad, Limits{}), MeshError);
+}
+
+}  // namespace
