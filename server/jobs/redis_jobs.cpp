@@ -272,6 +272,19 @@ void RedisJobs::run_loop(int index) {
         std::atomic<int>& n;
         ~Busy() { --n; }
       } busy{busy_};
+      // A task handed out this often had every runner holding it die (or lose Redis) first: a
+      // frame that takes its replica down would otherwise be taken over for ever.
+      const long long cap = 2LL * queue_.options().max_attempts;
+      if (task->kind == QueueTask::Kind::frames && task->deliveries > cap) {
+        log_line("job " + task->job + ": frames " + std::to_string(task->first) + "+" + std::to_string(task->count) +
+                 " handed out " + std::to_string(task->deliveries) + " times; failing the job");
+        if (q.failed(*task, "task_abandoned",
+                     "frame " + std::to_string(task->first) + " was handed out " + std::to_string(task->deliveries) +
+                         " times and every runner holding it died (or lost Redis) before storing it",
+                     true))
+          metrics_.count_job("failed");
+        continue;
+      }
       const QueueRunner::Begin b = q.begin(*task);
       if (!b.run) continue;  // cancelled or failed meanwhile: begin() dropped the task
       if (task->kind == QueueTask::Kind::assemble) {

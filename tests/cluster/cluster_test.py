@@ -12,7 +12,9 @@ replica (--queue-consume=0). Checks, in order:
      taken over after the lease (tasks_reclaimed >= 1); prints the time from the kill to the pickup;
      a job whose frames crash their worker fails with worker_crashed after 3 attempts;
   5. cancel through the API-only replica: cancelled everywhere, rendering stops within 2 s;
-  6. a bounded soak: 20 small jobs from 4 clients while replica b is restarted twice (kill -9, SIGTERM).
+  6. a bounded soak: 20 small jobs from 4 clients while replica b is restarted twice (kill -9, SIGTERM);
+  7. a Redis with a password (from --queue-password-file; a wrong one: /readyz 503 with the reason);
+  8. a task whose runner dies every time it holds it fails its job (task_abandoned), never loops.
 Usage: cluster_test.py SERVER_EXE [--keep]   (env CLSHADE_REDIS_SERVER, CLSHADE_CLUSTER_BACKEND,
 CLSHADE_CLUSTER_FSYNC=always|everysec: Redis's --appendfsync)
 Exit 0 on success; 77 (CTest's skip code) when redis-server is missing, with the reason."""
@@ -493,6 +495,27 @@ def main():
         locked.kill9()
         log("password from --queue-password-file (not in /proc/PID/cmdline): job done; a wrong one: "
             f"/readyz 503 ({json.loads(reply)['message'][:80]})")
+        # 8. a task whose runner dies every time fails its job (2 x --queue-max-attempts deliveries),
+        # never loops: replica g (own prefix, max attempts 1) is killed twice holding the task and
+        # resumes its own pending task on each restart
+        g = Replica("g", work, os.path.join(work, "store-g"),
+                    ["--queue", redis.url, "--queue-prefix", "cap", "--queue-max-attempts", "1",
+                     "--queue-lease-s", "30", "--replica-name", "g"])
+        replicas.append(g)
+        g.start()
+        jobg = submit(g, scene(1), hook="slow:20000")
+        for kill in range(2):
+            end = time.monotonic() + 30
+            while time.monotonic() < end and g.metric("clshade_jobs_running") < 1:
+                time.sleep(0.05)
+            check(b"g/0" in redis.command("XPENDING", "clshade:cap:tasks", "runners"), "g holds no task")
+            g.kill9()
+            g.start()
+        jg = wait_job(g, jobg, 20)
+        check(jg["state"] == "failed" and (jg["error"] or {}).get("error") == "task_abandoned",
+              f"a task whose runner died twice with --queue-max-attempts 1: {jg}")
+        log(f"a task whose runner died every time: job failed with task_abandoned after 3 deliveries "
+            f"({jg['error']['message'][:70]}...)")
         ok = True
         log("all cluster checks passed")
         return 0
