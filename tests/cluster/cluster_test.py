@@ -10,9 +10,13 @@ replica (--queue-consume=0). Checks, in order:
   3. Redis killed (-9) mid-job and restarted on the same AOF data: the job finishes, every frame;
   4. kill -9 of a replica in the middle of its task: the job finishes with every frame, its task is
      taken over after the lease (tasks_reclaimed >= 1); prints the time from the kill to the pickup;
+     a job whose frames crash their worker fails with worker_crashed after 3 attempts;
   5. cancel through the API-only replica: cancelled everywhere, rendering stops within 2 s;
-  6. a bounded soak: 20 small jobs from 4 clients while replica b is restarted twice (kill -9, SIGTERM).
-Usage: cluster_test.py SERVER_EXE [--keep]   (env CLSHADE_REDIS_SERVER, CLSHADE_CLUSTER_BACKEND)
+  6. a bounded soak: 20 small jobs from 4 clients while replica b is restarted twice (kill -9, SIGTERM);
+  7. a Redis with a password (from --queue-password-file; a wrong one: /readyz 503 with the reason);
+  8. a task whose runner dies every time it holds it fails its job (task_abandoned), never loops.
+Usage: cluster_test.py SERVER_EXE [--keep]   (env CLSHADE_REDIS_SERVER, CLSHADE_CLUSTER_BACKEND,
+CLSHADE_CLUSTER_FSYNC=always|everysec: Redis's --appendfsync)
 Exit 0 on success; 77 (CTest's skip code) when redis-server is missing, with the reason."""
 import json
 import os
@@ -31,6 +35,7 @@ KEEP = "--keep" in sys.argv
 BACKEND = os.environ.get("CLSHADE_CLUSTER_BACKEND", "reference")
 REDIS = os.environ.get("CLSHADE_REDIS_SERVER") or shutil.which("redis-server") or "/usr/bin/redis-server"
 LEASE_S = 2.0
+FSYNC = os.environ.get("CLSHADE_CLUSTER_FSYNC", "always")  # Redis --appendfsync (always: as shipped)
 T0 = time.monotonic()
 
 
@@ -77,16 +82,18 @@ def get_json(url):
 
 
 class Redis:
-    def __init__(self, work):
-        self.dir = os.path.join(work, "redis")
+    def __init__(self, work, name="redis", extra=()):
+        self.dir = os.path.join(work, name)
         os.makedirs(self.dir)
         self.port = free_port()
         self.proc = None
+        self.extra = list(extra)
+        self.password = self.extra[self.extra.index("--requirepass") + 1] if "--requirepass" in self.extra else None
 
     def start(self):
         self.proc = subprocess.Popen(
             [REDIS, "--port", str(self.port), "--bind", "127.0.0.1", "--dir", self.dir, "--appendonly", "yes",
-             "--appendfsync", "always", "--save", "", "--logfile", os.path.join(self.dir, "redis.log")],
+             "--appendfsync", FSYNC, "--save", "", "--logfile", os.path.join(self.dir, "redis.log")] + self.extra,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         for _ in range(200):
             if self.ping():
@@ -97,27 +104,33 @@ class Redis:
     def ping(self):
         try:
             with socket.create_connection(("127.0.0.1", self.port), timeout=1) as s:
+                if self.password:
+                    s.sendall(b"AUTH %s\r\n" % self.password.encode())
+                    if not s.recv(16).startswith(b"+OK"):
+                        return False
                 s.sendall(b"PING\r\n")
                 return s.recv(16).startswith(b"+PONG")
         except OSError:
             return False
 
     def command(self, *args):
-        """One command in RESP; returns the raw reply bytes (tests read counters from INFO)."""
+        """One command in RESP; returns the reply's raw bytes, read to its end (tests search them)."""
         msg = b"*%d\r\n" % len(args) + b"".join(b"$%d\r\n%s\r\n" % (len(a), a) for a in (x.encode() for x in args))
         with socket.create_connection(("127.0.0.1", self.port), timeout=5) as s:
             s.sendall(msg)
-            data = b""
-            s.settimeout(0.5)
-            try:
-                while True:
-                    chunk = s.recv(65536)
-                    if not chunk:
-                        break
-                    data += chunk
-            except socket.timeout:
-                pass
-            return data
+            f = s.makefile("rb")
+            out = []
+
+            def reply():  # one RESP2 value: + - : are one line, $ a bulk string, * an array
+                line = f.readline()
+                out.append(line)
+                if line[:1] == b"$" and int(line[1:]) >= 0:
+                    out.append(f.read(int(line[1:]) + 2))
+                elif line[:1] == b"*":
+                    for _ in range(max(0, int(line[1:]))):
+                        reply()
+            reply()
+            return b"".join(out)
 
     def kill9(self):
         if self.proc and self.proc.poll() is None:
@@ -133,7 +146,7 @@ class Replica:
         self.proc = None
         self.port = 0
 
-    def start(self):
+    def start(self, wait=True):
         port_file = os.path.join(self.work, self.name + ".port")
         if os.path.exists(port_file):
             os.remove(port_file)
@@ -148,7 +161,8 @@ class Replica:
                 break
             check(self.proc.poll() is None, f"replica {self.name} exited at start-up (see {self.name}.log)")
             time.sleep(0.05)
-        self.wait_ready()
+        if wait:
+            self.wait_ready()
 
     def wait_ready(self, seconds=120):
         end = time.monotonic() + seconds
@@ -212,10 +226,17 @@ def scene(frames, side=24):
 
 
 def submit(replica, body, hook=None):
+    """POST /v1/jobs as a well-behaved client: a 503 "busy" (the scene check waits for a worker, and
+    with one worker per replica the job frames hold it) is retried after Retry-After (capped)."""
     headers = {"Content-Type": "application/json"}
     if hook:
         headers["X-Clshade-Test-Hook"] = hook
-    status, h, reply = http("POST", replica.base + "/v1/jobs", body, headers)
+    for _ in range(40):
+        status, h, reply = http("POST", replica.base + "/v1/jobs", body, headers)
+        if status == 503 and b'"busy"' in reply and "retry-after" in h:
+            time.sleep(min(float(h["retry-after"]), 0.5))
+            continue
+        break
     check(status == 202, f"POST /v1/jobs to {replica.name}: {status} {reply[:300]!r}")
     return json.loads(reply)["id"]
 
@@ -248,9 +269,10 @@ def main():
     redis = Redis(work)
     replicas = []
     ok = False
+    failure = "an unexpected exception (traceback above)"
     try:
         redis.start()
-        log(f"redis-server {redis.url} (AOF, appendfsync always); store {store}; backend {BACKEND}")
+        log(f"redis-server {redis.url} (AOF, appendfsync {FSYNC}); store {store}; backend {BACKEND}")
         q = ["--queue", redis.url, "--queue-prefix", "test", "--queue-lease-s", str(LEASE_S)]
         a = Replica("a", work, store, q + ["--replica-name", "a"])
         b = Replica("b", work, store, q + ["--replica-name", "b"])
@@ -285,6 +307,9 @@ def main():
         check(status == 200, f"result through c: {status}")
         status, _, frame7 = http("GET", f"{c.base}/v1/jobs/{job}/frames/7")
         check(status == 200, f"frame 7 through c: {status}")
+        info = get_json(f"{a.base}/v1/info")[1]["jobs_queue"]
+        check(info["kind"] == "redis" and info["replica"] == "a" and info["up"], f"/v1/info jobs_queue: {info}")
+        check(get_json(f"{single.base}/v1/info")[1]["jobs_queue"] == {"kind": "disk"}, "single: jobs_queue")
         listed = get_json(f"{d.base}/v1/jobs")[1]
         check(any(x["id"] == job for x in listed["jobs"]), "GET /v1/jobs through d does not list the job")
 
@@ -345,10 +370,15 @@ def main():
         # 4. kill -9 of a replica in the middle of its task
         job3 = submit(a, scene(16), hook="slow:700")
         end = time.monotonic() + 60
-        while time.monotonic() < end and c.metric("clshade_jobs_running") < 1:
-            time.sleep(0.05)
-        check(c.metric("clshade_jobs_running") >= 1, "replica c never took a task of job 3")
-        time.sleep(0.2)  # in the middle of its frame
+        holding = False
+        while time.monotonic() < end and not holding:
+            if c.metric("clshade_jobs_running") >= 1:
+                time.sleep(0.2)  # into its frame (700 ms)
+                # The group's own record: c's runner holds an unacknowledged task right now.
+                holding = b"c/0" in redis.command("XPENDING", "clshade:test:tasks", "runners")
+            else:
+                time.sleep(0.05)
+        check(holding, "replica c never held a task of job 3")
         c.kill9()
         killed = time.monotonic()
         pickup = None
@@ -363,6 +393,15 @@ def main():
         check(pickup is not None, f"no task was taken over after c died: {j3}")
         log(f"kill -9 of c mid-task: its task taken over {pickup:.2f} s after the kill (lease {LEASE_S} s); "
             f"job done, 16 of 16 ({j3['replicas']}, tasks_reclaimed {j3['tasks_reclaimed']})")
+
+        # 4b. a task failing the same way --queue-max-attempts (3) times fails its job, never loops
+        t = time.monotonic()
+        job5 = submit(a, scene(2), hook="crash")
+        j5 = wait_job(d, job5, 60)
+        check(j5["state"] == "failed" and (j5["error"] or {}).get("error") == "worker_crashed",
+              f"a job whose frames crash every worker: {j5}")
+        log(f"frames crashing their worker: job failed with worker_crashed after 3 attempts "
+            f"({time.monotonic() - t:.1f} s)")
 
         # 5. cancel through the replica that renders nothing (d)
         job4 = submit(a, scene(40), hook="slow:400")
@@ -424,11 +463,65 @@ def main():
         check(len(results) == 20 and not bad, f"soak: {len(results)} jobs, incomplete: {bad}")
         log(f"soak: 20 jobs from 4 clients, b restarted twice (kill -9, SIGTERM): all done and complete in "
             f"{time.monotonic() - t:.1f} s")
+        # 7. a Redis with a password: read from --queue-password-file, never on the command line;
+        # a wrong one keeps the replica unready with Redis's own reason
+        secret = "pw-" + os.urandom(6).hex()
+        locked = Redis(work, "redis-locked", ["--requirepass", secret])
+        locked.start()
+        pw_file = os.path.join(work, "redis.pw")
+        with open(pw_file, "w") as f:
+            f.write(secret + "\n")
+        e = Replica("e", work, os.path.join(work, "store-e"),
+                    ["--queue", locked.url, "--queue-password-file", pw_file, "--replica-name", "e"])
+        replicas.append(e)
+        e.start()
+        cmdline = open(f"/proc/{e.proc.pid}/cmdline", "rb").read()
+        check(secret.encode() not in cmdline, "the password is on the command line")
+        jobe = submit(e, scene(3))
+        check(wait_job(e, jobe, 60)["state"] == "done", "job through a password-protected Redis")
+        wrong = Replica("f", work, os.path.join(work, "store-f"), ["--queue", locked.url, "--replica-name", "f"])
+        replicas.append(wrong)
+        os.environ["CLSHADE_QUEUE_PASSWORD"] = "not-" + secret
+        try:
+            wrong.start(wait=False)
+        finally:
+            del os.environ["CLSHADE_QUEUE_PASSWORD"]
+        end = time.monotonic() + 3
+        while time.monotonic() < end:
+            check(http("GET", wrong.base + "/readyz")[0] != 200, "replica f became ready with a wrong password")
+            time.sleep(0.1)
+        status, _, reply = http("GET", wrong.base + "/readyz")
+        check(status == 503 and (b"WRONGPASS" in reply or b"invalid" in reply), f"wrong password: {status} {reply[:200]!r}")
+        locked.kill9()
+        log("password from --queue-password-file (not in /proc/PID/cmdline): job done; a wrong one: "
+            f"/readyz 503 ({json.loads(reply)['message'][:80]})")
+        # 8. a task whose runner dies every time fails its job (2 x --queue-max-attempts deliveries),
+        # never loops: replica g (own prefix, max attempts 1) is killed twice holding the task and
+        # resumes its own pending task on each restart
+        g = Replica("g", work, os.path.join(work, "store-g"),
+                    ["--queue", redis.url, "--queue-prefix", "cap", "--queue-max-attempts", "1",
+                     "--queue-lease-s", "30", "--replica-name", "g"])
+        replicas.append(g)
+        g.start()
+        jobg = submit(g, scene(1), hook="slow:20000")
+        for kill in range(2):
+            end = time.monotonic() + 30
+            while time.monotonic() < end and g.metric("clshade_jobs_running") < 1:
+                time.sleep(0.05)
+            check(b"g/0" in redis.command("XPENDING", "clshade:cap:tasks", "runners"), "g holds no task")
+            g.kill9()
+            g.start()
+        jg = wait_job(g, jobg, 20)
+        check(jg["state"] == "failed" and (jg["error"] or {}).get("error") == "task_abandoned",
+              f"a task whose runner died twice with --queue-max-attempts 1: {jg}")
+        log(f"a task whose runner died every time: job failed with task_abandoned after 3 deliveries "
+            f"({jg['error']['message'][:70]}...)")
         ok = True
         log("all cluster checks passed")
         return 0
     except Failure as e:
-        print(f"FAILED: {e}", flush=True)
+        failure = str(e)
+        print(f"FAILED: {failure}", flush=True)
         return 1
     finally:
         for r in replicas:
@@ -440,6 +533,7 @@ def main():
                 if os.path.exists(p):
                     print(f"---- tail of {r.name}.log")
                     print("".join(open(p, errors="replace").readlines()[-20:]))
+            print(f"FAILED (repeated after the logs): {failure}", flush=True)
         if KEEP:
             print(f"kept {work}")
         else:
