@@ -12,8 +12,11 @@ replica (--queue-consume=0). Checks, in order:
      taken over after the lease (tasks_reclaimed >= 1); prints the time from the kill to the pickup;
      a job whose frames crash their worker fails with worker_crashed after 3 attempts;
   5. cancel through the API-only replica: cancelled everywhere, rendering stops within 2 s;
-  6. a bounded soak: 20 small jobs from 4 clients while replica b is restarted twice (kill -9, SIGTERM).
-Usage: cluster_test.py SERVER_EXE [--keep]   (env CLSHADE_REDIS_SERVER, CLSHADE_CLUSTER_BACKEND)
+  6. a bounded soak: 20 small jobs from 4 clients while replica b is restarted twice (kill -9, SIGTERM);
+  7. a Redis with a password (from --queue-password-file; a wrong one: /readyz 503 with the reason);
+  8. a task whose runner dies every time it holds it fails its job (task_abandoned), never loops.
+Usage: cluster_test.py SERVER_EXE [--keep]   (env CLSHADE_REDIS_SERVER, CLSHADE_CLUSTER_BACKEND,
+CLSHADE_CLUSTER_FSYNC=always|everysec: Redis's --appendfsync)
 Exit 0 on success; 77 (CTest's skip code) when redis-server is missing, with the reason."""
 import json
 import os
@@ -32,6 +35,7 @@ KEEP = "--keep" in sys.argv
 BACKEND = os.environ.get("CLSHADE_CLUSTER_BACKEND", "reference")
 REDIS = os.environ.get("CLSHADE_REDIS_SERVER") or shutil.which("redis-server") or "/usr/bin/redis-server"
 LEASE_S = 2.0
+FSYNC = os.environ.get("CLSHADE_CLUSTER_FSYNC", "always")  # Redis --appendfsync (always: as shipped)
 T0 = time.monotonic()
 
 
@@ -89,7 +93,7 @@ class Redis:
     def start(self):
         self.proc = subprocess.Popen(
             [REDIS, "--port", str(self.port), "--bind", "127.0.0.1", "--dir", self.dir, "--appendonly", "yes",
-             "--appendfsync", "always", "--save", "", "--logfile", os.path.join(self.dir, "redis.log")] + self.extra,
+             "--appendfsync", FSYNC, "--save", "", "--logfile", os.path.join(self.dir, "redis.log")] + self.extra,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         for _ in range(200):
             if self.ping():
@@ -222,10 +226,17 @@ def scene(frames, side=24):
 
 
 def submit(replica, body, hook=None):
+    """POST /v1/jobs as a well-behaved client: a 503 "busy" (the scene check waits for a worker, and
+    with one worker per replica the job frames hold it) is retried after Retry-After (capped)."""
     headers = {"Content-Type": "application/json"}
     if hook:
         headers["X-Clshade-Test-Hook"] = hook
-    status, h, reply = http("POST", replica.base + "/v1/jobs", body, headers)
+    for _ in range(40):
+        status, h, reply = http("POST", replica.base + "/v1/jobs", body, headers)
+        if status == 503 and b'"busy"' in reply and "retry-after" in h:
+            time.sleep(min(float(h["retry-after"]), 0.5))
+            continue
+        break
     check(status == 202, f"POST /v1/jobs to {replica.name}: {status} {reply[:300]!r}")
     return json.loads(reply)["id"]
 
@@ -261,7 +272,7 @@ def main():
     failure = "an unexpected exception (traceback above)"
     try:
         redis.start()
-        log(f"redis-server {redis.url} (AOF, appendfsync always); store {store}; backend {BACKEND}")
+        log(f"redis-server {redis.url} (AOF, appendfsync {FSYNC}); store {store}; backend {BACKEND}")
         q = ["--queue", redis.url, "--queue-prefix", "test", "--queue-lease-s", str(LEASE_S)]
         a = Replica("a", work, store, q + ["--replica-name", "a"])
         b = Replica("b", work, store, q + ["--replica-name", "b"])
@@ -484,6 +495,27 @@ def main():
         locked.kill9()
         log("password from --queue-password-file (not in /proc/PID/cmdline): job done; a wrong one: "
             f"/readyz 503 ({json.loads(reply)['message'][:80]})")
+        # 8. a task whose runner dies every time fails its job (2 x --queue-max-attempts deliveries),
+        # never loops: replica g (own prefix, max attempts 1) is killed twice holding the task and
+        # resumes its own pending task on each restart
+        g = Replica("g", work, os.path.join(work, "store-g"),
+                    ["--queue", redis.url, "--queue-prefix", "cap", "--queue-max-attempts", "1",
+                     "--queue-lease-s", "30", "--replica-name", "g"])
+        replicas.append(g)
+        g.start()
+        jobg = submit(g, scene(1), hook="slow:20000")
+        for kill in range(2):
+            end = time.monotonic() + 30
+            while time.monotonic() < end and g.metric("clshade_jobs_running") < 1:
+                time.sleep(0.05)
+            check(b"g/0" in redis.command("XPENDING", "clshade:cap:tasks", "runners"), "g holds no task")
+            g.kill9()
+            g.start()
+        jg = wait_job(g, jobg, 20)
+        check(jg["state"] == "failed" and (jg["error"] or {}).get("error") == "task_abandoned",
+              f"a task whose runner died twice with --queue-max-attempts 1: {jg}")
+        log(f"a task whose runner died every time: job failed with task_abandoned after 3 deliveries "
+            f"({jg['error']['message'][:70]}...)")
         ok = True
         log("all cluster checks passed")
         return 0
