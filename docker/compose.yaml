@@ -1,8 +1,11 @@
 # N clshade-server replicas behind nginx, sharing one volume for meshes, G-buffers and job results,
 # and one Redis (AOF on its own volume) through which every replica works on every job
 # (docs/deploy.md, "Jobs over Redis"). From the repository root:
+#   KEY=$(openssl rand -hex 32); echo "$KEY" > docker/api-key.txt   # the key, for clients
+#   printf '[{"tenant": "me", "key": "sha256:%s", "role": "admin"}]' \
+#     "$(printf %s "$KEY" | sha256sum | cut -d' ' -f1)" > docker/api-keys.json   # hashes, for the servers
 #   docker compose -p clshade -f docker/compose.yaml up -d --build   (podman-compose: the same)
-#   clshade --server http://127.0.0.1:8080 info
+#   clshade --server http://127.0.0.1:8080 --api-key-file docker/api-key.txt info
 # Scale with `--scale server=N`, then `docker compose -p clshade -f docker/compose.yaml exec lb nginx -s reload`
 # (nginx resolves the replicas at start-up). See docs/deploy.md, "Running at scale".
 services:
@@ -22,9 +25,13 @@ services:
       CLSHADE_LISTEN: 0.0.0.0:8080
       CLSHADE_STORE: /var/lib/clshade/store
       CLSHADE_GRACE_S: "30"
+      # Who may call (docs/api.md, "Access"); re-read on SIGHUP (docker compose kill -s HUP server).
+      CLSHADE_API_KEYS: /run/secrets/api_keys
       CLSHADE_QUEUE: redis://redis:6379/0
       # The lease after which a dead replica's task is taken over (default 3 x the render timeout).
       CLSHADE_QUEUE_LEASE_S: "60"
+    secrets:
+      - api_keys
     depends_on:
       redis:
         condition: service_healthy
@@ -85,3 +92,7 @@ services:
 volumes:
   store: {}
   redis: {}
+
+secrets:
+  api_keys:
+    file: ./api-keys.json

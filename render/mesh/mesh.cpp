@@ -101,14 +101,22 @@ Mesh import_mesh(std::span<const std::uint8_t> bytes, MeshFormat format, const L
     throw MeshError(mesh_format_name(format), "",
                     "file is " + std::to_string(bytes.size()) + " bytes, over the limit of " +
                         std::to_string(limits.max_mesh_bytes));
+  Mesh mesh;
   switch (format) {
-    case MeshFormat::obj: return import_obj(bytes, limits);
-    case MeshFormat::ply: return import_ply(bytes, limits);
-    case MeshFormat::stl: return import_stl(bytes, limits);
-    case MeshFormat::gltf: return import_gltf(bytes, false, limits);
-    case MeshFormat::glb: return import_gltf(bytes, true, limits);
+    case MeshFormat::obj: mesh = import_obj(bytes, limits); break;
+    case MeshFormat::ply: mesh = import_ply(bytes, limits); break;
+    case MeshFormat::stl: mesh = import_stl(bytes, limits); break;
+    case MeshFormat::gltf: mesh = import_gltf(bytes, false, limits); break;
+    case MeshFormat::glb: mesh = import_gltf(bytes, true, limits); break;
+    default: throw MeshError("mesh", "", "unknown mesh format");
   }
-  throw MeshError("mesh", "", "unknown mesh format");
+  // A file that yields nothing to draw is refused here, where files are read (point clouds, line
+  // sets, a vertex-only PLY, a glTF without meshes); an inline empty mesh in a scene stays valid.
+  if (mesh.triangle_count() == 0)
+    throw MeshError(mesh_format_name(format), "",
+                    "the file has no triangles to draw (" + std::to_string(mesh.vertex_count()) +
+                        " vertices; points and lines are not rendered)");
+  return mesh;
 }
 
 Mesh load_mesh_file(const std::string& path, const Limits& limits) {
@@ -159,6 +167,14 @@ void validate_mesh(const Mesh& mesh, const char* format_name, const Limits& limi
     const double len = std::sqrt(x * x + y * y + z * z);
     if (len != 0.0 && std::fabs(len - 1.0) > kUnitTolerance)
       fail("normal " + std::to_string(v) + " is not unit length");
+  }
+  if (!mesh.colors.empty()) {
+    if (mesh.colors.size() != mesh.positions.size()) fail("colors and positions differ in length");
+    for (std::size_t i = 0; i < mesh.colors.size(); ++i) {
+      const float c = mesh.colors[i];
+      if (!std::isfinite(c) || c < 0.0f || static_cast<double>(c) > limits.max_abs_coordinate)
+        fail("vertex " + std::to_string(i / 3) + ": colour is not finite, negative or over the limit");
+    }
   }
   for (std::size_t i = 0; i < mesh.indices.size(); ++i)
     if (mesh.indices[i] >= nv)

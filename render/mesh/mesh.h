@@ -12,13 +12,16 @@
 namespace clshade {
 
 // An indexed triangle mesh in model space. Invariants (established by every importer and by
-// validate_mesh): positions.size() == normals.size() == 3 * vertex_count(); indices.size() % 3 == 0;
-// every index < vertex_count(); every value finite; normals unit length (or zero for vertices that
-// belong only to degenerate triangles).
+// validate_mesh): positions.size() == normals.size() == 3 * vertex_count(); colors empty or the same
+// length; indices.size() % 3 == 0; every index < vertex_count(); every value finite; normals unit
+// length (or zero for vertices that belong only to degenerate triangles); colours >= 0.
 struct Mesh {
   std::vector<float> positions;     // x0,y0,z0, x1,...
   std::vector<float> normals;       // per vertex, same layout
+  std::vector<float> colors;        // empty, or per vertex r,g,b (linear, >= 0): multiplied into kd
   std::vector<std::uint32_t> indices;  // 3 per triangle, counter-clockwise = front
+
+  bool has_colors() const { return !colors.empty(); }
 
   std::size_t vertex_count() const { return positions.size() / 3; }
   std::size_t triangle_count() const { return indices.size() / 3; }
@@ -40,7 +43,8 @@ bool mesh_format_from_path(std::string_view path, MeshFormat* out);
 MeshFormat mesh_format_sniff(std::span<const std::uint8_t> bytes);
 
 // Parse a mesh file from memory. Never touches the file system or network (external references
-// are refused). Throws MeshError naming the format, line or byte offset and the problem.
+// are refused). Throws MeshError naming the format, line or byte offset and the problem, and for a
+// file with no triangles (points or lines only, a vertex-only PLY, a glTF without meshes).
 // Normals: the file's own where every vertex has one, else area-weighted smooth normals.
 Mesh import_mesh(std::span<const std::uint8_t> bytes, MeshFormat format, const Limits& limits);
 Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits);
