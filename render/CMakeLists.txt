@@ -11,7 +11,7 @@
 # error.h, limits.h, recipe.h and renderer.h (the backend interface) are shared by all of them.
 
 add_library(clshade_image STATIC image/outputs.cpp image/half.cpp image/compare.cpp image/exr.cpp image/exr_zip.cpp
-  image/preview.cpp image/sensor_images.cpp image/tiff.cpp)
+  image/frame_pool.cpp image/preview.cpp image/sensor_images.cpp image/tiff.cpp)
 target_include_directories(clshade_image PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(clshade_image PUBLIC glm::glm PRIVATE OpenEXR::OpenEXR OpenEXR::OpenEXRCore PkgConfig::libdeflate PNG::PNG TIFF::TIFF
   Threads::Threads clshade_warnings)

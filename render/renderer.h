@@ -1,6 +1,7 @@
 // The backend interface: a scene (meshes resolved) in, one Frame per camera out.
 // Backends: the CPU reference (ref_renderer.h) and the OpenCL pipeline (cl_renderer.h).
 #pragma once
+#include <cstddef>
 #include <map>
 #include <memory>
 #include <string>
@@ -31,6 +32,13 @@ class Renderer {
   // Renders every camera of `scene` (meshes resolved). Writes the backend and device into each
   // Frame's attributes. `times` (optional) receives the phase timings.
   virtual std::vector<Frame> render(const Scene& scene, PhaseTimes* times = nullptr) = 0;
+  // Hands back frames the caller is done with (after encoding), so that a later render may reuse
+  // their memory; the backend keeps at most `keep_bytes` of plane capacity and frees the rest.
+  // The default keeps nothing.
+  virtual void recycle(std::vector<Frame>&& frames, std::size_t keep_bytes) {
+    (void)keep_bytes;
+    frames.clear();
+  }
 };
 
 std::unique_ptr<Renderer> make_reference_renderer();

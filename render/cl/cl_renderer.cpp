@@ -14,6 +14,7 @@
 #include "render/cl/buffers.h"
 #include "render/cl/commands.h"
 #include "render/cl/context.h"
+#include "render/image/frame_pool.h"
 #include "render/cl/layouts.h"
 #include "render/cl/pack.h"
 #include "render/cl/passes.h"
@@ -79,6 +80,9 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   std::string backend_name() const override { return "opencl"; }
   std::string device_name() const override { return ctx_.device().name; }
   std::vector<Frame> render(const Scene& scene, PhaseTimes* times) override;
+  void recycle(std::vector<Frame>&& frames, std::size_t keep_bytes) override {
+    pool_.give(std::move(frames), keep_bytes);
+  }
 
   std::size_t device_bytes() const override { return arena_.device_bytes(); }
   std::size_t canary_checks() const override { return commands_.canary_checks(); }
@@ -104,6 +108,7 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   std::mutex mutex_;
   cl_pack::MeshUpload meshes_;
   std::size_t clip_reserve_ = kMinClipReserve;
+  FramePool pool_;  // frames handed back by recycle(); render() sizes its frames inside their memory
   bool verbose_frame_ = false;  // print the next frame's figures (first frame of a render call)
 };
 
@@ -147,6 +152,7 @@ std::vector<Frame> ClRendererImpl::render(const Scene& scene, PhaseTimes* times)
   readback_.clear();  // a previous call that threw may have left some
   verbose_frame_ = true;
   std::vector<Frame> frames(scene.cameras.size());
+  for (auto& f : frames) f = pool_.take();
   try {
     upload_meshes(scene);
     for (std::size_t i = 0; i < scene.cameras.size(); ++i) {

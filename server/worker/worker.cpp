@@ -102,6 +102,13 @@ struct Worker {
 std::vector<std::uint8_t> to_bytes(const std::string& s) { return {s.begin(), s.end()}; }
 std::string to_string(const std::vector<std::uint8_t>& v) { return {v.begin(), v.end()}; }
 
+// Plane memory a worker keeps between requests for the next one's frames (Renderer::recycle): a
+// quarter of its memory limit, or 1 GiB without one. The pool holds what the largest recent
+// request needed, never more than this.
+std::size_t frame_pool_bytes(const Worker& w) {
+  return w.memory_limit > 0 ? std::size_t(w.memory_limit / 4) : std::size_t(1) << 30;
+}
+
 void apply_memory_limit(std::uint64_t bytes) {
   rlimit core{0, 0};
   ::setrlimit(RLIMIT_CORE, &core);  // crash tests and real crashes leave no core files behind
@@ -252,7 +259,7 @@ Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, co
     target = &one;
   }
   PhaseTimes times;
-  const std::vector<Frame> frames = w.renderer->render(*target, &times);
+  std::vector<Frame> frames = w.renderer->render(*target, &times);
   const auto t2 = std::chrono::steady_clock::now();
   Out<proto::RenderReply> out;
   out.payload = encode_image(frames, target->outputs, target->batch, req.accept);
@@ -264,6 +271,7 @@ Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, co
   r.frames = frames.size();
   r.triangles = scene_triangles(*target) * frames.size();
   r.pixels = std::uint64_t(target->width) * std::uint64_t(target->height) * frames.size();
+  w.renderer->recycle(std::move(frames), frame_pool_bytes(w));  // the next request's frames reuse this memory
   r.backend = w.renderer->backend_name();
   r.device = w.renderer->device_name();
   r.encoding = req.accept;

@@ -1,0 +1,72 @@
+// FramePool (frame_pool.h): recycled frames' planes, bounded in bytes.
+#include "render/image/frame_pool.h"
+
+#include <algorithm>
+#include <utility>
+
+namespace clshade {
+namespace {
+
+template <class T>
+std::size_t cap(const std::vector<T>& v) {
+  return v.capacity() * sizeof(T);
+}
+
+}  // namespace
+
+std::size_t FramePool::capacity_bytes(const Frame& f) {
+  return cap(f.rgba) + cap(f.z) + cap(f.normal) + cap(f.position) + cap(f.albedo) + cap(f.id) + cap(f.rgba_half) +
+         cap(f.albedo_half);
+}
+
+void FramePool::give(std::vector<Frame>&& frames, std::size_t max_bytes) {
+  std::vector<Frame> all = std::move(frames);
+  frames.clear();
+  std::lock_guard<std::mutex> lock(mutex_);
+  for (auto& f : kept_) all.push_back(std::move(f));
+  kept_.clear();
+  std::sort(all.begin(), all.end(),
+            [](const Frame& a, const Frame& b) { return capacity_bytes(a) > capacity_bytes(b); });
+  std::size_t total = 0;
+  for (auto& f : all) {
+    const std::size_t b = capacity_bytes(f);
+    if (b == 0 || total + b > max_bytes) continue;  // freed with `all`
+    total += b;
+    kept_.push_back(std::move(f));
+  }
+}
+
+Frame FramePool::take() {
+  Frame out;
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (kept_.empty()) return out;
+  Frame& f = kept_.back();
+  auto move_plane = [](auto& from, auto& to) {
+    from.clear();  // keeps the capacity
+    to = std::move(from);
+  };
+  move_plane(f.rgba, out.rgba);
+  move_plane(f.z, out.z);
+  move_plane(f.normal, out.normal);
+  move_plane(f.position, out.position);
+  move_plane(f.albedo, out.albedo);
+  move_plane(f.id, out.id);
+  move_plane(f.rgba_half, out.rgba_half);
+  move_plane(f.albedo_half, out.albedo_half);
+  kept_.pop_back();
+  return out;
+}
+
+std::size_t FramePool::bytes() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::size_t total = 0;
+  for (const auto& f : kept_) total += capacity_bytes(f);
+  return total;
+}
+
+std::size_t FramePool::frames() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return kept_.size();
+}
+
+}  // namespace clshade

@@ -1,0 +1,31 @@
+// Frames a caller has finished with, kept so that the next render reuses their memory: a plane
+// resized within its old capacity touches no fresh pages (a 1080p request's frame_alloc was 23-29 ms
+// of page faults, issue 9). Bounded in bytes; backends use it behind Renderer::recycle.
+#pragma once
+#include <cstddef>
+#include <mutex>
+#include <vector>
+
+#include "render/image/frame.h"
+
+namespace clshade {
+
+class FramePool {
+ public:
+  // Keeps frames (largest first) while their plane capacity sums to at most `max_bytes`; the
+  // rest, and any kept before, are freed. max_bytes 0 empties the pool.
+  void give(std::vector<Frame>&& frames, std::size_t max_bytes);
+  // A frame with no size, header or attributes whose planes are empty but keep a recycled
+  // frame's capacity (a default Frame when the pool is empty).
+  Frame take();
+  std::size_t bytes() const;  // plane capacity held
+  std::size_t frames() const;
+
+  static std::size_t capacity_bytes(const Frame& f);
+
+ private:
+  mutable std::mutex mutex_;
+  std::vector<Frame> kept_;
+};
+
+}  // namespace clshade

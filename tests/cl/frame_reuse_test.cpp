@@ -1,0 +1,95 @@
+// Renderer::recycle on the OpenCL backend: frames handed back are rendered into again (the same
+// memory, so no fresh pages to fault in), with the same values as a render into fresh memory, for
+// the same scene and for other sizes and channel sets after it.
+#include <gtest/gtest.h>
+#include <sys/resource.h>
+
+#include <cstring>
+#include <memory>
+
+#include "render/cl/cl_renderer.h"
+#include "render/scenarios/scenarios.h"
+
+namespace clshade {
+namespace {
+
+template <class T>
+bool same_bits(const std::vector<T>& a, const std::vector<T>& b) {
+  return a.size() == b.size() && (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0);
+}
+
+void expect_same_frame(const Frame& a, const Frame& b) {
+  EXPECT_EQ(a.width, b.width);
+  EXPECT_EQ(a.height, b.height);
+  EXPECT_TRUE(same_bits(a.rgba, b.rgba));
+  EXPECT_TRUE(same_bits(a.rgba_half, b.rgba_half));
+  EXPECT_TRUE(same_bits(a.z, b.z));
+  EXPECT_TRUE(same_bits(a.normal, b.normal));
+  EXPECT_TRUE(same_bits(a.position, b.position));
+  EXPECT_TRUE(same_bits(a.albedo, b.albedo));
+  EXPECT_TRUE(same_bits(a.albedo_half, b.albedo_half));
+  EXPECT_TRUE(same_bits(a.id, b.id));
+  EXPECT_EQ(a.world_to_camera, b.world_to_camera);
+  EXPECT_EQ(a.world_to_ndc, b.world_to_ndc);
+  EXPECT_EQ(a.attributes, b.attributes);
+}
+
+Scene half_scene(int w, int h) {
+  Scene s = scenarios::sphere_scene(w, h);
+  s.outputs.channels = {OutputChannel::rgba, OutputChannel::z, OutputChannel::id};
+  s.outputs.pixel_type = PixelType::half;
+  return s;
+}
+
+long minor_faults() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_minflt;
+}
+
+TEST(ClFrameReuse, RecycledFramesAreRenderedIntoAgain) {
+  if (!opencl_available()) GTEST_SKIP() << "no OpenCL platform/device on this machine";
+  const std::unique_ptr<Renderer> cl = make_opencl_renderer(ClOptions{});
+  const std::unique_ptr<Renderer> fresh = make_opencl_renderer(ClOptions{});  // never recycles
+  const Scene s = half_scene(160, 120);
+  std::vector<Frame> first = cl->render(s);
+  ASSERT_EQ(first.size(), 1u);
+  const void* rgba = first[0].rgba_half.data();
+  const void* z = first[0].z.data();
+  cl->recycle(std::move(first), std::size_t(1) << 30);
+  const std::vector<Frame> again = cl->render(s);
+  EXPECT_EQ(static_cast<const void*>(again[0].rgba_half.data()), rgba);
+  EXPECT_EQ(static_cast<const void*>(again[0].z.data()), z);
+  expect_same_frame(again[0], fresh->render(s)[0]);
+
+  // Other sizes and channel sets after a recycle still render what fresh memory gets.
+  std::vector<Frame> back = again;
+  cl->recycle(std::move(back), std::size_t(1) << 30);
+  for (const Scene& other : {half_scene(20, 10), scenarios::sphere_scene(200, 130), half_scene(160, 120)}) {
+    std::vector<Frame> got = cl->render(other);
+    expect_same_frame(got[0], fresh->render(other)[0]);
+    cl->recycle(std::move(got), std::size_t(1) << 30);
+  }
+}
+
+// The point of it: a 1080p frame rendered into recycled memory faults in far fewer pages than
+// one in fresh memory (the frame alone is ~6000 pages of 4 KiB).
+TEST(ClFrameReuse, RecycledFrameFaultsFewerPages) {
+  if (!opencl_available()) GTEST_SKIP() << "no OpenCL platform/device on this machine";
+  const std::unique_ptr<Renderer> cl = make_opencl_renderer(ClOptions{});
+  const Scene s = half_scene(1920, 1080);
+  (void)cl->render(s);  // device buffers sized, frame freed
+  long f0 = minor_faults();
+  std::vector<Frame> fresh = cl->render(s);  // into fresh memory
+  const long fresh_faults = minor_faults() - f0;
+  cl->recycle(std::move(fresh), std::size_t(1) << 30);
+  f0 = minor_faults();
+  const std::vector<Frame> reused = cl->render(s);
+  const long reused_faults = minor_faults() - f0;
+  RecordProperty("fresh_faults", int(fresh_faults));
+  RecordProperty("reused_faults", int(reused_faults));
+  EXPECT_LT(reused_faults * 2, fresh_faults) << "fresh " << fresh_faults << ", recycled " << reused_faults;
+}
+
+}  // namespace
+}  // namespace clshade
