@@ -39,6 +39,12 @@ struct ServerConfig {
   bool log_requests = true;               // one JSON line per request on stderr
   std::string port_file;                  // write the bound port here once listening (tests, scripts)
   std::string worker_exe;                 // executable run as worker (default: this binary)
+  // Who may call (server/http/auth.h, docs/api.md "Access").
+  std::string api_keys;                   // key file (JSON); empty: anonymous, allowed on loopback only
+  bool allow_anonymous = false;           // serve without keys on a non-loopback address
+  std::string trusted_proxies;            // CIDRs whose X-Forwarded-For is believed (empty: none)
+  int auth_fail_burst = 20;               // failed key attempts per client address before 429 ...
+  double auth_fail_window_s = 60;         // ... refilled over this many seconds
   // Jobs over Redis Streams (--queue; docs/deploy.md "Jobs over Redis"). Empty: the on-disk queue.
   std::string queue;                      // redis://HOST:PORT[/DB]
   std::string queue_prefix;               // keys "clshade:PREFIX:..." (several deployments, one Redis)
