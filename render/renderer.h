@@ -2,6 +2,7 @@
 // shading setups in, one Frame per setup out (relighting, render/relight.h).
 // Backends: the CPU reference (render/ref/) and the OpenCL pipeline (render/cl/cl_renderer.h).
 #pragma once
+#include <cstddef>
 #include <map>
 #include <memory>
 #include <string>
@@ -40,6 +41,13 @@ class Renderer {
   // checked ids and planes (relight() does), a violation is std::invalid_argument.
   virtual std::vector<Frame> shade_gbuffer(const GBuffer& gbuffer, const std::vector<FrameSetup>& setups,
                                            const Outputs& outputs, PhaseTimes* times = nullptr) = 0;
+  // Hands back frames the caller is done with (after encoding), so that a later render may reuse
+  // their memory; the backend keeps at most `keep_bytes` of plane capacity and frees the rest.
+  // The default keeps nothing.
+  virtual void recycle(std::vector<Frame>&& frames, std::size_t keep_bytes) {
+    (void)keep_bytes;
+    frames.clear();
+  }
 };
 
 std::unique_ptr<Renderer> make_reference_renderer();

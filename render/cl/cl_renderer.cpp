@@ -15,6 +15,7 @@
 #include "render/cl/buffers.h"
 #include "render/cl/commands.h"
 #include "render/cl/context.h"
+#include "render/image/frame_pool.h"
 #include "render/cl/layouts.h"
 #include "render/cl/pack.h"
 #include "render/cl/passes.h"
@@ -82,6 +83,9 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   std::vector<Frame> render(const Scene& scene, PhaseTimes* times) override;
   std::vector<Frame> shade_gbuffer(const GBuffer& gbuffer, const std::vector<FrameSetup>& setups,
                                    const Outputs& outputs, PhaseTimes* times) override;
+  void recycle(std::vector<Frame>&& frames, std::size_t keep_bytes) override {
+    pool_.give(std::move(frames), keep_bytes);
+  }
 
   std::size_t device_bytes() const override { return arena_.device_bytes(); }
   std::size_t canary_checks() const override { return commands_.canary_checks(); }
@@ -107,6 +111,7 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   std::mutex mutex_;
   cl_pack::MeshUpload meshes_;
   std::size_t clip_reserve_ = kMinClipReserve;
+  FramePool pool_;  // frames handed back by recycle(); render() sizes its frames inside their memory
   bool verbose_frame_ = false;  // print the next frame's figures (first frame of a render call)
 };
 
@@ -154,6 +159,7 @@ std::vector<Frame> ClRendererImpl::render(const Scene& scene, PhaseTimes* times)
   readback_.clear();  // a previous call that threw may have left some
   verbose_frame_ = true;
   std::vector<Frame> frames(scene.cameras.size());
+  for (auto& f : frames) f = pool_.take();
   try {
     upload_meshes(scene);
     for (std::size_t i = 0; i < scene.cameras.size(); ++i) {
@@ -201,6 +207,7 @@ std::vector<Frame> ClRendererImpl::shade_gbuffer(const GBuffer& g, const std::ve
   readback_.clear();
   std::vector<Frame> frames(setups.size());
   if (setups.empty()) return frames;
+  for (auto& f : frames) f = pool_.take();
   const std::size_t n = g.pixel_count();
   const bool kd = !g.albedo.empty();
   const std::size_t sw = kShadeWidth;
