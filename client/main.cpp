@@ -17,6 +17,7 @@
 #include <nlohmann/json.hpp>
 
 #include "render/error.h"
+#include "render/backend.h"
 #include "render/image/exr.h"
 #include "render/mesh/mesh.h"
 #include "render/image/preview.h"
@@ -183,27 +184,16 @@ std::string channel_list(const Outputs& o) {
 }
 
 std::unique_ptr<Renderer> make_backend(const std::string& backend, const std::string& cl_device, bool quiet) {
-  if (backend == "reference") return make_reference_renderer();
-#if CLSHADE_HAVE_CL
-  ClOptions options = cl_options_from_env();  // development switches (CLSHADE_CL_*)
-  options.device = cl_device;
-  options.verbose = options.verbose || !quiet;
-  if (backend == "opencl") return make_opencl_renderer(options);
-  if (backend == "auto") {
-    if (opencl_available()) return make_opencl_renderer(options);
-    std::cerr << "clshade: warning: no OpenCL device found; using the CPU reference renderer\n";
-    return make_reference_renderer();
+  BackendChoice c;
+  c.backend = backend;
+  c.cl_device = cl_device;
+  c.verbose = !quiet;
+  c.warn = [](const std::string& m) { std::cerr << "clshade: warning: " << m << "\n"; };
+  try {
+    return make_renderer(c);
+  } catch (const std::invalid_argument&) {
+    throw UsageError("--backend: must be opencl, reference or auto");
   }
-#else
-  (void)cl_device;
-  (void)quiet;
-  if (backend == "opencl") throw std::runtime_error("this build has no OpenCL backend");
-  if (backend == "auto") {
-    std::cerr << "clshade: warning: built without OpenCL; using the CPU reference renderer\n";
-    return make_reference_renderer();
-  }
-#endif
-  throw UsageError("--backend: must be opencl, reference or auto");
 }
 
 bool ends_with(const std::string& s, const std::string& suffix) {

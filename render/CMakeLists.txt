@@ -8,7 +8,8 @@
 #   scenarios/  scenes built in code: kernel-vs-reference scenarios, benchmark scenes, warm-up
 #   cl/     the OpenCL host: options and parameter packing (no OpenCL), then context, programs,
 #           buffer arena, commands, passes, readback (opencl.hpp)
-# error.h, limits.h, recipe.h and renderer.h (the backend interface) are shared by all of them.
+# error.h, limits.h, recipe.h and renderer.h (the backend interface) are shared by all of them;
+# backend.{h,cpp} picks a renderer by name.
 
 add_library(clshade_image STATIC image/outputs.cpp image/half.cpp image/compare.cpp image/exr.cpp image/exr_zip.cpp
   image/preview.cpp image/sensor_images.cpp image/tiff.cpp)
@@ -47,3 +48,7 @@ target_link_libraries(clshade_cl PUBLIC clshade_cl_host clshade_scene PRIVATE Op
 target_compile_definitions(clshade_cl PRIVATE CL_HPP_ENABLE_EXCEPTIONS CL_HPP_TARGET_OPENCL_VERSION=120
   CL_HPP_MINIMUM_OPENCL_VERSION=120 CL_TARGET_OPENCL_VERSION=120)
 set(CLSHADE_HAVE_CL ON PARENT_SCOPE)
+
+# Choosing a renderer by name (auto | reference | opencl) for the CLI and the server's workers.
+add_library(clshade_backend STATIC backend.cpp)
+target_link_libraries(clshade_backend PUBLIC clshade_ref PRIVATE clshade_cl clshade_warnings)

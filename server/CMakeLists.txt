@@ -26,7 +26,7 @@ add_custom_command(
   COMMENT "Embedding server/openapi.json")
 
 add_library(clshade_server STATIC
-  backend.cpp config.cpp metrics.cpp
+  config.cpp metrics.cpp
   drake/drake_protocol.cpp
   http/api.cpp http/auth.cpp http/multipart.cpp
   jobs/jobs.cpp jobs/redis_jobs.cpp
@@ -35,7 +35,7 @@ add_library(clshade_server STATIC
   ${OPENAPI_EMBEDDED})
 target_link_libraries(clshade_server
   PUBLIC clshade_ref clshade_image clshade_scene clshade_queue nlohmann_json::nlohmann_json Threads::Threads
-  PRIVATE clshade_scenarios OpenSSL::Crypto clshade_warnings)
+  PRIVATE clshade_backend clshade_scenarios OpenSSL::Crypto clshade_warnings)
 target_compile_definitions(clshade_server PRIVATE CLSHADE_VERSION="${PROJECT_VERSION}")
 if(CLSHADE_HAVE_CL)
   target_link_libraries(clshade_server PRIVATE clshade_cl)

@@ -24,7 +24,7 @@
 #include "render/scene/projection.h"
 #include "render/scenarios/scenarios.h"
 #include "render/scene/scene_json.h"
-#include "server/backend.h"
+#include "render/backend.h"
 #include "server/config.h"
 #include "server/drake/drake_protocol.h"
 #include "server/worker/shade_gbuffer.h"
@@ -455,7 +455,10 @@ void start(Worker& w, const WireMessage& message) {
   w.test_hooks = init.test_hooks;
   w.memory_limit = init.memory_limit_bytes;
   apply_memory_limit(w.memory_limit);
-  w.renderer = make_backend(init.backend, init.cl_device);
+  BackendChoice backend;
+  backend.backend = init.backend;
+  backend.cl_device = init.cl_device;
+  w.renderer = make_renderer(backend);
   DrakeOptions drake;
   drake.rig = init.drake.lights.empty() ? default_drake_rig() : parse_light_rig(init.drake.lights, w.limits);
   drake.depth = init.drake.depth == "png16" ? DrakeDepthFormat::png16 : DrakeDepthFormat::tiff32;

@@ -61,6 +61,25 @@ wait_http "$LB/nginx-healthz" 20 || die "nginx did not start"
 wait_http "$LB/readyz" 20 || die "nginx does not reach the replicas"
 log "nginx (docker/nginx.conf) on $LB"
 
+# A client that half-closes after a complete request (shutdown(SHUT_WR), as nc -N does) is answered
+# by nginx (proxy_ignore_client_abort); the server alone cannot (docs/api.md, "Half-closed clients").
+half_closed=$(/usr/bin/python3 - "$nginx_port" <<'EOF'
+import socket, sys
+s = socket.create_connection(("127.0.0.1", int(sys.argv[1])), timeout=20)
+s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+s.shutdown(socket.SHUT_WR)
+data = b""
+while True:
+    b = s.recv(65536)
+    if not b:
+        break
+    data += b
+print(data.split(b"\r\n", 1)[0].decode("latin-1"))
+EOF
+)
+[ "$half_closed" = "HTTP/1.1 200 OK" ] || die "a half-closed client got '$half_closed' through nginx, not 200"
+log "a half-closed client (SHUT_WR after the request) is answered through nginx: $half_closed"
+
 log "CLI: clshade --server $LB render scenes/sample.json"
 mkdir -p "$WORK/meshes"
 "$CLI" gen torus -o "$WORK/meshes/torus.ply" >/dev/null
