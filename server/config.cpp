@@ -61,6 +61,8 @@ std::vector<Flag> flag_table() {
         [](C& c) { return &c.worker_start_timeout_s; }, 1, 86400),
       f("worker-memory-mb", Kind::integer, "address-space limit of a worker in MiB (0: none)",
         [](C& c) { return &c.worker_memory_mb; }, 0, 1 << 24),
+      f("gbuffer-cache-mb", Kind::integer, "decoded G-buffers each worker keeps in memory for /v1/shade, MiB",
+        [](C& c) { return &c.gbuffer_cache_mb; }, 0, 1 << 24),
       f("grace-s", Kind::real, "SIGTERM: how long in-flight work may still run",
         [](C& c) { return &c.grace_s; }, 0, 86400),
       f("retry-after-s", Kind::integer, "Retry-After of 503 answers", [](C& c) { return &c.retry_after_s; }, 1,

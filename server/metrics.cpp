@@ -55,6 +55,11 @@ void Metrics::count_job(const std::string& final_state) {
   ++jobs_[final_state];
 }
 
+void Metrics::count_gbuffer_cache(bool hit) {
+  std::lock_guard<std::mutex> lock(mu_);
+  ++(hit ? gbuffer_hits_ : gbuffer_misses_);
+}
+
 void Metrics::count_drake_scene(bool cache_hit) {
   std::lock_guard<std::mutex> lock(mu_);
   ++(cache_hit ? drake_hits_ : drake_misses_);
@@ -109,6 +114,11 @@ std::string Metrics::render(const std::vector<Gauge>& gauges) const {
         "# TYPE clshade_drake_scene_cache_total counter\n"
      << "clshade_drake_scene_cache_total{result=\"hit\"} " << drake_hits_ << "\n"
      << "clshade_drake_scene_cache_total{result=\"miss\"} " << drake_misses_ << "\n";
+  os << "# HELP clshade_gbuffer_cache_total POST /v1/shade G-buffers found in (hit) or loaded into (miss) a worker's "
+        "cache.\n"
+        "# TYPE clshade_gbuffer_cache_total counter\n"
+     << "clshade_gbuffer_cache_total{result=\"hit\"} " << gbuffer_hits_ << "\n"
+     << "clshade_gbuffer_cache_total{result=\"miss\"} " << gbuffer_misses_ << "\n";
   os << "# HELP clshade_auth_failures_total Requests refused by the API key check, by reason.\n"
         "# TYPE clshade_auth_failures_total counter\n";
   for (const char* reason : {"missing", "malformed", "unknown_key", "forbidden", "throttled"}) {

@@ -18,6 +18,7 @@ class Metrics {
   void count_worker_restart(const std::string& reason);
   void count_job(const std::string& final_state);
   void count_drake_scene(bool cache_hit);  // POST /render: the worker's parsed-scene cache
+  void count_gbuffer_cache(bool hit);      // POST /v1/shade: the worker's decoded G-buffer cache
   // A refused caller: reason is missing, malformed, unknown_key, forbidden or throttled.
   void count_auth_failure(const std::string& reason);
 
@@ -44,6 +45,7 @@ class Metrics {
   std::map<std::string, std::uint64_t> auth_failures_;
   std::uint64_t frames_ = 0, triangles_ = 0, pixels_ = 0;
   std::uint64_t drake_hits_ = 0, drake_misses_ = 0;
+  std::uint64_t gbuffer_hits_ = 0, gbuffer_misses_ = 0;
 };
 
 }  // namespace clshade::server

@@ -934,8 +934,8 @@ void Reader::read_relight_rig(const json& j, const std::string& path, RelightRig
 RelightRequest Reader::read_relight(const json& root, const GBufferSizeLookup& gbuffer_size) const {
   require_object(root, "");
   check_keys(root, "",
-             {"gbuffer", "camera", "lights", "materials", "object_materials", "ambient", "shading", "background",
-              "outputs", "rigs"});
+             {"gbuffer", "width", "height", "camera", "lights", "materials", "object_materials", "ambient", "shading",
+              "background", "outputs", "rigs"});
   RelightRequest r;
   const json& g = require(root, "", "gbuffer");
   if (!g.is_string() || g.get_ref<const std::string&>().rfind("sha256:", 0) != 0 ||
@@ -943,6 +943,15 @@ RelightRequest Reader::read_relight(const json& root, const GBufferSizeLookup& g
     fail("/gbuffer", "must be \"sha256:\" followed by 64 lower-case hex digits (the id of an uploaded G-buffer)");
   r.gbuffer = g.get<std::string>().substr(7);
   const GBufferSize size = gbuffer_size(r.gbuffer);
+  // width / height are optional: when given they must be the G-buffer's (the camera is sized by it).
+  for (const auto& [key, have] : {std::pair<const char*, int>{"width", size.width}, {"height", size.height}})
+    if (const json* v = find(root, key)) {
+      const std::string path = std::string("/") + key;
+      const std::int64_t want = integer(*v, path, 1, limits_.max_image_side);
+      if (want != have)
+        fail(path, "the G-buffer is " + std::to_string(size.width) + "x" + std::to_string(size.height) + ", not " +
+                       std::to_string(want) + (key[0] == 'w' ? " pixels wide" : " pixels high"));
+    }
 
   RelightRig base;
   Scene& s = base.scene;

@@ -419,6 +419,10 @@ ApiResponse Api::rendered(Answer<protocol::RenderReply>& a) {
   r.headers.emplace_back("X-Clshade-Backend", h.backend);
   r.headers.emplace_back("X-Clshade-Device", h.device);
   r.headers.emplace_back("X-Clshade-Frames", std::to_string(h.frames));
+  if (!h.gbuffer_cache.empty()) {
+    metrics_.count_gbuffer_cache(h.gbuffer_cache == "hit");
+    r.headers.emplace_back("X-Clshade-GBuffer-Cache", h.gbuffer_cache);
+  }
   return r;
 }
 

@@ -171,7 +171,7 @@ Store::Store(std::string root, bool clean_tmp) : root_(std::move(root)) {
 }
 
 std::string Store::blob_path(std::string_view kind, std::string_view hex) const {
-  const char* ext = kind == "meshes" ? ".mesh" : ".exr";
+  const char* ext = kind == "meshes" ? ".mesh" : ".gbuf";  // G-buffers: the ready-to-shade CLSG form
   return root_ + "/" + std::string(kind) + "/" + std::string(hex) + ext;
 }
 

@@ -250,6 +250,7 @@ json to_json(const InitRequest& r) {
           {"cl_device", r.cl_device},
           {"test_hooks", r.test_hooks},
           {"memory_limit_bytes", r.memory_limit_bytes},
+          {"gbuffer_cache_bytes", r.gbuffer_cache_bytes},
           {"drake", {{"lights", r.drake.lights},
                      {"depth", r.drake.depth},
                      {"cache_entries", r.drake.cache_entries},
@@ -265,6 +266,7 @@ bool from_json(const json& j, InitRequest& out, std::string& why) {
     r.cl_device = f.str("cl_device");
     r.test_hooks = f.boolean("test_hooks");
     r.memory_limit_bytes = f.u64("memory_limit_bytes");
+    r.gbuffer_cache_bytes = f.u64("gbuffer_cache_bytes");
     const Fields d(f.at("drake"), "/drake");
     r.drake.lights = d.str("lights");
     r.drake.depth = d.str("depth");
@@ -367,7 +369,7 @@ json to_json(const RenderReply& r) {
   for (const auto& [phase, ms] : r.timings) timings[phase] = ms;
   return {{"timings", timings},        {"frames", r.frames},   {"triangles", r.triangles},
           {"pixels", r.pixels},        {"backend", r.backend}, {"device", r.device},
-          {"encoding", encoding_name(r.encoding)}};
+          {"encoding", encoding_name(r.encoding)}, {"gbuffer_cache", r.gbuffer_cache}};
 }
 bool from_json(const json& j, RenderReply& out, std::string& why) {
   return guarded(why, [&] {
@@ -385,6 +387,9 @@ bool from_json(const json& j, RenderReply& out, std::string& why) {
     r.backend = f.str("backend");
     r.device = f.str("device");
     r.encoding = encoding_from(f, "encoding");
+    r.gbuffer_cache = f.str("gbuffer_cache");
+    if (!r.gbuffer_cache.empty() && r.gbuffer_cache != "hit" && r.gbuffer_cache != "miss")
+      malformed("/gbuffer_cache", "must be hit, miss or empty");
     out = std::move(r);
   });
 }

@@ -63,6 +63,7 @@ struct InitRequest {
   std::string cl_device;
   bool test_hooks = false;
   std::uint64_t memory_limit_bytes = 0;  // 0: no address-space limit
+  std::uint64_t gbuffer_cache_bytes = 512ull << 20;  // decoded G-buffers a worker keeps (LRU)
 };
 
 // --- mesh_import: payload = the uploaded file; reply payload = the store's binary mesh ----------
@@ -97,6 +98,7 @@ struct RenderReply {
   std::uint64_t frames = 0, triangles = 0, pixels = 0;  // triangles and pixels summed over frames
   std::string backend, device;
   ImageEncoding encoding = ImageEncoding::exr;
+  std::string gbuffer_cache;  // shade: "hit" or "miss" of the worker's G-buffer cache; "" otherwise
 };
 struct RenderRequest {
   static constexpr Op op = Op::render;
@@ -116,7 +118,8 @@ struct AssembleRequest {
   Outputs outputs;
 };
 
-// --- gbuffer_import: payload = an uploaded EXR; checked, not stored by the worker ---------------
+// --- gbuffer_import: payload = an uploaded EXR; reply payload = its ready-to-shade form ----------
+// (render/image/gbuffer.h, serialize_gbuffer), which the server stores: a relight does no EXR decode.
 struct GbufferImportReply {
   int width = 0, height = 0;
   std::vector<OutputChannel> channels;  // the passes the file holds (p, n, id first)

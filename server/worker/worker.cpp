@@ -13,6 +13,7 @@
 #include <map>
 #include <memory>
 #include <new>
+#include <regex>
 #include <thread>
 
 #include <sys/resource.h>
@@ -86,6 +87,38 @@ struct MeshCache {
   }
 };
 
+// Decoded G-buffers of /v1/shade, most recently used first, within max_bytes (an entry larger
+// than the bound is not kept). A hit skips the store read and the checks of deserialize_gbuffer.
+struct GBufferCache {
+  struct Entry {
+    std::string hex;
+    std::shared_ptr<const GBuffer> gbuffer;
+    GBufferFacts facts;
+    std::size_t bytes;
+  };
+  std::size_t max_bytes = 512u << 20;
+  std::size_t bytes = 0;
+  std::list<Entry> lru;
+
+  const Entry* get(const std::string& hex) {
+    for (auto it = lru.begin(); it != lru.end(); ++it)
+      if (it->hex == hex) {
+        lru.splice(lru.begin(), lru, it);
+        return &lru.front();
+      }
+    return nullptr;
+  }
+  void put(Entry e) {
+    if (e.bytes > max_bytes) return;
+    bytes += e.bytes;
+    lru.push_front(std::move(e));
+    while (bytes > max_bytes) {
+      bytes -= lru.back().bytes;
+      lru.pop_back();
+    }
+  }
+};
+
 struct Worker {
   int fd;
   std::unique_ptr<Renderer> renderer;
@@ -94,6 +127,7 @@ struct Worker {
   bool test_hooks = false;
   std::uint64_t memory_limit = 0;
   MeshCache meshes;
+  GBufferCache gbuffers;
   std::string scene_key;  // cache of the last scene (a job renders it frame by frame)
   std::shared_ptr<Scene> scene;
   std::unique_ptr<DrakeRenderer> drake;  // POST /render (Drake's protocol) with its scene cache
@@ -308,6 +342,13 @@ std::vector<Frame> decode_untrusted(const std::vector<std::uint8_t>& bytes, cons
     throw;
   } catch (const std::exception& e) {
     std::cerr << "clshade-worker: G-buffer rejected: " << e.what() << std::endl;
+    // A non-finite value is named: the text after the part's name is ours alone (checked here).
+    static const std::regex kNonFinite(
+        R"(: ((NaN|infinite) value in channel group "(rgba|z|n|p|albedo)" at pixel \([0-9]+, [0-9]+\))$)");
+    std::smatch m;
+    const std::string what = e.what();
+    if (std::regex_search(what, m, kNonFinite))
+      throw Failure{422, "invalid_gbuffer", "the G-buffer has a " + m[1].str() + ": values must be finite", ""};
     throw Failure{422, "invalid_gbuffer",
                   "not a readable G-buffer EXR: only single-part flat scanline or tiled files with NONE, RLE, "
                   "ZIPS or ZIP compression, finite values and at most " +
@@ -319,23 +360,13 @@ std::vector<Frame> decode_untrusted(const std::vector<std::uint8_t>& bytes, cons
 void check_gbuffer(const std::vector<Frame>& frames) {
   if (frames.size() != 1) throw Failure{422, "invalid_gbuffer", "a G-buffer must be a single-part EXR", ""};
   const Frame& f = frames[0];
-  if (f.position.empty() || f.normal.empty() || f.id.empty())
-    throw Failure{422, "invalid_gbuffer", "a G-buffer needs the channels P.X/P.Y/P.Z, N.X/N.Y/N.Z and id", ""};
-}
-
-Out<proto::GbufferImportReply> op_gbuffer_import(Worker& w, const proto::GbufferImportRequest&,
-                                                 const std::string& payload) {
-  const auto frames = decode_untrusted(to_bytes(payload), w.limits);
-  check_gbuffer(frames);
-  const Frame& f = frames[0];
-  Out<proto::GbufferImportReply> out;
-  out.reply.width = f.width;
-  out.reply.height = f.height;
-  out.reply.channels = {OutputChannel::p, OutputChannel::n, OutputChannel::id};
-  if (!f.albedo.empty()) out.reply.channels.push_back(OutputChannel::albedo);
-  if (!f.z.empty()) out.reply.channels.push_back(OutputChannel::z);
-  if (!f.rgba.empty()) out.reply.channels.push_back(OutputChannel::rgba);
-  return out;
+  std::string missing;
+  if (f.position.empty()) missing += " P (P.X, P.Y, P.Z)";
+  if (f.normal.empty()) missing += " N (N.X, N.Y, N.Z)";
+  if (f.id.empty()) missing += " id";
+  if (!missing.empty())
+    throw Failure{422, "invalid_gbuffer",
+                  "a G-buffer needs the channels P.X/P.Y/P.Z, N.X/N.Y/N.Z and id; this one has no" + missing, ""};
 }
 
 // The decoded G-buffer planes of a checked single-part EXR (check_gbuffer).
@@ -351,20 +382,61 @@ GBuffer to_gbuffer(Frame&& f) {
   return g;
 }
 
+// Decoded and checked once, at upload: the reply payload is the store's ready-to-shade form.
+Out<proto::GbufferImportReply> op_gbuffer_import(Worker& w, const proto::GbufferImportRequest&,
+                                                 const std::string& payload) {
+  auto frames = decode_untrusted(to_bytes(payload), w.limits);
+  check_gbuffer(frames);
+  const Frame& f = frames[0];
+  Out<proto::GbufferImportReply> out;
+  out.reply.width = f.width;
+  out.reply.height = f.height;
+  out.reply.channels = {OutputChannel::p, OutputChannel::n, OutputChannel::id};
+  if (!f.albedo.empty()) out.reply.channels.push_back(OutputChannel::albedo);
+  if (!f.z.empty()) out.reply.channels.push_back(OutputChannel::z);
+  if (!f.rgba.empty()) out.reply.channels.push_back(OutputChannel::rgba);
+  out.payload = serialize_gbuffer(to_gbuffer(std::move(frames[0])));
+  return out;
+}
+
+// The G-buffer `hex` from the worker's cache, else from the store (its ready-to-shade form).
+GBufferCache::Entry find_gbuffer(Worker& w, const std::string& hex, bool* hit) {
+  if (const GBufferCache::Entry* e = w.gbuffers.get(hex)) {
+    *hit = true;
+    return *e;
+  }
+  *hit = false;
+  std::string bytes;
+  if (!read_whole_file(w.store + "/gbuffers/" + hex + ".gbuf", bytes, 16ull << 30))
+    throw RequestError("/gbuffer", "no G-buffer with this id (upload it to /v1/gbuffers first)");
+  GBufferCache::Entry e;
+  e.hex = hex;
+  try {
+    e.gbuffer = std::make_shared<const GBuffer>(deserialize_gbuffer(bytes, w.limits.max_image_side));
+  } catch (const GBufferFormatError& err) {
+    std::cerr << "clshade-worker: stored G-buffer " << hex << ": " << err.what() << std::endl;
+    throw Failure{500, "internal_error", "the stored G-buffer is unreadable (details are in the server log)", ""};
+  }
+  e.facts = gbuffer_facts(*e.gbuffer);
+  e.bytes = bytes.size();
+  w.gbuffers.put(e);
+  return e;
+}
+
 Out<proto::RenderReply> op_shade(Worker& w, const proto::ShadeRequest& req, const std::string& payload) {
   const auto t0 = std::chrono::steady_clock::now();
-  std::vector<Frame> frames;
-  // The request is parsed once with the contract's rules; the G-buffer's size comes from the store.
+  // The request is parsed once with the contract's rules; the G-buffer's size comes from the cache
+  // or the store (no EXR decode: it was decoded at upload).
+  bool hit = false;
+  std::shared_ptr<const GBuffer> gp;
+  GBufferFacts facts;
   const RelightRequest rr = parse_relight(payload, w.limits, [&](const std::string& hex) {
-    std::string bytes;
-    if (!read_whole_file(w.store + "/gbuffers/" + hex + ".exr", bytes, 16ull << 30))
-      throw RequestError("/gbuffer", "no G-buffer with this id (upload it to /v1/gbuffers first)");
-    frames = decode_untrusted(to_bytes(bytes), w.limits);
-    check_gbuffer(frames);
-    return GBufferSize{frames[0].width, frames[0].height};
+    const GBufferCache::Entry e = find_gbuffer(w, hex, &hit);
+    gp = e.gbuffer;
+    facts = e.facts;
+    return GBufferSize{gp->width, gp->height};
   });
-  const GBuffer g = to_gbuffer(std::move(frames[0]));
-  const GBufferFacts facts = gbuffer_facts(g);
+  const GBuffer& g = *gp;
   const auto t1 = std::chrono::steady_clock::now();
   run_hook(w, req.hook);
   PhaseTimes times;
@@ -484,6 +556,7 @@ void start(Worker& w, const WireMessage& message) {
   w.store = init.store;
   w.test_hooks = init.test_hooks;
   w.memory_limit = init.memory_limit_bytes;
+  w.gbuffers.max_bytes = init.gbuffer_cache_bytes;
   apply_memory_limit(w.memory_limit);
   BackendChoice backend;
   backend.backend = init.backend;

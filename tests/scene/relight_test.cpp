@@ -5,6 +5,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <string>
 
@@ -131,6 +133,8 @@ TEST(ParseRelight, ErrorsNameTheJsonPath) {
        "/object_materials/0: unknown material \"gold\""},
       {patched(R"({"outputs": {"channels": ["rgba", "rgba"]}})"), "/outputs/channels/1: duplicate channel"},
       {patched(R"({"ambient": [0, -1, 0]})"), "/ambient/1: must be >= 0"},
+      {patched(R"({"width": 5})"), "/width: the G-buffer is 4x3, not 5 pixels wide"},
+      {patched(R"({"width": 4, "height": 2})"), "/height: the G-buffer is 4x3, not 2 pixels high"},
   };
   for (const auto& [j, expected] : rows) EXPECT_EQ(error_of(j, few), expected) << j.dump();
   EXPECT_EQ(error_of(json::parse("[1]")), "/: must be an object");
@@ -218,6 +222,33 @@ TEST(Relight, ReferenceMatchesHandComputedValues) {
   EXPECT_FLOAT_EQ(f[0].rgba[0], 0.5f * 0.2f + 1.0f * I[0] + 0.125f * I[0]);
   EXPECT_FLOAT_EQ(f[0].rgba[2], 0.5f * 0.2f + 0.0f + 0.125f * I[1]);
   EXPECT_FLOAT_EQ(f[0].albedo[0], 1.0f);
+}
+
+// The store's ready-to-shade form: a round trip keeps every plane; a damaged file is refused.
+TEST(GBufferFormat, RoundTripAndDamage) {
+  GBuffer g = tiny_gbuffer();
+  g.z = {2.5f, std::numeric_limits<float>::infinity()};
+  g.albedo = {0.1f, 0, 0.2f, 0, 0.3f, 0};
+  const std::string bytes = serialize_gbuffer(g);
+  const GBuffer back = deserialize_gbuffer(bytes, 16384);
+  EXPECT_EQ(back.width, 2);
+  EXPECT_EQ(back.height, 1);
+  EXPECT_EQ(back.id, g.id);
+  EXPECT_EQ(back.normal, g.normal);
+  EXPECT_EQ(back.position, g.position);
+  EXPECT_EQ(back.z, g.z);
+  EXPECT_EQ(back.albedo, g.albedo);
+  EXPECT_TRUE(deserialize_gbuffer(serialize_gbuffer(tiny_gbuffer()), 16384).albedo.empty());
+  EXPECT_THROW(deserialize_gbuffer(bytes.substr(0, bytes.size() - 1), 16384), GBufferFormatError);
+  EXPECT_THROW(deserialize_gbuffer(bytes + "x", 16384), GBufferFormatError);
+  EXPECT_THROW(deserialize_gbuffer(bytes, 1), GBufferFormatError);  // wider than max_side
+  std::string nan = bytes;
+  const float q = std::numeric_limits<float>::quiet_NaN();
+  std::memcpy(nan.data() + 20 + 2 * 4, &q, 4);  // N.x of pixel 0
+  EXPECT_THROW(deserialize_gbuffer(nan, 16384), GBufferFormatError);
+  std::string magic = bytes;
+  magic[0] = 'X';
+  EXPECT_THROW(deserialize_gbuffer(magic, 16384), GBufferFormatError);
 }
 
 }  // namespace

@@ -15,6 +15,7 @@
 #include <algorithm>
 #include <set>
 #include <sstream>
+#include <limits>
 #include <string>
 #include <thread>
 #include <vector>
@@ -1178,6 +1179,128 @@ TEST_F(HttpTest, GbufferUploadRejectsUnsuitableFiles) {
   r = post_json("/v1/render", test_scene(16, 16, 2));  // multi-part
   expect_clean_error(c.Post("/v1/gbuffers", r->body, "image/x-exr"), 422, "invalid_gbuffer");
   expect_clean_error(c.Post("/v1/gbuffers", "abc", "text/html"), 415, "unsupported_media_type");
+}
+
+// Decoded once: the upload stores the ready-to-shade form and a relight decodes no EXR; workers keep
+// hot G-buffers in memory (X-Clshade-GBuffer-Cache, clshade_gbuffer_cache_total). Many rigs: one
+// multi-part EXR, one part per rig named by it. Bad input: each a 4xx naming the problem.
+TEST_F(HttpTest, RelightStoredFormCacheRigsAndBadInput) {
+  auto c = client();
+  json scene = test_scene(24, 16);
+  scene["outputs"] = {{"channels", {"rgba", "p", "n", "id"}}, {"pixel_type", "float"}};
+  auto r = post_json("/v1/render", scene);
+  ASSERT_EQ(r->status, 200) << r->body;
+  const std::vector<Frame> direct = decode(r->body);
+  auto up = c.Post("/v1/gbuffers", r->body, "image/x-exr");
+  ASSERT_EQ(up->status, 201) << up->body;
+  const std::string id = body_json(up).value("id", std::string());
+  const std::string hex = id.substr(7);
+  EXPECT_TRUE(fs::exists(server_->store() + "/gbuffers/" + hex + ".gbuf")) << "the ready-to-shade form is stored";
+  EXPECT_FALSE(fs::exists(server_->store() + "/gbuffers/" + hex + ".exr")) << "the EXR itself is not kept";
+  const json shade = {{"gbuffer", id},
+                      {"camera", scene["camera"]},
+                      {"lights", scene["lights"]},
+                      {"materials", scene["materials"]},
+                      {"object_materials", {"gold", "blue"}},
+                      {"ambient", scene["ambient"]},
+                      {"background", scene["background"]},
+                      {"outputs", {{"channels", {"rgba", "id"}}, {"pixel_type", "float"}}}};
+  // Two workers: within three requests some worker sees the G-buffer a second time.
+  int hits = 0, misses = 0;
+  for (int i = 0; i < 3; ++i) {
+    r = post_json("/v1/shade", shade);
+    ASSERT_EQ(r->status, 200) << r->body;
+    const std::string cache = r->get_header_value("X-Clshade-GBuffer-Cache");
+    hits += cache == "hit";
+    misses += cache == "miss";
+    EXPECT_EQ(decode(r->body)[0].id, direct[0].id);
+  }
+  EXPECT_EQ(hits + misses, 3);
+  EXPECT_GE(hits, 1);
+  EXPECT_LE(misses, 2);
+  const std::string m = c.Get("/metrics")->body;
+  EXPECT_NE(m.find("clshade_gbuffer_cache_total{result=\"hit\"} " + std::to_string(hits)), std::string::npos) << m;
+  EXPECT_NE(m.find("clshade_gbuffer_cache_total{result=\"miss\"} " + std::to_string(misses)), std::string::npos) << m;
+
+  // Rigs: one part per rig, named, each the same as the one-rig request with its lights.
+  json rigs = shade;
+  const json dim = json::array({{{"type", "directional"}, {"direction", {0, -1, 0}}, {"intensity", 0.3}}});
+  rigs["rigs"] = json::array({{{"name", "key"}}, {{"name", "dim"}, {"lights", dim}}, json::object()});
+  r = post_json("/v1/shade", rigs);
+  ASSERT_EQ(r->status, 200) << r->body;
+  EXPECT_EQ(r->get_header_value("X-Clshade-Frames"), "3");
+  const std::vector<std::uint8_t> bytes(r->body.begin(), r->body.end());
+  const std::vector<ExrPartInfo> parts = inspect_exr(bytes);
+  ASSERT_EQ(parts.size(), 3u);
+  EXPECT_EQ(parts[0].name, "key");
+  EXPECT_EQ(parts[1].name, "dim");
+  EXPECT_EQ(parts[2].name, "rig2");
+  const std::vector<Frame> relit = decode(r->body);
+  json one = shade;
+  const std::vector<Frame> single = decode(post_json("/v1/shade", one)->body);
+  EXPECT_TRUE(planes_equal(relit[0].rgba, single[0].rgba));
+  EXPECT_TRUE(planes_equal(relit[2].rgba, single[0].rgba));
+  one["lights"] = dim;
+  EXPECT_TRUE(planes_equal(relit[1].rgba, decode(post_json("/v1/shade", one)->body)[0].rgba));
+  EXPECT_FALSE(planes_equal(relit[1].rgba, relit[0].rgba));
+
+  auto expect_path = [&](const json& body, int status, const std::string& path, const std::string& words) {
+    auto a = post_json("/v1/shade", body);
+    expect_clean_error(a, status, status == 422 ? "over_limit" : "invalid_request");
+    const json e = body_json(a);
+    EXPECT_EQ(e.value("path", std::string()), path) << body.dump();
+    EXPECT_NE(e.value("message", std::string()).find(words), std::string::npos) << e.dump();
+  };
+  json bad = shade;
+  bad["rigs"] = json::array();
+  expect_path(bad, 400, "/rigs", "must not be empty");
+  bad["rigs"] = json::array();
+  for (int i = 0; i < 257; ++i) bad["rigs"].push_back(json::object());
+  expect_path(bad, 400, "/rigs", "at most 256 rigs");
+  bad = shade;
+  bad["rigs"] = json::array({{{"lights", json::array({{{"type", "spot"}}})}}});
+  expect_path(bad, 400, "/rigs/0/lights/0/position", "required");
+  bad = shade;
+  bad["object_materials"] = {"gold"};
+  expect_path(bad, 400, "/object_materials", "object id 1");
+  bad = shade;
+  bad["width"] = 32;
+  expect_path(bad, 400, "/width", "24");
+  bad = shade;
+  bad["gbuffer"] = "sha256:" + std::string(64, 'c');
+  expect_path(bad, 400, "/gbuffer", "no G-buffer with this id");
+  bad = shade;
+  bad["outputs"] = {{"channels", {"rgba", "z"}}};
+  expect_path(bad, 400, "/outputs/channels/1", "no such channel");
+
+  // Uploads: no N, a NaN, an infinity outside Z: 422 naming the problem.
+  Frame f = direct[0];
+  f.normal.clear();
+  Outputs o;
+  o.channels = {OutputChannel::p, OutputChannel::id};
+  o.pixel_type = PixelType::float32;
+  auto exr = [](const Frame& fr, const Outputs& out) {
+    const auto b = encode_exr({fr}, out, false);
+    return std::string(b.begin(), b.end());
+  };
+  auto a = c.Post("/v1/gbuffers", exr(f, o), "image/x-exr");
+  expect_clean_error(a, 422, "invalid_gbuffer");
+  EXPECT_NE(body_json(a).value("message", std::string()).find("no N (N.X, N.Y, N.Z)"), std::string::npos) << a->body;
+  o.channels = {OutputChannel::p, OutputChannel::n, OutputChannel::id};
+  f = direct[0];
+  f.position[5] = std::numeric_limits<float>::quiet_NaN();
+  a = c.Post("/v1/gbuffers", exr(f, o), "image/x-exr");
+  expect_clean_error(a, 422, "invalid_gbuffer");
+  EXPECT_NE(body_json(a).value("message", std::string()).find("NaN value in channel group \"p\" at pixel (5, 0)"),
+            std::string::npos)
+      << a->body;
+  f = direct[0];
+  f.normal[24] = std::numeric_limits<float>::infinity();
+  a = c.Post("/v1/gbuffers", exr(f, o), "image/x-exr");
+  expect_clean_error(a, 422, "invalid_gbuffer");
+  EXPECT_NE(body_json(a).value("message", std::string()).find("infinite value in channel group \"n\" at pixel (0, 1)"),
+            std::string::npos)
+      << a->body;
 }
 
 // The CLI's remote mode against a live server.
