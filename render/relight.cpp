@@ -52,7 +52,6 @@ std::vector<Frame> relight(Renderer& renderer, const RelightRequest& request, co
   std::vector<Frame> frames = renderer.shade_gbuffer(g, setups, request.rigs.at(0).scene.outputs, times);
   for (std::size_t i = 0; i < frames.size(); ++i) {
     frames[i].attributes["rig"] = request.rigs[i].name;
-    if (request.batch) frames[i].part_name = request.rigs[i].name;
     frames[i].attributes["relight"] = "true";
   }
   return frames;

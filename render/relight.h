@@ -27,7 +27,7 @@ GBufferFacts gbuffer_facts(const GBuffer& g);
 std::vector<FrameSetup> relight_setups(const RelightRequest& request, const GBufferFacts& facts);
 
 // Shades `g` under every rig of `request` on `renderer` (the G-buffer handed to it once). Frames
-// carry the rig name in attributes["rig"] (and as their EXR part name with "rigs") and
+// carry the rig name in attributes["rig"] (the EXR header's clshade/rig) and
 // attributes["relight"] = "true".
 std::vector<Frame> relight(Renderer& renderer, const RelightRequest& request, const GBuffer& g,
                            const GBufferFacts& facts, PhaseTimes* times = nullptr);

@@ -776,7 +776,7 @@ std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Out
     if (multipart) {
       char name[32];
       std::snprintf(name, sizeof name, "frame%04zu", i);
-      parts[i].header.setName(frames[i].part_name.empty() ? std::string(name) : frames[i].part_name);
+      parts[i].header.setName(name);
       parts[i].header.setType(Imf::SCANLINEIMAGE);
     }
   }

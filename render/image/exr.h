@@ -21,8 +21,7 @@ struct ExrEncodeOptions {
 };
 
 // Channel names and types follow docs/scene.md ("Outputs"). Part names "frame0000", ... when
-// `multipart` (a batch), even for one frame, unless a frame brings its own (Frame::part_name,
-// unique: relight rigs). worldToCamera and
+// `multipart` (a batch), even for one frame. worldToCamera and
 // worldToNDC are stored in OpenEXR's row-vector convention (p' = p * M), i.e. the transpose of the
 // column-vector math, which is the same 16 floats in the same order as glm's column-major storage.
 // Throws std::invalid_argument for an unknown compression or planes that do not match `outputs`.

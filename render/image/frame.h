@@ -31,7 +31,6 @@ struct Frame {
   glm::mat4 world_to_camera{1.0f};
   glm::mat4 world_to_ndc{1.0f};
   std::map<std::string, std::string> attributes;  // string header attributes (backend, device, ...)
-  std::string part_name;  // its part's name in a multi-part EXR; empty: "frame0000", "frame0001", ...
 
   std::size_t pixel_count() const { return std::size_t(width) * std::size_t(height); }
 };

@@ -1183,7 +1183,7 @@ TEST_F(HttpTest, GbufferUploadRejectsUnsuitableFiles) {
 
 // Decoded once: the upload stores the ready-to-shade form and a relight decodes no EXR; workers keep
 // hot G-buffers in memory (X-Clshade-GBuffer-Cache, clshade_gbuffer_cache_total). Many rigs: one
-// multi-part EXR, one part per rig named by it. Bad input: each a 4xx naming the problem.
+// multi-part EXR, one part per rig (its clshade/rig attribute names it). Bad input: each a 4xx naming the problem.
 TEST_F(HttpTest, RelightStoredFormCacheRigsAndBadInput) {
   auto c = client();
   json scene = test_scene(24, 16);
@@ -1232,9 +1232,10 @@ TEST_F(HttpTest, RelightStoredFormCacheRigsAndBadInput) {
   const std::vector<std::uint8_t> bytes(r->body.begin(), r->body.end());
   const std::vector<ExrPartInfo> parts = inspect_exr(bytes);
   ASSERT_EQ(parts.size(), 3u);
-  EXPECT_EQ(parts[0].name, "key");
-  EXPECT_EQ(parts[1].name, "dim");
-  EXPECT_EQ(parts[2].name, "rig2");
+  EXPECT_EQ(parts[0].name, "frame0000");
+  EXPECT_EQ(parts[0].string_attributes.at("clshade/rig"), "key");
+  EXPECT_EQ(parts[1].string_attributes.at("clshade/rig"), "dim");
+  EXPECT_EQ(parts[2].string_attributes.at("clshade/rig"), "rig2");
   const std::vector<Frame> relit = decode(r->body);
   json one = shade;
   const std::vector<Frame> single = decode(post_json("/v1/shade", one)->body);
