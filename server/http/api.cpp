@@ -383,7 +383,7 @@ ApiResponse Api::post_gbuffer(const ApiRequest& req, const Params&) {
                      {"height", a.reply.height},
                      {"channels", channels},
                      {"bytes", req.body.size()}};
-  const bool created = store_.put("gbuffers", hex, req.body, meta);
+  const bool created = store_.put("gbuffers", hex, a.payload, meta);  // the ready-to-shade form the worker made
   ApiResponse r = json_response(created ? 201 : 200, meta);
   r.headers.emplace_back("Location", "/v1/gbuffers/sha256:" + hex);
   return r;

@@ -344,7 +344,7 @@ std::vector<Frame> decode_untrusted(const std::vector<std::uint8_t>& bytes, cons
     std::cerr << "clshade-worker: G-buffer rejected: " << e.what() << std::endl;
     // A non-finite value is named: the text after the part's name is ours alone (checked here).
     static const std::regex kNonFinite(
-        R"(: ((NaN|infinite) value in channel group "(rgba|z|n|p|albedo)" at pixel \([0-9]+, [0-9]+\))$)");
+        R"re(: ((NaN|infinite) value in channel group "(rgba|z|n|p|albedo)" at pixel \([0-9]+, [0-9]+\))$)re");
     std::smatch m;
     const std::string what = e.what();
     if (std::regex_search(what, m, kNonFinite))
@@ -457,6 +457,7 @@ Out<proto::RenderReply> op_shade(Worker& w, const proto::ShadeRequest& req, cons
   r.backend = w.renderer->backend_name();
   r.device = w.renderer->device_name();
   r.encoding = req.accept;
+  r.gbuffer_cache = hit ? "hit" : "miss";
   w.renderer->recycle(std::move(shaded), frame_pool_bytes(w));  // the next request's frames reuse this memory
   return out;
 }
