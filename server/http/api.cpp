@@ -355,25 +355,35 @@ ApiResponse Api::post_mesh(const ApiRequest& req, const Params&) {
     format = it->second;
   }
   const std::string hex = sha256_hex(req.body);
-  if (auto meta = store_.meta("meshes", hex)) return json_response(200, *meta);
+  // A caller who already holds these bytes gets them back at once. Anyone else pays the import even
+  // when another tenant stored the same bytes, so neither the status nor the time tells them so.
+  const std::string holder = tenant_holder(req.principal->tenant);
+  if (auto meta = visible("meshes", hex, *req.principal)) {
+    store_.hold(holder, "meshes", hex);
+    return json_response(200, *meta);
+  }
   const auto a = pool_.call(protocol::MeshImportRequest{format, test_hook(req)}, req.body, config_.render_timeout_s, true);
   if (!a.ok()) return from_worker(a);
   const protocol::MeshImportReply& m = a.reply;
   const json meta = {{"id", "sha256:" + hex},     {"format", m.format},
                      {"vertices", m.vertices},    {"triangles", m.triangles},
                      {"bounds", {m.bounds_min, m.bounds_max}}, {"bytes", req.body.size()}};
-  const bool created = store_.put("meshes", hex, a.payload, meta);
+  const bool created = store_.put_held(holder, "meshes", hex, a.payload, meta);
   ApiResponse r = json_response(created ? 201 : 200, meta);
   r.headers.emplace_back("Location", "/v1/meshes/sha256:" + hex);
   return r;
 }
 
-ApiResponse Api::get_mesh(const ApiRequest&, const Params& p) { return blob("meshes", p[0], false); }
-ApiResponse Api::delete_mesh(const ApiRequest&, const Params& p) { return blob("meshes", p[0], true); }
+ApiResponse Api::get_mesh(const ApiRequest& req, const Params& p) { return blob(req, "meshes", p[0], false); }
+ApiResponse Api::delete_mesh(const ApiRequest& req, const Params& p) { return blob(req, "meshes", p[0], true); }
 
 ApiResponse Api::post_gbuffer(const ApiRequest& req, const Params&) {
   const std::string hex = sha256_hex(req.body);
-  if (auto meta = store_.meta("gbuffers", hex)) return json_response(200, *meta);
+  const std::string holder = tenant_holder(req.principal->tenant);  // as for meshes (post_mesh)
+  if (auto meta = visible("gbuffers", hex, *req.principal)) {
+    store_.hold(holder, "gbuffers", hex);
+    return json_response(200, *meta);
+  }
   const auto a = pool_.call(protocol::GbufferImportRequest{test_hook(req)}, req.body, config_.render_timeout_s, true);
   if (!a.ok()) return from_worker(a);
   json channels = json::array();
@@ -383,27 +393,42 @@ ApiResponse Api::post_gbuffer(const ApiRequest& req, const Params&) {
                      {"height", a.reply.height},
                      {"channels", channels},
                      {"bytes", req.body.size()}};
-  const bool created = store_.put("gbuffers", hex, req.body, meta);
+  const bool created = store_.put_held(holder, "gbuffers", hex, req.body, meta);
   ApiResponse r = json_response(created ? 201 : 200, meta);
   r.headers.emplace_back("Location", "/v1/gbuffers/sha256:" + hex);
   return r;
 }
 
-ApiResponse Api::get_gbuffer(const ApiRequest&, const Params& p) { return blob("gbuffers", p[0], false); }
-ApiResponse Api::delete_gbuffer(const ApiRequest&, const Params& p) { return blob("gbuffers", p[0], true); }
+ApiResponse Api::get_gbuffer(const ApiRequest& req, const Params& p) { return blob(req, "gbuffers", p[0], false); }
+ApiResponse Api::delete_gbuffer(const ApiRequest& req, const Params& p) { return blob(req, "gbuffers", p[0], true); }
 
-ApiResponse Api::blob(const std::string& kind, const std::string& id, bool remove) {
+std::vector<std::string> Api::holders(const Principal& p) const {
+  if (p.admin()) return {};
+  return {tenant_holder(p.tenant)};
+}
+
+std::optional<json> Api::visible(const std::string& kind, const std::string& hex, const Principal& p) const {
+  if (!p.admin() && !store_.holds(tenant_holder(p.tenant), kind, hex)) return std::nullopt;
+  return store_.meta(kind, hex);
+}
+
+// GET answers the blob's metadata to a holder (and to admins); DELETE drops the caller's reference
+// (an admin's drops every tenant's). Another tenant's blob answers exactly as a missing one.
+ApiResponse Api::blob(const ApiRequest& req, const std::string& kind, const std::string& id, bool remove) {
   const char* what = kind == "meshes" ? "mesh" : "G-buffer";
   const std::string hex = blob_hex(id);
   if (hex.empty()) return error_response(404, "not_found", std::string("no such ") + what + " (ids are \"sha256:<64 hex>\")");
+  const Principal& who = *req.principal;
   if (remove) {
-    if (!store_.remove(kind, hex)) return error_response(404, "not_found", std::string("no such ") + what);
+    const bool had = who.admin() ? store_.remove_tenant_refs(kind, hex)
+                                 : store_.release(tenant_holder(who.tenant), kind, hex);
+    if (!had) return error_response(404, "not_found", std::string("no such ") + what);
     ApiResponse r;
     r.status = 204;
     r.content_type.clear();
     return r;
   }
-  auto meta = store_.meta(kind, hex);
+  auto meta = visible(kind, hex, who);
   if (!meta) return error_response(404, "not_found", std::string("no such ") + what);
   return json_response(200, *meta);
 }
@@ -426,6 +451,7 @@ ApiResponse Api::post_render(const ApiRequest& req, const Params&) {
   protocol::RenderRequest call;
   call.accept = wants_png(req) ? protocol::ImageEncoding::png : protocol::ImageEncoding::exr;
   call.hook = test_hook(req);
+  call.holders = holders(*req.principal);
   auto a = pool_.call(call, req.body, config_.render_timeout_s, true);
   return rendered(a);
 }
@@ -434,6 +460,7 @@ ApiResponse Api::post_shade(const ApiRequest& req, const Params&) {
   protocol::ShadeRequest call;
   call.accept = wants_png(req) ? protocol::ImageEncoding::png : protocol::ImageEncoding::exr;
   call.hook = test_hook(req);
+  call.holders = holders(*req.principal);
   auto a = pool_.call(call, req.body, config_.render_timeout_s, true);
   return rendered(a);
 }
@@ -508,9 +535,16 @@ ApiResponse Api::post_job(const ApiRequest& req, const Params&) {
   // Checked before the scene costs a worker call (and again by submit, which writes nothing then).
   if (const std::string down = jobs_.unavailable(); !down.empty())
     return busy("queue_unavailable", "the job queue is unreachable: " + down + "; retry later");
-  const auto a = pool_.call(protocol::SceneCheckRequest{}, req.body, config_.render_timeout_s, true);
+  protocol::SceneCheckRequest check;
+  check.holders = holders(*req.principal);
+  const auto a = pool_.call(check, req.body, config_.render_timeout_s, true);
   if (!a.ok()) return from_worker(a);
-  const Jobs::Submitted s = jobs_.submit(req.body, a.reply, test_hook(req));
+  // The job holds its meshes until it finishes (a DELETE by their owner meanwhile does not break it);
+  // the references are written before the job can start.
+  const std::string id = new_job_id();
+  for (const std::string& hex : a.reply.meshes) store_.hold(job_holder(id), "meshes", hex);
+  const Jobs::Submitted s = jobs_.submit(req.body, a.reply, test_hook(req), req.principal->tenant, id);
+  if (s.status != Jobs::Submitted::Status::ok) store_.release_all(job_holder(id));
   if (s.status == Jobs::Submitted::Status::full) return busy("queue_full", "the job queue is full; retry later");
   if (s.status == Jobs::Submitted::Status::unavailable)
     return busy("queue_unavailable", "the job queue is unreachable: " + s.reason + "; retry later");
@@ -521,21 +555,27 @@ ApiResponse Api::post_job(const ApiRequest& req, const Params&) {
   return r;
 }
 
-ApiResponse Api::list_jobs(const ApiRequest&, const Params&) {
+// Jobs of other tenants answer as missing ones (admins see every job).
+bool Api::owns(const Principal& p, const JobRecord& r) { return p.admin() || r.tenant == p.tenant; }
+
+ApiResponse Api::list_jobs(const ApiRequest& req, const Params&) {
   json list = json::array();
-  for (const JobRecord& r : jobs_.list()) list.push_back(r.to_json());
+  for (const JobRecord& r : jobs_.list())
+    if (owns(*req.principal, r)) list.push_back(r.to_json());
   return json_response(200, {{"jobs", list}});
 }
 
-ApiResponse Api::get_job(const ApiRequest&, const Params& p) {
+ApiResponse Api::get_job(const ApiRequest& req, const Params& p) {
   if (!Jobs::valid_id(p[0])) return error_response(404, "not_found", "no such job");
   const auto r = jobs_.get(p[0]);
-  if (!r) return error_response(404, "not_found", "no such job");
+  if (!r || !owns(*req.principal, *r)) return error_response(404, "not_found", "no such job");
   return json_response(200, r->to_json());
 }
 
-ApiResponse Api::delete_job(const ApiRequest&, const Params& p) {
+ApiResponse Api::delete_job(const ApiRequest& req, const Params& p) {
   if (!Jobs::valid_id(p[0])) return error_response(404, "not_found", "no such job");
+  const auto mine = jobs_.get(p[0]);
+  if (!mine || !owns(*req.principal, *mine)) return error_response(404, "not_found", "no such job");
   auto r = jobs_.cancel(p[0]);
   if (!r) return error_response(404, "not_found", "no such job");
   for (int i = 0; i < 100 && r->state == JobState::running; ++i) {  // a running frame is stopped at once
@@ -557,7 +597,7 @@ ApiResponse Api::get_job_frame(const ApiRequest& req, const Params& p) {
 ApiResponse Api::job_file(const ApiRequest& req, const std::string& id, int frame) {
   if (!Jobs::valid_id(id)) return error_response(404, "not_found", "no such job");
   const auto job = jobs_.get(id);
-  if (!job) return error_response(404, "not_found", "no such job");
+  if (!job || !owns(*req.principal, *job)) return error_response(404, "not_found", "no such job");
   if (frame >= job->frames_total) return error_response(404, "not_found", "no such frame");
   const std::string path = frame < 0 ? jobs_.result_path(id) : jobs_.frame_path(id, frame);
   if ((frame < 0 && job->state != JobState::done) || !file_exists(path)) {

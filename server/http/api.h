@@ -123,7 +123,12 @@ class Api {
   ApiResponse post_shade(const ApiRequest& req, const Params& p);
   ApiResponse post_drake(const ApiRequest& req, const Params& p);  // Drake's render-server protocol (docs/drake.md)
 
-  ApiResponse blob(const std::string& kind, const std::string& id, bool remove);
+  ApiResponse blob(const ApiRequest& req, const std::string& kind, const std::string& id, bool remove);
+  // The worker's holders for a caller: its tenant's references; none (no check) for admins.
+  std::vector<std::string> holders(const Principal& p) const;
+  // A blob's metadata if the caller may see it (holds it, or is an admin).
+  std::optional<nlohmann::json> visible(const std::string& kind, const std::string& hex, const Principal& p) const;
+  static bool owns(const Principal& p, const JobRecord& r);
   ApiResponse rendered(Answer<protocol::RenderReply>& a);  // the image answer of render and shade
   ApiResponse job_file(const ApiRequest& req, const std::string& id, int frame);
 

@@ -119,6 +119,7 @@ void JobManager::persist(const JobRecord& r) {
   json j = r.to_json();
   j["outputs"] = protocol::outputs_to_json(r.outputs);
   j["hook"] = r.hook;
+  j["tenant"] = r.tenant;
   try {
     write_file_atomic(dir(r.id) + "/job.json", j.dump(), store_.tmp_dir());
   } catch (const std::exception& e) {
@@ -149,6 +150,7 @@ bool JobManager::read_record(const std::string& id, JobRecord* out) const {
       return false;
     }
     r.hook = j.value("hook", std::string());
+    r.tenant = j.value("tenant", std::string());  // jobs stored before tenants: nobody's (admins see them)
     *out = std::move(r);
     return true;
   } catch (const std::exception&) {
@@ -228,11 +230,12 @@ void JobManager::stop(Clock::time_point deadline) {
 }
 
 Jobs::Submitted JobManager::submit(const std::string& scene, const protocol::SceneCheckReply& check,
-                                   const std::string& hook) {
+                                   const std::string& hook, const std::string& tenant, const std::string& id) {
   std::unique_lock<std::mutex> lock(mu_);
   if (static_cast<int>(queue_.size()) >= options_.max_queued) return {Submitted::Status::full, {}, {}};
   JobRecord r;
-  r.id = new_job_id();
+  r.id = id;
+  r.tenant = tenant;
   r.frames_total = static_cast<int>(check.frames);  // at most --max-cameras
   r.outputs = check.outputs;
   r.created = now_utc();
@@ -292,6 +295,7 @@ std::optional<JobRecord> JobManager::cancel(const std::string& id) {
     r.finished = now_utc();
     persist(r);
     metrics_.count_job("cancelled");
+    store_.release_all(job_holder(id));
   } else if (r.state == JobState::running) {
     cancel_[id] = true;  // the runner kills its worker call and marks the job cancelled
   }
@@ -360,6 +364,7 @@ void JobManager::run_job(const std::string& id) {
       metrics_.count_job(job_state_name(state));
     }
     persist(r);
+    if (state != JobState::queued) store_.release_all(job_holder(id));  // its meshes may go now
   };
   auto cancelled = [&] {
     if (hard_stop_) return true;
@@ -409,6 +414,8 @@ void JobManager::run_job(const std::string& id) {
     req.accept = protocol::ImageEncoding::exr;
     req.cache_key = id;
     req.hook = snapshot.hook;
+    // The meshes the job held at submit (jobs stored before tenants carry none and are not checked).
+    if (!snapshot.tenant.empty()) req.holders = {job_holder(id)};
     const auto a = pool_.call(req, scene, options_.frame_timeout_s, false, cancelled);
     if (!a.ok()) return fail_from(a.error, a.refused);
     try {

@@ -39,6 +39,7 @@ struct JobRecord {
   nlohmann::json error;                                // null, or {"error": code, "message": ...}
   Outputs outputs;                                     // the scene's outputs (for assembling the result)
   std::string hook;                                    // test hook (only with --test-hooks)
+  std::string tenant;                                  // who submitted it (only they and admins see it)
   // --queue only: {"name": {"frames": n, "ms": t}} per replica that rendered frames, and the
   // number of tasks taken over after a lease ran out (null / 0 on the one-machine queue: not shown).
   nlohmann::json replicas;
@@ -75,8 +76,9 @@ class Jobs {
     std::string reason;  // unavailable: why (for the 503's message)
   };
   // Persists and queues a validated scene. `check` is the worker's scene_check answer.
+  // `id` is new_job_id(), made by the caller (which writes the job's store references under it first).
   virtual Submitted submit(const std::string& scene, const protocol::SceneCheckReply& check,
-                           const std::string& hook) = 0;
+                           const std::string& hook, const std::string& tenant, const std::string& id) = 0;
   virtual std::optional<JobRecord> get(const std::string& id) = 0;
   virtual std::vector<JobRecord> list() = 0;
   virtual std::optional<JobRecord> cancel(const std::string& id) = 0;
@@ -117,8 +119,8 @@ class JobManager : public Jobs {
   void stop(Clock::time_point deadline) override;
 
   // Full: the queue holds max_queued jobs.
-  Submitted submit(const std::string& scene, const protocol::SceneCheckReply& check,
-                   const std::string& hook) override;
+  Submitted submit(const std::string& scene, const protocol::SceneCheckReply& check, const std::string& hook,
+                   const std::string& tenant, const std::string& id) override;
   std::optional<JobRecord> get(const std::string& id) override;
   std::vector<JobRecord> list() override;
   std::optional<JobRecord> cancel(const std::string& id) override;

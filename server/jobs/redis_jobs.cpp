@@ -115,10 +115,11 @@ std::string RedisJobs::unavailable() const {
 }
 
 Jobs::Submitted RedisJobs::submit(const std::string& scene, const protocol::SceneCheckReply& check,
-                                  const std::string& hook) {
+                                  const std::string& hook, const std::string& tenant, const std::string& id) {
   if (const std::string down = unavailable(); !down.empty()) return {Submitted::Status::unavailable, {}, down};
   JobRecord r;
-  r.id = new_job_id();
+  r.id = id;
+  r.tenant = tenant;
   r.frames_total = static_cast<int>(check.frames);
   r.outputs = check.outputs;
   r.created = now_utc();
@@ -142,6 +143,7 @@ Jobs::Submitted RedisJobs::submit(const std::string& scene, const protocol::Scen
   job.id = r.id;
   job.frames_total = r.frames_total;
   job.hook = hook;
+  job.tenant = tenant;
   job.outputs = protocol::outputs_to_json(check.outputs);
   try {
     if (queue_.submit(job) == RedisJobQueue::SubmitResult::full) {
@@ -172,6 +174,7 @@ JobRecord RedisJobs::to_record(const QueueJob& j) const {
       if (ms.is_number()) r.timings[phase] = ms.get<double>();
   r.error = j.error;
   r.hook = j.hook;
+  r.tenant = j.tenant;
   std::string why;
   if (j.outputs.is_object() && !j.outputs.empty()) (void)protocol::outputs_from_json(j.outputs, r.outputs, why);
   r.replicas = json::object();
@@ -200,13 +203,19 @@ std::vector<JobRecord> RedisJobs::list() {
   }
 }
 
+// A job reached a final state: counted, and its store references dropped (its meshes may go now).
+void RedisJobs::job_finished(const std::string& id, const char* state) {
+  metrics_.count_job(state);
+  store_.release_all(job_holder(id));
+}
+
 std::optional<JobRecord> RedisJobs::cancel(const std::string& id) {
   try {
     const auto before = queue_.get(id);
     if (!before) return std::nullopt;
     const auto after = queue_.cancel(id);
     if (!after) return std::nullopt;
-    if (!before->finished() && after->state == "cancelled") metrics_.count_job("cancelled");
+    if (!before->finished() && after->state == "cancelled") job_finished(id, "cancelled");
     return to_record(*after);
   } catch (const RedisError& e) {
     throw JobsUnavailable(e.what());
@@ -282,7 +291,7 @@ void RedisJobs::run_loop(int index) {
                      "frame " + std::to_string(task->first) + " was handed out " + std::to_string(task->deliveries) +
                          " times and every runner holding it died (or lost Redis) before storing it",
                      true))
-          metrics_.count_job("failed");
+          job_finished(task->job, "failed");
         continue;
       }
       const QueueRunner::Begin b = q.begin(*task);
@@ -291,7 +300,8 @@ void RedisJobs::run_loop(int index) {
         Outputs outputs;
         std::string why;
         if (!protocol::outputs_from_json(b.outputs, outputs, why)) {
-          q.failed(*task, "internal_error", "the job's outputs in Redis are malformed: " + why, true);
+          if (q.failed(*task, "internal_error", "the job's outputs in Redis are malformed: " + why, true))
+            job_finished(task->job, "failed");
           continue;
         }
         assemble(q, *task, outputs, b.frames_total);
@@ -314,7 +324,8 @@ void RedisJobs::run_loop(int index) {
 
 void RedisJobs::run_frames(QueueRunner& q, const QueueTask& task, const QueueRunner::Begin& b, RunnerCache& cache) {
   if (!load_scene(cache, task.job)) {
-    q.failed(task, "internal_error", "the job's scene is missing from the store", true);
+    if (q.failed(task, "internal_error", "the job's scene is missing from the store", true))
+      job_finished(task.job, "failed");
     return;
   }
   const auto t0 = std::chrono::steady_clock::now();
@@ -359,6 +370,7 @@ void RedisJobs::run_frames(QueueRunner& q, const QueueTask& task, const QueueRun
     req.accept = protocol::ImageEncoding::exr;
     req.cache_key = task.job;
     req.hook = b.hook;
+    if (!b.tenant.empty()) req.holders = {job_holder(task.job)};  // the meshes it held at submit
     const auto a = pool_.call(req, cache.scene, options_.frame_timeout_s, false, cancelled);
     if (abandoned) {
       q.release(task);  // the job is finished: release() drops the entry
@@ -370,14 +382,14 @@ void RedisJobs::run_frames(QueueRunner& q, const QueueTask& task, const QueueRun
     }
     if (!a.ok()) {
       const Failure f = failure_of(a.error, a.refused);
-      if (q.failed(task, f.code, f.message, f.permanent)) metrics_.count_job("failed");
+      if (q.failed(task, f.code, f.message, f.permanent)) job_finished(task.job, "failed");
       return;
     }
     try {
       write_file_atomic(path, a.payload, store_.tmp_dir());
     } catch (const std::exception& e) {
       log_line("job " + task.job + ": " + e.what());
-      if (q.failed(task, "internal_error", "the frame could not be stored", false)) metrics_.count_job("failed");
+      if (q.failed(task, "internal_error", "the frame could not be stored", false)) job_finished(task.job, "failed");
       return;
     }
     metrics_.add_rendered(1, a.reply.triangles, a.reply.pixels);
@@ -407,7 +419,8 @@ void RedisJobs::run_frames(QueueRunner& q, const QueueTask& task, const QueueRun
     Outputs outputs;
     std::string why;
     if (!protocol::outputs_from_json(b.outputs, outputs, why)) {
-      q.failed(at, "internal_error", "the job's outputs in Redis are malformed: " + why, true);
+      if (q.failed(at, "internal_error", "the job's outputs in Redis are malformed: " + why, true))
+        job_finished(at.job, "failed");
       return;
     }
     assemble(q, at, outputs, b.frames_total);
@@ -439,20 +452,20 @@ void RedisJobs::assemble(QueueRunner& q, const QueueTask& task, const Outputs& o
     }
     if (!a.ok()) {
       const Failure f = failure_of(a.error, a.refused);
-      if (q.failed(task, f.code, f.message, f.permanent)) metrics_.count_job("failed");
+      if (q.failed(task, f.code, f.message, f.permanent)) job_finished(task.job, "failed");
       return;
     }
     try {
       write_file_atomic(result, a.payload, store_.tmp_dir());  // two at once: one correct file
     } catch (const std::exception& e) {
       log_line("job " + task.job + ": " + e.what());
-      if (q.failed(task, "internal_error", "the result could not be stored", false)) metrics_.count_job("failed");
+      if (q.failed(task, "internal_error", "the result could not be stored", false)) job_finished(task.job, "failed");
       return;
     }
   }
   for (double wait = 0.1;; wait = std::min(wait * 2, 2.0)) {
     try {
-      if (q.assembled(task) == "done") metrics_.count_job("done");
+      if (q.assembled(task) == "done") job_finished(task.job, "done");
       return;
     } catch (const std::exception& e) {
       if (stopping_) throw;  // the assembly lease runs out and another replica finds the result

@@ -36,8 +36,8 @@ class RedisJobs : public Jobs {
   void stop(Clock::time_point deadline) override;
 
   // Unavailable when the last probe failed or Redis fails now; then nothing is left in the store.
-  Submitted submit(const std::string& scene, const protocol::SceneCheckReply& check,
-                   const std::string& hook) override;
+  Submitted submit(const std::string& scene, const protocol::SceneCheckReply& check, const std::string& hook,
+                   const std::string& tenant, const std::string& id) override;
   std::optional<JobRecord> get(const std::string& id) override;
   std::vector<JobRecord> list() override;
   std::optional<JobRecord> cancel(const std::string& id) override;
@@ -46,6 +46,7 @@ class RedisJobs : public Jobs {
   nlohmann::json describe() const override;
 
  private:
+  void job_finished(const std::string& id, const char* state);
   struct RunnerCache;
   void run_loop(int index);
   // Renders the task's frames not yet in the store, renames each into place, then acknowledges.

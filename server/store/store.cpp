@@ -1,6 +1,7 @@
 // Store implementation: POSIX file I/O, atomic renames, the CLSM mesh serialization.
 #include "server/store/store.h"
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cerrno>
@@ -11,6 +12,7 @@
 #include <stdexcept>
 
 #include <fcntl.h>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -23,6 +25,13 @@ namespace {
 constexpr char kMeshMagic[4] = {'C', 'L', 'S', 'M'};
 constexpr std::uint32_t kMeshVersion = 2;
 constexpr std::uint32_t kMeshHasColors = 1u;  // flags bit 0 (version 2)
+
+// A reference file's name: 64 lower-case hex digits (anything else in refs/ is not ours).
+bool is_blob_name(const std::string& name) {
+  return name.size() == 64 && std::all_of(name.begin(), name.end(), [](char c) {
+           return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'f');
+         });
+}
 
 std::string unique_name() {
   static std::atomic<std::uint64_t> counter{0};
@@ -159,7 +168,8 @@ Mesh deserialize_mesh(std::string_view bytes, const Limits& limits) {
 }
 
 Store::Store(std::string root, bool clean_tmp) : root_(std::move(root)) {
-  for (const char* sub : {"meshes", "gbuffers", "jobs", "tmp"}) fs::create_directories(fs::path(root_) / sub);
+  for (const char* sub : {"meshes", "gbuffers", "jobs", "tmp", "refs/tenants", "refs/jobs"})
+    fs::create_directories(fs::path(root_) / sub);
   if (clean_tmp) {  // left-overs of a crash; recent files may belong to another replica sharing the store
     std::error_code ec;
     const auto now = fs::file_time_type::clock::now();
@@ -199,6 +209,124 @@ bool Store::remove(std::string_view kind, std::string_view hex) {
   const bool had = ::unlink(meta_path(kind, hex).c_str()) == 0;
   ::unlink(blob_path(kind, hex).c_str());
   return had;
+}
+
+// --- references -----------------------------------------------------------------------------------
+
+std::string tenant_holder(const std::string& tenant) { return "tenants/" + tenant; }
+std::string job_holder(const std::string& job_id) { return "jobs/" + job_id; }
+
+std::string ref_path(const std::string& store_root, std::string_view holder, std::string_view kind,
+                     std::string_view hex) {
+  return store_root + "/refs/" + std::string(holder) + "/" + std::string(kind) + "/" + std::string(hex);
+}
+
+bool held_by_any(const std::string& store_root, const std::vector<std::string>& holders, std::string_view kind,
+                 std::string_view hex) {
+  for (const std::string& h : holders)
+    if (file_exists(ref_path(store_root, h, kind, hex))) return true;
+  return false;
+}
+
+namespace {
+
+// The store-wide reference lock: flock(2) on refs/.lock (separate open()s conflict, so it serialises
+// threads of this process as well as replicas sharing the store).
+class RefLock {
+ public:
+  explicit RefLock(const std::string& root) {
+    fd_ = ::open((root + "/refs/.lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    if (fd_ < 0) throw std::runtime_error("cannot open " + root + "/refs/.lock: " + std::strerror(errno));
+    while (::flock(fd_, LOCK_EX) != 0 && errno == EINTR) {
+    }
+  }
+  ~RefLock() { ::close(fd_); }  // closing the last descriptor releases the lock
+  RefLock(const RefLock&) = delete;
+  RefLock& operator=(const RefLock&) = delete;
+
+ private:
+  int fd_ = -1;
+};
+
+void make_ref(const std::string& root, std::string_view holder, std::string_view kind, std::string_view hex,
+              const std::string& tmp_dir) {
+  const std::string path = ref_path(root, holder, kind, hex);
+  if (file_exists(path)) return;
+  fs::create_directories(fs::path(path).parent_path());
+  write_file_atomic(path, "", tmp_dir);
+}
+
+}  // namespace
+
+bool Store::holds(std::string_view holder, std::string_view kind, std::string_view hex) const {
+  return file_exists(ref_path(root_, holder, kind, hex)) && file_exists(blob_path(kind, hex));
+}
+
+bool Store::put_held(std::string_view holder, std::string_view kind, std::string_view hex, std::string_view blob,
+                     const nlohmann::json& meta) {
+  RefLock lock(root_);
+  const bool had = holds(holder, kind, hex);
+  put(kind, hex, blob, meta);
+  make_ref(root_, holder, kind, hex, tmp_dir());
+  return !had;
+}
+
+bool Store::hold(std::string_view holder, std::string_view kind, std::string_view hex) {
+  RefLock lock(root_);
+  if (!meta(kind, hex)) return false;
+  make_ref(root_, holder, kind, hex, tmp_dir());
+  return true;
+}
+
+bool Store::release(std::string_view holder, std::string_view kind, std::string_view hex) {
+  RefLock lock(root_);
+  const bool had = ::unlink(ref_path(root_, holder, kind, hex).c_str()) == 0;
+  if (had) collect(kind, hex);
+  return had;
+}
+
+void Store::release_all(std::string_view holder) {
+  RefLock lock(root_);
+  const fs::path dir = fs::path(root_) / "refs" / std::string(holder);
+  std::error_code ec;
+  for (const char* kind : {"meshes", "gbuffers"})
+    for (const auto& e : fs::directory_iterator(dir / kind, ec)) {
+      const std::string hex = e.path().filename().string();
+      fs::remove(e.path(), ec);
+      if (is_blob_name(hex)) collect(kind, hex);
+    }
+  fs::remove_all(dir, ec);
+}
+
+bool Store::remove_tenant_refs(std::string_view kind, std::string_view hex) {
+  RefLock lock(root_);
+  if (!meta(kind, hex)) return false;
+  std::error_code ec;
+  for (const auto& t : fs::directory_iterator(fs::path(root_) / "refs" / "tenants", ec))
+    fs::remove(t.path() / std::string(kind) / std::string(hex), ec);
+  collect(kind, hex);
+  return true;
+}
+
+std::uint64_t Store::held_bytes(std::string_view holder) const {
+  std::uint64_t bytes = 0;
+  std::error_code ec;
+  const fs::path dir = fs::path(root_) / "refs" / std::string(holder);
+  for (const char* kind : {"meshes", "gbuffers"})
+    for (const auto& e : fs::directory_iterator(dir / kind, ec)) bytes += file_size(blob_path(kind, e.path().filename().string()));
+  return bytes;
+}
+
+bool Store::referenced(std::string_view kind, std::string_view hex) const {
+  std::error_code ec;
+  for (const char* group : {"tenants", "jobs"})
+    for (const auto& h : fs::directory_iterator(fs::path(root_) / "refs" / group, ec))
+      if (file_exists((h.path() / std::string(kind) / std::string(hex)).string())) return true;
+  return false;
+}
+
+void Store::collect(std::string_view kind, std::string_view hex) {
+  if (!referenced(kind, hex)) remove(kind, hex);
 }
 
 }  // namespace clshade::server

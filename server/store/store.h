@@ -3,9 +3,11 @@
 // (a reader never sees a half-written file, also after kill -9).
 #pragma once
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -28,6 +30,17 @@ std::string serialize_mesh(const Mesh& mesh);
 // Reads it back and re-validates every invariant; throws MeshError("stored mesh", ...).
 Mesh deserialize_mesh(std::string_view bytes, const Limits& limits);
 
+// Who holds a reference to a blob: a tenant, or an unfinished job (so a mesh a queued job needs
+// survives its owner's DELETE). Holders name folders under store/refs/.
+std::string tenant_holder(const std::string& tenant);  // "tenants/<tenant>"
+std::string job_holder(const std::string& job_id);     // "jobs/<id>"
+// store_root/refs/<holder>/<kind>/<hex>: an empty file, present while `holder` holds the blob.
+std::string ref_path(const std::string& store_root, std::string_view holder, std::string_view kind,
+                     std::string_view hex);
+// True when one of `holders` holds the blob (what the worker checks before reading one).
+bool held_by_any(const std::string& store_root, const std::vector<std::string>& holders, std::string_view kind,
+                 std::string_view hex);
+
 class Store {
  public:
   // Creates root/{meshes,gbuffers,jobs,tmp} and removes tmp/ files older than 10 minutes (left-overs
@@ -46,7 +59,28 @@ class Store {
   std::optional<nlohmann::json> meta(std::string_view kind, std::string_view hex) const;
   bool remove(std::string_view kind, std::string_view hex);
 
+  // References (store/refs/). Blobs are shared by content; each holder has its own reference, and
+  // a blob is removed when its last reference goes. Every change below runs under one lock (flock on
+  // refs/.lock, so replicas sharing the store agree), so a new reference never races a removal.
+  bool holds(std::string_view holder, std::string_view kind, std::string_view hex) const;
+  // put() and a reference for `holder`; true if the holder did not hold it before.
+  bool put_held(std::string_view holder, std::string_view kind, std::string_view hex, std::string_view blob,
+                const nlohmann::json& meta);
+  // A reference for `holder` to a stored blob; false (nothing written) if the blob is not stored.
+  bool hold(std::string_view holder, std::string_view kind, std::string_view hex);
+  // Drops the holder's reference (false if it held none); the blob goes once nobody holds it.
+  bool release(std::string_view holder, std::string_view kind, std::string_view hex);
+  // Drops every reference of `holder` (a finished job), removing blobs nobody holds any more.
+  void release_all(std::string_view holder);
+  // Admin delete: drops every tenant's reference; the blob goes unless a job still holds it (then
+  // it goes with that job's reference). False if the blob is not stored.
+  bool remove_tenant_refs(std::string_view kind, std::string_view hex);
+  // Bytes of the blobs `holder` references (each counted in full, shared or not).
+  std::uint64_t held_bytes(std::string_view holder) const;
+
  private:
+  bool referenced(std::string_view kind, std::string_view hex) const;  // by any holder; caller holds the lock
+  void collect(std::string_view kind, std::string_view hex);            // remove if unreferenced; lock held
   std::string root_;
 };
 

@@ -314,18 +314,20 @@ bool from_json(const json& j, MeshImportReply& out, std::string& why) {
 
 // --- scene_check ---------------------------------------------------------------------------------------
 
-json to_json(const SceneCheckRequest&) { return json::object(); }
+json to_json(const SceneCheckRequest& r) { return {{"holders", r.holders}}; }
 bool from_json(const json& j, SceneCheckRequest& out, std::string& why) {
   return guarded(why, [&] {
     const Fields f(j, "");
-    out = SceneCheckRequest{};
+    SceneCheckRequest r;
+    r.holders = f.strings("holders");
+    out = std::move(r);
   });
 }
 
 json to_json(const SceneCheckReply& r) {
   return {{"frames", r.frames},       {"width", r.width},   {"height", r.height},
           {"batch", r.batch},         {"triangles", r.triangles}, {"lights", r.lights},
-          {"pixels", r.pixels},       {"outputs", outputs_to_json(r.outputs)}};
+          {"pixels", r.pixels},       {"outputs", outputs_to_json(r.outputs)}, {"meshes", r.meshes}};
 }
 bool from_json(const json& j, SceneCheckReply& out, std::string& why) {
   return guarded(why, [&] {
@@ -339,6 +341,7 @@ bool from_json(const json& j, SceneCheckReply& out, std::string& why) {
     r.lights = f.u64("lights");
     r.pixels = f.u64("pixels");
     r.outputs = read_outputs(f.at("outputs"), "/outputs");
+    r.meshes = f.strings("meshes");
     out = std::move(r);
   });
 }
@@ -346,7 +349,8 @@ bool from_json(const json& j, SceneCheckReply& out, std::string& why) {
 // --- render / shade ------------------------------------------------------------------------------------
 
 json to_json(const RenderRequest& r) {
-  return {{"accept", encoding_name(r.accept)}, {"frame", r.frame}, {"cache_key", r.cache_key}, {"hook", r.hook}};
+  return {{"accept", encoding_name(r.accept)}, {"frame", r.frame}, {"cache_key", r.cache_key}, {"hook", r.hook},
+          {"holders", r.holders}};
 }
 bool from_json(const json& j, RenderRequest& out, std::string& why) {
   return guarded(why, [&] {
@@ -356,6 +360,7 @@ bool from_json(const json& j, RenderRequest& out, std::string& why) {
     r.frame = f.i64("frame");
     r.cache_key = f.str("cache_key");
     r.hook = f.str("hook");
+    r.holders = f.strings("holders");
     out = std::move(r);
   });
 }
@@ -387,13 +392,16 @@ bool from_json(const json& j, RenderReply& out, std::string& why) {
   });
 }
 
-json to_json(const ShadeRequest& r) { return {{"accept", encoding_name(r.accept)}, {"hook", r.hook}}; }
+json to_json(const ShadeRequest& r) {
+  return {{"accept", encoding_name(r.accept)}, {"hook", r.hook}, {"holders", r.holders}};
+}
 bool from_json(const json& j, ShadeRequest& out, std::string& why) {
   return guarded(why, [&] {
     const Fields f(j, "");
     ShadeRequest r;
     r.accept = encoding_from(f, "accept");
     r.hook = f.str("hook");
+    r.holders = f.strings("holders");
     out = std::move(r);
   });
 }

@@ -85,10 +85,15 @@ struct SceneCheckReply {
   bool batch = false;
   std::uint64_t triangles = 0, lights = 0, pixels = 0;
   Outputs outputs;
+  std::vector<std::string> meshes;  // the stored meshes the scene names (64-hex sha256 each, no repeats)
 };
+// `holders`, here and in render and shade: the store reference holders (Store::tenant_holder,
+// job_holder) of which one must hold each stored mesh / G-buffer the request names; a blob no
+// listed holder holds answers as a missing one. Empty: no check (admin, or no key file).
 struct SceneCheckRequest {
   static constexpr Op op = Op::scene_check;
   using Reply = SceneCheckReply;
+  std::vector<std::string> holders;
 };
 
 // --- render: payload = scene JSON; reply payload = the encoded image -----------------------------
@@ -105,6 +110,7 @@ struct RenderRequest {
   std::int64_t frame = -1;   // -1: every camera; n: only camera n (a job's frame)
   std::string cache_key;     // non-empty: the parsed scene is kept for the next call with this key
   std::string hook;
+  std::vector<std::string> holders;  // see SceneCheckRequest
 };
 
 // --- assemble: a job's frame files -> one multi-part EXR (reply payload) -------------------------
@@ -133,6 +139,7 @@ struct ShadeRequest {
   using Reply = RenderReply;
   ImageEncoding accept = ImageEncoding::exr;
   std::string hook;
+  std::vector<std::string> holders;  // see SceneCheckRequest
 };
 
 // --- preview: one stored EXR -> PNG (reply payload) ----------------------------------------------

@@ -134,11 +134,13 @@ void run_hook(Worker& w, const std::string& hook) {
   }
 }
 
-std::shared_ptr<const Mesh> lookup_stored(Worker& w, const MeshRef& ref) {
+// A stored mesh by id, or null (unknown id, or one none of `holders` holds: the same answer).
+std::shared_ptr<const Mesh> lookup_stored(Worker& w, const MeshRef& ref, const std::vector<std::string>& holders) {
   if (ref.kind != MeshRef::Kind::stored) return nullptr;
   if (ref.key.rfind("sha256:", 0) != 0) return nullptr;
   const std::string hex = ref.key.substr(7);
   if (!is_sha256_hex(hex)) return nullptr;
+  if (!holders.empty() && !held_by_any(w.store, holders, "meshes", hex)) return nullptr;  // before the cache
   if (auto m = w.meshes.get(hex)) return m;
   std::string bytes;
   const std::uint64_t max = 24 + w.limits.max_vertices * 24 + w.limits.max_triangles * 12;
@@ -171,7 +173,8 @@ std::uint64_t scene_triangles(const Scene& s) {
   return t;
 }
 
-std::shared_ptr<Scene> load_scene(Worker& w, const std::string& text, const std::string& key) {
+std::shared_ptr<Scene> load_scene(Worker& w, const std::string& text, const std::string& key,
+                                  const std::vector<std::string>& holders) {
   if (!key.empty() && key == w.scene_key && w.scene) return w.scene;
   w.scene.reset();
   w.scene_key.clear();
@@ -181,7 +184,7 @@ std::shared_ptr<Scene> load_scene(Worker& w, const std::string& text, const std:
       throw RequestError("/objects/" + std::to_string(i) + "/mesh",
                          "\"part:\" meshes are resolved by the CLI (--mesh NAME=PATH); upload the mesh to "
                          "/v1/meshes and use its \"sha256:...\" id");
-  resolve_meshes(*scene, [&](const MeshRef& ref) { return lookup_stored(w, ref); }, w.limits);
+  resolve_meshes(*scene, [&](const MeshRef& ref) { return lookup_stored(w, ref, holders); }, w.limits);
   check_cost(*scene, w.limits);
   if (!key.empty()) {
     w.scene = scene;
@@ -215,8 +218,8 @@ Out<proto::MeshImportReply> op_mesh_import(Worker& w, const proto::MeshImportReq
   return out;
 }
 
-Out<proto::SceneCheckReply> op_scene_check(Worker& w, const proto::SceneCheckRequest&, const std::string& payload) {
-  const auto scene = load_scene(w, payload, "");
+Out<proto::SceneCheckReply> op_scene_check(Worker& w, const proto::SceneCheckRequest& req, const std::string& payload) {
+  const auto scene = load_scene(w, payload, "", req.holders);
   const Scene& s = *scene;
   Out<proto::SceneCheckReply> out;
   auto& r = out.reply;
@@ -228,6 +231,11 @@ Out<proto::SceneCheckReply> op_scene_check(Worker& w, const proto::SceneCheckReq
   r.lights = s.lights.size();
   r.pixels = std::uint64_t(s.width) * std::uint64_t(s.height) * r.frames;
   r.outputs = s.outputs;
+  for (const Object& o : s.objects)
+    if (o.mesh.kind == MeshRef::Kind::stored) {
+      const std::string hex = o.mesh.key.substr(7);  // "sha256:" checked by lookup_stored
+      if (std::find(r.meshes.begin(), r.meshes.end(), hex) == r.meshes.end()) r.meshes.push_back(hex);
+    }
   return out;
 }
 
@@ -238,7 +246,7 @@ std::string encode_image(const std::vector<Frame>& frames, const Outputs& output
 
 Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, const std::string& payload) {
   const auto t0 = std::chrono::steady_clock::now();
-  const auto scene = load_scene(w, payload, req.cache_key);
+  const auto scene = load_scene(w, payload, req.cache_key, req.holders);
   const auto t1 = std::chrono::steady_clock::now();
   run_hook(w, req.hook);
   Scene one;
@@ -335,7 +343,8 @@ Out<proto::RenderReply> op_shade(Worker& w, const proto::ShadeRequest& req, cons
   const json body = parse_strict_json(payload, w.limits);
   const std::string hex = shade_gbuffer_id(body);
   std::string bytes;
-  if (!read_whole_file(w.store + "/gbuffers/" + hex + ".exr", bytes, 16ull << 30))
+  if ((!req.holders.empty() && !held_by_any(w.store, req.holders, "gbuffers", hex)) ||
+      !read_whole_file(w.store + "/gbuffers/" + hex + ".exr", bytes, 16ull << 30))
     throw RequestError("/gbuffer", "no G-buffer with this id (upload it to /v1/gbuffers first)");
   const auto frames = decode_untrusted(to_bytes(bytes), w.limits);
   check_gbuffer(frames);

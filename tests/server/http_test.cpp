@@ -1389,6 +1389,187 @@ TEST_F(HttpAccess, CliSendsTheKey) {
 #endif
 }
 
+// --- tenants: ownership of meshes, G-buffers and jobs (docs/api.md "Access") ---------------------
+
+constexpr const char* kBeta = "beta-key-00112233445566778899aabbccddeeff";
+
+class HttpTenants : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = test_out_dir();
+    keys_.path = dir_ + "/keys.json";
+    keys_.write({{"alpha", kAlpha, "user"}, {"beta", kBeta, "user"}, {"ops", kAdmin, "admin"}});
+    auto flags = default_flags();
+    flags.insert(flags.end(), {"--api-keys", keys_.path});
+    server_ = std::make_unique<ServerProcess>(dir_ + "/store", flags, 2);
+    ASSERT_TRUE(server_->wait_ready()) << server_->log();
+  }
+  httplib::Client as(const char* key) {
+    auto c = server_->client();
+    c.set_bearer_token_auth(key);
+    return c;
+  }
+  // The same answer as for an object that does not exist: status and body byte for byte.
+  static void expect_as_missing(const httplib::Result& other, const httplib::Result& missing, const std::string& what) {
+    ASSERT_TRUE(other) << what;
+    ASSERT_TRUE(missing) << what;
+    EXPECT_EQ(other->status, missing->status) << what << ": " << other->body;
+    EXPECT_EQ(other->body, missing->body) << what;
+    EXPECT_EQ(other->get_header_value("Content-Type"), missing->get_header_value("Content-Type")) << what;
+  }
+  std::string dir_;
+  KeyFile keys_;
+  std::unique_ptr<ServerProcess> server_;
+};
+
+std::string upload_torus(httplib::Client& c, float r, int* status) {
+  const std::vector<std::uint8_t> ply = write_ply(make_torus(r, 0.2f, 24, 12));
+  auto res = c.Post("/v1/meshes?format=ply", std::string(ply.begin(), ply.end()), "application/octet-stream");
+  *status = res ? res->status : -1;
+  return res && (res->status == 200 || res->status == 201) ? body_json(res).value("id", std::string()) : "";
+}
+
+TEST_F(HttpTenants, MeshesAreSharedByContentAndOwnedByReference) {
+  auto alpha = as(kAlpha), beta = as(kBeta), ops = as(kAdmin);
+  int st = 0;
+  const std::string id = upload_torus(alpha, 0.5f, &st);
+  ASSERT_EQ(st, 201);
+  const std::string missing = "sha256:" + std::string(64, 'a');
+  EXPECT_EQ(alpha.Get("/v1/meshes/" + id)->status, 200);
+  expect_as_missing(beta.Get("/v1/meshes/" + id), beta.Get("/v1/meshes/" + missing), "GET of another's mesh");
+  expect_as_missing(beta.Delete("/v1/meshes/" + id), beta.Delete("/v1/meshes/" + missing), "DELETE of another's mesh");
+  EXPECT_EQ(alpha.Get("/v1/meshes/" + id)->status, 200) << "beta's DELETE removed nothing";
+  EXPECT_EQ(ops.Get("/v1/meshes/" + id)->status, 200) << "admins see every mesh";
+
+  // A scene naming another tenant's mesh: the answer for an unknown id (sync render and job submit).
+  json scene = test_scene();
+  json unknown = scene;
+  scene["objects"][0]["mesh"] = id;
+  unknown["objects"][0]["mesh"] = missing;
+  auto mine = alpha.Post("/v1/render", scene.dump(), "application/json");
+  ASSERT_EQ(mine->status, 200) << mine->body;
+  for (const char* route : {"/v1/render", "/v1/jobs"}) {
+    auto other = beta.Post(route, scene.dump(), "application/json");
+    auto none = beta.Post(route, unknown.dump(), "application/json");
+    ASSERT_TRUE(other && none);
+    EXPECT_EQ(other->status, 400) << route << ": " << other->body;
+    EXPECT_EQ(body_json(other).value("path", std::string()), "/objects/0/mesh") << other->body;
+    // The message names the id the scene gave (each the one it sent); everything else is the same.
+    json a = body_json(other), b = body_json(none);
+    EXPECT_EQ(a["error"], b["error"]);
+    std::string ma = a.value("message", std::string()), mb = b.value("message", std::string());
+    if (auto at = ma.find(id); at != std::string::npos) ma.replace(at, id.size(), missing);
+    EXPECT_EQ(ma, mb) << route;
+  }
+
+  // The same bytes from beta: beta's own first reference (201, as for new bytes), one blob.
+  std::string again = upload_torus(beta, 0.5f, &st);
+  EXPECT_EQ(st, 201) << "no hint that another tenant holds these bytes";
+  EXPECT_EQ(again, id);
+  upload_torus(beta, 0.5f, &st);
+  EXPECT_EQ(st, 200) << "beta holds it now";
+  // alpha deletes its reference: gone for alpha, still there (and still rendering) for beta.
+  EXPECT_EQ(alpha.Delete("/v1/meshes/" + id)->status, 204);
+  expect_as_missing(alpha.Get("/v1/meshes/" + id), alpha.Get("/v1/meshes/" + missing), "after alpha's DELETE");
+  EXPECT_EQ(beta.Get("/v1/meshes/" + id)->status, 200);
+  auto still = beta.Post("/v1/render", scene.dump(), "application/json");
+  ASSERT_EQ(still->status, 200) << still->body;
+  EXPECT_EQ(still->body, mine->body) << "the same mesh renders the same image";
+  EXPECT_EQ(alpha.Post("/v1/render", scene.dump(), "application/json")->status, 400);
+  const std::string blob = server_->store() + "/meshes/" + id.substr(7) + ".mesh";
+  EXPECT_TRUE(fs::exists(blob));
+  // The last reference goes: so does the blob.
+  EXPECT_EQ(beta.Delete("/v1/meshes/" + id)->status, 204);
+  EXPECT_FALSE(fs::exists(blob));
+  EXPECT_EQ(ops.Get("/v1/meshes/" + id)->status, 404);
+
+  // An admin's DELETE drops every tenant's reference.
+  upload_torus(alpha, 0.6f, &st);
+  const std::string id2 = upload_torus(beta, 0.6f, &st);
+  EXPECT_EQ(ops.Delete("/v1/meshes/" + id2)->status, 204);
+  EXPECT_EQ(alpha.Get("/v1/meshes/" + id2)->status, 404);
+  EXPECT_EQ(beta.Get("/v1/meshes/" + id2)->status, 404);
+  EXPECT_FALSE(fs::exists(server_->store() + "/meshes/" + id2.substr(7) + ".mesh"));
+}
+
+TEST_F(HttpTenants, GbuffersAreOwnedAndRelightNeedsYourOwn) {
+  auto alpha = as(kAlpha), beta = as(kBeta), ops = as(kAdmin);
+  json scene = test_scene(40, 30, 1, "phong");
+  scene["outputs"] = {{"channels", {"rgba", "p", "n", "id"}}, {"pixel_type", "float"}};
+  auto r = alpha.Post("/v1/render", scene.dump(), "application/json");
+  ASSERT_EQ(r->status, 200) << r->body;
+  auto up = alpha.Post("/v1/gbuffers", r->body, "image/x-exr");
+  ASSERT_EQ(up->status, 201) << up->body;
+  const std::string id = body_json(up).value("id", std::string());
+  const std::string missing = "sha256:" + std::string(64, 'b');
+  expect_as_missing(beta.Get("/v1/gbuffers/" + id), beta.Get("/v1/gbuffers/" + missing), "GET of another's G-buffer");
+  expect_as_missing(beta.Delete("/v1/gbuffers/" + id), beta.Delete("/v1/gbuffers/" + missing),
+                    "DELETE of another's G-buffer");
+  const json shade = {{"gbuffer", id},
+                      {"camera", scene["camera"]},
+                      {"lights", scene["lights"]},
+                      {"materials", scene["materials"]},
+                      {"object_materials", {"gold", "blue"}},
+                      {"ambient", scene["ambient"]},
+                      {"background", scene["background"]},
+                      {"shading", "phong"},
+                      {"outputs", {{"channels", {"rgba"}}, {"pixel_type", "float"}}}};
+  json shade_missing = shade;
+  shade_missing["gbuffer"] = missing;
+  auto own = alpha.Post("/v1/shade", shade.dump(), "application/json");
+  ASSERT_EQ(own->status, 200) << own->body;
+  expect_as_missing(beta.Post("/v1/shade", shade.dump(), "application/json"),
+                    beta.Post("/v1/shade", shade_missing.dump(), "application/json"), "relight of another's G-buffer");
+  EXPECT_EQ(ops.Post("/v1/shade", shade.dump(), "application/json")->status, 200) << "admins relight anything";
+  EXPECT_EQ(ops.Get("/v1/gbuffers/" + id)->status, 200);
+  EXPECT_EQ(ops.Delete("/v1/gbuffers/" + id)->status, 204);
+  EXPECT_EQ(alpha.Get("/v1/gbuffers/" + id)->status, 404);
+}
+
+TEST_F(HttpTenants, JobsBelongToTheirTenant) {
+  auto alpha = as(kAlpha), beta = as(kBeta), ops = as(kAdmin);
+  auto r = alpha.Post("/v1/jobs", test_scene(16, 16, 2).dump(), "application/json");
+  ASSERT_EQ(r->status, 202) << r->body;
+  const std::string id = body_json(r).value("id", std::string());
+  ASSERT_EQ(wait_job(alpha, id).value("state", std::string()), "done");
+  const std::string missing = "job-" + std::string(32, 'c');
+  for (const std::string& tail : {std::string(), std::string("/result"), std::string("/frames/0")})
+    expect_as_missing(beta.Get("/v1/jobs/" + id + tail), beta.Get("/v1/jobs/" + missing + tail), "GET job" + tail);
+  expect_as_missing(beta.Delete("/v1/jobs/" + id), beta.Delete("/v1/jobs/" + missing), "DELETE of another's job");
+  EXPECT_EQ(alpha.Get("/v1/jobs/" + id + "/result")->status, 200);
+  EXPECT_EQ(ops.Get("/v1/jobs/" + id + "/frames/1")->status, 200) << "admins see every job";
+  auto list_of = [&](httplib::Client& c) {
+    std::vector<std::string> ids;
+    auto l = c.Get("/v1/jobs");
+    const json body = l && l->status == 200 ? body_json(l) : json::object();
+    for (const json& j : body.value("jobs", json::array())) ids.push_back(j.value("id", std::string()));
+    return ids;
+  };
+  EXPECT_EQ(list_of(alpha), std::vector<std::string>{id});
+  EXPECT_TRUE(list_of(beta).empty());
+  EXPECT_EQ(list_of(ops), std::vector<std::string>{id});
+}
+
+TEST_F(HttpTenants, AQueuedJobKeepsItsMeshAfterItsOwnerDeletesIt) {
+  auto alpha = as(kAlpha), ops = as(kAdmin);
+  int st = 0;
+  const std::string id = upload_torus(alpha, 0.45f, &st);
+  ASSERT_EQ(st, 201);
+  json scene = test_scene(16, 16, 3);
+  scene["objects"][0]["mesh"] = id;
+  auto r = alpha.Post("/v1/jobs", {{"X-Clshade-Test-Hook", "slow:300"}}, scene.dump(), "application/json");
+  ASSERT_EQ(r->status, 202) << r->body;
+  const std::string job = body_json(r).value("id", std::string());
+  EXPECT_EQ(alpha.Delete("/v1/meshes/" + id)->status, 204);
+  EXPECT_EQ(alpha.Get("/v1/meshes/" + id)->status, 404) << "gone for its owner at once";
+  const std::string blob = server_->store() + "/meshes/" + id.substr(7) + ".mesh";
+  EXPECT_TRUE(fs::exists(blob)) << "the unfinished job still holds it";
+  const json end = wait_job(alpha, job);
+  EXPECT_EQ(end.value("state", std::string()), "done") << end.dump();
+  EXPECT_FALSE(fs::exists(blob)) << "the job finished: nobody holds it any more";
+  EXPECT_EQ(ops.Get("/v1/meshes/" + id)->status, 404);
+}
+
 // Secure by default: no keys on a non-loopback address is a refusal to start, unless asked for.
 TEST(HttpAccessStart, RefusesAnonymousOnANonLoopbackAddress) {
   const std::string dir = test_out_dir();

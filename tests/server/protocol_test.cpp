@@ -78,12 +78,17 @@ TEST(Protocol, RequestsRoundTrip) {
   render.frame = 12;
   render.cache_key = "job-1";
   render.hook = "slow:5";
+  render.holders = {"jobs/job-1"};
   const RenderRequest r2 = round_trip(render);
   EXPECT_EQ(r2.accept, ImageEncoding::png);
   EXPECT_EQ(r2.frame, 12);
   EXPECT_EQ(r2.cache_key, "job-1");
   EXPECT_EQ(r2.hook, "slow:5");
+  EXPECT_EQ(r2.holders, render.holders);
   EXPECT_EQ(round_trip(RenderRequest{}).frame, -1);
+  SceneCheckRequest scene_check;
+  scene_check.holders = {"tenants/alpha"};
+  EXPECT_EQ(round_trip(scene_check).holders, scene_check.holders);
 
   AssembleRequest assemble;
   assemble.files = {"/a/0.exr", "/a/1.exr"};
@@ -97,7 +102,9 @@ TEST(Protocol, RequestsRoundTrip) {
   EXPECT_EQ(a2.outputs.compression, "piz");
 
   EXPECT_EQ(round_trip(MeshImportRequest{"ply", "crash"}).format, "ply");
-  EXPECT_EQ(round_trip(ShadeRequest{ImageEncoding::png, ""}).accept, ImageEncoding::png);
+  const ShadeRequest shade2 = round_trip(ShadeRequest{ImageEncoding::png, "", {"tenants/beta"}});
+  EXPECT_EQ(shade2.accept, ImageEncoding::png);
+  EXPECT_EQ(shade2.holders, std::vector<std::string>{"tenants/beta"});
   EXPECT_EQ(round_trip(PreviewRequest{"/x.exr"}).file, "/x.exr");
   EXPECT_EQ(round_trip(GbufferImportRequest{"oom"}).hook, "oom");
 }
@@ -137,7 +144,9 @@ TEST(Protocol, RepliesRoundTrip) {
   check.lights = 2;
   check.pixels = 640 * 480 * 4;
   check.outputs.channels = {OutputChannel::rgba, OutputChannel::p};
+  check.meshes = {std::string(64, 'a')};
   const SceneCheckReply c2 = round_trip(check);
+  EXPECT_EQ(c2.meshes, check.meshes);
   EXPECT_EQ(c2.frames, 4u);
   EXPECT_EQ(c2.width, 640);
   EXPECT_TRUE(c2.batch);
