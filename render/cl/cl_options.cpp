@@ -45,6 +45,7 @@ ClOptions cl_options_from_env(ClOptions o) {
     o.band_pixels = static_cast<std::size_t>(n);
   }
   if (const char* v = env("CLSHADE_KERNEL_DIR"); v && *v) o.kernel_dir = v;
+  if (const char* v = env("CLSHADE_CL_BINARY_CACHE"); v && *v) o.binary_cache_dir = v;
   return o;
 }
 

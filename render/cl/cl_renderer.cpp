@@ -86,6 +86,7 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
 
   std::size_t device_bytes() const override { return arena_.device_bytes(); }
   std::size_t canary_checks() const override { return commands_.canary_checks(); }
+  int programs_from_binary_cache() const override { return ctx_.programs_from_binary_cache(); }
 
  private:
   void upload_meshes(const Scene& scene);

@@ -6,8 +6,12 @@
 #include <algorithm>
 #include <cctype>
 #include <chrono>
+#include <cstdint>
 #include <cstdio>
+#include <cstring>
+#include <filesystem>
 #include <fstream>
+#include <random>
 #include <sstream>
 
 #include "kernels_embedded.h"
@@ -28,6 +32,95 @@ struct ProgramFiles {
 const ProgramFiles kPrograms[] = {{"layout.cl", {}},   {"transform.cl", {}},           {"setup.cl", {}},
                                   {"bin.cl", {}},      {"raster.cl", {"lighting.cl"}}, {"shade.cl", {"lighting.cl"}},
                                   {"pack.cl", {}}};
+
+// ---- Program-binary cache (ClOptions::binary_cache_dir) ------------------------------------------
+// File: magic, the 64-bit key, the binary's size and FNV-1a checksum, the binary. The key covers
+// every source string, the build options and the device, platform and driver versions, so a new
+// kernel or driver misses; a damaged or truncated file fails the checks and is rebuilt.
+
+constexpr char kBinaryMagic[16] = {'c', 'l', 's', 'h', 'a', 'd', 'e', '-', 'c', 'l', 'b', 'i', 'n', '-', '1', '\n'};
+
+struct Fnv {
+  std::uint64_t h = 14695981039346656037ull;
+  void add(const void* data, std::size_t n) {
+    const auto* p = static_cast<const unsigned char*>(data);
+    for (std::size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 1099511628211ull;
+  }
+  void add(const std::string& s) {
+    const std::uint64_t n = s.size();
+    add(&n, sizeof n);  // lengths too, so that concatenations cannot collide
+    add(s.data(), s.size());
+  }
+};
+
+std::uint64_t program_key(const std::vector<std::string>& sources, const std::string& options, const ClDevice& d) {
+  Fnv f;
+  for (const auto& s : sources) f.add(s);
+  f.add(options);
+  f.add(d.name);
+  f.add(d.device.getInfo<CL_DEVICE_VENDOR>());
+  f.add(d.device.getInfo<CL_DEVICE_VERSION>());
+  f.add(d.device.getInfo<CL_DRIVER_VERSION>());
+  f.add(cl::Platform(d.device.getInfo<CL_DEVICE_PLATFORM>()).getInfo<CL_PLATFORM_VERSION>());
+  return f.h;
+}
+
+std::string cache_path(const std::string& dir, const char* file, std::uint64_t key) {
+  char hex[17];
+  std::snprintf(hex, sizeof hex, "%016llx", static_cast<unsigned long long>(key));
+  return dir + "/" + file + "-" + hex + ".bin";
+}
+
+// The cached binary for `key`, or empty when there is none or it fails a check.
+std::vector<unsigned char> read_cached_binary(const std::string& path, std::uint64_t key) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return {};
+  char magic[sizeof kBinaryMagic];
+  std::uint64_t k = 0, size = 0, sum = 0;
+  in.read(magic, sizeof magic);
+  in.read(reinterpret_cast<char*>(&k), sizeof k);
+  in.read(reinterpret_cast<char*>(&size), sizeof size);
+  in.read(reinterpret_cast<char*>(&sum), sizeof sum);
+  if (!in || std::memcmp(magic, kBinaryMagic, sizeof magic) != 0 || k != key || size == 0 || size > (1ull << 30))
+    return {};
+  std::vector<unsigned char> bin(static_cast<std::size_t>(size));
+  in.read(reinterpret_cast<char*>(bin.data()), std::streamsize(bin.size()));
+  if (!in || in.peek() != std::char_traits<char>::eof()) return {};
+  Fnv f;
+  f.add(bin.data(), bin.size());
+  if (f.h != sum) return {};
+  return bin;
+}
+
+// Writes through a temporary file and a rename, so that a reader never sees half a file and
+// concurrent writers (two workers starting at once) each replace it whole. Failures are ignored:
+// the cache only saves time.
+void write_cached_binary(const std::string& dir, const std::string& path, std::uint64_t key,
+                         const std::vector<unsigned char>& bin) {
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  std::random_device rd;
+  const std::string tmp = path + ".tmp" + std::to_string(rd());
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) return;
+    Fnv f;
+    f.add(bin.data(), bin.size());
+    const std::uint64_t size = bin.size(), sum = f.h;
+    out.write(kBinaryMagic, sizeof kBinaryMagic);
+    out.write(reinterpret_cast<const char*>(&key), sizeof key);
+    out.write(reinterpret_cast<const char*>(&size), sizeof size);
+    out.write(reinterpret_cast<const char*>(&sum), sizeof sum);
+    out.write(reinterpret_cast<const char*>(bin.data()), std::streamsize(bin.size()));
+    out.close();
+    if (!out) {
+      std::filesystem::remove(tmp, ec);
+      return;
+    }
+  }
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) std::filesystem::remove(tmp, ec);
+}
 
 const char* cl_error_name(cl_int code) {
   switch (code) {
@@ -182,9 +275,27 @@ ClContext::ClContext(const ClOptions& options) : build_options_(kBuildOptions) {
       with += std::string(", kernels/") + h;
     }
     sources.push_back(kernel_source(options.kernel_dir, file));
-    cl::Program program(context_, sources);
+    const bool cache = !options.binary_cache_dir.empty();
+    const std::uint64_t key = cache ? program_key(sources, build_options_, device_) : 0;
+    const std::string path = cache ? cache_path(options.binary_cache_dir, file, key) : "";
+    cl::Program program;
+    bool built = false;
+    if (cache) {
+      const std::vector<unsigned char> bin = read_cached_binary(path, key);
+      if (!bin.empty()) {
+        try {  // any failure here means a stale or foreign binary: build from source instead
+          cl::Program from_bin(context_, std::vector<cl::Device>{device_.device}, cl::Program::Binaries{bin});
+          from_bin.build(std::vector<cl::Device>{device_.device}, build_options_.c_str());
+          program = from_bin;
+          built = true;
+          ++from_cache_;
+        } catch (const cl::Error&) {
+        }
+      }
+    }
+    if (!built) program = cl::Program(context_, sources);
     try {
-      program.build(std::vector<cl::Device>{device_.device}, build_options_.c_str());
+      if (!built) program.build(std::vector<cl::Device>{device_.device}, build_options_.c_str());
     } catch (const cl::BuildError& e) {
       std::string msg = std::string("clshade: building kernels/") + file + " (with " + with + ") failed; options: " +
                         build_options_;
@@ -195,6 +306,13 @@ ClContext::ClContext(const ClOptions& options) : build_options_(kBuildOptions) {
       throw ClError(std::string("clshade: building kernels/") + file + " failed; options: " + build_options_ + ": " +
                     cl_error_message(e));
     }
+    if (cache && !built) {
+      try {
+        const std::vector<std::vector<unsigned char>> bins = program.getInfo<CL_PROGRAM_BINARIES>();
+        if (bins.size() == 1 && !bins[0].empty()) write_cached_binary(options.binary_cache_dir, path, key, bins[0]);
+      } catch (const cl::Error&) {  // a device that cannot hand out binaries: no cache, nothing lost
+      }
+    }
     std::vector<cl::Kernel> ks;
     program.createKernels(&ks);
     for (auto& k : ks) kernels_[k.getInfo<CL_KERNEL_FUNCTION_NAME>()] = k;
@@ -202,9 +320,10 @@ ClContext::ClContext(const ClOptions& options) : build_options_(kBuildOptions) {
   }
   build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   if (options.verbose)
-    std::fprintf(stderr, "clshade: OpenCL device %s, %s; %zu kernels built in %.0f ms (options %s)\n",
+    std::fprintf(stderr, "clshade: OpenCL device %s, %s; %zu kernels built in %.0f ms (options %s; %d of %zu programs "
+                 "from the binary cache)\n",
                  describe(device_).c_str(), device_.device.getInfo<CL_DEVICE_VERSION>().c_str(), kernels_.size(),
-                 build_ms_, build_options_.c_str());
+                 build_ms_, build_options_.c_str(), from_cache_, programs_.size());
 }
 
 cl::Kernel& ClContext::kernel(const std::string& name) {

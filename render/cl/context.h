@@ -40,6 +40,7 @@ class ClContext {
   cl::Kernel& kernel(const std::string& name);
   const std::string& build_options() const { return build_options_; }
   double build_ms() const { return build_ms_; }
+  int programs_from_binary_cache() const { return from_cache_; }  // of this start's programs
 
  private:
   ClDevice device_;
@@ -49,6 +50,7 @@ class ClContext {
   std::map<std::string, cl::Kernel> kernels_;
   std::string build_options_;
   double build_ms_ = 0;
+  int from_cache_ = 0;
 };
 
 }  // namespace clshade
