@@ -65,6 +65,11 @@ void Metrics::count_auth_failure(const std::string& reason) {
   ++auth_failures_[reason];
 }
 
+void Metrics::count_quota_refusal(const std::string& tenant, const std::string& quota) {
+  std::lock_guard<std::mutex> lock(mu_);
+  ++quota_refusals_[{tenant, quota}];
+}
+
 std::string Metrics::render(const std::vector<Gauge>& gauges) const {
   std::lock_guard<std::mutex> lock(mu_);
   std::ostringstream os;
@@ -116,6 +121,11 @@ std::string Metrics::render(const std::vector<Gauge>& gauges) const {
     os << "clshade_auth_failures_total{reason=\"" << reason << "\"} " << (it == auth_failures_.end() ? 0 : it->second)
        << "\n";
   }
+  os << "# HELP clshade_quota_refusals_total Requests refused by a tenant's quota (tenants from the key file).\n"
+        "# TYPE clshade_quota_refusals_total counter\n";
+  for (const auto& [key, n] : quota_refusals_)
+    os << "clshade_quota_refusals_total{tenant=\"" << escape_label(key.first) << "\",quota=\"" << escape_label(key.second)
+       << "\"} " << n << "\n";
   for (const Gauge& g : gauges)
     os << "# HELP " << g.name << " " << g.help << "\n# TYPE " << g.name << " gauge\n"
        << g.name << " " << g.value << "\n";

@@ -6,6 +6,7 @@
 #include <mutex>
 #include <string>
 #include <tuple>
+#include <utility>
 #include <vector>
 
 namespace clshade::server {
@@ -20,6 +21,8 @@ class Metrics {
   void count_drake_scene(bool cache_hit);  // POST /render: the worker's parsed-scene cache
   // A refused caller: reason is missing, malformed, unknown_key, forbidden or throttled.
   void count_auth_failure(const std::string& reason);
+  // A request refused by a tenant's quota: queued_jobs, concurrent_renders or store_bytes.
+  void count_quota_refusal(const std::string& tenant, const std::string& quota);
 
   // Renders every metric; `gauges` are (name, help, value) sampled by the caller.
   struct Gauge {
@@ -42,6 +45,7 @@ class Metrics {
   std::map<std::string, std::uint64_t> restarts_;
   std::map<std::string, std::uint64_t> jobs_;
   std::map<std::string, std::uint64_t> auth_failures_;
+  std::map<std::pair<std::string, std::string>, std::uint64_t> quota_refusals_;  // (tenant, quota)
   std::uint64_t frames_ = 0, triangles_ = 0, pixels_ = 0;
   std::uint64_t drake_hits_ = 0, drake_misses_ = 0;
 };

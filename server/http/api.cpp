@@ -362,8 +362,13 @@ ApiResponse Api::post_mesh(const ApiRequest& req, const Params&) {
     store_.hold(holder, "meshes", hex);
     return json_response(200, *meta);
   }
+  std::optional<ApiResponse> refused;
+  const auto slot = render_slot(*req.principal, &refused);
+  if (!slot) return *refused;
   const auto a = pool_.call(protocol::MeshImportRequest{format, test_hook(req)}, req.body, config_.render_timeout_s, true);
   if (!a.ok()) return from_worker(a);
+  std::unique_lock<std::mutex> quota_lock(quota_mu_);  // the check and the new reference together
+  if (auto full = over_store_quota(*req.principal, a.payload.size())) return *full;
   const protocol::MeshImportReply& m = a.reply;
   const json meta = {{"id", "sha256:" + hex},     {"format", m.format},
                      {"vertices", m.vertices},    {"triangles", m.triangles},
@@ -384,8 +389,13 @@ ApiResponse Api::post_gbuffer(const ApiRequest& req, const Params&) {
     store_.hold(holder, "gbuffers", hex);
     return json_response(200, *meta);
   }
+  std::optional<ApiResponse> refused;
+  const auto slot = render_slot(*req.principal, &refused);
+  if (!slot) return *refused;
   const auto a = pool_.call(protocol::GbufferImportRequest{test_hook(req)}, req.body, config_.render_timeout_s, true);
   if (!a.ok()) return from_worker(a);
+  std::unique_lock<std::mutex> quota_lock(quota_mu_);
+  if (auto full = over_store_quota(*req.principal, req.body.size())) return *full;
   json channels = json::array();
   for (OutputChannel c : a.reply.channels) channels.push_back(output_channel_name(c));
   const json meta = {{"id", "sha256:" + hex},
@@ -452,6 +462,9 @@ ApiResponse Api::post_render(const ApiRequest& req, const Params&) {
   call.accept = wants_png(req) ? protocol::ImageEncoding::png : protocol::ImageEncoding::exr;
   call.hook = test_hook(req);
   call.holders = holders(*req.principal);
+  std::optional<ApiResponse> refused;
+  const auto slot = render_slot(*req.principal, &refused);
+  if (!slot) return *refused;
   auto a = pool_.call(call, req.body, config_.render_timeout_s, true);
   return rendered(a);
 }
@@ -461,6 +474,9 @@ ApiResponse Api::post_shade(const ApiRequest& req, const Params&) {
   call.accept = wants_png(req) ? protocol::ImageEncoding::png : protocol::ImageEncoding::exr;
   call.hook = test_hook(req);
   call.holders = holders(*req.principal);
+  std::optional<ApiResponse> refused;
+  const auto slot = render_slot(*req.principal, &refused);
+  if (!slot) return *refused;
   auto a = pool_.call(call, req.body, config_.render_timeout_s, true);
   return rendered(a);
 }
@@ -517,6 +533,9 @@ ApiResponse Api::post_drake(const ApiRequest& req, const Params&) {
   protocol::DrakeRenderRequest call;
   call.request = dr;
   call.hook = test_hook(req);
+  std::optional<ApiResponse> refused;
+  const auto slot = render_slot(*req.principal, &refused);
+  if (!slot) return as_text(*refused);
   auto a = pool_.call(call, std::string(scene), config_.render_timeout_s, true);
   if (!a.ok()) return as_text(from_worker(a));
   const protocol::DrakeRenderReply& h = a.reply;
@@ -535,9 +554,38 @@ ApiResponse Api::post_job(const ApiRequest& req, const Params&) {
   // Checked before the scene costs a worker call (and again by submit, which writes nothing then).
   if (const std::string down = jobs_.unavailable(); !down.empty())
     return busy("queue_unavailable", "the job queue is unreachable: " + down + "; retry later");
+  // queued_jobs: the tenant's unfinished jobs plus its submissions in progress on this replica.
+  const std::string& tenant = req.principal->tenant;
+  const std::uint64_t max_jobs = auth_.anonymous() ? 0 : auth_.quotas(tenant).queued_jobs;
+  if (max_jobs > 0) {
+    std::lock_guard<std::mutex> lock(quota_mu_);
+    std::uint64_t unfinished = static_cast<std::uint64_t>(submitting_[tenant]);
+    for (const JobRecord& r : jobs_.list())
+      unfinished += r.tenant == tenant && (r.state == JobState::queued || r.state == JobState::running);
+    if (unfinished >= max_jobs) {
+      if (submitting_[tenant] == 0) submitting_.erase(tenant);
+      return over_quota(tenant, "queued_jobs", 429,
+                        "this tenant has " + std::to_string(unfinished) + " unfinished jobs, its queued_jobs quota of " +
+                            std::to_string(max_jobs) + "; retry when one has finished",
+                        config_.retry_after_s);
+    }
+  }
+  ++submitting_[tenant];  // counted until submit() has made the job visible to list()
+  struct Submitting {
+    Api& api;
+    const std::string& tenant;
+    ~Submitting() {
+      std::lock_guard<std::mutex> lock(api.quota_mu_);
+      if (--api.submitting_[tenant] <= 0) api.submitting_.erase(tenant);
+    }
+  } submitting{*this, tenant};
   protocol::SceneCheckRequest check;
   check.holders = holders(*req.principal);
+  std::optional<ApiResponse> refused;
+  auto slot = render_slot(*req.principal, &refused);
+  if (!slot) return *refused;
   const auto a = pool_.call(check, req.body, config_.render_timeout_s, true);
+  slot.reset();
   if (!a.ok()) return from_worker(a);
   // The job holds its meshes until it finishes (a DELETE by their owner meanwhile does not break it);
   // the references are written before the job can start.
@@ -552,6 +600,49 @@ ApiResponse Api::post_job(const ApiRequest& req, const Params&) {
   body["location"] = "/v1/jobs/" + s.job.id;
   ApiResponse r = json_response(202, body);
   r.headers.emplace_back("Location", "/v1/jobs/" + s.job.id);
+  return r;
+}
+
+Api::RenderSlot::~RenderSlot() {
+  std::lock_guard<std::mutex> lock(api_.quota_mu_);
+  if (--api_.renders_[tenant_] <= 0) api_.renders_.erase(tenant_);
+}
+
+std::unique_ptr<Api::RenderSlot> Api::render_slot(const Principal& p, std::optional<ApiResponse>* refused) {
+  const std::uint64_t limit = auth_.anonymous() ? 0 : auth_.quotas(p.tenant).concurrent_renders;
+  std::lock_guard<std::mutex> lock(quota_mu_);
+  int& n = renders_[p.tenant];
+  if (limit > 0 && static_cast<std::uint64_t>(n) >= limit) {
+    if (n == 0) renders_.erase(p.tenant);
+    *refused = over_quota(p.tenant, "concurrent_renders", 429,
+                          "this tenant has " + std::to_string(limit) +
+                              " renders in flight, its concurrent_renders quota; retry when one has finished",
+                          1);
+    return nullptr;
+  }
+  ++n;
+  return std::make_unique<RenderSlot>(*this, p.tenant);
+}
+
+// store_bytes: what the tenant's references hold, plus a blob it does not hold yet (507: freeing
+// space takes a DELETE, so there is no Retry-After). Caller holds quota_mu_.
+std::optional<ApiResponse> Api::over_store_quota(const Principal& p, std::uint64_t blob_bytes) const {
+  const std::uint64_t limit = auth_.anonymous() ? 0 : auth_.quotas(p.tenant).store_bytes;
+  if (limit == 0) return std::nullopt;
+  const std::uint64_t held = store_.held_bytes(tenant_holder(p.tenant));
+  if (held + blob_bytes <= limit) return std::nullopt;
+  return over_quota(p.tenant, "store_bytes", 507,
+                    "this tenant holds " + std::to_string(held) + " bytes; " + std::to_string(blob_bytes) +
+                        " more would pass its store_bytes quota of " + std::to_string(limit) +
+                        "; delete meshes or G-buffers it no longer needs",
+                    0);
+}
+
+ApiResponse Api::over_quota(const std::string& tenant, const char* quota, int status, const std::string& message,
+                            int retry_after_s) const {
+  metrics_.count_quota_refusal(tenant, quota);
+  ApiResponse r = error_response(status, "quota_exceeded", message);
+  if (retry_after_s > 0) r.headers.emplace_back("Retry-After", std::to_string(retry_after_s));
   return r;
 }
 

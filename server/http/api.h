@@ -4,6 +4,8 @@
 #include <atomic>
 #include <cstdint>
 #include <map>
+#include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <utility>
@@ -129,6 +131,24 @@ class Api {
   // A blob's metadata if the caller may see it (holds it, or is an admin).
   std::optional<nlohmann::json> visible(const std::string& kind, const std::string& hex, const Principal& p) const;
   static bool owns(const Principal& p, const JobRecord& r);
+
+  // Quotas (with --api-keys; none without). A held slot counts one synchronous worker call of its
+  // tenant against Quotas::concurrent_renders; null with *refused set when the tenant is at its limit.
+  class RenderSlot {
+   public:
+    RenderSlot(Api& api, std::string tenant) : api_(api), tenant_(std::move(tenant)) {}
+    ~RenderSlot();
+    RenderSlot(const RenderSlot&) = delete;
+    RenderSlot& operator=(const RenderSlot&) = delete;
+
+   private:
+    Api& api_;
+    std::string tenant_;
+  };
+  std::unique_ptr<RenderSlot> render_slot(const Principal& p, std::optional<ApiResponse>* refused);
+  std::optional<ApiResponse> over_store_quota(const Principal& p, std::uint64_t blob_bytes) const;
+  ApiResponse over_quota(const std::string& tenant, const char* quota, int status, const std::string& message,
+                         int retry_after_s) const;
   ApiResponse rendered(Answer<protocol::RenderReply>& a);  // the image answer of render and shade
   ApiResponse job_file(const ApiRequest& req, const std::string& id, int frame);
 
@@ -139,6 +159,9 @@ class Api {
   Metrics& metrics_;
   Authenticator& auth_;
   ProxyTrust proxies_;
+  std::mutex quota_mu_;
+  std::map<std::string, int> renders_;         // tenant -> synchronous worker calls in flight
+  std::map<std::string, int> submitting_;      // tenant -> job submissions between check and submit
   std::atomic<bool> draining_{false};
   std::atomic<int> in_flight_{0};
 };

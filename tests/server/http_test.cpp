@@ -1570,6 +1570,82 @@ TEST_F(HttpTenants, AQueuedJobKeepsItsMeshAfterItsOwnerDeletesIt) {
   EXPECT_EQ(ops.Get("/v1/meshes/" + id)->status, 404);
 }
 
+// Quotas from the key file's long form: beta is limited, alpha (defaults) is not.
+TEST(HttpQuotas, HitAndRecovered) {
+  const std::string dir = test_out_dir();
+  const json keys = {{"keys",
+                      {{{"tenant", "alpha"}, {"key", "sha256:" + sha256_hex(kAlpha)}, {"role", "user"}},
+                       {{"tenant", "beta"}, {"key", "sha256:" + sha256_hex(kBeta)}, {"role", "user"}},
+                       {{"tenant", "ops"}, {"key", "sha256:" + sha256_hex(kAdmin)}, {"role", "admin"}}}},
+                     {"tenants", {{"beta", {{"queued_jobs", 1}, {"concurrent_renders", 1}, {"store_bytes", 20000}}}}}};
+  std::ofstream(dir + "/keys.json") << keys.dump();
+  auto flags = default_flags();
+  flags.insert(flags.end(), {"--api-keys", dir + "/keys.json"});
+  ServerProcess server(dir + "/store", flags, 2);
+  ASSERT_TRUE(server.wait_ready()) << server.log();
+  auto as = [&](const char* key) {
+    auto c = server.client();
+    c.set_bearer_token_auth(key);
+    return c;
+  };
+  auto expect_quota = [](const httplib::Result& r, int status, const std::string& what) {
+    ASSERT_TRUE(r) << what;
+    EXPECT_EQ(r->status, status) << what << ": " << r->body;
+    EXPECT_EQ(json::parse(r->body, nullptr, false).value("error", std::string()), "quota_exceeded") << r->body;
+    EXPECT_EQ(r->get_header_value("Retry-After").empty(), status != 429) << what;
+  };
+  const std::string scene = test_scene(16, 16).dump();
+
+  // concurrent_renders = 1: a second render of beta's waits for the first; alpha is not affected.
+  {
+    auto slow_client = as(kBeta);
+    std::thread slow([&] {
+      auto r = slow_client.Post("/v1/render", {{"X-Clshade-Test-Hook", "slow:1500"}}, scene, "application/json");
+      EXPECT_TRUE(r && r->status == 200);
+    });
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    auto beta = as(kBeta), alpha = as(kAlpha);
+    expect_quota(beta.Post("/v1/render", scene, "application/json"), 429, "second render of beta");
+    EXPECT_EQ(alpha.Post("/v1/render", scene, "application/json")->status, 200) << "alpha has no such quota";
+    slow.join();
+    EXPECT_EQ(beta.Post("/v1/render", scene, "application/json")->status, 200) << "recovered";
+  }
+  // queued_jobs = 1: a second unfinished job is refused until the first is done.
+  {
+    auto beta = as(kBeta);
+    auto r = beta.Post("/v1/jobs", {{"X-Clshade-Test-Hook", "slow:400"}}, test_scene(16, 16, 2).dump(),
+                       "application/json");
+    ASSERT_EQ(r->status, 202) << r->body;
+    const std::string id = body_json(r).value("id", std::string());
+    expect_quota(beta.Post("/v1/jobs", scene, "application/json"), 429, "second job of beta");
+    EXPECT_EQ(as(kAlpha).Post("/v1/jobs", scene, "application/json")->status, 202);
+    ASSERT_EQ(wait_job(beta, id).value("state", std::string()), "done");
+    EXPECT_EQ(beta.Post("/v1/jobs", scene, "application/json")->status, 202) << "recovered";
+  }
+  // store_bytes = 20000: one torus (13856 bytes stored) fits, a second does not until the first goes.
+  {
+    auto beta = as(kBeta);
+    int st = 0;
+    const std::string first = upload_torus(beta, 0.5f, &st);
+    ASSERT_EQ(st, 201);
+    const std::vector<std::uint8_t> ply = write_ply(make_torus(0.6f, 0.2f, 24, 12));
+    const std::string second(ply.begin(), ply.end());
+    expect_quota(beta.Post("/v1/meshes?format=ply", second, "application/octet-stream"), 507, "over store_bytes");
+    EXPECT_EQ(beta.Get("/v1/meshes/sha256:" + sha256_hex(second))->status, 404) << "nothing stored";
+    EXPECT_EQ(as(kAlpha).Post("/v1/meshes?format=ply", second, "application/octet-stream")->status, 201);
+    EXPECT_EQ(beta.Delete("/v1/meshes/" + first)->status, 204);
+    EXPECT_EQ(beta.Post("/v1/meshes?format=ply", second, "application/octet-stream")->status, 201) << "recovered";
+  }
+  // Every refusal is counted by tenant and quota.
+  auto m = as(kAdmin).Get("/metrics");
+  ASSERT_EQ(m->status, 200);
+  for (const char* q : {"concurrent_renders", "queued_jobs", "store_bytes"})
+    EXPECT_NE(m->body.find("clshade_quota_refusals_total{tenant=\"beta\",quota=\"" + std::string(q) + "\"} 1"),
+              std::string::npos)
+        << q << "\n" << m->body;
+  EXPECT_EQ(m->body.find("tenant=\"alpha\""), std::string::npos);
+}
+
 // Secure by default: no keys on a non-loopback address is a refusal to start, unless asked for.
 TEST(HttpAccessStart, RefusesAnonymousOnANonLoopbackAddress) {
   const std::string dir = test_out_dir();
