@@ -61,6 +61,7 @@ struct Options {
   int calls = 0;                    // 0 = per-scene default
   bool exr = true;
   PixelType pixel_type = PixelType::half;  // the contract's default: colour packed to half on the device
+  std::vector<int> samples{1};             // outputs.samples to run each scene with (--samples 1,4,16)
 };
 
 // Measured medians of one scene on one backend, per frame (a batch call is divided by its frames).
@@ -147,6 +148,7 @@ BenchScene torus_of(std::size_t n, const BenchScene& base) {
 Scene scene_for(const BenchScene& b, const Options& o) {
   Scene s = build_bench_scene(b);
   s.outputs.pixel_type = o.pixel_type;
+  s.outputs.samples = o.samples.front();
   return s;
 }
 
@@ -206,12 +208,16 @@ int run(const Options& o) {
   print_header();
   for (const BenchScene& b : bench_scenes()) {
     if (!o.scenes.empty() && std::find(o.scenes.begin(), o.scenes.end(), b.name) == o.scenes.end()) continue;
-    const Scene scene = scene_for(b, o);
-    const int calls = o.calls > 0 ? o.calls : default_calls(b.name);
-    if (cl) print_row(b.name, "opencl", scene.cameras.size(), calls, measure(*cl, scene, calls, o.exr));
-    // The reference is single-threaded: one call, and not on the 4M scene unless asked for by name.
-    if (ref && (b.name != "torus4m" || !o.scenes.empty()))
-      print_row(b.name, "reference", scene.cameras.size(), 1, measure(*ref, scene, 1, o.exr));
+    for (int samples : o.samples) {
+      Scene scene = scene_for(b, o);
+      scene.outputs.samples = samples;
+      const std::string name = samples == 1 ? b.name : b.name + "@s" + std::to_string(samples);
+      const int calls = o.calls > 0 ? o.calls : default_calls(b.name);
+      if (cl) print_row(name, "opencl", scene.cameras.size(), calls, measure(*cl, scene, calls, o.exr));
+      // The reference is single-threaded: one call, and not on the 4M scene unless asked for by name.
+      if (ref && (b.name != "torus4m" || !o.scenes.empty()))
+        print_row(name, "reference", scene.cameras.size(), 1, measure(*ref, scene, 1, o.exr));
+    }
   }
   // Names that are no benchmark scene: the catalogue's test scenarios (render/scenarios/scenarios.h).
   for (const std::string& name : o.scenes) {
@@ -257,6 +263,20 @@ int main(int argc, char** argv) {
     else if (a == "--device") o.device = next();
     else if (a == "--calls") o.calls = std::atoi(next().c_str());
     else if (a == "--no-exr") o.exr = false;
+    else if (a == "--samples") {  // comma-separated list of outputs.samples values
+      o.samples.clear();
+      const std::string list = next();
+      for (std::size_t p = 0; p <= list.size();) {
+        const std::size_t q = std::min(list.find(',', p), list.size());
+        const int n = std::atoi(list.substr(p, q - p).c_str());
+        if (n != 1 && n != 4 && n != 9 && n != 16) {
+          std::fprintf(stderr, "render_bench: --samples takes 1, 4, 9 or 16 (comma-separated)\n");
+          return 2;
+        }
+        o.samples.push_back(n);
+        p = q + 1;
+      }
+    }
     else if (a == "--pixel-type") {
       const std::string t = next();
       if (t != "half" && t != "float") {
@@ -271,6 +291,7 @@ int main(int argc, char** argv) {
           "                    [--backend opencl|reference|both]\n"
           "                    [--sweep none|triangles|pixels|lights|all] [--calls N] [--no-exr] [--device SPEC]\n"
           "                    [--pixel-type half|float]   (colour type, default half as in the contract)\n"
+          "                    [--samples 1,4,16]   (outputs.samples per run of each bench scene, default 1)\n"
           "Prints per-frame medians of every phase, the EXR encode and peak RSS per scene and backend.\n"
           "SCENARIO: any test scenario of render/scenarios/scenarios.h (e.g. lights_many, clip_heavy).\n");
       return a == "--help" || a == "-h" ? 0 : 2;

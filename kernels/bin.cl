@@ -38,7 +38,7 @@ kernel void bin_fill(const global FrameParams* fp, const global uint4* vraster, 
   const int4 v0 = as_int4(vraster[rec.s0]), v1 = as_int4(vraster[rec.s1]), v2 = as_int4(vraster[rec.s2]);
   for (int ty = ty0; ty <= ty1; ++ty)
     for (int tx = tx0; tx <= tx1; ++tx) {
-      if (!tile_overlaps(v0, v1, v2, box, tx, ty)) continue;   // the same test as count_tiles
+      if (!tile_overlaps(fp, v0, v1, v2, box, tx, ty)) continue;   // the same test as count_tiles
       uint pos = atomic_inc(&tile_cursors[ty * fp->tiles_x + tx]);
       if (pos < fp->bin_capacity) bins[pos] = r;
     }

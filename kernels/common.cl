@@ -119,7 +119,11 @@ typedef struct {
   uint bin_capacity;          // room for bin entries
   uint resolve_mode;          // 0: by winner count, 1: always by record, 2: always by pixel (tests)
   uint any_color;             // some object's mesh has vertex colours (vtint records, kd multipliers)
-  uint pad2;
+  uint samples;               // colour samples per pixel (outputs.samples: 1, 4, 9, 16)
+  int sample_x, sample_y;     // this pass's sample offset in 1/256 pixel (128, 128: the pixel centre)
+  int sample_lo, sample_hi;   // smallest and largest offset of the frame's pattern (boxes, binning)
+  uint accumulate;            // 0: write the outputs; 1: add this pass's colour to the accumulators
+  uint pad3, pad4, pad5;
 } FrameParams;
 
 typedef struct {
@@ -221,11 +225,12 @@ INLINE uint band_tile_base(const global FrameParams* fp, int band_ty0, int tx, i
   return (uint)(((ty - band_ty0) * fp->tiles_x + tx) * TILE * TILE);
 }
 
-// Pixel range [lo, hi] whose sample centres (256*i + 128) lie within [a, b] (1/256 pixel units),
-// clamped to [0, n-1]. Empty when lo > hi.
-INLINE int2 sample_range(int a, int b, int n) {
-  int lo = (a - 128 + 255) >> 8;   // ceil((a - 128) / 256), arithmetic shift = floor division
-  int hi = (b - 128) >> 8;         // floor((b - 128) / 256)
+// Pixel range [lo, hi] with a sample (256*i + o, o in [olo, ohi]: the frame's pattern; the pixel
+// centre o = 128 without anti-aliasing) within [a, b] (1/256 pixel units), clamped to [0, n-1].
+// Empty when lo > hi.
+INLINE int2 sample_range(int a, int b, int n, int olo, int ohi) {
+  int lo = (a - ohi + 255) >> 8;   // ceil((a - ohi) / 256), arithmetic shift = floor division
+  int hi = (b - olo) >> 8;         // floor((b - olo) / 256)
   return (int2)(max(lo, 0), min(hi, n - 1));
 }
 
@@ -259,8 +264,10 @@ INLINE uint project_vertex(const global FrameParams* fp, float qx, float qy, flo
 // (empty when s.x > s.y or s.z > s.w). Stored in the record (record_box) by the triangle stage.
 INLINE int4 triangle_pixel_box(const global FrameParams* fp, const global uint4* vraster, uint a, uint b, uint c) {
   int4 va = as_int4(vraster[a]), vb = as_int4(vraster[b]), vc = as_int4(vraster[c]);
-  int2 xr = sample_range(min(min(va.x, vb.x), vc.x), max(max(va.x, vb.x), vc.x), fp->width);
-  int2 yr = sample_range(min(min(va.y, vb.y), vc.y), max(max(va.y, vb.y), vc.y), fp->height);
+  int2 xr = sample_range(min(min(va.x, vb.x), vc.x), max(max(va.x, vb.x), vc.x), fp->width, fp->sample_lo,
+                         fp->sample_hi);
+  int2 yr = sample_range(min(min(va.y, vb.y), vc.y), max(max(va.y, vb.y), vc.y), fp->height, fp->sample_lo,
+                         fp->sample_hi);
   return (int4)(xr.x, xr.y, yr.x, yr.y);
 }
 
@@ -274,23 +281,25 @@ INLINE uint2 pack_box(int4 box) {
   return (uint2)((uint)box.x | ((uint)box.y << 16), (uint)box.z | ((uint)box.w << 16));
 }
 
-// Edge value E = (b.x-a.x)*(S.y-a.y) - (b.y-a.y)*(S.x-a.x) maximized over the sample centres of
-// pixels [i0, i1] x [j0, j1] (E is linear: the maximum is at the corner its gradient points to).
-INLINE long edge_max(int4 a, int4 b, int i0, int i1, int j0, int j1) {
+// Edge value E = (b.x-a.x)*(S.y-a.y) - (b.y-a.y)*(S.x-a.x) maximized over the samples (offsets
+// olo..ohi) of pixels [i0, i1] x [j0, j1] (E is linear: the maximum is at the corner its gradient
+// points to).
+INLINE long edge_max(int4 a, int4 b, int i0, int i1, int j0, int j1, int olo, int ohi) {
   const long dx = (long)b.x - a.x, dy = (long)b.y - a.y;
-  const long sx = (long)(dy < 0 ? i1 : i0) * SUBPIXEL + SUBPIXEL / 2;
-  const long sy = (long)(dx > 0 ? j1 : j0) * SUBPIXEL + SUBPIXEL / 2;
+  const long sx = dy < 0 ? (long)i1 * SUBPIXEL + ohi : (long)i0 * SUBPIXEL + olo;
+  const long sy = dx > 0 ? (long)j1 * SUBPIXEL + ohi : (long)j0 * SUBPIXEL + olo;
   return dx * (sy - a.y) - dy * (sx - a.x);
 }
 
 // Can the rasterized triangle (v0, v1, v2; area2 > 0) cover a pixel of tile (tx, ty) within its box?
 // False only when some edge is negative at every sample of the tile: then no sample is covered
 // (recipe section 6), so binning may skip the tile. Exact, just conservative at E == 0.
-INLINE int tile_overlaps(int4 v0, int4 v1, int4 v2, int4 box, int tx, int ty) {
+INLINE int tile_overlaps(const global FrameParams* fp, int4 v0, int4 v1, int4 v2, int4 box, int tx, int ty) {
   const int i0 = max(box.x, tx * TILE), i1 = min(box.y, tx * TILE + TILE - 1);
   const int j0 = max(box.z, ty * TILE), j1 = min(box.w, ty * TILE + TILE - 1);
-  return edge_max(v1, v2, i0, i1, j0, j1) >= 0 && edge_max(v2, v0, i0, i1, j0, j1) >= 0 &&
-         edge_max(v0, v1, i0, i1, j0, j1) >= 0;
+  const int lo = fp->sample_lo, hi = fp->sample_hi;
+  return edge_max(v1, v2, i0, i1, j0, j1, lo, hi) >= 0 && edge_max(v2, v0, i0, i1, j0, j1, lo, hi) >= 0 &&
+         edge_max(v0, v1, i0, i1, j0, j1, lo, hi) >= 0;
 }
 
 // Counts a live record into the tiles of its (non-empty) box that its triangle may cover (the same
@@ -300,5 +309,5 @@ INLINE void count_tiles(const global FrameParams* fp, int4 v0, int4 v1, int4 v2,
   const int single = tx0 == tx1 && ty0 == ty1;
   for (int ty = ty0; ty <= ty1; ++ty)
     for (int tx = tx0; tx <= tx1; ++tx)
-      if (single || tile_overlaps(v0, v1, v2, box, tx, ty)) atomic_inc(&tile_counts[ty * fp->tiles_x + tx]);
+      if (single || tile_overlaps(fp, v0, v1, v2, box, tx, ty)) atomic_inc(&tile_counts[ty * fp->tiles_x + tx]);
 }

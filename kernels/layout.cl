@@ -4,7 +4,7 @@
 
 #define OFFSET_OF(v, f) ((uint)((char*)&(v).f - (char*)&(v)))
 
-// NDRange: 1D, global 1, local 1. Writes 15 uints.
+// NDRange: 1D, global 1, local 1. Writes 17 uints.
 kernel void layout_probe(global uint* out) {
   if (get_global_id(0) != 0) return;
   FrameParams fp;
@@ -21,9 +21,11 @@ kernel void layout_probe(global uint* out) {
   out[7] = OFFSET_OF(op, double_sided);
   out[8] = OFFSET_OF(op, has_color);
   out[9] = OFFSET_OF(fp, any_color);
-  out[10] = sizeof(MaterialParams);
-  out[11] = OFFSET_OF(mp, shininess);
-  out[12] = sizeof(LightParams);
-  out[13] = OFFSET_OF(lp, position);
-  out[14] = OFFSET_OF(lp, emit_normal);
+  out[10] = OFFSET_OF(fp, sample_x);
+  out[11] = OFFSET_OF(fp, accumulate);
+  out[12] = sizeof(MaterialParams);
+  out[13] = OFFSET_OF(mp, shininess);
+  out[14] = sizeof(LightParams);
+  out[15] = OFFSET_OF(lp, position);
+  out[16] = OFFSET_OF(lp, emit_normal);
 }

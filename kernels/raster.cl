@@ -22,6 +22,7 @@ typedef struct {
   long8 row[3];     // E_k change from one pixel row to the next: (b.x - a.x) * 256
   long8 chunk[3];   // E_k change from one chunk to the next in a row: -(b.y - a.y) * 256 * CW
   int4 box;         // candidate pixels clamped to the tile
+  long ox, oy;      // the pass's sample offset in the pixel (fp->sample_x, sample_y; 128: the centre)
 } EdgeSetup;
 
 // Also returns the three vertices' NDC z in *zn. `box`: the record's pixel box.
@@ -44,12 +45,14 @@ INLINE EdgeSetup edge_setup(const global FrameParams* fp, const global uint4* vr
     s.chunk[k] = (long8)(-(s.y[kb] - s.y[ka]) * (SUBPIXEL * CW));
   }
   s.box = (int4)(max(box.x, px0), min(box.y, px0 + TILE - 1), max(box.z, py0), min(box.w, py0 + TILE - 1));
+  s.ox = fp->sample_x;
+  s.oy = fp->sample_y;
   return s;
 }
 
 // Edge values E0, E1, E2 (recipe section 6, exact int64) for the CW samples starting at pixel (i, j).
 INLINE void edge_values(const EdgeSetup* s, int i, int j, long8* e0, long8* e1, long8* e2) {
-  long sx = (long)i * SUBPIXEL + SUBPIXEL / 2, sy = (long)j * SUBPIXEL + SUBPIXEL / 2;
+  long sx = (long)i * SUBPIXEL + s->ox, sy = (long)j * SUBPIXEL + s->oy;
   long v0 = (s->x[2] - s->x[1]) * (sy - s->y[1]) - (s->y[2] - s->y[1]) * (sx - s->x[1]);
   long v1 = (s->x[0] - s->x[2]) * (sy - s->y[2]) - (s->y[0] - s->y[2]) * (sx - s->x[2]);
   long v2 = (s->x[1] - s->x[0]) * (sy - s->y[0]) - (s->y[1] - s->y[0]) * (sx - s->x[0]);
@@ -115,8 +118,19 @@ kernel void raster_triangles(const global FrameParams* fp, const global uint4* v
   }
   // The vis plane gets each pixel's winning record (REC_EMPTY where uncovered). The entries that won
   // a pixel are flagged (bit 31; record indices stay below 2^31) and the tile's list is compacted to
-  // them in place, so that the resolve visits nothing else.
+  // them in place, so that the resolve visits nothing else. With several samples per pixel the list
+  // is rastered once per sample: it stays whole (the resolve skips records that won nothing).
   global uint* vis = gplanes + GP_VIS * fp->plane_stride + band_tile_base(fp, band_ty0, tx, ty);
+  if (fp->samples > 1u) {
+    for (int c = 0; c < TILE * TILE; c += CW) {
+      const int8 empty = as_int8(PRIV8U(kt + c) == (uint8)(KEY_EMPTY));
+      uint vl[CW];
+      for (int p = 0; p < CW; ++p) vl[p] = kt[c + p] == KEY_EMPTY ? REC_EMPTY : bins[start + et[c + p]];
+      vstore8(select(vload8(0, vl), (uint8)(REC_EMPTY), as_uint8(empty)), 0, vis + c);
+    }
+    tile_winners[tile] = n;
+    return;
+  }
   // A chunk that one entry won whole (or that nothing covers) is written at once; mixed chunks go
   // pixel by pixel. `last` only saves repeated flag stores (flagging is idempotent).
   uint last = 0xFFFFFFFFu;
@@ -335,8 +349,8 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
     }
     // Edge values of the recipe (exact int64) at this chunk's samples, per lane's triangle.
     const int row = p / TILE, cx = p % TILE;
-    const long sy = (long)(py0 + row) * SUBPIXEL + SUBPIXEL / 2;
-    const long8 sx = ((long8)(px0 + cx) + (long8)(0, 1, 2, 3, 4, 5, 6, 7)) * SUBPIXEL + SUBPIXEL / 2;
+    const long sy = (long)(py0 + row) * SUBPIXEL + fp->sample_y;
+    const long8 sx = ((long8)(px0 + cx) + (long8)(0, 1, 2, 3, 4, 5, 6, 7)) * SUBPIXEL + (long)fp->sample_x;
     const long8 x0 = convert_long8(vload8(0, xs[0])), x1 = convert_long8(vload8(0, xs[1]));
     const long8 x2 = convert_long8(vload8(0, xs[2]));
     const long8 y0 = convert_long8(vload8(0, ys[0])), y1 = convert_long8(vload8(0, ys[1]));
@@ -502,7 +516,7 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
                                 const global uint* bins, int band_ty0,
                                 const global ObjectParams* objects, const global MaterialParams* materials,
                                 const global LightParams* lights, global float* gplanes, global float* oplanes,
-                                const global float4* vtint) {
+                                const global float4* vtint, global float* accum) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
   if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
   uint ps = fp->plane_stride;
@@ -546,12 +560,18 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
       *(vfloat*)(out[OP_ALBEDO + 1] + p0) = alb.y;
       *(vfloat*)(out[OP_ALBEDO + 2] + p0) = alb.z;
     }
-    // Covered and uncovered pixels already carry their final values: copy the planes out.
+    // Covered and uncovered pixels already carry their final values: copy the planes out (or, for a
+    // colour sample pass, add them to the float accumulators: acc = acc + sample, recipe 10).
     for (int pl = 0; pl < OP_COUNT; ++pl) {
       if (pl < OP_ALBEDO ? !(fp->want & WANT_RGBA) : !(fp->want & WANT_ALBEDO)) continue;
       for (int row = 0; row < TILE; ++row) {
         uint at = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
-        store_output(fp, oplanes, pl, at, VLOAD(0, out[pl] + row * TILE));
+        if (fp->accumulate) {
+          global float* a = accum + (uint)pl * fp->plane_stride + at;
+          VSTORE(VLOAD(0, a) + VLOAD(0, out[pl] + row * TILE), 0, a);
+        } else {
+          store_output(fp, oplanes, pl, at, VLOAD(0, out[pl] + row * TILE));
+        }
       }
     }
   }

@@ -46,9 +46,14 @@ struct FrameParams {
   std::uint32_t bin_capacity;
   std::uint32_t resolve_mode;  // 0: by winner count, 1: by record, 2: by pixel (ClOptions::resolve)
   std::uint32_t any_color;     // some object's mesh has vertex colours
-  std::uint32_t pad2;
+  std::uint32_t samples;       // colour samples per pixel
+  std::int32_t sample_x, sample_y;   // this pass's sample offset (1/256 pixel)
+  std::int32_t sample_lo, sample_hi; // the pattern's smallest and largest offset
+  std::uint32_t accumulate;    // 1: add this pass's colour to the accumulators
+  std::uint32_t pad3, pad4, pad5;
 };
-static_assert(sizeof(FrameParams) == 128);
+static_assert(sizeof(FrameParams) == 160);
+static_assert(offsetof(FrameParams, sample_x) == 128);
 static_assert(offsetof(FrameParams, eye) == 32);
 static_assert(offsetof(FrameParams, want) == 80);
 static_assert(offsetof(FrameParams, bin_capacity) == 112);
@@ -107,7 +112,8 @@ constexpr std::uint32_t kLayoutProbe[] = {
     sizeof(FrameParams),    offsetof(FrameParams, eye),         offsetof(FrameParams, want),
     offsetof(FrameParams, bin_capacity), sizeof(ObjectParams), offsetof(ObjectParams, normal),
     offsetof(ObjectParams, mesh_vertex_base), offsetof(ObjectParams, double_sided),
-    offsetof(ObjectParams, has_color), offsetof(FrameParams, any_color),
+    offsetof(ObjectParams, has_color), offsetof(FrameParams, any_color), offsetof(FrameParams, sample_x),
+    offsetof(FrameParams, accumulate),
     sizeof(MaterialParams), offsetof(MaterialParams, shininess), sizeof(LightParams),
     offsetof(LightParams, position), offsetof(LightParams, emit_normal)};
 

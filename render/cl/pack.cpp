@@ -9,6 +9,7 @@
 #include <string>
 
 #include "render/cl/cl_renderer.h"
+#include "render/recipe.h"
 
 namespace clshade::cl_pack {
 
@@ -187,6 +188,13 @@ PackedFrame pack_frame(const FrameSetup& fs, const Outputs& outputs, const std::
   fp.vertex_count = std::uint32_t(V);
   fp.resolve_mode = options.resolve_mode;
   for (const ObjectSetup& os : fs.objects) fp.any_color = fp.any_color | (os.mesh->has_colors() ? 1u : 0u);
+  // The pixel-centre pass; the pattern's extremes make the triangle boxes and binning conservative
+  // for every colour sample (recipe 10).
+  const int k = sample_grid(outputs.samples);
+  fp.samples = std::uint32_t(k * k);
+  fp.sample_x = fp.sample_y = 128;
+  fp.sample_lo = std::min(128, kSampleOffsets[k - 1][0]);
+  fp.sample_hi = std::max(128, kSampleOffsets[k - 1][k - 1]);
   return pk;
 }
 

@@ -25,6 +25,8 @@ class ClPasses {
   void resolve_gbuffer(const cl::NDRange& tiles, int band_ty0, const char* phase);
   void resolve_shade_gbuffer(const cl::NDRange& tiles, int band_ty0, const char* phase);
   // The band's first `chunks` * kShadeWidth G-buffer elements (`items` work-items, >= chunks).
+  // Anti-aliasing: accumulated colour sums / samples -> the output planes (float or half).
+  void resolve_samples(std::size_t chunks, std::size_t items, const char* phase);
   void shade_gbuffer(std::size_t chunks, std::size_t items, const char* phase);
   // De-tiles image rows [y0, y0 + rows) of planes [first_plane, first_plane + planes) of band buffer
   // `src` (elements of elem_bytes) into the staging buffer as [plane][row][width].

@@ -20,6 +20,7 @@ struct Outputs {
   std::vector<OutputChannel> channels{OutputChannel::rgba, OutputChannel::z};
   PixelType pixel_type = PixelType::half;
   std::string compression = "zip";  // an OpenEXR compression name, lower case
+  int samples = 1;                  // colour samples per pixel: 1, 4, 9 or 16 (docs/recipe.md section 10)
   bool has(OutputChannel c) const {
     for (auto x : channels) if (x == c) return true;
     return false;

@@ -10,6 +10,7 @@
 #include <deque>
 #include <limits>
 
+#include "render/recipe.h"
 #include "render/renderer.h"
 
 namespace clshade::ref {
@@ -268,9 +269,11 @@ void edge_values(const Triangle& t, std::int64_t sx, std::int64_t sy, std::int64
   e[2] = edge_function(t.p[0].w, t.p[1].w, sx, sy);
 }
 
-// Recipes 6-7 for every triangle in order: the pixels whose centre it covers (top-left rule) take it
-// when it is nearer, or as near with a lower triangle index.
-void raster_triangles(Visibility& vis, const FrameSetup& setup, const Geometry& geo) {
+// Recipes 6-7 for every triangle in order: the pixels whose sample it covers (top-left rule) take it
+// when it is nearer, or as near with a lower triangle index. The sample of pixel (i, j) is at
+// (256*i + ox, 256*j + oy): (128, 128), the centre, except for the colour samples of section 10.
+void raster_triangles(Visibility& vis, const FrameSetup& setup, const Geometry& geo, std::int64_t ox,
+                      std::int64_t oy) {
   for (std::size_t ti = 0; ti < geo.triangles.size(); ++ti) {
     const Triangle& t = geo.triangles[ti];
     // Recipe 6: bounding box of the snapped vertices in pixels, clamped to the image.
@@ -278,10 +281,10 @@ void raster_triangles(Visibility& vis, const FrameSetup& setup, const Geometry& 
     const std::int64_t max_x = std::max({t.p[0].w.x, t.p[1].w.x, t.p[2].w.x});
     const std::int64_t min_y = std::min({t.p[0].w.y, t.p[1].w.y, t.p[2].w.y});
     const std::int64_t max_y = std::max({t.p[0].w.y, t.p[1].w.y, t.p[2].w.y});
-    auto first_pixel = [](std::int64_t lo) { return lo <= 128 ? 0 : (lo - 128 + 255) / 256; };  // ceil((lo-128)/256)
-    auto last_pixel = [](std::int64_t hi) { return hi < 128 ? -1 : (hi - 128) / 256; };        // floor((hi-128)/256)
-    const std::int64_t i0 = first_pixel(min_x), i1 = std::min<std::int64_t>(last_pixel(max_x), setup.width - 1);
-    const std::int64_t j0 = first_pixel(min_y), j1 = std::min<std::int64_t>(last_pixel(max_y), setup.height - 1);
+    auto first_pixel = [](std::int64_t lo, std::int64_t o) { return lo <= o ? 0 : (lo - o + 255) / 256; };  // ceil((lo-o)/256)
+    auto last_pixel = [](std::int64_t hi, std::int64_t o) { return hi < o ? -1 : (hi - o) / 256; };       // floor((hi-o)/256)
+    const std::int64_t i0 = first_pixel(min_x, ox), i1 = std::min<std::int64_t>(last_pixel(max_x, ox), setup.width - 1);
+    const std::int64_t j0 = first_pixel(min_y, oy), j1 = std::min<std::int64_t>(last_pixel(max_y, oy), setup.height - 1);
     bool top_left[3];
     top_left[0] = is_top_left(t.p[1].w, t.p[2].w);
     top_left[1] = is_top_left(t.p[2].w, t.p[0].w);
@@ -290,7 +293,7 @@ void raster_triangles(Visibility& vis, const FrameSetup& setup, const Geometry& 
     for (std::int64_t j = j0; j <= j1; ++j) {
       for (std::int64_t i = i0; i <= i1; ++i) {
         std::int64_t e[3];
-        edge_values(t, 256 * i + 128, 256 * j + 128, e);  // at the pixel centre
+        edge_values(t, 256 * i + ox, 256 * j + oy, e);  // at the pixel's sample
         bool covered = true;
         for (int k = 0; k < 3; ++k) covered = covered && (e[k] > 0 || (e[k] == 0 && top_left[k]));  // top-left rule
         if (!covered) continue;
@@ -316,7 +319,8 @@ void raster_triangles(Visibility& vis, const FrameSetup& setup, const Geometry& 
 // sum; the unit normal (flat: the triangle's), negated for a drawn back face; gouraud: the facing's
 // vertex colour. When some object's mesh has vertex colours, an albedo plane: kd * the interpolated
 // colour for those objects, kd for the others (shade_gbuffer shades with it).
-GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visibility& vis) {
+GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visibility& vis, std::int64_t ox,
+                        std::int64_t oy) {
   GBuffer g;
   g.width = setup.width;
   g.height = setup.height;
@@ -335,7 +339,7 @@ GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visi
     const Triangle& t = geo.triangles[vis.winner[px]];
     const std::int64_t i = std::int64_t(px % std::size_t(g.width)), j = std::int64_t(px / std::size_t(g.width));
     std::int64_t e[3];
-    edge_values(t, 256 * i + 128, 256 * j + 128, e);
+    edge_values(t, 256 * i + ox, 256 * j + oy, e);  // the sample the raster tested
     const float inv_area = 1.0f / static_cast<float>(t.area);
     float b[3], pw[3], w[3];
     for (int k = 0; k < 3; ++k) b[k] = static_cast<float>(e[k]) * inv_area;  // as the raster computed them
@@ -381,6 +385,37 @@ GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visi
   return g;
 }
 
+// Recipe 10 (anti-aliasing): for outputs.samples = k*k > 1, raster, resolve and shade once per sample
+// of the ordered grid (s = b*k + a), then colour (RGBA, background where a sample is uncovered) and
+// albedo (0 there) are the mean: acc = 0, acc = acc + sample in sample order, mean = acc / N. Z, N,
+// P and id stay those of the pixel-centre pass.
+void average_samples(Frame& f, const FrameSetup& setup, const Geometry& geo, const Outputs& outputs) {
+  Outputs colour;
+  colour.pixel_type = PixelType::float32;
+  colour.channels.clear();
+  if (outputs.has(OutputChannel::rgba)) colour.channels.push_back(OutputChannel::rgba);
+  if (outputs.has(OutputChannel::albedo)) colour.channels.push_back(OutputChannel::albedo);
+  if (colour.channels.empty()) return;
+  const int k = sample_grid(outputs.samples);
+  const std::size_t n = std::size_t(setup.width) * std::size_t(setup.height);
+  std::vector<float> acc_rgba(colour.has(OutputChannel::rgba) ? 4 * n : 0, 0.0f);
+  std::vector<float> acc_albedo(colour.has(OutputChannel::albedo) ? 3 * n : 0, 0.0f);
+  for (int b = 0; b < k; ++b)
+    for (int a = 0; a < k; ++a) {
+      Visibility vis;
+      vis.depth.assign(n, std::numeric_limits<float>::infinity());
+      vis.winner.assign(n, kNoTriangle);
+      const std::int64_t ox = kSampleOffsets[k - 1][a], oy = kSampleOffsets[k - 1][b];
+      raster_triangles(vis, setup, geo, ox, oy);
+      const Frame s = shade_gbuffer(setup, resolve_gbuffer(setup, geo, vis, ox, oy), colour);
+      for (std::size_t i = 0; i < acc_rgba.size(); ++i) acc_rgba[i] = acc_rgba[i] + s.rgba[i];
+      for (std::size_t i = 0; i < acc_albedo.size(); ++i) acc_albedo[i] = acc_albedo[i] + s.albedo[i];
+    }
+  const float count = static_cast<float>(k * k);
+  for (std::size_t i = 0; i < acc_rgba.size(); ++i) f.rgba[i] = acc_rgba[i] / count;      // mean (a division)
+  for (std::size_t i = 0; i < acc_albedo.size(); ++i) f.albedo[i] = acc_albedo[i] / count;
+}
+
 }  // namespace
 
 // Recipe 6: edge(a, b, S) = (b.x-a.x)*(S.y-a.y) - (b.y-a.y)*(S.x-a.x), exact in int64.
@@ -420,8 +455,10 @@ Frame render_frame(const FrameSetup& setup, const Outputs& outputs) {
   Visibility vis;
   vis.depth.assign(n, std::numeric_limits<float>::infinity());
   vis.winner.assign(n, kNoTriangle);
-  raster_triangles(vis, setup, geo);
-  return shade_gbuffer(setup, resolve_gbuffer(setup, geo, vis), outputs);
+  raster_triangles(vis, setup, geo, 128, 128);  // the pixel centres
+  Frame f = shade_gbuffer(setup, resolve_gbuffer(setup, geo, vis, 128, 128), outputs);
+  if (outputs.samples > 1) average_samples(f, setup, geo, outputs);
+  return f;
 }
 
 }  // namespace clshade::ref

@@ -445,6 +445,39 @@ std::vector<Scenario> test_scenarios() {
     return s;
   }, -1, 1);
 
+  // Anti-aliasing (issue 13): colour and albedo the mean of 4, 9 or 16 ordered-grid samples, the
+  // rest at the pixel centre; in several shading modes, with clipping, vertex colours and small
+  // triangles.
+  add("samples_4_sphere", [] {
+    Scene s = sphere_scene(64, 48, 24, 12);
+    s.objects.push_back(object(share(make_plane(6, 6, 2, 2)), "default", translate(0, -1, 0)));
+    s.outputs.samples = 4;
+    return s;
+  }, -1, 1);
+  add("samples_9_vertex_colors_gouraud", [] {
+    Scene s = sphere_scene(48, 40, 24, 12);
+    s.shading = ShadingMode::gouraud;
+    s.objects[0].mesh.mesh = share(with_vertex_colors(*s.objects[0].mesh.mesh));
+    s.outputs.samples = 9;
+    return s;
+  }, -1, 1);
+  add("samples_16_near_clip_flat", [] {
+    Scene s = base_scene(40, 32);
+    s.shading = ShadingMode::flat;
+    s.objects.push_back(object(share(with_vertex_colors(make_plane(12, 12, 5, 5))), "default", translate(0, -0.5, 0)));
+    s.objects.push_back(object(share(make_box(0.6f, 0.6f, 0.6f)), "default", translate(0.3, -0.2, -1.5)));
+    s.cameras.push_back(look_camera({0, 0.2, 1.0}, {0, -0.3, -2}, perspective_projection(70, 40.0 / 32, 0.5, 50)));
+    s.outputs.samples = 16;
+    return s;
+  }, -1, 1);
+  add("samples_4_small_triangles", [] {
+    Scene s = base_scene(48, 48);
+    s.objects.push_back(object(share(make_uv_sphere(1.0f, 160, 80))));
+    s.cameras.push_back(look_camera({0.2, 0.3, 3.4}, {0, 0, 0}, perspective_projection(45, 1)));
+    s.outputs.samples = 4;
+    return s;
+  }, -1, 1);
+
   // The worker's warm-up scene and the benchmark scenes, small (a tenth of their side; the
   // turntables with 4 of their 64 cameras): what the bench times and the worker runs first is what
   // this list compares.

@@ -787,7 +787,7 @@ Object Reader::read_object(const json& j, const std::string& path, const Scene& 
 
 Outputs Reader::read_outputs(const json& j, const std::string& path) const {
   require_object(j, path);
-  check_keys(j, path, {"channels", "pixel_type", "compression"});
+  check_keys(j, path, {"channels", "pixel_type", "compression", "samples"});
   Outputs out;
   if (const json* ch = find(j, "channels")) {
     const std::string cp = child(path, "channels");
@@ -804,6 +804,12 @@ Outputs Reader::read_outputs(const json& j, const std::string& path) const {
   if (const json* c = find(j, "compression")) {
     one_of(c, child(path, "compression"), kCompressionNames);
     out.compression = c->get<std::string>();
+  }
+  if (const json* sm = find(j, "samples")) {
+    std::int64_t n = 0;
+    if (!to_integer(*sm, 1, 16, &n) || (n != 1 && n != 4 && n != 9 && n != 16))
+      fail(child(path, "samples"), "must be 1, 4, 9 or 16");
+    out.samples = static_cast<int>(n);
   }
   return out;
 }

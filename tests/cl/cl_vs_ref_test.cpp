@@ -243,7 +243,7 @@ TEST(ClRenderer, SplitPhasesPathMatchesReference) {
   EXPECT_TRUE(times.count("resolve") && times.count("shade"));
   for (const Scenario& sc : scenarios::test_scenarios()) {
     if (sc.name.rfind("shading_", 0) != 0 && sc.name.rfind("light", 0) != 0 && sc.name != "image_37x23" &&
-        sc.name.rfind("vertex_colors_", 0) != 0 &&
+        sc.name.rfind("vertex_colors_", 0) != 0 && sc.name.rfind("samples_", 0) != 0 &&
         sc.name != "back_faces_double_sided" && sc.name != "batch_cameras")
       continue;
     check_scene(*split, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min, "split path ");
@@ -283,7 +283,8 @@ TEST(ClRenderer, MultiBandImagesMatchReference) {
     check_scene(*r, "bands", scenarios::sphere_scene(100, 70, 40, 20), default_tolerances(), -1, 100, ctx);
     check_scene(*r, "bands", scenarios::sphere_scene(37, 123, 40, 20), default_tolerances(), -1, 100, ctx);
     for (const Scenario& sc : scenarios::test_scenarios())
-      if (sc.name == "batch_cameras" || sc.name == "near_plane_crossing" || sc.name == "image_odd_wide")
+      if (sc.name == "batch_cameras" || sc.name == "near_plane_crossing" || sc.name == "image_odd_wide" ||
+          sc.name == "samples_4_sphere" || sc.name == "samples_16_near_clip_flat")
         check_scene(*r, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min, ctx);
   }
 }

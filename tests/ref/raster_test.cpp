@@ -390,5 +390,73 @@ TEST(RefVertexColors, GouraudLightsEachVertexWithItsColour) {
   }
 }
 
+// ---- Anti-aliasing (docs/recipe.md section 10) ----
+
+TEST(RefSamples, HalfCoveredPixelAtFourNineAndSixteenSamples) {
+  // A rectangle x in [0, 1.4], y in [0, 4] over a 4x4 image: pixel column 0 is fully covered,
+  // column 1 (x in [1, 2]) has its sample columns at x = 1 + offset/256: samples 4 -> 1.25 (in),
+  // 1.75 (out); 9 -> 1.168 (in), 1.5, 1.832 (out); 16 -> 1.125, 1.375 (in), 1.625, 1.875 (out).
+  // Emission only (no lights, no ambient): a covered sample is exactly `emission`, an uncovered one
+  // the background. Its centre (x = 1.5) is not covered: Z, N, P and id stay empty there.
+  for (const auto& [samples, fraction] : {std::pair{4, 0.5}, std::pair{9, 1.0 / 3.0}, std::pair{16, 0.5}}) {
+    SCOPED_TRACE(samples);
+    Scene s = pixel_scene(4, 4);
+    s.background = {0.1, 0.2, 0.3, 0.0};
+    Material m;
+    m.ka = {0, 0, 0};
+    m.kd = {0.5, 0.25, 1};
+    m.ks = {0, 0, 0};
+    m.emission = {1, 0.5, 0.25};
+    s.materials["default"] = m;
+    s.outputs.channels.push_back(OutputChannel::albedo);
+    s.outputs.samples = samples;
+    add_object(s, mesh_of({0, 0, 0, 1.4f, 0, 0, 1.4f, 4, 0, 0, 4, 0}, {0, 1, 2, 0, 2, 3}));
+    const Frame f = render(s);
+    const std::size_t n = f.pixel_count();
+    const double emission[3] = {1, 0.5, 0.25}, bg[4] = {0.1, 0.2, 0.3, 0.0}, kd[3] = {0.5, 0.25, 1};
+    for (int j = 0; j < 4; ++j) {
+      const std::size_t full = std::size_t(j) * 4, half = full + 1, empty = full + 2;
+      // Column 0: every sample covered; the centre too.
+      EXPECT_EQ(f.rgba[3 * n + full], 1.0f);
+      EXPECT_EQ(f.id[full], 0u);
+      for (int c = 0; c < 3; ++c) EXPECT_NEAR(f.rgba[std::size_t(c) * n + full], emission[c], 1e-6);
+      // Column 1: A = the covered fraction (background alpha 0), colour and albedo the means.
+      EXPECT_NEAR(f.rgba[3 * n + half], fraction, 1e-7);
+      for (int c = 0; c < 3; ++c) {
+        EXPECT_NEAR(f.rgba[std::size_t(c) * n + half], fraction * emission[c] + (1 - fraction) * bg[c], 1e-6) << c;
+        EXPECT_NEAR(f.albedo[std::size_t(c) * n + half], fraction * kd[c], 1e-6) << c;
+      }
+      EXPECT_EQ(f.id[half], kEmptyId);  // single-sample at the centre, which is not covered
+      EXPECT_TRUE(std::isinf(f.z[half]));
+      EXPECT_EQ(f.normal[half], 0.0f);
+      // Column 2: nothing.
+      EXPECT_EQ(f.rgba[3 * n + empty], 0.0f);
+      EXPECT_NEAR(f.rgba[empty], 0.1, 1e-7);
+    }
+  }
+}
+
+TEST(RefSamples, OneSampleIsThePixelCentreExactly) {
+  // samples 1 (the default) and a scene without "samples" give the same bits; samples 9 keeps the
+  // centre-only channels bit for bit.
+  Scene s = pixel_scene(8, 8);
+  s.outputs.channels.push_back(OutputChannel::albedo);
+  add_object(s, mesh_of({0.3f, 0.2f, 0, 7.6f, 1.1f, 0, 2.2f, 7.3f, 0}, {0, 1, 2}));
+  const Frame one = render(s);
+  s.outputs.samples = 9;
+  const Frame nine = render(s);
+  EXPECT_EQ(one.z, nine.z);
+  EXPECT_EQ(one.normal, nine.normal);
+  EXPECT_EQ(one.position, nine.position);
+  EXPECT_EQ(one.id, nine.id);
+  EXPECT_NE(one.rgba, nine.rgba);  // the edges are blended
+  int partial = 0;
+  for (std::size_t p = 0; p < one.pixel_count(); ++p) {
+    const float a = nine.rgba[3 * nine.pixel_count() + p];
+    partial += a > 0 && a < 1;
+  }
+  EXPECT_GT(partial, 8);
+}
+
 }  // namespace
 }  // namespace clshade

@@ -337,6 +337,20 @@ TEST(SceneJson, InlineMeshGetsSmoothNormals) {
   EXPECT_EQ(m.normals, (std::vector<float>{0, 0, 1, 0, 0, 1, 0, 0, 1}));  // CCW in xy: +z
 }
 
+TEST(SceneJson, OutputSamples) {
+  EXPECT_EQ(parse_scene(kBase, Limits{}).outputs.samples, 1);
+  for (int n : {1, 4, 9, 16})
+    EXPECT_EQ(parse_scene(patched(R"({"outputs":{"samples":)" + std::to_string(n) + "}}"), Limits{}).outputs.samples, n);
+  for (const char* bad : {"0", "2", "3", "8", "25", "4.5", "\"4\"", "-4", "true"}) {
+    try {
+      parse_scene(patched(std::string(R"({"outputs":{"samples":)") + bad + "}}"), Limits{});
+      ADD_FAILURE() << bad;
+    } catch (const RequestError& e) {
+      EXPECT_EQ(std::string(e.what()), "/outputs/samples: must be 1, 4, 9 or 16") << bad;
+    }
+  }
+}
+
 TEST(SceneJson, InlineMeshVertexColors) {
   const Scene s = parse_scene(
       with_object(R"({"mesh":{"positions":[0,0,0,1,0,0,0,1,0],"indices":[0,1,2],"colors":[1,0,0,0,0.5,0,0,0,2]}})"),
