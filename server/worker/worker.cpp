@@ -24,7 +24,7 @@
 #include "render/scene/projection.h"
 #include "render/scenarios/scenarios.h"
 #include "render/scene/scene_json.h"
-#include "server/backend.h"
+#include "render/backend.h"
 #include "server/config.h"
 #include "server/drake/drake_protocol.h"
 #include "server/worker/shade_gbuffer.h"
@@ -101,6 +101,13 @@ struct Worker {
 
 std::vector<std::uint8_t> to_bytes(const std::string& s) { return {s.begin(), s.end()}; }
 std::string to_string(const std::vector<std::uint8_t>& v) { return {v.begin(), v.end()}; }
+
+// Plane memory a worker keeps between requests for the next one's frames (Renderer::recycle): a
+// quarter of its memory limit, or 1 GiB without one. The pool holds what the largest recent
+// request needed, never more than this.
+std::size_t frame_pool_bytes(const Worker& w) {
+  return w.memory_limit > 0 ? std::size_t(w.memory_limit / 4) : std::size_t(1) << 30;
+}
 
 void apply_memory_limit(std::uint64_t bytes) {
   rlimit core{0, 0};
@@ -252,7 +259,7 @@ Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, co
     target = &one;
   }
   PhaseTimes times;
-  const std::vector<Frame> frames = w.renderer->render(*target, &times);
+  std::vector<Frame> frames = w.renderer->render(*target, &times);
   const auto t2 = std::chrono::steady_clock::now();
   Out<proto::RenderReply> out;
   out.payload = encode_image(frames, target->outputs, target->batch, req.accept);
@@ -264,6 +271,7 @@ Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, co
   r.frames = frames.size();
   r.triangles = scene_triangles(*target) * frames.size();
   r.pixels = std::uint64_t(target->width) * std::uint64_t(target->height) * frames.size();
+  w.renderer->recycle(std::move(frames), frame_pool_bytes(w));  // the next request's frames reuse this memory
   r.backend = w.renderer->backend_name();
   r.device = w.renderer->device_name();
   r.encoding = req.accept;
@@ -455,7 +463,10 @@ void start(Worker& w, const WireMessage& message) {
   w.test_hooks = init.test_hooks;
   w.memory_limit = init.memory_limit_bytes;
   apply_memory_limit(w.memory_limit);
-  w.renderer = make_backend(init.backend, init.cl_device);
+  BackendChoice backend;
+  backend.backend = init.backend;
+  backend.cl_device = init.cl_device;
+  w.renderer = make_renderer(backend);
   DrakeOptions drake;
   drake.rig = init.drake.lights.empty() ? default_drake_rig() : parse_light_rig(init.drake.lights, w.limits);
   drake.depth = init.drake.depth == "png16" ? DrakeDepthFormat::png16 : DrakeDepthFormat::tiff32;
