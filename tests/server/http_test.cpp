@@ -350,6 +350,19 @@ json test_scene(int w = 48, int h = 32, int frames = 1, const std::string& shadi
   return s;
 }
 
+// The /v1/shade body that relights a G-buffer of test_scene(): the scene's camera, lights and
+// materials, object ids 0 and 1 as its two objects, the given outputs.
+json relight_request(const json& scene, const std::string& gbuffer_id, const json& outputs) {
+  return {{"gbuffer", gbuffer_id},
+          {"camera", scene["camera"]},
+          {"lights", scene["lights"]},
+          {"materials", scene["materials"]},
+          {"object_materials", {"gold", "blue"}},
+          {"ambient", scene["ambient"]},
+          {"background", scene["background"]},
+          {"outputs", outputs}};
+}
+
 std::vector<Frame> decode(const std::string& body) {
   return decode_exr(std::vector<std::uint8_t>(body.begin(), body.end()), ExrReadPolicy{});
 }
@@ -1197,14 +1210,7 @@ TEST_F(HttpTest, RelightStoredFormCacheRigsAndBadInput) {
   const std::string hex = id.substr(7);
   EXPECT_TRUE(fs::exists(server_->store() + "/gbuffers/" + hex + ".gbuf")) << "the ready-to-shade form is stored";
   EXPECT_FALSE(fs::exists(server_->store() + "/gbuffers/" + hex + ".exr")) << "the EXR itself is not kept";
-  const json shade = {{"gbuffer", id},
-                      {"camera", scene["camera"]},
-                      {"lights", scene["lights"]},
-                      {"materials", scene["materials"]},
-                      {"object_materials", {"gold", "blue"}},
-                      {"ambient", scene["ambient"]},
-                      {"background", scene["background"]},
-                      {"outputs", {{"channels", {"rgba", "id"}}, {"pixel_type", "float"}}}};
+  const json shade = relight_request(scene, id, {{"channels", {"rgba", "id"}}, {"pixel_type", "float"}});
   // Two workers: within three requests some worker sees the G-buffer a second time.
   int hits = 0, misses = 0;
   for (int i = 0; i < 3; ++i) {
@@ -1630,15 +1636,8 @@ TEST_F(HttpTenants, GbuffersAreOwnedAndRelightNeedsYourOwn) {
   expect_as_missing(beta.Get("/v1/gbuffers/" + id), beta.Get("/v1/gbuffers/" + missing), "GET of another's G-buffer");
   expect_as_missing(beta.Delete("/v1/gbuffers/" + id), beta.Delete("/v1/gbuffers/" + missing),
                     "DELETE of another's G-buffer");
-  const json shade = {{"gbuffer", id},
-                      {"camera", scene["camera"]},
-                      {"lights", scene["lights"]},
-                      {"materials", scene["materials"]},
-                      {"object_materials", {"gold", "blue"}},
-                      {"ambient", scene["ambient"]},
-                      {"background", scene["background"]},
-                      {"shading", "phong"},
-                      {"outputs", {{"channels", {"rgba"}}, {"pixel_type", "float"}}}};
+  json shade = relight_request(scene, id, {{"channels", {"rgba"}}, {"pixel_type", "float"}});
+  shade["shading"] = "phong";
   json shade_missing = shade;
   shade_missing["gbuffer"] = missing;
   auto own = alpha.Post("/v1/shade", shade.dump(), "application/json");
