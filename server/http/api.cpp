@@ -591,11 +591,13 @@ ApiResponse Api::post_job(const ApiRequest& req, const Params&) {
   const auto a = pool_.call(check, req.body, config_.render_timeout_s, true);
   slot.reset();
   if (!a.ok()) return from_worker(a);
-  // The job holds its meshes until it finishes (a DELETE by their owner meanwhile does not break it);
-  // the references are written before the job can start.
+  // The job holds its meshes (or its G-buffer) until it finishes (a DELETE by their owner meanwhile
+  // does not break it); the references are written before the job can start.
   const std::string id = new_job_id();
   for (const std::string& hex : a.reply.meshes) store_.hold(job_holder(id), "meshes", hex);
-  const Jobs::Submitted s = jobs_.submit(req.body, a.reply, test_hook(req), req.principal->tenant, id);
+  for (const std::string& hex : a.reply.gbuffers) store_.hold(job_holder(id), "gbuffers", hex);
+  const JobKind kind = a.reply.relight ? JobKind::relight : JobKind::render;
+  const Jobs::Submitted s = jobs_.submit(kind, req.body, a.reply, test_hook(req), req.principal->tenant, id);
   if (s.status != Jobs::Submitted::Status::ok) store_.release_all(job_holder(id));
   if (s.status == Jobs::Submitted::Status::full) return busy("queue_full", "the job queue is full; retry later");
   if (s.status == Jobs::Submitted::Status::unavailable)

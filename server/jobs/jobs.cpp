@@ -69,10 +69,13 @@ const char* job_state_name(JobState s) {
   return "?";
 }
 
+const char* job_kind_name(JobKind k) { return k == JobKind::relight ? "relight" : "render"; }
+
 json JobRecord::to_json() const {
   json t = json::object();
   for (const auto& [phase, ms] : timings) t[phase] = ms;
   json j = {{"id", id},
+            {"kind", job_kind_name(kind)},
             {"state", job_state_name(state)},
             {"frames_done", frames_done},
             {"frames_total", frames_total},
@@ -103,6 +106,42 @@ std::string job_frame_path(const Store& store, const std::string& id, int n) {
 
 std::string job_result_path(const Store& store, const std::string& id) { return job_dir(store, id) + "/result.exr"; }
 
+std::string job_body_path(const Store& store, const std::string& id, JobKind kind) {
+  return job_dir(store, id) + (kind == JobKind::relight ? "/relight.json" : "/scene.json");
+}
+
+bool read_job_body(const Store& store, const std::string& id, JobKind* kind, std::string* body) {
+  for (JobKind k : {JobKind::render, JobKind::relight})
+    if (read_whole_file(job_body_path(store, id, k), *body, 1ull << 34)) {
+      *kind = k;
+      return true;
+    }
+  return false;
+}
+
+Answer<protocol::RenderReply> call_job_frame(WorkerPool& pool, JobKind kind, const std::string& body, int n,
+                                             const std::string& id, const std::string& hook, bool held,
+                                             double timeout_s, const std::function<bool()>& cancelled) {
+  // The meshes or G-buffer the job held at submit (jobs stored before tenants carry none and are not checked).
+  std::vector<std::string> holders;
+  if (held) holders = {job_holder(id)};
+  if (kind == JobKind::relight) {
+    protocol::ShadeRequest req;
+    req.rig = n;
+    req.accept = protocol::ImageEncoding::exr;
+    req.hook = hook;
+    req.holders = std::move(holders);
+    return pool.call(req, body, timeout_s, false, cancelled);
+  }
+  protocol::RenderRequest req;
+  req.frame = n;
+  req.accept = protocol::ImageEncoding::exr;
+  req.cache_key = id;
+  req.hook = hook;
+  req.holders = std::move(holders);
+  return pool.call(req, body, timeout_s, false, cancelled);
+}
+
 JobManager::JobManager(Store& store, WorkerPool& pool, Metrics& metrics, JobOptions options)
     : Jobs(store), pool_(pool), metrics_(metrics), options_(options) {}
 
@@ -120,6 +159,7 @@ void JobManager::persist(const JobRecord& r) {
   j["outputs"] = protocol::outputs_to_json(r.outputs);
   j["hook"] = r.hook;
   j["tenant"] = r.tenant;
+  j["kind"] = job_kind_name(r.kind);
   try {
     write_file_atomic(dir(r.id) + "/job.json", j.dump(), store_.tmp_dir());
   } catch (const std::exception& e) {
@@ -135,6 +175,7 @@ bool JobManager::read_record(const std::string& id, JobRecord* out) const {
     JobRecord r;
     r.id = id;
     if (!parse_job_state(j.at("state").get<std::string>(), &r.state)) return false;
+    r.kind = j.value("kind", std::string("render")) == "relight" ? JobKind::relight : JobKind::render;
     r.frames_total = j.at("frames_total").get<int>();
     r.frames_done = j.value("frames_done", 0);
     r.created = j.value("created", std::string());
@@ -229,19 +270,20 @@ void JobManager::stop(Clock::time_point deadline) {
   killer.join();
 }
 
-Jobs::Submitted JobManager::submit(const std::string& scene, const protocol::SceneCheckReply& check,
+Jobs::Submitted JobManager::submit(JobKind kind, const std::string& body, const protocol::SceneCheckReply& check,
                                    const std::string& hook, const std::string& tenant, const std::string& id) {
   std::unique_lock<std::mutex> lock(mu_);
   if (static_cast<int>(queue_.size()) >= options_.max_queued) return {Submitted::Status::full, {}, {}};
   JobRecord r;
   r.id = id;
+  r.kind = kind;
   r.tenant = tenant;
-  r.frames_total = static_cast<int>(check.frames);  // at most --max-cameras
+  r.frames_total = static_cast<int>(check.frames);  // at most --max-cameras, or --max-rigs
   r.outputs = check.outputs;
   r.created = now_utc();
   r.hook = hook;
   fs::create_directories(dir(r.id) + "/frames");
-  write_file_atomic(dir(r.id) + "/scene.json", scene, store_.tmp_dir());
+  write_file_atomic(job_body_path(store_, r.id, kind), body, store_.tmp_dir());
   persist(r);
   jobs_[r.id] = r;
   queue_.push_back(r.id);
@@ -377,7 +419,8 @@ void JobManager::run_job(const std::string& id) {
     const auto it = cancel_.find(id);
     return it != cancel_.end() && it->second;
   };
-  if (!read_whole_file(dir(id) + "/scene.json", scene, 1ull << 34)) {
+  JobKind kind = JobKind::render;
+  if (!read_job_body(store_, id, &kind, &scene)) {
     finish(JobState::failed, {{"error", "internal_error"}, {"message", "the job's scene is missing from the store"}});
     return;
   }
@@ -409,14 +452,8 @@ void JobManager::run_job(const std::string& id) {
     if (cancel_requested()) return finish(JobState::cancelled, nullptr);
     if (stopping_) return finish(JobState::queued, nullptr);
     if (file_exists(frame_path(id, n))) continue;
-    protocol::RenderRequest req;
-    req.frame = n;
-    req.accept = protocol::ImageEncoding::exr;
-    req.cache_key = id;
-    req.hook = snapshot.hook;
-    // The meshes the job held at submit (jobs stored before tenants carry none and are not checked).
-    if (!snapshot.tenant.empty()) req.holders = {job_holder(id)};
-    const auto a = pool_.call(req, scene, options_.frame_timeout_s, false, cancelled);
+    const auto a = call_job_frame(pool_, kind, scene, n, id, snapshot.hook, !snapshot.tenant.empty(),
+                                  options_.frame_timeout_s, cancelled);
     if (!a.ok()) return fail_from(a.error, a.refused);
     try {
       write_file_atomic(frame_path(id, n), a.payload, store_.tmp_dir());

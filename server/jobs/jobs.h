@@ -1,6 +1,7 @@
 // Background batch jobs (POST /v1/jobs): the Jobs interface the API talks to, and JobManager, the
-// one-machine implementation (the default): persisted under store/jobs/<id>/ (job.json, scene.json,
-// frames/<n>.exr, result.exr; every file written to a temp name and renamed). Frames render one
+// one-machine implementation (the default): persisted under store/jobs/<id>/ (job.json, scene.json or
+// relight.json, frames/<n>.exr, result.exr; every file written to a temp name and renamed). Frames
+// (cameras of a scene, or rigs of a relight body) render one
 // worker call each, so progress is visible, a cancel stops between or inside frames, and after a
 // restart (even kill -9) finished frames are kept and unfinished jobs run again from where they were.
 // The other implementation, RedisJobs (redis_jobs.h, --queue), spreads jobs over every replica.
@@ -25,12 +26,16 @@
 namespace clshade::server {
 
 enum class JobState { queued, running, done, failed, cancelled };
+// What a job's frames are: cameras of a scene (render) or rigs of a /v1/shade body (relight).
+enum class JobKind { render, relight };
+const char* job_kind_name(JobKind k);
 const char* job_state_name(JobState s);
 bool parse_job_state(const std::string& s, JobState* out);  // false when `s` names no state
 std::string new_job_id();  // job-<32 random hex>
 
 struct JobRecord {
   std::string id;
+  JobKind kind = JobKind::render;
   JobState state = JobState::queued;
   int frames_total = 0;
   int frames_done = 0;
@@ -59,6 +64,15 @@ std::string job_dir(const Store& store, const std::string& id);
 std::string job_frame_path(const Store& store, const std::string& id, int n);
 std::string job_result_path(const Store& store, const std::string& id);
 bool valid_job_id(const std::string& id);  // job-<32 lower-case hex>
+// The job's body in the store: scene.json (render) or relight.json (relight).
+std::string job_body_path(const Store& store, const std::string& id, JobKind kind);
+// Reads the body and its kind (from which of the two files is there); false when neither is.
+bool read_job_body(const Store& store, const std::string& id, JobKind* kind, std::string* body);
+// Renders frame `n` of a job on a worker (a camera, or a rig): the encoded single-part EXR. A job
+// submitted by a tenant (`held`) names only what job_holder(id) holds.
+Answer<protocol::RenderReply> call_job_frame(WorkerPool& pool, JobKind kind, const std::string& body, int n,
+                                             const std::string& id, const std::string& hook, bool held,
+                                             double timeout_s, const std::function<bool()>& cancelled);
 
 // What the API needs from a job queue. get/list/cancel/submit may throw JobsUnavailable.
 class Jobs {
@@ -75,9 +89,9 @@ class Jobs {
     JobRecord job;       // ok
     std::string reason;  // unavailable: why (for the 503's message)
   };
-  // Persists and queues a validated scene. `check` is the worker's scene_check answer.
+  // Persists and queues a validated scene or relight body. `check` is the worker's scene_check answer.
   // `id` is new_job_id(), made by the caller (which writes the job's store references under it first).
-  virtual Submitted submit(const std::string& scene, const protocol::SceneCheckReply& check,
+  virtual Submitted submit(JobKind kind, const std::string& body, const protocol::SceneCheckReply& check,
                            const std::string& hook, const std::string& tenant, const std::string& id) = 0;
   virtual std::optional<JobRecord> get(const std::string& id) = 0;
   virtual std::vector<JobRecord> list() = 0;
@@ -119,8 +133,8 @@ class JobManager : public Jobs {
   void stop(Clock::time_point deadline) override;
 
   // Full: the queue holds max_queued jobs.
-  Submitted submit(const std::string& scene, const protocol::SceneCheckReply& check, const std::string& hook,
-                   const std::string& tenant, const std::string& id) override;
+  Submitted submit(JobKind kind, const std::string& body, const protocol::SceneCheckReply& check,
+                   const std::string& hook, const std::string& tenant, const std::string& id) override;
   std::optional<JobRecord> get(const std::string& id) override;
   std::vector<JobRecord> list() override;
   std::optional<JobRecord> cancel(const std::string& id) override;

@@ -59,6 +59,7 @@ Failure failure_of(CallError error, const std::optional<protocol::ErrorReply>& r
 // What one runner thread keeps between tasks: the scene of the job it rendered last.
 struct RedisJobs::RunnerCache {
   std::string job, scene;
+  JobKind kind = JobKind::render;
 };
 
 RedisJobs::RedisJobs(Store& store, WorkerPool& pool, Metrics& metrics, RedisJobsOptions options)
@@ -114,11 +115,12 @@ std::string RedisJobs::unavailable() const {
   return st.up ? std::string() : st.reason;
 }
 
-Jobs::Submitted RedisJobs::submit(const std::string& scene, const protocol::SceneCheckReply& check,
+Jobs::Submitted RedisJobs::submit(JobKind kind, const std::string& scene, const protocol::SceneCheckReply& check,
                                   const std::string& hook, const std::string& tenant, const std::string& id) {
   if (const std::string down = unavailable(); !down.empty()) return {Submitted::Status::unavailable, {}, down};
   JobRecord r;
   r.id = id;
+  r.kind = kind;
   r.tenant = tenant;
   r.frames_total = static_cast<int>(check.frames);
   r.outputs = check.outputs;
@@ -134,7 +136,7 @@ Jobs::Submitted RedisJobs::submit(const std::string& scene, const protocol::Scen
     fs::remove_all(dir, ec);
   };
   try {
-    write_file_atomic(dir + "/scene.json", scene, store_.tmp_dir());
+    write_file_atomic(job_body_path(store_, r.id, kind), scene, store_.tmp_dir());
   } catch (...) {
     remove_dir();
     throw;
@@ -162,6 +164,8 @@ Jobs::Submitted RedisJobs::submit(const std::string& scene, const protocol::Scen
 JobRecord RedisJobs::to_record(const QueueJob& j) const {
   JobRecord r;
   r.id = j.id;
+  // The kind is the body's file name in the shared store (Redis holds no copy of it).
+  r.kind = file_exists(job_body_path(store_, j.id, JobKind::relight)) ? JobKind::relight : JobKind::render;
   if (!parse_job_state(j.state, &r.state))
     throw JobsUnavailable("job " + j.id + " has the unknown state \"" + j.state.substr(0, 32) + "\" in Redis");
   r.frames_total = j.frames_total;
@@ -258,7 +262,7 @@ json RedisJobs::describe() const {
 bool RedisJobs::load_scene(RunnerCache& cache, const std::string& id) {
   if (cache.job == id) return true;
   cache.job.clear();
-  if (!read_whole_file(job_dir(store_, id) + "/scene.json", cache.scene, 1ull << 34)) return false;
+  if (!read_job_body(store_, id, &cache.kind, &cache.scene)) return false;
   cache.job = id;
   return true;
 }
@@ -365,13 +369,8 @@ void RedisJobs::run_frames(QueueRunner& q, const QueueTask& task, const QueueRun
       q.release(task);
       return;
     }
-    protocol::RenderRequest req;
-    req.frame = n;
-    req.accept = protocol::ImageEncoding::exr;
-    req.cache_key = task.job;
-    req.hook = b.hook;
-    if (!b.tenant.empty()) req.holders = {job_holder(task.job)};  // the meshes it held at submit
-    const auto a = pool_.call(req, cache.scene, options_.frame_timeout_s, false, cancelled);
+    const auto a = call_job_frame(pool_, cache.kind, cache.scene, n, task.job, b.hook, !b.tenant.empty(),
+                                  options_.frame_timeout_s, cancelled);
     if (abandoned) {
       q.release(task);  // the job is finished: release() drops the entry
       return;

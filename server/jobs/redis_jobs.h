@@ -36,7 +36,7 @@ class RedisJobs : public Jobs {
   void stop(Clock::time_point deadline) override;
 
   // Unavailable when the last probe failed or Redis fails now; then nothing is left in the store.
-  Submitted submit(const std::string& scene, const protocol::SceneCheckReply& check, const std::string& hook,
+  Submitted submit(JobKind kind, const std::string& scene, const protocol::SceneCheckReply& check, const std::string& hook,
                    const std::string& tenant, const std::string& id) override;
   std::optional<JobRecord> get(const std::string& id) override;
   std::vector<JobRecord> list() override;
@@ -53,7 +53,7 @@ class RedisJobs : public Jobs {
   void run_frames(QueueRunner& q, const QueueTask& task, const QueueRunner::Begin& b, RunnerCache& cache);
   // Assembles the result of a job whose frames are all stored (idempotent: written by rename).
   void assemble(QueueRunner& q, const QueueTask& task, const Outputs& outputs, int frames_total);
-  bool load_scene(RunnerCache& cache, const std::string& id);  // the job's scene.json, kept per runner
+  bool load_scene(RunnerCache& cache, const std::string& id);  // the job's body (scene or relight), kept per runner
   void pause(double seconds);                                   // sleeps unless stopping
   JobRecord to_record(const QueueJob& j) const;
 

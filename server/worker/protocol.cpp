@@ -331,7 +331,8 @@ bool from_json(const json& j, SceneCheckRequest& out, std::string& why) {
 json to_json(const SceneCheckReply& r) {
   return {{"frames", r.frames},       {"width", r.width},   {"height", r.height},
           {"batch", r.batch},         {"triangles", r.triangles}, {"lights", r.lights},
-          {"pixels", r.pixels},       {"outputs", outputs_to_json(r.outputs)}, {"meshes", r.meshes}};
+          {"pixels", r.pixels},       {"outputs", outputs_to_json(r.outputs)}, {"meshes", r.meshes},
+          {"relight", r.relight},     {"gbuffers", r.gbuffers}};
 }
 bool from_json(const json& j, SceneCheckReply& out, std::string& why) {
   return guarded(why, [&] {
@@ -346,6 +347,8 @@ bool from_json(const json& j, SceneCheckReply& out, std::string& why) {
     r.pixels = f.u64("pixels");
     r.outputs = read_outputs(f.at("outputs"), "/outputs");
     r.meshes = f.strings("meshes");
+    r.relight = f.boolean("relight");
+    r.gbuffers = f.strings("gbuffers");
     out = std::move(r);
   });
 }
@@ -400,7 +403,7 @@ bool from_json(const json& j, RenderReply& out, std::string& why) {
 }
 
 json to_json(const ShadeRequest& r) {
-  return {{"accept", encoding_name(r.accept)}, {"hook", r.hook}, {"holders", r.holders}};
+  return {{"accept", encoding_name(r.accept)}, {"hook", r.hook}, {"holders", r.holders}, {"rig", r.rig}};
 }
 bool from_json(const json& j, ShadeRequest& out, std::string& why) {
   return guarded(why, [&] {
@@ -409,6 +412,7 @@ bool from_json(const json& j, ShadeRequest& out, std::string& why) {
     r.accept = encoding_from(f, "accept");
     r.hook = f.str("hook");
     r.holders = f.strings("holders");
+    r.rig = f.i64("rig");
     out = std::move(r);
   });
 }

@@ -79,7 +79,7 @@ struct MeshImportRequest {
   std::string hook;             // test hook (--test-hooks only), empty for none
 };
 
-// --- scene_check: payload = scene JSON; validated and costed, not rendered ----------------------
+// --- scene_check: payload = scene JSON or a /v1/shade body; validated and costed, not rendered --
 struct SceneCheckReply {
   std::uint64_t frames = 0;
   int width = 0, height = 0;
@@ -87,6 +87,9 @@ struct SceneCheckReply {
   std::uint64_t triangles = 0, lights = 0, pixels = 0;
   Outputs outputs;
   std::vector<std::string> meshes;  // the stored meshes the scene names (64-hex sha256 each, no repeats)
+  // The payload was a /v1/shade body (a top-level "gbuffer"): a relight job, frames = its rigs.
+  bool relight = false;
+  std::vector<std::string> gbuffers;  // relight: the stored G-buffer the body names (64-hex sha256)
 };
 // `holders`, here and in render and shade: the store reference holders (Store::tenant_holder,
 // job_holder) of which one must hold each stored mesh / G-buffer the request names; a blob no
@@ -143,6 +146,7 @@ struct ShadeRequest {
   ImageEncoding accept = ImageEncoding::exr;
   std::string hook;
   std::vector<std::string> holders;  // see SceneCheckRequest
+  std::int64_t rig = -1;  // -1: every rig; n: only rig n, as a single-part image (a relight job's frame)
 };
 
 // --- preview: one stored EXR -> PNG (reply payload) ----------------------------------------------

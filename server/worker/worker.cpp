@@ -259,7 +259,37 @@ Out<proto::MeshImportReply> op_mesh_import(Worker& w, const proto::MeshImportReq
   return out;
 }
 
+Out<proto::SceneCheckReply> check_relight(Worker& w, const proto::SceneCheckRequest& req, const std::string& payload);
+
+// True when `text` is a JSON object with a top-level "gbuffer" key (a /v1/shade body). A SAX pass
+// that builds nothing and stops at that key; malformed text is false (parse_scene then names the fault).
+bool is_relight_body(const std::string& text) {
+  struct Sniff : json::json_sax_t {
+    int depth = 0;
+    bool found = false;
+    bool null() override { return true; }
+    bool boolean(bool) override { return true; }
+    bool number_integer(number_integer_t) override { return true; }
+    bool number_unsigned(number_unsigned_t) override { return true; }
+    bool number_float(number_float_t, const string_t&) override { return true; }
+    bool string(string_t&) override { return true; }
+    bool binary(binary_t&) override { return true; }
+    bool start_object(std::size_t) override { return ++depth, true; }
+    bool end_object() override { return --depth, true; }
+    bool start_array(std::size_t) override { return ++depth, true; }
+    bool end_array() override { return --depth, true; }
+    bool key(string_t& k) override {
+      found = depth == 1 && k == "gbuffer";
+      return !found;  // stop at the key
+    }
+    bool parse_error(std::size_t, const std::string&, const json::exception&) override { return false; }
+  } sniff;
+  json::sax_parse(text, &sniff, json::input_format_t::json, false);
+  return sniff.found;
+}
+
 Out<proto::SceneCheckReply> op_scene_check(Worker& w, const proto::SceneCheckRequest& req, const std::string& payload) {
+  if (is_relight_body(payload)) return check_relight(w, req, payload);
   const auto scene = load_scene(w, payload, "", req.holders);
   const Scene& s = *scene;
   Out<proto::SceneCheckReply> out;
@@ -431,23 +461,60 @@ GBufferCache::Entry find_gbuffer(Worker& w, const std::string& hex, bool* hit) {
   return e;
 }
 
+// A /v1/shade body parsed once with the contract's rules, and its G-buffer: the size comes from the
+// cache or the store (no EXR decode: it was decoded at upload).
+struct ParsedRelight {
+  RelightRequest request;
+  std::shared_ptr<const GBuffer> gbuffer;
+  GBufferFacts facts;
+  bool hit = false;  // the G-buffer came from the worker's cache
+};
+ParsedRelight parse_relight_body(Worker& w, const std::string& payload, const std::vector<std::string>& holders) {
+  ParsedRelight p;
+  p.request = parse_relight(payload, w.limits, [&](const std::string& hex) {
+    // Tenancy first: a G-buffer in this worker's memory is still only for the tenants holding it.
+    if (!holders.empty() && !held_by_any(w.store, holders, "gbuffers", hex))
+      throw RequestError("/gbuffer", "no G-buffer with this id (upload it to /v1/gbuffers first)");
+    const GBufferCache::Entry e = find_gbuffer(w, hex, &p.hit);
+    p.gbuffer = e.gbuffer;
+    p.facts = e.facts;
+    return GBufferSize{p.gbuffer->width, p.gbuffer->height};
+  });
+  return p;
+}
+
+// A relight job's submission: the body checked as /v1/shade checks it (relight_setups included), not shaded.
+Out<proto::SceneCheckReply> check_relight(Worker& w, const proto::SceneCheckRequest& req, const std::string& payload) {
+  const ParsedRelight p = parse_relight_body(w, payload, req.holders);
+  (void)relight_setups(p.request, p.facts);  // object_materials vs the G-buffer's ids, channels it lacks
+  Out<proto::SceneCheckReply> out;
+  auto& r = out.reply;
+  r.frames = p.request.rigs.size();
+  r.width = p.gbuffer->width;
+  r.height = p.gbuffer->height;
+  r.batch = p.request.batch;
+  for (const RelightRig& rig : p.request.rigs) r.lights = std::max<std::uint64_t>(r.lights, rig.scene.lights.size());
+  r.pixels = std::uint64_t(r.width) * std::uint64_t(r.height) * r.frames;
+  r.outputs = p.request.rigs.at(0).scene.outputs;
+  r.relight = true;
+  r.gbuffers = {p.request.gbuffer};
+  return out;
+}
+
 Out<proto::RenderReply> op_shade(Worker& w, const proto::ShadeRequest& req, const std::string& payload) {
   const auto t0 = std::chrono::steady_clock::now();
-  // The request is parsed once with the contract's rules; the G-buffer's size comes from the cache
-  // or the store (no EXR decode: it was decoded at upload).
-  bool hit = false;
-  std::shared_ptr<const GBuffer> gp;
-  GBufferFacts facts;
-  const RelightRequest rr = parse_relight(payload, w.limits, [&](const std::string& hex) {
-    // Tenancy first: a G-buffer in this worker's memory is still only for the tenants holding it.
-    if (!req.holders.empty() && !held_by_any(w.store, req.holders, "gbuffers", hex))
-      throw RequestError("/gbuffer", "no G-buffer with this id (upload it to /v1/gbuffers first)");
-    const GBufferCache::Entry e = find_gbuffer(w, hex, &hit);
-    gp = e.gbuffer;
-    facts = e.facts;
-    return GBufferSize{gp->width, gp->height};
-  });
-  const GBuffer& g = *gp;
+  ParsedRelight p = parse_relight_body(w, payload, req.holders);
+  RelightRequest& rr = p.request;
+  if (req.rig >= 0) {  // a relight job's frame: one rig, one part
+    if (static_cast<std::uint64_t>(req.rig) >= rr.rigs.size()) throw Failure{404, "not_found", "no such rig", ""};
+    RelightRig one = std::move(rr.rigs[static_cast<std::size_t>(req.rig)]);
+    rr.rigs.clear();
+    rr.rigs.push_back(std::move(one));
+    rr.batch = false;
+  }
+  const bool hit = p.hit;
+  const GBufferFacts& facts = p.facts;
+  const GBuffer& g = *p.gbuffer;
   const auto t1 = std::chrono::steady_clock::now();
   run_hook(w, req.hook);
   PhaseTimes times;

@@ -4,7 +4,8 @@ always), three clshade-server replicas with --queue sharing one --store, and a f
 replica (--queue-consume=0). Checks, in order:
   1. a 96-frame job submitted to A is rendered by all three (each one's clshade_frames_rendered_total
      grows, the job's per-replica counts sum to 96), polled through B, fetched through C; its result is
-     byte-identical to a single-replica render of the same scene (no --queue, its own store);
+     byte-identical to a single-replica render of the same scene (no --queue, its own store); a
+     relight job (9 rigs) likewise;
   2. Redis down at submit: 503 + Retry-After, nothing new in the store, /readyz 503 naming the queue,
      a synchronous render still 200; Redis back: /readyz 200;
   3. Redis killed (-9) mid-job and restarted on the same AOF data: the job finishes, every frame;
@@ -325,6 +326,32 @@ def main():
               f"the 96-part result differs from the single-replica render ({len(cluster_result)} vs "
               f"{len(single_result)} bytes)")
         log(f"result: {len(cluster_result)} bytes, identical to the single-replica render")
+
+        # 1b. a relight job (a /v1/shade body, frames = rigs) over the replicas == the same job on one
+        gscene = json.loads(scene(1, 32))
+        gscene["camera"] = gscene.pop("cameras")[0]
+        gscene["outputs"] = {"channels": ["rgba", "p", "n", "id"], "pixel_type": "float"}
+        status, _, gexr = http("POST", a.base + "/v1/render", json.dumps(gscene).encode(),
+                               {"Content-Type": "application/json"})
+        check(status == 200, f"G-buffer render: {status}")
+        for r in (a, single):
+            status, _, reply = http("POST", r.base + "/v1/gbuffers", gexr, {"Content-Type": "image/x-exr"})
+            check(status in (200, 201), f"G-buffer upload to {r.name}: {status} {reply[:200]!r}")
+        gid = json.loads(reply)["id"]
+        rigs = [{"name": f"r{i}", "lights": [{"type": "point", "position": [2 - i * 0.5, 4, 3], "intensity": 1.0}]}
+                for i in range(9)]
+        relight = json.dumps({"gbuffer": gid, "camera": gscene["camera"], "materials": gscene["materials"],
+                              "object_materials": ["gold", "blue"], "rigs": rigs,
+                              "outputs": {"channels": ["rgba"], "pixel_type": "float"}})
+        rjob = submit(a, relight)
+        rj = wait_job(b, rjob, 120)
+        check(rj["state"] == "done" and rj["frames_done"] == 9 and rj["kind"] == "relight", f"relight job: {rj}")
+        srjob = submit(single, relight)
+        check(wait_job(single, srjob, 120)["state"] == "done", "single-replica relight job")
+        relit = http("GET", f"{c.base}/v1/jobs/{rjob}/result", timeout=60)[2]
+        check(relit == http("GET", f"{single.base}/v1/jobs/{srjob}/result", timeout=60)[2],
+              "the 9-rig relight result differs from the single-replica one")
+        log(f"relight job: 9 rigs over {sorted(rj['replicas'])}, result identical to the single replica's")
 
         # 2. Redis down at submit
         redis.kill9()

@@ -1310,6 +1310,89 @@ TEST_F(HttpTest, RelightStoredFormCacheRigsAndBadInput) {
       << a->body;
 }
 
+// A relight body as a job: frames are rigs, the result the multi-part EXR /v1/shade answers, each
+// frame its rig's part; progress, cancel and refusals at submit as for render jobs.
+TEST_F(HttpTest, RelightJobRigsAsFrames) {
+  auto c = client();
+  json scene = test_scene(24, 16);
+  scene["outputs"] = {{"channels", {"rgba", "p", "n", "id"}}, {"pixel_type", "float"}};
+  auto r = post_json("/v1/render", scene);
+  ASSERT_EQ(r->status, 200) << r->body;
+  auto up = c.Post("/v1/gbuffers", r->body, "image/x-exr");
+  ASSERT_EQ(up->status, 201) << up->body;
+  const std::string gid = body_json(up).value("id", std::string());
+  json body = relight_request(scene, gid, {{"channels", {"rgba", "id"}}, {"pixel_type", "float"}});
+  const json dim = json::array({{{"type", "directional"}, {"direction", {0, -1, 0}}, {"intensity", 0.3}}});
+  body["rigs"] = json::array({{{"name", "key"}}, {{"name", "dim"}, {"lights", dim}}, {{"ambient", {0.2, 0.1, 0.0}}}});
+  r = post_json("/v1/shade", body);
+  ASSERT_EQ(r->status, 200) << r->body;
+  const std::vector<Frame> want = decode(r->body);
+  ASSERT_EQ(want.size(), 3u);
+
+  r = post_json("/v1/jobs", body);
+  ASSERT_EQ(r->status, 202) << r->body;
+  const json job = body_json(r);
+  const std::string id = job.value("id", std::string());
+  EXPECT_EQ(job.value("kind", std::string()), "relight");
+  EXPECT_EQ(job.value("frames_total", 0), 3);
+  EXPECT_TRUE(fs::exists(server_->store() + "/jobs/" + id + "/relight.json"));
+  const json end = wait_job(c, id);
+  ASSERT_EQ(end.value("state", std::string()), "done") << end.dump();
+  EXPECT_EQ(end.value("frames_done", 0), 3);
+  EXPECT_TRUE(end["timings"].contains("shade")) << end.dump();
+  r = c.Get("/v1/jobs/" + id + "/result");
+  ASSERT_EQ(r->status, 200);
+  const std::vector<std::uint8_t> bytes(r->body.begin(), r->body.end());
+  const std::vector<ExrPartInfo> parts = inspect_exr(bytes);
+  ASSERT_EQ(parts.size(), 3u);
+  EXPECT_EQ(parts[0].string_attributes.at("clshade/rig"), "key");
+  EXPECT_EQ(parts[1].string_attributes.at("clshade/rig"), "dim");
+  EXPECT_EQ(parts[2].string_attributes.at("clshade/rig"), "rig2");
+  const std::vector<Frame> result = decode(r->body);
+  ASSERT_EQ(result.size(), 3u);
+  for (int n = 0; n < 3; ++n) {
+    EXPECT_TRUE(planes_equal(result[n].rgba, want[n].rgba)) << "rig " << n;
+    EXPECT_EQ(result[n].id, want[n].id) << "rig " << n;
+    auto f = c.Get("/v1/jobs/" + id + "/frames/" + std::to_string(n));
+    ASSERT_EQ(f->status, 200);
+    const auto one = decode(f->body);
+    ASSERT_EQ(one.size(), 1u);
+    EXPECT_TRUE(planes_equal(one[0].rgba, want[n].rgba)) << "frame " << n;
+  }
+  EXPECT_FALSE(planes_equal(result[0].rgba, result[1].rgba));
+  r = c.Get("/v1/jobs");
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(body_json(r)["jobs"][0].value("kind", std::string()), "relight");
+
+  // Refused at submit, with the path /v1/shade names: an unknown G-buffer, ids beyond object_materials.
+  json bad = body;
+  bad["gbuffer"] = "sha256:" + std::string(64, 'c');
+  r = post_json("/v1/jobs", bad);
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/gbuffer");
+  bad = body;
+  bad["rigs"][1]["object_materials"] = {"gold"};
+  r = post_json("/v1/jobs", bad);
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/rigs/1/object_materials") << r->body;
+
+  // Cancel between rigs; the job holds its G-buffer while it is unfinished (its owner may delete it).
+  json many = body;
+  many["rigs"] = json::array();
+  for (int i = 0; i < 6; ++i) many["rigs"].push_back(json::object());
+  r = c.Post("/v1/jobs", {{"X-Clshade-Test-Hook", "slow:600"}}, many.dump(), "application/json");
+  ASSERT_EQ(r->status, 202) << r->body;
+  const std::string slow = body_json(r).value("id", std::string());
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  r = c.Delete("/v1/jobs/" + slow);
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(body_json(r).value("state", std::string()), "cancelled") << r->body;
+  const json stopped = wait_job(c, slow, 10);
+  EXPECT_EQ(stopped.value("state", std::string()), "cancelled");
+  EXPECT_LT(stopped.value("frames_done", 99), 6);
+  expect_clean_error(c.Get("/v1/jobs/" + slow + "/result"), 409, "not_ready");
+}
+
 // The CLI's remote mode against a live server.
 TEST_F(HttpTest, CliRemoteMode) {
 #ifndef CLSHADE_CLI_EXE
@@ -1644,6 +1727,20 @@ TEST_F(HttpTenants, GbuffersAreOwnedAndRelightNeedsYourOwn) {
   ASSERT_EQ(own->status, 200) << own->body;
   expect_as_missing(beta.Post("/v1/shade", shade.dump(), "application/json"),
                     beta.Post("/v1/shade", shade_missing.dump(), "application/json"), "relight of another's G-buffer");
+  expect_as_missing(beta.Post("/v1/jobs", shade.dump(), "application/json"),
+                    beta.Post("/v1/jobs", shade_missing.dump(), "application/json"), "relight job on another's G-buffer");
+  // A relight job holds its G-buffer: its owner's DELETE meanwhile does not break it.
+  auto job = alpha.Post("/v1/jobs", {{"X-Clshade-Test-Hook", "slow:300"}}, shade.dump(), "application/json");
+  ASSERT_EQ(job->status, 202) << job->body;
+  const std::string job_id = body_json(job).value("id", std::string());
+  const std::string blob = server_->store() + "/gbuffers/" + id.substr(7) + ".gbuf";
+  EXPECT_EQ(alpha.Delete("/v1/gbuffers/" + id)->status, 204);
+  EXPECT_TRUE(fs::exists(blob)) << "the unfinished job still holds it";
+  const json job_end = wait_job(alpha, job_id);
+  EXPECT_EQ(job_end.value("state", std::string()), "done") << job_end.dump();
+  EXPECT_FALSE(fs::exists(blob)) << "the job finished: nobody holds it any more";
+  up = alpha.Post("/v1/gbuffers", r->body, "image/x-exr");
+  ASSERT_EQ(up->status, 201) << up->body;
   EXPECT_EQ(ops.Post("/v1/shade", shade.dump(), "application/json")->status, 200) << "admins relight anything";
   EXPECT_EQ(ops.Get("/v1/gbuffers/" + id)->status, 200);
   EXPECT_EQ(ops.Delete("/v1/gbuffers/" + id)->status, 204);

@@ -102,8 +102,10 @@ TEST(Protocol, RequestsRoundTrip) {
   EXPECT_EQ(a2.outputs.compression, "piz");
 
   EXPECT_EQ(round_trip(MeshImportRequest{"ply", "crash"}).format, "ply");
-  const ShadeRequest shade2 = round_trip(ShadeRequest{ImageEncoding::png, "", {"tenants/beta"}});
+  const ShadeRequest shade2 = round_trip(ShadeRequest{ImageEncoding::png, "", {"tenants/beta"}, 7});
   EXPECT_EQ(shade2.accept, ImageEncoding::png);
+  EXPECT_EQ(shade2.rig, 7);
+  EXPECT_EQ(round_trip(ShadeRequest{}).rig, -1);
   EXPECT_EQ(shade2.holders, std::vector<std::string>{"tenants/beta"});
   EXPECT_EQ(round_trip(PreviewRequest{"/x.exr"}).file, "/x.exr");
   EXPECT_EQ(round_trip(GbufferImportRequest{"oom"}).hook, "oom");
@@ -147,6 +149,12 @@ TEST(Protocol, RepliesRoundTrip) {
   check.meshes = {std::string(64, 'a')};
   const SceneCheckReply c2 = round_trip(check);
   EXPECT_EQ(c2.meshes, check.meshes);
+  EXPECT_FALSE(c2.relight);
+  check.relight = true;
+  check.gbuffers = {std::string(64, 'b')};
+  const SceneCheckReply c3 = round_trip(check);
+  EXPECT_TRUE(c3.relight);
+  EXPECT_EQ(c3.gbuffers, check.gbuffers);
   EXPECT_EQ(c2.frames, 4u);
   EXPECT_EQ(c2.width, 640);
   EXPECT_TRUE(c2.batch);
