@@ -2,13 +2,14 @@
 # Bounded fuzzing: builds the libFuzzer targets (preset "fuzz": clang, ASan+UBSan) and runs each for
 # FUZZ_SECONDS (default 30) seeded from tests/data/mesh and tests/data/fuzz/<fmt>/; fails on any crash,
 # leak, sanitizer report or timeout. A failing input is left in build/fuzz/artifacts/: fix the bug,
-# then keep the input under tests/data/fuzz/<fmt>/ (mesh_test and scene tests import every stored one).
+# then keep the input under tests/data/fuzz/<fmt>/ (mesh_test, image_decode_test and scene tests read every
+# stored one).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 FUZZ_SECONDS=${FUZZ_SECONDS:-30}
 JOBS=${CLSHADE_JOBS:-$(nproc)}
 BUILD=build/fuzz
-TARGETS=${FUZZ_TARGETS:-"fuzz_obj fuzz_ply fuzz_stl fuzz_gltf fuzz_scene"}
+TARGETS=${FUZZ_TARGETS:-"fuzz_obj fuzz_ply fuzz_stl fuzz_gltf fuzz_image fuzz_scene"}
 
 cmake --preset fuzz >/dev/null
 cmake --build "$BUILD" --target fuzzers -j "$JOBS" 2>&1 | tail -n 3
@@ -29,6 +30,7 @@ for target in $TARGETS; do
   case $fmt in
     gltf) exts="gltf glb" ;;
     scene) exts="json" ;;
+    image) exts="png jpg jpeg" ;;
     *) exts=$fmt ;;
   esac
   for ext in $exts; do

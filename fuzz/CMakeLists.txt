@@ -1,11 +1,14 @@
-# libFuzzer targets (configure with the "fuzz" preset: clang, ASan+UBSan): one per mesh reader, plus
-# fuzz_scene while fuzz/fuzz_scene.cpp exists. .ci/fuzz.sh builds them and runs each for a bounded time.
+# libFuzzer targets (configure with the "fuzz" preset: clang, ASan+UBSan): one per mesh reader, fuzz_image
+# (PNG/JPEG texture decoding), plus fuzz_scene while fuzz/fuzz_scene.cpp exists. .ci/fuzz.sh builds them and runs each for a bounded time.
 set(CLSHADE_FUZZ_TARGETS)
 foreach(fmt obj ply stl gltf)
   add_executable(fuzz_${fmt} fuzz_${fmt}.cpp)
   target_link_libraries(fuzz_${fmt} PRIVATE clshade_mesh clshade_warnings)
   list(APPEND CLSHADE_FUZZ_TARGETS fuzz_${fmt})
 endforeach()
+add_executable(fuzz_image fuzz_image.cpp)
+target_link_libraries(fuzz_image PRIVATE clshade_image clshade_warnings)
+list(APPEND CLSHADE_FUZZ_TARGETS fuzz_image)
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_scene.cpp)
   add_executable(fuzz_scene fuzz_scene.cpp)
   target_link_libraries(fuzz_scene PRIVATE clshade_scene clshade_warnings)

@@ -1,7 +1,7 @@
 # The clshade library, one folder and one static library per concern, so each links only the
 # third-party code it uses:
 #   image/  Frame, outputs, half, EXR (OpenEXR; ZIP chunks by libdeflate), PNG preview (libpng), float TIFF (libtiff), sensor
-#           images (colour, depth, labels), frame comparison
+#           images (colour, depth, labels), frame comparison, texture images decoded (PNG by libpng, JPEG by libjpeg-turbo)
 #   mesh/   importers (OBJ, PLY, STL, glTF via tinygltf), generator
 #   scene/  the contract's model, its strict JSON reader, projection math, FrameSetup
 #   ref/    the CPU reference renderer (raster, shading)
@@ -12,9 +12,10 @@
 # backend.{h,cpp} picks a renderer by name.
 
 add_library(clshade_image STATIC image/outputs.cpp image/half.cpp image/compare.cpp image/exr.cpp image/exr_zip.cpp
-  image/frame_pool.cpp image/preview.cpp image/sensor_images.cpp image/tiff.cpp image/gbuffer.cpp)
+  image/frame_pool.cpp image/preview.cpp image/sensor_images.cpp image/tiff.cpp image/gbuffer.cpp
+  image/image_decode.cpp)
 target_include_directories(clshade_image PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(clshade_image PUBLIC glm::glm PRIVATE OpenEXR::OpenEXR OpenEXR::OpenEXRCore PkgConfig::libdeflate PNG::PNG TIFF::TIFF
+target_link_libraries(clshade_image PUBLIC glm::glm PRIVATE OpenEXR::OpenEXR OpenEXR::OpenEXRCore PkgConfig::libdeflate PNG::PNG JPEG::JPEG TIFF::TIFF
   Threads::Threads clshade_warnings)
 target_compile_definitions(clshade_image PUBLIC GLM_FORCE_CXX17 GLM_ENABLE_EXPERIMENTAL)
 

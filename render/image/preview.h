@@ -1,5 +1,5 @@
 // Tone-mapped previews a person looks at: sRGB PNGs of colour (2^EV, clamped), depth views and
-// contact sheets of a batch. The only translation unit that includes libpng.
+// contact sheets of a batch. libpng is included here and by image_decode.cpp (texture decoding) only.
 #pragma once
 #include <cstdint>
 #include <string>

@@ -179,7 +179,10 @@ class ModelReader {
     if (a.sparse.isSparse) fail(apath, "sparse accessors are not supported");
     if (a.type != type)
       fail(apath, std::string("type must be ") +
-                      (type == TINYGLTF_TYPE_VEC3 ? "VEC3" : type == TINYGLTF_TYPE_VEC4 ? "VEC4" : "SCALAR"));
+                      (type == TINYGLTF_TYPE_VEC2   ? "VEC2"
+                       : type == TINYGLTF_TYPE_VEC3 ? "VEC3"
+                       : type == TINYGLTF_TYPE_VEC4 ? "VEC4"
+                                                    : "SCALAR"));
     bool ok = false;
     for (int c : components) ok = ok || a.componentType == c;
     if (!ok) fail(apath, "unsupported componentType " + std::to_string(a.componentType));
@@ -187,7 +190,8 @@ class ModelReader {
       fail(apath, "count " + std::to_string(a.count) + " is over the limit of " + std::to_string(max_count));
     const std::uint64_t csize = a.componentType == TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE ? 1
                                 : a.componentType == TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT ? 2 : 4;
-    const std::uint64_t elem = csize * (type == TINYGLTF_TYPE_VEC3 ? 3 : type == TINYGLTF_TYPE_VEC4 ? 4 : 1);
+    const std::uint64_t elem =
+        csize * (type == TINYGLTF_TYPE_VEC2 ? 2 : type == TINYGLTF_TYPE_VEC3 ? 3 : type == TINYGLTF_TYPE_VEC4 ? 4 : 1);
     View v;
     v.count = a.count;
     v.component = a.componentType;
@@ -233,7 +237,8 @@ class ModelReader {
     return f;
   }
 
-  // Component k of element i of a COLOR_0 view: float as is, normalized ubyte / ushort scaled to [0, 1].
+  // Component k of element i of a COLOR_0 or TEXCOORD_0 view: float as is, normalized ubyte / ushort
+  // scaled to [0, 1].
   static float read_color(const View& v, std::size_t i, int k) {
     if (!v.base) return 0.0f;
     const std::uint8_t* p = v.base + i * v.stride;
@@ -300,6 +305,23 @@ class ModelReader {
       cpath = "/accessors/" + std::to_string(it->second);
       has_colors = true;
     }
+    // TEXCOORD_0: VEC2, float or normalized ubyte / ushort; glTF's v = 0 is the image's top, as in Mesh.
+    View tex;
+    bool has_uvs = false;
+    std::string tpath;
+    if (const auto it = prim.attributes.find("TEXCOORD_0"); it != prim.attributes.end()) {
+      tpath = path + "/attributes/TEXCOORD_0";
+      tex = accessor_view(it->second, TINYGLTF_TYPE_VEC2,
+                          {TINYGLTF_COMPONENT_TYPE_FLOAT, TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE,
+                           TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT},
+                          room_v, tpath);
+      if (tex.component != TINYGLTF_COMPONENT_TYPE_FLOAT && !tex.normalized)
+        fail("/accessors/" + std::to_string(it->second), "TEXCOORD_0 of unsigned byte or short must be normalized");
+      if (tex.count != pos.count)
+        fail(tpath, "has " + std::to_string(tex.count) + " elements, POSITION has " + std::to_string(pos.count));
+      tpath = "/accessors/" + std::to_string(it->second);
+      has_uvs = true;
+    }
     Mesh part;
     if (prim.indices >= 0 || prim.indices < -1) {
       const View idx = accessor_view(prim.indices, TINYGLTF_TYPE_SCALAR,
@@ -346,6 +368,16 @@ class ModelReader {
           if (!std::isfinite(c) || c < 0.0f || static_cast<double>(c) > limits_.max_abs_coordinate)
             fail(cpath, "element " + std::to_string(i) + ": colour is not finite, negative or over the limit");
           part.colors[3 * i + static_cast<std::size_t>(k)] = c;
+        }
+    }
+    if (has_uvs) {
+      part.uvs.resize(2 * pos.count);
+      for (std::size_t i = 0; i < pos.count; ++i)
+        for (int k = 0; k < 2; ++k) {
+          const float t = read_color(tex, i, k);
+          if (!std::isfinite(t) || static_cast<double>(std::fabs(t)) > limits_.max_abs_coordinate)
+            fail(tpath, "element " + std::to_string(i) + ": texture coordinate is not finite or over the limit");
+          part.uvs[2 * i + static_cast<std::size_t>(k)] = t;
         }
     }
     return part;
@@ -423,13 +455,23 @@ class Importer : ModelReader {
       if (part.has_colors()) out_.colors.insert(out_.colors.end(), part.colors.begin(), part.colors.end());
       else out_.colors.insert(out_.colors.end(), part.positions.size(), 1.0f);
     }
+    // UVs the same way: (0, 0) for the vertices of primitives without TEXCOORD_0.
+    if (part.has_uvs() && !textured_) {
+      out_.uvs.assign(2 * out_.vertex_count(), 0.0f);
+      textured_ = true;
+    }
+    if (textured_) {
+      if (part.has_uvs()) out_.uvs.insert(out_.uvs.end(), part.uvs.begin(), part.uvs.end());
+      else out_.uvs.insert(out_.uvs.end(), 2 * count, 0.0f);
+    }
     out_.positions.insert(out_.positions.end(), part.positions.begin(), part.positions.end());
     out_.normals.insert(out_.normals.end(), part.normals.begin(), part.normals.end());
     for (std::uint32_t i : part.indices) out_.indices.push_back(base + i);
   }
 
   Mesh out_;
-  bool colored_ = false;  // some primitive so far had COLOR_0
+  bool colored_ = false;   // some primitive so far had COLOR_0
+  bool textured_ = false;  // some primitive so far had TEXCOORD_0
 };
 
 // import_gltf_asset: the file as a scene description (gltf_asset.h). Each glTF mesh's primitives are

@@ -1,5 +1,6 @@
 // Wavefront OBJ importer, a small reader of our own (v [w | r g b [a]], vn, vt, f; n-gons fanned; negative relative
-// indices; mtllib/usemtl and other non-geometry statements ignored, so no file is ever opened).
+// indices; mtllib/usemtl and other non-geometry statements ignored, so no file is ever opened). Texture
+// coordinates: OBJ's v grows upwards, Mesh::uvs has v = 0 at the image's top, so v is stored as 1 - v.
 // Why not tinyobjloader 2.0.0rc10: it parses numbers with atoi (int overflow) and maps "nan" or junk to
 // 0 silently, drops bad faces with only a warning, splits quads by the shorter diagonal instead of a
 // fan, and reports no line numbers for faces; every one of those would need re-parsing here anyway.
@@ -84,8 +85,19 @@ std::uint64_t resolve_index(std::string_view s, std::uint64_t count, std::uint64
 struct Corner {
   std::uint32_t v;
   std::uint32_t vn;  // kNone when the corner has no normal
+  std::uint32_t vt;  // kNone when the corner has no texture coordinate
 };
 constexpr std::uint32_t kNone = 0xFFFFFFFFu;
+
+// One mesh vertex per distinct (v, vt, vn) corner.
+struct CornerHash {
+  std::size_t operator()(const Corner& c) const {
+    return std::hash<std::uint64_t>()((std::uint64_t{c.v} << 32) ^ (std::uint64_t{c.vn} << 16) ^ c.vt);
+  }
+};
+struct CornerEq {
+  bool operator()(const Corner& a, const Corner& b) const { return a.v == b.v && a.vn == b.vn && a.vt == b.vt; }
+};
 
 bool ignored_statement(std::string_view k) {
   static constexpr const char* kIgnored[] = {
@@ -104,9 +116,10 @@ Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
     throw MeshError(kFormat, "", "file is " + std::to_string(bytes.size()) + " bytes, over the limit of " +
                                      std::to_string(limits.max_mesh_bytes));
   const char* text = reinterpret_cast<const char*>(bytes.data());
-  std::vector<float> pos, nrm, col;
+  std::vector<float> pos, nrm, col, tex;  // tex: u, 1 - v per 'vt'
   std::size_t coloured_v = 0, plain_v = 0, first_plain_line = 0, first_coloured_line = 0;
   std::uint64_t vt_count = 0;
+  bool any_uv = false;  // some corner names a texture coordinate
   std::vector<Corner> corners;       // 3 per triangle, after fanning
   std::vector<std::size_t> tri_line;  // source line of each triangle (for late range errors)
   bool all_have_normals = true;
@@ -162,7 +175,14 @@ Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
     } else if (key == "vt") {
       const std::size_t n = split(rest, w, 8);
       if (n < 1 || n > 3) fail(line, "'vt' needs 1 to 3 numbers, got " + std::to_string(n));
-      ++vt_count;  // texture coordinates are not used; only their count matters (index checks)
+      if (vt_count >= limits.max_vertices)
+        fail(line, "more than " + std::to_string(limits.max_vertices) + " texture coordinates (the limit)");
+      const double u = parse_real(w[0], line, limits);  // non-finite ("nan") refused with the line
+      const double v = n >= 2 ? parse_real(w[1], line, limits) : 0.0;
+      tex.push_back(static_cast<float>(u));
+      tex.push_back(static_cast<float>(1.0 - v));
+      if (!std::isfinite(tex.back())) fail(line, "texture coordinate " + quote(w[1]) + " magnitude over the limit");
+      ++vt_count;
     } else if (key == "f") {
       poly.clear();
       std::size_t i = 0;
@@ -188,12 +208,15 @@ Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
         }
         Corner k{};
         k.v = static_cast<std::uint32_t>(resolve_index(sv, pos.size() / 3, limits.max_vertices, "vertex", line));
+        k.vt = kNone;
         if (!st.empty()) {
           const std::uint64_t t = resolve_index(st, vt_count, limits.max_vertices, "texture", line) + 1;
           if (t > max_vt) {
             max_vt = t;
             max_vt_line = line;
           }
+          k.vt = static_cast<std::uint32_t>(t - 1);
+          any_uv = true;
         }
         k.vn = sn.empty() ? kNone
                           : static_cast<std::uint32_t>(resolve_index(sn, nrm.size() / 3, limits.max_vertices, "normal", line));
@@ -228,33 +251,53 @@ Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
                           " texture coordinates)");
   Mesh m;
   const bool use_normals = all_have_normals && !corners.empty();
-  if (!use_normals) {
+  const bool use_uvs = any_uv && !corners.empty();
+  if (!use_normals && !use_uvs) {
     // One mesh vertex per 'v'; normals computed (area-weighted smooth).
     m.positions = std::move(pos);
     m.colors = std::move(col);
     m.indices.reserve(corners.size());
     for (const Corner& c : corners) m.indices.push_back(c.v);
-  } else {
-    // One mesh vertex per distinct (v, vn) pair, in order of first use.
-    std::unordered_map<std::uint64_t, std::uint32_t> ids;
-    m.indices.reserve(corners.size());
-    for (std::size_t i = 0; i < corners.size(); ++i) {
-      const Corner& c = corners[i];
-      const std::uint64_t key = (std::uint64_t{c.v} << 32) | c.vn;
-      auto [it, fresh] = ids.try_emplace(key, static_cast<std::uint32_t>(m.vertex_count()));
-      if (fresh) {
-        if (m.vertex_count() >= limits.max_vertices)
-          fail(tri_line[i / 3], "more than " + std::to_string(limits.max_vertices) + " distinct vertex/normal pairs");
-        for (std::size_t k = 0; k < 3; ++k) {
-          m.positions.push_back(pos[3 * std::size_t{c.v} + k]);
-          m.normals.push_back(nrm[3 * std::size_t{c.vn} + k]);
-          if (!col.empty()) m.colors.push_back(col[3 * std::size_t{c.v} + k]);
-        }
-      }
-      m.indices.push_back(it->second);
-    }
+    finish_mesh(m, false, kFormat, limits);
+    return m;
   }
-  finish_mesh(m, use_normals, kFormat, limits);
+  // Without the file's normals, smooth normals come from the mesh indexed by 'v' alone, so the
+  // vertices split at UV seams below still share one normal (no shading seam where the texture has one).
+  std::vector<float> smooth;
+  if (!use_normals) {
+    Mesh by_position;
+    by_position.positions = pos;
+    by_position.indices.reserve(corners.size());
+    for (const Corner& c : corners) by_position.indices.push_back(c.v);
+    compute_smooth_normals(by_position);
+    smooth = std::move(by_position.normals);
+  }
+  // One mesh vertex per distinct (v, vt, vn) corner, in order of first use. A corner without 'vt' in a
+  // file where others have one gets UV (0, 0) (v = 1 in the file's terms).
+  std::unordered_map<Corner, std::uint32_t, CornerHash, CornerEq> ids;
+  m.indices.reserve(corners.size());
+  for (std::size_t i = 0; i < corners.size(); ++i) {
+    Corner c = corners[i];
+    if (!use_normals) c.vn = kNone;
+    auto [it, fresh] = ids.try_emplace(c, static_cast<std::uint32_t>(m.vertex_count()));
+    if (fresh) {
+      if (m.vertex_count() >= limits.max_vertices)
+        fail(tri_line[i / 3], "more than " + std::to_string(limits.max_vertices) +
+                                  " distinct vertex/texture/normal combinations (the vertex limit)");
+      for (std::size_t k = 0; k < 3; ++k) {
+        m.positions.push_back(pos[3 * std::size_t{c.v} + k]);
+        m.normals.push_back(use_normals ? nrm[3 * std::size_t{c.vn} + k] : smooth[3 * std::size_t{c.v} + k]);
+        if (!col.empty()) m.colors.push_back(col[3 * std::size_t{c.v} + k]);
+      }
+      if (use_uvs) {
+        m.uvs.push_back(c.vt == kNone ? 0.0f : tex[2 * std::size_t{c.vt}]);
+        m.uvs.push_back(c.vt == kNone ? 0.0f : tex[2 * std::size_t{c.vt} + 1]);
+      }
+    }
+    m.indices.push_back(it->second);
+  }
+  // Smooth normals were normalized already (a zero one stays zero: degenerate triangles only).
+  finish_mesh(m, true, kFormat, limits);
   return m;
 }
 

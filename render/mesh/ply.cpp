@@ -1,7 +1,9 @@
 // PLY importer (ascii, binary_little_endian, binary_big_endian), a small reader of our own: vertex
 // x,y,z (+ optional nx,ny,nz) of any scalar type, optional red,green,blue (uchar or ushort: scaled
 // to [0, 1]; float or double: as given, >= 0; alpha is read and ignored; only all three make vertex
-// colours), face lists "vertex_indices"/"vertex_index" fanned
+// colours), texture coordinates as the pairs u,v / s,t / texture_u,texture_v / texture_s,texture_t
+// (float or double as given, uchar or ushort scaled to [0, 1]; v grows upwards in PLY, so Mesh::uvs
+// holds 1 - v), face lists "vertex_indices"/"vertex_index" fanned
 // into triangles; every other element and property is skipped. Sizes are checked before allocating.
 #include <charconv>
 #include <cmath>
@@ -325,7 +327,7 @@ Mesh import_ply(std::span<const std::uint8_t> bytes, const Limits& limits) {
   // ---- Which properties we use, checked against the header before reading any data.
   const Element* vertex = nullptr;
   const Element* face = nullptr;
-  int ix[9] = {-1, -1, -1, -1, -1, -1, -1, -1, -1};  // x y z nx ny nz red green blue
+  int ix[11] = {-1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1};  // x y z nx ny nz red green blue u v
   int ilist = -1;
   for (const Element& e : elements) {
     if (e.name == "vertex") {
@@ -338,6 +340,25 @@ Mesh import_ply(std::span<const std::uint8_t> bytes, const Limits& limits) {
             ix[k] = static_cast<int>(i);
           }
       if (ix[0] < 0 || ix[1] < 0 || ix[2] < 0) fail(line_at(e.line), "element 'vertex' lacks x, y or z");
+      // Texture coordinates: the first pair of names present in full.
+      static constexpr const char* kUv[4][2] = {
+          {"u", "v"}, {"s", "t"}, {"texture_u", "texture_v"}, {"texture_s", "texture_t"}};
+      for (const auto& pair : kUv) {
+        int found[2] = {-1, -1};
+        for (std::size_t i = 0; i < e.props.size(); ++i)
+          for (int k = 0; k < 2; ++k)
+            if (e.props[i].name == pair[k]) found[k] = static_cast<int>(i);
+        if (found[0] < 0 || found[1] < 0) continue;
+        for (int k = 0; k < 2; ++k) {
+          const Property& p = e.props[static_cast<std::size_t>(found[k])];
+          if (p.is_list) fail(line_at(e.line), "vertex property '" + p.name + "' is a list");
+          if (p.type != Scalar::u8 && p.type != Scalar::u16 && p.type != Scalar::f32 && p.type != Scalar::f64)
+            fail(line_at(e.line), "vertex property '" + p.name + "' must be uchar, ushort, float or double");
+        }
+        ix[9] = found[0];
+        ix[10] = found[1];
+        break;
+      }
       const int colours = (ix[6] >= 0) + (ix[7] >= 0) + (ix[8] >= 0);
       if (colours != 3) ix[6] = ix[7] = ix[8] = -1;  // a lone 'red' (say) is an unknown property: skipped
       for (int k = 6; k < 9 && colours == 3; ++k) {
@@ -365,6 +386,7 @@ Mesh import_ply(std::span<const std::uint8_t> bytes, const Limits& limits) {
   }
   const bool has_normals = ix[3] >= 0 && ix[4] >= 0 && ix[5] >= 0;
   const bool has_colors = ix[6] >= 0;
+  const bool has_uvs = ix[9] >= 0;
   const std::uint64_t vertex_count = vertex ? vertex->count : 0;
 
   // ---- Data, element by element in header order.
@@ -383,6 +405,7 @@ Mesh import_ply(std::span<const std::uint8_t> bytes, const Limits& limits) {
       m.positions.resize(3 * static_cast<std::size_t>(e.count));
       if (has_normals) m.normals.resize(3 * static_cast<std::size_t>(e.count));
       if (has_colors) m.colors.resize(3 * static_cast<std::size_t>(e.count));
+      if (has_uvs) m.uvs.resize(2 * static_cast<std::size_t>(e.count));
     } else if (&e == face) {
       m.indices.reserve(3 * static_cast<std::size_t>(e.count));
     }
@@ -392,9 +415,18 @@ Mesh import_ply(std::span<const std::uint8_t> bytes, const Limits& limits) {
         if (&e == vertex && !p.is_list) {
           const double v = in.read(p.type, p.name.c_str());
           int k = -1;
-          for (int j = 0; j < 9; ++j)
+          for (int j = 0; j < 11; ++j)
             if (ix[j] == static_cast<int>(pi)) k = j;
           if (k < 0 || (k >= 3 && k < 6 && !has_normals)) continue;
+          if (k >= 9) {  // a texture coordinate: integers scaled to [0, 1], reals as given; v flipped
+            const double t = p.type == Scalar::u8 ? v / 255.0 : p.type == Scalar::u16 ? v / 65535.0 : v;
+            if (!value_ok(t, limits))
+              fail(in.where(), "vertex " + std::to_string(item) + ": texture coordinate " + p.name +
+                                   " is not finite or over the coordinate limit");
+            m.uvs[2 * static_cast<std::size_t>(item) + static_cast<std::size_t>(k - 9)] =
+                static_cast<float>(k == 9 ? t : 1.0 - t);
+            continue;
+          }
           if (k >= 6) {  // a colour: integers scaled to [0, 1], reals as given
             const double c = p.type == Scalar::u8 ? v / 255.0 : p.type == Scalar::u16 ? v / 65535.0 : v;
             if (!std::isfinite(c) || c < 0 || !value_ok(c, limits))

@@ -294,10 +294,17 @@ TEST(MeshFinish, KeepsGivenNormalsAndRepairsZeroOnes) {
 // ============================================================================ OBJ
 TEST(ObjImport, PyramidWithQuadNegativeIndicesMixedFormsAndMtllib) {
   // mtllib names a file that does not exist: it is ignored, never opened.
+  // Some corners name a vt, so vertices are split per (v, vt): same triangles, same corner positions.
   const Mesh m = import_obj(data("pyramid.obj"), lim);
-  expect_pyramid_indexed(m);
+  ASSERT_EQ(m.triangle_count(), 6u);
+  ASSERT_EQ(m.uvs.size(), 2 * m.vertex_count());
+  for (std::size_t t = 0; t < 6; ++t)
+    for (std::size_t k = 0; k < 3; ++k)
+      for (std::size_t c = 0; c < 3; ++c)
+        EXPECT_EQ(m.positions[3 * std::size_t{m.indices[3 * t + k]} + c], kPyramid[kPyramidTris[t][k]][c]) << t;
   expect_unit_normals(m);  // some corners lack vn, so normals are computed: the apex points up
-  EXPECT_NEAR(m.normals[13], 1.0, 1e-6);
+  EXPECT_NEAR(m.normals[3 * std::size_t{m.indices[7]} + 1], 1.0, 1e-6);  // triangle 2's corner 1: the apex
+  EXPECT_EQ(m.uvs[2 * std::size_t{m.indices[7]} + 1], 0.0f);  // vt 0.5 1 -> v = 0 (the image's top)
 }
 
 TEST(ObjImport, NgonFanAndRelativeIndices) {
@@ -314,12 +321,12 @@ TEST(ObjImport, FileNormalsUsedWhenEveryCornerHasOne) {
       "f 1/1/1 2/1/1 3/1/2\n"   // v/vt/vn
       "f 1//2 3//1 2//1\n";     // v//vn (back face, its own normals)
   const Mesh m = import_obj(to_bytes(obj), lim);
-  // distinct (v, vn) pairs: (1,1) (2,1) (3,2) (1,2) (3,1) -> 5 vertices
-  ASSERT_EQ(m.vertex_count(), 5u);
+  // distinct (v, vt, vn): (1,1,1) (2,1,1) (3,1,2) (1,-,2) (3,-,1) (2,-,1) -> 6 vertices
+  ASSERT_EQ(m.vertex_count(), 6u);
   ASSERT_EQ(m.triangle_count(), 2u);
   EXPECT_FLOAT_EQ(m.normals[2], 1.0f);  // vn 0 0 2, normalized
   EXPECT_FLOAT_EQ(m.normals[6], 1.0f);  // vertex 3 with vn 2 = +x
-  const std::vector<std::uint32_t> idx = {0, 1, 2, 3, 4, 1};
+  const std::vector<std::uint32_t> idx = {0, 1, 2, 3, 4, 5};
   EXPECT_EQ(m.indices, idx);
 }
 
@@ -356,7 +363,7 @@ TEST(ObjImport, Malformed) {
   small = Limits{};
   small.max_vertices = 4;  // 3 v and 2 vn are fine, but 6 distinct (v, vn) pairs are not
   expect_mesh_error([&] { import_obj(to_bytes("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nvn 1 0 0\nf 1//1 2//1 3//1\nf 1//2 2//2 3//2\n"), small); },
-                    {"line 7", "more than 4 distinct vertex/normal pairs"});
+                    {"line 7", "more than 4 distinct vertex/texture/normal combinations"});
 }
 
 // ============================================================================ PLY
@@ -1050,6 +1057,210 @@ TEST(VertexColors, ValidateChecksLengthAndValues) {
   expect_mesh_error([&] { validate_mesh(m, "t", lim); }, {"vertex 2: colour is not finite"});
   m.colors = {1, 1, 1, 1, 1, 1, 1, 1, 1};
   validate_mesh(m, "t", lim);
+}
+
+// ============================================================================ texture coordinates
+// Mesh::uvs has v = 0 at the image's top (glTF's convention); OBJ and PLY grow v upwards, so their
+// importers store 1 - v. Generated fixtures only, values checked by hand.
+
+// The uv of the mesh vertex at `position` (x, y) whose uv is nearest `near`: for split vertices.
+bool has_vertex(const Mesh& m, float x, float y, float u, float v) {
+  for (std::size_t i = 0; i < m.vertex_count(); ++i)
+    if (m.positions[3 * i] == x && m.positions[3 * i + 1] == y && m.uvs[2 * i] == u && m.uvs[2 * i + 1] == v)
+      return true;
+  return false;
+}
+
+TEST(TexCoords, ObjVtFlippedAndSplitWherePositionsHaveSeveral) {
+  // Two triangles sharing the edge v1-v3; v1 carries a different vt in each (a UV seam), v3 the same.
+  const std::string obj = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\n"
+                          "vt 0 0\nvt 1 0\nvt 0 1\nvt 0.25 0.75\nvt 1 1\n"
+                          "f 1/1 2/2 3/3\nf 2/2 4/5 3/3\nf 1/4 2/2 4/5\n";
+  const Mesh m = import_obj(to_bytes(obj), lim);
+  ASSERT_EQ(m.uvs.size(), 2 * m.vertex_count());
+  EXPECT_EQ(m.vertex_count(), 5u);  // v1 twice (vt 1 and vt 4), the others once
+  EXPECT_EQ(m.triangle_count(), 3u);
+  EXPECT_TRUE(has_vertex(m, 0, 0, 0, 1));        // vt 0 0 -> (0, 1 - 0)
+  EXPECT_TRUE(has_vertex(m, 0, 0, 0.25f, 0.25f));  // vt 0.25 0.75 -> (0.25, 0.25)
+  EXPECT_TRUE(has_vertex(m, 1, 0, 1, 1));
+  EXPECT_TRUE(has_vertex(m, 0, 1, 0, 0));
+  EXPECT_TRUE(has_vertex(m, 1, 1, 1, 0));
+  // No 'vn': the split copies of v1 share one smooth normal (no shading seam at a UV seam).
+  expect_unit_normals(m);
+  for (std::size_t i = 0; i < m.vertex_count(); ++i) EXPECT_NEAR(m.normals[3 * i + 2], 1.0f, 1e-6) << i;
+  // Triangles keep their corners: triangle 0 is (v1, v2, v3) with vt (1, 2, 3).
+  const std::uint32_t a = m.indices[0], b = m.indices[1], c = m.indices[2];
+  EXPECT_EQ(m.uvs[2 * a + 1], 1.0f);
+  EXPECT_EQ(m.uvs[2 * b], 1.0f);
+  EXPECT_EQ(m.uvs[2 * c + 1], 0.0f);
+}
+
+TEST(TexCoords, ObjWithNormalsSplitsByVertexTextureAndNormal) {
+  const std::string obj = "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0.5 0.5\nvt 0 0\nvn 0 0 1\nvn 0 0 -1\n"
+                          "f 1/1/1 2/2/1 3/2/1\nf 1/1/2 3/2/2 2/2/2\nf 1/2/1 2/2/1 3/2/1\n";
+  const Mesh m = import_obj(to_bytes(obj), lim);
+  // Distinct (v, vt, vn): (1,1,1) (2,2,1) (3,2,1) (1,1,2) (3,2,2) (2,2,2) (1,2,1) = 7.
+  EXPECT_EQ(m.vertex_count(), 7u);
+  ASSERT_EQ(m.uvs.size(), 14u);
+  EXPECT_EQ(m.uvs[0], 0.5f);
+  EXPECT_EQ(m.uvs[1], 0.5f);
+  EXPECT_EQ(m.normals[3 * m.indices[3] + 2], -1.0f);  // the second triangle's file normals
+  // A file whose faces name no vt: no uvs (and vt lines alone change nothing).
+  EXPECT_TRUE(import_obj(to_bytes("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1 2 3\n"), lim).uvs.empty());
+  // A corner without vt where others have one: uv (0, 0).
+  const Mesh mixed = import_obj(to_bytes("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 1 0\nf 1/1 2/1 3/1\nf 2 4 3\n"), lim);
+  ASSERT_EQ(mixed.uvs.size(), 2 * mixed.vertex_count());
+  EXPECT_TRUE(has_vertex(mixed, 1, 1, 0, 0));
+  EXPECT_TRUE(has_vertex(mixed, 1, 0, 1, 1));
+  EXPECT_TRUE(has_vertex(mixed, 1, 0, 0, 0));  // v2 used with and without vt: two vertices
+  // 'vt u' alone: v = 0, stored as 1.
+  const Mesh one = import_obj(to_bytes("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0.5\nf 1/1 2/1 3/1\n"), lim);
+  EXPECT_EQ(one.uvs, (std::vector<float>{0.5f, 1, 0.5f, 1, 0.5f, 1}));
+}
+
+TEST(TexCoords, ObjBadVtAreErrorsNamingTheLine) {
+  expect_mesh_error([] { import_obj(to_bytes("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 nan\nf 1/1 2/1 3/1\n"), lim); },
+                    {"obj: line 4", "'nan' is not finite"});
+  expect_mesh_error([] { import_obj(to_bytes("vt inf 0\n"), lim); }, {"obj: line 1", "not finite"});
+  expect_mesh_error([] { import_obj(to_bytes("vt 0 1e300\n"), lim); }, {"obj: line 1", "over the limit"});
+  expect_mesh_error([] { import_obj(to_bytes("vt\n"), lim); }, {"obj: line 1", "'vt' needs 1 to 3 numbers"});
+  expect_mesh_error([] { import_obj(to_bytes("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/2 3/1\n"), lim); },
+                    {"obj: line 5", "texture index 2 out of range (1 texture coordinates)"});
+}
+
+TEST(TexCoords, PlyPairsOfEveryNameAndType) {
+  const std::string head = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n";
+  const std::string face = "element face 1\nproperty list uchar int vertex_indices\nend_header\n";
+  struct Case {
+    std::string props, rows;
+    std::vector<float> want;
+  };
+  const Case cases[] = {
+      {"property float s\nproperty float t\n", "0 0 0 0 0\n1 0 0 1 0.25\n0 1 0 2 -1\n", {0, 1, 1, 0.75f, 2, 2}},
+      {"property double u\nproperty double v\n", "0 0 0 0.5 0.5\n1 0 0 1 1\n0 1 0 0 0\n", {0.5f, 0.5f, 1, 0, 0, 1}},
+      {"property uchar texture_u\nproperty uchar texture_v\n", "0 0 0 255 0\n1 0 0 51 255\n0 1 0 0 51\n",
+       {1, 1, 0.2f, 0, 0, 0.8f}},
+      {"property ushort texture_s\nproperty ushort texture_t\n", "0 0 0 65535 0\n1 0 0 0 65535\n0 1 0 13107 0\n",
+       {1, 1, 0, 0, 0.2f, 1}},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.props);
+    const Mesh m = import_ply(to_bytes(head + c.props + face + c.rows + "3 0 1 2\n"), lim);
+    ASSERT_EQ(m.uvs.size(), 6u);
+    for (std::size_t i = 0; i < 6; ++i) EXPECT_NEAR(m.uvs[i], c.want[i], 1e-7) << i;
+  }
+  // Half a pair is an unknown property (skipped); no uvs.
+  EXPECT_TRUE(import_ply(to_bytes(head + "property float s\n" + face + "0 0 0 1\n1 0 0 1\n0 1 0 1\n3 0 1 2\n"), lim)
+                  .uvs.empty());
+  // Binary little-endian floats, properties between others.
+  Bytes bin = to_bytes("ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float u\n"
+                       "property float y\nproperty float z\nproperty float v\nelement face 1\n"
+                       "property list uchar int vertex_indices\nend_header\n");
+  const float rows[3][5] = {{0, 0.5f, 0, 0, 0.5f}, {1, 1, 0, 0, 0}, {0, 0, 1, 0, 1}};
+  for (const auto& r : rows)
+    for (float f : r) put_f32(bin, f);
+  bin.push_back(3);
+  for (std::uint32_t i : {0u, 1u, 2u}) put_u32(bin, i);
+  const Mesh b = import_ply(bin, lim);
+  EXPECT_EQ(b.uvs, (std::vector<float>{0.5f, 0.5f, 1, 1, 0, 0}));
+  EXPECT_EQ(b.positions[3], 1.0f);
+}
+
+TEST(TexCoords, PlyBadUvsAreErrorsNamingWhere) {
+  const std::string head = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\n";
+  const std::string face = "element face 0\nproperty list uchar int vertex_indices\nend_header\n";
+  expect_mesh_error([&] { import_ply(to_bytes(head + "property float s\nproperty float t\n" + face + "0 0 0 0 nan\n"), lim); },
+                    {"ply: line 12", "vertex 0: texture coordinate t is not finite"});
+  expect_mesh_error([&] { import_ply(to_bytes(head + "property int u\nproperty int v\n" + face + "0 0 0 0 0\n"), lim); },
+                    {"ply: line 3", "'u' must be uchar, ushort, float or double"});
+  Bytes bin = to_bytes("ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
+                       "property float z\nproperty float u\nproperty float v\nend_header\n");
+  const std::size_t at = bin.size();
+  for (float f : {0.f, 0.f, 0.f, std::numeric_limits<float>::quiet_NaN(), 0.f}) put_f32(bin, f);
+  expect_mesh_error([&] { import_ply(bin, lim); },
+                    {"ply: byte " + std::to_string(at + 12), "vertex 0: texture coordinate u is not finite"});
+}
+
+TEST(TexCoords, GltfTexcoord0FloatUbyteUshort) {
+  struct Case {
+    int component;
+    std::vector<double> values;  // as stored
+    bool normalized;
+    float expect[6];
+  };
+  const Case cases[] = {
+      {5126, {0, 0, 1, 0, 0.25, -3}, false, {0, 0, 1, 0, 0.25f, -3}},  // float: as given, v as given
+      {5121, {255, 0, 51, 255, 0, 102}, true, {1, 0, 0.2f, 1, 0, 0.4f}},
+      {5123, {65535, 0, 0, 13107, 65535, 65535}, true, {1, 0, 0, 0.2f, 1, 1}},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.component);
+    TriGltf g = tri_gltf(false);
+    while (g.bin.size() % 4) g.bin.push_back(0);
+    const std::size_t at = g.bin.size();
+    for (double v : c.values) {
+      if (c.component == 5126) put_f32(g.bin, float(v));
+      else if (c.component == 5121) g.bin.push_back(std::uint8_t(v));
+      else {
+        g.bin.push_back(std::uint8_t(int(v) & 0xFF));
+        g.bin.push_back(std::uint8_t(int(v) >> 8));
+      }
+    }
+    // ubyte VEC2 elements are 2 bytes: a vertex attribute stride must be a multiple of 4 in glTF,
+    // but tightly packed data is what most writers emit for accessors, and the importer accepts both.
+    g.doc["buffers"][0]["byteLength"] = g.bin.size();
+    g.doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at}, {"byteLength", g.bin.size() - at}});
+    nlohmann::json acc = {{"bufferView", 2}, {"componentType", c.component}, {"count", 3}, {"type", "VEC2"}};
+    if (c.normalized) acc["normalized"] = true;
+    g.doc["accessors"].push_back(acc);
+    g.doc["meshes"][0]["primitives"][0]["attributes"]["TEXCOORD_0"] = 2;
+    for (bool binary : {false, true}) {
+      const Mesh m = binary ? import_gltf(glb(g), true, lim) : import_gltf(embedded(g), false, lim);
+      ASSERT_EQ(m.uvs.size(), 6u);
+      for (int i = 0; i < 6; ++i) EXPECT_NEAR(m.uvs[std::size_t(i)], c.expect[i], 1e-7) << i;
+    }
+    if (c.normalized) {
+      g.doc["accessors"][2].erase("normalized");
+      expect_mesh_error([&] { import_gltf(embedded(g), false, lim); }, {"/accessors/2", "TEXCOORD_0", "must be normalized"});
+    }
+  }
+  // NaN, wrong type, wrong count: each names the accessor or attribute.
+  TriGltf g = tri_gltf(false);
+  while (g.bin.size() % 4) g.bin.push_back(0);
+  const std::size_t at = g.bin.size();
+  for (float f : {0.f, 0.f, 1.f, std::numeric_limits<float>::quiet_NaN(), 0.f, 1.f}) put_f32(g.bin, f);
+  g.doc["buffers"][0]["byteLength"] = g.bin.size();
+  g.doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at}, {"byteLength", 24}});
+  g.doc["accessors"].push_back({{"bufferView", 2}, {"componentType", 5126}, {"count", 3}, {"type", "VEC2"}});
+  g.doc["meshes"][0]["primitives"][0]["attributes"]["TEXCOORD_0"] = 2;
+  expect_mesh_error([&] { import_gltf(embedded(g), false, lim); },
+                    {"gltf: /accessors/2", "element 1: texture coordinate is not finite"});
+  g.doc["accessors"][2]["type"] = "VEC3";
+  g.doc["accessors"][2]["count"] = 2;
+  expect_mesh_error([&] { import_gltf(embedded(g), false, lim); }, {"/accessors/2", "type must be VEC2"});
+  g.doc["accessors"][2]["type"] = "VEC2";
+  expect_mesh_error([&] { import_gltf(embedded(g), false, lim); },
+                    {"/meshes/0/primitives/0/attributes/TEXCOORD_0", "has 2 elements, POSITION has 3"});
+}
+
+TEST(TexCoords, GltfPrimitivesWithoutTexcoordGetZeros) {
+  // Two nodes on the one mesh, whose primitive has TEXCOORD_0, plus a second mesh without: the merged
+  // mesh has uvs for every vertex, (0, 0) for the untextured primitive.
+  TriGltf g = tri_gltf(false);
+  while (g.bin.size() % 4) g.bin.push_back(0);
+  const std::size_t at = g.bin.size();
+  for (float f : {0.f, 0.f, 1.f, 0.f, 0.f, 1.f}) put_f32(g.bin, f);
+  g.doc["buffers"][0]["byteLength"] = g.bin.size();
+  g.doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", at}, {"byteLength", 24}});
+  g.doc["accessors"].push_back({{"bufferView", 2}, {"componentType", 5126}, {"count", 3}, {"type", "VEC2"}});
+  nlohmann::json plain = g.doc["meshes"][0];
+  g.doc["meshes"][0]["primitives"][0]["attributes"]["TEXCOORD_0"] = 2;
+  g.doc["meshes"].push_back(plain);
+  g.doc["nodes"] = {{{"mesh", 1}}, {{"mesh", 0}}};
+  g.doc["scenes"][0]["nodes"] = {0, 1};
+  const Mesh m = import_gltf(embedded(g), false, lim);
+  ASSERT_EQ(m.vertex_count(), 6u);
+  EXPECT_EQ(m.uvs, (std::vector<float>{0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 1}));
 }
 
 }  // namespace
