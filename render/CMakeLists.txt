@@ -2,7 +2,7 @@
 # third-party code it uses:
 #   image/  Frame, outputs, half, EXR (OpenEXR; ZIP chunks by libdeflate), PNG preview (libpng), float TIFF (libtiff), sensor
 #           images (colour, depth, labels), frame comparison
-#   mesh/   importers (OBJ, PLY, STL, glTF via tinygltf), generator
+#   mesh/   importers (OBJ, PLY, STL, glTF via tinygltf), generator, the stored mesh format (mesh_file)
 #   scene/  the contract's model, its strict JSON reader, projection math, FrameSetup
 #   ref/    the CPU reference renderer (raster, shading)
 #   scenarios/  scenes built in code: kernel-vs-reference scenarios, benchmark scenes, warm-up
@@ -19,7 +19,7 @@ target_link_libraries(clshade_image PUBLIC glm::glm PRIVATE OpenEXR::OpenEXR Ope
 target_compile_definitions(clshade_image PUBLIC GLM_FORCE_CXX17 GLM_ENABLE_EXPERIMENTAL)
 
 add_library(clshade_mesh STATIC mesh/mesh.cpp mesh/obj.cpp mesh/ply.cpp mesh/stl.cpp mesh/gltf.cpp
-  mesh/generate.cpp)
+  mesh/generate.cpp mesh/mesh_file.cpp)
 target_include_directories(clshade_mesh PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(clshade_mesh PUBLIC glm::glm
   PRIVATE TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json clshade_warnings)

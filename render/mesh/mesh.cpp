@@ -176,6 +176,14 @@ void validate_mesh(const Mesh& mesh, const char* format_name, const Limits& limi
         fail("vertex " + std::to_string(i / 3) + ": colour is not finite, negative or over the limit");
     }
   }
+  if (!mesh.uvs.empty()) {
+    if (mesh.uvs.size() != 2 * nv) fail("uvs do not have two values per vertex");
+    for (std::size_t i = 0; i < mesh.uvs.size(); ++i) {
+      const float t = mesh.uvs[i];
+      if (!std::isfinite(t) || std::fabs(static_cast<double>(t)) > limits.max_abs_coordinate)
+        fail("vertex " + std::to_string(i / 2) + ": uv is not finite or over the limit");
+    }
+  }
   for (std::size_t i = 0; i < mesh.indices.size(); ++i)
     if (mesh.indices[i] >= nv)
       fail("triangle " + std::to_string(i / 3) + ": index " + std::to_string(mesh.indices[i]) +

@@ -13,15 +13,17 @@ namespace clshade {
 
 // An indexed triangle mesh in model space. Invariants (established by every importer and by
 // validate_mesh): positions.size() == normals.size() == 3 * vertex_count(); colors empty or the same
-// length; indices.size() % 3 == 0; every index < vertex_count(); every value finite; normals unit
+// length; uvs empty or 2 * vertex_count(); indices.size() % 3 == 0; every index < vertex_count(); every value finite; normals unit
 // length (or zero for vertices that belong only to degenerate triangles); colours >= 0.
 struct Mesh {
   std::vector<float> positions;     // x0,y0,z0, x1,...
   std::vector<float> normals;       // per vertex, same layout
   std::vector<float> colors;        // empty, or per vertex r,g,b (linear, >= 0): multiplied into kd
+  std::vector<float> uvs;           // empty, or per vertex u,v (texture coordinates, finite; v = 0 at the image's top)
   std::vector<std::uint32_t> indices;  // 3 per triangle, counter-clockwise = front
 
   bool has_colors() const { return !colors.empty(); }
+  bool has_uvs() const { return !uvs.empty(); }
 
   std::size_t vertex_count() const { return positions.size() / 3; }
   std::size_t triangle_count() const { return indices.size() / 3; }

@@ -22,10 +22,6 @@ namespace clshade::server {
 namespace fs = std::filesystem;
 namespace {
 
-constexpr char kMeshMagic[4] = {'C', 'L', 'S', 'M'};
-constexpr std::uint32_t kMeshVersion = 2;
-constexpr std::uint32_t kMeshHasColors = 1u;  // flags bit 0 (version 2)
-
 // A reference file's name: 64 lower-case hex digits (anything else in refs/ is not ours).
 bool is_blob_name(const std::string& name) {
   return name.size() == 64 && std::all_of(name.begin(), name.end(), [](char c) {
@@ -105,68 +101,6 @@ std::uint64_t file_size(const std::string& path) {
 // vertex colours), u32 reserved (0), then positions, normals, [colours], indices, little-endian.
 // Version 1 (meshes stored before vertex colours): the same without flags and reserved, no colours;
 // still read.
-std::string serialize_mesh(const Mesh& mesh) {
-  const std::uint64_t v = mesh.vertex_count(), t = mesh.triangle_count();
-  const std::uint32_t flags = mesh.has_colors() ? kMeshHasColors : 0u, reserved = 0;
-  std::string out;
-  out.reserve(32 + mesh.positions.size() * 4 * 3 + mesh.indices.size() * 4);
-  out.append(kMeshMagic, 4);
-  out.append(reinterpret_cast<const char*>(&kMeshVersion), 4);
-  out.append(reinterpret_cast<const char*>(&v), 8);
-  out.append(reinterpret_cast<const char*>(&t), 8);
-  out.append(reinterpret_cast<const char*>(&flags), 4);
-  out.append(reinterpret_cast<const char*>(&reserved), 4);
-  out.append(reinterpret_cast<const char*>(mesh.positions.data()), mesh.positions.size() * sizeof(float));
-  out.append(reinterpret_cast<const char*>(mesh.normals.data()), mesh.normals.size() * sizeof(float));
-  out.append(reinterpret_cast<const char*>(mesh.colors.data()), mesh.colors.size() * sizeof(float));
-  out.append(reinterpret_cast<const char*>(mesh.indices.data()), mesh.indices.size() * sizeof(std::uint32_t));
-  return out;
-}
-
-Mesh deserialize_mesh(std::string_view bytes, const Limits& limits) {
-  const char* kFormat = "stored mesh";
-  if (bytes.size() < 24 || std::memcmp(bytes.data(), kMeshMagic, 4) != 0)
-    throw MeshError(kFormat, "byte 0", "not a stored mesh");
-  std::uint32_t version = 0, flags = 0, reserved = 0;
-  std::uint64_t v = 0, t = 0;
-  std::memcpy(&version, bytes.data() + 4, 4);
-  std::memcpy(&v, bytes.data() + 8, 8);
-  std::memcpy(&t, bytes.data() + 16, 8);
-  if (version != 1 && version != kMeshVersion) throw MeshError(kFormat, "byte 4", "unsupported version");
-  std::size_t header = 24;
-  if (version >= 2) {
-    if (bytes.size() < 32) throw MeshError(kFormat, "byte 24", "truncated header");
-    std::memcpy(&flags, bytes.data() + 24, 4);
-    std::memcpy(&reserved, bytes.data() + 28, 4);
-    if ((flags & ~kMeshHasColors) != 0 || reserved != 0) throw MeshError(kFormat, "byte 24", "unknown flags");
-    header = 32;
-  }
-  if (v > limits.max_vertices || t > limits.max_triangles)
-    throw MeshError(kFormat, "byte 8", "over the vertex or triangle limit");
-  const bool colors = (flags & kMeshHasColors) != 0;
-  // v, t <= 2^40 after the checks above in any sane configuration; the products cannot overflow u64.
-  const std::uint64_t need = header + v * 3 * 4 * (colors ? 3 : 2) + t * 3 * 4;
-  if (bytes.size() != need)
-    throw MeshError(kFormat, "byte " + std::to_string(header), "size does not match the counts");
-  Mesh m;
-  m.positions.resize(static_cast<std::size_t>(v * 3));
-  m.normals.resize(static_cast<std::size_t>(v * 3));
-  if (colors) m.colors.resize(static_cast<std::size_t>(v * 3));
-  m.indices.resize(static_cast<std::size_t>(t * 3));
-  const char* p = bytes.data() + header;
-  std::memcpy(m.positions.data(), p, m.positions.size() * 4);
-  p += m.positions.size() * 4;
-  std::memcpy(m.normals.data(), p, m.normals.size() * 4);
-  p += m.normals.size() * 4;
-  if (colors) {
-    std::memcpy(m.colors.data(), p, m.colors.size() * 4);
-    p += m.colors.size() * 4;
-  }
-  std::memcpy(m.indices.data(), p, m.indices.size() * 4);
-  validate_mesh(m, kFormat, limits);
-  return m;
-}
-
 Store::Store(std::string root, bool clean_tmp) : root_(std::move(root)) {
   for (const char* sub : {"meshes", "gbuffers", "jobs", "tmp", "refs/tenants", "refs/jobs"})
     fs::create_directories(fs::path(root_) / sub);

@@ -13,6 +13,7 @@
 
 #include "render/limits.h"
 #include "render/mesh/mesh.h"
+#include "render/mesh/mesh_file.h"  // the stored mesh format (serialize_mesh, deserialize_mesh)
 
 namespace clshade::server {
 
@@ -23,12 +24,6 @@ void write_file_atomic(const std::string& path, std::string_view data, const std
 bool read_whole_file(const std::string& path, std::string& out, std::uint64_t max_bytes);
 bool file_exists(const std::string& path);
 std::uint64_t file_size(const std::string& path);  // 0 if missing
-
-// The stored form of a validated mesh ("CLSM" v2: counts, flags, positions, normals, [vertex colours],
-// indices; host order). deserialize_mesh also reads v1 files (no flags, no colours).
-std::string serialize_mesh(const Mesh& mesh);
-// Reads it back and re-validates every invariant; throws MeshError("stored mesh", ...).
-Mesh deserialize_mesh(std::string_view bytes, const Limits& limits);
 
 // Who holds a reference to a blob: a tenant, or an unfinished job (so a mesh a queued job needs
 // survives its owner's DELETE). Holders name folders under store/refs/.
