@@ -532,7 +532,7 @@ TEST_F(HttpTest, MeshUploadIsContentAddressed) {
   ASSERT_EQ(r->status, 201) << r->body;
   const json meta = body_json(r);
   EXPECT_EQ(meta.value("id", std::string()), "sha256:" + sha256_hex(obj));
-  EXPECT_EQ(meta.value("vertices", 0), 5);
+  EXPECT_EQ(meta.value("vertices", 0), 10);  // 5 positions, split per (v, vt) corner: 10 mesh vertices
   EXPECT_EQ(meta.value("triangles", 0), 6);
   EXPECT_EQ(meta["bounds"], json::parse("[[0,0,0],[1,1,1]]"));
   EXPECT_EQ(r->get_header_value("Location"), "/v1/meshes/" + meta.value("id", std::string()));
