@@ -155,6 +155,9 @@ const std::vector<Route>& api_routes() {
       {"POST", "/v1/gbuffers", B::gbuffer, &Api::post_gbuffer},
       {"GET", "/v1/gbuffers/{id}", B::none, &Api::get_gbuffer},
       {"DELETE", "/v1/gbuffers/{id}", B::none, &Api::delete_gbuffer},
+      {"POST", "/v1/textures", B::texture, &Api::post_texture},
+      {"GET", "/v1/textures/{id}", B::none, &Api::get_texture},
+      {"DELETE", "/v1/textures/{id}", B::none, &Api::delete_texture},
       {"POST", "/v1/shade", B::json, &Api::post_shade},
       {"POST", "/render", B::form, &Api::post_drake},
   };
@@ -197,6 +200,9 @@ std::uint64_t Api::body_limit(const Route& route) const {
     case Route::Body::json: return std::min(config_.max_body_bytes, config_.limits.max_json_bytes);
     case Route::Body::mesh: return std::min(config_.max_body_bytes, config_.limits.max_mesh_bytes);
     case Route::Body::gbuffer: return std::min(config_.max_body_bytes, config_.max_gbuffer_bytes);
+    // A PNG or JPEG is smaller than its decoded samples (stored uncompressed, a little larger).
+    case Route::Body::texture:
+      return std::min(config_.max_body_bytes, config_.limits.max_texture_decoded_bytes + (1u << 20));
     case Route::Body::form: return std::min(config_.max_body_bytes, config_.limits.max_mesh_bytes + (1u << 20));
   }
   return 0;
@@ -310,6 +316,10 @@ ApiResponse Api::dispatch(const ApiRequest& req, const RouteMatch& m) {
     if (m.route->body == Route::Body::gbuffer && !type.empty() && type != "image/x-exr" &&
         type != "application/octet-stream" && type != "application/x-www-form-urlencoded")
       return error_response(415, "unsupported_media_type", "the body must be an EXR (Content-Type: image/x-exr)");
+    if (m.route->body == Route::Body::texture && !type.empty() && type != "image/png" && type != "image/jpeg" &&
+        type != "application/octet-stream" && type != "application/x-www-form-urlencoded")
+      return error_response(415, "unsupported_media_type",
+                            "the body must be a PNG or JPEG (Content-Type: image/png or image/jpeg)");
     if (req.body.empty()) return error_response(400, "invalid_request", "the request body is empty", "/");
   }
   return (this->*m.route->handler)(req, m.params);
@@ -410,6 +420,35 @@ ApiResponse Api::post_gbuffer(const ApiRequest& req, const Params&) {
 }
 
 ApiResponse Api::get_gbuffer(const ApiRequest& req, const Params& p) { return blob(req, "gbuffers", p[0], false); }
+
+// A texture image, content-addressed and owned like a mesh. The worker decodes it in full once (a
+// truncated, damaged or oversized file is refused now); the store keeps the file as uploaded.
+ApiResponse Api::post_texture(const ApiRequest& req, const Params&) {
+  const std::string hex = sha256_hex(req.body);
+  const std::string holder = tenant_holder(req.principal->tenant);
+  if (auto meta = visible("textures", hex, *req.principal)) {
+    store_.hold(holder, "textures", hex);
+    return json_response(200, *meta);
+  }
+  std::optional<ApiResponse> refused;
+  const auto slot = render_slot(*req.principal, &refused);
+  if (!slot) return *refused;
+  const auto a = pool_.call(protocol::TextureImportRequest{test_hook(req)}, req.body, config_.render_timeout_s, true);
+  if (!a.ok()) return from_worker(a);
+  std::unique_lock<std::mutex> quota_lock(quota_mu_);
+  if (auto full = over_store_quota(*req.principal, req.body.size())) return *full;
+  const protocol::TextureImportReply& t = a.reply;
+  const json meta = {{"id", "sha256:" + hex}, {"format", t.format},     {"width", t.width},
+                     {"height", t.height},    {"channels", t.channels}, {"bits", t.bits},
+                     {"bytes", req.body.size()}};
+  const bool created = store_.put_held(holder, "textures", hex, req.body, meta);
+  ApiResponse r = json_response(created ? 201 : 200, meta);
+  r.headers.emplace_back("Location", "/v1/textures/sha256:" + hex);
+  return r;
+}
+
+ApiResponse Api::get_texture(const ApiRequest& req, const Params& p) { return blob(req, "textures", p[0], false); }
+ApiResponse Api::delete_texture(const ApiRequest& req, const Params& p) { return blob(req, "textures", p[0], true); }
 ApiResponse Api::delete_gbuffer(const ApiRequest& req, const Params& p) { return blob(req, "gbuffers", p[0], true); }
 
 std::vector<std::string> Api::holders(const Principal& p) const {
@@ -425,7 +464,7 @@ std::optional<json> Api::visible(const std::string& kind, const std::string& hex
 // GET answers the blob's metadata to a holder (and to admins); DELETE drops the caller's reference
 // (an admin's drops every tenant's). Another tenant's blob answers exactly as a missing one.
 ApiResponse Api::blob(const ApiRequest& req, const std::string& kind, const std::string& id, bool remove) {
-  const char* what = kind == "meshes" ? "mesh" : "G-buffer";
+  const char* what = kind == "meshes" ? "mesh" : kind == "textures" ? "texture" : "G-buffer";
   const std::string hex = blob_hex(id);
   if (hex.empty()) return error_response(404, "not_found", std::string("no such ") + what + " (ids are \"sha256:<64 hex>\")");
   const Principal& who = *req.principal;

@@ -58,7 +58,7 @@ struct Route {
   using Handler = ApiResponse (Api::*)(const ApiRequest&, const Params&);
   const char* method;
   const char* pattern;
-  enum class Body { none, json, mesh, gbuffer, form } body;  // form: multipart/form-data (POST /render)
+  enum class Body { none, json, mesh, gbuffer, texture, form } body;  // form: multipart/form-data (POST /render)
   Handler handler;
   Access access = Access::key;  // who may call it (with --api-keys; without, everyone on loopback)
 };
@@ -122,6 +122,9 @@ class Api {
   ApiResponse post_gbuffer(const ApiRequest& req, const Params& p);
   ApiResponse get_gbuffer(const ApiRequest& req, const Params& p);
   ApiResponse delete_gbuffer(const ApiRequest& req, const Params& p);
+  ApiResponse post_texture(const ApiRequest& req, const Params& p);
+  ApiResponse get_texture(const ApiRequest& req, const Params& p);
+  ApiResponse delete_texture(const ApiRequest& req, const Params& p);
   ApiResponse post_shade(const ApiRequest& req, const Params& p);
   ApiResponse post_drake(const ApiRequest& req, const Params& p);  // Drake's render-server protocol (docs/drake.md)
 

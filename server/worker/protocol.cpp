@@ -176,13 +176,14 @@ const char* op_name(Op op) {
     case Op::shade: return "shade";
     case Op::preview: return "preview";
     case Op::drake_render: return "drake_render";
+    case Op::texture_import: return "texture_import";
   }
   return "?";
 }
 
 bool op_from_name(std::string_view name, Op* out) {
   for (Op op : {Op::init, Op::mesh_import, Op::scene_check, Op::render, Op::assemble, Op::gbuffer_import, Op::shade,
-                Op::preview, Op::drake_render})
+                Op::preview, Op::drake_render, Op::texture_import})
     if (name == op_name(op)) {
       *out = op;
       return true;
@@ -468,6 +469,32 @@ bool from_json(const json& j, GbufferImportReply& out, std::string& why) {
     r.width = f.int32("width");
     r.height = f.int32("height");
     r.channels = channels_from(f, "channels");
+    out = std::move(r);
+  });
+}
+
+// --- texture_import ------------------------------------------------------------------------------------
+
+json to_json(const TextureImportRequest& r) { return {{"hook", r.hook}}; }
+bool from_json(const json& j, TextureImportRequest& out, std::string& why) {
+  return guarded(why, [&] {
+    const Fields f(j, "");
+    out = TextureImportRequest{f.str("hook")};
+  });
+}
+
+json to_json(const TextureImportReply& r) {
+  return {{"format", r.format}, {"width", r.width}, {"height", r.height}, {"channels", r.channels}, {"bits", r.bits}};
+}
+bool from_json(const json& j, TextureImportReply& out, std::string& why) {
+  return guarded(why, [&] {
+    const Fields f(j, "");
+    TextureImportReply r;
+    r.format = f.str("format");
+    r.width = f.int32("width");
+    r.height = f.int32("height");
+    r.channels = f.int32("channels");
+    r.bits = f.int32("bits");
     out = std::move(r);
   });
 }

@@ -22,7 +22,8 @@ namespace clshade::server::protocol {
 using json = nlohmann::json;
 
 // The worker's operations; the request header's "op" is op_name(op).
-enum class Op { init, mesh_import, scene_check, render, assemble, gbuffer_import, shade, preview, drake_render };
+enum class Op { init, mesh_import, scene_check, render, assemble, gbuffer_import, shade, preview, drake_render,
+                texture_import };
 const char* op_name(Op op);
 bool op_from_name(std::string_view name, Op* out);
 
@@ -136,6 +137,18 @@ struct GbufferImportRequest {
   std::string hook;
 };
 
+// --- texture_import: payload = an uploaded PNG or JPEG, decoded once in full (decode_image) --------
+// The server stores the file itself (the worker that renders with it decodes it again).
+struct TextureImportReply {
+  std::string format;  // "png" | "jpeg"
+  int width = 0, height = 0, channels = 0, bits = 8;
+};
+struct TextureImportRequest {
+  static constexpr Op op = Op::texture_import;
+  using Reply = TextureImportReply;
+  std::string hook;
+};
+
 // --- shade: payload = a /v1/shade body; reply as for render --------------------------------------
 struct ShadeRequest {
   static constexpr Op op = Op::shade;
@@ -183,6 +196,8 @@ json to_json(const AssembleRequest& r);
 json to_json(const AssembleReply& r);
 json to_json(const GbufferImportRequest& r);
 json to_json(const GbufferImportReply& r);
+json to_json(const TextureImportRequest& r);
+json to_json(const TextureImportReply& r);
 json to_json(const ShadeRequest& r);
 json to_json(const PreviewRequest& r);
 json to_json(const PreviewReply& r);
@@ -201,6 +216,8 @@ bool from_json(const json& j, AssembleRequest& out, std::string& why);
 bool from_json(const json& j, AssembleReply& out, std::string& why);
 bool from_json(const json& j, GbufferImportRequest& out, std::string& why);
 bool from_json(const json& j, GbufferImportReply& out, std::string& why);
+bool from_json(const json& j, TextureImportRequest& out, std::string& why);
+bool from_json(const json& j, TextureImportReply& out, std::string& why);
 bool from_json(const json& j, ShadeRequest& out, std::string& why);
 bool from_json(const json& j, PreviewRequest& out, std::string& why);
 bool from_json(const json& j, PreviewReply& out, std::string& why);

@@ -21,6 +21,7 @@
 
 #include "render/error.h"
 #include "render/image/exr.h"
+#include "render/image/image_decode.h"
 #include "render/image/preview.h"
 #include "render/relight.h"
 #include "render/scene/projection.h"
@@ -407,6 +408,23 @@ Out<proto::GbufferImportReply> op_gbuffer_import(Worker& w, const proto::Gbuffer
   return out;
 }
 
+// Decoded in full once, at upload (a truncated or damaged file is refused now, not at render time).
+Out<proto::TextureImportReply> op_texture_import(Worker& w, const proto::TextureImportRequest&,
+                                                 const std::string& payload) {
+  const auto bytes = std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(payload.data()),
+                                                   payload.size());
+  const DecodedImage image = decode_image(bytes, w.limits);  // limits checked from the header first
+  ImageFormat format = ImageFormat::png;
+  image_format_sniff(bytes, &format);
+  Out<proto::TextureImportReply> out;
+  out.reply.format = image_format_name(format);
+  out.reply.width = image.width;
+  out.reply.height = image.height;
+  out.reply.channels = image.channels;
+  out.reply.bits = image.bits;
+  return out;
+}
+
 // The G-buffer `hex` from the worker's cache, else from the store (its ready-to-shade form).
 GBufferCache::Entry find_gbuffer(Worker& w, const std::string& hex, bool* hit) {
   if (const GBufferCache::Entry* e = w.gbuffers.get(hex)) {
@@ -533,6 +551,7 @@ WireMessage dispatch(Worker& w, const WireMessage& req, bool* restart) {
       case proto::Op::gbuffer_import: return serve<proto::GbufferImportRequest>(w, req, op_gbuffer_import);
       case proto::Op::shade: return serve<proto::ShadeRequest>(w, req, op_shade);
       case proto::Op::drake_render: return serve<proto::DrakeRenderRequest>(w, req, op_drake_render);
+      case proto::Op::texture_import: return serve<proto::TextureImportRequest>(w, req, op_texture_import);
       case proto::Op::init: break;  // only the first message
     }
     return error_reply(500, "internal_error", "unexpected worker operation");
@@ -546,6 +565,9 @@ WireMessage dispatch(Worker& w, const WireMessage& req, bool* restart) {
     return error_reply(422, "over_limit", e.what());
   } catch (const MeshError& e) {
     return error_reply(422, "invalid_mesh", e.what());
+  } catch (const ImageError& e) {
+    if (e.over_limit()) return error_reply(422, "over_limit", e.what());
+    return error_reply(422, "invalid_texture", e.what());
   } catch (const std::bad_alloc&) {
     *restart = true;
     return error_reply(500, "worker_out_of_memory", "the worker ran out of memory (--worker-memory-mb) and was replaced",

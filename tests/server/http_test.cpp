@@ -33,6 +33,7 @@
 #include <nlohmann/json.hpp>
 
 #include "render/image/exr.h"
+#include "render/image/preview.h"
 #include "render/mesh/mesh.h"
 #include "render/renderer.h"
 #include "render/scene/scene_json.h"
@@ -1194,6 +1195,102 @@ TEST_F(HttpTest, GbufferUploadRejectsUnsuitableFiles) {
   expect_clean_error(c.Post("/v1/gbuffers", "abc", "text/html"), 415, "unsupported_media_type");
 }
 
+// A small RGBA checker PNG (encode_png) for texture uploads; `seed` changes its bytes.
+std::string checker_png(int size, int seed = 0) {
+  Rgba8Image img;
+  img.width = img.height = size;
+  img.pixels.resize(std::size_t(size * size * 4));
+  for (int y = 0; y < size; ++y)
+    for (int x = 0; x < size; ++x) {
+      const bool dark = ((x / 2) + (y / 2)) % 2 == 1;
+      std::uint8_t* p = &img.pixels[std::size_t((y * size + x) * 4)];
+      p[0] = dark ? std::uint8_t(20 + seed) : 230;
+      p[1] = dark ? 20 : 230;
+      p[2] = dark ? 20 : 230;
+      p[3] = 255;
+    }
+  const std::vector<std::uint8_t> png = encode_png(img);
+  return std::string(png.begin(), png.end());
+}
+
+// A PNG header claiming width x height RGBA with a few bytes of data: a decompression bomb.
+std::string png_bomb(std::uint32_t width, std::uint32_t height) {
+  std::string b("\x89PNG\r\n\x1a\n", 8);
+  auto put32 = [&](std::uint32_t v) {
+    for (int s = 24; s >= 0; s -= 8) b.push_back(static_cast<char>((v >> s) & 0xFF));
+  };
+  auto chunk = [&](const char* type, const std::string& data) {
+    put32(static_cast<std::uint32_t>(data.size()));
+    const std::size_t start = b.size();
+    b += std::string(type, 4) + data;
+    put32(static_cast<std::uint32_t>(crc32(0, reinterpret_cast<const Bytef*>(b.data() + start), uInt(b.size() - start))));
+  };
+  std::string ihdr;
+  for (std::uint32_t v : {width, height})
+    for (int s = 24; s >= 0; s -= 8) ihdr.push_back(static_cast<char>((v >> s) & 0xFF));
+  ihdr += std::string("\x08\x06\x00\x00\x00", 5);
+  chunk("IHDR", ihdr);
+  chunk("IDAT", std::string("\x78\x9c\x63\x00\x00", 5));
+  chunk("IEND", "");
+  return b;
+}
+
+// POST /v1/textures: content-addressed like meshes, decoded once by a worker; every bad file a 4xx
+// naming what is wrong, nothing stored for it.
+TEST_F(HttpTest, TextureUploadAndBadTextures) {
+  auto c = client();
+  const std::string png = checker_png(8);
+  auto r = c.Post("/v1/textures", png, "image/png");
+  ASSERT_EQ(r->status, 201) << r->body;
+  const json meta = body_json(r);
+  const std::string id = "sha256:" + sha256_hex(png);
+  EXPECT_EQ(meta.value("id", std::string()), id);
+  EXPECT_EQ(meta.value("format", std::string()), "png");
+  EXPECT_EQ(meta.value("width", 0), 8);
+  EXPECT_EQ(meta.value("height", 0), 8);
+  EXPECT_EQ(meta.value("channels", 0), 4);
+  EXPECT_EQ(meta.value("bits", 0), 8);
+  EXPECT_EQ(meta.value("bytes", 0), static_cast<int>(png.size()));
+  EXPECT_EQ(r->get_header_value("Location"), "/v1/textures/" + id);
+  EXPECT_EQ(c.Post("/v1/textures", png, "application/octet-stream")->status, 200);  // the same bytes
+  r = c.Get("/v1/textures/" + id);
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(body_json(r), meta);
+  EXPECT_TRUE(fs::exists(server_->store() + "/textures/" + id.substr(7) + ".img"));
+  // 16-bit grey.
+  const std::vector<std::uint8_t> g16 = encode_png_gray16(3, 2, {0, 1000, 65535, 7, 8, 9});
+  r = c.Post("/v1/textures", std::string(g16.begin(), g16.end()), "image/png");
+  ASSERT_EQ(r->status, 201) << r->body;
+  EXPECT_EQ(body_json(r).value("channels", 0), 1);
+  EXPECT_EQ(body_json(r).value("bits", 0), 16);
+
+  // Bad uploads.
+  auto message = [](const httplib::Result& res) { return body_json(res).value("message", std::string()); };
+  r = c.Post("/v1/textures", std::string("{\"not\": \"an image\"}"), "application/octet-stream");
+  expect_clean_error(r, 422, "invalid_texture", server_->store());
+  EXPECT_NE(message(r).find("not a PNG or JPEG file"), std::string::npos) << r->body;
+  r = c.Post("/v1/textures", png.substr(0, png.size() / 2), "image/png");
+  expect_clean_error(r, 422, "invalid_texture", server_->store());
+  EXPECT_NE(message(r).find("png: "), std::string::npos) << r->body;
+  r = c.Post("/v1/textures", png.substr(0, png.size() - 4), "image/png");  // only IEND's CRC missing
+  expect_clean_error(r, 422, "invalid_texture");
+  EXPECT_NE(message(r).find("truncated"), std::string::npos) << r->body;
+  const std::string bomb = png_bomb(65535, 65535);
+  EXPECT_LT(bomb.size(), 64u);
+  r = c.Post("/v1/textures", bomb, "image/png");
+  expect_clean_error(r, 422, "over_limit");
+  EXPECT_NE(message(r).find("65535x65535, over the texture side limit"), std::string::npos) << r->body;
+  EXPECT_FALSE(fs::exists(server_->store() + "/textures/" + sha256_hex(bomb) + ".img")) << "a refused upload was stored";
+  expect_clean_error(c.Post("/v1/textures", "abc", "text/html"), 415, "unsupported_media_type");
+  expect_clean_error(c.Post("/v1/textures", "", "image/png"), 400, "invalid_request");
+  // DELETE drops it; then it is gone.
+  EXPECT_EQ(c.Delete("/v1/textures/" + id)->status, 204);
+  expect_clean_error(c.Get("/v1/textures/" + id), 404, "not_found");
+  expect_clean_error(c.Delete("/v1/textures/" + id), 404, "not_found");
+  expect_clean_error(c.Get("/v1/textures/sha256:xyz"), 404, "not_found");
+  EXPECT_FALSE(fs::exists(server_->store() + "/textures/" + id.substr(7) + ".img"));
+}
+
 // Decoded once: the upload stores the ready-to-shade form and a relight decodes no EXR; workers keep
 // hot G-buffers in memory (X-Clshade-GBuffer-Cache, clshade_gbuffer_cache_total). Many rigs: one
 // multi-part EXR, one part per rig (its clshade/rig attribute names it). Bad input: each a 4xx naming the problem.
@@ -1695,6 +1792,32 @@ TEST_F(HttpTenants, AQueuedJobKeepsItsMeshAfterItsOwnerDeletesIt) {
 }
 
 // Quotas from the key file's long form: beta is limited, alpha (defaults) is not.
+// Textures belong to tenants like meshes: another tenant's answers as a missing one, the same
+// bytes are one blob with a reference per tenant, admins see and delete every tenant's.
+TEST_F(HttpTenants, TexturesAreOwnedLikeMeshes) {
+  auto alpha = as(kAlpha), beta = as(kBeta), ops = as(kAdmin);
+  const std::string png = checker_png(8, 3);
+  auto r = alpha.Post("/v1/textures", png, "image/png");
+  ASSERT_EQ(r->status, 201) << r->body;
+  const std::string id = body_json(r).value("id", std::string());
+  const std::string missing = "sha256:" + std::string(64, 'b');
+  EXPECT_EQ(alpha.Get("/v1/textures/" + id)->status, 200);
+  expect_as_missing(beta.Get("/v1/textures/" + id), beta.Get("/v1/textures/" + missing), "GET of another's texture");
+  expect_as_missing(beta.Delete("/v1/textures/" + id), beta.Delete("/v1/textures/" + missing),
+                    "DELETE of another's texture");
+  EXPECT_EQ(alpha.Get("/v1/textures/" + id)->status, 200) << "beta's DELETE removed nothing";
+  EXPECT_EQ(ops.Get("/v1/textures/" + id)->status, 200) << "admins see every texture";
+  EXPECT_EQ(beta.Post("/v1/textures", png, "image/png")->status, 201) << "no hint that alpha holds these bytes";
+  EXPECT_EQ(alpha.Delete("/v1/textures/" + id)->status, 204);
+  EXPECT_EQ(alpha.Get("/v1/textures/" + id)->status, 404);
+  EXPECT_EQ(beta.Get("/v1/textures/" + id)->status, 200) << "beta's reference keeps the blob";
+  const std::string blob = server_->store() + "/textures/" + id.substr(7) + ".img";
+  EXPECT_TRUE(fs::exists(blob));
+  EXPECT_EQ(ops.Delete("/v1/textures/" + id)->status, 204);
+  EXPECT_EQ(beta.Get("/v1/textures/" + id)->status, 404);
+  EXPECT_FALSE(fs::exists(blob));
+}
+
 TEST(HttpQuotas, HitAndRecovered) {
   const std::string dir = test_out_dir();
   const json keys = {{"keys",

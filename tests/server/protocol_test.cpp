@@ -32,7 +32,7 @@ std::string refusal(const json& j) {
 TEST(Protocol, OperationNamesAreUniqueAndRoundTrip) {
   std::set<std::string> names;
   for (Op op : {Op::init, Op::mesh_import, Op::scene_check, Op::render, Op::assemble, Op::gbuffer_import, Op::shade,
-                Op::preview, Op::drake_render}) {
+                Op::preview, Op::drake_render, Op::texture_import}) {
     EXPECT_TRUE(names.insert(op_name(op)).second) << op_name(op);
     Op back;
     ASSERT_TRUE(op_from_name(op_name(op), &back));
@@ -159,6 +159,15 @@ TEST(Protocol, RepliesRoundTrip) {
   EXPECT_EQ(g2.width, 32);
   EXPECT_EQ(g2.height, 16);
   EXPECT_EQ(g2.channels, gb.channels);
+
+  const TextureImportReply t2 = round_trip(TextureImportReply{"jpeg", 640, 480, 3, 8});
+  EXPECT_EQ(t2.format, "jpeg");
+  EXPECT_EQ(t2.width, 640);
+  EXPECT_EQ(t2.height, 480);
+  EXPECT_EQ(t2.channels, 3);
+  EXPECT_EQ(t2.bits, 8);
+  EXPECT_EQ(round_trip(TextureImportRequest{"crash"}).hook, "crash");
+  EXPECT_NE(refusal<TextureImportReply>(json{{"format", "png"}, {"width", 1}}), "");
 
   const InitReply i2 = round_trip(InitReply{"reference", "cpu", 4242});
   EXPECT_EQ(i2.pid, 4242);
