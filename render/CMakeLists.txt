@@ -12,7 +12,7 @@
 # backend.{h,cpp} picks a renderer by name.
 
 add_library(clshade_image STATIC image/outputs.cpp image/half.cpp image/compare.cpp image/exr.cpp image/exr_zip.cpp
-  image/frame_pool.cpp image/preview.cpp image/sensor_images.cpp image/tiff.cpp image/gbuffer.cpp)
+  image/frame_pool.cpp image/preview.cpp image/sensor_images.cpp image/tiff.cpp image/gbuffer.cpp image/texture.cpp)
 target_include_directories(clshade_image PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(clshade_image PUBLIC glm::glm PRIVATE OpenEXR::OpenEXR OpenEXR::OpenEXRCore PkgConfig::libdeflate PNG::PNG TIFF::TIFF
   Threads::Threads clshade_warnings)
@@ -21,7 +21,7 @@ target_compile_definitions(clshade_image PUBLIC GLM_FORCE_CXX17 GLM_ENABLE_EXPER
 add_library(clshade_mesh STATIC mesh/mesh.cpp mesh/obj.cpp mesh/ply.cpp mesh/stl.cpp mesh/gltf.cpp
   mesh/generate.cpp)
 target_include_directories(clshade_mesh PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(clshade_mesh PUBLIC glm::glm
+target_link_libraries(clshade_mesh PUBLIC glm::glm clshade_image
   PRIVATE TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json clshade_warnings)
 target_compile_definitions(clshade_mesh PUBLIC GLM_FORCE_CXX17 GLM_ENABLE_EXPERIMENTAL)
 

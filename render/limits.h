@@ -21,6 +21,10 @@ struct Limits {
   std::uint64_t max_vertices = 16ull << 20;      // per mesh
   std::uint64_t max_triangles = 16ull << 20;     // per mesh
   std::uint64_t max_scene_triangles = 32ull << 20;  // summed over objects
+  // Textures (render/image/texture.h): 8 bytes a texel on the host and the device, mips add a third.
+  int max_texture_side = 8192;                       // width, height of one texture image (422 above)
+  std::uint64_t max_scene_texels = 32ull << 20;      // level-0 texels of a scene's textures, summed (422)
+  std::uint64_t max_texture_decoded_bytes = 256ull << 20;  // one image's decoded samples (decoders, 422)
   // Magnitude bound for every real number in a request or mesh: keeps float products finite.
   double max_abs_coordinate = 1e18;
 };

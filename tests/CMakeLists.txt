@@ -27,6 +27,7 @@ clshade_add_test(image/exr_test LIBS clshade_image clshade_scene OpenEXR::OpenEX
 clshade_add_test(image/exr_zip_test LIBS clshade_image ZLIB::ZLIB)
 clshade_add_test(image/frame_pool_test LIBS clshade_image)
 clshade_add_test(image/preview_test LIBS clshade_image PNG::PNG)
+clshade_add_test(image/texture_test LIBS clshade_image)
 clshade_add_test(ref/raster_test LIBS clshade_ref)
 clshade_add_test(ref/shade_test LIBS clshade_ref)
 clshade_add_test(ref/golden_test LIBS clshade_ref clshade_image LABELS golden)

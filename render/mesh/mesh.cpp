@@ -180,6 +180,24 @@ void validate_mesh(const Mesh& mesh, const char* format_name, const Limits& limi
     if (mesh.indices[i] >= nv)
       fail("triangle " + std::to_string(i / 3) + ": index " + std::to_string(mesh.indices[i]) +
            " out of range (" + std::to_string(nv) + " vertices)");
+  if (!mesh.uvs.empty()) {
+    if (mesh.uvs.size() != 2 * nv) fail("uvs must hold 2 values per vertex");
+    for (std::size_t i = 0; i < mesh.uvs.size(); ++i)
+      if (!std::isfinite(mesh.uvs[i]) || std::fabs(static_cast<double>(mesh.uvs[i])) > limits.max_abs_coordinate)
+        fail("vertex " + std::to_string(i / 2) + ": uv is not finite or over the limit");
+  }
+  if (mesh.materials.empty() != mesh.triangle_materials.empty())
+    fail("materials and triangle_materials must both be empty or both be given");
+  if (!mesh.triangle_materials.empty()) {
+    if (mesh.triangle_materials.size() != mesh.triangle_count()) fail("triangle_materials needs one entry per triangle");
+    for (std::size_t t = 0; t < mesh.triangle_materials.size(); ++t)
+      if (mesh.triangle_materials[t] >= mesh.materials.size())
+        fail("triangle " + std::to_string(t) + ": material " + std::to_string(mesh.triangle_materials[t]) +
+             " out of range (" + std::to_string(mesh.materials.size()) + " materials)");
+    for (const MeshMaterial& m : mesh.materials)
+      for (float k : m.kd)
+        if (!std::isfinite(k) || k < 0.0f) fail("material \"" + m.name + "\": kd is not finite or negative");
+  }
 }
 
 void compute_smooth_normals(Mesh& mesh) {

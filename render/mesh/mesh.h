@@ -2,11 +2,13 @@
 // smooth normals, and the shape generator used by samples, tests and benchmarks.
 #pragma once
 #include <cstdint>
+#include <memory>
 #include <span>
 #include <string>
 #include <string_view>
 #include <vector>
 
+#include "render/image/texture.h"
 #include "render/limits.h"
 
 namespace clshade {
@@ -15,11 +17,26 @@ namespace clshade {
 // validate_mesh): positions.size() == normals.size() == 3 * vertex_count(); colors empty or the same
 // length; indices.size() % 3 == 0; every index < vertex_count(); every value finite; normals unit
 // length (or zero for vertices that belong only to degenerate triangles); colours >= 0.
+// A material the mesh file brings (glTF material, OBJ/MTL usemtl): what the importers fill and
+// what an object uses when the scene gives it no "material" (docs/scene.md, Textures). The rest of
+// the Phong material (ka, ks, shininess, emission, double_sided) comes from the scene's "default".
+struct MeshMaterial {
+  std::string name;                          // glTF material name / MTL newmtl (for messages)
+  float kd[3] = {1.0f, 1.0f, 1.0f};          // glTF baseColorFactor rgb (linear), MTL Kd
+  std::shared_ptr<const Texture> kd_texture;  // glTF baseColorTexture / MTL map_Kd (make_texture), or null
+  TextureTransform transform;                // glTF KHR_texture_transform of baseColorTexture
+};
+
 struct Mesh {
   std::vector<float> positions;     // x0,y0,z0, x1,...
   std::vector<float> normals;       // per vertex, same layout
   std::vector<float> colors;        // empty, or per vertex r,g,b (linear, >= 0): multiplied into kd
+  std::vector<float> uvs;           // empty, or per vertex u,v (finite; v = 0 is the image's top row)
   std::vector<std::uint32_t> indices;  // 3 per triangle, counter-clockwise = front
+  // The file's own materials: empty, or materials plus one index per triangle into them
+  // (triangle_materials.size() == triangle_count(), every entry < materials.size()).
+  std::vector<MeshMaterial> materials;
+  std::vector<std::uint32_t> triangle_materials;
 
   bool has_colors() const { return !colors.empty(); }
 

@@ -40,6 +40,16 @@ FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index) {
   s.world_to_ndc = glm::mat4(pv);
 
   // Materials in name order (std::map), so an index is stable for a given scene.
+  std::map<const Texture*, int> texture_index;
+  auto bind = [&](MaterialSetup& ms, const Texture* t, const TextureTransform& tr) {
+    if (!t) return;
+    auto [it, fresh] = texture_index.emplace(t, static_cast<int>(s.textures.size()));
+    if (fresh) s.textures.push_back(t);
+    ms.texture = it->second;
+    const double c = std::cos(tr.rotation), sn = std::sin(tr.rotation);  // KHR_texture_transform: T R S
+    const double m[6] = {c * tr.scale[0], -sn * tr.scale[1], tr.offset[0], sn * tr.scale[0], c * tr.scale[1], tr.offset[1]};
+    for (int k = 0; k < 6; ++k) ms.uv_transform[k] = static_cast<float>(m[k]);
+  };
   std::map<std::string, std::uint32_t> material_index;
   for (const auto& [name, m] : scene.materials) {
     material_index[name] = static_cast<std::uint32_t>(s.materials.size());
@@ -50,8 +60,13 @@ FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index) {
     store_vec3(m.emission, ms.emission);
     ms.shininess = static_cast<float>(m.shininess);
     ms.double_sided = m.double_sided;
+    if (m.kd_texture) {
+      if (!m.kd_texture->image.texture) throw std::logic_error("prepare_frame: unresolved texture of material " + name);
+      bind(ms, m.kd_texture->image.texture.get(), m.kd_texture->transform);
+    }
     s.materials.push_back(ms);
   }
+  std::map<const MeshMaterial*, std::uint32_t> mesh_material_index;  // the mesh's own, shared by objects
 
   std::uint64_t first = 0;
   for (const Object& obj : scene.objects) {
@@ -67,6 +82,19 @@ FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index) {
     auto it = material_index.find(obj.material);
     if (it == material_index.end()) throw std::logic_error("prepare_frame: unknown material " + obj.material);
     os.material = it->second;
+    if (!obj.material_given && !os.mesh->materials.empty()) {
+      const MeshMaterial& mm = os.mesh->materials[os.mesh->triangle_materials.empty() ? 0 : os.mesh->triangle_materials[0]];
+      auto [mi, fresh] = mesh_material_index.emplace(&mm, static_cast<std::uint32_t>(s.materials.size()));
+      if (fresh) {
+        MaterialSetup ms = s.materials[it->second];  // "default" but kd and the texture
+        for (int k = 0; k < 3; ++k) ms.kd[k] = mm.kd[k];
+        ms.texture = -1;
+        for (int k = 0; k < 6; ++k) ms.uv_transform[k] = k == 0 || k == 4 ? 1.0f : 0.0f;
+        bind(ms, mm.kd_texture.get(), mm.transform);
+        s.materials.push_back(ms);
+      }
+      os.material = mi->second;
+    }
     os.first_triangle = static_cast<std::uint32_t>(first);
     first += os.mesh->triangle_count();
     if (first > std::numeric_limits<std::uint32_t>::max() - 1)

@@ -32,6 +32,11 @@ struct MaterialSetup {
   float ka[3], kd[3], ks[3], emission[3];
   float shininess;
   bool double_sided;
+  // The base-colour texture (recipe 11): an index into FrameSetup::textures, or -1 for none; and
+  // the UV transform as a 2x3 matrix rounded once from double, u' = (t0*u + t1*v) + t2,
+  // v' = (t3*u + t4*v) + t5 (identity without a texture or transform).
+  int texture = -1;
+  float uv_transform[6] = {1.0f, 0.0f, 0.0f, 0.0f, 1.0f, 0.0f};
 };
 
 // A light with its derived values computed in double and rounded to float once.
@@ -57,13 +62,17 @@ struct FrameSetup {
   std::vector<ObjectSetup> objects;
   std::vector<MaterialSetup> materials;
   std::vector<LightSetup> lights;
+  std::vector<const Texture*> textures;  // distinct textures of the materials, in first-use order
   std::uint32_t triangle_count = 0;  // sum over objects
   // For EXR headers: the double matrices rounded to float.
   glm::mat4 world_to_camera{1.0f};
   glm::mat4 world_to_ndc{1.0f};
 };
 
-// Reduces a scene (meshes resolved) to the setup of camera `camera_index`.
+// Reduces a scene (meshes and textures resolved) to the setup of camera `camera_index`. An object
+// without a "material" whose mesh brings its own (one material for every triangle: resolve_meshes
+// refuses more) gets a material of its own: the scene's "default" with the mesh material's kd and
+// texture. Materials are the scene's in name order, then those.
 FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index);
 
 // The setup of a relight (no geometry): camera 0, lights, materials, ambient, shading and

@@ -3,12 +3,14 @@
 #pragma once
 #include <map>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include <glm/glm.hpp>
 
 #include "render/image/outputs.h"
+#include "render/image/texture.h"
 #include "render/mesh/mesh.h"
 
 namespace clshade {
@@ -49,11 +51,31 @@ struct Light {
   int samples = 4;                                // area: k (k*k point samples)
 };
 
+// A material's base-colour image: inline (parsed from the request), an uploaded image id, or a CLI
+// part name (a texture file the CLI was given). Like MeshRef.
+struct TextureRef {
+  enum class Kind { inline_texture, stored, part };
+  Kind kind = Kind::inline_texture;
+  std::string key;                        // "sha256:<hex>" or the part NAME (without "part:")
+  std::shared_ptr<const Texture> texture;  // set for inline textures, and by resolve_textures
+};
+
+// "kd_texture" of a material (docs/scene.md, Textures): the image, how it is sampled, and the
+// KHR_texture_transform-like UV transform uv' = T(offset) R(rotation) S(scale) uv.
+struct TextureBinding {
+  TextureRef image;
+  Sampler sampler;
+  ColorSpace color_space = ColorSpace::srgb;
+  TextureTransform transform;
+  std::string path;  // the JSON pointer of "kd_texture" (resolve_textures' errors name it)
+};
+
 struct Material {
   glm::dvec3 ka{0.1}, kd{0.7}, ks{0.2};
   double shininess = 32;
   glm::dvec3 emission{0.0};
   bool double_sided = false;
+  std::optional<TextureBinding> kd_texture;  // base colour = kd * texture * vertex colour
 };
 
 // An object's mesh: inline (already parsed), an uploaded mesh id, or a CLI part name.
@@ -67,6 +89,7 @@ struct MeshRef {
 struct Object {
   MeshRef mesh;
   std::string material = "default";
+  bool material_given = false;  // "material" was in the request: it overrides the mesh's own materials
   glm::dmat4 model{1.0};  // model -> world
 };
 

@@ -361,7 +361,10 @@ class Reader {
   void read_image(const json& root, Scene& s) const;
   Camera read_camera(const json& j, const std::string& path, int width, int height) const;
   Light read_light(const json& j, const std::string& path) const;
-  Material read_material(const json& j, const std::string& path) const;
+  // textures: false for a relight's materials (a G-buffer has no UVs to sample with).
+  Material read_material(const json& j, const std::string& path, bool textures = true) const;
+  TextureBinding read_kd_texture(const json& j, const std::string& path) const;
+  TextureRef read_texture_image(const json& j, const std::string& path, const TextureBinding& b) const;
   Object read_object(const json& j, const std::string& path, const Scene& s) const;
   MeshRef read_mesh(const json& j, const std::string& path) const;
   std::shared_ptr<const Mesh> read_inline_mesh(const json& j, const std::string& path) const;
@@ -613,9 +616,102 @@ Light Reader::read_light(const json& j, const std::string& path) const {
   return l;
 }
 
-Material Reader::read_material(const json& j, const std::string& path) const {
+constexpr std::pair<const char*, WrapMode> kWrapNames[] = {
+    {"repeat", WrapMode::repeat}, {"clamp", WrapMode::clamp}, {"mirrored_repeat", WrapMode::mirrored_repeat}};
+constexpr std::pair<const char*, TextureFilter> kFilterNames[] = {{"nearest", TextureFilter::nearest},
+                                                                  {"bilinear", TextureFilter::bilinear},
+                                                                  {"trilinear", TextureFilter::trilinear}};
+constexpr std::pair<const char*, ColorSpace> kColorSpaceNames[] = {{"srgb", ColorSpace::srgb},
+                                                                   {"linear", ColorSpace::linear}};
+
+bool valid_part_name(std::string_view name);
+bool valid_sha256(std::string_view hex);
+
+// "sha256:<hex>" / "part:NAME" into ref (kind and key); false for any other string.
+bool read_reference(const std::string& s, const std::string& path, TextureRef& ref) {
+  if (s.rfind("sha256:", 0) == 0) {
+    if (!valid_sha256(std::string_view(s).substr(7))) fail(path, "a sha256 id must be 64 lowercase hex digits");
+    ref.kind = TextureRef::Kind::stored;
+    ref.key = s;
+    return true;
+  }
+  if (s.rfind("part:", 0) == 0) {
+    if (!valid_part_name(std::string_view(s).substr(5))) fail(path, "a part name must be 1 to 64 of A-Z a-z 0-9 _ . -");
+    ref.kind = TextureRef::Kind::part;
+    ref.key = s.substr(5);
+    return true;
+  }
+  return false;
+}
+
+// An inline image {"width", "height", "channels", "bits", "samples"}: made into a texture here.
+TextureRef Reader::read_texture_image(const json& j, const std::string& path, const TextureBinding& b) const {
+  TextureRef ref;
+  if (j.is_string()) {
+    if (read_reference(j.get_ref<const std::string&>(), path, ref)) return ref;
+  }
+  if (!j.is_object()) fail(path, "must be \"sha256:<64 hex digits>\", \"part:<name>\" or an inline image object");
+  check_keys(j, path, {"width", "height", "channels", "bits", "samples"});
+  DecodedImage img;
+  const int side = limits_.max_texture_side;
+  img.width = static_cast<int>(integer(require(j, path, "width"), child(path, "width"), 1, side));
+  img.height = static_cast<int>(integer(require(j, path, "height"), child(path, "height"), 1, side));
+  img.channels = static_cast<int>(integer(require(j, path, "channels"), child(path, "channels"), 1, 4));
+  if (const json* x = find(j, "bits")) {
+    img.bits = static_cast<int>(integer(*x, child(path, "bits"), 8, 16));
+    if (img.bits != 8 && img.bits != 16) fail(child(path, "bits"), "must be 8 or 16");
+  }
+  const std::string sp = child(path, "samples");
+  const json& smp = require(j, path, "samples");
+  const std::uint64_t n = std::uint64_t(img.width) * std::uint64_t(img.height) * std::uint64_t(img.channels);
+  if (!smp.is_array() || smp.size() != n)
+    fail(sp, "must be an array of width*height*channels = " + std::to_string(n) + " integers (row 0 = top)");
+  const std::int64_t hi = (std::int64_t(1) << img.bits) - 1;
+  img.samples.resize(smp.size());
+  for (std::size_t i = 0; i < smp.size(); ++i)
+    img.samples[i] = static_cast<std::uint16_t>(integer(smp[i], child(sp, i), 0, hi));
+  ref.kind = TextureRef::Kind::inline_texture;
+  ref.texture = std::make_shared<const Texture>(make_texture(img, b.color_space, b.sampler, limits_));
+  return ref;
+}
+
+TextureBinding Reader::read_kd_texture(const json& j, const std::string& path) const {
+  TextureBinding b;
+  b.path = path;
+  if (j.is_string()) {
+    if (!read_reference(j.get_ref<const std::string&>(), path, b.image))
+      fail(path, "must be \"sha256:<64 hex digits>\", \"part:<name>\" or an object with \"image\"");
+    return b;
+  }
+  if (!j.is_object()) fail(path, "must be \"sha256:<64 hex digits>\", \"part:<name>\" or an object with \"image\"");
+  check_keys(j, path, {"image", "wrap_s", "wrap_t", "filter", "color_space", "offset", "scale", "rotation"});
+  if (const json* x = find(j, "wrap_s")) b.sampler.wrap_s = one_of(x, child(path, "wrap_s"), kWrapNames);
+  if (const json* x = find(j, "wrap_t")) b.sampler.wrap_t = one_of(x, child(path, "wrap_t"), kWrapNames);
+  if (const json* x = find(j, "filter")) b.sampler.filter = one_of(x, child(path, "filter"), kFilterNames);
+  if (const json* x = find(j, "color_space")) b.color_space = one_of(x, child(path, "color_space"), kColorSpaceNames);
+  // The transform's reals stay small enough that u' stays a float for any float uv (|uv| <= 1e18).
+  constexpr double kMaxTransform = 1e6;
+  auto bounded = [&](const json& x, const std::string& p) {
+    const double v = real(x, p);
+    if (!(std::fabs(v) <= kMaxTransform)) fail(p, "must be within [-1e6, 1e6]");
+    return v;
+  };
+  if (const json* x = find(j, "offset")) {
+    if (!x->is_array() || x->size() != 2) fail(child(path, "offset"), "must be an array of 2 numbers");
+    for (std::size_t k = 0; k < 2; ++k) b.transform.offset[k] = bounded((*x)[k], child(child(path, "offset"), k));
+  }
+  if (const json* x = find(j, "scale")) {
+    if (!x->is_array() || x->size() != 2) fail(child(path, "scale"), "must be an array of 2 numbers");
+    for (std::size_t k = 0; k < 2; ++k) b.transform.scale[k] = bounded((*x)[k], child(child(path, "scale"), k));
+  }
+  if (const json* x = find(j, "rotation")) b.transform.rotation = bounded(*x, child(path, "rotation"));
+  b.image = read_texture_image(require(j, path, "image"), child(path, "image"), b);
+  return b;
+}
+
+Material Reader::read_material(const json& j, const std::string& path, bool textures) const {
   require_object(j, path);
-  check_keys(j, path, {"ka", "kd", "ks", "shininess", "emission", "double_sided"});
+  check_keys(j, path, {"ka", "kd", "ks", "shininess", "emission", "double_sided", "kd_texture"});
   Material m;
   if (const json* x = find(j, "ka")) m.ka = vec3(*x, child(path, "ka"), true);
   if (const json* x = find(j, "kd")) m.kd = vec3(*x, child(path, "kd"), true);
@@ -623,6 +719,10 @@ Material Reader::read_material(const json& j, const std::string& path) const {
   if (const json* x = find(j, "shininess")) m.shininess = non_negative(*x, child(path, "shininess"));
   if (const json* x = find(j, "emission")) m.emission = vec3(*x, child(path, "emission"), true);
   if (const json* x = find(j, "double_sided")) m.double_sided = boolean(*x, child(path, "double_sided"));
+  if (const json* x = find(j, "kd_texture")) {
+    if (!textures) fail(child(path, "kd_texture"), "not allowed in a relight request (a G-buffer has no UVs; its albedo is the base colour)");
+    m.kd_texture = read_kd_texture(*x, child(path, "kd_texture"));
+  }
   return m;
 }
 
@@ -667,7 +767,7 @@ MeshRef Reader::read_mesh(const json& j, const std::string& path) const {
 }
 
 std::shared_ptr<const Mesh> Reader::read_inline_mesh(const json& j, const std::string& path) const {
-  check_keys(j, path, {"positions", "indices", "normals", "colors"});
+  check_keys(j, path, {"positions", "indices", "normals", "colors", "uvs"});
   auto mesh = std::make_shared<Mesh>();
   const std::string pp = child(path, "positions"), ip = child(path, "indices"), np = child(path, "normals");
   const std::string cp = child(path, "colors");
@@ -732,6 +832,17 @@ std::shared_ptr<const Mesh> Reader::read_inline_mesh(const json& j, const std::s
       mesh->colors[i] = static_cast<float>(x);
     }
   }
+  if (const json* uv = find(j, "uvs")) {
+    const std::string up = child(path, "uvs");
+    if (!uv->is_array()) fail(up, "must be an array of numbers");
+    if (uv->size() != 2 * nv) fail(up, "length must be 2 per vertex (u, v)");
+    mesh->uvs.resize(uv->size());
+    for (std::size_t i = 0; i < uv->size(); ++i) {
+      double x = 0;
+      if (NumCheck c = to_real((*uv)[i], mesh_max_abs_, &x); c != NumCheck::ok) fail_real(child(up, i), c, mesh_max_abs_);
+      mesh->uvs[i] = static_cast<float>(x);
+    }
+  }
   try {
     validate_mesh(*mesh, "inline mesh", limits_);
   } catch (const MeshError& e) {
@@ -749,6 +860,7 @@ Object Reader::read_object(const json& j, const std::string& path, const Scene& 
     const std::string mp = child(path, "material");
     if (!m->is_string()) fail(mp, "must be a string naming a material");
     o.material = m->get<std::string>();
+    o.material_given = true;
     if (!s.materials.count(o.material)) fail(mp, "unknown material \"" + printable(o.material) + "\"");
   }
   const json* matrix = find(j, "matrix");
@@ -880,6 +992,10 @@ Scene Reader::read(const json& root) {
   if (const json* o = find(root, "outputs")) s.outputs = read_outputs(*o, "/outputs");
 
   check_float_ranges(s);
+  if (s.shading == ShadingMode::gouraud)
+    for (const auto& [name, m] : s.materials)
+      if (m.kd_texture) fail(m.kd_texture->path, "not allowed with shading gouraud (vertex lighting has no per-pixel base colour)");
+  for (std::size_t i = 0; i < s.objects.size(); ++i) check_texture_coordinates(s, i);
 
   // Cost (a valid request that is too expensive): checked last, so that 400 wins over 422.
   const std::uint64_t pixels = std::uint64_t(s.width) * std::uint64_t(s.height) * s.cameras.size();
@@ -892,6 +1008,7 @@ Scene Reader::read(const json& root) {
   if (triangles > limits_.max_scene_triangles)
     throw CostError("the scene has " + std::to_string(triangles) + " triangles, over the limit of " +
                     std::to_string(limits_.max_scene_triangles));
+  check_scene_texels(s, limits_);
   return s;
 }
 
@@ -918,7 +1035,7 @@ void Reader::read_relight_rig(const json& j, const std::string& path, RelightRig
     count(*mats, mp, limits_.max_materials, "materials");
     s.materials.clear();
     s.materials["default"] = Material{};
-    for (const auto& [name, m] : mats->items()) s.materials[name] = read_material(m, child(mp, name));
+    for (const auto& [name, m] : mats->items()) s.materials[name] = read_material(m, child(mp, name), false);
   }
   if (const json* om = find(j, "object_materials")) {
     const std::string op = child(path, "object_materials");
@@ -1086,6 +1203,71 @@ Scene parse_scene(std::string_view text, const Limits& limits) {
   return Reader(limits).read(sax.root());
 }
 
+namespace {
+// Whether object `o` samples a texture: its scene material's, or (no "material" given) its mesh's own.
+bool object_textured(const Scene& scene, const Object& o) {
+  if (o.material_given || !o.mesh.mesh || o.mesh.mesh->materials.empty()) {
+    const auto it = scene.materials.find(o.material);
+    return it != scene.materials.end() && it->second.kd_texture.has_value();
+  }
+  for (const MeshMaterial& m : o.mesh.mesh->materials)
+    if (m.kd_texture) return true;
+  return false;
+}
+}  // namespace
+
+void check_texture_coordinates(const Scene& scene, std::size_t object) {
+  const Object& o = scene.objects[object];
+  if (!o.mesh.mesh) return;  // not resolved yet: resolve_meshes checks it
+  const std::string path = "/objects/" + std::to_string(object);
+  if (!o.material_given && o.mesh.mesh->materials.size() > 1) {
+    const std::vector<std::uint32_t>& tm = o.mesh.mesh->triangle_materials;
+    for (std::uint32_t t : tm)
+      if (t != tm.front())
+        throw RequestError(path + "/material",
+                           "required: the mesh uses " + std::to_string(o.mesh.mesh->materials.size()) +
+                               " materials and meshes with several materials are not rendered yet (name a scene material)");
+  }
+  if (object_textured(scene, o) && o.mesh.mesh->uvs.empty())
+    throw RequestError(path + "/mesh", "the object's material has a kd_texture but the mesh has no texture coordinates (uvs)");
+}
+
+void check_scene_texels(const Scene& scene, const Limits& limits) {
+  std::set<const Texture*> seen;
+  std::uint64_t texels = 0;
+  auto add = [&](const Texture* t) {
+    if (t && seen.insert(t).second) texels += std::uint64_t(t->width) * std::uint64_t(t->height);
+  };
+  for (const auto& [name, m] : scene.materials)
+    if (m.kd_texture) add(m.kd_texture->image.texture.get());
+  for (const Object& o : scene.objects)
+    if (o.mesh.mesh && !o.material_given)
+      for (const MeshMaterial& m : o.mesh.mesh->materials) add(m.kd_texture.get());
+  if (texels > limits.max_scene_texels)
+    throw CostError("the scene's textures have " + std::to_string(texels) + " texels, over the limit of " +
+                    std::to_string(limits.max_scene_texels));
+}
+
+void resolve_textures(Scene& scene, const TextureLookup& lookup, const Limits& limits) {
+  // One Texture per (image, colour space, sampler): materials that share all three share it.
+  std::map<std::string, std::shared_ptr<const Texture>> made;
+  for (auto& [name, m] : scene.materials) {
+    if (!m.kd_texture || m.kd_texture->image.texture) continue;
+    TextureBinding& b = *m.kd_texture;
+    const std::string shown = b.image.kind == TextureRef::Kind::part ? "part:" + b.image.key : b.image.key;
+    const std::string key = shown + "|" + color_space_name(b.color_space) + "|" + wrap_mode_name(b.sampler.wrap_s) +
+                            "|" + wrap_mode_name(b.sampler.wrap_t) + "|" + texture_filter_name(b.sampler.filter);
+    auto it = made.find(key);
+    if (it == made.end()) {
+      const std::shared_ptr<const DecodedImage> img = lookup(b.image);
+      if (!img) throw RequestError(b.path, "unknown texture \"" + shown + "\"");
+      it = made.emplace(key, std::make_shared<const Texture>(make_texture(*img, b.color_space, b.sampler, limits))).first;
+    }
+    b.image.texture = it->second;
+  }
+  check_scene_texels(scene, limits);
+}
+
 void resolve_meshes(Scene& scene, const MeshLookup& lookup, const Limits& limits) {
   std::uint64_t triangles = 0;
   for (std::size_t i = 0; i < scene.objects.size(); ++i) {
@@ -1097,6 +1279,7 @@ void resolve_meshes(Scene& scene, const MeshLookup& lookup, const Limits& limits
                            "unknown mesh \"" + (ref.kind == MeshRef::Kind::part ? "part:" + ref.key : ref.key) + "\"");
     }
     if (ref.mesh) triangles += ref.mesh->triangle_count();
+    check_texture_coordinates(scene, i);
   }
   if (triangles > limits.max_scene_triangles)
     throw CostError("the scene has " + std::to_string(triangles) + " triangles, over the limit of " +

@@ -52,7 +52,24 @@ std::vector<Light> rig_lights(const LightRig& rig, const glm::dmat4& view);
 
 // Looks up each non-inline mesh reference. `lookup` returns nullptr for unknown keys, which throws
 // RequestError at "/objects/<i>/mesh". Also enforces limits.max_scene_triangles.
+// Also checks each object's texture coordinates (check_texture_coordinates).
 using MeshLookup = std::function<std::shared_ptr<const Mesh>(const MeshRef&)>;
 void resolve_meshes(Scene& scene, const MeshLookup& lookup, const Limits& limits);
+
+// Looks up each material's stored / part kd_texture image (inline ones were made by parse_scene):
+// `lookup` returns the decoded image, or nullptr for an unknown key, which throws RequestError at
+// the material's "/materials/<name>/kd_texture". Each image becomes a Texture with the binding's
+// colour space and sampler (make_texture: CostError over a texture limit); then
+// check_scene_texels. The server and the CLI provide the lookup (the store, files next to the mesh).
+using TextureLookup = std::function<std::shared_ptr<const DecodedImage>(const TextureRef&)>;
+void resolve_textures(Scene& scene, const TextureLookup& lookup, const Limits& limits);
+
+// RequestError at "/objects/<i>/mesh" when object i (mesh resolved) samples a texture (its scene
+// material's, or its mesh's own) and its mesh has no uvs; at "/objects/<i>/material" when it has no
+// "material" and its mesh uses several of its own materials (not rendered yet). Unresolved: no-op.
+void check_texture_coordinates(const Scene& scene, std::size_t object);
+// CostError when the distinct textures the scene samples have more level-0 texels than
+// limits.max_scene_texels.
+void check_scene_texels(const Scene& scene, const Limits& limits);
 
 }  // namespace clshade

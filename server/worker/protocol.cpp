@@ -159,6 +159,9 @@ Limits read_limits(const json& j, const std::string& path) {
   l.max_vertices = f.u64("max_vertices");
   l.max_triangles = f.u64("max_triangles");
   l.max_scene_triangles = f.u64("max_scene_triangles");
+  l.max_texture_side = f.int32("max_texture_side");
+  l.max_scene_texels = f.u64("max_scene_texels");
+  l.max_texture_decoded_bytes = f.u64("max_texture_decoded_bytes");
   l.max_abs_coordinate = f.real("max_abs_coordinate");
   return l;
 }
@@ -208,6 +211,9 @@ json limits_to_json(const Limits& l) {
           {"max_vertices", l.max_vertices},
           {"max_triangles", l.max_triangles},
           {"max_scene_triangles", l.max_scene_triangles},
+          {"max_texture_side", l.max_texture_side},
+          {"max_scene_texels", l.max_scene_texels},
+          {"max_texture_decoded_bytes", l.max_texture_decoded_bytes},
           {"max_abs_coordinate", l.max_abs_coordinate}};
 }
 bool limits_from_json(const json& j, Limits& out, std::string& why) {

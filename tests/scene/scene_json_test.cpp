@@ -771,7 +771,12 @@ TEST(SceneJsonRules, InlineMesh) {
        "/objects/0/mesh/colors/4: must be a number"},
       {mesh(R"({"positions":[0,0,0,1,0,0,0,1,0],"indices":[0,1,2],"colors":{}})"),
        "/objects/0/mesh/colors: must be an array of numbers"},
-      {mesh(R"({"positions":[0,0,0,1,0,0,0,1,0],"indices":[0,1,2],"uvs":[]})"), "/objects/0/mesh/uvs: unknown key"},
+      {mesh(R"({"positions":[0,0,0,1,0,0,0,1,0],"indices":[0,1,2],"uvs":[]})"),
+       "/objects/0/mesh/uvs: length must be 2 per vertex (u, v)"},
+      {mesh(R"({"positions":[0,0,0,1,0,0,0,1,0],"indices":[0,1,2],"uvs":[0,0,1,0,0,"u"]})"),
+       "/objects/0/mesh/uvs/5: must be a number"},
+      {mesh(R"({"positions":[0,0,0,1,0,0,0,1,0],"indices":[0,1,2],"tangents":[]})"),
+       "/objects/0/mesh/tangents: unknown key"},
   });
   // The brief's example: the eighth index of the fourth object.
   const std::string good = std::string("{") + kTri + "}";
@@ -1056,6 +1061,109 @@ TEST(SceneJsonFiles, ExtremeValidValuesStayFinite) {
     EXPECT_TRUE(finite(s.objects[0].model[c], 4));
   }
   for (float x : s.objects[0].mesh.mesh->normals) EXPECT_TRUE(std::isfinite(x));
+}
+
+}  // namespace
+}  // namespace clshade
+
+namespace clshade {
+namespace {
+
+// A textured triangle: material "t" with kd_texture `tex`, the mesh with uvs unless `uvs` is false.
+std::string textured(const std::string& tex, bool uvs = true, const std::string& extra = "") {
+  const std::string mesh = uvs ? R"({"positions":[0,0,0,1,0,0,0,1,0],"indices":[0,1,2],"uvs":[0,0,1,0,0,1]})"
+                               : R"({"positions":[0,0,0,1,0,0,0,1,0],"indices":[0,1,2]})";
+  return patched(R"({"materials":{"t":{"kd_texture":)" + tex + R"(}},"objects":[{"mesh":)" + mesh +
+                 R"(,"material":"t"}])" + extra + "}");
+}
+const char* const kImage2x1 = R"({"width":2,"height":1,"channels":3,"samples":[255,0,0, 0,0,255]})";
+
+TEST(SceneJsonTextures, InlineStoredAndPartForms) {
+  const Scene s = parse_scene(textured(std::string(R"({"image":)") + kImage2x1 +
+                                           R"(,"wrap_s":"clamp","wrap_t":"mirrored_repeat","filter":"nearest",
+                                              "color_space":"linear","offset":[0.5,0],"scale":[2,2],"rotation":0.25})"),
+                              Limits{});
+  const Material& m = s.materials.at("t");
+  ASSERT_TRUE(m.kd_texture.has_value());
+  const TextureBinding& b = *m.kd_texture;
+  EXPECT_EQ(b.path, "/materials/t/kd_texture");
+  EXPECT_EQ(b.image.kind, TextureRef::Kind::inline_texture);
+  ASSERT_TRUE(b.image.texture);
+  EXPECT_EQ(b.image.texture->width, 2);
+  EXPECT_EQ(b.image.texture->levels.size(), 1u);  // nearest: no mips
+  EXPECT_EQ(b.image.texture->texels[0], 65535);   // linear: 255 -> 1
+  EXPECT_EQ(b.sampler.wrap_s, WrapMode::clamp);
+  EXPECT_EQ(b.sampler.wrap_t, WrapMode::mirrored_repeat);
+  EXPECT_EQ(b.color_space, ColorSpace::linear);
+  EXPECT_EQ(b.transform.offset[0], 0.5);
+  EXPECT_EQ(b.transform.scale[1], 2);
+  EXPECT_EQ(b.transform.rotation, 0.25);
+  EXPECT_TRUE(s.objects[0].material_given);
+
+  const std::string hex(64, 'a');
+  Scene st = parse_scene(textured("\"sha256:" + hex + "\""), Limits{});
+  EXPECT_EQ(st.materials.at("t").kd_texture->image.kind, TextureRef::Kind::stored);
+  EXPECT_EQ(st.materials.at("t").kd_texture->image.key, "sha256:" + hex);
+  EXPECT_FALSE(st.materials.at("t").kd_texture->image.texture);
+  Scene pt = parse_scene(textured(R"({"image":"part:checker.png"})"), Limits{});
+  EXPECT_EQ(pt.materials.at("t").kd_texture->image.kind, TextureRef::Kind::part);
+  EXPECT_EQ(pt.materials.at("t").kd_texture->image.key, "checker.png");
+
+  // resolve_textures: the lookup's image becomes the texture; nullptr names the material's path.
+  auto img = std::make_shared<DecodedImage>();
+  img->width = 1, img->height = 1, img->channels = 1, img->bits = 8, img->samples = {255};
+  int calls = 0;
+  resolve_textures(st, [&](const TextureRef& r) {
+    ++calls;
+    return r.key == "sha256:" + hex ? img : nullptr;
+  }, Limits{});
+  EXPECT_EQ(calls, 1);
+  ASSERT_TRUE(st.materials.at("t").kd_texture->image.texture);
+  EXPECT_EQ(st.materials.at("t").kd_texture->image.texture->texels[0], 65535);
+  try {
+    resolve_textures(pt, [](const TextureRef&) { return std::shared_ptr<const DecodedImage>(); }, Limits{});
+    ADD_FAILURE() << "no error";
+  } catch (const RequestError& e) {
+    EXPECT_STREQ(e.what(), "/materials/t/kd_texture: unknown texture \"part:checker.png\"");
+  }
+  Limits small;
+  small.max_scene_texels = 0;
+  EXPECT_THROW(resolve_textures(st, [&](const TextureRef&) { return img; }, small), CostError);
+}
+
+TEST(SceneJsonTextures, Rules) {
+  expect_rows({
+      {textured("3"), "/materials/t/kd_texture: must be \"sha256:<64 hex digits>\", \"part:<name>\" or an object with \"image\""},
+      {textured("\"checker.png\""),
+       "/materials/t/kd_texture: must be \"sha256:<64 hex digits>\", \"part:<name>\" or an object with \"image\""},
+      {textured("\"sha256:abc\""), "/materials/t/kd_texture: a sha256 id must be 64 lowercase hex digits"},
+      {textured(R"({"wrap_s":"repeat"})"), "/materials/t/kd_texture/image: required"},
+      {textured(R"({"image":"part:a","wrap_s":"wrap"})"),
+       "/materials/t/kd_texture/wrap_s: must be one of repeat, clamp, mirrored_repeat"},
+      {textured(R"({"image":"part:a","filter":"cubic"})"),
+       "/materials/t/kd_texture/filter: must be one of nearest, bilinear, trilinear"},
+      {textured(R"({"image":"part:a","color_space":"rec709"})"),
+       "/materials/t/kd_texture/color_space: must be one of srgb, linear"},
+      {textured(R"({"image":"part:a","scale":[1]})"), "/materials/t/kd_texture/scale: must be an array of 2 numbers"},
+      {textured(R"({"image":"part:a","rotation":1e7})"), "/materials/t/kd_texture/rotation: must be within [-1e6, 1e6]"},
+      {textured(R"({"image":"part:a","extra":1})"), "/materials/t/kd_texture/extra: unknown key"},
+      {textured(R"({"image":{"width":2,"height":1,"channels":3,"samples":[1,2,3]}})"),
+       "/materials/t/kd_texture/image/samples: must be an array of width*height*channels = 6 integers (row 0 = top)"},
+      {textured(R"({"image":{"width":1,"height":1,"channels":1,"samples":[256]}})"),
+       "/materials/t/kd_texture/image/samples/0: must be an integer in [0, 255]"},
+      {textured(R"({"image":{"width":1,"height":1,"channels":1,"bits":12,"samples":[1]}})"),
+       "/materials/t/kd_texture/image/bits: must be 8 or 16"},
+      {textured(R"({"image":{"width":0,"height":1,"channels":1,"samples":[]}})"),
+       "/materials/t/kd_texture/image/width: must be an integer in [1, 8192]"},
+      // A texture on a mesh without texture coordinates, and gouraud shading.
+      {textured(R"("part:a")", false), "/objects/0/mesh: the object's material has a kd_texture but the mesh has no texture coordinates (uvs)"},
+      {textured(R"("part:a")", true, R"(,"shading":"gouraud")"),
+       "/materials/t/kd_texture: not allowed with shading gouraud (vertex lighting has no per-pixel base colour)"},
+  });
+  Limits l;
+  l.max_scene_texels = 1;
+  EXPECT_EQ(cost_error(textured(std::string(R"({"image":)") + kImage2x1 + "}"), l),
+            "a texture has 2 texels, over the limit of 1 per scene");
 }
 
 }  // namespace
