@@ -1,0 +1,180 @@
+// The reference texture sampler (render/ref/texture.cpp, recipe section 11) against values computed by
+// hand: bilinear weights, the wrap-mode table, the LOD of known minifications, trilinear blending,
+// and a textured quad rendered through the whole reference (albedo = kd * texel at known UVs).
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "render/ref/reference.h"
+#include "render/scene/frame_setup.h"
+
+namespace clshade {
+namespace {
+
+// A linear grey texture of w x h whose texel (x, y) is `value(x, y)` / 65535 in R, G, B.
+Texture grey_texture(int w, int h, Sampler sampler, std::uint16_t (*value)(int, int)) {
+  DecodedImage img;
+  img.width = w;
+  img.height = h;
+  img.channels = 1;
+  img.bits = 16;
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) img.samples.push_back(value(x, y));
+  return make_texture(img, ColorSpace::linear, sampler, Limits{});
+}
+std::uint16_t ramp(int x, int y) { return std::uint16_t(1000 * x + 7000 * y + 500); }
+float at(int x, int y) { return float(ramp(x, y)) / 65535.0f; }
+
+Sampler with(WrapMode s, WrapMode t, TextureFilter f) {
+  Sampler x;
+  x.wrap_s = s;
+  x.wrap_t = t;
+  x.filter = f;
+  return x;
+}
+
+TEST(RefTexture, WrapModeTable) {
+  // Texel indices of a 4-texel row: i in [-1, 8].
+  struct Row {
+    int i, repeat, clamp, mirrored;
+  };
+  const Row rows[] = {{-1, 3, 0, 0}, {0, 0, 0, 0}, {3, 3, 3, 3}, {4, 0, 3, 3},
+                      {5, 1, 3, 2},  {7, 3, 3, 0}};  // repeat never sees i > n: its coordinate is in [0, 1]
+  for (const Row& r : rows) {
+    EXPECT_EQ(ref::wrap_texel(r.i, 4, WrapMode::repeat), r.repeat) << r.i;
+    EXPECT_EQ(ref::wrap_texel(r.i, 4, WrapMode::clamp), r.clamp) << r.i;
+    EXPECT_EQ(ref::wrap_texel(r.i, 4, WrapMode::mirrored_repeat), r.mirrored) << r.i;
+  }
+  // Coordinates reduced to one period.
+  EXPECT_EQ(ref::wrap_coordinate(1.25f, WrapMode::repeat), 0.25f);
+  EXPECT_EQ(ref::wrap_coordinate(-0.25f, WrapMode::repeat), 0.75f);
+  EXPECT_EQ(ref::wrap_coordinate(2.5f, WrapMode::mirrored_repeat), 0.5f);
+  EXPECT_EQ(ref::wrap_coordinate(-0.25f, WrapMode::mirrored_repeat), 1.75f);  // mirrored half: texel 0.25 of the image
+  EXPECT_EQ(ref::wrap_coordinate(-3.0f, WrapMode::clamp), 0.0f);
+  EXPECT_EQ(ref::wrap_coordinate(7.0f, WrapMode::clamp), 1.0f);
+  // Far from the origin the fraction is what float keeps: 1e6 + 0.3 is 1000000.3125 in float.
+  EXPECT_EQ(ref::wrap_coordinate(1e6f + 0.3f, WrapMode::repeat), 0.3125f);
+}
+
+TEST(RefTexture, BilinearWeightsByHand) {
+  const Texture t = grey_texture(4, 4, with(WrapMode::repeat, WrapMode::repeat, TextureFilter::bilinear), ramp);
+  // u = 0.3125 -> x = 0.3125 * 4 - 0.5 = 0.75: texels 0 and 1, weight 0.75 on 1; v = 0.5625 -> y = 1.75.
+  const glm::vec3 c = ref::sample_bilinear(t, 0, 0.3125f, 0.5625f);
+  const float expect = 0.25f * 0.25f * at(0, 1) + 0.75f * 0.25f * at(1, 1) + 0.25f * 0.75f * at(0, 2) +
+                       0.75f * 0.75f * at(1, 2);
+  EXPECT_NEAR(c.x, expect, 1e-6f);
+  EXPECT_EQ(c.x, c.y);
+  EXPECT_EQ(c.y, c.z);
+  // At a texel centre the texel itself.
+  EXPECT_NEAR(ref::sample_bilinear(t, 0, 2.5f / 4, 3.5f / 4).x, at(2, 3), 1e-7f);
+  // Across the left edge: repeat blends texel 3 into texel 0, clamp does not.
+  const float edge_repeat = ref::sample_bilinear(t, 0, 0.0f, 0.125f).x;  // x = -0.5: half 3, half 0; y = 0
+  EXPECT_NEAR(edge_repeat, 0.5f * at(3, 0) + 0.5f * at(0, 0), 1e-6f);
+  const Texture tc = grey_texture(4, 4, with(WrapMode::clamp, WrapMode::clamp, TextureFilter::bilinear), ramp);
+  EXPECT_NEAR(ref::sample_bilinear(tc, 0, 0.0f, 0.125f).x, at(0, 0), 1e-7f);
+  const Texture tm =
+      grey_texture(4, 4, with(WrapMode::mirrored_repeat, WrapMode::mirrored_repeat, TextureFilter::bilinear), ramp);
+  EXPECT_NEAR(ref::sample_bilinear(tm, 0, -0.125f, 0.125f).x, at(0, 0), 1e-7f);  // the mirror of texel 0 is texel 0
+  // Nearest: the texel the coordinate falls in.
+  Texture tn = grey_texture(4, 4, with(WrapMode::repeat, WrapMode::repeat, TextureFilter::nearest), ramp);
+  EXPECT_EQ(ref::sample_texture(tn, 0.49f, 0.76f, {}).x, at(1, 3));
+}
+
+TEST(RefTexture, LodOfKnownMinifications) {
+  const Texture t = grey_texture(64, 64, Sampler{}, ramp);  // trilinear: 7 levels
+  ASSERT_EQ(t.levels.size(), 7u);
+  ref::UvDerivatives d;
+  d.dudx = 4.0f / 64;  // 4 texels per pixel along x
+  EXPECT_FLOAT_EQ(ref::texture_lod(t, d), 2.0f);
+  d.dvdy = 8.0f / 64;  // the larger axis wins: 8 texels -> 3
+  EXPECT_FLOAT_EQ(ref::texture_lod(t, d), 3.0f);
+  d = {};
+  d.dudx = 3.0f / 64;  // along a diagonal: |(3, 4)| = 5 texels -> log2(5)
+  d.dvdx = 4.0f / 64;
+  EXPECT_NEAR(ref::texture_lod(t, d), std::log2(5.0f), 1e-6f);
+  d = {};
+  EXPECT_EQ(ref::texture_lod(t, d), 0.0f);  // no change (a degenerate UV triangle): level 0
+  d.dudx = 0.25f / 64;
+  EXPECT_EQ(ref::texture_lod(t, d), 0.0f);  // magnification
+  d.dudx = 1e6f;
+  EXPECT_EQ(ref::texture_lod(t, d), 6.0f);  // clamped to the last level
+  // Trilinear at lambda = 2.5 is the mean of the bilinear samples of levels 2 and 3.
+  d = {};
+  d.dudx = std::sqrt(32.0f) / 64;  // rho = 2^2.5
+  const float lambda = ref::texture_lod(t, d);
+  EXPECT_NEAR(lambda, 2.5f, 1e-6f);
+  const float f = lambda - 2.0f;
+  const glm::vec3 a = ref::sample_bilinear(t, 2, 0.3f, 0.6f), b = ref::sample_bilinear(t, 3, 0.3f, 0.6f);
+  EXPECT_NEAR(ref::sample_texture(t, 0.3f, 0.6f, d).x, a.x + f * (b.x - a.x), 1e-7f);
+}
+
+// An orthographic quad over the whole w x h image, uv = (x / w, 1 - y / h): pixel (i, j)'s centre has
+// uv ((i + 0.5) / w, (j + 0.5) / h).
+Scene textured_quad(int w, int h, std::shared_ptr<const Texture> tex) {
+  Scene s;
+  s.width = w;
+  s.height = h;
+  Camera cam;
+  cam.projection.kind = ProjectionKind::orthographic;
+  cam.projection.left = 0, cam.projection.right = w, cam.projection.bottom = 0, cam.projection.top = h;
+  cam.projection.near = -1, cam.projection.far = 1;
+  s.cameras.push_back(cam);
+  s.materials["default"] = Material{};
+  Material m;
+  m.kd = {0.5, 0.25, 1.0};
+  TextureBinding b;
+  b.sampler = tex->sampler;
+  b.image.texture = std::move(tex);
+  m.kd_texture = b;
+  s.materials["tex"] = m;
+  auto mesh = std::make_shared<Mesh>();
+  const float W = float(w), H = float(h);
+  mesh->positions = {0, 0, 0, W, 0, 0, W, H, 0, 0, H, 0};
+  mesh->normals = {0, 0, 1, 0, 0, 1, 0, 0, 1, 0, 0, 1};
+  mesh->uvs = {0, 1, 1, 1, 1, 0, 0, 0};
+  mesh->indices = {0, 1, 2, 0, 2, 3};
+  Object o;
+  o.mesh.mesh = mesh;
+  o.material = "tex";
+  o.material_given = true;
+  s.objects.push_back(o);
+  s.outputs.channels = {OutputChannel::albedo, OutputChannel::id};
+  s.outputs.pixel_type = PixelType::float32;
+  return s;
+}
+
+TEST(RefTexture, TexturedQuadAlbedoAtKnownUvs) {
+  // 8x8 image, 4x4 bilinear repeat texture: pixel i maps to texel x = (i + 0.5) / 8 * 4 - 0.5 = i/2 - 0.25.
+  auto tex = std::make_shared<const Texture>(
+      grey_texture(4, 4, with(WrapMode::repeat, WrapMode::repeat, TextureFilter::bilinear), ramp));
+  const Scene s = textured_quad(8, 8, tex);
+  const Frame f = ref::render_frame(prepare_frame(s, 0), s.outputs);
+  const std::size_t n = 64;
+  auto albedo = [&](int i, int j, int c) { return f.albedo[std::size_t(c) * n + std::size_t(j) * 8 + std::size_t(i)]; };
+  // Pixel (3, 5): x = 1.25 (texels 1, 2, weight 0.25 on 2), y = 2.25 (texels 2, 3).
+  const float t35 = 0.75f * 0.75f * at(1, 2) + 0.25f * 0.75f * at(2, 2) + 0.75f * 0.25f * at(1, 3) +
+                    0.25f * 0.25f * at(2, 3);
+  EXPECT_NEAR(albedo(3, 5, 0), 0.5f * t35, 2e-6f);
+  EXPECT_NEAR(albedo(3, 5, 1), 0.25f * t35, 2e-6f);
+  EXPECT_NEAR(albedo(3, 5, 2), 1.0f * t35, 2e-6f);
+  // Pixel (0, 0): x = y = -0.25, repeat: texel 3 with weight 0.25, texel 0 with 0.75.
+  const float t00 = 0.25f * 0.25f * at(3, 3) + 0.75f * 0.25f * at(0, 3) + 0.25f * 0.75f * at(3, 0) +
+                    0.75f * 0.75f * at(0, 0);
+  EXPECT_NEAR(albedo(0, 0, 2), t00, 2e-6f);
+
+  // Minified: a 32x32 trilinear texture on the 8x8 image is 4 texels per pixel, lambda = 2, and
+  // level 2 (8x8) is sampled at its texel centres: exactly its texel (i, j).
+  auto big = std::make_shared<const Texture>(grey_texture(32, 32, Sampler{}, ramp));
+  const Scene m = textured_quad(8, 8, big);
+  const Frame g = ref::render_frame(prepare_frame(m, 0), m.outputs);
+  const TextureLevel& l2 = big->levels[2];
+  ASSERT_EQ(l2.width, 8);
+  for (int j = 0; j < 8; j += 3)
+    for (int i = 0; i < 8; i += 3) {
+      const float texel = float(big->texels[4 * (l2.offset + std::size_t(j) * 8 + std::size_t(i))]) / 65535.0f;
+      EXPECT_NEAR(g.albedo[2 * n + std::size_t(j) * 8 + std::size_t(i)], texel, 1e-6f) << i << "," << j;
+    }
+}
+
+}  // namespace
+}  // namespace clshade
