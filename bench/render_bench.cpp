@@ -62,7 +62,23 @@ struct Options {
   bool exr = true;
   PixelType pixel_type = PixelType::half;  // the contract's default: colour packed to half on the device
   std::vector<int> samples{1};             // outputs.samples to run each scene with (--samples 1,4,16)
+  int texture = 0;                         // --texture N: also run each bench scene textured (N x N, trilinear)
 };
+
+// `s` with planar uvs on every mesh and one N x N sRGB trilinear texture on every material (the
+// textured twin of a bench scene: same geometry, lights and camera).
+Scene textured(const Scene& s, int side) {
+  Scene t = s;
+  const std::shared_ptr<const Texture> tex = test_texture(side, side, 32, Sampler{});
+  std::map<const Mesh*, std::shared_ptr<const Mesh>> done;
+  for (Object& o : t.objects) {
+    auto& m = done[o.mesh.mesh.get()];
+    if (!m) m = share(with_planar_uvs(*o.mesh.mesh, 0.5f, 0.5f));
+    o.mesh.mesh = m;
+  }
+  for (auto& [name, m] : t.materials) m = textured_material(m.kd, tex);
+  return t;
+}
 
 // Measured medians of one scene on one backend, per frame (a batch call is divided by its frames).
 struct Result {
@@ -217,6 +233,13 @@ int run(const Options& o) {
       // The reference is single-threaded: one call, and not on the 4M scene unless asked for by name.
       if (ref && (b.name != "torus4m" || !o.scenes.empty()))
         print_row(name, "reference", scene.cameras.size(), 1, measure(*ref, scene, 1, o.exr));
+      if (o.texture > 0) {  // the same scene textured, in the same run
+        const Scene ts = textured(scene, o.texture);
+        const std::string tname = name + "+tex" + std::to_string(o.texture);
+        if (cl) print_row(tname, "opencl", ts.cameras.size(), calls, measure(*cl, ts, calls, o.exr));
+        if (ref && (b.name != "torus4m" || !o.scenes.empty()))
+          print_row(tname, "reference", ts.cameras.size(), 1, measure(*ref, ts, 1, o.exr));
+      }
     }
   }
   // Names that are no benchmark scene: the catalogue's test scenarios (render/scenarios/scenarios.h).
@@ -258,6 +281,7 @@ int main(int argc, char** argv) {
       return argv[++i];
     };
     if (a == "--scene") o.scenes.push_back(next());
+    else if (a == "--texture") o.texture = std::atoi(next().c_str());
     else if (a == "--backend") o.backend = next();
     else if (a == "--sweep") o.sweep = next();
     else if (a == "--device") o.device = next();
@@ -292,6 +316,7 @@ int main(int argc, char** argv) {
           "                    [--sweep none|triangles|pixels|lights|all] [--calls N] [--no-exr] [--device SPEC]\n"
           "                    [--pixel-type half|float]   (colour type, default half as in the contract)\n"
           "                    [--samples 1,4,16]   (outputs.samples per run of each bench scene, default 1)\n"
+          "                    [--texture N]        (also each bench scene with an N x N trilinear texture, same run)\n"
           "Prints per-frame medians of every phase, the EXR encode and peak RSS per scene and backend.\n"
           "SCENARIO: any test scenario of render/scenarios/scenarios.h (e.g. lights_many, clip_heavy).\n");
       return a == "--help" || a == "-h" ? 0 : 2;

@@ -37,6 +37,7 @@
 //   vcolor:  float8 {front r, g, b, back r, g, b, 0, 0}                       gouraud only
 //   vclip:   float4 {q.x, q.y, q.z, q.w}                                       clipping
 //   vtint:   float4 {r, g, b, 0}: the mesh's vertex colour                    objects with colours only
+//   vuv:     float2 {u, v}: the mesh's texture coordinates                    objects with uvs, frames with textures
 #define VA_RW 0
 #define VA_ZE 1
 #define VA_P 2        // P.x at 2, P.y at 3, P.z at 4
@@ -89,6 +90,15 @@
 #define CT_BIN_TOTAL 3    // bin entries (sum of tile counts)
 #define CT_COUNT 8
 
+// Texture sampler values (render/image/texture.h WrapMode, TextureFilter: the enum order).
+#define TEX_REPEAT 0u
+#define TEX_CLAMP 1u
+#define TEX_MIRRORED 2u
+#define TEX_NEAREST 0u
+#define TEX_BILINEAR 1u
+#define TEX_TRILINEAR 2u
+#define TEX_MAX_LEVELS 16
+
 // Output request bits (FrameParams.want).
 #define WANT_RGBA 1u
 #define WANT_ALBEDO 2u
@@ -119,13 +129,14 @@ typedef struct {
   uint clip_record_capacity;  // room for appended records
   uint bin_capacity;          // room for bin entries
   uint resolve_mode;          // 0: by winner count, 1: always by record, 2: always by pixel (tests)
-  uint any_color;             // some object's mesh has vertex colours (vtint records, kd multipliers)
+  uint any_color;             // some object's mesh has vertex colours or a texture (kd multipliers GP_KR..GP_KB)
   uint samples;               // colour samples per pixel (outputs.samples: 1, 4, 9, 16)
   int sample_x, sample_y;     // this pass's sample offset in 1/256 pixel (128, 128: the pixel centre)
   int sample_lo, sample_hi;   // smallest and largest offset of the frame's pattern (boxes, binning)
   uint accumulate;            // 0: write the outputs; 1: add this pass's colour to the accumulators
   uint kd_replace;            // shade_gbuffer: GP_KR..GP_KB replace kd instead of scaling it (a relit G-buffer's albedo)
-  uint pad4, pad5;
+  uint any_texture;           // some object samples a texture (vuv records, TextureParams, texels)
+  uint pad5;
 } FrameParams;
 
 typedef struct {
@@ -143,15 +154,30 @@ typedef struct {
   uint double_sided;
   uint has_color;             // the mesh has vertex colours (vtint records of its vertices)
   uint mesh_color_base;       // first vertex of the mesh in the uploaded colours (has_color only)
-  uint pad0, pad1;
+  uint has_uv;                // the mesh has texture coordinates (vuv records of its vertices)
+  uint mesh_uv_base;          // first vertex of the mesh in the uploaded uvs (has_uv only)
 } ObjectParams;
 
 typedef struct {
   float ka[4], kd[4], ks[4], emission[4];
   float shininess;
   uint double_sided;
-  uint pad0, pad1;
+  int texture;                // index into the TextureParams table, -1: no kd_texture
+  uint pad1;
 } MaterialParams;
+
+// One textured material's texture (recipe 11): its UV transform and where its levels sit in the
+// frame's texel buffer (ushort4 linear RGBA, t / 65535). Level l is max(1, width >> l) x
+// max(1, height >> l) texels, rows top to bottom.
+typedef struct {
+  float transform[8];         // u' = (t0 u + t1 v) + t2, v' = (t3 u + t4 v) + t5; 6, 7 unused
+  uint width, height;         // level 0
+  uint levels;                // 1 without mips
+  uint wrap_s, wrap_t;        // TEX_REPEAT, TEX_CLAMP, TEX_MIRRORED
+  uint filter;                // TEX_NEAREST, TEX_BILINEAR, TEX_TRILINEAR
+  uint pad0, pad1;
+  uint level_offset[TEX_MAX_LEVELS];  // first texel of level l in the texel buffer
+} TextureParams;
 
 typedef struct {
   int type;                   // LIGHT_*

@@ -4,13 +4,14 @@
 
 #define OFFSET_OF(v, f) ((uint)((char*)&(v).f - (char*)&(v)))
 
-// NDRange: 1D, global 1, local 1. Writes 17 uints.
+// NDRange: 1D, global 1, local 1. Writes 19 uints.
 kernel void layout_probe(global uint* out) {
   if (get_global_id(0) != 0) return;
   FrameParams fp;
   ObjectParams op;
   MaterialParams mp;
   LightParams lp;
+  TextureParams tp;
   out[0] = sizeof(FrameParams);
   out[1] = OFFSET_OF(fp, eye);
   out[2] = OFFSET_OF(fp, want);
@@ -28,4 +29,6 @@ kernel void layout_probe(global uint* out) {
   out[14] = sizeof(LightParams);
   out[15] = OFFSET_OF(lp, position);
   out[16] = OFFSET_OF(lp, emit_normal);
+  out[17] = sizeof(TextureParams);
+  out[18] = OFFSET_OF(tp, level_offset);
 }

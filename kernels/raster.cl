@@ -190,6 +190,26 @@ typedef struct {
   int z, n, p, c, k;
 } ResolveWants;
 
+// The kd multipliers of the lanes `m` of tile row p times the texture colour of record `tr` (recipe
+// 11), one lane at a time: weights p0..p2 and pw sum `sum` as the resolve computed them.
+INLINE void texture_lanes(const TexRecord* tr, const global TextureParams* textures, const global ushort* texels,
+                          TilePlanes* t, int p, int16 m, float16 p0, float16 p1, float16 p2, float16 sum) {
+  float a0[16], a1[16], a2[16], as[16];
+  int ml[16];
+  vstore16(p0, 0, a0);
+  vstore16(p1, 0, a1);
+  vstore16(p2, 0, a2);
+  vstore16(sum, 0, as);
+  vstore16(m, 0, ml);
+  for (int l = 0; l < 16; ++l) {
+    if (!ml[l]) continue;
+    const float3 c = texel_colour(tr, textures, texels, a0[l], a1[l], a2[l], as[l]);
+    t->k[0][p + l] = t->k[0][p + l] * c.x;  // C * T
+    t->k[1][p + l] = t->k[1][p + l] * c.y;
+    t->k[2][p + l] = t->k[2][p + l] * c.z;
+  }
+}
+
 // Resolve by record: for every winning record of the tile (raster_triangles left only those in the list),
 // the attributes of the pixels it won (recipe section 8): r_k = 1/w_k, pw_k = b_k * r_k,
 // s = (pw0 + pw1) + pw2, p_k = pw_k / s, A = (p0*A0 + p1*A1) + p2*A2; normals normalized, negated
@@ -198,7 +218,8 @@ typedef struct {
 INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
                          const global float* vcolor, const global uint8* records, const global float4* flat_normals,
                          const global uint* bins, uint start, uint n, int px0, int py0, ResolveWants want,
-                         const global ObjectParams* objects, const global float4* vtint, TilePlanes* t) {
+                         const global ObjectParams* objects, const global float4* vtint, TilePlanes* t,
+                         const global MaterialParams* materials, const global float2* vuv, const global TextureParams* textures, const global ushort* texels) {
   int flat = fp->shading == SHADE_FLAT;
   for (uint e = 0; e < n; ++e) {
     const uint r = bins[start + e];
@@ -226,6 +247,10 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
       acr[2] = back ? C2.s3 : C2.s0, acg[2] = back ? C2.s4 : C2.s1, acb[2] = back ? C2.s5 : C2.s2;
     }
     const int tinted = want.k && objects[obj].has_color != 0u;
+    const int tex = want.k && fp->any_texture ? materials[objects[obj].material].texture : -1;
+    TexRecord tr;
+    if (tex >= 0)
+      tr = tex_record(vuv, a, b, c, s.x[0], s.y[0], s.x[1], s.y[1], s.x[2], s.y[2], r0, r1, r2, inv_area, tex);
     float atr[3] = {1.0f, 1.0f, 1.0f}, atg[3] = {1.0f, 1.0f, 1.0f}, atb[3] = {1.0f, 1.0f, 1.0f};
     if (tinted) {  // the vertex colours
       const float4 T0 = vtint[a], T1 = vtint[b], T2 = vtint[c];
@@ -295,6 +320,7 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
         sel16(t->k[1] + p, (float16)(1.0f), m);
         sel16(t->k[2] + p, (float16)(1.0f), m);
       }
+      if (tex >= 0) texture_lanes(&tr, textures, texels, t, p, m, p0, p1, p2, sum);
     }
   }
 }
@@ -305,7 +331,8 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
 INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
                              const global float* vcolor, const global uint8* records,
                              const global float4* flat_normals, int px0, int py0, ResolveWants want,
-                             const global ObjectParams* objects, const global float4* vtint, TilePlanes* t) {
+                             const global ObjectParams* objects, const global float4* vtint, TilePlanes* t,
+                             const global MaterialParams* materials, const global float2* vuv, const global TextureParams* textures, const global ushort* texels) {
   const int flat = fp->shading == SHADE_FLAT;
   for (int p = 0; p < TILE * TILE; p += CW) {
     const uint8 rv = PRIV8U(t->rec + p);
@@ -403,6 +430,27 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
         const float8 iv = (p0 * vload8(0, tt[0][k]) + p1 * vload8(0, tt[1][k])) + p2 * vload8(0, tt[2][k]);
         sel8(t->k[k] + p, select((float8)(1.0f), iv, tl), m);
       }
+      if (fp->any_texture) {  // lane by lane: each has its own record (recipe 11)
+        float a0[CW], a1[CW], a2[CW], as[CW];
+        int ml[CW];
+        vstore8(p0, 0, a0);
+        vstore8(p1, 0, a1);
+        vstore8(p2, 0, a2);
+        vstore8(sum, 0, as);
+        vstore8(m, 0, ml);
+        for (int l = 0; l < CW; ++l) {
+          if (!ml[l]) continue;
+          const int tex = materials[objects[ob[l]].material].texture;
+          if (tex < 0) continue;
+          const uint8 rec = records[rl[l]];
+          const TexRecord tr = tex_record(vuv, rec.s0, rec.s1, rec.s2, xs[0][l], ys[0][l], xs[1][l], ys[1][l], xs[2][l],
+                                          ys[2][l], rw[0][l], rw[1][l], rw[2][l], ia[l], tex);
+          const float3 c = texel_colour(&tr, textures, texels, a0[l], a1[l], a2[l], as[l]);
+          t->k[0][p + l] = t->k[0][p + l] * c.x;  // C * T
+          t->k[1][p + l] = t->k[1][p + l] * c.y;
+          t->k[2][p + l] = t->k[2][p + l] * c.z;
+        }
+      }
     }
   }
 }
@@ -441,17 +489,19 @@ INLINE void resolve_tile(const global FrameParams* fp, const global uint4* vrast
                          const global float* vcolor, const global uint8* records, const global float4* flat_normals,
                          const global uint* tile_winners, const global uint* tile_offsets, const global uint* bins,
                          const global uint* gpu, int band_ty0, int tx, int ty, ResolveWants want,
-                         const global ObjectParams* objects, const global float4* vtint, TilePlanes* t) {
+                         const global ObjectParams* objects, const global float4* vtint, TilePlanes* t,
+                         const global MaterialParams* materials, const global float2* vuv, const global TextureParams* textures, const global ushort* texels) {
   load_tile_keys(fp, gpu, band_ty0, tx, ty, t);
   const uint tile = (uint)(ty * fp->tiles_x + tx);
   const uint n = tile_winners[tile];
   const int px0 = tx * TILE, py0 = ty * TILE;
   const int by_pixel = fp->resolve_mode == 0 ? n > RESOLVE_BY_PIXEL_WINNERS : fp->resolve_mode == 2;
   if (by_pixel)
-    resolve_by_pixel(fp, vraster, vattr, vcolor, records, flat_normals, px0, py0, want, objects, vtint, t);
+    resolve_by_pixel(fp, vraster, vattr, vcolor, records, flat_normals, px0, py0, want, objects, vtint, t, materials,
+                     vuv, textures, texels);
   else
     resolve_by_record(fp, vraster, vattr, vcolor, records, flat_normals, bins, tile_offsets[tile], n, px0, py0, want,
-                      objects, vtint, t);
+                      objects, vtint, t, materials, vuv, textures, texels);
 }
 
 // Writes one private tile plane to a band plane (1 KiB contiguous, tile-major), `empty` where the
@@ -486,7 +536,8 @@ kernel void resolve_gbuffer(const global FrameParams* fp, const global uint4* vr
                           const global float* vcolor, const global uint8* records,
                           const global float4* flat_normals, const global uint* tile_winners,
                           const global uint* tile_offsets, const global uint* bins, int band_ty0,
-                          global float* gplanes, const global ObjectParams* objects, const global float4* vtint) {
+                          global float* gplanes, const global ObjectParams* objects, const global float4* vtint,
+                          const global MaterialParams* materials, const global float2* vuv, const global TextureParams* textures, const global ushort* texels) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
   if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
   uint ps = fp->plane_stride;
@@ -494,7 +545,7 @@ kernel void resolve_gbuffer(const global FrameParams* fp, const global uint4* vr
   const ResolveWants want = resolve_wants(fp);
   TilePlanes t;
   resolve_tile(fp, vraster, vattr, vcolor, records, flat_normals, tile_winners, tile_offsets, bins, gpu, band_ty0, tx,
-               ty, want, objects, vtint, &t);
+               ty, want, objects, vtint, &t, materials, vuv, textures, texels);
   write_tile_ids(fp, &t, gpu + GP_OBJ * ps, band_ty0, tx, ty);
   if (want.z) write_tile_plane(fp, &t, t.z, INFINITY, gplanes + GP_ZE * ps, band_ty0, tx, ty);
   for (int k = 0; k < 3; ++k) {
@@ -516,7 +567,8 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
                                 const global uint* bins, int band_ty0,
                                 const global ObjectParams* objects, const global MaterialParams* materials,
                                 const global LightParams* lights, global float* gplanes, global float* oplanes,
-                                const global float4* vtint, global float* accum) {
+                                const global float4* vtint, global float* accum, const global float2* vuv,
+                                const global TextureParams* textures, const global ushort* texels) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
   if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
   uint ps = fp->plane_stride;
@@ -525,7 +577,7 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
   TilePlanes t;
   const ResolveWants want = resolve_wants(fp);
   resolve_tile(fp, vraster, vattr, vcolor, records, flat_normals, tile_winners, tile_offsets, bins, gpu, band_ty0, tx,
-               ty, want, objects, vtint, &t);
+               ty, want, objects, vtint, &t, materials, vuv, textures, texels);
 
   if (shaded) {
     float out[OP_COUNT][TILE * TILE] __attribute__((aligned(64)));

@@ -87,7 +87,7 @@ kernel void setup_triangles(const global FrameParams* fp, const global ObjectPar
 // Clip-space attributes carried through clipping: q (4), world position (3), eye depth, world normal
 // (3), gouraud front and back colours (6), the vertex colour (3; objects with colours). Order =
 // recipe: clip xyzw first, then the rest.
-#define CA_COUNT 20
+#define CA_COUNT 22
 #define CLIP_MAX 9
 
 INLINE float plane_distance(int p, const float* v) {
@@ -110,7 +110,7 @@ INLINE float plane_distance(int p, const float* v) {
 kernel void clip_triangles(const global FrameParams* fp, const global ObjectParams* objects,
                            global uint4* vraster, global float* vattr, global float* vcolor, global float4* vclip,
                            global uint8* records, global float4* flat_normals, const global uint* clip_list,
-                           global uint* counters, global uint* tile_counts, global float4* vtint) {
+                           global uint* counters, global uint* tile_counts, global float4* vtint, global float2* vuv) {
   const uint e = get_global_id(0);
   if (e >= counters[CT_CLIP]) return;
   const uint t = clip_list[e];
@@ -120,6 +120,7 @@ kernel void clip_triangles(const global FrameParams* fp, const global ObjectPara
   const global ObjectParams* o = objects + obj;
   const int gouraud = fp->shading == SHADE_GOURAUD;
   const int tinted = o->has_color != 0u;
+  const int uvd = fp->any_texture != 0u && o->has_uv != 0u;
 
   // Two polygon buffers (ping-pong); origin[k] = source vertex index, or ~0u for a new vertex.
   float poly[2][CLIP_MAX][CA_COUNT];
@@ -130,8 +131,9 @@ kernel void clip_triangles(const global FrameParams* fp, const global ObjectPara
     const float8 va = vload8(src[k], vattr);
     const float8 vc = gouraud ? vload8(src[k], vcolor) : (float8)(0.0f);
     const float4 vt = tinted ? vtint[src[k]] : (float4)(0.0f);
-    const float v[CA_COUNT] = {q.x,  q.y,  q.z,  q.w,  va.s2, va.s3, va.s4, va.s1, va.s5,  va.s6,
-                               va.s7, vc.s0, vc.s1, vc.s2, vc.s3, vc.s4, vc.s5, vt.x, vt.y, vt.z};
+    const float2 vu = uvd ? vuv[src[k]] : (float2)(0.0f);
+    const float v[CA_COUNT] = {q.x,  q.y,  q.z,  q.w,  va.s2, va.s3, va.s4, va.s1, va.s5,  va.s6, va.s7,
+                               vc.s0, vc.s1, vc.s2, vc.s3, vc.s4, vc.s5, vt.x, vt.y, vt.z, vu.x, vu.y};
     for (int a = 0; a < CA_COUNT; ++a) poly[0][k][a] = v[a];
     origin[0][k] = src[k];
   }
@@ -194,6 +196,7 @@ kernel void clip_triangles(const global FrameParams* fp, const global ObjectPara
     vstore8((float8)(rw, q[7], q[4], q[5], q[6], q[8], q[9], q[10]), v, vattr);
     if (gouraud) vstore8((float8)(q[11], q[12], q[13], q[14], q[15], q[16], 0.0f, 0.0f), v, vcolor);
     if (tinted) vtint[v] = (float4)(q[17], q[18], q[19], 0.0f);
+    if (uvd) vuv[v] = (float2)(q[20], q[21]);
   }
 
   // Fan (v0, v_i, v_{i+1}); each sub-triangle is faced, culled and swapped on its own.

@@ -6,12 +6,14 @@
 // PoCL's implicit vectorizer gave up on this kernel), local size kLocalVertex; extra items return.
 // Args: frame params, object table, object index, model positions and normals (xyz interleaved,
 // the whole upload), the vertex records vraster / vattr / vclip (common.cl); for an object whose mesh
-// has vertex colours, its colours (r,g,b interleaved) are copied to the vtint records.
+// has vertex colours, its colours (r,g,b interleaved) are copied to the vtint records; in a frame with
+// textures, a mesh's uvs (u,v interleaved) to the vuv records.
 // FP: FP_CONTRACT OFF; row r of A p is ((A[0][r]*x + A[1][r]*y) + A[2][r]*z) + A[3][r].
 kernel void transform_vertices(const global FrameParams* fp, const global ObjectParams* objects, uint obj,
                                const global float* positions, const global float* normals,
                                global uint4* vraster, global float* vattr, global float4* vclip,
-                               const global float* colors, global float4* vtint) {
+                               const global float* colors, global float4* vtint, const global float* uvs,
+                               global float2* vuv) {
   const global ObjectParams* o = objects + obj;
   const uint n = o->vertex_count, base = get_global_id(0) * SW;
   if (base >= n) return;
@@ -99,5 +101,9 @@ kernel void transform_vertices(const global FrameParams* fp, const global Object
     const uint c0 = o->mesh_color_base + base;
     for (uint l = 0; l < count; ++l)
       vtint[dst0 + l] = (float4)(colors[3 * (c0 + l)], colors[3 * (c0 + l) + 1], colors[3 * (c0 + l) + 2], 0.0f);
+  }
+  if (fp->any_texture && o->has_uv) {
+    const uint u0 = o->mesh_uv_base + base;
+    for (uint l = 0; l < count; ++l) vuv[dst0 + l] = (float2)(uvs[2 * (u0 + l)], uvs[2 * (u0 + l) + 1]);
   }
 }

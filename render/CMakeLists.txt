@@ -31,7 +31,7 @@ add_library(clshade_scene STATIC scene/scene.cpp scene/projection.cpp scene/scen
 target_link_libraries(clshade_scene PUBLIC clshade_mesh clshade_image
   PRIVATE nlohmann_json::nlohmann_json clshade_warnings)
 
-add_library(clshade_ref STATIC ref/raster.cpp ref/shade.cpp)
+add_library(clshade_ref STATIC ref/raster.cpp ref/shade.cpp ref/texture.cpp)
 
 # Relighting (relight.h): request checks and setups per rig over the backend interface.
 add_library(clshade_relight STATIC relight.cpp)

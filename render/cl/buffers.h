@@ -69,7 +69,12 @@ class BufferArena {
   // Transformed vertices (AoS records, kernels/common.cl): 96 B each with gouraud colours, else 72.
   DeviceBuffer vraster{"vertex raster records"}, vattr{"vertex attributes"}, vcolor{"vertex colours"};
   DeviceBuffer vclip{"vertex clip coordinates"};
-  DeviceBuffer vtint{"vertex tint records"};  // 16 B per vertex, frames with vertex colours only
+  DeviceBuffer vtint{"vertex tint records"};  // 16 B per vertex, frames with vertex colours or textures only
+  // Textures (recipe 11): the meshes' uvs (8 B per vertex of meshes with uvs), the vuv records (8 B
+  // per vertex, frames with textures only), the TextureParams table and every texel of the request
+  // (8 B each, all levels; uploaded once per render call).
+  DeviceBuffer uvs{"texture coordinates (mesh)"}, vuv{"vertex uv records"}, textures{"texture params"};
+  DeviceBuffer texels{"texels"};
   // Triangle records (36 B, +16 flat normal) and the clip list (4 B per triangle).
   DeviceBuffer records{"triangle records"}, flat_normals{"flat normals"}, clip_list{"clip list"};
   // Counters, per-tile counts / offsets / cursors (12 B per tile), bin entries (4 B each).

@@ -112,6 +112,7 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   Readback readback_;
   std::mutex mutex_;
   cl_pack::MeshUpload meshes_;
+  cl_pack::TextureUpload textures_;
   std::size_t clip_reserve_ = kMinClipReserve;
   FramePool pool_;  // frames handed back by recycle(); render() sizes its frames inside their memory
   bool verbose_frame_ = false;  // print the next frame's figures (first frame of a render call)
@@ -141,8 +142,16 @@ void ClRendererImpl::upload_meshes(const Scene& scene) {
   arena_.ensure(arena_.normals, meshes_.vertices * 12);
   arena_.ensure(arena_.indices, meshes_.indices * 4);
   arena_.ensure(arena_.colors, meshes_.colored_vertices * 12);
+  arena_.ensure(arena_.uvs, meshes_.uv_vertices * 8);
+  // Every texture of the request in one buffer, once (recipe 11; no launch per texture).
+  textures_ = cl_pack::plan_texture_upload(scene);
+  arena_.ensure(arena_.texels, textures_.texels * 8);
+  for (const Texture* t : textures_.order)
+    commands_.write_owned(arena_.texels, std::size_t(textures_.offsets[t]) * 8, t->texels.data(), t->bytes(), "upload");
   for (const Mesh* m : meshes_.order) {  // the scene outlives the queue's use of its bytes
     const cl_pack::MeshSlot& s = meshes_.slots[m];
+    if (m->has_uvs())
+      commands_.write_owned(arena_.uvs, std::size_t(s.uv_base) * 8, m->uvs.data(), m->uvs.size() * 4, "upload");
     if (m->has_colors())
       commands_.write_owned(arena_.colors, std::size_t(s.color_base) * 12, m->colors.data(), m->colors.size() * 4,
                             "upload");
@@ -296,9 +305,11 @@ std::vector<Frame> ClRendererImpl::shade_gbuffer(const GBuffer& g, const std::ve
 
 void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, Frame& frame) {
   cl_pack::PackedFrame pk =
-      cl_pack::pack_frame(fs, outputs, meshes_.slots, {options_.band_pixels, resolve_mode(options_.resolve)});
+      cl_pack::pack_frame(fs, outputs, meshes_.slots, {options_.band_pixels, resolve_mode(options_.resolve)}, &textures_);
   commands_.write(arena_.objects, pk.objects.data(), pk.objects.size() * sizeof(ObjectParams), "upload");
   commands_.write(arena_.materials, pk.materials.data(), pk.materials.size() * sizeof(MaterialParams), "upload");
+  arena_.ensure(arena_.textures, pk.textures.size() * sizeof(TextureParams));
+  commands_.write(arena_.textures, pk.textures.data(), pk.textures.size() * sizeof(TextureParams), "upload");
   commands_.write(arena_.lights, pk.lights.data(), pk.lights.size(), "upload");
   const std::uint32_t n_clip = build_triangles(fs, pk);
   bin_triangles(pk, n_clip);
@@ -328,6 +339,7 @@ std::uint32_t ClRendererImpl::build_triangles(const FrameSetup& fs, cl_pack::Pac
     arena_.ensure(arena_.vclip, vcap * 16);
     if (gouraud) arena_.ensure(arena_.vcolor, vcap * 32);
     if (fp.any_color) arena_.ensure(arena_.vtint, vcap * 16);
+    if (fp.any_texture) arena_.ensure(arena_.vuv, vcap * 8);
     arena_.ensure(arena_.records, rcap * 32);
     if (fs.shading == ShadingMode::flat) arena_.ensure(arena_.flat_normals, rcap * 16);
     arena_.ensure(arena_.clip_list, std::max<std::size_t>(T, 1) * 4);

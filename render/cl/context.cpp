@@ -30,7 +30,7 @@ struct ProgramFiles {
   std::vector<const char*> helpers;
 };
 const ProgramFiles kPrograms[] = {{"layout.cl", {}},   {"transform.cl", {}},           {"setup.cl", {}},
-                                  {"bin.cl", {}},      {"raster.cl", {"lighting.cl"}}, {"shade.cl", {"lighting.cl"}},
+                                  {"bin.cl", {}},      {"raster.cl", {"lighting.cl", "texture.cl"}}, {"shade.cl", {"lighting.cl"}},
                                   {"pack.cl", {}}};
 
 // ---- Program-binary cache (ClOptions::binary_cache_dir) ------------------------------------------

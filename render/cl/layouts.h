@@ -45,13 +45,14 @@ struct FrameParams {
   std::uint32_t clip_record_capacity;
   std::uint32_t bin_capacity;
   std::uint32_t resolve_mode;  // 0: by winner count, 1: by record, 2: by pixel (ClOptions::resolve)
-  std::uint32_t any_color;     // some object's mesh has vertex colours
+  std::uint32_t any_color;     // some object's mesh has vertex colours or a texture (kd multiplier planes)
   std::uint32_t samples;       // colour samples per pixel
   std::int32_t sample_x, sample_y;   // this pass's sample offset (1/256 pixel)
   std::int32_t sample_lo, sample_hi; // the pattern's smallest and largest offset
   std::uint32_t accumulate;    // 1: add this pass's colour to the accumulators
   std::uint32_t kd_replace;    // shade_gbuffer: planes GP_KR..GP_KB are kd itself (a relit G-buffer's albedo)
-  std::uint32_t pad4, pad5;
+  std::uint32_t any_texture;  // some object samples a texture (vuv records)
+  std::uint32_t pad5;
 };
 static_assert(sizeof(FrameParams) == 160);
 static_assert(offsetof(FrameParams, sample_x) == 128);
@@ -74,7 +75,8 @@ struct ObjectParams {
   std::uint32_t double_sided;
   std::uint32_t has_color;
   std::uint32_t mesh_color_base;
-  std::uint32_t pad0, pad1;
+  std::uint32_t has_uv;        // the mesh has texture coordinates (vuv records)
+  std::uint32_t mesh_uv_base;  // first vertex of the mesh in the uploaded uvs
 };
 static_assert(sizeof(ObjectParams) == 288);
 static_assert(offsetof(ObjectParams, has_color) == 272);
@@ -87,10 +89,25 @@ struct MaterialParams {
   float ka[4], kd[4], ks[4], emission[4];
   float shininess;
   std::uint32_t double_sided;
-  std::uint32_t pad0, pad1;
+  std::int32_t texture;  // index into the TextureParams table, -1: none
+  std::uint32_t pad1;
 };
 static_assert(sizeof(MaterialParams) == 80);
 static_assert(offsetof(MaterialParams, shininess) == 64);
+static_assert(offsetof(MaterialParams, texture) == 72);
+
+constexpr int kTexMaxLevels = 16;  // TEX_MAX_LEVELS (sides up to 32768)
+struct TextureParams {
+  float transform[8];
+  std::uint32_t width, height;
+  std::uint32_t levels;
+  std::uint32_t wrap_s, wrap_t;
+  std::uint32_t filter;
+  std::uint32_t pad0, pad1;
+  std::uint32_t level_offset[kTexMaxLevels];
+};
+static_assert(sizeof(TextureParams) == 128);
+static_assert(offsetof(TextureParams, level_offset) == 64);
 
 struct LightParams {
   std::int32_t type;
@@ -116,6 +133,7 @@ constexpr std::uint32_t kLayoutProbe[] = {
     offsetof(ObjectParams, has_color), offsetof(FrameParams, any_color), offsetof(FrameParams, sample_x),
     offsetof(FrameParams, accumulate),
     sizeof(MaterialParams), offsetof(MaterialParams, shininess), sizeof(LightParams),
-    offsetof(LightParams, position), offsetof(LightParams, emit_normal)};
+    offsetof(LightParams, position), offsetof(LightParams, emit_normal), sizeof(TextureParams),
+    offsetof(TextureParams, level_offset)};
 
 }  // namespace clshade::cl_layout

@@ -24,7 +24,8 @@ MeshUpload plan_mesh_upload(const Scene& scene) {
     if (m->positions.size() != m->normals.size() || m->positions.size() != 3 * m->vertex_count())
       throw std::logic_error("opencl renderer: mesh without one normal per vertex");
     up.slots[m] = MeshSlot{std::uint32_t(up.vertices), std::uint32_t(up.indices),
-                           std::uint32_t(up.colored_vertices)};
+                           std::uint32_t(up.colored_vertices), std::uint32_t(up.uv_vertices)};
+    if (m->has_uvs()) up.uv_vertices += m->vertex_count();
     up.order.push_back(m);
     up.vertices += m->vertex_count();
     up.indices += m->indices.size();
@@ -32,6 +33,23 @@ MeshUpload plan_mesh_upload(const Scene& scene) {
     if (up.vertices > 0xFFFFFFF0u || up.indices > 0xFFFFFFF0u)
       throw ClError("clshade: the scene's meshes exceed 2^32 vertices or indices");
   }
+  return up;
+}
+
+TextureUpload plan_texture_upload(const Scene& scene) {
+  TextureUpload up;
+  auto add = [&](const Texture* t) {
+    if (!t || up.offsets.count(t)) return;
+    up.offsets[t] = std::uint32_t(up.texels);
+    up.order.push_back(t);
+    up.texels += t->texel_count();
+    if (up.texels > 0xFFFFFFF0u) throw ClError("clshade: the scene's textures exceed 2^32 texels");
+  };
+  for (const auto& [name, m] : scene.materials)
+    if (m.kd_texture) add(m.kd_texture->image.texture.get());
+  for (const Object& o : scene.objects)
+    if (o.mesh.mesh && !o.material_given)
+      for (const MeshMaterial& mm : o.mesh.mesh->materials) add(mm.kd_texture.get());
   return up;
 }
 
@@ -95,6 +113,8 @@ ObjectParams pack_object(const ObjectSetup& os, const MaterialSetup& material, c
   op.double_sided = material.double_sided ? 1u : 0u;
   op.has_color = os.mesh->has_colors() ? 1u : 0u;
   op.mesh_color_base = os.mesh->has_colors() ? slot.color_base : 0u;
+  op.has_uv = os.mesh->has_uvs() ? 1u : 0u;
+  op.mesh_uv_base = os.mesh->has_uvs() ? slot.uv_base : 0u;
   return op;
 }
 
@@ -109,6 +129,7 @@ MaterialParams pack_material(const MaterialSetup& m) {
   }
   mp.shininess = m.shininess;
   mp.double_sided = m.double_sided ? 1u : 0u;
+  mp.texture = -1;  // pack_frame sets the textured ones
   return mp;
 }
 
@@ -188,7 +209,7 @@ PackedFrame pack_shade(const FrameSetup& fs, const Outputs& outputs, std::size_t
 }
 
 PackedFrame pack_frame(const FrameSetup& fs, const Outputs& outputs, const std::map<const Mesh*, MeshSlot>& slots,
-                       const PackOptions& options) {
+                       const PackOptions& options, const TextureUpload* textures) {
   const int W = fs.width, H = fs.height;
   if (W < 1 || H < 1 || W > kMaxImageSide || H > kMaxImageSide)
     throw std::invalid_argument("opencl renderer: image size out of range");
@@ -221,6 +242,30 @@ PackedFrame pack_frame(const FrameSetup& fs, const Outputs& outputs, const std::
   fp.vertex_count = std::uint32_t(V);
   fp.resolve_mode = options.resolve_mode;
   for (const ObjectSetup& os : fs.objects) fp.any_color = fp.any_color | (os.mesh->has_colors() ? 1u : 0u);
+  // Textured materials: one TextureParams each; a frame that samples one has kd multiplier planes.
+  for (std::size_t k = 0; k < fs.materials.size(); ++k) {
+    const MaterialSetup& m = fs.materials[k];
+    if (m.texture < 0) continue;
+    const Texture& t = *fs.textures.at(std::size_t(m.texture));
+    if (!textures) throw std::out_of_range("pack_frame: a textured material without a texture upload");
+    const std::uint32_t base = textures->offsets.at(&t);
+    TextureParams tp;
+    std::memset(&tp, 0, sizeof(tp));
+    for (int c = 0; c < 6; ++c) tp.transform[c] = m.uv_transform[c];
+    tp.width = std::uint32_t(t.width);
+    tp.height = std::uint32_t(t.height);
+    tp.levels = std::uint32_t(t.levels.size());
+    if (tp.levels > std::uint32_t(kTexMaxLevels)) throw ClError("clshade: a texture has more than 16 mip levels");
+    tp.wrap_s = std::uint32_t(t.sampler.wrap_s);
+    tp.wrap_t = std::uint32_t(t.sampler.wrap_t);
+    tp.filter = std::uint32_t(t.sampler.filter);
+    for (std::size_t l = 0; l < t.levels.size(); ++l) tp.level_offset[l] = base + std::uint32_t(t.levels[l].offset);
+    pk.materials[k].texture = std::int32_t(pk.textures.size());
+    pk.textures.push_back(tp);
+  }
+  fp.any_texture = pk.textures.empty() ? 0u : 1u;
+  if (fp.any_texture) fp.any_color = 1u;
+  if (pk.textures.empty()) pk.textures.resize(1);  // a valid (unused, zero) record for the kernel argument
   // The pixel-centre pass; the pattern's extremes make the triangle boxes and binning conservative
   // for every colour sample (recipe 10).
   const int k = sample_grid(outputs.samples);

@@ -19,6 +19,7 @@ struct MeshSlot {
   std::uint32_t vertex_base = 0;
   std::uint32_t index_base = 0;
   std::uint32_t color_base = 0;  // first vertex in the uploaded colours (meshes with colours)
+  std::uint32_t uv_base = 0;     // first vertex in the uploaded uvs (meshes with uvs)
 };
 
 // Every distinct mesh of a scene once, in first-use order. Throws std::logic_error for an unresolved
@@ -28,8 +29,19 @@ struct MeshUpload {
   std::vector<const Mesh*> order;
   std::size_t vertices = 0, indices = 0;
   std::size_t colored_vertices = 0;  // vertices of the meshes with vertex colours
+  std::size_t uv_vertices = 0;       // vertices of the meshes with uvs
 };
 MeshUpload plan_mesh_upload(const Scene& scene);
+
+// Every distinct texture a scene may sample (its materials' kd_texture, and the meshes' own
+// materials of objects without a "material"), once, in first-use order: where each one's texels
+// start in the one texel buffer of the request (ushort4 texels, every level). ClError past 2^32 texels.
+struct TextureUpload {
+  std::map<const Texture*, std::uint32_t> offsets;
+  std::vector<const Texture*> order;
+  std::size_t texels = 0;
+};
+TextureUpload plan_texture_upload(const Scene& scene);
 
 // The image as 16x16 tiles, rendered in bands of whole tile rows of at most `band_pixels` pixels
 // (padded width x band rows; at least one tile row per band).
@@ -64,6 +76,7 @@ struct PackedFrame {
   cl_layout::FrameParams params{};
   std::vector<cl_layout::ObjectParams> objects;
   std::vector<cl_layout::MaterialParams> materials;
+  std::vector<cl_layout::TextureParams> textures;  // one per textured material (MaterialParams.texture)
   std::vector<std::uint8_t> lights;  // LightParams records, then light_samples()
   BandLayout bands;
   std::size_t vertex_count = 0;      // transformed vertices of all objects
@@ -71,8 +84,11 @@ struct PackedFrame {
 
 // Throws std::invalid_argument for an image side outside [1, 16384], ClError past kMaxTriangles
 // triangles or 2^31 transformed vertices, std::out_of_range for a mesh `slots` lacks.
+// `textures`: the request's texture upload (plan_texture_upload); needed when a material has one
+// (std::out_of_range for a texture it lacks).
 PackedFrame pack_frame(const FrameSetup& setup, const Outputs& outputs,
-                       const std::map<const Mesh*, MeshSlot>& slots, const PackOptions& options);
+                       const std::map<const Mesh*, MeshSlot>& slots, const PackOptions& options,
+                       const TextureUpload* textures = nullptr);
 
 // The parameters of shade_gbuffer over an uploaded G-buffer (relighting: no geometry, planes
 // row-major, `plane_stride` elements each): frame fields, one ObjectParams per setup object holding

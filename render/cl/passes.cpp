@@ -28,7 +28,8 @@ void ClPasses::transform_vertices(std::size_t obj, std::size_t vertices, const c
   c_.launch("transform_vertices", phase,
             cl::NDRange(round_up((vertices + kShadeWidth - 1) / kShadeWidth, kLocalVertex)), cl::NDRange(kLocalVertex),
             b_.params.buffer, b_.objects.buffer, cl_uint(obj), b_.positions.buffer, b_.normals.buffer,
-            b_.vraster.buffer, b_.vattr.buffer, b_.vclip.buffer, b_.colors.buffer, b_.vtint.buffer);
+            b_.vraster.buffer, b_.vattr.buffer, b_.vclip.buffer, b_.colors.buffer, b_.vtint.buffer, b_.uvs.buffer,
+            b_.vuv.buffer);
 }
 
 void ClPasses::shade_vertices(std::size_t obj, std::size_t vertices, const char* phase) {
@@ -48,7 +49,7 @@ void ClPasses::clip_triangles(std::size_t items, const char* phase) {
   c_.launch("clip_triangles", phase, cl::NDRange(round_up(items, kLocalClip)), cl::NDRange(kLocalClip),
             b_.params.buffer, b_.objects.buffer, b_.vraster.buffer, b_.vattr.buffer, b_.vcolor.buffer,
             b_.vclip.buffer, b_.records.buffer, b_.flat_normals.buffer, b_.clip_list.buffer, b_.counters.buffer,
-            b_.tile_counts.buffer, b_.vtint.buffer);
+            b_.tile_counts.buffer, b_.vtint.buffer, b_.vuv.buffer);
 }
 
 void ClPasses::bin_scan(const char* phase) {
@@ -73,14 +74,15 @@ void ClPasses::resolve_gbuffer(const cl::NDRange& tiles, int band_ty0, const cha
   c_.launch("resolve_gbuffer", phase, tiles, cl::NDRange(1, 1), b_.params.buffer, b_.vraster.buffer,
             b_.vattr.buffer, b_.vcolor.buffer, b_.records.buffer, b_.flat_normals.buffer, b_.tile_cursors.buffer,
             b_.tile_offsets.buffer, b_.bins.buffer, cl_int(band_ty0), b_.gplanes.buffer, b_.objects.buffer,
-            b_.vtint.buffer);
+            b_.vtint.buffer, b_.materials.buffer, b_.vuv.buffer, b_.textures.buffer, b_.texels.buffer);
 }
 
 void ClPasses::resolve_shade_gbuffer(const cl::NDRange& tiles, int band_ty0, const char* phase) {
   c_.launch("resolve_shade_gbuffer", phase, tiles, cl::NDRange(1, 1), b_.params.buffer, b_.vraster.buffer,
             b_.vattr.buffer, b_.vcolor.buffer, b_.records.buffer, b_.flat_normals.buffer, b_.tile_cursors.buffer,
             b_.tile_offsets.buffer, b_.bins.buffer, cl_int(band_ty0), b_.objects.buffer, b_.materials.buffer,
-            b_.lights.buffer, b_.gplanes.buffer, b_.oplanes.buffer, b_.vtint.buffer, b_.accum.buffer);
+            b_.lights.buffer, b_.gplanes.buffer, b_.oplanes.buffer, b_.vtint.buffer, b_.accum.buffer, b_.vuv.buffer,
+            b_.textures.buffer, b_.texels.buffer);
 }
 
 void ClPasses::shade_gbuffer(std::size_t chunks, std::size_t items, const char* phase) {

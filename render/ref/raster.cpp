@@ -51,6 +51,7 @@ struct ClipVertex {
   V3 normal;         // world normal, not normalized
   V3 front, back;    // gouraud vertex colours (front face, back face with flipped normal)
   V3 tint;           // the mesh's vertex colour (meshes with colours only), multiplied into kd
+  float uv[2];       // the mesh's texture coordinates (0, 0 for meshes without)
 };
 
 // a + t*(b - a) for every carried value, clip xyzw first (recipe section 3).
@@ -65,6 +66,8 @@ ClipVertex lerp(const ClipVertex& a, const ClipVertex& b, float t) {
   r.front = mix3(a.front, b.front);
   r.back = mix3(a.back, b.back);
   r.tint = mix3(a.tint, b.tint);
+  r.uv[0] = mix(a.uv[0], b.uv[0]);
+  r.uv[1] = mix(a.uv[1], b.uv[1]);
   return r;
 }
 
@@ -85,6 +88,8 @@ std::vector<ClipVertex> transform_vertices(const ObjectSetup& obj) {
     c.front = c.back = {0.0f, 0.0f, 0.0f};
     c.tint = mesh.has_colors() ? V3{mesh.colors[3 * v], mesh.colors[3 * v + 1], mesh.colors[3 * v + 2]}
                                : V3{1.0f, 1.0f, 1.0f};
+    c.uv[0] = mesh.has_uvs() ? mesh.uvs[2 * v] : 0.0f;
+    c.uv[1] = mesh.has_uvs() ? mesh.uvs[2 * v + 1] : 0.0f;
   }
   return out;
 }
@@ -315,6 +320,50 @@ void raster_triangles(Visibility& vis, const FrameSetup& setup, const Geometry& 
 
 // ---- section 8: attribute resolve ------------------------------------------------------------------
 
+// Recipe 11.1-11.2 for the winning triangle at one sample: the interpolated uv (the same weights w_k
+// as every attribute), its analytic screen derivatives, both through the material's UV transform,
+// then the texture's filter (render/ref/texture.cpp). s: the sum of pw_k; inv_area: 1 / area2.
+glm::vec3 texel_colour(const FrameSetup& setup, const MaterialSetup& mat, const Triangle& t, const float w[3],
+                       float s, float inv_area) {
+  const Texture& tex = *setup.textures[static_cast<std::size_t>(mat.texture)];
+  float uk[3], vk[3], gx[3], gy[3];
+  for (int k = 0; k < 3; ++k) {
+    uk[k] = t.p[k].v->uv[0];
+    vk[k] = t.p[k].v->uv[1];
+  }
+  // Edge k runs a -> b (E0: v1 -> v2, E1: v2 -> v0, E2: v0 -> v1); one pixel step changes E_k by
+  // -(b.y - a.y) * 256 in x and (b.x - a.x) * 256 in y, so b_k by that times inv_area.
+  const int ea[3] = {1, 2, 0}, eb[3] = {2, 0, 1};
+  for (int k = 0; k < 3; ++k) {
+    const WindowVertex a = t.p[ea[k]].w, b = t.p[eb[k]].w;
+    gx[k] = static_cast<float>(-(b.y - a.y) * 256) * inv_area;  // d b_k / dx
+    gy[k] = static_cast<float>((b.x - a.x) * 256) * inv_area;   // d b_k / dy
+  }
+  const float u = (w[0] * uk[0] + w[1] * uk[1]) + w[2] * uk[2];  // perspective-correct uv
+  const float v = (w[0] * vk[0] + w[1] * vk[1]) + w[2] * vk[2];
+  float qx[3], qy[3];
+  for (int k = 0; k < 3; ++k) {
+    qx[k] = gx[k] * t.p[k].inv_w;  // d pw_k / dx
+    qy[k] = gy[k] * t.p[k].inv_w;
+  }
+  const float sx = (qx[0] + qx[1]) + qx[2], sy = (qy[0] + qy[1]) + qy[2];  // d s / dx, d s / dy
+  // d(N/s) = (dN - (N/s) ds) / s with N = sum pw_k A_k.
+  const float dudx = (((qx[0] * uk[0] + qx[1] * uk[1]) + qx[2] * uk[2]) - u * sx) / s;
+  const float dvdx = (((qx[0] * vk[0] + qx[1] * vk[1]) + qx[2] * vk[2]) - v * sx) / s;
+  const float dudy = (((qy[0] * uk[0] + qy[1] * uk[1]) + qy[2] * uk[2]) - u * sy) / s;
+  const float dvdy = (((qy[0] * vk[0] + qy[1] * vk[1]) + qy[2] * vk[2]) - v * sy) / s;
+  const float* m = mat.uv_transform;  // u' = (m0 u + m1 v) + m2, v' = (m3 u + m4 v) + m5
+  UvDerivatives d;
+  d.dudx = m[0] * dudx + m[1] * dvdx;
+  d.dvdx = m[3] * dudx + m[4] * dvdx;
+  d.dudy = m[0] * dudy + m[1] * dvdy;
+  d.dvdy = m[3] * dudy + m[4] * dvdy;
+  const float ut = (m[0] * u + m[1] * v) + m[2];
+  const float vt = (m[3] * u + m[4] * v) + m[5];
+  return sample_texture(tex, ut, vt, d);
+}
+
+
 // Recipe 8 for every covered pixel: the winner's perspective-correct attributes, p_k = (b_k / w_k) /
 // sum; the unit normal (flat: the triangle's), negated for a drawn back face; gouraud: the facing's
 // vertex colour. When some object's mesh has vertex colours, an albedo plane: kd * the interpolated
@@ -326,8 +375,9 @@ GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visi
   g.height = setup.height;
   const std::size_t n = g.pixel_count();
   const bool gouraud = setup.shading == ShadingMode::gouraud;
-  bool any_tint = false;
-  for (const ObjectSetup& o : setup.objects) any_tint = any_tint || o.mesh->has_colors();
+  bool any_tint = false;  // an albedo plane: some object has vertex colours or a texture
+  for (const ObjectSetup& o : setup.objects)
+    any_tint = any_tint || o.mesh->has_colors() || setup.materials[o.material].texture >= 0;
   if (any_tint) g.albedo.assign(3 * n, 0.0f);
   g.id.assign(n, kEmptyId);
   g.z.assign(n, std::numeric_limits<float>::infinity());
@@ -371,11 +421,17 @@ GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visi
     }
     if (any_tint) {
       const ObjectSetup& obj = setup.objects[t.object];
-      const float* kd = setup.materials[obj.material].kd;
+      const MaterialSetup& mat = setup.materials[obj.material];
+      const float* kd = mat.kd;
       V3 a{kd[0], kd[1], kd[2]};
-      if (obj.mesh->has_colors()) {
-        const V3 c = interp3(&ClipVertex::tint);  // perspective-correct vertex colour
-        a = {kd[0] * c.x, kd[1] * c.y, kd[2] * c.z};  // albedo = kd * colour
+      V3 c{1.0f, 1.0f, 1.0f};
+      if (obj.mesh->has_colors()) c = interp3(&ClipVertex::tint);  // perspective-correct vertex colour
+      if (mat.texture >= 0) {
+        const glm::vec3 tex = texel_colour(setup, mat, t, w, s, inv_area);
+        c = {c.x * tex.x, c.y * tex.y, c.z * tex.z};  // C * T
+      }
+      if (obj.mesh->has_colors() || mat.texture >= 0) {
+        a = {kd[0] * c.x, kd[1] * c.y, kd[2] * c.z};  // albedo = kd * (C * T)
       }
       g.albedo[px] = a.x;
       g.albedo[n + px] = a.y;

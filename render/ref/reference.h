@@ -23,6 +23,16 @@ Frame shade_gbuffer(const FrameSetup& setup, const GBuffer& gbuffer, const Outpu
 // n must be unit length (or zero); returns linear RGB.
 glm::vec3 shade_sample(const FrameSetup& setup, const MaterialSetup& material, glm::vec3 n, glm::vec3 p);
 
+// Texture sampling (recipe section 11, render/ref/texture.cpp), exposed for the hand-computed tests.
+struct UvDerivatives {
+  float dudx = 0, dvdx = 0, dudy = 0, dvdy = 0;  // of the transformed uv per pixel step in x and y
+};
+float wrap_coordinate(float u, WrapMode mode);
+int wrap_texel(int i, int n, WrapMode mode);
+glm::vec3 sample_bilinear(const Texture& t, int level, float u, float v);
+float texture_lod(const Texture& t, const UvDerivatives& d);
+glm::vec3 sample_texture(const Texture& t, float u, float v, const UvDerivatives& d);
+
 // Coverage helpers (recipe sections 4-6), exposed for the rasterization tests.
 struct WindowVertex {
   std::int64_t x, y;  // 1/256 pixel

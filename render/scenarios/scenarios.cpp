@@ -99,6 +99,50 @@ Scene sphere_scene(int w, int h, int segments, int rings) {
 }
 
 
+Mesh with_planar_uvs(Mesh m, float su, float sv, float ou, float ov) {
+  m.uvs.resize(2 * m.vertex_count());
+  for (std::size_t v = 0; v < m.vertex_count(); ++v) {
+    const float x = m.positions[3 * v], y = m.positions[3 * v + 1], z = m.positions[3 * v + 2];
+    m.uvs[2 * v] = su * (x + 0.3f * z) + ou;
+    m.uvs[2 * v + 1] = sv * (0.2f * x - y) + ov;
+  }
+  return m;
+}
+
+std::shared_ptr<const Texture> test_texture(int w, int h, int cells, Sampler sampler, std::uint32_t seed) {
+  DecodedImage img;
+  img.width = w;
+  img.height = h;
+  img.channels = 3;
+  img.bits = 8;
+  img.samples.resize(std::size_t(w) * std::size_t(h) * 3);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      const bool odd = ((x * cells / w) + (y * cells / h) + int(seed)) % 2 != 0;
+      const std::size_t at = 3 * (std::size_t(y) * std::size_t(w) + std::size_t(x));
+      img.samples[at] = std::uint16_t(odd ? 230 : 30 + (200 * x) / w);
+      img.samples[at + 1] = std::uint16_t(odd ? 40 + (180 * y) / h : 200);
+      img.samples[at + 2] = std::uint16_t((seed * 37 + 60 + (150 * (x + y)) / (w + h)) % 256);
+    }
+  Limits limits;
+  limits.max_texture_side = 1 << 14;
+  limits.max_scene_texels = 1ull << 30;
+  return std::make_shared<const Texture>(make_texture(img, ColorSpace::srgb, sampler, limits));
+}
+
+Material textured_material(glm::dvec3 kd, std::shared_ptr<const Texture> texture, TextureTransform transform) {
+  Material m;
+  m.kd = kd;
+  TextureBinding b;
+  b.image.kind = TextureRef::Kind::inline_texture;
+  b.sampler = texture->sampler;
+  b.color_space = texture->color_space;
+  b.image.texture = std::move(texture);
+  b.transform = transform;
+  m.kd_texture = b;
+  return m;
+}
+
 // `m` with a vertex colour per vertex, a smooth function of its position (each channel in [0.1, 1]).
 Mesh with_vertex_colors(Mesh m) {
   m.colors.resize(m.positions.size());
@@ -194,6 +238,9 @@ std::vector<Scenario> test_scenarios() {
     sc.build = std::move(build);
     sc.expect_covered = covered;
     sc.expect_covered_min = covered_min;
+    // Textured scenes: trilinear blends by an LOD from log2, which OpenCL C may round differently in
+    // its last bits (recipe 11.3), so their albedo is compared within 1e-6 abs or rel, not exactly.
+    if (sc.name.rfind("textured_", 0) == 0) sc.tolerances.albedo = {1e-6, 1e-6};
     out.push_back(std::move(sc));
   };
 
@@ -442,6 +489,112 @@ std::vector<Scenario> test_scenarios() {
     Scene s = base_scene(64, 64);
     s.objects.push_back(object(share(with_vertex_colors(make_uv_sphere(1.0f, 160, 80)))));
     s.cameras.push_back(look_camera({0.2, 0.3, 3.4}, {0, 0, 0}, perspective_projection(45, 1)));
+    return s;
+  }, -1, 1);
+
+  // Textures (issue 13, recipe 11): a receding checker floor (trilinear minification), the wrap modes
+  // and filters side by side, 64 textures, a 4096x4096 one, NPOT sizes, UVs near 1e6, degenerate UV
+  // triangles, with clipping, vertex colours, small triangles (resolve by pixel) and samples 4.
+  auto sampler = [](WrapMode s, WrapMode t, TextureFilter f) {
+    Sampler x;
+    x.wrap_s = s;
+    x.wrap_t = t;
+    x.filter = f;
+    return x;
+  };
+  add("textured_floor_trilinear", [] {
+    Scene s = base_scene(64, 48);
+    s.materials["floor"] = textured_material({0.9, 0.9, 0.9}, test_texture(256, 256, 8, Sampler{}));
+    s.objects.push_back(object(share(with_planar_uvs(make_plane(40, 40, 4, 4), 0.25f, 0.25f)), "floor",
+                               translate(0, -1, -15)));
+    s.cameras.push_back(look_camera({0, 0.5, 4}, {0, -0.6, -10}, perspective_projection(60, 64.0 / 48, 0.5, 100)));
+    return s;
+  }, -1, 1);
+  add("textured_wrap_modes", [sampler] {
+    Scene s = base_scene(96, 40);
+    const WrapMode modes[] = {WrapMode::repeat, WrapMode::clamp, WrapMode::mirrored_repeat};
+    const TextureFilter filters[] = {TextureFilter::nearest, TextureFilter::bilinear, TextureFilter::trilinear};
+    for (int i = 0; i < 3; ++i) {
+      const std::string name = std::string("wrap_") + wrap_mode_name(modes[i]);
+      s.materials[name] = textured_material({1, 1, 1}, test_texture(8, 8, 4, sampler(modes[i], modes[(i + 1) % 3], filters[i])));
+      Mesh quad = with_planar_uvs(make_box(0.9f, 0.9f, 0.9f), 1.7f, 1.9f, -0.4f, -0.6f);  // UVs in about [-1.2, 1.3]
+      s.objects.push_back(object(share(std::move(quad)), name, translate(-1.1 + 1.1 * i, 0, 0)));
+    }
+    s.cameras.push_back(look_camera({0.3, 0.6, 2.6}, {0, 0, 0}, perspective_projection(45, 96.0 / 40)));
+    return s;
+  }, -1, 1);
+  add("textured_64", [] {
+    Scene s = base_scene(96, 96);
+    const auto box = share(with_planar_uvs(make_box(0.2f, 0.2f, 0.2f), 3, 3));
+    for (int i = 0; i < 64; ++i) {
+      const std::string name = "t" + std::to_string(i);
+      const int side = 4 + (i % 7) * 5;  // 4 .. 34, most of them NPOT
+      s.materials[name] = textured_material({1, 1, 1}, test_texture(side, side + i % 3, 2 + i % 4, Sampler{}, std::uint32_t(i)));
+      s.objects.push_back(object(box, name, translate(-0.875 + 0.25 * (i % 8), -0.875 + 0.25 * (i / 8), 0)));
+    }
+    s.cameras.push_back(look_camera({0.1, 0.1, 2.8}, {0, 0, 0}, perspective_projection(45, 1)));
+    return s;
+  }, -1, 1);
+  add("textured_4096", [] {
+    Scene s = base_scene(64, 64);
+    s.materials["big"] = textured_material({1, 1, 1}, test_texture(4096, 4096, 64, Sampler{}));
+    s.objects.push_back(object(share(with_planar_uvs(make_plane(3, 3, 2, 2), 0.4f, 0.4f)), "big", translate(0, -0.4, 0)));
+    s.cameras.push_back(look_camera({0.2, 1.2, 1.6}, {0, -0.4, 0}, perspective_projection(50, 1)));
+    return s;
+  }, -1, 1);
+  add("textured_npot", [sampler] {
+    Scene s = sphere_scene(64, 48, 24, 12);
+    s.objects[0].mesh.mesh = share(with_planar_uvs(*s.objects[0].mesh.mesh, 1.3f, 1.1f));
+    s.materials["npot"] = textured_material({0.8, 0.9, 1}, test_texture(37, 23, 5, sampler(WrapMode::mirrored_repeat, WrapMode::repeat, TextureFilter::trilinear)));
+    s.objects[0].material = "npot";
+    s.objects.push_back(object(share(with_planar_uvs(make_box(0.8f, 0.8f, 0.8f), 2, 2)), "odd", translate(0.9, -0.6, 0.4)));
+    s.materials["odd"] = textured_material({1, 1, 1}, test_texture(5, 3, 3, Sampler{}));
+    return s;
+  }, -1, 1);
+  add("textured_uv_1e6", [sampler] {
+    Scene s = sphere_scene(48, 40, 24, 12);
+    s.objects[0].mesh.mesh = share(with_planar_uvs(*s.objects[0].mesh.mesh, 0.5f, 0.5f, 1e6f, -1e6f));
+    s.materials["far"] = textured_material({1, 1, 1}, test_texture(16, 16, 4, sampler(WrapMode::repeat, WrapMode::mirrored_repeat, TextureFilter::trilinear)));
+    s.objects[0].material = "far";
+    return s;
+  }, -1, 1);
+  add("textured_degenerate_uv", [] {
+    Scene s = base_scene(40, 40);
+    Mesh point_uv = with_planar_uvs(make_box(0.7f, 0.7f, 0.7f), 0, 0, 0.3f, 0.6f);  // every uv (0.3, 0.6)
+    Mesh line_uv = with_planar_uvs(make_box(0.7f, 0.7f, 0.7f), 1, 0, 0, 0.25f);      // v constant
+    s.materials["c"] = textured_material({1, 1, 1}, test_texture(32, 32, 4, Sampler{}));
+    s.objects.push_back(object(share(std::move(point_uv)), "c", translate(-0.5, 0, 0)));
+    s.objects.push_back(object(share(std::move(line_uv)), "c", translate(0.5, 0, 0)));
+    s.cameras.push_back(look_camera({0.4, 0.8, 2.5}, {0, 0, 0}, perspective_projection(45, 1)));
+    return s;
+  }, -1, 1);
+  add("textured_near_clip_vertex_colors", [] {
+    Scene s = base_scene(48, 40);
+    TextureTransform tr;
+    tr.offset[0] = 0.25;
+    tr.scale[0] = 1.5;
+    tr.scale[1] = 0.75;
+    tr.rotation = 0.4;
+    s.materials["floor"] = textured_material({1, 1, 1}, test_texture(64, 32, 8, Sampler{}), tr);
+    s.objects.push_back(object(share(with_vertex_colors(with_planar_uvs(make_plane(12, 12, 3, 3), 0.5f, 0.5f))),
+                               "floor", translate(0, -0.5, 0)));
+    s.cameras.push_back(look_camera({0, 0.2, 1.0}, {0, -0.3, -2}, perspective_projection(70, 48.0 / 40, 0.5, 50)));
+    return s;
+  }, -1, 1);
+  add("textured_small_triangles", [] {
+    Scene s = base_scene(64, 64);
+    s.materials["t"] = textured_material({1, 1, 1}, test_texture(128, 64, 16, Sampler{}));
+    s.objects.push_back(object(share(with_planar_uvs(make_uv_sphere(1.0f, 160, 80), 2, 2)), "t"));
+    s.cameras.push_back(look_camera({0.2, 0.3, 3.4}, {0, 0, 0}, perspective_projection(45, 1)));
+    return s;
+  }, -1, 1);
+  add("textured_samples_4", [] {
+    Scene s = sphere_scene(48, 40, 24, 12);
+    s.objects[0].mesh.mesh = share(with_planar_uvs(*s.objects[0].mesh.mesh, 1, 1));
+    s.materials["t"] = textured_material({1, 1, 1}, test_texture(64, 64, 8, Sampler{}));
+    s.objects[0].material = "t";
+    s.objects.push_back(object(share(make_plane(6, 6, 2, 2)), "default", translate(0, -1, 0)));  // untextured beside
+    s.outputs.samples = 4;
     return s;
   }, -1, 1);
 

@@ -35,6 +35,13 @@ Light point_light(glm::dvec3 pos, double intensity = 1.0);
 Material material(glm::dvec3 kd, double shininess = 32, bool double_sided = false);
 // `m` with a vertex colour per vertex, a smooth function of its position (each channel in [0.1, 1]).
 Mesh with_vertex_colors(Mesh m);
+// `m` with texture coordinates u = su * (x + 0.3 z) + ou, v = sv * (0.2 x - y) + ov (planar).
+Mesh with_planar_uvs(Mesh m, float su, float sv, float ou = 0, float ov = 0);
+// A w x h sRGB RGB test image, a checkerboard of `cells` cells a side with a colour gradient across
+// it (so that bilinear weights and mips show), made into a texture with `sampler`.
+std::shared_ptr<const Texture> test_texture(int w, int h, int cells, Sampler sampler, std::uint32_t seed = 0);
+// A material with kd and a kd_texture (inline, already made).
+Material textured_material(glm::dvec3 kd, std::shared_ptr<const Texture> texture, TextureTransform transform = {});
 // Every output channel in float, a grey-blue background, one point light, the default material.
 Scene base_scene(int w, int h);
 // A sphere in front of a default perspective camera.

@@ -1228,6 +1228,9 @@ void check_texture_coordinates(const Scene& scene, std::size_t object) {
                            "required: the mesh uses " + std::to_string(o.mesh.mesh->materials.size()) +
                                " materials and meshes with several materials are not rendered yet (name a scene material)");
   }
+  if (object_textured(scene, o) && scene.shading == ShadingMode::gouraud)
+    throw RequestError("/shading", "gouraud is not allowed with textured objects (object " + std::to_string(object) +
+                                       "): vertex lighting has no per-pixel base colour");
   if (object_textured(scene, o) && o.mesh.mesh->uvs.empty())
     throw RequestError(path + "/mesh", "the object's material has a kd_texture but the mesh has no texture coordinates (uvs)");
 }
