@@ -59,6 +59,8 @@ global options:
   --api-key-file FILE
                   the server's API key, read from FILE (env CLSHADE_API_KEY holds the key itself;
                   --api-key KEY works too but shows the key to other users of this machine in ps)
+  --cacert FILE   for an https:// server: the CA certificate(s), PEM, its certificate must chain to
+                  (env CLSHADE_CA_CERT; default: the system's store); always verified
   -h, --help      this text; `clshade COMMAND --help` explains a command
 
 exit codes: 0 success, 2 bad request (the message names the JSON path or file line), 1 other errors
@@ -473,6 +475,8 @@ int run(int argc, char** argv) {
   if (const char* env = std::getenv("CLSHADE_SERVER")) server = env;
   std::string api_key;
   if (const char* env = std::getenv("CLSHADE_API_KEY")) api_key = env;
+  std::string ca_cert;
+  if (const char* env = std::getenv("CLSHADE_CA_CERT")) ca_cert = env;
   // Global options come before the command.
   while (!a.done() && !a.items[a.pos].empty() && a.items[a.pos][0] == '-') {
     const std::string arg = a.next();
@@ -483,6 +487,8 @@ int run(int argc, char** argv) {
       server = a.value(arg);
     } else if (arg == "--api-key") {
       api_key = a.value(arg);
+    } else if (arg == "--cacert") {
+      ca_cert = a.value(arg);
     } else if (arg == "--api-key-file") {
       const std::string path = a.value(arg);
       std::ifstream in(path, std::ios::binary);
@@ -502,7 +508,7 @@ int run(int argc, char** argv) {
   if (!server.empty() && cmd != "preview" && cmd != "gen" && cmd != "devices") {
 #if CLSHADE_HAVE_REMOTE
     std::vector<std::string> rest(a.items.begin() + static_cast<std::ptrdiff_t>(a.pos - 1), a.items.end());
-    return remote_main(server, api_key, rest);
+    return remote_main(server, api_key, ca_cert, rest);
 #else
     throw UsageError("this build has no remote mode");
 #endif

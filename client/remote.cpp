@@ -1,4 +1,4 @@
-// Remote mode of the CLI over HTTP (cpp-httplib client): upload, render, submit [--wait], jobs,
+// Remote mode of the CLI over HTTP or HTTPS (cpp-httplib client, Debian's build has OpenSSL): upload, render, submit [--wait], jobs,
 // fetch, cancel, info. "part:NAME" meshes given with --mesh NAME=PATH are uploaded first and
 // replaced by their ids. Server errors print the server's message; 4xx exit 2, anything else 1.
 #include "client/remote.h"
@@ -75,7 +75,8 @@ bool ends_with(const std::string& s, const std::string& suffix) {
 
 class Remote {
  public:
-  Remote(const std::string& url, const std::string& api_key) : Remote(split_user_info(url), api_key) {}
+  Remote(const std::string& url, const std::string& api_key, const std::string& ca_cert)
+      : Remote(split_user_info(url), api_key, ca_cert) {}
 
  private:
   struct UrlParts {
@@ -111,8 +112,14 @@ class Remote {
     }
     return out;
   }
-  Remote(const UrlParts& u, const std::string& api_key) : url_(u.url), cli_(u.url) {
-    if (!cli_.is_valid()) throw RemoteError(kBadRequest, "--server " + u.url + ": not an http://HOST:PORT URL");
+  Remote(const UrlParts& u, const std::string& api_key, const std::string& ca_cert) : url_(u.url), cli_(u.url) {
+    if (!cli_.is_valid())
+      throw RemoteError(kBadRequest, "--server " + u.url + ": not an http:// or https://HOST:PORT URL");
+    if (!ca_cert.empty()) {
+      if (!std::ifstream(ca_cert)) throw RemoteError(kBadRequest, "--cacert " + ca_cert + ": cannot open");
+      cli_.set_ca_cert_path(ca_cert);
+    }
+    cli_.enable_server_certificate_verification(true);  // httplib's default too; said here on purpose
     if (!api_key.empty()) cli_.set_bearer_token_auth(api_key);
     else if (!u.user.empty() || !u.password.empty()) cli_.set_basic_auth(u.user, u.password);
     cli_.set_connection_timeout(10, 0);
@@ -282,14 +289,15 @@ json wait_for_job(Remote& remote, const std::string& id, bool quiet) {
   }
 }
 
-int run_remote(const std::string& url, const std::string& api_key, const std::vector<std::string>& args) {
+int run_remote(const std::string& url, const std::string& api_key, const std::string& ca_cert,
+               const std::vector<std::string>& args) {
   if (args.empty() || args[0] == "-h" || args[0] == "--help" || args[0] == "help") {
     std::cout << kRemoteHelp;
     return args.empty() ? kBadRequest : kOk;
   }
   const std::string cmd = args[0];
   const Options o = parse_options(args);
-  Remote remote(url, api_key);
+  Remote remote(url, api_key, ca_cert);
 
   if (cmd == "upload") {
     if (o.positional.size() != 1) throw RemoteError(kBadRequest, "upload needs exactly one MESH file");
@@ -351,9 +359,10 @@ int run_remote(const std::string& url, const std::string& api_key, const std::ve
 
 }  // namespace
 
-int remote_main(const std::string& server_url, const std::string& api_key, const std::vector<std::string>& args) {
+int remote_main(const std::string& server_url, const std::string& api_key, const std::string& ca_cert,
+                const std::vector<std::string>& args) {
   try {
-    return run_remote(server_url, api_key, args);
+    return run_remote(server_url, api_key, ca_cert, args);
   } catch (const RemoteError& e) {
     if (e.code != kOk) std::cerr << "clshade: " << e.what() << "\n";
     return e.code;

@@ -10,6 +10,9 @@ namespace clshade {
 // Returns the exit code: 0 ok, 2 bad request (the server's message is printed), 1 other errors.
 // api_key: sent as Authorization: Bearer (empty: none, or the password of a URL's user info,
 // http://user:KEY@host:port, sent as Basic as it stands). Never printed.
-int remote_main(const std::string& server_url, const std::string& api_key, const std::vector<std::string>& args);
+// ca_cert: a PEM file of the CAs an https:// server's certificate must chain to (empty: the
+// system's store); the certificate and its host name are always verified.
+int remote_main(const std::string& server_url, const std::string& api_key, const std::string& ca_cert,
+                const std::vector<std::string>& args);
 
 }  // namespace clshade

@@ -4,8 +4,12 @@
 #   KEY=$(openssl rand -hex 32); echo "$KEY" > docker/api-key.txt   # the key, for clients
 #   printf '[{"tenant": "me", "key": "sha256:%s", "role": "admin"}]' \
 #     "$(printf %s "$KEY" | sha256sum | cut -d' ' -f1)" > docker/api-keys.json   # hashes, for the servers
+#   mkdir -p docker/tls   # the proxy's certificate: your own, or a self-signed one for a trial:
+#   openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:prime256v1 -nodes -days 365 -subj /CN=localhost \
+#     -addext subjectAltName=DNS:localhost,IP:127.0.0.1 -keyout docker/tls/tls.key -out docker/tls/tls.crt
 #   docker compose -p clshade -f docker/compose.yaml up -d --build   (podman-compose: the same)
-#   clshade --server http://127.0.0.1:8080 --api-key-file docker/api-key.txt info
+#   clshade --server https://127.0.0.1:8443 --cacert docker/tls/tls.crt --api-key-file docker/api-key.txt info
+# Plain HTTP (port 8080) answers 403 https_required; TLS ends at nginx (docs/deploy.md, "TLS").
 # Scale with `--scale server=N`, then `docker compose -p clshade -f docker/compose.yaml exec lb nginx -s reload`
 # (nginx resolves the replicas at start-up). See docs/deploy.md, "Running at scale".
 services:
@@ -27,6 +31,8 @@ services:
       CLSHADE_GRACE_S: "30"
       # Who may call (docs/api.md, "Access"); re-read on SIGHUP (docker compose kill -s HUP server).
       CLSHADE_API_KEYS: /run/secrets/api_keys
+      # lb's address on this network: its X-Forwarded-For names the client (throttle, logs).
+      CLSHADE_TRUSTED_PROXIES: 172.29.88.0/24
       CLSHADE_QUEUE: redis://redis:6379/0
       # The lease after which a dead replica's task is taken over (default 3 x the render timeout).
       CLSHADE_QUEUE_LEASE_S: "60"
@@ -79,15 +85,24 @@ services:
       server:
         condition: service_healthy
     ports:
+      - "127.0.0.1:8443:8443"
       - "127.0.0.1:8080:8080"
     volumes:
       - ./nginx.conf:/etc/nginx/nginx.conf:ro
+      - ./tls:/etc/nginx/tls:ro
     healthcheck:
       test: ["CMD", "curl", "-fsS", "--max-time", "2", "http://127.0.0.1:8080/nginx-healthz"]
       interval: 10s
       timeout: 3s
       retries: 3
     restart: unless-stopped
+
+# A fixed subnet, so the servers can name the proxy they trust (CLSHADE_TRUSTED_PROXIES).
+networks:
+  default:
+    ipam:
+      config:
+        - subnet: 172.29.88.0/24
 
 volumes:
   store: {}

@@ -63,6 +63,10 @@ spec:
             # key file the server refuses to listen on 0.0.0.0.
             - name: CLSHADE_API_KEYS
               value: /etc/clshade/keys/api-keys.json
+            # The ingress controller's pods: their X-Forwarded-For names the client (throttle, logs),
+            # their X-Forwarded-Proto the scheme. Narrow this to your cluster's pod CIDR.
+            - name: CLSHADE_TRUSTED_PROXIES
+              value: 10.0.0.0/8
             # Jobs spread over every pod through Redis (redis.yaml); each pod is one replica name.
             - name: CLSHADE_QUEUE
               value: redis://clshade-redis-0.clshade-redis:6379/0

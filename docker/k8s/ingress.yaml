@@ -1,6 +1,9 @@
-# ingress-nginx in front of the Service, with the settings of docker/nginx.conf: request buffering,
-# body size, timeouts, retries. Client header/body timeouts are controller-wide in ingress-nginx (its
-# ConfigMap: client-header-timeout "10", client-body-timeout "30"); docs/deploy.md shows them.
+# ingress-nginx in front of the Service, with the settings of docker/nginx.conf: TLS termination,
+# request buffering, body size, timeouts, retries. Client header/body timeouts are controller-wide in
+# ingress-nginx (its ConfigMap: client-header-timeout "10", client-body-timeout "30"); docs/deploy.md
+# shows them. TLS: the certificate is the Secret clshade-tls, made outside the repository
+# (kubectl create secret tls clshade-tls --cert=tls.crt --key=tls.key, or cert-manager); plain HTTP
+# is answered with a 308 to https:// (ssl-redirect), never proxied (docs/deploy.md, "TLS").
 apiVersion: networking.k8s.io/v1
 kind: Ingress
 metadata:
@@ -18,8 +21,13 @@ metadata:
     # Idempotent methods only (nginx's default for next-upstream).
     nginx.ingress.kubernetes.io/proxy-next-upstream: "error timeout http_502 http_503"
     nginx.ingress.kubernetes.io/proxy-next-upstream-tries: "3"
+    nginx.ingress.kubernetes.io/ssl-redirect: "true"
 spec:
   ingressClassName: nginx
+  tls:
+    - hosts:
+        - clshade.example.com
+      secretName: clshade-tls
   rules:
     - host: clshade.example.com
       http:
@@ -50,8 +58,13 @@ metadata:
     nginx.ingress.kubernetes.io/proxy-read-timeout: "330"
     nginx.ingress.kubernetes.io/proxy-next-upstream: "error timeout http_502 http_503 non_idempotent"
     nginx.ingress.kubernetes.io/proxy-next-upstream-tries: "3"
+    nginx.ingress.kubernetes.io/ssl-redirect: "true"
 spec:
   ingressClassName: nginx
+  tls:
+    - hosts:
+        - clshade.example.com
+      secretName: clshade-tls
   rules:
     - host: clshade.example.com
       http:

@@ -734,7 +734,15 @@ ApiResponse Api::get_info(const ApiRequest& req, const Params&) {
                              {"ready", pool_.ready() && !draining_ && jobs_.unavailable().empty()},
                              {"jobs_queue", jobs_.describe()},
                              {"limits", limits},
-                             {"auth", auth_info(*req.principal)}});
+                             {"auth", auth_info(*req.principal)},
+                             {"client", client_info(req)}});
+}
+
+// Who the server takes the caller to be: the address the throttle and the logs use and the scheme
+// it called with; X-Forwarded-For/-Proto count only from a --trusted-proxies peer.
+json Api::client_info(const ApiRequest& req) const {
+  return {{"address", proxies_.client_address(req.peer, req.header("x-forwarded-for"))},
+          {"scheme", proxies_.client_scheme(req.peer, req.header("x-forwarded-proto"))}};
 }
 
 // What /v1/info says of access: the mode and the caller to every caller; the key file's state

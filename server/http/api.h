@@ -102,6 +102,7 @@ class Api {
   ApiResponse busy(const std::string& code, const std::string& message) const;  // 503 + Retry-After
   std::string test_hook(const ApiRequest& req) const;
   nlohmann::json auth_info(const Principal& p) const;
+  nlohmann::json client_info(const ApiRequest& req) const;
 
   // Route handlers (api_routes() names each).
   ApiResponse get_healthz(const ApiRequest& req, const Params& p);

@@ -4,6 +4,7 @@
 #include "server/http/auth.h"
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstring>
 #include <ctime>
@@ -441,6 +442,16 @@ std::string ProxyTrust::client_address(std::string_view peer, std::string_view f
     if (!trusted(last) || begin == 0) return last;
     end = begin - 1;
   }
+}
+
+std::string ProxyTrust::client_scheme(std::string_view peer, std::string_view forwarded_proto) const {
+  if (nets_.empty() || !trusted(peer)) return "http";
+  // One proxy sets one value (nginx: proxy_set_header, which replaces what the client sent); a
+  // list means a chain, and the right-most entry is the one our own trusted proxy added.
+  const std::size_t comma = forwarded_proto.rfind(',');
+  std::string v(trim(comma == std::string_view::npos ? forwarded_proto : forwarded_proto.substr(comma + 1)));
+  for (char& ch : v) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+  return v == "https" ? "https" : "http";
 }
 
 bool is_loopback_host(const std::string& host) {

@@ -134,6 +134,9 @@ class ProxyTrust {
   // The client address: the socket peer, unless the peer is a trusted proxy; then the right-most
   // X-Forwarded-For entry that is not itself a trusted proxy (a client can prepend anything).
   std::string client_address(std::string_view peer, std::string_view forwarded_for) const;
+  // The scheme the client used: X-Forwarded-Proto ("http" or "https") when the peer is a trusted
+  // proxy, else "http" (the server itself speaks only plain HTTP).
+  std::string client_scheme(std::string_view peer, std::string_view forwarded_proto) const;
 
  private:
   struct Net {

@@ -3,7 +3,8 @@
 //   a ContentReader that counts bytes against the route's limit; Content-Encoding is refused (415).
 // - a Range header multiplies any response: req.ranges is cleared before routing (Range is ignored).
 // - without an exception handler, what() leaks in an EXCEPTION_WHAT header: one is installed.
-// - REMOTE_ADDR is a header a client can send: logs use req.remote_addr (the socket peer).
+// - REMOTE_ADDR is a header a client can send: logs use req.remote_addr (the socket peer), and
+//   X-Forwarded-For only from a --trusted-proxies peer (the log's "client").
 // - the default 8-thread pool starves under slow clients: --http-threads sizes it.
 // - std::regex routes on long paths: GET/DELETE are routed in the pre-routing handler by segment
 //   comparison; bodies go to literal POST routes; the target length is capped (414).
@@ -113,9 +114,13 @@ struct HttpServer::Impl {
   const ServerConfig& config;
   Api& api;
   Metrics& metrics;
+  const ProxyTrust proxies;  // the log's "client": the peer, or what a trusted proxy says it is
   httplib::Server svr;
 
-  Impl(const ServerConfig& c, Api& a, Metrics& m) : config(c), api(a), metrics(m) { configure(); }
+  Impl(const ServerConfig& c, Api& a, Metrics& m)
+      : config(c), api(a), metrics(m), proxies(c.trusted_proxies) {
+    configure();
+  }
 
   void configure() {
     const std::size_t threads = static_cast<std::size_t>(config.http_threads);
@@ -265,6 +270,7 @@ struct HttpServer::Impl {
     }
     const json line = {{"id", tl_ctx.id},
                        {"remote", req.remote_addr},
+                       {"client", proxies.client_address(req.remote_addr, req.get_header_value("X-Forwarded-For"))},
                        {"method", req.method},
                        {"route", route},
                        {"status", res.status},

@@ -66,6 +66,55 @@ def nginx_directives(text):
     return out
 
 
+def nginx_servers(text):
+    """The directives of each server block of nginx.conf, as (location or '', directive, args)."""
+    servers, stack = [], []
+    for raw in text.splitlines():
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        if line.endswith("{"):
+            m = re.match(r"location\s+(?:=\s*)?(\S+)\s*\{", line)
+            head = m.group(1) if m else line[:-1].strip()
+            if head == "server":
+                servers.append([])
+            stack.append(head)
+            continue
+        if line == "}":
+            stack.pop()
+            continue
+        if "server" not in stack:
+            continue
+        for stmt in filter(None, (x.strip() for x in line.split(";"))):
+            parts = stmt.split()
+            loc = next((x for x in reversed(stack) if x.startswith("/")), "")
+            servers[-1].append((loc, parts[0], parts[1:]))
+    return servers
+
+
+def check_ingress_tls(c, w, ing):
+    """TLS ends at the controller: spec.tls names a Secret and covers every host of the rules."""
+    tls = (ing.get("spec") or {}).get("tls") or []
+    if not tls:
+        c.fail(w, "no spec.tls: the Ingress would serve the API (and its keys) over plain HTTP")
+        return None
+    covered = set()
+    secrets = set()
+    for t in tls:
+        if not t.get("secretName"):
+            c.fail(w, "spec.tls entry without a secretName")
+        else:
+            secrets.add(t["secretName"])
+        covered |= set(t.get("hosts") or [])
+    for rule in (ing.get("spec") or {}).get("rules") or []:
+        if rule.get("host") not in covered:
+            c.fail(w, f"host {rule.get('host')} is not in spec.tls hosts {sorted(covered)}")
+    ann = (ing.get("metadata") or {}).get("annotations") or {}
+    if str(ann.get("nginx.ingress.kubernetes.io/ssl-redirect", "true")).lower() != "true":
+        c.fail(w, "ssl-redirect is off: plain HTTP would be proxied")
+    return secrets
+
+
 def check_k8s(c, docs, ctx):
     by_kind = {}
     for where, d in docs:
@@ -177,7 +226,15 @@ def check_k8s(c, docs, ctx):
             c.fail(w, "needs exactly one of minAvailable / maxUnavailable")
 
     render_retry = False
+    tls_secrets = set()
+    for w, s in by_kind.get("Secret", []):
+        if set((s.get("data") or {}) | (s.get("stringData") or {})) & {"tls.key", "api-keys.json"}:
+            c.fail(w, "key material in the repository: create the Secret with kubectl instead")
+    if by_kind.get("Ingress") and not env.get("CLSHADE_TRUSTED_PROXIES"):
+        c.fail(where, "behind an Ingress without CLSHADE_TRUSTED_PROXIES: every client would be the "
+                      "controller's address (one failed-attempt throttle for all)")
     for w, ing in by_kind.get("Ingress", []):
+        tls_secrets |= check_ingress_tls(c, w, ing) or set()
         ann = (ing.get("metadata") or {}).get("annotations") or {}
         body = ann.get("nginx.ingress.kubernetes.io/proxy-body-size")
         if body != ctx["nginx_body_size"]:
@@ -204,6 +261,8 @@ def check_k8s(c, docs, ctx):
                 render_retry = True
     if by_kind.get("Ingress") and not render_retry:
         c.fail("docker/k8s/ingress.yaml", "no Ingress retries POST /v1/render (non_idempotent)")
+    if len(tls_secrets) > 1:
+        c.fail("docker/k8s/ingress.yaml", f"the Ingress objects name different TLS Secrets {sorted(tls_secrets)}")
 
 
 def redis_args_durable(args, where, c):
@@ -320,6 +379,12 @@ def check_compose(c, compose, ctx, where="docker/compose.yaml"):
     check_redis_compose(c, services, srv, compose, where)
     if not any(str(v).startswith("./nginx.conf:") for v in lb.get("volumes") or []):
         c.fail(where, "lb must mount ./nginx.conf")
+    if not any(str(v).split(":")[1:2] == ["/etc/nginx/tls"] for v in lb.get("volumes") or []):
+        c.fail(where, "lb must mount the certificate folder at /etc/nginx/tls (nginx.conf's ssl_certificate)")
+    if not any(str(p).endswith(":8443") for p in lb.get("ports") or []):
+        c.fail(where, "lb does not publish the TLS port 8443")
+    if not env.get("CLSHADE_TRUSTED_PROXIES"):
+        c.fail(where, "server behind lb without CLSHADE_TRUSTED_PROXIES: every client would be lb's address")
     for p in lb.get("ports") or []:
         if not str(p).startswith("127.0.0.1:"):
             c.fail(where, f"lb publishes {p} beyond loopback (bind to 127.0.0.1 or change on purpose)")
@@ -355,6 +420,29 @@ def check_nginx(c, text, where="docker/nginx.conf"):
         c.fail(where, f"non_idempotent retries in {others}")
     if not any(name == "upstream" or name == "server" for loc, name, args in d):
         c.fail(where, "no upstream servers")
+    headers = {args[0].lower(): args[1:] for loc, name, args in d if not loc and name == "proxy_set_header" and args}
+    if headers.get("x-forwarded-proto") != ["$scheme"]:
+        c.fail(where, "proxy_set_header X-Forwarded-Proto $scheme missing at http level")
+    if headers.get("x-forwarded-for") != ["$proxy_add_x_forwarded_for"]:
+        c.fail(where, "proxy_set_header X-Forwarded-For $proxy_add_x_forwarded_for missing at http level")
+    tls_servers = 0
+    for i, srv in enumerate(nginx_servers(text)):
+        listens = [args for loc, name, args in srv if name == "listen"]
+        names = {name: args for loc, name, args in srv if not loc}
+        if any("ssl" in a for a in listens):
+            tls_servers += 1
+            for need in ("ssl_certificate", "ssl_certificate_key", "ssl_protocols"):
+                if need not in names:
+                    c.fail(where, f"TLS server block {i} has no {need}")
+            old = set(names.get("ssl_protocols", [])) - {"TLSv1.2", "TLSv1.3"}
+            if old:
+                c.fail(where, f"TLS server block {i} allows {sorted(old)} (TLSv1.2 and TLSv1.3 only)")
+            if not any(name == "proxy_pass" for loc, name, args in srv):
+                c.fail(where, f"TLS server block {i} proxies nothing")
+        elif any(name == "proxy_pass" for loc, name, args in srv):
+            c.fail(where, f"plain-HTTP server block {i} proxies to the replicas (keys would travel in clear)")
+    if not tls_servers:
+        c.fail(where, "no TLS server block (listen ... ssl)")
 
 
 def load_all(docker_dir):
@@ -436,11 +524,31 @@ def self_test(docker_dir):
         "compose redis without AOF": lambda ds, cp, ng: cp["services"]["redis"].update(command=["redis-server"]),
         "compose replicas not on redis": lambda ds, cp, ng: cp["services"]["server"]["environment"].pop(
             "CLSHADE_QUEUE"),
+        "ingress without tls": lambda ds, cp, ng: find_in(ds, "Ingress")["spec"].pop("tls"),
+        "ingress tls without secret": lambda ds, cp, ng: find_in(ds, "Ingress")["spec"]["tls"][0].pop("secretName"),
+        "ingress host not in tls": lambda ds, cp, ng: find_in(ds, "Ingress")["spec"]["rules"][0].update(
+            host="other.example.com"),
+        "ingress ssl-redirect off": lambda ds, cp, ng: find_in(ds, "Ingress")["metadata"]["annotations"].update(
+            {"nginx.ingress.kubernetes.io/ssl-redirect": "false"}),
+        "tls key in a Secret": lambda ds, cp, ng: ds.append(("docker/k8s/x.yaml#0", {
+            "apiVersion": "v1", "kind": "Secret", "metadata": {"name": "clshade-tls"},
+            "type": "kubernetes.io/tls", "data": {"tls.crt": "eA==", "tls.key": "eA=="}})),
+        "k8s without trusted proxies": lambda ds, cp, ng: ct(ds).update(
+            env=[e for e in ct(ds)["env"] if e["name"] != "CLSHADE_TRUSTED_PROXIES"]),
+        "compose without trusted proxies": lambda ds, cp, ng: cp["services"]["server"]["environment"].pop(
+            "CLSHADE_TRUSTED_PROXIES"),
+        "compose lb without certificate": lambda ds, cp, ng: cp["services"]["lb"].update(
+            volumes=[v for v in cp["services"]["lb"]["volumes"] if "/etc/nginx/tls" not in str(v)]),
     }
     nginx_mutations = {
         "global non_idempotent": lambda t: t.replace("proxy_next_upstream error timeout http_502 http_503;",
                                                      "proxy_next_upstream error timeout non_idempotent;"),
         "render without retry": lambda t: t.replace(" non_idempotent;", ";"),
+        "plain HTTP proxied": lambda t: t.replace("      return 403 '{\"error\": \"https_required\"",
+                                                  "      proxy_pass http://clshade;\n      return 403 '{\"error\": \"https_required\""),
+        "no TLS listener": lambda t: t.replace(" ssl;", ";"),
+        "TLSv1 allowed": lambda t: t.replace("ssl_protocols TLSv1.2", "ssl_protocols TLSv1 TLSv1.2"),
+        "no X-Forwarded-Proto": lambda t: t.replace("proxy_set_header X-Forwarded-Proto $scheme;", ""),
     }
     missed = 0
     for name, mutate in mutations.items():

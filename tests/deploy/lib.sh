@@ -11,11 +11,12 @@ free_port() {
 }
 
 # wait_http URL SECONDS [STATUS]: polls until URL answers STATUS (default 200) or the time is up.
+# An https:// URL is verified against $CACERT when that is set.
 wait_http() {
   local url=$1 secs=$2 want=${3:-200} end code
   end=$(( $(date +%s) + secs ))
   while [ "$(date +%s)" -lt "$end" ]; do
-    code=$(curl -s -o /dev/null -w '%{http_code}' --max-time 2 "$url" || true)
+    code=$(curl -s -o /dev/null -w '%{http_code}' --max-time 2 ${CACERT:+--cacert "$CACERT"} "$url" || true)
     [ "$code" = "$want" ] && return 0
     sleep 0.3
   done
@@ -79,4 +80,21 @@ wait_exit() {
   local rc=0
   wait "$pid" || rc=$?
   return $rc
+}
+
+# make_tls DIR: a throwaway CA (DIR/ca.crt) and a certificate it signed for localhost and 127.0.0.1
+# (DIR/tls.crt, DIR/tls.key), made with the openssl CLI; P-256 keys, valid for two days.
+make_tls() {
+  local d=$1
+  mkdir -p "$d"
+  openssl req -x509 -new -newkey ec -pkeyopt ec_paramgen_curve:prime256v1 -nodes -days 2 \
+    -keyout "$d/ca.key" -out "$d/ca.crt" -subj "/CN=clshade throwaway test CA" \
+    -addext "basicConstraints=critical,CA:TRUE" -addext "keyUsage=critical,keyCertSign,cRLSign" 2>"$d/openssl.log" \
+    || { cat "$d/openssl.log" >&2; die "openssl could not make the test CA"; }
+  openssl req -new -newkey ec -pkeyopt ec_paramgen_curve:prime256v1 -nodes -keyout "$d/tls.key" \
+    -out "$d/tls.csr" -subj "/CN=localhost" 2>>"$d/openssl.log" || die "openssl could not make the CSR"
+  printf '%s\n' "subjectAltName=DNS:localhost,IP:127.0.0.1" "basicConstraints=critical,CA:FALSE" \
+    "keyUsage=critical,digitalSignature" "extendedKeyUsage=serverAuth" > "$d/ext.cnf"
+  openssl x509 -req -in "$d/tls.csr" -CA "$d/ca.crt" -CAkey "$d/ca.key" -set_serial "0x$(openssl rand -hex 8)" \
+    -days 2 -extfile "$d/ext.cnf" -out "$d/tls.crt" 2>>"$d/openssl.log" || die "openssl could not sign the certificate"
 }

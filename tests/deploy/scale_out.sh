@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Scale-out on loopback, without containers: two clshade-server processes sharing one --store behind
-# nginx (Debian's, configured from docker/nginx.conf). Checks: the CLI renders the sample scene through
-# nginx; a job submitted to one replica is read and fetched through the other; a batch of renders
+# nginx (Debian's, configured from docker/nginx.conf, TLS with a throwaway CA made here). Checks: the CLI
+# renders the sample scene through nginx over HTTPS; a job submitted to one replica is read and fetched through the other; a batch of renders
 # through nginx all succeed although one replica is killed (-9) in the middle of it.
 # Usage: tests/deploy/scale_out.sh BUILD_DIR   (BUILD_DIR holds server/clshade-server, client/clshade)
 set -euo pipefail
@@ -50,49 +50,83 @@ wait_http "http://127.0.0.1:$a_PORT/readyz" 180 || die "replica a not ready"
 wait_http "http://127.0.0.1:$b_PORT/readyz" 180 || die "replica b not ready"
 log "replica a on 127.0.0.1:$a_PORT (pid $a_PID), replica b on 127.0.0.1:$b_PORT (pid $b_PID)"
 
+nginx_plain_port=$(free_port)
 nginx_port=$(free_port)
 mkdir -p "$WORK/nginx"
-/usr/bin/python3 "$HERE/nginx_conf.py" "$ROOT/docker/nginx.conf" --listen "127.0.0.1:$nginx_port" \
+make_tls "$WORK/tls"
+export CACERT=$WORK/tls/ca.crt  # wait_http and every curl to nginx verify against it
+/usr/bin/python3 "$HERE/nginx_conf.py" "$ROOT/docker/nginx.conf" --listen "127.0.0.1:$nginx_plain_port" \
+  --listen-tls "127.0.0.1:$nginx_port" --tls-cert "$WORK/tls/tls.crt" --tls-key "$WORK/tls/tls.key" \
   --upstream "127.0.0.1:$a_PORT" --upstream "127.0.0.1:$b_PORT" --prefix "$WORK/nginx" -o "$WORK/nginx/nginx.conf"
 start_bg "$WORK/nginx/stdout.log" nginx -p "$WORK/nginx" -c "$WORK/nginx/nginx.conf" -e "$WORK/nginx/error.log" \
   -g 'daemon off;'
-LB=http://127.0.0.1:$nginx_port
+LB=https://127.0.0.1:$nginx_port
 wait_http "$LB/nginx-healthz" 20 || die "nginx did not start"
 wait_http "$LB/readyz" 20 || die "nginx does not reach the replicas"
 log "nginx (docker/nginx.conf) on $LB"
 
 # A client that half-closes after a complete request (shutdown(SHUT_WR), as nc -N does) is answered
 # by nginx (proxy_ignore_client_abort); the server alone cannot (docs/api.md, "Half-closed clients").
-half_closed=$(/usr/bin/python3 - "$nginx_port" <<'EOF'
-import socket, sys
-s = socket.create_connection(("127.0.0.1", int(sys.argv[1])), timeout=20)
-s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
-s.shutdown(socket.SHUT_WR)
+# Over TLS: the request is encrypted through memory BIOs, then the TCP side is half-closed (a FIN
+# without close_notify) and the answer is still read and decrypted.
+half_closed=$(/usr/bin/python3 - "$nginx_port" "$CACERT" <<'EOF'
+import socket, ssl, sys
+ctx = ssl.create_default_context(cafile=sys.argv[2])
+sock = socket.create_connection(("127.0.0.1", int(sys.argv[1])), timeout=20)
+inc, out = ssl.MemoryBIO(), ssl.MemoryBIO()
+tls = ctx.wrap_bio(inc, out, server_hostname="127.0.0.1")
+def pump():
+    if out.pending:
+        sock.sendall(out.read())
+def feed():
+    b = sock.recv(65536)
+    if b:
+        inc.write(b)
+    else:
+        inc.write_eof()
+    return bool(b)
+while True:
+    try:
+        tls.do_handshake()
+        break
+    except ssl.SSLWantReadError:
+        pump()
+        feed()
+pump()
+tls.write(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+pump()
+sock.shutdown(socket.SHUT_WR)
 data = b""
 while True:
-    b = s.recv(65536)
-    if not b:
+    try:
+        chunk = tls.read(65536)
+        if not chunk:
+            break
+        data += chunk
+    except ssl.SSLWantReadError:
+        if not feed():
+            break
+    except (ssl.SSLEOFError, ssl.SSLZeroReturnError):
         break
-    data += b
 print(data.split(b"\r\n", 1)[0].decode("latin-1"))
 EOF
 )
 [ "$half_closed" = "HTTP/1.1 200 OK" ] || die "a half-closed client got '$half_closed' through nginx, not 200"
 log "a half-closed client (SHUT_WR after the request) is answered through nginx: $half_closed"
 
-log "CLI: clshade --server $LB render scenes/sample.json"
+log "CLI: clshade --server $LB --cacert ca.crt render scenes/sample.json"
 mkdir -p "$WORK/meshes"
 "$CLI" gen torus -o "$WORK/meshes/torus.ply" >/dev/null
 "$CLI" gen sphere --radius 0.6 -o "$WORK/meshes/sphere.ply" >/dev/null
 "$CLI" gen plane --size 12 -o "$WORK/meshes/ground.ply" >/dev/null
-timeout 180 "$CLI" --server "$LB" render "$ROOT/scenes/sample.json" -o "$WORK/sample.exr" \
+timeout 180 "$CLI" --server "$LB" --cacert "$CACERT" render "$ROOT/scenes/sample.json" -o "$WORK/sample.exr" \
   --mesh torus="$WORK/meshes/torus.ply" --mesh sphere="$WORK/meshes/sphere.ply" \
   --mesh ground="$WORK/meshes/ground.ply" || die "remote render through nginx failed"
 check_exr "$WORK/sample.exr" 640 480
 
 # Meshes uploaded once through nginx; a small scene by id for the job and the batch.
 upload() {
-  curl -sS --fail-with-body --max-time 30 -X POST -H 'Content-Type: application/octet-stream' \
+  curl -sS --fail-with-body --max-time 30 --cacert "$CACERT" -X POST -H 'Content-Type: application/octet-stream' \
     --data-binary "@$1" "$LB/v1/meshes?format=ply" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])'
 }
 torus_id=$(upload "$WORK/meshes/torus.ply")
@@ -140,7 +174,7 @@ code=$(curl -s -o "$WORK/job-result.exr" -w '%{http_code}' --max-time 60 "http:/
 exrheader "$WORK/job-result.exr" >/dev/null || die "job result is not a readable EXR"
 parts=$(exrheader "$WORK/job-result.exr" | grep -c '^dataWindow' || true)
 [ "$parts" = 3 ] || die "job result has $parts parts, want 3"
-code=$(curl -s -o "$WORK/job-frame.exr" -w '%{http_code}' --max-time 60 "$LB/v1/jobs/$job_id/frames/1")
+code=$(curl -s -o "$WORK/job-frame.exr" -w '%{http_code}' --max-time 60 --cacert "$CACERT" "$LB/v1/jobs/$job_id/frames/1")
 [ "$code" = 200 ] || die "GET /v1/jobs/$job_id/frames/1 through nginx: HTTP $code"
 check_exr "$WORK/job-frame.exr" 160 120
 log "job $job_id: done, 3-part result fetched through replica b"
@@ -151,10 +185,10 @@ log "batch: $BATCH renders through nginx, 4 at a time; replica a is killed (-9) 
 mkdir -p "$WORK/batch"
 seq 1 "$BATCH" > "$WORK/batch/list"
 start_bg "$WORK/batch/xargs.log" xargs -a "$WORK/batch/list" -P 4 -I{} sh -c \
-  'curl -s -o "$1/{}.exr" -w "%{http_code}" --max-time 240 -X POST -H "Content-Type: application/json" \
+  'curl -s -o "$1/{}.exr" -w "%{http_code}" --max-time 240 --cacert "$4" -X POST -H "Content-Type: application/json" \
      -H "X-Clshade-Test-Hook: slow:250" \
      --data-binary "@$2" "$3/v1/render" > "$1/{}.code.tmp"; mv "$1/{}.code.tmp" "$1/{}.code"' \
-  _ "$WORK/batch" "$WORK/small.json" "$LB"
+  _ "$WORK/batch" "$WORK/small.json" "$LB" "$CACERT"
 batch_pid=$BG_PID
 end=$(( $(date +%s) + 120 ))
 while [ "$(find "$WORK/batch" -name '*.code' | wc -l)" -lt 3 ] && [ "$(date +%s)" -lt "$end" ]; do sleep 0.1; done
@@ -189,7 +223,7 @@ sleep 1
 left=$(pgrep -g "$a_PID" 2>/dev/null | wc -l || true)
 [ "$left" = 0 ] || log "note: $left process(es) of the killed replica a still alive 1 s after kill -9"
 for _ in 1 2 3 4 5; do
-  code=$(curl -s -o /dev/null -w '%{http_code}' --max-time 10 "$LB/v1/info")
+  code=$(curl -s -o /dev/null -w '%{http_code}' --max-time 10 --cacert "$CACERT" "$LB/v1/info")
   [ "$code" = 200 ] || die "GET /v1/info through nginx after the kill: HTTP $code"
 done
 

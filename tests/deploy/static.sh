@@ -20,10 +20,11 @@ else
   log "docker-compose not installed: compose schema check skipped (scripts/install-deps.sh installs it)"
 fi
 
-log "nginx -t on docker/nginx.conf rendered for loopback"
+log "nginx -t on docker/nginx.conf rendered for loopback (with a throwaway certificate)"
 mkdir -p "$WORK/nginx"
-/usr/bin/python3 "$HERE/nginx_conf.py" "$ROOT/docker/nginx.conf" --listen 127.0.0.1:1 \
-  --upstream 127.0.0.1:2 --upstream 127.0.0.1:3 --prefix "$WORK/nginx" -o "$WORK/nginx/nginx.conf"
+make_tls "$WORK/tls"
+/usr/bin/python3 "$HERE/nginx_conf.py" "$ROOT/docker/nginx.conf" --listen 127.0.0.1:1 --listen-tls 127.0.0.1:4 \
+  --tls-cert "$WORK/tls/tls.crt" --tls-key "$WORK/tls/tls.key" --upstream 127.0.0.1:2 --upstream 127.0.0.1:3 --prefix "$WORK/nginx" -o "$WORK/nginx/nginx.conf"
 nginx -t -q -p "$WORK/nginx" -c "$WORK/nginx/nginx.conf" -e "$WORK/nginx/error.log" \
   || { cat "$WORK/nginx/error.log" >&2; die "nginx rejects the rendered docker/nginx.conf"; }
 

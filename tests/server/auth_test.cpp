@@ -433,6 +433,19 @@ TEST(ProxyTrustTest, ForwardedForOnlyFromTrustedProxies) {
   EXPECT_THROW(ProxyTrust("10.0.0.0/"), std::invalid_argument);
 }
 
+TEST(ProxyTrustTest, ForwardedProtoOnlyFromTrustedProxies) {
+  const ProxyTrust none;
+  EXPECT_EQ(none.client_scheme("10.0.0.5", "https"), "http");  // nothing trusted: what we speak
+  const ProxyTrust t("10.0.0.0/8");
+  EXPECT_EQ(t.client_scheme("10.0.0.5", "https"), "https");
+  EXPECT_EQ(t.client_scheme("10.0.0.5", " HTTPS "), "https");
+  EXPECT_EQ(t.client_scheme("10.0.0.5", ""), "http");
+  EXPECT_EQ(t.client_scheme("10.0.0.5", "gopher"), "http");
+  EXPECT_EQ(t.client_scheme("10.0.0.5", "http, https"), "https");  // the right-most: our proxy's
+  EXPECT_EQ(t.client_scheme("10.0.0.5", "https, http"), "http");
+  EXPECT_EQ(t.client_scheme("198.51.100.1", "https"), "http");      // an untrusted peer's header
+}
+
 TEST(Loopback, OnlyLoopbackAddressesCount) {
   EXPECT_TRUE(is_loopback_host("127.0.0.1"));
   EXPECT_TRUE(is_loopback_host("127.1.2.3"));
