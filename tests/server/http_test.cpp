@@ -16,6 +16,7 @@
 #include <set>
 #include <sstream>
 #include <limits>
+#include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -1495,6 +1496,100 @@ TEST_F(HttpAccess, SighupRotatesKeysAndKeepsThemOnABadFile) {
   }
   EXPECT_TRUE(logged) << server_->log();
   EXPECT_EQ(get("/v1/info", bearer("beta-key-1"))->status, 200);
+}
+
+// Key rotation under load: client threads call an authenticated route with a key that every file
+// lists while the file is rewritten and SIGHUP sent again and again, half of the time mid-write (the
+// server then reads a truncated file, which does not parse: the old keys stay). Not one of the
+// steady key's requests may fail; the rotating key is the old one until the new file is loaded
+// and the new one after.
+TEST(HttpAccessRotation, SighupUnderLoadFailsNoRequestOfAValidKey) {
+  const std::string dir = test_out_dir();
+  const std::string path = dir + "/keys.json";
+  const std::string steady = "steady-key-00112233445566778899aabbccddeeff";
+  auto key_of = [](int i) { return "rotating-key-" + std::to_string(i) + "-0123456789abcdef0123456789"; };
+  auto file_text = [&](int i) {
+    json a = json::array();
+    a.push_back({{"tenant", "steady"}, {"key", "sha256:" + sha256_hex(steady)}, {"role", "user"}});
+    a.push_back({{"tenant", "rotating"}, {"key", "sha256:" + sha256_hex(key_of(i))}, {"role", "user"}});
+    return a.dump(2);
+  };
+  { std::ofstream(path) << file_text(0); }
+  auto flags = default_flags();
+  // The rotating key's expected 401s count as failed attempts of 127.0.0.1, the address every
+  // client here shares: a burst this large keeps the throttle out of this test (HttpAccess tests it).
+  flags.insert(flags.end(), {"--api-keys", path, "--auth-fail-burst", "1000000", "--log-requests", "0"});
+  ServerProcess server(dir + "/store", flags, 1);
+  ASSERT_TRUE(server.wait_ready()) << server.log();
+
+  std::atomic<bool> stop{false};
+  std::atomic<long> sent{0}, failed{0};
+  std::mutex mu;
+  std::string first_failure;
+  std::vector<std::thread> load;
+  for (int t = 0; t < 4; ++t) {
+    load.emplace_back([&] {
+      httplib::Client c = server.client();  // keep-alive: one connection per thread, as a pipeline's client
+      while (!stop) {
+        auto r = c.Get("/v1/jobs", bearer(steady));
+        ++sent;
+        if (!r || r->status != 200) {
+          ++failed;
+          std::lock_guard<std::mutex> lock(mu);
+          if (first_failure.empty())
+            first_failure = r ? std::to_string(r->status) + " " + r->body : httplib::to_string(r.error());
+        }
+      }
+    });
+  }
+  // Each SIGHUP logs one line, "re-read" or "the old keys stay": wait for the next one.
+  auto count_in_log = [&](const std::string& what) {
+    const std::string log = server.log();
+    std::size_t n = 0;
+    for (std::size_t at = log.find(what); at != std::string::npos; at = log.find(what, at + 1)) ++n;
+    return n;
+  };
+  auto reloads = [&] { return count_in_log("clshade-server: SIGHUP: "); };
+  auto hup_and_wait = [&](std::size_t before) {
+    server.signal(SIGHUP);
+    for (int k = 0; k < 400 && reloads() == before; ++k) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    return reloads() > before;
+  };
+  auto status_of = [&](const std::string& key) {
+    auto r = server.client().Get("/v1/jobs", bearer(key));
+    return r ? r->status : -1;
+  };
+  const int rotations = 12;
+  int torn_reads = 0;
+  for (int i = 1; i <= rotations; ++i) {
+    const std::string text = file_text(i);
+    if (i % 2 == 0) {
+      // In place, SIGHUP in the middle of the write: the server reads half a file.
+      std::ofstream out(path, std::ios::trunc);
+      out << text.substr(0, text.size() / 2) << std::flush;
+      const std::size_t kept = count_in_log("the old keys stay");
+      ASSERT_TRUE(hup_and_wait(reloads())) << server.log();
+      EXPECT_EQ(count_in_log("the old keys stay"), kept + 1) << "rotation " << i << ": half a file was loaded";
+      ++torn_reads;
+      EXPECT_EQ(status_of(key_of(i - 1)), 200) << "rotation " << i << ": the old key stops before a new file loaded";
+      EXPECT_EQ(status_of(key_of(i)), 401) << "rotation " << i;
+      out << text.substr(text.size() / 2) << std::flush;
+    } else {
+      const std::string tmp = path + ".tmp";  // the way to rotate: a new file renamed over the old
+      std::ofstream(tmp) << text;
+      fs::rename(tmp, path);
+    }
+    ASSERT_TRUE(hup_and_wait(reloads())) << server.log();
+    EXPECT_EQ(status_of(key_of(i)), 200) << "rotation " << i << ": the new key fails after its file was loaded";
+    EXPECT_EQ(status_of(key_of(i - 1)), 401) << "rotation " << i << ": the old key still works";
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  stop = true;
+  for (auto& t : load) t.join();
+  EXPECT_EQ(failed.load(), 0) << "of " << sent.load() << " requests with the steady key; first: " << first_failure;
+  EXPECT_GT(sent.load(), 100) << "the load did not run";
+  std::cout << "[ rotation ] " << rotations << " rotations (" << rotations / 2 << " SIGHUPs mid-write), "
+            << sent.load() << " requests with the steady key, " << failed.load() << " failed\n";
 }
 
 TEST_F(HttpAccess, CliSendsTheKey) {
