@@ -4,6 +4,11 @@
 Many concurrent clients send a mix of renders, uploads and reads for a fixed time and count;
 prints throughput and p50/p99 latency, fails on any 5xx other than 503, and checks that the
 server's RSS returns to a plateau (it does not keep growing with the request count).
+
+With --anon-port (a second server, the same flags but no key file) the time is cut into slices that
+alternate between the two servers, so both see the same machine load; p50/p99 are printed for each
+and for the cheap authenticated route alone (GET /v1/info), which is where the key check's cost would
+show. Figures only: a timing is no pass/fail criterion on a shared machine.
 """
 import argparse
 import os
@@ -56,26 +61,29 @@ def main():
     ap.add_argument("--clients", type=int, default=16)
     ap.add_argument("--seconds", type=float, default=20)
     ap.add_argument("--max-requests", type=int, default=20000)
+    ap.add_argument("--anon-port", type=int, default=0, help="a server without keys, for the comparison")
+    ap.add_argument("--slices", type=int, default=6, help="alternating slices with --anon-port")
     args = ap.parse_args()
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         sys.exit("load_test: loopback only")
 
     lock = threading.Lock()
     latencies, statuses, bad = [], {}, []
-    sent = [0]
-    deadline = time.monotonic() + args.seconds
+    # target -> {"all": [...], "info": [...]}: latencies per server, for the comparison
+    by_target = {"keys": {"all": [], "info": []}, "anonymous": {"all": [], "info": []}}
+    sent = {"keys": 0, "anonymous": 0}  # --max-requests bounds each server's share
     rss_samples = []
 
     api_key = os.environ.get("CLSHADE_API_KEY", "")
 
-    def client(n):
-        rng = random.Random(n)
-        conn = http.client.HTTPConnection(args.host, args.port, timeout=60)
+    def client(n, port, key, deadline, target):
+        rng = random.Random(n * 1000 + int(deadline))
+        conn = http.client.HTTPConnection(args.host, port, timeout=60)
         while time.monotonic() < deadline:
             with lock:
-                if sent[0] >= args.max_requests:
+                if sent[target] >= args.max_requests:
                     return
-                sent[0] += 1
+                sent[target] += 1
             kind = rng.random()
             if kind < 0.6:
                 method, path, body, ctype = "POST", "/v1/render", json.dumps(scene(rng)), "application/json"
@@ -89,8 +97,8 @@ def main():
             else:
                 method, path, body, ctype = "GET", "/readyz", None, None
             headers = {"Content-Type": ctype} if ctype else {}
-            if api_key:
-                headers["Authorization"] = "Bearer " + api_key
+            if key:
+                headers["Authorization"] = "Bearer " + key
             t0 = time.monotonic()
             try:
                 conn.request(method, path, body=body, headers=headers)
@@ -99,34 +107,58 @@ def main():
                 status = resp.status
                 if resp.getheader("Connection", "").lower() == "close":
                     conn.close()
-                    conn = http.client.HTTPConnection(args.host, args.port, timeout=60)
+                    conn = http.client.HTTPConnection(args.host, port, timeout=60)
             except (OSError, http.client.HTTPException) as e:
                 status = "error"
                 conn.close()
-                conn = http.client.HTTPConnection(args.host, args.port, timeout=60)
+                conn = http.client.HTTPConnection(args.host, port, timeout=60)
             dt = time.monotonic() - t0
             with lock:
+                by_target[target]["all"].append(dt)
+                if path == "/v1/info":
+                    by_target[target]["info"].append(dt)
+                if target != "keys":
+                    if status == "error" or (isinstance(status, int) and status >= 500 and status != 503):
+                        bad.append(("anonymous server", method, path, status))
+                    continue
                 latencies.append(dt)
                 statuses[status] = statuses.get(status, 0) + 1
                 if status == "error" or (isinstance(status, int) and status >= 500 and status != 503):
                     bad.append((method, path, status))
         conn.close()
 
+    # One slice: every client against one server until the slice's deadline.
+    def run_slice(port, key, seconds, target, on_half=None):
+        deadline = time.monotonic() + seconds
+        threads = [threading.Thread(target=client, args=(i, port, key, deadline, target)) for i in range(args.clients)]
+        t0 = time.monotonic()
+        for t in threads:
+            t.start()
+        half_done = on_half is None
+        while any(t.is_alive() for t in threads):
+            time.sleep(0.25)
+            if not half_done and time.monotonic() > t0 + seconds / 2:
+                on_half()
+                half_done = True
+        for t in threads:
+            t.join()
+        return time.monotonic() - t0
+
     if args.pid:
         rss_samples.append(("start", rss_kib(args.pid)))
-    threads = [threading.Thread(target=client, args=(i,)) for i in range(args.clients)]
-    t_start = time.monotonic()
-    for t in threads:
-        t.start()
-    mid_taken = False
-    while any(t.is_alive() for t in threads):
-        time.sleep(0.25)
-        if args.pid and not mid_taken and time.monotonic() > t_start + args.seconds / 2:
-            rss_samples.append(("half-time", rss_kib(args.pid)))
-            mid_taken = True
-    for t in threads:
-        t.join()
-    elapsed = time.monotonic() - t_start
+    half = (lambda: rss_samples.append(("half-time", rss_kib(args.pid)))) if args.pid else None
+    elapsed = 0.0
+    if not args.anon_port:
+        elapsed = run_slice(args.port, api_key, args.seconds, "keys", half)
+    else:
+        slices = max(2, args.slices)
+        for k in range(slices):
+            keyed = k % 2 == 0
+            took = run_slice(args.port if keyed else args.anon_port, api_key if keyed else "",
+                             args.seconds / slices, "keys" if keyed else "anonymous",
+                             half if k == slices // 2 - (slices // 2) % 2 else None)
+            if keyed:
+                elapsed += took
     if args.pid:
         rss_samples.append(("end", rss_kib(args.pid)))
         time.sleep(2)
@@ -138,6 +170,12 @@ def main():
           f"{total / elapsed:.1f} req/s, p50 {percentile(lat, 50) * 1000:.1f} ms, "
           f"p99 {percentile(lat, 99) * 1000:.1f} ms")
     print("load_test: statuses " + ", ".join(f"{k}: {v}" for k, v in sorted(statuses.items(), key=str)))
+    if args.anon_port:
+        for target in ("keys", "anonymous"):
+            for what, label in (("all", "the mix"), ("info", "GET /v1/info")):
+                v = sorted(by_target[target][what])
+                print(f"load_test: {target:9s} {label:12s}: {len(v)} requests, p50 {percentile(v, 50) * 1000:.2f} ms, "
+                      f"p99 {percentile(v, 99) * 1000:.2f} ms")
     for name, kib in rss_samples:
         print(f"load_test: server RSS {name}: {kib} KiB")
     ok = True
