@@ -201,9 +201,10 @@ INLINE void texture_lanes(const TexRecord* tr, const global TextureParams* textu
   vstore16(p2, 0, a2);
   vstore16(sum, 0, as);
   vstore16(m, 0, ml);
+  const TextureParams tp = textures[tr->tex];
   for (int l = 0; l < 16; ++l) {
     if (!ml[l]) continue;
-    const float3 c = texel_colour(tr, textures, texels, a0[l], a1[l], a2[l], as[l]);
+    const float3 c = texel_colour(tr, &tp, texels, a0[l], a1[l], a2[l], as[l]);
     t->k[0][p + l] = t->k[0][p + l] * c.x;  // C * T
     t->k[1][p + l] = t->k[1][p + l] * c.y;
     t->k[2][p + l] = t->k[2][p + l] * c.z;
@@ -445,7 +446,8 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
           const uint8 rec = records[rl[l]];
           const TexRecord tr = tex_record(vuv, rec.s0, rec.s1, rec.s2, xs[0][l], ys[0][l], xs[1][l], ys[1][l], xs[2][l],
                                           ys[2][l], rw[0][l], rw[1][l], rw[2][l], ia[l], tex);
-          const float3 c = texel_colour(&tr, textures, texels, a0[l], a1[l], a2[l], as[l]);
+          const TextureParams tp = textures[tex];
+          const float3 c = texel_colour(&tr, &tp, texels, a0[l], a1[l], a2[l], as[l]);
           t->k[0][p + l] = t->k[0][p + l] * c.x;  // C * T
           t->k[1][p + l] = t->k[1][p + l] * c.y;
           t->k[2][p + l] = t->k[2][p + l] * c.z;

@@ -23,11 +23,11 @@ INLINE int wrap_texel(int i, int n, uint mode) {
   return min(max(i, 0), n - 1);
 }
 
-INLINE int level_width(const global TextureParams* tp, int l) { return max(1, (int)tp->width >> l); }
-INLINE int level_height(const global TextureParams* tp, int l) { return max(1, (int)tp->height >> l); }
+INLINE int level_width(const TextureParams* tp, int l) { return max(1, (int)tp->width >> l); }
+INLINE int level_height(const TextureParams* tp, int l) { return max(1, (int)tp->height >> l); }
 
 // Texel (x, y) of level l as linear RGB: t / 65535 per channel.
-INLINE float3 fetch(const global TextureParams* tp, const global ushort* texels, int l, int x, int y) {
+INLINE float3 fetch(const TextureParams* tp, const global ushort* texels, int l, int x, int y) {
   const uint at = tp->level_offset[l] + (uint)(y * level_width(tp, l) + x);
   const ushort4 t = vload4(at, texels);
   return (float3)((float)t.x / 65535.0f, (float)t.y / 65535.0f, (float)t.z / 65535.0f);
@@ -38,7 +38,7 @@ INLINE float3 lerp3(float3 a, float3 b, float f) {
 }
 
 // Recipe 11.4: bilinear filtering on level l.
-INLINE float3 sample_bilinear(const global TextureParams* tp, const global ushort* texels, int l, float u, float v) {
+INLINE float3 sample_bilinear(const TextureParams* tp, const global ushort* texels, int l, float u, float v) {
   const int w = level_width(tp, l), h = level_height(tp, l);
   const float x = wrap_coordinate(u, tp->wrap_s) * (float)w - 0.5f;
   const float y = wrap_coordinate(v, tp->wrap_t) * (float)h - 0.5f;
@@ -53,7 +53,7 @@ INLINE float3 sample_bilinear(const global TextureParams* tp, const global ushor
 }
 
 // Recipe 11.3: lambda = 0.5 log2(max(|d(uv)/dx|^2, |d(uv)/dy|^2)) in level-0 texels, in [0, levels-1].
-INLINE float texture_lod(const global TextureParams* tp, float dudx, float dvdx, float dudy, float dvdy) {
+INLINE float texture_lod(const TextureParams* tp, float dudx, float dvdx, float dudy, float dvdy) {
   const float w = (float)tp->width, h = (float)tp->height;
   const float ax = dudx * w, bx = dvdx * h, ay = dudy * w, by = dvdy * h;
   const float rx = ax * ax + bx * bx, ry = ay * ay + by * by;
@@ -65,7 +65,7 @@ INLINE float texture_lod(const global TextureParams* tp, float dudx, float dvdx,
 }
 
 // Recipe 11.5: the sampler's filter at (u, v).
-INLINE float3 sample_texture(const global TextureParams* tp, const global ushort* texels, float u, float v,
+INLINE float3 sample_texture(const TextureParams* tp, const global ushort* texels, float u, float v,
                              float dudx, float dvdx, float dudy, float dvdy) {
   if (tp->filter == TEX_NEAREST) {
     const int w = (int)tp->width, h = (int)tp->height;
@@ -78,7 +78,10 @@ INLINE float3 sample_texture(const global TextureParams* tp, const global ushort
   const float l0 = floor(lambda);
   const float f = lambda - l0;
   const int a = (int)l0, b = min(a + 1, (int)tp->levels - 1);
-  return lerp3(sample_bilinear(tp, texels, a, u, v), sample_bilinear(tp, texels, b, u, v), f);
+  const float3 ca = sample_bilinear(tp, texels, a, u, v);
+  // c_a + f (c_b - c_a) is exactly c_a when f == 0 or b == a (finite texels): skip the second level.
+  if (f == 0.0f || b == a) return ca;
+  return lerp3(ca, sample_bilinear(tp, texels, b, u, v), f);
 }
 
 // One record's constants for recipe 11.2: vertex uvs, d pw_k / dx and / dy summed with and without
@@ -117,9 +120,9 @@ INLINE TexRecord tex_record(const global float2* vuv, uint a, uint b, uint c, lo
 }
 
 // Recipe 11.1-11.2 at one sample with perspective weights p0..p2 and pw sum s: the texture colour.
-INLINE float3 texel_colour(const TexRecord* r, const global TextureParams* textures, const global ushort* texels,
+// `tp`: a private copy of the record's texture (PoCL reloads global fields after every private store).
+INLINE float3 texel_colour(const TexRecord* r, const TextureParams* tp, const global ushort* texels,
                            float p0, float p1, float p2, float s) {
-  const global TextureParams* tp = textures + r->tex;
   const float u = (p0 * r->u[0] + p1 * r->u[1]) + p2 * r->u[2];
   const float v = (p0 * r->v[0] + p1 * r->v[1]) + p2 * r->v[2];
   const float dudx = (r->nux - u * r->sx) / s, dvdx = (r->nvx - v * r->sx) / s;
