@@ -140,6 +140,16 @@ TEST(ParseRelight, ErrorsNameTheJsonPath) {
   EXPECT_EQ(error_of(json::parse("[1]")), "/: must be an object");
 }
 
+TEST(ParseRelight, MaterialsTakeNoTexture) {
+  // A G-buffer has no UVs: its albedo plane is the base colour, so kd_texture is refused by name.
+  EXPECT_EQ(error_of(patched(R"({"materials":{"wood":{"kd_texture":"part:wood.png"}}})")),
+            "/materials/wood/kd_texture: not allowed in a relight request (a G-buffer has no UVs; its albedo is "
+            "the base colour)");
+  EXPECT_EQ(error_of(patched(R"({"rigs":[{"materials":{"m":{"kd_texture":"part:a"}}}]})")),
+            "/rigs/0/materials/m/kd_texture: not allowed in a relight request (a G-buffer has no UVs; its albedo is "
+            "the base colour)");
+}
+
 TEST(ParseRelight, PixelsTimesRigsIsACostError) {
   Limits l;
   l.max_pixels_per_request = 24;  // two rigs of 4x3
