@@ -77,7 +77,8 @@ MeshSpec torus_spec(int major_segments, int minor_segments) {
   return m;
 }
 
-// The scenes of issue 3 section 5 (plus turntable5k), in the order the benchmarks print them.
+// The scenes of issue 3 section 5 (plus turntable5k and issue 10's armadillo346k), in the order the
+// benchmarks print them.
 std::vector<BenchScene> bench_scenes() {
   // The "bunny": make_blob(1, 64, 40) = 4992 triangles (|displacement| <= 0.24, so y >= -1.24),
   // standing on a 12 x 12 ground quad (2 triangles) at y = -1.25.
@@ -139,6 +140,15 @@ std::vector<BenchScene> bench_scenes() {
   tb.description = "64 cameras around blob 5k tris + ground, 512x512, 4 mixed lights";
   tb.objects = {blob5k, ground};
   s.push_back(tb);
+
+  // Issue 10's relight goal is stated on the CGAL armadillo at 1080p with 4 lights; no scanned mesh
+  // ships with the project, so this is a blob of the Stanford armadillo's triangle count
+  // (make_blob(1, 465, 373) = 345960 triangles) on the bunny's ground, camera and lights.
+  BenchScene arm = bunny;
+  arm.name = "armadillo346k";
+  arm.description = "armadillo-class: blob 346k tris + ground quad, 1920x1080, 4 mixed lights";
+  arm.objects = {MeshSpec{Shape::blob, 1.0f, 0, 465, 373, {0, 0, 0}, "default"}, ground};
+  s.push_back(arm);
   return s;
 }
 

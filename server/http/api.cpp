@@ -66,6 +66,9 @@ bool json_media_type(const std::string& t) {
          (t.size() > 5 && t.compare(t.size() - 5, 5, "+json") == 0);
 }
 
+// A glTF 2.0 file as the body of POST /v1/render.
+bool gltf_media_type(const std::string& t) { return t == "model/gltf+json" || t == "model/gltf-binary"; }
+
 bool wants_png(const ApiRequest& req) {
   const std::string accept = req.header("accept");
   const auto png = accept.find("image/png");
@@ -311,7 +314,11 @@ ApiResponse Api::dispatch(const ApiRequest& req, const RouteMatch& m) {
   if (m.route->body != Route::Body::none) {
     if (draining_) return busy("draining", "the server is shutting down; retry on another replica");
     const std::string type = media_type(req.header("content-type"));
-    if (m.route->body == Route::Body::json && !json_media_type(type))
+    if (gltf_media_type(type) && m.route->handler != &Api::post_render)
+      return error_response(415, "unsupported_media_type",
+                            "glTF scenes are taken by POST /v1/render; this route takes JSON (Content-Type: "
+                            "application/json)");
+    if (m.route->body == Route::Body::json && !json_media_type(type) && !gltf_media_type(type))
       return error_response(415, "unsupported_media_type", "the body must be JSON (Content-Type: application/json)");
     if (m.route->body == Route::Body::gbuffer && !type.empty() && type != "image/x-exr" &&
         type != "application/octet-stream" && type != "application/x-www-form-urlencoded")
@@ -497,6 +504,12 @@ ApiResponse Api::rendered(Answer<protocol::RenderReply>& a) {
     metrics_.count_gbuffer_cache(h.gbuffer_cache == "hit");
     r.headers.emplace_back("X-Clshade-GBuffer-Cache", h.gbuffer_cache);
   }
+  for (const std::string& w : h.warnings) {  // glTF: one header per thing skipped or approximated
+    std::string line = w.substr(0, 512);
+    for (char& c : line)
+      if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) c = ' ';
+    r.headers.emplace_back("X-Clshade-Warning", line);
+  }
   return r;
 }
 
@@ -505,6 +518,40 @@ ApiResponse Api::post_render(const ApiRequest& req, const Params&) {
   call.accept = wants_png(req) ? protocol::ImageEncoding::png : protocol::ImageEncoding::exr;
   call.hook = test_hook(req);
   call.holders = holders(*req.principal);
+  const std::string type = media_type(req.header("content-type"));
+  if (gltf_media_type(type)) {
+    // glTF bodies: the query chooses the size and the camera (docs/api.md, "glTF scenes").
+    call.format = type == "model/gltf-binary" ? "glb" : "gltf";
+    if (req.body.size() > config_.limits.max_mesh_bytes)
+      return error_response(413, "payload_too_large",
+                            "the glTF is " + std::to_string(req.body.size()) + " bytes, over the limit of " +
+                                std::to_string(config_.limits.max_mesh_bytes) + " (--max-mesh-bytes)");
+    auto number = [&](const char* name, long long lo, long long hi, long long* out) -> std::optional<ApiResponse> {
+      const auto n = req.query.count(name);
+      if (n == 0) return std::nullopt;
+      const std::string v = req.query_value(name);
+      const bool digits = n == 1 && !v.empty() && v.size() <= 9 &&
+                          std::all_of(v.begin(), v.end(), [](char c) { return c >= '0' && c <= '9'; });
+      if (!digits || std::stoll(v) < lo || std::stoll(v) > hi)
+        return error_response(400, "invalid_request",
+                              std::string("query parameter ") + name + " must be one integer from " +
+                                  std::to_string(lo) + " to " + std::to_string(hi));
+      *out = std::stoll(v);
+      return std::nullopt;
+    };
+    const long long side = config_.limits.max_image_side;
+    long long width = 0, height = 0, camera = -1;
+    if (auto bad = number("width", 1, side, &width)) return *bad;
+    if (auto bad = number("height", 1, side, &height)) return *bad;
+    if (auto bad = number("camera", 0, config_.limits.max_cameras - 1, &camera)) return *bad;
+    for (const auto& [key, value] : req.query)
+      if (key != "width" && key != "height" && key != "camera")
+        return error_response(400, "invalid_request",
+                              "unknown query parameter " + key.substr(0, 64) + " (a glTF body takes width, height, camera)");
+    call.width = static_cast<int>(width);
+    call.height = static_cast<int>(height);
+    call.camera = camera;
+  }
   std::optional<ApiResponse> refused;
   const auto slot = render_slot(*req.principal, &refused);
   if (!slot) return *refused;

@@ -364,7 +364,8 @@ bool from_json(const json& j, SceneCheckReply& out, std::string& why) {
 
 json to_json(const RenderRequest& r) {
   return {{"accept", encoding_name(r.accept)}, {"frame", r.frame}, {"cache_key", r.cache_key}, {"hook", r.hook},
-          {"holders", r.holders}};
+          {"holders", r.holders}, {"format", r.format}, {"width", r.width}, {"height", r.height},
+          {"camera", r.camera}};
 }
 bool from_json(const json& j, RenderRequest& out, std::string& why) {
   return guarded(why, [&] {
@@ -375,6 +376,11 @@ bool from_json(const json& j, RenderRequest& out, std::string& why) {
     r.cache_key = f.str("cache_key");
     r.hook = f.str("hook");
     r.holders = f.strings("holders");
+    r.format = f.str("format");
+    if (r.format != "json" && r.format != "gltf" && r.format != "glb") malformed("/format", "must be json, gltf or glb");
+    r.width = f.int32("width");
+    r.height = f.int32("height");
+    r.camera = f.i64("camera");
     out = std::move(r);
   });
 }
@@ -384,7 +390,7 @@ json to_json(const RenderReply& r) {
   for (const auto& [phase, ms] : r.timings) timings[phase] = ms;
   return {{"timings", timings},        {"frames", r.frames},   {"triangles", r.triangles},
           {"pixels", r.pixels},        {"backend", r.backend}, {"device", r.device},
-          {"encoding", encoding_name(r.encoding)}, {"gbuffer_cache", r.gbuffer_cache}};
+          {"encoding", encoding_name(r.encoding)}, {"gbuffer_cache", r.gbuffer_cache}, {"warnings", r.warnings}};
 }
 bool from_json(const json& j, RenderReply& out, std::string& why) {
   return guarded(why, [&] {
@@ -405,6 +411,7 @@ bool from_json(const json& j, RenderReply& out, std::string& why) {
     r.gbuffer_cache = f.str("gbuffer_cache");
     if (!r.gbuffer_cache.empty() && r.gbuffer_cache != "hit" && r.gbuffer_cache != "miss")
       malformed("/gbuffer_cache", "must be hit, miss or empty");
+    r.warnings = f.strings("warnings");
     out = std::move(r);
   });
 }

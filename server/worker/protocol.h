@@ -108,6 +108,7 @@ struct RenderReply {
   std::string backend, device;
   ImageEncoding encoding = ImageEncoding::exr;
   std::string gbuffer_cache;  // shade: "hit" or "miss" of the worker's G-buffer cache; "" otherwise
+  std::vector<std::string> warnings;  // glTF scenes: what was skipped or approximated, one line each
 };
 struct RenderRequest {
   static constexpr Op op = Op::render;
@@ -117,6 +118,11 @@ struct RenderRequest {
   std::string cache_key;     // non-empty: the parsed scene is kept for the next call with this key
   std::string hook;
   std::vector<std::string> holders;  // see SceneCheckRequest
+  // The payload's form: "json" (the scene contract) or a glTF 2.0 file, "gltf" or "glb"
+  // (POST /v1/render with model/gltf+json or model/gltf-binary; docs/api.md, "glTF scenes").
+  std::string format = "json";
+  int width = 0, height = 0;       // glTF: the image size; 0: 640x480
+  std::int64_t camera = -1;        // glTF: only the file's camera n (node order); -1: all, as a batch
 };
 
 // --- assemble: a job's frame files -> one multi-part EXR (reply payload) -------------------------

@@ -4,16 +4,19 @@
 // and answered with a generic 500.
 #include "server/worker/worker.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <csignal>
 #include <cstdlib>
 #include <iostream>
+#include <limits>
 #include <list>
 #include <map>
 #include <memory>
 #include <new>
 #include <regex>
+#include <span>
 #include <thread>
 
 #include <sys/resource.h>
@@ -27,6 +30,7 @@
 #include "render/scene/projection.h"
 #include "render/scenarios/scenarios.h"
 #include "render/scene/scene_json.h"
+#include "render/scene/gltf_scene.h"
 #include "render/backend.h"
 #include "server/config.h"
 #include "server/drake/drake_protocol.h"
@@ -132,6 +136,7 @@ struct Worker {
   std::string scene_key;  // cache of the last scene (a job renders it frame by frame)
   std::shared_ptr<Scene> scene;
   std::unique_ptr<DrakeRenderer> drake;  // POST /render (Drake's protocol) with its scene cache
+  LightRig default_rig;                  // what lights a glTF scene without lights (--drake-lights)
 };
 
 std::vector<std::uint8_t> to_bytes(const std::string& s) { return {s.begin(), s.end()}; }
@@ -316,7 +321,66 @@ std::string encode_image(const std::vector<Frame>& frames, const Outputs& output
   return to_string(encode_exr(frames, outputs, batch));
 }
 
+// POST /v1/render with a glTF 2.0 body: the file mapped onto a Scene as the CLI and Drake's route
+// map it (render/scene/gltf_scene.h); every camera it places is a frame unless one is chosen. A file
+// without KHR_lights_punctual is lit by the default rig, whose camera lights follow each camera (so
+// each frame is rendered on its own then).
+Out<proto::RenderReply> op_render_gltf(Worker& w, const proto::RenderRequest& req, const std::string& payload) {
+  const auto t0 = std::chrono::steady_clock::now();
+  GltfSceneOptions o;
+  if (req.width > 0) o.width = req.width;
+  if (req.height > 0) o.height = req.height;
+  o.camera = static_cast<int>(std::clamp<std::int64_t>(req.camera, -1, std::numeric_limits<int>::max()));
+  const auto bytes = std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(payload.data()),
+                                                   payload.size());
+  GltfScene g = load_gltf_scene(bytes, req.format == "glb", o, w.limits);
+  Scene& s = g.scene;
+  const bool rig_lit = !g.file_has_lights;
+  if (rig_lit) {
+    s.ambient = w.default_rig.ambient;
+    s.background = w.default_rig.background;
+    s.lights = rig_lights(w.default_rig, s.cameras.at(0).view);
+  }
+  check_cost(s, w.limits);
+  const auto t1 = std::chrono::steady_clock::now();
+  run_hook(w, req.hook);
+  PhaseTimes times;
+  std::vector<Frame> frames;
+  if (rig_lit && s.cameras.size() > 1 && !w.default_rig.camera_lights.empty()) {
+    Scene one = s;
+    one.batch = false;
+    for (const Camera& cam : s.cameras) {
+      one.cameras = {cam};
+      one.lights = rig_lights(w.default_rig, cam.view);
+      PhaseTimes t;
+      std::vector<Frame> f = w.renderer->render(one, &t);
+      for (const auto& [phase, ms] : t) times[phase] += ms;
+      frames.push_back(std::move(f.at(0)));
+    }
+  } else {
+    frames = w.renderer->render(s, &times);
+  }
+  const auto t2 = std::chrono::steady_clock::now();
+  Out<proto::RenderReply> out;
+  out.payload = encode_image(frames, s.outputs, s.batch, req.accept);
+  const auto t3 = std::chrono::steady_clock::now();
+  auto& r = out.reply;
+  r.timings["parse"] = Ms(t1 - t0).count();
+  for (const auto& [phase, ms] : times) r.timings[phase] = ms;
+  r.timings["encode"] = Ms(t3 - t2).count();
+  r.frames = frames.size();
+  r.triangles = scene_triangles(s) * frames.size();
+  r.pixels = std::uint64_t(s.width) * std::uint64_t(s.height) * frames.size();
+  w.renderer->recycle(std::move(frames), frame_pool_bytes(w));
+  r.backend = w.renderer->backend_name();
+  r.device = w.renderer->device_name();
+  r.encoding = req.accept;
+  r.warnings = std::move(g.warnings);
+  return out;
+}
+
 Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, const std::string& payload) {
+  if (req.format != "json") return op_render_gltf(w, req, payload);
   const auto t0 = std::chrono::steady_clock::now();
   const auto scene = load_scene(w, payload, req.cache_key, req.holders);
   const auto t1 = std::chrono::steady_clock::now();
@@ -665,6 +729,7 @@ void start(Worker& w, const WireMessage& message) {
   w.renderer = make_renderer(backend);
   DrakeOptions drake;
   drake.rig = init.drake.lights.empty() ? default_drake_rig() : parse_light_rig(init.drake.lights, w.limits);
+  w.default_rig = drake.rig;
   drake.depth = init.drake.depth == "png16" ? DrakeDepthFormat::png16 : DrakeDepthFormat::tiff32;
   drake.cache_entries = static_cast<std::size_t>(init.drake.cache_entries);
   drake.cache_bytes = init.drake.cache_bytes;

@@ -38,6 +38,7 @@
 #include "render/mesh/mesh.h"
 #include "render/renderer.h"
 #include "render/scene/scene_json.h"
+#include "tests/scene/gltf_builder.h"
 #include "server/http/api.h"
 #include "server/config.h"
 #include "server/store/sha256.h"
@@ -1406,6 +1407,93 @@ TEST_F(HttpTest, RelightStoredFormCacheRigsAndBadInput) {
   EXPECT_NE(body_json(a).value("message", std::string()).find("infinite value in channel group \"n\" at pixel (0, 1)"),
             std::string::npos)
       << a->body;
+}
+
+// POST /v1/render with a glTF 2.0 body (issue 14 part 2): the file's cameras are a batch unless
+// ?camera= chooses one, lit by the default rig (its light follows each camera) when the file has no
+// lights; .glb as model/gltf-binary; refusals name the problem.
+TEST_F(HttpTest, GltfBodiesRenderAsScenes) {
+  using testing_gltf::Builder;
+  auto c = client();
+  Builder b;
+  b.doc["materials"] = {{{"pbrMetallicRoughness", {{"baseColorFactor", {0.8, 0.3, 0.2, 1.0}}}}}};
+  b.node({{"mesh", b.box_mesh(0)}});
+  const int cam = b.camera({{"type", "perspective"}, {"perspective", {{"yfov", 0.8}, {"znear", 0.1}}}});
+  b.node({{"camera", cam}, {"translation", {0, 0, 4}}});
+  b.node({{"camera", cam}, {"translation", {1.5, 0, 3.5}}, {"rotation", {0, 0.2, 0, 0.9797958971}}});
+  const testing_gltf::Bytes file = b.gltf();
+  const std::string gltf(file.begin(), file.end());
+  auto r = c.Post("/v1/render?width=32&height=24", gltf, "model/gltf+json");
+  ASSERT_EQ(r->status, 200) << r->body;
+  EXPECT_EQ(r->get_header_value("X-Clshade-Frames"), "2");
+  const std::vector<std::uint8_t> bytes(r->body.begin(), r->body.end());
+  ASSERT_EQ(inspect_exr(bytes).size(), 2u) << "two cameras: a two-part EXR";
+  const std::vector<Frame> batch = decode(r->body);
+  ASSERT_EQ(batch.size(), 2u);
+  for (const Frame& f : batch) {
+    EXPECT_EQ(f.width, 32);
+    EXPECT_EQ(f.height, 24);
+    const std::size_t centre = 12 * 32 + 16;
+    EXPECT_GT(f.rgba[centre], 0.05f) << "the headlight lights the box at the image centre";  // R of RGBA planes
+    EXPECT_GT(f.rgba[3 * f.rgba.size() / 4 + centre], 0.5f) << "covered: alpha";
+  }
+  EXPECT_FALSE(planes_equal(batch[0].rgba, batch[1].rgba));
+  // One camera chosen: a single part, the same image as that camera's part of the batch (the rig's
+  // camera light follows each camera, so each frame of the batch is lit as it would be alone).
+  r = c.Post("/v1/render?width=32&height=24&camera=1", gltf, "model/gltf+json");
+  ASSERT_EQ(r->status, 200) << r->body;
+  const std::vector<Frame> one = decode(r->body);
+  ASSERT_EQ(one.size(), 1u);
+  EXPECT_TRUE(planes_equal(one[0].rgba, batch[1].rgba));
+
+  // The same document as .glb (the buffer in the BIN chunk).
+  json doc = b.doc;
+  doc["buffers"] = {{{"byteLength", b.bin.size()}}};
+  std::string js = doc.dump();
+  while (js.size() % 4) js += ' ';
+  testing_gltf::Bytes bin = b.bin;
+  while (bin.size() % 4) bin.push_back(0);
+  std::string glb = "glTF";
+  auto u32 = [&](std::uint32_t v) {
+    for (int k = 0; k < 4; ++k) glb += static_cast<char>((v >> (8 * k)) & 0xFF);
+  };
+  u32(2);
+  u32(static_cast<std::uint32_t>(12 + 8 + js.size() + 8 + bin.size()));
+  u32(static_cast<std::uint32_t>(js.size()));
+  u32(0x4E4F534A);  // "JSON"
+  glb += js;
+  u32(static_cast<std::uint32_t>(bin.size()));
+  u32(0x004E4942);  // "BIN\0"
+  glb.append(bin.begin(), bin.end());
+  r = c.Post("/v1/render?width=32&height=24", glb, "model/gltf-binary");
+  ASSERT_EQ(r->status, 200) << r->body;
+  const std::vector<Frame> from_glb = decode(r->body);
+  ASSERT_EQ(from_glb.size(), 2u);
+  EXPECT_TRUE(planes_equal(from_glb[0].rgba, batch[0].rgba));
+
+  auto refused = [&](const std::string& body, const std::string& type, const std::string& query, int status,
+                     const std::string& words) {
+    auto a = c.Post("/v1/render" + query, body, type);
+    ASSERT_TRUE(a) << words;
+    EXPECT_EQ(a->status, status) << a->body;
+    const json e = body_json(a);
+    EXPECT_NE(e.value("message", std::string()).find(words), std::string::npos) << a->body;
+  };
+  json v1 = {{"asset", {{"version", "1.0"}}}, {"meshes", json::object()}};
+  refused(v1.dump(), "model/gltf+json", "", 422, "glTF 1.0");
+  Builder lines;
+  lines.node({{"mesh", lines.box_mesh(-1, 1)}});  // LINES only
+  lines.node({{"camera", lines.camera({{"type", "perspective"}, {"perspective", {{"yfov", 0.8}, {"znear", 0.1}}}})}});
+  const testing_gltf::Bytes lf = lines.gltf();
+  refused(std::string(lf.begin(), lf.end()), "model/gltf+json", "", 422, "no triangles");
+  json external = b.doc;
+  external["buffers"] = {{{"byteLength", b.bin.size()}, {"uri", "http://example.com/box.bin"}}};
+  refused(external.dump(), "model/gltf+json", "", 422, "external URI");
+  refused(std::string("glTF\x02\x00\x00\x00garbage", 15), "model/gltf-binary", "", 422, "");
+  refused(gltf, "model/gltf+json", "?camera=2", 400, "camera 2 does not exist");
+  refused(gltf, "model/gltf+json", "?width=0", 400, "width must be one integer");
+  refused(gltf, "model/gltf+json", "?size=3", 400, "unknown query parameter size");
+  expect_clean_error(c.Post("/v1/jobs", gltf, "model/gltf+json"), 415, "unsupported_media_type");
 }
 
 // A relight body as a job: frames are rigs, the result the multi-part EXR /v1/shade answers, each
