@@ -6,10 +6,12 @@
 #include <cerrno>
 #include <cmath>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <string>
 
 #include "render/error.h"
+#include "render/mesh/mesh_resources.h"
 
 namespace clshade {
 
@@ -97,13 +99,18 @@ MeshFormat mesh_format_sniff(std::span<const std::uint8_t> bytes) {
 }
 
 Mesh import_mesh(std::span<const std::uint8_t> bytes, MeshFormat format, const Limits& limits) {
+  return import_mesh(bytes, format, limits, MeshResources{});
+}
+
+Mesh import_mesh(std::span<const std::uint8_t> bytes, MeshFormat format, const Limits& limits,
+                 const MeshResources& resources) {
   if (bytes.size() > limits.max_mesh_bytes)
     throw MeshError(mesh_format_name(format), "",
                     "file is " + std::to_string(bytes.size()) + " bytes, over the limit of " +
                         std::to_string(limits.max_mesh_bytes));
   Mesh mesh;
   switch (format) {
-    case MeshFormat::obj: mesh = import_obj(bytes, limits); break;
+    case MeshFormat::obj: mesh = import_obj(bytes, limits, resources); break;
     case MeshFormat::ply: mesh = import_ply(bytes, limits); break;
     case MeshFormat::stl: mesh = import_stl(bytes, limits); break;
     case MeshFormat::gltf: mesh = import_gltf(bytes, false, limits); break;
@@ -138,8 +145,44 @@ Mesh load_mesh_file(const std::string& path, const Limits& limits) {
   if (size > 0 && !in.read(reinterpret_cast<char*>(bytes.data()), static_cast<std::streamsize>(size)))
     throw MeshError(fname, "", "cannot read '" + path + "'");
   if (!by_name) format = mesh_format_sniff(bytes);
-  return import_mesh(bytes, format, limits);
+  // Files the mesh names (OBJ mtllib, MTL map_Kd): next to it only.
+  const std::uint64_t max_file = std::max(limits.max_mesh_bytes, limits.max_texture_decoded_bytes + (1u << 20));
+  return import_mesh(bytes, format, limits, folder_resources(path, max_file));
 }
+
+MeshResources folder_resources(const std::string& mesh_path, std::uint64_t max_bytes) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  const fs::path dir = fs::canonical(fs::absolute(fs::path(mesh_path)).parent_path(), ec);
+  return [dir, max_bytes, bad_dir = bool(ec)](const std::string& name) -> std::vector<std::uint8_t> {
+    if (bad_dir) throw MeshError("", "", "cannot resolve the mesh file's folder");
+    if (name.empty()) throw MeshError("", "", "empty file name");
+    const fs::path rel(name);
+    if (rel.is_absolute() || rel.has_root_name())
+      throw MeshError("", "", "'" + name + "' is an absolute path (only files next to the mesh file are read)");
+    const fs::path lexical = (dir / rel).lexically_normal().lexically_relative(dir);
+    if (lexical.empty() || *lexical.begin() == "..")
+      throw MeshError("", "", "'" + name + "' leaves the mesh file's folder (only files next to it are read)");
+    std::error_code e;
+    const fs::path full = fs::canonical(dir / rel, e);  // every symlink resolved, then checked again
+    if (e) throw MeshError("", "", "cannot open '" + name + "': " + e.message());
+    const fs::path inside = full.lexically_relative(dir);
+    if (inside.empty() || *inside.begin() == "..")
+      throw MeshError("", "", "'" + name + "' leaves the mesh file's folder (only files next to it are read)");
+    if (!fs::is_regular_file(full, e)) throw MeshError("", "", "'" + name + "' is not a regular file");
+    const std::uint64_t size = fs::file_size(full, e);
+    if (e) throw MeshError("", "", "cannot read '" + name + "': " + e.message());
+    if (size > max_bytes)
+      throw MeshError("", "", "'" + name + "' is " + std::to_string(size) + " bytes, over the limit of " +
+                                  std::to_string(max_bytes));
+    std::ifstream in(full, std::ios::binary);
+    std::vector<std::uint8_t> bytes(static_cast<std::size_t>(size));
+    if (!in || (size > 0 && !in.read(reinterpret_cast<char*>(bytes.data()), static_cast<std::streamsize>(size))))
+      throw MeshError("", "", "cannot read '" + name + "'");
+    return bytes;
+  };
+}
+
 
 void validate_mesh(const Mesh& mesh, const char* format_name, const Limits& limits) {
   const std::string fmt = format_name ? format_name : "mesh";

@@ -1,6 +1,9 @@
 // Wavefront OBJ importer, a small reader of our own (v [w | r g b [a]], vn, vt, f; n-gons fanned; negative relative
-// indices; mtllib/usemtl and other non-geometry statements ignored, so no file is ever opened). Texture
-// coordinates: OBJ's v grows upwards, Mesh::uvs has v = 0 at the image's top, so v is stored as 1 - v.
+// indices). Texture coordinates: OBJ's v grows upwards, Mesh::uvs has v = 0 at the image's top, so v
+// is stored as 1 - v. Materials: with a MeshResources reader (the CLI's, confined to the OBJ's folder),
+// mtllib files are read (newmtl, Kd, map_Kd and its -o/-s/-clamp; a small MTL reader of our own, for
+// the reasons below) and usemtl groups become Mesh::materials; without one (the server, which never
+// reads a path from a request) mtllib and usemtl are ignored and no file is ever opened.
 // Why not tinyobjloader 2.0.0rc10: it parses numbers with atoi (int overflow) and maps "nan" or junk to
 // 0 silently, drops bad faces with only a warning, splits quads by the shorter diagonal instead of a
 // fan, and reports no line numbers for faces; every one of those would need re-parsing here anyway.
@@ -13,7 +16,10 @@
 #include <vector>
 
 #include "render/error.h"
+#include "render/image/image_decode.h"
+#include "render/image/texture.h"
 #include "render/mesh/mesh.h"
+#include "render/mesh/mesh_resources.h"
 
 namespace clshade {
 
@@ -99,9 +105,160 @@ struct CornerEq {
   bool operator()(const Corner& a, const Corner& b) const { return a.v == b.v && a.vn == b.vn && a.vt == b.vt; }
 };
 
+// ---- MTL (materials of mtllib): newmtl, Kd, map_Kd with its -o / -s / -clamp options; the rest of
+// the statements (Ka, Ks, Ns, d, illum, other maps) are not used by the contract and are skipped.
+
+struct MtlEntry {
+  std::string name;
+  float kd[3] = {1.0f, 1.0f, 1.0f};
+  std::string map_kd;  // file name as written, empty for none
+  bool clamp = false;  // -clamp on
+  double offset[2] = {0, 0}, scale[2] = {1, 1};  // -o u v, -s u v (OBJ's v-up texture space)
+  std::string where;   // "FILE line N" of its newmtl
+};
+
+[[noreturn]] void fail_at(const std::string& where, const std::string& problem) {
+  throw MeshError(kFormat, where, problem);
+}
+
+double mtl_real(std::string_view s, const std::string& where, const Limits& limits) {
+  if (s.size() > 1 && s[0] == '+' && s[1] != '-') s.remove_prefix(1);
+  double v = 0;
+  const auto [ptr, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (ec != std::errc() || ptr != s.data() + s.size()) fail_at(where, "expected a number, got " + quote(s));
+  if (!std::isfinite(v) || std::fabs(v) > limits.max_abs_coordinate) fail_at(where, "number " + quote(s) + " is not finite or over the limit");
+  return v;
+}
+
+void parse_mtl(std::span<const std::uint8_t> bytes, const std::string& file, const Limits& limits,
+               std::vector<MtlEntry>& out) {
+  const char* text = reinterpret_cast<const char*>(bytes.data());
+  std::size_t p = 0, line = 0;
+  std::vector<std::string_view> w;
+  while (p < bytes.size()) {
+    ++line;
+    const void* nl = std::memchr(text + p, '\n', bytes.size() - p);
+    const std::size_t end = nl ? static_cast<std::size_t>(static_cast<const char*>(nl) - text) : bytes.size();
+    std::string_view l(text + p, end - p);
+    p = nl ? end + 1 : end;
+    if (const std::size_t hash = l.find('#'); hash != std::string_view::npos) l = l.substr(0, hash);
+    w.clear();
+    std::size_t i = 0;
+    while (i < l.size()) {
+      while (i < l.size() && is_space(l[i])) ++i;
+      const std::size_t s0 = i;
+      while (i < l.size() && !is_space(l[i])) ++i;
+      if (i > s0) w.push_back(l.substr(s0, i - s0));
+    }
+    if (w.empty()) continue;
+    const std::string where = file + " line " + std::to_string(line);
+    if (w[0] == "newmtl") {
+      if (w.size() < 2) fail_at(where, "'newmtl' needs a name");
+      if (out.size() >= static_cast<std::size_t>(limits.max_materials))
+        fail_at(where, "more than " + std::to_string(limits.max_materials) + " materials (the limit)");
+      MtlEntry m;
+      m.name = std::string(l.substr(static_cast<std::size_t>(w[1].data() - l.data())));
+      while (!m.name.empty() && is_space(m.name.back())) m.name.pop_back();
+      m.where = where;
+      out.push_back(std::move(m));
+      continue;
+    }
+    if (w[0] != "Kd" && w[0] != "map_Kd") continue;  // other statements: not used
+    if (out.empty()) fail_at(where, "'" + std::string(w[0]) + "' before any 'newmtl'");
+    MtlEntry& m = out.back();
+    if (w[0] == "Kd") {
+      if (w.size() >= 2 && (w[1] == "spectral" || w[1] == "xyz"))
+        fail_at(where, "'Kd " + std::string(w[1]) + "' is not supported (give r g b)");
+      if (w.size() != 2 && w.size() != 4) fail_at(where, "'Kd' needs 1 or 3 numbers");
+      for (int k = 0; k < 3; ++k) {
+        const double v = mtl_real(w[w.size() == 2 ? 1 : std::size_t(k) + 1], where, limits);
+        if (v < 0) fail_at(where, "Kd " + quote(w[w.size() == 2 ? 1 : std::size_t(k) + 1]) + " is negative");
+        m.kd[k] = static_cast<float>(v);
+      }
+      continue;
+    }
+    // map_Kd [-option values...] FILE (the file name may hold spaces: the rest of the line).
+    std::size_t k = 1;
+    while (k < w.size() && w[k].size() > 1 && w[k][0] == '-') {
+      const std::string_view opt = w[k++];
+      auto numbers = [&](double* dst, std::size_t max) {
+        std::size_t n = 0;
+        while (k < w.size() && n < 3) {
+          double v = 0;
+          const auto [ptr, ec] = std::from_chars(w[k].data(), w[k].data() + w[k].size(), v);
+          if (ec != std::errc() || ptr != w[k].data() + w[k].size()) break;
+          if (!std::isfinite(v) || std::fabs(v) > limits.max_abs_coordinate)
+            fail_at(where, "map_Kd " + std::string(opt) + " value " + quote(w[k]) + " is not finite");
+          if (n < max) dst[n] = v;
+          ++n;
+          ++k;
+        }
+        if (n == 0) fail_at(where, "map_Kd option " + quote(opt) + " needs a number");
+      };
+      double scratch[3];
+      if (opt == "-o") numbers(m.offset, 2);
+      else if (opt == "-s") numbers(m.scale, 2);
+      else if (opt == "-clamp") {
+        if (k >= w.size() || (w[k] != "on" && w[k] != "off")) fail_at(where, "map_Kd -clamp needs on or off");
+        m.clamp = w[k++] == "on";
+      } else if (opt == "-blendu" || opt == "-blendv" || opt == "-cc") {
+        if (k < w.size()) ++k;  // on | off
+      } else if (opt == "-imfchan" || opt == "-type") {
+        if (k < w.size()) ++k;
+      } else if (opt == "-t" || opt == "-mm" || opt == "-boost" || opt == "-texres" || opt == "-bm") {
+        numbers(scratch, 3);
+      } else {
+        fail_at(where, "unknown map_Kd option " + quote(opt));
+      }
+    }
+    if (k >= w.size()) fail_at(where, "'map_Kd' needs a file name");
+    std::string name(l.substr(static_cast<std::size_t>(w[k].data() - l.data())));
+    while (!name.empty() && is_space(name.back())) name.pop_back();
+    m.map_kd = name;
+  }
+}
+
+// The mesh material of an MTL entry: Kd, and map_Kd decoded and made a texture (sRGB, trilinear; repeat
+// unless -clamp on). MTL's -s/-o act in OBJ's v-up texture space; in Mesh::uvs' v-down space
+// v' = s v + o becomes v' = s v + (1 - s - o).
+MeshMaterial make_material(const MtlEntry& e, const MeshResources& resources, const Limits& limits,
+                           std::vector<std::pair<std::string, std::shared_ptr<const Texture>>>& cache) {
+  MeshMaterial m;
+  m.name = e.name;
+  for (int k = 0; k < 3; ++k) m.kd[k] = e.kd[k];
+  if (e.map_kd.empty()) return m;
+  Sampler sampler;
+  if (e.clamp) sampler.wrap_s = sampler.wrap_t = WrapMode::clamp;
+  const std::string key = e.map_kd + (e.clamp ? "#clamp" : "");
+  for (const auto& [name, tex] : cache)
+    if (name == key) m.kd_texture = tex;
+  if (!m.kd_texture) {
+    std::vector<std::uint8_t> bytes;
+    try {
+      bytes = resources(e.map_kd);
+    } catch (const MeshError& err) {  // missing, unreadable or outside the folder
+      fail_at(e.where, "map_Kd " + quote(e.map_kd) + ": " + err.problem());
+    }
+    try {
+      const DecodedImage image = decode_image(bytes, limits);
+      m.kd_texture = std::make_shared<const Texture>(make_texture(image, ColorSpace::srgb, sampler, limits));
+    } catch (const ImageError& err) {
+      fail_at(e.where, "map_Kd " + quote(e.map_kd) + ": " + err.what());
+    } catch (const CostError& err) {
+      fail_at(e.where, "map_Kd " + quote(e.map_kd) + ": " + err.what());
+    }
+    cache.emplace_back(key, m.kd_texture);
+  }
+  m.transform.scale[0] = e.scale[0];
+  m.transform.scale[1] = e.scale[1];
+  m.transform.offset[0] = e.offset[0];
+  m.transform.offset[1] = 1.0 - e.scale[1] - e.offset[1];
+  return m;
+}
+
 bool ignored_statement(std::string_view k) {
   static constexpr const char* kIgnored[] = {
-      "o", "g", "s", "usemtl", "mtllib", "l", "p", "vp", "cstype", "deg", "bmat", "step", "curv", "curv2",
+      "o", "g", "s", "l", "p", "vp", "cstype", "deg", "bmat", "step", "curv", "curv2",
       "surf", "parm", "trim", "hole", "scrv", "sp", "end", "con", "mg", "bevel", "c_interp", "d_interp",
       "lod", "maplib", "usemap", "shadow_obj", "trace_obj", "ctech", "stech"};
   for (const char* name : kIgnored)
@@ -111,7 +268,7 @@ bool ignored_statement(std::string_view k) {
 
 }  // namespace
 
-Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
+Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits, const MeshResources& resources) {
   if (bytes.size() > limits.max_mesh_bytes)
     throw MeshError(kFormat, "", "file is " + std::to_string(bytes.size()) + " bytes, over the limit of " +
                                      std::to_string(limits.max_mesh_bytes));
@@ -126,6 +283,11 @@ Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
   std::uint64_t max_vt = 0;  // largest positive texture index (+1) and its line: checked at the end
   std::size_t max_vt_line = 0;
   std::vector<Corner> poly;
+  // Materials (only with a resources reader): the MTL entries read so far, the usemtl in force
+  // (kNone: none yet) and each triangle's.
+  std::vector<MtlEntry> mtl;
+  std::uint32_t current = kNone;
+  std::vector<std::uint32_t> tri_mtl;
   std::size_t p = 0, line = 0;
   std::string_view w[8];
   while (p < bytes.size()) {
@@ -231,6 +393,33 @@ Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
         corners.push_back(poly[k]);
         corners.push_back(poly[k + 1]);
         tri_line.push_back(line);
+        tri_mtl.push_back(current);
+      }
+    } else if (key == "mtllib" || key == "usemtl") {
+      if (!resources) continue;  // no file access (the server): materials come from the scene
+      std::string_view arg = rest;
+      while (!arg.empty() && is_space(arg.front())) arg.remove_prefix(1);
+      while (!arg.empty() && is_space(arg.back())) arg.remove_suffix(1);
+      if (arg.empty()) fail(line, "'" + std::string(key) + "' needs a name");
+      if (key == "mtllib") {
+        // Several files may follow; a name with spaces is read as several names (as the format says).
+        std::string_view words[16];
+        const std::size_t n = split(arg, words, 16);
+        for (std::size_t k = 0; k < n && k < 16; ++k) {
+          const std::string file(words[k]);
+          std::vector<std::uint8_t> mtl_text;
+          try {
+            mtl_text = resources(file);
+          } catch (const MeshError& e) {
+            fail(line, "mtllib " + quote(file) + ": " + e.problem());
+          }
+          parse_mtl(mtl_text, file, limits, mtl);
+        }
+      } else {
+        current = kNone;
+        for (std::size_t k = 0; k < mtl.size(); ++k)
+          if (mtl[k].name == arg) current = static_cast<std::uint32_t>(k);
+        if (current == kNone) fail(line, "usemtl " + quote(arg) + " names no material of the mtllib files read so far");
       }
     } else if (!ignored_statement(key)) {
       fail(line, "unknown statement " + quote(key));
@@ -249,6 +438,25 @@ Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
   if (max_vt > vt_count)
     fail(max_vt_line, "texture index " + std::to_string(max_vt) + " out of range (" + std::to_string(vt_count) +
                           " texture coordinates)");
+  // Materials of the triangles, when some usemtl was in force (faces before the first one: a plain
+  // white material of no name).
+  std::vector<MeshMaterial> materials;
+  std::vector<std::uint32_t> triangle_materials;
+  bool any_material = false;
+  for (std::uint32_t t : tri_mtl) any_material = any_material || t != kNone;
+  if (any_material) {
+    std::vector<std::pair<std::string, std::shared_ptr<const Texture>>> cache;
+    std::vector<std::uint32_t> index(mtl.size() + 1, kNone);  // MTL entry (or kNone -> last) -> material
+    triangle_materials.reserve(tri_mtl.size());
+    for (std::size_t t = 0; t < tri_mtl.size(); ++t) {
+      const std::size_t e = tri_mtl[t] == kNone ? mtl.size() : tri_mtl[t];
+      if (index[e] == kNone) {
+        index[e] = static_cast<std::uint32_t>(materials.size());
+        materials.push_back(e == mtl.size() ? MeshMaterial{} : make_material(mtl[e], resources, limits, cache));
+      }
+      triangle_materials.push_back(index[e]);
+    }
+  }
   Mesh m;
   const bool use_normals = all_have_normals && !corners.empty();
   const bool use_uvs = any_uv && !corners.empty();
@@ -258,6 +466,8 @@ Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
     m.colors = std::move(col);
     m.indices.reserve(corners.size());
     for (const Corner& c : corners) m.indices.push_back(c.v);
+    m.materials = std::move(materials);
+    m.triangle_materials = std::move(triangle_materials);
     finish_mesh(m, false, kFormat, limits);
     return m;
   }
@@ -296,9 +506,13 @@ Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) {
     }
     m.indices.push_back(it->second);
   }
+  m.materials = std::move(materials);
+  m.triangle_materials = std::move(triangle_materials);
   // Smooth normals were normalized already (a zero one stays zero: degenerate triangles only).
   finish_mesh(m, true, kFormat, limits);
   return m;
 }
+
+Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits) { return import_obj(bytes, limits, {}); }
 
 }  // namespace clshade

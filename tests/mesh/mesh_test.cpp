@@ -14,10 +14,13 @@
 #include <vector>
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 #include <nlohmann/json.hpp>
 
 #include "render/error.h"
+#include "render/image/preview.h"
 #include "render/mesh/mesh.h"
+#include "render/mesh/mesh_resources.h"
 
 namespace clshade {
 namespace {
@@ -1261,6 +1264,118 @@ TEST(TexCoords, GltfPrimitivesWithoutTexcoordGetZeros) {
   const Mesh m = import_gltf(embedded(g), false, lim);
   ASSERT_EQ(m.vertex_count(), 6u);
   EXPECT_EQ(m.uvs, (std::vector<float>{0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 1}));
+}
+
+// ============================================================================ OBJ + MTL materials
+// The CLI's reader (folder_resources): mtllib and map_Kd next to the OBJ, never outside its folder.
+
+struct ObjFolder {
+  fs::path dir;
+  explicit ObjFolder(const std::string& name) {
+    dir = fs::temp_directory_path() / ("clshade-mtl-" + name + "-" + std::to_string(::getpid()));
+    fs::remove_all(dir);
+    fs::create_directories(dir / "inner");
+  }
+  ~ObjFolder() { fs::remove_all(dir); }
+  void write(const std::string& name, const std::string& text) const {
+    std::ofstream(dir / name, std::ios::binary) << text;
+  }
+  void write(const std::string& name, const std::vector<std::uint8_t>& bytes) const {
+    std::ofstream(dir / name, std::ios::binary).write(reinterpret_cast<const char*>(bytes.data()),
+                                                      static_cast<std::streamsize>(bytes.size()));
+  }
+  std::string path(const std::string& name) const { return (dir / name).string(); }
+};
+
+std::vector<std::uint8_t> checker_png(int size) {
+  Rgba8Image img;
+  img.width = img.height = size;
+  img.pixels.assign(std::size_t(size * size * 4), 255);
+  for (int y = 0; y < size; ++y)
+    for (int x = 0; x < size; ++x)
+      if ((x + y) % 2) img.pixels[std::size_t((y * size + x) * 4)] = 0;
+  return encode_png(img);
+}
+
+const std::string kQuadObj = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n";
+
+TEST(ObjMaterials, MtllibUsemtlKdAndMapKdNextToTheFile) {
+  ObjFolder f("ok");
+  f.write("checker.png", checker_png(4));
+  f.write("box.mtl", "# materials\nnewmtl red\nKd 1 0 0\nKa 0.1 0.1 0.1\nillum 2\n"
+                     "newmtl checker\nKd 0.5 0.5 0.5\nmap_Kd -s 2 2 1 -clamp on checker.png\n");
+  f.write("box.obj", "mtllib box.mtl\n" + kQuadObj + "f 1/1 2/2 3/3\nusemtl checker\nf 1/1 3/3 4/4\nusemtl red\nf 1/1 2/2 4/4\n");
+  const Mesh m = load_mesh_file(f.path("box.obj"), lim);
+  ASSERT_EQ(m.triangle_count(), 3u);
+  // Faces before any usemtl: a white material of no name; then checker, red, in order of first use.
+  ASSERT_EQ(m.materials.size(), 3u);
+  EXPECT_EQ(m.triangle_materials, (std::vector<std::uint32_t>{0, 1, 2}));
+  EXPECT_EQ(m.materials[0].name, "");
+  EXPECT_FALSE(m.materials[0].kd_texture);
+  EXPECT_EQ(m.materials[1].name, "checker");
+  EXPECT_FLOAT_EQ(m.materials[1].kd[0], 0.5f);
+  ASSERT_TRUE(m.materials[1].kd_texture);
+  EXPECT_EQ(m.materials[1].kd_texture->width, 4);
+  EXPECT_EQ(m.materials[1].kd_texture->sampler.wrap_s, WrapMode::clamp);
+  // -s 2 2 in OBJ's v-up space: scale 2, v offset 1 - 2 - 0 = -1 in Mesh::uvs' v-down space.
+  EXPECT_EQ(m.materials[1].transform.scale[0], 2.0);
+  EXPECT_EQ(m.materials[1].transform.scale[1], 2.0);
+  EXPECT_EQ(m.materials[1].transform.offset[1], -1.0);
+  EXPECT_EQ(m.materials[2].name, "red");
+  EXPECT_FLOAT_EQ(m.materials[2].kd[1], 0.0f);
+  EXPECT_FALSE(m.materials[2].kd_texture);
+  // Without a reader (the server) mtllib and usemtl are ignored: no materials, no file opened.
+  std::ifstream in(f.path("box.obj"), std::ios::binary);
+  const Bytes bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const Mesh plain = import_obj(bytes, lim);
+  EXPECT_TRUE(plain.materials.empty());
+  EXPECT_EQ(plain.triangle_count(), 3u);
+}
+
+TEST(ObjMaterials, PathsOutsideTheFolderAreRefused) {
+  ObjFolder f("out");
+  const fs::path outside = f.dir.parent_path() / ("clshade-mtl-outside-" + std::to_string(::getpid()) + ".mtl");
+  std::ofstream(outside) << "newmtl a\nKd 1 1 1\n";
+  f.write("inner/ok.mtl", "newmtl a\nKd 1 1 1\nmap_Kd ../" + outside.filename().string() + "\n");
+  const std::string tri = kQuadObj + "usemtl a\nf 1/1 2/2 3/3\n";
+  struct Case {
+    std::string mtllib, expect;
+  };
+  const Case cases[] = {
+      {"../" + outside.filename().string(), "leaves the mesh file's folder"},
+      {outside.string(), "is an absolute path"},
+      {"missing.mtl", "cannot open 'missing.mtl'"},
+      {"../no-such-file.mtl", "leaves the mesh file's folder"},  // refused before any look at the disk
+      {"link.mtl", "leaves the mesh file's folder"},  // a symlink out of the folder
+      {"inner", "is not a regular file"},
+  };
+  fs::create_symlink(outside, f.dir / "link.mtl");
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.mtllib);
+    f.write("a.obj", "mtllib " + c.mtllib + "\n" + tri);
+    expect_mesh_error([&] { load_mesh_file(f.path("a.obj"), lim); }, {"obj: line 1", "mtllib", c.expect});
+  }
+  // map_Kd leaving the folder (from an MTL in a subfolder): refused naming the MTL line.
+  f.write("b.obj", "mtllib inner/ok.mtl\n" + tri);
+  expect_mesh_error([&] { load_mesh_file(f.path("b.obj"), lim); },
+                    {"inner/ok.mtl line 1", "map_Kd", "leaves the mesh file's folder"});
+  fs::remove(outside);
+}
+
+TEST(ObjMaterials, BadMaterialsAreErrorsNamingTheLine) {
+  ObjFolder f("bad");
+  f.write("not.png", std::string("this is not an image"));
+  f.write("m.mtl", "newmtl img\nmap_Kd not.png\nnewmtl neg\nKd 1 -1 1\n");
+  f.write("a.obj", "mtllib m.mtl\n" + kQuadObj + "usemtl img\nf 1/1 2/2 3/3\n");
+  expect_mesh_error([&] { load_mesh_file(f.path("a.obj"), lim); }, {"obj: m.mtl line 4", "Kd '-1' is negative"});
+  f.write("m.mtl", "newmtl img\nmap_Kd not.png\n");
+  expect_mesh_error([&] { load_mesh_file(f.path("a.obj"), lim); },
+                    {"m.mtl line 1", "map_Kd 'not.png'", "not a PNG or JPEG file"});
+  f.write("a.obj", "mtllib m.mtl\n" + kQuadObj + "usemtl nothing\nf 1/1 2/2 3/3\n");
+  expect_mesh_error([&] { load_mesh_file(f.path("a.obj"), lim); },
+                    {"obj: line 10", "usemtl 'nothing' names no material"});
+  f.write("m.mtl", "Kd 1 1 1\n");
+  expect_mesh_error([&] { load_mesh_file(f.path("a.obj"), lim); }, {"m.mtl line 1", "'Kd' before any 'newmtl'"});
 }
 
 }  // namespace
