@@ -8,6 +8,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
+#include <iterator>
 #include <iostream>
 #include <map>
 #include <sstream>
@@ -19,6 +20,7 @@
 #include "render/error.h"
 #include "render/backend.h"
 #include "render/image/exr.h"
+#include "render/image/image_decode.h"
 #include "render/mesh/mesh.h"
 #include "render/image/preview.h"
 #include "render/renderer.h"
@@ -73,7 +75,9 @@ when there are several), lit by its KHR_lights_punctual lights or, without any, 
 
 options:
   -o, --output OUT.exr      where to write the EXR (required)
-  --mesh NAME=PATH          resolves an object's "mesh": "part:NAME" to a mesh file
+  --mesh NAME=PATH          resolves an object's "mesh": "part:NAME" to a mesh file (an OBJ's mtllib
+                            and map_Kd files are read next to it, never outside its folder)
+  --texture NAME=PATH       resolves a material's "kd_texture": "part:NAME" to a PNG or JPEG file
                             (.obj, .ply, .stl, .gltf, .glb); repeatable
   --backend B               opencl, reference or auto (default auto: OpenCL when a device exists,
                             else the reference, with a warning)
@@ -245,6 +249,7 @@ Scene load_gltf_cli(const std::string& path, const GltfCliOptions& o, const Limi
 int cmd_render(Args& a) {
   std::string scene_path, out_path, backend = "auto", cl_device;
   std::map<std::string, std::string> parts;
+  std::map<std::string, std::string> texture_parts;  // --texture NAME=PATH
   bool verify = false, quiet = false;
   int exr_threads = 0;
   GltfCliOptions gltf;
@@ -261,6 +266,11 @@ int cmd_render(Args& a) {
       const auto eq = v.find('=');
       if (eq == std::string::npos || eq == 0 || eq + 1 == v.size()) throw UsageError("--mesh: expected NAME=PATH");
       parts[v.substr(0, eq)] = v.substr(eq + 1);
+    } else if (arg == "--texture") {
+      const std::string v = a.value(arg);
+      const auto eq = v.find('=');
+      if (eq == std::string::npos || eq == 0 || eq + 1 == v.size()) throw UsageError("--texture: expected NAME=PATH");
+      texture_parts[v.substr(0, eq)] = v.substr(eq + 1);
     } else if (arg == "--backend") {
       backend = a.value(arg);
     } else if (arg == "--cl-device") {
@@ -315,6 +325,22 @@ int cmd_render(Args& a) {
     auto& slot = loaded[ref.key];
     if (!slot) slot = std::make_shared<const Mesh>(load_mesh_file(it->second, limits));
     return slot;
+  }, limits);
+  // "kd_texture": "part:NAME" from --texture NAME=PATH (a path the user gave; the files an OBJ's MTL
+  // names are read by load_mesh_file, next to the OBJ only).
+  resolve_textures(scene, [&](const TextureRef& ref) -> std::shared_ptr<const DecodedImage> {
+    if (ref.kind != TextureRef::Kind::part) return nullptr;  // sha256 ids live on a server
+    auto it = texture_parts.find(ref.key);
+    if (it == texture_parts.end()) return nullptr;
+    std::ifstream in(it->second, std::ios::binary);
+    if (!in) throw UsageError("--texture " + ref.key + ": cannot read " + it->second);
+    const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    try {
+      return std::make_shared<const DecodedImage>(decode_image(
+          std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(bytes.data()), bytes.size()), limits));
+    } catch (const ImageError& e) {
+      throw RequestError("", "--texture " + ref.key + "=" + it->second + ": " + e.what());
+    }
   }, limits);
 
   const auto t_parsed = std::chrono::steady_clock::now();

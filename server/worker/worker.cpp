@@ -192,6 +192,22 @@ std::shared_ptr<const Mesh> lookup_stored(Worker& w, const MeshRef& ref, const s
   return m;
 }
 
+// A stored texture image by id, decoded, or null (unknown id, or one none of `holders` holds: the
+// same answer, "unknown texture" at the material's kd_texture).
+std::shared_ptr<const DecodedImage> lookup_texture(Worker& w, const TextureRef& ref,
+                                                   const std::vector<std::string>& holders) {
+  if (ref.kind != TextureRef::Kind::stored) return nullptr;
+  if (ref.key.rfind("sha256:", 0) != 0) return nullptr;
+  const std::string hex = ref.key.substr(7);
+  if (!is_sha256_hex(hex)) return nullptr;
+  if (!holders.empty() && !held_by_any(w.store, holders, "textures", hex)) return nullptr;
+  std::string bytes;
+  if (!read_whole_file(w.store + "/textures/" + hex + ".img", bytes, w.limits.max_texture_decoded_bytes + (1u << 20)))
+    return nullptr;
+  const auto span = std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(bytes.data()), bytes.size());
+  return std::make_shared<const DecodedImage>(decode_image(span, w.limits));  // checked at upload
+}
+
 // Costs checked after parsing and before any rendering (HTTP 422).
 void check_cost(const Scene& s, const Limits& l) {
   const std::uint64_t frames = s.cameras.size();
@@ -226,7 +242,13 @@ std::shared_ptr<Scene> load_scene(Worker& w, const std::string& text, const std:
       throw RequestError("/objects/" + std::to_string(i) + "/mesh",
                          "\"part:\" meshes are resolved by the CLI (--mesh NAME=PATH); upload the mesh to "
                          "/v1/meshes and use its \"sha256:...\" id");
+  for (const auto& [name, m] : scene->materials)
+    if (m.kd_texture && m.kd_texture->image.kind == TextureRef::Kind::part)
+      throw RequestError(m.kd_texture->path,
+                         "\"part:\" textures are resolved by the CLI (--texture NAME=PATH); upload the image to "
+                         "/v1/textures and use its \"sha256:...\" id");
   resolve_meshes(*scene, [&](const MeshRef& ref) { return lookup_stored(w, ref, holders); }, w.limits);
+  resolve_textures(*scene, [&](const TextureRef& ref) { return lookup_texture(w, ref, holders); }, w.limits);
   check_cost(*scene, w.limits);
   if (!key.empty()) {
     w.scene = scene;

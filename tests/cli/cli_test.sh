@@ -65,6 +65,21 @@ printf 'v 0 0 0 1 0 0\nv 1 0 0\nv 0 1 0 0 0 1\nf 1 2 3\n' >"$T/some_colours.obj"
 check partial-vertex-colours 2 "$CLI" render "$SRC/scenes/sample.json" -o "$T/x.exr" --mesh "torus=$T/some_colours.obj" \
   --mesh "sphere=$T/sphere.obj" --mesh "ground=$T/ground.ply" --backend reference
 expect_text partial-vertex-colours "vertex colours on some 'v' lines only"
+# An OBJ's mtllib / map_Kd files are read next to it only: a path out of its folder is exit 2, named.
+mkdir -p "$T/objdir"
+printf 'newmtl a\nKd 1 0 0\n' >"$T/outside.mtl"
+printf 'mtllib ../outside.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nusemtl a\nf 1/1 2/1 3/1\n' >"$T/objdir/tri.obj"
+check mtl-outside-folder 2 "$CLI" render "$SRC/scenes/sample.json" -o "$T/x.exr" --mesh "torus=$T/objdir/tri.obj" \
+  --mesh "sphere=$T/sphere.obj" --mesh "ground=$T/ground.ply" --backend reference
+expect_text mtl-outside-folder "mtllib '../outside.mtl': '../outside.mtl' leaves the mesh file's folder"
+printf 'newmtl a\nmap_Kd missing.png\n' >"$T/objdir/m.mtl"
+sed 's|../outside.mtl|m.mtl|' "$T/objdir/tri.obj" >"$T/objdir/tri2.obj"
+check map-kd-missing 2 "$CLI" render "$SRC/scenes/sample.json" -o "$T/x.exr" --mesh "torus=$T/objdir/tri2.obj" \
+  --mesh "sphere=$T/sphere.obj" --mesh "ground=$T/ground.ply" --backend reference
+expect_text map-kd-missing "map_Kd 'missing.png': cannot open 'missing.png'"
+check texture-flag-bad 2 "$CLI" render "$SRC/scenes/sample.json" -o "$T/x.exr" "${MESHES[@]}" --texture oops \
+  --backend reference
+expect_text texture-flag-bad "--texture: expected NAME=PATH"
 # A vertex-coloured mesh renders (both channels of colour and albedo come back).
 printf 'v -1 -1 0 1 0 0\nv 1 -1 0 0 1 0\nv 0 1 0 0 0 1\nf 1 2 3\n' >"$T/rgb.obj"
 check vertex-colours 0 "$CLI" render "$SRC/scenes/sample.json" -o "$T/rgb.exr" --mesh "torus=$T/rgb.obj" \

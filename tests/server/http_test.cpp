@@ -1291,6 +1291,44 @@ TEST_F(HttpTest, TextureUploadAndBadTextures) {
   EXPECT_FALSE(fs::exists(server_->store() + "/textures/" + id.substr(7) + ".img"));
 }
 
+// A scene names an uploaded texture as a material's kd_texture: the worker reads it from the store
+// (with the tenant check) and decodes it; an unknown id, a part: name or a mesh without UVs is a 400 at
+// the path. (What the texture does to the pixels is the kernel-vs-reference tests' business.)
+const char* kQuadObj = "v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\n"
+                       "f 1/1/1 2/2/1 3/3/1 4/4/1\n";
+
+json textured_scene(const std::string& mesh_id, const std::string& texture) {
+  json scene = test_scene();
+  scene["objects"] = json::array({{{"mesh", mesh_id}, {"material", "tex"}}});
+  scene["materials"]["tex"] = {{"kd", {1, 1, 1}}, {"kd_texture", texture}};
+  return scene;
+}
+
+TEST_F(HttpTest, RenderWithAnUploadedTexture) {
+  auto c = client();
+  auto r = c.Post("/v1/meshes?format=obj", std::string(kQuadObj), "application/octet-stream");
+  ASSERT_EQ(r->status, 201) << r->body;
+  const std::string mesh = body_json(r).value("id", std::string());
+  r = c.Post("/v1/textures", checker_png(8), "image/png");
+  ASSERT_EQ(r->status, 201) << r->body;
+  const std::string tex = body_json(r).value("id", std::string());
+  r = post_json("/v1/render", textured_scene(mesh, tex));
+  ASSERT_EQ(r->status, 200) << r->body;
+  EXPECT_FALSE(decode(r->body).empty());
+  for (const std::string& bad : {"sha256:" + std::string(64, 'c'), std::string("part:checker")}) {
+    r = post_json("/v1/render", textured_scene(mesh, bad));
+    expect_clean_error(r, 400, "invalid_request", server_->store());
+    EXPECT_EQ(body_json(r).value("path", std::string()), "/materials/tex/kd_texture") << r->body;
+  }
+  EXPECT_NE(body_json(r).value("message", std::string()).find("--texture NAME=PATH"), std::string::npos) << r->body;
+  // A sphere has no UVs: the texture cannot be sampled.
+  json scene = textured_scene(mesh, tex);
+  scene["objects"][0]["mesh"] = inline_mesh(make_uv_sphere(0.6f, 12, 8));
+  r = post_json("/v1/render", scene);
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/objects/0/mesh") << r->body;
+}
+
 // Decoded once: the upload stores the ready-to-shade form and a relight decodes no EXR; workers keep
 // hot G-buffers in memory (X-Clshade-GBuffer-Cache, clshade_gbuffer_cache_total). Many rigs: one
 // multi-part EXR, one part per rig (its clshade/rig attribute names it). Bad input: each a 4xx naming the problem.
@@ -1816,6 +1854,24 @@ TEST_F(HttpTenants, TexturesAreOwnedLikeMeshes) {
   EXPECT_EQ(ops.Delete("/v1/textures/" + id)->status, 204);
   EXPECT_EQ(beta.Get("/v1/textures/" + id)->status, 404);
   EXPECT_FALSE(fs::exists(blob));
+  // A scene naming another tenant's texture answers as one naming an unknown id.
+  auto m = alpha.Post("/v1/meshes?format=obj", std::string(kQuadObj), "application/octet-stream");
+  ASSERT_EQ(m->status, 201) << m->body;
+  const std::string mesh = body_json(m).value("id", std::string());
+  EXPECT_EQ(beta.Post("/v1/meshes?format=obj", std::string(kQuadObj), "application/octet-stream")->status, 201);
+  const std::string png2 = checker_png(8, 5);
+  r = alpha.Post("/v1/textures", png2, "image/png");
+  ASSERT_EQ(r->status, 201) << r->body;
+  const std::string id2 = body_json(r).value("id", std::string());
+  EXPECT_EQ(alpha.Post("/v1/render", textured_scene(mesh, id2).dump(), "application/json")->status, 200);
+  auto other = beta.Post("/v1/render", textured_scene(mesh, id2).dump(), "application/json");
+  auto none = beta.Post("/v1/render", textured_scene(mesh, missing).dump(), "application/json");
+  ASSERT_TRUE(other && none);
+  EXPECT_EQ(other->status, 400) << other->body;
+  EXPECT_EQ(body_json(other).value("path", std::string()), "/materials/tex/kd_texture") << other->body;
+  std::string ma = body_json(other).value("message", std::string()), mb = body_json(none).value("message", std::string());
+  if (auto at = ma.find(id2); at != std::string::npos) ma.replace(at, id2.size(), missing);
+  EXPECT_EQ(ma, mb);
 }
 
 TEST(HttpQuotas, HitAndRecovered) {
