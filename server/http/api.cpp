@@ -314,7 +314,7 @@ ApiResponse Api::dispatch(const ApiRequest& req, const RouteMatch& m) {
   if (m.route->body != Route::Body::none) {
     if (draining_) return busy("draining", "the server is shutting down; retry on another replica");
     const std::string type = media_type(req.header("content-type"));
-    if (gltf_media_type(type) && m.route->handler != &Api::post_render)
+    if (m.route->body == Route::Body::json && gltf_media_type(type) && m.route->handler != &Api::post_render)
       return error_response(415, "unsupported_media_type",
                             "glTF scenes are taken by POST /v1/render; this route takes JSON (Content-Type: "
                             "application/json)");
