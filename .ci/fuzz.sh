@@ -8,7 +8,7 @@ cd "$(dirname "$0")/.."
 FUZZ_SECONDS=${FUZZ_SECONDS:-30}
 JOBS=${CLSHADE_JOBS:-$(nproc)}
 BUILD=build/fuzz
-TARGETS=${FUZZ_TARGETS:-"fuzz_obj fuzz_ply fuzz_stl fuzz_gltf fuzz_scene"}
+TARGETS=${FUZZ_TARGETS:-"fuzz_obj fuzz_ply fuzz_stl fuzz_gltf fuzz_scene fuzz_worker_reply"}
 
 cmake --preset fuzz >/dev/null
 cmake --build "$BUILD" --target fuzzers -j "$JOBS" 2>&1 | tail -n 3
@@ -29,6 +29,7 @@ for target in $TARGETS; do
   case $fmt in
     gltf) exts="gltf glb" ;;
     scene) exts="json" ;;
+    worker_reply) exts="json" ;;  # scenes as seeds; the first byte picks the operation
     *) exts=$fmt ;;
   esac
   for ext in $exts; do
@@ -36,10 +37,17 @@ for target in $TARGETS; do
       [ -f "$f" ] && cp "$f" "$seeds/"
     done
   done
+  if [ "$fmt" = worker_reply ]; then  # each scene seed once as a render (byte 0) and once as a relight (3)
+    for f in "$seeds"/*; do
+      [ -f "$f" ] || continue
+      { printf '\x00'; cat "$f"; } > "$f.render"; { printf '\x03'; cat "$f"; } > "$f.shade"; rm -f "$f"
+    done
+  fi
   dirs=("$work/corpus-$fmt" "$seeds")
   [ -d "tests/data/fuzz/$fmt" ] && dirs+=("tests/data/fuzz/$fmt")
   dict=()
-  [ -f "fuzz/$fmt.dict" ] && dict=(-dict="fuzz/$fmt.dict")
+  d=$fmt; [ "$fmt" = worker_reply ] && d=scene  # the scene dictionary serves the worker target too
+  [ -f "fuzz/$d.dict" ] && dict=(-dict="fuzz/$d.dict")
   echo "=== $target: ${FUZZ_SECONDS}s"
   if ! "$bin" -max_total_time="$FUZZ_SECONDS" -timeout=10 -rss_limit_mb=2048 -max_len=65536 \
       -print_final_stats=1 -artifact_prefix="$BUILD/artifacts/$fmt-" "${dict[@]}" "${dirs[@]}" \

@@ -1,5 +1,5 @@
 # libFuzzer targets (configure with the "fuzz" preset: clang, ASan+UBSan): one per mesh reader, plus
-# fuzz_scene while fuzz/fuzz_scene.cpp exists. .ci/fuzz.sh builds them and runs each for a bounded time.
+# fuzz_scene while fuzz/fuzz_scene.cpp exists, and fuzz_worker_reply (request bytes -> worker reply). .ci/fuzz.sh builds them and runs each for a bounded time.
 set(CLSHADE_FUZZ_TARGETS)
 foreach(fmt obj ply stl gltf)
   add_executable(fuzz_${fmt} fuzz_${fmt}.cpp)
@@ -11,6 +11,10 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_scene.cpp)
   target_link_libraries(fuzz_scene PRIVATE clshade_scene clshade_warnings)
   list(APPEND CLSHADE_FUZZ_TARGETS fuzz_scene)
 endif()
+# Request bytes -> the worker's (error) reply, through the protocol library alone.
+add_executable(fuzz_worker_reply fuzz_worker_reply.cpp)
+target_link_libraries(fuzz_worker_reply PRIVATE clshade_worker_protocol clshade_scene clshade_mesh clshade_warnings)
+list(APPEND CLSHADE_FUZZ_TARGETS fuzz_worker_reply)
 foreach(t ${CLSHADE_FUZZ_TARGETS})
   target_link_options(${t} PRIVATE -fsanitize=fuzzer)
 endforeach()

@@ -25,16 +25,22 @@ add_custom_command(
   DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/openapi.json ${CMAKE_CURRENT_SOURCE_DIR}/embed_file.cmake
   COMMENT "Embedding server/openapi.json")
 
+# The server <-> worker protocol alone (typed messages, framing), so fuzz/ can link it without the rest.
+add_library(clshade_worker_protocol STATIC worker/protocol.cpp worker/wire.cpp drake/drake_request.cpp)
+target_include_directories(clshade_worker_protocol PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(clshade_worker_protocol PUBLIC clshade_image nlohmann_json::nlohmann_json
+  PRIVATE clshade_warnings)
+
 add_library(clshade_server STATIC
   config.cpp metrics.cpp
   drake/drake_protocol.cpp
   http/api.cpp http/auth.cpp http/multipart.cpp
   jobs/jobs.cpp jobs/redis_jobs.cpp
   store/sha256.cpp store/store.cpp
-  worker/protocol.cpp worker/wire.cpp worker/worker.cpp worker/worker_pool.cpp
+  worker/worker.cpp worker/worker_pool.cpp
   ${OPENAPI_EMBEDDED})
 target_link_libraries(clshade_server
-  PUBLIC clshade_ref clshade_relight clshade_image clshade_scene clshade_queue nlohmann_json::nlohmann_json Threads::Threads
+  PUBLIC clshade_worker_protocol clshade_ref clshade_relight clshade_image clshade_scene clshade_queue nlohmann_json::nlohmann_json Threads::Threads
   PRIVATE clshade_backend clshade_scenarios OpenSSL::Crypto clshade_warnings)
 target_compile_definitions(clshade_server PRIVATE CLSHADE_VERSION="${PROJECT_VERSION}")
 if(CLSHADE_HAVE_CL)

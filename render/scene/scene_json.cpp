@@ -47,18 +47,49 @@ std::string utf8_prefix(std::string_view s, std::size_t n) {
   return std::string(s.substr(0, n)) + "...";
 }
 
-// `s` shortened, with control characters written as \u00XX, so that an echo of user text in an
-// error message stays printable and small.
-std::string printable(std::string_view s) {
+// Length of the well-formed UTF-8 sequence at s[i] (RFC 3629: no overlongs, no surrogates, at most
+// U+10FFFF), or 0 if the bytes there are not one.
+std::size_t utf8_sequence(std::string_view s, std::size_t i) {
+  const auto b = [&](std::size_t k) { return static_cast<unsigned char>(s[k]); };
+  const unsigned char c = b(i);
+  if (c < 0x80) return 1;
+  std::size_t n = 0;
+  unsigned char lo = 0x80, hi = 0xBF;  // the allowed range of the second byte
+  if (c >= 0xC2 && c <= 0xDF) n = 2;
+  else if (c == 0xE0) n = 3, lo = 0xA0;
+  else if (c == 0xED) n = 3, hi = 0x9F;
+  else if (c >= 0xE1 && c <= 0xEF) n = 3;
+  else if (c == 0xF0) n = 4, lo = 0x90;
+  else if (c >= 0xF1 && c <= 0xF3) n = 4;
+  else if (c == 0xF4) n = 4, hi = 0x8F;
+  else return 0;
+  if (i + n > s.size() || b(i + 1) < lo || b(i + 1) > hi) return 0;
+  for (std::size_t k = 2; k < n; ++k)
+    if ((b(i + k) & 0xC0) != 0x80) return 0;
+  return n;
+}
+
+// `s` shortened, with control characters written as \u00XX and bytes that are not UTF-8 as \xHH,
+// so that an echo of user text in an error message stays printable, small and valid UTF-8 (the
+// message travels in JSON, which must be UTF-8).
+std::string printable(std::string_view s, std::size_t max_bytes = kMaxTokenEcho) {
   std::string out;
-  for (char c : utf8_prefix(s, kMaxTokenEcho)) {
-    const auto u = static_cast<unsigned char>(c);
-    if (u < 0x20 || u == 0x7F) {
-      char buf[8];
+  const std::string cut = utf8_prefix(s, max_bytes);
+  for (std::size_t i = 0; i < cut.size();) {
+    const auto u = static_cast<unsigned char>(cut[i]);
+    const std::size_t n = utf8_sequence(cut, i);
+    char buf[8];
+    if (n == 0) {
+      std::snprintf(buf, sizeof buf, "\\x%02X", u);
+      out += buf;
+      ++i;
+    } else if (u < 0x20 || u == 0x7F) {
       std::snprintf(buf, sizeof buf, "\\u%04X", u);
       out += buf;
+      ++i;
     } else {
-      out += c;
+      out.append(cut, i, n);
+      i += n;
     }
   }
   return out;
@@ -129,7 +160,7 @@ class StrictSax final : public nlohmann::json_sax<json> {
     if (detail.rfind("parse error", 0) == 0)
       if (auto p = detail.find(": "); p != std::string::npos) detail.erase(0, p + 2);
     fail(path(), "invalid JSON at byte " + std::to_string(byte) + " (line " + std::to_string(line) + ", column " +
-                     std::to_string(byte - line_start + 1) + "): " + utf8_prefix(detail, kMaxDetailEcho));
+                     std::to_string(byte - line_start + 1) + "): " + printable(detail, kMaxDetailEcho));
   }
 
  private:

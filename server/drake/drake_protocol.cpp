@@ -81,24 +81,6 @@ double srgb_to_linear(double s) { return s <= 0.04045 ? s / 12.92 : std::pow((s 
 
 }  // namespace
 
-const char* drake_image_type_name(DrakeImageType t) {
-  switch (t) {
-    case DrakeImageType::color: return "color";
-    case DrakeImageType::depth: return "depth";
-    case DrakeImageType::label: return "label";
-  }
-  return "?";
-}
-
-bool drake_image_type_from_name(const std::string& name, DrakeImageType* out) {
-  for (DrakeImageType t : {DrakeImageType::color, DrakeImageType::depth, DrakeImageType::label})
-    if (name == drake_image_type_name(t)) {
-      *out = t;
-      return true;
-    }
-  return false;
-}
-
 DrakeRequest read_drake_form(const std::vector<FormPart>& parts, const Limits& limits, std::string_view* scene) {
   static const std::set<std::string_view> kKnown{"scene",    "scene_sha256", "image_type", "width",    "height",
                                                  "near",     "far",          "focal_x",    "focal_y",  "fov_x",

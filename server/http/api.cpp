@@ -2,6 +2,7 @@
 // admission (drain, queue) and the mapping of typed worker answers to HTTP statuses. Messages sent to clients are written here or by the parsers'
 // own error types; exception texts are logged, never returned.
 #include "server/http/api.h"
+#include "server/json_text.h"
 
 #include <algorithm>
 #include <cctype>
@@ -105,7 +106,7 @@ std::string server_timing(const protocol::Timings& timings) {
 ApiResponse json_response(int status, const json& body) {
   ApiResponse r;
   r.status = status;
-  r.body = body.dump();
+  r.body = json_text(body);
   return r;
 }
 

@@ -2,6 +2,7 @@
 // constant-time key match, the failed-attempt throttle and the trusted-proxy rule. Keys exist here
 // only while one request is checked; logs carry the reason and the client address, never a key.
 #include "server/http/auth.h"
+#include "server/json_text.h"
 
 #include <algorithm>
 #include <cmath>
@@ -293,7 +294,7 @@ NewKey make_api_key(const std::string& tenant, Role role) {
   k.key = to_hex(raw);
   OPENSSL_cleanse(raw.data(), raw.size());
   const std::string hash = "sha256:" + sha256_hex(k.key);
-  k.entry = json{{"tenant", tenant}, {"key", hash}, {"role", role_name(role)}}.dump();
+  k.entry = json_text(json{{"tenant", tenant}, {"key", hash}, {"role", role_name(role)}});
   return k;
 }
 
@@ -509,11 +510,10 @@ bool Authenticator::reload(std::string* error) {
   if (!why.empty()) {
     state_.last_error = why;
     if (error) *error = why;
-    log(json{{"event", "api_keys_not_loaded"},
-             {"file", options_.key_file},
-             {"error", why},
-             {"kept_keys", keys_ ? keys_->keys.size() : 0}}
-            .dump());
+    log(json_text(json{{"event", "api_keys_not_loaded"},
+                       {"file", options_.key_file},
+                       {"error", why},
+                       {"kept_keys", keys_ ? keys_->keys.size() : 0}}));
     return false;
   }
   keys_ = fresh;
@@ -521,8 +521,7 @@ bool Authenticator::reload(std::string* error) {
   state_.tenants = fresh->tenant_names().size();
   state_.loaded_at = now_utc();
   state_.last_error.clear();
-  log(json{{"event", "api_keys_loaded"}, {"file", options_.key_file}, {"keys", state_.keys}, {"tenants", state_.tenants}}
-          .dump());
+  log(json_text(json{{"event", "api_keys_loaded"}, {"file", options_.key_file}, {"keys", state_.keys}, {"tenants", state_.tenants}}));
   return true;
 }
 
@@ -568,8 +567,7 @@ AuthResult Authenticator::deny(int status, std::string code, std::string message
     ++failures_[reason];
   }
   if (invalid_token)  // a presented credential that failed: an attempt (logged, throttled)
-    log(json{{"event", "auth_failed"}, {"reason", reason}, {"remote", client}, {"route", route}, {"tenant", nullptr}}
-            .dump(-1, ' ', false, json::error_handler_t::replace));
+    log(json_text(json{{"event", "auth_failed"}, {"reason", reason}, {"remote", client}, {"route", route}, {"tenant", nullptr}}));
   return r;
 }
 

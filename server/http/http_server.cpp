@@ -11,6 +11,7 @@
 //   (500, bad_function_call): the Content-Type header is set aside while the raw body is read and
 //   put back afterwards; forms are split by server/http/multipart.cpp, never by httplib.
 #include "server/http/http_server.h"
+#include "server/json_text.h"
 
 #include <atomic>
 #include <chrono>
@@ -59,7 +60,7 @@ const char* status_code_name(int status) {
 
 void write_error(httplib::Response& res, int status, const std::string& code, const std::string& message) {
   res.status = status;
-  res.set_content(json{{"error", code}, {"message", message}}.dump(), "application/json");
+  res.set_content(json_text(json{{"error", code}, {"message", message}}), "application/json");
 }
 
 ApiRequest to_api_request(const httplib::Request& req) {
@@ -271,7 +272,7 @@ struct HttpServer::Impl {
                        {"bytes_in", tl_ctx.bytes_in},
                        {"bytes_out", bytes_out},
                        {"ms", std::round(seconds * 1e6) / 1e3}};
-    std::cerr << line.dump(-1, ' ', false, json::error_handler_t::replace) + "\n" << std::flush;
+    std::cerr << json_text(line) + "\n" << std::flush;
   }
 };
 

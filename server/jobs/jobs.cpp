@@ -1,6 +1,7 @@
 // JobManager: a FIFO of job ids, runner threads that render one frame per worker call, and
 // job.json rewritten atomically after every state change and every frame.
 #include "server/jobs/jobs.h"
+#include "server/json_text.h"
 
 #include <algorithm>
 #include <ctime>
@@ -121,7 +122,7 @@ void JobManager::persist(const JobRecord& r) {
   j["hook"] = r.hook;
   j["tenant"] = r.tenant;
   try {
-    write_file_atomic(dir(r.id) + "/job.json", j.dump(), store_.tmp_dir());
+    write_file_atomic(dir(r.id) + "/job.json", json_text(j), store_.tmp_dir());
   } catch (const std::exception& e) {
     log_line(std::string("cannot persist job: ") + e.what());
   }

@@ -8,6 +8,7 @@
 //   clshade:P:active           set of unfinished job ids (admission: --max-queued-jobs)
 //   clshade:P:assembly         sorted set: job id -> deadline of the runner assembling its result
 #include "server/queue/job_queue.h"
+#include "server/json_text.h"
 
 #include <algorithm>
 #include <charconv>
@@ -257,7 +258,7 @@ RedisJobQueue::SubmitResult RedisJobQueue::submit(const NewJob& job) {
   try {
     const RedisValue v = c->eval(kSubmit, {job_key(job.id), jobs_key(), active_key(), tasks_key()},
                                  {job.id, std::to_string(job.frames_total), std::to_string(options_.task_frames),
-                                  job.tenant, job.hook, job.outputs.dump(), std::to_string(options_.max_active_jobs)});
+                                  job.tenant, job.hook, json_text(job.outputs), std::to_string(options_.max_active_jobs)});
     const std::string& s = v.type == RedisValue::Type::status ? v.status("submit") : v.string("submit");
     if (s == "full") return SubmitResult::full;
     if (s != "ok") throw RedisError(Kind::protocol, "submit: unexpected answer \"" + s.substr(0, 40) + "\"");
@@ -544,7 +545,7 @@ bool QueueRunner::failed(const QueueTask& task, const std::string& code, const s
   const RedisValue v =
       conn_.eval(kFail, {queue_.job_key(task.job), queue_.tasks_key(), queue_.active_key(), queue_.assembly_key()},
                  {frames ? task.entry : "", RedisJobQueue::group(), task.job, std::to_string(task.first),
-                  std::to_string(task.count), code, error.dump(), std::to_string(queue_.options().max_attempts),
+                  std::to_string(task.count), code, json_text(error), std::to_string(queue_.options().max_attempts),
                   permanent ? "1" : "0", task.tenant, frames ? "frames" : "assemble", std::to_string(task.attempt)});
   const bool job_failed = v.array("fail", 2, 2)[0].string("fail verdict") == "failed";
   if (!frames) next_claim_check_ = {};  // an assembly to retry: look for it at the next call

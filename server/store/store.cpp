@@ -1,5 +1,6 @@
 // Store implementation: POSIX file I/O, atomic renames, the CLSM mesh serialization.
 #include "server/store/store.h"
+#include "server/json_text.h"
 
 #include <algorithm>
 #include <atomic>
@@ -126,7 +127,7 @@ std::string Store::meta_path(std::string_view kind, std::string_view hex) const 
 bool Store::put(std::string_view kind, std::string_view hex, std::string_view blob, const nlohmann::json& meta) {
   const bool existed = file_exists(meta_path(kind, hex));
   write_file_atomic(blob_path(kind, hex), blob, tmp_dir());
-  write_file_atomic(meta_path(kind, hex), meta.dump(), tmp_dir());
+  write_file_atomic(meta_path(kind, hex), json_text(meta), tmp_dir());
   return !existed;
 }
 

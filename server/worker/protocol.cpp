@@ -3,6 +3,8 @@
 // the first bad field as "/name: rule"; the only exception type used stays inside this file.
 #include "server/worker/protocol.h"
 
+#include "render/error.h"
+
 #include <cmath>
 #include <limits>
 
@@ -484,6 +486,14 @@ WireMessage error_message(const ErrorReply& e) {
   m.header = to_json(e);
   m.header["ok"] = false;
   return m;
+}
+
+std::optional<ErrorReply> library_error(const std::exception& e) {
+  if (const auto* r = dynamic_cast<const RequestError*>(&e))
+    return ErrorReply{400, "invalid_request", r->what(), r->path().empty() ? "/" : r->path()};
+  if (dynamic_cast<const CostError*>(&e)) return ErrorReply{422, "over_limit", e.what(), ""};
+  if (dynamic_cast<const MeshError*>(&e)) return ErrorReply{422, "invalid_mesh", e.what(), ""};
+  return std::nullopt;
 }
 
 ReplyKind reply_envelope(const WireMessage& m, std::string& why) {

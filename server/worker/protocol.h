@@ -3,6 +3,7 @@
 // Framing (length prefixes, deadlines) is server/worker/wire.h; this file is what the headers mean.
 #pragma once
 #include <array>
+#include <exception>
 #include <cstdint>
 #include <map>
 #include <optional>
@@ -240,6 +241,10 @@ WireMessage reply_message(const Reply& r, std::string payload = {}) {
 }
 // {"ok": false, <error fields>}.
 WireMessage error_message(const ErrorReply& e);
+// The reply for the library's client-facing errors (render/error.h): RequestError 400 invalid_request
+// with its path, CostError 422 over_limit, MeshError 422 invalid_mesh. Anything else: nullopt (the
+// worker logs it and answers 500). The one home of this mapping (the worker and fuzz_worker_reply).
+std::optional<ErrorReply> library_error(const std::exception& e);
 
 enum class ReplyKind { ok, refused, malformed };
 // Splits a reply into its typed answer (ok), the worker's ErrorReply (refused), or neither (malformed,

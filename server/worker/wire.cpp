@@ -1,6 +1,7 @@
 // Framing: magic "CLW1", u32 header length, u64 payload length (host order: both ends are the same
 // binary on the same machine), then the header JSON and the payload. poll() bounds every wait.
 #include "server/worker/wire.h"
+#include "server/json_text.h"
 
 #include <algorithm>
 #include <cerrno>
@@ -93,7 +94,7 @@ const char* wire_status_name(WireStatus s) {
 
 WireStatus write_message(int fd, const WireMessage& m, Clock::time_point deadline,
                          const std::function<bool()>& cancelled) {
-  const std::string header = m.header.dump();
+  const std::string header = json_text(m.header);
   if (header.size() > kMaxWireHeader) return WireStatus::too_large;
   Prefix pre{kMagic, static_cast<std::uint32_t>(header.size()), m.payload.size()};
   WireStatus s = write_all(fd, reinterpret_cast<const char*>(&pre), sizeof pre, deadline, cancelled);

@@ -23,6 +23,7 @@ const char* wire_status_name(WireStatus s);
 using Clock = std::chrono::steady_clock;
 constexpr std::uint64_t kMaxWireHeader = 1u << 20;  // JSON header bytes
 
+// write_message sends the header as json_text (server/json_text.h), so no reply can fail to encode.
 // time_point::max() waits forever; `cancelled` (optional) is polled every 50 ms.
 WireStatus write_message(int fd, const WireMessage& m, Clock::time_point deadline,
                          const std::function<bool()>& cancelled = {});

@@ -540,17 +540,12 @@ WireMessage dispatch(Worker& w, const WireMessage& req, bool* restart) {
     return error_reply(e.status(), "invalid_request", e.what());
   } catch (const Failure& f) {
     return error_reply(f.status, f.code, f.message, f.path);
-  } catch (const RequestError& e) {
-    return error_reply(400, "invalid_request", e.what(), e.path().empty() ? "/" : e.path());
-  } catch (const CostError& e) {
-    return error_reply(422, "over_limit", e.what());
-  } catch (const MeshError& e) {
-    return error_reply(422, "invalid_mesh", e.what());
   } catch (const std::bad_alloc&) {
     *restart = true;
     return error_reply(500, "worker_out_of_memory", "the worker ran out of memory (--worker-memory-mb) and was replaced",
                        "", true);
   } catch (const std::exception& e) {
+    if (const auto reply = proto::library_error(e)) return proto::error_message(*reply);
     std::cerr << "clshade-worker: " << proto::op_name(op) << " failed: " << e.what() << std::endl;
     return error_reply(500, "internal_error", "internal error (details are in the server log)");
   }

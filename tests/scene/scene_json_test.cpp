@@ -820,6 +820,29 @@ TEST(SceneJsonSyntax, DuplicateKeysAtAnyLevel) {
   });
 }
 
+// JSON text is UTF-8 (RFC 8259): the parser refuses other bytes in a string, and its message,
+// which quotes what it read last, escapes them, so the error is valid UTF-8 itself (a worker sends it
+// as JSON; raw bytes there crashed it).
+TEST(SceneJsonSyntax, BytesThatAreNotUtf8AreRefusedAndEscaped) {
+  const struct {
+    std::string text, quoted;
+  } rows[] = {
+      {"{\"width\":64,\"height\":48,\"\xff\xfe\":1}", "last read: '\"\\xFF'"},
+      {"{\"materials\":{\"m\":{\"k\xc3\":1}}}", "last read: '\"k\\xC3\"'"},
+      {"{\"objects\":[{\"material\":\"\xed\xa0\x80\"}]}", "last read: '\"\\xED\\xA0'"},  // a surrogate
+      {"{\"objects\":[{\"material\":\"\xc0\xaf\"}]}", "last read: '\"\\xC0'"},              // an overlong "/"
+  };
+  for (const auto& r : rows) {
+    const std::string e = request_error(r.text);
+    EXPECT_NE(e.find("invalid JSON at byte"), std::string::npos) << e;
+    EXPECT_NE(e.find("ill-formed UTF-8 byte; " + r.quoted), std::string::npos) << e;
+    EXPECT_NO_THROW((void)json(e).dump()) << "the message itself is not UTF-8";
+  }
+  // Control characters in what the parser quotes are escaped too; well-formed multi-byte keys stay.
+  EXPECT_EQ(request_error("{\"a\x01\":1}").find('\x01'), std::string::npos);
+  EXPECT_EQ(request_error(patched("{\"caf\xc3\xa9 \xf0\x9f\x98\x80\":1}")), "/caf\xc3\xa9 \xf0\x9f\x98\x80: unknown key");
+}
+
 TEST(SceneJsonSyntax, NestingDepthIsLimited) {
   // The root object is level 1; 31 arrays fit under "width", the 32nd is one level too deep.
   std::string deep = R"({"width":)" + std::string(40, '[') + std::string(40, ']') + "}";

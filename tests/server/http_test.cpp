@@ -671,6 +671,15 @@ TEST_F(HttpTest, ErrorClasses) {
   expect_clean_error(r, 400, "invalid_request", store);
   EXPECT_EQ(body_json(r).value("path", std::string()), "/lights/0/colour");
   expect_clean_error(c.Post("/v1/render", "", "application/json"), 400, "invalid_request");
+  // Bytes that are not UTF-8 in a key: 400 naming it, escaped (this used to crash the worker while it
+  // encoded its own error message), and the body is valid JSON.
+  for (const char* route : {"/v1/render", "/v1/jobs"}) {
+    r = c.Post(route, "{\"width\": 64, \"height\": 48, \"\xff\xfe\": 1}", "application/json");
+    expect_clean_error(r, 400, "invalid_request", store);
+    EXPECT_NE(body_json(r).value("message", std::string()).find("ill-formed UTF-8 byte; last read: '\"\\xFF'"),
+              std::string::npos)
+        << route << ": " << r->body;
+  }
   // 404, 405 (+ Allow).
   expect_clean_error(c.Get("/v1/nothing"), 404, "not_found");
   expect_clean_error(c.Get("/v1/jobs/job-0000"), 404, "not_found");

@@ -5,6 +5,8 @@
 
 #include <set>
 
+#include "render/error.h"
+#include "server/json_text.h"
 #include "server/worker/protocol.h"
 
 using namespace clshade;
@@ -243,6 +245,38 @@ TEST(Protocol, EnvelopeSeparatesAnswersRefusalsAndGarbage) {
   m.header = {{"ok", false}, {"message", "x"}};  // an error reply without its fields
   EXPECT_EQ(decode_reply(m, reply, error, why), ReplyKind::malformed);
   EXPECT_EQ(why, "/status: missing");
+}
+
+// The library's client errors map to one reply each; anything else is not a client error.
+TEST(Protocol, LibraryErrorsMapToTheirReplies) {
+  const auto req = library_error(RequestError("/camera/fovy", "must be in (0, 180)"));
+  ASSERT_TRUE(req.has_value());
+  EXPECT_EQ(req->status, 400);
+  EXPECT_EQ(req->error, "invalid_request");
+  EXPECT_EQ(req->path, "/camera/fovy");
+  EXPECT_EQ(req->message, "/camera/fovy: must be in (0, 180)");
+  EXPECT_EQ(library_error(RequestError("", "x"))->path, "/");
+  const auto cost = library_error(CostError("too many pixels"));
+  ASSERT_TRUE(cost.has_value());
+  EXPECT_EQ(cost->status, 422);
+  EXPECT_EQ(cost->error, "over_limit");
+  const auto mesh = library_error(MeshError("obj", "line 3", "bad face"));
+  ASSERT_TRUE(mesh.has_value());
+  EXPECT_EQ(mesh->status, 422);
+  EXPECT_EQ(mesh->error, "invalid_mesh");
+  EXPECT_FALSE(library_error(std::runtime_error("disk on fire")).has_value());
+}
+
+// A reply whose text holds bytes that are not UTF-8 still encodes (nlohmann's dump() throws on them:
+// that was a worker crash), as valid JSON with U+FFFD in their place.
+TEST(Protocol, RepliesEncodeWhateverBytesTheyCarry) {
+  const WireMessage m = error_message(ErrorReply{400, "invalid_request", "bad key \xff\xfe here", "/\xff", false});
+  EXPECT_THROW((void)m.header.dump(), json::type_error);
+  const std::string text = json_text(m.header);
+  const json back = json::parse(text);
+  EXPECT_EQ(back["message"], "bad key \xEF\xBF\xBD\xEF\xBF\xBD here");
+  EXPECT_EQ(back["path"], "/\xEF\xBF\xBD");
+  EXPECT_EQ(back["ok"], false);
 }
 
 }  // namespace
