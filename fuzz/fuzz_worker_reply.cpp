@@ -1,7 +1,7 @@
 // libFuzzer target: request bytes -> the worker's reply, for every reply that can echo request text.
 // The first byte picks what the worker does with the rest: parse a scene (render, scene_check), parse
 // a relight body (shade; every G-buffer id "exists", 64x48), or import a mesh of one of the formats
-// (mesh_import). A refusal becomes the worker's own error reply (protocol::library_error), encoded the
+// (mesh_import), or decode a texture image (texture_import). A refusal becomes the worker's own error reply (protocol::library_error), encoded the
 // way the wire sends it (json_text); that text must parse back as {"ok": false, "message": string}.
 // Anything else escaping, or a reply that does not encode, aborts (a bug: the worker would crash).
 #include <cstddef>
@@ -13,6 +13,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "render/image/image_decode.h"
 #include "render/mesh/mesh.h"
 #include "render/scene/scene_json.h"
 #include "server/json_text.h"
@@ -34,7 +35,7 @@ void check_reply(const clshade::server::WireMessage& reply) {
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   if (size == 0) return 0;
-  const std::uint8_t which = data[0] % 8;
+  const std::uint8_t which = data[0] % 9;
   const std::span<const std::uint8_t> bytes(data + 1, size - 1);
   const std::string_view text(reinterpret_cast<const char*>(bytes.data()), bytes.size());
   Limits limits;
@@ -47,6 +48,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       case 3:
         (void)clshade::parse_relight(text, limits, [](const std::string&) { return clshade::GBufferSize{64, 48}; });
         break;
+      case 8: (void)clshade::decode_image(bytes, limits); break;
       default: {
         static const clshade::MeshFormat kFormats[] = {clshade::MeshFormat::obj, clshade::MeshFormat::ply,
                                                        clshade::MeshFormat::gltf, clshade::MeshFormat::glb};

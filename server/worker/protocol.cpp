@@ -4,6 +4,7 @@
 #include "server/worker/protocol.h"
 
 #include "render/error.h"
+#include "render/image/image_decode.h"
 
 #include <cmath>
 #include <limits>
@@ -178,13 +179,14 @@ const char* op_name(Op op) {
     case Op::shade: return "shade";
     case Op::preview: return "preview";
     case Op::drake_render: return "drake_render";
+    case Op::texture_import: return "texture_import";
   }
   return "?";
 }
 
 bool op_from_name(std::string_view name, Op* out) {
   for (Op op : {Op::init, Op::mesh_import, Op::scene_check, Op::render, Op::assemble, Op::gbuffer_import, Op::shade,
-                Op::preview, Op::drake_render})
+                Op::preview, Op::drake_render, Op::texture_import})
     if (name == op_name(op)) {
       *out = op;
       return true;
@@ -474,6 +476,32 @@ bool from_json(const json& j, GbufferImportReply& out, std::string& why) {
   });
 }
 
+// --- texture_import ------------------------------------------------------------------------------------
+
+json to_json(const TextureImportRequest& r) { return {{"hook", r.hook}}; }
+bool from_json(const json& j, TextureImportRequest& out, std::string& why) {
+  return guarded(why, [&] {
+    const Fields f(j, "");
+    out = TextureImportRequest{f.str("hook")};
+  });
+}
+
+json to_json(const TextureImportReply& r) {
+  return {{"format", r.format}, {"width", r.width}, {"height", r.height}, {"channels", r.channels}, {"bits", r.bits}};
+}
+bool from_json(const json& j, TextureImportReply& out, std::string& why) {
+  return guarded(why, [&] {
+    const Fields f(j, "");
+    TextureImportReply r;
+    r.format = f.str("format");
+    r.width = f.int32("width");
+    r.height = f.int32("height");
+    r.channels = f.int32("channels");
+    r.bits = f.int32("bits");
+    out = std::move(r);
+  });
+}
+
 // --- envelopes ---------------------------------------------------------------------------------------------
 
 bool request_op(const WireMessage& m, Op* out) {
@@ -493,6 +521,8 @@ std::optional<ErrorReply> library_error(const std::exception& e) {
     return ErrorReply{400, "invalid_request", r->what(), r->path().empty() ? "/" : r->path()};
   if (dynamic_cast<const CostError*>(&e)) return ErrorReply{422, "over_limit", e.what(), ""};
   if (dynamic_cast<const MeshError*>(&e)) return ErrorReply{422, "invalid_mesh", e.what(), ""};
+  if (const auto* i = dynamic_cast<const ImageError*>(&e))
+    return ErrorReply{422, i->over_limit() ? "over_limit" : "invalid_texture", e.what(), ""};
   return std::nullopt;
 }
 

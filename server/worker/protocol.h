@@ -23,7 +23,8 @@ namespace clshade::server::protocol {
 using json = nlohmann::json;
 
 // The worker's operations; the request header's "op" is op_name(op).
-enum class Op { init, mesh_import, scene_check, render, assemble, gbuffer_import, shade, preview, drake_render };
+enum class Op { init, mesh_import, scene_check, render, assemble, gbuffer_import, shade, preview, drake_render,
+                texture_import };
 const char* op_name(Op op);
 bool op_from_name(std::string_view name, Op* out);
 
@@ -137,6 +138,18 @@ struct GbufferImportRequest {
   std::string hook;
 };
 
+// --- texture_import: payload = an uploaded PNG or JPEG, decoded once in full (decode_image) --------
+// The server stores the file itself (the worker that renders with it decodes it again).
+struct TextureImportReply {
+  std::string format;  // "png" | "jpeg"
+  int width = 0, height = 0, channels = 0, bits = 8;
+};
+struct TextureImportRequest {
+  static constexpr Op op = Op::texture_import;
+  using Reply = TextureImportReply;
+  std::string hook;
+};
+
 // --- shade: payload = a /v1/shade body; reply as for render --------------------------------------
 struct ShadeRequest {
   static constexpr Op op = Op::shade;
@@ -184,6 +197,8 @@ json to_json(const AssembleRequest& r);
 json to_json(const AssembleReply& r);
 json to_json(const GbufferImportRequest& r);
 json to_json(const GbufferImportReply& r);
+json to_json(const TextureImportRequest& r);
+json to_json(const TextureImportReply& r);
 json to_json(const ShadeRequest& r);
 json to_json(const PreviewRequest& r);
 json to_json(const PreviewReply& r);
@@ -202,6 +217,8 @@ bool from_json(const json& j, AssembleRequest& out, std::string& why);
 bool from_json(const json& j, AssembleReply& out, std::string& why);
 bool from_json(const json& j, GbufferImportRequest& out, std::string& why);
 bool from_json(const json& j, GbufferImportReply& out, std::string& why);
+bool from_json(const json& j, TextureImportRequest& out, std::string& why);
+bool from_json(const json& j, TextureImportReply& out, std::string& why);
 bool from_json(const json& j, ShadeRequest& out, std::string& why);
 bool from_json(const json& j, PreviewRequest& out, std::string& why);
 bool from_json(const json& j, PreviewReply& out, std::string& why);
@@ -241,9 +258,9 @@ WireMessage reply_message(const Reply& r, std::string payload = {}) {
 }
 // {"ok": false, <error fields>}.
 WireMessage error_message(const ErrorReply& e);
-// The reply for the library's client-facing errors (render/error.h): RequestError 400 invalid_request
-// with its path, CostError 422 over_limit, MeshError 422 invalid_mesh. Anything else: nullopt (the
-// worker logs it and answers 500). The one home of this mapping (the worker and fuzz_worker_reply).
+// The reply for the library's client-facing errors (render/error.h, image_decode.h): RequestError 400
+// invalid_request with its path, CostError 422 over_limit, MeshError 422 invalid_mesh, ImageError 422
+// invalid_texture (over_limit for a limit). Anything else: nullopt (the worker logs it, answers 500). The one home of this mapping (the worker and fuzz_worker_reply).
 std::optional<ErrorReply> library_error(const std::exception& e);
 
 enum class ReplyKind { ok, refused, malformed };

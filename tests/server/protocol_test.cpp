@@ -6,6 +6,7 @@
 #include <set>
 
 #include "render/error.h"
+#include "render/image/image_decode.h"
 #include "server/json_text.h"
 #include "server/worker/protocol.h"
 
@@ -34,7 +35,7 @@ std::string refusal(const json& j) {
 TEST(Protocol, OperationNamesAreUniqueAndRoundTrip) {
   std::set<std::string> names;
   for (Op op : {Op::init, Op::mesh_import, Op::scene_check, Op::render, Op::assemble, Op::gbuffer_import, Op::shade,
-                Op::preview, Op::drake_render}) {
+                Op::preview, Op::drake_render, Op::texture_import}) {
     EXPECT_TRUE(names.insert(op_name(op)).second) << op_name(op);
     Op back;
     ASSERT_TRUE(op_from_name(op_name(op), &back));
@@ -162,6 +163,15 @@ TEST(Protocol, RepliesRoundTrip) {
   EXPECT_EQ(g2.height, 16);
   EXPECT_EQ(g2.channels, gb.channels);
 
+  const TextureImportReply t2 = round_trip(TextureImportReply{"jpeg", 640, 480, 3, 8});
+  EXPECT_EQ(t2.format, "jpeg");
+  EXPECT_EQ(t2.width, 640);
+  EXPECT_EQ(t2.height, 480);
+  EXPECT_EQ(t2.channels, 3);
+  EXPECT_EQ(t2.bits, 8);
+  EXPECT_EQ(round_trip(TextureImportRequest{"crash"}).hook, "crash");
+  EXPECT_NE(refusal<TextureImportReply>(json{{"format", "png"}, {"width", 1}}), "");
+
   const InitReply i2 = round_trip(InitReply{"reference", "cpu", 4242});
   EXPECT_EQ(i2.pid, 4242);
 
@@ -264,6 +274,9 @@ TEST(Protocol, LibraryErrorsMapToTheirReplies) {
   ASSERT_TRUE(mesh.has_value());
   EXPECT_EQ(mesh->status, 422);
   EXPECT_EQ(mesh->error, "invalid_mesh");
+  EXPECT_EQ(library_error(ImageError("png", "truncated"))->error, "invalid_texture");
+  EXPECT_EQ(library_error(ImageError("png", "65535 x 65535 is over the limit", true))->error, "over_limit");
+  EXPECT_EQ(library_error(ImageError("png", "truncated"))->status, 422);
   EXPECT_FALSE(library_error(std::runtime_error("disk on fire")).has_value());
 }
 
