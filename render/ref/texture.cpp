@@ -1,0 +1,100 @@
+// Reference texture sampling (docs/recipe.md section 11): coordinate wrap, texel fetch, bilinear and
+// trilinear filtering and the LOD, written out step by step. CPU twin of kernels/texture.cl (same
+// function names); the tests compare the two and check this file against hand-computed values.
+#include <algorithm>
+#include <cmath>
+
+#include "render/ref/reference.h"
+
+namespace clshade::ref {
+
+// Recipe 11.4: the coordinate reduced to one period, so that texel indices stay small for any float.
+float wrap_coordinate(float u, WrapMode mode) {
+  if (!std::isfinite(u)) u = 0.0f;  // never from valid input; both sides agree on it anyway
+  switch (mode) {
+    case WrapMode::repeat: return u - std::floor(u);                           // [0, 1] (1 by rounding)
+    case WrapMode::mirrored_repeat: return u - 2.0f * std::floor(u * 0.5f);   // [0, 2]
+    case WrapMode::clamp: return std::min(std::max(u, 0.0f), 1.0f);           // [0, 1]
+  }
+  return u;
+}
+
+// Recipe 11.4: a texel index of a level n texels wide, i in [-1, 2n], into [0, n-1].
+int wrap_texel(int i, int n, WrapMode mode) {
+  switch (mode) {
+    case WrapMode::repeat: return i < 0 ? i + n : (i >= n ? i - n : i);
+    case WrapMode::clamp: return std::min(std::max(i, 0), n - 1);
+    case WrapMode::mirrored_repeat: {
+      const int k = i < 0 ? -1 - i : (i >= 2 * n ? i - 2 * n : i);  // into one period [0, 2n)
+      return k < n ? k : 2 * n - 1 - k;                              // second half mirrored
+    }
+  }
+  return 0;
+}
+
+namespace {
+
+// Texel (x, y) of level l as linear RGB: t / 65535 (a division) per channel.
+glm::vec3 fetch(const Texture& t, int l, int x, int y) {
+  const TextureLevel& lv = t.levels[static_cast<std::size_t>(l)];
+  const std::uint16_t* p = &t.texels[4 * (lv.offset + std::size_t(y) * std::size_t(lv.width) + std::size_t(x))];
+  return {static_cast<float>(p[0]) / 65535.0f, static_cast<float>(p[1]) / 65535.0f,
+          static_cast<float>(p[2]) / 65535.0f};
+}
+
+glm::vec3 lerp3(glm::vec3 a, glm::vec3 b, float f) {
+  return {a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), a.z + f * (b.z - a.z)};  // a + f (b - a)
+}
+
+}  // namespace
+
+// Recipe 11.4: bilinear filtering on level l at wrapped coordinates.
+glm::vec3 sample_bilinear(const Texture& t, int l, float u, float v) {
+  const TextureLevel& lv = t.levels[static_cast<std::size_t>(l)];
+  const float x = wrap_coordinate(u, t.sampler.wrap_s) * static_cast<float>(lv.width) - 0.5f;   // texel centres at i + 0.5
+  const float y = wrap_coordinate(v, t.sampler.wrap_t) * static_cast<float>(lv.height) - 0.5f;
+  const float x0 = std::floor(x), y0 = std::floor(y);
+  const float fx = x - x0, fy = y - y0;  // weights of the right / lower texels
+  const int i0 = static_cast<int>(x0), j0 = static_cast<int>(y0);
+  const int ia = wrap_texel(i0, lv.width, t.sampler.wrap_s), ib = wrap_texel(i0 + 1, lv.width, t.sampler.wrap_s);
+  const int ja = wrap_texel(j0, lv.height, t.sampler.wrap_t), jb = wrap_texel(j0 + 1, lv.height, t.sampler.wrap_t);
+  const glm::vec3 top = lerp3(fetch(t, l, ia, ja), fetch(t, l, ib, ja), fx);
+  const glm::vec3 bottom = lerp3(fetch(t, l, ia, jb), fetch(t, l, ib, jb), fx);
+  return lerp3(top, bottom, fy);
+}
+
+// Recipe 11.3: lambda = 0.5 * log2(rho^2), rho^2 = max(|d(uv)/dx|^2, |d(uv)/dy|^2) in level-0 texels,
+// clamped to [0, levels - 1] (NaN and -inf give 0).
+float texture_lod(const Texture& t, const UvDerivatives& d) {
+  const float w = static_cast<float>(t.width), h = static_cast<float>(t.height);
+  const float ax = d.dudx * w, bx = d.dvdx * h, ay = d.dudy * w, by = d.dvdy * h;
+  const float rx = ax * ax + bx * bx, ry = ay * ay + by * by;
+  const float rho2 = std::max(rx, ry);
+  const float lambda = 0.5f * std::log2(rho2);
+  const float top = static_cast<float>(t.levels.size() - 1);
+  if (!(lambda > 0.0f)) return 0.0f;
+  return lambda > top ? top : lambda;
+}
+
+// Recipe 11.5: the filter of the texture's sampler at (u, v) with the LOD of `d`.
+glm::vec3 sample_texture(const Texture& t, float u, float v, const UvDerivatives& d) {
+  switch (t.sampler.filter) {
+    case TextureFilter::nearest: {
+      const TextureLevel& lv = t.levels[0];
+      const int i = static_cast<int>(std::floor(wrap_coordinate(u, t.sampler.wrap_s) * static_cast<float>(lv.width)));
+      const int j = static_cast<int>(std::floor(wrap_coordinate(v, t.sampler.wrap_t) * static_cast<float>(lv.height)));
+      return fetch(t, 0, wrap_texel(i, lv.width, t.sampler.wrap_s), wrap_texel(j, lv.height, t.sampler.wrap_t));
+    }
+    case TextureFilter::bilinear: return sample_bilinear(t, 0, u, v);
+    case TextureFilter::trilinear: {
+      const float lambda = texture_lod(t, d);
+      const float l0 = std::floor(lambda);
+      const float f = lambda - l0;
+      const int a = static_cast<int>(l0), b = std::min(a + 1, static_cast<int>(t.levels.size()) - 1);
+      return lerp3(sample_bilinear(t, a, u, v), sample_bilinear(t, b, u, v), f);  // c_a + f (c_b - c_a)
+    }
+  }
+  return {0.0f, 0.0f, 0.0f};
+}
+
+}  // namespace clshade::ref
