@@ -33,7 +33,8 @@ fi
 if has asan; then
   stage "unit tests under ASan+UBSan (preset asan)"
   cmake --preset asan >/dev/null
-  cmake --build build/asan -j "$JOBS" 2>&1 | tail -n 3
+  # Only the tests this stage runs (CLSHADE_SANITIZED_LABELS in tests/CMakeLists.txt), not the servers.
+  cmake --build build/asan -j "$JOBS" --target sanitized_tests 2>&1 | tail -n 3
   # PoCL's own runtime is not instrumented and keeps allocations to exit: leak checks off for it.
   ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     ctest --test-dir build/asan --output-on-failure --no-tests=error -L 'unit|golden|opencl|queue' -j "$JOBS" --timeout 1800 \

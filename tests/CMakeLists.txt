@@ -2,6 +2,12 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+# The labels whose tests scripts/test.sh runs again under ASan+UBSan (preset asan; keep this list and
+# its `ctest -L` there the same): the target sanitized_tests builds just those tests, not the
+# servers, the CLI or http_test, which that stage does not run.
+set(CLSHADE_SANITIZED_LABELS unit golden opencl queue)
+add_custom_target(sanitized_tests)
+
 # clshade_add_test(<dir>/<name> LIBS ...): tests/<dir>/<name>.cpp (the folder mirrors render/ and
 # server/) linked with LIBS, built as the executable <name>.
 function(clshade_add_test path)
@@ -14,6 +20,11 @@ function(clshade_add_test path)
   if(NOT T_LABELS)
     set(T_LABELS unit)
   endif()
+  foreach(label ${T_LABELS})
+    if(label IN_LIST CLSHADE_SANITIZED_LABELS)
+      add_dependencies(sanitized_tests ${name})
+    endif()
+  endforeach()
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES LABELS "${T_LABELS}"
     ENVIRONMENT "CLSHADE_TEST_OUT=${CMAKE_BINARY_DIR}/test-out")
 endfunction()
