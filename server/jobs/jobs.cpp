@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <ctime>
+#include <chrono>
 #include <filesystem>
 #include <iostream>
 #include <random>
@@ -158,6 +159,32 @@ bool JobManager::read_record(const std::string& id, JobRecord* out) const {
   }
 }
 
+// Store references (STORE/refs/jobs/<id>/) that nobody will release: a job that ended while its
+// replica died before release_all, or a submission whose replica died after writing the references
+// and before the job existed. A folder without a job is left alone for 10 minutes, since another
+// replica sharing the store may be submitting that job right now (it writes the references first).
+static void sweep_job_refs(Store& store, const std::map<std::string, JobState>& states) {
+  std::error_code ec;
+  std::vector<std::string> lingering_ids;  // collected first: release_all removes folders of this listing
+  for (const auto& e : fs::directory_iterator(fs::path(store.root()) / "refs" / "jobs", ec)) {
+    const std::string id = e.path().filename().string();
+    if (!valid_job_id(id)) continue;
+    const auto it = states.find(id);
+    bool lingering = false;
+    if (it != states.end()) {
+      lingering = it->second != JobState::queued;  // recover() queued every unfinished job again
+    } else {
+      std::error_code mec;
+      const auto mtime = fs::last_write_time(e.path(), mec);
+      lingering = !mec && fs::file_time_type::clock::now() - mtime > std::chrono::minutes(10);
+    }
+    if (lingering) lingering_ids.push_back(id);
+  }
+  for (const std::string& id : lingering_ids) store.release_all(job_holder(id));
+  if (!lingering_ids.empty())
+    log_line("released the store references of " + std::to_string(lingering_ids.size()) + " ended or missing jobs");
+}
+
 void JobManager::recover() {
   std::error_code ec;
   std::vector<JobRecord> found;
@@ -185,18 +212,24 @@ void JobManager::recover() {
   std::sort(found.begin(), found.end(), [](const JobRecord& a, const JobRecord& b) {
     return a.created != b.created ? a.created < b.created : a.id < b.id;
   });
-  std::lock_guard<std::mutex> lock(mu_);
-  int requeued = 0;
-  for (JobRecord& r : found) {
-    if (r.state == JobState::queued) {
-      queue_.push_back(r.id);
-      ++requeued;
+  std::map<std::string, JobState> states;
+  for (const JobRecord& r : found) states[r.id] = r.state;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    int requeued = 0;
+    for (JobRecord& r : found) {
+      if (r.state == JobState::queued) {
+        queue_.push_back(r.id);
+        ++requeued;
+      }
+      jobs_[r.id] = std::move(r);
     }
-    jobs_[r.id] = std::move(r);
+    if (!jobs_.empty())
+      log_line("recovered " + std::to_string(jobs_.size()) + " jobs, " + std::to_string(requeued) + " queued again");
   }
-  if (!jobs_.empty())
-    log_line("recovered " + std::to_string(jobs_.size()) + " jobs, " + std::to_string(requeued) + " queued again");
+  sweep_job_refs(store_, states);
 }
+
 
 void JobManager::start() {
   for (int i = 0; i < options_.runners; ++i) runners_.emplace_back([this] { run_loop(); });

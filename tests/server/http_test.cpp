@@ -1886,6 +1886,57 @@ TEST_F(HttpTenants, AQueuedJobKeepsItsMeshAfterItsOwnerDeletesIt) {
   EXPECT_EQ(ops.Get("/v1/meshes/" + id)->status, 404);
 }
 
+// References of jobs that will never release them (a replica died after writing them and before
+// the job existed, or after the job ended and before release_all) are dropped at start-up, and the
+// blobs only they held go; a young folder without a job may be another replica's submission in
+// progress, and stays.
+TEST_F(HttpTenants, LingeringJobReferencesAreSweptAtStart) {
+  auto alpha = as(kAlpha);
+  int st = 0;
+  const std::string old_id = upload_torus(alpha, 0.41f, &st);
+  ASSERT_EQ(st, 201);
+  const std::string young_id = upload_torus(alpha, 0.43f, &st);
+  ASSERT_EQ(st, 201);
+  const std::string ended_id = upload_torus(alpha, 0.47f, &st);
+  ASSERT_EQ(st, 201);
+  // A job that really ran and ended; its reference is written again as if its replica had died
+  // before releasing it.
+  json scene = test_scene(16, 16, 1);
+  scene["objects"][0]["mesh"] = ended_id;
+  auto r = alpha.Post("/v1/jobs", scene.dump(), "application/json");
+  ASSERT_EQ(r->status, 202) << r->body;
+  const std::string ended_job = body_json(r).value("id", std::string());
+  ASSERT_EQ(wait_job(alpha, ended_job).value("state", std::string()), "done");
+  const std::string store = server_->store();
+  auto fake_ref = [&](const std::string& job, const std::string& mesh_id) {
+    const fs::path dir = fs::path(store) / "refs" / "jobs" / job / "meshes";
+    fs::create_directories(dir);
+    std::ofstream(dir / mesh_id.substr(7));
+    return dir.parent_path();
+  };
+  const std::string gone_job = "job-" + std::string(31, '0') + "1", young_job = "job-" + std::string(31, '0') + "2";
+  const fs::path old_dir = fake_ref(gone_job, old_id), young_dir = fake_ref(young_job, young_id);
+  const fs::path ended_dir = fake_ref(ended_job, ended_id);
+  fs::last_write_time(old_dir, fs::file_time_type::clock::now() - std::chrono::hours(1));
+  for (const std::string& id : {old_id, young_id, ended_id}) EXPECT_EQ(alpha.Delete("/v1/meshes/" + id)->status, 204);
+  auto blob = [&](const std::string& id) { return store + "/meshes/" + id.substr(7) + ".mesh"; };
+  for (const std::string& id : {old_id, young_id, ended_id}) EXPECT_TRUE(fs::exists(blob(id))) << "a job reference holds it";
+
+  server_.reset();  // a restart on the same store
+  auto flags = default_flags();
+  flags.insert(flags.end(), {"--api-keys", keys_.path});
+  server_ = std::make_unique<ServerProcess>(store, flags, 1);
+  ASSERT_TRUE(server_->wait_ready()) << server_->log();
+  EXPECT_FALSE(fs::exists(old_dir)) << "an hour-old reference of a job that does not exist";
+  EXPECT_FALSE(fs::exists(blob(old_id))) << "nobody holds it any more";
+  EXPECT_FALSE(fs::exists(ended_dir)) << "the reference of a job that is done";
+  EXPECT_FALSE(fs::exists(blob(ended_id)));
+  EXPECT_TRUE(fs::exists(young_dir)) << "a young reference may be a submission in progress";
+  EXPECT_TRUE(fs::exists(blob(young_id)));
+  EXPECT_NE(server_->log().find("released the store references of 2 ended or missing jobs"), std::string::npos)
+      << server_->log();
+}
+
 // Quotas from the key file's long form: beta is limited, alpha (defaults) is not.
 // Textures belong to tenants like meshes: another tenant's answers as a missing one, the same
 // bytes are one blob with a reference per tenant, admins see and delete every tenant's.
