@@ -21,6 +21,8 @@
 
 #include "render/scenarios/scenarios.h"
 #include "render/scene/frame_setup.h"
+#include "render/image/exr.h"
+#include "render/mesh/mesh.h"
 #include "render/ref/reference.h"
 
 namespace clshade::bench {
@@ -50,6 +52,9 @@ struct Options {
   int warmup = -1;                  // warm-up frames; -1: the scene's default
   bool generic_shader = false;      // one shader with a run-time light loop instead of a specialised one
   bool check = false;               // also render frame 0 with clshade's reference and compare
+  std::string batch_exr;            // instead of timing: render every camera once, write this EXR
+  bool clshade_encoder = false;     // --batch-exr with clshade's encoder instead of OpenEXR's own writer
+  std::string export_dir;           // write the scene as clshade JSON + OBJ meshes there, then exit
 };
 
 void usage() {
@@ -63,6 +68,11 @@ void usage() {
       "  --generic-shader   one shader looping over a uniform light count with a type switch, instead of\n"
       "                     the default shader specialised to the scene's light list\n"
       "  --check            render frame 0 with clshade's CPU reference too and print the differences\n"
+      "  --batch-exr OUT    the whole-process figure (issue 9): no timing loop; render each camera of the\n"
+      "                     (one) scene once and write every frame to OUT as a multi-part EXR (float RGBA + Z,\n"
+      "                     ZIP) with OpenEXR's own writer on every core; prints the process's wall and CPU time\n"
+      "  --clshade-encoder  --batch-exr through clshade's encoder (libdeflate on every core) instead\n"
+      "  --export-scene DIR write the (one) scene as DIR/scene.json + DIR/obj<i>.obj for `clshade render` and exit\n"
       "  LP_NUM_THREADS (default 2 here) sets llvmpipe's rasterizer threads.");
 }
 
@@ -92,6 +102,14 @@ Options parse_options(int argc, char** argv) {
       o.generic_shader = true;
     } else if (a == "--check") {
       o.check = true;
+    } else if (a == "--batch-exr" && next) {
+      o.batch_exr = next;
+      ++i;
+    } else if (a == "--clshade-encoder") {
+      o.clshade_encoder = true;
+    } else if (a == "--export-scene" && next) {
+      o.export_dir = next;
+      ++i;
     } else if (a == "--help" || a == "-h") {
       usage();
       std::exit(0);
@@ -518,6 +536,29 @@ class SceneBench {
     return res;
   }
 
+  // Every camera once, each read back into a Frame as clshade lays it out (planar, row 0 at the top;
+  // eye Z with +inf where empty): what a program built on llvmpipe hands to an EXR writer.
+  std::vector<Frame> render_batch() {
+    std::vector<Frame> frames;
+    for (const FrameSetup& s : setups_) {
+      render(s);
+      Frame f;
+      f.width = s.width;
+      f.height = s.height;
+      const std::size_t w = std::size_t(s.width), h = std::size_t(s.height), n = w * h;
+      f.rgba.resize(4 * n);
+      f.z.resize(n);
+      for (std::size_t y = 0; y < h; ++y)
+        for (std::size_t x = 0; x < w; ++x) {
+          const std::size_t r = y * w + x, g = (h - 1 - y) * w + x;
+          for (std::size_t c = 0; c < 4; ++c) f.rgba[c * n + r] = rgba_[4 * g + c];
+          f.z[r] = depth_[g];
+        }
+      frames.push_back(std::move(f));
+    }
+    return frames;
+  }
+
   // Compares the last rendered image (camera 0) with clshade's CPU reference; prints the differences.
   void compare_with_reference() const {
     const FrameSetup& s = setups_.front();
@@ -653,13 +694,66 @@ class SceneBench {
   std::vector<float> rgba_, depth_;
 };
 
+// --export-scene: the scene as `clshade render` reads it (bench_scene_json), meshes as OBJ.
+int export_scene(const BenchScene& spec, const std::string& dir) {
+  auto write = [](const std::string& path, const std::string& text) {
+    std::FILE* f = std::fopen(path.c_str(), "wb");
+    if (!f || std::fwrite(text.data(), 1, text.size(), f) != text.size() || std::fclose(f) != 0)
+      throw std::runtime_error("cannot write " + path);
+  };
+  write(dir + "/scene.json", bench_scene_json(spec));
+  std::string meshes;
+  for (std::size_t i = 0; i < spec.objects.size(); ++i) {
+    const std::string path = dir + "/obj" + std::to_string(i) + ".obj";
+    write(path, write_obj(make_bench_mesh(spec.objects[i])));
+    meshes += " --mesh obj" + std::to_string(i) + "=" + path;
+  }
+  std::printf("wrote %s/scene.json; render it with: clshade render %s/scene.json%s -o OUT.exr\n", dir.c_str(),
+              dir.c_str(), meshes.c_str());
+  return 0;
+}
+
+// --batch-exr: the whole process from main() to the file written, for one scene.
+int batch_exr(const BenchScene& spec, const Options& opt, Clock::time_point started) {
+  GlContext context;
+  SceneBench bench(spec, opt);
+  const auto t_setup = Clock::now();
+  const std::vector<Frame> frames = bench.render_batch();
+  const auto t_render = Clock::now();
+  ExrEncodeOptions eo;
+  eo.openexr_zip = !opt.clshade_encoder;
+  Outputs outputs;
+  outputs.channels = {OutputChannel::rgba, OutputChannel::z};
+  outputs.pixel_type = PixelType::float32;
+  outputs.compression = "zip";
+  set_exr_threads(0);  // every core, for OpenEXR's pool as for clshade's chunks
+  write_exr_bytes(opt.batch_exr, encode_exr(frames, outputs, frames.size() > 1, eo));
+  const auto t_done = Clock::now();
+  std::printf("llvmpipe_bench --batch-exr %s: %zu frames %dx%d, %s encoder (%d threads): setup (context, meshes, "
+              "compile) %.0f ms, render+readback %.0f ms, encode+write %.0f ms; whole process %.0f ms wall, %.0f ms "
+              "CPU\n",
+              spec.name.c_str(), frames.size(), spec.width, spec.height,
+              opt.clshade_encoder ? "clshade (libdeflate)" : "OpenEXR's own", exr_threads(),
+              ms_since(started, t_setup), ms_since(t_setup, t_render), ms_since(t_render, t_done),
+              ms_since(started, t_done), process_cpu_ms());
+  return 0;
+}
+
 int run(int argc, char** argv) {
+  const auto started = Clock::now();
   const Options opt = parse_options(argc, argv);
   std::vector<BenchScene> scenes;
   if (opt.scenes.empty()) {
     scenes = bench_scenes();
   } else {
     for (const std::string& n : opt.scenes) scenes.push_back(find_bench_scene(n));
+  }
+  if (!opt.export_dir.empty() || !opt.batch_exr.empty()) {
+    if (scenes.size() != 1) throw std::invalid_argument("--export-scene and --batch-exr take one --scene");
+    if (!opt.export_dir.empty()) return export_scene(scenes[0], opt.export_dir);
+    setenv("LP_NUM_THREADS", "2", 0);
+    setenv("GALLIUM_DRIVER", "llvmpipe", 0);
+    return batch_exr(scenes[0], opt, started);
   }
 
   // llvmpipe reads these when the context's screen is created; keep what the caller set.

@@ -4,7 +4,7 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/remote.cpp)
   list(APPEND CLSHADE_CLIENT_SOURCES remote.cpp)
 endif()
 add_executable(clshade ${CLSHADE_CLIENT_SOURCES})
-target_link_libraries(clshade PRIVATE clshade_backend clshade_ref clshade_image clshade_scene clshade_warnings Threads::Threads)
+target_link_libraries(clshade PRIVATE clshade_backend clshade_batch clshade_ref clshade_image clshade_scene clshade_warnings Threads::Threads)
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/remote.cpp)
   target_compile_definitions(clshade PRIVATE CLSHADE_HAVE_REMOTE=1)
   # Debian's cpp-httplib is a compiled library: link it and take its compile definitions (ABI).

@@ -18,6 +18,7 @@
 
 #include "render/error.h"
 #include "render/backend.h"
+#include "render/batch_exr.h"
 #include "render/image/exr.h"
 #include "render/mesh/mesh.h"
 #include "render/image/preview.h"
@@ -82,6 +83,8 @@ options:
   --verify                  also render with the reference and compare per channel; exit 1 past
                             the tolerance (prints differing pixels, max abs and rel differences)
   --exr-threads N           EXR encoder threads (default 0: all cores)
+  --no-pipeline             render every frame, then encode them (the order before the pipeline,
+                            for comparisons; by default frame i is encoded while frame i+1 renders)
   -q, --quiet               print nothing on success
 
 glTF scenes only:
@@ -245,7 +248,7 @@ Scene load_gltf_cli(const std::string& path, const GltfCliOptions& o, const Limi
 int cmd_render(Args& a) {
   std::string scene_path, out_path, backend = "auto", cl_device;
   std::map<std::string, std::string> parts;
-  bool verify = false, quiet = false;
+  bool verify = false, quiet = false, pipelined = true;
   int exr_threads = 0;
   GltfCliOptions gltf;
   if (const char* env = std::getenv("CLSHADE_CL_DEVICE")) cl_device = env;
@@ -269,6 +272,8 @@ int cmd_render(Args& a) {
       verify = true;
     } else if (arg == "--exr-threads") {
       exr_threads = parse_int(arg, a.value(arg), 0, 256);
+    } else if (arg == "--no-pipeline") {
+      pipelined = false;
     } else if (arg == "-q" || arg == "--quiet") {
       quiet = true;
     } else if (arg == "--size") {
@@ -320,49 +325,71 @@ int cmd_render(Args& a) {
   const auto t_parsed = std::chrono::steady_clock::now();
   std::unique_ptr<Renderer> renderer = make_backend(backend, cl_device, quiet);
   PhaseTimes times;
+  set_exr_threads(exr_threads);  // 0 (the default): every core, as --help says
   const auto t1 = std::chrono::steady_clock::now();
+  auto ms = [](auto d) { return std::chrono::duration<double, std::milli>(d).count(); };
+  const char* colour = scene.outputs.pixel_type == PixelType::half ? "half" : "float";
+  const std::size_t frame_count = scene.cameras.size();
+  auto headline = [&] {
+    std::cout << "wrote " << out_path << ": " << frame_count << (scene.batch ? " part(s)" : " frame") << ", "
+              << scene.width << "x" << scene.height << ", channels " << channel_list(scene.outputs) << ", " << colour
+              << " colour, " << scene.outputs.compression << " compression\n";
+  };
+
+  if (!verify) {  // the pipeline: frame i encodes while frame i + 1 renders (render/batch_exr.h)
+    BatchExrOptions bo;
+    bo.pipelined = pipelined;
+    const BatchExrResult r = render_batch_exr(*renderer, scene, bo, &times);
+    const auto t_encoded = std::chrono::steady_clock::now();
+    write_exr_bytes(out_path, r.bytes);
+    const auto t3 = std::chrono::steady_clock::now();
+    if (!quiet) {
+      headline();
+      // Only phases that ran, each measured where it ran; the backend's own phases inside "render".
+      std::cout << "backend " << renderer->backend_name() << " on " << renderer->device_name() << "; parse+load "
+                << ms(t_parsed - t0) << " ms, backend start " << ms(t1 - t_parsed) << " ms, render " << r.render_ms
+                << " ms" << phase_list(times) << ", encode " << r.encode_ms << " ms ("
+                << clshade::exr_threads() << " threads, "
+                << (pipelined ? "overlapping the render; " + std::to_string(int(r.tail_ms + 0.5)) + " ms after it"
+                              : std::string("after the render"))
+                << "), write " << ms(t3 - t_encoded) << " ms, total " << ms(t3 - t0) << " ms\n";
+    }
+    return kExitOk;
+  }
+
   std::vector<Frame> frames = renderer->render(scene, &times);
   const auto t2 = std::chrono::steady_clock::now();
 
   int status = kExitOk;
-  if (verify) {
 #if CLSHADE_HAVE_CL
-    if (renderer->backend_name() == "reference") {
-      std::cerr << "clshade: --verify: the primary backend is already the reference; nothing to compare\n";
-      status = kExitFailure;
-    } else {
-      std::vector<Frame> ref_frames = make_reference_renderer()->render(scene, nullptr);
-      for (std::size_t i = 0; i < frames.size(); ++i) {
-        const FrameDiff diff = compare_frames(frames[i], ref_frames[i]);
-        std::cout << "verify frame " << i << ":\n" << diff.report();
-        if (!diff.ok()) status = kExitFailure;
-      }
-      std::cout << (status == kExitOk ? "verify: PASS\n" : "verify: FAIL (outside tolerance)\n");
-    }
-#else
-    std::cerr << "clshade: --verify needs the OpenCL backend, which this build lacks\n";
+  if (renderer->backend_name() == "reference") {
+    std::cerr << "clshade: --verify: the primary backend is already the reference; nothing to compare\n";
     status = kExitFailure;
-#endif
+  } else {
+    std::vector<Frame> ref_frames = make_reference_renderer()->render(scene, nullptr);
+    for (std::size_t i = 0; i < frames.size(); ++i) {
+      const FrameDiff diff = compare_frames(frames[i], ref_frames[i]);
+      std::cout << "verify frame " << i << ":\n" << diff.report();
+      if (!diff.ok()) status = kExitFailure;
+    }
+    std::cout << (status == kExitOk ? "verify: PASS\n" : "verify: FAIL (outside tolerance)\n");
   }
+#else
+  std::cerr << "clshade: --verify needs the OpenCL backend, which this build lacks\n";
+  status = kExitFailure;
+#endif
 
   const auto t_verified = std::chrono::steady_clock::now();
-  set_exr_threads(exr_threads);  // 0 (the default): every core, as --help says
   const std::vector<std::uint8_t> exr = encode_exr(frames, scene.outputs, scene.batch);
   const auto t_encoded = std::chrono::steady_clock::now();
   write_exr_bytes(out_path, exr);
   const auto t3 = std::chrono::steady_clock::now();
   if (!quiet) {
-    auto ms = [](auto d) { return std::chrono::duration<double, std::milli>(d).count(); };
-    std::cout << "wrote " << out_path << ": " << frames.size() << (scene.batch ? " part(s)" : " frame") << ", "
-              << scene.width << "x" << scene.height << ", channels " << channel_list(scene.outputs) << ", "
-              << (scene.outputs.pixel_type == PixelType::half ? "half" : "float") << " colour, "
-              << scene.outputs.compression << " compression\n";
-    // Only phases that ran, each measured where it ran; the backend's own phases inside "render".
+    headline();
     std::cout << "backend " << renderer->backend_name() << " on " << renderer->device_name() << "; parse+load "
               << ms(t_parsed - t0) << " ms, backend start " << ms(t1 - t_parsed) << " ms, render " << ms(t2 - t1)
-              << " ms" << phase_list(times);
-    if (verify) std::cout << ", verify " << ms(t_verified - t2) << " ms";
-    std::cout << ", encode " << ms(t_encoded - t_verified) << " ms (" << clshade::exr_threads() << " threads), write "
+              << " ms" << phase_list(times) << ", verify " << ms(t_verified - t2) << " ms, encode "
+              << ms(t_encoded - t_verified) << " ms (" << clshade::exr_threads() << " threads), write "
               << ms(t3 - t_encoded) << " ms\n";
   }
   return status;

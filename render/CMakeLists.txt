@@ -37,6 +37,10 @@ add_library(clshade_relight STATIC relight.cpp)
 target_link_libraries(clshade_relight PUBLIC clshade_scene PRIVATE clshade_warnings)
 target_link_libraries(clshade_ref PUBLIC clshade_scene PRIVATE clshade_warnings)
 
+# A batch rendered and encoded as a pipeline (batch_exr.h) over the backend interface.
+add_library(clshade_batch STATIC batch_exr.cpp)
+target_link_libraries(clshade_batch PUBLIC clshade_scene clshade_image PRIVATE Threads::Threads clshade_warnings)
+
 # The scenario catalogue (scenes built in code) shared by tests/cl, bench/ and the server's warm-up.
 add_library(clshade_scenarios STATIC scenarios/scenarios.cpp scenarios/bench_scenes.cpp)
 target_link_libraries(clshade_scenarios PUBLIC clshade_scene clshade_image PRIVATE clshade_warnings)

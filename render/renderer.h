@@ -3,6 +3,7 @@
 // Backends: the CPU reference (render/ref/) and the OpenCL pipeline (render/cl/cl_renderer.h).
 #pragma once
 #include <cstddef>
+#include <functional>
 #include <map>
 #include <memory>
 #include <string>
@@ -27,6 +28,10 @@ inline constexpr const char* kPhaseOrder[] = {"parse",  "prepare", "upload",    
                                               "setup",  "bin",     "raster",        "resolve",     "shade",
                                               "resolve+shade",     "render",        "readback",    "encode"};
 
+// Takes one finished frame of a render_each call: its camera index and the frame (the callee's
+// to keep, encode or recycle). May throw to stop the render (the exception leaves render_each).
+using FrameSink = std::function<void(std::size_t camera, Frame&& frame)>;
+
 class Renderer {
  public:
   virtual ~Renderer() = default;
@@ -35,6 +40,13 @@ class Renderer {
   // Renders every camera of `scene` (meshes resolved). Writes the backend and device into each
   // Frame's attributes. `times` (optional) receives the phase timings.
   virtual std::vector<Frame> render(const Scene& scene, PhaseTimes* times = nullptr) = 0;
+  // The same frames as render(), handed to `sink` one at a time in camera order as each is done,
+  // so that a caller may encode frame i while frame i + 1 renders (render/batch_exr.h). The
+  // default renders everything first; both backends override it to hand frames over as they finish.
+  virtual void render_each(const Scene& scene, const FrameSink& sink, PhaseTimes* times = nullptr) {
+    std::vector<Frame> frames = render(scene, times);
+    for (std::size_t i = 0; i < frames.size(); ++i) sink(i, std::move(frames[i]));
+  }
   // Shades `gbuffer` once per setup of `setups` (each of the G-buffer's size; no geometry: object id
   // k uses setups[i].objects[k].material), the G-buffer handed to the device once for all of them.
   // Same rules as ref::shade_gbuffer (the twin both backends are compared against); the caller has
@@ -43,7 +55,8 @@ class Renderer {
                                            const Outputs& outputs, PhaseTimes* times = nullptr) = 0;
   // Hands back frames the caller is done with (after encoding), so that a later render may reuse
   // their memory; the backend keeps at most `keep_bytes` of plane capacity and frees the rest.
-  // The default keeps nothing.
+  // The default keeps nothing. Backends allow it from another thread while render_each runs (the
+  // pipeline's encoder hands frames back that way).
   virtual void recycle(std::vector<Frame>&& frames, std::size_t keep_bytes) {
     (void)keep_bytes;
     frames.clear();

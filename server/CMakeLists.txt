@@ -34,7 +34,7 @@ add_library(clshade_server STATIC
   worker/protocol.cpp worker/wire.cpp worker/worker.cpp worker/worker_pool.cpp
   ${OPENAPI_EMBEDDED})
 target_link_libraries(clshade_server
-  PUBLIC clshade_ref clshade_relight clshade_image clshade_scene clshade_queue nlohmann_json::nlohmann_json Threads::Threads
+  PUBLIC clshade_ref clshade_relight clshade_batch clshade_image clshade_scene clshade_queue nlohmann_json::nlohmann_json Threads::Threads
   PRIVATE clshade_backend clshade_scenarios OpenSSL::Crypto clshade_warnings)
 target_compile_definitions(clshade_server PRIVATE CLSHADE_VERSION="${PROJECT_VERSION}")
 if(CLSHADE_HAVE_CL)

@@ -61,6 +61,9 @@ std::vector<Flag> flag_table() {
         [](C& c) { return &c.worker_start_timeout_s; }, 1, 86400),
       f("worker-memory-mb", Kind::integer, "address-space limit of a worker in MiB (0: none)",
         [](C& c) { return &c.worker_memory_mb; }, 0, 1 << 24),
+      f("encode-threads", Kind::integer,
+        "EXR encoder threads of each worker (0: max(1, CPUs / workers), so the workers together use each core once)",
+        [](C& c) { return &c.encode_threads; }, 0, 256),
       f("gbuffer-cache-mb", Kind::integer, "decoded G-buffers each worker keeps in memory for /v1/shade, MiB",
         [](C& c) { return &c.gbuffer_cache_mb; }, 0, 1 << 24),
       f("grace-s", Kind::real, "SIGTERM: how long in-flight work may still run",
@@ -314,6 +317,7 @@ void finalize_server_config(ServerConfig& c) {
     c.workers = n;
   }
   if (c.max_queue == 0) c.max_queue = 2 * c.workers;
+  if (c.encode_threads == 0) c.encode_threads = std::max(1, std::max(1, available_cpus()) / c.workers);
   if (!c.queue.empty()) {
     try {
       (void)parse_redis_url(c.queue);

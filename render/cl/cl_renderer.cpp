@@ -82,6 +82,7 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   std::string backend_name() const override { return "opencl"; }
   std::string device_name() const override { return ctx_.device().name; }
   std::vector<Frame> render(const Scene& scene, PhaseTimes* times) override;
+  void render_each(const Scene& scene, const FrameSink& sink, PhaseTimes* times) override;
   std::vector<Frame> shade_gbuffer(const GBuffer& gbuffer, const std::vector<FrameSetup>& setups,
                                    const Outputs& outputs, PhaseTimes* times) override;
   void recycle(std::vector<Frame>&& frames, std::size_t keep_bytes) override {
@@ -156,27 +157,35 @@ void ClRendererImpl::upload_meshes(const Scene& scene) {
 }
 
 std::vector<Frame> ClRendererImpl::render(const Scene& scene, PhaseTimes* times) {
+  std::vector<Frame> frames;
+  frames.reserve(scene.cameras.size());
+  render_each(scene, [&](std::size_t, Frame&& f) { frames.push_back(std::move(f)); }, times);
+  return frames;
+}
+
+// Each frame is complete when render_frame returns (Readback::flush finishes the queue after the
+// last band), so it goes to the sink at once; the sink runs with the renderer locked.
+void ClRendererImpl::render_each(const Scene& scene, const FrameSink& sink, PhaseTimes* times) {
   std::lock_guard<std::mutex> lock(mutex_);  // one render at a time: the buffers are shared state
   commands_.clear();
   readback_.clear();  // a previous call that threw may have left some
   verbose_frame_ = true;
-  std::vector<Frame> frames(scene.cameras.size());
-  for (auto& f : frames) f = pool_.take();
   try {
     upload_meshes(scene);
     for (std::size_t i = 0; i < scene.cameras.size(); ++i) {
+      Frame frame = pool_.take();
       auto t0 = Clock::now();
       FrameSetup fs = prepare_frame(scene, i);
       commands_.add_host_ms("prepare", ms_since(t0));
-      render_frame(fs, scene.outputs, frames[i]);
+      render_frame(fs, scene.outputs, frame);
+      ctx_.queue().finish();
+      sink(i, std::move(frame));
     }
-    ctx_.queue().finish();
     if (times) commands_.collect(*times);
   } catch (const cl::Error& e) {
     throw ClError("clshade: OpenCL render failed: " + cl_error_message(e));
   }
   commands_.clear();
-  return frames;
 }
 
 // The pass-through planes of a relit frame (Z, N, P, id as the G-buffer has them; the "empty"

@@ -707,13 +707,21 @@ exr_zip::PartSource zip_source(const Frame& f, const Imf::Header& h, const Outpu
   return src;
 }
 
-std::vector<std::uint8_t> encode_zip_core(const std::vector<Frame>& frames, const Outputs& outputs, bool multipart,
-                                          std::vector<PartData>& parts, Imf::Compression compression, int level) {
-  const int lines = compression == Imf::ZIP_COMPRESSION ? exr_zip::kZipLines : exr_zip::kZipsLines;
+std::vector<exr_zip::PartSource> zip_sources(const std::vector<const Frame*>& frames, const Outputs& outputs,
+                                             const std::vector<PartData>& parts) {
   std::vector<exr_zip::PartSource> sources;
-  for (std::size_t i = 0; i < frames.size(); ++i) sources.push_back(zip_source(frames[i], parts[i].header, outputs));
-  const auto chunks = exr_zip::compress_parts(sources, lines, level, resolved_threads(g_exr_threads.load()));
+  for (std::size_t i = 0; i < frames.size(); ++i) sources.push_back(zip_source(*frames[i], parts[i].header, outputs));
+  return sources;
+}
 
+int zip_lines(Imf::Compression compression) {
+  return compression == Imf::ZIP_COMPRESSION ? exr_zip::kZipLines : exr_zip::kZipsLines;
+}
+
+// The file from the parts' headers and their compressed chunks (chunks[p][c]), written by OpenEXRCore.
+std::vector<std::uint8_t> write_zip_core(const std::vector<PartData>& parts,
+                                         const std::vector<std::vector<std::vector<std::uint8_t>>>& chunks,
+                                         bool multipart, int lines) {
   std::vector<std::uint8_t> bytes;
   std::size_t total = 0;
   for (const auto& part : chunks)
@@ -739,6 +747,42 @@ std::vector<std::uint8_t> encode_zip_core(const std::vector<Frame>& frames, cons
   return bytes;
 }
 
+// Library errors other than runtime_error / bad_alloc become "EXR: encoding failed: ...".
+template <class F>
+auto rethrow_as_encode_error(F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const std::bad_alloc&) {
+    throw;
+  } catch (const std::runtime_error&) {
+    throw;
+  } catch (const std::exception& e) {
+    throw std::runtime_error(std::string("EXR: encoding failed: ") + e.what());
+  }
+}
+
+// What encode_exr and ExrBatchWriter refuse before looking at a frame.
+Imf::Compression check_encode_request(std::size_t frames, const Outputs& outputs, bool multipart,
+                                      const ExrEncodeOptions& options) {
+  if (frames == 0) throw std::invalid_argument("EXR: no frames to encode");
+  if (!multipart && frames != 1)
+    throw std::invalid_argument("EXR: a single-part file holds one frame, got " + std::to_string(frames));
+  if (outputs.channels.empty()) throw std::invalid_argument("EXR: no output channels requested");
+  const Imf::Compression compression = compression_from_name(outputs.compression);
+  if (frames > 9999) throw std::invalid_argument("EXR: at most 9999 frames per file");
+  if (options.zip_level < 1 || options.zip_level > 12)
+    throw std::invalid_argument("EXR: zip level " + std::to_string(options.zip_level) + " is outside 1..12");
+  return compression;
+}
+
+void name_part(PartData& part, std::size_t index, bool multipart) {
+  if (!multipart) return;
+  char name[32];
+  std::snprintf(name, sizeof name, "frame%04zu", index);
+  part.header.setName(name);
+  part.header.setType(Imf::SCANLINEIMAGE);
+}
+
 }  // namespace
 
 const std::vector<std::string>& exr_compression_names() {
@@ -752,44 +796,31 @@ const std::vector<std::string>& exr_compression_names() {
 
 std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Outputs& outputs, bool multipart,
                                      const ExrEncodeOptions& options) {
-  if (frames.empty()) throw std::invalid_argument("EXR: no frames to encode");
-  if (!multipart && frames.size() != 1)
-    throw std::invalid_argument("EXR: a single-part file holds one frame, got " + std::to_string(frames.size()));
-  if (outputs.channels.empty()) throw std::invalid_argument("EXR: no output channels requested");
-  const Imf::Compression compression = compression_from_name(outputs.compression);
+  const Imf::Compression compression = check_encode_request(frames.size(), outputs, multipart, options);
   for (std::size_t i = 0; i < frames.size(); ++i) {
     check_frame(frames[i], i, outputs);
     if (frames[i].width != frames[0].width || frames[i].height != frames[0].height)
       throw std::invalid_argument("EXR: frame " + std::to_string(i) + " differs in size from frame 0 (a multi-part "
                                   "file shares one display window)");
   }
-  if (frames.size() > 9999) throw std::invalid_argument("EXR: at most 9999 frames per file");
-
-  if (options.zip_level < 1 || options.zip_level > 12)
-    throw std::invalid_argument("EXR: zip level " + std::to_string(options.zip_level) + " is outside 1..12");
 
   const bool zip = compression == Imf::ZIP_COMPRESSION || compression == Imf::ZIPS_COMPRESSION;
   const bool ours = zip && !options.openexr_zip;
   std::vector<PartData> parts(frames.size());
   for (std::size_t i = 0; i < frames.size(); ++i) {
     build_part(parts[i], frames[i], outputs, compression, !ours);
-    if (multipart) {
-      char name[32];
-      std::snprintf(name, sizeof name, "frame%04zu", i);
-      parts[i].header.setName(name);
-      parts[i].header.setType(Imf::SCANLINEIMAGE);
-    }
+    name_part(parts[i], i, multipart);
   }
   if (ours) {
-    try {
-      return encode_zip_core(frames, outputs, multipart, parts, compression, options.zip_level);
-    } catch (const std::bad_alloc&) {
-      throw;
-    } catch (const std::runtime_error&) {
-      throw;
-    } catch (const std::exception& e) {
-      throw std::runtime_error(std::string("EXR: encoding failed: ") + e.what());
-    }
+    return rethrow_as_encode_error([&] {
+      std::vector<const Frame*> all;
+      for (const Frame& f : frames) all.push_back(&f);
+      const int lines = zip_lines(compression);
+      // One call for every chunk of every part: a batch of small frames still fills every thread.
+      const auto chunks = exr_zip::compress_parts(zip_sources(all, outputs, parts), lines, options.zip_level,
+                                                  resolved_threads(g_exr_threads.load()));
+      return write_zip_core(parts, chunks, multipart, lines);
+    });
   }
   ensure_openexr_pool();
 
@@ -823,6 +854,88 @@ std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Out
     throw std::runtime_error(std::string("EXR: encoding failed: ") + e.what());
   }
   return bytes;
+}
+
+struct ExrBatchWriter::Impl {
+  Outputs outputs;
+  bool multipart = false;
+  ExrEncodeOptions options;
+  Imf::Compression compression = Imf::ZIP_COMPRESSION;
+  bool ours = false;                      // ZIP/ZIPS compressed here as frames come
+  std::vector<PartData> parts;            // ours: each added frame's header
+  std::vector<std::vector<std::vector<std::uint8_t>>> chunks;  // ours: chunks[part][chunk]
+  std::vector<Frame> kept;                // not ours: the frames, for encode_exr at finish()
+  std::vector<bool> added;
+  int width = 0, height = 0;              // of the first frame added
+  std::size_t first = 0;
+  bool finished = false;
+};
+
+ExrBatchWriter::ExrBatchWriter(const Outputs& outputs, bool multipart, std::size_t frame_count,
+                               const ExrEncodeOptions& options)
+    : impl_(std::make_unique<Impl>()) {
+  Impl& m = *impl_;
+  m.compression = check_encode_request(frame_count, outputs, multipart, options);
+  m.outputs = outputs;
+  m.multipart = multipart;
+  m.options = options;
+  m.ours = (m.compression == Imf::ZIP_COMPRESSION || m.compression == Imf::ZIPS_COMPRESSION) && !options.openexr_zip;
+  m.added.assign(frame_count, false);
+  if (m.ours) {
+    m.parts.resize(frame_count);
+    m.chunks.resize(frame_count);
+  } else {
+    m.kept.resize(frame_count);
+  }
+}
+
+ExrBatchWriter::~ExrBatchWriter() = default;
+
+bool ExrBatchWriter::keeps_frames() const { return !impl_->ours; }
+
+Frame ExrBatchWriter::add(std::size_t index, Frame&& frame) {
+  Impl& m = *impl_;
+  if (m.finished) throw std::logic_error("EXR: ExrBatchWriter::add after finish");
+  if (index >= m.added.size())
+    throw std::invalid_argument("EXR: frame " + std::to_string(index) + " of a file of " +
+                                std::to_string(m.added.size()));
+  if (m.added[index]) throw std::invalid_argument("EXR: frame " + std::to_string(index) + " added twice");
+  check_frame(frame, index, m.outputs);
+  const bool first = std::find(m.added.begin(), m.added.end(), true) == m.added.end();
+  if (first) {
+    m.width = frame.width;
+    m.height = frame.height;
+    m.first = index;
+  } else if (frame.width != m.width || frame.height != m.height) {
+    throw std::invalid_argument("EXR: frame " + std::to_string(index) + " differs in size from frame " +
+                                std::to_string(m.first) + " (a multi-part file shares one display window)");
+  }
+  if (!m.ours) {
+    m.kept[index] = std::move(frame);
+    m.added[index] = true;
+    return Frame{};
+  }
+  rethrow_as_encode_error([&] {
+    PartData& part = m.parts[index];
+    build_part(part, frame, m.outputs, m.compression, false);
+    name_part(part, index, m.multipart);
+    auto chunks = exr_zip::compress_parts({zip_source(frame, part.header, m.outputs)}, zip_lines(m.compression),
+                                          m.options.zip_level, resolved_threads(g_exr_threads.load()));
+    m.chunks[index] = std::move(chunks[0]);
+    return 0;
+  });
+  m.added[index] = true;
+  return std::move(frame);
+}
+
+std::vector<std::uint8_t> ExrBatchWriter::finish() {
+  Impl& m = *impl_;
+  if (m.finished) throw std::logic_error("EXR: ExrBatchWriter::finish called twice");
+  for (std::size_t i = 0; i < m.added.size(); ++i)
+    if (!m.added[i]) throw std::invalid_argument("EXR: frame " + std::to_string(i) + " was never added");
+  m.finished = true;
+  if (!m.ours) return encode_exr(m.kept, m.outputs, m.multipart, m.options);
+  return rethrow_as_encode_error([&] { return write_zip_core(m.parts, m.chunks, m.multipart, zip_lines(m.compression)); });
 }
 
 void write_exr_file(const std::string& path, const std::vector<Frame>& frames, const Outputs& outputs,

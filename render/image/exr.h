@@ -3,6 +3,7 @@
 #pragma once
 #include <cstdint>
 #include <map>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -29,6 +30,32 @@ std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Out
                                      const ExrEncodeOptions& options = {});
 void write_exr_file(const std::string& path, const std::vector<Frame>& frames, const Outputs& outputs,
                     bool multipart);
+// A file built one frame at a time, for a pipelined batch (render/batch_exr.h): add() encodes a
+// frame as soon as it is rendered, finish() writes the headers, offset tables and chunks once. The
+// bytes are those encode_exr makes of the same frames with the same arguments (tests/image/exr_test).
+// ZIP/ZIPS: add() compresses the frame's chunks (exr_threads() threads) and hands the frame back,
+// only its compressed chunks stay; other compressions: add() keeps the frame and finish() encodes
+// them all with OpenEXR's own writer, as encode_exr does.
+class ExrBatchWriter {
+ public:
+  // Throws std::invalid_argument for what encode_exr refuses before looking at a frame.
+  ExrBatchWriter(const Outputs& outputs, bool multipart, std::size_t frame_count, const ExrEncodeOptions& options = {});
+  ~ExrBatchWriter();
+  ExrBatchWriter(const ExrBatchWriter&) = delete;
+  ExrBatchWriter& operator=(const ExrBatchWriter&) = delete;
+  // Frame `index` (< frame_count, each once, any order). Returns the frame, planes intact (to recycle),
+  // when the writer no longer needs it, or an empty Frame when it keeps it until finish().
+  // Throws std::invalid_argument for a frame encode_exr would refuse.
+  Frame add(std::size_t index, Frame&& frame);
+  // The file; every frame must have been added. Call once.
+  std::vector<std::uint8_t> finish();
+  bool keeps_frames() const;  // add() keeps frames (a compression other than ZIP/ZIPS, or options.openexr_zip)
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
 // Writes bytes encode_exr made to `path` (what write_exr_file does after encoding); throws
 // std::runtime_error naming the path.
 void write_exr_bytes(const std::string& path, const std::vector<std::uint8_t>& bytes);

@@ -472,6 +472,10 @@ class ReferenceRenderer final : public Renderer {
   std::string device_name() const override { return "cpu (clshade::ref, single-threaded)"; }
   std::vector<Frame> render(const Scene& scene, PhaseTimes* times) override {
     std::vector<Frame> frames;
+    render_each(scene, [&](std::size_t, Frame&& f) { frames.push_back(std::move(f)); }, times);
+    return frames;
+  }
+  void render_each(const Scene& scene, const FrameSink& sink, PhaseTimes* times) override {
     double total_ms = 0;
     for (std::size_t c = 0; c < scene.cameras.size(); ++c) {
       const auto t0 = std::chrono::steady_clock::now();
@@ -479,11 +483,10 @@ class ReferenceRenderer final : public Renderer {
       Frame f = ref::render_frame(setup, scene.outputs);
       f.attributes["backend"] = backend_name();
       f.attributes["device"] = device_name();
-      frames.push_back(std::move(f));
       total_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      sink(c, std::move(f));
     }
     if (times) (*times)["render"] += total_ms;  // the reference does not split its phases
-    return frames;
   }
   std::vector<Frame> shade_gbuffer(const GBuffer& gbuffer, const std::vector<FrameSetup>& setups,
                                    const Outputs& outputs, PhaseTimes* times) override {

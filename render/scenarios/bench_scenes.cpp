@@ -132,6 +132,15 @@ std::vector<BenchScene> bench_scenes() {
   tt.camera.turntable_frames = 64;
   s.push_back(tt);
 
+  // Issue 9's turntable: 32 cameras around a 20k-triangle blob (make_blob(1, 128, 80) = 20224),
+  // the scene of its "whole clshade render process vs llvmpipe writing the same EXR" figure.
+  BenchScene t20 = tt;
+  t20.name = "turntable20k";
+  t20.description = "32 cameras around blob 20k tris + ground, 512x512, 4 mixed lights";
+  t20.objects = {MeshSpec{Shape::blob, 1.0f, 0, 128, 80, {0, 0, 0}, "default"}, ground};
+  t20.camera.turntable_frames = 32;
+  s.push_back(t20);
+
   // The turntable of the 5k bunny itself: the scene behind the issue's quoted llvmpipe figure
   // (10.6-10.9 ms per frame), kept so both readings of "turntable" can be compared.
   BenchScene tb = tt;
@@ -164,6 +173,72 @@ Mesh make_bench_mesh(const MeshSpec& m) {
 
 // The contract Scene for `b`: meshes generated and resolved, one camera (or turntable_frames
 // cameras, batch = true), lights and materials copied, outputs rgba + z in float.
+// The turntable's camera i: eye0 orbited about +y through target by 360 * i / frames degrees.
+glm::dvec3 orbit_eye(const CameraSpec& c, int i, int frames) {
+  const glm::dvec3 eye0(c.eye[0], c.eye[1], c.eye[2]), target(c.target[0], c.target[1], c.target[2]);
+  const double a = 2.0 * std::numbers::pi * i / frames;  // orbit angle about +y through target
+  const glm::dvec3 r = eye0 - target;
+  return target + glm::dvec3(std::cos(a) * r.x + std::sin(a) * r.z, r.y, -std::sin(a) * r.x + std::cos(a) * r.z);
+}
+
+std::string bench_scene_json(const BenchScene& b) {
+  std::string j;
+  char buf[256];
+  auto num = [&](double v) {
+    std::snprintf(buf, sizeof buf, "%.17g", v);
+    return std::string(buf);
+  };
+  auto vec = [&](const auto* v, int n) {
+    std::string s = "[";
+    for (int i = 0; i < n; ++i) s += (i ? ", " : "") + num(double(v[i]));
+    return s + "]";
+  };
+  j += "{\n  \"width\": " + std::to_string(b.width) + ", \"height\": " + std::to_string(b.height) + ",\n";
+  j += "  \"ambient\": " + vec(b.ambient, 3) + ",\n";
+  for (const auto& [name, mode] : {std::pair<const char*, ShadingMode>{"phong", ShadingMode::phong},
+                                   {"blinn_phong", ShadingMode::blinn_phong}, {"gouraud", ShadingMode::gouraud},
+                                   {"flat", ShadingMode::flat}})
+    if (mode == b.shading) j += std::string("  \"shading\": \"") + name + "\",\n";
+  j += "  \"cameras\": [\n";
+  const CameraSpec& c = b.camera;
+  for (int i = 0; i < b.frame_count(); ++i) {
+    const glm::dvec3 e = orbit_eye(c, i, b.frame_count());
+    const double eye[3] = {e.x, e.y, e.z};
+    j += "    {\"eye\": " + vec(eye, 3) + ", \"target\": " + vec(c.target, 3) + ", \"up\": " + vec(c.up, 3) +
+         ", \"projection\": \"perspective\", \"fovy\": " + num(c.fovy) + ", \"near\": " + num(c.near) +
+         ", \"far\": " + num(c.far) + "}" + (i + 1 < b.frame_count() ? ",\n" : "\n");
+  }
+  j += "  ],\n  \"lights\": [\n";
+  for (std::size_t i = 0; i < b.lights.size(); ++i) {
+    const LightSpec& l = b.lights[i];
+    j += std::string("    {\"type\": \"") + light_type_name(l.type) + "\", \"color\": " + vec(l.color, 3) +
+         ", \"intensity\": " + num(l.intensity);
+    if (l.type != LightType::directional)
+      j += ", \"position\": " + vec(l.position, 3) + ", \"attenuation\": " + vec(l.attenuation, 3);
+    if (l.type == LightType::directional || l.type == LightType::spot) j += ", \"direction\": " + vec(l.direction, 3);
+    if (l.type == LightType::spot) j += ", \"exponent\": " + num(l.exponent) + ", \"cutoff\": " + num(l.cutoff);
+    if (l.type == LightType::area)
+      j += ", \"u\": " + vec(l.u, 3) + ", \"v\": " + vec(l.v, 3) + ", \"samples\": " + std::to_string(l.samples);
+    j += std::string("}") + (i + 1 < b.lights.size() ? ",\n" : "\n");
+  }
+  j += "  ],\n  \"materials\": {\n";
+  for (std::size_t i = 0; i < b.materials.size(); ++i) {
+    const MaterialSpec& m = b.materials[i];
+    j += std::string("    \"") + m.name + "\": {\"ka\": " + vec(m.ka, 3) + ", \"kd\": " + vec(m.kd, 3) +
+         ", \"ks\": " + vec(m.ks, 3) + ", \"shininess\": " + num(m.shininess) + "}" +
+         (i + 1 < b.materials.size() ? ",\n" : "\n");
+  }
+  j += "  },\n  \"objects\": [\n";
+  for (std::size_t i = 0; i < b.objects.size(); ++i) {
+    const MeshSpec& m = b.objects[i];
+    j += "    {\"mesh\": \"part:obj" + std::to_string(i) + "\", \"material\": \"" + m.material +
+         "\", \"translation\": " + vec(m.translation, 3) + "}" + (i + 1 < b.objects.size() ? ",\n" : "\n");
+  }
+  j += "  ],\n  \"outputs\": {\"channels\": [\"rgba\", \"z\"], \"pixel_type\": \"float\", \"compression\": "
+       "\"zip\"}\n}\n";
+  return j;
+}
+
 Scene build_bench_scene(const BenchScene& b) {
   auto v3 = [](const float a[3]) { return glm::dvec3(a[0], a[1], a[2]); };
   Scene s;
@@ -199,17 +274,11 @@ Scene build_bench_scene(const BenchScene& b) {
     s.lights.push_back(l);
   }
   const CameraSpec& c = b.camera;
-  const glm::dvec3 eye0 = v3(c.eye), target = v3(c.target), up = v3(c.up);
+  const glm::dvec3 target = v3(c.target), up = v3(c.up);
   const Projection proj = perspective_projection(c.fovy, static_cast<double>(b.width) / static_cast<double>(b.height),
                                                  c.near, c.far);
   const int frames = b.frame_count();
-  for (int i = 0; i < frames; ++i) {
-    const double a = 2.0 * std::numbers::pi * i / frames;  // orbit angle about +y through target
-    const glm::dvec3 r = eye0 - target;
-    const glm::dvec3 eye = target + glm::dvec3(std::cos(a) * r.x + std::sin(a) * r.z, r.y,
-                                               -std::sin(a) * r.x + std::cos(a) * r.z);
-    s.cameras.push_back(look_camera(eye, target, proj, up));
-  }
+  for (int i = 0; i < frames; ++i) s.cameras.push_back(look_camera(orbit_eye(c, i, frames), target, proj, up));
   s.batch = c.turntable_frames > 0;
   s.outputs.channels = {OutputChannel::rgba, OutputChannel::z};
   s.outputs.pixel_type = PixelType::float32;

@@ -140,5 +140,10 @@ Mesh make_bench_mesh(const MeshSpec& m);
 // The contract Scene for `b`: meshes generated and resolved, one camera (or turntable_frames
 // cameras, batch = true), lights and materials copied, outputs rgba + z in float.
 Scene build_bench_scene(const BenchScene& b);
+// The same scene as contract JSON (docs/scene.md) for `clshade render`, always a batch of
+// "cameras" (a one-camera scene is a one-part file), object i's mesh as
+// "part:obj<i>" (give --mesh obj<i>=FILE with write_obj(make_bench_mesh(b.objects[i]))), outputs
+// rgba + z, float, zip. The turntable's eyes are printed with 17 digits: the same doubles.
+std::string bench_scene_json(const BenchScene& b);
 
 }  // namespace clshade::scenarios

@@ -251,6 +251,7 @@ json to_json(const InitRequest& r) {
           {"test_hooks", r.test_hooks},
           {"memory_limit_bytes", r.memory_limit_bytes},
           {"gbuffer_cache_bytes", r.gbuffer_cache_bytes},
+          {"encode_threads", r.encode_threads},
           {"drake", {{"lights", r.drake.lights},
                      {"depth", r.drake.depth},
                      {"cache_entries", r.drake.cache_entries},
@@ -267,6 +268,8 @@ bool from_json(const json& j, InitRequest& out, std::string& why) {
     r.test_hooks = f.boolean("test_hooks");
     r.memory_limit_bytes = f.u64("memory_limit_bytes");
     r.gbuffer_cache_bytes = f.u64("gbuffer_cache_bytes");
+    r.encode_threads = int(f.i64("encode_threads"));
+    if (r.encode_threads < 0 || r.encode_threads > 256) malformed("/encode_threads", "must be 0..256");
     const Fields d(f.at("drake"), "/drake");
     r.drake.lights = d.str("lights");
     r.drake.depth = d.str("depth");

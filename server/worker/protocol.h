@@ -64,6 +64,7 @@ struct InitRequest {
   bool test_hooks = false;
   std::uint64_t memory_limit_bytes = 0;  // 0: no address-space limit
   std::uint64_t gbuffer_cache_bytes = 512ull << 20;  // decoded G-buffers a worker keeps (LRU)
+  int encode_threads = 0;  // EXR encoder threads (set_exr_threads; 0: every core)
 };
 
 // --- mesh_import: payload = the uploaded file; reply payload = the store's binary mesh ----------

@@ -20,6 +20,7 @@
 #include <unistd.h>
 
 #include "render/error.h"
+#include "render/batch_exr.h"
 #include "render/image/exr.h"
 #include "render/image/preview.h"
 #include "render/relight.h"
@@ -301,19 +302,31 @@ Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, co
     target = &one;
   }
   PhaseTimes times;
-  std::vector<Frame> frames = w.renderer->render(*target, &times);
-  const auto t2 = std::chrono::steady_clock::now();
   Out<proto::RenderReply> out;
-  out.payload = encode_image(frames, target->outputs, target->batch, req.accept);
-  const auto t3 = std::chrono::steady_clock::now();
   auto& r = out.reply;
+  std::size_t frame_count = 0;
+  if (req.accept == proto::ImageEncoding::exr) {
+    // Pipelined: frame i encodes while frame i + 1 renders; "encode" is the encoder's own time,
+    // which overlaps the backend's phases in a batch (docs/api.md, Server-Timing).
+    BatchExrOptions bo;
+    bo.recycle_bytes = frame_pool_bytes(w);  // the frames go back to the pool as they are encoded
+    BatchExrResult b = render_batch_exr(*w.renderer, *target, bo, &times);
+    out.payload = to_string(b.bytes);
+    r.timings["encode"] = b.encode_ms;
+    frame_count = b.frames;
+  } else {
+    std::vector<Frame> frames = w.renderer->render(*target, &times);
+    const auto t2 = std::chrono::steady_clock::now();
+    out.payload = encode_image(frames, target->outputs, target->batch, req.accept);
+    r.timings["encode"] = Ms(std::chrono::steady_clock::now() - t2).count();
+    frame_count = frames.size();
+    w.renderer->recycle(std::move(frames), frame_pool_bytes(w));  // the next request's frames reuse this memory
+  }
   r.timings["parse"] = Ms(t1 - t0).count();
   for (const auto& [phase, ms] : times) r.timings[phase] = ms;
-  r.timings["encode"] = Ms(t3 - t2).count();
-  r.frames = frames.size();
-  r.triangles = scene_triangles(*target) * frames.size();
-  r.pixels = std::uint64_t(target->width) * std::uint64_t(target->height) * frames.size();
-  w.renderer->recycle(std::move(frames), frame_pool_bytes(w));  // the next request's frames reuse this memory
+  r.frames = frame_count;
+  r.triangles = scene_triangles(*target) * frame_count;
+  r.pixels = std::uint64_t(target->width) * std::uint64_t(target->height) * frame_count;
   r.backend = w.renderer->backend_name();
   r.device = w.renderer->device_name();
   r.encoding = req.accept;
@@ -570,6 +583,7 @@ void start(Worker& w, const WireMessage& message) {
   w.memory_limit = init.memory_limit_bytes;
   w.gbuffers.max_bytes = init.gbuffer_cache_bytes;
   apply_memory_limit(w.memory_limit);
+  set_exr_threads(init.encode_threads);  // the server's default: max(1, CPUs / workers)
   BackendChoice backend;
   backend.backend = init.backend;
   backend.cl_device = init.cl_device;

@@ -329,6 +329,58 @@ TEST(ExrMultiPart, BatchPartNamesAndContents) {
   EXPECT_EQ(inspect_exr(encode_exr({frames[0]}, kAllFloat, false)).at(0).name, "");
 }
 
+// ExrBatchWriter (the pipeline's writer) makes the bytes encode_exr makes of the same frames, for
+// every compression, both colour types, a packed-half frame, frames added out of order, a batch
+// and a single part; and it keeps frames only where the compression is not ours.
+TEST(ExrBatchWriter, SameBytesAsEncodeExr) {
+  for (const std::string& name : exr_compression_names()) {
+    for (PixelType pt : {PixelType::half, PixelType::float32}) {
+      SCOPED_TRACE(name + (pt == PixelType::half ? " half" : " float"));
+      const Outputs o = with(kAllFloat, pt, name);
+      std::vector<Frame> frames;
+      for (unsigned i = 0; i < 3; ++i) frames.push_back(make_frame(19, 37, 40 + i, name != "dwaa" && name != "dwab"));
+      if (pt == PixelType::half) {  // frame 1 as the device packs it: binary16 colour planes only
+        for (float v : frames[1].rgba) frames[1].rgba_half.push_back(Imath::half(v).bits());
+        for (float v : frames[1].albedo) frames[1].albedo_half.push_back(Imath::half(v).bits());
+        frames[1].rgba.clear();
+        frames[1].albedo.clear();
+      }
+      const std::vector<std::uint8_t> want = encode_exr(frames, o, true);
+      ExrBatchWriter w(o, true, frames.size());
+      for (std::size_t i : {std::size_t(2), std::size_t(0), std::size_t(1)}) {
+        Frame copy = frames[i];
+        const Frame back = w.add(i, std::move(copy));
+        if (w.keeps_frames()) EXPECT_EQ(back.width, 0);
+        else EXPECT_TRUE(bits_equal(back.z, frames[i].z));  // handed back whole, for recycling
+      }
+      EXPECT_EQ(w.keeps_frames(), name != "zip" && name != "zips");
+      EXPECT_TRUE(w.finish() == want);
+      ExrBatchWriter single(o, false, 1);
+      single.add(0, Frame(frames[0]));
+      EXPECT_TRUE(single.finish() == encode_exr({frames[0]}, o, false));
+    }
+  }
+}
+
+TEST(ExrBatchWriter, RefusesWhatEncodeExrRefuses) {
+  const Frame f = make_frame(4, 3, 5);
+  EXPECT_THROW(ExrBatchWriter(with(kAllFloat, PixelType::half, "lzw"), true, 2), std::invalid_argument);
+  EXPECT_THROW(ExrBatchWriter(kAllFloat, false, 2), std::invalid_argument);  // single part: one frame
+  EXPECT_THROW(ExrBatchWriter(kAllFloat, true, 0), std::invalid_argument);
+  ExrEncodeOptions bad_level;
+  bad_level.zip_level = 13;
+  EXPECT_THROW(ExrBatchWriter(kAllFloat, true, 1, bad_level), std::invalid_argument);
+  ExrBatchWriter w(kAllFloat, true, 2);
+  EXPECT_THROW(w.add(2, Frame(f)), std::invalid_argument);  // no such part
+  Frame bad = f;
+  bad.normal.pop_back();
+  EXPECT_THROW(w.add(0, std::move(bad)), std::invalid_argument);
+  w.add(0, Frame(f));
+  EXPECT_THROW(w.add(0, Frame(f)), std::invalid_argument);              // twice
+  EXPECT_THROW(w.add(1, make_frame(5, 3, 6)), std::invalid_argument);  // another size
+  EXPECT_THROW(w.finish(), std::invalid_argument);                      // frame 1 never added
+}
+
 TEST(ExrHeader, AttributesAndMatrices) {
   const Frame f = make_frame(5, 5, 20);
   const auto bytes = encode_exr({f}, kAllFloat, true);

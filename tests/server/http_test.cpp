@@ -464,6 +464,18 @@ TEST(ServerConfig, FlagsEnvironmentAndErrors) {
   ServerConfig bad = parse_server_config({"--listen", "localhost"}, nullptr);
   EXPECT_THROW(finalize_server_config(bad), std::invalid_argument);
   EXPECT_NE(server_config_help().find("CLSHADE_RENDER_TIMEOUT_S"), std::string::npos);
+  // Encoder threads per worker: by default the workers share the CPUs (one each past one per CPU).
+  ServerConfig many = parse_server_config({"--workers", "256"}, nullptr);
+  finalize_server_config(many);
+  EXPECT_EQ(many.encode_threads, 1);
+  ServerConfig one = parse_server_config({"--workers", "1"}, nullptr);
+  finalize_server_config(one);
+  EXPECT_GE(one.encode_threads, 1);
+  EXPECT_GE(one.encode_threads, many.encode_threads);
+  ServerConfig given = parse_server_config({"--workers", "256", "--encode-threads", "3"}, nullptr);
+  finalize_server_config(given);
+  EXPECT_EQ(given.encode_threads, 3);
+  EXPECT_THROW(parse_server_config({"--encode-threads", "-1"}, nullptr), std::invalid_argument);
 }
 
 TEST(Routes, MatchNotFoundAndMethodNotAllowed) {

@@ -1,0 +1,135 @@
+// render_batch_exr (batch_exr.h): a bounded hand-over between the render thread (Renderer::render_each's
+// sink) and one encoder thread, both guarded by one mutex and one condition variable.
+#include "render/batch_exr.h"
+
+#include <algorithm>
+#include <chrono>
+#include <condition_variable>
+#include <deque>
+#include <exception>
+#include <mutex>
+#include <thread>
+#include <utility>
+
+#include "render/image/frame_pool.h"
+
+namespace clshade {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms_between(Clock::time_point a, Clock::time_point b) {
+  return std::chrono::duration<double, std::milli>(b - a).count();
+}
+
+void give_back(Renderer& r, Frame&& f, std::size_t recycle_bytes) {
+  if (FramePool::capacity_bytes(f) == 0) return;  // the writer kept it
+  const std::size_t keep = recycle_bytes ? recycle_bytes : (kMaxFramesInFlight + 1) * FramePool::capacity_bytes(f);
+  std::vector<Frame> back;
+  back.push_back(std::move(f));
+  r.recycle(std::move(back), keep);
+}
+
+}  // namespace
+
+BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const BatchExrOptions& options,
+                                PhaseTimes* times) {
+  ExrBatchWriter writer(scene.outputs, scene.batch, scene.cameras.size(), options.encode);
+  BatchExrResult out;
+  out.frames = scene.cameras.size();
+  const auto t0 = Clock::now();
+
+  if (!options.pipelined) {
+    std::vector<Frame> frames = renderer.render(scene, times);
+    const auto t1 = Clock::now();
+    out.render_ms = ms_between(t0, t1);
+    for (std::size_t i = 0; i < frames.size(); ++i) give_back(renderer, writer.add(i, std::move(frames[i])), options.recycle_bytes);
+    out.bytes = writer.finish();
+    out.encode_ms = out.tail_ms = ms_between(t1, Clock::now());
+    out.max_in_flight = frames.size();
+    return out;
+  }
+
+  std::mutex m;
+  std::condition_variable cv;
+  std::deque<std::pair<std::size_t, Frame>> queue;
+  std::size_t in_flight = 0;  // queued + being encoded
+  bool closed = false;        // no more frames will come
+  bool abandon = false;       // the render failed: drop what is queued
+  std::exception_ptr failure;  // the encoder's
+  double encode_ms = 0;
+
+  std::thread encoder([&] {
+    for (;;) {
+      std::pair<std::size_t, Frame> item;
+      {
+        std::unique_lock<std::mutex> lock(m);
+        cv.wait(lock, [&] { return !queue.empty() || closed; });
+        if (queue.empty()) return;
+        item = std::move(queue.front());
+        queue.pop_front();
+      }
+      bool skip;
+      {
+        std::lock_guard<std::mutex> lock(m);
+        skip = abandon || failure;
+      }
+      if (!skip) {
+        try {
+          const auto a = Clock::now();
+          Frame back = writer.add(item.first, std::move(item.second));
+          encode_ms += ms_between(a, Clock::now());
+          give_back(renderer, std::move(back), options.recycle_bytes);
+        } catch (...) {
+          std::lock_guard<std::mutex> lock(m);
+          failure = std::current_exception();
+        }
+      }
+      {
+        std::lock_guard<std::mutex> lock(m);
+        --in_flight;
+      }
+      cv.notify_all();
+    }
+  });
+  auto stop = [&](bool drop) {
+    {
+      std::lock_guard<std::mutex> lock(m);
+      closed = true;
+      abandon = abandon || drop;
+    }
+    cv.notify_all();
+    if (encoder.joinable()) encoder.join();
+  };
+
+  try {
+    renderer.render_each(
+        scene,
+        [&](std::size_t camera, Frame&& frame) {
+          std::unique_lock<std::mutex> lock(m);
+          cv.wait(lock, [&] { return in_flight < kMaxFramesInFlight || failure; });
+          if (failure) std::rethrow_exception(failure);  // stops the render; rethrown below as it is
+          queue.emplace_back(camera, std::move(frame));
+          ++in_flight;
+          out.max_in_flight = std::max(out.max_in_flight, in_flight);
+          lock.unlock();
+          cv.notify_all();
+        },
+        times);
+  } catch (...) {
+    stop(true);
+    if (failure) std::rethrow_exception(failure);  // the encoder's error, not its echo
+    throw;
+  }
+  const auto t_rendered = Clock::now();
+  out.render_ms = ms_between(t0, t_rendered);
+  stop(false);
+  if (failure) std::rethrow_exception(failure);
+  const auto a = Clock::now();
+  out.bytes = writer.finish();
+  const auto t_done = Clock::now();
+  out.encode_ms = encode_ms + ms_between(a, t_done);
+  out.tail_ms = ms_between(t_rendered, t_done);
+  return out;
+}
+
+}  // namespace clshade

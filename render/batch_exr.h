@@ -1,0 +1,44 @@
+// A batch rendered and encoded as a pipeline: the renderer's thread renders frame i + 1 while an
+// encoder thread compresses frame i into an ExrBatchWriter, and each encoded frame goes back to the
+// renderer (Renderer::recycle) for a later frame to render into. The CLI's render command and the
+// worker's render operation use it; the file's bytes are those encode_exr makes of the same frames.
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "render/image/exr.h"
+#include "render/renderer.h"
+
+namespace clshade {
+
+// Frames rendered and not yet encoded (waiting, or being encoded) beside the one being rendered:
+// the renderer waits for the encoder rather than hold more.
+constexpr std::size_t kMaxFramesInFlight = 2;
+
+struct BatchExrOptions {
+  ExrEncodeOptions encode;
+  // Plane capacity the renderer may keep of the frames handed back (0: kMaxFramesInFlight + 1
+  // frames' worth, what the pipeline circulates).
+  std::size_t recycle_bytes = 0;
+  bool pipelined = true;  // false: render every frame, then encode them (the old order; bench/ and tests)
+};
+
+struct BatchExrResult {
+  std::vector<std::uint8_t> bytes;  // the EXR file
+  std::size_t frames = 0;
+  double render_ms = 0;   // wall time of Renderer::render_each (waits for the encoder included)
+  double encode_ms = 0;   // the encoder's busy time: every frame's add() plus finish()
+  double tail_ms = 0;     // from the last frame rendered until the file was done (what overlap did not hide)
+  std::size_t max_in_flight = 0;  // the most frames that were waiting or encoding at once
+};
+
+// Renders every camera of `scene` (meshes resolved) with `renderer` and encodes the frames into one
+// EXR (multi-part when scene.batch), per scene.outputs. ZIP/ZIPS: memory holds at most
+// kMaxFramesInFlight + 1 frames plus the compressed chunks; other compressions keep every frame
+// until the end (OpenEXR's writer takes them at once). Errors of either side are rethrown once both
+// have stopped.
+BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const BatchExrOptions& options = {},
+                                PhaseTimes* times = nullptr);
+
+}  // namespace clshade
