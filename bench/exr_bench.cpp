@@ -139,17 +139,19 @@ int main(int argc, char** argv) {
               hw);
   clshade::Outputs zo;  // rgba + z, half, zip
   const Run zlib_ref = time_encode(packed, zo, old_path, hw, repeats);
-  std::printf("%-18s %8s %8s %9s %9s %9s\n", "level", "MiB", "vs old", "ms 1 th", "ms all", "CPU ms");
-  std::printf("%-18s %8.3f %8s %9s %9.1f %9.1f\n", "OpenEXR zlib (old)", double(zlib_ref.bytes) / (1024.0 * 1024.0),
-              "1.000", "-", zlib_ref.ms, zlib_ref.cpu_ms);
+  std::printf("%-18s %8s %8s %9s %9s %9s %10s\n", "level", "MiB", "vs old", "ms 1 th", "ms all", "CPU ms",
+              "MB/s/core");
+  std::printf("%-18s %8.3f %8s %9s %9.1f %9.1f %10.1f\n", "OpenEXR zlib (old)",
+              double(zlib_ref.bytes) / (1024.0 * 1024.0), "1.000", "-", zlib_ref.ms, zlib_ref.cpu_ms,
+              raw_mb(packed, zo) / (zlib_ref.cpu_ms / 1000.0));
   for (int level : {1, 2, 3, 4, 5, 6, 7, 8, 9, 12}) {
     clshade::ExrEncodeOptions opt;
     opt.zip_level = level;
     const int n = level > 9 ? std::min(repeats, 2) : repeats;  // 12 takes seconds
     const Run one = time_encode(packed, zo, opt, 1, n), all = time_encode(packed, zo, opt, hw, n);
-    std::printf("%-18d %8.3f %8.3f %9.1f %9.1f %9.1f%s\n", level, double(all.bytes) / (1024.0 * 1024.0),
+    std::printf("%-18d %8.3f %8.3f %9.1f %9.1f %9.1f %10.1f%s\n", level, double(all.bytes) / (1024.0 * 1024.0),
                 double(all.bytes) / double(zlib_ref.bytes), one.ms, all.ms, all.cpu_ms,
-                level == clshade::kDefaultExrZipLevel ? "  (default)" : "");
+                raw_mb(packed, zo) / (all.cpu_ms / 1000.0), level == clshade::kDefaultExrZipLevel ? "  (default)" : "");
   }
 
   std::printf("\nother compressions (OpenEXR's writer and pool; RGBA half + Z)\n");

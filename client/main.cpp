@@ -352,7 +352,7 @@ int cmd_render(Args& a) {
                 << clshade::exr_threads() << " threads, "
                 << (pipelined ? "overlapping the render; " + std::to_string(int(r.tail_ms + 0.5)) + " ms after it"
                               : std::string("after the render"))
-                << "), write " << ms(t3 - t_encoded) << " ms, total " << ms(t3 - t0) << " ms\n";
+                << "; file assembly " << r.assemble_ms << " ms), write " << ms(t3 - t_encoded) << " ms, total " << ms(t3 - t0) << " ms\n";
     }
     return kExitOk;
   }

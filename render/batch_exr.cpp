@@ -43,7 +43,9 @@ BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const Ba
     const auto t1 = Clock::now();
     out.render_ms = ms_between(t0, t1);
     for (std::size_t i = 0; i < frames.size(); ++i) give_back(renderer, writer.add(i, std::move(frames[i])), options.recycle_bytes);
+    const auto a = Clock::now();
     out.bytes = writer.finish();
+    out.assemble_ms = ms_between(a, Clock::now());
     out.encode_ms = out.tail_ms = ms_between(t1, Clock::now());
     out.max_in_flight = frames.size();
     return out;
@@ -127,7 +129,8 @@ BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const Ba
   const auto a = Clock::now();
   out.bytes = writer.finish();
   const auto t_done = Clock::now();
-  out.encode_ms = encode_ms + ms_between(a, t_done);
+  out.assemble_ms = ms_between(a, t_done);
+  out.encode_ms = encode_ms + out.assemble_ms;
   out.tail_ms = ms_between(t_rendered, t_done);
   return out;
 }

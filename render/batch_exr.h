@@ -30,6 +30,7 @@ struct BatchExrResult {
   double render_ms = 0;   // wall time of Renderer::render_each (waits for the encoder included)
   double encode_ms = 0;   // the encoder's busy time: every frame's add() plus finish()
   double tail_ms = 0;     // from the last frame rendered until the file was done (what overlap did not hide)
+  double assemble_ms = 0; // ExrBatchWriter::finish: headers, offset tables and the chunks copied into the file
   std::size_t max_in_flight = 0;  // the most frames that were waiting or encoding at once
 };
 
