@@ -339,9 +339,8 @@ int cmd_render(Args& a) {
   if (!verify) {  // the pipeline: frame i encodes while frame i + 1 renders (render/batch_exr.h)
     BatchExrOptions bo;
     bo.pipelined = pipelined;
+    bo.path = out_path;  // written straight from the compressed chunks
     const BatchExrResult r = render_batch_exr(*renderer, scene, bo, &times);
-    const auto t_encoded = std::chrono::steady_clock::now();
-    write_exr_bytes(out_path, r.bytes);
     const auto t3 = std::chrono::steady_clock::now();
     if (!quiet) {
       headline();
@@ -352,7 +351,7 @@ int cmd_render(Args& a) {
                 << clshade::exr_threads() << " threads, "
                 << (pipelined ? "overlapping the render; " + std::to_string(int(r.tail_ms + 0.5)) + " ms after it"
                               : std::string("after the render"))
-                << "; file assembly " << r.assemble_ms << " ms), write " << ms(t3 - t_encoded) << " ms, total " << ms(t3 - t0) << " ms\n";
+                << "; writing the file " << r.assemble_ms << " ms), total " << ms(t3 - t0) << " ms\n";
     }
     return kExitOk;
   }

@@ -29,6 +29,11 @@ void give_back(Renderer& r, Frame&& f, std::size_t recycle_bytes) {
   r.recycle(std::move(back), keep);
 }
 
+void finish(ExrBatchWriter& writer, const BatchExrOptions& options, BatchExrResult& out) {
+  if (options.path.empty()) out.bytes = writer.finish();
+  else writer.finish_to_file(options.path);
+}
+
 }  // namespace
 
 BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const BatchExrOptions& options,
@@ -44,7 +49,7 @@ BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const Ba
     out.render_ms = ms_between(t0, t1);
     for (std::size_t i = 0; i < frames.size(); ++i) give_back(renderer, writer.add(i, std::move(frames[i])), options.recycle_bytes);
     const auto a = Clock::now();
-    out.bytes = writer.finish();
+    finish(writer, options, out);
     out.assemble_ms = ms_between(a, Clock::now());
     out.encode_ms = out.tail_ms = ms_between(t1, Clock::now());
     out.max_in_flight = frames.size();
@@ -127,7 +132,7 @@ BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const Ba
   stop(false);
   if (failure) std::rethrow_exception(failure);
   const auto a = Clock::now();
-  out.bytes = writer.finish();
+  finish(writer, options, out);
   const auto t_done = Clock::now();
   out.assemble_ms = ms_between(a, t_done);
   out.encode_ms = encode_ms + out.assemble_ms;

@@ -5,6 +5,7 @@
 #pragma once
 #include <cstddef>
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "render/image/exr.h"
@@ -22,10 +23,11 @@ struct BatchExrOptions {
   // frames' worth, what the pipeline circulates).
   std::size_t recycle_bytes = 0;
   bool pipelined = true;  // false: render every frame, then encode them (the old order; bench/ and tests)
+  std::string path;       // non-empty: the file goes there (ExrBatchWriter::finish_to_file), `bytes` stays empty
 };
 
 struct BatchExrResult {
-  std::vector<std::uint8_t> bytes;  // the EXR file
+  std::vector<std::uint8_t> bytes;  // the EXR file (empty when options.path was given)
   std::size_t frames = 0;
   double render_ms = 0;   // wall time of Renderer::render_each (waits for the encoder included)
   double encode_ms = 0;   // the encoder's busy time: every frame's add() plus finish()

@@ -24,6 +24,9 @@
 #include <Imath/half.h>
 #include <openexr.h>
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <cctype>
 #include <cerrno>
@@ -591,16 +594,31 @@ void ensure_openexr_pool() {
   });
 }
 
-// The file grows in a byte vector: OpenEXRCore writes at explicit offsets (the chunk offset table
-// goes back in once a part's chunks are written).
+// The file grows in a byte vector, or goes straight to a file descriptor: OpenEXRCore writes at
+// explicit offsets (the chunk offset table goes back in once a part's chunks are written).
 struct CoreStream {
-  std::vector<std::uint8_t>* bytes;
-  std::string error;  // the last message OpenEXRCore reported
+  std::vector<std::uint8_t>* bytes = nullptr;  // null: write to fd
+  int fd = -1;
+  std::string error;  // the last message OpenEXRCore reported, or the failed write's
 };
 
 std::int64_t core_write(exr_const_context_t, void* user, const void* buffer, std::uint64_t size, std::uint64_t offset,
                         exr_stream_error_func_ptr_t) {
-  auto& out = *static_cast<CoreStream*>(user)->bytes;
+  auto& stream = *static_cast<CoreStream*>(user);
+  if (!stream.bytes) {
+    const auto* p = static_cast<const char*>(buffer);
+    for (std::uint64_t done = 0; done < size;) {
+      const ssize_t n = ::pwrite(stream.fd, p + done, std::size_t(size - done), off_t(offset + done));
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0) {
+        stream.error = std::string("write: ") + (n < 0 ? std::strerror(errno) : "no progress");
+        return -1;
+      }
+      done += std::uint64_t(n);
+    }
+    return std::int64_t(size);
+  }
+  auto& out = *stream.bytes;
   if (offset + size > out.size()) out.resize(std::size_t(offset + size));
   if (size > 0) std::memcpy(out.data() + offset, buffer, std::size_t(size));
   return std::int64_t(size);
@@ -719,15 +737,8 @@ int zip_lines(Imf::Compression compression) {
 }
 
 // The file from the parts' headers and their compressed chunks (chunks[p][c]), written by OpenEXRCore.
-std::vector<std::uint8_t> write_zip_core(const std::vector<PartData>& parts,
-                                         const std::vector<std::vector<std::vector<std::uint8_t>>>& chunks,
-                                         bool multipart, int lines) {
-  std::vector<std::uint8_t> bytes;
-  std::size_t total = 0;
-  for (const auto& part : chunks)
-    for (const auto& c : part) total += c.size() + 12;
-  bytes.reserve(total + 65536);
-  CoreStream stream{&bytes, {}};
+void write_zip_core(const std::vector<PartData>& parts, const std::vector<std::vector<std::vector<std::uint8_t>>>& chunks,
+                    bool multipart, int lines, CoreStream& stream) {
   exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
   init.user_data = &stream;
   init.write_fn = &core_write;
@@ -744,6 +755,19 @@ std::vector<std::uint8_t> write_zip_core(const std::vector<PartData>& parts,
   exr_result_t rv = exr_finish(&core.ctxt);
   core.ctxt = nullptr;
   core.check(rv, "finish");
+}
+
+std::vector<std::uint8_t> write_zip_core(const std::vector<PartData>& parts,
+                                         const std::vector<std::vector<std::vector<std::uint8_t>>>& chunks,
+                                         bool multipart, int lines) {
+  std::vector<std::uint8_t> bytes;
+  std::size_t total = 0;
+  for (const auto& part : chunks)
+    for (const auto& c : part) total += c.size() + 12;
+  bytes.reserve(total + 65536);
+  CoreStream stream;
+  stream.bytes = &bytes;
+  write_zip_core(parts, chunks, multipart, lines, stream);
   return bytes;
 }
 
@@ -936,6 +960,31 @@ std::vector<std::uint8_t> ExrBatchWriter::finish() {
   m.finished = true;
   if (!m.ours) return encode_exr(m.kept, m.outputs, m.multipart, m.options);
   return rethrow_as_encode_error([&] { return write_zip_core(m.parts, m.chunks, m.multipart, zip_lines(m.compression)); });
+}
+
+void ExrBatchWriter::finish_to_file(const std::string& path) {
+  Impl& m = *impl_;
+  if (!m.ours) {
+    write_exr_bytes(path, finish());
+    return;
+  }
+  if (m.finished) throw std::logic_error("EXR: ExrBatchWriter::finish called twice");
+  for (std::size_t i = 0; i < m.added.size(); ++i)
+    if (!m.added[i]) throw std::invalid_argument("EXR: frame " + std::to_string(i) + " was never added");
+  m.finished = true;
+  CoreStream stream;
+  stream.fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
+  if (stream.fd < 0) throw std::runtime_error("EXR: cannot create " + path + ": " + std::strerror(errno));
+  try {
+    rethrow_as_encode_error([&] {
+      write_zip_core(m.parts, m.chunks, m.multipart, zip_lines(m.compression), stream);
+      return 0;
+    });
+  } catch (const std::exception& e) {
+    ::close(stream.fd);
+    throw std::runtime_error("EXR: writing " + path + " failed: " + e.what());
+  }
+  if (::close(stream.fd) != 0) throw std::runtime_error("EXR: writing " + path + " failed: " + std::strerror(errno));
 }
 
 void write_exr_file(const std::string& path, const std::vector<Frame>& frames, const Outputs& outputs,

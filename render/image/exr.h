@@ -47,8 +47,11 @@ class ExrBatchWriter {
   // when the writer no longer needs it, or an empty Frame when it keeps it until finish().
   // Throws std::invalid_argument for a frame encode_exr would refuse.
   Frame add(std::size_t index, Frame&& frame);
-  // The file; every frame must have been added. Call once.
+  // The file; every frame must have been added. Call once (this or finish_to_file).
   std::vector<std::uint8_t> finish();
+  // The same bytes written to `path` (ZIP/ZIPS: straight from the chunks, no copy of the file in
+  // memory); throws std::runtime_error naming the path.
+  void finish_to_file(const std::string& path);
   bool keeps_frames() const;  // add() keeps frames (a compression other than ZIP/ZIPS, or options.openexr_zip)
 
  private:

@@ -5,6 +5,9 @@
 
 #include <gtest/gtest.h>
 
+#include <fstream>
+#include <iterator>
+
 #include <ImfChannelList.h>
 #include <ImfFrameBuffer.h>
 #include <ImfHeader.h>
@@ -53,6 +56,11 @@ std::string out_dir() {
   p /= "exr_test";
   std::filesystem::create_directories(p);
   return p.string();
+}
+
+std::vector<std::uint8_t> file_bytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
 }
 
 // A frame with every plane filled: random values (noisy = true) or smooth gradients.
@@ -355,6 +363,11 @@ TEST(ExrBatchWriter, SameBytesAsEncodeExr) {
       }
       EXPECT_EQ(w.keeps_frames(), name != "zip" && name != "zips");
       EXPECT_TRUE(w.finish() == want);
+      ExrBatchWriter to_file(o, true, frames.size());
+      for (std::size_t i = 0; i < frames.size(); ++i) to_file.add(i, Frame(frames[i]));
+      const std::string path = out_dir() + "/batch_writer.exr";
+      to_file.finish_to_file(path);
+      EXPECT_TRUE(file_bytes(path) == want);
       ExrBatchWriter single(o, false, 1);
       single.add(0, Frame(frames[0]));
       EXPECT_TRUE(single.finish() == encode_exr({frames[0]}, o, false));
@@ -379,6 +392,14 @@ TEST(ExrBatchWriter, RefusesWhatEncodeExrRefuses) {
   EXPECT_THROW(w.add(0, Frame(f)), std::invalid_argument);              // twice
   EXPECT_THROW(w.add(1, make_frame(5, 3, 6)), std::invalid_argument);  // another size
   EXPECT_THROW(w.finish(), std::invalid_argument);                      // frame 1 never added
+  ExrBatchWriter one(kAllFloat, false, 1);
+  one.add(0, Frame(f));
+  try {
+    one.finish_to_file("/nonexistent-dir/x.exr");
+    ADD_FAILURE() << "expected runtime_error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("/nonexistent-dir/x.exr"), std::string::npos) << e.what();
+  }
 }
 
 TEST(ExrHeader, AttributesAndMatrices) {

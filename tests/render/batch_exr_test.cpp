@@ -6,6 +6,9 @@
 
 #include <gtest/gtest.h>
 
+#include <fstream>
+#include <iterator>
+
 #include <atomic>
 #include <chrono>
 #include <memory>
@@ -22,6 +25,11 @@
 
 namespace clshade {
 namespace {
+
+std::vector<std::uint8_t> file_bytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
 
 // Four cameras around a sphere, every channel, in the given colour type and compression.
 Scene batch_scene(PixelType pt, const std::string& compression) {
@@ -54,6 +62,10 @@ void expect_same_as_render_then_encode(Renderer& r) {
       BatchExrOptions old_order;
       old_order.pipelined = false;
       EXPECT_TRUE(render_batch_exr(r, s, old_order).bytes == want);
+      BatchExrOptions to_file;  // as the CLI writes it: straight from the chunks into the file
+      to_file.path = testing::TempDir() + "/batch_exr_test.exr";
+      EXPECT_TRUE(render_batch_exr(r, s, to_file).bytes.empty());
+      EXPECT_TRUE(file_bytes(to_file.path) == want);
       Scene one = s;  // a single camera, single part
       one.cameras.resize(1);
       one.batch = false;
