@@ -159,6 +159,9 @@ Limits read_limits(const json& j, const std::string& path) {
   l.max_vertices = f.u64("max_vertices");
   l.max_triangles = f.u64("max_triangles");
   l.max_scene_triangles = f.u64("max_scene_triangles");
+  l.max_texture_side = f.int32("max_texture_side");
+  l.max_scene_texels = f.u64("max_scene_texels");
+  l.max_texture_decoded_bytes = f.u64("max_texture_decoded_bytes");
   l.max_abs_coordinate = f.real("max_abs_coordinate");
   return l;
 }
@@ -209,6 +212,9 @@ json limits_to_json(const Limits& l) {
           {"max_vertices", l.max_vertices},
           {"max_triangles", l.max_triangles},
           {"max_scene_triangles", l.max_scene_triangles},
+          {"max_texture_side", l.max_texture_side},
+          {"max_scene_texels", l.max_scene_texels},
+          {"max_texture_decoded_bytes", l.max_texture_decoded_bytes},
           {"max_abs_coordinate", l.max_abs_coordinate}};
 }
 bool limits_from_json(const json& j, Limits& out, std::string& why) {
@@ -335,7 +341,8 @@ bool from_json(const json& j, SceneCheckRequest& out, std::string& why) {
 json to_json(const SceneCheckReply& r) {
   return {{"frames", r.frames},       {"width", r.width},   {"height", r.height},
           {"batch", r.batch},         {"triangles", r.triangles}, {"lights", r.lights},
-          {"pixels", r.pixels},       {"outputs", outputs_to_json(r.outputs)}, {"meshes", r.meshes}};
+          {"pixels", r.pixels},       {"outputs", outputs_to_json(r.outputs)}, {"meshes", r.meshes},
+          {"relight", r.relight},     {"gbuffers", r.gbuffers}};
 }
 bool from_json(const json& j, SceneCheckReply& out, std::string& why) {
   return guarded(why, [&] {
@@ -350,6 +357,8 @@ bool from_json(const json& j, SceneCheckReply& out, std::string& why) {
     r.pixels = f.u64("pixels");
     r.outputs = read_outputs(f.at("outputs"), "/outputs");
     r.meshes = f.strings("meshes");
+    r.relight = f.boolean("relight");
+    r.gbuffers = f.strings("gbuffers");
     out = std::move(r);
   });
 }
@@ -404,7 +413,7 @@ bool from_json(const json& j, RenderReply& out, std::string& why) {
 }
 
 json to_json(const ShadeRequest& r) {
-  return {{"accept", encoding_name(r.accept)}, {"hook", r.hook}, {"holders", r.holders}};
+  return {{"accept", encoding_name(r.accept)}, {"hook", r.hook}, {"holders", r.holders}, {"rig", r.rig}};
 }
 bool from_json(const json& j, ShadeRequest& out, std::string& why) {
   return guarded(why, [&] {
@@ -413,6 +422,7 @@ bool from_json(const json& j, ShadeRequest& out, std::string& why) {
     r.accept = encoding_from(f, "accept");
     r.hook = f.str("hook");
     r.holders = f.strings("holders");
+    r.rig = f.i64("rig");
     out = std::move(r);
   });
 }

@@ -16,6 +16,7 @@
 #include <set>
 #include <sstream>
 #include <limits>
+#include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -1419,6 +1420,89 @@ TEST_F(HttpTest, RelightStoredFormCacheRigsAndBadInput) {
       << a->body;
 }
 
+// A relight body as a job: frames are rigs, the result the multi-part EXR /v1/shade answers, each
+// frame its rig's part; progress, cancel and refusals at submit as for render jobs.
+TEST_F(HttpTest, RelightJobRigsAsFrames) {
+  auto c = client();
+  json scene = test_scene(24, 16);
+  scene["outputs"] = {{"channels", {"rgba", "p", "n", "id"}}, {"pixel_type", "float"}};
+  auto r = post_json("/v1/render", scene);
+  ASSERT_EQ(r->status, 200) << r->body;
+  auto up = c.Post("/v1/gbuffers", r->body, "image/x-exr");
+  ASSERT_EQ(up->status, 201) << up->body;
+  const std::string gid = body_json(up).value("id", std::string());
+  json body = relight_request(scene, gid, {{"channels", {"rgba", "id"}}, {"pixel_type", "float"}});
+  const json dim = json::array({{{"type", "directional"}, {"direction", {0, -1, 0}}, {"intensity", 0.3}}});
+  body["rigs"] = json::array({{{"name", "key"}}, {{"name", "dim"}, {"lights", dim}}, {{"ambient", {0.2, 0.1, 0.0}}}});
+  r = post_json("/v1/shade", body);
+  ASSERT_EQ(r->status, 200) << r->body;
+  const std::vector<Frame> want = decode(r->body);
+  ASSERT_EQ(want.size(), 3u);
+
+  r = post_json("/v1/jobs", body);
+  ASSERT_EQ(r->status, 202) << r->body;
+  const json job = body_json(r);
+  const std::string id = job.value("id", std::string());
+  EXPECT_EQ(job.value("kind", std::string()), "relight");
+  EXPECT_EQ(job.value("frames_total", 0), 3);
+  EXPECT_TRUE(fs::exists(server_->store() + "/jobs/" + id + "/relight.json"));
+  const json end = wait_job(c, id);
+  ASSERT_EQ(end.value("state", std::string()), "done") << end.dump();
+  EXPECT_EQ(end.value("frames_done", 0), 3);
+  EXPECT_TRUE(end["timings"].contains("shade")) << end.dump();
+  r = c.Get("/v1/jobs/" + id + "/result");
+  ASSERT_EQ(r->status, 200);
+  const std::vector<std::uint8_t> bytes(r->body.begin(), r->body.end());
+  const std::vector<ExrPartInfo> parts = inspect_exr(bytes);
+  ASSERT_EQ(parts.size(), 3u);
+  EXPECT_EQ(parts[0].string_attributes.at("clshade/rig"), "key");
+  EXPECT_EQ(parts[1].string_attributes.at("clshade/rig"), "dim");
+  EXPECT_EQ(parts[2].string_attributes.at("clshade/rig"), "rig2");
+  const std::vector<Frame> result = decode(r->body);
+  ASSERT_EQ(result.size(), 3u);
+  for (int n = 0; n < 3; ++n) {
+    EXPECT_TRUE(planes_equal(result[n].rgba, want[n].rgba)) << "rig " << n;
+    EXPECT_EQ(result[n].id, want[n].id) << "rig " << n;
+    auto f = c.Get("/v1/jobs/" + id + "/frames/" + std::to_string(n));
+    ASSERT_EQ(f->status, 200);
+    const auto one = decode(f->body);
+    ASSERT_EQ(one.size(), 1u);
+    EXPECT_TRUE(planes_equal(one[0].rgba, want[n].rgba)) << "frame " << n;
+  }
+  EXPECT_FALSE(planes_equal(result[0].rgba, result[1].rgba));
+  r = c.Get("/v1/jobs");
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(body_json(r)["jobs"][0].value("kind", std::string()), "relight");
+
+  // Refused at submit, with the path /v1/shade names: an unknown G-buffer, ids beyond object_materials.
+  json bad = body;
+  bad["gbuffer"] = "sha256:" + std::string(64, 'c');
+  r = post_json("/v1/jobs", bad);
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/gbuffer");
+  bad = body;
+  bad["rigs"][1]["object_materials"] = {"gold"};
+  r = post_json("/v1/jobs", bad);
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/rigs/1/object_materials") << r->body;
+
+  // Cancel between rigs; the job holds its G-buffer while it is unfinished (its owner may delete it).
+  json many = body;
+  many["rigs"] = json::array();
+  for (int i = 0; i < 6; ++i) many["rigs"].push_back(json::object());
+  r = c.Post("/v1/jobs", {{"X-Clshade-Test-Hook", "slow:600"}}, many.dump(), "application/json");
+  ASSERT_EQ(r->status, 202) << r->body;
+  const std::string slow = body_json(r).value("id", std::string());
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  r = c.Delete("/v1/jobs/" + slow);
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(body_json(r).value("state", std::string()), "cancelled") << r->body;
+  const json stopped = wait_job(c, slow, 10);
+  EXPECT_EQ(stopped.value("state", std::string()), "cancelled");
+  EXPECT_LT(stopped.value("frames_done", 99), 6);
+  expect_clean_error(c.Get("/v1/jobs/" + slow + "/result"), 409, "not_ready");
+}
+
 // The CLI's remote mode against a live server.
 TEST_F(HttpTest, CliRemoteMode) {
 #ifndef CLSHADE_CLI_EXE
@@ -1606,6 +1690,100 @@ TEST_F(HttpAccess, SighupRotatesKeysAndKeepsThemOnABadFile) {
   EXPECT_EQ(get("/v1/info", bearer("beta-key-1"))->status, 200);
 }
 
+// Key rotation under load: client threads call an authenticated route with a key that every file
+// lists while the file is rewritten and SIGHUP sent again and again, half of the time mid-write (the
+// server then reads a truncated file, which does not parse: the old keys stay). Not one of the
+// steady key's requests may fail; the rotating key is the old one until the new file is loaded
+// and the new one after.
+TEST(HttpAccessRotation, SighupUnderLoadFailsNoRequestOfAValidKey) {
+  const std::string dir = test_out_dir();
+  const std::string path = dir + "/keys.json";
+  const std::string steady = "steady-key-00112233445566778899aabbccddeeff";
+  auto key_of = [](int i) { return "rotating-key-" + std::to_string(i) + "-0123456789abcdef0123456789"; };
+  auto file_text = [&](int i) {
+    json a = json::array();
+    a.push_back({{"tenant", "steady"}, {"key", "sha256:" + sha256_hex(steady)}, {"role", "user"}});
+    a.push_back({{"tenant", "rotating"}, {"key", "sha256:" + sha256_hex(key_of(i))}, {"role", "user"}});
+    return a.dump(2);
+  };
+  { std::ofstream(path) << file_text(0); }
+  auto flags = default_flags();
+  // The rotating key's expected 401s count as failed attempts of 127.0.0.1, the address every
+  // client here shares: a burst this large keeps the throttle out of this test (HttpAccess tests it).
+  flags.insert(flags.end(), {"--api-keys", path, "--auth-fail-burst", "1000000", "--log-requests", "0"});
+  ServerProcess server(dir + "/store", flags, 1);
+  ASSERT_TRUE(server.wait_ready()) << server.log();
+
+  std::atomic<bool> stop{false};
+  std::atomic<long> sent{0}, failed{0};
+  std::mutex mu;
+  std::string first_failure;
+  std::vector<std::thread> load;
+  for (int t = 0; t < 4; ++t) {
+    load.emplace_back([&] {
+      httplib::Client c = server.client();  // keep-alive: one connection per thread, as a pipeline's client
+      while (!stop) {
+        auto r = c.Get("/v1/jobs", bearer(steady));
+        ++sent;
+        if (!r || r->status != 200) {
+          ++failed;
+          std::lock_guard<std::mutex> lock(mu);
+          if (first_failure.empty())
+            first_failure = r ? std::to_string(r->status) + " " + r->body : httplib::to_string(r.error());
+        }
+      }
+    });
+  }
+  // Each SIGHUP logs one line, "re-read" or "the old keys stay": wait for the next one.
+  auto count_in_log = [&](const std::string& what) {
+    const std::string log = server.log();
+    std::size_t n = 0;
+    for (std::size_t at = log.find(what); at != std::string::npos; at = log.find(what, at + 1)) ++n;
+    return n;
+  };
+  auto reloads = [&] { return count_in_log("clshade-server: SIGHUP: "); };
+  auto hup_and_wait = [&](std::size_t before) {
+    server.signal(SIGHUP);
+    for (int k = 0; k < 400 && reloads() == before; ++k) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    return reloads() > before;
+  };
+  auto status_of = [&](const std::string& key) {
+    auto r = server.client().Get("/v1/jobs", bearer(key));
+    return r ? r->status : -1;
+  };
+  const int rotations = 12;
+  int torn_reads = 0;
+  for (int i = 1; i <= rotations; ++i) {
+    const std::string text = file_text(i);
+    if (i % 2 == 0) {
+      // In place, SIGHUP in the middle of the write: the server reads half a file.
+      std::ofstream out(path, std::ios::trunc);
+      out << text.substr(0, text.size() / 2) << std::flush;
+      const std::size_t kept = count_in_log("the old keys stay");
+      ASSERT_TRUE(hup_and_wait(reloads())) << server.log();
+      EXPECT_EQ(count_in_log("the old keys stay"), kept + 1) << "rotation " << i << ": half a file was loaded";
+      ++torn_reads;
+      EXPECT_EQ(status_of(key_of(i - 1)), 200) << "rotation " << i << ": the old key stops before a new file loaded";
+      EXPECT_EQ(status_of(key_of(i)), 401) << "rotation " << i;
+      out << text.substr(text.size() / 2) << std::flush;
+    } else {
+      const std::string tmp = path + ".tmp";  // the way to rotate: a new file renamed over the old
+      std::ofstream(tmp) << text;
+      fs::rename(tmp, path);
+    }
+    ASSERT_TRUE(hup_and_wait(reloads())) << server.log();
+    EXPECT_EQ(status_of(key_of(i)), 200) << "rotation " << i << ": the new key fails after its file was loaded";
+    EXPECT_EQ(status_of(key_of(i - 1)), 401) << "rotation " << i << ": the old key still works";
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  stop = true;
+  for (auto& t : load) t.join();
+  EXPECT_EQ(failed.load(), 0) << "of " << sent.load() << " requests with the steady key; first: " << first_failure;
+  EXPECT_GT(sent.load(), 100) << "the load did not run";
+  std::cout << "[ rotation ] " << rotations << " rotations (" << rotations / 2 << " SIGHUPs mid-write), "
+            << sent.load() << " requests with the steady key, " << failed.load() << " failed\n";
+}
+
 TEST_F(HttpAccess, CliSendsTheKey) {
 #ifndef CLSHADE_CLI_EXE
   GTEST_SKIP() << "no CLI binary";
@@ -1753,6 +1931,20 @@ TEST_F(HttpTenants, GbuffersAreOwnedAndRelightNeedsYourOwn) {
   ASSERT_EQ(own->status, 200) << own->body;
   expect_as_missing(beta.Post("/v1/shade", shade.dump(), "application/json"),
                     beta.Post("/v1/shade", shade_missing.dump(), "application/json"), "relight of another's G-buffer");
+  expect_as_missing(beta.Post("/v1/jobs", shade.dump(), "application/json"),
+                    beta.Post("/v1/jobs", shade_missing.dump(), "application/json"), "relight job on another's G-buffer");
+  // A relight job holds its G-buffer: its owner's DELETE meanwhile does not break it.
+  auto job = alpha.Post("/v1/jobs", {{"X-Clshade-Test-Hook", "slow:300"}}, shade.dump(), "application/json");
+  ASSERT_EQ(job->status, 202) << job->body;
+  const std::string job_id = body_json(job).value("id", std::string());
+  const std::string blob = server_->store() + "/gbuffers/" + id.substr(7) + ".gbuf";
+  EXPECT_EQ(alpha.Delete("/v1/gbuffers/" + id)->status, 204);
+  EXPECT_TRUE(fs::exists(blob)) << "the unfinished job still holds it";
+  const json job_end = wait_job(alpha, job_id);
+  EXPECT_EQ(job_end.value("state", std::string()), "done") << job_end.dump();
+  EXPECT_FALSE(fs::exists(blob)) << "the job finished: nobody holds it any more";
+  up = alpha.Post("/v1/gbuffers", r->body, "image/x-exr");
+  ASSERT_EQ(up->status, 201) << up->body;
   EXPECT_EQ(ops.Post("/v1/shade", shade.dump(), "application/json")->status, 200) << "admins relight anything";
   EXPECT_EQ(ops.Get("/v1/gbuffers/" + id)->status, 200);
   EXPECT_EQ(ops.Delete("/v1/gbuffers/" + id)->status, 204);
