@@ -16,7 +16,7 @@ constexpr std::uint32_t kMeshHasUvs = 2u;     // flags bit 1 (version >= 3)
 
 template <class T>
 void append_array(std::string& out, const std::vector<T>& v) {
-  out.append(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(T));
+  if (!v.empty()) out.append(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(T));
 }
 
 }  // namespace
@@ -76,7 +76,8 @@ Mesh deserialize_mesh(std::string_view bytes, const Limits& limits) {
   if (uvs) m.uvs.resize(static_cast<std::size_t>(v * 2));
   m.indices.resize(static_cast<std::size_t>(t * 3));
   const char* p = bytes.data() + header;
-  auto take = [&p](auto& vec) {
+  auto take = [&p](auto& vec) {  // an empty vector's data() may be null, which memcpy must not get
+    if (vec.empty()) return;
     std::memcpy(vec.data(), p, vec.size() * sizeof(vec[0]));
     p += vec.size() * sizeof(vec[0]);
   };

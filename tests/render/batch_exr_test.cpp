@@ -5,6 +5,7 @@
 #include "render/batch_exr.h"
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <fstream>
 #include <iterator>
@@ -63,7 +64,9 @@ void expect_same_as_render_then_encode(Renderer& r) {
       old_order.pipelined = false;
       EXPECT_TRUE(render_batch_exr(r, s, old_order).bytes == want);
       BatchExrOptions to_file;  // as the CLI writes it: straight from the chunks into the file
-      to_file.path = testing::TempDir() + "/batch_exr_test.exr";
+      // One file per test and process: ctest runs the reference and OpenCL cases at the same time.
+      const auto* info = testing::UnitTest::GetInstance()->current_test_info();
+      to_file.path = testing::TempDir() + "/batch_exr_test_" + info->name() + "_" + std::to_string(::getpid()) + ".exr";
       EXPECT_TRUE(render_batch_exr(r, s, to_file).bytes.empty());
       EXPECT_TRUE(file_bytes(to_file.path) == want);
       Scene one = s;  // a single camera, single part
