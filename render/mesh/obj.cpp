@@ -130,6 +130,17 @@ double mtl_real(std::string_view s, const std::string& where, const Limits& limi
   return v;
 }
 
+// The line of text[0, size) that starts at p, without its '\n' or any '#' comment; p moves past it.
+// Shared by the OBJ and MTL readers.
+std::string_view next_line(const char* text, std::size_t size, std::size_t& p) {
+  const void* nl = std::memchr(text + p, '\n', size - p);
+  const std::size_t end = nl ? static_cast<std::size_t>(static_cast<const char*>(nl) - text) : size;
+  std::string_view l(text + p, end - p);
+  p = nl ? end + 1 : end;
+  if (const std::size_t hash = l.find('#'); hash != std::string_view::npos) l = l.substr(0, hash);
+  return l;
+}
+
 void parse_mtl(std::span<const std::uint8_t> bytes, const std::string& file, const Limits& limits,
                std::vector<MtlEntry>& out) {
   const char* text = reinterpret_cast<const char*>(bytes.data());
@@ -137,11 +148,7 @@ void parse_mtl(std::span<const std::uint8_t> bytes, const std::string& file, con
   std::vector<std::string_view> w;
   while (p < bytes.size()) {
     ++line;
-    const void* nl = std::memchr(text + p, '\n', bytes.size() - p);
-    const std::size_t end = nl ? static_cast<std::size_t>(static_cast<const char*>(nl) - text) : bytes.size();
-    std::string_view l(text + p, end - p);
-    p = nl ? end + 1 : end;
-    if (const std::size_t hash = l.find('#'); hash != std::string_view::npos) l = l.substr(0, hash);
+    std::string_view l = next_line(text, bytes.size(), p);
     w.clear();
     std::size_t i = 0;
     while (i < l.size()) {
@@ -292,11 +299,7 @@ Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits, const
   std::string_view w[8];
   while (p < bytes.size()) {
     ++line;
-    const void* nl = std::memchr(text + p, '\n', bytes.size() - p);
-    const std::size_t end = nl ? static_cast<std::size_t>(static_cast<const char*>(nl) - text) : bytes.size();
-    std::string_view l(text + p, end - p);
-    p = nl ? end + 1 : end;
-    if (const std::size_t hash = l.find('#'); hash != std::string_view::npos) l = l.substr(0, hash);
+    std::string_view l = next_line(text, bytes.size(), p);
     std::string_view key;
     std::size_t start = 0;
     while (start < l.size() && is_space(l[start])) ++start;
