@@ -223,9 +223,11 @@ struct GltfCliOptions {
 Scene load_gltf_cli(const std::string& path, const GltfCliOptions& o, const Limits& limits, bool quiet) {
   const std::string bytes = read_text(path, limits.max_mesh_bytes);
   const bool binary = bytes.size() >= 4 && bytes.compare(0, 4, "glTF") == 0;
+  // Image files the glTF names: next to it only (folder_resources), as for an OBJ's MTL and map_Kd.
+  const std::uint64_t max_file = std::max(limits.max_mesh_bytes, limits.max_texture_decoded_bytes + (1u << 20));
   GltfScene g = load_gltf_scene(std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(bytes.data()),
                                                               bytes.size()),
-                                binary, o.scene, limits);
+                                binary, o.scene, limits, folder_resources(path, max_file));
   Scene& s = g.scene;
   if (!g.file_has_lights) {
     const LightRig rig =

@@ -1,12 +1,15 @@
 // glTF 2.0 importer (.gltf with embedded data: URIs, and .glb) on top of tinygltf 2.7.0, which does
 // the JSON schema and base64 work; everything it leaves to the caller is checked here: the GLB
-// container, JSON depth, external URIs (refused; its file callbacks refuse too), accessor/bufferView
-// bounds, component types, indices, node graph (cycles, shared nodes) and transformed coordinates.
+// container, JSON depth, external URIs (refused; its file callbacks refuse too; image URIs only
+// through a MeshResources reader, the CLI's), accessor/bufferView bounds, component types, indices,
+// node graph (cycles, shared nodes), transformed coordinates, and baseColorTexture: its image
+// (bufferView, data: URI or file) decoded by decode_image, the sampler and KHR_texture_transform.
 // The same reader gives the file as a scene description (import_gltf_asset, gltf_asset.h).
 #include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <functional>
+#include <map>
 #include <limits>
 #include <string>
 #include <vector>
@@ -18,8 +21,11 @@
 #include <tiny_gltf.h>
 
 #include "render/error.h"
+#include "render/image/image_decode.h"
+#include "render/image/texture.h"
 #include "render/mesh/gltf_asset.h"
 #include "render/mesh/mesh.h"
+#include "render/mesh/mesh_resources.h"
 
 namespace clshade {
 
@@ -38,9 +44,37 @@ bool no_write(std::string* err, const std::string&, const std::vector<unsigned c
   if (err) *err += "file access is disabled\n";
   return false;
 }
-bool skip_image(tinygltf::Image*, const int, std::string*, std::string*, int, int, const unsigned char*, int,
-                void*) {
-  return true;  // images are not needed for geometry
+// The image callback: tinygltf hands over a data: URI's decoded bytes (and a bufferView's, which
+// ModelReader reads itself with its own bounds checks); nothing is decoded here.
+struct ImageSink {
+  std::vector<std::vector<std::uint8_t>> data_uri;  // by image index: the data: URI's bytes, else empty
+};
+bool keep_image(tinygltf::Image* image, const int index, std::string*, std::string*, int, int,
+                const unsigned char* bytes, int size, void* user) {
+  auto* sink = static_cast<ImageSink*>(user);
+  if (index < 0 || !sink) return true;
+  if (sink->data_uri.size() <= static_cast<std::size_t>(index)) sink->data_uri.resize(static_cast<std::size_t>(index) + 1);
+  if (image->bufferView == -1 && bytes && size > 0)
+    sink->data_uri[static_cast<std::size_t>(index)].assign(bytes, bytes + size);
+  return true;
+}
+
+// A URI's path as a file name: %XX sequences decoded (glTF URIs are RFC 3986 references).
+bool percent_decode(const std::string& uri, std::string* out) {
+  auto hex = [](char c) { return c >= '0' && c <= '9' ? c - '0' : c >= 'a' && c <= 'f' ? c - 'a' + 10 : c >= 'A' && c <= 'F' ? c - 'A' + 10 : -1; };
+  out->clear();
+  for (std::size_t i = 0; i < uri.size(); ++i) {
+    if (uri[i] != '%') {
+      out->push_back(uri[i]);
+      continue;
+    }
+    if (i + 2 >= uri.size() || hex(uri[i + 1]) < 0 || hex(uri[i + 2]) < 0) return false;
+    const int v = hex(uri[i + 1]) * 16 + hex(uri[i + 2]);
+    if (v == 0) return false;
+    out->push_back(static_cast<char>(v));
+    i += 2;
+  }
+  return true;
 }
 
 std::uint32_t le32(const std::uint8_t* p) {
@@ -57,8 +91,9 @@ std::string clip(const std::string& s, std::size_t n = 60) {
 // views and the triangles of one primitive.
 class ModelReader {
  public:
-  ModelReader(const tinygltf::Model& model, const char* format, const Limits& limits)
-      : model_(model), fmt_(format), limits_(limits) {}
+  ModelReader(const tinygltf::Model& model, const char* format, const Limits& limits, const ImageSink& images,
+              const MeshResources& resources)
+      : model_(model), fmt_(format), limits_(limits), images_(images), resources_(resources) {}
 
  protected:
   [[noreturn]] void fail(const std::string& where, const std::string& problem) const {
@@ -383,11 +418,218 @@ class ModelReader {
     return part;
   }
 
+
+  static double number_or(const std::vector<double>& v, std::size_t i, double fallback) {
+    return i < v.size() ? v[i] : fallback;
+  }
+  void check_finite(double x, const std::string& path, bool non_negative) const {
+    if (!std::isfinite(x) || std::fabs(x) > limits_.max_abs_coordinate) fail(path, "must be a finite number");
+    if (non_negative && x < 0) fail(path, "must be >= 0");
+  }
+
+  // Material i as the file gives it, checked, with its baseColorTexture read (docs/scene.md, glTF scenes).
+  GltfAsset::Material material(std::size_t i) {
+    const tinygltf::Material& m = model_.materials[i];
+    const std::string path = "/materials/" + std::to_string(i);
+    GltfAsset::Material out;
+    out.name = m.name;
+    const auto& pbr = m.pbrMetallicRoughness;
+    if (!pbr.baseColorFactor.empty() && pbr.baseColorFactor.size() != 4)
+      fail(path + "/pbrMetallicRoughness/baseColorFactor", "needs 4 numbers");
+    for (int k = 0; k < 4; ++k) {
+      out.base_color[k] = number_or(pbr.baseColorFactor, static_cast<std::size_t>(k), 1.0);
+      check_finite(out.base_color[k], path + "/pbrMetallicRoughness/baseColorFactor/" + std::to_string(k), true);
+    }
+    out.metallic = std::clamp(pbr.metallicFactor, 0.0, 1.0);
+    out.roughness = std::clamp(pbr.roughnessFactor, 0.0, 1.0);
+    if (!std::isfinite(pbr.metallicFactor) || !std::isfinite(pbr.roughnessFactor))
+      fail(path + "/pbrMetallicRoughness", "metallicFactor and roughnessFactor must be finite");
+    out.base_color_texture = pbr.baseColorTexture.index;
+    if (out.base_color_texture < -1 || out.base_color_texture >= static_cast<int>(model_.textures.size()))
+      fail(path + "/pbrMetallicRoughness/baseColorTexture/index",
+           "texture index " + std::to_string(out.base_color_texture) + " out of range (" +
+               std::to_string(model_.textures.size()) + " textures)");
+    if (out.base_color_texture >= 0) read_base_color_map(pbr.baseColorTexture, path + "/pbrMetallicRoughness/baseColorTexture", out);
+    if (!m.emissiveFactor.empty() && m.emissiveFactor.size() != 3) fail(path + "/emissiveFactor", "needs 3 numbers");
+    double strength = 1;
+    if (const auto it = m.extensions.find("KHR_materials_emissive_strength"); it != m.extensions.end() &&
+                                                                               it->second.Has("emissiveStrength"))
+      strength = it->second.Get("emissiveStrength").GetNumberAsDouble();
+    check_finite(strength, path + "/extensions/KHR_materials_emissive_strength/emissiveStrength", true);
+    for (int k = 0; k < 3; ++k) {
+      out.emissive[k] = number_or(m.emissiveFactor, static_cast<std::size_t>(k), 0.0) * strength;
+      check_finite(out.emissive[k], path + "/emissiveFactor/" + std::to_string(k), true);
+    }
+    out.unlit = m.extensions.count("KHR_materials_unlit") > 0;
+    out.double_sided = m.doubleSided;
+    return out;
+  }
+
+ private:
+  // baseColorTexture (a textureInfo at `path`): KHR_texture_transform and its texCoord override, the
+  // texture (image and sampler). Only TEXCOORD_0 is read: texCoord 1 and above are refused.
+  void read_base_color_map(const tinygltf::TextureInfo& info, const std::string& path, GltfAsset::Material& out) {
+    int tex_coord = info.texCoord;
+    std::string coord_path = path + "/texCoord";
+    if (const auto it = info.extensions.find("KHR_texture_transform"); it != info.extensions.end()) {
+      const std::string xp = path + "/extensions/KHR_texture_transform";
+      const tinygltf::Value& x = it->second;
+      if (!x.IsObject()) fail(xp, "must be an object");
+      auto number = [&](const tinygltf::Value& v, const std::string& p) {
+        if (!v.IsNumber()) fail(p, "must be a number");
+        const double d = v.GetNumberAsDouble();
+        if (!std::isfinite(d) || std::fabs(d) > 1e6) fail(p, "must be a finite number within [-1e6, 1e6]");
+        return d;
+      };
+      auto pair = [&](const char* key, double* dst) {
+        if (!x.Has(key)) return;
+        const tinygltf::Value& v = x.Get(key);
+        const std::string p = xp + "/" + key;
+        if (!v.IsArray() || v.ArrayLen() != 2) fail(p, "needs 2 numbers");
+        for (int k = 0; k < 2; ++k) dst[k] = number(v.Get(k), p + "/" + std::to_string(k));
+      };
+      TextureTransform& t = out.base_color_transform;
+      pair("offset", t.offset);
+      pair("scale", t.scale);
+      if (x.Has("rotation")) t.rotation = number(x.Get("rotation"), xp + "/rotation");
+      if (x.Has("texCoord")) {
+        const tinygltf::Value& v = x.Get("texCoord");
+        coord_path = xp + "/texCoord";
+        if (!v.IsInt()) fail(coord_path, "must be an integer");
+        tex_coord = v.GetNumberAsInt();
+      }
+    }
+    if (tex_coord != 0)
+      fail(coord_path, "texCoord " + std::to_string(tex_coord) + " is not supported (only TEXCOORD_0 is read)");
+    out.base_color_map = texture(out.base_color_texture);
+    out.base_color_file = image_files_.at(static_cast<std::size_t>(model_.textures[static_cast<std::size_t>(out.base_color_texture)].source));
+  }
+
+  // Texture t (sampler and image) as a Texture, made once however many materials use it.
+  std::shared_ptr<const Texture> texture(int t) {
+    const auto ti = static_cast<std::size_t>(t);
+    if (textures_.size() < model_.textures.size()) textures_.resize(model_.textures.size());
+    if (textures_[ti]) return textures_[ti];
+    const tinygltf::Texture& tex = model_.textures[ti];
+    const std::string path = "/textures/" + std::to_string(t);
+    if (tex.source == -1)
+      fail(path + "/source", "required (images given only by an extension, e.g. KHR_texture_basisu or "
+                             "EXT_texture_webp, are not read: PNG and JPEG are)");
+    if (tex.source < 0 || tex.source >= static_cast<int>(model_.images.size()))
+      fail(path + "/source", "image index " + std::to_string(tex.source) + " out of range (" +
+                                 std::to_string(model_.images.size()) + " images)");
+    const Sampler sampler = read_sampler(tex.sampler, path + "/sampler");
+    const std::string ipath = "/images/" + std::to_string(tex.source);
+    const auto& file = image_file(tex.source);
+    std::shared_ptr<const Texture> made;
+    try {
+      const DecodedImage image = decode_image(std::span<const std::uint8_t>(file->data(), file->size()), limits_);
+      made = std::make_shared<const Texture>(make_texture(image, ColorSpace::srgb, sampler, limits_));
+    } catch (const ImageError& e) {
+      if (e.over_limit()) throw CostError(std::string(fmt_) + ": " + ipath + ": " + e.what());
+      fail(ipath, e.what());
+    } catch (const CostError& e) {
+      throw CostError(std::string(fmt_) + ": " + ipath + ": " + e.what());
+    }
+    texels_ += std::uint64_t(made->width) * std::uint64_t(made->height);
+    if (texels_ > limits_.max_scene_texels)
+      throw CostError(std::string(fmt_) + ": " + path + ": the file's textures have " + std::to_string(texels_) +
+                      " texels or more, over the limit of " + std::to_string(limits_.max_scene_texels) +
+                      " (max_scene_texels)");
+    textures_[ti] = made;
+    return made;
+  }
+
+  // glTF sampler s onto ours (docs/scene.md, glTF scenes): wrap modes one to one; the filter follows
+  // minFilter (NEAREST: nearest, LINEAR: bilinear, any *_MIPMAP_*: trilinear; absent: trilinear, or
+  // nearest when magFilter is NEAREST). No sampler: repeat, trilinear.
+  Sampler read_sampler(int s, const std::string& from) const {
+    Sampler out;
+    if (s == -1) return out;
+    if (s < 0 || s >= static_cast<int>(model_.samplers.size()))
+      fail(from, "sampler index " + std::to_string(s) + " out of range (" + std::to_string(model_.samplers.size()) +
+                     " samplers)");
+    const tinygltf::Sampler& g = model_.samplers[static_cast<std::size_t>(s)];
+    const std::string path = "/samplers/" + std::to_string(s);
+    auto wrap = [&](int w, const char* key) {
+      switch (w) {
+        case TINYGLTF_TEXTURE_WRAP_REPEAT: return WrapMode::repeat;
+        case TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE: return WrapMode::clamp;
+        case TINYGLTF_TEXTURE_WRAP_MIRRORED_REPEAT: return WrapMode::mirrored_repeat;
+        default: fail(path + "/" + key, "must be 10497 (REPEAT), 33071 (CLAMP_TO_EDGE) or 33648 (MIRRORED_REPEAT)");
+      }
+    };
+    out.wrap_s = wrap(g.wrapS, "wrapS");
+    out.wrap_t = wrap(g.wrapT, "wrapT");
+    if (g.magFilter != -1 && g.magFilter != TINYGLTF_TEXTURE_FILTER_NEAREST && g.magFilter != TINYGLTF_TEXTURE_FILTER_LINEAR)
+      fail(path + "/magFilter", "must be 9728 (NEAREST) or 9729 (LINEAR)");
+    switch (g.minFilter) {
+      case -1:
+        out.filter = g.magFilter == TINYGLTF_TEXTURE_FILTER_NEAREST ? TextureFilter::nearest : TextureFilter::trilinear;
+        break;
+      case TINYGLTF_TEXTURE_FILTER_NEAREST: out.filter = TextureFilter::nearest; break;
+      case TINYGLTF_TEXTURE_FILTER_LINEAR: out.filter = TextureFilter::bilinear; break;
+      case TINYGLTF_TEXTURE_FILTER_NEAREST_MIPMAP_NEAREST:
+      case TINYGLTF_TEXTURE_FILTER_LINEAR_MIPMAP_NEAREST:
+      case TINYGLTF_TEXTURE_FILTER_NEAREST_MIPMAP_LINEAR:
+      case TINYGLTF_TEXTURE_FILTER_LINEAR_MIPMAP_LINEAR: out.filter = TextureFilter::trilinear; break;
+      default: fail(path + "/minFilter", "must be 9728, 9729 or 9984 to 9987");
+    }
+    return out;
+  }
+
+  // The encoded bytes of image i: its bufferView (bounds checked here), its data: URI, or the file its
+  // URI names, read through the resources reader (the CLI's; none in the server: refused).
+  const std::shared_ptr<const std::vector<std::uint8_t>>& image_file(int i) {
+    const auto ii = static_cast<std::size_t>(i);
+    if (image_files_.size() < model_.images.size()) image_files_.resize(model_.images.size());
+    if (image_files_[ii]) return image_files_[ii];
+    const tinygltf::Image& im = model_.images[ii];
+    const std::string path = "/images/" + std::to_string(i);
+    if (!im.mimeType.empty() && im.mimeType != "image/png" && im.mimeType != "image/jpeg")
+      fail(path + "/mimeType", "'" + clip(im.mimeType, 40) + "' is not supported (image/png and image/jpeg are)");
+    auto bytes = std::make_shared<std::vector<std::uint8_t>>();
+    if (im.bufferView >= 0) {
+      if (im.bufferView >= static_cast<int>(model_.bufferViews.size()))
+        fail(path + "/bufferView", "index " + std::to_string(im.bufferView) + " out of range");
+      const tinygltf::BufferView& bv = model_.bufferViews[static_cast<std::size_t>(im.bufferView)];
+      const std::string vpath = "/bufferViews/" + std::to_string(im.bufferView);
+      if (bv.buffer < 0 || bv.buffer >= static_cast<int>(model_.buffers.size()))
+        fail(vpath + "/buffer", "index " + std::to_string(bv.buffer) + " out of range");
+      const std::vector<unsigned char>& data = model_.buffers[static_cast<std::size_t>(bv.buffer)].data;
+      const std::uint64_t size = data.size(), off = bv.byteOffset, len = bv.byteLength;
+      if (len > size || off > size - len)
+        fail(vpath, "byteOffset " + std::to_string(off) + " + byteLength " + std::to_string(len) + " exceeds buffer " +
+                        std::to_string(bv.buffer) + " (" + std::to_string(size) + " bytes)");
+      bytes->assign(data.begin() + static_cast<std::ptrdiff_t>(off), data.begin() + static_cast<std::ptrdiff_t>(off + len));
+    } else if (!im.uri.empty()) {  // not a data: URI (tinygltf keeps only those it could not load)
+      if (!resources_) fail(path + "/uri", "external URI '" + clip(im.uri) + "' refused (only embedded images are read)");
+      std::string name;
+      if (!percent_decode(im.uri, &name)) fail(path + "/uri", "'" + clip(im.uri) + "' is not a valid URI");
+      try {
+        *bytes = resources_(name);
+      } catch (const MeshError& e) {
+        fail(path + "/uri", e.problem());
+      }
+    } else {
+      if (ii < images_.data_uri.size()) *bytes = images_.data_uri[ii];
+    }
+    if (bytes->empty()) fail(path, "the image has no bytes");
+    image_files_[ii] = std::move(bytes);
+    return image_files_[ii];
+  }
+
+ protected:
   const tinygltf::Model& model_;
   const char* fmt_;
   const Limits& limits_;
+  const ImageSink& images_;
+  const MeshResources& resources_;
   std::vector<std::pair<int, std::string>> roots_;
   std::vector<char> visited_;
+  std::vector<std::shared_ptr<const Texture>> textures_;                     // by texture index, once made
+  std::vector<std::shared_ptr<const std::vector<std::uint8_t>>> image_files_;  // by image index, once read
+  std::uint64_t texels_ = 0;                                                  // level 0 of every texture made
 };
 
 // import_gltf: every TRIANGLES primitive of every node, transformed to the scene root, in one mesh.
@@ -402,12 +644,15 @@ class Importer : ModelReader {
           add_primitive(mesh->primitives[p], world,
                         "/meshes/" + std::to_string(node.mesh) + "/primitives/" + std::to_string(p));
     });
+    add_materials();
     return std::move(out_);
   }
 
  private:
   void add_primitive(const tinygltf::Primitive& prim, const glm::dmat4& world, const std::string& path) {
     if (!is_triangles(prim)) return;
+    if (prim.material < -1 || prim.material >= static_cast<int>(model_.materials.size()))
+      fail(path + "/material", "material index " + std::to_string(prim.material) + " out of range");
     std::string ppath;
     Mesh part = read_primitive(prim, path, limits_.max_vertices - out_.vertex_count(),
                                limits_.max_triangles - out_.triangle_count(), &ppath);
@@ -467,11 +712,51 @@ class Importer : ModelReader {
     out_.positions.insert(out_.positions.end(), part.positions.begin(), part.positions.end());
     out_.normals.insert(out_.normals.end(), part.normals.begin(), part.normals.end());
     for (std::uint32_t i : part.indices) out_.indices.push_back(base + i);
+    // The triangles' material: (glTF material, whether this primitive has TEXCOORD_0), -1 for none.
+    const int key = prim.material < 0 ? -1 : 2 * prim.material + (part.has_uvs() ? 1 : 0);
+    triangle_keys_.insert(triangle_keys_.end(), part.triangle_count(), key);
+  }
+
+  // Mesh::materials once every primitive is in, when some primitive names a material: kd =
+  // baseColorFactor (rgb), its baseColorTexture with sampler and KHR_texture_transform; a primitive
+  // without TEXCOORD_0 gets its material without the texture; one without a material, white.
+  void add_materials() {
+    bool any = false;
+    for (int k : triangle_keys_) any = any || k >= 0;
+    if (!any) return;
+    std::map<int, std::uint32_t> index;  // key -> Mesh::materials index
+    std::map<int, GltfAsset::Material> read;
+    out_.triangle_materials.reserve(triangle_keys_.size());
+    for (int key : triangle_keys_) {
+      auto [it, fresh] = index.emplace(key, static_cast<std::uint32_t>(out_.materials.size()));
+      if (fresh) {
+        if (out_.materials.size() >= static_cast<std::size_t>(limits_.max_materials))
+          throw CostError(std::string(fmt_) + ": the mesh uses more than " + std::to_string(limits_.max_materials) +
+                          " materials (max_materials)");
+        MeshMaterial mm;
+        if (key >= 0) {
+          const int g = key / 2;
+          auto r = read.find(g);
+          if (r == read.end()) r = read.emplace(g, material(static_cast<std::size_t>(g))).first;
+          const GltfAsset::Material& m = r->second;
+          mm.name = m.name;
+          for (int k = 0; k < 3; ++k) mm.kd[k] = static_cast<float>(m.base_color[k]);
+          if (key % 2 == 1 && m.base_color_map) {
+            mm.kd_texture = m.base_color_map;
+            mm.kd_texture_file = m.base_color_file;
+            mm.transform = m.base_color_transform;
+          }
+        }
+        out_.materials.push_back(std::move(mm));
+      }
+      out_.triangle_materials.push_back(it->second);
+    }
   }
 
   Mesh out_;
   bool colored_ = false;   // some primitive so far had COLOR_0
   bool textured_ = false;  // some primitive so far had TEXCOORD_0
+  std::vector<int> triangle_keys_;  // per triangle of out_: 2 * material + has TEXCOORD_0, or -1
 };
 
 // import_gltf_asset: the file as a scene description (gltf_asset.h). Each glTF mesh's primitives are
@@ -516,48 +801,8 @@ class AssetReader : ModelReader {
   }
 
  private:
-  static double number_or(const std::vector<double>& v, std::size_t i, double fallback) {
-    return i < v.size() ? v[i] : fallback;
-  }
-  void check_finite(double x, const std::string& path, bool non_negative) const {
-    if (!std::isfinite(x) || std::fabs(x) > limits_.max_abs_coordinate) fail(path, "must be a finite number");
-    if (non_negative && x < 0) fail(path, "must be >= 0");
-  }
-
   void read_materials() {
-    for (std::size_t i = 0; i < model_.materials.size(); ++i) {
-      const tinygltf::Material& m = model_.materials[i];
-      const std::string path = "/materials/" + std::to_string(i);
-      GltfAsset::Material out;
-      out.name = m.name;
-      const auto& pbr = m.pbrMetallicRoughness;
-      if (!pbr.baseColorFactor.empty() && pbr.baseColorFactor.size() != 4)
-        fail(path + "/pbrMetallicRoughness/baseColorFactor", "needs 4 numbers");
-      for (int k = 0; k < 4; ++k) {
-        out.base_color[k] = number_or(pbr.baseColorFactor, static_cast<std::size_t>(k), 1.0);
-        check_finite(out.base_color[k], path + "/pbrMetallicRoughness/baseColorFactor/" + std::to_string(k), true);
-      }
-      out.metallic = std::clamp(pbr.metallicFactor, 0.0, 1.0);
-      out.roughness = std::clamp(pbr.roughnessFactor, 0.0, 1.0);
-      if (!std::isfinite(pbr.metallicFactor) || !std::isfinite(pbr.roughnessFactor))
-        fail(path + "/pbrMetallicRoughness", "metallicFactor and roughnessFactor must be finite");
-      out.base_color_texture = pbr.baseColorTexture.index;
-      if (out.base_color_texture < -1 || out.base_color_texture >= static_cast<int>(model_.textures.size()))
-        fail(path + "/pbrMetallicRoughness/baseColorTexture/index", "texture index out of range");
-      if (!m.emissiveFactor.empty() && m.emissiveFactor.size() != 3) fail(path + "/emissiveFactor", "needs 3 numbers");
-      double strength = 1;
-      if (const auto it = m.extensions.find("KHR_materials_emissive_strength"); it != m.extensions.end() &&
-                                                                                 it->second.Has("emissiveStrength"))
-        strength = it->second.Get("emissiveStrength").GetNumberAsDouble();
-      check_finite(strength, path + "/extensions/KHR_materials_emissive_strength/emissiveStrength", true);
-      for (int k = 0; k < 3; ++k) {
-        out.emissive[k] = number_or(m.emissiveFactor, static_cast<std::size_t>(k), 0.0) * strength;
-        check_finite(out.emissive[k], path + "/emissiveFactor/" + std::to_string(k), true);
-      }
-      out.unlit = m.extensions.count("KHR_materials_unlit") > 0;
-      out.double_sided = m.doubleSided;
-      out_.materials.push_back(out);
-    }
+    for (std::size_t i = 0; i < model_.materials.size(); ++i) out_.materials.push_back(material(i));
   }
 
   void read_cameras() {
@@ -655,7 +900,10 @@ std::size_t line_of(std::span<const std::uint8_t> text, std::size_t off) {
 }
 
 // Parses the JSON once with a depth bound and refuses external buffer/image URIs before tinygltf runs.
-void precheck_json(std::span<const std::uint8_t> json, bool binary, std::size_t json_offset, const char* fmt) {
+// Image URIs: data: URIs of PNG or JPEG (or octet-stream) only; other URIs name files, refused
+// unless `external_images` (the CLI, which reads them through its MeshResources).
+void precheck_json(std::span<const std::uint8_t> json, bool binary, std::size_t json_offset, const char* fmt,
+                   bool external_images) {
   nlohmann::json doc;
   try {
     doc = nlohmann::json::parse(
@@ -699,19 +947,57 @@ void precheck_json(std::span<const std::uint8_t> json, bool binary, std::size_t 
       const std::string where = std::string("/") + key + "/" + std::to_string(i) + "/uri";
       if (!u->is_string()) throw MeshError(fmt, where, "uri must be a string");
       const std::string& uri = u->get_ref<const std::string&>();
-      if (uri.rfind("data:", 0) != 0)
-        throw MeshError(fmt, where, "external URI '" + clip(uri) + "' refused (only embedded data: URIs are read)");
+      const bool image = std::string_view(key) == "images";
+      if (uri.rfind("data:", 0) != 0) {
+        if (image && external_images) continue;
+        throw MeshError(fmt, where,
+                        "external URI '" + clip(uri) + "' refused (only embedded data: URIs are read" +
+                            (image ? std::string(external_images ? ")" : "; image files only by the CLI, next to the glTF)")
+                                   : std::string("; buffers must be embedded or in a GLB)")));
+      }
+      if (image && uri.rfind("data:image/png;base64,", 0) != 0 && uri.rfind("data:image/jpeg;base64,", 0) != 0 &&
+          uri.rfind("data:application/octet-stream;base64,", 0) != 0)
+        throw MeshError(fmt, where,
+                        "'" + clip(uri, 40) + "': only base64 data: URIs of image/png or image/jpeg are read");
     }
   }
+  // An image's bufferView must lie inside its buffer's byteLength (tinygltf hands the image callback a
+  // pointer into the buffer without checking).
+  const auto images = doc.find("images"), views = doc.find("bufferViews"), buffers = doc.find("buffers");
+  if (images != doc.end() && images->is_array())
+    for (std::size_t i = 0; i < images->size(); ++i) {
+      const auto& im = (*images)[i];
+      if (!im.is_object() || !im.contains("bufferView")) continue;
+      const std::string where = "/images/" + std::to_string(i) + "/bufferView";
+      const auto& bv = im["bufferView"];
+      if (!bv.is_number_unsigned() || views == doc.end() || !views->is_array() || bv.get<std::uint64_t>() >= views->size())
+        throw MeshError(fmt, where, "must be the index of a bufferView");
+      const auto& v = (*views)[bv.get<std::size_t>()];
+      const std::string vwhere = "/bufferViews/" + std::to_string(bv.get<std::size_t>());
+      if (!v.is_object() || !v.contains("buffer") || !v["buffer"].is_number_unsigned() || buffers == doc.end() ||
+          !buffers->is_array() || v["buffer"].get<std::uint64_t>() >= buffers->size())
+        throw MeshError(fmt, vwhere + "/buffer", "must be the index of a buffer");
+      const auto& b = (*buffers)[v["buffer"].get<std::size_t>()];
+      auto count = [](const nlohmann::json& o, const char* k) -> std::uint64_t {
+        const auto it = o.find(k);
+        return it != o.end() && it->is_number_unsigned() ? it->get<std::uint64_t>() : 0;
+      };
+      const std::uint64_t size = b.is_object() ? count(b, "byteLength") : 0, off = count(v, "byteOffset"),
+                          len = count(v, "byteLength");
+      if (len > size || off > size - len)
+        throw MeshError(fmt, vwhere, "byteOffset " + std::to_string(off) + " + byteLength " + std::to_string(len) +
+                                         " exceeds its buffer's byteLength " + std::to_string(size));
+    }
 }
 
 }  // namespace
 
 namespace {
 
-// The container and JSON checks, then tinygltf's parse into `model` (images left undecoded).
+// The container and JSON checks, then tinygltf's parse into `model` (images left undecoded; the
+// bytes of data: URI images in `images`). With `external_images`, image URIs may name files.
 void load_model(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits, const char* fmt,
-                tinygltf::Model& model) {
+                bool external_images, tinygltf::Model& model, ImageSink& images) {
   if (bytes.size() > limits.max_mesh_bytes)
     throw MeshError(fmt, "", "file is " + std::to_string(bytes.size()) + " bytes, over the limit of " +
                                  std::to_string(limits.max_mesh_bytes));
@@ -744,11 +1030,11 @@ void load_model(std::span<const std::uint8_t> bytes, bool binary, const Limits& 
     json = bytes.subspan(20, static_cast<std::size_t>(json_len));
     glb_length = length;
   }
-  precheck_json(json, binary, 20, fmt);
+  precheck_json(json, binary, 20, fmt, external_images);
 
   tinygltf::TinyGLTF loader;
   loader.SetFsCallbacks({&no_file_exists, &no_expand, &no_read, &no_write, nullptr});
-  loader.SetImageLoader(&skip_image, nullptr);
+  loader.SetImageLoader(&keep_image, &images);
   std::string err, warn;
   const bool ok =
       binary ? loader.LoadBinaryFromMemory(&model, &err, &warn, bytes.data(), static_cast<unsigned int>(glb_length), "")
@@ -765,19 +1051,26 @@ void load_model(std::span<const std::uint8_t> bytes, bool binary, const Limits& 
 }  // namespace
 
 Mesh import_gltf(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits) {
+  return import_gltf(bytes, binary, limits, MeshResources{});
+}
+
+Mesh import_gltf(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits, const MeshResources& resources) {
   const char* fmt = binary ? "glb" : "gltf";
   tinygltf::Model model;
-  load_model(bytes, binary, limits, fmt, model);
-  Mesh m = Importer(model, fmt, limits).run();
+  ImageSink images;
+  load_model(bytes, binary, limits, fmt, bool(resources), model, images);
+  Mesh m = Importer(model, fmt, limits, images, resources).run();
   finish_mesh(m, true, fmt, limits);
   return m;
 }
 
-GltfAsset import_gltf_asset(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits) {
+GltfAsset import_gltf_asset(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits,
+                            const MeshResources& resources) {
   const char* fmt = binary ? "glb" : "gltf";
   tinygltf::Model model;
-  load_model(bytes, binary, limits, fmt, model);
-  return AssetReader(model, fmt, limits).run();
+  ImageSink images;
+  load_model(bytes, binary, limits, fmt, bool(resources), model, images);
+  return AssetReader(model, fmt, limits, images, resources).run();
 }
 
 }  // namespace clshade

@@ -13,6 +13,7 @@
 
 #include "render/limits.h"
 #include "render/mesh/mesh.h"
+#include "render/mesh/mesh_resources.h"
 
 namespace clshade {
 
@@ -35,6 +36,11 @@ struct GltfAsset {
     bool unlit = false;           // KHR_materials_unlit
     bool double_sided = false;
     int base_color_texture = -1;  // texture index, -1: none
+    // baseColorTexture as sampled (sRGB, the glTF sampler mapped onto ours; null: none), the encoded
+    // image it was made from, and its KHR_texture_transform.
+    std::shared_ptr<const Texture> base_color_map;
+    std::shared_ptr<const std::vector<std::uint8_t>> base_color_file;
+    TextureTransform base_color_transform;
   };
   struct Camera {
     bool perspective = true;
@@ -72,9 +78,11 @@ struct GltfAsset {
   std::uint64_t triangles = 0;       // over every mesh instance
 };
 
-// Parses a .gltf (embedded data: URIs only) or .glb from memory with the checks of import_gltf
+// Parses a .gltf (embedded data: URIs) or .glb from memory with the checks of import_gltf
 // (no file or network access, accessor bounds, limits, node graph); also refuses glTF 1.0.
 // Throws MeshError.
-GltfAsset import_gltf_asset(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits);
+// With a reader (the CLI: folder_resources), image URIs that are not data: URIs are read through it.
+GltfAsset import_gltf_asset(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits,
+                            const MeshResources& resources = {});
 
 }  // namespace clshade

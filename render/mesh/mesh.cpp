@@ -113,8 +113,8 @@ Mesh import_mesh(std::span<const std::uint8_t> bytes, MeshFormat format, const L
     case MeshFormat::obj: mesh = import_obj(bytes, limits, resources); break;
     case MeshFormat::ply: mesh = import_ply(bytes, limits); break;
     case MeshFormat::stl: mesh = import_stl(bytes, limits); break;
-    case MeshFormat::gltf: mesh = import_gltf(bytes, false, limits); break;
-    case MeshFormat::glb: mesh = import_gltf(bytes, true, limits); break;
+    case MeshFormat::gltf: mesh = import_gltf(bytes, false, limits, resources); break;
+    case MeshFormat::glb: mesh = import_gltf(bytes, true, limits, resources); break;
     default: throw MeshError("mesh", "", "unknown mesh format");
   }
   // A file that yields nothing to draw is refused here, where files are read (point clouds, line
@@ -145,7 +145,7 @@ Mesh load_mesh_file(const std::string& path, const Limits& limits) {
   if (size > 0 && !in.read(reinterpret_cast<char*>(bytes.data()), static_cast<std::streamsize>(size)))
     throw MeshError(fname, "", "cannot read '" + path + "'");
   if (!by_name) format = mesh_format_sniff(bytes);
-  // Files the mesh names (OBJ mtllib, MTL map_Kd): next to it only.
+  // Files the mesh names (OBJ mtllib, MTL map_Kd, glTF image URIs): next to it only.
   const std::uint64_t max_file = std::max(limits.max_mesh_bytes, limits.max_texture_decoded_bytes + (1u << 20));
   return import_mesh(bytes, format, limits, folder_resources(path, max_file));
 }

@@ -25,6 +25,9 @@ struct MeshMaterial {
   float kd[3] = {1.0f, 1.0f, 1.0f};          // glTF baseColorFactor rgb (linear), MTL Kd
   std::shared_ptr<const Texture> kd_texture;  // glTF baseColorTexture / MTL map_Kd (make_texture), or null
   TextureTransform transform;                // glTF KHR_texture_transform of baseColorTexture
+  // The encoded image (PNG or JPEG bytes) kd_texture was made from, when the importer had it (glTF
+  // images): what the stored mesh format keeps (mesh_file.h), so a stored mesh brings its texture.
+  std::shared_ptr<const std::vector<std::uint8_t>> kd_texture_file;
 };
 
 struct Mesh {

@@ -1,6 +1,8 @@
 // The stored form of a validated mesh ("CLSM"), shared by the server's store and its workers:
-// counts, flags, positions, normals, [vertex colours], [uvs], indices, in host byte order.
+// counts, flags, positions, normals, [vertex colours], [uvs], indices, [materials with the encoded
+// images of their textures], in host byte order.
 #pragma once
+#include <cstdint>
 #include <string>
 #include <string_view>
 
@@ -9,9 +11,17 @@
 
 namespace clshade {
 
-// Version 3 (flags: bit 0 colours, bit 1 uvs). Readers also take v1 (no flags) and v2 (no uvs).
+// Version 3 (flags: bit 0 colours, bit 1 uvs) for a mesh without materials, version 4 (flags bit 2:
+// materials) for one with them: Mesh::materials and triangle_materials, each texture as the encoded
+// image (PNG/JPEG) it came from (MeshMaterial::kd_texture_file) with its sampler, colour space and
+// transform. Readers also take v1 (no flags) and v2 (no uvs). A material with a texture but no
+// image file cannot be stored: std::invalid_argument.
 std::string serialize_mesh(const Mesh& mesh);
-// Reads it back and re-validates every invariant; throws MeshError("stored mesh", ...).
+// Reads it back and re-validates every invariant; textures are decoded again (decode_image,
+// make_texture: the limits apply). Throws MeshError("stored mesh", ...), CostError (a texture over
+// a limit lowered since the mesh was stored).
 Mesh deserialize_mesh(std::string_view bytes, const Limits& limits);
+// The largest stored mesh the limits allow (what a reader may read before deserialize_mesh refuses it).
+std::uint64_t max_stored_mesh_bytes(const Limits& limits);
 
 }  // namespace clshade

@@ -1,5 +1,6 @@
 // glTF 2.0 -> the scene model: one Object per (node, TRIANGLES primitive) with the node's world
-// transform, one Material per glTF material, the glTF cameras and KHR_lights_punctual lights.
+// transform, one Material per glTF material (its baseColorTexture an inline kd_texture), the glTF
+// cameras and KHR_lights_punctual lights.
 // The mapping rules are docs/scene.md's "glTF scenes" section; keep the two in step.
 #include "render/scene/gltf_scene.h"
 
@@ -11,6 +12,7 @@
 
 #include "render/error.h"
 #include "render/scene/projection.h"
+#include "render/scene/scene_json.h"
 
 namespace clshade {
 namespace {
@@ -34,6 +36,19 @@ bool well_conditioned(const glm::dmat3& m) {
 }
 
 double degrees(double radians) { return radians * 180.0 / std::numbers::pi; }
+
+// A material's kd_texture for glTF material g's baseColorTexture (already made by the importer).
+TextureBinding texture_binding(const GltfAsset::Material& g, const std::string& path) {
+  TextureBinding b;
+  b.image.kind = TextureRef::Kind::inline_texture;
+  b.image.key = path;
+  b.image.texture = g.base_color_map;
+  b.sampler = g.base_color_map->sampler;
+  b.color_space = g.base_color_map->color_space;
+  b.transform = g.base_color_transform;
+  b.path = path;
+  return b;
+}
 
 }  // namespace
 
@@ -101,12 +116,17 @@ GltfScene gltf_to_scene(const GltfAsset& a, const GltfSceneOptions& o, const Lim
   if (a.materials.size() > static_cast<std::size_t>(limits.max_materials))
     throw CostError("the glTF has " + std::to_string(a.materials.size()) + " materials, over the limit of " +
                     std::to_string(limits.max_materials));
-  bool textured = false;
   for (std::size_t i = 0; i < a.materials.size(); ++i) {
-    s.materials["gltf" + std::to_string(i)] = material_from_gltf(a.materials[i]);
-    textured = textured || a.materials[i].base_color_texture >= 0;
+    const GltfAsset::Material& g = a.materials[i];
+    Material m = material_from_gltf(g);
+    if (g.base_color_map && g.unlit)
+      out.warnings.push_back("/materials/" + std::to_string(i) +
+                             ": KHR_materials_unlit with a baseColorTexture: the texture is not applied (unlit "
+                             "colour is emission, which is untextured)");
+    else if (g.base_color_map)
+      m.kd_texture = texture_binding(g, "/materials/" + std::to_string(i) + "/pbrMetallicRoughness/baseColorTexture");
+    s.materials["gltf" + std::to_string(i)] = std::move(m);
   }
-  if (textured) out.warnings.push_back("baseColorTexture is not applied yet: textured materials use baseColorFactor");
 
   // Objects: every TRIANGLES primitive of every mesh instance.
   glm::dvec3 lo(std::numeric_limits<double>::infinity()), hi(-std::numeric_limits<double>::infinity());
@@ -123,6 +143,18 @@ GltfScene gltf_to_scene(const GltfAsset& a, const GltfSceneOptions& o, const Lim
       obj.mesh.kind = MeshRef::Kind::inline_mesh;
       obj.mesh.mesh = prim.mesh;
       obj.material = prim.material < 0 ? "default" : "gltf" + std::to_string(prim.material);
+      // A textured material on a primitive without TEXCOORD_0 (which glTF requires): the factor alone.
+      if (prim.material >= 0 && s.materials.at(obj.material).kd_texture && !prim.mesh->has_uvs()) {
+        const std::string plain = obj.material + ":no_uv";
+        if (!s.materials.count(plain)) {
+          Material m = s.materials.at(obj.material);
+          m.kd_texture.reset();
+          s.materials[plain] = m;
+        }
+        obj.material = plain;
+        out.warnings.push_back(prim.path + ": no TEXCOORD_0 for its material's baseColorTexture: drawn with "
+                               "baseColorFactor alone");
+      }
       obj.model = inst.world;
       s.objects.push_back(std::move(obj));
       triangles += prim.mesh->triangle_count();
@@ -145,6 +177,7 @@ GltfScene gltf_to_scene(const GltfAsset& a, const GltfSceneOptions& o, const Lim
   if (triangles > limits.max_scene_triangles)
     throw CostError("the scene has " + std::to_string(triangles) + " triangles, over the limit of " +
                     std::to_string(limits.max_scene_triangles));
+  check_scene_texels(s, limits);
 
   // Lights.
   out.file_has_lights = !a.light_instances.empty();
@@ -216,8 +249,8 @@ GltfScene gltf_to_scene(const GltfAsset& a, const GltfSceneOptions& o, const Lim
 }
 
 GltfScene load_gltf_scene(std::span<const std::uint8_t> bytes, bool binary, const GltfSceneOptions& options,
-                          const Limits& limits) {
-  return gltf_to_scene(import_gltf_asset(bytes, binary, limits), options, limits);
+                          const Limits& limits, const MeshResources& resources) {
+  return gltf_to_scene(import_gltf_asset(bytes, binary, limits, resources), options, limits);
 }
 
 }  // namespace clshade

@@ -30,9 +30,10 @@ struct GltfScene {
 // a camera that cannot be used), MeshError (no triangles to draw), CostError (over a limit).
 GltfScene gltf_to_scene(const GltfAsset& asset, const GltfSceneOptions& options, const Limits& limits);
 
-// import_gltf_asset, then gltf_to_scene.
+// import_gltf_asset, then gltf_to_scene. `resources`: image files next to the glTF (the CLI's
+// folder_resources); empty (a server): image URIs that are not data: URIs are refused.
 GltfScene load_gltf_scene(std::span<const std::uint8_t> bytes, bool binary, const GltfSceneOptions& options,
-                          const Limits& limits);
+                          const Limits& limits, const MeshResources& resources = {});
 
 // The Phong material glTF's metallic-roughness material maps onto (docs/scene.md).
 Material material_from_gltf(const GltfAsset::Material& m);

@@ -73,7 +73,11 @@ std::uint64_t asset_bytes(const GltfAsset& a) {
   std::uint64_t b = 0;
   for (const auto& prims : a.meshes)
     for (const auto& p : prims)
-      b += (p.mesh->positions.size() + p.mesh->normals.size() + p.mesh->colors.size() + p.mesh->indices.size()) * 4;
+      b += (p.mesh->positions.size() + p.mesh->normals.size() + p.mesh->colors.size() + p.mesh->uvs.size() +
+            p.mesh->indices.size()) * 4;
+  std::set<const Texture*> textures;  // shared by materials: counted once
+  for (const auto& m : a.materials)
+    if (m.base_color_map && textures.insert(m.base_color_map.get()).second) b += m.base_color_map->bytes();
   return b;
 }
 
@@ -222,10 +226,12 @@ DrakeImage DrakeRenderer::render(const DrakeRequest& r, std::string_view scene_b
     case DrakeImageType::depth:
       s.lights.clear();
       s.outputs.channels = {OutputChannel::z};
+      for (auto& [name, m] : s.materials) m.kd_texture.reset();  // nothing samples them: no upload
       break;
     case DrakeImageType::label:
       s.lights.clear();
       s.outputs.channels = {OutputChannel::id};
+      for (auto& [name, m] : s.materials) m.kd_texture.reset();  // labels are flat colours (docs/drake.md)
       for (const Object& obj : s.objects) {
         std::array<std::uint8_t, 3> c{255, 255, 255};  // no material: "don't care"
         if (obj.material.rfind("gltf", 0) == 0) {

@@ -312,6 +312,8 @@ json to_json(const MeshImportReply& r) {
   return {{"format", r.format},
           {"vertices", r.vertices},
           {"triangles", r.triangles},
+          {"materials", r.materials},
+          {"textures", r.textures},
           {"bounds", {r.bounds_min, r.bounds_max}}};
 }
 bool from_json(const json& j, MeshImportReply& out, std::string& why) {
@@ -321,6 +323,8 @@ bool from_json(const json& j, MeshImportReply& out, std::string& why) {
     r.format = f.str("format");
     r.vertices = f.u64("vertices");
     r.triangles = f.u64("triangles");
+    r.materials = f.u64("materials");
+    r.textures = f.u64("textures");
     const json& b = f.array("bounds");
     if (b.size() != 2) malformed("/bounds", "must be [min, max]");
     r.bounds_min = f.vec3(b[0], "/bounds/0");

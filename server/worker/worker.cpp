@@ -16,6 +16,7 @@
 #include <memory>
 #include <new>
 #include <regex>
+#include <set>
 #include <span>
 #include <thread>
 
@@ -191,8 +192,7 @@ std::shared_ptr<const Mesh> lookup_stored(Worker& w, const MeshRef& ref, const s
   if (!holders.empty() && !held_by_any(w.store, holders, "meshes", hex)) return nullptr;  // before the cache
   if (auto m = w.meshes.get(hex)) return m;
   std::string bytes;
-  const std::uint64_t max = 24 + w.limits.max_vertices * 24 + w.limits.max_triangles * 12;
-  if (!read_whole_file(w.store + "/meshes/" + hex + ".mesh", bytes, max)) return nullptr;
+  if (!read_whole_file(w.store + "/meshes/" + hex + ".mesh", bytes, max_stored_mesh_bytes(w.limits))) return nullptr;
   auto m = std::make_shared<const Mesh>(deserialize_mesh(bytes, w.limits));
   w.meshes.put(hex, m);
   return m;
@@ -282,6 +282,11 @@ Out<proto::MeshImportReply> op_mesh_import(Worker& w, const proto::MeshImportReq
   out.reply.format = mesh_format_name(format);
   out.reply.vertices = mesh.vertex_count();
   out.reply.triangles = mesh.triangle_count();
+  out.reply.materials = mesh.materials.size();
+  std::set<const std::vector<std::uint8_t>*> images;  // what the stored mesh keeps (mesh_file.h)
+  for (const MeshMaterial& mm : mesh.materials)
+    if (mm.kd_texture_file) images.insert(mm.kd_texture_file.get());
+  out.reply.textures = images.size();
   out.reply.bounds_min = {b.min[0], b.min[1], b.min[2]};
   out.reply.bounds_max = {b.max[0], b.max[1], b.max[2]};
   out.payload = serialize_mesh(mesh);

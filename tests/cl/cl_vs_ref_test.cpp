@@ -21,6 +21,8 @@
 #include "render/image/half.h"
 #include "render/ref/reference.h"
 #include "render/scenarios/scenarios.h"
+#include "render/scene/gltf_scene.h"
+#include "tests/scene/gltf_builder.h"
 
 namespace clshade {
 namespace {
@@ -151,6 +153,57 @@ TEST(ClVsRefSweep, RandomScenes) {
                 "seed " + std::to_string(seed) + " (rerun: CLSHADE_SWEEP_SEED=" + std::to_string(seed) + ") ");
     if (HasFailure()) break;
   }
+}
+
+// A textured glTF (a GLB written here: baseColorTexture in a bufferView, trilinear, KHR_texture_transform)
+// on both backends: as a glTF scene (its material an inline kd_texture), and flattened by import_gltf
+// into a mesh whose own material brings the texture, beside the same mesh with a scene material
+// override (which wins: its albedo is that material's kd).
+TEST(ClVsRefGltf, TexturedGltfSceneAndMeshMatchReference) {
+  CLSHADE_NEED_OPENCL(cl);
+  using testing_gltf::Builder;
+  Builder b;
+  const int tex = b.texture(b.image(testing_gltf::png_4x4()), b.sampler({{"wrapT", 33648}}));
+  const int mat = b.material(
+      tex, {0.9, 0.8, 1, 1},
+      {{"extensions", {{"KHR_texture_transform", {{"scale", {3, 2}}, {"rotation", 0.3}, {"offset", {0.1, 0}}}}}}});
+  b.node({{"mesh", b.quad_mesh(mat)}, {"rotation", {-std::sin(0.5), 0, 0, std::cos(0.5)}}});  // tilted back 1 radian
+  b.node({{"camera", b.camera({{"type", "perspective"}, {"perspective", {{"yfov", 0.9}, {"znear", 0.1}, {"zfar", 20}}}})},
+          {"translation", {0, 0, 2.2}}});
+  const testing_gltf::Bytes glb = b.glb();
+  GltfSceneOptions o;
+  o.width = 48;
+  o.height = 36;
+  GltfScene g = load_gltf_scene(glb, true, o, Limits{});
+  Scene& s = g.scene;
+  s.outputs = scenarios::base_scene(o.width, o.height).outputs;
+  s.lights.push_back(scenarios::point_light({0.5, 1, 3}, 6));
+  ASSERT_TRUE(s.materials.at("gltf0").kd_texture.has_value());
+  CompareTolerances tol = default_tolerances();
+  tol.albedo = {1e-6, 1e-6};  // trilinear's log2 (as for every textured scenario)
+  check_scene(*cl, "gltf_textured_scene", s, tol, -1, 200);
+
+  auto mesh = std::make_shared<const Mesh>(import_gltf(glb, true, Limits{}));
+  ASSERT_EQ(mesh->materials.size(), 1u);
+  s.objects.clear();
+  s.objects.push_back(scenarios::object(mesh, "default", glm::dmat4(1.0)));
+  s.objects.push_back(scenarios::object(mesh, "plain", scenarios::translate(2.5, 0, -1)));
+  s.objects.back().material_given = true;
+  s.materials["plain"] = scenarios::material({0.25, 0.5, 0.75});
+  s.cameras[0] = scenarios::look_camera({1.2, 0.3, 4}, {1.2, 0, 0}, scenarios::perspective_projection(50, 48.0 / 36));
+  check_scene(*cl, "gltf_textured_mesh", s, tol, -1, 200);
+  const Frame f = cl->render(s).at(0);
+  std::size_t plain = 0, textured = 0;
+  for (std::size_t i = 0; i < f.pixel_count(); ++i) {
+    if (f.id[i] == 1) {
+      ++plain;
+      EXPECT_FLOAT_EQ(f.albedo[i], 0.25f);
+      EXPECT_FLOAT_EQ(f.albedo[2 * f.pixel_count() + i], 0.75f);
+    }
+    textured += f.id[i] == 0;
+  }
+  EXPECT_GT(plain, 50u);
+  EXPECT_GT(textured, 50u);
 }
 
 // The same renderer renders different scenes back to back (buffers reused, grown, shrunk use).

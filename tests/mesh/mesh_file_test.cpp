@@ -1,5 +1,6 @@
-// The stored mesh format (render/mesh/mesh_file.h): v3 round trips colours and uvs; v1 and v2 files,
-// laid out by hand here, still load; damaged files are refused.
+// The stored mesh format (render/mesh/mesh_file.h): v3 round trips colours and uvs; v4 materials with
+// their textures' image files; v1 and v2 files, laid out by hand here, still load; damaged files are
+// refused.
 #include "render/mesh/mesh_file.h"
 
 #include <cstdint>
@@ -10,6 +11,9 @@
 #include <gtest/gtest.h>
 
 #include "render/error.h"
+#include "render/image/image_decode.h"
+#include "render/image/preview.h"
+#include "render/image/texture.h"
 
 namespace {
 
@@ -18,6 +22,7 @@ using clshade::Limits;
 using clshade::Mesh;
 using clshade::MeshError;
 using clshade::serialize_mesh;
+using namespace clshade;
 
 Mesh triangle() {
   Mesh m;
@@ -91,10 +96,12 @@ TEST(StoredMesh, VersionOneAndTwoFilesStillLoad) {
 TEST(StoredMesh, DamagedFilesAreRefused) {
   const std::string v3 = serialize_mesh(triangle());
   std::string bad = v3;
-  bad[24] = 4;  // an unknown flag
+  bad[24] = 4;  // the materials flag in a version 3 file
+  EXPECT_THROW(deserialize_mesh(bad, Limits{}), MeshError);
+  bad[24] = 8;  // an unknown flag
   EXPECT_THROW(deserialize_mesh(bad, Limits{}), MeshError);
   bad = v3;
-  bad[4] = 4;  // a version from the future
+  bad[4] = 5;  // a version from the future
   EXPECT_THROW(deserialize_mesh(bad, Limits{}), MeshError);
   EXPECT_THROW(deserialize_mesh(v3.substr(0, v3.size() - 4), Limits{}), MeshError);
   EXPECT_THROW(deserialize_mesh("CLSM", Limits{}), MeshError);
@@ -108,6 +115,128 @@ TEST(StoredMesh, DamagedFilesAreRefused) {
   bad = v3;  // an index out of range
   bad[bad.size() - 4] = 7;
   EXPECT_THROW(deserialize_mesh(bad, Limits{}), MeshError);
+}
+
+// A 3x2 RGBA PNG (texel (x, y) = (80 x, 100 y, 7, 255)).
+std::shared_ptr<const std::vector<std::uint8_t>> png_3x2() {
+  Rgba8Image img;
+  img.width = 3;
+  img.height = 2;
+  for (int y = 0; y < 2; ++y)
+    for (int x = 0; x < 3; ++x)
+      for (int v : {80 * x, 100 * y, 7, 255}) img.pixels.push_back(static_cast<std::uint8_t>(v));
+  return std::make_shared<const std::vector<std::uint8_t>>(encode_png(img, false));
+}
+
+// Two triangles, three materials: textured (mirrored / clamp, nearest, a transform), the same image
+// with another sampler, and a plain one (triangle 1).
+Mesh with_materials() {
+  Mesh m = triangle();
+  m.positions.insert(m.positions.end(), {0, 0, 1, 1, 0, 1, 0, 1, 1});
+  m.normals.insert(m.normals.end(), {0, 0, 1, 0, 0, 1, 0, 0, 1});
+  m.colors.insert(m.colors.end(), {1, 1, 1, 1, 1, 1, 1, 1, 1});
+  m.uvs.insert(m.uvs.end(), {0, 0, 1, 0, 0, 1});
+  m.indices.insert(m.indices.end(), {3, 4, 5});
+  const auto file = png_3x2();
+  const DecodedImage img = decode_image(*file, Limits{});
+  MeshMaterial a;
+  a.name = "painted";
+  a.kd[0] = 0.5f;
+  a.kd_texture = std::make_shared<const Texture>(
+      make_texture(img, ColorSpace::srgb, Sampler{WrapMode::mirrored_repeat, WrapMode::clamp, TextureFilter::nearest}, Limits{}));
+  a.kd_texture_file = file;
+  a.transform.offset[0] = 0.25;
+  a.transform.scale[1] = -2;
+  a.transform.rotation = 1.5;
+  MeshMaterial b = a;
+  b.name = "same image, trilinear";
+  b.kd_texture = std::make_shared<const Texture>(make_texture(img, ColorSpace::srgb, Sampler{}, Limits{}));
+  MeshMaterial c;
+  c.name = "plain";
+  c.kd[2] = 0.125f;
+  m.materials = {a, b, c};
+  m.triangle_materials = {0, 2};
+  return m;
+}
+
+TEST(StoredMesh, VersionFourKeepsMaterialsAndTheirTextures) {
+  const Mesh m = with_materials();
+  const std::string v4 = serialize_mesh(m);
+  std::uint32_t version = 0, flags = 0;
+  std::memcpy(&version, v4.data() + 4, 4);
+  std::memcpy(&flags, v4.data() + 24, 4);
+  EXPECT_EQ(version, 4u);
+  EXPECT_EQ(flags, 7u);
+  // The image is stored once although two materials use it (with different samplers).
+  const std::size_t fixed = 32 + 6 * 11 * 4 + 2 * 3 * 4, section = 8 + 2 * 4;
+  const std::size_t records = 3 * 64 + (8 + 24 + 8);  // names padded to 4: "painted" (7), 21, "plain" (5)
+  EXPECT_EQ(v4.size(), fixed + section + records + 8 + ((m.materials[0].kd_texture_file->size() + 3) / 4) * 4);
+  const Mesh back = deserialize_mesh(v4, Limits{});
+  EXPECT_EQ(back.positions, m.positions);
+  EXPECT_EQ(back.uvs, m.uvs);
+  EXPECT_EQ(back.triangle_materials, m.triangle_materials);
+  ASSERT_EQ(back.materials.size(), 3u);
+  for (std::size_t i = 0; i < 3; ++i) {
+    SCOPED_TRACE(i);
+    const MeshMaterial &x = m.materials[i], &y = back.materials[i];
+    EXPECT_EQ(y.name, x.name);
+    for (int k = 0; k < 3; ++k) EXPECT_EQ(y.kd[k], x.kd[k]);
+    EXPECT_EQ(y.transform.offset[0], x.transform.offset[0]);
+    EXPECT_EQ(y.transform.scale[1], x.transform.scale[1]);
+    EXPECT_EQ(y.transform.rotation, x.transform.rotation);
+    ASSERT_EQ(bool(y.kd_texture), bool(x.kd_texture));
+    if (!x.kd_texture) continue;
+    EXPECT_EQ(*y.kd_texture_file, *x.kd_texture_file);
+    EXPECT_EQ(y.kd_texture->sampler.wrap_s, x.kd_texture->sampler.wrap_s);
+    EXPECT_EQ(y.kd_texture->sampler.wrap_t, x.kd_texture->sampler.wrap_t);
+    EXPECT_EQ(y.kd_texture->sampler.filter, x.kd_texture->sampler.filter);
+    EXPECT_EQ(y.kd_texture->texels, x.kd_texture->texels);  // decoded again: the same texels and mips
+  }
+  EXPECT_EQ(back.materials[0].kd_texture_file, back.materials[1].kd_texture_file);  // one image, shared
+  EXPECT_EQ(serialize_mesh(back), v4);  // and stored again byte for byte
+  // Without materials: version 3, as before.
+  Mesh plain = m;
+  plain.materials.clear();
+  plain.triangle_materials.clear();
+  EXPECT_EQ(serialize_mesh(plain), by_hand(3, 3, plain, true, true));
+  // A texture without the image file it came from (e.g. an OBJ's map_Kd) cannot be stored.
+  Mesh no_file = m;
+  no_file.materials[0].kd_texture_file.reset();
+  EXPECT_THROW(serialize_mesh(no_file), std::invalid_argument);
+}
+
+TEST(StoredMesh, DamagedMaterialSectionsAreRefused) {
+  const std::string v4 = serialize_mesh(with_materials());
+  const std::size_t at = 32 + 6 * 11 * 4 + 2 * 3 * 4;  // the material count
+  auto refused = [](std::string bytes, const char* why) {
+    SCOPED_TRACE(why);
+    EXPECT_THROW(deserialize_mesh(bytes, Limits{}), MeshError);
+  };
+  refused(v4.substr(0, v4.size() - 1), "truncated image");
+  refused(v4.substr(0, at + 4), "truncated section");
+  refused(v4 + std::string(4, '\0'), "trailing bytes");
+  std::string bad = v4;
+  bad[at] = 0;  // no materials
+  refused(bad, "material count 0");
+  bad = v4;
+  bad[at + 8] = 5;  // triangle 0 uses material 5
+  refused(bad, "triangle material out of range");
+  bad = v4;
+  bad[at + 16 + 12] = 3;  // material 0 names image 3
+  refused(bad, "image index out of range");
+  bad = v4;
+  bad[at + 16 + 16] = 9;  // wrap_s 9
+  refused(bad, "unknown wrap mode");
+  bad = v4;
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  std::memcpy(bad.data() + at + 16, &nan, 4);  // material 0's kd
+  refused(bad, "NaN kd");
+  bad = v4;
+  bad[bad.size() - 20] ^= 0x55;  // inside the PNG: its CRC no longer matches
+  refused(bad, "damaged image");
+  Limits small;
+  small.max_texture_side = 2;  // lowered since the mesh was stored: over a limit, not a broken file
+  EXPECT_THROW(deserialize_mesh(v4, small), CostError);
 }
 
 }  // namespace

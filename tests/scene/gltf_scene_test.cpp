@@ -1,11 +1,16 @@
 // Tests of render/scene/gltf_scene.h (and import_gltf_asset): glTF fixtures generated here (boxes in
 // one embedded buffer, node trees, cameras, KHR_lights_punctual, materials) mapped onto the scene
-// model with the rules of docs/scene.md, checked against hand-computed values, and one rendered.
+// model with the rules of docs/scene.md, checked against hand-computed values, and one rendered;
+// baseColorTexture (images, samplers, KHR_texture_transform, import_gltf's materials) rendered by the
+// reference and checked texel by texel, and bad textures refused naming their JSON path.
 #include "render/scene/gltf_scene.h"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
 #include <numbers>
 #include <string>
 #include <vector>
@@ -13,7 +18,10 @@
 #include <glm/gtc/matrix_transform.hpp>
 #include <nlohmann/json.hpp>
 
+#include <unistd.h>
+
 #include "render/error.h"
+#include "render/mesh/mesh_resources.h"
 #include "render/renderer.h"
 #include "tests/scene/gltf_builder.h"
 
@@ -272,6 +280,275 @@ TEST(GltfScene, RendersWhereTheCameraLooks) {
   // Red diffuse, lit head-on by a directional light of intensity 3 pi / pi = 3: R = 3 * 1 * 1 (+ specular).
   EXPECT_GT(f.rgba[centre], 2.9f);
   EXPECT_LT(f.rgba[n + centre], 0.2f);  // green: only the specular 0.04 lobe
+}
+
+// ============================================================================ baseColorTexture
+
+// The sRGB EOTF written out (IEC 61966-2-1): the linear value of 8-bit sample c8.
+double srgb8(int c8) {
+  const double c = c8 / 255.0;
+  return c <= 0.04045 ? c / 12.92 : std::pow((c + 0.055) / 1.055, 2.4);
+}
+
+const json kNearestClamp = {{"magFilter", 9728}, {"minFilter", 9728}, {"wrapS", 33071}, {"wrapT", 33071}};
+
+// The 4x4 test texture on the quad, seen whole by an orthographic camera (8x8 pixels: texel (x, y)
+// covers pixels (2x .. 2x+1, 2y .. 2y+1)), baseColorFactor (0.5, 1, 1).
+Builder textured_quad(json info = json::object(), json sampler = kNearestClamp, bool data_uri = false,
+                      int uv_component = 5126) {
+  Builder b;
+  const int tex = b.texture(b.image(testing_gltf::png_4x4(), "image/png", data_uri), b.sampler(std::move(sampler)));
+  b.node({{"mesh", b.quad_mesh(b.material(tex, {0.5, 1, 1, 1}, std::move(info)), uv_component)}});
+  b.node({{"camera", b.camera({{"type", "orthographic"},
+                               {"orthographic", {{"xmag", 1}, {"ymag", 1}, {"znear", 0.1}, {"zfar", 10}}}})},
+          {"translation", {0, 0, 2}}});
+  return b;
+}
+
+Frame render_albedo(const Bytes& file, bool glb, std::vector<std::string>* warnings = nullptr) {
+  GltfSceneOptions o;
+  o.width = o.height = 8;
+  GltfScene g = load_gltf_scene(file, glb, o, Limits{});
+  if (warnings) *warnings = g.warnings;
+  g.scene.outputs.channels = {OutputChannel::albedo, OutputChannel::id};
+  g.scene.outputs.pixel_type = PixelType::float32;
+  return make_reference_renderer()->render(g.scene).at(0);
+}
+
+// Every pixel's albedo is the texel `texel(px, py)` gives, decoded from sRGB, times (0.5, 1, 1).
+template <class TexelOf>
+void expect_texels(const Frame& f, TexelOf texel) {
+  ASSERT_EQ(f.albedo.size(), 3u * 64);
+  for (int py = 0; py < 8; ++py)
+    for (int px = 0; px < 8; ++px) {
+      const auto [tx, ty] = texel(px, py);
+      const std::size_t i = std::size_t(py) * 8 + std::size_t(px);
+      ASSERT_EQ(f.id[i], 0u) << px << "," << py;
+      for (int c = 0; c < 3; ++c)
+        EXPECT_NEAR(f.albedo[std::size_t(c) * 64 + i], (c == 0 ? 0.5 : 1.0) * srgb8(testing_gltf::texel_4x4(tx, ty, c)), 1e-4)
+            << "pixel " << px << "," << py << " channel " << c << " texel " << tx << "," << ty;
+    }
+}
+
+TEST(GltfTextures, BaseColorTextureTimesFactorOnEveryPixel) {
+  std::vector<std::string> warnings;
+  const Frame f = render_albedo(textured_quad().glb(), true, &warnings);
+  EXPECT_TRUE(warnings.empty()) << warnings.at(0);
+  // By hand: pixel (5, 3) is texel (2, 1) = sRGB (160, 90, 145); 0.5 * ((160/255 + 0.055) / 1.055)^2.4 = 0.17577,
+  // ((90/255 + 0.055) / 1.055)^2.4 = 0.10224, ((145/255 + 0.055) / 1.055)^2.4 = 0.28315.
+  EXPECT_NEAR(f.albedo[3 * 8 + 5], 0.17577, 2e-4);
+  EXPECT_NEAR(f.albedo[64 + 3 * 8 + 5], 0.10224, 2e-4);
+  EXPECT_NEAR(f.albedo[128 + 3 * 8 + 5], 0.28315, 2e-4);
+  expect_texels(f, [](int px, int py) { return std::pair{px / 2, py / 2}; });
+  // The same image as a data: URI in a .gltf, and TEXCOORD_0 as normalized unsigned bytes and shorts.
+  expect_texels(render_albedo(textured_quad(json::object(), kNearestClamp, true).gltf(), false),
+                [](int px, int py) { return std::pair{px / 2, py / 2}; });
+  for (int component : {5121, 5123})
+    expect_texels(render_albedo(textured_quad(json::object(), kNearestClamp, false, component).glb(), true),
+                  [](int px, int py) { return std::pair{px / 2, py / 2}; });
+}
+
+TEST(GltfTextures, KhrTextureTransformOffsetScaleRotation) {
+  // u' = 0.5 u + 0.5: pixel px (u = (px + 0.5) / 8) reads texel floor(4 u') = 2 + px / 4.
+  const json shift = {{"extensions", {{"KHR_texture_transform", {{"offset", {0.5, 0}}, {"scale", {0.5, 1}}}}}}};
+  expect_texels(render_albedo(textured_quad(shift).glb(), true), [](int px, int py) { return std::pair{2 + px / 4, py / 2}; });
+  // rotation pi/2, offset (1, 0): u' = cos r u - sin r v + 1 = 1 - v, v' = sin r u + cos r v = u (the
+  // extension's matrix T * R * S): texel x = floor(4 (1 - (py + 0.5) / 8)) = 3 - py / 2, y = px / 2.
+  const json turn = {{"extensions", {{"KHR_texture_transform", {{"offset", {1, 0}}, {"rotation", kPi / 2}}}}}};
+  expect_texels(render_albedo(textured_quad(turn).glb(), true), [](int px, int py) { return std::pair{3 - py / 2, px / 2}; });
+  // texCoord 0 given by the extension is fine; 1 is refused (only TEXCOORD_0 is read).
+  const json zero = {{"extensions", {{"KHR_texture_transform", {{"texCoord", 0}}}}}};
+  expect_texels(render_albedo(textured_quad(zero).glb(), true), [](int px, int py) { return std::pair{px / 2, py / 2}; });
+}
+
+TEST(GltfTextures, SamplerMapsOntoWrapAndFilter) {
+  struct Case {
+    json sampler;
+    WrapMode s, t;
+    TextureFilter filter;
+  };
+  const Case cases[] = {
+      {json::object(), WrapMode::repeat, WrapMode::repeat, TextureFilter::trilinear},
+      {{{"wrapS", 33071}, {"wrapT", 33648}}, WrapMode::clamp, WrapMode::mirrored_repeat, TextureFilter::trilinear},
+      {{{"wrapS", 33648}, {"wrapT", 10497}, {"minFilter", 9729}}, WrapMode::mirrored_repeat, WrapMode::repeat, TextureFilter::bilinear},
+      {{{"minFilter", 9728}, {"magFilter", 9729}}, WrapMode::repeat, WrapMode::repeat, TextureFilter::nearest},
+      {{{"magFilter", 9728}}, WrapMode::repeat, WrapMode::repeat, TextureFilter::nearest},
+      {{{"minFilter", 9984}, {"magFilter", 9728}}, WrapMode::repeat, WrapMode::repeat, TextureFilter::trilinear},
+      {{{"minFilter", 9987}}, WrapMode::repeat, WrapMode::repeat, TextureFilter::trilinear},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.sampler.dump());
+    const GltfAsset a = import_gltf_asset(textured_quad(json::object(), c.sampler).glb(), true, Limits{});
+    ASSERT_EQ(a.materials.size(), 1u);
+    const auto& t = a.materials[0].base_color_map;
+    ASSERT_TRUE(t);
+    EXPECT_EQ(t->sampler.wrap_s, c.s);
+    EXPECT_EQ(t->sampler.wrap_t, c.t);
+    EXPECT_EQ(t->sampler.filter, c.filter);
+    EXPECT_EQ(t->color_space, ColorSpace::srgb);
+    EXPECT_EQ(t->levels.size(), c.filter == TextureFilter::trilinear ? 3u : 1u);  // 4x4: 4, 2, 1
+  }
+}
+
+TEST(GltfTextures, PrimitiveWithoutUvsAndUnlitAreDrawnUntexturedWithAWarning) {
+  Builder b = textured_quad(json::object(), kNearestClamp, false, 0);  // no TEXCOORD_0
+  std::vector<std::string> warnings;
+  const Frame f = render_albedo(b.glb(), true, &warnings);
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_NE(warnings[0].find("/meshes/0/primitives/0: no TEXCOORD_0"), std::string::npos) << warnings[0];
+  EXPECT_NEAR(f.albedo[0], 0.5, 1e-6);  // the factor alone
+  EXPECT_NEAR(f.albedo[64], 1.0, 1e-6);
+  Builder u = textured_quad();
+  u.doc["materials"][0]["extensions"]["KHR_materials_unlit"] = json::object();
+  const GltfScene g = load_gltf_scene(u.glb(), true, {}, Limits{});
+  ASSERT_EQ(g.warnings.size(), 1u);
+  EXPECT_NE(g.warnings[0].find("/materials/0: KHR_materials_unlit"), std::string::npos) << g.warnings[0];
+  EXPECT_FALSE(g.scene.materials.at("gltf0").kd_texture.has_value());
+}
+
+TEST(GltfTextures, FlattenedImportKeepsMaterialsTexturesAndTheImageFile) {
+  // Two quads: one textured (its own material), one without a material.
+  Builder b = textured_quad(
+      {{"extensions", {{"KHR_texture_transform", {{"offset", {0.25, 0.5}}, {"scale", {2, 3}}, {"rotation", 0.5}}}}}});
+  b.node({{"mesh", b.quad_mesh(-1)}, {"translation", {3, 0, 0}}});
+  const Mesh m = import_gltf(b.glb(), true, Limits{});
+  ASSERT_EQ(m.triangle_count(), 4u);
+  ASSERT_EQ(m.materials.size(), 2u);
+  EXPECT_EQ(m.triangle_materials, (std::vector<std::uint32_t>{0, 0, 1, 1}));
+  const MeshMaterial& t = m.materials[0];
+  EXPECT_FLOAT_EQ(t.kd[0], 0.5f);
+  ASSERT_TRUE(t.kd_texture);
+  EXPECT_EQ(t.kd_texture->width, 4);
+  EXPECT_EQ(t.kd_texture->sampler.filter, TextureFilter::nearest);
+  ASSERT_TRUE(t.kd_texture_file);
+  EXPECT_EQ(*t.kd_texture_file, testing_gltf::png_4x4());  // the PNG as the file holds it
+  EXPECT_EQ(t.transform.offset[0], 0.25);
+  EXPECT_EQ(t.transform.offset[1], 0.5);
+  EXPECT_EQ(t.transform.scale[1], 3.0);
+  EXPECT_EQ(t.transform.rotation, 0.5);
+  EXPECT_FALSE(m.materials[1].kd_texture);  // no material: white, untextured
+  EXPECT_FLOAT_EQ(m.materials[1].kd[0], 1.0f);
+  // Without any material the mesh has none (as before textures).
+  Builder plain;
+  plain.node({{"mesh", plain.quad_mesh(-1)}});
+  EXPECT_TRUE(import_gltf(plain.glb(), true, Limits{}).materials.empty());
+}
+
+TEST(GltfTextures, BadTexturesAreRefusedNamingTheJsonPath) {
+  auto refused = [](const Builder& b, std::initializer_list<const char*> parts, Limits lim = {}) {
+    for (bool glb : {true, false}) {
+      std::string what = "no error";
+      try {
+        import_gltf_asset(glb ? b.glb() : b.gltf(), glb, lim);
+      } catch (const std::exception& e) {
+        what = e.what();
+      }
+      for (const char* p : parts) EXPECT_NE(what.find(p), std::string::npos) << "'" << p << "' not in: " << what;
+    }
+  };
+  Builder b = textured_quad();
+  b.doc["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]["index"] = 5;
+  refused(b, {"/materials/0/pbrMetallicRoughness/baseColorTexture/index", "texture index 5 out of range (1 textures)"});
+  b = textured_quad();
+  b.doc["textures"][0]["source"] = 3;
+  refused(b, {"/textures/0/source", "image index 3 out of range (1 images)"});
+  b = textured_quad();
+  b.doc["textures"][0].erase("source");
+  refused(b, {"/textures/0/source", "required"});
+  b = textured_quad();
+  const std::string hello = "hello, not an image";
+  b.doc["images"][0]["bufferView"] = b.view(hello.data(), hello.size());
+  refused(b, {"/images/0: image: "});
+  b = textured_quad();
+  b.doc["images"][0]["mimeType"] = "image/webp";
+  refused(b, {"/images/0/mimeType", "image/webp"});
+  b = textured_quad();
+  b.doc["images"][0] = {{"uri", "data:image/gif;base64,R0lGODlhAQABAAAAACw="}};
+  refused(b, {"/images/0/uri", "image/png or image/jpeg"});
+  b = textured_quad();
+  b.doc["images"][0] = {{"uri", "texture.png"}};
+  refused(b, {"/images/0/uri", "external URI 'texture.png' refused"});
+  b = textured_quad();
+  b.doc["bufferViews"][b.doc["images"][0]["bufferView"].get<std::size_t>()]["byteLength"] = 1 << 20;
+  refused(b, {"/bufferViews/", "exceeds"});
+  b = textured_quad({{"texCoord", 1}});
+  refused(b, {"/materials/0/pbrMetallicRoughness/baseColorTexture/texCoord", "only TEXCOORD_0"});
+  b = textured_quad({{"extensions", {{"KHR_texture_transform", {{"texCoord", 1}}}}}});
+  refused(b, {"/baseColorTexture/extensions/KHR_texture_transform/texCoord", "only TEXCOORD_0"});
+  b = textured_quad({{"extensions", {{"KHR_texture_transform", {{"scale", {1}}}}}}});
+  refused(b, {"/KHR_texture_transform/scale", "needs 2 numbers"});
+  b = textured_quad({}, {{"wrapS", 1234}});
+  refused(b, {"/samplers/0/wrapS", "must be 10497"});
+  b = textured_quad({}, {{"minFilter", 1}});
+  refused(b, {"/samplers/0/minFilter"});
+  b = textured_quad();
+  b.doc["textures"][0]["sampler"] = 4;
+  refused(b, {"/textures/0/sampler", "sampler index 4 out of range"});
+  // Limits: a side over max_texture_side (decoded from the header only), and texels per file.
+  Limits small;
+  small.max_texture_side = 2;
+  refused(textured_quad(), {"/images/0", "over"}, small);
+  Builder two = textured_quad();
+  two.doc["materials"].push_back(two.doc["materials"][0]);
+  two.doc["materials"][1]["pbrMetallicRoughness"]["baseColorTexture"]["index"] = two.texture(0);  // a second texture
+  Limits texels;
+  texels.max_scene_texels = 20;  // one 4x4 texture fits, two do not
+  refused(two, {"/textures/1", "over the limit of 20"}, texels);
+  try {
+    import_gltf_asset(textured_quad().glb(), true, small);
+    ADD_FAILURE() << "no error";
+  } catch (const CostError&) {  // over a limit: 422 over_limit, not a broken file
+  }
+  // A decompression bomb: the 4x4 PNG with its IHDR claiming 65535 x 65535 (CRC recomputed), refused
+  // from the header under the default limits, before any pixel memory is allocated.
+  Bytes bomb = testing_gltf::png_4x4();
+  for (std::size_t k : {16u, 20u}) {
+    bomb[k] = bomb[k + 1] = 0;
+    bomb[k + 2] = bomb[k + 3] = 0xFF;
+  }
+  std::uint32_t crc = 0xFFFFFFFFu;  // CRC-32 of the chunk type and data (bytes 12 .. 28)
+  for (std::size_t i = 12; i < 29; ++i) {
+    crc ^= bomb[i];
+    for (int k = 0; k < 8; ++k) crc = (crc >> 1) ^ (0xEDB88320u & (0u - (crc & 1u)));
+  }
+  crc = ~crc;
+  for (int k = 0; k < 4; ++k) bomb[29 + std::size_t(k)] = static_cast<std::uint8_t>(crc >> (24 - 8 * k));
+  b = textured_quad();
+  b.doc["images"][0]["bufferView"] = b.view(bomb.data(), bomb.size());
+  refused(b, {"/images/0: png: ", "65535x65535", "over the texture side limit"});
+}
+
+TEST(GltfTextures, ImageFilesAreReadNextToTheGltfOnly) {
+  namespace fs = std::filesystem;
+  const char* out = std::getenv("CLSHADE_TEST_OUT");
+  const fs::path dir = fs::path(out ? out : fs::temp_directory_path().string()) /
+                       ("gltf_textures_" + std::to_string(::getpid())) / "model";
+  fs::create_directories(dir / "tex");
+  const Bytes png = testing_gltf::png_4x4();
+  std::ofstream(dir / "tex" / "my image.png", std::ios::binary).write(reinterpret_cast<const char*>(png.data()), std::streamsize(png.size()));
+  std::ofstream(dir.parent_path() / "outside.png", std::ios::binary).write(reinterpret_cast<const char*>(png.data()), std::streamsize(png.size()));
+  Builder b = textured_quad();
+  b.doc["images"][0] = {{"uri", "tex/my%20image.png"}};
+  const Bytes file = b.gltf();
+  const MeshResources next_to = folder_resources((dir / "scene.gltf").string(), 1 << 20);
+  GltfSceneOptions o;
+  o.width = o.height = 8;
+  GltfScene g = load_gltf_scene(file, false, o, Limits{}, next_to);
+  g.scene.outputs.channels = {OutputChannel::albedo, OutputChannel::id};
+  g.scene.outputs.pixel_type = PixelType::float32;
+  expect_texels(make_reference_renderer()->render(g.scene).at(0), [](int px, int py) { return std::pair{px / 2, py / 2}; });
+  for (const char* uri : {"../outside.png", "missing.png", "/etc/passwd"}) {
+    b.doc["images"][0] = {{"uri", uri}};
+    std::string what = "no error";
+    try {
+      load_gltf_scene(b.gltf(), false, o, Limits{}, next_to);
+    } catch (const MeshError& e) {
+      what = e.what();
+    }
+    EXPECT_NE(what.find("gltf: /images/0/uri: "), std::string::npos) << uri << ": " << what;
+  }
+  std::error_code ec;
+  fs::remove_all(dir.parent_path(), ec);
 }
 
 }  // namespace

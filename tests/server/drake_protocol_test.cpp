@@ -372,5 +372,41 @@ TEST(DrakeRenderer, ColourDepthAndLabelOfADrakeStyleScene) {
   EXPECT_THROW(drake.render(drake_request(DrakeImageType::color, not_gltf), not_gltf), MeshError);
 }
 
+// A textured mesh as Drake's client sends one (VTK's exporter: the image inline as a data: URI, a
+// repeat / trilinear sampler, metallicFactor 0): the colour image shows the texture, the label image
+// stays the flat label colour (textures are not sampled for labels or depth).
+TEST(DrakeRenderer, TexturedMeshShowsItsTextureInColourOnly) {
+  const auto renderer = make_reference_renderer();
+  DrakeRenderer drake(*renderer, DrakeOptions{default_drake_rig(), DrakeDepthFormat::tiff32, 2, 1u << 30}, Limits{});
+  auto scene = [](bool label) {
+    testing_gltf::Builder b;
+    const int tex = b.texture(b.image(testing_gltf::png_4x4(), "image/png", true),
+                              b.sampler({{"magFilter", 9729}, {"minFilter", 9987}, {"wrapS", 10497}, {"wrapT", 10497}}));
+    const int mat = label ? b.material(-1, {44 / 255.0, 1 / 255.0, 0, 1}) : b.material(tex);
+    b.doc["cameras"] = {{{"type", "perspective"}, {"perspective", {{"yfov", 0.9}, {"zfar", 10}, {"znear", 0.01}}}}};
+    const int quad = b.node({{"mesh", b.quad_mesh(mat)}}, false);
+    const int cam = b.node({{"camera", 0}, {"translation", {0, 0, 3}}}, false);
+    b.node({{"name", "Renderer Node"}, {"children", {quad, cam}}});
+    const testing_gltf::Bytes bytes = b.gltf();
+    return std::string(bytes.begin(), bytes.end());
+  };
+  const std::string colour_scene = scene(false), label_scene = scene(true);
+  // The quad's half-width 1 at depth 3 spans 50 / 3 = 16.7 pixels: (24, 16) sees uv (0.25, 0.25) of
+  // texel (1, 1) = sRGB (90, 90, 180), bluish; (40, 32) uv (0.75, 0.75) of texel (3, 3) = (230, 250, 40), yellow.
+  const std::size_t bluish = 16 * 64 + 24, yellow = 32 * 64 + 40;
+  const Rgba8Image c = decode_png_rgba(drake.render(drake_request(DrakeImageType::color, colour_scene), colour_scene).bytes);
+  EXPECT_GT(c.pixels[4 * bluish + 2], c.pixels[4 * bluish] + 40) << "blue over red in texel (1, 1)";
+  EXPECT_GT(c.pixels[4 * yellow], c.pixels[4 * yellow + 2] + 80) << "red over blue in texel (3, 3)";
+  EXPECT_GT(c.pixels[4 * yellow + 1], c.pixels[4 * yellow + 2] + 80) << "green over blue in texel (3, 3)";
+  const Rgba8Image l = decode_png_rgba(drake.render(drake_request(DrakeImageType::label, label_scene), label_scene).bytes);
+  for (std::size_t i : {bluish, yellow})
+    EXPECT_EQ((std::vector<int>{l.pixels[4 * i], l.pixels[4 * i + 1], l.pixels[4 * i + 2]}), (std::vector<int>{44, 1, 0}));
+  // Depth of the textured scene: the quad at 3 everywhere it covers.
+  const DrakeImage depth = drake.render(drake_request(DrakeImageType::depth, colour_scene), colour_scene);
+  int w = 0, h = 0;
+  const auto d = decode_tiff_float(std::vector<std::uint8_t>(depth.bytes.begin(), depth.bytes.end()), &w, &h);
+  EXPECT_NEAR(d[bluish], 3.0f, 1e-5f);
+}
+
 }  // namespace
 }  // namespace clshade::server

@@ -1555,6 +1555,105 @@ TEST_F(HttpTest, GltfBodiesRenderAsScenes) {
   expect_clean_error(c.Post("/v1/jobs", gltf, "model/gltf+json"), 415, "unsupported_media_type");
 }
 
+// A textured GLB (the 4x4 test PNG in a bufferView, nearest filter): rendered textured as a glTF body;
+// uploaded to /v1/meshes, it keeps its material and image (stored mesh v4), so a scene naming it
+// without a material renders textured and one with a material uses that; bad images are 422s
+// naming their JSON path; DELETE takes the mesh and its texture.
+TEST_F(HttpTest, TexturedGlbBodiesAndUploadsRenderTextured) {
+  using testing_gltf::Builder;
+  auto c = client();
+  const json nearest = {{"magFilter", 9728}, {"minFilter", 9728}};
+  auto textured = [&](const testing_gltf::Bytes& png) {
+    Builder b;
+    const int tex = b.texture(b.image(png), b.sampler(nearest));
+    b.node({{"mesh", b.quad_mesh(b.material(tex))}});
+    b.node({{"camera", b.camera({{"type", "orthographic"},
+                                 {"orthographic", {{"xmag", 1}, {"ymag", 1}, {"znear", 0.1}, {"zfar", 10}}}})},
+            {"translation", {0, 0, 2}}});
+    const testing_gltf::Bytes g = b.glb();
+    return std::string(g.begin(), g.end());
+  };
+  const std::string glb = textured(testing_gltf::png_4x4());
+  // As a glTF body: texel (0, 0) is blue (sRGB 20, 10, 250), texel (3, 3) yellow (230, 250, 145).
+  auto r = c.Post("/v1/render?width=8&height=8", glb, "model/gltf-binary");
+  ASSERT_EQ(r->status, 200) << r->body;
+  EXPECT_FALSE(r->has_header("X-Clshade-Warning")) << r->get_header_value("X-Clshade-Warning");
+  const Frame body = decode(r->body).at(0);
+  const std::size_t n = body.pixel_count(), top_left = 0, bottom_right = 63;
+  EXPECT_GT(body.rgba[2 * n + top_left], 4 * body.rgba[top_left]) << "blue texel";
+  EXPECT_GT(body.rgba[bottom_right], 1.5 * body.rgba[2 * n + bottom_right]) << "yellow texel";
+
+  // Uploaded: the material and its image are kept.
+  r = c.Post("/v1/meshes?format=glb", glb, "application/octet-stream");
+  ASSERT_EQ(r->status, 201) << r->body;
+  const json meta = body_json(r);
+  EXPECT_EQ(meta.value("materials", -1), 1);
+  EXPECT_EQ(meta.value("textures", -1), 1);
+  const std::string id = meta.value("id", std::string());
+  json scene = test_scene(16, 16);
+  scene["objects"] = json::array({{{"mesh", id}}});
+  scene["camera"] = camera_at(0.3, 0.2, 3);
+  scene["outputs"] = {{"channels", {"albedo", "id"}}, {"pixel_type", "float"}};
+  r = post_json("/v1/render", scene);
+  ASSERT_EQ(r->status, 200) << r->body;
+  const Frame f = decode(r->body).at(0);
+  // Nearest filtering: every covered pixel's albedo is one texel's colour, decoded from sRGB.
+  auto srgb8 = [](int c8) {
+    const double x = c8 / 255.0;
+    return x <= 0.04045 ? x / 12.92 : std::pow((x + 0.055) / 1.055, 2.4);
+  };
+  std::set<int> seen;
+  std::size_t covered = 0;
+  for (std::size_t i = 0; i < f.pixel_count(); ++i) {
+    if (f.id[i] == kEmptyId) continue;
+    ++covered;
+    int found = -1;
+    for (int t = 0; t < 16 && found < 0; ++t) {
+      bool all = true;
+      for (int k = 0; k < 3; ++k)
+        all = all && std::fabs(f.albedo[std::size_t(k) * f.pixel_count() + i] -
+                               srgb8(testing_gltf::texel_4x4(t % 4, t / 4, k))) < 1e-4;
+      if (all) found = t;
+    }
+    EXPECT_GE(found, 0) << "pixel " << i << ": albedo " << f.albedo[i] << " is no texel's colour";
+    seen.insert(found);
+  }
+  EXPECT_GT(covered, 60u);
+  EXPECT_GE(seen.size(), 8u) << "most texels are seen";
+  // A scene material wins over the mesh's own.
+  scene["objects"][0]["material"] = "gold";
+  r = post_json("/v1/render", scene);
+  ASSERT_EQ(r->status, 200) << r->body;
+  const Frame g = decode(r->body).at(0);
+  const double gold = materials_json()["gold"]["kd"][0].get<double>();
+  for (std::size_t i = 0; i < g.pixel_count(); ++i)
+    if (g.id[i] != kEmptyId) ASSERT_NEAR(g.albedo[i], gold, 1e-6) << "pixel " << i;
+
+  // Bad images: 422 naming the JSON path, nothing stored.
+  auto refused = [&](const std::string& file, const std::string& code, const std::string& words) {
+    auto a = c.Post("/v1/meshes?format=glb", file, "application/octet-stream");
+    expect_clean_error(a, 422, code);
+    EXPECT_NE(body_json(a).value("message", std::string()).find(words), std::string::npos) << a->body;
+    a = c.Post("/v1/render", file, "model/gltf-binary");
+    expect_clean_error(a, 422, code);
+    EXPECT_NE(body_json(a).value("message", std::string()).find(words), std::string::npos) << a->body;
+  };
+  const std::string junk = "this is not an image";
+  refused(textured(testing_gltf::Bytes(junk.begin(), junk.end())), "invalid_mesh", "glb: /images/0: image: ");
+  Builder bad = Builder();
+  bad.node({{"mesh", bad.quad_mesh(bad.material(3))}});
+  const testing_gltf::Bytes bg = bad.glb();
+  refused(std::string(bg.begin(), bg.end()), "invalid_mesh", "/materials/0/pbrMetallicRoughness/baseColorTexture/index");
+
+  // DELETE removes the mesh (and the image inside it): a render naming it is a 400.
+  r = c.Delete(("/v1/meshes/" + id).c_str());
+  EXPECT_EQ(r->status, 204) << r->body;
+  scene["objects"][0].erase("material");
+  r = post_json("/v1/render", scene);
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/objects/0/mesh") << r->body;
+}
+
 // A relight body as a job: frames are rigs, the result the multi-part EXR /v1/shade answers, each
 // frame its rig's part; progress, cancel and refusals at submit as for render jobs.
 TEST_F(HttpTest, RelightJobRigsAsFrames) {
