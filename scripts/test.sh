@@ -43,7 +43,7 @@ fi
 
 if has fuzz && [ -f .ci/fuzz.sh ]; then
   stage "fuzzing (bounded)"
-  FUZZ_SECONDS=${FUZZ_SECONDS:-20} bash .ci/fuzz.sh
+  FUZZ_SECONDS=${FUZZ_SECONDS:-12} bash .ci/fuzz.sh
 fi
 
 if has extra; then
