@@ -22,6 +22,7 @@
 #include "render/cl/cl_renderer.h"
 #include "render/image/exr.h"
 #include "render/image/gbuffer.h"
+#include "render/limits.h"
 #include "render/relight.h"
 #include "render/renderer.h"
 #include "render/scenarios/scenarios.h"
@@ -121,7 +122,7 @@ int run(int argc, char** argv) {
   // Warm-up of both paths (buffers grown, kernels compiled for these sizes).
   cl->render(scene);
   {
-    const GBuffer g = deserialize_gbuffer(stored, 16384);
+    const GBuffer g = deserialize_gbuffer(stored, kImageSideBound);
     relight(*cl, one, g, gbuffer_facts(g));
   }
   Samples s;
@@ -137,7 +138,7 @@ int run(int argc, char** argv) {
     s.add("direct.total", ms_since(t0));
     // Relight, as POST /v1/shade does after parsing (cache miss: the stored form is read).
     t0 = Clock::now();
-    const GBuffer g = deserialize_gbuffer(stored, 16384);
+    const GBuffer g = deserialize_gbuffer(stored, kImageSideBound);
     const GBufferFacts facts = gbuffer_facts(g);
     s.add("relight.load", ms_since(t0));
     t1 = Clock::now();

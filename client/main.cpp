@@ -22,6 +22,7 @@
 #include "render/batch_exr.h"
 #include "render/image/exr.h"
 #include "render/image/image_decode.h"
+#include "render/limits.h"
 #include "render/mesh/mesh.h"
 #include "render/image/preview.h"
 #include "render/renderer.h"
@@ -292,8 +293,8 @@ int cmd_render(Args& a) {
       const std::string v = a.value(arg);
       const auto x = v.find('x');
       if (x == std::string::npos) throw UsageError("--size: expected WIDTHxHEIGHT");
-      gltf.scene.width = parse_int(arg, v.substr(0, x), 1, 16384);
-      gltf.scene.height = parse_int(arg, v.substr(x + 1), 1, 16384);
+      gltf.scene.width = parse_int(arg, v.substr(0, x), 1, kImageSideBound);
+      gltf.scene.height = parse_int(arg, v.substr(x + 1), 1, kImageSideBound);
       gltf.given = true;
     } else if (arg == "--camera") {
       gltf.scene.camera = parse_int(arg, a.value(arg), 0, 1 << 20);

@@ -5,11 +5,15 @@
 
 namespace clshade {
 
+// The contract's bound on an image's width and height (docs/scene.md); --max-image-side can only lower
+// it. The OpenCL backend's own bound, cl_layout::kMaxImageSide, is asserted to be at least this.
+inline constexpr int kImageSideBound = 16384;
+
 struct Limits {
   // Scene JSON.
   int max_json_depth = 32;             // nesting depth of arrays/objects
   std::uint64_t max_json_bytes = 256ull << 20;  // request body size
-  int max_image_side = 16384;          // width, height (the contract's own bound)
+  int max_image_side = kImageSideBound;  // width, height
   std::uint64_t max_pixels_per_request = 64ull << 20;  // width*height*frames
   int max_lights = 256;                // contract default
   int max_objects = 1024;

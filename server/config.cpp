@@ -84,7 +84,7 @@ std::vector<Flag> flag_table() {
       f("max-json-bytes", Kind::u64, "scene JSON size (render, jobs, shade bodies)",
         [](C& c) { return &c.limits.max_json_bytes; }, 1),
       f("max-image-side", Kind::integer, "width and height", [](C& c) { return &c.limits.max_image_side; }, 1,
-        16384),
+        kImageSideBound),
       f("max-pixels-per-request", Kind::u64, "width x height x frames of one request (422 above)",
         [](C& c) { return &c.limits.max_pixels_per_request; }, 1),
       f("max-lights", Kind::integer, "lights per scene", [](C& c) { return &c.limits.max_lights; }, 0, 1 << 20),

@@ -5,6 +5,8 @@
 #include <cstddef>
 #include <cstdint>
 
+#include "render/limits.h"
+
 namespace clshade::cl_layout {
 
 constexpr int kTile = 16;        // TILE
@@ -13,6 +15,7 @@ constexpr int kShadeWidth = 16;  // SW
 constexpr std::uint32_t kKeyEmpty = 0xFFFFFFFFu;
 constexpr std::uint32_t kMaxTriangles = (1u << 29) - 2;  // key = (triangle << 3) | fan index
 constexpr int kMaxImageSide = 16384;  // record boxes pack pixel coordinates in 16 bits (REC_BOX_X/Y)
+static_assert(kImageSideBound <= kMaxImageSide, "the contract allows images the device records cannot address");
 
 // Plane counts (GP_COUNT, OP_COUNT) and the planes the host reads back.
 constexpr int kGbufferPlanes = 12;

@@ -82,7 +82,7 @@ struct PackedFrame {
   std::size_t vertex_count = 0;      // transformed vertices of all objects
 };
 
-// Throws std::invalid_argument for an image side outside [1, 16384], ClError past kMaxTriangles
+// Throws std::invalid_argument for an image side outside [1, kMaxImageSide], ClError past kMaxTriangles
 // triangles or 2^31 transformed vertices, std::out_of_range for a mesh `slots` lacks.
 // `textures`: the request's texture upload (plan_texture_upload); needed when a material has one
 // (std::out_of_range for a texture it lacks).
@@ -93,7 +93,7 @@ PackedFrame pack_frame(const FrameSetup& setup, const Outputs& outputs,
 // The parameters of shade_gbuffer over an uploaded G-buffer (relighting: no geometry, planes
 // row-major, `plane_stride` elements each): frame fields, one ObjectParams per setup object holding
 // only its material, materials, lights. kd_planes: the G-buffer brings per-pixel kd (albedo).
-// Throws std::invalid_argument for an image side outside [1, 16384].
+// Throws std::invalid_argument for an image side outside [1, kMaxImageSide].
 PackedFrame pack_shade(const FrameSetup& setup, const Outputs& outputs, std::size_t plane_stride, bool kd_planes);
 
 }  // namespace clshade::cl_pack

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "render/image/frame.h"
+#include "render/limits.h"
 #include "render/image/outputs.h"
 
 namespace clshade {
@@ -68,7 +69,7 @@ void write_exr_bytes(const std::string& path, const std::vector<std::uint8_t>& b
 // G-buffer upload. Throws std::runtime_error with a clear message.
 // Limits apply in both modes; `untrusted` adds the strict checks for files from outside.
 struct ExrReadPolicy {
-  int max_width = 16384, max_height = 16384;
+  int max_width = kImageSideBound, max_height = kImageSideBound;
   bool untrusted = false;  // only flat scanline/tiled, NONE/RLE/ZIPS/ZIP, single part, finite values
   bool allow_infinite_depth = true;  // untrusted: +inf is still accepted in Z (the contract's "empty")
   int max_parts = 1024;              // parts per file
