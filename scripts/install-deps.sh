@@ -1,7 +1,35 @@
 #!/usr/bin/env bash
-# Installs every Debian (and PyPI test-tooling) package clshade's build, tests and tools need.
+# Installs every Debian package clshade's build, tests and tools need, and the PyPI test tooling.
 # Idempotent: packages already present are left alone; safe to run on every CI start.
+# usage: scripts/install-deps.sh [--venvs BUILD_DIR]   Debian packages; with --venvs also the PyPI
+#                                                       venvs of tests/api and tests/drake in BUILD_DIR
+#        scripts/install-deps.sh --venv NAME BUILD_DIR  only BUILD_DIR/NAME-venv (tests/NAME/requirements.txt)
+# A venv is (re)made only when it is missing or its requirements.txt changed (a hash stamp inside it):
+# the Drake one is about 430 MB of downloads the first time. Tests never install anything.
 set -euo pipefail
+SRC=$(cd "$(dirname "$0")/.." && pwd)
+
+venv() {  # venv NAME BUILD_DIR
+  local req="$SRC/tests/$1/requirements.txt" dir="$2/$1-venv" want
+  [ -f "$req" ] || { echo "install-deps: no $req" >&2; exit 2; }
+  want=$(sha256sum "$req" | cut -d' ' -f1)
+  if [ -x "$dir/bin/python" ] && [ "$(cat "$dir/.requirements.sha256" 2>/dev/null)" = "$want" ]; then
+    return 0
+  fi
+  echo "install-deps: creating $dir from tests/$1/requirements.txt (PyPI)"
+  mkdir -p "$2"
+  python3 -m venv "$dir"
+  "$dir/bin/pip" install --quiet --disable-pip-version-check -r "$req"
+  echo "$want" > "$dir/.requirements.sha256"
+}
+
+VENVS_DIR=""
+case "${1:-}" in
+  --venv) [ $# -eq 3 ] || { echo "usage: $0 --venv NAME BUILD_DIR" >&2; exit 2; }; venv "$2" "$3"; exit 0 ;;
+  --venvs) [ $# -eq 2 ] || { echo "usage: $0 --venvs BUILD_DIR" >&2; exit 2; }; VENVS_DIR=$2 ;;
+  "") ;;
+  *) echo "usage: $0 [--venvs BUILD_DIR] | --venv NAME BUILD_DIR" >&2; exit 2 ;;
+esac
 
 # Build and runtime libraries (redis-server: the queue tests start one on loopback).
 DEB_BUILD=(
@@ -44,4 +72,9 @@ if [ ${#missing[@]} -gt 0 ]; then
   $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
 else
   echo "install-deps: all Debian packages present"
+fi
+
+if [ -n "$VENVS_DIR" ]; then
+  venv api "$VENVS_DIR"
+  venv drake "$VENVS_DIR"
 fi

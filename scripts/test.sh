@@ -12,7 +12,7 @@ stage() { echo; echo "=== $* ($(date +%H:%M:%S))"; }
 
 if has deps; then
   stage "dependencies"
-  bash scripts/install-deps.sh
+  bash scripts/install-deps.sh --venvs build/ci  # + the PyPI venvs the extra stage's clients use
 fi
 
 export CLSHADE_REQUIRE_OPENCL=${CLSHADE_REQUIRE_OPENCL:-1}

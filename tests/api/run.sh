@@ -6,21 +6,15 @@
 #      no 5xx other than 503, RSS back to a plateau; in alternating slices against a second server
 #      without a key file, so p50/p99 with and without the key check come from one run.
 # usage: tests/api/run.sh [BUILD_DIR]   (env: API_EXAMPLES=30, LOAD_SECONDS=20 (half per server), LOAD_CLIENTS=16,
-#        CLSHADE_API_BACKEND=reference). Creates BUILD_DIR/api-venv on first use. Loopback only.
+#        CLSHADE_API_BACKEND=reference). Uses BUILD_DIR/api-venv (made by scripts/install-deps.sh on first use). Loopback only.
 set -euo pipefail
 SRC=$(cd "$(dirname "$0")/../.." && pwd)
 BUILD=$(cd "${1:-$SRC/build}" && pwd)
 SERVER="$BUILD/server/clshade-server"
 [ -x "$SERVER" ] || { echo "run.sh: no $SERVER (build the clshade-server target first)"; exit 1; }
 
-VENV="$BUILD/api-venv"
-STAMP="$VENV/.requirements.sha256"
-WANT=$(sha256sum "$SRC/tests/api/requirements.txt" | cut -d' ' -f1)
-if [ ! -x "$VENV/bin/st" ] || [ "$(cat "$STAMP" 2>/dev/null)" != "$WANT" ]; then
-  python3 -m venv "$VENV"
-  "$VENV/bin/pip" install --quiet --disable-pip-version-check -r "$SRC/tests/api/requirements.txt"
-  echo "$WANT" > "$STAMP"
-fi
+VENV="$BUILD/api-venv"  # made by scripts/install-deps.sh (test.sh's deps stage), checked here
+bash "$SRC/scripts/install-deps.sh" --venv api "$BUILD"
 
 WORK=$(mktemp -d "$BUILD/api-run.XXXXXX")
 SERVER_PID=""

@@ -5,7 +5,7 @@
 #   2. tests/drake/drake_client.py: a SceneGraph rendered as colour, depth and label through
 #      RenderEngineGltfClient and through Drake's in-process RenderEngineVtk (ground truth), compared.
 # usage: tests/drake/run.sh [BUILD_DIR]   (env: DRAKE_SIZE=640x480, DRAKE_REPEAT=1,
-#        CLSHADE_DRAKE_BACKEND=auto). Creates BUILD_DIR/drake-venv (PyPI drake, ~430 MB) on first use
+#        CLSHADE_DRAKE_BACKEND=auto). Uses BUILD_DIR/drake-venv (PyPI drake, ~430 MB), made by scripts/install-deps.sh on first use
 #        and again only when tests/drake/requirements.txt changes. Outputs in BUILD_DIR/drake-out.
 set -euo pipefail
 SRC=$(cd "$(dirname "$0")/../.." && pwd)
@@ -13,14 +13,8 @@ BUILD=$(cd "${1:-$SRC/build}" && pwd)
 SERVER="$BUILD/server/clshade-server"
 [ -x "$SERVER" ] || { echo "run.sh: no $SERVER (build the clshade-server target first)"; exit 1; }
 
-VENV="$BUILD/drake-venv"
-STAMP="$VENV/.requirements.sha256"
-WANT=$(sha256sum "$SRC/tests/drake/requirements.txt" | cut -d' ' -f1)
-if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$STAMP" 2>/dev/null)" != "$WANT" ]; then
-  python3 -m venv "$VENV"
-  "$VENV/bin/pip" install --quiet --disable-pip-version-check -r "$SRC/tests/drake/requirements.txt"
-  echo "$WANT" > "$STAMP"
-fi
+VENV="$BUILD/drake-venv"  # made by scripts/install-deps.sh (test.sh's deps stage), checked here
+bash "$SRC/scripts/install-deps.sh" --venv drake "$BUILD"
 
 OUT="$BUILD/drake-out"
 rm -rf "$OUT"
