@@ -70,4 +70,14 @@ void widen_halves(Frame& f) {
   widen(f.albedo_half, f.albedo);
 }
 
+const Frame& float_rgba_of(const Frame& f, std::optional<Frame>& storage) {
+  if (!f.rgba.empty() || f.rgba_half.empty()) return f;
+  storage.emplace();
+  storage->width = f.width;
+  storage->height = f.height;
+  storage->rgba_half = f.rgba_half;
+  widen_halves(*storage);
+  return *storage;
+}
+
 }  // namespace clshade

@@ -4,6 +4,7 @@
 // each other and against Imath::half.
 #pragma once
 #include <cstdint>
+#include <optional>
 
 #include "render/image/frame.h"
 
@@ -19,5 +20,9 @@ float half_to_float(std::uint16_t h);
 // Moves a frame's packed half planes (Frame::rgba_half, albedo_half) into its float planes, exactly,
 // and drops the halves; a no-op for frames without them. For consumers that work on floats.
 void widen_halves(Frame& frame);
+
+// The frame's colour as floats without changing it: `frame` itself when it has float rgba (or no
+// packed halves), else a copy in `storage` holding only its size and its widened rgba.
+const Frame& float_rgba_of(const Frame& frame, std::optional<Frame>& storage);
 
 }  // namespace clshade

@@ -145,14 +145,7 @@ Rgba8Image view_of(const Frame& packed, std::size_t index, const PreviewOptions&
   // Device-packed half colour is widened on a copy (only for the colour view; the others do not
   // read it).
   std::optional<Frame> widened;
-  if (o.view == PreviewView::color && packed.rgba.empty() && !packed.rgba_half.empty()) {
-    widened.emplace();
-    widened->width = packed.width;
-    widened->height = packed.height;
-    widened->rgba_half = packed.rgba_half;
-    widen_halves(*widened);
-  }
-  const Frame& f = widened ? *widened : packed;
+  const Frame& f = o.view == PreviewView::color ? float_rgba_of(packed, widened) : packed;
   if (f.width <= 0 || f.height <= 0)
     throw std::invalid_argument("preview: part " + std::to_string(index) + " is empty");
   switch (o.view) {

@@ -60,15 +60,8 @@ void need_z(const Frame& f) {
 }  // namespace
 
 Rgba8Image color_image(const Frame& packed, double exposure, bool srgb) {
-  std::optional<Frame> widened;
-  if (packed.rgba.empty() && !packed.rgba_half.empty()) {  // device-packed halves: widen a copy
-    widened.emplace();
-    widened->width = packed.width;
-    widened->height = packed.height;
-    widened->rgba_half = packed.rgba_half;
-    widen_halves(*widened);
-  }
-  const Frame& f = widened ? *widened : packed;
+  std::optional<Frame> widened;  // device-packed halves: widened on a copy
+  const Frame& f = float_rgba_of(packed, widened);
   const std::size_t n = f.pixel_count();
   if (f.rgba.size() != 4 * n) throw std::invalid_argument("colour image: the frame has no rgba channel");
   const float scale = float(std::exp2(exposure));

@@ -27,6 +27,7 @@
 #include <cstring>
 #include <filesystem>
 #include <limits>
+#include <optional>
 #include <random>
 #include <set>
 #include <string>
@@ -234,6 +235,19 @@ TEST(ExrRoundTrip, PackedHalfColourEncodesLikeFloatColour) {
   EXPECT_TRUE(widened.rgba_half.empty() && widened.albedo_half.empty());
   EXPECT_TRUE(bits_equal(widened.rgba, quantized(f.rgba)));
   EXPECT_TRUE(bits_equal(widened.albedo, quantized(f.albedo)));
+  // float_rgba_of: the packed frame's colour widened on a copy (the frame itself untouched), and a
+  // frame that already has float colour given back as itself.
+  std::optional<Frame> storage;
+  const Frame& colour = float_rgba_of(packed, storage);
+  ASSERT_TRUE(storage.has_value());
+  EXPECT_EQ(&colour, &*storage);
+  EXPECT_EQ(colour.width, f.width);
+  EXPECT_EQ(colour.height, f.height);
+  EXPECT_TRUE(bits_equal(colour.rgba, quantized(f.rgba)));
+  EXPECT_EQ(packed.rgba_half.size(), f.rgba.size());
+  std::optional<Frame> unused;
+  EXPECT_EQ(&float_rgba_of(f, unused), &f);
+  EXPECT_FALSE(unused.has_value());
 }
 
 // compare_frames in the half tier: a packed frame against float colour passes with a pixel one half
