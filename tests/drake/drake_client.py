@@ -36,9 +36,8 @@ from pydrake.all import (Box, CameraInfo, ClippingRange, ColorRenderCamera, Cyli
 
 DEPTH_TOL_M = 0.003
 HUE_TOL_DEG = 12.0
-# clshade does not apply base-colour textures yet (issue 13 defines the texture model): the
-# textured mesh's colour is reported, not asserted, until it does.
-TEXTURES_SUPPORTED = False
+# The textured mesh (an OBJ whose MTL names a PNG; Drake's client sends it as a glTF with the image
+# inline) is checked like every other body: its mean colour of VTK's hue.
 
 
 def write_png_rgb(path, width, height, rgb_rows):
@@ -210,9 +209,7 @@ def compare(ours, truth, name, report):
         fig["bodies"][body] = entry
         grey = so < 0.15 and st < 0.15
         ok = grey or (so >= 0.15 and st >= 0.15 and dh <= HUE_TOL_DEG)
-        if body == "textured" and not TEXTURES_SUPPORTED:
-            entry["note"] = "textures not applied by clshade yet: reported, not checked"
-        elif not ok:
+        if not ok:
             fails.append(f"{name}: {body} hue {ho:.0f} vs {ht:.0f} deg (saturation {so:.2f} vs {st:.2f})")
     report[name] = fig
 

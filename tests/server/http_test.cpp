@@ -1626,8 +1626,10 @@ TEST_F(HttpTest, TexturedGlbBodiesAndUploadsRenderTextured) {
   ASSERT_EQ(r->status, 200) << r->body;
   const Frame g = decode(r->body).at(0);
   const double gold = materials_json()["gold"]["kd"][0].get<double>();
-  for (std::size_t i = 0; i < g.pixel_count(); ++i)
-    if (g.id[i] != kEmptyId) ASSERT_NEAR(g.albedo[i], gold, 1e-6) << "pixel " << i;
+  for (std::size_t i = 0; i < g.pixel_count(); ++i) {
+    if (g.id[i] == kEmptyId) continue;
+    ASSERT_NEAR(g.albedo[i], gold, 1e-6) << "pixel " << i;
+  }
 
   // Bad images: 422 naming the JSON path, nothing stored.
   auto refused = [&](const std::string& file, const std::string& code, const std::string& words) {
@@ -1645,13 +1647,13 @@ TEST_F(HttpTest, TexturedGlbBodiesAndUploadsRenderTextured) {
   const testing_gltf::Bytes bg = bad.glb();
   refused(std::string(bg.begin(), bg.end()), "invalid_mesh", "/materials/0/pbrMetallicRoughness/baseColorTexture/index");
 
-  // DELETE removes the mesh (and the image inside it): a render naming it is a 400.
+  // DELETE removes the stored mesh and with it the image inside it (one blob, nothing left behind).
+  const std::string blob = server_->store() + "/meshes/" + id.substr(7) + ".mesh";
+  EXPECT_TRUE(fs::exists(blob));
   r = c.Delete(("/v1/meshes/" + id).c_str());
   EXPECT_EQ(r->status, 204) << r->body;
-  scene["objects"][0].erase("material");
-  r = post_json("/v1/render", scene);
-  expect_clean_error(r, 400, "invalid_request");
-  EXPECT_EQ(body_json(r).value("path", std::string()), "/objects/0/mesh") << r->body;
+  EXPECT_FALSE(fs::exists(blob));
+  EXPECT_EQ(c.Get(("/v1/meshes/" + id).c_str())->status, 404);
 }
 
 // A relight body as a job: frames are rigs, the result the multi-part EXR /v1/shade answers, each
