@@ -76,6 +76,8 @@
 #define GP_KG 13
 #define GP_KB 14
 #define GP_COUNT 12   // planes of every frame; GP_KR..GP_KB follow when FrameParams.any_color
+#define GP_U 15       // the uv output (WANT_UV): the mesh's uv at the pixel centre, 0 where empty or none
+#define GP_V 16
 
 // Output colour planes (per band): R, G, B, A, albedo R, G, B.
 #define OP_R 0
@@ -107,6 +109,7 @@
 #define WANT_P 16u
 #define WANT_ID 32u
 #define WANT_HALF 64u   // output colour planes (rgba, albedo) as binary16, round to nearest even
+#define WANT_UV 128u
 
 // ---- Buffer structs: 4-byte fields only, no float3 ----
 typedef struct {
@@ -136,7 +139,7 @@ typedef struct {
   uint accumulate;            // 0: write the outputs; 1: add this pass's colour to the accumulators
   uint kd_replace;            // shade_gbuffer: GP_KR..GP_KB replace kd instead of scaling it (a relit G-buffer's albedo)
   uint any_texture;           // some object samples a texture (vuv records, TextureParams, texels)
-  uint pad5;
+  uint any_uv;                // the vuv records are written: a texture is sampled or the uv output asked
 } FrameParams;
 
 typedef struct {

@@ -183,11 +183,12 @@ typedef struct {
   float p[3][TILE * TILE];  // world position
   float c[3][TILE * TILE];  // gouraud colour
   float k[3][TILE * TILE];  // kd multiplier: the interpolated vertex colour, 1 for objects without
+  float uv[2][TILE * TILE]; // the mesh's uv (the uv output)
 } __attribute__((aligned(64))) TilePlanes;
 
 // Which planes resolve_tile computes.
 typedef struct {
-  int z, n, p, c, k;
+  int z, n, p, c, k, uv;
 } ResolveWants;
 
 // The kd multipliers of the lanes `m` of tile row p times the texture colour of record `tr` (recipe
@@ -252,6 +253,12 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
     TexRecord tr;
     if (tex >= 0)
       tr = tex_record(vuv, a, b, c, s.x[0], s.y[0], s.x[1], s.y[1], s.x[2], s.y[2], r0, r1, r2, inv_area, tex);
+    float au[3] = {0.0f, 0.0f, 0.0f}, av[3] = {0.0f, 0.0f, 0.0f};
+    if (want.uv) {  // the uv output: the vertices' uvs as they are
+      const float2 U0 = vuv[a], U1 = vuv[b], U2 = vuv[c];
+      au[0] = U0.x, au[1] = U1.x, au[2] = U2.x;
+      av[0] = U0.y, av[1] = U1.y, av[2] = U2.y;
+    }
     float atr[3] = {1.0f, 1.0f, 1.0f}, atg[3] = {1.0f, 1.0f, 1.0f}, atb[3] = {1.0f, 1.0f, 1.0f};
     if (tinted) {  // the vertex colours
       const float4 T0 = vtint[a], T1 = vtint[b], T2 = vtint[c];
@@ -321,6 +328,10 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
         sel16(t->k[1] + p, (float16)(1.0f), m);
         sel16(t->k[2] + p, (float16)(1.0f), m);
       }
+      if (want.uv) {
+        sel16(t->uv[0] + p, interp16(p0, p1, p2, au[0], au[1], au[2]), m);
+        sel16(t->uv[1] + p, interp16(p0, p1, p2, av[0], av[1], av[2]), m);
+      }
       if (tex >= 0) texture_lanes(&tr, textures, texels, t, p, m, p0, p1, p2, sum);
     }
   }
@@ -345,6 +356,7 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
     for (int l = 0; l < CW; ++l) any_rec = rl[l] != REC_EMPTY ? rl[l] : any_rec;
     int xs[3][CW], ys[3][CW];
     float ia[CW], rw[3][CW], ze[3][CW], pp[3][3][CW], nn[3][3][CW], cc[3][3][CW], fn[3][CW], tt[3][3][CW];
+    float uu[3][CW], vv[3][CW];
     uint ob[CW];
     int bk[CW], tn[CW];
     for (int l = 0; l < CW; ++l) {
@@ -369,6 +381,8 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
         }
         const float4 T = tn[l] ? vtint[v[k]] : (float4)(1.0f);
         tt[k][0][l] = T.x, tt[k][1][l] = T.y, tt[k][2][l] = T.z;
+        const float2 U = want.uv ? vuv[v[k]] : (float2)(0.0f);
+        uu[k][l] = U.x, vv[k][l] = U.y;
       }
       if (flat) {
         const float4 f = flat_normals[r];
@@ -425,6 +439,10 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
     if (want.c)
       for (int k = 0; k < 3; ++k)
         sel8(t->c[k] + p, (p0 * vload8(0, cc[0][k]) + p1 * vload8(0, cc[1][k])) + p2 * vload8(0, cc[2][k]), m);
+    if (want.uv) {
+      sel8(t->uv[0] + p, (p0 * vload8(0, uu[0]) + p1 * vload8(0, uu[1])) + p2 * vload8(0, uu[2]), m);
+      sel8(t->uv[1] + p, (p0 * vload8(0, vv[0]) + p1 * vload8(0, vv[1])) + p2 * vload8(0, vv[2]), m);
+    }
     if (want.k) {
       const int8 tl = vload8(0, tn);
       for (int k = 0; k < 3; ++k) {
@@ -481,6 +499,7 @@ INLINE ResolveWants resolve_wants(const global FrameParams* fp) {
   want.p = (fp->want & WANT_P) != 0u || (rgba && !gouraud);
   want.c = rgba && gouraud;
   want.k = fp->any_color != 0u && (fp->want & (WANT_RGBA | WANT_ALBEDO)) != 0u;
+  want.uv = (fp->want & WANT_UV) != 0u;
   return want;
 }
 
@@ -556,6 +575,8 @@ kernel void resolve_gbuffer(const global FrameParams* fp, const global uint4* vr
     if (want.c) write_tile_plane(fp, &t, t.c[k], 0.0f, gplanes + (GP_CR + k) * ps, band_ty0, tx, ty);
     if (want.k) write_tile_plane(fp, &t, t.k[k], 1.0f, gplanes + (GP_KR + k) * ps, band_ty0, tx, ty);
   }
+  for (int k = 0; k < 2 && want.uv; ++k)
+    write_tile_plane(fp, &t, t.uv[k], 0.0f, gplanes + (GP_U + k) * ps, band_ty0, tx, ty);
 }
 
 // NDRange: same as raster_triangles. The production path: resolve the tile into private planes, shade
@@ -635,4 +656,6 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
     if (fp->want & WANT_N) write_tile_plane(fp, &t, t.n[k], 0.0f, gplanes + (GP_NX + k) * ps, band_ty0, tx, ty);
     if (fp->want & WANT_P) write_tile_plane(fp, &t, t.p[k], 0.0f, gplanes + (GP_PX + k) * ps, band_ty0, tx, ty);
   }
+  for (int k = 0; k < 2 && (fp->want & WANT_UV); ++k)
+    write_tile_plane(fp, &t, t.uv[k], 0.0f, gplanes + (GP_U + k) * ps, band_ty0, tx, ty);
 }

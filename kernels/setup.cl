@@ -120,7 +120,7 @@ kernel void clip_triangles(const global FrameParams* fp, const global ObjectPara
   const global ObjectParams* o = objects + obj;
   const int gouraud = fp->shading == SHADE_GOURAUD;
   const int tinted = o->has_color != 0u;
-  const int uvd = fp->any_texture != 0u && o->has_uv != 0u;
+  const int uvd = fp->any_uv != 0u && o->has_uv != 0u;
 
   // Two polygon buffers (ping-pong); origin[k] = source vertex index, or ~0u for a new vertex.
   float poly[2][CLIP_MAX][CA_COUNT];
@@ -196,7 +196,7 @@ kernel void clip_triangles(const global FrameParams* fp, const global ObjectPara
     vstore8((float8)(rw, q[7], q[4], q[5], q[6], q[8], q[9], q[10]), v, vattr);
     if (gouraud) vstore8((float8)(q[11], q[12], q[13], q[14], q[15], q[16], 0.0f, 0.0f), v, vcolor);
     if (tinted) vtint[v] = (float4)(q[17], q[18], q[19], 0.0f);
-    if (uvd) vuv[v] = (float2)(q[20], q[21]);
+    if (fp->any_uv) vuv[v] = (float2)(q[20], q[21]);  // (0, 0) for a mesh without uvs
   }
 
   // Fan (v0, v_i, v_{i+1}); each sub-triangle is faced, culled and swapped on its own.

@@ -7,7 +7,8 @@
 // Args: frame params, object table, object index, model positions and normals (xyz interleaved,
 // the whole upload), the vertex records vraster / vattr / vclip (common.cl); for an object whose mesh
 // has vertex colours, its colours (r,g,b interleaved) are copied to the vtint records; in a frame with
-// textures, a mesh's uvs (u,v interleaved) to the vuv records.
+// textures or the uv output (any_uv), a mesh's uvs (u,v interleaved) to the vuv records, (0, 0) for
+// a mesh without.
 // FP: FP_CONTRACT OFF; row r of A p is ((A[0][r]*x + A[1][r]*y) + A[2][r]*z) + A[3][r].
 kernel void transform_vertices(const global FrameParams* fp, const global ObjectParams* objects, uint obj,
                                const global float* positions, const global float* normals,
@@ -102,8 +103,10 @@ kernel void transform_vertices(const global FrameParams* fp, const global Object
     for (uint l = 0; l < count; ++l)
       vtint[dst0 + l] = (float4)(colors[3 * (c0 + l)], colors[3 * (c0 + l) + 1], colors[3 * (c0 + l) + 2], 0.0f);
   }
-  if (fp->any_texture && o->has_uv) {
+  if (fp->any_uv && o->has_uv) {
     const uint u0 = o->mesh_uv_base + base;
     for (uint l = 0; l < count; ++l) vuv[dst0 + l] = (float2)(uvs[2 * (u0 + l)], uvs[2 * (u0 + l) + 1]);
+  } else if (fp->any_uv) {  // a mesh without uvs: (0, 0), as the reference's ClipVertex
+    for (uint l = 0; l < count; ++l) vuv[dst0 + l] = (float2)(0.0f);
   }
 }

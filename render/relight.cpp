@@ -33,7 +33,7 @@ std::vector<FrameSetup> relight_setups(const RelightRequest& request, const GBuf
     const Outputs& outputs = rig.scene.outputs;
     for (std::size_t i = 0; i < outputs.channels.size(); ++i) {
       const OutputChannel c = outputs.channels[i];
-      if (c == OutputChannel::z && !facts.has_z)
+      if ((c == OutputChannel::z && !facts.has_z) || c == OutputChannel::uv)  // uploaded G-buffers carry no uv
         throw RequestError("/outputs/channels/" + std::to_string(i), "the G-buffer has no such channel");
     }
     if (facts.covered && !rig.object_materials.empty() && facts.max_id >= rig.object_materials.size()) {

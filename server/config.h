@@ -27,6 +27,7 @@ struct ServerConfig {
   int worker_memory_mb = 4096;            // address-space limit per worker (0: none)
   int encode_threads = 0;                 // EXR encoder threads per worker (0: max(1, CPUs / workers))
   int gbuffer_cache_mb = 512;             // decoded G-buffers each worker keeps for /v1/shade (0: none)
+  int texture_cache_mb = 256;             // decoded stored textures each worker keeps for /v1/render (0: none)
   double grace_s = 30;                    // SIGTERM: in-flight work may finish within this
   int retry_after_s = 2;                  // Retry-After of 503 answers
   // HTTP limits.

@@ -121,6 +121,7 @@ int main(int argc, char** argv) {
   wo.init.test_hooks = config.test_hooks;
   wo.init.memory_limit_bytes = std::uint64_t(config.worker_memory_mb) << 20;
   wo.init.gbuffer_cache_bytes = std::uint64_t(config.gbuffer_cache_mb) << 20;
+  wo.init.texture_cache_bytes = std::uint64_t(config.texture_cache_mb) << 20;
   wo.init.encode_threads = config.encode_threads;
   wo.init.drake.lights = drake_rig;
   wo.init.drake.depth = config.drake_depth;

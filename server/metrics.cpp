@@ -60,6 +60,13 @@ void Metrics::count_gbuffer_cache(bool hit) {
   ++(hit ? gbuffer_hits_ : gbuffer_misses_);
 }
 
+void Metrics::add_texture_cache(std::uint64_t hits, std::uint64_t misses, std::uint64_t evictions) {
+  std::lock_guard<std::mutex> lock(mu_);
+  texture_hits_ += hits;
+  texture_misses_ += misses;
+  texture_evictions_ += evictions;
+}
+
 void Metrics::count_drake_scene(bool cache_hit) {
   std::lock_guard<std::mutex> lock(mu_);
   ++(cache_hit ? drake_hits_ : drake_misses_);
@@ -124,6 +131,15 @@ std::string Metrics::render(const std::vector<Gauge>& gauges) const {
         "# TYPE clshade_gbuffer_cache_total counter\n"
      << "clshade_gbuffer_cache_total{result=\"hit\"} " << gbuffer_hits_ << "\n"
      << "clshade_gbuffer_cache_total{result=\"miss\"} " << gbuffer_misses_ << "\n";
+  os << "# HELP clshade_texture_cache_total POST /v1/render stored textures found in (hit) or decoded into (miss) a "
+        "worker's texture cache.\n"
+        "# TYPE clshade_texture_cache_total counter\n"
+     << "clshade_texture_cache_total{result=\"hit\"} " << texture_hits_ << "\n"
+     << "clshade_texture_cache_total{result=\"miss\"} " << texture_misses_ << "\n";
+  os << "# HELP clshade_texture_cache_evictions_total Decoded textures dropped from a worker's texture cache to stay "
+        "within --texture-cache-mb.\n"
+        "# TYPE clshade_texture_cache_evictions_total counter\n"
+     << "clshade_texture_cache_evictions_total " << texture_evictions_ << "\n";
   os << "# HELP clshade_auth_failures_total Requests refused by the API key check, by reason.\n"
         "# TYPE clshade_auth_failures_total counter\n";
   for (const char* reason : {"missing", "malformed", "unknown_key", "forbidden", "throttled"}) {

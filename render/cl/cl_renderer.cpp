@@ -58,6 +58,7 @@ void allocate_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
   colour(f.albedo, f.albedo_half, OutputChannel::albedo, 3);
   f.id.clear();
   if (outputs.has(OutputChannel::id)) f.id.resize(n);
+  plane(f.uv, OutputChannel::uv, 2);
 }
 
 std::uint32_t resolve_mode(ClResolve r) {
@@ -348,7 +349,7 @@ std::uint32_t ClRendererImpl::build_triangles(const FrameSetup& fs, cl_pack::Pac
     arena_.ensure(arena_.vclip, vcap * 16);
     if (gouraud) arena_.ensure(arena_.vcolor, vcap * 32);
     if (fp.any_color) arena_.ensure(arena_.vtint, vcap * 16);
-    if (fp.any_texture) arena_.ensure(arena_.vuv, vcap * 8);
+    if (fp.any_uv) arena_.ensure(arena_.vuv, vcap * 8);
     arena_.ensure(arena_.records, rcap * 32);
     if (fs.shading == ShadingMode::flat) arena_.ensure(arena_.flat_normals, rcap * 16);
     arena_.ensure(arena_.clip_list, std::max<std::size_t>(T, 1) * 4);
@@ -396,7 +397,9 @@ void ClRendererImpl::shade_bands(const cl_pack::PackedFrame& pk, const Outputs& 
   const cl_pack::BandLayout& bl = pk.bands;
   const bool want_rgba = (fp.want & kWantRgba) != 0, want_albedo = (fp.want & kWantAlbedo) != 0;
   // Frames with vertex colours: the split path's kd multiplier planes follow the others.
-  const std::size_t gplane_count = std::size_t(kGbufferPlanes) + (fp.any_color ? kGbufferTintPlanes : 0);
+  // The uv output's planes GP_U, GP_V come after those.
+  const std::size_t gplane_count = (fp.want & kWantUv) != 0 ? std::size_t(kGbufferUvPlanes)
+                                   : std::size_t(kGbufferPlanes) + (fp.any_color ? kGbufferTintPlanes : 0);
   arena_.ensure(arena_.gplanes, gplane_count * bl.plane_stride * 4);
   arena_.ensure(arena_.oplanes, std::size_t(kOutputPlanes) * bl.plane_stride * 4);
   // Colour comes back as the device packed it (binary16 for pixel_type half), the rest as float/uint.
@@ -454,6 +457,7 @@ void ClRendererImpl::shade_bands(const cl_pack::PackedFrame& pk, const Outputs& 
     if (outputs.has(OutputChannel::n)) read(arena_.gplanes, kGpNx, 3, 4, frame.normal.data());
     if (outputs.has(OutputChannel::p)) read(arena_.gplanes, kGpPx, 3, 4, frame.position.data());
     if (outputs.has(OutputChannel::id)) read(arena_.gplanes, kGpObj, 1, 4, frame.id.data());
+    if (outputs.has(OutputChannel::uv)) read(arena_.gplanes, kGpU, 2, 4, frame.uv.data());
     // The next band reuses the planes: host copies must be done before its kernels run.
     readback_.flush();
   }

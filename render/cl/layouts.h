@@ -18,12 +18,13 @@ constexpr int kMaxImageSide = 16384;  // record boxes pack pixel coordinates in 
 constexpr int kGbufferPlanes = 12;
 constexpr int kGbufferTintPlanes = 3;  // GP_KR..GP_KB, after the others, frames with vertex colours only
 constexpr int kOutputPlanes = 7;
-constexpr int kGpZe = 1, kGpNx = 2, kGpPx = 5, kGpObj = 8, kGpKr = 12;
+constexpr int kGpZe = 1, kGpNx = 2, kGpPx = 5, kGpObj = 8, kGpKr = 12, kGpU = 15;
+constexpr int kGbufferUvPlanes = 17;  // planes allocated for the uv output (GP_U, GP_V after GP_KB)
 constexpr int kOpR = 0, kOpAlbedo = 4;
 constexpr int kCounterCount = 8;
 constexpr int kCtClip = 0, kCtClipVerts = 1, kCtClipRecs = 2, kCtBinTotal = 3;
 constexpr std::uint32_t kWantRgba = 1u, kWantAlbedo = 2u, kWantZ = 4u, kWantN = 8u, kWantP = 16u,
-                         kWantId = 32u, kWantHalf = 64u;
+                         kWantId = 32u, kWantHalf = 64u, kWantUv = 128u;
 
 struct FrameParams {
   std::int32_t width, height;
@@ -52,7 +53,7 @@ struct FrameParams {
   std::uint32_t accumulate;    // 1: add this pass's colour to the accumulators
   std::uint32_t kd_replace;    // shade_gbuffer: planes GP_KR..GP_KB are kd itself (a relit G-buffer's albedo)
   std::uint32_t any_texture;  // some object samples a texture (vuv records)
-  std::uint32_t pad5;
+  std::uint32_t any_uv;       // the vuv records are written (a texture, or the uv output)
 };
 static_assert(sizeof(FrameParams) == 160);
 static_assert(offsetof(FrameParams, sample_x) == 128);

@@ -69,6 +69,7 @@ std::uint32_t want_bits(const Outputs& outputs) {
   return (outputs.has(OutputChannel::rgba) ? kWantRgba : 0u) | (outputs.has(OutputChannel::albedo) ? kWantAlbedo : 0u) |
          (outputs.has(OutputChannel::z) ? kWantZ : 0u) | (outputs.has(OutputChannel::n) ? kWantN : 0u) |
          (outputs.has(OutputChannel::p) ? kWantP : 0u) | (outputs.has(OutputChannel::id) ? kWantId : 0u) |
+         (outputs.has(OutputChannel::uv) ? kWantUv : 0u) |
          (outputs.pixel_type == PixelType::half ? kWantHalf : 0u);
 }
 
@@ -265,6 +266,7 @@ PackedFrame pack_frame(const FrameSetup& fs, const Outputs& outputs, const std::
   }
   fp.any_texture = pk.textures.empty() ? 0u : 1u;
   if (fp.any_texture) fp.any_color = 1u;
+  fp.any_uv = fp.any_texture | ((fp.want & kWantUv) != 0 ? 1u : 0u);
   if (pk.textures.empty()) pk.textures.resize(1);  // a valid (unused, zero) record for the kernel argument
   // The pixel-centre pass; the pattern's extremes make the triangle boxes and binning conservative
   // for every colour sample (recipe 10).

@@ -143,6 +143,7 @@ FrameDiff compare_frames(const Frame& a, const Frame& b, const CompareTolerances
   planes(a.z, b.z, 1, {"Z"}, tol.z, false);
   planes(a.normal, b.normal, 3, {"N.X", "N.Y", "N.Z"}, tol.normal, false);
   planes(a.position, b.position, 3, {"P.X", "P.Y", "P.Z"}, tol.position, false);
+  planes(a.uv, b.uv, 2, {"UV.U", "UV.V"}, tol.uv, false);
   planes(colour_planes(a.albedo, a.albedo_half, half_albedo, scratch_a),
          colour_planes(b.albedo, b.albedo_half, half_albedo, scratch_b), 3,
          {"albedo.R", "albedo.G", "albedo.B"}, tol.albedo, false);

@@ -23,6 +23,8 @@ struct CompareTolerances {
   Tolerance z{1e-6, 2e-6};
   Tolerance normal{2e-6, 0};
   Tolerance position{1e-6, 2e-6};
+  // UV: the same weights and products as P on both sides (recipe 8), so the same tier.
+  Tolerance uv{1e-6, 2e-6};
   Tolerance albedo{0, 0};
   Tolerance color{1e-4, 1e-4};
   double color_normalized = 1e-5;

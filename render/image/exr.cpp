@@ -48,7 +48,7 @@ constexpr const char* kAttrPrefix = "clshade/";
 
 // ---- Channel layout --------------------------------------------------------------------------
 
-enum class Group { rgba, z, normal, position, albedo, id };
+enum class Group { rgba, z, normal, position, albedo, id, uv };
 
 struct ChannelSpec {
   const char* name;
@@ -63,6 +63,7 @@ constexpr ChannelSpec kChannels[] = {
     {"N.Y", Group::normal, 1},     {"N.Z", Group::normal, 2},     {"P.X", Group::position, 0},
     {"P.Y", Group::position, 1},   {"P.Z", Group::position, 2},   {"albedo.R", Group::albedo, 0},
     {"albedo.G", Group::albedo, 1}, {"albedo.B", Group::albedo, 2}, {"id", Group::id, 0},
+    {"UV.U", Group::uv, 0},         {"UV.V", Group::uv, 1},
 };
 
 int group_planes(Group g) {
@@ -70,6 +71,7 @@ int group_planes(Group g) {
     case Group::rgba: return 4;
     case Group::z:
     case Group::id: return 1;
+    case Group::uv: return 2;
     default: return 3;
   }
 }
@@ -82,6 +84,7 @@ const char* group_name(Group g) {
     case Group::position: return "p";
     case Group::albedo: return "albedo";
     case Group::id: return "id";
+    case Group::uv: return "uv";
   }
   return "?";
 }
@@ -94,6 +97,7 @@ OutputChannel group_output(Group g) {
     case Group::position: return OutputChannel::p;
     case Group::albedo: return OutputChannel::albedo;
     case Group::id: return OutputChannel::id;
+    case Group::uv: return OutputChannel::uv;
   }
   return OutputChannel::rgba;
 }
@@ -104,6 +108,7 @@ std::vector<float>& float_planes(Frame& f, Group g) {
     case Group::z: return f.z;
     case Group::normal: return f.normal;
     case Group::position: return f.position;
+    case Group::uv: return f.uv;
     default: return f.albedo;
   }
 }
@@ -125,7 +130,7 @@ std::size_t group_size(const Frame& f, Group g) {
 }
 
 // Pixel type of a channel in the file per the contract: colour and albedo follow pixel_type,
-// Z, N and P are always FLOAT, id always UINT.
+// Z, N, P and UV are always FLOAT, id always UINT.
 Imf::PixelType file_type(Group g, PixelType pt) {
   if (g == Group::id) return Imf::UINT;
   if (g == Group::rgba || g == Group::albedo) return pt == PixelType::half ? Imf::HALF : Imf::FLOAT;
@@ -234,7 +239,7 @@ void check_frame(const Frame& f, std::size_t index, const Outputs& outputs) {
   if (f.width <= 0 || f.height <= 0)
     throw std::invalid_argument(where + "size " + std::to_string(f.width) + "x" + std::to_string(f.height) +
                                 " is not positive");
-  for (Group g : {Group::rgba, Group::z, Group::normal, Group::position, Group::albedo, Group::id}) {
+  for (Group g : {Group::rgba, Group::z, Group::normal, Group::position, Group::albedo, Group::id, Group::uv}) {
     if (!outputs.has(group_output(g))) continue;
     if (packed_halves(f, g) && outputs.pixel_type != PixelType::half)
       throw std::invalid_argument(where + "channel \"" + group_name(g) + "\" is packed as half but pixel_type is float");
@@ -266,6 +271,9 @@ void build_part(PartData& part, const Frame& f, const Outputs& outputs, Imf::Com
   part.header.insert("clshade/depth", Imf::StringAttribute("eye_z (positive distance along -z of the eye)"));
   part.header.insert("clshade/normal", Imf::StringAttribute("world"));
   part.header.insert("clshade/position", Imf::StringAttribute("world"));
+  if (outputs.has(OutputChannel::uv))
+    part.header.insert("clshade/uv", Imf::StringAttribute("mesh texture coordinates before the material's transform "
+                                                          "(v down: row 0 of the image at v = 0); 0 where empty"));
   part.header.insert("clshade/matrices",
                      Imf::StringAttribute("row-vector (p' = p * M); camera looks down -z; worldToNDC maps to "
                                           "OpenGL clip space, divide by w for NDC"));
@@ -416,7 +424,7 @@ double fill_value(Group g, int plane) {
 }
 
 void check_finite(const Frame& f, const std::string& where, const ExrReadPolicy& policy) {
-  for (Group g : {Group::rgba, Group::z, Group::normal, Group::position, Group::albedo}) {
+  for (Group g : {Group::rgba, Group::z, Group::normal, Group::position, Group::albedo, Group::uv}) {
     const std::vector<float>& v = float_planes(f, g);
     for (std::size_t i = 0; i < v.size(); ++i) {
       const float x = v[i];
@@ -441,7 +449,7 @@ Frame read_part(Imf::MultiPartInputFile& file, int index, const ExrReadPolicy& p
   f.height = dw.max.y - dw.min.y + 1;
   const std::size_t n = f.pixel_count();
 
-  bool present[6] = {};
+  bool present[7] = {};
   for (auto it = h.channels().begin(); it != h.channels().end(); ++it)
     if (const ChannelSpec* spec = find_spec(it.name())) present[int(spec->group)] = true;
   if (policy.untrusted) {

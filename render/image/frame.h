@@ -23,6 +23,8 @@ struct Frame {
   std::vector<float> position;   // 3 planes: world position, 0 where empty
   std::vector<float> albedo;     // 3 planes: kd, 0 where empty
   std::vector<std::uint32_t> id; // object index, kEmptyId where empty
+  std::vector<float> uv;         // 2 planes U, V: the mesh's texture coordinates at the pixel centre,
+                                 // 0 where empty or where the mesh has none
   // rgba and albedo as binary16 bit patterns (same plane layout), for Outputs::pixel_type half when
   // the backend packs them itself: the OpenCL pipeline converts on the device and reads back only
   // these, so its rgba / albedo float planes stay empty. widen_halves (half.h) gives the floats back.

@@ -15,8 +15,8 @@ std::size_t cap(const std::vector<T>& v) {
 }  // namespace
 
 std::size_t FramePool::capacity_bytes(const Frame& f) {
-  return cap(f.rgba) + cap(f.z) + cap(f.normal) + cap(f.position) + cap(f.albedo) + cap(f.id) + cap(f.rgba_half) +
-         cap(f.albedo_half);
+  return cap(f.rgba) + cap(f.z) + cap(f.normal) + cap(f.position) + cap(f.albedo) + cap(f.id) + cap(f.uv) +
+         cap(f.rgba_half) + cap(f.albedo_half);
 }
 
 void FramePool::give(std::vector<Frame>&& frames, std::size_t max_bytes) {
@@ -51,6 +51,7 @@ Frame FramePool::take() {
   move_plane(f.position, out.position);
   move_plane(f.albedo, out.albedo);
   move_plane(f.id, out.id);
+  move_plane(f.uv, out.uv);
   move_plane(f.rgba_half, out.rgba_half);
   move_plane(f.albedo_half, out.albedo_half);
   kept_.pop_back();

@@ -21,6 +21,7 @@ struct GBuffer {
   std::vector<float> z;           // eye depth (optional; passed through to a Z output)
   std::vector<float> albedo;      // 3 planes: per-pixel kd replacing the material's (optional)
   std::vector<float> colour;      // 3 planes: gouraud vertex colour, shading's result as is (optional)
+  std::vector<float> uv;          // 2 planes: the mesh's uv (optional; rasterized scenes only, not stored)
 
   std::size_t pixel_count() const { return std::size_t(width) * std::size_t(height); }
 };

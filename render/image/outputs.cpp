@@ -8,7 +8,8 @@ namespace {
 
 constexpr std::pair<const char*, OutputChannel> kChannels[] = {
     {"rgba", OutputChannel::rgba}, {"z", OutputChannel::z},           {"n", OutputChannel::n},
-    {"p", OutputChannel::p},       {"albedo", OutputChannel::albedo}, {"id", OutputChannel::id}};
+    {"p", OutputChannel::p},       {"albedo", OutputChannel::albedo}, {"id", OutputChannel::id},
+    {"uv", OutputChannel::uv}};
 constexpr std::pair<const char*, PixelType> kPixelTypes[] = {{"half", PixelType::half}, {"float", PixelType::float32}};
 
 template <class T, std::size_t N>

@@ -7,10 +7,10 @@
 
 namespace clshade {
 
-enum class OutputChannel { rgba, z, n, p, albedo, id };
+enum class OutputChannel { rgba, z, n, p, albedo, id, uv };
 enum class PixelType { half, float32 };
 
-// The contract's names ("rgba", "z", "n", "p", "albedo", "id"; "half", "float"): listed once, here.
+// The contract's names ("rgba", "z", "n", "p", "albedo", "id", "uv"; "half", "float"): listed once, here.
 const char* output_channel_name(OutputChannel c);
 bool output_channel_from_name(std::string_view name, OutputChannel* out);
 const char* pixel_type_name(PixelType t);

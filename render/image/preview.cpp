@@ -46,6 +46,7 @@ std::string channels_of(const Frame& f) {
   add(!f.position.empty(), "p");
   add(!f.albedo.empty() || !f.albedo_half.empty(), "albedo");
   add(!f.id.empty(), "id");
+  add(!f.uv.empty(), "uv");
   return s.empty() ? "none" : s;
 }
 

@@ -383,6 +383,7 @@ GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visi
   g.z.assign(n, std::numeric_limits<float>::infinity());
   g.normal.assign(3 * n, 0.0f);
   g.position.assign(3 * n, 0.0f);
+  g.uv.assign(2 * n, 0.0f);
   if (gouraud) g.colour.assign(3 * n, 0.0f);
   for (std::size_t px = 0; px < n; ++px) {
     if (vis.winner[px] == kNoTriangle) continue;
@@ -406,6 +407,8 @@ GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visi
     const V3 pos = interp3(&ClipVertex::world);
     g.id[px] = t.object;
     g.z[px] = interp(t.p[0].v->eye_depth, t.p[1].v->eye_depth, t.p[2].v->eye_depth);
+    g.uv[px] = interp(t.p[0].v->uv[0], t.p[1].v->uv[0], t.p[2].v->uv[0]);      // perspective-correct u (0: no uvs)
+    g.uv[n + px] = interp(t.p[0].v->uv[1], t.p[1].v->uv[1], t.p[2].v->uv[1]);  // and v, before the uv transform
     const V3* planes[] = {&nrm, &pos};
     std::vector<float>* outs[] = {&g.normal, &g.position};
     for (int k = 0; k < 2; ++k) {

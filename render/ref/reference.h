@@ -15,8 +15,8 @@ Frame render_frame(const FrameSetup& setup, const Outputs& outputs);
 // Recipe 9 for every covered pixel of `gbuffer` (CPU twin of kernels/shade.cl shade_gbuffer): the
 // material of object id's setup.objects[id].material, kd replaced by the G-buffer's albedo where it
 // has one, the gouraud colour as is where it has one; empty pixels get the background. Fills the
-// planes `outputs` asks for (Z, N, P, id from the G-buffer, albedo = the kd used). Throws
-// std::invalid_argument for an id without an object or a Z output without a Z plane.
+// planes `outputs` asks for (Z, N, P, UV, id from the G-buffer, albedo = the kd used). Throws
+// std::invalid_argument for an id without an object, or a Z or UV output without its plane.
 Frame shade_gbuffer(const FrameSetup& setup, const GBuffer& gbuffer, const Outputs& outputs);
 
 // Shading of one sample (recipe section 9), exposed for the hand-computed tests.

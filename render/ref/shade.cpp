@@ -124,6 +124,8 @@ Frame shade_gbuffer(const FrameSetup& setup, const GBuffer& g, const Outputs& ou
     throw std::invalid_argument("shade_gbuffer: gouraud shading needs the interpolated vertex colours");
   if (outputs.has(OutputChannel::z) && g.z.size() != n)
     throw std::invalid_argument("shade_gbuffer: a Z output needs a Z plane");
+  if (outputs.has(OutputChannel::uv) && g.uv.size() != 2 * n)
+    throw std::invalid_argument("shade_gbuffer: a UV output needs a UV plane");
   const bool albedo_plane = g.albedo.size() == 3 * n;
   Frame f;
   init_frame(f, setup, outputs);  // empty values: background, +inf, 0, kEmptyId
@@ -152,6 +154,10 @@ Frame shade_gbuffer(const FrameSetup& setup, const GBuffer& g, const Outputs& ou
       if (!f.albedo.empty()) f.albedo[std::size_t(c) * n + px] = m.kd[c];
     }
     if (!f.id.empty()) f.id[px] = o;
+    if (!f.uv.empty()) {
+      f.uv[px] = g.uv[px];
+      f.uv[n + px] = g.uv[n + px];
+    }
   }
   return f;
 }

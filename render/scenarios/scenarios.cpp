@@ -84,8 +84,8 @@ Scene base_scene(int w, int h) {
   s.ambient = {0.1, 0.1, 0.1};
   s.materials["default"] = Material{};
   s.lights.push_back(point_light({2, 3, 4}, 3.0));
-  s.outputs.channels = {OutputChannel::rgba, OutputChannel::z, OutputChannel::n,
-                        OutputChannel::p,    OutputChannel::albedo, OutputChannel::id};
+  s.outputs.channels = {OutputChannel::rgba,   OutputChannel::z,  OutputChannel::n, OutputChannel::p,
+                        OutputChannel::albedo, OutputChannel::id, OutputChannel::uv};
   s.outputs.pixel_type = PixelType::float32;
   return s;
 }
@@ -594,6 +594,20 @@ std::vector<Scenario> test_scenarios() {
     s.materials["t"] = textured_material({1, 1, 1}, test_texture(64, 64, 8, Sampler{}));
     s.objects[0].material = "t";
     s.objects.push_back(object(share(make_plane(6, 6, 2, 2)), "default", translate(0, -1, 0)));  // untextured beside
+    s.outputs.samples = 4;
+    return s;
+  }, -1, 1);
+
+  // The uv output without any texture (only the uv channel makes the device carry uvs): a plane with
+  // uvs crossing the near plane (clipped vertices carry them), a box without uvs (0, 0), samples 4
+  // (uv stays at the pixel centre). Every scenario asks for uv (base_scene); this one alone has uvs
+  // and no texture.
+  add("uv_untextured_near_clip_samples_4", [] {
+    Scene s = base_scene(48, 40);
+    s.objects.push_back(object(share(with_planar_uvs(make_plane(12, 12, 3, 3), 0.7f, 0.4f, 0.1f, -0.2f)), "default",
+                               translate(0, -0.5, 0)));
+    s.objects.push_back(object(share(make_box(0.6f, 0.6f, 0.6f)), "default", translate(0.3, -0.2, -1.5)));
+    s.cameras.push_back(look_camera({0, 0.2, 1.0}, {0, -0.3, -2}, perspective_projection(70, 48.0 / 40, 0.5, 50)));
     s.outputs.samples = 4;
     return s;
   }, -1, 1);

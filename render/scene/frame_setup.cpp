@@ -183,6 +183,7 @@ void init_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
   f.position.clear();
   f.albedo.clear();
   f.id.clear();
+  f.uv.clear();
   if (outputs.has(OutputChannel::rgba)) {
     f.rgba.reserve(4 * n);  // one pass over the memory: each plane is written once with its value
     for (int c = 0; c < 4; ++c) f.rgba.insert(f.rgba.end(), n, setup.background[c]);
@@ -192,6 +193,7 @@ void init_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
   if (outputs.has(OutputChannel::p)) f.position.assign(3 * n, 0.0f);
   if (outputs.has(OutputChannel::albedo)) f.albedo.assign(3 * n, 0.0f);
   if (outputs.has(OutputChannel::id)) f.id.assign(n, kEmptyId);
+  if (outputs.has(OutputChannel::uv)) f.uv.assign(2 * n, 0.0f);
   f.rgba_half.clear();
   f.albedo_half.clear();
 }

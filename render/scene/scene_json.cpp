@@ -437,7 +437,8 @@ constexpr std::pair<const char*, LightType> kLightNames[] = {{"point", LightType
                                                              {"area", LightType::area}};
 constexpr std::pair<const char*, OutputChannel> kChannelNames[] = {
     {"rgba", OutputChannel::rgba}, {"z", OutputChannel::z},           {"n", OutputChannel::n},
-    {"p", OutputChannel::p},       {"albedo", OutputChannel::albedo}, {"id", OutputChannel::id}};
+    {"p", OutputChannel::p},       {"albedo", OutputChannel::albedo}, {"id", OutputChannel::id},
+    {"uv", OutputChannel::uv}};
 constexpr std::pair<const char*, PixelType> kPixelTypeNames[] = {{"half", PixelType::half},
                                                                  {"float", PixelType::float32}};
 constexpr std::pair<const char*, int> kCompressionNames[] = {{"none", 0}, {"rle", 0},   {"zips", 0}, {"zip", 0},

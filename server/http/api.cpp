@@ -494,6 +494,7 @@ ApiResponse Api::rendered(Answer<protocol::RenderReply>& a) {
   if (!a.ok()) return from_worker(a);
   const protocol::RenderReply& h = a.reply;
   metrics_.add_rendered(h.frames, h.triangles, h.pixels);
+  metrics_.add_texture_cache(h.texture_cache_hits, h.texture_cache_misses, h.texture_cache_evictions);
   ApiResponse r;
   r.content_type = protocol::image_content_type(h.encoding);
   r.body = std::move(a.payload);  // images can be large: no copy

@@ -261,6 +261,7 @@ json to_json(const InitRequest& r) {
           {"test_hooks", r.test_hooks},
           {"memory_limit_bytes", r.memory_limit_bytes},
           {"gbuffer_cache_bytes", r.gbuffer_cache_bytes},
+          {"texture_cache_bytes", r.texture_cache_bytes},
           {"encode_threads", r.encode_threads},
           {"drake", {{"lights", r.drake.lights},
                      {"depth", r.drake.depth},
@@ -278,6 +279,7 @@ bool from_json(const json& j, InitRequest& out, std::string& why) {
     r.test_hooks = f.boolean("test_hooks");
     r.memory_limit_bytes = f.u64("memory_limit_bytes");
     r.gbuffer_cache_bytes = f.u64("gbuffer_cache_bytes");
+    r.texture_cache_bytes = f.u64("texture_cache_bytes");
     r.encode_threads = int(f.i64("encode_threads"));
     if (r.encode_threads < 0 || r.encode_threads > 256) malformed("/encode_threads", "must be 0..256");
     const Fields d(f.at("drake"), "/drake");
@@ -396,7 +398,10 @@ json to_json(const RenderReply& r) {
   for (const auto& [phase, ms] : r.timings) timings[phase] = ms;
   return {{"timings", timings},        {"frames", r.frames},   {"triangles", r.triangles},
           {"pixels", r.pixels},        {"backend", r.backend}, {"device", r.device},
-          {"encoding", encoding_name(r.encoding)}, {"gbuffer_cache", r.gbuffer_cache}, {"warnings", r.warnings}};
+          {"encoding", encoding_name(r.encoding)}, {"gbuffer_cache", r.gbuffer_cache},
+          {"texture_cache", {{"hits", r.texture_cache_hits}, {"misses", r.texture_cache_misses},
+                             {"evictions", r.texture_cache_evictions}}},
+          {"warnings", r.warnings}};
 }
 bool from_json(const json& j, RenderReply& out, std::string& why) {
   return guarded(why, [&] {
@@ -417,6 +422,10 @@ bool from_json(const json& j, RenderReply& out, std::string& why) {
     r.gbuffer_cache = f.str("gbuffer_cache");
     if (!r.gbuffer_cache.empty() && r.gbuffer_cache != "hit" && r.gbuffer_cache != "miss")
       malformed("/gbuffer_cache", "must be hit, miss or empty");
+    const Fields tc(f.at("texture_cache"), "/texture_cache");
+    r.texture_cache_hits = tc.u64("hits");
+    r.texture_cache_misses = tc.u64("misses");
+    r.texture_cache_evictions = tc.u64("evictions");
     r.warnings = f.strings("warnings");
     out = std::move(r);
   });

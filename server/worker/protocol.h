@@ -66,6 +66,7 @@ struct InitRequest {
   bool test_hooks = false;
   std::uint64_t memory_limit_bytes = 0;  // 0: no address-space limit
   std::uint64_t gbuffer_cache_bytes = 512ull << 20;  // decoded G-buffers a worker keeps (LRU)
+  std::uint64_t texture_cache_bytes = 256ull << 20;  // decoded stored textures a worker keeps (LRU)
   int encode_threads = 0;  // EXR encoder threads (set_exr_threads; 0: every core)
 };
 
@@ -110,6 +111,9 @@ struct RenderReply {
   std::string backend, device;
   ImageEncoding encoding = ImageEncoding::exr;
   std::string gbuffer_cache;  // shade: "hit" or "miss" of the worker's G-buffer cache; "" otherwise
+  // render: the stored textures this request found in (hits) or decoded into (misses) the worker's
+  // texture cache, and the entries that pushed out
+  std::uint64_t texture_cache_hits = 0, texture_cache_misses = 0, texture_cache_evictions = 0;
   std::vector<std::string> warnings;  // glTF scenes: what was skipped or approximated, one line each
 };
 struct RenderRequest {

@@ -125,6 +125,45 @@ struct GBufferCache {
   }
 };
 
+// Decoded stored textures (POST /v1/textures images), most recently used first, within max_bytes
+// of samples (an image larger than the bound is decoded for its request and not kept; 0 keeps
+// none). A hit skips the store read and the PNG/JPEG decode; the tenant check (holders) runs before
+// the cache, as for meshes. The counters are the worker's since start; each render reply carries
+// what its request added (server/metrics.cpp).
+struct TextureCache {
+  struct Entry {
+    std::string hex;
+    std::shared_ptr<const DecodedImage> image;
+    std::size_t bytes;
+  };
+  std::size_t max_bytes = 256u << 20;
+  std::size_t bytes = 0;
+  std::uint64_t hits = 0, misses = 0, evictions = 0;
+  std::list<Entry> lru;
+
+  std::shared_ptr<const DecodedImage> get(const std::string& hex) {
+    for (auto it = lru.begin(); it != lru.end(); ++it)
+      if (it->hex == hex) {
+        lru.splice(lru.begin(), lru, it);
+        ++hits;
+        return it->image;
+      }
+    ++misses;
+    return nullptr;
+  }
+  void put(const std::string& hex, std::shared_ptr<const DecodedImage> image) {
+    const std::size_t size = image->samples.size() * sizeof(std::uint16_t);
+    if (size > max_bytes) return;
+    bytes += size;
+    lru.push_front({hex, std::move(image), size});
+    while (bytes > max_bytes) {
+      bytes -= lru.back().bytes;
+      lru.pop_back();
+      ++evictions;
+    }
+  }
+};
+
 struct Worker {
   int fd;
   std::unique_ptr<Renderer> renderer;
@@ -134,6 +173,7 @@ struct Worker {
   std::uint64_t memory_limit = 0;
   MeshCache meshes;
   GBufferCache gbuffers;
+  TextureCache textures;
   std::string scene_key;  // cache of the last scene (a job renders it frame by frame)
   std::shared_ptr<Scene> scene;
   std::unique_ptr<DrakeRenderer> drake;  // POST /render (Drake's protocol) with its scene cache
@@ -206,12 +246,17 @@ std::shared_ptr<const DecodedImage> lookup_texture(Worker& w, const TextureRef& 
   if (ref.key.rfind("sha256:", 0) != 0) return nullptr;
   const std::string hex = ref.key.substr(7);
   if (!is_sha256_hex(hex)) return nullptr;
-  if (!holders.empty() && !held_by_any(w.store, holders, "textures", hex)) return nullptr;
+  if (!holders.empty() && !held_by_any(w.store, holders, "textures", hex)) return nullptr;  // before the cache
+  const std::string path = w.store + "/textures/" + hex + ".img";
+  // The stored file must still exist (one stat) before the cache: a deleted texture is unknown, cached or not.
+  if (::access(path.c_str(), F_OK) != 0) return nullptr;
+  if (auto image = w.textures.get(hex)) return image;
   std::string bytes;
-  if (!read_whole_file(w.store + "/textures/" + hex + ".img", bytes, w.limits.max_texture_decoded_bytes + (1u << 20)))
-    return nullptr;
+  if (!read_whole_file(path, bytes, w.limits.max_texture_decoded_bytes + (1u << 20))) return nullptr;
   const auto span = std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(bytes.data()), bytes.size());
-  return std::make_shared<const DecodedImage>(decode_image(span, w.limits));  // checked at upload
+  auto image = std::make_shared<const DecodedImage>(decode_image(span, w.limits));  // checked at upload
+  w.textures.put(hex, image);
+  return image;
 }
 
 // Costs checked after parsing and before any rendering (HTTP 422).
@@ -405,6 +450,7 @@ Out<proto::RenderReply> op_render_gltf(Worker& w, const proto::RenderRequest& re
 Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, const std::string& payload) {
   if (req.format != "json") return op_render_gltf(w, req, payload);
   const auto t0 = std::chrono::steady_clock::now();
+  const std::uint64_t hits0 = w.textures.hits, misses0 = w.textures.misses, evictions0 = w.textures.evictions;
   const auto scene = load_scene(w, payload, req.cache_key, req.holders);
   const auto t1 = std::chrono::steady_clock::now();
   run_hook(w, req.hook);
@@ -447,6 +493,9 @@ Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, co
   r.backend = w.renderer->backend_name();
   r.device = w.renderer->device_name();
   r.encoding = req.accept;
+  r.texture_cache_hits = w.textures.hits - hits0;  // what this request's stored textures did
+  r.texture_cache_misses = w.textures.misses - misses0;
+  r.texture_cache_evictions = w.textures.evictions - evictions0;
   return out;
 }
 
@@ -749,6 +798,7 @@ void start(Worker& w, const WireMessage& message) {
   w.test_hooks = init.test_hooks;
   w.memory_limit = init.memory_limit_bytes;
   w.gbuffers.max_bytes = init.gbuffer_cache_bytes;
+  w.textures.max_bytes = init.texture_cache_bytes;
   apply_memory_limit(w.memory_limit);
   set_exr_threads(init.encode_threads);  // the server's default: max(1, CPUs / workers)
   BackendChoice backend;

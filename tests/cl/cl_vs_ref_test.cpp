@@ -87,6 +87,7 @@ void write_failure_images(const std::string& name, const Frame& out, const Frame
   absdiff(diff.normal, out.normal, ref.normal);
   absdiff(diff.position, out.position, ref.position);
   absdiff(diff.albedo, out.albedo, ref.albedo);
+  absdiff(diff.uv, out.uv, ref.uv);
   for (std::size_t i = 0; i < diff.id.size() && i < out.id.size(); ++i) diff.id[i] = out.id[i] != ref.id[i];
   try {
     write_exr_file((dir / (name + "_out.exr")).string(), {out}, outputs, false);
@@ -244,7 +245,8 @@ TEST(ClRenderer, SplitPhasesPathMatchesReference) {
   for (const Scenario& sc : scenarios::test_scenarios()) {
     if (sc.name.rfind("shading_", 0) != 0 && sc.name.rfind("light", 0) != 0 && sc.name != "image_37x23" &&
         sc.name.rfind("vertex_colors_", 0) != 0 && sc.name.rfind("samples_", 0) != 0 &&
-        sc.name != "back_faces_double_sided" && sc.name != "batch_cameras")
+        sc.name != "back_faces_double_sided" && sc.name != "batch_cameras" && sc.name != "textured_npot" &&
+        sc.name != "uv_untextured_near_clip_samples_4")
       continue;
     check_scene(*split, sc.name, sc.build(), sc.tolerances, sc.expect_covered, sc.expect_covered_min, "split path ");
   }
@@ -497,6 +499,7 @@ void check_half_packing(Renderer& cl, const std::string& name, Scene scene, cons
     EXPECT_TRUE(same_bits(h.z, f.z)) << cam << ": Z differs between the float and half renders";
     EXPECT_TRUE(same_bits(h.normal, f.normal)) << cam << ": N differs";
     EXPECT_TRUE(same_bits(h.position, f.position)) << cam << ": P differs";
+    EXPECT_TRUE(same_bits(h.uv, f.uv)) << cam << ": UV differs";
     EXPECT_EQ(h.id, f.id) << cam;
     const Frame ref = ref::render_frame(prepare_frame(scene, i), scene.outputs);
     const FrameDiff d = compare_frames(h, ref);

@@ -40,7 +40,7 @@ namespace clshade {
 namespace {
 
 const Outputs kAllFloat{{OutputChannel::rgba, OutputChannel::z, OutputChannel::n, OutputChannel::p,
-                         OutputChannel::albedo, OutputChannel::id},
+                         OutputChannel::albedo, OutputChannel::id, OutputChannel::uv},
                         PixelType::float32,
                         "zip"};
 
@@ -88,6 +88,7 @@ Frame make_frame(int w, int h, unsigned seed, bool noisy = true) {
   fill(f.normal, 3);
   fill(f.position, 3);
   fill(f.albedo, 3);
+  fill(f.uv, 2);
   f.id.resize(n);
   for (std::size_t i = 0; i < n; ++i) f.id[i] = std::uint32_t(rng());
   f.id[1] = kEmptyId;
@@ -139,6 +140,7 @@ TEST(ExrRoundTrip, FloatAndUintBitExact) {
     EXPECT_TRUE(bits_equal(g.normal, f.normal)) << comp;
     EXPECT_TRUE(bits_equal(g.position, f.position)) << comp;
     EXPECT_TRUE(bits_equal(g.albedo, f.albedo)) << comp;
+    EXPECT_TRUE(bits_equal(g.uv, f.uv)) << comp;
     EXPECT_EQ(g.id, f.id) << comp;
     EXPECT_TRUE(std::isinf(g.z[0]));
   }
@@ -167,7 +169,9 @@ TEST(ExrRoundTrip, HalfWithinHalfPrecisionAndExactAfterQuantization) {
   EXPECT_EQ(types["N.Y"], "float");
   EXPECT_EQ(types["P.Z"], "float");
   EXPECT_EQ(types["id"], "uint");
-  EXPECT_EQ(types.size(), 15u);
+  EXPECT_EQ(types["UV.U"], "float");  // UV stays FLOAT too
+  EXPECT_EQ(types["UV.V"], "float");
+  EXPECT_EQ(types.size(), 17u);
 }
 
 // ---- Host binary16 conversions (render/half.h) against Imath::half, an independent implementation ----

@@ -7,6 +7,7 @@
 
 #include "render/ref/reference.h"
 #include "render/scene/frame_setup.h"
+#include "render/scene/projection.h"
 
 namespace clshade {
 namespace {
@@ -174,6 +175,81 @@ TEST(RefTexture, TexturedQuadAlbedoAtKnownUvs) {
       const float texel = float(big->texels[4 * (l2.offset + std::size_t(j) * 8 + std::size_t(i))]) / 65535.0f;
       EXPECT_NEAR(g.albedo[2 * n + std::size_t(j) * 8 + std::size_t(i)], texel, 1e-6f) << i << "," << j;
     }
+}
+
+// The uv output (recipe 8): the orthographic quad's uv at pixel centres by hand, (0, 0) for the
+// background and for a mesh without uvs; in perspective, uvs that are world x / 4 and z / 4 come back
+// as exactly P.X / 4 and P.Z / 4 (the same perspective-correct weights; dividing by 4 is exact).
+TEST(RefTexture, UvOutputAtPixelCentres) {
+  auto tex = std::make_shared<const Texture>(
+      grey_texture(4, 4, with(WrapMode::repeat, WrapMode::repeat, TextureFilter::bilinear), ramp));
+  Scene s = textured_quad(8, 8, tex);
+  s.cameras[0].projection.right = 16;  // the quad (world x in [0, 8]) covers the left half: x_window = x / 2
+  s.outputs.channels = {OutputChannel::uv, OutputChannel::id};
+  const Frame f = ref::render_frame(prepare_frame(s, 0), s.outputs);
+  ASSERT_EQ(f.uv.size(), 2u * 64u);
+  for (int j = 0; j < 8; ++j)
+    for (int i = 0; i < 8; ++i) {
+      const std::size_t px = std::size_t(j) * 8 + std::size_t(i);
+      if (i >= 4) {  // background: (0, 0)
+        EXPECT_EQ(f.id[px], kEmptyId) << i << "," << j;
+        EXPECT_EQ(f.uv[px], 0.0f) << i << "," << j;
+        EXPECT_EQ(f.uv[64 + px], 0.0f) << i << "," << j;
+        continue;
+      }
+      // Pixel (i, j)'s centre is world x = 2 (i + 0.5), y = 8 - (j + 0.5): uv = (x / 8, 1 - y / 8).
+      EXPECT_NEAR(f.uv[px], (float(i) + 0.5f) / 4.0f, 1e-6f) << i << "," << j;
+      EXPECT_NEAR(f.uv[64 + px], (float(j) + 0.5f) / 8.0f, 1e-6f) << i << "," << j;
+    }
+  // A mesh without uvs, untextured: covered, uv (0, 0).
+  Scene u = textured_quad(8, 8, tex);
+  auto plain = std::make_shared<Mesh>(*u.objects[0].mesh.mesh);
+  plain->uvs.clear();
+  u.objects[0].mesh.mesh = plain;
+  u.objects[0].material = "default";
+  u.outputs.channels = {OutputChannel::uv, OutputChannel::id};
+  const Frame h = ref::render_frame(prepare_frame(u, 0), u.outputs);
+  for (std::size_t px = 0; px < 64; ++px) {
+    EXPECT_NE(h.id[px], kEmptyId);
+    EXPECT_EQ(h.uv[px], 0.0f);
+    EXPECT_EQ(h.uv[64 + px], 0.0f);
+  }
+}
+
+TEST(RefTexture, UvOutputIsPerspectiveCorrect) {
+  Scene s;
+  s.width = 32;
+  s.height = 24;
+  Camera cam;
+  cam.eye = {0, 1, 2};
+  cam.view = look_at(cam.eye, glm::dvec3(0, 0, -3), glm::dvec3(0, 1, 0));
+  cam.projection.kind = ProjectionKind::perspective;
+  cam.projection.aspect = 32.0 / 24.0;
+  s.cameras.push_back(cam);
+  s.materials["default"] = Material{};
+  auto mesh = std::make_shared<Mesh>();
+  mesh->positions = {-4, 0, 1, 4, 0, 1, 4, 0, -9, -4, 0, -9};  // a floor receding from the camera
+  mesh->normals = {0, 1, 0, 0, 1, 0, 0, 1, 0, 0, 1, 0};
+  for (std::size_t k = 0; k < 4; ++k) {
+    mesh->uvs.push_back(mesh->positions[3 * k] / 4.0f);
+    mesh->uvs.push_back(mesh->positions[3 * k + 2] / 4.0f);
+  }
+  mesh->indices = {0, 1, 2, 0, 2, 3};
+  Object o;
+  o.mesh.mesh = mesh;
+  s.objects.push_back(o);
+  s.outputs.channels = {OutputChannel::uv, OutputChannel::p, OutputChannel::id};
+  s.outputs.pixel_type = PixelType::float32;
+  const Frame f = ref::render_frame(prepare_frame(s, 0), s.outputs);
+  const std::size_t n = f.pixel_count();
+  std::size_t covered = 0;
+  for (std::size_t px = 0; px < n; ++px) {
+    if (f.id[px] == kEmptyId) continue;
+    ++covered;
+    EXPECT_EQ(f.uv[px], f.position[px] / 4.0f) << px;
+    EXPECT_EQ(f.uv[n + px], f.position[2 * n + px] / 4.0f) << px;
+  }
+  EXPECT_GT(covered, n / 4);
 }
 
 }  // namespace

@@ -195,6 +195,13 @@ TEST(Relight, SetupsCheckTheGBuffer) {
   } catch (const RequestError& e) {
     EXPECT_EQ(std::string(e.what()), "/outputs/channels/1: the G-buffer has no such channel");
   }
+  const RelightRequest uv = parse(patched(R"({"outputs": {"channels": ["uv"]}})"), Limits{}, {2, 1});
+  try {
+    relight_setups(uv, gbuffer_facts(g));
+    ADD_FAILURE() << "a uv output must be refused: uploaded G-buffers carry no uv";
+  } catch (const RequestError& e) {
+    EXPECT_EQ(std::string(e.what()), "/outputs/channels/0: the G-buffer has no such channel");
+  }
 }
 
 // One directional light straight down the normal, the eye on the normal: N.L = 1, R.V = 1, so

@@ -1219,6 +1219,16 @@ TEST_F(HttpTest, GbufferUploadRejectsUnsuitableFiles) {
 }
 
 // A small RGBA checker PNG (encode_png) for texture uploads; `seed` changes its bytes.
+// The value of one series ("name{labels}") in a /metrics body; fails the test when absent.
+std::uint64_t metric_value(const std::string& body, const std::string& series) {
+  const std::size_t at = body.find("\n" + series + " ");
+  if (at == std::string::npos) {
+    ADD_FAILURE() << "no series " << series;
+    return ~std::uint64_t(0);
+  }
+  return std::stoull(body.substr(at + series.size() + 2));
+}
+
 std::string checker_png(int size, int seed = 0) {
   Rgba8Image img;
   img.width = img.height = size;
@@ -1337,7 +1347,21 @@ TEST_F(HttpTest, RenderWithAnUploadedTexture) {
   const std::string tex = body_json(r).value("id", std::string());
   r = post_json("/v1/render", textured_scene(mesh, tex));
   ASSERT_EQ(r->status, 200) << r->body;
-  EXPECT_FALSE(decode(r->body).empty());
+  const std::vector<Frame> first = decode(r->body);
+  ASSERT_FALSE(first.empty());
+  // Two more renders: two workers, so at least one of the three finds the texture decoded; a cached
+  // texture gives the same image.
+  for (int i = 0; i < 2; ++i) {
+    r = post_json("/v1/render", textured_scene(mesh, tex));
+    ASSERT_EQ(r->status, 200) << r->body;
+    EXPECT_EQ(decode(r->body).at(0).rgba, first[0].rgba);
+  }
+  const std::string m = c.Get("/metrics")->body;
+  const std::uint64_t hits = metric_value(m, "clshade_texture_cache_total{result=\"hit\"}");
+  const std::uint64_t misses = metric_value(m, "clshade_texture_cache_total{result=\"miss\"}");
+  EXPECT_EQ(hits + misses, 3u) << m;
+  EXPECT_GE(hits, 1u) << m;
+  EXPECT_EQ(metric_value(m, "clshade_texture_cache_evictions_total"), 0u) << m;
   for (const std::string& bad : {"sha256:" + std::string(64, 'c'), std::string("part:checker")}) {
     r = post_json("/v1/render", textured_scene(mesh, bad));
     expect_clean_error(r, 400, "invalid_request", server_->store());
@@ -1350,6 +1374,36 @@ TEST_F(HttpTest, RenderWithAnUploadedTexture) {
   r = post_json("/v1/render", scene);
   expect_clean_error(r, 400, "invalid_request");
   EXPECT_EQ(body_json(r).value("path", std::string()), "/objects/0/mesh") << r->body;
+}
+
+// The worker's texture cache within --texture-cache-mb: three 512 KiB images (256x256 RGBA, 16-bit
+// samples) in 1 MiB, one worker: A, B, C miss (C pushes A out), A misses again (pushes B out), C hits.
+// A deleted texture is unknown even while the worker has it cached.
+TEST(HttpTextures, CacheBoundEvictionsAndDelete) {
+  ServerProcess server(test_out_dir() + "/store", {"--texture-cache-mb", "1"}, 1);
+  ASSERT_TRUE(server.wait_ready()) << server.log();
+  auto c = server.client();
+  auto r = c.Post("/v1/meshes?format=obj", std::string(kQuadObj), "application/octet-stream");
+  ASSERT_EQ(r->status, 201) << r->body;
+  const std::string mesh = body_json(r).value("id", std::string());
+  std::string ids[3];
+  for (int k = 0; k < 3; ++k) {
+    r = c.Post("/v1/textures", checker_png(256, k), "image/png");
+    ASSERT_EQ(r->status, 201) << r->body;
+    ids[k] = body_json(r).value("id", std::string());
+  }
+  for (int k : {0, 1, 2, 0, 2}) {
+    r = c.Post("/v1/render", textured_scene(mesh, ids[k]).dump(), "application/json");
+    ASSERT_EQ(r->status, 200) << k << ": " << r->body;
+  }
+  const std::string m = c.Get("/metrics")->body;
+  EXPECT_EQ(metric_value(m, "clshade_texture_cache_total{result=\"hit\"}"), 1u) << m;
+  EXPECT_EQ(metric_value(m, "clshade_texture_cache_total{result=\"miss\"}"), 4u) << m;
+  EXPECT_EQ(metric_value(m, "clshade_texture_cache_evictions_total"), 2u) << m;
+  EXPECT_EQ(c.Delete("/v1/textures/" + ids[2])->status, 204);  // cached in the worker
+  r = c.Post("/v1/render", textured_scene(mesh, ids[2]).dump(), "application/json");
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/materials/tex/kd_texture") << r->body;
 }
 
 // Decoded once: the upload stores the ready-to-shade form and a relight decodes no EXR; workers keep

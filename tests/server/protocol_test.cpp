@@ -123,7 +123,13 @@ TEST(Protocol, RepliesRoundTrip) {
   render.backend = "opencl";
   render.device = "pthread-cpu";
   render.encoding = ImageEncoding::png;
+  render.texture_cache_hits = 4;
+  render.texture_cache_misses = 5;
+  render.texture_cache_evictions = 6;
   const RenderReply r2 = round_trip(render);
+  EXPECT_EQ(r2.texture_cache_hits, 4u);
+  EXPECT_EQ(r2.texture_cache_misses, 5u);
+  EXPECT_EQ(r2.texture_cache_evictions, 6u);
   EXPECT_EQ(r2.timings, render.timings);
   EXPECT_EQ(r2.frames, 3u);
   EXPECT_EQ(r2.triangles, 1ull << 33);
@@ -211,6 +217,9 @@ TEST(Protocol, MalformedRepliesNameTheField) {
   j = good;
   j["encoding"] = "tiff";
   EXPECT_EQ(refusal<RenderReply>(j), "/encoding: must be \"exr\" or \"png\"");
+  j = good;
+  j["texture_cache"]["evictions"] = -1;
+  EXPECT_EQ(refusal<RenderReply>(j), "/texture_cache/evictions: must be an unsigned integer");
   EXPECT_EQ(refusal<RenderReply>(json::array()), "/: must be an object");
   EXPECT_EQ(refusal<RenderReply>(json()), "/: must be an object");
 
