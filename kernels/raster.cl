@@ -191,25 +191,26 @@ typedef struct {
   int z, n, p, c, k, uv;
 } ResolveWants;
 
+// The kd multipliers of the lanes `m` of the 8 pixels at p (aligned) times their texture colour
+// (recipe 11): C * T.
+INLINE void texture_times8(const TexLanes* tl, const TextureParams* tp, const global ushort* texels, TilePlanes* t,
+                           int p, int8 m, float8 p0, float8 p1, float8 p2, float8 sum) {
+  if (!mask_any8(m)) return;
+  float8 r, g, b;
+  texel_colour8(tl, tp, texels, p0, p1, p2, sum, m, &r, &g, &b);
+  sel8(t->k[0] + p, PRIV8F(t->k[0] + p) * r, m);
+  sel8(t->k[1] + p, PRIV8F(t->k[1] + p) * g, m);
+  sel8(t->k[2] + p, PRIV8F(t->k[2] + p) * b, m);
+}
+
 // The kd multipliers of the lanes `m` of tile row p times the texture colour of record `tr` (recipe
-// 11), one lane at a time: weights p0..p2 and pw sum `sum` as the resolve computed them.
+// 11), eight lanes at a time: weights p0..p2 and pw sum `sum` as the resolve computed them.
 INLINE void texture_lanes(const TexRecord* tr, const global TextureParams* textures, const global ushort* texels,
                           TilePlanes* t, int p, int16 m, float16 p0, float16 p1, float16 p2, float16 sum) {
-  float a0[16], a1[16], a2[16], as[16];
-  int ml[16];
-  vstore16(p0, 0, a0);
-  vstore16(p1, 0, a1);
-  vstore16(p2, 0, a2);
-  vstore16(sum, 0, as);
-  vstore16(m, 0, ml);
   const TextureParams tp = textures[tr->tex];
-  for (int l = 0; l < 16; ++l) {
-    if (!ml[l]) continue;
-    const float3 c = texel_colour(tr, &tp, texels, a0[l], a1[l], a2[l], as[l]);
-    t->k[0][p + l] = t->k[0][p + l] * c.x;  // C * T
-    t->k[1][p + l] = t->k[1][p + l] * c.y;
-    t->k[2][p + l] = t->k[2][p + l] * c.z;
-  }
+  const TexLanes tl = tex_lanes_of(tr);
+  texture_times8(&tl, &tp, texels, t, p, m.lo, p0.lo, p1.lo, p2.lo, sum.lo);
+  texture_times8(&tl, &tp, texels, t, p + 8, m.hi, p0.hi, p1.hi, p2.hi, sum.hi);
 }
 
 // Resolve by record: for every winning record of the tile (raster_triangles left only those in the list),
@@ -449,26 +450,44 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
         const float8 iv = (p0 * vload8(0, tt[0][k]) + p1 * vload8(0, tt[1][k])) + p2 * vload8(0, tt[2][k]);
         sel8(t->k[k] + p, select((float8)(1.0f), iv, tl), m);
       }
-      if (fp->any_texture) {  // lane by lane: each has its own record (recipe 11)
-        float a0[CW], a1[CW], a2[CW], as[CW];
-        int ml[CW];
-        vstore8(p0, 0, a0);
-        vstore8(p1, 0, a1);
-        vstore8(p2, 0, a2);
-        vstore8(sum, 0, as);
+      if (fp->any_texture) {  // each lane its own record (recipe 11): set up per lane, sampled 8 at once
+        int ml[CW], tl[CW];
         vstore8(m, 0, ml);
+        float ru[3][CW], rv[3][CW], rsx[CW], rsy[CW], rnux[CW], rnvx[CW], rnuy[CW], rnvy[CW];
+        int pending = 0;
         for (int l = 0; l < CW; ++l) {
-          if (!ml[l]) continue;
-          const int tex = materials[objects[ob[l]].material].texture;
-          if (tex < 0) continue;
-          const uint8 rec = records[rl[l]];
-          const TexRecord tr = tex_record(vuv, rec.s0, rec.s1, rec.s2, xs[0][l], ys[0][l], xs[1][l], ys[1][l], xs[2][l],
-                                          ys[2][l], rw[0][l], rw[1][l], rw[2][l], ia[l], tex);
-          const TextureParams tp = textures[tex];
-          const float3 c = texel_colour(&tr, &tp, texels, a0[l], a1[l], a2[l], as[l]);
-          t->k[0][p + l] = t->k[0][p + l] * c.x;  // C * T
-          t->k[1][p + l] = t->k[1][p + l] * c.y;
-          t->k[2][p + l] = t->k[2][p + l] * c.z;
+          tl[l] = ml[l] ? materials[objects[ob[l]].material].texture : -1;
+          TexRecord tr;
+          if (tl[l] >= 0) {
+            const uint8 rec = records[rl[l]];
+            tr = tex_record(vuv, rec.s0, rec.s1, rec.s2, xs[0][l], ys[0][l], xs[1][l], ys[1][l], xs[2][l], ys[2][l],
+                            rw[0][l], rw[1][l], rw[2][l], ia[l], tl[l]);
+            pending = 1;
+          } else {
+            tr.u[0] = tr.u[1] = tr.u[2] = tr.v[0] = tr.v[1] = tr.v[2] = 0.0f;
+            tr.sx = tr.sy = tr.nux = tr.nvx = tr.nuy = tr.nvy = 0.0f;
+          }
+          for (int k = 0; k < 3; ++k) ru[k][l] = tr.u[k], rv[k][l] = tr.v[k];
+          rsx[l] = tr.sx, rsy[l] = tr.sy, rnux[l] = tr.nux, rnvx[l] = tr.nvx, rnuy[l] = tr.nuy, rnvy[l] = tr.nvy;
+        }
+        if (pending) {
+          TexLanes lanes;
+          lanes.u0 = vload8(0, ru[0]), lanes.u1 = vload8(0, ru[1]), lanes.u2 = vload8(0, ru[2]);
+          lanes.v0 = vload8(0, rv[0]), lanes.v1 = vload8(0, rv[1]), lanes.v2 = vload8(0, rv[2]);
+          lanes.sx = vload8(0, rsx), lanes.sy = vload8(0, rsy);
+          lanes.nux = vload8(0, rnux), lanes.nvx = vload8(0, rnvx), lanes.nuy = vload8(0, rnuy), lanes.nvy = vload8(0, rnvy);
+          // One call per texture among the lanes (usually one).
+          for (int l = 0; l < CW; ++l) {
+            const int tex = tl[l];
+            if (tex < 0) continue;
+            int mk[CW];
+            for (int q = 0; q < CW; ++q) {
+              mk[q] = tl[q] == tex ? -1 : 0;
+              if (mk[q]) tl[q] = -1;
+            }
+            const TextureParams tp = textures[tex];
+            texture_times8(&lanes, &tp, texels, t, p, vload8(0, mk), p0, p1, p2, sum);
+          }
         }
       }
     }

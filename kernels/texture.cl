@@ -1,88 +1,10 @@
 // Texture sampling (docs/recipe.md section 11): coordinate wrap, texel fetch, bilinear and trilinear
-// filtering and the LOD, one pixel at a time (the fetches are gathers). CPU twin: render/ref/texture.cpp
-// (same names). Prepended to raster.cl. FP: FP_CONTRACT OFF; every expression in the order the
-// reference writes it; log2 is the only step that is not correctly rounded (3 ulp in OpenCL C), so
-// the LOD, and through it the trilinear blend, may differ from the reference in the last bits.
+// filtering and the LOD, eight pixels at a time (float8; only the texel fetches go lane by lane). CPU
+// twin: render/ref/texture.cpp (the same names without the 8). Prepended to raster.cl.
+// FP: FP_CONTRACT OFF; every expression in the order the reference writes it; log2 is the only step
+// that is not correctly rounded (3 ulp in OpenCL C), so the LOD, and through it the trilinear blend,
+// may differ from the reference in the last bits.
 #pragma OPENCL FP_CONTRACT OFF
-
-// Recipe 11.4: the coordinate reduced to one period.
-INLINE float wrap_coordinate(float u, uint mode) {
-  if (!isfinite(u)) u = 0.0f;
-  if (mode == TEX_REPEAT) return u - floor(u);
-  if (mode == TEX_MIRRORED) return u - 2.0f * floor(u * 0.5f);
-  return min(max(u, 0.0f), 1.0f);
-}
-
-// Recipe 11.4: a texel index i in [-1, 2n] into [0, n-1].
-INLINE int wrap_texel(int i, int n, uint mode) {
-  if (mode == TEX_REPEAT) return i < 0 ? i + n : (i >= n ? i - n : i);
-  if (mode == TEX_MIRRORED) {
-    const int k = i < 0 ? -1 - i : (i >= 2 * n ? i - 2 * n : i);
-    return k < n ? k : 2 * n - 1 - k;
-  }
-  return min(max(i, 0), n - 1);
-}
-
-INLINE int level_width(const TextureParams* tp, int l) { return max(1, (int)tp->width >> l); }
-INLINE int level_height(const TextureParams* tp, int l) { return max(1, (int)tp->height >> l); }
-
-// Texel (x, y) of level l as linear RGB: t / 65535 per channel.
-INLINE float3 fetch(const TextureParams* tp, const global ushort* texels, int l, int x, int y) {
-  const uint at = tp->level_offset[l] + (uint)(y * level_width(tp, l) + x);
-  const ushort4 t = vload4(at, texels);
-  return (float3)((float)t.x / 65535.0f, (float)t.y / 65535.0f, (float)t.z / 65535.0f);
-}
-
-INLINE float3 lerp3(float3 a, float3 b, float f) {
-  return (float3)(a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), a.z + f * (b.z - a.z));
-}
-
-// Recipe 11.4: bilinear filtering on level l.
-INLINE float3 sample_bilinear(const TextureParams* tp, const global ushort* texels, int l, float u, float v) {
-  const int w = level_width(tp, l), h = level_height(tp, l);
-  const float x = wrap_coordinate(u, tp->wrap_s) * (float)w - 0.5f;
-  const float y = wrap_coordinate(v, tp->wrap_t) * (float)h - 0.5f;
-  const float x0 = floor(x), y0 = floor(y);
-  const float fx = x - x0, fy = y - y0;
-  const int i0 = (int)x0, j0 = (int)y0;
-  const int ia = wrap_texel(i0, w, tp->wrap_s), ib = wrap_texel(i0 + 1, w, tp->wrap_s);
-  const int ja = wrap_texel(j0, h, tp->wrap_t), jb = wrap_texel(j0 + 1, h, tp->wrap_t);
-  const float3 top = lerp3(fetch(tp, texels, l, ia, ja), fetch(tp, texels, l, ib, ja), fx);
-  const float3 bottom = lerp3(fetch(tp, texels, l, ia, jb), fetch(tp, texels, l, ib, jb), fx);
-  return lerp3(top, bottom, fy);
-}
-
-// Recipe 11.3: lambda = 0.5 log2(max(|d(uv)/dx|^2, |d(uv)/dy|^2)) in level-0 texels, in [0, levels-1].
-INLINE float texture_lod(const TextureParams* tp, float dudx, float dvdx, float dudy, float dvdy) {
-  const float w = (float)tp->width, h = (float)tp->height;
-  const float ax = dudx * w, bx = dvdx * h, ay = dudy * w, by = dvdy * h;
-  const float rx = ax * ax + bx * bx, ry = ay * ay + by * by;
-  const float rho2 = rx < ry ? ry : rx;  // std::max(rx, ry), NaN included
-  const float lambda = 0.5f * log2(rho2);
-  const float top = (float)(tp->levels - 1u);
-  if (!(lambda > 0.0f)) return 0.0f;
-  return lambda > top ? top : lambda;
-}
-
-// Recipe 11.5: the sampler's filter at (u, v).
-INLINE float3 sample_texture(const TextureParams* tp, const global ushort* texels, float u, float v,
-                             float dudx, float dvdx, float dudy, float dvdy) {
-  if (tp->filter == TEX_NEAREST) {
-    const int w = (int)tp->width, h = (int)tp->height;
-    const int i = (int)floor(wrap_coordinate(u, tp->wrap_s) * (float)w);
-    const int j = (int)floor(wrap_coordinate(v, tp->wrap_t) * (float)h);
-    return fetch(tp, texels, 0, wrap_texel(i, w, tp->wrap_s), wrap_texel(j, h, tp->wrap_t));
-  }
-  if (tp->filter == TEX_BILINEAR) return sample_bilinear(tp, texels, 0, u, v);
-  const float lambda = texture_lod(tp, dudx, dvdx, dudy, dvdy);
-  const float l0 = floor(lambda);
-  const float f = lambda - l0;
-  const int a = (int)l0, b = min(a + 1, (int)tp->levels - 1);
-  const float3 ca = sample_bilinear(tp, texels, a, u, v);
-  // c_a + f (c_b - c_a) is exactly c_a when f == 0 or b == a (finite texels): skip the second level.
-  if (f == 0.0f || b == a) return ca;
-  return lerp3(ca, sample_bilinear(tp, texels, b, u, v), f);
-}
 
 // One record's constants for recipe 11.2: vertex uvs, d pw_k / dx and / dy summed with and without
 // the uvs (they do not vary over the triangle), and the material's texture.
@@ -119,18 +41,140 @@ INLINE TexRecord tex_record(const global float2* vuv, uint a, uint b, uint c, lo
   return t;
 }
 
-// Recipe 11.1-11.2 at one sample with perspective weights p0..p2 and pw sum s: the texture colour.
-// `tp`: a private copy of the record's texture (PoCL reloads global fields after every private store).
-INLINE float3 texel_colour(const TexRecord* r, const TextureParams* tp, const global ushort* texels,
-                           float p0, float p1, float p2, float s) {
-  const float u = (p0 * r->u[0] + p1 * r->u[1]) + p2 * r->u[2];
-  const float v = (p0 * r->v[0] + p1 * r->v[1]) + p2 * r->v[2];
-  const float dudx = (r->nux - u * r->sx) / s, dvdx = (r->nvx - v * r->sx) / s;
-  const float dudy = (r->nuy - u * r->sy) / s, dvdy = (r->nvy - v * r->sy) / s;
+// Eight lanes at a time: recipe 11 with the reference's operations in the reference's order per lane
+// on float8 / int8 (so the same values, log2 aside). The lanes of one call share one texture; `m`
+// selects the lanes that sample (the others fetch nothing and their results are unused).
+
+// Recipe 11.4: the coordinate reduced to one period.
+INLINE float8 wrap_coordinate8(float8 u, uint mode) {
+  u = select(u, (float8)(0.0f), isfinite(u) == (int8)(0));
+  if (mode == TEX_REPEAT) return u - floor(u);
+  if (mode == TEX_MIRRORED) return u - 2.0f * floor(u * 0.5f);
+  return min(max(u, (float8)(0.0f)), (float8)(1.0f));
+}
+
+// Recipe 11.4: a texel index i in [-1, 2n] into [0, n-1].
+INLINE int8 wrap_texel8(int8 i, int8 n, uint mode) {
+  if (mode == TEX_REPEAT) return select(select(i, i - n, i >= n), i + n, i < (int8)(0));
+  if (mode == TEX_MIRRORED) {
+    const int8 k = select(select(i, i - 2 * n, i >= 2 * n), -1 - i, i < (int8)(0));
+    return select(2 * n - 1 - k, k, k < n);
+  }
+  return min(max(i, (int8)(0)), n - 1);
+}
+
+// The texels at element offsets `at` (level offset + y * width + x) of the lanes in m: t / 65535.
+INLINE void gather8(const global ushort* texels, uint8 at, int8 m, float8* r, float8* g, float8* b) {
+  uint ai[8];
+  int mi[8];
+  ushort tr[8], tg[8], tb[8];
+  vstore8(at, 0, ai);
+  vstore8(m, 0, mi);
+  for (int k = 0; k < 8; ++k) {
+    ushort4 t = (ushort4)(0);
+    if (mi[k]) t = vload4(ai[k], texels);
+    tr[k] = t.x, tg[k] = t.y, tb[k] = t.z;
+  }
+  *r = convert_float8(vload8(0, tr)) / 65535.0f;
+  *g = convert_float8(vload8(0, tg)) / 65535.0f;
+  *b = convert_float8(vload8(0, tb)) / 65535.0f;
+}
+
+INLINE float8 lerp8(float8 a, float8 b, float8 f) { return a + f * (b - a); }
+
+// Recipe 11.4: bilinear filtering on level l (per lane).
+INLINE void sample_bilinear8(const TextureParams* tp, const global ushort* texels, int8 l, float8 u, float8 v,
+                             int8 m, float8* cr, float8* cg, float8* cb) {
+  const int8 w = max((int8)(1), (int8)((int)tp->width) >> l), h = max((int8)(1), (int8)((int)tp->height) >> l);
+  const float8 x = wrap_coordinate8(u, tp->wrap_s) * convert_float8(w) - 0.5f;
+  const float8 y = wrap_coordinate8(v, tp->wrap_t) * convert_float8(h) - 0.5f;
+  const float8 x0 = floor(x), y0 = floor(y);
+  const float8 fx = x - x0, fy = y - y0;
+  const int8 i0 = convert_int8(x0), j0 = convert_int8(y0);
+  const int8 ia = wrap_texel8(i0, w, tp->wrap_s), ib = wrap_texel8(i0 + 1, w, tp->wrap_s);
+  const int8 ja = wrap_texel8(j0, h, tp->wrap_t), jb = wrap_texel8(j0 + 1, h, tp->wrap_t);
+  int li[8];
+  uint base[8];
+  vstore8(l, 0, li);
+  for (int k = 0; k < 8; ++k) base[k] = tp->level_offset[li[k] & (TEX_MAX_LEVELS - 1)];
+  const uint8 o = vload8(0, base);
+  float8 ar, ag, ab, br, bg, bb, cr2, cg2, cb2, dr, dg, db;
+  gather8(texels, o + convert_uint8(ja * w + ia), m, &ar, &ag, &ab);
+  gather8(texels, o + convert_uint8(ja * w + ib), m, &br, &bg, &bb);
+  gather8(texels, o + convert_uint8(jb * w + ia), m, &cr2, &cg2, &cb2);
+  gather8(texels, o + convert_uint8(jb * w + ib), m, &dr, &dg, &db);
+  *cr = lerp8(lerp8(ar, br, fx), lerp8(cr2, dr, fx), fy);
+  *cg = lerp8(lerp8(ag, bg, fx), lerp8(cg2, dg, fx), fy);
+  *cb = lerp8(lerp8(ab, bb, fx), lerp8(cb2, db, fx), fy);
+}
+
+// Recipe 11.3 per lane.
+INLINE float8 texture_lod8(const TextureParams* tp, float8 dudx, float8 dvdx, float8 dudy, float8 dvdy) {
+  const float w = (float)tp->width, h = (float)tp->height;
+  const float8 ax = dudx * w, bx = dvdx * h, ay = dudy * w, by = dvdy * h;
+  const float8 rx = ax * ax + bx * bx, ry = ay * ay + by * by;
+  const float8 rho2 = select(rx, ry, rx < ry);  // std::max(rx, ry), NaN included
+  const float8 lambda = 0.5f * log2(rho2);
+  const float top = (float)(tp->levels - 1u);
+  return select(select(lambda, (float8)(top), lambda > top), (float8)(0.0f), (lambda > 0.0f) == (int8)(0));
+}
+
+// Recipe 11.5 per lane.
+INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels, float8 u, float8 v, float8 dudx,
+                            float8 dvdx, float8 dudy, float8 dvdy, int8 m, float8* cr, float8* cg, float8* cb) {
+  if (tp->filter == TEX_NEAREST) {
+    const int w = (int)tp->width, h = (int)tp->height;
+    const int8 i = convert_int8(floor(wrap_coordinate8(u, tp->wrap_s) * (float)w));
+    const int8 j = convert_int8(floor(wrap_coordinate8(v, tp->wrap_t) * (float)h));
+    const int8 x = wrap_texel8(i, (int8)(w), tp->wrap_s), y = wrap_texel8(j, (int8)(h), tp->wrap_t);
+    gather8(texels, (uint8)(tp->level_offset[0]) + convert_uint8(y * w + x), m, cr, cg, cb);
+    return;
+  }
+  if (tp->filter == TEX_BILINEAR) {
+    sample_bilinear8(tp, texels, (int8)(0), u, v, m, cr, cg, cb);
+    return;
+  }
+  const float8 lambda = texture_lod8(tp, dudx, dvdx, dudy, dvdy);
+  const float8 l0 = floor(lambda);
+  const float8 f = lambda - l0;
+  const int8 a = convert_int8(l0), b = min(a + 1, (int8)((int)tp->levels - 1));
+  sample_bilinear8(tp, texels, a, u, v, m, cr, cg, cb);
+  // c_a + f (c_b - c_a) is exactly c_a when f == 0 or b == a: those lanes skip the second level.
+  const int8 two = m & (f != 0.0f) & (b != a);
+  if (!mask_any8(two)) return;
+  float8 r2, g2, b2;
+  sample_bilinear8(tp, texels, b, u, v, two, &r2, &g2, &b2);
+  *cr = select(*cr, lerp8(*cr, r2, f), two);
+  *cg = select(*cg, lerp8(*cg, g2, f), two);
+  *cb = select(*cb, lerp8(*cb, b2, f), two);
+}
+
+// Eight lanes' record constants (TexRecord per lane: broadcast from one record, or gathered).
+typedef struct {
+  float8 u0, u1, u2, v0, v1, v2;
+  float8 sx, sy, nux, nvx, nuy, nvy;
+} TexLanes;
+
+INLINE TexLanes tex_lanes_of(const TexRecord* r) {
+  TexLanes t;
+  t.u0 = (float8)(r->u[0]), t.u1 = (float8)(r->u[1]), t.u2 = (float8)(r->u[2]);
+  t.v0 = (float8)(r->v[0]), t.v1 = (float8)(r->v[1]), t.v2 = (float8)(r->v[2]);
+  t.sx = (float8)(r->sx), t.sy = (float8)(r->sy);
+  t.nux = (float8)(r->nux), t.nvx = (float8)(r->nvx), t.nuy = (float8)(r->nuy), t.nvy = (float8)(r->nvy);
+  return t;
+}
+
+// texel_colour for eight lanes sampling the same texture `tp`.
+INLINE void texel_colour8(const TexLanes* r, const TextureParams* tp, const global ushort* texels, float8 p0,
+                          float8 p1, float8 p2, float8 s, int8 m, float8* cr, float8* cg, float8* cb) {
+  const float8 u = (p0 * r->u0 + p1 * r->u1) + p2 * r->u2;
+  const float8 v = (p0 * r->v0 + p1 * r->v1) + p2 * r->v2;
+  const float8 dudx = (r->nux - u * r->sx) / s, dvdx = (r->nvx - v * r->sx) / s;
+  const float8 dudy = (r->nuy - u * r->sy) / s, dvdy = (r->nvy - v * r->sy) / s;
   const float m0 = tp->transform[0], m1 = tp->transform[1], m2 = tp->transform[2];
   const float m3 = tp->transform[3], m4 = tp->transform[4], m5 = tp->transform[5];
-  const float tdudx = m0 * dudx + m1 * dvdx, tdvdx = m3 * dudx + m4 * dvdx;
-  const float tdudy = m0 * dudy + m1 * dvdy, tdvdy = m3 * dudy + m4 * dvdy;
-  const float ut = (m0 * u + m1 * v) + m2, vt = (m3 * u + m4 * v) + m5;
-  return sample_texture(tp, texels, ut, vt, tdudx, tdvdx, tdudy, tdvdy);
+  const float8 tdudx = m0 * dudx + m1 * dvdx, tdvdx = m3 * dudx + m4 * dvdx;
+  const float8 tdudy = m0 * dudy + m1 * dvdy, tdvdy = m3 * dudy + m4 * dvdy;
+  const float8 ut = (m0 * u + m1 * v) + m2, vt = (m3 * u + m4 * v) + m5;
+  sample_texture8(tp, texels, ut, vt, tdudx, tdvdx, tdudy, tdvdy, m, cr, cg, cb);
 }
