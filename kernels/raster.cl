@@ -184,6 +184,8 @@ typedef struct {
   float c[3][TILE * TILE];  // gouraud colour
   float k[3][TILE * TILE];  // kd multiplier: the interpolated vertex colour, 1 for objects without
   float uv[2][TILE * TILE]; // the mesh's uv (the uv output)
+  float tc[6][TILE * TILE]; // textured pixels (recipe 11.2): u', v', du'/dx, dv'/dx, du'/dy, dv'/dy
+  int tex[TILE * TILE];     // the covered pixel's texture, -1: none (frames with textures)
 } __attribute__((aligned(64))) TilePlanes;
 
 // Which planes resolve_tile computes.
@@ -191,26 +193,40 @@ typedef struct {
   int z, n, p, c, k, uv;
 } ResolveWants;
 
-// The kd multipliers of the lanes `m` of the 8 pixels at p (aligned) times their texture colour
-// (recipe 11): C * T.
-INLINE void texture_times8(const TexLanes* tl, const TextureParams* tp, const global ushort* texels, TilePlanes* t,
-                           int p, int8 m, float8 p0, float8 p1, float8 p2, float8 sum) {
+// The texture inputs of the lanes `m` of the 8 pixels at p (aligned): texture `tex` sampled at the
+// coordinates of record lanes `tl` (recipe 11.1-11.2).
+INLINE void store_tex_coords8(const TexLanes* tl, const float* mt, TilePlanes* t, int p, int8 m, int8 tex, float8 p0,
+                              float8 p1, float8 p2, float8 sum) {
   if (!mask_any8(m)) return;
-  float8 r, g, b;
-  texel_colour8(tl, tp, texels, p0, p1, p2, sum, m, &r, &g, &b);
-  sel8(t->k[0] + p, PRIV8F(t->k[0] + p) * r, m);
-  sel8(t->k[1] + p, PRIV8F(t->k[1] + p) * g, m);
-  sel8(t->k[2] + p, PRIV8F(t->k[2] + p) * b, m);
+  float8 c[6];
+  tex_coords8(tl, mt, p0, p1, p2, sum, c);
+  for (int k = 0; k < 6; ++k) sel8(t->tc[k] + p, c[k], m);
+  *(int8*)(t->tex + p) = select(*(int8*)(t->tex + p), tex, m);
 }
 
-// The kd multipliers of the lanes `m` of tile row p times the texture colour of record `tr` (recipe
-// 11), eight lanes at a time: weights p0..p2 and pw sum `sum` as the resolve computed them.
-INLINE void texture_lanes(const TexRecord* tr, const global TextureParams* textures, const global ushort* texels,
-                          TilePlanes* t, int p, int16 m, float16 p0, float16 p1, float16 p2, float16 sum) {
-  const TextureParams tp = textures[tr->tex];
-  const TexLanes tl = tex_lanes_of(tr);
-  texture_times8(&tl, &tp, texels, t, p, m.lo, p0.lo, p1.lo, p2.lo, sum.lo);
-  texture_times8(&tl, &tp, texels, t, p + 8, m.hi, p0.hi, p1.hi, p2.hi, sum.hi);
+// Recipe 11.3-11.5 for the tile's textured pixels after the resolve, eight at a time (one call per
+// texture among a chunk's pixels, usually one): the kd multiplier times the texture colour, C * T.
+// Deferred so that every call samples full chunks, whatever the triangles' sizes.
+INLINE void texture_tile(const global TextureParams* textures, const global ushort* texels, TilePlanes* t) {
+  for (int p = 0; p < TILE * TILE; p += CW) {
+    const int8 covered = as_int8(PRIV8U(t->rec + p) != (uint8)(REC_EMPTY));
+    int8 left = select((int8)(-1), *(int8*)(t->tex + p), covered);
+    while (mask_any8(left >= (int8)(0))) {
+      int tl[CW];
+      vstore8(left, 0, tl);
+      int tex = -1;
+      for (int l = CW - 1; l >= 0; --l) tex = tl[l] >= 0 ? tl[l] : tex;
+      const int8 m = left == (int8)(tex);
+      const TextureParams tp = textures[tex];
+      float8 r, g, b;
+      sample_texture8(&tp, texels, PRIV8F(t->tc[0] + p), PRIV8F(t->tc[1] + p), PRIV8F(t->tc[2] + p),
+                      PRIV8F(t->tc[3] + p), PRIV8F(t->tc[4] + p), PRIV8F(t->tc[5] + p), m, &r, &g, &b);
+      sel8(t->k[0] + p, PRIV8F(t->k[0] + p) * r, m);
+      sel8(t->k[1] + p, PRIV8F(t->k[1] + p) * g, m);
+      sel8(t->k[2] + p, PRIV8F(t->k[2] + p) * b, m);
+      left = select(left, (int8)(-1), m);
+    }
+  }
 }
 
 // Resolve by record: for every winning record of the tile (raster_triangles left only those in the list),
@@ -250,10 +266,16 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
       acr[2] = back ? C2.s3 : C2.s0, acg[2] = back ? C2.s4 : C2.s1, acb[2] = back ? C2.s5 : C2.s2;
     }
     const int tinted = want.k && objects[obj].has_color != 0u;
-    const int tex = want.k && fp->any_texture ? materials[objects[obj].material].texture : -1;
-    TexRecord tr;
-    if (tex >= 0)
-      tr = tex_record(vuv, a, b, c, s.x[0], s.y[0], s.x[1], s.y[1], s.x[2], s.y[2], r0, r1, r2, inv_area, tex);
+    const int textured = want.k && fp->any_texture;
+    const int tex = textured ? materials[objects[obj].material].texture : -1;
+    TexLanes tl;
+    float mt[6];
+    if (tex >= 0) {
+      const TexRecord tr =
+          tex_record(vuv, a, b, c, s.x[0], s.y[0], s.x[1], s.y[1], s.x[2], s.y[2], r0, r1, r2, inv_area, tex);
+      tl = tex_lanes_of(&tr);
+      for (int k = 0; k < 6; ++k) mt[k] = textures[tex].transform[k];
+    }
     float au[3] = {0.0f, 0.0f, 0.0f}, av[3] = {0.0f, 0.0f, 0.0f};
     if (want.uv) {  // the uv output: the vertices' uvs as they are
       const float2 U0 = vuv[a], U1 = vuv[b], U2 = vuv[c];
@@ -333,7 +355,12 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
         sel16(t->uv[0] + p, interp16(p0, p1, p2, au[0], au[1], au[2]), m);
         sel16(t->uv[1] + p, interp16(p0, p1, p2, av[0], av[1], av[2]), m);
       }
-      if (tex >= 0) texture_lanes(&tr, textures, texels, t, p, m, p0, p1, p2, sum);
+      if (tex >= 0) {  // sampled by texture_tile once the tile is resolved
+        store_tex_coords8(&tl, mt, t, p, m.lo, (int8)(tex), p0.lo, p1.lo, p2.lo, sum.lo);
+        store_tex_coords8(&tl, mt, t, p + 8, m.hi, (int8)(tex), p0.hi, p1.hi, p2.hi, sum.hi);
+      } else if (textured) {
+        *(int16*)(t->tex + p) = select(*(int16*)(t->tex + p), (int16)(-1), m);
+      }
     }
   }
 }
@@ -450,44 +477,46 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
         const float8 iv = (p0 * vload8(0, tt[0][k]) + p1 * vload8(0, tt[1][k])) + p2 * vload8(0, tt[2][k]);
         sel8(t->k[k] + p, select((float8)(1.0f), iv, tl), m);
       }
-      if (fp->any_texture) {  // each lane its own record (recipe 11): set up per lane, sampled 8 at once
-        int ml[CW], tl[CW];
+      if (fp->any_texture) {  // each lane its own record (recipe 11.2), set up per lane; texture_tile samples
+        int ml[CW], txl[CW];
         vstore8(m, 0, ml);
-        float ru[3][CW], rv[3][CW], rsx[CW], rsy[CW], rnux[CW], rnvx[CW], rnuy[CW], rnvy[CW];
-        int pending = 0;
+        float ru[3][CW], rv[3][CW], rsx[CW], rsy[CW], rnux[CW], rnvx[CW], rnuy[CW], rnvy[CW], mt[6][CW];
         for (int l = 0; l < CW; ++l) {
-          tl[l] = ml[l] ? materials[objects[ob[l]].material].texture : -1;
+          txl[l] = ml[l] ? materials[objects[ob[l]].material].texture : -1;
           TexRecord tr;
-          if (tl[l] >= 0) {
+          if (txl[l] >= 0) {
             const uint8 rec = records[rl[l]];
             tr = tex_record(vuv, rec.s0, rec.s1, rec.s2, xs[0][l], ys[0][l], xs[1][l], ys[1][l], xs[2][l], ys[2][l],
-                            rw[0][l], rw[1][l], rw[2][l], ia[l], tl[l]);
-            pending = 1;
+                            rw[0][l], rw[1][l], rw[2][l], ia[l], txl[l]);
+            for (int k = 0; k < 6; ++k) mt[k][l] = textures[txl[l]].transform[k];
           } else {
             tr.u[0] = tr.u[1] = tr.u[2] = tr.v[0] = tr.v[1] = tr.v[2] = 0.0f;
             tr.sx = tr.sy = tr.nux = tr.nvx = tr.nuy = tr.nvy = 0.0f;
+            for (int k = 0; k < 6; ++k) mt[k][l] = 0.0f;
           }
           for (int k = 0; k < 3; ++k) ru[k][l] = tr.u[k], rv[k][l] = tr.v[k];
           rsx[l] = tr.sx, rsy[l] = tr.sy, rnux[l] = tr.nux, rnvx[l] = tr.nvx, rnuy[l] = tr.nuy, rnvy[l] = tr.nvy;
         }
-        if (pending) {
-          TexLanes lanes;
-          lanes.u0 = vload8(0, ru[0]), lanes.u1 = vload8(0, ru[1]), lanes.u2 = vload8(0, ru[2]);
-          lanes.v0 = vload8(0, rv[0]), lanes.v1 = vload8(0, rv[1]), lanes.v2 = vload8(0, rv[2]);
-          lanes.sx = vload8(0, rsx), lanes.sy = vload8(0, rsy);
-          lanes.nux = vload8(0, rnux), lanes.nvx = vload8(0, rnvx), lanes.nuy = vload8(0, rnuy), lanes.nvy = vload8(0, rnvy);
-          // One call per texture among the lanes (usually one).
-          for (int l = 0; l < CW; ++l) {
-            const int tex = tl[l];
-            if (tex < 0) continue;
-            int mk[CW];
-            for (int q = 0; q < CW; ++q) {
-              mk[q] = tl[q] == tex ? -1 : 0;
-              if (mk[q]) tl[q] = -1;
-            }
-            const TextureParams tp = textures[tex];
-            texture_times8(&lanes, &tp, texels, t, p, vload8(0, mk), p0, p1, p2, sum);
-          }
+        const int8 tex = vload8(0, txl);
+        *(int8*)(t->tex + p) = select(*(int8*)(t->tex + p), tex, m);
+        const int8 mt8 = m & (tex >= (int8)(0));
+        if (mask_any8(mt8)) {
+          // tex_coords8 with a per-lane transform: the same products in the same order.
+          const float8 u0 = vload8(0, ru[0]), u1 = vload8(0, ru[1]), u2 = vload8(0, ru[2]);
+          const float8 v0 = vload8(0, rv[0]), v1 = vload8(0, rv[1]), v2 = vload8(0, rv[2]);
+          const float8 u = (p0 * u0 + p1 * u1) + p2 * u2;
+          const float8 v = (p0 * v0 + p1 * v1) + p2 * v2;
+          const float8 sx = vload8(0, rsx), sy = vload8(0, rsy);
+          const float8 dudx = (vload8(0, rnux) - u * sx) / sum, dvdx = (vload8(0, rnvx) - v * sx) / sum;
+          const float8 dudy = (vload8(0, rnuy) - u * sy) / sum, dvdy = (vload8(0, rnvy) - v * sy) / sum;
+          const float8 m0 = vload8(0, mt[0]), m1 = vload8(0, mt[1]), m2 = vload8(0, mt[2]);
+          const float8 m3 = vload8(0, mt[3]), m4 = vload8(0, mt[4]), m5 = vload8(0, mt[5]);
+          sel8(t->tc[0] + p, (m0 * u + m1 * v) + m2, mt8);
+          sel8(t->tc[1] + p, (m3 * u + m4 * v) + m5, mt8);
+          sel8(t->tc[2] + p, m0 * dudx + m1 * dvdx, mt8);
+          sel8(t->tc[3] + p, m3 * dudx + m4 * dvdx, mt8);
+          sel8(t->tc[4] + p, m0 * dudy + m1 * dvdy, mt8);
+          sel8(t->tc[5] + p, m3 * dudy + m4 * dvdy, mt8);
         }
       }
     }
@@ -542,6 +571,7 @@ INLINE void resolve_tile(const global FrameParams* fp, const global uint4* vrast
   else
     resolve_by_record(fp, vraster, vattr, vcolor, records, flat_normals, bins, tile_offsets[tile], n, px0, py0, want,
                       objects, vtint, t, materials, vuv, textures, texels);
+  if (want.k && fp->any_texture) texture_tile(textures, texels, t);
 }
 
 // Writes one private tile plane to a band plane (1 KiB contiguous, tile-major), `empty` where the

@@ -164,17 +164,19 @@ INLINE TexLanes tex_lanes_of(const TexRecord* r) {
   return t;
 }
 
-// texel_colour for eight lanes sampling the same texture `tp`.
-INLINE void texel_colour8(const TexLanes* r, const TextureParams* tp, const global ushort* texels, float8 p0,
-                          float8 p1, float8 p2, float8 s, int8 m, float8* cr, float8* cg, float8* cb) {
+// Recipe 11.1-11.2 for eight lanes: the perspective-correct uv at weights p0..p2 (pw sum s), its
+// analytic derivatives, both through the material's uv transform `mt` (6 floats):
+// c[0..5] = u', v', du'/dx, dv'/dx, du'/dy, dv'/dy.
+INLINE void tex_coords8(const TexLanes* r, const float* mt, float8 p0, float8 p1, float8 p2, float8 s, float8 c[6]) {
   const float8 u = (p0 * r->u0 + p1 * r->u1) + p2 * r->u2;
   const float8 v = (p0 * r->v0 + p1 * r->v1) + p2 * r->v2;
   const float8 dudx = (r->nux - u * r->sx) / s, dvdx = (r->nvx - v * r->sx) / s;
   const float8 dudy = (r->nuy - u * r->sy) / s, dvdy = (r->nvy - v * r->sy) / s;
-  const float m0 = tp->transform[0], m1 = tp->transform[1], m2 = tp->transform[2];
-  const float m3 = tp->transform[3], m4 = tp->transform[4], m5 = tp->transform[5];
-  const float8 tdudx = m0 * dudx + m1 * dvdx, tdvdx = m3 * dudx + m4 * dvdx;
-  const float8 tdudy = m0 * dudy + m1 * dvdy, tdvdy = m3 * dudy + m4 * dvdy;
-  const float8 ut = (m0 * u + m1 * v) + m2, vt = (m3 * u + m4 * v) + m5;
-  sample_texture8(tp, texels, ut, vt, tdudx, tdvdx, tdudy, tdvdy, m, cr, cg, cb);
+  const float m0 = mt[0], m1 = mt[1], m2 = mt[2], m3 = mt[3], m4 = mt[4], m5 = mt[5];
+  c[0] = (m0 * u + m1 * v) + m2;
+  c[1] = (m3 * u + m4 * v) + m5;
+  c[2] = m0 * dudx + m1 * dvdx;
+  c[3] = m3 * dudx + m4 * dvdx;
+  c[4] = m0 * dudy + m1 * dvdy;
+  c[5] = m3 * dudy + m4 * dvdy;
 }

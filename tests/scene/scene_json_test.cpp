@@ -713,7 +713,7 @@ TEST(SceneJsonRules, Outputs) {
   expect_rows({
       {patched(R"({"outputs":{"channels":[]}})"), "/outputs/channels: must not be empty"},
       {patched(R"({"outputs":{"channels":["rgba","rgb"]}})"),
-       "/outputs/channels/1: must be one of rgba, z, n, p, albedo, id"},
+       "/outputs/channels/1: must be one of rgba, z, n, p, albedo, id, uv"},
       {patched(R"({"outputs":{"channels":["z","z"]}})"), "/outputs/channels/1: duplicate channel"},
       {patched(R"({"outputs":{"channels":"rgba"}})"), "/outputs/channels: must be an array of channel names"},
       {patched(R"({"outputs":{"pixel_type":"double"}})"), "/outputs/pixel_type: must be one of half, float"},
