@@ -54,7 +54,7 @@ commands:
   preview IN.exr -o OUT.png      tone-mapped PNG of an EXR (colour, depth, normals, ids, contact sheet)
   gen SHAPE -o MESH.(ply|obj)    write a generated mesh: sphere, torus, plane, box, blob
   devices                        list the OpenCL devices
-  upload, submit, jobs, fetch, cancel, info   (remote mode only, see --server)
+  upload, submit, jobs, fetch, cancel, delete, info   (remote mode only, see --server)
 
 global options:
   --server URL    send the command to a clshade-server (env CLSHADE_SERVER); the key may be
@@ -569,7 +569,8 @@ int run(int argc, char** argv) {
   if (cmd == "preview") return cmd_preview(a);
   if (cmd == "gen") return cmd_gen(a);
   if (cmd == "devices") return cmd_devices();
-  if (cmd == "upload" || cmd == "submit" || cmd == "jobs" || cmd == "fetch" || cmd == "cancel" || cmd == "info")
+  if (cmd == "upload" || cmd == "submit" || cmd == "jobs" || cmd == "fetch" || cmd == "cancel" || cmd == "delete" ||
+      cmd == "info")
     throw UsageError(cmd + " talks to a server: give --server URL or set CLSHADE_SERVER");
   throw UsageError("unknown command " + cmd + " (see clshade --help)");
 }

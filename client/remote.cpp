@@ -42,7 +42,9 @@ const char* kRemoteHelp = R"(remote mode: clshade --server URL COMMAND (or CLSHA
                                      result to OUT
   jobs                               list the server's jobs
   fetch JOB -o OUT [--frame N]       download a job's result (or one frame)
-  cancel JOB                         cancel a queued or running job
+  cancel JOB                         cancel a queued or running job (a finished one is left alone)
+  delete JOB                         cancel an unfinished job, or remove a finished one and its
+                                     files (its result and frames are gone then)
   info                               version, backend, device and limits of the server
 
 exit codes: 0 success, 2 bad request (the server's message names the JSON path), 1 other errors
@@ -344,10 +346,24 @@ int run_remote(const std::string& url, const std::string& api_key, const std::st
     write_result(remote.send("GET", path, "", "", accept_for(o.output)), o.output, o.quiet);
     return kOk;
   }
-  if (cmd == "cancel") {
-    if (o.positional.size() != 1) throw RemoteError(kBadRequest, "cancel needs JOB");
-    const json j = remote.send_json("DELETE", "/v1/jobs/" + o.positional[0]);
-    std::cout << o.positional[0] << " " << j.value("state", std::string()) << "\n";
+  if (cmd == "cancel" || cmd == "delete") {
+    if (o.positional.size() != 1) throw RemoteError(kBadRequest, cmd + " needs JOB");
+    const std::string path = "/v1/jobs/" + o.positional[0];
+    if (cmd == "cancel") {  // DELETE of a finished job removes it: only sent while it is unfinished
+      const std::string state = remote.send_json("GET", path).value("state", std::string());
+      if (state == "done" || state == "failed" || state == "cancelled") {
+        std::cout << o.positional[0] << " " << state << "\n";
+        return kOk;
+      }
+    }
+    auto r = remote.send("DELETE", path);
+    std::string outcome = "removed";  // 204
+    if (r->status != 204) {
+      const json j = json::parse(r->body, nullptr, false);
+      if (!j.is_object()) throw RemoteError(kFailure, "the server sent malformed JSON");
+      outcome = j.value("state", std::string());
+    }
+    std::cout << o.positional[0] << " " << outcome << "\n";
     return kOk;
   }
   if (cmd == "info") {

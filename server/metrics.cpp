@@ -137,7 +137,7 @@ std::string Metrics::render(const std::vector<Gauge>& gauges) const {
     os << "clshade_quota_refusals_total{tenant=\"" << escape_label(key.first) << "\",quota=\"" << escape_label(key.second)
        << "\"} " << n << "\n";
   for (const Gauge& g : gauges)
-    os << "# HELP " << g.name << " " << g.help << "\n# TYPE " << g.name << " gauge\n"
+    os << "# HELP " << g.name << " " << g.help << "\n# TYPE " << g.name << (g.counter ? " counter\n" : " gauge\n")
        << g.name << " " << g.value << "\n";
   return os.str();
 }

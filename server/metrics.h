@@ -25,10 +25,12 @@ class Metrics {
   // A request refused by a tenant's quota: queued_jobs, concurrent_renders or store_bytes.
   void count_quota_refusal(const std::string& tenant, const std::string& quota);
 
-  // Renders every metric; `gauges` are (name, help, value) sampled by the caller.
+  // Renders every metric; `gauges` are (name, help, value) sampled by the caller. `counter`: a
+  // count that only grows while the process lives (TYPE counter, name ending in _total).
   struct Gauge {
     std::string name, help;
     double value;
+    bool counter = false;
   };
   std::string render(const std::vector<Gauge>& gauges) const;
 

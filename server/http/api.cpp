@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cmath>
 #include <iostream>
 #include <sstream>
 #include <thread>
@@ -227,6 +228,7 @@ ApiResponse Api::handle(const ApiRequest& req) {
     if (auto denied = authenticate(authed, *m.route)) return *denied;
     r = &authed;
   }
+  if (auto limited = over_rate(*r, *m.route)) return *limited;
   struct InFlight {
     std::atomic<int>& n;
     explicit InFlight(std::atomic<int>& c) : n(c) { ++n; }
@@ -262,6 +264,25 @@ std::optional<ApiResponse> Api::authenticate(ApiRequest& req, const Route& route
     r.body = a.message + "\n";
   }
   r.headers = std::move(a.headers);
+  return r;
+}
+
+// requests_per_minute: counted for every route that takes a key (not /healthz, /readyz,
+// /openapi.json), per replica, before the request costs anything.
+std::optional<ApiResponse> Api::over_rate(const ApiRequest& req, const Route& route) {
+  if (auth_.anonymous() || route.access == Access::open || !req.principal) return std::nullopt;
+  const std::string& tenant = req.principal->tenant;
+  const std::uint64_t limit = auth_.quotas(tenant).requests_per_minute;
+  const double wait = rate_.take(tenant, limit, TenantRate::Clock::now());
+  if (wait <= 0) return std::nullopt;
+  const int retry = std::max(1, static_cast<int>(std::ceil(wait)));
+  const std::string message = "this tenant sent more requests than its requests_per_minute quota of " +
+                              std::to_string(limit) + " allows; retry in " + std::to_string(retry) + " s";
+  ApiResponse r = over_quota(tenant, "requests_per_minute", 429, message, retry);
+  if (route.body == Route::Body::form) {  // Drake's client reads plain-text errors
+    r.content_type = "text/plain; charset=utf-8";
+    r.body = message + "\n";
+  }
   return r;
 }
 
@@ -661,6 +682,10 @@ ApiResponse Api::post_job(const ApiRequest& req, const Params&) {
                         config_.retry_after_s);
     }
   }
+  {
+    std::lock_guard<std::mutex> lock(quota_mu_);  // the body is stored; its frames come later
+    if (auto full = over_store_quota(*req.principal, req.body.size())) return *full;
+  }
   ++submitting_[tenant];  // counted until submit() has made the job visible to list()
   struct Submitting {
     Api& api;
@@ -717,17 +742,23 @@ std::unique_ptr<Api::RenderSlot> Api::render_slot(const Principal& p, std::optio
   return std::make_unique<RenderSlot>(*this, p.tenant);
 }
 
-// store_bytes: what the tenant's references hold, plus a blob it does not hold yet (507: freeing
-// space takes a DELETE, so there is no Retry-After). Caller holds quota_mu_.
-std::optional<ApiResponse> Api::over_store_quota(const Principal& p, std::uint64_t blob_bytes) const {
+// store_bytes: what the tenant's references hold and its jobs' folders (bodies, frames, results),
+// plus what the request would store now (507: freeing space takes a DELETE, of a blob or of a
+// finished job, so there is no Retry-After). Caller holds quota_mu_. With --queue the tenant's jobs
+// come from Redis (JobsUnavailable while it is unreachable: 503 queue_unavailable).
+std::optional<ApiResponse> Api::over_store_quota(const Principal& p, std::uint64_t new_bytes) const {
   const std::uint64_t limit = auth_.anonymous() ? 0 : auth_.quotas(p.tenant).store_bytes;
   if (limit == 0) return std::nullopt;
-  const std::uint64_t held = store_.held_bytes(tenant_holder(p.tenant));
-  if (held + blob_bytes <= limit) return std::nullopt;
+  const std::uint64_t blobs = store_.held_bytes(tenant_holder(p.tenant));
+  std::uint64_t jobs = 0;
+  for (const JobRecord& r : jobs_.list())
+    if (r.tenant == p.tenant) jobs += Store::tree_bytes(job_dir(store_, r.id));
+  if (blobs + jobs + new_bytes <= limit) return std::nullopt;
   return over_quota(p.tenant, "store_bytes", 507,
-                    "this tenant holds " + std::to_string(held) + " bytes; " + std::to_string(blob_bytes) +
+                    "this tenant holds " + std::to_string(blobs) + " bytes of meshes, textures and G-buffers and " +
+                        std::to_string(jobs) + " bytes of job files; " + std::to_string(new_bytes) +
                         " more would pass its store_bytes quota of " + std::to_string(limit) +
-                        "; delete meshes or G-buffers it no longer needs",
+                        "; delete what it no longer needs (finished jobs too)",
                     0);
 }
 
@@ -756,10 +787,22 @@ ApiResponse Api::get_job(const ApiRequest& req, const Params& p) {
   return json_response(200, r->to_json());
 }
 
+// An unfinished job is cancelled (200 with the job); a finished one is removed with its files
+// (204): the only way its frames and result stop counting toward store_bytes.
 ApiResponse Api::delete_job(const ApiRequest& req, const Params& p) {
   if (!Jobs::valid_id(p[0])) return error_response(404, "not_found", "no such job");
   const auto mine = jobs_.get(p[0]);
   if (!mine || !owns(*req.principal, *mine)) return error_response(404, "not_found", "no such job");
+  if (job_state_final(mine->state)) {
+    const Jobs::Removed gone = jobs_.remove(p[0]);
+    if (gone == Jobs::Removed::removed) {
+      ApiResponse r;
+      r.status = 204;
+      r.content_type.clear();
+      return r;
+    }
+    if (gone == Jobs::Removed::missing) return error_response(404, "not_found", "no such job");
+  }  // unfinished: a cancelled job whose runner is still stopping answers as a cancel does
   auto r = jobs_.cancel(p[0]);
   if (!r) return error_response(404, "not_found", "no such job");
   for (int i = 0; i < 100 && r->state == JobState::running; ++i) {  // a running frame is stopped at once

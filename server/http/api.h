@@ -150,7 +150,8 @@ class Api {
     std::string tenant_;
   };
   std::unique_ptr<RenderSlot> render_slot(const Principal& p, std::optional<ApiResponse>* refused);
-  std::optional<ApiResponse> over_store_quota(const Principal& p, std::uint64_t blob_bytes) const;
+  std::optional<ApiResponse> over_store_quota(const Principal& p, std::uint64_t new_bytes) const;
+  std::optional<ApiResponse> over_rate(const ApiRequest& req, const Route& route);  // requests_per_minute
   ApiResponse over_quota(const std::string& tenant, const char* quota, int status, const std::string& message,
                          int retry_after_s) const;
   ApiResponse rendered(Answer<protocol::RenderReply>& a);  // the image answer of render and shade
@@ -163,6 +164,7 @@ class Api {
   Metrics& metrics_;
   Authenticator& auth_;
   ProxyTrust proxies_;
+  TenantRate rate_;  // requests_per_minute
   std::mutex quota_mu_;
   std::map<std::string, int> renders_;         // tenant -> synchronous worker calls in flight
   std::map<std::string, int> submitting_;      // tenant -> job submissions between check and submit

@@ -107,10 +107,11 @@ Quotas parse_quotas(const json& j, const std::string& where, Quotas q) {
     std::uint64_t* field = name == "queued_jobs"          ? &q.queued_jobs
                            : name == "concurrent_renders" ? &q.concurrent_renders
                            : name == "store_bytes"        ? &q.store_bytes
+                           : name == "requests_per_minute" ? &q.requests_per_minute
                                                           : nullptr;
     if (!field)
       throw KeyFileError(where + "/" + name +
-                         ": unknown quota (queued_jobs, concurrent_renders, store_bytes)");
+                         ": unknown quota (queued_jobs, concurrent_renders, store_bytes, requests_per_minute)");
     if (!v.is_number_unsigned()) throw KeyFileError(where + "/" + name + ": must be a non-negative integer (0: unlimited)");
     *field = v.get<std::uint64_t>();
   }
@@ -383,6 +384,24 @@ void FailureThrottle::sweep(Clock::time_point now) {
 std::size_t FailureThrottle::tracked() const {
   std::lock_guard<std::mutex> lock(mu_);
   return buckets_.size();
+}
+
+// ---- TenantRate ----
+
+double TenantRate::take(const std::string& tenant, std::uint64_t per_minute, Clock::time_point now) {
+  if (per_minute == 0) return 0;
+  const double rate = static_cast<double>(per_minute) / 60.0;             // tokens per second
+  const double cap = std::max(1.0, static_cast<double>(per_minute) / 10.0);  // a tenth of a minute's
+  std::lock_guard<std::mutex> lock(mu_);
+  Bucket& b = buckets_.try_emplace(tenant, Bucket{cap, now}).first->second;
+  const double dt = std::max(0.0, std::chrono::duration<double>(now - b.at).count());
+  b.tokens = std::min(cap, b.tokens + dt * rate);
+  b.at = now;
+  if (b.tokens >= 1) {
+    b.tokens -= 1;
+    return 0;
+  }
+  return (1 - b.tokens) / rate;
 }
 
 // ---- ProxyTrust ----

@@ -46,12 +46,14 @@ struct Quotas {
   std::uint64_t queued_jobs = 100;        // unfinished (queued + running) jobs
   std::uint64_t concurrent_renders = 0;   // synchronous worker calls in flight (renders, relights, imports)
   std::uint64_t store_bytes = 0;          // bytes of the blobs and job files the tenant holds
+  std::uint64_t requests_per_minute = 0;  // requests to routes that take a key, per replica (TenantRate)
 };
 
 // The parsed key file. Two forms are accepted:
 //   [{"tenant": T, "key": "sha256:<64 hex>", "role": "user"|"admin"}, ...]
 //   {"keys": [...as above...], "defaults": QUOTAS, "tenants": {T: QUOTAS, ...}}
-// with QUOTAS = {"queued_jobs": N, "concurrent_renders": N, "store_bytes": N} (each optional).
+// with QUOTAS = {"queued_jobs": N, "concurrent_renders": N, "store_bytes": N,
+// "requests_per_minute": N} (each optional).
 struct KeySet {
   struct Entry {
     std::string tenant;
@@ -121,6 +123,25 @@ class FailureThrottle {
   double burst_, rate_;
   std::size_t max_addresses_;
   mutable std::mutex mu_;
+  std::unordered_map<std::string, Bucket> buckets_;
+};
+
+// The requests_per_minute quota: a token bucket per tenant holding a tenth of a minute's requests
+// (at least 1), refilled at N/60 a second, so a tenant sends N a minute on average in bursts of N/10.
+// Tenants come from the key file, so the table stays small.
+class TenantRate {
+ public:
+  using Clock = std::chrono::steady_clock;
+  // Takes one request from the tenant's bucket: 0 when it may go now, else the seconds until it may
+  // (nothing taken). per_minute 0: unlimited.
+  double take(const std::string& tenant, std::uint64_t per_minute, Clock::time_point now);
+
+ private:
+  struct Bucket {
+    double tokens;
+    Clock::time_point at;
+  };
+  std::mutex mu_;
   std::unordered_map<std::string, Bucket> buckets_;
 };
 

@@ -201,20 +201,16 @@ bool JobManager::read_record(const std::string& id, JobRecord* out) const {
   }
 }
 
-// Store references (STORE/refs/jobs/<id>/) that nobody will release: a job that ended while its
-// replica died before release_all, or a submission whose replica died after writing the references
-// and before the job existed. A folder without a job is left alone for 10 minutes, since another
-// replica sharing the store may be submitting that job right now (it writes the references first).
-static void sweep_job_refs(Store& store, const std::map<std::string, JobState>& states) {
+// (Declared in jobs.h.) The ids are collected first: release_all removes folders of this listing.
+void sweep_job_refs(Store& store, const std::function<std::optional<JobState>(const std::string& id)>& state_of) {
   std::error_code ec;
-  std::vector<std::string> lingering_ids;  // collected first: release_all removes folders of this listing
+  std::vector<std::string> lingering_ids;
   for (const auto& e : fs::directory_iterator(fs::path(store.root()) / "refs" / "jobs", ec)) {
     const std::string id = e.path().filename().string();
     if (!valid_job_id(id)) continue;
-    const auto it = states.find(id);
     bool lingering = false;
-    if (it != states.end()) {
-      lingering = it->second != JobState::queued;  // recover() queued every unfinished job again
+    if (const std::optional<JobState> state = state_of(id)) {
+      lingering = job_state_final(*state);
     } else {
       std::error_code mec;
       const auto mtime = fs::last_write_time(e.path(), mec);
@@ -269,7 +265,12 @@ void JobManager::recover() {
     if (!jobs_.empty())
       log_line("recovered " + std::to_string(jobs_.size()) + " jobs, " + std::to_string(requeued) + " queued again");
   }
-  sweep_job_refs(store_, states);
+  // recover() queued every unfinished job again, so "queued" is the only state that keeps them.
+  sweep_job_refs(store_, [&](const std::string& id) -> std::optional<JobState> {
+    const auto it = states.find(id);
+    if (it == states.end()) return std::nullopt;
+    return it->second;
+  });
 }
 
 
@@ -376,6 +377,24 @@ std::optional<JobRecord> JobManager::cancel(const std::string& id) {
     cancel_[id] = true;  // the runner kills its worker call and marks the job cancelled
   }
   return r;
+}
+
+Jobs::Removed JobManager::remove(const std::string& id) {
+  std::lock_guard<std::mutex> lock(mu_);  // held across the rename: list() never sees it half gone
+  const auto it = jobs_.find(id);
+  const bool known = it != jobs_.end();
+  if (known) {
+    // A runner still winding a cancelled job down (cancel_ holds it) may write its record once more.
+    if (!job_state_final(it->second.state) || cancel_.count(id)) return Removed::unfinished;
+  } else {
+    JobRecord r;  // another replica sharing the store ran it
+    if (!read_record(id, &r)) return Removed::missing;
+    if (!job_state_final(r.state)) return Removed::unfinished;
+  }
+  const bool had = store_.remove_tree(dir(id));
+  if (known) jobs_.erase(it);
+  store_.release_all(job_holder(id));  // released when it ended; again in case that was interrupted
+  return had || known ? Removed::removed : Removed::missing;
 }
 
 int JobManager::queued() const {

@@ -9,6 +9,7 @@
 #include <atomic>
 #include <condition_variable>
 #include <deque>
+#include <functional>
 #include <map>
 #include <mutex>
 #include <optional>
@@ -31,6 +32,7 @@ enum class JobKind { render, relight };
 const char* job_kind_name(JobKind k);
 const char* job_state_name(JobState s);
 bool parse_job_state(const std::string& s, JobState* out);  // false when `s` names no state
+inline bool job_state_final(JobState s) { return s == JobState::done || s == JobState::failed || s == JobState::cancelled; }
 std::string new_job_id();  // job-<32 random hex>
 
 struct JobRecord {
@@ -68,6 +70,12 @@ bool valid_job_id(const std::string& id);  // job-<32 lower-case hex>
 std::string job_body_path(const Store& store, const std::string& id, JobKind kind);
 // Reads the body and its kind (from which of the two files is there); false when neither is.
 bool read_job_body(const Store& store, const std::string& id, JobKind* kind, std::string* body);
+// Drops the store references (STORE/refs/jobs/<id>/) that nobody will release: those of jobs that
+// ended (a replica died before release_all) and, once the folder is 10 minutes old, of jobs that do
+// not exist (a replica died between writing them and creating the job; a younger folder may be a
+// submission in progress on another replica). `state_of` answers a job's state, nullopt when there
+// is no such job; it may throw (nothing is released then). Blobs nobody holds then go.
+void sweep_job_refs(Store& store, const std::function<std::optional<JobState>(const std::string& id)>& state_of);
 // Renders frame `n` of a job on a worker (a camera, or a rig): the encoded single-part EXR. A job
 // submitted by a tenant (`held`) names only what job_holder(id) holds.
 Answer<protocol::RenderReply> call_job_frame(WorkerPool& pool, JobKind kind, const std::string& body, int n,
@@ -96,6 +104,11 @@ class Jobs {
   virtual std::optional<JobRecord> get(const std::string& id) = 0;
   virtual std::vector<JobRecord> list() = 0;
   virtual std::optional<JobRecord> cancel(const std::string& id) = 0;
+  // Removes a finished (done, failed, cancelled) job: its record and its folder (body, frames,
+  // result), which then no longer count toward its tenant's store_bytes. `unfinished`: nothing
+  // changed (cancel it first).
+  enum class Removed { removed, missing, unfinished };
+  virtual Removed remove(const std::string& id) = 0;
   // Non-empty: new jobs cannot be taken now, and why (/readyz answers 503 with it).
   virtual std::string unavailable() const { return {}; }
   // Gauges for /metrics (sampled at scrape; never waits on a remote service).
@@ -138,6 +151,7 @@ class JobManager : public Jobs {
   std::optional<JobRecord> get(const std::string& id) override;
   std::vector<JobRecord> list() override;
   std::optional<JobRecord> cancel(const std::string& id) override;
+  Removed remove(const std::string& id) override;
   std::vector<Metrics::Gauge> gauges() const override;
   nlohmann::json describe() const override { return {{"kind", "disk"}}; }
   int queued() const;

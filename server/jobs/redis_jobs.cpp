@@ -70,12 +70,26 @@ RedisJobs::~RedisJobs() { stop(Clock::now()); }
 
 void RedisJobs::recover() {
   try {
-    auto c = queue_.pool().lease();
-    queue_.ensure_group(*c);
+    {
+      auto c = queue_.pool().lease();
+      queue_.ensure_group(*c);
+    }
+    sweep_refs();
   } catch (const std::exception& e) {  // not fatal: the runners create it once Redis answers
     log_line(queue_.options().redis.endpoint.str() + " not reachable at start-up (" + e.what() +
              "); jobs wait until it is");
   }
+}
+
+void RedisJobs::sweep_refs() {
+  sweep_job_refs(store_, [this](const std::string& id) -> std::optional<JobState> {
+    const auto j = queue_.get(id);
+    JobState st = JobState::queued;
+    if (!j) return std::nullopt;
+    if (!parse_job_state(j->state, &st)) return JobState::queued;  // not ours to judge: kept
+    return st;
+  });
+  sweep_pending_ = false;
 }
 
 void RedisJobs::start() {
@@ -226,6 +240,20 @@ std::optional<JobRecord> RedisJobs::cancel(const std::string& id) {
   }
 }
 
+Jobs::Removed RedisJobs::remove(const std::string& id) {
+  RedisJobQueue::RemoveResult r;
+  try {
+    r = queue_.remove(id);
+  } catch (const RedisError& e) {
+    throw JobsUnavailable(e.what());
+  }
+  if (r == RedisJobQueue::RemoveResult::unfinished) return Removed::unfinished;
+  // Missing in Redis: a folder may still be left by a removal interrupted after the script.
+  const bool had = store_.remove_tree(job_dir(store_, id));
+  store_.release_all(job_holder(id));
+  return r == RedisJobQueue::RemoveResult::removed || had ? Removed::removed : Removed::missing;
+}
+
 std::vector<Metrics::Gauge> RedisJobs::gauges() const {
   const QueueStatus st = health_.status();
   return {
@@ -235,14 +263,18 @@ std::vector<Metrics::Gauge> RedisJobs::gauges() const {
       {"clshade_queue_tasks_pending", "Tasks handed to a runner and not yet acknowledged (last probe).",
        double(st.tasks_pending)},
       {"clshade_queue_jobs_active", "Unfinished jobs, all replicas (last probe).", double(st.jobs_active)},
-      {"clshade_queue_tasks_done", "Tasks this replica stored and acknowledged.", double(tasks_done_.load())},
-      {"clshade_queue_tasks_reclaimed", "Tasks this replica took over after their lease ran out.",
-       double(tasks_reclaimed_.load())},
-      {"clshade_queue_frames_reused", "Frames found already stored when a task ran again (not rendered twice).",
-       double(frames_reused_.load())},
-      {"clshade_queue_redis_errors", "Redis commands of this replica that failed.",
-       double(queue_.redis_errors.load())},
-      {"clshade_queue_reconnects", "Reconnects of the health probe to Redis.", double(health_.reconnects())},
+      // Counts of this replica since it started (Prometheus counters: rate() them).
+      {"clshade_queue_tasks_done_total", "Tasks this replica stored and acknowledged.", double(tasks_done_.load()),
+       true},
+      {"clshade_queue_tasks_reclaimed_total", "Tasks this replica took over after their lease ran out.",
+       double(tasks_reclaimed_.load()), true},
+      {"clshade_queue_frames_reused_total",
+       "Frames found already stored when a task ran again (not rendered twice).", double(frames_reused_.load()),
+       true},
+      {"clshade_queue_redis_errors_total", "Redis commands of this replica that failed.",
+       double(queue_.redis_errors.load()), true},
+      {"clshade_queue_reconnects_total", "Reconnects of the health probe to Redis.", double(health_.reconnects()),
+       true},
   };
 }
 
@@ -274,6 +306,7 @@ void RedisJobs::run_loop(int index) {
   std::string last_error;
   while (!stopping_) {
     try {
+      if (index == 0 && sweep_pending_) sweep_refs();  // Redis did not answer at start-up
       const auto task = q.next(1.0);
       if (!task) {
         backoff = 0.1;

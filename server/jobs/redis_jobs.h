@@ -28,7 +28,9 @@ class RedisJobs : public Jobs {
   RedisJobs(Store& store, WorkerPool& pool, Metrics& metrics, RedisJobsOptions options);
   ~RedisJobs() override;
 
-  void recover() override;  // creates the stream's group when Redis answers (nothing is local)
+  // Creates the stream's group and sweeps the store references of ended or missing jobs
+  // (sweep_job_refs, states from Redis); when Redis does not answer yet, runner 0 does both later.
+  void recover() override;
   void start() override;    // the health probe and the runner threads
   void begin_stop() override;
   // A frame in flight may finish until `deadline` and is stored; a task not finished is given back
@@ -41,12 +43,15 @@ class RedisJobs : public Jobs {
   std::optional<JobRecord> get(const std::string& id) override;
   std::vector<JobRecord> list() override;
   std::optional<JobRecord> cancel(const std::string& id) override;
+  // Redis first (no replica lists it any more), then the shared store's folder.
+  Removed remove(const std::string& id) override;
   std::string unavailable() const override;  // the health probe's reason, "" when Redis answers
   std::vector<Metrics::Gauge> gauges() const override;
   nlohmann::json describe() const override;
 
  private:
   void job_finished(const std::string& id, const char* state);
+  void sweep_refs();  // sweep_job_refs with each job's state from Redis; throws RedisError
   struct RunnerCache;
   void run_loop(int index);
   // Renders the task's frames not yet in the store, renames each into place, then acknowledges.
@@ -64,6 +69,7 @@ class RedisJobs : public Jobs {
   QueueHealth health_;
   std::atomic<bool> stopping_{false};
   std::atomic<bool> hard_stop_{false};
+  std::atomic<bool> sweep_pending_{true};  // until sweep_refs() has run once against Redis
   std::atomic<int> busy_{0};  // runners working on a task now
   std::atomic<std::uint64_t> tasks_done_{0}, tasks_reclaimed_{0}, frames_reused_{0};
   std::mutex mu_;

@@ -146,6 +146,19 @@ redis.call('ZREM', KEYS[3], ARGV[1])
 return 'cancelled'
 )LUA"};
 
+// KEYS job, frames, jobs, active, assembly. ARGV id. Only a finished job goes; its tasks still in
+// the stream find no job hash (begin() drops them, stored()/fail() ignore them).
+const RedisScript kRemove{"remove", CLSHADE_LUA_PRELUDE R"LUA(
+local s = redis.call('HGET', KEYS[1], 'state')
+if not s then return 'missing' end
+if live(s) then return 'unfinished' end
+redis.call('DEL', KEYS[1], KEYS[2])
+redis.call('ZREM', KEYS[3], ARGV[1])
+redis.call('SREM', KEYS[4], ARGV[1])
+redis.call('ZREM', KEYS[5], ARGV[1])
+return 'removed'
+)LUA"};
+
 // KEYS assembly. ARGV lease_ms. Takes one assembly whose deadline passed (its runner died).
 const RedisScript kClaimAssembly{"claim_assembly", CLSHADE_LUA_PRELUDE R"LUA(
 local now = now_ms()
@@ -316,6 +329,22 @@ std::optional<QueueJob> RedisJobQueue::cancel(const std::string& id) {
     }
   }
   return get(id);
+}
+
+RedisJobQueue::RemoveResult RedisJobQueue::remove(const std::string& id) {
+  auto c = pool_.lease();
+  try {
+    const RedisValue v =
+        c->eval(kRemove, {job_key(id), frames_key(id), jobs_key(), active_key(), assembly_key()}, {id});
+    const std::string& s = v.type == RedisValue::Type::status ? v.status("remove") : v.string("remove");
+    if (s == "removed") return RemoveResult::removed;
+    if (s == "missing") return RemoveResult::missing;
+    if (s == "unfinished") return RemoveResult::unfinished;
+    throw RedisError(Kind::protocol, "remove: unexpected answer \"" + s.substr(0, 40) + "\"");
+  } catch (...) {
+    ++redis_errors;
+    throw;
+  }
 }
 
 QueueStatus RedisJobQueue::probe(RedisConnection& c) {

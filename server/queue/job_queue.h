@@ -104,6 +104,10 @@ class RedisJobQueue {
   // queued/running -> cancelled (everywhere: runners drop its tasks and abandon its frames).
   // Returns the job after the call, nullopt when it does not exist.
   std::optional<QueueJob> cancel(const std::string& id);
+  // Deletes a finished job's hash, frame bitmap and index entries in one script; an unfinished
+  // job is left as it is.
+  enum class RemoveResult { removed, missing, unfinished };
+  RemoveResult remove(const std::string& id);
   // Creates the stream and the consumer group when missing (idempotent).
   void ensure_group(RedisConnection& c);
   // One round trip: PING, stream length, pending count, active jobs.

@@ -253,6 +253,30 @@ std::uint64_t Store::held_bytes(std::string_view holder) const {
   return bytes;
 }
 
+std::uint64_t Store::tree_bytes(const std::string& dir) {
+  std::uint64_t bytes = 0;
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(dir, ec); !ec && it != fs::recursive_directory_iterator();
+       it.increment(ec)) {
+    std::error_code fec;
+    if (!it->is_regular_file(fec)) continue;
+    const std::uintmax_t n = it->file_size(fec);
+    if (!fec) bytes += n;
+  }
+  return bytes;
+}
+
+bool Store::remove_tree(const std::string& dir) const {
+  const std::string gone = tmp_dir() + "/" + unique_name() + ".removed";
+  if (::rename(dir.c_str(), gone.c_str()) != 0) {
+    if (errno == ENOENT) return false;
+    throw std::runtime_error("cannot remove " + dir + ": " + std::strerror(errno));
+  }
+  std::error_code ec;
+  fs::remove_all(gone, ec);  // what an error leaves here, the tmp/ clean-up removes later
+  return true;
+}
+
 bool Store::referenced(std::string_view kind, std::string_view hex) const {
   std::error_code ec;
   for (const char* group : {"tenants", "jobs"})

@@ -73,6 +73,13 @@ class Store {
   // Bytes of the blobs `holder` references (each counted in full, shared or not).
   std::uint64_t held_bytes(std::string_view holder) const;
 
+  // Folders (a job's): the bytes of the regular files under `dir` (0 if missing), and its removal:
+  // one rename(2) into tmp/ takes it out of sight (a reader finds all of it or nothing, also after
+  // kill -9, and the tmp/ clean-up finishes an interrupted removal), then it is deleted. False if
+  // `dir` was not there.
+  static std::uint64_t tree_bytes(const std::string& dir);
+  bool remove_tree(const std::string& dir) const;
+
  private:
   bool referenced(std::string_view kind, std::string_view hex) const;  // by any holder; caller holds the lock
   void collect(std::string_view kind, std::string_view hex);            // remove if unreferenced; lock held

@@ -15,10 +15,16 @@ replica (--queue-consume=0). Checks, in order:
   5. cancel through the API-only replica: cancelled everywhere, rendering stops within 2 s;
   6. a bounded soak: 20 small jobs from 4 clients while replica b is restarted twice (kill -9, SIGTERM);
   7. a Redis with a password (from --queue-password-file; a wrong one: /readyz 503 with the reason);
-  8. a task whose runner dies every time it holds it fails its job (task_abandoned), never loops.
-Usage: cluster_test.py SERVER_EXE [--keep]   (env CLSHADE_REDIS_SERVER, CLSHADE_CLUSTER_BACKEND,
+  8. a task whose runner dies every time it holds it fails its job (task_abandoned), never loops;
+  9. tenants over Redis (issue 12): two replicas with one key file: another tenant's job answers as
+     a missing one on each replica (GET, result, frame, DELETE), a scene naming its mesh as an
+     unknown id, a tenant's queued_jobs quota holds across replicas, DELETE of a finished job
+     removes it everywhere (Redis and the shared store), the start-up sweep of lingering store
+     references under --queue, the queue's counts exported as Prometheus counters.
+Usage: cluster_test.py SERVER_EXE [--keep] [--only tenants]   (env CLSHADE_REDIS_SERVER, CLSHADE_CLUSTER_BACKEND,
 CLSHADE_CLUSTER_FSYNC=always|everysec: Redis's --appendfsync)
 Exit 0 on success; 77 (CTest's skip code) when redis-server is missing, with the reason."""
+import hashlib
 import json
 import os
 import shutil
@@ -33,6 +39,7 @@ import urllib.request
 
 SERVER = sys.argv[1] if len(sys.argv) > 1 else "build/ci/server/clshade-server"
 KEEP = "--keep" in sys.argv
+ONLY = sys.argv[sys.argv.index("--only") + 1] if "--only" in sys.argv else None  # while developing a step
 BACKEND = os.environ.get("CLSHADE_CLUSTER_BACKEND", "reference")
 REDIS = os.environ.get("CLSHADE_REDIS_SERVER") or shutil.which("redis-server") or "/usr/bin/redis-server"
 LEASE_S = 2.0
@@ -74,8 +81,8 @@ def http(method, url, body=None, headers=None, timeout=30):
         return 0, {}, str(e).encode()
 
 
-def get_json(url):
-    status, _, body = http("GET", url)
+def get_json(url, headers=None):
+    status, _, body = http("GET", url, headers=headers)
     try:
         return status, json.loads(body)
     except ValueError:
@@ -142,10 +149,11 @@ class Redis:
 
 
 class Replica:
-    def __init__(self, name, work, store, extra):
+    def __init__(self, name, work, store, extra, key=None):
         self.name, self.work, self.store, self.extra = name, work, store, extra
         self.proc = None
         self.port = 0
+        self.auth = {"Authorization": "Bearer " + key} if key else {}  # for /metrics (any role)
 
     def start(self, wait=True):
         port_file = os.path.join(self.work, self.name + ".port")
@@ -176,7 +184,7 @@ class Replica:
     base = property(lambda self: f"http://127.0.0.1:{self.port}")
 
     def metric(self, name):
-        status, _, body = http("GET", self.base + "/metrics")
+        status, _, body = http("GET", self.base + "/metrics", headers=self.auth)
         check(status == 200, f"{self.name}: /metrics answered {status}")
         for line in body.decode().splitlines():
             if line.startswith(name + " ") or line.startswith(name + "{"):
@@ -226,10 +234,10 @@ def scene(frames, side=24):
         "outputs": {"channels": ["rgba", "z"], "pixel_type": "float"}})
 
 
-def submit(replica, body, hook=None):
+def submit(replica, body, hook=None, auth=None):
     """POST /v1/jobs as a well-behaved client: a 503 "busy" (the scene check waits for a worker, and
     with one worker per replica the job frames hold it) is retried after Retry-After (capped)."""
-    headers = {"Content-Type": "application/json"}
+    headers = {"Content-Type": "application/json", **(auth or {})}
     if hook:
         headers["X-Clshade-Test-Hook"] = hook
     for _ in range(40):
@@ -242,11 +250,11 @@ def submit(replica, body, hook=None):
     return json.loads(reply)["id"]
 
 
-def wait_job(replica, job, seconds, until=("done", "failed", "cancelled")):
+def wait_job(replica, job, seconds, until=("done", "failed", "cancelled"), auth=None):
     end = time.monotonic() + seconds
     last = None
     while time.monotonic() < end:
-        status, j = get_json(f"{replica.base}/v1/jobs/{job}")
+        status, j = get_json(f"{replica.base}/v1/jobs/{job}", auth)
         if status == 200:
             last = j
             if j["state"] in until:
@@ -258,6 +266,100 @@ def wait_job(replica, job, seconds, until=("done", "failed", "cancelled")):
 def store_jobs(store):
     d = os.path.join(store, "jobs")
     return sorted(os.listdir(d)) if os.path.isdir(d) else []
+
+
+def tenants_over_redis(work, redis, replicas):
+    """9. Access control (issue 12) with --queue: tenancy rules hold on every replica, since a job's
+    tenant is in its Redis hash and its files in the shared store."""
+    keys = {name: f"{name}-" + os.urandom(16).hex() for name in ("alpha", "beta", "ops")}
+    key_file = os.path.join(work, "keys.json")
+    with open(key_file, "w") as f:
+        json.dump({"keys": [{"tenant": n, "key": "sha256:" + hashlib.sha256(k.encode()).hexdigest(),
+                             "role": "admin" if n == "ops" else "user"} for n, k in keys.items()],
+                   "tenants": {"beta": {"queued_jobs": 1}}}, f)
+    alpha, beta, ops = ({"Authorization": "Bearer " + keys[n]} for n in ("alpha", "beta", "ops"))
+    store = os.path.join(work, "store-t")
+    flags = ["--queue", redis.url, "--queue-prefix", "ten", "--queue-lease-s", str(LEASE_S), "--api-keys", key_file]
+    t1 = Replica("t1", work, store, flags + ["--replica-name", "t1"], keys["ops"])
+    t2 = Replica("t2", work, store, flags + ["--replica-name", "t2"], keys["ops"])
+    replicas += [t1, t2]
+    t1.start()
+    t2.start()
+    obj = "".join(f"v {x} {y} {z}\n" for x in (-0.4, 0.4) for y in (0, 0.8) for z in (-0.4, 0.4))
+    obj += "f 1 3 4 2\nf 5 6 8 7\nf 1 2 6 5\nf 3 7 8 4\nf 1 5 7 3\nf 2 4 8 6\n"
+    status, _, reply = http("POST", t1.base + "/v1/meshes?format=obj", obj,
+                               {**alpha, "Content-Type": "application/octet-stream"})
+    check(status == 201, f"alpha's mesh upload: {status} {reply[:200]!r}")
+    mesh = json.loads(reply)["id"]
+    body = json.loads(scene(3, 16))
+    body["objects"][0]["mesh"] = mesh
+    job = submit(t1, json.dumps(body), auth=alpha)
+    check(wait_job(t2, job, 60, auth=alpha)["state"] == "done", "alpha's job through t2")
+    # The queue's counts are Prometheus counters (each replica's since it started).
+    _, _, text = http("GET", t2.base + "/metrics", headers=ops)
+    for name in ("tasks_done", "tasks_reclaimed", "frames_reused", "redis_errors", "reconnects"):
+        check(f"# TYPE clshade_queue_{name}_total counter".encode() in text, f"clshade_queue_{name}_total: no counter")
+    check(t1.metric("clshade_queue_tasks_done_total") + t2.metric("clshade_queue_tasks_done_total") >= 3,
+          "clshade_queue_tasks_done_total did not count alpha's tasks")
+    missing = "job-" + "c" * 32
+    for r in (t1, t2):
+        for tail in ("", "/result", "/frames/0"):
+            other = http("GET", f"{r.base}/v1/jobs/{job}{tail}", headers=beta)
+            none = http("GET", f"{r.base}/v1/jobs/{missing}{tail}", headers=beta)
+            check(other[0] == 404 and (other[0], other[2]) == (none[0], none[2]),
+                  f"beta's GET of alpha's job{tail} on {r.name}: {other[0]} {other[2][:120]!r}, missing: {none[0]}")
+        other, none = http("DELETE", f"{r.base}/v1/jobs/{job}", headers=beta), http(
+            "DELETE", f"{r.base}/v1/jobs/{missing}", headers=beta)
+        check(other[0] == 404 and other[2] == none[2], f"beta's DELETE of alpha's job on {r.name}: {other[0]}")
+        listed = {who: [j["id"] for j in get_json(f"{r.base}/v1/jobs", h)[1]["jobs"]]
+                  for who, h in (("alpha", alpha), ("beta", beta), ("ops", ops))}
+        check(listed == {"alpha": [job], "beta": [], "ops": [job]}, f"GET /v1/jobs on {r.name}: {listed}")
+        check(http("GET", f"{r.base}/v1/jobs/{job}/frames/2", headers=ops)[0] == 200, f"admin's GET on {r.name}")
+    # A scene naming alpha's mesh, from beta: the answer for an unknown id.
+    unknown = json.loads(json.dumps(body))
+    unknown["objects"][0]["mesh"] = "sha256:" + "a" * 64
+    for r in (t1, t2):
+        other = http("POST", r.base + "/v1/jobs", json.dumps(body), {**beta, "Content-Type": "application/json"})
+        none = http("POST", r.base + "/v1/jobs", json.dumps(unknown), {**beta, "Content-Type": "application/json"})
+        check(other[0] == none[0] == 400, f"beta's job naming alpha's mesh on {r.name}: {other[0]} {other[2][:200]!r}")
+        check(other[2].replace(mesh.encode(), b"sha256:" + b"a" * 64) == none[2], f"{other[2]!r} vs {none[2]!r}")
+    # beta's queued_jobs = 1 holds for the cluster: a second job through the other replica is refused.
+    slow = submit(t1, scene(2, 16), hook="slow:3000", auth=beta)
+    status, h, reply = http("POST", t2.base + "/v1/jobs", scene(1, 16), {**beta, "Content-Type": "application/json"})
+    check(status == 429 and "retry-after" in h and b"queued_jobs" in reply, f"beta's second job on t2: {status} {reply[:200]!r}")
+    status, _, reply = http("DELETE", f"{t2.base}/v1/jobs/{slow}", headers=beta)
+    check(status == 200 and json.loads(reply)["state"] == "cancelled", f"cancel through t2: {status} {reply[:200]!r}")
+    wait_job(t1, slow, 20, auth=beta)
+    # The start-up sweep under --queue: references a replica died before releasing (a job that
+    # ended; a submission that never became a job, 20 minutes old) are dropped when t1 starts, and
+    # the blob only they held goes; a young folder without a job (a submission in progress) stays.
+    refs = os.path.join(store, "refs", "jobs")
+    hexid = mesh[len("sha256:"):]
+    old, young = "job-" + "1" * 32, "job-" + "2" * 32
+    for holder, held in ((job, hexid), (old, hexid), (young, "f" * 64)):
+        os.makedirs(os.path.join(refs, holder, "meshes"), exist_ok=True)
+        open(os.path.join(refs, holder, "meshes", held), "w").close()
+    past = time.time() - 1200
+    os.utime(os.path.join(refs, old), (past, past))
+    status, _, _ = http("DELETE", f"{t2.base}/v1/meshes/{mesh}", headers=alpha)
+    blob = os.path.join(store, "meshes", hexid + ".mesh")
+    check(status == 204 and os.path.exists(blob), f"alpha's DELETE of its mesh: {status}; blob kept: {os.path.exists(blob)}")
+    t1.stop()
+    t1.start()
+    left = sorted(os.listdir(refs))
+    check(left == [young] and not os.path.exists(blob), f"after t1's start-up sweep: refs {left}, blob {os.path.exists(blob)}")
+    # DELETE of a finished job: gone on every replica, in Redis and in the shared store.
+    check(http("DELETE", f"{t2.base}/v1/jobs/{job}", headers=alpha)[0] == 204, "alpha's DELETE of its finished job")
+    for r in (t1, t2):
+        gone, none = http("GET", f"{r.base}/v1/jobs/{job}", headers=alpha), http(
+            "GET", f"{r.base}/v1/jobs/{missing}", headers=alpha)
+        check(gone[0] == 404 and gone[2] == none[2], f"the removed job on {r.name}: {gone[0]}")
+    check(not os.path.exists(os.path.join(store, "jobs", job)), "the removed job's folder is still in the store")
+    check(redis.command("EXISTS", f"clshade:ten:job:{job}") == b":0\r\n", "the removed job's hash is still in Redis")
+    check(redis.command("ZSCORE", "clshade:ten:jobs", job) == b"$-1\r\n", "the removed job is still listed in Redis")
+    log("tenants over Redis: another tenant's job 404 on both replicas (GET, result, frame, DELETE), its mesh "
+        "an unknown id, queued_jobs quota across replicas, start-up sweep of lingering references, DELETE of "
+        "a finished job removes it from Redis and the store; queue counts are counters")
 
 
 def main():
@@ -280,6 +382,11 @@ def main():
         c = Replica("c", work, store, q + ["--replica-name", "c"])
         d = Replica("d", work, store, q + ["--replica-name", "d", "--queue-consume=0"])
         single = Replica("single", work, os.path.join(work, "single-store"), [])
+        if ONLY == "tenants":
+            tenants_over_redis(work, redis, replicas)
+            ok = True
+            log("the tenants step passed (--only tenants)")
+            return 0
         replicas = [a, b, c, d, single]
         for r in replicas:
             r.start()
@@ -543,6 +650,7 @@ def main():
               f"a task whose runner died twice with --queue-max-attempts 1: {jg}")
         log(f"a task whose runner died every time: job failed with task_abandoned after 3 deliveries "
             f"({jg['error']['message'][:70]}...)")
+        tenants_over_redis(work, redis, replicas)
         ok = True
         log("all cluster checks passed")
         return 0

@@ -66,7 +66,7 @@ std::string three_keys() {
                 {{"tenant", "bob"}, {"key", hashed(kBob)}},
                 {{"tenant", "ops"}, {"key", hashed(kRoot)}, {"role", "admin"}}}},
               {"defaults", {{"queued_jobs", 5}, {"concurrent_renders", 2}}},
-              {"tenants", {{"bob", {{"store_bytes", 1000}}}}}}
+              {"tenants", {{"bob", {{"store_bytes", 1000}, {"requests_per_minute", 30}}}}}}
       .dump();
 }
 
@@ -106,6 +106,8 @@ TEST(KeyFile, BothFormsAndQuotas) {
   EXPECT_EQ(b.quotas("alice").concurrent_renders, 2u);
   EXPECT_EQ(b.quotas("alice").store_bytes, 0u);
   EXPECT_EQ(b.quotas("bob").store_bytes, 1000u);
+  EXPECT_EQ(b.quotas("bob").requests_per_minute, 30u);
+  EXPECT_EQ(b.quotas("alice").requests_per_minute, 0u);
   EXPECT_EQ(b.quotas("bob").queued_jobs, 5u);  // per-tenant entries override the defaults field by field
   EXPECT_EQ(b.tenant_names(), (std::vector<std::string>{"alice", "bob", "ops"}));
   // Upper-case hex is the same hash.
@@ -143,7 +145,7 @@ TEST(KeyFile, EveryRuleNamesItsPathAndNeverAKey) {
   EXPECT_EQ(expect_key_file_error(R"({"keys": [], "defaults": {"queued_jobs": -1}})"),
             "/defaults/queued_jobs: must be a non-negative integer (0: unlimited)");
   EXPECT_EQ(expect_key_file_error(R"({"keys": [], "defaults": {"queue": 1}})"),
-            "/defaults/queue: unknown quota (queued_jobs, concurrent_renders, store_bytes)");
+            "/defaults/queue: unknown quota (queued_jobs, concurrent_renders, store_bytes, requests_per_minute)");
   EXPECT_EQ(expect_key_file_error(R"({"keys": [], "tenants": {"a": {"store_bytes": 1.5}}})"),
             "/tenants/a/store_bytes: must be a non-negative integer (0: unlimited)");
   EXPECT_EQ(expect_key_file_error(R"({"keys": [], "tenants": {"../x": {}}})"),
@@ -326,6 +328,21 @@ TEST(Authenticator, FailedAttemptsAreThrottledPerAddress) {
   EXPECT_TRUE(a.check(Access::key, "Bearer " + kAlice, false, "192.0.2.7", "/v1/jobs", t0 + std::chrono::seconds(60)).ok);
   EXPECT_GE(a.failures("throttled"), 3u);
   EXPECT_GE(a.failures("unknown_key"), 7u);
+}
+
+// requests_per_minute = 60: a burst of 6 (a tenth of a minute), then one a second; per tenant.
+TEST(TenantRateTest, BurstThenRefillPerTenant) {
+  TenantRate r;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int i = 0; i < 6; ++i) EXPECT_EQ(r.take("a", 60, t0), 0.0) << i;
+  EXPECT_DOUBLE_EQ(r.take("a", 60, t0), 1.0);  // empty: one token comes in 1 s
+  EXPECT_DOUBLE_EQ(r.take("a", 60, t0 + std::chrono::milliseconds(250)), 0.75);  // refused: nothing taken
+  EXPECT_EQ(r.take("b", 60, t0), 0.0) << "another tenant has its own bucket";
+  EXPECT_EQ(r.take("a", 60, t0 + std::chrono::seconds(1)), 0.0);
+  EXPECT_GT(r.take("a", 60, t0 + std::chrono::seconds(1)), 0.0);
+  EXPECT_EQ(r.take("a", 0, t0), 0.0) << "0: unlimited";
+  EXPECT_EQ(r.take("c", 5, t0), 0.0) << "a burst of at least one";
+  EXPECT_DOUBLE_EQ(r.take("c", 5, t0), 12.0);  // 5 a minute: one every 12 s
 }
 
 TEST(FailureThrottleTest, MemoryStaysBounded) {

@@ -999,8 +999,17 @@ TEST_F(HttpTest, BatchJobFromSubmitToResult) {
   r = c.Get("/v1/jobs");
   ASSERT_EQ(r->status, 200);
   EXPECT_EQ(body_json(r)["jobs"][0]["id"], id);
-  r = c.Delete("/v1/jobs/" + id);  // a finished job stays as it is
-  EXPECT_EQ(body_json(r).value("state", std::string()), "done");
+  // DELETE of a finished job removes it and its folder (an unfinished one is cancelled: below).
+  const fs::path folder = fs::path(server_->store()) / "jobs" / id;
+  EXPECT_TRUE(fs::exists(folder / "result.exr"));
+  r = c.Delete("/v1/jobs/" + id);
+  EXPECT_EQ(r->status, 204) << r->body;
+  EXPECT_TRUE(r->body.empty());
+  EXPECT_FALSE(fs::exists(folder));
+  for (const std::string& tail : {std::string(), std::string("/result"), std::string("/frames/0")})
+    expect_clean_error(c.Get("/v1/jobs/" + id + tail), 404, "not_found");
+  expect_clean_error(c.Delete("/v1/jobs/" + id), 404, "not_found");
+  EXPECT_TRUE(body_json(c.Get("/v1/jobs"))["jobs"].empty());
   // A bad scene is refused at submit time, not as a failed job.
   json bad = scene;
   bad["cameras"][1]["fovy"] = 200;
@@ -1022,6 +1031,7 @@ TEST_F(HttpTest, CancelStopsAJob) {
   EXPECT_EQ(end.value("state", std::string()), "cancelled");
   EXPECT_LT(end.value("frames_done", 99), 6);
   expect_clean_error(c.Get("/v1/jobs/" + id + "/result"), 409, "not_ready");
+  EXPECT_EQ(c.Delete("/v1/jobs/" + id)->status, 204) << "a cancelled job is finished: removed";
 }
 
 // kill -9 with jobs on disk: finished results survive, unfinished jobs run again where they were.
@@ -1673,7 +1683,12 @@ TEST_F(HttpTest, CliRemoteMode) {
   EXPECT_EQ(job.rfind("job-", 0), 0u) << out;
   EXPECT_EQ(run("fetch " + job + " -o " + dir_ + "/fetched.exr", &out), 0) << out;
   EXPECT_EQ(read_text(dir_ + "/fetched.exr"), read_text(dir_ + "/batch.exr"));
-  EXPECT_EQ(run("cancel " + job, &out), 0) << out;
+  EXPECT_EQ(run("cancel " + job, &out), 0) << out;  // finished: left alone
+  EXPECT_EQ(out, job + " done\n");
+  EXPECT_EQ(run("fetch " + job + " -o " + dir_ + "/again.exr", &out), 0) << "cancel kept the finished job: " << out;
+  EXPECT_EQ(run("delete " + job, &out), 0) << out;
+  EXPECT_EQ(out, job + " removed\n");
+  EXPECT_EQ(run("fetch " + job + " -o " + dir_ + "/gone.exr", &out), 2) << out;
   EXPECT_EQ(run("info", &out), 0);
   EXPECT_NE(out.find("\"limits\""), std::string::npos);
   // A bad request: exit 2 and the server's message with the JSON path.
@@ -1945,6 +1960,7 @@ TEST_F(HttpAccess, CliSendsTheKey) {
 // --- tenants: ownership of meshes, G-buffers and jobs (docs/api.md "Access") ---------------------
 
 constexpr const char* kBeta = "beta-key-00112233445566778899aabbccddeeff";
+constexpr const char* kGamma = "gamma-key-00112233445566778899aabbccddeeff";
 
 class HttpTenants : public ::testing::Test {
  protected:
@@ -2108,6 +2124,8 @@ TEST_F(HttpTenants, JobsBelongToTheirTenant) {
   EXPECT_EQ(list_of(alpha), std::vector<std::string>{id});
   EXPECT_TRUE(list_of(beta).empty());
   EXPECT_EQ(list_of(ops), std::vector<std::string>{id});
+  EXPECT_EQ(ops.Delete("/v1/jobs/" + id)->status, 204) << "admins remove any tenant's finished job";
+  EXPECT_EQ(alpha.Get("/v1/jobs/" + id)->status, 404);
 }
 
 TEST_F(HttpTenants, AQueuedJobKeepsItsMeshAfterItsOwnerDeletesIt) {
@@ -2231,8 +2249,11 @@ TEST(HttpQuotas, HitAndRecovered) {
   const json keys = {{"keys",
                       {{{"tenant", "alpha"}, {"key", "sha256:" + sha256_hex(kAlpha)}, {"role", "user"}},
                        {{"tenant", "beta"}, {"key", "sha256:" + sha256_hex(kBeta)}, {"role", "user"}},
-                       {{"tenant", "ops"}, {"key", "sha256:" + sha256_hex(kAdmin)}, {"role", "admin"}}}},
-                     {"tenants", {{"beta", {{"queued_jobs", 1}, {"concurrent_renders", 1}, {"store_bytes", 20000}}}}}};
+                       {{"tenant", "ops"}, {"key", "sha256:" + sha256_hex(kAdmin)}, {"role", "admin"}},
+                       {{"tenant", "gamma"}, {"key", "sha256:" + sha256_hex(kGamma)}, {"role", "user"}}}},
+                     {"tenants",
+                      {{"beta", {{"queued_jobs", 1}, {"concurrent_renders", 1}, {"store_bytes", 20000}}},
+                       {"gamma", {{"requests_per_minute", 120}}}}}};
   std::ofstream(dir + "/keys.json") << keys.dump();
   auto flags = default_flags();
   flags.insert(flags.end(), {"--api-keys", dir + "/keys.json"});
@@ -2275,9 +2296,22 @@ TEST(HttpQuotas, HitAndRecovered) {
     expect_quota(beta.Post("/v1/jobs", scene, "application/json"), 429, "second job of beta");
     EXPECT_EQ(as(kAlpha).Post("/v1/jobs", scene, "application/json")->status, 202);
     ASSERT_EQ(wait_job(beta, id).value("state", std::string()), "done");
-    EXPECT_EQ(beta.Post("/v1/jobs", scene, "application/json")->status, 202) << "recovered";
+    // (Its files count toward beta's store_bytes below: a DELETE of a finished job frees them.)
+    EXPECT_EQ(beta.Delete("/v1/jobs/" + id)->status, 204);
+    EXPECT_FALSE(fs::exists(server.store() + "/jobs/" + id));
+    r = beta.Post("/v1/jobs", scene, "application/json");
+    EXPECT_EQ(r->status, 202) << "recovered: " << r->body;
+    const std::string second = body_json(r).value("id", std::string());
+    ASSERT_EQ(wait_job(beta, second).value("state", std::string()), "done");
+    EXPECT_EQ(beta.Delete("/v1/jobs/" + second)->status, 204);
   }
-  // store_bytes = 20000: one torus (13856 bytes stored) fits, a second does not until the first goes.
+  auto job_bytes = [&](const std::string& id) {
+    std::uint64_t n = 0;
+    for (const auto& e : fs::recursive_directory_iterator(server.store() + "/jobs/" + id))
+      if (e.is_regular_file()) n += e.file_size();
+    return n;
+  };
+  // One torus (13856 bytes stored) fits, a second does not until the first goes.
   {
     auto beta = as(kBeta);
     int st = 0;
@@ -2290,14 +2324,53 @@ TEST(HttpQuotas, HitAndRecovered) {
     EXPECT_EQ(as(kAlpha).Post("/v1/meshes?format=ply", second, "application/octet-stream")->status, 201);
     EXPECT_EQ(beta.Delete("/v1/meshes/" + first)->status, 204);
     EXPECT_EQ(beta.Post("/v1/meshes?format=ply", second, "application/octet-stream")->status, 201) << "recovered";
+    EXPECT_EQ(beta.Delete("/v1/meshes/sha256:" + sha256_hex(second))->status, 204);
+  }
+  // A finished job's frames and result: over the quota, refusing uploads and submissions, until
+  // the job is deleted. (A running job is never stopped by the quota; its next request is refused.)
+  {
+    auto beta = as(kBeta);
+    auto r = beta.Post("/v1/jobs", test_scene(64, 64, 4).dump(), "application/json");
+    ASSERT_EQ(r->status, 202) << r->body;
+    const std::string id = body_json(r).value("id", std::string());
+    ASSERT_EQ(wait_job(beta, id).value("state", std::string()), "done");
+    const std::uint64_t held = job_bytes(id);
+    const std::vector<std::uint8_t> ply = write_ply(make_torus(0.5f, 0.2f, 24, 12));
+    const std::string torus(ply.begin(), ply.end());
+    ASSERT_GT(held + 13856, 20000u) << "the job's files are too small to test the quota with";
+    r = beta.Post("/v1/meshes?format=ply", torus, "application/octet-stream");
+    expect_quota(r, 507, "upload over store_bytes by job files");
+    EXPECT_NE(r->body.find(std::to_string(held) + " bytes of job files"), std::string::npos) << r->body;
+    expect_quota(beta.Post("/v1/jobs", scene, "application/json"), 507, "job submission over store_bytes");
+    EXPECT_EQ(as(kBeta).Delete("/v1/jobs/" + id)->status, 204);
+    EXPECT_EQ(beta.Post("/v1/meshes?format=ply", torus, "application/octet-stream")->status, 201) << "recovered";
+  }
+  // requests_per_minute = 120: bursts of 12, then one every 0.5 s; open routes are not counted.
+  {
+    auto gamma = as(kGamma);
+    int passed = 0;
+    httplib::Result r;
+    while (passed < 60 && (r = gamma.Get("/v1/info")) && r->status == 200) ++passed;
+    EXPECT_GE(passed, 12) << "the burst is a tenth of a minute's requests";
+    EXPECT_LT(passed, 60) << "never limited";
+    expect_quota(r, 429, "gamma over requests_per_minute");
+    EXPECT_EQ(r->get_header_value("Retry-After"), "1");
+    EXPECT_EQ(gamma.Get("/healthz")->status, 200) << "open routes take no token";
+    EXPECT_EQ(as(kAlpha).Get("/v1/info")->status, 200) << "other tenants are not affected";
+    std::this_thread::sleep_for(std::chrono::milliseconds(600));
+    EXPECT_EQ(gamma.Get("/v1/info")->status, 200) << "recovered";
   }
   // Every refusal is counted by tenant and quota.
   auto m = as(kAdmin).Get("/metrics");
   ASSERT_EQ(m->status, 200);
-  for (const char* q : {"concurrent_renders", "queued_jobs", "store_bytes"})
-    EXPECT_NE(m->body.find("clshade_quota_refusals_total{tenant=\"beta\",quota=\"" + std::string(q) + "\"} 1"),
+  for (const auto& [q, n] : std::vector<std::pair<std::string, int>>{
+           {"concurrent_renders", 1}, {"queued_jobs", 1}, {"store_bytes", 3}})
+    EXPECT_NE(m->body.find("clshade_quota_refusals_total{tenant=\"beta\",quota=\"" + q + "\"} " + std::to_string(n)),
               std::string::npos)
         << q << "\n" << m->body;
+  EXPECT_NE(m->body.find("clshade_quota_refusals_total{tenant=\"gamma\",quota=\"requests_per_minute\"} 1"),
+            std::string::npos)
+      << m->body;
   EXPECT_EQ(m->body.find("tenant=\"alpha\""), std::string::npos);
 }
 
