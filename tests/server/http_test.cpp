@@ -2349,8 +2349,8 @@ TEST(HttpQuotas, HitAndRecovered) {
   {
     auto gamma = as(kGamma);
     int passed = 0;
-    httplib::Result r;
-    while (passed < 60 && (r = gamma.Get("/v1/info")) && r->status == 200) ++passed;
+    auto r = gamma.Get("/v1/info");
+    for (; passed < 60 && r && r->status == 200; r = gamma.Get("/v1/info")) ++passed;
     EXPECT_GE(passed, 12) << "the burst is a tenth of a minute's requests";
     EXPECT_LT(passed, 60) << "never limited";
     expect_quota(r, 429, "gamma over requests_per_minute");
