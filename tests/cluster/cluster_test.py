@@ -348,6 +348,22 @@ def tenants_over_redis(work, redis, replicas):
     t1.start()
     left = sorted(os.listdir(refs))
     check(left == [young] and not os.path.exists(blob), f"after t1's start-up sweep: refs {left}, blob {os.path.exists(blob)}")
+    # Redis down while t1 starts: the sweep waits for it, and t1's first runner does it once Redis is back.
+    os.makedirs(os.path.join(refs, job, "meshes"))
+    open(os.path.join(refs, job, "meshes", "e" * 64), "w").close()
+    t1.stop()
+    redis.kill9()
+    t1.start(wait=False)
+    end = time.monotonic() + 20
+    while time.monotonic() < end and b"not reachable at start-up" not in open(os.path.join(work, "t1.log"), "rb").read():
+        time.sleep(0.05)
+    check(os.path.isdir(os.path.join(refs, job)), "t1 swept without Redis")
+    redis.start()
+    t1.wait_ready(20)
+    end = time.monotonic() + 10
+    while time.monotonic() < end and os.path.isdir(os.path.join(refs, job)):
+        time.sleep(0.05)
+    check(sorted(os.listdir(refs)) == [young], f"no sweep once Redis came back: refs {sorted(os.listdir(refs))}")
     # DELETE of a finished job: gone on every replica, in Redis and in the shared store.
     check(http("DELETE", f"{t2.base}/v1/jobs/{job}", headers=alpha)[0] == 204, "alpha's DELETE of its finished job")
     for r in (t1, t2):
@@ -358,7 +374,8 @@ def tenants_over_redis(work, redis, replicas):
     check(redis.command("EXISTS", f"clshade:ten:job:{job}") == b":0\r\n", "the removed job's hash is still in Redis")
     check(redis.command("ZSCORE", "clshade:ten:jobs", job) == b"$-1\r\n", "the removed job is still listed in Redis")
     log("tenants over Redis: another tenant's job 404 on both replicas (GET, result, frame, DELETE), its mesh "
-        "an unknown id, queued_jobs quota across replicas, start-up sweep of lingering references, DELETE of "
+        "an unknown id, queued_jobs quota across replicas, start-up sweep of lingering references (also when "
+        "Redis comes up after the replica), DELETE of "
         "a finished job removes it from Redis and the store; queue counts are counters")
 
 
