@@ -151,6 +151,12 @@ JobManager::~JobManager() { stop(Clock::now()); }
 
 std::string JobManager::dir(const std::string& id) const { return job_dir(store_, id); }
 
+// A finished job this replica knows whose job.json is gone: removed (DELETE) through another replica
+// sharing the store. One stat per finished job.
+bool JobManager::removed_elsewhere(const JobRecord& r) const {
+  return job_state_final(r.state) && !cancel_.count(r.id) && !file_exists(dir(r.id) + "/job.json");
+}
+
 std::vector<Metrics::Gauge> JobManager::gauges() const {
   return {{"clshade_jobs_queued", "Jobs waiting to run.", double(queued())},
           {"clshade_jobs_running", "Jobs running now.", double(running())}};
@@ -330,7 +336,11 @@ std::optional<JobRecord> JobManager::get(const std::string& id) {
   {
     std::lock_guard<std::mutex> lock(mu_);
     const auto it = jobs_.find(id);
-    if (it != jobs_.end()) return it->second;
+    if (it != jobs_.end()) {
+      if (!removed_elsewhere(it->second)) return it->second;
+      jobs_.erase(it);
+      return std::nullopt;
+    }
   }
   // Not ours: another replica sharing this store may run it; its job.json (written by temp name +
   // rename) is that replica's last persisted state.
@@ -344,9 +354,14 @@ std::vector<JobRecord> JobManager::list() {
   std::set<std::string> known;
   {
     std::lock_guard<std::mutex> lock(mu_);
-    for (const auto& [id, r] : jobs_) {
-      out.push_back(r);
-      known.insert(id);
+    for (auto it = jobs_.begin(); it != jobs_.end();) {
+      if (removed_elsewhere(it->second)) {
+        it = jobs_.erase(it);
+        continue;
+      }
+      out.push_back(it->second);
+      known.insert(it->first);
+      ++it;
     }
   }
   std::error_code ec;

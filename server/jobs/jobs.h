@@ -163,6 +163,7 @@ class JobManager : public Jobs {
   void persist(const JobRecord& r);  // caller holds mu_
   std::string dir(const std::string& id) const;
   bool read_record(const std::string& id, JobRecord* out) const;  // job.json -> record
+  bool removed_elsewhere(const JobRecord& r) const;               // caller holds mu_
 
   WorkerPool& pool_;
   Metrics& metrics_;

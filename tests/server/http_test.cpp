@@ -1143,6 +1143,10 @@ TEST(HttpRestart, ReplicasShareTheStore) {
   json scene = test_scene(16, 16);
   scene["objects"][0]["mesh"] = body_json(r)["id"];
   EXPECT_EQ(cb.Post("/v1/render", scene.dump(), "application/json")->status, 200);
+  // DELETE of the finished job through B: gone through A too, which ran it (and knew it).
+  EXPECT_EQ(cb.Delete("/v1/jobs/" + id)->status, 204);
+  expect_clean_error(ca.Get("/v1/jobs/" + id), 404, "not_found");
+  EXPECT_TRUE(body_json(ca.Get("/v1/jobs"))["jobs"].empty());
 }
 
 // Render with outputs [p, n, id], relight that G-buffer with the same lights: the same colour.
