@@ -1,6 +1,7 @@
 // auth_bench: the cost of the per-request key check (Authenticator::check) by key-file size and
 // credential form, in ns of thread CPU time per call: median of 9 runs of N calls on one thread, and the throughput
-// of T threads checking at once (wall clock) (the lock around the key set is shared by every request).
+// of T threads checking at once (wall clock) (the lock around the key set is shared by every request);
+// then the requests_per_minute bucket (TenantRate::take) every keyed request also passes.
 //   auth_bench [--calls N] [--threads T]
 #include <algorithm>
 #include <chrono>
@@ -110,6 +111,29 @@ int main(int argc, char** argv) {
       const double s = std::chrono::duration<double>(Clock::now() - t0).count();
       std::printf("%-10d %-22s %12.0f %14.0f\n", n, name, median(runs), threads * double(per_run) / s);
     }
+  }
+  // The requests_per_minute quota: one bucket per tenant under one lock (50 tenants, as above).
+  {
+    TenantRate rate;
+    std::vector<std::string> tenants;
+    for (int i = 0; i < 50; ++i) tenants.push_back("t" + std::to_string(i));
+    std::vector<double> runs;
+    for (int r = 0; r < 9; ++r) {
+      const double t0 = thread_cpu_ns();
+      for (int i = 0; i < calls; ++i)
+        if (rate.take(tenants[static_cast<std::size_t>(i % 50)], 1000000000ull, Clock::now()) < 0) std::abort();
+      runs.push_back((thread_cpu_ns() - t0) / calls);
+    }
+    const auto t0 = Clock::now();
+    std::vector<std::thread> pool;
+    for (int t = 0; t < threads; ++t)
+      pool.emplace_back([&] {
+        for (int i = 0; i < calls; ++i) rate.take(tenants[static_cast<std::size_t>(i % 50)], 1000000000ull, Clock::now());
+      });
+    for (auto& t : pool) t.join();
+    const double s = std::chrono::duration<double>(Clock::now() - t0).count();
+    std::printf("%-10s %-22s %12.0f %14.0f\n", "50 tenants", "requests_per_minute", median(runs),
+                threads * double(calls) / s);
   }
   return 0;
 }
