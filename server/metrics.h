@@ -20,15 +20,19 @@ class Metrics {
   void count_job(const std::string& final_state);
   void count_drake_scene(bool cache_hit);  // POST /render: the worker's parsed-scene cache
   void count_gbuffer_cache(bool hit);      // POST /v1/shade: the worker's decoded G-buffer cache
+  // POST /v1/render: stored textures found in / decoded into the workers' texture caches, evictions.
+  void add_texture_cache(std::uint64_t hits, std::uint64_t misses, std::uint64_t evictions);
   // A refused caller: reason is missing, malformed, unknown_key, forbidden or throttled.
   void count_auth_failure(const std::string& reason);
   // A request refused by a tenant's quota: queued_jobs, concurrent_renders or store_bytes.
   void count_quota_refusal(const std::string& tenant, const std::string& quota);
 
-  // Renders every metric; `gauges` are (name, help, value) sampled by the caller.
+  // Renders every metric; `gauges` are (name, help, value) sampled by the caller. `counter`: a
+  // count that only grows while the process lives (TYPE counter, name ending in _total).
   struct Gauge {
     std::string name, help;
     double value;
+    bool counter = false;
   };
   std::string render(const std::vector<Gauge>& gauges) const;
 
@@ -50,6 +54,7 @@ class Metrics {
   std::uint64_t frames_ = 0, triangles_ = 0, pixels_ = 0;
   std::uint64_t drake_hits_ = 0, drake_misses_ = 0;
   std::uint64_t gbuffer_hits_ = 0, gbuffer_misses_ = 0;
+  std::uint64_t texture_hits_ = 0, texture_misses_ = 0, texture_evictions_ = 0;
 };
 
 }  // namespace clshade::server

@@ -999,8 +999,17 @@ TEST_F(HttpTest, BatchJobFromSubmitToResult) {
   r = c.Get("/v1/jobs");
   ASSERT_EQ(r->status, 200);
   EXPECT_EQ(body_json(r)["jobs"][0]["id"], id);
-  r = c.Delete("/v1/jobs/" + id);  // a finished job stays as it is
-  EXPECT_EQ(body_json(r).value("state", std::string()), "done");
+  // DELETE of a finished job removes it and its folder (an unfinished one is cancelled: below).
+  const fs::path folder = fs::path(server_->store()) / "jobs" / id;
+  EXPECT_TRUE(fs::exists(folder / "result.exr"));
+  r = c.Delete("/v1/jobs/" + id);
+  EXPECT_EQ(r->status, 204) << r->body;
+  EXPECT_TRUE(r->body.empty());
+  EXPECT_FALSE(fs::exists(folder));
+  for (const std::string& tail : {std::string(), std::string("/result"), std::string("/frames/0")})
+    expect_clean_error(c.Get("/v1/jobs/" + id + tail), 404, "not_found");
+  expect_clean_error(c.Delete("/v1/jobs/" + id), 404, "not_found");
+  EXPECT_TRUE(body_json(c.Get("/v1/jobs"))["jobs"].empty());
   // A bad scene is refused at submit time, not as a failed job.
   json bad = scene;
   bad["cameras"][1]["fovy"] = 200;
@@ -1022,6 +1031,7 @@ TEST_F(HttpTest, CancelStopsAJob) {
   EXPECT_EQ(end.value("state", std::string()), "cancelled");
   EXPECT_LT(end.value("frames_done", 99), 6);
   expect_clean_error(c.Get("/v1/jobs/" + id + "/result"), 409, "not_ready");
+  EXPECT_EQ(c.Delete("/v1/jobs/" + id)->status, 204) << "a cancelled job is finished: removed";
 }
 
 // kill -9 with jobs on disk: finished results survive, unfinished jobs run again where they were.
@@ -1133,6 +1143,10 @@ TEST(HttpRestart, ReplicasShareTheStore) {
   json scene = test_scene(16, 16);
   scene["objects"][0]["mesh"] = body_json(r)["id"];
   EXPECT_EQ(cb.Post("/v1/render", scene.dump(), "application/json")->status, 200);
+  // DELETE of the finished job through B: gone through A too, which ran it (and knew it).
+  EXPECT_EQ(cb.Delete("/v1/jobs/" + id)->status, 204);
+  expect_clean_error(ca.Get("/v1/jobs/" + id), 404, "not_found");
+  EXPECT_TRUE(body_json(ca.Get("/v1/jobs"))["jobs"].empty());
 }
 
 // Render with outputs [p, n, id], relight that G-buffer with the same lights: the same colour.
@@ -1219,6 +1233,16 @@ TEST_F(HttpTest, GbufferUploadRejectsUnsuitableFiles) {
 }
 
 // A small RGBA checker PNG (encode_png) for texture uploads; `seed` changes its bytes.
+// The value of one series ("name{labels}") in a /metrics body; fails the test when absent.
+std::uint64_t metric_value(const std::string& body, const std::string& series) {
+  const std::size_t at = body.find("\n" + series + " ");
+  if (at == std::string::npos) {
+    ADD_FAILURE() << "no series " << series;
+    return ~std::uint64_t(0);
+  }
+  return std::stoull(body.substr(at + series.size() + 2));
+}
+
 std::string checker_png(int size, int seed = 0) {
   Rgba8Image img;
   img.width = img.height = size;
@@ -1337,7 +1361,21 @@ TEST_F(HttpTest, RenderWithAnUploadedTexture) {
   const std::string tex = body_json(r).value("id", std::string());
   r = post_json("/v1/render", textured_scene(mesh, tex));
   ASSERT_EQ(r->status, 200) << r->body;
-  EXPECT_FALSE(decode(r->body).empty());
+  const std::vector<Frame> first = decode(r->body);
+  ASSERT_FALSE(first.empty());
+  // Two more renders: two workers, so at least one of the three finds the texture decoded; a cached
+  // texture gives the same image.
+  for (int i = 0; i < 2; ++i) {
+    r = post_json("/v1/render", textured_scene(mesh, tex));
+    ASSERT_EQ(r->status, 200) << r->body;
+    EXPECT_EQ(decode(r->body).at(0).rgba, first[0].rgba);
+  }
+  const std::string m = c.Get("/metrics")->body;
+  const std::uint64_t hits = metric_value(m, "clshade_texture_cache_total{result=\"hit\"}");
+  const std::uint64_t misses = metric_value(m, "clshade_texture_cache_total{result=\"miss\"}");
+  EXPECT_EQ(hits + misses, 3u) << m;
+  EXPECT_GE(hits, 1u) << m;
+  EXPECT_EQ(metric_value(m, "clshade_texture_cache_evictions_total"), 0u) << m;
   for (const std::string& bad : {"sha256:" + std::string(64, 'c'), std::string("part:checker")}) {
     r = post_json("/v1/render", textured_scene(mesh, bad));
     expect_clean_error(r, 400, "invalid_request", server_->store());
@@ -1350,6 +1388,36 @@ TEST_F(HttpTest, RenderWithAnUploadedTexture) {
   r = post_json("/v1/render", scene);
   expect_clean_error(r, 400, "invalid_request");
   EXPECT_EQ(body_json(r).value("path", std::string()), "/objects/0/mesh") << r->body;
+}
+
+// The worker's texture cache within --texture-cache-mb: three 512 KiB images (256x256 RGBA, 16-bit
+// samples) in 1 MiB, one worker: A, B, C miss (C pushes A out), A misses again (pushes B out), C hits.
+// A deleted texture is unknown even while the worker has it cached.
+TEST(HttpTextures, CacheBoundEvictionsAndDelete) {
+  ServerProcess server(test_out_dir() + "/store", {"--texture-cache-mb", "1"}, 1);
+  ASSERT_TRUE(server.wait_ready()) << server.log();
+  auto c = server.client();
+  auto r = c.Post("/v1/meshes?format=obj", std::string(kQuadObj), "application/octet-stream");
+  ASSERT_EQ(r->status, 201) << r->body;
+  const std::string mesh = body_json(r).value("id", std::string());
+  std::string ids[3];
+  for (int k = 0; k < 3; ++k) {
+    r = c.Post("/v1/textures", checker_png(256, k), "image/png");
+    ASSERT_EQ(r->status, 201) << r->body;
+    ids[k] = body_json(r).value("id", std::string());
+  }
+  for (int k : {0, 1, 2, 0, 2}) {
+    r = c.Post("/v1/render", textured_scene(mesh, ids[k]).dump(), "application/json");
+    ASSERT_EQ(r->status, 200) << k << ": " << r->body;
+  }
+  const std::string m = c.Get("/metrics")->body;
+  EXPECT_EQ(metric_value(m, "clshade_texture_cache_total{result=\"hit\"}"), 1u) << m;
+  EXPECT_EQ(metric_value(m, "clshade_texture_cache_total{result=\"miss\"}"), 4u) << m;
+  EXPECT_EQ(metric_value(m, "clshade_texture_cache_evictions_total"), 2u) << m;
+  EXPECT_EQ(c.Delete("/v1/textures/" + ids[2])->status, 204);  // cached in the worker
+  r = c.Post("/v1/render", textured_scene(mesh, ids[2]).dump(), "application/json");
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/materials/tex/kd_texture") << r->body;
 }
 
 // Decoded once: the upload stores the ready-to-shade form and a relight decodes no EXR; workers keep
@@ -1774,7 +1842,12 @@ TEST_F(HttpTest, CliRemoteMode) {
   EXPECT_EQ(job.rfind("job-", 0), 0u) << out;
   EXPECT_EQ(run("fetch " + job + " -o " + dir_ + "/fetched.exr", &out), 0) << out;
   EXPECT_EQ(read_text(dir_ + "/fetched.exr"), read_text(dir_ + "/batch.exr"));
-  EXPECT_EQ(run("cancel " + job, &out), 0) << out;
+  EXPECT_EQ(run("cancel " + job, &out), 0) << out;  // finished: left alone
+  EXPECT_EQ(out, job + " done\n");
+  EXPECT_EQ(run("fetch " + job + " -o " + dir_ + "/again.exr", &out), 0) << "cancel kept the finished job: " << out;
+  EXPECT_EQ(run("delete " + job, &out), 0) << out;
+  EXPECT_EQ(out, job + " removed\n");
+  EXPECT_EQ(run("fetch " + job + " -o " + dir_ + "/gone.exr", &out), 2) << out;
   EXPECT_EQ(run("info", &out), 0);
   EXPECT_NE(out.find("\"limits\""), std::string::npos);
   // A bad request: exit 2 and the server's message with the JSON path.
@@ -2046,6 +2119,7 @@ TEST_F(HttpAccess, CliSendsTheKey) {
 // --- tenants: ownership of meshes, G-buffers and jobs (docs/api.md "Access") ---------------------
 
 constexpr const char* kBeta = "beta-key-00112233445566778899aabbccddeeff";
+constexpr const char* kGamma = "gamma-key-00112233445566778899aabbccddeeff";
 
 class HttpTenants : public ::testing::Test {
  protected:
@@ -2209,6 +2283,8 @@ TEST_F(HttpTenants, JobsBelongToTheirTenant) {
   EXPECT_EQ(list_of(alpha), std::vector<std::string>{id});
   EXPECT_TRUE(list_of(beta).empty());
   EXPECT_EQ(list_of(ops), std::vector<std::string>{id});
+  EXPECT_EQ(ops.Delete("/v1/jobs/" + id)->status, 204) << "admins remove any tenant's finished job";
+  EXPECT_EQ(alpha.Get("/v1/jobs/" + id)->status, 404);
 }
 
 TEST_F(HttpTenants, AQueuedJobKeepsItsMeshAfterItsOwnerDeletesIt) {
@@ -2332,8 +2408,11 @@ TEST(HttpQuotas, HitAndRecovered) {
   const json keys = {{"keys",
                       {{{"tenant", "alpha"}, {"key", "sha256:" + sha256_hex(kAlpha)}, {"role", "user"}},
                        {{"tenant", "beta"}, {"key", "sha256:" + sha256_hex(kBeta)}, {"role", "user"}},
-                       {{"tenant", "ops"}, {"key", "sha256:" + sha256_hex(kAdmin)}, {"role", "admin"}}}},
-                     {"tenants", {{"beta", {{"queued_jobs", 1}, {"concurrent_renders", 1}, {"store_bytes", 20000}}}}}};
+                       {{"tenant", "ops"}, {"key", "sha256:" + sha256_hex(kAdmin)}, {"role", "admin"}},
+                       {{"tenant", "gamma"}, {"key", "sha256:" + sha256_hex(kGamma)}, {"role", "user"}}}},
+                     {"tenants",
+                      {{"beta", {{"queued_jobs", 1}, {"concurrent_renders", 1}, {"store_bytes", 20000}}},
+                       {"gamma", {{"requests_per_minute", 120}}}}}};
   std::ofstream(dir + "/keys.json") << keys.dump();
   auto flags = default_flags();
   flags.insert(flags.end(), {"--api-keys", dir + "/keys.json"});
@@ -2376,9 +2455,22 @@ TEST(HttpQuotas, HitAndRecovered) {
     expect_quota(beta.Post("/v1/jobs", scene, "application/json"), 429, "second job of beta");
     EXPECT_EQ(as(kAlpha).Post("/v1/jobs", scene, "application/json")->status, 202);
     ASSERT_EQ(wait_job(beta, id).value("state", std::string()), "done");
-    EXPECT_EQ(beta.Post("/v1/jobs", scene, "application/json")->status, 202) << "recovered";
+    // (Its files count toward beta's store_bytes below: a DELETE of a finished job frees them.)
+    EXPECT_EQ(beta.Delete("/v1/jobs/" + id)->status, 204);
+    EXPECT_FALSE(fs::exists(server.store() + "/jobs/" + id));
+    r = beta.Post("/v1/jobs", scene, "application/json");
+    EXPECT_EQ(r->status, 202) << "recovered: " << r->body;
+    const std::string second = body_json(r).value("id", std::string());
+    ASSERT_EQ(wait_job(beta, second).value("state", std::string()), "done");
+    EXPECT_EQ(beta.Delete("/v1/jobs/" + second)->status, 204);
   }
-  // store_bytes = 20000: one torus (13856 bytes stored) fits, a second does not until the first goes.
+  auto job_bytes = [&](const std::string& id) {
+    std::uint64_t n = 0;
+    for (const auto& e : fs::recursive_directory_iterator(server.store() + "/jobs/" + id))
+      if (e.is_regular_file()) n += e.file_size();
+    return n;
+  };
+  // One torus (13856 bytes stored) fits, a second does not until the first goes.
   {
     auto beta = as(kBeta);
     int st = 0;
@@ -2391,14 +2483,53 @@ TEST(HttpQuotas, HitAndRecovered) {
     EXPECT_EQ(as(kAlpha).Post("/v1/meshes?format=ply", second, "application/octet-stream")->status, 201);
     EXPECT_EQ(beta.Delete("/v1/meshes/" + first)->status, 204);
     EXPECT_EQ(beta.Post("/v1/meshes?format=ply", second, "application/octet-stream")->status, 201) << "recovered";
+    EXPECT_EQ(beta.Delete("/v1/meshes/sha256:" + sha256_hex(second))->status, 204);
+  }
+  // A finished job's frames and result: over the quota, refusing uploads and submissions, until
+  // the job is deleted. (A running job is never stopped by the quota; its next request is refused.)
+  {
+    auto beta = as(kBeta);
+    auto r = beta.Post("/v1/jobs", test_scene(64, 64, 4).dump(), "application/json");
+    ASSERT_EQ(r->status, 202) << r->body;
+    const std::string id = body_json(r).value("id", std::string());
+    ASSERT_EQ(wait_job(beta, id).value("state", std::string()), "done");
+    const std::uint64_t held = job_bytes(id);
+    const std::vector<std::uint8_t> ply = write_ply(make_torus(0.5f, 0.2f, 24, 12));
+    const std::string torus(ply.begin(), ply.end());
+    ASSERT_GT(held + 13856, 20000u) << "the job's files are too small to test the quota with";
+    r = beta.Post("/v1/meshes?format=ply", torus, "application/octet-stream");
+    expect_quota(r, 507, "upload over store_bytes by job files");
+    EXPECT_NE(r->body.find(std::to_string(held) + " bytes of job files"), std::string::npos) << r->body;
+    expect_quota(beta.Post("/v1/jobs", scene, "application/json"), 507, "job submission over store_bytes");
+    EXPECT_EQ(as(kBeta).Delete("/v1/jobs/" + id)->status, 204);
+    EXPECT_EQ(beta.Post("/v1/meshes?format=ply", torus, "application/octet-stream")->status, 201) << "recovered";
+  }
+  // requests_per_minute = 120: bursts of 12, then one every 0.5 s; open routes are not counted.
+  {
+    auto gamma = as(kGamma);
+    int passed = 0;
+    auto r = gamma.Get("/v1/info");
+    for (; passed < 60 && r && r->status == 200; r = gamma.Get("/v1/info")) ++passed;
+    EXPECT_GE(passed, 12) << "the burst is a tenth of a minute's requests";
+    EXPECT_LT(passed, 60) << "never limited";
+    expect_quota(r, 429, "gamma over requests_per_minute");
+    EXPECT_EQ(r->get_header_value("Retry-After"), "1");
+    EXPECT_EQ(gamma.Get("/healthz")->status, 200) << "open routes take no token";
+    EXPECT_EQ(as(kAlpha).Get("/v1/info")->status, 200) << "other tenants are not affected";
+    std::this_thread::sleep_for(std::chrono::milliseconds(600));
+    EXPECT_EQ(gamma.Get("/v1/info")->status, 200) << "recovered";
   }
   // Every refusal is counted by tenant and quota.
   auto m = as(kAdmin).Get("/metrics");
   ASSERT_EQ(m->status, 200);
-  for (const char* q : {"concurrent_renders", "queued_jobs", "store_bytes"})
-    EXPECT_NE(m->body.find("clshade_quota_refusals_total{tenant=\"beta\",quota=\"" + std::string(q) + "\"} 1"),
+  for (const auto& [q, n] : std::vector<std::pair<std::string, int>>{
+           {"concurrent_renders", 1}, {"queued_jobs", 1}, {"store_bytes", 3}})
+    EXPECT_NE(m->body.find("clshade_quota_refusals_total{tenant=\"beta\",quota=\"" + q + "\"} " + std::to_string(n)),
               std::string::npos)
         << q << "\n" << m->body;
+  EXPECT_NE(m->body.find("clshade_quota_refusals_total{tenant=\"gamma\",quota=\"requests_per_minute\"} 1"),
+            std::string::npos)
+      << m->body;
   EXPECT_EQ(m->body.find("tenant=\"alpha\""), std::string::npos);
 }
 
