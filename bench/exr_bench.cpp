@@ -1,7 +1,8 @@
 // EXR encode timings on a 1920x1080 RGBA + Z frame (a shaded disc on an empty background, like a
 // render): the old ZIP path (OpenEXR's C++ writer, zlib) against clshade's (libdeflate chunks on a
 // thread pool, written by OpenEXRCore) in one run, the zip level table, and every other
-// compression through OpenEXR's pool. Prints medians, sizes and MB/s per core; asserts nothing.
+// compression through OpenEXR's pool, and the PNG preview's two steps. Prints medians, sizes and
+// MB/s per core; asserts nothing.
 // Usage: exr_bench [repeats=7]
 #include <algorithm>
 #include <chrono>
@@ -18,6 +19,7 @@
 
 #include "render/image/exr.h"
 #include "render/image/half.h"
+#include "render/image/preview.h"
 
 namespace {
 
@@ -169,6 +171,26 @@ int main(int argc, char** argv) {
     }
     std::printf("%-6s %8.2f %12.1f %12.1f %12.1f\n", comp.c_str(), double(all.bytes) / (1024.0 * 1024.0), one.ms,
                 all.ms, median(dec));
+  }
+
+  // The PNG preview (Accept: image/png, clshade preview): the tone map and libpng's encode, one thread.
+  std::printf("\nPNG preview of the frame (make_preview + encode_png, one thread)\n");
+  std::printf("%-22s %9s %9s %9s\n", "colour", "map ms", "png ms", "KiB");
+  for (const auto* f : {&frame, &packed}) {
+    std::vector<double> map_ms, png_ms;
+    std::size_t png_bytes = 0;
+    const std::vector<clshade::Frame> one{*f};
+    for (int r = 0; r < repeats; ++r) {
+      const auto t0 = std::chrono::steady_clock::now();
+      const clshade::Rgba8Image img = clshade::make_preview(one, {});
+      const auto t1 = std::chrono::steady_clock::now();
+      png_bytes = clshade::encode_png(img).size();
+      const auto t2 = std::chrono::steady_clock::now();
+      map_ms.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
+      png_ms.push_back(std::chrono::duration<double, std::milli>(t2 - t1).count());
+    }
+    std::printf("%-22s %9.1f %9.1f %9.1f\n", f == &frame ? "float" : "half (device-packed)", median(map_ms),
+                median(png_ms), double(png_bytes) / 1024.0);
   }
   return 0;
 }

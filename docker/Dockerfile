@@ -31,15 +31,21 @@ RUN apt-get update \
       curl \
  && rm -rf /var/lib/apt/lists/* /var/cache/apt/archives/*.deb \
  && useradd --system --uid 10001 --user-group --home-dir /var/lib/clshade --shell /usr/sbin/nologin clshade \
- && mkdir -p /var/lib/clshade/store /var/cache/clshade/pocl /opt/clshade/pocl-cache \
- && chown -R clshade:clshade /var/lib/clshade /var/cache/clshade /opt/clshade/pocl-cache
+ && mkdir -p /var/lib/clshade/store /var/cache/clshade/pocl /var/cache/clshade/cl-binaries \
+      /opt/clshade/pocl-cache /opt/clshade/cl-binaries \
+ && chown -R clshade:clshade /var/lib/clshade /var/cache/clshade /opt/clshade/pocl-cache /opt/clshade/cl-binaries
 COPY docker/entrypoint.sh /usr/local/bin/clshade-entrypoint
 COPY docker/warm-kernels.sh /usr/local/bin/clshade-warm-kernels
 RUN chmod 0755 /usr/local/bin/clshade-entrypoint /usr/local/bin/clshade-warm-kernels
 # The server reads CLSHADE_<FLAG> for every flag; flags given as CMD arguments win.
+# CLSHADE_CL_BINARY_CACHE: clshade's own OpenCL program binaries (docs/opencl.md, "Device choice and
+# start-up"), on by default here: a worker's start skips PoCL's preprocessing of every program.
+# Keyed by the device (PoCL's names the CPU model), driver and sources: on another CPU the seeded
+# files do not match and are rebuilt from source, never loaded.
 ENV CLSHADE_LISTEN=0.0.0.0:8080 \
     CLSHADE_STORE=/var/lib/clshade/store \
-    POCL_CACHE_DIR=/var/cache/clshade/pocl
+    POCL_CACHE_DIR=/var/cache/clshade/pocl \
+    CLSHADE_CL_BINARY_CACHE=/var/cache/clshade/cl-binaries
 WORKDIR /var/lib/clshade
 EXPOSE 8080
 VOLUME ["/var/lib/clshade/store"]
@@ -49,13 +55,13 @@ HEALTHCHECK --interval=10s --timeout=3s --start-period=120s --retries=3 \
 
 # Both final targets end with the same steps (Dockerfile has no include): binaries in place, every
 # library resolved, then the server started once as the service user to build and warm its kernels
-# into the seed cache the entrypoint copies into POCL_CACHE_DIR (PoCL keys its cache by device, so
-# on a different CPU model the kernels are compiled at start-up instead).
+# into the seed caches the entrypoint copies into POCL_CACHE_DIR and CLSHADE_CL_BINARY_CACHE (both
+# are keyed by device, so on a different CPU model the kernels are compiled at start-up instead).
 FROM runtime-base AS runtime-prebuilt
 COPY prebuilt/clshade-server prebuilt/clshade /usr/local/bin/
 RUN ! ldd /usr/local/bin/clshade-server /usr/local/bin/clshade | grep "not found"
 USER clshade
-RUN POCL_CACHE_DIR=/opt/clshade/pocl-cache clshade-warm-kernels
+RUN POCL_CACHE_DIR=/opt/clshade/pocl-cache CLSHADE_CL_BINARY_CACHE=/opt/clshade/cl-binaries clshade-warm-kernels
 ENTRYPOINT ["/usr/local/bin/clshade-entrypoint"]
 CMD []
 
@@ -63,6 +69,6 @@ FROM runtime-base AS runtime
 COPY --from=build /out/clshade-server /out/clshade /usr/local/bin/
 RUN ! ldd /usr/local/bin/clshade-server /usr/local/bin/clshade | grep "not found"
 USER clshade
-RUN POCL_CACHE_DIR=/opt/clshade/pocl-cache clshade-warm-kernels
+RUN POCL_CACHE_DIR=/opt/clshade/pocl-cache CLSHADE_CL_BINARY_CACHE=/opt/clshade/cl-binaries clshade-warm-kernels
 ENTRYPOINT ["/usr/local/bin/clshade-entrypoint"]
 CMD []

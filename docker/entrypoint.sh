@@ -92,15 +92,18 @@ if [ "${CLSHADE_ENTRYPOINT_PRINT:-0}" = 1 ]; then
   exit 0
 fi
 
-# The kernel cache baked into the image is read-only (and may sit under a read-only root file
-# system): copy it into the writable POCL_CACHE_DIR once, so the first request pays no compile.
-seed=${CLSHADE_POCL_SEED:-/opt/clshade/pocl-cache}
-if [ -n "${POCL_CACHE_DIR:-}" ]; then
-  mkdir -p "$POCL_CACHE_DIR"
-  if [ -d "$seed" ] && [ -z "$(ls -A "$POCL_CACHE_DIR" 2>/dev/null)" ]; then
-    cp -R "$seed/." "$POCL_CACHE_DIR/"
+# The kernel caches baked into the image are read-only (and may sit under a read-only root file
+# system): copy each into its writable folder once (PoCL's POCL_CACHE_DIR, clshade's program
+# binaries CLSHADE_CL_BINARY_CACHE), so the first request pays no compile.
+seed_cache() {  # seed_cache SEED DIR: DIR gets SEED's files when DIR is set and empty
+  [ -n "$2" ] || return 0
+  mkdir -p "$2"
+  if [ -d "$1" ] && [ -z "$(ls -A "$2" 2>/dev/null)" ]; then
+    cp -R "$1/." "$2/"
   fi
-fi
+}
+seed_cache "${CLSHADE_POCL_SEED:-/opt/clshade/pocl-cache}" "${POCL_CACHE_DIR:-}"
+seed_cache "${CLSHADE_CL_BINARY_SEED:-/opt/clshade/cl-binaries}" "${CLSHADE_CL_BINARY_CACHE:-}"
 
 echo "clshade-entrypoint: cpus $cpus (limit ${milli:-none} millicores, $online_cpus online), memory" \
   "${mem} MiB -> CLSHADE_WORKERS=$CLSHADE_WORKERS POCL_MAX_PTHREAD_COUNT=$POCL_MAX_PTHREAD_COUNT" \

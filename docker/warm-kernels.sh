@@ -1,7 +1,7 @@
 #!/bin/sh
 # Image build step: starts clshade-server once with the OpenCL backend, waits until it is ready
 # (its workers have built and run every kernel), then stops it, leaving PoCL's kernel cache in
-# POCL_CACHE_DIR. The same server code path as at run time, so the cache keys match.
+# POCL_CACHE_DIR and clshade's program binaries in CLSHADE_CL_BINARY_CACHE (when set). The same server code path as at run time, so the cache keys match.
 set -eu
 dir=$(mktemp -d)
 clshade-server --listen 127.0.0.1:0 --port-file "$dir/port" --store "$dir/store" --workers 1 \
@@ -24,3 +24,7 @@ cat "$dir/log"
 rm -rf "$dir"
 [ -n "$(ls -A "$POCL_CACHE_DIR")" ] || { echo "warm-kernels: $POCL_CACHE_DIR is empty" >&2; exit 1; }
 echo "warm-kernels: $(find "$POCL_CACHE_DIR" -name '*.so' | wc -l) kernel binaries in $POCL_CACHE_DIR"
+if [ -n "${CLSHADE_CL_BINARY_CACHE:-}" ]; then
+  [ -n "$(ls -A "$CLSHADE_CL_BINARY_CACHE")" ] || { echo "warm-kernels: $CLSHADE_CL_BINARY_CACHE is empty" >&2; exit 1; }
+  echo "warm-kernels: $(ls "$CLSHADE_CL_BINARY_CACHE" | wc -l) program binaries in $CLSHADE_CL_BINARY_CACHE"
+fi

@@ -7,6 +7,7 @@
 #include <condition_variable>
 #include <deque>
 #include <exception>
+#include <functional>
 #include <mutex>
 #include <thread>
 #include <utility>
@@ -34,28 +35,12 @@ void finish(ExrBatchWriter& writer, const BatchExrOptions& options, BatchExrResu
   else writer.finish_to_file(options.path);
 }
 
-}  // namespace
-
-BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const BatchExrOptions& options,
-                                PhaseTimes* times) {
-  ExrBatchWriter writer(scene.outputs, scene.batch, scene.cameras.size(), options.encode);
-  BatchExrResult out;
-  out.frames = scene.cameras.size();
-  const auto t0 = Clock::now();
-
-  if (!options.pipelined) {
-    std::vector<Frame> frames = renderer.render(scene, times);
-    const auto t1 = Clock::now();
-    out.render_ms = ms_between(t0, t1);
-    for (std::size_t i = 0; i < frames.size(); ++i) give_back(renderer, writer.add(i, std::move(frames[i])), options.recycle_bytes);
-    const auto a = Clock::now();
-    finish(writer, options, out);
-    out.assemble_ms = ms_between(a, Clock::now());
-    out.encode_ms = out.tail_ms = ms_between(t1, Clock::now());
-    out.max_in_flight = frames.size();
-    return out;
-  }
-
+// The hand-over itself: `encode` (on the encoder thread) takes each frame and returns it, planes
+// intact, when it is done with it (an empty Frame when it keeps it). Fills the timings of `out`
+// but for assemble_ms and tail_ms; `encode_ms` is the encoder's busy time. Returns when the last
+// frame was rendered.
+Clock::time_point run_pipeline(Renderer& renderer, const Scene& scene, std::size_t recycle_bytes,
+                  const std::function<Frame(std::size_t, Frame&&)>& encode, PhaseTimes* times, BatchExrResult& out) {
   std::mutex m;
   std::condition_variable cv;
   std::deque<std::pair<std::size_t, Frame>> queue;
@@ -83,9 +68,9 @@ BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const Ba
       if (!skip) {
         try {
           const auto a = Clock::now();
-          Frame back = writer.add(item.first, std::move(item.second));
+          Frame back = encode(item.first, std::move(item.second));
           encode_ms += ms_between(a, Clock::now());
-          give_back(renderer, std::move(back), options.recycle_bytes);
+          give_back(renderer, std::move(back), recycle_bytes);
         } catch (...) {
           std::lock_guard<std::mutex> lock(m);
           failure = std::current_exception();
@@ -108,6 +93,7 @@ BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const Ba
     if (encoder.joinable()) encoder.join();
   };
 
+  const auto t0 = Clock::now();
   try {
     renderer.render_each(
         scene,
@@ -131,12 +117,71 @@ BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const Ba
   out.render_ms = ms_between(t0, t_rendered);
   stop(false);
   if (failure) std::rethrow_exception(failure);
+  out.encode_ms = encode_ms;
+  return t_rendered;
+}
+
+}  // namespace
+
+BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const BatchExrOptions& options,
+                                PhaseTimes* times) {
+  ExrBatchWriter writer(scene.outputs, scene.batch, scene.cameras.size(), options.encode);
+  BatchExrResult out;
+  out.frames = scene.cameras.size();
+  const auto t0 = Clock::now();
+
+  if (!options.pipelined) {
+    std::vector<Frame> frames = renderer.render(scene, times);
+    const auto t1 = Clock::now();
+    out.render_ms = ms_between(t0, t1);
+    for (std::size_t i = 0; i < frames.size(); ++i) give_back(renderer, writer.add(i, std::move(frames[i])), options.recycle_bytes);
+    const auto a = Clock::now();
+    finish(writer, options, out);
+    out.assemble_ms = ms_between(a, Clock::now());
+    out.encode_ms = out.tail_ms = ms_between(t1, Clock::now());
+    out.max_in_flight = frames.size();
+    return out;
+  }
+
+  const auto t_rendered = run_pipeline(
+      renderer, scene, options.recycle_bytes,
+      [&](std::size_t camera, Frame&& frame) { return writer.add(camera, std::move(frame)); }, times, out);
   const auto a = Clock::now();
   finish(writer, options, out);
   const auto t_done = Clock::now();
   out.assemble_ms = ms_between(a, t_done);
-  out.encode_ms = encode_ms + out.assemble_ms;
+  out.encode_ms += out.assemble_ms;
   out.tail_ms = ms_between(t_rendered, t_done);
+  return out;
+}
+
+BatchExrResult render_frames_exr(Renderer& renderer, const Scene& scene, const FrameFileSink& sink,
+                                 const BatchExrOptions& options, PhaseTimes* times) {
+  const Outputs& outputs = scene.outputs;
+  {  // what encode_exr refuses before looking at a frame is refused before anything renders
+    const ExrBatchWriter check(outputs, false, 1, options.encode);
+  }
+  BatchExrResult out;
+  out.frames = scene.cameras.size();
+  auto encode_one = [&](std::size_t camera, Frame&& frame) {
+    std::vector<Frame> one;
+    one.push_back(std::move(frame));
+    const std::vector<std::uint8_t> bytes = encode_exr(one, outputs, false, options.encode);
+    sink(camera, bytes);
+    return std::move(one[0]);
+  };
+  if (!options.pipelined) {
+    const auto t0 = Clock::now();
+    std::vector<Frame> frames = renderer.render(scene, times);
+    const auto t1 = Clock::now();
+    out.render_ms = ms_between(t0, t1);
+    for (std::size_t i = 0; i < frames.size(); ++i) give_back(renderer, encode_one(i, std::move(frames[i])), options.recycle_bytes);
+    out.encode_ms = out.tail_ms = ms_between(t1, Clock::now());
+    out.max_in_flight = frames.size();
+    return out;
+  }
+  const auto t_rendered = run_pipeline(renderer, scene, options.recycle_bytes, encode_one, times, out);
+  out.tail_ms = ms_between(t_rendered, Clock::now());
   return out;
 }
 

@@ -2,9 +2,11 @@
 // encoder thread compresses frame i into an ExrBatchWriter, and each encoded frame goes back to the
 // renderer (Renderer::recycle) for a later frame to render into. The CLI's render command and the
 // worker's render operation use it; the file's bytes are those encode_exr makes of the same frames.
+// render_frames_exr is the same pipeline with one single-part file per frame (a job's frames).
 #pragma once
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -43,5 +45,16 @@ struct BatchExrResult {
 // have stopped.
 BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const BatchExrOptions& options = {},
                                 PhaseTimes* times = nullptr);
+
+// Takes frame `camera`'s single-part EXR on the encoder thread, as soon as it is encoded (a job's
+// runner stores it there). May throw to stop the render (rethrown by render_frames_exr).
+using FrameFileSink = std::function<void(std::size_t camera, const std::vector<std::uint8_t>& exr)>;
+
+// Renders every camera of `scene` like render_batch_exr, but encodes each frame into its own
+// single-part EXR (encode_exr of that one frame, scene.batch ignored) and hands it to `sink` in
+// camera order while the next frame renders. `options.path` is not used; `bytes` stays empty and
+// assemble_ms 0.
+BatchExrResult render_frames_exr(Renderer& renderer, const Scene& scene, const FrameFileSink& sink,
+                                 const BatchExrOptions& options = {}, PhaseTimes* times = nullptr);
 
 }  // namespace clshade

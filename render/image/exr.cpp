@@ -987,6 +987,117 @@ void ExrBatchWriter::finish_to_file(const std::string& path) {
   if (::close(stream.fd) != 0) throw std::runtime_error("EXR: writing " + path + " failed: " + std::strerror(errno));
 }
 
+namespace {
+
+// One of a job's frame files opened by OpenEXRCore for reading its header and raw chunks.
+struct CoreInput {
+  CoreStream stream;  // only its error is used (the default reader reads the file)
+  CoreContext core;
+  std::string path;
+  explicit CoreInput(const std::string& file) : path(file) {
+    core.stream = &stream;
+    exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
+    init.user_data = &stream;
+    init.error_handler_fn = &core_error;
+    check(exr_start_read(&core.ctxt, path.c_str(), &init), "open");
+  }
+  void check(exr_result_t rv, const std::string& what) const {
+    if (rv == EXR_ERR_SUCCESS) return;
+    const std::string detail = stream.error.empty() ? exr_get_default_error_message(rv) : stream.error;
+    throw std::runtime_error("EXR: assembling " + path + ": " + what + ": " + detail);
+  }
+};
+
+// What the assembler needs of a frame file, checked: one scanline part of `compression`.
+struct InputFacts {
+  exr_attr_box2i_t data{};
+  int chunks = 0, lines = 0;
+  bool long_names = false;
+};
+InputFacts check_input(const CoreInput& in, const std::string& compression) {
+  int parts = 0;
+  in.check(exr_get_count(in.core.ctxt, &parts), "part count");
+  if (parts != 1) throw std::runtime_error("EXR: assembling " + in.path + ": " + std::to_string(parts) + " parts, not 1");
+  exr_storage_t storage = EXR_STORAGE_LAST_TYPE;
+  in.check(exr_get_storage(in.core.ctxt, 0, &storage), "storage");
+  if (storage != EXR_STORAGE_SCANLINE) throw std::runtime_error("EXR: assembling " + in.path + ": not a scanline part");
+  exr_compression_t comp = EXR_COMPRESSION_NONE;
+  in.check(exr_get_compression(in.core.ctxt, 0, &comp), "compression");
+  const std::string name = compression_to_name(Imf::Compression(int(comp)));
+  if (name != compression)
+    throw std::runtime_error("EXR: assembling " + in.path + ": compression " + name + ", the job's is " + compression);
+  InputFacts f;
+  in.check(exr_get_data_window(in.core.ctxt, 0, &f.data), "data window");
+  std::int32_t n = 0, lines = 0;
+  in.check(exr_get_chunk_count(in.core.ctxt, 0, &n), "chunk count");
+  in.check(exr_get_scanlines_per_chunk(in.core.ctxt, 0, &lines), "lines per chunk");
+  f.chunks = n;
+  f.lines = lines;
+  std::int32_t count = 0;
+  in.check(exr_get_attribute_count(in.core.ctxt, 0, &count), "attribute count");
+  for (std::int32_t i = 0; i < count; ++i) {
+    const exr_attribute_t* a = nullptr;
+    in.check(exr_get_attribute_by_index(in.core.ctxt, 0, EXR_ATTR_LIST_FILE_ORDER, i, &a), "attribute");
+    if (a && a->name_length > 31) f.long_names = true;
+  }
+  return f;
+}
+
+}  // namespace
+
+std::vector<std::uint8_t> assemble_exr_files(const std::vector<std::string>& files, const Outputs& outputs) {
+  if (files.empty()) throw std::invalid_argument("EXR: no frames to assemble");
+  if (files.size() > 9999) throw std::invalid_argument("EXR: at most 9999 frames per file");
+  const std::string compression = compression_to_name(compression_from_name(outputs.compression));
+  std::vector<std::uint8_t> bytes;
+  CoreStream stream;
+  stream.bytes = &bytes;
+  exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
+  init.user_data = &stream;
+  init.write_fn = &core_write;
+  init.error_handler_fn = &core_error;
+  CoreContext out;
+  out.stream = &stream;
+  out.check(exr_start_write(&out.ctxt, "<memory>", EXR_WRITE_FILE_DIRECTLY, &init), "start");
+  // Pass 1: every part's header, copied from its file (one file open at a time).
+  std::vector<InputFacts> facts;
+  for (std::size_t i = 0; i < files.size(); ++i) {
+    const CoreInput in(files[i]);
+    facts.push_back(check_input(in, compression));
+    const exr_attr_box2i_t& d = facts.back().data;
+    const exr_attr_box2i_t& d0 = facts.front().data;
+    if (d.min.x != d0.min.x || d.min.y != d0.min.y || d.max.x != d0.max.x || d.max.y != d0.max.y)
+      throw std::runtime_error("EXR: assembling " + files[i] + ": its size differs from " + files[0] +
+                               "'s (a multi-part file shares one display window)");
+    char name[32];
+    std::snprintf(name, sizeof name, "frame%04zu", i);
+    int index = -1;
+    out.check(exr_add_part(out.ctxt, name, EXR_STORAGE_SCANLINE, &index), "add part");
+    if (facts.back().long_names) out.check(exr_set_longname_support(out.ctxt, 1), "long names");
+    in.check(exr_copy_unset_attributes(out.ctxt, index, in.core.ctxt, 0), "copy header");
+  }
+  out.check(exr_write_header(out.ctxt), "header");
+  // Pass 2: the chunks, as they are stored, part after part in increasing y.
+  std::vector<std::uint8_t> chunk;
+  for (std::size_t i = 0; i < files.size(); ++i) {
+    const CoreInput in(files[i]);
+    const InputFacts& f = facts[i];
+    for (int c = 0; c < f.chunks; ++c) {
+      const int y = f.data.min.y + c * f.lines;
+      exr_chunk_info_t info{};
+      in.check(exr_read_scanline_chunk_info(in.core.ctxt, 0, y, &info), "chunk " + std::to_string(c));
+      chunk.resize(std::size_t(info.packed_size));
+      in.check(exr_read_chunk(in.core.ctxt, 0, &info, chunk.data()), "chunk " + std::to_string(c));
+      out.check(exr_write_scanline_chunk(out.ctxt, int(i), y, chunk.data(), info.packed_size),
+                "chunk " + std::to_string(c) + " of part " + std::to_string(i));
+    }
+  }
+  const exr_result_t rv = exr_finish(&out.ctxt);
+  out.ctxt = nullptr;
+  out.check(rv, "finish");
+  return bytes;
+}
+
 void write_exr_file(const std::string& path, const std::vector<Frame>& frames, const Outputs& outputs,
                     bool multipart) {
   write_exr_bytes(path, encode_exr(frames, outputs, multipart));

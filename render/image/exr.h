@@ -59,6 +59,14 @@ class ExrBatchWriter {
   std::unique_ptr<Impl> impl_;
 };
 
+// A job's result: the single-part files `files` (each written by encode_exr, in frame order) as
+// one multi-part file with parts "frame0000", ...: every header copied as it is (plus the part's
+// name and type), every compressed chunk copied as it is stored, no decode and no re-encode;
+// OpenEXRCore writes the headers and offset tables. Decodes to the frames encode_exr(frames,
+// outputs, true) holds. Throws std::runtime_error naming the file that is not one scanline part of
+// outputs.compression, or differs in size from the first.
+std::vector<std::uint8_t> assemble_exr_files(const std::vector<std::string>& files, const Outputs& outputs);
+
 // Writes bytes encode_exr made to `path` (what write_exr_file does after encoding); throws
 // std::runtime_error naming the path.
 void write_exr_bytes(const std::string& path, const std::vector<std::uint8_t>& bytes);

@@ -1,5 +1,5 @@
-// JobManager: a FIFO of job ids, runner threads that render one frame per worker call, and
-// job.json rewritten atomically after every state change and every frame.
+// JobManager: a FIFO of job ids, runner threads that render up to kJobFramesPerCall frames per worker
+// call, and job.json rewritten atomically after every state change and every stored frame.
 #include "server/jobs/jobs.h"
 #include "server/json_text.h"
 
@@ -121,27 +121,32 @@ bool read_job_body(const Store& store, const std::string& id, JobKind* kind, std
   return false;
 }
 
-Answer<protocol::RenderReply> call_job_frame(WorkerPool& pool, JobKind kind, const std::string& body, int n,
-                                             const std::string& id, const std::string& hook, bool held,
-                                             double timeout_s, const std::function<bool()>& cancelled) {
-  // The meshes or G-buffer the job held at submit (jobs stored before tenants carry none and are not checked).
-  std::vector<std::string> holders;
-  if (held) holders = {job_holder(id)};
-  if (kind == JobKind::relight) {
-    protocol::ShadeRequest req;
-    req.rig = n;
-    req.accept = protocol::ImageEncoding::exr;
-    req.hook = hook;
-    req.holders = std::move(holders);
-    return pool.call(req, body, timeout_s, false, cancelled);
+Answer<protocol::RenderReply> call_job_frames(WorkerPool& pool, const Store& store, JobKind kind,
+                                              const std::string& body, const std::vector<int>& frames,
+                                              const std::string& id, const std::string& hook, bool held,
+                                              double timeout_s, const std::function<bool()>& cancelled) {
+  protocol::JobFramesRequest req;
+  req.relight = kind == JobKind::relight;
+  for (int n : frames) {
+    req.frames.push_back(static_cast<std::uint64_t>(n));
+    req.files.push_back(job_frame_path(store, id, n));
   }
-  protocol::RenderRequest req;
-  req.frame = n;
-  req.accept = protocol::ImageEncoding::exr;
+  req.tmp_dir = store.tmp_dir();
   req.cache_key = id;
   req.hook = hook;
-  req.holders = std::move(holders);
-  return pool.call(req, body, timeout_s, false, cancelled);
+  // The meshes or G-buffer the job held at submit (jobs stored before tenants carry none and are not checked).
+  if (held) req.holders = {job_holder(id)};
+  return pool.call(req, body, timeout_s * static_cast<double>(std::max<std::size_t>(1, frames.size())), false,
+                   cancelled);
+}
+
+int FrameWatch::poll() {
+  int fresh = 0;
+  while (next_ < static_cast<int>(files_.size()) && file_exists(files_[static_cast<std::size_t>(next_)])) {
+    ++next_;
+    ++fresh;
+  }
+  return fresh;
 }
 
 JobManager::JobManager(Store& store, WorkerPool& pool, Metrics& metrics, JobOptions options)
@@ -467,7 +472,8 @@ void JobManager::run_job(const std::string& id) {
         err = {{"error", refused ? refused->error : "internal_error"}, {"message", refused ? refused->message : ""}};
         break;
       case CallError::timeout:
-        err = {{"error", "render_timeout"}, {"message", "a frame ran past --render-timeout-s"}};
+        err = {{"error", "render_timeout"},
+               {"message", "a worker call of frames ran past --render-timeout-s per frame"}};
         break;
       case CallError::crashed:
         err = {{"error", "worker_crashed"}, {"message", "the worker rendering a frame crashed"}};
@@ -482,23 +488,44 @@ void JobManager::run_job(const std::string& id) {
     finish(JobState::failed, err);
   };
 
-  for (int n = 0; n < snapshot.frames_total; ++n) {
+  // Frames not stored yet, kJobFramesPerCall to a worker call; the worker stores each as it is
+  // encoded, and the cancel check below counts them as they appear.
+  for (int n = 0; n < snapshot.frames_total;) {
     if (cancel_requested()) return finish(JobState::cancelled, nullptr);
     if (stopping_) return finish(JobState::queued, nullptr);
-    if (file_exists(frame_path(id, n))) continue;
-    const auto a = call_job_frame(pool_, kind, scene, n, id, snapshot.hook, !snapshot.tenant.empty(),
-                                  options_.frame_timeout_s, cancelled);
+    std::vector<int> todo;
+    for (; n < snapshot.frames_total && static_cast<int>(todo.size()) < kJobFramesPerCall; ++n)
+      if (!file_exists(frame_path(id, n))) todo.push_back(n);
+    if (todo.empty()) continue;
+    std::vector<std::string> files;
+    for (int f : todo) files.push_back(frame_path(id, f));
+    FrameWatch watch(files);
+    auto count_stored = [&] {
+      const int fresh = watch.poll();
+      if (fresh == 0) return 0;
+      std::lock_guard<std::mutex> lock(mu_);
+      JobRecord& r = jobs_[id];
+      r.frames_done = std::min(r.frames_total, r.frames_done + fresh);
+      persist(r);
+      return fresh;
+    };
+    // Progress while the call runs. At a stop the call goes on (its frames are stored and kept for
+    // the restart) until stop()'s deadline, when `cancelled` kills it.
+    auto poll = [&] {
+      count_stored();
+      return cancelled();
+    };
+    const auto a = call_job_frames(pool_, store_, kind, scene, todo, id, snapshot.hook, !snapshot.tenant.empty(),
+                                   options_.frame_timeout_s, poll);
+    count_stored();
     if (!a.ok()) return fail_from(a.error, a.refused);
-    try {
-      write_file_atomic(frame_path(id, n), a.payload, store_.tmp_dir());
-    } catch (const std::exception& e) {
-      log_line(std::string("job ") + id + ": " + e.what());
-      return finish(JobState::failed, {{"error", "internal_error"}, {"message", "the frame could not be stored"}});
+    if (watch.stored() != static_cast<int>(todo.size())) {
+      log_line("job " + id + ": the worker answered before storing every frame");
+      return finish(JobState::failed, {{"error", "internal_error"}, {"message", "a frame could not be stored"}});
     }
-    metrics_.add_rendered(1, a.reply.triangles, a.reply.pixels);
+    metrics_.add_rendered(todo.size(), a.reply.triangles, a.reply.pixels);
     std::lock_guard<std::mutex> lock(mu_);
     JobRecord& r = jobs_[id];
-    r.frames_done = std::min(r.frames_total, r.frames_done + 1);
     for (const auto& [phase, ms] : a.reply.timings) r.timings[phase] += ms;
     persist(r);
   }

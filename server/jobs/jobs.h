@@ -1,9 +1,11 @@
 // Background batch jobs (POST /v1/jobs): the Jobs interface the API talks to, and JobManager, the
 // one-machine implementation (the default): persisted under store/jobs/<id>/ (job.json, scene.json or
 // relight.json, frames/<n>.exr, result.exr; every file written to a temp name and renamed). Frames
-// (cameras of a scene, or rigs of a relight body) render one
-// worker call each, so progress is visible, a cancel stops between or inside frames, and after a
-// restart (even kill -9) finished frames are kept and unfinished jobs run again from where they were.
+// (cameras of a scene, or rigs of a relight body) render kJobFramesPerCall to a worker call, which
+// stores each frame as soon as it is encoded (a scene's through the pipeline: frame i encodes while
+// i + 1 renders), so progress is visible, a cancel kills the call inside a frame, and after a restart
+// (even kill -9) stored frames are kept and unfinished jobs run again from where they were. The
+// result is assembled by copying the frames' compressed chunks (assemble_exr_files).
 // The other implementation, RedisJobs (redis_jobs.h, --queue), spreads jobs over every replica.
 #pragma once
 #include <atomic>
@@ -68,11 +70,30 @@ bool valid_job_id(const std::string& id);  // job-<32 lower-case hex>
 std::string job_body_path(const Store& store, const std::string& id, JobKind kind);
 // Reads the body and its kind (from which of the two files is there); false when neither is.
 bool read_job_body(const Store& store, const std::string& id, JobKind* kind, std::string* body);
-// Renders frame `n` of a job on a worker (a camera, or a rig): the encoded single-part EXR. A job
-// submitted by a tenant (`held`) names only what job_holder(id) holds.
-Answer<protocol::RenderReply> call_job_frame(WorkerPool& pool, JobKind kind, const std::string& body, int n,
-                                             const std::string& id, const std::string& hook, bool held,
-                                             double timeout_s, const std::function<bool()>& cancelled);
+// Frames a job renders in one worker call (job_frames): enough for the pipeline to overlap encode
+// and render and to spread the scene's parse, few enough that a stop or a restart loses little.
+constexpr int kJobFramesPerCall = 8;
+
+// Renders frames `frames` of a job (cameras, or rigs) in one worker call (protocol::JobFramesRequest),
+// the worker storing each at job_frame_path as soon as it is encoded. A job submitted by a tenant
+// (`held`) names only what job_holder(id) holds. The call may take frames.size() x `timeout_s`
+// (--render-timeout-s is a frame's). `cancelled` is polled every 50 ms while it runs (and kills it).
+Answer<protocol::RenderReply> call_job_frames(WorkerPool& pool, const Store& store, JobKind kind,
+                                              const std::string& body, const std::vector<int>& frames,
+                                              const std::string& id, const std::string& hook, bool held,
+                                              double timeout_s, const std::function<bool()>& cancelled);
+
+// Counts the files of a job_frames call as they appear (the worker stores them in order).
+class FrameWatch {
+ public:
+  explicit FrameWatch(std::vector<std::string> files) : files_(std::move(files)) {}
+  int poll();  // frames stored since the last poll
+  int stored() const { return next_; }
+
+ private:
+  std::vector<std::string> files_;
+  int next_ = 0;
+};
 
 // What the API needs from a job queue. get/list/cancel/submit may throw JobsUnavailable.
 class Jobs {
@@ -81,7 +102,7 @@ class Jobs {
   virtual void recover() = 0;  // picks up what a previous run left (one-machine: store/jobs)
   virtual void start() = 0;    // starts the runner threads
   virtual void begin_stop() = 0;  // stops taking new frames (returns at once)
-  // begin_stop(), then waits: a frame in flight may finish until `deadline`, then its worker is killed.
+  // begin_stop(), then waits: a worker call in flight (its frames) may finish until `deadline`, then its worker is killed.
   virtual void stop(Clock::time_point deadline) = 0;
 
   struct Submitted {

@@ -1,6 +1,6 @@
 // RedisJobs: the API side (submit, get, list, cancel through RedisJobQueue) and the runner threads
-// (QueueRunner: take a task, render its frames with the worker pool, rename them into the store,
-// then acknowledge; renew the lease and watch for a cancel while a frame renders).
+// (QueueRunner: take a task, render its frames in one worker call that renames each into the
+// store as it is encoded, then acknowledge; renew the lease and watch for a cancel meanwhile).
 #include "server/jobs/redis_jobs.h"
 
 #include <algorithm>
@@ -46,7 +46,8 @@ Failure failure_of(CallError error, const std::optional<protocol::ErrorReply>& r
         return {refused->error.empty() ? "internal_error" : refused->error, refused->message,
                 refused->status < 500};
       return {"internal_error", "the worker gave no answer", false};
-    case CallError::timeout: return {"render_timeout", "a frame ran past --render-timeout-s", false};
+    case CallError::timeout:
+      return {"render_timeout", "a worker call of frames ran past --render-timeout-s per frame", false};
     case CallError::crashed: return {"worker_crashed", "the worker rendering a frame crashed", false};
     case CallError::oom: return {"worker_out_of_memory", "the worker ran out of memory", false};
     case CallError::protocol: return {"worker_protocol_error", "the worker sent a malformed answer", false};
@@ -359,18 +360,30 @@ void RedisJobs::run_frames(QueueRunner& q, const QueueTask& task, const QueueRun
     return abandoned || hard_stop_.load();
   };
   json timings = json::object();
+  // The task's frames not stored yet (a runner that died before acknowledging may have stored
+  // some), in one worker call that stores each as it is encoded.
+  std::vector<int> todo;
+  std::vector<std::string> files;
   for (int n = task.first; n < task.first + task.count; ++n) {
     const std::string path = frame_path(task.job, n);
-    if (file_exists(path)) {  // stored by a runner that died before acknowledging
+    if (file_exists(path)) {
       ++frames_reused_;
       continue;
     }
+    todo.push_back(n);
+    files.push_back(path);
+  }
+  if (!todo.empty()) {
     if (stopping_) {
       q.release(task);
       return;
     }
-    const auto a = call_job_frame(pool_, cache.kind, cache.scene, n, task.job, b.hook, !b.tenant.empty(),
-                                  options_.frame_timeout_s, cancelled);
+    // At a stop the call goes on until stop()'s deadline (hard_stop_); frames it stored are kept
+    // for whoever takes the task next.
+    const auto a = call_job_frames(pool_, store_, cache.kind, cache.scene, todo, task.job, b.hook, !b.tenant.empty(),
+                                   options_.frame_timeout_s, cancelled);
+    FrameWatch watch(files);
+    watch.poll();
     if (abandoned) {
       q.release(task);  // the job is finished: release() drops the entry
       return;
@@ -384,14 +397,12 @@ void RedisJobs::run_frames(QueueRunner& q, const QueueTask& task, const QueueRun
       if (q.failed(task, f.code, f.message, f.permanent)) job_finished(task.job, "failed");
       return;
     }
-    try {
-      write_file_atomic(path, a.payload, store_.tmp_dir());
-    } catch (const std::exception& e) {
-      log_line("job " + task.job + ": " + e.what());
-      if (q.failed(task, "internal_error", "the frame could not be stored", false)) job_finished(task.job, "failed");
+    if (watch.stored() != static_cast<int>(todo.size())) {
+      log_line("job " + task.job + ": the worker answered before storing every frame");
+      if (q.failed(task, "internal_error", "a frame could not be stored", false)) job_finished(task.job, "failed");
       return;
     }
-    metrics_.add_rendered(1, a.reply.triangles, a.reply.pixels);
+    metrics_.add_rendered(todo.size(), a.reply.triangles, a.reply.pixels);
     for (const auto& [phase, ms] : a.reply.timings) timings[phase] = timings.value(phase, 0.0) + ms;
   }
   // Every frame of the task is in the store: count and acknowledge. Redis may be down now; the

@@ -73,6 +73,16 @@ class Fields {
     if (!v.is_array()) malformed(child(key), "must be an array");
     return v;
   }
+  std::vector<std::uint64_t> u64s(const char* key) const {
+    std::vector<std::uint64_t> out;
+    const json& a = array(key);
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      if (!a[i].is_number_unsigned() && !(a[i].is_number_integer() && a[i].get<std::int64_t>() >= 0))
+        malformed(child(key) + "/" + std::to_string(i), "must be an unsigned integer");
+      out.push_back(a[i].get<std::uint64_t>());
+    }
+    return out;
+  }
   std::vector<std::string> strings(const char* key) const {
     std::vector<std::string> out;
     const json& a = array(key);
@@ -183,13 +193,14 @@ const char* op_name(Op op) {
     case Op::preview: return "preview";
     case Op::drake_render: return "drake_render";
     case Op::texture_import: return "texture_import";
+    case Op::job_frames: return "job_frames";
   }
   return "?";
 }
 
 bool op_from_name(std::string_view name, Op* out) {
   for (Op op : {Op::init, Op::mesh_import, Op::scene_check, Op::render, Op::assemble, Op::gbuffer_import, Op::shade,
-                Op::preview, Op::drake_render, Op::texture_import})
+                Op::preview, Op::drake_render, Op::texture_import, Op::job_frames})
     if (name == op_name(op)) {
       *out = op;
       return true;
@@ -433,6 +444,30 @@ bool from_json(const json& j, ShadeRequest& out, std::string& why) {
     r.hook = f.str("hook");
     r.holders = f.strings("holders");
     r.rig = f.i64("rig");
+    out = std::move(r);
+  });
+}
+
+// --- job_frames ------------------------------------------------------------------------------------
+
+json to_json(const JobFramesRequest& r) {
+  return {{"relight", r.relight}, {"frames", r.frames},       {"files", r.files}, {"tmp_dir", r.tmp_dir},
+          {"cache_key", r.cache_key}, {"hook", r.hook}, {"holders", r.holders}};
+}
+bool from_json(const json& j, JobFramesRequest& out, std::string& why) {
+  return guarded(why, [&] {
+    const Fields f(j, "");
+    JobFramesRequest r;
+    r.relight = f.boolean("relight");
+    r.frames = f.u64s("frames");
+    r.files = f.strings("files");
+    if (r.files.size() != r.frames.size()) malformed("/files", "must name one file per frame");
+    for (std::size_t i = 1; i < r.frames.size(); ++i)
+      if (r.frames[i] <= r.frames[i - 1]) malformed("/frames/" + std::to_string(i), "must be increasing");
+    r.tmp_dir = f.str("tmp_dir");
+    r.cache_key = f.str("cache_key");
+    r.hook = f.str("hook");
+    r.holders = f.strings("holders");
     out = std::move(r);
   });
 }

@@ -24,7 +24,7 @@ using json = nlohmann::json;
 
 // The worker's operations; the request header's "op" is op_name(op).
 enum class Op { init, mesh_import, scene_check, render, assemble, gbuffer_import, shade, preview, drake_render,
-                texture_import };
+                texture_import, job_frames };
 const char* op_name(Op op);
 bool op_from_name(std::string_view name, Op* out);
 
@@ -127,6 +127,24 @@ struct RenderRequest {
   std::int64_t camera = -1;        // glTF: only the file's camera n (node order); -1: all, as a batch
 };
 
+// --- job_frames: payload = a job's body; reply as for render, with an empty payload ---------------
+// Renders frames `frames` of the body (cameras of a scene, or rigs of a /v1/shade body) in one call,
+// a scene's through the pipeline of render/batch_exr.h (frame i encodes while i + 1 renders), and
+// stores each frame's single-part EXR at files[k] (written in tmp_dir, then renamed) as soon as it
+// is encoded, in the order of `frames`: the server watches the files appear for progress and
+// cancels by killing the call. The "slow:N" test hook delays every frame by N ms.
+struct JobFramesRequest {
+  static constexpr Op op = Op::job_frames;
+  using Reply = RenderReply;
+  bool relight = false;              // the body is a /v1/shade body (a relight job)
+  std::vector<std::uint64_t> frames;  // camera (or rig) indices, increasing, no repeats
+  std::vector<std::string> files;     // one path per frame
+  std::string tmp_dir;                // where each file is written before its rename (the store's tmp)
+  std::string cache_key;              // the job's id: the parsed scene is kept for its next call
+  std::string hook;
+  std::vector<std::string> holders;   // see SceneCheckRequest
+};
+
 // --- assemble: a job's frame files -> one multi-part EXR (reply payload) -------------------------
 struct AssembleReply {};
 struct AssembleRequest {
@@ -204,6 +222,7 @@ json to_json(const SceneCheckRequest& r);
 json to_json(const SceneCheckReply& r);
 json to_json(const RenderRequest& r);
 json to_json(const RenderReply& r);
+json to_json(const JobFramesRequest& r);
 json to_json(const AssembleRequest& r);
 json to_json(const AssembleReply& r);
 json to_json(const GbufferImportRequest& r);
@@ -224,6 +243,7 @@ bool from_json(const json& j, SceneCheckRequest& out, std::string& why);
 bool from_json(const json& j, SceneCheckReply& out, std::string& why);
 bool from_json(const json& j, RenderRequest& out, std::string& why);
 bool from_json(const json& j, RenderReply& out, std::string& why);
+bool from_json(const json& j, JobFramesRequest& out, std::string& why);
 bool from_json(const json& j, AssembleRequest& out, std::string& why);
 bool from_json(const json& j, AssembleReply& out, std::string& why);
 bool from_json(const json& j, GbufferImportRequest& out, std::string& why);

@@ -456,13 +456,9 @@ std::vector<Frame> read_own_exr(const std::string& path) {
   return decode_exr(to_bytes(bytes), ExrReadPolicy{});
 }
 
+// The frames' compressed chunks copied into one multi-part file (no decode, no re-encode).
 Out<proto::AssembleReply> op_assemble(Worker&, const proto::AssembleRequest& req, const std::string&) {
-  std::vector<Frame> frames;
-  for (const std::string& f : req.files) {
-    auto part = read_own_exr(f);
-    for (auto& p : part) frames.push_back(std::move(p));
-  }
-  return {{}, to_string(encode_exr(frames, req.outputs, true))};
+  return {{}, to_string(assemble_exr_files(req.files, req.outputs))};
 }
 
 Out<proto::PreviewReply> op_preview(Worker&, const proto::PreviewRequest& req, const std::string&) {
@@ -657,6 +653,99 @@ Out<proto::RenderReply> op_shade(Worker& w, const proto::ShadeRequest& req, cons
   return out;
 }
 
+// The "slow:MS" hook of a job_frames call delays each frame by MS (a job's frames then take known
+// time, as they did when every frame was its own call); other hooks run once, first.
+int job_hook(Worker& w, const std::string& hook) {
+  if (w.test_hooks && hook.rfind("slow:", 0) == 0) return std::clamp(std::atoi(hook.c_str() + 5), 0, 600000);
+  run_hook(w, hook);
+  return 0;
+}
+
+void store_job_frame(const proto::JobFramesRequest& req, std::size_t k, const std::vector<std::uint8_t>& exr,
+                     int slow_ms) {
+  if (slow_ms > 0) std::this_thread::sleep_for(std::chrono::milliseconds(slow_ms));
+  write_file_atomic(req.files.at(k), std::string_view(reinterpret_cast<const char*>(exr.data()), exr.size()),
+                    req.tmp_dir);
+}
+
+// A relight job's rigs: shaded in one relight() (the G-buffer goes to the device once), then each
+// encoded and stored in turn.
+Out<proto::RenderReply> job_rigs(Worker& w, const proto::JobFramesRequest& req, const std::string& payload) {
+  const auto t0 = std::chrono::steady_clock::now();
+  ParsedRelight p = parse_relight_body(w, payload, req.holders);
+  RelightRequest& rr = p.request;
+  std::vector<RelightRig> some;
+  for (const std::uint64_t n : req.frames) {
+    if (n >= rr.rigs.size()) throw Failure{404, "not_found", "no such rig", ""};
+    some.push_back(std::move(rr.rigs[static_cast<std::size_t>(n)]));  // `frames` has no repeats
+  }
+  rr.rigs = std::move(some);
+  rr.batch = false;
+  const int slow_ms = job_hook(w, req.hook);
+  const auto t1 = std::chrono::steady_clock::now();
+  PhaseTimes times;
+  std::vector<Frame> shaded = relight(*w.renderer, rr, *p.gbuffer, p.facts, &times);
+  const auto t2 = std::chrono::steady_clock::now();
+  const Outputs& outputs = rr.rigs.at(0).scene.outputs;
+  double encode_ms = 0;
+  for (std::size_t k = 0; k < shaded.size(); ++k) {
+    const auto a = std::chrono::steady_clock::now();
+    std::vector<Frame> one;
+    one.push_back(std::move(shaded[k]));
+    const std::vector<std::uint8_t> exr = encode_exr(one, outputs, false);
+    encode_ms += Ms(std::chrono::steady_clock::now() - a).count();
+    store_job_frame(req, k, exr, slow_ms);
+    shaded[k] = std::move(one[0]);
+  }
+  Out<proto::RenderReply> out;
+  auto& r = out.reply;
+  r.timings = {{"parse", Ms(t1 - t0).count()}, {"encode", encode_ms}};
+  for (const auto& [phase, ms] : times) r.timings[phase] += ms;
+  if (!times.count("shade")) r.timings["shade"] = Ms(t2 - t1).count();
+  r.frames = shaded.size();
+  r.pixels = std::uint64_t(p.gbuffer->width) * std::uint64_t(p.gbuffer->height) * shaded.size();
+  r.backend = w.renderer->backend_name();
+  r.device = w.renderer->device_name();
+  r.gbuffer_cache = p.hit ? "hit" : "miss";
+  w.renderer->recycle(std::move(shaded), frame_pool_bytes(w));
+  return out;
+}
+
+// A job's frames (protocol::JobFramesRequest): a scene's cameras through the pipeline, each frame
+// stored by rename as soon as it is encoded while the next one renders.
+Out<proto::RenderReply> op_job_frames(Worker& w, const proto::JobFramesRequest& req, const std::string& payload) {
+  if (req.frames.empty()) throw Failure{500, "internal_error", "a job_frames call without frames", ""};
+  if (req.relight) return job_rigs(w, req, payload);
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto scene = load_scene(w, payload, req.cache_key, req.holders);
+  Scene some = *scene;
+  some.cameras.clear();
+  for (const std::uint64_t n : req.frames) {
+    if (n >= scene->cameras.size()) throw Failure{404, "not_found", "no such frame", ""};
+    some.cameras.push_back(scene->cameras[static_cast<std::size_t>(n)]);
+  }
+  some.batch = false;
+  const int slow_ms = job_hook(w, req.hook);
+  const auto t1 = std::chrono::steady_clock::now();
+  PhaseTimes times;
+  BatchExrOptions bo;
+  bo.recycle_bytes = frame_pool_bytes(w);
+  const BatchExrResult b = render_frames_exr(
+      *w.renderer, some,
+      [&](std::size_t k, const std::vector<std::uint8_t>& exr) { store_job_frame(req, k, exr, slow_ms); }, bo, &times);
+  Out<proto::RenderReply> out;
+  auto& r = out.reply;
+  r.timings["parse"] = Ms(t1 - t0).count();
+  for (const auto& [phase, ms] : times) r.timings[phase] = ms;
+  r.timings["encode"] = b.encode_ms;  // the encoder thread's time (with the stores), beside the render
+  r.frames = b.frames;
+  r.triangles = scene_triangles(some) * b.frames;
+  r.pixels = std::uint64_t(some.width) * std::uint64_t(some.height) * b.frames;
+  r.backend = w.renderer->backend_name();
+  r.device = w.renderer->device_name();
+  return out;
+}
+
 Out<proto::DrakeRenderReply> op_drake_render(Worker& w, const proto::DrakeRenderRequest& req,
                                              const std::string& payload) {
   run_hook(w, req.hook);
@@ -718,6 +807,7 @@ WireMessage dispatch(Worker& w, const WireMessage& req, bool* restart) {
       case proto::Op::shade: return serve<proto::ShadeRequest>(w, req, op_shade);
       case proto::Op::drake_render: return serve<proto::DrakeRenderRequest>(w, req, op_drake_render);
       case proto::Op::texture_import: return serve<proto::TextureImportRequest>(w, req, op_texture_import);
+      case proto::Op::job_frames: return serve<proto::JobFramesRequest>(w, req, op_job_frames);
       case proto::Op::init: break;  // only the first message
     }
     return error_reply(500, "internal_error", "unexpected worker operation");

@@ -254,6 +254,14 @@ new=$(comm -13 <(echo "$seed") <(echo "$live"))
 if [ "$backend" = opencl ]; then
   [ -z "$new" ] || die "kernels compiled at run time despite the baked cache: $(echo "$new" | tr '\n' ' ')"
   log "backend opencl: $(echo "$seed" | wc -l) cached programs baked into the image, none compiled at run time"
+  # clshade's program-binary cache (on by default in the image): a file written at run time is a
+  # program that was built from source because its seeded binary did not match.
+  list_bins() { timeout 30 "${PM[@]}" exec "$CTR" sh -c "ls '$1' 2>/dev/null | sort"; }
+  seed_bins=$(list_bins /opt/clshade/cl-binaries)
+  [ -n "$seed_bins" ] || die "the image's program-binary cache (/opt/clshade/cl-binaries) is empty"
+  new_bins=$(comm -13 <(echo "$seed_bins") <(echo "$(list_bins /var/cache/clshade/cl-binaries)"))
+  [ -z "$new_bins" ] || die "programs built from source despite the baked binary cache: $(echo "$new_bins" | tr '\n' ' ')"
+  log "backend opencl: $(echo "$seed_bins" | wc -l) program binaries baked into the image, none rebuilt at run time"
 else
   log "note: backend '$backend' (not opencl): kernel-cache check skipped"
 fi

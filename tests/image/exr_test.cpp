@@ -9,6 +9,7 @@
 #include <iterator>
 
 #include <ImfChannelList.h>
+#include <ImfCheckFile.h>
 #include <ImfFrameBuffer.h>
 #include <ImfHeader.h>
 #include <ImfMatrixAttribute.h>
@@ -30,6 +31,8 @@
 #include <random>
 #include <set>
 #include <string>
+
+#include <unistd.h>
 
 #include <glm/gtc/matrix_transform.hpp>
 
@@ -373,6 +376,81 @@ TEST(ExrBatchWriter, SameBytesAsEncodeExr) {
       EXPECT_TRUE(single.finish() == encode_exr({frames[0]}, o, false));
     }
   }
+}
+
+// A job's result (assemble_exr_files): the frames' single-part files, chunks copied as they are
+// stored, decode to the very frames the multi-part encode_exr of them holds, every plane bit for
+// bit, for every compression; ZIP/ZIPS (OpenEXRCore writes both) are even the same bytes. The file
+// passes OpenEXR's own checker (checkOpenEXRFile, what exrcheck runs, with its Core checks on).
+void expect_same_frames(const std::vector<Frame>& a, const std::vector<Frame>& b) {
+  ASSERT_EQ(a.size(), b.size());
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    SCOPED_TRACE("frame " + std::to_string(i));
+    EXPECT_EQ(a[i].width, b[i].width);
+    EXPECT_EQ(a[i].height, b[i].height);
+    EXPECT_TRUE(bits_equal(a[i].rgba, b[i].rgba));
+    EXPECT_TRUE(bits_equal(a[i].z, b[i].z));
+    EXPECT_TRUE(bits_equal(a[i].normal, b[i].normal));
+    EXPECT_TRUE(bits_equal(a[i].position, b[i].position));
+    EXPECT_TRUE(bits_equal(a[i].albedo, b[i].albedo));
+    EXPECT_EQ(a[i].id, b[i].id);
+    EXPECT_EQ(a[i].attributes, b[i].attributes);
+    EXPECT_TRUE(a[i].world_to_camera == b[i].world_to_camera);
+    EXPECT_TRUE(a[i].world_to_ndc == b[i].world_to_ndc);
+  }
+}
+
+TEST(ExrAssemble, CopiedChunksDecodeToTheFramesForEveryCompression) {
+  const std::string dir = out_dir() + "/assemble_" + std::to_string(::getpid());
+  std::filesystem::create_directories(dir);
+  for (const std::string& name : exr_compression_names()) {
+    for (PixelType pt : {PixelType::half, PixelType::float32}) {
+      SCOPED_TRACE(name + (pt == PixelType::half ? " half" : " float"));
+      const Outputs o = with(kAllFloat, pt, name);
+      std::vector<Frame> frames;
+      std::vector<std::string> files;
+      for (unsigned i = 0; i < 3; ++i) {
+        // 37 lines: ZIP's last chunk is short; lossy DWA gets smooth planes
+        frames.push_back(make_frame(23, 37, 70 + i, name != "dwaa" && name != "dwab"));
+        frames.back().attributes["rig"] = "rig " + std::to_string(i);
+        files.push_back(dir + "/" + name + std::to_string(int(pt)) + "_" + std::to_string(i) + ".exr");
+        write_exr_bytes(files.back(), encode_exr({frames.back()}, o, false));
+      }
+      const std::vector<std::uint8_t> bytes = assemble_exr_files(files, o);
+      const std::vector<std::uint8_t> want = encode_exr(frames, o, true);
+      expect_same_frames(decode_exr(bytes, {}), decode_exr(want, {}));
+      if (name == "zip" || name == "zips") EXPECT_TRUE(bytes == want);
+      const auto info = inspect_exr(bytes);
+      ASSERT_EQ(info.size(), 3u);
+      EXPECT_EQ(info[2].name, "frame0002");
+      EXPECT_EQ(info[1].compression, name);
+      EXPECT_TRUE(Imf::checkOpenEXRFile(reinterpret_cast<const char*>(bytes.data()), bytes.size(), false, false, true));
+    }
+  }
+}
+
+TEST(ExrAssemble, RefusesFilesThatAreNotOneFrameOfTheJob) {
+  const std::string dir = out_dir() + "/assemble_bad_" + std::to_string(::getpid());
+  std::filesystem::create_directories(dir);
+  const Frame f = make_frame(8, 5, 3);
+  const std::string zip = dir + "/zip.exr", piz = dir + "/piz.exr", two = dir + "/two.exr", big = dir + "/big.exr";
+  write_exr_bytes(zip, encode_exr({f}, kAllFloat, false));
+  write_exr_bytes(piz, encode_exr({f}, with(kAllFloat, PixelType::float32, "piz"), false));
+  write_exr_bytes(two, encode_exr({f, f}, kAllFloat, true));
+  write_exr_bytes(big, encode_exr({make_frame(9, 5, 4)}, kAllFloat, false));
+  auto expect_refused = [&](const std::vector<std::string>& files, const std::string& needle) {
+    try {
+      assemble_exr_files(files, kAllFloat);
+      ADD_FAILURE() << "expected an error containing \"" << needle << "\"";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+    }
+  };
+  expect_refused({zip, piz}, piz + ": compression piz, the job's is zip");
+  expect_refused({zip, two}, two + ": 2 parts, not 1");
+  expect_refused({zip, big}, big + ": its size differs");
+  expect_refused({zip, dir + "/missing.exr"}, dir + "/missing.exr");
+  EXPECT_THROW(assemble_exr_files({}, kAllFloat), std::invalid_argument);
 }
 
 TEST(ExrBatchWriter, RefusesWhatEncodeExrRefuses) {

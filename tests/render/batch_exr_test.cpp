@@ -10,6 +10,7 @@
 #include <fstream>
 #include <iterator>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <memory>
@@ -73,6 +74,23 @@ void expect_same_as_render_then_encode(Renderer& r) {
       one.cameras.resize(1);
       one.batch = false;
       EXPECT_TRUE(render_batch_exr(r, one).bytes == encode_exr(r.render(one), one.outputs, false));
+      // A job's frames: one single-part file per camera, each what encode_exr makes of that frame
+      // rendered alone (as a job rendered it when every frame was its own call).
+      std::vector<std::vector<std::uint8_t>> files(s.cameras.size());
+      std::vector<std::size_t> order;
+      const BatchExrResult each = render_frames_exr(r, s, [&](std::size_t i, const std::vector<std::uint8_t>& exr) {
+        order.push_back(i);
+        files.at(i) = exr;
+      });
+      EXPECT_EQ(each.frames, 4u);
+      EXPECT_LE(each.max_in_flight, kMaxFramesInFlight);
+      EXPECT_EQ(order, (std::vector<std::size_t>{0, 1, 2, 3}));
+      for (std::size_t i = 0; i < s.cameras.size(); ++i) {
+        Scene alone = s;
+        alone.cameras = {s.cameras[i]};
+        alone.batch = false;
+        EXPECT_TRUE(files[i] == encode_exr(r.render(alone), alone.outputs, false)) << "frame " << i;
+      }
     }
 }
 
@@ -157,6 +175,29 @@ TEST(BatchExr, EncoderErrorStopsTheRender) {
   }
   // The render stops at the first hand-over after the failure: at most the in-flight bound more.
   EXPECT_LE(r.rendered.load(), 2 + int(kMaxFramesInFlight) + 1);
+}
+
+TEST(BatchExr, FrameFilesInOrderAndASinkErrorStopsTheRender) {
+  FakeRenderer r;
+  std::vector<std::size_t> stored;
+  const BatchExrResult got = render_frames_exr(r, fake_scene(12), [&](std::size_t i, const std::vector<std::uint8_t>& exr) {
+    EXPECT_EQ(decode_exr(exr, {}).size(), 1u);
+    stored.push_back(i);
+  });
+  EXPECT_EQ(got.frames, 12u);
+  EXPECT_EQ(stored.size(), 12u);
+  EXPECT_TRUE(std::is_sorted(stored.begin(), stored.end()));
+  EXPECT_EQ(r.recycled.load(), 12);  // each frame back once it is stored
+  FakeRenderer r2;
+  try {
+    render_frames_exr(r2, fake_scene(200), [&](std::size_t i, const std::vector<std::uint8_t>&) {
+      if (i == 1) throw std::runtime_error("disk full");
+    });
+    ADD_FAILURE() << "expected runtime_error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_STREQ(e.what(), "disk full");
+  }
+  EXPECT_LE(r2.rendered.load(), 2 + int(kMaxFramesInFlight) + 1);
 }
 
 TEST(BatchExr, RenderErrorComesOutAndTheEncoderStops) {

@@ -981,8 +981,12 @@ TEST_F(HttpTest, BatchJobFromSubmitToResult) {
   EXPECT_EQ(r->get_header_value("Content-Type"), "image/x-exr");
   const auto result = decode(r->body);
   ASSERT_EQ(result.size(), 3u);
+  const std::string result_bytes = r->body;
   auto direct = post_json("/v1/render", scene);
   const auto want = decode(direct->body);
+  // Frames rendered several to a worker call, stored one by one, assembled by copying their
+  // compressed chunks: the very bytes of the batch rendered at once.
+  EXPECT_TRUE(result_bytes == direct->body) << result_bytes.size() << " vs " << direct->body.size() << " bytes";
   for (int n = 0; n < 3; ++n) {
     EXPECT_TRUE(planes_equal(result[n].rgba, want[n].rgba)) << "frame " << n;
     r = c.Get("/v1/jobs/" + id + "/frames/" + std::to_string(n));

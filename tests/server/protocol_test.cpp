@@ -35,7 +35,7 @@ std::string refusal(const json& j) {
 TEST(Protocol, OperationNamesAreUniqueAndRoundTrip) {
   std::set<std::string> names;
   for (Op op : {Op::init, Op::mesh_import, Op::scene_check, Op::render, Op::assemble, Op::gbuffer_import, Op::shade,
-                Op::preview, Op::drake_render, Op::texture_import}) {
+                Op::preview, Op::drake_render, Op::texture_import, Op::job_frames}) {
     EXPECT_TRUE(names.insert(op_name(op)).second) << op_name(op);
     Op back;
     ASSERT_TRUE(op_from_name(op_name(op), &back));
@@ -103,6 +103,31 @@ TEST(Protocol, RequestsRoundTrip) {
   EXPECT_EQ(a2.outputs.channels, assemble.outputs.channels);
   EXPECT_EQ(a2.outputs.pixel_type, PixelType::float32);
   EXPECT_EQ(a2.outputs.compression, "piz");
+
+  JobFramesRequest jf;
+  jf.relight = true;
+  jf.frames = {2, 3, 9};
+  jf.files = {"/s/2.exr", "/s/3.exr", "/s/9.exr"};
+  jf.tmp_dir = "/s/tmp";
+  jf.cache_key = "job-1";
+  jf.hook = "slow:5";
+  jf.holders = {"jobs/job-1"};
+  const JobFramesRequest jf2 = round_trip(jf);
+  EXPECT_TRUE(jf2.relight);
+  EXPECT_EQ(jf2.frames, jf.frames);
+  EXPECT_EQ(jf2.files, jf.files);
+  EXPECT_EQ(jf2.tmp_dir, jf.tmp_dir);
+  EXPECT_EQ(jf2.cache_key, jf.cache_key);
+  EXPECT_EQ(jf2.hook, jf.hook);
+  EXPECT_EQ(jf2.holders, jf.holders);
+  json bad_jf = to_json(jf);
+  bad_jf["files"].erase(0);
+  EXPECT_EQ(refusal<JobFramesRequest>(bad_jf), "/files: must name one file per frame");
+  bad_jf = to_json(jf);
+  bad_jf["frames"] = {3, 2, 9};
+  EXPECT_EQ(refusal<JobFramesRequest>(bad_jf), "/frames/1: must be increasing");
+  bad_jf["frames"] = {0, -1, 9};
+  EXPECT_EQ(refusal<JobFramesRequest>(bad_jf), "/frames/1: must be an unsigned integer");
 
   EXPECT_EQ(round_trip(MeshImportRequest{"ply", "crash"}).format, "ply");
   const ShadeRequest shade2 = round_trip(ShadeRequest{ImageEncoding::png, "", {"tenants/beta"}, 7});
