@@ -381,7 +381,8 @@ TEST(ExrBatchWriter, SameBytesAsEncodeExr) {
 // A job's result (assemble_exr_files): the frames' single-part files, chunks copied as they are
 // stored, decode to the very frames the multi-part encode_exr of them holds, every plane bit for
 // bit, for every compression; ZIP/ZIPS (OpenEXRCore writes both) are even the same bytes. The file
-// passes OpenEXR's own checker (checkOpenEXRFile, what exrcheck runs, with its Core checks on).
+// passes OpenEXR's own checker (checkOpenEXRFile, what exrcheck runs, with its Core checks on but
+// for DWA).
 void expect_same_frames(const std::vector<Frame>& a, const std::vector<Frame>& b) {
   ASSERT_EQ(a.size(), b.size());
   for (std::size_t i = 0; i < a.size(); ++i) {
@@ -419,12 +420,20 @@ TEST(ExrAssemble, CopiedChunksDecodeToTheFramesForEveryCompression) {
       const std::vector<std::uint8_t> bytes = assemble_exr_files(files, o);
       const std::vector<std::uint8_t> want = encode_exr(frames, o, true);
       expect_same_frames(decode_exr(bytes, {}), decode_exr(want, {}));
-      if (name == "zip" || name == "zips") EXPECT_TRUE(bytes == want);
+      if (name == "zip" || name == "zips") {
+        EXPECT_TRUE(bytes == want);
+        // The checker has teeth: the same file cut short is a problem.
+        EXPECT_TRUE(Imf::checkOpenEXRFile(reinterpret_cast<const char*>(bytes.data()), bytes.size() - 100, false,
+                                          false, true));
+      }
       const auto info = inspect_exr(bytes);
       ASSERT_EQ(info.size(), 3u);
       EXPECT_EQ(info[2].name, "frame0002");
       EXPECT_EQ(info[1].compression, name);
-      EXPECT_TRUE(Imf::checkOpenEXRFile(reinterpret_cast<const char*>(bytes.data()), bytes.size(), false, false, true));
+      // true means "a read threw". OpenEXR 3.1.5's Core check throws on every DWA file, also a
+      // one-channel one its own C++ writer made, so DWA is checked through the C++ paths only.
+      const bool core = name != "dwaa" && name != "dwab";
+      EXPECT_FALSE(Imf::checkOpenEXRFile(reinterpret_cast<const char*>(bytes.data()), bytes.size(), false, false, core));
     }
   }
 }
