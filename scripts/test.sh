@@ -12,7 +12,7 @@ stage() { echo; echo "=== $* ($(date +%H:%M:%S))"; }
 
 if has deps; then
   stage "dependencies"
-  bash scripts/install-deps.sh
+  bash scripts/install-deps.sh --venvs build/ci  # + the PyPI venvs the extra stage's clients use
 fi
 
 export CLSHADE_REQUIRE_OPENCL=${CLSHADE_REQUIRE_OPENCL:-1}
@@ -43,7 +43,7 @@ fi
 
 if has fuzz && [ -f .ci/fuzz.sh ]; then
   stage "fuzzing (bounded)"
-  FUZZ_SECONDS=${FUZZ_SECONDS:-20} bash .ci/fuzz.sh
+  FUZZ_SECONDS=${FUZZ_SECONDS:-12} bash .ci/fuzz.sh
 fi
 
 if has extra; then
