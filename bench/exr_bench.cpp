@@ -176,7 +176,8 @@ int main(int argc, char** argv) {
   // The PNG preview (Accept: image/png, clshade preview): the tone map and libpng's encode, one thread.
   std::printf("\nPNG preview of the frame (make_preview + encode_png, one thread)\n");
   std::printf("%-22s %9s %9s %9s\n", "colour", "map ms", "png ms", "KiB");
-  for (const auto* f : {&frame, &packed}) {
+  const clshade::Frame* const previewed[] = {&frame, &packed};
+  for (const clshade::Frame* f : previewed) {
     std::vector<double> map_ms, png_ms;
     std::size_t png_bytes = 0;
     const std::vector<clshade::Frame> one{*f};

@@ -520,8 +520,10 @@ QueueRunner::Stored QueueRunner::stored(const QueueTask& task, double ms, const 
                                 ms_text(queue_.options().lease_s)};
   if (timings.is_object())
     for (const auto& [phase, value] : timings.items()) {
-      const bool token = !phase.empty() && phase.size() <= 32 &&
-                         std::all_of(phase.begin(), phase.end(), [](char c) { return std::isalnum(static_cast<unsigned char>(c)) || c == '_'; });
+      // Phase names as kPhaseOrder spells them ("resolve+shade" included).
+      const bool token = !phase.empty() && phase.size() <= 32 && std::all_of(phase.begin(), phase.end(), [](char c) {
+        return std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '+';
+      });
       if (token && value.is_number()) {
         args.push_back(phase);
         args.push_back(std::to_string(value.get<double>()));

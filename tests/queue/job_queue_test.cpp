@@ -117,7 +117,7 @@ TEST_F(QueueTest, RunnerLifecycleCountsFramesAndAssemblesOnce) {
     EXPECT_EQ(b.frames_total, 4);
     EXPECT_EQ(b.outputs, j.outputs);
     EXPECT_EQ(q.get(j.id)->state, "running");
-    const auto s = r.stored(*t, 10.0, {{"raster", 2.0}, {"shade", 3.5}, {"bad name!", 1.0}});
+    const auto s = r.stored(*t, 10.0, {{"raster", 2.0}, {"shade", 3.5}, {"resolve+shade", 0.5}, {"bad name!", 1.0}});
     EXPECT_EQ(s.frames_done, i + 1);
     assembles += s.assemble;
     if (s.assemble) {
@@ -135,6 +135,7 @@ TEST_F(QueueTest, RunnerLifecycleCountsFramesAndAssemblesOnce) {
   EXPECT_GE(got->finished_ms, got->started_ms);
   EXPECT_DOUBLE_EQ(got->timings.value("raster", 0.0), 8.0);
   EXPECT_DOUBLE_EQ(got->timings.value("shade", 0.0), 14.0);
+  EXPECT_DOUBLE_EQ(got->timings.value("resolve+shade", 0.0), 2.0);  // the OpenCL backend's fused phase
   EXPECT_FALSE(got->timings.contains("bad name!"));
   ASSERT_EQ(got->replicas.count("test-replica"), 1u);
   EXPECT_EQ(got->replicas.at("test-replica").frames, 4);
