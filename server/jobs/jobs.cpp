@@ -156,6 +156,12 @@ JobManager::~JobManager() { stop(Clock::now()); }
 
 std::string JobManager::dir(const std::string& id) const { return job_dir(store_, id); }
 
+// A finished job this replica knows whose job.json is gone: removed (DELETE) through another replica
+// sharing the store. One stat per finished job.
+bool JobManager::removed_elsewhere(const JobRecord& r) const {
+  return job_state_final(r.state) && !cancel_.count(r.id) && !file_exists(dir(r.id) + "/job.json");
+}
+
 std::vector<Metrics::Gauge> JobManager::gauges() const {
   return {{"clshade_jobs_queued", "Jobs waiting to run.", double(queued())},
           {"clshade_jobs_running", "Jobs running now.", double(running())}};
@@ -206,20 +212,16 @@ bool JobManager::read_record(const std::string& id, JobRecord* out) const {
   }
 }
 
-// Store references (STORE/refs/jobs/<id>/) that nobody will release: a job that ended while its
-// replica died before release_all, or a submission whose replica died after writing the references
-// and before the job existed. A folder without a job is left alone for 10 minutes, since another
-// replica sharing the store may be submitting that job right now (it writes the references first).
-static void sweep_job_refs(Store& store, const std::map<std::string, JobState>& states) {
+// (Declared in jobs.h.) The ids are collected first: release_all removes folders of this listing.
+void sweep_job_refs(Store& store, const std::function<std::optional<JobState>(const std::string& id)>& state_of) {
   std::error_code ec;
-  std::vector<std::string> lingering_ids;  // collected first: release_all removes folders of this listing
+  std::vector<std::string> lingering_ids;
   for (const auto& e : fs::directory_iterator(fs::path(store.root()) / "refs" / "jobs", ec)) {
     const std::string id = e.path().filename().string();
     if (!valid_job_id(id)) continue;
-    const auto it = states.find(id);
     bool lingering = false;
-    if (it != states.end()) {
-      lingering = it->second != JobState::queued;  // recover() queued every unfinished job again
+    if (const std::optional<JobState> state = state_of(id)) {
+      lingering = job_state_final(*state);
     } else {
       std::error_code mec;
       const auto mtime = fs::last_write_time(e.path(), mec);
@@ -274,7 +276,12 @@ void JobManager::recover() {
     if (!jobs_.empty())
       log_line("recovered " + std::to_string(jobs_.size()) + " jobs, " + std::to_string(requeued) + " queued again");
   }
-  sweep_job_refs(store_, states);
+  // recover() queued every unfinished job again, so "queued" is the only state that keeps them.
+  sweep_job_refs(store_, [&](const std::string& id) -> std::optional<JobState> {
+    const auto it = states.find(id);
+    if (it == states.end()) return std::nullopt;
+    return it->second;
+  });
 }
 
 
@@ -334,7 +341,11 @@ std::optional<JobRecord> JobManager::get(const std::string& id) {
   {
     std::lock_guard<std::mutex> lock(mu_);
     const auto it = jobs_.find(id);
-    if (it != jobs_.end()) return it->second;
+    if (it != jobs_.end()) {
+      if (!removed_elsewhere(it->second)) return it->second;
+      jobs_.erase(it);
+      return std::nullopt;
+    }
   }
   // Not ours: another replica sharing this store may run it; its job.json (written by temp name +
   // rename) is that replica's last persisted state.
@@ -348,9 +359,14 @@ std::vector<JobRecord> JobManager::list() {
   std::set<std::string> known;
   {
     std::lock_guard<std::mutex> lock(mu_);
-    for (const auto& [id, r] : jobs_) {
-      out.push_back(r);
-      known.insert(id);
+    for (auto it = jobs_.begin(); it != jobs_.end();) {
+      if (removed_elsewhere(it->second)) {
+        it = jobs_.erase(it);
+        continue;
+      }
+      out.push_back(it->second);
+      known.insert(it->first);
+      ++it;
     }
   }
   std::error_code ec;
@@ -381,6 +397,24 @@ std::optional<JobRecord> JobManager::cancel(const std::string& id) {
     cancel_[id] = true;  // the runner kills its worker call and marks the job cancelled
   }
   return r;
+}
+
+Jobs::Removed JobManager::remove(const std::string& id) {
+  std::lock_guard<std::mutex> lock(mu_);  // held across the rename: list() never sees it half gone
+  const auto it = jobs_.find(id);
+  const bool known = it != jobs_.end();
+  if (known) {
+    // A runner still winding a cancelled job down (cancel_ holds it) may write its record once more.
+    if (!job_state_final(it->second.state) || cancel_.count(id)) return Removed::unfinished;
+  } else {
+    JobRecord r;  // another replica sharing the store ran it
+    if (!read_record(id, &r)) return Removed::missing;
+    if (!job_state_final(r.state)) return Removed::unfinished;
+  }
+  const bool had = store_.remove_tree(dir(id));
+  if (known) jobs_.erase(it);
+  store_.release_all(job_holder(id));  // released when it ended; again in case that was interrupted
+  return had || known ? Removed::removed : Removed::missing;
 }
 
 int JobManager::queued() const {
