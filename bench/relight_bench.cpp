@@ -5,7 +5,12 @@
 //   relight  deserialize_gbuffer of the store's form (what a worker does on a cache miss; a hit
 //            skips it), relight() on the same renderer (G-buffer upload, shade_gbuffer, readback),
 //            then encode_exr
+//   resident relight() of the same keyed G-buffer again with nothing in between (a relight job's next
+//            rig on the same worker: the G-buffer is still on the device, no upload), then encode_exr
 //   rigs     relight() of N rigs (different light intensities) in one call, and their multi-part EXR
+// Every ratio is printed twice: whole calls (encode included, the same bytes on both sides) and the
+// backend's work alone (render vs load + relight), since the encode is common to both and bounds the
+// whole-call ratio from below.
 #include <time.h>
 
 #include <algorithm>
@@ -17,6 +22,7 @@
 #include <map>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "render/cl/cl_renderer.h"
@@ -30,8 +36,19 @@ namespace clshade::bench {
 namespace {
 
 using Clock = std::chrono::steady_clock;
+// Frames handed back after each encode, as a worker does (frame_pool_bytes: 1 GiB without a memory
+// limit), so that neither path pays for fresh frame memory on every call.
+constexpr std::size_t kPoolBytes = std::size_t(1) << 30;
 
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+// CPU time of the whole process (every PoCL and encoder thread), ms: on a shared machine the
+// comparable figure where wall time is not.
+double cpu_ms() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return double(t.tv_sec) * 1e3 + double(t.tv_nsec) * 1e-6;
+}
 
 double median(std::vector<double> v) {
   if (v.empty()) return 0;
@@ -78,7 +95,7 @@ RelightRequest relight_request(const Scene& scene, int rigs) {
 }
 
 int run(int argc, char** argv) {
-  std::string scene_name = "bunny";
+  std::string scene_name = "armadillo346k";
   int calls = 9, rigs = 64;
   PixelType pixel_type = PixelType::half;
   for (int i = 1; i < argc; ++i) {
@@ -90,7 +107,7 @@ int run(int argc, char** argv) {
     else if (a == "--float") pixel_type = PixelType::float32;
     else {
       std::printf("usage: relight_bench [--scene NAME] [--calls N] [--rigs N] [--float]\n"
-                  "  NAME: a scene of render/scenarios (default bunny: 1920x1080, 4 mixed lights)\n");
+                  "  NAME: a scene of render/scenarios (default armadillo346k: 1920x1080, 4 mixed lights)\n");
       return a == "--help" ? 0 : 2;
     }
   }
@@ -117,6 +134,8 @@ int run(int argc, char** argv) {
   scene.outputs.pixel_type = pixel_type;
   const RelightRequest one = relight_request(scene, 1);
   const RelightRequest many = relight_request(scene, rigs);
+  GBuffer keyed = g0;
+  keyed.key = "relight_bench";
 
   // Warm-up of both paths (buffers grown, kernels compiled for these sizes).
   cl->render(scene);
@@ -127,14 +146,18 @@ int run(int argc, char** argv) {
   Samples s;
   for (int c = 0; c < calls; ++c) {
     // Direct render, as POST /v1/render does after parsing.
+    double c0 = cpu_ms();
     auto t0 = Clock::now();
     PhaseTimes dt;
-    const std::vector<Frame> direct = cl->render(scene, &dt);
+    std::vector<Frame> direct = cl->render(scene, &dt);
     s.add("direct.render", ms_since(t0));
     auto t1 = Clock::now();
     const auto dbytes = encode_exr(direct, scene.outputs, false);
     s.add("direct.encode", ms_since(t1));
+    cl->recycle(std::move(direct), kPoolBytes);  // as the worker does after encoding
     s.add("direct.total", ms_since(t0));
+    s.add("direct.cpu", cpu_ms() - c0);
+    c0 = cpu_ms();
     // Relight, as POST /v1/shade does after parsing (cache miss: the stored form is read).
     t0 = Clock::now();
     const GBuffer g = deserialize_gbuffer(stored, 16384);
@@ -142,27 +165,46 @@ int run(int argc, char** argv) {
     s.add("relight.load", ms_since(t0));
     t1 = Clock::now();
     PhaseTimes rt;
-    const std::vector<Frame> relit = relight(*cl, one, g, facts, &rt);
+    std::vector<Frame> relit = relight(*cl, one, g, facts, &rt);
     s.add("relight.shade_call", ms_since(t1));
-    for (const char* k : {"upload", "shade", "readback", "copy"}) s.add(std::string("relight.") + k, rt[k]);
+    for (const char* k : {"prepare", "upload", "shade", "readback", "copy"}) s.add(std::string("relight.") + k, rt[k]);
     auto t2 = Clock::now();
     const auto rbytes = encode_exr(relit, scene.outputs, false);
     s.add("relight.encode", ms_since(t2));
+    cl->recycle(std::move(relit), kPoolBytes);
     s.add("relight.total", ms_since(t0));
+    s.add("relight.cpu", cpu_ms() - c0);
     s.add("relight.hit_total", ms_since(t1));  // a cache hit: no load
-    if (dbytes.empty() || rbytes.empty()) std::fprintf(stderr, "relight_bench: empty EXR\n");
+    // A relight job's next rig on this worker: the keyed G-buffer shaded just before is still on the
+    // device (first call below uploads it, the timed second one does not).
+    cl->recycle(relight(*cl, one, keyed, gbuffer_facts(keyed)), kPoolBytes);
+    c0 = cpu_ms();
+    t0 = Clock::now();
+    PhaseTimes kt;
+    std::vector<Frame> again = relight(*cl, one, keyed, gbuffer_facts(keyed), &kt);
+    s.add("resident.shade_call", ms_since(t0));
+    s.add("resident.upload", kt["upload"]);
+    s.add("resident.shade", kt["shade"]);
+    t1 = Clock::now();
+    const auto kbytes = encode_exr(again, scene.outputs, false);
+    s.add("resident.encode", ms_since(t1));
+    cl->recycle(std::move(again), kPoolBytes);
+    s.add("resident.total", ms_since(t0));
+    s.add("resident.cpu", cpu_ms() - c0);
+    if (dbytes.empty() || rbytes.empty() || kbytes.empty()) std::fprintf(stderr, "relight_bench: empty EXR\n");
   }
   const int rig_calls = std::max(1, calls / 3);
   for (int c = 0; c < rig_calls; ++c) {
     auto t0 = Clock::now();
     PhaseTimes rt;
-    const std::vector<Frame> relit = relight(*cl, many, g0, gbuffer_facts(g0), &rt);
+    std::vector<Frame> relit = relight(*cl, many, g0, gbuffer_facts(g0), &rt);
     s.add("rigs.shade_call", ms_since(t0));
     s.add("rigs.shade", rt["shade"]);
     s.add("rigs.upload", rt["upload"]);
     auto t1 = Clock::now();
     const auto bytes = encode_exr(relit, scene.outputs, true);
     s.add("rigs.encode", ms_since(t1));
+    cl->recycle(std::move(relit), kPoolBytes);
     s.add("rigs.total", ms_since(t0));
     if (bytes.empty()) std::fprintf(stderr, "relight_bench: empty EXR\n");
   }
@@ -173,13 +215,26 @@ int run(int argc, char** argv) {
               rig_calls);
   std::printf("direct render  : render %7.2f  encode %7.2f  total %7.2f ms\n", s.med("direct.render"),
               s.med("direct.encode"), s.med("direct.total"));
-  std::printf("relight (miss) : load %7.2f  relight %7.2f (upload %.2f, shade %.2f, readback %.2f, copy %.2f)  "
-              "encode %7.2f  total %7.2f ms\n",
-              s.med("relight.load"), s.med("relight.shade_call"), s.med("relight.upload"), s.med("relight.shade"),
+  std::printf("relight (miss) : load %7.2f  relight %7.2f (prepare %.2f, upload %.2f, shade %.2f, readback %.2f, "
+              "copy %.2f)  encode %7.2f  total %7.2f ms\n",
+              s.med("relight.load"), s.med("relight.shade_call"), s.med("relight.prepare"), s.med("relight.upload"),
+              s.med("relight.shade"),
               s.med("relight.readback"), s.med("relight.copy"), s.med("relight.encode"), s.med("relight.total"));
   std::printf("relight (hit)  : total %7.2f ms (relight + encode)\n", s.med("relight.hit_total"));
-  std::printf("ratio relight/direct: miss %.2fx, hit %.2fx (render+encode vs load+relight+encode)\n",
-              s.med("relight.total") / s.med("direct.total"), s.med("relight.hit_total") / s.med("direct.total"));
+  std::printf("relight (resident): relight %7.2f (upload %.2f, shade %.2f)  encode %7.2f  total %7.2f ms\n",
+              s.med("resident.shade_call"), s.med("resident.upload"), s.med("resident.shade"),
+              s.med("resident.encode"), s.med("resident.total"));
+  std::printf("ratio relight/direct, whole calls (encode included): miss %.2fx, hit %.2fx, resident %.2fx\n",
+              s.med("relight.total") / s.med("direct.total"), s.med("relight.hit_total") / s.med("direct.total"),
+              s.med("resident.total") / s.med("direct.total"));
+  std::printf("CPU time of the process per call (encode included): direct %.1f, relight miss %.1f, resident %.1f ms "
+              "= %.2fx, %.2fx\n",
+              s.med("direct.cpu"), s.med("relight.cpu"), s.med("resident.cpu"),
+              s.med("relight.cpu") / s.med("direct.cpu"), s.med("resident.cpu") / s.med("direct.cpu"));
+  std::printf("ratio relight/direct, backend only (vs render %.2f ms): miss %.2fx, hit %.2fx, resident %.2fx\n",
+              s.med("direct.render"), (s.med("relight.load") + s.med("relight.shade_call")) / s.med("direct.render"),
+              s.med("relight.shade_call") / s.med("direct.render"),
+              s.med("resident.shade_call") / s.med("direct.render"));
   std::printf("%d rigs in one call: relight %.2f ms (upload %.2f, shade %.2f), multi-part encode %.2f ms, total "
               "%.2f ms = %.2f ms per rig\n",
               rigs, s.med("rigs.shade_call"), s.med("rigs.upload"), s.med("rigs.shade"), s.med("rigs.encode"),

@@ -48,7 +48,8 @@ class Renderer {
     for (std::size_t i = 0; i < frames.size(); ++i) sink(i, std::move(frames[i]));
   }
   // Shades `gbuffer` once per setup of `setups` (each of the G-buffer's size; no geometry: object id
-  // k uses setups[i].objects[k].material), the G-buffer handed to the device once for all of them.
+  // k uses setups[i].objects[k].material), the G-buffer handed to the device once for all of them
+  // (and not again by the next call when gbuffer.key names the G-buffer still on the device).
   // Same rules as ref::shade_gbuffer (the twin both backends are compared against); the caller has
   // checked ids and planes (relight() does), a violation is std::invalid_argument.
   virtual std::vector<Frame> shade_gbuffer(const GBuffer& gbuffer, const std::vector<FrameSetup>& setups,

@@ -116,6 +116,16 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   cl_pack::TextureUpload textures_;
   std::size_t clip_reserve_ = kMinClipReserve;
   FramePool pool_;  // frames handed back by recycle(); render() sizes its frames inside their memory
+  // The keyed G-buffer (GBuffer::key) that shade_gbuffer left whole (one band) in arena_.gplanes: a
+  // later call with the same key, band stride and albedo planes skips its upload (a relight job's
+  // rigs, one call each). Anything else that writes gplanes (a render, the warm-up) or regrows it
+  // clears it; so does a failed call.
+  struct ResidentGbuffer {
+    std::string key;
+    std::size_t band = 0;
+    bool kd = false;
+    cl_mem buffer = nullptr;
+  } resident_;
   bool verbose_frame_ = false;  // print the next frame's figures (first frame of a render call)
 };
 
@@ -258,21 +268,28 @@ std::vector<Frame> ClRendererImpl::shade_gbuffer(const GBuffer& g, const std::ve
     arena_.ensure(arena_.lights, light_bytes);
     arena_.ensure(arena_.gplanes, std::size_t(kGbufferPlanes + (kd ? kGbufferTintPlanes : 0)) * band * 4);
     arena_.ensure(arena_.oplanes, std::size_t(kOutputPlanes) * band * 4);
+    // One band holds the whole G-buffer: it may stay on the device for the next call with its key.
+    const bool whole = band >= n;
+    const bool resident = whole && !g.key.empty() && resident_.key == g.key && resident_.band == band &&
+                          resident_.kd == kd && resident_.buffer == arena_.gplanes.buffer();
+    resident_ = {};  // until this call's uploads and launches are queued
     const std::vector<std::uint32_t> empty_ids(band, kEmptyId);
     for (std::size_t b0 = 0; b0 < n; b0 += band) {
       const std::size_t len = std::min(band, n - b0);
       auto upload = [&](int plane, const void* src) {
         commands_.write_owned(arena_.gplanes, std::size_t(plane) * band * 4, src, len * 4, "upload");
       };
-      for (std::size_t c = 0; c < 3; ++c) {
-        upload(kGpNx + int(c), g.normal.data() + c * n + b0);
-        upload(kGpPx + int(c), g.position.data() + c * n + b0);
-        if (kd) upload(kGpKr + int(c), g.albedo.data() + c * n + b0);
+      if (!resident) {
+        for (std::size_t c = 0; c < 3; ++c) {
+          upload(kGpNx + int(c), g.normal.data() + c * n + b0);
+          upload(kGpPx + int(c), g.position.data() + c * n + b0);
+          if (kd) upload(kGpKr + int(c), g.albedo.data() + c * n + b0);
+        }
+        upload(kGpObj, g.id.data() + b0);
+        if (len % sw != 0)  // the last chunk's tail: uncovered
+          commands_.write_owned(arena_.gplanes, (std::size_t(kGpObj) * band + len) * 4, empty_ids.data(),
+                                (sw - len % sw) * 4, "upload");
       }
-      upload(kGpObj, g.id.data() + b0);
-      if (len % sw != 0)  // the last chunk's tail: uncovered
-        commands_.write_owned(arena_.gplanes, (std::size_t(kGpObj) * band + len) * 4, empty_ids.data(),
-                              (sw - len % sw) * 4, "upload");
       const std::size_t chunks = (len + sw - 1) / sw;
       for (std::size_t i = 0; i < setups.size(); ++i) {
         const cl_pack::PackedFrame& pk = packed[i];
@@ -300,6 +317,7 @@ std::vector<Frame> ClRendererImpl::shade_gbuffer(const GBuffer& g, const std::ve
     for (Frame& f : frames) copy_gbuffer_planes(g, outputs, f);
     commands_.add_host_ms("copy", ms_since(t1));
     ctx_.queue().finish();
+    if (whole && !g.key.empty()) resident_ = {g.key, band, kd, arena_.gplanes.buffer()};
     if (times) commands_.collect(*times);
   } catch (const cl::Error& e) {
     try {
@@ -392,6 +410,7 @@ void ClRendererImpl::bin_triangles(cl_pack::PackedFrame& pk, std::uint32_t n_cli
 }
 
 void ClRendererImpl::shade_bands(const cl_pack::PackedFrame& pk, const Outputs& outputs, Frame& frame) {
+  resident_ = {};  // the render's G-buffer planes overwrite a resident relit one
   const FrameParams& fp = pk.params;
   const cl_pack::BandLayout& bl = pk.bands;
   const bool want_rgba = (fp.want & kWantRgba) != 0, want_albedo = (fp.want & kWantAlbedo) != 0;
@@ -460,6 +479,7 @@ void ClRendererImpl::shade_bands(const cl_pack::PackedFrame& pk, const Outputs& 
 }
 
 void ClRendererImpl::warm_up() {
+  resident_ = {};
   // Layout probe first: a mismatch would make every later result meaningless.
   passes_.layout_probe("warmup");
   std::uint32_t probe[std::size(kLayoutProbe)] = {};

@@ -21,6 +21,10 @@ struct GBuffer {
   std::vector<float> z;           // eye depth (optional; passed through to a Z output)
   std::vector<float> albedo;      // 3 planes: per-pixel kd replacing the material's (optional)
   std::vector<float> colour;      // 3 planes: gouraud vertex colour, shading's result as is (optional)
+  // A name for exactly these planes (the store's sha256 of the upload), or empty. A backend may keep
+  // a G-buffer with a key on its device between shade_gbuffer calls and skip the upload when the next
+  // call brings the same key, so planes must never change under a key (empty: uploaded every call).
+  std::string key;
 
   std::size_t pixel_count() const { return std::size_t(width) * std::size_t(height); }
 };

@@ -313,6 +313,8 @@ class Reader {
   Scene read(const json& root);
   LightRig read_rig(const json& root) const;
   RelightRequest read_relight(const json& root, const GBufferSizeLookup& gbuffer_size) const;
+  GltfWrapper read_gltf_wrapper(const json& root) const;
+  void check_float_ranges(const Scene& s) const;
   Outputs read_outputs_at_root(const json& root) const { return read_outputs(root, "/outputs"); }
 
  private:
@@ -400,7 +402,6 @@ class Reader {
   MeshRef read_mesh(const json& j, const std::string& path) const;
   std::shared_ptr<const Mesh> read_inline_mesh(const json& j, const std::string& path) const;
   Outputs read_outputs(const json& j, const std::string& path) const;
-  void check_float_ranges(const Scene& s) const;
   // The rig keys of `j` (lights, materials, object_materials, ambient, shading, background) over `rig`.
   void read_relight_rig(const json& j, const std::string& path, RelightRig& rig) const;
 
@@ -1153,6 +1154,56 @@ RelightRequest Reader::read_relight(const json& root, const GBufferSizeLookup& g
   return r;
 }
 
+GltfWrapper Reader::read_gltf_wrapper(const json& root) const {
+  require_object(root, "");
+  check_keys(root, "",
+             {"gltf", "width", "height", "gltf_camera", "camera", "cameras", "lights", "ambient", "background",
+              "shading", "outputs"});
+  GltfWrapper r;
+  const json& g = require(root, "", "gltf");
+  if (!g.is_string() || g.get_ref<const std::string&>().rfind("sha256:", 0) != 0 ||
+      !valid_sha256(std::string_view(g.get_ref<const std::string&>()).substr(7)))
+    fail("/gltf", "must be \"sha256:\" followed by 64 lower-case hex digits (the id of a glTF uploaded to /v1/scenes)");
+  r.gltf = g.get<std::string>().substr(7);
+  const int side = limits_.max_image_side;
+  if (const json* v = find(root, "width")) r.width = static_cast<int>(integer(*v, "/width", 1, side));
+  if (const json* v = find(root, "height")) r.height = static_cast<int>(integer(*v, "/height", 1, side));
+  const json* pick = find(root, "gltf_camera");
+  const json* cam = find(root, "camera");
+  const json* cams = find(root, "cameras");
+  if (cam && cams) fail("/cameras", "not allowed together with camera");
+  if (pick && (cam || cams))
+    fail("/gltf_camera", "not allowed together with camera or cameras (they replace the file's cameras)");
+  if (pick) r.gltf_camera = static_cast<int>(integer(*pick, "/gltf_camera", 0, limits_.max_cameras - 1));
+  if (cam) r.cameras.push_back(read_camera(*cam, "/camera", r.width, r.height));
+  if (cams) {
+    if (!cams->is_array()) fail("/cameras", "must be an array of cameras");
+    if (cams->empty()) fail("/cameras", "must not be empty");
+    count(*cams, "/cameras", limits_.max_cameras, "cameras");
+    r.batch = true;
+    for (std::size_t i = 0; i < cams->size(); ++i)
+      r.cameras.push_back(read_camera((*cams)[i], child("/cameras", i), r.width, r.height));
+  }
+  for (std::size_t i = 0; i < r.cameras.size(); ++i)
+    if (!float_finite(projection_matrix(r.cameras[i].projection) * r.cameras[i].view))
+      fail(cams ? child("/cameras", i) : std::string("/camera"), "projection * view overflows float");
+  if (const json* lights = find(root, "lights")) {
+    if (!lights->is_array()) fail("/lights", "must be an array of lights");
+    count(*lights, "/lights", limits_.max_lights, "lights");
+    r.lights.emplace();
+    for (std::size_t i = 0; i < lights->size(); ++i) r.lights->push_back(read_light((*lights)[i], child("/lights", i)));
+  }
+  if (const json* j = find(root, "ambient")) r.ambient = vec3(*j, "/ambient", true);
+  if (const json* j = find(root, "background")) r.background = vec4(*j, "/background", true);
+  if (const json* j = find(root, "shading")) r.shading = one_of(j, "/shading", kShadingNames);
+  if (const json* o = find(root, "outputs")) r.outputs = read_outputs(*o, "/outputs");
+  const std::uint64_t pixels = std::uint64_t(r.width) * std::uint64_t(r.height) * r.cameras.size();
+  if (pixels > limits_.max_pixels_per_request)
+    throw CostError("width*height*frames = " + std::to_string(pixels) + " pixels, over the limit of " +
+                    std::to_string(limits_.max_pixels_per_request));
+  return r;
+}
+
 LightRig Reader::read_rig(const json& root) const {
   require_object(root, "");
   check_keys(root, "", {"ambient", "background", "exposure", "encoding", "camera_lights", "world_lights"});
@@ -1185,6 +1236,17 @@ RelightRequest parse_relight(std::string_view text, const Limits& limits, const 
   json::sax_parse(text.begin(), text.end(), &sax, json::input_format_t::json, true, false);
   return Reader(limits).read_relight(sax.root(), gbuffer_size);
 }
+
+GltfWrapper parse_gltf_wrapper(std::string_view text, const Limits& limits) {
+  if (text.size() > limits.max_json_bytes)
+    throw RequestError("", "the request is " + std::to_string(text.size()) + " bytes, over the limit of " +
+                               std::to_string(limits.max_json_bytes));
+  StrictSax sax(text, limits.max_json_depth);
+  json::sax_parse(text.begin(), text.end(), &sax, json::input_format_t::json, true, false);
+  return Reader(limits).read_gltf_wrapper(sax.root());
+}
+
+void check_scene_float_ranges(const Scene& scene, const Limits& limits) { Reader(limits).check_float_ranges(scene); }
 
 LightRig parse_light_rig(std::string_view text, const Limits& limits) {
   if (text.size() > limits.max_json_bytes)

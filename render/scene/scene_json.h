@@ -1,6 +1,9 @@
 // Parses and validates a scene JSON request (the contract, docs/scene.md) into a Scene.
 #pragma once
 #include <functional>
+#include <optional>
+#include <string>
+#include <vector>
 #include <string_view>
 
 #include "render/limits.h"
@@ -26,6 +29,30 @@ struct GBufferSize {
 };
 using GBufferSizeLookup = std::function<GBufferSize(const std::string& hex)>;
 RelightRequest parse_relight(std::string_view text, const Limits& limits, const GBufferSizeLookup& gbuffer_size);
+
+// A JSON body that names an uploaded glTF scene (POST /v1/scenes) and overrides parts of it (POST
+// /v1/render and /v1/jobs with a top-level "gltf"; docs/api.md, "glTF scenes"). Same strict rules
+// and error form as parse_scene; camera, cameras, lights, ambient, background, shading and outputs
+// are read by the scene contract's own readers. gltf_camera picks one of the file's cameras; camera
+// and cameras replace them (so at most one of the three); lights replace the file's lights and the
+// default rig. Cost: width x height x cameras when cameras are given (else the worker checks it once
+// the file is mapped).
+struct GltfWrapper {
+  std::string gltf;                        // 64 lower-case hex digits: the uploaded scene's sha256
+  int width = 640, height = 480;           // glTF carries no image size
+  int gltf_camera = -1;                    // the file's camera n (node order); -1: every camera
+  std::vector<Camera> cameras;             // non-empty: replace the file's cameras
+  bool batch = false;                      // given as "cameras" (a multi-part EXR even for one)
+  std::optional<std::vector<Light>> lights;
+  std::optional<glm::dvec3> ambient;
+  std::optional<glm::dvec4> background;
+  std::optional<ShadingMode> shading;
+  std::optional<Outputs> outputs;
+};
+GltfWrapper parse_gltf_wrapper(std::string_view text, const Limits& limits);
+// RequestError at "/camera" ("/cameras/i") or "/objects/i" when a matrix prepare_frame composes
+// (P * V, P * V * M, V * M) does not round to finite floats (what parse_scene checks last).
+void check_scene_float_ranges(const Scene& scene, const Limits& limits);
 
 // A default light rig for scenes that bring none (glTF files without KHR_lights_punctual, Drake's
 // requests): {"ambient": [r,g,b], "background": [r,g,b,a], "exposure": EV, "encoding": "srgb" |

@@ -162,6 +162,9 @@ const std::vector<Route>& api_routes() {
       {"POST", "/v1/textures", B::texture, &Api::post_texture},
       {"GET", "/v1/textures/{id}", B::none, &Api::get_texture},
       {"DELETE", "/v1/textures/{id}", B::none, &Api::delete_texture},
+      {"POST", "/v1/scenes", B::mesh, &Api::post_scene},
+      {"GET", "/v1/scenes/{id}", B::none, &Api::get_scene},
+      {"DELETE", "/v1/scenes/{id}", B::none, &Api::delete_scene},
       {"POST", "/v1/shade", B::json, &Api::post_shade},
       {"POST", "/render", B::form, &Api::post_drake},
   };
@@ -455,6 +458,48 @@ ApiResponse Api::post_texture(const ApiRequest& req, const Params&) {
   return r;
 }
 
+// A glTF 2.0 scene file (POST /v1/scenes), content-addressed and owned like a mesh, for JSON
+// wrappers on /v1/render and /v1/jobs to name (docs/api.md, "glTF scenes"). A worker maps it once
+// (a bad file is refused now, as a glTF body would be); the store keeps the file as uploaded.
+ApiResponse Api::post_scene(const ApiRequest& req, const Params&) {
+  const std::string type = media_type(req.header("content-type"));
+  std::string format = req.query_value("format");
+  for (const auto& [key, value] : req.query)
+    if (key != "format")
+      return error_response(400, "invalid_request", "unknown query parameter " + key.substr(0, 64) + " (takes format)");
+  if (format.empty()) format = type == "model/gltf-binary" ? "glb" : type == "model/gltf+json" ? "gltf" : "";
+  if (format.empty() && (type.empty() || type == "application/octet-stream" || type == "application/x-www-form-urlencoded"))
+    format = req.body.compare(0, 4, "glTF") == 0 ? "glb" : "gltf";  // a GLB starts with its magic
+  if (format != "gltf" && format != "glb")
+    return error_response(415, "unsupported_media_type",
+                          "the body must be a glTF 2.0 file (Content-Type: model/gltf+json or model/gltf-binary, or "
+                          "?format=gltf|glb)");
+  const std::string hex = sha256_hex(req.body);
+  const std::string holder = tenant_holder(req.principal->tenant);  // as for meshes (post_mesh)
+  if (auto meta = visible("scenes", hex, *req.principal)) {
+    store_.hold(holder, "scenes", hex);
+    return json_response(200, *meta);
+  }
+  std::optional<ApiResponse> refused;
+  const auto slot = render_slot(*req.principal, &refused);
+  if (!slot) return *refused;
+  const auto a = pool_.call(protocol::SceneImportRequest{format, test_hook(req)}, req.body, config_.render_timeout_s, true);
+  if (!a.ok()) return from_worker(a);
+  std::unique_lock<std::mutex> quota_lock(quota_mu_);
+  if (auto full = over_store_quota(*req.principal, req.body.size())) return *full;
+  const protocol::SceneImportReply& m = a.reply;
+  const json meta = {{"id", "sha256:" + hex},   {"format", m.format},       {"cameras", m.cameras},
+                     {"lights", m.lights},      {"objects", m.objects},     {"triangles", m.triangles},
+                     {"warnings", m.warnings},  {"bytes", req.body.size()}};
+  const bool created = store_.put_held(holder, "scenes", hex, req.body, meta);
+  ApiResponse r = json_response(created ? 201 : 200, meta);
+  r.headers.emplace_back("Location", "/v1/scenes/sha256:" + hex);
+  return r;
+}
+
+ApiResponse Api::get_scene(const ApiRequest& req, const Params& p) { return blob(req, "scenes", p[0], false); }
+ApiResponse Api::delete_scene(const ApiRequest& req, const Params& p) { return blob(req, "scenes", p[0], true); }
+
 ApiResponse Api::get_texture(const ApiRequest& req, const Params& p) { return blob(req, "textures", p[0], false); }
 ApiResponse Api::delete_texture(const ApiRequest& req, const Params& p) { return blob(req, "textures", p[0], true); }
 ApiResponse Api::delete_gbuffer(const ApiRequest& req, const Params& p) { return blob(req, "gbuffers", p[0], true); }
@@ -472,7 +517,10 @@ std::optional<json> Api::visible(const std::string& kind, const std::string& hex
 // GET answers the blob's metadata to a holder (and to admins); DELETE drops the caller's reference
 // (an admin's drops every tenant's). Another tenant's blob answers exactly as a missing one.
 ApiResponse Api::blob(const ApiRequest& req, const std::string& kind, const std::string& id, bool remove) {
-  const char* what = kind == "meshes" ? "mesh" : kind == "textures" ? "texture" : "G-buffer";
+  const char* what = kind == "meshes"     ? "mesh"
+                     : kind == "textures" ? "texture"
+                     : kind == "scenes"   ? "scene"
+                                          : "G-buffer";
   const std::string hex = blob_hex(id);
   if (hex.empty()) return error_response(404, "not_found", std::string("no such ") + what + " (ids are \"sha256:<64 hex>\")");
   const Principal& who = *req.principal;
@@ -683,6 +731,7 @@ ApiResponse Api::post_job(const ApiRequest& req, const Params&) {
   const std::string id = new_job_id();
   for (const std::string& hex : a.reply.meshes) store_.hold(job_holder(id), "meshes", hex);
   for (const std::string& hex : a.reply.gbuffers) store_.hold(job_holder(id), "gbuffers", hex);
+  for (const std::string& hex : a.reply.scenes) store_.hold(job_holder(id), "scenes", hex);
   const JobKind kind = a.reply.relight ? JobKind::relight : JobKind::render;
   const Jobs::Submitted s = jobs_.submit(kind, req.body, a.reply, test_hook(req), req.principal->tenant, id);
   if (s.status != Jobs::Submitted::Status::ok) store_.release_all(job_holder(id));

@@ -126,6 +126,9 @@ class Api {
   ApiResponse post_texture(const ApiRequest& req, const Params& p);
   ApiResponse get_texture(const ApiRequest& req, const Params& p);
   ApiResponse delete_texture(const ApiRequest& req, const Params& p);
+  ApiResponse post_scene(const ApiRequest& req, const Params& p);
+  ApiResponse get_scene(const ApiRequest& req, const Params& p);
+  ApiResponse delete_scene(const ApiRequest& req, const Params& p);
   ApiResponse post_shade(const ApiRequest& req, const Params& p);
   ApiResponse post_drake(const ApiRequest& req, const Params& p);  // Drake's render-server protocol (docs/drake.md)
 

@@ -103,7 +103,7 @@ std::uint64_t file_size(const std::string& path) {
 // Version 1 (meshes stored before vertex colours): the same without flags and reserved, no colours;
 // still read.
 Store::Store(std::string root, bool clean_tmp) : root_(std::move(root)) {
-  for (const char* sub : {"meshes", "gbuffers", "textures", "jobs", "tmp", "refs/tenants", "refs/jobs"})
+  for (const char* sub : {"meshes", "gbuffers", "textures", "scenes", "jobs", "tmp", "refs/tenants", "refs/jobs"})
     fs::create_directories(fs::path(root_) / sub);
   if (clean_tmp) {  // left-overs of a crash; recent files may belong to another replica sharing the store
     std::error_code ec;
@@ -116,8 +116,9 @@ Store::Store(std::string root, bool clean_tmp) : root_(std::move(root)) {
 }
 
 std::string Store::blob_path(std::string_view kind, std::string_view hex) const {
-  // G-buffers: the ready-to-shade CLSG form; textures: the uploaded PNG or JPEG as it came.
-  const char* ext = kind == "meshes" ? ".mesh" : kind == "textures" ? ".img" : ".gbuf";
+  // G-buffers: the ready-to-shade CLSG form; textures: the uploaded PNG or JPEG as it came; scenes:
+  // the uploaded glTF or GLB as it came.
+  const char* ext = kind == "meshes" ? ".mesh" : kind == "textures" ? ".img" : kind == "scenes" ? ".scene" : ".gbuf";
   return root_ + "/" + std::string(kind) + "/" + std::string(hex) + ext;
 }
 
@@ -225,7 +226,7 @@ void Store::release_all(std::string_view holder) {
   RefLock lock(root_);
   const fs::path dir = fs::path(root_) / "refs" / std::string(holder);
   std::error_code ec;
-  for (const char* kind : {"meshes", "gbuffers", "textures"})
+  for (const char* kind : {"meshes", "gbuffers", "textures", "scenes"})
     for (const auto& e : fs::directory_iterator(dir / kind, ec)) {
       const std::string hex = e.path().filename().string();
       fs::remove(e.path(), ec);
@@ -248,7 +249,7 @@ std::uint64_t Store::held_bytes(std::string_view holder) const {
   std::uint64_t bytes = 0;
   std::error_code ec;
   const fs::path dir = fs::path(root_) / "refs" / std::string(holder);
-  for (const char* kind : {"meshes", "gbuffers", "textures"})
+  for (const char* kind : {"meshes", "gbuffers", "textures", "scenes"})
     for (const auto& e : fs::directory_iterator(dir / kind, ec)) bytes += file_size(blob_path(kind, e.path().filename().string()));
   return bytes;
 }

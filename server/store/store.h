@@ -45,7 +45,7 @@ class Store {
   const std::string& root() const { return root_; }
   std::string tmp_dir() const { return root_ + "/tmp"; }
   std::string jobs_dir() const { return root_ + "/jobs"; }
-  // kind is "meshes" or "gbuffers"; hex the 64-digit sha256.
+  // kind is "meshes", "gbuffers", "textures" or "scenes"; hex the 64-digit sha256.
   std::string blob_path(std::string_view kind, std::string_view hex) const;
   std::string meta_path(std::string_view kind, std::string_view hex) const;
 

@@ -183,13 +183,14 @@ const char* op_name(Op op) {
     case Op::preview: return "preview";
     case Op::drake_render: return "drake_render";
     case Op::texture_import: return "texture_import";
+    case Op::scene_import: return "scene_import";
   }
   return "?";
 }
 
 bool op_from_name(std::string_view name, Op* out) {
   for (Op op : {Op::init, Op::mesh_import, Op::scene_check, Op::render, Op::assemble, Op::gbuffer_import, Op::shade,
-                Op::preview, Op::drake_render, Op::texture_import})
+                Op::preview, Op::drake_render, Op::texture_import, Op::scene_import})
     if (name == op_name(op)) {
       *out = op;
       return true;
@@ -345,7 +346,7 @@ json to_json(const SceneCheckReply& r) {
   return {{"frames", r.frames},       {"width", r.width},   {"height", r.height},
           {"batch", r.batch},         {"triangles", r.triangles}, {"lights", r.lights},
           {"pixels", r.pixels},       {"outputs", outputs_to_json(r.outputs)}, {"meshes", r.meshes},
-          {"relight", r.relight},     {"gbuffers", r.gbuffers}};
+          {"relight", r.relight},     {"gbuffers", r.gbuffers}, {"scenes", r.scenes}};
 }
 bool from_json(const json& j, SceneCheckReply& out, std::string& why) {
   return guarded(why, [&] {
@@ -362,6 +363,7 @@ bool from_json(const json& j, SceneCheckReply& out, std::string& why) {
     r.meshes = f.strings("meshes");
     r.relight = f.boolean("relight");
     r.gbuffers = f.strings("gbuffers");
+    r.scenes = f.strings("scenes");
     out = std::move(r);
   });
 }
@@ -492,6 +494,38 @@ bool from_json(const json& j, GbufferImportReply& out, std::string& why) {
     r.width = f.int32("width");
     r.height = f.int32("height");
     r.channels = channels_from(f, "channels");
+    out = std::move(r);
+  });
+}
+
+// --- scene_import --------------------------------------------------------------------------------------
+
+json to_json(const SceneImportRequest& r) { return {{"format", r.format}, {"hook", r.hook}}; }
+bool from_json(const json& j, SceneImportRequest& out, std::string& why) {
+  return guarded(why, [&] {
+    const Fields f(j, "");
+    SceneImportRequest r;
+    r.format = f.str("format");
+    if (r.format != "gltf" && r.format != "glb") malformed("/format", "must be gltf or glb");
+    r.hook = f.str("hook");
+    out = std::move(r);
+  });
+}
+
+json to_json(const SceneImportReply& r) {
+  return {{"format", r.format},   {"cameras", r.cameras},     {"lights", r.lights},
+          {"objects", r.objects}, {"triangles", r.triangles}, {"warnings", r.warnings}};
+}
+bool from_json(const json& j, SceneImportReply& out, std::string& why) {
+  return guarded(why, [&] {
+    const Fields f(j, "");
+    SceneImportReply r;
+    r.format = f.str("format");
+    r.cameras = f.u64("cameras");
+    r.lights = f.u64("lights");
+    r.objects = f.u64("objects");
+    r.triangles = f.u64("triangles");
+    r.warnings = f.strings("warnings");
     out = std::move(r);
   });
 }

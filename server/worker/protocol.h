@@ -24,7 +24,7 @@ using json = nlohmann::json;
 
 // The worker's operations; the request header's "op" is op_name(op).
 enum class Op { init, mesh_import, scene_check, render, assemble, gbuffer_import, shade, preview, drake_render,
-                texture_import };
+                texture_import, scene_import };
 const char* op_name(Op op);
 bool op_from_name(std::string_view name, Op* out);
 
@@ -93,6 +93,7 @@ struct SceneCheckReply {
   // The payload was a /v1/shade body (a top-level "gbuffer"): a relight job, frames = its rigs.
   bool relight = false;
   std::vector<std::string> gbuffers;  // relight: the stored G-buffer the body names (64-hex sha256)
+  std::vector<std::string> scenes;    // a glTF wrapper (top-level "gltf"): the stored glTF it names
 };
 // `holders`, here and in render and shade: the store reference holders (Store::tenant_holder,
 // job_holder) of which one must hold each stored mesh / G-buffer the request names; a blob no
@@ -160,6 +161,20 @@ struct TextureImportRequest {
   std::string hook;
 };
 
+// --- scene_import: payload = an uploaded glTF 2.0 file (POST /v1/scenes), mapped once as a render ---
+// would map it (a camera is not required: a wrapper may bring its own). The server stores the file.
+struct SceneImportReply {
+  std::string format;  // "gltf" | "glb"
+  std::uint64_t cameras = 0, lights = 0, objects = 0, triangles = 0;
+  std::vector<std::string> warnings;  // what the mapping skipped or approximated
+};
+struct SceneImportRequest {
+  static constexpr Op op = Op::scene_import;
+  using Reply = SceneImportReply;
+  std::string format;  // "gltf" | "glb"
+  std::string hook;
+};
+
 // --- shade: payload = a /v1/shade body; reply as for render --------------------------------------
 struct ShadeRequest {
   static constexpr Op op = Op::shade;
@@ -210,6 +225,8 @@ json to_json(const GbufferImportRequest& r);
 json to_json(const GbufferImportReply& r);
 json to_json(const TextureImportRequest& r);
 json to_json(const TextureImportReply& r);
+json to_json(const SceneImportRequest& r);
+json to_json(const SceneImportReply& r);
 json to_json(const ShadeRequest& r);
 json to_json(const PreviewRequest& r);
 json to_json(const PreviewReply& r);
@@ -230,6 +247,8 @@ bool from_json(const json& j, GbufferImportRequest& out, std::string& why);
 bool from_json(const json& j, GbufferImportReply& out, std::string& why);
 bool from_json(const json& j, TextureImportRequest& out, std::string& why);
 bool from_json(const json& j, TextureImportReply& out, std::string& why);
+bool from_json(const json& j, SceneImportRequest& out, std::string& why);
+bool from_json(const json& j, SceneImportReply& out, std::string& why);
 bool from_json(const json& j, ShadeRequest& out, std::string& why);
 bool from_json(const json& j, PreviewRequest& out, std::string& why);
 bool from_json(const json& j, PreviewReply& out, std::string& why);

@@ -289,10 +289,13 @@ Out<proto::MeshImportReply> op_mesh_import(Worker& w, const proto::MeshImportReq
 }
 
 Out<proto::SceneCheckReply> check_relight(Worker& w, const proto::SceneCheckRequest& req, const std::string& payload);
+Out<proto::SceneCheckReply> check_gltf_wrapper(Worker& w, const proto::SceneCheckRequest& req,
+                                               const std::string& payload);
 
-// True when `text` is a JSON object with a top-level "gbuffer" key (a /v1/shade body). A SAX pass
-// that builds nothing and stops at that key; malformed text is false (parse_scene then names the fault).
-bool is_relight_body(const std::string& text) {
+// True when `text` is a JSON object with the top-level key `name` ("gbuffer": a /v1/shade body;
+// "gltf": a wrapper naming an uploaded glTF). A SAX pass that builds nothing and stops at that key;
+// malformed text is false (parse_scene then names the fault).
+bool has_top_level_key(const std::string& text, const char* name) {
   struct Sniff : json::json_sax_t {
     int depth = 0;
     bool found = false;
@@ -308,17 +311,20 @@ bool is_relight_body(const std::string& text) {
     bool start_array(std::size_t) override { return ++depth, true; }
     bool end_array() override { return --depth, true; }
     bool key(string_t& k) override {
-      found = depth == 1 && k == "gbuffer";
+      found = depth == 1 && k == name;
       return !found;  // stop at the key
     }
     bool parse_error(std::size_t, const std::string&, const json::exception&) override { return false; }
+    const char* name = nullptr;
   } sniff;
+  sniff.name = name;
   json::sax_parse(text, &sniff, json::input_format_t::json, false);
   return sniff.found;
 }
 
 Out<proto::SceneCheckReply> op_scene_check(Worker& w, const proto::SceneCheckRequest& req, const std::string& payload) {
-  if (is_relight_body(payload)) return check_relight(w, req, payload);
+  if (has_top_level_key(payload, "gbuffer")) return check_relight(w, req, payload);
+  if (has_top_level_key(payload, "gltf")) return check_gltf_wrapper(w, req, payload);
   const auto scene = load_scene(w, payload, "", req.holders);
   const Scene& s = *scene;
   Out<proto::SceneCheckReply> out;
@@ -344,32 +350,94 @@ std::string encode_image(const std::vector<Frame>& frames, const Outputs& output
   return to_string(encode_exr(frames, outputs, batch));
 }
 
-// POST /v1/render with a glTF 2.0 body: the file mapped onto a Scene as the CLI and Drake's route
-// map it (render/scene/gltf_scene.h); every camera it places is a frame unless one is chosen. A file
-// without KHR_lights_punctual is lit by the default rig, whose camera lights follow each camera (so
-// each frame is rendered on its own then).
-Out<proto::RenderReply> op_render_gltf(Worker& w, const proto::RenderRequest& req, const std::string& payload) {
-  const auto t0 = std::chrono::steady_clock::now();
+// A glTF scene as POST /v1/render renders it (render/scene/gltf_scene.h maps the file as the CLI and
+// Drake's route map it): from a glTF body, or from the stored file a JSON wrapper names (top-level
+// "gltf", parse_gltf_wrapper) with the wrapper's overrides applied. A file without
+// KHR_lights_punctual, and a request that gives no lights, is lit by the default rig, whose camera
+// lights follow each camera (so each frame is rendered on its own then).
+struct GltfRender {
+  GltfScene g;
+  bool rig_lit = false;
+  std::string stored;  // the wrapper's glTF (64 hex), empty for a body
+};
+
+void light_by_rig(const LightRig& rig, Scene& s) {
+  s.ambient = rig.ambient;
+  s.background = rig.background;
+  s.lights = rig_lights(rig, s.cameras.at(0).view);
+}
+
+GltfRender gltf_from_body(Worker& w, const proto::RenderRequest& req, const std::string& payload) {
   GltfSceneOptions o;
   if (req.width > 0) o.width = req.width;
   if (req.height > 0) o.height = req.height;
   o.camera = static_cast<int>(std::clamp<std::int64_t>(req.camera, -1, std::numeric_limits<int>::max()));
   const auto bytes = std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(payload.data()),
                                                    payload.size());
-  GltfScene g = load_gltf_scene(bytes, req.format == "glb", o, w.limits);
-  Scene& s = g.scene;
-  const bool rig_lit = !g.file_has_lights;
-  if (rig_lit) {
-    s.ambient = w.default_rig.ambient;
-    s.background = w.default_rig.background;
-    s.lights = rig_lights(w.default_rig, s.cameras.at(0).view);
+  GltfRender r;
+  r.g = load_gltf_scene(bytes, req.format == "glb", o, w.limits);
+  r.rig_lit = !r.g.file_has_lights;
+  if (r.rig_lit) light_by_rig(w.default_rig, r.g.scene);
+  check_cost(r.g.scene, w.limits);
+  return r;
+}
+
+GltfRender gltf_from_wrapper(Worker& w, const std::string& payload, const std::vector<std::string>& holders) {
+  const GltfWrapper x = parse_gltf_wrapper(payload, w.limits);
+  const char* unknown = "no glTF scene with this id (upload it to /v1/scenes first)";
+  if (!holders.empty() && !held_by_any(w.store, holders, "scenes", x.gltf)) throw RequestError("/gltf", unknown);
+  std::string file;
+  if (!read_whole_file(w.store + "/scenes/" + x.gltf + ".scene", file, w.limits.max_mesh_bytes))
+    throw RequestError("/gltf", unknown);
+  GltfSceneOptions o;
+  o.width = x.width;
+  o.height = x.height;
+  o.camera = x.gltf_camera;
+  o.require_camera = x.cameras.empty();
+  const auto bytes = std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(file.data()), file.size());
+  GltfRender r;
+  r.stored = x.gltf;
+  try {
+    r.g = load_gltf_scene(bytes, file.compare(0, 4, "glTF") == 0, o, w.limits);  // a GLB starts with its magic
+  } catch (const RequestError& e) {
+    if (e.path() == "/camera") throw RequestError("/gltf_camera", e.rule());  // the option's name in this body
+    if (e.path() == "/cameras")
+      throw RequestError("/camera", "required: the glTF places no camera in its scene (give camera or cameras)");
+    throw;
   }
+  Scene& s = r.g.scene;
+  if (!x.cameras.empty()) {
+    s.cameras = x.cameras;
+    s.batch = x.batch;
+  }
+  r.rig_lit = !r.g.file_has_lights && !x.lights;
+  if (x.lights) s.lights = *x.lights;
+  if (r.rig_lit) light_by_rig(w.default_rig, s);
+  if (x.ambient) s.ambient = *x.ambient;
+  if (x.background) s.background = *x.background;
+  if (x.shading) s.shading = *x.shading;
+  if (x.outputs) s.outputs = *x.outputs;
+  for (std::size_t i = 0; i < s.objects.size(); ++i) check_texture_coordinates(s, i);  // a gouraud override
+  check_scene_float_ranges(s, w.limits);  // the given cameras with the file's transforms
   check_cost(s, w.limits);
+  return r;
+}
+
+Out<proto::RenderReply> op_render_gltf(Worker& w, const proto::RenderRequest& req, const std::string& payload) {
+  const auto t0 = std::chrono::steady_clock::now();
+  GltfRender gr = req.format == "json" ? gltf_from_wrapper(w, payload, req.holders) : gltf_from_body(w, req, payload);
+  Scene& s = gr.g.scene;
+  if (req.frame >= 0) {  // a job's frame: one camera
+    if (static_cast<std::uint64_t>(req.frame) >= s.cameras.size()) throw Failure{404, "not_found", "no such frame", ""};
+    s.cameras = {s.cameras[static_cast<std::size_t>(req.frame)]};
+    s.batch = false;
+    if (gr.rig_lit) s.lights = rig_lights(w.default_rig, s.cameras[0].view);
+  }
   const auto t1 = std::chrono::steady_clock::now();
   run_hook(w, req.hook);
   PhaseTimes times;
   std::vector<Frame> frames;
-  if (rig_lit && s.cameras.size() > 1 && !w.default_rig.camera_lights.empty()) {
+  if (gr.rig_lit && s.cameras.size() > 1 && !w.default_rig.camera_lights.empty()) {
     Scene one = s;
     one.batch = false;
     for (const Camera& cam : s.cameras) {
@@ -398,12 +466,33 @@ Out<proto::RenderReply> op_render_gltf(Worker& w, const proto::RenderRequest& re
   r.backend = w.renderer->backend_name();
   r.device = w.renderer->device_name();
   r.encoding = req.accept;
-  r.warnings = std::move(g.warnings);
+  r.warnings = std::move(gr.g.warnings);
+  return out;
+}
+
+// POST /v1/scenes: the uploaded glTF mapped once (so a bad file is refused now); the server keeps
+// the file itself.
+Out<proto::SceneImportReply> op_scene_import(Worker& w, const proto::SceneImportRequest& req,
+                                             const std::string& payload) {
+  run_hook(w, req.hook);
+  GltfSceneOptions o;
+  o.require_camera = false;
+  const auto bytes = std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(payload.data()),
+                                                   payload.size());
+  const GltfScene g = load_gltf_scene(bytes, req.format == "glb", o, w.limits);
+  Out<proto::SceneImportReply> out;
+  auto& r = out.reply;
+  r.format = req.format;
+  r.cameras = g.scene.cameras.size();
+  r.lights = g.file_has_lights ? g.scene.lights.size() : 0;
+  r.objects = g.scene.objects.size();
+  r.triangles = scene_triangles(g.scene);
+  r.warnings = g.warnings;
   return out;
 }
 
 Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, const std::string& payload) {
-  if (req.format != "json") return op_render_gltf(w, req, payload);
+  if (req.format != "json" || has_top_level_key(payload, "gltf")) return op_render_gltf(w, req, payload);
   const auto t0 = std::chrono::steady_clock::now();
   const auto scene = load_scene(w, payload, req.cache_key, req.holders);
   const auto t1 = std::chrono::steady_clock::now();
@@ -567,7 +656,9 @@ GBufferCache::Entry find_gbuffer(Worker& w, const std::string& hex, bool* hit) {
   GBufferCache::Entry e;
   e.hex = hex;
   try {
-    e.gbuffer = std::make_shared<const GBuffer>(deserialize_gbuffer(bytes, w.limits.max_image_side));
+    GBuffer g = deserialize_gbuffer(bytes, w.limits.max_image_side);
+    g.key = hex;  // content-addressed: the renderer may keep it on the device for the next rig's call
+    e.gbuffer = std::make_shared<const GBuffer>(std::move(g));
   } catch (const GBufferFormatError& err) {
     std::cerr << "clshade-worker: stored G-buffer " << hex << ": " << err.what() << std::endl;
     throw Failure{500, "internal_error", "the stored G-buffer is unreadable (details are in the server log)", ""};
@@ -615,6 +706,25 @@ Out<proto::SceneCheckReply> check_relight(Worker& w, const proto::SceneCheckRequ
   r.outputs = p.request.rigs.at(0).scene.outputs;
   r.relight = true;
   r.gbuffers = {p.request.gbuffer};
+  return out;
+}
+
+// A render job whose body is a glTF wrapper: checked and costed as POST /v1/render would, not rendered.
+Out<proto::SceneCheckReply> check_gltf_wrapper(Worker& w, const proto::SceneCheckRequest& req,
+                                               const std::string& payload) {
+  const GltfRender gr = gltf_from_wrapper(w, payload, req.holders);
+  const Scene& s = gr.g.scene;
+  Out<proto::SceneCheckReply> out;
+  auto& r = out.reply;
+  r.frames = s.cameras.size();
+  r.width = s.width;
+  r.height = s.height;
+  r.batch = s.batch;
+  r.triangles = scene_triangles(s);
+  r.lights = s.lights.size();
+  r.pixels = std::uint64_t(s.width) * std::uint64_t(s.height) * r.frames;
+  r.outputs = s.outputs;
+  r.scenes = {gr.stored};
   return out;
 }
 
@@ -718,6 +828,7 @@ WireMessage dispatch(Worker& w, const WireMessage& req, bool* restart) {
       case proto::Op::shade: return serve<proto::ShadeRequest>(w, req, op_shade);
       case proto::Op::drake_render: return serve<proto::DrakeRenderRequest>(w, req, op_drake_render);
       case proto::Op::texture_import: return serve<proto::TextureImportRequest>(w, req, op_texture_import);
+      case proto::Op::scene_import: return serve<proto::SceneImportRequest>(w, req, op_scene_import);
       case proto::Op::init: break;  // only the first message
     }
     return error_reply(500, "internal_error", "unexpected worker operation");

@@ -450,6 +450,44 @@ TEST(ClRelight, BandsHalfAndRefusals) {
   EXPECT_THROW(shared->shade_gbuffer(no_z, {setup}, scene.outputs), std::invalid_argument);
 }
 
+// A keyed G-buffer (GBuffer::key) stays on the device: the next call with that key does not upload
+// it again (shown by planes changed under the same key, which a re-upload would shade), while a new
+// key, or a render in between (which overwrites the planes), uploads it.
+TEST(ClRelight, KeyedGBufferStaysOnDevice) {
+  CLSHADE_NEED_OPENCL(shared);
+  Scene scene = scenarios::sphere_scene(100, 70, 40, 20);
+  scene.outputs = relight_outputs(false);
+  const FrameSetup setup = prepare_frame(scene, 0);
+  GBuffer g = gbuffer_of(shared->render(scene)[0]);
+  g.key = "k1";
+  GBuffer flipped = g;  // the same coverage, every normal reversed: another image
+  for (float& v : flipped.normal) v = -v;
+  // Colour only: N, P and id outputs are copied from the host's planes, not read from the device.
+  Outputs colour;
+  colour.channels = {OutputChannel::rgba};
+  colour.pixel_type = PixelType::float32;
+  const Frame want_g = ref::shade_gbuffer(setup, g, colour);
+  const Frame want_flipped = ref::shade_gbuffer(setup, flipped, colour);
+  ASSERT_NE(want_g.rgba, want_flipped.rgba) << "the test needs two different images";
+  auto shade = [&](const GBuffer& gb) { return shared->shade_gbuffer(gb, {setup}, colour).at(0); };
+  auto same_as = [&](const Frame& f, const Frame& want) { return compare_frames(f, want, default_tolerances()).ok(); };
+
+  const Frame first = shade(g);
+  EXPECT_TRUE(same_as(first, want_g));
+  EXPECT_TRUE(same_as(shade(flipped), want_g)) << "same key: the resident planes were expected, not an upload";
+  flipped.key = "k2";
+  EXPECT_TRUE(same_as(shade(flipped), want_flipped)) << "a new key must upload";
+  EXPECT_TRUE(same_as(shade(g), want_g)) << "k1 again after k2: uploaded again";
+  shared->render(scene);  // overwrites the G-buffer planes
+  flipped.key = "k1";
+  EXPECT_TRUE(same_as(shade(flipped), want_flipped)) << "after a render nothing may be resident";
+  GBuffer unkeyed = g;
+  unkeyed.key.clear();
+  EXPECT_TRUE(same_as(shade(unkeyed), want_g));
+  flipped.key.clear();
+  EXPECT_TRUE(same_as(shade(flipped), want_flipped)) << "no key: uploaded every call";
+}
+
 // ---- Half outputs: packed on the device ----
 
 // Counts values where the device's binary16 plane differs from the host's round-to-nearest-even of

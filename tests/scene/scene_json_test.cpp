@@ -582,6 +582,58 @@ TEST(LightRig, EveryKeyCameraLightsFollowTheCameraAndRules) {
   EXPECT_EQ(err(R"({"exposure": 100})"), "/exposure: must be within [-64, 64]");
 }
 
+// The glTF wrapper (POST /v1/render with a top-level "gltf"): the contract's readers for what it
+// overrides, its own rules for the rest, the same error form.
+TEST(GltfWrapper, KeysOverridesAndRules) {
+  const std::string id = "sha256:" + std::string(64, 'a');
+  GltfWrapper w = parse_gltf_wrapper(R"({"gltf": ")" + id + R"("})", Limits{});
+  EXPECT_EQ(w.gltf, std::string(64, 'a'));
+  EXPECT_EQ(w.width, 640);
+  EXPECT_EQ(w.height, 480);
+  EXPECT_EQ(w.gltf_camera, -1);
+  EXPECT_TRUE(w.cameras.empty());
+  EXPECT_FALSE(w.lights || w.ambient || w.background || w.shading || w.outputs);
+  w = parse_gltf_wrapper(R"({"gltf": ")" + id + R"(", "width": 64, "height": 32, "cameras": [
+      {"eye": [0, 0, 5], "target": [0, 0, 0], "projection": "intrinsics", "fx": 50, "fy": 60, "cx": 31.5, "cy": 15.5,
+       "near": 0.1, "far": 10}],
+      "lights": [], "ambient": [0.1, 0, 0], "background": [0, 0, 0, 1], "shading": "flat",
+      "outputs": {"channels": ["rgba", "z"]}})",
+                         Limits{});
+  EXPECT_EQ(w.width, 64);
+  ASSERT_EQ(w.cameras.size(), 1u);
+  EXPECT_TRUE(w.batch);
+  ASSERT_TRUE(w.lights);
+  EXPECT_TRUE(w.lights->empty());
+  EXPECT_EQ(*w.shading, ShadingMode::flat);
+  EXPECT_EQ(w.outputs->channels, (std::vector<OutputChannel>{OutputChannel::rgba, OutputChannel::z}));
+  EXPECT_EQ(parse_gltf_wrapper(R"({"gltf": ")" + id + R"(", "gltf_camera": 3})", Limits{}).gltf_camera, 3);
+  auto err = [&](const std::string& rest) {
+    try {
+      parse_gltf_wrapper(R"({"gltf": ")" + id + "\"" + rest + "}", Limits{});
+    } catch (const RequestError& e) {
+      return std::string(e.what());
+    } catch (const CostError& e) {
+      return std::string("cost: ") + e.what();
+    }
+    return std::string("no error");
+  };
+  const std::string cam = R"({"eye": [0, 0, 5], "target": [0, 0, 0], "projection": "perspective", "fovy": 60, "near": 0.1, "far": 9})";
+  EXPECT_EQ(err(R"(, "objects": [])"), "/objects: unknown key");
+  EXPECT_EQ(err(R"(, "width": 0)"), "/width: must be an integer in [1, 16384]");
+  EXPECT_EQ(err(R"(, "gltf_camera": -1)"), "/gltf_camera: must be an integer in [0, 1023]");
+  EXPECT_EQ(err(R"(, "gltf_camera": 0, "camera": )" + cam), "/gltf_camera: not allowed together with camera or cameras (they replace the file's cameras)");
+  EXPECT_EQ(err(R"(, "camera": )" + cam + R"(, "cameras": [])"), "/cameras: not allowed together with camera");
+  EXPECT_EQ(err(R"(, "cameras": [])"), "/cameras: must not be empty");
+  EXPECT_EQ(err(R"(, "camera": {"eye": [0, 0, 5]})"), "/camera/projection: required");
+  EXPECT_EQ(err(R"(, "lights": [{"type": "point"}])"), "/lights/0/position: required");
+  EXPECT_EQ(err(R"(, "shading": "toon")"), "/shading: must be one of phong, blinn_phong, gouraud, flat");
+  EXPECT_EQ(err(R"(, "outputs": {"channels": ["colour"]})"), "/outputs/channels/0: must be one of rgba, z, n, p, albedo, id");
+  EXPECT_EQ(err(R"(, "gltf": 1)"), "/gltf: duplicate key");
+  EXPECT_EQ(err(R"(, "width": 16384, "height": 16384, "camera": )" + cam).substr(0, 5), "cost:");
+  EXPECT_THROW(parse_gltf_wrapper(R"({"gltf": "sha256:abc"})", Limits{}), RequestError);
+  EXPECT_THROW(parse_gltf_wrapper(R"({"width": 4})", Limits{}), RequestError);  // /gltf: required
+}
+
 TEST(SceneJsonRules, Lights) {
   const std::string ok = R"({"type":"point","position":[0,0,0]})";
   expect_rows({

@@ -1555,6 +1555,109 @@ TEST_F(HttpTest, GltfBodiesRenderAsScenes) {
   expect_clean_error(c.Post("/v1/jobs", gltf, "model/gltf+json"), 415, "unsupported_media_type");
 }
 
+// A glTF uploaded to /v1/scenes and named by a JSON wrapper on /v1/render and /v1/jobs (issue 14
+// part 2): the wrapper alone renders what the file as a body renders; gltf_camera, camera(s),
+// lights, ambient and outputs override the file; refusals name the wrapper's JSON path.
+TEST_F(HttpTest, GltfWrapperNamesAnUploadedScene) {
+  using testing_gltf::Builder;
+  auto c = client();
+  Builder b;
+  b.doc["materials"] = {{{"pbrMetallicRoughness", {{"baseColorFactor", {0.8, 0.3, 0.2, 1.0}}}}}};
+  b.node({{"mesh", b.box_mesh(0)}});
+  const int cam = b.camera({{"type", "perspective"}, {"perspective", {{"yfov", 0.8}, {"znear", 0.1}}}});
+  b.node({{"camera", cam}, {"translation", {0, 0, 4}}});
+  b.node({{"camera", cam}, {"translation", {1.5, 0, 3.5}}, {"rotation", {0, 0.2, 0, 0.9797958971}}});
+  const testing_gltf::Bytes file = b.gltf();
+  const std::string gltf(file.begin(), file.end());
+  auto r = c.Post("/v1/scenes", gltf, "model/gltf+json");
+  ASSERT_EQ(r->status, 201) << r->body;
+  const json meta = body_json(r);
+  const std::string id = meta.value("id", std::string());
+  EXPECT_EQ(meta.value("cameras", 0), 2);
+  EXPECT_EQ(meta.value("format", std::string()), "gltf");
+  EXPECT_EQ(c.Post("/v1/scenes", gltf, "model/gltf+json")->status, 200) << "the same bytes again";
+  EXPECT_EQ(c.Get("/v1/scenes/" + id)->status, 200);
+  expect_clean_error(c.Post("/v1/scenes", "{\"asset\": {\"version\": \"1.0\"}}", "model/gltf+json"), 422,
+                     "invalid_mesh");
+  expect_clean_error(c.Post("/v1/scenes", gltf, "model/obj"), 415, "unsupported_media_type");
+
+  // The wrapper alone == the file as the body (both cameras, the default rig).
+  r = c.Post("/v1/render?width=32&height=24", gltf, "model/gltf+json");
+  ASSERT_EQ(r->status, 200) << r->body;
+  const std::vector<Frame> body_batch = decode(r->body);
+  ASSERT_EQ(body_batch.size(), 2u);
+  r = post_json("/v1/render", {{"gltf", id}, {"width", 32}, {"height", 24}});
+  ASSERT_EQ(r->status, 200) << r->body;
+  const std::vector<Frame> batch = decode(r->body);
+  ASSERT_EQ(batch.size(), 2u);
+  for (int i = 0; i < 2; ++i) EXPECT_TRUE(planes_equal(batch[i].rgba, body_batch[i].rgba)) << "camera " << i;
+  r = post_json("/v1/render", {{"gltf", id}, {"width", 32}, {"height", 24}, {"gltf_camera", 1}});
+  ASSERT_EQ(r->status, 200) << r->body;
+  ASSERT_EQ(decode(r->body).size(), 1u);
+  EXPECT_TRUE(planes_equal(decode(r->body)[0].rgba, batch[1].rgba));
+
+  // Overrides: three contract cameras, no lights and no ambient (the covered box is black: the
+  // default rig is not used), the outputs asked for.
+  const json look = {{"eye", {0, 0, 4}}, {"target", {0, 0, 0}}, {"projection", "perspective"}, {"fovy", 45},
+                     {"near", 0.1},      {"far", 50}};
+  json over = {{"gltf", id},
+               {"width", 32},
+               {"height", 24},
+               {"cameras", {look, look, look}},
+               {"lights", json::array()},
+               {"ambient", {0, 0, 0}},
+               {"outputs", {{"channels", {"rgba", "id"}}, {"pixel_type", "float"}}}};
+  r = post_json("/v1/render", over);
+  ASSERT_EQ(r->status, 200) << r->body;
+  EXPECT_EQ(r->get_header_value("X-Clshade-Frames"), "3");
+  const std::vector<Frame> dark = decode(r->body);
+  ASSERT_EQ(dark.size(), 3u);
+  const std::size_t centre = 12 * 32 + 16, n = 32 * 24;
+  ASSERT_EQ(dark[0].id.size(), n) << "the id output was asked for";
+  EXPECT_NE(dark[0].id[centre], kEmptyId) << "the box covers the centre";
+  EXPECT_EQ(dark[0].rgba[centre], 0.0f) << "no lights, no ambient: black";
+  EXPECT_EQ(dark[0].rgba[3 * n + centre], 1.0f) << "covered";
+  over["lights"] = {{{"type", "directional"}, {"direction", {0, 0, -1}}, {"intensity", 1.0}}};
+  r = post_json("/v1/render", over);
+  ASSERT_EQ(r->status, 200) << r->body;
+  EXPECT_GT(decode(r->body)[0].rgba[centre], 0.05f) << "the wrapper's light lights the box";
+
+  // As a job: frames are the cameras, the result the image /v1/render answers.
+  r = post_json("/v1/jobs", over);
+  ASSERT_EQ(r->status, 202) << r->body;
+  const std::string job = body_json(r).value("id", std::string());
+  EXPECT_EQ(body_json(r).value("frames_total", 0), 3);
+  const json end = wait_job(c, job);
+  ASSERT_EQ(end.value("state", std::string()), "done") << end.dump();
+  r = c.Get("/v1/jobs/" + job + "/result");
+  ASSERT_EQ(r->status, 200);
+  const std::vector<Frame> from_job = decode(r->body);
+  ASSERT_EQ(from_job.size(), 3u);
+  const std::vector<Frame> lit = decode(post_json("/v1/render", over)->body);
+  for (int i = 0; i < 3; ++i) EXPECT_TRUE(planes_equal(from_job[i].rgba, lit[i].rgba)) << "frame " << i;
+
+  auto refused = [&](const json& body, int status, const std::string& path) {
+    auto a = post_json("/v1/render", body);
+    ASSERT_TRUE(a);
+    EXPECT_EQ(a->status, status) << a->body;
+    EXPECT_EQ(body_json(a).value("path", std::string()), path) << a->body;
+  };
+  refused({{"gltf", "sha256:" + std::string(64, 'd')}}, 400, "/gltf");
+  refused({{"gltf", "box.gltf"}}, 400, "/gltf");
+  refused({{"gltf", id}, {"objects", json::array()}}, 400, "/objects");
+  refused({{"gltf", id}, {"gltf_camera", 2}}, 400, "/gltf_camera");
+  refused({{"gltf", id}, {"gltf_camera", 0}, {"camera", look}}, 400, "/gltf_camera");
+  refused({{"gltf", id}, {"cameras", json::array()}}, 400, "/cameras");
+  refused({{"gltf", id}, {"lights", {{{"type", "sun"}}}}}, 400, "/lights/0/type");
+  refused({{"gltf", id}, {"outputs", {{"channels", {"colour"}}}}}, 400, "/outputs/channels/0");
+  refused({{"gltf", id}, {"width", 0}}, 400, "/width");
+  r = post_json("/v1/jobs", {{"gltf", id}, {"gltf_camera", 7}});
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/gltf_camera");
+  ASSERT_EQ(c.Delete("/v1/scenes/" + id)->status, 204);
+  refused({{"gltf", id}}, 400, "/gltf");
+}
+
 // A relight body as a job: frames are rigs, the result the multi-part EXR /v1/shade answers, each
 // frame its rig's part; progress, cancel and refusals at submit as for render jobs.
 TEST_F(HttpTest, RelightJobRigsAsFrames) {

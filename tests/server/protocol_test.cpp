@@ -35,7 +35,7 @@ std::string refusal(const json& j) {
 TEST(Protocol, OperationNamesAreUniqueAndRoundTrip) {
   std::set<std::string> names;
   for (Op op : {Op::init, Op::mesh_import, Op::scene_check, Op::render, Op::assemble, Op::gbuffer_import, Op::shade,
-                Op::preview, Op::drake_render, Op::texture_import}) {
+                Op::preview, Op::drake_render, Op::texture_import, Op::scene_import}) {
     EXPECT_TRUE(names.insert(op_name(op)).second) << op_name(op);
     Op back;
     ASSERT_TRUE(op_from_name(op_name(op), &back));
@@ -158,6 +158,8 @@ TEST(Protocol, RepliesRoundTrip) {
   const SceneCheckReply c3 = round_trip(check);
   EXPECT_TRUE(c3.relight);
   EXPECT_EQ(c3.gbuffers, check.gbuffers);
+  check.scenes = {std::string(64, 'c')};
+  EXPECT_EQ(round_trip(check).scenes, check.scenes);
   EXPECT_EQ(c2.frames, 4u);
   EXPECT_EQ(c2.width, 640);
   EXPECT_TRUE(c2.batch);
@@ -179,6 +181,16 @@ TEST(Protocol, RepliesRoundTrip) {
   EXPECT_EQ(t2.bits, 8);
   EXPECT_EQ(round_trip(TextureImportRequest{"crash"}).hook, "crash");
   EXPECT_NE(refusal<TextureImportReply>(json{{"format", "png"}, {"width", 1}}), "");
+
+  const SceneImportReply s2 = round_trip(SceneImportReply{"glb", 2, 3, 4, 500, {"a warning"}});
+  EXPECT_EQ(s2.format, "glb");
+  EXPECT_EQ(s2.cameras, 2u);
+  EXPECT_EQ(s2.lights, 3u);
+  EXPECT_EQ(s2.objects, 4u);
+  EXPECT_EQ(s2.triangles, 500u);
+  EXPECT_EQ(s2.warnings, std::vector<std::string>{"a warning"});
+  EXPECT_EQ(round_trip(SceneImportRequest{"gltf", "crash"}).format, "gltf");
+  EXPECT_EQ(refusal<SceneImportRequest>(json{{"format", "obj"}, {"hook", ""}}), "/format: must be gltf or glb");
 
   const InitReply i2 = round_trip(InitReply{"reference", "cpu", 4242});
   EXPECT_EQ(i2.pid, 4242);
