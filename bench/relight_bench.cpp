@@ -28,6 +28,7 @@
 #include "render/cl/cl_renderer.h"
 #include "render/image/exr.h"
 #include "render/image/gbuffer.h"
+#include "render/limits.h"
 #include "render/relight.h"
 #include "render/renderer.h"
 #include "render/scenarios/scenarios.h"
@@ -140,7 +141,7 @@ int run(int argc, char** argv) {
   // Warm-up of both paths (buffers grown, kernels compiled for these sizes).
   cl->render(scene);
   {
-    const GBuffer g = deserialize_gbuffer(stored, 16384);
+    const GBuffer g = deserialize_gbuffer(stored, kImageSideBound);
     relight(*cl, one, g, gbuffer_facts(g));
   }
   Samples s;
@@ -160,7 +161,7 @@ int run(int argc, char** argv) {
     c0 = cpu_ms();
     // Relight, as POST /v1/shade does after parsing (cache miss: the stored form is read).
     t0 = Clock::now();
-    const GBuffer g = deserialize_gbuffer(stored, 16384);
+    const GBuffer g = deserialize_gbuffer(stored, kImageSideBound);
     const GBufferFacts facts = gbuffer_facts(g);
     s.add("relight.load", ms_since(t0));
     t1 = Clock::now();
