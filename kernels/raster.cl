@@ -183,31 +183,49 @@ typedef struct {
   float p[3][TILE * TILE];  // world position
   float c[3][TILE * TILE];  // gouraud colour
   float k[3][TILE * TILE];  // kd multiplier: the interpolated vertex colour, 1 for objects without
+  float uv[2][TILE * TILE]; // the mesh's uv (the uv output)
+  float tc[6][TILE * TILE]; // textured pixels (recipe 11.2): u', v', du'/dx, dv'/dx, du'/dy, dv'/dy
+  int tex[TILE * TILE];     // the covered pixel's texture, -1: none (frames with textures)
 } __attribute__((aligned(64))) TilePlanes;
 
 // Which planes resolve_tile computes.
 typedef struct {
-  int z, n, p, c, k;
+  int z, n, p, c, k, uv;
 } ResolveWants;
 
-// The kd multipliers of the lanes `m` of tile row p times the texture colour of record `tr` (recipe
-// 11), one lane at a time: weights p0..p2 and pw sum `sum` as the resolve computed them.
-INLINE void texture_lanes(const TexRecord* tr, const global TextureParams* textures, const global ushort* texels,
-                          TilePlanes* t, int p, int16 m, float16 p0, float16 p1, float16 p2, float16 sum) {
-  float a0[16], a1[16], a2[16], as[16];
-  int ml[16];
-  vstore16(p0, 0, a0);
-  vstore16(p1, 0, a1);
-  vstore16(p2, 0, a2);
-  vstore16(sum, 0, as);
-  vstore16(m, 0, ml);
-  const TextureParams tp = textures[tr->tex];
-  for (int l = 0; l < 16; ++l) {
-    if (!ml[l]) continue;
-    const float3 c = texel_colour(tr, &tp, texels, a0[l], a1[l], a2[l], as[l]);
-    t->k[0][p + l] = t->k[0][p + l] * c.x;  // C * T
-    t->k[1][p + l] = t->k[1][p + l] * c.y;
-    t->k[2][p + l] = t->k[2][p + l] * c.z;
+// The texture inputs of the lanes `m` of the 8 pixels at p (aligned): texture `tex` sampled at the
+// coordinates of record lanes `tl` (recipe 11.1-11.2).
+INLINE void store_tex_coords8(const TexLanes* tl, const float* mt, TilePlanes* t, int p, int8 m, int8 tex, float8 p0,
+                              float8 p1, float8 p2, float8 sum) {
+  if (!mask_any8(m)) return;
+  float8 c[6];
+  tex_coords8(tl, mt, p0, p1, p2, sum, c);
+  for (int k = 0; k < 6; ++k) sel8(t->tc[k] + p, c[k], m);
+  *(int8*)(t->tex + p) = select(*(int8*)(t->tex + p), tex, m);
+}
+
+// Recipe 11.3-11.5 for the tile's textured pixels after the resolve, eight at a time (one call per
+// texture among a chunk's pixels, usually one): the kd multiplier times the texture colour, C * T.
+// Deferred so that every call samples full chunks, whatever the triangles' sizes.
+INLINE void texture_tile(const global TextureParams* textures, const global ushort* texels, TilePlanes* t) {
+  for (int p = 0; p < TILE * TILE; p += CW) {
+    const int8 covered = as_int8(PRIV8U(t->rec + p) != (uint8)(REC_EMPTY));
+    int8 left = select((int8)(-1), *(int8*)(t->tex + p), covered);
+    while (mask_any8(left >= (int8)(0))) {
+      int tl[CW];
+      vstore8(left, 0, tl);
+      int tex = -1;
+      for (int l = CW - 1; l >= 0; --l) tex = tl[l] >= 0 ? tl[l] : tex;
+      const int8 m = left == (int8)(tex);
+      const TextureParams tp = textures[tex];
+      float8 r, g, b;
+      sample_texture8(&tp, texels, PRIV8F(t->tc[0] + p), PRIV8F(t->tc[1] + p), PRIV8F(t->tc[2] + p),
+                      PRIV8F(t->tc[3] + p), PRIV8F(t->tc[4] + p), PRIV8F(t->tc[5] + p), m, &r, &g, &b);
+      sel8(t->k[0] + p, PRIV8F(t->k[0] + p) * r, m);
+      sel8(t->k[1] + p, PRIV8F(t->k[1] + p) * g, m);
+      sel8(t->k[2] + p, PRIV8F(t->k[2] + p) * b, m);
+      left = select(left, (int8)(-1), m);
+    }
   }
 }
 
@@ -248,10 +266,22 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
       acr[2] = back ? C2.s3 : C2.s0, acg[2] = back ? C2.s4 : C2.s1, acb[2] = back ? C2.s5 : C2.s2;
     }
     const int tinted = want.k && objects[obj].has_color != 0u;
-    const int tex = want.k && fp->any_texture ? materials[objects[obj].material].texture : -1;
-    TexRecord tr;
-    if (tex >= 0)
-      tr = tex_record(vuv, a, b, c, s.x[0], s.y[0], s.x[1], s.y[1], s.x[2], s.y[2], r0, r1, r2, inv_area, tex);
+    const int textured = want.k && fp->any_texture;
+    const int tex = textured ? materials[objects[obj].material].texture : -1;
+    TexLanes tl;
+    float mt[6];
+    if (tex >= 0) {
+      const TexRecord tr =
+          tex_record(vuv, a, b, c, s.x[0], s.y[0], s.x[1], s.y[1], s.x[2], s.y[2], r0, r1, r2, inv_area, tex);
+      tl = tex_lanes_of(&tr);
+      for (int k = 0; k < 6; ++k) mt[k] = textures[tex].transform[k];
+    }
+    float au[3] = {0.0f, 0.0f, 0.0f}, av[3] = {0.0f, 0.0f, 0.0f};
+    if (want.uv) {  // the uv output: the vertices' uvs as they are
+      const float2 U0 = vuv[a], U1 = vuv[b], U2 = vuv[c];
+      au[0] = U0.x, au[1] = U1.x, au[2] = U2.x;
+      av[0] = U0.y, av[1] = U1.y, av[2] = U2.y;
+    }
     float atr[3] = {1.0f, 1.0f, 1.0f}, atg[3] = {1.0f, 1.0f, 1.0f}, atb[3] = {1.0f, 1.0f, 1.0f};
     if (tinted) {  // the vertex colours
       const float4 T0 = vtint[a], T1 = vtint[b], T2 = vtint[c];
@@ -321,7 +351,16 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
         sel16(t->k[1] + p, (float16)(1.0f), m);
         sel16(t->k[2] + p, (float16)(1.0f), m);
       }
-      if (tex >= 0) texture_lanes(&tr, textures, texels, t, p, m, p0, p1, p2, sum);
+      if (want.uv) {
+        sel16(t->uv[0] + p, interp16(p0, p1, p2, au[0], au[1], au[2]), m);
+        sel16(t->uv[1] + p, interp16(p0, p1, p2, av[0], av[1], av[2]), m);
+      }
+      if (tex >= 0) {  // sampled by texture_tile once the tile is resolved
+        store_tex_coords8(&tl, mt, t, p, m.lo, (int8)(tex), p0.lo, p1.lo, p2.lo, sum.lo);
+        store_tex_coords8(&tl, mt, t, p + 8, m.hi, (int8)(tex), p0.hi, p1.hi, p2.hi, sum.hi);
+      } else if (textured) {
+        *(int16*)(t->tex + p) = select(*(int16*)(t->tex + p), (int16)(-1), m);
+      }
     }
   }
 }
@@ -345,6 +384,7 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
     for (int l = 0; l < CW; ++l) any_rec = rl[l] != REC_EMPTY ? rl[l] : any_rec;
     int xs[3][CW], ys[3][CW];
     float ia[CW], rw[3][CW], ze[3][CW], pp[3][3][CW], nn[3][3][CW], cc[3][3][CW], fn[3][CW], tt[3][3][CW];
+    float uu[3][CW], vv[3][CW];
     uint ob[CW];
     int bk[CW], tn[CW];
     for (int l = 0; l < CW; ++l) {
@@ -369,6 +409,8 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
         }
         const float4 T = tn[l] ? vtint[v[k]] : (float4)(1.0f);
         tt[k][0][l] = T.x, tt[k][1][l] = T.y, tt[k][2][l] = T.z;
+        const float2 U = want.uv ? vuv[v[k]] : (float2)(0.0f);
+        uu[k][l] = U.x, vv[k][l] = U.y;
       }
       if (flat) {
         const float4 f = flat_normals[r];
@@ -425,32 +467,56 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
     if (want.c)
       for (int k = 0; k < 3; ++k)
         sel8(t->c[k] + p, (p0 * vload8(0, cc[0][k]) + p1 * vload8(0, cc[1][k])) + p2 * vload8(0, cc[2][k]), m);
+    if (want.uv) {
+      sel8(t->uv[0] + p, (p0 * vload8(0, uu[0]) + p1 * vload8(0, uu[1])) + p2 * vload8(0, uu[2]), m);
+      sel8(t->uv[1] + p, (p0 * vload8(0, vv[0]) + p1 * vload8(0, vv[1])) + p2 * vload8(0, vv[2]), m);
+    }
     if (want.k) {
       const int8 tl = vload8(0, tn);
       for (int k = 0; k < 3; ++k) {
         const float8 iv = (p0 * vload8(0, tt[0][k]) + p1 * vload8(0, tt[1][k])) + p2 * vload8(0, tt[2][k]);
         sel8(t->k[k] + p, select((float8)(1.0f), iv, tl), m);
       }
-      if (fp->any_texture) {  // lane by lane: each has its own record (recipe 11)
-        float a0[CW], a1[CW], a2[CW], as[CW];
-        int ml[CW];
-        vstore8(p0, 0, a0);
-        vstore8(p1, 0, a1);
-        vstore8(p2, 0, a2);
-        vstore8(sum, 0, as);
+      if (fp->any_texture) {  // each lane its own record (recipe 11.2), set up per lane; texture_tile samples
+        int ml[CW], txl[CW];
         vstore8(m, 0, ml);
+        float ru[3][CW], rv[3][CW], rsx[CW], rsy[CW], rnux[CW], rnvx[CW], rnuy[CW], rnvy[CW], mt[6][CW];
         for (int l = 0; l < CW; ++l) {
-          if (!ml[l]) continue;
-          const int tex = materials[objects[ob[l]].material].texture;
-          if (tex < 0) continue;
-          const uint8 rec = records[rl[l]];
-          const TexRecord tr = tex_record(vuv, rec.s0, rec.s1, rec.s2, xs[0][l], ys[0][l], xs[1][l], ys[1][l], xs[2][l],
-                                          ys[2][l], rw[0][l], rw[1][l], rw[2][l], ia[l], tex);
-          const TextureParams tp = textures[tex];
-          const float3 c = texel_colour(&tr, &tp, texels, a0[l], a1[l], a2[l], as[l]);
-          t->k[0][p + l] = t->k[0][p + l] * c.x;  // C * T
-          t->k[1][p + l] = t->k[1][p + l] * c.y;
-          t->k[2][p + l] = t->k[2][p + l] * c.z;
+          txl[l] = ml[l] ? materials[objects[ob[l]].material].texture : -1;
+          TexRecord tr;
+          if (txl[l] >= 0) {
+            const uint8 rec = records[rl[l]];
+            tr = tex_record(vuv, rec.s0, rec.s1, rec.s2, xs[0][l], ys[0][l], xs[1][l], ys[1][l], xs[2][l], ys[2][l],
+                            rw[0][l], rw[1][l], rw[2][l], ia[l], txl[l]);
+            for (int k = 0; k < 6; ++k) mt[k][l] = textures[txl[l]].transform[k];
+          } else {
+            tr.u[0] = tr.u[1] = tr.u[2] = tr.v[0] = tr.v[1] = tr.v[2] = 0.0f;
+            tr.sx = tr.sy = tr.nux = tr.nvx = tr.nuy = tr.nvy = 0.0f;
+            for (int k = 0; k < 6; ++k) mt[k][l] = 0.0f;
+          }
+          for (int k = 0; k < 3; ++k) ru[k][l] = tr.u[k], rv[k][l] = tr.v[k];
+          rsx[l] = tr.sx, rsy[l] = tr.sy, rnux[l] = tr.nux, rnvx[l] = tr.nvx, rnuy[l] = tr.nuy, rnvy[l] = tr.nvy;
+        }
+        const int8 tex = vload8(0, txl);
+        *(int8*)(t->tex + p) = select(*(int8*)(t->tex + p), tex, m);
+        const int8 mt8 = m & (tex >= (int8)(0));
+        if (mask_any8(mt8)) {
+          // tex_coords8 with a per-lane transform: the same products in the same order.
+          const float8 u0 = vload8(0, ru[0]), u1 = vload8(0, ru[1]), u2 = vload8(0, ru[2]);
+          const float8 v0 = vload8(0, rv[0]), v1 = vload8(0, rv[1]), v2 = vload8(0, rv[2]);
+          const float8 u = (p0 * u0 + p1 * u1) + p2 * u2;
+          const float8 v = (p0 * v0 + p1 * v1) + p2 * v2;
+          const float8 sx = vload8(0, rsx), sy = vload8(0, rsy);
+          const float8 dudx = (vload8(0, rnux) - u * sx) / sum, dvdx = (vload8(0, rnvx) - v * sx) / sum;
+          const float8 dudy = (vload8(0, rnuy) - u * sy) / sum, dvdy = (vload8(0, rnvy) - v * sy) / sum;
+          const float8 m0 = vload8(0, mt[0]), m1 = vload8(0, mt[1]), m2 = vload8(0, mt[2]);
+          const float8 m3 = vload8(0, mt[3]), m4 = vload8(0, mt[4]), m5 = vload8(0, mt[5]);
+          sel8(t->tc[0] + p, (m0 * u + m1 * v) + m2, mt8);
+          sel8(t->tc[1] + p, (m3 * u + m4 * v) + m5, mt8);
+          sel8(t->tc[2] + p, m0 * dudx + m1 * dvdx, mt8);
+          sel8(t->tc[3] + p, m3 * dudx + m4 * dvdx, mt8);
+          sel8(t->tc[4] + p, m0 * dudy + m1 * dvdy, mt8);
+          sel8(t->tc[5] + p, m3 * dudy + m4 * dvdy, mt8);
         }
       }
     }
@@ -481,6 +547,7 @@ INLINE ResolveWants resolve_wants(const global FrameParams* fp) {
   want.p = (fp->want & WANT_P) != 0u || (rgba && !gouraud);
   want.c = rgba && gouraud;
   want.k = fp->any_color != 0u && (fp->want & (WANT_RGBA | WANT_ALBEDO)) != 0u;
+  want.uv = (fp->want & WANT_UV) != 0u;
   return want;
 }
 
@@ -504,6 +571,7 @@ INLINE void resolve_tile(const global FrameParams* fp, const global uint4* vrast
   else
     resolve_by_record(fp, vraster, vattr, vcolor, records, flat_normals, bins, tile_offsets[tile], n, px0, py0, want,
                       objects, vtint, t, materials, vuv, textures, texels);
+  if (want.k && fp->any_texture) texture_tile(textures, texels, t);
 }
 
 // Writes one private tile plane to a band plane (1 KiB contiguous, tile-major), `empty` where the
@@ -556,6 +624,8 @@ kernel void resolve_gbuffer(const global FrameParams* fp, const global uint4* vr
     if (want.c) write_tile_plane(fp, &t, t.c[k], 0.0f, gplanes + (GP_CR + k) * ps, band_ty0, tx, ty);
     if (want.k) write_tile_plane(fp, &t, t.k[k], 1.0f, gplanes + (GP_KR + k) * ps, band_ty0, tx, ty);
   }
+  for (int k = 0; k < 2 && want.uv; ++k)
+    write_tile_plane(fp, &t, t.uv[k], 0.0f, gplanes + (GP_U + k) * ps, band_ty0, tx, ty);
 }
 
 // NDRange: same as raster_triangles. The production path: resolve the tile into private planes, shade
@@ -635,4 +705,6 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
     if (fp->want & WANT_N) write_tile_plane(fp, &t, t.n[k], 0.0f, gplanes + (GP_NX + k) * ps, band_ty0, tx, ty);
     if (fp->want & WANT_P) write_tile_plane(fp, &t, t.p[k], 0.0f, gplanes + (GP_PX + k) * ps, band_ty0, tx, ty);
   }
+  for (int k = 0; k < 2 && (fp->want & WANT_UV); ++k)
+    write_tile_plane(fp, &t, t.uv[k], 0.0f, gplanes + (GP_U + k) * ps, band_ty0, tx, ty);
 }
