@@ -187,7 +187,8 @@ std::string phase_list(const PhaseTimes& times) {
 
 std::string channel_list(const Outputs& o) {
   static const char* names[] = {"rgba (R,G,B,A)", "z (Z)", "n (N.X,N.Y,N.Z)", "p (P.X,P.Y,P.Z)",
-                                "albedo (albedo.R,G,B)", "id (id)"};
+                                "albedo (albedo.R,G,B)", "id (id)", "uv (UV.U,UV.V)"};
+  static_assert(std::size(names) == static_cast<std::size_t>(OutputChannel::uv) + 1, "one name per OutputChannel");
   std::string s;
   for (OutputChannel c : o.channels) s += (s.empty() ? "" : ", ") + std::string(names[static_cast<int>(c)]);
   return s;
