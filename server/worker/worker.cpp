@@ -69,6 +69,15 @@ struct Failure {
   std::string code, message, path;
 };
 
+// Host bytes of a mesh as the cache counts them: every array, and its textures' texels.
+std::size_t mesh_bytes(const Mesh& m) {
+  std::size_t b = (m.positions.size() + m.normals.size() + m.colors.size() + m.uvs.size()) * sizeof(float) +
+                  (m.indices.size() + m.triangle_materials.size()) * sizeof(std::uint32_t);
+  for (const MeshMaterial& mat : m.materials)
+    if (mat.kd_texture) b += mat.kd_texture->bytes();
+  return b;
+}
+
 struct MeshCache {
   std::size_t max_bytes = 256u << 20;
   std::size_t bytes = 0;
@@ -83,12 +92,10 @@ struct MeshCache {
     return nullptr;
   }
   void put(const std::string& hex, std::shared_ptr<const Mesh> m) {
-    const std::size_t size = (m->positions.size() + m->normals.size() + m->colors.size() + m->indices.size()) * 4;
+    bytes += mesh_bytes(*m);
     lru.emplace_front(hex, std::move(m));
-    bytes += size;
     while (bytes > max_bytes && lru.size() > 1) {
-      const auto& back = lru.back().second;
-      bytes -= (back->positions.size() + back->normals.size() + back->colors.size() + back->indices.size()) * 4;
+      bytes -= mesh_bytes(*lru.back().second);
       lru.pop_back();
     }
   }
@@ -230,9 +237,12 @@ std::shared_ptr<const Mesh> lookup_stored(Worker& w, const MeshRef& ref, const s
   const std::string hex = ref.key.substr(7);
   if (!is_sha256_hex(hex)) return nullptr;
   if (!holders.empty() && !held_by_any(w.store, holders, "meshes", hex)) return nullptr;  // before the cache
+  // Also before the cache: a mesh DELETEd since it was cached is unknown (the only check without keys).
+  const std::string path = w.store + "/meshes/" + hex + ".mesh";
+  if (!file_exists(path)) return nullptr;
   if (auto m = w.meshes.get(hex)) return m;
   std::string bytes;
-  if (!read_whole_file(w.store + "/meshes/" + hex + ".mesh", bytes, max_stored_mesh_bytes(w.limits))) return nullptr;
+  if (!read_whole_file(path, bytes, max_stored_mesh_bytes(w.limits))) return nullptr;
   auto m = std::make_shared<const Mesh>(deserialize_mesh(bytes, w.limits));
   w.meshes.put(hex, m);
   return m;
@@ -249,7 +259,7 @@ std::shared_ptr<const DecodedImage> lookup_texture(Worker& w, const TextureRef& 
   if (!holders.empty() && !held_by_any(w.store, holders, "textures", hex)) return nullptr;  // before the cache
   const std::string path = w.store + "/textures/" + hex + ".img";
   // The stored file must still exist (one stat) before the cache: a deleted texture is unknown, cached or not.
-  if (::access(path.c_str(), F_OK) != 0) return nullptr;
+  if (!file_exists(path)) return nullptr;
   if (auto image = w.textures.get(hex)) return image;
   std::string bytes;
   if (!read_whole_file(path, bytes, w.limits.max_texture_decoded_bytes + (1u << 20))) return nullptr;

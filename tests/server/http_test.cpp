@@ -1726,6 +1726,11 @@ TEST_F(HttpTest, TexturedGlbBodiesAndUploadsRenderTextured) {
   EXPECT_EQ(r->status, 204) << r->body;
   EXPECT_FALSE(fs::exists(blob));
   EXPECT_EQ(c.Get(("/v1/meshes/" + id).c_str())->status, 404);
+  // and a render naming it is a 400, though the worker that rendered it before still caches it.
+  scene["objects"][0].erase("material");
+  r = post_json("/v1/render", scene);
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/objects/0/mesh") << r->body;
 }
 
 // A glTF uploaded to /v1/scenes and named by a JSON wrapper on /v1/render and /v1/jobs (issue 14
