@@ -122,20 +122,19 @@ std::string Metrics::render(const std::vector<Gauge>& gauges) const {
         "# TYPE clshade_jobs_finished_total counter\n";
   for (const auto& [state, n] : jobs_)
     os << "clshade_jobs_finished_total{state=\"" << escape_label(state) << "\"} " << n << "\n";
-  os << "# HELP clshade_drake_scene_cache_total POST /render scenes found in (hit) or parsed into (miss) a worker's cache.\n"
-        "# TYPE clshade_drake_scene_cache_total counter\n"
-     << "clshade_drake_scene_cache_total{result=\"hit\"} " << drake_hits_ << "\n"
-     << "clshade_drake_scene_cache_total{result=\"miss\"} " << drake_misses_ << "\n";
-  os << "# HELP clshade_gbuffer_cache_total POST /v1/shade G-buffers found in (hit) or loaded into (miss) a worker's "
-        "cache.\n"
-        "# TYPE clshade_gbuffer_cache_total counter\n"
-     << "clshade_gbuffer_cache_total{result=\"hit\"} " << gbuffer_hits_ << "\n"
-     << "clshade_gbuffer_cache_total{result=\"miss\"} " << gbuffer_misses_ << "\n";
-  os << "# HELP clshade_texture_cache_total POST /v1/render stored textures found in (hit) or decoded into (miss) a "
-        "worker's texture cache.\n"
-        "# TYPE clshade_texture_cache_total counter\n"
-     << "clshade_texture_cache_total{result=\"hit\"} " << texture_hits_ << "\n"
-     << "clshade_texture_cache_total{result=\"miss\"} " << texture_misses_ << "\n";
+  // A worker cache's counter: found in it (hit) or loaded into it (miss).
+  auto cache_counter = [&os](const char* name, const char* help, std::uint64_t hits, std::uint64_t misses) {
+    os << "# HELP " << name << " " << help << "\n# TYPE " << name << " counter\n"
+       << name << "{result=\"hit\"} " << hits << "\n" << name << "{result=\"miss\"} " << misses << "\n";
+  };
+  cache_counter("clshade_drake_scene_cache_total",
+                "POST /render scenes found in (hit) or parsed into (miss) a worker's cache.", drake_hits_, drake_misses_);
+  cache_counter("clshade_gbuffer_cache_total",
+                "POST /v1/shade G-buffers found in (hit) or loaded into (miss) a worker's cache.", gbuffer_hits_,
+                gbuffer_misses_);
+  cache_counter("clshade_texture_cache_total",
+                "POST /v1/render stored textures found in (hit) or decoded into (miss) a worker's texture cache.",
+                texture_hits_, texture_misses_);
   os << "# HELP clshade_texture_cache_evictions_total Decoded textures dropped from a worker's texture cache to stay "
         "within --texture-cache-mb.\n"
         "# TYPE clshade_texture_cache_evictions_total counter\n"

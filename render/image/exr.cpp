@@ -649,6 +649,15 @@ struct CoreContext {
     const std::string detail = stream->error.empty() ? exr_get_default_error_message(rv) : stream->error;
     throw std::runtime_error("EXR: encoding failed: " + what + ": " + detail);
   }
+  // Opens a write context whose bytes go to `out` (core_write) and whose errors land in it (core_error).
+  void start_write(CoreStream& out) {
+    exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
+    init.user_data = &out;
+    init.write_fn = &core_write;
+    init.error_handler_fn = &core_error;
+    stream = &out;
+    check(exr_start_write(&ctxt, "<memory>", EXR_WRITE_FILE_DIRECTLY, &init), "start");
+  }
 };
 
 exr_attr_box2i_t core_box(const Imath::Box2i& b) {
@@ -747,13 +756,8 @@ int zip_lines(Imf::Compression compression) {
 // The file from the parts' headers and their compressed chunks (chunks[p][c]), written by OpenEXRCore.
 void write_zip_core(const std::vector<PartData>& parts, const std::vector<std::vector<std::vector<std::uint8_t>>>& chunks,
                     bool multipart, int lines, CoreStream& stream) {
-  exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
-  init.user_data = &stream;
-  init.write_fn = &core_write;
-  init.error_handler_fn = &core_error;
   CoreContext core;
-  core.stream = &stream;
-  core.check(exr_start_write(&core.ctxt, "<memory>", EXR_WRITE_FILE_DIRECTLY, &init), "start");
+  core.start_write(stream);
   for (const auto& p : parts) core_add_part(core, p.header, multipart);
   core.check(exr_write_header(core.ctxt), "header");
   for (std::size_t p = 0; p < chunks.size(); ++p)
@@ -1060,13 +1064,8 @@ std::vector<std::uint8_t> assemble_exr_files(const std::vector<std::string>& fil
   std::vector<std::uint8_t> bytes;
   CoreStream stream;
   stream.bytes = &bytes;
-  exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
-  init.user_data = &stream;
-  init.write_fn = &core_write;
-  init.error_handler_fn = &core_error;
   CoreContext out;
-  out.stream = &stream;
-  out.check(exr_start_write(&out.ctxt, "<memory>", EXR_WRITE_FILE_DIRECTLY, &init), "start");
+  out.start_write(stream);
   // Pass 1: every part's header, copied from its file (one file open at a time).
   std::vector<InputFacts> facts;
   for (std::size_t i = 0; i < files.size(); ++i) {

@@ -382,13 +382,9 @@ bool has_top_level_key(const std::string& text, const char* name) {
   return sniff.found;
 }
 
-Out<proto::SceneCheckReply> op_scene_check(Worker& w, const proto::SceneCheckRequest& req, const std::string& payload) {
-  if (has_top_level_key(payload, "gbuffer")) return check_relight(w, req, payload);
-  if (has_top_level_key(payload, "gltf")) return check_gltf_wrapper(w, req, payload);
-  const auto scene = load_scene(w, payload, "", req.holders);
-  const Scene& s = *scene;
-  Out<proto::SceneCheckReply> out;
-  auto& r = out.reply;
+// What a scene check reports of a scene for the admission of a job: frames, size, triangles, lights,
+// pixels, outputs (meshes and scene files held are the caller's).
+void set_scene_costs(const Scene& s, proto::SceneCheckReply& r) {
   r.frames = s.cameras.size();
   r.width = s.width;
   r.height = s.height;
@@ -397,6 +393,16 @@ Out<proto::SceneCheckReply> op_scene_check(Worker& w, const proto::SceneCheckReq
   r.lights = s.lights.size();
   r.pixels = std::uint64_t(s.width) * std::uint64_t(s.height) * r.frames;
   r.outputs = s.outputs;
+}
+
+Out<proto::SceneCheckReply> op_scene_check(Worker& w, const proto::SceneCheckRequest& req, const std::string& payload) {
+  if (has_top_level_key(payload, "gbuffer")) return check_relight(w, req, payload);
+  if (has_top_level_key(payload, "gltf")) return check_gltf_wrapper(w, req, payload);
+  const auto scene = load_scene(w, payload, "", req.holders);
+  const Scene& s = *scene;
+  Out<proto::SceneCheckReply> out;
+  auto& r = out.reply;
+  set_scene_costs(s, r);
   for (const Object& o : s.objects)
     if (o.mesh.kind == MeshRef::Kind::stored) {
       const std::string hex = o.mesh.key.substr(7);  // "sha256:" checked by lookup_stored
@@ -776,14 +782,7 @@ Out<proto::SceneCheckReply> check_gltf_wrapper(Worker& w, const proto::SceneChec
   const Scene& s = gr.g.scene;
   Out<proto::SceneCheckReply> out;
   auto& r = out.reply;
-  r.frames = s.cameras.size();
-  r.width = s.width;
-  r.height = s.height;
-  r.batch = s.batch;
-  r.triangles = scene_triangles(s);
-  r.lights = s.lights.size();
-  r.pixels = std::uint64_t(s.width) * std::uint64_t(s.height) * r.frames;
-  r.outputs = s.outputs;
+  set_scene_costs(s, r);
   r.scenes = {gr.stored};
   return out;
 }

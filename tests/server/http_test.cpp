@@ -1540,18 +1540,24 @@ TEST_F(HttpTest, RelightStoredFormCacheRigsAndBadInput) {
       << a->body;
 }
 
+// The glTF both glTF-body tests render: a box of one base colour seen by two perspective cameras.
+testing_gltf::Builder two_camera_box() {
+  testing_gltf::Builder b;
+  b.doc["materials"] = {{{"pbrMetallicRoughness", {{"baseColorFactor", {0.8, 0.3, 0.2, 1.0}}}}}};
+  b.node({{"mesh", b.box_mesh(0)}});
+  const int cam = b.camera({{"type", "perspective"}, {"perspective", {{"yfov", 0.8}, {"znear", 0.1}}}});
+  b.node({{"camera", cam}, {"translation", {0, 0, 4}}});
+  b.node({{"camera", cam}, {"translation", {1.5, 0, 3.5}}, {"rotation", {0, 0.2, 0, 0.9797958971}}});
+  return b;
+}
+
 // POST /v1/render with a glTF 2.0 body (issue 14 part 2): the file's cameras are a batch unless
 // ?camera= chooses one, lit by the default rig (its light follows each camera) when the file has no
 // lights; .glb as model/gltf-binary; refusals name the problem.
 TEST_F(HttpTest, GltfBodiesRenderAsScenes) {
   using testing_gltf::Builder;
   auto c = client();
-  Builder b;
-  b.doc["materials"] = {{{"pbrMetallicRoughness", {{"baseColorFactor", {0.8, 0.3, 0.2, 1.0}}}}}};
-  b.node({{"mesh", b.box_mesh(0)}});
-  const int cam = b.camera({{"type", "perspective"}, {"perspective", {{"yfov", 0.8}, {"znear", 0.1}}}});
-  b.node({{"camera", cam}, {"translation", {0, 0, 4}}});
-  b.node({{"camera", cam}, {"translation", {1.5, 0, 3.5}}, {"rotation", {0, 0.2, 0, 0.9797958971}}});
+  Builder b = two_camera_box();
   const testing_gltf::Bytes file = b.gltf();
   const std::string gltf(file.begin(), file.end());
   auto r = c.Post("/v1/render?width=32&height=24", gltf, "model/gltf+json");
@@ -1739,12 +1745,7 @@ TEST_F(HttpTest, TexturedGlbBodiesAndUploadsRenderTextured) {
 TEST_F(HttpTest, GltfWrapperNamesAnUploadedScene) {
   using testing_gltf::Builder;
   auto c = client();
-  Builder b;
-  b.doc["materials"] = {{{"pbrMetallicRoughness", {{"baseColorFactor", {0.8, 0.3, 0.2, 1.0}}}}}};
-  b.node({{"mesh", b.box_mesh(0)}});
-  const int cam = b.camera({{"type", "perspective"}, {"perspective", {{"yfov", 0.8}, {"znear", 0.1}}}});
-  b.node({{"camera", cam}, {"translation", {0, 0, 4}}});
-  b.node({{"camera", cam}, {"translation", {1.5, 0, 3.5}}, {"rotation", {0, 0.2, 0, 0.9797958971}}});
+  Builder b = two_camera_box();
   const testing_gltf::Bytes file = b.gltf();
   const std::string gltf(file.begin(), file.end());
   auto r = c.Post("/v1/scenes", gltf, "model/gltf+json");
