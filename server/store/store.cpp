@@ -115,11 +115,15 @@ Store::Store(std::string root, bool clean_tmp) : root_(std::move(root)) {
   }
 }
 
-std::string Store::blob_path(std::string_view kind, std::string_view hex) const {
+std::string blob_path(const std::string& store_root, std::string_view kind, std::string_view hex) {
   // G-buffers: the ready-to-shade CLSG form; textures: the uploaded PNG or JPEG as it came; scenes:
   // the uploaded glTF or GLB as it came.
   const char* ext = kind == "meshes" ? ".mesh" : kind == "textures" ? ".img" : kind == "scenes" ? ".scene" : ".gbuf";
-  return root_ + "/" + std::string(kind) + "/" + std::string(hex) + ext;
+  return store_root + "/" + std::string(kind) + "/" + std::string(hex) + ext;
+}
+
+std::string Store::blob_path(std::string_view kind, std::string_view hex) const {
+  return server::blob_path(root_, kind, hex);
 }
 
 std::string Store::meta_path(std::string_view kind, std::string_view hex) const {

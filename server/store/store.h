@@ -32,6 +32,8 @@ std::string job_holder(const std::string& job_id);     // "jobs/<id>"
 // store_root/refs/<holder>/<kind>/<hex>: an empty file, present while `holder` holds the blob.
 std::string ref_path(const std::string& store_root, std::string_view holder, std::string_view kind,
                      std::string_view hex);
+// store_root/<kind>/<hex><ext>: where a blob of `kind` ("meshes", "gbuffers", "textures", "scenes") is.
+std::string blob_path(const std::string& store_root, std::string_view kind, std::string_view hex);
 // True when one of `holders` holds the blob (what the worker checks before reading one).
 bool held_by_any(const std::string& store_root, const std::vector<std::string>& holders, std::string_view kind,
                  std::string_view hex);

@@ -230,16 +230,24 @@ void run_hook(Worker& w, const std::string& hook) {
   }
 }
 
+// The path of the stored blob (blob_path) when this request may use it, else "": held by one
+// of `holders` (with a key file) and still in the store. Every lookup calls it before its cache, so
+// another tenant's blob, or one DELETEd since a worker cached it, is unknown either way.
+std::string usable_blob(const Worker& w, const std::vector<std::string>& holders, const char* kind,
+                        const std::string& hex) {
+  if (!holders.empty() && !held_by_any(w.store, holders, kind, hex)) return "";
+  std::string path = blob_path(w.store, kind, hex);
+  return file_exists(path) ? path : "";
+}
+
 // A stored mesh by id, or null (unknown id, or one none of `holders` holds: the same answer).
 std::shared_ptr<const Mesh> lookup_stored(Worker& w, const MeshRef& ref, const std::vector<std::string>& holders) {
   if (ref.kind != MeshRef::Kind::stored) return nullptr;
   if (ref.key.rfind("sha256:", 0) != 0) return nullptr;
   const std::string hex = ref.key.substr(7);
   if (!is_sha256_hex(hex)) return nullptr;
-  if (!holders.empty() && !held_by_any(w.store, holders, "meshes", hex)) return nullptr;  // before the cache
-  // Also before the cache: a mesh DELETEd since it was cached is unknown (the only check without keys).
-  const std::string path = w.store + "/meshes/" + hex + ".mesh";
-  if (!file_exists(path)) return nullptr;
+  const std::string path = usable_blob(w, holders, "meshes", hex);
+  if (path.empty()) return nullptr;
   if (auto m = w.meshes.get(hex)) return m;
   std::string bytes;
   if (!read_whole_file(path, bytes, max_stored_mesh_bytes(w.limits))) return nullptr;
@@ -256,10 +264,8 @@ std::shared_ptr<const DecodedImage> lookup_texture(Worker& w, const TextureRef& 
   if (ref.key.rfind("sha256:", 0) != 0) return nullptr;
   const std::string hex = ref.key.substr(7);
   if (!is_sha256_hex(hex)) return nullptr;
-  if (!holders.empty() && !held_by_any(w.store, holders, "textures", hex)) return nullptr;  // before the cache
-  const std::string path = w.store + "/textures/" + hex + ".img";
-  // The stored file must still exist (one stat) before the cache: a deleted texture is unknown, cached or not.
-  if (!file_exists(path)) return nullptr;
+  const std::string path = usable_blob(w, holders, "textures", hex);
+  if (path.empty()) return nullptr;
   if (auto image = w.textures.get(hex)) return image;
   std::string bytes;
   if (!read_whole_file(path, bytes, w.limits.max_texture_decoded_bytes + (1u << 20))) return nullptr;
@@ -451,10 +457,9 @@ GltfRender gltf_from_body(Worker& w, const proto::RenderRequest& req, const std:
 GltfRender gltf_from_wrapper(Worker& w, const std::string& payload, const std::vector<std::string>& holders) {
   const GltfWrapper x = parse_gltf_wrapper(payload, w.limits);
   const char* unknown = "no glTF scene with this id (upload it to /v1/scenes first)";
-  if (!holders.empty() && !held_by_any(w.store, holders, "scenes", x.gltf)) throw RequestError("/gltf", unknown);
+  const std::string path = usable_blob(w, holders, "scenes", x.gltf);
   std::string file;
-  if (!read_whole_file(w.store + "/scenes/" + x.gltf + ".scene", file, w.limits.max_mesh_bytes))
-    throw RequestError("/gltf", unknown);
+  if (path.empty() || !read_whole_file(path, file, w.limits.max_mesh_bytes)) throw RequestError("/gltf", unknown);
   GltfSceneOptions o;
   o.width = x.width;
   o.height = x.height;
@@ -717,7 +722,7 @@ GBufferCache::Entry find_gbuffer(Worker& w, const std::string& hex, bool* hit) {
   }
   *hit = false;
   std::string bytes;
-  if (!read_whole_file(w.store + "/gbuffers/" + hex + ".gbuf", bytes, 16ull << 30))
+  if (!read_whole_file(blob_path(w.store, "gbuffers", hex), bytes, 16ull << 30))
     throw RequestError("/gbuffer", "no G-buffer with this id (upload it to /v1/gbuffers first)");
   GBufferCache::Entry e;
   e.hex = hex;
@@ -746,8 +751,9 @@ struct ParsedRelight {
 ParsedRelight parse_relight_body(Worker& w, const std::string& payload, const std::vector<std::string>& holders) {
   ParsedRelight p;
   p.request = parse_relight(payload, w.limits, [&](const std::string& hex) {
-    // Tenancy first: a G-buffer in this worker's memory is still only for the tenants holding it.
-    if (!holders.empty() && !held_by_any(w.store, holders, "gbuffers", hex))
+    // Before the cache: a G-buffer in this worker's memory is still only for the tenants holding it,
+    // and only while it is stored.
+    if (usable_blob(w, holders, "gbuffers", hex).empty())
       throw RequestError("/gbuffer", "no G-buffer with this id (upload it to /v1/gbuffers first)");
     const GBufferCache::Entry e = find_gbuffer(w, hex, &p.hit);
     p.gbuffer = e.gbuffer;

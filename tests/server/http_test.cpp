@@ -1222,6 +1222,11 @@ TEST_F(HttpTest, RelightingRoundTrip) {
   shade["extra"] = 1;
   expect_clean_error(post_json("/v1/shade", shade), 400, "invalid_request");
   EXPECT_EQ(c.Delete("/v1/gbuffers/" + id)->status, 204);
+  // Deleted is unknown, though the workers that shaded it above still cache it.
+  shade.erase("extra");
+  r = post_json("/v1/shade", shade);
+  expect_clean_error(r, 400, "invalid_request");
+  EXPECT_EQ(body_json(r).value("path", std::string()), "/gbuffer") << r->body;
 }
 
 TEST_F(HttpTest, GbufferUploadRejectsUnsuitableFiles) {
