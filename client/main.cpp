@@ -8,9 +8,11 @@
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
+#include <future>
 #include <iterator>
 #include <iostream>
 #include <map>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -87,6 +89,10 @@ options:
                             else the reference, with a warning)
   --cl-device D             OpenCL device: a name substring or PLATFORM:DEVICE indices
                             (env CLSHADE_CL_DEVICE); a choice that matches nothing is an error
+  --cl-binary-cache DIR|off  OpenCL program binaries of earlier runs, so that the next start loads
+                            them instead of building from source (env CLSHADE_CL_BINARY_CACHE;
+                            default $XDG_CACHE_HOME/clshade/cl-binaries, else
+                            ~/.cache/clshade/cl-binaries); off builds every program from source
   --verify                  also render with the reference and compare per channel; exit 1 past
                             the tolerance (prints differing pixels, max abs and rel differences)
   --exr-threads N           EXR encoder threads (default 0: all cores)
@@ -194,10 +200,15 @@ std::string channel_list(const Outputs& o) {
   return s;
 }
 
-std::unique_ptr<Renderer> make_backend(const std::string& backend, const std::string& cl_device, bool quiet) {
+// `binary_cache`: --cl-binary-cache's value ("off" = "") when given; else the environment's, else the
+// per-user folder.
+std::unique_ptr<Renderer> make_backend(const std::string& backend, const std::string& cl_device,
+                                       const std::optional<std::string>& binary_cache, bool quiet) {
   BackendChoice c;
   c.backend = backend;
   c.cl_device = cl_device;
+  c.binary_cache = binary_cache;
+  c.binary_cache_default = user_binary_cache_dir();
   c.verbose = !quiet;
   c.warn = [](const std::string& m) { std::cerr << "clshade: warning: " << m << "\n"; };
   try {
@@ -261,6 +272,7 @@ int cmd_render(Args& a) {
   std::map<std::string, std::string> texture_parts;  // --texture NAME=PATH
   bool verify = false, quiet = false, pipelined = true;
   int exr_threads = 0;
+  std::optional<std::string> binary_cache;  // --cl-binary-cache
   GltfCliOptions gltf;
   if (const char* env = std::getenv("CLSHADE_CL_DEVICE")) cl_device = env;
   while (!a.done()) {
@@ -284,6 +296,9 @@ int cmd_render(Args& a) {
       backend = a.value(arg);
     } else if (arg == "--cl-device") {
       cl_device = a.value(arg);
+    } else if (arg == "--cl-binary-cache") {
+      const std::string v = a.value(arg);
+      binary_cache = v == "off" ? std::string() : v;
     } else if (arg == "--verify") {
       verify = true;
     } else if (arg == "--exr-threads") {
@@ -326,6 +341,14 @@ int cmd_render(Args& a) {
   const auto t0 = std::chrono::steady_clock::now();
   const bool is_gltf = ends_with(scene_path, ".gltf") || ends_with(scene_path, ".glb");
   if (gltf.given && !is_gltf) throw UsageError("render: --size, --camera, --lights, --channels and --pixel-type are for .gltf/.glb scenes");
+  // The backend starts (device, program builds, warm-up) on its own thread while this one parses the
+  // scene and loads its meshes: neither needs the other, and there are two cores or more.
+  std::chrono::steady_clock::time_point t_started;
+  std::future<std::unique_ptr<Renderer>> starting = std::async(std::launch::async, [&] {
+    std::unique_ptr<Renderer> r = make_backend(backend, cl_device, binary_cache, quiet);
+    t_started = std::chrono::steady_clock::now();
+    return r;
+  });
   Scene scene = is_gltf ? load_gltf_cli(scene_path, gltf, limits, quiet)
                         : parse_scene(read_text(scene_path, limits.max_json_bytes), limits);
   std::map<std::string, std::shared_ptr<const Mesh>> loaded;
@@ -355,11 +378,19 @@ int cmd_render(Args& a) {
   }, limits);
 
   const auto t_parsed = std::chrono::steady_clock::now();
-  std::unique_ptr<Renderer> renderer = make_backend(backend, cl_device, quiet);
+  // Kept until the process exits, never destroyed: its programs' LLVM modules take PoCL 10-20 ms to
+  // free, for nothing at exit (held by a static, so a leak checker sees it as reachable).
+  static Renderer* kept_until_exit;
+  kept_until_exit = starting.get().release();
+  Renderer& renderer = *kept_until_exit;
   PhaseTimes times;
   set_exr_threads(exr_threads);  // 0 (the default): every core, as --help says
   const auto t1 = std::chrono::steady_clock::now();
   auto ms = [](auto d) { return std::chrono::duration<double, std::milli>(d).count(); };
+  // "backend start S ms (beside parse+load; W ms after it)": its own time, then what was left to wait.
+  const std::string start_text = "backend start " + std::to_string(int(ms(t_started - t0) + 0.5)) +
+                                 " ms (beside parse+load; " + std::to_string(int(ms(t1 - t_parsed) + 0.5)) +
+                                 " ms after it)";
   const char* colour = scene.outputs.pixel_type == PixelType::half ? "half" : "float";
   const std::size_t frame_count = scene.cameras.size();
   auto headline = [&] {
@@ -372,13 +403,13 @@ int cmd_render(Args& a) {
     BatchExrOptions bo;
     bo.pipelined = pipelined;
     bo.path = out_path;  // written straight from the compressed chunks
-    const BatchExrResult r = render_batch_exr(*renderer, scene, bo, &times);
+    const BatchExrResult r = render_batch_exr(renderer, scene, bo, &times);
     const auto t3 = std::chrono::steady_clock::now();
     if (!quiet) {
       headline();
       // Only phases that ran, each measured where it ran; the backend's own phases inside "render".
-      std::cout << "backend " << renderer->backend_name() << " on " << renderer->device_name() << "; parse+load "
-                << ms(t_parsed - t0) << " ms, backend start " << ms(t1 - t_parsed) << " ms, render " << r.render_ms
+      std::cout << "backend " << renderer.backend_name() << " on " << renderer.device_name() << "; parse+load "
+                << ms(t_parsed - t0) << " ms, " << start_text << ", render " << r.render_ms
                 << " ms" << phase_list(times) << ", encode " << r.encode_ms << " ms ("
                 << clshade::exr_threads() << " threads, "
                 << (pipelined ? "overlapping the render; " + std::to_string(int(r.tail_ms + 0.5)) + " ms after it"
@@ -388,12 +419,12 @@ int cmd_render(Args& a) {
     return kExitOk;
   }
 
-  std::vector<Frame> frames = renderer->render(scene, &times);
+  std::vector<Frame> frames = renderer.render(scene, &times);
   const auto t2 = std::chrono::steady_clock::now();
 
   int status = kExitOk;
 #if CLSHADE_HAVE_CL
-  if (renderer->backend_name() == "reference") {
+  if (renderer.backend_name() == "reference") {
     std::cerr << "clshade: --verify: the primary backend is already the reference; nothing to compare\n";
     status = kExitFailure;
   } else {
@@ -417,8 +448,8 @@ int cmd_render(Args& a) {
   const auto t3 = std::chrono::steady_clock::now();
   if (!quiet) {
     headline();
-    std::cout << "backend " << renderer->backend_name() << " on " << renderer->device_name() << "; parse+load "
-              << ms(t_parsed - t0) << " ms, backend start " << ms(t1 - t_parsed) << " ms, render " << ms(t2 - t1)
+    std::cout << "backend " << renderer.backend_name() << " on " << renderer.device_name() << "; parse+load "
+              << ms(t_parsed - t0) << " ms, " << start_text << ", render " << ms(t2 - t1)
               << " ms" << phase_list(times) << ", verify " << ms(t_verified - t2) << " ms, encode "
               << ms(t_encoded - t_verified) << " ms (" << clshade::exr_threads() << " threads), write "
               << ms(t3 - t_encoded) << " ms\n";

@@ -95,8 +95,8 @@ fi
 # The kernel caches baked into the image are read-only (and may sit under a read-only root file
 # system): copy each into its writable folder once (PoCL's POCL_CACHE_DIR, clshade's program
 # binaries CLSHADE_CL_BINARY_CACHE), so the first request pays no compile.
-seed_cache() {  # seed_cache SEED DIR: DIR gets SEED's files when DIR is set and empty
-  [ -n "$2" ] || return 0
+seed_cache() {  # seed_cache SEED DIR: DIR gets SEED's files when DIR is set (not off) and empty
+  case "$2" in '' | off | 0) return 0 ;; esac
   mkdir -p "$2"
   if [ -d "$1" ] && [ -z "$(ls -A "$2" 2>/dev/null)" ]; then
     cp -R "$1/." "$2/"

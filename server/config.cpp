@@ -46,6 +46,10 @@ std::vector<Flag> flag_table() {
       f("backend", Kind::text, "auto | reference | opencl", [](C& c) { return &c.backend; }),
       f("cl-device", Kind::text, "OpenCL device: index or name substring (empty: default)",
         [](C& c) { return &c.cl_device; }),
+      f("cl-binary-cache", Kind::text,
+        "OpenCL program binaries kept between starts, so a worker loads its programs instead of building them "
+        "(a folder, or off; empty: STORE/cl-binaries)",
+        [](C& c) { return &c.cl_binary_cache; }),
       f("http-threads", Kind::integer, "HTTP connection threads", [](C& c) { return &c.http_threads; }, 1, 4096),
       f("job-runners", Kind::integer, "background job threads (0: max(1, workers/2))",
         [](C& c) { return &c.job_runners; }, 0, 256),
@@ -310,6 +314,7 @@ void finalize_server_config(ServerConfig& c) {
   if (c.backend != "auto" && c.backend != "reference" && c.backend != "opencl")
     throw std::invalid_argument("--backend: must be auto, reference or opencl (got \"" + c.backend + "\")");
   if (c.store.empty()) throw std::invalid_argument("--store: must not be empty");
+  if (c.cl_binary_cache.empty()) c.cl_binary_cache = c.store + "/cl-binaries";
   if (c.drake_depth != "tiff32" && c.drake_depth != "png16")
     throw std::invalid_argument("--drake-depth: must be tiff32 or png16 (got \"" + c.drake_depth + "\")");
   // Secure by default: without keys, only a loopback listener (or an explicit --allow-anonymous).

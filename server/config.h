@@ -16,6 +16,8 @@ struct ServerConfig {
                                           // no more than the cgroup memory limit / worker_memory_mb)
   std::string backend = "auto";           // auto | reference | opencl
   std::string cl_device;                  // OpenCL device (index or name substring; empty: first GPU/CPU)
+  std::string cl_binary_cache;            // OpenCL program binaries of earlier starts: a folder, or off
+                                          // (empty: STORE/cl-binaries; finalize_server_config fills it in)
   int http_threads = 32;                  // HTTP connection threads (slow clients hold one each)
   int job_runners = 0;                    // background job threads (0: max(1, workers / 2))
   // Admission and time limits.

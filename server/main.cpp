@@ -118,6 +118,8 @@ int main(int argc, char** argv) {
   wo.init.store = std::filesystem::absolute(config.store).string();
   wo.init.backend = config.backend;
   wo.init.cl_device = config.cl_device;
+  wo.init.cl_binary_cache =
+      config.cl_binary_cache == "off" ? std::string() : std::filesystem::absolute(config.cl_binary_cache).string();
   wo.init.test_hooks = config.test_hooks;
   wo.init.memory_limit_bytes = std::uint64_t(config.worker_memory_mb) << 20;
   wo.init.gbuffer_cache_bytes = std::uint64_t(config.gbuffer_cache_mb) << 20;

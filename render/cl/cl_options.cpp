@@ -45,7 +45,10 @@ ClOptions cl_options_from_env(ClOptions o) {
     o.band_pixels = static_cast<std::size_t>(n);
   }
   if (const char* v = env("CLSHADE_KERNEL_DIR"); v && *v) o.kernel_dir = v;
-  if (const char* v = env("CLSHADE_CL_BINARY_CACHE"); v && *v) o.binary_cache_dir = v;
+  if (const char* v = env("CLSHADE_CL_BINARY_CACHE"); v && *v) {  // a folder, or off (empty: the default)
+    const std::string s = v;
+    o.binary_cache_dir = (s == "off" || s == "0") ? std::string() : s;
+  }
   return o;
 }
 

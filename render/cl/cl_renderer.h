@@ -39,16 +39,16 @@ struct ClOptions {
   std::size_t band_pixels = 0;  // pixels per band of the G-buffer and output planes; 0: 4 Mi
   std::string kernel_dir;       // load <dir>/*.cl instead of the embedded kernels
   // Program binaries of earlier starts (CL_PROGRAM_BINARIES), keyed by source, build options and
-  // device/driver versions; "" = off. A missing, stale or damaged file falls back to building from
+  // device/driver versions; "" = off (the default here; the CLI and the server turn it on). A missing, stale or damaged file falls back to building from
   // source and is rewritten (temporary file + rename). docs/opencl.md, "Device choice and start-up".
   std::string binary_cache_dir;
 };
 
-// `base` with the development switches the environment sets: CLSHADE_CL_VERBOSE, _SPLIT_PHASES,
-// _PROFILE_CPU, _NO_HOST_PTR (0 or 1), CLSHADE_CL_RESOLVE (record | pixel | auto),
-// CLSHADE_CL_BAND_PIXELS (a positive integer), CLSHADE_KERNEL_DIR, CLSHADE_CL_BINARY_CACHE (a
-// directory). Unset variables keep base's
-// values; a malformed value is a ClError naming the variable. Needs no device.
+// `base` with the switches the environment sets: CLSHADE_CL_VERBOSE, _SPLIT_PHASES, _PROFILE_CPU,
+// _NO_HOST_PTR (0 or 1), CLSHADE_CL_RESOLVE (record | pixel | auto), CLSHADE_CL_BAND_PIXELS (a
+// positive integer), CLSHADE_KERNEL_DIR, CLSHADE_CL_BINARY_CACHE (a directory, or "off" / "0":
+// no cache). Unset variables keep base's values; a malformed value is a ClError naming the
+// variable. Needs no device.
 ClOptions cl_options_from_env(ClOptions base = {});
 
 // Builds every program, warms every kernel at its production local size; throws ClError.

@@ -270,6 +270,7 @@ json to_json(const InitRequest& r) {
           {"store", r.store},
           {"backend", r.backend},
           {"cl_device", r.cl_device},
+          {"cl_binary_cache", r.cl_binary_cache},
           {"test_hooks", r.test_hooks},
           {"memory_limit_bytes", r.memory_limit_bytes},
           {"gbuffer_cache_bytes", r.gbuffer_cache_bytes},
@@ -288,6 +289,7 @@ bool from_json(const json& j, InitRequest& out, std::string& why) {
     r.store = f.str("store");
     r.backend = f.str("backend");
     r.cl_device = f.str("cl_device");
+    r.cl_binary_cache = f.str("cl_binary_cache");
     r.test_hooks = f.boolean("test_hooks");
     r.memory_limit_bytes = f.u64("memory_limit_bytes");
     r.gbuffer_cache_bytes = f.u64("gbuffer_cache_bytes");

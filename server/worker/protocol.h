@@ -63,6 +63,7 @@ struct InitRequest {
   std::string store;           // absolute path of the store
   std::string backend = "auto";
   std::string cl_device;
+  std::string cl_binary_cache;  // absolute folder of the program-binary cache; "" = off
   bool test_hooks = false;
   std::uint64_t memory_limit_bytes = 0;  // 0: no address-space limit
   std::uint64_t gbuffer_cache_bytes = 512ull << 20;  // decoded G-buffers a worker keeps (LRU)

@@ -1066,6 +1066,7 @@ void start(Worker& w, const WireMessage& message) {
   BackendChoice backend;
   backend.backend = init.backend;
   backend.cl_device = init.cl_device;
+  backend.binary_cache = init.cl_binary_cache;  // the server's --cl-binary-cache, resolved
   w.renderer = make_renderer(backend);
   DrakeOptions drake;
   drake.rig = init.drake.lights.empty() ? default_drake_rig() : parse_light_rig(init.drake.lights, w.limits);

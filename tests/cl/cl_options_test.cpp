@@ -15,7 +15,7 @@ namespace {
 
 constexpr const char* kVars[] = {"CLSHADE_CL_VERBOSE",     "CLSHADE_CL_SPLIT_PHASES", "CLSHADE_CL_PROFILE_CPU",
                                  "CLSHADE_CL_NO_HOST_PTR", "CLSHADE_CL_RESOLVE",      "CLSHADE_CL_BAND_PIXELS",
-                                 "CLSHADE_KERNEL_DIR"};
+                                 "CLSHADE_KERNEL_DIR",     "CLSHADE_CL_BINARY_CACHE"};
 
 // Sets `env` (every other switch unset) for the lifetime of the guard.
 class EnvGuard {
@@ -43,6 +43,29 @@ TEST(ClOptionsFromEnv, UnsetKeepsTheCallersValues) {
   EXPECT_EQ(o.resolve, ClResolve::by_pixel);
   EXPECT_FALSE(o.split_phases);
   EXPECT_TRUE(o.kernel_dir.empty());
+}
+
+// The front ends put their default folder (the CLI's per-user one, the server's in its store) in
+// base; the variable names another folder or turns the cache off.
+TEST(ClOptionsFromEnv, BinaryCacheFolderOrOff) {
+  ClOptions base;
+  base.binary_cache_dir = "/home/u/.cache/clshade/cl-binaries";
+  {
+    EnvGuard g({});
+    EXPECT_EQ(cl_options_from_env(base).binary_cache_dir, base.binary_cache_dir);
+  }
+  {
+    EnvGuard g({{"CLSHADE_CL_BINARY_CACHE", "/var/cache/clshade/cl-binaries"}});
+    EXPECT_EQ(cl_options_from_env(base).binary_cache_dir, "/var/cache/clshade/cl-binaries");
+  }
+  for (const char* off : {"off", "0"}) {
+    EnvGuard g({{"CLSHADE_CL_BINARY_CACHE", off}});
+    EXPECT_EQ(cl_options_from_env(base).binary_cache_dir, "") << "CLSHADE_CL_BINARY_CACHE=" << off;
+  }
+  {
+    EnvGuard g({{"CLSHADE_CL_BINARY_CACHE", ""}});  // empty, as for every text switch: the default
+    EXPECT_EQ(cl_options_from_env(base).binary_cache_dir, base.binary_cache_dir);
+  }
 }
 
 TEST(ClOptionsFromEnv, EverySwitch) {

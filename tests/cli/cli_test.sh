@@ -84,6 +84,26 @@ expect_text texture-flag-bad "--texture: expected NAME=PATH"
 printf 'v -1 -1 0 1 0 0\nv 1 -1 0 0 1 0\nv 0 1 0 0 0 1\nf 1 2 3\n' >"$T/rgb.obj"
 check vertex-colours 0 "$CLI" render "$SRC/scenes/sample.json" -o "$T/rgb.exr" --mesh "torus=$T/rgb.obj" \
   --mesh "sphere=$T/sphere.obj" --mesh "ground=$T/ground.ply" --backend reference
+# The program-binary cache is on by default in a per-user folder: the first OpenCL start writes it,
+# the next loads every program from it; --cl-binary-cache off (or CLSHADE_CL_BINARY_CACHE=off) builds
+# from source and writes nothing. Skipped without an OpenCL device (the reference has no programs).
+if "$CLI" devices 2>/dev/null | grep -q '^[0-9]*:[0-9]'; then
+  sed 's/"width": 640/"width": 64/; s/"height": 480/"height": 48/' "$SRC/scenes/sample.json" >"$T/small.json"
+  check binary-cache-cold 0 env -u CLSHADE_CL_BINARY_CACHE XDG_CACHE_HOME="$T/xdg" \
+    "$CLI" render "$T/small.json" -o "$T/cl.exr" "${MESHES[@]}" --backend opencl
+  expect_text binary-cache-cold " 0 of "
+  ls "$T/xdg/clshade/cl-binaries/"*.bin >/dev/null 2>&1 || { echo "FAIL binary-cache-cold: nothing in $T/xdg/clshade/cl-binaries"; fail=$((fail + 1)); }
+  check binary-cache-warm 0 env -u CLSHADE_CL_BINARY_CACHE XDG_CACHE_HOME="$T/xdg" \
+    "$CLI" render "$T/small.json" -o "$T/cl.exr" "${MESHES[@]}" --backend opencl
+  grep -qE ' ([1-9][0-9]*) of \1 programs from the binary cache' "$T/out" ||
+    { echo "FAIL binary-cache-warm: not every program from the cache"; sed 's/^/  | /' "$T/out" | head -5; fail=$((fail + 1)); }
+  check binary-cache-off 0 env XDG_CACHE_HOME="$T/xdg-off" \
+    "$CLI" render "$T/small.json" -o "$T/cl.exr" "${MESHES[@]}" --backend opencl --cl-binary-cache off
+  expect_text binary-cache-off " 0 of "
+  [ ! -e "$T/xdg-off/clshade" ] || { echo "FAIL binary-cache-off: wrote $T/xdg-off/clshade"; fail=$((fail + 1)); }
+else
+  echo "skip binary-cache: no OpenCL device"
+fi
 check missing-output 2 "$CLI" render "$SRC/scenes/sample.json"
 check unreadable-exr 1 "$CLI" preview "$T/nonexistent.exr" -o "$T/y.png"
 

@@ -479,6 +479,15 @@ TEST(ServerConfig, FlagsEnvironmentAndErrors) {
   finalize_server_config(given);
   EXPECT_EQ(given.encode_threads, 3);
   EXPECT_THROW(parse_server_config({"--encode-threads", "-1"}, nullptr), std::invalid_argument);
+  // The program-binary cache: in the store by default, a folder of its own, or off.
+  ServerConfig cache = parse_server_config({"--store", "/srv/s"}, nullptr);
+  finalize_server_config(cache);
+  EXPECT_EQ(cache.cl_binary_cache, "/srv/s/cl-binaries");
+  ::setenv("CLSHADE_CL_BINARY_CACHE", "off", 1);
+  ServerConfig off = parse_server_config({"--store", "/srv/s"}, nullptr);
+  finalize_server_config(off);
+  EXPECT_EQ(off.cl_binary_cache, "off");
+  ::unsetenv("CLSHADE_CL_BINARY_CACHE");
 }
 
 TEST(Routes, MatchNotFoundAndMethodNotAllowed) {

@@ -58,6 +58,7 @@ TEST(Protocol, RequestsRoundTrip) {
   init.store = "/var/lib/clshade";
   init.backend = "reference";
   init.cl_device = "1";
+  init.cl_binary_cache = "/srv/clshade-store/cl-binaries";
   init.test_hooks = true;
   init.memory_limit_bytes = 4ull << 30;
   init.drake.lights = "{\"ambient\": [0, 0, 0]}";
@@ -73,6 +74,7 @@ TEST(Protocol, RequestsRoundTrip) {
   EXPECT_EQ(i2.store, init.store);
   EXPECT_EQ(i2.backend, "reference");
   EXPECT_EQ(i2.cl_device, "1");
+  EXPECT_EQ(i2.cl_binary_cache, "/srv/clshade-store/cl-binaries");
   EXPECT_TRUE(i2.test_hooks);
   EXPECT_EQ(i2.memory_limit_bytes, 4ull << 30);
 
