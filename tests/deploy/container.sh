@@ -19,37 +19,8 @@ for tool in podman runc debootstrap curl exrheader flock; do
 done
 for bin in server/clshade-server client/clshade; do [ -x "$BUILD/$bin" ] || die "$BUILD/$bin not built"; done
 
-CACHE=${CLSHADE_DEPLOY_CACHE:-}
-if [ -z "$CACHE" ]; then
-  CACHE=/var/cache/clshade/deploy
-  mkdir -p "$CACHE" 2>/dev/null && [ -w "$CACHE" ] || CACHE=${XDG_CACHE_HOME:-$HOME/.cache}/clshade/deploy
-fi
-mkdir -p "$CACHE/base"
-# One run at a time per cache (the podman storage below is shared by consecutive runs).
-exec 9>"$CACHE/lock"
-flock -w 300 9 || die "another run holds $CACHE/lock"
-
 WORK=$(mktemp -d /tmp/clshade-deploy-ctr.XXXXXX)
-# Rootful podman's blob-info cache has a fixed place; remove it afterwards if this run made it.
-[ -e /var/lib/containers ] && made_var_lib_containers=0 || made_var_lib_containers=1
-PROOT=$CACHE/podman/root   # images and layers: kept, so a second run reuses the layer cache
-PRUN=$CACHE/podman/run     # runtime state: stable paths (podman's database records them), emptied
-PTMP=$CACHE/podman/tmp     # at start and end, like /run after a reboot
-if [ "${CLSHADE_DEPLOY_FRESH:-0}" = 1 ]; then rm -rf "$CACHE/podman" "$CACHE/base"; mkdir -p "$CACHE/base"; fi
-rm -rf "$PRUN" "$PTMP"
-mkdir -p "$PROOT" "$PRUN" "$PTMP" "$WORK/net" "$WORK/vartmp"
-
-# containers.conf from the template: ulimits at the host's hard limits (nproc <= kernel.pid_max).
-nofile=$(ulimit -Hn)
-nproc_limit=$(ulimit -Hu)
-pid_max=$(cat /proc/sys/kernel/pid_max)
-[ "$nofile" = unlimited ] && nofile=1048576
-if [ "$nproc_limit" = unlimited ] || [ "$nproc_limit" -gt "$pid_max" ]; then nproc_limit=$pid_max; fi
-sed -e "s|@NOFILE@|$nofile|g" -e "s|@NPROC@|$nproc_limit|g" -e "s|@NETWORK_DIR@|$WORK/net|g" \
-  "$ROOT/docker/containers.conf" > "$WORK/containers.conf"
-export CONTAINERS_CONF=$WORK/containers.conf TMPDIR=$WORK/vartmp
-PM=(podman --root "$PROOT" --runroot "$PRUN" --tmpdir "$PTMP" --storage-driver overlay)
-pm() { "${PM[@]}" "$@"; }
+podman_setup "$WORK" "${CLSHADE_DEPLOY_FRESH:-0}"
 
 CTR=clshade-deploy-$$
 ok=0
@@ -58,30 +29,16 @@ on_exit() {
   if [ "$ok" != 1 ] && pm container exists "$CTR" 2>/dev/null; then
     echo "---- container log (tail)"; pm logs "$CTR" 2>&1 | tail -n 30 || true
   fi
-  pm rm -f -v -t 0 "$CTR" >/dev/null 2>&1 || true
-  pm rm -f -a -v -t 0 >/dev/null 2>&1 || true
-  pm image prune -f >/dev/null 2>&1 || true
+  podman_cleanup
   cleanup_bg
-  rm -rf "$PRUN" "$PTMP" "$WORK"
-  [ "$made_var_lib_containers" = 1 ] && rm -rf /var/lib/containers
-  # Empty cgroups podman made for its containers (cgroupfs manager); rmdir leaves busy ones alone.
-  for d in /sys/fs/cgroup/*/libpod_parent /sys/fs/cgroup/libpod_parent; do
-    [ -d "$d" ] && find "$d" -depth -type d -exec rmdir {} \; 2>/dev/null || true
-  done
+  rm -rf "$WORK"
   return $rc
 }
 trap on_exit EXIT
 trap 'exit 1' INT TERM
 
-log "podman $(podman --version | awk '{print $3}') with runc, storage $PROOT, ulimits nofile=$nofile nproc=$nproc_limit"
-pm rm -f -a -v -t 0 >/dev/null 2>&1 || true  # left-overs of an interrupted run
-if ! pm info --format '{{.Host.OCIRuntime.Name}}' > "$WORK/info" 2>&1; then
-  cat "$WORK/info" >&2
-  log "podman storage unusable; starting it afresh"
-  rm -rf "$CACHE/podman"; mkdir -p "$PROOT" "$PRUN" "$PTMP"
-  pm info --format '{{.Host.OCIRuntime.Name}}' > "$WORK/info" || die "podman info fails"
-fi
-[ "$(cat "$WORK/info")" = runc ] || die "podman does not use runc (containers.conf not read?)"
+log "podman $(podman --version | awk '{print $3}') with runc, storage $PROOT, ulimits $PODMAN_ULIMITS"
+podman_check
 
 # ---- base image: debootstrap --variant=minbase bookworm, cached for a week per mirror.
 /usr/bin/python3 "$HERE/apt_sources.py" > "$WORK/sources.list"

@@ -98,3 +98,77 @@ make_tls() {
   openssl x509 -req -in "$d/tls.csr" -CA "$d/ca.crt" -CAkey "$d/ca.key" -set_serial "0x$(openssl rand -hex 8)" \
     -days 2 -extfile "$d/ext.cnf" -out "$d/tls.crt" 2>>"$d/openssl.log" || die "openssl could not sign the certificate"
 }
+
+# ---- rootful podman as the container and fleet stages run it (container.sh, fleet.sh).
+DEPLOY_DOCKER_DIR=$(cd "$(dirname "${BASH_SOURCE[0]}")/../../docker" && pwd)
+
+# podman_setup WORK [FRESH]: the cache folder CACHE (/var/cache/clshade/deploy, else ~/.cache/...;
+# CLSHADE_DEPLOY_CACHE overrides) with its lock held on fd 9 until the script exits (one run at a
+# time: the storage is shared by consecutive runs), podman's storage in it (PROOT: images and layer
+# cache, kept; PRUN, PTMP: runtime state at stable paths, emptied now and by podman_cleanup, like /run
+# after a reboot), docker/containers.conf filled in as WORK/containers.conf. Sets PM for pm.
+# FRESH=1 drops the storage and the cached base tarball first.
+podman_setup() {
+  local work=$1 fresh=${2:-0} nofile nproc_limit pid_max
+  CACHE=${CLSHADE_DEPLOY_CACHE:-}
+  if [ -z "$CACHE" ]; then
+    CACHE=/var/cache/clshade/deploy
+    mkdir -p "$CACHE" 2>/dev/null && [ -w "$CACHE" ] || CACHE=${XDG_CACHE_HOME:-$HOME/.cache}/clshade/deploy
+  fi
+  mkdir -p "$CACHE/base"
+  exec 9>"$CACHE/lock"
+  flock -w 300 9 || die "another run holds $CACHE/lock"
+  # Rootful podman's blob-info cache has a fixed place; podman_cleanup removes it if this run made it.
+  [ -e /var/lib/containers ] && made_var_lib_containers=0 || made_var_lib_containers=1
+  PROOT=$CACHE/podman/root
+  PRUN=$CACHE/podman/run
+  PTMP=$CACHE/podman/tmp
+  if [ "$fresh" = 1 ]; then rm -rf "$CACHE/podman" "$CACHE/base"; mkdir -p "$CACHE/base"; fi
+  rm -rf "$PRUN" "$PTMP"
+  mkdir -p "$PROOT" "$PRUN" "$PTMP" "$work/net" "$work/vartmp"
+  # Ulimits at the host's hard limits (nproc at most kernel.pid_max).
+  nofile=$(ulimit -Hn)
+  nproc_limit=$(ulimit -Hu)
+  pid_max=$(cat /proc/sys/kernel/pid_max)
+  [ "$nofile" = unlimited ] && nofile=1048576
+  if [ "$nproc_limit" = unlimited ] || [ "$nproc_limit" -gt "$pid_max" ]; then nproc_limit=$pid_max; fi
+  sed -e "s|@NOFILE@|$nofile|g" -e "s|@NPROC@|$nproc_limit|g" -e "s|@NETWORK_DIR@|$work/net|g" \
+    "$DEPLOY_DOCKER_DIR/containers.conf" > "$work/containers.conf"
+  export CONTAINERS_CONF=$work/containers.conf TMPDIR=$work/vartmp
+  PM=(podman --root "$PROOT" --runroot "$PRUN" --tmpdir "$PTMP" --storage-driver overlay)
+  PODMAN_ULIMITS="nofile=$nofile nproc=$nproc_limit"
+}
+pm() { "${PM[@]}" "$@"; }
+
+# podman_check: left-overs of an interrupted run removed; podman answers and uses runc (a storage
+# it cannot open is started afresh once).
+podman_check() {
+  local info=$TMPDIR/podman-info
+  pm pod rm -f -a -t 0 >/dev/null 2>&1 || true
+  pm rm -f -a -v -t 0 >/dev/null 2>&1 || true
+  if ! pm info --format '{{.Host.OCIRuntime.Name}}' > "$info" 2>&1; then
+    cat "$info" >&2
+    log "podman storage unusable; starting it afresh"
+    rm -rf "$CACHE/podman"; mkdir -p "$PROOT" "$PRUN" "$PTMP"
+    pm info --format '{{.Host.OCIRuntime.Name}}' > "$info" || die "podman info fails"
+  fi
+  [ "$(cat "$info")" = runc ] || die "podman does not use runc (containers.conf not read?)"
+}
+
+# podman_cleanup: every pod, container, volume and secret of this storage removed (images kept,
+# dangling ones pruned), runtime state emptied, the cgroups podman made removed.
+podman_cleanup() {
+  pm pod rm -f -a -t 0 >/dev/null 2>&1 || true
+  pm rm -f -a -v -t 0 >/dev/null 2>&1 || true
+  pm volume rm -f -a >/dev/null 2>&1 || true
+  pm secret rm --all >/dev/null 2>&1 || true
+  pm image prune -f >/dev/null 2>&1 || true
+  rm -rf "$PRUN" "$PTMP"
+  [ "${made_var_lib_containers:-0}" = 1 ] && rm -rf /var/lib/containers
+  # Empty cgroups podman made for its containers (cgroupfs manager); rmdir leaves busy ones alone.
+  local d
+  for d in /sys/fs/cgroup/*/libpod_parent /sys/fs/cgroup/libpod_parent; do
+    [ -d "$d" ] && find "$d" -depth -type d -exec rmdir {} \; 2>/dev/null || true
+  done
+  return 0
+}
