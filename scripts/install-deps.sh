@@ -45,10 +45,12 @@ DEB_BUILD=(
   googletest libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-venv python3-pip curl
 )
-# Deployment and scale-out checks (container image, load balancer), and the llvmpipe comparison bench.
+# Deployment and scale-out checks (container image, load balancer, compose file and manifests run
+# with podman-compose and podman kube play; catatonit: podman builds its pods' pause image with it,
+# without a registry), and the llvmpipe comparison bench.
 DEB_OPS=(
-  nginx-light podman runc debootstrap uidmap fuse-overlayfs slirp4netns
-  docker-compose python3-yaml procps
+  nginx-light podman runc debootstrap uidmap fuse-overlayfs slirp4netns catatonit
+  docker-compose podman-compose python3-yaml procps
   libosmesa6-dev libgl-dev mesa-utils
 )
 

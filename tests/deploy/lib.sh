@@ -138,7 +138,8 @@ podman_setup() {
   PM=(podman --root "$PROOT" --runroot "$PRUN" --tmpdir "$PTMP" --storage-driver overlay)
   PODMAN_ULIMITS="nofile=$nofile nproc=$nproc_limit"
 }
-pm() { "${PM[@]}" "$@"; }
+# fd 9 (the lock) closed: a container's conmon outlives the command and must not hold the lock.
+pm() { "${PM[@]}" "$@" 9>&-; }
 
 # podman_check: left-overs of an interrupted run removed; podman answers and uses runc (a storage
 # it cannot open is started afresh once).

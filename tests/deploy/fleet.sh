@@ -1,0 +1,143 @@
+#!/usr/bin/env bash
+# The shipped fleet, run for real: docker/compose.yaml through Debian's podman-compose (3 server
+# replicas, Redis, nginx with TLS) and docker/k8s through `podman kube play` (the Deployment's 3
+# replicas as Pods, the Redis StatefulSet as a Pod with its claim, the store claim), each rendering a
+# small job across its replicas (tests/deploy/fleet_job.py). Runs after the container stage and
+# reuses its image (localhost/clshade:ci-prebuilt) and podman storage; redis and nginx images come
+# from docker/services.Dockerfile (Debian packages; there is no registry). What the files need and one
+# host without a bridge network cannot give is rewritten by podman_play.py, which prints each change;
+# what podman does not emulate is listed in docs/deploy.md ("Compose and kube play in CI").
+# Usage: tests/deploy/fleet.sh BUILD_DIR   (root)   CLSHADE_FLEET_PARTS="compose kube" (default)
+set -euo pipefail
+HERE=$(cd "$(dirname "$0")" && pwd)
+ROOT=$(cd "$HERE/../.." && pwd)
+source "$HERE/lib.sh"
+[ "$(id -u)" = 0 ] || die "fleet.sh runs as root (rootful podman, as the container stage)"
+for tool in podman podman-compose catatonit runc curl openssl flock; do
+  command -v $tool >/dev/null || die "$tool missing (scripts/install-deps.sh installs it)"
+done
+PARTS=${CLSHADE_FLEET_PARTS:-"compose kube"}
+WORK=$(mktemp -d /tmp/clshade-deploy-fleet.XXXXXX)
+podman_setup "$WORK"
+ok=0
+PROJECT=clshadeci$$
+on_exit() {
+  local rc=$? c
+  if [ "$ok" != 1 ]; then
+    for c in $(pm ps -a --format '{{.Names}}' 2>/dev/null); do
+      echo "---- $c: $(pm inspect --format '{{.State.Status}} exit {{.State.ExitCode}}' "$c" 2>/dev/null) (log tail)"
+      pm logs "$c" 2>&1 | tail -n 12 | cut -c1-300 || true
+    done
+    [ -f "$WORK/compose-up.log" ] && { echo "---- podman-compose up (tail)"; tail -n 15 "$WORK/compose-up.log"; }
+  fi
+  podman_cleanup
+  rm -rf "$WORK"
+  return $rc
+}
+trap on_exit EXIT
+trap 'exit 1' INT TERM
+podman_check
+
+IMAGE=localhost/clshade:ci-prebuilt
+pm image exists "$IMAGE" || die "$IMAGE missing: the container stage builds it (CLSHADE_DEPLOY_STAGES=\"container fleet\")"
+pm image exists localhost/debian:bookworm-slim || die "no base image: the container stage imports it"
+# The two images compose.yaml and redis.yaml take from a registry, built from Debian packages (their
+# layers are cached in the same storage, so a second run takes a second or two).
+for target in redis lb; do
+  t0=$(date +%s)
+  tag=localhost/clshade-ci/$target:bookworm
+  timeout 300 "${PM[@]}" build --pull=never --network host --format docker -f "$ROOT/docker/services.Dockerfile" \
+    --target "$target" -t "$tag" "$ROOT/docker" > "$WORK/build-$target.log" 2>&1 \
+    || { tail -n 30 "$WORK/build-$target.log"; die "podman build --target $target (docker/services.Dockerfile) failed"; }
+  log "image $tag (docker/services.Dockerfile) in $(( $(date +%s) - t0 ))s"
+done
+
+# One admin key (its hash in api-keys.json, as docker/compose.yaml's header makes it) and a throwaway CA.
+KEY=$(openssl rand -hex 32)
+echo "$KEY" > "$WORK/api-key.txt"
+mkdir -p "$WORK/keys"
+printf '[{"tenant": "ci", "key": "sha256:%s", "role": "admin"}]\n' "$(printf %s "$KEY" | sha256sum | cut -d' ' -f1)" \
+  > "$WORK/keys/api-keys.json"
+chmod 0644 "$WORK/keys/api-keys.json"
+make_tls "$WORK/tls"
+ports() { local i; for ((i = 0; i < $1; i++)); do free_port; done | paste -sd,; }
+
+# ---- compose: podman-compose up -d, the job through nginx (HTTPS), polled and fetched directly.
+run_compose() {
+  local dir=$WORK/compose t0 sp rp lbp tlsp c
+  mkdir -p "$dir/tls"
+  sp=$(ports 3); rp=$(free_port); lbp=$(free_port); tlsp=$(free_port)
+  /usr/bin/python3 "$HERE/podman_play.py" compose "$ROOT/docker" "$dir" --ports "$sp" --redis-port "$rp" \
+    --lb-port "$lbp" --images "$IMAGE,localhost/clshade-ci/redis:bookworm,localhost/clshade-ci/lb:bookworm"
+  local up=()
+  for p in ${sp//,/ }; do up+=(--upstream "127.0.0.1:$p"); done
+  /usr/bin/python3 "$HERE/nginx_conf.py" "$ROOT/docker/nginx.conf" --listen "127.0.0.1:$lbp" \
+    --listen-tls "127.0.0.1:$tlsp" --tls-cert /etc/nginx/tls/tls.crt --tls-key /etc/nginx/tls/tls.key \
+    "${up[@]}" --prefix /tmp -o "$dir/nginx.conf"
+  cp "$WORK/tls/tls.crt" "$WORK/tls/tls.key" "$dir/tls/"
+  cp "$WORK/keys/api-keys.json" "$dir/api-keys.json"
+  CLSHADE_PODMAN_GLOBAL=$(printf '%s\n' "${PM[@]:1}")
+  export CLSHADE_PODMAN_GLOBAL
+  local compose=(podman-compose --podman-path "$HERE/compose_podman.sh" -p "$PROJECT" -f "$dir/compose.yaml")
+  t0=$(date +%s%N)
+  timeout 180 "${compose[@]}" up -d --no-build > "$WORK/compose-up.log" 2>&1 9>&- \
+    || die "podman-compose up failed (rc $?)"
+  log "podman-compose up -d: $(pm ps --format '{{.Names}}' | wc -l) containers in $(( ($(date +%s%N) - t0) / 1000000 )) ms"
+  local reps=() i=1
+  for p in ${sp//,/ }; do reps+=(--replica "server-$i=http://127.0.0.1:$p"); i=$((i + 1)); done
+  set -- ${sp//,/ }
+  /usr/bin/python3 "$HERE/fleet_job.py" "${reps[@]}" --submit "https://127.0.0.1:$tlsp" --cacert "$WORK/tls/ca.crt" \
+    --poll "http://127.0.0.1:$2" --fetch "http://127.0.0.1:$3" --also-fetch "https://127.0.0.1:$tlsp" \
+    --key-file "$WORK/api-key.txt" || die "compose: the job across the replicas failed"
+  # The compose file's health checks, run by hand (podman schedules them through systemd, absent here).
+  for c in $(pm ps --format '{{.Names}}'); do
+    timeout 30 "${PM[@]}" healthcheck run "$c" > "$WORK/health.log" 2>&1 \
+      || die "compose: the health check of $c fails: $(pm inspect --format '{{.Config.Healthcheck.Test}}' "$c"): $(cat "$WORK/health.log")"
+  done
+  log "compose: the health checks of all $(pm ps --format '{{.Names}}' | wc -l) containers pass"
+  t0=$(date +%s%N)
+  timeout 120 "${compose[@]}" down -v > "$WORK/compose-down.log" 2>&1 || { tail "$WORK/compose-down.log"; die "podman-compose down failed"; }
+  [ -z "$(pm ps -a --format '{{.Names}}')" ] || die "podman-compose down left containers: $(pm ps -a --format '{{.Names}}')"
+  log "podman-compose down -v in $(( ($(date +%s%N) - t0) / 1000000 )) ms"
+}
+
+# ---- kube: podman kube play, the job submitted to one pod, polled and fetched through the others.
+run_kube() {
+  local file=$WORK/kube.yaml t0 sp rp c n=0
+  sp=$(ports 3); rp=$(free_port)
+  /usr/bin/python3 "$HERE/podman_play.py" kube "$ROOT/docker" "$file" --ports "$sp" --redis-port "$rp" \
+    --images "$IMAGE,localhost/clshade-ci/redis:bookworm" --keys-dir "$WORK/keys"
+  t0=$(date +%s%N)
+  # podman logs an error for each liveness probe it cannot schedule (no systemd); they are run below.
+  timeout 180 "${PM[@]}" kube play "$file" > "$WORK/kube-play.log" 2>&1 9>&- \
+    || { grep -v '^\s' "$WORK/kube-play.log" | tail -n 20; die "podman kube play failed"; }
+  log "podman kube play: $(pm pod ps --format '{{.Name}}' | wc -l) pods in $(( ($(date +%s%N) - t0) / 1000000 )) ms"
+  local reps=() i=0
+  for p in ${sp//,/ }; do reps+=(--replica "clshade-server-$i=http://127.0.0.1:$p"); i=$((i + 1)); done
+  set -- ${sp//,/ }
+  /usr/bin/python3 "$HERE/fleet_job.py" "${reps[@]}" --submit "http://127.0.0.1:$1" --poll "http://127.0.0.1:$2" \
+    --fetch "http://127.0.0.1:$3" --key-file "$WORK/api-key.txt" || die "kube: the job across the pods failed"
+  # Liveness probes become podman health checks; run each once by hand.
+  for c in $(pm ps --format '{{.Names}}' --filter label=app.kubernetes.io/name=clshade); do
+    if [ "$(pm inspect --format '{{if .Config.Healthcheck}}yes{{end}}' "$c")" = yes ]; then
+      timeout 30 "${PM[@]}" healthcheck run "$c" > "$WORK/health.log" 2>&1 \
+        || die "kube: the liveness probe of $c fails: $(pm inspect --format '{{.Config.Healthcheck.Test}}' "$c"): $(cat "$WORK/health.log")"
+      n=$((n + 1))
+    fi
+  done
+  [ "$n" = 4 ] || die "kube: $n containers with a liveness probe, want 4 (3 servers, redis)"
+  log "kube: the liveness probes of $n containers pass"
+  t0=$(date +%s%N)
+  timeout 120 "${PM[@]}" kube down "$file" > "$WORK/kube-down.log" 2>&1 || { tail "$WORK/kube-down.log"; die "podman kube down failed"; }
+  log "podman kube down in $(( ($(date +%s%N) - t0) / 1000000 )) ms"
+}
+
+for part in $PARTS; do
+  case $part in
+    compose) run_compose ;;
+    kube) run_kube ;;
+    *) die "unknown part '$part' (compose, kube)" ;;
+  esac
+done
+ok=1
+log "fleet checks passed ($PARTS)"

@@ -1,0 +1,183 @@
+#!/usr/bin/env python3
+"""One small job across the replicas of a deployment that tests/deploy/fleet.sh started (compose or
+kube play): every replica ready, the job submitted through one URL, polled through another, its
+result fetched through a third (and through --also-fetch, byte for byte the same), every replica's
+clshade_frames_rendered_total grown, the job's per-replica counts naming exactly those replicas,
+and the result a multi-part EXR with one part per frame, each WIDTHxHEIGHT. Standard library only.
+Exit 0 when every check passed; otherwise the first failure on stderr and exit 1."""
+import argparse
+import json
+import math
+import ssl
+import struct
+import sys
+import time
+import urllib.error
+import urllib.request
+
+
+class Failure(Exception):
+    pass
+
+
+def check(cond, msg):
+    if not cond:
+        raise Failure(msg)
+
+
+class Client:
+    def __init__(self, key, cacert):
+        self.headers = {"Authorization": f"Bearer {key}"}
+        self.ctx = ssl.create_default_context(cafile=cacert) if cacert else None
+
+    def call(self, method, url, body=None, timeout=30):
+        headers = dict(self.headers)
+        if body is not None:
+            headers["Content-Type"] = "application/json"
+        req = urllib.request.Request(url, data=body, headers=headers, method=method)
+        try:
+            with urllib.request.urlopen(req, timeout=timeout, context=self.ctx if url.startswith("https") else None) as r:
+                return r.status, {k.lower(): v for k, v in r.headers.items()}, r.read()
+        except urllib.error.HTTPError as e:
+            return e.code, {k.lower(): v for k, v in e.headers.items()}, e.read()
+
+    def json(self, url):
+        status, _, body = self.call("GET", url)
+        return status, (json.loads(body) if status == 200 else body)
+
+
+def wait_ready(client, url, seconds):
+    end = time.monotonic() + seconds
+    last = None
+    while time.monotonic() < end:
+        try:
+            last = client.call("GET", url + "/readyz", timeout=2)[0]
+            if last == 200:
+                return
+        except OSError as e:
+            last = str(e)
+        time.sleep(0.2)
+    raise Failure(f"{url}/readyz not 200 within {seconds} s (last: {last})")
+
+
+def frames_rendered(client, url):
+    status, _, body = client.call("GET", url + "/metrics")
+    check(status == 200, f"{url}/metrics: {status}")
+    total = 0.0
+    for line in body.decode().splitlines():
+        if line.startswith("clshade_frames_rendered_total"):
+            total += float(line.rsplit(None, 1)[1])
+    return total
+
+
+def scene(frames, side):
+    """A box on a slab seen from FRAMES cameras around it (the cluster test's scene, smaller)."""
+    def box(sx, sy, sz):
+        p = [[x * sx, y * sy, z * sz] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)]
+        idx = []
+        for a, b, c, d in [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]:
+            idx += [a, b, c, a, c, d]
+        return {"positions": [v for q in p for v in q], "indices": idx}
+    cams = [{"eye": [4 * math.sin(2 * math.pi * i / frames), 2, 4 * math.cos(2 * math.pi * i / frames)],
+             "target": [0, 0.2, 0], "projection": "perspective", "fovy": 45, "near": 0.1, "far": 50}
+            for i in range(frames)]
+    return json.dumps({
+        "width": side, "height": side, "ambient": [0.1, 0.1, 0.1], "background": [0.05, 0.05, 0.05, 1],
+        "shading": "phong", "cameras": cams,
+        "lights": [{"type": "point", "position": [2, 4, 3], "intensity": 1.2, "attenuation": [1, 0, 0.01]}],
+        "materials": {"gold": {"kd": [0.8, 0.6, 0.2], "ks": [0.9, 0.8, 0.5], "shininess": 64},
+                      "blue": {"kd": [0.15, 0.3, 0.8]}},
+        "objects": [{"mesh": box(0.8, 0.8, 0.8), "material": "gold", "translation": [-0.5, 0.4, 0]},
+                    {"mesh": box(1.5, 0.1, 1.5), "material": "blue", "translation": [0.3, 0, 0.2]}],
+        "outputs": {"channels": ["rgba", "z"], "pixel_type": "half"}}).encode()
+
+
+def exr_parts(data):
+    """The header attributes of each part of an OpenEXR file: [{name: (type, bytes)}]."""
+    check(data[:4] == b"\x76\x2f\x31\x01", "the result is not an OpenEXR file")
+    multipart = bool(struct.unpack_from("<I", data, 4)[0] & 0x1000)
+    pos, parts = 8, []
+    while True:
+        attrs = {}
+        while data[pos] != 0:
+            name_end = data.index(b"\0", pos)
+            type_end = data.index(b"\0", name_end + 1)
+            size = struct.unpack_from("<i", data, type_end + 1)[0]
+            attrs[data[pos:name_end].decode()] = (data[name_end + 1:type_end].decode(),
+                                                  data[type_end + 5:type_end + 5 + size])
+            pos = type_end + 5 + size
+        pos += 1
+        parts.append(attrs)
+        if not multipart or data[pos] == 0:
+            return parts
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--replica", action="append", required=True, metavar="NAME=URL",
+                    help="each replica: its --replica-name and its own address (for /readyz and /metrics)")
+    ap.add_argument("--submit", required=True, help="base URL the job is submitted through")
+    ap.add_argument("--poll", required=True)
+    ap.add_argument("--fetch", required=True)
+    ap.add_argument("--also-fetch", help="a second base URL the result must come from byte for byte")
+    ap.add_argument("--key-file", required=True)
+    ap.add_argument("--cacert", help="CA of https:// URLs")
+    ap.add_argument("--frames", type=int, default=24)
+    ap.add_argument("--side", type=int, default=32)
+    ap.add_argument("--ready-s", type=float, default=120)
+    args = ap.parse_args()
+    replicas = dict(r.split("=", 1) for r in args.replica)
+    client = Client(open(args.key_file, encoding="utf-8").read().strip(), args.cacert)
+    try:
+        t0 = time.monotonic()
+        for url in list(replicas.values()) + [args.submit]:
+            wait_ready(client, url, args.ready_s)
+        print(f"fleet_job: {len(replicas)} replicas and {args.submit} ready after {time.monotonic() - t0:.1f} s")
+        before = {n: frames_rendered(client, u) for n, u in replicas.items()}
+        t0 = time.monotonic()
+        for _ in range(60):  # a 503 "busy" (the scene check waits for a worker) is retried
+            status, headers, reply = client.call("POST", args.submit + "/v1/jobs", scene(args.frames, args.side))
+            if status == 503 and b'"busy"' in reply and "retry-after" in headers:
+                time.sleep(min(float(headers["retry-after"]), 0.5))
+                continue
+            break
+        check(status == 202, f"POST {args.submit}/v1/jobs: {status} {reply[:300]!r}")
+        job = json.loads(reply)["id"]
+        end, j = time.monotonic() + 180, None
+        while time.monotonic() < end:
+            status, j = client.json(f"{args.poll}/v1/jobs/{job}")
+            check(status == 200, f"GET {args.poll}/v1/jobs/{job}: {status} {j!r:.300}")
+            if j["state"] in ("done", "failed", "cancelled"):
+                break
+            time.sleep(0.1)
+        elapsed = time.monotonic() - t0
+        check(j["state"] == "done", f"job {job} polled through {args.poll}: {j}")
+        check(j["frames_done"] == args.frames, f"job {job}: frames_done {j['frames_done']}, want {args.frames}")
+        per = {k: v["frames"] for k, v in j.get("replicas", {}).items()}
+        grown = {n: frames_rendered(client, u) - before[n] for n, u in replicas.items()}
+        print(f"fleet_job: job {job}, {args.frames} frames of {args.side}x{args.side} in {elapsed:.2f} s; "
+              f"per replica (the job's counts) {per}; clshade_frames_rendered_total grew {grown}")
+        check(sum(per.values()) == args.frames, f"per-replica counts {per} do not sum to {args.frames}")
+        check(set(per) == set(replicas), f"the job ran on {sorted(per)}, want every one of {sorted(replicas)}")
+        for n in replicas:
+            check(grown[n] >= 1, f"replica {n} rendered none of the frames ({grown})")
+        status, _, result = client.call("GET", f"{args.fetch}/v1/jobs/{job}/result", timeout=60)
+        check(status == 200, f"GET {args.fetch}/v1/jobs/{job}/result: {status} {result[:300]!r}")
+        parts = exr_parts(result)
+        check(len(parts) == args.frames, f"the result has {len(parts)} parts, want {args.frames}")
+        for i, p in enumerate(parts):
+            check("dataWindow" in p and struct.unpack("<4i", p["dataWindow"][1]) == (0, 0, args.side - 1, args.side - 1),
+                  f"part {i}: dataWindow {p.get('dataWindow')}")
+        if args.also_fetch:
+            status, _, again = client.call("GET", f"{args.also_fetch}/v1/jobs/{job}/result", timeout=60)
+            check(status == 200 and again == result, f"the result through {args.also_fetch} differs ({status})")
+        print(f"fleet_job: result through {args.fetch}: {len(parts)} parts of {args.side}x{args.side}, "
+              f"{len(result)} bytes" + (f", the same through {args.also_fetch}" if args.also_fetch else ""))
+    except (Failure, OSError, ValueError, KeyError) as e:
+        print(f"fleet_job: FAIL: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
