@@ -7,7 +7,8 @@
 #   mkdir -p docker/tls   # the proxy's certificate: your own, or a self-signed one for a trial:
 #   openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:prime256v1 -nodes -days 365 -subj /CN=localhost \
 #     -addext subjectAltName=DNS:localhost,IP:127.0.0.1 -keyout docker/tls/tls.key -out docker/tls/tls.crt
-#   docker compose -p clshade -f docker/compose.yaml up -d --build   (podman-compose: the same)
+#   docker compose -p clshade -f docker/compose.yaml up -d --build   (podman-compose: the same, but
+#   Debian 12's podman-compose 1.0.3 ignores the fixed subnet below: docs/deploy.md, "Compose and kube play in CI")
 #   clshade --server https://127.0.0.1:8443 --cacert docker/tls/tls.crt --api-key-file docker/api-key.txt info
 # Plain HTTP (port 8080) answers 403 https_required; TLS ends at nginx (docs/deploy.md, "TLS").
 # Scale with `--scale server=N`, then `docker compose -p clshade -f docker/compose.yaml exec lb nginx -s reload`
