@@ -390,7 +390,7 @@ bool from_json(const json& j, SceneCheckReply& out, std::string& why) {
 // --- render / shade ------------------------------------------------------------------------------------
 
 json to_json(const RenderRequest& r) {
-  return {{"accept", encoding_name(r.accept)}, {"frame", r.frame}, {"cache_key", r.cache_key}, {"hook", r.hook},
+  return {{"accept", encoding_name(r.accept)}, {"cache_key", r.cache_key}, {"hook", r.hook},
           {"holders", r.holders}, {"format", r.format}, {"width", r.width}, {"height", r.height},
           {"camera", r.camera}};
 }
@@ -399,7 +399,6 @@ bool from_json(const json& j, RenderRequest& out, std::string& why) {
     const Fields f(j, "");
     RenderRequest r;
     r.accept = encoding_from(f, "accept");
-    r.frame = f.i64("frame");
     r.cache_key = f.str("cache_key");
     r.hook = f.str("hook");
     r.holders = f.strings("holders");
@@ -451,7 +450,7 @@ bool from_json(const json& j, RenderReply& out, std::string& why) {
 }
 
 json to_json(const ShadeRequest& r) {
-  return {{"accept", encoding_name(r.accept)}, {"hook", r.hook}, {"holders", r.holders}, {"rig", r.rig}};
+  return {{"accept", encoding_name(r.accept)}, {"hook", r.hook}, {"holders", r.holders}};
 }
 bool from_json(const json& j, ShadeRequest& out, std::string& why) {
   return guarded(why, [&] {
@@ -460,7 +459,6 @@ bool from_json(const json& j, ShadeRequest& out, std::string& why) {
     r.accept = encoding_from(f, "accept");
     r.hook = f.str("hook");
     r.holders = f.strings("holders");
-    r.rig = f.i64("rig");
     out = std::move(r);
   });
 }

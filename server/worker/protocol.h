@@ -123,7 +123,6 @@ struct RenderRequest {
   static constexpr Op op = Op::render;
   using Reply = RenderReply;
   ImageEncoding accept = ImageEncoding::exr;
-  std::int64_t frame = -1;   // -1: every camera; n: only camera n (a job's frame)
   std::string cache_key;     // non-empty: the parsed scene is kept for the next call with this key
   std::string hook;
   std::vector<std::string> holders;  // see SceneCheckRequest
@@ -206,7 +205,6 @@ struct ShadeRequest {
   ImageEncoding accept = ImageEncoding::exr;
   std::string hook;
   std::vector<std::string> holders;  // see SceneCheckRequest
-  std::int64_t rig = -1;  // -1: every rig; n: only rig n, as a single-part image (a relight job's frame)
 };
 
 // --- preview: one stored EXR -> PNG (reply payload) ----------------------------------------------

@@ -498,12 +498,6 @@ Out<proto::RenderReply> op_render_gltf(Worker& w, const proto::RenderRequest& re
   const auto t0 = std::chrono::steady_clock::now();
   GltfRender gr = req.format == "json" ? gltf_from_wrapper(w, payload, req.holders) : gltf_from_body(w, req, payload);
   Scene& s = gr.g.scene;
-  if (req.frame >= 0) {  // a job's frame: one camera
-    if (static_cast<std::uint64_t>(req.frame) >= s.cameras.size()) throw Failure{404, "not_found", "no such frame", ""};
-    s.cameras = {s.cameras[static_cast<std::size_t>(req.frame)]};
-    s.batch = false;
-    if (gr.rig_lit) s.lights = rig_lights(w.default_rig, s.cameras[0].view);
-  }
   const auto t1 = std::chrono::steady_clock::now();
   run_hook(w, req.hook);
   PhaseTimes times;
@@ -569,16 +563,7 @@ Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, co
   const auto scene = load_scene(w, payload, req.cache_key, req.holders);
   const auto t1 = std::chrono::steady_clock::now();
   run_hook(w, req.hook);
-  Scene one;
   const Scene* target = scene.get();
-  if (req.frame >= 0) {
-    if (static_cast<std::uint64_t>(req.frame) >= scene->cameras.size())
-      throw Failure{404, "not_found", "no such frame", ""};
-    one = *scene;
-    one.cameras = {scene->cameras[static_cast<std::size_t>(req.frame)]};
-    one.batch = false;
-    target = &one;
-  }
   PhaseTimes times;
   Out<proto::RenderReply> out;
   auto& r = out.reply;
@@ -797,13 +782,6 @@ Out<proto::RenderReply> op_shade(Worker& w, const proto::ShadeRequest& req, cons
   const auto t0 = std::chrono::steady_clock::now();
   ParsedRelight p = parse_relight_body(w, payload, req.holders);
   RelightRequest& rr = p.request;
-  if (req.rig >= 0) {  // a relight job's frame: one rig, one part
-    if (static_cast<std::uint64_t>(req.rig) >= rr.rigs.size()) throw Failure{404, "not_found", "no such rig", ""};
-    RelightRig one = std::move(rr.rigs[static_cast<std::size_t>(req.rig)]);
-    rr.rigs.clear();
-    rr.rigs.push_back(std::move(one));
-    rr.batch = false;
-  }
   const bool hit = p.hit;
   const GBufferFacts& facts = p.facts;
   const GBuffer& g = *p.gbuffer;

@@ -80,17 +80,15 @@ TEST(Protocol, RequestsRoundTrip) {
 
   RenderRequest render;
   render.accept = ImageEncoding::png;
-  render.frame = 12;
   render.cache_key = "job-1";
   render.hook = "slow:5";
   render.holders = {"jobs/job-1"};
   const RenderRequest r2 = round_trip(render);
   EXPECT_EQ(r2.accept, ImageEncoding::png);
-  EXPECT_EQ(r2.frame, 12);
   EXPECT_EQ(r2.cache_key, "job-1");
   EXPECT_EQ(r2.hook, "slow:5");
   EXPECT_EQ(r2.holders, render.holders);
-  EXPECT_EQ(round_trip(RenderRequest{}).frame, -1);
+  EXPECT_EQ(round_trip(RenderRequest{}).format, "json");
   SceneCheckRequest scene_check;
   scene_check.holders = {"tenants/alpha"};
   EXPECT_EQ(round_trip(scene_check).holders, scene_check.holders);
@@ -132,10 +130,9 @@ TEST(Protocol, RequestsRoundTrip) {
   EXPECT_EQ(refusal<JobFramesRequest>(bad_jf), "/frames/1: must be an unsigned integer");
 
   EXPECT_EQ(round_trip(MeshImportRequest{"ply", "crash"}).format, "ply");
-  const ShadeRequest shade2 = round_trip(ShadeRequest{ImageEncoding::png, "", {"tenants/beta"}, 7});
+  const ShadeRequest shade2 = round_trip(ShadeRequest{ImageEncoding::png, "", {"tenants/beta"}});
   EXPECT_EQ(shade2.accept, ImageEncoding::png);
-  EXPECT_EQ(shade2.rig, 7);
-  EXPECT_EQ(round_trip(ShadeRequest{}).rig, -1);
+  EXPECT_EQ(round_trip(ShadeRequest{}).accept, ImageEncoding::exr);
   EXPECT_EQ(shade2.holders, std::vector<std::string>{"tenants/beta"});
   EXPECT_EQ(round_trip(PreviewRequest{"/x.exr"}).file, "/x.exr");
   EXPECT_EQ(round_trip(GbufferImportRequest{"oom"}).hook, "oom");
