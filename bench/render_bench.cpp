@@ -2,6 +2,9 @@
 // render/scenarios/scenarios.h (issue 3 section 5), plus sweeps over triangles, pixels and lights.
 // Phases come from Renderer::render's PhaseTimes (device profiling events; host phases for frame
 // allocation and prepare); "exr" is encode_exr of the frames; "frame" is the wall time of render().
+// "samples" is every colour-sample pass of outputs.samples > 1 (raster, resolve+shade and the final
+// division); "first" the warm-up call's frame, which also uploads textures (later calls find them
+// resident on the device).
 #include <malloc.h>
 #include <sys/resource.h>
 #include <time.h>
@@ -84,6 +87,7 @@ Scene textured(const Scene& s, int side) {
 struct Result {
   double frame_ms = 0;
   double frame_min_ms = 0;  // fastest call (less sensitive to other load on the machine)
+  double first_ms = 0;      // the warm-up call (kernels for new sizes, buffers, texture upload)
   double cpu_ms = 0;        // process CPU time per frame (all threads), median
   std::map<std::string, double> phase_ms;
   double exr_ms = 0;
@@ -91,7 +95,9 @@ struct Result {
 
 Result measure(Renderer& r, const Scene& scene, int calls, bool exr) {
   const double frames = double(scene.cameras.size());
+  const auto w0 = Clock::now();
   r.render(scene);  // warm-up: buffers allocated and touched, kernels compiled for these sizes
+  const double first_ms = std::chrono::duration<double, std::milli>(Clock::now() - w0).count() / frames;
   std::vector<double> totals, encodes, cpus;
   std::map<std::string, std::vector<double>> phases;
   for (int c = 0; c < calls; ++c) {
@@ -111,6 +117,7 @@ Result measure(Renderer& r, const Scene& scene, int calls, bool exr) {
   }
   Result res;
   res.frame_ms = median(totals);
+  res.first_ms = first_ms;
   res.frame_min_ms = totals.empty() ? 0.0 : *std::min_element(totals.begin(), totals.end());
   res.cpu_ms = median(cpus);
   for (auto& [k, v] : phases) res.phase_ms[k] = median(v);
@@ -119,11 +126,11 @@ Result measure(Renderer& r, const Scene& scene, int calls, bool exr) {
 }
 
 void print_header() {
-  std::printf("%-10s %-9s %6s %5s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %8s %8s\n", "scene", "backend",
-              "frames", "calls", "frame", "min", "cpu", "upload", "transf", "setup", "bin", "raster", "resolve",
-              "shade", "res+sh", "readbk", "alloc", "exr", "peakRSS");
-  std::printf("%-10s %-9s %6s %5s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %8s %8s\n", "", "", "", "", "ms",
-              "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "fused", "ms", "ms", "ms", "MiB");
+  std::printf("%-10s %-9s %6s %5s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %8s %8s\n", "scene",
+              "backend", "frames", "calls", "frame", "min", "first", "cpu", "upload", "transf", "setup", "bin", "raster",
+              "resolve", "shade", "res+sh", "samples", "readbk", "alloc", "exr", "peakRSS");
+  std::printf("%-10s %-9s %6s %5s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %7s %8s %8s\n", "", "", "",
+              "", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "ms", "fused", "ms", "ms", "ms", "ms", "MiB");
 }
 
 void print_row(const std::string& scene, const std::string& backend, std::size_t frames, int calls, const Result& r) {
@@ -132,10 +139,11 @@ void print_row(const std::string& scene, const std::string& backend, std::size_t
     return it == r.phase_ms.end() ? 0.0 : it->second;
   };
   std::printf(
-      "%-10s %-9s %6zu %5d %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %8.2f %8.0f\n",
-      scene.c_str(), backend.c_str(), frames, calls, r.frame_ms, r.frame_min_ms, r.cpu_ms, ph("upload"),
+      "%-10s %-9s %6zu %5d %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %7.2f %8.2f "
+      "%8.0f\n",
+      scene.c_str(), backend.c_str(), frames, calls, r.frame_ms, r.frame_min_ms, r.first_ms, r.cpu_ms, ph("upload"),
       ph("transform"), ph("setup"), ph("bin"), ph("raster"), ph("resolve"), ph("shade"), ph("resolve+shade"),
-      ph("readback"), ph("frame_alloc"), r.exr_ms, peak_rss_mib());
+      ph("samples"), ph("readback"), ph("frame_alloc"), r.exr_ms, peak_rss_mib());
   std::string cpu;
   for (auto& [k, v] : r.phase_ms)
     if (k.rfind("cpu:", 0) == 0) cpu += " " + k.substr(4) + "=" + std::to_string(v).substr(0, 6);

@@ -63,21 +63,37 @@ INLINE int8 wrap_texel8(int8 i, int8 n, uint mode) {
   return min(max(i, (int8)(0)), n - 1);
 }
 
-// The texels at element offsets `at` (level offset + y * width + x) of the lanes in m: t / 65535.
-INLINE void gather8(const global ushort* texels, uint8 at, int8 m, float8* r, float8* g, float8* b) {
-  uint ai[8];
-  int mi[8];
-  ushort tr[8], tg[8], tb[8];
-  vstore8(at, 0, ai);
-  vstore8(m, 0, mi);
-  for (int k = 0; k < 8; ++k) {
-    ushort4 t = (ushort4)(0);
-    if (mi[k]) t = vload4(ai[k], texels);
-    tr[k] = t.x, tg[k] = t.y, tb[k] = t.z;
+// The texels at element offsets `at[q]` (level offset + y * width + x) of four taps q of eight lanes,
+// t / 65535 per channel into c[q][0..2]. Lanes outside m read texel 0 (their results are unused).
+// Each texel is one 8-byte load into a private row of eight, which then comes back as two 16-wide
+// vectors and is split into channels by swizzles: measured cheaper in PoCL's code than extracting
+// each channel to its own array (three narrow stores and a stalled wide reload per channel).
+INLINE void gather4x8(const global ushort* texels, const uint8 at[4], int8 m, float8 c[4][3]) {
+  const global ulong* t64 = (const global ulong*)texels;  // one ushort4 texel, 8-byte aligned
+  uint ai[4][CW] __attribute__((aligned(32)));
+  ulong tt[4][CW] __attribute__((aligned(64)));
+  for (int q = 0; q < 4; ++q) *(uint8*)(ai[q]) = select((uint8)(0u), at[q], as_uint8(m));
+  for (int q = 0; q < 4; ++q)
+    for (int k = 0; k < CW; ++k) tt[q][k] = t64[ai[q][k]];
+  for (int q = 0; q < 4; ++q) {
+    const ushort16 lo = *(const ushort16*)(tt[q]), hi = *(const ushort16*)(tt[q] + 4);
+    c[q][0] = convert_float8((ushort8)(lo.s048c, hi.s048c)) / 65535.0f;
+    c[q][1] = convert_float8((ushort8)(lo.s159d, hi.s159d)) / 65535.0f;
+    c[q][2] = convert_float8((ushort8)(lo.s26ae, hi.s26ae)) / 65535.0f;
   }
-  *r = convert_float8(vload8(0, tr)) / 65535.0f;
-  *g = convert_float8(vload8(0, tg)) / 65535.0f;
-  *b = convert_float8(vload8(0, tb)) / 65535.0f;
+}
+
+// One tap of eight lanes (nearest): gather4x8's loads for a single offset vector.
+INLINE void gather8(const global ushort* texels, uint8 at, int8 m, float8* r, float8* g, float8* b) {
+  const global ulong* t64 = (const global ulong*)texels;
+  uint ai[CW] __attribute__((aligned(32)));
+  ulong tt[CW] __attribute__((aligned(64)));
+  *(uint8*)(ai) = select((uint8)(0u), at, as_uint8(m));
+  for (int k = 0; k < CW; ++k) tt[k] = t64[ai[k]];
+  const ushort16 lo = *(const ushort16*)(tt), hi = *(const ushort16*)(tt + 4);
+  *r = convert_float8((ushort8)(lo.s048c, hi.s048c)) / 65535.0f;
+  *g = convert_float8((ushort8)(lo.s159d, hi.s159d)) / 65535.0f;
+  *b = convert_float8((ushort8)(lo.s26ae, hi.s26ae)) / 65535.0f;
 }
 
 INLINE float8 lerp8(float8 a, float8 b, float8 f) { return a + f * (b - a); }
@@ -98,11 +114,12 @@ INLINE void sample_bilinear8(const TextureParams* tp, const global ushort* texel
   vstore8(l, 0, li);
   for (int k = 0; k < 8; ++k) base[k] = tp->level_offset[li[k] & (TEX_MAX_LEVELS - 1)];
   const uint8 o = vload8(0, base);
-  float8 ar, ag, ab, br, bg, bb, cr2, cg2, cb2, dr, dg, db;
-  gather8(texels, o + convert_uint8(ja * w + ia), m, &ar, &ag, &ab);
-  gather8(texels, o + convert_uint8(ja * w + ib), m, &br, &bg, &bb);
-  gather8(texels, o + convert_uint8(jb * w + ia), m, &cr2, &cg2, &cb2);
-  gather8(texels, o + convert_uint8(jb * w + ib), m, &dr, &dg, &db);
+  const uint8 at[4] = {o + convert_uint8(ja * w + ia), o + convert_uint8(ja * w + ib), o + convert_uint8(jb * w + ia),
+                       o + convert_uint8(jb * w + ib)};
+  float8 c[4][3];
+  gather4x8(texels, at, m, c);
+  const float8 ar = c[0][0], ag = c[0][1], ab = c[0][2], br = c[1][0], bg = c[1][1], bb = c[1][2];
+  const float8 cr2 = c[2][0], cg2 = c[2][1], cb2 = c[2][2], dr = c[3][0], dg = c[3][1], db = c[3][2];
   *cr = lerp8(lerp8(ar, br, fx), lerp8(cr2, dr, fx), fy);
   *cg = lerp8(lerp8(ag, bg, fx), lerp8(cg2, dg, fx), fy);
   *cb = lerp8(lerp8(ab, bb, fx), lerp8(cb2, db, fx), fy);

@@ -92,6 +92,7 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
 
   std::size_t device_bytes() const override { return arena_.device_bytes(); }
   std::size_t canary_checks() const override { return commands_.canary_checks(); }
+  std::size_t texture_bytes_uploaded() const override { return texture_bytes_uploaded_; }
   int programs_from_binary_cache() const override { return ctx_.programs_from_binary_cache(); }
 
  private:
@@ -115,6 +116,8 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   std::mutex mutex_;
   cl_pack::MeshUpload meshes_;
   cl_pack::TextureUpload textures_;
+  std::vector<std::weak_ptr<const Texture>> resident_textures_;  // in arena_.texels (upload_meshes)
+  std::size_t texture_bytes_uploaded_ = 0;
   std::size_t clip_reserve_ = kMinClipReserve;
   FramePool pool_;  // frames handed back by recycle(); render() sizes its frames inside their memory
   // The keyed G-buffer (GBuffer::key) that shade_gbuffer left whole (one band) in arena_.gplanes: a
@@ -156,10 +159,24 @@ void ClRendererImpl::upload_meshes(const Scene& scene) {
   arena_.ensure(arena_.colors, meshes_.colored_vertices * 12);
   arena_.ensure(arena_.uvs, meshes_.uv_vertices * 8);
   // Every texture of the request in one buffer, once (recipe 11; no launch per texture).
+  // They stay there between calls: a call whose textures are the same objects in the same order
+  // (so at the same offsets) as the last completed call's skips their upload (a job's frames, a
+  // worker's cached texture; measured 6-10 ms of the 2048^2 bench texture's 43 MiB). A texture that
+  // its weak_ptr still reaches is that same immutable object; regrowing the buffer forgets them.
   textures_ = cl_pack::plan_texture_upload(scene);
+  const std::size_t texel_bytes = arena_.texels.bytes;
   arena_.ensure(arena_.texels, textures_.texels * 8);
-  for (const Texture* t : textures_.order)
-    commands_.write_owned(arena_.texels, std::size_t(textures_.offsets[t]) * 8, t->texels.data(), t->bytes(), "upload");
+  bool resident = arena_.texels.bytes == texel_bytes && resident_textures_.size() == textures_.order.size();
+  for (std::size_t i = 0; resident && i < textures_.order.size(); ++i)
+    resident = resident_textures_[i].lock().get() == textures_.order[i];
+  if (!resident) {
+    resident_textures_.clear();  // until this call's uploads have run (render_each)
+    for (const Texture* t : textures_.order) {
+      commands_.write_owned(arena_.texels, std::size_t(textures_.offsets[t]) * 8, t->texels.data(), t->bytes(),
+                            "upload");
+      texture_bytes_uploaded_ += t->bytes();
+    }
+  }
   for (const Mesh* m : meshes_.order) {  // the scene outlives the queue's use of its bytes
     const cl_pack::MeshSlot& s = meshes_.slots[m];
     if (m->has_uvs())
@@ -199,6 +216,7 @@ void ClRendererImpl::render_each(const Scene& scene, const FrameSink& sink, Phas
       commands_.add_host_ms("prepare", ms_since(t0));
       render_frame(fs, scene.outputs, frame);
       ctx_.queue().finish();
+      if (i == 0) resident_textures_ = textures_.owners;  // the uploads have run
       sink(i, std::move(frame));
     }
     if (times) commands_.collect(*times);

@@ -70,6 +70,8 @@ class ClRendererInfo {
   virtual std::size_t canary_checks() const = 0;
   // Programs this renderer's start loaded from ClOptions::binary_cache_dir (0 when off or cold).
   virtual int programs_from_binary_cache() const = 0;
+  // Texel bytes this renderer has uploaded (textures already resident from the last call are not).
+  virtual std::size_t texture_bytes_uploaded() const = 0;
 };
 
 }  // namespace clshade

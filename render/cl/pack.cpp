@@ -38,18 +38,20 @@ MeshUpload plan_mesh_upload(const Scene& scene) {
 
 TextureUpload plan_texture_upload(const Scene& scene) {
   TextureUpload up;
-  auto add = [&](const Texture* t) {
+  auto add = [&](const std::shared_ptr<const Texture>& owner) {
+    const Texture* t = owner.get();
     if (!t || up.offsets.count(t)) return;
     up.offsets[t] = std::uint32_t(up.texels);
     up.order.push_back(t);
+    up.owners.push_back(owner);
     up.texels += t->texel_count();
     if (up.texels > 0xFFFFFFF0u) throw ClError("clshade: the scene's textures exceed 2^32 texels");
   };
   for (const auto& [name, m] : scene.materials)
-    if (m.kd_texture) add(m.kd_texture->image.texture.get());
+    if (m.kd_texture) add(m.kd_texture->image.texture);
   for (const Object& o : scene.objects)
     if (o.mesh.mesh && !o.material_given)
-      for (const MeshMaterial& mm : o.mesh.mesh->materials) add(mm.kd_texture.get());
+      for (const MeshMaterial& mm : o.mesh.mesh->materials) add(mm.kd_texture);
   return up;
 }
 

@@ -6,6 +6,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <map>
+#include <memory>
 #include <vector>
 
 #include "render/cl/layouts.h"
@@ -39,6 +40,7 @@ MeshUpload plan_mesh_upload(const Scene& scene);
 struct TextureUpload {
   std::map<const Texture*, std::uint32_t> offsets;
   std::vector<const Texture*> order;
+  std::vector<std::weak_ptr<const Texture>> owners;  // order's textures (the renderer's residency check)
   std::size_t texels = 0;
 };
 TextureUpload plan_texture_upload(const Scene& scene);

@@ -215,6 +215,39 @@ TEST(ClRenderer, ReusesBuffersAcrossScenes) {
   for (const Scene* s : {&big, &small, &big}) check_scene(*cl, "reuse", *s, default_tolerances(), -1, 1);
 }
 
+// Textures stay on the device between calls only while they are the same objects in the same
+// order: a scene whose texture differs (same size, so same offsets and buffer) must upload and
+// render its own texels, and one that was resident must not be uploaded again.
+TEST(ClRenderer, TexturesStayResidentOnlyWhileTheSame) {
+  CLSHADE_NEED_OPENCL(cl);
+  auto* info = dynamic_cast<ClRendererInfo*>(cl);
+  ASSERT_NE(info, nullptr);
+  const Scenario floor = scenarios::find_scenario("textured_floor_trilinear");
+  const CompareTolerances tol = floor.tolerances;  // trilinear: log2 is not correctly rounded
+  const Scene a = floor.build();
+  Scene b = a;
+  const auto other = scenarios::test_texture(256, 256, 8, Sampler{}, 7);
+  b.materials["floor"] = scenarios::textured_material({0.9, 0.9, 0.9}, other);
+  const std::size_t bytes = other->bytes();
+  check_scene(*cl, "resident_a", a, tol, -1, 1);
+  const std::size_t after_a = info->texture_bytes_uploaded();
+  check_scene(*cl, "resident_a_again", a, tol, -1, 1);
+  EXPECT_EQ(info->texture_bytes_uploaded(), after_a);  // resident: nothing uploaded
+  check_scene(*cl, "resident_b", b, tol, -1, 1);
+  EXPECT_EQ(info->texture_bytes_uploaded(), after_a + bytes);
+  {  // b's texture freed: a new one of the same size (perhaps at the same address) is not mistaken for it
+    Scene c = a;
+    c.materials["floor"] = scenarios::textured_material({0.9, 0.9, 0.9}, scenarios::test_texture(256, 256, 8, Sampler{}, 9));
+    b = Scene{};
+    check_scene(*cl, "resident_c", c, tol, -1, 1);
+  }
+  EXPECT_EQ(info->texture_bytes_uploaded(), after_a + 2 * bytes);
+  const std::vector<Frame> fa = cl->render(a), fb = cl->render(a);
+  EXPECT_EQ(info->texture_bytes_uploaded(), after_a + 3 * bytes);  // a again after c, then resident
+  ASSERT_EQ(fa.size(), 1u);
+  EXPECT_EQ(fa[0].rgba, fb[0].rgba);
+}
+
 TEST(ClRenderer, ReportsBackendDeviceAndCanaries) {
   CLSHADE_NEED_OPENCL(cl);
   EXPECT_EQ(cl->backend_name(), "opencl");
