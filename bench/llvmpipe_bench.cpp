@@ -1,6 +1,9 @@
 // The comparison half of issue 3's speed bar: renders the scenes of render/scenarios/scenarios.h with Mesa's
 // llvmpipe (headless OSMesa, GL core profile) and a per-pixel Phong shader equivalent to the contract's
 // (render/ref/shade.cpp), and prints steady-state frame times (draw + readback). See bench/llvmpipe.md.
+// --texture N adds each scene's textured twin (scenarios::textured_twin: the texture render_bench uses,
+// uploaded once as GL_RGBA16 with its mips, trilinear); --samples lists MSAA sample counts (GL MSAA
+// shades once per pixel and triangle, clshade once per sample: not the same work, docs say so).
 #define GL_GLEXT_PROTOTYPES 1
 #include <GL/gl.h>
 #include <GL/glext.h>
@@ -55,6 +58,8 @@ struct Options {
   std::string batch_exr;            // instead of timing: render every camera once, write this EXR
   bool clshade_encoder = false;     // --batch-exr with clshade's encoder instead of OpenEXR's own writer
   std::string export_dir;           // write the scene as clshade JSON + OBJ meshes there, then exit
+  int texture = 0;                  // also each scene's textured twin with an N x N texture
+  std::vector<int> samples{1};      // MSAA sample counts to run each scene with (1: none)
 };
 
 void usage() {
@@ -73,6 +78,9 @@ void usage() {
       "                     ZIP) with OpenEXR's own writer on every core; prints the process's wall and CPU time\n"
       "  --clshade-encoder  --batch-exr through clshade's encoder (libdeflate on every core) instead\n"
       "  --export-scene DIR write the (one) scene as DIR/scene.json + DIR/obj<i>.obj for `clshade render` and exit\n"
+      "  --texture N        also run each scene textured: planar uvs and an N x N trilinear RGBA16 texture (the\n"
+      "                     twin render_bench --texture N renders)\n"
+      "  --samples 1,4      MSAA sample counts per scene (multisampled FBO resolved by glBlitFramebuffer)\n"
       "  LP_NUM_THREADS (default 2 here) sets llvmpipe's rasterizer threads.");
 }
 
@@ -109,6 +117,17 @@ Options parse_options(int argc, char** argv) {
       o.clshade_encoder = true;
     } else if (a == "--export-scene" && next) {
       o.export_dir = next;
+      ++i;
+    } else if (a == "--texture") {
+      o.texture = parse_int("--texture", next);
+      ++i;
+    } else if (a == "--samples" && next) {
+      o.samples.clear();
+      for (std::string rest = next; !rest.empty();) {
+        const std::size_t comma = rest.find(',');
+        o.samples.push_back(std::max(1, parse_int("--samples", rest.substr(0, comma).c_str())));
+        rest = comma == std::string::npos ? "" : rest.substr(comma + 1);
+      }
       ++i;
     } else if (a == "--help" || a == "-h") {
       usage();
@@ -183,6 +202,7 @@ class GlContext {
 const char* kVertexShader = R"(#version 330 core
 layout(location = 0) in vec3 a_position;
 layout(location = 1) in vec3 a_normal;
+layout(location = 2) in vec2 a_uv;  // (0, 0) when the mesh has none (attribute disabled)
 uniform mat4 u_clip_from_model;   // P * V * M (FrameSetup, rounded to float once)
 uniform mat4 u_world_from_model;  // M
 uniform mat4 u_eye_from_model;    // V * M
@@ -190,8 +210,10 @@ uniform mat3 u_normal_from_model; // inverse-transpose of M's 3x3
 out vec3 v_world_position;
 out vec3 v_world_normal;
 out float v_eye_depth;
+out vec2 v_uv;
 void main() {
   vec4 p = vec4(a_position, 1.0);
+  v_uv = a_uv;
   gl_Position = u_clip_from_model * p;
   v_world_position = (u_world_from_model * p).xyz;
   v_world_normal = u_normal_from_model * a_normal;
@@ -205,6 +227,7 @@ const char* kFragmentCommon = R"(
 in vec3 v_world_position;
 in vec3 v_world_normal;
 in float v_eye_depth;
+in vec2 v_uv;
 layout(location = 0) out vec4 o_color;
 layout(location = 1) out float o_depth;
 struct LightGL {          // std140, 7 vec4 = 112 bytes; type: 0 point, 1 directional, 2 spot, 3 area
@@ -221,6 +244,8 @@ uniform int u_light_count;
 uniform vec3 u_eye, u_ambient, u_ka, u_kd, u_ks, u_emission;
 uniform float u_shininess;
 uniform bool u_double_sided;
+uniform sampler2D u_texture;
+vec3 g_kd;  // u_kd, times the texture's RGB when TEXTURED
 
 void add_contribution(inout vec3 acc, vec3 n, vec3 V, vec3 L, vec3 radiance, float f) {
   float ndl = dot(n, L);
@@ -231,7 +256,7 @@ void add_contribution(inout vec3 acc, vec3 n, vec3 V, vec3 L, vec3 radiance, flo
   float base = dot(2.0 * ndl * n - L, V);       // R.V, R = 2(N.L)N - L
 #endif
   float s = u_shininess == 0.0 ? 1.0 : (base > 0.0 ? pow(base, u_shininess) : 0.0);  // max(.,0)^n, x^0 = 1
-  acc += f * (u_kd * radiance * ndl + u_ks * radiance * s);
+  acc += f * (g_kd * radiance * ndl + u_ks * radiance * s);
 }
 float towards(vec3 q, vec3 P, vec3 att, out vec3 L) {  // unit L to q, returns f_rad = 1/(a0 + a1 d + a2 d^2)
   vec3 lv = q - P;
@@ -276,8 +301,9 @@ constexpr int kMaxLights = 256;  // the contract's default limit; 256 * 112 byte
 
 // Fragment shader: generic (run-time loop over u_light_count, type switch) or specialised to `lights`
 // (one call per light with its type and area k known to the compiler; parameters still in the UBO).
-std::string fragment_shader(const std::vector<LightSetup>& lights, ShadingMode shading, bool generic) {
+std::string fragment_shader(const std::vector<LightSetup>& lights, ShadingMode shading, bool generic, bool textured) {
   std::string s = "#version 330 core\n";
+  if (textured) s += "#define TEXTURED 1\n";
   if (shading == ShadingMode::blinn_phong) s += "#define BLINN_PHONG 1\n";
   const std::size_t array = generic ? kMaxLights : std::max<std::size_t>(lights.size(), 1);
   s += "#define LIGHT_ARRAY " + std::to_string(array) + "\n";
@@ -288,7 +314,12 @@ std::string fragment_shader(const std::vector<LightSetup>& lights, ShadingMode s
        "  if (u_double_sided && !gl_FrontFacing) n = -n;\n"
        "  vec3 P = v_world_position;\n"
        "  vec3 V = normalize(u_eye - P);\n"
-       "  vec3 acc = vec3(0.0);\n";
+       "  vec3 acc = vec3(0.0);\n"
+       "#ifdef TEXTURED\n"
+       "  g_kd = u_kd * texture(u_texture, v_uv).rgb;\n"
+       "#else\n"
+       "  g_kd = u_kd;\n"
+       "#endif\n";
   if (generic) {
     s += "  for (int i = 0; i < u_light_count; ++i) {\n"
          "    int t = int(u_lights[i].position_type.w);\n"
@@ -340,7 +371,7 @@ std::vector<float> light_block(const std::vector<LightSetup>& lights) {
 // --- One scene on the GPU side of GL ---------------------------------------------------------------
 
 struct GpuMesh {
-  GLuint vao = 0, vbo[3] = {0, 0, 0};
+  GLuint vao = 0, vbo[4] = {0, 0, 0, 0};
   GLsizei index_count = 0;
 };
 
@@ -348,7 +379,7 @@ GpuMesh upload_mesh(const Mesh& m) {
   GpuMesh g;
   glGenVertexArrays(1, &g.vao);
   glBindVertexArray(g.vao);
-  glGenBuffers(3, g.vbo);
+  glGenBuffers(4, g.vbo);
   glBindBuffer(GL_ARRAY_BUFFER, g.vbo[0]);
   glBufferData(GL_ARRAY_BUFFER, static_cast<GLsizeiptr>(m.positions.size() * sizeof(float)), m.positions.data(),
                GL_STATIC_DRAW);
@@ -359,6 +390,12 @@ GpuMesh upload_mesh(const Mesh& m) {
                GL_STATIC_DRAW);
   glVertexAttribPointer(1, 3, GL_FLOAT, GL_FALSE, 0, nullptr);
   glEnableVertexAttribArray(1);
+  if (m.has_uvs()) {
+    glBindBuffer(GL_ARRAY_BUFFER, g.vbo[3]);
+    glBufferData(GL_ARRAY_BUFFER, static_cast<GLsizeiptr>(m.uvs.size() * sizeof(float)), m.uvs.data(), GL_STATIC_DRAW);
+    glVertexAttribPointer(2, 2, GL_FLOAT, GL_FALSE, 0, nullptr);
+    glEnableVertexAttribArray(2);
+  }
   glBindBuffer(GL_ELEMENT_ARRAY_BUFFER, g.vbo[2]);
   glBufferData(GL_ELEMENT_ARRAY_BUFFER, static_cast<GLsizeiptr>(m.indices.size() * sizeof(std::uint32_t)),
                m.indices.data(), GL_STATIC_DRAW);
@@ -404,6 +441,66 @@ Target make_target(int w, int h) {
   }
   check_gl("FBO setup");
   return t;
+}
+
+// Every level of `t` as GL_RGBA16 (the same linear 16-bit texels clshade samples; rows top to bottom
+// as GL's t = 0 row first, which is the recipe's v = 0), trilinear with the sampler's wraps.
+GLuint upload_texture(const Texture& t) {
+  GLuint id = 0;
+  glGenTextures(1, &id);
+  glBindTexture(GL_TEXTURE_2D, id);
+  glPixelStorei(GL_UNPACK_ALIGNMENT, 2);
+  for (std::size_t l = 0; l < t.levels.size(); ++l) {
+    const TextureLevel& lv = t.levels[l];
+    glTexImage2D(GL_TEXTURE_2D, static_cast<GLint>(l), GL_RGBA16, lv.width, lv.height, 0, GL_RGBA, GL_UNSIGNED_SHORT,
+                 t.texels.data() + 4 * lv.offset);
+  }
+  glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAX_LEVEL, static_cast<GLint>(t.levels.size() - 1));
+  const bool mips = t.levels.size() > 1;
+  glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, mips ? GL_LINEAR_MIPMAP_LINEAR : GL_LINEAR);
+  glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+  auto wrap = [](WrapMode w) {
+    return w == WrapMode::clamp ? GL_CLAMP_TO_EDGE : w == WrapMode::mirrored_repeat ? GL_MIRRORED_REPEAT : GL_REPEAT;
+  };
+  glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, wrap(t.sampler.wrap_s));
+  glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, wrap(t.sampler.wrap_t));
+  check_gl("texture upload");
+  return id;
+}
+
+// The multisampled twin of make_target (renderbuffers of `samples` samples), resolved into it.
+Target make_msaa_target(int w, int h, int samples) {
+  GLint max_samples = 0;
+  glGetIntegerv(GL_MAX_SAMPLES, &max_samples);
+  if (samples > max_samples)
+    throw std::runtime_error("MSAA " + std::to_string(samples) + "x: GL_MAX_SAMPLES is " + std::to_string(max_samples));
+  Target t;
+  glGenFramebuffers(1, &t.fbo);
+  glBindFramebuffer(GL_FRAMEBUFFER, t.fbo);
+  GLuint rb[3] = {0, 0, 0};
+  glGenRenderbuffers(3, rb);
+  const GLenum internal[3] = {GL_RGBA32F, GL_R32F, GL_DEPTH_COMPONENT32F};
+  const GLenum attach[3] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1, GL_DEPTH_ATTACHMENT};
+  for (int i = 0; i < 3; ++i) {
+    glBindRenderbuffer(GL_RENDERBUFFER, rb[i]);
+    glRenderbufferStorageMultisample(GL_RENDERBUFFER, samples, internal[i], w, h);
+    glFramebufferRenderbuffer(GL_FRAMEBUFFER, attach[i], GL_RENDERBUFFER, rb[i]);
+  }
+  t.tex[0] = rb[0];  // renderbuffers here (free_msaa_target)
+  t.tex[1] = rb[1];
+  t.depth = rb[2];
+  const GLenum bufs[2] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1};
+  glDrawBuffers(2, bufs);
+  if (glCheckFramebufferStatus(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE)
+    throw std::runtime_error("multisampled FBO incomplete");
+  check_gl("MSAA FBO setup");
+  return t;
+}
+
+void free_msaa_target(Target& t) {
+  glDeleteFramebuffers(1, &t.fbo);
+  const GLuint rb[3] = {t.tex[0], t.tex[1], t.depth};
+  glDeleteRenderbuffers(3, rb);
 }
 
 void free_target(Target& t) {
@@ -466,8 +563,16 @@ struct SceneResult {
 
 class SceneBench {
  public:
-  SceneBench(const BenchScene& spec, const Options& opt) : spec_(spec), opt_(opt) {
+  // `texture` > 0: the scene's textured twin; `samples` > 1: MSAA with that many samples.
+  SceneBench(const BenchScene& spec, const Options& opt, int texture = 0, int samples = 1)
+      : spec_(spec), opt_(opt), samples_(samples) {
     scene_ = build_bench_scene(spec);
+    if (texture > 0) scene_ = textured_twin(scene_, texture);
+    scene_.outputs.samples = samples;  // what --check's reference renders (its own sample pattern)
+    name_ = spec.name + (samples > 1 ? "@s" + std::to_string(samples) : "") +
+            (texture > 0 ? "+tex" + std::to_string(texture) : "");
+    for (const auto& [n, m] : scene_.materials)
+      if (m.kd_texture && !texture_) texture_ = upload_texture(*m.kd_texture->image.texture);
     for (std::size_t c = 0; c < scene_.cameras.size(); ++c) setups_.push_back(prepare_frame(scene_, c));
     const FrameSetup& s0 = setups_.front();
     if (s0.shading != ShadingMode::phong && s0.shading != ShadingMode::blinn_phong)
@@ -477,6 +582,7 @@ class SceneBench {
     for (const Object& o : scene_.objects) meshes_.push_back(upload_mesh(*o.mesh.mesh));
     build_program(s0);
     target_ = make_target(s0.width, s0.height);
+    if (samples_ > 1) msaa_ = make_msaa_target(s0.width, s0.height, samples_);
     const std::size_t px = static_cast<std::size_t>(s0.width) * static_cast<std::size_t>(s0.height);
     rgba_.assign(4 * px, 0.0f);  // host buffers allocated and touched once (page faults are slow here)
     depth_.assign(px, 0.0f);
@@ -484,11 +590,13 @@ class SceneBench {
   ~SceneBench() {
     for (GpuMesh& g : meshes_) {
       glDeleteVertexArrays(1, &g.vao);
-      glDeleteBuffers(3, g.vbo);
+      glDeleteBuffers(4, g.vbo);
     }
     glDeleteBuffers(1, &ubo_);
     glDeleteProgram(program_);
     free_target(target_);
+    if (samples_ > 1) free_msaa_target(msaa_);
+    if (texture_) glDeleteTextures(1, &texture_);
   }
   SceneBench(const SceneBench&) = delete;
   SceneBench& operator=(const SceneBench&) = delete;
@@ -517,7 +625,7 @@ class SceneBench {
       }
     }
     SceneResult res;
-    res.name = spec_.name;
+    res.name = name_;
     res.triangles = spec_.triangle_count();
     res.width = spec_.width;
     res.height = spec_.height;
@@ -588,15 +696,15 @@ class SceneBench {
       }
     std::printf("  check %-11s vs reference: covered by both %zu, only GL %zu, only ref %zu (%.4f%% of pixels); "
                 "colour max|d| %.3g mean %.3g, %zu px > 1e-3; Z max rel %.3g\n",
-                spec_.name.c_str(), both, only_gl, only_ref, 100.0 * static_cast<double>(only_gl + only_ref) / static_cast<double>(n),
+                name_.c_str(), both, only_gl, only_ref, 100.0 * static_cast<double>(only_gl + only_ref) / static_cast<double>(n),
                 max_abs, both ? sum_abs / static_cast<double>(both) : 0.0, colour_off, max_z_rel);
   }
 
  private:
   void build_program(const FrameSetup& s) {
     const GLuint vs = compile_shader(GL_VERTEX_SHADER, kVertexShader, "vertex");
-    const GLuint fs = compile_shader(GL_FRAGMENT_SHADER, fragment_shader(s.lights, s.shading, opt_.generic_shader),
-                                     "fragment");
+    const GLuint fs = compile_shader(
+        GL_FRAGMENT_SHADER, fragment_shader(s.lights, s.shading, opt_.generic_shader, texture_ != 0), "fragment");
     program_ = glCreateProgram();
     glAttachShader(program_, vs);
     glAttachShader(program_, fs);
@@ -633,13 +741,18 @@ class SceneBench {
     glUseProgram(program_);
     glUniform1i(u_.light_count, static_cast<GLint>(s.lights.size()));
     glUniform3fv(u_.ambient, 1, s.ambient);
+    glUniform1i(loc("u_texture"), 0);  // texture unit 0 (-1 location without TEXTURED: ignored)
     check_gl("program setup");
   }
 
   // One frame: clear, draw every object, glFinish (draw); then glReadPixels of colour and Z (readback).
   std::pair<double, double> render(const FrameSetup& s) {
     const auto t0 = Clock::now();
-    glBindFramebuffer(GL_FRAMEBUFFER, target_.fbo);
+    glBindFramebuffer(GL_FRAMEBUFFER, samples_ > 1 ? msaa_.fbo : target_.fbo);
+    if (texture_) {
+      glActiveTexture(GL_TEXTURE0);
+      glBindTexture(GL_TEXTURE_2D, texture_);
+    }
     glViewport(0, 0, s.width, s.height);
     glEnable(GL_DEPTH_TEST);
     glDepthFunc(GL_LESS);  // nearer wins; on a tie the earlier (lower) triangle stays
@@ -671,6 +784,18 @@ class SceneBench {
       glBindVertexArray(meshes_[i].vao);
       glDrawElements(GL_TRIANGLES, meshes_[i].index_count, GL_UNSIGNED_INT, nullptr);
     }
+    if (samples_ > 1) {  // resolve both colour attachments (colour averaged, eye Z averaged too)
+      glBindFramebuffer(GL_READ_FRAMEBUFFER, msaa_.fbo);
+      glBindFramebuffer(GL_DRAW_FRAMEBUFFER, target_.fbo);
+      for (GLenum a : {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1}) {
+        glReadBuffer(a);
+        glDrawBuffers(1, &a);
+        glBlitFramebuffer(0, 0, s.width, s.height, 0, 0, s.width, s.height, GL_COLOR_BUFFER_BIT, GL_NEAREST);
+      }
+      const GLenum bufs[2] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1};
+      glDrawBuffers(2, bufs);
+      glBindFramebuffer(GL_FRAMEBUFFER, target_.fbo);
+    }
     glFinish();
     const auto t1 = Clock::now();
     glPixelStorei(GL_PACK_ALIGNMENT, 4);
@@ -685,6 +810,10 @@ class SceneBench {
 
   BenchScene spec_;
   Options opt_;
+  int samples_ = 1;
+  std::string name_;     // the scene's name, @sN with MSAA, +texN textured
+  GLuint texture_ = 0;   // the textured twin's one texture
+  Target msaa_;
   Scene scene_;
   std::vector<FrameSetup> setups_;
   std::vector<GpuMesh> meshes_;
@@ -772,31 +901,40 @@ int run(int argc, char** argv) {
 
   std::vector<SceneResult> results;
   bool ok = true;
-  for (const BenchScene& spec : scenes) {
+  std::vector<int> textures{0};  // each scene untextured, then its textured twin with --texture
+  if (opt.texture > 0) textures.push_back(opt.texture);
+  for (const BenchScene& spec : scenes)
+    for (int samples : opt.samples)
+      for (int texture : textures) {
     const auto t0 = Clock::now();
-    SceneBench bench(spec, opt);
+    SceneBench bench(spec, opt, texture, samples);
     const double setup_ms = ms_since(t0, Clock::now());
     SceneResult r = bench.run();
     std::printf("  %-11s %s: setup (mesh generation + upload + compile) %.0f ms, %d frames measured\n",
-                spec.name.c_str(), spec.description.c_str(), setup_ms, r.frames);
+                r.name.c_str(), spec.description.c_str(), setup_ms, r.frames);
     if (opt.check) bench.compare_with_reference();
     std::fflush(stdout);
-    if (r.coverage.covered == 0 || r.coverage.lit == 0 || r.coverage.finite_depth != r.coverage.covered) {
+    // With MSAA the resolve averages eye Z too: a partly covered edge pixel mixes in the clear's +inf
+    // (clshade keeps Z single-sample at the pixel centre), so there only most covered pixels are finite.
+    const bool z_ok = samples > 1 ? r.coverage.finite_depth <= r.coverage.covered &&
+                                        r.coverage.finite_depth * 100 >= r.coverage.covered * 99
+                                  : r.coverage.finite_depth == r.coverage.covered;
+    if (r.coverage.covered == 0 || r.coverage.lit == 0 || !z_ok) {
       std::fprintf(stderr, "llvmpipe_bench: %s: bad image (covered %zu, lit %zu, finite Z %zu): not timing a render\n",
-                   spec.name.c_str(), r.coverage.covered, r.coverage.lit, r.coverage.finite_depth);
+                   r.name.c_str(), r.coverage.covered, r.coverage.lit, r.coverage.finite_depth);
       ok = false;
     }
     results.push_back(r);
   }
 
-  std::printf("\n%-11s %8s %9s %6s %5s | %-24s | %8s %8s | %8s | %s\n", "scene", "tris", "size", "lights", "evals",
+  std::printf("\n%-17s %8s %9s %6s %5s | %-24s | %8s %8s | %8s | %s\n", "scene", "tris", "size", "lights", "evals",
               "frame ms p10/median/p90", "draw", "readback", "cpu ms", "coverage");
   for (const SceneResult& r : results) {
     char size[32], frame[48];
     std::snprintf(size, sizeof size, "%dx%d", r.width, r.height);
     std::snprintf(frame, sizeof frame, "%.1f / %.1f / %.1f", r.frame.p10, r.frame.median, r.frame.p90);
     const double px = static_cast<double>(r.width) * static_cast<double>(r.height);
-    std::printf("%-11s %8zu %9s %6d %5d | %-24s | %8.1f %8.1f | %8.1f | %.1f%%\n", r.name.c_str(), r.triangles, size,
+    std::printf("%-17s %8zu %9s %6d %5d | %-24s | %8.1f %8.1f | %8.1f | %.1f%%\n", r.name.c_str(), r.triangles, size,
                 r.lights, r.evaluations, frame, r.draw.median, r.readback.median, r.cpu.median,
                 100.0 * static_cast<double>(r.coverage.covered) / px);
     if (r.cameras > 1)

@@ -68,21 +68,6 @@ struct Options {
   int texture = 0;                         // --texture N: also run each bench scene textured (N x N, trilinear)
 };
 
-// `s` with planar uvs on every mesh and one N x N sRGB trilinear texture on every material (the
-// textured twin of a bench scene: same geometry, lights and camera).
-Scene textured(const Scene& s, int side) {
-  Scene t = s;
-  const std::shared_ptr<const Texture> tex = test_texture(side, side, 32, Sampler{});
-  std::map<const Mesh*, std::shared_ptr<const Mesh>> done;
-  for (Object& o : t.objects) {
-    auto& m = done[o.mesh.mesh.get()];
-    if (!m) m = share(with_planar_uvs(*o.mesh.mesh, 0.5f, 0.5f));
-    o.mesh.mesh = m;
-  }
-  for (auto& [name, m] : t.materials) m = textured_material(m.kd, tex);
-  return t;
-}
-
 // Measured medians of one scene on one backend, per frame (a batch call is divided by its frames).
 struct Result {
   double frame_ms = 0;
@@ -242,7 +227,7 @@ int run(const Options& o) {
       if (ref && (b.name != "torus4m" || !o.scenes.empty()))
         print_row(name, "reference", scene.cameras.size(), 1, measure(*ref, scene, 1, o.exr));
       if (o.texture > 0) {  // the same scene textured, in the same run
-        const Scene ts = textured(scene, o.texture);
+        const Scene ts = textured_twin(scene, o.texture);
         const std::string tname = name + "+tex" + std::to_string(o.texture);
         if (cl) print_row(tname, "opencl", ts.cameras.size(), calls, measure(*cl, ts, calls, o.exr));
         if (ref && (b.name != "torus4m" || !o.scenes.empty()))

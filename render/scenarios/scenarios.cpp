@@ -3,6 +3,7 @@
 #include "render/scenarios/scenarios.h"
 
 #include <cmath>
+#include <map>
 #include <random>
 #include <stdexcept>
 
@@ -128,6 +129,19 @@ std::shared_ptr<const Texture> test_texture(int w, int h, int cells, Sampler sam
   limits.max_texture_side = 1 << 14;
   limits.max_scene_texels = 1ull << 30;
   return std::make_shared<const Texture>(make_texture(img, ColorSpace::srgb, sampler, limits));
+}
+
+Scene textured_twin(const Scene& s, int side) {
+  Scene t = s;
+  const std::shared_ptr<const Texture> tex = test_texture(side, side, 32, Sampler{});
+  std::map<const Mesh*, std::shared_ptr<const Mesh>> done;  // a mesh shared by objects stays shared
+  for (Object& o : t.objects) {
+    auto& m = done[o.mesh.mesh.get()];
+    if (!m) m = share(with_planar_uvs(*o.mesh.mesh, 0.5f, 0.5f));
+    o.mesh.mesh = m;
+  }
+  for (auto& [name, m] : t.materials) m.kd_texture = textured_material(m.kd, tex).kd_texture;  // the rest kept
+  return t;
 }
 
 Material textured_material(glm::dvec3 kd, std::shared_ptr<const Texture> texture, TextureTransform transform) {

@@ -42,6 +42,10 @@ Mesh with_planar_uvs(Mesh m, float su, float sv, float ou = 0, float ov = 0);
 std::shared_ptr<const Texture> test_texture(int w, int h, int cells, Sampler sampler, std::uint32_t seed = 0);
 // A material with kd and a kd_texture (inline, already made).
 Material textured_material(glm::dvec3 kd, std::shared_ptr<const Texture> texture, TextureTransform transform = {});
+// The textured twin of a bench scene (render_bench and llvmpipe_bench --texture): planar uvs (0.5, 0.5)
+// on every mesh and one side x side sRGB trilinear repeat test texture (32 cells) on every material;
+// same geometry, lights and camera.
+Scene textured_twin(const Scene& s, int side);
 // Every output channel in float, a grey-blue background, one point light, the default material.
 Scene base_scene(int w, int h);
 // A sphere in front of a default perspective camera.
