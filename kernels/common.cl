@@ -140,6 +140,7 @@ typedef struct {
   uint kd_replace;            // shade_gbuffer: GP_KR..GP_KB replace kd instead of scaling it (a relit G-buffer's albedo)
   uint any_texture;           // some object samples a texture (vuv records, TextureParams, texels)
   uint any_uv;                // the vuv records are written: a texture is sampled or the uv output asked
+  uint any_table;             // some object has a material table of several entries (tri_materials)
 } FrameParams;
 
 typedef struct {
@@ -159,6 +160,8 @@ typedef struct {
   uint mesh_color_base;       // first vertex of the mesh in the uploaded colours (has_color only)
   uint has_uv;                // the mesh has texture coordinates (vuv records of its vertices)
   uint mesh_uv_base;          // first vertex of the mesh in the uploaded uvs (has_uv only)
+  uint material_count;        // entries of the object's material table, materials[material ..], >= 1
+  uint mesh_material_base;    // first triangle of the mesh in tri_materials (material_count > 1 only)
 } ObjectParams;
 
 typedef struct {
@@ -250,6 +253,18 @@ INLINE int mask_any16(int16 m) {
   return (((u.s0 | u.s1) | (u.s2 | u.s3)) | ((u.s4 | u.s5) | (u.s6 | u.s7))) != 0ul;
 }
 #endif
+
+// The material of a drawn record of object `obj` with key `key` (setup.cl: (triangle << 3) | fan):
+// the object's own, or, for an object with a table (ObjectParams.material_count > 1), the entry its
+// mesh gives the record's triangle in tri_materials (the host validated it; a bad entry gets the
+// table's first). CPU twin: render/ref/raster.cpp setup_triangle's Triangle::material.
+INLINE uint record_material(const global ObjectParams* objects, const global uint* tri_materials, uint obj, uint key) {
+  const global ObjectParams* o = objects + obj;
+  if (o->material_count <= 1u) return o->material;
+  const uint i = (key >> 3) - o->first_triangle;  // the triangle's index in its mesh
+  const uint entry = i < o->triangle_count ? tri_materials[o->mesh_material_base + i] : 0u;
+  return o->material + (entry < o->material_count ? entry : 0u);
+}
 
 // First element of tile (tx, ty) in a band plane (tile-major layout).
 INLINE uint band_tile_base(const global FrameParams* fp, int band_ty0, int tx, int ty) {

@@ -4,7 +4,7 @@
 
 #define OFFSET_OF(v, f) ((uint)((char*)&(v).f - (char*)&(v)))
 
-// NDRange: 1D, global 1, local 1. Writes 19 uints.
+// NDRange: 1D, global 1, local 1. Writes 21 uints.
 kernel void layout_probe(global uint* out) {
   if (get_global_id(0) != 0) return;
   FrameParams fp;
@@ -31,4 +31,6 @@ kernel void layout_probe(global uint* out) {
   out[16] = OFFSET_OF(lp, emit_normal);
   out[17] = sizeof(TextureParams);
   out[18] = OFFSET_OF(tp, level_offset);
+  out[19] = OFFSET_OF(fp, any_table);
+  out[20] = OFFSET_OF(op, material_count);
 }

@@ -262,36 +262,37 @@ INLINE void shade_material(const global FrameParams* fp, const global MaterialPa
   }
 }
 
-// Shades SW pixels: per lane object ids (ID_EMPTY = uncovered), G-buffer normal / position, and for
-// gouraud the interpolated colour; with `tinted` (frames with vertex colours) the kd multiplier per
-// pixel. One lighting pass per distinct material among the lanes (usually one). Returns the colour
-// (background where uncovered, alpha 1 where covered) in *rgb / *alpha and the albedo (0 where uncovered).
-INLINE void shade_chunk(const global FrameParams* fp, const global ObjectParams* objects,
-                        const global MaterialParams* materials, const global LightParams* lights, vuint obj, V3 n,
-                        V3 p, V3 gouraud_col, V3 tint, int tinted, V3* rgb, vfloat* alpha, V3* alb) {
+// Shades SW pixels: per lane object ids (ID_EMPTY = uncovered) and material indices (`mat`, valid
+// where covered: the object's, or its triangle's entry of the object's table), G-buffer normal /
+// position, and for gouraud the interpolated colour; with `tinted` (frames with vertex colours) the
+// kd multiplier per pixel. One lighting pass per distinct material among the lanes (usually one).
+// Returns the colour (background where uncovered, alpha 1 where covered) in *rgb / *alpha and the
+// albedo (0 where uncovered).
+INLINE void shade_chunk(const global FrameParams* fp, const global MaterialParams* materials,
+                        const global LightParams* lights, vuint obj, vuint mat, V3 n, V3 p, V3 gouraud_col, V3 tint,
+                        int tinted, V3* rgb, vfloat* alpha, V3* alb) {
   vint cov = obj != (vuint)(ID_EMPTY);
   V3 col;
   col.x = col.y = col.z = (vfloat)(0.0f);
   alb->x = alb->y = alb->z = (vfloat)(0.0f);
   if (vany(cov)) {
-    uint ol[SW] __attribute__((aligned(64))), ml[SW] __attribute__((aligned(64)));
-    *(vuint*)ol = obj;  // aligned: one vector store (VSTORE's is split in PoCL's code)
+    uint ml[SW] __attribute__((aligned(64)));
+    mat = select((vuint)(ID_EMPTY), mat, cov);
+    *(vuint*)ml = mat;  // aligned: one vector store (VSTORE's is split in PoCL's code)
     int gouraud = fp->shading == SHADE_GOURAUD;
     if (gouraud) col = gouraud_col;
-    // Usually every covered lane shows the same object: one pass over all of them, without the
-    // per-lane material gather and search (the passes' lanes are the same either way, and a lane's
-    // colour does not depend on the other lanes).
-    uint o0 = ID_EMPTY;
+    // Usually every covered lane shows the same material: one pass over all of them, without the
+    // per-lane search (the passes' lanes are the same either way, and a lane's colour does not
+    // depend on the other lanes).
+    uint m0 = ID_EMPTY;
     for (int l = 0; l < SW; ++l)
-      if (ol[l] != ID_EMPTY) {
-        o0 = ol[l];
+      if (ml[l] != ID_EMPTY) {
+        m0 = ml[l];
         break;
       }
-    if (!vany(cov & (obj != (vuint)(o0)))) {
-      shade_material(fp, materials + objects[o0].material, lights, n, p, tint, tinted, cov, gouraud, &col, alb);
+    if (!vany(cov & (mat != (vuint)(m0)))) {
+      shade_material(fp, materials + m0, lights, n, p, tint, tinted, cov, gouraud, &col, alb);
     } else {
-      for (int l = 0; l < SW; ++l) ml[l] = ol[l] == ID_EMPTY ? ID_EMPTY : objects[ol[l]].material;
-      vuint mat = VLOAD(0, ml);
       vint pending = cov;
       for (int l = 0; l < SW && vany(pending); ++l) {
         if (ml[l] == ID_EMPTY) continue;

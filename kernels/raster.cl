@@ -178,6 +178,7 @@ INLINE void sel8(float* p, float8 v, int8 m) { PRIV8F(p) = select(PRIV8F(p), v, 
 typedef struct {
   uint rec[TILE * TILE];    // winning record per pixel (REC_EMPTY: uncovered)
   uint obj[TILE * TILE];    // object index (valid where rec != REC_EMPTY)
+  uint mat[TILE * TILE];    // material index (record_material; valid where rec != REC_EMPTY)
   float z[TILE * TILE];     // eye depth
   float n[3][TILE * TILE];  // unit normal used for shading
   float p[3][TILE * TILE];  // world position
@@ -238,7 +239,8 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
                          const global float* vcolor, const global uint8* records, const global float4* flat_normals,
                          const global uint* bins, uint start, uint n, int px0, int py0, ResolveWants want,
                          const global ObjectParams* objects, const global float4* vtint, TilePlanes* t,
-                         const global MaterialParams* materials, const global float2* vuv, const global TextureParams* textures, const global ushort* texels) {
+                         const global MaterialParams* materials, const global float2* vuv, const global TextureParams* textures, const global ushort* texels,
+                         const global uint* tri_materials) {
   int flat = fp->shading == SHADE_FLAT;
   for (uint e = 0; e < n; ++e) {
     const uint r = bins[start + e];
@@ -250,6 +252,7 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
     if (s.box.x > s.box.y || s.box.z > s.box.w) continue;
     int back = (info & BACK_FACE) != 0u;
     uint obj = info & ~BACK_FACE;
+    const uint mat = record_material(objects, tri_materials, obj, rec.s3);
     const float4 fn = flat ? flat_normals[r] : (float4)(0.0f);
     const float fnx = fn.x, fny = fn.y, fnz = fn.z;
     // The three vertices' attributes, loaded once (PoCL cannot hoist global loads past private stores).
@@ -267,7 +270,7 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
     }
     const int tinted = want.k && objects[obj].has_color != 0u;
     const int textured = want.k && fp->any_texture;
-    const int tex = textured ? materials[objects[obj].material].texture : -1;
+    const int tex = textured ? materials[mat].texture : -1;
     TexLanes tl;
     float mt[6];
     if (tex >= 0) {
@@ -306,6 +309,7 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
       float16 sum = (pw0 + pw1) + pw2;
       float16 p0 = pw0 / sum, p1 = pw1 / sum, p2 = pw2 / sum;
       *(uint16*)(t->obj + p) = select(*(uint16*)(t->obj + p), (uint16)(obj), m);
+      *(uint16*)(t->mat + p) = select(*(uint16*)(t->mat + p), (uint16)(mat), m);
       if (want.z) sel16(t->z + p, interp16(p0, p1, p2, az[0], az[1], az[2]), m);
       if (want.p) {
         sel16(t->p[0] + p, interp16(p0, p1, p2, apx[0], apx[1], apx[2]), m);
@@ -372,7 +376,8 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
                              const global float* vcolor, const global uint8* records,
                              const global float4* flat_normals, int px0, int py0, ResolveWants want,
                              const global ObjectParams* objects, const global float4* vtint, TilePlanes* t,
-                             const global MaterialParams* materials, const global float2* vuv, const global TextureParams* textures, const global ushort* texels) {
+                             const global MaterialParams* materials, const global float2* vuv, const global TextureParams* textures, const global ushort* texels,
+                         const global uint* tri_materials) {
   const int flat = fp->shading == SHADE_FLAT;
   for (int p = 0; p < TILE * TILE; p += CW) {
     const uint8 rv = PRIV8U(t->rec + p);
@@ -385,7 +390,7 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
     int xs[3][CW], ys[3][CW];
     float ia[CW], rw[3][CW], ze[3][CW], pp[3][3][CW], nn[3][3][CW], cc[3][3][CW], fn[3][CW], tt[3][3][CW];
     float uu[3][CW], vv[3][CW];
-    uint ob[CW];
+    uint ob[CW], mb[CW];
     int bk[CW], tn[CW];
     for (int l = 0; l < CW; ++l) {
       const uint r = rl[l] != REC_EMPTY ? rl[l] : any_rec;   // empty lanes compute a valid record, unused
@@ -393,6 +398,7 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
       const uint v[3] = {rec.s0, rec.s1, rec.s2};
       ia[l] = as_float(rec.s5);
       ob[l] = rec.s4 & ~BACK_FACE;
+      mb[l] = record_material(objects, tri_materials, ob[l], rec.s3);
       bk[l] = (rec.s4 & BACK_FACE) ? -1 : 0;
       tn[l] = want.k && objects[ob[l]].has_color != 0u ? -1 : 0;
       for (int k = 0; k < 3; ++k) {
@@ -436,6 +442,7 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
     const float8 sum = (pw0 + pw1) + pw2;
     const float8 p0 = pw0 / sum, p1 = pw1 / sum, p2 = pw2 / sum;
     PRIV8U(t->obj + p) = select(PRIV8U(t->obj + p), vload8(0, ob), m);
+    PRIV8U(t->mat + p) = select(PRIV8U(t->mat + p), vload8(0, mb), m);
     if (want.z) sel8(t->z + p, (p0 * vload8(0, ze[0]) + p1 * vload8(0, ze[1])) + p2 * vload8(0, ze[2]), m);
     if (want.p)
       for (int k = 0; k < 3; ++k)
@@ -482,7 +489,7 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
         vstore8(m, 0, ml);
         float ru[3][CW], rv[3][CW], rsx[CW], rsy[CW], rnux[CW], rnvx[CW], rnuy[CW], rnvy[CW], mt[6][CW];
         for (int l = 0; l < CW; ++l) {
-          txl[l] = ml[l] ? materials[objects[ob[l]].material].texture : -1;
+          txl[l] = ml[l] ? materials[mb[l]].texture : -1;
           TexRecord tr;
           if (txl[l] >= 0) {
             const uint8 rec = records[rl[l]];
@@ -559,7 +566,8 @@ INLINE void resolve_tile(const global FrameParams* fp, const global uint4* vrast
                          const global uint* tile_winners, const global uint* tile_offsets, const global uint* bins,
                          const global uint* gpu, int band_ty0, int tx, int ty, ResolveWants want,
                          const global ObjectParams* objects, const global float4* vtint, TilePlanes* t,
-                         const global MaterialParams* materials, const global float2* vuv, const global TextureParams* textures, const global ushort* texels) {
+                         const global MaterialParams* materials, const global float2* vuv, const global TextureParams* textures, const global ushort* texels,
+                         const global uint* tri_materials) {
   load_tile_keys(fp, gpu, band_ty0, tx, ty, t);
   const uint tile = (uint)(ty * fp->tiles_x + tx);
   const uint n = tile_winners[tile];
@@ -567,10 +575,10 @@ INLINE void resolve_tile(const global FrameParams* fp, const global uint4* vrast
   const int by_pixel = fp->resolve_mode == 0 ? n > RESOLVE_BY_PIXEL_WINNERS : fp->resolve_mode == 2;
   if (by_pixel)
     resolve_by_pixel(fp, vraster, vattr, vcolor, records, flat_normals, px0, py0, want, objects, vtint, t, materials,
-                     vuv, textures, texels);
+                     vuv, textures, texels, tri_materials);
   else
     resolve_by_record(fp, vraster, vattr, vcolor, records, flat_normals, bins, tile_offsets[tile], n, px0, py0, want,
-                      objects, vtint, t, materials, vuv, textures, texels);
+                      objects, vtint, t, materials, vuv, textures, texels, tri_materials);
   if (want.k && fp->any_texture) texture_tile(textures, texels, t);
 }
 
@@ -607,7 +615,8 @@ kernel void resolve_gbuffer(const global FrameParams* fp, const global uint4* vr
                           const global float4* flat_normals, const global uint* tile_winners,
                           const global uint* tile_offsets, const global uint* bins, int band_ty0,
                           global float* gplanes, const global ObjectParams* objects, const global float4* vtint,
-                          const global MaterialParams* materials, const global float2* vuv, const global TextureParams* textures, const global ushort* texels) {
+                          const global MaterialParams* materials, const global float2* vuv, const global TextureParams* textures, const global ushort* texels,
+                         const global uint* tri_materials) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
   if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
   uint ps = fp->plane_stride;
@@ -615,7 +624,7 @@ kernel void resolve_gbuffer(const global FrameParams* fp, const global uint4* vr
   const ResolveWants want = resolve_wants(fp);
   TilePlanes t;
   resolve_tile(fp, vraster, vattr, vcolor, records, flat_normals, tile_winners, tile_offsets, bins, gpu, band_ty0, tx,
-               ty, want, objects, vtint, &t, materials, vuv, textures, texels);
+               ty, want, objects, vtint, &t, materials, vuv, textures, texels, tri_materials);
   write_tile_ids(fp, &t, gpu + GP_OBJ * ps, band_ty0, tx, ty);
   if (want.z) write_tile_plane(fp, &t, t.z, INFINITY, gplanes + GP_ZE * ps, band_ty0, tx, ty);
   for (int k = 0; k < 3; ++k) {
@@ -640,7 +649,8 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
                                 const global ObjectParams* objects, const global MaterialParams* materials,
                                 const global LightParams* lights, global float* gplanes, global float* oplanes,
                                 const global float4* vtint, global float* accum, const global float2* vuv,
-                                const global TextureParams* textures, const global ushort* texels) {
+                                const global TextureParams* textures, const global ushort* texels,
+                                const global uint* tri_materials) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
   if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
   uint ps = fp->plane_stride;
@@ -649,13 +659,14 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
   TilePlanes t;
   const ResolveWants want = resolve_wants(fp);
   resolve_tile(fp, vraster, vattr, vcolor, records, flat_normals, tile_winners, tile_offsets, bins, gpu, band_ty0, tx,
-               ty, want, objects, vtint, &t, materials, vuv, textures, texels);
+               ty, want, objects, vtint, &t, materials, vuv, textures, texels, tri_materials);
 
   if (shaded) {
     float out[OP_COUNT][TILE * TILE] __attribute__((aligned(64)));
     for (int row = 0; row < TILE; ++row) {
       int p0 = row * TILE;
       vuint obj = select(VLOAD(0, t.obj + p0), (vuint)(ID_EMPTY), VLOAD(0, t.rec + p0) == (vuint)(REC_EMPTY));
+      const vuint mat = VLOAD(0, t.mat + p0);
       V3 n, p, gc;
       n.x = VLOAD(0, t.n[0] + p0);
       n.y = VLOAD(0, t.n[1] + p0);
@@ -675,7 +686,7 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
       }
       V3 rgb, alb;
       vfloat alpha;
-      shade_chunk(fp, objects, materials, lights, obj, n, p, gc, tint, want.k, &rgb, &alpha, &alb);
+      shade_chunk(fp, materials, lights, obj, mat, n, p, gc, tint, want.k, &rgb, &alpha, &alb);
       *(vfloat*)(out[OP_R + 0] + p0) = rgb.x;  // aligned (PRIV8F)
       *(vfloat*)(out[OP_R + 1] + p0) = rgb.y;
       *(vfloat*)(out[OP_R + 2] + p0) = rgb.z;

@@ -8,18 +8,33 @@
 // NDRange: 1D, one work-item per SW pixels (one tile row: SW == TILE) of the band's first
 // `chunks` * SW elements (rounded up to kLocalShade; extra items return). Reads GP_NX..GP_PZ and
 // GP_OBJ (GP_CR..GP_CB for gouraud; GP_KR..GP_KB, the kd multipliers, when fp->any_color, or kd
-// itself when also fp->kd_replace: a relit G-buffer's albedo), writes
+// itself when also fp->kd_replace: a relit G-buffer's albedo), and with fp->any_table the record of
+// GP_VIS (records, tri_materials: the triangle's material, record_material); writes
 // OP_R..OP_A and, when asked, the albedo planes (float or half per WANT_HALF). Empty pixels get the
 // background.
 kernel void shade_gbuffer(const global FrameParams* fp, const global ObjectParams* objects,
                          const global MaterialParams* materials, const global LightParams* lights,
-                         const global float* gplanes, uint chunks, global float* oplanes) {
+                         const global float* gplanes, uint chunks, global float* oplanes,
+                         const global uint8* records, const global uint* tri_materials) {
   uint chunk = get_global_id(0);
   uint ps = fp->plane_stride;
   if (chunk >= chunks) return;
   uint at = chunk * SW;
   const global uint* gpu = (const global uint*)gplanes;
   vuint obj = VLOAD(0, gpu + GP_OBJ * ps + at);
+  uint ol[SW], ml[SW];
+  VSTORE(obj, 0, ol);
+  for (int l = 0; l < SW; ++l) {  // each covered lane's material (an uploaded G-buffer: its object's)
+    if (ol[l] == ID_EMPTY) {
+      ml[l] = ID_EMPTY;
+    } else if (fp->any_table) {
+      const uint r = gpu[GP_VIS * ps + at + (uint)l];
+      ml[l] = record_material(objects, tri_materials, ol[l], records[r].s3);
+    } else {
+      ml[l] = objects[ol[l]].material;
+    }
+  }
+  const vuint mat = VLOAD(0, ml);
   V3 n, p, gc;
   int gouraud = fp->shading == SHADE_GOURAUD;
   n.x = VLOAD(0, gplanes + (gouraud ? GP_CR : GP_NX) * ps + at);
@@ -39,7 +54,7 @@ kernel void shade_gbuffer(const global FrameParams* fp, const global ObjectParam
   }
   V3 rgb, alb;
   vfloat alpha;
-  shade_chunk(fp, objects, materials, lights, obj, n, p, gc, tint, tinted, &rgb, &alpha, &alb);
+  shade_chunk(fp, materials, lights, obj, mat, n, p, gc, tint, tinted, &rgb, &alpha, &alb);
   if (fp->want & WANT_RGBA) {
     store_output(fp, oplanes, OP_R + 0, at, rgb.x);
     store_output(fp, oplanes, OP_R + 1, at, rgb.y);

@@ -48,7 +48,7 @@ BufferArena::BufferArena(ClContext& ctx, bool host_mapped)
            &lights,    &vraster,      &vattr,     &vcolor,   &vclip,       &vtint,        &records,
            &flat_normals, &clip_list,
            &counters,  &tile_counts,  &tile_offsets, &tile_cursors, &bins, &gplanes,      &oplanes,      &accum,
-           &probe,     &staging, &uvs, &vuv, &textures, &texels} {
+           &probe,     &staging, &uvs, &vuv, &textures, &texels, &tri_materials} {
   for (DeviceBuffer* b : all_) ensure(*b, 256);  // every kernel argument is a valid buffer
 }
 

@@ -64,6 +64,8 @@ class BufferArena {
   // Meshes (uploaded once per render call): 28 B per vertex, 12 B per triangle; +12 B per vertex of
   // meshes with vertex colours.
   DeviceBuffer positions{"positions"}, normals{"normals"}, indices{"indices"}, colors{"vertex colours (mesh)"};
+  // Per triangle of the meshes with several materials: its entry in the object's material table (4 B).
+  DeviceBuffer tri_materials{"triangle materials (mesh)"};
   // Per-frame tables: FrameParams, ObjectParams, MaterialParams, LightParams + area samples.
   DeviceBuffer params{"frame params"}, objects{"objects"}, materials{"materials"}, lights{"lights"};
   // Transformed vertices (AoS records, kernels/common.cl): 96 B each with gouraud colours, else 72.

@@ -155,6 +155,7 @@ void ClRendererImpl::upload_meshes(const Scene& scene) {
   arena_.ensure(arena_.indices, meshes_.indices * 4);
   arena_.ensure(arena_.colors, meshes_.colored_vertices * 12);
   arena_.ensure(arena_.uvs, meshes_.uv_vertices * 8);
+  arena_.ensure(arena_.tri_materials, meshes_.material_triangles * 4);
   // Every texture of the request in one buffer, once (recipe 11; no launch per texture).
   textures_ = cl_pack::plan_texture_upload(scene);
   arena_.ensure(arena_.texels, textures_.texels * 8);
@@ -162,6 +163,9 @@ void ClRendererImpl::upload_meshes(const Scene& scene) {
     commands_.write_owned(arena_.texels, std::size_t(textures_.offsets[t]) * 8, t->texels.data(), t->bytes(), "upload");
   for (const Mesh* m : meshes_.order) {  // the scene outlives the queue's use of its bytes
     const cl_pack::MeshSlot& s = meshes_.slots[m];
+    if (m->materials.size() > 1)
+      commands_.write_owned(arena_.tri_materials, std::size_t(s.material_base) * 4, m->triangle_materials.data(),
+                            m->triangle_materials.size() * 4, "upload");
     if (m->has_uvs())
       commands_.write_owned(arena_.uvs, std::size_t(s.uv_base) * 8, m->uvs.data(), m->uvs.size() * 4, "upload");
     if (m->has_colors())

@@ -57,8 +57,10 @@ struct FrameParams {
   std::uint32_t kd_replace;    // shade_gbuffer: planes GP_KR..GP_KB are kd itself (a relit G-buffer's albedo)
   std::uint32_t any_texture;  // some object samples a texture (vuv records)
   std::uint32_t any_uv;       // the vuv records are written (a texture, or the uv output)
+  std::uint32_t any_table;    // some object has a material table of several entries (triangle materials)
 };
-static_assert(sizeof(FrameParams) == 160);
+static_assert(sizeof(FrameParams) == 164);
+static_assert(offsetof(FrameParams, any_table) == 160);
 static_assert(offsetof(FrameParams, sample_x) == 128);
 static_assert(offsetof(FrameParams, eye) == 32);
 static_assert(offsetof(FrameParams, want) == 80);
@@ -81,8 +83,11 @@ struct ObjectParams {
   std::uint32_t mesh_color_base;
   std::uint32_t has_uv;        // the mesh has texture coordinates (vuv records)
   std::uint32_t mesh_uv_base;  // first vertex of the mesh in the uploaded uvs
+  std::uint32_t material_count;      // entries of the object's material table (from `material`), >= 1
+  std::uint32_t mesh_material_base;  // first triangle of the mesh in the uploaded triangle materials (material_count > 1)
 };
-static_assert(sizeof(ObjectParams) == 288);
+static_assert(sizeof(ObjectParams) == 296);
+static_assert(offsetof(ObjectParams, material_count) == 288);
 static_assert(offsetof(ObjectParams, has_color) == 272);
 static_assert(offsetof(FrameParams, any_color) == 120);
 static_assert(offsetof(ObjectParams, normal) == 192);
@@ -138,6 +143,6 @@ constexpr std::uint32_t kLayoutProbe[] = {
     offsetof(FrameParams, accumulate),
     sizeof(MaterialParams), offsetof(MaterialParams, shininess), sizeof(LightParams),
     offsetof(LightParams, position), offsetof(LightParams, emit_normal), sizeof(TextureParams),
-    offsetof(TextureParams, level_offset)};
+    offsetof(TextureParams, level_offset), offsetof(FrameParams, any_table), offsetof(ObjectParams, material_count)};
 
 }  // namespace clshade::cl_layout

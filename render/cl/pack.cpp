@@ -24,13 +24,15 @@ MeshUpload plan_mesh_upload(const Scene& scene) {
     if (m->positions.size() != m->normals.size() || m->positions.size() != 3 * m->vertex_count())
       throw std::logic_error("opencl renderer: mesh without one normal per vertex");
     up.slots[m] = MeshSlot{std::uint32_t(up.vertices), std::uint32_t(up.indices),
-                           std::uint32_t(up.colored_vertices), std::uint32_t(up.uv_vertices)};
+                           std::uint32_t(up.colored_vertices), std::uint32_t(up.uv_vertices),
+                           std::uint32_t(up.material_triangles)};
+    if (m->materials.size() > 1) up.material_triangles += m->triangle_count();
     if (m->has_uvs()) up.uv_vertices += m->vertex_count();
     up.order.push_back(m);
     up.vertices += m->vertex_count();
     up.indices += m->indices.size();
     if (m->has_colors()) up.colored_vertices += m->vertex_count();
-    if (up.vertices > 0xFFFFFFF0u || up.indices > 0xFFFFFFF0u)
+    if (up.vertices > 0xFFFFFFF0u || up.indices > 0xFFFFFFF0u || up.material_triangles > 0xFFFFFFF0u)
       throw ClError("clshade: the scene's meshes exceed 2^32 vertices or indices");
   }
   return up;
@@ -116,6 +118,10 @@ ObjectParams pack_object(const ObjectSetup& os, const MaterialSetup& material, c
   op.mesh_color_base = os.mesh->has_colors() ? slot.color_base : 0u;
   op.has_uv = os.mesh->has_uvs() ? 1u : 0u;
   op.mesh_uv_base = os.mesh->has_uvs() ? slot.uv_base : 0u;
+  op.material_count = os.material_count;
+  if (os.material_count > 1 && os.mesh->materials.size() != os.material_count)
+    throw std::logic_error("pack_frame: an object's material table is not its mesh's");
+  op.mesh_material_base = os.material_count > 1 ? slot.material_base : 0u;
   return op;
 }
 
@@ -197,6 +203,7 @@ PackedFrame pack_shade(const FrameSetup& fs, const Outputs& outputs, std::size_t
   std::memset(pk.objects.data(), 0, pk.objects.size() * sizeof(ObjectParams));
   for (std::size_t k = 0; k < fs.objects.size(); ++k) {
     pk.objects[k].material = fs.objects[k].material;
+    pk.objects[k].material_count = 1;  // an uploaded G-buffer: one material per id
     pk.objects[k].double_sided = fs.materials.at(fs.objects[k].material).double_sided ? 1u : 0u;
   }
   pack_materials_and_lights(fs, pk);
@@ -242,7 +249,10 @@ PackedFrame pack_frame(const FrameSetup& fs, const Outputs& outputs, const std::
   fp.triangle_count = fs.triangle_count;
   fp.vertex_count = std::uint32_t(V);
   fp.resolve_mode = options.resolve_mode;
-  for (const ObjectSetup& os : fs.objects) fp.any_color = fp.any_color | (os.mesh->has_colors() ? 1u : 0u);
+  for (const ObjectSetup& os : fs.objects) {
+    fp.any_color = fp.any_color | (os.mesh->has_colors() ? 1u : 0u);
+    fp.any_table = fp.any_table | (os.material_count > 1 ? 1u : 0u);
+  }
   // Textured materials: one TextureParams each; a frame that samples one has kd multiplier planes.
   for (std::size_t k = 0; k < fs.materials.size(); ++k) {
     const MaterialSetup& m = fs.materials[k];

@@ -20,6 +20,7 @@ struct MeshSlot {
   std::uint32_t index_base = 0;
   std::uint32_t color_base = 0;  // first vertex in the uploaded colours (meshes with colours)
   std::uint32_t uv_base = 0;     // first vertex in the uploaded uvs (meshes with uvs)
+  std::uint32_t material_base = 0;  // first triangle in the uploaded triangle materials (meshes with several materials)
 };
 
 // Every distinct mesh of a scene once, in first-use order. Throws std::logic_error for an unresolved
@@ -30,6 +31,7 @@ struct MeshUpload {
   std::size_t vertices = 0, indices = 0;
   std::size_t colored_vertices = 0;  // vertices of the meshes with vertex colours
   std::size_t uv_vertices = 0;       // vertices of the meshes with uvs
+  std::size_t material_triangles = 0;  // triangles of the meshes with several materials
 };
 MeshUpload plan_mesh_upload(const Scene& scene);
 

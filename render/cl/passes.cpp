@@ -74,7 +74,8 @@ void ClPasses::resolve_gbuffer(const cl::NDRange& tiles, int band_ty0, const cha
   c_.launch("resolve_gbuffer", phase, tiles, cl::NDRange(1, 1), b_.params.buffer, b_.vraster.buffer,
             b_.vattr.buffer, b_.vcolor.buffer, b_.records.buffer, b_.flat_normals.buffer, b_.tile_cursors.buffer,
             b_.tile_offsets.buffer, b_.bins.buffer, cl_int(band_ty0), b_.gplanes.buffer, b_.objects.buffer,
-            b_.vtint.buffer, b_.materials.buffer, b_.vuv.buffer, b_.textures.buffer, b_.texels.buffer);
+            b_.vtint.buffer, b_.materials.buffer, b_.vuv.buffer, b_.textures.buffer, b_.texels.buffer,
+            b_.tri_materials.buffer);
 }
 
 void ClPasses::resolve_shade_gbuffer(const cl::NDRange& tiles, int band_ty0, const char* phase) {
@@ -82,13 +83,13 @@ void ClPasses::resolve_shade_gbuffer(const cl::NDRange& tiles, int band_ty0, con
             b_.vattr.buffer, b_.vcolor.buffer, b_.records.buffer, b_.flat_normals.buffer, b_.tile_cursors.buffer,
             b_.tile_offsets.buffer, b_.bins.buffer, cl_int(band_ty0), b_.objects.buffer, b_.materials.buffer,
             b_.lights.buffer, b_.gplanes.buffer, b_.oplanes.buffer, b_.vtint.buffer, b_.accum.buffer, b_.vuv.buffer,
-            b_.textures.buffer, b_.texels.buffer);
+            b_.textures.buffer, b_.texels.buffer, b_.tri_materials.buffer);
 }
 
 void ClPasses::shade_gbuffer(std::size_t chunks, std::size_t items, const char* phase) {
   c_.launch("shade_gbuffer", phase, cl::NDRange(round_up(items, kLocalShade)), cl::NDRange(kLocalShade),
             b_.params.buffer, b_.objects.buffer, b_.materials.buffer, b_.lights.buffer, b_.gplanes.buffer,
-            cl_uint(chunks), b_.oplanes.buffer);
+            cl_uint(chunks), b_.oplanes.buffer, b_.records.buffer, b_.tri_materials.buffer);
 }
 
 void ClPasses::resolve_samples(std::size_t chunks, std::size_t items, const char* phase) {

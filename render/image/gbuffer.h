@@ -22,6 +22,9 @@ struct GBuffer {
   std::vector<float> albedo;      // 3 planes: per-pixel kd replacing the material's (optional)
   std::vector<float> colour;      // 3 planes: gouraud vertex colour, shading's result as is (optional)
   std::vector<float> uv;          // 2 planes: the mesh's uv (optional; rasterized scenes only, not stored)
+  // Per pixel, the index of the material shading uses (optional; rasterized scenes whose objects have
+  // material tables, not stored): empty means object id's own material.
+  std::vector<std::uint32_t> material;
   // A name for exactly these planes (the store's sha256 of the upload), or empty. A backend may keep
   // a G-buffer with a key on its device between shade_gbuffer calls and skip the upload when the next
   // call brings the same key, so planes must never change under a key (empty: uploaded every call).

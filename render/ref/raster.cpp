@@ -146,6 +146,7 @@ struct Triangle {
   std::int64_t area;        // area2 of the rasterized order, > 0
   std::uint32_t tri_index;  // first_triangle + index in the mesh
   std::uint32_t object;
+  std::uint32_t material;   // index into FrameSetup::materials: the object's, or its table's entry for this triangle
   bool front;
   V3 flat_normal;           // of the original triangle, mesh vertex order
 };
@@ -175,12 +176,15 @@ void setup_triangle(Geometry& geo, const FrameSetup& setup, const ObjectSetup& o
   const std::int64_t area2 = edge_function(t.p[0].w, t.p[1].w, t.p[2].w.x, t.p[2].w.y);
   if (area2 == 0) return;  // degenerate after snapping
   t.front = area2 < 0;
-  const MaterialSetup& mat = setup.materials[obj.material];
+  const MaterialSetup& mat = setup.materials[obj.material];  // culling: the object's first material decides
   if (!t.front && !mat.double_sided) return;  // culled back face
   if (t.front) std::swap(t.p[1], t.p[2]);     // rasterize with area2 > 0
   t.area = t.front ? -area2 : area2;
   t.tri_index = tri_index;
   t.object = object_index;
+  // The triangle's material: entry triangle_materials[t] of the object's table when it has several.
+  const std::uint32_t local = tri_index - obj.first_triangle;  // the triangle's index in its mesh
+  t.material = obj.material_count > 1 ? obj.material + obj.mesh->triangle_materials[local] : obj.material;
   t.flat_normal = flat_normal;
   geo.triangles.push_back(t);
 }
@@ -375,10 +379,16 @@ GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visi
   g.height = setup.height;
   const std::size_t n = g.pixel_count();
   const bool gouraud = setup.shading == ShadingMode::gouraud;
-  bool any_tint = false;  // an albedo plane: some object has vertex colours or a texture
-  for (const ObjectSetup& o : setup.objects)
-    any_tint = any_tint || o.mesh->has_colors() || setup.materials[o.material].texture >= 0;
+  bool any_tint = false;   // an albedo plane: some object has vertex colours or a texture
+  bool any_table = false;  // a material plane: some object has a table of several materials
+  for (const ObjectSetup& o : setup.objects) {
+    any_tint = any_tint || o.mesh->has_colors();
+    for (std::uint32_t k = 0; k < o.material_count; ++k)
+      any_tint = any_tint || setup.materials[o.material + k].texture >= 0;
+    any_table = any_table || o.material_count > 1;
+  }
   if (any_tint) g.albedo.assign(3 * n, 0.0f);
+  if (any_table) g.material.assign(n, kEmptyId);
   g.id.assign(n, kEmptyId);
   g.z.assign(n, std::numeric_limits<float>::infinity());
   g.normal.assign(3 * n, 0.0f);
@@ -406,6 +416,7 @@ GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visi
     if (!t.front) nrm = {-nrm.x, -nrm.y, -nrm.z};  // drawn back face: flipped normal
     const V3 pos = interp3(&ClipVertex::world);
     g.id[px] = t.object;
+    if (any_table) g.material[px] = t.material;
     g.z[px] = interp(t.p[0].v->eye_depth, t.p[1].v->eye_depth, t.p[2].v->eye_depth);
     g.uv[px] = interp(t.p[0].v->uv[0], t.p[1].v->uv[0], t.p[2].v->uv[0]);      // perspective-correct u (0: no uvs)
     g.uv[n + px] = interp(t.p[0].v->uv[1], t.p[1].v->uv[1], t.p[2].v->uv[1]);  // and v, before the uv transform
@@ -424,7 +435,7 @@ GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visi
     }
     if (any_tint) {
       const ObjectSetup& obj = setup.objects[t.object];
-      const MaterialSetup& mat = setup.materials[obj.material];
+      const MaterialSetup& mat = setup.materials[t.material];
       const float* kd = mat.kd;
       V3 a{kd[0], kd[1], kd[2]};
       V3 c{1.0f, 1.0f, 1.0f};

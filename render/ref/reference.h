@@ -13,7 +13,8 @@ namespace clshade::ref {
 Frame render_frame(const FrameSetup& setup, const Outputs& outputs);
 
 // Recipe 9 for every covered pixel of `gbuffer` (CPU twin of kernels/shade.cl shade_gbuffer): the
-// material of object id's setup.objects[id].material, kd replaced by the G-buffer's albedo where it
+// material of the pixel's material plane when the G-buffer has one (a rasterized scene with material
+// tables), else setup.objects[id].material, kd replaced by the G-buffer's albedo where it
 // has one, the gouraud colour as is where it has one; empty pixels get the background. Fills the
 // planes `outputs` asks for (Z, N, P, UV, id from the G-buffer, albedo = the kd used). Throws
 // std::invalid_argument for an id without an object, or a Z or UV output without its plane.

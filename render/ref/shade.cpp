@@ -134,7 +134,10 @@ Frame shade_gbuffer(const FrameSetup& setup, const GBuffer& g, const Outputs& ou
     if (o == kEmptyId) continue;
     if (o >= setup.objects.size())
       throw std::invalid_argument("shade_gbuffer: object id " + std::to_string(o) + " has no object");
-    MaterialSetup m = setup.materials[setup.objects[o].material];
+    // The pixel's material: its triangle's (a material plane), else the object's.
+    const std::uint32_t mi = g.material.size() == n ? g.material[px] : setup.objects[o].material;
+    if (mi >= setup.materials.size()) throw std::invalid_argument("shade_gbuffer: material index out of range");
+    MaterialSetup m = setup.materials[mi];
     if (albedo_plane)
       for (int c = 0; c < 3; ++c) m.kd[c] = g.albedo[std::size_t(c) * n + px];  // per-pixel kd
     const glm::vec3 nrm(g.normal[px], g.normal[n + px], g.normal[2 * n + px]);

@@ -6,6 +6,8 @@
 #include <random>
 #include <stdexcept>
 
+#include <glm/gtc/matrix_transform.hpp>
+
 #include "render/scene/projection.h"
 
 namespace clshade::scenarios {
@@ -521,6 +523,34 @@ std::vector<Scenario> test_scenarios() {
       s.objects.push_back(object(share(std::move(quad)), name, translate(-1.1 + 1.1 * i, 0, 0)));
     }
     s.cameras.push_back(look_camera({0.3, 0.6, 2.6}, {0, 0, 0}, perspective_projection(45, 96.0 / 40)));
+    return s;
+  }, -1, 1);
+  // Materials of a mesh (docs/scene.md): a rotated box whose faces cycle through three of its own
+  // materials (one textured), a vertex-coloured sphere in two (by triangle parity: neighbours differ,
+  // so a resolve-by-pixel tile mixes them), and the box again with a scene "material" overriding its
+  // own. One id per object either way.
+  add("textured_mesh_materials", [sampler] {
+    Scene s = base_scene(80, 60);
+    Mesh box = with_planar_uvs(make_box(1, 1, 1), 1.3f, 1.1f);
+    box.materials.resize(3);
+    box.materials[0].kd[1] = box.materials[0].kd[2] = 0.2f;
+    box.materials[1].kd[0] = 0.6f;
+    box.materials[1].kd_texture = test_texture(16, 12, 4, sampler(WrapMode::repeat, WrapMode::clamp, TextureFilter::bilinear));
+    box.materials[2].kd[0] = box.materials[2].kd[1] = 0.3f;
+    for (std::size_t t = 0; t < box.triangle_count(); ++t) box.triangle_materials.push_back(std::uint32_t((t / 2) % 3));
+    const auto box_mesh = share(std::move(box));
+    glm::dmat4 turn = glm::rotate(glm::dmat4(1.0), 0.6, glm::dvec3(0.3, 1, 0.2));
+    s.objects.push_back(object(box_mesh, "default", translate(-0.9, 0.1, 0) * turn));
+    Mesh ball = with_vertex_colors(make_uv_sphere(0.6f, 24, 12));
+    ball.materials.resize(2);
+    ball.materials[1].kd[0] = 0.2f;
+    ball.materials[1].kd[2] = 0.4f;
+    for (std::size_t t = 0; t < ball.triangle_count(); ++t) ball.triangle_materials.push_back(std::uint32_t(t % 2));
+    s.objects.push_back(object(share(std::move(ball)), "default", translate(0.5, -0.3, 0.3)));
+    s.objects.push_back(object(box_mesh, "override", translate(1.4, 0.6, -1) * turn));
+    s.objects.back().material_given = true;
+    s.materials["override"] = material({0.1, 0.8, 0.3});
+    s.cameras.push_back(look_camera({0.2, 0.4, 4}, {0.2, 0, 0}, perspective_projection(50, 80.0 / 60)));
     return s;
   }, -1, 1);
   add("textured_64", [] {

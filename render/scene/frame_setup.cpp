@@ -66,7 +66,7 @@ FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index) {
     }
     s.materials.push_back(ms);
   }
-  std::map<const MeshMaterial*, std::uint32_t> mesh_material_index;  // the mesh's own, shared by objects
+  std::map<const Mesh*, std::uint32_t> mesh_tables;  // a mesh's own materials: the first table entry
 
   std::uint64_t first = 0;
   for (const Object& obj : scene.objects) {
@@ -82,18 +82,23 @@ FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index) {
     auto it = material_index.find(obj.material);
     if (it == material_index.end()) throw std::logic_error("prepare_frame: unknown material " + obj.material);
     os.material = it->second;
+    os.material_count = 1;
+    // A scene "material" overrides the mesh's own; without one, the mesh's table (docs/scene.md).
     if (!obj.material_given && !os.mesh->materials.empty()) {
-      const MeshMaterial& mm = os.mesh->materials[os.mesh->triangle_materials.empty() ? 0 : os.mesh->triangle_materials[0]];
-      auto [mi, fresh] = mesh_material_index.emplace(&mm, static_cast<std::uint32_t>(s.materials.size()));
+      auto [mi, fresh] = mesh_tables.emplace(os.mesh, static_cast<std::uint32_t>(s.materials.size()));
       if (fresh) {
-        MaterialSetup ms = s.materials[it->second];  // "default" but kd and the texture
-        for (int k = 0; k < 3; ++k) ms.kd[k] = mm.kd[k];
-        ms.texture = -1;
-        for (int k = 0; k < 6; ++k) ms.uv_transform[k] = k == 0 || k == 4 ? 1.0f : 0.0f;
-        bind(ms, mm.kd_texture.get(), mm.transform);
-        s.materials.push_back(ms);
+        const MaterialSetup base = s.materials[it->second];  // "default" but kd and the texture
+        for (const MeshMaterial& mm : os.mesh->materials) {
+          MaterialSetup ms = base;
+          for (int k = 0; k < 3; ++k) ms.kd[k] = mm.kd[k];
+          ms.texture = -1;
+          for (int k = 0; k < 6; ++k) ms.uv_transform[k] = k == 0 || k == 4 ? 1.0f : 0.0f;
+          bind(ms, mm.kd_texture.get(), mm.transform);
+          s.materials.push_back(ms);
+        }
       }
       os.material = mi->second;
+      os.material_count = static_cast<std::uint32_t>(os.mesh->materials.size());
     }
     os.first_triangle = static_cast<std::uint32_t>(first);
     first += os.mesh->triangle_count();

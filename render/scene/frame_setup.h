@@ -24,7 +24,11 @@ struct ObjectSetup {
   float eye_from_model[16];    // V * M (row 2 gives eye-space z)
   float world_from_model[16];  // M
   float normal_from_model[9];  // inverse-transpose of M's upper 3x3, column-major 3x3
-  std::uint32_t material = 0;  // index into FrameSetup::materials
+  // The object's material table: FrameSetup::materials[material, material + material_count).
+  // Triangle t of the mesh uses entry material + mesh->triangle_materials[t] when material_count > 1
+  // (a mesh with several materials of its own, docs/scene.md "Materials of a mesh"), else `material`.
+  std::uint32_t material = 0;
+  std::uint32_t material_count = 1;
   std::uint32_t first_triangle = 0;  // global index of this object's triangle 0 (tie-break order)
 };
 
@@ -70,9 +74,9 @@ struct FrameSetup {
 };
 
 // Reduces a scene (meshes and textures resolved) to the setup of camera `camera_index`. An object
-// without a "material" whose mesh brings its own (one material for every triangle: resolve_meshes
-// refuses more) gets a material of its own: the scene's "default" with the mesh material's kd and
-// texture. Materials are the scene's in name order, then those.
+// without a "material" whose mesh brings its own gets the mesh's table: one entry per mesh material,
+// each the scene's "default" with that material's kd and texture (shared by the objects of one mesh).
+// Materials are the scene's in name order, then those tables in first-use order.
 FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index);
 
 // The setup of a relight (no geometry): camera 0, lights, materials, ambient, shading and
@@ -82,7 +86,7 @@ FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index);
 FrameSetup prepare_relight(const Scene& scene, const std::vector<std::string>& object_materials);
 
 // Throws std::invalid_argument unless every setup can shade `g` (what Renderer::shade_gbuffer
-// expects): N, P (3 planes) and id of g's size, albedo and z empty or of that size, every setup of
+// expects; it shades id k with objects[k].material alone, whatever material_count says): N, P (3 planes) and id of g's size, albedo and z empty or of that size, every setup of
 // g's size and not gouraud, every covered id < each setup's object count, a Z output only with a Z
 // plane.
 void check_gbuffer_setups(const GBuffer& g, const std::vector<FrameSetup>& setups, const Outputs& outputs);

@@ -1314,14 +1314,12 @@ void check_texture_coordinates(const Scene& scene, std::size_t object) {
   const Object& o = scene.objects[object];
   if (!o.mesh.mesh) return;  // not resolved yet: resolve_meshes checks it
   const std::string path = "/objects/" + std::to_string(object);
-  if (!o.material_given && o.mesh.mesh->materials.size() > 1) {
-    const std::vector<std::uint32_t>& tm = o.mesh.mesh->triangle_materials;
-    for (std::uint32_t t : tm)
-      if (t != tm.front())
-        throw RequestError(path + "/material",
-                           "required: the mesh uses " + std::to_string(o.mesh.mesh->materials.size()) +
-                               " materials and meshes with several materials are not rendered yet (name a scene material)");
-  }
+  // A mesh with several materials of its own draws each triangle in its own (prepare_frame); vertex
+  // lighting has one material per vertex, and a vertex may belong to triangles of two.
+  if (!o.material_given && o.mesh.mesh->materials.size() > 1 && scene.shading == ShadingMode::gouraud)
+    throw RequestError("/shading", "gouraud is not allowed with a mesh of several materials (object " +
+                                       std::to_string(object) + ", " + std::to_string(o.mesh.mesh->materials.size()) +
+                                       " materials): name one scene material for it, or use phong");
   if (object_textured(scene, o) && scene.shading == ShadingMode::gouraud)
     throw RequestError("/shading", "gouraud is not allowed with textured objects (object " + std::to_string(object) +
                                        "): vertex lighting has no per-pixel base colour");

@@ -92,8 +92,8 @@ using TextureLookup = std::function<std::shared_ptr<const DecodedImage>(const Te
 void resolve_textures(Scene& scene, const TextureLookup& lookup, const Limits& limits);
 
 // RequestError at "/objects/<i>/mesh" when object i (mesh resolved) samples a texture (its scene
-// material's, or its mesh's own) and its mesh has no uvs; at "/objects/<i>/material" when it has no
-// "material" and its mesh uses several of its own materials (not rendered yet). Unresolved: no-op.
+// material's, or its mesh's own) and its mesh has no uvs; at "/shading" for gouraud with a textured
+// object or with an object that has no "material" and whose mesh brings several. Unresolved: no-op.
 void check_texture_coordinates(const Scene& scene, std::size_t object);
 // CostError when the distinct textures the scene samples have more level-0 texels than
 // limits.max_scene_texels.

@@ -14,11 +14,14 @@
 #include <string>
 #include <utility>
 
+#include <unistd.h>
+
 #include "render/cl/cl_renderer.h"
 #include "render/image/exr.h"
 #include "render/scene/frame_setup.h"
 #include "render/image/compare.h"
 #include "render/image/half.h"
+#include "render/mesh/mesh_resources.h"
 #include "render/ref/reference.h"
 #include "render/scenarios/scenarios.h"
 #include "render/scene/gltf_scene.h"
@@ -205,6 +208,91 @@ TEST(ClVsRefGltf, TexturedGltfSceneAndMeshMatchReference) {
   }
   EXPECT_GT(plain, 50u);
   EXPECT_GT(textured, 50u);
+}
+
+// Counts, per object id, the pixels whose albedo is `kd` (within 1e-6) and those that are not.
+struct AlbedoCount {
+  std::size_t match = 0, other = 0;
+};
+AlbedoCount count_albedo(const Frame& f, std::uint32_t id, const float kd[3]) {
+  AlbedoCount c;
+  const std::size_t n = f.pixel_count();
+  for (std::size_t i = 0; i < n; ++i) {
+    if (f.id[i] != id) continue;
+    bool same = true;
+    for (int k = 0; k < 3; ++k) same = same && std::fabs(f.albedo[std::size_t(k) * n + i] - kd[k]) <= 1e-6f;
+    ++(same ? c.match : c.other);
+  }
+  return c;
+}
+
+// Materials of a mesh from files: a GLB whose one mesh has two primitives in two materials (a
+// textured quad, a red unit box through its middle) and an OBJ + MTL written here whose one object switches
+// usemtl between its two triangles; each drawn by both backends (identical coverage and ids, colour
+// within the tiers), each object one id, each triangle in its own material, and a scene "material"
+// overriding them.
+TEST(ClVsRefMeshMaterials, GlbPrimitivesAndObjUsemtlMatchReference) {
+  CLSHADE_NEED_OPENCL(cl);
+  using testing_gltf::Builder;
+  Builder b;
+  const int tex = b.texture(b.image(testing_gltf::png_4x4()), b.sampler({{"magFilter", 9728}, {"minFilter", 9728}}));
+  const int quad = b.quad_mesh(b.material(tex, {1, 1, 1, 1}));
+  const int red = b.material(-1, {0.8, 0.1, 0.1, 1});
+  const int box = b.box_mesh(red);
+  b.doc["meshes"][quad]["primitives"].push_back(b.doc["meshes"][box]["primitives"][0]);
+  b.doc["meshes"].erase(std::size_t(box));
+  b.node({{"mesh", quad}});
+  const auto glb = std::make_shared<const Mesh>(import_gltf(b.glb(), true, Limits{}));
+  ASSERT_EQ(glb->materials.size(), 2u);
+  ASSERT_TRUE(glb->materials[0].kd_texture);
+
+  Scene s = scenarios::base_scene(96, 72);
+  s.lights.push_back(scenarios::point_light({0.5, 1, 4}, 8));
+  s.objects.push_back(scenarios::object(glb, "default", scenarios::translate(0, 0, -0.5)));
+  s.objects.push_back(scenarios::object(glb, "plain", scenarios::translate(3.2, 0, -1.5)));
+  s.objects.back().material_given = true;
+  s.materials["plain"] = scenarios::material({0.25, 0.5, 0.75});
+  s.cameras.push_back(scenarios::look_camera({1.5, 0.3, 4}, {1.5, 0, -1}, scenarios::perspective_projection(60, 96.0 / 72)));
+  CompareTolerances tol = default_tolerances();
+  tol.albedo = {1e-6, 1e-6};
+  check_scene(*cl, "mesh_materials_glb", s, tol, -1, 300);
+  Frame f = cl->render(s).at(0);
+  const float kd_red[3] = {0.8f, 0.1f, 0.1f}, kd_plain[3] = {0.25f, 0.5f, 0.75f};
+  const AlbedoCount own = count_albedo(f, 0, kd_red), over = count_albedo(f, 1, kd_plain);
+  EXPECT_GT(own.match, 100u);  // the box through the quad, in its red
+  EXPECT_GT(own.other, 200u);  // the quad around it, textured
+  EXPECT_GT(over.match, 50u);  // the override: every pixel of object 1
+  EXPECT_EQ(over.other, 0u);
+
+  // OBJ + MTL: a unit quad in two triangles, usemtl "green" then "blue" (faces before any usemtl:
+  // none), read from files next to each other.
+  const std::filesystem::path dir =
+      std::filesystem::temp_directory_path() / ("clshade_mtl_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  {
+    std::FILE* mtl = std::fopen((dir / "q.mtl").c_str(), "w");
+    ASSERT_NE(mtl, nullptr);
+    std::fputs("newmtl green\nKd 0.1 0.7 0.2\nnewmtl blue\nKd 0.2 0.3 0.9\n", mtl);
+    std::fclose(mtl);
+    std::FILE* obj = std::fopen((dir / "q.obj").c_str(), "w");
+    ASSERT_NE(obj, nullptr);
+    std::fputs("mtllib q.mtl\nv -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nusemtl green\nf 1 2 3\nusemtl blue\nf 1 3 4\n", obj);
+    std::fclose(obj);
+  }
+  const auto quad_obj = std::make_shared<const Mesh>(load_mesh_file((dir / "q.obj").string(), Limits{}));
+  std::filesystem::remove_all(dir);
+  ASSERT_EQ(quad_obj->materials.size(), 2u);
+  ASSERT_EQ(quad_obj->triangle_materials, (std::vector<std::uint32_t>{0, 1}));
+  s.objects.clear();
+  s.objects.push_back(scenarios::object(quad_obj, "default"));
+  s.cameras[0] = scenarios::look_camera({0, 0, 3}, {0, 0, 0}, scenarios::perspective_projection(50, 96.0 / 72));
+  check_scene(*cl, "mesh_materials_obj", s, default_tolerances(), -1, 300);
+  f = cl->render(s).at(0);
+  const float green[3] = {0.1f, 0.7f, 0.2f}, blue[3] = {0.2f, 0.3f, 0.9f};
+  const AlbedoCount g = count_albedo(f, 0, green), bl = count_albedo(f, 0, blue);
+  EXPECT_GT(g.match, 100u);
+  EXPECT_GT(bl.match, 100u);
+  EXPECT_EQ(g.match + bl.match, g.match + g.other);  // every pixel of the object in one of the two
 }
 
 // The same renderer renders different scenes back to back (buffers reused, grown, shrunk use).

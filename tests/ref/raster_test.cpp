@@ -458,5 +458,39 @@ TEST(RefSamples, OneSampleIsThePixelCentreExactly) {
   EXPECT_GT(partial, 8);
 }
 
+// Materials of a mesh (docs/scene.md): an 8x8 quad whose left half (two triangles, x in [0, 4]) uses
+// mesh material 0 and right half material 1; no pixel centre lies on x = 4. Lit head-on with ka 0.2,
+// ambient 0.5 and ks 0 in "default" (which supplies all but kd): colour = 0.2 * 0.5 + kd of the
+// triangle, albedo = that kd, id 0 on all 64 pixels. A scene "material" overrides both halves.
+TEST(RefMeshMaterials, EachTriangleInItsOwnMaterialOneId) {
+  Scene s = vertex_colors::lit_head_on(pixel_scene(8, 8));
+  s.materials["default"].ka = {0.2, 0.2, 0.2};
+  s.ambient = {0.5, 0.5, 0.5};
+  auto m = mesh_of({0, 0, 0, 4, 0, 0, 8, 0, 0, 0, 8, 0, 4, 8, 0, 8, 8, 0}, {0, 1, 4, 0, 4, 3, 1, 2, 5, 1, 5, 4});
+  m->materials.resize(2);
+  const float kd[2][3] = {{0.25f, 0.5f, 0.75f}, {0.9f, 0.125f, 0.375f}};
+  for (int k = 0; k < 3; ++k) m->materials[0].kd[k] = kd[0][k], m->materials[1].kd[k] = kd[1][k];
+  m->triangle_materials = {0, 0, 1, 1};
+  add_object(s, m);
+  Frame f = render(s);
+  const std::size_t n = f.pixel_count();
+  for (int j = 0; j < 8; ++j)
+    for (int i = 0; i < 8; ++i) {
+      const std::size_t p = std::size_t(j) * 8 + std::size_t(i);
+      ASSERT_EQ(f.id[p], 0u) << i << "," << j;
+      const float* k = kd[i < 4 ? 0 : 1];
+      for (int c = 0; c < 3; ++c) {
+        EXPECT_EQ(f.albedo[std::size_t(c) * n + p], k[c]) << "albedo " << c << " at " << i << "," << j;
+        EXPECT_NEAR(f.rgba[std::size_t(c) * n + p], 0.1 + k[c], 1e-6) << "colour " << c << " at " << i << "," << j;
+      }
+    }
+  s.objects[0].material_given = true;  // "material": "default" given: the mesh's materials are ignored
+  f = render(s);
+  for (std::size_t p = 0; p < n; ++p) {
+    EXPECT_FLOAT_EQ(f.albedo[p], 0.5f);
+    EXPECT_FLOAT_EQ(f.albedo[2 * n + p], 0.8f);
+  }
+}
+
 }  // namespace
 }  // namespace clshade

@@ -1038,6 +1038,30 @@ TEST(SceneJsonResolve, UnknownMeshIsARequestError) {
   }
 }
 
+// A mesh bringing two materials of its own renders (each triangle in its own) unless the shading is
+// gouraud, which is refused at /shading naming the object; a "material" for the object lifts that.
+TEST(SceneJsonResolve, MeshWithSeveralMaterialsIsRefusedOnlyUnderGouraud) {
+  auto two = std::make_shared<Mesh>();
+  two->positions = {0, 0, 0, 1, 0, 0, 0, 1, 0, 1, 1, 0};
+  two->normals = {0, 0, 1, 0, 0, 1, 0, 0, 1, 0, 0, 1};
+  two->indices = {0, 1, 2, 2, 1, 3};
+  two->materials.resize(2);
+  two->triangle_materials = {0, 1};
+  auto lookup = [&](const MeshRef&) -> std::shared_ptr<const Mesh> { return two; };
+  Scene s = parse_scene(with_object(R"({"mesh":"part:q"})"), Limits{});
+  EXPECT_NO_THROW(resolve_meshes(s, lookup, Limits{}));
+  Scene g = parse_scene(patched(R"({"shading":"gouraud","objects":[{"mesh":"part:q"}]})"), Limits{});
+  try {
+    resolve_meshes(g, lookup, Limits{});
+    FAIL() << "no error";
+  } catch (const RequestError& e) {
+    EXPECT_EQ(e.path(), "/shading");
+    EXPECT_NE(std::string(e.what()).find("object 0, 2 materials"), std::string::npos) << e.what();
+  }
+  Scene named = parse_scene(patched(R"({"shading":"gouraud","objects":[{"mesh":"part:q","material":"default"}]})"), Limits{});
+  EXPECT_NO_THROW(resolve_meshes(named, lookup, Limits{}));
+}
+
 // ---------------------------------------------------------------------------------------------
 // Files: the bundled scenes and the fuzzer's regression inputs
 
