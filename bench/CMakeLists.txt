@@ -1,6 +1,10 @@
 # Benchmarks: programs that print figures (not tests). One executable per bench/<name>.cpp.
 add_executable(exr_bench exr_bench.cpp)
-target_link_libraries(exr_bench PRIVATE clshade_image clshade_warnings)
+target_link_libraries(exr_bench PRIVATE clshade_image PNG::PNG clshade_warnings)
+if(CLSHADE_HAVE_CL)  # issue 9's rendered frame (armadillo346k through the OpenCL backend)
+  target_link_libraries(exr_bench PRIVATE clshade_cl clshade_scenarios)
+  target_compile_definitions(exr_bench PRIVATE CLSHADE_HAVE_CL=1)
+endif()
 
 # llvmpipe_bench: the same scenes (render/scenarios/scenarios.h) with Mesa llvmpipe through OSMesa, for the speed bar
 # of issue 3 (bench/llvmpipe.md). Built only where Debian's libosmesa6-dev is installed.

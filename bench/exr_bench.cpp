@@ -1,27 +1,45 @@
-// EXR encode timings on a 1920x1080 RGBA + Z frame (a shaded disc on an empty background, like a
-// render): the old ZIP path (OpenEXR's C++ writer, zlib) against clshade's (libdeflate chunks on a
-// thread pool, written by OpenEXRCore) in one run, the zip level table, and every other
-// compression through OpenEXR's pool, and the PNG preview's two steps. Prints medians, sizes and
-// MB/s per core; asserts nothing.
-// Usage: exr_bench [repeats=7]
+// EXR encode timings on 1920x1080 RGBA + Z frames, old and new in one run: the old ZIP path
+// (OpenEXR's C++ writer, zlib) against clshade's (libdeflate chunks on a thread pool, written by
+// OpenEXRCore), a profile of clshade's path by stage, the zip level table, other compressions
+// (--all), and the PNG preview (tone map + PNG encode). Prints medians, sizes and MB/s per core;
+// asserts nothing.
+// Frames: "rendered" is issue 9's frame, render/scenarios' armadillo346k (346k triangles + ground,
+// 4 lights) rendered by the OpenCL backend (half colour packed on the device, as a worker gets it);
+// built where OpenCL is; "synthetic" is a lit disc on an empty background (no renderer needed);
+// --exr FILE takes the first part of a file instead of the rendered frame.
+// --save FILE writes the frame benched (float colour, zip) for later --exr runs.
+// Usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all]
+#include <png.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <csetjmp>
 #include <cstdio>
 #include <cstdlib>
 #include <ctime>
 #include <fstream>
 #include <functional>
 #include <limits>
+#include <memory>
+#include <stdexcept>
 #include <string>
 #include <thread>
 #include <vector>
 
 #include "render/image/exr.h"
+#include "render/image/exr_zip.h"
 #include "render/image/half.h"
 #include "render/image/preview.h"
+#if CLSHADE_HAVE_CL
+#include "render/cl/cl_renderer.h"
+#include "render/renderer.h"
+#include "render/scenarios/scenarios.h"
+#endif
 
 namespace {
+
+using Clock = std::chrono::steady_clock;
 
 clshade::Frame make_render_like_frame(int w, int h) {
   clshade::Frame f;
@@ -48,6 +66,21 @@ clshade::Frame make_render_like_frame(int w, int h) {
   return f;
 }
 
+// The frame with its colour as the OpenCL backend delivers half output (packed on the device).
+clshade::Frame packed_half(const clshade::Frame& frame) {
+  clshade::Frame packed = frame;
+  if (!packed.rgba_half.empty()) return packed;
+  packed.rgba_half.resize(packed.rgba.size());
+  for (std::size_t i = 0; i < packed.rgba.size(); ++i) packed.rgba_half[i] = clshade::float_to_half(packed.rgba[i]);
+  packed.rgba.clear();
+  return packed;
+}
+
+clshade::Frame widened(clshade::Frame f) {
+  clshade::widen_halves(f);
+  return f;
+}
+
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   return v[v.size() / 2];
@@ -58,6 +91,13 @@ std::string cpu_model() {
   for (std::string line; std::getline(in, line);)
     if (line.rfind("model name", 0) == 0) return line.substr(line.find(':') + 2);
   return "unknown";
+}
+
+std::string load_average() {
+  std::ifstream in("/proc/loadavg");
+  std::string a, b, c;
+  in >> a >> b >> c;
+  return a + " " + b + " " + c;
 }
 
 struct Run {
@@ -72,17 +112,18 @@ double process_cpu_ms() {
   return double(t.tv_sec) * 1e3 + double(t.tv_nsec) / 1e6;
 }
 
-Run time_encode(const clshade::Frame& frame, const clshade::Outputs& o, const clshade::ExrEncodeOptions& opt,
+double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+Run time_encode(const std::vector<clshade::Frame>& f, const clshade::Outputs& o, const clshade::ExrEncodeOptions& opt,
                 int threads, int repeats) {
   clshade::set_exr_threads(threads);
-  const std::vector<clshade::Frame> f{frame};  // once: encode_exr({frame}, ...) would copy the frame every call
   std::vector<double> times, cpu;
   Run r;
   for (int i = 0; i < repeats; ++i) {
     const double c0 = process_cpu_ms();
-    const auto t0 = std::chrono::steady_clock::now();
+    const auto t0 = Clock::now();
     r.bytes = clshade::encode_exr(f, o, false, opt).size();
-    times.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    times.push_back(ms_since(t0));
     cpu.push_back(process_cpu_ms() - c0);
   }
   r.ms = median(times);
@@ -96,102 +137,314 @@ double raw_mb(const clshade::Frame& f, const clshade::Outputs& o) {
   return double(f.pixel_count()) * (4.0 * colour + 4.0) / 1e6;
 }
 
-}  // namespace
+clshade::Outputs outputs_of(clshade::PixelType pt, const std::string& comp = "zip") {
+  clshade::Outputs o;  // rgba + z
+  o.pixel_type = pt;
+  o.compression = comp;
+  return o;
+}
 
-int main(int argc, char** argv) {
-  const int repeats = argc > 1 ? std::max(1, std::atoi(argv[1])) : 7;
-  const clshade::Frame frame = make_render_like_frame(1920, 1080);
-  clshade::Frame packed = frame;  // half colour as the OpenCL backend delivers it (packed on the device)
-  packed.rgba_half.resize(packed.rgba.size());
-  for (std::size_t i = 0; i < packed.rgba.size(); ++i) packed.rgba_half[i] = clshade::float_to_half(packed.rgba[i]);
-  packed.rgba.clear();
-  const int hw = int(std::max(1u, std::thread::hardware_concurrency()));
-  std::printf("EXR encode, 1920x1080 R,G,B,A + Z float, median of %d; CPU: %s, %d hardware threads\n", repeats,
-              cpu_model().c_str(), hw);
-  std::printf("half colour comes device-packed (Frame::rgba_half), as from the OpenCL backend\n");
-  std::printf("MB/s/core = uncompressed MB / CPU seconds of the process (all its threads)\n\n");
+struct BenchFrame {
+  std::string name;
+  std::vector<clshade::Frame> half, flt;  // one frame each: half colour device-packed, float colour
+};
 
+#if CLSHADE_HAVE_CL
+// Issue 9's frame: armadillo346k rendered by the OpenCL backend, RGBA + Z.
+BenchFrame rendered_frame() {
+  using namespace clshade;
+  const std::unique_ptr<Renderer> cl = make_opencl_renderer(cl_options_from_env());
+  Scene scene = scenarios::build_bench_scene(scenarios::find_bench_scene("armadillo346k"));
+  scene.cameras.resize(1);
+  scene.batch = false;
+  scene.outputs.channels = {OutputChannel::rgba, OutputChannel::z};
+  BenchFrame b;
+  b.name = "rendered armadillo346k (OpenCL: " + cl->device_name() + ")";
+  scene.outputs.pixel_type = PixelType::half;
+  b.half = cl->render(scene);
+  scene.outputs.pixel_type = PixelType::float32;
+  b.flt = cl->render(scene);
+  return b;
+}
+#endif
+
+BenchFrame file_frame(const std::string& path) {
+  std::vector<clshade::Frame> frames = clshade::read_exr_file(path, {});
+  clshade::Frame f = std::move(frames.at(0));
+  if (f.rgba.empty() || f.z.empty()) throw std::runtime_error(path + ": the bench needs rgba and z");
+  f.normal.clear(), f.position.clear(), f.albedo.clear(), f.id.clear(), f.uv.clear();
+  BenchFrame b;
+  b.name = "file " + path;
+  b.half = {packed_half(f)};
+  b.flt = {f};
+  return b;
+}
+
+BenchFrame synthetic_frame() {
+  BenchFrame b;
+  b.name = "synthetic disc";
+  const clshade::Frame f = make_render_like_frame(1920, 1080);
+  b.half = {packed_half(f)};
+  b.flt = {f};
+  return b;
+}
+
+// Share of the frame's pixels that hold geometry (finite Z): how "busy" the frame is.
+double covered(const clshade::Frame& f) {
+  std::size_t n = 0;
+  for (float z : f.z) n += std::isfinite(z) ? 1 : 0;
+  return f.z.empty() ? 0.0 : double(n) / double(f.z.size());
+}
+
+void old_vs_new(const BenchFrame& b, int hw, int repeats) {
+  std::printf("\n== %s: %dx%d, %.0f %% covered\n", b.name.c_str(), b.half[0].width, b.half[0].height,
+              100.0 * covered(b.half[0]));
   clshade::ExrEncodeOptions old_path;
   old_path.openexr_zip = true;
   const clshade::ExrEncodeOptions new_path;  // the default
-  std::printf("%-6s %-5s %-20s %7s %8s %9s %9s %10s\n", "colour", "comp", "encoder", "threads", "MiB", "wall ms",
+  std::printf("%-6s %-5s %-22s %7s %8s %9s %9s %10s\n", "colour", "comp", "encoder", "threads", "MiB", "wall ms",
               "CPU ms", "MB/s/core");
   for (const auto pt : {clshade::PixelType::half, clshade::PixelType::float32}) {
+    const std::vector<clshade::Frame>& f = pt == clshade::PixelType::half ? b.half : b.flt;
     for (const std::string comp : {"zip", "zips"}) {
-      clshade::Outputs o;
-      o.pixel_type = pt;
-      o.compression = comp;
-      double old_ms = 0, new_ms = 0;
-      for (int pass = 0; pass < 4; ++pass) {
-        const bool ours = pass >= 2;
-        const int threads = pass % 2 == 0 ? 1 : hw;
-        const Run r =
-            time_encode(pt == clshade::PixelType::half ? packed : frame, o, ours ? new_path : old_path, threads, repeats);
-        if (threads == hw) (ours ? new_ms : old_ms) = r.ms;
-        std::printf("%-6s %-5s %-20s %7d %8.3f %9.1f %9.1f %10.1f\n", clshade::pixel_type_name(pt), comp.c_str(),
-                    ours ? "libdeflate (new)" : "OpenEXR zlib (old)", threads, double(r.bytes) / (1024.0 * 1024.0),
-                    r.ms, r.cpu_ms, raw_mb(frame, o) / (r.cpu_ms / 1000.0));
+      const clshade::Outputs o = outputs_of(pt, comp);
+      double old_ms = 0, new_ms = 0, old_cpu = 0, new_cpu = 0;
+      for (int pass = 0; pass < 3; ++pass) {
+        const bool ours = pass >= 1;
+        const int threads = pass == 1 ? 1 : hw;
+        const Run r = time_encode(f, o, ours ? new_path : old_path, threads, repeats);
+        if (threads == hw) (ours ? new_ms : old_ms) = r.ms, (ours ? new_cpu : old_cpu) = r.cpu_ms;
+        char label[64];
+        std::snprintf(label, sizeof label, "%s", ours ? "libdeflate (new)" : "OpenEXR zlib (old)");
+        std::printf("%-6s %-5s %-22s %7d %8.3f %9.1f %9.1f %10.1f\n", clshade::pixel_type_name(pt), comp.c_str(),
+                    label, threads, double(r.bytes) / (1024.0 * 1024.0), r.ms, r.cpu_ms,
+                    raw_mb(f[0], o) / (r.cpu_ms / 1000.0));
       }
-      std::printf("%-6s %-5s old/new at %d threads: %.2fx\n", clshade::pixel_type_name(pt), comp.c_str(), hw,
-                  old_ms / new_ms);
+      std::printf("%-6s %-5s old/new at %d threads: wall %.2fx, CPU %.2fx\n", clshade::pixel_type_name(pt),
+                  comp.c_str(), hw, old_ms / new_ms, old_cpu / new_cpu);
     }
   }
+}
 
-  std::printf("\nzip levels (RGBA half + Z, zip): libdeflate level, size, wall at 1 and %d threads, CPU at %d\n", hw,
-              hw);
-  clshade::Outputs zo;  // rgba + z, half, zip
-  const Run zlib_ref = time_encode(packed, zo, old_path, hw, repeats);
-  std::printf("%-18s %8s %8s %9s %9s %9s %10s\n", "level", "MiB", "vs old", "ms 1 th", "ms all", "CPU ms",
-              "MB/s/core");
-  std::printf("%-18s %8.3f %8s %9s %9.1f %9.1f %10.1f\n", "OpenEXR zlib (old)",
-              double(zlib_ref.bytes) / (1024.0 * 1024.0), "1.000", "-", zlib_ref.ms, zlib_ref.cpu_ms,
-              raw_mb(packed, zo) / (zlib_ref.cpu_ms / 1000.0));
-  for (int level : {1, 2, 3, 4, 5, 6, 7, 8, 9, 12}) {
-    clshade::ExrEncodeOptions opt;
-    opt.zip_level = level;
-    const int n = level > 9 ? std::min(repeats, 2) : repeats;  // 12 takes seconds
-    const Run one = time_encode(packed, zo, opt, 1, n), all = time_encode(packed, zo, opt, hw, n);
-    std::printf("%-18d %8.3f %8.3f %9.1f %9.1f %9.1f %10.1f%s\n", level, double(all.bytes) / (1024.0 * 1024.0),
-                double(all.bytes) / double(zlib_ref.bytes), one.ms, all.ms, all.cpu_ms,
-                raw_mb(packed, zo) / (all.cpu_ms / 1000.0), level == clshade::kDefaultExrZipLevel ? "  (default)" : "");
+// Where clshade's ZIP path spends a frame's encode: its stages summed over chunks (1 thread), the
+// rest of encode_exr (headers, OpenEXRCore's chunk writes, the file's bytes), and the hand-off
+// between threads (CPU at hw threads minus CPU at 1).
+void profile(const BenchFrame& b, int hw, int repeats) {
+  std::printf("\nprofile of the new path, %s, zip, default level %d (medians; stage sums over %s)\n", b.name.c_str(),
+              clshade::kDefaultExrZipLevel, "every chunk");
+  std::printf("%-6s %9s %9s %9s %11s %9s %12s %12s %11s\n", "colour", "prepare", "deflate", "copy", "rest(Core)",
+              "encode", "wall at hw", "CPU at hw", "hand-off");
+  for (const auto pt : {clshade::PixelType::half, clshade::PixelType::float32}) {
+    const std::vector<clshade::Frame>& f = pt == clshade::PixelType::half ? b.half : b.flt;
+    const clshade::Outputs o = outputs_of(pt);
+    std::vector<double> prep, defl, copy, rest, total;
+    clshade::set_exr_threads(1);
+    for (int r = 0; r < repeats; ++r) {
+      clshade::exr_zip::ZipProfile p;
+      clshade::ExrEncodeOptions opt;
+      opt.profile = &p;
+      const auto t0 = Clock::now();
+      (void)clshade::encode_exr(f, o, false, opt);
+      const double ms = ms_since(t0);
+      prep.push_back(p.prepare_ms);
+      defl.push_back(p.deflate_ms);
+      copy.push_back(p.copy_ms);
+      rest.push_back(ms - p.prepare_ms - p.deflate_ms - p.copy_ms);
+      total.push_back(ms);
+    }
+    const Run one = time_encode(f, o, {}, 1, repeats), all = time_encode(f, o, {}, hw, repeats);
+    std::printf("%-6s %9.1f %9.1f %9.1f %11.1f %9.1f %12.1f %12.1f %11.1f\n", clshade::pixel_type_name(pt),
+                median(prep), median(defl), median(copy), median(rest), median(total), all.ms, all.cpu_ms,
+                all.cpu_ms - one.cpu_ms);
+    std::printf("%-6s libdeflate alone: %.1f MB/s on one core (%.1f uncompressed MB in %.1f ms)\n",
+                clshade::pixel_type_name(pt), raw_mb(f[0], o) / (median(defl) / 1000.0), raw_mb(f[0], o),
+                median(defl));
   }
+}
 
-  std::printf("\nother compressions (OpenEXR's writer and pool; RGBA half + Z)\n");
+void level_table(const BenchFrame& b, int hw, int repeats, bool all_levels) {
+  std::printf("\nzip levels, %s, RGBA + Z, zip: libdeflate level, size against the old path's (OpenEXR zlib), wall "
+              "at 1 and %d threads, CPU at %d\n",
+              b.name.c_str(), hw, hw);
+  clshade::ExrEncodeOptions old_path;
+  old_path.openexr_zip = true;
+  std::printf("%-6s %-18s %8s %8s %9s %9s %9s %10s\n", "colour", "level", "MiB", "vs old", "ms 1 th", "ms all",
+              "CPU ms", "MB/s/core");
+  for (const auto pt : {clshade::PixelType::half, clshade::PixelType::float32}) {
+    const std::vector<clshade::Frame>& f = pt == clshade::PixelType::half ? b.half : b.flt;
+    const clshade::Outputs zo = outputs_of(pt);
+    const Run ref = time_encode(f, zo, old_path, hw, repeats);
+    std::printf("%-6s %-18s %8.3f %8s %9s %9.1f %9.1f %10.1f\n", clshade::pixel_type_name(pt), "OpenEXR zlib (old)",
+                double(ref.bytes) / (1024.0 * 1024.0), "1.000", "-", ref.ms, ref.cpu_ms,
+                raw_mb(f[0], zo) / (ref.cpu_ms / 1000.0));
+    std::vector<int> levels{1, 2, 3, 4, 5, 6};
+    if (all_levels) levels.insert(levels.end(), {7, 8, 9, 12});
+    for (int level : levels) {
+      clshade::ExrEncodeOptions opt;
+      opt.zip_level = level;
+      const int n = level > 9 ? std::min(repeats, 2) : repeats;  // 12 takes seconds
+      const Run one = time_encode(f, zo, opt, 1, n), all = time_encode(f, zo, opt, hw, n);
+      std::printf("%-6s %-18d %8.3f %8.3f %9.1f %9.1f %9.1f %10.1f%s\n", clshade::pixel_type_name(pt), level,
+                  double(all.bytes) / (1024.0 * 1024.0), double(all.bytes) / double(ref.bytes), one.ms, all.ms,
+                  all.cpu_ms, raw_mb(f[0], zo) / (all.cpu_ms / 1000.0),
+                  level == clshade::kDefaultExrZipLevel ? "  (default)" : "");
+    }
+  }
+}
+
+void other_compressions(const BenchFrame& b, int hw, int repeats) {
+  std::printf("\nother compressions (OpenEXR's writer and pool; %s, RGBA half + Z)\n", b.name.c_str());
   std::printf("%-6s %8s %12s %12s %12s\n", "comp", "MiB", "ms 1 thread", "ms threads", "ms decode");
   for (const std::string comp : {"none", "rle", "piz", "pxr24", "b44", "dwaa"}) {
-    clshade::Outputs outputs;
-    outputs.compression = comp;
-    const Run one = time_encode(packed, outputs, {}, 1, repeats), all = time_encode(packed, outputs, {}, hw, repeats);
-    const std::vector<std::uint8_t> last = clshade::encode_exr({packed}, outputs, false);
+    const clshade::Outputs outputs = outputs_of(clshade::PixelType::half, comp);
+    const Run one = time_encode(b.half, outputs, {}, 1, repeats), all = time_encode(b.half, outputs, {}, hw, repeats);
+    const std::vector<std::uint8_t> last = clshade::encode_exr(b.half, outputs, false);
     std::vector<double> dec;
     for (int r = 0; r < repeats; ++r) {
-      const auto t0 = std::chrono::steady_clock::now();
+      const auto t0 = Clock::now();
       (void)clshade::decode_exr(last, {});
-      dec.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+      dec.push_back(ms_since(t0));
     }
     std::printf("%-6s %8.2f %12.1f %12.1f %12.1f\n", comp.c_str(), double(all.bytes) / (1024.0 * 1024.0), one.ms,
                 all.ms, median(dec));
   }
+}
 
-  // The PNG preview (Accept: image/png, clshade preview): the tone map and libpng's encode, one thread.
-  std::printf("\nPNG preview of the frame (make_preview + encode_png, one thread)\n");
-  std::printf("%-22s %9s %9s %9s\n", "colour", "map ms", "png ms", "KiB");
-  const clshade::Frame* const previewed[] = {&frame, &packed};
-  for (const clshade::Frame* f : previewed) {
-    std::vector<double> map_ms, png_ms;
-    std::size_t png_bytes = 0;
-    const std::vector<clshade::Frame> one{*f};
-    for (int r = 0; r < repeats; ++r) {
-      const auto t0 = std::chrono::steady_clock::now();
-      const clshade::Rgba8Image img = clshade::make_preview(one, {});
-      const auto t1 = std::chrono::steady_clock::now();
-      png_bytes = clshade::encode_png(img).size();
-      const auto t2 = std::chrono::steady_clock::now();
-      map_ms.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
-      png_ms.push_back(std::chrono::duration<double, std::milli>(t2 - t1).count());
+// ---- The PNG preview: the old way, kept here to be measured against ----
+
+// The old colour view: per channel, a double pow per pixel (linear_to_srgb) and a rounding, on one
+// thread, after widening device-packed halves on a copy of the frame.
+clshade::Rgba8Image old_color_view(const clshade::Frame& packed) {
+  const clshade::Frame f = packed.rgba.empty() ? widened(packed) : packed;
+  clshade::Rgba8Image img;
+  img.width = f.width;
+  img.height = f.height;
+  img.pixels.assign(f.pixel_count() * 4, 255);
+  const std::size_t n = f.pixel_count();
+  for (int y = 0; y < f.height; ++y)
+    for (int x = 0; x < f.width; ++x) {
+      const std::size_t i = std::size_t(y) * std::size_t(f.width) + std::size_t(x);
+      const bool light = ((x / 8) + (y / 8)) % 2 == 0;
+      const float a = f.rgba[3 * n + i];
+      const float behind = (1.0f - (a > 0.0f ? std::min(a, 1.0f) : 0.0f)) * (light ? 0.30f : 0.15f);
+      for (int k = 0; k < 3; ++k) {
+        float v = f.rgba[std::size_t(k) * n + i];
+        if (std::isnan(v)) v = 0.0f;
+        const float s = clshade::linear_to_srgb(v + behind);
+        img.pixels[4 * i + std::size_t(k)] = !(s > 0.0f) ? 0 : s >= 1.0f ? 255 : std::uint8_t(std::lround(s * 255.0f));
+      }
     }
-    std::printf("%-22s %9.1f %9.1f %9.1f\n", f == &frame ? "float" : "half (device-packed)", median(map_ms),
-                median(png_ms), double(png_bytes) / 1024.0);
+  return img;
+}
+
+struct LibpngOut {
+  std::vector<std::uint8_t> bytes;
+};
+void libpng_write(png_structp png, png_bytep data, png_size_t n) {
+  auto* out = static_cast<LibpngOut*>(png_get_io_ptr(png));
+  out->bytes.insert(out->bytes.end(), data, data + n);
+}
+void libpng_flush(png_structp) {}
+
+// The old encoder: libpng at its defaults (adaptive filters, zlib level 6), with the sRGB chunk.
+std::size_t libpng_encode(const clshade::Rgba8Image& img) {
+  LibpngOut out;
+  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
+  png_infop info = png_create_info_struct(png);
+  if (setjmp(png_jmpbuf(png))) {
+    png_destroy_write_struct(&png, &info);
+    return 0;
   }
+  png_set_write_fn(png, &out, libpng_write, libpng_flush);
+  png_set_IHDR(png, info, png_uint_32(img.width), png_uint_32(img.height), 8, PNG_COLOR_TYPE_RGBA, PNG_INTERLACE_NONE,
+               PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+  png_set_sRGB(png, info, PNG_sRGB_INTENT_PERCEPTUAL);
+  png_write_info(png, info);
+  for (int y = 0; y < img.height; ++y)
+    png_write_row(png, img.pixels.data() + std::size_t(y) * std::size_t(img.width) * 4);
+  png_write_end(png, info);
+  png_destroy_write_struct(&png, &info);
+  return out.bytes.size();
+}
+
+void png_section(const BenchFrame& b, int hw, int repeats) {
+  std::printf("\nPNG preview, %s (colour view): tone map and PNG encode, old (one thread) and new (%d threads)\n",
+              b.name.c_str(), hw);
+  std::printf("%-22s %-34s %9s %9s %9s\n", "colour", "step", "wall ms", "CPU ms", "KiB");
+  for (const bool half : {false, true}) {
+    const std::vector<clshade::Frame>& f = half ? b.half : b.flt;
+    const char* colour = half ? "half (device-packed)" : "float";
+    auto row = [&](const char* step, const std::function<std::size_t()>& fn) {
+      std::vector<double> wall, cpu;
+      std::size_t bytes = 0;
+      for (int r = 0; r < repeats; ++r) {
+        const double c0 = process_cpu_ms();
+        const auto t0 = Clock::now();
+        bytes = fn();
+        wall.push_back(ms_since(t0));
+        cpu.push_back(process_cpu_ms() - c0);
+      }
+      std::printf("%-22s %-34s %9.1f %9.1f %9.1f\n", colour, step, median(wall), median(cpu), double(bytes) / 1024.0);
+    };
+    const clshade::Rgba8Image img = clshade::make_preview(f, {});
+    const clshade::Rgba8Image old_img = old_color_view(f[0]);
+    std::printf("%-22s new tone map equals the old per-pixel pow: %s\n", colour,
+                img.pixels == old_img.pixels ? "yes" : "NO");
+    row("old map (pow per pixel)", [&] { return old_color_view(f[0]).pixels.size() * 0; });
+    row("new map (make_preview)", [&] { return clshade::make_preview(f, {}).pixels.size() * 0; });
+    row("old png (libpng defaults)", [&] { return libpng_encode(img); });
+    row("new png (encode_png)", [&] { return clshade::encode_png(img).size(); });
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int repeats = 7;
+  std::string exr_path, save_path;
+  bool render = true, all = false;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--repeats" && i + 1 < argc) repeats = std::max(1, std::atoi(argv[++i]));
+    else if (a == "--exr" && i + 1 < argc) exr_path = argv[++i];
+    else if (a == "--save" && i + 1 < argc) save_path = argv[++i];
+    else if (a == "--no-render") render = false;
+    else if (a == "--all") all = true;
+    else {
+      std::printf("usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all]\n");
+      return a == "--help" ? 0 : 2;
+    }
+  }
+  const int hw = int(std::max(1u, std::thread::hardware_concurrency()));
+  std::printf("EXR encode, 1920x1080 R,G,B,A + Z, median of %d; CPU: %s, %d hardware threads; load average %s\n",
+              repeats, cpu_model().c_str(), hw, load_average().c_str());
+  std::printf("half colour comes device-packed (Frame::rgba_half), as from the OpenCL backend\n");
+  std::printf("MB/s/core = uncompressed MB / CPU seconds of the process (all its threads)\n");
+
+  std::vector<BenchFrame> frames;
+  try {
+    if (!exr_path.empty()) frames.push_back(file_frame(exr_path));
+#if CLSHADE_HAVE_CL
+    else if (render) frames.push_back(rendered_frame());
+#else
+    else if (render) std::printf("(no rendered frame: built without OpenCL; --exr FILE benches a file)\n");
+#endif
+  } catch (const std::exception& e) {
+    std::printf("(no rendered frame: %s)\n", e.what());
+  }
+  frames.push_back(synthetic_frame());
+  const BenchFrame& main_frame = frames.front();  // the rendered one when there is one
+  if (!save_path.empty()) {
+    clshade::Outputs o = outputs_of(clshade::PixelType::float32);
+    clshade::write_exr_bytes(save_path, clshade::encode_exr(main_frame.flt, o, false));
+    std::printf("wrote %s (%s, float colour)\n", save_path.c_str(), main_frame.name.c_str());
+  }
+
+  for (const BenchFrame& b : frames) old_vs_new(b, hw, repeats);
+  profile(main_frame, hw, repeats);
+  level_table(main_frame, hw, repeats, all);
+  if (all) other_compressions(main_frame, hw, repeats);
+  png_section(main_frame, hw, repeats);
+  std::printf("\nload average at the end: %s\n", load_average().c_str());
   return 0;
 }

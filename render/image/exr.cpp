@@ -854,7 +854,7 @@ std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Out
       const int lines = zip_lines(compression);
       // One call for every chunk of every part: a batch of small frames still fills every thread.
       const auto chunks = exr_zip::compress_parts(zip_sources(all, outputs, parts), lines, options.zip_level,
-                                                  resolved_threads(g_exr_threads.load()));
+                                                  resolved_threads(g_exr_threads.load()), options.profile);
       return write_zip_core(parts, chunks, multipart, lines);
     });
   }
@@ -956,7 +956,8 @@ Frame ExrBatchWriter::add(std::size_t index, Frame&& frame) {
     build_part(part, frame, m.outputs, m.compression, false);
     name_part(part, index, m.multipart);
     auto chunks = exr_zip::compress_parts({zip_source(frame, part.header, m.outputs)}, zip_lines(m.compression),
-                                          m.options.zip_level, resolved_threads(g_exr_threads.load()));
+                                          m.options.zip_level, resolved_threads(g_exr_threads.load()),
+                                          m.options.profile);
     m.chunks[index] = std::move(chunks[0]);
     return 0;
   });

@@ -12,14 +12,18 @@
 #include "render/image/outputs.h"
 
 namespace clshade {
+namespace exr_zip {
+struct ZipProfile;
+}
 
 // How encode_exr compresses. ZIP and ZIPS chunks are compressed by clshade (libdeflate, on
 // exr_threads() threads; render/image/exr_zip.h) and written by OpenEXRCore; every other
 // compression is OpenEXR's own (its global thread pool, the same thread count).
-constexpr int kDefaultExrZipLevel = 4;  // libdeflate level 1..12 (docs/opencl.md: the size/time table)
+constexpr int kDefaultExrZipLevel = 1;  // libdeflate level 1..12 (docs/opencl.md: the size/time table)
 struct ExrEncodeOptions {
   int zip_level = kDefaultExrZipLevel;
   bool openexr_zip = false;  // ZIP/ZIPS through OpenEXR's C++ writer (zlib) instead: the old path, for tests and bench/
+  exr_zip::ZipProfile* profile = nullptr;  // clshade's ZIP path adds its stage times here (bench/exr_bench.cpp)
 };
 
 // Channel names and types follow docs/scene.md ("Outputs"). Part names "frame0000", ... when

@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <ctime>
 #include <cstring>
 #include <exception>
 #include <memory>
@@ -40,60 +41,124 @@ std::uint32_t word_sample(const ChannelSource& c, std::size_t i) {
   return v;
 }
 
-// One line of one channel, split: the low byte of each 16-bit sample (bytes 0 and 2 of a 32-bit
-// one) to `even`, the high byte (bytes 1 and 3) to `odd`. Returns how many bytes each side got.
-std::size_t split_line(const ChannelSource& c, std::size_t row, std::size_t w, std::uint8_t* __restrict even,
-                       std::uint8_t* __restrict odd) {
-  switch (c.sample) {
-    case Sample::half_bits: {
-      const std::uint16_t* __restrict src = static_cast<const std::uint16_t*>(c.plane) + row;
-      for (std::size_t x = 0; x < w; ++x) {
-        even[x] = std::uint8_t(src[x] & 0xffu);
-        odd[x] = std::uint8_t(src[x] >> 8);
-      }
-      return w;
+// The byte work below goes 8 bytes at a time through 64-bit words (plain C++, no intrinsics: the
+// same code on every ISA), which is what keeps it small beside libdeflate (bench/exr_bench.cpp's
+// profile line). Words are read little-endian; a big-endian host takes the byte loops instead.
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+constexpr bool kWordPath = true;
+#else
+constexpr bool kWordPath = false;
+#endif
+
+std::uint64_t load64(const std::uint8_t* p) {
+  std::uint64_t v;
+  std::memcpy(&v, p, 8);
+  return v;
+}
+
+// Bytes 0, 2, 4, 6 of x (little-endian lanes), in order, as the low 32 bits.
+std::uint32_t even_bytes(std::uint64_t x) {
+  x &= 0x00ff00ff00ff00ffull;
+  x = (x | (x >> 8)) & 0x0000ffff0000ffffull;
+  x = (x | (x >> 16)) & 0x00000000ffffffffull;
+  return std::uint32_t(x);
+}
+
+// n bytes of little-endian samples (n even): those at even offsets to `even`, at odd offsets to `odd`.
+void deinterleave(const std::uint8_t* __restrict src, std::size_t n, std::uint8_t* __restrict even,
+                  std::uint8_t* __restrict odd) {
+  std::size_t i = 0;
+  if (kWordPath)
+    for (; i + 8 <= n; i += 8) {
+      const std::uint64_t x = load64(src + i);
+      const std::uint32_t e = even_bytes(x), o = even_bytes(x >> 8);
+      std::memcpy(even + i / 2, &e, 4);
+      std::memcpy(odd + i / 2, &o, 4);
     }
+  for (; i < n; i += 2) {
+    even[i / 2] = src[i];
+    odd[i / 2] = src[i + 1];
+  }
+}
+
+// One line of one channel, split: the low byte of each 16-bit sample (bytes 0 and 2 of a 32-bit
+// one) to `even`, the high byte (bytes 1 and 3) to `odd`. `halves` is scratch for `w` samples.
+// Returns how many bytes each side got.
+std::size_t split_line(const ChannelSource& c, std::size_t row, std::size_t w, std::uint8_t* __restrict even,
+                       std::uint8_t* __restrict odd, std::vector<std::uint16_t>& halves) {
+  const std::uint8_t* bytes = nullptr;
+  std::size_t n = 0;  // bytes of the line as the file stores it
+  switch (c.sample) {
+    case Sample::half_bits:
+      bytes = reinterpret_cast<const std::uint8_t*>(static_cast<const std::uint16_t*>(c.plane) + row);
+      n = 2 * w;
+      break;
     case Sample::half_from_float: {
       const float* src = static_cast<const float*>(c.plane) + row;
-      for (std::size_t x = 0; x < w; ++x) {
-        const std::uint16_t h = Imath::half(src[x]).bits();
-        even[x] = std::uint8_t(h & 0xffu);
-        odd[x] = std::uint8_t(h >> 8);
-      }
-      return w;
+      halves.resize(w);
+      for (std::size_t x = 0; x < w; ++x) halves[x] = Imath::half(src[x]).bits();
+      bytes = reinterpret_cast<const std::uint8_t*>(halves.data());
+      n = 2 * w;
+      break;
     }
-    default: {
-      const std::uint8_t* __restrict src = static_cast<const std::uint8_t*>(c.plane) + 4 * row;
-      for (std::size_t x = 0; x < w; ++x) {
-        std::uint32_t v;
-        std::memcpy(&v, src + 4 * x, 4);
-        even[2 * x] = std::uint8_t(v & 0xffu);
-        odd[2 * x] = std::uint8_t((v >> 8) & 0xffu);
-        even[2 * x + 1] = std::uint8_t((v >> 16) & 0xffu);
-        odd[2 * x + 1] = std::uint8_t(v >> 24);
-      }
-      return 2 * w;
-    }
+    default:
+      bytes = static_cast<const std::uint8_t*>(c.plane) + 4 * row;
+      n = 4 * w;
+      break;
   }
+  if (kWordPath) {  // the plane's memory is the file's little-endian layout
+    deinterleave(bytes, n, even, odd);
+    return n / 2;
+  }
+  if (n == 2 * w) {
+    for (std::size_t x = 0; x < w; ++x) {
+      const std::uint16_t h = c.sample == Sample::half_bits ? static_cast<const std::uint16_t*>(c.plane)[row + x]
+                                                             : halves[x];
+      even[x] = std::uint8_t(h & 0xffu);
+      odd[x] = std::uint8_t(h >> 8);
+    }
+    return w;
+  }
+  for (std::size_t x = 0; x < w; ++x) {
+    std::uint32_t v;
+    std::memcpy(&v, bytes + 4 * x, 4);
+    even[2 * x] = std::uint8_t(v & 0xffu);
+    odd[2 * x] = std::uint8_t((v >> 8) & 0xffu);
+    even[2 * x + 1] = std::uint8_t((v >> 16) & 0xffu);
+    odd[2 * x + 1] = std::uint8_t(v >> 24);
+  }
+  return 2 * w;
 }
 
 // Lines [y0, y1) packed as the file stores them, little-endian, bytes at even offsets to `even`
 // and at odd offsets to `odd` (every sample is 2 or 4 bytes, so each starts at an even offset).
-void pack_split(const PartSource& part, int y0, int y1, std::uint8_t* even, std::uint8_t* odd) {
+void pack_split(const PartSource& part, int y0, int y1, std::uint8_t* even, std::uint8_t* odd,
+                std::vector<std::uint16_t>& halves) {
   const std::size_t w = std::size_t(part.width);
   for (int y = y0; y < y1; ++y)
     for (const auto& c : part.channels) {
-      const std::size_t k = split_line(c, std::size_t(y) * w, w, even, odd);
+      const std::size_t k = split_line(c, std::size_t(y) * w, w, even, odd, halves);
       even += k;
       odd += k;
     }
 }
 
-// The spec's predictor: p[0] = t[0], p[i] = t[i] - t[i-1] + 128 (mod 256).
+// The spec's predictor: p[0] = t[0], p[i] = t[i] - t[i-1] + 128 (mod 256). Words: a byte-wise
+// subtraction without borrows between bytes (Hacker's Delight 2-18), then + 128 = flip each top bit.
 void predict(const std::uint8_t* __restrict t, std::uint8_t* __restrict p, std::size_t n) {
   if (n == 0) return;
   p[0] = t[0];
-  for (std::size_t i = 1; i < n; ++i) p[i] = std::uint8_t(t[i] - t[i - 1] + 128u);
+  std::size_t i = 1;
+  if (kWordPath) {
+    constexpr std::uint64_t H = 0x8080808080808080ull;
+    for (; i + 8 <= n; i += 8) {
+      const std::uint64_t a = load64(t + i), b = load64(t + i - 1);
+      const std::uint64_t d = ((a | H) - (b & ~H)) ^ ((a ^ ~b) & H);
+      const std::uint64_t v = d ^ H;
+      std::memcpy(p + i, &v, 8);
+    }
+  }
+  for (; i < n; ++i) p[i] = std::uint8_t(t[i] - t[i - 1] + 128u);
 }
 
 struct Compressor {
@@ -111,22 +176,42 @@ struct Scratch {
   explicit Scratch(int level) : compressor(level) {}
   Compressor compressor;
   std::vector<std::uint8_t> split, predicted, out;
+  std::vector<std::uint16_t> halves;  // one line of half_from_float samples
 };
 
-std::vector<std::uint8_t> compress_chunk(Scratch& s, const PartSource& part, int lines_per_chunk, int chunk) {
+// CPU time of the calling thread, ms: what a stage costs even on a loaded machine.
+double thread_cpu_ms() {
+  timespec t{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return double(t.tv_sec) * 1e3 + double(t.tv_nsec) * 1e-6;
+}
+
+std::vector<std::uint8_t> compress_chunk(Scratch& s, const PartSource& part, int lines_per_chunk, int chunk,
+                                         ZipProfile* profile) {
+  const double t0 = profile ? thread_cpu_ms() : 0;
   const int y0 = chunk * lines_per_chunk, y1 = std::min(part.height, y0 + lines_per_chunk);
   const std::size_t n = line_bytes(part) * std::size_t(y1 - y0);  // always even
   s.split.resize(n);
   s.predicted.resize(n);
   s.out.resize(n);
-  pack_split(part, y0, y1, s.split.data(), s.split.data() + n / 2);
+  pack_split(part, y0, y1, s.split.data(), s.split.data() + n / 2, s.halves);
   predict(s.split.data(), s.predicted.data(), n);
   const std::uint8_t* p = s.predicted.data();
+  const double t1 = profile ? thread_cpu_ms() : 0;
   // Room for n - 1 bytes only: a stream that does not come out smaller than the data is not used
   // (libdeflate returns 0), and the chunk holds the packed bytes, which readers take as uncompressed.
   const std::size_t z = n > 1 ? libdeflate_zlib_compress(s.compressor.c, p, n, s.out.data(), n - 1) : 0;
-  if (z == 0) return pack_chunk(part, lines_per_chunk, chunk);
-  return std::vector<std::uint8_t>(s.out.begin(), s.out.begin() + std::ptrdiff_t(z));
+  const double t2 = profile ? thread_cpu_ms() : 0;
+  std::vector<std::uint8_t> chunk_bytes = z == 0 ? pack_chunk(part, lines_per_chunk, chunk)
+                                                 : std::vector<std::uint8_t>(s.out.begin(), s.out.begin() + std::ptrdiff_t(z));
+  if (profile) {
+    const double t3 = thread_cpu_ms();
+    profile->prepare_ms += t1 - t0;
+    profile->deflate_ms += t2 - t1;
+    profile->copy_ms += t3 - t2;
+    ++profile->chunks;
+  }
+  return chunk_bytes;
 }
 
 }  // namespace
@@ -157,7 +242,8 @@ std::vector<std::uint8_t> pack_chunk(const PartSource& part, int lines_per_chunk
 }
 
 std::vector<std::vector<std::vector<std::uint8_t>>> compress_parts(const std::vector<PartSource>& parts,
-                                                                  int lines_per_chunk, int level, int threads) {
+                                                                  int lines_per_chunk, int level, int threads,
+                                                                  ZipProfile* profile) {
   if (lines_per_chunk != kZipLines && lines_per_chunk != kZipsLines)
     throw std::invalid_argument("EXR: ZIP chunks hold 16 lines and ZIPS chunks 1");
   if (level < 1 || level > 12) throw std::invalid_argument("EXR: zip level must be 1..12");
@@ -171,11 +257,19 @@ std::vector<std::vector<std::vector<std::uint8_t>>> compress_parts(const std::ve
   std::exception_ptr failure;
   std::mutex failure_mutex;
   auto work = [&] {
+    ZipProfile mine;
     try {
       Scratch scratch(level);
       for (std::size_t i; (i = next.fetch_add(1)) < items.size();) {
         const auto [p, c] = items[i];
-        out[p][std::size_t(c)] = compress_chunk(scratch, parts[p], lines_per_chunk, c);
+        out[p][std::size_t(c)] = compress_chunk(scratch, parts[p], lines_per_chunk, c, profile ? &mine : nullptr);
+      }
+      if (profile) {
+        std::lock_guard<std::mutex> lock(failure_mutex);
+        profile->prepare_ms += mine.prepare_ms;
+        profile->deflate_ms += mine.deflate_ms;
+        profile->copy_ms += mine.copy_ms;
+        profile->chunks += mine.chunks;
       }
     } catch (...) {
       std::lock_guard<std::mutex> lock(failure_mutex);

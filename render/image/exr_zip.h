@@ -33,11 +33,21 @@ constexpr int kZipsLines = 1;
 // The bytes of chunk `chunk` as stored uncompressed: per line, per channel, `width` little-endian samples.
 std::vector<std::uint8_t> pack_chunk(const PartSource& part, int lines_per_chunk, int chunk);
 
+// Where compress_parts spends its time: CPU ms of the threads, summed over every chunk (bench/exr_bench.cpp).
+struct ZipProfile {
+  double prepare_ms = 0;  // packing, half rounding, the byte split and the predictor
+  double deflate_ms = 0;  // libdeflate_zlib_compress
+  double copy_ms = 0;     // the stream (or the packed bytes) copied into the chunk's own vector
+  int chunks = 0;
+};
+
 // Every chunk of every part, compressed at libdeflate `level` (1..12) on `threads` threads
 // (>= 1); result[p][c] is chunk c of part p as it goes into the file: the zlib stream, or the packed
 // bytes themselves where compressing would not make them smaller (what OpenEXR's readers expect).
+// `profile`, when given, receives the stage times (a few clock reads per chunk).
 std::vector<std::vector<std::vector<std::uint8_t>>> compress_parts(const std::vector<PartSource>& parts,
-                                                                  int lines_per_chunk, int level, int threads);
+                                                                  int lines_per_chunk, int level, int threads,
+                                                                  ZipProfile* profile = nullptr);
 
 int chunk_count(const PartSource& part, int lines_per_chunk);
 
