@@ -462,7 +462,7 @@ int cmd_preview(Args& a) {
   if (o.sheet_columns == 0 && o.part >= static_cast<int>(frames.size()))
     throw UsageError("--part: the file has " + std::to_string(frames.size()) + " part(s)");
   const Rgba8Image img = make_preview(frames, o);
-  const std::vector<std::uint8_t> png = encode_png(img);
+  const std::vector<std::uint8_t> png = encode_preview_png(img);
   std::ofstream out(out_path, std::ios::binary);
   out.write(reinterpret_cast<const char*>(png.data()), static_cast<std::streamsize>(png.size()));
   if (!out) throw std::runtime_error("cannot write " + out_path);

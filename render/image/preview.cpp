@@ -1,20 +1,23 @@
 // Previews a person looks at: exposure + sRGB colour over a checker, depth / normal / id views,
-// contact sheets, and PNG encoding in memory with libpng (png_set_write_fn, setjmp error path).
+// contact sheets, and PNG encoding in memory: the rows filtered here (PNG filter "sub"), one zlib
+// stream from libdeflate, the chunks and their CRCs written here (PNG spec, ISO/IEC 15948).
 #include "render/image/preview.h"
 
-#include <png.h>
+#include <libdeflate.h>
 
 #include <algorithm>
+#include <array>
 #include <cerrno>
 #include <cmath>
-#include <csetjmp>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
 #include <limits>
-#include <optional>
+#include <functional>
 #include <stdexcept>
 #include <string>
+#include <system_error>
+#include <thread>
 
 #include "render/image/half.h"
 
@@ -34,6 +37,64 @@ std::uint8_t to_byte(float v) {  // v in [0, 1] (NaN -> 0)
 }
 
 float clamp01(float v) { return v > 0.0f ? std::min(v, 1.0f) : 0.0f; }  // NaN -> 0
+
+// fn(y0, y1) over bands of [0, rows) on every core (the calling thread takes a band too); images
+// under kParallelPixels stay on one thread. fn must not throw.
+constexpr std::size_t kParallelPixels = std::size_t(1) << 16;
+template <class F>
+void parallel_rows(int rows, std::size_t pixels, const F& fn) {
+  const int threads = pixels < kParallelPixels ? 1 : std::max(1, std::min(rows, int(std::thread::hardware_concurrency())));
+  std::vector<std::thread> pool;
+  for (int t = 1; t < threads; ++t) {  // bands 1.. on helpers; if no thread can be had, this one does the rest
+    const int a = int(std::int64_t(rows) * t / threads), b = int(std::int64_t(rows) * (t + 1) / threads);
+    try {
+      pool.emplace_back([&fn, a, b] { fn(a, b); });
+    } catch (const std::system_error&) {
+      fn(a, b);
+    }
+  }
+  fn(0, int(std::int64_t(rows) / threads));
+  for (auto& th : pool) th.join();
+}
+
+std::uint32_t float_bits(float v) {
+  std::uint32_t u;
+  std::memcpy(&u, &v, 4);
+  return u;
+}
+
+// srgb_byte's tables. thresholds[b]: the bit pattern of the smallest float v in [0, 1] whose
+// to_byte(linear_to_srgb(v)) is >= b (bisection over float bit patterns: exact, the function being
+// monotonic; positive floats order as their bit patterns). start[k]: the byte at bit pattern
+// k << 16, so a lookup starts at most a step or two below its answer (kBuckets covers [0, 1)).
+constexpr std::size_t kBuckets = 0x3F80;  // 1.0f >> 16
+struct SrgbTables {
+  std::array<std::uint32_t, 256> thresholds{};
+  std::array<std::uint8_t, kBuckets> start{};
+};
+const SrgbTables& srgb_tables() {
+  static const SrgbTables t = [] {
+    SrgbTables out;
+    for (int b = 1; b < 256; ++b) {
+      std::uint32_t lo = 0, hi = 0x3F800000u;  // bit patterns of 0.0f and 1.0f
+      while (lo < hi) {
+        const std::uint32_t mid = lo + (hi - lo) / 2;
+        float v;
+        std::memcpy(&v, &mid, sizeof v);
+        if (to_byte(linear_to_srgb(v)) >= b) hi = mid;
+        else lo = mid + 1;
+      }
+      out.thresholds[std::size_t(b)] = lo;
+    }
+    int byte = 0;
+    for (std::size_t k = 0; k < kBuckets; ++k) {
+      while (byte < 255 && out.thresholds[std::size_t(byte) + 1] <= std::uint32_t(k << 16)) ++byte;
+      out.start[k] = std::uint8_t(byte);
+    }
+    return out;
+  }();
+  return t;
+}
 
 std::string channels_of(const Frame& f) {
   std::string s;
@@ -72,23 +133,31 @@ void put(Rgba8Image& img, std::size_t i, std::uint8_t r, std::uint8_t g, std::ui
   img.pixels[4 * i + 2] = b;
 }
 
-Rgba8Image color_view(const Frame& f, double exposure) {
-  Rgba8Image img = blank(f.width, f.height);
-  const std::size_t n = f.pixel_count();
+// The colour view from float planes or device-packed halves (`Plane` reads sample i of a plane),
+// on every core; per value one threshold lookup (srgb_byte) instead of a pow.
+template <class Plane>
+Rgba8Image color_view(int width, int height, const Plane& sample, double exposure) {
+  Rgba8Image img;
+  img.width = width;
+  img.height = height;
+  const std::size_t n = std::size_t(width) * std::size_t(height);
+  img.pixels.resize(4 * n);
   const float scale = float(std::exp2(exposure));
-  for (int y = 0; y < f.height; ++y)
-    for (int x = 0; x < f.width; ++x) {
-      const std::size_t i = std::size_t(y) * std::size_t(f.width) + std::size_t(x);
-      const bool light = ((x / kCheckerSize) + (y / kCheckerSize)) % 2 == 0;
-      const float behind = (1.0f - clamp01(f.rgba[3 * n + i])) * (light ? kCheckerLight : kCheckerDark);
-      std::uint8_t c[3];
-      for (int k = 0; k < 3; ++k) {
-        float v = f.rgba[std::size_t(k) * n + i] * scale;  // exposure
-        if (std::isnan(v)) v = 0.0f;
-        c[k] = to_byte(linear_to_srgb(v + behind));  // "over" with premultiplied colour, then encode
+  parallel_rows(height, n, [&](int y0, int y1) {
+    for (int y = y0; y < y1; ++y)
+      for (int x = 0; x < width; ++x) {
+        const std::size_t i = std::size_t(y) * std::size_t(width) + std::size_t(x);
+        const bool light = ((x / kCheckerSize) + (y / kCheckerSize)) % 2 == 0;
+        const float behind = (1.0f - clamp01(sample(3 * n + i))) * (light ? kCheckerLight : kCheckerDark);
+        std::uint8_t* out = &img.pixels[4 * i];
+        for (std::size_t k = 0; k < 3; ++k) {
+          float v = sample(k * n + i) * scale;  // exposure
+          if (std::isnan(v)) v = 0.0f;
+          out[k] = srgb_byte(v + behind);  // "over" with premultiplied colour, then encode
+        }
+        out[3] = 255;
       }
-      put(img, i, c[0], c[1], c[2]);
-    }
+  });
   return img;
 }
 
@@ -142,17 +211,20 @@ Rgba8Image id_view(const Frame& f) {
   return img;
 }
 
-Rgba8Image view_of(const Frame& packed, std::size_t index, const PreviewOptions& o) {
-  // Device-packed half colour is widened on a copy (only for the colour view; the others do not
-  // read it).
-  std::optional<Frame> widened;
-  const Frame& f = o.view == PreviewView::color ? float_rgba_of(packed, widened) : packed;
+Rgba8Image view_of(const Frame& f, std::size_t index, const PreviewOptions& o) {
   if (f.width <= 0 || f.height <= 0)
     throw std::invalid_argument("preview: part " + std::to_string(index) + " is empty");
   switch (o.view) {
     case PreviewView::color:
-      need(f, index, f.rgba.size(), 4, "rgba");
-      return color_view(f, o.exposure);
+      if (!f.rgba.empty() || f.rgba_half.empty()) {  // float colour (device-packed halves read as they are)
+        need(f, index, f.rgba.size(), 4, "rgba");
+        const float* c = f.rgba.data();
+        return color_view(f.width, f.height, [c](std::size_t i) { return c[i]; }, o.exposure);
+      } else {
+        need(f, index, f.rgba_half.size(), 4, "rgba");
+        const std::uint16_t* h = f.rgba_half.data();
+        return color_view(f.width, f.height, [h](std::size_t i) { return half_to_float(h[i]); }, o.exposure);
+      }
     case PreviewView::depth:
       need(f, index, f.z.size(), 1, "z");
       return depth_view(f);
@@ -168,74 +240,71 @@ Rgba8Image view_of(const Frame& packed, std::size_t index, const PreviewOptions&
 
 // ---- PNG ----
 
-struct PngState {
-  std::vector<std::uint8_t>* out = nullptr;
-  bool out_of_memory = false;
-  char error[256] = {};
-};
+constexpr int kPngLevel = 1;  // libdeflate level: the size of libpng's defaults at a seventh of the time (docs/opencl.md)
 
-void png_write_bytes(png_structp png, png_bytep data, png_size_t length) {
-  auto* state = static_cast<PngState*>(png_get_io_ptr(png));
-  try {
-    state->out->insert(state->out->end(), data, data + length);
-  } catch (const std::bad_alloc&) {
-    state->out_of_memory = true;
-  }
-  if (state->out_of_memory) png_error(png, "out of memory");
+void put_u32(std::vector<std::uint8_t>& out, std::uint32_t v) {  // PNG integers are big-endian
+  for (int s = 24; s >= 0; s -= 8) out.push_back(std::uint8_t((v >> s) & 0xffu));
 }
 
-void png_flush_bytes(png_structp) {}
-
-void png_on_error(png_structp png, png_const_charp message) {
-  auto* state = static_cast<PngState*>(png_get_error_ptr(png));
-  std::snprintf(state->error, sizeof state->error, "%s", message);
-  png_longjmp(png, 1);
+// One chunk: length, type, data, CRC-32 of type and data.
+void put_chunk(std::vector<std::uint8_t>& out, const char* type, const std::uint8_t* data, std::size_t n) {
+  put_u32(out, std::uint32_t(n));
+  const std::size_t at = out.size();
+  out.insert(out.end(), type, type + 4);
+  if (n) out.insert(out.end(), data, data + n);
+  put_u32(out, std::uint32_t(libdeflate_crc32(0, out.data() + at, 4 + n)));
 }
 
-void png_on_warning(png_structp, png_const_charp) {}
-
-// One image for png_write_all: rows of `row_bytes`, `bit_depth` 8 or 16 (16-bit samples in host order).
+// One image for encode_rows: `channels` samples of `bit_depth` 8 or 16 per pixel; row(y, dst)
+// writes row y's bytes as the PNG stores them (16-bit samples big-endian).
 struct PngRows {
-  int width = 0, height = 0, bit_depth = 8, color_type = PNG_COLOR_TYPE_RGBA;
-  const std::uint8_t* data = nullptr;
-  std::size_t row_bytes = 0;
+  int width = 0, height = 0, bit_depth = 8, channels = 4;
+  std::function<void(int, std::uint8_t*)> row;
   bool srgb = true;  // write the sRGB chunk (colour); not for data images (depth, labels)
 };
 
-// Every libpng call that may long-jump lives here; no object with a destructor is in scope.
-bool png_write_all(png_structp png, png_infop info, const PngRows& img) {
-  if (setjmp(png_jmpbuf(png))) return false;
-  png_set_IHDR(png, info, png_uint_32(img.width), png_uint_32(img.height), img.bit_depth, img.color_type,
-               PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
-  if (img.srgb) png_set_sRGB(png, info, PNG_sRGB_INTENT_PERCEPTUAL);
-  png_write_info(png, info);
-  if (img.bit_depth == 16) {
-    const std::uint16_t probe = 1;
-    std::uint8_t first;
-    std::memcpy(&first, &probe, 1);
-    if (first == 1) png_set_swap(png);  // PNG stores 16-bit samples big-endian
-  }
-  for (int y = 0; y < img.height; ++y) png_write_row(png, img.data + std::size_t(y) * img.row_bytes);
-  png_write_end(png, info);
-  return true;
-}
+std::vector<std::uint8_t> encode_rows(const PngRows& img) {
+  const std::size_t bpp = std::size_t(img.channels) * std::size_t(img.bit_depth / 8);  // filter distance
+  const std::size_t row_bytes = bpp * std::size_t(img.width), stride = row_bytes + 1;
+  // Filter "sub" on every row (each byte minus the same byte of the pixel to its left), in
+  // parallel: of the filters measured on rendered previews it gave the smallest files at level 1.
+  std::vector<std::uint8_t> filtered(stride * std::size_t(img.height));
+  parallel_rows(img.height, std::size_t(img.width) * std::size_t(img.height), [&](int y0, int y1) {
+    std::vector<std::uint8_t> raw(row_bytes);
+    for (int y = y0; y < y1; ++y) {
+      img.row(y, raw.data());
+      std::uint8_t* d = &filtered[std::size_t(y) * stride];
+      d[0] = 1;  // sub
+      for (std::size_t x = 0; x < row_bytes; ++x) d[1 + x] = std::uint8_t(raw[x] - (x >= bpp ? raw[x - bpp] : 0));
+    }
+  });
+  struct Compressor {
+    libdeflate_compressor* c = libdeflate_alloc_compressor(kPngLevel);
+    ~Compressor() { libdeflate_free_compressor(c); }
+  } z;
+  if (!z.c) throw std::bad_alloc();
+  std::vector<std::uint8_t> idat(libdeflate_zlib_compress_bound(z.c, filtered.size()));
+  idat.resize(libdeflate_zlib_compress(z.c, filtered.data(), filtered.size(), idat.data(), idat.size()));
+  if (idat.empty()) throw std::runtime_error("PNG: libdeflate could not compress the image");
 
-std::vector<std::uint8_t> encode_rows(const PngRows& rows) {
   std::vector<std::uint8_t> out;
-  PngState state;
-  state.out = &out;
-  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &state, png_on_error, png_on_warning);
-  if (!png) throw std::runtime_error("PNG: cannot create the libpng writer");
-  png_infop info = png_create_info_struct(png);
-  if (!info) {
-    png_destroy_write_struct(&png, nullptr);
-    throw std::runtime_error("PNG: cannot create the libpng info struct");
+  out.reserve(idat.size() + 128);
+  const std::uint8_t signature[8] = {0x89, 'P', 'N', 'G', 0x0d, 0x0a, 0x1a, 0x0a};
+  out.insert(out.end(), signature, signature + 8);
+  std::vector<std::uint8_t> ihdr;
+  put_u32(ihdr, std::uint32_t(img.width));
+  put_u32(ihdr, std::uint32_t(img.height));
+  const std::uint8_t colour_type = img.channels == 4 ? 6 : img.channels == 3 ? 2 : 0;  // RGBA, RGB, grey
+  ihdr.insert(ihdr.end(), {std::uint8_t(img.bit_depth), colour_type, 0, 0, 0});  // deflate, adaptive filters, no interlace
+  put_chunk(out, "IHDR", ihdr.data(), ihdr.size());
+  if (img.srgb) {
+    const std::uint8_t perceptual = 0;
+    put_chunk(out, "sRGB", &perceptual, 1);
   }
-  png_set_write_fn(png, &state, png_write_bytes, png_flush_bytes);
-  const bool ok = png_write_all(png, info, rows);
-  png_destroy_write_struct(&png, &info);
-  if (state.out_of_memory) throw std::bad_alloc();
-  if (!ok) throw std::runtime_error(std::string("PNG: encoding failed: ") + state.error);
+  constexpr std::size_t kMaxChunk = std::size_t(1) << 30;  // a chunk's length is below 2^31
+  for (std::size_t at = 0; at < idat.size(); at += kMaxChunk)
+    put_chunk(out, "IDAT", idat.data() + at, std::min(kMaxChunk, idat.size() - at));
+  put_chunk(out, "IEND", nullptr, 0);
   return out;
 }
 
@@ -256,6 +325,16 @@ float linear_to_srgb(float linear) {
   const double l = linear;
   // IEC 61966-2-1: 12.92 L for L <= 0.0031308, else 1.055 L^(1/2.4) - 0.055.
   return float(l <= 0.0031308 ? 12.92 * l : 1.055 * std::pow(l, 1.0 / 2.4) - 0.055);
+}
+
+std::uint8_t srgb_byte(float v) {
+  if (!(v > 0.0f)) return 0;  // also NaN
+  if (v >= 1.0f) return 255;
+  const SrgbTables& t = srgb_tables();
+  const std::uint32_t u = float_bits(v);
+  int b = t.start[u >> 16];
+  while (b < 255 && u >= t.thresholds[std::size_t(b) + 1]) ++b;
+  return std::uint8_t(b);
 }
 
 PreviewView preview_view_from_name(const std::string& name) {
@@ -307,16 +386,34 @@ Rgba8Image make_preview(const std::vector<Frame>& frames, const PreviewOptions& 
   return sheet;
 }
 
-std::vector<std::uint8_t> encode_png(const Rgba8Image& image, bool srgb_chunk) {
+namespace {
+
+std::vector<std::uint8_t> encode_rgba8(const Rgba8Image& image, bool srgb_chunk, bool alpha) {
   check_size(image.width, image.height, image.pixels.size(), 4);
   PngRows rows;
   rows.width = image.width;
   rows.height = image.height;
-  rows.data = image.pixels.data();
-  rows.row_bytes = std::size_t(image.width) * 4;
   rows.srgb = srgb_chunk;
+  rows.channels = alpha ? 4 : 3;
+  const std::size_t w = std::size_t(image.width);
+  const std::uint8_t* px = image.pixels.data();
+  if (alpha)
+    rows.row = [px, w](int y, std::uint8_t* dst) { std::memcpy(dst, px + std::size_t(y) * w * 4, 4 * w); };
+  else
+    rows.row = [px, w](int y, std::uint8_t* dst) {
+      const std::uint8_t* src = px + std::size_t(y) * w * 4;
+      for (std::size_t x = 0; x < w; ++x) std::memcpy(dst + 3 * x, src + 4 * x, 3);
+    };
   return encode_rows(rows);
 }
+
+}  // namespace
+
+std::vector<std::uint8_t> encode_png(const Rgba8Image& image, bool srgb_chunk) {
+  return encode_rgba8(image, srgb_chunk, true);
+}
+
+std::vector<std::uint8_t> encode_preview_png(const Rgba8Image& image) { return encode_rgba8(image, true, false); }
 
 std::vector<std::uint8_t> encode_png_gray16(int width, int height, const std::vector<std::uint16_t>& pixels) {
   check_size(width, height, pixels.size(), 1);
@@ -324,10 +421,17 @@ std::vector<std::uint8_t> encode_png_gray16(int width, int height, const std::ve
   rows.width = width;
   rows.height = height;
   rows.bit_depth = 16;
-  rows.color_type = PNG_COLOR_TYPE_GRAY;
-  rows.data = reinterpret_cast<const std::uint8_t*>(pixels.data());
-  rows.row_bytes = std::size_t(width) * 2;
+  rows.channels = 1;
   rows.srgb = false;
+  const std::size_t w = std::size_t(width);
+  const std::uint16_t* px = pixels.data();
+  rows.row = [px, w](int y, std::uint8_t* dst) {
+    for (std::size_t x = 0; x < w; ++x) {
+      const std::uint16_t v = px[std::size_t(y) * w + x];
+      dst[2 * x] = std::uint8_t(v >> 8);
+      dst[2 * x + 1] = std::uint8_t(v & 0xffu);
+    }
+  };
   return encode_rows(rows);
 }
 

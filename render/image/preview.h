@@ -1,5 +1,5 @@
 // Tone-mapped previews a person looks at: sRGB PNGs of colour (2^EV, clamped), depth views and
-// contact sheets of a batch. libpng is included here and by image_decode.cpp (texture decoding) only.
+// contact sheets of a batch; PNG written by clshade with libdeflate (libpng decodes, image_decode.cpp).
 #pragma once
 #include <cstdint>
 #include <string>
@@ -35,13 +35,20 @@ struct Rgba8Image {
 Rgba8Image make_preview(const std::vector<Frame>& frames, const PreviewOptions& options);
 constexpr int kSheetGap = 4;
 
-// PNG (8-bit RGBA, with the sRGB chunk unless srgb_chunk is false) in memory via libpng;
-// write_png_file writes it to a path.
+// PNG (8-bit RGBA, with the sRGB chunk unless srgb_chunk is false) in memory: rows filtered
+// "sub", one zlib stream from libdeflate (level kPngLevel in preview.cpp).
 std::vector<std::uint8_t> encode_png(const Rgba8Image& image, bool srgb_chunk = true);
+// A preview (make_preview's images are opaque) as an 8-bit RGB PNG with the sRGB chunk: A is not
+// stored (readers give 255), a quarter fewer bytes to filter and compress.
+// write_png_file writes encode_png(image) to a path.
+std::vector<std::uint8_t> encode_preview_png(const Rgba8Image& image);
 // 16-bit greyscale PNG (no colour chunk): data images such as depth in millimetres.
 std::vector<std::uint8_t> encode_png_gray16(int width, int height, const std::vector<std::uint16_t>& pixels);
 void write_png_file(const std::string& path, const Rgba8Image& image);
 float linear_to_srgb(float linear);  // IEC 61966-2-1, input clamped to [0, 1]
+// The byte of a linear value: round(255 * linear_to_srgb(v)), bit for bit, from a threshold table
+// (no pow per value); NaN and v <= 0 give 0, v >= 1 gives 255.
+std::uint8_t srgb_byte(float linear);
 
 // "color", "depth", "normal", "id" -> the view; throws std::invalid_argument for other names.
 PreviewView preview_view_from_name(const std::string& name);

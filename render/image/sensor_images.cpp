@@ -21,38 +21,6 @@ std::uint8_t to_byte(float v) {  // v in [0, 1] (NaN -> 0), rounded to nearest
   return std::uint8_t(std::lround(v * 255.0f));
 }
 
-// sRGB bytes without a pow per value: thresholds[b] is the smallest float v in [0, 1] whose
-// to_byte(linear_to_srgb(v)) is >= b (found by bisection over float bit patterns, which is exact
-// because that function is monotonic), so the byte of v is the count of thresholds <= v.
-const std::array<float, 256>& srgb_thresholds() {
-  static const std::array<float, 256> t = [] {
-    std::array<float, 256> out{};
-    for (int b = 1; b < 256; ++b) {
-      std::uint32_t lo = 0, hi = 0x3F800000u;  // bit patterns of 0.0f and 1.0f
-      while (lo < hi) {
-        const std::uint32_t mid = lo + (hi - lo) / 2;
-        float v;
-        std::memcpy(&v, &mid, sizeof v);
-        if (to_byte(linear_to_srgb(v)) >= b) hi = mid;
-        else lo = mid + 1;
-      }
-      std::memcpy(&out[static_cast<std::size_t>(b)], &lo, sizeof lo);
-    }
-    return out;
-  }();
-  return t;
-}
-
-}  // namespace
-
-std::uint8_t srgb_byte(float v) {
-  if (!(v > 0.0f)) return 0;  // also NaN
-  const auto& t = srgb_thresholds();
-  return static_cast<std::uint8_t>(std::upper_bound(t.begin() + 1, t.end(), v) - (t.begin() + 1));
-}
-
-namespace {
-
 void need_z(const Frame& f) {
   if (f.z.size() != f.pixel_count()) throw std::invalid_argument("depth image: the frame has no z channel");
 }

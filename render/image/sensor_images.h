@@ -16,9 +16,7 @@ namespace clshade {
 // A is round(255 * clamp(A)). Needs the rgba channel (float or device-packed half).
 Rgba8Image color_image(const Frame& frame, double exposure = 0, bool srgb = true);
 
-// The byte of a linear value: to_byte(linear_to_srgb(v)) (round to nearest), bit for bit, from a
-// 255-entry threshold table (a binary search) instead of a pow per value.
-std::uint8_t srgb_byte(float linear);
+// srgb_byte (the byte of a linear value, bit for bit as linear_to_srgb + rounding) is in preview.h.
 
 // Depth in metres from the Z channel (eye depth along the optical axis): a pixel nearer than
 // min_depth is 0 (too close), one farther than max_depth or with no surface is +inf (too far).

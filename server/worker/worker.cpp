@@ -418,7 +418,7 @@ Out<proto::SceneCheckReply> op_scene_check(Worker& w, const proto::SceneCheckReq
 }
 
 std::string encode_image(const std::vector<Frame>& frames, const Outputs& outputs, bool batch, proto::ImageEncoding e) {
-  if (e == proto::ImageEncoding::png) return to_string(encode_png(make_preview(frames, preview_options(frames.size()))));
+  if (e == proto::ImageEncoding::png) return to_string(encode_preview_png(make_preview(frames, preview_options(frames.size()))));
   return to_string(encode_exr(frames, outputs, batch));
 }
 
@@ -627,7 +627,7 @@ Out<proto::AssembleReply> op_assemble(Worker&, const proto::AssembleRequest& req
 
 Out<proto::PreviewReply> op_preview(Worker&, const proto::PreviewRequest& req, const std::string&) {
   const auto frames = read_own_exr(req.file);
-  return {{}, to_string(encode_png(make_preview(frames, preview_options(frames.size()))))};
+  return {{}, to_string(encode_preview_png(make_preview(frames, preview_options(frames.size()))))};
 }
 
 std::vector<Frame> decode_untrusted(const std::vector<std::uint8_t>& bytes, const Limits& limits) {
@@ -814,7 +814,7 @@ Out<proto::RenderReply> op_shade(Worker& w, const proto::ShadeRequest& req, cons
   const auto t2 = std::chrono::steady_clock::now();
   const Outputs& outputs = rr.rigs[0].scene.outputs;
   Out<proto::RenderReply> out;
-  if (req.accept == proto::ImageEncoding::png) out.payload = to_string(encode_png(make_preview(shaded, PreviewOptions{})));
+  if (req.accept == proto::ImageEncoding::png) out.payload = to_string(encode_preview_png(make_preview(shaded, PreviewOptions{})));
   else out.payload = to_string(encode_exr(shaded, outputs, rr.batch));
   const auto t3 = std::chrono::steady_clock::now();
   auto& r = out.reply;

@@ -2,11 +2,15 @@
 // contact sheet layout, and PNG output decoded again with libpng's simplified API.
 #include "render/image/preview.h"
 
+#include "render/image/half.h"
+
 #include <gtest/gtest.h>
 
 #include <png.h>
 
+#include <algorithm>
 #include <cmath>
+#include <utility>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -65,6 +69,49 @@ TEST(Srgb, KnownValues) {
   for (float l = 0; l <= 1.0f; l += 1.0f / 512) {
     EXPECT_GT(linear_to_srgb(l), prev);
     prev = linear_to_srgb(l);
+  }
+}
+
+// The colour view against the formula it replaced (linear_to_srgb and a rounding per value), bit for
+// bit: every half value as device-packed colour (a 256x256 frame, big enough for the parallel
+// path), alpha varying so the checker term is exercised, at two exposures; and the float path.
+TEST(Preview, ColourViewEqualsTheFormulaForEveryHalf) {
+  Frame f;
+  f.width = f.height = 256;
+  const std::size_t n = f.pixel_count();
+  f.rgba_half.resize(4 * n);
+  for (std::size_t i = 0; i < n; ++i) {
+    f.rgba_half[i] = std::uint16_t(i);                      // R: every half, NaN and inf included
+    f.rgba_half[n + i] = std::uint16_t((i * 7919u) & 0xffffu);  // G, B: other orders
+    f.rgba_half[2 * n + i] = std::uint16_t(0xffffu - i);
+    f.rgba_half[3 * n + i] = float_to_half(float(i % 17) / 16.0f);  // A in [0, 1]
+  }
+  Frame wide = f;
+  widen_halves(wide);
+  for (const double ev : {0.0, -1.5}) {
+    PreviewOptions o;
+    o.exposure = ev;
+    const Rgba8Image from_half = make_preview({f}, o), from_float = make_preview({wide}, o);
+    const float scale = float(std::exp2(ev));
+    std::size_t checked = 0;
+    for (int y = 0; y < f.height; ++y)
+      for (int x = 0; x < f.width; ++x) {
+        const std::size_t i = std::size_t(y) * std::size_t(f.width) + std::size_t(x);
+        const bool light = ((x / 8) + (y / 8)) % 2 == 0;
+        const float a = wide.rgba[3 * n + i];
+        const float behind = (1.0f - (a > 0.0f ? std::min(a, 1.0f) : 0.0f)) * (light ? 0.30f : 0.15f);
+        for (std::size_t k = 0; k < 3; ++k) {
+          float v = wide.rgba[k * n + i] * scale;
+          if (std::isnan(v)) v = 0.0f;
+          const float s = linear_to_srgb(v + behind);
+          const int want = !(s > 0.0f) ? 0 : s >= 1.0f ? 255 : int(std::lround(s * 255.0f));
+          ASSERT_EQ(int(from_half.pixels[4 * i + k]), want) << "half " << wide.rgba[k * n + i] << " at " << x << "," << y;
+          ASSERT_EQ(int(from_float.pixels[4 * i + k]), want) << "float " << wide.rgba[k * n + i];
+          ++checked;
+        }
+        ASSERT_EQ(from_half.pixels[4 * i + 3], 255);
+      }
+    EXPECT_EQ(checked, 3 * n);
   }
 }
 
@@ -197,6 +244,32 @@ TEST(Png, SignatureAndRoundTrip) {
   Rgba8Image alpha = img;
   for (std::size_t i = 3; i < alpha.pixels.size(); i += 4) alpha.pixels[i] = std::uint8_t(i % 251);
   EXPECT_EQ(decode_png(encode_png(alpha)).pixels, alpha.pixels);
+  // IHDR's colour type (byte 25): RGBA from encode_png, RGB from encode_preview_png, which
+  // decodes to the same opaque pixels.
+  EXPECT_EQ(png[25], 6);
+  const std::vector<std::uint8_t> rgb = encode_preview_png(img);
+  EXPECT_EQ(rgb[25], 2);
+  EXPECT_EQ(decode_png(rgb).pixels, img.pixels);
+}
+
+// A preview large enough to be filtered on several threads, with noise (no filter hides a bad row)
+// and a 1-pixel-wide image (the filter's left edge everywhere): decoded by libpng, bit for bit.
+TEST(Png, LargeAndNarrowImagesRoundTrip) {
+  for (const auto& [w, h] : {std::pair<int, int>{301, 263}, std::pair<int, int>{1, 70000}}) {
+    Rgba8Image img;
+    img.width = w;
+    img.height = h;
+    img.pixels.resize(std::size_t(w) * std::size_t(h) * 4);
+    std::uint32_t r = 12345;
+    for (std::size_t i = 0; i < img.pixels.size(); ++i) {
+      r = r * 1664525u + 1013904223u;
+      img.pixels[i] = (i / 4) % 3 == 0 ? std::uint8_t(r >> 24) : std::uint8_t(i / 97);  // noise and ramps
+    }
+    EXPECT_EQ(decode_png(encode_png(img)).pixels, img.pixels) << w << "x" << h;
+    Rgba8Image opaque = img;
+    for (std::size_t i = 3; i < opaque.pixels.size(); i += 4) opaque.pixels[i] = 255;
+    EXPECT_EQ(decode_png(encode_preview_png(opaque)).pixels, opaque.pixels) << w << "x" << h;
+  }
 }
 
 TEST(Png, BadImagesAndFile) {
