@@ -41,6 +41,13 @@ podman_check
 IMAGE=localhost/clshade:ci-prebuilt
 pm image exists "$IMAGE" || die "$IMAGE missing: the container stage builds it (CLSHADE_DEPLOY_STAGES=\"container fleet\")"
 pm image exists localhost/debian:bookworm-slim || die "no base image: the container stage imports it"
+# The image must hold this build's server (the container stage copies it stripped of debug info).
+BUILD=$(cd "${1:?usage: fleet.sh BUILD_DIR}" && pwd)
+cp "$BUILD/server/clshade-server" "$WORK/server.bin"
+strip --strip-debug "$WORK/server.bin" 2>/dev/null || true
+want=$(sha256sum "$WORK/server.bin" | cut -d' ' -f1)
+have=$(pm run --rm --network none --entrypoint sha256sum "$IMAGE" /usr/local/bin/clshade-server 2>/dev/null | cut -d' ' -f1)
+[ "$have" = "$want" ] || die "$IMAGE holds another build's clshade-server: run the container stage first"
 # The two images compose.yaml and redis.yaml take from a registry, built from Debian packages (their
 # layers are cached in the same storage, so a second run takes a second or two).
 for target in redis lb; do
@@ -86,9 +93,15 @@ run_compose() {
   local reps=() i=1
   for p in ${sp//,/ }; do reps+=(--replica "server-$i=http://127.0.0.1:$p"); i=$((i + 1)); done
   set -- ${sp//,/ }
-  /usr/bin/python3 "$HERE/fleet_job.py" "${reps[@]}" --submit "https://127.0.0.1:$tlsp" --cacert "$WORK/tls/ca.crt" \
-    --poll "http://127.0.0.1:$2" --fetch "http://127.0.0.1:$3" --also-fetch "https://127.0.0.1:$tlsp" \
-    --key-file "$WORK/api-key.txt" || die "compose: the job across the replicas failed"
+  local job=(/usr/bin/python3 "$HERE/fleet_job.py" "${reps[@]}" --key-file "$WORK/api-key.txt" --cacert "$WORK/tls/ca.crt")
+  "${job[@]}" --submit "https://127.0.0.1:$tlsp" --poll "http://127.0.0.1:$2" --fetch "http://127.0.0.1:$3" \
+    --also-fetch "https://127.0.0.1:$tlsp" --job-file "$WORK/job.id" || die "compose: the job across the replicas failed"
+  # Redis restarted: its AOF on the named volume keeps the job; a second job goes through nginx too.
+  t0=$(date +%s%N)
+  timeout 60 "${PM[@]}" restart -t 10 "${PROJECT}_redis_1" > /dev/null 9>&- || die "compose: podman restart of redis failed"
+  "${job[@]}" --recheck "$WORK/job.id" --submit "https://127.0.0.1:$tlsp" --poll "http://127.0.0.1:$3" \
+    --fetch "http://127.0.0.1:$1" || die "compose: after a Redis restart"
+  log "compose: Redis restarted on its volume: the first job still done on every replica, a second one done ($(( ($(date +%s%N) - t0) / 1000000 )) ms)"
   # The compose file's health checks, run by hand (podman schedules them through systemd, absent here).
   for c in $(pm ps --format '{{.Names}}'); do
     timeout 30 "${PM[@]}" healthcheck run "$c" > "$WORK/health.log" 2>&1 \
@@ -115,8 +128,16 @@ run_kube() {
   local reps=() i=0
   for p in ${sp//,/ }; do reps+=(--replica "clshade-server-$i=http://127.0.0.1:$p"); i=$((i + 1)); done
   set -- ${sp//,/ }
-  /usr/bin/python3 "$HERE/fleet_job.py" "${reps[@]}" --submit "http://127.0.0.1:$1" --poll "http://127.0.0.1:$2" \
-    --fetch "http://127.0.0.1:$3" --key-file "$WORK/api-key.txt" || die "kube: the job across the pods failed"
+  local job=(/usr/bin/python3 "$HERE/fleet_job.py" "${reps[@]}" --key-file "$WORK/api-key.txt")
+  "${job[@]}" --submit "http://127.0.0.1:$1" --poll "http://127.0.0.1:$2" --fetch "http://127.0.0.1:$3" \
+    --job-file "$WORK/job.id" || die "kube: the job across the pods failed"
+  # The StatefulSet's point: Redis restarted keeps every job (AOF on its claim; the root file system
+  # is read-only, so nothing else can keep it). The replicas reconnect; a second job runs as well.
+  t0=$(date +%s%N)
+  timeout 60 "${PM[@]}" pod restart clshade-redis-0 > /dev/null 9>&- || die "kube: podman pod restart of Redis failed"
+  "${job[@]}" --recheck "$WORK/job.id" --submit "http://127.0.0.1:$2" --poll "http://127.0.0.1:$3" \
+    --fetch "http://127.0.0.1:$1" || die "kube: after a Redis restart"
+  log "kube: Redis restarted on its claim: the first job still done on every pod, a second one done ($(( ($(date +%s%N) - t0) / 1000000 )) ms)"
   # Liveness probes become podman health checks; run each once by hand.
   for c in $(pm ps --format '{{.Names}}' --filter label=app.kubernetes.io/name=clshade); do
     if [ "$(pm inspect --format '{{if .Config.Healthcheck}}yes{{end}}' "$c")" = yes ]; then

@@ -3,7 +3,8 @@
 kube play): every replica ready, the job submitted through one URL, polled through another, its
 result fetched through a third (and through --also-fetch, byte for byte the same), every replica's
 clshade_frames_rendered_total grown, the job's per-replica counts naming exactly those replicas,
-and the result a multi-part EXR with one part per frame, each WIDTHxHEIGHT. Standard library only.
+and the result a multi-part EXR with one part per frame, each WIDTHxHEIGHT; with --recheck, first an
+earlier job is still done on every replica (after a Redis restart). Standard library only.
 Exit 0 when every check passed; otherwise the first failure on stderr and exit 1."""
 import argparse
 import json
@@ -125,6 +126,10 @@ def main():
     ap.add_argument("--frames", type=int, default=24)
     ap.add_argument("--side", type=int, default=32)
     ap.add_argument("--ready-s", type=float, default=120)
+    ap.add_argument("--job-file", help="write the job's id here")
+    ap.add_argument("--recheck", metavar="JOB_FILE",
+                    help="first: the job named in JOB_FILE is still done, with every frame, on every replica "
+                         "(after Redis was restarted on its volume); the new job need not reach every replica")
     args = ap.parse_args()
     replicas = dict(r.split("=", 1) for r in args.replica)
     client = Client(open(args.key_file, encoding="utf-8").read().strip(), args.cacert)
@@ -133,6 +138,18 @@ def main():
         for url in list(replicas.values()) + [args.submit]:
             wait_ready(client, url, args.ready_s)
         print(f"fleet_job: {len(replicas)} replicas and {args.submit} ready after {time.monotonic() - t0:.1f} s")
+        if args.recheck:
+            old = open(args.recheck, encoding="utf-8").read().strip()
+            for n, u in replicas.items():  # 503 while a replica has not yet reconnected to Redis
+                end = time.monotonic() + 30
+                while True:
+                    status, j = client.json(f"{u}/v1/jobs/{old}")
+                    if status != 503 or time.monotonic() > end:
+                        break
+                    time.sleep(0.2)
+                check(status == 200 and j["state"] == "done" and j["frames_done"] == args.frames,
+                      f"after the Redis restart, job {old} through {n}: {status} {j!r:.300}")
+            print(f"fleet_job: job {old} still done with {args.frames} frames on every replica")
         before = {n: frames_rendered(client, u) for n, u in replicas.items()}
         t0 = time.monotonic()
         for _ in range(60):  # a 503 "busy" (the scene check waits for a worker) is retried
@@ -143,6 +160,9 @@ def main():
             break
         check(status == 202, f"POST {args.submit}/v1/jobs: {status} {reply[:300]!r}")
         job = json.loads(reply)["id"]
+        if args.job_file:
+            with open(args.job_file, "w", encoding="utf-8") as f:
+                f.write(job + "\n")
         end, j = time.monotonic() + 180, None
         while time.monotonic() < end:
             status, j = client.json(f"{args.poll}/v1/jobs/{job}")
@@ -158,9 +178,15 @@ def main():
         print(f"fleet_job: job {job}, {args.frames} frames of {args.side}x{args.side} in {elapsed:.2f} s; "
               f"per replica (the job's counts) {per}; clshade_frames_rendered_total grew {grown}")
         check(sum(per.values()) == args.frames, f"per-replica counts {per} do not sum to {args.frames}")
-        check(set(per) == set(replicas), f"the job ran on {sorted(per)}, want every one of {sorted(replicas)}")
-        for n in replicas:
-            check(grown[n] >= 1, f"replica {n} rendered none of the frames ({grown})")
+        if args.recheck:
+            # Right after a Redis restart a runner may still be in its reconnect backoff (up to a few
+            # seconds) while /readyz has not yet seen the outage: the job need not reach every replica.
+            check(set(per) <= set(replicas), f"the job ran on {sorted(per)}, not only on {sorted(replicas)}")
+        else:
+            check(set(per) == set(replicas), f"the job ran on {sorted(per)}, want every one of {sorted(replicas)}")
+            for n in replicas:
+                check(grown[n] >= 1, f"replica {n} rendered none of the frames ({grown})")
+        check(all(grown[n] >= per.get(n, 0) for n in replicas), f"counts {per} above the metrics' growth {grown}")
         status, _, result = client.call("GET", f"{args.fetch}/v1/jobs/{job}/result", timeout=60)
         check(status == 200, f"GET {args.fetch}/v1/jobs/{job}/result: {status} {result[:300]!r}")
         parts = exr_parts(result)
