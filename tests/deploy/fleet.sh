@@ -67,13 +67,13 @@ printf '[{"tenant": "ci", "key": "sha256:%s", "role": "admin"}]\n' "$(printf %s 
   > "$WORK/keys/api-keys.json"
 chmod 0644 "$WORK/keys/api-keys.json"
 make_tls "$WORK/tls"
-ports() { local i; for ((i = 0; i < $1; i++)); do free_port; done | paste -sd,; }
 
 # ---- compose: podman-compose up -d, the job through nginx (HTTPS), polled and fetched directly.
 run_compose() {
-  local dir=$WORK/compose t0 sp rp lbp tlsp c
+  local dir=$WORK/compose t0 s1 s2 s3 sp rp lbp tlsp c
   mkdir -p "$dir/tls"
-  sp=$(ports 3); rp=$(free_port); lbp=$(free_port); tlsp=$(free_port)
+  read -r s1 s2 s3 rp lbp tlsp <<< "$(free_ports 6)"
+  sp=$s1,$s2,$s3
   /usr/bin/python3 "$HERE/podman_play.py" compose "$ROOT/docker" "$dir" --ports "$sp" --redis-port "$rp" \
     --lb-port "$lbp" --images "$IMAGE,localhost/clshade-ci/redis:bookworm,localhost/clshade-ci/lb:bookworm"
   local up=()
@@ -116,8 +116,9 @@ run_compose() {
 
 # ---- kube: podman kube play, the job submitted to one pod, polled and fetched through the others.
 run_kube() {
-  local file=$WORK/kube.yaml t0 sp rp c n=0
-  sp=$(ports 3); rp=$(free_port)
+  local file=$WORK/kube.yaml t0 s1 s2 s3 sp rp c n=0
+  read -r s1 s2 s3 rp <<< "$(free_ports 4)"
+  sp=$s1,$s2,$s3
   /usr/bin/python3 "$HERE/podman_play.py" kube "$ROOT/docker" "$file" --ports "$sp" --redis-port "$rp" \
     --images "$IMAGE,localhost/clshade-ci/redis:bookworm" --keys-dir "$WORK/keys"
   t0=$(date +%s%N)

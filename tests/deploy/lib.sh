@@ -10,6 +10,14 @@ free_port() {
   /usr/bin/python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'
 }
 
+# free_ports N: N distinct TCP ports free on 127.0.0.1 now, space-separated (all held while picked).
+free_ports() {
+  /usr/bin/python3 -c 'import socket, sys
+socks = [socket.socket() for _ in range(int(sys.argv[1]))]
+for s in socks: s.bind(("127.0.0.1", 0))
+print(" ".join(str(s.getsockname()[1]) for s in socks))' "$1"
+}
+
 # wait_http URL SECONDS [STATUS]: polls until URL answers STATUS (default 200) or the time is up.
 # An https:// URL is verified against $CACERT when that is set.
 wait_http() {
