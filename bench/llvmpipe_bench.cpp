@@ -906,6 +906,12 @@ int run(int argc, char** argv) {
   for (const BenchScene& spec : scenes)
     for (int samples : opt.samples)
       for (int texture : textures) {
+    GLint max_samples = 0;
+    glGetIntegerv(GL_MAX_SAMPLES, &max_samples);
+    if (samples > 1 && samples > max_samples) {
+      std::printf("  %-11s MSAA %dx skipped: GL_MAX_SAMPLES is %d\n", spec.name.c_str(), samples, max_samples);
+      continue;
+    }
     const auto t0 = Clock::now();
     SceneBench bench(spec, opt, texture, samples);
     const double setup_ms = ms_since(t0, Clock::now());
