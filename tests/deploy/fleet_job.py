@@ -8,13 +8,17 @@ earlier job is still done on every replica (after a Redis restart). Standard lib
 Exit 0 when every check passed; otherwise the first failure on stderr and exit 1."""
 import argparse
 import json
-import math
+import os
 import ssl
 import struct
 import sys
 import time
 import urllib.error
 import urllib.request
+
+# The cluster test's scene (a box on a slab, one camera per frame around it), as bench/cluster_bench.py uses it.
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "cluster"))
+from cluster_test import scene  # noqa: E402
 
 
 class Failure(Exception):
@@ -69,28 +73,6 @@ def frames_rendered(client, url):
         if line.startswith("clshade_frames_rendered_total"):
             total += float(line.rsplit(None, 1)[1])
     return total
-
-
-def scene(frames, side):
-    """A box on a slab seen from FRAMES cameras around it (the cluster test's scene, smaller)."""
-    def box(sx, sy, sz):
-        p = [[x * sx, y * sy, z * sz] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)]
-        idx = []
-        for a, b, c, d in [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]:
-            idx += [a, b, c, a, c, d]
-        return {"positions": [v for q in p for v in q], "indices": idx}
-    cams = [{"eye": [4 * math.sin(2 * math.pi * i / frames), 2, 4 * math.cos(2 * math.pi * i / frames)],
-             "target": [0, 0.2, 0], "projection": "perspective", "fovy": 45, "near": 0.1, "far": 50}
-            for i in range(frames)]
-    return json.dumps({
-        "width": side, "height": side, "ambient": [0.1, 0.1, 0.1], "background": [0.05, 0.05, 0.05, 1],
-        "shading": "phong", "cameras": cams,
-        "lights": [{"type": "point", "position": [2, 4, 3], "intensity": 1.2, "attenuation": [1, 0, 0.01]}],
-        "materials": {"gold": {"kd": [0.8, 0.6, 0.2], "ks": [0.9, 0.8, 0.5], "shininess": 64},
-                      "blue": {"kd": [0.15, 0.3, 0.8]}},
-        "objects": [{"mesh": box(0.8, 0.8, 0.8), "material": "gold", "translation": [-0.5, 0.4, 0]},
-                    {"mesh": box(1.5, 0.1, 1.5), "material": "blue", "translation": [0.3, 0, 0.2]}],
-        "outputs": {"channels": ["rgba", "z"], "pixel_type": "half"}}).encode()
 
 
 def exr_parts(data):
@@ -153,7 +135,8 @@ def main():
         before = {n: frames_rendered(client, u) for n, u in replicas.items()}
         t0 = time.monotonic()
         for _ in range(60):  # a 503 "busy" (the scene check waits for a worker) is retried
-            status, headers, reply = client.call("POST", args.submit + "/v1/jobs", scene(args.frames, args.side))
+            status, headers, reply = client.call("POST", args.submit + "/v1/jobs",
+                                                  scene(args.frames, args.side).encode())
             if status == 503 and b'"busy"' in reply and "retry-after" in headers:
                 time.sleep(min(float(headers["retry-after"]), 0.5))
                 continue
