@@ -146,7 +146,7 @@ std::vector<Flag> flag_table() {
         [](C& c) { return &c.queue_lease_s; }, 0, 86400 * 7),
       f("queue-max-attempts", Kind::integer, "--queue: a task failing the same way this often fails its job",
         [](C& c) { return &c.queue_max_attempts; }, 1, 1000),
-      f("queue-task-frames", Kind::integer, "--queue: frames per task", [](C& c) { return &c.queue_task_frames; },
+      f("queue-task-frames", Kind::integer, "--queue: frames per task, rendered in one worker call through the render/encode pipeline", [](C& c) { return &c.queue_task_frames; },
         1, 1024),
       f("replica-name", Kind::text, "--queue: this replica's name in the job's per-replica counts (default HOST:PID)",
         [](C& c) { return &c.replica_name; }),

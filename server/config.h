@@ -57,7 +57,7 @@ struct ServerConfig {
   std::string queue_password;             // not a flag: read from the file or the environment only
   double queue_lease_s = 0;               // a task idle this long may be taken over (0: 3 x render timeout)
   int queue_max_attempts = 3;             // a task failing the same way this often fails its job
-  int queue_task_frames = 1;              // frames per task
+  int queue_task_frames = 4;              // frames per task (docs/deploy.md, "Figures": why 4)
   std::string replica_name;               // this replica in per-replica counts (default HOST:PID)
   bool queue_consume = true;              // false: API only (submit, poll, cancel); renders no job frame
   // Drake's render-server route (POST /render, docs/drake.md).

@@ -279,7 +279,9 @@ def tenants_over_redis(work, redis, replicas):
                    "tenants": {"beta": {"queued_jobs": 1}}}, f)
     alpha, beta, ops = ({"Authorization": "Bearer " + keys[n]} for n in ("alpha", "beta", "ops"))
     store = os.path.join(work, "store-t")
-    flags = ["--queue", redis.url, "--queue-prefix", "ten", "--queue-lease-s", str(LEASE_S), "--api-keys", key_file]
+    # One frame per task (the default is 4), so alpha's 3-frame job is 3 tasks for the counter below.
+    flags = ["--queue", redis.url, "--queue-prefix", "ten", "--queue-lease-s", str(LEASE_S), "--api-keys", key_file,
+             "--queue-task-frames", "1"]
     t1 = Replica("t1", work, store, flags + ["--replica-name", "t1"], keys["ops"])
     t2 = Replica("t2", work, store, flags + ["--replica-name", "t2"], keys["ops"])
     replicas += [t1, t2]

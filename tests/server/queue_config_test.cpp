@@ -52,7 +52,7 @@ TEST(QueueConfig, DerivedDefaults) {
   const ServerConfig c = finalized({"--queue", "redis://127.0.0.1:6380/2", "--render-timeout-s", "20"});
   EXPECT_DOUBLE_EQ(c.queue_lease_s, 60);  // 3 x the render timeout
   EXPECT_EQ(c.queue_max_attempts, 3);
-  EXPECT_EQ(c.queue_task_frames, 1);
+  EXPECT_EQ(c.queue_task_frames, 4);
   EXPECT_TRUE(c.queue_consume);
   EXPECT_NE(c.replica_name.find(":" + std::to_string(::getpid())), std::string::npos) << c.replica_name;
   EXPECT_TRUE(c.queue_password.empty());
