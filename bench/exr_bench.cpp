@@ -112,6 +112,12 @@ double process_cpu_ms() {
   return double(t.tv_sec) * 1e3 + double(t.tv_nsec) / 1e6;
 }
 
+double thread_cpu_ms() {
+  timespec t{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return double(t.tv_sec) * 1e3 + double(t.tv_nsec) / 1e6;
+}
+
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
 Run time_encode(const std::vector<clshade::Frame>& f, const clshade::Outputs& o, const clshade::ExrEncodeOptions& opt,
@@ -226,14 +232,14 @@ void old_vs_new(const BenchFrame& b, int hw, int repeats) {
   }
 }
 
-// Where clshade's ZIP path spends a frame's encode: its stages summed over chunks (1 thread), the
-// rest of encode_exr (headers, OpenEXRCore's chunk writes, the file's bytes), and the hand-off
-// between threads (CPU at hw threads minus CPU at 1).
+// Where clshade's ZIP path spends a frame's encode, in CPU time (steady under load): its stages
+// summed over chunks at 1 thread, the rest of encode_exr (headers, OpenEXRCore's chunk writes, the
+// file's bytes), and the hand-off between threads (CPU at hw threads minus CPU at 1).
 void profile(const BenchFrame& b, int hw, int repeats) {
   std::printf("\nprofile of the new path, %s, zip, default level %d (medians; stage sums over %s)\n", b.name.c_str(),
               clshade::kDefaultExrZipLevel, "every chunk");
   std::printf("%-6s %9s %9s %9s %11s %9s %12s %12s %11s\n", "colour", "prepare", "deflate", "copy", "rest(Core)",
-              "encode", "wall at hw", "CPU at hw", "hand-off");
+              "CPU 1 th", "wall at hw", "CPU at hw", "hand-off");
   for (const auto pt : {clshade::PixelType::half, clshade::PixelType::float32}) {
     const std::vector<clshade::Frame>& f = pt == clshade::PixelType::half ? b.half : b.flt;
     const clshade::Outputs o = outputs_of(pt);
@@ -243,9 +249,9 @@ void profile(const BenchFrame& b, int hw, int repeats) {
       clshade::exr_zip::ZipProfile p;
       clshade::ExrEncodeOptions opt;
       opt.profile = &p;
-      const auto t0 = Clock::now();
+      const double t0 = thread_cpu_ms();  // one thread: the whole encode runs on this one
       (void)clshade::encode_exr(f, o, false, opt);
-      const double ms = ms_since(t0);
+      const double ms = thread_cpu_ms() - t0;
       prep.push_back(p.prepare_ms);
       defl.push_back(p.deflate_ms);
       copy.push_back(p.copy_ms);
@@ -384,16 +390,20 @@ void png_section(const BenchFrame& b, int hw, int repeats) {
         wall.push_back(ms_since(t0));
         cpu.push_back(process_cpu_ms() - c0);
       }
-      std::printf("%-22s %-34s %9.1f %9.1f %9.1f\n", colour, step, median(wall), median(cpu), double(bytes) / 1024.0);
+      if (bytes)
+        std::printf("%-22s %-34s %9.1f %9.1f %9.1f\n", colour, step, median(wall), median(cpu), double(bytes) / 1024.0);
+      else
+        std::printf("%-22s %-34s %9.1f %9.1f %9s\n", colour, step, median(wall), median(cpu), "-");
     };
     const clshade::Rgba8Image img = clshade::make_preview(f, {});
     const clshade::Rgba8Image old_img = old_color_view(f[0]);
     std::printf("%-22s new tone map equals the old per-pixel pow: %s\n", colour,
                 img.pixels == old_img.pixels ? "yes" : "NO");
-    row("old map (pow per pixel)", [&] { return old_color_view(f[0]).pixels.size() * 0; });
-    row("new map (make_preview)", [&] { return clshade::make_preview(f, {}).pixels.size() * 0; });
+    row("old map (pow per pixel)", [&] { return old_color_view(f[0]).pixels.empty() ? 1 : 0; });
+    row("new map (make_preview)", [&] { return clshade::make_preview(f, {}).pixels.empty() ? 1 : 0; });
     row("old png (libpng defaults)", [&] { return libpng_encode(img); });
-    row("new png (encode_png)", [&] { return clshade::encode_png(img).size(); });
+    row("new png RGBA (encode_png)", [&] { return clshade::encode_png(img).size(); });
+    row("new png RGB (encode_preview_png)", [&] { return clshade::encode_preview_png(img).size(); });
   }
 }
 
