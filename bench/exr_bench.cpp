@@ -8,7 +8,8 @@
 // built where OpenCL is; "synthetic" is a lit disc on an empty background (no renderer needed);
 // --exr FILE takes the first part of a file instead of the rendered frame.
 // --save FILE writes the frame benched (float colour, zip) for later --exr runs.
-// Usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all]
+// --png runs the PNG section alone.
+// Usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png]
 #include <png.h>
 
 #include <algorithm>
@@ -412,7 +413,7 @@ void png_section(const BenchFrame& b, int hw, int repeats) {
 int main(int argc, char** argv) {
   int repeats = 7;
   std::string exr_path, save_path;
-  bool render = true, all = false;
+  bool render = true, all = false, png_only = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--repeats" && i + 1 < argc) repeats = std::max(1, std::atoi(argv[++i]));
@@ -420,8 +421,9 @@ int main(int argc, char** argv) {
     else if (a == "--save" && i + 1 < argc) save_path = argv[++i];
     else if (a == "--no-render") render = false;
     else if (a == "--all") all = true;
+    else if (a == "--png") png_only = true;
     else {
-      std::printf("usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all]\n");
+      std::printf("usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png]\n");
       return a == "--help" ? 0 : 2;
     }
   }
@@ -450,10 +452,12 @@ int main(int argc, char** argv) {
     std::printf("wrote %s (%s, float colour)\n", save_path.c_str(), main_frame.name.c_str());
   }
 
-  for (const BenchFrame& b : frames) old_vs_new(b, hw, repeats);
-  profile(main_frame, hw, repeats);
-  level_table(main_frame, hw, repeats, all);
-  if (all) other_compressions(main_frame, hw, repeats);
+  if (!png_only) {
+    for (const BenchFrame& b : frames) old_vs_new(b, hw, repeats);
+    profile(main_frame, hw, repeats);
+    level_table(main_frame, hw, repeats, all);
+    if (all) other_compressions(main_frame, hw, repeats);
+  }
   png_section(main_frame, hw, repeats);
   std::printf("\nload average at the end: %s\n", load_average().c_str());
   return 0;

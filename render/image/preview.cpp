@@ -161,6 +161,51 @@ Rgba8Image color_view(int width, int height, const Plane& sample, double exposur
   return img;
 }
 
+// Device-packed halves. Where A >= 1 nothing shows through (`behind` is +0) and where A <= 0 (or
+// NaN) all of the checker does, so there a colour byte is a function of the half's 16 bits and the
+// checker square alone: three tables of all 65536 (built per call, 3 x 65536 srgb_byte) serve those
+// pixels, bit for bit what the general path gives; the edges (0 < A < 1) take the general path.
+Rgba8Image color_view_half(int width, int height, const std::uint16_t* h, double exposure) {
+  const auto sample = [h](std::size_t i) { return half_to_float(h[i]); };
+  const std::size_t n = std::size_t(width) * std::size_t(height);
+  if (n < kParallelPixels) return color_view(width, height, sample, exposure);  // the tables would cost more
+  const float scale = float(std::exp2(exposure));
+  // table[0]: A >= 1; table[1] / [2]: A <= 0 over a dark / light square.
+  std::vector<std::uint8_t> table(3 * 65536);
+  const float behind_of[3] = {0.0f, (1.0f - 0.0f) * kCheckerDark, (1.0f - 0.0f) * kCheckerLight};
+  for (std::size_t u = 0; u < 65536; ++u) {
+    float v = half_to_float(std::uint16_t(u)) * scale;
+    if (std::isnan(v)) v = 0.0f;
+    for (std::size_t t = 0; t < 3; ++t) table[t * 65536 + u] = srgb_byte(v + behind_of[t]);
+  }
+  Rgba8Image img;
+  img.width = width;
+  img.height = height;
+  img.pixels.resize(4 * n);
+  parallel_rows(height, n, [&](int y0, int y1) {
+    for (int y = y0; y < y1; ++y)
+      for (int x = 0; x < width; ++x) {
+        const std::size_t i = std::size_t(y) * std::size_t(width) + std::size_t(x);
+        const bool light = ((x / kCheckerSize) + (y / kCheckerSize)) % 2 == 0;
+        std::uint8_t* out = &img.pixels[4 * i];
+        out[3] = 255;
+        const float a = sample(3 * n + i);
+        if (a >= 1.0f || !(a > 0.0f)) {
+          const std::uint8_t* t = &table[(a >= 1.0f ? 0 : light ? 2 : 1) * std::size_t(65536)];
+          for (std::size_t k = 0; k < 3; ++k) out[k] = t[h[k * n + i]];
+          continue;
+        }
+        const float behind = (1.0f - clamp01(a)) * (light ? kCheckerLight : kCheckerDark);
+        for (std::size_t k = 0; k < 3; ++k) {
+          float v = sample(k * n + i) * scale;
+          if (std::isnan(v)) v = 0.0f;
+          out[k] = srgb_byte(v + behind);
+        }
+      }
+  });
+  return img;
+}
+
 Rgba8Image depth_view(const Frame& f) {
   Rgba8Image img = blank(f.width, f.height);
   float zmin = std::numeric_limits<float>::infinity(), zmax = -zmin;
@@ -222,8 +267,7 @@ Rgba8Image view_of(const Frame& f, std::size_t index, const PreviewOptions& o) {
         return color_view(f.width, f.height, [c](std::size_t i) { return c[i]; }, o.exposure);
       } else {
         need(f, index, f.rgba_half.size(), 4, "rgba");
-        const std::uint16_t* h = f.rgba_half.data();
-        return color_view(f.width, f.height, [h](std::size_t i) { return half_to_float(h[i]); }, o.exposure);
+        return color_view_half(f.width, f.height, f.rgba_half.data(), o.exposure);
       }
     case PreviewView::depth:
       need(f, index, f.z.size(), 1, "z");

@@ -86,32 +86,37 @@ TEST(Preview, ColourViewEqualsTheFormulaForEveryHalf) {
     f.rgba_half[2 * n + i] = std::uint16_t(0xffffu - i);
     f.rgba_half[3 * n + i] = float_to_half(float(i % 17) / 16.0f);  // A in [0, 1]
   }
-  Frame wide = f;
-  widen_halves(wide);
-  for (const double ev : {0.0, -1.5}) {
-    PreviewOptions o;
-    o.exposure = ev;
-    const Rgba8Image from_half = make_preview({f}, o), from_float = make_preview({wide}, o);
-    const float scale = float(std::exp2(ev));
-    std::size_t checked = 0;
-    for (int y = 0; y < f.height; ++y)
-      for (int x = 0; x < f.width; ++x) {
-        const std::size_t i = std::size_t(y) * std::size_t(f.width) + std::size_t(x);
-        const bool light = ((x / 8) + (y / 8)) % 2 == 0;
-        const float a = wide.rgba[3 * n + i];
-        const float behind = (1.0f - (a > 0.0f ? std::min(a, 1.0f) : 0.0f)) * (light ? 0.30f : 0.15f);
-        for (std::size_t k = 0; k < 3; ++k) {
-          float v = wide.rgba[k * n + i] * scale;
-          if (std::isnan(v)) v = 0.0f;
-          const float s = linear_to_srgb(v + behind);
-          const int want = !(s > 0.0f) ? 0 : s >= 1.0f ? 255 : int(std::lround(s * 255.0f));
-          ASSERT_EQ(int(from_half.pixels[4 * i + k]), want) << "half " << wide.rgba[k * n + i] << " at " << x << "," << y;
-          ASSERT_EQ(int(from_float.pixels[4 * i + k]), want) << "float " << wide.rgba[k * n + i];
-          ++checked;
+  Frame opaque = f, clear = f;  // A = 1 / A = 0 everywhere: every half through each table
+  std::fill(opaque.rgba_half.begin() + std::ptrdiff_t(3 * n), opaque.rgba_half.end(), float_to_half(1.0f));
+  std::fill(clear.rgba_half.begin() + std::ptrdiff_t(3 * n), clear.rgba_half.end(), float_to_half(0.0f));
+  for (const Frame* packed : {&f, &opaque, &clear}) {
+    Frame wide = *packed;
+    widen_halves(wide);
+    for (const double ev : {0.0, -1.5, 2.0}) {
+      PreviewOptions o;
+      o.exposure = ev;
+      const Rgba8Image from_half = make_preview({*packed}, o), from_float = make_preview({wide}, o);
+      const float scale = float(std::exp2(ev));
+      std::size_t checked = 0;
+      for (int y = 0; y < f.height; ++y)
+        for (int x = 0; x < f.width; ++x) {
+          const std::size_t i = std::size_t(y) * std::size_t(f.width) + std::size_t(x);
+          const bool light = ((x / 8) + (y / 8)) % 2 == 0;
+          const float a = wide.rgba[3 * n + i];
+          const float behind = (1.0f - (a > 0.0f ? std::min(a, 1.0f) : 0.0f)) * (light ? 0.30f : 0.15f);
+          for (std::size_t k = 0; k < 3; ++k) {
+            float v = wide.rgba[k * n + i] * scale;
+            if (std::isnan(v)) v = 0.0f;
+            const float s = linear_to_srgb(v + behind);
+            const int want = !(s > 0.0f) ? 0 : s >= 1.0f ? 255 : int(std::lround(s * 255.0f));
+            ASSERT_EQ(int(from_half.pixels[4 * i + k]), want) << "half " << wide.rgba[k * n + i] << " ev " << ev;
+            ASSERT_EQ(int(from_float.pixels[4 * i + k]), want) << "float " << wide.rgba[k * n + i] << " ev " << ev;
+            ++checked;
+          }
+          ASSERT_EQ(from_half.pixels[4 * i + 3], 255);
         }
-        ASSERT_EQ(from_half.pixels[4 * i + 3], 255);
-      }
-    EXPECT_EQ(checked, 3 * n);
+      EXPECT_EQ(checked, 3 * n);
+    }
   }
 }
 
