@@ -209,6 +209,7 @@ std::unique_ptr<Renderer> make_backend(const std::string& backend, const std::st
   c.cl_device = cl_device;
   c.binary_cache = binary_cache;
   c.binary_cache_default = user_binary_cache_dir();
+  c.defer_programs = true;  // one render: a program it does not launch is never built
   c.verbose = !quiet;
   c.warn = [](const std::string& m) { std::cerr << "clshade: warning: " << m << "\n"; };
   try {

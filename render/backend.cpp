@@ -26,6 +26,7 @@ std::unique_ptr<Renderer> make_renderer(const BackendChoice& c) {
   ClOptions options = cl_options_from_env(base);  // development switches (CLSHADE_CL_*)
   if (c.binary_cache) options.binary_cache_dir = *c.binary_cache;
   options.device = c.cl_device;
+  options.defer_programs = c.defer_programs;
   options.verbose = options.verbose || c.verbose;
   return make_opencl_renderer(options);
 }

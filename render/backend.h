@@ -19,6 +19,7 @@ struct BackendChoice {
   // or off), otherwise `binary_cache_default` (the CLI: user_binary_cache_dir()).
   std::optional<std::string> binary_cache;
   std::string binary_cache_default;
+  bool defer_programs = false;  // OpenCL: build rarely used programs on first use (ClOptions)
   // Told when "auto" falls back to the reference (no device, or a build without OpenCL).
   std::function<void(const std::string&)> warn;
 };

@@ -527,7 +527,7 @@ void ClRendererImpl::warm_up() {
   for (std::size_t items : {std::size_t(1), std::size_t(65536) * kShadeWidth}) {
     const std::size_t flat_items = items == 1 ? 1 : 65536;
     passes_.transform_vertices(0, items, "warmup");
-    passes_.shade_vertices(0, items, "warmup");
+    if (ctx_.has_kernel("shade_vertices")) passes_.shade_vertices(0, items, "warmup");  // else deferred
     passes_.setup_triangles(0, flat_items, "warmup");
     passes_.clip_triangles(flat_items, "warmup");
     passes_.bin_fill(flat_items, "warmup");
@@ -535,8 +535,8 @@ void ClRendererImpl::warm_up() {
     passes_.raster_triangles(cl::NDRange(side, side), 0, "warmup");
     passes_.resolve_gbuffer(cl::NDRange(side, side), 0, "warmup");
     passes_.resolve_shade_gbuffer(cl::NDRange(side, side), 0, "warmup");
-    passes_.shade_gbuffer(0, flat_items, "warmup");
-    passes_.resolve_samples(0, flat_items, "warmup");
+    if (ctx_.has_kernel("shade_gbuffer")) passes_.shade_gbuffer(0, flat_items, "warmup");
+    if (ctx_.has_kernel("resolve_samples")) passes_.resolve_samples(0, flat_items, "warmup");
     passes_.pack_planes(arena_.oplanes, 4, 0, 1, 0, int(flat_items), 0, "warmup");  // tiles_x = 0: no-op
   }
   passes_.bin_scan("warmup");

@@ -42,6 +42,10 @@ struct ClOptions {
   // device/driver versions; "" = off (the default here; the CLI and the server turn it on). A missing, stale or damaged file falls back to building from
   // source and is rewritten (temporary file + rename). docs/opencl.md, "Device choice and start-up".
   std::string binary_cache_dir;
+  // Build the programs a plain render does not launch (kernels/shade.cl: gouraud vertex shading,
+  // samples, the split path, relighting) when first used instead of at start-up, unwarmed: the
+  // CLI's one render skips their build (35-40 ms here). Long-lived workers build everything.
+  bool defer_programs = false;
 };
 
 // `base` with the switches the environment sets: CLSHADE_CL_VERBOSE, _SPLIT_PHASES, _PROFILE_CPU,

@@ -24,13 +24,20 @@ namespace {
 constexpr const char* kBuildOptions = "-cl-std=CL1.2 -cl-fp32-correctly-rounded-divide-sqrt";
 
 // Programs in build order: the file named first is the program (named in errors); common.cl is
-// prepended to each, and the helper files listed after the name come before it.
+// prepended to each, and the helper files listed after the name come before it. `deferrable`
+// names every kernel of a program that ClOptions::defer_programs builds on first use: those that a
+// plain render does not launch (gouraud vertex shading, samples, the split path, relighting).
 struct ProgramFiles {
   const char* file;
   std::vector<const char*> helpers;
+  std::vector<const char*> deferrable = {};
 };
-const ProgramFiles kPrograms[] = {{"layout.cl", {}},   {"transform.cl", {}},           {"setup.cl", {}},
-                                  {"bin.cl", {}},      {"raster.cl", {"lighting.cl", "texture.cl"}}, {"shade.cl", {"lighting.cl"}},
+const ProgramFiles kPrograms[] = {{"layout.cl", {}},
+                                  {"transform.cl", {}},
+                                  {"setup.cl", {}},
+                                  {"bin.cl", {}},
+                                  {"raster.cl", {"lighting.cl", "texture.cl"}},
+                                  {"shade.cl", {"lighting.cl"}, {"shade_gbuffer", "resolve_samples", "shade_vertices"}},
                                   {"pack.cl", {}}};
 
 // ---- Program-binary cache (ClOptions::binary_cache_dir) ------------------------------------------
@@ -264,70 +271,112 @@ ClContext::ClContext(const ClOptions& options) : build_options_(kBuildOptions) {
   } catch (const cl::Error& e) {
     throw ClError("clshade: cannot create an OpenCL context on " + describe(device_) + ": " + cl_error_message(e));
   }
-  const std::string common = kernel_source(options.kernel_dir, "common.cl");
+  options_ = options;
+  common_ = kernel_source(options.kernel_dir, "common.cl");
   auto t0 = std::chrono::steady_clock::now();
-  for (const ProgramFiles& pf : kPrograms) {
-    const char* file = pf.file;
-    cl::Program::Sources sources{common};
-    std::string with = "kernels/common.cl";
-    for (const char* h : pf.helpers) {
-      sources.push_back(kernel_source(options.kernel_dir, h));
-      with += std::string(", kernels/") + h;
-    }
-    sources.push_back(kernel_source(options.kernel_dir, file));
-    const bool cache = !options.binary_cache_dir.empty();
-    const std::uint64_t key = cache ? program_key(sources, build_options_, device_) : 0;
-    const std::string path = cache ? cache_path(options.binary_cache_dir, file, key) : "";
-    cl::Program program;
-    bool built = false;
-    if (cache) {
-      const std::vector<unsigned char> bin = read_cached_binary(path, key);
-      if (!bin.empty()) {
-        try {  // any failure here means a stale or foreign binary: build from source instead
-          cl::Program from_bin(context_, std::vector<cl::Device>{device_.device}, cl::Program::Binaries{bin});
-          from_bin.build(std::vector<cl::Device>{device_.device}, build_options_.c_str());
-          program = from_bin;
-          built = true;
-          ++from_cache_;
-        } catch (const cl::Error&) {
-        }
-      }
-    }
-    if (!built) program = cl::Program(context_, sources);
-    try {
-      if (!built) program.build(std::vector<cl::Device>{device_.device}, build_options_.c_str());
-    } catch (const cl::BuildError& e) {
-      std::string msg = std::string("clshade: building kernels/") + file + " (with " + with + ") failed; options: " +
-                        build_options_;
-      for (const auto& [dev, log] : e.getBuildLog())
-        msg += "\n--- build log of " + dev.getInfo<CL_DEVICE_NAME>() + " ---\n" + log;
-      throw ClError(msg);
-    } catch (const cl::Error& e) {
-      throw ClError(std::string("clshade: building kernels/") + file + " failed; options: " + build_options_ + ": " +
-                    cl_error_message(e));
-    }
-    if (cache && !built) {
-      try {
-        const std::vector<std::vector<unsigned char>> bins = program.getInfo<CL_PROGRAM_BINARIES>();
-        if (bins.size() == 1 && !bins[0].empty()) write_cached_binary(options.binary_cache_dir, path, key, bins[0]);
-      } catch (const cl::Error&) {  // a device that cannot hand out binaries: no cache, nothing lost
-      }
-    }
-    std::vector<cl::Kernel> ks;
-    program.createKernels(&ks);
-    for (auto& k : ks) kernels_[k.getInfo<CL_KERNEL_FUNCTION_NAME>()] = k;
-    programs_.push_back(program);
-  }
+  programs_.resize(std::size(kPrograms));
+  for (std::size_t i = 0; i < std::size(kPrograms); ++i)
+    if (!options.defer_programs || kPrograms[i].deferrable.empty()) build_program(i);
   build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-  if (options.verbose)
+  if (options.verbose) {
+    std::size_t built = 0;
+    std::string deferred;
+    for (std::size_t i = 0; i < programs_.size(); ++i)
+      if (programs_[i]()) ++built;
+      else deferred += std::string(deferred.empty() ? "; " : ", ") + kPrograms[i].file;
+    if (!deferred.empty()) deferred += " on first use";
     std::fprintf(stderr, "clshade: OpenCL device %s, %s; %zu kernels built in %.0f ms (options %s; %d of %zu programs "
-                 "from the binary cache)\n",
+                 "from the binary cache%s)\n",
                  describe(device_).c_str(), device_.device.getInfo<CL_DEVICE_VERSION>().c_str(), kernels_.size(),
-                 build_ms_, build_options_.c_str(), from_cache_, programs_.size());
+                 build_ms_, build_options_.c_str(), from_cache_, built, deferred.c_str());
+  }
 }
+
+void ClContext::build_program(std::size_t i) {
+  const ProgramFiles& pf = kPrograms[i];
+  const char* file = pf.file;
+  cl::Program::Sources sources{common_};
+  std::string with = "kernels/common.cl";
+  for (const char* h : pf.helpers) {
+    sources.push_back(kernel_source(options_.kernel_dir, h));
+    with += std::string(", kernels/") + h;
+  }
+  sources.push_back(kernel_source(options_.kernel_dir, file));
+  const bool cache = !options_.binary_cache_dir.empty();
+  const std::uint64_t key = cache ? program_key(sources, build_options_, device_) : 0;
+  const std::string path = cache ? cache_path(options_.binary_cache_dir, file, key) : "";
+  const std::vector<cl::Device> devices{device_.device};
+  cl::Program program;
+  bool built = false;
+  if (cache) {
+    const std::vector<unsigned char> bin = read_cached_binary(path, key);
+    if (!bin.empty()) {
+      try {  // any failure here means a stale or foreign binary: build from source instead
+        cl::Program from_bin(context_, devices, cl::Program::Binaries{bin});
+        from_bin.build(devices, build_options_.c_str());
+        program = from_bin;
+        built = true;
+        ++from_cache_;
+      } catch (const cl::Error&) {
+      }
+    }
+  }
+  if (!built) program = cl::Program(context_, sources);
+  try {
+    if (!built) program.build(devices, build_options_.c_str());
+  } catch (const cl::BuildError& e) {
+    std::string msg = std::string("clshade: building kernels/") + file + " (with " + with + ") failed; options: " +
+                      build_options_;
+    for (const auto& [dev, log] : e.getBuildLog())
+      msg += "\n--- build log of " + dev.getInfo<CL_DEVICE_NAME>() + " ---\n" + log;
+    throw ClError(msg);
+  } catch (const cl::Error& e) {
+    throw ClError(std::string("clshade: building kernels/") + file + " failed; options: " + build_options_ + ": " +
+                  cl_error_message(e));
+  }
+  if (cache && !built) {
+    try {
+      const std::vector<std::vector<unsigned char>> bins = program.getInfo<CL_PROGRAM_BINARIES>();
+      if (bins.size() == 1 && !bins[0].empty()) write_cached_binary(options_.binary_cache_dir, path, key, bins[0]);
+    } catch (const cl::Error&) {  // a device that cannot hand out binaries: no cache, nothing lost
+    }
+  }
+  std::vector<cl::Kernel> ks;
+  program.createKernels(&ks);
+  std::vector<std::string> names;
+  for (auto& k : ks) {
+    names.push_back(k.getInfo<CL_KERNEL_FUNCTION_NAME>());
+    kernels_[names.back()] = k;
+  }
+  // The deferrable list must be the program's kernels, or a deferred kernel would be unknown.
+  if (!pf.deferrable.empty()) {
+    std::vector<std::string> listed(pf.deferrable.begin(), pf.deferrable.end());
+    std::sort(listed.begin(), listed.end());
+    std::sort(names.begin(), names.end());
+    if (listed != names)
+      throw ClError(std::string("clshade: kernels/") + file +
+                    "'s kernels differ from its deferrable list in render/cl/context.cpp (kPrograms)");
+  }
+  programs_[i] = program;
+}
+
+bool ClContext::has_kernel(const std::string& name) const { return kernels_.count(name) != 0; }
 
 cl::Kernel& ClContext::kernel(const std::string& name) {
   auto it = kernels_.find(name);
+  if (it == kernels_.end())  // a deferred program's kernel: build the program now
+    for (std::size_t i = 0; i < std::size(kPrograms) && it == kernels_.end(); ++i)
+      for (const char* k : kPrograms[i].deferrable)
+        if (name == k && !programs_[i]()) {
+          const auto t0 = std::chrono::steady_clock::now();
+          build_program(i);
+          const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+          build_ms_ += ms;
+          if (options_.verbose)
+            std::fprintf(stderr, "clshade: OpenCL program kernels/%s built on first use in %.0f ms\n", kPrograms[i].file, ms);
+          it = kernels_.find(name);
+          break;
+        }
   if (it == kernels_.end()) throw ClError("clshade: kernel " + name + " is missing from kernels/*.cl");
   return it->second;
 }

@@ -36,13 +36,20 @@ class ClContext {
   const ClDevice& device() const { return device_; }
   cl::Context& context() { return context_; }
   cl::CommandQueue& queue() { return queue_; }
-  // A kernel object by name (one per kernel, created at start-up); throws ClError if unknown.
+  // A kernel object by name (one per kernel, created at start-up, or when its program was deferred
+  // by ClOptions::defer_programs, here on first use); throws ClError if unknown. One thread at a time.
   cl::Kernel& kernel(const std::string& name);
+  // Whether `name`'s program is built (false for a deferred program not used yet).
+  bool has_kernel(const std::string& name) const;
   const std::string& build_options() const { return build_options_; }
   double build_ms() const { return build_ms_; }
-  int programs_from_binary_cache() const { return from_cache_; }  // of this start's programs
+  int programs_from_binary_cache() const { return from_cache_; }  // of the programs built so far
 
  private:
+  void build_program(std::size_t i);  // kPrograms[i] (context.cpp) into programs_[i] and kernels_
+
+  ClOptions options_;
+  std::string common_;  // kernels/common.cl
   ClDevice device_;
   cl::Context context_;
   cl::CommandQueue queue_;

@@ -1,6 +1,6 @@
 // ClOptions::binary_cache_dir: a cold start writes one binary per program, the next start loads
 // them all, damaged or foreign files fall back to a source build (and are rewritten), and every
-// start renders the same bits.
+// start renders the same bits; ClOptions::defer_programs builds kernels/shade.cl on first use.
 #include <gtest/gtest.h>
 
 #include <cstring>
@@ -48,6 +48,20 @@ TEST(ClBinaryCache, ColdWarmDamagedAndForeign) {
   const auto warm = make_opencl_renderer(o);
   EXPECT_EQ(cached(*warm), int(files.size()));
   EXPECT_TRUE(same(warm->render(s).at(0), want));
+
+  // Deferred programs (the CLI): kernels/shade.cl is not built at start, nor for a phong render;
+  // a gouraud render builds it (from the cache) and renders what an eager renderer renders.
+  ClOptions d = o;
+  d.defer_programs = true;
+  const auto deferred = make_opencl_renderer(d);
+  const int at_start = cached(*deferred);
+  EXPECT_EQ(at_start, int(files.size()) - 1);
+  EXPECT_TRUE(same(deferred->render(s).at(0), want));
+  EXPECT_EQ(cached(*deferred), at_start);
+  Scene g = s;
+  g.shading = ShadingMode::gouraud;
+  EXPECT_TRUE(same(deferred->render(g).at(0), warm->render(g).at(0)));
+  EXPECT_EQ(cached(*deferred), int(files.size()));
 
   // Damage every file a different way: truncated, a flipped byte in the binary, garbage.
   for (std::size_t i = 0; i < files.size(); ++i) {
