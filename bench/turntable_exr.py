@@ -11,7 +11,8 @@ Per program: median wall and CPU time (user + system of the child) over N runs, 
   llvmpipe + OpenEXR   llvmpipe_bench --batch-exr: context, meshes, shader compile, each camera drawn and
                        read back once, the multi-part EXR written by OpenEXR's own writer on every core
   llvmpipe + clshade encoder  the same with clshade's libdeflate encoder (what llvmpipe would get from us)
-The clshade processes find PoCL's kernel cache warm (POCL_CACHE_DIR; one unmeasured run first).
+The clshade processes find PoCL's kernel cache (POCL_CACHE_DIR) and clshade's program-binary cache
+(its default per-user folder, or CLSHADE_CL_BINARY_CACHE) warm: one unmeasured run first.
 """
 import argparse
 import os
