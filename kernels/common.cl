@@ -174,7 +174,8 @@ typedef struct {
 
 // One textured material's texture (recipe 11): its UV transform and where its levels sit in the
 // frame's texel buffer (ushort4 linear RGBA, t / 65535). Level l is max(1, width >> l) x
-// max(1, height >> l) texels, rows top to bottom.
+// max(1, height >> l) texels, rows top to bottom, each row padded by its wrap_s neighbours: texel x
+// of row y at level_offset[l] + y * (w_l + 2) + x + 1 (cl_pack::pad_texture_rows).
 typedef struct {
   float transform[8];         // u' = (t0 u + t1 v) + t2, v' = (t3 u + t4 v) + t5; 6, 7 unused
   uint width, height;         // level 0

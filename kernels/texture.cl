@@ -63,23 +63,29 @@ INLINE int8 wrap_texel8(int8 i, int8 n, uint mode) {
   return min(max(i, (int8)(0)), n - 1);
 }
 
-// The texels at element offsets `at[q]` (level offset + y * width + x) of four taps q of eight lanes,
-// t / 65535 per channel into c[q][0..2]. Lanes outside m read texel 0 (their results are unused).
-// Each texel is one 8-byte load into a private row of eight, which then comes back as two 16-wide
-// vectors and is split into channels by swizzles: measured cheaper in PoCL's code than extracting
-// each channel to its own array (three narrow stores and a stalled wide reload per channel).
-INLINE void gather4x8(const global ushort* texels, const uint8 at[4], int8 m, float8 c[4][3]) {
+// The two texels of one row of a bilinear footprint for eight lanes: one 16-byte load per lane at
+// element offset at[q] (rows are padded by their wrapped neighbours on the host, cl_pack::
+// pad_texture_rows), for the two rows q = 0, 1; t / 65535 per channel into c[q][side][0..2]
+// (side 0 the texel at the lower address). Lanes outside m read texel 0 (their results are unused).
+// The loads go to a private row and come back as 16-wide vectors split by swizzles: measured cheaper
+// in PoCL's code than extracting each channel to its own array (a stalled reload per channel).
+INLINE void gather_pairs8(const global ushort* texels, const uint8 at[2], int8 m, float8 c[2][2][3]) {
   const global ulong* t64 = (const global ulong*)texels;  // one ushort4 texel, 8-byte aligned
-  uint ai[4][CW] __attribute__((aligned(32)));
-  ulong tt[4][CW] __attribute__((aligned(64)));
-  for (int q = 0; q < 4; ++q) *(uint8*)(ai[q]) = select((uint8)(0u), at[q], as_uint8(m));
-  for (int q = 0; q < 4; ++q)
-    for (int k = 0; k < CW; ++k) tt[q][k] = t64[ai[q][k]];
-  for (int q = 0; q < 4; ++q) {
-    const ushort16 lo = *(const ushort16*)(tt[q]), hi = *(const ushort16*)(tt[q] + 4);
-    c[q][0] = convert_float8((ushort8)(lo.s048c, hi.s048c)) / 65535.0f;
-    c[q][1] = convert_float8((ushort8)(lo.s159d, hi.s159d)) / 65535.0f;
-    c[q][2] = convert_float8((ushort8)(lo.s26ae, hi.s26ae)) / 65535.0f;
+  uint ai[2][CW] __attribute__((aligned(32)));
+  ulong tt[2][2 * CW] __attribute__((aligned(64)));
+  for (int q = 0; q < 2; ++q) *(uint8*)(ai[q]) = select((uint8)(0u), at[q], as_uint8(m));
+  for (int q = 0; q < 2; ++q)
+    for (int k = 0; k < CW; ++k) vstore2(vload2(0, t64 + ai[q][k]), k, tt[q]);
+  for (int q = 0; q < 2; ++q) {
+    // Lane pairs: (left k, right k, left k+1, right k+1) per ushort16.
+    const ushort16 a = *(const ushort16*)(tt[q]), b = *(const ushort16*)(tt[q] + 4);
+    const ushort16 d = *(const ushort16*)(tt[q] + 8), e = *(const ushort16*)(tt[q] + 12);
+    c[q][0][0] = convert_float8((ushort8)(a.s08, b.s08, d.s08, e.s08)) / 65535.0f;
+    c[q][0][1] = convert_float8((ushort8)(a.s19, b.s19, d.s19, e.s19)) / 65535.0f;
+    c[q][0][2] = convert_float8((ushort8)(a.s2a, b.s2a, d.s2a, e.s2a)) / 65535.0f;
+    c[q][1][0] = convert_float8((ushort8)(a.s4c, b.s4c, d.s4c, e.s4c)) / 65535.0f;
+    c[q][1][1] = convert_float8((ushort8)(a.s5d, b.s5d, d.s5d, e.s5d)) / 65535.0f;
+    c[q][1][2] = convert_float8((ushort8)(a.s6e, b.s6e, d.s6e, e.s6e)) / 65535.0f;
   }
 }
 
@@ -114,12 +120,23 @@ INLINE void sample_bilinear8(const TextureParams* tp, const global ushort* texel
   vstore8(l, 0, li);
   for (int k = 0; k < 8; ++k) base[k] = tp->level_offset[li[k] & (TEX_MAX_LEVELS - 1)];
   const uint8 o = vload8(0, base);
-  const uint8 at[4] = {o + convert_uint8(ja * w + ia), o + convert_uint8(ja * w + ib), o + convert_uint8(jb * w + ia),
-                       o + convert_uint8(jb * w + ib)};
-  float8 c[4][3];
-  gather4x8(texels, at, m, c);
-  const float8 ar = c[0][0], ag = c[0][1], ab = c[0][2], br = c[1][0], bg = c[1][1], bb = c[1][2];
-  const float8 cr2 = c[2][0], cg2 = c[2][1], cb2 = c[2][2], dr = c[3][0], dg = c[3][1], db = c[3][2];
+  // Where the row pair (ia, ib) starts in a padded row (index x + 1 for texel x, wrap(-1) at 0,
+  // wrap(w) at w + 1): at ia + 1 when ib = ia + 1; at ib + 1, the two swapped, when ib = ia - 1
+  // (mirrored, reversed half; repeat at w = 2); else (ia = ib at an edge, or repeat's w - 1 -> 0)
+  // at w when ia = w - 1, at 0 when ia = 0: always the same two texels as two loads would fetch.
+  const int8 swap = ib == ia - 1;
+  const int8 start = select(select(select((int8)(0), w, ia == w - 1), ib + 1, swap), ia + 1, ib == ia + 1);
+  const int8 ws = w + 2;
+  const uint8 at[2] = {o + convert_uint8(ja * ws + start), o + convert_uint8(jb * ws + start)};
+  float8 c[2][2][3];
+  gather_pairs8(texels, at, m, c);
+  const int8 sw = swap;
+  const float8 ar = select(c[0][0][0], c[0][1][0], sw), ag = select(c[0][0][1], c[0][1][1], sw);
+  const float8 ab = select(c[0][0][2], c[0][1][2], sw), br = select(c[0][1][0], c[0][0][0], sw);
+  const float8 bg = select(c[0][1][1], c[0][0][1], sw), bb = select(c[0][1][2], c[0][0][2], sw);
+  const float8 cr2 = select(c[1][0][0], c[1][1][0], sw), cg2 = select(c[1][0][1], c[1][1][1], sw);
+  const float8 cb2 = select(c[1][0][2], c[1][1][2], sw), dr = select(c[1][1][0], c[1][0][0], sw);
+  const float8 dg = select(c[1][1][1], c[1][0][1], sw), db = select(c[1][1][2], c[1][0][2], sw);
   *cr = lerp8(lerp8(ar, br, fx), lerp8(cr2, dr, fx), fy);
   *cg = lerp8(lerp8(ag, bg, fx), lerp8(cg2, dg, fx), fy);
   *cb = lerp8(lerp8(ab, bb, fx), lerp8(cb2, db, fx), fy);
@@ -144,7 +161,7 @@ INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels
     const int8 i = convert_int8(floor(wrap_coordinate8(u, tp->wrap_s) * (float)w));
     const int8 j = convert_int8(floor(wrap_coordinate8(v, tp->wrap_t) * (float)h));
     const int8 x = wrap_texel8(i, (int8)(w), tp->wrap_s), y = wrap_texel8(j, (int8)(h), tp->wrap_t);
-    gather8(texels, (uint8)(tp->level_offset[0]) + convert_uint8(y * w + x), m, cr, cg, cb);
+    gather8(texels, (uint8)(tp->level_offset[0]) + convert_uint8(y * (w + 2) + x + 1), m, cr, cg, cb);
     return;
   }
   if (tp->filter == TEX_BILINEAR) {

@@ -118,6 +118,7 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   cl_pack::TextureUpload textures_;
   std::vector<std::weak_ptr<const Texture>> resident_textures_;  // in arena_.texels (upload_meshes)
   std::size_t texture_bytes_uploaded_ = 0;
+  std::vector<std::vector<std::uint16_t>> texel_staging_;  // padded texels until the first frame's finish
   std::size_t clip_reserve_ = kMinClipReserve;
   FramePool pool_;  // frames handed back by recycle(); render() sizes its frames inside their memory
   // The keyed G-buffer (GBuffer::key) that shade_gbuffer left whole (one band) in arena_.gplanes: a
@@ -164,6 +165,10 @@ void ClRendererImpl::upload_meshes(const Scene& scene) {
   // (so at the same offsets) as the last completed call's skips their upload (a job's frames, a
   // worker's cached texture; measured 6-10 ms of the 2048^2 bench texture's 43 MiB). A texture that
   // its weak_ptr still reaches is that same immutable object; regrowing the buffer forgets them.
+  if (!texel_staging_.empty()) {  // a failed call's: its writes may still have been queued
+    ctx_.queue().finish();
+    texel_staging_.clear();
+  }
   textures_ = cl_pack::plan_texture_upload(scene);
   const std::size_t texel_bytes = arena_.texels.bytes;
   arena_.ensure(arena_.texels, textures_.texels * 8);
@@ -172,10 +177,15 @@ void ClRendererImpl::upload_meshes(const Scene& scene) {
     resident = resident_textures_[i].lock().get() == textures_.order[i];
   if (!resident) {
     resident_textures_.clear();  // until this call's uploads have run (render_each)
-    for (const Texture* t : textures_.order) {
-      commands_.write_owned(arena_.texels, std::size_t(textures_.offsets[t]) * 8, t->texels.data(), t->bytes(),
+    for (const Texture* t : textures_.order) {  // in the device layout (rows padded, cl_pack)
+      auto t0 = Clock::now();
+      texel_staging_.emplace_back(4 * cl_pack::device_texel_count(*t));
+      cl_pack::pad_texture_rows(*t, texel_staging_.back().data());
+      commands_.add_host_ms("upload", ms_since(t0));
+      const std::size_t bytes = texel_staging_.back().size() * 2;
+      commands_.write_owned(arena_.texels, std::size_t(textures_.offsets[t]) * 8, texel_staging_.back().data(), bytes,
                             "upload");
-      texture_bytes_uploaded_ += t->bytes();
+      texture_bytes_uploaded_ += bytes;
     }
   }
   for (const Mesh* m : meshes_.order) {  // the scene outlives the queue's use of its bytes
@@ -220,7 +230,10 @@ void ClRendererImpl::render_each(const Scene& scene, const FrameSink& sink, Phas
       commands_.add_host_ms("prepare", ms_since(t0));
       render_frame(fs, scene.outputs, frame);
       ctx_.queue().finish();
-      if (i == 0) resident_textures_ = textures_.owners;  // the uploads have run
+      if (i == 0) {  // the uploads have run
+        resident_textures_ = textures_.owners;
+        texel_staging_.clear();
+      }
       sink(i, std::move(frame));
     }
     if (times) commands_.collect(*times);

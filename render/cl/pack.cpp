@@ -46,7 +46,7 @@ TextureUpload plan_texture_upload(const Scene& scene) {
     up.offsets[t] = std::uint32_t(up.texels);
     up.order.push_back(t);
     up.owners.push_back(owner);
-    up.texels += t->texel_count();
+    up.texels += device_texel_count(*t);
     if (up.texels > 0xFFFFFFF0u) throw ClError("clshade: the scene's textures exceed 2^32 texels");
   };
   for (const auto& [name, m] : scene.materials)
@@ -55,6 +55,35 @@ TextureUpload plan_texture_upload(const Scene& scene) {
     if (o.mesh.mesh && !o.material_given)
       for (const MeshMaterial& mm : o.mesh.mesh->materials) add(mm.kd_texture);
   return up;
+}
+
+std::size_t device_texel_count(const Texture& t) {
+  std::size_t n = 0;
+  for (const TextureLevel& lv : t.levels) n += std::size_t(lv.width + 2) * std::size_t(lv.height);
+  return n;
+}
+
+std::uint32_t device_level_offset(const Texture& t, std::size_t level) {
+  std::size_t n = 0;
+  for (std::size_t l = 0; l < level; ++l) n += std::size_t(t.levels[l].width + 2) * std::size_t(t.levels[l].height);
+  return std::uint32_t(n);
+}
+
+void pad_texture_rows(const Texture& t, std::uint16_t* out) {
+  // The texel index x in [-1, w] of a row under wrap mode `mode` (recipe 11.4's rule).
+  auto wrap = [](int x, int w, WrapMode mode) {
+    if (mode == WrapMode::repeat) return x < 0 ? x + w : (x >= w ? x - w : x);
+    if (mode == WrapMode::clamp) return std::clamp(x, 0, w - 1);
+    const int k = x < 0 ? -1 - x : x;  // mirrored: -1 -> 0, w -> w - 1
+    return k < w ? k : 2 * w - 1 - k;
+  };
+  for (const TextureLevel& lv : t.levels) {
+    for (int y = 0; y < lv.height; ++y) {
+      const std::uint16_t* row = t.texels.data() + 4 * (lv.offset + std::size_t(y) * std::size_t(lv.width));
+      for (int x = -1; x <= lv.width; ++x, out += 4)
+        std::memcpy(out, row + 4 * wrap(x, lv.width, t.sampler.wrap_s), 8);
+    }
+  }
 }
 
 BandLayout band_layout(int width, int height, std::size_t band_pixels) {
@@ -272,7 +301,7 @@ PackedFrame pack_frame(const FrameSetup& fs, const Outputs& outputs, const std::
     tp.wrap_s = std::uint32_t(t.sampler.wrap_s);
     tp.wrap_t = std::uint32_t(t.sampler.wrap_t);
     tp.filter = std::uint32_t(t.sampler.filter);
-    for (std::size_t l = 0; l < t.levels.size(); ++l) tp.level_offset[l] = base + std::uint32_t(t.levels[l].offset);
+    for (std::size_t l = 0; l < t.levels.size(); ++l) tp.level_offset[l] = base + device_level_offset(t, l);
     pk.materials[k].texture = std::int32_t(pk.textures.size());
     pk.textures.push_back(tp);
   }

@@ -47,6 +47,15 @@ struct TextureUpload {
 };
 TextureUpload plan_texture_upload(const Scene& scene);
 
+// The device layout of a texture (docs/opencl.md, Textures): every row of every level padded by one
+// texel at either end, the row's neighbours under the sampler's wrap_s (texel wrap(-1) first,
+// wrap(w) last), so the two texels of a row of a bilinear footprint are one 16-byte load in every
+// wrap mode. Level l starts at device_level_offset(t, l) texels; row y of it at + y * (w_l + 2).
+std::size_t device_texel_count(const Texture& t);
+std::uint32_t device_level_offset(const Texture& t, std::size_t level);
+// device_texel_count(t) ushort4 texels of that layout into `out`.
+void pad_texture_rows(const Texture& t, std::uint16_t* out);
+
 // The image as 16x16 tiles, rendered in bands of whole tile rows of at most `band_pixels` pixels
 // (padded width x band rows; at least one tile row per band).
 struct BandLayout {

@@ -316,13 +316,13 @@ TEST(ClRenderer, TexturesStayResidentOnlyWhileTheSame) {
   Scene b = a;
   const auto other = scenarios::test_texture(256, 256, 8, Sampler{}, 7);
   b.materials["floor"] = scenarios::textured_material({0.9, 0.9, 0.9}, other);
-  const std::size_t bytes = other->bytes();
   check_scene(*cl, "resident_a", a, tol, -1, 1);
   const std::size_t after_a = info->texture_bytes_uploaded();
   check_scene(*cl, "resident_a_again", a, tol, -1, 1);
   EXPECT_EQ(info->texture_bytes_uploaded(), after_a);  // resident: nothing uploaded
   check_scene(*cl, "resident_b", b, tol, -1, 1);
-  EXPECT_EQ(info->texture_bytes_uploaded(), after_a + bytes);
+  const std::size_t bytes = info->texture_bytes_uploaded() - after_a;  // the device layout's bytes
+  EXPECT_GE(bytes, other->bytes());
   {  // b's texture freed: a new one of the same size (perhaps at the same address) is not mistaken for it
     Scene c = a;
     c.materials["floor"] = scenarios::textured_material({0.9, 0.9, 0.9}, scenarios::test_texture(256, 256, 8, Sampler{}, 9));

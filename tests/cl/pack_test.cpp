@@ -6,9 +6,11 @@
 #include <cstring>
 #include <memory>
 #include <stdexcept>
+#include <vector>
 
 #include "render/cl/cl_renderer.h"
 #include "render/cl/pack.h"
+#include "render/image/texture.h"
 
 namespace clshade {
 namespace {
@@ -296,6 +298,34 @@ TEST(ClPack, MeshUploadPlanListsEachMeshOnce) {
   EXPECT_THROW(plan_mesh_upload(s), std::logic_error) << "a normal per vertex";
   s.objects[1].mesh.mesh.reset();
   EXPECT_THROW(plan_mesh_upload(s), std::logic_error) << "unresolved mesh";
+}
+
+// The device texel layout by hand: a 3x1 level 0 and its 1x1 mip, texel values 1, 2, 3 (red only);
+// each row gets wrap(-1) first and wrap(w) last under the sampler's wrap_s.
+TEST(ClPack, TextureRowsPaddedByTheirWrappedNeighbours) {
+  Texture t;
+  t.width = 3;
+  t.height = 1;
+  t.levels = {{3, 1, 0}, {1, 1, 3}};
+  t.texels = {1, 0, 0, 0, 2, 0, 0, 0, 3, 0, 0, 0, 9, 0, 0, 0};
+  EXPECT_EQ(cl_pack::device_texel_count(t), 5u + 3u);
+  EXPECT_EQ(cl_pack::device_level_offset(t, 0), 0u);
+  EXPECT_EQ(cl_pack::device_level_offset(t, 1), 5u);
+  const struct {
+    WrapMode mode;
+    std::vector<std::uint16_t> red;  // level 0 (5 texels), then level 1 (3)
+  } cases[] = {{WrapMode::repeat, {3, 1, 2, 3, 1, 9, 9, 9}},
+               {WrapMode::clamp, {1, 1, 2, 3, 3, 9, 9, 9}},
+               {WrapMode::mirrored_repeat, {1, 1, 2, 3, 3, 9, 9, 9}}};
+  for (const auto& c : cases) {
+    t.sampler.wrap_s = c.mode;
+    std::vector<std::uint16_t> out(4 * cl_pack::device_texel_count(t), 0xFFFF);
+    cl_pack::pad_texture_rows(t, out.data());
+    for (std::size_t i = 0; i < c.red.size(); ++i) {
+      EXPECT_EQ(out[4 * i], c.red[i]) << wrap_mode_name(c.mode) << " texel " << i;
+      EXPECT_EQ(out[4 * i + 1], 0u);
+    }
+  }
 }
 
 }  // namespace
