@@ -5,8 +5,8 @@ Starts BUILD/server/clshade-server on a free loopback port (one worker, its own 
 armadillo-class mesh (`clshade gen blob --segments 465 --rings 373`: 345960 triangles) and a ground
 plane, then renders a 1920x1080 RGBA + Z scene (4 lights, zip) --reps times per pixel type and
 Accept, after --warm unmeasured calls. Prints, per case, the median wall time of the whole request
-(curl's time_total: upload, queue, render, encode, response) and the median of each Server-Timing
-phase, and the encode's share of the wall time. Asserts nothing.
+(the client's, and curl's time_total for the same body: upload, queue, render, encode, response)
+and the median of each Server-Timing phase, and the encode's share of the wall time. Asserts nothing.
 
 Usage: bench/warm_render.py BUILD [--reps 9] [--warm 2]
 """
@@ -118,11 +118,21 @@ def main():
                     size = len(out)
                     for k, v in server_timing(headers.get("Server-Timing", "")).items():
                         phases.setdefault(k, []).append(v)
+                curl = []
+                with open(f"{tmp}/scene.json", "wb") as f:
+                    f.write(body)
+                for _ in range(reps):  # the same request through curl, as a user runs it
+                    r = subprocess.run(["curl", "-s", "-o", "/dev/null", "-w", "%{time_total}", "-H", f"Accept: {accept}",
+                                        "--data-binary", f"@{tmp}/scene.json", base + "/v1/render"],
+                                       capture_output=True, text=True)
+                    if r.returncode == 0:
+                        curl.append(float(r.stdout) * 1e3)
                 med = statistics.median(walls)
                 listed = ", ".join(f"{k} {statistics.median(v):.1f}" for k, v in phases.items())
                 enc = statistics.median(phases["encode"]) if "encode" in phases else float("nan")
-                print(f"{pixel_type:5s} {accept:12s} wall {med:7.1f} ms  encode {enc:6.1f} ms ({100 * enc / med:4.1f} %)"
-                      f"  {size / 1024:8.0f} KiB | Server-Timing: {listed}")
+                curl_med = statistics.median(curl) if curl else float("nan")
+                print(f"{pixel_type:5s} {accept:12s} wall {med:7.1f} ms (curl {curl_med:7.1f})  encode {enc:6.1f} ms "
+                      f"({100 * enc / med:4.1f} %)  {size / 1024:8.0f} KiB | Server-Timing: {listed}")
     finally:
         server.terminate()
         server.wait(timeout=30)
