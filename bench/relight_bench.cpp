@@ -25,6 +25,7 @@
 #include <utility>
 #include <vector>
 
+#include "render/batch_exr.h"
 #include "render/cl/cl_renderer.h"
 #include "render/image/exr.h"
 #include "render/image/gbuffer.h"
@@ -98,17 +99,20 @@ RelightRequest relight_request(const Scene& scene, int rigs) {
 int run(int argc, char** argv) {
   std::string scene_name = "armadillo346k";
   int calls = 9, rigs = 64;
+  bool resident_only = false;  // only the resident row (kernel work: quick A/B runs with CLSHADE_KERNEL_DIR)
   PixelType pixel_type = PixelType::half;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> std::string { return i + 1 < argc ? argv[++i] : ""; };
     if (a == "--scene") scene_name = next();
     else if (a == "--calls") calls = std::max(1, std::atoi(next().c_str()));
-    else if (a == "--rigs") rigs = std::max(1, std::atoi(next().c_str()));
+    else if (a == "--rigs") rigs = std::max(0, std::atoi(next().c_str()));
+    else if (a == "--resident-only") resident_only = true;
     else if (a == "--float") pixel_type = PixelType::float32;
     else {
-      std::printf("usage: relight_bench [--scene NAME] [--calls N] [--rigs N] [--float]\n"
-                  "  NAME: a scene of render/scenarios (default armadillo346k: 1920x1080, 4 mixed lights)\n");
+      std::printf("usage: relight_bench [--scene NAME] [--calls N] [--rigs N] [--float] [--resident-only]\n"
+                  "  NAME: a scene of render/scenarios (default armadillo346k: 1920x1080, 4 mixed lights)\n"
+                  "  --rigs 0 skips the many-rigs rows\n");
       return a == "--help" ? 0 : 2;
     }
   }
@@ -134,7 +138,7 @@ int run(int argc, char** argv) {
   scene.outputs.channels = {OutputChannel::rgba};
   scene.outputs.pixel_type = pixel_type;
   const RelightRequest one = relight_request(scene, 1);
-  const RelightRequest many = relight_request(scene, rigs);
+  const RelightRequest many = relight_request(scene, std::max(rigs, 1));
   GBuffer keyed = g0;
   keyed.key = "relight_bench";
 
@@ -145,12 +149,14 @@ int run(int argc, char** argv) {
     relight(*cl, one, g, gbuffer_facts(g));
   }
   Samples s;
-  for (int c = 0; c < calls; ++c) {
-    // Direct render, as POST /v1/render does after parsing.
+  // The facts are a worker's cache entry's (computed once when the G-buffer was loaded).
+  const GBufferFacts keyed_facts = gbuffer_facts(keyed);
+  // Direct render, then relight after a cache miss (and the hit figure from the same call).
+  auto direct_and_miss = [&] {
     double c0 = cpu_ms();
     auto t0 = Clock::now();
     PhaseTimes dt;
-    std::vector<Frame> direct = cl->render(scene, &dt);
+    std::vector<Frame> direct = cl->render(scene, &dt);  // as POST /v1/render does after parsing
     s.add("direct.render", ms_since(t0));
     auto t1 = Clock::now();
     const auto dbytes = encode_exr(direct, scene.outputs, false);
@@ -168,7 +174,8 @@ int run(int argc, char** argv) {
     PhaseTimes rt;
     std::vector<Frame> relit = relight(*cl, one, g, facts, &rt);
     s.add("relight.shade_call", ms_since(t1));
-    for (const char* k : {"prepare", "upload", "shade", "readback", "copy"}) s.add(std::string("relight.") + k, rt[k]);
+    for (const char* k : {"prepare", "frame_alloc", "upload", "shade", "readback", "copy"})
+      s.add(std::string("relight.") + k, rt[k]);
     auto t2 = Clock::now();
     const auto rbytes = encode_exr(relit, scene.outputs, false);
     s.add("relight.encode", ms_since(t2));
@@ -176,29 +183,40 @@ int run(int argc, char** argv) {
     s.add("relight.total", ms_since(t0));
     s.add("relight.cpu", cpu_ms() - c0);
     s.add("relight.hit_total", ms_since(t1));  // a cache hit: no load
-    // A relight job's next rig on this worker: the keyed G-buffer shaded just before is still on the
-    // device (first call below uploads it, the timed second one does not).
-    cl->recycle(relight(*cl, one, keyed, gbuffer_facts(keyed)), kPoolBytes);
-    c0 = cpu_ms();
-    t0 = Clock::now();
+    if (dbytes.empty() || rbytes.empty()) std::fprintf(stderr, "relight_bench: empty EXR\n");
+  };
+  // A relight job's next rig on this worker: the keyed G-buffer shaded just before is still on the
+  // device (first call below uploads it, the timed second one does not).
+  auto resident = [&] {
+    cl->recycle(relight(*cl, one, keyed, keyed_facts), kPoolBytes);
+    const double c0 = cpu_ms();
+    const auto t0 = Clock::now();
     PhaseTimes kt;
-    std::vector<Frame> again = relight(*cl, one, keyed, gbuffer_facts(keyed), &kt);
+    std::vector<Frame> again = relight(*cl, one, keyed, keyed_facts, &kt);
     s.add("resident.shade_call", ms_since(t0));
-    s.add("resident.upload", kt["upload"]);
-    s.add("resident.shade", kt["shade"]);
-    t1 = Clock::now();
+    for (const char* k : {"prepare", "frame_alloc", "upload", "shade", "readback", "copy", "cpu:shade"})
+      s.add(std::string("resident.") + k, kt[k]);
+    const auto t1 = Clock::now();
     const auto kbytes = encode_exr(again, scene.outputs, false);
     s.add("resident.encode", ms_since(t1));
     cl->recycle(std::move(again), kPoolBytes);
     s.add("resident.total", ms_since(t0));
     s.add("resident.cpu", cpu_ms() - c0);
-    if (dbytes.empty() || rbytes.empty() || kbytes.empty()) std::fprintf(stderr, "relight_bench: empty EXR\n");
+    if (kbytes.empty()) std::fprintf(stderr, "relight_bench: empty EXR\n");
+  };
+  for (int c = 0; c < calls; ++c) {
+    if (!resident_only) direct_and_miss();
+    resident();
   }
-  const int rig_calls = std::max(1, calls / 3);
+  // N rigs in one call, as POST /v1/shade answers them: through the pipeline (rig i + 1 shades
+  // while rig i is compressed), and in the old order (every rig shaded, then the multi-part encode).
+  const int rig_calls = resident_only || rigs == 0 ? 0 : std::max(1, calls / 3);
+  const GBufferFacts facts0 = gbuffer_facts(g0);
   for (int c = 0; c < rig_calls; ++c) {
+    double c0 = cpu_ms();
     auto t0 = Clock::now();
     PhaseTimes rt;
-    std::vector<Frame> relit = relight(*cl, many, g0, gbuffer_facts(g0), &rt);
+    std::vector<Frame> relit = relight(*cl, many, g0, facts0, &rt);
     s.add("rigs.shade_call", ms_since(t0));
     s.add("rigs.shade", rt["shade"]);
     s.add("rigs.upload", rt["upload"]);
@@ -207,13 +225,28 @@ int run(int argc, char** argv) {
     s.add("rigs.encode", ms_since(t1));
     cl->recycle(std::move(relit), kPoolBytes);
     s.add("rigs.total", ms_since(t0));
+    s.add("rigs.cpu", cpu_ms() - c0);
     if (bytes.empty()) std::fprintf(stderr, "relight_bench: empty EXR\n");
+    c0 = cpu_ms();
+    t0 = Clock::now();
+    PhaseTimes pt;
+    BatchExrOptions bo;
+    bo.recycle_bytes = kPoolBytes;
+    const BatchExrResult b = relight_batch_exr(*cl, many, g0, facts0, bo, &pt);
+    s.add("pipe.total", ms_since(t0));
+    s.add("pipe.cpu", cpu_ms() - c0);
+    s.add("pipe.shade", pt["shade"]);
+    s.add("pipe.encode", b.encode_ms);
+    s.add("pipe.tail", b.tail_ms);
+    s.add("pipe.in_flight", double(b.max_in_flight));
+    if (b.bytes != bytes) std::fprintf(stderr, "relight_bench: the pipeline's EXR differs from encode_exr's\n");
   }
 
   std::printf("relight_bench: scene %s %dx%d, %zu lights, %s colour; device: %s; CPU: %s; %d calls (rigs: %d)\n",
               scene_name.c_str(), scene.width, scene.height, scene.lights.size(),
               pixel_type == PixelType::half ? "half" : "float", cl->device_name().c_str(), cpu_model().c_str(), calls,
               rig_calls);
+  if (!resident_only) {
   std::printf("direct render  : render %7.2f  encode %7.2f  total %7.2f ms\n", s.med("direct.render"),
               s.med("direct.encode"), s.med("direct.total"));
   std::printf("relight (miss) : load %7.2f  relight %7.2f (prepare %.2f, upload %.2f, shade %.2f, readback %.2f, "
@@ -222,9 +255,19 @@ int run(int argc, char** argv) {
               s.med("relight.shade"),
               s.med("relight.readback"), s.med("relight.copy"), s.med("relight.encode"), s.med("relight.total"));
   std::printf("relight (hit)  : total %7.2f ms (relight + encode)\n", s.med("relight.hit_total"));
-  std::printf("relight (resident): relight %7.2f (upload %.2f, shade %.2f)  encode %7.2f  total %7.2f ms\n",
-              s.med("resident.shade_call"), s.med("resident.upload"), s.med("resident.shade"),
+  }
+  const double accounted = s.med("resident.prepare") + s.med("resident.frame_alloc") + s.med("resident.upload") +
+                           s.med("resident.shade") + s.med("resident.readback") + s.med("resident.copy");
+  std::printf("relight (resident): relight %7.2f (prepare %.2f, frame_alloc %.2f, upload %.2f, shade %.2f, readback "
+              "%.2f, copy %.2f)  encode %7.2f  total %7.2f ms\n",
+              s.med("resident.shade_call"), s.med("resident.prepare"), s.med("resident.frame_alloc"),
+              s.med("resident.upload"), s.med("resident.shade"), s.med("resident.readback"), s.med("resident.copy"),
               s.med("resident.encode"), s.med("resident.total"));
+  std::printf("  resident relight not in a phase (queue hand-offs, host calls): %.2f ms\n",
+              s.med("resident.shade_call") - accounted);
+  if (s.med("resident.cpu:shade") > 0)  // CLSHADE_CL_PROFILE_CPU=1: comparable on a loaded machine
+    std::printf("  resident shade kernel, process CPU time: %.2f ms\n", s.med("resident.cpu:shade"));
+  if (resident_only) return 0;
   std::printf("ratio relight/direct, whole calls (encode included): miss %.2fx, hit %.2fx, resident %.2fx\n",
               s.med("relight.total") / s.med("direct.total"), s.med("relight.hit_total") / s.med("direct.total"),
               s.med("resident.total") / s.med("direct.total"));
@@ -236,10 +279,16 @@ int run(int argc, char** argv) {
               s.med("direct.render"), (s.med("relight.load") + s.med("relight.shade_call")) / s.med("direct.render"),
               s.med("relight.shade_call") / s.med("direct.render"),
               s.med("resident.shade_call") / s.med("direct.render"));
-  std::printf("%d rigs in one call: relight %.2f ms (upload %.2f, shade %.2f), multi-part encode %.2f ms, total "
-              "%.2f ms = %.2f ms per rig\n",
+  if (rig_calls == 0) return 0;
+  std::printf("%d rigs in one call, shade all then encode: relight %.2f ms (upload %.2f, shade %.2f), multi-part encode "
+              "%.2f ms, total %.2f ms = %.2f ms per rig (CPU %.1f ms)\n",
               rigs, s.med("rigs.shade_call"), s.med("rigs.upload"), s.med("rigs.shade"), s.med("rigs.encode"),
-              s.med("rigs.total"), s.med("rigs.total") / rigs);
+              s.med("rigs.total"), s.med("rigs.total") / rigs, s.med("rigs.cpu"));
+  std::printf("%d rigs in one call, pipelined (relight_batch_exr): total %.2f ms = %.2f ms per rig (shade %.2f, "
+              "encoder busy %.2f, tail %.2f ms; at most %.0f frames in flight; CPU %.1f ms); vs shade all then "
+              "encode %.2fx\n",
+              rigs, s.med("pipe.total"), s.med("pipe.total") / rigs, s.med("pipe.shade"), s.med("pipe.encode"),
+              s.med("pipe.tail"), s.med("pipe.in_flight"), s.med("pipe.cpu"), s.med("pipe.total") / s.med("rigs.total"));
   return 0;
 }
 

@@ -35,7 +35,7 @@ add_library(clshade_ref STATIC ref/raster.cpp ref/shade.cpp ref/texture.cpp)
 
 # Relighting (relight.h): request checks and setups per rig over the backend interface.
 add_library(clshade_relight STATIC relight.cpp)
-target_link_libraries(clshade_relight PUBLIC clshade_scene PRIVATE clshade_warnings)
+target_link_libraries(clshade_relight PUBLIC clshade_scene clshade_batch PRIVATE clshade_warnings)
 target_link_libraries(clshade_ref PUBLIC clshade_scene PRIVATE clshade_warnings)
 
 # A batch rendered and encoded as a pipeline (batch_exr.h) over the backend interface.

@@ -39,8 +39,8 @@ void finish(ExrBatchWriter& writer, const BatchExrOptions& options, BatchExrResu
 // intact, when it is done with it (an empty Frame when it keeps it). Fills the timings of `out`
 // but for assemble_ms and tail_ms; `encode_ms` is the encoder's busy time. Returns when the last
 // frame was rendered.
-Clock::time_point run_pipeline(Renderer& renderer, const Scene& scene, std::size_t recycle_bytes,
-                  const std::function<Frame(std::size_t, Frame&&)>& encode, PhaseTimes* times, BatchExrResult& out) {
+Clock::time_point run_pipeline(Renderer& renderer, const FrameProducer& produce, std::size_t recycle_bytes,
+                  const std::function<Frame(std::size_t, Frame&&)>& encode, BatchExrResult& out) {
   std::mutex m;
   std::condition_variable cv;
   std::deque<std::pair<std::size_t, Frame>> queue;
@@ -95,8 +95,7 @@ Clock::time_point run_pipeline(Renderer& renderer, const Scene& scene, std::size
 
   const auto t0 = Clock::now();
   try {
-    renderer.render_each(
-        scene,
+    produce(
         [&](std::size_t camera, Frame&& frame) {
           std::unique_lock<std::mutex> lock(m);
           cv.wait(lock, [&] { return in_flight < kMaxFramesInFlight || failure; });
@@ -106,8 +105,7 @@ Clock::time_point run_pipeline(Renderer& renderer, const Scene& scene, std::size
           out.max_in_flight = std::max(out.max_in_flight, in_flight);
           lock.unlock();
           cv.notify_all();
-        },
-        times);
+        });
   } catch (...) {
     stop(true);
     if (failure) std::rethrow_exception(failure);  // the encoder's error, not its echo
@@ -121,17 +119,28 @@ Clock::time_point run_pipeline(Renderer& renderer, const Scene& scene, std::size
   return t_rendered;
 }
 
+// Every frame of `produce` at once, in order (the non-pipelined order).
+std::vector<Frame> produce_all(const FrameProducer& produce, std::size_t frame_count) {
+  std::vector<Frame> frames(frame_count);
+  produce([&](std::size_t i, Frame&& f) { frames.at(i) = std::move(f); });
+  return frames;
+}
+
+FrameProducer render_producer(Renderer& renderer, const Scene& scene, PhaseTimes* times) {
+  return [&renderer, &scene, times](const FrameSink& sink) { renderer.render_each(scene, sink, times); };
+}
+
 }  // namespace
 
-BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const BatchExrOptions& options,
-                                PhaseTimes* times) {
-  ExrBatchWriter writer(scene.outputs, scene.batch, scene.cameras.size(), options.encode);
+BatchExrResult produce_batch_exr(Renderer& renderer, const FrameProducer& produce, std::size_t frame_count,
+                                 const Outputs& outputs, bool multipart, const BatchExrOptions& options) {
+  ExrBatchWriter writer(outputs, multipart, frame_count, options.encode);
   BatchExrResult out;
-  out.frames = scene.cameras.size();
+  out.frames = frame_count;
   const auto t0 = Clock::now();
 
   if (!options.pipelined) {
-    std::vector<Frame> frames = renderer.render(scene, times);
+    std::vector<Frame> frames = produce_all(produce, frame_count);
     const auto t1 = Clock::now();
     out.render_ms = ms_between(t0, t1);
     for (std::size_t i = 0; i < frames.size(); ++i) give_back(renderer, writer.add(i, std::move(frames[i])), options.recycle_bytes);
@@ -144,8 +153,8 @@ BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const Ba
   }
 
   const auto t_rendered = run_pipeline(
-      renderer, scene, options.recycle_bytes,
-      [&](std::size_t camera, Frame&& frame) { return writer.add(camera, std::move(frame)); }, times, out);
+      renderer, produce, options.recycle_bytes,
+      [&](std::size_t camera, Frame&& frame) { return writer.add(camera, std::move(frame)); }, out);
   const auto a = Clock::now();
   finish(writer, options, out);
   const auto t_done = Clock::now();
@@ -155,14 +164,19 @@ BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const Ba
   return out;
 }
 
-BatchExrResult render_frames_exr(Renderer& renderer, const Scene& scene, const FrameFileSink& sink,
-                                 const BatchExrOptions& options, PhaseTimes* times) {
-  const Outputs& outputs = scene.outputs;
+BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const BatchExrOptions& options,
+                                PhaseTimes* times) {
+  return produce_batch_exr(renderer, render_producer(renderer, scene, times), scene.cameras.size(), scene.outputs,
+                           scene.batch, options);
+}
+
+BatchExrResult produce_frames_exr(Renderer& renderer, const FrameProducer& produce, std::size_t frame_count,
+                                  const Outputs& outputs, const FrameFileSink& sink, const BatchExrOptions& options) {
   {  // what encode_exr refuses before looking at a frame is refused before anything renders
     const ExrBatchWriter check(outputs, false, 1, options.encode);
   }
   BatchExrResult out;
-  out.frames = scene.cameras.size();
+  out.frames = frame_count;
   auto encode_one = [&](std::size_t camera, Frame&& frame) {
     std::vector<Frame> one;
     one.push_back(std::move(frame));
@@ -172,7 +186,7 @@ BatchExrResult render_frames_exr(Renderer& renderer, const Scene& scene, const F
   };
   if (!options.pipelined) {
     const auto t0 = Clock::now();
-    std::vector<Frame> frames = renderer.render(scene, times);
+    std::vector<Frame> frames = produce_all(produce, frame_count);
     const auto t1 = Clock::now();
     out.render_ms = ms_between(t0, t1);
     for (std::size_t i = 0; i < frames.size(); ++i) give_back(renderer, encode_one(i, std::move(frames[i])), options.recycle_bytes);
@@ -180,9 +194,15 @@ BatchExrResult render_frames_exr(Renderer& renderer, const Scene& scene, const F
     out.max_in_flight = frames.size();
     return out;
   }
-  const auto t_rendered = run_pipeline(renderer, scene, options.recycle_bytes, encode_one, times, out);
+  const auto t_rendered = run_pipeline(renderer, produce, options.recycle_bytes, encode_one, out);
   out.tail_ms = ms_between(t_rendered, Clock::now());
   return out;
+}
+
+BatchExrResult render_frames_exr(Renderer& renderer, const Scene& scene, const FrameFileSink& sink,
+                                 const BatchExrOptions& options, PhaseTimes* times) {
+  return produce_frames_exr(renderer, render_producer(renderer, scene, times), scene.cameras.size(), scene.outputs,
+                            sink, options);
 }
 
 }  // namespace clshade

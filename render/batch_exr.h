@@ -46,6 +46,15 @@ struct BatchExrResult {
 BatchExrResult render_batch_exr(Renderer& renderer, const Scene& scene, const BatchExrOptions& options = {},
                                 PhaseTimes* times = nullptr);
 
+// Hands frames 0 .. frame_count - 1 to a sink in order (a Renderer::render_each or
+// shade_gbuffer_each call bound to its arguments): what the pipeline below encodes.
+using FrameProducer = std::function<void(const FrameSink& sink)>;
+
+// render_batch_exr over any producer of `frame_count` frames of `outputs` (relighting's rigs:
+// render/relight.h relight_batch_exr); encoded frames go back to `renderer` (Renderer::recycle).
+BatchExrResult produce_batch_exr(Renderer& renderer, const FrameProducer& produce, std::size_t frame_count,
+                                 const Outputs& outputs, bool multipart, const BatchExrOptions& options = {});
+
 // Takes frame `camera`'s single-part EXR on the encoder thread, as soon as it is encoded (a job's
 // runner stores it there). May throw to stop the render (rethrown by render_frames_exr).
 using FrameFileSink = std::function<void(std::size_t camera, const std::vector<std::uint8_t>& exr)>;
@@ -56,5 +65,9 @@ using FrameFileSink = std::function<void(std::size_t camera, const std::vector<s
 // assemble_ms 0.
 BatchExrResult render_frames_exr(Renderer& renderer, const Scene& scene, const FrameFileSink& sink,
                                  const BatchExrOptions& options = {}, PhaseTimes* times = nullptr);
+
+// render_frames_exr over any producer (a relight job's rigs).
+BatchExrResult produce_frames_exr(Renderer& renderer, const FrameProducer& produce, std::size_t frame_count,
+                                  const Outputs& outputs, const FrameFileSink& sink, const BatchExrOptions& options = {});
 
 }  // namespace clshade

@@ -16,11 +16,9 @@ GBufferFacts gbuffer_facts(const GBuffer& g) {
   f.height = g.height;
   f.has_albedo = !g.albedo.empty();
   f.has_z = !g.z.empty();
-  for (const std::uint32_t id : g.id)
-    if (id != kEmptyId) {
-      f.covered = true;
-      f.max_id = std::max(f.max_id, id);
-    }
+  const GBufferIds ids = gbuffer_ids(g);
+  f.covered = ids.covered;
+  f.max_id = ids.max_id;
   return f;
 }
 
@@ -48,13 +46,37 @@ std::vector<FrameSetup> relight_setups(const RelightRequest& request, const GBuf
 
 std::vector<Frame> relight(Renderer& renderer, const RelightRequest& request, const GBuffer& g,
                            const GBufferFacts& facts, PhaseTimes* times) {
-  const std::vector<FrameSetup> setups = relight_setups(request, facts);
-  std::vector<Frame> frames = renderer.shade_gbuffer(g, setups, request.rigs.at(0).scene.outputs, times);
-  for (std::size_t i = 0; i < frames.size(); ++i) {
-    frames[i].attributes["rig"] = request.rigs[i].name;
-    frames[i].attributes["relight"] = "true";
-  }
+  std::vector<Frame> frames(request.rigs.size());
+  relight_each(renderer, request, g, facts, [&](std::size_t i, Frame&& f) { frames.at(i) = std::move(f); }, times);
   return frames;
+}
+
+void relight_each(Renderer& renderer, const RelightRequest& request, const GBuffer& g, const GBufferFacts& facts,
+                  const FrameSink& sink, PhaseTimes* times) {
+  const std::vector<FrameSetup> setups = relight_setups(request, facts);
+  renderer.shade_gbuffer_each(
+      g, setups, request.rigs.at(0).scene.outputs,
+      [&](std::size_t i, Frame&& f) {
+        f.attributes["rig"] = request.rigs.at(i).name;
+        f.attributes["relight"] = "true";
+        sink(i, std::move(f));
+      },
+      times);
+}
+
+BatchExrResult relight_batch_exr(Renderer& renderer, const RelightRequest& request, const GBuffer& g,
+                                 const GBufferFacts& facts, const BatchExrOptions& options, PhaseTimes* times) {
+  return produce_batch_exr(
+      renderer, [&](const FrameSink& sink) { relight_each(renderer, request, g, facts, sink, times); },
+      request.rigs.size(), request.rigs.at(0).scene.outputs, request.batch, options);
+}
+
+BatchExrResult relight_frames_exr(Renderer& renderer, const RelightRequest& request, const GBuffer& g,
+                                  const GBufferFacts& facts, const FrameFileSink& sink,
+                                  const BatchExrOptions& options, PhaseTimes* times) {
+  return produce_frames_exr(
+      renderer, [&](const FrameSink& frames) { relight_each(renderer, request, g, facts, frames, times); },
+      request.rigs.size(), request.rigs.at(0).scene.outputs, sink, options);
 }
 
 }  // namespace clshade

@@ -4,6 +4,7 @@
 #pragma once
 #include <vector>
 
+#include "render/batch_exr.h"
 #include "render/image/gbuffer.h"
 #include "render/renderer.h"
 #include "render/scene/frame_setup.h"
@@ -31,5 +32,24 @@ std::vector<FrameSetup> relight_setups(const RelightRequest& request, const GBuf
 // attributes["relight"] = "true".
 std::vector<Frame> relight(Renderer& renderer, const RelightRequest& request, const GBuffer& g,
                            const GBufferFacts& facts, PhaseTimes* times = nullptr);
+
+// relight() with each rig's frame handed to `sink` as soon as it is shaded (setup order), through
+// Renderer::shade_gbuffer_each.
+void relight_each(Renderer& renderer, const RelightRequest& request, const GBuffer& g, const GBufferFacts& facts,
+                  const FrameSink& sink, PhaseTimes* times = nullptr);
+
+// Every rig relit and encoded as a pipeline (render/batch_exr.h): rig i + 1 shades while rig i is
+// compressed, the renderer and the encoder holding a few frames, not one per rig. One EXR, one part
+// per rig (named by the rig) when request.batch; the bytes are those encode_exr makes of relight()'s
+// frames with the same arguments.
+BatchExrResult relight_batch_exr(Renderer& renderer, const RelightRequest& request, const GBuffer& g,
+                                 const GBufferFacts& facts, const BatchExrOptions& options = {},
+                                 PhaseTimes* times = nullptr);
+
+// The same pipeline with one single-part EXR per rig, handed to `sink` in rig order (a relight
+// job's frames).
+BatchExrResult relight_frames_exr(Renderer& renderer, const RelightRequest& request, const GBuffer& g,
+                                  const GBufferFacts& facts, const FrameFileSink& sink,
+                                  const BatchExrOptions& options = {}, PhaseTimes* times = nullptr);
 
 }  // namespace clshade

@@ -54,6 +54,15 @@ class Renderer {
   // checked ids and planes (relight() does), a violation is std::invalid_argument.
   virtual std::vector<Frame> shade_gbuffer(const GBuffer& gbuffer, const std::vector<FrameSetup>& setups,
                                            const Outputs& outputs, PhaseTimes* times = nullptr) = 0;
+  // The same frames as shade_gbuffer(), handed to `sink` one at a time in setup order (its first
+  // argument is the setup's index), so that a caller may encode rig i while rig i + 1 shades and
+  // hold only the frames in flight (render/relight.h relight_batch_exr). The default shades every
+  // setup first; the OpenCL backend hands each frame over as soon as it is read back.
+  virtual void shade_gbuffer_each(const GBuffer& gbuffer, const std::vector<FrameSetup>& setups,
+                                  const Outputs& outputs, const FrameSink& sink, PhaseTimes* times = nullptr) {
+    std::vector<Frame> frames = shade_gbuffer(gbuffer, setups, outputs, times);
+    for (std::size_t i = 0; i < frames.size(); ++i) sink(i, std::move(frames[i]));
+  }
   // Hands back frames the caller is done with (after encoding), so that a later render may reuse
   // their memory; the backend keeps at most `keep_bytes` of plane capacity and frees the rest.
   // The default keeps nothing. Backends allow it from another thread while render_each runs (the

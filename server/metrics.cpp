@@ -130,7 +130,8 @@ std::string Metrics::render(const std::vector<Gauge>& gauges) const {
   cache_counter("clshade_drake_scene_cache_total",
                 "POST /render scenes found in (hit) or parsed into (miss) a worker's cache.", drake_hits_, drake_misses_);
   cache_counter("clshade_gbuffer_cache_total",
-                "POST /v1/shade G-buffers found in (hit) or loaded into (miss) a worker's cache.", gbuffer_hits_,
+                "G-buffers of POST /v1/shade and of relight jobs' worker calls found in (hit) or loaded into (miss) a "
+                "worker's cache.", gbuffer_hits_,
                 gbuffer_misses_);
   cache_counter("clshade_texture_cache_total",
                 "POST /v1/render stored textures found in (hit) or decoded into (miss) a worker's texture cache.",

@@ -6,6 +6,7 @@
 #include "render/cl/cl_renderer.h"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -86,6 +87,8 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   void render_each(const Scene& scene, const FrameSink& sink, PhaseTimes* times) override;
   std::vector<Frame> shade_gbuffer(const GBuffer& gbuffer, const std::vector<FrameSetup>& setups,
                                    const Outputs& outputs, PhaseTimes* times) override;
+  void shade_gbuffer_each(const GBuffer& gbuffer, const std::vector<FrameSetup>& setups, const Outputs& outputs,
+                          const FrameSink& sink, PhaseTimes* times) override;
   void recycle(std::vector<Frame>&& frames, std::size_t keep_bytes) override {
     pool_.give(std::move(frames), keep_bytes);
   }
@@ -126,6 +129,7 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
     std::size_t band = 0;
     bool kd = false;
     cl_mem buffer = nullptr;
+    GBufferIds ids;  // gbuffer_ids of its planes, scanned when it was uploaded
   } resident_;
   bool verbose_frame_ = false;  // print the next frame's figures (first frame of a render call)
 };
@@ -232,23 +236,46 @@ void copy_gbuffer_planes(const GBuffer& g, const Outputs& outputs, Frame& f) {
 // frames. Z, N, P and id are the G-buffer's own, copied on the host.
 std::vector<Frame> ClRendererImpl::shade_gbuffer(const GBuffer& g, const std::vector<FrameSetup>& setups,
                                                  const Outputs& outputs, PhaseTimes* times) {
-  check_gbuffer_setups(g, setups, outputs);
-  std::lock_guard<std::mutex> lock(mutex_);
-  commands_.clear();
-  readback_.clear();
   std::vector<Frame> frames(setups.size());
-  if (setups.empty()) return frames;
-  for (auto& f : frames) f = pool_.take();
+  shade_gbuffer_each(g, setups, outputs, [&](std::size_t i, Frame&& f) { frames[i] = std::move(f); }, times);
+  return frames;
+}
+
+// One band holds the whole G-buffer (every 1080p one): the rigs are a pipeline on the in-order
+// queue. Rig i + 1's parameters, shade and reads are queued before the host waits for rig i's reads
+// and hands rig i's frame to the sink, so the device shades the next rig while the sink (an
+// encoder's queue) takes this one; one output buffer serves both, the queue's order keeping rig
+// i + 1's shade behind rig i's reads. The renderer holds two frames at a time, whatever the rig
+// count. A larger G-buffer goes band by band, each band uploaded once and shaded under every rig,
+// so every frame is held until the last band, then handed over in order.
+void ClRendererImpl::shade_gbuffer_each(const GBuffer& g, const std::vector<FrameSetup>& setups,
+                                        const Outputs& outputs, const FrameSink& sink, PhaseTimes* times) {
+  std::lock_guard<std::mutex> lock(mutex_);
   const std::size_t n = g.pixel_count();
   const bool kd = !g.albedo.empty();
   const std::size_t sw = kShadeWidth;
   const std::size_t band = std::min((n + sw - 1) / sw * sw, std::max(options_.band_pixels / sw, std::size_t(1)) * sw);
+  const bool whole = band >= n;
+  // The ids of a keyed G-buffer still on the device were scanned by the call that uploaded it (the
+  // key names exactly these planes): its checks need no pass over the pixels again.
+  const bool resident = whole && !g.key.empty() && resident_.key == g.key && resident_.band == band &&
+                        resident_.kd == kd && resident_.buffer == arena_.gplanes.buffer();
+  auto tc = Clock::now();
+  const GBufferIds ids = resident ? resident_.ids : gbuffer_ids(g);
+  check_gbuffer_setups(g, setups, outputs, ids);
+  const double check_ms = ms_since(tc);
+  commands_.clear();
+  readback_.clear();
+  if (setups.empty()) return;
   const std::uint32_t want = cl_pack::want_bits(outputs);
   const bool want_rgba = (want & kWantRgba) != 0, want_albedo = (want & kWantAlbedo) != 0;
   const std::size_t ceb = (want & kWantHalf) != 0 ? 2 : 4;
+  std::vector<Frame> frames(setups.size());  // the frames taken and not yet handed to the sink
   try {
+    commands_.add_host_ms("prepare", check_ms);
     auto t0 = Clock::now();
     std::vector<cl_pack::PackedFrame> packed;
+    packed.reserve(setups.size());
     std::size_t object_bytes = 0, material_bytes = 0, light_bytes = 0;
     for (const FrameSetup& fs : setups) {
       packed.push_back(cl_pack::pack_shade(fs, outputs, band, kd));
@@ -256,12 +283,6 @@ std::vector<Frame> ClRendererImpl::shade_gbuffer(const GBuffer& g, const std::ve
       material_bytes = std::max(material_bytes, packed.back().materials.size() * sizeof(MaterialParams));
       light_bytes = std::max(light_bytes, packed.back().lights.size());
     }
-    for (std::size_t i = 0; i < setups.size(); ++i) {
-      allocate_frame(frames[i], setups[i], outputs);
-      frames[i].attributes["backend"] = "opencl";
-      frames[i].attributes["device"] = ctx_.device().name;
-    }
-    commands_.add_host_ms("prepare", ms_since(t0));
     // Sized before the first launch: a buffer that grew later would not keep its contents.
     arena_.ensure(arena_.params, sizeof(FrameParams));
     arena_.ensure(arena_.objects, object_bytes);
@@ -269,66 +290,114 @@ std::vector<Frame> ClRendererImpl::shade_gbuffer(const GBuffer& g, const std::ve
     arena_.ensure(arena_.lights, light_bytes);
     arena_.ensure(arena_.gplanes, std::size_t(kGbufferPlanes + (kd ? kGbufferTintPlanes : 0)) * band * 4);
     arena_.ensure(arena_.oplanes, std::size_t(kOutputPlanes) * band * 4);
-    // One band holds the whole G-buffer: it may stay on the device for the next call with its key.
-    const bool whole = band >= n;
-    const bool resident = whole && !g.key.empty() && resident_.key == g.key && resident_.band == band &&
-                          resident_.kd == kd && resident_.buffer == arena_.gplanes.buffer();
+    commands_.add_host_ms("prepare", ms_since(t0));
+    // Still resident unless the ensure above regrew the planes' buffer.
+    const bool still = resident && resident_.buffer == arena_.gplanes.buffer();
     resident_ = {};  // until this call's uploads and launches are queued
-    const std::vector<std::uint32_t> empty_ids(band, kEmptyId);
-    for (std::size_t b0 = 0; b0 < n; b0 += band) {
-      const std::size_t len = std::min(band, n - b0);
+    const std::array<std::uint32_t, kShadeWidth> empty_ids = [] {
+      std::array<std::uint32_t, kShadeWidth> e{};
+      e.fill(kEmptyId);
+      return e;
+    }();
+    // Band [b0, b0 + len) of the G-buffer to the device.
+    auto upload_band = [&](std::size_t b0, std::size_t len) {
       auto upload = [&](int plane, const void* src) {
         commands_.write_owned(arena_.gplanes, std::size_t(plane) * band * 4, src, len * 4, "upload");
       };
-      if (!resident) {
-        for (std::size_t c = 0; c < 3; ++c) {
-          upload(kGpNx + int(c), g.normal.data() + c * n + b0);
-          upload(kGpPx + int(c), g.position.data() + c * n + b0);
-          if (kd) upload(kGpKr + int(c), g.albedo.data() + c * n + b0);
-        }
-        upload(kGpObj, g.id.data() + b0);
-        if (len % sw != 0)  // the last chunk's tail: uncovered
-          commands_.write_owned(arena_.gplanes, (std::size_t(kGpObj) * band + len) * 4, empty_ids.data(),
-                                (sw - len % sw) * 4, "upload");
+      for (std::size_t c = 0; c < 3; ++c) {
+        upload(kGpNx + int(c), g.normal.data() + c * n + b0);
+        upload(kGpPx + int(c), g.position.data() + c * n + b0);
+        if (kd) upload(kGpKr + int(c), g.albedo.data() + c * n + b0);
       }
+      upload(kGpObj, g.id.data() + b0);
+      if (len % sw != 0)  // the last chunk's tail: uncovered
+        commands_.write_owned(arena_.gplanes, (std::size_t(kGpObj) * band + len) * 4, empty_ids.data(),
+                              (sw - len % sw) * 4, "upload");
+    };
+    // A frame for setup i, its planes sized (from the pool's memory when it has some).
+    auto take_frame = [&](std::size_t i) {
+      const auto ta = Clock::now();
+      frames[i] = pool_.take();
+      allocate_frame(frames[i], setups[i], outputs);
+      frames[i].attributes["backend"] = "opencl";
+      frames[i].attributes["device"] = ctx_.device().name;
+      commands_.add_host_ms("frame_alloc", ms_since(ta));
+    };
+    // Setup i's parameters, shade and reads of band [b0, b0 + len) into frames[i]; returns the last
+    // read's event (a default event when nothing is read).
+    auto shade_rig = [&](std::size_t i, std::size_t b0, std::size_t len) {
+      const cl_pack::PackedFrame& pk = packed[i];
+      commands_.write(arena_.params, &pk.params, sizeof(pk.params), "upload");
+      commands_.write(arena_.objects, pk.objects.data(), pk.objects.size() * sizeof(ObjectParams), "upload");
+      commands_.write(arena_.materials, pk.materials.data(), pk.materials.size() * sizeof(MaterialParams), "upload");
+      commands_.write(arena_.lights, pk.lights.data(), pk.lights.size(), "upload");
       const std::size_t chunks = (len + sw - 1) / sw;
+      if (want_rgba || want_albedo) passes_.shade_gbuffer(chunks, chunks, "shade");
+      cl::Event last;
+      auto read = [&](int first_plane, int planes, void* host) {
+        for (int c = 0; c < planes; ++c) {
+          cl::Event ev;
+          ctx_.queue().enqueueReadBuffer(arena_.oplanes.buffer, CL_FALSE, (std::size_t(first_plane + c) * band) * ceb,
+                                         len * ceb, static_cast<std::uint8_t*>(host) + (std::size_t(c) * n + b0) * ceb,
+                                         nullptr, &ev);
+          commands_.record("readback", ev);
+          last = ev;
+        }
+      };
+      Frame& f = frames[i];
+      if (want_rgba) read(kOpR, 4, ceb == 2 ? static_cast<void*>(f.rgba_half.data()) : f.rgba.data());
+      if (want_albedo) read(kOpAlbedo, 3, ceb == 2 ? static_cast<void*>(f.albedo_half.data()) : f.albedo.data());
+      return last;
+    };
+    // Frame i is complete once `done` has: the pass-through planes, then the sink.
+    auto hand_over = [&](std::size_t i, cl::Event& done) {
+      const auto t1 = Clock::now();
+      copy_gbuffer_planes(g, outputs, frames[i]);
+      commands_.add_host_ms("copy", ms_since(t1));
+      if (done()) done.wait();
+      sink(i, std::move(frames[i]));
+    };
+    if (whole) {
+      if (!still) upload_band(0, n);
+      take_frame(0);
+      cl::Event pending = shade_rig(0, 0, n);
       for (std::size_t i = 0; i < setups.size(); ++i) {
-        const cl_pack::PackedFrame& pk = packed[i];
-        commands_.write(arena_.params, &pk.params, sizeof(pk.params), "upload");
-        commands_.write(arena_.objects, pk.objects.data(), pk.objects.size() * sizeof(ObjectParams), "upload");
-        commands_.write(arena_.materials, pk.materials.data(), pk.materials.size() * sizeof(MaterialParams),
-                        "upload");
-        commands_.write(arena_.lights, pk.lights.data(), pk.lights.size(), "upload");
-        if (want_rgba || want_albedo) passes_.shade_gbuffer(chunks, chunks, "shade");
-        auto read = [&](int first_plane, int planes, void* host) {
-          for (int c = 0; c < planes; ++c) {
-            cl::Event ev;
-            ctx_.queue().enqueueReadBuffer(arena_.oplanes.buffer, CL_FALSE, (std::size_t(first_plane + c) * band) * ceb,
-                                           len * ceb, static_cast<std::uint8_t*>(host) + (std::size_t(c) * n + b0) * ceb,
-                                           nullptr, &ev);
-            commands_.record("readback", ev);
-          }
-        };
-        Frame& f = frames[i];
-        if (want_rgba) read(kOpR, 4, ceb == 2 ? static_cast<void*>(f.rgba_half.data()) : f.rgba.data());
-        if (want_albedo) read(kOpAlbedo, 3, ceb == 2 ? static_cast<void*>(f.albedo_half.data()) : f.albedo.data());
+        cl::Event next;
+        if (i + 1 < setups.size()) {
+          take_frame(i + 1);
+          next = shade_rig(i + 1, 0, n);
+        }
+        ctx_.queue().flush();
+        hand_over(i, pending);
+        pending = next;
       }
+    } else {
+      for (std::size_t i = 0; i < setups.size(); ++i) take_frame(i);
+      for (std::size_t b0 = 0; b0 < n; b0 += band) {
+        const std::size_t len = std::min(band, n - b0);
+        upload_band(b0, len);
+        for (std::size_t i = 0; i < setups.size(); ++i) shade_rig(i, b0, len);
+      }
+      ctx_.queue().finish();
+      cl::Event none;
+      for (std::size_t i = 0; i < setups.size(); ++i) hand_over(i, none);
     }
-    auto t1 = Clock::now();
-    for (Frame& f : frames) copy_gbuffer_planes(g, outputs, f);
-    commands_.add_host_ms("copy", ms_since(t1));
     ctx_.queue().finish();
-    if (whole && !g.key.empty()) resident_ = {g.key, band, kd, arena_.gplanes.buffer()};
+    if (whole && !g.key.empty()) resident_ = {g.key, band, kd, arena_.gplanes.buffer(), ids};
     if (times) commands_.collect(*times);
-  } catch (const cl::Error& e) {
+  } catch (...) {
     try {
-      ctx_.queue().finish();  // reads into `frames` may be pending
+      ctx_.queue().finish();  // reads into the frames not handed over may be pending
     } catch (...) {
     }
-    throw ClError("clshade: OpenCL shade_gbuffer failed: " + cl_error_message(e));
+    commands_.clear();
+    try {
+      throw;
+    } catch (const cl::Error& e) {
+      throw ClError("clshade: OpenCL shade_gbuffer failed: " + cl_error_message(e));
+    }
   }
   commands_.clear();
-  return frames;
 }
 
 void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, Frame& frame) {

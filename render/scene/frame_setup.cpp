@@ -141,7 +141,22 @@ FrameSetup prepare_relight(const Scene& scene, const std::vector<std::string>& o
   return s;
 }
 
+GBufferIds gbuffer_ids(const GBuffer& g) {
+  GBufferIds r;
+  for (const std::uint32_t id : g.id)
+    if (id != kEmptyId) {
+      r.covered = true;
+      r.max_id = std::max(r.max_id, id);
+    }
+  return r;
+}
+
 void check_gbuffer_setups(const GBuffer& g, const std::vector<FrameSetup>& setups, const Outputs& outputs) {
+  check_gbuffer_setups(g, setups, outputs, gbuffer_ids(g));
+}
+
+void check_gbuffer_setups(const GBuffer& g, const std::vector<FrameSetup>& setups, const Outputs& outputs,
+                          const GBufferIds& ids) {
   const std::size_t n = g.pixel_count();
   auto fail = [](const std::string& why) { throw std::invalid_argument("shade_gbuffer: " + why); };
   if (g.width < 1 || g.height < 1) fail("empty G-buffer");
@@ -150,13 +165,8 @@ void check_gbuffer_setups(const GBuffer& g, const std::vector<FrameSetup>& setup
   if (!g.albedo.empty() && g.albedo.size() != 3 * n) fail("the albedo planes are not the G-buffer's size");
   if (!g.z.empty() && g.z.size() != n) fail("the Z plane is not the G-buffer's size");
   if (outputs.has(OutputChannel::z) && g.z.empty()) fail("a Z output needs a Z plane");
-  std::uint32_t max_id = 0;
-  bool covered = false;
-  for (const std::uint32_t id : g.id)
-    if (id != kEmptyId) {
-      covered = true;
-      max_id = std::max(max_id, id);
-    }
+  const std::uint32_t max_id = ids.max_id;
+  const bool covered = ids.covered;
   for (const FrameSetup& s : setups) {
     if (s.width != g.width || s.height != g.height) fail("a setup is not the G-buffer's size");
     if (s.shading == ShadingMode::gouraud) fail("gouraud needs vertex colours, which a G-buffer does not have");

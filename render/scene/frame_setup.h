@@ -87,6 +87,17 @@ FrameSetup prepare_relight(const Scene& scene, const std::vector<std::string>& o
 // plane.
 void check_gbuffer_setups(const GBuffer& g, const std::vector<FrameSetup>& setups, const Outputs& outputs);
 
+// The ids facts check_gbuffer_setups tests setups against: one pass over g.id.
+struct GBufferIds {
+  bool covered = false;     // some id is not kEmptyId
+  std::uint32_t max_id = 0; // largest covered id
+};
+GBufferIds gbuffer_ids(const GBuffer& g);
+// The same checks with `ids` known (gbuffer_ids of these planes, e.g. kept with a keyed G-buffer
+// since its last check): no pass over the pixels.
+void check_gbuffer_setups(const GBuffer& g, const std::vector<FrameSetup>& setups, const Outputs& outputs,
+                          const GBufferIds& ids);
+
 // Sets the frame's size and header matrices from the setup (no planes).
 void set_frame_header(Frame& frame, const FrameSetup& setup);
 

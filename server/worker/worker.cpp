@@ -810,25 +810,34 @@ Out<proto::RenderReply> op_shade(Worker& w, const proto::ShadeRequest& req, cons
   const auto t1 = std::chrono::steady_clock::now();
   run_hook(w, req.hook);
   PhaseTimes times;
-  std::vector<Frame> shaded = relight(*w.renderer, rr, g, facts, &times);
-  const auto t2 = std::chrono::steady_clock::now();
-  const Outputs& outputs = rr.rigs[0].scene.outputs;
   Out<proto::RenderReply> out;
-  if (req.accept == proto::ImageEncoding::png) out.payload = to_string(encode_png(make_preview(shaded, PreviewOptions{})));
-  else out.payload = to_string(encode_exr(shaded, outputs, rr.batch));
-  const auto t3 = std::chrono::steady_clock::now();
+  double encode_ms = 0;
+  if (req.accept == proto::ImageEncoding::png) {
+    std::vector<Frame> shaded = relight(*w.renderer, rr, g, facts, &times);
+    const auto t2 = std::chrono::steady_clock::now();
+    out.payload = to_string(encode_png(make_preview(shaded, PreviewOptions{})));
+    encode_ms = Ms(std::chrono::steady_clock::now() - t2).count();
+    w.renderer->recycle(std::move(shaded), frame_pool_bytes(w));  // the next request's frames reuse this memory
+  } else {
+    // Rig i + 1 shades while rig i is compressed (render/relight.h): a few frames in memory, not one per rig.
+    BatchExrOptions bo;
+    bo.recycle_bytes = frame_pool_bytes(w);
+    const BatchExrResult b = relight_batch_exr(*w.renderer, rr, g, facts, bo, &times);
+    out.payload = to_string(b.bytes);
+    encode_ms = b.encode_ms;  // the encoder thread's busy time, beside the shading
+  }
+  const auto t2 = std::chrono::steady_clock::now();
   auto& r = out.reply;
-  r.timings = {{"parse", Ms(t1 - t0).count()}, {"encode", Ms(t3 - t2).count()}};
+  r.timings = {{"parse", Ms(t1 - t0).count()}, {"encode", encode_ms}};
   for (const auto& [phase, ms] : times) r.timings[phase] += ms;
   if (!times.count("shade")) r.timings["shade"] = Ms(t2 - t1).count();
-  r.frames = shaded.size();
+  r.frames = rr.rigs.size();
   r.triangles = 0;
-  r.pixels = std::uint64_t(g.width) * std::uint64_t(g.height) * shaded.size();
+  r.pixels = std::uint64_t(g.width) * std::uint64_t(g.height) * r.frames;
   r.backend = w.renderer->backend_name();
   r.device = w.renderer->device_name();
   r.encoding = req.accept;
   r.gbuffer_cache = hit ? "hit" : "miss";
-  w.renderer->recycle(std::move(shaded), frame_pool_bytes(w));  // the next request's frames reuse this memory
   return out;
 }
 
@@ -847,8 +856,8 @@ void store_job_frame(const proto::JobFramesRequest& req, std::size_t k, const st
                     req.tmp_dir);
 }
 
-// A relight job's rigs: shaded in one relight() (the G-buffer goes to the device once), then each
-// encoded and stored in turn.
+// A relight job's rigs: shaded in one call (the G-buffer goes to the device once) as a pipeline,
+// each rig encoded and stored on the encoder thread while the next one shades.
 Out<proto::RenderReply> job_rigs(Worker& w, const proto::JobFramesRequest& req, const std::string& payload) {
   const auto t0 = std::chrono::steady_clock::now();
   ParsedRelight p = parse_relight_body(w, payload, req.holders);
@@ -863,30 +872,22 @@ Out<proto::RenderReply> job_rigs(Worker& w, const proto::JobFramesRequest& req, 
   const int slow_ms = job_hook(w, req.hook);
   const auto t1 = std::chrono::steady_clock::now();
   PhaseTimes times;
-  std::vector<Frame> shaded = relight(*w.renderer, rr, *p.gbuffer, p.facts, &times);
+  BatchExrOptions bo;
+  bo.recycle_bytes = frame_pool_bytes(w);
+  const BatchExrResult b = relight_frames_exr(
+      *w.renderer, rr, *p.gbuffer, p.facts,
+      [&](std::size_t k, const std::vector<std::uint8_t>& exr) { store_job_frame(req, k, exr, slow_ms); }, bo, &times);
   const auto t2 = std::chrono::steady_clock::now();
-  const Outputs& outputs = rr.rigs.at(0).scene.outputs;
-  double encode_ms = 0;
-  for (std::size_t k = 0; k < shaded.size(); ++k) {
-    const auto a = std::chrono::steady_clock::now();
-    std::vector<Frame> one;
-    one.push_back(std::move(shaded[k]));
-    const std::vector<std::uint8_t> exr = encode_exr(one, outputs, false);
-    encode_ms += Ms(std::chrono::steady_clock::now() - a).count();
-    store_job_frame(req, k, exr, slow_ms);
-    shaded[k] = std::move(one[0]);
-  }
   Out<proto::RenderReply> out;
   auto& r = out.reply;
-  r.timings = {{"parse", Ms(t1 - t0).count()}, {"encode", encode_ms}};
+  r.timings = {{"parse", Ms(t1 - t0).count()}, {"encode", b.encode_ms}};
   for (const auto& [phase, ms] : times) r.timings[phase] += ms;
   if (!times.count("shade")) r.timings["shade"] = Ms(t2 - t1).count();
-  r.frames = shaded.size();
-  r.pixels = std::uint64_t(p.gbuffer->width) * std::uint64_t(p.gbuffer->height) * shaded.size();
+  r.frames = rr.rigs.size();
+  r.pixels = std::uint64_t(p.gbuffer->width) * std::uint64_t(p.gbuffer->height) * r.frames;
   r.backend = w.renderer->backend_name();
   r.device = w.renderer->device_name();
   r.gbuffer_cache = p.hit ? "hit" : "miss";
-  w.renderer->recycle(std::move(shaded), frame_pool_bytes(w));
   return out;
 }
 

@@ -541,6 +541,47 @@ TEST(ClRelight, KeyedGBufferStaysOnDevice) {
   EXPECT_TRUE(same_as(shade(unkeyed), want_g));
   flipped.key.clear();
   EXPECT_TRUE(same_as(shade(flipped), want_flipped)) << "no key: uploaded every call";
+  // A resident G-buffer's checks use the ids scanned when it was uploaded: an id beyond the setup's
+  // objects is still refused without a pass over the planes.
+  GBuffer two_ids = g;
+  two_ids.key = "k3";
+  two_ids.id[two_ids.id.size() / 2] = 1;  // the sphere scene has one object
+  FrameSetup two_objects = setup;
+  two_objects.objects.push_back(setup.objects[0]);
+  EXPECT_NO_THROW(shared->shade_gbuffer(two_ids, {two_objects}, colour));
+  EXPECT_THROW(shared->shade_gbuffer(two_ids, {setup}, colour), std::invalid_argument) << "resident, id 1, one object";
+}
+
+// shade_gbuffer_each hands each rig over as soon as it is read back, in setup order, each frame the
+// reference's; a sink that throws stops the call with its own exception and leaves the renderer usable.
+TEST(ClRelight, EachHandsRigsOverInOrder) {
+  CLSHADE_NEED_OPENCL(shared);
+  Scene scene = scenarios::sphere_scene(100, 70, 40, 20);
+  scene.outputs = relight_outputs(true);
+  GBuffer g = gbuffer_of(shared->render(scene)[0]);
+  g.key = "each";
+  std::vector<FrameSetup> setups;
+  for (int i = 0; i < 5; ++i) {
+    FrameSetup s = prepare_frame(scene, 0);
+    for (auto& l : s.lights) l.radiance[0] *= 1.0f + 0.25f * float(i);
+    if (i % 2) s.shading = ShadingMode::blinn_phong;
+    setups.push_back(s);
+  }
+  std::vector<std::size_t> order;
+  shared->shade_gbuffer_each(g, setups, scene.outputs, [&](std::size_t i, Frame&& f) {
+    order.push_back(i);
+    const FrameDiff d = compare_frames(f, ref::shade_gbuffer(setups.at(i), g, scene.outputs), default_tolerances());
+    EXPECT_TRUE(d.ok()) << "rig " << i << ":\n" << d.report();
+  });
+  EXPECT_EQ(order, (std::vector<std::size_t>{0, 1, 2, 3, 4}));
+  struct Stop {};
+  std::size_t seen = 0;
+  EXPECT_THROW(shared->shade_gbuffer_each(g, setups, scene.outputs, [&](std::size_t i, Frame&&) {
+    seen = i + 1;
+    if (i == 1) throw Stop{};
+  }), Stop);
+  EXPECT_EQ(seen, 2u);
+  check_relight(*shared, "after_a_stopped_call", g, setups, scene.outputs, default_tolerances());
 }
 
 // ---- Half outputs: packed on the device ----

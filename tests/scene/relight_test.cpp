@@ -11,6 +11,7 @@
 #include <string>
 
 #include "render/error.h"
+#include "render/image/exr.h"
 #include "render/relight.h"
 #include "render/scene/scene_json.h"
 
@@ -239,6 +240,45 @@ TEST(Relight, ReferenceMatchesHandComputedValues) {
   EXPECT_FLOAT_EQ(f[0].rgba[0], 0.5f * 0.2f + 1.0f * I[0] + 0.125f * I[0]);
   EXPECT_FLOAT_EQ(f[0].rgba[2], 0.5f * 0.2f + 0.0f + 0.125f * I[1]);
   EXPECT_FLOAT_EQ(f[0].albedo[0], 1.0f);
+}
+
+// Rigs relit and encoded as a pipeline: the file is byte for byte encode_exr of relight()'s frames
+// (one named part per rig), pipelined or not; a relight job's per-rig files likewise.
+TEST(Relight, BatchExrIsEncodeOfTheFrames) {
+  const json j = patched(R"({
+    "lights": [{"type": "directional", "direction": [0, 0, -1], "color": [1, 0.5, 0.25], "intensity": 2}],
+    "outputs": {"channels": ["rgba", "id"], "pixel_type": "half"},
+    "rigs": [{"name": "a"}, {"name": "b", "lights": []}, {"name": "c", "ambient": [1, 1, 1]}]})");
+  const RelightRequest r = parse(j, Limits{}, {2, 1});
+  ASSERT_TRUE(r.batch);
+  const GBuffer g = tiny_gbuffer();
+  const std::unique_ptr<Renderer> ref = make_reference_renderer();
+  const std::vector<Frame> frames = relight(*ref, r, g, gbuffer_facts(g));
+  const Outputs& outputs = r.rigs[0].scene.outputs;
+  const std::vector<std::uint8_t> want = encode_exr(frames, outputs, true);
+  for (const bool pipelined : {true, false}) {
+    BatchExrOptions o;
+    o.pipelined = pipelined;
+    const BatchExrResult b = relight_batch_exr(*ref, r, g, gbuffer_facts(g), o);
+    EXPECT_EQ(b.frames, 3u);
+    EXPECT_TRUE(b.bytes == want) << (pipelined ? "pipelined" : "not pipelined");
+    if (pipelined) {
+      EXPECT_LE(b.max_in_flight, kMaxFramesInFlight);
+    }
+    std::vector<std::vector<std::uint8_t>> files(3);
+    std::vector<std::size_t> order;
+    relight_frames_exr(*ref, r, g, gbuffer_facts(g), [&](std::size_t k, const std::vector<std::uint8_t>& exr) {
+      order.push_back(k);
+      files.at(k) = exr;
+    }, o);
+    EXPECT_EQ(order, (std::vector<std::size_t>{0, 1, 2}));
+    for (std::size_t k = 0; k < 3; ++k)
+      EXPECT_TRUE(files[k] == encode_exr(std::vector<Frame>{frames[k]}, outputs, false)) << "rig " << k;
+  }
+  // An error of the request side leaves the pipeline as thrown (no file).
+  GBuffer big = g;
+  big.id[0] = 5;
+  EXPECT_THROW(relight_batch_exr(*ref, r, big, gbuffer_facts(big)), std::invalid_argument);
 }
 
 // The store's ready-to-shade form: a round trip keeps every plane; a damaged file is refused.

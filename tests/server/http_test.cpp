@@ -1861,6 +1861,12 @@ TEST_F(HttpTest, RelightJobRigsAsFrames) {
   const std::vector<Frame> want = decode(r->body);
   ASSERT_EQ(want.size(), 3u);
 
+  auto gbuffer_lookups = [&] {
+    const std::string m = c.Get("/metrics")->body;
+    return metric_value(m, "clshade_gbuffer_cache_total{result=\"hit\"}") +
+           metric_value(m, "clshade_gbuffer_cache_total{result=\"miss\"}");
+  };
+  const std::uint64_t lookups_before = gbuffer_lookups();
   r = post_json("/v1/jobs", body);
   ASSERT_EQ(r->status, 202) << r->body;
   const json job = body_json(r);
@@ -1872,6 +1878,7 @@ TEST_F(HttpTest, RelightJobRigsAsFrames) {
   ASSERT_EQ(end.value("state", std::string()), "done") << end.dump();
   EXPECT_EQ(end.value("frames_done", 0), 3);
   EXPECT_TRUE(end["timings"].contains("shade")) << end.dump();
+  EXPECT_GE(gbuffer_lookups(), lookups_before + 1) << "the job's worker calls count their G-buffer cache lookups";
   r = c.Get("/v1/jobs/" + id + "/result");
   ASSERT_EQ(r->status, 200);
   const std::vector<std::uint8_t> bytes(r->body.begin(), r->body.end());
