@@ -418,7 +418,7 @@ Out<proto::SceneCheckReply> op_scene_check(Worker& w, const proto::SceneCheckReq
 }
 
 std::string encode_image(const std::vector<Frame>& frames, const Outputs& outputs, bool batch, proto::ImageEncoding e) {
-  if (e == proto::ImageEncoding::png) return to_string(encode_png(make_preview(frames, preview_options(frames.size()))));
+  if (e == proto::ImageEncoding::png) return to_string(encode_preview_png(make_preview(frames, preview_options(frames.size()))));
   return to_string(encode_exr(frames, outputs, batch));
 }
 
@@ -627,7 +627,7 @@ Out<proto::AssembleReply> op_assemble(Worker&, const proto::AssembleRequest& req
 
 Out<proto::PreviewReply> op_preview(Worker&, const proto::PreviewRequest& req, const std::string&) {
   const auto frames = read_own_exr(req.file);
-  return {{}, to_string(encode_png(make_preview(frames, preview_options(frames.size()))))};
+  return {{}, to_string(encode_preview_png(make_preview(frames, preview_options(frames.size()))))};
 }
 
 std::vector<Frame> decode_untrusted(const std::vector<std::uint8_t>& bytes, const Limits& limits) {
@@ -815,7 +815,7 @@ Out<proto::RenderReply> op_shade(Worker& w, const proto::ShadeRequest& req, cons
   if (req.accept == proto::ImageEncoding::png) {
     std::vector<Frame> shaded = relight(*w.renderer, rr, g, facts, &times);
     const auto t2 = std::chrono::steady_clock::now();
-    out.payload = to_string(encode_png(make_preview(shaded, PreviewOptions{})));
+    out.payload = to_string(encode_preview_png(make_preview(shaded, PreviewOptions{})));
     encode_ms = Ms(std::chrono::steady_clock::now() - t2).count();
     w.renderer->recycle(std::move(shaded), frame_pool_bytes(w));  // the next request's frames reuse this memory
   } else {
@@ -1067,6 +1067,7 @@ void start(Worker& w, const WireMessage& message) {
   BackendChoice backend;
   backend.backend = init.backend;
   backend.cl_device = init.cl_device;
+  backend.binary_cache = init.cl_binary_cache;  // the server's --cl-binary-cache, resolved
   w.renderer = make_renderer(backend);
   DrakeOptions drake;
   drake.rig = init.drake.lights.empty() ? default_drake_rig() : parse_light_rig(init.drake.lights, w.limits);
