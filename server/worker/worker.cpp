@@ -185,7 +185,9 @@ struct Worker {
   std::string scene_key;  // cache of the last scene (a job renders it frame by frame)
   std::shared_ptr<Scene> scene;
   std::unique_ptr<DrakeRenderer> drake;  // POST /render (Drake's protocol) with its scene cache
-  LightRig default_rig;                  // what lights a glTF scene without lights (--drake-lights)
+  // What lights a glTF scene without lights on /v1/render and the wrapper: the contract's headlight
+  // rig, as in `clshade render` (Drake's route has its own, --drake-lights, in `drake`).
+  LightRig default_rig = headlight_rig();
 };
 
 std::vector<std::uint8_t> to_bytes(const std::string& s) { return {s.begin(), s.end()}; }
@@ -1049,7 +1051,6 @@ void start(Worker& w, const WireMessage& message) {
   w.renderer = make_renderer(backend);
   DrakeOptions drake;
   drake.rig = init.drake.lights.empty() ? default_drake_rig() : parse_light_rig(init.drake.lights, w.limits);
-  w.default_rig = drake.rig;
   drake.depth = init.drake.depth == "png16" ? DrakeDepthFormat::png16 : DrakeDepthFormat::tiff32;
   drake.cache_entries = static_cast<std::size_t>(init.drake.cache_entries);
   drake.cache_bytes = init.drake.cache_bytes;

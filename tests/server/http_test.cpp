@@ -1566,7 +1566,7 @@ testing_gltf::Builder two_camera_box() {
 }
 
 // POST /v1/render with a glTF 2.0 body (issue 14 part 2): the file's cameras are a batch unless
-// ?camera= chooses one, lit by the default rig (its light follows each camera) when the file has no
+// ?camera= chooses one, lit by the headlight rig (its light follows each camera) when the file has no
 // lights; .glb as model/gltf-binary; refusals name the problem.
 TEST_F(HttpTest, GltfBodiesRenderAsScenes) {
   using testing_gltf::Builder;
@@ -1587,6 +1587,9 @@ TEST_F(HttpTest, GltfBodiesRenderAsScenes) {
     const std::size_t centre = 12 * 32 + 16;
     EXPECT_GT(f.rgba[centre], 0.05f) << "the headlight lights the box at the image centre";  // R of RGBA planes
     EXPECT_GT(f.rgba[3 * f.rgba.size() / 4 + centre], 0.5f) << "covered: alpha";
+    // The contract's headlight rig, as `clshade render` lights the same file: a transparent background
+    // (Drake's light blue belongs to Drake's route alone).
+    for (int k = 0; k < 4; ++k) EXPECT_EQ(f.rgba[k * f.rgba.size() / 4], 0.0f) << "uncovered corner, channel " << k;
   }
   EXPECT_FALSE(planes_equal(batch[0].rgba, batch[1].rgba));
   // One camera chosen: a single part, the same image as that camera's part of the batch (the rig's
@@ -1774,7 +1777,7 @@ TEST_F(HttpTest, GltfWrapperNamesAnUploadedScene) {
                      "invalid_mesh");
   expect_clean_error(c.Post("/v1/scenes", gltf, "model/obj"), 415, "unsupported_media_type");
 
-  // The wrapper alone == the file as the body (both cameras, the default rig).
+  // The wrapper alone == the file as the body (both cameras, the headlight rig).
   r = c.Post("/v1/render?width=32&height=24", gltf, "model/gltf+json");
   ASSERT_EQ(r->status, 200) << r->body;
   const std::vector<Frame> body_batch = decode(r->body);
@@ -1790,7 +1793,7 @@ TEST_F(HttpTest, GltfWrapperNamesAnUploadedScene) {
   EXPECT_TRUE(planes_equal(decode(r->body)[0].rgba, batch[1].rgba));
 
   // Overrides: three contract cameras, no lights and no ambient (the covered box is black: the
-  // default rig is not used), the outputs asked for.
+  // headlight rig is not used), the outputs asked for.
   const json look = {{"eye", {0, 0, 4}}, {"target", {0, 0, 0}}, {"projection", "perspective"}, {"fovy", 45},
                      {"near", 0.1},      {"far", 50}};
   json over = {{"gltf", id},
