@@ -75,8 +75,8 @@ exit codes: 0 success, 2 bad request (the message names the JSON path or file li
 const char* kRenderHelp = R"(usage: clshade render SCENE.json|SCENE.gltf|SCENE.glb -o OUT.exr [options]
 
 Renders every camera of SCENE.json (single-part EXR for "camera", multi-part for "cameras").
-SCENE.json may be "-" for standard input. A glTF 2.0 file (.gltf with embedded data: URIs, or
-.glb) is a scene too (docs/scene.md, "glTF scenes"): every camera it places is a frame (a batch
+SCENE.json may be "-" for standard input. A glTF 2.0 file (.gltf, its buffers and images embedded or
+files next to it, or .glb) is a scene too (docs/scene.md, "glTF scenes"): every camera it places is a frame (a batch
 when there are several), lit by its KHR_lights_punctual lights or, without any, by a light rig.
 
 options:

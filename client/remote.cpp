@@ -1,6 +1,8 @@
 // Remote mode of the CLI over HTTP or HTTPS (cpp-httplib client, Debian's build has OpenSSL): upload, render, submit [--wait], jobs,
 // fetch, cancel, info. "part:NAME" meshes given with --mesh NAME=PATH are uploaded first and
-// replaced by their ids. Server errors print the server's message; 4xx exit 2, anything else 1.
+// replaced by their ids. A .gltf/.glb scene is uploaded to POST /v1/scenes and rendered by a glTF
+// wrapper (docs/api.md) carrying --size, --camera, --channels, --pixel-type. Server errors print the
+// server's message; 4xx exit 2, anything else 1.
 #include "client/remote.h"
 
 #include <cctype>
@@ -36,6 +38,9 @@ const char* kRemoteHelp = R"(remote mode: clshade --server URL COMMAND (or CLSHA
   upload MESH                        upload a mesh file; prints its id (sha256:...)
   render SCENE -o OUT [--mesh NAME=PATH]...
                                      render on the server; OUT.png asks for the preview
+  render SCENE.gltf|SCENE.glb -o OUT [--size WxH] [--camera N] [--channels a,b] [--pixel-type T]
+                                     upload the glTF scene (POST /v1/scenes), then render it by a
+                                     wrapper; the server's light rig lights a file without lights
   submit SCENE [--mesh NAME=PATH]... [--wait] [-o OUT]
                                      start a background job and print its id; --wait shows progress
                                      (a bar on a terminal, plain lines otherwise) and downloads the
@@ -157,6 +162,14 @@ class Remote {
     return j;
   }
 
+  // POST /v1/scenes: the glTF at `path` (JSON or GLB, by its magic); returns its id.
+  std::string upload_scene(const std::string& path) {
+    const std::string bytes = read_file(path);
+    const bool binary = bytes.size() >= 4 && bytes.compare(0, 4, "glTF") == 0;
+    const json j = send_json("POST", "/v1/scenes", bytes, binary ? "model/gltf-binary" : "model/gltf+json");
+    return j.at("id").get<std::string>();
+  }
+
   std::string upload_mesh(const std::string& path) {
     std::string query;
     for (const char* ext : {"obj", "ply", "stl", "gltf", "glb"})
@@ -176,7 +189,18 @@ struct Options {
   std::vector<std::pair<std::string, std::string>> meshes;  // NAME, PATH
   bool wait = false, quiet = false;
   int frame = -1;
+  // glTF scenes only: the wrapper's width, height, gltf_camera and outputs.
+  int width = 0, height = 0, camera = -1;
+  std::string channels, pixel_type;
+  bool gltf_options = false;  // any of them was given
 };
+
+// A whole non-negative number for `flag`, at most `max`.
+int parse_count(const std::string& flag, const std::string& v, int max) {
+  if (v.empty() || v.size() > 9 || v.find_first_not_of("0123456789") != std::string::npos || std::stoi(v) > max)
+    throw RemoteError(kBadRequest, flag + ": expected a whole number up to " + std::to_string(max) + " (got \"" + v + "\")");
+  return std::stoi(v);
+}
 
 Options parse_options(const std::vector<std::string>& args) {
   Options o;
@@ -200,6 +224,25 @@ Options parse_options(const std::vector<std::string>& args) {
       if (v.empty() || v.find_first_not_of("0123456789") != std::string::npos || v.size() > 9)
         throw RemoteError(kBadRequest, "--frame needs a frame number");
       o.frame = std::stoi(v);
+    } else if (a == "--size") {
+      const std::string v = value();
+      const auto x = v.find('x');
+      if (x == std::string::npos) throw RemoteError(kBadRequest, "--size: expected WIDTHxHEIGHT (got \"" + v + "\")");
+      o.width = parse_count(a, v.substr(0, x), 1 << 20);
+      o.height = parse_count(a, v.substr(x + 1), 1 << 20);
+      o.gltf_options = true;
+    } else if (a == "--camera") {
+      o.camera = parse_count(a, value(), 1 << 20);
+      o.gltf_options = true;
+    } else if (a == "--channels") {
+      o.channels = value();
+      o.gltf_options = true;
+    } else if (a == "--pixel-type") {
+      o.pixel_type = value();
+      o.gltf_options = true;
+    } else if (a == "--lights") {
+      throw RemoteError(kBadRequest, "--lights is for local renders: a server lights a glTF without lights with its "
+                                     "own rig (clshade-server --default-lights)");
     } else if (a == "-h" || a == "--help") {
       std::cout << kRemoteHelp;
       throw RemoteError(kOk, "");
@@ -209,9 +252,41 @@ Options parse_options(const std::vector<std::string>& args) {
   return o;
 }
 
-// Reads SCENE (or "-"), uploads the --mesh files and replaces "part:NAME" references by their ids.
+bool is_gltf_path(const std::string& path) { return ends_with(path, ".gltf") || ends_with(path, ".glb"); }
+
+// The glTF wrapper for SCENE.gltf / .glb (docs/api.md, "Uploaded once, rendered many times"): the
+// file uploaded to POST /v1/scenes (the same bytes again are the same id), then {"gltf": id, ...}
+// with the options given; the server checks every value and names its path.
+std::string prepare_gltf_wrapper(Remote& remote, const Options& o) {
+  if (!o.meshes.empty()) throw RemoteError(kBadRequest, "--mesh is for JSON scenes (a glTF brings its meshes)");
+  const std::string id = remote.upload_scene(o.positional[0]);
+  if (!o.quiet) std::cerr << "uploaded " << o.positional[0] << " as " << id << "\n";
+  json w = {{"gltf", id}};
+  if (o.width > 0) {
+    w["width"] = o.width;
+    w["height"] = o.height;
+  }
+  if (o.camera >= 0) w["gltf_camera"] = o.camera;
+  if (!o.channels.empty() || !o.pixel_type.empty()) {
+    json outputs = json::object();
+    if (!o.channels.empty()) {
+      outputs["channels"] = json::array();
+      std::stringstream ss(o.channels);
+      for (std::string item; std::getline(ss, item, ',');) outputs["channels"].push_back(item);
+    }
+    if (!o.pixel_type.empty()) outputs["pixel_type"] = o.pixel_type;
+    w["outputs"] = outputs;
+  }
+  return w.dump();
+}
+
+// Reads SCENE (or "-"), uploads the --mesh files and replaces "part:NAME" references by their ids;
+// a glTF scene becomes a wrapper (prepare_gltf_wrapper).
 std::string prepare_scene(Remote& remote, const Options& o) {
   if (o.positional.size() != 1) throw RemoteError(kBadRequest, "give exactly one SCENE.json");
+  if (is_gltf_path(o.positional[0])) return prepare_gltf_wrapper(remote, o);
+  if (o.gltf_options)
+    throw RemoteError(kBadRequest, "--size, --camera, --channels and --pixel-type are for .gltf/.glb scenes");
   std::string text;
   if (o.positional[0] == "-") {
     std::ostringstream ss;

@@ -55,6 +55,11 @@ void Metrics::count_job(const std::string& final_state) {
   ++jobs_[final_state];
 }
 
+void Metrics::count_gltf_scene(bool hit) {
+  std::lock_guard<std::mutex> lock(mu_);
+  ++(hit ? gltf_hits_ : gltf_misses_);
+}
+
 void Metrics::count_gbuffer_cache(bool hit) {
   std::lock_guard<std::mutex> lock(mu_);
   ++(hit ? gbuffer_hits_ : gbuffer_misses_);
@@ -129,6 +134,10 @@ std::string Metrics::render(const std::vector<Gauge>& gauges) const {
   };
   cache_counter("clshade_drake_scene_cache_total",
                 "POST /render scenes found in (hit) or parsed into (miss) a worker's cache.", drake_hits_, drake_misses_);
+  cache_counter("clshade_gltf_scene_cache_total",
+                "glTF wrapper calls (POST /v1/render, job frames) whose stored scene was found in (hit) or parsed "
+                "into (miss) a worker's parsed-glTF cache (shared with POST /render).",
+                gltf_hits_, gltf_misses_);
   cache_counter("clshade_gbuffer_cache_total",
                 "POST /v1/shade G-buffers found in (hit) or loaded into (miss) a worker's cache.", gbuffer_hits_,
                 gbuffer_misses_);

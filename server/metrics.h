@@ -20,6 +20,7 @@ class Metrics {
   void count_job(const std::string& final_state);
   void count_drake_scene(bool cache_hit);  // POST /render: the worker's parsed-scene cache
   void count_gbuffer_cache(bool hit);      // POST /v1/shade: the worker's decoded G-buffer cache
+  void count_gltf_scene(bool hit);         // a glTF wrapper (render or job call): the worker's parsed-glTF cache
   // POST /v1/render: stored textures found in / decoded into the workers' texture caches, evictions.
   void add_texture_cache(std::uint64_t hits, std::uint64_t misses, std::uint64_t evictions);
   // A refused caller: reason is missing, malformed, unknown_key, forbidden or throttled.
@@ -54,6 +55,7 @@ class Metrics {
   std::uint64_t frames_ = 0, triangles_ = 0, pixels_ = 0;
   std::uint64_t drake_hits_ = 0, drake_misses_ = 0;
   std::uint64_t gbuffer_hits_ = 0, gbuffer_misses_ = 0;
+  std::uint64_t gltf_hits_ = 0, gltf_misses_ = 0;
   std::uint64_t texture_hits_ = 0, texture_misses_ = 0, texture_evictions_ = 0;
 };
 

@@ -84,8 +84,13 @@ endif()
 
 # Tests of the installed binaries (CLI) live in tests/cli/cli_test.sh.
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh)
+  # With the server built, the remote-mode checks run against one on loopback (reference backend).
+  set(_cli_server "")
+  if(TARGET clshade-server)
+    set(_cli_server $<TARGET_FILE:clshade-server>)
+  endif()
   add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:clshade>
-    ${PROJECT_SOURCE_DIR})
+    ${PROJECT_SOURCE_DIR} ${_cli_server})
   set_tests_properties(cli_test PROPERTIES LABELS cli)
 endif()
 

@@ -1,7 +1,7 @@
 // glTF 2.0 importer (.gltf with embedded data: URIs, and .glb) on top of tinygltf 2.7.0, which does
 // the JSON schema and base64 work; everything it leaves to the caller is checked here: the GLB
-// container, JSON depth, external URIs (refused; its file callbacks refuse too; image URIs only
-// through a MeshResources reader, the CLI's), accessor/bufferView bounds, component types, indices,
+// container, JSON depth, external URIs (refused; its file callbacks refuse too; image and buffer URIs
+// only through a MeshResources reader, the CLI's), accessor/bufferView bounds, component types, indices,
 // node graph (cycles, shared nodes), transformed coordinates, and baseColorTexture: its image
 // (bufferView, data: URI or file) decoded by decode_image, the sampler and KHR_texture_transform.
 // The same reader gives the file as a scene description (import_gltf_asset, gltf_asset.h).
@@ -10,6 +10,7 @@
 #include <cstring>
 #include <functional>
 #include <map>
+#include <set>
 #include <limits>
 #include <string>
 #include <vector>
@@ -43,6 +44,29 @@ bool no_read(std::vector<unsigned char>*, std::string* err, const std::string& p
 bool no_write(std::string* err, const std::string&, const std::vector<unsigned char>&, void*) {
   if (err) *err += "file access is disabled\n";
   return false;
+}
+// With a reader (the CLI's): tinygltf's file callbacks serve the external buffer URIs precheck_json
+// listed (as tinygltf decodes them: percent-decoded), read through the MeshResources, which confines
+// them to the glTF's folder and bounds their size; any other name (an image: ModelReader reads those)
+// is not found, as without a reader.
+struct BufferFiles {
+  const MeshResources* resources = nullptr;
+  std::set<std::string> names;  // the buffers' decoded URIs
+};
+bool buffer_exists(const std::string& path, void* user) {
+  const auto* b = static_cast<const BufferFiles*>(user);
+  return b && b->resources && *b->resources && b->names.count(path) > 0;
+}
+bool read_buffer(std::vector<unsigned char>* out, std::string* err, const std::string& path, void* user) {
+  const auto* b = static_cast<const BufferFiles*>(user);
+  if (!buffer_exists(path, user)) return no_read(out, err, path, user);
+  try {
+    *out = (*b->resources)(path);
+    return true;
+  } catch (const MeshError& e) {
+    if (err) *err += e.problem() + "\n";
+    return false;
+  }
 }
 // The image callback: tinygltf hands over a data: URI's decoded bytes (and a bufferView's, which
 // ModelReader reads itself with its own bounds checks); nothing is decoded here.
@@ -901,9 +925,10 @@ std::size_t line_of(std::span<const std::uint8_t> text, std::size_t off) {
 
 // Parses the JSON once with a depth bound and refuses external buffer/image URIs before tinygltf runs.
 // Image URIs: data: URIs of PNG or JPEG (or octet-stream) only; other URIs name files, refused
-// unless `external_images` (the CLI, which reads them through its MeshResources).
+// unless `external_images` (the CLI, which reads them through its MeshResources), as are buffer URIs
+// that are not data: URIs; those are listed, percent-decoded, in *buffer_files.
 void precheck_json(std::span<const std::uint8_t> json, bool binary, std::size_t json_offset, const char* fmt,
-                   bool external_images) {
+                   bool external_images, std::set<std::string>* buffer_files) {
   nlohmann::json doc;
   try {
     doc = nlohmann::json::parse(
@@ -950,10 +975,16 @@ void precheck_json(std::span<const std::uint8_t> json, bool binary, std::size_t 
       const bool image = std::string_view(key) == "images";
       if (uri.rfind("data:", 0) != 0) {
         if (image && external_images) continue;
+        if (!image && external_images) {  // a buffer file next to the glTF (the CLI)
+          std::string name;
+          if (!percent_decode(uri, &name)) throw MeshError(fmt, where, "'" + clip(uri) + "' is not a valid URI");
+          buffer_files->insert(name);
+          continue;
+        }
         throw MeshError(fmt, where,
                         "external URI '" + clip(uri) + "' refused (only embedded data: URIs are read" +
-                            (image ? std::string(external_images ? ")" : "; image files only by the CLI, next to the glTF)")
-                                   : std::string("; buffers must be embedded or in a GLB)")));
+                            (image ? std::string("; image files only by the CLI, next to the glTF)")
+                                   : std::string("; buffer files only by the CLI, next to the glTF)")));
       }
       if (image && uri.rfind("data:image/png;base64,", 0) != 0 && uri.rfind("data:image/jpeg;base64,", 0) != 0 &&
           uri.rfind("data:application/octet-stream;base64,", 0) != 0)
@@ -995,9 +1026,10 @@ void precheck_json(std::span<const std::uint8_t> json, bool binary, std::size_t 
 namespace {
 
 // The container and JSON checks, then tinygltf's parse into `model` (images left undecoded; the
-// bytes of data: URI images in `images`). With `external_images`, image URIs may name files.
+// bytes of data: URI images in `images`). With a reader, image and buffer URIs may name files.
 void load_model(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits, const char* fmt,
-                bool external_images, tinygltf::Model& model, ImageSink& images) {
+                const MeshResources& resources, tinygltf::Model& model, ImageSink& images) {
+  const bool external_images = bool(resources);
   if (bytes.size() > limits.max_mesh_bytes)
     throw MeshError(fmt, "", "file is " + std::to_string(bytes.size()) + " bytes, over the limit of " +
                                  std::to_string(limits.max_mesh_bytes));
@@ -1030,10 +1062,14 @@ void load_model(std::span<const std::uint8_t> bytes, bool binary, const Limits& 
     json = bytes.subspan(20, static_cast<std::size_t>(json_len));
     glb_length = length;
   }
-  precheck_json(json, binary, 20, fmt, external_images);
+  BufferFiles buffers{&resources, {}};
+  precheck_json(json, binary, 20, fmt, external_images, &buffers.names);
 
   tinygltf::TinyGLTF loader;
-  loader.SetFsCallbacks({&no_file_exists, &no_expand, &no_read, &no_write, nullptr});
+  if (buffers.names.empty())
+    loader.SetFsCallbacks({&no_file_exists, &no_expand, &no_read, &no_write, nullptr});
+  else
+    loader.SetFsCallbacks({&buffer_exists, &no_expand, &read_buffer, &no_write, &buffers});
   loader.SetImageLoader(&keep_image, &images);
   std::string err, warn;
   const bool ok =
@@ -1058,7 +1094,7 @@ Mesh import_gltf(std::span<const std::uint8_t> bytes, bool binary, const Limits&
   const char* fmt = binary ? "glb" : "gltf";
   tinygltf::Model model;
   ImageSink images;
-  load_model(bytes, binary, limits, fmt, bool(resources), model, images);
+  load_model(bytes, binary, limits, fmt, resources, model, images);
   Mesh m = Importer(model, fmt, limits, images, resources).run();
   finish_mesh(m, true, fmt, limits);
   return m;
@@ -1069,7 +1105,7 @@ GltfAsset import_gltf_asset(std::span<const std::uint8_t> bytes, bool binary, co
   const char* fmt = binary ? "glb" : "gltf";
   tinygltf::Model model;
   ImageSink images;
-  load_model(bytes, binary, limits, fmt, bool(resources), model, images);
+  load_model(bytes, binary, limits, fmt, resources, model, images);
   return AssetReader(model, fmt, limits, images, resources).run();
 }
 

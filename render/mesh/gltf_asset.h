@@ -81,7 +81,8 @@ struct GltfAsset {
 // Parses a .gltf (embedded data: URIs) or .glb from memory with the checks of import_gltf
 // (no file or network access, accessor bounds, limits, node graph); also refuses glTF 1.0.
 // Throws MeshError.
-// With a reader (the CLI: folder_resources), image URIs that are not data: URIs are read through it.
+// With a reader (the CLI: folder_resources), image and buffer URIs that are not data: URIs are read
+// through it.
 GltfAsset import_gltf_asset(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits,
                             const MeshResources& resources = {});
 

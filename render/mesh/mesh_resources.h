@@ -27,9 +27,8 @@ MeshResources folder_resources(const std::string& mesh_path, std::uint64_t max_b
 // the plain import (mtllib and usemtl ignored). Other formats ignore the reader. load_mesh_file
 // (mesh.h) imports with folder_resources(path, ...).
 Mesh import_obj(std::span<const std::uint8_t> bytes, const Limits& limits, const MeshResources& resources);
-// import_gltf (mesh.h) with a reader: image URIs that are not data: URIs are read through it
-// (percent-decoded, relative to the glTF's folder); an empty reader refuses them. Buffers must be
-// embedded either way.
+// import_gltf (mesh.h) with a reader: image and buffer URIs that are not data: URIs are read through
+// it (percent-decoded, relative to the glTF's folder); an empty reader refuses them.
 Mesh import_gltf(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits, const MeshResources& resources);
 Mesh import_mesh(std::span<const std::uint8_t> bytes, MeshFormat format, const Limits& limits,
                  const MeshResources& resources);

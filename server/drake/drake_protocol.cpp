@@ -144,26 +144,31 @@ LightRig default_drake_rig() {
 }
 
 DrakeRenderer::DrakeRenderer(Renderer& renderer, DrakeOptions options, const Limits& limits)
-    : renderer_(renderer), options_(std::move(options)), limits_(limits) {}
+    : renderer_(renderer),
+      options_(std::move(options)),
+      limits_(limits),
+      scenes_(options_.cache_entries, options_.cache_bytes) {}
 
-std::shared_ptr<const GltfAsset> DrakeRenderer::asset(const DrakeRequest& r, std::string_view scene, bool* hit) {
-  for (auto it = cache_.begin(); it != cache_.end(); ++it)
-    if (it->first == r.scene_sha256) {
-      cache_.splice(cache_.begin(), cache_, it);
+std::shared_ptr<const GltfAsset> GltfAssetCache::get(const std::string& hex, const std::function<std::string()>& read,
+                                                     const Limits& limits, bool* hit) {
+  for (auto it = lru_.begin(); it != lru_.end(); ++it)
+    if (it->first == hex) {
+      lru_.splice(lru_.begin(), lru_, it);
       *hit = true;
       return it->second;
     }
   *hit = false;
+  const std::string file = read();
+  const bool binary = file.compare(0, 4, "glTF") == 0;  // GLB's magic (a GLB without it is no GLB)
   auto a = std::make_shared<const GltfAsset>(import_gltf_asset(
-      std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(scene.data()), scene.size()), r.scene_binary,
-      limits_));
-  const std::uint64_t bytes = asset_bytes(*a);
-  if (options_.cache_entries > 0 && bytes <= options_.cache_bytes) {
-    cache_.emplace_front(r.scene_sha256, a);
-    cache_bytes_ += bytes;
-    while (cache_.size() > options_.cache_entries || cache_bytes_ > options_.cache_bytes) {
-      cache_bytes_ -= asset_bytes(*cache_.back().second);
-      cache_.pop_back();
+      std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(file.data()), file.size()), binary, limits));
+  const std::uint64_t size = asset_bytes(*a);
+  if (max_entries_ > 0 && size <= max_bytes_) {
+    lru_.emplace_front(hex, a);
+    bytes_ += size;
+    while (lru_.size() > max_entries_ || bytes_ > max_bytes_) {
+      bytes_ -= asset_bytes(*lru_.back().second);
+      lru_.pop_back();
     }
   }
   return a;
@@ -172,7 +177,7 @@ std::shared_ptr<const GltfAsset> DrakeRenderer::asset(const DrakeRequest& r, std
 DrakeImage DrakeRenderer::render(const DrakeRequest& r, std::string_view scene_bytes) {
   const auto t0 = std::chrono::steady_clock::now();
   DrakeImage out;
-  const auto a = asset(r, scene_bytes, &out.cache_hit);
+  const auto a = scenes_.get(r.scene_sha256, [&] { return std::string(scene_bytes); }, limits_, &out.cache_hit);
   GltfSceneOptions o;
   o.width = r.width;
   o.height = r.height;

@@ -4,6 +4,7 @@
 // encodes the image Drake reads back. Errors are DrakeError: an HTTP status and a short plain text.
 #pragma once
 #include <cstdint>
+#include <functional>
 #include <list>
 #include <memory>
 #include <stdexcept>
@@ -46,6 +47,28 @@ struct DrakeOptions {
 // ambient light, and its background colour (204, 229, 255) as linear RGB; docs/drake.md.
 LightRig default_drake_rig();
 
+// Parsed glTF files (import_gltf_asset, no file resources; a GLB is told by its magic) by the
+// SHA-256 of their bytes, most recently used first, within `entries` files and `bytes` of mesh arrays and
+// texels (a larger file is parsed for its request and not kept; 0 entries keeps none). One per
+// worker, shared by Drake's POST /render (scene_sha256) and the glTF wrapper of /v1/render and
+// /v1/jobs (a stored scene's id is the SHA-256 of its bytes), so a file is parsed once for both.
+class GltfAssetCache {
+ public:
+  GltfAssetCache(std::size_t entries, std::uint64_t bytes) : max_entries_(entries), max_bytes_(bytes) {}
+  // The file with SHA-256 `hex` (64 lowercase hex digits): from the cache (*hit true), else parsed
+  // from what `read` returns (called only on a miss) and kept. Throws what import_gltf_asset throws.
+  std::shared_ptr<const GltfAsset> get(const std::string& hex, const std::function<std::string()>& read,
+                                       const Limits& limits, bool* hit);
+  std::size_t size() const { return lru_.size(); }
+  std::uint64_t bytes() const { return bytes_; }
+
+ private:
+  std::size_t max_entries_;
+  std::uint64_t max_bytes_;
+  std::uint64_t bytes_ = 0;
+  std::list<std::pair<std::string, std::shared_ptr<const GltfAsset>>> lru_;  // front: newest
+};
+
 struct DrakeImage {
   std::string content_type;  // image/png or image/tiff
   std::string bytes;
@@ -54,23 +77,21 @@ struct DrakeImage {
   std::uint64_t triangles = 0;
 };
 
-// One per worker: a bounded LRU of parsed glTF scenes keyed by scene_sha256, and the mapping.
+// One per worker: the mapping, with the worker's GltfAssetCache (parsed scenes by scene_sha256).
 class DrakeRenderer {
  public:
   DrakeRenderer(Renderer& renderer, DrakeOptions options, const Limits& limits);
   // Renders the image the request asks for. Throws DrakeError (4xx for what the client sent),
   // CostError, MeshError, RequestError (the caller maps them).
   DrakeImage render(const DrakeRequest& request, std::string_view scene);
-  std::size_t cached() const { return cache_.size(); }
+  std::size_t cached() const { return scenes_.size(); }
+  GltfAssetCache& scenes() { return scenes_; }  // also the glTF wrapper's (server/worker/worker.cpp)
 
  private:
-  std::shared_ptr<const GltfAsset> asset(const DrakeRequest& request, std::string_view scene, bool* hit);
-
   Renderer& renderer_;
   DrakeOptions options_;
   Limits limits_;
-  std::list<std::pair<std::string, std::shared_ptr<const GltfAsset>>> cache_;  // front: newest
-  std::uint64_t cache_bytes_ = 0;
+  GltfAssetCache scenes_;
 };
 
 }  // namespace clshade::server

@@ -576,6 +576,10 @@ ApiResponse Api::rendered(Answer<protocol::RenderReply>& a) {
     metrics_.count_gbuffer_cache(h.gbuffer_cache == "hit");
     r.headers.emplace_back("X-Clshade-GBuffer-Cache", h.gbuffer_cache);
   }
+  if (!h.scene_cache.empty()) {
+    metrics_.count_gltf_scene(h.scene_cache == "hit");
+    r.headers.emplace_back("X-Clshade-Scene-Cache", h.scene_cache);
+  }
   for (const std::string& w : h.warnings) {  // glTF: one header per thing skipped or approximated
     std::string line = w.substr(0, 512);
     for (char& c : line)

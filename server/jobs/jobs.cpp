@@ -558,6 +558,7 @@ void JobManager::run_job(const std::string& id) {
       return finish(JobState::failed, {{"error", "internal_error"}, {"message", "a frame could not be stored"}});
     }
     metrics_.add_rendered(todo.size(), a.reply.triangles, a.reply.pixels);
+    if (!a.reply.scene_cache.empty()) metrics_.count_gltf_scene(a.reply.scene_cache == "hit");
     std::lock_guard<std::mutex> lock(mu_);
     JobRecord& r = jobs_[id];
     for (const auto& [phase, ms] : a.reply.timings) r.timings[phase] += ms;

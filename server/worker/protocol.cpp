@@ -418,6 +418,7 @@ json to_json(const RenderReply& r) {
   return {{"timings", timings},        {"frames", r.frames},   {"triangles", r.triangles},
           {"pixels", r.pixels},        {"backend", r.backend}, {"device", r.device},
           {"encoding", encoding_name(r.encoding)}, {"gbuffer_cache", r.gbuffer_cache},
+          {"scene_cache", r.scene_cache},
           {"texture_cache", {{"hits", r.texture_cache_hits}, {"misses", r.texture_cache_misses},
                              {"evictions", r.texture_cache_evictions}}},
           {"warnings", r.warnings}};
@@ -441,6 +442,9 @@ bool from_json(const json& j, RenderReply& out, std::string& why) {
     r.gbuffer_cache = f.str("gbuffer_cache");
     if (!r.gbuffer_cache.empty() && r.gbuffer_cache != "hit" && r.gbuffer_cache != "miss")
       malformed("/gbuffer_cache", "must be hit, miss or empty");
+    r.scene_cache = f.str("scene_cache");
+    if (!r.scene_cache.empty() && r.scene_cache != "hit" && r.scene_cache != "miss")
+      malformed("/scene_cache", "must be hit, miss or empty");
     const Fields tc(f.at("texture_cache"), "/texture_cache");
     r.texture_cache_hits = tc.u64("hits");
     r.texture_cache_misses = tc.u64("misses");

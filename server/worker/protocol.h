@@ -114,6 +114,7 @@ struct RenderReply {
   std::string backend, device;
   ImageEncoding encoding = ImageEncoding::exr;
   std::string gbuffer_cache;  // shade: "hit" or "miss" of the worker's G-buffer cache; "" otherwise
+  std::string scene_cache;    // glTF wrapper: "hit" or "miss" of the worker's parsed-glTF cache; "" otherwise
   // render: the stored textures this request found in (hits) or decoded into (misses) the worker's
   // texture cache, and the entries that pushed out
   std::uint64_t texture_cache_hits = 0, texture_cache_misses = 0, texture_cache_evictions = 0;

@@ -431,6 +431,7 @@ struct GltfRender {
   GltfScene g;
   bool rig_lit = false;
   std::string stored;  // the wrapper's glTF (64 hex), empty for a body
+  std::string scene_cache;  // the wrapper's file: "hit" or "miss" of the worker's GltfAssetCache
 };
 
 void light_by_rig(const LightRig& rig, Scene& s) {
@@ -457,19 +458,30 @@ GltfRender gltf_from_body(Worker& w, const proto::RenderRequest& req, const std:
 GltfRender gltf_from_wrapper(Worker& w, const std::string& payload, const std::vector<std::string>& holders) {
   const GltfWrapper x = parse_gltf_wrapper(payload, w.limits);
   const char* unknown = "no glTF scene with this id (upload it to /v1/scenes first)";
+  // Held by the caller and still stored (checked before the cache, as for every blob cache).
   const std::string path = usable_blob(w, holders, "scenes", x.gltf);
-  std::string file;
-  if (path.empty() || !read_whole_file(path, file, w.limits.max_mesh_bytes)) throw RequestError("/gltf", unknown);
+  if (path.empty()) throw RequestError("/gltf", unknown);
   GltfSceneOptions o;
   o.width = x.width;
   o.height = x.height;
   o.camera = x.gltf_camera;
   o.require_camera = x.cameras.empty();
-  const auto bytes = std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(file.data()), file.size());
   GltfRender r;
   r.stored = x.gltf;
   try {
-    r.g = load_gltf_scene(bytes, file.compare(0, 4, "glTF") == 0, o, w.limits);  // a GLB starts with its magic
+    // The parsed file from the worker's cache (shared with Drake's route), else read and parsed once;
+    // the mapping onto a scene (cheap) runs for every call with its options.
+    bool hit = false;
+    const auto asset = w.drake->scenes().get(
+        x.gltf,
+        [&] {
+          std::string file;
+          if (!read_whole_file(path, file, w.limits.max_mesh_bytes)) throw RequestError("/gltf", unknown);
+          return file;
+        },
+        w.limits, &hit);
+    r.scene_cache = hit ? "hit" : "miss";
+    r.g = gltf_to_scene(*asset, o, w.limits);
   } catch (const RequestError& e) {
     if (e.path() == "/camera") throw RequestError("/gltf_camera", e.rule());  // the option's name in this body
     if (e.path() == "/cameras")
@@ -538,6 +550,7 @@ Out<proto::RenderReply> op_render_gltf(Worker& w, const proto::RenderRequest& re
   r.device = w.renderer->device_name();
   r.encoding = req.accept;
   r.warnings = std::move(gr.g.warnings);
+  r.scene_cache = gr.scene_cache;
   return out;
 }
 
@@ -890,8 +903,8 @@ Out<proto::RenderReply> job_rigs(Worker& w, const proto::JobFramesRequest& req, 
   return out;
 }
 
-// A render job whose body is a glTF wrapper (a top-level "gltf"): the stored file mapped once per
-// call, then each asked camera rendered on its own (the default rig's camera lights follow each
+// A render job whose body is a glTF wrapper (a top-level "gltf"): the stored file's parse from the
+// worker's cache (parsed on the job's first call there), mapped once per call, then each asked camera rendered on its own (the default rig's camera lights follow each
 // camera, as POST /v1/render lights them), encoded and stored in turn.
 Out<proto::RenderReply> job_gltf_frames(Worker& w, const proto::JobFramesRequest& req, const std::string& payload) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -927,6 +940,7 @@ Out<proto::RenderReply> job_gltf_frames(Worker& w, const proto::JobFramesRequest
   r.pixels = std::uint64_t(s.width) * std::uint64_t(s.height) * r.frames;
   r.backend = w.renderer->backend_name();
   r.device = w.renderer->device_name();
+  r.scene_cache = gr.scene_cache;
   return out;
 }
 

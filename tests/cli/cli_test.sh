@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The CLI as a user runs it: gen, render, preview, exit codes and messages.
-# usage: cli_test.sh PATH/TO/clshade SOURCE_DIR
+# usage: cli_test.sh PATH/TO/clshade SOURCE_DIR [PATH/TO/clshade-server]
 set -u
 CLI=$1
 SRC=$2
@@ -106,6 +106,57 @@ else
 fi
 check missing-output 2 "$CLI" render "$SRC/scenes/sample.json"
 check unreadable-exr 1 "$CLI" preview "$T/nonexistent.exr" -o "$T/y.png"
+
+# Remote mode with a glTF scene (needs SERVER, the third argument): the file goes up to /v1/scenes
+# and renders by a wrapper carrying --size / --camera / --channels; a bad option is the server's
+# 400 naming its path (exit 2). The glTF is written here: a quad in two primitives with two
+# materials, and two cameras.
+SERVER=${3:-}
+if [ -n "$SERVER" ] && [ -x "$SERVER" ] && command -v python3 >/dev/null && command -v curl >/dev/null; then
+  python3 - "$T/two.gltf" <<'PY'
+import base64, json, struct, sys
+pos = [-1, -1, 0, 1, -1, 0, 1, 1, 0, -1, 1, 0]
+idx = [0, 1, 2, 0, 2, 3]
+data = struct.pack("<12f", *pos) + struct.pack("<6H", *idx) + b"\0\0"
+doc = {"asset": {"version": "2.0"}, "scenes": [{"nodes": [0, 1, 2]}],
+       "nodes": [{"mesh": 0}, {"camera": 0, "translation": [0, 0, 3]}, {"camera": 0, "translation": [0.5, 0, 4]}],
+       "cameras": [{"type": "perspective", "perspective": {"yfov": 0.8, "znear": 0.1}}],
+       "buffers": [{"byteLength": len(data), "uri": "data:application/octet-stream;base64," + base64.b64encode(data).decode()}],
+       "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": 48}, {"buffer": 0, "byteOffset": 48, "byteLength": 12}],
+       "accessors": [{"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [-1, -1, 0], "max": [1, 1, 0]},
+                     {"bufferView": 1, "componentType": 5123, "count": 3, "type": "SCALAR"},
+                     {"bufferView": 1, "byteOffset": 6, "componentType": 5123, "count": 3, "type": "SCALAR"}],
+       "materials": [{"pbrMetallicRoughness": {"baseColorFactor": [1, 0, 0, 1], "metallicFactor": 0}},
+                     {"pbrMetallicRoughness": {"baseColorFactor": [0, 0, 1, 1], "metallicFactor": 0}}],
+       "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "material": 0},
+                                  {"attributes": {"POSITION": 0}, "indices": 2, "material": 1}]}]}
+json.dump(doc, open(sys.argv[1], "w"))
+PY
+  "$SERVER" --listen 127.0.0.1:0 --port-file "$T/port" --store "$T/store" --workers 1 --backend reference \
+    >"$T/server.log" 2>&1 &
+  SERVER_PID=$!
+  trap 'kill -TERM $SERVER_PID 2>/dev/null; wait $SERVER_PID 2>/dev/null; rm -rf "$T"' EXIT
+  for _ in $(seq 1 300); do [ -s "$T/port" ] && break; sleep 0.1; done
+  URL="http://127.0.0.1:$(cat "$T/port" 2>/dev/null)"
+  for _ in $(seq 1 300); do curl -sf "$URL/readyz" >/dev/null && break; sleep 0.1; done
+  check remote-gltf 0 "$CLI" --server "$URL" render "$T/two.gltf" -o "$T/remote.exr" --size 32x24 --camera 1 \
+    --channels rgba,id
+  expect_text remote-gltf "uploaded $T/two.gltf as sha256:"
+  expect_text remote-gltf "wrote $T/remote.exr"
+  if command -v exrheader >/dev/null; then
+    check remote-gltf-exr 0 exrheader "$T/remote.exr"
+    expect_text remote-gltf-exr "32 by 24"
+    expect_text remote-gltf-exr "id, 32-bit unsigned integer"
+  fi
+  check remote-gltf-camera 2 "$CLI" --server "$URL" render "$T/two.gltf" -o "$T/x.exr" --camera 7
+  expect_text remote-gltf-camera "/gltf_camera"
+  check remote-gltf-mesh-flag 2 "$CLI" --server "$URL" render "$T/two.gltf" -o "$T/x.exr" --mesh "a=$T/rgb.obj"
+  check remote-json-size 2 "$CLI" --server "$URL" render "$SRC/scenes/sample.json" -o "$T/x.exr" --size 8x8
+  check remote-gltf-job 0 "$CLI" --server "$URL" submit "$T/two.gltf" --wait -q -o "$T/job.exr" --size 16x12
+  [ -s "$T/job.exr" ] || { echo "FAIL remote-gltf-job: no EXR"; fail=$((fail + 1)); }
+else
+  echo "skip remote-gltf: no clshade-server given (third argument), or no python3 / curl"
+fi
 
 if [ "$fail" -eq 0 ]; then echo "cli_test: all checks passed"; else echo "cli_test: $fail check(s) failed"; fi
 [ "$fail" -eq 0 ]

@@ -551,5 +551,54 @@ TEST(GltfTextures, ImageFilesAreReadNextToTheGltfOnly) {
   fs::remove_all(dir.parent_path(), ec);
 }
 
+// The CLI reads a .gltf's buffer files next to it (as Khronos' sample models ship them: model.gltf +
+// model.bin): the scene draws as with the embedded buffer; a buffer out of the folder, missing, or
+// of another size than its byteLength is an error naming the file; without a reader (a server),
+// refused as before.
+TEST(GltfScene, BufferFilesAreReadNextToTheGltfOnly) {
+  namespace fs = std::filesystem;
+  const char* out = std::getenv("CLSHADE_TEST_OUT");
+  const fs::path dir = fs::path(out ? out : fs::temp_directory_path().string()) /
+                       ("gltf_buffers_" + std::to_string(::getpid())) / "model";
+  fs::create_directories(dir);
+  Builder b;
+  b.node({{"mesh", b.box_mesh()}});
+  b.node({{"camera", b.camera(perspective(0.8))}, {"translation", {0, 0, 3}}});
+  std::ofstream(dir / "box data.bin", std::ios::binary).write(reinterpret_cast<const char*>(b.bin.data()), std::streamsize(b.bin.size()));
+  std::ofstream(dir.parent_path() / "outside.bin", std::ios::binary).write(reinterpret_cast<const char*>(b.bin.data()), std::streamsize(b.bin.size()));
+  std::ofstream(dir / "short.bin", std::ios::binary).write(reinterpret_cast<const char*>(b.bin.data()), 8);
+  auto with_uri = [&](const std::string& uri) {
+    json d = json::parse(b.gltf());
+    d["buffers"][0]["uri"] = uri;
+    const std::string text = d.dump();
+    return Bytes(text.begin(), text.end());
+  };
+  const MeshResources next_to = folder_resources((dir / "scene.gltf").string(), 1 << 20);
+  GltfSceneOptions o;
+  o.width = o.height = 16;
+  GltfScene embedded = load_gltf_scene(b.gltf(), false, o, Limits{});
+  GltfScene file = load_gltf_scene(with_uri("box%20data.bin"), false, o, Limits{}, next_to);
+  ASSERT_EQ(file.scene.objects.size(), 1u);
+  EXPECT_EQ(file.scene.objects[0].mesh.mesh->positions, embedded.scene.objects[0].mesh.mesh->positions);
+  EXPECT_EQ(file.scene.objects[0].mesh.mesh->indices, embedded.scene.objects[0].mesh.mesh->indices);
+  const std::pair<const char*, const char*> bad[] = {{"../outside.bin", "leaves the mesh file's folder"},
+                                                      {"missing.bin", "missing.bin"},
+                                                      {"short.bin", "size mismatch"},
+                                                      {"/etc/passwd", "/etc/passwd"}};
+  for (const auto& [uri, says] : bad) {
+    std::string what = "no error";
+    try {
+      load_gltf_scene(with_uri(uri), false, o, Limits{}, next_to);
+    } catch (const MeshError& e) {
+      what = e.what();
+    }
+    EXPECT_EQ(what.rfind("gltf: ", 0), 0u) << uri << ": " << what;
+    EXPECT_NE(what.find(says), std::string::npos) << uri << ": " << what;
+  }
+  EXPECT_THROW(load_gltf_scene(with_uri("box%20data.bin"), false, o, Limits{}), MeshError);  // no reader
+  std::error_code ec;
+  fs::remove_all(dir.parent_path(), ec);
+}
+
 }  // namespace
 }  // namespace clshade

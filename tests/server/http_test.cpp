@@ -1789,6 +1789,25 @@ TEST_F(HttpTest, GltfWrapperNamesAnUploadedScene) {
   ASSERT_EQ(decode(r->body).size(), 1u);
   EXPECT_TRUE(planes_equal(decode(r->body)[0].rgba, batch[1].rgba));
 
+  // The parsed file is cached per worker (shared with Drake's route): each worker parses it once,
+  // whatever the size or camera asked; the answers and /metrics say which call hit.
+  const std::string m0 = c.Get("/metrics")->body;
+  int hits = 0, misses = 0;
+  for (int k = 0; k < 6; ++k) {
+    r = post_json("/v1/render", {{"gltf", id}, {"width", 16 + k}, {"height", 12}, {"gltf_camera", k % 2}});
+    ASSERT_EQ(r->status, 200) << r->body;
+    const std::string cache = r->get_header_value("X-Clshade-Scene-Cache");
+    ASSERT_TRUE(cache == "hit" || cache == "miss") << cache;
+    ++(cache == "hit" ? hits : misses);
+  }
+  EXPECT_LE(misses, 2) << "at most one parse per worker (2 workers)";
+  EXPECT_GE(hits, 4);
+  const std::string m1 = c.Get("/metrics")->body;
+  const char* kHit = "clshade_gltf_scene_cache_total{result=\"hit\"}";
+  const char* kMiss = "clshade_gltf_scene_cache_total{result=\"miss\"}";
+  EXPECT_EQ(metric_value(m1, kHit) - metric_value(m0, kHit), std::uint64_t(hits)) << m1;
+  EXPECT_EQ(metric_value(m1, kMiss) - metric_value(m0, kMiss), std::uint64_t(misses)) << m1;
+
   // Overrides: three contract cameras, no lights and no ambient (the covered box is black: the
   // default rig is not used), the outputs asked for.
   const json look = {{"eye", {0, 0, 4}}, {"target", {0, 0, 0}}, {"projection", "perspective"}, {"fovy", 45},
