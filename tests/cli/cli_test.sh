@@ -145,7 +145,7 @@ PY
   expect_text remote-gltf "wrote $T/remote.exr"
   if command -v exrheader >/dev/null; then
     check remote-gltf-exr 0 exrheader "$T/remote.exr"
-    expect_text remote-gltf-exr "32 by 24"
+    expect_text remote-gltf-exr "dataWindow (type box2i): (0 0) - (31 23)"
     expect_text remote-gltf-exr "id, 32-bit unsigned integer"
   fi
   check remote-gltf-camera 2 "$CLI" --server "$URL" render "$T/two.gltf" -o "$T/x.exr" --camera 7
