@@ -418,7 +418,7 @@ Out<proto::SceneCheckReply> op_scene_check(Worker& w, const proto::SceneCheckReq
 }
 
 std::string encode_image(const std::vector<Frame>& frames, const Outputs& outputs, bool batch, proto::ImageEncoding e) {
-  if (e == proto::ImageEncoding::png) return to_string(encode_png(make_preview(frames, preview_options(frames.size()))));
+  if (e == proto::ImageEncoding::png) return to_string(encode_preview_png(make_preview(frames, preview_options(frames.size()))));
   return to_string(encode_exr(frames, outputs, batch));
 }
 
@@ -510,12 +510,6 @@ Out<proto::RenderReply> op_render_gltf(Worker& w, const proto::RenderRequest& re
   const auto t0 = std::chrono::steady_clock::now();
   GltfRender gr = req.format == "json" ? gltf_from_wrapper(w, payload, req.holders) : gltf_from_body(w, req, payload);
   Scene& s = gr.g.scene;
-  if (req.frame >= 0) {  // a job's frame: one camera
-    if (static_cast<std::uint64_t>(req.frame) >= s.cameras.size()) throw Failure{404, "not_found", "no such frame", ""};
-    s.cameras = {s.cameras[static_cast<std::size_t>(req.frame)]};
-    s.batch = false;
-    if (gr.rig_lit) s.lights = rig_lights(w.default_rig, s.cameras[0].view);
-  }
   const auto t1 = std::chrono::steady_clock::now();
   run_hook(w, req.hook);
   PhaseTimes times;
@@ -582,16 +576,7 @@ Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, co
   const auto scene = load_scene(w, payload, req.cache_key, req.holders);
   const auto t1 = std::chrono::steady_clock::now();
   run_hook(w, req.hook);
-  Scene one;
   const Scene* target = scene.get();
-  if (req.frame >= 0) {
-    if (static_cast<std::uint64_t>(req.frame) >= scene->cameras.size())
-      throw Failure{404, "not_found", "no such frame", ""};
-    one = *scene;
-    one.cameras = {scene->cameras[static_cast<std::size_t>(req.frame)]};
-    one.batch = false;
-    target = &one;
-  }
   PhaseTimes times;
   Out<proto::RenderReply> out;
   auto& r = out.reply;
@@ -640,7 +625,7 @@ Out<proto::AssembleReply> op_assemble(Worker&, const proto::AssembleRequest& req
 
 Out<proto::PreviewReply> op_preview(Worker&, const proto::PreviewRequest& req, const std::string&) {
   const auto frames = read_own_exr(req.file);
-  return {{}, to_string(encode_png(make_preview(frames, preview_options(frames.size()))))};
+  return {{}, to_string(encode_preview_png(make_preview(frames, preview_options(frames.size()))))};
 }
 
 std::vector<Frame> decode_untrusted(const std::vector<std::uint8_t>& bytes, const Limits& limits) {
@@ -810,13 +795,6 @@ Out<proto::RenderReply> op_shade(Worker& w, const proto::ShadeRequest& req, cons
   const auto t0 = std::chrono::steady_clock::now();
   ParsedRelight p = parse_relight_body(w, payload, req.holders);
   RelightRequest& rr = p.request;
-  if (req.rig >= 0) {  // a relight job's frame: one rig, one part
-    if (static_cast<std::uint64_t>(req.rig) >= rr.rigs.size()) throw Failure{404, "not_found", "no such rig", ""};
-    RelightRig one = std::move(rr.rigs[static_cast<std::size_t>(req.rig)]);
-    rr.rigs.clear();
-    rr.rigs.push_back(std::move(one));
-    rr.batch = false;
-  }
   const bool hit = p.hit;
   const GBufferFacts& facts = p.facts;
   const GBuffer& g = *p.gbuffer;
@@ -827,7 +805,7 @@ Out<proto::RenderReply> op_shade(Worker& w, const proto::ShadeRequest& req, cons
   const auto t2 = std::chrono::steady_clock::now();
   const Outputs& outputs = rr.rigs[0].scene.outputs;
   Out<proto::RenderReply> out;
-  if (req.accept == proto::ImageEncoding::png) out.payload = to_string(encode_png(make_preview(shaded, PreviewOptions{})));
+  if (req.accept == proto::ImageEncoding::png) out.payload = to_string(encode_preview_png(make_preview(shaded, PreviewOptions{})));
   else out.payload = to_string(encode_exr(shaded, outputs, rr.batch));
   const auto t3 = std::chrono::steady_clock::now();
   auto& r = out.reply;

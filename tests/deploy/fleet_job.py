@@ -3,17 +3,22 @@
 kube play): every replica ready, the job submitted through one URL, polled through another, its
 result fetched through a third (and through --also-fetch, byte for byte the same), every replica's
 clshade_frames_rendered_total grown, the job's per-replica counts naming exactly those replicas,
-and the result a multi-part EXR with one part per frame, each WIDTHxHEIGHT. Standard library only.
+and the result a multi-part EXR with one part per frame, each WIDTHxHEIGHT; with --recheck, first an
+earlier job is still done on every replica (after a Redis restart). Standard library only.
 Exit 0 when every check passed; otherwise the first failure on stderr and exit 1."""
 import argparse
 import json
-import math
+import os
 import ssl
 import struct
 import sys
 import time
 import urllib.error
 import urllib.request
+
+# The cluster test's scene (a box on a slab, one camera per frame around it), as bench/cluster_bench.py uses it.
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "cluster"))
+from cluster_test import scene  # noqa: E402
 
 
 class Failure(Exception):
@@ -70,28 +75,6 @@ def frames_rendered(client, url):
     return total
 
 
-def scene(frames, side):
-    """A box on a slab seen from FRAMES cameras around it (the cluster test's scene, smaller)."""
-    def box(sx, sy, sz):
-        p = [[x * sx, y * sy, z * sz] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)]
-        idx = []
-        for a, b, c, d in [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]:
-            idx += [a, b, c, a, c, d]
-        return {"positions": [v for q in p for v in q], "indices": idx}
-    cams = [{"eye": [4 * math.sin(2 * math.pi * i / frames), 2, 4 * math.cos(2 * math.pi * i / frames)],
-             "target": [0, 0.2, 0], "projection": "perspective", "fovy": 45, "near": 0.1, "far": 50}
-            for i in range(frames)]
-    return json.dumps({
-        "width": side, "height": side, "ambient": [0.1, 0.1, 0.1], "background": [0.05, 0.05, 0.05, 1],
-        "shading": "phong", "cameras": cams,
-        "lights": [{"type": "point", "position": [2, 4, 3], "intensity": 1.2, "attenuation": [1, 0, 0.01]}],
-        "materials": {"gold": {"kd": [0.8, 0.6, 0.2], "ks": [0.9, 0.8, 0.5], "shininess": 64},
-                      "blue": {"kd": [0.15, 0.3, 0.8]}},
-        "objects": [{"mesh": box(0.8, 0.8, 0.8), "material": "gold", "translation": [-0.5, 0.4, 0]},
-                    {"mesh": box(1.5, 0.1, 1.5), "material": "blue", "translation": [0.3, 0, 0.2]}],
-        "outputs": {"channels": ["rgba", "z"], "pixel_type": "half"}}).encode()
-
-
 def exr_parts(data):
     """The header attributes of each part of an OpenEXR file: [{name: (type, bytes)}]."""
     check(data[:4] == b"\x76\x2f\x31\x01", "the result is not an OpenEXR file")
@@ -125,6 +108,10 @@ def main():
     ap.add_argument("--frames", type=int, default=24)
     ap.add_argument("--side", type=int, default=32)
     ap.add_argument("--ready-s", type=float, default=120)
+    ap.add_argument("--job-file", help="write the job's id here")
+    ap.add_argument("--recheck", metavar="JOB_FILE",
+                    help="first: the job named in JOB_FILE is still done, with every frame, on every replica "
+                         "(after Redis was restarted on its volume); the new job need not reach every replica")
     args = ap.parse_args()
     replicas = dict(r.split("=", 1) for r in args.replica)
     client = Client(open(args.key_file, encoding="utf-8").read().strip(), args.cacert)
@@ -133,16 +120,32 @@ def main():
         for url in list(replicas.values()) + [args.submit]:
             wait_ready(client, url, args.ready_s)
         print(f"fleet_job: {len(replicas)} replicas and {args.submit} ready after {time.monotonic() - t0:.1f} s")
+        if args.recheck:
+            old = open(args.recheck, encoding="utf-8").read().strip()
+            for n, u in replicas.items():  # 503 while a replica has not yet reconnected to Redis
+                end = time.monotonic() + 30
+                while True:
+                    status, j = client.json(f"{u}/v1/jobs/{old}")
+                    if status != 503 or time.monotonic() > end:
+                        break
+                    time.sleep(0.2)
+                check(status == 200 and j["state"] == "done" and j["frames_done"] == args.frames,
+                      f"after the Redis restart, job {old} through {n}: {status} {j!r:.300}")
+            print(f"fleet_job: job {old} still done with {args.frames} frames on every replica")
         before = {n: frames_rendered(client, u) for n, u in replicas.items()}
         t0 = time.monotonic()
         for _ in range(60):  # a 503 "busy" (the scene check waits for a worker) is retried
-            status, headers, reply = client.call("POST", args.submit + "/v1/jobs", scene(args.frames, args.side))
+            status, headers, reply = client.call("POST", args.submit + "/v1/jobs",
+                                                  scene(args.frames, args.side).encode())
             if status == 503 and b'"busy"' in reply and "retry-after" in headers:
                 time.sleep(min(float(headers["retry-after"]), 0.5))
                 continue
             break
         check(status == 202, f"POST {args.submit}/v1/jobs: {status} {reply[:300]!r}")
         job = json.loads(reply)["id"]
+        if args.job_file:
+            with open(args.job_file, "w", encoding="utf-8") as f:
+                f.write(job + "\n")
         end, j = time.monotonic() + 180, None
         while time.monotonic() < end:
             status, j = client.json(f"{args.poll}/v1/jobs/{job}")
@@ -158,9 +161,15 @@ def main():
         print(f"fleet_job: job {job}, {args.frames} frames of {args.side}x{args.side} in {elapsed:.2f} s; "
               f"per replica (the job's counts) {per}; clshade_frames_rendered_total grew {grown}")
         check(sum(per.values()) == args.frames, f"per-replica counts {per} do not sum to {args.frames}")
-        check(set(per) == set(replicas), f"the job ran on {sorted(per)}, want every one of {sorted(replicas)}")
-        for n in replicas:
-            check(grown[n] >= 1, f"replica {n} rendered none of the frames ({grown})")
+        if args.recheck:
+            # Right after a Redis restart a runner may still be in its reconnect backoff (up to a few
+            # seconds) while /readyz has not yet seen the outage: the job need not reach every replica.
+            check(set(per) <= set(replicas), f"the job ran on {sorted(per)}, not only on {sorted(replicas)}")
+        else:
+            check(set(per) == set(replicas), f"the job ran on {sorted(per)}, want every one of {sorted(replicas)}")
+            for n in replicas:
+                check(grown[n] >= 1, f"replica {n} rendered none of the frames ({grown})")
+        check(all(grown[n] >= per.get(n, 0) for n in replicas), f"counts {per} above the metrics' growth {grown}")
         status, _, result = client.call("GET", f"{args.fetch}/v1/jobs/{job}/result", timeout=60)
         check(status == 200, f"GET {args.fetch}/v1/jobs/{job}/result: {status} {result[:300]!r}")
         parts = exr_parts(result)
