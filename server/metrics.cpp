@@ -139,7 +139,8 @@ std::string Metrics::render(const std::vector<Gauge>& gauges) const {
                 "into (miss) a worker's parsed-glTF cache (shared with POST /render).",
                 gltf_hits_, gltf_misses_);
   cache_counter("clshade_gbuffer_cache_total",
-                "POST /v1/shade G-buffers found in (hit) or loaded into (miss) a worker's cache.", gbuffer_hits_,
+                "G-buffers of POST /v1/shade and of relight jobs' worker calls found in (hit) or loaded into (miss) a "
+                "worker's cache.", gbuffer_hits_,
                 gbuffer_misses_);
   cache_counter("clshade_texture_cache_total",
                 "POST /v1/render stored textures found in (hit) or decoded into (miss) a worker's texture cache.",

@@ -559,6 +559,7 @@ void JobManager::run_job(const std::string& id) {
     }
     metrics_.add_rendered(todo.size(), a.reply.triangles, a.reply.pixels);
     if (!a.reply.scene_cache.empty()) metrics_.count_gltf_scene(a.reply.scene_cache == "hit");
+    if (!a.reply.gbuffer_cache.empty()) metrics_.count_gbuffer_cache(a.reply.gbuffer_cache == "hit");  // a relight job's call
     std::lock_guard<std::mutex> lock(mu_);
     JobRecord& r = jobs_[id];
     for (const auto& [phase, ms] : a.reply.timings) r.timings[phase] += ms;
