@@ -13,7 +13,6 @@ Usage: bench/warm_render.py BUILD [--reps 9] [--warm 2]
 import json
 import os
 import re
-import socket
 import statistics
 import subprocess
 import sys
@@ -21,14 +20,6 @@ import tempfile
 import time
 import urllib.error
 import urllib.request
-
-
-def free_port():
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def request(url, data=None, headers=None, method=None):
@@ -66,12 +57,16 @@ def main():
                    stdout=subprocess.DEVNULL)
     subprocess.run([cli, "gen", "plane", "--size", "10", "-o", f"{tmp}/ground.ply"], check=True,
                    stdout=subprocess.DEVNULL)
-    port = free_port()
-    base = f"http://127.0.0.1:{port}"
-    server = subprocess.Popen([os.path.join(build, "server", "clshade-server"), "--listen", f"127.0.0.1:{port}",
-                               "--store", f"{tmp}/store", "--workers", "1"],
+    # Port 0: the server binds a free port itself and names it in --port-file (no race for a port).
+    server = subprocess.Popen([os.path.join(build, "server", "clshade-server"), "--listen", "127.0.0.1:0",
+                               "--port-file", f"{tmp}/port", "--store", f"{tmp}/store", "--workers", "1"],
                               stdout=open(f"{tmp}/server.log", "w"), stderr=subprocess.STDOUT)
     try:
+        for _ in range(600):
+            if os.path.exists(f"{tmp}/port") and open(f"{tmp}/port").read().strip():
+                break
+            time.sleep(0.1)
+        base = f"http://127.0.0.1:{open(f'{tmp}/port').read().strip()}"
         for _ in range(600):
             try:
                 if request(base + "/readyz")[0] == 200:
