@@ -13,6 +13,7 @@
 #include <fstream>
 #include <random>
 #include <sstream>
+#include <utility>
 
 #include "kernels_embedded.h"
 
@@ -127,6 +128,30 @@ void write_cached_binary(const std::string& dir, const std::string& path, std::u
   }
   std::filesystem::rename(tmp, path, ec);
   if (ec) std::filesystem::remove(tmp, ec);
+}
+
+// A program's entries other than `keep` beyond the newest kOtherEntriesKept are removed after each
+// write, so that kernel or driver updates do not pile up binaries (a few MB a version); a read
+// refreshes an entry's time, so an entry in use (another device's) stays among the newest.
+constexpr std::size_t kOtherEntriesKept = 3;
+
+void prune_cached_binaries(const std::string& dir, const char* file, const std::string& keep) {
+  namespace fs = std::filesystem;
+  const std::string prefix = std::string(file) + "-";
+  std::vector<std::pair<fs::file_time_type, fs::path>> others;
+  std::error_code ec;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    const bool entry = name.size() == prefix.size() + 16 + 4 && name.compare(0, prefix.size(), prefix) == 0 &&
+                       name.compare(name.size() - 4, 4, ".bin") == 0;
+    if (!entry || it->path().string() == keep) continue;
+    std::error_code tec;
+    const auto t = fs::last_write_time(it->path(), tec);
+    if (!tec) others.emplace_back(t, it->path());
+  }
+  if (others.size() <= kOtherEntriesKept) return;
+  std::sort(others.begin(), others.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
+  for (std::size_t i = kOtherEntriesKept; i < others.size(); ++i) fs::remove(others[i].second, ec);
 }
 
 const char* cl_error_name(cl_int code) {
@@ -317,6 +342,8 @@ void ClContext::build_program(std::size_t i) {
         program = from_bin;
         built = true;
         ++from_cache_;
+        std::error_code ec;  // in use: keep it among the newest (prune_cached_binaries); may fail read-only
+        std::filesystem::last_write_time(path, std::filesystem::file_time_type::clock::now(), ec);
       } catch (const cl::Error&) {
       }
     }
@@ -337,7 +364,10 @@ void ClContext::build_program(std::size_t i) {
   if (cache && !built) {
     try {
       const std::vector<std::vector<unsigned char>> bins = program.getInfo<CL_PROGRAM_BINARIES>();
-      if (bins.size() == 1 && !bins[0].empty()) write_cached_binary(options_.binary_cache_dir, path, key, bins[0]);
+      if (bins.size() == 1 && !bins[0].empty()) {
+        write_cached_binary(options_.binary_cache_dir, path, key, bins[0]);
+        prune_cached_binaries(options_.binary_cache_dir, file, path);
+      }
     } catch (const cl::Error&) {  // a device that cannot hand out binaries: no cache, nothing lost
     }
   }

@@ -3,6 +3,7 @@
 // start renders the same bits; ClOptions::defer_programs builds kernels/shade.cl on first use.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -88,6 +89,34 @@ TEST(ClBinaryCache, ColdWarmDamagedAndForeign) {
   EXPECT_TRUE(same(rewritten->render(s).at(0), want));
   for (const auto& e : fs::directory_iterator(dir))
     EXPECT_EQ(e.path().string().find(".tmp"), std::string::npos) << "left behind: " << e.path();
+
+  // Pruning: five entries of pack.cl from older kernel versions (hours to days old) and its current
+  // one removed, so the next start rebuilds and writes it: the new entry and the newest three old
+  // ones stay, the two oldest go, and no other program's entry is touched.
+  fs::path pack;
+  for (const auto& f : binaries(dir))
+    if (f.filename().string().rfind("pack.cl-", 0) == 0) pack = f;
+  ASSERT_FALSE(pack.empty()) << "no pack.cl entry in " << dir;
+  fs::remove(pack);
+  const auto now = fs::file_time_type::clock::now();
+  std::vector<fs::path> old;
+  for (int i = 0; i < 5; ++i) {
+    old.push_back(dir / ("pack.cl-00000000000000a" + std::to_string(i) + ".bin"));
+    std::ofstream(old.back(), std::ios::binary) << "an older kernel version";
+    fs::last_write_time(old.back(), now - std::chrono::hours(1 + 24 * i));
+  }
+  fs::path layout;  // an entry in use, written long ago: a start that reads it refreshes its time
+  for (const auto& f : binaries(dir))
+    if (f.filename().string().rfind("layout.cl-", 0) == 0) layout = f;
+  ASSERT_FALSE(layout.empty());
+  fs::last_write_time(layout, now - std::chrono::hours(1000));
+  const auto others = binaries(dir).size() - old.size();
+  const auto rebuilt = make_opencl_renderer(o);
+  EXPECT_GT(fs::last_write_time(layout), now - std::chrono::minutes(10)) << "read, so refreshed";
+  EXPECT_EQ(cached(*rebuilt), int(files.size()) - 1);
+  EXPECT_TRUE(fs::exists(pack)) << "pack.cl written again";
+  for (int i = 0; i < 5; ++i) EXPECT_EQ(fs::exists(old[std::size_t(i)]), i < 3) << old[std::size_t(i)];
+  EXPECT_EQ(binaries(dir).size(), others + 1 + 3);
   fs::remove_all(dir);
 }
 
