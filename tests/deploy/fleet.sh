@@ -132,14 +132,8 @@ run_kube() {
   local job=(/usr/bin/python3 "$HERE/fleet_job.py" "${reps[@]}" --key-file "$WORK/api-key.txt")
   "${job[@]}" --submit "http://127.0.0.1:$1" --poll "http://127.0.0.1:$2" --fetch "http://127.0.0.1:$3" \
     --job-file "$WORK/job.id" || die "kube: the job across the pods failed"
-  # The StatefulSet's point: Redis restarted keeps every job (AOF on its claim; the root file system
-  # is read-only, so nothing else can keep it). The replicas reconnect; a second job runs as well.
-  t0=$(date +%s%N)
-  timeout 60 "${PM[@]}" pod restart clshade-redis-0 > /dev/null 9>&- || die "kube: podman pod restart of Redis failed"
-  "${job[@]}" --recheck "$WORK/job.id" --submit "http://127.0.0.1:$2" --poll "http://127.0.0.1:$3" \
-    --fetch "http://127.0.0.1:$1" || die "kube: after a Redis restart"
-  log "kube: Redis restarted on its claim: the first job still done on every pod, a second one done ($(( ($(date +%s%N) - t0) / 1000000 )) ms)"
-  # Liveness probes become podman health checks; run each once by hand.
+  # Liveness probes become podman health checks; run each once by hand, before the Redis restart:
+  # what they check is the probes themselves; the recheck job below proves Redis is back after it.
   for c in $(pm ps --format '{{.Names}}' --filter label=app.kubernetes.io/name=clshade); do
     if [ "$(pm inspect --format '{{if .Config.Healthcheck}}yes{{end}}' "$c")" = yes ]; then
       timeout 30 "${PM[@]}" healthcheck run "$c" > "$WORK/health.log" 2>&1 \
@@ -149,6 +143,16 @@ run_kube() {
   done
   [ "$n" = 4 ] || die "kube: $n containers with a liveness probe, want 4 (3 servers, redis)"
   log "kube: the liveness probes of $n containers pass"
+  # The StatefulSet's point: Redis restarted keeps every job (AOF on its claim; the root file system
+  # is read-only, so nothing else can keep it). The replicas reconnect; a second job runs as well.
+  t0=$(date +%s%N)
+  # The Redis container of the pod, as the compose part restarts it: `podman pod restart` also
+  # restarts the pod's infra container, which podman 4.3 then left "exited" beside a Redis it listed
+  # as "stopping" while it served (seen once in CI).
+  timeout 60 "${PM[@]}" restart -t 10 clshade-redis-0-redis > /dev/null 9>&- || die "kube: podman restart of Redis failed"
+  "${job[@]}" --recheck "$WORK/job.id" --submit "http://127.0.0.1:$2" --poll "http://127.0.0.1:$3" \
+    --fetch "http://127.0.0.1:$1" || die "kube: after a Redis restart"
+  log "kube: Redis restarted on its claim: the first job still done on every pod, a second one done ($(( ($(date +%s%N) - t0) / 1000000 )) ms)"
   t0=$(date +%s%N)
   timeout 120 "${PM[@]}" kube down "$file" > "$WORK/kube-down.log" 2>&1 || { tail "$WORK/kube-down.log"; die "podman kube down failed"; }
   log "podman kube down in $(( ($(date +%s%N) - t0) / 1000000 )) ms"
