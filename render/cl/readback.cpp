@@ -5,7 +5,8 @@
 #include <chrono>
 #include <cstring>
 #include <map>
-#include <thread>
+
+#include "render/bands.h"
 
 namespace clshade {
 namespace {
@@ -89,11 +90,7 @@ void Readback::flush() {
   // A second thread pays from about 1 MiB: the 512x512 half RGBA + Z readback (3 MiB) took 0.36-0.43 ms
   // with two vs 0.55-0.62 ms with one (`render_bench --scene turntable5k`, alternating builds).
   const std::size_t threads = bytes < (std::size_t(1) << 20) ? 1 : kCopyThreads;
-  std::vector<std::thread> pool;
-  for (std::size_t t = 1; t < threads; ++t)
-    pool.emplace_back(copy_range, total_rows * t / threads, total_rows * (t + 1) / threads);
-  copy_range(0, total_rows / threads);
-  for (auto& th : pool) th.join();
+  for_each_band(total_rows, threads, copy_range);
   for (auto& [b, p] : mapped) q.enqueueUnmapMemObject(b->buffer, const_cast<std::uint8_t*>(p));
   copies_.clear();
   commands_.add_host_ms("readback", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());

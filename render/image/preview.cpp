@@ -16,9 +16,9 @@
 #include <functional>
 #include <stdexcept>
 #include <string>
-#include <system_error>
 #include <thread>
 
+#include "render/bands.h"
 #include "render/image/half.h"
 
 namespace clshade {
@@ -38,23 +38,14 @@ std::uint8_t to_byte(float v) {  // v in [0, 1] (NaN -> 0)
 
 float clamp01(float v) { return v > 0.0f ? std::min(v, 1.0f) : 0.0f; }  // NaN -> 0
 
-// fn(y0, y1) over bands of [0, rows) on every core (the calling thread takes a band too); images
-// under kParallelPixels stay on one thread. fn must not throw.
+// fn(y0, y1) over bands of [0, rows) on every core (for_each_band); images under kParallelPixels
+// stay on one thread. fn must not throw.
 constexpr std::size_t kParallelPixels = std::size_t(1) << 16;
 template <class F>
 void parallel_rows(int rows, std::size_t pixels, const F& fn) {
   const int threads = pixels < kParallelPixels ? 1 : std::max(1, std::min(rows, int(std::thread::hardware_concurrency())));
-  std::vector<std::thread> pool;
-  for (int t = 1; t < threads; ++t) {  // bands 1.. on helpers; if no thread can be had, this one does the rest
-    const int a = int(std::int64_t(rows) * t / threads), b = int(std::int64_t(rows) * (t + 1) / threads);
-    try {
-      pool.emplace_back([&fn, a, b] { fn(a, b); });
-    } catch (const std::system_error&) {
-      fn(a, b);
-    }
-  }
-  fn(0, int(std::int64_t(rows) / threads));
-  for (auto& th : pool) th.join();
+  for_each_band(std::size_t(rows), std::size_t(threads),
+                [&fn](std::size_t y0, std::size_t y1) { fn(int(y0), int(y1)); });
 }
 
 std::uint32_t float_bits(float v) {
