@@ -8,6 +8,7 @@
 #define SW 16                   // shading width: pixels (or vertices) per vector in lighting.cl (== TILE)
 #define SUBPIXEL 256            // 1 << kSubpixelBits
 #define GUARD_BAND 128.0f       // kGuardBand
+#define MAX_SAMPLE_GRID 4       // anti-aliasing: k of the k x k colour sample grid, at most (recipe 10)
 #define KEY_EMPTY 0xFFFFFFFFu   // raster: key of an uncovered pixel
 #define REC_EMPTY 0xFFFFFFFFu   // vis plane: record of an uncovered pixel
 #define KEY_DEAD 0xFFFFFFFFu    // record key of a dropped triangle
@@ -134,9 +135,9 @@ typedef struct {
   uint resolve_mode;          // 0: by winner count, 1: always by record, 2: always by pixel (tests)
   uint any_color;             // some object's mesh has vertex colours or a texture (kd multipliers GP_KR..GP_KB)
   uint samples;               // colour samples per pixel (outputs.samples: 1, 4, 9, 16)
-  int sample_x, sample_y;     // this pass's sample offset in 1/256 pixel (128, 128: the pixel centre)
+  int sample_x, sample_y;     // the pass's sample offset in 1/256 pixel: 128, 128 (the pixel centre)
   int sample_lo, sample_hi;   // smallest and largest offset of the frame's pattern (boxes, binning)
-  uint accumulate;            // 0: write the outputs; 1: add this pass's colour to the accumulators
+  uint accumulate;            // reserved, 0 (session 7's per-sample passes added to accumulators)
   uint kd_replace;            // shade_gbuffer: GP_KR..GP_KB replace kd instead of scaling it (a relit G-buffer's albedo)
   uint any_texture;           // some object samples a texture (vuv records, TextureParams, texels)
   uint any_uv;                // the vuv records are written: a texture is sampled or the uv output asked
@@ -219,6 +220,11 @@ typedef uint16 vuint;
 // ---- Helpers ----
 // Hot helpers are forced inline: PoCL otherwise passes vector structs by value through memory.
 #define INLINE inline __attribute__((always_inline))
+
+// Recipe 10: o_k(a), the offset of sample column (row) a of the k x k grid in 1/256 pixel, row k - 1
+// (render/recipe.h kSampleOffsets; the layout probe compares them).
+constant int SAMPLE_OFFSETS[MAX_SAMPLE_GRID][MAX_SAMPLE_GRID] = {
+    {128, 0, 0, 0}, {64, 192, 0, 0}, {43, 128, 213, 0}, {32, 96, 160, 224}};
 
 // Writes SW values of output colour plane `plane` (OP_*) at element `at` of the band: as float, or,
 // when the frame asks for half outputs, as binary16 rounded to nearest even (vstore_half needs no

@@ -4,7 +4,7 @@
 
 #define OFFSET_OF(v, f) ((uint)((char*)&(v).f - (char*)&(v)))
 
-// NDRange: 1D, global 1, local 1. Writes 21 uints.
+// NDRange: 1D, global 1, local 1. Writes 37 uints.
 kernel void layout_probe(global uint* out) {
   if (get_global_id(0) != 0) return;
   FrameParams fp;
@@ -33,4 +33,6 @@ kernel void layout_probe(global uint* out) {
   out[18] = OFFSET_OF(tp, level_offset);
   out[19] = OFFSET_OF(fp, any_table);
   out[20] = OFFSET_OF(op, material_count);
+  for (int i = 0; i < MAX_SAMPLE_GRID * MAX_SAMPLE_GRID; ++i)  // constants, not layout: recipe 10's offsets
+    out[21 + i] = (uint)SAMPLE_OFFSETS[i / MAX_SAMPLE_GRID][i % MAX_SAMPLE_GRID];
 }

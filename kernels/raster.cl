@@ -21,13 +21,15 @@ typedef struct {
   long8 lane[3];    // E_k change along a chunk: -(b.y - a.y) * 256 * lane
   long8 row[3];     // E_k change from one pixel row to the next: (b.x - a.x) * 256
   long8 chunk[3];   // E_k change from one chunk to the next in a row: -(b.y - a.y) * 256 * CW
+  long gx[3], gy[3]; // E_k change per 1/256 pixel of the sample in x: -(b.y - a.y), in y: (b.x - a.x)
   int4 box;         // candidate pixels clamped to the tile
-  long ox, oy;      // the pass's sample offset in the pixel (fp->sample_x, sample_y; 128: the centre)
+  long ox, oy;      // the pass's sample offset in the pixel (128: the centre; recipe 10's sample offsets)
 } EdgeSetup;
 
-// Also returns the three vertices' NDC z in *zn. `box`: the record's pixel box.
-INLINE EdgeSetup edge_setup(const global FrameParams* fp, const global uint4* vraster, uint a, uint b, uint c,
-                            int4 box, int px0, int py0, float* zn) {
+// Also returns the three vertices' NDC z in *zn. `box`: the record's pixel box; (ox, oy): the
+// sample's offset in the pixel.
+INLINE EdgeSetup edge_setup(const global uint4* vraster, uint a, uint b, uint c, int4 box, int px0, int py0,
+                            long ox, long oy, float* zn) {
   EdgeSetup s;
   const int4 w[3] = {as_int4(vraster[a]), as_int4(vraster[b]), as_int4(vraster[c])};
   for (int k = 0; k < 3; ++k) {
@@ -43,10 +45,12 @@ INLINE EdgeSetup edge_setup(const global FrameParams* fp, const global uint4* vr
     s.lane[k] = lanes * (-(s.y[kb] - s.y[ka]) * SUBPIXEL);
     s.row[k] = (long8)((s.x[kb] - s.x[ka]) * SUBPIXEL);
     s.chunk[k] = (long8)(-(s.y[kb] - s.y[ka]) * (SUBPIXEL * CW));
+    s.gx[k] = -(s.y[kb] - s.y[ka]);
+    s.gy[k] = s.x[kb] - s.x[ka];
   }
   s.box = (int4)(max(box.x, px0), min(box.y, px0 + TILE - 1), max(box.z, py0), min(box.w, py0 + TILE - 1));
-  s.ox = fp->sample_x;
-  s.oy = fp->sample_y;
+  s.ox = ox;
+  s.oy = oy;
   return s;
 }
 
@@ -65,33 +69,23 @@ INLINE void edge_values(const EdgeSetup* s, int i, int j, long8* e0, long8* e1, 
 // s->chunk (raster_triangles, resolve_by_record) gives exactly edge_values' results (same int64
 // values, fewer multiplications).
 
-// NDRange: 2D (tiles_x, band tile rows), local (1, 1): one work-item per tile, 16-lane tile rows
-// (coverage and depth) and CW-wide chunks (vis plane). Args: band_ty0 = first tile row of the band. Writes GP_VIS of the band, and
-// compacts the tile's bin list to the entries that won a pixel (their count in tile_winners).
-// FP: FP_CONTRACT OFF; b_k = (float)E_k * inv_area, z = (b0*zn0 + b1*zn1) + b2*zn2.
-kernel void raster_triangles(const global FrameParams* fp, const global uint4* vraster, const global uint8* records,
-                         const global uint* tile_counts, const global uint* tile_offsets,
-                         global uint* bins, int band_ty0, global uint* tile_winners, global uint* gplanes) {
-  int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
-  if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
-  uint tile = (uint)(ty * fp->tiles_x + tx);
-  int px0 = tx * TILE, py0 = ty * TILE;
-
-  float zt[TILE * TILE] __attribute__((aligned(64)));  // winning depth, key, and bin entry (index in the
-  uint kt[TILE * TILE] __attribute__((aligned(64)));   // tile list)
-  uint et[TILE * TILE] __attribute__((aligned(64)));
+// Recipes 6-7 for one sample position (ox, oy) of every pixel of the tile at (px0, py0): the n bin
+// entries from `start` in list order, 16-lane tile rows (coverage and depth). Fills zt (depth), kt
+// (key, KEY_EMPTY: uncovered) and et (the winning bin entry, an index in the tile's list).
+// FP: b_k = (float)E_k * inv_area, z = (b0*zn0 + b1*zn1) + b2*zn2.
+INLINE void raster_tile(const global uint4* vraster, const global uint8* records, const global uint* bins, uint start,
+                        uint n, int px0, int py0, long ox, long oy, float* zt, uint* kt, uint* et) {
   for (int p = 0; p < TILE * TILE; p += CW) {
     PRIV8F(zt + p) = (float8)(INFINITY);
     PRIV8U(kt + p) = (uint8)(KEY_EMPTY);
     PRIV8U(et + p) = (uint8)(0u);
   }
-  uint start = tile_offsets[tile], n = tile_counts[tile];
   for (uint e = 0; e < n; ++e) {
     const uint8 rec = records[bins[start + e]];
     const uint key = rec.s3;
     const float inv_area = as_float(rec.s5);
     float zn[3];
-    EdgeSetup s = edge_setup(fp, vraster, rec.s0, rec.s1, rec.s2, record_box(rec), px0, py0, zn);
+    EdgeSetup s = edge_setup(vraster, rec.s0, rec.s1, rec.s2, record_box(rec), px0, py0, ox, oy, zn);
     if (s.box.x > s.box.y || s.box.z > s.box.w) continue;
     const float zn0 = zn[0], zn1 = zn[1], zn2 = zn[2];
     // One 16-lane pass per tile row of the box, lanes limited to the box's columns (pixels
@@ -116,21 +110,30 @@ kernel void raster_triangles(const global FrameParams* fp, const global uint4* v
       *(uint16*)(et + p) = select(*(uint16*)(et + p), (uint16)(e), win);
     }
   }
+}
+
+// NDRange: 2D (tiles_x, band tile rows), local (1, 1): one work-item per tile (raster_tile at the
+// pixel centres, fp->sample_x/y = 128). Args: band_ty0 = first tile row of the band. Writes GP_VIS
+// of the band, and compacts the tile's bin list to the entries that won a pixel (their count in
+// tile_winners, at most TILE * TILE). With anti-aliasing raster_shade_samples has already used the
+// whole list. FP: FP_CONTRACT OFF (raster_tile).
+kernel void raster_triangles(const global FrameParams* fp, const global uint4* vraster, const global uint8* records,
+                         const global uint* tile_counts, const global uint* tile_offsets,
+                         global uint* bins, int band_ty0, global uint* tile_winners, global uint* gplanes) {
+  int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
+  if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
+  uint tile = (uint)(ty * fp->tiles_x + tx);
+  int px0 = tx * TILE, py0 = ty * TILE;
+
+  float zt[TILE * TILE] __attribute__((aligned(64)));  // winning depth, key, and bin entry (index in the
+  uint kt[TILE * TILE] __attribute__((aligned(64)));   // tile list)
+  uint et[TILE * TILE] __attribute__((aligned(64)));
+  uint start = tile_offsets[tile], n = tile_counts[tile];
+  raster_tile(vraster, records, bins, start, n, px0, py0, fp->sample_x, fp->sample_y, zt, kt, et);
   // The vis plane gets each pixel's winning record (REC_EMPTY where uncovered). The entries that won
   // a pixel are flagged (bit 31; record indices stay below 2^31) and the tile's list is compacted to
-  // them in place, so that the resolve visits nothing else. With several samples per pixel the list
-  // is rastered once per sample: it stays whole (the resolve skips records that won nothing).
+  // them in place, so that the resolve visits nothing else.
   global uint* vis = gplanes + GP_VIS * fp->plane_stride + band_tile_base(fp, band_ty0, tx, ty);
-  if (fp->samples > 1u) {
-    for (int c = 0; c < TILE * TILE; c += CW) {
-      const int8 empty = as_int8(PRIV8U(kt + c) == (uint8)(KEY_EMPTY));
-      uint vl[CW];
-      for (int p = 0; p < CW; ++p) vl[p] = kt[c + p] == KEY_EMPTY ? REC_EMPTY : bins[start + et[c + p]];
-      vstore8(select(vload8(0, vl), (uint8)(REC_EMPTY), as_uint8(empty)), 0, vis + c);
-    }
-    tile_winners[tile] = n;
-    return;
-  }
   // A chunk that one entry won whole (or that nothing covers) is written at once; mixed chunks go
   // pixel by pixel. `last` only saves repeated flag stores (flagging is idempotent).
   uint last = 0xFFFFFFFFu;
@@ -187,11 +190,14 @@ typedef struct {
   float uv[2][TILE * TILE]; // the mesh's uv (the uv output)
   float tc[6][TILE * TILE]; // textured pixels (recipe 11.2): u', v', du'/dx, dv'/dx, du'/dy, dv'/dy
   int tex[TILE * TILE];     // the covered pixel's texture, -1: none (frames with textures)
+  int sdx[TILE * TILE];     // with ResolveWants.at_samples: the pixel's shading point, in 1/256 pixel
+  int sdy[TILE * TILE];     // from fp->sample_x / sample_y (recipe 10 step 3)
 } __attribute__((aligned(64))) TilePlanes;
 
-// Which planes resolve_tile computes.
+// Which planes resolve_tile computes; at_samples: each pixel's attributes at its own point
+// (TilePlanes.sdx / sdy) instead of at fp->sample_x / sample_y.
 typedef struct {
-  int z, n, p, c, k, uv;
+  int z, n, p, c, k, uv, at_samples;
 } ResolveWants;
 
 // The texture inputs of the lanes `m` of the 8 pixels at p (aligned): texture `tex` sampled at the
@@ -237,18 +243,18 @@ INLINE void texture_tile(const global TextureParams* textures, const global usho
 // uniform over its rows.
 INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
                          const global float* vcolor, const global uint8* records, const global float4* flat_normals,
-                         const global uint* bins, uint start, uint n, int px0, int py0, ResolveWants want,
+                         const uint* list, uint n, int px0, int py0, ResolveWants want,
                          const global ObjectParams* objects, const global float4* vtint, TilePlanes* t,
                          const global MaterialParams* materials, const global float2* vuv, const global TextureParams* textures, const global ushort* texels,
                          const global uint* tri_materials) {
   int flat = fp->shading == SHADE_FLAT;
   for (uint e = 0; e < n; ++e) {
-    const uint r = bins[start + e];
+    const uint r = list[e];
     const uint8 rec = records[r];
     const uint a = rec.s0, b = rec.s1, c = rec.s2, info = rec.s4;
     const float inv_area = as_float(rec.s5);
     float zn[3];
-    EdgeSetup s = edge_setup(fp, vraster, a, b, c, record_box(rec), px0, py0, zn);
+    EdgeSetup s = edge_setup(vraster, a, b, c, record_box(rec), px0, py0, fp->sample_x, fp->sample_y, zn);
     if (s.box.x > s.box.y || s.box.z > s.box.w) continue;
     int back = (info & BACK_FACE) != 0u;
     uint obj = info & ~BACK_FACE;
@@ -300,8 +306,14 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
       const int p = (j - py0) * TILE;
       int16 m = as_int16(*(uint16*)(t->rec + p) == (uint16)(r));
       if (!mask_any16(m)) continue;
-      const long16 e0 = (long16)(er0, er0 + s.chunk[0]), e1 = (long16)(er1, er1 + s.chunk[1]);
-      const long16 e2 = (long16)(er2, er2 + s.chunk[2]);
+      long16 e0 = (long16)(er0, er0 + s.chunk[0]), e1 = (long16)(er1, er1 + s.chunk[1]);
+      long16 e2 = (long16)(er2, er2 + s.chunk[2]);
+      if (want.at_samples) {  // E_k is affine in the sample: step it to each pixel's own point, exactly
+        const long16 dx = convert_long16(*(int16*)(t->sdx + p)), dy = convert_long16(*(int16*)(t->sdy + p));
+        e0 += dx * s.gx[0] + dy * s.gy[0];
+        e1 += dx * s.gx[1] + dy * s.gy[1];
+        e2 += dx * s.gx[2] + dy * s.gy[2];
+      }
       float16 b0 = convert_float16(e0) * inv_area;
       float16 b1 = convert_float16(e1) * inv_area;
       float16 b2 = convert_float16(e2) * inv_area;
@@ -425,8 +437,12 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
     }
     // Edge values of the recipe (exact int64) at this chunk's samples, per lane's triangle.
     const int row = p / TILE, cx = p % TILE;
-    const long sy = (long)(py0 + row) * SUBPIXEL + fp->sample_y;
-    const long8 sx = ((long8)(px0 + cx) + (long8)(0, 1, 2, 3, 4, 5, 6, 7)) * SUBPIXEL + (long)fp->sample_x;
+    long8 sy = (long8)((long)(py0 + row) * SUBPIXEL + fp->sample_y);
+    long8 sx = ((long8)(px0 + cx) + (long8)(0, 1, 2, 3, 4, 5, 6, 7)) * SUBPIXEL + (long)fp->sample_x;
+    if (want.at_samples) {  // each pixel's own shading point (recipe 10 step 3)
+      sx += convert_long8(vload8(0, t->sdx + p));
+      sy += convert_long8(vload8(0, t->sdy + p));
+    }
     const long8 x0 = convert_long8(vload8(0, xs[0])), x1 = convert_long8(vload8(0, xs[1]));
     const long8 x2 = convert_long8(vload8(0, xs[2]));
     const long8 y0 = convert_long8(vload8(0, ys[0])), y1 = convert_long8(vload8(0, ys[1]));
@@ -555,12 +571,33 @@ INLINE ResolveWants resolve_wants(const global FrameParams* fp) {
   want.c = rgba && gouraud;
   want.k = fp->any_color != 0u && (fp->want & (WANT_RGBA | WANT_ALBEDO)) != 0u;
   want.uv = (fp->want & WANT_UV) != 0u;
+  want.at_samples = 0;
   return want;
 }
 
+// Resolves the pixels of *t whose t->rec is set (REC_EMPTY: none) given the n distinct records
+// among them (`list`, private), by record or by pixel (chosen by their count unless a test forces
+// one), then samples their textures.
+INLINE void resolve_listed(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
+                           const global float* vcolor, const global uint8* records, const global float4* flat_normals,
+                           const uint* list, uint n, int px0, int py0, ResolveWants want,
+                           const global ObjectParams* objects, const global float4* vtint, TilePlanes* t,
+                           const global MaterialParams* materials, const global float2* vuv,
+                           const global TextureParams* textures, const global ushort* texels,
+                           const global uint* tri_materials) {
+  const int by_pixel = fp->resolve_mode == 0 ? n > RESOLVE_BY_PIXEL_WINNERS : fp->resolve_mode == 2;
+  if (by_pixel)
+    resolve_by_pixel(fp, vraster, vattr, vcolor, records, flat_normals, px0, py0, want, objects, vtint, t, materials,
+                     vuv, textures, texels, tri_materials);
+  else
+    resolve_by_record(fp, vraster, vattr, vcolor, records, flat_normals, list, n, px0, py0, want, objects, vtint, t,
+                      materials, vuv, textures, texels, tri_materials);
+  if (want.k && fp->any_texture) texture_tile(textures, texels, t);
+}
+
 // Resolves tile (tx, ty) of the band into *t: its winning records from the vis plane (in `gpu`, the
-// G-buffer planes as uint), then by record or by pixel (chosen by the winner count unless a test
-// forces one).
+// G-buffer planes as uint) and the tile's compacted list of winners (raster_triangles: at most
+// TILE * TILE entries).
 INLINE void resolve_tile(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
                          const global float* vcolor, const global uint8* records, const global float4* flat_normals,
                          const global uint* tile_winners, const global uint* tile_offsets, const global uint* bins,
@@ -570,16 +607,11 @@ INLINE void resolve_tile(const global FrameParams* fp, const global uint4* vrast
                          const global uint* tri_materials) {
   load_tile_keys(fp, gpu, band_ty0, tx, ty, t);
   const uint tile = (uint)(ty * fp->tiles_x + tx);
-  const uint n = tile_winners[tile];
-  const int px0 = tx * TILE, py0 = ty * TILE;
-  const int by_pixel = fp->resolve_mode == 0 ? n > RESOLVE_BY_PIXEL_WINNERS : fp->resolve_mode == 2;
-  if (by_pixel)
-    resolve_by_pixel(fp, vraster, vattr, vcolor, records, flat_normals, px0, py0, want, objects, vtint, t, materials,
-                     vuv, textures, texels, tri_materials);
-  else
-    resolve_by_record(fp, vraster, vattr, vcolor, records, flat_normals, bins, tile_offsets[tile], n, px0, py0, want,
-                      objects, vtint, t, materials, vuv, textures, texels, tri_materials);
-  if (want.k && fp->any_texture) texture_tile(textures, texels, t);
+  const uint n = min(tile_winners[tile], (uint)(TILE * TILE)), start = tile_offsets[tile];
+  uint list[TILE * TILE];
+  for (uint e = 0; e < n; ++e) list[e] = bins[start + e];
+  resolve_listed(fp, vraster, vattr, vcolor, records, flat_normals, list, n, tx * TILE, ty * TILE, want, objects, vtint,
+                 t, materials, vuv, textures, texels, tri_materials);
 }
 
 // Writes one private tile plane to a band plane (1 KiB contiguous, tile-major), `empty` where the
@@ -637,6 +669,53 @@ kernel void resolve_gbuffer(const global FrameParams* fp, const global uint4* vr
     write_tile_plane(fp, &t, t.uv[k], 0.0f, gplanes + (GP_U + k) * ps, band_ty0, tx, ty);
 }
 
+// Recipe 9 for the tile rows of *t (SW == TILE pixels a row): colour (background where uncovered)
+// and albedo into out[OP_R..OP_ALBEDO+2]. skip_empty: rows without a covered pixel are left
+// unwritten (their values are never read).
+INLINE void shade_tile(const global FrameParams* fp, const global MaterialParams* materials,
+                       const global LightParams* lights, const TilePlanes* t, ResolveWants want, int skip_empty,
+                       float out[OP_COUNT][TILE * TILE]) {
+  for (int row = 0; row < TILE; ++row) {
+    int p0 = row * TILE;
+    const vint empty = VLOAD(0, t->rec + p0) == (vuint)(REC_EMPTY);
+    if (skip_empty && !mask_any16(~empty)) continue;
+    vuint obj = select(VLOAD(0, t->obj + p0), (vuint)(ID_EMPTY), empty);
+    const vuint mat = VLOAD(0, t->mat + p0);
+    V3 n, p, gc;
+    n.x = VLOAD(0, t->n[0] + p0);
+    n.y = VLOAD(0, t->n[1] + p0);
+    n.z = VLOAD(0, t->n[2] + p0);
+    p.x = VLOAD(0, t->p[0] + p0);
+    p.y = VLOAD(0, t->p[1] + p0);
+    p.z = VLOAD(0, t->p[2] + p0);
+    gc.x = VLOAD(0, t->c[0] + p0);
+    gc.y = VLOAD(0, t->c[1] + p0);
+    gc.z = VLOAD(0, t->c[2] + p0);
+    V3 tint;
+    tint.x = tint.y = tint.z = (vfloat)(1.0f);
+    if (want.k) {
+      tint.x = VLOAD(0, t->k[0] + p0);
+      tint.y = VLOAD(0, t->k[1] + p0);
+      tint.z = VLOAD(0, t->k[2] + p0);
+    }
+    V3 rgb, alb;
+    vfloat alpha;
+    shade_chunk(fp, materials, lights, obj, mat, n, p, gc, tint, want.k, &rgb, &alpha, &alb);
+    *(vfloat*)(out[OP_R + 0] + p0) = rgb.x;  // aligned (PRIV8F)
+    *(vfloat*)(out[OP_R + 1] + p0) = rgb.y;
+    *(vfloat*)(out[OP_R + 2] + p0) = rgb.z;
+    *(vfloat*)(out[OP_A] + p0) = alpha;
+    *(vfloat*)(out[OP_ALBEDO + 0] + p0) = alb.x;
+    *(vfloat*)(out[OP_ALBEDO + 1] + p0) = alb.y;
+    *(vfloat*)(out[OP_ALBEDO + 2] + p0) = alb.z;
+  }
+}
+
+// Is colour plane pl (OP_*) among the outputs?
+INLINE int plane_wanted(const global FrameParams* fp, int pl) {
+  return pl < OP_ALBEDO ? (fp->want & WANT_RGBA) != 0u : (fp->want & WANT_ALBEDO) != 0u;
+}
+
 // NDRange: same as raster_triangles. The production path: resolve the tile into private planes, shade
 // each tile row (SW == TILE pixels) from them, and write only the planes the outputs ask for
 // (rgba / albedo to oplanes, as float or packed to half per WANT_HALF; Z / N / P / id to gplanes).
@@ -648,7 +727,7 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
                                 const global uint* bins, int band_ty0,
                                 const global ObjectParams* objects, const global MaterialParams* materials,
                                 const global LightParams* lights, global float* gplanes, global float* oplanes,
-                                const global float4* vtint, global float* accum, const global float2* vuv,
+                                const global float4* vtint, const global float2* vuv,
                                 const global TextureParams* textures, const global ushort* texels,
                                 const global uint* tri_materials) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
@@ -663,50 +742,13 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
 
   if (shaded) {
     float out[OP_COUNT][TILE * TILE] __attribute__((aligned(64)));
-    for (int row = 0; row < TILE; ++row) {
-      int p0 = row * TILE;
-      vuint obj = select(VLOAD(0, t.obj + p0), (vuint)(ID_EMPTY), VLOAD(0, t.rec + p0) == (vuint)(REC_EMPTY));
-      const vuint mat = VLOAD(0, t.mat + p0);
-      V3 n, p, gc;
-      n.x = VLOAD(0, t.n[0] + p0);
-      n.y = VLOAD(0, t.n[1] + p0);
-      n.z = VLOAD(0, t.n[2] + p0);
-      p.x = VLOAD(0, t.p[0] + p0);
-      p.y = VLOAD(0, t.p[1] + p0);
-      p.z = VLOAD(0, t.p[2] + p0);
-      gc.x = VLOAD(0, t.c[0] + p0);
-      gc.y = VLOAD(0, t.c[1] + p0);
-      gc.z = VLOAD(0, t.c[2] + p0);
-      V3 tint;
-      tint.x = tint.y = tint.z = (vfloat)(1.0f);
-      if (want.k) {
-        tint.x = VLOAD(0, t.k[0] + p0);
-        tint.y = VLOAD(0, t.k[1] + p0);
-        tint.z = VLOAD(0, t.k[2] + p0);
-      }
-      V3 rgb, alb;
-      vfloat alpha;
-      shade_chunk(fp, materials, lights, obj, mat, n, p, gc, tint, want.k, &rgb, &alpha, &alb);
-      *(vfloat*)(out[OP_R + 0] + p0) = rgb.x;  // aligned (PRIV8F)
-      *(vfloat*)(out[OP_R + 1] + p0) = rgb.y;
-      *(vfloat*)(out[OP_R + 2] + p0) = rgb.z;
-      *(vfloat*)(out[OP_A] + p0) = alpha;
-      *(vfloat*)(out[OP_ALBEDO + 0] + p0) = alb.x;
-      *(vfloat*)(out[OP_ALBEDO + 1] + p0) = alb.y;
-      *(vfloat*)(out[OP_ALBEDO + 2] + p0) = alb.z;
-    }
-    // Covered and uncovered pixels already carry their final values: copy the planes out (or, for a
-    // colour sample pass, add them to the float accumulators: acc = acc + sample, recipe 10).
+    shade_tile(fp, materials, lights, &t, want, 0, out);
+    // Covered and uncovered pixels already carry their final values: copy the planes out.
     for (int pl = 0; pl < OP_COUNT; ++pl) {
-      if (pl < OP_ALBEDO ? !(fp->want & WANT_RGBA) : !(fp->want & WANT_ALBEDO)) continue;
+      if (!plane_wanted(fp, pl)) continue;
       for (int row = 0; row < TILE; ++row) {
         uint at = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
-        if (fp->accumulate) {
-          global float* a = accum + (uint)pl * fp->plane_stride + at;
-          VSTORE(VLOAD(0, a) + VLOAD(0, out[pl] + row * TILE), 0, a);
-        } else {
-          store_output(fp, oplanes, pl, at, VLOAD(0, out[pl] + row * TILE));
-        }
+        store_output(fp, oplanes, pl, at, VLOAD(0, out[pl] + row * TILE));
       }
     }
   }
@@ -718,4 +760,173 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
   }
   for (int k = 0; k < 2 && (fp->want & WANT_UV); ++k)
     write_tile_plane(fp, &t, t.uv[k], 0.0f, gplanes + (GP_U + k) * ps, band_ty0, tx, ty);
+}
+
+// ---- Anti-aliasing (recipe 10): visibility per sample, shading once per distinct triangle ----------
+
+#define AA_LAYERS 4            // distinct triangles of a pixel whose values a tile keeps (recipe 10)
+#define AA_NONE 0xFFFFFFFFu    // no bin entry: an uncovered sample, or no such layer
+
+// Sets t->rec (REC_EMPTY where `ent` is AA_NONE) and each pixel's shading point (t->sdx / sdy, from
+// sample first[p]) from the bin entries ent[p], and collects the distinct records among them in
+// `list` (bit 31 of the tile's bin entries flags them meanwhile). Returns their count.
+INLINE uint aa_layer(constant int* sample_offsets, global uint* bins, uint start, int k, const uint* ent,
+                     const uchar* first, TilePlanes* t, uint* list) {
+  uint count = 0;
+  uint used[TILE * TILE];
+  for (int p = 0; p < TILE * TILE; ++p) {
+    const uint e = ent[p];
+    if (e == AA_NONE) {
+      t->rec[p] = REC_EMPTY;
+      continue;
+    }
+    const uint v = bins[start + e];
+    t->rec[p] = v & 0x7FFFFFFFu;
+    t->sdx[p] = sample_offsets[first[p] % k] - 128;  // from the centre (fp->sample_x, sample_y: 128)
+    t->sdy[p] = sample_offsets[first[p] / k] - 128;
+    if (v & 0x80000000u) continue;
+    bins[start + e] = v | 0x80000000u;
+    used[count] = e;
+    list[count++] = v;
+  }
+  for (uint i = 0; i < count; ++i) bins[start + used[i]] = list[i];
+  return count;
+}
+
+// NDRange: same as raster_triangles (2D tiles of the band, local (1, 1)), run before the band's
+// pixel-centre raster_triangles, with the colour parameters (fp->want: RGBA / albedo / half only;
+// fp->samples = N > 1). Per tile, with the tile's whole bin list: raster_tile at each of the N
+// sample offsets (t_s per pixel: the bin entry visible at sample s); layers of distinct entries in
+// first-sample order (AA_LAYERS kept; a pixel with more is "deep"); each layer resolved at its
+// pixels' first samples and shaded into private value planes; per pixel acc = acc + v_s in sample
+// order (v_s: the value of t_s's layer, the background where uncovered); deep pixels summed by a
+// second walk over the samples; acc / N to the colour planes (float or half per WANT_HALF).
+// Private memory per work-item: about 100 KiB at N = 16, independent of the image.
+// FP: FP_CONTRACT OFF; the sum in sample order, then one division.
+kernel void raster_shade_samples(const global FrameParams* fp, const global uint4* vraster,
+                                 const global float* vattr, const global float* vcolor,
+                                 const global uint8* records, const global float4* flat_normals,
+                                 const global uint* tile_counts, const global uint* tile_offsets,
+                                 global uint* bins, int band_ty0,
+                                 const global ObjectParams* objects, const global MaterialParams* materials,
+                                 const global LightParams* lights, global float* oplanes,
+                                 const global float4* vtint, const global float2* vuv,
+                                 const global TextureParams* textures, const global ushort* texels,
+                                 const global uint* tri_materials) {
+  int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
+  if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
+  const uint tile = (uint)(ty * fp->tiles_x + tx);
+  const int px0 = tx * TILE, py0 = ty * TILE;
+  const int k = fp->samples >= 16u ? 4 : fp->samples >= 9u ? 3 : fp->samples >= 4u ? 2 : 1;
+  const int ns = k * k;
+  constant int* offs = SAMPLE_OFFSETS[k - 1];  // o_k(0..k-1)
+  const uint start = tile_offsets[tile], n = tile_counts[tile];
+
+  // Step 1: the bin entry visible at each sample (AA_NONE: uncovered).
+  uint win[MAX_SAMPLE_GRID * MAX_SAMPLE_GRID][TILE * TILE] __attribute__((aligned(64)));
+  {
+    float zt[TILE * TILE] __attribute__((aligned(64)));
+    uint kt[TILE * TILE] __attribute__((aligned(64)));
+    uint et[TILE * TILE] __attribute__((aligned(64)));
+    for (int s = 0; s < ns; ++s) {
+      raster_tile(vraster, records, bins, start, n, px0, py0, offs[s % k], offs[s / k], zt, kt, et);
+      for (int p = 0; p < TILE * TILE; p += CW)
+        PRIV8U(win[s] + p) = select(PRIV8U(et + p), (uint8)(AA_NONE), PRIV8U(kt + p) == (uint8)(KEY_EMPTY));
+    }
+  }
+  // Step 2: per pixel its distinct entries in first-sample order (layer L: entry lay[L], first sample
+  // lfs[L]); a pixel with more than AA_LAYERS is deep (its layers are cleared: the second walk sums it).
+  uint lay[AA_LAYERS][TILE * TILE] __attribute__((aligned(64)));
+  uchar lfs[AA_LAYERS][TILE * TILE];
+  uchar deep[TILE * TILE];
+  int layers = 0, any_deep = 0;
+  for (int p = 0; p < TILE * TILE; ++p) {
+    int cnt = 0, dp = 0;
+    for (int L = 0; L < AA_LAYERS; ++L) lay[L][p] = AA_NONE;
+    for (int s = 0; s < ns && !dp; ++s) {
+      const uint e = win[s][p];
+      if (e == AA_NONE) continue;
+      int seen = 0;
+      for (int L = 0; L < cnt; ++L) seen |= lay[L][p] == e;
+      if (seen) continue;
+      if (cnt == AA_LAYERS) {
+        dp = 1;
+        break;
+      }
+      lay[cnt][p] = e;
+      lfs[cnt][p] = (uchar)s;
+      ++cnt;
+    }
+    deep[p] = (uchar)dp;
+    if (dp)
+      for (int L = 0; L < AA_LAYERS; ++L) lay[L][p] = AA_NONE;
+    any_deep |= dp;
+    layers = dp ? layers : max(layers, cnt);
+  }
+  // Step 3: resolve and shade each layer at its pixels' first samples.
+  ResolveWants want = resolve_wants(fp);
+  want.at_samples = 1;
+  TilePlanes t;
+  uint list[TILE * TILE];
+  float vals[AA_LAYERS][OP_COUNT][TILE * TILE] __attribute__((aligned(64)));
+  for (int L = 0; L < layers; ++L) {
+    const uint cnt = aa_layer(offs, bins, start, k, lay[L], lfs[L], &t, list);
+    resolve_listed(fp, vraster, vattr, vcolor, records, flat_normals, list, cnt, px0, py0, want, objects, vtint, &t,
+                   materials, vuv, textures, texels, tri_materials);
+    shade_tile(fp, materials, lights, &t, want, 1, vals[L]);
+  }
+  // Step 4: acc = acc + v_s in sample order, per tile row.
+  float acc[OP_COUNT][TILE * TILE] __attribute__((aligned(64)));
+  for (int pl = 0; pl < OP_COUNT; ++pl) {
+    if (!plane_wanted(fp, pl)) continue;
+    const float bg = pl < OP_ALBEDO ? fp->background[pl] : 0.0f;
+    for (int row = 0; row < TILE; ++row) {
+      const int p0 = row * TILE;
+      vfloat a = (vfloat)(0.0f);
+      for (int s = 0; s < ns; ++s) {
+        const vuint e = VLOAD(0, win[s] + p0);
+        const vint covered = e != (vuint)(AA_NONE);
+        vfloat v = (vfloat)(bg);
+        for (int L = 0; L < layers; ++L) v = select(v, VLOAD(0, vals[L][pl] + p0), covered & (e == VLOAD(0, lay[L] + p0)));
+        a = a + v;
+      }
+      *(vfloat*)(acc[pl] + p0) = a;
+    }
+  }
+  // Deep pixels: for each sample in order, t_s resolved and shaded at its own first sample.
+  if (any_deep) {
+    for (int pl = 0; pl < OP_COUNT; ++pl)
+      for (int p = 0; p < TILE * TILE; ++p) acc[pl][p] = deep[p] ? 0.0f : acc[pl][p];
+    uint ent[TILE * TILE];
+    uchar first[TILE * TILE];
+    for (int s = 0; s < ns; ++s) {
+      for (int p = 0; p < TILE * TILE; ++p) {
+        const uint e = deep[p] ? win[s][p] : AA_NONE;
+        int f = s;
+        for (int q = s - 1; q >= 0 && e != AA_NONE; --q) f = win[q][p] == e ? q : f;
+        ent[p] = e;
+        first[p] = (uchar)f;
+      }
+      const uint cnt = aa_layer(offs, bins, start, k, ent, first, &t, list);
+      if (cnt > 0) {
+        resolve_listed(fp, vraster, vattr, vcolor, records, flat_normals, list, cnt, px0, py0, want, objects, vtint,
+                       &t, materials, vuv, textures, texels, tri_materials);
+        shade_tile(fp, materials, lights, &t, want, 1, vals[0]);
+      }
+      for (int pl = 0; pl < OP_COUNT; ++pl) {
+        if (!plane_wanted(fp, pl)) continue;
+        const float bg = pl < OP_ALBEDO ? fp->background[pl] : 0.0f;
+        for (int p = 0; p < TILE * TILE; ++p)
+          if (deep[p]) acc[pl][p] = acc[pl][p] + (ent[p] == AA_NONE ? bg : vals[0][pl][p]);
+      }
+    }
+  }
+  const float count = (float)ns;
+  for (int pl = 0; pl < OP_COUNT; ++pl) {
+    if (!plane_wanted(fp, pl)) continue;
+    for (int row = 0; row < TILE; ++row) {
+      const uint at = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
+      store_output(fp, oplanes, pl, at, VLOAD(0, acc[pl] + row * TILE) / count);
+    }
+  }
 }

@@ -68,21 +68,6 @@ kernel void shade_gbuffer(const global FrameParams* fp, const global ObjectParam
   }
 }
 
-// NDRange: 1D, one work-item per SW pixels of the band's first `chunks` * SW elements (as
-// shade_gbuffer). Anti-aliasing (recipe 10): the requested colour planes (OP_R..OP_A, albedo) are the
-// accumulated sample sums divided by fp->samples, written as float or half per WANT_HALF.
-kernel void resolve_samples(const global FrameParams* fp, const global float* accum, uint chunks,
-                            global float* oplanes) {
-  const uint chunk = get_global_id(0);
-  if (chunk >= chunks) return;
-  const uint at = chunk * SW;
-  const float count = (float)fp->samples;
-  for (int pl = 0; pl < OP_COUNT; ++pl) {
-    if (pl < OP_ALBEDO ? !(fp->want & WANT_RGBA) : !(fp->want & WANT_ALBEDO)) continue;
-    store_output(fp, oplanes, pl, at, VLOAD(0, accum + (uint)pl * fp->plane_stride + at) / count);
-  }
-}
-
 // NDRange: 1D, one work-item per SW consecutive vertices of object `obj` (gouraud only), local
 // kLocalShade; extra items return. N = normalize(world normal); front colour with N, back colour
 // with -N (recipe sections 8-9), written to the vcolor records. A mesh with vertex colours lights

@@ -85,7 +85,6 @@ class BufferArena {
   // Per band: G-buffer planes (48 B per pixel) and output planes (28 B per pixel).
   DeviceBuffer gplanes{"g-buffer planes"}, oplanes{"output planes"};
   // Anti-aliasing: float sums of the colour samples (28 B per band pixel, outputs.samples > 1 only).
-  DeviceBuffer accum{"sample accumulators"};
   // Start-up layout probe; readback staging of the device packing path.
   DeviceBuffer probe{"layout probe"}, staging{"readback staging"};
 

@@ -528,42 +528,31 @@ void ClRendererImpl::shade_bands(const cl_pack::PackedFrame& pk, const Outputs& 
   // Colour comes back as the device packed it (binary16 for pixel_type half), the rest as float/uint.
   const bool half = (fp.want & kWantHalf) != 0;
   const std::size_t ceb = half ? 2 : 4;
-  // Anti-aliasing (recipe 10): the pixel-centre pass writes Z, N, P, id only; then per colour sample
-  // a raster + resolve + shade pass adds colour and albedo to float accumulators; resolve_samples
-  // divides and writes the colour planes. Each pass gets its own copy of the parameters.
+  // Anti-aliasing (recipe 10): per band, raster_shade_samples writes the colour planes from the
+  // tiles' whole bin lists, then the pixel-centre pass writes Z, N, P, id, uv only. Each pass gets
+  // its own copy of the parameters.
   const int k = sample_grid(int(fp.samples));
   const bool aa = k > 1 && (want_rgba || want_albedo);
-  FrameParams centre = fp, sample = fp, finish = fp;
+  FrameParams centre = fp, sample = fp;
   if (aa) {
     centre.want &= ~(kWantRgba | kWantAlbedo);
     sample.want &= kWantRgba | kWantAlbedo | kWantHalf;
-    sample.accumulate = 1;
-    arena_.ensure(arena_.accum, std::size_t(kOutputPlanes) * bl.plane_stride * 4);
   }
   for (int band_ty0 = 0; band_ty0 < bl.tiles_y; band_ty0 += bl.band_tiles) {
     const int rows_tiles = std::min(bl.band_tiles, bl.tiles_y - band_ty0);
     const cl::NDRange tiles{std::size_t(bl.tiles_x), std::size_t(rows_tiles)};
     const std::size_t chunks = std::size_t(bl.tiles_x) * std::size_t(rows_tiles) * kTile * kTile / kShadeWidth;
-    if (aa) commands_.write(arena_.params, &centre, sizeof(centre), "upload");
+    if (aa) {
+      commands_.write(arena_.params, &sample, sizeof(sample), "upload");
+      passes_.raster_shade_samples(tiles, band_ty0, "samples");
+      commands_.write(arena_.params, &centre, sizeof(centre), "upload");
+    }
     passes_.raster_triangles(tiles, band_ty0, "raster");
     if (options_.split_phases) {
       passes_.resolve_gbuffer(tiles, band_ty0, "resolve");
       if ((want_rgba || want_albedo) && !aa) passes_.shade_gbuffer(chunks, chunks, "shade");
     } else {
       passes_.resolve_shade_gbuffer(tiles, band_ty0, "resolve+shade");
-    }
-    if (aa) {
-      commands_.fill_zero(arena_.accum, std::size_t(kOutputPlanes) * bl.plane_stride * 4, "samples");
-      for (int b = 0; b < k; ++b)
-        for (int a = 0; a < k; ++a) {
-          sample.sample_x = kSampleOffsets[k - 1][a];
-          sample.sample_y = kSampleOffsets[k - 1][b];
-          commands_.write(arena_.params, &sample, sizeof(sample), "upload");
-          passes_.raster_triangles(tiles, band_ty0, "samples");
-          passes_.resolve_shade_gbuffer(tiles, band_ty0, "samples");
-        }
-      commands_.write(arena_.params, &finish, sizeof(finish), "upload");
-      passes_.resolve_samples(chunks, chunks, "samples");
     }
     const int y0 = band_ty0 * kTile;
     const int rows = std::min(fp.height - y0, rows_tiles * kTile);
@@ -617,8 +606,8 @@ void ClRendererImpl::warm_up() {
     passes_.raster_triangles(cl::NDRange(side, side), 0, "warmup");
     passes_.resolve_gbuffer(cl::NDRange(side, side), 0, "warmup");
     passes_.resolve_shade_gbuffer(cl::NDRange(side, side), 0, "warmup");
+    passes_.raster_shade_samples(cl::NDRange(side, side), 0, "warmup");
     if (ctx_.has_kernel("shade_gbuffer")) passes_.shade_gbuffer(0, flat_items, "warmup");
-    if (ctx_.has_kernel("resolve_samples")) passes_.resolve_samples(0, flat_items, "warmup");
     passes_.pack_planes(arena_.oplanes, 4, 0, 1, 0, int(flat_items), 0, "warmup");  // tiles_x = 0: no-op
   }
   passes_.bin_scan("warmup");

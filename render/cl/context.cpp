@@ -38,7 +38,7 @@ const ProgramFiles kPrograms[] = {{"layout.cl", {}},
                                   {"setup.cl", {}},
                                   {"bin.cl", {}},
                                   {"raster.cl", {"lighting.cl", "texture.cl"}},
-                                  {"shade.cl", {"lighting.cl"}, {"shade_gbuffer", "resolve_samples", "shade_vertices"}},
+                                  {"shade.cl", {"lighting.cl"}, {"shade_gbuffer", "shade_vertices"}},
                                   {"pack.cl", {}}};
 
 // ---- Program-binary cache (ClOptions::binary_cache_dir) ------------------------------------------

@@ -6,6 +6,7 @@
 #include <cstdint>
 
 #include "render/limits.h"
+#include "render/recipe.h"
 
 namespace clshade::cl_layout {
 
@@ -53,7 +54,7 @@ struct FrameParams {
   std::uint32_t samples;       // colour samples per pixel
   std::int32_t sample_x, sample_y;   // this pass's sample offset (1/256 pixel)
   std::int32_t sample_lo, sample_hi; // the pattern's smallest and largest offset
-  std::uint32_t accumulate;    // 1: add this pass's colour to the accumulators
+  std::uint32_t accumulate;    // reserved, 0
   std::uint32_t kd_replace;    // shade_gbuffer: planes GP_KR..GP_KB are kd itself (a relit G-buffer's albedo)
   std::uint32_t any_texture;  // some object samples a texture (vuv records)
   std::uint32_t any_uv;       // the vuv records are written (a texture, or the uv output)
@@ -143,6 +144,11 @@ constexpr std::uint32_t kLayoutProbe[] = {
     offsetof(FrameParams, accumulate),
     sizeof(MaterialParams), offsetof(MaterialParams, shininess), sizeof(LightParams),
     offsetof(LightParams, position), offsetof(LightParams, emit_normal), sizeof(TextureParams),
-    offsetof(TextureParams, level_offset), offsetof(FrameParams, any_table), offsetof(ObjectParams, material_count)};
+    offsetof(TextureParams, level_offset), offsetof(FrameParams, any_table), offsetof(ObjectParams, material_count),
+    // recipe 10's sample offsets (render/recipe.h kSampleOffsets, kernels/common.cl SAMPLE_OFFSETS)
+    kSampleOffsets[0][0], kSampleOffsets[0][1], kSampleOffsets[0][2], kSampleOffsets[0][3], kSampleOffsets[1][0],
+    kSampleOffsets[1][1], kSampleOffsets[1][2], kSampleOffsets[1][3], kSampleOffsets[2][0], kSampleOffsets[2][1],
+    kSampleOffsets[2][2], kSampleOffsets[2][3], kSampleOffsets[3][0], kSampleOffsets[3][1], kSampleOffsets[3][2],
+    kSampleOffsets[3][3]};
 
 }  // namespace clshade::cl_layout

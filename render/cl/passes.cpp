@@ -82,19 +82,23 @@ void ClPasses::resolve_shade_gbuffer(const cl::NDRange& tiles, int band_ty0, con
   c_.launch("resolve_shade_gbuffer", phase, tiles, cl::NDRange(1, 1), b_.params.buffer, b_.vraster.buffer,
             b_.vattr.buffer, b_.vcolor.buffer, b_.records.buffer, b_.flat_normals.buffer, b_.tile_cursors.buffer,
             b_.tile_offsets.buffer, b_.bins.buffer, cl_int(band_ty0), b_.objects.buffer, b_.materials.buffer,
-            b_.lights.buffer, b_.gplanes.buffer, b_.oplanes.buffer, b_.vtint.buffer, b_.accum.buffer, b_.vuv.buffer,
+            b_.lights.buffer, b_.gplanes.buffer, b_.oplanes.buffer, b_.vtint.buffer, b_.vuv.buffer,
             b_.textures.buffer, b_.texels.buffer, b_.tri_materials.buffer);
+}
+
+// Runs before the band's raster_triangles: it needs each tile's whole bin list (tile_counts).
+void ClPasses::raster_shade_samples(const cl::NDRange& tiles, int band_ty0, const char* phase) {
+  c_.launch("raster_shade_samples", phase, tiles, cl::NDRange(1, 1), b_.params.buffer, b_.vraster.buffer,
+            b_.vattr.buffer, b_.vcolor.buffer, b_.records.buffer, b_.flat_normals.buffer, b_.tile_counts.buffer,
+            b_.tile_offsets.buffer, b_.bins.buffer, cl_int(band_ty0), b_.objects.buffer, b_.materials.buffer,
+            b_.lights.buffer, b_.oplanes.buffer, b_.vtint.buffer, b_.vuv.buffer, b_.textures.buffer,
+            b_.texels.buffer, b_.tri_materials.buffer);
 }
 
 void ClPasses::shade_gbuffer(std::size_t chunks, std::size_t items, const char* phase) {
   c_.launch("shade_gbuffer", phase, cl::NDRange(round_up(items, kLocalShade)), cl::NDRange(kLocalShade),
             b_.params.buffer, b_.objects.buffer, b_.materials.buffer, b_.lights.buffer, b_.gplanes.buffer,
             cl_uint(chunks), b_.oplanes.buffer, b_.records.buffer, b_.tri_materials.buffer);
-}
-
-void ClPasses::resolve_samples(std::size_t chunks, std::size_t items, const char* phase) {
-  c_.launch("resolve_samples", phase, cl::NDRange(round_up(items, kLocalShade)), cl::NDRange(kLocalShade),
-            b_.params.buffer, b_.accum.buffer, cl_uint(chunks), b_.oplanes.buffer);
 }
 
 void ClPasses::pack_planes(const DeviceBuffer& src, std::size_t elem_bytes, int first_plane, int planes, int y0,

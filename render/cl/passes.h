@@ -24,9 +24,10 @@ class ClPasses {
   void raster_triangles(const cl::NDRange& tiles, int band_ty0, const char* phase);
   void resolve_gbuffer(const cl::NDRange& tiles, int band_ty0, const char* phase);
   void resolve_shade_gbuffer(const cl::NDRange& tiles, int band_ty0, const char* phase);
+  // Anti-aliasing (recipe 10): the band's colour planes from N samples per pixel, one triangle
+  // shaded once per pixel; before raster_triangles compacts the bin lists.
+  void raster_shade_samples(const cl::NDRange& tiles, int band_ty0, const char* phase);
   // The band's first `chunks` * kShadeWidth G-buffer elements (`items` work-items, >= chunks).
-  // Anti-aliasing: accumulated colour sums / samples -> the output planes (float or half).
-  void resolve_samples(std::size_t chunks, std::size_t items, const char* phase);
   void shade_gbuffer(std::size_t chunks, std::size_t items, const char* phase);
   // De-tiles image rows [y0, y0 + rows) of planes [first_plane, first_plane + planes) of band buffer
   // `src` (elements of elem_bytes) into the staging buffer as [plane][row][width].

@@ -455,10 +455,11 @@ GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visi
   return g;
 }
 
-// Recipe 10 (anti-aliasing): for outputs.samples = k*k > 1, raster, resolve and shade once per sample
-// of the ordered grid (s = b*k + a), then colour (RGBA, background where a sample is uncovered) and
-// albedo (0 there) are the mean: acc = 0, acc = acc + sample in sample order, mean = acc / N. Z, N,
-// P and id stay those of the pixel-centre pass.
+// Recipe 10 (anti-aliasing), outputs.samples = N = k*k > 1: visibility at every sample of the ordered
+// grid (s = b*k + a), each distinct triangle of a pixel resolved and shaded once at its first sample
+// in sample order, then per channel acc = 0, acc = acc + v_s in sample order (v_s: the value of the
+// triangle visible at sample s, the background where none; albedo 0 there), mean = acc / N. Z, N,
+// P, uv and id stay those of the pixel-centre pass. Memory: N visibility buffers and N colour frames.
 void average_samples(Frame& f, const FrameSetup& setup, const Geometry& geo, const Outputs& outputs) {
   Outputs colour;
   colour.pixel_type = PixelType::float32;
@@ -467,23 +468,51 @@ void average_samples(Frame& f, const FrameSetup& setup, const Geometry& geo, con
   if (outputs.has(OutputChannel::albedo)) colour.channels.push_back(OutputChannel::albedo);
   if (colour.channels.empty()) return;
   const int k = sample_grid(outputs.samples);
+  const std::size_t count = std::size_t(k * k);
   const std::size_t n = std::size_t(setup.width) * std::size_t(setup.height);
-  std::vector<float> acc_rgba(colour.has(OutputChannel::rgba) ? 4 * n : 0, 0.0f);
-  std::vector<float> acc_albedo(colour.has(OutputChannel::albedo) ? 3 * n : 0, 0.0f);
-  for (int b = 0; b < k; ++b)
-    for (int a = 0; a < k; ++a) {
-      Visibility vis;
-      vis.depth.assign(n, std::numeric_limits<float>::infinity());
-      vis.winner.assign(n, kNoTriangle);
-      const std::int64_t ox = kSampleOffsets[k - 1][a], oy = kSampleOffsets[k - 1][b];
-      raster_triangles(vis, setup, geo, ox, oy);
-      const Frame s = shade_gbuffer(setup, resolve_gbuffer(setup, geo, vis, ox, oy), colour);
-      for (std::size_t i = 0; i < acc_rgba.size(); ++i) acc_rgba[i] = acc_rgba[i] + s.rgba[i];
-      for (std::size_t i = 0; i < acc_albedo.size(); ++i) acc_albedo[i] = acc_albedo[i] + s.albedo[i];
+  auto offset_x = [k](std::size_t s) { return std::int64_t(kSampleOffsets[k - 1][s % std::size_t(k)]); };
+  auto offset_y = [k](std::size_t s) { return std::int64_t(kSampleOffsets[k - 1][s / std::size_t(k)]); };
+  // Step 1: the triangle visible at each sample of every pixel.
+  std::vector<Visibility> vis(count);
+  for (std::size_t s = 0; s < count; ++s) {
+    vis[s].depth.assign(n, std::numeric_limits<float>::infinity());
+    vis[s].winner.assign(n, kNoTriangle);
+    raster_triangles(vis[s], setup, geo, offset_x(s), offset_y(s));
+  }
+  // Step 2: first[s][px], the first sample of pixel px where sample s's triangle is visible.
+  std::vector<std::vector<std::uint8_t>> first(count, std::vector<std::uint8_t>(n));
+  for (std::size_t px = 0; px < n; ++px)
+    for (std::size_t s = 0; s < count; ++s) {
+      std::uint8_t f0 = static_cast<std::uint8_t>(s);
+      for (std::size_t q = 0; q < s; ++q)
+        if (vis[q].winner[px] == vis[s].winner[px]) {  // uncovered samples pair up too, never looked up
+          f0 = static_cast<std::uint8_t>(q);
+          break;
+        }
+      first[s][px] = f0;
     }
-  const float count = static_cast<float>(k * k);
-  for (std::size_t i = 0; i < acc_rgba.size(); ++i) f.rgba[i] = acc_rgba[i] / count;      // mean (a division)
-  for (std::size_t i = 0; i < acc_albedo.size(); ++i) f.albedo[i] = acc_albedo[i] / count;
+  // Step 3: at each sample, resolve and shade only the pixels whose triangle is first seen there.
+  std::vector<Frame> shaded(count);
+  for (std::size_t s = 0; s < count; ++s) {
+    Visibility only = vis[s];
+    for (std::size_t px = 0; px < n; ++px)
+      if (first[s][px] != s) only.winner[px] = kNoTriangle;
+    shaded[s] = shade_gbuffer(setup, resolve_gbuffer(setup, geo, only, offset_x(s), offset_y(s)), colour);
+  }
+  // Step 4: the sum in sample order; an uncovered sample's value is the background of shaded[s].
+  const float div = static_cast<float>(count);
+  for (std::size_t px = 0; px < n; ++px) {
+    float acc[7] = {0, 0, 0, 0, 0, 0, 0};
+    for (std::size_t s = 0; s < count; ++s) {
+      const Frame& v = vis[s].winner[px] == kNoTriangle ? shaded[s] : shaded[first[s][px]];
+      for (std::size_t c = 0; c < 4 && !v.rgba.empty(); ++c) acc[c] = acc[c] + v.rgba[c * n + px];
+      for (std::size_t c = 0; c < 3 && !v.albedo.empty(); ++c) acc[4 + c] = acc[4 + c] + v.albedo[c * n + px];
+    }
+    for (std::size_t c = 0; c < 4 && !f.rgba.empty() && colour.has(OutputChannel::rgba); ++c)
+      f.rgba[c * n + px] = acc[c] / div;  // mean (a division)
+    for (std::size_t c = 0; c < 3 && !f.albedo.empty() && colour.has(OutputChannel::albedo); ++c)
+      f.albedo[c * n + px] = acc[4 + c] / div;
+  }
 }
 
 }  // namespace

@@ -681,6 +681,25 @@ std::vector<Scenario> test_scenarios() {
     s.outputs.samples = 16;
     return s;
   }, -1, 1);
+  // 64 sectors meeting at a pixel corner, vertex-coloured: the pixels around the apex see more
+  // distinct triangles among their 16 (or 9) samples than the device keeps per pixel (AA_LAYERS, 4:
+  // the second walk of raster_shade_samples); further out, 2-4 layers.
+  for (const int samples : {9, 16})
+    add("samples_" + std::to_string(samples) + "_fan_deep", [samples] {
+      Scene s = base_scene(32, 32);
+      std::vector<float> pos{16, 16, 0};
+      std::vector<std::uint32_t> idx;
+      const int n = 64;
+      for (int i = 0; i < n; ++i) {
+        const double a = 2 * 3.14159265358979 * i / n;
+        pos.insert(pos.end(), {float(16 + 40 * std::cos(a)), float(16 + 40 * std::sin(a)), 0});
+        idx.insert(idx.end(), {0u, std::uint32_t(1 + i), std::uint32_t(1 + (i + 1) % n)});
+      }
+      s.objects.push_back(object(share(with_vertex_colors(*make_mesh(pos, idx)))));
+      s.cameras.push_back(pixel_camera(32, 32));
+      s.outputs.samples = samples;
+      return s;
+    }, 32 * 32);
   add("samples_4_small_triangles", [] {
     Scene s = base_scene(48, 48);
     s.objects.push_back(object(share(make_uv_sphere(1.0f, 160, 80))));

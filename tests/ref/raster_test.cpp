@@ -436,6 +436,61 @@ TEST(RefSamples, HalfCoveredPixelAtFourNineAndSixteenSamples) {
   }
 }
 
+// Recipe 10 steps 2-4 by hand: a rectangle A (x in [0, 1.40625], 360/256 exactly) beside a rectangle
+// B (x in [1.40625, 40], y in [-40, 44]: its diagonal stays out of the image) over a 4x4 image, two
+// objects. Emission only (no lights): a sample's colour is its triangle's emission. B carries vertex
+// colours c = ((world y + 40) / 84, 1, 1), affine over B, so its albedo kd_B * c depends on where B
+// is shaded. Pixel column 1: sample columns 1.25 | 1.75
+// (N = 4), 1.168 | 1.5, 1.832 (N = 9), 1.125, 1.375 | 1.625, 1.875 (N = 16): A wins k/2 or 1 of
+// each sample row, B the rest, and B is shaded once, at its first sample (a = 1, 1, 2; b = 0), not
+// at each of its samples. Column 2 (B only): shaded at sample 0.
+TEST(RefSamples, EdgePixelWeighsEachTriangleBySampleCountShadedAtItsFirstSample) {
+  for (const int samples : {4, 9, 16}) {
+    SCOPED_TRACE(samples);
+    const int k = samples == 4 ? 2 : samples == 9 ? 3 : 4;
+    const int in_a = samples == 9 ? 1 : k / 2;                // sample columns of A in pixel column 1
+    const double o0 = (samples == 4 ? 64 : samples == 9 ? 43 : 32) / 256.0;  // o_k(0)
+    Scene s = pixel_scene(4, 4);
+    s.background = {0.1, 0.2, 0.3, 0.0};
+    Material ma, mb;
+    for (Material* m : {&ma, &mb}) m->ka = m->ks = {0, 0, 0};
+    ma.kd = {0.5, 0.25, 1};
+    ma.emission = {1, 0.5, 0.25};
+    mb.kd = {0.75, 0.5, 0.25};
+    mb.emission = {0.25, 0.75, 0.5};
+    s.materials["a"] = ma;
+    s.materials["b"] = mb;
+    s.outputs.channels.push_back(OutputChannel::albedo);
+    s.outputs.samples = samples;
+    const float e = 1.40625f;
+    add_object(s, mesh_of({0, 0, 0, e, 0, 0, e, 4, 0, 0, 4, 0}, {0, 1, 2, 0, 2, 3}), "a");
+    auto b = mesh_of({e, -40, 0, 40, -40, 0, 40, 44, 0, e, 44, 0}, {0, 1, 2, 0, 2, 3});
+    b->colors = {0, 1, 1, 0, 1, 1, 1, 1, 1, 1, 1, 1};  // c = ((y + 40) / 84, 1, 1) at y = -40, -40, 44, 44
+    add_object(s, b, "b");
+    const Frame f = render(s);
+    const std::size_t n = f.pixel_count();
+    const double ea[3] = {1, 0.5, 0.25}, eb[3] = {0.25, 0.75, 0.5}, ka[3] = {0.5, 0.25, 1}, kb[3] = {0.75, 0.5, 0.25};
+    for (int j = 0; j < 4; ++j) {
+      const std::size_t edge = std::size_t(j) * 4 + 1, inside = edge + 1;
+      // Column 1: per sample row, in_a samples of A then k - in_a of B (sums in sample order).
+      const double wa = double(in_a) / k, wb = 1 - wa;
+      const double yb = 4 - (j + o0);  // world y of B's first sample (sample row 0)
+      const double cb[3] = {(yb + 40) / 84, 1, 1};
+      EXPECT_EQ(f.rgba[3 * n + edge], 1.0f);  // fully covered
+      EXPECT_EQ(f.id[edge], 1u);              // the centre x = 1.5 is B's
+      for (int c = 0; c < 3; ++c) {
+        EXPECT_NEAR(f.rgba[std::size_t(c) * n + edge], wa * ea[c] + wb * eb[c], 1e-6) << c;
+        EXPECT_NEAR(f.albedo[std::size_t(c) * n + edge], wa * ka[c] + wb * kb[c] * cb[c], 1e-6) << c;
+      }
+      // Column 2: B alone, shaded at sample 0 (x = 2 + o0, world y = 4 - (j + o0)), so the albedo
+      // is kd_B * c there, not at the centre (the mean of the samples' c would be y = 3.5 - j).
+      EXPECT_NEAR(f.albedo[inside], kb[0] * cb[0], 1e-6);
+      EXPECT_GT(std::abs(f.albedo[inside] - kb[0] * (3.5 - j + 40) / 84), 1e-3);
+      EXPECT_NEAR(f.rgba[inside], eb[0], 1e-6);
+    }
+  }
+}
+
 TEST(RefSamples, OneSampleIsThePixelCentreExactly) {
   // samples 1 (the default) and a scene without "samples" give the same bits; samples 9 keeps the
   // centre-only channels bit for bit.
