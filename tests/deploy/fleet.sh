@@ -114,6 +114,34 @@ run_compose() {
   log "podman-compose down -v in $(( ($(date +%s%N) - t0) / 1000000 )) ms"
 }
 
+# The Redis StatefulSet's pod restarted, as Kubernetes replaces a deleted pod on the same claim.
+# Pods of `podman kube play` have the exit policy "stop" (podman 4.2+): when the pod's last container
+# exits, the cleanup podman runs for it stops the infra container as well. Restarting the Redis
+# container alone races that cleanup (CI: Redis back, then stopped again 0.1 s later with its infra;
+# a `podman pod restart` left the infra "exited" beside a Redis listed as "stopping"). So the whole
+# pod is stopped, podman's cleanup is let finish, the pod is started, and both containers must then
+# stay running for 2 s; a pod the late cleanup stopped again is started again (at most 3 times).
+restart_redis_pod() {
+  local pod=$1 ctr=$2 try state infra i
+  timeout 60 "${PM[@]}" pod stop -t 10 "$pod" > /dev/null 9>&- || die "kube: podman pod stop $pod failed"
+  for try in 1 2 3; do
+    sleep 1
+    timeout 60 "${PM[@]}" pod start "$pod" > /dev/null 9>&- || die "kube: podman pod start $pod failed"
+    for i in 1 2 3 4 5 6 7 8; do
+      sleep 0.25
+      state=$(pm inspect --format '{{.State.Status}}' "$ctr" 2>/dev/null || echo missing)
+      infra=$(pm pod inspect --format '{{.State}}' "$pod" 2>/dev/null || echo missing)
+      [ "$state" = running ] && [ "$infra" = Running ] || break
+    done
+    if [ "$state" = running ] && [ "$infra" = Running ]; then
+      log "kube: pod $pod restarted (start $try: $ctr running for 2 s, exit policy $(pm pod inspect --format '{{.ExitPolicy}}' "$pod" 2>/dev/null))"
+      return 0
+    fi
+    log "kube: after start $try of $pod: $ctr $state, pod $infra; starting it again"
+  done
+  die "kube: $pod would not stay running after 3 starts ($ctr $state, pod $infra)"
+}
+
 # ---- kube: podman kube play, the job submitted to one pod, polled and fetched through the others.
 run_kube() {
   local file=$WORK/kube.yaml t0 s1 s2 s3 sp rp c n=0
@@ -146,10 +174,7 @@ run_kube() {
   # The StatefulSet's point: Redis restarted keeps every job (AOF on its claim; the root file system
   # is read-only, so nothing else can keep it). The replicas reconnect; a second job runs as well.
   t0=$(date +%s%N)
-  # The Redis container of the pod, as the compose part restarts it: `podman pod restart` also
-  # restarts the pod's infra container, which podman 4.3 then left "exited" beside a Redis it listed
-  # as "stopping" while it served (seen once in CI).
-  timeout 60 "${PM[@]}" restart -t 10 clshade-redis-0-redis > /dev/null 9>&- || die "kube: podman restart of Redis failed"
+  restart_redis_pod clshade-redis-0 clshade-redis-0-redis
   "${job[@]}" --recheck "$WORK/job.id" --submit "http://127.0.0.1:$2" --poll "http://127.0.0.1:$3" \
     --fetch "http://127.0.0.1:$1" || die "kube: after a Redis restart"
   log "kube: Redis restarted on its claim: the first job still done on every pod, a second one done ($(( ($(date +%s%N) - t0) / 1000000 )) ms)"
