@@ -415,7 +415,10 @@ int cmd_render(Args& a) {
                 << clshade::exr_threads() << " threads, "
                 << (pipelined ? "overlapping the render; " + std::to_string(int(r.tail_ms + 0.5)) + " ms after it"
                               : std::string("after the render"))
-                << "; writing the file " << r.assemble_ms << " ms), total " << ms(t3 - t0) << " ms\n";
+                << "; writing the file " << r.assemble_ms << " ms at the end"
+                << (r.early_write_ms > 0 ? ", " + std::to_string(int(r.early_write_ms + 0.5)) + " ms as frames were encoded"
+                                         : std::string())
+                << "), total " << ms(t3 - t0) << " ms\n";
     }
     return kExitOk;
   }

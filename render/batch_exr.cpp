@@ -135,6 +135,7 @@ FrameProducer render_producer(Renderer& renderer, const Scene& scene, PhaseTimes
 BatchExrResult produce_batch_exr(Renderer& renderer, const FrameProducer& produce, std::size_t frame_count,
                                  const Outputs& outputs, bool multipart, const BatchExrOptions& options) {
   ExrBatchWriter writer(outputs, multipart, frame_count, options.encode);
+  if (!options.path.empty()) writer.write_as_added(options.path);  // each frame's chunks go to the file as encoded
   BatchExrResult out;
   out.frames = frame_count;
   const auto t0 = Clock::now();
@@ -148,6 +149,7 @@ BatchExrResult produce_batch_exr(Renderer& renderer, const FrameProducer& produc
     finish(writer, options, out);
     out.assemble_ms = ms_between(a, Clock::now());
     out.encode_ms = out.tail_ms = ms_between(t1, Clock::now());
+    out.early_write_ms = writer.early_write_ms();
     out.max_in_flight = frames.size();
     return out;
   }
@@ -161,6 +163,7 @@ BatchExrResult produce_batch_exr(Renderer& renderer, const FrameProducer& produc
   out.assemble_ms = ms_between(a, t_done);
   out.encode_ms += out.assemble_ms;
   out.tail_ms = ms_between(t_rendered, t_done);
+  out.early_write_ms = writer.early_write_ms();
   return out;
 }
 

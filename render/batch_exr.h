@@ -25,7 +25,9 @@ struct BatchExrOptions {
   // frames' worth, what the pipeline circulates).
   std::size_t recycle_bytes = 0;
   bool pipelined = true;  // false: render every frame, then encode them (the old order; bench/ and tests)
-  std::string path;       // non-empty: the file goes there (ExrBatchWriter::finish_to_file), `bytes` stays empty
+  // Non-empty: the file goes there, `bytes` stays empty; ZIP/ZIPS chunks are written as each frame is
+  // encoded (ExrBatchWriter::write_as_added), the rest at the end; a failed batch leaves no file.
+  std::string path;
 };
 
 struct BatchExrResult {
@@ -34,7 +36,8 @@ struct BatchExrResult {
   double render_ms = 0;   // wall time of Renderer::render_each (waits for the encoder included)
   double encode_ms = 0;   // the encoder's busy time: every frame's add() plus finish()
   double tail_ms = 0;     // from the last frame rendered until the file was done (what overlap did not hide)
-  double assemble_ms = 0; // ExrBatchWriter::finish: headers, offset tables and the chunks copied into the file
+  double assemble_ms = 0; // ExrBatchWriter::finish: headers, offset tables and the chunks not yet in the file
+  double early_write_ms = 0;  // chunks written into options.path as frames were encoded (inside encode_ms)
   std::size_t max_in_flight = 0;  // the most frames that were waiting or encoding at once
 };
 

@@ -25,9 +25,12 @@
 #include <openexr.h>
 
 #include <fcntl.h>
+#include <sys/stat.h>
+#include <sys/uio.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <cctype>
 #include <cerrno>
 #include <cmath>
@@ -36,8 +39,10 @@
 #include <fstream>
 #include <limits>
 #include <atomic>
+#include <chrono>
 #include <mutex>
 #include <set>
+#include <unordered_map>
 #include <stdexcept>
 #include <thread>
 
@@ -604,25 +609,116 @@ void ensure_openexr_pool() {
 
 // The file grows in a byte vector, or goes straight to a file descriptor: OpenEXRCore writes at
 // explicit offsets (the chunk offset table goes back in once a part's chunks are written).
+// Bytes ExrBatchWriter::write_as_added put in the file ahead of OpenEXRCore: a chunk's leader (its
+// bytes kept here) or its compressed data (the chunk's own buffer, by pointer).
+struct EarlyWrite {
+  const void* data = nullptr;        // the data's buffer; nullptr for a leader
+  std::uint64_t size = 0;
+  std::array<std::uint8_t, 12> leader{};
+  bool same(const void* buffer, std::uint64_t n) const {
+    if (n != size) return false;
+    return data ? buffer == data : std::memcmp(buffer, leader.data(), std::size_t(n)) == 0;
+  }
+};
+
 struct CoreStream {
-  std::vector<std::uint8_t>* bytes = nullptr;  // null: write to fd
+  std::vector<std::uint8_t>* bytes = nullptr;  // null: write to fd (or only count, when fd < 0)
   int fd = -1;
   std::string error;  // the last message OpenEXRCore reported, or the failed write's
+  // fd: what is already at an offset (write_as_added) is not written again when OpenEXRCore hands
+  // over the same bytes for it.
+  const std::unordered_map<std::uint64_t, EarlyWrite>* early = nullptr;
+  std::uint64_t end = 0;          // one past the last byte written (or skipped as already there)
+  std::vector<std::uint64_t> offsets;  // fd < 0 and no bytes: the offset of every write, in order
+  // fd: small writes that follow each other (a header's attributes, an offset table) gathered into
+  // one pwrite; flush_pending writes them.
+  std::vector<std::uint8_t> pending;
+  std::uint64_t pending_at = 0;
+  std::uint64_t written = 0;  // fd: bytes written (not skipped)
 };
+
+// Writes all of [buffer, buffer + size) at `offset`; returns "" or what went wrong.
+std::string pwrite_all(int fd, const void* buffer, std::uint64_t size, std::uint64_t offset) {
+  const auto* p = static_cast<const char*>(buffer);
+  for (std::uint64_t done = 0; done < size;) {
+    const ssize_t n = ::pwrite(fd, p + done, std::size_t(size - done), off_t(offset + done));
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) return std::string("write: ") + (n < 0 ? std::strerror(errno) : "no progress");
+    done += std::uint64_t(n);
+  }
+  return "";
+}
+
+// One chunk's leader and data, `io[0]` then `io[1]`, at `offset`; returns "" or what went wrong.
+std::string pwritev_all(int fd, iovec (&io)[2], std::uint64_t offset) {
+  iovec* v = io;
+  int count = 2;
+  while (count > 0) {
+    const ssize_t n = ::pwritev(fd, v, count, off_t(offset));
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) return std::string("write: ") + (n < 0 ? std::strerror(errno) : "no progress");
+    offset += std::uint64_t(n);
+    for (std::size_t done = std::size_t(n); count > 0 && done > 0;) {
+      if (done >= v->iov_len) {
+        done -= v->iov_len;
+        ++v;
+        --count;
+      } else {
+        v->iov_base = static_cast<char*>(v->iov_base) + done;
+        v->iov_len -= done;
+        done = 0;
+      }
+    }
+    while (count > 0 && v->iov_len == 0) {
+      ++v;
+      --count;
+    }
+  }
+  return "";
+}
+
+// Writes the gathered small writes of `stream` (fd mode); false with stream.error set on failure.
+bool flush_pending(CoreStream& stream) {
+  if (stream.pending.empty()) return true;
+  const std::string problem = pwrite_all(stream.fd, stream.pending.data(), stream.pending.size(), stream.pending_at);
+  stream.pending.clear();
+  if (problem.empty()) return true;
+  stream.error = problem;
+  return false;
+}
 
 std::int64_t core_write(exr_const_context_t, void* user, const void* buffer, std::uint64_t size, std::uint64_t offset,
                         exr_stream_error_func_ptr_t) {
   auto& stream = *static_cast<CoreStream*>(user);
+  stream.end = std::max(stream.end, offset + size);
+  if (!stream.bytes && stream.fd < 0) {  // a dry run: where would it go
+    stream.offsets.push_back(offset);
+    return std::int64_t(size);
+  }
   if (!stream.bytes) {
-    const auto* p = static_cast<const char*>(buffer);
-    for (std::uint64_t done = 0; done < size;) {
-      const ssize_t n = ::pwrite(stream.fd, p + done, std::size_t(size - done), off_t(offset + done));
-      if (n < 0 && errno == EINTR) continue;
-      if (n <= 0) {
-        stream.error = std::string("write: ") + (n < 0 ? std::strerror(errno) : "no progress");
-        return -1;
-      }
-      done += std::uint64_t(n);
+    if (stream.early) {
+      const auto it = stream.early->find(offset);
+      if (it != stream.early->end() && it->second.same(buffer, size)) return std::int64_t(size);
+    }
+    constexpr std::uint64_t kGather = 64 * 1024;
+    const auto* p = static_cast<const std::uint8_t*>(buffer);
+    if (!stream.pending.empty() && offset == stream.pending_at + stream.pending.size() &&
+        stream.pending.size() + size <= kGather) {
+      stream.pending.insert(stream.pending.end(), p, p + size);
+      stream.written += size;
+      return std::int64_t(size);
+    }
+    stream.written += size;
+    if (!flush_pending(stream)) return -1;
+    if (size < kGather) {
+      stream.pending_at = offset;
+      stream.pending.assign(p, p + size);
+      return std::int64_t(size);
+    }
+    const std::string problem = pwrite_all(stream.fd, buffer, size, offset);
+    if (!problem.empty()) {
+      stream.error = problem;
+      return -1;
     }
     return std::int64_t(size);
   }
@@ -767,6 +863,7 @@ void write_zip_core(const std::vector<PartData>& parts, const std::vector<std::v
   exr_result_t rv = exr_finish(&core.ctxt);
   core.ctxt = nullptr;
   core.check(rv, "finish");
+  if (!stream.bytes && stream.fd >= 0 && !flush_pending(stream)) throw std::runtime_error(stream.error);
 }
 
 std::vector<std::uint8_t> write_zip_core(const std::vector<PartData>& parts,
@@ -781,6 +878,36 @@ std::vector<std::uint8_t> write_zip_core(const std::vector<PartData>& parts,
   stream.bytes = &bytes;
   write_zip_core(parts, chunks, multipart, lines, stream);
   return bytes;
+}
+
+// Where write_zip_core would put the first chunk's leader (part 0, y 0) of a file of `parts`: the
+// size of the headers and offset tables, from a dry run of OpenEXRCore over the same headers.
+std::uint64_t first_chunk_offset(const std::vector<PartData>& parts, bool multipart) {
+  CoreStream probe;  // neither bytes nor fd: only the offsets are kept
+  CoreContext core;
+  core.start_write(probe);
+  for (const auto& p : parts) core_add_part(core, p.header, multipart);
+  core.check(exr_write_header(core.ctxt), "header");
+  const std::size_t before = probe.offsets.size();
+  const std::uint8_t byte = 0;
+  core.check(exr_write_scanline_chunk(core.ctxt, 0, 0, &byte, 1), "dry-run chunk");
+  if (probe.offsets.size() == before) throw std::logic_error("EXR: OpenEXRCore wrote no chunk leader");
+  return probe.offsets[before];
+}
+
+// What decides the size of a part's header as OpenEXRCore writes it: every attribute's name and
+// type, and a string attribute's length (every other attribute build_part makes has a fixed size).
+std::string header_shape(const Imf::Header& h) {
+  std::string shape;
+  for (auto it = h.begin(); it != h.end(); ++it) {
+    shape += it.name();
+    shape += '\0';
+    shape += it.attribute().typeName();
+    if (const auto* str = dynamic_cast<const Imf::StringAttribute*>(&it.attribute()))
+      shape += ':' + std::to_string(str->value().size());
+    shape += '\0';
+  }
+  return shape;
 }
 
 // Library errors other than runtime_error / bad_alloc become "EXR: encoding failed: ...".
@@ -905,7 +1032,73 @@ struct ExrBatchWriter::Impl {
   int width = 0, height = 0;              // of the first frame added
   std::size_t first = 0;
   bool finished = false;
+  // write_as_added: the file, and the chunks already in it (see write_ready).
+  int fd = -1;
+  std::string path;
+  bool early = false;                  // frames' chunks still go to the file as they are added
+  std::string shape;                   // header_shape of part 0, which every part's is predicted to have
+  std::uint64_t cursor = 0;            // where the leader of part next_early's first chunk goes
+  std::size_t next_early = 0;          // the next part whose chunks go to the file
+  std::unordered_map<std::uint64_t, EarlyWrite> written;  // what is in the file, by offset
+  double early_ms = 0;
+  std::uint64_t finish_bytes = 0;  // what finish_to_file wrote
+
+  ~Impl() {
+    if (fd < 0) return;
+    ::close(fd);  // the batch did not finish: no half-written file stays behind
+    ::unlink(path.c_str());
+  }
+  void write_ready();
 };
+
+// Writes the chunks of every part whose predecessors are all in the file, at the offsets the file
+// will have if each part's header is as large as part 0's with its own name (the frames of a batch
+// carry the same attributes; frameNNNN names are all one length). A part whose header would differ
+// stops this: finish_to_file then writes what is missing, at the offsets OpenEXRCore gives it.
+void ExrBatchWriter::Impl::write_ready() {
+  const auto t0 = std::chrono::steady_clock::now();
+  while (early && next_early < added.size() && added[next_early]) {
+    const std::size_t p = next_early;
+    if (p == 0) {
+      shape = header_shape(parts[0].header);
+      std::vector<PartData> predicted(parts.size());
+      for (std::size_t i = 0; i < parts.size(); ++i) {
+        predicted[i].header = parts[0].header;
+        name_part(predicted[i], i, multipart);
+      }
+      cursor = first_chunk_offset(predicted, multipart);
+    } else if (header_shape(parts[p].header) != shape) {
+      early = false;
+      break;
+    }
+    const int lines = zip_lines(compression);
+    for (std::size_t c = 0; c < chunks[p].size(); ++c) {
+      const std::vector<std::uint8_t>& data = chunks[p][c];
+      // The leader as OpenEXRCore writes it: part number (multi-part only), first y, packed size;
+      // little-endian int32 each.
+      EarlyWrite leader;
+      std::uint8_t* l = leader.leader.data();
+      auto put32 = [&](std::uint32_t v) {
+        for (int b = 0; b < 4; ++b) l[leader.size++] = std::uint8_t((v >> (8 * b)) & 0xffu);
+      };
+      if (multipart) put32(std::uint32_t(p));
+      put32(std::uint32_t(c) * std::uint32_t(lines));
+      put32(std::uint32_t(data.size()));
+      iovec parts_io[2] = {{leader.leader.data(), std::size_t(leader.size)},
+                           {const_cast<std::uint8_t*>(data.data()), data.size()}};
+      const std::string problem = pwritev_all(fd, parts_io, cursor);
+      if (!problem.empty()) throw std::runtime_error("EXR: writing " + path + " failed: " + problem);
+      written[cursor] = leader;
+      EarlyWrite body;
+      body.data = data.data();
+      body.size = data.size();
+      written[cursor + leader.size] = body;
+      cursor += leader.size + data.size();
+    }
+    ++next_early;
+  }
+  early_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
 
 ExrBatchWriter::ExrBatchWriter(const Outputs& outputs, bool multipart, std::size_t frame_count,
                                const ExrEncodeOptions& options)
@@ -962,8 +1155,33 @@ Frame ExrBatchWriter::add(std::size_t index, Frame&& frame) {
     return 0;
   });
   m.added[index] = true;
+  rethrow_as_encode_error([&] {
+    m.write_ready();
+    return 0;
+  });
   return std::move(frame);
 }
+
+void ExrBatchWriter::write_as_added(const std::string& path) {
+  Impl& m = *impl_;
+  if (m.finished || std::find(m.added.begin(), m.added.end(), true) != m.added.end())
+    throw std::logic_error("EXR: ExrBatchWriter::write_as_added after add or finish");
+  if (!m.ours || m.added.size() < 2 || m.fd >= 0) return;  // nothing to overlap: finish_to_file does it all
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
+  if (fd < 0) throw std::runtime_error("EXR: cannot create " + path + ": " + std::strerror(errno));
+  struct stat st {};
+  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {  // a device or a pipe: written at the end, as before
+    ::close(fd);
+    return;
+  }
+  m.fd = fd;
+  m.path = path;
+  m.early = true;
+}
+
+double ExrBatchWriter::early_write_ms() const { return impl_->early_ms; }
+std::size_t ExrBatchWriter::parts_written_early() const { return impl_->next_early; }
+std::uint64_t ExrBatchWriter::bytes_written_by_finish() const { return impl_->finish_bytes; }
 
 std::vector<std::uint8_t> ExrBatchWriter::finish() {
   Impl& m = *impl_;
@@ -984,20 +1202,37 @@ void ExrBatchWriter::finish_to_file(const std::string& path) {
   if (m.finished) throw std::logic_error("EXR: ExrBatchWriter::finish called twice");
   for (std::size_t i = 0; i < m.added.size(); ++i)
     if (!m.added[i]) throw std::invalid_argument("EXR: frame " + std::to_string(i) + " was never added");
+  if (m.fd >= 0 && path != m.path)
+    throw std::logic_error("EXR: finish_to_file(" + path + ") after write_as_added(" + m.path + ")");
   m.finished = true;
   CoreStream stream;
-  stream.fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
-  if (stream.fd < 0) throw std::runtime_error("EXR: cannot create " + path + ": " + std::strerror(errno));
+  if (m.fd >= 0) {  // chunks already written where the headers put them are not written again
+    stream.fd = m.fd;
+    stream.early = &m.written;
+  } else {
+    stream.fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
+    if (stream.fd < 0) throw std::runtime_error("EXR: cannot create " + path + ": " + std::strerror(errno));
+  }
+  const bool early = m.fd >= 0;
+  m.fd = -1;  // ours to close now; the Impl unlinks `path` only while it still holds it
   try {
     rethrow_as_encode_error([&] {
       write_zip_core(m.parts, m.chunks, m.multipart, zip_lines(m.compression), stream);
       return 0;
     });
+    m.finish_bytes = stream.written;
+    // A part written early at offsets that did not hold may have left bytes past the file's end.
+    if (early && ::ftruncate(stream.fd, off_t(stream.end)) != 0)
+      throw std::runtime_error(std::string("truncate: ") + std::strerror(errno));
   } catch (const std::exception& e) {
     ::close(stream.fd);
+    if (early) ::unlink(path.c_str());
     throw std::runtime_error("EXR: writing " + path + " failed: " + e.what());
   }
-  if (::close(stream.fd) != 0) throw std::runtime_error("EXR: writing " + path + " failed: " + std::strerror(errno));
+  if (::close(stream.fd) != 0) {
+    if (early) ::unlink(path.c_str());
+    throw std::runtime_error("EXR: writing " + path + " failed: " + std::strerror(errno));
+  }
 }
 
 namespace {

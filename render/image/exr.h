@@ -57,6 +57,16 @@ class ExrBatchWriter {
   // The same bytes written to `path` (ZIP/ZIPS: straight from the chunks, no copy of the file in
   // memory); throws std::runtime_error naming the path.
   void finish_to_file(const std::string& path);
+  // ZIP/ZIPS, two frames or more: creates `path` now (std::runtime_error naming it if it cannot) and
+  // writes each frame's chunks into it as add() compresses them, where the headers will put them, so
+  // that finish_to_file(path) (the same path) is left with the headers, offset tables and chunk
+  // leaders. The bytes are the same. Until finish_to_file succeeds, the writer removes `path` when it
+  // is destroyed (a failed batch leaves no file). Otherwise, or for a path that is not a regular
+  // file, it does nothing. Call before the first add().
+  void write_as_added(const std::string& path);
+  double early_write_ms() const;  // time add() spent writing chunks into the file (write_as_added)
+  std::size_t parts_written_early() const;  // parts whose chunks add() wrote into the file
+  std::uint64_t bytes_written_by_finish() const;  // what finish_to_file wrote itself (ZIP/ZIPS)
   bool keeps_frames() const;  // add() keeps frames (a compression other than ZIP/ZIPS, or options.openexr_zip)
 
  private:

@@ -20,6 +20,7 @@
 #include <ImfStdIO.h>
 #include <ImfTiledOutputFile.h>
 #include <Imath/half.h>
+#include <openexr.h>
 
 #include <array>
 #include <cmath>
@@ -394,6 +395,79 @@ TEST(ExrBatchWriter, SameBytesAsEncodeExr) {
       EXPECT_TRUE(single.finish() == encode_exr({frames[0]}, o, false));
     }
   }
+}
+
+// Where a scanline file's first chunk (part 0, its first line) starts: its leader's offset.
+std::uint64_t first_chunk_at(const std::string& path) {
+  exr_context_t ctxt = nullptr;
+  if (exr_start_read(&ctxt, path.c_str(), nullptr) != EXR_ERR_SUCCESS) return 0;
+  exr_chunk_info_t info{};
+  int multipart = 0;
+  exr_get_count(ctxt, &multipart);
+  const bool ok = exr_read_scanline_chunk_info(ctxt, 0, 0, &info) == EXR_ERR_SUCCESS;
+  exr_finish(&ctxt);
+  return ok ? info.data_offset - (multipart > 1 ? 12 : 8) : 0;
+}
+
+// write_as_added (the CLI's batch file): each frame's chunks go into the file as it is added, and
+// the file is still the bytes encode_exr makes, for ZIP and ZIPS, half and float, frames added out
+// of order; where a frame's header differs in size from frame 0's (the offsets predicted from frame
+// 0 do not hold) the file is still right; a writer destroyed before finishing leaves no file; a path
+// that cannot be created is refused up front, naming it; a device (/dev/null) is written at the end.
+TEST(ExrBatchWriter, WriteAsAddedSameBytes) {
+  for (const char* name : {"zip", "zips"})
+    for (PixelType pt : {PixelType::half, PixelType::float32}) {
+      SCOPED_TRACE(std::string(name) + (pt == PixelType::half ? " half" : " float"));
+      const Outputs o = with(kAllFloat, pt, name);
+      std::vector<Frame> frames;
+      for (unsigned i = 0; i < 4; ++i) frames.push_back(make_frame(23, 35, 60 + i, i % 2 == 0));
+      const std::string path = out_dir() + "/write_as_added.exr";
+      {
+        ExrBatchWriter w(o, true, frames.size());
+        w.write_as_added(path);
+        for (std::size_t i : {std::size_t(2), std::size_t(0), std::size_t(1)}) w.add(i, Frame(frames[i]));
+        EXPECT_EQ(w.parts_written_early(), 3u);  // 0, 1 and 2 once 1 came; 3 not yet added
+        w.add(3, Frame(frames[3]));
+        EXPECT_EQ(w.parts_written_early(), 4u);
+        w.finish_to_file(path);
+        // Left for the end: the headers and offset tables only, all that comes before the first chunk.
+        EXPECT_EQ(w.bytes_written_by_finish(), first_chunk_at(path));
+      }
+      EXPECT_TRUE(file_bytes(path) == encode_exr(frames, o, true));
+
+      std::vector<Frame> uneven = frames;  // frame 2's header is longer: the prediction stops there
+      uneven[2].attributes["device"] = "a device with a much longer name";
+      {
+        ExrBatchWriter w(o, true, uneven.size());
+        w.write_as_added(path);
+        for (std::size_t i = 0; i < uneven.size(); ++i) w.add(i, Frame(uneven[i]));
+        EXPECT_EQ(w.parts_written_early(), 2u);
+        w.finish_to_file(path);
+        EXPECT_EQ(w.bytes_written_by_finish(), file_bytes(path).size());  // every offset moved: all rewritten
+      }
+      EXPECT_TRUE(file_bytes(path) == encode_exr(uneven, o, true));
+
+      {
+        ExrBatchWriter abandoned(o, true, frames.size());
+        abandoned.write_as_added(path);
+        abandoned.add(0, Frame(frames[0]));
+      }
+      EXPECT_FALSE(std::filesystem::exists(path));
+    }
+  ExrBatchWriter bad(kAllFloat, true, 2);
+  try {
+    bad.write_as_added("/nonexistent-dir/x.exr");
+    ADD_FAILURE() << "expected runtime_error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("/nonexistent-dir/x.exr"), std::string::npos) << e.what();
+  }
+  ExrBatchWriter device(kAllFloat, true, 2);
+  device.write_as_added("/dev/null");
+  device.add(0, make_frame(5, 4, 1));
+  device.add(1, make_frame(5, 4, 2));
+  EXPECT_EQ(device.parts_written_early(), 0u);
+  device.finish_to_file("/dev/null");
+  EXPECT_TRUE(std::filesystem::exists("/dev/null"));
 }
 
 // A job's result (assemble_exr_files): the frames' single-part files, chunks copied as they are
