@@ -35,30 +35,39 @@ constexpr std::size_t kMinClipReserve = 1024;              // clipped triangles 
 
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
-// The planes `outputs` asks for, sized and zeroed but not filled with the "empty" values, since the
-// readback writes every value. Kept apart from init_frame because it is measurably cheaper on fresh
-// memory: 4.1-4.2 ms vs 7.9-8.6 ms for the 1080p bunny frame (`render_bench --scene bunny`, A/B).
+// The planes `outputs` asks for, sized but neither zeroed nor filled with the "empty" values: the
+// readback (and a relit frame's copy_gbuffer_planes) writes every value of each of them. `f` comes
+// from FramePool::take_for_overwrite, so a plane sized within its recycled size is not written here
+// at all (a 1080p half RGBA plane's zeroing was ~1.1 ms per frame); a plane grown, or fresh memory,
+// is zeroed from its old size on (std::vector), which is where its pages fault in. Planes not asked
+// for are emptied (capacity kept).
 void allocate_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
   set_frame_header(f, setup);
   const std::size_t n = f.pixel_count();
-  auto plane = [&](std::vector<float>& v, OutputChannel c, std::size_t k) {
-    v.clear();
+  auto plane = [&](auto& v, OutputChannel c, std::size_t k) {
     if (outputs.has(c)) v.resize(k * n);
+    else v.clear();
   };
   // Half colour is packed on the device: only the binary16 planes exist on the host.
   const bool half = outputs.pixel_type == PixelType::half;
   auto colour = [&](std::vector<float>& v, std::vector<std::uint16_t>& h, OutputChannel c, std::size_t k) {
-    v.clear();
-    h.clear();
-    if (outputs.has(c)) half ? h.resize(k * n) : v.resize(k * n);
+    if (!outputs.has(c)) {
+      v.clear();
+      h.clear();
+    } else if (half) {
+      v.clear();
+      h.resize(k * n);
+    } else {
+      h.clear();
+      v.resize(k * n);
+    }
   };
   colour(f.rgba, f.rgba_half, OutputChannel::rgba, 4);
   plane(f.z, OutputChannel::z, 1);
   plane(f.normal, OutputChannel::n, 3);
   plane(f.position, OutputChannel::p, 3);
   colour(f.albedo, f.albedo_half, OutputChannel::albedo, 3);
-  f.id.clear();
-  if (outputs.has(OutputChannel::id)) f.id.resize(n);
+  plane(f.id, OutputChannel::id, 1);
   plane(f.uv, OutputChannel::uv, 2);
 }
 
@@ -228,7 +237,7 @@ void ClRendererImpl::render_each(const Scene& scene, const FrameSink& sink, Phas
   try {
     upload_meshes(scene);
     for (std::size_t i = 0; i < scene.cameras.size(); ++i) {
-      Frame frame = pool_.take();
+      Frame frame = pool_.take_for_overwrite();
       auto t0 = Clock::now();
       FrameSetup fs = prepare_frame(scene, i);
       commands_.add_host_ms("prepare", ms_since(t0));
@@ -352,7 +361,7 @@ void ClRendererImpl::shade_gbuffer_each(const GBuffer& g, const std::vector<Fram
     // A frame for setup i, its planes sized (from the pool's memory when it has some).
     auto take_frame = [&](std::size_t i) {
       const auto ta = Clock::now();
-      frames[i] = pool_.take();
+      frames[i] = pool_.take_for_overwrite();
       allocate_frame(frames[i], setups[i], outputs);
       frames[i].attributes["backend"] = "opencl";
       frames[i].attributes["device"] = ctx_.device().name;

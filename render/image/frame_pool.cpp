@@ -37,23 +37,26 @@ void FramePool::give(std::vector<Frame>&& frames, std::size_t max_bytes) {
 }
 
 Frame FramePool::take() {
+  Frame out = take_for_overwrite();
+  auto clear = [](auto&... planes) { (planes.clear(), ...); };  // keeps the capacity
+  clear(out.rgba, out.z, out.normal, out.position, out.albedo, out.id, out.uv, out.rgba_half, out.albedo_half);
+  return out;
+}
+
+Frame FramePool::take_for_overwrite() {
   Frame out;
   std::lock_guard<std::mutex> lock(mutex_);
   if (kept_.empty()) return out;
   Frame& f = kept_.back();
-  auto move_plane = [](auto& from, auto& to) {
-    from.clear();  // keeps the capacity
-    to = std::move(from);
-  };
-  move_plane(f.rgba, out.rgba);
-  move_plane(f.z, out.z);
-  move_plane(f.normal, out.normal);
-  move_plane(f.position, out.position);
-  move_plane(f.albedo, out.albedo);
-  move_plane(f.id, out.id);
-  move_plane(f.uv, out.uv);
-  move_plane(f.rgba_half, out.rgba_half);
-  move_plane(f.albedo_half, out.albedo_half);
+  out.rgba = std::move(f.rgba);
+  out.z = std::move(f.z);
+  out.normal = std::move(f.normal);
+  out.position = std::move(f.position);
+  out.albedo = std::move(f.albedo);
+  out.id = std::move(f.id);
+  out.uv = std::move(f.uv);
+  out.rgba_half = std::move(f.rgba_half);
+  out.albedo_half = std::move(f.albedo_half);
   kept_.pop_back();
   return out;
 }

@@ -18,6 +18,10 @@ class FramePool {
   // A frame with no size, header or attributes whose planes are empty but keep a recycled
   // frame's capacity (a default Frame when the pool is empty).
   Frame take();
+  // The same, but each plane keeps its size and the recycled frame's values: for a caller that
+  // overwrites every value of each plane it sizes (the OpenCL readback), so that sizing a plane
+  // within its old size zeroes nothing. A plane grown past it is zeroed from its old size on.
+  Frame take_for_overwrite();
   std::size_t bytes() const;  // plane capacity held
   std::size_t frames() const;
 

@@ -1,6 +1,8 @@
-// Renderer::recycle on the OpenCL backend: frames handed back are rendered into again (the same
-// memory, so no fresh pages to fault in), with the same values as a render into fresh memory, for
-// the same scene and for other sizes and channel sets after it.
+// Renderer::recycle on the OpenCL backend: frames handed back are rendered (and relit) into again
+// (the same memory, so no fresh pages to fault in, and not zeroed first), with the same values as
+// a render into fresh memory, for the same scene and for other sizes and channel sets after it.
+// The recycled frames are filled with a poison value first: a value the readback left unwritten
+// would show as it.
 #include <gtest/gtest.h>
 #include <sys/resource.h>
 
@@ -9,6 +11,7 @@
 
 #include "render/cl/cl_renderer.h"
 #include "render/scenarios/scenarios.h"
+#include "render/scene/frame_setup.h"
 
 namespace clshade {
 namespace {
@@ -41,6 +44,18 @@ Scene half_scene(int w, int h) {
   return s;
 }
 
+// Every value of every plane of `frames` set to a NaN pattern (0x7fc1 halves, 0x7fc17fc1 floats
+// and ids), none of which a render writes.
+std::vector<Frame> poisoned(std::vector<Frame> frames) {
+  for (Frame& f : frames) {
+    for (auto* v : {&f.rgba, &f.z, &f.normal, &f.position, &f.albedo, &f.uv})
+      if (!v->empty()) std::memset(v->data(), 0x7f, v->size() * sizeof(float));
+    if (!f.id.empty()) std::memset(f.id.data(), 0x7f, f.id.size() * sizeof(std::uint32_t));
+    for (auto* h : {&f.rgba_half, &f.albedo_half}) h->assign(h->size(), 0x7fc1);
+  }
+  return frames;
+}
+
 long minor_faults() {
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
@@ -56,19 +71,48 @@ TEST(ClFrameReuse, RecycledFramesAreRenderedIntoAgain) {
   ASSERT_EQ(first.size(), 1u);
   const void* rgba = first[0].rgba_half.data();
   const void* z = first[0].z.data();
-  cl->recycle(std::move(first), std::size_t(1) << 30);
+  cl->recycle(poisoned(std::move(first)), std::size_t(1) << 30);
   const std::vector<Frame> again = cl->render(s);
   EXPECT_EQ(static_cast<const void*>(again[0].rgba_half.data()), rgba);
   EXPECT_EQ(static_cast<const void*>(again[0].z.data()), z);
   expect_same_frame(again[0], fresh->render(s)[0]);
 
   // Other sizes and channel sets after a recycle still render what fresh memory gets.
-  std::vector<Frame> back = again;
-  cl->recycle(std::move(back), std::size_t(1) << 30);
+  cl->recycle(poisoned(again), std::size_t(1) << 30);
   for (const Scene& other : {half_scene(20, 10), scenarios::sphere_scene(200, 130), half_scene(160, 120)}) {
     std::vector<Frame> got = cl->render(other);
     expect_same_frame(got[0], fresh->render(other)[0]);
-    cl->recycle(std::move(got), std::size_t(1) << 30);
+    cl->recycle(poisoned(std::move(got)), std::size_t(1) << 30);
+  }
+}
+
+// Relighting into recycled frames (shade_gbuffer: colour read back, Z and id copied from the
+// G-buffer), half and float colour, one rig and two.
+TEST(ClFrameReuse, RecycledFramesAreRelitIntoAgain) {
+  if (!opencl_available()) GTEST_SKIP() << "no OpenCL platform/device on this machine";
+  const std::unique_ptr<Renderer> cl = make_opencl_renderer(ClOptions{});
+  const std::unique_ptr<Renderer> fresh = make_opencl_renderer(ClOptions{});  // never recycles
+  Scene s = scenarios::sphere_scene(96, 64);
+  s.outputs.channels = {OutputChannel::p, OutputChannel::n, OutputChannel::id, OutputChannel::z};
+  s.outputs.pixel_type = PixelType::float32;
+  const Frame gf = cl->render(s)[0];
+  GBuffer g;
+  g.width = gf.width;
+  g.height = gf.height;
+  g.id = gf.id;
+  g.normal = gf.normal;
+  g.position = gf.position;
+  g.z = gf.z;
+  const FrameSetup setup = prepare_frame(s, 0);
+  for (PixelType type : {PixelType::half, PixelType::float32, PixelType::half}) {
+    Outputs out;
+    out.channels = {OutputChannel::rgba, OutputChannel::albedo, OutputChannel::z, OutputChannel::id};
+    out.pixel_type = type;
+    const std::vector<Frame> want = fresh->shade_gbuffer(g, {setup, setup}, out);
+    cl->recycle(poisoned(cl->shade_gbuffer(g, {setup, setup}, out)), std::size_t(1) << 30);
+    const std::vector<Frame> got = cl->shade_gbuffer(g, {setup, setup}, out);
+    ASSERT_EQ(got.size(), 2u);
+    for (std::size_t i = 0; i < got.size(); ++i) expect_same_frame(got[i], want[i]);
   }
 }
 

@@ -1,5 +1,6 @@
 // Tests of render/image/frame_pool.h: what is kept (largest first, within the byte bound), what a
-// taken frame carries over (capacity only) and what it does not (size, header, attributes, values).
+// taken frame carries over (capacity only; take_for_overwrite: also sizes and values) and what it
+// does not (header, attributes).
 #include "render/image/frame_pool.h"
 
 #include <gtest/gtest.h>
@@ -54,6 +55,28 @@ TEST(FramePool, TakenFramesKeepOnlyCapacity) {
   f.rgba.resize(64);
   EXPECT_EQ(f.rgba.data(), rgba);  // the same memory, resized within its capacity
   EXPECT_EQ(f.rgba[5], 0.0f);      // resize value-initializes: nothing of the old frame shows
+}
+
+TEST(FramePool, TakenForOverwriteFramesKeepTheirPlanes) {
+  FramePool pool;
+  std::vector<Frame> frames;
+  frames.push_back(frame_with(64, 16));
+  const float* rgba = frames[0].rgba.data();
+  pool.give(std::move(frames), 1 << 20);
+  Frame f = pool.take_for_overwrite();
+  EXPECT_EQ(pool.frames(), 0u);
+  EXPECT_EQ(f.width, 0);
+  EXPECT_TRUE(f.attributes.empty());
+  EXPECT_EQ(f.world_to_camera, glm::mat4(1.0f));
+  ASSERT_EQ(f.rgba.size(), 64u);  // sizes and values of the recycled frame
+  EXPECT_EQ(f.z.size(), 16u);
+  EXPECT_EQ(f.rgba.data(), rgba);
+  f.rgba.resize(48);              // within the old size: nothing written
+  EXPECT_EQ(f.rgba[47], 1.5f);
+  f.rgba.resize(80);              // grown: zeroed past the old size only
+  EXPECT_EQ(f.rgba[47], 1.5f);
+  EXPECT_EQ(f.rgba[79], 0.0f);
+  EXPECT_EQ(FramePool::capacity_bytes(pool.take_for_overwrite()), 0u);  // empty pool: a default frame
 }
 
 TEST(FramePool, NewFramesReplaceOlderOnesUnderTheBound) {
