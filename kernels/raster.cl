@@ -112,34 +112,73 @@ INLINE void raster_tile(const global uint4* vraster, const global uint8* records
   }
 }
 
-// NDRange: 2D (tiles_x, band tile rows), local (1, 1): one work-item per tile (raster_tile at the
-// pixel centres, fp->sample_x/y = 128). Args: band_ty0 = first tile row of the band. Writes GP_VIS
-// of the band, and compacts the tile's bin list to the entries that won a pixel (their count in
-// tile_winners, at most TILE * TILE). With anti-aliasing raster_shade_samples has already used the
-// whole list. FP: FP_CONTRACT OFF (raster_tile).
-kernel void raster_triangles(const global FrameParams* fp, const global uint4* vraster, const global uint8* records,
-                         const global uint* tile_counts, const global uint* tile_offsets,
-                         global uint* bins, int band_ty0, global uint* tile_winners, global uint* gplanes) {
-  int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
-  if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
-  uint tile = (uint)(ty * fp->tiles_x + tx);
-  int px0 = tx * TILE, py0 = ty * TILE;
+// raster_tile at ns sample positions at once (position q at (ox[q], oy[q]) in the pixel): each
+// record's set-up once, then per tile row the edge values of each position stepped from the
+// centre's (E_k is affine in the sample: exact int64), coverage and depth per position into zt[q],
+// kt[q], et[q]. The same values, tests and ties as raster_tile at each position in turn.
+INLINE void raster_tile_samples(const global uint4* vraster, const global uint8* records, const global uint* bins,
+                                uint start, uint n, int px0, int py0, const int* ox, const int* oy, int ns,
+                                float zt[][TILE * TILE], uint kt[][TILE * TILE], uint et[][TILE * TILE]) {
+  for (int s = 0; s < ns; ++s)
+    for (int p = 0; p < TILE * TILE; p += CW) {
+      PRIV8F(zt[s] + p) = (float8)(INFINITY);
+      PRIV8U(kt[s] + p) = (uint8)(KEY_EMPTY);
+      PRIV8U(et[s] + p) = (uint8)(0u);
+    }
+  for (uint e = 0; e < n; ++e) {
+    const uint8 rec = records[bins[start + e]];
+    const uint key = rec.s3;
+    const float inv_area = as_float(rec.s5);
+    float zn[3];
+    EdgeSetup s = edge_setup(vraster, rec.s0, rec.s1, rec.s2, record_box(rec), px0, py0, 128, 128, zn);
+    if (s.box.x > s.box.y || s.box.z > s.box.w) continue;
+    const float zn0 = zn[0], zn1 = zn[1], zn2 = zn[2];
+    long d[3][MAX_SAMPLE_GRID * MAX_SAMPLE_GRID + 1];  // E_k at position q minus E_k at the centre
+    for (int q = 0; q < ns; ++q) {
+      const long dx = ox[q] - 128, dy = oy[q] - 128;
+      for (int c = 0; c < 3; ++c) d[c][q] = dx * s.gx[c] + dy * s.gy[c];
+    }
+    const int16 cols = (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15) + px0;
+    const int16 in_box = (cols >= s.box.x) & (cols <= s.box.y);
+    long8 er0, er1, er2;  // centre edge values at the first chunk of row j (the second: + s.chunk)
+    edge_values(&s, px0, s.box.z, &er0, &er1, &er2);
+    for (int j = s.box.z; j <= s.box.w; ++j, er0 += s.row[0], er1 += s.row[1], er2 += s.row[2]) {
+      const long16 c0 = (long16)(er0, er0 + s.chunk[0]), c1 = (long16)(er1, er1 + s.chunk[1]);
+      const long16 c2 = (long16)(er2, er2 + s.chunk[2]);
+      const int p = (j - py0) * TILE;
+      for (int q = 0; q < ns; ++q) {
+        const long16 e0 = c0 + d[0][q], e1 = c1 + d[1][q], e2 = c2 + d[2][q];
+        const int16 cov = in_box & convert_int16((e0 >= s.t[0]) & (e1 >= s.t[1]) & (e2 >= s.t[2]));
+        if (!mask_any16(cov)) continue;
+        float16 z = ((convert_float16(e0) * inv_area) * zn0 + (convert_float16(e1) * inv_area) * zn1) +
+                    (convert_float16(e2) * inv_area) * zn2;
+        float16 zo = *(float16*)(zt[q] + p);
+        uint16 ko = *(uint16*)(kt[q] + p);
+        int16 win = cov & ((z < zo) | ((z == zo) & ((uint16)(key) < ko)));
+        *(float16*)(zt[q] + p) = select(zo, z, win);
+        *(uint16*)(kt[q] + p) = select(ko, (uint16)(key), win);
+        *(uint16*)(et[q] + p) = select(*(uint16*)(et[q] + p), (uint16)(e), win);
+      }
+    }
+  }
+}
 
-  float zt[TILE * TILE] __attribute__((aligned(64)));  // winning depth, key, and bin entry (index in the
-  uint kt[TILE * TILE] __attribute__((aligned(64)));   // tile list)
-  uint et[TILE * TILE] __attribute__((aligned(64)));
-  uint start = tile_offsets[tile], n = tile_counts[tile];
-  raster_tile(vraster, records, bins, start, n, px0, py0, fp->sample_x, fp->sample_y, zt, kt, et);
-  // The vis plane gets each pixel's winning record (REC_EMPTY where uncovered). The entries that won
-  // a pixel are flagged (bit 31; record indices stay below 2^31) and the tile's list is compacted to
-  // them in place, so that the resolve visits nothing else.
+// The end of a pixel-centre raster (kt, et: raster_tile's): the vis plane (GP_VIS, in `vis`) gets
+// each pixel's winning record (REC_EMPTY where uncovered); the tile's n bin entries from `start` are
+// compacted to those that won a pixel, counted in tile_winners[tile] (at most TILE * TILE).
+INLINE void write_vis_compact(const global FrameParams* fp, const uint* kt, const uint* et, global uint* bins,
+                              uint start, uint n, int band_ty0, int tx, int ty, global uint* tile_winners,
+                              global uint* gplanes) {
+  const uint tile = (uint)(ty * fp->tiles_x + tx);
+  // The entries that won a pixel are flagged (bit 31; record indices stay below 2^31) and the list
+  // is compacted to them in place, so that the resolve visits nothing else.
   global uint* vis = gplanes + GP_VIS * fp->plane_stride + band_tile_base(fp, band_ty0, tx, ty);
   // A chunk that one entry won whole (or that nothing covers) is written at once; mixed chunks go
   // pixel by pixel. `last` only saves repeated flag stores (flagging is idempotent).
   uint last = 0xFFFFFFFFu;
   for (int c = 0; c < TILE * TILE; c += CW) {
-    const int8 empty = as_int8(PRIV8U(kt + c) == (uint8)(KEY_EMPTY));
-    const uint8 ec = PRIV8U(et + c);
+    const int8 empty = as_int8(vload8(0, kt + c) == (uint8)(KEY_EMPTY));
+    const uint8 ec = vload8(0, et + c);
     if (!mask_any8(empty | as_int8(ec != (uint8)(ec.s0)))) {
       const uint e = ec.s0, v = bins[start + e] & 0x7FFFFFFFu;
       vstore8((uint8)(v), 0, vis + c);
@@ -168,6 +207,27 @@ kernel void raster_triangles(const global FrameParams* fp, const global uint4* v
     if (v & 0x80000000u) bins[start + w++] = v & 0x7FFFFFFFu;
   }
   tile_winners[tile] = w;
+}
+
+// NDRange: 2D (tiles_x, band tile rows), local (1, 1): one work-item per tile (raster_tile at the
+// pixel centres, fp->sample_x/y = 128). Args: band_ty0 = first tile row of the band. Writes GP_VIS
+// of the band, and compacts the tile's bin list to the entries that won a pixel (their count in
+// tile_winners, at most TILE * TILE). With anti-aliasing raster_shade_samples has already used the
+// whole list. FP: FP_CONTRACT OFF (raster_tile).
+kernel void raster_triangles(const global FrameParams* fp, const global uint4* vraster, const global uint8* records,
+                         const global uint* tile_counts, const global uint* tile_offsets,
+                         global uint* bins, int band_ty0, global uint* tile_winners, global uint* gplanes) {
+  int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
+  if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
+  uint tile = (uint)(ty * fp->tiles_x + tx);
+  int px0 = tx * TILE, py0 = ty * TILE;
+
+  float zt[TILE * TILE] __attribute__((aligned(64)));  // winning depth, key, and bin entry (index in the
+  uint kt[TILE * TILE] __attribute__((aligned(64)));   // tile list)
+  uint et[TILE * TILE] __attribute__((aligned(64)));
+  uint start = tile_offsets[tile], n = tile_counts[tile];
+  raster_tile(vraster, records, bins, start, n, px0, py0, fp->sample_x, fp->sample_y, zt, kt, et);
+  write_vis_compact(fp, kt, et, bins, start, n, band_ty0, tx, ty, tile_winners, gplanes);
 }
 
 
@@ -711,6 +771,71 @@ INLINE void shade_tile(const global FrameParams* fp, const global MaterialParams
   }
 }
 
+// shade_tile for sparse tiles: the covered pixels of *t gathered SW at a time (in pixel order),
+// shaded (a lane's colour does not depend on the other lanes) and scattered into out; uncovered
+// pixels are left unwritten. For a layer of recipe 10 that covers a few pixels of many rows.
+INLINE void shade_tile_sparse(const global FrameParams* fp, const global MaterialParams* materials,
+                              const global LightParams* lights, const TilePlanes* t, ResolveWants want,
+                              float out[OP_COUNT][TILE * TILE]) {
+  ushort idx[TILE * TILE];
+  int m = 0;
+  for (int q = 0; q < TILE * TILE; ++q) {
+    idx[m] = (ushort)q;
+    m += t->rec[q] != REC_EMPTY;
+  }
+  for (int g = 0; g < m; g += SW) {
+    uint go[SW] __attribute__((aligned(64))), gm[SW] __attribute__((aligned(64)));
+    float gv[12][SW] __attribute__((aligned(64)));  // n, p, gouraud colour, kd multiplier
+    for (int l = 0; l < SW; ++l) {
+      const int q = idx[min(g + l, m - 1)];
+      go[l] = g + l < m ? t->obj[q] : ID_EMPTY;
+      gm[l] = t->mat[q];
+      for (int c = 0; c < 3; ++c) {
+        gv[c][l] = t->n[c][q];
+        gv[3 + c][l] = t->p[c][q];
+        gv[6 + c][l] = t->c[c][q];
+        gv[9 + c][l] = want.k ? t->k[c][q] : 1.0f;
+      }
+    }
+    V3 n, p, gc, tint;
+    n.x = *(vfloat*)gv[0], n.y = *(vfloat*)gv[1], n.z = *(vfloat*)gv[2];
+    p.x = *(vfloat*)gv[3], p.y = *(vfloat*)gv[4], p.z = *(vfloat*)gv[5];
+    gc.x = *(vfloat*)gv[6], gc.y = *(vfloat*)gv[7], gc.z = *(vfloat*)gv[8];
+    tint.x = *(vfloat*)gv[9], tint.y = *(vfloat*)gv[10], tint.z = *(vfloat*)gv[11];
+    V3 rgb, alb;
+    vfloat alpha;
+    shade_chunk(fp, materials, lights, *(vuint*)go, *(vuint*)gm, n, p, gc, tint, want.k, &rgb, &alpha, &alb);
+    float res[OP_COUNT][SW] __attribute__((aligned(64)));
+    *(vfloat*)res[OP_R + 0] = rgb.x;
+    *(vfloat*)res[OP_R + 1] = rgb.y;
+    *(vfloat*)res[OP_R + 2] = rgb.z;
+    *(vfloat*)res[OP_A] = alpha;
+    *(vfloat*)res[OP_ALBEDO + 0] = alb.x;
+    *(vfloat*)res[OP_ALBEDO + 1] = alb.y;
+    *(vfloat*)res[OP_ALBEDO + 2] = alb.z;
+    for (int l = 0; l < SW && g + l < m; ++l)
+      for (int pl = 0; pl < OP_COUNT; ++pl) out[pl][idx[g + l]] = res[pl][l];
+  }
+}
+
+// Recipe 10's layer shading: by rows (shade_tile) when the covered pixels fill most of the rows
+// they touch, else gathered (shade_tile_sparse); the same values either way.
+INLINE void shade_layer(const global FrameParams* fp, const global MaterialParams* materials,
+                        const global LightParams* lights, const TilePlanes* t, ResolveWants want,
+                        float out[OP_COUNT][TILE * TILE]) {
+  int covered = 0, rows = 0;
+  for (int row = 0; row < TILE; ++row) {
+    int c = 0;
+    for (int q = row * TILE; q < row * TILE + TILE; ++q) c += t->rec[q] != REC_EMPTY;
+    covered += c;
+    rows += c > 0;
+  }
+  if ((covered + SW - 1) / SW < rows)
+    shade_tile_sparse(fp, materials, lights, t, want, out);
+  else
+    shade_tile(fp, materials, lights, t, want, 1, out);
+}
+
 // Is colour plane pl (OP_*) among the outputs?
 INLINE int plane_wanted(const global FrameParams* fp, int pl) {
   return pl < OP_ALBEDO ? (fp->want & WANT_RGBA) != 0u : (fp->want & WANT_ALBEDO) != 0u;
@@ -793,14 +918,15 @@ INLINE uint aa_layer(constant int* sample_offsets, global uint* bins, uint start
   return count;
 }
 
-// NDRange: same as raster_triangles (2D tiles of the band, local (1, 1)), run before the band's
-// pixel-centre raster_triangles, with the colour parameters (fp->want: RGBA / albedo / half only;
-// fp->samples = N > 1). Per tile, with the tile's whole bin list: raster_tile at each of the N
-// sample offsets (t_s per pixel: the bin entry visible at sample s); layers of distinct entries in
+// NDRange: same as raster_triangles (2D tiles of the band, local (1, 1)), in its place: with the
+// colour parameters (fp->want: RGBA / albedo / half only; fp->samples = N > 1). Per tile, with the
+// tile's whole bin list: raster_tile_samples at the N sample offsets and the pixel centre (t_s per
+// pixel: the bin entry visible at sample s); layers of distinct entries in
 // first-sample order (AA_LAYERS kept; a pixel with more is "deep"); each layer resolved at its
 // pixels' first samples and shaded into private value planes; per pixel acc = acc + v_s in sample
 // order (v_s: the value of t_s's layer, the background where uncovered); deep pixels summed by a
-// second walk over the samples; acc / N to the colour planes (float or half per WANT_HALF).
+// second walk over the samples; acc / N to the colour planes (float or half per WANT_HALF); then the
+// centre's GP_VIS and compacted list, as raster_triangles writes them.
 // Private memory per work-item: about 100 KiB at N = 16, independent of the image.
 // FP: FP_CONTRACT OFF; the sum in sample order, then one division.
 kernel void raster_shade_samples(const global FrameParams* fp, const global uint4* vraster,
@@ -812,7 +938,8 @@ kernel void raster_shade_samples(const global FrameParams* fp, const global uint
                                  const global LightParams* lights, global float* oplanes,
                                  const global float4* vtint, const global float2* vuv,
                                  const global TextureParams* textures, const global ushort* texels,
-                                 const global uint* tri_materials) {
+                                 const global uint* tri_materials, global uint* tile_winners,
+                                 global uint* gplanes) {
   int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
   if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
   const uint tile = (uint)(ty * fp->tiles_x + tx);
@@ -822,46 +949,61 @@ kernel void raster_shade_samples(const global FrameParams* fp, const global uint
   constant int* offs = SAMPLE_OFFSETS[k - 1];  // o_k(0..k-1)
   const uint start = tile_offsets[tile], n = tile_counts[tile];
 
-  // Step 1: the bin entry visible at each sample (AA_NONE: uncovered).
-  uint win[MAX_SAMPLE_GRID * MAX_SAMPLE_GRID][TILE * TILE] __attribute__((aligned(64)));
+  // Step 1: the bin entry visible at each sample (AA_NONE: uncovered), and at the pixel centre
+  // (position ns: the centre pass's raster, kept for write_vis_compact at the end).
+  uint win[MAX_SAMPLE_GRID * MAX_SAMPLE_GRID + 1][TILE * TILE] __attribute__((aligned(64)));
+  uint ckt[TILE * TILE] __attribute__((aligned(64)));
   {
-    float zt[TILE * TILE] __attribute__((aligned(64)));
-    uint kt[TILE * TILE] __attribute__((aligned(64)));
-    uint et[TILE * TILE] __attribute__((aligned(64)));
+    float zt[MAX_SAMPLE_GRID * MAX_SAMPLE_GRID + 1][TILE * TILE] __attribute__((aligned(64)));
+    uint kt[MAX_SAMPLE_GRID * MAX_SAMPLE_GRID + 1][TILE * TILE] __attribute__((aligned(64)));
+    int ox[MAX_SAMPLE_GRID * MAX_SAMPLE_GRID + 1], oy[MAX_SAMPLE_GRID * MAX_SAMPLE_GRID + 1];
     for (int s = 0; s < ns; ++s) {
-      raster_tile(vraster, records, bins, start, n, px0, py0, offs[s % k], offs[s / k], zt, kt, et);
-      for (int p = 0; p < TILE * TILE; p += CW)
-        PRIV8U(win[s] + p) = select(PRIV8U(et + p), (uint8)(AA_NONE), PRIV8U(kt + p) == (uint8)(KEY_EMPTY));
+      ox[s] = offs[s % k];
+      oy[s] = offs[s / k];
     }
+    ox[ns] = oy[ns] = 128;
+    raster_tile_samples(vraster, records, bins, start, n, px0, py0, ox, oy, ns + 1, zt, kt, win);
+    for (int p = 0; p < TILE * TILE; p += CW) PRIV8U(ckt + p) = PRIV8U(kt[ns] + p);
+    for (int s = 0; s < ns; ++s)
+      for (int p = 0; p < TILE * TILE; p += CW)
+        PRIV8U(win[s] + p) = select(PRIV8U(win[s] + p), (uint8)(AA_NONE), PRIV8U(kt[s] + p) == (uint8)(KEY_EMPTY));
   }
   // Step 2: per pixel its distinct entries in first-sample order (layer L: entry lay[L], first sample
-  // lfs[L]); a pixel with more than AA_LAYERS is deep (its layers are cleared: the second walk sums it).
+  // lfs[L]); a pixel with more than AA_LAYERS is deep (its layers are cleared: the second walk sums
+  // it). One tile row (16 pixels) at a time: a sample's entry, if new, takes the first free layer.
   uint lay[AA_LAYERS][TILE * TILE] __attribute__((aligned(64)));
-  uchar lfs[AA_LAYERS][TILE * TILE];
-  uchar deep[TILE * TILE];
+  uchar lfs[AA_LAYERS][TILE * TILE] __attribute__((aligned(64)));
+  uchar deep[TILE * TILE] __attribute__((aligned(64)));
   int layers = 0, any_deep = 0;
-  for (int p = 0; p < TILE * TILE; ++p) {
-    int cnt = 0, dp = 0;
-    for (int L = 0; L < AA_LAYERS; ++L) lay[L][p] = AA_NONE;
-    for (int s = 0; s < ns && !dp; ++s) {
-      const uint e = win[s][p];
-      if (e == AA_NONE) continue;
-      int seen = 0;
-      for (int L = 0; L < cnt; ++L) seen |= lay[L][p] == e;
-      if (seen) continue;
-      if (cnt == AA_LAYERS) {
-        dp = 1;
-        break;
-      }
-      lay[cnt][p] = e;
-      lfs[cnt][p] = (uchar)s;
-      ++cnt;
+  for (int row = 0; row < TILE; ++row) {
+    const int p0 = row * TILE;
+    uint16 l[AA_LAYERS];
+    uchar16 f[AA_LAYERS];
+    for (int L = 0; L < AA_LAYERS; ++L) {
+      l[L] = (uint16)(AA_NONE);
+      f[L] = (uchar16)(0);
     }
-    deep[p] = (uchar)dp;
-    if (dp)
-      for (int L = 0; L < AA_LAYERS; ++L) lay[L][p] = AA_NONE;
-    any_deep |= dp;
-    layers = dp ? layers : max(layers, cnt);
+    int16 dp = (int16)(0);
+    for (int s = 0; s < ns; ++s) {
+      const uint16 e = *(uint16*)(win[s] + p0);
+      int16 fresh = e != (uint16)(AA_NONE);
+      for (int L = 0; L < AA_LAYERS; ++L) fresh &= e != l[L];
+      for (int L = 0; L < AA_LAYERS; ++L) {
+        const int16 put = fresh & (l[L] == (uint16)(AA_NONE));
+        l[L] = select(l[L], e, put);
+        f[L] = select(f[L], (uchar16)((uchar)s), convert_char16(put));
+        fresh &= ~put;
+      }
+      dp |= fresh;  // no free layer left
+    }
+    for (int L = 0; L < AA_LAYERS; ++L) {
+      l[L] = select(l[L], (uint16)(AA_NONE), dp);
+      *(uint16*)(lay[L] + p0) = l[L];
+      *(uchar16*)(lfs[L] + p0) = f[L];
+      if (mask_any16(as_int16(l[L] != (uint16)(AA_NONE)))) layers = max(layers, L + 1);
+    }
+    *(uchar16*)(deep + p0) = as_uchar16(convert_char16(dp)) & (uchar16)(1);
+    any_deep |= mask_any16(dp);
   }
   // Step 3: resolve and shade each layer at its pixels' first samples.
   ResolveWants want = resolve_wants(fp);
@@ -873,7 +1015,7 @@ kernel void raster_shade_samples(const global FrameParams* fp, const global uint
     const uint cnt = aa_layer(offs, bins, start, k, lay[L], lfs[L], &t, list);
     resolve_listed(fp, vraster, vattr, vcolor, records, flat_normals, list, cnt, px0, py0, want, objects, vtint, &t,
                    materials, vuv, textures, texels, tri_materials);
-    shade_tile(fp, materials, lights, &t, want, 1, vals[L]);
+    shade_layer(fp, materials, lights, &t, want, vals[L]);
   }
   // Step 4: acc = acc + v_s in sample order, per tile row.
   float acc[OP_COUNT][TILE * TILE] __attribute__((aligned(64)));
@@ -911,7 +1053,7 @@ kernel void raster_shade_samples(const global FrameParams* fp, const global uint
       if (cnt > 0) {
         resolve_listed(fp, vraster, vattr, vcolor, records, flat_normals, list, cnt, px0, py0, want, objects, vtint,
                        &t, materials, vuv, textures, texels, tri_materials);
-        shade_tile(fp, materials, lights, &t, want, 1, vals[0]);
+        shade_layer(fp, materials, lights, &t, want, vals[0]);
       }
       for (int pl = 0; pl < OP_COUNT; ++pl) {
         if (!plane_wanted(fp, pl)) continue;
@@ -929,4 +1071,7 @@ kernel void raster_shade_samples(const global FrameParams* fp, const global uint
       store_output(fp, oplanes, pl, at, VLOAD(0, acc[pl] + row * TILE) / count);
     }
   }
+  // The pixel-centre raster's vis plane and compacted list (as raster_triangles), for the band's
+  // centre resolve.
+  write_vis_compact(fp, ckt, win[ns], bins, start, n, band_ty0, tx, ty, tile_winners, gplanes);
 }

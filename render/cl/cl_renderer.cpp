@@ -538,8 +538,8 @@ void ClRendererImpl::shade_bands(const cl_pack::PackedFrame& pk, const Outputs& 
   const bool half = (fp.want & kWantHalf) != 0;
   const std::size_t ceb = half ? 2 : 4;
   // Anti-aliasing (recipe 10): per band, raster_shade_samples writes the colour planes from the
-  // tiles' whole bin lists, then the pixel-centre pass writes Z, N, P, id, uv only. Each pass gets
-  // its own copy of the parameters.
+  // tiles' whole bin lists and rasters the pixel centres (as raster_triangles), then the centre
+  // resolve writes Z, N, P, id, uv only. Each pass gets its own copy of the parameters.
   const int k = sample_grid(int(fp.samples));
   const bool aa = k > 1 && (want_rgba || want_albedo);
   FrameParams centre = fp, sample = fp;
@@ -551,12 +551,13 @@ void ClRendererImpl::shade_bands(const cl_pack::PackedFrame& pk, const Outputs& 
     const int rows_tiles = std::min(bl.band_tiles, bl.tiles_y - band_ty0);
     const cl::NDRange tiles{std::size_t(bl.tiles_x), std::size_t(rows_tiles)};
     const std::size_t chunks = std::size_t(bl.tiles_x) * std::size_t(rows_tiles) * kTile * kTile / kShadeWidth;
-    if (aa) {
+    if (aa) {  // colour, and the centre raster
       commands_.write(arena_.params, &sample, sizeof(sample), "upload");
       passes_.raster_shade_samples(tiles, band_ty0, "samples");
       commands_.write(arena_.params, &centre, sizeof(centre), "upload");
+    } else {
+      passes_.raster_triangles(tiles, band_ty0, "raster");
     }
-    passes_.raster_triangles(tiles, band_ty0, "raster");
     if (options_.split_phases) {
       passes_.resolve_gbuffer(tiles, band_ty0, "resolve");
       if ((want_rgba || want_albedo) && !aa) passes_.shade_gbuffer(chunks, chunks, "shade");

@@ -86,13 +86,14 @@ void ClPasses::resolve_shade_gbuffer(const cl::NDRange& tiles, int band_ty0, con
             b_.textures.buffer, b_.texels.buffer, b_.tri_materials.buffer);
 }
 
-// Runs before the band's raster_triangles: it needs each tile's whole bin list (tile_counts).
+// Anti-aliasing: in place of the band's raster_triangles (it also writes the centre's vis plane and
+// compacts the bin lists to their winners, counted in tile_cursors as raster_triangles does).
 void ClPasses::raster_shade_samples(const cl::NDRange& tiles, int band_ty0, const char* phase) {
   c_.launch("raster_shade_samples", phase, tiles, cl::NDRange(1, 1), b_.params.buffer, b_.vraster.buffer,
             b_.vattr.buffer, b_.vcolor.buffer, b_.records.buffer, b_.flat_normals.buffer, b_.tile_counts.buffer,
             b_.tile_offsets.buffer, b_.bins.buffer, cl_int(band_ty0), b_.objects.buffer, b_.materials.buffer,
             b_.lights.buffer, b_.oplanes.buffer, b_.vtint.buffer, b_.vuv.buffer, b_.textures.buffer,
-            b_.texels.buffer, b_.tri_materials.buffer);
+            b_.texels.buffer, b_.tri_materials.buffer, b_.tile_cursors.buffer, b_.gplanes.buffer);
 }
 
 void ClPasses::shade_gbuffer(std::size_t chunks, std::size_t items, const char* phase) {

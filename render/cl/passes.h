@@ -24,8 +24,8 @@ class ClPasses {
   void raster_triangles(const cl::NDRange& tiles, int band_ty0, const char* phase);
   void resolve_gbuffer(const cl::NDRange& tiles, int band_ty0, const char* phase);
   void resolve_shade_gbuffer(const cl::NDRange& tiles, int band_ty0, const char* phase);
-  // Anti-aliasing (recipe 10): the band's colour planes from N samples per pixel, one triangle
-  // shaded once per pixel; before raster_triangles compacts the bin lists.
+  // Anti-aliasing (recipe 10): the band's colour planes from N samples per pixel, each triangle
+  // shaded once per pixel, and the centre raster (in place of raster_triangles).
   void raster_shade_samples(const cl::NDRange& tiles, int band_ty0, const char* phase);
   // The band's first `chunks` * kShadeWidth G-buffer elements (`items` work-items, >= chunks).
   void shade_gbuffer(std::size_t chunks, std::size_t items, const char* phase);
