@@ -219,6 +219,24 @@ INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* l
   return c;
 }
 
+// The smallest of v's lanes: Clang's reduction (a few shuffles and mins), else a loop.
+#if defined(__has_builtin)
+#if __has_builtin(__builtin_reduce_min)
+#define CLSHADE_REDUCE_MIN 1
+#endif
+#endif
+INLINE uint min_lane(vuint v) {
+#ifdef CLSHADE_REDUCE_MIN
+  return __builtin_reduce_min(v);
+#else
+  uint l[SW], m;
+  VSTORE(v, 0, l);
+  m = l[0];
+  for (int i = 1; i < SW; ++i) m = min(m, l[i]);
+  return m;
+#endif
+}
+
 INLINE Mat load_material(const global MaterialParams* mp) {
   Mat m;
   for (int c = 0; c < 3; ++c) {
@@ -276,23 +294,18 @@ INLINE void shade_chunk(const global FrameParams* fp, const global MaterialParam
   col.x = col.y = col.z = (vfloat)(0.0f);
   alb->x = alb->y = alb->z = (vfloat)(0.0f);
   if (vany(cov)) {
-    uint ml[SW] __attribute__((aligned(64)));
     mat = select((vuint)(ID_EMPTY), mat, cov);
-    *(vuint*)ml = mat;  // aligned: one vector store (VSTORE's is split in PoCL's code)
     int gouraud = fp->shading == SHADE_GOURAUD;
     if (gouraud) col = gouraud_col;
     // Usually every covered lane shows the same material: one pass over all of them, without the
     // per-lane search (the passes' lanes are the same either way, and a lane's colour does not
-    // depend on the other lanes).
-    uint m0 = ID_EMPTY;
-    for (int l = 0; l < SW; ++l)
-      if (ml[l] != ID_EMPTY) {
-        m0 = ml[l];
-        break;
-      }
+    // depend on the other lanes). m0: a covered lane's material (uncovered lanes hold ID_EMPTY).
+    const uint m0 = min_lane(mat);
     if (!vany(cov & (mat != (vuint)(m0)))) {
       shade_material(fp, materials + m0, lights, n, p, tint, tinted, cov, gouraud, &col, alb);
     } else {
+      uint ml[SW] __attribute__((aligned(64)));
+      *(vuint*)ml = mat;  // aligned: one vector store (VSTORE's is split in PoCL's code)
       vint pending = cov;
       for (int l = 0; l < SW && vany(pending); ++l) {
         if (ml[l] == ID_EMPTY) continue;

@@ -22,19 +22,28 @@ kernel void shade_gbuffer(const global FrameParams* fp, const global ObjectParam
   uint at = chunk * SW;
   const global uint* gpu = (const global uint*)gplanes;
   vuint obj = VLOAD(0, gpu + GP_OBJ * ps + at);
-  uint ol[SW], ml[SW];
-  VSTORE(obj, 0, ol);
-  for (int l = 0; l < SW; ++l) {  // each covered lane's material (an uploaded G-buffer: its object's)
-    if (ol[l] == ID_EMPTY) {
-      ml[l] = ID_EMPTY;
-    } else if (fp->any_table) {
-      const uint r = gpu[GP_VIS * ps + at + (uint)l];
-      ml[l] = record_material(objects, tri_materials, ol[l], records[r].s3);
-    } else {
-      ml[l] = objects[ol[l]].material;
+  // Each covered lane's material (an uploaded G-buffer: its object's). Without material tables,
+  // lanes of one object (the usual chunk) take its material without a per-lane lookup.
+  const uint o0 = min_lane(obj);  // a covered lane's object (ID_EMPTY where uncovered)
+  const vint cov = obj != (vuint)(ID_EMPTY);
+  vuint mat = (vuint)(ID_EMPTY);
+  if (!fp->any_table && o0 != ID_EMPTY && !vany(cov & (obj != (vuint)(o0)))) {
+    mat = (vuint)(objects[o0].material);
+  } else if (o0 != ID_EMPTY) {
+    uint ol[SW], ml[SW];
+    VSTORE(obj, 0, ol);
+    for (int l = 0; l < SW; ++l) {
+      if (ol[l] == ID_EMPTY) {
+        ml[l] = ID_EMPTY;
+      } else if (fp->any_table) {
+        const uint r = gpu[GP_VIS * ps + at + (uint)l];
+        ml[l] = record_material(objects, tri_materials, ol[l], records[r].s3);
+      } else {
+        ml[l] = objects[ol[l]].material;
+      }
     }
+    mat = VLOAD(0, ml);
   }
-  const vuint mat = VLOAD(0, ml);
   V3 n, p, gc;
   int gouraud = fp->shading == SHADE_GOURAUD;
   n.x = VLOAD(0, gplanes + (gouraud ? GP_CR : GP_NX) * ps + at);
