@@ -741,8 +741,8 @@ class Importer : ModelReader {
     triangle_keys_.insert(triangle_keys_.end(), part.triangle_count(), key);
   }
 
-  // Mesh::materials once every primitive is in, when some primitive names a material: kd =
-  // baseColorFactor (rgb), its baseColorTexture with sampler and KHR_texture_transform; a primitive
+  // Mesh::materials once every primitive is in, when some primitive names a material: the Phong
+  // terms of phong_from_gltf, its baseColorTexture with sampler and KHR_texture_transform; a primitive
   // without TEXCOORD_0 gets its material without the texture; one without a material, white.
   void add_materials() {
     bool any = false;
@@ -764,8 +764,20 @@ class Importer : ModelReader {
           if (r == read.end()) r = read.emplace(g, material(static_cast<std::size_t>(g))).first;
           const GltfAsset::Material& m = r->second;
           mm.name = m.name;
-          for (int k = 0; k < 3; ++k) mm.kd[k] = static_cast<float>(m.base_color[k]);
-          if (key % 2 == 1 && m.base_color_map) {
+          // Every Phong term as a glTF scene maps it (phong_from_gltf), so a file looks the same as a
+          // scene and as an uploaded mesh; double_sided stays the scene's (docs/scene.md).
+          const GltfPhong p = phong_from_gltf(m);
+          auto rgb = [](const glm::dvec3& v) {
+            return MeshMaterial::Rgb{static_cast<float>(v.x), static_cast<float>(v.y), static_cast<float>(v.z)};
+          };
+          const MeshMaterial::Rgb kd = rgb(p.kd);
+          std::copy(kd.begin(), kd.end(), mm.kd);
+          mm.ka = rgb(p.ka);
+          mm.ks = rgb(p.ks);
+          mm.emission = rgb(p.emission);
+          mm.shininess = static_cast<float>(p.shininess);
+          // Unlit: the colour is emission, which is untextured (as for a glTF scene): no texture.
+          if (key % 2 == 1 && m.base_color_map && !m.unlit) {
             mm.kd_texture = m.base_color_map;
             mm.kd_texture_file = m.base_color_file;
             mm.transform = m.base_color_transform;
@@ -1085,6 +1097,25 @@ void load_model(std::span<const std::uint8_t> bytes, bool binary, const Limits& 
 }
 
 }  // namespace
+
+GltfPhong phong_from_gltf(const GltfAsset::Material& g) {
+  constexpr double kMinShininess = 1, kMaxShininess = 4096;
+  constexpr double kDielectricF0 = 0.04;  // glTF's specular reflectance of a non-metal at normal incidence
+  GltfPhong m;
+  const glm::dvec3 base(g.base_color);
+  m.emission = g.emissive;
+  if (g.unlit) {  // KHR_materials_unlit: the base colour is the colour, whatever the lights
+    m.emission += base;
+    return m;  // ka = kd = ks = 0
+  }
+  m.kd = base * (1.0 - g.metallic);                              // metals have no diffuse term
+  m.ka = m.kd;                                                   // ambient light is reflected like diffuse
+  m.ks = glm::mix(glm::dvec3(kDielectricF0), base, g.metallic);  // F0: 0.04 for dielectrics, base for metals
+  const double alpha = g.roughness * g.roughness;                // glTF's alpha = roughness^2
+  const double n = alpha > 0 ? 2.0 / (alpha * alpha) - 2.0 : kMaxShininess;  // Blinn-Phong exponent of that lobe
+  m.shininess = std::clamp(n, kMinShininess, kMaxShininess);
+  return m;
+}
 
 Mesh import_gltf(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits) {
   return import_gltf(bytes, binary, limits, MeshResources{});

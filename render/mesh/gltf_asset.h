@@ -78,6 +78,15 @@ struct GltfAsset {
   std::uint64_t triangles = 0;       // over every mesh instance
 };
 
+// The Phong terms a glTF metallic-roughness material maps onto (docs/scene.md, "glTF scenes"): the
+// one home of that mapping, used by glTF scenes (material_from_gltf, render/scene/gltf_scene.h) and
+// by glTF files imported as one mesh (import_gltf: Mesh::materials).
+struct GltfPhong {
+  glm::dvec3 ka{0.0}, kd{0.0}, ks{0.0}, emission{0.0};
+  double shininess = 1;
+};
+GltfPhong phong_from_gltf(const GltfAsset::Material& m);
+
 // Parses a .gltf (embedded data: URIs) or .glb from memory with the checks of import_gltf
 // (no file or network access, accessor bounds, limits, node graph); also refuses glTF 1.0.
 // Throws MeshError.

@@ -239,9 +239,17 @@ void validate_mesh(const Mesh& mesh, const char* format_name, const Limits& limi
       if (mesh.triangle_materials[t] >= mesh.materials.size())
         fail("triangle " + std::to_string(t) + ": material " + std::to_string(mesh.triangle_materials[t]) +
              " out of range (" + std::to_string(mesh.materials.size()) + " materials)");
-    for (const MeshMaterial& m : mesh.materials)
-      for (float k : m.kd)
-        if (!std::isfinite(k) || k < 0.0f) fail("material \"" + m.name + "\": kd is not finite or negative");
+    for (const MeshMaterial& m : mesh.materials) {
+      auto check = [&](const float* v, int n, const char* what) {
+        for (int k = 0; k < n; ++k)
+          if (!std::isfinite(v[k]) || v[k] < 0.0f) fail("material \"" + m.name + "\": " + what + " is not finite or negative");
+      };
+      check(m.kd, 3, "kd");
+      if (m.ka) check(m.ka->data(), 3, "ka");
+      if (m.ks) check(m.ks->data(), 3, "ks");
+      if (m.emission) check(m.emission->data(), 3, "emission");
+      if (m.shininess) check(&*m.shininess, 1, "shininess");
+    }
   }
 }
 

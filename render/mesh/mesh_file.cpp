@@ -1,5 +1,5 @@
 // The stored mesh format (mesh_file.h): a fixed header, then each array as raw host-order floats, then
-// (version 4) the materials section: per-triangle material indices, the materials, the images.
+// (versions 4 and 5) the materials section: per-triangle material indices, the materials, the images.
 #include "render/mesh/mesh_file.h"
 
 #include <algorithm>
@@ -19,15 +19,18 @@ namespace clshade {
 namespace {
 
 constexpr char kMeshMagic[4] = {'C', 'L', 'S', 'M'};
-constexpr std::uint32_t kMeshVersion = 4;
+constexpr std::uint32_t kMeshVersion = 5;
 constexpr std::uint32_t kMeshHasColors = 1u;     // flags bit 0 (version >= 2)
 constexpr std::uint32_t kMeshHasUvs = 2u;        // flags bit 1 (version >= 3)
 constexpr std::uint32_t kMeshHasMaterials = 4u;  // flags bit 2 (version >= 4)
+// Version 5's per-material "given" bits: which of ka, ks, emission, shininess the file gave.
+constexpr std::uint32_t kGivenKa = 1u, kGivenKs = 2u, kGivenEmission = 4u, kGivenShininess = 8u;
 constexpr std::uint32_t kMaxNameBytes = 1024;    // a longer material name is cut when stored
 constexpr std::int32_t kNoImage = -1;
 // One material record without its name: kd (3 f32), image (i32), wrap_s, wrap_t, filter, colour
-// space (u8 each), offset, scale (2 f64 each), rotation (f64), name length (u32).
-constexpr std::uint64_t kMaterialFixedBytes = 12 + 4 + 4 + 40 + 4;
+// space (u8 each), offset, scale (2 f64 each), rotation (f64), [version 5: given bits (u32), ka, ks,
+// emission (3 f32 each, 0 where not given), shininess (f32)], name length (u32).
+constexpr std::uint64_t kMaterialFixedBytes = 12 + 4 + 4 + 40 + 4 + 40 + 4;
 
 template <class T>
 void append_array(std::string& out, const std::vector<T>& v) {
@@ -41,7 +44,7 @@ void pad4(std::string& out) {
   while (out.size() % 4) out.push_back('\0');
 }
 
-// The materials section of version 4.
+// The materials section of version 5.
 void append_materials(std::string& out, const Mesh& mesh) {
   std::vector<const std::vector<std::uint8_t>*> images;  // distinct image files, in first-use order
   std::map<const std::vector<std::uint8_t>*, std::int32_t> image_index;
@@ -66,6 +69,11 @@ void append_materials(std::string& out, const Mesh& mesh) {
     for (double d : {m.transform.offset[0], m.transform.offset[1], m.transform.scale[0], m.transform.scale[1],
                      m.transform.rotation})
       append(out, d);
+    append(out, (m.ka ? kGivenKa : 0u) | (m.ks ? kGivenKs : 0u) | (m.emission ? kGivenEmission : 0u) |
+                    (m.shininess ? kGivenShininess : 0u));
+    for (const auto* rgb : {&m.ka, &m.ks, &m.emission})
+      for (int k = 0; k < 3; ++k) append(out, *rgb ? (**rgb)[std::size_t(k)] : 0.0f);
+    append(out, m.shininess.value_or(0.0f));
     const std::size_t n = std::min<std::size_t>(m.name.size(), kMaxNameBytes);
     append(out, static_cast<std::uint32_t>(n));
     out.append(m.name, 0, n);
@@ -112,8 +120,9 @@ class Cursor {
   std::size_t at_;
 };
 
-// The materials section: Mesh::materials with their textures decoded and made again.
-void read_materials(Cursor& c, std::uint64_t triangles, const Limits& limits, Mesh& m) {
+// The materials section: Mesh::materials with their textures decoded and made again. Version 4's
+// records have no given bits: its materials keep kd and the texture only, as when they were stored.
+void read_materials(Cursor& c, std::uint32_t version, std::uint64_t triangles, const Limits& limits, Mesh& m) {
   const char* kFormat = "stored mesh";
   const std::uint32_t count = c.get<std::uint32_t>(), image_count = c.get<std::uint32_t>();
   if (count == 0 || count > static_cast<std::uint32_t>(limits.max_materials) || image_count > count)
@@ -152,6 +161,20 @@ void read_materials(Cursor& c, std::uint64_t triangles, const Limits& limits, Me
     mm.transform.offset[0] = t[0], mm.transform.offset[1] = t[1];
     mm.transform.scale[0] = t[2], mm.transform.scale[1] = t[3];
     mm.transform.rotation = t[4];
+    if (version >= 5) {
+      const std::uint32_t given = c.get<std::uint32_t>();
+      if ((given & ~(kGivenKa | kGivenKs | kGivenEmission | kGivenShininess)) != 0)
+        throw MeshError(kFormat, where, "unknown material fields");
+      float v[10];
+      c.take(v, sizeof v);
+      for (float x : v)  // validate_mesh checks the given ones again; the others must be the 0 written
+        if (!std::isfinite(x) || x < 0 || static_cast<double>(x) > limits.max_abs_coordinate)
+          throw MeshError(kFormat, where, "ka, ks, emission or shininess is not finite or negative");
+      if (given & kGivenKa) mm.ka = MeshMaterial::Rgb{v[0], v[1], v[2]};
+      if (given & kGivenKs) mm.ks = MeshMaterial::Rgb{v[3], v[4], v[5]};
+      if (given & kGivenEmission) mm.emission = MeshMaterial::Rgb{v[6], v[7], v[8]};
+      if (given & kGivenShininess) mm.shininess = v[9];
+    }
     const std::uint32_t n = c.get<std::uint32_t>();
     if (n > kMaxNameBytes) throw MeshError(kFormat, where, "name too long");
     mm.name = std::string(c.view(n));
@@ -195,7 +218,7 @@ void read_materials(Cursor& c, std::uint64_t triangles, const Limits& limits, Me
 std::string serialize_mesh(const Mesh& mesh) {
   const std::uint64_t v = mesh.vertex_count(), t = mesh.triangle_count();
   const bool materials = !mesh.materials.empty();
-  const std::uint32_t version = materials ? 4 : 3;  // the lowest version that holds the mesh
+  const std::uint32_t version = materials ? 5 : 3;  // the lowest version that holds the mesh
   const std::uint32_t flags = (mesh.has_colors() ? kMeshHasColors : 0u) | (mesh.has_uvs() ? kMeshHasUvs : 0u) |
                               (materials ? kMeshHasMaterials : 0u);
   const std::uint32_t reserved = 0;
@@ -266,7 +289,7 @@ Mesh deserialize_mesh(std::string_view bytes, const Limits& limits) {
   take(m.indices);
   if (materials) {
     Cursor c(bytes, static_cast<std::size_t>(need));
-    read_materials(c, t, limits, m);
+    read_materials(c, version, t, limits, m);
     if (!c.done()) throw MeshError(kFormat, "byte " + std::to_string(c.at()), "trailing bytes");
   }
   validate_mesh(m, kFormat, limits);

@@ -11,11 +11,13 @@
 
 namespace clshade {
 
-// Version 3 (flags: bit 0 colours, bit 1 uvs) for a mesh without materials, version 4 (flags bit 2:
+// Version 3 (flags: bit 0 colours, bit 1 uvs) for a mesh without materials, version 5 (flags bit 2:
 // materials) for one with them: Mesh::materials and triangle_materials, each texture as the encoded
 // image (PNG/JPEG) it came from (MeshMaterial::kd_texture_file) with its sampler, colour space and
-// transform. Readers also take v1 (no flags) and v2 (no uvs). A material with a texture but no
-// image file cannot be stored: std::invalid_argument.
+// transform, and the ka, ks, emission and shininess the file gave. Readers also take v1 (no flags),
+// v2 (no uvs) and v4 (materials of kd and texture only: a mesh stored before v5 renders as it did;
+// docs/api.md says how to pick up the file's other terms). A material with a texture but no image
+// file cannot be stored: std::invalid_argument.
 std::string serialize_mesh(const Mesh& mesh);
 // Reads it back and re-validates every invariant; textures are decoded again (decode_image,
 // make_texture: the limits apply). Throws MeshError("stored mesh", ...), CostError (a texture over

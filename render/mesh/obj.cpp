@@ -1,16 +1,18 @@
 // Wavefront OBJ importer, a small reader of our own (v [w | r g b [a]], vn, vt, f; n-gons fanned; negative relative
 // indices). Texture coordinates: OBJ's v grows upwards, Mesh::uvs has v = 0 at the image's top, so v
 // is stored as 1 - v. Materials: with a MeshResources reader (the CLI's, confined to the OBJ's folder),
-// mtllib files are read (newmtl, Kd, map_Kd and its -o/-s/-clamp; a small MTL reader of our own, for
+// mtllib files are read (newmtl, Kd, Ka, Ks, Ns, Ke, map_Kd and its -o/-s/-clamp; a small MTL reader of our own, for
 // the reasons below) and usemtl groups become Mesh::materials; without one (the server, which never
 // reads a path from a request) mtllib and usemtl are ignored and no file is ever opened.
 // Why not tinyobjloader 2.0.0rc10: it parses numbers with atoi (int overflow) and maps "nan" or junk to
 // 0 silently, drops bad faces with only a warning, splits quads by the shorter diagonal instead of a
 // fan, and reports no line numbers for faces; every one of those would need re-parsing here anyway.
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <optional>
 #include <string>
 #include <unordered_map>
 #include <vector>
@@ -105,12 +107,15 @@ struct CornerEq {
   bool operator()(const Corner& a, const Corner& b) const { return a.v == b.v && a.vn == b.vn && a.vt == b.vt; }
 };
 
-// ---- MTL (materials of mtllib): newmtl, Kd, map_Kd with its -o / -s / -clamp options; the rest of
-// the statements (Ka, Ks, Ns, d, illum, other maps) are not used by the contract and are skipped.
+// ---- MTL (materials of mtllib): newmtl, Kd, Ka, Ks, Ke (r g b, or one number for all three; each
+// >= 0), Ns (>= 0), map_Kd with its -o / -s / -clamp options; the rest of the statements (d, Tr,
+// illum, Ni, Tf, other maps) are not used by the contract and are skipped (docs/scene.md).
 
 struct MtlEntry {
   std::string name;
   float kd[3] = {1.0f, 1.0f, 1.0f};
+  std::optional<MeshMaterial::Rgb> ka, ks, ke;  // absent: the scene's "default" supplies them
+  std::optional<float> ns;
   std::string map_kd;  // file name as written, empty for none
   bool clamp = false;  // -clamp on
   double offset[2] = {0, 0}, scale[2] = {1, 1};  // -o u v, -s u v (OBJ's v-up texture space)
@@ -170,18 +175,31 @@ void parse_mtl(std::span<const std::uint8_t> bytes, const std::string& file, con
       out.push_back(std::move(m));
       continue;
     }
-    if (w[0] != "Kd" && w[0] != "map_Kd") continue;  // other statements: not used
+    const bool colour = w[0] == "Kd" || w[0] == "Ka" || w[0] == "Ks" || w[0] == "Ke";
+    if (!colour && w[0] != "Ns" && w[0] != "map_Kd") continue;  // other statements: not used
     if (out.empty()) fail_at(where, "'" + std::string(w[0]) + "' before any 'newmtl'");
     MtlEntry& m = out.back();
-    if (w[0] == "Kd") {
+    if (colour) {
+      const std::string key(w[0]);
       if (w.size() >= 2 && (w[1] == "spectral" || w[1] == "xyz"))
-        fail_at(where, "'Kd " + std::string(w[1]) + "' is not supported (give r g b)");
-      if (w.size() != 2 && w.size() != 4) fail_at(where, "'Kd' needs 1 or 3 numbers");
+        fail_at(where, "'" + key + " " + std::string(w[1]) + "' is not supported (give r g b)");
+      if (w.size() != 2 && w.size() != 4) fail_at(where, "'" + key + "' needs 1 or 3 numbers");
+      MeshMaterial::Rgb rgb{};
       for (int k = 0; k < 3; ++k) {
-        const double v = mtl_real(w[w.size() == 2 ? 1 : std::size_t(k) + 1], where, limits);
-        if (v < 0) fail_at(where, "Kd " + quote(w[w.size() == 2 ? 1 : std::size_t(k) + 1]) + " is negative");
-        m.kd[k] = static_cast<float>(v);
+        const std::string_view word = w[w.size() == 2 ? 1 : std::size_t(k) + 1];
+        const double v = mtl_real(word, where, limits);
+        if (v < 0) fail_at(where, key + " " + quote(word) + " is negative");
+        rgb[std::size_t(k)] = static_cast<float>(v);
       }
+      if (key == "Kd") std::copy(rgb.begin(), rgb.end(), m.kd);
+      else (key == "Ka" ? m.ka : key == "Ks" ? m.ks : m.ke) = rgb;
+      continue;
+    }
+    if (w[0] == "Ns") {
+      if (w.size() != 2) fail_at(where, "'Ns' needs 1 number");
+      const double v = mtl_real(w[1], where, limits);
+      if (v < 0) fail_at(where, "Ns " + quote(w[1]) + " is negative (the specular exponent is >= 0)");
+      m.ns = static_cast<float>(v);
       continue;
     }
     // map_Kd [-option values...] FILE (the file name may hold spaces: the rest of the line).
@@ -225,7 +243,7 @@ void parse_mtl(std::span<const std::uint8_t> bytes, const std::string& file, con
   }
 }
 
-// The mesh material of an MTL entry: Kd, and map_Kd decoded and made a texture (sRGB, trilinear; repeat
+// The mesh material of an MTL entry: Kd, Ka, Ks, Ns, Ke where given, and map_Kd decoded and made a texture (sRGB, trilinear; repeat
 // unless -clamp on). MTL's -s/-o act in OBJ's v-up texture space; in Mesh::uvs' v-down space
 // v' = s v + o becomes v' = s v + (1 - s - o).
 MeshMaterial make_material(const MtlEntry& e, const MeshResources& resources, const Limits& limits,
@@ -233,6 +251,10 @@ MeshMaterial make_material(const MtlEntry& e, const MeshResources& resources, co
   MeshMaterial m;
   m.name = e.name;
   for (int k = 0; k < 3; ++k) m.kd[k] = e.kd[k];
+  m.ka = e.ka;
+  m.ks = e.ks;
+  m.emission = e.ke;
+  m.shininess = e.ns;
   if (e.map_kd.empty()) return m;
   Sampler sampler;
   if (e.clamp) sampler.wrap_s = sampler.wrap_t = WrapMode::clamp;

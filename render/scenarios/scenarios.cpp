@@ -567,6 +567,36 @@ std::vector<Scenario> test_scenarios() {
     s.cameras.push_back(look_camera({0.2, 0.4, 4}, {0.2, 0, 0}, perspective_projection(50, 80.0 / 60)));
     return s;
   }, -1, 1);
+  // A mesh's own Phong terms (docs/scene.md, "Which material an object uses", per field): a rotated
+  // box whose faces cycle through a shiny material (Ks / Ns as an MTL gives them), an emissive one
+  // (Ke, glTF emissiveFactor) and one with kd only (the rest "default"'s), and a sphere in two by
+  // triangle parity, one with its own ka, ks and shininess. Not in the relight sweep's
+  // relight-equals-render check: a G-buffer keeps per-pixel kd only.
+  add("phong_mesh_materials", [] {
+    Scene s = base_scene(64, 48);
+    s.ambient = {0.3, 0.3, 0.3};
+    Mesh box = make_box(1, 1, 1);
+    box.materials.resize(3);
+    box.materials[0].kd[1] = box.materials[0].kd[2] = 0.1f;
+    box.materials[0].ks = MeshMaterial::Rgb{0.9f, 0.9f, 0.8f};
+    box.materials[0].shininess = 12.0f;
+    box.materials[1].kd[0] = box.materials[1].kd[1] = 0.05f;
+    box.materials[1].emission = MeshMaterial::Rgb{0.0f, 0.1f, 0.6f};
+    box.materials[2].kd[0] = 0.4f;
+    for (std::size_t t = 0; t < box.triangle_count(); ++t) box.triangle_materials.push_back(std::uint32_t((t / 2) % 3));
+    const glm::dmat4 turn = glm::rotate(glm::dmat4(1.0), 0.7, glm::dvec3(0.4, 1, 0.1));
+    s.objects.push_back(object(share(std::move(box)), "default", translate(-0.7, 0.1, 0) * turn));
+    Mesh ball = make_uv_sphere(0.6f, 20, 10);
+    ball.materials.resize(2);
+    ball.materials[1].kd[1] = 0.3f;
+    ball.materials[1].ka = MeshMaterial::Rgb{0.5f, 0.0f, 0.5f};
+    ball.materials[1].ks = MeshMaterial::Rgb{1.0f, 1.0f, 1.0f};
+    ball.materials[1].shininess = 40.0f;
+    for (std::size_t t = 0; t < ball.triangle_count(); ++t) ball.triangle_materials.push_back(std::uint32_t(t % 2));
+    s.objects.push_back(object(share(std::move(ball)), "default", translate(0.8, -0.2, 0.3)));
+    s.cameras.push_back(look_camera({0.1, 0.4, 3.6}, {0.1, 0, 0}, perspective_projection(50, 64.0 / 48)));
+    return s;
+  }, -1, 1);
   add("textured_64", [] {
     Scene s = base_scene(96, 96);
     const auto box = share(with_planar_uvs(make_box(0.2f, 0.2f, 0.2f), 3, 3));

@@ -87,10 +87,20 @@ FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index) {
     if (!obj.material_given && !os.mesh->materials.empty()) {
       auto [mi, fresh] = mesh_tables.emplace(os.mesh, static_cast<std::uint32_t>(s.materials.size()));
       if (fresh) {
-        const MaterialSetup base = s.materials[it->second];  // "default" but kd and the texture
+        // Per field (docs/scene.md, "Which material an object uses"): the mesh material's kd and
+        // texture, its ka, ks, shininess and emission where the file gave them, else "default"'s;
+        // double_sided always "default"'s.
+        const MaterialSetup base = s.materials[it->second];
         for (const MeshMaterial& mm : os.mesh->materials) {
           MaterialSetup ms = base;
           for (int k = 0; k < 3; ++k) ms.kd[k] = mm.kd[k];
+          auto take = [](const std::optional<MeshMaterial::Rgb>& from, float* to) {
+            if (from) std::copy(from->begin(), from->end(), to);
+          };
+          take(mm.ka, ms.ka);
+          take(mm.ks, ms.ks);
+          take(mm.emission, ms.emission);
+          if (mm.shininess) ms.shininess = *mm.shininess;
           ms.texture = -1;
           for (int k = 0; k < 6; ++k) ms.uv_transform[k] = k == 0 || k == 4 ? 1.0f : 0.0f;
           bind(ms, mm.kd_texture.get(), mm.transform);

@@ -75,7 +75,8 @@ struct FrameSetup {
 
 // Reduces a scene (meshes and textures resolved) to the setup of camera `camera_index`. An object
 // without a "material" whose mesh brings its own gets the mesh's table: one entry per mesh material,
-// each the scene's "default" with that material's kd and texture (shared by the objects of one mesh).
+// each the scene's "default" with that material's kd and texture and whichever of ka, ks, shininess
+// and emission the file gave (shared by the objects of one mesh).
 // Materials are the scene's in name order, then those tables in first-use order.
 FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index);
 

@@ -18,8 +18,6 @@ namespace clshade {
 namespace {
 
 constexpr double kFloatMax = static_cast<double>(std::numeric_limits<float>::max());
-constexpr double kMinShininess = 1, kMaxShininess = 4096;
-constexpr double kDielectricF0 = 0.04;  // glTF's specular reflectance of a non-metal at normal incidence
 
 bool float_finite(const glm::dmat4& m) {
   for (int c = 0; c < 4; ++c)
@@ -53,21 +51,14 @@ TextureBinding texture_binding(const GltfAsset::Material& g, const std::string& 
 }  // namespace
 
 Material material_from_gltf(const GltfAsset::Material& g) {
+  const GltfPhong p = phong_from_gltf(g);
   Material m;
-  const glm::dvec3 base(g.base_color);
+  m.ka = p.ka;
+  m.kd = p.kd;
+  m.ks = p.ks;
+  m.shininess = p.shininess;
+  m.emission = p.emission;
   m.double_sided = g.double_sided;
-  m.emission = g.emissive;
-  if (g.unlit) {  // KHR_materials_unlit: the base colour is the colour, whatever the lights
-    m.ka = m.kd = m.ks = glm::dvec3(0.0);
-    m.emission += base;
-    return m;
-  }
-  m.kd = base * (1.0 - g.metallic);                                // metals have no diffuse term
-  m.ka = m.kd;                                                     // ambient light is reflected like diffuse
-  m.ks = glm::mix(glm::dvec3(kDielectricF0), base, g.metallic);    // F0: 0.04 for dielectrics, base for metals
-  const double alpha = g.roughness * g.roughness;                  // glTF's alpha = roughness^2
-  const double n = alpha > 0 ? 2.0 / (alpha * alpha) - 2.0 : kMaxShininess;  // Blinn-Phong exponent of that lobe
-  m.shininess = std::clamp(n, kMinShininess, kMaxShininess);
   return m;
 }
 

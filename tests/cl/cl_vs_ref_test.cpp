@@ -565,6 +565,19 @@ TEST_P(ClVsRef, RelitGBufferMatchesReference) {
   }
 }
 
+// Whether an object's material table differs between its entries in more than kd and the texture
+// (what a G-buffer's albedo plane carries): a relit G-buffer shades each id with its first entry.
+bool per_triangle_phong_terms(const FrameSetup& fs) {
+  for (const ObjectSetup& o : fs.objects)
+    for (std::uint32_t k = 1; k < o.material_count; ++k) {
+      const MaterialSetup &a = fs.materials[o.material], &b = fs.materials[o.material + k];
+      if (a.shininess != b.shininess) return true;
+      for (int c = 0; c < 3; ++c)
+        if (a.ka[c] != b.ka[c] || a.ks[c] != b.ks[c] || a.emission[c] != b.emission[c]) return true;
+    }
+  return false;
+}
+
 // Relight == direct render through the device path: the colour of a rendered frame and of its
 // G-buffer relit under the same setup agree (the same kernels read the same planes).
 TEST_P(ClVsRef, RelightEqualsDirectRender) {
@@ -572,6 +585,9 @@ TEST_P(ClVsRef, RelightEqualsDirectRender) {
   const Scenario& sc = GetParam();
   Scene scene = sc.build();
   if (scene.shading == ShadingMode::gouraud) GTEST_SKIP() << "gouraud is refused for G-buffers (no vertices)";
+  if (per_triangle_phong_terms(prepare_frame(scene, 0)))
+    GTEST_SKIP() << "a mesh's own per-triangle ka / ks / shininess / emission are not in a G-buffer (per-pixel kd "
+                    "only: docs/scene.md, Materials of a mesh)";
   scene.outputs = relight_outputs(false);
   const std::vector<Frame> rendered = cl->render(scene);
   for (std::size_t c = 0; c < rendered.size(); ++c) {

@@ -1,6 +1,6 @@
-// The stored mesh format (render/mesh/mesh_file.h): v3 round trips colours and uvs; v4 materials with
-// their textures' image files; v1 and v2 files, laid out by hand here, still load; damaged files are
-// refused.
+// The stored mesh format (render/mesh/mesh_file.h): v3 round trips colours and uvs; v5 materials with
+// their textures' image files and the ka / ks / emission / shininess a file gave; v1, v2 and v4
+// files, laid out by hand here, still load; damaged files are refused.
 #include "render/mesh/mesh_file.h"
 
 #include <cstdint>
@@ -101,7 +101,7 @@ TEST(StoredMesh, DamagedFilesAreRefused) {
   bad[24] = 8;  // an unknown flag
   EXPECT_THROW(deserialize_mesh(bad, Limits{}), MeshError);
   bad = v3;
-  bad[4] = 5;  // a version from the future
+  bad[4] = 6;  // a version from the future
   EXPECT_THROW(deserialize_mesh(bad, Limits{}), MeshError);
   EXPECT_THROW(deserialize_mesh(v3.substr(0, v3.size() - 4), Limits{}), MeshError);
   EXPECT_THROW(deserialize_mesh("CLSM", Limits{}), MeshError);
@@ -154,22 +154,27 @@ Mesh with_materials() {
   MeshMaterial c;
   c.name = "plain";
   c.kd[2] = 0.125f;
+  c.ks = MeshMaterial::Rgb{0.5f, 0.25f, 2.0f};  // what an MTL Ks / a glTF mapping gives
+  c.shininess = 0.0f;
+  c.emission = MeshMaterial::Rgb{0.0f, 0.0f, 0.75f};
+  b.ka = MeshMaterial::Rgb{0.125f, 0.0f, 1.0f};
   m.materials = {a, b, c};
   m.triangle_materials = {0, 2};
   return m;
 }
 
-TEST(StoredMesh, VersionFourKeepsMaterialsAndTheirTextures) {
+TEST(StoredMesh, VersionFiveKeepsMaterialsTheirTexturesAndPhongTerms) {
   const Mesh m = with_materials();
-  const std::string v4 = serialize_mesh(m);
+  const std::string v4 = serialize_mesh(m);  // (named v4 before version 5; the checks are v5's)
   std::uint32_t version = 0, flags = 0;
   std::memcpy(&version, v4.data() + 4, 4);
   std::memcpy(&flags, v4.data() + 24, 4);
-  EXPECT_EQ(version, 4u);
+  EXPECT_EQ(version, 5u);
   EXPECT_EQ(flags, 7u);
   // The image is stored once although two materials use it (with different samplers).
   const std::size_t fixed = 32 + 6 * 11 * 4 + 2 * 3 * 4, section = 8 + 2 * 4;
-  const std::size_t records = 3 * 64 + (8 + 24 + 8);  // names padded to 4: "painted" (7), 21, "plain" (5)
+  // 64 bytes of v4's record + 44 of v5's terms; names padded to 4: "painted" (7), 21, "plain" (5).
+  const std::size_t records = 3 * (64 + 44) + (8 + 24 + 8);
   EXPECT_EQ(v4.size(), fixed + section + records + 8 + ((m.materials[0].kd_texture_file->size() + 3) / 4) * 4);
   const Mesh back = deserialize_mesh(v4, Limits{});
   EXPECT_EQ(back.positions, m.positions);
@@ -184,6 +189,10 @@ TEST(StoredMesh, VersionFourKeepsMaterialsAndTheirTextures) {
     EXPECT_EQ(y.transform.offset[0], x.transform.offset[0]);
     EXPECT_EQ(y.transform.scale[1], x.transform.scale[1]);
     EXPECT_EQ(y.transform.rotation, x.transform.rotation);
+    EXPECT_EQ(y.ka, x.ka);  // given or not, and the values
+    EXPECT_EQ(y.ks, x.ks);
+    EXPECT_EQ(y.emission, x.emission);
+    EXPECT_EQ(y.shininess, x.shininess);
     ASSERT_EQ(bool(y.kd_texture), bool(x.kd_texture));
     if (!x.kd_texture) continue;
     EXPECT_EQ(*y.kd_texture_file, *x.kd_texture_file);
@@ -232,11 +241,77 @@ TEST(StoredMesh, DamagedMaterialSectionsAreRefused) {
   std::memcpy(bad.data() + at + 16, &nan, 4);  // material 0's kd
   refused(bad, "NaN kd");
   bad = v4;
+  bad[at + 16 + 60] = 16;  // material 0's given bits: an unknown field
+  refused(bad, "unknown given bit");
+  bad = v4;
+  const float minus = -1.0f;
+  std::memcpy(bad.data() + at + 16 + 64 + 12, &minus, 4);  // material 0's ks (not given, but must be the 0 written)
+  refused(bad, "negative ks");
+  bad = v4;
   bad[bad.size() - 20] ^= 0x55;  // inside the PNG: its CRC no longer matches
   refused(bad, "damaged image");
   Limits small;
   small.max_texture_side = 2;  // lowered since the mesh was stored: over a limit, not a broken file
   EXPECT_THROW(deserialize_mesh(v4, small), CostError);
+}
+
+// A version 4 file (stored before v5), laid out by hand: it still loads, each material with its kd
+// and texture and no other term, so it renders as it did (the scene's "default" supplies ka, ks,
+// shininess and emission); written again it is version 5.
+TEST(StoredMesh, VersionFourStillLoadsWithKdAndTextureOnly) {
+  Mesh m = triangle();
+  m.positions.insert(m.positions.end(), {0, 0, 1, 1, 0, 1, 0, 1, 1});
+  m.normals.insert(m.normals.end(), {0, 0, 1, 0, 0, 1, 0, 0, 1});
+  m.colors.insert(m.colors.end(), {1, 1, 1, 1, 1, 1, 1, 1, 1});
+  m.uvs.insert(m.uvs.end(), {0, 0, 1, 0, 0, 1});
+  m.indices.insert(m.indices.end(), {3, 4, 5});
+  std::string s = by_hand(4, 7, m, true, true);
+  const auto png = png_3x2();
+  put(s, std::uint32_t{2});  // materials
+  put(s, std::uint32_t{1});  // images
+  put(s, std::uint32_t{1});  // triangle 0: material 1
+  put(s, std::uint32_t{0});  // triangle 1: material 0
+  auto record = [&s](float r, float g, float b, std::int32_t image, const std::string& name) {
+    for (float k : {r, g, b}) put(s, k);
+    put(s, image);
+    s.append({0, 0, 2, 0});  // wrap_s, wrap_t, filter, colour space: repeat, repeat, trilinear, sRGB
+    for (double d : {0.0, 0.0, 1.0, 1.0, 0.0}) put(s, d);                 // offset, scale, rotation
+    put(s, std::uint32_t(name.size()));
+    s += name;
+    while (s.size() % 4) s.push_back('\0');
+  };
+  record(0.5f, 0.25f, 1.0f, -1, "plain");
+  record(1.0f, 1.0f, 1.0f, 0, "painted");
+  put(s, std::uint64_t{png->size()});
+  s.append(reinterpret_cast<const char*>(png->data()), png->size());
+  while (s.size() % 4) s.push_back('\0');
+
+  const Mesh back = deserialize_mesh(s, Limits{});
+  ASSERT_EQ(back.materials.size(), 2u);
+  EXPECT_EQ(back.triangle_materials, (std::vector<std::uint32_t>{1, 0}));
+  EXPECT_EQ(back.materials[0].name, "plain");
+  EXPECT_EQ(back.materials[0].kd[1], 0.25f);
+  EXPECT_FALSE(back.materials[0].kd_texture);
+  ASSERT_TRUE(back.materials[1].kd_texture);
+  EXPECT_EQ(back.materials[1].kd_texture->width, 3);
+  for (const MeshMaterial& mm : back.materials) {
+    EXPECT_FALSE(mm.ka.has_value());
+    EXPECT_FALSE(mm.ks.has_value());
+    EXPECT_FALSE(mm.emission.has_value());
+    EXPECT_FALSE(mm.shininess.has_value());
+  }
+  const std::string again = serialize_mesh(back);
+  std::uint32_t version = 0;
+  std::memcpy(&version, again.data() + 4, 4);
+  EXPECT_EQ(version, 5u);
+  EXPECT_EQ(again.size(), s.size() + 2 * 44);  // each record gains the given bits and the four terms
+  const Mesh back5 = deserialize_mesh(again, Limits{});
+  EXPECT_EQ(back5.materials[1].name, "painted");
+  EXPECT_FALSE(back5.materials[1].ks.has_value());
+  // A v4 record read as v5 (the version word changed, nothing else) is refused, not misread.
+  std::string as5 = s;
+  as5[4] = 5;
+  EXPECT_THROW(deserialize_mesh(as5, Limits{}), MeshError);
 }
 
 }  // namespace

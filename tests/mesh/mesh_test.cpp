@@ -1378,5 +1378,50 @@ TEST(ObjMaterials, BadMaterialsAreErrorsNamingTheLine) {
   expect_mesh_error([&] { load_mesh_file(f.path("a.obj"), lim); }, {"m.mtl line 1", "'Kd' before any 'newmtl'"});
 }
 
+// Ka, Ks, Ns, Ke of an MTL: read where given (absent: the scene's "default" supplies them), with the
+// rules of the scene's own keys (each >= 0 and finite; Ks above 1 is allowed, as the scene's ks is);
+// a bad value is an error naming the file, the line and the value.
+TEST(ObjMaterials, MtlKaKsNsKeWhereGivenAndTheirErrors) {
+  ObjFolder f("phong");
+  f.write("m.mtl", "newmtl shiny\nKd 0.8 0 0\nKs 1.5 1 0.5\nNs 96\nKa 0.25\nd 0.5\nillum 2\n"
+                   "newmtl glow\nKd 0 0 0.2\nKe 0 0 1.5\nTr 0.1\nNi 1.45\n");
+  f.write("a.obj", "mtllib m.mtl\n" + kQuadObj + "usemtl shiny\nf 1/1 2/2 3/3\nusemtl glow\nf 1/1 3/3 4/4\n");
+  const Mesh m = load_mesh_file(f.path("a.obj"), lim);
+  ASSERT_EQ(m.materials.size(), 2u);
+  const MeshMaterial &shiny = m.materials[0], &glow = m.materials[1];
+  ASSERT_TRUE(shiny.ks && shiny.shininess && shiny.ka);
+  EXPECT_EQ(*shiny.ks, (MeshMaterial::Rgb{1.5f, 1.0f, 0.5f}));
+  EXPECT_EQ(*shiny.shininess, 96.0f);
+  EXPECT_EQ(*shiny.ka, (MeshMaterial::Rgb{0.25f, 0.25f, 0.25f}));  // one number: all three
+  EXPECT_FALSE(shiny.emission);
+  ASSERT_TRUE(glow.emission);
+  EXPECT_EQ(*glow.emission, (MeshMaterial::Rgb{0.0f, 0.0f, 1.5f}));
+  EXPECT_FALSE(glow.ks);
+  EXPECT_FALSE(glow.shininess);
+  EXPECT_FALSE(glow.ka);
+  EXPECT_EQ(glow.kd[2], 0.2f);
+
+  const std::string obj = "mtllib m.mtl\n" + kQuadObj + "usemtl a\nf 1/1 2/2 3/3\n";
+  f.write("a.obj", obj);
+  const std::pair<const char*, const char*> bad[] = {
+      {"Ns -1", "Ns '-1' is negative"},
+      {"Ns nan", "number 'nan' is not finite"},
+      {"Ns 1 2", "'Ns' needs 1 number"},
+      {"Ks 0.5 nan 0.5", "number 'nan' is not finite"},
+      {"Ks 0.5 -0.5 0.5", "Ks '-0.5' is negative"},
+      {"Ke 1 1", "'Ke' needs 1 or 3 numbers"},
+      {"Ke -2", "Ke '-2' is negative"},
+      {"Ka inf", "number 'inf' is not finite"},
+      {"Ks spectral x.rfl", "'Ks spectral' is not supported"},
+  };
+  for (const auto& [line, expect] : bad) {
+    SCOPED_TRACE(line);
+    f.write("m.mtl", std::string("newmtl a\nKd 1 1 1\n") + line + "\n");
+    expect_mesh_error([&] { load_mesh_file(f.path("a.obj"), lim); }, {"obj: m.mtl line 3", expect});
+  }
+  f.write("m.mtl", "Ns 10\n");
+  expect_mesh_error([&] { load_mesh_file(f.path("a.obj"), lim); }, {"m.mtl line 1", "'Ns' before any 'newmtl'"});
+}
+
 }  // namespace
 }  // namespace clshade

@@ -2,8 +2,14 @@
 // perspective-correct interpolation, checked against values computed by hand.
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
 #include <cmath>
+#include <filesystem>
+#include <fstream>
 #include <limits>
+
+#include <glm/gtc/matrix_transform.hpp>
 
 #include "render/scene/frame_setup.h"
 #include "render/mesh/mesh.h"
@@ -489,6 +495,67 @@ TEST(RefMeshMaterials, EachTriangleInItsOwnMaterialOneId) {
   for (std::size_t p = 0; p < n; ++p) {
     EXPECT_FLOAT_EQ(f.albedo[p], 0.5f);
     EXPECT_FLOAT_EQ(f.albedo[2 * n + p], 0.8f);
+  }
+}
+
+// Materials of an OBJ + MTL (docs/scene.md, "Which material an object uses", per field): the 8x8 quad
+// above from an OBJ written here, left half `usemtl shiny` (Kd 0.5 0 0, Ka 0, Ks 0.5, Ns 8), right
+// half `usemtl glow` (Kd 0 0 0.25, Ke 0 0 0.5; no Ka, Ks, Ns: those come from "default": ka 0.2,
+// ks 0.1, shininess 32). An orthographic camera at (0, 0, 10) looking down -z, a directional light
+// along -z (L = N = +z, so R = +z), ambient 0.5. At the centre P = (x, y, 0) of a pixel,
+// V = (E - P) / |E - P| and R.V = 10 / sqrt(x^2 + y^2 + 100), so by hand
+//   colour = Ke + Ka * 0.5 + Kd * (N.L = 1) + Ks * (R.V)^Ns.
+TEST(RefMeshMaterials, ObjMtlSpecularAndEmissionByHand) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("clshade-ref-mtl-" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  std::ofstream(dir / "q.mtl") << "newmtl shiny\nKd 0.5 0 0\nKa 0 0 0\nKs 0.5 0.5 0.5\nNs 8\nillum 2\n"
+                                  "newmtl glow\nKd 0 0 0.25\nKe 0 0 0.5\n";
+  std::ofstream(dir / "q.obj") << "mtllib q.mtl\nv 0 0 0\nv 4 0 0\nv 8 0 0\nv 0 8 0\nv 4 8 0\nv 8 8 0\n"
+                                  "usemtl shiny\nf 1 2 5\nf 1 5 4\nusemtl glow\nf 2 3 6\nf 2 6 5\n";
+  const auto mesh = std::make_shared<const Mesh>(load_mesh_file((dir / "q.obj").string(), Limits{}));
+  fs::remove_all(dir);
+  ASSERT_EQ(mesh->materials.size(), 2u);
+
+  Scene s = vertex_colors::lit_head_on(pixel_scene(8, 8));
+  s.cameras[0].view = glm::translate(glm::dmat4(1.0), glm::dvec3(0, 0, -10));  // the eye at (0, 0, 10)
+  s.cameras[0].eye = {0, 0, 10};
+  s.cameras[0].projection.near = 1;
+  s.cameras[0].projection.far = 20;
+  Material& d = s.materials["default"];
+  d.ka = {0.2, 0.2, 0.2};
+  d.ks = {0.1, 0.1, 0.1};
+  d.shininess = 32;
+  s.ambient = {0.5, 0.5, 0.5};
+  add_object(s, mesh);
+  Frame f = render(s);
+  const std::size_t n = f.pixel_count();
+  for (int j = 0; j < 8; ++j)
+    for (int i = 0; i < 8; ++i) {
+      const std::size_t p = std::size_t(j) * 8 + std::size_t(i);
+      ASSERT_EQ(f.id[p], 0u) << i << "," << j;
+      const double x = i + 0.5, y = 8 - (j + 0.5);
+      const double rv = 10 / std::sqrt(x * x + y * y + 100);  // R.V
+      const bool shiny = i < 4;
+      const double ke[3] = {0, 0, shiny ? 0 : 0.5};
+      const double ka = shiny ? 0 : 0.2, ks = shiny ? 0.5 : 0.1, ns = shiny ? 8 : 32;
+      const double kd[3] = {shiny ? 0.5 : 0, 0, shiny ? 0 : 0.25};
+      for (int c = 0; c < 3; ++c) {
+        const double want = ke[c] + ka * 0.5 + kd[c] + ks * std::pow(rv, ns);
+        EXPECT_NEAR(f.rgba[std::size_t(c) * n + p], want, 2e-6) << "colour " << c << " at " << i << "," << j;
+        EXPECT_EQ(f.albedo[std::size_t(c) * n + p], float(kd[c])) << "albedo " << c << " at " << i << "," << j;
+      }
+    }
+  // The highlight is visible: at pixel (0, 7) (P = (0.5, 0.5)) shiny's specular is 0.5 * 0.995^8 ~ 0.49.
+  EXPECT_GT(f.rgba[std::size_t(7) * 8], 0.98f);
+  // An object "material" wins on every field: "default" everywhere (kd 0.5 0.6 0.8, ks 0.1, no Ke).
+  s.objects[0].material_given = true;
+  f = render(s);
+  for (int i : {0, 7}) {
+    const std::size_t p = std::size_t(7) * 8 + std::size_t(i);
+    const double x = i + 0.5, y = 0.5;
+    const double want = 0.2 * 0.5 + 0.8 + 0.1 * std::pow(10 / std::sqrt(x * x + y * y + 100), 32);
+    EXPECT_NEAR(f.rgba[2 * n + p], want, 2e-6) << i;
   }
 }
 

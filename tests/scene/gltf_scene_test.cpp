@@ -135,6 +135,77 @@ TEST(GltfScene, MaterialsMapOntoPhong) {
   EXPECT_FALSE(m2.double_sided);
 }
 
+// A glTF used as a mesh (import_gltf: what POST /v1/meshes stores) maps its materials as a glTF
+// scene does (phong_from_gltf, one home): every Phong term but double_sided, rounded to float; unlit
+// keeps no texture. Then one pixel by hand: the quad x, y in [-1, 1] facing +z in material 0 (base
+// (0.8, 0.2, 0.2), metallic 0, roughness 0.7, emissive (0, 0, 0.3)), an orthographic camera at
+// (0, 0, 5) looking down -z over a 2x2 image (pixel centres at x, y = +-0.5), a directional light
+// along -z (so R = N = +z), ambient 0.5: R.V = 5 / sqrt(25.5), shininess n = 2 / 0.49^2 - 2,
+//   colour = emission + ka * 0.5 + kd + ks * (R.V)^n  with ka = kd = base, ks = 0.04.
+TEST(GltfScene, MeshUploadMapsMaterialsAsTheSceneAndRendersThemByHand) {
+  Builder b;
+  b.doc["materials"] = {
+      {{"pbrMetallicRoughness", {{"baseColorFactor", {0.8, 0.2, 0.2, 1}}, {"metallicFactor", 0}, {"roughnessFactor", 0.7}}},
+       {"emissiveFactor", {0, 0, 0.3}}},
+      {{"pbrMetallicRoughness", {{"baseColorFactor", {0.8, 0.4, 0.2, 1}}, {"metallicFactor", 0.25}, {"roughnessFactor", 0.5}}},
+       {"emissiveFactor", {0.5, 0.25, 0}},
+       {"extensions", {{"KHR_materials_emissive_strength", {{"emissiveStrength", 4}}}}},
+       {"doubleSided", true}},
+      {{"pbrMetallicRoughness", {{"baseColorFactor", {0.1, 0.9, 0.3, 1}}}}, {"extensions", {{"KHR_materials_unlit", json::object()}}}}};
+  b.node({{"mesh", b.quad_mesh(0)}});
+  b.node({{"mesh", b.quad_mesh(1)}, {"translation", {3, 0, 0}}});
+  b.node({{"mesh", b.quad_mesh(2)}, {"translation", {6, 0, 0}}});
+  b.node({{"camera", b.camera(perspective(0.8))}});
+  const auto mesh = std::make_shared<const Mesh>(import_gltf(b.glb(), true, Limits{}));
+  const GltfScene g = load(b);
+  ASSERT_EQ(mesh->materials.size(), 3u);
+  for (std::size_t i = 0; i < 3; ++i) {
+    SCOPED_TRACE(i);
+    const MeshMaterial& mm = mesh->materials[i];
+    const Material& sm = g.scene.materials.at("gltf" + std::to_string(i));
+    ASSERT_TRUE(mm.ka && mm.ks && mm.emission && mm.shininess);
+    for (int k = 0; k < 3; ++k) {
+      EXPECT_EQ(mm.kd[k], float(sm.kd[k]));
+      EXPECT_EQ((*mm.ka)[std::size_t(k)], float(sm.ka[k]));
+      EXPECT_EQ((*mm.ks)[std::size_t(k)], float(sm.ks[k]));
+      EXPECT_EQ((*mm.emission)[std::size_t(k)], float(sm.emission[k]));
+    }
+    EXPECT_EQ(*mm.shininess, float(sm.shininess));
+  }
+  EXPECT_NEAR(*mesh->materials[0].shininess, 2 / (0.49 * 0.49) - 2, 1e-5);  // roughness 0.7
+  EXPECT_EQ((*mesh->materials[1].emission)[0], 2.0f);                        // 0.5 x strength 4
+  EXPECT_EQ(mesh->materials[2].kd[1], 0.0f);                                 // unlit: base is emission
+  EXPECT_EQ((*mesh->materials[2].emission)[1], 0.9f);
+
+  Scene s;
+  s.width = s.height = 2;
+  Camera cam;
+  cam.view = glm::translate(glm::dmat4(1.0), glm::dvec3(0, 0, -5));
+  cam.eye = {0, 0, 5};
+  cam.projection.kind = ProjectionKind::orthographic;
+  cam.projection.near = 1;
+  cam.projection.far = 10;
+  s.cameras.push_back(cam);
+  Light l;
+  l.type = LightType::directional;
+  l.direction = {0, 0, -1};
+  s.lights.push_back(l);
+  s.ambient = {0.5, 0.5, 0.5};
+  s.materials["default"] = Material{};  // ka 0.1, ks 0.2, shininess 32: none of them used
+  Object o;
+  o.mesh.mesh = mesh;
+  s.objects.push_back(o);
+  s.outputs.channels = {OutputChannel::rgba, OutputChannel::id};
+  s.outputs.pixel_type = PixelType::float32;
+  const Frame f = make_reference_renderer()->render(s).at(0);
+  const double spec = std::pow(5 / std::sqrt(25.5), 2 / (0.49 * 0.49) - 2);
+  const double want[3] = {0.4 + 0.8 + 0.04 * spec, 0.1 + 0.2 + 0.04 * spec, 0.3 + 0.1 + 0.2 + 0.04 * spec};
+  for (std::size_t p = 0; p < 4; ++p) {
+    ASSERT_EQ(f.id[p], 0u);
+    for (std::size_t c = 0; c < 3; ++c) EXPECT_NEAR(f.rgba[c * 4 + p], want[c], 2e-6) << c << " at " << p;
+  }
+}
+
 TEST(GltfScene, CamerasBecomeABatchUnlessOneIsChosen) {
   Builder b;
   b.node({{"mesh", b.box_mesh()}});
