@@ -35,30 +35,39 @@ constexpr std::size_t kMinClipReserve = 1024;              // clipped triangles 
 
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
-// The planes `outputs` asks for, sized and zeroed but not filled with the "empty" values, since the
-// readback writes every value. Kept apart from init_frame because it is measurably cheaper on fresh
-// memory: 4.1-4.2 ms vs 7.9-8.6 ms for the 1080p bunny frame (`render_bench --scene bunny`, A/B).
+// The planes `outputs` asks for, sized but neither zeroed nor filled with the "empty" values: the
+// readback (and a relit frame's copy_gbuffer_planes) writes every value of each of them. `f` comes
+// from FramePool::take_for_overwrite, so a plane sized within its recycled size is not written here
+// at all (a 1080p half RGBA plane's zeroing was ~1.1 ms per frame); a plane grown, or fresh memory,
+// is zeroed from its old size on (std::vector), which is where its pages fault in. Planes not asked
+// for are emptied (capacity kept).
 void allocate_frame(Frame& f, const FrameSetup& setup, const Outputs& outputs) {
   set_frame_header(f, setup);
   const std::size_t n = f.pixel_count();
-  auto plane = [&](std::vector<float>& v, OutputChannel c, std::size_t k) {
-    v.clear();
+  auto plane = [&](auto& v, OutputChannel c, std::size_t k) {
     if (outputs.has(c)) v.resize(k * n);
+    else v.clear();
   };
   // Half colour is packed on the device: only the binary16 planes exist on the host.
   const bool half = outputs.pixel_type == PixelType::half;
   auto colour = [&](std::vector<float>& v, std::vector<std::uint16_t>& h, OutputChannel c, std::size_t k) {
-    v.clear();
-    h.clear();
-    if (outputs.has(c)) half ? h.resize(k * n) : v.resize(k * n);
+    if (!outputs.has(c)) {
+      v.clear();
+      h.clear();
+    } else if (half) {
+      v.clear();
+      h.resize(k * n);
+    } else {
+      h.clear();
+      v.resize(k * n);
+    }
   };
   colour(f.rgba, f.rgba_half, OutputChannel::rgba, 4);
   plane(f.z, OutputChannel::z, 1);
   plane(f.normal, OutputChannel::n, 3);
   plane(f.position, OutputChannel::p, 3);
   colour(f.albedo, f.albedo_half, OutputChannel::albedo, 3);
-  f.id.clear();
-  if (outputs.has(OutputChannel::id)) f.id.resize(n);
+  plane(f.id, OutputChannel::id, 1);
   plane(f.uv, OutputChannel::uv, 2);
 }
 
@@ -228,7 +237,7 @@ void ClRendererImpl::render_each(const Scene& scene, const FrameSink& sink, Phas
   try {
     upload_meshes(scene);
     for (std::size_t i = 0; i < scene.cameras.size(); ++i) {
-      Frame frame = pool_.take();
+      Frame frame = pool_.take_for_overwrite();
       auto t0 = Clock::now();
       FrameSetup fs = prepare_frame(scene, i);
       commands_.add_host_ms("prepare", ms_since(t0));
@@ -352,7 +361,7 @@ void ClRendererImpl::shade_gbuffer_each(const GBuffer& g, const std::vector<Fram
     // A frame for setup i, its planes sized (from the pool's memory when it has some).
     auto take_frame = [&](std::size_t i) {
       const auto ta = Clock::now();
-      frames[i] = pool_.take();
+      frames[i] = pool_.take_for_overwrite();
       allocate_frame(frames[i], setups[i], outputs);
       frames[i].attributes["backend"] = "opencl";
       frames[i].attributes["device"] = ctx_.device().name;
@@ -528,42 +537,31 @@ void ClRendererImpl::shade_bands(const cl_pack::PackedFrame& pk, const Outputs& 
   // Colour comes back as the device packed it (binary16 for pixel_type half), the rest as float/uint.
   const bool half = (fp.want & kWantHalf) != 0;
   const std::size_t ceb = half ? 2 : 4;
-  // Anti-aliasing (recipe 10): the pixel-centre pass writes Z, N, P, id only; then per colour sample
-  // a raster + resolve + shade pass adds colour and albedo to float accumulators; resolve_samples
-  // divides and writes the colour planes. Each pass gets its own copy of the parameters.
+  // Anti-aliasing (recipe 10): per band, raster_shade_samples writes the colour planes from the
+  // tiles' whole bin lists, then the pixel-centre pass writes Z, N, P, id, uv only. Each pass gets
+  // its own copy of the parameters.
   const int k = sample_grid(int(fp.samples));
   const bool aa = k > 1 && (want_rgba || want_albedo);
-  FrameParams centre = fp, sample = fp, finish = fp;
+  FrameParams centre = fp, sample = fp;
   if (aa) {
     centre.want &= ~(kWantRgba | kWantAlbedo);
     sample.want &= kWantRgba | kWantAlbedo | kWantHalf;
-    sample.accumulate = 1;
-    arena_.ensure(arena_.accum, std::size_t(kOutputPlanes) * bl.plane_stride * 4);
   }
   for (int band_ty0 = 0; band_ty0 < bl.tiles_y; band_ty0 += bl.band_tiles) {
     const int rows_tiles = std::min(bl.band_tiles, bl.tiles_y - band_ty0);
     const cl::NDRange tiles{std::size_t(bl.tiles_x), std::size_t(rows_tiles)};
     const std::size_t chunks = std::size_t(bl.tiles_x) * std::size_t(rows_tiles) * kTile * kTile / kShadeWidth;
-    if (aa) commands_.write(arena_.params, &centre, sizeof(centre), "upload");
+    if (aa) {
+      commands_.write(arena_.params, &sample, sizeof(sample), "upload");
+      passes_.raster_shade_samples(tiles, band_ty0, "samples");
+      commands_.write(arena_.params, &centre, sizeof(centre), "upload");
+    }
     passes_.raster_triangles(tiles, band_ty0, "raster");
     if (options_.split_phases) {
       passes_.resolve_gbuffer(tiles, band_ty0, "resolve");
       if ((want_rgba || want_albedo) && !aa) passes_.shade_gbuffer(chunks, chunks, "shade");
     } else {
       passes_.resolve_shade_gbuffer(tiles, band_ty0, "resolve+shade");
-    }
-    if (aa) {
-      commands_.fill_zero(arena_.accum, std::size_t(kOutputPlanes) * bl.plane_stride * 4, "samples");
-      for (int b = 0; b < k; ++b)
-        for (int a = 0; a < k; ++a) {
-          sample.sample_x = kSampleOffsets[k - 1][a];
-          sample.sample_y = kSampleOffsets[k - 1][b];
-          commands_.write(arena_.params, &sample, sizeof(sample), "upload");
-          passes_.raster_triangles(tiles, band_ty0, "samples");
-          passes_.resolve_shade_gbuffer(tiles, band_ty0, "samples");
-        }
-      commands_.write(arena_.params, &finish, sizeof(finish), "upload");
-      passes_.resolve_samples(chunks, chunks, "samples");
     }
     const int y0 = band_ty0 * kTile;
     const int rows = std::min(fp.height - y0, rows_tiles * kTile);
@@ -617,8 +615,8 @@ void ClRendererImpl::warm_up() {
     passes_.raster_triangles(cl::NDRange(side, side), 0, "warmup");
     passes_.resolve_gbuffer(cl::NDRange(side, side), 0, "warmup");
     passes_.resolve_shade_gbuffer(cl::NDRange(side, side), 0, "warmup");
+    passes_.raster_shade_samples(cl::NDRange(side, side), 0, "warmup");
     if (ctx_.has_kernel("shade_gbuffer")) passes_.shade_gbuffer(0, flat_items, "warmup");
-    if (ctx_.has_kernel("resolve_samples")) passes_.resolve_samples(0, flat_items, "warmup");
     passes_.pack_planes(arena_.oplanes, 4, 0, 1, 0, int(flat_items), 0, "warmup");  // tiles_x = 0: no-op
   }
   passes_.bin_scan("warmup");
