@@ -1726,6 +1726,36 @@ TEST_F(HttpTest, TexturedGlbBodiesAndUploadsRenderTextured) {
     ASSERT_NEAR(g.albedo[i], gold, 1e-6) << "pixel " << i;
   }
 
+  // The material's other Phong terms travel with the stored mesh too (mesh format v5): a black, matte
+  // quad whose glTF material is emissive, under no light and no ambient light, is its emissiveFactor
+  // exactly on every covered pixel.
+  {
+    Builder e;
+    e.doc["materials"] = {{{"pbrMetallicRoughness", {{"baseColorFactor", {0, 0, 0, 1}}, {"metallicFactor", 0}}},
+                           {"emissiveFactor", {0.25, 0.5, 1}}}};
+    e.node({{"mesh", e.quad_mesh(0)}});
+    const testing_gltf::Bytes eg = e.glb();
+    auto u = c.Post("/v1/meshes?format=glb", std::string(eg.begin(), eg.end()), "application/octet-stream");
+    ASSERT_EQ(u->status, 201) << u->body;
+    json es = test_scene(16, 16);
+    es["objects"] = json::array({{{"mesh", body_json(u).value("id", std::string())}}});
+    es["camera"] = camera_at(0.3, 0.2, 3);
+    es["lights"] = json::array();
+    es["ambient"] = {0, 0, 0};
+    es["outputs"] = {{"channels", {"rgba", "id"}}, {"pixel_type", "float"}};
+    auto rr = post_json("/v1/render", es);
+    ASSERT_EQ(rr->status, 200) << rr->body;
+    const Frame ef = decode(rr->body).at(0);
+    std::size_t lit = 0;
+    for (std::size_t i = 0; i < ef.pixel_count(); ++i) {
+      if (ef.id[i] == kEmptyId) continue;
+      ++lit;
+      for (std::size_t k = 0; k < 3; ++k)
+        ASSERT_EQ(ef.rgba[k * ef.pixel_count() + i], (k == 0 ? 0.25f : k == 1 ? 0.5f : 1.0f)) << "pixel " << i << " channel " << k;
+    }
+    EXPECT_GT(lit, 20u);
+  }
+
   // Bad images: 422 naming the JSON path, nothing stored.
   auto refused = [&](const std::string& file, const std::string& code, const std::string& words) {
     auto a = c.Post("/v1/meshes?format=glb", file, "application/octet-stream");
