@@ -49,6 +49,9 @@ find_package(JPEG REQUIRED)  # libjpeg-turbo: JPEG textures (render/image/image_
 find_package(TIFF REQUIRED)
 find_package(ZLIB REQUIRED)
 pkg_check_modules(libdeflate REQUIRED IMPORTED_TARGET libdeflate)  # EXR ZIP chunks (render/image/exr_zip.cpp)
+# ISA-L's igzip: float-colour EXR ZIP chunks, ~3x libdeflate's speed (render/image/exr_zip.cpp);
+# optional: without it those chunks go through libdeflate too (same files, slower).
+pkg_check_modules(libisal IMPORTED_TARGET libisal)
 find_package(OpenCL REQUIRED)
 find_package(TinyGLTF REQUIRED)
 find_package(OpenSSL 3 REQUIRED COMPONENTS Crypto)  # libcrypto: SHA-256, constant-time compare, CSPRNG

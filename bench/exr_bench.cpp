@@ -1,6 +1,6 @@
 // EXR encode timings on 1920x1080 RGBA + Z frames, old and new in one run: the old ZIP path
-// (OpenEXR's C++ writer, zlib) against clshade's (libdeflate chunks on a thread pool, written by
-// OpenEXRCore), a profile of clshade's path by stage, the zip level table, other compressions
+// (OpenEXR's C++ writer, zlib) against clshade's (libdeflate chunks, ISA-L's for float colour, on a
+// thread pool, written by OpenEXRCore), a profile of clshade's path by stage, the zip level table, other compressions
 // (--all), and the PNG preview (tone map + PNG encode). Prints medians, sizes and MB/s per core;
 // asserts nothing.
 // Frames: "rendered" is issue 9's frame, render/scenarios' armadillo346k (346k triangles + ground,
@@ -216,13 +216,23 @@ void old_vs_new(const BenchFrame& b, int hw, int repeats) {
     for (const std::string comp : {"zip", "zips"}) {
       const clshade::Outputs o = outputs_of(pt, comp);
       double old_ms = 0, new_ms = 0, old_cpu = 0, new_cpu = 0;
-      for (int pass = 0; pass < 3; ++pass) {
+      const bool isal = pt == clshade::PixelType::float32 && clshade::exr_zip::isal_available();
+      clshade::ExrEncodeOptions libdeflate_path;  // float: what the new path was before ISA-L
+      libdeflate_path.deflater = clshade::ExrEncodeOptions::Deflater::libdeflate;
+      for (int pass = 0; pass < (isal ? 4 : 3); ++pass) {
         const bool ours = pass >= 1;
         const int threads = pass == 1 ? 1 : hw;
+        if (pass == 3) {
+          const Run r = time_encode(f, o, libdeflate_path, hw, repeats);
+          std::printf("%-6s %-5s %-22s %7d %8.3f %9.1f %9.1f %10.1f\n", clshade::pixel_type_name(pt), comp.c_str(),
+                      "libdeflate 1 (before)", hw, double(r.bytes) / (1024.0 * 1024.0), r.ms, r.cpu_ms,
+                      raw_mb(f[0], o) / (r.cpu_ms / 1000.0));
+          break;
+        }
         const Run r = time_encode(f, o, ours ? new_path : old_path, threads, repeats);
         if (threads == hw) (ours ? new_ms : old_ms) = r.ms, (ours ? new_cpu : old_cpu) = r.cpu_ms;
         char label[64];
-        std::snprintf(label, sizeof label, "%s", ours ? "libdeflate (new)" : "OpenEXR zlib (old)");
+        std::snprintf(label, sizeof label, "%s", ours ? (isal ? "ISA-L 2 (new)" : "libdeflate 1 (new)") : "OpenEXR zlib (old)");
         std::printf("%-6s %-5s %-22s %7d %8.3f %9.1f %9.1f %10.1f\n", clshade::pixel_type_name(pt), comp.c_str(),
                     label, threads, double(r.bytes) / (1024.0 * 1024.0), r.ms, r.cpu_ms,
                     raw_mb(f[0], o) / (r.cpu_ms / 1000.0));
@@ -263,9 +273,10 @@ void profile(const BenchFrame& b, int hw, int repeats) {
     std::printf("%-6s %9.1f %9.1f %9.1f %11.1f %9.1f %12.1f %12.1f %11.1f\n", clshade::pixel_type_name(pt),
                 median(prep), median(defl), median(copy), median(rest), median(total), all.ms, all.cpu_ms,
                 all.cpu_ms - one.cpu_ms);
-    std::printf("%-6s libdeflate alone: %.1f MB/s on one core (%.1f uncompressed MB in %.1f ms)\n",
-                clshade::pixel_type_name(pt), raw_mb(f[0], o) / (median(defl) / 1000.0), raw_mb(f[0], o),
-                median(defl));
+    std::printf("%-6s %s alone: %.1f MB/s on one core (%.1f uncompressed MB in %.1f ms)\n",
+                clshade::pixel_type_name(pt),
+                pt == clshade::PixelType::float32 && clshade::exr_zip::isal_available() ? "ISA-L" : "libdeflate",
+                raw_mb(f[0], o) / (median(defl) / 1000.0), raw_mb(f[0], o), median(defl));
   }
 }
 
@@ -286,15 +297,28 @@ void level_table(const BenchFrame& b, int hw, int repeats, bool all_levels) {
                 raw_mb(f[0], zo) / (ref.cpu_ms / 1000.0));
     std::vector<int> levels{1, 2, 3, 4, 5, 6};
     if (all_levels) levels.insert(levels.end(), {7, 8, 9, 12});
+    if (clshade::exr_zip::isal_available()) {  // ISA-L at its level 2: the float default, not half's
+      clshade::ExrEncodeOptions opt;
+      opt.deflater = clshade::ExrEncodeOptions::Deflater::isal;
+      const Run one = time_encode(f, zo, opt, 1, repeats), all = time_encode(f, zo, opt, hw, repeats);
+      std::printf("%-6s %-18s %8.3f %8.3f %9.1f %9.1f %9.1f %10.1f%s\n", clshade::pixel_type_name(pt), "ISA-L 2",
+                  double(all.bytes) / (1024.0 * 1024.0), double(all.bytes) / double(ref.bytes), one.ms, all.ms,
+                  all.cpu_ms, raw_mb(f[0], zo) / (all.cpu_ms / 1000.0),
+                  pt == clshade::PixelType::float32 ? "  (default)" : "");
+    }
     for (int level : levels) {
       clshade::ExrEncodeOptions opt;
       opt.zip_level = level;
+      opt.deflater = clshade::ExrEncodeOptions::Deflater::libdeflate;  // libdeflate's levels, both colour types
       const int n = level > 9 ? std::min(repeats, 2) : repeats;  // 12 takes seconds
       const Run one = time_encode(f, zo, opt, 1, n), all = time_encode(f, zo, opt, hw, n);
       std::printf("%-6s %-18d %8.3f %8.3f %9.1f %9.1f %9.1f %10.1f%s\n", clshade::pixel_type_name(pt), level,
                   double(all.bytes) / (1024.0 * 1024.0), double(all.bytes) / double(ref.bytes), one.ms, all.ms,
                   all.cpu_ms, raw_mb(f[0], zo) / (all.cpu_ms / 1000.0),
-                  level == clshade::kDefaultExrZipLevel ? "  (default)" : "");
+                  level == clshade::kDefaultExrZipLevel &&
+                          (pt == clshade::PixelType::half || !clshade::exr_zip::isal_available())
+                      ? "  (default)"
+                      : "");
     }
   }
 }

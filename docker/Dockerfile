@@ -26,7 +26,7 @@ FROM debian:bookworm-slim AS runtime-base
 RUN apt-get update \
  && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends \
       pocl-opencl-icd ocl-icd-libopencl1 \
-      libopenexr-3-1-30 libimath-3-1-29 libdeflate0 libpng16-16 libjpeg62-turbo zlib1g libtinygltf2d libtinyobjloader2rc10 \
+      libopenexr-3-1-30 libimath-3-1-29 libdeflate0 libisal2 libpng16-16 libjpeg62-turbo zlib1g libtinygltf2d libtinyobjloader2rc10 \
       libcpp-httplib0.11 libssl3 libbrotli1 libhiredis0.14 libtiff6 \
       curl \
  && rm -rf /var/lib/apt/lists/* /var/cache/apt/archives/*.deb \

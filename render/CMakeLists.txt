@@ -18,6 +18,10 @@ target_include_directories(clshade_image PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(clshade_image PUBLIC glm::glm PRIVATE OpenEXR::OpenEXR OpenEXR::OpenEXRCore PkgConfig::libdeflate PNG::PNG JPEG::JPEG TIFF::TIFF
   Threads::Threads clshade_warnings)
 target_compile_definitions(clshade_image PUBLIC GLM_FORCE_CXX17 GLM_ENABLE_EXPERIMENTAL)
+if(libisal_FOUND)
+  target_link_libraries(clshade_image PRIVATE PkgConfig::libisal)
+  target_compile_definitions(clshade_image PRIVATE CLSHADE_HAVE_ISAL=1)
+endif()
 
 add_library(clshade_mesh STATIC mesh/mesh.cpp mesh/obj.cpp mesh/ply.cpp mesh/stl.cpp mesh/gltf.cpp
   mesh/generate.cpp mesh/mesh_file.cpp)

@@ -40,7 +40,7 @@ DEB_BUILD=(
   libcpp-httplib-dev nlohmann-json3-dev
   libssl-dev openssl
   libtinygltf-dev
-  libpng-dev libjpeg62-turbo-dev zlib1g-dev libdeflate-dev libtiff-dev
+  libpng-dev libjpeg62-turbo-dev zlib1g-dev libdeflate-dev libisal-dev libtiff-dev
   libhiredis-dev redis-server
   googletest libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-venv python3-pip curl

@@ -813,10 +813,17 @@ void core_add_part(const CoreContext& core, const Imf::Header& h, bool named) {
 }
 
 // Where each channel of a part comes from (in the order the header lists them, which is the file's).
-exr_zip::PartSource zip_source(const Frame& f, const Imf::Header& h, const Outputs& outputs) {
+exr_zip::PartSource zip_source(const Frame& f, const Imf::Header& h, const Outputs& outputs,
+                               const ExrEncodeOptions& options) {
   exr_zip::PartSource src;
   src.width = f.width;
   src.height = f.height;
+  // Float colour: ISA-L (docs/opencl.md: 3x faster, 3.6 % larger than OpenEXR's zlib on issue 9's
+  // frame); half colour stays on libdeflate, where ISA-L's stream is 10 % larger (over the issue's 5 %).
+  using D = ExrEncodeOptions::Deflater;
+  const bool isal = options.deflater == D::isal ||
+                    (options.deflater == D::automatic && outputs.pixel_type == PixelType::float32);
+  if (isal && exr_zip::isal_available()) src.deflater = exr_zip::Deflater::isal;
   for (auto it = h.channels().begin(); it != h.channels().end(); ++it) {
     const ChannelSpec* spec = nullptr;
     for (const auto& c : kChannels)
@@ -839,9 +846,10 @@ exr_zip::PartSource zip_source(const Frame& f, const Imf::Header& h, const Outpu
 }
 
 std::vector<exr_zip::PartSource> zip_sources(const std::vector<const Frame*>& frames, const Outputs& outputs,
-                                             const std::vector<PartData>& parts) {
+                                             const std::vector<PartData>& parts, const ExrEncodeOptions& options) {
   std::vector<exr_zip::PartSource> sources;
-  for (std::size_t i = 0; i < frames.size(); ++i) sources.push_back(zip_source(*frames[i], parts[i].header, outputs));
+  for (std::size_t i = 0; i < frames.size(); ++i)
+    sources.push_back(zip_source(*frames[i], parts[i].header, outputs, options));
   return sources;
 }
 
@@ -980,7 +988,7 @@ std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Out
       for (const Frame& f : frames) all.push_back(&f);
       const int lines = zip_lines(compression);
       // One call for every chunk of every part: a batch of small frames still fills every thread.
-      const auto chunks = exr_zip::compress_parts(zip_sources(all, outputs, parts), lines, options.zip_level,
+      const auto chunks = exr_zip::compress_parts(zip_sources(all, outputs, parts, options), lines, options.zip_level,
                                                   resolved_threads(g_exr_threads.load()), options.profile);
       return write_zip_core(parts, chunks, multipart, lines);
     });
@@ -1148,7 +1156,7 @@ Frame ExrBatchWriter::add(std::size_t index, Frame&& frame) {
     PartData& part = m.parts[index];
     build_part(part, frame, m.outputs, m.compression, false);
     name_part(part, index, m.multipart);
-    auto chunks = exr_zip::compress_parts({zip_source(frame, part.header, m.outputs)}, zip_lines(m.compression),
+    auto chunks = exr_zip::compress_parts({zip_source(frame, part.header, m.outputs, m.options)}, zip_lines(m.compression),
                                           m.options.zip_level, resolved_threads(g_exr_threads.load()),
                                           m.options.profile);
     m.chunks[index] = std::move(chunks[0]);

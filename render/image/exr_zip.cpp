@@ -6,6 +6,12 @@
 
 #include <Imath/half.h>
 #include <libdeflate.h>
+#ifndef CLSHADE_HAVE_ISAL
+#define CLSHADE_HAVE_ISAL 0  // render/CMakeLists.txt sets it where libisal-dev was found
+#endif
+#if CLSHADE_HAVE_ISAL
+#include <isa-l/igzip_lib.h>
+#endif
 
 #include <algorithm>
 #include <atomic>
@@ -177,7 +183,37 @@ struct Scratch {
   Compressor compressor;
   std::vector<std::uint8_t> split, predicted, out;
   std::vector<std::uint16_t> halves;  // one line of half_from_float samples
+  std::vector<std::uint8_t> isal_level_buf;  // ISA-L's match-finder state, allocated on first use
 };
+
+// Compresses p[0, n) as a zlib stream into out[0, room); returns its size, or 0 when it does not fit.
+std::size_t deflate_chunk(Scratch& s, Deflater deflater, const std::uint8_t* p, std::size_t n, std::size_t room) {
+#if CLSHADE_HAVE_ISAL
+  if (deflater == Deflater::isal) {
+    static_assert(kIsalLevel == 2, "the level buffer below is level 2's");
+    if (s.isal_level_buf.empty()) s.isal_level_buf.resize(ISAL_DEF_LVL2_DEFAULT);
+    isal_zstream z;
+    isal_deflate_stateless_init(&z);
+    z.level = kIsalLevel;
+    z.level_buf = s.isal_level_buf.data();
+    z.level_buf_size = std::uint32_t(s.isal_level_buf.size());
+    z.gzip_flag = IGZIP_ZLIB;  // RFC 1950 header and Adler-32 trailer, as EXR's ZIP wants
+    z.next_in = const_cast<std::uint8_t*>(p);
+    z.avail_in = std::uint32_t(n);
+    z.end_of_stream = 1;
+    z.flush = NO_FLUSH;
+    z.next_out = s.out.data();
+    z.avail_out = std::uint32_t(room);
+    const int rv = isal_deflate_stateless(&z);
+    if (rv == STATELESS_OVERFLOW) return 0;
+    if (rv != COMP_OK) throw std::runtime_error("EXR: isal_deflate_stateless failed (" + std::to_string(rv) + ")");
+    return z.total_out;
+  }
+#else
+  (void)deflater;
+#endif
+  return libdeflate_zlib_compress(s.compressor.c, p, n, s.out.data(), room);
+}
 
 // CPU time of the calling thread, ms: what a stage costs even on a loaded machine.
 double thread_cpu_ms() {
@@ -199,8 +235,8 @@ std::vector<std::uint8_t> compress_chunk(Scratch& s, const PartSource& part, int
   const std::uint8_t* p = s.predicted.data();
   const double t1 = profile ? thread_cpu_ms() : 0;
   // Room for n - 1 bytes only: a stream that does not come out smaller than the data is not used
-  // (libdeflate returns 0), and the chunk holds the packed bytes, which readers take as uncompressed.
-  const std::size_t z = n > 1 ? libdeflate_zlib_compress(s.compressor.c, p, n, s.out.data(), n - 1) : 0;
+  // (deflate_chunk returns 0), and the chunk holds the packed bytes, which readers take as uncompressed.
+  const std::size_t z = n > 1 ? deflate_chunk(s, part.deflater, p, n, n - 1) : 0;
   const double t2 = profile ? thread_cpu_ms() : 0;
   std::vector<std::uint8_t> chunk_bytes = z == 0 ? pack_chunk(part, lines_per_chunk, chunk)
                                                  : std::vector<std::uint8_t>(s.out.begin(), s.out.begin() + std::ptrdiff_t(z));
@@ -215,6 +251,8 @@ std::vector<std::uint8_t> compress_chunk(Scratch& s, const PartSource& part, int
 }
 
 }  // namespace
+
+bool isal_available() { return CLSHADE_HAVE_ISAL != 0; }
 
 int chunk_count(const PartSource& part, int lines_per_chunk) {
   return (part.height + lines_per_chunk - 1) / lines_per_chunk;

@@ -21,10 +21,19 @@ struct ChannelSource {
   const void* plane = nullptr;  // width * height samples, row 0 first
 };
 
+// Which deflate implementation compresses a part's chunks (both write a standard zlib stream).
+enum class Deflater {
+  libdeflate,  // at compress_parts' `level`
+  isal,        // Intel ISA-L's igzip at kIsalLevel: ~3x faster, larger output (docs/opencl.md's table)
+};
+constexpr int kIsalLevel = 2;  // ISA-L levels 0..3: 2 is the smallest of the fast ones (3 is as slow as libdeflate)
+bool isal_available();          // built with ISA-L (CLSHADE_HAVE_ISAL); else isal parts use libdeflate
+
 // One scanline part: its size and its channels in the file's order (sorted by name).
 struct PartSource {
   int width = 0, height = 0;
   std::vector<ChannelSource> channels;
+  Deflater deflater = Deflater::libdeflate;
 };
 
 constexpr int kZipLines = 16;  // scanlines per chunk: ZIP 16, ZIPS 1 (the spec's fixed values)
@@ -36,12 +45,12 @@ std::vector<std::uint8_t> pack_chunk(const PartSource& part, int lines_per_chunk
 // Where compress_parts spends its time: CPU ms of the threads, summed over every chunk (bench/exr_bench.cpp).
 struct ZipProfile {
   double prepare_ms = 0;  // packing, half rounding, the byte split and the predictor
-  double deflate_ms = 0;  // libdeflate_zlib_compress
+  double deflate_ms = 0;  // libdeflate_zlib_compress or isal_deflate_stateless
   double copy_ms = 0;     // the stream (or the packed bytes) copied into the chunk's own vector
   int chunks = 0;
 };
 
-// Every chunk of every part, compressed at libdeflate `level` (1..12) on `threads` threads
+// Every chunk of every part, compressed by the part's deflater (libdeflate at `level`, 1..12) on `threads` threads
 // (>= 1); result[p][c] is chunk c of part p as it goes into the file: the zlib stream, or the packed
 // bytes themselves where compressing would not make them smaller (what OpenEXR's readers expect).
 // `profile`, when given, receives the stage times (a few clock reads per chunk).

@@ -171,8 +171,11 @@ TEST(ExrZipChunks, ZlibStreamUndoesToThePackedBytes) {
   part.channels = {{exr_zip::Sample::half_from_float, f.rgba.data()},
                    {exr_zip::Sample::float_bits, f.z.data()},
                    {exr_zip::Sample::uint_bits, f.id.data()}};
-  for (int lines : {exr_zip::kZipLines, exr_zip::kZipsLines}) {
+  for (const auto deflater : {exr_zip::Deflater::libdeflate, exr_zip::Deflater::isal}) {
+   part.deflater = deflater;
+   for (int lines : {exr_zip::kZipLines, exr_zip::kZipsLines}) {
     for (int threads : {1, 3}) {
+      SCOPED_TRACE(deflater == exr_zip::Deflater::isal ? "isal" : "libdeflate");
       const auto out = exr_zip::compress_parts({part, part}, lines, 4, threads);
       ASSERT_EQ(out.size(), 2u);
       for (const auto& chunks : out) {
@@ -184,6 +187,7 @@ TEST(ExrZipChunks, ZlibStreamUndoesToThePackedBytes) {
         }
       }
     }
+   }
   }
 }
 
@@ -193,9 +197,12 @@ TEST(ExrZipChunks, IncompressibleChunksAreStoredAsPacked) {
   part.width = f.width;
   part.height = f.height;
   part.channels = {{exr_zip::Sample::uint_bits, f.id.data()}};  // random 32-bit words
-  const auto out = exr_zip::compress_parts({part}, exr_zip::kZipLines, 6, 2);
-  ASSERT_EQ(out.at(0).size(), 2u);
-  for (int c = 0; c < 2; ++c) EXPECT_EQ(out[0][std::size_t(c)], exr_zip::pack_chunk(part, exr_zip::kZipLines, c));
+  for (const auto deflater : {exr_zip::Deflater::libdeflate, exr_zip::Deflater::isal}) {
+    part.deflater = deflater;
+    const auto out = exr_zip::compress_parts({part}, exr_zip::kZipLines, 6, 2);
+    ASSERT_EQ(out.at(0).size(), 2u);
+    for (int c = 0; c < 2; ++c) EXPECT_EQ(out[0][std::size_t(c)], exr_zip::pack_chunk(part, exr_zip::kZipLines, c));
+  }
   EXPECT_THROW(exr_zip::compress_parts({part}, 32, 4, 1), std::invalid_argument);  // not ZIP's or ZIPS's
   EXPECT_THROW(exr_zip::compress_parts({part}, 16, 0, 1), std::invalid_argument);
   EXPECT_THROW(exr_zip::compress_parts({part}, 16, 13, 1), std::invalid_argument);
@@ -285,8 +292,8 @@ TEST(ExrZipEncode, MultiPartBatch) {
   EXPECT_EQ(inspect_exr(encode_exr({frames[0]}, kAll, true)).at(0).name, "frame0000");
 }
 
-// The default (libdeflate at kDefaultExrZipLevel) against OpenEXR's writer on a render-like
-// frame: the issue allows 5 % growth at most.
+// The default (libdeflate at kDefaultExrZipLevel; float colour: ISA-L) against OpenEXR's writer
+// on a render-like frame: the issue allows 5 % growth at most.
 TEST(ExrZipEncode, DefaultSizeWithinFivePercentOfOpenExrs) {
   Frame f = make_frame(480, 270, 7, false);
   for (const auto pt : {PixelType::half, PixelType::float32}) {
@@ -297,6 +304,30 @@ TEST(ExrZipEncode, DefaultSizeWithinFivePercentOfOpenExrs) {
       const double ours = double(encode_exr({f}, o, false).size());
       const double theirs = double(encode_exr({f}, o, false, openexr_writer()).size());
       EXPECT_LE(ours, 1.05 * theirs) << pixel_type_name(pt) << " " << comp << ": " << ours << " vs " << theirs;
+    }
+  }
+}
+
+// Float colour through ISA-L and through libdeflate: different streams, the same frame bit for bit,
+// for every channel type, ZIP and ZIPS, smooth and noisy (stored) chunks, one and several threads.
+TEST(ExrZipEncode, FloatColourByIsalDecodesBitExact) {
+  ThreadsGuard guard;
+  ExrEncodeOptions libdeflate;
+  libdeflate.deflater = ExrEncodeOptions::Deflater::libdeflate;
+  for (const bool noisy : {false, true}) {
+    for (const std::string comp : {"zip", "zips"}) {
+      for (const int threads : {1, 3}) {
+        set_exr_threads(threads);
+        const Frame f = make_frame(61, 37, noisy ? 11u : 12u, noisy);
+        const Outputs o = with(kAll, PixelType::float32, comp);
+        const auto isal = encode_exr({f}, o, false), other = encode_exr({f}, o, false, libdeflate);
+        const std::string ctx = comp + (noisy ? " noisy" : " smooth") + " threads " + std::to_string(threads);
+        if (exr_zip::isal_available() && !noisy) {
+          EXPECT_NE(isal, other) << ctx;  // two encoders really ran
+        }
+        expect_decodes_to(isal, f, PixelType::float32, ctx + " isal");
+        expect_decodes_to(other, f, PixelType::float32, ctx + " libdeflate");
+      }
     }
   }
 }
