@@ -2,8 +2,14 @@
 // perspective-correct interpolation, checked against values computed by hand.
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
 #include <cmath>
+#include <filesystem>
+#include <fstream>
 #include <limits>
+
+#include <glm/gtc/matrix_transform.hpp>
 
 #include "render/scene/frame_setup.h"
 #include "render/mesh/mesh.h"
@@ -436,6 +442,61 @@ TEST(RefSamples, HalfCoveredPixelAtFourNineAndSixteenSamples) {
   }
 }
 
+// Recipe 10 steps 2-4 by hand: a rectangle A (x in [0, 1.40625], 360/256 exactly) beside a rectangle
+// B (x in [1.40625, 40], y in [-40, 44]: its diagonal stays out of the image) over a 4x4 image, two
+// objects. Emission only (no lights): a sample's colour is its triangle's emission. B carries vertex
+// colours c = ((world y + 40) / 84, 1, 1), affine over B, so its albedo kd_B * c depends on where B
+// is shaded. Pixel column 1: sample columns 1.25 | 1.75
+// (N = 4), 1.168 | 1.5, 1.832 (N = 9), 1.125, 1.375 | 1.625, 1.875 (N = 16): A wins k/2 or 1 of
+// each sample row, B the rest, and B is shaded once, at its first sample (a = 1, 1, 2; b = 0), not
+// at each of its samples. Column 2 (B only): shaded at sample 0.
+TEST(RefSamples, EdgePixelWeighsEachTriangleBySampleCountShadedAtItsFirstSample) {
+  for (const int samples : {4, 9, 16}) {
+    SCOPED_TRACE(samples);
+    const int k = samples == 4 ? 2 : samples == 9 ? 3 : 4;
+    const int in_a = samples == 9 ? 1 : k / 2;                // sample columns of A in pixel column 1
+    const double o0 = (samples == 4 ? 64 : samples == 9 ? 43 : 32) / 256.0;  // o_k(0)
+    Scene s = pixel_scene(4, 4);
+    s.background = {0.1, 0.2, 0.3, 0.0};
+    Material ma, mb;
+    for (Material* m : {&ma, &mb}) m->ka = m->ks = {0, 0, 0};
+    ma.kd = {0.5, 0.25, 1};
+    ma.emission = {1, 0.5, 0.25};
+    mb.kd = {0.75, 0.5, 0.25};
+    mb.emission = {0.25, 0.75, 0.5};
+    s.materials["a"] = ma;
+    s.materials["b"] = mb;
+    s.outputs.channels.push_back(OutputChannel::albedo);
+    s.outputs.samples = samples;
+    const float e = 1.40625f;
+    add_object(s, mesh_of({0, 0, 0, e, 0, 0, e, 4, 0, 0, 4, 0}, {0, 1, 2, 0, 2, 3}), "a");
+    auto b = mesh_of({e, -40, 0, 40, -40, 0, 40, 44, 0, e, 44, 0}, {0, 1, 2, 0, 2, 3});
+    b->colors = {0, 1, 1, 0, 1, 1, 1, 1, 1, 1, 1, 1};  // c = ((y + 40) / 84, 1, 1) at y = -40, -40, 44, 44
+    add_object(s, b, "b");
+    const Frame f = render(s);
+    const std::size_t n = f.pixel_count();
+    const double ea[3] = {1, 0.5, 0.25}, eb[3] = {0.25, 0.75, 0.5}, ka[3] = {0.5, 0.25, 1}, kb[3] = {0.75, 0.5, 0.25};
+    for (int j = 0; j < 4; ++j) {
+      const std::size_t edge = std::size_t(j) * 4 + 1, inside = edge + 1;
+      // Column 1: per sample row, in_a samples of A then k - in_a of B (sums in sample order).
+      const double wa = double(in_a) / k, wb = 1 - wa;
+      const double yb = 4 - (j + o0);  // world y of B's first sample (sample row 0)
+      const double cb[3] = {(yb + 40) / 84, 1, 1};
+      EXPECT_EQ(f.rgba[3 * n + edge], 1.0f);  // fully covered
+      EXPECT_EQ(f.id[edge], 1u);              // the centre x = 1.5 is B's
+      for (int c = 0; c < 3; ++c) {
+        EXPECT_NEAR(f.rgba[std::size_t(c) * n + edge], wa * ea[c] + wb * eb[c], 1e-6) << c;
+        EXPECT_NEAR(f.albedo[std::size_t(c) * n + edge], wa * ka[c] + wb * kb[c] * cb[c], 1e-6) << c;
+      }
+      // Column 2: B alone, shaded at sample 0 (x = 2 + o0, world y = 4 - (j + o0)), so the albedo
+      // is kd_B * c there, not at the centre (the mean of the samples' c would be y = 3.5 - j).
+      EXPECT_NEAR(f.albedo[inside], kb[0] * cb[0], 1e-6);
+      EXPECT_GT(std::abs(f.albedo[inside] - kb[0] * (3.5 - j + 40) / 84), 1e-3);
+      EXPECT_NEAR(f.rgba[inside], eb[0], 1e-6);
+    }
+  }
+}
+
 TEST(RefSamples, OneSampleIsThePixelCentreExactly) {
   // samples 1 (the default) and a scene without "samples" give the same bits; samples 9 keeps the
   // centre-only channels bit for bit.
@@ -489,6 +550,67 @@ TEST(RefMeshMaterials, EachTriangleInItsOwnMaterialOneId) {
   for (std::size_t p = 0; p < n; ++p) {
     EXPECT_FLOAT_EQ(f.albedo[p], 0.5f);
     EXPECT_FLOAT_EQ(f.albedo[2 * n + p], 0.8f);
+  }
+}
+
+// Materials of an OBJ + MTL (docs/scene.md, "Which material an object uses", per field): the 8x8 quad
+// above from an OBJ written here, left half `usemtl shiny` (Kd 0.5 0 0, Ka 0, Ks 0.5, Ns 8), right
+// half `usemtl glow` (Kd 0 0 0.25, Ke 0 0 0.5; no Ka, Ks, Ns: those come from "default": ka 0.2,
+// ks 0.1, shininess 32). An orthographic camera at (0, 0, 10) looking down -z, a directional light
+// along -z (L = N = +z, so R = +z), ambient 0.5. At the centre P = (x, y, 0) of a pixel,
+// V = (E - P) / |E - P| and R.V = 10 / sqrt(x^2 + y^2 + 100), so by hand
+//   colour = Ke + Ka * 0.5 + Kd * (N.L = 1) + Ks * (R.V)^Ns.
+TEST(RefMeshMaterials, ObjMtlSpecularAndEmissionByHand) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("clshade-ref-mtl-" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  std::ofstream(dir / "q.mtl") << "newmtl shiny\nKd 0.5 0 0\nKa 0 0 0\nKs 0.5 0.5 0.5\nNs 8\nillum 2\n"
+                                  "newmtl glow\nKd 0 0 0.25\nKe 0 0 0.5\n";
+  std::ofstream(dir / "q.obj") << "mtllib q.mtl\nv 0 0 0\nv 4 0 0\nv 8 0 0\nv 0 8 0\nv 4 8 0\nv 8 8 0\n"
+                                  "usemtl shiny\nf 1 2 5\nf 1 5 4\nusemtl glow\nf 2 3 6\nf 2 6 5\n";
+  const auto mesh = std::make_shared<const Mesh>(load_mesh_file((dir / "q.obj").string(), Limits{}));
+  fs::remove_all(dir);
+  ASSERT_EQ(mesh->materials.size(), 2u);
+
+  Scene s = vertex_colors::lit_head_on(pixel_scene(8, 8));
+  s.cameras[0].view = glm::translate(glm::dmat4(1.0), glm::dvec3(0, 0, -10));  // the eye at (0, 0, 10)
+  s.cameras[0].eye = {0, 0, 10};
+  s.cameras[0].projection.near = 1;
+  s.cameras[0].projection.far = 20;
+  Material& d = s.materials["default"];
+  d.ka = {0.2, 0.2, 0.2};
+  d.ks = {0.1, 0.1, 0.1};
+  d.shininess = 32;
+  s.ambient = {0.5, 0.5, 0.5};
+  add_object(s, mesh);
+  Frame f = render(s);
+  const std::size_t n = f.pixel_count();
+  for (int j = 0; j < 8; ++j)
+    for (int i = 0; i < 8; ++i) {
+      const std::size_t p = std::size_t(j) * 8 + std::size_t(i);
+      ASSERT_EQ(f.id[p], 0u) << i << "," << j;
+      const double x = i + 0.5, y = 8 - (j + 0.5);
+      const double rv = 10 / std::sqrt(x * x + y * y + 100);  // R.V
+      const bool shiny = i < 4;
+      const double ke[3] = {0, 0, shiny ? 0 : 0.5};
+      const double ka = shiny ? 0 : 0.2, ks = shiny ? 0.5 : 0.1, ns = shiny ? 8 : 32;
+      const double kd[3] = {shiny ? 0.5 : 0, 0, shiny ? 0 : 0.25};
+      for (int c = 0; c < 3; ++c) {
+        const double want = ke[c] + ka * 0.5 + kd[c] + ks * std::pow(rv, ns);
+        EXPECT_NEAR(f.rgba[std::size_t(c) * n + p], want, 2e-6) << "colour " << c << " at " << i << "," << j;
+        EXPECT_EQ(f.albedo[std::size_t(c) * n + p], float(kd[c])) << "albedo " << c << " at " << i << "," << j;
+      }
+    }
+  // The highlight is visible: at pixel (0, 7) (P = (0.5, 0.5)) shiny's specular is 0.5 * 0.995^8 ~ 0.49.
+  EXPECT_GT(f.rgba[std::size_t(7) * 8], 0.98f);
+  // An object "material" wins on every field: "default" everywhere (kd 0.5 0.6 0.8, ks 0.1, no Ke).
+  s.objects[0].material_given = true;
+  f = render(s);
+  for (int i : {0, 7}) {
+    const std::size_t p = std::size_t(7) * 8 + std::size_t(i);
+    const double x = i + 0.5, y = 0.5;
+    const double want = 0.2 * 0.5 + 0.8 + 0.1 * std::pow(10 / std::sqrt(x * x + y * y + 100), 32);
+    EXPECT_NEAR(f.rgba[2 * n + p], want, 2e-6) << i;
   }
 }
 
