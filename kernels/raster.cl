@@ -14,6 +14,16 @@
 #define PRIV8F(p) (*(float8*)(p))
 #define PRIV8U(p) (*(uint8*)(p))
 
+// How covered_float16 converts a record's edge values (below).
+#define CONV_LONG 0
+#define CONV_INT 1
+#ifdef cl_khr_fp64
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable
+#define CONV_MAGIC 2
+#else
+#define CONV_MAGIC CONV_LONG
+#endif
+
 // Edge set-up of one record: vertices, fixed-point edge coefficients, top-left thresholds.
 typedef struct {
   long x[3], y[3];
@@ -23,6 +33,7 @@ typedef struct {
   long8 chunk[3];   // E_k change from one chunk to the next in a row: -(b.y - a.y) * 256 * CW
   long gx[3], gy[3]; // E_k change per 1/256 pixel of the sample in x: -(b.y - a.y), in y: (b.x - a.x)
   int4 box;         // candidate pixels clamped to the tile
+  int conv;         // how covered_float16 converts this record's E_k (in [0, area2] where covered)
   long ox, oy;      // the pass's sample offset in the pixel (128: the centre; recipe 10's sample offsets)
 } EdgeSetup;
 
@@ -51,6 +62,8 @@ INLINE EdgeSetup edge_setup(const global uint4* vraster, uint a, uint b, uint c,
   s.box = (int4)(max(box.x, px0), min(box.y, px0 + TILE - 1), max(box.z, py0), min(box.w, py0 + TILE - 1));
   s.ox = ox;
   s.oy = oy;
+  const long area2 = (s.x[2] - s.x[1]) * (s.y[0] - s.y[1]) - (s.y[2] - s.y[1]) * (s.x[0] - s.x[1]);  // E_0 at v0
+  s.conv = area2 < 0x7FFFFFFFl ? CONV_INT : area2 < (1l << 51) ? CONV_MAGIC : CONV_LONG;
   return s;
 }
 
@@ -69,56 +82,62 @@ INLINE void edge_values(const EdgeSetup* s, int i, int j, long8* e0, long8* e1, 
 // s->chunk (raster_triangles, resolve_by_record) gives exactly edge_values' results (same int64
 // values, fewer multiplications).
 
-// Recipes 6-7 for one sample position (ox, oy) of every pixel of the tile at (px0, py0): the n bin
-// entries from `start` in list order, 16-lane tile rows (coverage and depth). Fills zt (depth), kt
-// (key, KEY_EMPTY: uncovered) and et (the winning bin entry, an index in the tile's list).
-// FP: b_k = (float)E_k * inv_area, z = (b0*zn0 + b1*zn1) + b2*zn2.
-INLINE void raster_tile(const global uint4* vraster, const global uint8* records, const global uint* bins, uint start,
-                        uint n, int px0, int py0, long ox, long oy, float* zt, uint* kt, uint* et) {
-  for (int p = 0; p < TILE * TILE; p += CW) {
-    PRIV8F(zt + p) = (float8)(INFINITY);
-    PRIV8U(kt + p) = (uint8)(KEY_EMPTY);
-    PRIV8U(et + p) = (uint8)(0u);
-  }
-  for (uint e = 0; e < n; ++e) {
-    const uint8 rec = records[bins[start + e]];
-    const uint key = rec.s3;
-    const float inv_area = as_float(rec.s5);
-    float zn[3];
-    EdgeSetup s = edge_setup(vraster, rec.s0, rec.s1, rec.s2, record_box(rec), px0, py0, ox, oy, zn);
-    if (s.box.x > s.box.y || s.box.z > s.box.w) continue;
-    const float zn0 = zn[0], zn1 = zn[1], zn2 = zn[2];
-    // One 16-lane pass per tile row of the box, lanes limited to the box's columns (pixels
-    // outside the image are never rasterized).
-    const int16 cols = (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15) + px0;
-    const int16 in_box = (cols >= s.box.x) & (cols <= s.box.y);
-    long8 er0, er1, er2;  // edge values at the first chunk of row j (the second: + s.chunk)
-    edge_values(&s, px0, s.box.z, &er0, &er1, &er2);
-    for (int j = s.box.z; j <= s.box.w; ++j, er0 += s.row[0], er1 += s.row[1], er2 += s.row[2]) {
-      const long16 e0 = (long16)(er0, er0 + s.chunk[0]), e1 = (long16)(er1, er1 + s.chunk[1]);
-      const long16 e2 = (long16)(er2, er2 + s.chunk[2]);
-      const int16 cov = in_box & convert_int16((e0 >= s.t[0]) & (e1 >= s.t[1]) & (e2 >= s.t[2]));
+// (float)E for lanes where E is a covered sample's edge value (in [0, area2]), exactly (the same
+// float as convert_float16(e): one rounding to nearest of the same integer). AVX2 has no int64 ->
+// float instruction (LLVM converts lane by lane), so for area2 < 2^31 through int, for area2 < 2^51
+// (every triangle but a guard-band giant) through the exact double 2^52 + E (integer add to the
+// bits of 2^52, one subtraction) where the device has doubles. Other lanes' values are garbage with
+// those and must be masked. `conv` is a constant after inlining. Measured on the bunny (CPU, load 7):
+// raster_triangles + resolve 46 -> 39 ms at samples 1, samples 4 107 -> 79 ms.
+INLINE float16 covered_float16(long16 e, const int conv) {
+  if (conv == CONV_INT) return convert_float16(convert_int16(e));
+#ifdef cl_khr_fp64
+  if (conv == CONV_MAGIC) return convert_float16(as_double16(e + (long16)(0x4330000000000000l)) - (double16)(0x1p52));
+#endif
+  return convert_float16(e);
+}
+
+// The rows of one record for raster_tile (below); `conv`: EdgeSetup.conv, as a constant.
+INLINE void raster_record_rows(const EdgeSetup* s, const long d[3][MAX_SAMPLE_GRID * MAX_SAMPLE_GRID + 1], int ns,
+                               uint key, uint e, float inv_area, const float* zn, int px0, int py0,
+                               float zt[][TILE * TILE], uint kt[][TILE * TILE], uint et[][TILE * TILE],
+                               const int conv) {
+  const float zn0 = zn[0], zn1 = zn[1], zn2 = zn[2];
+  // One 16-lane pass per tile row of the box and position, lanes limited to the box's columns
+  // (pixels outside the image are never rasterized).
+  const int16 cols = (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15) + px0;
+  const int16 in_box = (cols >= s->box.x) & (cols <= s->box.y);
+  long8 er0, er1, er2;  // centre edge values at the first chunk of row j (the second: + s->chunk)
+  edge_values(s, px0, s->box.z, &er0, &er1, &er2);
+  for (int j = s->box.z; j <= s->box.w; ++j, er0 += s->row[0], er1 += s->row[1], er2 += s->row[2]) {
+    const long16 c0 = (long16)(er0, er0 + s->chunk[0]), c1 = (long16)(er1, er1 + s->chunk[1]);
+    const long16 c2 = (long16)(er2, er2 + s->chunk[2]);
+    const int p = (j - py0) * TILE;
+    for (int q = 0; q < ns; ++q) {
+      const long16 e0 = c0 + d[0][q], e1 = c1 + d[1][q], e2 = c2 + d[2][q];
+      const int16 cov = in_box & convert_int16((e0 >= s->t[0]) & (e1 >= s->t[1]) & (e2 >= s->t[2]));
       if (!mask_any16(cov)) continue;
-      float16 z = ((convert_float16(e0) * inv_area) * zn0 + (convert_float16(e1) * inv_area) * zn1) +
-                  (convert_float16(e2) * inv_area) * zn2;
-      const int p = (j - py0) * TILE;
-      float16 zo = *(float16*)(zt + p);
-      uint16 ko = *(uint16*)(kt + p);
+      float16 z = ((covered_float16(e0, conv) * inv_area) * zn0 + (covered_float16(e1, conv) * inv_area) * zn1) +
+                  (covered_float16(e2, conv) * inv_area) * zn2;
+      float16 zo = *(float16*)(zt[q] + p);
+      uint16 ko = *(uint16*)(kt[q] + p);
       int16 win = cov & ((z < zo) | ((z == zo) & ((uint16)(key) < ko)));
-      *(float16*)(zt + p) = select(zo, z, win);
-      *(uint16*)(kt + p) = select(ko, (uint16)(key), win);
-      *(uint16*)(et + p) = select(*(uint16*)(et + p), (uint16)(e), win);
+      *(float16*)(zt[q] + p) = select(zo, z, win);
+      *(uint16*)(kt[q] + p) = select(ko, (uint16)(key), win);
+      *(uint16*)(et[q] + p) = select(*(uint16*)(et[q] + p), (uint16)(e), win);
     }
   }
 }
 
-// raster_tile at ns sample positions at once (position q at (ox[q], oy[q]) in the pixel): each
-// record's set-up once, then per tile row the edge values of each position stepped from the
-// centre's (E_k is affine in the sample: exact int64), coverage and depth per position into zt[q],
-// kt[q], et[q]. The same values, tests and ties as raster_tile at each position in turn.
-INLINE void raster_tile_samples(const global uint4* vraster, const global uint8* records, const global uint* bins,
-                                uint start, uint n, int px0, int py0, const int* ox, const int* oy, int ns,
-                                float zt[][TILE * TILE], uint kt[][TILE * TILE], uint et[][TILE * TILE]) {
+// Recipes 6-7 for ns sample positions of every pixel of the tile at (px0, py0) at once (position q
+// at (ox[q], oy[q]) in the pixel; the pixel centre alone without anti-aliasing): the n bin entries
+// from `start` in list order; each record's set-up once, then per tile row the edge values of each
+// position stepped from the centre's (E_k is affine in the sample: exact int64), coverage and
+// depth. Fills zt[q] (depth), kt[q] (key, KEY_EMPTY: uncovered) and et[q] (the winning bin entry, an
+// index in the tile's list). FP: b_k = (float)E_k * inv_area, z = (b0*zn0 + b1*zn1) + b2*zn2.
+INLINE void raster_tile(const global uint4* vraster, const global uint8* records, const global uint* bins,
+                        uint start, uint n, int px0, int py0, const int* ox, const int* oy, int ns,
+                        float zt[][TILE * TILE], uint kt[][TILE * TILE], uint et[][TILE * TILE]) {
   for (int s = 0; s < ns; ++s)
     for (int p = 0; p < TILE * TILE; p += CW) {
       PRIV8F(zt[s] + p) = (float8)(INFINITY);
@@ -127,39 +146,20 @@ INLINE void raster_tile_samples(const global uint4* vraster, const global uint8*
     }
   for (uint e = 0; e < n; ++e) {
     const uint8 rec = records[bins[start + e]];
-    const uint key = rec.s3;
-    const float inv_area = as_float(rec.s5);
     float zn[3];
     EdgeSetup s = edge_setup(vraster, rec.s0, rec.s1, rec.s2, record_box(rec), px0, py0, 128, 128, zn);
     if (s.box.x > s.box.y || s.box.z > s.box.w) continue;
-    const float zn0 = zn[0], zn1 = zn[1], zn2 = zn[2];
     long d[3][MAX_SAMPLE_GRID * MAX_SAMPLE_GRID + 1];  // E_k at position q minus E_k at the centre
     for (int q = 0; q < ns; ++q) {
       const long dx = ox[q] - 128, dy = oy[q] - 128;
       for (int c = 0; c < 3; ++c) d[c][q] = dx * s.gx[c] + dy * s.gy[c];
     }
-    const int16 cols = (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15) + px0;
-    const int16 in_box = (cols >= s.box.x) & (cols <= s.box.y);
-    long8 er0, er1, er2;  // centre edge values at the first chunk of row j (the second: + s.chunk)
-    edge_values(&s, px0, s.box.z, &er0, &er1, &er2);
-    for (int j = s.box.z; j <= s.box.w; ++j, er0 += s.row[0], er1 += s.row[1], er2 += s.row[2]) {
-      const long16 c0 = (long16)(er0, er0 + s.chunk[0]), c1 = (long16)(er1, er1 + s.chunk[1]);
-      const long16 c2 = (long16)(er2, er2 + s.chunk[2]);
-      const int p = (j - py0) * TILE;
-      for (int q = 0; q < ns; ++q) {
-        const long16 e0 = c0 + d[0][q], e1 = c1 + d[1][q], e2 = c2 + d[2][q];
-        const int16 cov = in_box & convert_int16((e0 >= s.t[0]) & (e1 >= s.t[1]) & (e2 >= s.t[2]));
-        if (!mask_any16(cov)) continue;
-        float16 z = ((convert_float16(e0) * inv_area) * zn0 + (convert_float16(e1) * inv_area) * zn1) +
-                    (convert_float16(e2) * inv_area) * zn2;
-        float16 zo = *(float16*)(zt[q] + p);
-        uint16 ko = *(uint16*)(kt[q] + p);
-        int16 win = cov & ((z < zo) | ((z == zo) & ((uint16)(key) < ko)));
-        *(float16*)(zt[q] + p) = select(zo, z, win);
-        *(uint16*)(kt[q] + p) = select(ko, (uint16)(key), win);
-        *(uint16*)(et[q] + p) = select(*(uint16*)(et[q] + p), (uint16)(e), win);
-      }
-    }
+    if (s.conv == CONV_INT)
+      raster_record_rows(&s, d, ns, rec.s3, e, as_float(rec.s5), zn, px0, py0, zt, kt, et, CONV_INT);
+    else if (s.conv == CONV_MAGIC)
+      raster_record_rows(&s, d, ns, rec.s3, e, as_float(rec.s5), zn, px0, py0, zt, kt, et, CONV_MAGIC);
+    else
+      raster_record_rows(&s, d, ns, rec.s3, e, as_float(rec.s5), zn, px0, py0, zt, kt, et, CONV_LONG);
   }
 }
 
@@ -222,12 +222,13 @@ kernel void raster_triangles(const global FrameParams* fp, const global uint4* v
   uint tile = (uint)(ty * fp->tiles_x + tx);
   int px0 = tx * TILE, py0 = ty * TILE;
 
-  float zt[TILE * TILE] __attribute__((aligned(64)));  // winning depth, key, and bin entry (index in the
-  uint kt[TILE * TILE] __attribute__((aligned(64)));   // tile list)
-  uint et[TILE * TILE] __attribute__((aligned(64)));
+  float zt[1][TILE * TILE] __attribute__((aligned(64)));  // winning depth, key, and bin entry (index in
+  uint kt[1][TILE * TILE] __attribute__((aligned(64)));   // the tile list)
+  uint et[1][TILE * TILE] __attribute__((aligned(64)));
   uint start = tile_offsets[tile], n = tile_counts[tile];
-  raster_tile(vraster, records, bins, start, n, px0, py0, fp->sample_x, fp->sample_y, zt, kt, et);
-  write_vis_compact(fp, kt, et, bins, start, n, band_ty0, tx, ty, tile_winners, gplanes);
+  const int ox = fp->sample_x, oy = fp->sample_y;
+  raster_tile(vraster, records, bins, start, n, px0, py0, &ox, &oy, 1, zt, kt, et);
+  write_vis_compact(fp, kt[0], et[0], bins, start, n, band_ty0, tx, ty, tile_winners, gplanes);
 }
 
 
@@ -374,9 +375,20 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
         e1 += dx * s.gx[1] + dy * s.gy[1];
         e2 += dx * s.gx[2] + dy * s.gy[2];
       }
-      float16 b0 = convert_float16(e0) * inv_area;
-      float16 b1 = convert_float16(e1) * inv_area;
-      float16 b2 = convert_float16(e2) * inv_area;
+      float16 b0, b1, b2;  // lanes m are the record's, so covered
+      if (s.conv == CONV_INT) {
+        b0 = covered_float16(e0, CONV_INT) * inv_area;
+        b1 = covered_float16(e1, CONV_INT) * inv_area;
+        b2 = covered_float16(e2, CONV_INT) * inv_area;
+      } else if (s.conv == CONV_MAGIC) {
+        b0 = covered_float16(e0, CONV_MAGIC) * inv_area;
+        b1 = covered_float16(e1, CONV_MAGIC) * inv_area;
+        b2 = covered_float16(e2, CONV_MAGIC) * inv_area;
+      } else {
+        b0 = convert_float16(e0) * inv_area;
+        b1 = convert_float16(e1) * inv_area;
+        b2 = convert_float16(e2) * inv_area;
+      }
       float16 pw0 = b0 * r0, pw1 = b1 * r1, pw2 = b2 * r2;
       float16 sum = (pw0 + pw1) + pw2;
       float16 p0 = pw0 / sum, p1 = pw1 / sum, p2 = pw2 / sum;
@@ -920,7 +932,7 @@ INLINE uint aa_layer(constant int* sample_offsets, global uint* bins, uint start
 
 // NDRange: same as raster_triangles (2D tiles of the band, local (1, 1)), in its place: with the
 // colour parameters (fp->want: RGBA / albedo / half only; fp->samples = N > 1). Per tile, with the
-// tile's whole bin list: raster_tile_samples at the N sample offsets and the pixel centre (t_s per
+// tile's whole bin list: raster_tile at the N sample offsets and the pixel centre (t_s per
 // pixel: the bin entry visible at sample s); layers of distinct entries in
 // first-sample order (AA_LAYERS kept; a pixel with more is "deep"); each layer resolved at its
 // pixels' first samples and shaded into private value planes; per pixel acc = acc + v_s in sample
@@ -962,7 +974,7 @@ kernel void raster_shade_samples(const global FrameParams* fp, const global uint
       oy[s] = offs[s / k];
     }
     ox[ns] = oy[ns] = 128;
-    raster_tile_samples(vraster, records, bins, start, n, px0, py0, ox, oy, ns + 1, zt, kt, win);
+    raster_tile(vraster, records, bins, start, n, px0, py0, ox, oy, ns + 1, zt, kt, win);
     for (int p = 0; p < TILE * TILE; p += CW) PRIV8U(ckt + p) = PRIV8U(kt[ns] + p);
     for (int s = 0; s < ns; ++s)
       for (int p = 0; p < TILE * TILE; p += CW)
