@@ -80,7 +80,8 @@ files next to it, or .glb) is a scene too (docs/scene.md, "glTF scenes"): every 
 when there are several), lit by its KHR_lights_punctual lights or, without any, by a light rig.
 
 options:
-  -o, --output OUT.exr      where to write the EXR (required)
+  -o, --output OUT.exr      where to write the EXR (required); a batch's ZIP/ZIPS parts go into it
+                            as each frame is encoded, and a render that fails removes it
   --mesh NAME=PATH          resolves an object's "mesh": "part:NAME" to a mesh file (an OBJ's mtllib
                             and map_Kd files are read next to it, never outside its folder)
   --texture NAME=PATH       resolves a material's "kd_texture": "part:NAME" to a PNG or JPEG file
