@@ -210,6 +210,13 @@ TEST(BatchExr, RenderErrorComesOutAndTheEncoderStops) {
     EXPECT_STREQ(e.what(), "device lost");
   }
   EXPECT_EQ(r.rendered.load(), 3);
+  // To a file (the CLI): frames 0-2 were already written into it; the failure removes it.
+  FakeRenderer r2;
+  r2.fail_after = 3;
+  BatchExrOptions to_file;
+  to_file.path = testing::TempDir() + "/batch_exr_test_failed_" + std::to_string(::getpid()) + ".exr";
+  EXPECT_THROW(render_batch_exr(r2, fake_scene(8), to_file), std::runtime_error);
+  EXPECT_FALSE(std::ifstream(to_file.path).good()) << to_file.path << " is left behind";
 }
 
 }  // namespace
