@@ -76,6 +76,20 @@ void write_file(const std::string& path, const std::string& data) {
   if (ec) throw RemoteError(kFailure, path + ": " + ec.message());
 }
 
+// Whether OBJ text has an `mtllib` statement (the first word of a line).
+bool names_mtllib(const std::string& obj) {
+  std::size_t at = 0;
+  while (at < obj.size()) {
+    std::size_t end = obj.find('\n', at);
+    if (end == std::string::npos) end = obj.size();
+    std::size_t i = at;
+    while (i < end && (obj[i] == ' ' || obj[i] == '\t')) ++i;
+    if (obj.compare(i, 6, "mtllib") == 0 && i + 6 < end && (obj[i + 6] == ' ' || obj[i + 6] == '\t')) return true;
+    at = end + 1;
+  }
+  return false;
+}
+
 bool ends_with(const std::string& s, const std::string& suffix) {
   return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
@@ -174,7 +188,13 @@ class Remote {
     std::string query;
     for (const char* ext : {"obj", "ply", "stl", "gltf", "glb"})
       if (ends_with(path, std::string(".") + ext)) query = std::string("?format=") + ext;
-    const json j = send_json("POST", "/v1/meshes" + query, read_file(path), "application/octet-stream");
+    const std::string bytes = read_file(path);
+    // A server never reads a path, so an OBJ's mtllib (and with it usemtl, Kd, Ks, map_Kd, ...) is
+    // ignored there (docs/scene.md): say so rather than let the image differ from a local render.
+    if (query == "?format=obj" && names_mtllib(bytes))
+      std::cerr << "clshade: warning: " << path << " names an mtllib: a server ignores OBJ materials (the "
+                << "mesh renders in the scene's materials); render locally, or upload a .glb to keep them\n";
+    const json j = send_json("POST", "/v1/meshes" + query, bytes, "application/octet-stream");
     return j.at("id").get<std::string>();
   }
 

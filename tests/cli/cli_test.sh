@@ -151,6 +151,12 @@ PY
   check remote-gltf-camera 2 "$CLI" --server "$URL" render "$T/two.gltf" -o "$T/x.exr" --camera 7
   expect_text remote-gltf-camera "/gltf_camera"
   check remote-gltf-mesh-flag 2 "$CLI" --server "$URL" render "$T/two.gltf" -o "$T/x.exr" --mesh "a=$T/rgb.obj"
+  # An OBJ naming an mtllib goes up as it is, and the CLI says the server will ignore its materials.
+  printf 'mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl a\nf 1 2 3\n' >"$T/mtl.obj"
+  check remote-obj-mtllib 0 "$CLI" --server "$URL" upload "$T/mtl.obj"
+  expect_text remote-obj-mtllib "names an mtllib: a server ignores OBJ materials"
+  check remote-obj-plain 0 "$CLI" --server "$URL" upload "$T/rgb.obj"
+  if grep -q "mtllib" "$T/out"; then echo "FAIL remote-obj-plain: warned without an mtllib"; fail=$((fail + 1)); fi
   check remote-json-size 2 "$CLI" --server "$URL" render "$SRC/scenes/sample.json" -o "$T/x.exr" --size 8x8
   check remote-gltf-job 0 "$CLI" --server "$URL" submit "$T/two.gltf" --wait -q -o "$T/job.exr" --size 16x12
   [ -s "$T/job.exr" ] || { echo "FAIL remote-gltf-job: no EXR"; fail=$((fail + 1)); }
