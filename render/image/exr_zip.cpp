@@ -149,22 +149,23 @@ void pack_split(const PartSource& part, int y0, int y1, std::uint8_t* even, std:
     }
 }
 
-// The spec's predictor: p[0] = t[0], p[i] = t[i] - t[i-1] + 128 (mod 256). Words: a byte-wise
-// subtraction without borrows between bytes (Hacker's Delight 2-18), then + 128 = flip each top bit.
-void predict(const std::uint8_t* __restrict t, std::uint8_t* __restrict p, std::size_t n) {
-  if (n == 0) return;
-  p[0] = t[0];
-  std::size_t i = 1;
+// The spec's predictor in place: t[0] stays, t[i] = t[i] - t[i-1] + 128 (mod 256), back to front so
+// that each byte's predecessor is still unchanged when it is read (no second buffer: 8.3 -> 4.9 ms
+// for issue 9's float frame in isolation). Words: a byte-wise subtraction without borrows between
+// bytes (Hacker's Delight 2-18), then + 128 = flip each top bit.
+void predict_in_place(std::uint8_t* t, std::size_t n) {
+  std::size_t i = n;  // bytes [i, n) are done
   if (kWordPath) {
     constexpr std::uint64_t H = 0x8080808080808080ull;
-    for (; i + 8 <= n; i += 8) {
+    while (i >= 9) {  // the word [i - 8, i) reads t[i - 9, i - 1); byte 0 stays as it is
+      i -= 8;
       const std::uint64_t a = load64(t + i), b = load64(t + i - 1);
       const std::uint64_t d = ((a | H) - (b & ~H)) ^ ((a ^ ~b) & H);
       const std::uint64_t v = d ^ H;
-      std::memcpy(p + i, &v, 8);
+      std::memcpy(t + i, &v, 8);
     }
   }
-  for (; i < n; ++i) p[i] = std::uint8_t(t[i] - t[i - 1] + 128u);
+  for (; i > 1; --i) t[i - 1] = std::uint8_t(t[i - 1] - t[i - 2] + 128u);
 }
 
 struct Compressor {
@@ -181,7 +182,7 @@ struct Compressor {
 struct Scratch {
   explicit Scratch(int level) : compressor(level) {}
   Compressor compressor;
-  std::vector<std::uint8_t> split, predicted, out;
+  std::vector<std::uint8_t> split, out;  // split: the chunk's bytes split, then predicted in place
   std::vector<std::uint16_t> halves;  // one line of half_from_float samples
   std::vector<std::uint8_t> isal_level_buf;  // ISA-L's match-finder state, allocated on first use
 };
@@ -228,11 +229,10 @@ std::vector<std::uint8_t> compress_chunk(Scratch& s, const PartSource& part, int
   const int y0 = chunk * lines_per_chunk, y1 = std::min(part.height, y0 + lines_per_chunk);
   const std::size_t n = line_bytes(part) * std::size_t(y1 - y0);  // always even
   s.split.resize(n);
-  s.predicted.resize(n);
   s.out.resize(n);
   pack_split(part, y0, y1, s.split.data(), s.split.data() + n / 2, s.halves);
-  predict(s.split.data(), s.predicted.data(), n);
-  const std::uint8_t* p = s.predicted.data();
+  predict_in_place(s.split.data(), n);
+  const std::uint8_t* p = s.split.data();
   const double t1 = profile ? thread_cpu_ms() : 0;
   // Room for n - 1 bytes only: a stream that does not come out smaller than the data is not used
   // (deflate_chunk returns 0), and the chunk holds the packed bytes, which readers take as uncompressed.
