@@ -151,26 +151,16 @@ DrakeRenderer::DrakeRenderer(Renderer& renderer, DrakeOptions options, const Lim
 
 std::shared_ptr<const GltfAsset> GltfAssetCache::get(const std::string& hex, const std::function<std::string()>& read,
                                                      const Limits& limits, bool* hit) {
-  for (auto it = lru_.begin(); it != lru_.end(); ++it)
-    if (it->first == hex) {
-      lru_.splice(lru_.begin(), lru_, it);
-      *hit = true;
-      return it->second;
-    }
+  if (const auto* cached = lru_.get(hex)) {
+    *hit = true;
+    return *cached;
+  }
   *hit = false;
   const std::string file = read();
   const bool binary = file.compare(0, 4, "glTF") == 0;  // GLB's magic (a GLB without it is no GLB)
   auto a = std::make_shared<const GltfAsset>(import_gltf_asset(
       std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(file.data()), file.size()), binary, limits));
-  const std::uint64_t size = asset_bytes(*a);
-  if (max_entries_ > 0 && size <= max_bytes_) {
-    lru_.emplace_front(hex, a);
-    bytes_ += size;
-    while (lru_.size() > max_entries_ || bytes_ > max_bytes_) {
-      bytes_ -= asset_bytes(*lru_.back().second);
-      lru_.pop_back();
-    }
-  }
+  lru_.put(hex, a, asset_bytes(*a));
   return a;
 }
 

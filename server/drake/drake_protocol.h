@@ -5,7 +5,6 @@
 #pragma once
 #include <cstdint>
 #include <functional>
-#include <list>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -18,6 +17,7 @@
 #include "render/scene/scene_json.h"
 #include "server/drake/drake_request.h"
 #include "server/http/multipart.h"
+#include "server/lru_cache.h"
 
 namespace clshade::server {
 
@@ -54,19 +54,16 @@ LightRig default_drake_rig();
 // /v1/jobs (a stored scene's id is the SHA-256 of its bytes), so a file is parsed once for both.
 class GltfAssetCache {
  public:
-  GltfAssetCache(std::size_t entries, std::uint64_t bytes) : max_entries_(entries), max_bytes_(bytes) {}
+  GltfAssetCache(std::size_t entries, std::uint64_t bytes) : lru_(bytes, LruOversize::skip, entries) {}
   // The file with SHA-256 `hex` (64 lowercase hex digits): from the cache (*hit true), else parsed
   // from what `read` returns (called only on a miss) and kept. Throws what import_gltf_asset throws.
   std::shared_ptr<const GltfAsset> get(const std::string& hex, const std::function<std::string()>& read,
                                        const Limits& limits, bool* hit);
   std::size_t size() const { return lru_.size(); }
-  std::uint64_t bytes() const { return bytes_; }
+  std::uint64_t bytes() const { return lru_.bytes(); }
 
  private:
-  std::size_t max_entries_;
-  std::uint64_t max_bytes_;
-  std::uint64_t bytes_ = 0;
-  std::list<std::pair<std::string, std::shared_ptr<const GltfAsset>>> lru_;  // front: newest
+  LruCache<std::shared_ptr<const GltfAsset>> lru_;
 };
 
 struct DrakeImage {

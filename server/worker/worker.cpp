@@ -11,7 +11,6 @@
 #include <cstdlib>
 #include <iostream>
 #include <limits>
-#include <list>
 #include <map>
 #include <memory>
 #include <new>
@@ -36,6 +35,7 @@
 #include "render/backend.h"
 #include "server/config.h"
 #include "server/drake/drake_protocol.h"
+#include "server/lru_cache.h"
 #include "server/store/sha256.h"
 #include "server/store/store.h"
 #include "server/worker/protocol.h"
@@ -78,60 +78,28 @@ std::size_t mesh_bytes(const Mesh& m) {
   return b;
 }
 
+// Decoded stored meshes, most recently used first, within max_bytes (mesh_bytes); a mesh larger
+// than the bound is kept alone (a job renders it again frame after frame).
 struct MeshCache {
-  std::size_t max_bytes = 256u << 20;
-  std::size_t bytes = 0;
-  std::list<std::pair<std::string, std::shared_ptr<const Mesh>>> lru;  // front: newest
+  LruCache<std::shared_ptr<const Mesh>> lru{256u << 20, LruOversize::keep_alone};
 
   std::shared_ptr<const Mesh> get(const std::string& hex) {
-    for (auto it = lru.begin(); it != lru.end(); ++it)
-      if (it->first == hex) {
-        lru.splice(lru.begin(), lru, it);
-        return it->second;
-      }
-    return nullptr;
+    const auto* m = lru.get(hex);
+    return m ? *m : nullptr;
   }
   void put(const std::string& hex, std::shared_ptr<const Mesh> m) {
-    bytes += mesh_bytes(*m);
-    lru.emplace_front(hex, std::move(m));
-    while (bytes > max_bytes && lru.size() > 1) {
-      bytes -= mesh_bytes(*lru.back().second);
-      lru.pop_back();
-    }
+    const std::size_t b = mesh_bytes(*m);
+    lru.put(hex, std::move(m), b);
   }
 };
 
 // Decoded G-buffers of /v1/shade, most recently used first, within max_bytes (an entry larger
 // than the bound is not kept). A hit skips the store read and the checks of deserialize_gbuffer.
-struct GBufferCache {
-  struct Entry {
-    std::string hex;
-    std::shared_ptr<const GBuffer> gbuffer;
-    GBufferFacts facts;
-    std::size_t bytes;
-  };
-  std::size_t max_bytes = 512u << 20;
-  std::size_t bytes = 0;
-  std::list<Entry> lru;
-
-  const Entry* get(const std::string& hex) {
-    for (auto it = lru.begin(); it != lru.end(); ++it)
-      if (it->hex == hex) {
-        lru.splice(lru.begin(), lru, it);
-        return &lru.front();
-      }
-    return nullptr;
-  }
-  void put(Entry e) {
-    if (e.bytes > max_bytes) return;
-    bytes += e.bytes;
-    lru.push_front(std::move(e));
-    while (bytes > max_bytes) {
-      bytes -= lru.back().bytes;
-      lru.pop_back();
-    }
-  }
+struct GBufferEntry {
+  std::shared_ptr<const GBuffer> gbuffer;
+  GBufferFacts facts;
 };
+using GBufferCache = LruCache<GBufferEntry>;
 
 // Decoded stored textures (POST /v1/textures images), most recently used first, within max_bytes
 // of samples (an image larger than the bound is decoded for its request and not kept; 0 keeps
@@ -139,36 +107,15 @@ struct GBufferCache {
 // the cache, as for meshes. The counters are the worker's since start; each render reply carries
 // what its request added (server/metrics.cpp).
 struct TextureCache {
-  struct Entry {
-    std::string hex;
-    std::shared_ptr<const DecodedImage> image;
-    std::size_t bytes;
-  };
-  std::size_t max_bytes = 256u << 20;
-  std::size_t bytes = 0;
-  std::uint64_t hits = 0, misses = 0, evictions = 0;
-  std::list<Entry> lru;
+  LruCache<std::shared_ptr<const DecodedImage>> lru{256u << 20};
 
   std::shared_ptr<const DecodedImage> get(const std::string& hex) {
-    for (auto it = lru.begin(); it != lru.end(); ++it)
-      if (it->hex == hex) {
-        lru.splice(lru.begin(), lru, it);
-        ++hits;
-        return it->image;
-      }
-    ++misses;
-    return nullptr;
+    const auto* image = lru.get(hex);
+    return image ? *image : nullptr;
   }
   void put(const std::string& hex, std::shared_ptr<const DecodedImage> image) {
     const std::size_t size = image->samples.size() * sizeof(std::uint16_t);
-    if (size > max_bytes) return;
-    bytes += size;
-    lru.push_front({hex, std::move(image), size});
-    while (bytes > max_bytes) {
-      bytes -= lru.back().bytes;
-      lru.pop_back();
-      ++evictions;
-    }
+    lru.put(hex, std::move(image), size);
   }
 };
 
@@ -180,7 +127,7 @@ struct Worker {
   bool test_hooks = false;
   std::uint64_t memory_limit = 0;
   MeshCache meshes;
-  GBufferCache gbuffers;
+  GBufferCache gbuffers{512u << 20};
   TextureCache textures;
   std::string scene_key;  // cache of the last scene (a job renders it frame by frame)
   std::shared_ptr<Scene> scene;
@@ -574,7 +521,8 @@ Out<proto::SceneImportReply> op_scene_import(Worker& w, const proto::SceneImport
 Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, const std::string& payload) {
   if (req.format != "json" || has_top_level_key(payload, "gltf")) return op_render_gltf(w, req, payload);
   const auto t0 = std::chrono::steady_clock::now();
-  const std::uint64_t hits0 = w.textures.hits, misses0 = w.textures.misses, evictions0 = w.textures.evictions;
+  const std::uint64_t hits0 = w.textures.lru.hits(), misses0 = w.textures.lru.misses(),
+                      evictions0 = w.textures.lru.evictions();
   const auto scene = load_scene(w, payload, req.cache_key, req.holders);
   const auto t1 = std::chrono::steady_clock::now();
   run_hook(w, req.hook);
@@ -608,9 +556,9 @@ Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, co
   r.backend = w.renderer->backend_name();
   r.device = w.renderer->device_name();
   r.encoding = req.accept;
-  r.texture_cache_hits = w.textures.hits - hits0;  // what this request's stored textures did
-  r.texture_cache_misses = w.textures.misses - misses0;
-  r.texture_cache_evictions = w.textures.evictions - evictions0;
+  r.texture_cache_hits = w.textures.lru.hits() - hits0;  // what this request's stored textures did
+  r.texture_cache_misses = w.textures.lru.misses() - misses0;
+  r.texture_cache_evictions = w.textures.lru.evictions() - evictions0;
   return out;
 }
 
@@ -715,8 +663,8 @@ Out<proto::TextureImportReply> op_texture_import(Worker& w, const proto::Texture
 }
 
 // The G-buffer `hex` from the worker's cache, else from the store (its ready-to-shade form).
-GBufferCache::Entry find_gbuffer(Worker& w, const std::string& hex, bool* hit) {
-  if (const GBufferCache::Entry* e = w.gbuffers.get(hex)) {
+GBufferEntry find_gbuffer(Worker& w, const std::string& hex, bool* hit) {
+  if (const GBufferEntry* e = w.gbuffers.get(hex)) {
     *hit = true;
     return *e;
   }
@@ -724,8 +672,7 @@ GBufferCache::Entry find_gbuffer(Worker& w, const std::string& hex, bool* hit) {
   std::string bytes;
   if (!read_whole_file(blob_path(w.store, "gbuffers", hex), bytes, 16ull << 30))
     throw RequestError("/gbuffer", "no G-buffer with this id (upload it to /v1/gbuffers first)");
-  GBufferCache::Entry e;
-  e.hex = hex;
+  GBufferEntry e;
   try {
     GBuffer g = deserialize_gbuffer(bytes, w.limits.max_image_side);
     g.key = hex;  // content-addressed: the renderer may keep it on the device for the next rig's call
@@ -735,8 +682,7 @@ GBufferCache::Entry find_gbuffer(Worker& w, const std::string& hex, bool* hit) {
     throw Failure{500, "internal_error", "the stored G-buffer is unreadable (details are in the server log)", ""};
   }
   e.facts = gbuffer_facts(*e.gbuffer);
-  e.bytes = bytes.size();
-  w.gbuffers.put(e);
+  w.gbuffers.put(hex, e, bytes.size());
   return e;
 }
 
@@ -755,7 +701,7 @@ ParsedRelight parse_relight_body(Worker& w, const std::string& payload, const st
     // and only while it is stored.
     if (usable_blob(w, holders, "gbuffers", hex).empty())
       throw RequestError("/gbuffer", "no G-buffer with this id (upload it to /v1/gbuffers first)");
-    const GBufferCache::Entry e = find_gbuffer(w, hex, &p.hit);
+    const GBufferEntry e = find_gbuffer(w, hex, &p.hit);
     p.gbuffer = e.gbuffer;
     p.facts = e.facts;
     return GBufferSize{p.gbuffer->width, p.gbuffer->height};
@@ -1054,8 +1000,8 @@ void start(Worker& w, const WireMessage& message) {
   w.store = init.store;
   w.test_hooks = init.test_hooks;
   w.memory_limit = init.memory_limit_bytes;
-  w.gbuffers.max_bytes = init.gbuffer_cache_bytes;
-  w.textures.max_bytes = init.texture_cache_bytes;
+  w.gbuffers.set_max_bytes(init.gbuffer_cache_bytes);
+  w.textures.lru.set_max_bytes(init.texture_cache_bytes);
   apply_memory_limit(w.memory_limit);
   set_exr_threads(init.encode_threads);  // the server's default: max(1, CPUs / workers)
   BackendChoice backend;

@@ -1,6 +1,7 @@
 // The typed worker protocol (server/worker/protocol.h): every struct survives to_json -> from_json,
 // every operation has one name, and replies that are not what the parent expects are refused with
-// the offending field named, never read with defaults and never by throwing.
+// the offending field named, never read with defaults and never by throwing. Also the workers'
+// cache shape (server/lru_cache.h): recency, both bounds, the oversize rules and the counters.
 #include <gtest/gtest.h>
 
 #include <set>
@@ -8,6 +9,7 @@
 #include "render/error.h"
 #include "render/image/image_decode.h"
 #include "server/json_text.h"
+#include "server/lru_cache.h"
 #include "server/worker/protocol.h"
 
 using namespace clshade;
@@ -345,6 +347,62 @@ TEST(Protocol, RepliesEncodeWhateverBytesTheyCarry) {
   EXPECT_EQ(back["message"], "bad key \xEF\xBF\xBD\xEF\xBF\xBD here");
   EXPECT_EQ(back["path"], "/\xEF\xBF\xBD");
   EXPECT_EQ(back["ok"], false);
+}
+
+// ---- LruCache (server/lru_cache.h): the worker's mesh, texture, G-buffer and glTF caches ----
+
+TEST(LruCache, KeepsTheMostRecentWithinTheByteBound) {
+  LruCache<int> c(100);
+  EXPECT_TRUE(c.put("a", 1, 40));
+  EXPECT_TRUE(c.put("b", 2, 40));
+  ASSERT_NE(c.get("a"), nullptr);  // a is now more recent than b
+  EXPECT_EQ(*c.get("a"), 1);
+  EXPECT_TRUE(c.put("c", 3, 40));  // 120 bytes: the least recent (b) goes
+  EXPECT_EQ(c.get("b"), nullptr);
+  EXPECT_EQ(*c.get("a"), 1);
+  EXPECT_EQ(*c.get("c"), 3);
+  EXPECT_EQ(c.size(), 2u);
+  EXPECT_EQ(c.bytes(), 80u);
+  EXPECT_EQ(c.hits(), 4u);
+  EXPECT_EQ(c.misses(), 1u);
+  EXPECT_EQ(c.evictions(), 1u);
+}
+
+TEST(LruCache, OversizeValuesAreSkippedOrKeptAlone) {
+  LruCache<int> skip(100);
+  skip.put("a", 1, 60);
+  EXPECT_FALSE(skip.put("big", 2, 101));  // over the bound: not kept, nothing evicted
+  EXPECT_EQ(skip.get("big"), nullptr);
+  EXPECT_NE(skip.get("a"), nullptr);
+  EXPECT_EQ(skip.bytes(), 60u);
+  LruCache<int> none(0);  // a bound of 0 keeps none
+  EXPECT_FALSE(none.put("a", 1, 1));
+  EXPECT_EQ(none.size(), 0u);
+
+  LruCache<int> alone(100, LruOversize::keep_alone);
+  alone.put("a", 1, 60);
+  alone.put("b", 2, 30);
+  EXPECT_TRUE(alone.put("big", 3, 150));  // kept, and everything else goes
+  EXPECT_EQ(alone.size(), 1u);
+  EXPECT_EQ(alone.bytes(), 150u);
+  EXPECT_EQ(*alone.get("big"), 3);
+  EXPECT_EQ(alone.evictions(), 2u);
+  alone.put("c", 4, 10);  // the next one pushes the oversize entry out
+  EXPECT_EQ(alone.get("big"), nullptr);
+  EXPECT_EQ(alone.bytes(), 10u);
+}
+
+TEST(LruCache, EntryBound) {
+  LruCache<std::string> c(1000, LruOversize::skip, 2);
+  c.put("a", "x", 1);
+  c.put("b", "y", 1);
+  c.put("c", "z", 1);
+  EXPECT_EQ(c.size(), 2u);
+  EXPECT_EQ(c.get("a"), nullptr);
+  EXPECT_EQ(*c.get("c"), "z");
+  LruCache<int> zero(1000, LruOversize::skip, 0);  // 0 entries keeps none
+  EXPECT_FALSE(zero.put("a", 1, 1));
+  EXPECT_EQ(zero.size(), 0u);
 }
 
 }  // namespace
