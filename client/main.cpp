@@ -417,8 +417,10 @@ int cmd_render(Args& a) {
                 << (pipelined ? "overlapping the render; " + std::to_string(int(r.tail_ms + 0.5)) + " ms after it"
                               : std::string("after the render"))
                 << "; writing the file " << r.assemble_ms << " ms at the end"
-                << (r.early_write_ms > 0 ? ", " + std::to_string(int(r.early_write_ms + 0.5)) + " ms as frames were encoded"
-                                         : std::string())
+                << (r.parts_written_early > 0
+                        ? ", " + std::to_string(int(r.early_write_ms + 0.5)) + " ms as frames were encoded (" +
+                              std::to_string(r.parts_written_early) + " of " + std::to_string(r.frames) + " parts)"
+                        : std::string())
                 << "), total " << ms(t3 - t0) << " ms\n";
     }
     return kExitOk;

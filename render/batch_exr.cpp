@@ -150,6 +150,7 @@ BatchExrResult produce_batch_exr(Renderer& renderer, const FrameProducer& produc
     out.assemble_ms = ms_between(a, Clock::now());
     out.encode_ms = out.tail_ms = ms_between(t1, Clock::now());
     out.early_write_ms = writer.early_write_ms();
+    out.parts_written_early = writer.parts_written_early();
     out.max_in_flight = frames.size();
     return out;
   }
@@ -164,6 +165,7 @@ BatchExrResult produce_batch_exr(Renderer& renderer, const FrameProducer& produc
   out.encode_ms += out.assemble_ms;
   out.tail_ms = ms_between(t_rendered, t_done);
   out.early_write_ms = writer.early_write_ms();
+  out.parts_written_early = writer.parts_written_early();
   return out;
 }
 

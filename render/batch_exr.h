@@ -38,6 +38,7 @@ struct BatchExrResult {
   double tail_ms = 0;     // from the last frame rendered until the file was done (what overlap did not hide)
   double assemble_ms = 0; // ExrBatchWriter::finish: headers, offset tables and the chunks not yet in the file
   double early_write_ms = 0;  // chunks written into options.path as frames were encoded (inside encode_ms)
+  std::size_t parts_written_early = 0;  // parts whose chunks went into the file that way (ExrBatchWriter)
   std::size_t max_in_flight = 0;  // the most frames that were waiting or encoding at once
 };
 

@@ -68,8 +68,11 @@ void expect_same_as_render_then_encode(Renderer& r) {
       // One file per test and process: ctest runs the reference and OpenCL cases at the same time.
       const auto* info = testing::UnitTest::GetInstance()->current_test_info();
       to_file.path = testing::TempDir() + "/batch_exr_test_" + info->name() + "_" + std::to_string(::getpid()) + ".exr";
-      EXPECT_TRUE(render_batch_exr(r, s, to_file).bytes.empty());
+      const BatchExrResult written = render_batch_exr(r, s, to_file);
+      EXPECT_TRUE(written.bytes.empty());
       EXPECT_TRUE(file_bytes(to_file.path) == want);
+      // ZIP/ZIPS: every part went into the file as it was encoded (the frames' headers are alike).
+      EXPECT_EQ(written.parts_written_early, std::string(compression) == "piz" ? 0u : 4u);
       Scene one = s;  // a single camera, single part
       one.cameras.resize(1);
       one.batch = false;
