@@ -80,7 +80,8 @@ files next to it, or .glb) is a scene too (docs/scene.md, "glTF scenes"): every 
 when there are several), lit by its KHR_lights_punctual lights or, without any, by a light rig.
 
 options:
-  -o, --output OUT.exr      where to write the EXR (required)
+  -o, --output OUT.exr      where to write the EXR (required); a batch's ZIP/ZIPS parts go into it
+                            as each frame is encoded, and a render that fails removes it
   --mesh NAME=PATH          resolves an object's "mesh": "part:NAME" to a mesh file (an OBJ's mtllib
                             and map_Kd files are read next to it, never outside its folder)
   --texture NAME=PATH       resolves a material's "kd_texture": "part:NAME" to a PNG or JPEG file
@@ -416,8 +417,10 @@ int cmd_render(Args& a) {
                 << (pipelined ? "overlapping the render; " + std::to_string(int(r.tail_ms + 0.5)) + " ms after it"
                               : std::string("after the render"))
                 << "; writing the file " << r.assemble_ms << " ms at the end"
-                << (r.early_write_ms > 0 ? ", " + std::to_string(int(r.early_write_ms + 0.5)) + " ms as frames were encoded"
-                                         : std::string())
+                << (r.parts_written_early > 0
+                        ? ", " + std::to_string(int(r.early_write_ms + 0.5)) + " ms as frames were encoded (" +
+                              std::to_string(r.parts_written_early) + " of " + std::to_string(r.frames) + " parts)"
+                        : std::string())
                 << "), total " << ms(t3 - t0) << " ms\n";
     }
     return kExitOk;
