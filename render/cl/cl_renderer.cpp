@@ -367,6 +367,12 @@ void ClRendererImpl::shade_gbuffer_each(const GBuffer& g, const std::vector<Fram
       frames[i].attributes["device"] = ctx_.device().name;
       commands_.add_host_ms("frame_alloc", ms_since(ta));
     };
+    // Colour only, in one band whose planes are the frame's (n a multiple of kShadeWidth), on a
+    // host-mapped device: the kernel writes straight into the frame's memory (CL_MEM_USE_HOST_PTR
+    // over it, mapped and unmapped once), so the 16 MB copy of a 1080p half RGBA readback goes.
+    // frame_out[i] lives until frame i is handed over.
+    const bool in_frame = arena_.host_mapped() && whole && band == n && want_rgba && !want_albedo;
+    std::vector<cl::Buffer> frame_out(setups.size());
     // Setup i's parameters, shade and reads of band [b0, b0 + len) into frames[i]; returns the last
     // read's event (a default event when nothing is read).
     auto shade_rig = [&](std::size_t i, std::size_t b0, std::size_t len) {
@@ -376,8 +382,22 @@ void ClRendererImpl::shade_gbuffer_each(const GBuffer& g, const std::vector<Fram
       commands_.write(arena_.materials, pk.materials.data(), pk.materials.size() * sizeof(MaterialParams), "upload");
       commands_.write(arena_.lights, pk.lights.data(), pk.lights.size(), "upload");
       const std::size_t chunks = (len + sw - 1) / sw;
-      if (want_rgba || want_albedo) passes_.shade_gbuffer(chunks, chunks, "shade");
+      Frame& f = frames[i];
       cl::Event last;
+      if (in_frame) {  // the kernel writes the frame's colour planes itself
+        const std::size_t bytes = 4 * n * ceb;
+        void* host = ceb == 2 ? static_cast<void*>(f.rgba_half.data()) : f.rgba.data();
+        frame_out[i] = cl::Buffer(ctx_.context(), CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR, bytes, host);
+        passes_.shade_gbuffer(chunks, chunks, "shade", &frame_out[i]);
+        // Mapping it is what makes the device's writes the host's (no copy on a CPU device).
+        cl::Event ev;
+        void* mapped = ctx_.queue().enqueueMapBuffer(frame_out[i], CL_FALSE, CL_MAP_READ, 0, bytes, nullptr, &ev);
+        commands_.record("readback", ev);
+        ctx_.queue().enqueueUnmapMemObject(frame_out[i], mapped, nullptr, &last);
+        commands_.record("readback", last);
+        return last;
+      }
+      if (want_rgba || want_albedo) passes_.shade_gbuffer(chunks, chunks, "shade");
       auto read = [&](int first_plane, int planes, void* host) {
         for (int c = 0; c < planes; ++c) {
           cl::Event ev;
@@ -388,7 +408,6 @@ void ClRendererImpl::shade_gbuffer_each(const GBuffer& g, const std::vector<Fram
           last = ev;
         }
       };
-      Frame& f = frames[i];
       if (want_rgba) read(kOpR, 4, ceb == 2 ? static_cast<void*>(f.rgba_half.data()) : f.rgba.data());
       if (want_albedo) read(kOpAlbedo, 3, ceb == 2 ? static_cast<void*>(f.albedo_half.data()) : f.albedo.data());
       return last;
@@ -399,6 +418,7 @@ void ClRendererImpl::shade_gbuffer_each(const GBuffer& g, const std::vector<Fram
       copy_gbuffer_planes(g, outputs, frames[i]);
       commands_.add_host_ms("copy", ms_since(t1));
       if (done()) done.wait();
+      frame_out[i] = cl::Buffer();
       sink(i, std::move(frames[i]));
     };
     if (whole) {

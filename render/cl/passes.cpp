@@ -96,10 +96,10 @@ void ClPasses::raster_shade_samples(const cl::NDRange& tiles, int band_ty0, cons
             b_.texels.buffer, b_.tri_materials.buffer, b_.tile_cursors.buffer, b_.gplanes.buffer);
 }
 
-void ClPasses::shade_gbuffer(std::size_t chunks, std::size_t items, const char* phase) {
+void ClPasses::shade_gbuffer(std::size_t chunks, std::size_t items, const char* phase, const cl::Buffer* out) {
   c_.launch("shade_gbuffer", phase, cl::NDRange(round_up(items, kLocalShade)), cl::NDRange(kLocalShade),
             b_.params.buffer, b_.objects.buffer, b_.materials.buffer, b_.lights.buffer, b_.gplanes.buffer,
-            cl_uint(chunks), b_.oplanes.buffer, b_.records.buffer, b_.tri_materials.buffer);
+            cl_uint(chunks), out ? *out : b_.oplanes.buffer, b_.records.buffer, b_.tri_materials.buffer);
 }
 
 void ClPasses::pack_planes(const DeviceBuffer& src, std::size_t elem_bytes, int first_plane, int planes, int y0,

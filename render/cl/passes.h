@@ -28,7 +28,9 @@ class ClPasses {
   // shaded once per pixel, and the centre raster (in place of raster_triangles).
   void raster_shade_samples(const cl::NDRange& tiles, int band_ty0, const char* phase);
   // The band's first `chunks` * kShadeWidth G-buffer elements (`items` work-items, >= chunks).
-  void shade_gbuffer(std::size_t chunks, std::size_t items, const char* phase);
+  // `out`: the output planes (default the arena's oplanes; a relit frame's own memory, see
+  // ClRendererImpl::shade_gbuffer_each).
+  void shade_gbuffer(std::size_t chunks, std::size_t items, const char* phase, const cl::Buffer* out = nullptr);
   // De-tiles image rows [y0, y0 + rows) of planes [first_plane, first_plane + planes) of band buffer
   // `src` (elements of elem_bytes) into the staging buffer as [plane][row][width].
   void pack_planes(const DeviceBuffer& src, std::size_t elem_bytes, int first_plane, int planes, int y0, int rows,

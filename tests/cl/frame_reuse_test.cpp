@@ -8,6 +8,8 @@
 
 #include <cstring>
 #include <memory>
+#include <string>
+#include <utility>
 
 #include "render/cl/cl_renderer.h"
 #include "render/scenarios/scenarios.h"
@@ -86,33 +88,41 @@ TEST(ClFrameReuse, RecycledFramesAreRenderedIntoAgain) {
   }
 }
 
-// Relighting into recycled frames (shade_gbuffer: colour read back, Z and id copied from the
-// G-buffer), half and float colour, one rig and two.
+// Relighting into recycled frames (shade_gbuffer: colour read back, or, for colour alone in a
+// frame of a multiple of 16 pixels, written by the kernel into the frame itself; Z and id copied
+// from the G-buffer), half and float colour, one rig and two, sizes with and without that multiple.
 TEST(ClFrameReuse, RecycledFramesAreRelitIntoAgain) {
   if (!opencl_available()) GTEST_SKIP() << "no OpenCL platform/device on this machine";
   const std::unique_ptr<Renderer> cl = make_opencl_renderer(ClOptions{});
   const std::unique_ptr<Renderer> fresh = make_opencl_renderer(ClOptions{});  // never recycles
-  Scene s = scenarios::sphere_scene(96, 64);
-  s.outputs.channels = {OutputChannel::p, OutputChannel::n, OutputChannel::id, OutputChannel::z};
-  s.outputs.pixel_type = PixelType::float32;
-  const Frame gf = cl->render(s)[0];
-  GBuffer g;
-  g.width = gf.width;
-  g.height = gf.height;
-  g.id = gf.id;
-  g.normal = gf.normal;
-  g.position = gf.position;
-  g.z = gf.z;
-  const FrameSetup setup = prepare_frame(s, 0);
-  for (PixelType type : {PixelType::half, PixelType::float32, PixelType::half}) {
-    Outputs out;
-    out.channels = {OutputChannel::rgba, OutputChannel::albedo, OutputChannel::z, OutputChannel::id};
-    out.pixel_type = type;
-    const std::vector<Frame> want = fresh->shade_gbuffer(g, {setup, setup}, out);
-    cl->recycle(poisoned(cl->shade_gbuffer(g, {setup, setup}, out)), std::size_t(1) << 30);
-    const std::vector<Frame> got = cl->shade_gbuffer(g, {setup, setup}, out);
-    ASSERT_EQ(got.size(), 2u);
-    for (std::size_t i = 0; i < got.size(); ++i) expect_same_frame(got[i], want[i]);
+  for (const auto& [w, h] : {std::pair{96, 64}, std::pair{90, 61}}) {
+    Scene s = scenarios::sphere_scene(w, h);
+    s.outputs.channels = {OutputChannel::p, OutputChannel::n, OutputChannel::id, OutputChannel::z};
+    s.outputs.pixel_type = PixelType::float32;
+    const Frame gf = cl->render(s)[0];
+    GBuffer g;
+    g.width = gf.width;
+    g.height = gf.height;
+    g.id = gf.id;
+    g.normal = gf.normal;
+    g.position = gf.position;
+    g.z = gf.z;
+    const FrameSetup setup = prepare_frame(s, 0);
+    using C = OutputChannel;
+    for (const std::vector<C>& channels : {std::vector<C>{C::rgba, C::albedo, C::z, C::id}, std::vector<C>{C::rgba},
+                                           std::vector<C>{C::rgba, C::z}})
+      for (PixelType type : {PixelType::half, PixelType::float32, PixelType::half}) {
+        SCOPED_TRACE(std::to_string(w) + "x" + std::to_string(h) + ", " + std::to_string(channels.size()) +
+                     " channels, " + (type == PixelType::half ? "half" : "float"));
+        Outputs out;
+        out.channels = channels;
+        out.pixel_type = type;
+        const std::vector<Frame> want = fresh->shade_gbuffer(g, {setup, setup}, out);
+        cl->recycle(poisoned(cl->shade_gbuffer(g, {setup, setup}, out)), std::size_t(1) << 30);
+        const std::vector<Frame> got = cl->shade_gbuffer(g, {setup, setup}, out);
+        ASSERT_EQ(got.size(), 2u);
+        for (std::size_t i = 0; i < got.size(); ++i) expect_same_frame(got[i], want[i]);
+      }
   }
 }
 
