@@ -939,7 +939,7 @@ INLINE uint aa_layer(constant int* sample_offsets, global uint* bins, uint start
 // order (v_s: the value of t_s's layer, the background where uncovered); deep pixels summed by a
 // second walk over the samples; acc / N to the colour planes (float or half per WANT_HALF); then the
 // centre's GP_VIS and compacted list, as raster_triangles writes them.
-// Private memory per work-item: about 100 KiB at N = 16, independent of the image.
+// Private memory per work-item: about 120 KiB (sized for N = 16), independent of the image.
 // FP: FP_CONTRACT OFF; the sum in sample order, then one division.
 kernel void raster_shade_samples(const global FrameParams* fp, const global uint4* vraster,
                                  const global float* vattr, const global float* vcolor,

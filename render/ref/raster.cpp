@@ -455,11 +455,13 @@ GBuffer resolve_gbuffer(const FrameSetup& setup, const Geometry& geo, const Visi
   return g;
 }
 
-// Recipe 10 (anti-aliasing), outputs.samples = N = k*k > 1: visibility at every sample of the ordered
-// grid (s = b*k + a), each distinct triangle of a pixel resolved and shaded once at its first sample
-// in sample order, then per channel acc = 0, acc = acc + v_s in sample order (v_s: the value of the
-// triangle visible at sample s, the background where none; albedo 0 there), mean = acc / N. Z, N,
-// P, uv and id stay those of the pixel-centre pass. Memory: N visibility buffers and N colour frames.
+// Recipe 10 (anti-aliasing), outputs.samples = N = k*k > 1, one sample of the ordered grid at a time
+// (s = b*k + a): visibility at sample s; the pixels whose triangle there is new to them are resolved
+// and shaded at sample s (its first sample), and the value kept for the pixel's later samples; per
+// channel acc = acc + v_s (v_s: the value of the triangle visible at sample s, the background where
+// none; albedo 0 there), then mean = acc / N. Z, N, P, uv and id stay those of the pixel-centre
+// pass. Memory: one visibility buffer and one colour frame at a time, the sums, and per pixel the
+// values of its distinct triangles so far.
 void average_samples(Frame& f, const FrameSetup& setup, const Geometry& geo, const Outputs& outputs) {
   Outputs colour;
   colour.pixel_type = PixelType::float32;
@@ -467,51 +469,46 @@ void average_samples(Frame& f, const FrameSetup& setup, const Geometry& geo, con
   if (outputs.has(OutputChannel::rgba)) colour.channels.push_back(OutputChannel::rgba);
   if (outputs.has(OutputChannel::albedo)) colour.channels.push_back(OutputChannel::albedo);
   if (colour.channels.empty()) return;
+  const bool rgba = colour.has(OutputChannel::rgba), albedo = colour.has(OutputChannel::albedo);
   const int k = sample_grid(outputs.samples);
   const std::size_t count = std::size_t(k * k);
   const std::size_t n = std::size_t(setup.width) * std::size_t(setup.height);
-  auto offset_x = [k](std::size_t s) { return std::int64_t(kSampleOffsets[k - 1][s % std::size_t(k)]); };
-  auto offset_y = [k](std::size_t s) { return std::int64_t(kSampleOffsets[k - 1][s / std::size_t(k)]); };
-  // Step 1: the triangle visible at each sample of every pixel.
-  std::vector<Visibility> vis(count);
+  struct Seen {
+    std::uint32_t triangle;  // index in geo.triangles
+    float value[7];          // R, G, B, A, albedo R, G, B shaded at the triangle's first sample
+  };
+  std::vector<std::vector<Seen>> seen(n);     // per pixel, in first-sample order
+  std::vector<float> acc(7 * n, 0.0f);        // [channel][pixel]
   for (std::size_t s = 0; s < count; ++s) {
-    vis[s].depth.assign(n, std::numeric_limits<float>::infinity());
-    vis[s].winner.assign(n, kNoTriangle);
-    raster_triangles(vis[s], setup, geo, offset_x(s), offset_y(s));
-  }
-  // Step 2: first[s][px], the first sample of pixel px where sample s's triangle is visible.
-  std::vector<std::vector<std::uint8_t>> first(count, std::vector<std::uint8_t>(n));
-  for (std::size_t px = 0; px < n; ++px)
-    for (std::size_t s = 0; s < count; ++s) {
-      std::uint8_t f0 = static_cast<std::uint8_t>(s);
-      for (std::size_t q = 0; q < s; ++q)
-        if (vis[q].winner[px] == vis[s].winner[px]) {  // uncovered samples pair up too, never looked up
-          f0 = static_cast<std::uint8_t>(q);
-          break;
-        }
-      first[s][px] = f0;
-    }
-  // Step 3: at each sample, resolve and shade only the pixels whose triangle is first seen there.
-  std::vector<Frame> shaded(count);
-  for (std::size_t s = 0; s < count; ++s) {
-    Visibility only = vis[s];
+    const std::int64_t ox = kSampleOffsets[k - 1][s % std::size_t(k)], oy = kSampleOffsets[k - 1][s / std::size_t(k)];
+    Visibility vis;  // step 1: the triangle visible at sample s
+    vis.depth.assign(n, std::numeric_limits<float>::infinity());
+    vis.winner.assign(n, kNoTriangle);
+    raster_triangles(vis, setup, geo, ox, oy);
+    Visibility fresh = vis;  // steps 2-3: only the pixels whose triangle is first seen here
     for (std::size_t px = 0; px < n; ++px)
-      if (first[s][px] != s) only.winner[px] = kNoTriangle;
-    shaded[s] = shade_gbuffer(setup, resolve_gbuffer(setup, geo, only, offset_x(s), offset_y(s)), colour);
+      for (const Seen& e : seen[px])
+        if (e.triangle == vis.winner[px]) fresh.winner[px] = kNoTriangle;
+    const Frame shaded = shade_gbuffer(setup, resolve_gbuffer(setup, geo, fresh, ox, oy), colour);
+    for (std::size_t px = 0; px < n; ++px) {  // step 4: v_s, in sample order
+      float v[7];
+      for (std::size_t c = 0; c < 4; ++c) v[c] = rgba ? shaded.rgba[c * n + px] : 0.0f;  // background if empty
+      for (std::size_t c = 0; c < 3; ++c) v[4 + c] = albedo ? shaded.albedo[c * n + px] : 0.0f;
+      if (fresh.winner[px] != kNoTriangle) {
+        Seen e{fresh.winner[px], {}};
+        std::copy(v, v + 7, e.value);
+        seen[px].push_back(e);
+      } else if (vis.winner[px] != kNoTriangle) {
+        for (const Seen& e : seen[px])
+          if (e.triangle == vis.winner[px]) std::copy(e.value, e.value + 7, v);  // its first sample's value
+      }
+      for (std::size_t c = 0; c < 7; ++c) acc[c * n + px] = acc[c * n + px] + v[c];
+    }
   }
-  // Step 4: the sum in sample order; an uncovered sample's value is the background of shaded[s].
   const float div = static_cast<float>(count);
   for (std::size_t px = 0; px < n; ++px) {
-    float acc[7] = {0, 0, 0, 0, 0, 0, 0};
-    for (std::size_t s = 0; s < count; ++s) {
-      const Frame& v = vis[s].winner[px] == kNoTriangle ? shaded[s] : shaded[first[s][px]];
-      for (std::size_t c = 0; c < 4 && !v.rgba.empty(); ++c) acc[c] = acc[c] + v.rgba[c * n + px];
-      for (std::size_t c = 0; c < 3 && !v.albedo.empty(); ++c) acc[4 + c] = acc[4 + c] + v.albedo[c * n + px];
-    }
-    for (std::size_t c = 0; c < 4 && !f.rgba.empty() && colour.has(OutputChannel::rgba); ++c)
-      f.rgba[c * n + px] = acc[c] / div;  // mean (a division)
-    for (std::size_t c = 0; c < 3 && !f.albedo.empty() && colour.has(OutputChannel::albedo); ++c)
-      f.albedo[c * n + px] = acc[4 + c] / div;
+    for (std::size_t c = 0; c < 4 && rgba; ++c) f.rgba[c * n + px] = acc[c * n + px] / div;  // mean (a division)
+    for (std::size_t c = 0; c < 3 && albedo; ++c) f.albedo[c * n + px] = acc[(4 + c) * n + px] / div;
   }
 }
 
