@@ -10,7 +10,8 @@
 //   rigs     relight() of N rigs (different light intensities) in one call, and their multi-part EXR
 // Every ratio is printed twice: whole calls (encode included, the same bytes on both sides) and the
 // backend's work alone (render vs load + relight), since the encode is common to both and bounds the
-// whole-call ratio from below.
+// whole-call ratio from below; the process CPU time of each call is also split into its backend
+// part and its encode (the comparable figures on a shared machine).
 #include <time.h>
 
 #include <algorithm>
@@ -159,8 +160,10 @@ int run(int argc, char** argv) {
     std::vector<Frame> direct = cl->render(scene, &dt);  // as POST /v1/render does after parsing
     s.add("direct.render", ms_since(t0));
     auto t1 = Clock::now();
+    double e0 = cpu_ms();
     const auto dbytes = encode_exr(direct, scene.outputs, false);
     s.add("direct.encode", ms_since(t1));
+    s.add("direct.encode_cpu", cpu_ms() - e0);
     cl->recycle(std::move(direct), kPoolBytes);  // as the worker does after encoding
     s.add("direct.total", ms_since(t0));
     s.add("direct.cpu", cpu_ms() - c0);
@@ -197,8 +200,10 @@ int run(int argc, char** argv) {
     for (const char* k : {"prepare", "frame_alloc", "upload", "shade", "readback", "copy", "cpu:shade"})
       s.add(std::string("resident.") + k, kt[k]);
     const auto t1 = Clock::now();
+    const double e0 = cpu_ms();
     const auto kbytes = encode_exr(again, scene.outputs, false);
     s.add("resident.encode", ms_since(t1));
+    s.add("resident.encode_cpu", cpu_ms() - e0);
     cl->recycle(std::move(again), kPoolBytes);
     s.add("resident.total", ms_since(t0));
     s.add("resident.cpu", cpu_ms() - c0);
@@ -275,6 +280,11 @@ int run(int argc, char** argv) {
               "= %.2fx, %.2fx\n",
               s.med("direct.cpu"), s.med("relight.cpu"), s.med("resident.cpu"),
               s.med("relight.cpu") / s.med("direct.cpu"), s.med("resident.cpu") / s.med("direct.cpu"));
+  // The same split in CPU time: (R + E) / (D + E) with the encode E on both sides.
+  const double de = s.med("direct.encode_cpu"), re = s.med("resident.encode_cpu");
+  std::printf("CPU split: direct render %.1f + encode %.1f ms; resident relight %.1f + encode %.1f ms (0.5x needs "
+              "relight <= %.1f ms with these)\n",
+              s.med("direct.cpu") - de, de, s.med("resident.cpu") - re, re, s.med("direct.cpu") / 2 - re);
   std::printf("ratio relight/direct, backend only (vs render %.2f ms): miss %.2fx, hit %.2fx, resident %.2fx\n",
               s.med("direct.render"), (s.med("relight.load") + s.med("relight.shade_call")) / s.med("direct.render"),
               s.med("relight.shade_call") / s.med("direct.render"),
