@@ -765,7 +765,7 @@ class Importer : ModelReader {
           const GltfAsset::Material& m = r->second;
           mm.name = m.name;
           // Every Phong term as a glTF scene maps it (phong_from_gltf), so a file looks the same as a
-          // scene and as an uploaded mesh; double_sided stays the scene's (docs/scene.md).
+          // scene and as an uploaded mesh, and doubleSided.
           const GltfPhong p = phong_from_gltf(m);
           auto rgb = [](const glm::dvec3& v) {
             return MeshMaterial::Rgb{static_cast<float>(v.x), static_cast<float>(v.y), static_cast<float>(v.z)};
@@ -776,6 +776,7 @@ class Importer : ModelReader {
           mm.ks = rgb(p.ks);
           mm.emission = rgb(p.emission);
           mm.shininess = static_cast<float>(p.shininess);
+          mm.double_sided = m.double_sided;
           // Unlit: the colour is emission, which is untextured (as for a glTF scene): no texture.
           if (key % 2 == 1 && m.base_color_map && !m.unlit) {
             mm.kd_texture = m.base_color_map;

@@ -21,15 +21,16 @@ namespace clshade {
 // length (or zero for vertices that belong only to degenerate triangles); colours >= 0.
 // A material the mesh file brings (glTF material, OBJ/MTL usemtl): what the importers fill and
 // what an object uses when the scene gives it no "material" (docs/scene.md, "Which material an
-// object uses"). kd is always given; ka, ks, shininess and emission only where the file gives them
-// (MTL Ka, Ks, Ns, Ke; every glTF material gives all four), the rest coming from the scene's
-// "default", as does double_sided.
+// object uses"). kd is always given; ka, ks, shininess, emission and double_sided only where the
+// file gives them (MTL Ka, Ks, Ns, Ke; every glTF material gives all five), the rest coming from the
+// scene's "default".
 struct MeshMaterial {
   using Rgb = std::array<float, 3>;
   std::string name;                          // glTF material name / MTL newmtl (for messages)
   float kd[3] = {1.0f, 1.0f, 1.0f};          // glTF baseColorFactor rgb * (1 - metallic) (linear), MTL Kd
   std::optional<Rgb> ka, ks, emission;       // each >= 0 and finite (validate_mesh)
   std::optional<float> shininess;            // >= 0 and finite: the specular exponent
+  std::optional<bool> double_sided;          // glTF doubleSided (culling is per object: docs/scene.md)
   std::shared_ptr<const Texture> kd_texture;  // glTF baseColorTexture / MTL map_Kd (make_texture), or null
   TextureTransform transform;                // glTF KHR_texture_transform of baseColorTexture
   // The encoded image (PNG or JPEG bytes) kd_texture was made from, when the importer had it (glTF

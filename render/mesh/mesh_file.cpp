@@ -23,13 +23,17 @@ constexpr std::uint32_t kMeshVersion = 5;
 constexpr std::uint32_t kMeshHasColors = 1u;     // flags bit 0 (version >= 2)
 constexpr std::uint32_t kMeshHasUvs = 2u;        // flags bit 1 (version >= 3)
 constexpr std::uint32_t kMeshHasMaterials = 4u;  // flags bit 2 (version >= 4)
-// Version 5's per-material "given" bits: which of ka, ks, emission, shininess the file gave.
+// Version 5's per-material "given" bits: which of ka, ks, emission, shininess, double_sided the file
+// gave, and double_sided's value.
 constexpr std::uint32_t kGivenKa = 1u, kGivenKs = 2u, kGivenEmission = 4u, kGivenShininess = 8u;
+constexpr std::uint32_t kGivenDoubleSided = 16u, kDoubleSided = 32u;
+constexpr std::uint32_t kGivenKnown = kGivenKa | kGivenKs | kGivenEmission | kGivenShininess | kGivenDoubleSided | kDoubleSided;
 constexpr std::uint32_t kMaxNameBytes = 1024;    // a longer material name is cut when stored
 constexpr std::int32_t kNoImage = -1;
 // One material record without its name: kd (3 f32), image (i32), wrap_s, wrap_t, filter, colour
-// space (u8 each), offset, scale (2 f64 each), rotation (f64), [version 5: given bits (u32), ka, ks,
-// emission (3 f32 each, 0 where not given), shininess (f32)], name length (u32).
+// space (u8 each), offset, scale (2 f64 each), rotation (f64), [version 5: given bits (u32: ka 1, ks 2,
+// emission 4, shininess 8, double_sided given 16 and its value 32), ka, ks, emission (3 f32 each, 0
+// where not given), shininess (f32)], name length (u32).
 constexpr std::uint64_t kMaterialFixedBytes = 12 + 4 + 4 + 40 + 4 + 40 + 4;
 
 template <class T>
@@ -70,7 +74,8 @@ void append_materials(std::string& out, const Mesh& mesh) {
                      m.transform.rotation})
       append(out, d);
     append(out, (m.ka ? kGivenKa : 0u) | (m.ks ? kGivenKs : 0u) | (m.emission ? kGivenEmission : 0u) |
-                    (m.shininess ? kGivenShininess : 0u));
+                    (m.shininess ? kGivenShininess : 0u) | (m.double_sided ? kGivenDoubleSided : 0u) |
+                    (m.double_sided.value_or(false) ? kDoubleSided : 0u));
     for (const auto* rgb : {&m.ka, &m.ks, &m.emission})
       for (int k = 0; k < 3; ++k) append(out, *rgb ? (**rgb)[std::size_t(k)] : 0.0f);
     append(out, m.shininess.value_or(0.0f));
@@ -163,7 +168,7 @@ void read_materials(Cursor& c, std::uint32_t version, std::uint64_t triangles, c
     mm.transform.rotation = t[4];
     if (version >= 5) {
       const std::uint32_t given = c.get<std::uint32_t>();
-      if ((given & ~(kGivenKa | kGivenKs | kGivenEmission | kGivenShininess)) != 0)
+      if ((given & ~kGivenKnown) != 0 || ((given & kDoubleSided) && !(given & kGivenDoubleSided)))
         throw MeshError(kFormat, where, "unknown material fields");
       float v[10];
       c.take(v, sizeof v);
@@ -174,6 +179,7 @@ void read_materials(Cursor& c, std::uint32_t version, std::uint64_t triangles, c
       if (given & kGivenKs) mm.ks = MeshMaterial::Rgb{v[3], v[4], v[5]};
       if (given & kGivenEmission) mm.emission = MeshMaterial::Rgb{v[6], v[7], v[8]};
       if (given & kGivenShininess) mm.shininess = v[9];
+      if (given & kGivenDoubleSided) mm.double_sided = (given & kDoubleSided) != 0;
     }
     const std::uint32_t n = c.get<std::uint32_t>();
     if (n > kMaxNameBytes) throw MeshError(kFormat, where, "name too long");

@@ -14,7 +14,7 @@ namespace clshade {
 // Version 3 (flags: bit 0 colours, bit 1 uvs) for a mesh without materials, version 5 (flags bit 2:
 // materials) for one with them: Mesh::materials and triangle_materials, each texture as the encoded
 // image (PNG/JPEG) it came from (MeshMaterial::kd_texture_file) with its sampler, colour space and
-// transform, and the ka, ks, emission and shininess the file gave. Readers also take v1 (no flags),
+// transform, and the ka, ks, emission, shininess and double_sided the file gave. Readers also take v1 (no flags),
 // v2 (no uvs) and v4 (materials of kd and texture only: a mesh stored before v5 renders as it did;
 // docs/api.md says how to pick up the file's other terms). A material with a texture but no image
 // file cannot be stored: std::invalid_argument.

@@ -88,9 +88,13 @@ FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index) {
       auto [mi, fresh] = mesh_tables.emplace(os.mesh, static_cast<std::uint32_t>(s.materials.size()));
       if (fresh) {
         // Per field (docs/scene.md, "Which material an object uses"): the mesh material's kd and
-        // texture, its ka, ks, shininess and emission where the file gave them, else "default"'s;
-        // double_sided always "default"'s.
+        // texture, its ka, ks, shininess and emission where the file gave them, else "default"'s.
+        // Culling is per object (its first entry's double_sided): every entry gets true when
+        // "default" is double-sided or any of the mesh's materials is (glTF doubleSided), so
+        // nothing a file or the scene asks to see from behind is culled.
         const MaterialSetup base = s.materials[it->second];
+        bool two_sided = base.double_sided;
+        for (const MeshMaterial& mm : os.mesh->materials) two_sided = two_sided || mm.double_sided.value_or(false);
         for (const MeshMaterial& mm : os.mesh->materials) {
           MaterialSetup ms = base;
           for (int k = 0; k < 3; ++k) ms.kd[k] = mm.kd[k];
@@ -101,6 +105,7 @@ FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index) {
           take(mm.ks, ms.ks);
           take(mm.emission, ms.emission);
           if (mm.shininess) ms.shininess = *mm.shininess;
+          ms.double_sided = two_sided;
           ms.texture = -1;
           for (int k = 0; k < 6; ++k) ms.uv_transform[k] = k == 0 || k == 4 ? 1.0f : 0.0f;
           bind(ms, mm.kd_texture.get(), mm.transform);

@@ -158,6 +158,8 @@ Mesh with_materials() {
   c.shininess = 0.0f;
   c.emission = MeshMaterial::Rgb{0.0f, 0.0f, 0.75f};
   b.ka = MeshMaterial::Rgb{0.125f, 0.0f, 1.0f};
+  b.double_sided = true;
+  c.double_sided = false;
   m.materials = {a, b, c};
   m.triangle_materials = {0, 2};
   return m;
@@ -193,6 +195,7 @@ TEST(StoredMesh, VersionFiveKeepsMaterialsTheirTexturesAndPhongTerms) {
     EXPECT_EQ(y.ks, x.ks);
     EXPECT_EQ(y.emission, x.emission);
     EXPECT_EQ(y.shininess, x.shininess);
+    EXPECT_EQ(y.double_sided, x.double_sided);
     ASSERT_EQ(bool(y.kd_texture), bool(x.kd_texture));
     if (!x.kd_texture) continue;
     EXPECT_EQ(*y.kd_texture_file, *x.kd_texture_file);
@@ -241,8 +244,11 @@ TEST(StoredMesh, DamagedMaterialSectionsAreRefused) {
   std::memcpy(bad.data() + at + 16, &nan, 4);  // material 0's kd
   refused(bad, "NaN kd");
   bad = v4;
-  bad[at + 16 + 60] = 16;  // material 0's given bits: an unknown field
+  bad[at + 16 + 60] = 64;  // material 0's given bits: an unknown field
   refused(bad, "unknown given bit");
+  bad = v4;
+  bad[at + 16 + 60] = 32;  // double_sided's value without its "given" bit
+  refused(bad, "double_sided value not given");
   bad = v4;
   const float minus = -1.0f;
   std::memcpy(bad.data() + at + 16 + 64 + 12, &minus, 4);  // material 0's ks (not given, but must be the 0 written)
@@ -299,6 +305,7 @@ TEST(StoredMesh, VersionFourStillLoadsWithKdAndTextureOnly) {
     EXPECT_FALSE(mm.ks.has_value());
     EXPECT_FALSE(mm.emission.has_value());
     EXPECT_FALSE(mm.shininess.has_value());
+    EXPECT_FALSE(mm.double_sided.has_value());
   }
   const std::string again = serialize_mesh(back);
   std::uint32_t version = 0;

@@ -171,6 +171,7 @@ TEST(GltfScene, MeshUploadMapsMaterialsAsTheSceneAndRendersThemByHand) {
       EXPECT_EQ((*mm.emission)[std::size_t(k)], float(sm.emission[k]));
     }
     EXPECT_EQ(*mm.shininess, float(sm.shininess));
+    EXPECT_EQ(mm.double_sided, sm.double_sided);
   }
   EXPECT_NEAR(*mesh->materials[0].shininess, 2 / (0.49 * 0.49) - 2, 1e-5);  // roughness 0.7
   EXPECT_EQ((*mesh->materials[1].emission)[0], 2.0f);                        // 0.5 x strength 4
@@ -204,6 +205,28 @@ TEST(GltfScene, MeshUploadMapsMaterialsAsTheSceneAndRendersThemByHand) {
     ASSERT_EQ(f.id[p], 0u);
     for (std::size_t c = 0; c < 3; ++c) EXPECT_NEAR(f.rgba[c * 4 + p], want[c], 2e-6) << c << " at " << p;
   }
+
+  // Culling is per object: seen from behind (the camera at (0, 0, -5) looking down +z), a mesh is
+  // drawn when any of its materials is doubleSided (here material 1, on another quad) or "default"
+  // is double-sided, else culled.
+  s.cameras[0].view = glm::rotate(glm::translate(glm::dmat4(1.0), glm::dvec3(0, 0, -5)), kPi, glm::dvec3(0, 1, 0));
+  s.cameras[0].eye = {0, 0, -5};
+  auto covered_from_behind = [&](std::shared_ptr<const Mesh> m, bool default_two_sided) {
+    Scene t = s;
+    t.objects[0].mesh.mesh = std::move(m);
+    t.materials["default"].double_sided = default_two_sided;
+    const Frame back = make_reference_renderer()->render(t).at(0);
+    int n = 0;
+    for (std::size_t p = 0; p < 4; ++p) n += back.id[p] == 0 ? 1 : 0;
+    return n;
+  };
+  EXPECT_EQ(covered_from_behind(mesh, false), 4);
+  Builder one;
+  one.doc["materials"] = b.doc["materials"];
+  one.node({{"mesh", one.quad_mesh(0)}});  // material 0 only: doubleSided false
+  const auto single = std::make_shared<const Mesh>(import_gltf(one.glb(), true, Limits{}));
+  EXPECT_EQ(covered_from_behind(single, false), 0);
+  EXPECT_EQ(covered_from_behind(single, true), 4);
 }
 
 TEST(GltfScene, CamerasBecomeABatchUnlessOneIsChosen) {
