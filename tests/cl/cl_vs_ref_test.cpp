@@ -264,15 +264,15 @@ TEST(ClVsRefMeshMaterials, GlbPrimitivesAndObjUsemtlMatchReference) {
   EXPECT_GT(over.match, 50u);  // the override: every pixel of object 1
   EXPECT_EQ(over.other, 0u);
 
-  // OBJ + MTL: a unit quad in two triangles, usemtl "green" then "blue" (faces before any usemtl:
-  // none), read from files next to each other.
+  // OBJ + MTL: a unit quad in two triangles, usemtl "green" (shiny: Ks, Ns) then "blue" (emissive:
+  // Ke) (faces before any usemtl: none), read from files next to each other.
   const std::filesystem::path dir =
       std::filesystem::temp_directory_path() / ("clshade_mtl_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   {
     std::FILE* mtl = std::fopen((dir / "q.mtl").c_str(), "w");
     ASSERT_NE(mtl, nullptr);
-    std::fputs("newmtl green\nKd 0.1 0.7 0.2\nnewmtl blue\nKd 0.2 0.3 0.9\n", mtl);
+    std::fputs("newmtl green\nKd 0.1 0.7 0.2\nKs 0.8 0.8 0.8\nNs 24\nnewmtl blue\nKd 0.2 0.3 0.9\nKe 0.1 0.1 0.5\n", mtl);
     std::fclose(mtl);
     std::FILE* obj = std::fopen((dir / "q.obj").c_str(), "w");
     ASSERT_NE(obj, nullptr);
@@ -283,6 +283,7 @@ TEST(ClVsRefMeshMaterials, GlbPrimitivesAndObjUsemtlMatchReference) {
   std::filesystem::remove_all(dir);
   ASSERT_EQ(quad_obj->materials.size(), 2u);
   ASSERT_EQ(quad_obj->triangle_materials, (std::vector<std::uint32_t>{0, 1}));
+  ASSERT_TRUE(quad_obj->materials[0].ks && quad_obj->materials[1].emission);
   s.objects.clear();
   s.objects.push_back(scenarios::object(quad_obj, "default"));
   s.cameras[0] = scenarios::look_camera({0, 0, 3}, {0, 0, 0}, scenarios::perspective_projection(50, 96.0 / 72));
