@@ -1,7 +1,9 @@
 // Per-tile rasterization (coverage with the top-left rule, depth test) into the visibility plane, and
 // the attribute resolve of the winning triangle per pixel into the G-buffer (recipe sections 6-8).
 // CPU twins (same names): raster_triangles and resolve_gbuffer in render/ref/raster.cpp; the fused
-// resolve_shade_gbuffer is resolve_gbuffer then shade_gbuffer (render/ref/shade.cpp).
+// resolve_shade_gbuffer is resolve_gbuffer then shade_gbuffer (render/ref/shade.cpp). Anti-aliasing's
+// kernel is kernels/samples.cl, a program of its own built on first use, with this file's helpers
+// (RASTER_HELPERS_ONLY, kernels/raster_helpers_only.cl, leaves this file's kernels out of it).
 //
 // Determinism: every pixel keeps the minimum of (z, key) over the fragments covering it, with
 // key = (triangle << 3) | fan index and z compared as a value (-0 == +0). That is exactly what the
@@ -20,8 +22,12 @@
 #ifdef cl_khr_fp64
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 #define CONV_MAGIC 2
+#define CONV_FAST CONV_MAGIC   // area2 < 2^51
+#define CONV_FAST_LIMIT (1l << 51)
 #else
 #define CONV_MAGIC CONV_LONG
+#define CONV_FAST CONV_INT     // area2 < 2^31
+#define CONV_FAST_LIMIT 0x7FFFFFFFl
 #endif
 
 // Edge set-up of one record: vertices, fixed-point edge coefficients, top-left thresholds.
@@ -63,7 +69,7 @@ INLINE EdgeSetup edge_setup(const global uint4* vraster, uint a, uint b, uint c,
   s.ox = ox;
   s.oy = oy;
   const long area2 = (s.x[2] - s.x[1]) * (s.y[0] - s.y[1]) - (s.y[2] - s.y[1]) * (s.x[0] - s.x[1]);  // E_0 at v0
-  s.conv = area2 < 0x7FFFFFFFl ? CONV_INT : area2 < (1l << 51) ? CONV_MAGIC : CONV_LONG;
+  s.conv = area2 < CONV_FAST_LIMIT ? CONV_FAST : CONV_LONG;
   return s;
 }
 
@@ -84,9 +90,10 @@ INLINE void edge_values(const EdgeSetup* s, int i, int j, long8* e0, long8* e1, 
 
 // (float)E for lanes where E is a covered sample's edge value (in [0, area2]), exactly (the same
 // float as convert_float16(e): one rounding to nearest of the same integer). AVX2 has no int64 ->
-// float instruction (LLVM converts lane by lane), so for area2 < 2^31 through int, for area2 < 2^51
-// (every triangle but a guard-band giant) through the exact double 2^52 + E (integer add to the
-// bits of 2^52, one subtraction) where the device has doubles. Other lanes' values are garbage with
+// float instruction (LLVM converts lane by lane), so CONV_FAST: where the device has doubles, for
+// area2 < 2^51 (every triangle but a guard-band giant), through the exact double 2^52 + E (integer
+// add to the bits of 2^52, one subtraction); else for area2 < 2^31 through int. Two variants only:
+// each is inlined into every raster and resolve kernel (program size is start-up time). Other lanes' values are garbage with
 // those and must be masked. `conv` is a constant after inlining. Measured on the bunny (CPU, load 7):
 // raster_triangles + resolve 46 -> 39 ms at samples 1, samples 4 107 -> 79 ms.
 INLINE float16 covered_float16(long16 e, const int conv) {
@@ -154,10 +161,8 @@ INLINE void raster_tile(const global uint4* vraster, const global uint8* records
       const long dx = ox[q] - 128, dy = oy[q] - 128;
       for (int c = 0; c < 3; ++c) d[c][q] = dx * s.gx[c] + dy * s.gy[c];
     }
-    if (s.conv == CONV_INT)
-      raster_record_rows(&s, d, ns, rec.s3, e, as_float(rec.s5), zn, px0, py0, zt, kt, et, CONV_INT);
-    else if (s.conv == CONV_MAGIC)
-      raster_record_rows(&s, d, ns, rec.s3, e, as_float(rec.s5), zn, px0, py0, zt, kt, et, CONV_MAGIC);
+    if (s.conv == CONV_FAST)
+      raster_record_rows(&s, d, ns, rec.s3, e, as_float(rec.s5), zn, px0, py0, zt, kt, et, CONV_FAST);
     else
       raster_record_rows(&s, d, ns, rec.s3, e, as_float(rec.s5), zn, px0, py0, zt, kt, et, CONV_LONG);
   }
@@ -209,6 +214,7 @@ INLINE void write_vis_compact(const global FrameParams* fp, const uint* kt, cons
   tile_winners[tile] = w;
 }
 
+#ifndef RASTER_HELPERS_ONLY
 // NDRange: 2D (tiles_x, band tile rows), local (1, 1): one work-item per tile (raster_tile at the
 // pixel centres, fp->sample_x/y = 128). Args: band_ty0 = first tile row of the band. Writes GP_VIS
 // of the band, and compacts the tile's bin list to the entries that won a pixel (their count in
@@ -230,6 +236,7 @@ kernel void raster_triangles(const global FrameParams* fp, const global uint4* v
   raster_tile(vraster, records, bins, start, n, px0, py0, &ox, &oy, 1, zt, kt, et);
   write_vis_compact(fp, kt[0], et[0], bins, start, n, band_ty0, tx, ty, tile_winners, gplanes);
 }
+#endif  // RASTER_HELPERS_ONLY
 
 
 INLINE float16 interp16(float16 p0, float16 p1, float16 p2, float a0, float a1, float a2) {
@@ -376,14 +383,10 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
         e2 += dx * s.gx[2] + dy * s.gy[2];
       }
       float16 b0, b1, b2;  // lanes m are the record's, so covered
-      if (s.conv == CONV_INT) {
-        b0 = covered_float16(e0, CONV_INT) * inv_area;
-        b1 = covered_float16(e1, CONV_INT) * inv_area;
-        b2 = covered_float16(e2, CONV_INT) * inv_area;
-      } else if (s.conv == CONV_MAGIC) {
-        b0 = covered_float16(e0, CONV_MAGIC) * inv_area;
-        b1 = covered_float16(e1, CONV_MAGIC) * inv_area;
-        b2 = covered_float16(e2, CONV_MAGIC) * inv_area;
+      if (s.conv == CONV_FAST) {
+        b0 = covered_float16(e0, CONV_FAST) * inv_area;
+        b1 = covered_float16(e1, CONV_FAST) * inv_area;
+        b2 = covered_float16(e2, CONV_FAST) * inv_area;
       } else {
         b0 = convert_float16(e0) * inv_area;
         b1 = convert_float16(e1) * inv_area;
@@ -712,6 +715,7 @@ INLINE void write_tile_ids(const global FrameParams* fp, const TilePlanes* t, gl
   }
 }
 
+#ifndef RASTER_HELPERS_ONLY
 // NDRange: same as raster_triangles. Split path (CLSHADE_CL_SPLIT_PHASES=1): resolve only, writing the
 // G-buffer planes the outputs and shade_gbuffer need.
 kernel void resolve_gbuffer(const global FrameParams* fp, const global uint4* vraster, const global float* vattr,
@@ -740,6 +744,7 @@ kernel void resolve_gbuffer(const global FrameParams* fp, const global uint4* vr
   for (int k = 0; k < 2 && want.uv; ++k)
     write_tile_plane(fp, &t, t.uv[k], 0.0f, gplanes + (GP_U + k) * ps, band_ty0, tx, ty);
 }
+#endif  // RASTER_HELPERS_ONLY
 
 // Recipe 9 for the tile rows of *t (SW == TILE pixels a row): colour (background where uncovered)
 // and albedo into out[OP_R..OP_ALBEDO+2]. skip_empty: rows without a covered pixel are left
@@ -853,6 +858,7 @@ INLINE int plane_wanted(const global FrameParams* fp, int pl) {
   return pl < OP_ALBEDO ? (fp->want & WANT_RGBA) != 0u : (fp->want & WANT_ALBEDO) != 0u;
 }
 
+#ifndef RASTER_HELPERS_ONLY
 // NDRange: same as raster_triangles. The production path: resolve the tile into private planes, shade
 // each tile row (SW == TILE pixels) from them, and write only the planes the outputs ask for
 // (rgba / albedo to oplanes, as float or packed to half per WANT_HALF; Z / N / P / id to gplanes).
@@ -898,192 +904,4 @@ kernel void resolve_shade_gbuffer(const global FrameParams* fp, const global uin
   for (int k = 0; k < 2 && (fp->want & WANT_UV); ++k)
     write_tile_plane(fp, &t, t.uv[k], 0.0f, gplanes + (GP_U + k) * ps, band_ty0, tx, ty);
 }
-
-// ---- Anti-aliasing (recipe 10): visibility per sample, shading once per distinct triangle ----------
-
-#define AA_LAYERS 4            // distinct triangles of a pixel whose values a tile keeps (recipe 10)
-#define AA_NONE 0xFFFFFFFFu    // no bin entry: an uncovered sample, or no such layer
-
-// Sets t->rec (REC_EMPTY where `ent` is AA_NONE) and each pixel's shading point (t->sdx / sdy, from
-// sample first[p]) from the bin entries ent[p], and collects the distinct records among them in
-// `list` (bit 31 of the tile's bin entries flags them meanwhile). Returns their count.
-INLINE uint aa_layer(constant int* sample_offsets, global uint* bins, uint start, int k, const uint* ent,
-                     const uchar* first, TilePlanes* t, uint* list) {
-  uint count = 0;
-  uint used[TILE * TILE];
-  for (int p = 0; p < TILE * TILE; ++p) {
-    const uint e = ent[p];
-    if (e == AA_NONE) {
-      t->rec[p] = REC_EMPTY;
-      continue;
-    }
-    const uint v = bins[start + e];
-    t->rec[p] = v & 0x7FFFFFFFu;
-    t->sdx[p] = sample_offsets[first[p] % k] - 128;  // from the centre (fp->sample_x, sample_y: 128)
-    t->sdy[p] = sample_offsets[first[p] / k] - 128;
-    if (v & 0x80000000u) continue;
-    bins[start + e] = v | 0x80000000u;
-    used[count] = e;
-    list[count++] = v;
-  }
-  for (uint i = 0; i < count; ++i) bins[start + used[i]] = list[i];
-  return count;
-}
-
-// NDRange: same as raster_triangles (2D tiles of the band, local (1, 1)), in its place: with the
-// colour parameters (fp->want: RGBA / albedo / half only; fp->samples = N > 1). Per tile, with the
-// tile's whole bin list: raster_tile at the N sample offsets and the pixel centre (t_s per
-// pixel: the bin entry visible at sample s); layers of distinct entries in
-// first-sample order (AA_LAYERS kept; a pixel with more is "deep"); each layer resolved at its
-// pixels' first samples and shaded into private value planes; per pixel acc = acc + v_s in sample
-// order (v_s: the value of t_s's layer, the background where uncovered); deep pixels summed by a
-// second walk over the samples; acc / N to the colour planes (float or half per WANT_HALF); then the
-// centre's GP_VIS and compacted list, as raster_triangles writes them.
-// Private memory per work-item: about 120 KiB (sized for N = 16), independent of the image.
-// FP: FP_CONTRACT OFF; the sum in sample order, then one division.
-kernel void raster_shade_samples(const global FrameParams* fp, const global uint4* vraster,
-                                 const global float* vattr, const global float* vcolor,
-                                 const global uint8* records, const global float4* flat_normals,
-                                 const global uint* tile_counts, const global uint* tile_offsets,
-                                 global uint* bins, int band_ty0,
-                                 const global ObjectParams* objects, const global MaterialParams* materials,
-                                 const global LightParams* lights, global float* oplanes,
-                                 const global float4* vtint, const global float2* vuv,
-                                 const global TextureParams* textures, const global ushort* texels,
-                                 const global uint* tri_materials, global uint* tile_winners,
-                                 global uint* gplanes) {
-  int tx = get_global_id(0), ty = band_ty0 + (int)get_global_id(1);
-  if (tx >= fp->tiles_x || ty >= fp->tiles_y) return;
-  const uint tile = (uint)(ty * fp->tiles_x + tx);
-  const int px0 = tx * TILE, py0 = ty * TILE;
-  const int k = fp->samples >= 16u ? 4 : fp->samples >= 9u ? 3 : fp->samples >= 4u ? 2 : 1;
-  const int ns = k * k;
-  constant int* offs = SAMPLE_OFFSETS[k - 1];  // o_k(0..k-1)
-  const uint start = tile_offsets[tile], n = tile_counts[tile];
-
-  // Step 1: the bin entry visible at each sample (AA_NONE: uncovered), and at the pixel centre
-  // (position ns: the centre pass's raster, kept for write_vis_compact at the end).
-  uint win[MAX_SAMPLE_GRID * MAX_SAMPLE_GRID + 1][TILE * TILE] __attribute__((aligned(64)));
-  uint ckt[TILE * TILE] __attribute__((aligned(64)));
-  {
-    float zt[MAX_SAMPLE_GRID * MAX_SAMPLE_GRID + 1][TILE * TILE] __attribute__((aligned(64)));
-    uint kt[MAX_SAMPLE_GRID * MAX_SAMPLE_GRID + 1][TILE * TILE] __attribute__((aligned(64)));
-    int ox[MAX_SAMPLE_GRID * MAX_SAMPLE_GRID + 1], oy[MAX_SAMPLE_GRID * MAX_SAMPLE_GRID + 1];
-    for (int s = 0; s < ns; ++s) {
-      ox[s] = offs[s % k];
-      oy[s] = offs[s / k];
-    }
-    ox[ns] = oy[ns] = 128;
-    raster_tile(vraster, records, bins, start, n, px0, py0, ox, oy, ns + 1, zt, kt, win);
-    for (int p = 0; p < TILE * TILE; p += CW) PRIV8U(ckt + p) = PRIV8U(kt[ns] + p);
-    for (int s = 0; s < ns; ++s)
-      for (int p = 0; p < TILE * TILE; p += CW)
-        PRIV8U(win[s] + p) = select(PRIV8U(win[s] + p), (uint8)(AA_NONE), PRIV8U(kt[s] + p) == (uint8)(KEY_EMPTY));
-  }
-  // Step 2: per pixel its distinct entries in first-sample order (layer L: entry lay[L], first sample
-  // lfs[L]); a pixel with more than AA_LAYERS is deep (its layers are cleared: the second walk sums
-  // it). One tile row (16 pixels) at a time: a sample's entry, if new, takes the first free layer.
-  uint lay[AA_LAYERS][TILE * TILE] __attribute__((aligned(64)));
-  uchar lfs[AA_LAYERS][TILE * TILE] __attribute__((aligned(64)));
-  uchar deep[TILE * TILE] __attribute__((aligned(64)));
-  int layers = 0, any_deep = 0;
-  for (int row = 0; row < TILE; ++row) {
-    const int p0 = row * TILE;
-    uint16 l[AA_LAYERS];
-    uchar16 f[AA_LAYERS];
-    for (int L = 0; L < AA_LAYERS; ++L) {
-      l[L] = (uint16)(AA_NONE);
-      f[L] = (uchar16)(0);
-    }
-    int16 dp = (int16)(0);
-    for (int s = 0; s < ns; ++s) {
-      const uint16 e = *(uint16*)(win[s] + p0);
-      int16 fresh = e != (uint16)(AA_NONE);
-      for (int L = 0; L < AA_LAYERS; ++L) fresh &= e != l[L];
-      for (int L = 0; L < AA_LAYERS; ++L) {
-        const int16 put = fresh & (l[L] == (uint16)(AA_NONE));
-        l[L] = select(l[L], e, put);
-        f[L] = select(f[L], (uchar16)((uchar)s), convert_char16(put));
-        fresh &= ~put;
-      }
-      dp |= fresh;  // no free layer left
-    }
-    for (int L = 0; L < AA_LAYERS; ++L) {
-      l[L] = select(l[L], (uint16)(AA_NONE), dp);
-      *(uint16*)(lay[L] + p0) = l[L];
-      *(uchar16*)(lfs[L] + p0) = f[L];
-      if (mask_any16(as_int16(l[L] != (uint16)(AA_NONE)))) layers = max(layers, L + 1);
-    }
-    *(uchar16*)(deep + p0) = as_uchar16(convert_char16(dp)) & (uchar16)(1);
-    any_deep |= mask_any16(dp);
-  }
-  // Step 3: resolve and shade each layer at its pixels' first samples.
-  ResolveWants want = resolve_wants(fp);
-  want.at_samples = 1;
-  TilePlanes t;
-  uint list[TILE * TILE];
-  float vals[AA_LAYERS][OP_COUNT][TILE * TILE] __attribute__((aligned(64)));
-  for (int L = 0; L < layers; ++L) {
-    const uint cnt = aa_layer(offs, bins, start, k, lay[L], lfs[L], &t, list);
-    resolve_listed(fp, vraster, vattr, vcolor, records, flat_normals, list, cnt, px0, py0, want, objects, vtint, &t,
-                   materials, vuv, textures, texels, tri_materials);
-    shade_layer(fp, materials, lights, &t, want, vals[L]);
-  }
-  // Step 4: acc = acc + v_s in sample order, per tile row.
-  float acc[OP_COUNT][TILE * TILE] __attribute__((aligned(64)));
-  for (int pl = 0; pl < OP_COUNT; ++pl) {
-    if (!plane_wanted(fp, pl)) continue;
-    const float bg = pl < OP_ALBEDO ? fp->background[pl] : 0.0f;
-    for (int row = 0; row < TILE; ++row) {
-      const int p0 = row * TILE;
-      vfloat a = (vfloat)(0.0f);
-      for (int s = 0; s < ns; ++s) {
-        const vuint e = VLOAD(0, win[s] + p0);
-        const vint covered = e != (vuint)(AA_NONE);
-        vfloat v = (vfloat)(bg);
-        for (int L = 0; L < layers; ++L) v = select(v, VLOAD(0, vals[L][pl] + p0), covered & (e == VLOAD(0, lay[L] + p0)));
-        a = a + v;
-      }
-      *(vfloat*)(acc[pl] + p0) = a;
-    }
-  }
-  // Deep pixels: for each sample in order, t_s resolved and shaded at its own first sample.
-  if (any_deep) {
-    for (int pl = 0; pl < OP_COUNT; ++pl)
-      for (int p = 0; p < TILE * TILE; ++p) acc[pl][p] = deep[p] ? 0.0f : acc[pl][p];
-    uint ent[TILE * TILE];
-    uchar first[TILE * TILE];
-    for (int s = 0; s < ns; ++s) {
-      for (int p = 0; p < TILE * TILE; ++p) {
-        const uint e = deep[p] ? win[s][p] : AA_NONE;
-        int f = s;
-        for (int q = s - 1; q >= 0 && e != AA_NONE; --q) f = win[q][p] == e ? q : f;
-        ent[p] = e;
-        first[p] = (uchar)f;
-      }
-      const uint cnt = aa_layer(offs, bins, start, k, ent, first, &t, list);
-      if (cnt > 0) {
-        resolve_listed(fp, vraster, vattr, vcolor, records, flat_normals, list, cnt, px0, py0, want, objects, vtint,
-                       &t, materials, vuv, textures, texels, tri_materials);
-        shade_layer(fp, materials, lights, &t, want, vals[0]);
-      }
-      for (int pl = 0; pl < OP_COUNT; ++pl) {
-        if (!plane_wanted(fp, pl)) continue;
-        const float bg = pl < OP_ALBEDO ? fp->background[pl] : 0.0f;
-        for (int p = 0; p < TILE * TILE; ++p)
-          if (deep[p]) acc[pl][p] = acc[pl][p] + (ent[p] == AA_NONE ? bg : vals[0][pl][p]);
-      }
-    }
-  }
-  const float count = (float)ns;
-  for (int pl = 0; pl < OP_COUNT; ++pl) {
-    if (!plane_wanted(fp, pl)) continue;
-    for (int row = 0; row < TILE; ++row) {
-      const uint at = band_tile_base(fp, band_ty0, tx, ty) + (uint)(row * TILE);
-      store_output(fp, oplanes, pl, at, VLOAD(0, acc[pl] + row * TILE) / count);
-    }
-  }
-  // The pixel-centre raster's vis plane and compacted list (as raster_triangles), for the band's
-  // centre resolve.
-  write_vis_compact(fp, ckt, win[ns], bins, start, n, band_ty0, tx, ty, tile_winners, gplanes);
-}
+#endif  // RASTER_HELPERS_ONLY

@@ -636,7 +636,7 @@ void ClRendererImpl::warm_up() {
     passes_.raster_triangles(cl::NDRange(side, side), 0, "warmup");
     passes_.resolve_gbuffer(cl::NDRange(side, side), 0, "warmup");
     passes_.resolve_shade_gbuffer(cl::NDRange(side, side), 0, "warmup");
-    passes_.raster_shade_samples(cl::NDRange(side, side), 0, "warmup");
+    if (ctx_.has_kernel("raster_shade_samples")) passes_.raster_shade_samples(cl::NDRange(side, side), 0, "warmup");
     if (ctx_.has_kernel("shade_gbuffer")) passes_.shade_gbuffer(0, flat_items, "warmup");
     passes_.pack_planes(arena_.oplanes, 4, 0, 1, 0, int(flat_items), 0, "warmup");  // tiles_x = 0: no-op
   }

@@ -38,6 +38,9 @@ const ProgramFiles kPrograms[] = {{"layout.cl", {}},
                                   {"setup.cl", {}},
                                   {"bin.cl", {}},
                                   {"raster.cl", {"lighting.cl", "texture.cl"}},
+                                  {"samples.cl",
+                                   {"lighting.cl", "texture.cl", "raster_helpers_only.cl", "raster.cl"},
+                                   {"raster_shade_samples"}},
                                   {"shade.cl", {"lighting.cl"}, {"shade_gbuffer", "shade_vertices"}},
                                   {"pack.cl", {}}};
 

@@ -50,18 +50,23 @@ TEST(ClBinaryCache, ColdWarmDamagedAndForeign) {
   EXPECT_EQ(cached(*warm), int(files.size()));
   EXPECT_TRUE(same(warm->render(s).at(0), want));
 
-  // Deferred programs (the CLI): kernels/shade.cl is not built at start, nor for a phong render;
-  // a gouraud render builds it (from the cache) and renders what an eager renderer renders.
+  // Deferred programs (the CLI): kernels/shade.cl and kernels/samples.cl are not built at start,
+  // nor for a phong render; a gouraud render builds shade.cl, a samples-4 render samples.cl (from
+  // the cache), each rendering what an eager renderer renders.
   ClOptions d = o;
   d.defer_programs = true;
   const auto deferred = make_opencl_renderer(d);
   const int at_start = cached(*deferred);
-  EXPECT_EQ(at_start, int(files.size()) - 1);
+  EXPECT_EQ(at_start, int(files.size()) - 2);
   EXPECT_TRUE(same(deferred->render(s).at(0), want));
   EXPECT_EQ(cached(*deferred), at_start);
   Scene g = s;
   g.shading = ShadingMode::gouraud;
   EXPECT_TRUE(same(deferred->render(g).at(0), warm->render(g).at(0)));
+  EXPECT_EQ(cached(*deferred), int(files.size()) - 1);
+  Scene aa = s;
+  aa.outputs.samples = 4;
+  EXPECT_TRUE(same(deferred->render(aa).at(0), warm->render(aa).at(0)));
   EXPECT_EQ(cached(*deferred), int(files.size()));
 
   // Damage every file a different way: truncated, a flipped byte in the binary, garbage.
