@@ -218,8 +218,8 @@ INLINE void write_vis_compact(const global FrameParams* fp, const uint* kt, cons
 // NDRange: 2D (tiles_x, band tile rows), local (1, 1): one work-item per tile (raster_tile at the
 // pixel centres, fp->sample_x/y = 128). Args: band_ty0 = first tile row of the band. Writes GP_VIS
 // of the band, and compacts the tile's bin list to the entries that won a pixel (their count in
-// tile_winners, at most TILE * TILE). With anti-aliasing raster_shade_samples has already used the
-// whole list. FP: FP_CONTRACT OFF (raster_tile).
+// tile_winners, at most TILE * TILE). With anti-aliasing, kernels/samples.cl raster_shade_samples
+// runs in its place (and does the same at its end). FP: FP_CONTRACT OFF (raster_tile).
 kernel void raster_triangles(const global FrameParams* fp, const global uint4* vraster, const global uint8* records,
                          const global uint* tile_counts, const global uint* tile_offsets,
                          global uint* bins, int band_ty0, global uint* tile_winners, global uint* gplanes) {
