@@ -263,7 +263,9 @@ typedef struct {
 } __attribute__((aligned(64))) TilePlanes;
 
 // Which planes resolve_tile computes; at_samples: each pixel's attributes at its own point
-// (TilePlanes.sdx / sdy) instead of at fp->sample_x / sample_y.
+// (TilePlanes.sdx / sdy) instead of at fp->sample_x / sample_y; compiled into kernels/samples.cl's
+// program only (RASTER_HELPERS_ONLY): LLVM kept those paths in the raster kernels although their
+// resolve_wants sets it to 0, 0.3 of the program's 2.0 MB.
 typedef struct {
   int z, n, p, c, k, uv, at_samples;
 } ResolveWants;
@@ -376,12 +378,14 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
       if (!mask_any16(m)) continue;
       long16 e0 = (long16)(er0, er0 + s.chunk[0]), e1 = (long16)(er1, er1 + s.chunk[1]);
       long16 e2 = (long16)(er2, er2 + s.chunk[2]);
+#ifdef RASTER_HELPERS_ONLY  // kernels/samples.cl only (the raster kernels never set at_samples)
       if (want.at_samples) {  // E_k is affine in the sample: step it to each pixel's own point, exactly
         const long16 dx = convert_long16(*(int16*)(t->sdx + p)), dy = convert_long16(*(int16*)(t->sdy + p));
         e0 += dx * s.gx[0] + dy * s.gy[0];
         e1 += dx * s.gx[1] + dy * s.gy[1];
         e2 += dx * s.gx[2] + dy * s.gy[2];
       }
+#endif
       float16 b0, b1, b2;  // lanes m are the record's, so covered
       if (s.conv == CONV_FAST) {
         b0 = covered_float16(e0, CONV_FAST) * inv_area;
@@ -514,10 +518,12 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
     const int row = p / TILE, cx = p % TILE;
     long8 sy = (long8)((long)(py0 + row) * SUBPIXEL + fp->sample_y);
     long8 sx = ((long8)(px0 + cx) + (long8)(0, 1, 2, 3, 4, 5, 6, 7)) * SUBPIXEL + (long)fp->sample_x;
+#ifdef RASTER_HELPERS_ONLY  // kernels/samples.cl only
     if (want.at_samples) {  // each pixel's own shading point (recipe 10 step 3)
       sx += convert_long8(vload8(0, t->sdx + p));
       sy += convert_long8(vload8(0, t->sdy + p));
     }
+#endif
     const long8 x0 = convert_long8(vload8(0, xs[0])), x1 = convert_long8(vload8(0, xs[1]));
     const long8 x2 = convert_long8(vload8(0, xs[2]));
     const long8 y0 = convert_long8(vload8(0, ys[0])), y1 = convert_long8(vload8(0, ys[1]));
