@@ -18,7 +18,6 @@
 #include <csetjmp>
 #include <cstdio>
 #include <cstdlib>
-#include <ctime>
 #include <fstream>
 #include <functional>
 #include <limits>
@@ -28,6 +27,7 @@
 #include <thread>
 #include <vector>
 
+#include "render/cpu_time.h"
 #include "render/image/exr.h"
 #include "render/image/exr_zip.h"
 #include "render/image/half.h"
@@ -41,6 +41,8 @@
 namespace {
 
 using Clock = std::chrono::steady_clock;
+using clshade::process_cpu_ms;
+using clshade::thread_cpu_ms;
 
 clshade::Frame make_render_like_frame(int w, int h) {
   clshade::Frame f;
@@ -106,18 +108,6 @@ struct Run {
   double cpu_ms = 0;  // process CPU time (all threads), median: steadier than wall on a shared machine
   std::size_t bytes = 0;
 };
-
-double process_cpu_ms() {
-  timespec t{};
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
-  return double(t.tv_sec) * 1e3 + double(t.tv_nsec) / 1e6;
-}
-
-double thread_cpu_ms() {
-  timespec t{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
-  return double(t.tv_sec) * 1e3 + double(t.tv_nsec) / 1e6;
-}
 
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 

@@ -7,7 +7,6 @@
 // resident on the device).
 #include <malloc.h>
 #include <sys/resource.h>
-#include <time.h>
 
 #include <algorithm>
 #include <chrono>
@@ -20,6 +19,7 @@
 #include <string>
 #include <vector>
 
+#include "render/cpu_time.h"
 #include "render/scenarios/scenarios.h"
 #include "render/cl/cl_renderer.h"
 #include "render/image/exr.h"
@@ -37,12 +37,6 @@ double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   const std::size_t n = v.size();
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
-double cpu_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-  return double(ts.tv_sec) * 1e3 + double(ts.tv_nsec) * 1e-6;
 }
 
 double load_average() {
@@ -87,11 +81,11 @@ Result measure(Renderer& r, const Scene& scene, int calls, bool exr) {
   std::map<std::string, std::vector<double>> phases;
   for (int c = 0; c < calls; ++c) {
     PhaseTimes t;
-    const double c0 = cpu_ms();
+    const double c0 = process_cpu_ms();
     const auto t0 = Clock::now();
     std::vector<Frame> out = r.render(scene, &t);
     totals.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count() / frames);
-    cpus.push_back((cpu_ms() - c0) / frames);
+    cpus.push_back((process_cpu_ms() - c0) / frames);
     for (auto& [k, v] : t) phases[k].push_back(v / frames);
     if (exr) {
       const auto e0 = Clock::now();

@@ -5,7 +5,9 @@ lights, float RGBA + Z, ZIP), in one run, alternating the programs so load chang
 
 usage: bench/turntable_exr.py BUILD_DIR [--reps N] [--scene NAME]
 
-Per program: median wall and CPU time (user + system of the child) over N runs, and CPU / wall.
+Per program: median wall and CPU time (user + system of the child) over N runs, and CPU / wall;
+for the clshade processes also the batch's own (their report: from the backend ready to the file
+written, i.e. without process start, PoCL's start and the program builds).
   clshade              `clshade render` (pipelined: frame i encodes while frame i+1 renders)
   clshade --no-pipeline  the same process, every frame rendered before any is encoded
   llvmpipe + OpenEXR   llvmpipe_bench --batch-exr: context, meshes, shader compile, each camera drawn and
@@ -16,6 +18,7 @@ The clshade processes find PoCL's kernel cache (POCL_CACHE_DIR) and clshade's pr
 """
 import argparse
 import os
+import re
 import resource
 import statistics
 import subprocess
@@ -72,6 +75,7 @@ def main():
     }
     run(progs["clshade render"], env)  # PoCL's cache warm, files in the page cache
     walls = {k: [] for k in progs}
+    batch = {k: [] for k in progs}  # (wall ms, CPU ms) of the batch, from a clshade report
     cpus = {k: [] for k in progs}
     last = {}
     for _ in range(a.reps):
@@ -80,6 +84,9 @@ def main():
             walls[k].append(w)
             cpus[k].append(c)
             last[k] = out
+            m = re.search(r"batch \(render to written file\) ([0-9.]+) ms wall, ([0-9.]+) ms CPU", out)
+            if m:
+                batch[k].append((float(m.group(1)), float(m.group(2))))
     same = open(os.path.join(d, "clshade.exr"), "rb").read() == open(os.path.join(d, "clshade_old.exr"), "rb").read()
     print(f"turntable_exr: scene {a.scene}, {a.reps} runs each, CPU {cpu_model()}, {os.cpu_count()} CPUs, "
           f"load average at the end {os.getloadavg()[0]:.1f}")
@@ -88,6 +95,11 @@ def main():
     for k in progs:
         w, c = statistics.median(walls[k]), statistics.median(cpus[k])
         print(f"{k:32} {w:16.2f} {c:8.2f} {c / w:9.2f} {w / base:24.2f}")
+    for k, b in batch.items():
+        if b:
+            bw, bc = statistics.median(x[0] for x in b), statistics.median(x[1] for x in b)
+            print(f"{k}: the batch alone (render to written file) {bw / 1e3:.2f} s wall, {bc / 1e3:.2f} s CPU, "
+                  f"CPU/wall {statistics.median(x[1] / x[0] for x in b):.2f}")
     print("pipelined and --no-pipeline files: " + ("byte-identical" if same else "DIFFER"))
     for k in ("clshade render", "llvmpipe + OpenEXR writer"):
         print(f"last {k} report:\n  " + "\n  ".join(l for l in last[k].splitlines() if not l.startswith("clshade: frame")))

@@ -22,6 +22,7 @@
 #include "render/error.h"
 #include "render/backend.h"
 #include "render/batch_exr.h"
+#include "render/cpu_time.h"
 #include "render/image/exr.h"
 #include "render/image/image_decode.h"
 #include "render/limits.h"
@@ -388,6 +389,7 @@ int cmd_render(Args& a) {
   PhaseTimes times;
   set_exr_threads(exr_threads);  // 0 (the default): every core, as --help says
   const auto t1 = std::chrono::steady_clock::now();
+  const double cpu1 = process_cpu_ms();  // the batch's CPU time from here: are both cores busy?
   auto ms = [](auto d) { return std::chrono::duration<double, std::milli>(d).count(); };
   // "backend start S ms (beside parse+load; W ms after it)": its own time, then what was left to wait.
   const std::string start_text = "backend start " + std::to_string(int(ms(t_started - t0) + 0.5)) +
@@ -407,6 +409,7 @@ int cmd_render(Args& a) {
     bo.path = out_path;  // written straight from the compressed chunks
     const BatchExrResult r = render_batch_exr(renderer, scene, bo, &times);
     const auto t3 = std::chrono::steady_clock::now();
+    const double batch_cpu = process_cpu_ms() - cpu1;
     if (!quiet) {
       headline();
       // Only phases that ran, each measured where it ran; the backend's own phases inside "render".
@@ -421,7 +424,8 @@ int cmd_render(Args& a) {
                         ? ", " + std::to_string(int(r.early_write_ms + 0.5)) + " ms as frames were encoded (" +
                               std::to_string(r.parts_written_early) + " of " + std::to_string(r.frames) + " parts)"
                         : std::string())
-                << "), total " << ms(t3 - t0) << " ms\n";
+                << "), batch (render to written file) " << ms(t3 - t1) << " ms wall, " << batch_cpu
+                << " ms CPU = " << batch_cpu / std::max(ms(t3 - t1), 1e-3) << "x, total " << ms(t3 - t0) << " ms\n";
     }
     return kExitOk;
   }

@@ -1,19 +1,9 @@
 // Phase-attributed commands on the renderer's queue (render/cl/commands.h).
 #include "render/cl/commands.h"
 
-#include <ctime>
+#include "render/cpu_time.h"
 
 namespace clshade {
-namespace {
-
-// CPU time of the whole process (all PoCL worker threads included), for ClOptions::profile_cpu.
-double process_cpu_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-  return double(ts.tv_sec) * 1e3 + double(ts.tv_nsec) * 1e-6;
-}
-
-}  // namespace
 
 void ClCommands::enqueue(cl::Kernel& k, const char* kernel, const char* phase, const cl::NDRange& global,
                          const cl::NDRange& local) {
