@@ -24,6 +24,19 @@ std::shared_ptr<const Mesh> make_mesh(std::vector<float> positions, std::vector<
 
 std::shared_ptr<const Mesh> share(Mesh m) { return std::make_shared<const Mesh>(std::move(m)); }
 
+// 64 triangles around the centre (16, 16), radius 40, in pixel coordinates: a disc covering a 32x32 view.
+std::shared_ptr<const Mesh> fan_mesh() {
+  std::vector<float> pos{16, 16, 0};
+  std::vector<std::uint32_t> idx;
+  const int n = 64;
+  for (int i = 0; i < n; ++i) {
+    const double a = 2 * 3.14159265358979 * i / n;
+    pos.insert(pos.end(), {float(16 + 40 * std::cos(a)), float(16 + 40 * std::sin(a)), 0});
+    idx.insert(idx.end(), {0u, std::uint32_t(1 + i), std::uint32_t(1 + (i + 1) % n)});
+  }
+  return make_mesh(pos, idx);
+}
+
 Object object(std::shared_ptr<const Mesh> mesh, const std::string& material, glm::dmat4 model) {
   Object o;
   o.mesh.kind = MeshRef::Kind::inline_mesh;
@@ -278,15 +291,7 @@ std::vector<Scenario> test_scenarios() {
   // 64 triangles around a centre (a disc covering the view), in pixel coordinates.
   add("fan", [] {
     Scene s = base_scene(32, 32);
-    std::vector<float> pos{16, 16, 0};
-    std::vector<std::uint32_t> idx;
-    const int n = 64;
-    for (int i = 0; i < n; ++i) {
-      const double a = 2 * 3.14159265358979 * i / n;
-      pos.insert(pos.end(), {float(16 + 40 * std::cos(a)), float(16 + 40 * std::sin(a)), 0});
-      idx.insert(idx.end(), {0u, std::uint32_t(1 + i), std::uint32_t(1 + (i + 1) % n)});
-    }
-    s.objects.push_back(object(make_mesh(pos, idx)));
+    s.objects.push_back(object(fan_mesh()));
     s.cameras.push_back(pixel_camera(32, 32));
     return s;
   }, 32 * 32);
@@ -717,15 +722,7 @@ std::vector<Scenario> test_scenarios() {
   for (const int samples : {9, 16})
     add("samples_" + std::to_string(samples) + "_fan_deep", [samples] {
       Scene s = base_scene(32, 32);
-      std::vector<float> pos{16, 16, 0};
-      std::vector<std::uint32_t> idx;
-      const int n = 64;
-      for (int i = 0; i < n; ++i) {
-        const double a = 2 * 3.14159265358979 * i / n;
-        pos.insert(pos.end(), {float(16 + 40 * std::cos(a)), float(16 + 40 * std::sin(a)), 0});
-        idx.insert(idx.end(), {0u, std::uint32_t(1 + i), std::uint32_t(1 + (i + 1) % n)});
-      }
-      s.objects.push_back(object(share(with_vertex_colors(*make_mesh(pos, idx)))));
+      s.objects.push_back(object(share(with_vertex_colors(*fan_mesh()))));
       s.cameras.push_back(pixel_camera(32, 32));
       s.outputs.samples = samples;
       return s;
