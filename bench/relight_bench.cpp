@@ -12,7 +12,6 @@
 // backend's work alone (render vs load + relight), since the encode is common to both and bounds the
 // whole-call ratio from below; the process CPU time of each call is also split into its backend
 // part and its encode (the comparable figures on a shared machine).
-#include <time.h>
 
 #include <algorithm>
 #include <chrono>
@@ -29,6 +28,7 @@
 #include "render/batch_exr.h"
 #include "render/cl/cl_renderer.h"
 #include "render/image/exr.h"
+#include "render/cpu_time.h"
 #include "render/image/gbuffer.h"
 #include "render/limits.h"
 #include "render/relight.h"
@@ -44,14 +44,6 @@ using Clock = std::chrono::steady_clock;
 constexpr std::size_t kPoolBytes = std::size_t(1) << 30;
 
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
-
-// CPU time of the whole process (every PoCL and encoder thread), ms: on a shared machine the
-// comparable figure where wall time is not.
-double cpu_ms() {
-  timespec t{};
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
-  return double(t.tv_sec) * 1e3 + double(t.tv_nsec) * 1e-6;
-}
 
 double median(std::vector<double> v) {
   if (v.empty()) return 0;
@@ -127,13 +119,7 @@ int run(int argc, char** argv) {
   Scene gscene = scene;
   gscene.outputs.channels = {OutputChannel::p, OutputChannel::n, OutputChannel::id};
   gscene.outputs.pixel_type = PixelType::float32;
-  const Frame gf = cl->render(gscene)[0];
-  GBuffer g0;
-  g0.width = gf.width;
-  g0.height = gf.height;
-  g0.id = gf.id;
-  g0.normal = gf.normal;
-  g0.position = gf.position;
+  const GBuffer g0 = gbuffer_of(cl->render(gscene)[0]);
   const std::string stored = serialize_gbuffer(g0);
 
   scene.outputs.channels = {OutputChannel::rgba};
@@ -154,20 +140,20 @@ int run(int argc, char** argv) {
   const GBufferFacts keyed_facts = gbuffer_facts(keyed);
   // Direct render, then relight after a cache miss (and the hit figure from the same call).
   auto direct_and_miss = [&] {
-    double c0 = cpu_ms();
+    double c0 = process_cpu_ms();
     auto t0 = Clock::now();
     PhaseTimes dt;
     std::vector<Frame> direct = cl->render(scene, &dt);  // as POST /v1/render does after parsing
     s.add("direct.render", ms_since(t0));
     auto t1 = Clock::now();
-    double e0 = cpu_ms();
+    double e0 = process_cpu_ms();
     const auto dbytes = encode_exr(direct, scene.outputs, false);
     s.add("direct.encode", ms_since(t1));
-    s.add("direct.encode_cpu", cpu_ms() - e0);
+    s.add("direct.encode_cpu", process_cpu_ms() - e0);
     cl->recycle(std::move(direct), kPoolBytes);  // as the worker does after encoding
     s.add("direct.total", ms_since(t0));
-    s.add("direct.cpu", cpu_ms() - c0);
-    c0 = cpu_ms();
+    s.add("direct.cpu", process_cpu_ms() - c0);
+    c0 = process_cpu_ms();
     // Relight, as POST /v1/shade does after parsing (cache miss: the stored form is read).
     t0 = Clock::now();
     const GBuffer g = deserialize_gbuffer(stored, kImageSideBound);
@@ -184,7 +170,7 @@ int run(int argc, char** argv) {
     s.add("relight.encode", ms_since(t2));
     cl->recycle(std::move(relit), kPoolBytes);
     s.add("relight.total", ms_since(t0));
-    s.add("relight.cpu", cpu_ms() - c0);
+    s.add("relight.cpu", process_cpu_ms() - c0);
     s.add("relight.hit_total", ms_since(t1));  // a cache hit: no load
     if (dbytes.empty() || rbytes.empty()) std::fprintf(stderr, "relight_bench: empty EXR\n");
   };
@@ -192,7 +178,7 @@ int run(int argc, char** argv) {
   // device (first call below uploads it, the timed second one does not).
   auto resident = [&] {
     cl->recycle(relight(*cl, one, keyed, keyed_facts), kPoolBytes);
-    const double c0 = cpu_ms();
+    const double c0 = process_cpu_ms();
     const auto t0 = Clock::now();
     PhaseTimes kt;
     std::vector<Frame> again = relight(*cl, one, keyed, keyed_facts, &kt);
@@ -200,13 +186,13 @@ int run(int argc, char** argv) {
     for (const char* k : {"prepare", "frame_alloc", "upload", "shade", "readback", "copy", "cpu:shade"})
       s.add(std::string("resident.") + k, kt[k]);
     const auto t1 = Clock::now();
-    const double e0 = cpu_ms();
+    const double e0 = process_cpu_ms();
     const auto kbytes = encode_exr(again, scene.outputs, false);
     s.add("resident.encode", ms_since(t1));
-    s.add("resident.encode_cpu", cpu_ms() - e0);
+    s.add("resident.encode_cpu", process_cpu_ms() - e0);
     cl->recycle(std::move(again), kPoolBytes);
     s.add("resident.total", ms_since(t0));
-    s.add("resident.cpu", cpu_ms() - c0);
+    s.add("resident.cpu", process_cpu_ms() - c0);
     if (kbytes.empty()) std::fprintf(stderr, "relight_bench: empty EXR\n");
   };
   for (int c = 0; c < calls; ++c) {
@@ -218,7 +204,7 @@ int run(int argc, char** argv) {
   const int rig_calls = resident_only || rigs == 0 ? 0 : std::max(1, calls / 3);
   const GBufferFacts facts0 = gbuffer_facts(g0);
   for (int c = 0; c < rig_calls; ++c) {
-    double c0 = cpu_ms();
+    double c0 = process_cpu_ms();
     auto t0 = Clock::now();
     PhaseTimes rt;
     std::vector<Frame> relit = relight(*cl, many, g0, facts0, &rt);
@@ -230,16 +216,16 @@ int run(int argc, char** argv) {
     s.add("rigs.encode", ms_since(t1));
     cl->recycle(std::move(relit), kPoolBytes);
     s.add("rigs.total", ms_since(t0));
-    s.add("rigs.cpu", cpu_ms() - c0);
+    s.add("rigs.cpu", process_cpu_ms() - c0);
     if (bytes.empty()) std::fprintf(stderr, "relight_bench: empty EXR\n");
-    c0 = cpu_ms();
+    c0 = process_cpu_ms();
     t0 = Clock::now();
     PhaseTimes pt;
     BatchExrOptions bo;
     bo.recycle_bytes = kPoolBytes;
     const BatchExrResult b = relight_batch_exr(*cl, many, g0, facts0, bo, &pt);
     s.add("pipe.total", ms_since(t0));
-    s.add("pipe.cpu", cpu_ms() - c0);
+    s.add("pipe.cpu", process_cpu_ms() - c0);
     s.add("pipe.shade", pt["shade"]);
     s.add("pipe.encode", b.encode_ms);
     s.add("pipe.tail", b.tail_ms);

@@ -443,12 +443,7 @@ int cmd_render(Args& a) {
     // The textured tier (docs/opencl.md, tolerances): a trilinear LOD comes from log2, which OpenCL C
     // does not round correctly, so textured albedo may differ in the last float bits.
     CompareTolerances tol = default_tolerances();
-    bool textured = false;
-    for (const auto& [name, m] : scene.materials) textured = textured || m.kd_texture.has_value();
-    for (const Object& o : scene.objects)
-      if (o.mesh.mesh && !o.material_given)
-        for (const MeshMaterial& mm : o.mesh.mesh->materials) textured = textured || mm.kd_texture != nullptr;
-    if (textured) tol.albedo = {1e-6, 1e-6};
+    if (scene_samples_textures(scene)) tol.albedo = {1e-6, 1e-6};
     for (std::size_t i = 0; i < frames.size(); ++i) {
       const FrameDiff diff = compare_frames(frames[i], ref_frames[i], tol);
       std::cout << "verify frame " << i << ":\n" << diff.report();

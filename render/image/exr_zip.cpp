@@ -4,6 +4,8 @@
 // mod 256, then compress as a zlib stream (RFC 1950: header, deflate data, Adler-32).
 #include "render/image/exr_zip.h"
 
+#include "render/cpu_time.h"
+
 #include <Imath/half.h>
 #include <libdeflate.h>
 #ifndef CLSHADE_HAVE_ISAL
@@ -15,7 +17,6 @@
 
 #include <algorithm>
 #include <atomic>
-#include <ctime>
 #include <cstring>
 #include <exception>
 #include <memory>
@@ -214,13 +215,6 @@ std::size_t deflate_chunk(Scratch& s, Deflater deflater, const std::uint8_t* p, 
   (void)deflater;
 #endif
   return libdeflate_zlib_compress(s.compressor.c, p, n, s.out.data(), room);
-}
-
-// CPU time of the calling thread, ms: what a stage costs even on a loaded machine.
-double thread_cpu_ms() {
-  timespec t{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
-  return double(t.tv_sec) * 1e3 + double(t.tv_nsec) * 1e-6;
 }
 
 std::vector<std::uint8_t> compress_chunk(Scratch& s, const PartSource& part, int lines_per_chunk, int chunk,

@@ -40,6 +40,18 @@ bool all_finite(const std::vector<float>& v) {
 
 }  // namespace
 
+GBuffer gbuffer_of(const Frame& f) {
+  GBuffer g;
+  g.width = f.width;
+  g.height = f.height;
+  g.id = f.id;
+  g.normal = f.normal;
+  g.position = f.position;
+  g.z = f.z;
+  g.albedo = f.albedo;
+  return g;
+}
+
 std::string serialize_gbuffer(const GBuffer& g) {
   Header h{};
   std::memcpy(h.magic, kMagic, 4);

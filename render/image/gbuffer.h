@@ -33,6 +33,10 @@ struct GBuffer {
   std::size_t pixel_count() const { return std::size_t(width) * std::size_t(height); }
 };
 
+// The G-buffer planes of a rendered frame, as a user would upload them: id, N, P, and Z and albedo
+// where the frame has them (empty otherwise); no key.
+GBuffer gbuffer_of(const Frame& f);
+
 // The store's ready-to-shade form of an uploaded G-buffer ("CLSG" v1, host byte order): a header
 // {magic, version, width, height, flags (1: albedo, 2: z)}, then the planes id, N (3), P (3), Z,
 // albedo (3) as stored in GBuffer. Loading it is a copy, not an EXR decode.

@@ -1310,6 +1310,12 @@ bool object_textured(const Scene& scene, const Object& o) {
 }
 }  // namespace
 
+bool scene_samples_textures(const Scene& scene) {
+  for (const Object& o : scene.objects)
+    if (object_textured(scene, o)) return true;
+  return false;
+}
+
 void check_texture_coordinates(const Scene& scene, std::size_t object) {
   const Object& o = scene.objects[object];
   if (!o.mesh.mesh) return;  // not resolved yet: resolve_meshes checks it

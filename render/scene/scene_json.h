@@ -95,6 +95,9 @@ void resolve_textures(Scene& scene, const TextureLookup& lookup, const Limits& l
 // material's, or its mesh's own) and its mesh has no uvs; at "/shading" for gouraud with a textured
 // object or with an object that has no "material" and whose mesh brings several. Unresolved: no-op.
 void check_texture_coordinates(const Scene& scene, std::size_t object);
+// Whether some object samples a texture (its scene material's, or, without "material", its mesh's
+// own): the rule check_texture_coordinates applies. Meshes must be resolved.
+bool scene_samples_textures(const Scene& scene);
 // CostError when the distinct textures the scene samples have more level-0 texels than
 // limits.max_scene_texels.
 void check_scene_texels(const Scene& scene, const Limits& limits);

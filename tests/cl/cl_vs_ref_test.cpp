@@ -468,19 +468,6 @@ TEST(ClRenderer, MultiBandImagesMatchReference) {
 
 // ---- Relighting: the device's shade_gbuffer on G-buffers, against ref::shade_gbuffer ----
 
-// The G-buffer planes of a rendered frame (outputs p, n, id, and z / albedo when present).
-GBuffer gbuffer_of(const Frame& f) {
-  GBuffer g;
-  g.width = f.width;
-  g.height = f.height;
-  g.id = f.id;
-  g.normal = f.normal;
-  g.position = f.position;
-  g.z = f.z;
-  g.albedo = f.albedo;
-  return g;
-}
-
 // Shades `g` with both twins under every setup and compares in the tiers: coverage and id
 // identical, colour (and albedo, Z, N, P) within `tol`.
 void check_relight(Renderer& cl, const std::string& name, const GBuffer& g, const std::vector<FrameSetup>& setups,

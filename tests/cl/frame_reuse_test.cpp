@@ -99,14 +99,7 @@ TEST(ClFrameReuse, RecycledFramesAreRelitIntoAgain) {
     Scene s = scenarios::sphere_scene(w, h);
     s.outputs.channels = {OutputChannel::p, OutputChannel::n, OutputChannel::id, OutputChannel::z};
     s.outputs.pixel_type = PixelType::float32;
-    const Frame gf = cl->render(s)[0];
-    GBuffer g;
-    g.width = gf.width;
-    g.height = gf.height;
-    g.id = gf.id;
-    g.normal = gf.normal;
-    g.position = gf.position;
-    g.z = gf.z;
+    const GBuffer g = gbuffer_of(cl->render(s)[0]);
     const FrameSetup setup = prepare_frame(s, 0);
     using C = OutputChannel;
     for (const std::vector<C>& channels : {std::vector<C>{C::rgba, C::albedo, C::z, C::id}, std::vector<C>{C::rgba},
