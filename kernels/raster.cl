@@ -392,9 +392,9 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
         b1 = covered_float16(e1, CONV_FAST) * inv_area;
         b2 = covered_float16(e2, CONV_FAST) * inv_area;
       } else {
-        b0 = convert_float16(e0) * inv_area;
-        b1 = convert_float16(e1) * inv_area;
-        b2 = convert_float16(e2) * inv_area;
+        b0 = covered_float16(e0, CONV_LONG) * inv_area;
+        b1 = covered_float16(e1, CONV_LONG) * inv_area;
+        b2 = covered_float16(e2, CONV_LONG) * inv_area;
       }
       float16 pw0 = b0 * r0, pw1 = b1 * r1, pw2 = b2 * r2;
       float16 sum = (pw0 + pw1) + pw2;

@@ -33,6 +33,8 @@ void give_back(Renderer& r, Frame&& f, std::size_t recycle_bytes) {
 void finish(ExrBatchWriter& writer, const BatchExrOptions& options, BatchExrResult& out) {
   if (options.path.empty()) out.bytes = writer.finish();
   else writer.finish_to_file(options.path);
+  out.early_write_ms = writer.early_write_ms();
+  out.parts_written_early = writer.parts_written_early();
 }
 
 // The hand-over itself: `encode` (on the encoder thread) takes each frame and returns it, planes
@@ -149,8 +151,6 @@ BatchExrResult produce_batch_exr(Renderer& renderer, const FrameProducer& produc
     finish(writer, options, out);
     out.assemble_ms = ms_between(a, Clock::now());
     out.encode_ms = out.tail_ms = ms_between(t1, Clock::now());
-    out.early_write_ms = writer.early_write_ms();
-    out.parts_written_early = writer.parts_written_early();
     out.max_in_flight = frames.size();
     return out;
   }
@@ -164,8 +164,6 @@ BatchExrResult produce_batch_exr(Renderer& renderer, const FrameProducer& produc
   out.assemble_ms = ms_between(a, t_done);
   out.encode_ms += out.assemble_ms;
   out.tail_ms = ms_between(t_rendered, t_done);
-  out.early_write_ms = writer.early_write_ms();
-  out.parts_written_early = writer.parts_written_early();
   return out;
 }
 

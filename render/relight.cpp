@@ -16,9 +16,7 @@ GBufferFacts gbuffer_facts(const GBuffer& g) {
   f.height = g.height;
   f.has_albedo = !g.albedo.empty();
   f.has_z = !g.z.empty();
-  const GBufferIds ids = gbuffer_ids(g);
-  f.covered = ids.covered;
-  f.max_id = ids.max_id;
+  f.ids = gbuffer_ids(g);
   return f;
 }
 
@@ -34,9 +32,9 @@ std::vector<FrameSetup> relight_setups(const RelightRequest& request, const GBuf
       if ((c == OutputChannel::z && !facts.has_z) || c == OutputChannel::uv)  // uploaded G-buffers carry no uv
         throw RequestError("/outputs/channels/" + std::to_string(i), "the G-buffer has no such channel");
     }
-    if (facts.covered && !rig.object_materials.empty() && facts.max_id >= rig.object_materials.size()) {
+    if (facts.ids.covered && !rig.object_materials.empty() && facts.ids.max_id >= rig.object_materials.size()) {
       throw RequestError(rig.object_materials_path,
-                         "the G-buffer has object id " + std::to_string(facts.max_id) + " but only " +
+                         "the G-buffer has object id " + std::to_string(facts.ids.max_id) + " but only " +
                              std::to_string(rig.object_materials.size()) + " entries are given");
     }
     setups.push_back(prepare_relight(rig.scene, rig.object_materials));

@@ -16,8 +16,7 @@ namespace clshade {
 struct GBufferFacts {
   int width = 0, height = 0;
   bool has_albedo = false, has_z = false;
-  bool covered = false;     // some id is not kEmptyId
-  std::uint32_t max_id = 0;  // largest covered id
+  GBufferIds ids;  // whether any pixel is covered, and the largest id
 };
 GBufferFacts gbuffer_facts(const GBuffer& g);
 

@@ -171,10 +171,6 @@ GBufferIds gbuffer_ids(const GBuffer& g) {
   return r;
 }
 
-void check_gbuffer_setups(const GBuffer& g, const std::vector<FrameSetup>& setups, const Outputs& outputs) {
-  check_gbuffer_setups(g, setups, outputs, gbuffer_ids(g));
-}
-
 void check_gbuffer_setups(const GBuffer& g, const std::vector<FrameSetup>& setups, const Outputs& outputs,
                           const GBufferIds& ids) {
   const std::size_t n = g.pixel_count();

@@ -86,20 +86,18 @@ FrameSetup prepare_frame(const Scene& scene, std::size_t camera_index);
 // Throws std::logic_error for a name scene.materials lacks (the parser has checked them).
 FrameSetup prepare_relight(const Scene& scene, const std::vector<std::string>& object_materials);
 
-// Throws std::invalid_argument unless every setup can shade `g` (what Renderer::shade_gbuffer
-// expects; it shades id k with objects[k].material alone, whatever material_count says): N, P (3 planes) and id of g's size, albedo and z empty or of that size, every setup of
-// g's size and not gouraud, every covered id < each setup's object count, a Z output only with a Z
-// plane.
-void check_gbuffer_setups(const GBuffer& g, const std::vector<FrameSetup>& setups, const Outputs& outputs);
-
 // The ids facts check_gbuffer_setups tests setups against: one pass over g.id.
 struct GBufferIds {
   bool covered = false;     // some id is not kEmptyId
   std::uint32_t max_id = 0; // largest covered id
 };
 GBufferIds gbuffer_ids(const GBuffer& g);
-// The same checks with `ids` known (gbuffer_ids of these planes, e.g. kept with a keyed G-buffer
-// since its last check): no pass over the pixels.
+
+// Throws std::invalid_argument unless every setup can shade `g` (what Renderer::shade_gbuffer
+// expects; it shades id k with objects[k].material alone, whatever material_count says): N, P (3 planes) and id of g's size, albedo and z empty or of that size, every setup of
+// g's size and not gouraud, every covered id < each setup's object count, a Z output only with a Z
+// plane. `ids` is gbuffer_ids of these planes (e.g. kept with a keyed G-buffer since its last
+// check), so there is no pass over the pixels here.
 void check_gbuffer_setups(const GBuffer& g, const std::vector<FrameSetup>& setups, const Outputs& outputs,
                           const GBufferIds& ids);
 

@@ -80,18 +80,7 @@ std::size_t mesh_bytes(const Mesh& m) {
 
 // Decoded stored meshes, most recently used first, within max_bytes (mesh_bytes); a mesh larger
 // than the bound is kept alone (a job renders it again frame after frame).
-struct MeshCache {
-  LruCache<std::shared_ptr<const Mesh>> lru{256u << 20, LruOversize::keep_alone};
-
-  std::shared_ptr<const Mesh> get(const std::string& hex) {
-    const auto* m = lru.get(hex);
-    return m ? *m : nullptr;
-  }
-  void put(const std::string& hex, std::shared_ptr<const Mesh> m) {
-    const std::size_t b = mesh_bytes(*m);
-    lru.put(hex, std::move(m), b);
-  }
-};
+using MeshCache = LruCache<std::shared_ptr<const Mesh>>;
 
 // Decoded G-buffers of /v1/shade, most recently used first, within max_bytes (an entry larger
 // than the bound is not kept). A hit skips the store read and the checks of deserialize_gbuffer.
@@ -106,18 +95,7 @@ using GBufferCache = LruCache<GBufferEntry>;
 // none). A hit skips the store read and the PNG/JPEG decode; the tenant check (holders) runs before
 // the cache, as for meshes. The counters are the worker's since start; each render reply carries
 // what its request added (server/metrics.cpp).
-struct TextureCache {
-  LruCache<std::shared_ptr<const DecodedImage>> lru{256u << 20};
-
-  std::shared_ptr<const DecodedImage> get(const std::string& hex) {
-    const auto* image = lru.get(hex);
-    return image ? *image : nullptr;
-  }
-  void put(const std::string& hex, std::shared_ptr<const DecodedImage> image) {
-    const std::size_t size = image->samples.size() * sizeof(std::uint16_t);
-    lru.put(hex, std::move(image), size);
-  }
-};
+using TextureCache = LruCache<std::shared_ptr<const DecodedImage>>;
 
 struct Worker {
   int fd;
@@ -126,9 +104,9 @@ struct Worker {
   std::string store;
   bool test_hooks = false;
   std::uint64_t memory_limit = 0;
-  MeshCache meshes;
+  MeshCache meshes{256u << 20, LruOversize::keep_alone};
   GBufferCache gbuffers{512u << 20};
-  TextureCache textures;
+  TextureCache textures{256u << 20};
   std::string scene_key;  // cache of the last scene (a job renders it frame by frame)
   std::shared_ptr<Scene> scene;
   std::unique_ptr<DrakeRenderer> drake;  // POST /render (Drake's protocol) with its scene cache
@@ -197,11 +175,11 @@ std::shared_ptr<const Mesh> lookup_stored(Worker& w, const MeshRef& ref, const s
   if (!is_sha256_hex(hex)) return nullptr;
   const std::string path = usable_blob(w, holders, "meshes", hex);
   if (path.empty()) return nullptr;
-  if (auto m = w.meshes.get(hex)) return m;
+  if (const auto* m = w.meshes.get(hex)) return *m;
   std::string bytes;
   if (!read_whole_file(path, bytes, max_stored_mesh_bytes(w.limits))) return nullptr;
   auto m = std::make_shared<const Mesh>(deserialize_mesh(bytes, w.limits));
-  w.meshes.put(hex, m);
+  w.meshes.put(hex, m, mesh_bytes(*m));
   return m;
 }
 
@@ -215,12 +193,12 @@ std::shared_ptr<const DecodedImage> lookup_texture(Worker& w, const TextureRef& 
   if (!is_sha256_hex(hex)) return nullptr;
   const std::string path = usable_blob(w, holders, "textures", hex);
   if (path.empty()) return nullptr;
-  if (auto image = w.textures.get(hex)) return image;
+  if (const auto* image = w.textures.get(hex)) return *image;
   std::string bytes;
   if (!read_whole_file(path, bytes, w.limits.max_texture_decoded_bytes + (1u << 20))) return nullptr;
   const auto span = std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(bytes.data()), bytes.size());
   auto image = std::make_shared<const DecodedImage>(decode_image(span, w.limits));  // checked at upload
-  w.textures.put(hex, image);
+  w.textures.put(hex, image, image->samples.size() * sizeof(std::uint16_t));  // its bytes of samples
   return image;
 }
 
@@ -521,8 +499,8 @@ Out<proto::SceneImportReply> op_scene_import(Worker& w, const proto::SceneImport
 Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, const std::string& payload) {
   if (req.format != "json" || has_top_level_key(payload, "gltf")) return op_render_gltf(w, req, payload);
   const auto t0 = std::chrono::steady_clock::now();
-  const std::uint64_t hits0 = w.textures.lru.hits(), misses0 = w.textures.lru.misses(),
-                      evictions0 = w.textures.lru.evictions();
+  const std::uint64_t hits0 = w.textures.hits(), misses0 = w.textures.misses(),
+                      evictions0 = w.textures.evictions();
   const auto scene = load_scene(w, payload, req.cache_key, req.holders);
   const auto t1 = std::chrono::steady_clock::now();
   run_hook(w, req.hook);
@@ -556,9 +534,9 @@ Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, co
   r.backend = w.renderer->backend_name();
   r.device = w.renderer->device_name();
   r.encoding = req.accept;
-  r.texture_cache_hits = w.textures.lru.hits() - hits0;  // what this request's stored textures did
-  r.texture_cache_misses = w.textures.lru.misses() - misses0;
-  r.texture_cache_evictions = w.textures.lru.evictions() - evictions0;
+  r.texture_cache_hits = w.textures.hits() - hits0;  // what this request's stored textures did
+  r.texture_cache_misses = w.textures.misses() - misses0;
+  r.texture_cache_evictions = w.textures.evictions() - evictions0;
   return out;
 }
 
@@ -1001,7 +979,7 @@ void start(Worker& w, const WireMessage& message) {
   w.test_hooks = init.test_hooks;
   w.memory_limit = init.memory_limit_bytes;
   w.gbuffers.set_max_bytes(init.gbuffer_cache_bytes);
-  w.textures.lru.set_max_bytes(init.texture_cache_bytes);
+  w.textures.set_max_bytes(init.texture_cache_bytes);
   apply_memory_limit(w.memory_limit);
   set_exr_threads(init.encode_threads);  // the server's default: max(1, CPUs / workers)
   BackendChoice backend;
