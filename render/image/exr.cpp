@@ -1170,15 +1170,33 @@ Frame ExrBatchWriter::add(std::size_t index, Frame&& frame) {
   return std::move(frame);
 }
 
+namespace {
+
+// Opens `path` for writing without truncating it: a batch file is written over the old one in place
+// and cut to its new size at the end (finish_to_file). Truncating an existing file to zero is what
+// costs: the open frees its cached pages, and ext4 (auto_da_alloc) then starts writeback of every
+// page written at close(), on the closing thread: 26-60 ms of an 80 MB turntable file, serial, when
+// the same file was rendered before (1-5 ms for a new file; `clshade render` of turntable20k).
+int open_to_overwrite(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_CLOEXEC, 0666);
+  if (fd < 0) throw std::runtime_error("EXR: cannot create " + path + ": " + std::strerror(errno));
+  return fd;
+}
+
+bool regular_file(int fd) {
+  struct stat st {};
+  return ::fstat(fd, &st) == 0 && S_ISREG(st.st_mode);
+}
+
+}  // namespace
+
 void ExrBatchWriter::write_as_added(const std::string& path) {
   Impl& m = *impl_;
   if (m.finished || std::find(m.added.begin(), m.added.end(), true) != m.added.end())
     throw std::logic_error("EXR: ExrBatchWriter::write_as_added after add or finish");
   if (!m.ours || m.added.size() < 2 || m.fd >= 0) return;  // nothing to overlap: finish_to_file does it all
-  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
-  if (fd < 0) throw std::runtime_error("EXR: cannot create " + path + ": " + std::strerror(errno));
-  struct stat st {};
-  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {  // a device or a pipe: written at the end, as before
+  const int fd = open_to_overwrite(path);
+  if (!regular_file(fd)) {  // a device or a pipe: written at the end, as before
     ::close(fd);
     return;
   }
@@ -1218,10 +1236,10 @@ void ExrBatchWriter::finish_to_file(const std::string& path) {
     stream.fd = m.fd;
     stream.early = &m.written;
   } else {
-    stream.fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
-    if (stream.fd < 0) throw std::runtime_error("EXR: cannot create " + path + ": " + std::strerror(errno));
+    stream.fd = open_to_overwrite(path);
   }
   const bool early = m.fd >= 0;
+  const bool regular = early || regular_file(stream.fd);
   m.fd = -1;  // ours to close now; the Impl unlinks `path` only while it still holds it
   try {
     rethrow_as_encode_error([&] {
@@ -1229,8 +1247,9 @@ void ExrBatchWriter::finish_to_file(const std::string& path) {
       return 0;
     });
     m.finish_bytes = stream.written;
-    // A part written early at offsets that did not hold may have left bytes past the file's end.
-    if (early && ::ftruncate(stream.fd, off_t(stream.end)) != 0)
+    // The old file's bytes past the end (open_to_overwrite), or a part written early at offsets
+    // that did not hold, may lie past the file's end. OpenEXRCore writes every byte before it.
+    if (regular && ::ftruncate(stream.fd, off_t(stream.end)) != 0)
       throw std::runtime_error(std::string("truncate: ") + std::strerror(errno));
   } catch (const std::exception& e) {
     ::close(stream.fd);

@@ -388,7 +388,8 @@ TEST(ExrBatchWriter, SameBytesAsEncodeExr) {
       ExrBatchWriter to_file(o, true, frames.size());
       for (std::size_t i = 0; i < frames.size(); ++i) to_file.add(i, Frame(frames[i]));
       const std::string path = out_dir() + "/batch_writer.exr";
-      to_file.finish_to_file(path);
+      std::ofstream(path, std::ios::binary | std::ios::trunc) << std::string(std::size_t(256) << 10, '\xA5');
+      to_file.finish_to_file(path);  // over an older, longer file
       EXPECT_TRUE(file_bytes(path) == want);
       ExrBatchWriter single(o, false, 1);
       single.add(0, Frame(frames[0]));
@@ -414,7 +415,11 @@ std::uint64_t first_chunk_at(const std::string& path) {
 // of order; where a frame's header differs in size from frame 0's (the offsets predicted from frame
 // 0 do not hold) the file is still right; a writer destroyed before finishing leaves no file; a path
 // that cannot be created is refused up front, naming it; a device (/dev/null) is written at the end.
+// The file is written over an older, longer one in place (not truncated first): no byte of it stays.
 TEST(ExrBatchWriter, WriteAsAddedSameBytes) {
+  auto older_file = [](const std::string& path) {  // 256 KiB of 0xA5, longer than any file below
+    std::ofstream(path, std::ios::binary | std::ios::trunc) << std::string(std::size_t(256) << 10, '\xA5');
+  };
   for (const char* name : {"zip", "zips"})
     for (PixelType pt : {PixelType::half, PixelType::float32}) {
       SCOPED_TRACE(std::string(name) + (pt == PixelType::half ? " half" : " float"));
@@ -422,6 +427,7 @@ TEST(ExrBatchWriter, WriteAsAddedSameBytes) {
       std::vector<Frame> frames;
       for (unsigned i = 0; i < 4; ++i) frames.push_back(make_frame(23, 35, 60 + i, i % 2 == 0));
       const std::string path = out_dir() + "/write_as_added.exr";
+      older_file(path);
       {
         ExrBatchWriter w(o, true, frames.size());
         w.write_as_added(path);
@@ -437,6 +443,7 @@ TEST(ExrBatchWriter, WriteAsAddedSameBytes) {
 
       std::vector<Frame> uneven = frames;  // frame 2's header is longer: the prediction stops there
       uneven[2].attributes["device"] = "a device with a much longer name";
+      older_file(path);
       {
         ExrBatchWriter w(o, true, uneven.size());
         w.write_as_added(path);
