@@ -10,6 +10,7 @@
 #include <sstream>
 #include <thread>
 
+#include <malloc.h>
 #include <pthread.h>
 #include <unistd.h>
 
@@ -37,6 +38,17 @@ std::string self_exe() {
   return buf;
 }
 
+// Large buffers (a request's image: 3.3 MB for a 1080p half EXR, 7.4 MB float) come from malloc's
+// heap and stay there once freed, so the next request reuses pages already mapped. By default glibc
+// maps each one afresh and unmaps it on free: in this VM the first touch of a fresh 4 KiB page costs
+// ~5 ms per MiB, so every copy of a reply into fresh memory cost more than the copy (a 3.3 MB copy:
+// 0.4 ms into mapped pages, 18-21 ms into fresh ones; loaded 2-core EPYC). The heap keeps at most
+// what the largest request needed; both the server and its workers (this binary) do this.
+void keep_large_allocations() {
+  ::mallopt(M_MMAP_THRESHOLD, 32 << 20);   // glibc's largest: bigger blocks are still mapped each time
+  ::mallopt(M_TRIM_THRESHOLD, 512 << 20);  // free heap kept before it is given back to the system
+}
+
 double seconds_since(std::chrono::steady_clock::time_point t) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
 }
@@ -44,7 +56,12 @@ double seconds_since(std::chrono::steady_clock::time_point t) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  keep_large_allocations();
   if (argc == 3 && std::strcmp(argv[1], "--worker-fd") == 0) return run_worker(std::atoi(argv[2]));
+  // The HTTP threads (32 by default) share one heap: a reply's buffers freed by one are there for the
+  // next request whichever thread takes it (with one heap per thread, each warmed up on its own).
+  // They parse and copy; the rendering is in the workers, which keep glibc's per-thread heaps.
+  ::mallopt(M_ARENA_MAX, 1);
 
   ServerConfig config;
   try {

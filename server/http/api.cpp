@@ -560,9 +560,13 @@ ApiResponse Api::blob(const ApiRequest& req, const std::string& kind, const std:
   return json_response(200, *meta);
 }
 
-ApiResponse Api::rendered(Answer<protocol::RenderReply>& a) {
+ApiResponse Api::rendered(Answer<protocol::RenderReply>& a, std::chrono::steady_clock::time_point called) {
   if (!a.ok()) return from_worker(a);
-  const protocol::RenderReply& h = a.reply;
+  protocol::RenderReply& h = a.reply;
+  // What the call took beyond the worker's own time: waiting for a free worker, the request and
+  // the image crossing between the processes (docs/api.md, Server-Timing).
+  const double call_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - called).count();
+  h.timings["transfer"] = std::max(0.0, call_ms - h.worker_ms);
   metrics_.add_rendered(h.frames, h.triangles, h.pixels);
   metrics_.add_texture_cache(h.texture_cache_hits, h.texture_cache_misses, h.texture_cache_evictions);
   ApiResponse r;
@@ -631,8 +635,9 @@ ApiResponse Api::post_render(const ApiRequest& req, const Params&) {
   std::optional<ApiResponse> refused;
   const auto slot = render_slot(*req.principal, &refused);
   if (!slot) return *refused;
+  const auto t0 = std::chrono::steady_clock::now();
   auto a = pool_.call(call, req.body, config_.render_timeout_s, true);
-  return rendered(a);
+  return rendered(a, t0);
 }
 
 ApiResponse Api::post_shade(const ApiRequest& req, const Params&) {
@@ -643,8 +648,9 @@ ApiResponse Api::post_shade(const ApiRequest& req, const Params&) {
   std::optional<ApiResponse> refused;
   const auto slot = render_slot(*req.principal, &refused);
   if (!slot) return *refused;
+  const auto t0 = std::chrono::steady_clock::now();
   auto a = pool_.call(call, req.body, config_.render_timeout_s, true);
-  return rendered(a);
+  return rendered(a, t0);
 }
 
 namespace {

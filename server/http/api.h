@@ -2,6 +2,7 @@
 // (server/http/http_server.cpp adapts), so routing, errors and admission are testable directly.
 #pragma once
 #include <atomic>
+#include <chrono>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -157,7 +158,8 @@ class Api {
   std::optional<ApiResponse> over_rate(const ApiRequest& req, const Route& route);  // requests_per_minute
   ApiResponse over_quota(const std::string& tenant, const char* quota, int status, const std::string& message,
                          int retry_after_s) const;
-  ApiResponse rendered(Answer<protocol::RenderReply>& a);  // the image answer of render and shade
+  // The image answer of render and shade, to a call made at `called`.
+  ApiResponse rendered(Answer<protocol::RenderReply>& a, std::chrono::steady_clock::time_point called);
   ApiResponse job_file(const ApiRequest& req, const std::string& id, int frame);
 
   const ServerConfig& config_;

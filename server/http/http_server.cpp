@@ -81,7 +81,13 @@ ApiRequest to_api_request(const httplib::Request& req) {
   return a;
 }
 
-void write_api_response(httplib::Response& res, const ApiResponse& r) {
+// Images from this size on are handed to httplib as a content provider over the body itself;
+// set_content would copy them (a 1080p EXR: 3.3 MB, into fresh pages more often than not). Only
+// images: httplib compresses a set_content body of a text or JSON type for a client that asks,
+// never a provider's.
+constexpr std::size_t kProvidedBody = std::size_t(64) << 10;
+
+void write_api_response(httplib::Response& res, ApiResponse&& r) {
   res.status = r.status;
   for (const auto& [k, v] : r.headers) res.set_header(k.c_str(), v);
   if (!r.file.empty()) {
@@ -104,6 +110,14 @@ void write_api_response(httplib::Response& res, const ApiResponse& r) {
           return true;
         },
         [shared_fd](bool) { ::close(*shared_fd); });
+    return;
+  }
+  if (r.body.size() >= kProvidedBody && r.content_type.rfind("image/", 0) == 0) {  // from the worker's reply, not copied
+    auto body = std::make_shared<std::string>(std::move(r.body));
+    res.set_content_provider(body->size(), r.content_type,
+                             [body](std::size_t offset, std::size_t length, httplib::DataSink& sink) {
+                               return sink.write(body->data() + offset, length);
+                             });
     return;
   }
   if (!r.body.empty() || !r.content_type.empty()) res.set_content(r.body, r.content_type);
@@ -215,7 +229,7 @@ struct HttpServer::Impl {
     ApiRequest a = to_api_request(req);
     if (auto denied = api.authenticate(a, *m.route)) {
       drain_small();
-      return write_api_response(res, *denied);
+      return write_api_response(res, std::move(*denied));
     }
     if (!encoding.empty() && encoding != "identity") {
       drain_small();

@@ -420,7 +420,7 @@ json to_json(const RenderReply& r) {
           {"scene_cache", r.scene_cache},
           {"texture_cache", {{"hits", r.texture_cache_hits}, {"misses", r.texture_cache_misses},
                              {"evictions", r.texture_cache_evictions}}},
-          {"warnings", r.warnings}};
+          {"warnings", r.warnings},    {"worker_ms", r.worker_ms}};
 }
 bool from_json(const json& j, RenderReply& out, std::string& why) {
   return guarded(why, [&] {
@@ -448,6 +448,7 @@ bool from_json(const json& j, RenderReply& out, std::string& why) {
     r.texture_cache_hits = tc.u64("hits");
     r.texture_cache_misses = tc.u64("misses");
     r.texture_cache_evictions = tc.u64("evictions");
+    r.worker_ms = f.real("worker_ms");
     r.warnings = f.strings("warnings");
     out = std::move(r);
   });

@@ -119,6 +119,9 @@ struct RenderReply {
   // texture cache, and the entries that pushed out
   std::uint64_t texture_cache_hits = 0, texture_cache_misses = 0, texture_cache_evictions = 0;
   std::vector<std::string> warnings;  // glTF scenes: what was skipped or approximated, one line each
+  // The worker's own wall time for the call, request decoded to reply made (the server names the
+  // rest of its call, the request and the image crossing between the processes, "transfer").
+  double worker_ms = 0;
 };
 struct RenderRequest {
   static constexpr Op op = Op::render;

@@ -924,7 +924,9 @@ WireMessage serve(Worker& w, const WireMessage& req, Fn fn) {
       return bad;
     }
   }
+  const auto t0 = std::chrono::steady_clock::now();
   auto out = fn(w, typed, req.payload);
+  if constexpr (requires { out.reply.worker_ms; }) out.reply.worker_ms = Ms(std::chrono::steady_clock::now() - t0).count();
   return proto::reply_message(out.reply, std::move(out.payload));
 }
 

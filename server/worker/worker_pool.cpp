@@ -90,6 +90,13 @@ bool WorkerPool::launch(Launch& l) {
     log_line(std::string("socketpair failed: ") + std::strerror(errno));
     return false;
   }
+  // Socket buffers of 4 MiB (the default 208 KiB made a 1080p EXR reply of 3.3 MB cross in ~16
+  // rounds, each waking the other process: 3-8 ms). Capped by net.core.wmem_max; failure is harmless.
+  for (int fd : sv) {
+    const int bytes = 4 << 20;
+    ::setsockopt(fd, SOL_SOCKET, SO_SNDBUF, &bytes, sizeof bytes);
+    ::setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &bytes, sizeof bytes);
+  }
   // Everything the child needs is prepared before fork: after it, only async-signal-safe calls.
   const std::string exe = options_.exe;
   std::vector<std::string> arg_storage{exe, "--worker-fd", "3"};

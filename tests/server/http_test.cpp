@@ -613,6 +613,7 @@ TEST_F(HttpTest, RenderSingleBatchAndPreview) {
     at = end + 1;
   }
   EXPECT_TRUE(phases.count("parse") && phases.count("encode")) << timing;
+  EXPECT_TRUE(phases.count("transfer")) << timing;  // the call to the worker beyond the worker's own time
   if (backend() == "reference") {
     EXPECT_TRUE(phases.count("render")) << timing;
     for (const char* absent : {"upload", "raster", "shade", "resolve"}) EXPECT_FALSE(phases.count(absent)) << timing;
@@ -644,12 +645,16 @@ TEST_F(HttpTest, RenderSingleBatchAndPreview) {
   EXPECT_NE(metrics.find("clshade_frames_rendered_total 5"), std::string::npos) << metrics;
 }
 
-// The service adds nothing and loses nothing: the HTTP render equals an in-process render.
+// The service adds nothing and loses nothing: the HTTP render equals an in-process render. The
+// image is over 64 KiB, so the server writes it from the worker's reply (http_server.cpp
+// kProvidedBody) rather than from a copy.
 TEST_F(HttpTest, RenderEqualsInProcessRender) {
-  json scene = test_scene(40, 30);
+  json scene = test_scene(160, 120);
   scene["outputs"] = {{"channels", {"rgba", "z", "n", "p", "id"}}, {"pixel_type", "float"}};
   auto r = post_json("/v1/render", scene);
   ASSERT_EQ(r->status, 200) << r->body;
+  EXPECT_GE(r->body.size(), std::size_t(64) << 10);
+  EXPECT_EQ(r->get_header_value("Content-Length"), std::to_string(r->body.size()));
   const auto got = decode(r->body);
   Scene s = parse_scene(scene.dump(), Limits{});
   resolve_meshes(s, [](const MeshRef&) { return nullptr; }, Limits{});

@@ -152,7 +152,9 @@ TEST(Protocol, RepliesRoundTrip) {
   render.texture_cache_hits = 4;
   render.texture_cache_misses = 5;
   render.texture_cache_evictions = 6;
+  render.worker_ms = 12.5;
   const RenderReply r2 = round_trip(render);
+  EXPECT_EQ(r2.worker_ms, 12.5);
   EXPECT_EQ(r2.texture_cache_hits, 4u);
   EXPECT_EQ(r2.texture_cache_misses, 5u);
   EXPECT_EQ(r2.texture_cache_evictions, 6u);
@@ -254,6 +256,9 @@ TEST(Protocol, MalformedRepliesNameTheField) {
   j = good;
   j["timings"] = {{"raster", "fast"}};
   EXPECT_EQ(refusal<RenderReply>(j), "/timings/raster: must be a number");
+  j = good;
+  j["worker_ms"] = "slow";
+  EXPECT_EQ(refusal<RenderReply>(j), "/worker_ms: must be a number");
   j = good;
   j["encoding"] = "tiff";
   EXPECT_EQ(refusal<RenderReply>(j), "/encoding: must be \"exr\" or \"png\"");
