@@ -23,6 +23,7 @@
 #include "render/backend.h"
 #include "render/batch_exr.h"
 #include "render/cpu_time.h"
+#include "render/image/frame_pool.h"
 #include "render/image/exr.h"
 #include "render/image/image_decode.h"
 #include "render/limits.h"
@@ -381,11 +382,25 @@ int cmd_render(Args& a) {
   }, limits);
 
   const auto t_parsed = std::chrono::steady_clock::now();
+  // While the backend starts (~100 ms of PoCL and program builds after the parse, on the other
+  // thread), this one faults in the pages of the frames the batch renders into: as many as the
+  // pipeline holds at once (render/batch_exr.h). In this VM a fresh page costs ~3.6 ms per MiB, and
+  // the renderer's first frames paid it on the batch's critical path (frame_alloc ~14 ms of 32
+  // 512x512 float frames), with the other core idle.
+  std::vector<Frame> spare;
+  if (!verify)
+    for (std::size_t i = 0; i < std::min(scene.cameras.size(), kMaxFramesInFlight + 1); ++i)
+      spare.push_back(FramePool::prefaulted(scene.outputs, std::size_t(scene.width) * std::size_t(scene.height)));
+  const auto t_spare = std::chrono::steady_clock::now();
   // Kept until the process exits, never destroyed: its programs' LLVM modules take PoCL 10-20 ms to
   // free, for nothing at exit (held by a static, so a leak checker sees it as reachable).
   static Renderer* kept_until_exit;
   kept_until_exit = starting.get().release();
   Renderer& renderer = *kept_until_exit;
+  if (!spare.empty() && renderer.backend_name() == "opencl") {  // its frames' planes, as made above
+    const std::size_t keep = spare.size() * FramePool::capacity_bytes(spare[0]);
+    renderer.recycle(std::move(spare), keep);
+  }
   PhaseTimes times;
   set_exr_threads(exr_threads);  // 0 (the default): every core, as --help says
   const auto t1 = std::chrono::steady_clock::now();
@@ -394,7 +409,8 @@ int cmd_render(Args& a) {
   // "backend start S ms (beside parse+load; W ms after it)": its own time, then what was left to wait.
   const std::string start_text = "backend start " + std::to_string(int(ms(t_started - t0) + 0.5)) +
                                  " ms (beside parse+load; " + std::to_string(int(ms(t1 - t_parsed) + 0.5)) +
-                                 " ms after it)";
+                                 " ms after it, of which " + std::to_string(int(ms(t_spare - t_parsed) + 0.5)) +
+                                 " ms making the batch's frames)";
   const char* colour = scene.outputs.pixel_type == PixelType::half ? "half" : "float";
   const std::size_t frame_count = scene.cameras.size();
   auto headline = [&] {

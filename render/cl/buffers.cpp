@@ -47,7 +47,7 @@ BufferArena::BufferArena(ClContext& ctx, bool host_mapped)
       all_{&positions, &normals,      &indices,   &colors,   &params,      &objects,      &materials,
            &lights,    &vraster,      &vattr,     &vcolor,   &vclip,       &vtint,        &records,
            &flat_normals, &clip_list,
-           &counters,  &tile_counts,  &tile_offsets, &tile_cursors, &bins, &gplanes,      &oplanes,
+           &counters,  &tile_counts,  &tile_offsets, &tile_cursors, &bins, &gplanes,      &oplanes, &gplanes_next, &oplanes_next,
            &probe,     &staging, &uvs, &vuv, &textures, &texels, &tri_materials} {
   for (DeviceBuffer* b : all_) ensure(*b, 256);  // every kernel argument is a valid buffer
 }

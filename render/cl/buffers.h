@@ -82,8 +82,11 @@ class BufferArena {
   // Counters, per-tile counts / offsets / cursors (12 B per tile), bin entries (4 B each).
   DeviceBuffer counters{"counters"}, tile_counts{"tile counts"}, tile_offsets{"tile offsets"};
   DeviceBuffer tile_cursors{"tile cursors"}, bins{"bins"};
-  // Per band: G-buffer planes (48 B per pixel) and output planes (28 B per pixel).
+  // Per band: G-buffer planes (48 B per pixel) and output planes (28 B per pixel). A batch of
+  // one-band frames alternates between these and the second set (ClRendererImpl::render_each swaps
+  // them), so frame i is read back while frame i + 1 renders.
   DeviceBuffer gplanes{"g-buffer planes"}, oplanes{"output planes"};
+  DeviceBuffer gplanes_next{"g-buffer planes (second set)"}, oplanes_next{"output planes (second set)"};
   // Anti-aliasing: float sums of the colour samples (28 B per band pixel, outputs.samples > 1 only).
   // Start-up layout probe; readback staging of the device packing path.
   DeviceBuffer probe{"layout probe"}, staging{"readback staging"};

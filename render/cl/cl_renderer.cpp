@@ -12,6 +12,8 @@
 #include <cstring>
 #include <limits>
 #include <mutex>
+#include <optional>
+#include <utility>
 
 #include "render/cl/buffers.h"
 #include "render/cl/commands.h"
@@ -80,6 +82,36 @@ std::uint32_t resolve_mode(ClResolve r) {
   return 0;
 }
 
+// One plane group a band's readback copies into a frame: from the output planes (colour, albedo)
+// or the G-buffer planes (Z, N, P, id, uv).
+struct BandRead {
+  bool output_planes;
+  PlaneCopy copy;
+};
+
+// The reads of image rows [y0, y0 + rows) of the band at tile row band_ty0 into `frame`'s planes
+// (sized by allocate_frame), for the planes `fp` asks for and `outputs` has.
+std::vector<BandRead> band_reads(const FrameParams& fp, const cl_pack::BandLayout& bl, const Outputs& outputs,
+                                 Frame& frame, int band_ty0, int y0, int rows) {
+  std::vector<BandRead> out;
+  const bool half = (fp.want & kWantHalf) != 0;  // colour as the device packed it: binary16
+  const std::size_t ceb = half ? 2 : 4;
+  auto read = [&](bool output_planes, int first_plane, int planes, std::size_t elem_bytes, void* host) {
+    out.push_back({output_planes, PlaneCopy{first_plane, planes, elem_bytes, bl.plane_stride, bl.tiles_x, fp.width,
+                                            fp.height, band_ty0, y0, rows, host}});
+  };
+  if ((fp.want & kWantRgba) != 0)
+    read(true, kOpR, 4, ceb, half ? static_cast<void*>(frame.rgba_half.data()) : frame.rgba.data());
+  if ((fp.want & kWantAlbedo) != 0)
+    read(true, kOpAlbedo, 3, ceb, half ? static_cast<void*>(frame.albedo_half.data()) : frame.albedo.data());
+  if (outputs.has(OutputChannel::z)) read(false, kGpZe, 1, 4, frame.z.data());
+  if (outputs.has(OutputChannel::n)) read(false, kGpNx, 3, 4, frame.normal.data());
+  if (outputs.has(OutputChannel::p)) read(false, kGpPx, 3, 4, frame.position.data());
+  if (outputs.has(OutputChannel::id)) read(false, kGpObj, 1, 4, frame.id.data());
+  if (outputs.has(OutputChannel::uv)) read(false, kGpU, 2, 4, frame.uv.data());
+  return out;
+}
+
 class ClRendererImpl final : public Renderer, public ClRendererInfo {
  public:
   explicit ClRendererImpl(const ClOptions& options);
@@ -109,6 +141,8 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
 
  private:
   void upload_meshes(const Scene& scene);
+  // Packs frame `fs` and queues it up to its bins (transform, setup, clip, bin).
+  cl_pack::PackedFrame queue_geometry(const FrameSetup& fs, const Outputs& outputs);
   void render_frame(const FrameSetup& fs, const Outputs& outputs, Frame& frame);
   // Transform (+ gouraud vertex shading) and triangle setup of every object, redone once with more
   // clip room if clipping needs more than reserved; then the clip pass. Returns the clipped count.
@@ -117,6 +151,10 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   void bin_triangles(cl_pack::PackedFrame& pk, std::uint32_t n_clip);
   // Per band: raster, resolve + shade, read back the requested planes into `frame`.
   void shade_bands(const cl_pack::PackedFrame& pk, const Outputs& outputs, Frame& frame);
+  // The band planes sized for `pk` (before its first band's kernels).
+  void size_bands(const cl_pack::PackedFrame& pk);
+  // Queues the band at tile row band_ty0: raster (or the samples pass), resolve + shade.
+  void launch_band(const cl_pack::PackedFrame& pk, int band_ty0);
   void warm_up();
 
   ClOptions options_;
@@ -227,31 +265,109 @@ std::vector<Frame> ClRendererImpl::render(const Scene& scene, PhaseTimes* times)
   return frames;
 }
 
-// Each frame is complete when render_frame returns (Readback::flush finishes the queue after the
-// last band), so it goes to the sink at once; the sink runs with the renderer locked.
+// A frame is handed to the sink as soon as it is read back; the sink runs with the renderer locked.
+// A batch of one-band frames on a host-mapped device is a two-stage pipeline over two sets of band
+// planes: frame i's kernels are queued, then frame i - 1 (whose kernels, queued before, are done
+// once frame i's bin counts are read) is copied out of the other set and handed over while the
+// device rasters and shades frame i. Frame i - 1's host frame is taken from the pool only then, so
+// the frames held on the host stay as many as before (the sink's in flight plus one). Otherwise
+// (one camera, several bands, a device with its own memory) each frame is rendered, read back
+// (Readback::flush finishes the queue after each band) and handed over in turn.
 void ClRendererImpl::render_each(const Scene& scene, const FrameSink& sink, PhaseTimes* times) {
   std::lock_guard<std::mutex> lock(mutex_);  // one render at a time: the buffers are shared state
   commands_.clear();
   readback_.clear();  // a previous call that threw may have left some
   verbose_frame_ = true;
+  const Outputs& outputs = scene.outputs;
+  auto uploads_ran = [&](std::size_t i) {
+    if (i != 0) return;
+    resident_textures_ = textures_.owners;
+    texel_staging_.clear();
+  };
+  struct Pending {  // a frame whose kernels are queued and whose planes are not read back yet
+    std::size_t index = 0;
+    FrameSetup setup;
+    FrameParams params;
+    cl_pack::BandLayout bands;
+    Readback::Mapped planes;  // [0] its output planes, [1] its G-buffer planes
+  };
+  std::optional<Pending> pending;
+  auto hand_over = [&](Pending& p) {
+    Frame frame = pool_.take_for_overwrite();
+    const auto ta = Clock::now();
+    allocate_frame(frame, p.setup, outputs);
+    frame.attributes["backend"] = "opencl";
+    frame.attributes["device"] = ctx_.device().name;
+    commands_.add_host_ms("frame_alloc", ms_since(ta));
+    std::vector<Readback::MappedCopy> copies;
+    for (const BandRead& r : band_reads(p.params, p.bands, outputs, frame, 0, 0, p.params.height))
+      copies.push_back({r.output_planes ? std::size_t(0) : std::size_t(1), r.copy});
+    readback_.copy(p.planes, copies);
+    uploads_ran(p.index);
+    const std::size_t index = p.index;
+    pending.reset();
+    sink(index, std::move(frame));
+  };
+  const bool pipelined = arena_.host_mapped() && scene.cameras.size() > 1;
   try {
     upload_meshes(scene);
     for (std::size_t i = 0; i < scene.cameras.size(); ++i) {
-      Frame frame = pool_.take_for_overwrite();
       auto t0 = Clock::now();
       FrameSetup fs = prepare_frame(scene, i);
       commands_.add_host_ms("prepare", ms_since(t0));
-      render_frame(fs, scene.outputs, frame);
-      ctx_.queue().finish();
-      if (i == 0) {  // the uploads have run
-        resident_textures_ = textures_.owners;
-        texel_staging_.clear();
+      if (pipelined) {
+        cl_pack::PackedFrame pk = queue_geometry(fs, outputs);
+        if (pk.bands.band_tiles >= pk.bands.tiles_y) {  // one band
+          size_bands(pk);
+          launch_band(pk, 0);
+          ctx_.queue().flush();
+          Readback::Mapped planes = readback_.map({&arena_.oplanes, &arena_.gplanes});
+          if (pending) hand_over(*pending);
+          pending = Pending{i, std::move(fs), pk.params, pk.bands, std::move(planes)};
+          std::swap(arena_.gplanes, arena_.gplanes_next);  // frame i + 1 renders into the other set
+          std::swap(arena_.oplanes, arena_.oplanes_next);
+          continue;
+        }
+        if (pending) hand_over(*pending);
+        Frame frame = pool_.take_for_overwrite();
+        auto t_alloc = Clock::now();
+        allocate_frame(frame, fs, outputs);
+        frame.attributes["backend"] = "opencl";
+        frame.attributes["device"] = ctx_.device().name;
+        commands_.add_host_ms("frame_alloc", ms_since(t_alloc));
+        shade_bands(pk, outputs, frame);
+        ctx_.queue().finish();
+        uploads_ran(i);
+        sink(i, std::move(frame));
+        continue;
       }
+      Frame frame = pool_.take_for_overwrite();
+      render_frame(fs, outputs, frame);
+      ctx_.queue().finish();
+      uploads_ran(i);
       sink(i, std::move(frame));
     }
+    if (pending) hand_over(*pending);
+    ctx_.queue().finish();  // the last unmaps
     if (times) commands_.collect(*times);
   } catch (const cl::Error& e) {
+    if (pending) {  // its planes must not stay mapped under the next call's kernels
+      try {
+        readback_.unmap(pending->planes);
+        ctx_.queue().finish();
+      } catch (...) {
+      }
+    }
     throw ClError("clshade: OpenCL render failed: " + cl_error_message(e));
+  } catch (...) {
+    if (pending) {
+      try {
+        readback_.unmap(pending->planes);
+        ctx_.queue().finish();
+      } catch (...) {
+      }
+    }
+    throw;
   }
   commands_.clear();
 }
@@ -464,7 +580,7 @@ void ClRendererImpl::shade_gbuffer_each(const GBuffer& g, const std::vector<Fram
   commands_.clear();
 }
 
-void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, Frame& frame) {
+cl_pack::PackedFrame ClRendererImpl::queue_geometry(const FrameSetup& fs, const Outputs& outputs) {
   cl_pack::PackedFrame pk =
       cl_pack::pack_frame(fs, outputs, meshes_.slots, {options_.band_pixels, resolve_mode(options_.resolve)}, &textures_);
   commands_.write(arena_.objects, pk.objects.data(), pk.objects.size() * sizeof(ObjectParams), "upload");
@@ -474,6 +590,11 @@ void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, 
   commands_.write(arena_.lights, pk.lights.data(), pk.lights.size(), "upload");
   const std::uint32_t n_clip = build_triangles(fs, pk);
   bin_triangles(pk, n_clip);
+  return pk;
+}
+
+void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, Frame& frame) {
+  const cl_pack::PackedFrame pk = queue_geometry(fs, outputs);
   auto t_alloc = Clock::now();
   allocate_frame(frame, fs, outputs);
   frame.attributes["backend"] = "opencl";
@@ -543,20 +664,21 @@ void ClRendererImpl::bin_triangles(cl_pack::PackedFrame& pk, std::uint32_t n_cli
   if (fp.triangle_count > 0) passes_.bin_fill(fp.triangle_count + 7 * std::size_t(n_clip), "bin");
 }
 
-void ClRendererImpl::shade_bands(const cl_pack::PackedFrame& pk, const Outputs& outputs, Frame& frame) {
+void ClRendererImpl::size_bands(const cl_pack::PackedFrame& pk) {
   resident_ = {};  // the render's G-buffer planes overwrite a resident relit one
   const FrameParams& fp = pk.params;
-  const cl_pack::BandLayout& bl = pk.bands;
-  const bool want_rgba = (fp.want & kWantRgba) != 0, want_albedo = (fp.want & kWantAlbedo) != 0;
   // Frames with vertex colours: the split path's kd multiplier planes follow the others.
   // The uv output's planes GP_U, GP_V come after those.
   const std::size_t gplane_count = (fp.want & kWantUv) != 0 ? std::size_t(kGbufferUvPlanes)
                                    : std::size_t(kGbufferPlanes) + (fp.any_color ? kGbufferTintPlanes : 0);
-  arena_.ensure(arena_.gplanes, gplane_count * bl.plane_stride * 4);
-  arena_.ensure(arena_.oplanes, std::size_t(kOutputPlanes) * bl.plane_stride * 4);
-  // Colour comes back as the device packed it (binary16 for pixel_type half), the rest as float/uint.
-  const bool half = (fp.want & kWantHalf) != 0;
-  const std::size_t ceb = half ? 2 : 4;
+  arena_.ensure(arena_.gplanes, gplane_count * pk.bands.plane_stride * 4);
+  arena_.ensure(arena_.oplanes, std::size_t(kOutputPlanes) * pk.bands.plane_stride * 4);
+}
+
+void ClRendererImpl::launch_band(const cl_pack::PackedFrame& pk, int band_ty0) {
+  const FrameParams& fp = pk.params;
+  const cl_pack::BandLayout& bl = pk.bands;
+  const bool want_rgba = (fp.want & kWantRgba) != 0, want_albedo = (fp.want & kWantAlbedo) != 0;
   // Anti-aliasing (recipe 10): per band, raster_shade_samples writes the colour planes from the
   // tiles' whole bin lists and rasters the pixel centres (as raster_triangles), then the centre
   // resolve writes Z, N, P, id, uv only. Each pass gets its own copy of the parameters.
@@ -567,39 +689,35 @@ void ClRendererImpl::shade_bands(const cl_pack::PackedFrame& pk, const Outputs& 
     centre.want &= ~(kWantRgba | kWantAlbedo);
     sample.want &= kWantRgba | kWantAlbedo | kWantHalf;
   }
+  const int rows_tiles = std::min(bl.band_tiles, bl.tiles_y - band_ty0);
+  const cl::NDRange tiles{std::size_t(bl.tiles_x), std::size_t(rows_tiles)};
+  const std::size_t chunks = std::size_t(bl.tiles_x) * std::size_t(rows_tiles) * kTile * kTile / kShadeWidth;
+  if (aa) {  // colour, and the centre raster
+    commands_.write(arena_.params, &sample, sizeof(sample), "upload");
+    passes_.raster_shade_samples(tiles, band_ty0, "samples");
+    commands_.write(arena_.params, &centre, sizeof(centre), "upload");
+  } else {
+    passes_.raster_triangles(tiles, band_ty0, "raster");
+  }
+  if (options_.split_phases) {
+    passes_.resolve_gbuffer(tiles, band_ty0, "resolve");
+    if ((want_rgba || want_albedo) && !aa) passes_.shade_gbuffer(chunks, chunks, "shade");
+  } else {
+    passes_.resolve_shade_gbuffer(tiles, band_ty0, "resolve+shade");
+  }
+}
+
+void ClRendererImpl::shade_bands(const cl_pack::PackedFrame& pk, const Outputs& outputs, Frame& frame) {
+  size_bands(pk);
+  const FrameParams& fp = pk.params;
+  const cl_pack::BandLayout& bl = pk.bands;
   for (int band_ty0 = 0; band_ty0 < bl.tiles_y; band_ty0 += bl.band_tiles) {
+    launch_band(pk, band_ty0);
     const int rows_tiles = std::min(bl.band_tiles, bl.tiles_y - band_ty0);
-    const cl::NDRange tiles{std::size_t(bl.tiles_x), std::size_t(rows_tiles)};
-    const std::size_t chunks = std::size_t(bl.tiles_x) * std::size_t(rows_tiles) * kTile * kTile / kShadeWidth;
-    if (aa) {  // colour, and the centre raster
-      commands_.write(arena_.params, &sample, sizeof(sample), "upload");
-      passes_.raster_shade_samples(tiles, band_ty0, "samples");
-      commands_.write(arena_.params, &centre, sizeof(centre), "upload");
-    } else {
-      passes_.raster_triangles(tiles, band_ty0, "raster");
-    }
-    if (options_.split_phases) {
-      passes_.resolve_gbuffer(tiles, band_ty0, "resolve");
-      if ((want_rgba || want_albedo) && !aa) passes_.shade_gbuffer(chunks, chunks, "shade");
-    } else {
-      passes_.resolve_shade_gbuffer(tiles, band_ty0, "resolve+shade");
-    }
     const int y0 = band_ty0 * kTile;
     const int rows = std::min(fp.height - y0, rows_tiles * kTile);
-    auto read = [&](DeviceBuffer& b, int first_plane, int planes, std::size_t elem_bytes, void* host) {
-      readback_.read_planes(b, PlaneCopy{first_plane, planes, elem_bytes, bl.plane_stride, bl.tiles_x, fp.width,
-                                         fp.height, band_ty0, y0, rows, host});
-    };
-    if (want_rgba)
-      read(arena_.oplanes, kOpR, 4, ceb, half ? static_cast<void*>(frame.rgba_half.data()) : frame.rgba.data());
-    if (want_albedo)
-      read(arena_.oplanes, kOpAlbedo, 3, ceb,
-           half ? static_cast<void*>(frame.albedo_half.data()) : frame.albedo.data());
-    if (outputs.has(OutputChannel::z)) read(arena_.gplanes, kGpZe, 1, 4, frame.z.data());
-    if (outputs.has(OutputChannel::n)) read(arena_.gplanes, kGpNx, 3, 4, frame.normal.data());
-    if (outputs.has(OutputChannel::p)) read(arena_.gplanes, kGpPx, 3, 4, frame.position.data());
-    if (outputs.has(OutputChannel::id)) read(arena_.gplanes, kGpObj, 1, 4, frame.id.data());
-    if (outputs.has(OutputChannel::uv)) read(arena_.gplanes, kGpU, 2, 4, frame.uv.data());
+    for (const BandRead& r : band_reads(fp, bl, outputs, frame, band_ty0, y0, rows))
+      readback_.read_planes(r.output_planes ? arena_.oplanes : arena_.gplanes, r.copy);
     // The next band reuses the planes: host copies must be done before its kernels run.
     readback_.flush();
   }

@@ -59,6 +59,37 @@ void Readback::read_planes(DeviceBuffer& b, const PlaneCopy& c) {
   commands_.queue().finish();
 }
 
+namespace {
+
+// Every (source, copy) of `copies` on up to kCopyThreads host threads.
+void run_copies(const std::vector<std::pair<const std::uint8_t*, const PlaneCopy*>>& copies) {
+  std::size_t total_rows = 0, bytes = 0;
+  for (const auto& [src, c] : copies) {
+    total_rows += std::size_t(c->planes) * std::size_t(c->rows);
+    bytes += std::size_t(c->planes) * std::size_t(c->rows) * std::size_t(c->width) * c->elem_bytes;
+  }
+  // Global task k = one (plane, image row) of one copy; a thread takes a contiguous range.
+  auto copy_range = [&](std::size_t lo, std::size_t hi) {
+    std::size_t row = 0;
+    for (const auto& [src, c] : copies) {
+      const std::size_t n = std::size_t(c->planes) * std::size_t(c->rows);
+      const std::size_t a = std::max(lo, row), b = std::min(hi, row + n);
+      if (a < b) copy_plane_rows(*c, src, a - row, b - row);
+      row += n;
+    }
+  };
+  // A second thread pays from about 1 MiB: the 512x512 half RGBA + Z readback (3 MiB) took 0.36-0.43 ms
+  // with two vs 0.55-0.62 ms with one (`render_bench --scene turntable5k`, alternating builds).
+  const std::size_t threads = bytes < (std::size_t(1) << 20) ? 1 : kCopyThreads;
+  for_each_band(total_rows, threads, copy_range);
+}
+
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
 void Readback::flush() {
   if (copies_.empty()) return;
   cl::CommandQueue& q = commands_.queue();
@@ -71,29 +102,41 @@ void Readback::flush() {
     if (!mapped.count(c.buffer))
       mapped[c.buffer] =
           static_cast<const std::uint8_t*>(q.enqueueMapBuffer(c.buffer->buffer, CL_TRUE, CL_MAP_READ, 0, c.buffer->bytes));
-  std::size_t total_rows = 0, bytes = 0;
-  for (const Queued& q2 : copies_) {
-    const PlaneCopy& c = q2.copy;
-    total_rows += std::size_t(c.planes) * std::size_t(c.rows);
-    bytes += std::size_t(c.planes) * std::size_t(c.rows) * std::size_t(c.width) * c.elem_bytes;
-  }
-  // Global task k = one (plane, image row) of one copy; a thread takes a contiguous range.
-  auto copy_range = [&](std::size_t lo, std::size_t hi) {
-    std::size_t row = 0;
-    for (const Queued& q2 : copies_) {
-      const std::size_t n = std::size_t(q2.copy.planes) * std::size_t(q2.copy.rows);
-      const std::size_t a = std::max(lo, row), b = std::min(hi, row + n);
-      if (a < b) copy_plane_rows(q2.copy, mapped.at(q2.buffer), a - row, b - row);
-      row += n;
-    }
-  };
-  // A second thread pays from about 1 MiB: the 512x512 half RGBA + Z readback (3 MiB) took 0.36-0.43 ms
-  // with two vs 0.55-0.62 ms with one (`render_bench --scene turntable5k`, alternating builds).
-  const std::size_t threads = bytes < (std::size_t(1) << 20) ? 1 : kCopyThreads;
-  for_each_band(total_rows, threads, copy_range);
+  std::vector<std::pair<const std::uint8_t*, const PlaneCopy*>> copies;
+  for (const Queued& c : copies_) copies.emplace_back(mapped.at(c.buffer), &c.copy);
+  run_copies(copies);
   for (auto& [b, p] : mapped) q.enqueueUnmapMemObject(b->buffer, const_cast<std::uint8_t*>(p));
   copies_.clear();
-  commands_.add_host_ms("readback", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  commands_.add_host_ms("readback", ms_since(t0));
+}
+
+Readback::Mapped Readback::map(const std::vector<const DeviceBuffer*>& buffers) {
+  Mapped m;
+  for (const DeviceBuffer* b : buffers) {
+    cl::Event ev;
+    m.data.push_back(static_cast<const std::uint8_t*>(
+        commands_.queue().enqueueMapBuffer(b->buffer, CL_FALSE, CL_MAP_READ, 0, b->bytes, nullptr, &ev)));
+    m.buffers.push_back(b->buffer);
+    m.ready.push_back(ev);
+  }
+  return m;
+}
+
+void Readback::copy(Mapped& m, const std::vector<MappedCopy>& copies) {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (!m.ready.empty()) cl::Event::waitForEvents(m.ready);
+  std::vector<std::pair<const std::uint8_t*, const PlaneCopy*>> work;
+  for (const MappedCopy& c : copies)
+    if (c.copy.rows > 0) work.emplace_back(m.data.at(c.from), &c.copy);
+  run_copies(work);
+  unmap(m);
+  commands_.add_host_ms("readback", ms_since(t0));
+}
+
+void Readback::unmap(Mapped& m) {
+  for (std::size_t i = 0; i < m.buffers.size(); ++i)
+    commands_.queue().enqueueUnmapMemObject(m.buffers[i], const_cast<std::uint8_t*>(m.data[i]));
+  m = Mapped{};
 }
 
 }  // namespace clshade

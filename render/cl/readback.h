@@ -37,6 +37,23 @@ class Readback {
   void flush();
   void clear() { copies_.clear(); }
 
+  // A frame's readback overlapped with the next frame's kernels (host-mapped buffers, one band):
+  // map() queues non-blocking maps of `buffers` behind the commands queued so far; copy() waits
+  // for them, runs the copies (copy k reads buffer `from` k) on up to kCopyThreads host threads and
+  // queues the unmaps. The buffers must not be written by a command queued before those unmaps.
+  struct Mapped {
+    std::vector<cl::Buffer> buffers;
+    std::vector<const std::uint8_t*> data;
+    std::vector<cl::Event> ready;
+  };
+  struct MappedCopy {
+    std::size_t from;  // index into Mapped::buffers
+    PlaneCopy copy;
+  };
+  Mapped map(const std::vector<const DeviceBuffer*>& buffers);
+  void copy(Mapped& m, const std::vector<MappedCopy>& copies);
+  void unmap(Mapped& m);  // what copy() does last, alone (a render that failed before its copy)
+
  private:
   struct Queued {
     DeviceBuffer* buffer;

@@ -61,6 +61,27 @@ Frame FramePool::take_for_overwrite() {
   return out;
 }
 
+Frame FramePool::prefaulted(const Outputs& outputs, std::size_t pixels) {
+  Frame f;
+  const bool half = outputs.pixel_type == PixelType::half;
+  auto plane = [&](auto& v, OutputChannel c, std::size_t k) {
+    if (outputs.has(c)) v.resize(k * pixels);  // zeroed: every page written once
+  };
+  if (half) {
+    plane(f.rgba_half, OutputChannel::rgba, 4);
+    plane(f.albedo_half, OutputChannel::albedo, 3);
+  } else {
+    plane(f.rgba, OutputChannel::rgba, 4);
+    plane(f.albedo, OutputChannel::albedo, 3);
+  }
+  plane(f.z, OutputChannel::z, 1);
+  plane(f.normal, OutputChannel::n, 3);
+  plane(f.position, OutputChannel::p, 3);
+  plane(f.id, OutputChannel::id, 1);
+  plane(f.uv, OutputChannel::uv, 2);
+  return f;
+}
+
 std::size_t FramePool::bytes() const {
   std::lock_guard<std::mutex> lock(mutex_);
   std::size_t total = 0;

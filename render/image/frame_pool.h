@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "render/image/frame.h"
+#include "render/image/outputs.h"
 
 namespace clshade {
 
@@ -26,6 +27,10 @@ class FramePool {
   std::size_t frames() const;
 
   static std::size_t capacity_bytes(const Frame& f);
+  // A frame whose planes `outputs` asks for hold `pixels` pixels, zeroed, so their pages are faulted
+  // in; colour as binary16 planes for half (as the OpenCL backend packs it on the device). For a
+  // thread that would otherwise wait to make before a render and hand over (Renderer::recycle).
+  static Frame prefaulted(const Outputs& outputs, std::size_t pixels);
 
  private:
   mutable std::mutex mutex_;

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 #include <sys/resource.h>
 
+#include <cmath>
 #include <cstring>
 #include <memory>
 #include <string>
@@ -85,6 +86,55 @@ TEST(ClFrameReuse, RecycledFramesAreRenderedIntoAgain) {
     std::vector<Frame> got = cl->render(other);
     expect_same_frame(got[0], fresh->render(other)[0]);
     cl->recycle(poisoned(std::move(got)), std::size_t(1) << 30);
+  }
+}
+
+// A batch of one-band frames is read back frame by frame while the next frame renders, out of two
+// sets of band planes taken in turn (ClRendererImpl::render_each): each frame equals the same
+// camera rendered alone (one camera: rendered, then read back), for float and half colour and
+// every plane the G-buffer has, into fresh frames and into recycled, poisoned ones; no kernel
+// writes past either set (canaries checked after every launch).
+TEST(ClFrameReuse, BatchFramesReadBackWhileTheNextRenders) {
+  if (!opencl_available()) GTEST_SKIP() << "no OpenCL platform/device on this machine";
+  ClOptions checked;
+  checked.check_canaries = true;
+  const std::unique_ptr<Renderer> cl = make_opencl_renderer(checked);
+  const auto* info = dynamic_cast<const ClRendererInfo*>(cl.get());
+  ASSERT_NE(info, nullptr);
+  using C = OutputChannel;
+  for (PixelType type : {PixelType::float32, PixelType::half}) {
+    SCOPED_TRACE(type == PixelType::half ? "half" : "float");
+    Scene batch = scenarios::sphere_scene(72, 40);
+    batch.outputs.channels = {C::rgba, C::albedo, C::z, C::n, C::p, C::id};
+    batch.outputs.pixel_type = type;
+    batch.batch = true;
+    batch.cameras.clear();
+    for (int i = 0; i < 5; ++i) {
+      const double a = 6.283185307179586 * i / 5;
+      batch.cameras.push_back(scenarios::look_camera({3.2 * std::sin(a), 0.4, 3.2 * std::cos(a)}, {0, 0, 0},
+                                                     scenarios::perspective_projection(45, 72.0 / 40)));
+    }
+    std::vector<Frame> alone;
+    for (const Camera& c : batch.cameras) {
+      Scene one = batch;
+      one.batch = false;
+      one.cameras = {c};
+      alone.push_back(cl->render(one).at(0));
+    }
+    const std::size_t single_bytes = info->device_bytes();
+    for (int pass = 0; pass < 2; ++pass) {  // pass 1: into the frames of pass 0, poisoned
+      SCOPED_TRACE(pass == 0 ? "fresh frames" : "recycled frames");
+      std::vector<Frame> got = cl->render(batch);
+      ASSERT_EQ(got.size(), alone.size());
+      if (type == PixelType::float32) {
+        EXPECT_GT(info->device_bytes(), single_bytes);  // the second set of band planes
+      }
+      for (std::size_t i = 0; i < got.size(); ++i) {
+        SCOPED_TRACE("camera " + std::to_string(i));
+        expect_same_frame(got[i], alone[i]);
+      }
+      cl->recycle(poisoned(std::move(got)), std::size_t(1) << 30);
+    }
   }
 }
 

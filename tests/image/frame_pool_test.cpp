@@ -91,5 +91,28 @@ TEST(FramePool, NewFramesReplaceOlderOnesUnderTheBound) {
   EXPECT_EQ(pool.bytes(), FramePool::capacity_bytes(frame_with(200, 0)));
 }
 
+// prefaulted: the planes the outputs ask for, sized for the pixels (half colour as binary16 planes
+// only), the others empty.
+TEST(FramePool, PrefaultedFrameHasThePlanesAsked) {
+  Outputs half;
+  half.channels = {OutputChannel::rgba, OutputChannel::z, OutputChannel::albedo};
+  half.pixel_type = PixelType::half;
+  const Frame h = FramePool::prefaulted(half, 6);
+  EXPECT_EQ(h.rgba_half.size(), 24u);
+  EXPECT_EQ(h.albedo_half.size(), 18u);
+  EXPECT_EQ(h.z.size(), 6u);
+  EXPECT_TRUE(h.rgba.empty() && h.albedo.empty() && h.normal.empty() && h.id.empty());
+  Outputs full;
+  full.channels = {OutputChannel::rgba, OutputChannel::n, OutputChannel::p, OutputChannel::id, OutputChannel::uv};
+  full.pixel_type = PixelType::float32;
+  const Frame f = FramePool::prefaulted(full, 5);
+  EXPECT_EQ(f.rgba.size(), 20u);
+  EXPECT_EQ(f.normal.size(), 15u);
+  EXPECT_EQ(f.position.size(), 15u);
+  EXPECT_EQ(f.id.size(), 5u);
+  EXPECT_EQ(f.uv.size(), 10u);
+  EXPECT_TRUE(f.rgba_half.empty() && f.z.empty() && f.albedo.empty());
+}
+
 }  // namespace
 }  // namespace clshade
