@@ -285,6 +285,8 @@ INLINE void store_tex_coords8(const TexLanes* tl, const float* mt, TilePlanes* t
 // texture among a chunk's pixels, usually one): the kd multiplier times the texture colour, C * T.
 // Deferred so that every call samples full chunks, whatever the triangles' sizes.
 INLINE void texture_tile(const global TextureParams* textures, const global ushort* texels, TilePlanes* t) {
+  int cur = -1;  // the texture whose record tp holds: copied again only when a chunk needs another
+  TextureParams tp;
   for (int p = 0; p < TILE * TILE; p += CW) {
     const int8 covered = as_int8(PRIV8U(t->rec + p) != (uint8)(REC_EMPTY));
     int8 left = select((int8)(-1), *(int8*)(t->tex + p), covered);
@@ -294,7 +296,10 @@ INLINE void texture_tile(const global TextureParams* textures, const global usho
       int tex = -1;
       for (int l = CW - 1; l >= 0; --l) tex = tl[l] >= 0 ? tl[l] : tex;
       const int8 m = left == (int8)(tex);
-      const TextureParams tp = textures[tex];
+      if (tex != cur) {
+        tp = textures[tex];
+        cur = tex;
+      }
       float8 r, g, b;
       sample_texture8(&tp, texels, PRIV8F(t->tc[0] + p), PRIV8F(t->tc[1] + p), PRIV8F(t->tc[2] + p),
                       PRIV8F(t->tc[3] + p), PRIV8F(t->tc[4] + p), PRIV8F(t->tc[5] + p), m, &r, &g, &b);

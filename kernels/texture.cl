@@ -63,10 +63,29 @@ INLINE int8 wrap_texel8(int8 i, int8 n, uint mode) {
   return min(max(i, (int8)(0)), n - 1);
 }
 
+// Recipe 11.4's wrap of a footprint's two indices i0 and i0 + 1, for i0 = floor(u_r * n - 0.5) of a
+// reduced coordinate: u_r in [0, 1] (repeat, clamp; u_r * n <= n) gives i0 in [-1, n - 1], so each
+// rule has only one side to test; mirrored (u_r in [0, 2]) takes the whole rule. Same values as
+// wrap_texel8 on both indices.
+INLINE void wrap_pair8(int8 i0, int8 n, uint mode, int8* ia, int8* ib) {
+  const int8 i1 = i0 + 1;
+  if (mode == TEX_REPEAT) {
+    *ia = select(i0, i0 + n, i0 < (int8)(0));
+    *ib = select(i1, i1 - n, i1 >= n);
+  } else if (mode == TEX_CLAMP) {
+    *ia = max(i0, (int8)(0));
+    *ib = min(i1, n - 1);
+  } else {
+    *ia = wrap_texel8(i0, n, mode);
+    *ib = wrap_texel8(i1, n, mode);
+  }
+}
+
 // The two texels of one row of a bilinear footprint for eight lanes: one 16-byte load per lane at
 // element offset at[q] (rows are padded by their wrapped neighbours on the host, cl_pack::
-// pad_texture_rows), for the two rows q = 0, 1; t / 65535 per channel into c[q][side][0..2]
-// (side 0 the texel at the lower address). Lanes outside m read texel 0 (their results are unused).
+// pad_texture_rows), for the two rows q = 0, 1; the 16-bit values t as floats (exact; recipe 11.4
+// filters in these units) into c[q][side][0..2] (side 0 the texel at the lower address). Lanes
+// outside m read texel 0 (their results are unused).
 // The loads go to a private row and come back as 16-wide vectors split by swizzles: measured cheaper
 // in PoCL's code than extracting each channel to its own array (a stalled reload per channel).
 INLINE void gather_pairs8(const global ushort* texels, const uint8 at[2], int8 m, float8 c[2][2][3]) {
@@ -80,16 +99,16 @@ INLINE void gather_pairs8(const global ushort* texels, const uint8 at[2], int8 m
     // Lane pairs: (left k, right k, left k+1, right k+1) per ushort16.
     const ushort16 a = *(const ushort16*)(tt[q]), b = *(const ushort16*)(tt[q] + 4);
     const ushort16 d = *(const ushort16*)(tt[q] + 8), e = *(const ushort16*)(tt[q] + 12);
-    c[q][0][0] = convert_float8((ushort8)(a.s08, b.s08, d.s08, e.s08)) / 65535.0f;
-    c[q][0][1] = convert_float8((ushort8)(a.s19, b.s19, d.s19, e.s19)) / 65535.0f;
-    c[q][0][2] = convert_float8((ushort8)(a.s2a, b.s2a, d.s2a, e.s2a)) / 65535.0f;
-    c[q][1][0] = convert_float8((ushort8)(a.s4c, b.s4c, d.s4c, e.s4c)) / 65535.0f;
-    c[q][1][1] = convert_float8((ushort8)(a.s5d, b.s5d, d.s5d, e.s5d)) / 65535.0f;
-    c[q][1][2] = convert_float8((ushort8)(a.s6e, b.s6e, d.s6e, e.s6e)) / 65535.0f;
+    c[q][0][0] = convert_float8((ushort8)(a.s08, b.s08, d.s08, e.s08));
+    c[q][0][1] = convert_float8((ushort8)(a.s19, b.s19, d.s19, e.s19));
+    c[q][0][2] = convert_float8((ushort8)(a.s2a, b.s2a, d.s2a, e.s2a));
+    c[q][1][0] = convert_float8((ushort8)(a.s4c, b.s4c, d.s4c, e.s4c));
+    c[q][1][1] = convert_float8((ushort8)(a.s5d, b.s5d, d.s5d, e.s5d));
+    c[q][1][2] = convert_float8((ushort8)(a.s6e, b.s6e, d.s6e, e.s6e));
   }
 }
 
-// One tap of eight lanes (nearest): gather4x8's loads for a single offset vector.
+// One tap of eight lanes (nearest): gather_pairs8's loads for a single offset vector, t / 65535.
 INLINE void gather8(const global ushort* texels, uint8 at, int8 m, float8* r, float8* g, float8* b) {
   const global ulong* t64 = (const global ulong*)texels;
   uint ai[CW] __attribute__((aligned(32)));
@@ -104,22 +123,44 @@ INLINE void gather8(const global ushort* texels, uint8 at, int8 m, float8* r, fl
 
 INLINE float8 lerp8(float8 a, float8 b, float8 f) { return a + f * (b - a); }
 
-// Recipe 11.4: bilinear filtering on level l (per lane).
-INLINE void sample_bilinear8(const TextureParams* tp, const global ushort* texels, int8 l, float8 u, float8 v,
-                             int8 m, float8* cr, float8* cg, float8* cb) {
-  const int8 w = max((int8)(1), (int8)((int)tp->width) >> l), h = max((int8)(1), (int8)((int)tp->height) >> l);
-  const float8 x = wrap_coordinate8(u, tp->wrap_s) * convert_float8(w) - 0.5f;
-  const float8 y = wrap_coordinate8(v, tp->wrap_t) * convert_float8(h) - 0.5f;
-  const float8 x0 = floor(x), y0 = floor(y);
-  const float8 fx = x - x0, fy = y - y0;
-  const int8 i0 = convert_int8(x0), j0 = convert_int8(y0);
-  const int8 ia = wrap_texel8(i0, w, tp->wrap_s), ib = wrap_texel8(i0 + 1, w, tp->wrap_s);
-  const int8 ja = wrap_texel8(j0, h, tp->wrap_t), jb = wrap_texel8(j0 + 1, h, tp->wrap_t);
+INLINE int min8(int8 v) {
+  const int4 a = min(v.lo, v.hi);
+  const int2 b = min(a.lo, a.hi);
+  return min(b.x, b.y);
+}
+
+// Level l's size w x h and first texel o per lane (recipe 11.1). When the lanes m all sample one
+// level (the usual case: the LOD varies slowly over eight pixels) they are one scalar look-up,
+// broadcast; else each lane's own.
+INLINE void tex_level8(const TextureParams* tp, int8 l, int8 m, int8* w, int8* h, uint8* o) {
+  const int lo = min8(select((int8)(INT_MAX), l, m)), hi = -min8(select((int8)(INT_MAX), -l, m));
+  if (lo == hi) {
+    const int lv = lo & (TEX_MAX_LEVELS - 1);  // lanes m exist: the caller samples only then
+    *w = (int8)(max(1, (int)tp->width >> lv));
+    *h = (int8)(max(1, (int)tp->height >> lv));
+    *o = (uint8)(tp->level_offset[lv]);
+    return;
+  }
+  *w = max((int8)(1), (int8)((int)tp->width) >> l);
+  *h = max((int8)(1), (int8)((int)tp->height) >> l);
   int li[8];
   uint base[8];
   vstore8(l, 0, li);
   for (int k = 0; k < 8; ++k) base[k] = tp->level_offset[li[k] & (TEX_MAX_LEVELS - 1)];
-  const uint8 o = vload8(0, base);
+  *o = vload8(0, base);
+}
+
+// Recipe 11.4: bilinear filtering of one level (size w x h, first texel o, per lane) at the reduced
+// coordinates ur, vr, in texel units (t, not t / 65535: the division comes once, after filtering).
+INLINE void bilinear_texels8(const global ushort* texels, uint wrap_s, uint wrap_t, float8 ur, float8 vr, int8 w,
+                             int8 h, uint8 o, int8 m, float8* cr, float8* cg, float8* cb) {
+  const float8 x = ur * convert_float8(w) - 0.5f;
+  const float8 y = vr * convert_float8(h) - 0.5f;
+  const float8 x0 = floor(x), y0 = floor(y);
+  const float8 fx = x - x0, fy = y - y0;
+  int8 ia, ib, ja, jb;
+  wrap_pair8(convert_int8(x0), w, wrap_s, &ia, &ib);
+  wrap_pair8(convert_int8(y0), h, wrap_t, &ja, &jb);
   // Where the row pair (ia, ib) starts in a padded row (index x + 1 for texel x, wrap(-1) at 0,
   // wrap(w) at w + 1): at ia + 1 when ib = ia + 1; at ib + 1, the two swapped, when ib = ia - 1
   // (mirrored, reversed half; repeat at w = 2); else (ia = ib at an edge, or repeat's w - 1 -> 0)
@@ -130,16 +171,17 @@ INLINE void sample_bilinear8(const TextureParams* tp, const global ushort* texel
   const uint8 at[2] = {o + convert_uint8(ja * ws + start), o + convert_uint8(jb * ws + start)};
   float8 c[2][2][3];
   gather_pairs8(texels, at, m, c);
-  const int8 sw = swap;
-  const float8 ar = select(c[0][0][0], c[0][1][0], sw), ag = select(c[0][0][1], c[0][1][1], sw);
-  const float8 ab = select(c[0][0][2], c[0][1][2], sw), br = select(c[0][1][0], c[0][0][0], sw);
-  const float8 bg = select(c[0][1][1], c[0][0][1], sw), bb = select(c[0][1][2], c[0][0][2], sw);
-  const float8 cr2 = select(c[1][0][0], c[1][1][0], sw), cg2 = select(c[1][0][1], c[1][1][1], sw);
-  const float8 cb2 = select(c[1][0][2], c[1][1][2], sw), dr = select(c[1][1][0], c[1][0][0], sw);
-  const float8 dg = select(c[1][1][1], c[1][0][1], sw), db = select(c[1][1][2], c[1][0][2], sw);
-  *cr = lerp8(lerp8(ar, br, fx), lerp8(cr2, dr, fx), fy);
-  *cg = lerp8(lerp8(ag, bg, fx), lerp8(cg2, dg, fx), fy);
-  *cb = lerp8(lerp8(ab, bb, fx), lerp8(cb2, db, fx), fy);
+  if (mask_any8(m & swap)) {  // only mirrored repeat and 2-texel levels swap: the others skip the selects
+    for (int q = 0; q < 2; ++q)
+      for (int k = 0; k < 3; ++k) {
+        const float8 l = c[q][0][k], r = c[q][1][k];
+        c[q][0][k] = select(l, r, swap);
+        c[q][1][k] = select(r, l, swap);
+      }
+  }
+  *cr = lerp8(lerp8(c[0][0][0], c[0][1][0], fx), lerp8(c[1][0][0], c[1][1][0], fx), fy);
+  *cg = lerp8(lerp8(c[0][0][1], c[0][1][1], fx), lerp8(c[1][0][1], c[1][1][1], fx), fy);
+  *cb = lerp8(lerp8(c[0][0][2], c[0][1][2], fx), lerp8(c[1][0][2], c[1][1][2], fx), fy);
 }
 
 // Recipe 11.3 per lane.
@@ -153,34 +195,44 @@ INLINE float8 texture_lod8(const TextureParams* tp, float8 dudx, float8 dvdx, fl
   return select(select(lambda, (float8)(top), lambda > top), (float8)(0.0f), (lambda > 0.0f) == (int8)(0));
 }
 
-// Recipe 11.5 per lane.
+// Recipe 11.5 per lane (the lanes m; some lane of m samples).
 INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels, float8 u, float8 v, float8 dudx,
                             float8 dvdx, float8 dudy, float8 dvdy, int8 m, float8* cr, float8* cg, float8* cb) {
+  const float8 ur = wrap_coordinate8(u, tp->wrap_s), vr = wrap_coordinate8(v, tp->wrap_t);  // both levels' too
   if (tp->filter == TEX_NEAREST) {
     const int w = (int)tp->width, h = (int)tp->height;
-    const int8 i = convert_int8(floor(wrap_coordinate8(u, tp->wrap_s) * (float)w));
-    const int8 j = convert_int8(floor(wrap_coordinate8(v, tp->wrap_t) * (float)h));
+    const int8 i = convert_int8(floor(ur * (float)w)), j = convert_int8(floor(vr * (float)h));
     const int8 x = wrap_texel8(i, (int8)(w), tp->wrap_s), y = wrap_texel8(j, (int8)(h), tp->wrap_t);
     gather8(texels, (uint8)(tp->level_offset[0]) + convert_uint8(y * (w + 2) + x + 1), m, cr, cg, cb);
     return;
   }
+  float8 r, g, b;
   if (tp->filter == TEX_BILINEAR) {
-    sample_bilinear8(tp, texels, (int8)(0), u, v, m, cr, cg, cb);
-    return;
+    bilinear_texels8(texels, tp->wrap_s, tp->wrap_t, ur, vr, (int8)((int)tp->width), (int8)((int)tp->height),
+                     (uint8)(tp->level_offset[0]), m, &r, &g, &b);
+  } else {
+    const float8 lambda = texture_lod8(tp, dudx, dvdx, dudy, dvdy);
+    const float8 l0 = floor(lambda);
+    const float8 f = lambda - l0;
+    const int8 a = convert_int8(l0), lb = min(a + 1, (int8)((int)tp->levels - 1));
+    int8 w, h;
+    uint8 o;
+    tex_level8(tp, a, m, &w, &h, &o);
+    bilinear_texels8(texels, tp->wrap_s, tp->wrap_t, ur, vr, w, h, o, m, &r, &g, &b);
+    // c_a + f (c_b - c_a) is exactly c_a when f == 0 or b == a: those lanes skip the second level.
+    const int8 two = m & (f != 0.0f) & (lb != a);
+    if (mask_any8(two)) {
+      float8 r2, g2, b2;
+      tex_level8(tp, lb, two, &w, &h, &o);
+      bilinear_texels8(texels, tp->wrap_s, tp->wrap_t, ur, vr, w, h, o, two, &r2, &g2, &b2);
+      r = select(r, lerp8(r, r2, f), two);
+      g = select(g, lerp8(g, g2, f), two);
+      b = select(b, lerp8(b, b2, f), two);
+    }
   }
-  const float8 lambda = texture_lod8(tp, dudx, dvdx, dudy, dvdy);
-  const float8 l0 = floor(lambda);
-  const float8 f = lambda - l0;
-  const int8 a = convert_int8(l0), b = min(a + 1, (int8)((int)tp->levels - 1));
-  sample_bilinear8(tp, texels, a, u, v, m, cr, cg, cb);
-  // c_a + f (c_b - c_a) is exactly c_a when f == 0 or b == a: those lanes skip the second level.
-  const int8 two = m & (f != 0.0f) & (b != a);
-  if (!mask_any8(two)) return;
-  float8 r2, g2, b2;
-  sample_bilinear8(tp, texels, b, u, v, two, &r2, &g2, &b2);
-  *cr = select(*cr, lerp8(*cr, r2, f), two);
-  *cg = select(*cg, lerp8(*cg, g2, f), two);
-  *cb = select(*cb, lerp8(*cb, b2, f), two);
+  *cr = r / 65535.0f;  // recipe 11.5: one division per channel, after filtering
+  *cg = g / 65535.0f;
+  *cb = b / 65535.0f;
 }
 
 // Eight lanes' record constants (TexRecord per lane: broadcast from one record, or gathered).

@@ -34,22 +34,22 @@ int wrap_texel(int i, int n, WrapMode mode) {
 
 namespace {
 
-// Texel (x, y) of level l as linear RGB: t / 65535 (a division) per channel.
-glm::vec3 fetch(const Texture& t, int l, int x, int y) {
+// Texel (x, y) of level l: its three 16-bit values t as floats (exact), the units filters work in.
+glm::vec3 fetch_units(const Texture& t, int l, int x, int y) {
   const TextureLevel& lv = t.levels[static_cast<std::size_t>(l)];
   const std::uint16_t* p = &t.texels[4 * (lv.offset + std::size_t(y) * std::size_t(lv.width) + std::size_t(x))];
-  return {static_cast<float>(p[0]) / 65535.0f, static_cast<float>(p[1]) / 65535.0f,
-          static_cast<float>(p[2]) / 65535.0f};
+  return {static_cast<float>(p[0]), static_cast<float>(p[1]), static_cast<float>(p[2])};
 }
+
+// Texture units to linear RGB: t / 65535 (a division) per channel.
+glm::vec3 linear_of_units(glm::vec3 c) { return {c.x / 65535.0f, c.y / 65535.0f, c.z / 65535.0f}; }
 
 glm::vec3 lerp3(glm::vec3 a, glm::vec3 b, float f) {
   return {a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), a.z + f * (b.z - a.z)};  // a + f (b - a)
 }
 
-}  // namespace
-
-// Recipe 11.4: bilinear filtering on level l at wrapped coordinates.
-glm::vec3 sample_bilinear(const Texture& t, int l, float u, float v) {
+// Recipe 11.4: bilinear filtering on level l at wrapped coordinates, in texel units (t, not t / 65535).
+glm::vec3 bilinear_units(const Texture& t, int l, float u, float v) {
   const TextureLevel& lv = t.levels[static_cast<std::size_t>(l)];
   const float x = wrap_coordinate(u, t.sampler.wrap_s) * static_cast<float>(lv.width) - 0.5f;   // texel centres at i + 0.5
   const float y = wrap_coordinate(v, t.sampler.wrap_t) * static_cast<float>(lv.height) - 0.5f;
@@ -58,10 +58,15 @@ glm::vec3 sample_bilinear(const Texture& t, int l, float u, float v) {
   const int i0 = static_cast<int>(x0), j0 = static_cast<int>(y0);
   const int ia = wrap_texel(i0, lv.width, t.sampler.wrap_s), ib = wrap_texel(i0 + 1, lv.width, t.sampler.wrap_s);
   const int ja = wrap_texel(j0, lv.height, t.sampler.wrap_t), jb = wrap_texel(j0 + 1, lv.height, t.sampler.wrap_t);
-  const glm::vec3 top = lerp3(fetch(t, l, ia, ja), fetch(t, l, ib, ja), fx);
-  const glm::vec3 bottom = lerp3(fetch(t, l, ia, jb), fetch(t, l, ib, jb), fx);
+  const glm::vec3 top = lerp3(fetch_units(t, l, ia, ja), fetch_units(t, l, ib, ja), fx);
+  const glm::vec3 bottom = lerp3(fetch_units(t, l, ia, jb), fetch_units(t, l, ib, jb), fx);
   return lerp3(top, bottom, fy);
 }
+
+}  // namespace
+
+// Recipe 11.4-11.5: bilinear filtering on level l, then the one division per channel.
+glm::vec3 sample_bilinear(const Texture& t, int l, float u, float v) { return linear_of_units(bilinear_units(t, l, u, v)); }
 
 // Recipe 11.3: lambda = 0.5 * log2(rho^2), rho^2 = max(|d(uv)/dx|^2, |d(uv)/dy|^2) in level-0 texels,
 // clamped to [0, levels - 1] (NaN and -inf give 0).
@@ -83,7 +88,8 @@ glm::vec3 sample_texture(const Texture& t, float u, float v, const UvDerivatives
       const TextureLevel& lv = t.levels[0];
       const int i = static_cast<int>(std::floor(wrap_coordinate(u, t.sampler.wrap_s) * static_cast<float>(lv.width)));
       const int j = static_cast<int>(std::floor(wrap_coordinate(v, t.sampler.wrap_t) * static_cast<float>(lv.height)));
-      return fetch(t, 0, wrap_texel(i, lv.width, t.sampler.wrap_s), wrap_texel(j, lv.height, t.sampler.wrap_t));
+      return linear_of_units(
+          fetch_units(t, 0, wrap_texel(i, lv.width, t.sampler.wrap_s), wrap_texel(j, lv.height, t.sampler.wrap_t)));
     }
     case TextureFilter::bilinear: return sample_bilinear(t, 0, u, v);
     case TextureFilter::trilinear: {
@@ -91,7 +97,8 @@ glm::vec3 sample_texture(const Texture& t, float u, float v, const UvDerivatives
       const float l0 = std::floor(lambda);
       const float f = lambda - l0;
       const int a = static_cast<int>(l0), b = std::min(a + 1, static_cast<int>(t.levels.size()) - 1);
-      return lerp3(sample_bilinear(t, a, u, v), sample_bilinear(t, b, u, v), f);  // c_a + f (c_b - c_a)
+      // c_a + f (c_b - c_a) in texel units, then divided once.
+      return linear_of_units(lerp3(bilinear_units(t, a, u, v), bilinear_units(t, b, u, v), f));
     }
   }
   return {0.0f, 0.0f, 0.0f};
