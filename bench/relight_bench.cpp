@@ -27,6 +27,7 @@
 
 #include "render/batch_exr.h"
 #include "render/cl/cl_renderer.h"
+#include "render/cl/layouts.h"
 #include "render/image/exr.h"
 #include "render/cpu_time.h"
 #include "render/image/gbuffer.h"
@@ -66,6 +67,10 @@ struct Samples {
   double med(const std::string& k) const {
     auto it = v.find(k);
     return it == v.end() ? 0.0 : median(it->second);
+  }
+  double min(const std::string& k) const {
+    auto it = v.find(k);
+    return it == v.end() || it->second.empty() ? 0.0 : *std::min_element(it->second.begin(), it->second.end());
   }
 };
 
@@ -121,6 +126,17 @@ int run(int argc, char** argv) {
   gscene.outputs.pixel_type = PixelType::float32;
   const GBuffer g0 = gbuffer_of(cl->render(gscene)[0]);
   const std::string stored = serialize_gbuffer(g0);
+  // What the shade kernel sees: covered pixels, and its chunks of kShadeWidth pixels (one vector)
+  // that are empty (skipped), full or mixed (uncovered lanes computed and discarded).
+  constexpr std::size_t kSw = cl_layout::kShadeWidth;
+  std::size_t covered = 0, empty_chunks = 0, full_chunks = 0, chunk_count = 0;
+  for (std::size_t c0 = 0; c0 < g0.id.size(); c0 += kSw, ++chunk_count) {
+    std::size_t in = 0, len = std::min(kSw, g0.id.size() - c0);
+    for (std::size_t i = c0; i < c0 + len; ++i) in += g0.id[i] != kEmptyId;
+    covered += in;
+    empty_chunks += in == 0;
+    full_chunks += in == len;
+  }
 
   scene.outputs.channels = {OutputChannel::rgba};
   scene.outputs.pixel_type = pixel_type;
@@ -237,6 +253,10 @@ int run(int argc, char** argv) {
               scene_name.c_str(), scene.width, scene.height, scene.lights.size(),
               pixel_type == PixelType::half ? "half" : "float", cl->device_name().c_str(), cpu_model().c_str(), calls,
               rig_calls);
+  std::printf("G-buffer: %.1f %% of pixels covered; chunks of %zu pixels: %.1f %% empty, %.1f %% full, %.1f %% mixed\n",
+              100.0 * double(covered) / double(g0.id.size()), kSw,
+              100.0 * double(empty_chunks) / double(chunk_count), 100.0 * double(full_chunks) / double(chunk_count),
+              100.0 * double(chunk_count - empty_chunks - full_chunks) / double(chunk_count));
   if (!resident_only) {
   std::printf("direct render  : render %7.2f  encode %7.2f  total %7.2f ms\n", s.med("direct.render"),
               s.med("direct.encode"), s.med("direct.total"));
@@ -257,7 +277,8 @@ int run(int argc, char** argv) {
   std::printf("  resident relight not in a phase (queue hand-offs, host calls): %.2f ms\n",
               s.med("resident.shade_call") - accounted);
   if (s.med("resident.cpu:shade") > 0)  // CLSHADE_CL_PROFILE_CPU=1: comparable on a loaded machine
-    std::printf("  resident shade kernel, process CPU time: %.2f ms\n", s.med("resident.cpu:shade"));
+    std::printf("  resident shade kernel, process CPU time: %.2f ms (min %.2f; wall min %.2f)\n",
+                s.med("resident.cpu:shade"), s.min("resident.cpu:shade"), s.min("resident.shade"));
   if (resident_only) return 0;
   std::printf("ratio relight/direct, whole calls (encode included): miss %.2fx, hit %.2fx, resident %.2fx\n",
               s.med("relight.total") / s.med("direct.total"), s.med("relight.hit_total") / s.med("direct.total"),

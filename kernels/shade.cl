@@ -26,6 +26,15 @@ kernel void shade_gbuffer(const global FrameParams* fp, const global ObjectParam
   // lanes of one object (the usual chunk) take its material without a per-lane lookup.
   const uint o0 = min_lane(obj);  // a covered lane's object (ID_EMPTY where uncovered)
   const vint cov = obj != (vuint)(ID_EMPTY);
+  if (o0 == ID_EMPTY) {  // no covered lane: the background, without reading the other planes
+    if (fp->want & WANT_RGBA) {
+      for (int c = 0; c < 4; ++c) store_output(fp, oplanes, OP_R + c, at, (vfloat)(fp->background[c]));
+    }
+    if (fp->want & WANT_ALBEDO) {
+      for (int c = 0; c < 3; ++c) store_output(fp, oplanes, OP_ALBEDO + c, at, (vfloat)(0.0f));
+    }
+    return;
+  }
   vuint mat = (vuint)(ID_EMPTY);
   if (!fp->any_table && o0 != ID_EMPTY && !vany(cov & (obj != (vuint)(o0)))) {
     mat = (vuint)(objects[o0].material);
