@@ -291,10 +291,13 @@ INLINE void texture_tile(const global TextureParams* textures, const global usho
     const int8 covered = as_int8(PRIV8U(t->rec + p) != (uint8)(REC_EMPTY));
     int8 left = select((int8)(-1), *(int8*)(t->tex + p), covered);
     while (mask_any8(left >= (int8)(0))) {
-      int tl[CW];
-      vstore8(left, 0, tl);
-      int tex = -1;
-      for (int l = CW - 1; l >= 0; --l) tex = tl[l] >= 0 ? tl[l] : tex;
+      int tex = cur;  // usually every textured lane of the chunk has the last chunk's texture
+      if (cur < 0 || mask_any8((left >= (int8)(0)) & (left != (int8)(cur)))) {
+        int tl[CW];
+        vstore8(left, 0, tl);
+        tex = -1;
+        for (int l = CW - 1; l >= 0; --l) tex = tl[l] >= 0 ? tl[l] : tex;
+      }
       const int8 m = left == (int8)(tex);
       if (tex != cur) {
         tp = textures[tex];

@@ -47,7 +47,7 @@ INLINE TexRecord tex_record(const global float2* vuv, uint a, uint b, uint c, lo
 
 // Recipe 11.4: the coordinate reduced to one period.
 INLINE float8 wrap_coordinate8(float8 u, uint mode) {
-  u = select(u, (float8)(0.0f), isfinite(u) == (int8)(0));
+  u = select((float8)(0.0f), u, fabs(u) < (float8)(INFINITY));  // isfinite: NaN and +-inf compare false
   if (mode == TEX_REPEAT) return u - floor(u);
   if (mode == TEX_MIRRORED) return u - 2.0f * floor(u * 0.5f);
   return min(max(u, (float8)(0.0f)), (float8)(1.0f));
@@ -81,44 +81,40 @@ INLINE void wrap_pair8(int8 i0, int8 n, uint mode, int8* ia, int8* ib) {
   }
 }
 
-// The two texels of one row of a bilinear footprint for eight lanes: one 16-byte load per lane at
-// element offset at[q] (rows are padded by their wrapped neighbours on the host, cl_pack::
-// pad_texture_rows), for the two rows q = 0, 1; the 16-bit values t as floats (exact; recipe 11.4
-// filters in these units) into c[q][side][0..2] (side 0 the texel at the lower address). Lanes
-// outside m read texel 0 (their results are unused).
-// The loads go to a private row and come back as 16-wide vectors split by swizzles: measured cheaper
-// in PoCL's code than extracting each channel to its own array (a stalled reload per channel).
-INLINE void gather_pairs8(const global ushort* texels, const uint8 at[2], int8 m, float8 c[2][2][3]) {
-  const global ulong* t64 = (const global ulong*)texels;  // one ushort4 texel, 8-byte aligned
+// The two texels of one row of a bilinear footprint for eight lanes, per channel one 4-byte load
+// (the channel's pair, side 0 the texel at the lower address) at element offset at[q] of each plane
+// (rows are padded by their wrapped neighbours on the host, cl_pack::pad_texture_rows), for the two
+// rows q = 0, 1; the 16-bit values t as floats (exact; recipe 11.4 filters in these units) into
+// c[q][side][channel]. Lanes outside m read texel 0 (their results are unused).
+// Planes instead of ushort4 texels: 48 loads of 4 bytes straight into vector lanes cost fewer
+// instructions in PoCL's code than 16 loads of 16 bytes transposed by swizzles (callgrind: -15% of
+// the sampling's instructions), and 6 bytes a texel instead of 8.
+INLINE void gather_pairs8(const global ushort* texels, uint plane, const uint8 at[2], int8 m, float8 c[2][2][3]) {
   uint ai[2][CW] __attribute__((aligned(32)));
-  ulong tt[2][2 * CW] __attribute__((aligned(64)));
   for (int q = 0; q < 2; ++q) *(uint8*)(ai[q]) = select((uint8)(0u), at[q], as_uint8(m));
   for (int q = 0; q < 2; ++q)
-    for (int k = 0; k < CW; ++k) vstore2(vload2(0, t64 + ai[q][k]), k, tt[q]);
-  for (int q = 0; q < 2; ++q) {
-    // Lane pairs: (left k, right k, left k+1, right k+1) per ushort16.
-    const ushort16 a = *(const ushort16*)(tt[q]), b = *(const ushort16*)(tt[q] + 4);
-    const ushort16 d = *(const ushort16*)(tt[q] + 8), e = *(const ushort16*)(tt[q] + 12);
-    c[q][0][0] = convert_float8((ushort8)(a.s08, b.s08, d.s08, e.s08));
-    c[q][0][1] = convert_float8((ushort8)(a.s19, b.s19, d.s19, e.s19));
-    c[q][0][2] = convert_float8((ushort8)(a.s2a, b.s2a, d.s2a, e.s2a));
-    c[q][1][0] = convert_float8((ushort8)(a.s4c, b.s4c, d.s4c, e.s4c));
-    c[q][1][1] = convert_float8((ushort8)(a.s5d, b.s5d, d.s5d, e.s5d));
-    c[q][1][2] = convert_float8((ushort8)(a.s6e, b.s6e, d.s6e, e.s6e));
-  }
+    for (int ch = 0; ch < 3; ++ch) {
+      const global ushort* p = texels + (uint)ch * plane;
+      const uint8 x = (uint8)(as_uint(vload2(0, p + ai[q][0])), as_uint(vload2(0, p + ai[q][1])),
+                              as_uint(vload2(0, p + ai[q][2])), as_uint(vload2(0, p + ai[q][3])),
+                              as_uint(vload2(0, p + ai[q][4])), as_uint(vload2(0, p + ai[q][5])),
+                              as_uint(vload2(0, p + ai[q][6])), as_uint(vload2(0, p + ai[q][7])));
+      c[q][0][ch] = convert_float8(x & (uint8)(0xFFFFu));  // the lower address: little-endian low half
+      c[q][1][ch] = convert_float8(x >> 16);
+    }
 }
 
-// One tap of eight lanes (nearest): gather_pairs8's loads for a single offset vector, t / 65535.
-INLINE void gather8(const global ushort* texels, uint8 at, int8 m, float8* r, float8* g, float8* b) {
-  const global ulong* t64 = (const global ulong*)texels;
+// One tap of eight lanes (nearest): one 2-byte load per lane and channel at element offset at, t / 65535.
+INLINE void gather8(const global ushort* texels, uint plane, uint8 at, int8 m, float8* r, float8* g, float8* b) {
   uint ai[CW] __attribute__((aligned(32)));
-  ulong tt[CW] __attribute__((aligned(64)));
   *(uint8*)(ai) = select((uint8)(0u), at, as_uint8(m));
-  for (int k = 0; k < CW; ++k) tt[k] = t64[ai[k]];
-  const ushort16 lo = *(const ushort16*)(tt), hi = *(const ushort16*)(tt + 4);
-  *r = convert_float8((ushort8)(lo.s048c, hi.s048c)) / 65535.0f;
-  *g = convert_float8((ushort8)(lo.s159d, hi.s159d)) / 65535.0f;
-  *b = convert_float8((ushort8)(lo.s26ae, hi.s26ae)) / 65535.0f;
+  float8 c[3];
+  for (int ch = 0; ch < 3; ++ch) {
+    const global ushort* p = texels + (uint)ch * plane;
+    const ushort8 x = (ushort8)(p[ai[0]], p[ai[1]], p[ai[2]], p[ai[3]], p[ai[4]], p[ai[5]], p[ai[6]], p[ai[7]]);
+    c[ch] = convert_float8(x) / 65535.0f;
+  }
+  *r = c[0], *g = c[1], *b = c[2];
 }
 
 INLINE float8 lerp8(float8 a, float8 b, float8 f) { return a + f * (b - a); }
@@ -152,8 +148,9 @@ INLINE void tex_level8(const TextureParams* tp, int8 l, int8 m, int8* w, int8* h
 
 // Recipe 11.4: bilinear filtering of one level (size w x h, first texel o, per lane) at the reduced
 // coordinates ur, vr, in texel units (t, not t / 65535: the division comes once, after filtering).
-INLINE void bilinear_texels8(const global ushort* texels, uint wrap_s, uint wrap_t, float8 ur, float8 vr, int8 w,
+INLINE void bilinear_texels8(const global ushort* texels, const TextureParams* tp, float8 ur, float8 vr, int8 w,
                              int8 h, uint8 o, int8 m, float8* cr, float8* cg, float8* cb) {
+  const uint wrap_s = tp->wrap_s, wrap_t = tp->wrap_t;
   const float8 x = ur * convert_float8(w) - 0.5f;
   const float8 y = vr * convert_float8(h) - 0.5f;
   const float8 x0 = floor(x), y0 = floor(y);
@@ -170,7 +167,7 @@ INLINE void bilinear_texels8(const global ushort* texels, uint wrap_s, uint wrap
   const int8 ws = w + 2;
   const uint8 at[2] = {o + convert_uint8(ja * ws + start), o + convert_uint8(jb * ws + start)};
   float8 c[2][2][3];
-  gather_pairs8(texels, at, m, c);
+  gather_pairs8(texels, tp->plane, at, m, c);
   if (mask_any8(m & swap)) {  // only mirrored repeat and 2-texel levels swap: the others skip the selects
     for (int q = 0; q < 2; ++q)
       for (int k = 0; k < 3; ++k) {
@@ -203,12 +200,12 @@ INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels
     const int w = (int)tp->width, h = (int)tp->height;
     const int8 i = convert_int8(floor(ur * (float)w)), j = convert_int8(floor(vr * (float)h));
     const int8 x = wrap_texel8(i, (int8)(w), tp->wrap_s), y = wrap_texel8(j, (int8)(h), tp->wrap_t);
-    gather8(texels, (uint8)(tp->level_offset[0]) + convert_uint8(y * (w + 2) + x + 1), m, cr, cg, cb);
+    gather8(texels, tp->plane, (uint8)(tp->level_offset[0]) + convert_uint8(y * (w + 2) + x + 1), m, cr, cg, cb);
     return;
   }
   float8 r, g, b;
   if (tp->filter == TEX_BILINEAR) {
-    bilinear_texels8(texels, tp->wrap_s, tp->wrap_t, ur, vr, (int8)((int)tp->width), (int8)((int)tp->height),
+    bilinear_texels8(texels, tp, ur, vr, (int8)((int)tp->width), (int8)((int)tp->height),
                      (uint8)(tp->level_offset[0]), m, &r, &g, &b);
   } else {
     const float8 lambda = texture_lod8(tp, dudx, dvdx, dudy, dvdy);
@@ -218,13 +215,13 @@ INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels
     int8 w, h;
     uint8 o;
     tex_level8(tp, a, m, &w, &h, &o);
-    bilinear_texels8(texels, tp->wrap_s, tp->wrap_t, ur, vr, w, h, o, m, &r, &g, &b);
+    bilinear_texels8(texels, tp, ur, vr, w, h, o, m, &r, &g, &b);
     // c_a + f (c_b - c_a) is exactly c_a when f == 0 or b == a: those lanes skip the second level.
     const int8 two = m & (f != 0.0f) & (lb != a);
     if (mask_any8(two)) {
       float8 r2, g2, b2;
       tex_level8(tp, lb, two, &w, &h, &o);
-      bilinear_texels8(texels, tp->wrap_s, tp->wrap_t, ur, vr, w, h, o, two, &r2, &g2, &b2);
+      bilinear_texels8(texels, tp, ur, vr, w, h, o, two, &r2, &g2, &b2);
       r = select(r, lerp8(r, r2, f), two);
       g = select(g, lerp8(g, g2, f), two);
       b = select(b, lerp8(b, b2, f), two);

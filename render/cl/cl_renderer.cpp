@@ -184,7 +184,7 @@ void ClRendererImpl::upload_meshes(const Scene& scene) {
   }
   textures_ = cl_pack::plan_texture_upload(scene);
   const std::size_t texel_bytes = arena_.texels.bytes;
-  arena_.ensure(arena_.texels, textures_.texels * 8);
+  arena_.ensure(arena_.texels, textures_.texels * 6);  // three planes of 16-bit R, G, B
   bool resident = arena_.texels.bytes == texel_bytes && resident_textures_.size() == textures_.order.size();
   for (std::size_t i = 0; resident && i < textures_.order.size(); ++i)
     resident = resident_textures_[i].lock().get() == textures_.order[i];
@@ -192,13 +192,14 @@ void ClRendererImpl::upload_meshes(const Scene& scene) {
     resident_textures_.clear();  // until this call's uploads have run (render_each)
     for (const Texture* t : textures_.order) {  // in the device layout (rows padded, cl_pack)
       auto t0 = Clock::now();
-      texel_staging_.emplace_back(4 * cl_pack::device_texel_count(*t));
+      const std::size_t n = cl_pack::device_texel_count(*t);
+      texel_staging_.emplace_back(3 * n);
       cl_pack::pad_texture_rows(*t, texel_staging_.back().data());
       commands_.add_host_ms("upload", ms_since(t0));
-      const std::size_t bytes = texel_staging_.back().size() * 2;
-      commands_.write_owned(arena_.texels, std::size_t(textures_.offsets[t]) * 8, texel_staging_.back().data(), bytes,
-                            "upload");
-      texture_bytes_uploaded_ += bytes;
+      for (std::size_t c = 0; c < 3; ++c)  // block c into plane c
+        commands_.write_owned(arena_.texels, (c * textures_.texels + textures_.offsets[t]) * 2,
+                              texel_staging_.back().data() + c * n, n * 2, "upload");
+      texture_bytes_uploaded_ += 6 * n;
     }
   }
   for (const Mesh* m : meshes_.order) {  // the scene outlives the queue's use of its bytes

@@ -113,7 +113,8 @@ struct TextureParams {
   std::uint32_t levels;
   std::uint32_t wrap_s, wrap_t;
   std::uint32_t filter;
-  std::uint32_t pad0, pad1;
+  std::uint32_t plane;  // texels between a channel's plane and the next (TextureUpload::texels)
+  std::uint32_t pad1;
   std::uint32_t level_offset[kTexMaxLevels];
 };
 static_assert(sizeof(TextureParams) == 128);

@@ -47,7 +47,7 @@ TextureUpload plan_texture_upload(const Scene& scene) {
     up.order.push_back(t);
     up.owners.push_back(owner);
     up.texels += device_texel_count(*t);
-    if (up.texels > 0xFFFFFFF0u) throw ClError("clshade: the scene's textures exceed 2^32 texels");
+    if (up.texels > 0x55555550u) throw ClError("clshade: the scene's textures exceed 2^32 / 3 texels");
   };
   for (const auto& [name, m] : scene.materials)
     if (m.kd_texture) add(m.kd_texture->image.texture);
@@ -77,11 +77,15 @@ void pad_texture_rows(const Texture& t, std::uint16_t* out) {
     const int k = x < 0 ? -1 - x : x;  // mirrored: -1 -> 0, w -> w - 1
     return k < w ? k : 2 * w - 1 - k;
   };
+  const std::size_t n = device_texel_count(t);
+  std::size_t i = 0;
   for (const TextureLevel& lv : t.levels) {
     for (int y = 0; y < lv.height; ++y) {
       const std::uint16_t* row = t.texels.data() + 4 * (lv.offset + std::size_t(y) * std::size_t(lv.width));
-      for (int x = -1; x <= lv.width; ++x, out += 4)
-        std::memcpy(out, row + 4 * wrap(x, lv.width, t.sampler.wrap_s), 8);
+      for (int x = -1; x <= lv.width; ++x, ++i) {
+        const std::uint16_t* texel = row + 4 * wrap(x, lv.width, t.sampler.wrap_s);
+        for (std::size_t c = 0; c < 3; ++c) out[c * n + i] = texel[c];
+      }
     }
   }
 }
@@ -301,6 +305,7 @@ PackedFrame pack_frame(const FrameSetup& fs, const Outputs& outputs, const std::
     tp.wrap_s = std::uint32_t(t.sampler.wrap_s);
     tp.wrap_t = std::uint32_t(t.sampler.wrap_t);
     tp.filter = std::uint32_t(t.sampler.filter);
+    tp.plane = std::uint32_t(textures->texels);
     for (std::size_t l = 0; l < t.levels.size(); ++l) tp.level_offset[l] = base + device_level_offset(t, l);
     pk.materials[k].texture = std::int32_t(pk.textures.size());
     pk.textures.push_back(tp);

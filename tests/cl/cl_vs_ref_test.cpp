@@ -17,6 +17,7 @@
 #include <unistd.h>
 
 #include "render/cl/cl_renderer.h"
+#include "render/cl/pack.h"
 #include "render/image/exr.h"
 #include "render/scene/frame_setup.h"
 #include "render/image/compare.h"
@@ -323,7 +324,7 @@ TEST(ClRenderer, TexturesStayResidentOnlyWhileTheSame) {
   EXPECT_EQ(info->texture_bytes_uploaded(), after_a);  // resident: nothing uploaded
   check_scene(*cl, "resident_b", b, tol, -1, 1);
   const std::size_t bytes = info->texture_bytes_uploaded() - after_a;  // the device layout's bytes
-  EXPECT_GE(bytes, other->bytes());
+  EXPECT_EQ(bytes, 6 * cl_pack::device_texel_count(*other));  // three 16-bit planes of padded rows
   {  // b's texture freed: a new one of the same size (perhaps at the same address) is not mistaken for it
     Scene c = a;
     c.materials["floor"] = scenarios::textured_material({0.9, 0.9, 0.9}, scenarios::test_texture(256, 256, 8, Sampler{}, 9));

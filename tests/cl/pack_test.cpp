@@ -307,7 +307,7 @@ TEST(ClPack, TextureRowsPaddedByTheirWrappedNeighbours) {
   t.width = 3;
   t.height = 1;
   t.levels = {{3, 1, 0}, {1, 1, 3}};
-  t.texels = {1, 0, 0, 0, 2, 0, 0, 0, 3, 0, 0, 0, 9, 0, 0, 0};
+  t.texels = {1, 11, 21, 31, 2, 12, 22, 32, 3, 13, 23, 33, 9, 19, 29, 39};  // R, G = R + 10, B = R + 20, A
   EXPECT_EQ(cl_pack::device_texel_count(t), 5u + 3u);
   EXPECT_EQ(cl_pack::device_level_offset(t, 0), 0u);
   EXPECT_EQ(cl_pack::device_level_offset(t, 1), 5u);
@@ -319,12 +319,15 @@ TEST(ClPack, TextureRowsPaddedByTheirWrappedNeighbours) {
                {WrapMode::mirrored_repeat, {1, 1, 2, 3, 3, 9, 9, 9}}};
   for (const auto& c : cases) {
     t.sampler.wrap_s = c.mode;
-    std::vector<std::uint16_t> out(4 * cl_pack::device_texel_count(t), 0xFFFF);
+    const std::size_t n = cl_pack::device_texel_count(t);
+    std::vector<std::uint16_t> out(3 * n + 4, 0xFFFF);  // three planes, then a canary: alpha is not stored
     cl_pack::pad_texture_rows(t, out.data());
     for (std::size_t i = 0; i < c.red.size(); ++i) {
-      EXPECT_EQ(out[4 * i], c.red[i]) << wrap_mode_name(c.mode) << " texel " << i;
-      EXPECT_EQ(out[4 * i + 1], 0u);
+      EXPECT_EQ(out[i], c.red[i]) << wrap_mode_name(c.mode) << " texel " << i;
+      EXPECT_EQ(out[n + i], c.red[i] + 10u) << wrap_mode_name(c.mode) << " green of texel " << i;
+      EXPECT_EQ(out[2 * n + i], c.red[i] + 20u) << wrap_mode_name(c.mode) << " blue of texel " << i;
     }
+    for (std::size_t i = 3 * n; i < out.size(); ++i) EXPECT_EQ(out[i], 0xFFFFu) << "written past the planes";
   }
 }
 
