@@ -206,10 +206,12 @@ void old_vs_new(const BenchFrame& b, int hw, int repeats) {
     for (const std::string comp : {"zip", "zips"}) {
       const clshade::Outputs o = outputs_of(pt, comp);
       double old_ms = 0, new_ms = 0, old_cpu = 0, new_cpu = 0;
-      const bool isal = pt == clshade::PixelType::float32 && clshade::exr_zip::isal_available();
-      clshade::ExrEncodeOptions libdeflate_path;  // float: what the new path was before ISA-L
+      // The default's deflater (exr.cpp's zip_source): ISA-L for float colour, halves for half's ZIP.
+      const bool isal = clshade::exr_zip::isal_available() && pt == clshade::PixelType::float32;
+      const bool halves = clshade::exr_zip::isal_available() && pt == clshade::PixelType::half && comp == "zip";
+      clshade::ExrEncodeOptions libdeflate_path;  // what the new path was before ISA-L
       libdeflate_path.deflater = clshade::ExrEncodeOptions::Deflater::libdeflate;
-      for (int pass = 0; pass < (isal ? 4 : 3); ++pass) {
+      for (int pass = 0; pass < (isal || halves ? 4 : 3); ++pass) {
         const bool ours = pass >= 1;
         const int threads = pass == 1 ? 1 : hw;
         if (pass == 3) {
@@ -222,7 +224,8 @@ void old_vs_new(const BenchFrame& b, int hw, int repeats) {
         const Run r = time_encode(f, o, ours ? new_path : old_path, threads, repeats);
         if (threads == hw) (ours ? new_ms : old_ms) = r.ms, (ours ? new_cpu : old_cpu) = r.cpu_ms;
         char label[64];
-        std::snprintf(label, sizeof label, "%s", ours ? (isal ? "ISA-L 2 (new)" : "libdeflate 1 (new)") : "OpenEXR zlib (old)");
+        std::snprintf(label, sizeof label, "%s",
+                      !ours ? "OpenEXR zlib (old)" : isal ? "ISA-L 2 (new)" : halves ? "halves ld1+ISA-L (new)" : "libdeflate 1 (new)");
         std::printf("%-6s %-5s %-22s %7d %8.3f %9.1f %9.1f %10.1f\n", clshade::pixel_type_name(pt), comp.c_str(),
                     label, threads, double(r.bytes) / (1024.0 * 1024.0), r.ms, r.cpu_ms,
                     raw_mb(f[0], o) / (r.cpu_ms / 1000.0));
@@ -265,7 +268,9 @@ void profile(const BenchFrame& b, int hw, int repeats) {
                 all.cpu_ms - one.cpu_ms);
     std::printf("%-6s %s alone: %.1f MB/s on one core (%.1f uncompressed MB in %.1f ms)\n",
                 clshade::pixel_type_name(pt),
-                pt == clshade::PixelType::float32 && clshade::exr_zip::isal_available() ? "ISA-L" : "libdeflate",
+                !clshade::exr_zip::isal_available() ? "libdeflate"
+                : pt == clshade::PixelType::float32 ? "ISA-L"
+                                                    : "halves (libdeflate 1 + ISA-L 2)",
                 raw_mb(f[0], o) / (median(defl) / 1000.0), raw_mb(f[0], o), median(defl));
   }
 }
@@ -287,14 +292,18 @@ void level_table(const BenchFrame& b, int hw, int repeats, bool all_levels) {
                 raw_mb(f[0], zo) / (ref.cpu_ms / 1000.0));
     std::vector<int> levels{1, 2, 3, 4, 5, 6};
     if (all_levels) levels.insert(levels.end(), {7, 8, 9, 12});
-    if (clshade::exr_zip::isal_available()) {  // ISA-L at its level 2: the float default, not half's
-      clshade::ExrEncodeOptions opt;
-      opt.deflater = clshade::ExrEncodeOptions::Deflater::isal;
-      const Run one = time_encode(f, zo, opt, 1, repeats), all = time_encode(f, zo, opt, hw, repeats);
-      std::printf("%-6s %-18s %8.3f %8.3f %9.1f %9.1f %9.1f %10.1f%s\n", clshade::pixel_type_name(pt), "ISA-L 2",
-                  double(all.bytes) / (1024.0 * 1024.0), double(all.bytes) / double(ref.bytes), one.ms, all.ms,
-                  all.cpu_ms, raw_mb(f[0], zo) / (all.cpu_ms / 1000.0),
-                  pt == clshade::PixelType::float32 ? "  (default)" : "");
+    if (clshade::exr_zip::isal_available()) {  // ISA-L at its level 2 (float's default), halves (half's)
+      for (const auto d : {clshade::ExrEncodeOptions::Deflater::isal, clshade::ExrEncodeOptions::Deflater::halves}) {
+        clshade::ExrEncodeOptions opt;
+        opt.deflater = d;
+        const bool isal = d == clshade::ExrEncodeOptions::Deflater::isal;
+        const Run one = time_encode(f, zo, opt, 1, repeats), all = time_encode(f, zo, opt, hw, repeats);
+        std::printf("%-6s %-18s %8.3f %8.3f %9.1f %9.1f %9.1f %10.1f%s\n", clshade::pixel_type_name(pt),
+                    isal ? "ISA-L 2" : "halves ld1+ISA-L2", double(all.bytes) / (1024.0 * 1024.0),
+                    double(all.bytes) / double(ref.bytes), one.ms, all.ms, all.cpu_ms,
+                    raw_mb(f[0], zo) / (all.cpu_ms / 1000.0),
+                    (pt == clshade::PixelType::float32) == isal ? "  (default)" : "");
+      }
     }
     for (int level : levels) {
       clshade::ExrEncodeOptions opt;
@@ -305,12 +314,59 @@ void level_table(const BenchFrame& b, int hw, int repeats, bool all_levels) {
       std::printf("%-6s %-18d %8.3f %8.3f %9.1f %9.1f %9.1f %10.1f%s\n", clshade::pixel_type_name(pt), level,
                   double(all.bytes) / (1024.0 * 1024.0), double(all.bytes) / double(ref.bytes), one.ms, all.ms,
                   all.cpu_ms, raw_mb(f[0], zo) / (all.cpu_ms / 1000.0),
-                  level == clshade::kDefaultExrZipLevel &&
-                          (pt == clshade::PixelType::half || !clshade::exr_zip::isal_available())
-                      ? "  (default)"
-                      : "");
+                  level == clshade::kDefaultExrZipLevel && !clshade::exr_zip::isal_available() ? "  (default)" : "");
     }
   }
+}
+
+// Half colour's ZIP chunks split in two (the spec's low bytes, then high bytes, after the predictor):
+// what each coder makes of each half, and so what each pair would make of a chunk as one zlib stream
+// (sum + ~11 bytes a chunk: zlib's header and Adler-32, the empty stored block that byte-aligns the
+// first coder's end). Only a first coder that can end non-final makes one stream: ISA-L (a flush),
+// or libdeflate with its last block found by reading its stream back (Deflater::halves).
+void coder_pairs(const BenchFrame& b, int repeats) {
+  using clshade::exr_zip::Deflater;
+  const clshade::Frame& f = b.half[0];
+  const std::size_t n = f.pixel_count();
+  clshade::exr_zip::PartSource part;  // the file's channel order: A, B, G, R, Z
+  part.width = f.width;
+  part.height = f.height;
+  for (int c : {3, 2, 1, 0}) part.channels.push_back({clshade::exr_zip::Sample::half_bits, f.rgba_half.data() + std::size_t(c) * n});
+  part.channels.push_back({clshade::exr_zip::Sample::float_bits, f.z.data()});
+  clshade::ExrEncodeOptions old_path;
+  old_path.openexr_zip = true;
+  const double old_bytes = double(time_encode(b.half, outputs_of(clshade::PixelType::half), old_path, 1, 1).bytes);
+  struct Coder {
+    const char* name;
+    Deflater d;
+    clshade::exr_zip::HalvesMeasure m;
+  };
+  std::vector<Coder> coders = {{"libdeflate 1", Deflater::libdeflate, {}}};
+  if (clshade::exr_zip::isal_available()) coders.push_back({"ISA-L 2", Deflater::isal, {}});
+  for (Coder& c : coders) {
+    std::vector<double> a, z;
+    for (int r = 0; r < repeats; ++r) {
+      c.m = clshade::exr_zip::measure_halves(part, clshade::exr_zip::kZipLines, c.d, 1);
+      a.push_back(c.m.first_ms);
+      z.push_back(c.m.second_ms);
+    }
+    c.m.first_ms = median(a), c.m.second_ms = median(z);
+  }
+  std::printf("\ncoder pairs on the split, %s, half colour + Z, zip (%d chunks; CPU ms on one thread, medians)\n",
+              b.name.c_str(), coders[0].m.chunks);
+  std::printf("%-14s %-14s %12s %10s %12s %10s %9s %8s %8s  %s\n", "first half", "second half", "1st MiB", "1st ms",
+              "2nd MiB", "2nd ms", "~MiB", "vs old", "CPU ms", "one stream by");
+  for (const Coder& x : coders)
+    for (const Coder& y : coders) {
+      const double bytes = double(x.m.first_bytes + y.m.second_bytes) + 11.0 * x.m.chunks;
+      const bool same = x.d == y.d;
+      std::printf("%-14s %-14s %12.3f %10.1f %12.3f %10.1f %9.3f %8.3f %8.1f  %s\n", x.name, y.name,
+                  double(x.m.first_bytes) / 1048576.0, x.m.first_ms, double(y.m.second_bytes) / 1048576.0,
+                  y.m.second_ms, bytes / 1048576.0, bytes / old_bytes, x.m.first_ms + y.m.second_ms,
+                  same ? "the coder alone (its own row above)"
+                  : x.d == Deflater::isal ? "ISA-L's flush"
+                                          : "reading libdeflate's stream back (Deflater::halves)");
+    }
 }
 
 void other_compressions(const BenchFrame& b, int hw, int repeats) {
@@ -468,6 +524,7 @@ int main(int argc, char** argv) {
 
   if (!png_only) {
     for (const BenchFrame& b : frames) old_vs_new(b, hw, repeats);
+    for (const BenchFrame& b : frames) coder_pairs(b, repeats);
     profile(main_frame, hw, repeats);
     level_table(main_frame, hw, repeats, all);
     if (all) other_compressions(main_frame, hw, repeats);

@@ -819,11 +819,15 @@ exr_zip::PartSource zip_source(const Frame& f, const Imf::Header& h, const Outpu
   src.width = f.width;
   src.height = f.height;
   // Float colour: ISA-L (docs/opencl.md: 3x faster, 3.6 % larger than OpenEXR's zlib on issue 9's
-  // frame); half colour stays on libdeflate, where ISA-L's stream is 10 % larger (over the issue's 5 %).
+  // frame). Half colour's ZIP: ISA-L alone is 10 % larger (over the issue's 5 %), so libdeflate keeps
+  // the noisy low bytes and ISA-L takes the high ones (Deflater::halves, 4.8 %). Half colour's ZIPS
+  // stays on libdeflate: its 1-line chunks come out 5.5 % larger by halves.
   using D = ExrEncodeOptions::Deflater;
-  const bool isal = options.deflater == D::isal ||
-                    (options.deflater == D::automatic && outputs.pixel_type == PixelType::float32);
-  if (isal && exr_zip::isal_available()) src.deflater = exr_zip::Deflater::isal;
+  D d = options.deflater;
+  if (d == D::automatic)
+    d = outputs.pixel_type == PixelType::float32 ? D::isal : outputs.compression == "zip" ? D::halves : D::libdeflate;
+  if (exr_zip::isal_available() && d == D::isal) src.deflater = exr_zip::Deflater::isal;
+  if (exr_zip::isal_available() && d == D::halves) src.deflater = exr_zip::Deflater::halves;
   for (auto it = h.channels().begin(); it != h.channels().end(); ++it) {
     const ChannelSpec* spec = nullptr;
     for (const auto& c : kChannels)

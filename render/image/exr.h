@@ -23,9 +23,10 @@ constexpr int kDefaultExrZipLevel = 1;  // libdeflate level 1..12 (docs/opencl.m
 struct ExrEncodeOptions {
   int zip_level = kDefaultExrZipLevel;  // libdeflate's level, for every part `deflater` leaves to it
   // Which deflate makes ZIP/ZIPS chunks: automatic = ISA-L (exr_zip::kIsalLevel) for float colour
-  // where the build has it, libdeflate at zip_level otherwise; the others force one (tests, bench/;
-  // isal falls back to libdeflate in a build without ISA-L).
-  enum class Deflater { automatic, libdeflate, isal } deflater = Deflater::automatic;
+  // and exr_zip::Deflater::halves (libdeflate at zip_level + ISA-L) for half colour's ZIP where the
+  // build has ISA-L, libdeflate at zip_level otherwise; the others force one (tests, bench/; isal and
+  // halves fall back to libdeflate in a build without ISA-L).
+  enum class Deflater { automatic, libdeflate, isal, halves } deflater = Deflater::automatic;
   bool openexr_zip = false;  // ZIP/ZIPS through OpenEXR's C++ writer (zlib) instead: the old path, for tests and bench/
   exr_zip::ZipProfile* profile = nullptr;  // clshade's ZIP path adds its stage times here (bench/exr_bench.cpp)
 };

@@ -19,6 +19,7 @@
 #include <atomic>
 #include <cstring>
 #include <exception>
+#include <iterator>
 #include <memory>
 #include <mutex>
 #include <stdexcept>
@@ -188,32 +189,313 @@ struct Scratch {
   std::vector<std::uint8_t> isal_level_buf;  // ISA-L's match-finder state, allocated on first use
 };
 
+// ---- Two coders in one zlib stream (Deflater::halves) -----------------------------------------
+// libdeflate writes whole streams only: its last block is final. To let a second coder go on after
+// it, we find that block by reading the stream (RFC 1951, section 3.2), clear its BFINAL bit, and
+// end it with an empty stored block, which leaves the stream byte-aligned (zlib's "sync flush").
+
+// LSB-first bit reader over s[0, n); reads past the end give zero bits (overran() tells).
+class BitReader {
+ public:
+  BitReader(const std::uint8_t* s, std::size_t n) : s_(s), n_(n) {}
+  // At least 56 bits in the buffer afterwards (the most one deflate symbol with its extras needs is 48).
+  void refill() {
+    if (pos_ + 8 <= n_) {
+      buf_ |= load64(s_ + pos_) << count_;  // the bits above count_ are zero or these same bits
+      pos_ += (63 - count_) >> 3;
+      count_ |= 56;
+    } else {
+      for (; count_ <= 56; count_ += 8, ++pos_) buf_ |= std::uint64_t(pos_ < n_ ? s_[pos_] : 0) << count_;
+    }
+  }
+  std::uint32_t peek(int k) const { return std::uint32_t(buf_ & ((std::uint64_t(1) << k) - 1)); }
+  void skip(int k) {
+    buf_ >>= k;
+    count_ -= k;
+  }
+  std::uint32_t take(int k) {  // k <= 32, after a refill
+    const std::uint32_t v = peek(k);
+    skip(k);
+    return v;
+  }
+  std::size_t bit_pos() const { return 8 * pos_ - std::size_t(count_); }
+  void seek_byte(std::size_t byte) {  // drops the buffer; the next read starts at `byte`
+    pos_ = byte;
+    buf_ = 0;
+    count_ = 0;
+  }
+  bool overran() const { return bit_pos() > 8 * n_; }
+
+ private:
+  const std::uint8_t* s_;
+  std::size_t n_, pos_ = 0;
+  std::uint64_t buf_ = 0;
+  int count_ = 0;
+};
+
+// RFC 1951's extra bits of length symbols 257..285 and distance symbols 0..29.
+constexpr std::uint8_t kLengthExtra[29] = {0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3, 4, 4, 4, 4, 5, 5, 5, 5, 0};
+constexpr std::uint8_t kDistExtra[30] = {0, 0, 0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7, 8, 8, 9, 9, 10, 10, 11, 11, 12, 12, 13, 13};
+
+// A canonical Huffman code, read only to be skipped over: finding a block's end needs each code's
+// length and kind, never the symbol. Codes of up to kFastBits bits take one table lookup, whose
+// entry also counts the extra bits of a length or distance; longer codes (rare) are walked length by
+// length as in zlib's puff.c.
+class HuffmanSkipper {
+ public:
+  static constexpr int kFastBits = 10;
+  enum Kind : std::uint8_t { kNone = 0, kLiteral = 1, kLength = 2, kEnd = 3, kDistance = 4 };
+  // Code lengths of symbols [0, n) (0 = unused); `distances`: the symbols are distance codes.
+  // False when the lengths over-subscribe the code.
+  bool build(const std::uint8_t* lengths, int n, bool distances) {
+    distances_ = distances;
+    std::fill(std::begin(count_), std::end(count_), std::uint16_t(0));
+    for (int i = 0; i < n; ++i) ++count_[lengths[i]];
+    count_[0] = 0;
+    int left = 1;
+    for (int len = 1; len <= 15; ++len) {
+      left = 2 * left - count_[len];
+      if (left < 0) return false;
+    }
+    std::uint16_t offset[16] = {};
+    for (int len = 1; len < 15; ++len) offset[len + 1] = std::uint16_t(offset[len] + count_[len]);
+    for (int i = 0; i < n; ++i)
+      if (lengths[i]) symbols_[offset[lengths[i]]++] = std::uint16_t(i);
+    std::fill(std::begin(fast_), std::end(fast_), Entry{});
+    std::uint32_t code = 0;  // canonical codes in order of (length, symbol)
+    int k = 0;
+    for (int len = 1; len <= 15; ++len, code <<= 1)
+      for (int j = 0; j < count_[len]; ++j, ++code, ++k) {
+        if (len > kFastBits) continue;
+        std::uint32_t rev = 0;  // the code as the stream holds it: first bit lowest
+        for (int b = 0; b < len; ++b) rev |= ((code >> b) & 1u) << (len - 1 - b);
+        const Entry e = entry(symbols_[k], len);
+        for (std::uint32_t i = rev; i < (1u << kFastBits); i += 1u << len) fast_[i] = e;
+      }
+    return true;
+  }
+  // The next code's symbol (consumed), or -1 where none matches; walks the code (for block headers).
+  int symbol(BitReader& r) const {
+    const std::uint32_t bits = r.peek(15);
+    int code = 0, first = 0, index = 0;
+    for (int len = 1; len <= 15; ++len) {
+      code |= int((bits >> (len - 1)) & 1u);
+      if (code - count_[len] < first) {
+        r.skip(len);
+        return symbols_[index + (code - first)];
+      }
+      index += count_[len];
+      first = (first + count_[len]) << 1;
+      code <<= 1;
+    }
+    return -1;
+  }
+  // Skips the next code and its extra bits; returns its kind (kNone where no code matches, or a
+  // symbol outside RFC 1951's ranges). Needs 15 + 13 bits in `r`.
+  Kind skip(BitReader& r) const {
+    const Entry e = fast_[r.peek(kFastBits)];
+    if (e.kind != kNone) {
+      r.skip(e.bits);
+      return Kind(e.kind);
+    }
+    const std::uint32_t bits = r.peek(15);
+    int code = 0, first = 0, index = 0;
+    for (int len = 1; len <= 15; ++len) {
+      code |= int((bits >> (len - 1)) & 1u);
+      if (code - count_[len] < first) {
+        const Entry slow = entry(symbols_[index + (code - first)], len);
+        r.skip(slow.bits);
+        return Kind(slow.kind);
+      }
+      index += count_[len];
+      first = (first + count_[len]) << 1;
+      code <<= 1;
+    }
+    return kNone;
+  }
+
+ private:
+  struct Entry {
+    std::uint8_t kind = kNone, bits = 0;  // bits: the code's length plus its extra bits
+  };
+  Entry entry(int symbol, int len) const {
+    if (distances_) return symbol < 30 ? Entry{kDistance, std::uint8_t(len + kDistExtra[symbol])} : Entry{};
+    if (symbol < 256) return {kLiteral, std::uint8_t(len)};
+    if (symbol == 256) return {kEnd, std::uint8_t(len)};
+    return symbol <= 285 ? Entry{kLength, std::uint8_t(len + kLengthExtra[symbol - 257])} : Entry{};
+  }
+  Entry fast_[1 << kFastBits];
+  std::uint16_t count_[16];
+  std::uint16_t symbols_[288];
+  bool distances_ = false;
+};
+
+// Reads the codes of a dynamic block's header (RFC 1951 3.2.7) into `lit` and `dist`.
+bool read_dynamic_codes(BitReader& r, HuffmanSkipper& lit, HuffmanSkipper& dist) {
+  r.refill();
+  const int hlit = int(r.take(5)) + 257, hdist = int(r.take(5)) + 1, hclen = int(r.take(4)) + 4;
+  if (hlit > 286 || hdist > 30) return false;
+  static constexpr std::uint8_t kOrder[19] = {16, 17, 18, 0, 8, 7, 9, 6, 10, 5, 11, 4, 12, 3, 13, 2, 14, 1, 15};
+  std::uint8_t cl[19] = {};
+  r.refill();
+  for (int i = 0; i < hclen; ++i) cl[kOrder[i]] = std::uint8_t(r.take(3));
+  HuffmanSkipper clc;
+  if (!clc.build(cl, 19, false)) return false;
+  std::uint8_t lengths[286 + 30] = {};
+  for (int i = 0; i < hlit + hdist;) {
+    r.refill();
+    const int sym = clc.symbol(r);
+    if (sym < 0) return false;
+    if (sym < 16) {
+      lengths[i++] = std::uint8_t(sym);
+      continue;
+    }
+    int repeat = 0;
+    std::uint8_t value = 0;
+    if (sym == 16) {
+      if (i == 0) return false;
+      value = lengths[i - 1];
+      repeat = 3 + int(r.take(2));
+    } else {
+      repeat = sym == 17 ? 3 + int(r.take(3)) : 11 + int(r.take(7));
+    }
+    if (i + repeat > hlit + hdist) return false;
+    while (repeat--) lengths[i++] = value;
+  }
+  if (lengths[256] == 0) return false;  // no end-of-block code
+  return lit.build(lengths, hlit, false) && dist.build(lengths + hlit, hdist, true);
+}
+
+// Walks the raw deflate stream s[0, n) to its final block. Sets `header_bit` to the bit offset of
+// that block's first header bit (BFINAL) and `end_bit` to the offset just past its last bit; false
+// when the stream is not valid deflate within n bytes.
+bool find_final_block(const std::uint8_t* s, std::size_t n, std::size_t& header_bit, std::size_t& end_bit) {
+  BitReader r(s, n);
+  auto lit = std::make_unique<HuffmanSkipper>(), dist = std::make_unique<HuffmanSkipper>();
+  for (;;) {
+    r.refill();
+    header_bit = r.bit_pos();
+    const bool final = r.take(1) != 0;
+    const std::uint32_t type = r.take(2);
+    if (type == 0) {  // stored: to the byte boundary, LEN, NLEN, LEN bytes
+      const std::size_t byte = (r.bit_pos() + 7) / 8;
+      if (byte + 4 > n) return false;
+      const std::uint32_t len = s[byte] | (std::uint32_t(s[byte + 1]) << 8);
+      const std::uint32_t nlen = s[byte + 2] | (std::uint32_t(s[byte + 3]) << 8);
+      if ((len ^ 0xffffu) != nlen || byte + 4 + len > n) return false;
+      r.seek_byte(byte + 4 + len);
+    } else if (type == 1 || type == 2) {
+      if (type == 1) {  // the fixed codes of RFC 1951 3.2.6
+        std::uint8_t lengths[288 + 30];
+        std::fill(lengths, lengths + 144, std::uint8_t(8));
+        std::fill(lengths + 144, lengths + 256, std::uint8_t(9));
+        std::fill(lengths + 256, lengths + 280, std::uint8_t(7));
+        std::fill(lengths + 280, lengths + 288, std::uint8_t(8));
+        std::fill(lengths + 288, lengths + 318, std::uint8_t(5));
+        if (!lit->build(lengths, 288, false) || !dist->build(lengths + 288, 30, true)) return false;
+      } else if (!read_dynamic_codes(r, *lit, *dist)) {
+        return false;
+      }
+      for (;;) {
+        r.refill();  // 56 bits: a length with its extras (20) and a distance with its extras (28)
+        const HuffmanSkipper::Kind k = lit->skip(r);
+        if (k == HuffmanSkipper::kLiteral) continue;
+        if (k == HuffmanSkipper::kEnd) break;
+        if (k != HuffmanSkipper::kLength || dist->skip(r) != HuffmanSkipper::kDistance) return false;
+      }
+    } else {
+      return false;
+    }
+    if (r.overran()) return false;
+    if (final) {
+      end_bit = r.bit_pos();
+      return true;
+    }
+  }
+}
+
+// Where the second half's coder writes: ISA-L where the build has it, else libdeflate.
+std::size_t raw_deflate_final(libdeflate_compressor* c, const std::uint8_t* p, std::size_t n, std::uint8_t* out,
+                              std::size_t room, std::vector<std::uint8_t>& isal_level_buf);
+
+// A zlib stream of p[0, n) from two coders: [0, n/2) (the split's first half: low bytes, noisy) by
+// libdeflate `c`, its final block made non-final and byte-aligned, then [n/2, n) (high bytes,
+// smooth) by ISA-L as the final blocks, then the Adler-32 of all n bytes. Returns the size written
+// to out[0, room), or 0 when it does not fit.
+std::size_t compose_halves(libdeflate_compressor* c, const std::uint8_t* p, std::size_t n, std::uint8_t* out,
+                           std::size_t room, std::vector<std::uint8_t>& isal_level_buf) {
+  const std::size_t m = n / 2;
+  if (room < 2 + 5 + 4 || m == 0) return 0;
+  out[0] = 0x78;  // CMF: deflate, 32 KiB window
+  out[1] = 0x01;  // FLG: no dictionary, "fastest" level; (0x78 * 256 + 0x01) % 31 == 0 as RFC 1950 asks
+  const std::size_t a = libdeflate_deflate_compress(c, p, m, out + 2, room - 2);
+  if (a == 0) return 0;
+  std::size_t header_bit = 0, end_bit = 0;
+  if (!find_final_block(out + 2, a, header_bit, end_bit))
+    throw std::logic_error("EXR: libdeflate's stream did not read back as deflate");
+  std::uint8_t* d = out + 2;
+  d[header_bit / 8] = std::uint8_t(d[header_bit / 8] & ~(1u << (header_bit % 8)));  // BFINAL = 0
+  // An empty stored block: BFINAL 0, BTYPE 00 (3 zero bits), zero bits to the byte boundary, LEN 0, NLEN 0xffff.
+  const std::size_t last = end_bit / 8;
+  if (end_bit % 8) d[last] = std::uint8_t(d[last] & ((1u << (end_bit % 8)) - 1));
+  const std::size_t aligned = 2 + (end_bit + 3 + 7) / 8;  // bytes of out used, the stored block's header bits included
+  if (aligned + 4 + 4 > room) return 0;
+  for (std::size_t i = 2 + last + (end_bit % 8 ? 1 : 0); i < aligned; ++i) out[i] = 0;
+  out[aligned] = 0x00, out[aligned + 1] = 0x00, out[aligned + 2] = 0xff, out[aligned + 3] = 0xff;
+  const std::size_t head = aligned + 4;
+  const std::size_t b = raw_deflate_final(c, p + m, n - m, out + head, room - head - 4, isal_level_buf);
+  if (b == 0) return 0;
+  const std::uint32_t adler = std::uint32_t(libdeflate_adler32(1, p, n));
+  std::uint8_t* t = out + head + b;
+  t[0] = std::uint8_t(adler >> 24), t[1] = std::uint8_t(adler >> 16), t[2] = std::uint8_t(adler >> 8),
+  t[3] = std::uint8_t(adler);
+  return head + b + 4;
+}
+
+#if CLSHADE_HAVE_ISAL
+// p[0, n) as one deflate stream by ISA-L at kIsalLevel into out[0, room), framed as `gzip_flag` says
+// (IGZIP_DEFLATE: raw, final block last; IGZIP_ZLIB: RFC 1950); returns its size, or 0 when it does not fit.
+std::size_t isal_raw_deflate(std::vector<std::uint8_t>& level_buf, const std::uint8_t* p, std::size_t n,
+                             std::uint8_t* out, std::size_t room, std::uint16_t gzip_flag) {
+  static_assert(kIsalLevel == 2, "the level buffer below is level 2's");
+  if (level_buf.empty()) level_buf.resize(ISAL_DEF_LVL2_DEFAULT);
+  isal_zstream z;
+  isal_deflate_stateless_init(&z);
+  z.level = kIsalLevel;
+  z.level_buf = level_buf.data();
+  z.level_buf_size = std::uint32_t(level_buf.size());
+  z.gzip_flag = gzip_flag;
+  z.next_in = const_cast<std::uint8_t*>(p);
+  z.avail_in = std::uint32_t(n);
+  z.end_of_stream = 1;
+  z.flush = NO_FLUSH;
+  z.next_out = out;
+  z.avail_out = std::uint32_t(room);
+  const int rv = isal_deflate_stateless(&z);
+  if (rv == STATELESS_OVERFLOW) return 0;
+  if (rv != COMP_OK) throw std::runtime_error("EXR: isal_deflate_stateless failed (" + std::to_string(rv) + ")");
+  return z.total_out;
+}
+#endif
+
+std::size_t raw_deflate_final(libdeflate_compressor* c, const std::uint8_t* p, std::size_t n, std::uint8_t* out,
+                              std::size_t room, std::vector<std::uint8_t>& isal_level_buf) {
+#if CLSHADE_HAVE_ISAL
+  (void)c;
+  return isal_raw_deflate(isal_level_buf, p, n, out, room, IGZIP_DEFLATE);
+#else
+  (void)isal_level_buf;
+  return libdeflate_deflate_compress(c, p, n, out, room);
+#endif
+}
+
 // Compresses p[0, n) as a zlib stream into out[0, room); returns its size, or 0 when it does not fit.
 std::size_t deflate_chunk(Scratch& s, Deflater deflater, const std::uint8_t* p, std::size_t n, std::size_t room) {
 #if CLSHADE_HAVE_ISAL
-  if (deflater == Deflater::isal) {
-    static_assert(kIsalLevel == 2, "the level buffer below is level 2's");
-    if (s.isal_level_buf.empty()) s.isal_level_buf.resize(ISAL_DEF_LVL2_DEFAULT);
-    isal_zstream z;
-    isal_deflate_stateless_init(&z);
-    z.level = kIsalLevel;
-    z.level_buf = s.isal_level_buf.data();
-    z.level_buf_size = std::uint32_t(s.isal_level_buf.size());
-    z.gzip_flag = IGZIP_ZLIB;  // RFC 1950 header and Adler-32 trailer, as EXR's ZIP wants
-    z.next_in = const_cast<std::uint8_t*>(p);
-    z.avail_in = std::uint32_t(n);
-    z.end_of_stream = 1;
-    z.flush = NO_FLUSH;
-    z.next_out = s.out.data();
-    z.avail_out = std::uint32_t(room);
-    const int rv = isal_deflate_stateless(&z);
-    if (rv == STATELESS_OVERFLOW) return 0;
-    if (rv != COMP_OK) throw std::runtime_error("EXR: isal_deflate_stateless failed (" + std::to_string(rv) + ")");
-    return z.total_out;
-  }
-#else
-  (void)deflater;
+  if (deflater == Deflater::isal)  // RFC 1950 framing by ISA-L
+    return isal_raw_deflate(s.isal_level_buf, p, n, s.out.data(), room, IGZIP_ZLIB);
 #endif
+  if (deflater == Deflater::halves) return compose_halves(s.compressor.c, p, n, s.out.data(), room, s.isal_level_buf);
   return libdeflate_zlib_compress(s.compressor.c, p, n, s.out.data(), room);
 }
 
@@ -247,6 +529,60 @@ std::vector<std::uint8_t> compress_chunk(Scratch& s, const PartSource& part, int
 }  // namespace
 
 bool isal_available() { return CLSHADE_HAVE_ISAL != 0; }
+
+std::vector<std::uint8_t> zlib_by_halves(const std::uint8_t* p, std::size_t n, int level) {
+  if (n < 2) throw std::invalid_argument("EXR: zlib_by_halves needs 2 bytes or more");
+  Compressor c(level);
+  std::vector<std::uint8_t> out(n - 1), isal_level_buf;
+  out.resize(compose_halves(c.c, p, n, out.data(), out.size(), isal_level_buf));
+  return out;
+}
+
+HalvesMeasure measure_halves(const PartSource& part, int lines_per_chunk, Deflater coder, int level) {
+  if (coder == Deflater::halves) throw std::invalid_argument("EXR: measure_halves takes one coder");
+  if (coder == Deflater::isal && !isal_available()) throw std::invalid_argument("EXR: built without ISA-L");
+  Scratch s(level);
+  HalvesMeasure m;
+  for (int chunk = 0; chunk < chunk_count(part, lines_per_chunk); ++chunk) {
+    const int y0 = chunk * lines_per_chunk, y1 = std::min(part.height, y0 + lines_per_chunk);
+    const std::size_t n = line_bytes(part) * std::size_t(y1 - y0);
+    s.split.resize(n);
+    s.out.resize(n + 1024);
+    pack_split(part, y0, y1, s.split.data(), s.split.data() + n / 2, s.halves);
+    predict_in_place(s.split.data(), n);
+    for (int half = 0; half < 2; ++half) {
+      const std::uint8_t* p = s.split.data() + (half ? n / 2 : 0);
+      const std::size_t k = half ? n - n / 2 : n / 2;
+      const double t0 = thread_cpu_ms();
+      std::size_t z = 0;
+#if CLSHADE_HAVE_ISAL
+      if (coder == Deflater::isal) {
+        if (s.isal_level_buf.empty()) s.isal_level_buf.resize(ISAL_DEF_LVL2_DEFAULT);
+        isal_zstream zs;
+        isal_deflate_stateless_init(&zs);
+        zs.level = kIsalLevel;
+        zs.level_buf = s.isal_level_buf.data();
+        zs.level_buf_size = std::uint32_t(s.isal_level_buf.size());
+        zs.gzip_flag = IGZIP_DEFLATE;
+        zs.next_in = const_cast<std::uint8_t*>(p);
+        zs.avail_in = std::uint32_t(k);
+        zs.end_of_stream = half ? 1 : 0;  // the first half: non-final blocks, byte-aligned by the flush
+        zs.flush = half ? NO_FLUSH : FULL_FLUSH;
+        zs.next_out = s.out.data();
+        zs.avail_out = std::uint32_t(s.out.size());
+        if (isal_deflate_stateless(&zs) != COMP_OK) throw std::runtime_error("EXR: isal_deflate_stateless failed");
+        z = zs.total_out;
+      }
+#endif
+      if (coder == Deflater::libdeflate) z = libdeflate_deflate_compress(s.compressor.c, p, k, s.out.data(), s.out.size());
+      const double ms = thread_cpu_ms() - t0;
+      (half ? m.second_bytes : m.first_bytes) += z;
+      (half ? m.second_ms : m.first_ms) += ms;
+    }
+    ++m.chunks;
+  }
+  return m;
+}
 
 int chunk_count(const PartSource& part, int lines_per_chunk) {
   return (part.height + lines_per_chunk - 1) / lines_per_chunk;

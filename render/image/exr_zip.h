@@ -21,10 +21,12 @@ struct ChannelSource {
   const void* plane = nullptr;  // width * height samples, row 0 first
 };
 
-// Which deflate implementation compresses a part's chunks (both write a standard zlib stream).
+// Which deflate implementation compresses a part's chunks (each writes one standard zlib stream).
 enum class Deflater {
   libdeflate,  // at compress_parts' `level`
   isal,        // Intel ISA-L's igzip at kIsalLevel: ~3x faster, larger output (docs/opencl.md's table)
+  halves,      // the split's first half (low bytes) by libdeflate at `level`, the second (high bytes)
+               // by ISA-L, in one stream (zlib_by_halves); without ISA-L, libdeflate does both halves
 };
 constexpr int kIsalLevel = 2;  // ISA-L levels 0..3: 2 is the smallest of the fast ones (3 is as slow as libdeflate)
 bool isal_available();          // built with ISA-L (CLSHADE_HAVE_ISAL); else isal parts use libdeflate
@@ -59,5 +61,21 @@ std::vector<std::vector<std::vector<std::uint8_t>>> compress_parts(const std::ve
                                                                   ZipProfile* profile = nullptr);
 
 int chunk_count(const PartSource& part, int lines_per_chunk);
+
+// Deflater::halves on its own, for tests: p[0, n) (n >= 2) as one zlib stream, [0, n/2) by libdeflate
+// at `level` with its final block made non-final, [n/2, n) by ISA-L (libdeflate without it), and the
+// Adler-32 of all n bytes. Empty where the stream would not fit in n - 1 bytes.
+std::vector<std::uint8_t> zlib_by_halves(const std::uint8_t* p, std::size_t n, int level);
+
+// For bench/exr_bench.cpp's table of coder pairs: what one coder makes of each half of every chunk
+// of `part` (after the split and predictor), as raw deflate, summed over chunks, with the CPU ms it
+// took on this thread. `coder`: libdeflate at `level`, or isal (the first half as non-final blocks
+// ending in a full flush, as a first coder of one stream would write it; needs isal_available()).
+struct HalvesMeasure {
+  std::size_t first_bytes = 0, second_bytes = 0;
+  double first_ms = 0, second_ms = 0;
+  int chunks = 0;
+};
+HalvesMeasure measure_halves(const PartSource& part, int lines_per_chunk, Deflater coder, int level);
 
 }  // namespace clshade::exr_zip

@@ -14,6 +14,7 @@
 #include <random>
 #include <string>
 #include <thread>
+#include <tuple>
 
 #include "render/image/exr.h"
 #include "render/image/half.h"
@@ -171,11 +172,11 @@ TEST(ExrZipChunks, ZlibStreamUndoesToThePackedBytes) {
   part.channels = {{exr_zip::Sample::half_from_float, f.rgba.data()},
                    {exr_zip::Sample::float_bits, f.z.data()},
                    {exr_zip::Sample::uint_bits, f.id.data()}};
-  for (const auto deflater : {exr_zip::Deflater::libdeflate, exr_zip::Deflater::isal}) {
+  for (const auto deflater : {exr_zip::Deflater::libdeflate, exr_zip::Deflater::isal, exr_zip::Deflater::halves}) {
    part.deflater = deflater;
    for (int lines : {exr_zip::kZipLines, exr_zip::kZipsLines}) {
     for (int threads : {1, 3}) {
-      SCOPED_TRACE(deflater == exr_zip::Deflater::isal ? "isal" : "libdeflate");
+      SCOPED_TRACE(deflater == exr_zip::Deflater::isal ? "isal" : deflater == exr_zip::Deflater::halves ? "halves" : "libdeflate");
       const auto out = exr_zip::compress_parts({part, part}, lines, 4, threads);
       ASSERT_EQ(out.size(), 2u);
       for (const auto& chunks : out) {
@@ -197,7 +198,7 @@ TEST(ExrZipChunks, IncompressibleChunksAreStoredAsPacked) {
   part.width = f.width;
   part.height = f.height;
   part.channels = {{exr_zip::Sample::uint_bits, f.id.data()}};  // random 32-bit words
-  for (const auto deflater : {exr_zip::Deflater::libdeflate, exr_zip::Deflater::isal}) {
+  for (const auto deflater : {exr_zip::Deflater::libdeflate, exr_zip::Deflater::isal, exr_zip::Deflater::halves}) {
     part.deflater = deflater;
     const auto out = exr_zip::compress_parts({part}, exr_zip::kZipLines, 6, 2);
     ASSERT_EQ(out.at(0).size(), 2u);
@@ -206,6 +207,109 @@ TEST(ExrZipChunks, IncompressibleChunksAreStoredAsPacked) {
   EXPECT_THROW(exr_zip::compress_parts({part}, 32, 4, 1), std::invalid_argument);  // not ZIP's or ZIPS's
   EXPECT_THROW(exr_zip::compress_parts({part}, 16, 0, 1), std::invalid_argument);
   EXPECT_THROW(exr_zip::compress_parts({part}, 16, 13, 1), std::invalid_argument);
+}
+
+// zlib's own inflate of a stream that should hold exactly `want`.
+::testing::AssertionResult inflates_to(const std::vector<std::uint8_t>& stream, const std::vector<std::uint8_t>& want) {
+  std::vector<std::uint8_t> got(want.size() + 16);  // room for more: a longer stream would show
+  uLongf n = uLongf(got.size());
+  const int rv = uncompress(got.data(), &n, stream.data(), uLong(stream.size()));
+  if (rv != Z_OK) return ::testing::AssertionFailure() << "uncompress: " << rv << " (" << stream.size() << " bytes)";
+  got.resize(n);
+  if (got != want) return ::testing::AssertionFailure() << "inflated to " << n << " bytes, not the " << want.size() << " given";
+  return ::testing::AssertionSuccess();
+}
+
+// Deflater::halves builds one zlib stream from two coders: libdeflate's (its final block made
+// non-final by reading the stream back) and ISA-L's. Inputs chosen for libdeflate's block kinds:
+// fixed codes (a few bytes), dynamic (smooth), stored (noise), several blocks (large), and the
+// split between noise and runs either way round.
+TEST(ExrZipChunks, StreamOfTwoCodersInflatesToTheBytes) {
+  std::mt19937 rng(21);
+  auto noise = [&](std::size_t n) {
+    std::vector<std::uint8_t> v(n);
+    for (auto& b : v) b = std::uint8_t(rng());
+    return v;
+  };
+  auto cat = [](std::vector<std::uint8_t> a, const std::vector<std::uint8_t>& b) {
+    a.insert(a.end(), b.begin(), b.end());
+    return a;
+  };
+  std::vector<std::uint8_t> smooth(200000);
+  for (std::size_t i = 0; i < smooth.size(); ++i) smooth[i] = std::uint8_t(128 + (i % 97 == 0 ? rng() % 7 : 0));
+  std::vector<std::uint8_t> text;  // short repeats at many distances: dynamic blocks, many matches
+  while (text.size() < 300000) {
+    const std::size_t back = 1 + rng() % std::min<std::size_t>(text.size() + 1, 30000);
+    for (std::size_t k = 0, len = 3 + rng() % 40; k < len; ++k)
+      text.push_back(text.size() >= back && rng() % 8 ? text[text.size() - back] : std::uint8_t('a' + rng() % 26));
+  }
+  std::vector<std::uint8_t> words;  // 60 bytes a half: libdeflate 1.14 writes fixed codes for that
+  const std::string sentence = "the cat sat on the mat, the rat sat on the hat; ";
+  for (std::size_t i = 0; i < 120; ++i) words.push_back(std::uint8_t(sentence[i % sentence.size()]));
+  const std::vector<std::pair<std::string, std::vector<std::uint8_t>>> cases = {
+      {"2 zero bytes", std::vector<std::uint8_t>(2, 0)},
+      {"all zero, 16 lines of 1920 half RGBA + Z", std::vector<std::uint8_t>(16 * 1920 * 12, 0)},
+      {"all 128 (predicted flat)", std::vector<std::uint8_t>(50000, 128)},
+      {"a few bytes", {1, 2, 3, 4, 5, 6, 7, 8, 9, 10}},
+      {"short words", words},
+      {"smooth", smooth},
+      {"text-like, several blocks", text},
+      {"noise then zeros", cat(noise(40000), std::vector<std::uint8_t>(40000, 0))},
+      {"zeros then noise", cat(std::vector<std::uint8_t>(40000, 0), noise(40000))},
+      {"noise then text", cat(noise(150000), std::vector<std::uint8_t>(text.begin(), text.begin() + 150000))},
+      {"odd length", cat(text, {7})},
+  };
+  for (const auto& [name, bytes] : cases) {
+    for (const int level : {1, 6}) {
+      SCOPED_TRACE(name + ", level " + std::to_string(level));
+      const std::vector<std::uint8_t> z = exr_zip::zlib_by_halves(bytes.data(), bytes.size(), level);
+      if (bytes.size() > 64) {
+        ASSERT_FALSE(z.empty()) << "every case but the smallest compresses";
+        EXPECT_LT(z.size(), bytes.size());
+      }
+      if (!z.empty()) {
+        EXPECT_TRUE(inflates_to(z, bytes));
+      }
+    }
+  }
+  // Pure noise does not shrink: no stream (compress_parts then stores the chunk as it is).
+  const std::vector<std::uint8_t> random = noise(30000);
+  EXPECT_TRUE(exr_zip::zlib_by_halves(random.data(), random.size(), 1).empty());
+  EXPECT_THROW(exr_zip::zlib_by_halves(random.data(), 1, 1), std::invalid_argument);
+}
+
+// Chunks of half RGBA + float Z by Deflater::halves, inflated by zlib and undone by the spec's
+// transform: all-zero and all-noise chunks, a 1-line chunk (ZIPS), a width-1 image, a short last chunk.
+TEST(ExrZipChunks, HalvesChunksUndoToThePackedBytes) {
+  for (const auto& [w, h, noisy] : {std::tuple{64, 16, false}, {64, 16, true}, {1, 40, false}, {1, 3, true},
+                                     {333, 21, false}, {1920, 17, false}}) {
+    Frame f = make_frame(w, h, unsigned(w + h), noisy);
+    Frame zero = f;
+    std::fill(zero.rgba.begin(), zero.rgba.end(), 0.0f);
+    std::fill(zero.z.begin(), zero.z.end(), 0.0f);
+    for (const Frame* g : {&f, &zero}) {
+      exr_zip::PartSource part;
+      part.width = w;
+      part.height = h;
+      part.deflater = exr_zip::Deflater::halves;
+      part.channels = {{exr_zip::Sample::half_from_float, g->rgba.data() + 3 * g->pixel_count()},
+                       {exr_zip::Sample::half_from_float, g->rgba.data()},
+                       {exr_zip::Sample::float_bits, g->z.data()}};
+      for (int lines : {exr_zip::kZipLines, exr_zip::kZipsLines}) {
+        SCOPED_TRACE(std::to_string(w) + "x" + std::to_string(h) + (g == &zero ? " zero" : noisy ? " noisy" : " smooth") +
+                     " lines " + std::to_string(lines));
+        const auto out = exr_zip::compress_parts({part}, lines, 1, 2);
+        for (int c = 0; c < exr_zip::chunk_count(part, lines); ++c) {
+          const std::vector<std::uint8_t> raw = exr_zip::pack_chunk(part, lines, c);
+          const std::vector<std::uint8_t>& chunk = out.at(0).at(std::size_t(c));
+          if (g == &zero && raw.size() >= 4096) {  // a zero chunk is runs: a few dozen bytes
+            EXPECT_LT(chunk.size(), raw.size() / 10) << "chunk " << c;
+          }
+          EXPECT_EQ(undo_zip(chunk, raw.size()), raw) << "chunk " << c;
+        }
+      }
+    }
+  }
 }
 
 // ---- encode_exr through the ZIP path ---------------------------------------------------------
