@@ -1,8 +1,9 @@
 // EXR encode timings on 1920x1080 RGBA + Z frames, old and new in one run: the old ZIP path
-// (OpenEXR's C++ writer, zlib) against clshade's (libdeflate chunks, ISA-L's for float colour, on a
-// thread pool, written by OpenEXRCore), a profile of clshade's path by stage, the zip level table, other compressions
-// (--all), and the PNG preview (tone map + PNG encode). Prints medians, sizes and MB/s per core;
-// asserts nothing.
+// (OpenEXR's C++ writer, zlib) against clshade's (libdeflate chunks, ISA-L's for float colour, both
+// in one stream for half colour's ZIP, on a thread pool, written by OpenEXRCore), the coder pairs on
+// the split's two halves, a profile of clshade's path by stage, the zip level table, other
+// compressions (--all), and the PNG preview (tone map + PNG encode). Prints medians, sizes and MB/s
+// per core; asserts nothing.
 // Frames: "rendered" is issue 9's frame, render/scenarios' armadillo346k (346k triangles + ground,
 // 4 lights) rendered by the OpenCL backend (half colour packed on the device, as a worker gets it);
 // built where OpenCL is; "synthetic" is a lit disc on an empty background (no renderer needed);
@@ -363,7 +364,7 @@ void coder_pairs(const BenchFrame& b, int repeats) {
       std::printf("%-14s %-14s %12.3f %10.1f %12.3f %10.1f %9.3f %8.3f %8.1f  %s\n", x.name, y.name,
                   double(x.m.first_bytes) / 1048576.0, x.m.first_ms, double(y.m.second_bytes) / 1048576.0,
                   y.m.second_ms, bytes / 1048576.0, bytes / old_bytes, x.m.first_ms + y.m.second_ms,
-                  same ? "the coder alone (its own row above)"
+                  same ? "the coder alone (as one stream: the level table)"
                   : x.d == Deflater::isal ? "ISA-L's flush"
                                           : "reading libdeflate's stream back (Deflater::halves)");
     }

@@ -35,6 +35,7 @@
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <limits>
@@ -812,6 +813,22 @@ void core_add_part(const CoreContext& core, const Imf::Header& h, bool named) {
   }
 }
 
+// CLSHADE_EXR_DEFLATER (libdeflate, isal or halves) overrides `automatic`, for measuring a whole
+// service before and after in one run (bench/warm_render.py, bench/relight_bench); read once.
+ExrEncodeOptions::Deflater deflater_from_env() {
+  using D = ExrEncodeOptions::Deflater;
+  static const D d = [] {
+    const char* v = std::getenv("CLSHADE_EXR_DEFLATER");
+    if (!v || !*v) return D::automatic;
+    const std::string s = v;
+    if (s == "libdeflate") return D::libdeflate;
+    if (s == "isal") return D::isal;
+    if (s == "halves") return D::halves;
+    throw std::runtime_error("CLSHADE_EXR_DEFLATER: '" + s + "' is not libdeflate, isal or halves");
+  }();
+  return d;
+}
+
 // Where each channel of a part comes from (in the order the header lists them, which is the file's).
 exr_zip::PartSource zip_source(const Frame& f, const Imf::Header& h, const Outputs& outputs,
                                const ExrEncodeOptions& options) {
@@ -823,7 +840,7 @@ exr_zip::PartSource zip_source(const Frame& f, const Imf::Header& h, const Outpu
   // the noisy low bytes and ISA-L takes the high ones (Deflater::halves, 4.8 %). Half colour's ZIPS
   // stays on libdeflate: its 1-line chunks come out 5.5 % larger by halves.
   using D = ExrEncodeOptions::Deflater;
-  D d = options.deflater;
+  D d = options.deflater == D::automatic ? deflater_from_env() : options.deflater;
   if (d == D::automatic)
     d = outputs.pixel_type == PixelType::float32 ? D::isal : outputs.compression == "zip" ? D::halves : D::libdeflate;
   if (exr_zip::isal_available() && d == D::isal) src.deflater = exr_zip::Deflater::isal;

@@ -1,7 +1,8 @@
-// EXR ZIP / ZIPS chunks compressed on a few threads with libdeflate (see exr_zip.h). The transform
-// is the one the OpenEXR file layout specifies for ZIP: split the packed bytes into those at even
-// and at odd offsets (even first), replace each byte after the first by (byte - previous + 128)
-// mod 256, then compress as a zlib stream (RFC 1950: header, deflate data, Adler-32).
+// EXR ZIP / ZIPS chunks compressed on a few threads with libdeflate and ISA-L (see exr_zip.h). The
+// transform is the one the OpenEXR file layout specifies for ZIP: split the packed bytes into those
+// at even and at odd offsets (even first), replace each byte after the first by (byte - previous +
+// 128) mod 256, then compress as a zlib stream (RFC 1950: header, deflate data, Adler-32); for
+// Deflater::halves, one stream written by two coders (the section "Two coders in one zlib stream").
 #include "render/image/exr_zip.h"
 
 #include "render/cpu_time.h"

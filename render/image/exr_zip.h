@@ -1,6 +1,7 @@
-// EXR ZIP / ZIPS chunk compression done by us, so that it runs on every core with libdeflate: the
-// scanlines of a chunk packed as the file stores them, the spec's byte split and delta predictor,
-// a zlib stream. exr.cpp hands the finished chunks to OpenEXRCore, which writes the file.
+// EXR ZIP / ZIPS chunk compression done by us, so that it runs on every core with libdeflate and
+// ISA-L: the scanlines of a chunk packed as the file stores them, the spec's byte split and delta
+// predictor, a zlib stream (from one coder, or from two: Deflater::halves). exr.cpp hands the
+// finished chunks to OpenEXRCore, which writes the file.
 #pragma once
 #include <cstddef>
 #include <cstdint>

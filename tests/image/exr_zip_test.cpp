@@ -436,6 +436,37 @@ TEST(ExrZipEncode, FloatColourByIsalDecodesBitExact) {
   }
 }
 
+// Deflater::halves: the default for half colour's ZIP (where the build has ISA-L), not for ZIPS;
+// forced, it decodes bit for bit for both colour types, ZIP and ZIPS, smooth and noisy.
+TEST(ExrZipEncode, HalvesIsHalfZipsDefaultAndDecodesBitExact) {
+  ThreadsGuard guard;
+  ExrEncodeOptions libdeflate, halves;
+  libdeflate.deflater = ExrEncodeOptions::Deflater::libdeflate;
+  halves.deflater = ExrEncodeOptions::Deflater::halves;
+  const Frame smooth = make_frame(70, 45, 31, false);
+  const Outputs zip = with(kAll, PixelType::half, "zip"), zips = with(kAll, PixelType::half, "zips");
+  EXPECT_EQ(encode_exr({smooth}, zip, false), encode_exr({smooth}, zip, false, halves));
+  EXPECT_EQ(encode_exr({smooth}, zips, false), encode_exr({smooth}, zips, false, libdeflate));
+  if (exr_zip::isal_available()) {
+    EXPECT_NE(encode_exr({smooth}, zip, false), encode_exr({smooth}, zip, false, libdeflate));
+  } else {
+    EXPECT_EQ(encode_exr({smooth}, zip, false), encode_exr({smooth}, zip, false, libdeflate));
+  }
+  for (const bool noisy : {false, true}) {
+    const Frame f = make_frame(53, 40, noisy ? 32u : 33u, noisy);
+    for (const auto pt : {PixelType::half, PixelType::float32}) {
+      for (const std::string comp : {"zip", "zips"}) {
+        for (const int threads : {1, 2}) {
+          set_exr_threads(threads);
+          const std::string ctx = std::string(pixel_type_name(pt)) + " " + comp + (noisy ? " noisy" : " smooth") +
+                                  " threads " + std::to_string(threads);
+          expect_decodes_to(encode_exr({f}, with(kAll, pt, comp), false, halves), f, pt, ctx);
+        }
+      }
+    }
+  }
+}
+
 TEST(ExrZipEncode, LevelAndThreadsValidated) {
   const Frame f = make_frame(4, 4, 8, false);
   ExrEncodeOptions bad;
