@@ -35,6 +35,7 @@
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <limits>
@@ -812,6 +813,22 @@ void core_add_part(const CoreContext& core, const Imf::Header& h, bool named) {
   }
 }
 
+// CLSHADE_EXR_DEFLATER (libdeflate, isal or halves) overrides `automatic`, for measuring a whole
+// service before and after in one run (bench/warm_render.py, bench/relight_bench); read once.
+ExrEncodeOptions::Deflater deflater_from_env() {
+  using D = ExrEncodeOptions::Deflater;
+  static const D d = [] {
+    const char* v = std::getenv("CLSHADE_EXR_DEFLATER");
+    if (!v || !*v) return D::automatic;
+    const std::string s = v;
+    if (s == "libdeflate") return D::libdeflate;
+    if (s == "isal") return D::isal;
+    if (s == "halves") return D::halves;
+    throw std::runtime_error("CLSHADE_EXR_DEFLATER: '" + s + "' is not libdeflate, isal or halves");
+  }();
+  return d;
+}
+
 // Where each channel of a part comes from (in the order the header lists them, which is the file's).
 exr_zip::PartSource zip_source(const Frame& f, const Imf::Header& h, const Outputs& outputs,
                                const ExrEncodeOptions& options) {
@@ -819,11 +836,15 @@ exr_zip::PartSource zip_source(const Frame& f, const Imf::Header& h, const Outpu
   src.width = f.width;
   src.height = f.height;
   // Float colour: ISA-L (docs/opencl.md: 3x faster, 3.6 % larger than OpenEXR's zlib on issue 9's
-  // frame); half colour stays on libdeflate, where ISA-L's stream is 10 % larger (over the issue's 5 %).
+  // frame). Half colour's ZIP: ISA-L alone is 10 % larger (over the issue's 5 %), so libdeflate keeps
+  // the noisy low bytes and ISA-L takes the high ones (Deflater::halves, 4.8 %). Half colour's ZIPS
+  // stays on libdeflate: its 1-line chunks come out 5.5 % larger by halves.
   using D = ExrEncodeOptions::Deflater;
-  const bool isal = options.deflater == D::isal ||
-                    (options.deflater == D::automatic && outputs.pixel_type == PixelType::float32);
-  if (isal && exr_zip::isal_available()) src.deflater = exr_zip::Deflater::isal;
+  D d = options.deflater == D::automatic ? deflater_from_env() : options.deflater;
+  if (d == D::automatic)
+    d = outputs.pixel_type == PixelType::float32 ? D::isal : outputs.compression == "zip" ? D::halves : D::libdeflate;
+  if (exr_zip::isal_available() && d == D::isal) src.deflater = exr_zip::Deflater::isal;
+  if (exr_zip::isal_available() && d == D::halves) src.deflater = exr_zip::Deflater::halves;
   for (auto it = h.channels().begin(); it != h.channels().end(); ++it) {
     const ChannelSpec* spec = nullptr;
     for (const auto& c : kChannels)
