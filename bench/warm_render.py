@@ -6,7 +6,9 @@ armadillo-class mesh (`clshade gen blob --segments 465 --rings 373`: 345960 tria
 plane, then renders a 1920x1080 RGBA + Z scene (4 lights, zip) --reps times per pixel type and
 Accept, after --warm unmeasured calls. Prints, per case, the median wall time of the whole request
 (the client's, and curl's time_total for the same body: upload, queue, render, encode, response)
-and the median of each Server-Timing phase, and the encode's share of the wall time. Asserts nothing.
+and the median of each Server-Timing phase, the encode's share of the wall time, and what of the
+client's wall no phase names (per request: wall minus the phases' sum; `transfer` is the worker
+call beyond the worker's own time). Asserts nothing.
 
 Usage: bench/warm_render.py BUILD [--reps 9] [--warm 2]
 """
@@ -102,7 +104,7 @@ def main():
                     "outputs": {"channels": ["rgba", "z"], "pixel_type": pixel_type, "compression": "zip"},
                 }
                 body = json.dumps(scene).encode()
-                walls, phases, size = [], {}, 0
+                walls, phases, size, sums = [], {}, 0, []
                 for i in range(warm + reps):
                     status, headers, out, wall = request(base + "/v1/render", body, {"Accept": accept})
                     if status != 200:
@@ -111,7 +113,9 @@ def main():
                         continue
                     walls.append(wall)
                     size = len(out)
-                    for k, v in server_timing(headers.get("Server-Timing", "")).items():
+                    timing = server_timing(headers.get("Server-Timing", ""))
+                    sums.append(sum(timing.values()))
+                    for k, v in timing.items():
                         phases.setdefault(k, []).append(v)
                 curl = []
                 with open(f"{tmp}/scene.json", "wb") as f:
@@ -123,11 +127,15 @@ def main():
                     if r.returncode == 0:
                         curl.append(float(r.stdout) * 1e3)
                 med = statistics.median(walls)
+                # One frame: no phase overlaps another, so what the phases leave of the wall is time
+                # no phase names (HTTP in and out, the client).
+                outside = statistics.median(w - t for w, t in zip(walls, sums))
                 listed = ", ".join(f"{k} {statistics.median(v):.1f}" for k, v in phases.items())
                 enc = statistics.median(phases["encode"]) if "encode" in phases else float("nan")
                 curl_med = statistics.median(curl) if curl else float("nan")
                 print(f"{pixel_type:5s} {accept:12s} wall {med:7.1f} ms (curl {curl_med:7.1f})  encode {enc:6.1f} ms "
-                      f"({100 * enc / med:4.1f} %)  {size / 1024:8.0f} KiB | Server-Timing: {listed}")
+                      f"({100 * enc / med:4.1f} %)  {size / 1024:8.0f} KiB  not in a phase {outside:5.1f} ms | "
+                      f"Server-Timing: {listed}")
     finally:
         server.terminate()
         server.wait(timeout=30)
