@@ -1,9 +1,9 @@
 // Texture sampling (docs/recipe.md section 11): coordinate wrap, texel fetch, bilinear and trilinear
 // filtering and the LOD, eight pixels at a time (float8; only the texel fetches go lane by lane). CPU
 // twin: render/ref/texture.cpp (the same names without the 8). Prepended to raster.cl.
-// FP: FP_CONTRACT OFF; every expression in the order the reference writes it; log2 is the only step
-// that is not correctly rounded (3 ulp in OpenCL C), so the LOD, and through it the trilinear blend,
-// may differ from the reference in the last bits.
+// FP: FP_CONTRACT OFF; every expression in the order the reference writes it, every step a correctly
+// rounded float operation (the LOD's log2 is the recipe's own polynomial, not OpenCL's log2), so
+// the values are the reference's.
 #pragma OPENCL FP_CONTRACT OFF
 
 // One record's constants for recipe 11.2: vertex uvs, d pw_k / dx and / dy summed with and without
@@ -181,13 +181,32 @@ INLINE void bilinear_texels8(const global ushort* texels, const TextureParams* t
   *cb = lerp8(lerp8(c[0][0][2], c[0][1][2], fx), lerp8(c[1][0][2], c[1][1][2], fx), fy);
 }
 
+// Recipe 11.3's log2 per lane (r >= 0 or NaN): the exponent plus a fixed polynomial of the
+// mantissa, the reference's operations in its order, so the LOD is the reference's bit for bit
+// (PoCL's log2 was a table look-up per lane: ~120 instructions for eight lanes, this ~30).
+INLINE float8 lod_log2_8(float8 r) {
+  const uint8 bits = as_uint8(r);
+  const float8 e = convert_float8(convert_int8((bits >> 23) & (uint8)(0xFFu)) - 127);
+  const float8 x = as_float8((bits & (uint8)(0x7FFFFFu)) | (uint8)(0x3F800000u)) - 1.0f;  // mantissa - 1, [0, 1)
+  float8 p = (float8)(0.0073954020626842976f);
+  p = p * x + -0.04194501042366028f;
+  p = p * x + 0.11183207482099533f;
+  p = p * x + -0.1962389498949051f;
+  p = p * x + 0.27522119879722595f;
+  p = p * x + -0.3582990765571594f;
+  p = p * x + 0.48067888617515564f;
+  p = p * x + -0.7213395237922668f;
+  p = p * x + 1.4426950216293335f;
+  return e + x * p;
+}
+
 // Recipe 11.3 per lane.
 INLINE float8 texture_lod8(const TextureParams* tp, float8 dudx, float8 dvdx, float8 dudy, float8 dvdy) {
   const float w = (float)tp->width, h = (float)tp->height;
   const float8 ax = dudx * w, bx = dvdx * h, ay = dudy * w, by = dvdy * h;
   const float8 rx = ax * ax + bx * bx, ry = ay * ay + by * by;
   const float8 rho2 = select(rx, ry, rx < ry);  // std::max(rx, ry), NaN included
-  const float8 lambda = 0.5f * log2(rho2);
+  const float8 lambda = select((float8)(0.0f), 0.5f * lod_log2_8(rho2), rho2 == rho2);  // NaN: 0
   const float top = (float)(tp->levels - 1u);
   return select(select(lambda, (float8)(top), lambda > top), (float8)(0.0f), (lambda > 0.0f) == (int8)(0));
 }

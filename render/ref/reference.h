@@ -31,6 +31,7 @@ struct UvDerivatives {
 float wrap_coordinate(float u, WrapMode mode);
 int wrap_texel(int i, int n, WrapMode mode);
 glm::vec3 sample_bilinear(const Texture& t, int level, float u, float v);
+float lod_log2(float r);  // recipe 11.3's log2 (exponent plus a polynomial of the mantissa)
 float texture_lod(const Texture& t, const UvDerivatives& d);
 glm::vec3 sample_texture(const Texture& t, float u, float v, const UvDerivatives& d);
 

@@ -3,6 +3,8 @@
 // function names); the tests compare the two and check this file against hand-computed values.
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 
 #include "render/ref/reference.h"
 
@@ -68,14 +70,38 @@ glm::vec3 bilinear_units(const Texture& t, int l, float u, float v) {
 // Recipe 11.4-11.5: bilinear filtering on level l, then the one division per channel.
 glm::vec3 sample_bilinear(const Texture& t, int l, float u, float v) { return linear_of_units(bilinear_units(t, l, u, v)); }
 
+// Recipe 11.3's log2 of r >= 0: the biased exponent e of r's bits minus 127 plus x * q(x), x the
+// mantissa as a number in [1, 2) minus 1 and q a fixed degree-8 polynomial (Horner, float; a
+// Chebyshev fit of log2(1 + x) / x on [0, 1]: |error| <= 1.6e-7 against log2). Exact at powers of 2.
+float lod_log2(float r) {
+  std::uint32_t bits;
+  std::memcpy(&bits, &r, 4);
+  const float e = static_cast<float>(static_cast<int>((bits >> 23) & 0xFFu) - 127);  // the exponent
+  const std::uint32_t mbits = (bits & 0x7FFFFFu) | 0x3F800000u;                       // 1.mantissa
+  float m;
+  std::memcpy(&m, &mbits, 4);
+  const float x = m - 1.0f;  // [0, 1)
+  float p = 0.0073954020626842976f;
+  p = p * x + -0.04194501042366028f;
+  p = p * x + 0.11183207482099533f;
+  p = p * x + -0.1962389498949051f;
+  p = p * x + 0.27522119879722595f;
+  p = p * x + -0.3582990765571594f;
+  p = p * x + 0.48067888617515564f;
+  p = p * x + -0.7213395237922668f;
+  p = p * x + 1.4426950216293335f;
+  return e + x * p;  // log2(2^e * (1 + x)) = e + log2(1 + x)
+}
+
 // Recipe 11.3: lambda = 0.5 * log2(rho^2), rho^2 = max(|d(uv)/dx|^2, |d(uv)/dy|^2) in level-0 texels,
-// clamped to [0, levels - 1] (NaN and -inf give 0).
+// clamped to [0, levels - 1] (NaN, 0 and denormals give 0), with the recipe's lod_log2.
 float texture_lod(const Texture& t, const UvDerivatives& d) {
   const float w = static_cast<float>(t.width), h = static_cast<float>(t.height);
   const float ax = d.dudx * w, bx = d.dvdx * h, ay = d.dudy * w, by = d.dvdy * h;
   const float rx = ax * ax + bx * bx, ry = ay * ay + by * by;
   const float rho2 = std::max(rx, ry);
-  const float lambda = 0.5f * std::log2(rho2);
+  if (std::isnan(rho2)) return 0.0f;               // NaN derivatives: level 0
+  const float lambda = 0.5f * lod_log2(rho2);      // lod_log2, not std::log2: the recipe's own
   const float top = static_cast<float>(t.levels.size() - 1);
   if (!(lambda > 0.0f)) return 0.0f;
   return lambda > top ? top : lambda;

@@ -93,6 +93,15 @@ TEST(RefTexture, LodOfKnownMinifications) {
   d.dudx = 3.0f / 64;  // along a diagonal: |(3, 4)| = 5 texels -> log2(5)
   d.dvdx = 4.0f / 64;
   EXPECT_NEAR(ref::texture_lod(t, d), std::log2(5.0f), 1e-6f);
+  // The recipe's log2 (exponent + polynomial of the mantissa) at 1.5625 * 2^k: 25 = 16 * 1.5625, so
+  // rho = 5 above; at 2^-3 * 1.5625 by hand: log2 = -3 + 0.6438562 (log2(1.5625) = log2(25) - 4).
+  EXPECT_NEAR(ref::lod_log2(0.1953125f), -3.0f + 0.64385619f, 4e-7f);  // fit 1.6e-7, two roundings near 2.4
+  EXPECT_EQ(ref::lod_log2(1.0f), 0.0f);  // powers of 2 exactly
+  EXPECT_EQ(ref::lod_log2(0.125f), -3.0f);
+  EXPECT_EQ(ref::lod_log2(1024.0f), 10.0f);
+  d = {};
+  d.dudx = std::nanf("");
+  EXPECT_EQ(ref::texture_lod(t, d), 0.0f);  // NaN derivatives: level 0
   d = {};
   EXPECT_EQ(ref::texture_lod(t, d), 0.0f);  // no change (a degenerate UV triangle): level 0
   d.dudx = 0.25f / 64;
