@@ -18,6 +18,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cassert>
 #include <cstring>
 #include <exception>
 #include <iterator>
@@ -200,17 +201,20 @@ class BitReader {
  public:
   BitReader(const std::uint8_t* s, std::size_t n) : s_(s), n_(n) {}
   // At least 56 bits in the buffer afterwards (the most one deflate symbol with its extras needs is 48).
-  void refill() {
+  // False once the bits read so far run past the end (the zero bits there could decode forever).
+  bool refill() {
     if (pos_ + 8 <= n_) {
       buf_ |= load64(s_ + pos_) << count_;  // the bits above count_ are zero or these same bits
       pos_ += (63 - count_) >> 3;
       count_ |= 56;
-    } else {
-      for (; count_ <= 56; count_ += 8, ++pos_) buf_ |= std::uint64_t(pos_ < n_ ? s_[pos_] : 0) << count_;
+      return true;
     }
+    for (; count_ <= 56; count_ += 8, ++pos_) buf_ |= std::uint64_t(pos_ < n_ ? s_[pos_] : 0) << count_;
+    return !overran();
   }
   std::uint32_t peek(int k) const { return std::uint32_t(buf_ & ((std::uint64_t(1) << k) - 1)); }
   void skip(int k) {
+    assert(k <= count_ && "more bits than the last refill gave");  // Debug (the asan preset) checks it
     buf_ >>= k;
     count_ -= k;
   }
@@ -338,13 +342,15 @@ bool read_dynamic_codes(BitReader& r, HuffmanSkipper& lit, HuffmanSkipper& dist)
   if (hlit > 286 || hdist > 30) return false;
   static constexpr std::uint8_t kOrder[19] = {16, 17, 18, 0, 8, 7, 9, 6, 10, 5, 11, 4, 12, 3, 13, 2, 14, 1, 15};
   std::uint8_t cl[19] = {};
-  r.refill();
-  for (int i = 0; i < hclen; ++i) cl[kOrder[i]] = std::uint8_t(r.take(3));
+  for (int i = 0; i < hclen; ++i) {
+    if (i % 16 == 0) r.refill();  // 19 lengths are 57 bits, more than one refill promises (56)
+    cl[kOrder[i]] = std::uint8_t(r.take(3));
+  }
   HuffmanSkipper clc;
   if (!clc.build(cl, 19, false)) return false;
   std::uint8_t lengths[286 + 30] = {};
   for (int i = 0; i < hlit + hdist;) {
-    r.refill();
+    if (!r.refill()) return false;
     const int sym = clc.symbol(r);
     if (sym < 0) return false;
     if (sym < 16) {
@@ -367,9 +373,8 @@ bool read_dynamic_codes(BitReader& r, HuffmanSkipper& lit, HuffmanSkipper& dist)
   return lit.build(lengths, hlit, false) && dist.build(lengths + hlit, hdist, true);
 }
 
-// Walks the raw deflate stream s[0, n) to its final block. Sets `header_bit` to the bit offset of
-// that block's first header bit (BFINAL) and `end_bit` to the offset just past its last bit; false
-// when the stream is not valid deflate within n bytes.
+}  // namespace
+
 bool find_final_block(const std::uint8_t* s, std::size_t n, std::size_t& header_bit, std::size_t& end_bit) {
   BitReader r(s, n);
   auto lit = std::make_unique<HuffmanSkipper>(), dist = std::make_unique<HuffmanSkipper>();
@@ -398,7 +403,7 @@ bool find_final_block(const std::uint8_t* s, std::size_t n, std::size_t& header_
         return false;
       }
       for (;;) {
-        r.refill();  // 56 bits: a length with its extras (20) and a distance with its extras (28)
+        if (!r.refill()) return false;  // 56 bits: a length with its extras (20), a distance with its (28)
         const HuffmanSkipper::Kind k = lit->skip(r);
         if (k == HuffmanSkipper::kLiteral) continue;
         if (k == HuffmanSkipper::kEnd) break;
@@ -414,6 +419,8 @@ bool find_final_block(const std::uint8_t* s, std::size_t n, std::size_t& header_
     }
   }
 }
+
+namespace {
 
 // Where the second half's coder writes: ISA-L where the build has it, else libdeflate.
 std::size_t raw_deflate_final(libdeflate_compressor* c, const std::uint8_t* p, std::size_t n, std::uint8_t* out,

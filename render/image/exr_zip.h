@@ -68,6 +68,12 @@ int chunk_count(const PartSource& part, int lines_per_chunk);
 // Adler-32 of all n bytes. Empty where the stream would not fit in n - 1 bytes.
 std::vector<std::uint8_t> zlib_by_halves(const std::uint8_t* p, std::size_t n, int level);
 
+// Walks the raw deflate stream s[0, n) (RFC 1951) to its final block, what Deflater::halves does to
+// libdeflate's stream. Sets `header_bit` to the bit offset of that block's first header bit (BFINAL)
+// and `end_bit` to the offset just past its end-of-block code; false when s is not valid deflate
+// within n bytes.
+bool find_final_block(const std::uint8_t* s, std::size_t n, std::size_t& header_bit, std::size_t& end_bit);
+
 // For bench/exr_bench.cpp's table of coder pairs: what one coder makes of each half of every chunk
 // of `part` (after the split and predictor), as raw deflate, summed over chunks, with the CPU ms it
 // took on this thread. `coder`: libdeflate at `level`, or isal (the first half as non-final blocks

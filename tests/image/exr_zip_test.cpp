@@ -272,10 +272,77 @@ TEST(ExrZipChunks, StreamOfTwoCodersInflatesToTheBytes) {
       }
     }
   }
+  // Many small inputs of varied statistics: block headers of every shape (code-length codes of 4
+  // to 19 lengths, one or many distance codes), each read back and inflated.
+  int streams = 0;
+  for (unsigned seed = 0; seed < 400; ++seed) {
+    std::mt19937 r(seed);
+    const std::size_t n = 64 + r() % 6000;
+    const unsigned alphabet = 2 + unsigned(r() % 254), repeat = unsigned(r() % 16);
+    std::vector<std::uint8_t> v;
+    while (v.size() < n) {
+      if (v.size() > 8 && r() % 16 < repeat) {
+        const std::size_t back = 1 + r() % std::min<std::size_t>(v.size(), 4000);
+        for (std::size_t k = 0, len = 3 + r() % 30; k < len && v.size() < n; ++k) v.push_back(v[v.size() - back]);
+      } else {
+        v.push_back(std::uint8_t(r() % alphabet * (256 / alphabet)));
+      }
+    }
+    const std::vector<std::uint8_t> z = exr_zip::zlib_by_halves(v.data(), v.size(), 1 + int(seed % 3) * 4);
+    if (z.empty()) continue;
+    ++streams;
+    ASSERT_TRUE(inflates_to(z, v)) << "seed " << seed << ", " << n << " bytes";
+  }
+  EXPECT_GT(streams, 300);
   // Pure noise does not shrink: no stream (compress_parts then stores the chunk as it is).
   const std::vector<std::uint8_t> random = noise(30000);
   EXPECT_TRUE(exr_zip::zlib_by_halves(random.data(), random.size(), 1).empty());
   EXPECT_THROW(exr_zip::zlib_by_halves(random.data(), 1, 1), std::invalid_argument);
+}
+
+// The stream reader on another encoder's streams: zlib's, raw, every strategy and a few levels. A
+// full flush after the first part byte-aligns it, so the final block (the second part, small enough
+// for one block) starts exactly there and ends in the last byte. Broken streams are refused.
+TEST(ExrZipChunks, FinalBlockFoundInZlibsStreams) {
+  std::mt19937 rng(5);
+  int checked = 0;
+  for (const int strategy : {Z_DEFAULT_STRATEGY, Z_FILTERED, Z_HUFFMAN_ONLY, Z_RLE, Z_FIXED}) {
+    for (const int level : {1, 6, 9}) {
+      for (int trial = 0; trial < 8; ++trial) {
+        const std::size_t n1 = rng() % 40000, n2 = 1 + rng() % 3000;
+        const unsigned alphabet = 2 + unsigned(rng() % 254);
+        std::vector<std::uint8_t> v(n1 + n2);
+        for (std::size_t i = 0; i < v.size(); ++i)
+          v[i] = i > 4 && rng() % 3 == 0 ? v[i - 1 - rng() % 4] : std::uint8_t(rng() % alphabet);
+        z_stream z{};
+        ASSERT_EQ(deflateInit2(&z, level, Z_DEFLATED, -15, 8, strategy), Z_OK);
+        std::vector<std::uint8_t> out(2 * v.size() + 1024);
+        z.next_in = v.data();
+        z.avail_in = uInt(n1);
+        z.next_out = out.data();
+        z.avail_out = uInt(out.size());
+        ASSERT_EQ(deflate(&z, Z_FULL_FLUSH), Z_OK);
+        const std::size_t flushed = z.total_out;
+        z.avail_in = uInt(n2);
+        ASSERT_EQ(deflate(&z, Z_FINISH), Z_STREAM_END);
+        const std::size_t total = z.total_out;
+        deflateEnd(&z);
+        std::size_t header_bit = 0, end_bit = 0;
+        SCOPED_TRACE("strategy " + std::to_string(strategy) + " level " + std::to_string(level) + " trial " +
+                     std::to_string(trial));
+        ASSERT_TRUE(exr_zip::find_final_block(out.data(), total, header_bit, end_bit));
+        EXPECT_EQ(header_bit, 8 * flushed);
+        EXPECT_EQ((end_bit + 7) / 8, total);
+        std::size_t h2 = 0, e2 = 0;
+        EXPECT_FALSE(exr_zip::find_final_block(out.data(), total - 1 - (total - 1) / 2, h2, e2)) << "cut short";
+        ++checked;
+      }
+    }
+  }
+  EXPECT_EQ(checked, 5 * 3 * 8);
+  const std::uint8_t reserved[] = {0x07, 0, 0};  // BFINAL 1, BTYPE 11: reserved
+  std::size_t h = 0, e = 0;
+  EXPECT_FALSE(exr_zip::find_final_block(reserved, sizeof reserved, h, e));
 }
 
 // Chunks of half RGBA + float Z by Deflater::halves, inflated by zlib and undone by the spec's
