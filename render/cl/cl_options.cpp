@@ -29,6 +29,7 @@ ClOptions cl_options_from_env(ClOptions o) {
   read_flag("CLSHADE_CL_SPLIT_PHASES", o.split_phases);
   read_flag("CLSHADE_CL_PROFILE_CPU", o.profile_cpu);
   read_flag("CLSHADE_CL_NO_HOST_PTR", o.no_host_ptr);
+  read_flag("CLSHADE_CL_SERIAL_READBACK", o.serial_readback);
   if (const char* v = env("CLSHADE_CL_RESOLVE")) {
     const std::string s = v;
     if (s == "record") o.resolve = ClResolve::by_record;

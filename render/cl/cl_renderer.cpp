@@ -309,7 +309,7 @@ void ClRendererImpl::render_each(const Scene& scene, const FrameSink& sink, Phas
     pending.reset();
     sink(index, std::move(frame));
   };
-  const bool pipelined = arena_.host_mapped() && scene.cameras.size() > 1;
+  const bool pipelined = arena_.host_mapped() && scene.cameras.size() > 1 && !options_.serial_readback;
   try {
     upload_meshes(scene);
     for (std::size_t i = 0; i < scene.cameras.size(); ++i) {

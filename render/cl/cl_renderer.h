@@ -36,6 +36,9 @@ struct ClOptions {
   bool profile_cpu = false;   // finish after every launch; PhaseTimes gets "cpu:<phase>" process CPU ms
   ClResolve resolve = ClResolve::by_winner_count;  // force one resolve strategy (tests)
   bool no_host_ptr = false;   // driver buffers + device packing (the GPU path) on a CPU device too
+  // A batch renders, reads back and hands over frame by frame, with one set of band planes, instead
+  // of reading frame i back while frame i + 1 renders (render_each): for measuring the two.
+  bool serial_readback = false;
   std::size_t band_pixels = 0;  // pixels per band of the G-buffer and output planes; 0: 4 Mi
   std::string kernel_dir;       // load <dir>/*.cl instead of the embedded kernels
   // Program binaries of earlier starts (CL_PROGRAM_BINARIES), keyed by source, build options and
@@ -49,7 +52,7 @@ struct ClOptions {
 };
 
 // `base` with the switches the environment sets: CLSHADE_CL_VERBOSE, _SPLIT_PHASES, _PROFILE_CPU,
-// _NO_HOST_PTR (0 or 1), CLSHADE_CL_RESOLVE (record | pixel | auto), CLSHADE_CL_BAND_PIXELS (a
+// _NO_HOST_PTR, _SERIAL_READBACK (0 or 1), CLSHADE_CL_RESOLVE (record | pixel | auto), CLSHADE_CL_BAND_PIXELS (a
 // positive integer), CLSHADE_KERNEL_DIR, CLSHADE_CL_BINARY_CACHE (a directory, or "off" / "0":
 // no cache). Unset variables keep base's values; a malformed value is a ClError naming the
 // variable. Needs no device.

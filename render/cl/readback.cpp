@@ -61,8 +61,8 @@ void Readback::read_planes(DeviceBuffer& b, const PlaneCopy& c) {
 
 namespace {
 
-// Every (source, copy) of `copies` on up to kCopyThreads host threads.
-void run_copies(const std::vector<std::pair<const std::uint8_t*, const PlaneCopy*>>& copies) {
+// Every (source, copy) of `copies` on up to `most` host threads.
+void run_copies(const std::vector<std::pair<const std::uint8_t*, const PlaneCopy*>>& copies, std::size_t most) {
   std::size_t total_rows = 0, bytes = 0;
   for (const auto& [src, c] : copies) {
     total_rows += std::size_t(c->planes) * std::size_t(c->rows);
@@ -80,7 +80,7 @@ void run_copies(const std::vector<std::pair<const std::uint8_t*, const PlaneCopy
   };
   // A second thread pays from about 1 MiB: the 512x512 half RGBA + Z readback (3 MiB) took 0.36-0.43 ms
   // with two vs 0.55-0.62 ms with one (`render_bench --scene turntable5k`, alternating builds).
-  const std::size_t threads = bytes < (std::size_t(1) << 20) ? 1 : kCopyThreads;
+  const std::size_t threads = bytes < (std::size_t(1) << 20) ? 1 : most;
   for_each_band(total_rows, threads, copy_range);
 }
 
@@ -104,7 +104,7 @@ void Readback::flush() {
           static_cast<const std::uint8_t*>(q.enqueueMapBuffer(c.buffer->buffer, CL_TRUE, CL_MAP_READ, 0, c.buffer->bytes));
   std::vector<std::pair<const std::uint8_t*, const PlaneCopy*>> copies;
   for (const Queued& c : copies_) copies.emplace_back(mapped.at(c.buffer), &c.copy);
-  run_copies(copies);
+  run_copies(copies, kCopyThreads);
   for (auto& [b, p] : mapped) q.enqueueUnmapMemObject(b->buffer, const_cast<std::uint8_t*>(p));
   copies_.clear();
   commands_.add_host_ms("readback", ms_since(t0));
@@ -128,7 +128,10 @@ void Readback::copy(Mapped& m, const std::vector<MappedCopy>& copies) {
   std::vector<std::pair<const std::uint8_t*, const PlaneCopy*>> work;
   for (const MappedCopy& c : copies)
     if (c.copy.rows > 0) work.emplace_back(m.data.at(c.from), &c.copy);
-  run_copies(work);
+  // On this thread alone: the device's workers are rastering the next frame on every core. With
+  // a second copy thread the 32-frame turntable batch was slower (median wall 909 against 850 ms
+  // without the overlap; 815 ms with one thread; 10 alternating rounds, load 2.9-3.4).
+  run_copies(work, 1);
   unmap(m);
   commands_.add_host_ms("readback", ms_since(t0));
 }

@@ -39,8 +39,8 @@ class Readback {
 
   // A frame's readback overlapped with the next frame's kernels (host-mapped buffers, one band):
   // map() queues non-blocking maps of `buffers` behind the commands queued so far; copy() waits
-  // for them, runs the copies (copy k reads buffer `from` k) on up to kCopyThreads host threads and
-  // queues the unmaps. The buffers must not be written by a command queued before those unmaps.
+  // for them, runs the copies (copy k reads buffer `from` k) on the calling thread and queues the
+  // unmaps. The buffers must not be written by a command queued before those unmaps.
   struct Mapped {
     std::vector<cl::Buffer> buffers;
     std::vector<const std::uint8_t*> data;

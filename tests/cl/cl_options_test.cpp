@@ -15,7 +15,7 @@ namespace {
 
 constexpr const char* kVars[] = {"CLSHADE_CL_VERBOSE",     "CLSHADE_CL_SPLIT_PHASES", "CLSHADE_CL_PROFILE_CPU",
                                  "CLSHADE_CL_NO_HOST_PTR", "CLSHADE_CL_RESOLVE",      "CLSHADE_CL_BAND_PIXELS",
-                                 "CLSHADE_KERNEL_DIR",     "CLSHADE_CL_BINARY_CACHE"};
+                                 "CLSHADE_KERNEL_DIR",     "CLSHADE_CL_BINARY_CACHE", "CLSHADE_CL_SERIAL_READBACK"};
 
 // Sets `env` (every other switch unset) for the lifetime of the guard.
 class EnvGuard {
@@ -73,6 +73,7 @@ TEST(ClOptionsFromEnv, EverySwitch) {
               {"CLSHADE_CL_SPLIT_PHASES", "1"},
               {"CLSHADE_CL_PROFILE_CPU", "1"},
               {"CLSHADE_CL_NO_HOST_PTR", "1"},
+              {"CLSHADE_CL_SERIAL_READBACK", "1"},
               {"CLSHADE_CL_RESOLVE", "record"},
               {"CLSHADE_CL_BAND_PIXELS", "2048"},
               {"CLSHADE_KERNEL_DIR", "/tmp/k"}});
@@ -81,6 +82,7 @@ TEST(ClOptionsFromEnv, EverySwitch) {
   EXPECT_TRUE(o.split_phases);
   EXPECT_TRUE(o.profile_cpu);
   EXPECT_TRUE(o.no_host_ptr);
+  EXPECT_TRUE(o.serial_readback);
   EXPECT_EQ(o.resolve, ClResolve::by_record);
   EXPECT_EQ(o.band_pixels, 2048u);
   EXPECT_EQ(o.kernel_dir, "/tmp/k");
