@@ -10,7 +10,6 @@
 #include <cstring>
 #include <functional>
 #include <map>
-#include <set>
 #include <limits>
 #include <string>
 #include <vector>
@@ -46,12 +45,14 @@ bool no_write(std::string* err, const std::string&, const std::vector<unsigned c
   return false;
 }
 // With a reader (the CLI's): tinygltf's file callbacks serve the external buffer URIs precheck_json
-// listed (as tinygltf decodes them: percent-decoded), read through the MeshResources, which confines
-// them to the glTF's folder and bounds their size; any other name (an image: ModelReader reads those)
-// is not found, as without a reader.
+// listed, read through the MeshResources, which confines them to the glTF's folder and bounds their
+// size; any other name (an image: ModelReader reads those) is not found, as without a reader.
+// tinygltf hands the callbacks its own decoding of a URI (dlib::urldecode: %XX decoded and '+' made a
+// space, as in a form's query string), so the names are keyed by that form and each maps to the file
+// the URI names by RFC 3986 (percent_decode: '+' is a plus): every URI is decoded once, by our rules.
 struct BufferFiles {
   const MeshResources* resources = nullptr;
-  std::set<std::string> names;  // the buffers' decoded URIs
+  std::map<std::string, std::string> names;  // tinygltf's form of a buffer URI -> its file name
 };
 bool buffer_exists(const std::string& path, void* user) {
   const auto* b = static_cast<const BufferFiles*>(user);
@@ -61,7 +62,7 @@ bool read_buffer(std::vector<unsigned char>* out, std::string* err, const std::s
   const auto* b = static_cast<const BufferFiles*>(user);
   if (!buffer_exists(path, user)) return no_read(out, err, path, user);
   try {
-    *out = (*b->resources)(path);
+    *out = (*b->resources)(b->names.at(path));
     return true;
   } catch (const MeshError& e) {
     if (err) *err += e.problem() + "\n";
@@ -83,13 +84,15 @@ bool keep_image(tinygltf::Image* image, const int index, std::string*, std::stri
   return true;
 }
 
-// A URI's path as a file name: %XX sequences decoded (glTF URIs are RFC 3986 references).
-bool percent_decode(const std::string& uri, std::string* out) {
+// A URI's path as a file name: %XX sequences decoded, every other character as it is ('+' too: glTF
+// URIs are RFC 3986 references, where '+' is a plus). False for a malformed %XX or %00. With
+// `plus_is_space`, a '+' becomes a space instead: tinygltf's form of the same URI (BufferFiles).
+bool percent_decode(const std::string& uri, std::string* out, bool plus_is_space = false) {
   auto hex = [](char c) { return c >= '0' && c <= '9' ? c - '0' : c >= 'a' && c <= 'f' ? c - 'a' + 10 : c >= 'A' && c <= 'F' ? c - 'A' + 10 : -1; };
   out->clear();
   for (std::size_t i = 0; i < uri.size(); ++i) {
     if (uri[i] != '%') {
-      out->push_back(uri[i]);
+      out->push_back(plus_is_space && uri[i] == '+' ? ' ' : uri[i]);
       continue;
     }
     if (i + 2 >= uri.size() || hex(uri[i + 1]) < 0 || hex(uri[i + 2]) < 0) return false;
@@ -939,9 +942,11 @@ std::size_t line_of(std::span<const std::uint8_t> text, std::size_t off) {
 // Parses the JSON once with a depth bound and refuses external buffer/image URIs before tinygltf runs.
 // Image URIs: data: URIs of PNG or JPEG (or octet-stream) only; other URIs name files, refused
 // unless `external_images` (the CLI, which reads them through its MeshResources), as are buffer URIs
-// that are not data: URIs; those are listed, percent-decoded, in *buffer_files.
+// that are not data: URIs; those are listed in *buffer_files (tinygltf's form -> the file name, see
+// BufferFiles). Two buffer URIs that tinygltf would take for one name but that name two files are
+// refused (it could not be told which file it asks for).
 void precheck_json(std::span<const std::uint8_t> json, bool binary, std::size_t json_offset, const char* fmt,
-                   bool external_images, std::set<std::string>* buffer_files) {
+                   bool external_images, std::map<std::string, std::string>* buffer_files) {
   nlohmann::json doc;
   try {
     doc = nlohmann::json::parse(
@@ -989,9 +994,13 @@ void precheck_json(std::span<const std::uint8_t> json, bool binary, std::size_t 
       if (uri.rfind("data:", 0) != 0) {
         if (image && external_images) continue;
         if (!image && external_images) {  // a buffer file next to the glTF (the CLI)
-          std::string name;
-          if (!percent_decode(uri, &name)) throw MeshError(fmt, where, "'" + clip(uri) + "' is not a valid URI");
-          buffer_files->insert(name);
+          std::string name, asked;
+          if (!percent_decode(uri, &name) || !percent_decode(uri, &asked, true))
+            throw MeshError(fmt, where, "'" + clip(uri) + "' is not a valid URI");
+          if (const auto [at, fresh] = buffer_files->emplace(asked, name); !fresh && at->second != name)
+            throw MeshError(fmt, where,
+                            "'" + clip(uri) + "' names the file '" + clip(name) + "', another buffer the file '" +
+                                clip(at->second) + "', which the glTF parser cannot tell apart (rename one of the files)");
           continue;
         }
         throw MeshError(fmt, where,

@@ -631,7 +631,15 @@ TEST(GltfTextures, ImageFilesAreReadNextToTheGltfOnly) {
   g.scene.outputs.channels = {OutputChannel::albedo, OutputChannel::id};
   g.scene.outputs.pixel_type = PixelType::float32;
   expect_texels(make_reference_renderer()->render(g.scene).at(0), [](int px, int py) { return std::pair{px / 2, py / 2}; });
-  for (const char* uri : {"../outside.png", "missing.png", "/etc/passwd"}) {
+  // '+' is a plus in a URI (RFC 3986), %2B one too; "tex/a b.png" does not exist.
+  std::ofstream(dir / "tex" / "a+b.png", std::ios::binary).write(reinterpret_cast<const char*>(png.data()), std::streamsize(png.size()));
+  for (const char* uri : {"tex/a+b.png", "tex/a%2Bb.png"}) {
+    b.doc["images"][0] = {{"uri", uri}};
+    GltfScene p = load_gltf_scene(b.gltf(), false, o, Limits{}, next_to);
+    p.scene.outputs = g.scene.outputs;
+    expect_texels(make_reference_renderer()->render(p.scene).at(0), [](int px, int py) { return std::pair{px / 2, py / 2}; });
+  }
+  for (const char* uri : {"../outside.png", "missing.png", "/etc/passwd", "tex/a%20b.png"}) {
     b.doc["images"][0] = {{"uri", uri}};
     std::string what = "no error";
     try {
@@ -690,6 +698,64 @@ TEST(GltfScene, BufferFilesAreReadNextToTheGltfOnly) {
     EXPECT_NE(what.find(says), std::string::npos) << uri << ": " << what;
   }
   EXPECT_THROW(load_gltf_scene(with_uri("box%20data.bin"), false, o, Limits{}), MeshError);  // no reader
+
+  // A URI is decoded once, by RFC 3986: %XX is a byte, '+' is a plus (not a space, as tinygltf's
+  // own decoding of a buffer URI has it). "a b.bin" is a decoy of the wrong size: reading it for
+  // "a+b.bin" fails with a size mismatch, and "c+d.bin" does not exist, so decoding %252B twice
+  // finds nothing.
+  for (const char* name : {"a+b.bin", "c%2Bd.bin"})
+    std::ofstream(dir / name, std::ios::binary).write(reinterpret_cast<const char*>(b.bin.data()), std::streamsize(b.bin.size()));
+  std::ofstream(dir / "a b.bin", std::ios::binary).write(reinterpret_cast<const char*>(b.bin.data()), 8);
+  for (const char* uri : {"a+b.bin", "a%2Bb.bin", "a%2bb.bin", "c%252Bd.bin"}) {
+    std::string what = "no error";
+    try {
+      const GltfScene g = load_gltf_scene(with_uri(uri), false, o, Limits{}, next_to);
+      EXPECT_EQ(g.scene.objects.at(0).mesh.mesh->positions, embedded.scene.objects[0].mesh.mesh->positions) << uri;
+      what = "";
+    } catch (const MeshError& e) {
+      what = e.what();
+    }
+    EXPECT_EQ(what, "") << uri;
+  }
+  for (const auto& [uri, says] : {std::pair{"a%20b.bin", "size mismatch"}, std::pair{"a%2", "not a valid URI"},
+                                  std::pair{"a%00b.bin", "not a valid URI"}}) {
+    std::string what = "no error";
+    try {
+      load_gltf_scene(with_uri(uri), false, o, Limits{}, next_to);
+    } catch (const MeshError& e) {
+      what = e.what();
+    }
+    EXPECT_NE(what.find(says), std::string::npos) << uri << ": " << what;
+  }
+  // Two buffers that tinygltf would ask for under one name ("a b.bin") but that name two files: refused,
+  // naming the second; the same file twice is fine.
+  for (const auto& [second, ok] : {std::pair{"a%20b.bin", false}, std::pair{"a%2Bb.bin", true}}) {
+    json d = json::parse(with_uri("a+b.bin"));
+    d["buffers"].push_back({{"uri", second}, {"byteLength", 8}});
+    const std::string text = d.dump();
+    std::string what = "no error";
+    try {
+      load_gltf_scene(Bytes(text.begin(), text.end()), false, o, Limits{}, next_to);
+    } catch (const MeshError& e) {
+      what = e.what();
+    }
+    if (ok)  // the second buffer, the whole a+b.bin, is not its byteLength 8
+      EXPECT_NE(what.find("size mismatch"), std::string::npos) << second << ": " << what;
+    else
+      EXPECT_NE(what.find("gltf: /buffers/1/uri: 'a%20b.bin' names the file 'a b.bin'"), std::string::npos)
+          << second << ": " << what;
+  }
+  // Without a reader (a server) every file URI is refused as written, before any decoding.
+  for (const char* uri : {"a+b.bin", "a%2Bb.bin"}) {
+    std::string what = "no error";
+    try {
+      load_gltf_scene(with_uri(uri), false, o, Limits{});
+    } catch (const MeshError& e) {
+      what = e.what();
+    }
+    EXPECT_NE(what.find(std::string("gltf: /buffers/0/uri: external URI '") + uri + "' refused"), std::string::npos)
+        << uri << ": " << what;
+  }
   std::error_code ec;
   fs::remove_all(dir.parent_path(), ec);
 }
