@@ -60,6 +60,11 @@ void Metrics::count_gltf_scene(bool hit) {
   ++(hit ? gltf_hits_ : gltf_misses_);
 }
 
+void Metrics::count_reply_caches(const std::string& scene_cache, const std::string& gbuffer_cache) {
+  if (!scene_cache.empty()) count_gltf_scene(scene_cache == "hit");
+  if (!gbuffer_cache.empty()) count_gbuffer_cache(gbuffer_cache == "hit");
+}
+
 void Metrics::count_gbuffer_cache(bool hit) {
   std::lock_guard<std::mutex> lock(mu_);
   ++(hit ? gbuffer_hits_ : gbuffer_misses_);

@@ -21,6 +21,9 @@ class Metrics {
   void count_drake_scene(bool cache_hit);  // POST /render: the worker's parsed-scene cache
   void count_gbuffer_cache(bool hit);      // POST /v1/shade: the worker's decoded G-buffer cache
   void count_gltf_scene(bool hit);         // a glTF wrapper (render or job call): the worker's parsed-glTF cache
+  // A worker reply's cache fields ("hit", "miss", or "" where the call used no such cache): the
+  // parsed-glTF cache (a glTF wrapper) and the G-buffer cache (a relight), counted as above.
+  void count_reply_caches(const std::string& scene_cache, const std::string& gbuffer_cache);
   // POST /v1/render: stored textures found in / decoded into the workers' texture caches, evictions.
   void add_texture_cache(std::uint64_t hits, std::uint64_t misses, std::uint64_t evictions);
   // A refused caller: reason is missing, malformed, unknown_key, forbidden or throttled.

@@ -128,8 +128,10 @@ DrakeRequest read_drake_form(const std::vector<FormPart>& parts, const Limits& l
   if (actual != r.scene_sha256)
     bad("scene_sha256 " + r.scene_sha256 + " does not match the uploaded scene (its SHA-256 is " + actual +
         "): the upload is incomplete or corrupt");
-  r.scene_binary = s->content_type == "model/gltf-binary" || s->data.substr(0, 4) == "glTF";
-  if (!r.scene_binary && s->content_type != "model/gltf+json" && !s->content_type.empty() &&
+  // A GLB (by its Content-Type or magic) passes whatever else the part says; the scene cache tells
+  // GLB from JSON by the magic alone (GltfAssetCache).
+  const bool glb = s->content_type == "model/gltf-binary" || s->data.substr(0, 4) == "glTF";
+  if (!glb && s->content_type != "model/gltf+json" && !s->content_type.empty() &&
       s->content_type != "application/octet-stream" && s->content_type != "application/json")
     bad("the scene part's Content-Type " + printable(s->content_type) +
         " is not model/gltf+json or model/gltf-binary");
@@ -156,8 +158,22 @@ std::shared_ptr<const GltfAsset> GltfAssetCache::get(const std::string& hex, con
     return *cached;
   }
   *hit = false;
-  const std::string file = read();
-  const bool binary = file.compare(0, 4, "glTF") == 0;  // GLB's magic (a GLB without it is no GLB)
+  return parse(hex, read(), limits);
+}
+
+std::shared_ptr<const GltfAsset> GltfAssetCache::get(const std::string& hex, std::string_view file,
+                                                     const Limits& limits, bool* hit) {
+  if (const auto* cached = lru_.get(hex)) {
+    *hit = true;
+    return *cached;
+  }
+  *hit = false;
+  return parse(hex, file, limits);
+}
+
+std::shared_ptr<const GltfAsset> GltfAssetCache::parse(const std::string& hex, std::string_view file,
+                                                       const Limits& limits) {
+  const bool binary = file.substr(0, 4) == "glTF";  // GLB's magic (a GLB without it is no GLB)
   auto a = std::make_shared<const GltfAsset>(import_gltf_asset(
       std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(file.data()), file.size()), binary, limits));
   lru_.put(hex, a, asset_bytes(*a));
@@ -167,7 +183,7 @@ std::shared_ptr<const GltfAsset> GltfAssetCache::get(const std::string& hex, con
 DrakeImage DrakeRenderer::render(const DrakeRequest& r, std::string_view scene_bytes) {
   const auto t0 = std::chrono::steady_clock::now();
   DrakeImage out;
-  const auto a = scenes_.get(r.scene_sha256, [&] { return std::string(scene_bytes); }, limits_, &out.cache_hit);
+  const auto a = scenes_.get(r.scene_sha256, scene_bytes, limits_, &out.cache_hit);
   GltfSceneOptions o;
   o.width = r.width;
   o.height = r.height;

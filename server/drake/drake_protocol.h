@@ -59,10 +59,14 @@ class GltfAssetCache {
   // from what `read` returns (called only on a miss) and kept. Throws what import_gltf_asset throws.
   std::shared_ptr<const GltfAsset> get(const std::string& hex, const std::function<std::string()>& read,
                                        const Limits& limits, bool* hit);
+  // The same with the file's bytes at hand (Drake's form part): parsed from them on a miss, not copied.
+  std::shared_ptr<const GltfAsset> get(const std::string& hex, std::string_view file, const Limits& limits, bool* hit);
   std::size_t size() const { return lru_.size(); }
   std::uint64_t bytes() const { return lru_.bytes(); }
 
  private:
+  // `file` parsed and kept under `hex` (a miss).
+  std::shared_ptr<const GltfAsset> parse(const std::string& hex, std::string_view file, const Limits& limits);
   LruCache<std::shared_ptr<const GltfAsset>> lru_;
 };
 

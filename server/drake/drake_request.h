@@ -17,7 +17,6 @@ struct DrakeRequest {
   double near = 0, far = 0, focal_x = 0, focal_y = 0, fov_x = 0, fov_y = 0, center_x = 0, center_y = 0;
   double min_depth = 0, max_depth = 0;  // depth only
   std::string scene_sha256;             // 64 lowercase hex digits, checked against the scene's bytes
-  bool scene_binary = false;            // GLB (by Content-Type model/gltf-binary or the "glTF" magic)
 };
 
 }  // namespace clshade::server

@@ -572,14 +572,9 @@ ApiResponse Api::rendered(Answer<protocol::RenderReply>& a) {
   r.headers.emplace_back("X-Clshade-Backend", h.backend);
   r.headers.emplace_back("X-Clshade-Device", h.device);
   r.headers.emplace_back("X-Clshade-Frames", std::to_string(h.frames));
-  if (!h.gbuffer_cache.empty()) {
-    metrics_.count_gbuffer_cache(h.gbuffer_cache == "hit");
-    r.headers.emplace_back("X-Clshade-GBuffer-Cache", h.gbuffer_cache);
-  }
-  if (!h.scene_cache.empty()) {
-    metrics_.count_gltf_scene(h.scene_cache == "hit");
-    r.headers.emplace_back("X-Clshade-Scene-Cache", h.scene_cache);
-  }
+  metrics_.count_reply_caches(h.scene_cache, h.gbuffer_cache);
+  if (!h.gbuffer_cache.empty()) r.headers.emplace_back("X-Clshade-GBuffer-Cache", h.gbuffer_cache);
+  if (!h.scene_cache.empty()) r.headers.emplace_back("X-Clshade-Scene-Cache", h.scene_cache);
   for (const std::string& w : h.warnings) {  // glTF: one header per thing skipped or approximated
     std::string line = w.substr(0, 512);
     for (char& c : line)

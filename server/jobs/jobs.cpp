@@ -558,8 +558,7 @@ void JobManager::run_job(const std::string& id) {
       return finish(JobState::failed, {{"error", "internal_error"}, {"message", "a frame could not be stored"}});
     }
     metrics_.add_rendered(todo.size(), a.reply.triangles, a.reply.pixels);
-    if (!a.reply.scene_cache.empty()) metrics_.count_gltf_scene(a.reply.scene_cache == "hit");
-    if (!a.reply.gbuffer_cache.empty()) metrics_.count_gbuffer_cache(a.reply.gbuffer_cache == "hit");  // a relight job's call
+    metrics_.count_reply_caches(a.reply.scene_cache, a.reply.gbuffer_cache);  // a glTF or relight job's call
     std::lock_guard<std::mutex> lock(mu_);
     JobRecord& r = jobs_[id];
     for (const auto& [phase, ms] : a.reply.timings) r.timings[phase] += ms;

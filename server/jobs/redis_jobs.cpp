@@ -436,8 +436,7 @@ void RedisJobs::run_frames(QueueRunner& q, const QueueTask& task, const QueueRun
       return;
     }
     metrics_.add_rendered(todo.size(), a.reply.triangles, a.reply.pixels);
-    if (!a.reply.scene_cache.empty()) metrics_.count_gltf_scene(a.reply.scene_cache == "hit");
-    if (!a.reply.gbuffer_cache.empty()) metrics_.count_gbuffer_cache(a.reply.gbuffer_cache == "hit");  // a relight job's call
+    metrics_.count_reply_caches(a.reply.scene_cache, a.reply.gbuffer_cache);  // a glTF or relight job's call
     for (const auto& [phase, ms] : a.reply.timings) timings[phase] = timings.value(phase, 0.0) + ms;
   }
   // Every frame of the task is in the store: count and acknowledge. Redis may be down now; the

@@ -657,7 +657,6 @@ json to_json(const DrakeRenderRequest& r) {
           {"min_depth", d.min_depth},
           {"max_depth", d.max_depth},
           {"scene_sha256", d.scene_sha256},
-          {"scene_binary", d.scene_binary},
           {"hook", r.hook}};
 }
 bool from_json(const json& j, DrakeRenderRequest& out, std::string& why) {
@@ -680,7 +679,6 @@ bool from_json(const json& j, DrakeRenderRequest& out, std::string& why) {
     d.min_depth = f.real("min_depth");
     d.max_depth = f.real("max_depth");
     d.scene_sha256 = f.str("scene_sha256");
-    d.scene_binary = f.boolean("scene_binary");
     r.hook = f.str("hook");
     out = std::move(r);
   });

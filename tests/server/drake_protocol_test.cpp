@@ -132,7 +132,6 @@ TEST(DrakeForm, ReadsEveryFieldAndChecksTheRules) {
   EXPECT_EQ(r.min_depth, 0.1);
   EXPECT_EQ(r.max_depth, 5);
   EXPECT_EQ(got, scene);
-  EXPECT_FALSE(r.scene_binary);
   // Through the worker protocol and back: every field survives.
   protocol::DrakeRenderRequest call{r, "hook"};
   protocol::DrakeRenderRequest back;

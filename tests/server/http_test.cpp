@@ -1643,6 +1643,11 @@ TEST_F(HttpTest, GltfBodiesRenderAsScenes) {
   json external = b.doc;
   external["buffers"] = {{{"byteLength", b.bin.size()}, {"uri", "http://example.com/box.bin"}}};
   refused(external.dump(), "model/gltf+json", "", 422, "external URI");
+  // A server reads no file: a URI with '+' or %2B is refused as written, naming its path.
+  for (const char* uri : {"a+b.bin", "a%2Bb.bin"}) {
+    external["buffers"][0]["uri"] = uri;
+    refused(external.dump(), "model/gltf+json", "", 422, std::string("/buffers/0/uri: external URI '") + uri + "' refused");
+  }
   refused(std::string("glTF\x02\x00\x00\x00garbage", 15), "model/gltf-binary", "", 422, "");
   refused(gltf, "model/gltf+json", "?camera=2", 400, "camera 2 does not exist");
   refused(gltf, "model/gltf+json", "?width=0", 400, "width must be one integer");
