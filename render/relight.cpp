@@ -59,7 +59,7 @@ void relight_each(Renderer& renderer, const RelightRequest& request, const GBuff
         f.attributes["relight"] = "true";
         sink(i, std::move(f));
       },
-      times);
+      times, &facts.ids);  // facts scanned the ids: the backend does not again
 }
 
 BatchExrResult relight_batch_exr(Renderer& renderer, const RelightRequest& request, const GBuffer& g,

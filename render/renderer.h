@@ -57,9 +57,13 @@ class Renderer {
   // The same frames as shade_gbuffer(), handed to `sink` one at a time in setup order (its first
   // argument is the setup's index), so that a caller may encode rig i while rig i + 1 shades and
   // hold only the frames in flight (render/relight.h relight_batch_exr). The default shades every
-  // setup first; the OpenCL backend hands each frame over as soon as it is read back.
+  // setup first; the OpenCL backend hands each frame over as soon as it is read back. `ids`, when
+  // given, is gbuffer_ids of these planes (the caller scanned them: relight()'s GBufferFacts), so
+  // the backend does not scan them again.
   virtual void shade_gbuffer_each(const GBuffer& gbuffer, const std::vector<FrameSetup>& setups,
-                                  const Outputs& outputs, const FrameSink& sink, PhaseTimes* times = nullptr) {
+                                  const Outputs& outputs, const FrameSink& sink, PhaseTimes* times = nullptr,
+                                  const GBufferIds* ids = nullptr) {
+    (void)ids;
     std::vector<Frame> frames = shade_gbuffer(gbuffer, setups, outputs, times);
     for (std::size_t i = 0; i < frames.size(); ++i) sink(i, std::move(frames[i]));
   }

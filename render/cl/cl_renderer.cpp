@@ -97,7 +97,7 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   std::vector<Frame> shade_gbuffer(const GBuffer& gbuffer, const std::vector<FrameSetup>& setups,
                                    const Outputs& outputs, PhaseTimes* times) override;
   void shade_gbuffer_each(const GBuffer& gbuffer, const std::vector<FrameSetup>& setups, const Outputs& outputs,
-                          const FrameSink& sink, PhaseTimes* times) override;
+                          const FrameSink& sink, PhaseTimes* times, const GBufferIds* ids = nullptr) override;
   void recycle(std::vector<Frame>&& frames, std::size_t keep_bytes) override {
     pool_.give(std::move(frames), keep_bytes);
   }
@@ -293,7 +293,8 @@ std::vector<Frame> ClRendererImpl::shade_gbuffer(const GBuffer& g, const std::ve
 // count. A larger G-buffer goes band by band, each band uploaded once and shaded under every rig,
 // so every frame is held until the last band, then handed over in order.
 void ClRendererImpl::shade_gbuffer_each(const GBuffer& g, const std::vector<FrameSetup>& setups,
-                                        const Outputs& outputs, const FrameSink& sink, PhaseTimes* times) {
+                                        const Outputs& outputs, const FrameSink& sink, PhaseTimes* times,
+                                        const GBufferIds* given_ids) {
   std::lock_guard<std::mutex> lock(mutex_);
   const std::size_t n = g.pixel_count();
   const bool kd = !g.albedo.empty();
@@ -301,11 +302,12 @@ void ClRendererImpl::shade_gbuffer_each(const GBuffer& g, const std::vector<Fram
   const std::size_t band = std::min((n + sw - 1) / sw * sw, std::max(options_.band_pixels / sw, std::size_t(1)) * sw);
   const bool whole = band >= n;
   // The ids of a keyed G-buffer still on the device were scanned by the call that uploaded it (the
-  // key names exactly these planes): its checks need no pass over the pixels again.
+  // key names exactly these planes), and a caller may hand over its own scan: the checks need no
+  // pass over the pixels again.
   const bool resident = whole && !g.key.empty() && resident_.key == g.key && resident_.band == band &&
                         resident_.kd == kd && resident_.buffer == arena_.gplanes.buffer();
   auto tc = Clock::now();
-  const GBufferIds ids = resident ? resident_.ids : gbuffer_ids(g);
+  const GBufferIds ids = resident ? resident_.ids : given_ids ? *given_ids : gbuffer_ids(g);
   check_gbuffer_setups(g, setups, outputs, ids);
   const double check_ms = ms_since(tc);
   commands_.clear();
