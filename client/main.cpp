@@ -19,6 +19,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "client/args.h"
 #include "render/error.h"
 #include "render/backend.h"
 #include "render/batch_exr.h"
@@ -152,10 +153,9 @@ double parse_number(const std::string& flag, const std::string& text) {
 }
 
 int parse_int(const std::string& flag, const std::string& text, int lo, int hi) {
-  const double v = parse_number(flag, text);
-  if (v != std::floor(v) || v < lo || v > hi)
-    throw UsageError(flag + ": must be an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
-  return static_cast<int>(v);
+  const std::optional<int> v = parse_int_arg(text, lo, hi);
+  if (!v) throw UsageError(flag + ": must be an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  return *v;
 }
 
 std::string read_text(const std::string& path, std::uint64_t max_bytes) {

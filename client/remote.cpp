@@ -5,6 +5,8 @@
 // server's message; 4xx exit 2, anything else 1.
 #include "client/remote.h"
 
+#include "client/args.h"
+
 #include <cctype>
 #include <chrono>
 #include <cstdio>
@@ -217,9 +219,9 @@ struct Options {
 
 // A whole non-negative number for `flag`, at most `max`.
 int parse_count(const std::string& flag, const std::string& v, int max) {
-  if (v.empty() || v.size() > 9 || v.find_first_not_of("0123456789") != std::string::npos || std::stoi(v) > max)
-    throw RemoteError(kBadRequest, flag + ": expected a whole number up to " + std::to_string(max) + " (got \"" + v + "\")");
-  return std::stoi(v);
+  const std::optional<int> n = parse_int_arg(v, 0, max);
+  if (!n) throw RemoteError(kBadRequest, flag + ": expected a whole number up to " + std::to_string(max) + " (got \"" + v + "\")");
+  return *n;
 }
 
 Options parse_options(const std::vector<std::string>& args) {
@@ -240,10 +242,7 @@ Options parse_options(const std::vector<std::string>& args) {
     } else if (a == "--wait") o.wait = true;
     else if (a == "-q" || a == "--quiet") o.quiet = true;
     else if (a == "--frame") {
-      const std::string v = value();
-      if (v.empty() || v.find_first_not_of("0123456789") != std::string::npos || v.size() > 9)
-        throw RemoteError(kBadRequest, "--frame needs a frame number");
-      o.frame = std::stoi(v);
+      o.frame = parse_count(a, value(), 999999999);
     } else if (a == "--size") {
       const std::string v = value();
       const auto x = v.find('x');
