@@ -45,11 +45,21 @@ INLINE TexRecord tex_record(const global float2* vuv, uint a, uint b, uint c, lo
 // on float8 / int8 (so the same values, log2 aside). The lanes of one call share one texture; `m`
 // selects the lanes that sample (the others fetch nothing and their results are unused).
 
+// floor(x) for finite x, the same values as floor (only -0 comes back as +0, which no caller can tell
+// apart: u - floor(u) and every product of it give the same texel indices and weights): truncation
+// and a correction for negative non-integers. PoCL's floor is a generic sequence of ~15 vector
+// instructions; this is 8, and the sampling takes seven floors per chunk.
+INLINE float8 floor8(float8 x) {
+  const float8 t = convert_float8(convert_int8(x));  // toward zero; exact where |x| < 2^23
+  const float8 f = t - select((float8)(0.0f), (float8)(1.0f), x < t);
+  return select(x, f, fabs(x) < (float8)(8388608.0f));  // |x| >= 2^23 is already an integer
+}
+
 // Recipe 11.4: the coordinate reduced to one period.
 INLINE float8 wrap_coordinate8(float8 u, uint mode) {
   u = select((float8)(0.0f), u, fabs(u) < (float8)(INFINITY));  // isfinite: NaN and +-inf compare false
-  if (mode == TEX_REPEAT) return u - floor(u);
-  if (mode == TEX_MIRRORED) return u - 2.0f * floor(u * 0.5f);
+  if (mode == TEX_REPEAT) return u - floor8(u);
+  if (mode == TEX_MIRRORED) return u - 2.0f * floor8(u * 0.5f);
   return min(max(u, (float8)(0.0f)), (float8)(1.0f));
 }
 
@@ -153,7 +163,7 @@ INLINE void bilinear_texels8(const global ushort* texels, const TextureParams* t
   const uint wrap_s = tp->wrap_s, wrap_t = tp->wrap_t;
   const float8 x = ur * convert_float8(w) - 0.5f;
   const float8 y = vr * convert_float8(h) - 0.5f;
-  const float8 x0 = floor(x), y0 = floor(y);
+  const float8 x0 = floor8(x), y0 = floor8(y);
   const float8 fx = x - x0, fy = y - y0;
   int8 ia, ib, ja, jb;
   wrap_pair8(convert_int8(x0), w, wrap_s, &ia, &ib);
@@ -217,7 +227,7 @@ INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels
   const float8 ur = wrap_coordinate8(u, tp->wrap_s), vr = wrap_coordinate8(v, tp->wrap_t);  // both levels' too
   if (tp->filter == TEX_NEAREST) {
     const int w = (int)tp->width, h = (int)tp->height;
-    const int8 i = convert_int8(floor(ur * (float)w)), j = convert_int8(floor(vr * (float)h));
+    const int8 i = convert_int8(floor8(ur * (float)w)), j = convert_int8(floor8(vr * (float)h));
     const int8 x = wrap_texel8(i, (int8)(w), tp->wrap_s), y = wrap_texel8(j, (int8)(h), tp->wrap_t);
     gather8(texels, tp->plane, (uint8)(tp->level_offset[0]) + convert_uint8(y * (w + 2) + x + 1), m, cr, cg, cb);
     return;
@@ -228,7 +238,7 @@ INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels
                      (uint8)(tp->level_offset[0]), m, &r, &g, &b);
   } else {
     const float8 lambda = texture_lod8(tp, dudx, dvdx, dudy, dvdy);
-    const float8 l0 = floor(lambda);
+    const float8 l0 = floor8(lambda);
     const float8 f = lambda - l0;
     const int8 a = convert_int8(l0), lb = min(a + 1, (int8)((int)tp->levels - 1));
     int8 w, h;
