@@ -4,6 +4,7 @@
 // The recycled frames are filled with a poison value first: a value the readback left unwritten
 // would show as it.
 #include <gtest/gtest.h>
+#include <malloc.h>
 #include <sys/resource.h>
 
 #include <cmath>
@@ -173,6 +174,10 @@ TEST(ClFrameReuse, RecycledFramesAreRelitIntoAgain) {
 // one in fresh memory (the frame alone is ~6000 pages of 4 KiB).
 TEST(ClFrameReuse, RecycledFrameFaultsFewerPages) {
   if (!opencl_available()) GTEST_SKIP() << "no OpenCL platform/device on this machine";
+  // Large blocks mapped afresh by malloc, as its default does until a free raises the threshold:
+  // otherwise glibc may hand the first render's freed planes to the "fresh" render (seen: 0
+  // faults for both, after the earlier tests' frees).
+  ::mallopt(M_MMAP_THRESHOLD, 128 << 10);
   const std::unique_ptr<Renderer> cl = make_opencl_renderer(ClOptions{});
   const Scene s = half_scene(1920, 1080);
   (void)cl->render(s);  // device buffers sized, frame freed
