@@ -144,6 +144,8 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   // Packs frame `fs` and queues it up to its bins (transform, setup, clip, bin).
   cl_pack::PackedFrame queue_geometry(const FrameSetup& fs, const Outputs& outputs);
   void render_frame(const FrameSetup& fs, const Outputs& outputs, Frame& frame);
+  // allocate_frame plus the backend's attributes, timed as the frame_alloc phase.
+  void size_frame(Frame& frame, const FrameSetup& fs, const Outputs& outputs);
   // Transform (+ gouraud vertex shading) and triangle setup of every object, redone once with more
   // clip room if clipping needs more than reserved; then the clip pass. Returns the clipped count.
   std::uint32_t build_triangles(const FrameSetup& fs, cl_pack::PackedFrame& pk);
@@ -295,11 +297,7 @@ void ClRendererImpl::render_each(const Scene& scene, const FrameSink& sink, Phas
   std::optional<Pending> pending;
   auto hand_over = [&](Pending& p) {
     Frame frame = pool_.take_for_overwrite();
-    const auto ta = Clock::now();
-    allocate_frame(frame, p.setup, outputs);
-    frame.attributes["backend"] = "opencl";
-    frame.attributes["device"] = ctx_.device().name;
-    commands_.add_host_ms("frame_alloc", ms_since(ta));
+    size_frame(frame, p.setup, outputs);
     std::vector<Readback::MappedCopy> copies;
     for (const BandRead& r : band_reads(p.params, p.bands, outputs, frame, 0, 0, p.params.height))
       copies.push_back({r.output_planes ? std::size_t(0) : std::size_t(1), r.copy});
@@ -331,11 +329,7 @@ void ClRendererImpl::render_each(const Scene& scene, const FrameSink& sink, Phas
         }
         if (pending) hand_over(*pending);
         Frame frame = pool_.take_for_overwrite();
-        auto t_alloc = Clock::now();
-        allocate_frame(frame, fs, outputs);
-        frame.attributes["backend"] = "opencl";
-        frame.attributes["device"] = ctx_.device().name;
-        commands_.add_host_ms("frame_alloc", ms_since(t_alloc));
+        size_frame(frame, fs, outputs);
         shade_bands(pk, outputs, frame);
         ctx_.queue().finish();
         uploads_ran(i);
@@ -479,12 +473,8 @@ void ClRendererImpl::shade_gbuffer_each(const GBuffer& g, const std::vector<Fram
     };
     // A frame for setup i, its planes sized (from the pool's memory when it has some).
     auto take_frame = [&](std::size_t i) {
-      const auto ta = Clock::now();
       frames[i] = pool_.take_for_overwrite();
-      allocate_frame(frames[i], setups[i], outputs);
-      frames[i].attributes["backend"] = "opencl";
-      frames[i].attributes["device"] = ctx_.device().name;
-      commands_.add_host_ms("frame_alloc", ms_since(ta));
+      size_frame(frames[i], setups[i], outputs);
     };
     // Colour only, in one band whose planes are the frame's (n a multiple of kShadeWidth), on a
     // host-mapped device: the kernel writes straight into the frame's memory (CL_MEM_USE_HOST_PTR
@@ -598,12 +588,16 @@ cl_pack::PackedFrame ClRendererImpl::queue_geometry(const FrameSetup& fs, const 
 
 void ClRendererImpl::render_frame(const FrameSetup& fs, const Outputs& outputs, Frame& frame) {
   const cl_pack::PackedFrame pk = queue_geometry(fs, outputs);
-  auto t_alloc = Clock::now();
+  size_frame(frame, fs, outputs);
+  shade_bands(pk, outputs, frame);
+}
+
+void ClRendererImpl::size_frame(Frame& frame, const FrameSetup& fs, const Outputs& outputs) {
+  const auto t0 = Clock::now();
   allocate_frame(frame, fs, outputs);
   frame.attributes["backend"] = "opencl";
   frame.attributes["device"] = ctx_.device().name;
-  commands_.add_host_ms("frame_alloc", ms_since(t_alloc));
-  shade_bands(pk, outputs, frame);
+  commands_.add_host_ms("frame_alloc", ms_since(t0));
 }
 
 std::uint32_t ClRendererImpl::build_triangles(const FrameSetup& fs, cl_pack::PackedFrame& pk) {
