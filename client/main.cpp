@@ -85,10 +85,11 @@ when there are several), lit by its KHR_lights_punctual lights or, without any, 
 options:
   -o, --output OUT.exr      where to write the EXR (required); a batch's ZIP/ZIPS parts go into it
                             as each frame is encoded, and a render that fails removes it
-  --mesh NAME=PATH          resolves an object's "mesh": "part:NAME" to a mesh file (an OBJ's mtllib
-                            and map_Kd files are read next to it, never outside its folder)
-  --texture NAME=PATH       resolves a material's "kd_texture": "part:NAME" to a PNG or JPEG file
-                            (.obj, .ply, .stl, .gltf, .glb); repeatable
+  --mesh NAME=PATH          resolves an object's "mesh": "part:NAME" to a mesh file (.obj, .ply,
+                            .stl, .gltf, .glb; an OBJ's mtllib and map_Kd files are read next to it,
+                            never outside its folder); repeatable
+  --texture NAME=PATH       resolves a material's "kd_texture": "part:NAME" to a PNG or JPEG file;
+                            repeatable
   --backend B               opencl, reference or auto (default auto: OpenCL when a device exists,
                             else the reference, with a warning)
   --cl-device D             OpenCL device: a name substring or PLATFORM:DEVICE indices
