@@ -22,7 +22,6 @@
 #include <cstring>
 #include <exception>
 #include <iterator>
-#include <memory>
 #include <mutex>
 #include <stdexcept>
 #include <string>
@@ -377,7 +376,10 @@ bool read_dynamic_codes(BitReader& r, HuffmanSkipper& lit, HuffmanSkipper& dist)
 
 bool find_final_block(const std::uint8_t* s, std::size_t n, std::size_t& header_bit, std::size_t& end_bit) {
   BitReader r(s, n);
-  auto lit = std::make_unique<HuffmanSkipper>(), dist = std::make_unique<HuffmanSkipper>();
+  // The two tables (~5 KB each) once per thread, not per chunk: build() rewrites what it reads.
+  thread_local HuffmanSkipper lit_table, dist_table;
+  HuffmanSkipper* const lit = &lit_table;
+  HuffmanSkipper* const dist = &dist_table;
   for (;;) {
     r.refill();
     header_bit = r.bit_pos();
