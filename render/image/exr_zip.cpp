@@ -22,6 +22,7 @@
 #include <cstring>
 #include <exception>
 #include <iterator>
+#include <memory>
 #include <mutex>
 #include <stdexcept>
 #include <string>
@@ -50,14 +51,32 @@ std::uint32_t word_sample(const ChannelSource& c, std::size_t i) {
   return v;
 }
 
-// The byte work below goes 8 bytes at a time through 64-bit words (plain C++, no intrinsics: the
-// same code on every ISA), which is what keeps it small beside libdeflate (bench/exr_bench.cpp's
-// profile line). Words are read little-endian; a big-endian host takes the byte loops instead.
+// The byte work below: on a little-endian host (the planes' memory is the file's byte order),
+// 16-byte vectors of GCC's vector extensions, which the compiler lowers to what the target has
+// (SSE2 on every x86-64, NEON on AArch64, plain words elsewhere): one portable source, no
+// intrinsics, no code per ISA. A big-endian host takes the byte loops, as before.
 #if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
-constexpr bool kWordPath = true;
+constexpr bool kLittleEndian = true;
 #else
-constexpr bool kWordPath = false;
+constexpr bool kLittleEndian = false;
 #endif
+
+using U8x16 = std::uint8_t __attribute__((vector_size(16)));
+using U16x8 = std::uint16_t __attribute__((vector_size(16)));
+using I32x4 = std::int32_t __attribute__((vector_size(16)));
+using F32x4 = float __attribute__((vector_size(16)));
+
+template <class V>
+V load_vec(const void* p) {
+  V v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+
+template <class V>
+void store_vec(void* p, V v) {
+  std::memcpy(p, &v, sizeof v);
+}
 
 std::uint64_t load64(const std::uint8_t* p) {
   std::uint64_t v;
@@ -65,72 +84,85 @@ std::uint64_t load64(const std::uint8_t* p) {
   return v;
 }
 
-// Bytes 0, 2, 4, 6 of x (little-endian lanes), in order, as the low 32 bits.
-std::uint32_t even_bytes(std::uint64_t x) {
-  x &= 0x00ff00ff00ff00ffull;
-  x = (x | (x >> 8)) & 0x0000ffff0000ffffull;
-  x = (x | (x >> 16)) & 0x00000000ffffffffull;
-  return std::uint32_t(x);
-}
-
-// n bytes of little-endian samples (n even): those at even offsets to `even`, at odd offsets to `odd`.
-void deinterleave(const std::uint8_t* __restrict src, std::size_t n, std::uint8_t* __restrict even,
-                  std::uint8_t* __restrict odd) {
-  std::size_t i = 0;
-  if (kWordPath)
-    for (; i + 8 <= n; i += 8) {
-      const std::uint64_t x = load64(src + i);
-      const std::uint32_t e = even_bytes(x), o = even_bytes(x >> 8);
-      std::memcpy(even + i / 2, &e, 4);
-      std::memcpy(odd + i / 2, &o, 4);
+// The split and the predictor of src[0, n) (n even, n >= 2) in one pass: the bytes at even offsets
+// to even[0, n/2), at odd offsets to odd[0, n/2), each as (byte - the previous byte of its stream +
+// 128) mod 256. `prev_even` / `prev_odd` hold the byte before src[0] / src[1] in its stream (128
+// leaves the first byte as it is, as the spec's t[0]) and get src[n - 2] / src[n - 1]. A byte's
+// predecessor in its stream is the byte two before it in src, so a vector step is one byte-wise
+// subtraction of src shifted by two, then the even and the odd lanes picked out.
+void split_predict(const std::uint8_t* __restrict src, std::size_t n, std::uint8_t* __restrict even,
+                   std::uint8_t* __restrict odd, std::uint8_t& prev_even, std::uint8_t& prev_odd) {
+  even[0] = std::uint8_t(src[0] - prev_even + 128u);
+  odd[0] = std::uint8_t(src[1] - prev_odd + 128u);
+  prev_even = src[n - 2];
+  prev_odd = src[n - 1];
+  if (!kLittleEndian || n < 34) {
+    for (std::size_t i = 2; i < n; i += 2) {
+      even[i / 2] = std::uint8_t(src[i] - src[i - 2] + 128u);
+      odd[i / 2] = std::uint8_t(src[i + 1] - src[i - 1] + 128u);
     }
-  for (; i < n; i += 2) {
-    even[i / 2] = src[i];
-    odd[i / 2] = src[i + 1];
+    return;
   }
+  const auto step = [&](std::size_t i) {  // src[i, i + 32) -> even / odd [i / 2, i / 2 + 16)
+    const U8x16 a = (load_vec<U8x16>(src + i) - load_vec<U8x16>(src + i - 2)) ^ std::uint8_t(0x80);
+    const U8x16 b = (load_vec<U8x16>(src + i + 16) - load_vec<U8x16>(src + i + 14)) ^ std::uint8_t(0x80);
+    store_vec(even + i / 2, __builtin_shufflevector(a, b, 0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30));
+    store_vec(odd + i / 2, __builtin_shufflevector(a, b, 1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31));
+  };
+  std::size_t i = 2;
+  for (; i + 32 <= n; i += 32) step(i);
+  if (i < n) step(n - 32);  // the tail as one more step that overlaps the last: same bytes, same values
 }
 
-// One line of one channel, split: the low byte of each 16-bit sample (bytes 0 and 2 of a 32-bit
-// one) to `even`, the high byte (bytes 1 and 3) to `odd`. `halves` is scratch for `w` samples.
+// Imath::half(f).bits() for 4 floats at once: the same integer rounding as Imath's software path
+// (the one OpenEXR's writer uses without F16C: normal halves by a biased shift with ties to even,
+// overflow to inf, NaN keeps its top fraction bits and stays a NaN); halves below 2^-14 as
+// |f| * 2^24 rounded to an integer by adding 2^23 (exact products; the addition rounds to
+// nearest even, the default rounding mode, which nothing in the process changes).
+I32x4 half_bits4(F32x4 f) {
+  const I32x4 x = load_vec<I32x4>(&f);
+  const I32x4 ui = x & 0x7fffffff;  // |f|'s bits: the signed compares below are unsigned ones
+  const I32x4 sign = (x >> 16) & 0x8000;
+  const I32x4 t = ui - 0x38000000;  // rebiased (127 - 15) << 23
+  const I32x4 normal = (t + 0xfff + ((t >> 13) & 1)) >> 13;
+  const F32x4 tiny = load_vec<F32x4>(&ui) * 16777216.0f + 8388608.0f;
+  const I32x4 subnormal = load_vec<I32x4>(&tiny) - 0x4b000000;  // the integer below 2^23 it holds
+  const I32x4 m = (ui & 0x7fffff) >> 13;
+  const I32x4 nan = 0x7c00 | m | ((m == 0) & 1);
+  I32x4 r = ui < 0x38800000 ? subnormal : normal;
+  r = ui > 0x477fefff ? I32x4{} + 0x7c00 : r;  // overflow and inf
+  r = ui > 0x7f800000 ? nan : r;
+  return r | sign;
+}
+
+// Imath::half(src[x]).bits() for x in [0, w): 8 at a time on a little-endian host (half_bits4, exact
+// against Imath over every class of float in exr_zip_test), Imath itself for the rest and elsewhere.
+void halves_from_floats(const float* __restrict src, std::size_t w, std::uint16_t* __restrict dst) {
+  std::size_t x = 0;
+  if (kLittleEndian)
+    for (; x + 8 <= w; x += 8) {
+      const I32x4 a = half_bits4(load_vec<F32x4>(src + x)), b = half_bits4(load_vec<F32x4>(src + x + 4));
+      const U16x8 lo = load_vec<U16x8>(&a), hi = load_vec<U16x8>(&b);  // each value in its lane's low half
+      store_vec(dst + x, __builtin_shufflevector(lo, hi, 0, 2, 4, 6, 8, 10, 12, 14));
+    }
+  for (; x < w; ++x) dst[x] = Imath::half(src[x]).bits();
+}
+
+// Big-endian hosts: one line of one channel as the file's little-endian bytes, split, the low byte
+// of each 16-bit sample (bytes 0 and 2 of a 32-bit one) to `even`, the high byte (1 and 3) to `odd`.
 // Returns how many bytes each side got.
-std::size_t split_line(const ChannelSource& c, std::size_t row, std::size_t w, std::uint8_t* __restrict even,
-                       std::uint8_t* __restrict odd, std::vector<std::uint16_t>& halves) {
-  const std::uint8_t* bytes = nullptr;
-  std::size_t n = 0;  // bytes of the line as the file stores it
-  switch (c.sample) {
-    case Sample::half_bits:
-      bytes = reinterpret_cast<const std::uint8_t*>(static_cast<const std::uint16_t*>(c.plane) + row);
-      n = 2 * w;
-      break;
-    case Sample::half_from_float: {
-      const float* src = static_cast<const float*>(c.plane) + row;
-      halves.resize(w);
-      for (std::size_t x = 0; x < w; ++x) halves[x] = Imath::half(src[x]).bits();
-      bytes = reinterpret_cast<const std::uint8_t*>(halves.data());
-      n = 2 * w;
-      break;
-    }
-    default:
-      bytes = static_cast<const std::uint8_t*>(c.plane) + 4 * row;
-      n = 4 * w;
-      break;
-  }
-  if (kWordPath) {  // the plane's memory is the file's little-endian layout
-    deinterleave(bytes, n, even, odd);
-    return n / 2;
-  }
-  if (n == 2 * w) {
+std::size_t split_line_bytes(const ChannelSource& c, std::size_t row, std::size_t w, std::uint8_t* __restrict even,
+                             std::uint8_t* __restrict odd) {
+  if (sample_bytes(c.sample) == 2) {
     for (std::size_t x = 0; x < w; ++x) {
-      const std::uint16_t h = c.sample == Sample::half_bits ? static_cast<const std::uint16_t*>(c.plane)[row + x]
-                                                             : halves[x];
+      const std::uint16_t h = half_sample(c, row + x);
       even[x] = std::uint8_t(h & 0xffu);
       odd[x] = std::uint8_t(h >> 8);
     }
     return w;
   }
   for (std::size_t x = 0; x < w; ++x) {
-    std::uint32_t v;
-    std::memcpy(&v, bytes + 4 * x, 4);
+    const std::uint32_t v = word_sample(c, row + x);
     even[2 * x] = std::uint8_t(v & 0xffu);
     odd[2 * x] = std::uint8_t((v >> 8) & 0xffu);
     even[2 * x + 1] = std::uint8_t((v >> 16) & 0xffu);
@@ -139,55 +171,138 @@ std::size_t split_line(const ChannelSource& c, std::size_t row, std::size_t w, s
   return 2 * w;
 }
 
-// Lines [y0, y1) packed as the file stores them, little-endian, bytes at even offsets to `even`
-// and at odd offsets to `odd` (every sample is 2 or 4 bytes, so each starts at an even offset).
-void pack_split(const PartSource& part, int y0, int y1, std::uint8_t* even, std::uint8_t* odd,
-                std::vector<std::uint16_t>& halves) {
+// Lines [y0, y1) packed as the file stores them (little-endian), split and predicted as the ZIP
+// transform asks: bytes at even offsets to even[0, n/2), at odd offsets to odd[0, n/2) (odd must be
+// even + n/2: the predictor runs over both as one buffer; every sample is 2 or 4 bytes, so each
+// starts at an even offset). Little-endian hosts: one pass over each source line (split_predict),
+// half_from_float lines through `halves` (one line of scratch, in L1). Elsewhere: the split by
+// bytes, then the predictor over the buffer.
+void pack_split_predict(const PartSource& part, int y0, int y1, std::uint8_t* even, std::uint8_t* odd,
+                        std::vector<std::uint16_t>& halves) {
   const std::size_t w = std::size_t(part.width);
+  std::uint8_t* const t = even;
+  std::uint8_t* const odd_start = odd;
+  if (!kLittleEndian) {
+    for (int y = y0; y < y1; ++y)
+      for (const auto& c : part.channels) {
+        const std::size_t k = split_line_bytes(c, std::size_t(y) * w, w, even, odd);
+        even += k;
+        odd += k;
+      }
+    const std::size_t n = std::size_t(odd - t);
+    for (std::size_t i = n; i > 1; --i) t[i - 1] = std::uint8_t(t[i - 1] - t[i - 2] + 128u);  // back to front
+    return;
+  }
+  if (w == 0 || y1 <= y0) return;
+  std::uint8_t prev_even = 128, prev_odd = 128;  // 128: t[0] stays as it is; odd[0] is mended below
   for (int y = y0; y < y1; ++y)
     for (const auto& c : part.channels) {
-      const std::size_t k = split_line(c, std::size_t(y) * w, w, even, odd, halves);
-      even += k;
-      odd += k;
+      const std::size_t row = std::size_t(y) * w;
+      const std::uint8_t* bytes = nullptr;
+      std::size_t n = 0;  // bytes of the line as the file stores it
+      switch (c.sample) {
+        case Sample::half_bits:
+          bytes = reinterpret_cast<const std::uint8_t*>(static_cast<const std::uint16_t*>(c.plane) + row);
+          n = 2 * w;
+          break;
+        case Sample::half_from_float:
+          halves.resize(w);
+          halves_from_floats(static_cast<const float*>(c.plane) + row, w, halves.data());
+          bytes = reinterpret_cast<const std::uint8_t*>(halves.data());
+          n = 2 * w;
+          break;
+        default:
+          bytes = static_cast<const std::uint8_t*>(c.plane) + 4 * row;
+          n = 4 * w;
+          break;
+      }
+      split_predict(bytes, n, even, odd, prev_even, prev_odd);
+      even += n / 2;
+      odd += n / 2;
     }
-}
-
-// The spec's predictor in place: t[0] stays, t[i] = t[i] - t[i-1] + 128 (mod 256), back to front so
-// that each byte's predecessor is still unchanged when it is read (no second buffer: 8.3 -> 4.9 ms
-// for issue 9's float frame in isolation). Words: a byte-wise subtraction without borrows between
-// bytes (Hacker's Delight 2-18), then + 128 = flip each top bit.
-void predict_in_place(std::uint8_t* t, std::size_t n) {
-  std::size_t i = n;  // bytes [i, n) are done
-  if (kWordPath) {
-    constexpr std::uint64_t H = 0x8080808080808080ull;
-    while (i >= 9) {  // the word [i - 8, i) reads t[i - 9, i - 1); byte 0 stays as it is
-      i -= 8;
-      const std::uint64_t a = load64(t + i), b = load64(t + i - 1);
-      const std::uint64_t d = ((a | H) - (b & ~H)) ^ ((a ^ ~b) & H);
-      const std::uint64_t v = d ^ H;
-      std::memcpy(t + i, &v, 8);
-    }
-  }
-  for (; i > 1; --i) t[i - 1] = std::uint8_t(t[i - 1] - t[i - 2] + 128u);
+  // The odd half's first byte follows the even half's last in the predictor's one buffer.
+  odd_start[0] = std::uint8_t(odd_start[0] - prev_even + 128u);
 }
 
 struct Compressor {
-  explicit Compressor(int level) : c(libdeflate_alloc_compressor(level)) {
-    if (!c) throw std::runtime_error("EXR: libdeflate_alloc_compressor(" + std::to_string(level) + ") failed");
-  }
+  explicit Compressor(int l) : c(alloc(l)), level(l) {}
   ~Compressor() { libdeflate_free_compressor(c); }
   Compressor(const Compressor&) = delete;
   Compressor& operator=(const Compressor&) = delete;
+  void set_level(int l) {  // a new compressor only when the level changes
+    if (l == level) return;
+    libdeflate_compressor* fresh = alloc(l);
+    libdeflate_free_compressor(c);
+    c = fresh;
+    level = l;
+  }
   libdeflate_compressor* c;
+  int level;
+
+ private:
+  static libdeflate_compressor* alloc(int l) {
+    libdeflate_compressor* c = libdeflate_alloc_compressor(l);
+    if (!c) throw std::runtime_error("EXR: libdeflate_alloc_compressor(" + std::to_string(l) + ") failed");
+    return c;
+  }
 };
 
-// Per-thread scratch, reused across the chunks a thread takes.
+// Scratch of one thread for one call, reused across the chunks it takes and kept for later calls
+// (ScratchLease): a call allocates and page-faults none of it once the process has encoded a frame.
 struct Scratch {
   explicit Scratch(int level) : compressor(level) {}
   Compressor compressor;
   std::vector<std::uint8_t> split, out;  // split: the chunk's bytes split, then predicted in place
   std::vector<std::uint16_t> halves;  // one line of half_from_float samples
   std::vector<std::uint8_t> isal_level_buf;  // ISA-L's match-finder state, allocated on first use
+};
+
+// The process's idle Scratch, one per thread that ran at once in some call (at most the thread
+// count of the busiest moment): a lease takes one (or makes one) and puts it back when the thread
+// is done with its call. Buffers that grew past kKeptBytes for a large frame are let go then.
+class ScratchLease {
+ public:
+  explicit ScratchLease(int level) {
+    {
+      std::lock_guard<std::mutex> lock(mutex());
+      if (!idle().empty()) {
+        s_ = std::move(idle().back());
+        idle().pop_back();
+      }
+    }
+    if (s_) {
+      s_->compressor.set_level(level);
+      return;
+    }
+    s_ = std::make_unique<Scratch>(level);
+    std::lock_guard<std::mutex> lock(mutex());
+    idle().reserve(++made());  // room for every Scratch made, so that the destructor's push_back never allocates
+  }
+  ~ScratchLease() {
+    constexpr std::size_t kKeptBytes = std::size_t(8) << 20;
+    for (auto* v : {&s_->split, &s_->out})
+      if (v->capacity() > kKeptBytes) std::vector<std::uint8_t>().swap(*v);
+    std::lock_guard<std::mutex> lock(mutex());
+    idle().push_back(std::move(s_));
+  }
+  ScratchLease(const ScratchLease&) = delete;
+  ScratchLease& operator=(const ScratchLease&) = delete;
+  Scratch& operator*() const { return *s_; }
+
+ private:
+  static std::mutex& mutex() {
+    static std::mutex m;
+    return m;
+  }
+  static std::vector<std::unique_ptr<Scratch>>& idle() {
+    static std::vector<std::unique_ptr<Scratch>> v;
+    return v;
+  }
+  static std::size_t& made() {
+    static std::size_t n = 0;
+    return n;
+  }
+  std::unique_ptr<Scratch> s_;
 };
 
 // ---- Two coders in one zlib stream (Deflater::halves) -----------------------------------------
@@ -516,8 +631,7 @@ std::vector<std::uint8_t> compress_chunk(Scratch& s, const PartSource& part, int
   const std::size_t n = line_bytes(part) * std::size_t(y1 - y0);  // always even
   s.split.resize(n);
   s.out.resize(n);
-  pack_split(part, y0, y1, s.split.data(), s.split.data() + n / 2, s.halves);
-  predict_in_place(s.split.data(), n);
+  pack_split_predict(part, y0, y1, s.split.data(), s.split.data() + n / 2, s.halves);
   const std::uint8_t* p = s.split.data();
   const double t1 = profile ? thread_cpu_ms() : 0;
   // Room for n - 1 bytes only: a stream that does not come out smaller than the data is not used
@@ -558,8 +672,7 @@ HalvesMeasure measure_halves(const PartSource& part, int lines_per_chunk, Deflat
     const std::size_t n = line_bytes(part) * std::size_t(y1 - y0);
     s.split.resize(n);
     s.out.resize(n + 1024);
-    pack_split(part, y0, y1, s.split.data(), s.split.data() + n / 2, s.halves);
-    predict_in_place(s.split.data(), n);
+    pack_split_predict(part, y0, y1, s.split.data(), s.split.data() + n / 2, s.halves);
     for (int half = 0; half < 2; ++half) {
       const std::uint8_t* p = s.split.data() + (half ? n / 2 : 0);
       const std::size_t k = half ? n - n / 2 : n / 2;
@@ -592,6 +705,14 @@ HalvesMeasure measure_halves(const PartSource& part, int lines_per_chunk, Deflat
     ++m.chunks;
   }
   return m;
+}
+
+std::vector<std::uint8_t> transformed_chunk(const PartSource& part, int lines_per_chunk, int chunk) {
+  const int y0 = chunk * lines_per_chunk, y1 = std::min(part.height, y0 + lines_per_chunk);
+  std::vector<std::uint8_t> t(line_bytes(part) * std::size_t(std::max(0, y1 - y0)));
+  std::vector<std::uint16_t> halves;
+  if (!t.empty()) pack_split_predict(part, y0, y1, t.data(), t.data() + t.size() / 2, halves);
+  return t;
 }
 
 int chunk_count(const PartSource& part, int lines_per_chunk) {
@@ -637,7 +758,8 @@ std::vector<std::vector<std::vector<std::uint8_t>>> compress_parts(const std::ve
   auto work = [&] {
     ZipProfile mine;
     try {
-      Scratch scratch(level);
+      const ScratchLease lease(level);
+      Scratch& scratch = *lease;
       for (std::size_t i; (i = next.fetch_add(1)) < items.size();) {
         const auto [p, c] = items[i];
         out[p][std::size_t(c)] = compress_chunk(scratch, parts[p], lines_per_chunk, c, profile ? &mine : nullptr);

@@ -45,6 +45,9 @@ constexpr int kZipsLines = 1;
 // The bytes of chunk `chunk` as stored uncompressed: per line, per channel, `width` little-endian samples.
 std::vector<std::uint8_t> pack_chunk(const PartSource& part, int lines_per_chunk, int chunk);
 
+// For tests: the bytes of chunk `chunk` after the spec's split and predictor, as the deflater gets them.
+std::vector<std::uint8_t> transformed_chunk(const PartSource& part, int lines_per_chunk, int chunk);
+
 // Where compress_parts spends its time: CPU ms of the threads, summed over every chunk (bench/exr_bench.cpp).
 struct ZipProfile {
   double prepare_ms = 0;  // packing, half rounding, the byte split and the predictor

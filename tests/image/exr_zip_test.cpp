@@ -379,6 +379,102 @@ TEST(ExrZipChunks, HalvesChunksUndoToThePackedBytes) {
   }
 }
 
+// The spec's transform undone (the inverse predictor, then the halves interleaved), written here.
+std::vector<std::uint8_t> undo_transform(std::vector<std::uint8_t> p) {
+  for (std::size_t i = 1; i < p.size(); ++i) p[i] = std::uint8_t(p[i] + p[i - 1] - 128);
+  std::vector<std::uint8_t> out(p.size());
+  const std::size_t half = (p.size() + 1) / 2;
+  for (std::size_t i = 0; i < p.size(); ++i) out[i] = (i % 2 == 0) ? p[i / 2] : p[half + i / 2];
+  return out;
+}
+
+TEST(ExrZipChunks, TransformUndoesToThePackedBytesAtEveryWidth) {
+  // Widths around the 32-byte vector steps of the split (16 halves, 8 floats) and the tail that
+  // overlaps the last step; every sample kind, alone and mixed, so that each line's first byte
+  // follows the previous channel's last.
+  for (int w : {1, 2, 3, 7, 8, 9, 15, 16, 17, 18, 31, 33, 47, 64, 100, 257}) {
+    const Frame f = make_frame(w, 19, unsigned(w), w % 2 == 1);
+    std::vector<std::uint16_t> hb(f.pixel_count());
+    for (std::size_t i = 0; i < hb.size(); ++i) hb[i] = std::uint16_t(0x9e37u * i + 0x3c00u);
+    using S = exr_zip::Sample;
+    const std::vector<std::vector<exr_zip::ChannelSource>> mixes = {
+        {{S::half_bits, hb.data()}},
+        {{S::half_from_float, f.rgba.data()}},
+        {{S::float_bits, f.z.data()}},
+        {{S::uint_bits, f.id.data()}},
+        {{S::half_from_float, f.rgba.data() + f.pixel_count()}, {S::half_bits, hb.data()}, {S::float_bits, f.normal.data()},
+         {S::uint_bits, f.id.data()}, {S::half_bits, hb.data()}}};
+    for (std::size_t m = 0; m < mixes.size(); ++m) {
+      exr_zip::PartSource part;
+      part.width = w;
+      part.height = f.height;
+      part.channels = mixes[m];
+      for (int lines : {exr_zip::kZipLines, exr_zip::kZipsLines})
+        for (int c = 0; c < exr_zip::chunk_count(part, lines); ++c)
+          ASSERT_EQ(undo_transform(exr_zip::transformed_chunk(part, lines, c)), exr_zip::pack_chunk(part, lines, c))
+              << "width " << w << " mix " << m << " lines " << lines << " chunk " << c;
+    }
+  }
+}
+
+TEST(ExrZipChunks, HalfFromFloatRoundsAsImath) {
+  // Every exponent and sign with mantissas at the rounding boundaries (ties, carries into the
+  // exponent, the subnormal and overflow edges) and random ones, NaNs with and without payload
+  // bits that survive the shift, infinities; pack_chunk rounds with Imath::half itself.
+  std::vector<std::uint32_t> bits;
+  std::mt19937 rng(9);
+  for (std::uint32_t sign : {0u, 0x80000000u})
+    for (std::uint32_t e = 0; e < 256; ++e)
+      for (std::uint32_t m : {0u, 1u, 0xfffu, 0x1000u, 0x1001u, 0x1fffu, 0x2000u, 0x3000u, 0x5000u, 0x7fe000u,
+                              0x7fefffu, 0x7ff000u, 0x7fffffu, std::uint32_t(rng()) & 0x7fffffu,
+                              std::uint32_t(rng()) & 0x7fffffu, std::uint32_t(rng()) & 0x7fffffu})
+        bits.push_back(sign | (e << 23) | m);
+  for (std::uint32_t b : {0x33000000u, 0x33000001u, 0x387fffffu, 0x38800000u, 0x477fefffu, 0x477ff000u, 0x7f800000u,
+                          0x7f800001u, 0x7f801fffu, 0x7f802000u, 0x7fc00000u, 0xffc00001u})
+    bits.push_back(b);
+  while (bits.size() % 64) bits.push_back(std::uint32_t(rng()));
+  std::vector<float> v(bits.size());
+  std::memcpy(v.data(), bits.data(), 4 * bits.size());
+  exr_zip::PartSource part;
+  part.width = 64;
+  part.height = int(bits.size() / 64);
+  part.channels = {{exr_zip::Sample::half_from_float, v.data()}};
+  for (int c = 0; c < exr_zip::chunk_count(part, exr_zip::kZipLines); ++c)
+    ASSERT_EQ(undo_transform(exr_zip::transformed_chunk(part, exr_zip::kZipLines, c)),
+              exr_zip::pack_chunk(part, exr_zip::kZipLines, c))
+        << "chunk " << c;
+  // And the rounding itself against hand values: 1 + 2^-11 is a tie (to even: 1.0), 1 + 3 * 2^-11
+  // rounds up, 2^-25 is a tie between 0 and the smallest subnormal (to 0), 65520 overflows.
+  const std::vector<float> hand = {1.0f + 0x1p-11f, 1.0f + 3 * 0x1p-11f, 0x1p-25f, 0x1.8p-25f, 65519.0f, 65520.0f};
+  const std::vector<std::uint8_t> want = {0x00, 0x3c, 0x02, 0x3c, 0x00, 0x00, 0x01, 0x00, 0xff, 0x7b, 0x00, 0x7c};
+  exr_zip::PartSource h;
+  h.width = int(hand.size());
+  h.height = 1;
+  h.channels = {{exr_zip::Sample::half_from_float, hand.data()}};
+  EXPECT_EQ(undo_transform(exr_zip::transformed_chunk(h, 1, 0)), want);
+}
+
+TEST(ExrZipChunks, ReusedScratchGivesTheSameChunks) {
+  // Scratch outlives a call: a later call at another level, or on a larger or smaller frame,
+  // must give what a first call gives.
+  const Frame big = make_frame(300, 40, 5, false), small = make_frame(9, 5, 6, false);
+  auto part_of = [](const Frame& f) {
+    exr_zip::PartSource p;
+    p.width = f.width;
+    p.height = f.height;
+    p.deflater = exr_zip::Deflater::halves;
+    p.channels = {{exr_zip::Sample::half_from_float, f.rgba.data()}, {exr_zip::Sample::float_bits, f.z.data()}};
+    return p;
+  };
+  const auto small4 = exr_zip::compress_parts({part_of(small)}, exr_zip::kZipLines, 4, 2);
+  const auto big1 = exr_zip::compress_parts({part_of(big)}, exr_zip::kZipLines, 1, 2);
+  const auto big4 = exr_zip::compress_parts({part_of(big)}, exr_zip::kZipLines, 4, 2);
+  EXPECT_NE(big1, big4) << "the levels differ on this frame";
+  EXPECT_EQ(exr_zip::compress_parts({part_of(small)}, exr_zip::kZipLines, 4, 2), small4);
+  EXPECT_EQ(exr_zip::compress_parts({part_of(big)}, exr_zip::kZipLines, 1, 2), big1);
+  EXPECT_EQ(exr_zip::compress_parts({part_of(big)}, exr_zip::kZipLines, 4, 1), big4);
+}
+
 // ---- encode_exr through the ZIP path ---------------------------------------------------------
 
 TEST(ExrZipEncode, DecodesBitExactForEveryTypeSizeAndThreadCount) {
