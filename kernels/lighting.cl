@@ -15,10 +15,9 @@ typedef struct {
 
 INLINE vfloat dot3(V3 a, V3 b) { return (a.x * b.x + a.y * b.y) + a.z * b.z; }
 
-// normalize() for shading directions (V, L, H). Deviation from docs/recipe.md, on purpose: one
-// division and three multiplications by 1/len instead of three divisions (the divider bounds this
-// kernel). It changes a component by at most 1 ulp, far inside the colour tolerance; nothing that
-// is compared exactly (coverage, id, the G-buffer normal) goes through here.
+// normalize() for shading directions (V, L, H), recipe section 9: one division and three
+// multiplications by 1/len (the divider bounds this kernel); (0,0,0) for a zero vector. The G-buffer
+// normal (recipe section 8) divides each component instead.
 INLINE V3 normalize3(V3 v) {
   vfloat len = sqrt(dot3(v, v));
   vint zero = len == 0.0f;
@@ -100,14 +99,14 @@ INLINE vfloat pow_uniform(vfloat x, float n) {
   return select(r, (vfloat)(0.0f), xz);
 }
 
-// Adds one light's contribution f * (kd*I*ndl + ks*I*S) to acc (recipe section 9). L: unit
-// direction to the light, f: the product of its factors, kdi/ksi: kd*I and ks*I per channel (kd*I
-// per lane: vertex colours make kd vary), lit: lanes where it may contribute (ndl > 0 is tested here).
-INLINE void add_contribution(int mode, V3 n, V3 v, V3 l, vfloat f, const vfloat* kdi, const float* ksi,
-                             float shininess, vint lit, V3* acc) {
+// Adds one emitter's diffuse and specular weights (recipe section 9): *wd += f * ndl, *ws += f * S
+// on the lanes in `lit` where ndl > 0. L: unit direction to the emitter, f: the product of its
+// factors, ndv: N.V (phong's R.V = (2*ndl)*ndv - L.V, without R). Returns whether a lane took them.
+INLINE int add_weights(int mode, V3 n, V3 v, vfloat ndv, V3 l, vfloat f, float shininess, vint lit, vfloat* wd,
+                       vfloat* ws) {
   vfloat ndl = dot3(n, l);
   lit = lit & (ndl > 0.0f);
-  if (!vany(lit)) return;
+  if (!vany(lit)) return 0;
   vfloat base;
   if (mode == SHADE_BLINN) {
     V3 h;
@@ -115,51 +114,45 @@ INLINE void add_contribution(int mode, V3 n, V3 v, V3 l, vfloat f, const vfloat*
     h.y = l.y + v.y;
     h.z = l.z + v.z;
     h = normalize3(h);
-    base = fmax(dot3(n, h), 0.0f);
+    base = dot3(n, h);
   } else {
-    vfloat k = 2.0f * ndl;
-    V3 rr;
-    rr.x = k * n.x - l.x;
-    rr.y = k * n.y - l.y;
-    rr.z = k * n.z - l.z;
-    base = fmax(dot3(rr, v), 0.0f);
+    base = (2.0f * ndl) * ndv - dot3(l, v);
   }
-  vfloat s = pow_uniform(base, shininess);
-  vfloat cr = f * (kdi[0] * ndl + ksi[0] * s);
-  vfloat cg = f * (kdi[1] * ndl + ksi[1] * s);
-  vfloat cb = f * (kdi[2] * ndl + ksi[2] * s);
-  acc->x += select((vfloat)(0.0f), cr, lit);
-  acc->y += select((vfloat)(0.0f), cg, lit);
-  acc->z += select((vfloat)(0.0f), cb, lit);
+  vfloat s = pow_uniform(fmax(base, 0.0f), shininess);
+  *wd += select((vfloat)(0.0f), f * ndl, lit);
+  *ws += select((vfloat)(0.0f), f * s, lit);
+  return 1;
 }
 
-// Point light at lp: spot with its cone (spot != 0), area sample with the emitter cosine (area != 0).
-INLINE void add_point(int mode, V3 n, V3 p, V3 v, const global LightParams* L, float lpx, float lpy, float lpz,
-                      const vfloat* kdi, const float* ksi, float shininess, int spot, int area, vint lit, V3* acc) {
+// Point emitter at lp: spot with its cone (spot != 0), area sample with the emitter cosine (area != 0).
+INLINE int add_point(int mode, V3 n, V3 p, V3 v, vfloat ndv, const global LightParams* L, float lpx, float lpy,
+                     float lpz, float shininess, int spot, int area, vint lit, vfloat* wd, vfloat* ws) {
   V3 lv, l;
   lv.x = lpx - p.x;
   lv.y = lpy - p.y;
   lv.z = lpz - p.z;
-  vfloat d = sqrt(dot3(lv, lv));     // also normalize(lv)'s length: L = lv / d, (0,0,0) when d == 0
-  vint zero = d == 0.0f;
-  vfloat inv_d = 1.0f / d;           // see normalize3: one division, not three
-  l.x = select(lv.x * inv_d, (vfloat)(0.0f), zero);
-  l.y = select(lv.y * inv_d, (vfloat)(0.0f), zero);
-  l.z = select(lv.z * inv_d, (vfloat)(0.0f), zero);
+  vfloat d = sqrt(dot3(lv, lv));     // also normalize(lv)'s length: L = lv * (1/d)
+  vfloat inv_d = 1.0f / d;
+  // Where d == 0 the recipe's L is (0,0,0), so ndl = 0 and the emitter adds nothing; here L is NaN
+  // there (0 * inf), ndl > 0 is false and add_weights adds nothing either: no select needed.
+  l.x = lv.x * inv_d;
+  l.y = lv.y * inv_d;
+  l.z = lv.z * inv_d;
   vfloat f = 1.0f / ((L->attenuation[0] + L->attenuation[1] * d) + L->attenuation[2] * (d * d));
+  // dot(a, -L) == -dot(a, L) bit for bit (negation is exact and rounding symmetric): one negation.
   if (spot) {
-    vfloat ca = (L->direction[0] * -l.x + L->direction[1] * -l.y) + L->direction[2] * -l.z;
+    vfloat ca = -((L->direction[0] * l.x + L->direction[1] * l.y) + L->direction[2] * l.z);
     lit = lit & (ca >= L->cos_cutoff);
-    if (!vany(lit)) return;
+    if (!vany(lit)) return 0;
     if (L->exponent != 0.0f) f = f * pow_uniform(fmax(ca, 0.0f), L->exponent);
   }
-  if (area) f = f * fmax((L->emit_normal[0] * -l.x + L->emit_normal[1] * -l.y) + L->emit_normal[2] * -l.z, 0.0f);
-  add_contribution(mode, n, v, l, f, kdi, ksi, shininess, lit, acc);
+  if (area) f = f * fmax(-((L->emit_normal[0] * l.x + L->emit_normal[1] * l.y) + L->emit_normal[2] * l.z), 0.0f);
+  return add_weights(mode, n, v, ndv, l, f, shininess, lit, wd, ws);
 }
 
-// colour = (emission + ka * ambient) + sum of the lights' contributions, lights (and area samples)
-// in order, for the lanes in `lit` of one material. With `tinted`, kd is per lane (*kdv: the
-// material's kd times the vertex colour); else the material's m->kd.
+// colour = (emission + ka * ambient) + sum over the lights (in order) of kd*I*wd + ks*I*ws, the
+// light's weights summed over its samples in order, for the lanes in `lit` of one material. With
+// `tinted`, kd is per lane (*kdv: the material's kd times the vertex colour); else the material's m->kd.
 INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* lights, V3 n, V3 p, const Mat* m,
                       const V3* kdv, int tinted, vint lit) {
   int mode = fp->shading;
@@ -168,6 +161,7 @@ INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* l
   v.y = fp->eye[1] - p.y;
   v.z = fp->eye[2] - p.z;
   v = normalize3(v);
+  const vfloat ndv = dot3(n, v);
   V3 acc;
   acc.x = acc.y = acc.z = (vfloat)(0.0f);
   // After the light_count records: per area light (in order) {radiance / (k*k), 0} and its k*k
@@ -175,41 +169,38 @@ INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* l
   const global float* samples = (const global float*)(lights + fp->light_count);
   for (uint li = 0; li < fp->light_count; ++li) {
     const global LightParams* L = lights + li;
-    vfloat kdi[3];
-    float ksi[3];
-    for (int c = 0; c < 3; ++c) ksi[c] = m->ks[c] * L->radiance[c];
-    if (tinted) {
-      kdi[0] = kdv->x * L->radiance[0];
-      kdi[1] = kdv->y * L->radiance[1];
-      kdi[2] = kdv->z * L->radiance[2];
-    } else {
-      for (int c = 0; c < 3; ++c) kdi[c] = (vfloat)(m->kd[c] * L->radiance[c]);
-    }
+    const global float* radiance = L->radiance;
+    vfloat wd = (vfloat)(0.0f), ws = (vfloat)(0.0f);
+    int any = 0;
     if (L->type == LIGHT_DIRECTIONAL) {
       V3 l;
       l.x = (vfloat)(-L->direction[0]);
       l.y = (vfloat)(-L->direction[1]);
       l.z = (vfloat)(-L->direction[2]);
-      add_contribution(mode, n, v, l, (vfloat)(1.0f), kdi, ksi, m->shininess, lit, &acc);
+      any = add_weights(mode, n, v, ndv, l, (vfloat)(1.0f), m->shininess, lit, &wd, &ws);
     } else if (L->type == LIGHT_AREA) {
       // The host computed the sample radiance and the k*k sample positions (same float steps as
       // the reference: radiance / (k*k); (position + fu*u) + fv*v, fu = ((float)a + 0.5f) / k - 0.5f
       // for a = 0..k-1 outer, fv likewise for b inner): no scalar divisions per shaded row.
       const int k = max(L->samples, 1), count = k * k;
-      for (int c = 0; c < 3; ++c) ksi[c] = m->ks[c] * samples[c];
-      if (tinted) {
-        kdi[0] = kdv->x * samples[0];
-        kdi[1] = kdv->y * samples[1];
-        kdi[2] = kdv->z * samples[2];
-      } else {
-        for (int c = 0; c < 3; ++c) kdi[c] = (vfloat)(m->kd[c] * samples[c]);
-      }
+      radiance = samples;
       samples += 4;
       for (int q = 0; q < count; ++q, samples += 4)
-        add_point(mode, n, p, v, L, samples[0], samples[1], samples[2], kdi, ksi, m->shininess, 0, 1, lit, &acc);
+        any |= add_point(mode, n, p, v, ndv, L, samples[0], samples[1], samples[2], m->shininess, 0, 1, lit, &wd, &ws);
     } else {
-      add_point(mode, n, p, v, L, L->position[0], L->position[1], L->position[2], kdi, ksi, m->shininess,
-                L->type == LIGHT_SPOT, 0, lit, &acc);
+      any = add_point(mode, n, p, v, ndv, L, L->position[0], L->position[1], L->position[2], m->shininess,
+                      L->type == LIGHT_SPOT, 0, lit, &wd, &ws);
+    }
+    if (!any) continue;  // wd = ws = 0 on every lane: the sum would add +0
+    const float ksi[3] = {m->ks[0] * radiance[0], m->ks[1] * radiance[1], m->ks[2] * radiance[2]};
+    if (tinted) {
+      acc.x += (kdv->x * radiance[0]) * wd + ksi[0] * ws;
+      acc.y += (kdv->y * radiance[1]) * wd + ksi[1] * ws;
+      acc.z += (kdv->z * radiance[2]) * wd + ksi[2] * ws;
+    } else {
+      acc.x += (m->kd[0] * radiance[0]) * wd + ksi[0] * ws;
+      acc.y += (m->kd[1] * radiance[1]) * wd + ksi[1] * ws;
+      acc.z += (m->kd[2] * radiance[2]) * wd + ksi[2] * ws;
     }
   }
   V3 c;

@@ -21,16 +21,23 @@ V3 scale(float s, V3 a) { return {s * a.x, s * a.y, s * a.z}; }
 V3 neg(V3 a) { return {-a.x, -a.y, -a.z}; }
 float dot(V3 a, V3 b) { return (a.x * b.x + a.y * b.y) + a.z * b.z; }
 float length(V3 v) { return std::sqrt(dot(v, v)); }
+// Shading directions (V, L, H): one division, then three multiplications by 1/len (recipe section 9).
 V3 normalize(V3 v) {
   const float len = length(v);
   if (len == 0.0f) return {0.0f, 0.0f, 0.0f};
-  return {v.x / len, v.y / len, v.z / len};
+  return scale(1.0f / len, v);
 }
 
-// One light's diffuse + specular contribution for unit L from the sample, scaled by f (f_rad*f_ang*f_emit).
-// Adds nothing when N.L <= 0 (the light is behind the surface).
-void add_contribution(glm::vec3& acc, const FrameSetup& setup, const MaterialSetup& m, V3 n, V3 view, V3 l,
-                      const float radiance[3], float f) {
+// One light's weights, summed over its samples (one for point, spot and directional lights).
+struct Weights {
+  float wd = 0.0f;  // sum of f * (N.L)
+  float ws = 0.0f;  // sum of f * S
+};
+
+// Adds one emitter's weights for unit L from the sample, scaled by f (f_rad*f_ang*f_emit). Adds
+// nothing when N.L <= 0 (the light is behind the surface). ndv = N.V.
+void add_weights(Weights& w, const FrameSetup& setup, const MaterialSetup& m, V3 n, V3 view, float ndv, V3 l,
+                 float f) {
   const float ndl = dot(n, l);
   if (!(ndl > 0.0f)) return;
   float base;  // R.V (phong, gouraud, flat) or N.H (blinn_phong)
@@ -38,15 +45,16 @@ void add_contribution(glm::vec3& acc, const FrameSetup& setup, const MaterialSet
     const V3 h = normalize(add(l, view));  // half vector H = (L+V)/|L+V|
     base = dot(n, h);
   } else {
-    const V3 r = sub(scale(2.0f * ndl, n), l);  // R = 2(N.L)N - L
-    base = dot(r, view);
+    base = (2.0f * ndl) * ndv - dot(l, view);  // R.V with R = 2(N.L)N - L: 2(N.L)(N.V) - L.V
   }
   const float spec = std::pow(std::max(base, 0.0f), m.shininess);  // S = max(.,0)^n, x^0 = 1
-  for (int c = 0; c < 3; ++c) {
-    const float diffuse = m.kd[c] * radiance[c] * ndl;
-    const float specular = m.ks[c] * radiance[c] * spec;
-    acc[c] += f * (diffuse + specular);
-  }
+  w.wd += f * ndl;
+  w.ws += f * spec;
+}
+
+// A light's contribution from its weights: kd*I*wd + ks*I*ws per channel.
+void add_light(glm::vec3& acc, const MaterialSetup& m, const float radiance[3], const Weights& w) {
+  for (int c = 0; c < 3; ++c) acc[c] += (m.kd[c] * radiance[c]) * w.wd + (m.ks[c] * radiance[c]) * w.ws;
 }
 
 // A positional emitter at `pos` (point, spot, one area sample): unit L, distance d and f_rad.
@@ -58,7 +66,7 @@ struct Incident {
 Incident towards(V3 pos, V3 p, const float att[3]) {
   const V3 lv = sub(pos, p);                    // Lv = light - P
   const float d = length(lv);                   // d = |Lv|
-  const V3 l = normalize(lv);                   // L = Lv / d
+  const V3 l = normalize(lv);                   // L = Lv * (1/d)
   const float f_rad = 1.0f / ((att[0] + att[1] * d) + att[2] * (d * d));  // 1/(a0 + a1 d + a2 d^2)
   return {l, d, f_rad};
 }
@@ -69,16 +77,20 @@ glm::vec3 shade_sample(const FrameSetup& setup, const MaterialSetup& m, glm::vec
   const V3 n{n_in.x, n_in.y, n_in.z};
   const V3 p{p_in.x, p_in.y, p_in.z};
   const V3 view = normalize(sub(v3(setup.eye), p));  // V = normalize(eye - P)
+  const float ndv = dot(n, view);                     // N.V, once per sample
   glm::vec3 acc(0.0f);
   for (const LightSetup& light : setup.lights) {
+    Weights w;
     switch (light.type) {
       case LightType::directional: {
-        add_contribution(acc, setup, m, n, view, neg(v3(light.direction)), light.radiance, 1.0f);  // L = -dir
+        add_weights(w, setup, m, n, view, ndv, neg(v3(light.direction)), 1.0f);  // L = -dir
+        add_light(acc, m, light.radiance, w);
         break;
       }
       case LightType::point: {
         const Incident in = towards(v3(light.position), p, light.attenuation);
-        add_contribution(acc, setup, m, n, view, in.l, light.radiance, in.f_rad);
+        add_weights(w, setup, m, n, view, ndv, in.l, in.f_rad);
+        add_light(acc, m, light.radiance, w);
         break;
       }
       case LightType::spot: {
@@ -86,7 +98,8 @@ glm::vec3 shade_sample(const FrameSetup& setup, const MaterialSetup& m, glm::vec
         const float ca = dot(v3(light.direction), neg(in.l));  // cos(alpha): axis vs light->P
         if (ca < light.cos_cutoff) break;                      // outside the cone
         const float f_ang = light.exponent == 0.0f ? 1.0f : std::pow(ca, light.exponent);  // cos^n, x^0 = 1
-        add_contribution(acc, setup, m, n, view, in.l, light.radiance, in.f_rad * f_ang);
+        add_weights(w, setup, m, n, view, ndv, in.l, in.f_rad * f_ang);
+        add_light(acc, m, light.radiance, w);
         break;
       }
       case LightType::area: {
@@ -103,9 +116,10 @@ glm::vec3 shade_sample(const FrameSetup& setup, const MaterialSetup& m, glm::vec
             s.z = (light.position[2] + fu * light.u[2]) + fv * light.v[2];
             const Incident in = towards(s, p, light.attenuation);
             const float f_emit = std::max(0.0f, dot(v3(light.emit_normal), neg(in.l)));  // emitter cosine
-            add_contribution(acc, setup, m, n, view, in.l, sample_radiance, in.f_rad * f_emit);
+            add_weights(w, setup, m, n, view, ndv, in.l, in.f_rad * f_emit);  // samples in order
           }
         }
+        add_light(acc, m, sample_radiance, w);  // the samples' sums, once: radiance / (k*k)
         break;
       }
     }
