@@ -10,7 +10,8 @@
 // --exr FILE takes the first part of a file instead of the rendered frame.
 // --save FILE writes the frame benched (float colour, zip) for later --exr runs.
 // --png runs the PNG section alone.
-// Usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png]
+// --coders runs the coder table and the coder pairs alone.
+// Usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png] [--coders]
 #include <png.h>
 
 #include <algorithm>
@@ -320,6 +321,58 @@ void level_table(const BenchFrame& b, int hw, int repeats, bool all_levels) {
   }
 }
 
+// Every deflater on the frame, half and float colour, ZIP and ZIPS: size against OpenEXR's own writer
+// (zlib) and the encode's CPU and wall time at hw threads. The deflaters take turns within each
+// repeat (old and new alternate), so a loaded minute weighs on all of them alike.
+void coder_table(const BenchFrame& b, int hw, int repeats) {
+  using D = clshade::ExrEncodeOptions::Deflater;
+  struct Coder {
+    const char* name;
+    D d;
+    bool openexr;
+  };
+  std::vector<Coder> coders = {{"OpenEXR zlib (old)", D::automatic, true}, {"libdeflate 1", D::libdeflate, false}};
+  if (clshade::exr_zip::isal_available()) {
+    coders.push_back({"ISA-L 2", D::isal, false});
+    coders.push_back({"halves ld1+ISA-L2", D::halves, false});
+  }
+  coders.push_back({"greedy (ours)", D::greedy, false});
+  coders.push_back({"greedy+ISA-L2", D::greedy_halves, false});
+  std::printf("\ncoder table, %s, RGBA + Z, %d threads (medians of %d, the coders in turn): size vs OpenEXR's writer\n",
+              b.name.c_str(), hw, repeats);
+  std::printf("%-6s %-5s %-20s %8s %8s %9s %9s %10s\n", "colour", "comp", "deflater", "MiB", "vs old", "CPU ms", "wall ms",
+              "MB/s/core");
+  clshade::set_exr_threads(hw);
+  for (const auto pt : {clshade::PixelType::half, clshade::PixelType::float32}) {
+    const std::vector<clshade::Frame>& f = pt == clshade::PixelType::half ? b.half : b.flt;
+    for (const std::string comp : {"zip", "zips"}) {
+      const clshade::Outputs o = outputs_of(pt, comp);
+      std::vector<std::vector<double>> cpu(coders.size()), wall(coders.size());
+      std::vector<std::size_t> bytes(coders.size());
+      for (int r = 0; r < repeats; ++r)
+        for (std::size_t c = 0; c < coders.size(); ++c) {
+          clshade::ExrEncodeOptions opt;
+          opt.openexr_zip = coders[c].openexr;
+          opt.deflater = coders[c].d;
+          const double c0 = process_cpu_ms();
+          const auto t0 = Clock::now();
+          bytes[c] = clshade::encode_exr(f, o, false, opt).size();
+          wall[c].push_back(ms_since(t0));
+          cpu[c].push_back(process_cpu_ms() - c0);
+        }
+      for (std::size_t c = 0; c < coders.size(); ++c) {
+        clshade::ExrEncodeOptions opt;
+        opt.deflater = coders[c].d;
+        const bool is_default = !coders[c].openexr && coders[c].d != D::automatic &&
+                                clshade::encode_exr(f, o, false, opt) == clshade::encode_exr(f, o, false);
+        std::printf("%-6s %-5s %-20s %8.3f %8.3f %9.1f %9.1f %10.1f%s\n", clshade::pixel_type_name(pt), comp.c_str(),
+                    coders[c].name, double(bytes[c]) / 1048576.0, double(bytes[c]) / double(bytes[0]), median(cpu[c]),
+                    median(wall[c]), raw_mb(f[0], o) / (median(cpu[c]) / 1000.0), is_default ? "  (default)" : "");
+      }
+    }
+  }
+}
+
 // Half colour's ZIP chunks split in two (the spec's low bytes, then high bytes, after the predictor):
 // what each coder makes of each half, and so what each pair would make of a chunk as one zlib stream
 // (sum + ~11 bytes a chunk: zlib's header and Adler-32, the empty stored block that byte-aligns the
@@ -344,6 +397,7 @@ void coder_pairs(const BenchFrame& b, int repeats) {
   };
   std::vector<Coder> coders = {{"libdeflate 1", Deflater::libdeflate, {}}};
   if (clshade::exr_zip::isal_available()) coders.push_back({"ISA-L 2", Deflater::isal, {}});
+  coders.push_back({"greedy (ours)", Deflater::greedy, {}});
   for (Coder& c : coders) {
     std::vector<double> a, z;
     for (int r = 0; r < repeats; ++r) {
@@ -365,8 +419,9 @@ void coder_pairs(const BenchFrame& b, int repeats) {
                   double(x.m.first_bytes) / 1048576.0, x.m.first_ms, double(y.m.second_bytes) / 1048576.0,
                   y.m.second_ms, bytes / 1048576.0, bytes / old_bytes, x.m.first_ms + y.m.second_ms,
                   same ? "the coder alone (as one stream: the level table)"
-                  : x.d == Deflater::isal ? "ISA-L's flush"
-                                          : "reading libdeflate's stream back (Deflater::halves)");
+                  : x.d == Deflater::isal   ? "ISA-L's flush"
+                  : x.d == Deflater::greedy ? "our coder's sync flush (Deflater::greedy_halves)"
+                                            : "reading libdeflate's stream back (Deflater::halves)");
     }
 }
 
@@ -484,7 +539,7 @@ void png_section(const BenchFrame& b, int hw, int repeats) {
 int main(int argc, char** argv) {
   int repeats = 7;
   std::string exr_path, save_path;
-  bool render = true, all = false, png_only = false;
+  bool render = true, all = false, png_only = false, coders_only = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--repeats" && i + 1 < argc) repeats = std::max(1, std::atoi(argv[++i]));
@@ -493,8 +548,9 @@ int main(int argc, char** argv) {
     else if (a == "--no-render") render = false;
     else if (a == "--all") all = true;
     else if (a == "--png") png_only = true;
+    else if (a == "--coders") coders_only = true;
     else {
-      std::printf("usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png]\n");
+      std::printf("usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png] [--coders]\n");
       return a == "--help" ? 0 : 2;
     }
   }
@@ -523,8 +579,15 @@ int main(int argc, char** argv) {
     std::printf("wrote %s (%s, float colour)\n", save_path.c_str(), main_frame.name.c_str());
   }
 
+  if (coders_only) {
+    for (const BenchFrame& b : frames) coder_table(b, hw, repeats);
+    for (const BenchFrame& b : frames) coder_pairs(b, repeats);
+    std::printf("\nload average at the end: %s\n", load_average().c_str());
+    return 0;
+  }
   if (!png_only) {
     for (const BenchFrame& b : frames) old_vs_new(b, hw, repeats);
+    for (const BenchFrame& b : frames) coder_table(b, hw, repeats);
     for (const BenchFrame& b : frames) coder_pairs(b, repeats);
     profile(main_frame, hw, repeats);
     level_table(main_frame, hw, repeats, all);

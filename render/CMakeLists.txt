@@ -11,7 +11,7 @@
 # error.h, limits.h, recipe.h and renderer.h (the backend interface) are shared by all of them;
 # backend.{h,cpp} picks a renderer by name.
 
-add_library(clshade_image STATIC image/outputs.cpp image/half.cpp image/compare.cpp image/exr.cpp image/exr_zip.cpp
+add_library(clshade_image STATIC image/outputs.cpp image/half.cpp image/compare.cpp image/exr.cpp image/exr_zip.cpp image/deflate_writer.cpp
   image/frame_pool.cpp image/preview.cpp image/sensor_images.cpp image/tiff.cpp image/gbuffer.cpp
   image/image_decode.cpp image/texture.cpp)
 target_include_directories(clshade_image PUBLIC ${PROJECT_SOURCE_DIR})

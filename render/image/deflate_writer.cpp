@@ -13,7 +13,7 @@
 #include <cstring>
 #include <stdexcept>
 
-namespace clshade::deflate {
+namespace clshade {
 namespace {
 
 constexpr int kHashBits = 14;  // 16384 buckets of two entries: 128 KiB
@@ -382,9 +382,39 @@ bool write_block(BitWriter& w, std::size_t room, Block& b, bool final) {
 
 }  // namespace
 
+void huffman_code_lengths(const std::uint32_t* freq, int nsym, int limit, std::uint8_t* len) {
+  if (nsym < 2 || nsym > kLitSyms || limit < 1 || limit > kMaxBits)
+    throw std::invalid_argument("deflate: huffman_code_lengths takes 2..286 symbols, limits 1..15");
+  int used = 0;
+  for (int s = 0; s < nsym; ++s) used += freq[s] != 0 && freq[s] < (1u << 23);
+  if (used < 2 || (1 << limit) < used) throw std::invalid_argument("deflate: huffman_code_lengths needs 2..2^limit symbols used, each < 2^23 times");
+  huffman_lengths(freq, nsym, limit, len);
+}
+
 DeflateWriter::DeflateWriter() : table_(std::size_t(2) << kHashBits, 0), tokens_(kBlockTokens) {}
 
-std::size_t DeflateWriter::compress(const std::uint8_t* p, std::size_t n, std::uint8_t* out, std::size_t room, End end) {
+std::size_t DeflateWriter::compress(const std::uint8_t* p, std::size_t n, std::uint8_t* out, std::size_t room, DeflateEnd end) {
+  const std::size_t z = compress_blocks(p, n, out, room, end);
+  forget(p, n);
+  return z;
+}
+
+// Empties the buckets that p[0, n) filled, so that the next call starts from an empty table and the
+// output depends on the input alone: the whole table for a large input, else bucket by bucket (a
+// 1-line ZIPS chunk's half is 6 KiB beside the table's 128 KiB).
+void DeflateWriter::forget(const std::uint8_t* p, std::size_t n) {
+  if (n >= table_.size() / 4) {
+    std::fill(table_.begin(), table_.end(), 0u);
+    return;
+  }
+  for (std::size_t j = 0; j + kMinMatch <= n; ++j) {
+    std::uint32_t* const bucket = table_.data() + 2 * hash(load32(p + j));
+    bucket[0] = bucket[1] = 0;
+  }
+}
+
+std::size_t DeflateWriter::compress_blocks(const std::uint8_t* p, std::size_t n, std::uint8_t* out, std::size_t room,
+                                   DeflateEnd end) {
   BitWriter w{out};
   std::uint32_t* const table = table_.data();
   std::uint32_t* const tokens = tokens_.data();
@@ -394,7 +424,7 @@ std::size_t DeflateWriter::compress(const std::uint8_t* p, std::size_t n, std::u
   b.tokens = tokens;
   // Blocks of kBlockTokens tokens; none at all for an empty sync-flushed stream, one empty final block
   // for an empty final one.
-  if (n > 0 || end == End::final_block) do {
+  if (n > 0 || end == DeflateEnd::final_block) do {
     std::fill(b.lit_freq, b.lit_freq + kLitSyms, 0u);
     std::fill(b.dist_freq, b.dist_freq + kDistSyms, 0u);
     const std::size_t start = i;
@@ -407,8 +437,8 @@ std::size_t DeflateWriter::compress(const std::uint8_t* p, std::size_t n, std::u
       bucket[1] = e0;
       bucket[0] = tag | std::uint32_t(i & 0xffffu);
       // Only an entry with the same tag can hold these 4 bytes: the others are passed over without
-      // reading their data. A tag's distance may also be stale (an earlier call, or 64 KiB back):
-      // a match is taken only where the bytes agree, within p and the window.
+      // reading their data. An entry may also be empty (0) or 64 KiB back (positions are 16-bit): a
+      // match is taken only where the bytes agree, within p and the window.
       const bool t0 = (e0 ^ tag) >> 16 == 0, t1 = (e1 ^ tag) >> 16 == 0;
       if (!(t0 | t1)) {
         tokens[k++] = p[i];
@@ -449,9 +479,9 @@ std::size_t DeflateWriter::compress(const std::uint8_t* p, std::size_t n, std::u
     b.count = k;
     b.bytes = p + start;
     b.size = i - start;
-    if (!write_block(w, room, b, end == End::final_block && i >= n)) return 0;
+    if (!write_block(w, room, b, end == DeflateEnd::final_block && i >= n)) return 0;
   } while (i < n);
-  if (end == End::sync_flush) {  // an empty stored block: BFINAL 0, BTYPE 00, to the byte boundary, LEN 0, NLEN 0xffff
+  if (end == DeflateEnd::sync_flush) {  // an empty stored block: BFINAL 0, BTYPE 00, to the byte boundary, LEN 0, NLEN 0xffff
     if (w.bytes_after(3 + 7) + 4 + 8 > room) return 0;
     w.put(0, 3);
     w.align();
@@ -465,4 +495,4 @@ std::size_t DeflateWriter::compress(const std::uint8_t* p, std::size_t n, std::u
   return w.pos;
 }
 
-}  // namespace clshade::deflate
+}  // namespace clshade

@@ -7,27 +7,35 @@
 #include <cstdint>
 #include <vector>
 
-namespace clshade::deflate {
+namespace clshade {
 
 // How a stream of DeflateWriter::compress ends.
-enum class End {
+enum class DeflateEnd {
   sync_flush,   // every block non-final, then an empty stored block: the output ends byte-aligned
   final_block,  // the last block is final (BFINAL 1): a complete raw deflate stream
 };
 
-// One coder's state (a 128 KiB hash table, a 64 KiB token buffer), reused across calls (nothing is
-// cleared between them); one per thread.
+// One coder's state (a 128 KiB hash table, a 64 KiB token buffer), reused across calls; one per thread.
 class DeflateWriter {
  public:
   DeflateWriter();
   // Raw deflate of p[0, n) into out[0, room), ending as `end` says (n == 0 gives an empty block).
   // Returns the bytes written, or 0 when they (plus 8 bytes the bit writer may touch beyond its
   // end) would not fit in `room`.
-  std::size_t compress(const std::uint8_t* p, std::size_t n, std::uint8_t* out, std::size_t room, End end);
+  // The output depends on p[0, n) and `end` alone, not on earlier calls.
+  std::size_t compress(const std::uint8_t* p, std::size_t n, std::uint8_t* out, std::size_t room, DeflateEnd end);
 
  private:
+  std::size_t compress_blocks(const std::uint8_t* p, std::size_t n, std::uint8_t* out, std::size_t room, DeflateEnd end);
+  void forget(const std::uint8_t* p, std::size_t n);
+
   std::vector<std::uint32_t> table_;   // hash of 4 bytes -> their last two positions (tag << 16 | low 16 bits), newest first
   std::vector<std::uint32_t> tokens_;  // one block's literals and matches (deflate_writer.cpp's layout)
 };
 
-}  // namespace clshade::deflate
+// The coder's Huffman code lengths, for tests: for freq[0, nsym) (2 to 286 symbols, at least two
+// used, each fewer than 2^23 times), lengths of at most `limit` bits (1..15) into len[0, nsym), 0 for
+// unused symbols, forming a complete prefix code. Throws std::invalid_argument otherwise.
+void huffman_code_lengths(const std::uint32_t* freq, int nsym, int limit, std::uint8_t* len);
+
+}  // namespace clshade

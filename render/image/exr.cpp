@@ -813,7 +813,7 @@ void core_add_part(const CoreContext& core, const Imf::Header& h, bool named) {
   }
 }
 
-// CLSHADE_EXR_DEFLATER (libdeflate, isal or halves) overrides `automatic`, for measuring a whole
+// CLSHADE_EXR_DEFLATER (libdeflate, isal, halves, greedy or greedy_halves) overrides `automatic`, for measuring a whole
 // service before and after in one run (bench/warm_render.py, bench/relight_bench); read once.
 ExrEncodeOptions::Deflater deflater_from_env() {
   using D = ExrEncodeOptions::Deflater;
@@ -824,7 +824,9 @@ ExrEncodeOptions::Deflater deflater_from_env() {
     if (s == "libdeflate") return D::libdeflate;
     if (s == "isal") return D::isal;
     if (s == "halves") return D::halves;
-    throw std::runtime_error("CLSHADE_EXR_DEFLATER: '" + s + "' is not libdeflate, isal or halves");
+    if (s == "greedy") return D::greedy;
+    if (s == "greedy_halves") return D::greedy_halves;
+    throw std::runtime_error("CLSHADE_EXR_DEFLATER: '" + s + "' is not libdeflate, isal, halves, greedy or greedy_halves");
   }();
   return d;
 }
@@ -845,6 +847,8 @@ exr_zip::PartSource zip_source(const Frame& f, const Imf::Header& h, const Outpu
     d = outputs.pixel_type == PixelType::float32 ? D::isal : outputs.compression == "zip" ? D::halves : D::libdeflate;
   if (exr_zip::isal_available() && d == D::isal) src.deflater = exr_zip::Deflater::isal;
   if (exr_zip::isal_available() && d == D::halves) src.deflater = exr_zip::Deflater::halves;
+  if (d == D::greedy) src.deflater = exr_zip::Deflater::greedy;
+  if (d == D::greedy_halves) src.deflater = exr_zip::Deflater::greedy_halves;
   for (auto it = h.channels().begin(); it != h.channels().end(); ++it) {
     const ChannelSpec* spec = nullptr;
     for (const auto& c : kChannels)

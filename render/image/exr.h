@@ -26,7 +26,7 @@ struct ExrEncodeOptions {
   // and exr_zip::Deflater::halves (libdeflate at zip_level + ISA-L) for half colour's ZIP where the
   // build has ISA-L, libdeflate at zip_level otherwise; the others force one (tests, bench/; isal and
   // halves fall back to libdeflate in a build without ISA-L).
-  enum class Deflater { automatic, libdeflate, isal, halves } deflater = Deflater::automatic;
+  enum class Deflater { automatic, libdeflate, isal, halves, greedy, greedy_halves } deflater = Deflater::automatic;
   bool openexr_zip = false;  // ZIP/ZIPS through OpenEXR's C++ writer (zlib) instead: the old path, for tests and bench/
   exr_zip::ZipProfile* profile = nullptr;  // clshade's ZIP path adds its stage times here (bench/exr_bench.cpp)
 };

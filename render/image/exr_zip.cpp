@@ -6,6 +6,7 @@
 #include "render/image/exr_zip.h"
 
 #include "render/cpu_time.h"
+#include "render/image/deflate_writer.h"
 
 #include <Imath/half.h>
 #include <libdeflate.h>
@@ -255,6 +256,7 @@ struct Scratch {
   std::vector<std::uint8_t> split, out;  // split: the chunk's bytes split, then predicted in place
   std::vector<std::uint16_t> halves;  // one line of half_from_float samples
   std::vector<std::uint8_t> isal_level_buf;  // ISA-L's match-finder state, allocated on first use
+  DeflateWriter writer;  // Deflater::greedy and greedy_halves
 };
 
 // The process's idle Scratch, one per thread that ran at once in some call (at most the thread
@@ -614,6 +616,30 @@ std::size_t raw_deflate_final(libdeflate_compressor* c, const std::uint8_t* p, s
 #endif
 }
 
+// A zlib stream of p[0, n) by our own coder (Deflater::greedy), or (`halves`: Deflater::greedy_halves)
+// [0, n/2) by it ending in a sync flush and [n/2, n) by ISA-L (libdeflate without it) as the final
+// blocks; then the Adler-32 of all n bytes. Returns the size written to out[0, room), or 0 when it
+// does not fit.
+std::size_t compose_greedy(DeflateWriter& w, libdeflate_compressor* c, const std::uint8_t* p, std::size_t n,
+                           std::uint8_t* out, std::size_t room, bool halves, std::vector<std::uint8_t>& isal_level_buf) {
+  if (room < 2 + 4 + 2) return 0;
+  out[0] = 0x78;  // CMF: deflate, 32 KiB window
+  out[1] = 0x01;  // FLG: no dictionary, "fastest" level; (0x78 * 256 + 0x01) % 31 == 0 as RFC 1950 asks
+  const std::size_t m = halves ? n / 2 : n;
+  std::size_t body = w.compress(p, m, out + 2, room - 2 - 4, halves ? DeflateEnd::sync_flush : DeflateEnd::final_block);
+  if (body == 0) return 0;
+  if (halves) {
+    const std::size_t b = raw_deflate_final(c, p + m, n - m, out + 2 + body, room - 2 - 4 - body, isal_level_buf);
+    if (b == 0) return 0;
+    body += b;
+  }
+  const std::uint32_t adler = std::uint32_t(libdeflate_adler32(1, p, n));
+  std::uint8_t* t = out + 2 + body;
+  t[0] = std::uint8_t(adler >> 24), t[1] = std::uint8_t(adler >> 16), t[2] = std::uint8_t(adler >> 8),
+  t[3] = std::uint8_t(adler);
+  return 2 + body + 4;
+}
+
 // Compresses p[0, n) as a zlib stream into out[0, room); returns its size, or 0 when it does not fit.
 std::size_t deflate_chunk(Scratch& s, Deflater deflater, const std::uint8_t* p, std::size_t n, std::size_t room) {
 #if CLSHADE_HAVE_ISAL
@@ -621,6 +647,9 @@ std::size_t deflate_chunk(Scratch& s, Deflater deflater, const std::uint8_t* p, 
     return isal_raw_deflate(s.isal_level_buf, p, n, s.out.data(), room, IGZIP_ZLIB);
 #endif
   if (deflater == Deflater::halves) return compose_halves(s.compressor.c, p, n, s.out.data(), room, s.isal_level_buf);
+  if (deflater == Deflater::greedy || deflater == Deflater::greedy_halves)
+    return compose_greedy(s.writer, s.compressor.c, p, n, s.out.data(), room, deflater == Deflater::greedy_halves,
+                          s.isal_level_buf);
   return libdeflate_zlib_compress(s.compressor.c, p, n, s.out.data(), room);
 }
 
@@ -662,8 +691,17 @@ std::vector<std::uint8_t> zlib_by_halves(const std::uint8_t* p, std::size_t n, i
   return out;
 }
 
+std::vector<std::uint8_t> zlib_by_greedy(const std::uint8_t* p, std::size_t n, bool halves) {
+  if (halves && n < 2) throw std::invalid_argument("EXR: zlib_by_greedy's halves need 2 bytes or more");
+  Scratch s(1);
+  std::vector<std::uint8_t> out(n > 0 ? n - 1 : 0);
+  out.resize(compose_greedy(s.writer, s.compressor.c, p, n, out.data(), out.size(), halves, s.isal_level_buf));
+  return out;
+}
+
 HalvesMeasure measure_halves(const PartSource& part, int lines_per_chunk, Deflater coder, int level) {
-  if (coder == Deflater::halves) throw std::invalid_argument("EXR: measure_halves takes one coder");
+  if (coder == Deflater::halves || coder == Deflater::greedy_halves)
+    throw std::invalid_argument("EXR: measure_halves takes one coder");
   if (coder == Deflater::isal && !isal_available()) throw std::invalid_argument("EXR: built without ISA-L");
   Scratch s(level);
   HalvesMeasure m;
@@ -698,6 +736,8 @@ HalvesMeasure measure_halves(const PartSource& part, int lines_per_chunk, Deflat
       }
 #endif
       if (coder == Deflater::libdeflate) z = libdeflate_deflate_compress(s.compressor.c, p, k, s.out.data(), s.out.size());
+      if (coder == Deflater::greedy)
+        z = s.writer.compress(p, k, s.out.data(), s.out.size(), half ? DeflateEnd::final_block : DeflateEnd::sync_flush);
       const double ms = thread_cpu_ms() - t0;
       (half ? m.second_bytes : m.first_bytes) += z;
       (half ? m.second_ms : m.first_ms) += ms;

@@ -28,6 +28,9 @@ enum class Deflater {
   isal,        // Intel ISA-L's igzip at kIsalLevel: ~3x faster, larger output (docs/opencl.md's table)
   halves,      // the split's first half (low bytes) by libdeflate at `level`, the second (high bytes)
                // by ISA-L, in one stream (zlib_by_halves); without ISA-L, libdeflate does both halves
+  greedy,      // the whole chunk by our own coder (render/image/deflate_writer.h)
+  greedy_halves,  // the first half by our own coder (ending in a sync flush), the second by ISA-L
+                  // (libdeflate without it), in one stream
 };
 constexpr int kIsalLevel = 2;  // ISA-L levels 0..3: 2 is the smallest of the fast ones (3 is as slow as libdeflate)
 bool isal_available();          // built with ISA-L (CLSHADE_HAVE_ISAL); else isal parts use libdeflate
@@ -66,6 +69,10 @@ std::vector<std::vector<std::vector<std::uint8_t>>> compress_parts(const std::ve
 
 int chunk_count(const PartSource& part, int lines_per_chunk);
 
+// Deflater::greedy (halves false) or greedy_halves (true) on its own, for tests: p[0, n) as one zlib
+// stream; empty where it would not fit in n - 1 bytes (n >= 2 for halves).
+std::vector<std::uint8_t> zlib_by_greedy(const std::uint8_t* p, std::size_t n, bool halves);
+
 // Deflater::halves on its own, for tests: p[0, n) (n >= 2) as one zlib stream, [0, n/2) by libdeflate
 // at `level` with its final block made non-final, [n/2, n) by ISA-L (libdeflate without it), and the
 // Adler-32 of all n bytes. Empty where the stream would not fit in n - 1 bytes.
@@ -79,8 +86,9 @@ bool find_final_block(const std::uint8_t* s, std::size_t n, std::size_t& header_
 
 // For bench/exr_bench.cpp's table of coder pairs: what one coder makes of each half of every chunk
 // of `part` (after the split and predictor), as raw deflate, summed over chunks, with the CPU ms it
-// took on this thread. `coder`: libdeflate at `level`, or isal (the first half as non-final blocks
-// ending in a full flush, as a first coder of one stream would write it; needs isal_available()).
+// took on this thread. `coder`: libdeflate at `level`, isal (the first half as non-final blocks
+// ending in a full flush, as a first coder of one stream would write it; needs isal_available()) or
+// greedy (the first half ending in a sync flush).
 struct HalvesMeasure {
   std::size_t first_bytes = 0, second_bytes = 0;
   double first_ms = 0, second_ms = 0;

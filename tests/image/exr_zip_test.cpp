@@ -4,6 +4,7 @@
 // compression, size and thread count, the same decoded frames and header as OpenEXR's own writer,
 // and the file size against OpenEXR's writer.
 #include "render/image/exr_zip.h"
+#include "render/image/deflate_writer.h"
 
 #include <gtest/gtest.h>
 #include <zlib.h>
@@ -172,11 +173,12 @@ TEST(ExrZipChunks, ZlibStreamUndoesToThePackedBytes) {
   part.channels = {{exr_zip::Sample::half_from_float, f.rgba.data()},
                    {exr_zip::Sample::float_bits, f.z.data()},
                    {exr_zip::Sample::uint_bits, f.id.data()}};
-  for (const auto deflater : {exr_zip::Deflater::libdeflate, exr_zip::Deflater::isal, exr_zip::Deflater::halves}) {
+  for (const auto deflater : {exr_zip::Deflater::libdeflate, exr_zip::Deflater::isal, exr_zip::Deflater::halves,
+                              exr_zip::Deflater::greedy, exr_zip::Deflater::greedy_halves}) {
    part.deflater = deflater;
    for (int lines : {exr_zip::kZipLines, exr_zip::kZipsLines}) {
     for (int threads : {1, 3}) {
-      SCOPED_TRACE(deflater == exr_zip::Deflater::isal ? "isal" : deflater == exr_zip::Deflater::halves ? "halves" : "libdeflate");
+      SCOPED_TRACE("deflater " + std::to_string(int(deflater)));
       const auto out = exr_zip::compress_parts({part, part}, lines, 4, threads);
       ASSERT_EQ(out.size(), 2u);
       for (const auto& chunks : out) {
@@ -198,7 +200,8 @@ TEST(ExrZipChunks, IncompressibleChunksAreStoredAsPacked) {
   part.width = f.width;
   part.height = f.height;
   part.channels = {{exr_zip::Sample::uint_bits, f.id.data()}};  // random 32-bit words
-  for (const auto deflater : {exr_zip::Deflater::libdeflate, exr_zip::Deflater::isal, exr_zip::Deflater::halves}) {
+  for (const auto deflater : {exr_zip::Deflater::libdeflate, exr_zip::Deflater::isal, exr_zip::Deflater::halves,
+                              exr_zip::Deflater::greedy, exr_zip::Deflater::greedy_halves}) {
     part.deflater = deflater;
     const auto out = exr_zip::compress_parts({part}, exr_zip::kZipLines, 6, 2);
     ASSERT_EQ(out.at(0).size(), 2u);
@@ -345,9 +348,207 @@ TEST(ExrZipChunks, FinalBlockFoundInZlibsStreams) {
   EXPECT_FALSE(exr_zip::find_final_block(reserved, sizeof reserved, h, e));
 }
 
+// ---- Our own deflate coder (render/image/deflate_writer.h) ----------------------------------
+
+// zlib's raw inflate (no header) of s, which must end exactly where its deflate data does (a final
+// block) and hold exactly `want`.
+::testing::AssertionResult raw_inflates_to(const std::vector<std::uint8_t>& s, const std::vector<std::uint8_t>& want) {
+  z_stream z{};
+  if (inflateInit2(&z, -15) != Z_OK) return ::testing::AssertionFailure() << "inflateInit2";
+  std::vector<std::uint8_t> got(want.size() + 16);
+  z.next_in = const_cast<Bytef*>(s.data());
+  z.avail_in = uInt(s.size());
+  z.next_out = got.data();
+  z.avail_out = uInt(got.size());
+  const int rv = inflate(&z, Z_FINISH);
+  const std::size_t used = s.size() - z.avail_in, n = z.total_out;
+  const char* msg = z.msg;
+  inflateEnd(&z);
+  if (rv != Z_STREAM_END) return ::testing::AssertionFailure() << "inflate: " << rv << " " << (msg ? msg : "") << " after " << n << " bytes";
+  if (used != s.size()) return ::testing::AssertionFailure() << "the final block ends at byte " << used << " of " << s.size();
+  got.resize(n);
+  if (got != want) return ::testing::AssertionFailure() << "inflated to " << n << " bytes, not the " << want.size() << " given";
+  return ::testing::AssertionSuccess();
+}
+
+// DeflateWriter::compress into a buffer of `room` bytes with canaries after it; empty when it
+// returned 0. Fails the test if a canary changed.
+std::vector<std::uint8_t> writer_compress(DeflateWriter& w, const std::vector<std::uint8_t>& p, DeflateEnd end,
+                                          std::size_t room) {
+  std::vector<std::uint8_t> out(room + 64, 0xA5);
+  const std::size_t n = w.compress(p.data(), p.size(), out.data(), room, end);
+  for (std::size_t i = room; i < out.size(); ++i) EXPECT_EQ(out[i], 0xA5) << "written past room at " << i;
+  out.resize(n);
+  return out;
+}
+
+// Both ends of the coder's streams: final (inflates on its own) and sync-flushed (ends in an empty
+// stored block, byte-aligned: a final stream appended to it inflates to both inputs). Edge cases,
+// then a seeded sweep of varied statistics; the same DeflateWriter throughout (its table is never
+// cleared between calls, which must not matter).
+TEST(DeflateWriter, StreamsInflateToTheBytes) {
+  std::mt19937 rng(5);
+  auto noise = [&](std::size_t n, unsigned bits = 8) {
+    std::vector<std::uint8_t> v(n);
+    for (auto& b : v) b = std::uint8_t(rng() >> (32 - bits));
+    return v;
+  };
+  std::vector<std::uint8_t> far(3 * 40000);  // a noisy block repeated at exactly the largest distance
+  {
+    const std::vector<std::uint8_t> a = noise(600);
+    for (std::size_t i = 0; i < far.size(); ++i) far[i] = std::uint8_t(i % 32768 < 600 ? a[i % 32768] : rng());
+  }
+  std::vector<std::uint8_t> beyond(40000);  // repeated at 32769: just out of the window
+  {
+    const std::vector<std::uint8_t> a = noise(600);
+    for (std::size_t i = 0; i < beyond.size(); ++i) beyond[i] = std::uint8_t(i % 32769 < 600 ? a[i % 32769] : rng());
+  }
+  std::vector<std::uint8_t> skewed;  // Fibonacci frequencies of bytes, shuffled
+  {
+    std::uint32_t f0 = 1, f1 = 1;
+    for (int s = 0; s < 24; ++s, std::swap(f0, f1), f1 += f0)
+      for (std::uint32_t k = 0; k < f0; ++k) skewed.push_back(std::uint8_t(s * 7));
+    std::shuffle(skewed.begin(), skewed.end(), rng);
+  }
+  std::vector<std::uint8_t> periodic(70000);  // runs of period 1 to 4 and their mixture
+  for (std::size_t i = 0; i < periodic.size(); ++i) periodic[i] = std::uint8_t((i / 5000) % 5 == 4 ? rng() : i % (1 + (i / 5000) % 4));
+  exr_zip::PartSource line;  // one line of half RGBA + float Z of a render-like frame, as ZIPS codes it
+  const Frame f = make_frame(1920, 2, 9, false);
+  line.width = f.width;
+  line.height = f.height;
+  for (int c : {3, 2, 1, 0}) line.channels.push_back({exr_zip::Sample::half_from_float, f.rgba.data() + std::size_t(c) * f.pixel_count()});
+  line.channels.push_back({exr_zip::Sample::float_bits, f.z.data()});
+  const std::vector<std::pair<std::string, std::vector<std::uint8_t>>> cases = {
+      {"empty", {}},
+      {"1 byte", {42}},
+      {"2 bytes", {0, 255}},
+      {"all zero, several blocks", std::vector<std::uint8_t>(400000, 0)},
+      {"all noise (stored)", noise(150000)},
+      {"6-bit noise", noise(100000, 6)},
+      {"a long run after noise", [&] { auto v = noise(1000); v.resize(300000, 7); return v; }()},
+      {"max-distance matches", far},
+      {"just beyond the window", beyond},
+      {"skewed", skewed},
+      {"periodic runs", periodic},
+      {"1-line ZIPS chunk", exr_zip::transformed_chunk(line, exr_zip::kZipsLines, 1)},
+      {"16-line ZIP chunk", exr_zip::transformed_chunk(line, exr_zip::kZipLines, 0)},
+  };
+  DeflateWriter w;
+  const std::vector<std::uint8_t> tail = noise(3000, 3);
+  for (const auto& [name, bytes] : cases) {
+    SCOPED_TRACE(name);
+    const std::size_t room = bytes.size() + bytes.size() / 8 + 64;
+    const std::vector<std::uint8_t> z = writer_compress(w, bytes, DeflateEnd::final_block, room);
+    ASSERT_FALSE(z.empty());
+    EXPECT_TRUE(raw_inflates_to(z, bytes));
+    DeflateWriter fresh;  // the stream depends on the input alone, not on what `w` coded before
+    EXPECT_EQ(writer_compress(fresh, bytes, DeflateEnd::final_block, room), z);
+    // At most the stored size: 5 bytes a block (a block codes 16384 tokens, so a stored one 16384 bytes).
+    EXPECT_LE(z.size(), bytes.size() + 5 * (bytes.size() / 16384 + 1)) << "at most stored blocks' size";
+    std::vector<std::uint8_t> s = writer_compress(w, bytes, DeflateEnd::sync_flush, room);
+    ASSERT_GE(s.size(), 5u);
+    EXPECT_EQ(std::vector<std::uint8_t>(s.end() - 4, s.end()), (std::vector<std::uint8_t>{0, 0, 0xff, 0xff}));
+    const std::vector<std::uint8_t> t = writer_compress(w, tail, DeflateEnd::final_block, 4096);
+    s.insert(s.end(), t.begin(), t.end());
+    std::vector<std::uint8_t> both = bytes;
+    both.insert(both.end(), tail.begin(), tail.end());
+    EXPECT_TRUE(raw_inflates_to(s, both));
+    // Room: 8 bytes more than the stream is enough, fewer give 0 (the bit writer stores whole words).
+    EXPECT_EQ(writer_compress(w, bytes, DeflateEnd::final_block, z.size() + 8), z);
+    EXPECT_TRUE(writer_compress(w, bytes, DeflateEnd::final_block, z.size() + 7).empty());
+    EXPECT_TRUE(writer_compress(w, bytes, DeflateEnd::final_block, z.size() / 2).empty());
+  }
+  EXPECT_LT(writer_compress(w, far, DeflateEnd::final_block, far.size()).size(), far.size() - 2 * 590)
+      << "the repeats at distance 32768 are found";
+  // A seeded sweep: sizes, alphabets and repeat rates of every kind.
+  for (unsigned seed = 0; seed < 200; ++seed) {
+    std::mt19937 r(seed);
+    const std::size_t n = r() % 4 == 0 ? r() % 64 : 64 + r() % 40000;
+    const unsigned alphabet = 1 + unsigned(r() % 256), repeat = unsigned(r() % 16);
+    std::vector<std::uint8_t> v;
+    while (v.size() < n) {
+      if (v.size() > 8 && r() % 16 < repeat) {
+        const std::size_t back = 1 + r() % std::min<std::size_t>(v.size(), r() % 2 ? 8 : 33000);
+        for (std::size_t k = 0, len = 1 + r() % (r() % 8 ? 30 : 400); k < len && v.size() < n; ++k) v.push_back(v[v.size() - back]);
+      } else {
+        v.push_back(std::uint8_t(r() % alphabet));
+      }
+    }
+    const DeflateEnd end = seed % 2 ? DeflateEnd::final_block : DeflateEnd::sync_flush;
+    std::vector<std::uint8_t> z = writer_compress(w, v, end, v.size() + v.size() / 8 + 64);
+    if (end == DeflateEnd::sync_flush) z.insert(z.end(), {0x03, 0x00});  // a final empty block of fixed codes
+    ASSERT_TRUE(raw_inflates_to(z, v)) << "seed " << seed << ", " << n << " bytes";
+  }
+}
+
+// The coder's code lengths: complete (Kraft sum exactly 1), within the limit, a more frequent symbol
+// never longer, and the optimum where the limit does not bind; Fibonacci frequencies (which an
+// unlimited code gives 1..23 bits) cut to 15 and 7 bits.
+TEST(DeflateWriter, HuffmanLengthsAreCompleteAndLimited) {
+  auto check = [](const std::vector<std::uint32_t>& freq, int limit) {
+    std::vector<std::uint8_t> len(freq.size(), 99);
+    huffman_code_lengths(freq.data(), int(freq.size()), limit, len.data());
+    std::uint64_t kraft = 0, bits = 0;
+    for (std::size_t s = 0; s < freq.size(); ++s) {
+      EXPECT_EQ(len[s] == 0, freq[s] == 0) << "symbol " << s;
+      EXPECT_LE(int(len[s]), limit) << "symbol " << s;
+      if (len[s]) kraft += std::uint64_t(1) << (limit - len[s]);
+      bits += std::uint64_t(freq[s]) * len[s];
+      for (std::size_t t = 0; t < freq.size(); ++t) {
+        if (freq[t] > freq[s] && freq[s]) {
+          EXPECT_LE(len[t], len[s]) << t << " vs " << s;
+        }
+      }
+    }
+    EXPECT_EQ(kraft, std::uint64_t(1) << limit) << "a complete code";
+    return bits;
+  };
+  std::vector<std::uint32_t> fib(24), fib19(19);
+  fib[0] = fib[1] = 1;
+  for (std::size_t s = 2; s < fib.size(); ++s) fib[s] = fib[s - 1] + fib[s - 2];
+  std::copy(fib.begin(), fib.begin() + 19, fib19.begin());
+  check(fib, 15);
+  check(fib19, 7);
+  fib.resize(286, 0);  // unused symbols around the used ones
+  std::swap(fib[3], fib[200]);
+  check(fib, 15);
+  // Where the limit does not bind, the optimum: frequencies 1, 1, 2, 4 take lengths 3, 3, 2, 1.
+  EXPECT_EQ(check({1, 1, 2, 4}, 15), 3u + 3u + 4u + 4u);
+  EXPECT_EQ(check({5, 5}, 1), 10u);
+  EXPECT_EQ(check({0, 3, 0, 0, 3, 3, 3}, 2), 24u);  // four symbols, two bits each
+  std::uint8_t len[3];
+  const std::uint32_t one[3] = {0, 7, 0};
+  EXPECT_THROW(huffman_code_lengths(one, 3, 15, len), std::invalid_argument);  // one symbol used
+  const std::uint32_t three[3] = {1, 1, 1};
+  EXPECT_THROW(huffman_code_lengths(three, 3, 1, len), std::invalid_argument);  // 3 codes in 1 bit
+}
+
+// The two zlib streams built on it (Deflater::greedy and greedy_halves), inflated by zlib.
+TEST(DeflateWriter, GreedyZlibStreamsInflateToTheBytes) {
+  std::mt19937 rng(8);
+  std::vector<std::uint8_t> smooth(200000), random(30000);
+  for (std::size_t i = 0; i < smooth.size(); ++i) smooth[i] = std::uint8_t(128 + (i % 97 == 0 ? rng() % 7 : 0));
+  for (auto& b : random) b = std::uint8_t(rng());
+  for (const bool halves : {false, true}) {
+    SCOPED_TRACE(halves ? "greedy_halves" : "greedy");
+    for (const auto& v : {std::vector<std::uint8_t>(2, 0), std::vector<std::uint8_t>(300, 9), smooth}) {
+      const std::vector<std::uint8_t> z = exr_zip::zlib_by_greedy(v.data(), v.size(), halves);
+      if (v.size() > 64) {
+        ASSERT_FALSE(z.empty());
+      }
+      if (!z.empty()) {
+        EXPECT_TRUE(inflates_to(z, v)) << v.size() << " bytes";
+      }
+    }
+    EXPECT_TRUE(exr_zip::zlib_by_greedy(random.data(), random.size(), halves).empty()) << "noise does not shrink";
+  }
+  EXPECT_THROW(exr_zip::zlib_by_greedy(random.data(), 1, true), std::invalid_argument);
+}
+
 // Chunks of half RGBA + float Z by Deflater::halves, inflated by zlib and undone by the spec's
 // transform: all-zero and all-noise chunks, a 1-line chunk (ZIPS), a width-1 image, a short last chunk.
 TEST(ExrZipChunks, HalvesChunksUndoToThePackedBytes) {
+  for (const auto deflater : {exr_zip::Deflater::halves, exr_zip::Deflater::greedy, exr_zip::Deflater::greedy_halves})
   for (const auto& [w, h, noisy] : {std::tuple{64, 16, false}, {64, 16, true}, {1, 40, false}, {1, 3, true},
                                      {333, 21, false}, {1920, 17, false}}) {
     Frame f = make_frame(w, h, unsigned(w + h), noisy);
@@ -358,13 +559,13 @@ TEST(ExrZipChunks, HalvesChunksUndoToThePackedBytes) {
       exr_zip::PartSource part;
       part.width = w;
       part.height = h;
-      part.deflater = exr_zip::Deflater::halves;
+      part.deflater = deflater;
       part.channels = {{exr_zip::Sample::half_from_float, g->rgba.data() + 3 * g->pixel_count()},
                        {exr_zip::Sample::half_from_float, g->rgba.data()},
                        {exr_zip::Sample::float_bits, g->z.data()}};
       for (int lines : {exr_zip::kZipLines, exr_zip::kZipsLines}) {
         SCOPED_TRACE(std::to_string(w) + "x" + std::to_string(h) + (g == &zero ? " zero" : noisy ? " noisy" : " smooth") +
-                     " lines " + std::to_string(lines));
+                     " lines " + std::to_string(lines) + " deflater " + std::to_string(int(deflater)));
         const auto out = exr_zip::compress_parts({part}, lines, 1, 2);
         for (int c = 0; c < exr_zip::chunk_count(part, lines); ++c) {
           const std::vector<std::uint8_t> raw = exr_zip::pack_chunk(part, lines, c);
