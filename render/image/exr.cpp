@@ -837,14 +837,15 @@ exr_zip::PartSource zip_source(const Frame& f, const Imf::Header& h, const Outpu
   exr_zip::PartSource src;
   src.width = f.width;
   src.height = f.height;
-  // Float colour: ISA-L (docs/opencl.md: 3x faster, 3.6 % larger than OpenEXR's zlib on issue 9's
-  // frame). Half colour's ZIP: ISA-L alone is 10 % larger (over the issue's 5 %), so libdeflate keeps
-  // the noisy low bytes and ISA-L takes the high ones (Deflater::halves, 4.8 %). Half colour's ZIPS
-  // stays on libdeflate: its 1-line chunks come out 5.5 % larger by halves.
+  // Float colour: ISA-L (docs/opencl.md: 3x faster, 3.7 % larger than OpenEXR's zlib on issue 9's
+  // frame). Half colour's ZIP: our own coder on both halves of the split (Deflater::greedy, 4.0 %
+  // larger, 0.8x the CPU of session 9's libdeflate + ISA-L pair at 4.9 %; ISA-L alone is 10.7 %).
+  // Half colour's ZIPS stays on libdeflate 1 (4.1 %): its 1-line chunks come out 4.9 % larger by
+  // greedy and 5.5 % by halves.
   using D = ExrEncodeOptions::Deflater;
   D d = options.deflater == D::automatic ? deflater_from_env() : options.deflater;
   if (d == D::automatic)
-    d = outputs.pixel_type == PixelType::float32 ? D::isal : outputs.compression == "zip" ? D::halves : D::libdeflate;
+    d = outputs.pixel_type == PixelType::float32 ? D::isal : outputs.compression == "zip" ? D::greedy : D::libdeflate;
   if (exr_zip::isal_available() && d == D::isal) src.deflater = exr_zip::Deflater::isal;
   if (exr_zip::isal_available() && d == D::halves) src.deflater = exr_zip::Deflater::halves;
   if (d == D::greedy) src.deflater = exr_zip::Deflater::greedy;

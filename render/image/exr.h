@@ -16,16 +16,17 @@ namespace exr_zip {
 struct ZipProfile;
 }
 
-// How encode_exr compresses. ZIP and ZIPS chunks are compressed by clshade (libdeflate, or ISA-L
-// for float colour, on exr_threads() threads; render/image/exr_zip.h) and written by OpenEXRCore; every other
-// compression is OpenEXR's own (its global thread pool, the same thread count).
+// How encode_exr compresses. ZIP and ZIPS chunks are compressed by clshade (libdeflate, ISA-L for
+// float colour, our own coder for half colour's ZIP, on exr_threads() threads; render/image/exr_zip.h)
+// and written by OpenEXRCore; every other compression is OpenEXR's own (its global thread pool, the
+// same thread count).
 constexpr int kDefaultExrZipLevel = 1;  // libdeflate level 1..12 (docs/opencl.md: the size/time table)
 struct ExrEncodeOptions {
   int zip_level = kDefaultExrZipLevel;  // libdeflate's level, for every part `deflater` leaves to it
   // Which deflate makes ZIP/ZIPS chunks: automatic = ISA-L (exr_zip::kIsalLevel) for float colour
-  // and exr_zip::Deflater::halves (libdeflate at zip_level + ISA-L) for half colour's ZIP where the
-  // build has ISA-L, libdeflate at zip_level otherwise; the others force one (tests, bench/; isal and
-  // halves fall back to libdeflate in a build without ISA-L).
+  // where the build has ISA-L, exr_zip::Deflater::greedy (our own coder, render/image/deflate_writer.h)
+  // for half colour's ZIP, libdeflate at zip_level otherwise; the others force one (tests, bench/;
+  // isal and halves fall back to libdeflate in a build without ISA-L, greedy_halves's second half too).
   enum class Deflater { automatic, libdeflate, isal, halves, greedy, greedy_halves } deflater = Deflater::automatic;
   bool openexr_zip = false;  // ZIP/ZIPS through OpenEXR's C++ writer (zlib) instead: the old path, for tests and bench/
   exr_zip::ZipProfile* profile = nullptr;  // clshade's ZIP path adds its stage times here (bench/exr_bench.cpp)

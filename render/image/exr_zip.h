@@ -28,7 +28,8 @@ enum class Deflater {
   isal,        // Intel ISA-L's igzip at kIsalLevel: ~3x faster, larger output (docs/opencl.md's table)
   halves,      // the split's first half (low bytes) by libdeflate at `level`, the second (high bytes)
                // by ISA-L, in one stream (zlib_by_halves); without ISA-L, libdeflate does both halves
-  greedy,      // the whole chunk by our own coder (render/image/deflate_writer.h)
+  greedy,      // the split's two halves by our own coder (render/image/deflate_writer.h), one after
+               // the other in one stream (zlib_by_greedy)
   greedy_halves,  // the first half by our own coder (ending in a sync flush), the second by ISA-L
                   // (libdeflate without it), in one stream
 };
@@ -69,9 +70,10 @@ std::vector<std::vector<std::vector<std::uint8_t>>> compress_parts(const std::ve
 
 int chunk_count(const PartSource& part, int lines_per_chunk);
 
-// Deflater::greedy (halves false) or greedy_halves (true) on its own, for tests: p[0, n) as one zlib
-// stream; empty where it would not fit in n - 1 bytes (n >= 2 for halves).
-std::vector<std::uint8_t> zlib_by_greedy(const std::uint8_t* p, std::size_t n, bool halves);
+// Deflater::greedy (isal_second false) or greedy_halves (true) on its own, for tests: p[0, n) as one
+// zlib stream, [0, n/2) by our coder and [n/2, n) by our coder or ISA-L; empty where it would not
+// fit in n - 1 bytes.
+std::vector<std::uint8_t> zlib_by_greedy(const std::uint8_t* p, std::size_t n, bool isal_second);
 
 // Deflater::halves on its own, for tests: p[0, n) (n >= 2) as one zlib stream, [0, n/2) by libdeflate
 // at `level` with its final block made non-final, [n/2, n) by ISA-L (libdeflate without it), and the

@@ -529,10 +529,10 @@ TEST(DeflateWriter, GreedyZlibStreamsInflateToTheBytes) {
   std::vector<std::uint8_t> smooth(200000), random(30000);
   for (std::size_t i = 0; i < smooth.size(); ++i) smooth[i] = std::uint8_t(128 + (i % 97 == 0 ? rng() % 7 : 0));
   for (auto& b : random) b = std::uint8_t(rng());
-  for (const bool halves : {false, true}) {
-    SCOPED_TRACE(halves ? "greedy_halves" : "greedy");
-    for (const auto& v : {std::vector<std::uint8_t>(2, 0), std::vector<std::uint8_t>(300, 9), smooth}) {
-      const std::vector<std::uint8_t> z = exr_zip::zlib_by_greedy(v.data(), v.size(), halves);
+  for (const bool isal_second : {false, true}) {
+    SCOPED_TRACE(isal_second ? "greedy_halves" : "greedy");
+    for (const auto& v : {std::vector<std::uint8_t>(2, 0), std::vector<std::uint8_t>(301, 9), smooth}) {
+      const std::vector<std::uint8_t> z = exr_zip::zlib_by_greedy(v.data(), v.size(), isal_second);
       if (v.size() > 64) {
         ASSERT_FALSE(z.empty());
       }
@@ -540,9 +540,9 @@ TEST(DeflateWriter, GreedyZlibStreamsInflateToTheBytes) {
         EXPECT_TRUE(inflates_to(z, v)) << v.size() << " bytes";
       }
     }
-    EXPECT_TRUE(exr_zip::zlib_by_greedy(random.data(), random.size(), halves).empty()) << "noise does not shrink";
+    EXPECT_TRUE(exr_zip::zlib_by_greedy(random.data(), random.size(), isal_second).empty()) << "noise does not shrink";
   }
-  EXPECT_THROW(exr_zip::zlib_by_greedy(random.data(), 1, true), std::invalid_argument);
+  for (const std::size_t n : {0, 1}) EXPECT_TRUE(exr_zip::zlib_by_greedy(random.data(), n, false).empty()) << "no room in n - 1 bytes";
 }
 
 // Chunks of half RGBA + float Z by Deflater::halves, inflated by zlib and undone by the spec's
@@ -760,8 +760,8 @@ TEST(ExrZipEncode, MultiPartBatch) {
   EXPECT_EQ(inspect_exr(encode_exr({frames[0]}, kAll, true)).at(0).name, "frame0000");
 }
 
-// The default (libdeflate at kDefaultExrZipLevel; float colour: ISA-L) against OpenEXR's writer
-// on a render-like frame: the issue allows 5 % growth at most.
+// The default (half colour's ZIP: our own coder; ZIPS: libdeflate at kDefaultExrZipLevel; float
+// colour: ISA-L) against OpenEXR's writer on a render-like frame: the issue allows 5 % growth at most.
 TEST(ExrZipEncode, DefaultSizeWithinFivePercentOfOpenExrs) {
   Frame f = make_frame(480, 270, 7, false);
   for (const auto pt : {PixelType::half, PixelType::float32}) {
@@ -800,31 +800,37 @@ TEST(ExrZipEncode, FloatColourByIsalDecodesBitExact) {
   }
 }
 
-// Deflater::halves: the default for half colour's ZIP (where the build has ISA-L), not for ZIPS;
-// forced, it decodes bit for bit for both colour types, ZIP and ZIPS, smooth and noisy.
-TEST(ExrZipEncode, HalvesIsHalfZipsDefaultAndDecodesBitExact) {
+// Deflater::greedy: the default for half colour's ZIP (with or without ISA-L), not for ZIPS (libdeflate).
+// Forced, greedy, greedy_halves and halves decode bit for bit for both colour types, ZIP and ZIPS,
+// smooth and noisy; each gives the same bytes whatever ran before it in the process.
+TEST(ExrZipEncode, GreedyIsHalfZipsDefaultAndEveryDeflaterDecodesBitExact) {
   ThreadsGuard guard;
-  ExrEncodeOptions libdeflate, halves;
-  libdeflate.deflater = ExrEncodeOptions::Deflater::libdeflate;
-  halves.deflater = ExrEncodeOptions::Deflater::halves;
+  using D = ExrEncodeOptions::Deflater;
+  ExrEncodeOptions libdeflate, greedy;
+  libdeflate.deflater = D::libdeflate;
+  greedy.deflater = D::greedy;
   const Frame smooth = make_frame(70, 45, 31, false);
   const Outputs zip = with(kAll, PixelType::half, "zip"), zips = with(kAll, PixelType::half, "zips");
-  EXPECT_EQ(encode_exr({smooth}, zip, false), encode_exr({smooth}, zip, false, halves));
+  EXPECT_EQ(encode_exr({smooth}, zip, false), encode_exr({smooth}, zip, false, greedy));
+  EXPECT_NE(encode_exr({smooth}, zip, false), encode_exr({smooth}, zip, false, libdeflate));
   EXPECT_EQ(encode_exr({smooth}, zips, false), encode_exr({smooth}, zips, false, libdeflate));
-  if (exr_zip::isal_available()) {
-    EXPECT_NE(encode_exr({smooth}, zip, false), encode_exr({smooth}, zip, false, libdeflate));
-  } else {
-    EXPECT_EQ(encode_exr({smooth}, zip, false), encode_exr({smooth}, zip, false, libdeflate));
-  }
-  for (const bool noisy : {false, true}) {
-    const Frame f = make_frame(53, 40, noisy ? 32u : 33u, noisy);
-    for (const auto pt : {PixelType::half, PixelType::float32}) {
-      for (const std::string comp : {"zip", "zips"}) {
-        for (const int threads : {1, 2}) {
-          set_exr_threads(threads);
-          const std::string ctx = std::string(pixel_type_name(pt)) + " " + comp + (noisy ? " noisy" : " smooth") +
-                                  " threads " + std::to_string(threads);
-          expect_decodes_to(encode_exr({f}, with(kAll, pt, comp), false, halves), f, pt, ctx);
+  for (const D d : {D::greedy, D::greedy_halves, D::halves}) {
+    ExrEncodeOptions forced;
+    forced.deflater = d;
+    for (const bool noisy : {false, true}) {
+      const Frame f = make_frame(53, 40, noisy ? 32u : 33u, noisy);
+      for (const auto pt : {PixelType::half, PixelType::float32}) {
+        for (const std::string comp : {"zip", "zips"}) {
+          for (const int threads : {1, 2}) {
+            set_exr_threads(threads);
+            const std::string ctx = "deflater " + std::to_string(int(d)) + " " + pixel_type_name(pt) + " " + comp +
+                                    (noisy ? " noisy" : " smooth") + " threads " + std::to_string(threads);
+            const std::vector<std::uint8_t> file = encode_exr({f}, with(kAll, pt, comp), false, forced);
+            expect_decodes_to(file, f, pt, ctx);
+            if (d != D::halves) {  // (halves' size depends on what ran before: docs/opencl.md)
+              EXPECT_EQ(encode_exr({smooth}, zip, false, forced), encode_exr({smooth}, zip, false, forced)) << ctx;
+            }
+          }
         }
       }
     }
