@@ -100,11 +100,10 @@ INLINE vfloat pow_uniform(vfloat x, float n) {
 }
 
 // Adds one emitter's diffuse and specular weights (recipe section 9): *wd += f * ndl, *ws += f * S
-// on the lanes in `lit` where ndl > 0. L: unit direction to the emitter, f: the product of its
-// factors, ndv: N.V (phong's R.V = (2*ndl)*ndv - L.V, without R). Returns whether a lane took them.
-INLINE int add_weights(int mode, V3 n, V3 v, vfloat ndv, V3 l, vfloat f, float shininess, vint lit, vfloat* wd,
-                       vfloat* ws) {
-  vfloat ndl = dot3(n, l);
+// on the lanes in `lit` where ndl > 0. L: unit direction to the emitter, ndl: N.L, f: the product of
+// its factors, ndv: N.V (phong's R.V = (2*ndl)*ndv - L.V, without R). Returns whether a lane took them.
+INLINE int add_weights(int mode, V3 n, V3 v, vfloat ndv, V3 l, vfloat ndl, vfloat f, float shininess, vint lit,
+                       vfloat* wd, vfloat* ws) {
   lit = lit & (ndl > 0.0f);
   if (!vany(lit)) return 0;
   vfloat base;
@@ -131,10 +130,14 @@ INLINE int add_point(int mode, V3 n, V3 p, V3 v, vfloat ndv, const global LightP
   lv.x = lpx - p.x;
   lv.y = lpy - p.y;
   lv.z = lpz - p.z;
+  // ndl = dot(N, Lv) * (1/d) > 0 exactly where dot(N, Lv) > 0 (1/d > 0; where d == 0 it is NaN, 0 *
+  // inf): a chunk whose lanes all face away from the emitter stops here, before the root and the
+  // divisions, with the same nothing the recipe gives.
+  const vfloat nlv = dot3(n, lv);
+  lit = lit & (nlv > 0.0f);
+  if (!vany(lit)) return 0;
   vfloat d = sqrt(dot3(lv, lv));     // also normalize(lv)'s length: L = lv * (1/d)
   vfloat inv_d = 1.0f / d;
-  // Where d == 0 the recipe's L is (0,0,0), so ndl = 0 and the emitter adds nothing; here L is NaN
-  // there (0 * inf), ndl > 0 is false and add_weights adds nothing either: no select needed.
   l.x = lv.x * inv_d;
   l.y = lv.y * inv_d;
   l.z = lv.z * inv_d;
@@ -147,7 +150,7 @@ INLINE int add_point(int mode, V3 n, V3 p, V3 v, vfloat ndv, const global LightP
     if (L->exponent != 0.0f) f = f * pow_uniform(fmax(ca, 0.0f), L->exponent);
   }
   if (area) f = f * fmax(-((L->emit_normal[0] * l.x + L->emit_normal[1] * l.y) + L->emit_normal[2] * l.z), 0.0f);
-  return add_weights(mode, n, v, ndv, l, f, shininess, lit, wd, ws);
+  return add_weights(mode, n, v, ndv, l, nlv * inv_d, f, shininess, lit, wd, ws);
 }
 
 // colour = (emission + ka * ambient) + sum over the lights (in order) of kd*I*wd + ks*I*ws, the
@@ -177,7 +180,7 @@ INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* l
       l.x = (vfloat)(-L->direction[0]);
       l.y = (vfloat)(-L->direction[1]);
       l.z = (vfloat)(-L->direction[2]);
-      any = add_weights(mode, n, v, ndv, l, (vfloat)(1.0f), m->shininess, lit, &wd, &ws);
+      any = add_weights(mode, n, v, ndv, l, dot3(n, l), (vfloat)(1.0f), m->shininess, lit, &wd, &ws);
     } else if (L->type == LIGHT_AREA) {
       // The host computed the sample radiance and the k*k sample positions (same float steps as
       // the reference: radiance / (k*k); (position + fu*u) + fv*v, fu = ((float)a + 0.5f) / k - 0.5f

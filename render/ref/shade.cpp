@@ -34,11 +34,10 @@ struct Weights {
   float ws = 0.0f;  // sum of f * S
 };
 
-// Adds one emitter's weights for unit L from the sample, scaled by f (f_rad*f_ang*f_emit). Adds
-// nothing when N.L <= 0 (the light is behind the surface). ndv = N.V.
+// Adds one emitter's weights for unit L from the sample, ndl = N.L, scaled by f (f_rad*f_ang*f_emit).
+// Adds nothing when ndl <= 0 (the light is behind the surface). ndv = N.V.
 void add_weights(Weights& w, const FrameSetup& setup, const MaterialSetup& m, V3 n, V3 view, float ndv, V3 l,
-                 float f) {
-  const float ndl = dot(n, l);
+                 float ndl, float f) {
   if (!(ndl > 0.0f)) return;
   float base;  // R.V (phong, gouraud, flat) or N.H (blinn_phong)
   if (setup.shading == ShadingMode::blinn_phong) {
@@ -57,18 +56,22 @@ void add_light(glm::vec3& acc, const MaterialSetup& m, const float radiance[3], 
   for (int c = 0; c < 3; ++c) acc[c] += (m.kd[c] * radiance[c]) * w.wd + (m.ks[c] * radiance[c]) * w.ws;
 }
 
-// A positional emitter at `pos` (point, spot, one area sample): unit L, distance d and f_rad.
+// A positional emitter at `pos` (point, spot, one area sample): unit L, N.L, distance d and f_rad.
 struct Incident {
   V3 l;
+  float ndl;
   float d;
   float f_rad;
 };
-Incident towards(V3 pos, V3 p, const float att[3]) {
+Incident towards(V3 pos, V3 p, V3 n, const float att[3]) {
   const V3 lv = sub(pos, p);                    // Lv = light - P
   const float d = length(lv);                   // d = |Lv|
-  const V3 l = normalize(lv);                   // L = Lv * (1/d)
+  if (d == 0.0f) return {{0.0f, 0.0f, 0.0f}, 0.0f, 0.0f, 0.0f};  // at the light: L = 0, nothing
+  const float inv_d = 1.0f / d;
+  const V3 l = scale(inv_d, lv);                // L = Lv * (1/d)
+  const float ndl = dot(n, lv) * inv_d;         // N.L = (N.Lv) * (1/d)
   const float f_rad = 1.0f / ((att[0] + att[1] * d) + att[2] * (d * d));  // 1/(a0 + a1 d + a2 d^2)
-  return {l, d, f_rad};
+  return {l, ndl, d, f_rad};
 }
 
 }  // namespace
@@ -83,22 +86,23 @@ glm::vec3 shade_sample(const FrameSetup& setup, const MaterialSetup& m, glm::vec
     Weights w;
     switch (light.type) {
       case LightType::directional: {
-        add_weights(w, setup, m, n, view, ndv, neg(v3(light.direction)), 1.0f);  // L = -dir
+        const V3 l = neg(v3(light.direction));  // L = -dir
+        add_weights(w, setup, m, n, view, ndv, l, dot(n, l), 1.0f);
         add_light(acc, m, light.radiance, w);
         break;
       }
       case LightType::point: {
-        const Incident in = towards(v3(light.position), p, light.attenuation);
-        add_weights(w, setup, m, n, view, ndv, in.l, in.f_rad);
+        const Incident in = towards(v3(light.position), p, n, light.attenuation);
+        add_weights(w, setup, m, n, view, ndv, in.l, in.ndl, in.f_rad);
         add_light(acc, m, light.radiance, w);
         break;
       }
       case LightType::spot: {
-        const Incident in = towards(v3(light.position), p, light.attenuation);
+        const Incident in = towards(v3(light.position), p, n, light.attenuation);
         const float ca = dot(v3(light.direction), neg(in.l));  // cos(alpha): axis vs light->P
         if (ca < light.cos_cutoff) break;                      // outside the cone
         const float f_ang = light.exponent == 0.0f ? 1.0f : std::pow(ca, light.exponent);  // cos^n, x^0 = 1
-        add_weights(w, setup, m, n, view, ndv, in.l, in.f_rad * f_ang);
+        add_weights(w, setup, m, n, view, ndv, in.l, in.ndl, in.f_rad * f_ang);
         add_light(acc, m, light.radiance, w);
         break;
       }
@@ -114,9 +118,9 @@ glm::vec3 shade_sample(const FrameSetup& setup, const MaterialSetup& m, glm::vec
             s.x = (light.position[0] + fu * light.u[0]) + fv * light.v[0];
             s.y = (light.position[1] + fu * light.u[1]) + fv * light.v[1];
             s.z = (light.position[2] + fu * light.u[2]) + fv * light.v[2];
-            const Incident in = towards(s, p, light.attenuation);
+            const Incident in = towards(s, p, n, light.attenuation);
             const float f_emit = std::max(0.0f, dot(v3(light.emit_normal), neg(in.l)));  // emitter cosine
-            add_weights(w, setup, m, n, view, ndv, in.l, in.f_rad * f_emit);  // samples in order
+            add_weights(w, setup, m, n, view, ndv, in.l, in.ndl, in.f_rad * f_emit);  // samples in order
           }
         }
         add_light(acc, m, sample_radiance, w);  // the samples' sums, once: radiance / (k*k)
