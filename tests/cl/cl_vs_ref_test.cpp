@@ -590,6 +590,52 @@ TEST_P(ClVsRef, RelightEqualsDirectRender) {
   }
 }
 
+// Emitters exactly at shaded points (d == 0, recipe 9: L = 0, the emitter adds nothing): a point
+// light, a spot and a one-sample area light each placed on a covered pixel's P. The kernel takes no
+// select for that case (its L is NaN there and ndl > 0 is false), so its colour must stay finite
+// and equal the reference's, in every mode.
+TEST(ClRelight, EmittersAtTheShadedPointAddNothing) {
+  CLSHADE_NEED_OPENCL(shared);
+  Scene scene = scenarios::sphere_scene(64, 48, 24, 12);
+  scene.outputs = relight_outputs(false);
+  const GBuffer g = gbuffer_of(shared->render(scene)[0]);
+  std::vector<std::size_t> covered;
+  for (std::size_t p = 0; p < g.pixel_count(); ++p)
+    if (g.id[p] != kEmptyId) covered.push_back(p);
+  ASSERT_GT(covered.size(), 100u);
+  const std::size_t n = g.pixel_count();
+  const std::size_t at[3] = {covered[covered.size() / 4], covered[covered.size() / 2], covered[3 * covered.size() / 4]};
+  FrameSetup setup = prepare_frame(scene, 0);
+  setup.lights.clear();
+  for (int k = 0; k < 3; ++k) {
+    LightSetup l{};
+    l.type = k == 0 ? LightType::point : k == 1 ? LightType::spot : LightType::area;
+    for (int c = 0; c < 3; ++c) {
+      l.position[c] = g.position[std::size_t(c) * n + at[k]];
+      l.radiance[c] = 2.0f;
+      l.u[c] = l.v[c] = 0.0f;
+    }
+    l.attenuation[0] = 1.0f, l.attenuation[1] = 0.5f, l.attenuation[2] = 0.25f;
+    l.direction[0] = 0.0f, l.direction[1] = -1.0f, l.direction[2] = 0.0f;
+    l.cos_cutoff = 0.0f;  // a 90-degree cone: ca = 0 at d == 0 is inside it
+    l.exponent = 2.0f;
+    l.u[0] = 0.5f, l.v[2] = 0.5f;  // u x v = -y
+    l.emit_normal[0] = 0.0f, l.emit_normal[1] = -1.0f, l.emit_normal[2] = 0.0f;
+    l.samples = 1;  // the one sample is the position itself: (position + 0*u) + 0*v
+    setup.lights.push_back(l);
+  }
+  std::vector<FrameSetup> modes;
+  for (ShadingMode m : {ShadingMode::phong, ShadingMode::blinn_phong, ShadingMode::flat}) {
+    modes.push_back(setup);
+    modes.back().shading = m;
+  }
+  check_relight(*shared, "emitters_at_p", g, modes, scene.outputs, default_tolerances());
+  const std::vector<Frame> frames = shared->shade_gbuffer(g, modes, scene.outputs);
+  for (const Frame& f : frames)
+    for (std::size_t p : at)
+      for (int c = 0; c < 3; ++c) EXPECT_TRUE(std::isfinite(f.rgba[std::size_t(c) * n + p])) << "pixel " << p;
+}
+
 // Bands (a G-buffer larger than band_pixels goes up in pieces, each once for every setup), the
 // device packing path, half colour packed on the device, and bad input refused before any launch.
 TEST(ClRelight, BandsHalfAndRefusals) {

@@ -215,5 +215,30 @@ TEST(RefShade, ZeroNormalGetsNoDirectLight) {
   EXPECT_EQ(c.x, 0.0f);
 }
 
+TEST(RefShade, EmitterAtTheShadedPointAddsNothing) {
+  // d == 0: L = (0,0,0), the light adds nothing; the ambient term is all that is left.
+  LightSetup l = light(LightType::point);
+  set3(l.position, 0, 0, 0);
+  FrameSetup s = setup_with({l});
+  set3(s.ambient, 1, 1, 1);
+  const glm::vec3 c = ref::shade_sample(s, material(1, 1, 0.25f, 8), kN, kP);
+  EXPECT_EQ(c.x, 0.25f);
+  // The same light 1 unit above: N.L = 1, R.V = 1, f_rad = 1: kd + ks + ambient.
+  set3(s.lights[0].position, 0, 0, 1);
+  EXPECT_NEAR(ref::shade_sample(s, material(1, 1, 0.25f, 8), kN, kP).x, 2.25, 1e-6);
+}
+
+TEST(RefShade, PhongRvFromNvAndLvAtKnownAngles) {
+  // R.V = 2(N.L)(N.V) - L.V. L at 60 degrees from N in the xz plane, V at 30 degrees on the other
+  // side: R is L mirrored (60 degrees on V's side), so R.V = cos(30 deg); kd = 0, ks = 1, n = 1.
+  const double a = 60 * kPi / 180, b = 30 * kPi / 180;
+  LightSetup l = light(LightType::directional);
+  set3(l.direction, static_cast<float>(-std::sin(a)), 0, static_cast<float>(-std::cos(a)));  // L = -dir
+  FrameSetup s = setup_with({l});
+  set3(s.eye, static_cast<float>(-10 * std::sin(b)), 0, static_cast<float>(10 * std::cos(b)));
+  const glm::vec3 c = ref::shade_sample(s, material(0, 1, 0, 1), kN, kP);
+  EXPECT_NEAR(c.x, std::cos(a - b), 1e-6);
+}
+
 }  // namespace
 }  // namespace clshade
