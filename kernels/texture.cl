@@ -55,6 +55,17 @@ INLINE float8 floor8(float8 x) {
   return select(x, f, fabs(x) < (float8)(8388608.0f));  // |x| >= 2^23 is already an integer
 }
 
+// floor(x) for |x| < 2^23 (a footprint's texel coordinate, u_r * n - 0.5 with u_r in [0, 2] and
+// n <= 2^14; an LOD in [0, 15]) as an integer, and as a float in *x0: the values floor8 and
+// convert_int8(floor8(x)) give there (truncation, minus 1 for negative non-integers), in 5 vector
+// instructions instead of 9.
+INLINE int8 floor_small8(float8 x, float8* x0) {
+  const int8 t = convert_int8(x);                  // toward zero, exact
+  const int8 i = t + (x < convert_float8(t));      // the comparison is -1 where x is a negative non-integer
+  *x0 = convert_float8(i);
+  return i;
+}
+
 // Recipe 11.4: the coordinate reduced to one period.
 INLINE float8 wrap_coordinate8(float8 u, uint mode) {
   u = select((float8)(0.0f), u, fabs(u) < (float8)(INFINITY));  // isfinite: NaN and +-inf compare false
@@ -129,19 +140,22 @@ INLINE void gather8(const global ushort* texels, uint plane, uint8 at, int8 m, f
 
 INLINE float8 lerp8(float8 a, float8 b, float8 f) { return a + f * (b - a); }
 
-INLINE int min8(int8 v) {
-  const int4 a = min(v.lo, v.hi);
-  const int2 b = min(a.lo, a.hi);
-  return min(b.x, b.y);
+// Do the lanes m (some lane samples) all sample one level? Then it is *lv. One reduction (the
+// largest level among them) and one comparison.
+INLINE int one_level8(int8 l, int8 m, int* lv) {
+  const int8 v = select((int8)(INT_MIN), l, m);
+  const int4 a = max(v.lo, v.hi);
+  const int2 b = max(a.lo, a.hi);
+  *lv = max(b.x, b.y);
+  return !mask_any8(m & (l != (int8)(*lv)));
 }
 
-// Level l's size w x h and first texel o per lane (recipe 11.1). When the lanes m all sample one
-// level (the usual case: the LOD varies slowly over eight pixels) they are one scalar look-up,
-// broadcast; else each lane's own.
-INLINE void tex_level8(const TextureParams* tp, int8 l, int8 m, int8* w, int8* h, uint8* o) {
-  const int lo = min8(select((int8)(INT_MAX), l, m)), hi = -min8(select((int8)(INT_MAX), -l, m));
-  if (lo == hi) {
-    const int lv = lo & (TEX_MAX_LEVELS - 1);  // lanes m exist: the caller samples only then
+// Level l's size w x h and first texel o per lane (recipe 11.1): when the lanes sample one level
+// (`one`, the usual case: the LOD varies slowly over eight pixels) that level lv's, broadcast from
+// one scalar look-up; else each lane's own.
+INLINE void tex_level8(const TextureParams* tp, int8 l, int one, int lv, int8* w, int8* h, uint8* o) {
+  if (one) {
+    lv &= TEX_MAX_LEVELS - 1;
     *w = (int8)(max(1, (int)tp->width >> lv));
     *h = (int8)(max(1, (int)tp->height >> lv));
     *o = (uint8)(tp->level_offset[lv]);
@@ -163,22 +177,30 @@ INLINE void bilinear_texels8(const global ushort* texels, const TextureParams* t
   const uint wrap_s = tp->wrap_s, wrap_t = tp->wrap_t;
   const float8 x = ur * convert_float8(w) - 0.5f;
   const float8 y = vr * convert_float8(h) - 0.5f;
-  const float8 x0 = floor8(x), y0 = floor8(y);
+  float8 x0, y0;
+  const int8 i0 = floor_small8(x, &x0), j0 = floor_small8(y, &y0);
   const float8 fx = x - x0, fy = y - y0;
-  int8 ia, ib, ja, jb;
-  wrap_pair8(convert_int8(x0), w, wrap_s, &ia, &ib);
-  wrap_pair8(convert_int8(y0), h, wrap_t, &ja, &jb);
-  // Where the row pair (ia, ib) starts in a padded row (index x + 1 for texel x, wrap(-1) at 0,
-  // wrap(w) at w + 1): at ia + 1 when ib = ia + 1; at ib + 1, the two swapped, when ib = ia - 1
-  // (mirrored, reversed half; repeat at w = 2); else (ia = ib at an edge, or repeat's w - 1 -> 0)
-  // at w when ia = w - 1, at 0 when ia = 0: always the same two texels as two loads would fetch.
-  const int8 swap = ib == ia - 1;
-  const int8 start = select(select(select((int8)(0), w, ia == w - 1), ib + 1, swap), ia + 1, ib == ia + 1);
+  int8 ja, jb;
+  wrap_pair8(j0, h, wrap_t, &ja, &jb);
+  // Where the row pair (ia, ib) starts in a padded row (element x + 1 holds texel wrap(x) for x in
+  // [-1, w]: cl_pack::pad_texture_rows). Repeat and clamp (u_r in [0, 1], so i0 in [-1, w - 1]): at
+  // i0 + 1, whose two elements are wrap(i0) = ia and wrap(i0 + 1) = ib themselves, so neither index
+  // is wrapped here. Mirrored repeat (i0 in [-1, 2w - 1]): both wrapped; at ia + 1 when ib = ia + 1;
+  // at ib + 1, the two swapped, when ib = ia - 1 (the reversed half); else (ia = ib at an edge) at w
+  // when ia = w - 1, at 0 when ia = 0: always the same two texels as two loads would fetch.
+  int8 start = i0 + 1, swap = (int8)(0);
+  const int mirrored = wrap_s == TEX_MIRRORED;
+  if (mirrored) {
+    int8 ia, ib;
+    wrap_pair8(i0, w, wrap_s, &ia, &ib);
+    swap = ib == ia - 1;
+    start = select(select(select((int8)(0), w, ia == w - 1), ib + 1, swap), ia + 1, ib == ia + 1);
+  }
   const int8 ws = w + 2;
   const uint8 at[2] = {o + convert_uint8(ja * ws + start), o + convert_uint8(jb * ws + start)};
   float8 c[2][2][3];
   gather_pairs8(texels, tp->plane, at, m, c);
-  if (mask_any8(m & swap)) {  // only mirrored repeat and 2-texel levels swap: the others skip the selects
+  if (mirrored && mask_any8(m & swap)) {  // only mirrored repeat swaps: the others skip the selects
     for (int q = 0; q < 2; ++q)
       for (int k = 0; k < 3; ++k) {
         const float8 l = c[q][0][k], r = c[q][1][k];
@@ -227,7 +249,8 @@ INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels
   const float8 ur = wrap_coordinate8(u, tp->wrap_s), vr = wrap_coordinate8(v, tp->wrap_t);  // both levels' too
   if (tp->filter == TEX_NEAREST) {
     const int w = (int)tp->width, h = (int)tp->height;
-    const int8 i = convert_int8(floor8(ur * (float)w)), j = convert_int8(floor8(vr * (float)h));
+    float8 xf, yf;  // unused
+    const int8 i = floor_small8(ur * (float)w, &xf), j = floor_small8(vr * (float)h, &yf);
     const int8 x = wrap_texel8(i, (int8)(w), tp->wrap_s), y = wrap_texel8(j, (int8)(h), tp->wrap_t);
     gather8(texels, tp->plane, (uint8)(tp->level_offset[0]) + convert_uint8(y * (w + 2) + x + 1), m, cr, cg, cb);
     return;
@@ -238,18 +261,20 @@ INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels
                      (uint8)(tp->level_offset[0]), m, &r, &g, &b);
   } else {
     const float8 lambda = texture_lod8(tp, dudx, dvdx, dudy, dvdy);
-    const float8 l0 = floor8(lambda);
+    float8 l0;
+    const int8 a = floor_small8(lambda, &l0), lb = min(a + 1, (int8)((int)tp->levels - 1));
     const float8 f = lambda - l0;
-    const int8 a = convert_int8(l0), lb = min(a + 1, (int8)((int)tp->levels - 1));
     int8 w, h;
     uint8 o;
-    tex_level8(tp, a, m, &w, &h, &o);
+    int la;
+    const int one = one_level8(a, m, &la);  // then level lb is one level as well, la + 1 or the top
+    tex_level8(tp, a, one, la, &w, &h, &o);
     bilinear_texels8(texels, tp, ur, vr, w, h, o, m, &r, &g, &b);
     // c_a + f (c_b - c_a) is exactly c_a when f == 0 or b == a: those lanes skip the second level.
     const int8 two = m & (f != 0.0f) & (lb != a);
     if (mask_any8(two)) {
       float8 r2, g2, b2;
-      tex_level8(tp, lb, two, &w, &h, &o);
+      tex_level8(tp, lb, one, min(la + 1, (int)tp->levels - 1), &w, &h, &o);
       bilinear_texels8(texels, tp, ur, vr, w, h, o, two, &r2, &g2, &b2);
       r = select(r, lerp8(r, r2, f), two);
       g = select(g, lerp8(g, g2, f), two);
