@@ -9,8 +9,8 @@
 // built where OpenCL is; "synthetic" is a lit disc on an empty background (no renderer needed);
 // --exr FILE takes the first part of a file instead of the rendered frame.
 // --save FILE writes the frame benched (float colour, zip) for later --exr runs.
-// --png runs the PNG section alone.
-// Usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png]
+// --png runs the PNG section alone; --profile the profile of the new path alone.
+// Usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png] [--profile]
 #include <png.h>
 
 #include <algorithm>
@@ -239,40 +239,63 @@ void old_vs_new(const BenchFrame& b, int hw, int repeats) {
 
 // Where clshade's ZIP path spends a frame's encode, in CPU time (steady under load): its stages
 // summed over chunks at 1 thread, the rest of encode_exr (headers, OpenEXRCore's chunk writes, the
-// file's bytes), and the hand-off between threads (CPU at hw threads minus CPU at 1).
+// file's bytes), wall and CPU at hw threads, and the hand-off between threads (CPU at hw threads
+// minus CPU at 1). Each colour twice: the default split and predictor (one vector pass per line,
+// Scratch kept across calls) and session 9's (exr_zip::PreparePath::words), alternating repeat by
+// repeat, so that their difference comes from the same minutes. "half<-f" is half colour rounded
+// from float planes on the host (what the CPU backend hands over; the OpenCL backend packs halves).
 void profile(const BenchFrame& b, int hw, int repeats) {
+  using clshade::exr_zip::PreparePath;
   std::printf("\nprofile of the new path, %s, zip, default level %d (medians; stage sums over %s)\n", b.name.c_str(),
               clshade::kDefaultExrZipLevel, "every chunk");
-  std::printf("%-6s %9s %9s %9s %11s %9s %12s %12s %11s\n", "colour", "prepare", "deflate", "copy", "rest(Core)",
-              "CPU 1 th", "wall at hw", "CPU at hw", "hand-off");
-  for (const auto pt : {clshade::PixelType::half, clshade::PixelType::float32}) {
-    const std::vector<clshade::Frame>& f = pt == clshade::PixelType::half ? b.half : b.flt;
-    const clshade::Outputs o = outputs_of(pt);
-    std::vector<double> prep, defl, copy, rest, total;
-    clshade::set_exr_threads(1);
-    for (int r = 0; r < repeats; ++r) {
-      clshade::exr_zip::ZipProfile p;
-      clshade::ExrEncodeOptions opt;
-      opt.profile = &p;
-      const double t0 = thread_cpu_ms();  // one thread: the whole encode runs on this one
-      (void)clshade::encode_exr(f, o, false, opt);
-      const double ms = thread_cpu_ms() - t0;
-      prep.push_back(p.prepare_ms);
-      defl.push_back(p.deflate_ms);
-      copy.push_back(p.copy_ms);
-      rest.push_back(ms - p.prepare_ms - p.deflate_ms - p.copy_ms);
-      total.push_back(ms);
+  std::printf("%-8s %-10s %8s %8s %7s %10s %9s %11s %10s %9s\n", "colour", "prepare", "prep ms", "deflate", "copy",
+              "rest(Core)", "CPU 1 th", "wall at hw", "CPU at hw", "hand-off");
+  struct Case {
+    const char* name;
+    const std::vector<clshade::Frame>* f;
+    clshade::PixelType pt;
+  };
+  for (const Case& k : {Case{"half", &b.half, clshade::PixelType::half}, Case{"half<-f", &b.flt, clshade::PixelType::half},
+                        Case{"float", &b.flt, clshade::PixelType::float32}}) {
+    const clshade::Outputs o = outputs_of(k.pt);
+    struct Acc {
+      std::vector<double> prep, defl, copy, rest, total, one_cpu, all_ms, all_cpu;
+    } acc[2];
+    for (int r = 0; r < repeats; ++r)
+      for (int path = 0; path < 2; ++path) {
+        clshade::exr_zip::set_prepare_path(path == 0 ? PreparePath::vector : PreparePath::words);
+        Acc& a = acc[path];
+        clshade::set_exr_threads(1);
+        clshade::exr_zip::ZipProfile p;
+        clshade::ExrEncodeOptions opt;
+        opt.profile = &p;
+        const double t0 = thread_cpu_ms();  // one thread: the whole encode runs on this one
+        (void)clshade::encode_exr(*k.f, o, false, opt);
+        const double ms = thread_cpu_ms() - t0;
+        a.prep.push_back(p.prepare_ms);
+        a.defl.push_back(p.deflate_ms);
+        a.copy.push_back(p.copy_ms);
+        a.rest.push_back(ms - p.prepare_ms - p.deflate_ms - p.copy_ms);
+        a.total.push_back(ms);
+        a.one_cpu.push_back(time_encode(*k.f, o, {}, 1, 1).cpu_ms);
+        const Run all = time_encode(*k.f, o, {}, hw, 1);
+        a.all_ms.push_back(all.ms);
+        a.all_cpu.push_back(all.cpu_ms);
+      }
+    clshade::exr_zip::set_prepare_path(PreparePath::vector);
+    for (int path = 0; path < 2; ++path) {
+      const Acc& a = acc[path];
+      std::printf("%-8s %-10s %8.1f %8.1f %7.1f %10.1f %9.1f %11.1f %10.1f %9.1f\n", k.name,
+                  path == 0 ? "vector" : "words (s9)", median(a.prep), median(a.defl), median(a.copy), median(a.rest),
+                  median(a.total), median(a.all_ms), median(a.all_cpu), median(a.all_cpu) - median(a.one_cpu));
     }
-    const Run one = time_encode(f, o, {}, 1, repeats), all = time_encode(f, o, {}, hw, repeats);
-    std::printf("%-6s %9.1f %9.1f %9.1f %11.1f %9.1f %12.1f %12.1f %11.1f\n", clshade::pixel_type_name(pt),
-                median(prep), median(defl), median(copy), median(rest), median(total), all.ms, all.cpu_ms,
-                all.cpu_ms - one.cpu_ms);
-    std::printf("%-6s %s alone: %.1f MB/s on one core (%.1f uncompressed MB in %.1f ms)\n",
-                clshade::pixel_type_name(pt),
-                !clshade::exr_zip::isal_available() ? "libdeflate"
-                : pt == clshade::PixelType::float32 ? "ISA-L"
-                                                    : "halves (libdeflate 1 + ISA-L 2)",
-                raw_mb(f[0], o) / (median(defl) / 1000.0), raw_mb(f[0], o), median(defl));
+    std::printf("%-8s prepare: %.2fx less CPU than session 9's (%.0f MB/s on one core); %s alone: %.1f MB/s on one "
+                "core (%.1f uncompressed MB in %.1f ms)\n",
+                k.name, median(acc[1].prep) / median(acc[0].prep), raw_mb((*k.f)[0], o) / (median(acc[0].prep) / 1000.0),
+                !clshade::exr_zip::isal_available()      ? "libdeflate"
+                : k.pt == clshade::PixelType::float32 ? "ISA-L"
+                                                        : "halves (libdeflate 1 + ISA-L 2)",
+                raw_mb((*k.f)[0], o) / (median(acc[0].defl) / 1000.0), raw_mb((*k.f)[0], o), median(acc[0].defl));
   }
 }
 
@@ -484,7 +507,7 @@ void png_section(const BenchFrame& b, int hw, int repeats) {
 int main(int argc, char** argv) {
   int repeats = 7;
   std::string exr_path, save_path;
-  bool render = true, all = false, png_only = false;
+  bool render = true, all = false, png_only = false, profile_only = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--repeats" && i + 1 < argc) repeats = std::max(1, std::atoi(argv[++i]));
@@ -493,8 +516,9 @@ int main(int argc, char** argv) {
     else if (a == "--no-render") render = false;
     else if (a == "--all") all = true;
     else if (a == "--png") png_only = true;
+    else if (a == "--profile") profile_only = true;
     else {
-      std::printf("usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png]\n");
+      std::printf("usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png] [--profile]\n");
       return a == "--help" ? 0 : 2;
     }
   }
@@ -523,14 +547,16 @@ int main(int argc, char** argv) {
     std::printf("wrote %s (%s, float colour)\n", save_path.c_str(), main_frame.name.c_str());
   }
 
-  if (!png_only) {
+  if (profile_only) {
+    profile(main_frame, hw, repeats);
+  } else if (!png_only) {
     for (const BenchFrame& b : frames) old_vs_new(b, hw, repeats);
     for (const BenchFrame& b : frames) coder_pairs(b, repeats);
     profile(main_frame, hw, repeats);
     level_table(main_frame, hw, repeats, all);
     if (all) other_compressions(main_frame, hw, repeats);
   }
-  png_section(main_frame, hw, repeats);
+  if (!profile_only) png_section(main_frame, hw, repeats);
   std::printf("\nload average at the end: %s\n", load_average().c_str());
   return 0;
 }

@@ -19,6 +19,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cassert>
+#include <cstdlib>
 #include <cstring>
 #include <exception>
 #include <iterator>
@@ -63,8 +64,6 @@ constexpr bool kLittleEndian = false;
 
 using U8x16 = std::uint8_t __attribute__((vector_size(16)));
 using U16x8 = std::uint16_t __attribute__((vector_size(16)));
-using I32x4 = std::int32_t __attribute__((vector_size(16)));
-using F32x4 = float __attribute__((vector_size(16)));
 
 template <class V>
 V load_vec(const void* p) {
@@ -114,37 +113,42 @@ void split_predict(const std::uint8_t* __restrict src, std::size_t n, std::uint8
   if (i < n) step(n - 32);  // the tail as one more step that overlaps the last: same bytes, same values
 }
 
-// Imath::half(f).bits() for 4 floats at once: the same integer rounding as Imath's software path
+// Imath::half(f).bits() for 8 floats at once: the same integer rounding as Imath's software path
 // (the one OpenEXR's writer uses without F16C: normal halves by a biased shift with ties to even,
-// overflow to inf, NaN keeps its top fraction bits and stays a NaN); halves below 2^-14 as
-// |f| * 2^24 rounded to an integer by adding 2^23 (exact products; the addition rounds to
-// nearest even, the default rounding mode, which nothing in the process changes).
-I32x4 half_bits4(F32x4 f) {
-  const I32x4 x = load_vec<I32x4>(&f);
-  const I32x4 ui = x & 0x7fffffff;  // |f|'s bits: the signed compares below are unsigned ones
-  const I32x4 sign = (x >> 16) & 0x8000;
-  const I32x4 t = ui - 0x38000000;  // rebiased (127 - 15) << 23
-  const I32x4 normal = (t + 0xfff + ((t >> 13) & 1)) >> 13;
-  const F32x4 tiny = load_vec<F32x4>(&ui) * 16777216.0f + 8388608.0f;
-  const I32x4 subnormal = load_vec<I32x4>(&tiny) - 0x4b000000;  // the integer below 2^23 it holds
-  const I32x4 m = (ui & 0x7fffff) >> 13;
-  const I32x4 nan = 0x7c00 | m | ((m == 0) & 1);
-  I32x4 r = ui < 0x38800000 ? subnormal : normal;
-  r = ui > 0x477fefff ? I32x4{} + 0x7c00 : r;  // overflow and inf
-  r = ui > 0x7f800000 ? nan : r;
-  return r | sign;
+// overflow to inf, NaN keeps its top fraction bits and stays a NaN), halves below 2^-14 by adding
+// 0.5 as a float: the sum's ulp is 2^-24, so it rounds |f| to a multiple of 2^-24, to nearest even
+// (the default rounding mode, which nothing in the process changes). Exact against Imath over
+// every class of float (exr_zip_test).
+using I32x8 = std::int32_t __attribute__((vector_size(32)));
+using F32x8 = float __attribute__((vector_size(32)));
+
+__attribute__((always_inline)) inline void half_bits8(const float* src, std::uint16_t* dst) {
+  I32x8 x;  // 32-byte vectors stay inside this inlined body (no 32-byte argument or return: psABI)
+  std::memcpy(&x, src, sizeof x);
+  const I32x8 ui = x & 0x7fffffff;  // |f|'s bits: the signed compares below are unsigned ones
+  const I32x8 t = ui - 0x38000000;  // rebiased by (127 - 15) << 23
+  const I32x8 normal = (t + 0xfff + ((t >> 13) & 1)) >> 13;
+  F32x8 tiny;
+  std::memcpy(&tiny, &ui, sizeof tiny);
+  tiny += 0.5f;
+  I32x8 subnormal;
+  std::memcpy(&subnormal, &tiny, sizeof subnormal);
+  subnormal -= 0x3f000000;  // the multiple of 2^-24 it holds
+  const I32x8 m = (ui & 0x7fffff) >> 13;
+  const I32x8 nan = (m | ((m == 0) & 1)) & (ui > 0x7f800000);  // infinity and overflow: 0
+  I32x8 r = ui < 0x38800000 ? subnormal : normal;
+  r = ui > 0x477fefff ? nan | 0x7c00 : r;
+  store_vec(dst, __builtin_convertvector(r | ((x >> 16) & 0x8000), U16x8));
 }
 
-// Imath::half(src[x]).bits() for x in [0, w): 8 at a time on a little-endian host (half_bits4, exact
-// against Imath over every class of float in exr_zip_test), Imath itself for the rest and elsewhere.
-void halves_from_floats(const float* __restrict src, std::size_t w, std::uint16_t* __restrict dst) {
+// Imath::half(src[x]).bits() for x in [0, w): 8 at a time on a little-endian host, Imath itself for
+// the rest and elsewhere. Cloned for AVX2 (one 8-lane instruction per step where SSE2 takes two),
+// picked at load time by the CPU: the same source, the same bits.
+__attribute__((target_clones("avx2", "default"))) void halves_from_floats(const float* __restrict src, std::size_t w,
+                                                                        std::uint16_t* __restrict dst) {
   std::size_t x = 0;
   if (kLittleEndian)
-    for (; x + 8 <= w; x += 8) {
-      const I32x4 a = half_bits4(load_vec<F32x4>(src + x)), b = half_bits4(load_vec<F32x4>(src + x + 4));
-      const U16x8 lo = load_vec<U16x8>(&a), hi = load_vec<U16x8>(&b);  // each value in its lane's low half
-      store_vec(dst + x, __builtin_shufflevector(lo, hi, 0, 2, 4, 6, 8, 10, 12, 14));
-    }
+    for (; x + 8 <= w; x += 8) half_bits8(src + x, dst + x);
   for (; x < w; ++x) dst[x] = Imath::half(src[x]).bits();
 }
 
@@ -224,6 +228,86 @@ void pack_split_predict(const PartSource& part, int y0, int y1, std::uint8_t* ev
   odd_start[0] = std::uint8_t(odd_start[0] - prev_even + 128u);
 }
 
+// ---- Session 9's split and predictor, for before/after runs (CLSHADE_EXR_PREPARE=words) ----------
+// 64-bit words, three passes (half rounding, split, predictor over the whole chunk), the chunk's
+// Scratch made afresh by every call. Kept only so that bench/ and a whole service can measure the
+// pass above against it in one run; little-endian hosts only (elsewhere both take the byte loops).
+namespace words {
+
+std::uint32_t even_bytes(std::uint64_t x) {  // bytes 0, 2, 4, 6 of x, in order, as the low 32 bits
+  x &= 0x00ff00ff00ff00ffull;
+  x = (x | (x >> 8)) & 0x0000ffff0000ffffull;
+  x = (x | (x >> 16)) & 0x00000000ffffffffull;
+  return std::uint32_t(x);
+}
+
+void deinterleave(const std::uint8_t* __restrict src, std::size_t n, std::uint8_t* __restrict even,
+                  std::uint8_t* __restrict odd) {
+  std::size_t i = 0;
+  for (; i + 8 <= n; i += 8) {
+    const std::uint64_t x = load64(src + i);
+    const std::uint32_t e = even_bytes(x), o = even_bytes(x >> 8);
+    std::memcpy(even + i / 2, &e, 4);
+    std::memcpy(odd + i / 2, &o, 4);
+  }
+  for (; i < n; i += 2) {
+    even[i / 2] = src[i];
+    odd[i / 2] = src[i + 1];
+  }
+}
+
+void pack_split_predict(const PartSource& part, int y0, int y1, std::uint8_t* even, std::uint8_t* odd,
+                        std::vector<std::uint16_t>& halves) {
+  const std::size_t w = std::size_t(part.width);
+  std::uint8_t* const t = even;
+  for (int y = y0; y < y1; ++y)
+    for (const auto& c : part.channels) {
+      const std::size_t row = std::size_t(y) * w;
+      const std::uint8_t* bytes = static_cast<const std::uint8_t*>(c.plane) + sample_bytes(c.sample) * row;
+      if (c.sample == Sample::half_from_float) {
+        halves.resize(w);
+        for (std::size_t x = 0; x < w; ++x) halves[x] = Imath::half(static_cast<const float*>(c.plane)[row + x]).bits();
+        bytes = reinterpret_cast<const std::uint8_t*>(halves.data());
+      }
+      const std::size_t n = sample_bytes(c.sample) * w;
+      deinterleave(bytes, n, even, odd);
+      even += n / 2;
+      odd += n / 2;
+    }
+  const std::size_t n = std::size_t(odd - t);
+  std::size_t i = n;  // the predictor back to front in place, a word-wise subtraction without borrows
+  constexpr std::uint64_t H = 0x8080808080808080ull;
+  while (i >= 9) {
+    i -= 8;
+    const std::uint64_t a = load64(t + i), b = load64(t + i - 1);
+    const std::uint64_t v = (((a | H) - (b & ~H)) ^ ((a ^ ~b) & H)) ^ H;
+    std::memcpy(t + i, &v, 8);
+  }
+  for (; i > 1; --i) t[i - 1] = std::uint8_t(t[i - 1] - t[i - 2] + 128u);
+}
+
+}  // namespace words
+
+// Which prepare path runs: CLSHADE_EXR_PREPARE (read once), or set_prepare_path (bench/, tests).
+std::atomic<int>& prepare_path() {
+  static std::atomic<int> path{[] {
+    const char* v = std::getenv("CLSHADE_EXR_PREPARE");
+    if (!v || !*v || std::strcmp(v, "vector") == 0) return int(PreparePath::vector);
+    if (std::strcmp(v, "words") == 0) return int(PreparePath::words);
+    throw std::runtime_error(std::string("CLSHADE_EXR_PREPARE: '") + v + "' is not vector or words");
+  }()};
+  return path;
+}
+
+bool words_path() { return kLittleEndian && prepare_path().load(std::memory_order_relaxed) == int(PreparePath::words); }
+
+// Lines [y0, y1) of `part` packed, split and predicted into even[0, n/2) and odd = even + n/2.
+void prepare_lines(const PartSource& part, int y0, int y1, std::uint8_t* even, std::uint8_t* odd,
+                   std::vector<std::uint16_t>& halves) {
+  if (words_path()) words::pack_split_predict(part, y0, y1, even, odd, halves);
+  else pack_split_predict(part, y0, y1, even, odd, halves);
+}
+
 struct Compressor {
   explicit Compressor(int l) : c(alloc(l)), level(l) {}
   ~Compressor() { libdeflate_free_compressor(c); }
@@ -263,6 +347,11 @@ struct Scratch {
 class ScratchLease {
  public:
   explicit ScratchLease(int level) {
+    if (words_path()) {  // session 9: a fresh Scratch for every call, not kept
+      s_ = std::make_unique<Scratch>(level);
+      fresh_ = true;
+      return;
+    }
     {
       std::lock_guard<std::mutex> lock(mutex());
       if (!idle().empty()) {
@@ -279,6 +368,7 @@ class ScratchLease {
     idle().reserve(++made());  // room for every Scratch made, so that the destructor's push_back never allocates
   }
   ~ScratchLease() {
+    if (fresh_) return;
     constexpr std::size_t kKeptBytes = std::size_t(8) << 20;
     for (auto* v : {&s_->split, &s_->out})
       if (v->capacity() > kKeptBytes) std::vector<std::uint8_t>().swap(*v);
@@ -303,6 +393,7 @@ class ScratchLease {
     return n;
   }
   std::unique_ptr<Scratch> s_;
+  bool fresh_ = false;
 };
 
 // ---- Two coders in one zlib stream (Deflater::halves) -----------------------------------------
@@ -631,7 +722,7 @@ std::vector<std::uint8_t> compress_chunk(Scratch& s, const PartSource& part, int
   const std::size_t n = line_bytes(part) * std::size_t(y1 - y0);  // always even
   s.split.resize(n);
   s.out.resize(n);
-  pack_split_predict(part, y0, y1, s.split.data(), s.split.data() + n / 2, s.halves);
+  prepare_lines(part, y0, y1, s.split.data(), s.split.data() + n / 2, s.halves);
   const std::uint8_t* p = s.split.data();
   const double t1 = profile ? thread_cpu_ms() : 0;
   // Room for n - 1 bytes only: a stream that does not come out smaller than the data is not used
@@ -654,6 +745,8 @@ std::vector<std::uint8_t> compress_chunk(Scratch& s, const PartSource& part, int
 
 bool isal_available() { return CLSHADE_HAVE_ISAL != 0; }
 
+void set_prepare_path(PreparePath path) { prepare_path() = int(path); }
+
 std::vector<std::uint8_t> zlib_by_halves(const std::uint8_t* p, std::size_t n, int level) {
   if (n < 2) throw std::invalid_argument("EXR: zlib_by_halves needs 2 bytes or more");
   Compressor c(level);
@@ -672,7 +765,7 @@ HalvesMeasure measure_halves(const PartSource& part, int lines_per_chunk, Deflat
     const std::size_t n = line_bytes(part) * std::size_t(y1 - y0);
     s.split.resize(n);
     s.out.resize(n + 1024);
-    pack_split_predict(part, y0, y1, s.split.data(), s.split.data() + n / 2, s.halves);
+    prepare_lines(part, y0, y1, s.split.data(), s.split.data() + n / 2, s.halves);
     for (int half = 0; half < 2; ++half) {
       const std::uint8_t* p = s.split.data() + (half ? n / 2 : 0);
       const std::size_t k = half ? n - n / 2 : n / 2;
@@ -711,7 +804,7 @@ std::vector<std::uint8_t> transformed_chunk(const PartSource& part, int lines_pe
   const int y0 = chunk * lines_per_chunk, y1 = std::min(part.height, y0 + lines_per_chunk);
   std::vector<std::uint8_t> t(line_bytes(part) * std::size_t(std::max(0, y1 - y0)));
   std::vector<std::uint16_t> halves;
-  if (!t.empty()) pack_split_predict(part, y0, y1, t.data(), t.data() + t.size() / 2, halves);
+  if (!t.empty()) prepare_lines(part, y0, y1, t.data(), t.data() + t.size() / 2, halves);
   return t;
 }
 
