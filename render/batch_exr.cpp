@@ -31,8 +31,9 @@ void give_back(Renderer& r, Frame&& f, std::size_t recycle_bytes) {
 }
 
 void finish(ExrBatchWriter& writer, const BatchExrOptions& options, BatchExrResult& out) {
-  if (options.path.empty()) out.bytes = writer.finish();
-  else writer.finish_to_file(options.path);
+  if (!options.path.empty()) writer.finish_to_file(options.path);
+  else if (options.as_text) out.text = writer.finish_text();
+  else out.bytes = writer.finish();
   out.early_write_ms = writer.early_write_ms();
   out.parts_written_early = writer.parts_written_early();
 }

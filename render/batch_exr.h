@@ -28,10 +28,13 @@ struct BatchExrOptions {
   // Non-empty: the file goes there, `bytes` stays empty; ZIP/ZIPS chunks are written as each frame is
   // encoded (ExrBatchWriter::write_as_added), the rest at the end; a failed batch leaves no file.
   std::string path;
+  // The file in BatchExrResult::text instead of `bytes` (a service's reply payload: no copy).
+  bool as_text = false;
 };
 
 struct BatchExrResult {
-  std::vector<std::uint8_t> bytes;  // the EXR file (empty when options.path was given)
+  std::vector<std::uint8_t> bytes;  // the EXR file (empty when options.path was given, or as_text)
+  std::string text;                 // the EXR file when options.as_text
   std::size_t frames = 0;
   double render_ms = 0;   // wall time of Renderer::render_each (waits for the encoder included)
   double encode_ms = 0;   // the encoder's busy time: every frame's add() plus finish()

@@ -46,6 +46,7 @@
 #include <unordered_map>
 #include <stdexcept>
 #include <thread>
+#include <type_traits>
 
 namespace clshade {
 namespace {
@@ -623,7 +624,8 @@ struct EarlyWrite {
 };
 
 struct CoreStream {
-  std::vector<std::uint8_t>* bytes = nullptr;  // null: write to fd (or only count, when fd < 0)
+  std::vector<std::uint8_t>* bytes = nullptr;  // null (and text null): write to fd (or only count, when fd < 0)
+  std::string* text = nullptr;  // or here: the same bytes as a service's reply payload (no copy into one)
   int fd = -1;
   std::string error;  // the last message OpenEXRCore reported, or the failed write's
   // fd: what is already at an offset (write_as_added) is not written again when OpenEXRCore hands
@@ -692,6 +694,12 @@ std::int64_t core_write(exr_const_context_t, void* user, const void* buffer, std
                         exr_stream_error_func_ptr_t) {
   auto& stream = *static_cast<CoreStream*>(user);
   stream.end = std::max(stream.end, offset + size);
+  if (stream.text) {
+    auto& out = *stream.text;
+    if (offset + size > out.size()) out.resize(std::size_t(offset + size));
+    if (size > 0) std::memcpy(out.data() + offset, buffer, std::size_t(size));
+    return std::int64_t(size);
+  }
   if (!stream.bytes && stream.fd < 0) {  // a dry run: where would it go
     stream.offsets.push_back(offset);
     return std::int64_t(size);
@@ -895,16 +903,18 @@ void write_zip_core(const std::vector<PartData>& parts, const std::vector<std::v
   if (!stream.bytes && stream.fd >= 0 && !flush_pending(stream)) throw std::runtime_error(stream.error);
 }
 
-std::vector<std::uint8_t> write_zip_core(const std::vector<PartData>& parts,
-                                         const std::vector<std::vector<std::vector<std::uint8_t>>>& chunks,
-                                         bool multipart, int lines) {
-  std::vector<std::uint8_t> bytes;
+// The file in memory, as a byte vector or (Bytes = std::string) a reply payload.
+template <class Bytes>
+Bytes write_zip_core(const std::vector<PartData>& parts, const std::vector<std::vector<std::vector<std::uint8_t>>>& chunks,
+                     bool multipart, int lines) {
+  Bytes bytes;
   std::size_t total = 0;
   for (const auto& part : chunks)
     for (const auto& c : part) total += c.size() + 12;
   bytes.reserve(total + 65536);
   CoreStream stream;
-  stream.bytes = &bytes;
+  if constexpr (std::is_same_v<Bytes, std::string>) stream.text = &bytes;
+  else stream.bytes = &bytes;
   write_zip_core(parts, chunks, multipart, lines, stream);
   return bytes;
 }
@@ -1011,7 +1021,7 @@ std::vector<std::uint8_t> encode_exr(const std::vector<Frame>& frames, const Out
       // One call for every chunk of every part: a batch of small frames still fills every thread.
       const auto chunks = exr_zip::compress_parts(zip_sources(all, outputs, parts, options), lines, options.zip_level,
                                                   resolved_threads(g_exr_threads.load()), options.profile);
-      return write_zip_core(parts, chunks, multipart, lines);
+      return write_zip_core<std::vector<std::uint8_t>>(parts, chunks, multipart, lines);
     });
   }
   ensure_openexr_pool();
@@ -1230,15 +1240,24 @@ double ExrBatchWriter::early_write_ms() const { return impl_->early_ms; }
 std::size_t ExrBatchWriter::parts_written_early() const { return impl_->next_early; }
 std::uint64_t ExrBatchWriter::bytes_written_by_finish() const { return impl_->finish_bytes; }
 
-std::vector<std::uint8_t> ExrBatchWriter::finish() {
+template <class Bytes>
+Bytes ExrBatchWriter::finish_as() {
   Impl& m = *impl_;
   if (m.finished) throw std::logic_error("EXR: ExrBatchWriter::finish called twice");
   for (std::size_t i = 0; i < m.added.size(); ++i)
     if (!m.added[i]) throw std::invalid_argument("EXR: frame " + std::to_string(i) + " was never added");
   m.finished = true;
-  if (!m.ours) return encode_exr(m.kept, m.outputs, m.multipart, m.options);
-  return rethrow_as_encode_error([&] { return write_zip_core(m.parts, m.chunks, m.multipart, zip_lines(m.compression)); });
+  if (!m.ours) {
+    std::vector<std::uint8_t> bytes = encode_exr(m.kept, m.outputs, m.multipart, m.options);
+    if constexpr (std::is_same_v<Bytes, std::string>) return std::string(bytes.begin(), bytes.end());
+    else return bytes;
+  }
+  return rethrow_as_encode_error(
+      [&] { return write_zip_core<Bytes>(m.parts, m.chunks, m.multipart, zip_lines(m.compression)); });
 }
+
+std::vector<std::uint8_t> ExrBatchWriter::finish() { return finish_as<std::vector<std::uint8_t>>(); }
+std::string ExrBatchWriter::finish_text() { return finish_as<std::string>(); }
 
 void ExrBatchWriter::finish_to_file(const std::string& path) {
   Impl& m = *impl_;

@@ -59,6 +59,8 @@ class ExrBatchWriter {
   Frame add(std::size_t index, Frame&& frame);
   // The file; every frame must have been added. Call once (this or finish_to_file).
   std::vector<std::uint8_t> finish();
+  // The same bytes as a std::string (a service's reply payload, written there once: no copy).
+  std::string finish_text();
   // The same bytes written to `path` (ZIP/ZIPS: straight from the chunks, no copy of the file in
   // memory); throws std::runtime_error naming the path.
   void finish_to_file(const std::string& path);
@@ -75,6 +77,8 @@ class ExrBatchWriter {
   bool keeps_frames() const;  // add() keeps frames (a compression other than ZIP/ZIPS, or options.openexr_zip)
 
  private:
+  template <class Bytes>
+  Bytes finish_as();
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };

@@ -514,8 +514,9 @@ Out<proto::RenderReply> op_render(Worker& w, const proto::RenderRequest& req, co
     // which overlaps the backend's phases in a batch (docs/api.md, Server-Timing).
     BatchExrOptions bo;
     bo.recycle_bytes = frame_pool_bytes(w);  // the frames go back to the pool as they are encoded
+    bo.as_text = true;                       // the file is written into the payload itself
     BatchExrResult b = render_batch_exr(*w.renderer, *target, bo, &times);
-    out.payload = to_string(b.bytes);
+    out.payload = std::move(b.text);
     r.timings["encode"] = b.encode_ms;
     frame_count = b.frames;
   } else {
@@ -739,8 +740,9 @@ Out<proto::RenderReply> op_shade(Worker& w, const proto::ShadeRequest& req, cons
     // Rig i + 1 shades while rig i is compressed (render/relight.h): a few frames in memory, not one per rig.
     BatchExrOptions bo;
     bo.recycle_bytes = frame_pool_bytes(w);
-    const BatchExrResult b = relight_batch_exr(*w.renderer, rr, g, facts, bo, &times);
-    out.payload = to_string(b.bytes);
+    bo.as_text = true;  // the file is written into the payload itself
+    BatchExrResult b = relight_batch_exr(*w.renderer, rr, g, facts, bo, &times);
+    out.payload = std::move(b.text);
     encode_ms = b.encode_ms;  // the encoder thread's busy time, beside the shading
   }
   const auto t2 = std::chrono::steady_clock::now();

@@ -361,7 +361,8 @@ TEST(ExrMultiPart, BatchPartNamesAndContents) {
 
 // ExrBatchWriter (the pipeline's writer) makes the bytes encode_exr makes of the same frames, for
 // every compression, both colour types, a packed-half frame, frames added out of order, a batch
-// and a single part; and it keeps frames only where the compression is not ours.
+// and a single part, as bytes, as a file and as a payload string; and it keeps frames only where
+// the compression is not ours.
 TEST(ExrBatchWriter, SameBytesAsEncodeExr) {
   for (const std::string& name : exr_compression_names()) {
     for (PixelType pt : {PixelType::half, PixelType::float32}) {
@@ -394,6 +395,9 @@ TEST(ExrBatchWriter, SameBytesAsEncodeExr) {
       ExrBatchWriter single(o, false, 1);
       single.add(0, Frame(frames[0]));
       EXPECT_TRUE(single.finish() == encode_exr({frames[0]}, o, false));
+      ExrBatchWriter as_text(o, true, frames.size());  // the same bytes as a reply payload
+      for (std::size_t i = 0; i < frames.size(); ++i) as_text.add(i, Frame(frames[i]));
+      EXPECT_TRUE(as_text.finish_text() == std::string(want.begin(), want.end()));
     }
   }
 }

@@ -77,6 +77,11 @@ void expect_same_as_render_then_encode(Renderer& r) {
       one.cameras.resize(1);
       one.batch = false;
       EXPECT_TRUE(render_batch_exr(r, one).bytes == encode_exr(r.render(one), one.outputs, false));
+      BatchExrOptions as_text;  // as a worker answers: the file written into the reply payload
+      as_text.as_text = true;
+      const BatchExrResult text = render_batch_exr(r, s, as_text);
+      EXPECT_TRUE(text.bytes.empty());
+      EXPECT_TRUE(text.text == std::string(want.begin(), want.end()));
       // A job's frames: one single-part file per camera, each what encode_exr makes of that frame
       // rendered alone (as a job rendered it when every frame was its own call).
       std::vector<std::vector<std::uint8_t>> files(s.cameras.size());
