@@ -1,9 +1,9 @@
 // EXR encode timings on 1920x1080 RGBA + Z frames, old and new in one run: the old ZIP path
 // (OpenEXR's C++ writer, zlib) against clshade's (libdeflate chunks, ISA-L's for float colour, our
-// own coder's for half colour's ZIP, on a thread pool, written by OpenEXRCore), the coder table (every
-// deflater on every colour and compression, in turns), the coder pairs on the split's two halves, a profile of clshade's path by stage, the zip level table, other
-// compressions (--all), and the PNG preview (tone map + PNG encode). Prints medians, sizes and MB/s
-// per core; asserts nothing.
+// own coder's for half colour's ZIP, on a thread pool, written by OpenEXRCore), the coder table
+// (every deflater on every colour and compression, in turns), the coder pairs on the split's two
+// halves, a profile of clshade's path by stage, the zip level table, other compressions (--all), and
+// the PNG preview (tone map + PNG encode). Prints medians, sizes and MB/s per core; asserts nothing.
 // Frames: "rendered" is issue 9's frame, render/scenarios' armadillo346k (346k triangles + ground,
 // 4 lights) rendered by the OpenCL backend (half colour packed on the device, as a worker gets it);
 // built where OpenCL is; "synthetic" is a lit disc on an empty background (no renderer needed);
