@@ -10,8 +10,10 @@
 // --exr FILE takes the first part of a file instead of the rendered frame.
 // --save FILE writes the frame benched (float colour, zip) for later --exr runs.
 // --png runs the PNG section alone; --profile the profile of the new path alone; --coders the coder
-// table and the coder pairs alone.
+// table and the coder pairs alone; --ab PAIRS session 9's half ZIP deflater against the default,
+// alternating on one thread, alone.
 // Usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png] [--profile] [--coders]
+//                  [--ab PAIRS]
 #include <png.h>
 
 #include <algorithm>
@@ -400,6 +402,32 @@ void coder_table(const BenchFrame& b, int hw, int repeats) {
   }
 }
 
+// Session 9's half ZIP deflater (halves) against the default (greedy) on one thread: `pairs`
+// encode_exr calls of each, alternating, thread CPU time (steadier than wall on a loaded machine).
+void ab_half_zip(const BenchFrame& b, int pairs) {
+  using D = clshade::ExrEncodeOptions::Deflater;
+  const clshade::Outputs o = outputs_of(clshade::PixelType::half);
+  clshade::set_exr_threads(1);
+  std::vector<double> before, after, ratio;
+  std::size_t before_bytes = 0, after_bytes = 0;
+  for (int i = 0; i < pairs; ++i) {
+    for (const D d : {D::halves, D::greedy}) {
+      clshade::ExrEncodeOptions opt;
+      opt.deflater = d;
+      const double t0 = thread_cpu_ms();
+      const std::size_t bytes = clshade::encode_exr(b.half, o, false, opt).size();
+      (d == D::halves ? before : after).push_back(thread_cpu_ms() - t0);
+      (d == D::halves ? before_bytes : after_bytes) = bytes;
+    }
+    ratio.push_back(after.back() / before.back());
+  }
+  std::printf("\nA/B, %s, half colour + Z, zip, 1 thread, %d alternating pairs, thread CPU ms: halves %.1f median "
+              "(%.1f min), %.3f MiB; greedy %.1f (%.1f), %.3f MiB; greedy/halves %.2fx (median of the pairs' ratios)\n",
+              b.name.c_str(), pairs, median(before), *std::min_element(before.begin(), before.end()),
+              double(before_bytes) / 1048576.0, median(after), *std::min_element(after.begin(), after.end()),
+              double(after_bytes) / 1048576.0, median(ratio));
+}
+
 // Half colour's ZIP chunks split in two (the spec's low bytes, then high bytes, after the predictor):
 // what each coder makes of each half, and so what each pair would make of a chunk as one zlib stream
 // (sum + ~11 bytes a chunk: zlib's header and Adler-32, the empty stored block that byte-aligns the
@@ -567,6 +595,7 @@ int main(int argc, char** argv) {
   int repeats = 7;
   std::string exr_path, save_path;
   bool render = true, all = false, png_only = false, profile_only = false, coders_only = false;
+  int ab_pairs = 0;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--repeats" && i + 1 < argc) repeats = std::max(1, std::atoi(argv[++i]));
@@ -577,9 +606,10 @@ int main(int argc, char** argv) {
     else if (a == "--png") png_only = true;
     else if (a == "--profile") profile_only = true;
     else if (a == "--coders") coders_only = true;
+    else if (a == "--ab" && i + 1 < argc) ab_pairs = std::max(1, std::atoi(argv[++i]));
     else {
       std::printf("usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png] [--profile] "
-                  "[--coders]\n");
+                  "[--coders] [--ab PAIRS]\n");
       return a == "--help" ? 0 : 2;
     }
   }
@@ -608,6 +638,11 @@ int main(int argc, char** argv) {
     std::printf("wrote %s (%s, float colour)\n", save_path.c_str(), main_frame.name.c_str());
   }
 
+  if (ab_pairs > 0) {
+    for (const BenchFrame& b : frames) ab_half_zip(b, ab_pairs);
+    std::printf("\nload average at the end: %s\n", load_average().c_str());
+    return 0;
+  }
   if (coders_only) {
     for (const BenchFrame& b : frames) coder_table(b, hw, repeats);
     for (const BenchFrame& b : frames) coder_pairs(b, repeats);
