@@ -174,17 +174,17 @@ typedef struct {
 } MaterialParams;
 
 // One textured material's texture (recipe 11): its UV transform and where its levels sit in the
-// frame's texel buffer (three planes of 16-bit linear R, G, B, t / 65535, `plane` ushorts apart;
-// alpha is not stored). Level l is max(1, width >> l) x max(1, height >> l) texels, rows top to
-// bottom, each row padded by its wrap_s neighbours: channel c of texel x of row y at
-// c * plane + level_offset[l] + y * (w_l + 2) + x + 1 (cl_pack::pad_texture_rows).
+// frame's texel buffer (16-bit linear R, G, B, t / 65535; alpha is not stored). Level l is
+// max(1, width >> l) x max(1, height >> l) texels, rows top to bottom, each row padded by its wrap_s
+// neighbours: texel x of row y is i = level_offset[l] + y * (w_l + 2) + x + 1, its R and G at ushorts
+// 2i and 2i + 1 (one plane, interleaved), its B at 2 * plane + i (cl_pack::pad_texture_rows).
 typedef struct {
   float transform[8];         // u' = (t0 u + t1 v) + t2, v' = (t3 u + t4 v) + t5; 6, 7 unused
   uint width, height;         // level 0
   uint levels;                // 1 without mips
   uint wrap_s, wrap_t;        // TEX_REPEAT, TEX_CLAMP, TEX_MIRRORED
   uint filter;                // TEX_NEAREST, TEX_BILINEAR, TEX_TRILINEAR
-  uint plane;                 // texels from one channel's plane to the next (all textures of the frame)
+  uint plane;                 // texels of all the frame's textures: the B plane starts at ushort 2 * plane
   uint pad1;
   uint level_offset[TEX_MAX_LEVELS];  // first texel of level l in the texel buffer
 } TextureParams;

@@ -102,40 +102,48 @@ INLINE void wrap_pair8(int8 i0, int8 n, uint mode, int8* ia, int8* ib) {
   }
 }
 
-// The two texels of one row of a bilinear footprint for eight lanes, per channel one 4-byte load
-// (the channel's pair, side 0 the texel at the lower address) at element offset at[q] of each plane
-// (rows are padded by their wrapped neighbours on the host, cl_pack::pad_texture_rows), for the two
-// rows q = 0, 1; the 16-bit values t as floats (exact; recipe 11.4 filters in these units) into
-// c[q][side][channel]. Lanes outside m read texel 0 (their results are unused).
-// Planes instead of ushort4 texels: 48 loads of 4 bytes straight into vector lanes cost fewer
-// instructions in PoCL's code than 16 loads of 16 bytes transposed by swizzles (callgrind: -15% of
-// the sampling's instructions), and 6 bytes a texel instead of 8.
+// The two texels of one row of a bilinear footprint for eight lanes at element offset at[q] (the
+// padded-row index of the pair's first texel, rows are padded by their wrapped neighbours on the
+// host: cl_pack::pad_texture_rows), for the two rows q = 0, 1; the 16-bit values t as floats (exact;
+// recipe 11.4 filters in these units) into c[q][side][channel], side 0 the texel at the lower index.
+// The buffer holds two planes: R and G interleaved (texel i's R at element 2i, G at 2i + 1), then B
+// from element 2 * plane (cl_pack::pad_texture_rows), so a row's pair is one 8-byte load of R0 G0 R1
+// G1 and one 4-byte load of B0 B1 per lane: 32 loads per level and chunk instead of 48 from three
+// planes (and 6 bytes a texel, as before). Lanes outside m read texel 0 (their results are unused).
 INLINE void gather_pairs8(const global ushort* texels, uint plane, const uint8 at[2], int8 m, float8 c[2][2][3]) {
   uint ai[2][CW] __attribute__((aligned(32)));
   for (int q = 0; q < 2; ++q) *(uint8*)(ai[q]) = select((uint8)(0u), at[q], as_uint8(m));
-  for (int q = 0; q < 2; ++q)
-    for (int ch = 0; ch < 3; ++ch) {
-      const global ushort* p = texels + (uint)ch * plane;
-      const uint8 x = (uint8)(as_uint(vload2(0, p + ai[q][0])), as_uint(vload2(0, p + ai[q][1])),
-                              as_uint(vload2(0, p + ai[q][2])), as_uint(vload2(0, p + ai[q][3])),
-                              as_uint(vload2(0, p + ai[q][4])), as_uint(vload2(0, p + ai[q][5])),
-                              as_uint(vload2(0, p + ai[q][6])), as_uint(vload2(0, p + ai[q][7])));
-      c[q][0][ch] = convert_float8(x & (uint8)(0xFFFFu));  // the lower address: little-endian low half
-      c[q][1][ch] = convert_float8(x >> 16);
-    }
+  const global uint* rg = (const global uint*)texels;  // texel i's (R, G) as one little-endian uint
+  const global ushort* pb = texels + 2u * plane;
+  for (int q = 0; q < 2; ++q) {
+    const uint16 x = (uint16)(vload2(0, rg + ai[q][0]), vload2(0, rg + ai[q][1]), vload2(0, rg + ai[q][2]),
+                              vload2(0, rg + ai[q][3]), vload2(0, rg + ai[q][4]), vload2(0, rg + ai[q][5]),
+                              vload2(0, rg + ai[q][6]), vload2(0, rg + ai[q][7]));
+    const uint8 t0 = x.even, t1 = x.odd;  // the pair's first and second texel, R in the low half
+    c[q][0][0] = convert_float8(t0 & (uint8)(0xFFFFu));
+    c[q][0][1] = convert_float8(t0 >> 16);
+    c[q][1][0] = convert_float8(t1 & (uint8)(0xFFFFu));
+    c[q][1][1] = convert_float8(t1 >> 16);
+    const uint8 y = (uint8)(as_uint(vload2(0, pb + ai[q][0])), as_uint(vload2(0, pb + ai[q][1])),
+                            as_uint(vload2(0, pb + ai[q][2])), as_uint(vload2(0, pb + ai[q][3])),
+                            as_uint(vload2(0, pb + ai[q][4])), as_uint(vload2(0, pb + ai[q][5])),
+                            as_uint(vload2(0, pb + ai[q][6])), as_uint(vload2(0, pb + ai[q][7])));
+    c[q][0][2] = convert_float8(y & (uint8)(0xFFFFu));  // the lower address: little-endian low half
+    c[q][1][2] = convert_float8(y >> 16);
+  }
 }
 
-// One tap of eight lanes (nearest): one 2-byte load per lane and channel at element offset at, t / 65535.
+// One tap of eight lanes (nearest): texel at (gather_pairs8's layout) per lane and channel, t / 65535.
 INLINE void gather8(const global ushort* texels, uint plane, uint8 at, int8 m, float8* r, float8* g, float8* b) {
   uint ai[CW] __attribute__((aligned(32)));
   *(uint8*)(ai) = select((uint8)(0u), at, as_uint8(m));
-  float8 c[3];
-  for (int ch = 0; ch < 3; ++ch) {
-    const global ushort* p = texels + (uint)ch * plane;
-    const ushort8 x = (ushort8)(p[ai[0]], p[ai[1]], p[ai[2]], p[ai[3]], p[ai[4]], p[ai[5]], p[ai[6]], p[ai[7]]);
-    c[ch] = convert_float8(x) / 65535.0f;
-  }
-  *r = c[0], *g = c[1], *b = c[2];
+  const global uint* rg = (const global uint*)texels;
+  const global ushort* pb = texels + 2u * plane;
+  const uint8 x = (uint8)(rg[ai[0]], rg[ai[1]], rg[ai[2]], rg[ai[3]], rg[ai[4]], rg[ai[5]], rg[ai[6]], rg[ai[7]]);
+  const ushort8 y = (ushort8)(pb[ai[0]], pb[ai[1]], pb[ai[2]], pb[ai[3]], pb[ai[4]], pb[ai[5]], pb[ai[6]], pb[ai[7]]);
+  *r = convert_float8(x & (uint8)(0xFFFFu)) / 65535.0f;
+  *g = convert_float8(x >> 16) / 65535.0f;
+  *b = convert_float8(y) / 65535.0f;
 }
 
 INLINE float8 lerp8(float8 a, float8 b, float8 f) { return a + f * (b - a); }

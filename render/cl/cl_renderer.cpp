@@ -224,7 +224,7 @@ void ClRendererImpl::upload_meshes(const Scene& scene) {
   }
   textures_ = cl_pack::plan_texture_upload(scene);
   const std::size_t texel_bytes = arena_.texels.bytes;
-  arena_.ensure(arena_.texels, textures_.texels * 6);  // three planes of 16-bit R, G, B
+  arena_.ensure(arena_.texels, textures_.texels * 6);  // 16-bit R, G interleaved, then B (cl_pack)
   bool resident = arena_.texels.bytes == texel_bytes && resident_textures_.size() == textures_.order.size();
   for (std::size_t i = 0; resident && i < textures_.order.size(); ++i)
     resident = resident_textures_[i].lock().get() == textures_.order[i];
@@ -236,9 +236,11 @@ void ClRendererImpl::upload_meshes(const Scene& scene) {
       texel_staging_.emplace_back(3 * n);
       cl_pack::pad_texture_rows(*t, texel_staging_.back().data());
       commands_.add_host_ms("upload", ms_since(t0));
-      for (std::size_t c = 0; c < 3; ++c)  // block c into plane c
-        commands_.write_owned(arena_.texels, (c * textures_.texels + textures_.offsets[t]) * 2,
-                              texel_staging_.back().data() + c * n, n * 2, "upload");
+      // R, G interleaved at ushort 2 * offset (the RG plane), B at 2 * texels + offset (the B plane)
+      commands_.write_owned(arena_.texels, std::size_t(textures_.offsets[t]) * 4, texel_staging_.back().data(), n * 4,
+                            "upload");
+      commands_.write_owned(arena_.texels, (2 * textures_.texels + textures_.offsets[t]) * 2,
+                            texel_staging_.back().data() + 2 * n, n * 2, "upload");
       texture_bytes_uploaded_ += 6 * n;
     }
   }

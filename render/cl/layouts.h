@@ -113,7 +113,7 @@ struct TextureParams {
   std::uint32_t levels;
   std::uint32_t wrap_s, wrap_t;
   std::uint32_t filter;
-  std::uint32_t plane;  // texels between a channel's plane and the next (TextureUpload::texels)
+  std::uint32_t plane;  // the frame's texels (TextureUpload::texels): the B plane starts at ushort 2 * plane
   std::uint32_t pad1;
   std::uint32_t level_offset[kTexMaxLevels];
 };

@@ -84,7 +84,9 @@ void pad_texture_rows(const Texture& t, std::uint16_t* out) {
       const std::uint16_t* row = t.texels.data() + 4 * (lv.offset + std::size_t(y) * std::size_t(lv.width));
       for (int x = -1; x <= lv.width; ++x, ++i) {
         const std::uint16_t* texel = row + 4 * wrap(x, lv.width, t.sampler.wrap_s);
-        for (std::size_t c = 0; c < 3; ++c) out[c * n + i] = texel[c];
+        out[2 * i] = texel[0];  // R and G interleaved
+        out[2 * i + 1] = texel[1];
+        out[2 * n + i] = texel[2];  // B
       }
     }
   }

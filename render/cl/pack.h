@@ -38,8 +38,8 @@ MeshUpload plan_mesh_upload(const Scene& scene);
 
 // Every distinct texture a scene may sample (its materials' kd_texture, and the meshes' own
 // materials of objects without a "material"), once, in first-use order: where each one's texels
-// start in each of the three channel planes of the one texel buffer of the request (every level;
-// `texels` is the planes' length). ClError where 3 * texels would pass 2^32 (uint indices).
+// start (texel index i: R, G at ushorts 2i, 2i + 1 of the RG plane, B at 2 * texels + i of the B plane,
+// every level; `texels` is the B plane's length). ClError where 3 * texels would pass 2^32 (uint indices).
 struct TextureUpload {
   std::map<const Texture*, std::uint32_t> offsets;
   std::vector<const Texture*> order;
@@ -50,13 +50,14 @@ TextureUpload plan_texture_upload(const Scene& scene);
 
 // The device layout of a texture (docs/opencl.md, Textures): every row of every level padded by one
 // texel at either end, the row's neighbours under the sampler's wrap_s (texel wrap(-1) first,
-// wrap(w) last), so a channel's two texels of a row of a bilinear footprint are one 4-byte load in
-// every wrap mode; the channels R, G, B in three planes (alpha is never sampled: A is coverage).
+// wrap(w) last), so the two texels of a row of a bilinear footprint are adjacent in every wrap mode;
+// R and G interleaved in one plane (a footprint row's R0 G0 R1 G1: one 8-byte load), B in a second
+// (B0 B1: one 4-byte load); alpha is never sampled (A is coverage) and not stored.
 // Level l starts at device_level_offset(t, l) texels; row y of it at + y * (w_l + 2).
 std::size_t device_texel_count(const Texture& t);
 std::uint32_t device_level_offset(const Texture& t, std::size_t level);
-// That layout's three blocks of device_texel_count(t) 16-bit values into `out`: R, then G, then B
-// (the renderer writes block c into plane c).
+// That layout into `out`, n = device_texel_count(t): 2n values R0 G0 R1 G1 ..., then n values B (the
+// renderer writes the first block into the RG plane, the second into the B plane).
 void pad_texture_rows(const Texture& t, std::uint16_t* out);
 
 // The image as 16x16 tiles, rendered in bands of whole tile rows of at most `band_pixels` pixels

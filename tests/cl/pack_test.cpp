@@ -320,11 +320,11 @@ TEST(ClPack, TextureRowsPaddedByTheirWrappedNeighbours) {
   for (const auto& c : cases) {
     t.sampler.wrap_s = c.mode;
     const std::size_t n = cl_pack::device_texel_count(t);
-    std::vector<std::uint16_t> out(3 * n + 4, 0xFFFF);  // three planes, then a canary: alpha is not stored
+    std::vector<std::uint16_t> out(3 * n + 4, 0xFFFF);  // RG, then B, then a canary: alpha is not stored
     cl_pack::pad_texture_rows(t, out.data());
     for (std::size_t i = 0; i < c.red.size(); ++i) {
-      EXPECT_EQ(out[i], c.red[i]) << wrap_mode_name(c.mode) << " texel " << i;
-      EXPECT_EQ(out[n + i], c.red[i] + 10u) << wrap_mode_name(c.mode) << " green of texel " << i;
+      EXPECT_EQ(out[2 * i], c.red[i]) << wrap_mode_name(c.mode) << " texel " << i;  // R, G interleaved
+      EXPECT_EQ(out[2 * i + 1], c.red[i] + 10u) << wrap_mode_name(c.mode) << " green of texel " << i;
       EXPECT_EQ(out[2 * n + i], c.red[i] + 20u) << wrap_mode_name(c.mode) << " blue of texel " << i;
     }
     for (std::size_t i = 3 * n; i < out.size(); ++i) EXPECT_EQ(out[i], 0xFFFFu) << "written past the planes";
