@@ -100,13 +100,14 @@ INLINE vfloat pow_uniform(vfloat x, float n) {
 }
 
 // Adds one emitter's diffuse and specular weights (recipe section 9): *wd += f * ndl, *ws += f * S
-// on the lanes in `lit` where ndl > 0. L: unit direction to the emitter, ndl: N.L, f: the product of
-// its factors, ndv: N.V (phong's R.V = (2*ndl)*ndv - L.V, without R). Returns whether a lane took them.
-INLINE int add_weights(int mode, V3 n, V3 v, vfloat ndv, V3 l, vfloat ndl, vfloat f, float shininess, vint lit,
+// on the lanes in `lit` where ndl > 0, with S = pow(max(base, 0), shininess): base = rv (R.V, the
+// caller's, for phong and flat) or N.H with H = normalize(L + V) (blinn_phong; L: the unit direction
+// to the emitter, not read otherwise). Returns whether a lane took them.
+INLINE int add_weights(int mode, V3 n, V3 v, V3 l, vfloat ndl, vfloat rv, vfloat f, float shininess, vint lit,
                        vfloat* wd, vfloat* ws) {
   lit = lit & (ndl > 0.0f);
   if (!vany(lit)) return 0;
-  vfloat base;
+  vfloat base = rv;
   if (mode == SHADE_BLINN) {
     V3 h;
     h.x = l.x + v.x;
@@ -114,8 +115,6 @@ INLINE int add_weights(int mode, V3 n, V3 v, vfloat ndv, V3 l, vfloat ndl, vfloa
     h.z = l.z + v.z;
     h = normalize3(h);
     base = dot3(n, h);
-  } else {
-    base = (2.0f * ndl) * ndv - dot3(l, v);
   }
   vfloat s = pow_uniform(fmax(base, 0.0f), shininess);
   *wd += select((vfloat)(0.0f), f * ndl, lit);
@@ -124,33 +123,44 @@ INLINE int add_weights(int mode, V3 n, V3 v, vfloat ndv, V3 l, vfloat ndl, vfloa
 }
 
 // Point emitter at lp: spot with its cone (spot != 0), area sample with the emitter cosine (area != 0).
+// Every cosine is a dot product with the unnormalized Lv times 1/d (recipe 9), so L itself is formed
+// only for blinn_phong's H: three fewer vectors live on the hot path.
 INLINE int add_point(int mode, V3 n, V3 p, V3 v, vfloat ndv, const global LightParams* L, float lpx, float lpy,
                      float lpz, float shininess, int spot, int area, vint lit, vfloat* wd, vfloat* ws) {
-  V3 lv, l;
+  V3 lv;
   lv.x = lpx - p.x;
   lv.y = lpy - p.y;
   lv.z = lpz - p.z;
-  // ndl = dot(N, Lv) * (1/d) > 0 exactly where dot(N, Lv) > 0 (1/d > 0; where d == 0 it is NaN, 0 *
-  // inf): a chunk whose lanes all face away from the emitter stops here, before the root and the
-  // divisions, with the same nothing the recipe gives.
+  // ndl = dot(N, Lv) * (1/d) > 0 exactly where dot(N, Lv) > 0 (1/d > 0): a chunk whose lanes all face
+  // away from the emitter stops here, before the root and the divisions, with the recipe's nothing.
+  // Where d == 0 (the emitter on the shaded point) dot(N, Lv) is 0: nothing either, as the recipe's
+  // L = 0 gives; on the other lanes' way below, 1/d = inf makes that lane's cosines NaN, which every
+  // test (>, >=) reads as unlit and fmax as 0.
   const vfloat nlv = dot3(n, lv);
   lit = lit & (nlv > 0.0f);
   if (!vany(lit)) return 0;
-  vfloat d = sqrt(dot3(lv, lv));     // also normalize(lv)'s length: L = lv * (1/d)
+  vfloat d = sqrt(dot3(lv, lv));
   vfloat inv_d = 1.0f / d;
-  l.x = lv.x * inv_d;
-  l.y = lv.y * inv_d;
-  l.z = lv.z * inv_d;
   vfloat f = 1.0f / ((L->attenuation[0] + L->attenuation[1] * d) + L->attenuation[2] * (d * d));
-  // dot(a, -L) == -dot(a, L) bit for bit (negation is exact and rounding symmetric): one negation.
+  // dot(a, -Lv) == -dot(a, Lv) bit for bit (negation is exact and rounding symmetric): one negation.
   if (spot) {
-    vfloat ca = -((L->direction[0] * l.x + L->direction[1] * l.y) + L->direction[2] * l.z);
+    vfloat ca = -((L->direction[0] * lv.x + L->direction[1] * lv.y) + L->direction[2] * lv.z) * inv_d;
     lit = lit & (ca >= L->cos_cutoff);
     if (!vany(lit)) return 0;
     if (L->exponent != 0.0f) f = f * pow_uniform(fmax(ca, 0.0f), L->exponent);
   }
-  if (area) f = f * fmax(-((L->emit_normal[0] * l.x + L->emit_normal[1] * l.y) + L->emit_normal[2] * l.z), 0.0f);
-  return add_weights(mode, n, v, ndv, l, nlv * inv_d, f, shininess, lit, wd, ws);
+  if (area)
+    f = f * fmax(-((L->emit_normal[0] * lv.x + L->emit_normal[1] * lv.y) + L->emit_normal[2] * lv.z) * inv_d, 0.0f);
+  V3 l = lv;
+  vfloat rv = (vfloat)(0.0f);
+  if (mode == SHADE_BLINN) {
+    l.x = lv.x * inv_d;
+    l.y = lv.y * inv_d;
+    l.z = lv.z * inv_d;
+  } else {
+    rv = ((2.0f * nlv) * ndv - dot3(lv, v)) * inv_d;  // R.V = (2(N.Lv)(N.V) - Lv.V) / d
+  }
+  return add_weights(mode, n, v, l, nlv * inv_d, rv, f, shininess, lit, wd, ws);
 }
 
 // colour = (emission + ka * ambient) + sum over the lights (in order) of kd*I*wd + ks*I*ws, the
@@ -180,7 +190,9 @@ INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* l
       l.x = (vfloat)(-L->direction[0]);
       l.y = (vfloat)(-L->direction[1]);
       l.z = (vfloat)(-L->direction[2]);
-      any = add_weights(mode, n, v, ndv, l, dot3(n, l), (vfloat)(1.0f), m->shininess, lit, &wd, &ws);
+      const vfloat ndl = dot3(n, l);
+      const vfloat rv = (2.0f * ndl) * ndv - dot3(l, v);  // R.V = 2(N.L)(N.V) - L.V
+      any = add_weights(mode, n, v, l, ndl, rv, (vfloat)(1.0f), m->shininess, lit, &wd, &ws);
     } else if (L->type == LIGHT_AREA) {
       // The host computed the sample radiance and the k*k sample positions (same float steps as
       // the reference: radiance / (k*k); (position + fu*u) + fv*v, fu = ((float)a + 0.5f) / k - 0.5f

@@ -34,17 +34,15 @@ struct Weights {
   float ws = 0.0f;  // sum of f * S
 };
 
-// Adds one emitter's weights for unit L from the sample, ndl = N.L, scaled by f (f_rad*f_ang*f_emit).
-// Adds nothing when ndl <= 0 (the light is behind the surface). ndv = N.V.
-void add_weights(Weights& w, const FrameSetup& setup, const MaterialSetup& m, V3 n, V3 view, float ndv, V3 l,
-                 float ndl, float f) {
+// Adds one emitter's weights, scaled by f (f_rad*f_ang*f_emit); nothing when ndl <= 0 (the light is
+// behind the surface). rv: R.V (phong, gouraud, flat); blinn_phong uses the unit L instead.
+void add_weights(Weights& w, const FrameSetup& setup, const MaterialSetup& m, V3 n, V3 view, V3 l, float ndl,
+                 float rv, float f) {
   if (!(ndl > 0.0f)) return;
-  float base;  // R.V (phong, gouraud, flat) or N.H (blinn_phong)
+  float base = rv;  // R.V (phong, gouraud, flat) or N.H (blinn_phong)
   if (setup.shading == ShadingMode::blinn_phong) {
     const V3 h = normalize(add(l, view));  // half vector H = (L+V)/|L+V|
     base = dot(n, h);
-  } else {
-    base = (2.0f * ndl) * ndv - dot(l, view);  // R.V with R = 2(N.L)N - L: 2(N.L)(N.V) - L.V
   }
   const float spec = std::pow(std::max(base, 0.0f), m.shininess);  // S = max(.,0)^n, x^0 = 1
   w.wd += f * ndl;
@@ -56,22 +54,30 @@ void add_light(glm::vec3& acc, const MaterialSetup& m, const float radiance[3], 
   for (int c = 0; c < 3; ++c) acc[c] += (m.kd[c] * radiance[c]) * w.wd + (m.ks[c] * radiance[c]) * w.ws;
 }
 
-// A positional emitter at `pos` (point, spot, one area sample): unit L, N.L, distance d and f_rad.
+// A positional emitter at `pos` (point, spot, one area sample): Lv, 1/d, unit L, N.L, R.V and f_rad.
+// Every cosine is the dot product with Lv times 1/d.
 struct Incident {
+  V3 lv;
+  float inv_d;
   V3 l;
   float ndl;
-  float d;
+  float rv;
   float f_rad;
 };
-Incident towards(V3 pos, V3 p, V3 n, const float att[3]) {
+Incident towards(V3 pos, V3 p, V3 n, V3 view, float ndv, const float att[3]) {
   const V3 lv = sub(pos, p);                    // Lv = light - P
   const float d = length(lv);                   // d = |Lv|
-  if (d == 0.0f) return {{0.0f, 0.0f, 0.0f}, 0.0f, 0.0f, 0.0f};  // at the light: L = 0, nothing
+  if (d == 0.0f) return {lv, 0.0f, {0.0f, 0.0f, 0.0f}, 0.0f, 0.0f, 0.0f};  // at the light: L = 0, nothing
   const float inv_d = 1.0f / d;
-  const V3 l = scale(inv_d, lv);                // L = Lv * (1/d)
-  const float ndl = dot(n, lv) * inv_d;         // N.L = (N.Lv) * (1/d)
-  const float f_rad = 1.0f / ((att[0] + att[1] * d) + att[2] * (d * d));  // 1/(a0 + a1 d + a2 d^2)
-  return {l, ndl, d, f_rad};
+  const float nlv = dot(n, lv);                 // N.Lv
+  Incident in;
+  in.lv = lv;
+  in.inv_d = inv_d;
+  in.l = scale(inv_d, lv);                      // L = Lv * (1/d)
+  in.ndl = nlv * inv_d;                         // N.L = (N.Lv) * (1/d)
+  in.rv = ((2.0f * nlv) * ndv - dot(lv, view)) * inv_d;  // R.V = (2(N.Lv)(N.V) - Lv.V) / d, R = 2(N.L)N - L
+  in.f_rad = 1.0f / ((att[0] + att[1] * d) + att[2] * (d * d));  // 1/(a0 + a1 d + a2 d^2)
+  return in;
 }
 
 }  // namespace
@@ -86,23 +92,25 @@ glm::vec3 shade_sample(const FrameSetup& setup, const MaterialSetup& m, glm::vec
     Weights w;
     switch (light.type) {
       case LightType::directional: {
-        const V3 l = neg(v3(light.direction));  // L = -dir
-        add_weights(w, setup, m, n, view, ndv, l, dot(n, l), 1.0f);
+        const V3 l = neg(v3(light.direction));      // L = -dir
+        const float ndl = dot(n, l);                // N.L
+        const float rv = (2.0f * ndl) * ndv - dot(l, view);  // R.V = 2(N.L)(N.V) - L.V
+        add_weights(w, setup, m, n, view, l, ndl, rv, 1.0f);
         add_light(acc, m, light.radiance, w);
         break;
       }
       case LightType::point: {
-        const Incident in = towards(v3(light.position), p, n, light.attenuation);
-        add_weights(w, setup, m, n, view, ndv, in.l, in.ndl, in.f_rad);
+        const Incident in = towards(v3(light.position), p, n, view, ndv, light.attenuation);
+        add_weights(w, setup, m, n, view, in.l, in.ndl, in.rv, in.f_rad);
         add_light(acc, m, light.radiance, w);
         break;
       }
       case LightType::spot: {
-        const Incident in = towards(v3(light.position), p, n, light.attenuation);
-        const float ca = dot(v3(light.direction), neg(in.l));  // cos(alpha): axis vs light->P
-        if (ca < light.cos_cutoff) break;                      // outside the cone
+        const Incident in = towards(v3(light.position), p, n, view, ndv, light.attenuation);
+        const float ca = dot(v3(light.direction), neg(in.lv)) * in.inv_d;  // cos(alpha): axis vs light->P
+        if (ca < light.cos_cutoff) break;                                   // outside the cone
         const float f_ang = light.exponent == 0.0f ? 1.0f : std::pow(ca, light.exponent);  // cos^n, x^0 = 1
-        add_weights(w, setup, m, n, view, ndv, in.l, in.ndl, in.f_rad * f_ang);
+        add_weights(w, setup, m, n, view, in.l, in.ndl, in.rv, in.f_rad * f_ang);
         add_light(acc, m, light.radiance, w);
         break;
       }
@@ -118,9 +126,9 @@ glm::vec3 shade_sample(const FrameSetup& setup, const MaterialSetup& m, glm::vec
             s.x = (light.position[0] + fu * light.u[0]) + fv * light.v[0];
             s.y = (light.position[1] + fu * light.u[1]) + fv * light.v[1];
             s.z = (light.position[2] + fu * light.u[2]) + fv * light.v[2];
-            const Incident in = towards(s, p, n, light.attenuation);
-            const float f_emit = std::max(0.0f, dot(v3(light.emit_normal), neg(in.l)));  // emitter cosine
-            add_weights(w, setup, m, n, view, ndv, in.l, in.ndl, in.f_rad * f_emit);  // samples in order
+            const Incident in = towards(s, p, n, view, ndv, light.attenuation);
+            const float f_emit = std::max(0.0f, dot(v3(light.emit_normal), neg(in.lv)) * in.inv_d);  // emitter cosine
+            add_weights(w, setup, m, n, view, in.l, in.ndl, in.rv, in.f_rad * f_emit);  // samples in order
           }
         }
         add_light(acc, m, sample_radiance, w);  // the samples' sums, once: radiance / (k*k)
