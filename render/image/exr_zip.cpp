@@ -675,7 +675,7 @@ std::size_t isal_raw_deflate(std::vector<std::uint8_t>& level_buf, const std::ui
                              std::uint8_t* out, std::size_t room, std::uint16_t gzip_flag) {
   static_assert(kIsalLevel == 2, "the level buffer below is level 2's");
   if (level_buf.empty()) level_buf.resize(ISAL_DEF_LVL2_DEFAULT);
-  isal_zstream z;
+  isal_zstream z{};  // zeroed: isal_deflate_stateless_init leaves hist_bits (the window) as it finds it
   isal_deflate_stateless_init(&z);
   z.level = kIsalLevel;
   z.level_buf = level_buf.data();
@@ -774,7 +774,7 @@ HalvesMeasure measure_halves(const PartSource& part, int lines_per_chunk, Deflat
 #if CLSHADE_HAVE_ISAL
       if (coder == Deflater::isal) {
         if (s.isal_level_buf.empty()) s.isal_level_buf.resize(ISAL_DEF_LVL2_DEFAULT);
-        isal_zstream zs;
+        isal_zstream zs{};  // zeroed, as in isal_raw_deflate
         isal_deflate_stateless_init(&zs);
         zs.level = kIsalLevel;
         zs.level_buf = s.isal_level_buf.data();
