@@ -1,16 +1,17 @@
 // EXR encode timings on 1920x1080 RGBA + Z frames, old and new in one run: the old ZIP path
-// (OpenEXR's C++ writer, zlib) against clshade's (libdeflate chunks, ISA-L's for float colour, both
-// in one stream for half colour's ZIP, on a thread pool, written by OpenEXRCore), the coder pairs on
-// the split's two halves, a profile of clshade's path by stage, the zip level table, other
-// compressions (--all), and the PNG preview (tone map + PNG encode). Prints medians, sizes and MB/s
-// per core; asserts nothing.
+// (OpenEXR's C++ writer, zlib) against clshade's (libdeflate chunks, ISA-L's for float colour, our
+// own coder's for half colour's ZIP, on a thread pool, written by OpenEXRCore), the coder table
+// (every deflater on every colour and compression, in turns), the coder pairs on the split's two
+// halves, a profile of clshade's path by stage, the zip level table, other compressions (--all), and
+// the PNG preview (tone map + PNG encode). Prints medians, sizes and MB/s per core; asserts nothing.
 // Frames: "rendered" is issue 9's frame, render/scenarios' armadillo346k (346k triangles + ground,
 // 4 lights) rendered by the OpenCL backend (half colour packed on the device, as a worker gets it);
 // built where OpenCL is; "synthetic" is a lit disc on an empty background (no renderer needed);
 // --exr FILE takes the first part of a file instead of the rendered frame.
 // --save FILE writes the frame benched (float colour, zip) for later --exr runs.
-// --png runs the PNG section alone; --profile the profile of the new path alone.
-// Usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png] [--profile]
+// --png runs the PNG section alone; --profile the profile of the new path alone; --coders the coder
+// table and the coder pairs alone.
+// Usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png] [--profile] [--coders]
 #include <png.h>
 
 #include <algorithm>
@@ -207,26 +208,29 @@ void old_vs_new(const BenchFrame& b, int hw, int repeats) {
     for (const std::string comp : {"zip", "zips"}) {
       const clshade::Outputs o = outputs_of(pt, comp);
       double old_ms = 0, new_ms = 0, old_cpu = 0, new_cpu = 0;
-      // The default's deflater (exr.cpp's zip_source): ISA-L for float colour, halves for half's ZIP.
+      // The default's deflater (exr.cpp's zip_source): ISA-L for float colour, our own coder (greedy)
+      // for half's ZIP; "before": libdeflate 1 for float, session 9's halves for half's ZIP.
       const bool isal = clshade::exr_zip::isal_available() && pt == clshade::PixelType::float32;
-      const bool halves = clshade::exr_zip::isal_available() && pt == clshade::PixelType::half && comp == "zip";
-      clshade::ExrEncodeOptions libdeflate_path;  // what the new path was before ISA-L
-      libdeflate_path.deflater = clshade::ExrEncodeOptions::Deflater::libdeflate;
-      for (int pass = 0; pass < (isal || halves ? 4 : 3); ++pass) {
+      const bool greedy = pt == clshade::PixelType::half && comp == "zip";
+      clshade::ExrEncodeOptions before_path;
+      before_path.deflater = greedy && clshade::exr_zip::isal_available() ? clshade::ExrEncodeOptions::Deflater::halves
+                                                                          : clshade::ExrEncodeOptions::Deflater::libdeflate;
+      for (int pass = 0; pass < (isal || greedy ? 4 : 3); ++pass) {
         const bool ours = pass >= 1;
         const int threads = pass == 1 ? 1 : hw;
         if (pass == 3) {
-          const Run r = time_encode(f, o, libdeflate_path, hw, repeats);
+          const Run r = time_encode(f, o, before_path, hw, repeats);
           std::printf("%-6s %-5s %-22s %7d %8.3f %9.1f %9.1f %10.1f\n", clshade::pixel_type_name(pt), comp.c_str(),
-                      "libdeflate 1 (before)", hw, double(r.bytes) / (1024.0 * 1024.0), r.ms, r.cpu_ms,
-                      raw_mb(f[0], o) / (r.cpu_ms / 1000.0));
+                      before_path.deflater == clshade::ExrEncodeOptions::Deflater::halves ? "halves (before)"
+                                                                                         : "libdeflate 1 (before)",
+                      hw, double(r.bytes) / (1024.0 * 1024.0), r.ms, r.cpu_ms, raw_mb(f[0], o) / (r.cpu_ms / 1000.0));
           break;
         }
         const Run r = time_encode(f, o, ours ? new_path : old_path, threads, repeats);
         if (threads == hw) (ours ? new_ms : old_ms) = r.ms, (ours ? new_cpu : old_cpu) = r.cpu_ms;
         char label[64];
         std::snprintf(label, sizeof label, "%s",
-                      !ours ? "OpenEXR zlib (old)" : isal ? "ISA-L 2 (new)" : halves ? "halves ld1+ISA-L (new)" : "libdeflate 1 (new)");
+                      !ours ? "OpenEXR zlib (old)" : isal ? "ISA-L 2 (new)" : greedy ? "greedy (new)" : "libdeflate 1 (new)");
         std::printf("%-6s %-5s %-22s %7d %8.3f %9.1f %9.1f %10.1f\n", clshade::pixel_type_name(pt), comp.c_str(),
                     label, threads, double(r.bytes) / (1024.0 * 1024.0), r.ms, r.cpu_ms,
                     raw_mb(f[0], o) / (r.cpu_ms / 1000.0));
@@ -292,9 +296,9 @@ void profile(const BenchFrame& b, int hw, int repeats) {
     std::printf("%-8s prepare: %.2fx less CPU than session 9's (%.0f MB/s on one core); %s alone: %.1f MB/s on one "
                 "core (%.1f uncompressed MB in %.1f ms)\n",
                 k.name, median(acc[1].prep) / median(acc[0].prep), raw_mb((*k.f)[0], o) / (median(acc[0].prep) / 1000.0),
-                !clshade::exr_zip::isal_available()      ? "libdeflate"
-                : k.pt == clshade::PixelType::float32 ? "ISA-L"
-                                                        : "halves (libdeflate 1 + ISA-L 2)",
+                k.pt != clshade::PixelType::float32 ? "our greedy coder"
+                : clshade::exr_zip::isal_available() ? "ISA-L"
+                                                     : "libdeflate",
                 raw_mb((*k.f)[0], o) / (median(acc[0].defl) / 1000.0), raw_mb((*k.f)[0], o), median(acc[0].defl));
   }
 }
@@ -316,17 +320,18 @@ void level_table(const BenchFrame& b, int hw, int repeats, bool all_levels) {
                 raw_mb(f[0], zo) / (ref.cpu_ms / 1000.0));
     std::vector<int> levels{1, 2, 3, 4, 5, 6};
     if (all_levels) levels.insert(levels.end(), {7, 8, 9, 12});
-    if (clshade::exr_zip::isal_available()) {  // ISA-L at its level 2 (float's default), halves (half's)
-      for (const auto d : {clshade::ExrEncodeOptions::Deflater::isal, clshade::ExrEncodeOptions::Deflater::halves}) {
+    {  // ISA-L at its level 2 (float's default), halves (session 9's half default), greedy (half's)
+      using D = clshade::ExrEncodeOptions::Deflater;
+      for (const auto d : {D::isal, D::halves, D::greedy}) {
+        if (d != D::greedy && !clshade::exr_zip::isal_available()) continue;
         clshade::ExrEncodeOptions opt;
         opt.deflater = d;
-        const bool isal = d == clshade::ExrEncodeOptions::Deflater::isal;
         const Run one = time_encode(f, zo, opt, 1, repeats), all = time_encode(f, zo, opt, hw, repeats);
+        const bool is_default = pt == clshade::PixelType::float32 ? d == D::isal : d == D::greedy;
         std::printf("%-6s %-18s %8.3f %8.3f %9.1f %9.1f %9.1f %10.1f%s\n", clshade::pixel_type_name(pt),
-                    isal ? "ISA-L 2" : "halves ld1+ISA-L2", double(all.bytes) / (1024.0 * 1024.0),
-                    double(all.bytes) / double(ref.bytes), one.ms, all.ms, all.cpu_ms,
-                    raw_mb(f[0], zo) / (all.cpu_ms / 1000.0),
-                    (pt == clshade::PixelType::float32) == isal ? "  (default)" : "");
+                    d == D::isal ? "ISA-L 2" : d == D::halves ? "halves ld1+ISA-L2" : "greedy (ours)",
+                    double(all.bytes) / (1024.0 * 1024.0), double(all.bytes) / double(ref.bytes), one.ms, all.ms,
+                    all.cpu_ms, raw_mb(f[0], zo) / (all.cpu_ms / 1000.0), is_default ? "  (default)" : "");
       }
     }
     for (int level : levels) {
@@ -339,6 +344,58 @@ void level_table(const BenchFrame& b, int hw, int repeats, bool all_levels) {
                   double(all.bytes) / (1024.0 * 1024.0), double(all.bytes) / double(ref.bytes), one.ms, all.ms,
                   all.cpu_ms, raw_mb(f[0], zo) / (all.cpu_ms / 1000.0),
                   level == clshade::kDefaultExrZipLevel && !clshade::exr_zip::isal_available() ? "  (default)" : "");
+    }
+  }
+}
+
+// Every deflater on the frame, half and float colour, ZIP and ZIPS: size against OpenEXR's own writer
+// (zlib) and the encode's CPU and wall time at hw threads. The deflaters take turns within each
+// repeat (old and new alternate), so a loaded minute weighs on all of them alike.
+void coder_table(const BenchFrame& b, int hw, int repeats) {
+  using D = clshade::ExrEncodeOptions::Deflater;
+  struct Coder {
+    const char* name;
+    D d;
+    bool openexr;
+  };
+  std::vector<Coder> coders = {{"OpenEXR zlib (old)", D::automatic, true}, {"libdeflate 1", D::libdeflate, false}};
+  if (clshade::exr_zip::isal_available()) {
+    coders.push_back({"ISA-L 2", D::isal, false});
+    coders.push_back({"halves ld1+ISA-L2", D::halves, false});
+  }
+  coders.push_back({"greedy (ours)", D::greedy, false});
+  coders.push_back({"greedy+ISA-L2", D::greedy_halves, false});
+  std::printf("\ncoder table, %s, RGBA + Z, %d threads (medians of %d, the coders in turn): size vs OpenEXR's writer\n",
+              b.name.c_str(), hw, repeats);
+  std::printf("%-6s %-5s %-20s %8s %8s %9s %9s %10s\n", "colour", "comp", "deflater", "MiB", "vs old", "CPU ms", "wall ms",
+              "MB/s/core");
+  clshade::set_exr_threads(hw);
+  for (const auto pt : {clshade::PixelType::half, clshade::PixelType::float32}) {
+    const std::vector<clshade::Frame>& f = pt == clshade::PixelType::half ? b.half : b.flt;
+    for (const std::string comp : {"zip", "zips"}) {
+      const clshade::Outputs o = outputs_of(pt, comp);
+      std::vector<std::vector<double>> cpu(coders.size()), wall(coders.size());
+      std::vector<std::size_t> bytes(coders.size());
+      for (int r = 0; r < repeats; ++r)
+        for (std::size_t c = 0; c < coders.size(); ++c) {
+          clshade::ExrEncodeOptions opt;
+          opt.openexr_zip = coders[c].openexr;
+          opt.deflater = coders[c].d;
+          const double c0 = process_cpu_ms();
+          const auto t0 = Clock::now();
+          bytes[c] = clshade::encode_exr(f, o, false, opt).size();
+          wall[c].push_back(ms_since(t0));
+          cpu[c].push_back(process_cpu_ms() - c0);
+        }
+      for (std::size_t c = 0; c < coders.size(); ++c) {
+        clshade::ExrEncodeOptions opt;
+        opt.deflater = coders[c].d;
+        const bool is_default = !coders[c].openexr && coders[c].d != D::automatic &&
+                                clshade::encode_exr(f, o, false, opt) == clshade::encode_exr(f, o, false);
+        std::printf("%-6s %-5s %-20s %8.3f %8.3f %9.1f %9.1f %10.1f%s\n", clshade::pixel_type_name(pt), comp.c_str(),
+                    coders[c].name, double(bytes[c]) / 1048576.0, double(bytes[c]) / double(bytes[0]), median(cpu[c]),
+                    median(wall[c]), raw_mb(f[0], o) / (median(cpu[c]) / 1000.0), is_default ? "  (default)" : "");
+      }
     }
   }
 }
@@ -367,6 +424,7 @@ void coder_pairs(const BenchFrame& b, int repeats) {
   };
   std::vector<Coder> coders = {{"libdeflate 1", Deflater::libdeflate, {}}};
   if (clshade::exr_zip::isal_available()) coders.push_back({"ISA-L 2", Deflater::isal, {}});
+  coders.push_back({"greedy (ours)", Deflater::greedy, {}});
   for (Coder& c : coders) {
     std::vector<double> a, z;
     for (int r = 0; r < repeats; ++r) {
@@ -388,8 +446,9 @@ void coder_pairs(const BenchFrame& b, int repeats) {
                   double(x.m.first_bytes) / 1048576.0, x.m.first_ms, double(y.m.second_bytes) / 1048576.0,
                   y.m.second_ms, bytes / 1048576.0, bytes / old_bytes, x.m.first_ms + y.m.second_ms,
                   same ? "the coder alone (as one stream: the level table)"
-                  : x.d == Deflater::isal ? "ISA-L's flush"
-                                          : "reading libdeflate's stream back (Deflater::halves)");
+                  : x.d == Deflater::isal   ? "ISA-L's flush"
+                  : x.d == Deflater::greedy ? "our coder's sync flush (Deflater::greedy_halves)"
+                                            : "reading libdeflate's stream back (Deflater::halves)");
     }
 }
 
@@ -507,7 +566,7 @@ void png_section(const BenchFrame& b, int hw, int repeats) {
 int main(int argc, char** argv) {
   int repeats = 7;
   std::string exr_path, save_path;
-  bool render = true, all = false, png_only = false, profile_only = false;
+  bool render = true, all = false, png_only = false, profile_only = false, coders_only = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--repeats" && i + 1 < argc) repeats = std::max(1, std::atoi(argv[++i]));
@@ -517,8 +576,10 @@ int main(int argc, char** argv) {
     else if (a == "--all") all = true;
     else if (a == "--png") png_only = true;
     else if (a == "--profile") profile_only = true;
+    else if (a == "--coders") coders_only = true;
     else {
-      std::printf("usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png] [--profile]\n");
+      std::printf("usage: exr_bench [--repeats N] [--exr FILE] [--save FILE] [--no-render] [--all] [--png] [--profile] "
+                  "[--coders]\n");
       return a == "--help" ? 0 : 2;
     }
   }
@@ -547,10 +608,17 @@ int main(int argc, char** argv) {
     std::printf("wrote %s (%s, float colour)\n", save_path.c_str(), main_frame.name.c_str());
   }
 
+  if (coders_only) {
+    for (const BenchFrame& b : frames) coder_table(b, hw, repeats);
+    for (const BenchFrame& b : frames) coder_pairs(b, repeats);
+    std::printf("\nload average at the end: %s\n", load_average().c_str());
+    return 0;
+  }
   if (profile_only) {
     profile(main_frame, hw, repeats);
   } else if (!png_only) {
     for (const BenchFrame& b : frames) old_vs_new(b, hw, repeats);
+    for (const BenchFrame& b : frames) coder_table(b, hw, repeats);
     for (const BenchFrame& b : frames) coder_pairs(b, repeats);
     profile(main_frame, hw, repeats);
     level_table(main_frame, hw, repeats, all);
