@@ -690,14 +690,24 @@ bool flush_pending(CoreStream& stream) {
   return false;
 }
 
+// buffer[0, size) at `offset` of `out` (a byte vector or string). OpenEXRCore writes in order but for
+// the offset tables, which go back in at the end: a write at the end is appended (one copy, where
+// resize would zero the bytes first), one inside is copied over, a gap is zeroed.
+template <class Bytes>
+void put_bytes(Bytes& out, const void* buffer, std::uint64_t size, std::uint64_t offset) {
+  const auto* p = static_cast<const typename Bytes::value_type*>(buffer);
+  if (offset > out.size()) out.resize(std::size_t(offset));
+  const std::size_t inside = std::min(std::size_t(size), out.size() - std::size_t(offset));
+  if (inside > 0) std::memcpy(out.data() + offset, p, inside);
+  out.insert(out.end(), p + inside, p + size);
+}
+
 std::int64_t core_write(exr_const_context_t, void* user, const void* buffer, std::uint64_t size, std::uint64_t offset,
                         exr_stream_error_func_ptr_t) {
   auto& stream = *static_cast<CoreStream*>(user);
   stream.end = std::max(stream.end, offset + size);
   if (stream.text) {
-    auto& out = *stream.text;
-    if (offset + size > out.size()) out.resize(std::size_t(offset + size));
-    if (size > 0) std::memcpy(out.data() + offset, buffer, std::size_t(size));
+    put_bytes(*stream.text, buffer, size, offset);
     return std::int64_t(size);
   }
   if (!stream.bytes && stream.fd < 0) {  // a dry run: where would it go
@@ -731,9 +741,7 @@ std::int64_t core_write(exr_const_context_t, void* user, const void* buffer, std
     }
     return std::int64_t(size);
   }
-  auto& out = *stream.bytes;
-  if (offset + size > out.size()) out.resize(std::size_t(offset + size));
-  if (size > 0) std::memcpy(out.data() + offset, buffer, std::size_t(size));
+  put_bytes(*stream.bytes, buffer, size, offset);
   return std::int64_t(size);
 }
 
