@@ -823,6 +823,12 @@ TEST(ExrZipEncode, GreedyIsHalfZipsDefaultAndEveryDeflaterDecodesBitExact) {
   EXPECT_EQ(encode_exr({smooth}, zip, false), encode_exr({smooth}, zip, false, greedy));
   EXPECT_NE(encode_exr({smooth}, zip, false), encode_exr({smooth}, zip, false, libdeflate));
   EXPECT_EQ(encode_exr({smooth}, zips, false), encode_exr({smooth}, zips, false, libdeflate));
+  std::vector<std::vector<std::uint8_t>> first;  // each deflater's file before the others ran
+  for (const D d : {D::greedy, D::greedy_halves, D::halves}) {
+    ExrEncodeOptions forced;
+    forced.deflater = d;
+    first.push_back(encode_exr({smooth}, zip, false, forced));
+  }
   for (const D d : {D::greedy, D::greedy_halves, D::halves}) {
     ExrEncodeOptions forced;
     forced.deflater = d;
@@ -834,15 +840,21 @@ TEST(ExrZipEncode, GreedyIsHalfZipsDefaultAndEveryDeflaterDecodesBitExact) {
             set_exr_threads(threads);
             const std::string ctx = "deflater " + std::to_string(int(d)) + " " + pixel_type_name(pt) + " " + comp +
                                     (noisy ? " noisy" : " smooth") + " threads " + std::to_string(threads);
-            const std::vector<std::uint8_t> file = encode_exr({f}, with(kAll, pt, comp), false, forced);
-            expect_decodes_to(file, f, pt, ctx);
-            if (d != D::halves) {  // (halves' size depends on what ran before: docs/opencl.md)
-              EXPECT_EQ(encode_exr({smooth}, zip, false, forced), encode_exr({smooth}, zip, false, forced)) << ctx;
-            }
+            expect_decodes_to(encode_exr({f}, with(kAll, pt, comp), false, forced), f, pt, ctx);
           }
         }
       }
     }
+  }
+  std::size_t k = 0;
+  for (const D d : {D::greedy, D::greedy_halves, D::halves}) {  // the same bytes after all the others
+    ExrEncodeOptions forced;
+    forced.deflater = d;
+    for (const int threads : {1, 2}) {
+      set_exr_threads(threads);
+      EXPECT_EQ(encode_exr({smooth}, zip, false, forced), first[k]) << "deflater " << int(d) << " threads " << threads;
+    }
+    ++k;
   }
 }
 
