@@ -167,7 +167,8 @@ void huffman_lengths(const std::uint32_t* freq, int nsym, int limit, std::uint8_
   for (int k = 0; k < m; ++k) ++count[std::min(int(a[k]), limit)];
   std::uint64_t kraft = 0;  // in units of 2^-limit
   for (int l = 1; l <= limit; ++l) kraft += std::uint64_t(count[l]) << (limit - l);
-  while (kraft > (std::uint64_t(1) << limit)) {  // each step: a leaf at l < limit takes a leaf from `limit` as its sibling
+  // Each step: a leaf at l < limit takes a leaf from `limit` as its sibling (Kraft sum - 1 unit).
+  while (kraft > (std::uint64_t(1) << limit)) {
     int l = limit - 1;
     while (count[l] == 0) --l;
     --count[l];
@@ -387,13 +388,15 @@ void huffman_code_lengths(const std::uint32_t* freq, int nsym, int limit, std::u
     throw std::invalid_argument("deflate: huffman_code_lengths takes 2..286 symbols, limits 1..15");
   int used = 0;
   for (int s = 0; s < nsym; ++s) used += freq[s] != 0 && freq[s] < (1u << 23);
-  if (used < 2 || (1 << limit) < used) throw std::invalid_argument("deflate: huffman_code_lengths needs 2..2^limit symbols used, each < 2^23 times");
+  if (used < 2 || (1 << limit) < used)
+    throw std::invalid_argument("deflate: huffman_code_lengths needs 2..2^limit symbols used, each < 2^23 times");
   huffman_lengths(freq, nsym, limit, len);
 }
 
 DeflateWriter::DeflateWriter() : table_(std::size_t(2) << kHashBits, 0), tokens_(kBlockTokens) {}
 
-std::size_t DeflateWriter::compress(const std::uint8_t* p, std::size_t n, std::uint8_t* out, std::size_t room, DeflateEnd end) {
+std::size_t DeflateWriter::compress(const std::uint8_t* p, std::size_t n, std::uint8_t* out, std::size_t room,
+                                   DeflateEnd end) {
   const std::size_t z = compress_blocks(p, n, out, room, end);
   forget(p, n);
   return z;
@@ -414,7 +417,7 @@ void DeflateWriter::forget(const std::uint8_t* p, std::size_t n) {
 }
 
 std::size_t DeflateWriter::compress_blocks(const std::uint8_t* p, std::size_t n, std::uint8_t* out, std::size_t room,
-                                   DeflateEnd end) {
+                                          DeflateEnd end) {
   BitWriter w{out};
   std::uint32_t* const table = table_.data();
   std::uint32_t* const tokens = tokens_.data();
@@ -424,7 +427,7 @@ std::size_t DeflateWriter::compress_blocks(const std::uint8_t* p, std::size_t n,
   b.tokens = tokens;
   // Blocks of kBlockTokens tokens; none at all for an empty sync-flushed stream, one empty final block
   // for an empty final one.
-  if (n > 0 || end == DeflateEnd::final_block) do {
+  for (bool more = n > 0 || end == DeflateEnd::final_block; more; more = i < n) {
     std::fill(b.lit_freq, b.lit_freq + kLitSyms, 0u);
     std::fill(b.dist_freq, b.dist_freq + kDistSyms, 0u);
     const std::size_t start = i;
@@ -447,7 +450,8 @@ std::size_t DeflateWriter::compress_blocks(const std::uint8_t* p, std::size_t n,
         continue;
       }
       const std::size_t reach = std::min<std::size_t>(kWindow, i);
-      std::uint32_t dist = std::uint32_t(std::uint16_t(i - e0 - 1)) + 1, dist2 = std::uint32_t(std::uint16_t(i - e1 - 1)) + 1;
+      std::uint32_t dist = std::uint32_t(std::uint16_t(i - e0 - 1)) + 1;  // 1..65536
+      const std::uint32_t dist2 = std::uint32_t(std::uint16_t(i - e1 - 1)) + 1;
       const bool ok1 = t0 && dist <= reach && load32(p + i - dist) == cur;
       const bool ok2 = t1 && dist2 <= reach && load32(p + i - dist2) == cur;
       if (!(ok1 | ok2)) {
@@ -469,7 +473,8 @@ std::size_t DeflateWriter::compress_blocks(const std::uint8_t* p, std::size_t n,
       // long one's are skipped (long matches are mostly runs, whose positions all hash alike), but its
       // last, so that the run goes on at distance 1.
       const std::size_t next = i + len;
-      for (std::size_t j = len < kInsertBelow ? i + 1 : next - 1; j < next && j < hash_end; ++j) insert(table, load32(p + j), j);
+      for (std::size_t j = len < kInsertBelow ? i + 1 : next - 1; j < next && j < hash_end; ++j)
+        insert(table, load32(p + j), j);
       i = next;
     }
     for (; k < kBlockTokens && i < n && i >= hash_end; ++i) {  // the last 3 bytes
@@ -480,8 +485,8 @@ std::size_t DeflateWriter::compress_blocks(const std::uint8_t* p, std::size_t n,
     b.bytes = p + start;
     b.size = i - start;
     if (!write_block(w, room, b, end == DeflateEnd::final_block && i >= n)) return 0;
-  } while (i < n);
-  if (end == DeflateEnd::sync_flush) {  // an empty stored block: BFINAL 0, BTYPE 00, to the byte boundary, LEN 0, NLEN 0xffff
+  }
+  if (end == DeflateEnd::sync_flush) {  // an empty stored block: BFINAL 0, BTYPE 00, align, LEN 0, NLEN 0xffff
     if (w.bytes_after(3 + 7) + 4 + 8 > room) return 0;
     w.put(0, 3);
     w.align();

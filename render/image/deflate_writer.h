@@ -26,10 +26,12 @@ class DeflateWriter {
   std::size_t compress(const std::uint8_t* p, std::size_t n, std::uint8_t* out, std::size_t room, DeflateEnd end);
 
  private:
-  std::size_t compress_blocks(const std::uint8_t* p, std::size_t n, std::uint8_t* out, std::size_t room, DeflateEnd end);
+  std::size_t compress_blocks(const std::uint8_t* p, std::size_t n, std::uint8_t* out, std::size_t room,
+                              DeflateEnd end);
   void forget(const std::uint8_t* p, std::size_t n);
 
-  std::vector<std::uint32_t> table_;   // hash of 4 bytes -> their last two positions (tag << 16 | low 16 bits), newest first
+  // Hash of 4 bytes -> their last two positions, newest first, each as tag << 16 | low 16 bits.
+  std::vector<std::uint32_t> table_;
   std::vector<std::uint32_t> tokens_;  // one block's literals and matches (deflate_writer.cpp's layout)
 };
 
