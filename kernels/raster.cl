@@ -136,6 +136,51 @@ INLINE void raster_record_rows(const EdgeSetup* s, const long d[3][MAX_SAMPLE_GR
   }
 }
 
+// raster_tile's small-record path: the record's box, clipped to the tile, holds at most
+// SMALL_BOX_PIXELS pixels and one sample position (the pixel centre in raster_triangles) is
+// rasterized, so each of its pixels is tested on its own with scalar int64 edge values: the same
+// E_k (recipe section 6, exact; stepped by the integer gradients along the box), the same
+// top-left thresholds, the same b_k = (float)E_k * inv_area (convert_float of the int64 rounds to
+// nearest as covered_float16 does) and z = (b0*zn0 + b1*zn1) + b2*zn2, and the same (z, key)
+// minimum. The 16-lane row pass costs about as much for a 1-pixel box as for a 16-pixel row, and
+// most of a dense mesh's records are a few pixels (on the armadillo at 1080p: raster_triangles
+// 378 -> 333 M instructions with at most 4 pixels, 276 M with 9, 245 M with 16).
+#define SMALL_BOX_PIXELS 16
+INLINE void raster_record_small(const global uint4* vraster, uint8 rec, int4 box, uint e, int px0, int py0,
+                                int ox, int oy, float* zt, uint* kt, uint* et) {
+  const int4 w0 = as_int4(vraster[rec.s0]), w1 = as_int4(vraster[rec.s1]), w2 = as_int4(vraster[rec.s2]);
+  const long x0 = w0.x, y0 = w0.y, x1 = w1.x, y1 = w1.y, x2 = w2.x, y2 = w2.y;
+  const long t0 = is_top_left(w1.x, w1.y, w2.x, w2.y) ? 0 : 1;   // edge 0: v1 -> v2
+  const long t1 = is_top_left(w2.x, w2.y, w0.x, w0.y) ? 0 : 1;   // edge 1: v2 -> v0
+  const long t2 = is_top_left(w0.x, w0.y, w1.x, w1.y) ? 0 : 1;   // edge 2: v0 -> v1
+  const float zn0 = as_float(w0.z), zn1 = as_float(w1.z), zn2 = as_float(w2.z);
+  const float inv_area = as_float(rec.s5);
+  const uint key = rec.s3;
+  // E_k at the sample of the box's first pixel; per pixel step in x: -(b.y - a.y) * 256, in y:
+  // (b.x - a.x) * 256.
+  const long sx = (long)box.x * SUBPIXEL + ox, sy = (long)box.z * SUBPIXEL + oy;
+  long r0 = (x2 - x1) * (sy - y1) - (y2 - y1) * (sx - x1);
+  long r1 = (x0 - x2) * (sy - y2) - (y0 - y2) * (sx - x2);
+  long r2 = (x1 - x0) * (sy - y0) - (y1 - y0) * (sx - x0);
+  const long ix0 = -(y2 - y1) * SUBPIXEL, ix1 = -(y0 - y2) * SUBPIXEL, ix2 = -(y1 - y0) * SUBPIXEL;
+  const long jy0 = (x2 - x1) * SUBPIXEL, jy1 = (x0 - x2) * SUBPIXEL, jy2 = (x1 - x0) * SUBPIXEL;
+  for (int j = box.z; j <= box.w; ++j, r0 += jy0, r1 += jy1, r2 += jy2) {
+    long e0 = r0, e1 = r1, e2 = r2;
+    for (int i = box.x; i <= box.y; ++i, e0 += ix0, e1 += ix1, e2 += ix2) {
+      if (e0 < t0 || e1 < t1 || e2 < t2) continue;
+      const float z = ((convert_float(e0) * inv_area) * zn0 + (convert_float(e1) * inv_area) * zn1) +
+                      (convert_float(e2) * inv_area) * zn2;
+      const int p = (j - py0) * TILE + (i - px0);
+      const float zo = zt[p];
+      if (z < zo || (z == zo && key < kt[p])) {
+        zt[p] = z;
+        kt[p] = key;
+        et[p] = e;
+      }
+    }
+  }
+}
+
 // Recipes 6-7 for ns sample positions of every pixel of the tile at (px0, py0) at once (position q
 // at (ox[q], oy[q]) in the pixel; the pixel centre alone without anti-aliasing): the n bin entries
 // from `start` in list order; each record's set-up once, then per tile row the edge values of each
@@ -153,6 +198,13 @@ INLINE void raster_tile(const global uint4* vraster, const global uint8* records
     }
   for (uint e = 0; e < n; ++e) {
     const uint8 rec = records[bins[start + e]];
+    const int4 rb = record_box(rec);
+    const int4 cb = (int4)(max(rb.x, px0), min(rb.y, px0 + TILE - 1), max(rb.z, py0), min(rb.w, py0 + TILE - 1));
+    if (cb.x > cb.y || cb.z > cb.w) continue;
+    if (ns == 1 && (cb.y - cb.x + 1) * (cb.w - cb.z + 1) <= SMALL_BOX_PIXELS) {
+      raster_record_small(vraster, rec, cb, e, px0, py0, ox[0], oy[0], zt[0], kt[0], et[0]);
+      continue;
+    }
     float zn[3];
     EdgeSetup s = edge_setup(vraster, rec.s0, rec.s1, rec.s2, record_box(rec), px0, py0, 128, 128, zn);
     if (s.box.x > s.box.y || s.box.z > s.box.w) continue;
