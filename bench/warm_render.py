@@ -10,7 +10,12 @@ and the median of each Server-Timing phase, the encode's share of the wall time,
 client's wall no phase names (per request: wall minus the phases' sum; `transfer` is the worker
 call beyond the worker's own time). Asserts nothing.
 
-Usage: bench/warm_render.py BUILD [--reps 9] [--warm 2]
+Usage: bench/warm_render.py BUILD [--reps 25] [--warm 2]
+
+25 repetitions (about 2 s a case) by default: on a shared VM a burst of a few hundred milliseconds
+slows every phase of a handful of requests together, which moves a median of 7 by up to a third
+(session 10, main 2752cb3: medians of 7 requests 64-97 ms in four runs, of 25 requests 63.7-64.3 ms
+in three).
 """
 import json
 import os
@@ -51,7 +56,7 @@ def main():
         print(__doc__)
         return 2
     build = args[0]
-    reps = int(args[args.index("--reps") + 1]) if "--reps" in args else 9
+    reps = int(args[args.index("--reps") + 1]) if "--reps" in args else 25
     warm = int(args[args.index("--warm") + 1]) if "--warm" in args else 2
     cli = os.path.join(build, "client", "clshade")
     tmp = tempfile.mkdtemp(prefix="warm_render.")
