@@ -230,9 +230,9 @@ void pack_split_predict(const PartSource& part, int y0, int y1, std::uint8_t* ev
 }
 
 // ---- Session 9's split and predictor, for before/after runs (CLSHADE_EXR_PREPARE=words) ----------
-// 64-bit words, three passes (half rounding, split, predictor over the whole chunk), the chunk's
-// Scratch made afresh by every call. Kept only so that bench/ and a whole service can measure the
-// pass above against it in one run; little-endian hosts only (elsewhere both take the byte loops).
+// 64-bit words, three passes (half rounding, split, predictor over the whole chunk). Kept only so
+// that bench/ and a whole service can measure the pass above against it in one run (the Scratch is
+// leased as for the pass above: the switch changes the byte work and nothing else); little-endian hosts only (elsewhere both take the byte loops).
 namespace words {
 
 std::uint32_t even_bytes(std::uint64_t x) {  // bytes 0, 2, 4, 6 of x, in order, as the low 32 bits
@@ -349,11 +349,6 @@ struct Scratch {
 class ScratchLease {
  public:
   explicit ScratchLease(int level) {
-    if (words_path()) {  // session 9: a fresh Scratch for every call, not kept
-      s_ = std::make_unique<Scratch>(level);
-      fresh_ = true;
-      return;
-    }
     {
       std::lock_guard<std::mutex> lock(mutex());
       if (!idle().empty()) {
@@ -370,7 +365,6 @@ class ScratchLease {
     idle().reserve(++made());  // room for every Scratch made, so that the destructor's push_back never allocates
   }
   ~ScratchLease() {
-    if (fresh_) return;
     constexpr std::size_t kKeptBytes = std::size_t(8) << 20;
     for (auto* v : {&s_->split, &s_->out})
       if (v->capacity() > kKeptBytes) std::vector<std::uint8_t>().swap(*v);
@@ -395,8 +389,20 @@ class ScratchLease {
     return n;
   }
   std::unique_ptr<Scratch> s_;
-  bool fresh_ = false;
 };
+
+// The zlib frame (RFC 1950) around the deflate data that compose_halves and compose_greedy write:
+// the 2-byte header, and the Adler-32 of the stream's uncompressed bytes p[0, n) behind the data.
+void zlib_header(std::uint8_t* out) {
+  out[0] = 0x78;  // CMF: deflate, 32 KiB window
+  out[1] = 0x01;  // FLG: no dictionary, "fastest" level; (0x78 * 256 + 0x01) % 31 == 0 as RFC 1950 asks
+}
+
+void zlib_trailer(std::uint8_t* t, const std::uint8_t* p, std::size_t n) {
+  const std::uint32_t adler = std::uint32_t(libdeflate_adler32(1, p, n));
+  t[0] = std::uint8_t(adler >> 24), t[1] = std::uint8_t(adler >> 16), t[2] = std::uint8_t(adler >> 8),
+  t[3] = std::uint8_t(adler);
+}
 
 // ---- Two coders in one zlib stream (Deflater::halves) -----------------------------------------
 // libdeflate writes whole streams only: its last block is final. To let a second coder go on after
@@ -644,8 +650,7 @@ std::size_t compose_halves(libdeflate_compressor* c, const std::uint8_t* p, std:
                            std::size_t room, std::vector<std::uint8_t>& isal_level_buf) {
   const std::size_t m = n / 2;
   if (room < 2 + 5 + 4 || m == 0) return 0;
-  out[0] = 0x78;  // CMF: deflate, 32 KiB window
-  out[1] = 0x01;  // FLG: no dictionary, "fastest" level; (0x78 * 256 + 0x01) % 31 == 0 as RFC 1950 asks
+  zlib_header(out);
   const std::size_t a = libdeflate_deflate_compress(c, p, m, out + 2, room - 2);
   if (a == 0) return 0;
   std::size_t header_bit = 0, end_bit = 0;
@@ -663,10 +668,7 @@ std::size_t compose_halves(libdeflate_compressor* c, const std::uint8_t* p, std:
   const std::size_t head = aligned + 4;
   const std::size_t b = raw_deflate_final(c, p + m, n - m, out + head, room - head - 4, isal_level_buf);
   if (b == 0) return 0;
-  const std::uint32_t adler = std::uint32_t(libdeflate_adler32(1, p, n));
-  std::uint8_t* t = out + head + b;
-  t[0] = std::uint8_t(adler >> 24), t[1] = std::uint8_t(adler >> 16), t[2] = std::uint8_t(adler >> 8),
-  t[3] = std::uint8_t(adler);
+  zlib_trailer(out + head + b, p, n);
   return head + b + 4;
 }
 
@@ -716,8 +718,7 @@ std::size_t compose_greedy(DeflateWriter& w, libdeflate_compressor* c, const std
                            std::uint8_t* out, std::size_t room, bool isal_second,
                            std::vector<std::uint8_t>& isal_level_buf) {
   if (room < 2 + 4 + 2) return 0;
-  out[0] = 0x78;  // CMF: deflate, 32 KiB window
-  out[1] = 0x01;  // FLG: no dictionary, "fastest" level; (0x78 * 256 + 0x01) % 31 == 0 as RFC 1950 asks
+  zlib_header(out);
   const std::size_t m = n / 2;
   std::size_t body = w.compress(p, m, out + 2, room - 2 - 4, DeflateEnd::sync_flush);
   if (body == 0) return 0;
@@ -725,10 +726,7 @@ std::size_t compose_greedy(DeflateWriter& w, libdeflate_compressor* c, const std
                                     : w.compress(p + m, n - m, out + 2 + body, room - 2 - 4 - body, DeflateEnd::final_block);
   if (b == 0) return 0;
   body += b;
-  const std::uint32_t adler = std::uint32_t(libdeflate_adler32(1, p, n));
-  std::uint8_t* t = out + 2 + body;
-  t[0] = std::uint8_t(adler >> 24), t[1] = std::uint8_t(adler >> 16), t[2] = std::uint8_t(adler >> 8),
-  t[3] = std::uint8_t(adler);
+  zlib_trailer(out + 2 + body, p, n);
   return 2 + body + 4;
 }
 
