@@ -112,9 +112,13 @@ INLINE void wrap_pair8(int8 i0, int8 n, uint mode, int8* ia, int8* ib) {
 // planes (and 6 bytes a texel, as before). Lanes outside m read texel 0 (their results are unused).
 INLINE void gather_pairs8(const global ushort* texels, uint plane, const uint8 at[2], int8 m, float8 c[2][2][3]) {
   uint ai[2][CW] __attribute__((aligned(32)));
+  // Both loops unrolled: else LLVM kept q a loop variable, so c lived in memory (12 stores here and 12
+  // loads in the lerps per level; callgrind: -18.7 M instructions over the bench's two textured frames).
+#pragma unroll
   for (int q = 0; q < 2; ++q) *(uint8*)(ai[q]) = select((uint8)(0u), at[q], as_uint8(m));
   const global uint* rg = (const global uint*)texels;  // texel i's (R, G) as one little-endian uint
   const global ushort* pb = texels + 2u * plane;
+#pragma unroll
   for (int q = 0; q < 2; ++q) {
     const uint16 x = (uint16)(vload2(0, rg + ai[q][0]), vload2(0, rg + ai[q][1]), vload2(0, rg + ai[q][2]),
                               vload2(0, rg + ai[q][3]), vload2(0, rg + ai[q][4]), vload2(0, rg + ai[q][5]),
