@@ -146,7 +146,8 @@ INLINE void gather8(const global ushort* texels, uint plane, uint8 at, int8 m, f
   *b = convert_float8(y) / 65535.0f;
 }
 
-INLINE float8 lerp8(float8 a, float8 b, float8 f) { return a + f * (b - a); }
+// a + f (b - a), one rounding (recipe 11.4): vfmadd where the device has FMA; correctly rounded on any.
+INLINE float8 lerp8(float8 a, float8 b, float8 f) { return fma(f, b - a, a); }
 
 // Do the lanes m (some lane samples) all sample one level? Then it is *lv. One reduction (the
 // largest level among them) and one comparison.
@@ -229,22 +230,22 @@ INLINE float8 lod_log2_8(float8 r) {
   const float8 e = convert_float8(convert_int8((bits >> 23) & (uint8)(0xFFu)) - 127);
   const float8 x = as_float8((bits & (uint8)(0x7FFFFFu)) | (uint8)(0x3F800000u)) - 1.0f;  // mantissa - 1, [0, 1)
   float8 p = (float8)(0.0073954020626842976f);
-  p = p * x + -0.04194501042366028f;
-  p = p * x + 0.11183207482099533f;
-  p = p * x + -0.1962389498949051f;
-  p = p * x + 0.27522119879722595f;
-  p = p * x + -0.3582990765571594f;
-  p = p * x + 0.48067888617515564f;
-  p = p * x + -0.7213395237922668f;
-  p = p * x + 1.4426950216293335f;
-  return e + x * p;
+  p = fma(p, x, (float8)(-0.04194501042366028f));
+  p = fma(p, x, (float8)(0.11183207482099533f));
+  p = fma(p, x, (float8)(-0.1962389498949051f));
+  p = fma(p, x, (float8)(0.27522119879722595f));
+  p = fma(p, x, (float8)(-0.3582990765571594f));
+  p = fma(p, x, (float8)(0.48067888617515564f));
+  p = fma(p, x, (float8)(-0.7213395237922668f));
+  p = fma(p, x, (float8)(1.4426950216293335f));
+  return fma(x, p, e);
 }
 
 // Recipe 11.3 per lane.
 INLINE float8 texture_lod8(const TextureParams* tp, float8 dudx, float8 dvdx, float8 dudy, float8 dvdy) {
   const float w = (float)tp->width, h = (float)tp->height;
   const float8 ax = dudx * w, bx = dvdx * h, ay = dudy * w, by = dvdy * h;
-  const float8 rx = ax * ax + bx * bx, ry = ay * ay + by * by;
+  const float8 rx = fma(ax, ax, bx * bx), ry = fma(ay, ay, by * by);
   const float8 rho2 = select(rx, ry, rx < ry);  // std::max(rx, ry), NaN included
   const float8 lambda = select((float8)(0.0f), 0.5f * lod_log2_8(rho2), rho2 == rho2);  // NaN: 0
   const float top = (float)(tp->levels - 1u);

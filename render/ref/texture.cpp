@@ -46,8 +46,10 @@ glm::vec3 fetch_units(const Texture& t, int l, int x, int y) {
 // Texture units to linear RGB: t / 65535 (a division) per channel.
 glm::vec3 linear_of_units(glm::vec3 c) { return {c.x / 65535.0f, c.y / 65535.0f, c.z / 65535.0f}; }
 
+// a + f (b - a) with one rounding of the product and sum (recipe 11.4: fma, correctly rounded on both
+// sides, so the kernel's fma gives the same values).
 glm::vec3 lerp3(glm::vec3 a, glm::vec3 b, float f) {
-  return {a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), a.z + f * (b.z - a.z)};  // a + f (b - a)
+  return {std::fma(f, b.x - a.x, a.x), std::fma(f, b.y - a.y, a.y), std::fma(f, b.z - a.z, a.z)};
 }
 
 // Recipe 11.4: bilinear filtering on level l at wrapped coordinates, in texel units (t, not t / 65535).
@@ -71,8 +73,9 @@ glm::vec3 bilinear_units(const Texture& t, int l, float u, float v) {
 glm::vec3 sample_bilinear(const Texture& t, int l, float u, float v) { return linear_of_units(bilinear_units(t, l, u, v)); }
 
 // Recipe 11.3's log2 of r >= 0: the biased exponent e of r's bits minus 127 plus x * q(x), x the
-// mantissa as a number in [1, 2) minus 1 and q a fixed degree-8 polynomial (Horner, float; a
-// Chebyshev fit of log2(1 + x) / x on [0, 1]: |error| <= 1.6e-7 against log2). Exact at powers of 2.
+// mantissa as a number in [1, 2) minus 1 and q a fixed degree-8 polynomial (Horner with fma, float; a
+// Chebyshev fit of log2(1 + x) / x on [0, 1]: |error| <= 1.5e-7 against log2 for r in [1, 2)).
+// Exact at powers of 2.
 float lod_log2(float r) {
   std::uint32_t bits;
   std::memcpy(&bits, &r, 4);
@@ -82,15 +85,15 @@ float lod_log2(float r) {
   std::memcpy(&m, &mbits, 4);
   const float x = m - 1.0f;  // [0, 1)
   float p = 0.0073954020626842976f;
-  p = p * x + -0.04194501042366028f;
-  p = p * x + 0.11183207482099533f;
-  p = p * x + -0.1962389498949051f;
-  p = p * x + 0.27522119879722595f;
-  p = p * x + -0.3582990765571594f;
-  p = p * x + 0.48067888617515564f;
-  p = p * x + -0.7213395237922668f;
-  p = p * x + 1.4426950216293335f;
-  return e + x * p;  // log2(2^e * (1 + x)) = e + log2(1 + x)
+  p = std::fma(p, x, -0.04194501042366028f);
+  p = std::fma(p, x, 0.11183207482099533f);
+  p = std::fma(p, x, -0.1962389498949051f);
+  p = std::fma(p, x, 0.27522119879722595f);
+  p = std::fma(p, x, -0.3582990765571594f);
+  p = std::fma(p, x, 0.48067888617515564f);
+  p = std::fma(p, x, -0.7213395237922668f);
+  p = std::fma(p, x, 1.4426950216293335f);
+  return std::fma(x, p, e);  // log2(2^e * (1 + x)) = e + log2(1 + x), one rounding
 }
 
 // Recipe 11.3: lambda = 0.5 * log2(rho^2), rho^2 = max(|d(uv)/dx|^2, |d(uv)/dy|^2) in level-0 texels,
@@ -98,7 +101,7 @@ float lod_log2(float r) {
 float texture_lod(const Texture& t, const UvDerivatives& d) {
   const float w = static_cast<float>(t.width), h = static_cast<float>(t.height);
   const float ax = d.dudx * w, bx = d.dvdx * h, ay = d.dudy * w, by = d.dvdy * h;
-  const float rx = ax * ax + bx * bx, ry = ay * ay + by * by;
+  const float rx = std::fma(ax, ax, bx * bx), ry = std::fma(ay, ay, by * by);  // one rounding of each sum
   const float rho2 = std::max(rx, ry);
   if (std::isnan(rho2)) return 0.0f;               // NaN derivatives: level 0
   const float lambda = 0.5f * lod_log2(rho2);      // lod_log2, not std::log2: the recipe's own

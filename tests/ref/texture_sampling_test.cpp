@@ -81,6 +81,22 @@ TEST(RefTexture, BilinearWeightsByHand) {
   EXPECT_EQ(ref::sample_texture(tn, 0.49f, 0.76f, {}).x, at(1, 3));
 }
 
+// Recipe 11.4's lerps are fused (fma: the product and sum rounded once). At u = 572 / 4093, v = 0.4
+// on the ramp the unfused a + f (b - a) ends 1 ulp lower (8259.00293 against 8259.00391 in texel
+// units); the exact double of each step, rounded once to float, is the fused value.
+TEST(RefTexture, BilinearLerpsAreFused) {
+  const Texture t = grey_texture(4, 4, with(WrapMode::repeat, WrapMode::repeat, TextureFilter::bilinear), ramp);
+  const float u = 572.0f / 4093.0f, v = 0.4f;
+  const float x = u * 4.0f - 0.5f, y = v * 4.0f - 0.5f;  // 0.059, 1.1: texels 0..1, rows 1..2
+  const float fx = x - std::floor(x), fy = y - std::floor(y);
+  auto fused = [](float a, float b, float f) { return float(double(a) + double(f) * double(b - a)); };  // exact in double
+  const float c00 = float(ramp(0, 1)), c10 = float(ramp(1, 1)), c01 = float(ramp(0, 2)), c11 = float(ramp(1, 2));
+  const float expect = fused(fused(c00, c10, fx), fused(c01, c11, fx), fy);
+  const float unfused_top = c00 + fx * (c10 - c00), unfused_bottom = c01 + fx * (c11 - c01);
+  ASSERT_NE(expect, unfused_top + fy * (unfused_bottom - unfused_top));  // the case tells the two apart
+  EXPECT_EQ(ref::sample_bilinear(t, 0, u, v).x, expect / 65535.0f);
+}
+
 TEST(RefTexture, LodOfKnownMinifications) {
   const Texture t = grey_texture(64, 64, Sampler{}, ramp);  // trilinear: 7 levels
   ASSERT_EQ(t.levels.size(), 7u);
@@ -95,7 +111,7 @@ TEST(RefTexture, LodOfKnownMinifications) {
   EXPECT_NEAR(ref::texture_lod(t, d), std::log2(5.0f), 1e-6f);
   // The recipe's log2 (exponent + polynomial of the mantissa) at 1.5625 * 2^k: 25 = 16 * 1.5625, so
   // rho = 5 above; at 2^-3 * 1.5625 by hand: log2 = -3 + 0.6438562 (log2(1.5625) = log2(25) - 4).
-  EXPECT_NEAR(ref::lod_log2(0.1953125f), -3.0f + 0.64385619f, 4e-7f);  // fit 1.6e-7, two roundings near 2.4
+  EXPECT_NEAR(ref::lod_log2(0.1953125f), -3.0f + 0.64385619f, 4e-7f);  // fit 1.5e-7, 2.4e-7 with the exponent
   EXPECT_EQ(ref::lod_log2(1.0f), 0.0f);  // powers of 2 exactly
   EXPECT_EQ(ref::lod_log2(0.125f), -3.0f);
   EXPECT_EQ(ref::lod_log2(1024.0f), 10.0f);
