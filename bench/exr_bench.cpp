@@ -246,15 +246,12 @@ void old_vs_new(const BenchFrame& b, int hw, int repeats) {
 // Where clshade's ZIP path spends a frame's encode, in CPU time (steady under load): its stages
 // summed over chunks at 1 thread, the rest of encode_exr (headers, OpenEXRCore's chunk writes, the
 // file's bytes), wall and CPU at hw threads, and the hand-off between threads (CPU at hw threads
-// minus CPU at 1). Each colour twice: the default split and predictor (one vector pass per line,
-// Scratch kept across calls) and session 9's (exr_zip::PreparePath::words), alternating repeat by
-// repeat, so that their difference comes from the same minutes. "half<-f" is half colour rounded
+// minus CPU at 1). "half<-f" is half colour rounded
 // from float planes on the host (what the CPU backend hands over; the OpenCL backend packs halves).
 void profile(const BenchFrame& b, int hw, int repeats) {
-  using clshade::exr_zip::PreparePath;
   std::printf("\nprofile of the new path, %s, zip, default level %d (medians; stage sums over %s)\n", b.name.c_str(),
               clshade::kDefaultExrZipLevel, "every chunk");
-  std::printf("%-8s %-10s %8s %8s %7s %10s %9s %11s %10s %9s\n", "colour", "prepare", "prep ms", "deflate", "copy",
+  std::printf("%-8s %8s %8s %7s %10s %9s %11s %10s %9s\n", "colour", "prep ms", "deflate", "copy",
               "rest(Core)", "CPU 1 th", "wall at hw", "CPU at hw", "hand-off");
   struct Case {
     const char* name;
@@ -266,42 +263,34 @@ void profile(const BenchFrame& b, int hw, int repeats) {
     const clshade::Outputs o = outputs_of(k.pt);
     struct Acc {
       std::vector<double> prep, defl, copy, rest, total, one_cpu, all_ms, all_cpu;
-    } acc[2];
-    for (int r = 0; r < repeats; ++r)
-      for (int path = 0; path < 2; ++path) {
-        clshade::exr_zip::set_prepare_path(path == 0 ? PreparePath::vector : PreparePath::words);
-        Acc& a = acc[path];
-        clshade::set_exr_threads(1);
-        clshade::exr_zip::ZipProfile p;
-        clshade::ExrEncodeOptions opt;
-        opt.profile = &p;
-        const double t0 = thread_cpu_ms();  // one thread: the whole encode runs on this one
-        (void)clshade::encode_exr(*k.f, o, false, opt);
-        const double ms = thread_cpu_ms() - t0;
-        a.prep.push_back(p.prepare_ms);
-        a.defl.push_back(p.deflate_ms);
-        a.copy.push_back(p.copy_ms);
-        a.rest.push_back(ms - p.prepare_ms - p.deflate_ms - p.copy_ms);
-        a.total.push_back(ms);
-        a.one_cpu.push_back(time_encode(*k.f, o, {}, 1, 1).cpu_ms);
-        const Run all = time_encode(*k.f, o, {}, hw, 1);
-        a.all_ms.push_back(all.ms);
-        a.all_cpu.push_back(all.cpu_ms);
-      }
-    clshade::exr_zip::set_prepare_path(PreparePath::vector);
-    for (int path = 0; path < 2; ++path) {
-      const Acc& a = acc[path];
-      std::printf("%-8s %-10s %8.1f %8.1f %7.1f %10.1f %9.1f %11.1f %10.1f %9.1f\n", k.name,
-                  path == 0 ? "vector" : "words (s9)", median(a.prep), median(a.defl), median(a.copy), median(a.rest),
-                  median(a.total), median(a.all_ms), median(a.all_cpu), median(a.all_cpu) - median(a.one_cpu));
+    } a;
+    for (int r = 0; r < repeats; ++r) {
+      clshade::set_exr_threads(1);
+      clshade::exr_zip::ZipProfile p;
+      clshade::ExrEncodeOptions opt;
+      opt.profile = &p;
+      const double t0 = thread_cpu_ms();  // one thread: the whole encode runs on this one
+      (void)clshade::encode_exr(*k.f, o, false, opt);
+      const double ms = thread_cpu_ms() - t0;
+      a.prep.push_back(p.prepare_ms);
+      a.defl.push_back(p.deflate_ms);
+      a.copy.push_back(p.copy_ms);
+      a.rest.push_back(ms - p.prepare_ms - p.deflate_ms - p.copy_ms);
+      a.total.push_back(ms);
+      a.one_cpu.push_back(time_encode(*k.f, o, {}, 1, 1).cpu_ms);
+      const Run all = time_encode(*k.f, o, {}, hw, 1);
+      a.all_ms.push_back(all.ms);
+      a.all_cpu.push_back(all.cpu_ms);
     }
-    std::printf("%-8s prepare: %.2fx less CPU than session 9's (%.0f MB/s on one core); %s alone: %.1f MB/s on one "
-                "core (%.1f uncompressed MB in %.1f ms)\n",
-                k.name, median(acc[1].prep) / median(acc[0].prep), raw_mb((*k.f)[0], o) / (median(acc[0].prep) / 1000.0),
+    std::printf("%-8s %8.1f %8.1f %7.1f %10.1f %9.1f %11.1f %10.1f %9.1f\n", k.name, median(a.prep),
+                median(a.defl), median(a.copy), median(a.rest), median(a.total), median(a.all_ms), median(a.all_cpu),
+                median(a.all_cpu) - median(a.one_cpu));
+    std::printf("%-8s prepare: %.0f MB/s on one core; %s alone: %.1f MB/s on one core (%.1f uncompressed MB in %.1f ms)\n",
+                k.name, raw_mb((*k.f)[0], o) / (median(a.prep) / 1000.0),
                 k.pt != clshade::PixelType::float32 ? "our greedy coder"
                 : clshade::exr_zip::isal_available() ? "ISA-L"
                                                      : "libdeflate",
-                raw_mb((*k.f)[0], o) / (median(acc[0].defl) / 1000.0), raw_mb((*k.f)[0], o), median(acc[0].defl));
+                raw_mb((*k.f)[0], o) / (median(a.defl) / 1000.0), raw_mb((*k.f)[0], o), median(a.defl));
   }
 }
 

@@ -229,84 +229,10 @@ void pack_split_predict(const PartSource& part, int y0, int y1, std::uint8_t* ev
   odd_start[0] = std::uint8_t(odd_start[0] - prev_even + 128u);
 }
 
-// ---- Session 9's split and predictor, for before/after runs (CLSHADE_EXR_PREPARE=words) ----------
-// 64-bit words, three passes (half rounding, split, predictor over the whole chunk). Kept only so
-// that bench/ and a whole service can measure the pass above against it in one run (the Scratch is
-// leased as for the pass above: the switch changes the byte work and nothing else); little-endian hosts only (elsewhere both take the byte loops).
-namespace words {
-
-std::uint32_t even_bytes(std::uint64_t x) {  // bytes 0, 2, 4, 6 of x, in order, as the low 32 bits
-  x &= 0x00ff00ff00ff00ffull;
-  x = (x | (x >> 8)) & 0x0000ffff0000ffffull;
-  x = (x | (x >> 16)) & 0x00000000ffffffffull;
-  return std::uint32_t(x);
-}
-
-void deinterleave(const std::uint8_t* __restrict src, std::size_t n, std::uint8_t* __restrict even,
-                  std::uint8_t* __restrict odd) {
-  std::size_t i = 0;
-  for (; i + 8 <= n; i += 8) {
-    const std::uint64_t x = load64(src + i);
-    const std::uint32_t e = even_bytes(x), o = even_bytes(x >> 8);
-    std::memcpy(even + i / 2, &e, 4);
-    std::memcpy(odd + i / 2, &o, 4);
-  }
-  for (; i < n; i += 2) {
-    even[i / 2] = src[i];
-    odd[i / 2] = src[i + 1];
-  }
-}
-
-void pack_split_predict(const PartSource& part, int y0, int y1, std::uint8_t* even, std::uint8_t* odd,
-                        std::vector<std::uint16_t>& halves) {
-  const std::size_t w = std::size_t(part.width);
-  std::uint8_t* const t = even;
-  for (int y = y0; y < y1; ++y)
-    for (const auto& c : part.channels) {
-      const std::size_t row = std::size_t(y) * w;
-      const std::uint8_t* bytes = static_cast<const std::uint8_t*>(c.plane) + sample_bytes(c.sample) * row;
-      if (c.sample == Sample::half_from_float) {
-        halves.resize(w);
-        for (std::size_t x = 0; x < w; ++x) halves[x] = Imath::half(static_cast<const float*>(c.plane)[row + x]).bits();
-        bytes = reinterpret_cast<const std::uint8_t*>(halves.data());
-      }
-      const std::size_t n = sample_bytes(c.sample) * w;
-      deinterleave(bytes, n, even, odd);
-      even += n / 2;
-      odd += n / 2;
-    }
-  const std::size_t n = std::size_t(odd - t);
-  std::size_t i = n;  // the predictor back to front in place, a word-wise subtraction without borrows
-  constexpr std::uint64_t H = 0x8080808080808080ull;
-  while (i >= 9) {
-    i -= 8;
-    const std::uint64_t a = load64(t + i), b = load64(t + i - 1);
-    const std::uint64_t v = (((a | H) - (b & ~H)) ^ ((a ^ ~b) & H)) ^ H;
-    std::memcpy(t + i, &v, 8);
-  }
-  for (; i > 1; --i) t[i - 1] = std::uint8_t(t[i - 1] - t[i - 2] + 128u);
-}
-
-}  // namespace words
-
-// Which prepare path runs: CLSHADE_EXR_PREPARE (read once), or set_prepare_path (bench/, tests).
-std::atomic<int>& prepare_path() {
-  static std::atomic<int> path{[] {
-    const char* v = std::getenv("CLSHADE_EXR_PREPARE");
-    if (!v || !*v || std::strcmp(v, "vector") == 0) return int(PreparePath::vector);
-    if (std::strcmp(v, "words") == 0) return int(PreparePath::words);
-    throw std::runtime_error(std::string("CLSHADE_EXR_PREPARE: '") + v + "' is not vector or words");
-  }()};
-  return path;
-}
-
-bool words_path() { return kLittleEndian && prepare_path().load(std::memory_order_relaxed) == int(PreparePath::words); }
-
 // Lines [y0, y1) of `part` packed, split and predicted into even[0, n/2) and odd = even + n/2.
 void prepare_lines(const PartSource& part, int y0, int y1, std::uint8_t* even, std::uint8_t* odd,
                    std::vector<std::uint16_t>& halves) {
-  if (words_path()) words::pack_split_predict(part, y0, y1, even, odd, halves);
-  else pack_split_predict(part, y0, y1, even, odd, halves);
+  pack_split_predict(part, y0, y1, even, odd, halves);
 }
 
 struct Compressor {
@@ -773,7 +699,6 @@ std::vector<std::uint8_t> compress_chunk(Scratch& s, const PartSource& part, int
 
 bool isal_available() { return CLSHADE_HAVE_ISAL != 0; }
 
-void set_prepare_path(PreparePath path) { prepare_path() = int(path); }
 
 std::vector<std::uint8_t> zlib_by_halves(const std::uint8_t* p, std::size_t n, int level) {
   if (n < 2) throw std::invalid_argument("EXR: zlib_by_halves needs 2 bytes or more");

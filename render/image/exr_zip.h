@@ -49,13 +49,6 @@ constexpr int kZipsLines = 1;
 // The bytes of chunk `chunk` as stored uncompressed: per line, per channel, `width` little-endian samples.
 std::vector<std::uint8_t> pack_chunk(const PartSource& part, int lines_per_chunk, int chunk);
 
-// How chunks are split and predicted: `vector` (one pass per source line, the default) or `words`
-// (session 9's three passes of 64-bit words, with a fresh Scratch per call), for before/after runs
-// in one process (bench/exr_bench.cpp); CLSHADE_EXR_PREPARE=words|vector sets it for a whole service.
-// Both give the same bytes.
-enum class PreparePath { vector, words };
-void set_prepare_path(PreparePath path);
-
 // For tests: the bytes of chunk `chunk` after the spec's split and predictor, as the deflater gets them.
 std::vector<std::uint8_t> transformed_chunk(const PartSource& part, int lines_per_chunk, int chunk);
 

@@ -589,11 +589,6 @@ std::vector<std::uint8_t> undo_transform(std::vector<std::uint8_t> p) {
   return out;
 }
 
-struct PreparePathGuard {
-  explicit PreparePathGuard(exr_zip::PreparePath p) { exr_zip::set_prepare_path(p); }
-  ~PreparePathGuard() { exr_zip::set_prepare_path(exr_zip::PreparePath::vector); }
-};
-
 TEST(ExrZipChunks, TransformUndoesToThePackedBytesAtEveryWidth) {
   // Widths around the 32-byte vector steps of the split (16 halves, 8 floats) and the tail that
   // overlaps the last step; every sample kind, alone and mixed, so that each line's first byte
@@ -615,14 +610,10 @@ TEST(ExrZipChunks, TransformUndoesToThePackedBytesAtEveryWidth) {
       part.width = w;
       part.height = f.height;
       part.channels = mixes[m];
-      for (const auto path : {exr_zip::PreparePath::vector, exr_zip::PreparePath::words}) {
-        const PreparePathGuard guard(path);
-        for (int lines : {exr_zip::kZipLines, exr_zip::kZipsLines})
-          for (int c = 0; c < exr_zip::chunk_count(part, lines); ++c)
-            ASSERT_EQ(undo_transform(exr_zip::transformed_chunk(part, lines, c)), exr_zip::pack_chunk(part, lines, c))
-                << "width " << w << " mix " << m << " lines " << lines << " chunk " << c
-                << (path == exr_zip::PreparePath::words ? " (words)" : "");
-      }
+      for (int lines : {exr_zip::kZipLines, exr_zip::kZipsLines})
+        for (int c = 0; c < exr_zip::chunk_count(part, lines); ++c)
+          ASSERT_EQ(undo_transform(exr_zip::transformed_chunk(part, lines, c)), exr_zip::pack_chunk(part, lines, c))
+              << "width " << w << " mix " << m << " lines " << lines << " chunk " << c;
     }
   }
 }
