@@ -66,12 +66,20 @@ INLINE int8 floor_small8(float8 x, float8* x0) {
   return i;
 }
 
-// Recipe 11.4: the coordinate reduced to one period.
+// Recipe 11.4: the coordinate reduced to one period. Repeat and mirrored repeat take one test for
+// both of the reference's special cases: where |q| >= 2^23 (q = u, or u * 0.5 for mirrored) q is an
+// integer, so u - floor(u) and u - 2 floor(u * 0.5) are exactly 0, and a non-finite u (which the
+// reference reads as 0) gives 0 as well; below 2^23 the floor by truncation is floor8's.
 INLINE float8 wrap_coordinate8(float8 u, uint mode) {
-  u = select((float8)(0.0f), u, fabs(u) < (float8)(INFINITY));  // isfinite: NaN and +-inf compare false
-  if (mode == TEX_REPEAT) return u - floor8(u);
-  if (mode == TEX_MIRRORED) return u - 2.0f * floor8(u * 0.5f);
-  return min(max(u, (float8)(0.0f)), (float8)(1.0f));
+  if (mode == TEX_CLAMP) {
+    u = select((float8)(0.0f), u, fabs(u) < (float8)(INFINITY));  // isfinite: NaN and +-inf compare false
+    return min(max(u, (float8)(0.0f)), (float8)(1.0f));
+  }
+  const float8 q = mode == TEX_MIRRORED ? u * 0.5f : u;
+  const float8 t = convert_float8(convert_int8(q));  // toward zero, exact where |q| < 2^23
+  const float8 f = t - select((float8)(0.0f), (float8)(1.0f), q < t);  // floor(q)
+  const float8 r = mode == TEX_MIRRORED ? u - 2.0f * f : u - f;
+  return select((float8)(0.0f), r, fabs(q) < (float8)(8388608.0f));  // NaN compares false
 }
 
 // Recipe 11.4: a texel index i in [-1, 2n] into [0, n-1].
@@ -182,8 +190,7 @@ INLINE void tex_level8(const TextureParams* tp, int8 l, int one, int lv, int8* w
 // Recipe 11.4: bilinear filtering of one level (size w x h, first texel o, per lane) at the reduced
 // coordinates ur, vr, in texel units (t, not t / 65535: the division comes once, after filtering).
 INLINE void bilinear_texels8(const global ushort* texels, const TextureParams* tp, float8 ur, float8 vr, int8 w,
-                             int8 h, uint8 o, int8 m, float8* cr, float8* cg, float8* cb) {
-  const uint wrap_s = tp->wrap_s, wrap_t = tp->wrap_t;
+                             int8 h, uint8 o, int8 m, uint wrap_s, uint wrap_t, float8* cr, float8* cg, float8* cb) {
   const float8 x = ur * convert_float8(w) - 0.5f;
   const float8 y = vr * convert_float8(h) - 0.5f;
   float8 x0, y0;
@@ -252,22 +259,24 @@ INLINE float8 texture_lod8(const TextureParams* tp, float8 dudx, float8 dvdx, fl
   return select(select(lambda, (float8)(top), lambda > top), (float8)(0.0f), (lambda > 0.0f) == (int8)(0));
 }
 
-// Recipe 11.5 per lane (the lanes m; some lane of m samples).
-INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels, float8 u, float8 v, float8 dudx,
-                            float8 dvdx, float8 dudy, float8 dvdy, int8 m, float8* cr, float8* cg, float8* cb) {
-  const float8 ur = wrap_coordinate8(u, tp->wrap_s), vr = wrap_coordinate8(v, tp->wrap_t);  // both levels' too
-  if (tp->filter == TEX_NEAREST) {
+// Recipe 11.5 per lane (the lanes m; some lane of m samples) with the sampler's modes wrap_s, wrap_t,
+// filter (constants where sample_texture8 knows them, so that copy has no mode tests).
+INLINE void sample_modes8(const TextureParams* tp, const global ushort* texels, float8 u, float8 v, float8 dudx,
+                          float8 dvdx, float8 dudy, float8 dvdy, int8 m, uint wrap_s, uint wrap_t, uint filter,
+                          float8* cr, float8* cg, float8* cb) {
+  const float8 ur = wrap_coordinate8(u, wrap_s), vr = wrap_coordinate8(v, wrap_t);  // both levels' too
+  if (filter == TEX_NEAREST) {
     const int w = (int)tp->width, h = (int)tp->height;
     float8 xf, yf;  // unused
     const int8 i = floor_small8(ur * (float)w, &xf), j = floor_small8(vr * (float)h, &yf);
-    const int8 x = wrap_texel8(i, (int8)(w), tp->wrap_s), y = wrap_texel8(j, (int8)(h), tp->wrap_t);
+    const int8 x = wrap_texel8(i, (int8)(w), wrap_s), y = wrap_texel8(j, (int8)(h), wrap_t);
     gather8(texels, tp->plane, (uint8)(tp->level_offset[0]) + convert_uint8(y * (w + 2) + x + 1), m, cr, cg, cb);
     return;
   }
   float8 r, g, b;
-  if (tp->filter == TEX_BILINEAR) {
+  if (filter == TEX_BILINEAR) {
     bilinear_texels8(texels, tp, ur, vr, (int8)((int)tp->width), (int8)((int)tp->height),
-                     (uint8)(tp->level_offset[0]), m, &r, &g, &b);
+                     (uint8)(tp->level_offset[0]), m, wrap_s, wrap_t, &r, &g, &b);
   } else {
     const float8 lambda = texture_lod8(tp, dudx, dvdx, dudy, dvdy);
     float8 l0;
@@ -278,13 +287,13 @@ INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels
     int la;
     const int one = one_level8(a, m, &la);  // then level lb is one level as well, la + 1 or the top
     tex_level8(tp, a, one, la, &w, &h, &o);
-    bilinear_texels8(texels, tp, ur, vr, w, h, o, m, &r, &g, &b);
+    bilinear_texels8(texels, tp, ur, vr, w, h, o, m, wrap_s, wrap_t, &r, &g, &b);
     // c_a + f (c_b - c_a) is exactly c_a when f == 0 or b == a: those lanes skip the second level.
     const int8 two = m & (f != 0.0f) & (lb != a);
     if (mask_any8(two)) {
       float8 r2, g2, b2;
       tex_level8(tp, lb, one, min(la + 1, (int)tp->levels - 1), &w, &h, &o);
-      bilinear_texels8(texels, tp, ur, vr, w, h, o, two, &r2, &g2, &b2);
+      bilinear_texels8(texels, tp, ur, vr, w, h, o, two, wrap_s, wrap_t, &r2, &g2, &b2);
       r = select(r, lerp8(r, r2, f), two);
       g = select(g, lerp8(g, g2, f), two);
       b = select(b, lerp8(b, b2, f), two);
@@ -293,6 +302,21 @@ INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels
   *cr = r / 65535.0f;  // recipe 11.5: one division per channel, after filtering
   *cg = g / 65535.0f;
   *cb = b / 65535.0f;
+}
+
+// Recipe 11.5 per lane (the lanes m; some lane of m samples). Trilinear with the same wrap mode on both
+// axes (glTF's default repeat, clamp, mirrored) runs a copy compiled for those modes: LLVM kept the
+// generic copy's mode tests as branches at each of the six places they decide, with the registers
+// spilled around them. Everything else takes the generic copy; every copy computes the same values.
+INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels, float8 u, float8 v, float8 dudx,
+                            float8 dvdx, float8 dudy, float8 dvdy, int8 m, float8* cr, float8* cg, float8* cb) {
+  const uint ws = tp->wrap_s, wt = tp->wrap_t, f = tp->filter;
+  if (f == TEX_TRILINEAR && ws == wt && ws == TEX_REPEAT)
+    sample_modes8(tp, texels, u, v, dudx, dvdx, dudy, dvdy, m, TEX_REPEAT, TEX_REPEAT, TEX_TRILINEAR, cr, cg, cb);
+  else if (f == TEX_TRILINEAR && ws == wt && ws == TEX_CLAMP)
+    sample_modes8(tp, texels, u, v, dudx, dvdx, dudy, dvdy, m, TEX_CLAMP, TEX_CLAMP, TEX_TRILINEAR, cr, cg, cb);
+  else
+    sample_modes8(tp, texels, u, v, dudx, dvdx, dudy, dvdy, m, ws, wt, f, cr, cg, cb);
 }
 
 // Eight lanes' record constants (TexRecord per lane: broadcast from one record, or gathered).

@@ -544,6 +544,24 @@ std::vector<Scenario> test_scenarios() {
     s.cameras.push_back(look_camera({0.3, 0.6, 2.6}, {0, 0, 0}, perspective_projection(45, 96.0 / 40)));
     return s;
   }, -1, 1);
+  // Trilinear with one wrap mode on both axes (kernels/texture.cl compiles repeat and clamp on their own)
+  // and a fourth box whose uvs are near (3e9, -1.2e7), repeat x mirrored: |u| >= 2^31 (every float
+  // there an integer, reduced to 0; an int conversion would overflow) and |v| in [2^23, 2^24) (an
+  // integer, v * 0.5 not always, so v reduces to 0 or 1).
+  add("textured_wrap_pairs_trilinear", [sampler] {
+    Scene s = base_scene(96, 32);
+    const WrapMode modes[] = {WrapMode::repeat, WrapMode::clamp, WrapMode::mirrored_repeat, WrapMode::repeat};
+    const WrapMode modes_t[] = {WrapMode::repeat, WrapMode::clamp, WrapMode::mirrored_repeat, WrapMode::mirrored_repeat};
+    const float ou[] = {-0.4f, -0.4f, -0.4f, 3e9f}, ov[] = {-0.6f, -0.6f, -0.6f, -1.2e7f};
+    for (int i = 0; i < 4; ++i) {
+      const std::string name = "pair_" + std::to_string(i);
+      s.materials[name] = textured_material({1, 1, 1}, test_texture(16, 8, 4, sampler(modes[i], modes_t[i], TextureFilter::trilinear)));
+      Mesh box = with_planar_uvs(make_box(0.8f, 0.8f, 0.8f), 1.7f, 1.9f, ou[i], ov[i]);  // UVs in about [-1.2, 1.3] + o
+      s.objects.push_back(object(share(std::move(box)), name, translate(-1.5 + 1.0 * i, 0, 0)));
+    }
+    s.cameras.push_back(look_camera({0.3, 0.6, 3.0}, {0, 0, 0}, perspective_projection(45, 96.0 / 32)));
+    return s;
+  }, -1, 1);
   // Materials of a mesh (docs/scene.md): a rotated box whose faces cycle through three of its own
   // materials (one textured), a vertex-coloured sphere in two (by triangle parity: neighbours differ,
   // so a resolve-by-pixel tile mixes them), and the box again with a scene "material" overriding its
