@@ -308,7 +308,7 @@ typedef struct {
   float c[3][TILE * TILE];  // gouraud colour
   float k[3][TILE * TILE];  // kd multiplier: the interpolated vertex colour, 1 for objects without
   float uv[2][TILE * TILE]; // the mesh's uv (the uv output)
-  float tc[6][TILE * TILE]; // textured pixels (recipe 11.2): u', v', du'/dx, dv'/dx, du'/dy, dv'/dy
+  float tc[3][TILE * TILE]; // textured pixels (recipe 11.2-11.3): u', v', the LOD's rho^2
   int tex[TILE * TILE];     // the covered pixel's texture, -1: none (frames with textures)
   int sdx[TILE * TILE];     // with ResolveWants.at_samples: the pixel's shading point, in 1/256 pixel
   int sdy[TILE * TILE];     // from fp->sample_x / sample_y (recipe 10 step 3)
@@ -322,14 +322,14 @@ typedef struct {
   int z, n, p, c, k, uv, at_samples;
 } ResolveWants;
 
-// The texture inputs of the lanes `m` of the 8 pixels at p (aligned): texture `tex` sampled at the
-// coordinates of record lanes `tl` (recipe 11.1-11.2).
-INLINE void store_tex_coords8(const TexLanes* tl, const float* mt, TilePlanes* t, int p, int8 m, int8 tex, float8 p0,
-                              float8 p1, float8 p2, float8 sum) {
+// The texture inputs of the lanes `m` of the 8 pixels at p (aligned): texture `tex` (w x h texels)
+// sampled at the coordinates of record lanes `tl` (recipe 11.1-11.3).
+INLINE void store_tex_coords8(const TexLanes* tl, const float* mt, float w, float h, TilePlanes* t, int p, int8 m,
+                              int8 tex, float8 p0, float8 p1, float8 p2, float8 sum) {
   if (!mask_any8(m)) return;
-  float8 c[6];
-  tex_coords8(tl, mt, p0, p1, p2, sum, c);
-  for (int k = 0; k < 6; ++k) sel8(t->tc[k] + p, c[k], m);
+  float8 c[3];
+  tex_coords8(tl, mt, w, h, p0, p1, p2, sum, c);
+  for (int k = 0; k < 3; ++k) sel8(t->tc[k] + p, c[k], m);
   *(int8*)(t->tex + p) = select(*(int8*)(t->tex + p), tex, m);
 }
 
@@ -356,8 +356,7 @@ INLINE void texture_tile(const global TextureParams* textures, const global usho
         cur = tex;
       }
       float8 r, g, b;
-      sample_texture8(&tp, texels, PRIV8F(t->tc[0] + p), PRIV8F(t->tc[1] + p), PRIV8F(t->tc[2] + p),
-                      PRIV8F(t->tc[3] + p), PRIV8F(t->tc[4] + p), PRIV8F(t->tc[5] + p), m, &r, &g, &b);
+      sample_texture8(&tp, texels, PRIV8F(t->tc[0] + p), PRIV8F(t->tc[1] + p), PRIV8F(t->tc[2] + p), m, &r, &g, &b);
       sel8(t->k[0] + p, PRIV8F(t->k[0] + p) * r, m);
       sel8(t->k[1] + p, PRIV8F(t->k[1] + p) * g, m);
       sel8(t->k[2] + p, PRIV8F(t->k[2] + p) * b, m);
@@ -408,12 +407,13 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
     const int textured = want.k && fp->any_texture;
     const int tex = textured ? materials[mat].texture : -1;
     TexLanes tl;
-    float mt[6];
+    float mt[6], tw = 0.0f, th = 0.0f;
     if (tex >= 0) {
       const TexRecord tr =
           tex_record(vuv, a, b, c, s.x[0], s.y[0], s.x[1], s.y[1], s.x[2], s.y[2], r0, r1, r2, inv_area, tex);
       tl = tex_lanes_of(&tr);
       for (int k = 0; k < 6; ++k) mt[k] = textures[tex].transform[k];
+      tw = (float)textures[tex].width, th = (float)textures[tex].height;
     }
     float au[3] = {0.0f, 0.0f, 0.0f}, av[3] = {0.0f, 0.0f, 0.0f};
     if (want.uv) {  // the uv output: the vertices' uvs as they are
@@ -511,8 +511,8 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
         sel16(t->uv[1] + p, interp16(p0, p1, p2, av[0], av[1], av[2]), m);
       }
       if (tex >= 0) {  // sampled by texture_tile once the tile is resolved
-        store_tex_coords8(&tl, mt, t, p, m.lo, (int8)(tex), p0.lo, p1.lo, p2.lo, sum.lo);
-        store_tex_coords8(&tl, mt, t, p + 8, m.hi, (int8)(tex), p0.hi, p1.hi, p2.hi, sum.hi);
+        store_tex_coords8(&tl, mt, tw, th, t, p, m.lo, (int8)(tex), p0.lo, p1.lo, p2.lo, sum.lo);
+        store_tex_coords8(&tl, mt, tw, th, t, p + 8, m.hi, (int8)(tex), p0.hi, p1.hi, p2.hi, sum.hi);
       } else if (textured) {
         *(int16*)(t->tex + p) = select(*(int16*)(t->tex + p), (int16)(-1), m);
       }
@@ -645,6 +645,7 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
         int ml[CW], txl[CW];
         vstore8(m, 0, ml);
         float ru[3][CW], rv[3][CW], rsx[CW], rsy[CW], rnux[CW], rnvx[CW], rnuy[CW], rnvy[CW], mt[6][CW];
+        float tw[CW], th[CW];  // the lane's texture's size (0 untextured)
         for (int l = 0; l < CW; ++l) {
           txl[l] = ml[l] ? materials[mb[l]].texture : -1;
           TexRecord tr;
@@ -653,7 +654,9 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
             tr = tex_record(vuv, rec.s0, rec.s1, rec.s2, xs[0][l], ys[0][l], xs[1][l], ys[1][l], xs[2][l], ys[2][l],
                             rw[0][l], rw[1][l], rw[2][l], ia[l], txl[l]);
             for (int k = 0; k < 6; ++k) mt[k][l] = textures[txl[l]].transform[k];
+            tw[l] = (float)textures[txl[l]].width, th[l] = (float)textures[txl[l]].height;
           } else {
+            tw[l] = th[l] = 0.0f;
             tr.u[0] = tr.u[1] = tr.u[2] = tr.v[0] = tr.v[1] = tr.v[2] = 0.0f;
             tr.sx = tr.sy = tr.nux = tr.nvx = tr.nuy = tr.nvy = 0.0f;
             for (int k = 0; k < 6; ++k) mt[k][l] = 0.0f;
@@ -671,16 +674,16 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
           const float8 u = (p0 * u0 + p1 * u1) + p2 * u2;
           const float8 v = (p0 * v0 + p1 * v1) + p2 * v2;
           const float8 sx = vload8(0, rsx), sy = vload8(0, rsy);
-          const float8 dudx = (vload8(0, rnux) - u * sx) / sum, dvdx = (vload8(0, rnvx) - v * sx) / sum;
-          const float8 dudy = (vload8(0, rnuy) - u * sy) / sum, dvdy = (vload8(0, rnvy) - v * sy) / sum;
+          const float8 nux = vload8(0, rnux) - u * sx, nvx = vload8(0, rnvx) - v * sx;
+          const float8 nuy = vload8(0, rnuy) - u * sy, nvy = vload8(0, rnvy) - v * sy;
           const float8 m0 = vload8(0, mt[0]), m1 = vload8(0, mt[1]), m2 = vload8(0, mt[2]);
           const float8 m3 = vload8(0, mt[3]), m4 = vload8(0, mt[4]), m5 = vload8(0, mt[5]);
           sel8(t->tc[0] + p, (m0 * u + m1 * v) + m2, mt8);
           sel8(t->tc[1] + p, (m3 * u + m4 * v) + m5, mt8);
-          sel8(t->tc[2] + p, m0 * dudx + m1 * dvdx, mt8);
-          sel8(t->tc[3] + p, m3 * dudx + m4 * dvdx, mt8);
-          sel8(t->tc[4] + p, m0 * dudy + m1 * dvdy, mt8);
-          sel8(t->tc[5] + p, m3 * dudy + m4 * dvdy, mt8);
+          sel8(t->tc[2] + p,
+               texture_rho2_8(m0 * nux + m1 * nvx, m3 * nux + m4 * nvx, m0 * nuy + m1 * nvy, m3 * nuy + m4 * nvy,
+                              sum, vload8(0, tw), vload8(0, th)),
+               mt8);
         }
       }
     }

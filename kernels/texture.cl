@@ -248,12 +248,16 @@ INLINE float8 lod_log2_8(float8 r) {
   return fma(x, p, e);
 }
 
-// Recipe 11.3 per lane.
-INLINE float8 texture_lod8(const TextureParams* tp, float8 dudx, float8 dvdx, float8 dudy, float8 dvdy) {
-  const float w = (float)tp->width, h = (float)tp->height;
-  const float8 ax = dudx * w, bx = dvdx * h, ay = dudy * w, by = dvdy * h;
+// Recipe 11.3's rho^2 per lane, from the numerators d(u')/dx * s ... of the transformed uv's
+// derivatives (tex_coords8) on a level-0 of w x h texels: one division (by s^2) instead of four.
+INLINE float8 texture_rho2_8(float8 nux, float8 nvx, float8 nuy, float8 nvy, float8 s, float8 w, float8 h) {
+  const float8 ax = nux * w, bx = nvx * h, ay = nuy * w, by = nvy * h;
   const float8 rx = fma(ax, ax, bx * bx), ry = fma(ay, ay, by * by);
-  const float8 rho2 = select(rx, ry, rx < ry);  // std::max(rx, ry), NaN included
+  return select(rx, ry, rx < ry) / (s * s);  // std::max(rx, ry), NaN included, over s^2
+}
+
+// Recipe 11.3 per lane, from rho^2 (texture_rho2_8, computed in the resolve).
+INLINE float8 texture_lod8(const TextureParams* tp, float8 rho2) {
   const float8 lambda = select((float8)(0.0f), 0.5f * lod_log2_8(rho2), rho2 == rho2);  // NaN: 0
   const float top = (float)(tp->levels - 1u);
   return select(select(lambda, (float8)(top), lambda > top), (float8)(0.0f), (lambda > 0.0f) == (int8)(0));
@@ -261,9 +265,8 @@ INLINE float8 texture_lod8(const TextureParams* tp, float8 dudx, float8 dvdx, fl
 
 // Recipe 11.5 per lane (the lanes m; some lane of m samples) with the sampler's modes wrap_s, wrap_t,
 // filter (constants where sample_texture8 knows them, so that copy has no mode tests).
-INLINE void sample_modes8(const TextureParams* tp, const global ushort* texels, float8 u, float8 v, float8 dudx,
-                          float8 dvdx, float8 dudy, float8 dvdy, int8 m, uint wrap_s, uint wrap_t, uint filter,
-                          float8* cr, float8* cg, float8* cb) {
+INLINE void sample_modes8(const TextureParams* tp, const global ushort* texels, float8 u, float8 v, float8 rho2,
+                          int8 m, uint wrap_s, uint wrap_t, uint filter, float8* cr, float8* cg, float8* cb) {
   const float8 ur = wrap_coordinate8(u, wrap_s), vr = wrap_coordinate8(v, wrap_t);  // both levels' too
   if (filter == TEX_NEAREST) {
     const int w = (int)tp->width, h = (int)tp->height;
@@ -278,7 +281,7 @@ INLINE void sample_modes8(const TextureParams* tp, const global ushort* texels, 
     bilinear_texels8(texels, tp, ur, vr, (int8)((int)tp->width), (int8)((int)tp->height),
                      (uint8)(tp->level_offset[0]), m, wrap_s, wrap_t, &r, &g, &b);
   } else {
-    const float8 lambda = texture_lod8(tp, dudx, dvdx, dudy, dvdy);
+    const float8 lambda = texture_lod8(tp, rho2);
     float8 l0;
     const int8 a = floor_small8(lambda, &l0), lb = min(a + 1, (int8)((int)tp->levels - 1));
     const float8 f = lambda - l0;
@@ -308,15 +311,15 @@ INLINE void sample_modes8(const TextureParams* tp, const global ushort* texels, 
 // axes (glTF's default repeat, clamp, mirrored) runs a copy compiled for those modes: LLVM kept the
 // generic copy's mode tests as branches at each of the six places they decide, with the registers
 // spilled around them. Everything else takes the generic copy; every copy computes the same values.
-INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels, float8 u, float8 v, float8 dudx,
-                            float8 dvdx, float8 dudy, float8 dvdy, int8 m, float8* cr, float8* cg, float8* cb) {
+INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels, float8 u, float8 v, float8 rho2,
+                            int8 m, float8* cr, float8* cg, float8* cb) {
   const uint ws = tp->wrap_s, wt = tp->wrap_t, f = tp->filter;
   if (f == TEX_TRILINEAR && ws == wt && ws == TEX_REPEAT)
-    sample_modes8(tp, texels, u, v, dudx, dvdx, dudy, dvdy, m, TEX_REPEAT, TEX_REPEAT, TEX_TRILINEAR, cr, cg, cb);
+    sample_modes8(tp, texels, u, v, rho2, m, TEX_REPEAT, TEX_REPEAT, TEX_TRILINEAR, cr, cg, cb);
   else if (f == TEX_TRILINEAR && ws == wt && ws == TEX_CLAMP)
-    sample_modes8(tp, texels, u, v, dudx, dvdx, dudy, dvdy, m, TEX_CLAMP, TEX_CLAMP, TEX_TRILINEAR, cr, cg, cb);
+    sample_modes8(tp, texels, u, v, rho2, m, TEX_CLAMP, TEX_CLAMP, TEX_TRILINEAR, cr, cg, cb);
   else
-    sample_modes8(tp, texels, u, v, dudx, dvdx, dudy, dvdy, m, ws, wt, f, cr, cg, cb);
+    sample_modes8(tp, texels, u, v, rho2, m, ws, wt, f, cr, cg, cb);
 }
 
 // Eight lanes' record constants (TexRecord per lane: broadcast from one record, or gathered).
@@ -334,19 +337,19 @@ INLINE TexLanes tex_lanes_of(const TexRecord* r) {
   return t;
 }
 
-// Recipe 11.1-11.2 for eight lanes: the perspective-correct uv at weights p0..p2 (pw sum s), its
-// analytic derivatives, both through the material's uv transform `mt` (6 floats):
-// c[0..5] = u', v', du'/dx, dv'/dx, du'/dy, dv'/dy.
-INLINE void tex_coords8(const TexLanes* r, const float* mt, float8 p0, float8 p1, float8 p2, float8 s, float8 c[6]) {
+// Recipe 11.1-11.3 for eight lanes: the perspective-correct uv at weights p0..p2 (pw sum s) through
+// the material's uv transform `mt` (6 floats), and rho^2 of the LOD from the analytic derivatives'
+// numerators (d(N/s) = (dN - u ds) / s: the numerator dN - u ds, transformed, and s^2 once) on a
+// texture of w x h texels: c[0..2] = u', v', rho^2.
+INLINE void tex_coords8(const TexLanes* r, const float* mt, float w, float h, float8 p0, float8 p1, float8 p2,
+                        float8 s, float8 c[3]) {
   const float8 u = (p0 * r->u0 + p1 * r->u1) + p2 * r->u2;
   const float8 v = (p0 * r->v0 + p1 * r->v1) + p2 * r->v2;
-  const float8 dudx = (r->nux - u * r->sx) / s, dvdx = (r->nvx - v * r->sx) / s;
-  const float8 dudy = (r->nuy - u * r->sy) / s, dvdy = (r->nvy - v * r->sy) / s;
+  const float8 nux = r->nux - u * r->sx, nvx = r->nvx - v * r->sx;  // du/dx * s, ...
+  const float8 nuy = r->nuy - u * r->sy, nvy = r->nvy - v * r->sy;
   const float m0 = mt[0], m1 = mt[1], m2 = mt[2], m3 = mt[3], m4 = mt[4], m5 = mt[5];
   c[0] = (m0 * u + m1 * v) + m2;
   c[1] = (m3 * u + m4 * v) + m5;
-  c[2] = m0 * dudx + m1 * dvdx;
-  c[3] = m3 * dudx + m4 * dvdx;
-  c[4] = m0 * dudy + m1 * dvdy;
-  c[5] = m3 * dudy + m4 * dvdy;
+  c[2] = texture_rho2_8(m0 * nux + m1 * nvx, m3 * nux + m4 * nvx, m0 * nuy + m1 * nvy, m3 * nuy + m4 * nvy, s,
+                        (float8)(w), (float8)(h));
 }

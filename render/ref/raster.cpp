@@ -351,17 +351,19 @@ glm::vec3 texel_colour(const FrameSetup& setup, const MaterialSetup& mat, const 
     qy[k] = gy[k] * t.p[k].inv_w;
   }
   const float sx = (qx[0] + qx[1]) + qx[2], sy = (qy[0] + qy[1]) + qy[2];  // d s / dx, d s / dy
-  // d(N/s) = (dN - (N/s) ds) / s with N = sum pw_k A_k.
-  const float dudx = (((qx[0] * uk[0] + qx[1] * uk[1]) + qx[2] * uk[2]) - u * sx) / s;
-  const float dvdx = (((qx[0] * vk[0] + qx[1] * vk[1]) + qx[2] * vk[2]) - v * sx) / s;
-  const float dudy = (((qy[0] * uk[0] + qy[1] * uk[1]) + qy[2] * uk[2]) - u * sy) / s;
-  const float dvdy = (((qy[0] * vk[0] + qy[1] * vk[1]) + qy[2] * vk[2]) - v * sy) / s;
+  // d(N/s) = (dN - (N/s) ds) / s with N = sum pw_k A_k: the numerators dN - u ds here; the LOD divides
+  // by s^2 once (recipe 11.3).
+  const float nux = ((qx[0] * uk[0] + qx[1] * uk[1]) + qx[2] * uk[2]) - u * sx;  // du/dx * s
+  const float nvx = ((qx[0] * vk[0] + qx[1] * vk[1]) + qx[2] * vk[2]) - v * sx;
+  const float nuy = ((qy[0] * uk[0] + qy[1] * uk[1]) + qy[2] * uk[2]) - u * sy;
+  const float nvy = ((qy[0] * vk[0] + qy[1] * vk[1]) + qy[2] * vk[2]) - v * sy;
   const float* m = mat.uv_transform;  // u' = (m0 u + m1 v) + m2, v' = (m3 u + m4 v) + m5
-  UvDerivatives d;
-  d.dudx = m[0] * dudx + m[1] * dvdx;
-  d.dvdx = m[3] * dudx + m[4] * dvdx;
-  d.dudy = m[0] * dudy + m[1] * dvdy;
-  d.dvdy = m[3] * dudy + m[4] * dvdy;
+  UvDerivatives d;  // the transformed numerators: d(u')/dx * s, ...
+  d.dudx = m[0] * nux + m[1] * nvx;
+  d.dvdx = m[3] * nux + m[4] * nvx;
+  d.dudy = m[0] * nuy + m[1] * nvy;
+  d.dvdy = m[3] * nuy + m[4] * nvy;
+  d.s = s;
   const float ut = (m[0] * u + m[1] * v) + m[2];
   const float vt = (m[3] * u + m[4] * v) + m[5];
   return sample_texture(tex, ut, vt, d);

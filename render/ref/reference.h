@@ -26,7 +26,10 @@ glm::vec3 shade_sample(const FrameSetup& setup, const MaterialSetup& material, g
 
 // Texture sampling (recipe section 11, render/ref/texture.cpp), exposed for the hand-computed tests.
 struct UvDerivatives {
-  float dudx = 0, dvdx = 0, dudy = 0, dvdy = 0;  // of the transformed uv per pixel step in x and y
+  // The transformed uv's screen derivatives as numerator / s (recipe 11.2-11.3: d(u')/dx = dudx / s, ...,
+  // s the pw sum), so that the LOD divides once, by s^2. s = 1: the numerators are the derivatives.
+  float dudx = 0, dvdx = 0, dudy = 0, dvdy = 0;
+  float s = 1;
 };
 float wrap_coordinate(float u, WrapMode mode);
 int wrap_texel(int i, int n, WrapMode mode);

@@ -97,12 +97,13 @@ float lod_log2(float r) {
 }
 
 // Recipe 11.3: lambda = 0.5 * log2(rho^2), rho^2 = max(|d(uv)/dx|^2, |d(uv)/dy|^2) in level-0 texels,
-// clamped to [0, levels - 1] (NaN, 0 and denormals give 0), with the recipe's lod_log2.
+// clamped to [0, levels - 1] (NaN, 0 and denormals give 0), with the recipe's lod_log2. The
+// derivatives come as numerators over d.s: the squares are of the numerators, divided by s^2 once.
 float texture_lod(const Texture& t, const UvDerivatives& d) {
   const float w = static_cast<float>(t.width), h = static_cast<float>(t.height);
-  const float ax = d.dudx * w, bx = d.dvdx * h, ay = d.dudy * w, by = d.dvdy * h;
+  const float ax = d.dudx * w, bx = d.dvdx * h, ay = d.dudy * w, by = d.dvdy * h;  // times s
   const float rx = std::fma(ax, ax, bx * bx), ry = std::fma(ay, ay, by * by);  // one rounding of each sum
-  const float rho2 = std::max(rx, ry);
+  const float rho2 = std::max(rx, ry) / (d.s * d.s);                            // rx < ry ? ry : rx, NaN kept
   if (std::isnan(rho2)) return 0.0f;               // NaN derivatives: level 0
   const float lambda = 0.5f * lod_log2(rho2);      // lod_log2, not std::log2: the recipe's own
   const float top = static_cast<float>(t.levels.size() - 1);

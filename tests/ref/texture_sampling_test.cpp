@@ -105,6 +105,15 @@ TEST(RefTexture, LodOfKnownMinifications) {
   EXPECT_FLOAT_EQ(ref::texture_lod(t, d), 2.0f);
   d.dvdy = 8.0f / 64;  // the larger axis wins: 8 texels -> 3
   EXPECT_FLOAT_EQ(ref::texture_lod(t, d), 3.0f);
+  // The derivatives as numerators over s (recipe 11.2-11.3): 4 texels per pixel again, at s = 4 and
+  // at s = 1/3 (rho^2 = 16^2 / 4^2 = 16 exactly; (4/3)^2 / (1/3)^2 is 16 up to the roundings).
+  d = {};
+  d.dudx = 16.0f / 64;
+  d.s = 4.0f;
+  EXPECT_EQ(ref::texture_lod(t, d), 2.0f);
+  d.dudx = (4.0f / 64) / 3.0f;
+  d.s = 1.0f / 3.0f;
+  EXPECT_NEAR(ref::texture_lod(t, d), 2.0f, 2e-7f);
   d = {};
   d.dudx = 3.0f / 64;  // along a diagonal: |(3, 4)| = 5 texels -> log2(5)
   d.dvdx = 4.0f / 64;
