@@ -329,7 +329,10 @@ INLINE void store_tex_coords8(const TexLanes* tl, const float* mt, float w, floa
   if (!mask_any8(m)) return;
   float8 c[3];
   tex_coords8(tl, mt, w, h, p0, p1, p2, sum, c);
-  for (int k = 0; k < 3; ++k) sel8(t->tc[k] + p, c[k], m);
+  // Written out: LLVM kept a loop over k, with c stored to the stack first (+15 instructions).
+  sel8(t->tc[0] + p, c[0], m);
+  sel8(t->tc[1] + p, c[1], m);
+  sel8(t->tc[2] + p, c[2], m);
   *(int8*)(t->tex + p) = select(*(int8*)(t->tex + p), tex, m);
 }
 
