@@ -312,6 +312,8 @@ typedef struct {
   int tex[TILE * TILE];     // the covered pixel's texture, -1: none (frames with textures)
   int sdx[TILE * TILE];     // with ResolveWants.at_samples: the pixel's shading point, in 1/256 pixel
   int sdy[TILE * TILE];     // from fp->sample_x / sample_y (recipe 10 step 3)
+  int tex_lo, tex_hi;       // frames with textures: at most the least, at least the largest texture of a
+                            // textured pixel (INT_MAX, -1: none), kept by the resolve for texture_tile
 } __attribute__((aligned(64))) TilePlanes;
 
 // Which planes resolve_tile computes; at_samples: each pixel's attributes at its own point
@@ -336,10 +338,20 @@ INLINE void store_tex_coords8(const TexLanes* tl, const float* mt, float w, floa
   *(int8*)(t->tex + p) = select(*(int8*)(t->tex + p), tex, m);
 }
 
-// Recipe 11.3-11.5 for the tile's textured pixels after the resolve, eight at a time (one call per
-// texture among a chunk's pixels, usually one): the kd multiplier times the texture colour, C * T.
-// Deferred so that every call samples full chunks, whatever the triangles' sizes.
-INLINE void texture_tile(const global TextureParams* textures, const global ushort* texels, TilePlanes* t) {
+// The kd multiplier of the lanes m of the 8 pixels at p times texture tp's colour (recipe 11.3-11.5).
+INLINE void texture_chunk(const TextureParams* tp, const global ushort* texels, TilePlanes* t, int p, int8 m) {
+  float8 r, g, b;
+  sample_texture8(tp, texels, PRIV8F(t->tc[0] + p), PRIV8F(t->tc[1] + p), PRIV8F(t->tc[2] + p), m, &r, &g, &b);
+  sel8(t->k[0] + p, PRIV8F(t->k[0] + p) * r, m);
+  sel8(t->k[1] + p, PRIV8F(t->k[1] + p) * g, m);
+  sel8(t->k[2] + p, PRIV8F(t->k[2] + p) * b, m);
+}
+
+// texture_tile for a tile whose textured pixels have several textures: one call per texture among a
+// chunk's pixels. Not inlined: a second inlined copy of the sampling made LLVM keep more of the
+// one-texture loop's values on the stack (callgrind: +13 M instructions over the bench's two frames).
+__attribute__((noinline)) void texture_tile_mixed(const global TextureParams* textures,
+                                                  const global ushort* texels, TilePlanes* t) {
   int cur = -1;  // the texture whose record tp holds: copied again only when a chunk needs another
   TextureParams tp;
   for (int p = 0; p < TILE * TILE; p += CW) {
@@ -358,13 +370,30 @@ INLINE void texture_tile(const global TextureParams* textures, const global usho
         tp = textures[tex];
         cur = tex;
       }
-      float8 r, g, b;
-      sample_texture8(&tp, texels, PRIV8F(t->tc[0] + p), PRIV8F(t->tc[1] + p), PRIV8F(t->tc[2] + p), m, &r, &g, &b);
-      sel8(t->k[0] + p, PRIV8F(t->k[0] + p) * r, m);
-      sel8(t->k[1] + p, PRIV8F(t->k[1] + p) * g, m);
-      sel8(t->k[2] + p, PRIV8F(t->k[2] + p) * b, m);
+      texture_chunk(&tp, texels, t, p, m);
       left = select(left, (int8)(-1), m);
     }
+  }
+}
+
+// Recipe 11.3-11.5 for the tile's textured pixels after the resolve, eight at a time: the kd
+// multiplier times the texture colour, C * T. Deferred so that every call samples full chunks,
+// whatever the triangles' sizes. When the resolve saw one texture only (t->tex_lo == t->tex_hi, the
+// usual case) its record is copied once and every chunk samples it: LLVM then takes the sampler's
+// mode tests out of the chunk loop (a record chosen chunk by chunk, as texture_tile_mixed does, kept
+// them inside: callgrind -34 M instructions over the bench's two textured frames, ~94 a chunk).
+// Either way each pixel is sampled once, with its own texture: the same values.
+INLINE void texture_tile(const global TextureParams* textures, const global ushort* texels, TilePlanes* t) {
+  if (t->tex_hi < 0) return;  // no textured pixel
+  if (t->tex_lo != t->tex_hi) {
+    texture_tile_mixed(textures, texels, t);
+    return;
+  }
+  const TextureParams tp = textures[t->tex_hi];
+  for (int p = 0; p < TILE * TILE; p += CW) {
+    const int8 covered = as_int8(PRIV8U(t->rec + p) != (uint8)(REC_EMPTY));
+    const int8 m = covered & (*(int8*)(t->tex + p) >= (int8)(0));
+    if (mask_any8(m)) texture_chunk(&tp, texels, t, p, m);
   }
 }
 
@@ -412,6 +441,7 @@ INLINE void resolve_by_record(const global FrameParams* fp, const global uint4* 
     TexLanes tl;
     float mt[6], tw = 0.0f, th = 0.0f;
     if (tex >= 0) {
+      t->tex_lo = min(t->tex_lo, tex), t->tex_hi = max(t->tex_hi, tex);  // texture_tile's choice of loop
       const TexRecord tr =
           tex_record(vuv, a, b, c, s.x[0], s.y[0], s.x[1], s.y[1], s.x[2], s.y[2], r0, r1, r2, inv_area, tex);
       tl = tex_lanes_of(&tr);
@@ -653,6 +683,7 @@ INLINE void resolve_by_pixel(const global FrameParams* fp, const global uint4* v
           txl[l] = ml[l] ? materials[mb[l]].texture : -1;
           TexRecord tr;
           if (txl[l] >= 0) {
+            t->tex_lo = min(t->tex_lo, txl[l]), t->tex_hi = max(t->tex_hi, txl[l]);  // texture_tile's loop
             const uint8 rec = records[rl[l]];
             tr = tex_record(vuv, rec.s0, rec.s1, rec.s2, xs[0][l], ys[0][l], xs[1][l], ys[1][l], xs[2][l], ys[2][l],
                             rw[0][l], rw[1][l], rw[2][l], ia[l], txl[l]);
@@ -733,6 +764,7 @@ INLINE void resolve_listed(const global FrameParams* fp, const global uint4* vra
                            const global TextureParams* textures, const global ushort* texels,
                            const global uint* tri_materials) {
   const int by_pixel = fp->resolve_mode == 0 ? n > RESOLVE_BY_PIXEL_WINNERS : fp->resolve_mode == 2;
+  t->tex_lo = INT_MAX, t->tex_hi = -1;  // none yet: the resolve widens them per textured record
   if (by_pixel)
     resolve_by_pixel(fp, vraster, vattr, vcolor, records, flat_normals, px0, py0, want, objects, vtint, t, materials,
                      vuv, textures, texels, tri_materials);
