@@ -311,10 +311,11 @@ INLINE void sample_modes8(const TextureParams* tp, const global ushort* texels, 
   *cb = b / 65535.0f;
 }
 
-// Recipe 11.5 per lane (the lanes m; some lane of m samples). Trilinear with the same wrap mode on both
-// axes (glTF's default repeat, clamp, mirrored) runs a copy compiled for those modes: LLVM kept the
-// generic copy's mode tests as branches at each of the six places they decide, with the registers
-// spilled around them. Everything else takes the generic copy; every copy computes the same values.
+// Recipe 11.5 per lane (the lanes m; some lane of m samples). Trilinear with repeat on both axes
+// (glTF's default) or clamp on both runs a copy compiled for those modes: LLVM kept the generic copy's
+// mode tests as branches at each of the six places they decide, with the registers spilled around
+// them. Everything else (mirrored repeat, mixed modes, nearest, bilinear) takes the generic copy;
+// every copy computes the same values.
 INLINE void sample_texture8(const TextureParams* tp, const global ushort* texels, float8 u, float8 v, float8 rho2,
                             int8 m, float8* cr, float8* cg, float8* cb) {
   const uint ws = tp->wrap_s, wt = tp->wrap_t, f = tp->filter;
