@@ -1,6 +1,14 @@
 // Shared layouts, constants and small helpers of every clshade kernel (prepended to each program).
 // Host mirrors: render/cl/layouts.h (static_asserts on sizes and offsets). Numeric rules: docs/recipe.md.
 #pragma OPENCL FP_CONTRACT OFF
+// clang's -Wpsabi ("AVX vector argument of type float16 without avx512f enabled changes the ABI"),
+// a warning per float16 / int16 argument on an AVX2 CPU (~150 a program on PoCL: stderr's "N warnings
+// generated." on every cold build). A program is one module and PoCL's builtins are compiled for the
+// same target, so no call crosses an ABI boundary: the warning says nothing about these kernels.
+// Only that warning is off; a device compiler without clang ignores the pragma (OpenCL C 6.10).
+#ifdef __clang__
+#pragma clang diagnostic ignored "-Wpsabi"
+#endif
 
 // ---- Constants (mirrored in render/cl/layouts.h) ----
 #define TILE 16                 // screen tile side in pixels (binning and raster unit)

@@ -138,6 +138,7 @@ class ClRendererImpl final : public Renderer, public ClRendererInfo {
   std::size_t canary_checks() const override { return commands_.canary_checks(); }
   std::size_t texture_bytes_uploaded() const override { return texture_bytes_uploaded_; }
   int programs_from_binary_cache() const override { return ctx_.programs_from_binary_cache(); }
+  std::vector<std::string> kernel_build_warnings() const override { return ctx_.build_warnings(); }
 
  private:
   void upload_meshes(const Scene& scene);

@@ -79,6 +79,9 @@ class ClRendererInfo {
   virtual int programs_from_binary_cache() const = 0;
   // Texel bytes this renderer has uploaded (textures already resident from the last call are not).
   virtual std::size_t texture_bytes_uploaded() const = 0;
+  // The device compiler's warning lines from the build logs of the programs built from source so far
+  // (none from binaries): kernels/*.cl are kept warning-free, and a test holds them to it.
+  virtual std::vector<std::string> kernel_build_warnings() const = 0;
 };
 
 }  // namespace clshade

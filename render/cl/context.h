@@ -44,6 +44,8 @@ class ClContext {
   const std::string& build_options() const { return build_options_; }
   double build_ms() const { return build_ms_; }
   int programs_from_binary_cache() const { return from_cache_; }  // of the programs built so far
+  // "kernels/<file>: <line>" for each line of a source build's log that says "warning:".
+  const std::vector<std::string>& build_warnings() const { return warnings_; }
 
  private:
   void build_program(std::size_t i);  // kPrograms[i] (context.cpp) into programs_[i] and kernels_
@@ -58,6 +60,7 @@ class ClContext {
   std::string build_options_;
   double build_ms_ = 0;
   int from_cache_ = 0;
+  std::vector<std::string> warnings_;
 };
 
 }  // namespace clshade

@@ -1,6 +1,7 @@
 // ClOptions::binary_cache_dir: a cold start writes one binary per program, the next start loads
 // them all, damaged or foreign files fall back to a source build (and are rewritten), and every
 // start renders the same bits; ClOptions::defer_programs builds kernels/shade.cl on first use.
+// And every program builds from source without a compiler warning.
 #include <gtest/gtest.h>
 
 #include <chrono>
@@ -28,6 +29,18 @@ std::vector<fs::path> binaries(const fs::path& dir) {
 
 bool same(const Frame& a, const Frame& b) {
   return a.rgba == b.rgba && a.z == b.z && a.id == b.id && a.normal == b.normal;
+}
+
+// Every program of kernels/*.cl builds from source with an empty warning list (on PoCL a warning also
+// goes to stderr as "N warnings generated.", which users read as trouble). PoCL keeps a build's log
+// in its own cache, so a warm POCL_CACHE_DIR still gives the lines.
+TEST(ClKernelBuild, NoCompilerWarnings) {
+  if (!opencl_available()) GTEST_SKIP() << "no OpenCL platform/device on this machine";
+  const auto r = make_opencl_renderer(ClOptions{});  // no binary cache, no deferred programs
+  const auto warnings = dynamic_cast<const ClRendererInfo&>(*r).kernel_build_warnings();
+  std::string all;
+  for (std::size_t i = 0; i < warnings.size() && i < 20; ++i) all += warnings[i] + "\n";
+  EXPECT_TRUE(warnings.empty()) << warnings.size() << " warning lines, the first ones:\n" << all;
 }
 
 TEST(ClBinaryCache, ColdWarmDamagedAndForeign) {
