@@ -371,7 +371,8 @@ void ClContext::build_program(std::size_t i) {
         std::size_t end = log.find('\n', at);
         if (end == std::string::npos) end = log.size();
         const std::string line = log.substr(at, end - at);
-        if (line.find("warning:") != std::string::npos) warnings_.push_back(std::string("kernels/") + file + ": " + line);
+        if (line.find("warning:") != std::string::npos)
+          warnings_.push_back(std::string("kernels/") + file + ": " + line);
         at = end + 1;
       }
     }
