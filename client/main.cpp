@@ -362,7 +362,11 @@ int cmd_render(Args& a) {
     auto it = parts.find(ref.key);
     if (it == parts.end()) return nullptr;
     auto& slot = loaded[ref.key];
-    if (!slot) slot = std::make_shared<const Mesh>(load_mesh_file(it->second, limits));
+    if (!slot) {
+      slot = std::make_shared<const Mesh>(load_mesh_file(it->second, limits));
+      if (!quiet)
+        for (const std::string& w : slot->warnings) std::cerr << "clshade: " << it->second << ": " << w << "\n";
+    }
     return slot;
   }, limits);
   // "kd_texture": "part:NAME" from --texture NAME=PATH (a path the user gave; the files an OBJ's MTL

@@ -7,6 +7,7 @@
 // The same reader gives the file as a scene description (import_gltf_asset, gltf_asset.h).
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <functional>
 #include <map>
@@ -785,6 +786,8 @@ class Importer : ModelReader {
             mm.kd_texture = m.base_color_map;
             mm.kd_texture_file = m.base_color_file;
             mm.transform = m.base_color_transform;
+            const std::string w = textured_metal_warning(m, "/materials/" + std::to_string(g));
+            if (!w.empty()) out_.warnings.push_back(w);
           }
         }
         out_.materials.push_back(std::move(mm));
@@ -1125,6 +1128,18 @@ GltfPhong phong_from_gltf(const GltfAsset::Material& g) {
   const double n = alpha > 0 ? 2.0 / (alpha * alpha) - 2.0 : kMaxShininess;  // Blinn-Phong exponent of that lobe
   m.shininess = std::clamp(n, kMinShininess, kMaxShininess);
   return m;
+}
+
+std::string textured_metal_warning(const GltfAsset::Material& g, const std::string& path) {
+  if (!g.base_color_map || g.unlit || !(g.metallic > 0)) return "";
+  char m[32];
+  std::snprintf(m, sizeof m, "%g", g.metallic);
+  const std::string shows = g.metallic >= 1 ? std::string("does not show")
+                                            : "shows at " + std::to_string(std::lround(100 * (1 - g.metallic))) + " %";
+  return path + ": metallicFactor " + m + (g.metallic >= 1 ? " (glTF's default where a file gives none)" : "") +
+         " with a baseColorTexture: the Phong mapping draws a metal's base colour as untextured specular and the "
+         "texture only in kd = baseColorFactor x (1 - metallic), so the texture " + shows +
+         " (docs/scene.md, glTF textures)";
 }
 
 Mesh import_gltf(std::span<const std::uint8_t> bytes, bool binary, const Limits& limits) {

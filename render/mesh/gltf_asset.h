@@ -87,6 +87,12 @@ struct GltfPhong {
 };
 GltfPhong phong_from_gltf(const GltfAsset::Material& m);
 
+// What that mapping does to a lit material's baseColorTexture when metallicFactor m > 0 (glTF's
+// default is 1): the texture is in kd = base (1 - m) alone, so it is scaled by 1 - m and at m = 1
+// does not show at all (Khronos' BoxTextured, which gives no metallicFactor, draws black but for
+// highlights). The warning for material `path` ("/materials/I"), or empty where none is due.
+std::string textured_metal_warning(const GltfAsset::Material& m, const std::string& path);
+
 // Parses a .gltf (embedded data: URIs) or .glb from memory with the checks of import_gltf
 // (no file or network access, accessor bounds, limits, node graph); also refuses glTF 1.0.
 // Throws MeshError.

@@ -48,6 +48,10 @@ struct Mesh {
   // (triangle_materials.size() == triangle_count(), every entry < materials.size()).
   std::vector<MeshMaterial> materials;
   std::vector<std::uint32_t> triangle_materials;
+  // What the importer drew otherwise than the file asks, one line each (a glTF material's texture that
+  // the Phong mapping cannot show: textured_metal_warning). Told to the user at import (the CLI's
+  // stderr, POST /v1/meshes' "warnings"); not part of the stored mesh form.
+  std::vector<std::string> warnings;
 
   bool has_colors() const { return !colors.empty(); }
   bool has_uvs() const { return !uvs.empty(); }

@@ -114,8 +114,11 @@ GltfScene gltf_to_scene(const GltfAsset& a, const GltfSceneOptions& o, const Lim
       out.warnings.push_back("/materials/" + std::to_string(i) +
                              ": KHR_materials_unlit with a baseColorTexture: the texture is not applied (unlit "
                              "colour is emission, which is untextured)");
-    else if (g.base_color_map)
+    else if (g.base_color_map) {
       m.kd_texture = texture_binding(g, "/materials/" + std::to_string(i) + "/pbrMetallicRoughness/baseColorTexture");
+      const std::string w = textured_metal_warning(g, "/materials/" + std::to_string(i));
+      if (!w.empty()) out.warnings.push_back(w);
+    }
     s.materials["gltf" + std::to_string(i)] = std::move(m);
   }
 

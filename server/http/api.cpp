@@ -415,7 +415,8 @@ ApiResponse Api::post_mesh(const ApiRequest& req, const Params&) {
   const json meta = {{"id", "sha256:" + hex},     {"format", m.format},
                      {"vertices", m.vertices},    {"triangles", m.triangles},
                      {"materials", m.materials},  {"textures", m.textures},
-                     {"bounds", {m.bounds_min, m.bounds_max}}, {"bytes", req.body.size()}};
+                     {"bounds", {m.bounds_min, m.bounds_max}}, {"bytes", req.body.size()},
+                     {"warnings", m.warnings}};
   const bool created = store_.put_held(holder, "meshes", hex, a.payload, meta);
   ApiResponse r = json_response(created ? 201 : 200, meta);
   r.headers.emplace_back("Location", "/v1/meshes/sha256:" + hex);

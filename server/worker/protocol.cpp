@@ -330,7 +330,8 @@ json to_json(const MeshImportReply& r) {
           {"triangles", r.triangles},
           {"materials", r.materials},
           {"textures", r.textures},
-          {"bounds", {r.bounds_min, r.bounds_max}}};
+          {"bounds", {r.bounds_min, r.bounds_max}},
+          {"warnings", r.warnings}};
 }
 bool from_json(const json& j, MeshImportReply& out, std::string& why) {
   return guarded(why, [&] {
@@ -341,6 +342,7 @@ bool from_json(const json& j, MeshImportReply& out, std::string& why) {
     r.triangles = f.u64("triangles");
     r.materials = f.u64("materials");
     r.textures = f.u64("textures");
+    r.warnings = f.strings("warnings");
     const json& b = f.array("bounds");
     if (b.size() != 2) malformed("/bounds", "must be [min, max]");
     r.bounds_min = f.vec3(b[0], "/bounds/0");

@@ -77,6 +77,7 @@ struct MeshImportReply {
   std::uint64_t vertices = 0, triangles = 0;
   std::array<double, 3> bounds_min{}, bounds_max{};
   std::uint64_t materials = 0, textures = 0;  // the mesh's own (glTF materials and their distinct images)
+  std::vector<std::string> warnings;          // Mesh::warnings
 };
 struct MeshImportRequest {
   static constexpr Op op = Op::mesh_import;

@@ -275,6 +275,7 @@ Out<proto::MeshImportReply> op_mesh_import(Worker& w, const proto::MeshImportReq
   for (const MeshMaterial& mm : mesh.materials)
     if (mm.kd_texture_file) images.insert(mm.kd_texture_file.get());
   out.reply.textures = images.size();
+  out.reply.warnings = mesh.warnings;
   out.reply.bounds_min = {b.min[0], b.min[1], b.min[2]};
   out.reply.bounds_max = {b.max[0], b.max[1], b.max[2]};
   out.payload = serialize_mesh(mesh);

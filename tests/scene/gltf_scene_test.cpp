@@ -500,6 +500,45 @@ TEST(GltfTextures, PrimitiveWithoutUvsAndUnlitAreDrawnUntexturedWithAWarning) {
   EXPECT_FALSE(g.scene.materials.at("gltf0").kd_texture.has_value());
 }
 
+// A textured metal (metallicFactor absent, so glTF's 1, as in Khronos' BoxTextured): kd = 0 holds the
+// texture, so nothing of it is drawn; both a scene and a mesh import say so, and how much shows for
+// a partial metal. A dielectric (the builder's metallicFactor 0), an untextured metal and an unlit
+// material give no such warning.
+TEST(GltfTextures, TexturedMetalsAreDrawnWithAWarning) {
+  Builder b = textured_quad();
+  b.doc["materials"][0]["pbrMetallicRoughness"].erase("metallicFactor");
+  const GltfScene g = load_gltf_scene(b.glb(), true, {}, Limits{});
+  ASSERT_EQ(g.warnings.size(), 1u);
+  EXPECT_EQ(g.warnings[0].rfind("/materials/0: metallicFactor 1 (glTF's default where a file gives none) with a "
+                                "baseColorTexture", 0), 0u) << g.warnings[0];
+  EXPECT_NE(g.warnings[0].find("so the texture does not show"), std::string::npos) << g.warnings[0];
+  const Material& m = g.scene.materials.at("gltf0");
+  EXPECT_EQ(m.kd[0], 0.0);  // what the warning is about: the texture multiplies a zero kd
+  EXPECT_TRUE(m.kd_texture.has_value());
+  const Mesh flat = import_gltf(b.glb(), true, Limits{});
+  EXPECT_EQ(flat.warnings, g.warnings);
+
+  b.doc["materials"][0]["pbrMetallicRoughness"]["metallicFactor"] = 0.25;
+  const GltfScene quarter = load_gltf_scene(b.glb(), true, {}, Limits{});
+  ASSERT_EQ(quarter.warnings.size(), 1u);
+  EXPECT_NE(quarter.warnings[0].find("/materials/0: metallicFactor 0.25 with a baseColorTexture"), std::string::npos)
+      << quarter.warnings[0];
+  EXPECT_NE(quarter.warnings[0].find("so the texture shows at 75 %"), std::string::npos) << quarter.warnings[0];
+
+  EXPECT_TRUE(load_gltf_scene(textured_quad().glb(), true, {}, Limits{}).warnings.empty());  // metallicFactor 0
+  EXPECT_TRUE(import_gltf(textured_quad().glb(), true, Limits{}).warnings.empty());
+  Builder plain = textured_quad();
+  plain.doc["materials"][0]["pbrMetallicRoughness"].erase("baseColorTexture");
+  plain.doc["materials"][0]["pbrMetallicRoughness"].erase("metallicFactor");
+  EXPECT_TRUE(load_gltf_scene(plain.glb(), true, {}, Limits{}).warnings.empty());
+  Builder unlit = textured_quad();
+  unlit.doc["materials"][0]["pbrMetallicRoughness"].erase("metallicFactor");
+  unlit.doc["materials"][0]["extensions"]["KHR_materials_unlit"] = json::object();
+  const GltfScene u = load_gltf_scene(unlit.glb(), true, {}, Limits{});
+  ASSERT_EQ(u.warnings.size(), 1u);  // the unlit one alone
+  EXPECT_NE(u.warnings[0].find("KHR_materials_unlit"), std::string::npos) << u.warnings[0];
+}
+
 TEST(GltfTextures, FlattenedImportKeepsMaterialsTexturesAndTheImageFile) {
   // Two quads: one textured (its own material), one without a material.
   Builder b = textured_quad(

@@ -1694,6 +1694,28 @@ TEST_F(HttpTest, TexturedGlbBodiesAndUploadsRenderTextured) {
   const json meta = body_json(r);
   EXPECT_EQ(meta.value("materials", -1), 1);
   EXPECT_EQ(meta.value("textures", -1), 1);
+  EXPECT_EQ(meta["warnings"], json::array());
+  {  // the same quad as a metal (metallicFactor absent: glTF's 1): its texture cannot show, and both
+     // the upload and a render say so
+    Builder m;
+    const int tex = m.texture(m.image(testing_gltf::png_4x4()), m.sampler(nearest));
+    m.node({{"mesh", m.quad_mesh(m.material(tex))}});
+    m.node({{"camera", m.camera({{"type", "orthographic"},
+                                 {"orthographic", {{"xmag", 1}, {"ymag", 1}, {"znear", 0.1}, {"zfar", 10}}}})},
+            {"translation", {0, 0, 2}}});
+    m.doc["materials"][0]["pbrMetallicRoughness"].erase("metallicFactor");
+    const testing_gltf::Bytes mb = m.glb();
+    const std::string metal(mb.begin(), mb.end());
+    auto u = c.Post("/v1/meshes?format=glb", metal, "application/octet-stream");
+    ASSERT_EQ(u->status, 201) << u->body;
+    const json w = body_json(u)["warnings"];
+    ASSERT_EQ(w.size(), 1u) << u->body;
+    EXPECT_NE(w[0].get<std::string>().find("/materials/0: metallicFactor 1"), std::string::npos) << w[0];
+    u = c.Post("/v1/render?width=8&height=8", metal, "model/gltf-binary");
+    ASSERT_EQ(u->status, 200) << u->body;
+    EXPECT_NE(u->get_header_value("X-Clshade-Warning").find("metallicFactor 1"), std::string::npos)
+        << u->get_header_value("X-Clshade-Warning");
+  }
   const std::string id = meta.value("id", std::string());
   json scene = test_scene(16, 16);
   scene["objects"] = json::array({{{"mesh", id}}});

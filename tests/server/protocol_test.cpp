@@ -166,8 +166,9 @@ TEST(Protocol, RepliesRoundTrip) {
   EXPECT_EQ(r2.device, "pthread-cpu");
   EXPECT_EQ(r2.encoding, ImageEncoding::png);
 
-  MeshImportReply mesh{"gltf", 5, 6, {-1, 0, 0.5}, {1, 2, 3}, 3, 2};
+  MeshImportReply mesh{"gltf", 5, 6, {-1, 0, 0.5}, {1, 2, 3}, 3, 2, {"/materials/0: a note", "another"}};
   const MeshImportReply m2 = round_trip(mesh);
+  EXPECT_EQ(m2.warnings, mesh.warnings);
   EXPECT_EQ(m2.materials, 3u);
   EXPECT_EQ(m2.textures, 2u);
   EXPECT_EQ(m2.format, "gltf");
