@@ -165,9 +165,10 @@ INLINE int add_point(int mode, V3 n, V3 p, V3 v, vfloat ndv, const global LightP
 
 // colour = (emission + ka * ambient) + sum over the lights (in order) of kd*I*wd + ks*I*ws, the
 // light's weights summed over its samples in order, for the lanes in `lit` of one material. With
-// `tinted`, kd is per lane (*kdv: the material's kd times the vertex colour); else the material's m->kd.
+// `tinted`, kd and ka are per lane (*kdv: the material's kd times the texture and vertex colour, or
+// a relit G-buffer's albedo; *kav: ambient_of's ka for it); else the material's m->kd, m->ka.
 INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* lights, V3 n, V3 p, const Mat* m,
-                      const V3* kdv, int tinted, vint lit) {
+                      const V3* kdv, const V3* kav, int tinted, vint lit) {
   int mode = fp->shading;
   V3 v;
   v.x = fp->eye[0] - p.x;
@@ -219,10 +220,34 @@ INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* l
     }
   }
   V3 c;
-  c.x = (m->em[0] + m->ka[0] * fp->ambient[0]) + acc.x;
-  c.y = (m->em[1] + m->ka[1] * fp->ambient[1]) + acc.y;
-  c.z = (m->em[2] + m->ka[2] * fp->ambient[2]) + acc.z;
+  if (tinted) {
+    c.x = (m->em[0] + kav->x * fp->ambient[0]) + acc.x;
+    c.y = (m->em[1] + kav->y * fp->ambient[1]) + acc.y;
+    c.z = (m->em[2] + kav->z * fp->ambient[2]) + acc.z;
+  } else {
+    c.x = (m->em[0] + m->ka[0] * fp->ambient[0]) + acc.x;
+    c.y = (m->em[1] + m->ka[1] * fp->ambient[1]) + acc.y;
+    c.z = (m->em[2] + m->ka[2] * fp->ambient[2]) + acc.z;
+  }
   return c;
+}
+
+// Recipe 9's ambient reflectance of one channel where kd is per lane (a: kd times the multiplier,
+// or a relit G-buffer's albedo): ka * (a / kd), ka as it is where kd is 0 or the quotient is not
+// finite (render/ref/shade.cpp with_albedo), so ambient light shows the texture and vertex colours
+// as diffuse light does. Where the channel's ambient light is 0 the term is 0 either way: no division.
+INLINE vfloat ambient_channel(vfloat a, float kd, float ka, float ambient) {
+  if (ambient == 0.0f || !(kd > 0.0f)) return (vfloat)(ka);
+  const vfloat q = a / kd;
+  return select((vfloat)(ka), ka * q, fabs(q) < (vfloat)(INFINITY));
+}
+
+INLINE V3 ambient_of(const global FrameParams* fp, const Mat* m, const V3* kdv) {
+  V3 a;
+  a.x = ambient_channel(kdv->x, m->kd[0], m->ka[0], fp->ambient[0]);
+  a.y = ambient_channel(kdv->y, m->kd[1], m->ka[1], fp->ambient[1]);
+  a.z = ambient_channel(kdv->z, m->kd[2], m->ka[2], fp->ambient[2]);
+  return a;
 }
 
 // The smallest of v's lanes: Clang's reduction (a few shuffles and mins), else a loop.
@@ -279,7 +304,8 @@ INLINE void shade_material(const global FrameParams* fp, const global MaterialPa
   alb->z = select(alb->z, kdv.z, lanes);
   if (!gouraud && (fp->want & WANT_RGBA)) {
     Mat m = load_material(mp);
-    V3 c = shade_sample(fp, lights, n, p, &m, &kdv, tinted, lanes);
+    const V3 kav = tinted ? ambient_of(fp, &m, &kdv) : kdv;  // (unread untinted)
+    V3 c = shade_sample(fp, lights, n, p, &m, &kdv, &kav, tinted, lanes);
     col->x = select(col->x, c.x, lanes);
     col->y = select(col->y, c.y, lanes);
     col->z = select(col->z, c.z, lanes);

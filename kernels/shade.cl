@@ -123,11 +123,12 @@ kernel void shade_vertices(const global FrameParams* fp, const global ObjectPara
   kdv.x = m.kd[0] * VLOAD(0, tr);
   kdv.y = m.kd[1] * VLOAD(0, tg);
   kdv.z = m.kd[2] * VLOAD(0, tb);
-  const V3 front = shade_sample(fp, lights, nn, p, &m, &kdv, tinted, lanes);
+  const V3 kav = tinted ? ambient_of(fp, &m, &kdv) : kdv;  // ka with the vertex colour (unread untinted)
+  const V3 front = shade_sample(fp, lights, nn, p, &m, &kdv, &kav, tinted, lanes);
   nn.x = -nn.x;
   nn.y = -nn.y;
   nn.z = -nn.z;
-  const V3 back = shade_sample(fp, lights, nn, p, &m, &kdv, tinted, lanes);
+  const V3 back = shade_sample(fp, lights, nn, p, &m, &kdv, &kav, tinted, lanes);
   float fr[SW], fg[SW], fb[SW], br[SW], bg[SW], bb[SW];
   VSTORE(front.x, 0, fr);
   VSTORE(front.y, 0, fg);

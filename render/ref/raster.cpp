@@ -101,9 +101,8 @@ void shade_vertices(const FrameSetup& setup, const ObjectSetup& obj, std::vector
   for (ClipVertex& c : verts) {
     MaterialSetup m = setup.materials[obj.material];
     if (tinted) {
-      m.kd[0] = m.kd[0] * c.tint.x;  // kd * vertex colour
-      m.kd[1] = m.kd[1] * c.tint.y;
-      m.kd[2] = m.kd[2] * c.tint.z;
+      const float albedo[3] = {m.kd[0] * c.tint.x, m.kd[1] * c.tint.y, m.kd[2] * c.tint.z};  // kd * vertex colour
+      m = with_albedo(m, albedo);
     }
     const V3 n = normalize(c.normal);
     const glm::vec3 f = shade_sample(setup, m, {n.x, n.y, n.z}, {c.world.x, c.world.y, c.world.z});

@@ -20,6 +20,12 @@ Frame render_frame(const FrameSetup& setup, const Outputs& outputs);
 // std::invalid_argument for an id without an object, or a Z or UV output without its plane.
 Frame shade_gbuffer(const FrameSetup& setup, const GBuffer& gbuffer, const Outputs& outputs);
 
+// Recipe 9's per-pixel material: kd replaced by `albedo` (kd times the texture and vertex colour, or
+// a relit G-buffer's albedo), and ka scaled with it, ka * (albedo / kd) per channel (ka as it is
+// where kd is 0 or the quotient is not finite), so that ambient light shows the texture as diffuse
+// light does. Used by shade_gbuffer and shade_vertices.
+MaterialSetup with_albedo(MaterialSetup m, const float albedo[3]);
+
 // Shading of one sample (recipe section 9), exposed for the hand-computed tests.
 // n must be unit length (or zero); returns linear RGB.
 glm::vec3 shade_sample(const FrameSetup& setup, const MaterialSetup& material, glm::vec3 n, glm::vec3 p);

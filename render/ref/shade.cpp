@@ -141,6 +141,17 @@ glm::vec3 shade_sample(const FrameSetup& setup, const MaterialSetup& m, glm::vec
   return out;
 }
 
+MaterialSetup with_albedo(MaterialSetup m, const float albedo[3]) {
+  for (int c = 0; c < 3; ++c) {
+    if (m.kd[c] > 0.0f) {
+      const float q = albedo[c] / m.kd[c];        // the multiplier, as the albedo carries it
+      if (std::isfinite(q)) m.ka[c] = m.ka[c] * q;  // ambient reflected like diffuse light
+    }
+    m.kd[c] = albedo[c];
+  }
+  return m;
+}
+
 Frame shade_gbuffer(const FrameSetup& setup, const GBuffer& g, const Outputs& outputs) {
   const std::size_t n = g.pixel_count();
   const bool gouraud = setup.shading == ShadingMode::gouraud;
@@ -164,8 +175,10 @@ Frame shade_gbuffer(const FrameSetup& setup, const GBuffer& g, const Outputs& ou
     const std::uint32_t mi = g.material.size() == n ? g.material[px] : setup.objects[o].material;
     if (mi >= setup.materials.size()) throw std::invalid_argument("shade_gbuffer: material index out of range");
     MaterialSetup m = setup.materials[mi];
-    if (albedo_plane)
-      for (int c = 0; c < 3; ++c) m.kd[c] = g.albedo[std::size_t(c) * n + px];  // per-pixel kd
+    if (albedo_plane) {  // per-pixel kd, and ka with it
+      const float a[3] = {g.albedo[px], g.albedo[n + px], g.albedo[2 * n + px]};
+      m = with_albedo(m, a);
+    }
     const glm::vec3 nrm(g.normal[px], g.normal[n + px], g.normal[2 * n + px]);
     const glm::vec3 pos(g.position[px], g.position[n + px], g.position[2 * n + px]);
     if (!f.rgba.empty()) {

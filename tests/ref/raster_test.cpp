@@ -396,6 +396,38 @@ TEST(RefVertexColors, GouraudLightsEachVertexWithItsColour) {
   }
 }
 
+TEST(RefVertexColors, AmbientLightShowsTheColours) {
+  // No lights, ambient (0.5, 0.25, 1), ka (0.2, 0.4, 0.8) and kd (0.5, 0.6, 0.8): colour = ka * c *
+  // ambient (recipe 9: ka * (albedo / kd), albedo = kd * c), the triangle of OrthographicTriangleByHand
+  // (c = the barycentrics), phong per pixel and gouraud per vertex alike (gouraud's colour is affine
+  // in c, so interpolated it is the same value).
+  for (ShadingMode mode : {ShadingMode::phong, ShadingMode::gouraud}) {
+    SCOPED_TRACE(int(mode));
+    Scene s = vertex_colors::lit_head_on(pixel_scene(8, 8));
+    s.lights.clear();
+    s.shading = mode;
+    s.ambient = {0.5, 0.25, 1.0};
+    s.materials["default"].ka = {0.2, 0.4, 0.8};
+    auto m = mesh_of({0, 0, 0, 8, 0, 0, 0, 8, 0}, {0, 1, 2});
+    m->colors = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    add_object(s, m);
+    const Frame f = render(s);
+    const std::size_t n = f.pixel_count();
+    const double ka[3] = {0.2, 0.4, 0.8}, amb[3] = {0.5, 0.25, 1.0};
+    int covered = 0;
+    for (int j = 0; j < 8; ++j)
+      for (int i = 0; i < 8; ++i) {
+        const std::size_t p = std::size_t(j) * 8 + std::size_t(i);
+        if (f.id[p] != 0u) continue;
+        ++covered;
+        const double x = i + 0.5, y = 8 - (j + 0.5), b[3] = {1 - x / 8 - y / 8, x / 8, y / 8};
+        for (int c = 0; c < 3; ++c)
+          EXPECT_NEAR(f.rgba[std::size_t(c) * n + p], ka[c] * b[c] * amb[c], 1e-6) << c << " at " << i << "," << j;
+      }
+    EXPECT_EQ(covered, 28);  // the pixel centres under the diagonal x + y < 8
+  }
+}
+
 // ---- Anti-aliasing (docs/recipe.md section 10) ----
 
 TEST(RefSamples, HalfCoveredPixelAtFourNineAndSixteenSamples) {

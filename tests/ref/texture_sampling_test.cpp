@@ -211,6 +211,29 @@ TEST(RefTexture, TexturedQuadAlbedoAtKnownUvs) {
     }
 }
 
+// Ambient light shows the texture (recipe 9: ka * (albedo / kd)): the quad above with ka (0.2, 0.4,
+// 0.1), no lights, ambient (0.5, 0.5, 1), so colour = ka * T * ambient per channel (T the texel's
+// filtered value: albedo / kd); nearest on level 0, pixel (i, j) is texel (i / 2, j / 2).
+TEST(RefTexture, AmbientLightIsTextured) {
+  auto tex = std::make_shared<const Texture>(
+      grey_texture(4, 4, with(WrapMode::clamp, WrapMode::clamp, TextureFilter::nearest), ramp));
+  Scene s = textured_quad(8, 8, tex);
+  s.materials["tex"].ka = {0.2, 0.4, 0.1};
+  s.ambient = {0.5, 0.5, 1.0};
+  s.outputs.channels.push_back(OutputChannel::rgba);
+  const Frame f = ref::render_frame(prepare_frame(s, 0), s.outputs);
+  const std::size_t n = 64;
+  const float ka[3] = {0.2f, 0.4f, 0.1f}, amb[3] = {0.5f, 0.5f, 1.0f};
+  for (int j = 0; j < 8; j += 3)
+    for (int i = 0; i < 8; i += 3) {
+      const float t = at(i / 2, j / 2);
+      const std::size_t p = std::size_t(j) * 8 + std::size_t(i);
+      for (int c = 0; c < 3; ++c)
+        EXPECT_NEAR(f.rgba[std::size_t(c) * n + p], ka[c] * t * amb[c], 1e-6f) << i << "," << j << " channel " << c;
+    }
+  EXPECT_NE(f.rgba[0], f.rgba[7]) << "texels (0, 0) and (3, 0) differ, so must the ambient colour";
+}
+
 // The uv output (recipe 8): the orthographic quad's uv at pixel centres by hand, (0, 0) for the
 // background and for a mesh without uvs; in perspective, uvs that are world x / 4 and z / 4 come back
 // as exactly P.X / 4 and P.Z / 4 (the same perspective-correct weights; dividing by 4 is exact).

@@ -234,11 +234,14 @@ TEST(Relight, ReferenceMatchesHandComputedValues) {
   EXPECT_EQ(f[0].rgba[6], 1.0f);
   EXPECT_EQ(f[0].rgba[7], 0.0f);
   EXPECT_EQ(f[0].id, (std::vector<std::uint32_t>{0, kEmptyId}));
-  // The albedo plane replaces kd.
+  // The albedo plane replaces kd, and ka scales with it (recipe 9: ka * albedo / kd): albedo 1 in R
+  // against kd 0.25 is ka 0.5 * 4 = 2, albedo 0 in G makes ka 0; B's albedo 0 likewise.
   g.albedo = {1, 0, 0, 0, 0, 0};
   f = relight(*ref, r, g, gbuffer_facts(g));
-  EXPECT_FLOAT_EQ(f[0].rgba[0], 0.5f * 0.2f + 1.0f * I[0] + 0.125f * I[0]);
-  EXPECT_FLOAT_EQ(f[0].rgba[2], 0.5f * 0.2f + 0.0f + 0.125f * I[1]);
+  EXPECT_FLOAT_EQ(f[0].rgba[0], 2.0f * 0.2f + 1.0f * I[0] + 0.125f * I[0]);
+  EXPECT_FLOAT_EQ(f[0].rgba[2], 0.0f + 0.0f + 0.125f * I[1]);
+  EXPECT_FLOAT_EQ(f[0].rgba[4], 0.0f + 0.0f + 0.125f * I[2]);
+  EXPECT_FLOAT_EQ(f[1].rgba[0], 2.0f * 0.2f);  // the rig without lights: the ambient term alone
   EXPECT_FLOAT_EQ(f[0].albedo[0], 1.0f);
 }
 
