@@ -233,13 +233,14 @@ INLINE V3 shade_sample(const global FrameParams* fp, const global LightParams* l
 }
 
 // Recipe 9's ambient reflectance of one channel where kd is per lane (a: kd times the multiplier,
-// or a relit G-buffer's albedo): ka * (a / kd), ka as it is where kd is 0 or the quotient is not
+// or a relit G-buffer's albedo): ka * (a / kd), ka as it is where kd is 0 or that value is not
 // finite (render/ref/shade.cpp with_albedo), so ambient light shows the texture and vertex colours
-// as diffuse light does. Where the channel's ambient light is 0 the term is 0 either way: no division.
+// as diffuse light does. Where the channel's ambient light is 0 the term is 0 either way (the value
+// is finite): no division.
 INLINE vfloat ambient_channel(vfloat a, float kd, float ka, float ambient) {
   if (ambient == 0.0f || !(kd > 0.0f)) return (vfloat)(ka);
-  const vfloat q = a / kd;
-  return select((vfloat)(ka), ka * q, fabs(q) < (vfloat)(INFINITY));
+  const vfloat k = ka * (a / kd);
+  return select((vfloat)(ka), k, fabs(k) < (vfloat)(INFINITY));  // NaN compares false
 }
 
 INLINE V3 ambient_of(const global FrameParams* fp, const Mat* m, const V3* kdv) {

@@ -22,7 +22,7 @@ Frame shade_gbuffer(const FrameSetup& setup, const GBuffer& gbuffer, const Outpu
 
 // Recipe 9's per-pixel material: kd replaced by `albedo` (kd times the texture and vertex colour, or
 // a relit G-buffer's albedo), and ka scaled with it, ka * (albedo / kd) per channel (ka as it is
-// where kd is 0 or the quotient is not finite), so that ambient light shows the texture as diffuse
+// where kd is 0 or that value is not finite), so that ambient light shows the texture as diffuse
 // light does. Used by shade_gbuffer and shade_vertices.
 MaterialSetup with_albedo(MaterialSetup m, const float albedo[3]);
 

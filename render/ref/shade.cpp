@@ -144,8 +144,8 @@ glm::vec3 shade_sample(const FrameSetup& setup, const MaterialSetup& m, glm::vec
 MaterialSetup with_albedo(MaterialSetup m, const float albedo[3]) {
   for (int c = 0; c < 3; ++c) {
     if (m.kd[c] > 0.0f) {
-      const float q = albedo[c] / m.kd[c];        // the multiplier, as the albedo carries it
-      if (std::isfinite(q)) m.ka[c] = m.ka[c] * q;  // ambient reflected like diffuse light
+      const float ka = m.ka[c] * (albedo[c] / m.kd[c]);  // ambient reflected like diffuse light
+      if (std::isfinite(ka)) m.ka[c] = ka;                // (a quotient or product past float: as it was)
     }
     m.kd[c] = albedo[c];
   }

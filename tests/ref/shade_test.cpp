@@ -191,6 +191,27 @@ TEST(RefShade, EmissionAndAmbientAddWithoutLights) {
   EXPECT_FLOAT_EQ(c.z, 2.25f);
 }
 
+// Recipe 9's per-pixel material (ref::with_albedo): kd becomes the albedo a, ka becomes ka * (a / kd)
+// per channel, and stays ka where kd is 0 or that value is past float (so its product with an
+// ambient of 0 is still 0, not NaN).
+TEST(RefShade, AlbedoScalesKaWithKd) {
+  MaterialSetup m{};
+  m.ka[0] = 0.5f, m.kd[0] = 0.25f;   // a = 1: ka 0.5 * 4 = 2
+  m.ka[1] = 0.5f, m.kd[1] = 0.0f;    // kd 0: ka as it is
+  m.ka[2] = 1e30f, m.kd[2] = 1e-30f;  // a / kd = 1e30, ka * that = inf: ka as it is
+  const float a[3] = {1.0f, 0.75f, 1.0f};
+  const MaterialSetup w = ref::with_albedo(m, a);
+  EXPECT_EQ(w.kd[0], 1.0f);
+  EXPECT_EQ(w.kd[1], 0.75f);
+  EXPECT_EQ(w.kd[2], 1.0f);
+  EXPECT_EQ(w.ka[0], 2.0f);
+  EXPECT_EQ(w.ka[1], 0.5f);
+  EXPECT_EQ(w.ka[2], 1e30f);
+  const float same[3] = {0.25f, 0.0f, 1e-30f};  // a = kd: ka exactly as it was
+  const MaterialSetup s = ref::with_albedo(m, same);
+  for (int c = 0; c < 3; ++c) EXPECT_EQ(s.ka[c], m.ka[c]) << c;
+}
+
 TEST(RefShade, SeveralLightsSum) {
   LightSetup a = light(LightType::point), b = light(LightType::directional), c = light(LightType::spot);
   set3(a.position, 1, 2, 3);
