@@ -246,10 +246,10 @@ void old_vs_new(const BenchFrame& b, int hw, int repeats) {
 // Where clshade's ZIP path spends a frame's encode, in CPU time (steady under load): its stages
 // summed over chunks at 1 thread, the rest of encode_exr (headers, OpenEXRCore's chunk writes, the
 // file's bytes), wall and CPU at hw threads, and the hand-off between threads (CPU at hw threads
-// minus CPU at 1). "half<-f" is half colour rounded
-// from float planes on the host (what the CPU backend hands over; the OpenCL backend packs halves).
+// minus CPU at 1). "half<-f" is half colour rounded from float planes on the host (what the CPU
+// backend hands over; the OpenCL backend packs halves).
 void profile(const BenchFrame& b, int hw, int repeats) {
-  std::printf("\nprofile of the new path, %s, zip, default level %d (medians; stage sums over %s)\n", b.name.c_str(),
+  std::printf("\nprofile of the ZIP path, %s, zip, default level %d (medians; stage sums over %s)\n", b.name.c_str(),
               clshade::kDefaultExrZipLevel, "every chunk");
   std::printf("%-8s %8s %8s %7s %10s %9s %11s %10s %9s\n", "colour", "prep ms", "deflate", "copy",
               "rest(Core)", "CPU 1 th", "wall at hw", "CPU at hw", "hand-off");

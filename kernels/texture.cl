@@ -45,20 +45,19 @@ INLINE TexRecord tex_record(const global float2* vuv, uint a, uint b, uint c, lo
 // on float8 / int8 (so the same values, log2 aside). The lanes of one call share one texture; `m`
 // selects the lanes that sample (the others fetch nothing and their results are unused).
 
-// floor(x) for finite x, the same values as floor (only -0 comes back as +0, which no caller can tell
-// apart: u - floor(u) and every product of it give the same texel indices and weights): truncation
-// and a correction for negative non-integers. PoCL's floor is a generic sequence of ~15 vector
-// instructions; this is 8, and the sampling takes seven floors per chunk.
-INLINE float8 floor8(float8 x) {
+// floor(x) where |x| < 2^23, as a float: truncation and a correction for negative non-integers (only
+// -0 comes back as +0, which no caller can tell apart: u - floor(u) and every product of it give the
+// same texel indices and weights). Elsewhere the value is meaningless: the caller selects (every
+// float of magnitude >= 2^23 is an integer). PoCL's floor is a generic sequence of ~15 vector
+// instructions.
+INLINE float8 floor_trunc8(float8 x) {
   const float8 t = convert_float8(convert_int8(x));  // toward zero; exact where |x| < 2^23
-  const float8 f = t - select((float8)(0.0f), (float8)(1.0f), x < t);
-  return select(x, f, fabs(x) < (float8)(8388608.0f));  // |x| >= 2^23 is already an integer
+  return t - select((float8)(0.0f), (float8)(1.0f), x < t);
 }
 
 // floor(x) for |x| < 2^23 (a footprint's texel coordinate, u_r * n - 0.5 with u_r in [0, 2] and
-// n <= 2^14; an LOD in [0, 15]) as an integer, and as a float in *x0: the values floor8 and
-// convert_int8(floor8(x)) give there (truncation, minus 1 for negative non-integers), in 5 vector
-// instructions instead of 9.
+// n <= 2^14; an LOD in [0, 15]) as an integer, and as a float in *x0: floor_trunc8's values and their
+// int8, with one conversion fewer than floor_trunc8 followed by convert_int8.
 INLINE int8 floor_small8(float8 x, float8* x0) {
   const int8 t = convert_int8(x);                  // toward zero, exact
   const int8 i = t + (x < convert_float8(t));      // the comparison is -1 where x is a negative non-integer
@@ -69,15 +68,14 @@ INLINE int8 floor_small8(float8 x, float8* x0) {
 // Recipe 11.4: the coordinate reduced to one period. Repeat and mirrored repeat take one test for
 // both of the reference's special cases: where |q| >= 2^23 (q = u, or u * 0.5 for mirrored) q is an
 // integer, so u - floor(u) and u - 2 floor(u * 0.5) are exactly 0, and a non-finite u (which the
-// reference reads as 0) gives 0 as well; below 2^23 the floor by truncation is floor8's.
+// reference reads as 0) gives 0 as well; below 2^23 the floor is floor_trunc8's.
 INLINE float8 wrap_coordinate8(float8 u, uint mode) {
   if (mode == TEX_CLAMP) {
     u = select((float8)(0.0f), u, fabs(u) < (float8)(INFINITY));  // isfinite: NaN and +-inf compare false
     return min(max(u, (float8)(0.0f)), (float8)(1.0f));
   }
   const float8 q = mode == TEX_MIRRORED ? u * 0.5f : u;
-  const float8 t = convert_float8(convert_int8(q));  // toward zero, exact where |q| < 2^23
-  const float8 f = t - select((float8)(0.0f), (float8)(1.0f), q < t);  // floor(q)
+  const float8 f = floor_trunc8(q);
   const float8 r = mode == TEX_MIRRORED ? u - 2.0f * f : u - f;
   return select((float8)(0.0f), r, fabs(q) < (float8)(8388608.0f));  // NaN compares false
 }

@@ -366,15 +366,10 @@ void ClContext::build_program(std::size_t i) {
   }
   if (!built) {  // a successful build's log holds only warnings and remarks
     for (const auto& [dev, log] : program.getBuildInfo<CL_PROGRAM_BUILD_LOG>()) {
-      std::size_t at = 0;
-      while (at < log.size()) {
-        std::size_t end = log.find('\n', at);
-        if (end == std::string::npos) end = log.size();
-        const std::string line = log.substr(at, end - at);
+      std::istringstream lines(log);
+      for (std::string line; std::getline(lines, line);)
         if (line.find("warning:") != std::string::npos)
           warnings_.push_back(std::string("kernels/") + file + ": " + line);
-        at = end + 1;
-      }
     }
   }
   if (cache && !built) {

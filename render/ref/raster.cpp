@@ -358,10 +358,10 @@ glm::vec3 texel_colour(const FrameSetup& setup, const MaterialSetup& mat, const 
   const float nvy = ((qy[0] * vk[0] + qy[1] * vk[1]) + qy[2] * vk[2]) - v * sy;
   const float* m = mat.uv_transform;  // u' = (m0 u + m1 v) + m2, v' = (m3 u + m4 v) + m5
   UvDerivatives d;  // the transformed numerators: d(u')/dx * s, ...
-  d.dudx = m[0] * nux + m[1] * nvx;
-  d.dvdx = m[3] * nux + m[4] * nvx;
-  d.dudy = m[0] * nuy + m[1] * nvy;
-  d.dvdy = m[3] * nuy + m[4] * nvy;
+  d.nux = m[0] * nux + m[1] * nvx;
+  d.nvx = m[3] * nux + m[4] * nvx;
+  d.nuy = m[0] * nuy + m[1] * nvy;
+  d.nvy = m[3] * nuy + m[4] * nvy;
   d.s = s;
   const float ut = (m[0] * u + m[1] * v) + m[2];
   const float vt = (m[3] * u + m[4] * v) + m[5];

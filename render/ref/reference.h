@@ -32,9 +32,10 @@ glm::vec3 shade_sample(const FrameSetup& setup, const MaterialSetup& material, g
 
 // Texture sampling (recipe section 11, render/ref/texture.cpp), exposed for the hand-computed tests.
 struct UvDerivatives {
-  // The transformed uv's screen derivatives as numerator / s (recipe 11.2-11.3: d(u')/dx = dudx / s, ...,
-  // s the pw sum), so that the LOD divides once, by s^2. s = 1: the numerators are the derivatives.
-  float dudx = 0, dvdx = 0, dudy = 0, dvdy = 0;
+  // The transformed uv's screen derivatives as numerator / s (recipe 11.2-11.3: d(u')/dx = nux / s,
+  // d(v')/dx = nvx / s, d(u')/dy = nuy / s, d(v')/dy = nvy / s, s the pw sum; kernels/texture.cl's
+  // names), so that the LOD divides once, by s^2. s = 1: the numerators are the derivatives.
+  float nux = 0, nvx = 0, nuy = 0, nvy = 0;
   float s = 1;
 };
 float wrap_coordinate(float u, WrapMode mode);

@@ -101,7 +101,7 @@ float lod_log2(float r) {
 // derivatives come as numerators over d.s: the squares are of the numerators, divided by s^2 once.
 float texture_lod(const Texture& t, const UvDerivatives& d) {
   const float w = static_cast<float>(t.width), h = static_cast<float>(t.height);
-  const float ax = d.dudx * w, bx = d.dvdx * h, ay = d.dudy * w, by = d.dvdy * h;  // times s
+  const float ax = d.nux * w, bx = d.nvx * h, ay = d.nuy * w, by = d.nvy * h;  // times s
   const float rx = std::fma(ax, ax, bx * bx), ry = std::fma(ay, ay, by * by);  // one rounding of each sum
   const float rho2 = std::max(rx, ry) / (d.s * d.s);                            // rx < ry ? ry : rx, NaN kept
   if (std::isnan(rho2)) return 0.0f;               // NaN derivatives: level 0

@@ -554,29 +554,34 @@ TEST_P(ClVsRef, RelitGBufferMatchesReference) {
   }
 }
 
-// Whether an object's material table differs between its entries in more than kd and the texture
-// (what a G-buffer's albedo plane carries): a relit G-buffer shades each id with its first entry.
-bool per_triangle_phong_terms(const FrameSetup& fs) {
+// Whether some object's material table has an entry that `differs(first, entry)` from its first
+// entry: a relit G-buffer shades each id with its first entry.
+template <class Differs>
+bool some_entry_differs(const FrameSetup& fs, Differs differs) {
   for (const ObjectSetup& o : fs.objects)
-    for (std::uint32_t k = 1; k < o.material_count; ++k) {
-      const MaterialSetup &a = fs.materials[o.material], &b = fs.materials[o.material + k];
-      if (a.shininess != b.shininess) return true;
-      for (int c = 0; c < 3; ++c)
-        if (a.ka[c] != b.ka[c] || a.ks[c] != b.ks[c] || a.emission[c] != b.emission[c]) return true;
-    }
+    for (std::uint32_t k = 1; k < o.material_count; ++k)
+      if (differs(fs.materials[o.material], fs.materials[o.material + k])) return true;
   return false;
 }
 
-// Whether an object's entries differ in kd where their ka reflects ambient light: the ambient term
-// scales ka by albedo / kd (recipe 9), and a relit G-buffer divides by its first entry's kd.
+// Entries that differ in more than kd and the texture (what a G-buffer's albedo plane carries).
+bool per_triangle_phong_terms(const FrameSetup& fs) {
+  return some_entry_differs(fs, [](const MaterialSetup& a, const MaterialSetup& b) {
+    if (a.shininess != b.shininess) return true;
+    for (int c = 0; c < 3; ++c)
+      if (a.ka[c] != b.ka[c] || a.ks[c] != b.ks[c] || a.emission[c] != b.emission[c]) return true;
+    return false;
+  });
+}
+
+// Entries that differ in kd where their ka reflects ambient light: the ambient term scales ka by
+// albedo / kd (recipe 9), and a relit G-buffer divides by its first entry's kd.
 bool per_triangle_kd_under_ambient(const FrameSetup& fs) {
-  for (const ObjectSetup& o : fs.objects)
-    for (std::uint32_t k = 1; k < o.material_count; ++k) {
-      const MaterialSetup &a = fs.materials[o.material], &b = fs.materials[o.material + k];
-      for (int c = 0; c < 3; ++c)
-        if (a.kd[c] != b.kd[c] && fs.ambient[c] != 0 && (a.ka[c] != 0 || b.ka[c] != 0)) return true;
-    }
-  return false;
+  return some_entry_differs(fs, [&fs](const MaterialSetup& a, const MaterialSetup& b) {
+    for (int c = 0; c < 3; ++c)
+      if (a.kd[c] != b.kd[c] && fs.ambient[c] != 0 && (a.ka[c] != 0 || b.ka[c] != 0)) return true;
+    return false;
+  });
 }
 
 // Relight == direct render through the device path: the colour of a rendered frame and of its

@@ -101,22 +101,22 @@ TEST(RefTexture, LodOfKnownMinifications) {
   const Texture t = grey_texture(64, 64, Sampler{}, ramp);  // trilinear: 7 levels
   ASSERT_EQ(t.levels.size(), 7u);
   ref::UvDerivatives d;
-  d.dudx = 4.0f / 64;  // 4 texels per pixel along x
+  d.nux = 4.0f / 64;  // 4 texels per pixel along x
   EXPECT_FLOAT_EQ(ref::texture_lod(t, d), 2.0f);
-  d.dvdy = 8.0f / 64;  // the larger axis wins: 8 texels -> 3
+  d.nvy = 8.0f / 64;  // the larger axis wins: 8 texels -> 3
   EXPECT_FLOAT_EQ(ref::texture_lod(t, d), 3.0f);
   // The derivatives as numerators over s (recipe 11.2-11.3): 4 texels per pixel again, at s = 4 and
   // at s = 1/3 (rho^2 = 16^2 / 4^2 = 16 exactly; (4/3)^2 / (1/3)^2 is 16 up to the roundings).
   d = {};
-  d.dudx = 16.0f / 64;
+  d.nux = 16.0f / 64;
   d.s = 4.0f;
   EXPECT_EQ(ref::texture_lod(t, d), 2.0f);
-  d.dudx = (4.0f / 64) / 3.0f;
+  d.nux = (4.0f / 64) / 3.0f;
   d.s = 1.0f / 3.0f;
   EXPECT_NEAR(ref::texture_lod(t, d), 2.0f, 2e-7f);
   d = {};
-  d.dudx = 3.0f / 64;  // along a diagonal: |(3, 4)| = 5 texels -> log2(5)
-  d.dvdx = 4.0f / 64;
+  d.nux = 3.0f / 64;  // along a diagonal: |(3, 4)| = 5 texels -> log2(5)
+  d.nvx = 4.0f / 64;
   EXPECT_NEAR(ref::texture_lod(t, d), std::log2(5.0f), 1e-6f);
   // The recipe's log2 (exponent + polynomial of the mantissa) at 1.5625 * 2^k: 25 = 16 * 1.5625, so
   // rho = 5 above; at 2^-3 * 1.5625 by hand: log2 = -3 + 0.6438562 (log2(1.5625) = log2(25) - 4).
@@ -125,17 +125,17 @@ TEST(RefTexture, LodOfKnownMinifications) {
   EXPECT_EQ(ref::lod_log2(0.125f), -3.0f);
   EXPECT_EQ(ref::lod_log2(1024.0f), 10.0f);
   d = {};
-  d.dudx = std::nanf("");
+  d.nux = std::nanf("");
   EXPECT_EQ(ref::texture_lod(t, d), 0.0f);  // NaN derivatives: level 0
   d = {};
   EXPECT_EQ(ref::texture_lod(t, d), 0.0f);  // no change (a degenerate UV triangle): level 0
-  d.dudx = 0.25f / 64;
+  d.nux = 0.25f / 64;
   EXPECT_EQ(ref::texture_lod(t, d), 0.0f);  // magnification
-  d.dudx = 1e6f;
+  d.nux = 1e6f;
   EXPECT_EQ(ref::texture_lod(t, d), 6.0f);  // clamped to the last level
   // Trilinear at lambda = 2.5 is the mean of the bilinear samples of levels 2 and 3.
   d = {};
-  d.dudx = std::sqrt(32.0f) / 64;  // rho = 2^2.5
+  d.nux = std::sqrt(32.0f) / 64;  // rho = 2^2.5
   const float lambda = ref::texture_lod(t, d);
   EXPECT_NEAR(lambda, 2.5f, 1e-6f);
   const float f = lambda - 2.0f;

@@ -1668,17 +1668,19 @@ TEST_F(HttpTest, TexturedGlbBodiesAndUploadsRenderTextured) {
   using testing_gltf::Builder;
   auto c = client();
   const json nearest = {{"magFilter", 9728}, {"minFilter", 9728}};
-  auto textured = [&](const testing_gltf::Bytes& png) {
+  // The textured quad GLB; `metal`: without metallicFactor, so glTF's default 1.
+  auto textured = [&](const testing_gltf::Bytes& png, bool metal) {
     Builder b;
     const int tex = b.texture(b.image(png), b.sampler(nearest));
     b.node({{"mesh", b.quad_mesh(b.material(tex))}});
+    if (metal) b.doc["materials"][0]["pbrMetallicRoughness"].erase("metallicFactor");
     b.node({{"camera", b.camera({{"type", "orthographic"},
                                  {"orthographic", {{"xmag", 1}, {"ymag", 1}, {"znear", 0.1}, {"zfar", 10}}}})},
             {"translation", {0, 0, 2}}});
     const testing_gltf::Bytes g = b.glb();
     return std::string(g.begin(), g.end());
   };
-  const std::string glb = textured(testing_gltf::png_4x4());
+  const std::string glb = textured(testing_gltf::png_4x4(), false);
   // As a glTF body: texel (0, 0) is blue (sRGB 20, 10, 250), texel (3, 3) yellow (230, 250, 145).
   auto r = c.Post("/v1/render?width=8&height=8", glb, "model/gltf-binary");
   ASSERT_EQ(r->status, 200) << r->body;
@@ -1697,15 +1699,7 @@ TEST_F(HttpTest, TexturedGlbBodiesAndUploadsRenderTextured) {
   EXPECT_EQ(meta["warnings"], json::array());
   {  // the same quad as a metal (metallicFactor absent: glTF's 1): its texture cannot show, and both
      // the upload and a render say so
-    Builder m;
-    const int tex = m.texture(m.image(testing_gltf::png_4x4()), m.sampler(nearest));
-    m.node({{"mesh", m.quad_mesh(m.material(tex))}});
-    m.node({{"camera", m.camera({{"type", "orthographic"},
-                                 {"orthographic", {{"xmag", 1}, {"ymag", 1}, {"znear", 0.1}, {"zfar", 10}}}})},
-            {"translation", {0, 0, 2}}});
-    m.doc["materials"][0]["pbrMetallicRoughness"].erase("metallicFactor");
-    const testing_gltf::Bytes mb = m.glb();
-    const std::string metal(mb.begin(), mb.end());
+    const std::string metal = textured(testing_gltf::png_4x4(), true);
     auto u = c.Post("/v1/meshes?format=glb", metal, "application/octet-stream");
     ASSERT_EQ(u->status, 201) << u->body;
     const json w = body_json(u)["warnings"];
@@ -1798,7 +1792,7 @@ TEST_F(HttpTest, TexturedGlbBodiesAndUploadsRenderTextured) {
     EXPECT_NE(body_json(a).value("message", std::string()).find(words), std::string::npos) << a->body;
   };
   const std::string junk = "this is not an image";
-  refused(textured(testing_gltf::Bytes(junk.begin(), junk.end())), "invalid_mesh", "glb: /images/0: image: ");
+  refused(textured(testing_gltf::Bytes(junk.begin(), junk.end()), false), "invalid_mesh", "glb: /images/0: image: ");
   Builder bad = Builder();
   bad.node({{"mesh", bad.quad_mesh(bad.material(3))}});
   const testing_gltf::Bytes bg = bad.glb();
